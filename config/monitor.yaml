@@ -1,0 +1,31 @@
+# Parameters of the beck_monitor node; the table of record is beck_monitor/params.py
+# (test/test_config.py keeps the two equal). Use with:
+#   monitor --ros-args --params-file config/monitor.yaml
+# Doubles are written with a decimal point so ROS declares them as doubles.
+beck_monitor:
+  ros__parameters:
+    vehicle:
+      length: 6.0                       # m, hull length L
+      bending_stiffness: 1100000.0      # N m^2, bending stiffness EI
+      mass_per_length: 40.0             # kg/m, distributed mass m
+      foundation_stiffness: 2000.0      # N/m^2, Winkler stiffness k of the flow
+      internal_damping_time: 0.0        # s, Kelvin-Voigt retardation time E*/E
+      external_damping: 0.0             # N s/m^2, viscous damping c of the flow
+    payload:
+      mass: 60.0                        # kg
+      position: 3.0                     # m from the clamped end (drag point)
+      rotary_inertia: 0.0               # kg m^2, about the transverse axis
+    support:
+      stiffness: 200000.0               # N/m, 0.0 for no support
+      rigid: false                      # bool, true ignores support.stiffness
+      follows_payload: true             # bool, support placed at the payload
+      position: 3.0                     # m from the clamped end, when not following the payload
+    model:
+      elements: 40                      # count, finite elements along the hull
+      modes: 16                         # count, modes of the reduced model (0: full model)
+      p_max: 150.0                      # dimensionless, largest P L^2 / EI searched
+    monitor:
+      warn_margin: 0.2                  # dimensionless, 1 - thrust / critical thrust
+      stale_timeout: 1.0                # s, inputs older than this are stale
+      diagnostics_period: 1.0           # s, period of /diagnostics
+      hardware_id: 'hull'               # string, hardware_id in /diagnostics

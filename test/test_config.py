@@ -1,0 +1,44 @@
+"""config/monitor.yaml is the parameter table of beck_monitor/params.py, as ROS reads it."""
+
+from pathlib import Path
+from typing import Any, Mapping
+
+import pytest
+import yaml
+
+from beck_monitor import params
+
+CONFIG = Path(__file__).resolve().parent.parent / 'config' / 'monitor.yaml'
+
+
+def _raw_values() -> dict[str, Any]:
+    document = yaml.safe_load(CONFIG.read_text())
+    flat: dict[str, Any] = {}
+
+    def walk(tree: Mapping[str, Any], prefix: str) -> None:
+        for key, value in tree.items():
+            if isinstance(value, Mapping):
+                walk(value, f'{prefix}{key}.')
+            else:
+                flat[f'{prefix}{key}'] = value
+
+    walk(document[params.NODE_NAME]['ros__parameters'], '')
+    return flat
+
+
+def test_config_file_equals_parameter_table_defaults():
+    assert params.load_params_file(CONFIG) == params.DEFAULTS
+
+
+def test_config_file_names_every_parameter_and_no_other():
+    assert sorted(_raw_values()) == sorted(params.SPECS)
+
+
+@pytest.mark.parametrize('spec', params.PARAMETERS, ids=lambda spec: spec.name)
+def test_config_file_writes_each_value_with_the_parameter_type(spec):
+    # ROS types a parameter by how YAML spells it: `1` declares an integer and then rejects a
+    # double, and PyYAML reads `1.1e6` (no dot in the mantissa) as a string.
+    value = _raw_values()[spec.name]
+    assert type(value) is spec.kind, (
+        f'{spec.name} is written as {value!r} ({type(value).__name__}), '
+        f'expected a {spec.kind.__name__}')
