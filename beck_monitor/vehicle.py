@@ -1,0 +1,148 @@
+"""Physical vehicle description in SI units and its dimensionless column.
+
+The hull is a uniform Euler-Bernoulli beam of length L (m), bending stiffness EI (N m^2) and
+mass per length m (kg/m), clamped at the drag point (x = 0, the nose) and pushed by the thrust
+at the tail (x = L). Scales (source paper, Eq. 7): load EI / L^2 (N), time L^2 sqrt(m / EI) (s).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+import math
+
+from beck_monitor.column import Column, PointMass, Support
+
+
+def _require(name: str, value: float, *, positive: bool = False, allow_inf: bool = False) -> float:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f'{name} must be a number, got {value!r}') from None
+    if math.isnan(value) or (math.isinf(value) and not allow_inf):
+        raise ValueError(f'{name} must be finite, got {value!r}')
+    if positive and not value > 0.0:
+        raise ValueError(f'{name} must be > 0, got {value!r}')
+    if value < 0.0:
+        raise ValueError(f'{name} must be >= 0, got {value!r}')
+    return value
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """A slender hull under a follower thrust, with a payload and an optional support.
+
+    Parameters
+    ----------
+    length : float
+        Hull length L, m.
+    bending_stiffness : float
+        EI, N m^2.
+    mass_per_length : float
+        Distributed mass m, kg/m.
+    foundation_stiffness : float
+        Winkler stiffness of the flow k, N/m^2 (force per length per deflection).
+    retardation_time : float
+        Kelvin-Voigt retardation time E*/E of the hull material, s.
+    external_damping : float
+        Viscous damping of the surrounding flow c, N s/m^2.
+    payload_mass : float
+        Payload mass, kg (0 for none).
+    payload_position : float
+        Axial position of the payload, m from the clamped end, 0 <= x <= L.
+    payload_rotary_inertia : float
+        Payload rotary inertia about the transverse axis, kg m^2.
+    support_stiffness : float
+        Stiffness of the intermediate support, N/m; 0 for none, ``math.inf`` for rigid.
+    support_position : float
+        Axial position of the support, m, used when ``support_follows_payload`` is false.
+    support_follows_payload : bool
+        Place the support at the payload, as the source paper models the lumped mass.
+    """
+
+    length: float
+    bending_stiffness: float
+    mass_per_length: float
+    foundation_stiffness: float = 0.0
+    retardation_time: float = 0.0
+    external_damping: float = 0.0
+    payload_mass: float = 0.0
+    payload_position: float = 0.0
+    payload_rotary_inertia: float = 0.0
+    support_stiffness: float = 0.0
+    support_position: float = 0.0
+    support_follows_payload: bool = False
+
+    def __post_init__(self) -> None:
+        length = _require('length', self.length, positive=True)
+        for name, positive, allow_inf in (
+                ('length', True, False),
+                ('bending_stiffness', True, False),
+                ('mass_per_length', True, False),
+                ('foundation_stiffness', False, False),
+                ('retardation_time', False, False),
+                ('external_damping', False, False),
+                ('payload_mass', False, False),
+                ('payload_position', False, False),
+                ('payload_rotary_inertia', False, False),
+                ('support_stiffness', False, True),
+                ('support_position', False, False)):
+            object.__setattr__(
+                self, name,
+                _require(name, getattr(self, name), positive=positive, allow_inf=allow_inf))
+        for name in ('payload_position', 'support_position'):
+            if getattr(self, name) > length:
+                raise ValueError(
+                    f'{name} {getattr(self, name)!r} m is off the hull (0 to {length!r} m)')
+        object.__setattr__(self, 'support_follows_payload', bool(self.support_follows_payload))
+
+    @property
+    def load_scale(self) -> float:
+        """Newtons per unit of dimensionless load p (EI / L^2)."""
+        return self.bending_stiffness / self.length ** 2
+
+    @property
+    def time_scale(self) -> float:
+        """Seconds per unit of dimensionless time tau (L^2 sqrt(m / EI))."""
+        return self.length ** 2 * math.sqrt(self.mass_per_length / self.bending_stiffness)
+
+    def thrust_to_load(self, thrust: float) -> float:
+        """Dimensionless load p of a thrust in newtons."""
+        return thrust / self.load_scale
+
+    def load_to_thrust(self, load: float) -> float:
+        """Thrust in newtons of a dimensionless load p."""
+        return load * self.load_scale
+
+    def frequency_to_hz(self, omega: float) -> float:
+        """Hertz of a dimensionless circular frequency Omega = omega L^2 sqrt(m / EI)."""
+        return omega / (2.0 * math.pi * self.time_scale)
+
+    def with_payload(self, mass: float | None = None, position: float | None = None,
+                     rotary_inertia: float | None = None) -> 'Vehicle':
+        """A copy with the payload changed; raises ValueError on an invalid value."""
+        return replace(
+            self,
+            payload_mass=self.payload_mass if mass is None else mass,
+            payload_position=self.payload_position if position is None else position,
+            payload_rotary_inertia=(
+                self.payload_rotary_inertia if rotary_inertia is None else rotary_inertia))
+
+    def column(self) -> Column:
+        """The dimensionless column of this vehicle (shared/REFERENCE.md conventions)."""
+        L = self.length
+        EI = self.bending_stiffness
+        m = self.mass_per_length
+        masses = ()
+        if self.payload_mass > 0.0 or self.payload_rotary_inertia > 0.0:
+            masses = (PointMass(self.payload_position / L, self.payload_mass / (m * L),
+                                self.payload_rotary_inertia / (m * L ** 3)),)
+        supports = ()
+        if self.support_stiffness > 0.0:
+            xs = self.payload_position if self.support_follows_payload else self.support_position
+            supports = (Support(xs / L, self.support_stiffness * L ** 3 / EI),)
+        return Column(
+            kappa=self.foundation_stiffness * L ** 4 / EI,
+            internal_damping=self.retardation_time / self.time_scale,
+            external_damping=self.external_damping * L ** 2 / math.sqrt(m * EI),
+            masses=masses,
+            supports=supports)
