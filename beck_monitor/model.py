@@ -1,0 +1,204 @@
+"""Structural models in mass-normalised form, full or reduced to the unloaded modes.
+
+Both kinds are written as z'' + C z' + (K - p L) z = 0 with an identity mass matrix, so the
+stability analysis sees one form:
+
+- the *full* model is the finite-element model after a Cholesky change of variables;
+- the *reduced* model projects it onto the first r unloaded modes of the current configuration
+  (payload and supports included), where K is diagonal (Omega_k^2).
+
+The reduced model's modes come from a Rayleigh-Ritz step on a cached basis: the bare beam's
+low modes plus the static deflection under each attachment (a unit force, or a unit moment for
+rotary inertia). That basis spans the attachment's local effect, including a rigid support's
+reaction, so a payload change costs a small dense eigenproblem instead of a full one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from scipy.linalg import cho_factor, cho_solve, cholesky, eigh, solve_triangular
+
+from beck_monitor.column import Column
+from beck_monitor.fem import assemble, attachments, bare_beam, shape_vectors
+
+# Bare modes kept in the Ritz basis beyond the r modes wanted; 8 more keep the first 16 modes
+# of a configuration with a payload and a support within 1e-6 of the full model's frequencies.
+RITZ_EXTRA_MODES = 8
+
+
+@dataclass(frozen=True)
+class StructuralModel:
+    """z'' + C z' + (K - p L) z = 0, identity mass; time unit of the source paper's Eq. 7.
+
+    Attributes
+    ----------
+    stiffness, load, damping : ndarray
+        K, L and C (square, size ``size``).
+    column : Column
+        The configuration it describes.
+    elements : int
+        Finite elements behind it.
+    modes : int or None
+        Number of modes for a reduced model, None for the full one.
+    """
+
+    stiffness: np.ndarray
+    load: np.ndarray
+    damping: np.ndarray
+    column: Column
+    elements: int
+    modes: int | None
+
+    @property
+    def size(self) -> int:
+        return self.stiffness.shape[0]
+
+    @property
+    def damped(self) -> bool:
+        return self.column.damped
+
+    def dynamic_matrices(self, loads: np.ndarray) -> np.ndarray:
+        """K - p L for each load; shape (len(loads), n, n)."""
+        loads = np.asarray(loads, dtype=float).reshape(-1, 1, 1)
+        return self.stiffness[None] - loads * self.load[None]
+
+    def state_matrices(self, loads: np.ndarray) -> np.ndarray:
+        """First-order matrices [[0, I], [-(K - p L), -C]]; shape (len(loads), 2n, 2n)."""
+        dynamic = self.dynamic_matrices(loads)
+        n = self.size
+        out = np.zeros((dynamic.shape[0], 2 * n, 2 * n))
+        out[:, :n, n:] = np.eye(n)
+        out[:, n:, :n] = -dynamic
+        out[:, n:, n:] = -self.damping
+        return out
+
+    def omega_squared(self, loads: np.ndarray) -> np.ndarray:
+        """Eigenvalues Omega^2 of K - p L (undamped), shape (len(loads), n), complex."""
+        return np.linalg.eigvals(self.dynamic_matrices(loads)).astype(complex)
+
+    def exponents(self, loads: np.ndarray) -> np.ndarray:
+        """Eigenvalues lambda of the motion exp(lambda tau), shape (len(loads), 2n).
+
+        Undamped models give +-i sqrt(Omega^2) without the cost of the doubled system.
+        """
+        if not self.damped:
+            root = np.sqrt(-self.omega_squared(loads))
+            return np.concatenate([root, -root], axis=1)
+        return np.linalg.eigvals(self.state_matrices(loads))
+
+    def divergence_loads(self) -> np.ndarray:
+        """Real loads p >= 0 where K - p L is singular (a zero eigenvalue), ascending.
+
+        Divergence can begin or end only at these loads, damped or not.
+        """
+        # K is positive definite, so solve the pencil (L, K) for 1/p: finite, well scaled.
+        values = np.linalg.eigvals(np.linalg.solve(self.stiffness, self.load))
+        scale = max(np.max(np.abs(values)), np.finfo(float).tiny)
+        real = values[np.abs(values.imag) <= 1e-9 * scale].real
+        real = real[real > 1e-12 * scale]
+        return np.sort(1.0 / real)
+
+
+@dataclass(frozen=True)
+class _Cached:
+    modes: np.ndarray
+    omega2: np.ndarray
+    bending_factor: tuple
+    mass_cholesky: np.ndarray
+
+
+@lru_cache(maxsize=16)
+def _cached(elements: int) -> _Cached:
+    beam = bare_beam(elements)
+    omega2, modes = eigh(beam.bending, beam.mass)
+    return _Cached(modes, omega2, cho_factor(beam.bending), cholesky(beam.mass, lower=True))
+
+
+def _check_modes(modes: int | None, size: int) -> None:
+    if modes is None:
+        return
+    if isinstance(modes, bool) or not isinstance(modes, (int, np.integer)) or modes < 1:
+        raise ValueError(f'modes must be a positive integer or None (full model), got {modes!r}')
+    if modes > size:
+        raise ValueError(f'modes must be <= the {size} degrees of freedom, got {modes!r}')
+
+
+def full_model(column: Column, elements: int = 40) -> StructuralModel:
+    """The full finite-element model, mass-normalised through the Cholesky factor of M."""
+    fem = assemble(column, elements)
+    factor = cholesky(fem.mass, lower=True)
+
+    def normalise(matrix: np.ndarray) -> np.ndarray:
+        half = solve_triangular(factor, matrix, lower=True)
+        return solve_triangular(factor, half.T, lower=True).T
+
+    return StructuralModel(normalise(fem.stiffness), normalise(fem.load),
+                           normalise(fem.damping), column, fem.elements, None)
+
+
+def reduced_model(column: Column, elements: int = 40, modes: int = 16) -> StructuralModel:
+    """Project onto the first ``modes`` unloaded modes of the current configuration.
+
+    Parameters
+    ----------
+    column : Column
+        Configuration, with its payload and supports.
+    elements : int
+        Finite elements of the underlying model.
+    modes : int
+        Number of modes r kept.
+
+    Returns
+    -------
+    StructuralModel
+        K = diag(Omega_k^2), L and C projected on the mass-normalised modes.
+    """
+    beam = bare_beam(elements)
+    size = 2 * beam.elements
+    _check_modes(modes, size)
+    cache = _cached(beam.elements)
+    extra_mass, extra_stiffness, rows = attachments(column, beam.elements)
+    loads = []
+    for m in column.masses:
+        n, d = shape_vectors(beam.elements, m.xi)
+        loads.append(n)
+        if m.rotary > 0.0:
+            loads.append(d)
+    for s in column.supports:
+        loads.append(shape_vectors(beam.elements, s.xi)[0])
+    bare = min(size, modes + RITZ_EXTRA_MODES + len(rows))
+    basis = cache.modes[:, :bare]
+    if loads:
+        static = cho_solve(cache.bending_factor, np.array(loads).T)
+        basis = np.hstack([basis, static])
+    if len(rows):
+        # Keep the part of each basis vector that satisfies the rigid constraints.
+        basis = basis - rows.T @ np.linalg.solve(rows @ rows.T, rows @ basis)
+    basis, _ = np.linalg.qr(basis)
+    mass = beam.mass + extra_mass
+    stiffness = beam.bending + column.kappa * beam.mass + extra_stiffness
+    ritz_mass = basis.T @ mass @ basis
+    ritz_stiffness = basis.T @ stiffness @ basis
+    # Drop directions the constraints (or repeated static vectors) left empty.
+    keep = np.diag(ritz_mass) > 1e-12 * np.max(np.diag(ritz_mass))
+    if not np.all(keep):
+        basis, _ = np.linalg.qr(basis[:, keep])
+        ritz_mass = basis.T @ mass @ basis
+        ritz_stiffness = basis.T @ stiffness @ basis
+    modes = min(modes, basis.shape[1])
+    omega2, vectors = eigh(ritz_stiffness, ritz_mass, subset_by_index=[0, modes - 1])
+    shapes = basis @ vectors
+    load = beam.geometric - beam.tip
+    damping = column.internal_damping * beam.bending + column.external_damping * beam.mass
+    return StructuralModel(np.diag(omega2), shapes.T @ load @ shapes,
+                           shapes.T @ damping @ shapes, column, beam.elements, modes)
+
+
+def build_model(column: Column, elements: int = 40, modes: int | None = 16) -> StructuralModel:
+    """The reduced model with ``modes`` modes, or the full model when ``modes`` is None."""
+    if modes is None:
+        return full_model(column, elements)
+    return reduced_model(column, elements, modes)

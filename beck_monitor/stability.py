@@ -1,0 +1,358 @@
+"""Stability of a structural model along the load axis: states, critical load, windows.
+
+At a load p the motion is exp(lambda tau) with lambda an eigenvalue of the model. Undamped, the
+eigenvalues Omega^2 of K - p L decide: all real and positive is stable, a complex pair (two
+frequencies merged) is flutter, a negative one is divergence. Damped, the column is stable while
+every lambda has a negative real part; the most unstable complex lambda means flutter, a real
+one divergence. When both kinds are present the state is flutter, the dynamic instability.
+
+Window search
+-------------
+Divergence can start or end only where K - p L is singular; those loads are computed exactly
+(one small eigenproblem) and put into the sample grid. Flutter boundaries are found from smooth
+"slot" functions sampled on a grid of step ``step``:
+
+- undamped: for Omega^2 sorted by real part, g_k = Re((w_{k+1} - w_k)^2) / scale^2, positive
+  for two real frequencies, negative for a complex pair, zero exactly at a coalescence. It is
+  smooth through the coalescence, where the frequencies themselves are not;
+- damped: the largest real parts of lambda, which cross zero at every flutter boundary.
+
+A window narrower than the grid step leaves a slot close to zero at some sample. Wherever a
+slot is within one linear step of zero (|f_i| <= 1.5 max |f_i - f_i+-1|), the neighbouring
+intervals are sampled again four times finer, down to ``resolution``, so every window wider
+than ``resolution`` is found. Boundaries are then bisected to ``tolerance``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+import math
+
+import numpy as np
+from scipy.optimize import brentq
+
+from beck_monitor.model import StructuralModel
+
+DEFAULT_P_MAX = 150.0
+DEFAULT_STEP = 1.0
+DEFAULT_RESOLUTION = 1e-3
+DEFAULT_TOLERANCE = 1e-6
+_REFINE = 4
+_REACH = 1.5
+_STABLE, _DIVERGENCE, _FLUTTER = 0, 1, 2
+
+
+class State(str, Enum):
+    """State of the column at a load."""
+
+    STABLE = 'stable'
+    FLUTTER = 'flutter'
+    DIVERGENCE = 'divergence'
+
+    def __str__(self) -> str:
+        return self.value
+
+
+_STATES = (State.STABLE, State.DIVERGENCE, State.FLUTTER)
+
+
+@dataclass(frozen=True)
+class Window:
+    """Loads start <= p <= end share ``state``."""
+
+    start: float
+    end: float
+    state: State
+
+
+@dataclass(frozen=True)
+class StabilityResult:
+    """Outcome of a window search on [0, p_max].
+
+    Attributes
+    ----------
+    critical_load : float or None
+        Smallest p >= 0 at which the column is unstable; None if stable up to ``p_max``.
+    mode : State or None
+        FLUTTER or DIVERGENCE at ``critical_load``.
+    frequency : float or None
+        Dimensionless circular frequency Omega at the flutter onset (0 for divergence).
+    windows : tuple of Window
+        Consecutive windows covering [0, p_max].
+    p_max : float
+        Upper end of the search.
+    resolution : float
+        Windows wider than this are guaranteed to appear in ``windows``.
+    tolerance : float
+        Boundaries are located within this (relative to max(1, p)).
+    """
+
+    critical_load: float | None
+    mode: State | None
+    frequency: float | None
+    windows: tuple[Window, ...]
+    p_max: float
+    resolution: float
+    tolerance: float
+    evaluations: int = field(default=0, compare=False)
+
+    def state_at(self, load: float) -> State:
+        """State at ``load``; tension (p < 0) is stable, beyond p_max the last window holds."""
+        if not load > 0.0:
+            return State.STABLE
+        for window in self.windows:
+            if load <= window.end:
+                return window.state
+        return self.windows[-1].state
+
+
+@dataclass(frozen=True)
+class Spectrum:
+    """Eigenvalues of the model at one load."""
+
+    load: float
+    exponents: np.ndarray
+    state: State
+
+
+def _undamped_states(w: np.ndarray) -> np.ndarray:
+    magnitude = np.abs(w)
+    top = np.max(magnitude, axis=1, keepdims=True)
+    # Near a coalescence the imaginary parts carry round-off of order sqrt(eps |A| |w|).
+    tol = 10.0 * np.sqrt(np.finfo(float).eps * top * np.maximum(magnitude, 1.0))
+    complex_pair = np.any(np.abs(w.imag) > tol, axis=1)
+    negative = np.any(w.real < -1e-12 * top, axis=1)
+    states = np.zeros(w.shape[0], dtype=int)
+    states[negative] = _DIVERGENCE
+    states[complex_pair] = _FLUTTER
+    return states
+
+
+def _damped_states(lam: np.ndarray) -> np.ndarray:
+    magnitude = np.abs(lam)
+    top = np.max(magnitude, axis=1, keepdims=True)
+    # Absolute round-off is eps |A|; heavily damped high modes make |A| large, so the
+    # tolerance must not be relative to the largest eigenvalue alone.
+    tol = 100.0 * np.finfo(float).eps * top + 1e-12 * magnitude
+    unstable = lam.real > tol
+    oscillating = np.abs(lam.imag) > tol
+    states = np.zeros(lam.shape[0], dtype=int)
+    states[np.any(unstable, axis=1)] = _DIVERGENCE
+    states[np.any(unstable & oscillating, axis=1)] = _FLUTTER
+    return states
+
+
+class _Sampler:
+    """Evaluates states and slot functions; counts evaluations."""
+
+    def __init__(self, model: StructuralModel) -> None:
+        self.model = model
+        self.count = 0
+
+    def __call__(self, loads: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        loads = np.asarray(loads, dtype=float)
+        self.count += loads.size
+        if self.model.damped:
+            lam = np.linalg.eigvals(self.model.state_matrices(loads))
+            states = _damped_states(lam)
+            # Upper half plane once per pair; the largest real parts are the slots.
+            real = np.where(lam.imag >= 0.0, lam.real, -np.inf)
+            slots = -np.sort(-real, axis=1)[:, :4]
+            scale = np.max(np.abs(lam), axis=1, keepdims=True)
+            return states, slots / np.maximum(scale, 1.0) * 1e3
+        w = np.linalg.eigvals(self.model.dynamic_matrices(loads)).astype(complex)
+        states = _undamped_states(w)
+        order = np.lexsort((w.imag, w.real), axis=1)
+        w = np.take_along_axis(w, order, axis=1)
+        gap = w[:, 1:] - w[:, :-1]
+        scale = np.abs(w[:, 1:]) + np.abs(w[:, :-1]) + 1.0
+        return states, (gap * gap).real / (scale * scale)
+
+
+def spectrum(model: StructuralModel, load: float) -> Spectrum:
+    """Eigenvalues lambda (motion exp(lambda tau)) and the state at one load."""
+    load = float(load)
+    if not math.isfinite(load):
+        raise ValueError(f'load must be finite, got {load!r}')
+    lam = model.exponents(np.array([load]))
+    if model.damped:
+        code = _damped_states(lam)[0]
+    else:
+        code = _undamped_states(model.omega_squared(np.array([load])))[0]
+    order = np.lexsort((lam[0].imag, -lam[0].real))
+    return Spectrum(load, lam[0][order], _STATES[code])
+
+
+def _suspicious(slots: np.ndarray) -> np.ndarray:
+    """Intervals next to a sample where a slot is within reach of zero (or crosses it)."""
+    n = slots.shape[0]
+    flag = np.zeros(max(n - 1, 0), dtype=bool)
+    if n < 2:
+        return flag
+    finite = np.isfinite(slots)
+    diff = np.abs(np.diff(slots, axis=0))
+    diff[~(finite[1:] & finite[:-1])] = 0.0
+    crosses = np.sign(slots[1:]) != np.sign(slots[:-1])
+    crosses &= finite[1:] & finite[:-1]
+    flag |= np.any(crosses, axis=1)
+    reach = np.zeros_like(slots)
+    reach[:-1] = np.maximum(reach[:-1], diff)
+    reach[1:] = np.maximum(reach[1:], diff)
+    near = np.any(finite & (np.abs(slots) <= _REACH * reach), axis=1)
+    flag |= near[:-1] | near[1:]
+    return flag
+
+
+def _bisect(sampler: _Sampler, a: float, b: float, state_a: int, tolerance: float) -> float:
+    while b - a > tolerance * max(1.0, abs(b)):
+        mid = 0.5 * (a + b)
+        if sampler(np.array([mid]))[0][0] == state_a:
+            a = mid
+        else:
+            b = mid
+    return 0.5 * (a + b)
+
+
+def _locate(sampler: _Sampler, a: float, b: float, sa: tuple[int, np.ndarray],
+            sb: tuple[int, np.ndarray], tolerance: float) -> float:
+    """The boundary between states ``sa`` at ``a`` and ``sb`` at ``b``.
+
+    Brent's method on the slot function that changes sign (smooth, so a few evaluations
+    suffice), confirmed by the states just either side; bisection on the state otherwise.
+    """
+    change = np.flatnonzero(np.isfinite(sa[1]) & np.isfinite(sb[1])
+                            & (np.sign(sa[1]) != np.sign(sb[1])))
+    xtol = tolerance * max(1.0, abs(b))
+    if change.size:
+        j = change[np.argmax(np.abs(sa[1][change] - sb[1][change]))]
+        try:
+            root = brentq(lambda p: sampler(np.array([p]))[1][0, j], a, b,
+                          xtol=0.25 * xtol, rtol=4 * np.finfo(float).eps)
+        except ValueError:
+            root = None
+        if root is not None:
+            left, right = max(a, root - 0.5 * xtol), min(b, root + 0.5 * xtol)
+            states = sampler(np.array([left, right]))[0]
+            if states[0] == sa[0] and states[1] == sb[0]:
+                return root
+            if states[0] == sa[0]:
+                a = left
+            if states[1] == sb[0]:
+                b = right
+    return _bisect(sampler, a, b, sa[0], tolerance)
+
+
+def _onset_frequency(model: StructuralModel, load: float, state: State) -> float:
+    if state is State.DIVERGENCE:
+        return 0.0
+    lam = model.exponents(np.array([load]))[0]
+    unstable = lam[np.abs(lam.imag) > 0.0]
+    return float(abs(unstable[np.argmax(unstable.real)].imag))
+
+
+def stability_windows(model: StructuralModel, p_max: float = DEFAULT_P_MAX, *,
+                      step: float = DEFAULT_STEP, resolution: float = DEFAULT_RESOLUTION,
+                      tolerance: float = DEFAULT_TOLERANCE,
+                      stop_at_first: bool = False) -> StabilityResult:
+    """Every stability window of ``model`` on [0, p_max].
+
+    Parameters
+    ----------
+    model : StructuralModel
+        Full or reduced model.
+    p_max : float
+        Largest dimensionless load searched (> 0).
+    step : float
+        Coarse grid step in p.
+    resolution : float
+        Smallest grid step of the local refinement: windows wider than it are found.
+    tolerance : float
+        Relative accuracy of the window boundaries.
+    stop_at_first : bool
+        Stop after the first instability (the critical load only); the last window then
+        ends at the first boundary past it, or p_max.
+
+    Returns
+    -------
+    StabilityResult
+    """
+    for name, value in (('p_max', p_max), ('step', step), ('resolution', resolution),
+                        ('tolerance', tolerance)):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
+            raise ValueError(f'{name} must be a finite number > 0, got {value!r}')
+    if resolution > step:
+        raise ValueError(f'resolution {resolution!r} must not exceed step {step!r}')
+    p_max = float(p_max)
+    sampler = _Sampler(model)
+    divergence = [p for p in model.divergence_loads() if 0.0 < p < p_max]
+    eps = 0.25 * tolerance
+    grid = set(np.linspace(0.0, p_max, max(2, int(math.ceil(p_max / step)) + 1)))
+    for p in divergence:
+        grid.update((max(0.0, p * (1.0 - eps)), min(p_max, p * (1.0 + eps))))
+    loads = np.array(sorted(grid))
+
+    cache: dict[float, tuple[State, np.ndarray]] = {}
+
+    def evaluate(local: np.ndarray) -> None:
+        fresh = np.array([p for p in local if p not in cache])
+        if fresh.size:
+            states, slots = sampler(fresh)
+            cache.update(zip(fresh.tolist(), zip(states, slots)))
+
+    def scan(local: np.ndarray) -> None:
+        pending = [local]
+        while pending:
+            local = pending.pop()
+            evaluate(local)
+            slots = np.array([cache[p][1] for p in local])
+            flags = _suspicious(slots)
+            for i in np.flatnonzero(flags):
+                width = local[i + 1] - local[i]
+                if width <= resolution * (1.0 + 1e-9):
+                    continue
+                count = min(_REFINE, int(math.ceil(width / resolution)))
+                pending.append(np.linspace(local[i], local[i + 1], count + 1))
+
+    chunk = 16 if stop_at_first else loads.size
+    for first in range(0, loads.size - 1, chunk):
+        scan(loads[first:first + chunk + 1])
+        if stop_at_first and any(s != _STABLE for s, _ in cache.values()):
+            break
+    points = sorted(cache)
+
+    boundaries: list[float] = []
+    windows_states = [_STATES[cache[points[0]][0]]]
+    for a, b in zip(points, points[1:]):
+        sa, sb = cache[a], cache[b]
+        if sb[0] == sa[0]:
+            continue
+        inside = [p for p in divergence if a < p < b]
+        if inside and b - a <= 2.0 * eps * max(1.0, b) * 1.01:
+            edge = inside[0]
+        else:
+            edge = _locate(sampler, a, b, sa, sb, tolerance)
+        boundaries.append(float(edge))
+        windows_states.append(_STATES[sb[0]])
+        if stop_at_first:
+            break
+
+    edges = [0.0] + boundaries
+    last = p_max if not stop_at_first else float(points[-1])
+    windows = tuple(Window(edges[i], edges[i + 1] if i + 1 < len(edges) else last,
+                           windows_states[i]) for i in range(len(edges)))
+    critical = next(((w.start, w.state) for w in windows if w.state is not State.STABLE),
+                    None)
+    if critical is None:
+        return StabilityResult(None, None, None, windows, p_max, resolution, tolerance,
+                               sampler.count)
+    load, mode = critical
+    probe = load * (1.0 + 2.0 * tolerance) + 2.0 * tolerance
+    return StabilityResult(load, mode, _onset_frequency(model, probe, mode), windows, p_max,
+                           resolution, tolerance, sampler.count)
+
+
+def critical_load(model: StructuralModel, p_max: float = DEFAULT_P_MAX,
+                  **options: float) -> StabilityResult:
+    """The first instability only: ``stability_windows`` stopped at the first boundary."""
+    return stability_windows(model, p_max, stop_at_first=True, **options)
