@@ -1,0 +1,106 @@
+"""A vehicle's stability in physical units: the engine's result converted back to SI."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+import time
+from typing import Any
+
+from beck_monitor.model import build_model
+from beck_monitor.params import ModelSettings
+from beck_monitor.stability import StabilityResult, State, stability_windows
+from beck_monitor.vehicle import Vehicle
+
+
+@dataclass(frozen=True)
+class ThrustWindow:
+    """Thrusts start <= P <= end (N) share ``state``."""
+
+    start: float
+    end: float
+    state: State
+
+
+@dataclass(frozen=True)
+class Assessment:
+    """Stability of one vehicle configuration.
+
+    Attributes
+    ----------
+    vehicle : Vehicle
+        The configuration assessed.
+    result : StabilityResult
+        The dimensionless window search.
+    build_seconds : float
+        Wall time of the model rebuild and window search, s.
+    """
+
+    vehicle: Vehicle
+    result: StabilityResult
+    build_seconds: float
+
+    @property
+    def critical_load(self) -> float | None:
+        """Dimensionless first critical load, None when stable up to p_max."""
+        return self.result.critical_load
+
+    @property
+    def critical_thrust(self) -> float:
+        """First critical thrust, N; ``math.inf`` when stable up to p_max."""
+        if self.result.critical_load is None:
+            return math.inf
+        return self.vehicle.load_to_thrust(self.result.critical_load)
+
+    @property
+    def mode(self) -> State | None:
+        return self.result.mode
+
+    @property
+    def flutter_frequency_hz(self) -> float | None:
+        """Frequency at the flutter onset, Hz; None unless the first instability is flutter."""
+        if self.result.mode is not State.FLUTTER:
+            return None
+        return self.vehicle.frequency_to_hz(self.result.frequency)
+
+    @property
+    def windows(self) -> tuple[ThrustWindow, ...]:
+        to_n = self.vehicle.load_to_thrust
+        return tuple(ThrustWindow(to_n(w.start), to_n(w.end), w.state)
+                     for w in self.result.windows)
+
+    def state_at(self, thrust: float) -> State:
+        """State at ``thrust`` (N) from the windows; tension is stable."""
+        return self.result.state_at(self.vehicle.thrust_to_load(thrust))
+
+    def margin(self, thrust: float) -> float:
+        """1 - thrust / critical thrust (1 when no instability up to p_max)."""
+        if self.result.critical_load is None:
+            return 1.0
+        return 1.0 - thrust / self.critical_thrust
+
+    def to_dict(self, thrust: float) -> dict[str, Any]:
+        """JSON-ready summary at ``thrust`` (N)."""
+        v = self.vehicle
+        critical = self.critical_thrust
+        return {
+            'critical_thrust_n': None if math.isinf(critical) else critical,
+            'critical_load': self.result.critical_load,
+            'mode': None if self.mode is None else self.mode.value,
+            'flutter_frequency_hz': self.flutter_frequency_hz,
+            'margin': self.margin(thrust),
+            'state': self.state_at(thrust).value,
+            'thrust_n': thrust,
+            'payload': {'mass_kg': v.payload_mass, 'position_m': v.payload_position,
+                        'rotary_inertia_kg_m2': v.payload_rotary_inertia},
+            'windows': [{'from_n': w.start, 'to_n': w.end, 'state': w.state.value}
+                        for w in self.windows],
+        }
+
+
+def assess(vehicle: Vehicle, settings: ModelSettings = ModelSettings()) -> Assessment:
+    """Rebuild the model of ``vehicle`` and find its stability windows up to p_max."""
+    start = time.perf_counter()
+    model = build_model(vehicle.column(), settings.elements, settings.modes)
+    result = stability_windows(model, settings.p_max)
+    return Assessment(vehicle, result, time.perf_counter() - start)
