@@ -184,24 +184,41 @@ def spectrum(model: StructuralModel, load: float) -> Spectrum:
     return Spectrum(load, lam[0][order], _STATES[code])
 
 
-def _suspicious(slots: np.ndarray) -> np.ndarray:
-    """Intervals next to a sample where a slot is within reach of zero (or crosses it)."""
-    n = slots.shape[0]
-    flag = np.zeros(max(n - 1, 0), dtype=bool)
-    if n < 2:
+def _dips(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Per interval (x[i], x[i+1]): does a parabola through three neighbouring samples dip
+    towards zero inside it by more than half the smaller end value (two close roots)?"""
+    n = x.size
+    flag = np.zeros(n - 1, dtype=bool)
+    if n < 3:
         return flag
-    finite = np.isfinite(slots)
-    diff = np.abs(np.diff(slots, axis=0))
-    diff[~(finite[1:] & finite[:-1])] = 0.0
-    crosses = np.sign(slots[1:]) != np.sign(slots[:-1])
-    crosses &= finite[1:] & finite[:-1]
-    flag |= np.any(crosses, axis=1)
-    reach = np.zeros_like(slots)
-    reach[:-1] = np.maximum(reach[:-1], diff)
-    reach[1:] = np.maximum(reach[1:], diff)
-    near = np.any(finite & (np.abs(slots) <= _REACH * reach), axis=1)
-    flag |= near[:-1] | near[1:]
+    x0, x1, x2 = x[:-2, None], x[1:-1, None], x[2:, None]
+    y0, y1, y2 = y[:-2], y[1:-1], y[2:]
+    d01 = (y1 - y0) / (x1 - x0)
+    d12 = (y2 - y1) / (x2 - x1)
+    a = (d12 - d01) / (x2 - x0)
+    b = d01 - a * (x0 + x1)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        xv = -b / (2.0 * a)
+    yv = y1 + (xv - x1) * (d01 + a * (xv - x0))
+    opens = np.isfinite(xv) & np.all(np.isfinite([y0, y1, y2]), axis=0)
+    # A dip towards zero: the parabola turns back towards the sign of the samples.
+    towards = opens & (np.sign(a) == np.sign(y1)) & (np.sign(y0) == np.sign(y1)) & (
+        np.sign(y2) == np.sign(y1))
+    deep = towards & (np.abs(yv) < 0.5 * np.minimum(np.abs(y0), np.abs(y2)))
+    deep |= towards & (np.sign(yv) != np.sign(y1))
+    for k, (lo, hi) in enumerate(((x0, x1), (x1, x2))):
+        inside = deep & (xv >= lo) & (xv <= hi)
+        flag[k:n - 2 + k] |= np.any(inside, axis=1)
     return flag
+
+
+def _suspicious(loads: np.ndarray, slots: np.ndarray) -> np.ndarray:
+    """Intervals where a slot function may cross zero twice between the samples.
+
+    A single sign change is a boundary (located later); a narrow window shows as a slot that
+    dips towards zero and turns back, which a parabola through neighbouring samples reveals.
+    """
+    return _dips(loads, slots)
 
 
 def _bisect(sampler: _Sampler, a: float, b: float, state_a: int, tolerance: float) -> float:
@@ -306,7 +323,7 @@ def stability_windows(model: StructuralModel, p_max: float = DEFAULT_P_MAX, *,
             local = pending.pop()
             evaluate(local)
             slots = np.array([cache[p][1] for p in local])
-            flags = _suspicious(slots)
+            flags = _suspicious(local, slots)
             for i in np.flatnonzero(flags):
                 width = local[i + 1] - local[i]
                 if width <= resolution * (1.0 + 1e-9):

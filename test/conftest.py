@@ -6,6 +6,9 @@ subprocesses inherit the same settings.
 
 import os
 
+# The engine's matrices are tiny; threaded OpenBLAS only adds contention on two cores.
+os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 # Domains 1-100 keep Fast DDS's ports valid; the pid spreads concurrent runs (two checkouts, CI
 # beside a developer) over different domains. BECK_MONITOR_TEST_DOMAIN_ID pins one explicitly.
