@@ -1,8 +1,9 @@
 """Hermite cubic finite elements of Beck's column (source paper, Eq. 8).
 
 Each node carries a deflection and a slope; node 0 is clamped and removed, so N elements give
-2 N degrees of freedom ordered (w_1, theta_1, ..., w_N, theta_N). In these coordinates the
-equation of motion is
+2 N degrees of freedom ordered (w_1, theta_1, ..., w_N, theta_N). The elements are equal but
+for the nodes moved onto attachments (see ``mesh``). In these coordinates the equation of
+motion is
 
     M q'' + C q' + (K - p L) q = 0,   L = G - B,
 
@@ -26,70 +27,121 @@ from beck_monitor.column import Column
 
 @dataclass(frozen=True)
 class BareBeam:
-    """Matrices of the bare clamped beam with N elements, in the 2 N free nodal coordinates."""
+    """Matrices of the bare clamped beam on ``nodes``, in the 2 N free nodal coordinates."""
 
-    elements: int
+    nodes: tuple[float, ...]
     mass: np.ndarray
     bending: np.ndarray
     geometric: np.ndarray
     tip: np.ndarray
 
+    @property
+    def elements(self) -> int:
+        return len(self.nodes) - 1
 
-def _element_matrices(h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    mass = h / 420.0 * np.array([
-        [156.0, 22.0 * h, 54.0, -13.0 * h],
+
+def _element_matrices(h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Consistent mass, bending and geometric matrices, one 4 x 4 block per element length."""
+    h = np.asarray(h, dtype=float)[:, None, None]
+    one = np.ones_like(h)
+    mass = h / 420.0 * np.block([
+        [156.0 * one, 22.0 * h, 54.0 * one, -13.0 * h],
         [22.0 * h, 4.0 * h * h, 13.0 * h, -3.0 * h * h],
-        [54.0, 13.0 * h, 156.0, -22.0 * h],
+        [54.0 * one, 13.0 * h, 156.0 * one, -22.0 * h],
         [-13.0 * h, -3.0 * h * h, -22.0 * h, 4.0 * h * h]])
-    bending = 1.0 / h ** 3 * np.array([
-        [12.0, 6.0 * h, -12.0, 6.0 * h],
+    bending = 1.0 / h ** 3 * np.block([
+        [12.0 * one, 6.0 * h, -12.0 * one, 6.0 * h],
         [6.0 * h, 4.0 * h * h, -6.0 * h, 2.0 * h * h],
-        [-12.0, -6.0 * h, 12.0, -6.0 * h],
+        [-12.0 * one, -6.0 * h, 12.0 * one, -6.0 * h],
         [6.0 * h, 2.0 * h * h, -6.0 * h, 4.0 * h * h]])
-    geometric = 1.0 / (30.0 * h) * np.array([
-        [36.0, 3.0 * h, -36.0, 3.0 * h],
+    geometric = 1.0 / (30.0 * h) * np.block([
+        [36.0 * one, 3.0 * h, -36.0 * one, 3.0 * h],
         [3.0 * h, 4.0 * h * h, -3.0 * h, -h * h],
-        [-36.0, -3.0 * h, 36.0, -3.0 * h],
+        [-36.0 * one, -3.0 * h, 36.0 * one, -3.0 * h],
         [3.0 * h, -h * h, -3.0 * h, 4.0 * h * h]])
     return mass, bending, geometric
 
 
-@lru_cache(maxsize=16)
-def bare_beam(elements: int) -> BareBeam:
-    """Assemble (and cache) the bare beam; the matrices are read-only."""
+def _check_elements(elements: int) -> int:
     if isinstance(elements, bool) or not isinstance(elements, (int, np.integer)) or elements < 2:
         raise ValueError(f'elements must be an integer >= 2, got {elements!r}')
-    elements = int(elements)
-    h = 1.0 / elements
-    me, ke, ge = _element_matrices(h)
+    return int(elements)
+
+
+def uniform_nodes(elements: int) -> tuple[float, ...]:
+    """Node positions of ``elements`` equal elements on [0, 1]."""
+    elements = _check_elements(elements)
+    return tuple(np.linspace(0.0, 1.0, elements + 1).tolist())
+
+
+def mesh(elements: int, positions: tuple[float, ...] = ()) -> tuple[float, ...]:
+    """Nodes of ``elements`` near-equal elements with a node at every attachment position.
+
+    A point mass with rotary inertia makes the bending moment jump, which cubic elements can
+    only represent at a node: inside an element the error falls as h, on a node as h^4. The
+    nearest free node moves to each position; when it is taken, an extra node is inserted.
+    """
+    nodes = list(uniform_nodes(elements))
+    fixed = {0, len(nodes) - 1}
+    extra = []
+    for x in sorted(set(positions)):
+        if x <= 0.0 or x >= 1.0:
+            continue
+        k = int(round(x * elements))
+        if k not in fixed and abs(nodes[k] - x) < 0.5 / elements:
+            nodes[k] = x
+            fixed.add(k)
+        elif not any(abs(x - nodes[j]) < 1e-12 for j in fixed):
+            extra.append(x)
+    nodes = sorted(set(nodes) | set(extra))
+    # A node moved by half an element next to an inserted one would leave a sliver; drop
+    # elements shorter than 1e-3 h by merging into the attachment node.
+    cleaned = [nodes[0]]
+    keep = set(positions) | {0.0, 1.0}
+    for x in nodes[1:]:
+        if x - cleaned[-1] < 1e-3 / elements:
+            if x in keep:
+                cleaned[-1] = x
+            continue
+        cleaned.append(x)
+    return tuple(cleaned)
+
+
+@lru_cache(maxsize=64)
+def bare_beam(nodes: tuple[float, ...] | int) -> BareBeam:
+    """Assemble (and cache) the bare beam on ``nodes`` (or N equal elements); read-only."""
+    if not isinstance(nodes, tuple):
+        nodes = uniform_nodes(nodes)
+    elements = len(nodes) - 1
+    me, ke, ge = _element_matrices(np.diff(nodes))
     size = 2 * (elements + 1)
-    mass = np.zeros((size, size))
-    bending = np.zeros((size, size))
-    geometric = np.zeros((size, size))
-    for e in range(elements):
-        sl = slice(2 * e, 2 * e + 4)
-        mass[sl, sl] += me
-        bending[sl, sl] += ke
-        geometric[sl, sl] += ge
-    free = slice(2, size)
+    index = 2 * np.arange(elements)[:, None] + np.arange(4)[None, :]
+    rows = np.broadcast_to(index[:, :, None], (elements, 4, 4)).ravel()
+    cols = np.broadcast_to(index[:, None, :], (elements, 4, 4)).ravel()
+    matrices = []
+    for blocks in (me, ke, ge):
+        full = np.zeros((size, size))
+        np.add.at(full, (rows, cols), blocks.ravel())
+        matrices.append(full[2:, 2:])
     tip = np.zeros((size - 2, size - 2))
     # Follower force, Eq. (6) and (8): p * eta'(1) * d eta(1).
     tip[-2, -1] = 1.0
-    matrices = [mass[free, free], bending[free, free], geometric[free, free], tip]
+    matrices.append(tip)
     for matrix in matrices:
         matrix.setflags(write=False)
-    return BareBeam(elements, *matrices)
+    return BareBeam(tuple(nodes), *matrices)
 
 
-def shape_vectors(elements: int, xi: float) -> tuple[np.ndarray, np.ndarray]:
+def shape_vectors(nodes: tuple[float, ...], xi: float) -> tuple[np.ndarray, np.ndarray]:
     """Deflection and slope at ``xi`` as row vectors over the free coordinates.
 
     ``n @ q`` is eta(xi) and ``d @ q`` is eta'(xi), from the Hermite shape functions of the
-    element that holds ``xi``, so attachments may sit anywhere, not only at nodes.
+    element that holds ``xi``.
     """
-    h = 1.0 / elements
-    e = min(int(xi * elements), elements - 1)
-    s = xi * elements - e
+    elements = len(nodes) - 1
+    e = min(max(int(np.searchsorted(nodes, xi, side='right')) - 1, 0), elements - 1)
+    h = nodes[e + 1] - nodes[e]
+    s = (xi - nodes[e]) / h
     values = np.array([1.0 - 3.0 * s ** 2 + 2.0 * s ** 3, h * (s - 2.0 * s ** 2 + s ** 3),
                        3.0 * s ** 2 - 2.0 * s ** 3, h * (-s ** 2 + s ** 3)])
     slopes = np.array([(-6.0 * s + 6.0 * s ** 2) / h, 1.0 - 4.0 * s + 3.0 * s ** 2,
@@ -99,6 +151,11 @@ def shape_vectors(elements: int, xi: float) -> tuple[np.ndarray, np.ndarray]:
     n[2 * e:2 * e + 4] = values
     d[2 * e:2 * e + 4] = slopes
     return n[2:], d[2:]
+
+
+def attachment_positions(column: Column) -> tuple[float, ...]:
+    """Positions of every point mass and support, where the mesh puts nodes."""
+    return tuple(sorted({m.xi for m in column.masses} | {s.xi for s in column.supports}))
 
 
 @dataclass(frozen=True)
@@ -115,7 +172,8 @@ class FiniteElementModel:
     column : Column
         The description the model was built from.
     elements : int
-        Number of elements.
+        Number of elements (one more than asked for where two attachments share a node's
+        neighbourhood).
     """
 
     mass: np.ndarray
@@ -131,21 +189,22 @@ class FiniteElementModel:
         return self.column.damped
 
 
-def attachments(column: Column, elements: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def attachments(column: Column, nodes: tuple[float, ...]
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Point-mass and elastic-support additions and the rigid constraint rows.
 
     Returns (extra mass, extra stiffness, constraint rows), each over the free nodal
     coordinates; every addition is an outer product of shape vectors.
     """
-    size = 2 * elements
+    size = 2 * (len(nodes) - 1)
     extra_mass = np.zeros((size, size))
     extra_stiffness = np.zeros((size, size))
     constraints = []
     for m in column.masses:
-        n, d = shape_vectors(elements, m.xi)
+        n, d = shape_vectors(nodes, m.xi)
         extra_mass += m.ratio * np.outer(n, n) + m.rotary * np.outer(d, d)
     for s in column.supports:
-        n, _ = shape_vectors(elements, s.xi)
+        n, _ = shape_vectors(nodes, s.xi)
         if s.rigid:
             if np.any(n):
                 constraints.append(n)
@@ -176,9 +235,10 @@ def assemble(column: Column, elements: int = 40) -> FiniteElementModel:
     -------
     FiniteElementModel
     """
-    beam = bare_beam(elements)
-    extra_mass, extra_stiffness, rows = attachments(column, elements)
-    basis = constraint_basis(rows, 2 * elements)
+    nodes = mesh(_check_elements(elements), attachment_positions(column))
+    beam = bare_beam(nodes)
+    extra_mass, extra_stiffness, rows = attachments(column, nodes)
+    basis = constraint_basis(rows, 2 * beam.elements)
     # The foundation and external damping act on the distributed mass only (REFERENCE.md).
     mass = beam.mass + extra_mass
     stiffness = beam.bending + column.kappa * beam.mass + extra_stiffness
@@ -189,4 +249,4 @@ def assemble(column: Column, elements: int = 40) -> FiniteElementModel:
         return basis.T @ matrix @ basis
 
     return FiniteElementModel(project(mass), project(stiffness), project(load),
-                              project(damping), basis, column, int(elements))
+                              project(damping), basis, column, beam.elements)

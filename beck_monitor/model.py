@@ -22,11 +22,13 @@ import numpy as np
 from scipy.linalg import cho_factor, cho_solve, cholesky, eigh, solve_triangular
 
 from beck_monitor.column import Column
-from beck_monitor.fem import assemble, attachments, bare_beam, shape_vectors
+from beck_monitor.fem import (assemble, attachment_positions, attachments, bare_beam, mesh,
+                              shape_vectors, uniform_nodes)
 
-# Bare modes kept in the Ritz basis beyond the r modes wanted; 8 more keep the first 16 modes
-# of a configuration with a payload and a support within 1e-6 of the full model's frequencies.
-RITZ_EXTRA_MODES = 8
+# Bare modes kept in the Ritz basis beyond the r modes wanted. With the static vectors of the
+# attachments, 4 more already leave the critical load where the exact current modes put it
+# (to 1e-7 relative); what remains is the truncation to r modes itself.
+RITZ_EXTRA_MODES = 4
 
 
 @dataclass(frozen=True)
@@ -106,15 +108,23 @@ class StructuralModel:
 class _Cached:
     modes: np.ndarray
     omega2: np.ndarray
-    bending_factor: tuple
-    mass_cholesky: np.ndarray
 
 
 @lru_cache(maxsize=16)
 def _cached(elements: int) -> _Cached:
-    beam = bare_beam(elements)
+    beam = bare_beam(uniform_nodes(elements))
     omega2, modes = eigh(beam.bending, beam.mass)
-    return _Cached(modes, omega2, cho_factor(beam.bending), cholesky(beam.mass, lower=True))
+    return _Cached(modes, omega2)
+
+
+def _interpolation(elements: int, nodes: tuple[float, ...]) -> np.ndarray:
+    """Nodal values and slopes on ``nodes`` of fields given on the uniform mesh."""
+    uniform = uniform_nodes(elements)
+    rows = []
+    for x in nodes[1:]:
+        n, d = shape_vectors(uniform, x)
+        rows.extend((n, d))
+    return np.array(rows)
 
 
 def _check_modes(modes: int | None, size: int) -> None:
@@ -156,23 +166,31 @@ def reduced_model(column: Column, elements: int = 40, modes: int = 16) -> Struct
     StructuralModel
         K = diag(Omega_k^2), L and C projected on the mass-normalised modes.
     """
-    beam = bare_beam(elements)
+    if isinstance(elements, bool) or not isinstance(elements, (int, np.integer)) or elements < 2:
+        raise ValueError(f'elements must be an integer >= 2, got {elements!r}')
+    elements = int(elements)
+    _check_modes(modes, 2 * elements)
+    nodes = mesh(elements, attachment_positions(column))
+    beam = bare_beam(nodes)
     size = 2 * beam.elements
-    _check_modes(modes, size)
-    cache = _cached(beam.elements)
-    extra_mass, extra_stiffness, rows = attachments(column, beam.elements)
+    cache = _cached(elements)
+    extra_mass, extra_stiffness, rows = attachments(column, nodes)
     loads = []
     for m in column.masses:
-        n, d = shape_vectors(beam.elements, m.xi)
+        n, d = shape_vectors(nodes, m.xi)
         loads.append(n)
         if m.rotary > 0.0:
             loads.append(d)
     for s in column.supports:
-        loads.append(shape_vectors(beam.elements, s.xi)[0])
-    bare = min(size, modes + RITZ_EXTRA_MODES + len(rows))
+        loads.append(shape_vectors(nodes, s.xi)[0])
+    bare = min(2 * elements, modes + RITZ_EXTRA_MODES + len(rows))
+    # The bare beam's modes on the uniform mesh, carried onto this mesh by their own
+    # Hermite interpolation; the static vectors below supply the kinks at the attachments.
     basis = cache.modes[:, :bare]
+    if nodes != uniform_nodes(elements):
+        basis = _interpolation(elements, nodes) @ basis
     if loads:
-        static = cho_solve(cache.bending_factor, np.array(loads).T)
+        static = cho_solve(cho_factor(beam.bending), np.array(loads).T)
         basis = np.hstack([basis, static])
     if len(rows):
         # Keep the part of each basis vector that satisfies the rigid constraints.

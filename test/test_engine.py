@@ -1,0 +1,229 @@
+"""The stability engine against published results (shared/REFERENCE.md) and an exact method."""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+
+import numpy as np
+import pytest
+
+from beck_monitor.column import Column, PointMass, Support
+from beck_monitor.model import build_model
+from beck_monitor.stability import spectrum, State, stability_windows, critical_load
+
+sys.path.insert(0, os.path.dirname(__file__))
+import exact_column as ec  # noqa: E402
+
+BECK = 20.051
+
+
+def windows(column: Column, modes: int | None = 16, p_max: float = 150.0, elements: int = 40):
+    return stability_windows(build_model(column, elements, modes), p_max)
+
+
+# Published critical loads: (case, column, critical p, relative tolerance, type, source).
+REFERENCE_ROWS = [
+    ('beck', Column(), BECK, 5e-4, State.FLUTTER, 'Beck 1952; Bolotin 1963'),
+    ('beck_on_foundation_100', Column(kappa=100.0), BECK, 5e-4, State.FLUTTER,
+     'Smith and Herrmann 1972'),
+    ('beck_on_foundation_1000', Column(kappa=1000.0), BECK, 5e-4, State.FLUTTER,
+     'Smith and Herrmann 1972'),
+    ('small_internal_damping', Column(internal_damping=0.01), 10.97, 5e-3, State.FLUTTER,
+     'Bolotin: destabilising small internal damping'),
+    ('external_damping_10', Column(external_damping=10.0), 24.3, 5e-3, State.FLUTTER,
+     'The effect of external damping on the stability of Beck\'s column'),
+    ('rigid_tip_support', Column(supports=(Support(1.0),)), 2.046 * math.pi ** 2, 5e-4,
+     State.DIVERGENCE, 'Euler, clamped-pinned'),
+]
+
+
+@pytest.mark.parametrize('modes', [16, None], ids=['reduced', 'full'])
+@pytest.mark.parametrize('case, column, load, rtol, mode, source', REFERENCE_ROWS,
+                         ids=[row[0] for row in REFERENCE_ROWS])
+def test_published_critical_loads(case, column, load, rtol, mode, source, modes):
+    result = windows(column, modes)
+    assert result.mode is mode, source
+    assert result.critical_load == pytest.approx(load, rel=rtol), source
+
+
+def test_beck_flutter_frequency_at_onset_is_about_eleven():
+    result = windows(Column())
+    assert result.frequency == pytest.approx(11.0, abs=0.1)
+
+
+def test_winkler_foundation_leaves_flutter_load_unchanged():
+    loads = [windows(Column(kappa=k)).critical_load for k in (0.0, 10.0, 100.0, 1000.0)]
+    assert np.ptp(loads) < 1e-5 * loads[0]
+
+
+def test_vanishing_internal_damping_tends_to_the_paradox_limit():
+    load = windows(Column(internal_damping=1e-3)).critical_load
+    assert load == pytest.approx(10.94, rel=2e-3)
+
+
+def test_external_damping_raises_flutter_load_towards_its_limit():
+    loads = [windows(Column(external_damping=c)).critical_load for c in (0.0, 2.0, 5.0, 10.0)]
+    assert loads[0] == pytest.approx(BECK, rel=5e-4)
+    assert all(b > a for a, b in zip(loads, loads[1:]))
+    assert loads[-1] < 37.7
+
+
+@pytest.mark.parametrize('load', [-1.0, -20.0, -150.0])
+def test_tension_is_stable_at_every_load(load):
+    # The full model: strong tension reshapes the modes far from the unloaded ones that the
+    # reduced model is built on, which is meant for compression (0 <= p <= p_max).
+    for column in (Column(), Column(masses=(PointMass(1.0, 1.0),)),
+                   Column(internal_damping=0.01)):
+        assert spectrum(build_model(column, 40, None), load).state is State.STABLE
+        assert windows(column).state_at(load) is State.STABLE
+
+
+@pytest.mark.parametrize('modes', [16, None], ids=['reduced', 'full'])
+def test_bare_cantilever_free_vibration(modes):
+    omega = np.sort(np.sqrt(build_model(Column(), 40, modes).omega_squared([0.0])[0].real))
+    assert omega[:3] == pytest.approx([3.516, 22.03, 61.70], abs=6e-3)
+
+
+def test_tip_mass_window_sequence():
+    """REFERENCE.md: mu = 1 at the tip: stable, flutter, divergence, flutter, divergence."""
+    result = windows(Column(masses=(PointMass(1.0, 1.0),)))
+    states = [w.state for w in result.windows]
+    assert states == [State.STABLE, State.FLUTTER, State.DIVERGENCE, State.FLUTTER,
+                      State.DIVERGENCE]
+    edges = [w.start for w in result.windows[1:]]
+    assert edges == pytest.approx([16.21, 34.5, 112.0, 141.0], rel=3e-3)
+
+
+def test_windows_cover_the_load_range_without_gaps():
+    result = windows(Column(masses=(PointMass(1.0, 1.0),)), p_max=120.0)
+    assert result.windows[0].start == 0.0
+    assert result.windows[-1].end == 120.0
+    for a, b in zip(result.windows, result.windows[1:]):
+        assert a.end == b.start
+        assert a.state is not b.state
+
+
+def test_critical_load_alone_matches_the_full_window_search():
+    for column in (Column(), Column(masses=(PointMass(1.0, 1.0),)),
+                   Column(supports=(Support(0.9),)), Column(internal_damping=0.01)):
+        model = build_model(column)
+        full, first = stability_windows(model), critical_load(model)
+        assert first.critical_load == pytest.approx(full.critical_load, rel=1e-6)
+        assert first.mode is full.mode
+
+
+# Off-node attachments, foundation and damping combined, for the exact comparison.
+OFF_NODE = [
+    Column(masses=(PointMass(0.37, 0.5, 0.01),), supports=(Support(0.61, 50.0),)),
+    Column(kappa=30.0, masses=(PointMass(0.533, 1.3, 0.02),), supports=(Support(0.421),)),
+    Column(kappa=5.0, masses=(PointMass(0.77, 0.8),), supports=(Support(0.287, 120.0),)),
+]
+
+
+@pytest.mark.parametrize('column', OFF_NODE)
+@pytest.mark.parametrize('load', [0.0, 8.0])
+def test_finite_elements_match_the_exact_characteristic_equation(column, load):
+    w = build_model(column, 40, None).omega_squared([load])[0]
+    w = np.sort(w.real)[:4]
+    assert np.all(w > 0.0)
+    for value in w:
+        exact = ec.refine_exponent(column, load, 1j * math.sqrt(value))
+        assert abs(exact.real) < 1e-8
+        # An attachment inside an element puts a kink in the shear that cubics smooth out:
+        # at N = 40 that costs a few 1e-4, against 1e-9 for attachments on nodes.
+        assert math.sqrt(value) == pytest.approx(exact.imag, rel=1e-3)
+
+
+@pytest.mark.parametrize('column', OFF_NODE)
+def test_critical_load_matches_the_exact_instability(column):
+    result = windows(column, None, p_max=150.0)
+    p = result.critical_load
+    if result.mode is State.DIVERGENCE:
+        assert ec.divergence_load(column, p - 0.5, p + 0.5) == pytest.approx(p, rel=1e-3)
+    else:
+        omega = result.frequency
+        p_exact, omega_exact = ec.flutter_onset(column, p - 0.5, p + 0.5, omega - 3.0,
+                                                omega + 3.0)
+        assert p_exact == pytest.approx(p, rel=1e-3)
+        assert omega_exact == pytest.approx(omega, rel=2e-3)
+
+
+def test_damped_flutter_boundary_matches_the_exact_axis_crossing():
+    column = Column(internal_damping=0.005, external_damping=0.5,
+                    masses=(PointMass(0.66, 0.4, 0.01),), supports=(Support(0.35, 40.0),))
+    result = windows(column, None)
+    assert result.mode is State.FLUTTER
+    p_exact, omega_exact = ec.axis_crossing(column, result.critical_load, result.frequency)
+    assert p_exact == pytest.approx(result.critical_load, rel=1e-4)
+    assert omega_exact == pytest.approx(result.frequency, rel=1e-3)
+
+
+@pytest.mark.parametrize('column', OFF_NODE + [Column(masses=(PointMass(1.0, 1.0),)),
+                                               Column(internal_damping=0.01)])
+def test_reduced_model_agrees_with_the_full_model(column):
+    full, reduced = windows(column, None), windows(column, 16)
+    assert reduced.mode is full.mode
+    # 16 modes: within 2e-4 even for a first instability near p = 110 (README's curve).
+    assert reduced.critical_load == pytest.approx(full.critical_load, rel=5e-4)
+    assert [w.state for w in reduced.windows] == [w.state for w in full.windows]
+    for a, b in zip(reduced.windows, full.windows):
+        assert a.end == pytest.approx(b.end, rel=2e-3)
+
+
+def test_critical_load_converges_with_the_number_of_elements():
+    column = OFF_NODE[0]
+    loads = [windows(column, None, elements=n).critical_load for n in (5, 10, 20, 40)]
+    changes = np.abs(np.diff(loads))
+    assert np.all(changes[1:] < changes[:-1])
+    assert changes[-1] < 1e-4 * loads[-1]
+
+
+def _dense_boundaries(model, p_max: float, step: float) -> np.ndarray:
+    loads = np.arange(0.0, p_max, step)
+    states = np.array([spectrum(model, p).state.value for p in loads])
+    return loads[1:][states[1:] != states[:-1]]
+
+
+def _random_column(rng: np.random.Generator, damped: bool) -> Column:
+    masses = tuple(PointMass(float(rng.uniform(0.05, 1.0)), float(rng.uniform(0.0, 2.0)),
+                             float(rng.choice([0.0, rng.uniform(0.0, 0.05)])))
+                   for _ in range(rng.integers(0, 3)))
+    supports = tuple(Support(float(rng.uniform(0.05, 1.0)),
+                             float(rng.choice([math.inf, rng.uniform(1.0, 300.0)])))
+                     for _ in range(rng.integers(0, 3)))
+    return Column(kappa=float(rng.choice([0.0, rng.uniform(0.0, 100.0)])),
+                  internal_damping=float(rng.uniform(0.0, 0.02)) if damped else 0.0,
+                  external_damping=float(rng.uniform(0.0, 2.0)) if damped else 0.0,
+                  masses=masses, supports=supports)
+
+
+@pytest.mark.parametrize('seed', range(6))
+def test_window_search_finds_every_boundary_of_a_dense_scan(seed):
+    """An independent brute-force scan (step 0.01) sees no boundary the search missed."""
+    rng = np.random.default_rng(seed)
+    column = _random_column(rng, damped=seed >= 4)
+    model = build_model(column)
+    p_max = 150.0 if seed < 4 else 60.0
+    dense = _dense_boundaries(model, p_max, 0.01)
+    found = np.array([w.start for w in stability_windows(model, p_max).windows[1:]])
+    assert len(found) == len(dense), (column, found, dense)
+    assert np.all(np.abs(found - dense) <= 0.011)
+
+
+def test_narrow_window_below_the_grid_step_is_found():
+    """A window much narrower than the coarse step is still reported (REFERENCE.md)."""
+    model = build_model(Column(masses=(PointMass(1.0, 1.0),)))
+    coarse = stability_windows(model, 150.0, step=5.0)
+    fine = stability_windows(model, 150.0, step=0.5)
+    assert [w.state for w in coarse.windows] == [w.state for w in fine.windows]
+    for a, b in zip(coarse.windows, fine.windows):
+        assert a.end == pytest.approx(b.end, rel=1e-6)
+
+
+def test_search_options_are_validated():
+    model = build_model(Column())
+    for bad in ({'p_max': 0.0}, {'p_max': math.nan}, {'step': -1.0}):
+        with pytest.raises(ValueError, match=list(bad)[0]):
+            stability_windows(model, **{'p_max': 150.0, **bad})
