@@ -1,0 +1,453 @@
+"""The ROS 2 node: thrust and payload messages in, stability margin, state and diagnostics out.
+
+A thin adapter around ``beck_monitor.assessment``: it converts messages and parameters to a
+Vehicle, asks the engine for an Assessment whenever the configuration changes, and turns the
+Assessment and the latest thrust into messages. Nothing here knows any mechanics.
+
+Topics (relative, so they can be remapped):
+
+- subscribed with ``qos_profile_sensor_data``: ``thrust`` (std_msgs/Float64, N, negative is
+  tension), ``payload`` (geometry_msgs/Inertia: ``m`` kg, ``com.x`` m from the clamped end,
+  ``iyy`` kg m^2), ``payload_mass`` and ``payload_position`` (std_msgs/Float64, kg and m);
+- published RELIABLE + TRANSIENT_LOCAL, depth 1: ``stability_margin`` (Float64,
+  1 - thrust / critical thrust), ``stability_state`` (String: stable, flutter, divergence or
+  unknown), ``critical_thrust`` (Float64, N);
+- ``/diagnostics`` (diagnostic_msgs/DiagnosticArray), status ``beck_monitor: stability``.
+
+Service ``~/critical_load`` (std_srvs/Trigger) answers the full assessment as JSON.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Any
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import Inertia
+from rcl_interfaces.msg import (
+    FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult)
+import rclpy
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import (
+    DurabilityPolicy, HistoryPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy)
+from std_msgs.msg import Float64, String
+from std_srvs.srv import Trigger
+
+from beck_monitor import params
+from beck_monitor.assessment import assess, Assessment
+from beck_monitor.stability import State
+from beck_monitor.vehicle import Vehicle
+
+STATUS_NAME = f'{params.NODE_NAME}: stability'
+UNKNOWN = 'unknown'
+
+# Latched state outputs: a late subscriber (a dashboard, a logger) sees the current value at once.
+STATE_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1,
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+# Parameters whose change needs a new Assessment; monitor.* only changes how results are shown.
+_MODEL_PREFIXES = ('vehicle.', 'payload.', 'support.', 'model.')
+
+
+def parameter_descriptor(spec: params.ParameterSpec) -> ParameterDescriptor:
+    """The ROS descriptor of one entry of ``params.PARAMETERS``: description with unit, range.
+
+    Parameters
+    ----------
+    spec : params.ParameterSpec
+        The parameter.
+
+    Returns
+    -------
+    ParameterDescriptor
+        Description ending in the unit, and a FloatingPointRange or IntegerRange when the spec
+        has bounds.
+    """
+    unit = spec.unit
+    if not unit and spec.kind is float:
+        unit = 'dimensionless'
+    elif not unit and spec.kind is int:
+        unit = 'count'
+    descriptor = ParameterDescriptor(
+        description=f'{spec.description} ({unit})' if unit else spec.description)
+    if spec.low is None and spec.high is None:
+        return descriptor
+    low = -math.inf if spec.low is None else spec.low
+    high = math.inf if spec.high is None else spec.high
+    if spec.kind is float:
+        descriptor.floating_point_range = [
+            FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
+    elif spec.kind is int:
+        descriptor.integer_range = [
+            IntegerRange(from_value=int(low), to_value=int(high), step=1)]
+    descriptor.additional_constraints = f'{low:g} to {high:g} {spec.unit}'.rstrip()
+    return descriptor
+
+
+def _number(value: float | None, digits: int = 6) -> str:
+    return 'none' if value is None else f'{value:.{digits}g}'
+
+
+def _kilonewtons(thrust: float) -> str:
+    return f'{thrust / 1e3:.2f} kN'
+
+
+class StabilityMonitor(Node):
+    """Publishes the stability margin and state of the hull at the measured thrust.
+
+    Parameters
+    ----------
+    **kwargs
+        Forwarded to ``rclpy.node.Node`` (``context``, ``parameter_overrides``, ``namespace``).
+    """
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__(params.NODE_NAME, **kwargs)
+        self._assessment: Assessment | None = None
+        self._settings = params.ModelSettings()
+        self._model_error: str | None = None
+        # The payload last reported on a topic; None while the parameters' initial payload holds.
+        self._payload_override: tuple[float, float, float] | None = None
+        self._thrust: float | None = None
+        self._thrust_stamp = None
+        self._rebuilds = 0
+        self._rejected = {'thrust': 0, 'payload': 0, 'parameters': 0}
+        self._last_published: tuple[str, int] | None = None
+
+        startup_errors = self._declare_parameters()
+
+        self._margin_pub = self.create_publisher(Float64, 'stability_margin', STATE_QOS)
+        self._state_pub = self.create_publisher(String, 'stability_state', STATE_QOS)
+        self._critical_pub = self.create_publisher(Float64, 'critical_thrust', STATE_QOS)
+        # diagnostic_updater's convention: absolute topic, reliable, volatile, depth 1.
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 1)
+
+        self.create_subscription(Float64, 'thrust', self._on_thrust, qos_profile_sensor_data)
+        self.create_subscription(Inertia, 'payload', self._on_payload, qos_profile_sensor_data)
+        self.create_subscription(
+            Float64, 'payload_mass', self._on_payload_mass, qos_profile_sensor_data)
+        self.create_subscription(
+            Float64, 'payload_position', self._on_payload_position, qos_profile_sensor_data)
+        self.create_service(Trigger, '~/critical_load', self._on_critical_load)
+
+        self._diagnostics_timer = None
+        self._stale_timer = None
+        self._restart_timers()
+
+        # Registered after declaration so the callbacks see only runtime changes.
+        self.add_pre_set_parameters_callback(self._pre_set_parameters)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._post_set_parameters)
+
+        self._start(startup_errors)
+
+    # Parameters -----------------------------------------------------------------------------
+
+    def _declare_parameters(self) -> list[str]:
+        errors = []
+        for spec in params.PARAMETERS:
+            try:
+                self.declare_parameter(spec.name, spec.default, parameter_descriptor(spec))
+            except (InvalidParameterTypeException, InvalidParameterValueException) as error:
+                # Keep running on the default so the parameter can still be set at runtime;
+                # the model stays off until the whole set is valid.
+                self.declare_parameter(
+                    spec.name, spec.default, parameter_descriptor(spec), ignore_override=True)
+                errors.append(str(error))
+        return errors
+
+    def _parameter_values(self) -> dict[str, Any]:
+        return {spec.name: self.get_parameter(spec.name).value for spec in params.PARAMETERS}
+
+    def _candidate(self, values: dict[str, Any], payload_set: bool) -> tuple[
+            dict[str, Any], Vehicle]:
+        """Validate a full parameter set; return it with the vehicle it describes.
+
+        The payload last received on a topic stays in force unless a payload.* parameter is
+        being set. Raises ValueError naming what is wrong.
+        """
+        values = params.validate(values)
+        vehicle = params.vehicle_from(values)
+        if self._payload_override is not None and not payload_set:
+            mass, position, rotary_inertia = self._payload_override
+            vehicle = vehicle.with_payload(mass, position, rotary_inertia)
+        return values, vehicle
+
+    def _start(self, errors: list[str]) -> None:
+        values = self._parameter_values()
+        if not errors:
+            try:
+                values, vehicle = self._candidate(values, payload_set=True)
+            except ValueError as error:
+                errors.append(str(error))
+        if errors:
+            self._model_error = '; '.join(errors)
+            self.get_logger().error(
+                f'invalid parameters, running without a model until they are corrected: '
+                f'{self._model_error}')
+            self._publish_state(force=True)
+            return
+        self._settings = params.model_settings_from(values)
+        if not self._rebuild(vehicle):
+            self._publish_state(force=True)
+            return
+        a = self._assessment
+        mode = 'none' if a.mode is None else a.mode.value
+        frequency = '' if a.flutter_frequency_hz is None else f', {a.flutter_frequency_hz:.3g} Hz'
+        self.get_logger().info(
+            f'beck_monitor ready: critical thrust {a.critical_thrust:.1f} N ({mode}{frequency}), '
+            f'payload {vehicle.payload_mass:g} kg at {vehicle.payload_position:g} m, '
+            f'model built in {1e3 * a.build_seconds:.1f} ms')
+
+    def _pre_set_parameters(self, parameters: list[Parameter]) -> list[Parameter]:
+        # `ros2 param set ... vehicle.length 7` arrives as an integer; take it as the double
+        # the user meant rather than failing on the type.
+        result = []
+        for parameter in parameters:
+            spec = params.SPECS.get(parameter.name)
+            if (spec is not None and spec.kind is float
+                    and parameter.type_ is Parameter.Type.INTEGER):
+                parameter = Parameter(parameter.name, Parameter.Type.DOUBLE,
+                                      float(parameter.value))
+            result.append(parameter)
+        return result
+
+    def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
+        # Only validates: applying happens in _post_set_parameters once ROS has stored them.
+        owned = {p.name: p.value for p in parameters if p.name in params.SPECS}
+        if not owned:
+            return SetParametersResult(successful=True)
+        values = self._parameter_values()
+        values.update(owned)
+        try:
+            self._candidate(values, payload_set=any(n.startswith('payload.') for n in owned))
+        except ValueError as error:
+            self._rejected['parameters'] += 1
+            reason = f'rejected, the current model keeps running: {error}'
+            self.get_logger().warn(f'parameter change {owned} {reason}')
+            return SetParametersResult(successful=False, reason=reason)
+        return SetParametersResult(successful=True)
+
+    def _post_set_parameters(self, parameters: list[Parameter]) -> None:
+        names = {p.name for p in parameters if p.name in params.SPECS}
+        if not names:
+            return
+        if names & {'monitor.diagnostics_period', 'monitor.stale_timeout'}:
+            self._restart_timers()
+        if any(name.startswith(_MODEL_PREFIXES) for name in names) or self._assessment is None:
+            payload_set = any(name.startswith('payload.') for name in names)
+            if payload_set:
+                self._payload_override = None
+            try:
+                values, vehicle = self._candidate(self._parameter_values(), payload_set)
+            except ValueError as error:  # on-set accepted it, so only a race could get here
+                self.get_logger().error(f'parameters became invalid: {error}')
+                return
+            self._settings = params.model_settings_from(values)
+            self._model_error = None
+            self._rebuild(vehicle)
+        self._publish_state()
+
+    def _restart_timers(self) -> None:
+        for timer in (self._diagnostics_timer, self._stale_timer):
+            if timer is not None:
+                self.destroy_timer(timer)
+        period = self.get_parameter('monitor.diagnostics_period').value
+        timeout = self.get_parameter('monitor.stale_timeout').value
+        self._diagnostics_timer = self.create_timer(period, self._publish_diagnostics)
+        # Checked a few times per timeout so 'unknown' follows within a fraction of it.
+        self._stale_timer = self.create_timer(
+            min(0.1, max(0.01, timeout / 4.0)), self._publish_state)
+
+    # Engine ---------------------------------------------------------------------------------
+
+    def _rebuild(self, vehicle: Vehicle) -> bool:
+        try:
+            assessment = assess(vehicle, self._settings)
+        except Exception as error:  # noqa: B902 - a failed rebuild must not take the node down
+            self._model_error = self._model_error or f'model rebuild failed: {error}'
+            self.get_logger().error(
+                f'model rebuild failed, keeping the previous model: {error!r}')
+            return False
+        self._assessment = assessment
+        self._rebuilds += 1
+        self._publish(self._critical_pub, Float64(data=float(assessment.critical_thrust)))
+        self._publish_state(force=True)
+        return True
+
+    # Inputs ---------------------------------------------------------------------------------
+
+    def _on_thrust(self, msg: Float64) -> None:
+        if not math.isfinite(msg.data):
+            self._rejected['thrust'] += 1
+            self.get_logger().warn(
+                f'rejected thrust message: thrust {msg.data!r} N is not finite',
+                throttle_duration_sec=1.0)
+            return
+        self._thrust = msg.data
+        self._thrust_stamp = self.get_clock().now()
+        self._publish_state(force=True)
+
+    def _on_payload(self, msg: Inertia) -> None:
+        self._update_payload(mass=msg.m, position=msg.com.x, rotary_inertia=msg.iyy)
+
+    def _on_payload_mass(self, msg: Float64) -> None:
+        self._update_payload(mass=msg.data)
+
+    def _on_payload_position(self, msg: Float64) -> None:
+        self._update_payload(position=msg.data)
+
+    def _update_payload(self, **payload: float) -> None:
+        if self._assessment is None:
+            self.get_logger().warn(
+                'payload message ignored: no valid model to apply it to',
+                throttle_duration_sec=1.0)
+            return
+        current = self._assessment.vehicle
+        try:
+            vehicle = current.with_payload(**payload)
+        except ValueError as error:
+            self._rejected['payload'] += 1
+            # Vehicle names its fields (payload_position); say it in words.
+            self.get_logger().warn(
+                f'rejected payload message: {str(error).replace("_", " ")}',
+                throttle_duration_sec=1.0)
+            return
+        new = (vehicle.payload_mass, vehicle.payload_position, vehicle.payload_rotary_inertia)
+        old = (current.payload_mass, current.payload_position, current.payload_rotary_inertia)
+        if new != old and self._rebuild(vehicle):
+            self._payload_override = new
+
+    # Outputs --------------------------------------------------------------------------------
+
+    def _publish(self, publisher: Any, msg: Any) -> None:
+        # Ctrl-C shuts the context down from the signal handler, possibly in the middle of a
+        # callback (a rebuild takes tens of ms); publishing after that would raise.
+        if self.context.ok():
+            publisher.publish(msg)
+
+    def _stale_age(self) -> float | None:
+        """Seconds since the last thrust when beyond the timeout, else None."""
+        if self._thrust_stamp is None:
+            return None
+        age = (self.get_clock().now() - self._thrust_stamp).nanoseconds * 1e-9
+        return age if age > self.get_parameter('monitor.stale_timeout').value else None
+
+    def _state(self) -> str:
+        if self._assessment is None or self._thrust is None or self._stale_age() is not None:
+            return UNKNOWN
+        return self._assessment.state_at(self._thrust).value
+
+    def _publish_state(self, force: bool = False) -> None:
+        """Publish margin and state on new data (force) and whenever state or level changes."""
+        state = self._state()
+        level = self._level_and_message()[0]
+        changed = (state, level) != self._last_published
+        if not (force or changed):
+            return
+        if state != UNKNOWN:
+            margin = float(self._assessment.margin(self._thrust))
+            self._publish(self._margin_pub, Float64(data=margin))
+        self._publish(self._state_pub, String(data=state))
+        if changed:
+            self._last_published = (state, level)
+            self._publish_diagnostics()
+
+    def _level_and_message(self) -> tuple[int, str]:
+        a = self._assessment
+        if a is None:
+            return DiagnosticStatus.ERROR, f'No valid model: {self._model_error}.'
+        if self._thrust is None:
+            return DiagnosticStatus.STALE, 'No thrust received yet.'
+        age = self._stale_age()
+        if age is not None:
+            timeout = self.get_parameter('monitor.stale_timeout').value
+            return DiagnosticStatus.STALE, f'No thrust for {age:.1f} s (timeout {timeout:g} s).'
+        thrust = self._thrust
+        state = a.state_at(thrust)
+        if math.isinf(a.critical_thrust):
+            return DiagnosticStatus.OK, (
+                f'Stable at thrust {_kilonewtons(thrust)}; no instability up to the searched '
+                f'load of {_kilonewtons(a.windows[-1].end)}.')
+        critical = f'{_kilonewtons(a.critical_thrust)} ({a.mode.value})'
+        if state is not State.STABLE:
+            return DiagnosticStatus.ERROR, (
+                f'{state.value.capitalize()} at thrust {_kilonewtons(thrust)}; the first '
+                f'critical thrust is {critical}.')
+        if thrust > a.critical_thrust:
+            return DiagnosticStatus.WARN, (
+                f'Thrust {_kilonewtons(thrust)} is beyond the first critical thrust {critical}, '
+                f'in a window that restabilises.')
+        margin = a.margin(thrust)
+        warn_margin = self.get_parameter('monitor.warn_margin').value
+        if margin < warn_margin:
+            return DiagnosticStatus.WARN, (
+                f'Stability margin {margin:.2f} is below {warn_margin:g}: thrust '
+                f'{_kilonewtons(thrust)}, critical thrust {critical}.')
+        return DiagnosticStatus.OK, (
+            f'Stable with margin {margin:.2f}: thrust {_kilonewtons(thrust)}, critical thrust '
+            f'{critical}.')
+
+    def _publish_diagnostics(self) -> None:
+        level, message = self._level_and_message()
+        a = self._assessment
+        vehicle = None if a is None else a.vehicle
+        values = {
+            'state': self._state(),
+            'thrust_n': _number(self._thrust),
+            'critical_thrust_n': _number(None if a is None else a.critical_thrust),
+            'margin': _number(
+                None if a is None or self._thrust is None else a.margin(self._thrust)),
+            'first_instability': 'none' if a is None or a.mode is None else a.mode.value,
+            'flutter_frequency_hz': _number(None if a is None else a.flutter_frequency_hz),
+            'payload_mass_kg': _number(None if vehicle is None else vehicle.payload_mass),
+            'payload_position_m': _number(None if vehicle is None else vehicle.payload_position),
+            'payload_rotary_inertia_kg_m2': _number(
+                None if vehicle is None else vehicle.payload_rotary_inertia),
+            'last_rebuild_ms': _number(None if a is None else 1e3 * a.build_seconds, 3),
+            'rebuilds': str(self._rebuilds),
+            'rejected_messages': str(self._rejected['thrust'] + self._rejected['payload']),
+        }
+        values.update({f'rejected_{kind}': str(count) for kind, count in self._rejected.items()})
+        status = DiagnosticStatus(
+            level=level, name=STATUS_NAME, message=message,
+            hardware_id=self.get_parameter('monitor.hardware_id').value,
+            values=[KeyValue(key=key, value=value) for key, value in values.items()])
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self._publish(self._diagnostics_pub, array)
+
+    def _on_critical_load(self, request: Trigger.Request,
+                          response: Trigger.Response) -> Trigger.Response:
+        if self._assessment is None:
+            response.success = False
+            response.message = f'no valid model: {self._model_error}'
+            return response
+        thrust = 0.0 if self._thrust is None else self._thrust
+        response.success = True
+        response.message = json.dumps(self._assessment.to_dict(thrust))
+        return response
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the monitor until Ctrl-C or shutdown (the ``monitor`` executable)."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = StabilityMonitor()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
