@@ -63,7 +63,8 @@ class Support:
         stiffness = self.stiffness
         if isinstance(stiffness, str):
             if stiffness.strip().lower() != 'rigid':
-                raise ValueError(f"support stiffness must be a number or 'rigid', got {stiffness!r}")
+                raise ValueError(
+                    f"support stiffness must be a number or 'rigid', got {stiffness!r}")
             stiffness = math.inf
         try:
             stiffness = float(stiffness)

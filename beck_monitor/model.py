@@ -172,7 +172,6 @@ def reduced_model(column: Column, elements: int = 40, modes: int = 16) -> Struct
     _check_modes(modes, 2 * elements)
     nodes = mesh(elements, attachment_positions(column))
     beam = bare_beam(nodes)
-    size = 2 * beam.elements
     cache = _cached(elements)
     extra_mass, extra_stiffness, rows = attachments(column, nodes)
     loads = []

@@ -53,12 +53,11 @@ class ParameterSpec:
             value = float(value)
             if not math.isfinite(value):
                 raise ValueError(f'{self.name} must be finite, got {value!r}')
+        unit = f' {self.unit}' if self.unit else ''
         if self.low is not None and value < self.low:
-            raise ValueError(f'{self.name} must be >= {self.low} {self.unit}, got {value!r}'.replace(
-                '  ', ' '))
+            raise ValueError(f'{self.name} must be >= {self.low}{unit}, got {value!r}')
         if self.high is not None and value > self.high:
-            raise ValueError(f'{self.name} must be <= {self.high} {self.unit}, got {value!r}'.replace(
-                '  ', ' '))
+            raise ValueError(f'{self.name} must be <= {self.high}{unit}, got {value!r}')
         return value
 
 

@@ -26,6 +26,7 @@ from beck_monitor.column import Column, PointMass, Support
 from beck_monitor.model import build_model
 from beck_monitor.params import load_params_file, model_settings_from, vehicle_from
 from beck_monitor.params import ModelSettings
+from beck_monitor.sensitivity import column_sensitivities, sensitivities
 from beck_monitor.stability import StabilityResult, stability_windows
 
 
@@ -70,12 +71,13 @@ def _support(text: str) -> Support:
 def _modes(text: str) -> int | str:
     if text == 'full':
         return 'full'
+    message = f"--modes takes a positive integer or 'full', got {text!r}"
     try:
         value = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"--modes takes a positive integer or 'full', got {text!r}")
+        raise argparse.ArgumentTypeError(message) from None
     if value < 1:
-        raise argparse.ArgumentTypeError(f"--modes takes a positive integer or 'full', got {text!r}")
+        raise argparse.ArgumentTypeError(message)
     return value
 
 
@@ -127,6 +129,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help='payload position from the clamped end, m (physical case)')
     parser.add_argument('--batch', metavar='FILE',
                         help="JSON lines of dimensionless cases ('-' for standard input)")
+    parser.add_argument('--sensitivity', action='store_true',
+                        help='add derivatives of the critical load with respect to the payload'
+                             ' mass and position and the support stiffness')
     parser.add_argument('--json', action='store_true', help='print one JSON object')
     return parser
 
@@ -214,6 +219,9 @@ def _print_text(answer: dict[str, Any], out) -> None:
             out.write(f", flutter at {answer['flutter_frequency_hz']:.4g} Hz")
         out.write(f"\nat {answer['thrust_n']:g} N: {answer['state']}, "
                   f"margin {answer['margin']:.4f}\n")
+    hint = answer.get('sensitivity', {}).get('hint')
+    if hint:
+        out.write(f'sensitivity: {hint}\n')
     out.write('windows:\n')
     key_from, key_to = ('from_n', 'to_n') if 'critical_thrust_n' in answer else ('from', 'to')
     for w in answer.get('windows_n', answer['windows']):
@@ -258,6 +266,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         answer.update({key: physical[key] for key in (
             'critical_thrust_n', 'margin', 'state', 'flutter_frequency_hz', 'thrust_n')})
         answer['windows_n'] = physical['windows']
+        if args.sensitivity:
+            answer['sensitivity'] = sensitivities(vehicle, settings).to_dict()
     else:
         if args.payload_mass is not None or args.payload_position is not None:
             parser.error('--payload-mass and --payload-position need --params FILE')
@@ -267,8 +277,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             p_max = 150.0 if args.p_max is None else args.p_max
             if p_max <= 0:
                 raise ValueError(f'--p-max must be > 0, got {p_max!r}')
-            answer = solve_case(column, args.elements or 40,
-                                16 if args.modes is None else _chosen_modes(args.modes), p_max)
+            settings = ModelSettings(
+                args.elements or 40, 16 if args.modes is None else _chosen_modes(args.modes),
+                p_max)
+            answer = solve_case(column, settings.elements, settings.modes, settings.p_max)
+            if args.sensitivity:
+                answer['sensitivity'] = column_sensitivities(column, settings).to_dict()
         except ValueError as error:
             parser.error(str(error))
     if args.json:

@@ -125,8 +125,8 @@ def test_characteristic_is_real_on_the_imaginary_axis_when_undamped() -> None:
 def test_scale_keeps_roots_and_signs() -> None:
     # D at another state scale differs by the positive factor r0^(3 n_rigid): the scalings of
     # the unknowns w''(0), w'''(0) and of the tip rows cancel, each reaction keeps r0^3.
-    col = Column(masses=(PointMass(0.5, 1.0, 0.1),), supports=(Support(0.3), Support(0.8),
-                                                              Support(0.6, 9.0)))
+    col = Column(masses=(PointMass(0.5, 1.0, 0.1),),
+                 supports=(Support(0.3), Support(0.8), Support(0.6, 9.0)))
     for lam in (4.0j, 30.0j, 2.0 + 7.0j):
         raw = ec.characteristic(col, 5.0, lam)
         scaled = ec.characteristic(col, 5.0, lam, scale=3.0)

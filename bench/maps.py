@@ -1,0 +1,53 @@
+"""Time a 100 x 100 stability chart with one worker and with every core.
+
+Run: ``.venv/bin/python bench/maps.py``. The chart is the README's: a support of stiffness
+s = 200 moved along the column, 40 elements, 16 modes, windows searched up to p = 150. Each
+time is the best of ``REPEATS`` runs, and the load average is printed: on a shared machine the
+other processes decide what a parallel run can gain.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+import numpy as np
+
+from beck_monitor.params import ModelSettings
+from beck_monitor.stability_map import Family, stability_chart
+
+POSITIONS = 100
+LOADS = 100
+REPEATS = 3
+
+
+def time_chart(workers: int) -> tuple[float, np.ndarray]:
+    """Best wall time of ``REPEATS`` charts, s, and the chart's states."""
+    family = Family('support', settings=ModelSettings(elements=40, modes=16, p_max=150.0))
+    positions = np.linspace(0.0, 1.0, POSITIONS)
+    best = float('inf')
+    for _ in range(REPEATS):
+        start = time.perf_counter()
+        chart = stability_chart(family, positions, 200.0, LOADS, workers=workers)
+        best = min(best, time.perf_counter() - start)
+    return best, chart.states
+
+
+def main() -> int:
+    cores = os.cpu_count() or 1
+    print(f'stability chart {POSITIONS} positions x {LOADS} loads (s = 200, 16 modes, '
+          f'p_max = 150), best of {REPEATS}; load average {os.getloadavg()[0]:.1f} on '
+          f'{cores} cores')
+    serial, states = time_chart(1)
+    print(f'  1 worker : {serial:6.2f} s  ({1e3 * serial / POSITIONS:.1f} ms per position)')
+    parallel, same = time_chart(cores)
+    print(f'  {cores} workers: {parallel:6.2f} s  (speed-up {serial / parallel:.2f}x)')
+    if not np.array_equal(states, same):
+        print('  the two charts differ', file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,182 @@
+"""Sensitivities of the first critical load: equal to finite differences where smooth, refused
+at a flutter/divergence switch or a jump."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+import json
+from pathlib import Path
+
+import pytest
+
+from beck_monitor.assessment import assess
+from beck_monitor.column import Column, PointMass, Support
+from beck_monitor.model import build_model
+from beck_monitor.params import load_params_file, ModelSettings, vehicle_from
+from beck_monitor.sensitivity import column_sensitivities, difference, Evaluation, sensitivities
+from beck_monitor.stability import critical_load, State, stability_windows
+
+CONFIG = Path(__file__).resolve().parent.parent / 'config' / 'monitor.yaml'
+FAST = ModelSettings(elements=40, modes=12, p_max=60.0)
+# A payload sitting on its support, as the source paper models the lumped mass.
+PAYLOAD = Column(masses=(PointMass(0.5, 1.0),), supports=(Support(0.5, 100.0),))
+
+
+def _load(column: Column, settings: ModelSettings = FAST) -> float:
+    model = build_model(column, settings.elements, settings.modes)
+    return stability_windows(model, settings.p_max).critical_load
+
+
+def _moved(xi: float) -> Column:
+    return Column(masses=(PointMass(xi, 1.0),), supports=(Support(xi, 100.0),))
+
+
+def _central(function, x: float, h: float) -> float:
+    return (function(x + h) - function(x - h)) / (2.0 * h)
+
+
+def test_column_sensitivities_equal_finite_differences_of_the_engine():
+    result = column_sensitivities(PAYLOAD, FAST)
+    assert result.mode is State.FLUTTER and not result.to_dict()['reasons']
+    # A step 3x the module's keeps its truncation error below 1e-4 relative on this case.
+    h = 3e-3
+    expected = {
+        'd_critical_load_d_position': _central(lambda xi: _load(_moved(xi)), 0.5, h),
+        'd_critical_load_d_mass_ratio': _central(
+            lambda mu: _load(replace(PAYLOAD, masses=(PointMass(0.5, mu),))), 1.0, h),
+        'd_critical_load_d_support_stiffness': _central(
+            lambda s: _load(replace(PAYLOAD, supports=(Support(0.5, s),))), 100.0, 100.0 * h),
+    }
+    for key, value in expected.items():
+        assert getattr(result, key).value == pytest.approx(value, rel=1e-3), key
+
+
+def test_vehicle_sensitivities_equal_finite_differences_of_the_critical_thrust():
+    vehicle = vehicle_from(load_params_file(CONFIG))
+    result = sensitivities(vehicle, FAST)
+
+    def thrust(**payload: float) -> float:
+        return assess(vehicle.with_payload(**payload), FAST).critical_thrust
+
+    by_mass = _central(lambda m: thrust(mass=m), vehicle.payload_mass, 1.0)
+    by_position = _central(lambda x: thrust(position=x), vehicle.payload_position, 0.03)
+    assert result.d_critical_thrust_d_payload_mass.value == pytest.approx(by_mass, rel=2e-3)
+    assert result.d_critical_thrust_d_payload_position.value == pytest.approx(
+        by_position, rel=2e-3)
+    assert result.d_critical_thrust_d_support_stiffness.value is not None
+    answer = json.loads(json.dumps(result.to_dict()))
+    assert answer['d_critical_thrust_d_payload_position'] == pytest.approx(by_position, rel=2e-3)
+    assert answer['critical_thrust_n'] == pytest.approx(
+        assess(vehicle, FAST).critical_thrust, rel=1e-6)
+
+
+def _switch(column_at, low: float, high: float, settings: ModelSettings) -> float:
+    """A position where the first instability changes type, found by a sweep and bisection."""
+    def mode(xi: float) -> State | None:
+        model = build_model(column_at(xi), settings.elements, settings.modes)
+        return critical_load(model, settings.p_max).mode
+
+    steps = 10
+    points = [low + (high - low) * i / steps for i in range(steps + 1)]
+    modes = [mode(x) for x in points]
+    i = next(i for i in range(steps) if modes[i] != modes[i + 1])
+    a, b, mode_a = points[i], points[i + 1], modes[i]
+    while b - a > 1e-4:
+        mid = 0.5 * (a + b)
+        if mode(mid) == mode_a:
+            a = mid
+        else:
+            b = mid
+    return 0.5 * (a + b)
+
+
+def test_position_sensitivity_is_refused_at_the_flutter_divergence_switch():
+    settings = replace(FAST, p_max=100.0)
+
+    def rigid(xi: float) -> Column:
+        return Column(supports=(Support(xi),))
+
+    xi = _switch(rigid, 0.4, 0.6, settings)
+    result = column_sensitivities(rigid(xi), settings)
+    derivative = result.d_critical_load_d_position
+    assert derivative.value is None
+    assert 'switches from flutter to divergence' in derivative.reason
+    # Away from the switch the same sweep is smooth.
+    assert column_sensitivities(rigid(xi - 0.05), settings).d_critical_load_d_position.value > 0
+
+
+def test_vehicle_hint_names_the_switch_when_the_payload_sits_on_it():
+    vehicle = vehicle_from(load_params_file(CONFIG))
+
+    def at(x: float) -> Column:
+        return vehicle.with_payload(position=x * vehicle.length).column()
+
+    x = _switch(at, 5.0 / 6.0, 1.0, FAST) * vehicle.length
+    result = sensitivities(vehicle.with_payload(position=x), FAST)
+    assert result.d_critical_thrust_d_payload_position.value is None
+    assert result.to_dict()['d_critical_thrust_d_payload_position'] is None
+    assert 'switches' in result.to_dict()['reasons']['d_critical_thrust_d_payload_position']
+    assert 'no slope in payload position' in result.hint()
+
+
+def test_position_sensitivity_is_refused_where_another_flutter_branch_takes_over():
+    def supported(xi: float) -> Column:
+        return Column(supports=(Support(xi, 500.0),))
+
+    def onset(xi: float):
+        model = build_model(supported(xi), FAST.elements, FAST.modes)
+        return critical_load(model, FAST.p_max).frequency
+
+    # The flutter frequency jumps (about 23.6 to 29) between 0.54 and 0.56; both are flutter.
+    a, b = 0.54, 0.56
+    low = onset(a)
+    assert onset(b) > low + 3.0
+    while b - a > 1e-4:
+        mid = 0.5 * (a + b)
+        if onset(mid) < low + 3.0:
+            a = mid
+        else:
+            b = mid
+    result = column_sensitivities(supported(0.5 * (a + b)), FAST)
+    assert result.mode is State.FLUTTER
+    assert result.d_critical_load_d_position.value is None
+    assert result.d_critical_load_d_position.reason.startswith(('another pair', 'the first'))
+
+
+def test_a_jump_of_one_kind_is_refused_and_a_smooth_extremum_is_not():
+    def step(x: float):
+        return Evaluation(10.0 + x + (1.0 if x > 0.0 else 0.0), State.FLUTTER)
+
+    def summit(x: float):
+        return Evaluation(10.0 - 50.0 * x * x, State.FLUTTER, 11.0 + x)
+
+    jump = difference(step, 0.0, 1e-3, name='xi')
+    assert jump.value is None and 'jump' in jump.reason
+    top = difference(summit, 0.0, 1e-3, name='xi')
+    assert top.value == pytest.approx(0.0, abs=1e-9)
+
+
+def test_one_sided_difference_at_the_end_of_the_range():
+    def cubic(x: float):
+        return Evaluation(1.0 + x + x * x, State.DIVERGENCE)
+
+    assert difference(cubic, 0.0, 1e-3, lower=0.0).value == pytest.approx(1.0, abs=1e-5)
+    assert difference(cubic, 1.0, 1e-3, upper=1.0).value == pytest.approx(3.0, abs=1e-5)
+
+
+def test_rigid_support_and_stable_column_have_no_derivative():
+    rigid = column_sensitivities(Column(supports=(Support(0.3),)), FAST)
+    assert rigid.d_critical_load_d_support_stiffness.value is None
+    assert 'rigid' in rigid.d_critical_load_d_support_stiffness.reason
+    assert rigid.d_critical_load_d_mass_ratio.reason == 'the column has no point mass'
+    stable = column_sensitivities(PAYLOAD, replace(FAST, p_max=10.0))
+    assert stable.critical_load is None
+    assert all(value is None for key, value in stable.to_dict().items() if key.startswith('d_'))
+
+
+def test_hint_is_one_plain_sentence_with_units():
+    vehicle = vehicle_from(load_params_file(CONFIG))
+    hint = sensitivities(vehicle, FAST).hint()
+    assert hint.startswith('moving the payload 0.1 m ')
+    assert ' kN' in hint or ' N' in hint
+    assert hint.endswith('.') and hint.count('.') <= 3

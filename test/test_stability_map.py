@@ -1,0 +1,148 @@
+"""The stability maps: their data equal the engine's, their pictures are real pictures."""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from beck_monitor.assessment import assess
+from beck_monitor.column import Column, PointMass, Support
+from beck_monitor.model import build_model
+from beck_monitor.params import load_params_file, ModelSettings, vehicle_from
+from beck_monitor.stability import stability_windows
+from beck_monitor.stability_map import (critical_load_curves, Family, main, Progress,
+                                        rasterise, stability_chart)
+
+CONFIG = Path(__file__).resolve().parent.parent / 'config' / 'monitor.yaml'
+FAST = ModelSettings(elements=40, modes=12, p_max=60.0)
+FAST_ARGS = ['--modes', '12', '--p-max', '60', '--quiet']
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with open(path, newline='') as handle:
+        return list(csv.DictReader(handle))
+
+
+def _first_instability(column: Column, settings: ModelSettings = FAST):
+    result = stability_windows(build_model(column, settings.elements, settings.modes),
+                               settings.p_max)
+    return result.critical_load, result.mode
+
+
+def test_curves_csv_holds_the_engines_first_critical_loads(tmp_path):
+    png = tmp_path / 'curves.png'
+    assert main(['curves', '--values', '100,rigid', '--range', '0.3', '0.9', '--count', '4',
+                 '--workers', '1', '--output', str(png), *FAST_ARGS]) == 0
+    rows = _rows(png.with_suffix('.csv'))
+    assert len(rows) == 8
+    for row in rows[::3]:
+        stiffness = float(row['support_stiffness'])
+        column = Column(supports=(Support(float(row['xi']), stiffness),))
+        load, mode = _first_instability(column)
+        if load is None:
+            assert row['critical_load'] == '' and row['mode'] == 'stable'
+        else:
+            assert float(row['critical_load']) == pytest.approx(load, rel=1e-6)
+            assert row['mode'] == mode.value
+
+
+def test_chart_csv_holds_the_engines_states(tmp_path):
+    png = tmp_path / 'chart.png'
+    assert main(['chart', '--sweep', 'mass', '--values', '1', '--range', '0.6', '1.0',
+                 '--count', '3', '--loads', '30', '--workers', '1', '--output', str(png),
+                 *FAST_ARGS]) == 0
+    rows = _rows(png.with_suffix('.csv'))
+    assert len(rows) == 3 * 30
+    results = {}
+    for row in rows[::7]:
+        xi = float(row['xi'])
+        if xi not in results:
+            model = build_model(Column(masses=(PointMass(xi, 1.0),)), 40, 12)
+            results[xi] = stability_windows(model, 60.0)
+        assert row['state'] == results[xi].state_at(float(row['load'])).value
+
+
+def test_rasterise_matches_state_at_on_and_between_boundaries():
+    model = build_model(Column(masses=(PointMass(1.0, 1.0),)), 40, 12)
+    result = stability_windows(model, 60.0)
+    edges = [w.end for w in result.windows]
+    near = [e * (1.0 + d) for e in edges for d in (-1e-9, 1e-9)]
+    loads = np.array(sorted(edges + near + list(np.linspace(-1.0, 70.0, 57))))
+    names = ('stable', 'flutter', 'divergence')
+    assert [names[c] for c in rasterise(result.windows, loads)] == [
+        result.state_at(p).value for p in loads]
+
+
+@pytest.mark.parametrize('kind', ['curves', 'chart'])
+def test_picture_has_the_asked_size_and_is_not_blank(tmp_path, kind):
+    image = pytest.importorskip('matplotlib.image')
+    png = tmp_path / f'{kind}.png'
+    args = [kind, '--values', '200', '--count', '3', '--loads', '10', '--size', '640x420',
+            '--workers', '1', '--output', str(png), *FAST_ARGS]
+    assert main(args) == 0
+    assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    pixels = image.imread(png)
+    assert pixels.shape[:2] == (420, 640)
+    grey = pixels[..., :3].mean(axis=2)
+    assert grey.std() > 0.05
+    # Ink covers a real part of the picture, not a stray line.
+    assert np.mean(grey < 0.9) > 0.02
+
+
+def test_two_workers_give_the_same_data_as_one():
+    family = Family('support', settings=FAST)
+    positions = np.linspace(0.5, 1.0, 4)
+    one = critical_load_curves(family, positions, [200.0, math.inf], workers=1)
+    two = critical_load_curves(family, positions, [200.0, math.inf], workers=2)
+    np.testing.assert_array_equal(one.loads, two.loads)
+    np.testing.assert_array_equal(one.modes, two.modes)
+    chart_one = stability_chart(family, positions, 200.0, 20, workers=1)
+    chart_two = stability_chart(family, positions, 200.0, 20, workers=2)
+    np.testing.assert_array_equal(chart_one.states, chart_two.states)
+    assert chart_one.windows == chart_two.windows
+
+
+def test_physical_curves_give_the_vehicles_critical_thrust(tmp_path):
+    png = tmp_path / 'physical.png'
+    assert main(['curves', '--params', str(CONFIG), '--values', '2e5', '--range', '4', '6',
+                 '--count', '3', '--workers', '1', '--output', str(png), *FAST_ARGS]) == 0
+    rows = _rows(png.with_suffix('.csv'))
+    vehicle = vehicle_from(load_params_file(CONFIG))
+    row = rows[1]
+    moved = vehicle.with_payload(position=float(row['payload_position_m']))
+    expected = assess(moved, FAST)
+    assert float(row['critical_thrust_n']) == pytest.approx(expected.critical_thrust, rel=1e-6)
+    assert row['mode'] == expected.mode.value
+
+
+def test_progress_bar_appears_only_for_slow_sweeps():
+    stream = io.StringIO()
+    quick = Progress(3, 'quick', stream, delay=10.0)
+    for done in range(1, 4):
+        quick.update(done)
+    quick.close()
+    assert stream.getvalue() == ''
+    slow = Progress(3, 'slow', stream, delay=0.0)
+    for done in range(1, 4):
+        slow.update(done)
+    slow.close()
+    assert '3/3' in stream.getvalue() and stream.getvalue().endswith('\n')
+
+
+@pytest.mark.parametrize('args, message', [
+    (['chart', '--values', '1,2'], 'one value'),
+    (['curves', '--sweep', 'mass', '--values', 'rigid'], 'cannot be rigid'),
+    (['curves', '--range', '0.5', '1.5'], '--range'),
+    (['curves', '--values', 'soft'], '--values'),
+])
+def test_bad_arguments_exit_with_one_line(capsys, args, message):
+    with pytest.raises(SystemExit) as exit_info:
+        main(args + ['--quiet'])
+    assert exit_info.value.code == 2
+    error = capsys.readouterr().err
+    assert message in error and error.count('\n') == 1
