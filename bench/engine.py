@@ -1,0 +1,567 @@
+"""Benchmark of the stability engine: model rebuild, critical load and window search.
+
+Prints figures (markdown tables, to paste into the README), it is not a test. Every iteration
+is a payload change of the default vehicle (``params.DEFAULTS``): a new payload mass and
+position with the support following it, turned into a new Column, a rebuilt model and a
+search. Measured side by side:
+
+- the reduced model (``modes=16``, 40 elements) and the full model (``modes=None``);
+- a naive baseline written here, independent of the engine's search: the full finite-element
+  matrices (``fem.assemble``), the generalised eigenproblem ``scipy.linalg.eig(K - p L, M)``
+  on a uniform load step of 0.25 from 0, stopping at the first unstable load, then bisection
+  between the last stable and the first unstable load to 1e-6;
+- a converged reference, also independent of the engine's search: 160 elements, the ten
+  largest eigenvalues 1 / Omega^2 of (K - p L)^-1 M (well conditioned for the low modes,
+  unlike Omega^2 whose round-off grows with the largest, N^4-sized, eigenvalue), step 1 then
+  bisection to 1e-9 relative. It costs seconds per configuration, so it runs on a subset.
+
+Usage: ``python bench/engine.py [--quick] [--profile]``; ``--profile`` prints only a cProfile
+of the reduced rebuild + critical load.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import ctypes
+import dataclasses
+import io
+import math
+import os
+import platform
+import pstats
+import sys
+import time
+from typing import Callable, Sequence
+
+import numpy as np
+import scipy
+import scipy.linalg
+from scipy.sparse.linalg import ArpackNoConvergence, eigs, LinearOperator
+
+from beck_monitor import fem, model as model_module, params
+from beck_monitor.column import Column
+from beck_monitor.model import build_model
+from beck_monitor.stability import critical_load, stability_windows
+
+ELEMENTS = 40
+MODES = 16
+P_MAX = 150.0
+DAMPING = 0.01
+CONVERGED_ELEMENTS = 160
+CURVE_MODES = (8, 10, 12, 14, 16, 20, 24, 32)
+# Payload sweep of the default 6 m, 40 kg/m hull: 10 positions x 5 masses, support following.
+POSITIONS_M = tuple(0.6 * (i + 1) for i in range(10))
+MASSES_KG = (15.0, 60.0, 120.0, 240.0, 480.0)
+
+TARGET_CRITICAL_MS = 1.0
+TARGET_SPEEDUP = 100.0
+TARGET_ACCURACY_PCT = 0.1
+TARGET_WINDOWS_MS = 10.0
+
+_STABLE, _DIVERGENCE, _FLUTTER = 'stable', 'divergence', 'flutter'
+TIMING_HEADER = ('Case', 'Median ms', 'p90 ms', 'Min ms', 'Samples', 'Evaluations')
+
+
+@dataclasses.dataclass(frozen=True)
+class Settings:
+    """Repetition counts; ``quick`` trades precision of the figures for a shorter run."""
+
+    configs: int
+    reduced_reps: int
+    full_configs: int
+    naive_configs: int
+    converged_configs: int
+    windows_reps: int
+    full_windows_configs: int
+    damped_full_configs: int
+    damped_full_windows_configs: int
+    curve_reps: int
+
+
+FULL_RUN = Settings(configs=50, reduced_reps=5, full_configs=50, naive_configs=50,
+                    converged_configs=5, windows_reps=2, full_windows_configs=8,
+                    damped_full_configs=1, damped_full_windows_configs=1, curve_reps=2)
+QUICK_RUN = Settings(configs=10, reduced_reps=2, full_configs=10, naive_configs=5,
+                     converged_configs=1, windows_reps=1, full_windows_configs=2,
+                     damped_full_configs=1, damped_full_windows_configs=1, curve_reps=1)
+
+
+# --- machine ------------------------------------------------------------------------------
+
+def _cpu_model() -> str:
+    try:
+        with open('/proc/cpuinfo') as handle:
+            for line in handle:
+                if line.startswith('model name'):
+                    return line.split(':', 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or 'unknown'
+
+
+def _blas_threads() -> list[str]:
+    """Threads of every OpenBLAS loaded in this process (numpy's and scipy's may differ)."""
+    try:
+        with open('/proc/self/maps') as handle:
+            paths = sorted({line.split()[-1] for line in handle
+                            if 'openblas' in line.lower() and line.split()[-1].startswith('/')})
+    except OSError:
+        return ['unknown (no /proc/self/maps)']
+    names = ('scipy_openblas_get_num_threads64_', 'scipy_openblas_get_num_threads',
+             'openblas_get_num_threads64_', 'openblas_get_num_threads')
+    out = []
+    for path in paths:
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for name in names:
+            function = getattr(lib, name, None)
+            if function is not None:
+                function.restype = ctypes.c_int
+                out.append(f'{os.path.basename(path)}: {function()}')
+                break
+    return out or ['unknown (no OpenBLAS found)']
+
+
+def machine_info() -> list[str]:
+    env = ', '.join(f'{k}={os.environ[k]}' for k in (
+        'OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS') if k in os.environ)
+    try:
+        with open('/proc/loadavg') as handle:
+            load = ' '.join(handle.read().split()[:3])
+    except OSError:
+        load = 'unknown'
+    return [
+        f'- CPU: {_cpu_model()} ({os.cpu_count()} logical CPUs), load average at start {load}',
+        f'- Python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}',
+        f'- BLAS threads: {"; ".join(_blas_threads())}'
+        + (f' (environment: {env})' if env else ' (no thread variables set)'),
+    ]
+
+
+# --- configurations -------------------------------------------------------------------------
+
+def payloads(count: int) -> list[tuple[float, float]]:
+    """(mass kg, position m) pairs, positions cycling fastest, spread over the full sweep."""
+    every = [(mass, position) for mass in MASSES_KG for position in POSITIONS_M]
+    index = np.unique(np.linspace(0, len(every) - 1, count).round().astype(int))
+    return [every[i] for i in index]
+
+
+def make_column(vehicle, payload: tuple[float, float], damping: float = 0.0) -> Column:
+    column = vehicle.with_payload(mass=payload[0], position=payload[1]).column()
+    if damping:
+        column = dataclasses.replace(column, internal_damping=damping)
+    return column
+
+
+# --- baselines written here -----------------------------------------------------------------
+
+def naive_critical(column: Column, elements: int = ELEMENTS, step: float = 0.25,
+                   p_max: float = P_MAX, tolerance: float = 1e-6) -> tuple[float | None, str]:
+    """The typical research script: uniform load steps of scipy.linalg.eig(K - p L, M)."""
+    matrices = fem.assemble(column, elements)
+    stiffness, load, mass = matrices.stiffness, matrices.load, matrices.mass
+
+    def state(p: float) -> str:
+        w = scipy.linalg.eig(stiffness - p * load, mass, right=False)
+        w = w[np.isfinite(w)]
+        if np.any(np.abs(w.imag) > 1e-6 * np.abs(w)):
+            return _FLUTTER
+        if np.any(w.real < 0.0):
+            return _DIVERGENCE
+        return _STABLE
+
+    last = 0.0
+    for i in range(1, int(math.floor(p_max / step)) + 1):
+        p = i * step
+        current = state(p)
+        if current != _STABLE:
+            break
+        last = p
+    else:
+        return None, _STABLE
+    a, b = last, p
+    while b - a > tolerance:
+        mid = 0.5 * (a + b)
+        current = state(mid)
+        if current == _STABLE:
+            a = mid
+        else:
+            b = mid
+    return 0.5 * (a + b), state(b)
+
+
+def converged_critical(column: Column, elements: int = CONVERGED_ELEMENTS, step: float = 1.0,
+                       p_max: float = P_MAX, rtol: float = 1e-9, count: int = 10) -> float | None:
+    """Reference first critical load from the ``count`` lowest modes, N elements.
+
+    At each load the largest eigenvalues mu = 1 / Omega^2 of (K - p L)^-1 M come from ARPACK
+    on an LU factor (dense eigenvalues when ARPACK does not converge): flutter is a complex
+    mu, divergence a negative one. Step ``step`` from 0, then bisection to ``rtol``.
+    """
+    matrices = fem.assemble(column, elements)
+    stiffness, load, mass = matrices.stiffness, matrices.load, matrices.mass
+    size = stiffness.shape[0]
+    start = np.random.default_rng(0).standard_normal(size)
+
+    def stable(p: float) -> bool:
+        dynamic = stiffness - p * load
+        factor = scipy.linalg.lu_factor(dynamic, check_finite=False)
+
+        def apply(x: np.ndarray) -> np.ndarray:
+            return scipy.linalg.lu_solve(factor, mass @ x, check_finite=False)
+
+        operator = LinearOperator((size, size), matvec=apply, dtype=float)
+        try:
+            mu = eigs(operator, k=count, which='LM', v0=start, ncv=4 * count, tol=1e-13,
+                      return_eigenvectors=False)
+        except ArpackNoConvergence:
+            mu = scipy.linalg.eigvals(np.linalg.solve(dynamic, mass), check_finite=False)
+        top = np.max(np.abs(mu))
+        return not (np.any(np.abs(mu.imag) > 1e-7 * top) or np.any(mu.real < -1e-9 * top))
+
+    last = 0.0
+    for i in range(1, int(math.floor(p_max / step)) + 1):
+        p = i * step
+        if not stable(p):
+            break
+        last = p
+    else:
+        return None
+    a, b = last, p
+    while b - a > rtol * b:
+        mid = 0.5 * (a + b)
+        if stable(mid):
+            a = mid
+        else:
+            b = mid
+    return 0.5 * (a + b)
+
+
+# --- timing ---------------------------------------------------------------------------------
+
+@dataclasses.dataclass
+class Timing:
+    seconds: list[float] = dataclasses.field(default_factory=list)
+    evaluations: list[int] = dataclasses.field(default_factory=list)
+
+    @property
+    def median_ms(self) -> float:
+        return float(np.median(self.seconds)) * 1e3
+
+    @property
+    def min_ms(self) -> float:
+        return float(np.min(self.seconds)) * 1e3
+
+    @property
+    def p90_ms(self) -> float:
+        return float(np.percentile(self.seconds, 90)) * 1e3
+
+
+def time_runs(items: Sequence, reps: int, run: Callable) -> tuple[Timing, list]:
+    """Time ``run(item)`` over every item, ``reps`` times; returns the last results."""
+    timing = Timing()
+    results: list = [None] * len(items)
+    for _ in range(reps):
+        for i, item in enumerate(items):
+            start = time.perf_counter()
+            result = run(item)
+            timing.seconds.append(time.perf_counter() - start)
+            evaluations = getattr(result, 'evaluations', None)
+            if evaluations is not None:
+                timing.evaluations.append(evaluations)
+            results[i] = result
+    return timing, results
+
+
+def relative_errors(values: Sequence, references: Sequence) -> list[float]:
+    """|value / reference - 1| in percent, where both exist (None is stable to p_max)."""
+    out = []
+    for value, reference in zip(values, references):
+        if value is None and reference is None:
+            continue
+        if value is None or reference is None:
+            out.append(math.inf)
+        else:
+            out.append(abs(value / reference - 1.0) * 100.0)
+    return out
+
+
+def _fmt(value: float, digits: int = 2) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return 'n/a'
+    if math.isinf(value):
+        return 'inf'
+    return f'{value:.{digits}f}'
+
+
+def _pct(value: float) -> str:
+    if math.isinf(value):
+        return 'missed'
+    return f'{value:.2e}'
+
+
+def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+    lines = ['| ' + ' | '.join(header) + ' |',
+             '|' + '|'.join('---' if i == 0 else '---:' for i in range(len(header))) + '|']
+    lines += ['| ' + ' | '.join(str(c) for c in row) + ' |' for row in rows]
+    return lines
+
+
+def _timing_row(case: str, timing: Timing) -> list[str]:
+    evals = str(int(np.median(timing.evaluations))) if timing.evaluations else '-'
+    return [case, _fmt(timing.median_ms), _fmt(timing.p90_ms), _fmt(timing.min_ms),
+            str(len(timing.seconds)), evals]
+
+
+# --- the benchmark --------------------------------------------------------------------------
+
+def profile_reduced(vehicle, configs: list, reps: int = 20) -> None:
+    """cProfile of rebuild + critical load of the reduced model (the node's payload path)."""
+    profiler = cProfile.Profile()
+    profiler.enable()
+    for _ in range(reps):
+        for payload in configs:
+            critical_load(build_model(make_column(vehicle, payload), ELEMENTS, MODES), P_MAX)
+    profiler.disable()
+    for key in ('tottime', 'cumulative'):
+        stream = io.StringIO()
+        stats = pstats.Stats(profiler, stream=stream).strip_dirs().sort_stats(key)
+        stats.print_stats(25)
+        print(f'\n### cProfile, reduced rebuild + critical load, {reps * len(configs)} calls, '
+              f'sorted by {key}\n')
+        print('```')
+        print(stream.getvalue().strip())
+        print('```')
+
+
+def run(settings: Settings, quick: bool) -> None:
+    started = time.perf_counter()
+    vehicle = params.vehicle_from(params.DEFAULTS)
+    configs = payloads(settings.configs)
+
+    def subset(count: int) -> list:
+        return [configs[i] for i in
+                np.unique(np.linspace(0, len(configs) - 1, count).round().astype(int))]
+
+    print('## beck_monitor engine benchmark' + (' (--quick)' if quick else ''))
+    print()
+    print('\n'.join(machine_info()))
+    print(f'- Vehicle: params.DEFAULTS (L = {vehicle.length} m, m = {vehicle.mass_per_length} '
+          f'kg/m, support {vehicle.support_stiffness:g} N/m following the payload); '
+          f'{len(configs)} payload configurations from masses {MASSES_KG} kg x positions '
+          f'{POSITIONS_M[0]:.1f}..{POSITIONS_M[-1]:.1f} m')
+    print(f'- Each timed iteration: with_payload().column(), build_model(elements={ELEMENTS}), '
+          f'then critical_load or stability_windows(p_max={P_MAX:g})')
+    sys.stdout.flush()
+
+    def crit(modes, damping=0.0):
+        return lambda payload: critical_load(
+            build_model(make_column(vehicle, payload, damping), ELEMENTS, modes), P_MAX)
+
+    # Cold first call (bare-beam matrices and modes not cached yet), then warm-up.
+    model_module._cached.cache_clear()
+    fem.bare_beam.cache_clear()
+    start = time.perf_counter()
+    crit(MODES)(configs[0])
+    cold_ms = (time.perf_counter() - start) * 1e3
+    for payload in configs[:3]:
+        crit(MODES)(payload)
+        crit(MODES, DAMPING)(payload)
+        naive_critical(make_column(vehicle, payload))
+    crit(None)(configs[0])
+
+    # 1. Rebuild + first critical load.
+    reduced, reduced_results = time_runs(configs, settings.reduced_reps, crit(MODES))
+    full_items = subset(settings.full_configs)
+    full, full_results = time_runs(full_items, 1, crit(None))
+    naive_items = subset(settings.naive_configs)
+    naive, naive_results = time_runs(
+        naive_items, 1, lambda payload: naive_critical(make_column(vehicle, payload)))
+    sys.stdout.flush()
+    converged_items = subset(settings.converged_configs)
+    converged_start = time.perf_counter()
+    converged = [converged_critical(make_column(vehicle, payload)) for payload in converged_items]
+    converged_seconds = (time.perf_counter() - converged_start) / max(1, len(converged_items))
+
+    reduced_by = {c: r.critical_load for c, r in zip(configs, reduced_results)}
+    full_by = {c: r.critical_load for c, r in zip(full_items, full_results)}
+    naive_by = {c: r[0] for c, r in zip(naive_items, naive_results)}
+    reduced_vs_converged = relative_errors([reduced_by[c] for c in converged_items], converged)
+    full_vs_converged = relative_errors([full_by.get(c) for c in converged_items
+                                         if c in full_by],
+                                        [v for c, v in zip(converged_items, converged)
+                                         if c in full_by])
+    naive_vs_converged = relative_errors([naive_by[c] for c in converged_items if c in naive_by],
+                                         [v for c, v in zip(converged_items, converged)
+                                          if c in naive_by])
+    naive_vs_full = relative_errors([naive_by[c] for c in naive_items if c in full_by],
+                                    [full_by[c] for c in naive_items if c in full_by])
+    speedup = naive.median_ms / reduced.median_ms
+    criticals = [v for v in reduced_by.values() if v is not None]
+    modes_seen = sorted({str(r.mode) for r in reduced_results})
+
+    print()
+    print('### 1. Payload change: rebuild the model and find the first critical load')
+    print()
+    rows = [
+        _timing_row(f'reduced r={MODES}, N={ELEMENTS}', reduced),
+        _timing_row(f'full, N={ELEMENTS} ({2 * ELEMENTS} dof)', full),
+        _timing_row(f'naive eig(K - pL, M) step 0.25 + bisection, N={ELEMENTS}', naive),
+        [f'reduced r={MODES}, cold first call (caches empty)', _fmt(cold_ms), '-', '-', '1',
+         '-'],
+        [f'converged reference, N={CONVERGED_ELEMENTS}, own solver', _fmt(
+            converged_seconds * 1e3, 0), '-', '-', str(len(converged_items)), '-'],
+    ]
+    print('\n'.join(_table(TIMING_HEADER, rows)))
+    print()
+    print(f'Speed-up reduced vs naive (medians): {speedup:.1f}x; reduced vs full: '
+          f'{full.median_ms / reduced.median_ms:.1f}x. Critical loads found '
+          f'{min(criticals):.3f}..{max(criticals):.3f} ({", ".join(modes_seen)}); '
+          f'{len(reduced_by) - len(criticals)} configurations stable up to p_max.')
+    print()
+    acc_rows = []
+    for name, errors, against in (
+            (f'reduced r={MODES}, N={ELEMENTS}', reduced_vs_converged, 'converged'),
+            (f'full, N={ELEMENTS}', full_vs_converged, 'converged'),
+            (f'naive, N={ELEMENTS}', naive_vs_converged, 'converged'),
+            (f'naive, N={ELEMENTS}', naive_vs_full, f'full N={ELEMENTS}')):
+        acc_rows.append([name, against, str(len(errors)),
+                         _pct(float(np.mean(errors))) if errors else 'n/a',
+                         _pct(max(errors)) if errors else 'n/a'])
+    print('\n'.join(_table(['Critical load of', 'vs', 'Configs', 'Mean error %',
+                            'Max error %'], acc_rows)))
+    print()
+    print(f'Converged reference: N={CONVERGED_ELEMENTS} on {len(converged_items)} of the '
+          f'configurations, values ' + ', '.join(_fmt(v, 6) for v in converged) + '.')
+    sys.stdout.flush()
+
+    # 2. and 3. Window search up to p_max, undamped and damped.
+    def windows(modes, damping=0.0):
+        def search(payload):
+            return stability_windows(
+                build_model(make_column(vehicle, payload, damping), ELEMENTS, modes), P_MAX)
+        return search
+
+    def prebuilt(modes, damping, items):
+        return {payload: build_model(make_column(vehicle, payload, damping), ELEMENTS, modes)
+                for payload in items}
+
+    full_windows_items = subset(settings.full_windows_configs)
+    models = prebuilt(MODES, 0.0, configs)
+    search_only, _ = time_runs(configs, settings.windows_reps,
+                               lambda payload: stability_windows(models[payload], P_MAX))
+    reduced_windows, _ = time_runs(configs, settings.windows_reps, windows(MODES))
+    full_windows, _ = time_runs(full_windows_items, 1, windows(None))
+    sys.stdout.flush()
+
+    damped_full_items = subset(settings.damped_full_configs)
+    damped_full_windows_items = subset(settings.damped_full_windows_configs)
+    damped_reduced, damped_results = time_runs(configs, settings.windows_reps,
+                                               crit(MODES, DAMPING))
+    damped_full, damped_full_results = time_runs(damped_full_items, 1, crit(None, DAMPING))
+    damped_models = prebuilt(MODES, DAMPING, configs)
+    damped_search_only, _ = time_runs(
+        configs, settings.windows_reps,
+        lambda payload: stability_windows(damped_models[payload], P_MAX))
+    damped_reduced_windows, _ = time_runs(configs, settings.windows_reps,
+                                          windows(MODES, DAMPING))
+    damped_full_windows, _ = time_runs(damped_full_windows_items, 1, windows(None, DAMPING))
+    damped_by = {c: r.critical_load for c, r in zip(configs, damped_results)}
+    damped_vs_full = relative_errors(
+        [damped_by[c] for c in damped_full_items],
+        [r.critical_load for r in damped_full_results])
+
+    print()
+    print(f'### 2. Window search on [0, {P_MAX:g}] (stability_windows) and '
+          f'3. the damped path (internal damping gamma = {DAMPING:g})')
+    print()
+    rows = [
+        _timing_row(f'undamped, reduced r={MODES}: search only (model prebuilt)', search_only),
+        _timing_row(f'undamped, reduced r={MODES}: rebuild + search', reduced_windows),
+        _timing_row(f'undamped, full N={ELEMENTS}: rebuild + search', full_windows),
+        _timing_row(f'damped, reduced r={MODES}: rebuild + critical load', damped_reduced),
+        _timing_row(f'damped, full N={ELEMENTS}: rebuild + critical load', damped_full),
+        _timing_row(f'damped, reduced r={MODES}: search only (model prebuilt)',
+                    damped_search_only),
+        _timing_row(f'damped, reduced r={MODES}: rebuild + search', damped_reduced_windows),
+        _timing_row(f'damped, full N={ELEMENTS}: rebuild + search', damped_full_windows),
+    ]
+    print('\n'.join(_table(TIMING_HEADER, rows)))
+    print()
+    if damped_vs_full:
+        print(f'Damped critical load, reduced vs full N={ELEMENTS} on {len(damped_vs_full)} '
+              f'configurations: max error {_pct(max(damped_vs_full))} %.')
+    sys.stdout.flush()
+
+    # 4. Accuracy / speed curve over the number of modes.
+    curve_rows = []
+    full_values = [full_by.get(c) for c in configs]
+    for modes in CURVE_MODES:
+        timing, results = time_runs(configs, settings.curve_reps, crit(modes))
+        errors = relative_errors([r.critical_load for r in results], full_values)
+        errors = [e for e, f in zip(errors, full_values) if f is not None or math.isinf(e)]
+        curve_rows.append([str(modes), _fmt(timing.median_ms), _fmt(timing.p90_ms),
+                           _fmt(timing.min_ms),
+                           str(int(np.median(timing.evaluations))),
+                           _pct(float(np.mean(errors))) if errors else 'n/a',
+                           _pct(max(errors)) if errors else 'n/a'])
+    print()
+    print(f'### 4. Modes r: rebuild + critical load time and error vs the full model '
+          f'(N={ELEMENTS}), {len(configs)} configurations')
+    print()
+    print('\n'.join(_table(['r', 'Median ms', 'p90 ms', 'Min ms', 'Evaluations', 'Mean error %',
+                            'Max error %'], curve_rows)))
+    print()
+    if any(c not in full_by for c in configs):
+        print(f'(Errors over the {sum(c in full_by for c in configs)} configurations that have '
+              f'a full-model value.)')
+        print()
+
+    # Targets.
+    accuracy = max(reduced_vs_converged) if reduced_vs_converged else math.nan
+    targets = [
+        ('reduced rebuild + critical load, median', f'{reduced.median_ms:.2f} ms',
+         f'<= {TARGET_CRITICAL_MS:g} ms', reduced.median_ms <= TARGET_CRITICAL_MS),
+        ('speed-up vs naive baseline', f'{speedup:.1f}x', f'>= {TARGET_SPEEDUP:g}x',
+         speedup >= TARGET_SPEEDUP),
+        ('reduced critical load vs converged, max error', f'{accuracy:.2e} %',
+         f'<= {TARGET_ACCURACY_PCT:g} %', accuracy <= TARGET_ACCURACY_PCT),
+        ('window search (reduced, search only), median', f'{search_only.median_ms:.2f} ms',
+         f'<= {TARGET_WINDOWS_MS:g} ms', search_only.median_ms <= TARGET_WINDOWS_MS),
+        ('window search (reduced, rebuild + search), median',
+         f'{reduced_windows.median_ms:.2f} ms', f'<= {TARGET_WINDOWS_MS:g} ms',
+         reduced_windows.median_ms <= TARGET_WINDOWS_MS),
+    ]
+    print('### Targets')
+    print()
+    rows = [[name, measured, goal, 'PASS' if ok else 'MISS']
+            for name, measured, goal, ok in targets]
+    print('\n'.join(_table(['Target', 'Measured', 'Goal', 'Result'], rows)))
+    print()
+    print(f'Total benchmark time: {time.perf_counter() - started:.0f} s')
+    sys.stdout.flush()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    parser.add_argument('--quick', action='store_true', help='fewer configurations and reps')
+    parser.add_argument('--profile', action='store_true',
+                        help='only print a cProfile of the reduced rebuild + critical load')
+    args, _ = parser.parse_known_args(argv)
+    if args.profile:
+        vehicle = params.vehicle_from(params.DEFAULTS)
+        configs = payloads(QUICK_RUN.configs if args.quick else FULL_RUN.configs)
+        for payload in configs[:3]:
+            critical_load(build_model(make_column(vehicle, payload), ELEMENTS, MODES), P_MAX)
+        profile_reduced(vehicle, configs, 2 if args.quick else 4)
+        return 0
+    run(QUICK_RUN if args.quick else FULL_RUN, args.quick)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
