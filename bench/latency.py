@@ -1,0 +1,364 @@
+"""End-to-end benchmark of the running node: payload -> updated margin latency, loss, memory.
+
+Starts ``python -m beck_monitor.node --ros-args --params-file config/monitor.yaml`` as a
+separate process, on loopback only (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, no static
+peers) and on a domain of its own, and drives it from this process for ``--duration`` seconds
+(default 20, ``--quick`` 5): ``thrust`` at 1 kHz, a constant THRUST, and ``payload`` at 200 Hz.
+
+How a margin is matched to the payload it answers (no data is encoded in the messages):
+
+- the payload messages cycle through K = 64 distinct positions (same mass, no rotary inertia),
+  so every message differs from the one before and, if the node takes it, triggers a rebuild;
+- before the run, ``beck_monitor.assessment.assess`` computes, on the vehicle of the same
+  config file, the critical thrust of each position, hence the margin 1 - THRUST / critical
+  the node must publish for it; an arriving ``stability_margin`` (or ``critical_thrust``)
+  value therefore names the position it was computed for (nearest, within 1e-9 relative);
+- the first margin naming a position different from the previous margin's is the updated
+  margin; it answers the latest payload message with that position sent before its arrival.
+  This is exact while the latency is below K / 200 Hz = 320 ms (beyond that the attribution
+  could alias to a later message and understate the latency; any latency above 250 ms is
+  flagged). Payload messages whose position never appears were dropped (sensor-data QoS keeps
+  the 5 newest; a busy node skips the rest).
+
+Two latency figures are printed: per answered payload message, and per sent message the time
+until the published margin reflects it *or a newer payload* (the staleness of the output; this
+one also counts messages the node skipped). Times are ``time.perf_counter`` in this process;
+the arrival time includes this process's executor (one thread, sharing the two cores).
+
+Messages: the node publishes one margin per thrust message it takes plus one per rebuild
+(``rebuilds`` from ``/diagnostics``), so margin loss = thrust sent + rebuilds - margins
+received (thrust dropped by the node's queue and margins lost in transport both count).
+
+Memory: VmRSS of the node every 0.5 s, VmHWM at the end; flat means the RSS grows by at most
+2 MiB from the first quarter of the run (a warm-up: allocator, caches) to its end; the growth
+from the very start is printed too.
+
+Usage: ``python bench/latency.py [--quick] [--duration S]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import bisect
+import math
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+ROOT = Path(__file__).resolve().parent.parent
+CONFIG = ROOT / 'config' / 'monitor.yaml'
+THRUST = 300e3  # N, constant compression, well inside the stable range
+THRUST_HZ = 1000.0
+PAYLOAD_HZ = 200.0
+POSITIONS = tuple(2.0 + 0.03 * i for i in range(64))  # m, none equal to the initial 3.0
+PAYLOAD_MASS = 60.0
+SAMPLE_PERIOD = 0.5
+ALIAS_WARN = 0.25  # s
+P99_TARGET_MS = 5.0
+FLAT_BYTES = 2 * 1024 * 1024
+
+
+def _proc_kib(pid: int, key: str) -> int | None:
+    try:
+        with open(f'/proc/{pid}/status') as status:
+            for line in status:
+                if line.startswith(key + ':'):
+                    return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+def _percentile(values: list[float], q: float) -> float:
+    if not values:
+        return math.nan
+    ordered = sorted(values)
+    index = min(len(ordered) - 1, max(0, math.ceil(q / 100.0 * len(ordered)) - 1))
+    return ordered[index]
+
+
+def _match(value: float, table: list[tuple[float, int]]) -> int | None:
+    """Index whose expected value is nearest ``value`` within 1e-9 relative, else None."""
+    best = min(table, key=lambda entry: abs(entry[0] - value))
+    if abs(best[0] - value) <= 1e-9 * max(1.0, abs(value)):
+        return best[1]
+    return None
+
+
+def _verdict(ok: bool) -> str:
+    return 'PASS' if ok else 'MISS'
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--quick', action='store_true', help='5 s run')
+    parser.add_argument('--duration', type=float, default=None, help='seconds (default 20)')
+    parser.add_argument('--profile', action='store_true', help=argparse.SUPPRESS)
+    args, _ = parser.parse_known_args(argv)
+    if args.profile:
+        return 0  # run.py forwards engine.py's --profile; nothing to profile here
+    duration = args.duration if args.duration is not None else (5.0 if args.quick else 20.0)
+
+    # Loopback only, a domain of our own: set before rclpy is imported.
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    os.environ['ROS_STATIC_PEERS'] = ''
+    os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
+    if str(ROOT) not in sys.path:
+        sys.path.insert(0, str(ROOT))
+
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import Inertia
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import (
+        DurabilityPolicy, HistoryPolicy, qos_profile_sensor_data, QoSProfile,
+        ReliabilityPolicy)
+    from std_msgs.msg import Float64
+
+    from beck_monitor import params
+    from beck_monitor.assessment import assess
+
+    print(f'# Node latency benchmark ({duration:g} s, thrust {THRUST_HZ:g} Hz, payload '
+          f'{PAYLOAD_HZ:g} Hz, domain {os.environ["ROS_DOMAIN_ID"]}, loopback only)')
+
+    # Expected outputs of every payload the run sends (and of the initial one, index -1).
+    values = params.load_params_file(CONFIG)
+    vehicle = params.vehicle_from(values)
+    settings = params.model_settings_from(values)
+    start = time.perf_counter()
+    critical = {-1: assess(vehicle, settings).critical_thrust}
+    for k, position in enumerate(POSITIONS):
+        critical[k] = assess(vehicle.with_payload(
+            mass=PAYLOAD_MASS, position=position, rotary_inertia=0.0), settings).critical_thrust
+    build_ms = 1e3 * (time.perf_counter() - start) / len(critical)
+    margin_table = [(1.0 - THRUST / c, k) for k, c in critical.items()]
+    critical_table = [(c, k) for k, c in critical.items()]
+    print(f'precomputed {len(critical)} configurations in this process, {build_ms:.1f} ms '
+          f'per rebuild (critical thrust {min(critical.values()):.0f} to '
+          f'{max(critical.values()):.0f} N)')
+
+    log = tempfile.TemporaryFile(mode='w+')
+    monitor = subprocess.Popen(
+        [sys.executable, '-m', 'beck_monitor.node', '--ros-args', '--params-file', str(CONFIG)],
+        cwd=ROOT, env=dict(os.environ), stdout=log, stderr=subprocess.STDOUT)
+
+    margins: list[tuple[float, float]] = []
+    criticals: list[tuple[float, float]] = []
+    diagnostics: list[tuple[float, dict[str, str]]] = []
+    rclpy.init(args=[])
+    node = rclpy.create_node(f'beck_latency_bench_{os.getpid()}')
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    status = 0
+    try:
+        reliable = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
+                              reliability=ReliabilityPolicy.RELIABLE,
+                              durability=DurabilityPolicy.VOLATILE)
+        latched = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        thrust_pub = node.create_publisher(Float64, 'thrust', qos_profile_sensor_data)
+        payload_pub = node.create_publisher(Inertia, 'payload', qos_profile_sensor_data)
+
+        def on_diagnostics(msg: DiagnosticArray) -> None:
+            for entry in msg.status:
+                if entry.name == 'beck_monitor: stability':
+                    diagnostics.append(
+                        (time.perf_counter(), {kv.key: kv.value for kv in entry.values}))
+
+        margin_sub = node.create_subscription(
+            Float64, 'stability_margin',
+            lambda msg: margins.append((time.perf_counter(), msg.data)), reliable)
+        critical_sub = node.create_subscription(
+            Float64, 'critical_thrust',
+            lambda msg: criticals.append((time.perf_counter(), msg.data)), latched)
+        node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
+        thread.start()
+
+        # Discovery both ways, then the node's initial model (the latched critical thrust).
+        deadline = time.perf_counter() + 60.0
+        while not (thrust_pub.get_subscription_count() and payload_pub.get_subscription_count()
+                   and margin_sub.get_publisher_count() and critical_sub.get_publisher_count()
+                   and criticals and diagnostics):
+            if monitor.poll() is not None or time.perf_counter() > deadline:
+                log.seek(0)
+                print('monitor did not come up (exit code '
+                      f'{monitor.poll()}); its output:\n{log.read()[-3000:]}')
+                return 1
+            time.sleep(0.05)
+        rebuilds_before = int(diagnostics[-1][1].get('rebuilds', '0'))
+        print(f'monitor pid {monitor.pid} discovered and ready')
+
+        rss: list[tuple[float, int]] = []
+        payload_sends: list[list[float]] = [[] for _ in POSITIONS]
+        payload_log: list[tuple[float, int]] = []
+        thrust_sent = 0
+        thrust_msg = Float64(data=THRUST)
+        t0 = time.perf_counter()
+        t_end = t0 + duration
+        next_thrust = next_payload = next_sample = t0
+        now = t0
+        while now < t_end:
+            if now >= next_sample:
+                kib = _proc_kib(monitor.pid, 'VmRSS')
+                if kib is not None:
+                    rss.append((now - t0, kib))
+                next_sample += SAMPLE_PERIOD
+            if now >= next_thrust:
+                thrust_pub.publish(thrust_msg)
+                thrust_sent += 1
+                next_thrust += 1.0 / THRUST_HZ
+                if now - next_thrust > 0.01:  # fell behind: no burst to catch up
+                    next_thrust = now
+            if now >= next_payload:
+                k = len(payload_log) % len(POSITIONS)
+                msg = Inertia(m=PAYLOAD_MASS, iyy=0.0)
+                msg.com.x = POSITIONS[k]
+                sent = time.perf_counter()
+                payload_pub.publish(msg)
+                payload_sends[k].append(sent)
+                payload_log.append((sent, k))
+                next_payload += 1.0 / PAYLOAD_HZ
+                if now - next_payload > 0.01:
+                    next_payload = now
+            wait = min(next_thrust, next_payload, next_sample) - time.perf_counter()
+            if wait > 0:
+                time.sleep(wait)
+            now = time.perf_counter()
+        t_stop = time.perf_counter()
+        # Let the backlog drain, then take a periodic /diagnostics (1 s period).
+        time.sleep(0.5)
+        count = len(diagnostics)
+        drain_deadline = time.perf_counter() + 3.0
+        while len(diagnostics) == count and time.perf_counter() < drain_deadline:
+            time.sleep(0.05)
+        kib = _proc_kib(monitor.pid, 'VmRSS')
+        if kib is not None:
+            rss.append((time.perf_counter() - t0, kib))
+        hwm = _proc_kib(monitor.pid, 'VmHWM')
+        final = diagnostics[-1][1] if diagnostics else {}
+    finally:
+        if monitor.poll() is None:
+            monitor.send_signal(signal.SIGINT)
+        try:
+            code = monitor.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            monitor.kill()
+            code = monitor.wait()
+            status = 1
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+    # Updated margins: the first margin of each new configuration after the run started.
+    def changes(arrivals: list[tuple[float, float]], table) -> tuple[list, int]:
+        events, previous, unmatched = [], None, 0
+        for arrival, value in arrivals:
+            k = _match(value, table)
+            if k is None:
+                unmatched += 1
+                continue
+            if k != previous and arrival >= t0 and k >= 0:
+                events.append((arrival, k))
+            previous = k
+        return events, unmatched
+
+    def latencies(events) -> list[tuple[float, int, float]]:
+        """(arrival, index of the payload message answered, latency) per event."""
+        result = []
+        for arrival, k in events:
+            sends = payload_sends[k]
+            i = bisect.bisect_right(sends, arrival) - 1
+            if i >= 0:
+                result.append((arrival, i * len(POSITIONS) + k, arrival - sends[i]))
+        return result
+
+    margin_events, margin_unmatched = changes(margins, margin_table)
+    critical_events, _ = changes(criticals, critical_table)
+    answers = latencies(margin_events)
+    margin_lat = [latency for _, _, latency in answers]
+    critical_lat = [latency for _, _, latency in latencies(critical_events)]
+    answered = [j for _, j, _ in answers]
+    out_of_order = sum(1 for a, b in zip(answered, answered[1:]) if b <= a)
+    # Staleness: for each sent payload, until a margin answers it or a newer one.
+    staleness, pending = [], 0
+    for arrival, j, _ in answers:
+        while pending <= j:
+            staleness.append(arrival - payload_log[pending][0])
+            pending += 1
+    never = len(payload_log) - pending
+
+    ms = [1e3 * x for x in margin_lat]
+    p50, p99, worst = _percentile(ms, 50), _percentile(ms, 99), max(ms, default=math.nan)
+    stale_ms = [1e3 * x for x in staleness]
+    sent_payloads = len(payload_log)
+    elapsed = t_stop - t0
+    print(f'sent {thrust_sent} thrust ({thrust_sent / elapsed:.0f} Hz) and {sent_payloads} '
+          f'payload ({sent_payloads / elapsed:.0f} Hz) messages in {elapsed:.2f} s')
+    print()
+    print('payload -> updated margin latency, answered payload messages '
+          f'({len(ms)} of {sent_payloads}, {sent_payloads - len(ms)} never answered):')
+    print(f'  p50 {p50:.2f} ms   p99 {p99:.2f} ms   max {worst:.2f} ms   '
+          f'target p99 <= {P99_TARGET_MS:g} ms: {_verdict(p99 <= P99_TARGET_MS)}')
+    crit_ms = [1e3 * x for x in critical_lat]
+    print(f'  (critical_thrust: p50 {_percentile(crit_ms, 50):.2f} ms, p99 '
+          f'{_percentile(crit_ms, 99):.2f} ms, {len(crit_ms)} updates)')
+    print(f'payload -> margin reflecting it or a newer payload, every sent message '
+          f'({len(stale_ms)}; {never} at the end never reflected):')
+    print(f'  p50 {_percentile(stale_ms, 50):.2f} ms   p99 {_percentile(stale_ms, 99):.2f} ms'
+          f'   max {max(stale_ms, default=math.nan):.2f} ms')
+    if worst > 1e3 * ALIAS_WARN:
+        print(f'  WARNING: latency above {1e3 * ALIAS_WARN:.0f} ms; attribution may alias '
+              f'(K / {PAYLOAD_HZ:g} Hz = {1e3 * len(POSITIONS) / PAYLOAD_HZ:.0f} ms)')
+    if out_of_order or margin_unmatched:
+        print(f'  note: {out_of_order} out-of-order attributions, {margin_unmatched} margins '
+              'matching no precomputed configuration')
+
+    rebuilds_after = int(final.get('rebuilds', rebuilds_before))
+    rebuilds = rebuilds_after - rebuilds_before
+    run_margins = sum(1 for arrival, _ in margins if arrival >= t0)
+    expected = thrust_sent + rebuilds
+    lost = expected - run_margins
+    print()
+    print(f'node rebuilds {rebuilds} for {sent_payloads} payload messages '
+          f'({sent_payloads - rebuilds} payload messages skipped); last rebuild '
+          f'{final.get("last_rebuild_ms", "?")} ms')
+    print(f'margins received {run_margins} of {expected} (thrust sent + rebuilds): lost '
+          f'{lost} ({100.0 * lost / max(1, expected):.1f} %)   target no loss: '
+          f'{_verdict(lost <= 0)}')
+    print(f'node rejected (from /diagnostics): thrust {final.get("rejected_thrust", "?")}, '
+          f'payload {final.get("rejected_payload", "?")}, parameters '
+          f'{final.get("rejected_parameters", "?")}')
+
+    print()
+    if rss:
+        first, last = rss[0][1], rss[-1][1]
+        warm = next(kib for t, kib in rss if t >= duration / 4.0 or (t, kib) == rss[-1])
+        peak = max(kib for _, kib in rss)
+        flat = (last - warm) * 1024 <= FLAT_BYTES
+        print(f'node memory: RSS start {first / 1024:.1f} MiB, end {last / 1024:.1f} MiB, max '
+              f'{peak / 1024:.1f} MiB ({len(rss)} samples every {SAMPLE_PERIOD:g} s); VmHWM '
+              f'{(hwm or 0) / 1024:.1f} MiB')
+        print(f'  growth {(last - first) / 1024:+.1f} MiB from the start, '
+              f'{(last - warm) / 1024:+.1f} MiB after the first quarter   target flat '
+              f'(<= 2 MiB after the first quarter): {_verdict(flat)}')
+        trace = ' '.join(f'{kib / 1024:.1f}' for _, kib in rss[::max(1, len(rss) // 10)])
+        print(f'  RSS trace (MiB): {trace}')
+    else:
+        print('node memory: no samples (/proc not readable)')
+    print(f'monitor stopped with SIGINT, exit code {code}')
+    if code not in (0, -signal.SIGINT):
+        log.seek(0)
+        print(log.read()[-2000:])
+        status = 1
+    return status
+
+
+if __name__ == '__main__':
+    sys.exit(main())
