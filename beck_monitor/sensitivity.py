@@ -174,6 +174,14 @@ def _nice(value: float) -> float:
     return digit * 10.0 ** exponent
 
 
+def _derivatives(owner: Any, keys: tuple[str, ...]) -> dict[str, Any]:
+    """Values (None where not differentiable) of ``owner``'s derivatives, and the reasons."""
+    answer: dict[str, Any] = {key: getattr(owner, key).value for key in keys}
+    answer['reasons'] = {key: getattr(owner, key).reason for key in keys
+                         if getattr(owner, key).reason is not None}
+    return answer
+
+
 def _force(value: float) -> str:
     size = abs(value)
     if size >= 1e6:
@@ -247,14 +255,7 @@ class Sensitivity:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form: values (None where not differentiable), reasons and the hint."""
-        answer: dict[str, Any] = {'critical_thrust_n': self.critical_thrust}
-        reasons = {}
-        for key in self._KEYS:
-            derivative = getattr(self, key)
-            answer[key] = derivative.value
-            if derivative.reason is not None:
-                reasons[key] = derivative.reason
-        answer['reasons'] = reasons
+        answer = {'critical_thrust_n': self.critical_thrust, **_derivatives(self, self._KEYS)}
         answer['hint'] = self.hint()
         return answer
 
@@ -292,15 +293,7 @@ class ColumnSensitivity:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form: values (None where not differentiable) and reasons."""
-        answer: dict[str, Any] = {'critical_load': self.critical_load}
-        reasons = {}
-        for key in self._KEYS:
-            derivative = getattr(self, key)
-            answer[key] = derivative.value
-            if derivative.reason is not None:
-                reasons[key] = derivative.reason
-        answer['reasons'] = reasons
-        return answer
+        return {'critical_load': self.critical_load, **_derivatives(self, self._KEYS)}
 
 
 def sensitivities(vehicle: Vehicle, settings: ModelSettings = ModelSettings()) -> Sensitivity:
