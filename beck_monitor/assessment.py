@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import math
 import time
 from typing import Any
 
-from beck_monitor.model import build_model
+from beck_monitor.model import build_model, StructuralModel
 from beck_monitor.params import ModelSettings
-from beck_monitor.stability import StabilityResult, State, stability_windows
+from beck_monitor.stability import (critical_load, spectrum, StabilityResult, State,
+                                    stability_windows)
 from beck_monitor.vehicle import Vehicle
 
 
@@ -31,14 +32,30 @@ class Assessment:
     vehicle : Vehicle
         The configuration assessed.
     result : StabilityResult
-        The dimensionless window search.
+        The dimensionless window search, or only up to the first instability when
+        ``complete`` is false.
     build_seconds : float
-        Wall time of the model rebuild and window search, s.
+        Wall time of the model rebuild and search, s.
+    model : StructuralModel
+        The model the result was computed on.
+    complete : bool
+        Whether ``result`` holds every window up to p_max (see ``with_windows``).
     """
 
     vehicle: Vehicle
     result: StabilityResult
     build_seconds: float
+    model: StructuralModel
+    complete: bool = True
+
+    def with_windows(self) -> 'Assessment':
+        """This assessment with every window up to p_max (the same model, no rebuild)."""
+        if self.complete:
+            return self
+        start = time.perf_counter()
+        result = stability_windows(self.model, self.result.p_max)
+        return replace(self, result=result, complete=True,
+                       build_seconds=self.build_seconds + time.perf_counter() - start)
 
     @property
     def critical_load(self) -> float | None:
@@ -65,13 +82,22 @@ class Assessment:
 
     @property
     def windows(self) -> tuple[ThrustWindow, ...]:
+        """Windows in newtons; up to the first instability only unless ``complete``."""
         to_n = self.vehicle.load_to_thrust
         return tuple(ThrustWindow(to_n(w.start), to_n(w.end), w.state)
                      for w in self.result.windows)
 
     def state_at(self, thrust: float) -> State:
-        """State at ``thrust`` (N) from the windows; tension is stable."""
-        return self.result.state_at(self.vehicle.thrust_to_load(thrust))
+        """State at ``thrust`` (N); tension is stable.
+
+        Below the first critical load the column is stable by definition; beyond it the
+        windows answer, or, while they are not computed, the spectrum at that load.
+        """
+        load = self.vehicle.thrust_to_load(thrust)
+        critical = self.result.critical_load
+        if self.complete or critical is None or load < critical:
+            return self.result.state_at(load)
+        return spectrum(self.model, load).state
 
     def margin(self, thrust: float) -> float:
         """1 - thrust / critical thrust (1 when no instability up to p_max)."""
@@ -80,7 +106,9 @@ class Assessment:
         return 1.0 - thrust / self.critical_thrust
 
     def to_dict(self, thrust: float) -> dict[str, Any]:
-        """JSON-ready summary at ``thrust`` (N)."""
+        """JSON-ready summary at ``thrust`` (N), with every window up to p_max."""
+        if not self.complete:
+            return self.with_windows().to_dict(thrust)
         v = self.vehicle
         critical = self.critical_thrust
         return {
@@ -98,9 +126,18 @@ class Assessment:
         }
 
 
-def assess(vehicle: Vehicle, settings: ModelSettings = ModelSettings()) -> Assessment:
-    """Rebuild the model of ``vehicle`` and find its stability windows up to p_max."""
+def assess(vehicle: Vehicle, settings: ModelSettings = ModelSettings(), *,
+           windows: bool = True) -> Assessment:
+    """Rebuild the model of ``vehicle`` and find its stability windows up to p_max.
+
+    With ``windows=False`` the search stops at the first instability: the critical thrust,
+    margin and state are the same, at a fraction of the cost (a monitor's payload update);
+    ``Assessment.with_windows`` completes it later on the same model.
+    """
     start = time.perf_counter()
     model = build_model(vehicle.column(), settings.elements, settings.modes)
-    result = stability_windows(model, settings.p_max)
-    return Assessment(vehicle, result, time.perf_counter() - start)
+    if windows:
+        result = stability_windows(model, settings.p_max)
+    else:
+        result = critical_load(model, settings.p_max)
+    return Assessment(vehicle, result, time.perf_counter() - start, model, windows)

@@ -40,26 +40,39 @@ class BareBeam:
         return len(self.nodes) - 1
 
 
+def _split(pattern: list[list[tuple[float, int]]]) -> np.ndarray:
+    """Coefficients of h^0, h^1, h^2 of a 4 x 4 element matrix given as (coefficient, power)."""
+    out = np.zeros((3, 4, 4))
+    for i, row in enumerate(pattern):
+        for j, (value, power) in enumerate(row):
+            out[power, i, j] = value
+    return out
+
+
+# Hermite cubic element matrices (per unit of their prefactor), by powers of the length h.
+_MASS = _split([[(156, 0), (22, 1), (54, 0), (-13, 1)],
+                [(22, 1), (4, 2), (13, 1), (-3, 2)],
+                [(54, 0), (13, 1), (156, 0), (-22, 1)],
+                [(-13, 1), (-3, 2), (-22, 1), (4, 2)]])
+_BENDING = _split([[(12, 0), (6, 1), (-12, 0), (6, 1)],
+                   [(6, 1), (4, 2), (-6, 1), (2, 2)],
+                   [(-12, 0), (-6, 1), (12, 0), (-6, 1)],
+                   [(6, 1), (2, 2), (-6, 1), (4, 2)]])
+_GEOMETRIC = _split([[(36, 0), (3, 1), (-36, 0), (3, 1)],
+                     [(3, 1), (4, 2), (-3, 1), (-1, 2)],
+                     [(-36, 0), (-3, 1), (36, 0), (-3, 1)],
+                     [(3, 1), (-1, 2), (-3, 1), (4, 2)]])
+
+
 def _element_matrices(h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Consistent mass, bending and geometric matrices, one 4 x 4 block per element length."""
-    h = np.asarray(h, dtype=float)[:, None, None]
-    one = np.ones_like(h)
-    mass = h / 420.0 * np.block([
-        [156.0 * one, 22.0 * h, 54.0 * one, -13.0 * h],
-        [22.0 * h, 4.0 * h * h, 13.0 * h, -3.0 * h * h],
-        [54.0 * one, 13.0 * h, 156.0 * one, -22.0 * h],
-        [-13.0 * h, -3.0 * h * h, -22.0 * h, 4.0 * h * h]])
-    bending = 1.0 / h ** 3 * np.block([
-        [12.0 * one, 6.0 * h, -12.0 * one, 6.0 * h],
-        [6.0 * h, 4.0 * h * h, -6.0 * h, 2.0 * h * h],
-        [-12.0 * one, -6.0 * h, 12.0 * one, -6.0 * h],
-        [6.0 * h, 2.0 * h * h, -6.0 * h, 4.0 * h * h]])
-    geometric = 1.0 / (30.0 * h) * np.block([
-        [36.0 * one, 3.0 * h, -36.0 * one, 3.0 * h],
-        [3.0 * h, 4.0 * h * h, -3.0 * h, -h * h],
-        [-36.0 * one, -3.0 * h, 36.0 * one, -3.0 * h],
-        [3.0 * h, -h * h, -3.0 * h, 4.0 * h * h]])
-    return mass, bending, geometric
+    h = np.asarray(h, dtype=float)
+    powers = np.stack([np.ones_like(h), h, h * h], axis=1)
+
+    def scaled(pattern: np.ndarray, factor: np.ndarray) -> np.ndarray:
+        return factor[:, None, None] * np.einsum('ek,kij->eij', powers, pattern)
+    return (scaled(_MASS, h / 420.0), scaled(_BENDING, h ** -3.0),
+            scaled(_GEOMETRIC, 1.0 / (30.0 * h)))
 
 
 def _check_elements(elements: int) -> int:
@@ -68,6 +81,7 @@ def _check_elements(elements: int) -> int:
     return int(elements)
 
 
+@lru_cache(maxsize=16)
 def uniform_nodes(elements: int) -> tuple[float, ...]:
     """Node positions of ``elements`` equal elements on [0, 1]."""
     elements = _check_elements(elements)
@@ -107,11 +121,8 @@ def mesh(elements: int, positions: tuple[float, ...] = ()) -> tuple[float, ...]:
     return tuple(cleaned)
 
 
-@lru_cache(maxsize=64)
-def bare_beam(nodes: tuple[float, ...] | int) -> BareBeam:
-    """Assemble (and cache) the bare beam on ``nodes`` (or N equal elements); read-only."""
-    if not isinstance(nodes, tuple):
-        nodes = uniform_nodes(nodes)
+def _assemble(nodes: tuple[float, ...]) -> list[np.ndarray]:
+    """Mass, bending and geometric matrices over every nodal coordinate (clamp included)."""
     elements = len(nodes) - 1
     me, ke, ge = _element_matrices(np.diff(nodes))
     size = 2 * (elements + 1)
@@ -122,14 +133,49 @@ def bare_beam(nodes: tuple[float, ...] | int) -> BareBeam:
     for blocks in (me, ke, ge):
         full = np.zeros((size, size))
         np.add.at(full, (rows, cols), blocks.ravel())
-        matrices.append(full[2:, 2:])
-    tip = np.zeros((size - 2, size - 2))
-    # Follower force, Eq. (6) and (8): p * eta'(1) * d eta(1).
-    tip[-2, -1] = 1.0
-    matrices.append(tip)
+        matrices.append(full)
+    return matrices
+
+
+@lru_cache(maxsize=16)
+def _uniform(elements: int) -> tuple[np.ndarray, ...]:
+    matrices = _assemble(uniform_nodes(elements))
     for matrix in matrices:
         matrix.setflags(write=False)
-    return BareBeam(tuple(nodes), *matrices)
+    return tuple(matrices)
+
+
+@lru_cache(maxsize=64)
+def bare_beam(nodes: tuple[float, ...] | int) -> BareBeam:
+    """Assemble (and cache) the bare beam on ``nodes`` (or N equal elements); read-only.
+
+    A payload update moves one or two nodes, so the uniform beam is patched element by
+    element where the lengths differ instead of assembling it again.
+    """
+    if not isinstance(nodes, tuple):
+        nodes = uniform_nodes(nodes)
+    elements = len(nodes) - 1
+    uniform = _uniform(elements)
+    lengths = np.diff(nodes)
+    changed = np.flatnonzero(np.abs(lengths - 1.0 / elements) > 1e-15)
+    if changed.size:
+        old = _element_matrices(np.full(changed.size, 1.0 / elements))
+        new = _element_matrices(lengths[changed])
+        matrices = [matrix.copy() for matrix in uniform]
+        for k, e in enumerate(changed):
+            block = slice(2 * e, 2 * e + 4)
+            for matrix, before, after in zip(matrices, old, new):
+                matrix[block, block] += after[k] - before[k]
+    else:
+        matrices = list(uniform)
+    free = [np.array(matrix[2:, 2:]) for matrix in matrices]
+    tip = np.zeros_like(free[0])
+    # Follower force, Eq. (6) and (8): p * eta'(1) * d eta(1).
+    tip[-2, -1] = 1.0
+    free.append(tip)
+    for matrix in free:
+        matrix.setflags(write=False)
+    return BareBeam(tuple(nodes), *free)
 
 
 def shape_vectors(nodes: tuple[float, ...], xi: float) -> tuple[np.ndarray, np.ndarray]:

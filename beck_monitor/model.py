@@ -19,10 +19,10 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from scipy.linalg import cho_factor, cho_solve, cholesky, eigh, solve_triangular
+from scipy.linalg import cholesky, eigh, solve_triangular
 
 from beck_monitor.column import Column
-from beck_monitor.fem import (assemble, attachment_positions, attachments, bare_beam, mesh,
+from beck_monitor.fem import (assemble, attachment_positions, bare_beam, mesh,
                               shape_vectors, uniform_nodes)
 
 # Bare modes kept in the Ritz basis beyond the r modes wanted. With the static vectors of the
@@ -97,7 +97,10 @@ class StructuralModel:
         Divergence can begin or end only at these loads, damped or not.
         """
         # K is positive definite, so solve the pencil (L, K) for 1/p: finite, well scaled.
-        values = np.linalg.eigvals(np.linalg.solve(self.stiffness, self.load))
+        if self.modes is None:
+            values = np.linalg.eigvals(np.linalg.solve(self.stiffness, self.load))
+        else:
+            values = np.linalg.eigvals(self.load / np.diag(self.stiffness)[:, None])
         scale = max(np.max(np.abs(values)), np.finfo(float).tiny)
         real = values[np.abs(values.imag) <= 1e-9 * scale].real
         real = real[real > 1e-12 * scale]
@@ -107,24 +110,51 @@ class StructuralModel:
 @dataclass(frozen=True)
 class _Cached:
     modes: np.ndarray
-    omega2: np.ndarray
 
 
 @lru_cache(maxsize=16)
 def _cached(elements: int) -> _Cached:
     beam = bare_beam(uniform_nodes(elements))
-    omega2, modes = eigh(beam.bending, beam.mass)
-    return _Cached(modes, omega2)
+    return _Cached(eigh(beam.bending, beam.mass)[1])
 
 
-def _interpolation(elements: int, nodes: tuple[float, ...]) -> np.ndarray:
-    """Nodal values and slopes on ``nodes`` of fields given on the uniform mesh."""
+def _carried_modes(elements: int, nodes: tuple[float, ...], count: int) -> np.ndarray:
+    """The first ``count`` uniform-mesh bare modes, as nodal values and slopes on ``nodes``.
+
+    Each mode is its own Hermite interpolant, so only the nodes that moved need new rows.
+    """
+    modes = _cached(elements).modes[:, :count]
     uniform = uniform_nodes(elements)
+    if nodes == uniform:
+        return modes
+    if len(nodes) == len(uniform):
+        carried = modes.copy()
+        for k in np.flatnonzero(np.array(nodes) != np.array(uniform)):
+            n, d = shape_vectors(uniform, nodes[k])
+            carried[2 * k - 2] = n @ modes
+            carried[2 * k - 1] = d @ modes
+        return carried
     rows = []
     for x in nodes[1:]:
-        n, d = shape_vectors(uniform, x)
-        rows.extend((n, d))
-    return np.array(rows)
+        rows.extend(shape_vectors(uniform, x))
+    return np.array(rows) @ modes
+
+
+def _static_shapes(nodes: tuple[float, ...], xi: float, moment: bool) -> np.ndarray:
+    """Cantilever deflection (EI = 1) under a unit force, or unit moment, at ``xi``.
+
+    The exact cubic solution; Hermite elements with a node at ``xi`` reproduce it at the
+    nodes, so it equals K^-1 n (or K^-1 d) without a solve.
+    """
+    x = np.array(nodes[1:])
+    inside = x <= xi
+    if moment:
+        w = np.where(inside, 0.5 * x * x, xi * x - 0.5 * xi * xi)
+        slope = np.where(inside, x, xi)
+    else:
+        w = np.where(inside, x * x * (3.0 * xi - x) / 6.0, xi * xi * (3.0 * x - xi) / 6.0)
+        slope = np.where(inside, x * (2.0 * xi - x) / 2.0, 0.5 * xi * xi)
+    return np.column_stack([w, slope]).ravel()
 
 
 def _check_modes(modes: int | None, size: int) -> None:
@@ -172,46 +202,59 @@ def reduced_model(column: Column, elements: int = 40, modes: int = 16) -> Struct
     _check_modes(modes, 2 * elements)
     nodes = mesh(elements, attachment_positions(column))
     beam = bare_beam(nodes)
-    cache = _cached(elements)
-    extra_mass, extra_stiffness, rows = attachments(column, nodes)
-    loads = []
+    # Ritz basis: the bare modes plus the static deflection under each attachment, which
+    # carries its kink (and a rigid support's reaction).
+    statics = []
+    masses = []
     for m in column.masses:
         n, d = shape_vectors(nodes, m.xi)
-        loads.append(n)
+        masses.append((m.ratio, n))
+        statics.append(_static_shapes(nodes, m.xi, False))
         if m.rotary > 0.0:
-            loads.append(d)
-    for s in column.supports:
-        loads.append(shape_vectors(nodes, s.xi)[0])
+            masses.append((m.rotary, d))
+            statics.append(_static_shapes(nodes, m.xi, True))
+    springs = []
+    rows = []
+    for support in column.supports:
+        n, _ = shape_vectors(nodes, support.xi)
+        if support.xi > 0.0:
+            statics.append(_static_shapes(nodes, support.xi, False))
+        if support.rigid:
+            if np.any(n):
+                rows.append(n)
+        else:
+            springs.append((support.stiffness, n))
     bare = min(2 * elements, modes + RITZ_EXTRA_MODES + len(rows))
-    # The bare beam's modes on the uniform mesh, carried onto this mesh by their own
-    # Hermite interpolation; the static vectors below supply the kinks at the attachments.
-    basis = cache.modes[:, :bare]
-    if nodes != uniform_nodes(elements):
-        basis = _interpolation(elements, nodes) @ basis
-    if loads:
-        static = cho_solve(cho_factor(beam.bending), np.array(loads).T)
-        basis = np.hstack([basis, static])
-    if len(rows):
+    basis = _carried_modes(elements, nodes, bare)
+    if statics:
+        basis = np.hstack([basis, np.array(statics).T])
+    if rows:
+        rows = np.array(rows)
         # Keep the part of each basis vector that satisfies the rigid constraints.
         basis = basis - rows.T @ np.linalg.solve(rows @ rows.T, rows @ basis)
-    basis, _ = np.linalg.qr(basis)
-    mass = beam.mass + extra_mass
-    stiffness = beam.bending + column.kappa * beam.mass + extra_stiffness
-    ritz_mass = basis.T @ mass @ basis
-    ritz_stiffness = basis.T @ stiffness @ basis
-    # Drop directions the constraints (or repeated static vectors) left empty.
-    keep = np.diag(ritz_mass) > 1e-12 * np.max(np.diag(ritz_mass))
-    if not np.all(keep):
-        basis, _ = np.linalg.qr(basis[:, keep])
-        ritz_mass = basis.T @ mass @ basis
-        ritz_stiffness = basis.T @ stiffness @ basis
+    basis, triangle = np.linalg.qr(basis)
+    # Drop directions the constraints (or coinciding static vectors) left empty.
+    strength = np.abs(np.diag(triangle))
+    basis = basis[:, strength > 1e-10 * np.max(strength)]
+    ritz_mass = basis.T @ beam.mass @ basis
+    ritz_stiffness = basis.T @ beam.bending @ basis + column.kappa * ritz_mass
+    for ratio, vector in masses:
+        projected = basis.T @ vector
+        ritz_mass += ratio * np.outer(projected, projected)
+    for stiffness, vector in springs:
+        projected = basis.T @ vector
+        ritz_stiffness += stiffness * np.outer(projected, projected)
     modes = min(modes, basis.shape[1])
-    omega2, vectors = eigh(ritz_stiffness, ritz_mass, subset_by_index=[0, modes - 1])
-    shapes = basis @ vectors
-    load = beam.geometric - beam.tip
-    damping = column.internal_damping * beam.bending + column.external_damping * beam.mass
-    return StructuralModel(np.diag(omega2), shapes.T @ load @ shapes,
-                           shapes.T @ damping @ shapes, column, beam.elements, modes)
+    omega2, vectors = eigh(ritz_stiffness, ritz_mass, driver='gv')
+    shapes = basis @ vectors[:, :modes]
+    omega2 = omega2[:modes]
+    load = shapes.T @ beam.geometric @ shapes - np.outer(shapes[-2], shapes[-1])
+    if column.damped:
+        damping = shapes.T @ (column.internal_damping * beam.bending
+                              + column.external_damping * beam.mass) @ shapes
+    else:
+        damping = np.zeros((modes, modes))
+    return StructuralModel(np.diag(omega2), load, damping, column, beam.elements, modes)
 
 
 def build_model(column: Column, elements: int = 40, modes: int | None = 16) -> StructuralModel:

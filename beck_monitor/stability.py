@@ -30,12 +30,15 @@ from enum import Enum
 import math
 
 import numpy as np
-from scipy.optimize import brentq
+from scipy.linalg.lapack import dgeev
 
 from beck_monitor.model import StructuralModel
 
 DEFAULT_P_MAX = 150.0
 DEFAULT_STEP = 1.0
+# The first instability alone: a coarser grid, since only the stable stretch before it is
+# scanned, where the coalescence functions are smooth; tests compare it with the fine grid.
+FIRST_STEP = 4.0
 DEFAULT_RESOLUTION = 1e-3
 DEFAULT_TOLERANCE = 1e-6
 _REFINE = 4
@@ -150,6 +153,20 @@ class _Sampler:
         self.model = model
         self.count = 0
 
+    def slot(self, load: float, j: int) -> float:
+        """One slot function at one load: the root finder's evaluation, no classification."""
+        if self.model.damped:
+            return float(self(np.array([load]))[1][0, j])
+        self.count += 1
+        wr, wi, _, _, info = dgeev(self.model.stiffness - load * self.model.load,
+                                   compute_vl=0, compute_vr=0)
+        if info != 0:
+            raise np.linalg.LinAlgError(f'eigenvalues did not converge at p = {load!r}')
+        w = np.sort(wr + 1j * wi)
+        gap = w[j + 1] - w[j]
+        scale = abs(w[j + 1]) + abs(w[j]) + 1.0
+        return float((gap * gap).real / (scale * scale))
+
     def __call__(self, loads: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         loads = np.asarray(loads, dtype=float)
         self.count += loads.size
@@ -161,10 +178,15 @@ class _Sampler:
             slots = -np.sort(-real, axis=1)[:, :4]
             scale = np.max(np.abs(lam), axis=1, keepdims=True)
             return states, slots / np.maximum(scale, 1.0) * 1e3
-        w = np.linalg.eigvals(self.model.dynamic_matrices(loads)).astype(complex)
+        if self.model.modes is not None and loads.size == 1 and loads[0] == 0.0:
+            # The reduced model is diagonal when unloaded.
+            self.count -= 1
+            w = np.diag(self.model.stiffness)[None].astype(complex)
+        else:
+            w = np.linalg.eigvals(self.model.dynamic_matrices(loads)).astype(complex)
         states = _undamped_states(w)
-        order = np.lexsort((w.imag, w.real), axis=1)
-        w = np.take_along_axis(w, order, axis=1)
+        # numpy sorts complex numbers by real part, then imaginary part.
+        w = np.sort(w, axis=1)
         gap = w[:, 1:] - w[:, :-1]
         scale = np.abs(w[:, 1:]) + np.abs(w[:, :-1]) + 1.0
         return states, (gap * gap).real / (scale * scale)
@@ -212,13 +234,21 @@ def _dips(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return flag
 
 
-def _suspicious(loads: np.ndarray, slots: np.ndarray) -> np.ndarray:
-    """Intervals where a slot function may cross zero twice between the samples.
+def _suspicious(loads: np.ndarray, slots: np.ndarray, states: np.ndarray) -> np.ndarray:
+    """Intervals that may hold more boundaries than their end states show.
 
-    A single sign change is a boundary (located later); a narrow window shows as a slot that
-    dips towards zero and turns back, which a parabola through neighbouring samples reveals.
+    One slot changing sign between two different states is one boundary, located later.
+    Anything else needs a finer look: a slot that dips towards zero and turns back (a narrow
+    window, revealed by a parabola through neighbouring samples), two slots changing sign in
+    one interval (two boundaries, or a window inside another), or a sign change between
+    equal states (a window that opens and closes between the samples).
     """
-    return _dips(loads, slots)
+    flag = _dips(loads, slots)
+    finite = np.isfinite(slots[1:]) & np.isfinite(slots[:-1])
+    changes = np.count_nonzero(finite & (np.sign(slots[1:]) != np.sign(slots[:-1])), axis=1)
+    flag |= changes >= 2
+    flag |= (changes == 1) & (states[1:] == states[:-1])
+    return flag
 
 
 def _bisect(sampler: _Sampler, a: float, b: float, state_a: int, tolerance: float) -> float:
@@ -231,32 +261,59 @@ def _bisect(sampler: _Sampler, a: float, b: float, state_a: int, tolerance: floa
     return 0.5 * (a + b)
 
 
+def _illinois(f, a: float, b: float, fa: float, fb: float, xtol: float) -> float:
+    """A root of f bracketed by [a, b]: regula falsi with the Illinois modification.
+
+    The slot functions are smooth and nearly linear near a boundary, so this takes a few
+    evaluations where bisection would take twenty.
+    """
+    side = 0
+    for _ in range(100):
+        if b - a <= xtol:
+            break
+        x = b - fb * (b - a) / (fb - fa)
+        x = min(max(x, a + 0.5 * xtol), b - 0.5 * xtol)
+        fx = f(x)
+        if fx == 0.0:
+            return x
+        if math.copysign(1.0, fx) == math.copysign(1.0, fb):
+            b, fb = x, fx
+            if side == 1:
+                fa *= 0.5
+            side = 1
+        else:
+            a, fa = x, fx
+            if side == -1:
+                fb *= 0.5
+            side = -1
+    return 0.5 * (a + b)
+
+
 def _locate(sampler: _Sampler, a: float, b: float, sa: tuple[int, np.ndarray],
             sb: tuple[int, np.ndarray], tolerance: float) -> float:
     """The boundary between states ``sa`` at ``a`` and ``sb`` at ``b``.
 
-    Brent's method on the slot function that changes sign (smooth, so a few evaluations
-    suffice), confirmed by the states just either side; bisection on the state otherwise.
+    The root of the slot function that changes sign, found by regula falsi; when several
+    slots change sign the states just either side confirm it; bisection on the state
+    otherwise.
     """
     change = np.flatnonzero(np.isfinite(sa[1]) & np.isfinite(sb[1])
                             & (np.sign(sa[1]) != np.sign(sb[1])))
     xtol = tolerance * max(1.0, abs(b))
     if change.size:
-        j = change[np.argmax(np.abs(sa[1][change] - sb[1][change]))]
-        try:
-            root = brentq(lambda p: sampler(np.array([p]))[1][0, j], a, b,
-                          xtol=0.25 * xtol, rtol=4 * np.finfo(float).eps)
-        except ValueError:
-            root = None
-        if root is not None:
-            left, right = max(a, root - 0.5 * xtol), min(b, root + 0.5 * xtol)
-            states = sampler(np.array([left, right]))[0]
-            if states[0] == sa[0] and states[1] == sb[0]:
-                return root
-            if states[0] == sa[0]:
-                a = left
-            if states[1] == sb[0]:
-                b = right
+        j = int(change[np.argmax(np.abs(sa[1][change] - sb[1][change]))])
+        root = _illinois(lambda p: sampler.slot(p, j), a, b, float(sa[1][j]),
+                         float(sb[1][j]), xtol)
+        if change.size == 1:
+            return root
+        left, right = max(a, root - 0.5 * xtol), min(b, root + 0.5 * xtol)
+        states = sampler(np.array([left, right]))[0]
+        if states[0] == sa[0] and states[1] == sb[0]:
+            return root
+        if states[0] == sa[0]:
+            a = left
+        if states[1] == sb[0]:
+            b = right
     return _bisect(sampler, a, b, sa[0], tolerance)
 
 
@@ -323,7 +380,8 @@ def stability_windows(model: StructuralModel, p_max: float = DEFAULT_P_MAX, *,
             local = pending.pop()
             evaluate(local)
             slots = np.array([cache[p][1] for p in local])
-            flags = _suspicious(local, slots)
+            states = np.array([cache[p][0] for p in local])
+            flags = _suspicious(local, slots, states)
             for i in np.flatnonzero(flags):
                 width = local[i + 1] - local[i]
                 if width <= resolution * (1.0 + 1e-9):
@@ -331,7 +389,7 @@ def stability_windows(model: StructuralModel, p_max: float = DEFAULT_P_MAX, *,
                 count = min(_REFINE, int(math.ceil(width / resolution)))
                 pending.append(np.linspace(local[i], local[i + 1], count + 1))
 
-    chunk = 16 if stop_at_first else loads.size
+    chunk = 4 if stop_at_first else loads.size
     for first in range(0, loads.size - 1, chunk):
         scan(loads[first:first + chunk + 1])
         if stop_at_first and any(s != _STABLE for s, _ in cache.values()):
@@ -369,7 +427,10 @@ def stability_windows(model: StructuralModel, p_max: float = DEFAULT_P_MAX, *,
                            resolution, tolerance, sampler.count)
 
 
-def critical_load(model: StructuralModel, p_max: float = DEFAULT_P_MAX,
-                  **options: float) -> StabilityResult:
-    """The first instability only: ``stability_windows`` stopped at the first boundary."""
-    return stability_windows(model, p_max, stop_at_first=True, **options)
+def critical_load(model: StructuralModel, p_max: float = DEFAULT_P_MAX, *,
+                  step: float = FIRST_STEP, **options: float) -> StabilityResult:
+    """The first instability only: ``stability_windows`` stopped at the first boundary.
+
+    The windows of the result end at the first boundary past the critical load.
+    """
+    return stability_windows(model, p_max, step=step, stop_at_first=True, **options)

@@ -199,17 +199,22 @@ def _random_column(rng: np.random.Generator, damped: bool) -> Column:
                   masses=masses, supports=supports)
 
 
-@pytest.mark.parametrize('seed', range(6))
+@pytest.mark.parametrize('seed', range(10))
 def test_window_search_finds_every_boundary_of_a_dense_scan(seed):
     """An independent brute-force scan (step 0.01) sees no boundary the search missed."""
     rng = np.random.default_rng(seed)
-    column = _random_column(rng, damped=seed >= 4)
+    column = _random_column(rng, damped=seed >= 7)
     model = build_model(column)
-    p_max = 150.0 if seed < 4 else 60.0
+    p_max = 150.0 if seed < 7 else 60.0
     dense = _dense_boundaries(model, p_max, 0.01)
     found = np.array([w.start for w in stability_windows(model, p_max).windows[1:]])
     assert len(found) == len(dense), (column, found, dense)
     assert np.all(np.abs(found - dense) <= 0.011)
+    first = critical_load(model, p_max).critical_load
+    if dense.size:
+        assert abs(first - dense[0]) <= 0.011
+    else:
+        assert first is None
 
 
 def test_narrow_window_below_the_grid_step_is_found():
@@ -220,6 +225,24 @@ def test_narrow_window_below_the_grid_step_is_found():
     assert [w.state for w in coarse.windows] == [w.state for w in fine.windows]
     for a, b in zip(coarse.windows, fine.windows):
         assert a.end == pytest.approx(b.end, rel=1e-6)
+
+
+@pytest.mark.parametrize('step', [0.25, 1.0, 4.0])
+def test_window_that_opens_and_closes_inside_one_grid_step_is_found(step):
+    """Two rigid supports close together: flutter 88.74-89.52, stable to 89.87, flutter.
+
+    Between the samples 89 and 90 one pair splits and another merges, so both ends are
+    flutter; the sign changes of two coalescence functions reveal the stable window.
+    """
+    column = Column(kappa=71.768, masses=(PointMass(0.27775, 1.27053), PointMass(0.94362, 1.4787)),
+                    supports=(Support(0.50856), Support(0.50028)))
+    result = stability_windows(build_model(column), 150.0, step=step)
+    assert [w.state for w in result.windows[:4]] == [State.STABLE, State.FLUTTER,
+                                                     State.STABLE, State.FLUTTER]
+    assert [w.start for w in result.windows[1:4]] == pytest.approx([88.74, 89.52, 89.87],
+                                                                   abs=0.02)
+    assert critical_load(build_model(column)).critical_load == pytest.approx(
+        result.critical_load, rel=1e-6)
 
 
 def test_search_options_are_validated():
