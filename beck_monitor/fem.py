@@ -138,11 +138,21 @@ def _assemble(nodes: tuple[float, ...]) -> list[np.ndarray]:
 
 
 @lru_cache(maxsize=16)
-def _uniform(elements: int) -> tuple[np.ndarray, ...]:
-    matrices = _assemble(uniform_nodes(elements))
-    for matrix in matrices:
-        matrix.setflags(write=False)
-    return tuple(matrices)
+def _uniform(elements: int) -> np.ndarray:
+    """Mass, bending and geometric matrices of the uniform mesh, stacked; read-only."""
+    matrices = np.stack(_assemble(uniform_nodes(elements)))
+    matrices.setflags(write=False)
+    return matrices
+
+
+_PATTERNS = np.stack([_MASS, _BENDING, _GEOMETRIC])
+
+
+def _element_block(h: float) -> np.ndarray:
+    """Mass, bending and geometric matrices of one element of length ``h``, stacked."""
+    factors = np.array([h / 420.0, h ** -3.0, 1.0 / (30.0 * h)])
+    return factors[:, None, None] * (_PATTERNS[:, 0] + h * _PATTERNS[:, 1]
+                                     + h * h * _PATTERNS[:, 2])
 
 
 @lru_cache(maxsize=64)
@@ -158,17 +168,13 @@ def bare_beam(nodes: tuple[float, ...] | int) -> BareBeam:
     uniform = _uniform(elements)
     lengths = np.diff(nodes)
     changed = np.flatnonzero(np.abs(lengths - 1.0 / elements) > 1e-15)
+    matrices = uniform.copy()
     if changed.size:
-        old = _element_matrices(np.full(changed.size, 1.0 / elements))
-        new = _element_matrices(lengths[changed])
-        matrices = [matrix.copy() for matrix in uniform]
-        for k, e in enumerate(changed):
+        before = _element_block(1.0 / elements)
+        for e in changed:
             block = slice(2 * e, 2 * e + 4)
-            for matrix, before, after in zip(matrices, old, new):
-                matrix[block, block] += after[k] - before[k]
-    else:
-        matrices = list(uniform)
-    free = [np.array(matrix[2:, 2:]) for matrix in matrices]
+            matrices[:, block, block] += _element_block(float(lengths[e])) - before
+    free = list(matrices[:, 2:, 2:])
     tip = np.zeros_like(free[0])
     # Follower force, Eq. (6) and (8): p * eta'(1) * d eta(1).
     tip[-2, -1] = 1.0

@@ -20,6 +20,7 @@ from functools import lru_cache
 
 import numpy as np
 from scipy.linalg import cholesky, eigh, solve_triangular
+from scipy.linalg.lapack import dgeev
 
 from beck_monitor.column import Column
 from beck_monitor.fem import (assemble, attachment_positions, bare_beam, mesh,
@@ -100,7 +101,9 @@ class StructuralModel:
         if self.modes is None:
             values = np.linalg.eigvals(np.linalg.solve(self.stiffness, self.load))
         else:
-            values = np.linalg.eigvals(self.load / np.diag(self.stiffness)[:, None])
+            wr, wi, _, _, _ = dgeev(self.load / np.diag(self.stiffness)[:, None],
+                                    compute_vl=0, compute_vr=0)
+            values = wr + 1j * wi
         scale = max(np.max(np.abs(values)), np.finfo(float).tiny)
         real = values[np.abs(values.imag) <= 1e-9 * scale].real
         real = real[real > 1e-12 * scale]
@@ -204,26 +207,26 @@ def reduced_model(column: Column, elements: int = 40, modes: int = 16) -> Struct
     beam = bare_beam(nodes)
     # Ritz basis: the bare modes plus the static deflection under each attachment, which
     # carries its kink (and a rigid support's reaction).
-    statics = []
+    loads = set()
     masses = []
     for m in column.masses:
         n, d = shape_vectors(nodes, m.xi)
         masses.append((m.ratio, n))
-        statics.append(_static_shapes(nodes, m.xi, False))
+        loads.add((m.xi, False))
         if m.rotary > 0.0:
             masses.append((m.rotary, d))
-            statics.append(_static_shapes(nodes, m.xi, True))
+            loads.add((m.xi, True))
     springs = []
     rows = []
     for support in column.supports:
         n, _ = shape_vectors(nodes, support.xi)
-        if support.xi > 0.0:
-            statics.append(_static_shapes(nodes, support.xi, False))
+        loads.add((support.xi, False))
         if support.rigid:
             if np.any(n):
                 rows.append(n)
         else:
             springs.append((support.stiffness, n))
+    statics = [_static_shapes(nodes, xi, moment) for xi, moment in sorted(loads) if xi > 0.0]
     bare = min(2 * elements, modes + RITZ_EXTRA_MODES + len(rows))
     basis = _carried_modes(elements, nodes, bare)
     if statics:
@@ -232,10 +235,27 @@ def reduced_model(column: Column, elements: int = 40, modes: int = 16) -> Struct
         rows = np.array(rows)
         # Keep the part of each basis vector that satisfies the rigid constraints.
         basis = basis - rows.T @ np.linalg.solve(rows @ rows.T, rows @ basis)
+        basis = _independent(basis)
+    elif statics:
+        # Unit scale for the static columns; the bare modes are mass-normalised already.
+        basis[:, bare:] /= np.linalg.norm(basis[:, bare:], axis=0)
+    try:
+        return _ritz(column, beam, basis, masses, springs, modes)
+    except np.linalg.LinAlgError:
+        # Nearly dependent basis vectors (attachments almost on top of each other).
+        return _ritz(column, beam, _independent(basis), masses, springs, modes)
+
+
+def _independent(basis: np.ndarray) -> np.ndarray:
+    """An orthonormal basis of the span of ``basis``, without its empty directions."""
     basis, triangle = np.linalg.qr(basis)
-    # Drop directions the constraints (or coinciding static vectors) left empty.
     strength = np.abs(np.diag(triangle))
-    basis = basis[:, strength > 1e-10 * np.max(strength)]
+    return basis[:, strength > 1e-10 * np.max(strength)]
+
+
+def _ritz(column: Column, beam, basis: np.ndarray, masses: list, springs: list,
+          modes: int) -> StructuralModel:
+    """Rayleigh-Ritz on ``basis``: the first ``modes`` unloaded modes and the projections."""
     ritz_mass = basis.T @ beam.mass @ basis
     ritz_stiffness = basis.T @ beam.bending @ basis + column.kappa * ritz_mass
     for ratio, vector in masses:

@@ -4,9 +4,26 @@ A thin adapter around ``beck_monitor.assessment``: it converts messages and para
 Vehicle, asks the engine for an Assessment whenever the configuration changes, and turns the
 Assessment and the latest thrust into messages. Nothing here knows any mechanics.
 
+Timing. A configuration change (payload message, parameter) runs only the engine's fast path
+(``assess(..., windows=False)``: the search stops at the first instability) and publishes the
+new critical thrust, margin and state at once. The rest is deferred to the diagnostics timer
+and done once per configuration, and only for one that has held for a whole diagnostics period
+(a payload streaming new values never pays for it): the windows beyond the first instability
+(``Assessment.with_windows``) and the sensitivities of the critical thrust
+(``beck_monitor.sensitivity``, several critical-load searches). The service computes either on
+demand when the timer has not yet.
+
+The node is single-threaded, and the executor takes one message per subscription per pass, so
+a payload stream as fast as the rebuild would leave thrust one message per rebuild. Hence:
+payload topics keep only their newest message (a rebuild always answers the latest payload);
+a payload rebuild starts at most once per its own duration (the executor spends at most half
+its time rebuilding; the payload waits on a steady-clock timer meanwhile, newest value wins);
+and the thrust queue holds what arrives during a rebuild or the sensitivities.
+
 Topics (relative, so they can be remapped):
 
-- subscribed with ``qos_profile_sensor_data``: ``thrust`` (std_msgs/Float64, N, negative is
+- subscribed best effort and volatile like ``qos_profile_sensor_data`` (any publisher
+  matches), with the depths explained below: ``thrust`` (std_msgs/Float64, N, negative is
   tension), ``payload`` (geometry_msgs/Inertia: ``m`` kg, ``com.x`` m from the clamped end,
   ``iyy`` kg m^2), ``payload_mass`` and ``payload_position`` (std_msgs/Float64, kg and m);
 - published RELIABLE + TRANSIENT_LOCAL, depth 1: ``stability_margin`` (Float64,
@@ -14,13 +31,15 @@ Topics (relative, so they can be remapped):
   unknown), ``critical_thrust`` (Float64, N);
 - ``/diagnostics`` (diagnostic_msgs/DiagnosticArray), status ``beck_monitor: stability``.
 
-Service ``~/critical_load`` (std_srvs/Trigger) answers the full assessment as JSON.
+Service ``~/critical_load`` (std_srvs/Trigger) answers the full assessment as JSON, with its
+``sensitivity`` (``Sensitivity.to_dict()``).
 """
 
 from __future__ import annotations
 
 import json
 import math
+import time
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -28,6 +47,8 @@ from geometry_msgs.msg import Inertia
 from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult)
 import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
@@ -39,6 +60,7 @@ from std_srvs.srv import Trigger
 
 from beck_monitor import params
 from beck_monitor.assessment import assess, Assessment
+from beck_monitor.sensitivity import Derivative, sensitivities, Sensitivity
 from beck_monitor.stability import State
 from beck_monitor.vehicle import Vehicle
 
@@ -49,6 +71,32 @@ UNKNOWN = 'unknown'
 STATE_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=1,
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+# Thrust arriving while the executor is busy (a rebuild ~5 ms, the once-per-configuration
+# sensitivities ~0.1 s) waits here instead of being dropped: 0.2 s of a 1 kHz stream.
+THRUST_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=200,
+    reliability=qos_profile_sensor_data.reliability,
+    durability=qos_profile_sensor_data.durability)
+
+# Payload values are absolute, so only the newest matters: a rebuild never answers a payload
+# that a later message has already replaced (best effort and volatile like sensor data, so any
+# publisher matches).
+PAYLOAD_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1,
+    reliability=qos_profile_sensor_data.reliability,
+    durability=qos_profile_sensor_data.durability)
+
+# rclpy's default QoS-event handlers warn of a peer with incompatible QoS or type. These
+# readers (best effort, volatile) accept every writer and these writers (reliable, transient
+# local) satisfy every reader, and a mistyped peer is reported by the peer too; but each
+# handler is a waitable the executor adds to every wait, which at 1 kHz thrust cost about 40 %
+# of the node's CPU (bench/latency.py).
+_NO_PUBLISHER_EVENTS = PublisherEventCallbacks(use_default_callbacks=False)
+_NO_SUBSCRIPTION_EVENTS = SubscriptionEventCallbacks(use_default_callbacks=False)
+
+SENSITIVITY_KEYS = ('d_critical_thrust_d_payload_mass', 'd_critical_thrust_d_payload_position',
+                    'd_critical_thrust_d_support_stiffness')
 
 # Parameters whose change needs a new Assessment; monitor.* only changes how results are shown.
 _MODEL_PREFIXES = ('vehicle.', 'payload.', 'support.', 'model.')
@@ -97,6 +145,12 @@ def _kilonewtons(thrust: float) -> str:
     return f'{thrust / 1e3:.2f} kN'
 
 
+def _derivative(derivative: Derivative) -> str:
+    if derivative.value is None:
+        return f'none ({derivative.reason})'
+    return _number(derivative.value)
+
+
 class StabilityMonitor(Node):
     """Publishes the stability margin and state of the hull at the measured thrust.
 
@@ -109,10 +163,21 @@ class StabilityMonitor(Node):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__(params.NODE_NAME, **kwargs)
         self._assessment: Assessment | None = None
+        # Counts configurations: the key of everything computed once per configuration.
+        self._generation = 0
+        # The generation at the previous diagnostics tick: equal means it held for a period.
+        self._generation_at_tick: int | None = None
+        self._sensitivity: tuple[int, Sensitivity | str] | None = None
+        # state_at beyond the critical thrust is an eigenproblem; repeated thrusts reuse it.
+        self._state_cache: tuple[Assessment, float, State] | None = None
+        self._rebuild_seconds: float | None = None
         self._settings = params.ModelSettings()
         self._model_error: str | None = None
-        # The payload last reported on a topic; None while the parameters' initial payload holds.
+        # The payload last reported on a topic (mass, position, rotary inertia); None while the
+        # parameters' payload holds. Ahead of the model while a payload rebuild is deferred.
         self._payload_override: tuple[float, float, float] | None = None
+        # Steady time (s) before which a payload rebuild waits (see the module docstring).
+        self._next_rebuild = 0.0
         self._thrust: float | None = None
         self._thrust_stamp = None
         self._rebuilds = 0
@@ -121,23 +186,33 @@ class StabilityMonitor(Node):
 
         startup_errors = self._declare_parameters()
 
-        self._margin_pub = self.create_publisher(Float64, 'stability_margin', STATE_QOS)
-        self._state_pub = self.create_publisher(String, 'stability_state', STATE_QOS)
-        self._critical_pub = self.create_publisher(Float64, 'critical_thrust', STATE_QOS)
-        # diagnostic_updater's convention: absolute topic, reliable, volatile, depth 1.
+        def publisher(kind: Any, topic: str, qos: QoSProfile | int) -> Any:
+            return self.create_publisher(kind, topic, qos, event_callbacks=_NO_PUBLISHER_EVENTS)
+
+        def subscribe(kind: Any, topic: str, callback: Any, qos: QoSProfile) -> None:
+            self.create_subscription(
+                kind, topic, callback, qos, event_callbacks=_NO_SUBSCRIPTION_EVENTS)
+
+        self._margin_pub = publisher(Float64, 'stability_margin', STATE_QOS)
+        self._state_pub = publisher(String, 'stability_state', STATE_QOS)
+        self._critical_pub = publisher(Float64, 'critical_thrust', STATE_QOS)
+        # diagnostic_updater's convention: absolute topic, reliable, volatile, depth 1. Its
+        # readers may ask for more than volatile, so it keeps rclpy's warnings.
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 1)
 
-        self.create_subscription(Float64, 'thrust', self._on_thrust, qos_profile_sensor_data)
-        self.create_subscription(Inertia, 'payload', self._on_payload, qos_profile_sensor_data)
-        self.create_subscription(
-            Float64, 'payload_mass', self._on_payload_mass, qos_profile_sensor_data)
-        self.create_subscription(
-            Float64, 'payload_position', self._on_payload_position, qos_profile_sensor_data)
+        subscribe(Float64, 'thrust', self._on_thrust, THRUST_QOS)
+        subscribe(Inertia, 'payload', self._on_payload, PAYLOAD_QOS)
+        subscribe(Float64, 'payload_mass', self._on_payload_mass, PAYLOAD_QOS)
+        subscribe(Float64, 'payload_position', self._on_payload_position, PAYLOAD_QOS)
         self.create_service(Trigger, '~/critical_load', self._on_critical_load)
 
         self._diagnostics_timer = None
         self._stale_timer = None
         self._restart_timers()
+        # One-shot (reset when a payload rebuild is deferred); steady, as it paces CPU time.
+        self._rebuild_timer = self.create_timer(
+            1.0, self._on_rebuild_timer, clock=Clock(clock_type=ClockType.STEADY_TIME),
+            autostart=False)
 
         # Registered after declaration so the callbacks see only runtime changes.
         self.add_pre_set_parameters_callback(self._pre_set_parameters)
@@ -202,7 +277,7 @@ class StabilityMonitor(Node):
         self.get_logger().info(
             f'beck_monitor ready: critical thrust {a.critical_thrust:.1f} N ({mode}{frequency}), '
             f'payload {vehicle.payload_mass:g} kg at {vehicle.payload_position:g} m, '
-            f'model built in {1e3 * a.build_seconds:.1f} ms')
+            f'model built in {1e3 * self._rebuild_seconds:.1f} ms')
 
     def _pre_set_parameters(self, parameters: list[Parameter]) -> list[Parameter]:
         # `ros2 param set ... vehicle.length 7` arrives as an integer; take it as the double
@@ -250,6 +325,7 @@ class StabilityMonitor(Node):
                 return
             self._settings = params.model_settings_from(values)
             self._model_error = None
+            self._rebuild_timer.cancel()  # the rebuild below takes any deferred payload too
             self._rebuild(vehicle)
         self._publish_state()
 
@@ -259,7 +335,7 @@ class StabilityMonitor(Node):
                 self.destroy_timer(timer)
         period = self.get_parameter('monitor.diagnostics_period').value
         timeout = self.get_parameter('monitor.stale_timeout').value
-        self._diagnostics_timer = self.create_timer(period, self._publish_diagnostics)
+        self._diagnostics_timer = self.create_timer(period, self._on_diagnostics_timer)
         # Checked a few times per timeout so 'unknown' follows within a fraction of it.
         self._stale_timer = self.create_timer(
             min(0.1, max(0.01, timeout / 4.0)), self._publish_state)
@@ -268,17 +344,63 @@ class StabilityMonitor(Node):
 
     def _rebuild(self, vehicle: Vehicle) -> bool:
         try:
-            assessment = assess(vehicle, self._settings)
+            assessment = assess(vehicle, self._settings, windows=False)
         except Exception as error:  # noqa: B902 - a failed rebuild must not take the node down
             self._model_error = self._model_error or f'model rebuild failed: {error}'
             self.get_logger().error(
                 f'model rebuild failed, keeping the previous model: {error!r}')
             return False
         self._assessment = assessment
+        self._generation += 1
         self._rebuilds += 1
+        self._rebuild_seconds = assessment.build_seconds
+        self._next_rebuild = time.monotonic() + assessment.build_seconds
         self._publish(self._critical_pub, Float64(data=float(assessment.critical_thrust)))
         self._publish_state(force=True)
         return True
+
+    def _complete(self) -> Assessment:
+        """The current assessment with every window, computed once per configuration."""
+        fast = self._assessment
+        if not fast.complete:
+            self._assessment = fast.with_windows()
+            # The full search may place the first boundary elsewhere within its tolerance;
+            # the outputs then follow the assessment the service and diagnostics report.
+            if self._assessment.critical_thrust != fast.critical_thrust:
+                self._publish(self._critical_pub,
+                              Float64(data=float(self._assessment.critical_thrust)))
+                self._publish_state(force=True)
+        return self._assessment
+
+    def _current_sensitivity(self) -> Sensitivity | str | None:
+        """The sensitivities of the current configuration (a str: why they failed), if known."""
+        if self._sensitivity is None or self._sensitivity[0] != self._generation:
+            return None
+        return self._sensitivity[1]
+
+    def _compute_sensitivity(self) -> Sensitivity | str:
+        known = self._current_sensitivity()
+        if known is not None:
+            return known
+        try:
+            answer: Sensitivity | str = sensitivities(self._assessment.vehicle, self._settings)
+        except Exception as error:  # noqa: B902 - diagnostics must not take the node down
+            answer = f'sensitivities failed: {error}'
+            self.get_logger().error(f'sensitivities failed: {error!r}')
+        self._sensitivity = (self._generation, answer)
+        return answer
+
+    def _on_diagnostics_timer(self) -> None:
+        # The deferred work runs only for a configuration that held since the previous tick.
+        if self._assessment is not None and self._generation == self._generation_at_tick:
+            try:
+                self._complete()
+            except Exception as error:  # noqa: B902 - the fast-path result stays valid
+                self.get_logger().error(
+                    f'stability windows failed: {error!r}', throttle_duration_sec=10.0)
+            self._compute_sensitivity()
+        self._generation_at_tick = self._generation
+        self._publish_diagnostics()
 
     # Inputs ---------------------------------------------------------------------------------
 
@@ -308,7 +430,8 @@ class StabilityMonitor(Node):
                 'payload message ignored: no valid model to apply it to',
                 throttle_duration_sec=1.0)
             return
-        current = self._assessment.vehicle
+        # The newest payload, which a deferred rebuild has not yet applied to the model.
+        current = self._payload_vehicle()
         try:
             vehicle = current.with_payload(**payload)
         except ValueError as error:
@@ -320,8 +443,30 @@ class StabilityMonitor(Node):
             return
         new = (vehicle.payload_mass, vehicle.payload_position, vehicle.payload_rotary_inertia)
         old = (current.payload_mass, current.payload_position, current.payload_rotary_inertia)
-        if new != old and self._rebuild(vehicle):
-            self._payload_override = new
+        if new == old:
+            return
+        self._payload_override = new
+        wait = self._next_rebuild - time.monotonic()
+        if wait <= 0.0:
+            self._rebuild_timer.cancel()
+            self._rebuild(vehicle)
+        elif self._rebuild_timer.is_canceled():
+            self._rebuild_timer.timer_period_ns = int(wait * 1e9)
+            self._rebuild_timer.reset()
+
+    def _payload_vehicle(self) -> Vehicle:
+        """The model's vehicle carrying the newest payload received."""
+        vehicle = self._assessment.vehicle
+        if self._payload_override is None:
+            return vehicle
+        mass, position, rotary_inertia = self._payload_override
+        return vehicle.with_payload(mass, position, rotary_inertia)
+
+    def _on_rebuild_timer(self) -> None:
+        self._rebuild_timer.cancel()
+        vehicle = self._payload_vehicle()
+        if vehicle != self._assessment.vehicle:
+            self._rebuild(vehicle)
 
     # Outputs --------------------------------------------------------------------------------
 
@@ -338,15 +483,23 @@ class StabilityMonitor(Node):
         age = (self.get_clock().now() - self._thrust_stamp).nanoseconds * 1e-9
         return age if age > self.get_parameter('monitor.stale_timeout').value else None
 
-    def _state(self) -> str:
-        if self._assessment is None or self._thrust is None or self._stale_age() is not None:
+    def _state_at_thrust(self) -> State:
+        a, thrust = self._assessment, self._thrust
+        cache = self._state_cache
+        if cache is None or cache[0] is not a or cache[1] != thrust:
+            cache = self._state_cache = (a, thrust, a.state_at(thrust))
+        return cache[2]
+
+    def _state(self, age: float | None) -> str:
+        if self._assessment is None or self._thrust is None or age is not None:
             return UNKNOWN
-        return self._assessment.state_at(self._thrust).value
+        return self._state_at_thrust().value
 
     def _publish_state(self, force: bool = False) -> None:
         """Publish margin and state on new data (force) and whenever state or level changes."""
-        state = self._state()
-        level = self._level_and_message()[0]
+        age = self._stale_age()
+        state = self._state(age)
+        level = self._level_and_message(age)[0]
         changed = (state, level) != self._last_published
         if not (force or changed):
             return
@@ -358,22 +511,23 @@ class StabilityMonitor(Node):
             self._last_published = (state, level)
             self._publish_diagnostics()
 
-    def _level_and_message(self) -> tuple[int, str]:
+    def _level_and_message(self, age: float | None) -> tuple[int, str]:
         a = self._assessment
         if a is None:
             return DiagnosticStatus.ERROR, f'No valid model: {self._model_error}.'
         if self._thrust is None:
             return DiagnosticStatus.STALE, 'No thrust received yet.'
-        age = self._stale_age()
         if age is not None:
             timeout = self.get_parameter('monitor.stale_timeout').value
             return DiagnosticStatus.STALE, f'No thrust for {age:.1f} s (timeout {timeout:g} s).'
         thrust = self._thrust
-        state = a.state_at(thrust)
+        # Beyond the critical thrust this is the state at that very load (the spectrum there
+        # while the windows are not complete), so a restabilised window is told correctly.
+        state = self._state_at_thrust()
         if math.isinf(a.critical_thrust):
             return DiagnosticStatus.OK, (
                 f'Stable at thrust {_kilonewtons(thrust)}; no instability up to the searched '
-                f'load of {_kilonewtons(a.windows[-1].end)}.')
+                f'load of {_kilonewtons(a.vehicle.load_to_thrust(a.result.p_max))}.')
         critical = f'{_kilonewtons(a.critical_thrust)} ({a.mode.value})'
         if state is not State.STABLE:
             return DiagnosticStatus.ERROR, (
@@ -394,11 +548,12 @@ class StabilityMonitor(Node):
             f'{critical}.')
 
     def _publish_diagnostics(self) -> None:
-        level, message = self._level_and_message()
+        age = self._stale_age()
+        level, message = self._level_and_message(age)
         a = self._assessment
         vehicle = None if a is None else a.vehicle
         values = {
-            'state': self._state(),
+            'state': self._state(age),
             'thrust_n': _number(self._thrust),
             'critical_thrust_n': _number(None if a is None else a.critical_thrust),
             'margin': _number(
@@ -409,11 +564,14 @@ class StabilityMonitor(Node):
             'payload_position_m': _number(None if vehicle is None else vehicle.payload_position),
             'payload_rotary_inertia_kg_m2': _number(
                 None if vehicle is None else vehicle.payload_rotary_inertia),
-            'last_rebuild_ms': _number(None if a is None else 1e3 * a.build_seconds, 3),
+            'last_rebuild_ms': _number(
+                None if self._rebuild_seconds is None else 1e3 * self._rebuild_seconds, 3),
             'rebuilds': str(self._rebuilds),
+            'windows_complete': 'none' if a is None else str(a.complete).lower(),
             'rejected_messages': str(self._rejected['thrust'] + self._rejected['payload']),
         }
         values.update({f'rejected_{kind}': str(count) for kind, count in self._rejected.items()})
+        values.update(self._sensitivity_values())
         status = DiagnosticStatus(
             level=level, name=STATUS_NAME, message=message,
             hardware_id=self.get_parameter('monitor.hardware_id').value,
@@ -422,6 +580,20 @@ class StabilityMonitor(Node):
         array.header.stamp = self.get_clock().now().to_msg()
         self._publish(self._diagnostics_pub, array)
 
+    def _sensitivity_values(self) -> dict[str, str]:
+        if self._assessment is None:
+            pending = 'not computed: no valid model'
+        else:
+            pending = ('not computed yet: once the configuration has held for one '
+                       'diagnostics period, or on a ~/critical_load request')
+        known = self._current_sensitivity()
+        if known is None or isinstance(known, str):
+            reason = pending if known is None else known
+            return {**{key: reason for key in SENSITIVITY_KEYS}, 'sensitivity_hint': reason}
+        answer = {key: _derivative(getattr(known, key)) for key in SENSITIVITY_KEYS}
+        answer['sensitivity_hint'] = known.hint()
+        return answer
+
     def _on_critical_load(self, request: Trigger.Request,
                           response: Trigger.Response) -> Trigger.Response:
         if self._assessment is None:
@@ -429,8 +601,17 @@ class StabilityMonitor(Node):
             response.message = f'no valid model: {self._model_error}'
             return response
         thrust = 0.0 if self._thrust is None else self._thrust
+        try:
+            report = self._complete().to_dict(thrust)
+        except Exception as error:  # noqa: B902 - answer the failure instead of crashing
+            response.success = False
+            response.message = f'stability windows failed: {error}'
+            return response
+        sensitivity = self._compute_sensitivity()
+        report['sensitivity'] = (sensitivity.to_dict() if isinstance(sensitivity, Sensitivity)
+                                 else {'error': sensitivity})
         response.success = True
-        response.message = json.dumps(self._assessment.to_dict(thrust))
+        response.message = json.dumps(report)
         return response
 
 

@@ -17,10 +17,17 @@ Divergence can start or end only where K - p L is singular; those loads are comp
   smooth through the coalescence, where the frequencies themselves are not;
 - damped: the largest real parts of lambda, which cross zero at every flutter boundary.
 
-A window narrower than the grid step leaves a slot close to zero at some sample. Wherever a
-slot is within one linear step of zero (|f_i| <= 1.5 max |f_i - f_i+-1|), the neighbouring
-intervals are sampled again four times finer, down to ``resolution``, so every window wider
-than ``resolution`` is found. Boundaries are then bisected to ``tolerance``.
+One slot changing sign between two different states is one boundary. Anything else sends
+the interval back to be sampled four times finer, down to ``resolution``: a slot that dips
+towards zero and turns back (a parabola through neighbouring samples shows it: a window
+narrower than the step), two slots changing sign in one interval, or a sign change between
+equal states (a window that opens and closes between two samples). So every window wider
+than ``resolution`` (1e-3 in p) is found. Boundaries are then located to ``tolerance`` by
+regula falsi on the slot that changes sign.
+
+The grid step is 2.0 for the whole window sequence and 4.0 when only the first instability
+is wanted; 300 random configurations (masses with rotary inertia, elastic and rigid supports,
+foundation, damping) give the same windows as a 0.2 grid.
 """
 
 from __future__ import annotations
@@ -35,7 +42,7 @@ from scipy.linalg.lapack import dgeev
 from beck_monitor.model import StructuralModel
 
 DEFAULT_P_MAX = 150.0
-DEFAULT_STEP = 1.0
+DEFAULT_STEP = 2.0
 # The first instability alone: a coarser grid, since only the stable stretch before it is
 # scanned, where the coalescence functions are smooth; tests compare it with the fine grid.
 FIRST_STEP = 4.0
@@ -119,17 +126,17 @@ class Spectrum:
     state: State
 
 
+_SQRT_EPS = math.sqrt(np.finfo(float).eps)
+
+
 def _undamped_states(w: np.ndarray) -> np.ndarray:
     magnitude = np.abs(w)
-    top = np.max(magnitude, axis=1, keepdims=True)
+    top = magnitude.max(axis=1, keepdims=True)
     # Near a coalescence the imaginary parts carry round-off of order sqrt(eps |A| |w|).
-    tol = 10.0 * np.sqrt(np.finfo(float).eps * top * np.maximum(magnitude, 1.0))
-    complex_pair = np.any(np.abs(w.imag) > tol, axis=1)
-    negative = np.any(w.real < -1e-12 * top, axis=1)
-    states = np.zeros(w.shape[0], dtype=int)
-    states[negative] = _DIVERGENCE
-    states[complex_pair] = _FLUTTER
-    return states
+    tol = (10.0 * _SQRT_EPS) * np.sqrt(top * np.maximum(magnitude, 1.0))
+    complex_pair = (np.abs(w.imag) > tol).any(axis=1)
+    negative = (w.real < -1e-12 * top).any(axis=1)
+    return np.where(complex_pair, _FLUTTER, np.where(negative, _DIVERGENCE, _STABLE))
 
 
 def _damped_states(lam: np.ndarray) -> np.ndarray:
@@ -158,11 +165,7 @@ class _Sampler:
         if self.model.damped:
             return float(self(np.array([load]))[1][0, j])
         self.count += 1
-        wr, wi, _, _, info = dgeev(self.model.stiffness - load * self.model.load,
-                                   compute_vl=0, compute_vr=0)
-        if info != 0:
-            raise np.linalg.LinAlgError(f'eigenvalues did not converge at p = {load!r}')
-        w = np.sort(wr + 1j * wi)
+        w = np.sort(_eigenvalues(self.model.stiffness - load * self.model.load))
         gap = w[j + 1] - w[j]
         scale = abs(w[j + 1]) + abs(w[j]) + 1.0
         return float((gap * gap).real / (scale * scale))
@@ -210,27 +213,30 @@ def _dips(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Per interval (x[i], x[i+1]): does a parabola through three neighbouring samples dip
     towards zero inside it by more than half the smaller end value (two close roots)?"""
     n = x.size
-    flag = np.zeros(n - 1, dtype=bool)
+    flag = np.zeros(max(n - 1, 0), dtype=bool)
     if n < 3:
         return flag
-    x0, x1, x2 = x[:-2, None], x[1:-1, None], x[2:, None]
     y0, y1, y2 = y[:-2], y[1:-1], y[2:]
-    d01 = (y1 - y0) / (x1 - x0)
-    d12 = (y2 - y1) / (x2 - x1)
-    a = (d12 - d01) / (x2 - x0)
-    b = d01 - a * (x0 + x1)
-    with np.errstate(divide='ignore', invalid='ignore'):
-        xv = -b / (2.0 * a)
-    yv = y1 + (xv - x1) * (d01 + a * (xv - x0))
-    opens = np.isfinite(xv) & np.all(np.isfinite([y0, y1, y2]), axis=0)
-    # A dip towards zero: the parabola turns back towards the sign of the samples.
-    towards = opens & (np.sign(a) == np.sign(y1)) & (np.sign(y0) == np.sign(y1)) & (
-        np.sign(y2) == np.sign(y1))
-    deep = towards & (np.abs(yv) < 0.5 * np.minimum(np.abs(y0), np.abs(y2)))
-    deep |= towards & (np.sign(yv) != np.sign(y1))
-    for k, (lo, hi) in enumerate(((x0, x1), (x1, x2))):
-        inside = deep & (xv >= lo) & (xv <= hi)
-        flag[k:n - 2 + k] |= np.any(inside, axis=1)
+    h0 = (x[1:-1] - x[:-2])[:, None]
+    h1 = (x[2:] - x[1:-1])[:, None]
+    d01 = (y1 - y0) / h0
+    a = ((y2 - y1) / h1 - d01) / (h0 + h1)
+    sign = np.sign(y1)
+    # Only a parabola curving back towards the samples' own side can dip towards zero
+    # (NaN compares false, so missing slots drop out here).
+    i, k = np.nonzero((np.sign(a) == sign) & (np.sign(y0) == sign) & (np.sign(y2) == sign))
+    if i.size == 0:
+        return flag
+    x0, x1 = x[i], x[i + 1]
+    a, d01, y1 = a[i, k], d01[i, k], y1[i, k]
+    vertex = 0.5 * (x0 + x1) - d01 / (2.0 * a)
+    bottom = y1 + (vertex - x1) * (d01 + a * (vertex - x0))
+    deep = (np.abs(bottom) < 0.5 * np.minimum(np.abs(y0[i, k]), np.abs(y2[i, k]))) | (
+        np.sign(bottom) != sign[i, k])
+    left = deep & (vertex >= x0) & (vertex <= x1)
+    right = deep & (vertex > x1) & (vertex <= x[i + 2])
+    flag[i[left]] = True
+    flag[i[right] + 1] = True
     return flag
 
 
@@ -317,10 +323,22 @@ def _locate(sampler: _Sampler, a: float, b: float, sa: tuple[int, np.ndarray],
     return _bisect(sampler, a, b, sa[0], tolerance)
 
 
+def _eigenvalues(matrix: np.ndarray) -> np.ndarray:
+    """Eigenvalues of one small matrix straight from LAPACK (numpy's wrapper costs more)."""
+    wr, wi, _, _, info = dgeev(matrix, compute_vl=0, compute_vr=0)
+    if info != 0:
+        raise np.linalg.LinAlgError('eigenvalues did not converge')
+    return wr + 1j * wi
+
+
 def _onset_frequency(model: StructuralModel, load: float, state: State) -> float:
     if state is State.DIVERGENCE:
         return 0.0
-    lam = model.exponents(np.array([load]))[0]
+    if model.damped:
+        lam = model.exponents(np.array([load]))[0]
+    else:
+        root = 1j * np.sqrt(_eigenvalues(model.stiffness - load * model.load))
+        lam = np.concatenate([root, -root])
     unstable = lam[np.abs(lam.imag) > 0.0]
     return float(abs(unstable[np.argmax(unstable.real)].imag))
 
@@ -389,7 +407,7 @@ def stability_windows(model: StructuralModel, p_max: float = DEFAULT_P_MAX, *,
                 count = min(_REFINE, int(math.ceil(width / resolution)))
                 pending.append(np.linspace(local[i], local[i + 1], count + 1))
 
-    chunk = 4 if stop_at_first else loads.size
+    chunk = 3 if stop_at_first else loads.size
     for first in range(0, loads.size - 1, chunk):
         scan(loads[first:first + chunk + 1])
         if stop_at_first and any(s != _STABLE for s, _ in cache.values()):
