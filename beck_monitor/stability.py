@@ -174,8 +174,7 @@ class _Sampler:
         loads = np.asarray(loads, dtype=float)
         self.count += loads.size
         if self.model.damped:
-            lam = np.linalg.eigvals(self.model.state_matrices(loads))
-            states = _damped_states(lam)
+            lam, states = _eigen_states(self.model, loads)
             # Upper half plane once per pair; the largest real parts are the slots.
             real = np.where(lam.imag >= 0.0, lam.real, -np.inf)
             slots = -np.sort(-real, axis=1)[:, :4]
@@ -185,9 +184,9 @@ class _Sampler:
             # The reduced model is diagonal when unloaded.
             self.count -= 1
             w = np.diag(self.model.stiffness)[None].astype(complex)
+            states = np.zeros(1, dtype=int)
         else:
-            w = np.linalg.eigvals(self.model.dynamic_matrices(loads)).astype(complex)
-        states = _undamped_states(w)
+            w, states = _eigen_states(self.model, loads)
         # numpy sorts complex numbers by real part, then imaginary part.
         w = np.sort(w, axis=1)
         gap = w[:, 1:] - w[:, :-1]
@@ -195,16 +194,36 @@ class _Sampler:
         return states, (gap * gap).real / (scale * scale)
 
 
+def _eigen_states(model: StructuralModel, loads: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eigenvalues (Omega^2 undamped, lambda damped) at each load, and the state codes.
+
+    The full model's matrices reach |A| ~ N^4 through their highest modes, which would set
+    the round-off tolerance far above the low eigenvalues that decide stability; there the
+    eigenvalues of A^-1 are classified instead: the slowest modes become the largest, and
+    signs and complex pairs are the same.
+    """
+    undamped = not model.damped
+    matrices = model.dynamic_matrices(loads) if undamped else model.state_matrices(loads)
+    classify = _undamped_states if undamped else _damped_states
+    if model.modes is not None:
+        values = np.linalg.eigvals(matrices).astype(complex)
+        return values, classify(values)
+    inverse = np.linalg.eigvals(np.linalg.inv(matrices)).astype(complex)
+    return 1.0 / inverse, classify(inverse)
+
+
 def spectrum(model: StructuralModel, load: float) -> Spectrum:
     """Eigenvalues lambda (motion exp(lambda tau)) and the state at one load."""
     load = float(load)
     if not math.isfinite(load):
         raise ValueError(f'load must be finite, got {load!r}')
-    lam = model.exponents(np.array([load]))
+    values, codes = _eigen_states(model, np.array([load]))
     if model.damped:
-        code = _damped_states(lam)[0]
+        lam = values
     else:
-        code = _undamped_states(model.omega_squared(np.array([load])))[0]
+        root = 1j * np.sqrt(values)
+        lam = np.concatenate([root, -root], axis=1)
+    code = codes[0]
     order = np.lexsort((lam[0].imag, -lam[0].real))
     return Spectrum(load, lam[0][order], _STATES[code])
 
@@ -335,9 +354,9 @@ def _onset_frequency(model: StructuralModel, load: float, state: State) -> float
     if state is State.DIVERGENCE:
         return 0.0
     if model.damped:
-        lam = model.exponents(np.array([load]))[0]
+        lam = _eigen_states(model, np.array([load]))[0][0]
     else:
-        root = 1j * np.sqrt(_eigenvalues(model.stiffness - load * model.load))
+        root = 1j * np.sqrt(_eigen_states(model, np.array([load]))[0][0])
         lam = np.concatenate([root, -root])
     unstable = lam[np.abs(lam.imag) > 0.0]
     return float(abs(unstable[np.argmax(unstable.real)].imag))

@@ -172,9 +172,21 @@ def test_reduced_model_agrees_with_the_full_model(column):
         assert a.end == pytest.approx(b.end, rel=2e-3)
 
 
+def test_full_model_divergence_onset_is_the_exact_singular_load():
+    """A divergence boundary is where K - pL is singular, whatever the mass: the full
+    model's classification must not lag behind it through its largest eigenvalues."""
+    tip = (Support(1.0, 39.3),)
+    supported = Column(kappa=2.36, masses=(PointMass(1.0, 0.0625),), supports=tip)
+    heavier = Column(kappa=2.36, masses=(PointMass(1.0, 0.25),), supports=tip)
+    loads = [critical_load(build_model(c, 40, None)).critical_load for c in (supported, heavier)]
+    assert loads[0] == pytest.approx(loads[1], rel=1e-7)
+    assert loads[0] == pytest.approx(build_model(supported, 40, None).divergence_loads()[0],
+                                     rel=1e-6)
+
+
 def test_critical_load_converges_with_the_number_of_elements():
     column = OFF_NODE[0]
-    loads = [windows(column, None, elements=n).critical_load for n in (5, 10, 20, 40)]
+    loads = [windows(column, None, elements=n).critical_load for n in (5, 10, 20, 40, 80)]
     changes = np.abs(np.diff(loads))
     assert np.all(changes[1:] < changes[:-1])
     assert changes[-1] < 1e-4 * loads[-1]
