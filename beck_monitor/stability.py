@@ -159,6 +159,7 @@ class _Sampler:
     def __init__(self, model: StructuralModel) -> None:
         self.model = model
         self.count = 0
+        self.pair: tuple[float, float] | None = None
 
     def slot(self, load: float, j: int) -> float:
         """One slot function at one load: the root finder's evaluation, no classification."""
@@ -166,6 +167,8 @@ class _Sampler:
             return float(self(np.array([load]))[1][0, j])
         self.count += 1
         w = np.sort(_eigenvalues(self.model.stiffness - load * self.model.load))
+        # At a coalescence the pair's common frequency is the flutter frequency.
+        self.pair = (load, math.sqrt(max(0.5 * (w[j] + w[j + 1]).real, 0.0)))
         gap = w[j + 1] - w[j]
         scale = abs(w[j + 1]) + abs(w[j]) + 1.0
         return float((gap * gap).real / (scale * scale))
@@ -434,6 +437,7 @@ def stability_windows(model: StructuralModel, p_max: float = DEFAULT_P_MAX, *,
     points = sorted(cache)
 
     boundaries: list[float] = []
+    frequencies: list[float | None] = []
     windows_states = [_STATES[cache[points[0]][0]]]
     for a, b in zip(points, points[1:]):
         sa, sb = cache[a], cache[b]
@@ -443,7 +447,12 @@ def stability_windows(model: StructuralModel, p_max: float = DEFAULT_P_MAX, *,
         if inside and b - a <= 2.0 * eps * max(1.0, b) * 1.01:
             edge = inside[0]
         else:
+            sampler.pair = None
             edge = _locate(sampler, a, b, sa, sb, tolerance)
+        pair = sampler.pair
+        frequencies.append(pair[1] if pair and abs(pair[0] - edge) <= tolerance * max(
+            1.0, edge) else None)
+        sampler.pair = None
         boundaries.append(float(edge))
         windows_states.append(_STATES[sb[0]])
         if stop_at_first:
@@ -459,8 +468,11 @@ def stability_windows(model: StructuralModel, p_max: float = DEFAULT_P_MAX, *,
         return StabilityResult(None, None, None, windows, p_max, resolution, tolerance,
                                sampler.count)
     load, mode = critical
-    probe = load * (1.0 + 2.0 * tolerance) + 2.0 * tolerance
-    return StabilityResult(load, mode, _onset_frequency(model, probe, mode), windows, p_max,
+    frequency = frequencies[boundaries.index(load)] if load in boundaries else None
+    if frequency is None or mode is not State.FLUTTER or model.damped:
+        probe = load * (1.0 + 2.0 * tolerance) + 2.0 * tolerance
+        frequency = _onset_frequency(model, probe, mode)
+    return StabilityResult(load, mode, frequency, windows, p_max,
                            resolution, tolerance, sampler.count)
 
 
