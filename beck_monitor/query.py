@@ -129,9 +129,6 @@ def build_parser() -> argparse.ArgumentParser:
                         help='payload position from the clamped end, m (physical case)')
     parser.add_argument('--batch', metavar='FILE',
                         help="JSON lines of dimensionless cases ('-' for standard input)")
-    parser.add_argument('--sensitivity', action='store_true',
-                        help='add derivatives of the critical load with respect to the payload'
-                             ' mass and position and the support stiffness')
     parser.add_argument('--json', action='store_true', help='print one JSON object')
     return parser
 
@@ -266,8 +263,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         answer.update({key: physical[key] for key in (
             'critical_thrust_n', 'margin', 'state', 'flutter_frequency_hz', 'thrust_n')})
         answer['windows_n'] = physical['windows']
-        if args.sensitivity:
-            answer['sensitivity'] = sensitivities(vehicle, settings).to_dict()
+        answer['sensitivity'] = sensitivities(vehicle, settings).to_dict()
     else:
         if args.payload_mass is not None or args.payload_position is not None:
             parser.error('--payload-mass and --payload-position need --params FILE')
@@ -281,8 +277,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 args.elements or 40, 16 if args.modes is None else _chosen_modes(args.modes),
                 p_max)
             answer = solve_case(column, settings.elements, settings.modes, settings.p_max)
-            if args.sensitivity:
-                answer['sensitivity'] = column_sensitivities(column, settings).to_dict()
+            answer['sensitivity'] = column_sensitivities(column, settings).to_dict()
         except ValueError as error:
             parser.error(str(error))
     if args.json:
