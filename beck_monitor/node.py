@@ -181,6 +181,7 @@ class StabilityMonitor(Node):
         self._thrust: float | None = None
         self._thrust_stamp = None
         self._rebuilds = 0
+        self._thrust_messages = 0
         self._rejected = {'thrust': 0, 'payload': 0, 'parameters': 0}
         self._last_published: tuple[str, int] | None = None
 
@@ -413,6 +414,7 @@ class StabilityMonitor(Node):
             return
         self._thrust = msg.data
         self._thrust_stamp = self.get_clock().now()
+        self._thrust_messages += 1
         self._publish_state(force=True)
 
     def _on_payload(self, msg: Inertia) -> None:
@@ -567,6 +569,7 @@ class StabilityMonitor(Node):
             'last_rebuild_ms': _number(
                 None if self._rebuild_seconds is None else 1e3 * self._rebuild_seconds, 3),
             'rebuilds': str(self._rebuilds),
+            'thrust_messages': str(self._thrust_messages),
             'windows_complete': 'none' if a is None else str(a.complete).lower(),
             'rejected_messages': str(self._rejected['thrust'] + self._rejected['payload']),
         }

@@ -10,15 +10,16 @@ How a margin is matched to the payload it answers (no data is encoded in the mes
 - the payload messages cycle through K = 64 distinct positions (same mass, no rotary inertia),
   so every message differs from the one before and, if the node takes it, triggers a rebuild;
 - before the run, ``beck_monitor.assessment.assess`` computes, on the vehicle of the same
-  config file, the critical thrust of each position, hence the margin 1 - THRUST / critical
-  the node must publish for it; an arriving ``stability_margin`` (or ``critical_thrust``)
-  value therefore names the position it was computed for (nearest, within 1e-9 relative);
+  config file and with the node's fast path (``windows=False``), the critical thrust of each
+  position, hence the margin 1 - THRUST / critical the node must publish for it; an arriving
+  ``stability_margin`` (or ``critical_thrust``) value therefore names the position it was
+  computed for (nearest, within 1e-9 relative);
 - the first margin naming a position different from the previous margin's is the updated
   margin; it answers the latest payload message with that position sent before its arrival.
   This is exact while the latency is below K / 200 Hz = 320 ms (beyond that the attribution
   could alias to a later message and understate the latency; any latency above 250 ms is
-  flagged). Payload messages whose position never appears were dropped (sensor-data QoS keeps
-  the 5 newest; a busy node skips the rest).
+  flagged). Payload messages whose position never appears were skipped (the node keeps only
+  the newest payload and paces its rebuilds, so a stream faster than it cannot queue up).
 
 Two latency figures are printed: per answered payload message, and per sent message the time
 until the published margin reflects it *or a newer payload* (the staleness of the output; this
@@ -28,6 +29,8 @@ the arrival time includes this process's executor (one thread, sharing the two c
 Messages: the node publishes one margin per thrust message it takes plus one per rebuild
 (``rebuilds`` from ``/diagnostics``), so margin loss = thrust sent + rebuilds - margins
 received (thrust dropped by the node's queue and margins lost in transport both count).
+The CPU time of the node (``/proc/PID/stat``) and of this process over the run are printed
+too, with the load average: on a busy machine the node loses thrust for want of a core.
 
 Memory: VmRSS of the node every 0.5 s, VmHWM at the end; flat means the RSS grows by at most
 2 MiB from the first quarter of the run (a warm-up: allocator, caches) to its end; the growth
@@ -72,6 +75,16 @@ def _proc_kib(pid: int, key: str) -> int | None:
     except OSError:
         return None
     return None
+
+
+def _cpu_seconds(pid: int) -> float | None:
+    """User + system CPU time of process ``pid``, s."""
+    try:
+        with open(f'/proc/{pid}/stat') as stat:
+            fields = stat.read().rsplit(')', 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
 def _percentile(values: list[float], q: float) -> float:
@@ -131,10 +144,11 @@ def main(argv=None) -> int:
     vehicle = params.vehicle_from(values)
     settings = params.model_settings_from(values)
     start = time.perf_counter()
-    critical = {-1: assess(vehicle, settings).critical_thrust}
+    critical = {-1: assess(vehicle, settings, windows=False).critical_thrust}
     for k, position in enumerate(POSITIONS):
         critical[k] = assess(vehicle.with_payload(
-            mass=PAYLOAD_MASS, position=position, rotary_inertia=0.0), settings).critical_thrust
+            mass=PAYLOAD_MASS, position=position, rotary_inertia=0.0), settings,
+            windows=False).critical_thrust
     build_ms = 1e3 * (time.perf_counter() - start) / len(critical)
     margin_table = [(1.0 - THRUST / c, k) for k, c in critical.items()]
     critical_table = [(c, k) for k, c in critical.items()]
@@ -193,6 +207,7 @@ def main(argv=None) -> int:
                 return 1
             time.sleep(0.05)
         rebuilds_before = int(diagnostics[-1][1].get('rebuilds', '0'))
+        taken_before = int(diagnostics[-1][1].get('thrust_messages', '0'))
         print(f'monitor pid {monitor.pid} discovered and ready')
 
         rss: list[tuple[float, int]] = []
@@ -200,6 +215,8 @@ def main(argv=None) -> int:
         payload_log: list[tuple[float, int]] = []
         thrust_sent = 0
         thrust_msg = Float64(data=THRUST)
+        cpu_start = _cpu_seconds(monitor.pid)
+        own_start = time.process_time()
         t0 = time.perf_counter()
         t_end = t0 + duration
         next_thrust = next_payload = next_sample = t0
@@ -232,6 +249,9 @@ def main(argv=None) -> int:
                 time.sleep(wait)
             now = time.perf_counter()
         t_stop = time.perf_counter()
+        cpu_stop = _cpu_seconds(monitor.pid)
+        own_cpu = time.process_time() - own_start
+        load = os.getloadavg()[0]
         # Let the backlog drain, then take a periodic /diagnostics (1 s period).
         time.sleep(0.5)
         count = len(diagnostics)
@@ -332,6 +352,14 @@ def main(argv=None) -> int:
     print(f'margins received {run_margins} of {expected} (thrust sent + rebuilds): lost '
           f'{lost} ({100.0 * lost / max(1, expected):.1f} %)   target no loss: '
           f'{_verdict(lost <= 0)}')
+    if 'thrust_messages' in final:
+        taken = int(final['thrust_messages']) - taken_before
+        print(f'  the node took {taken} of {thrust_sent} thrust messages (dropped before it: '
+              f'{thrust_sent - taken}; margins lost after it: {lost - (thrust_sent - taken)})')
+    if cpu_start is not None and cpu_stop is not None:
+        print(f'CPU during the run: node {100.0 * (cpu_stop - cpu_start) / elapsed:.0f} %, this '
+              f'process {100.0 * own_cpu / elapsed:.0f} % of one core ({os.cpu_count()} cores, '
+              f'load average {load:.2f} at the end)')
     print(f'node rejected (from /diagnostics): thrust {final.get("rejected_thrust", "?")}, '
           f'payload {final.get("rejected_payload", "?")}, parameters '
           f'{final.get("rejected_parameters", "?")}')

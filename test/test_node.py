@@ -31,7 +31,8 @@ from std_srvs.srv import Trigger
 
 from beck_monitor import params
 from beck_monitor.assessment import assess, Assessment
-from beck_monitor.node import STATE_QOS, STATUS_NAME, StabilityMonitor
+from beck_monitor.node import SENSITIVITY_KEYS, STATE_QOS, STATUS_NAME, StabilityMonitor
+from beck_monitor.sensitivity import sensitivities
 from beck_monitor.stability import State
 
 # Close enough for numbers that went through a Float64 or a '%.6g' diagnostics value.
@@ -42,6 +43,9 @@ REL = 1e-5
 RESTABILISING = {'support.stiffness': 2.0e6, 'payload.mass': 600.0, 'payload.position': 4.5}
 # A rigid support near the tip: the first instability is divergence.
 DIVERGING = {'support.rigid': True, 'payload.position': 5.5}
+# No periodic diagnostics within a test: the deferred work (windows, sensitivities) waits for
+# the service, and /diagnostics comes only when the state or level changes.
+NO_TICKS = {'monitor.diagnostics_period': 60.0}
 
 
 def engine(overrides: dict[str, Any] | None = None) -> Assessment:
@@ -91,7 +95,8 @@ class Harness:
                 kind, topic, lambda msg, topic=topic: self.received[topic].append(msg.data),
                 STATE_QOS)
         self.status: DiagnosticStatus | None = None
-        self.probe.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
+        self.diagnostics = self.probe.create_subscription(
+            DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
         self.client = self.probe.create_client(Trigger, 'beck_monitor/critical_load')
         self.executor.add_node(self.monitor)
         self.executor.add_node(self.probe)
@@ -164,6 +169,9 @@ class Harness:
 
     def apply_thrust(self, thrust: float) -> None:
         """Send a thrust and wait for the margin and state computed from it."""
+        # Without periodic diagnostics (NO_TICKS) the status answering it is sent only once.
+        assert self.spin_until(lambda: self.diagnostics.get_publisher_count() > 0
+                               and self.monitor.count_subscribers('/diagnostics') > 0)
         self.received['stability_margin'].clear()
         self.received['stability_state'].clear()
         assert self.send('thrust', Float64(data=thrust),
@@ -289,6 +297,37 @@ def test_a_restabilised_window_beyond_the_critical_thrust_still_warns(monitor):
     assert 'beyond the first critical thrust' in h.status.message
 
 
+def test_a_restabilised_window_warns_before_and_after_the_windows_are_complete(monitor):
+    # Only the fast path (up to the first instability) has run until the service asks.
+    h = monitor(**RESTABILISING, **NO_TICKS)
+    expected = engine(RESTABILISING)
+    restabilised = middle(expected, State.STABLE, after=expected.critical_thrust)
+    h.apply_thrust(restabilised)
+    assert h.last('stability_state') == 'stable'
+    assert h.spin_until(h.diagnosed(DiagnosticStatus.WARN, windows_complete='false'))
+    assert 'beyond the first critical thrust' in h.status.message
+    h.apply_thrust(middle(expected, State.FLUTTER))
+    assert h.last('stability_state') == 'flutter'
+    assert h.spin_until(h.diagnosed(DiagnosticStatus.ERROR, windows_complete='false'))
+    report = json.loads(h.call_service().message)
+    assert [w['state'] for w in report['windows']] == [w.state.value for w in expected.windows]
+    h.apply_thrust(restabilised)
+    assert h.last('stability_state') == 'stable'
+    assert h.spin_until(h.diagnosed(DiagnosticStatus.WARN, windows_complete='true'))
+    assert 'beyond the first critical thrust' in h.status.message
+
+
+def test_windows_are_completed_by_the_timer_once_the_configuration_holds(monitor):
+    h = monitor(**RESTABILISING)
+    expected = engine(RESTABILISING)
+    h.apply_thrust(middle(expected, State.STABLE, after=expected.critical_thrust))
+    assert h.spin_until(h.diagnosed(DiagnosticStatus.WARN, windows_complete='true'))
+    assert 'beyond the first critical thrust' in h.status.message
+    assert h.last('stability_state') == 'stable'
+    assert h.values()['rebuilds'] == '1'
+    assert h.receives('critical_thrust', expected.critical_thrust)
+
+
 def test_critical_load_service_answers_the_assessment_as_json(monitor):
     h = monitor()
     expected = engine()
@@ -297,7 +336,7 @@ def test_critical_load_service_answers_the_assessment_as_json(monitor):
     answer = h.call_service()
     assert answer.success
     report = json.loads(answer.message)
-    assert set(report) == set(expected.to_dict(thrust))
+    assert set(report) == set(expected.to_dict(thrust)) | {'sensitivity'}
     assert report['critical_thrust_n'] == pytest.approx(expected.critical_thrust, rel=REL)
     assert report['thrust_n'] == thrust
     assert report['state'] == 'stable'
@@ -305,6 +344,54 @@ def test_critical_load_service_answers_the_assessment_as_json(monitor):
     assert report['payload'] == {'mass_kg': 60.0, 'position_m': 3.0,
                                  'rotary_inertia_kg_m2': 0.0}
     assert [w['state'] for w in report['windows']] == [w.state.value for w in expected.windows]
+
+
+def _sensitivity_of(overrides: dict[str, Any]):
+    values = params.validate(overrides)
+    return sensitivities(params.vehicle_from(values), params.model_settings_from(values))
+
+
+def test_critical_load_service_reports_the_sensitivities_of_the_configuration(monitor):
+    h = monitor(**NO_TICKS)
+    h.apply_thrust(1.0e5)
+    # Not computed before anyone asks, and saying so.
+    assert h.values()['sensitivity_hint'].startswith('not computed yet')
+    assert all(h.values()[key].startswith('not computed yet') for key in SENSITIVITY_KEYS)
+    expected = _sensitivity_of({}).to_dict()
+    assert set(expected) >= {*SENSITIVITY_KEYS, 'reasons', 'hint'}
+    report = json.loads(h.call_service().message)['sensitivity']
+    assert set(report) == set(expected)
+    assert report['hint'] == expected['hint']
+    assert report['reasons'] == expected['reasons'] == {}
+    for key in ('critical_thrust_n', *SENSITIVITY_KEYS):
+        assert report[key] == pytest.approx(expected[key], rel=1e-9), key
+    # Cached per configuration, and recomputed for a new one.
+    moved = {'payload.position': 4.0}
+    [result] = h.monitor.set_parameters([Parameter('payload.position', value=4.0)])
+    assert result.successful, result.reason
+    expected = _sensitivity_of(moved).to_dict()
+    report = json.loads(h.call_service().message)['sensitivity']
+    assert report['critical_thrust_n'] == pytest.approx(expected['critical_thrust_n'], rel=1e-9)
+    assert report['hint'] == expected['hint']
+
+
+def test_diagnostics_carry_the_sensitivities_and_hint_after_a_tick(monitor):
+    h = monitor()
+    expected = _sensitivity_of({})
+    h.apply_thrust(1.0e5)
+    assert h.spin_until(lambda: h.values()['sensitivity_hint'] == expected.hint())
+    assert h.values()['sensitivity_hint'].startswith('moving the payload 0.1 m ')
+    for key in SENSITIVITY_KEYS:
+        assert h.values()[key] == f'{getattr(expected, key).value:.6g}', key
+    assert h.values()['rebuilds'] == '1'
+
+
+def test_diagnostics_give_the_reason_where_a_sensitivity_does_not_exist(monitor):
+    h = monitor(**DIVERGING)
+    expected = _sensitivity_of(DIVERGING)
+    h.apply_thrust(1.0e5)
+    assert h.spin_until(lambda: h.values()['sensitivity_hint'] == expected.hint())
+    assert h.values()['d_critical_thrust_d_support_stiffness'] == 'none (the support is rigid)'
 
 
 @pytest.mark.parametrize('overrides, complaint', [
@@ -429,6 +516,29 @@ def test_payload_messages_rebuild_only_when_the_payload_changes(monitor):
     report = json.loads(h.call_service().message)
     assert report['payload'] == {'mass_kg': 0.0, 'position_m': 5.0,
                                  'rotary_inertia_kg_m2': 2.0}
+
+
+def test_a_burst_of_payload_messages_is_answered_for_the_newest(monitor):
+    h = monitor()
+    h.apply_thrust(1.0e5)
+    positions = [2.0 + 0.1 * i for i in range(20)]
+    settings = params.model_settings_from(params.DEFAULTS)
+    vehicle = params.vehicle_from(params.DEFAULTS)
+    expected = assess(vehicle.with_payload(position=positions[-1]), settings)
+    publisher = h.publishers['payload']
+    assert h.spin_until(lambda: publisher.get_subscription_count() > 0)
+    bursts = 0
+    deadline = time.monotonic() + 5.0
+    while h.values()['payload_position_m'] != f'{positions[-1]:.6g}':
+        assert time.monotonic() < deadline, 'the newest payload was never applied'
+        for position in positions:  # faster than any rebuild
+            publisher.publish(_inertia(x=position))
+        bursts += 1
+        h.spin_until(lambda: h.values()['payload_position_m'] == f'{positions[-1]:.6g}', 0.2)
+    assert h.receives('critical_thrust', expected.critical_thrust)
+    assert h.receives('stability_margin', expected.margin(1.0e5))
+    # The node took the newest of each burst, not a queue of stale ones.
+    assert int(h.values()['rebuilds']) <= 1 + bursts
 
 
 def test_state_turns_unknown_and_diagnostics_stale_when_thrust_stops(monitor):
