@@ -26,6 +26,7 @@ from typing import Any, Callable, NamedTuple
 from beck_monitor.column import Column
 from beck_monitor.model import build_model
 from beck_monitor.params import ModelSettings
+from beck_monitor.quantities import with_prefix
 from beck_monitor.stability import critical_load, State
 from beck_monitor.vehicle import Vehicle
 
@@ -183,12 +184,8 @@ def _derivatives(owner: Any, keys: tuple[str, ...]) -> dict[str, Any]:
 
 
 def _force(value: float) -> str:
-    size = abs(value)
-    if size >= 1e6:
-        return f'{size / 1e6:.3g} MN'
-    if size >= 1e3:
-        return f'{size / 1e3:.3g} kN'
-    return f'{size:.3g} N'
+    # The direction is in the sentence's verb, so the size alone.
+    return with_prefix(abs(value), 'N')
 
 
 @dataclass(frozen=True)

@@ -42,6 +42,7 @@ from beck_monitor.column import Column, PointMass, Support
 from beck_monitor.model import build_model
 from beck_monitor.params import load_params_file, model_settings_from, ModelSettings
 from beck_monitor.params import vehicle_from
+from beck_monitor.quantities import with_prefix
 from beck_monitor.stability import critical_load, stability_windows, State, Window
 from beck_monitor.vehicle import Vehicle
 
@@ -167,11 +168,7 @@ class Family:
 
 
 def _stiffness(value: float) -> str:
-    if value >= 1e6:
-        return f'{value / 1e6:.4g} MN/m'
-    if value >= 1e3:
-        return f'{value / 1e3:.4g} kN/m'
-    return f'{value:.4g} N/m'
+    return with_prefix(value, 'N/m', 4)
 
 
 @dataclass(frozen=True)

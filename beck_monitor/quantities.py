@@ -1,0 +1,13 @@
+"""Physical quantities as people read them: 1.37 kN, 200 kN/m."""
+
+from __future__ import annotations
+
+_PREFIXES = ((1e6, 'M'), (1e3, 'k'))
+
+
+def with_prefix(value: float, unit: str, digits: int = 3) -> str:
+    """``value`` in ``unit`` with a k or M prefix and ``digits`` significant digits."""
+    for scale, prefix in _PREFIXES:
+        if abs(value) >= scale:
+            return f'{value / scale:.{digits}g} {prefix}{unit}'
+    return f'{value:.{digits}g} {unit}'
