@@ -99,11 +99,25 @@ class Assessment:
             return self.result.state_at(load)
         return spectrum(self.model, load).state
 
+    @property
+    def searched_thrust(self) -> float:
+        """Thrust of p_max, N: the end of the searched range."""
+        return self.vehicle.load_to_thrust(self.result.p_max)
+
+    def covers(self, thrust: float) -> bool:
+        """Whether ``thrust`` (N) lies in the searched range, where the state is known."""
+        return thrust <= self.searched_thrust
+
     def margin(self, thrust: float) -> float:
-        """1 - thrust / critical thrust (1 when no instability up to p_max)."""
-        if self.result.critical_load is None:
-            return 1.0
-        return 1.0 - thrust / self.critical_thrust
+        """1 - thrust / critical thrust.
+
+        With no instability up to p_max the thrust of p_max stands in for the critical
+        thrust: a conservative margin, since the critical thrust is at least that.
+        """
+        critical = self.critical_thrust
+        if math.isinf(critical):
+            critical = self.searched_thrust
+        return 1.0 - thrust / critical
 
     def to_dict(self, thrust: float) -> dict[str, Any]:
         """JSON-ready summary at ``thrust`` (N), with every window up to p_max."""
@@ -117,7 +131,7 @@ class Assessment:
             'mode': None if self.mode is None else self.mode.value,
             'flutter_frequency_hz': self.flutter_frequency_hz,
             'margin': self.margin(thrust),
-            'state': self.state_at(thrust).value,
+            'state': self.state_at(thrust).value if self.covers(thrust) else 'unknown',
             'thrust_n': thrust,
             'payload': {'mass_kg': v.payload_mass, 'position_m': v.payload_position,
                         'rotary_inertia_kg_m2': v.payload_rotary_inertia},

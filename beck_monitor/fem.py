@@ -109,15 +109,19 @@ def mesh(elements: int, positions: tuple[float, ...] = ()) -> tuple[float, ...]:
             extra.append(x)
     nodes = sorted(set(nodes) | set(extra))
     # A node moved by half an element next to an inserted one would leave a sliver; drop
-    # elements shorter than 1e-3 h by merging into the attachment node.
+    # elements shorter than 1e-3 h by merging into the attachment node. The clamp and the
+    # tip never move: an attachment that close to either simply sits inside an element.
     cleaned = [nodes[0]]
-    keep = set(positions) | {0.0, 1.0}
-    for x in nodes[1:]:
+    keep = set(positions)
+    for x in nodes[1:-1]:
         if x - cleaned[-1] < 1e-3 / elements:
-            if x in keep:
+            if x in keep and len(cleaned) > 1:
                 cleaned[-1] = x
             continue
         cleaned.append(x)
+    if 1.0 - cleaned[-1] < 1e-3 / elements and len(cleaned) > 1:
+        cleaned.pop()
+    cleaned.append(1.0)
     return tuple(cleaned)
 
 

@@ -227,7 +227,9 @@ def reduced_model(column: Column, elements: int = 40, modes: int = 16) -> Struct
         else:
             springs.append((support.stiffness, n))
     statics = [_static_shapes(nodes, xi, moment) for xi, moment in sorted(loads) if xi > 0.0]
-    bare = min(2 * elements, modes + RITZ_EXTRA_MODES + len(rows))
+    # Never more basis vectors than degrees of freedom: a coarse mesh with many modes would
+    # make the Ritz mass singular.
+    bare = max(1, min(2 * elements - len(statics), modes + RITZ_EXTRA_MODES + len(rows)))
     basis = _carried_modes(elements, nodes, bare)
     if statics:
         basis = np.hstack([basis, np.array(statics).T])
@@ -266,6 +268,9 @@ def _ritz(column: Column, beam, basis: np.ndarray, masses: list, springs: list,
         ritz_stiffness += stiffness * np.outer(projected, projected)
     modes = min(modes, basis.shape[1])
     omega2, vectors = eigh(ritz_stiffness, ritz_mass, driver='gv')
+    if not omega2[0] > 0.0:
+        # Unloaded, the column is positive definite: anything else is a lost basis.
+        raise np.linalg.LinAlgError('the reduced basis lost positive definiteness')
     shapes = basis @ vectors[:, :modes]
     omega2 = omega2[:modes]
     load = shapes.T @ beam.geometric @ shapes - np.outer(shapes[-2], shapes[-1])

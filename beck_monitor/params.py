@@ -85,12 +85,12 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('support.position', 3.0, 'm',
                   'Support position from the clamped end when it does not follow the payload',
                   0.0, 1e4),
-    ParameterSpec('model.elements', 40, '', 'Finite elements along the hull', 2, 400),
+    ParameterSpec('model.elements', 40, '', 'Finite elements along the hull', 2, 100),
     ParameterSpec('model.modes', 16, '',
-                  'Modes of the reduced model (0 for the full finite-element model)', 0, 800),
+                  'Modes of the reduced model (0 for the full finite-element model)', 0, 48),
     ParameterSpec('model.p_max', 150.0, '',
                   'Largest dimensionless load P L^2 / EI searched for stability windows',
-                  1.0, 1e4),
+                  1.0, 1000.0),
     ParameterSpec('monitor.warn_margin', 0.2, '',
                   'Margin 1 - thrust / critical thrust below which diagnostics warn', 0.0, 1.0),
     ParameterSpec('monitor.stale_timeout', 1.0, 's',
@@ -125,6 +125,10 @@ def validate(values: Mapping[str, Any]) -> dict[str, Any]:
             raise ValueError(f'unknown parameter {name!r}')
         result[name] = spec.check(value)
     vehicle_from(result)
+    if result['model.modes'] > 2 * result['model.elements']:
+        raise ValueError(
+            f"model.modes must be <= 2 * model.elements = {2 * result['model.elements']} "
+            f"(the degrees of freedom), got {result['model.modes']}")
     return result
 
 

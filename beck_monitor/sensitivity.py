@@ -324,7 +324,7 @@ def sensitivities(vehicle: Vehicle, settings: ModelSettings = ModelSettings()) -
     d_mass = difference(along('payload_mass'), vehicle.payload_mass,
                         RELATIVE_STEP * mass_scale, lower=0.0, name='payload mass',
                         unit=' kg', center=here)
-    if vehicle.payload_mass == 0.0 and not (
+    if vehicle.payload_mass == 0.0 and vehicle.payload_rotary_inertia == 0.0 and not (
             vehicle.support_follows_payload and vehicle.support_stiffness > 0.0):
         d_position = Derivative(0.0, None, 0.0)
     else:

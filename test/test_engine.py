@@ -257,6 +257,30 @@ def test_window_that_opens_and_closes_inside_one_grid_step_is_found(step):
         result.critical_load, rel=1e-6)
 
 
+@pytest.mark.parametrize('xi', [1e-9, 1e-6, 1e-4])
+@pytest.mark.parametrize('modes', [16, None], ids=['reduced', 'full'])
+def test_attachment_next_to_the_clamp_leaves_the_clamp_in_place(xi, modes):
+    """A mass at the clamp carries no motion: Beck's load, not a moved clamp's."""
+    result = windows(Column(masses=(PointMass(xi, 0.25),)), modes)
+    assert result.mode is State.FLUTTER
+    assert result.critical_load == pytest.approx(BECK, rel=5e-4)
+
+
+@pytest.mark.parametrize('elements', [8, 10, 12])
+def test_coarse_mesh_with_nearly_as_many_modes_as_dofs_stays_a_valid_model(elements):
+    """16 modes of a 16 to 24 dof mesh: the Ritz basis must not outgrow the mesh."""
+    column = Column(masses=(PointMass(0.5, 0.25),), supports=(Support(0.5, 39.3),))
+    model = build_model(column, elements, 16)
+    assert np.all(np.diag(model.stiffness) > 0.0)
+    full = critical_load(build_model(column, elements, None)).critical_load
+    assert critical_load(model).critical_load == pytest.approx(full, rel=1e-4)
+
+
+def test_more_modes_than_degrees_of_freedom_are_refused():
+    with pytest.raises(ValueError, match='modes must be <= the 4 degrees of freedom'):
+        build_model(Column(), 2, 16)
+
+
 def test_search_options_are_validated():
     model = build_model(Column())
     for bad in ({'p_max': 0.0}, {'p_max': math.nan}, {'step': -1.0}):

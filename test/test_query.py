@@ -73,6 +73,16 @@ def test_physical_case_reads_the_node_parameter_file(capsys):
     assert math.isfinite(sensitivity['d_critical_thrust_d_payload_position'])
 
 
+def test_thrust_beyond_the_searched_range_is_unknown_with_a_bounded_margin(capsys):
+    answer = run(capsys, '--params', str(CONFIG), '--p-max', '10', '--thrust', '5e5', '--json')
+    values = params.load_params_file(CONFIG)
+    searched = params.vehicle_from(values).load_to_thrust(10.0)
+    assert answer['critical_thrust_n'] is None
+    assert answer['state'] == 'unknown'
+    assert answer['margin'] == pytest.approx(1.0 - 5e5 / searched)
+    assert answer['margin'] < 0.0
+
+
 def test_batch_answers_every_line_in_order_and_survives_bad_ones(tmp_path, capsys):
     cases = tmp_path / 'cases.jsonl'
     cases.write_text('\n'.join([

@@ -70,6 +70,18 @@ def test_vehicle_sensitivities_equal_finite_differences_of_the_critical_thrust()
         assess(vehicle, FAST).critical_thrust, rel=1e-6)
 
 
+def test_rotary_inertia_alone_still_has_a_position_sensitivity():
+    vehicle = replace(vehicle_from(load_params_file(CONFIG)), payload_mass=0.0,
+                      payload_rotary_inertia=30.0, support_stiffness=0.0)
+    result = sensitivities(vehicle, FAST)
+    by_position = _central(
+        lambda x: assess(vehicle.with_payload(position=x), FAST).critical_thrust,
+        vehicle.payload_position, 0.03)
+    assert abs(by_position) > 100.0
+    assert result.d_critical_thrust_d_payload_position.value == pytest.approx(
+        by_position, rel=5e-3)
+
+
 def _switch(column_at, low: float, high: float, settings: ModelSettings) -> float:
     """A position where the first instability changes type, found by a sweep and bisection."""
     def mode(xi: float) -> State | None:
