@@ -281,6 +281,25 @@ def test_more_modes_than_degrees_of_freedom_are_refused():
         build_model(Column(), 2, 16)
 
 
+def test_window_at_the_documented_resolution_is_found():
+    """Moving one of two close rigid supports shrinks a stable window to 0.002 wide (about
+    2e-5 of p), a thousandth of the 2.0 grid step; the default search must still report it.
+    A dense scan of the spectrum (step 2e-4) confirms the window independently."""
+    column = Column(masses=(PointMass(0.27775, 1.27053), PointMass(0.94362, 1.4787)),
+                    supports=(Support(0.50856), Support(0.4957)))
+    model = build_model(column)
+    result = stability_windows(model, 150.0)
+    stable = [w for w in result.windows[1:] if w.state is State.STABLE]
+    assert len(stable) == 1
+    narrow = stable[0]
+    assert 1e-3 < narrow.end - narrow.start < 3e-3
+    scan = np.arange(88.70, 88.73, 2e-4)
+    dense = np.array([spectrum(model, p).state is State.STABLE for p in scan])
+    inside = scan[dense]
+    assert inside.min() == pytest.approx(narrow.start, abs=4e-4)
+    assert inside.max() == pytest.approx(narrow.end, abs=4e-4)
+
+
 def test_search_options_are_validated():
     model = build_model(Column())
     for bad in ({'p_max': 0.0}, {'p_max': math.nan}, {'step': -1.0}):
