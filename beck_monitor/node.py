@@ -32,15 +32,26 @@ Topics (relative, so they can be remapped):
 - ``/diagnostics`` (diagnostic_msgs/DiagnosticArray), status ``beck_monitor: stability``.
 
 Service ``~/critical_load`` (std_srvs/Trigger) answers the full assessment as JSON, with its
-``sensitivity`` (``Sensitivity.to_dict()``).
+``sensitivity`` (``Sensitivity.to_dict()``); its ``state`` is what ``stability_state`` says
+(``unknown`` without a fresh thrust), ``thrust_n`` and ``thrust_age_s`` are null before any.
+
+The state is ``unknown`` too for a thrust beyond the searched range (the thrust of
+``model.p_max``), with diagnostics warning to raise ``model.p_max``.
+
+Failures. No exception leaves a callback. An engine failure (a rebuild, the state at a thrust,
+the windows, the sensitivities) is logged (throttled) and counted (``engine_errors``); the last
+good model, settings and state keep running and diagnostics report ERROR with the reason until
+the failure is resolved. A parameter change whose rebuild fails stays stored in ROS but is not
+applied. Parameter values that ROS itself rejects (type, range) are counted and logged as well.
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import time
-from typing import Any
+from typing import Any, Callable, NamedTuple
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Inertia
@@ -151,6 +162,30 @@ def _derivative(derivative: Derivative) -> str:
     return _number(derivative.value)
 
 
+def _sentence(text: str) -> str:
+    return text[:1].upper() + text[1:]
+
+
+def _as_declared(spec: params.ParameterSpec, parameter: Parameter) -> Parameter:
+    """An integer for a double parameter as the double meant (`-p vehicle.length:=7`)."""
+    if spec.kind is float and parameter.type_ is Parameter.Type.INTEGER:
+        return Parameter(parameter.name, Parameter.Type.DOUBLE, float(parameter.value))
+    return parameter
+
+
+class _Reading(NamedTuple):
+    """The engine's answer at one thrust: state (None beyond the searched range) and margin."""
+
+    state: State | None
+    margin: float
+    searched_thrust: float  # the thrust of p_max, N
+
+
+def _read(a: Assessment, thrust: float) -> _Reading:
+    state = a.state_at(thrust) if a.covers(thrust) else None
+    return _Reading(state, float(a.margin(thrust)), a.searched_thrust)
+
+
 class StabilityMonitor(Node):
     """Publishes the stability margin and state of the hull at the measured thrust.
 
@@ -168,8 +203,11 @@ class StabilityMonitor(Node):
         # The generation at the previous diagnostics tick: equal means it held for a period.
         self._generation_at_tick: int | None = None
         self._sensitivity: tuple[int, Sensitivity | str] | None = None
-        # state_at beyond the critical thrust is an eigenproblem; repeated thrusts reuse it.
-        self._state_cache: tuple[Assessment, float, State] | None = None
+        # The generation whose windows failed: the timer does not retry it every tick.
+        self._windows_failed: int | None = None
+        # state_at beyond the critical thrust is an eigenproblem; repeated thrusts reuse it, and
+        # a failure (a str, the reason) is counted once per assessment and thrust.
+        self._reading_cache: tuple[Assessment, float, _Reading | str] | None = None
         self._rebuild_seconds: float | None = None
         self._settings = params.ModelSettings()
         self._model_error: str | None = None
@@ -183,7 +221,20 @@ class StabilityMonitor(Node):
         self._rebuilds = 0
         self._thrust_messages = 0
         self._rejected = {'thrust': 0, 'payload': 0, 'parameters': 0}
-        self._last_published: tuple[str, int] | None = None
+        # Parameters that failed their check in the pre-set hook of the current set call
+        # (counted there; ROS or the on-set validation rejects them).
+        self._failed_check: set[str] = set()
+        self._engine_errors = 0
+        self._last_engine_error: str | None = None
+        self._error_logged: dict[str, float] = {}  # monotonic time each failure last logged
+        # Failed rebuilds by what asked for them ('parameters', 'payload'), while the previous
+        # model keeps running; and the callback that last raised, with why.
+        self._rebuild_errors: dict[str, str] = {}
+        self._callback_error: tuple[str, str] | None = None
+        # What stability_state last said, and (state, level, faults, why the engine fails at
+        # the thrust) at the last diagnostics.
+        self._published_state: str | None = None
+        self._last_published: tuple[str, int, tuple[str, ...], str | None] | None = None
 
         startup_errors = self._declare_parameters()
 
@@ -192,7 +243,8 @@ class StabilityMonitor(Node):
 
         def subscribe(kind: Any, topic: str, callback: Any, qos: QoSProfile) -> None:
             self.create_subscription(
-                kind, topic, callback, qos, event_callbacks=_NO_SUBSCRIPTION_EVENTS)
+                kind, topic, self._guarded(f'{topic} message', callback), qos,
+                event_callbacks=_NO_SUBSCRIPTION_EVENTS)
 
         self._margin_pub = publisher(Float64, 'stability_margin', STATE_QOS)
         self._state_pub = publisher(String, 'stability_state', STATE_QOS)
@@ -212,13 +264,14 @@ class StabilityMonitor(Node):
         self._restart_timers()
         # One-shot (reset when a payload rebuild is deferred); steady, as it paces CPU time.
         self._rebuild_timer = self.create_timer(
-            1.0, self._on_rebuild_timer, clock=Clock(clock_type=ClockType.STEADY_TIME),
-            autostart=False)
+            1.0, self._guarded('payload rebuild', self._on_rebuild_timer),
+            clock=Clock(clock_type=ClockType.STEADY_TIME), autostart=False)
 
         # Registered after declaration so the callbacks see only runtime changes.
         self.add_pre_set_parameters_callback(self._pre_set_parameters)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.add_post_set_parameters_callback(self._post_set_parameters)
+        self.add_post_set_parameters_callback(
+            self._guarded('parameter change', self._post_set_parameters))
 
         self._start(startup_errors)
 
@@ -227,6 +280,10 @@ class StabilityMonitor(Node):
     def _declare_parameters(self) -> list[str]:
         errors = []
         for spec in params.PARAMETERS:
+            # `-p vehicle.length:=7` or `length: 7` in YAML: the double meant, as at runtime.
+            override = self._parameter_overrides.get(spec.name)
+            if override is not None:
+                self._parameter_overrides[spec.name] = _as_declared(spec, override)
             try:
                 self.declare_parameter(spec.name, spec.default, parameter_descriptor(spec))
             except (InvalidParameterTypeException, InvalidParameterValueException) as error:
@@ -268,8 +325,7 @@ class StabilityMonitor(Node):
                 f'{self._model_error}')
             self._publish_state(force=True)
             return
-        self._settings = params.model_settings_from(values)
-        if not self._rebuild(vehicle):
+        if not self._rebuild(vehicle, params.model_settings_from(values), 'parameters'):
             self._publish_state(force=True)
             return
         a = self._assessment
@@ -282,16 +338,34 @@ class StabilityMonitor(Node):
 
     def _pre_set_parameters(self, parameters: list[Parameter]) -> list[Parameter]:
         # `ros2 param set ... vehicle.length 7` arrives as an integer; take it as the double
-        # the user meant rather than failing on the type.
+        # the user meant rather than failing on the type. Then check each value, so that what
+        # ROS rejects itself (type, range) is counted and logged like every other rejection.
+        self._failed_check = set()
         result = []
         for parameter in parameters:
             spec = params.SPECS.get(parameter.name)
-            if (spec is not None and spec.kind is float
-                    and parameter.type_ is Parameter.Type.INTEGER):
-                parameter = Parameter(parameter.name, Parameter.Type.DOUBLE,
-                                      float(parameter.value))
+            if spec is not None:
+                try:
+                    parameter = _as_declared(spec, parameter)
+                    self._check_parameter(spec, parameter)
+                except Exception as error:  # noqa: B902 - ROS or on-set rejects it
+                    self._failed_check.add(parameter.name)
+                    self._rejected['parameters'] += 1
+                    self.get_logger().warn(
+                        f'parameter change rejected, the current model keeps running: {error}',
+                        throttle_duration_sec=1.0)
             result.append(parameter)
         return result
+
+    @staticmethod
+    def _check_parameter(spec: params.ParameterSpec, parameter: Parameter) -> None:
+        """Raise ValueError naming the problem unless ``parameter`` fits ``spec`` (and ROS)."""
+        spec.check(parameter.value)
+        # spec.check accepts 2.0 for an integer; the declared type does not.
+        declared = Parameter.Type.from_parameter_value(spec.default)
+        if parameter.type_ is not declared:
+            raise ValueError(f'{spec.name} must be of type {declared.name.lower()}, got '
+                             f'{parameter.value!r}')
 
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         # Only validates: applying happens in _post_set_parameters once ROS has stored them.
@@ -302,10 +376,12 @@ class StabilityMonitor(Node):
         values.update(owned)
         try:
             self._candidate(values, payload_set=any(n.startswith('payload.') for n in owned))
-        except ValueError as error:
-            self._rejected['parameters'] += 1
+        except Exception as error:  # noqa: B902 - a ValueError naming it, or anything else
+            if not self._failed_check & set(owned):  # else counted in the pre-set hook
+                self._rejected['parameters'] += 1
             reason = f'rejected, the current model keeps running: {error}'
-            self.get_logger().warn(f'parameter change {owned} {reason}')
+            self.get_logger().warn(f'parameter change {owned} {reason}',
+                                   throttle_duration_sec=1.0)
             return SetParametersResult(successful=False, reason=reason)
         return SetParametersResult(successful=True)
 
@@ -317,17 +393,23 @@ class StabilityMonitor(Node):
             self._restart_timers()
         if any(name.startswith(_MODEL_PREFIXES) for name in names) or self._assessment is None:
             payload_set = any(name.startswith('payload.') for name in names)
+            override = self._payload_override
             if payload_set:
                 self._payload_override = None
             try:
                 values, vehicle = self._candidate(self._parameter_values(), payload_set)
             except ValueError as error:  # on-set accepted it, so only a race could get here
+                self._payload_override = override
                 self.get_logger().error(f'parameters became invalid: {error}')
                 return
-            self._settings = params.model_settings_from(values)
-            self._model_error = None
             self._rebuild_timer.cancel()  # the rebuild below takes any deferred payload too
-            self._rebuild(vehicle)
+            if not self._rebuild(vehicle, params.model_settings_from(values), 'parameters'):
+                # The previous model, settings and payload keep running (see diagnostics),
+                # and a payload rebuild that was waiting still comes.
+                self._payload_override = override
+                if (self._assessment is not None
+                        and self._payload_vehicle() != self._assessment.vehicle):
+                    self._rebuild_timer.reset()
         self._publish_state()
 
     def _restart_timers(self) -> None:
@@ -336,21 +418,64 @@ class StabilityMonitor(Node):
                 self.destroy_timer(timer)
         period = self.get_parameter('monitor.diagnostics_period').value
         timeout = self.get_parameter('monitor.stale_timeout').value
-        self._diagnostics_timer = self.create_timer(period, self._on_diagnostics_timer)
+        self._diagnostics_timer = self.create_timer(
+            period, self._guarded('diagnostics', self._on_diagnostics_timer))
         # Checked a few times per timeout so 'unknown' follows within a fraction of it.
         self._stale_timer = self.create_timer(
-            min(0.1, max(0.01, timeout / 4.0)), self._publish_state)
+            min(0.1, max(0.01, timeout / 4.0)), self._guarded('stale check', self._publish_state))
 
     # Engine ---------------------------------------------------------------------------------
 
-    def _rebuild(self, vehicle: Vehicle) -> bool:
+    def _guarded(self, what: str, callback: Callable[..., None]) -> Callable[..., None]:
+        """``callback`` for ROS: whatever it raises is logged, counted and diagnosed."""
+        @functools.wraps(callback)
+        def run(*args: Any) -> None:
+            try:
+                callback(*args)
+            except Exception as error:  # noqa: B902 - no exception may leave a callback
+                self._callback_error = (what, self._engine_failed(what, error))
+                try:
+                    self._publish_diagnostics()
+                except Exception:  # noqa: B902 - logged above already
+                    pass
+            else:
+                if self._callback_error is not None and self._callback_error[0] == what:
+                    self._callback_error = None
+        return run
+
+    def _engine_failed(self, what: str, error: Exception) -> str:
+        """Count and log (throttled) a failure; return the reason diagnostics give."""
+        reason = f'{what} failed: {type(error).__name__}: {error}'
+        self._engine_errors += 1
+        self._last_engine_error = reason
+        # Throttled per kind of failure (rclpy's throttle is per call site: this one).
+        now = time.monotonic()
+        if now >= self._error_logged.get(what, -math.inf) + 5.0:
+            self._error_logged[what] = now
+            self.get_logger().error(reason)
+        return reason
+
+    def _rebuild(self, vehicle: Vehicle, settings: params.ModelSettings | None = None,
+                 source: str = 'payload') -> bool:
+        """Assess ``vehicle`` with ``settings`` (default: the current ones) and commit both.
+
+        On failure the previous model and settings keep running, and diagnostics say so until
+        a rebuild for the same ``source`` ('parameters' or 'payload') succeeds.
+        """
+        settings = self._settings if settings is None else settings
         try:
-            assessment = assess(vehicle, self._settings, windows=False)
+            assessment = assess(vehicle, settings, windows=False)
         except Exception as error:  # noqa: B902 - a failed rebuild must not take the node down
-            self._model_error = self._model_error or f'model rebuild failed: {error}'
-            self.get_logger().error(
-                f'model rebuild failed, keeping the previous model: {error!r}')
+            reason = self._engine_failed(f'model rebuild for the new {source}', error)
+            self._rebuild_errors[source] = reason
+            if self._assessment is None:
+                self._model_error = reason
             return False
+        # Rebuilt from the parameters, the model also carries the newest payload.
+        for cleared in (source, 'payload'):
+            self._rebuild_errors.pop(cleared, None)
+        self._model_error = None
+        self._settings = settings
         self._assessment = assessment
         self._generation += 1
         self._rebuilds += 1
@@ -386,19 +511,19 @@ class StabilityMonitor(Node):
         try:
             answer: Sensitivity | str = sensitivities(self._assessment.vehicle, self._settings)
         except Exception as error:  # noqa: B902 - diagnostics must not take the node down
-            answer = f'sensitivities failed: {error}'
-            self.get_logger().error(f'sensitivities failed: {error!r}')
+            answer = self._engine_failed('sensitivities', error)
         self._sensitivity = (self._generation, answer)
         return answer
 
     def _on_diagnostics_timer(self) -> None:
         # The deferred work runs only for a configuration that held since the previous tick.
         if self._assessment is not None and self._generation == self._generation_at_tick:
-            try:
-                self._complete()
-            except Exception as error:  # noqa: B902 - the fast-path result stays valid
-                self.get_logger().error(
-                    f'stability windows failed: {error!r}', throttle_duration_sec=10.0)
+            if self._windows_failed != self._generation:
+                try:
+                    self._complete()
+                except Exception as error:  # noqa: B902 - the fast-path result stays valid
+                    self._windows_failed = self._generation
+                    self._engine_failed('stability windows', error)
             self._compute_sensitivity()
         self._generation_at_tick = self._generation
         self._publish_diagnostics()
@@ -478,45 +603,84 @@ class StabilityMonitor(Node):
         if self.context.ok():
             publisher.publish(msg)
 
-    def _stale_age(self) -> float | None:
-        """Seconds since the last thrust when beyond the timeout, else None."""
+    def _thrust_age(self) -> float | None:
+        """Seconds since the last thrust, None before any."""
         if self._thrust_stamp is None:
             return None
-        age = (self.get_clock().now() - self._thrust_stamp).nanoseconds * 1e-9
+        return (self.get_clock().now() - self._thrust_stamp).nanoseconds * 1e-9
+
+    def _stale_age(self) -> float | None:
+        """Seconds since the last thrust when beyond the timeout, else None."""
+        age = self._thrust_age()
+        if age is None:
+            return None
         return age if age > self.get_parameter('monitor.stale_timeout').value else None
 
-    def _state_at_thrust(self) -> State:
+    def _reading(self) -> _Reading | str | None:
+        """The engine at the latest thrust (a str: why it failed); None without thrust or model."""
         a, thrust = self._assessment, self._thrust
-        cache = self._state_cache
+        if a is None or thrust is None:
+            return None
+        cache = self._reading_cache
         if cache is None or cache[0] is not a or cache[1] != thrust:
-            cache = self._state_cache = (a, thrust, a.state_at(thrust))
+            try:
+                answer: _Reading | str = _read(a, thrust)
+            except Exception as error:  # noqa: B902 - e.g. LinAlgError on an extreme model
+                answer = self._engine_failed('the state at the latest thrust', error)
+            cache = self._reading_cache = (a, thrust, answer)
         return cache[2]
 
     def _state(self, age: float | None) -> str:
+        """What stability_state says: unknown without a model, a fresh thrust or beyond the
+        searched range; the last good state while the engine fails at this thrust."""
         if self._assessment is None or self._thrust is None or age is not None:
             return UNKNOWN
-        return self._state_at_thrust().value
+        reading = self._reading()
+        if isinstance(reading, str):
+            return self._published_state or UNKNOWN
+        return UNKNOWN if reading.state is None else reading.state.value
+
+    def _faults(self) -> list[str]:
+        """Failures that leave the outputs on an older model: sentences for diagnostics."""
+        faults = []
+        for source, kept in (('parameters', 'model and settings'), ('payload', 'model')):
+            if source in self._rebuild_errors:
+                faults.append(f'{_sentence(self._rebuild_errors[source])}; the previous {kept} '
+                              f'keep{"s" if kept == "model" else ""} running.')
+        if self._callback_error is not None:
+            faults.append(f'{_sentence(self._callback_error[1])}.')
+        return faults
 
     def _publish_state(self, force: bool = False) -> None:
         """Publish margin and state on new data (force) and whenever state or level changes."""
         age = self._stale_age()
         state = self._state(age)
         level = self._level_and_message(age)[0]
-        changed = (state, level) != self._last_published
+        reading = self._reading() if age is None else None
+        key = (state, level, tuple(self._faults()), reading if isinstance(reading, str) else None)
+        changed = key != self._last_published
         if not (force or changed):
             return
-        if state != UNKNOWN:
-            margin = float(self._assessment.margin(self._thrust))
-            self._publish(self._margin_pub, Float64(data=margin))
-        self._publish(self._state_pub, String(data=state))
+        if not isinstance(reading, str):  # else the last good state stays
+            if state != UNKNOWN:
+                self._publish(self._margin_pub, Float64(data=reading.margin))
+            self._publish(self._state_pub, String(data=state))
+            self._published_state = state
         if changed:
-            self._last_published = (state, level)
+            self._last_published = key
             self._publish_diagnostics()
 
     def _level_and_message(self, age: float | None) -> tuple[int, str]:
-        a = self._assessment
-        if a is None:
+        if self._assessment is None:
             return DiagnosticStatus.ERROR, f'No valid model: {self._model_error}.'
+        level, message = self._reading_level_and_message(age)
+        faults = self._faults()
+        if faults:
+            return DiagnosticStatus.ERROR, ' '.join([*faults, message])
+        return level, message
+
+    def _reading_level_and_message(self, age: float | None) -> tuple[int, str]:
+        a = self._assessment
         if self._thrust is None:
             return DiagnosticStatus.STALE, 'No thrust received yet.'
         if age is not None:
@@ -525,21 +689,33 @@ class StabilityMonitor(Node):
         thrust = self._thrust
         # Beyond the critical thrust this is the state at that very load (the spectrum there
         # while the windows are not complete), so a restabilised window is told correctly.
-        state = self._state_at_thrust()
+        reading = self._reading()
+        if isinstance(reading, str):
+            return DiagnosticStatus.ERROR, (
+                f'{_sentence(reading)} (thrust {_kilonewtons(thrust)}); the last good state '
+                f'({self._published_state or UNKNOWN}) is kept.')
+        state = reading.state
+        first = ('' if math.isinf(a.critical_thrust) else
+                 f'; the first critical thrust is {_kilonewtons(a.critical_thrust)} '
+                 f'({a.mode.value})')
+        if state is None:
+            return DiagnosticStatus.WARN, (
+                f'Thrust {_kilonewtons(thrust)} is beyond the searched range (p_max '
+                f'{a.result.p_max:g} = {_kilonewtons(reading.searched_thrust)}); raise '
+                f'model.p_max{first}.')
         if math.isinf(a.critical_thrust):
             return DiagnosticStatus.OK, (
                 f'Stable at thrust {_kilonewtons(thrust)}; no instability up to the searched '
-                f'load of {_kilonewtons(a.vehicle.load_to_thrust(a.result.p_max))}.')
+                f'load of {_kilonewtons(reading.searched_thrust)}.')
         critical = f'{_kilonewtons(a.critical_thrust)} ({a.mode.value})'
         if state is not State.STABLE:
             return DiagnosticStatus.ERROR, (
-                f'{state.value.capitalize()} at thrust {_kilonewtons(thrust)}; the first '
-                f'critical thrust is {critical}.')
+                f'{state.value.capitalize()} at thrust {_kilonewtons(thrust)}{first}.')
         if thrust > a.critical_thrust:
             return DiagnosticStatus.WARN, (
                 f'Thrust {_kilonewtons(thrust)} is beyond the first critical thrust {critical}, '
                 f'in a window that restabilises.')
-        margin = a.margin(thrust)
+        margin = reading.margin
         warn_margin = self.get_parameter('monitor.warn_margin').value
         if margin < warn_margin:
             return DiagnosticStatus.WARN, (
@@ -554,12 +730,12 @@ class StabilityMonitor(Node):
         level, message = self._level_and_message(age)
         a = self._assessment
         vehicle = None if a is None else a.vehicle
+        reading = self._reading()
         values = {
             'state': self._state(age),
             'thrust_n': _number(self._thrust),
             'critical_thrust_n': _number(None if a is None else a.critical_thrust),
-            'margin': _number(
-                None if a is None or self._thrust is None else a.margin(self._thrust)),
+            'margin': _number(reading.margin if isinstance(reading, _Reading) else None),
             'first_instability': 'none' if a is None or a.mode is None else a.mode.value,
             'flutter_frequency_hz': _number(None if a is None else a.flutter_frequency_hz),
             'payload_mass_kg': _number(None if vehicle is None else vehicle.payload_mass),
@@ -574,6 +750,8 @@ class StabilityMonitor(Node):
             'rejected_messages': str(self._rejected['thrust'] + self._rejected['payload']),
         }
         values.update({f'rejected_{kind}': str(count) for kind, count in self._rejected.items()})
+        values['engine_errors'] = str(self._engine_errors)
+        values['last_engine_error'] = self._last_engine_error or 'none'
         values.update(self._sensitivity_values())
         status = DiagnosticStatus(
             level=level, name=STATUS_NAME, message=message,
@@ -599,23 +777,32 @@ class StabilityMonitor(Node):
 
     def _on_critical_load(self, request: Trigger.Request,
                           response: Trigger.Response) -> Trigger.Response:
+        try:
+            self._answer(response)
+        except Exception as error:  # noqa: B902 - answer the failure instead of crashing
+            response.success = False
+            response.message = self._engine_failed('the ~/critical_load request', error)
+        return response
+
+    def _answer(self, response: Trigger.Response) -> None:
         if self._assessment is None:
             response.success = False
             response.message = f'no valid model: {self._model_error}'
-            return response
-        thrust = 0.0 if self._thrust is None else self._thrust
-        try:
-            report = self._complete().to_dict(thrust)
-        except Exception as error:  # noqa: B902 - answer the failure instead of crashing
-            response.success = False
-            response.message = f'stability windows failed: {error}'
-            return response
+            return
+        a = self._complete()
+        thrust = self._thrust
+        report = a.to_dict(0.0 if thrust is None else thrust)
+        # The state stability_state publishes, and no thrust (nor margin) before any.
+        report['state'] = self._state(self._stale_age())
+        report['thrust_n'] = thrust
+        report['thrust_age_s'] = self._thrust_age()
+        if thrust is None:
+            report['margin'] = None
         sensitivity = self._compute_sensitivity()
         report['sensitivity'] = (sensitivity.to_dict() if isinstance(sensitivity, Sensitivity)
                                  else {'error': sensitivity})
         response.success = True
         response.message = json.dumps(report)
-        return response
 
 
 def main(args: list[str] | None = None) -> None:

@@ -21,6 +21,7 @@ import uuid
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Inertia
+import numpy as np
 import pytest
 import rclpy
 from rclpy.context import Context
@@ -29,7 +30,7 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
 
-from beck_monitor import params
+from beck_monitor import node as node_module, params
 from beck_monitor.assessment import assess, Assessment
 from beck_monitor.node import SENSITIVITY_KEYS, STATE_QOS, STATUS_NAME, StabilityMonitor
 from beck_monitor.sensitivity import sensitivities
@@ -336,9 +337,10 @@ def test_critical_load_service_answers_the_assessment_as_json(monitor):
     answer = h.call_service()
     assert answer.success
     report = json.loads(answer.message)
-    assert set(report) == set(expected.to_dict(thrust)) | {'sensitivity'}
+    assert set(report) == set(expected.to_dict(thrust)) | {'sensitivity', 'thrust_age_s'}
     assert report['critical_thrust_n'] == pytest.approx(expected.critical_thrust, rel=REL)
     assert report['thrust_n'] == thrust
+    assert 0.0 <= report['thrust_age_s'] < 5.0
     assert report['state'] == 'stable'
     assert report['mode'] == 'flutter'
     assert report['payload'] == {'mass_kg': 60.0, 'position_m': 3.0,
@@ -550,6 +552,178 @@ def test_state_turns_unknown_and_diagnostics_stale_when_thrust_stops(monitor):
     assert h.status.message.startswith('No thrust for')
     h.apply_thrust(1.0e5)
     assert h.last('stability_state') == 'stable'
+
+
+def test_no_thrust_or_a_stale_one_is_unknown_in_the_service_too(monitor):
+    h = monitor(**{'monitor.stale_timeout': 0.3})
+    report = json.loads(h.call_service().message)
+    assert report['state'] == 'unknown'
+    assert report['thrust_n'] is None and report['thrust_age_s'] is None
+    assert report['margin'] is None
+    thrust = 1.0e5
+    h.apply_thrust(thrust)
+    report = json.loads(h.call_service().message)
+    assert report['state'] == h.last('stability_state') == 'stable'
+    assert report['thrust_n'] == thrust and 0.0 <= report['thrust_age_s'] < 0.3
+    assert h.spin_until(lambda: h.last('stability_state') == 'unknown', timeout=2.0)
+    report = json.loads(h.call_service().message)
+    assert report['state'] == 'unknown'
+    assert report['thrust_n'] == thrust and report['thrust_age_s'] > 0.3
+
+
+def test_a_thrust_beyond_the_searched_range_is_unknown_and_warns(monitor):
+    # p_max 10 is below the default's first critical load (~20): no instability found.
+    short = {'model.p_max': 10.0}
+    h = monitor(**short)
+    expected = engine(short)
+    assert math.isinf(expected.critical_thrust)
+    searched = expected.searched_thrust
+    h.apply_thrust(0.5 * searched)
+    assert h.last('stability_state') == 'stable'
+    assert h.last('stability_margin') == pytest.approx(expected.margin(0.5 * searched), rel=REL)
+    assert h.spin_until(h.diagnosed(DiagnosticStatus.OK))
+    beyond = 1.5 * searched
+    assert h.send('thrust', Float64(data=beyond),
+                  h.diagnosed(DiagnosticStatus.WARN, thrust_n=f'{beyond:.6g}', state='unknown'))
+    assert h.receives('stability_state', 'unknown')
+    assert (f'is beyond the searched range (p_max 10 = {searched / 1e3:.2f} kN); '
+            f'raise model.p_max') in h.status.message
+    assert json.loads(h.call_service().message)['state'] == 'unknown'
+
+
+def _raise(error: Exception) -> Callable[..., Any]:
+    def fail(*args: Any, **kwargs: Any) -> Any:
+        raise error
+    return fail
+
+
+def test_engine_failures_never_leave_a_callback_and_are_diagnosed(monitor, monkeypatch):
+    h = monitor(**NO_TICKS)
+    expected = engine()
+    h.apply_thrust(0.5 * expected.critical_thrust)
+    margins = len(h.received['stability_margin'])
+    # The state at a thrust (the spectrum there, on an extreme model) fails.
+    monkeypatch.setattr(Assessment, 'state_at',
+                        _raise(np.linalg.LinAlgError('eigenvalues did not converge')))
+    thrust = 0.6 * expected.critical_thrust
+    assert h.send('thrust', Float64(data=thrust), h.diagnosed(
+        DiagnosticStatus.ERROR, thrust_n=f'{thrust:.6g}', engine_errors='1', state='stable'))
+    assert 'LinAlgError: eigenvalues did not converge' in h.status.message
+    assert 'the last good state (stable) is kept' in h.status.message
+    assert 'LinAlgError' in h.values()['last_engine_error']
+    assert len(h.received['stability_margin']) == margins
+    assert h.last('stability_state') == 'stable'
+    answer = h.call_service()
+    assert not answer.success and 'LinAlgError' in answer.message
+    # The margin fails.
+    monkeypatch.undo()
+    monkeypatch.setattr(Assessment, 'margin', _raise(ZeroDivisionError('float division')))
+    thrust = 0.55 * expected.critical_thrust
+    assert h.send('thrust', Float64(data=thrust), h.diagnosed(
+        DiagnosticStatus.ERROR, thrust_n=f'{thrust:.6g}'))
+    assert 'ZeroDivisionError: float division' in h.status.message
+    # Anything else a callback raises.
+    monkeypatch.undo()
+    monkeypatch.setattr(StabilityMonitor, '_update_payload', _raise(RuntimeError('boom')))
+    assert h.send('payload', _inertia(x=4.0), lambda: 'boom' in h.status.message)
+    assert h.status.level == DiagnosticStatus.ERROR
+    assert 'Payload message failed: RuntimeError: boom.' in h.status.message
+    errors = int(h.values()['engine_errors'])
+    assert errors >= 4
+    # Recovered: the node kept spinning and answers again.
+    monkeypatch.undo()
+    assert h.send('payload', _inertia(x=4.0), h.diagnosed(
+        DiagnosticStatus.OK, payload_position_m='4', engine_errors=str(errors)))
+    moved = assess(params.vehicle_from(params.DEFAULTS).with_payload(position=4.0))
+    thrust = 0.25 * moved.critical_thrust
+    assert h.send('thrust', Float64(data=thrust), lambda: h.last('stability_margin')
+                  == pytest.approx(moved.margin(thrust), rel=REL))
+    assert h.last('stability_state') == 'stable'
+    assert h.call_service().success
+
+
+def test_failures_of_the_deferred_work_are_counted(monitor, monkeypatch):
+    monkeypatch.setattr(Assessment, 'with_windows', _raise(RuntimeError('no windows')))
+    monkeypatch.setattr(node_module, 'sensitivities', _raise(RuntimeError('no sensitivity')))
+    h = monitor()
+    h.apply_thrust(1.0e5)
+    assert h.spin_until(lambda: h.values()['engine_errors'] == '2')
+    assert h.values()['windows_complete'] == 'false'
+    assert 'no sensitivity' in h.values()['sensitivity_hint']
+    h.spin_for(0.5)  # not retried every tick
+    assert h.values()['engine_errors'] == '2'
+    assert h.status.level == DiagnosticStatus.OK  # the fast-path result stands
+
+
+def test_a_failed_rebuild_keeps_the_previous_model_and_settings(monitor, monkeypatch):
+    h = monitor()
+    before = engine()
+    h.apply_thrust(0.5 * before.critical_thrust)
+    calls = []
+
+    def fail_once(*args: Any, **kwargs: Any) -> Assessment:
+        calls.append(args)
+        if len(calls) == 1:
+            raise np.linalg.LinAlgError('singular matrix')
+        return assess(*args, **kwargs)
+
+    monkeypatch.setattr(node_module, 'assess', fail_once)
+    # Accepted by ROS and on-set (valid), but its rebuild fails: nothing of it applies.
+    [result] = h.monitor.set_parameters([Parameter('model.p_max', value=10.0)])
+    assert result.successful, result.reason
+    assert h.spin_until(h.diagnosed(DiagnosticStatus.ERROR, engine_errors='1'))
+    assert ('Model rebuild for the new parameters failed: LinAlgError: singular matrix; the '
+            'previous model and settings keep running.') in h.status.message
+    assert h.receives('critical_thrust', before.critical_thrust)
+    assert h.critical_thrust() == pytest.approx(before.critical_thrust, rel=REL)
+    assert h.last('stability_state') == 'stable'
+    # A payload rebuild still uses the old settings (p_max 10 would find no instability).
+    moved = params.vehicle_from(params.DEFAULTS).with_payload(position=4.0)
+    expected = assess(moved, params.model_settings_from(params.DEFAULTS))
+    assert h.send('payload_position', Float64(data=4.0),
+                  lambda: h.values()['payload_position_m'] == '4')
+    assert h.receives('critical_thrust', expected.critical_thrust)
+    assert h.status.level == DiagnosticStatus.ERROR  # the parameters are still not applied
+    # A parameter rebuild that succeeds clears it.
+    [result] = h.monitor.set_parameters([Parameter('model.p_max', value=150.0)])
+    assert result.successful, result.reason
+    assert h.spin_until(h.diagnosed(DiagnosticStatus.OK, engine_errors='1'))
+
+
+def test_more_modes_than_degrees_of_freedom_are_rejected(monitor):
+    h = monitor()
+    critical = h.critical_thrust()
+    [result] = h.monitor.set_parameters([Parameter('model.modes', value=100)])
+    assert not result.successful and 'model.modes' in result.reason
+    # Within its range, but more than the 2 * 5 degrees of freedom of 5 elements.
+    [result] = h.monitor.set_parameters([Parameter('model.elements', value=5)])
+    assert not result.successful
+    assert 'model.modes' in result.reason
+    assert h.monitor.get_parameter('model.elements').value == 40
+    assert h.critical_thrust() == critical
+    assert h.spin_until(h.diagnosed(DiagnosticStatus.STALE, rejected_parameters='2',
+                                    engine_errors='0'))
+
+
+def test_an_integer_startup_override_of_a_double_is_the_double_meant(monitor):
+    h = monitor(**{'vehicle.length': 7, 'payload.position': 3})
+    value = h.monitor.get_parameter('vehicle.length')
+    assert value.type_ is Parameter.Type.DOUBLE and value.value == 7.0
+    expected = engine({'vehicle.length': 7.0})
+    assert h.critical_thrust() == pytest.approx(expected.critical_thrust, rel=REL)
+
+
+def test_values_ros_rejects_itself_are_counted(monitor):
+    h = monitor()
+    bad = [('vehicle.length', -1.0), ('vehicle.length', math.nan), ('vehicle.length', 'abc'),
+           ('model.elements', 40.0), ('support.rigid', 1),
+           # Within ROS's tolerance at the bound, beyond the spec: rejected once, by on-set.
+           ('vehicle.length', 1e4 * (1.0 + 1e-7))]
+    for name, value in bad:
+        [result] = h.monitor.set_parameters([Parameter(name, value=value)])
+        assert not result.successful, (name, value)
+        assert h.monitor.get_parameter(name).value == params.DEFAULTS[name]
+    assert h.spin_until(h.diagnosed(DiagnosticStatus.STALE, rejected_parameters=str(len(bad))))
 
 
 def test_monitor_runs_as_a_process_and_exits_cleanly_on_sigint():
