@@ -99,14 +99,12 @@ class StructuralModel:
         """
         # K is positive definite, so solve the pencil (L, K) for 1/p: finite, well scaled.
         if self.modes is None:
-            values = np.linalg.eigvals(np.linalg.solve(self.stiffness, self.load))
+            pencil = np.linalg.solve(self.stiffness, self.load)
         else:
-            wr, wi, _, _, _ = dgeev(self.load / np.diag(self.stiffness)[:, None],
-                                    compute_vl=0, compute_vr=0)
-            values = wr + 1j * wi
-        scale = max(np.max(np.abs(values)), np.finfo(float).tiny)
-        real = values[np.abs(values.imag) <= 1e-9 * scale].real
-        real = real[real > 1e-12 * scale]
+            pencil = self.load / np.diag(self.stiffness)[:, None]
+        wr, wi, _, _, _ = dgeev(pencil, compute_vl=0, compute_vr=0)
+        scale = max(np.max(np.hypot(wr, wi)), np.finfo(float).tiny)
+        real = wr[(np.abs(wi) <= 1e-9 * scale) & (wr > 1e-12 * scale)]
         return np.sort(1.0 / real)
 
 

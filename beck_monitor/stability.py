@@ -296,14 +296,17 @@ def _illinois(f, a: float, b: float, fa: float, fb: float, xtol: float) -> float
     evaluations where bisection would take twenty.
     """
     side = 0
+    previous = math.inf
     for _ in range(100):
         if b - a <= xtol:
             break
         x = b - fb * (b - a) / (fb - fa)
         x = min(max(x, a + 0.5 * xtol), b - 0.5 * xtol)
         fx = f(x)
-        if fx == 0.0:
+        # Superlinear convergence: once a step is this small, so is the remaining error.
+        if fx == 0.0 or abs(x - previous) < 0.25 * xtol:
             return x
+        previous = x
         if math.copysign(1.0, fx) == math.copysign(1.0, fb):
             b, fb = x, fx
             if side == 1:
@@ -401,10 +404,10 @@ def stability_windows(model: StructuralModel, p_max: float = DEFAULT_P_MAX, *,
     sampler = _Sampler(model)
     divergence = [p for p in model.divergence_loads() if 0.0 < p < p_max]
     eps = 0.25 * tolerance
-    grid = set(np.linspace(0.0, p_max, max(2, int(math.ceil(p_max / step)) + 1)))
-    for p in divergence:
-        grid.update((max(0.0, p * (1.0 - eps)), min(p_max, p * (1.0 + eps))))
-    loads = np.array(sorted(grid))
+    loads = np.linspace(0.0, p_max, max(2, int(math.ceil(p_max / step)) + 1))
+    if divergence:
+        around = np.array(divergence)[:, None] * np.array([1.0 - eps, 1.0 + eps])
+        loads = np.union1d(loads, np.clip(around.ravel(), 0.0, p_max))
 
     cache: dict[float, tuple[State, np.ndarray]] = {}
 
