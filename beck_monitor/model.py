@@ -20,7 +20,7 @@ from functools import lru_cache
 
 import numpy as np
 from scipy.linalg import cholesky, eigh, solve_triangular
-from scipy.linalg.lapack import dgeev
+from scipy.linalg.lapack import dgeev, dsygv
 
 from beck_monitor.column import Column
 from beck_monitor.fem import (assemble, attachment_positions, bare_beam, mesh,
@@ -265,8 +265,9 @@ def _ritz(column: Column, beam, basis: np.ndarray, masses: list, springs: list,
         projected = basis.T @ vector
         ritz_stiffness += stiffness * np.outer(projected, projected)
     modes = min(modes, basis.shape[1])
-    omega2, vectors = eigh(ritz_stiffness, ritz_mass, driver='gv')
-    if not omega2[0] > 0.0:
+    # LAPACK's symmetric-definite solver directly: scipy's wrapper costs as much again.
+    omega2, vectors, info = dsygv(ritz_stiffness, ritz_mass)
+    if info != 0 or not omega2[0] > 0.0:
         # Unloaded, the column is positive definite: anything else is a lost basis.
         raise np.linalg.LinAlgError('the reduced basis lost positive definiteness')
     shapes = basis @ vectors[:, :modes]
