@@ -49,7 +49,6 @@ FIRST_STEP = 4.0
 DEFAULT_RESOLUTION = 1e-3
 DEFAULT_TOLERANCE = 1e-6
 _REFINE = 4
-_REACH = 1.5
 _STABLE, _DIVERGENCE, _FLUTTER = 0, 1, 2
 
 
@@ -96,6 +95,8 @@ class StabilityResult:
         Windows wider than this are guaranteed to appear in ``windows``.
     tolerance : float
         Boundaries are located within this (relative to max(1, p)).
+    evaluations : int
+        Eigenvalue problems solved by the search (a measure of its cost).
     """
 
     critical_load: float | None
