@@ -4,31 +4,38 @@ Both kinds are written as z'' + C z' + (K - p L) z = 0 with an identity mass mat
 stability analysis sees one form:
 
 - the *full* model is the finite-element model after a Cholesky change of variables;
-- the *reduced* model projects it onto the first r unloaded modes of the current configuration
+- the *reduced* model keeps the first r unloaded modes of the current configuration
   (payload and supports included), where K is diagonal (Omega_k^2).
 
-The reduced model's modes come from a Rayleigh-Ritz step on a cached basis: the bare beam's
-low modes plus the static deflection under each attachment (a unit force, or a unit moment for
-rotary inertia). That basis spans the attachment's local effect, including a rigid support's
-reaction, so a payload change costs a small dense eigenproblem instead of a full one.
+The reduced model's modes come from a Rayleigh-Ritz step on the continuous column (Eq. 7 of
+the source paper) with a basis of two kinds: the bare uniform beam's low finite-element modes,
+cached per element count, and the exact static deflection under each attachment (a unit
+force, or a unit moment for rotary inertia), which carries the kink an attachment puts into
+the deflection and a rigid support's reaction. Every integral the Ritz matrices need is
+exact: the modes' own ones are cached, a static shape's bending energy with any shape is that
+shape's deflection (or slope) at the load (it is a Green's function), and its other integrals
+with the modes are closed-form combinations of the modes' cached moments. A payload change
+therefore costs a few small products and one small dense eigenproblem, with no mesh to
+rebuild; the full model, which does move a node onto each attachment, is the reference it
+is tested against.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+import math
 
 import numpy as np
 from scipy.linalg import cholesky, eigh, solve_triangular
 from scipy.linalg.lapack import dgeev, dsygv
 
 from beck_monitor.column import Column
-from beck_monitor.fem import (assemble, attachment_positions, bare_beam, mesh,
-                              shape_vectors, uniform_nodes)
+from beck_monitor.fem import assemble, bare_beam, uniform_nodes
 
-# Bare modes kept in the Ritz basis beyond the r modes wanted. With the static vectors of the
-# attachments, 4 more already leave the critical load where the exact current modes put it
-# (to 1e-7 relative); what remains is the truncation to r modes itself.
+# Bare modes kept in the Ritz basis beyond the r modes wanted. With the static shapes of the
+# attachments, 4 more leave the first critical load within about 3e-7 (median) of a basis of
+# 16 more; what remains is the truncation to r modes itself.
 RITZ_EXTRA_MODES = 4
 
 
@@ -102,60 +109,195 @@ class StructuralModel:
             pencil = np.linalg.solve(self.stiffness, self.load)
         else:
             pencil = self.load / np.diag(self.stiffness)[:, None]
-        wr, wi, _, _, _ = dgeev(pencil, compute_vl=0, compute_vr=0)
-        scale = max(np.max(np.hypot(wr, wi)), np.finfo(float).tiny)
-        real = wr[(np.abs(wi) <= 1e-9 * scale) & (wr > 1e-12 * scale)]
-        return np.sort(1.0 / real)
+        wr, wi, _, _, info = dgeev(pencil, compute_vl=0, compute_vr=0)
+        if info != 0:
+            raise np.linalg.LinAlgError('eigenvalues did not converge')
+        # A few values: plain Python is quicker than array operations here.
+        wr, wi = wr.tolist(), wi.tolist()
+        scale = max(max(math.hypot(r, i) for r, i in zip(wr, wi)), np.finfo(float).tiny)
+        return np.array(sorted(1.0 / r for r, i in zip(wr, wi)
+                               if abs(i) <= 1e-9 * scale and r > 1e-12 * scale))
+
+
+# Gauss-Legendre points on [0, 1]: four are exact for the degree-6 product of two cubics.
+_GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(4)
+_GAUSS_X, _GAUSS_W = 0.5 * (_GAUSS_X + 1.0), 0.5 * _GAUSS_W
+# An attachment closer to the clamp than this (in elements) moves nothing: no static shape.
+_AT_CLAMP = 1e-6
+# Hermite cubic shape functions of an element of unit length, by powers of the local
+# coordinate t (rows) and nodal value (w0, theta0, w1, theta1; columns). The slope
+# columns scale with the element length.
+_HERMITE = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0],
+                     [-3.0, -2.0, 3.0, -1.0], [2.0, 1.0, -2.0, 1.0]])
 
 
 @dataclass(frozen=True)
-class _Cached:
-    modes: np.ndarray
+class _Modes:
+    """The bare uniform beam's modes, with what a Ritz step needs of them; read-only.
+
+    Attributes
+    ----------
+    bending : ndarray
+        The modes' eigenvalues: their bending energy (EI = 1, unit mass per length).
+    geometric : ndarray
+        Integrals of phi_i' phi_j'.
+    tip : ndarray
+        (2, 2 N): every mode's deflection and slope at the tip.
+    totals : ndarray
+        (2, 2 N): the integrals of phi and of x phi over the beam.
+    local : ndarray
+        (N, 4, 4 N): per element, the coefficients of t^0..t^3 (t the local coordinate)
+        of every mode's deflection, then of its slope.
+    moments : ndarray
+        (N, 8, 8 N): per element, the coefficients of tau^0..tau^7 of A_k, the integral of
+        x^k phi from 0 to a point tau of the element, for k = 0..3 in turn.
+    """
+
+    bending: np.ndarray
+    geometric: np.ndarray
+    tip: np.ndarray
+    totals: np.ndarray
+    local: np.ndarray
+    moments: np.ndarray
+
+    @property
+    def elements(self) -> int:
+        return self.local.shape[0]
+
+    @property
+    def count(self) -> int:
+        return self.bending.size
+
+    def locate(self, x: float) -> tuple[int, list[float]]:
+        """Element holding ``x`` and the powers 0..7 of the local coordinate there."""
+        element = min(int(x * self.elements), self.elements - 1)
+        t = x * self.elements - element
+        powers = [1.0]
+        for _ in range(7):
+            powers.append(powers[-1] * t)
+        return element, powers
 
 
-@lru_cache(maxsize=16)
-def _cached(elements: int) -> _Cached:
+@lru_cache(maxsize=8)
+def _modes(elements: int) -> _Modes:
     beam = bare_beam(uniform_nodes(elements))
-    return _Cached(eigh(beam.bending, beam.mass)[1])
+    bending, shapes = eigh(beam.bending, beam.mass)
+    nodal = np.vstack([np.zeros((2, shapes.shape[1])), shapes])
+    count = nodal.shape[1]
+    h = 1.0 / elements
+    scale = np.array([1.0, h, 1.0, h])
+    local = np.zeros((elements, 4, 2, count))
+    moments = np.zeros((elements, 8, 4, count))
+    for e in range(elements):
+        # Deflection coefficients by power of t; d/dx = (1/h) d/dt.
+        value = (_HERMITE * scale) @ nodal[2 * e:2 * e + 4]
+        local[e, :, 0] = value
+        local[e, :3, 1] = np.arange(1, 4)[:, None] * value[1:] / h
+        for k in range(4):
+            # x^k = (e h + h t)^k by powers of t, times the deflection, integrated in t.
+            power = [math.comb(k, a) * (e * h) ** (k - a) * h ** a for a in range(k + 1)]
+            product = np.zeros((k + 4, count))
+            for a in range(k + 1):
+                product[a:a + 4] += power[a] * value
+            moments[e, 1:k + 5, k] = h * product / np.arange(1, k + 5)[:, None]
+    # From the clamp to each element's start, folded into the constant term.
+    moments[1:, 0] = np.cumsum(moments[:-1].sum(axis=1), axis=0)
+    totals = (moments[-1, 0] + moments[-1, 1:].sum(axis=0))[:2]
+    out = _Modes(bending, shapes.T @ beam.geometric @ shapes, nodal[-2:].copy(), totals,
+                 local.reshape(elements, 4, -1), moments.reshape(elements, 8, -1))
+    for array in (out.bending, out.geometric, out.tip, out.totals, out.local, out.moments):
+        array.setflags(write=False)
+    return out
 
 
-def _carried_modes(elements: int, nodes: tuple[float, ...], count: int) -> np.ndarray:
-    """The first ``count`` uniform-mesh bare modes, as nodal values and slopes on ``nodes``.
+def _static(x: float, xi: float, moment: bool) -> tuple[float, float]:
+    """Cantilever deflection and slope (EI = 1) at ``x`` under a unit force, or a unit
+    moment, at ``xi``.
 
-    Each mode is its own Hermite interpolant, so only the nodes that moved need new rows.
+    The exact piecewise-cubic solution: the Green's function of that load, so its bending
+    energy with any clamped shape phi is phi(xi) (force) or phi'(xi) (moment).
     """
-    modes = _cached(elements).modes[:, :count]
-    uniform = uniform_nodes(elements)
-    if nodes == uniform:
-        return modes
-    if len(nodes) == len(uniform):
-        carried = modes.copy()
-        for k in np.flatnonzero(np.array(nodes) != np.array(uniform)):
-            n, d = shape_vectors(uniform, nodes[k])
-            carried[2 * k - 2] = n @ modes
-            carried[2 * k - 1] = d @ modes
-        return carried
-    rows = []
-    for x in nodes[1:]:
-        rows.extend(shape_vectors(uniform, x))
-    return np.array(rows) @ modes
-
-
-def _static_shapes(nodes: tuple[float, ...], xi: float, moment: bool) -> np.ndarray:
-    """Cantilever deflection (EI = 1) under a unit force, or unit moment, at ``xi``.
-
-    The exact cubic solution; Hermite elements with a node at ``xi`` reproduce it at the
-    nodes, so it equals K^-1 n (or K^-1 d) without a solve.
-    """
-    x = np.array(nodes[1:])
-    inside = x <= xi
+    near = min(x, xi)
     if moment:
-        w = np.where(inside, 0.5 * x * x, xi * x - 0.5 * xi * xi)
-        slope = np.where(inside, x, xi)
-    else:
-        w = np.where(inside, x * x * (3.0 * xi - x) / 6.0, xi * xi * (3.0 * x - xi) / 6.0)
-        slope = np.where(inside, x * (2.0 * xi - x) / 2.0, 0.5 * xi * xi)
-    return np.column_stack([w, slope]).ravel()
+        return near * (2.0 * x - near) / 2.0, near
+    return near * near * (3.0 * max(x, xi) - near) / 6.0, near * (2.0 * xi - near) / 2.0
+
+
+def _mode_terms(bare: _Modes, count: int, positions: list[float],
+                loads: list[tuple[float, bool]]) -> tuple[np.ndarray, ...]:
+    """What the first ``count`` modes contribute at the attachments.
+
+    Returns their deflections and slopes at each position, (len(positions), count) each,
+    and their integrals with each static shape s, of phi s and of phi' s',
+    (len(loads), count) each. From s piecewise polynomial (cubic up to xi, linear beyond
+    for a force) those are combinations of the moments A_k(xi), the whole-beam integrals
+    T_k and phi(1): for a force, phi s: (3 xi A2 - A3) / 6 + xi^2 / 2 (T1 - A1)
+    - xi^3 / 6 (T0 - A0), phi' s' = A1 - xi A0 + xi^2 / 2 phi(1); for a moment,
+    A2 / 2 + xi (T1 - A1) - xi^2 / 2 (T0 - A0) and xi phi(1) - A0.
+    """
+    full = bare.count
+    deflection = np.empty((len(positions), count))
+    slope = np.empty_like(deflection)
+    cross_m = np.empty((len(loads), count))
+    cross_g = np.empty_like(cross_m)
+    constants = np.vstack([bare.totals[:, :count], bare.tip[:1, :count]])
+    for i, x in enumerate(positions):
+        element, powers = bare.locate(x)
+        point = np.dot(powers[:4], bare.local[element])
+        deflection[i], slope[i] = point[:count], point[full:full + count]
+        here = [k for k, (xi, _) in enumerate(loads) if xi == x]
+        if not here:
+            continue
+        a = np.dot(powers, bare.moments[element]).reshape(4, full)[:, :count]
+        x2, x3 = x * x, x * x * x
+        rows = []
+        for k in here:
+            if loads[k][1]:
+                rows.append([x2 / 2.0, -x, 0.5, 0.0, -x2 / 2.0, x, 0.0])
+                rows.append([-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, x])
+            else:
+                rows.append([x3 / 6.0, -x2 / 2.0, x / 2.0, -1.0 / 6.0, -x3 / 6.0, x2 / 2.0,
+                             0.0])
+                rows.append([-x, 1.0, 0.0, 0.0, 0.0, 0.0, x2 / 2.0])
+        # Rows: A0..A3 from here, T0, T1 and phi(1) for the whole beam.
+        combined = np.dot(rows, np.vstack([a, constants]))
+        cross_m[here], cross_g[here] = combined[0::2], combined[1::2]
+    return deflection, slope, cross_m, cross_g
+
+
+_GAUSS = tuple(zip(_GAUSS_X.tolist(), _GAUSS_W.tolist()))
+
+
+def _static_products(loads: list[tuple[float, bool]]
+                     ) -> tuple[list[list[float]], list[list[float]]]:
+    """Integrals of s_k s_l and of s_k' s_l' over the beam for the static shapes.
+
+    Gauss points on the pieces between the attachments, where every product is a
+    polynomial of degree 6 at most; a handful of numbers, so plain Python.
+    """
+    if len(loads) == 1 and not loads[0][1]:
+        # One force (the payload with the support under it): the polynomials integrated.
+        xi = loads[0][0]
+        x4 = xi ** 4
+        return ([[x4 * xi ** 3 * 33.0 / 1260.0 + x4 / 324.0 * ((3.0 - xi) ** 3 - 8.0 * xi ** 3)]],
+                [[2.0 * x4 * xi / 15.0 + (1.0 - xi) * x4 / 4.0]])
+    size = len(loads)
+    mass = [[0.0] * size for _ in range(size)]
+    geometric = [[0.0] * size for _ in range(size)]
+    cuts = sorted({0.0, 1.0} | {xi for xi, _ in loads})
+    for a, b in zip(cuts, cuts[1:]):
+        for g, w in _GAUSS:
+            x = a + (b - a) * g
+            weight = (b - a) * w
+            values = [_static(x, xi, moment) for xi, moment in loads]
+            for k, (wk, sk) in enumerate(values):
+                for j in range(k, size):
+                    mass[k][j] += weight * wk * values[j][0]
+                    geometric[k][j] += weight * sk * values[j][1]
+    for k in range(size):
+        for j in range(k):
+            mass[k][j], geometric[k][j] = mass[j][k], geometric[j][k]
+    return mass, geometric
 
 
 def _check_modes(modes: int | None, size: int) -> None:
@@ -188,7 +330,7 @@ def reduced_model(column: Column, elements: int = 40, modes: int = 16) -> Struct
     column : Column
         Configuration, with its payload and supports.
     elements : int
-        Finite elements of the underlying model.
+        Finite elements of the bare-beam modes behind it.
     modes : int
         Number of modes r kept.
 
@@ -201,84 +343,124 @@ def reduced_model(column: Column, elements: int = 40, modes: int = 16) -> Struct
         raise ValueError(f'elements must be an integer >= 2, got {elements!r}')
     elements = int(elements)
     _check_modes(modes, 2 * elements)
-    nodes = mesh(elements, attachment_positions(column))
-    beam = bare_beam(nodes)
-    # Ritz basis: the bare modes plus the static deflection under each attachment, which
-    # carries its kink (and a rigid support's reaction).
-    loads = set()
-    masses = []
+    bare = _modes(elements)
+    rigid = sum(s.rigid and s.xi * elements > _AT_CLAMP for s in column.supports)
+    count = min(2 * elements, modes + RITZ_EXTRA_MODES + rigid)
+    # One static shape per attachment position (a force), and one per rotary inertia.
+    loads = {(m.xi, False) for m in column.masses} | {(s.xi, False) for s in column.supports}
+    loads |= {(m.xi, True) for m in column.masses if m.rotary > 0.0}
+    loads = sorted(load for load in loads if load[0] * elements > _AT_CLAMP)
+    positions = sorted({m.xi for m in column.masses} | {s.xi for s in column.supports})
+    deflection, slope, cross_m, cross_g = _mode_terms(bare, count, positions, loads)
+    size = count + len(loads)
+    # Deflection and slope of every basis function at each attachment and at the tip.
+    at_w = np.empty((len(positions) + 1, size))
+    at_s = np.empty_like(at_w)
+    at_w[:-1, :count], at_s[:-1, :count] = deflection, slope
+    at_w[-1, :count], at_s[-1, :count] = bare.tip[:, :count]
+    mass = np.eye(size)
+    geometric = np.empty((size, size))
+    geometric[:count, :count] = bare.geometric[:count, :count]
+    bending = np.zeros((size, size))
+    bending.flat[0:count * (size + 1):size + 1] = bare.bending[:count]
+    if loads:
+        _add_static_shapes(loads, positions, cross_m, cross_g, count, mass, geometric,
+                           bending, at_w, at_s)
+    stiffness = bending + column.kappa * mass
+    inertia = mass.copy()
     for m in column.masses:
-        n, d = shape_vectors(nodes, m.xi)
-        masses.append((m.ratio, n))
-        loads.add((m.xi, False))
+        w = at_w[positions.index(m.xi)]
+        inertia += (m.ratio * w)[:, None] * w
         if m.rotary > 0.0:
-            masses.append((m.rotary, d))
-            loads.add((m.xi, True))
-    springs = []
-    rows = []
+            w = at_s[positions.index(m.xi)]
+            inertia += (m.rotary * w)[:, None] * w
+    constraints = []
     for support in column.supports:
-        n, _ = shape_vectors(nodes, support.xi)
-        loads.add((support.xi, False))
+        w = at_w[positions.index(support.xi)]
         if support.rigid:
-            if np.any(n):
-                rows.append(n)
+            if support.xi * elements > _AT_CLAMP:
+                constraints.append(w)
         else:
-            springs.append((support.stiffness, n))
-    statics = [_static_shapes(nodes, xi, moment) for xi, moment in sorted(loads) if xi > 0.0]
-    # Never more basis vectors than degrees of freedom: a coarse mesh with many modes would
-    # make the Ritz mass singular.
-    bare = max(1, min(2 * elements - len(statics), modes + RITZ_EXTRA_MODES + len(rows)))
-    basis = _carried_modes(elements, nodes, bare)
-    if statics:
-        basis = np.hstack([basis, np.array(statics).T])
-    if rows:
-        rows = np.array(rows)
-        # Keep the part of each basis vector that satisfies the rigid constraints.
-        basis = basis - rows.T @ np.linalg.solve(rows @ rows.T, rows @ basis)
-        basis = _independent(basis)
-    elif statics:
-        # Unit scale for the static columns; the bare modes are mass-normalised already.
-        basis[:, bare:] /= np.linalg.norm(basis[:, bare:], axis=0)
-    try:
-        return _ritz(column, beam, basis, masses, springs, modes)
-    except np.linalg.LinAlgError:
-        # Nearly dependent basis vectors (attachments almost on top of each other).
-        return _ritz(column, beam, _independent(basis), masses, springs, modes)
+            stiffness += (support.stiffness * w)[:, None] * w
+    load = geometric - at_w[-1][:, None] * at_s[-1]
+    damping = (column.internal_damping * bending + column.external_damping * mass
+               if column.damped else None)
+    return _ritz(column, elements, modes, inertia, stiffness, load, damping,
+                 np.array(constraints).reshape(-1, size))
 
 
-def _independent(basis: np.ndarray) -> np.ndarray:
-    """An orthonormal basis of the span of ``basis``, without its empty directions."""
-    basis, triangle = np.linalg.qr(basis)
-    strength = np.abs(np.diag(triangle))
-    return basis[:, strength > 1e-10 * np.max(strength)]
+def _add_static_shapes(loads: list[tuple[float, bool]], positions: list[float],
+                       cross_m: np.ndarray, cross_g: np.ndarray, count: int,
+                       mass: np.ndarray, geometric: np.ndarray, bending: np.ndarray,
+                       at_w: np.ndarray, at_s: np.ndarray) -> None:
+    """Fill the static shapes' rows and columns of the Ritz matrices, in place.
+
+    ``cross_m`` and ``cross_g`` are the modes' integrals with each static shape
+    (``_mode_terms``); ``at_w`` and ``at_s`` hold the modes' deflections and slopes at the
+    positions and the tip already. Each static shape is scaled to unit mass norm, like the
+    mass-normalised modes.
+    """
+    inner_m, inner_g = _static_products(loads)
+    norm = [math.sqrt(inner_m[k][k]) for k in range(len(loads))]
+    values = [[_static(x, xi, moment) for xi, moment in loads] for x in positions + [1.0]]
+    at_w[:, count:] = [[v[0] / n for v, n in zip(row, norm)] for row in values]
+    at_s[:, count:] = [[v[1] / n for v, n in zip(row, norm)] for row in values]
+    # A static shape is a Green's function: its bending energy with any shape is that
+    # shape's deflection (or slope) where its load acts.
+    where = [positions.index(xi) for xi, _ in loads]
+    green = [[values[i][j][1 if moment else 0] / (norm[k] * norm[j])
+              for j in range(len(loads))] for k, (i, (_, moment)) in enumerate(zip(where, loads))]
+    scale = np.array(norm)[:, None]
+    rows = np.array([(at_s if moment else at_w)[i, :count] for i, (_, moment) in
+                     zip(where, loads)]) / scale
+    for matrix, modes, statics in (
+            (mass, cross_m / scale, inner_m),
+            (geometric, cross_g / scale, inner_g),
+            (bending, rows, None)):
+        matrix[count:, :count] = modes
+        matrix[:count, count:] = modes.T
+        if statics is None:
+            block = np.array(green)
+            matrix[count:, count:] = 0.5 * (block + block.T)
+        else:
+            matrix[count:, count:] = [[statics[k][j] / (norm[k] * norm[j])
+                                       for j in range(len(loads))] for k in range(len(loads))]
 
 
-def _ritz(column: Column, beam, basis: np.ndarray, masses: list, springs: list,
-          modes: int) -> StructuralModel:
-    """Rayleigh-Ritz on ``basis``: the first ``modes`` unloaded modes and the projections."""
-    ritz_mass = basis.T @ beam.mass @ basis
-    ritz_stiffness = basis.T @ beam.bending @ basis + column.kappa * ritz_mass
-    for ratio, vector in masses:
-        projected = basis.T @ vector
-        ritz_mass += ratio * np.outer(projected, projected)
-    for stiffness, vector in springs:
-        projected = basis.T @ vector
-        ritz_stiffness += stiffness * np.outer(projected, projected)
-    modes = min(modes, basis.shape[1])
+def _ritz(column: Column, elements: int, modes: int, mass: np.ndarray, stiffness: np.ndarray,
+          load: np.ndarray, damping: np.ndarray | None, constraints: np.ndarray
+          ) -> StructuralModel:
+    """Rayleigh-Ritz on the basis behind the matrices: the first ``modes`` unloaded modes.
+
+    Rigid supports restrict the coefficients to the null space of ``constraints``; nearly
+    dependent basis functions (attachments almost on top of each other) are dropped.
+    """
+    transform = None
+    if constraints.shape[0]:
+        q, _ = np.linalg.qr(constraints.T, mode='complete')
+        transform = q[:, constraints.shape[0]:]
+        mass, stiffness = (transform.T @ mass @ transform,
+                           transform.T @ stiffness @ transform)
     # LAPACK's symmetric-definite solver directly: scipy's wrapper costs as much again.
-    omega2, vectors, info = dsygv(ritz_stiffness, ritz_mass)
+    omega2, vectors, info = dsygv(stiffness, mass)
     if info != 0 or not omega2[0] > 0.0:
-        # Unloaded, the column is positive definite: anything else is a lost basis.
-        raise np.linalg.LinAlgError('the reduced basis lost positive definiteness')
-    shapes = basis @ vectors[:, :modes]
-    omega2 = omega2[:modes]
-    load = shapes.T @ beam.geometric @ shapes - np.outer(shapes[-2], shapes[-1])
-    if column.damped:
-        damping = shapes.T @ (column.internal_damping * beam.bending
-                              + column.external_damping * beam.mass) @ shapes
-    else:
-        damping = np.zeros((modes, modes))
-    return StructuralModel(np.diag(omega2), load, damping, column, beam.elements, modes)
+        # Unloaded, the column is positive definite: anything else is a dependent basis.
+        strength, directions = np.linalg.eigh(mass)
+        keep = strength > 1e-10 * strength[-1]
+        scale = directions[:, keep] / np.sqrt(strength[keep])
+        omega2, vectors = np.linalg.eigh(scale.T @ stiffness @ scale)
+        vectors = scale @ vectors
+        if not omega2[0] > 0.0:
+            raise np.linalg.LinAlgError('the reduced basis lost positive definiteness')
+    modes = min(modes, omega2.size)
+    shapes = vectors[:, :modes]
+    if transform is not None:
+        shapes = transform @ shapes
+    projected = shapes.T @ load @ shapes
+    damping = (shapes.T @ damping @ shapes if damping is not None
+               else np.zeros((modes, modes)))
+    return StructuralModel(np.diag(omega2[:modes]), projected, damping, column, elements,
+                           modes)
 
 
 def build_model(column: Column, elements: int = 40, modes: int | None = 16) -> StructuralModel:

@@ -28,6 +28,15 @@ regula falsi on the slot that changes sign.
 The grid step is 2.0 for the whole window sequence and 4.0 when only the first instability
 is wanted; 300 random configurations (masses with rotary inertia, elastic and rigid supports,
 foundation, damping) give the same windows as a 0.2 grid.
+
+First instability of an undamped reduced model
+----------------------------------------------
+The monitor's payload path asks for this after every rebuild, so ``critical_load`` scans
+the same grid one load at a time and stops at the first unstable sample, with the same tests
+on the samples (plus one slot, the lowest Omega^2, whose sign change is divergence). When
+they raise no doubt, the boundary is the root of the coalescing pair's discriminant, found
+by inverse quadratic interpolation from the samples, or the exact divergence load; any
+doubt hands the model to the general search.
 """
 
 from __future__ import annotations
@@ -369,6 +378,15 @@ def _onset_frequency(model: StructuralModel, load: float, state: State) -> float
     return float(abs(unstable[np.argmax(unstable.real)].imag))
 
 
+def _check_options(p_max: float, step: float, resolution: float, tolerance: float) -> None:
+    for name, value in (('p_max', p_max), ('step', step), ('resolution', resolution),
+                        ('tolerance', tolerance)):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
+            raise ValueError(f'{name} must be a finite number > 0, got {value!r}')
+    if resolution > step:
+        raise ValueError(f'resolution {resolution!r} must not exceed step {step!r}')
+
+
 def stability_windows(model: StructuralModel, p_max: float = DEFAULT_P_MAX, *,
                       step: float = DEFAULT_STEP, resolution: float = DEFAULT_RESOLUTION,
                       tolerance: float = DEFAULT_TOLERANCE,
@@ -395,12 +413,7 @@ def stability_windows(model: StructuralModel, p_max: float = DEFAULT_P_MAX, *,
     -------
     StabilityResult
     """
-    for name, value in (('p_max', p_max), ('step', step), ('resolution', resolution),
-                        ('tolerance', tolerance)):
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
-            raise ValueError(f'{name} must be a finite number > 0, got {value!r}')
-    if resolution > step:
-        raise ValueError(f'resolution {resolution!r} must not exceed step {step!r}')
+    _check_options(p_max, step, resolution, tolerance)
     p_max = float(p_max)
     sampler = _Sampler(model)
     divergence = [p for p in model.divergence_loads() if 0.0 < p < p_max]
@@ -481,9 +494,195 @@ def stability_windows(model: StructuralModel, p_max: float = DEFAULT_P_MAX, *,
 
 
 def critical_load(model: StructuralModel, p_max: float = DEFAULT_P_MAX, *,
-                  step: float = FIRST_STEP, **options: float) -> StabilityResult:
+                  step: float = FIRST_STEP, resolution: float = DEFAULT_RESOLUTION,
+                  tolerance: float = DEFAULT_TOLERANCE) -> StabilityResult:
     """The first instability only: ``stability_windows`` stopped at the first boundary.
 
-    The windows of the result end at the first boundary past the critical load.
+    The last window of the result ends at the last load sampled, past the critical load.
+    An undamped reduced model (the monitor's payload path) takes a sequential scan of the
+    same grid with the same tests, see ``_first_undamped``; every other model, and any
+    sample pattern that scan would have to refine, goes through ``stability_windows``.
     """
-    return stability_windows(model, p_max, step=step, stop_at_first=True, **options)
+    _check_options(p_max, step, resolution, tolerance)
+    if not model.damped and model.modes is not None:
+        result = _first_undamped(model, float(p_max), step, resolution, tolerance)
+        if result is not None:
+            return result
+    return stability_windows(model, p_max, step=step, resolution=resolution,
+                             tolerance=tolerance, stop_at_first=True)
+
+
+def _undamped_sample(model: StructuralModel, load: float
+                     ) -> tuple[int, np.ndarray, np.ndarray]:
+    """State code and the sorted eigenvalues (real, imaginary parts) of K - p L at one
+    load: ``_undamped_states`` for a single matrix."""
+    wr, wi, _, _, info = dgeev(model.stiffness - load * model.load, compute_vl=0,
+                               compute_vr=0)
+    if info != 0:
+        raise np.linalg.LinAlgError('eigenvalues did not converge')
+    if not np.count_nonzero(wi):
+        wr.sort()
+        top = max(-wr[0], wr[-1])
+        return (_DIVERGENCE if wr[0] < -1e-12 * top else _STABLE), wr, wi
+    order = np.lexsort((wi, wr))
+    wr, wi = wr[order], wi[order]
+    magnitude = np.hypot(wr, wi)
+    tol = (10.0 * _SQRT_EPS) * np.sqrt(magnitude.max() * np.maximum(magnitude, 1.0))
+    if np.count_nonzero(np.abs(wi) > tol):
+        return _FLUTTER, wr, wi
+    return (_DIVERGENCE if wr[0] < -1e-12 * magnitude.max() else _STABLE), wr, wi
+
+
+def _undamped_slots(wr: np.ndarray, wi: np.ndarray) -> np.ndarray:
+    """``_Sampler``'s slot functions from sorted eigenvalues, one row per load."""
+    dr = wr[:, 1:] - wr[:, :-1]
+    di = wi[:, 1:] - wi[:, :-1]
+    magnitude = np.hypot(wr, wi)
+    scale = magnitude[:, 1:] + magnitude[:, :-1] + 1.0
+    return (dr * dr - di * di) / (scale * scale)
+
+
+def _discriminant(wr: np.ndarray, wi: np.ndarray, j: int) -> float:
+    """Re((w_{j+1} - w_j)^2): the pair's discriminant, smooth and nearly linear in p
+    through their coalescence, positive for two real frequencies, negative for a pair."""
+    dr, di = wr[j + 1] - wr[j], wi[j + 1] - wi[j]
+    return float(dr * dr - di * di)
+
+
+def _inverse_quadratic(x: list[float], f: list[float]) -> float:
+    """Where the parabola x(f) through three points meets f = 0 (NaN if two f coincide)."""
+    (x0, x1, x2), (f0, f1, f2) = x, f
+    if f0 == f1 or f0 == f2 or f1 == f2:
+        return math.nan
+    return (x0 * f1 * f2 / ((f0 - f1) * (f0 - f2)) + x1 * f0 * f2 / ((f1 - f0) * (f1 - f2))
+            + x2 * f0 * f1 / ((f2 - f0) * (f2 - f1)))
+
+
+def _coalescence(model: StructuralModel, j: int, loads: list[float], values: list[float],
+                 xtol: float) -> tuple[float, float, int]:
+    """The load where pair ``j`` of an undamped model coalesces, its frequency, evaluations.
+
+    ``loads`` and ``values`` are samples of the pair's discriminant, the last two
+    bracketing its root. Inverse quadratic interpolation through the three latest points,
+    kept inside the bracket, regula falsi when it strays and bisection when the bracket
+    stalls; it stops when the next step would be below a quarter of ``xtol`` (the
+    convergence is superlinear, so the error is below that step), and the pair's mean
+    frequency at the last evaluation is the flutter frequency at onset.
+    """
+    a, b = loads[-2], loads[-1]
+    fa, fb = values[-2], values[-1]
+    count = 0
+    frequency = math.nan
+    width = b - a
+    while True:
+        x = math.nan
+        if len(loads) >= 3:
+            x = _inverse_quadratic(loads[-3:], values[-3:])
+        if not a < x < b:
+            x = b - fb * (b - a) / (fb - fa)
+        if count and count % 3 == 0:
+            if b - a > 0.5 * width:
+                x = 0.5 * (a + b)
+            width = b - a
+        if count and (abs(x - loads[-1]) < 0.25 * xtol or b - a <= xtol):
+            return x, frequency, count
+        x = min(max(x, a + 0.25 * xtol), b - 0.25 * xtol)
+        _, wr, wi = _undamped_sample(model, x)
+        count += 1
+        fx = _discriminant(wr, wi, j)
+        frequency = math.sqrt(max(0.5 * (wr[j] + wr[j + 1]), 0.0))
+        if fx == 0.0 or count >= 100:
+            return x, frequency, count
+        if math.copysign(1.0, fx) == math.copysign(1.0, fa):
+            a, fa = x, fx
+        else:
+            b, fb = x, fx
+        loads.append(x)
+        values.append(fx)
+
+
+def _any_suspicious(x: np.ndarray, y: np.ndarray, states: np.ndarray) -> bool:
+    """``_suspicious(x, y, states).any()`` for a scan whose samples are stable but the last.
+
+    There a sign change is legitimate only in the last interval, alone, between different
+    states. The dip test runs on |y| (the three samples of a slot share a sign): a parabola
+    through them with positive curvature A, slope S at the middle sample and value Y there
+    has its bottom Y - S^2 / (4 A) at x1 - S / (2 A); both conditions are kept free of
+    division.
+    """
+    sign = np.sign(y)
+    change = sign[1:] != sign[:-1]
+    last = np.count_nonzero(change[-1])
+    if last > 1 or (last == 1 and states[-1] == states[-2]) or np.count_nonzero(change[:-1]):
+        return True
+    if x.size < 3:
+        return False
+    magnitude = np.abs(y)
+    y0, y1, y2 = magnitude[:-2], magnitude[1:-1], magnitude[2:]
+    h0 = (x[1:-1] - x[:-2])[:, None]
+    h1 = (x[2:] - x[1:-1])[:, None]
+    d01 = (y1 - y0) / h0
+    curvature = ((y2 - y1) / h1 - d01) / (h0 + h1)
+    slope = d01 + curvature * h0
+    twice = 2.0 * curvature
+    same = (sign[:-2] == sign[1:-1]) & (sign[2:] == sign[1:-1]) & (curvature > 0.0)
+    deep = twice * (2.0 * y1 - np.minimum(y0, y2)) < slope * slope
+    inside = (slope <= twice * h0) & (slope >= -twice * h1)
+    return bool(np.count_nonzero(same & deep & inside))
+
+
+def _first_undamped(model: StructuralModel, p_max: float, step: float, resolution: float,
+                    tolerance: float) -> StabilityResult | None:
+    """The first instability of an undamped reduced model, one sample at a time.
+
+    The grid of ``stability_windows`` is sampled from p = 0 upwards with one small LAPACK
+    call each, and the scan stops at the first unstable sample. The samples then face the
+    general search's tests (``_suspicious``) on its slot functions and on one more, the
+    lowest Omega^2, which crosses zero where divergence starts: a dip, two sign changes in
+    one interval, a sign change between equal states, or a boundary that is not one plain
+    coalescence or one exact divergence load returns None, and the caller runs the general
+    search, which refines. Otherwise the result is the one the general search gives, with
+    the exact divergence loads computed only when divergence is what comes first.
+    """
+    intervals = max(1, int(math.ceil(p_max / step)))
+    loads = [p_max * k / intervals for k in range(intervals + 1)]
+    # Unloaded, the reduced model is diagonal.
+    wr = np.sort(np.diag(model.stiffness))
+    states = [_STABLE]
+    spectra = [(wr, np.zeros_like(wr))]
+    state = _STABLE
+    for load in loads[1:]:
+        state, wr, wi = _undamped_sample(model, load)
+        states.append(state)
+        spectra.append((wr, wi))
+        if state != _STABLE:
+            break
+    count = len(states) - 1
+    sampled = loads[:len(states)]
+    real = np.array([w for w, _ in spectra])
+    slots = np.hstack([real[:, :1], _undamped_slots(real, np.array([w for _, w in spectra]))])
+    if _any_suspicious(np.array(sampled), slots, np.array(states)):
+        return None
+    if state == _STABLE:
+        return StabilityResult(None, None, None, (Window(0.0, p_max, State.STABLE),), p_max,
+                               resolution, tolerance, count)
+    a, b = sampled[-2], sampled[-1]
+    change = np.flatnonzero(np.sign(slots[-1]) != np.sign(slots[-2]))
+    if change.size != 1 or (change[0] == 0) != (state == _DIVERGENCE):
+        return None
+    if state == _DIVERGENCE:
+        divergence = model.divergence_loads()
+        count += 1
+        inside = divergence[(divergence > a) & (divergence < b)]
+        if inside.size != 1:
+            return None
+        edge, frequency = float(inside[0]), 0.0
+    else:
+        j = int(change[0]) - 1
+        values = [_discriminant(wr, wi, j) for wr, wi in spectra[-3:]]
+        edge, frequency, extra = _coalescence(model, j, sampled[-len(values):], values,
+                                              tolerance * max(1.0, b))
+        count += extra
+    windows = (Window(0.0, edge, State.STABLE), Window(edge, b, _STATES[state]))
+    return StabilityResult(edge, _STATES[state], frequency, windows, p_max, resolution,
+                           tolerance, count)
