@@ -124,6 +124,10 @@ _GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(4)
 _GAUSS_X, _GAUSS_W = 0.5 * (_GAUSS_X + 1.0), 0.5 * _GAUSS_W
 # An attachment closer to the clamp than this (in elements) moves nothing: no static shape.
 _AT_CLAMP = 1e-6
+# Ritz basis directions with less mass norm than this (the basis has unit norms) are dropped.
+_DEPENDENT = 1e-10
+# Static shapes of loads closer than this are the same function to round-off; one serves.
+_SAME_LOAD = 1e-4
 # Hermite cubic shape functions of an element of unit length, by powers of the local
 # coordinate t (rows) and nodal value (w0, theta0, w1, theta1; columns). The slope
 # columns scale with the element length.
@@ -221,6 +225,22 @@ def _static(x: float, xi: float, moment: bool) -> tuple[float, float]:
     if moment:
         return near * (2.0 * x - near) / 2.0, near
     return near * near * (3.0 * max(x, xi) - near) / 6.0, near * (2.0 * xi - near) / 2.0
+
+
+def _distinct(loads: list[tuple[float, bool]]) -> list[tuple[float, bool]]:
+    """Sorted static loads without those within ``_SAME_LOAD`` of a kept one of their kind.
+
+    Two attachments a hair apart would put two nearly equal static shapes into the basis, a
+    nearly singular Ritz mass matrix; the first one's shape carries both kinks to within the
+    model's accuracy, while each attachment still acts at its own position.
+    """
+    kept: list[tuple[float, bool]] = []
+    last = {False: -1.0, True: -1.0}
+    for xi, moment in loads:
+        if xi - last[moment] >= _SAME_LOAD:
+            kept.append((xi, moment))
+            last[moment] = xi
+    return kept
 
 
 def _mode_terms(bare: _Modes, count: int, positions: list[float],
@@ -349,7 +369,7 @@ def reduced_model(column: Column, elements: int = 40, modes: int = 16) -> Struct
     # One static shape per attachment position (a force), and one per rotary inertia.
     loads = {(m.xi, False) for m in column.masses} | {(s.xi, False) for s in column.supports}
     loads |= {(m.xi, True) for m in column.masses if m.rotary > 0.0}
-    loads = sorted(load for load in loads if load[0] * elements > _AT_CLAMP)
+    loads = _distinct(sorted(load for load in loads if load[0] * elements > _AT_CLAMP))
     positions = sorted({m.xi for m in column.masses} | {s.xi for s in column.supports})
     deflection, slope, cross_m, cross_g = _mode_terms(bare, count, positions, loads)
     size = count + len(loads)
@@ -386,7 +406,7 @@ def reduced_model(column: Column, elements: int = 40, modes: int = 16) -> Struct
     damping = (column.internal_damping * bending + column.external_damping * mass
                if column.damped else None)
     return _ritz(column, elements, modes, inertia, stiffness, load, damping,
-                 np.array(constraints).reshape(-1, size))
+                 np.array(constraints).reshape(-1, size), len(loads))
 
 
 def _add_static_shapes(loads: list[tuple[float, bool]], positions: list[float],
@@ -428,8 +448,8 @@ def _add_static_shapes(loads: list[tuple[float, bool]], positions: list[float],
 
 
 def _ritz(column: Column, elements: int, modes: int, mass: np.ndarray, stiffness: np.ndarray,
-          load: np.ndarray, damping: np.ndarray | None, constraints: np.ndarray
-          ) -> StructuralModel:
+          load: np.ndarray, damping: np.ndarray | None, constraints: np.ndarray,
+          statics: int) -> StructuralModel:
     """Rayleigh-Ritz on the basis behind the matrices: the first ``modes`` unloaded modes.
 
     Rigid supports restrict the coefficients to the null space of ``constraints``; nearly
@@ -446,7 +466,7 @@ def _ritz(column: Column, elements: int, modes: int, mass: np.ndarray, stiffness
     if info != 0 or not omega2[0] > 0.0:
         # Unloaded, the column is positive definite: anything else is a dependent basis.
         strength, directions = np.linalg.eigh(mass)
-        keep = strength > 1e-10 * strength[-1]
+        keep = strength > _DEPENDENT * strength[-1]
         scale = directions[:, keep] / np.sqrt(strength[keep])
         omega2, vectors = np.linalg.eigh(scale.T @ stiffness @ scale)
         vectors = scale @ vectors

@@ -1,0 +1,177 @@
+"""The engine's fast paths against its general ones and against independent integrals.
+
+The monitor's payload path rebuilds a reduced model (a Ritz step with closed-form integrals)
+and asks for the first instability (a sequential scan that hands over to the general window
+search whenever a sample pattern needs a finer look). Both must give what the slower, general
+methods give, on configurations nobody tuned them for.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import quad
+
+from beck_monitor import model as model_module
+from beck_monitor import stability
+from beck_monitor.column import Column, PointMass, Support
+from beck_monitor.model import build_model
+from beck_monitor.stability import critical_load, stability_windows, State
+
+
+def _random_column(rng: np.random.Generator, damped: bool = False) -> Column:
+    masses = tuple(PointMass(float(rng.uniform(0.02, 1.0)), float(rng.uniform(0.0, 2.0)),
+                             float(rng.choice([0.0, rng.uniform(0.0, 0.05)])))
+                   for _ in range(rng.integers(0, 3)))
+    supports = tuple(Support(float(rng.uniform(0.02, 1.0)),
+                             float(rng.choice([math.inf, rng.uniform(1.0, 400.0)])))
+                     for _ in range(rng.integers(0, 3)))
+    return Column(kappa=float(rng.choice([0.0, rng.uniform(0.0, 100.0)])),
+                  internal_damping=float(rng.uniform(0.0, 0.02)) if damped else 0.0,
+                  external_damping=float(rng.uniform(0.0, 2.0)) if damped else 0.0,
+                  masses=masses, supports=supports)
+
+
+def _payload_column(rng: np.random.Generator) -> Column:
+    """A payload with the support under it, as the monitor's default vehicle has."""
+    xi = float(rng.uniform(0.05, 1.0))
+    return Column(kappa=float(rng.uniform(0.0, 10.0)),
+                  masses=(PointMass(xi, float(rng.uniform(0.0, 2.0))),),
+                  supports=(Support(xi, float(rng.uniform(0.0, 100.0))),))
+
+
+@pytest.mark.parametrize('seed', range(6))
+def test_sequential_first_instability_equals_the_general_search(seed):
+    """The scan's first boundary, type and onset frequency are the fine-grid search's."""
+    rng = np.random.default_rng(100 + seed)
+    fast = 0
+    for k in range(15):
+        column = _payload_column(rng) if k % 3 == 0 else _random_column(rng)
+        model = build_model(column)
+        general = stability_windows(model, 150.0, step=0.5)
+        first = critical_load(model, 150.0)
+        fast += stability._first_undamped(model, 150.0, stability.FIRST_STEP, 1e-3,
+                                          1e-6) is not None
+        assert first.mode is general.mode, column
+        if general.critical_load is None:
+            assert first.critical_load is None
+            continue
+        assert first.critical_load == pytest.approx(general.critical_load, rel=3e-6), column
+        assert first.frequency == pytest.approx(general.frequency, rel=1e-4, abs=1e-6)
+        assert first.windows[0] == stability.Window(0.0, first.critical_load, State.STABLE)
+        assert first.windows[-1].state is first.mode
+    # The scan itself answers most configurations; handing over is the exception.
+    assert fast >= 10
+
+
+def test_sequential_scan_reports_divergence_at_the_exact_singular_load():
+    model = build_model(Column(masses=(PointMass(0.6, 0.3),), supports=(Support(1.0),)))
+    result = stability._first_undamped(model, 150.0, stability.FIRST_STEP, 1e-3, 1e-6)
+    assert result is not None and result.mode is State.DIVERGENCE
+    assert result.critical_load == model.divergence_loads()[0]
+    assert result.frequency == 0.0
+
+
+def test_sequential_scan_hands_a_window_inside_one_step_to_the_general_search():
+    """Two close rigid supports: flutter 88.74-89.52 and a stable window to 89.87. With a
+    coarse step the samples show a dip; the scan must not answer from them."""
+    column = Column(kappa=71.768, masses=(PointMass(0.27775, 1.27053),
+                                          PointMass(0.94362, 1.4787)),
+                    supports=(Support(0.50856), Support(0.50028)))
+    model = build_model(column)
+    assert stability._first_undamped(model, 150.0, 8.0, 1e-3, 1e-6) is None
+    assert critical_load(model, step=8.0).critical_load == pytest.approx(88.74, abs=0.02)
+
+
+def _sample_pattern(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Smooth slot-like curves on a grid, some with a narrow dip, all stable but the last."""
+    count = int(rng.integers(3, 9))
+    x = np.linspace(0.0, 4.0 * (count - 1), count)
+    slots = []
+    for _ in range(6):
+        base = (rng.uniform(0.05, 1.0) - rng.uniform(0.0, 0.01) * x
+                + rng.uniform(-1.0, 1.0) * 1e-3 * x * x)
+        centre, width = rng.uniform(0.0, x[-1]), rng.uniform(1.0, 6.0)
+        dip = rng.uniform(0.0, 1.2) * np.exp(-((x - centre) / width) ** 2)
+        slots.append(base - dip * base.max())
+    states = np.zeros(count, dtype=int)
+    states[-1] = int(rng.integers(0, 3))
+    return x, np.array(slots).T, states
+
+
+def test_quick_sample_tests_match_the_general_rules():
+    rng = np.random.default_rng(7)
+    outcomes = set()
+    for _ in range(3000):
+        x, y, states = _sample_pattern(rng)
+        expected = bool(stability._suspicious(x, y, states).any())
+        assert stability._any_suspicious(x, y, states) is expected, (x, y, states)
+        outcomes.add(expected)
+    assert outcomes == {True, False}
+
+
+@pytest.mark.parametrize('loads', [[(0.37, False)], [(1.0, False)], [(0.02, False)],
+                                   [(0.4, False), (0.4, True)],
+                                   [(0.2, False), (0.7, False), (0.7, True)]])
+def test_static_shape_integrals_are_exact(loads):
+    mass, geometric = model_module._static_products(loads)
+    breaks = sorted({xi for xi, _ in loads})
+    for k, a in enumerate(loads):
+        for j, b in enumerate(loads):
+            def product(x, index):
+                return (model_module._static(x, *a)[index]
+                        * model_module._static(x, *b)[index])
+            expected_m = quad(product, 0.0, 1.0, args=(0,), points=breaks)[0]
+            expected_g = quad(product, 0.0, 1.0, args=(1,), points=breaks)[0]
+            assert mass[k][j] == pytest.approx(expected_m, rel=1e-10)
+            assert geometric[k][j] == pytest.approx(expected_g, rel=1e-10)
+
+
+def test_static_shapes_are_the_cantilever_deflections():
+    """Unit force or moment at xi: EI w'''' = load, w(0) = w'(0) = 0, free end; check the
+    jump conditions and the end values directly."""
+    xi, h = 0.37, 1e-6
+    for moment in (False, True):
+        points = (xi - 2 * h, xi - h, xi, xi + h, xi + 2 * h)
+        w = [model_module._static(x, xi, moment)[0] for x in points]
+        curvature_left = (w[0] - 2 * w[1] + w[2]) / h ** 2
+        curvature_right = (w[2] - 2 * w[3] + w[4]) / h ** 2
+        if moment:
+            # The bending moment jumps by the applied unit moment.
+            assert curvature_left - curvature_right == pytest.approx(1.0, rel=1e-3)
+        else:
+            assert curvature_left == pytest.approx(curvature_right, abs=1e-3)
+        assert model_module._static(0.0, xi, moment) == (0.0, 0.0)
+
+
+@pytest.mark.parametrize('seed', range(4))
+def test_reduced_model_follows_the_full_model_on_random_configurations(seed):
+    """Continuous Ritz (reduced) against the moved-node finite elements (full): 16 modes."""
+    rng = np.random.default_rng(200 + seed)
+    for _ in range(4):
+        column = _random_column(rng, damped=seed >= 2)
+        reduced = critical_load(build_model(column, 40, 16), 150.0)
+        full = critical_load(build_model(column, 40, None), 150.0)
+        assert reduced.mode is full.mode, column
+        if full.critical_load is None:
+            assert reduced.critical_load is None or reduced.critical_load > 140.0
+            continue
+        assert reduced.critical_load == pytest.approx(full.critical_load, rel=2e-3), column
+
+
+@pytest.mark.parametrize('stiffness', [50.0, math.inf], ids=['elastic', 'rigid'])
+def test_attachments_almost_on_top_of_each_other_move_the_load_smoothly(stiffness):
+    """A support a hair beside the payload: nearly equal static shapes would make the Ritz
+    mass singular. The critical load must follow the full model as the gap opens."""
+    def loads(gap: float) -> tuple[float, float]:
+        column = Column(masses=(PointMass(0.5, 0.5),), supports=(Support(0.5 + gap,
+                                                                         stiffness),))
+        return tuple(critical_load(build_model(column, 40, modes)).critical_load
+                     for modes in (16, None))
+    reduced_0, full_0 = loads(0.0)
+    for gap in (1e-12, 1e-9, 1e-6, 1e-5, 1e-4, 1e-3):
+        reduced, full = loads(gap)
+        change = full / full_0 - 1.0
+        assert reduced / reduced_0 - 1.0 == pytest.approx(change, abs=2e-6 + 0.03 * abs(change))
