@@ -34,9 +34,10 @@ from beck_monitor.column import Column
 from beck_monitor.fem import assemble, bare_beam, uniform_nodes
 
 # Bare modes kept in the Ritz basis beyond the r modes wanted. With the static shapes of the
-# attachments, 4 more leave the first critical load within about 3e-7 (median) of a basis of
-# 16 more; what remains is the truncation to r modes itself.
-RITZ_EXTRA_MODES = 4
+# attachments, 0, 2, 4 or 6 more give the same first critical loads against the full model
+# (r = 16: at most 1.0e-4 apart on 90 payload and random configurations, median 1e-5): what
+# remains is the truncation to r modes itself. 2 keep a margin at the lowest cost.
+RITZ_EXTRA_MODES = 2
 
 
 @dataclass(frozen=True)
@@ -153,8 +154,12 @@ class _Modes:
         (N, 4, 4 N): per element, the coefficients of t^0..t^3 (t the local coordinate)
         of every mode's deflection, then of its slope.
     moments : ndarray
-        (N, 8, 8 N): per element, the coefficients of tau^0..tau^7 of A_k, the integral of
-        x^k phi from 0 to a point tau of the element, for k = 0..3 in turn.
+        (N, 8, 14 N): per element, the coefficients of tau^0..tau^7 of A_k, the integral of
+        x^k phi from 0 to a point tau of the element, for k = 0..3 in turn, then of the
+        constants T0, T1 (``totals``) and phi(1), so that one product gives all seven.
+    forms : ndarray
+        (3, 2 N, 2 N): the modes' mass, geometric and bending forms: I, ``geometric`` and
+        diag(``bending``).
     """
 
     bending: np.ndarray
@@ -163,6 +168,7 @@ class _Modes:
     totals: np.ndarray
     local: np.ndarray
     moments: np.ndarray
+    forms: np.ndarray
 
     @property
     def elements(self) -> int:
@@ -207,9 +213,16 @@ def _modes(elements: int) -> _Modes:
     # From the clamp to each element's start, folded into the constant term.
     moments[1:, 0] = np.cumsum(moments[:-1].sum(axis=1), axis=0)
     totals = (moments[-1, 0] + moments[-1, 1:].sum(axis=0))[:2]
-    out = _Modes(bending, shapes.T @ beam.geometric @ shapes, nodal[-2:].copy(), totals,
-                 local.reshape(elements, 4, -1), moments.reshape(elements, 8, -1))
-    for array in (out.bending, out.geometric, out.tip, out.totals, out.local, out.moments):
+    extended = np.zeros((elements, 8, 7, count))
+    extended[:, :, :4] = moments
+    extended[:, 0, 4:6] = totals
+    extended[:, 0, 6] = nodal[-2]
+    geometric = shapes.T @ beam.geometric @ shapes
+    forms = np.stack([np.eye(count), geometric, np.diag(bending)])
+    out = _Modes(bending, geometric, nodal[-2:].copy(), totals,
+                 local.reshape(elements, 4, -1), extended.reshape(elements, 8, -1), forms)
+    for array in (out.bending, out.geometric, out.tip, out.totals, out.local, out.moments,
+                  out.forms):
         array.setflags(write=False)
     return out
 
@@ -260,7 +273,6 @@ def _mode_terms(bare: _Modes, count: int, positions: list[float],
     slope = np.empty_like(deflection)
     cross_m = np.empty((len(loads), count))
     cross_g = np.empty_like(cross_m)
-    constants = np.vstack([bare.totals[:, :count], bare.tip[:1, :count]])
     for i, x in enumerate(positions):
         element, powers = bare.locate(x)
         point = np.dot(powers[:4], bare.local[element])
@@ -268,7 +280,7 @@ def _mode_terms(bare: _Modes, count: int, positions: list[float],
         here = [k for k, (xi, _) in enumerate(loads) if xi == x]
         if not here:
             continue
-        a = np.dot(powers, bare.moments[element]).reshape(4, full)[:, :count]
+        terms = np.dot(powers, bare.moments[element]).reshape(7, full)[:, :count]
         x2, x3 = x * x, x * x * x
         rows = []
         for k in here:
@@ -279,8 +291,8 @@ def _mode_terms(bare: _Modes, count: int, positions: list[float],
                 rows.append([x3 / 6.0, -x2 / 2.0, x / 2.0, -1.0 / 6.0, -x3 / 6.0, x2 / 2.0,
                              0.0])
                 rows.append([-x, 1.0, 0.0, 0.0, 0.0, 0.0, x2 / 2.0])
-        # Rows: A0..A3 from here, T0, T1 and phi(1) for the whole beam.
-        combined = np.dot(rows, np.vstack([a, constants]))
+        # Columns: A0..A3 from here, T0, T1 and phi(1) for the whole beam.
+        combined = np.dot(rows, terms)
         cross_m[here], cross_g[here] = combined[0::2], combined[1::2]
     return deflection, slope, cross_m, cross_g
 
@@ -378,14 +390,12 @@ def reduced_model(column: Column, elements: int = 40, modes: int = 16) -> Struct
     at_s = np.empty_like(at_w)
     at_w[:-1, :count], at_s[:-1, :count] = deflection, slope
     at_w[-1, :count], at_s[-1, :count] = bare.tip[:, :count]
-    mass = np.eye(size)
-    geometric = np.empty((size, size))
-    geometric[:count, :count] = bare.geometric[:count, :count]
-    bending = np.zeros((size, size))
-    bending.flat[0:count * (size + 1):size + 1] = bare.bending[:count]
+    # The mass, geometric and bending forms of the basis, one array.
+    forms = np.zeros((3, size, size))
+    forms[:, :count, :count] = bare.forms[:, :count, :count]
     if loads:
-        _add_static_shapes(loads, positions, cross_m, cross_g, count, mass, geometric,
-                           bending, at_w, at_s)
+        _add_static_shapes(loads, positions, cross_m, cross_g, count, forms, at_w, at_s)
+    mass, geometric, bending = forms
     stiffness = bending + column.kappa * mass
     inertia = mass.copy()
     for m in column.masses:
@@ -411,40 +421,34 @@ def reduced_model(column: Column, elements: int = 40, modes: int = 16) -> Struct
 
 def _add_static_shapes(loads: list[tuple[float, bool]], positions: list[float],
                        cross_m: np.ndarray, cross_g: np.ndarray, count: int,
-                       mass: np.ndarray, geometric: np.ndarray, bending: np.ndarray,
-                       at_w: np.ndarray, at_s: np.ndarray) -> None:
-    """Fill the static shapes' rows and columns of the Ritz matrices, in place.
+                       forms: np.ndarray, at_w: np.ndarray, at_s: np.ndarray) -> None:
+    """Fill the static shapes' rows and columns of the Ritz forms, in place.
 
-    ``cross_m`` and ``cross_g`` are the modes' integrals with each static shape
-    (``_mode_terms``); ``at_w`` and ``at_s`` hold the modes' deflections and slopes at the
-    positions and the tip already. Each static shape is scaled to unit mass norm, like the
-    mass-normalised modes.
+    ``forms`` stacks the mass, geometric and bending forms; ``cross_m`` and ``cross_g`` are
+    the modes' integrals with each static shape (``_mode_terms``); ``at_w`` and ``at_s``
+    hold the modes' deflections and slopes at the positions and the tip already. Each
+    static shape is scaled to unit mass norm, like the mass-normalised modes.
     """
     inner_m, inner_g = _static_products(loads)
-    norm = [math.sqrt(inner_m[k][k]) for k in range(len(loads))]
+    size = len(loads)
+    norm = [math.sqrt(inner_m[k][k]) for k in range(size)]
     values = [[_static(x, xi, moment) for xi, moment in loads] for x in positions + [1.0]]
     at_w[:, count:] = [[v[0] / n for v, n in zip(row, norm)] for row in values]
     at_s[:, count:] = [[v[1] / n for v, n in zip(row, norm)] for row in values]
     # A static shape is a Green's function: its bending energy with any shape is that
     # shape's deflection (or slope) where its load acts.
     where = [positions.index(xi) for xi, _ in loads]
-    green = [[values[i][j][1 if moment else 0] / (norm[k] * norm[j])
-              for j in range(len(loads))] for k, (i, (_, moment)) in enumerate(zip(where, loads))]
-    scale = np.array(norm)[:, None]
-    rows = np.array([(at_s if moment else at_w)[i, :count] for i, (_, moment) in
-                     zip(where, loads)]) / scale
-    for matrix, modes, statics in (
-            (mass, cross_m / scale, inner_m),
-            (geometric, cross_g / scale, inner_g),
-            (bending, rows, None)):
-        matrix[count:, :count] = modes
-        matrix[:count, count:] = modes.T
-        if statics is None:
-            block = np.array(green)
-            matrix[count:, count:] = 0.5 * (block + block.T)
-        else:
-            matrix[count:, count:] = [[statics[k][j] / (norm[k] * norm[j])
-                                       for j in range(len(loads))] for k in range(len(loads))]
+    green = [[values[i][j][1 if moment else 0] for j in range(size)]
+             for i, (_, moment) in zip(where, loads)]
+    blocks = np.array([inner_m, inner_g, green])
+    blocks[2] = 0.5 * (blocks[2] + blocks[2].T)
+    scale = np.array(norm)
+    forms[:, count:, count:] = blocks / (scale[:, None] * scale)
+    rows = np.array([cross_m, cross_g,
+                     [(at_s if moment else at_w)[i, :count] for i, (_, moment) in
+                      zip(where, loads)]]) / scale[:, None]
+    forms[:, count:, :count] = rows
+    forms[:, :count, count:] = rows.transpose(0, 2, 1)
 
 
 def _ritz(column: Column, elements: int, modes: int, mass: np.ndarray, stiffness: np.ndarray,

@@ -43,6 +43,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import Enum
+from functools import lru_cache
 import math
 
 import numpy as np
@@ -533,13 +534,25 @@ def _undamped_sample(model: StructuralModel, load: float
     return (_DIVERGENCE if wr[0] < -1e-12 * magnitude.max() else _STABLE), wr, wi
 
 
-def _undamped_slots(wr: np.ndarray, wi: np.ndarray) -> np.ndarray:
-    """``_Sampler``'s slot functions from sorted eigenvalues, one row per load."""
-    dr = wr[:, 1:] - wr[:, :-1]
-    di = wi[:, 1:] - wi[:, :-1]
-    magnitude = np.hypot(wr, wi)
-    scale = magnitude[:, 1:] + magnitude[:, :-1] + 1.0
-    return (dr * dr - di * di) / (scale * scale)
+def _undamped_slots(spectra: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """The lowest Omega^2, then ``_Sampler``'s slot functions, one row per sorted spectrum.
+
+    Rows with real eigenvalues only (every stable sample, nearly always) take the short way.
+    """
+    real = np.array([w for w, _ in spectra])
+    out = np.empty_like(real)
+    out[:, 0] = real[:, 0]
+    magnitude = np.abs(real)
+    np.divide(real[:, 1:] - real[:, :-1], magnitude[:, 1:] + magnitude[:, :-1] + 1.0,
+              out=out[:, 1:])
+    np.square(out[:, 1:], out=out[:, 1:])
+    for k, (wr, wi) in enumerate(spectra):
+        if np.count_nonzero(wi):
+            dr, di = wr[1:] - wr[:-1], wi[1:] - wi[:-1]
+            magnitude = np.hypot(wr, wi)
+            scale = magnitude[1:] + magnitude[:-1] + 1.0
+            out[k, 1:] = (dr * dr - di * di) / (scale * scale)
+    return out
 
 
 def _discriminant(wr: np.ndarray, wi: np.ndarray, j: int) -> float:
@@ -549,13 +562,29 @@ def _discriminant(wr: np.ndarray, wi: np.ndarray, j: int) -> float:
     return float(dr * dr - di * di)
 
 
-def _inverse_quadratic(x: list[float], f: list[float]) -> float:
-    """Where the parabola x(f) through three points meets f = 0 (NaN if two f coincide)."""
+def _quadratic_root(x: list[float], f: list[float], a: float, b: float) -> float:
+    """The root in (a, b) of the parabola f(x) through three points (NaN if none).
+
+    A pair's discriminant is a quadratic in p for two modes alone and close to one for
+    more, so this lands far closer than a line.
+    """
     (x0, x1, x2), (f0, f1, f2) = x, f
-    if f0 == f1 or f0 == f2 or f1 == f2:
+    if x0 == x1 or x1 == x2 or x0 == x2:
         return math.nan
-    return (x0 * f1 * f2 / ((f0 - f1) * (f0 - f2)) + x1 * f0 * f2 / ((f1 - f0) * (f1 - f2))
-            + x2 * f0 * f1 / ((f2 - f0) * (f2 - f1)))
+    d12 = (f2 - f1) / (x2 - x1)
+    curvature = (d12 - (f1 - f0) / (x1 - x0)) / (x2 - x0)
+    # f = f2 + slope u + curvature u^2 with u = x - x2.
+    slope = d12 + curvature * (x2 - x1)
+    if curvature == 0.0:
+        return x2 - f2 / slope if slope else math.nan
+    discriminant = slope * slope - 4.0 * curvature * f2
+    if discriminant < 0.0:
+        return math.nan
+    q = -0.5 * (slope + math.copysign(math.sqrt(discriminant), slope))
+    for u in ((q / curvature, f2 / q) if q else (0.0,)):
+        if a < x2 + u < b:
+            return x2 + u
+    return math.nan
 
 
 def _coalescence(model: StructuralModel, j: int, loads: list[float], values: list[float],
@@ -563,11 +592,11 @@ def _coalescence(model: StructuralModel, j: int, loads: list[float], values: lis
     """The load where pair ``j`` of an undamped model coalesces, its frequency, evaluations.
 
     ``loads`` and ``values`` are samples of the pair's discriminant, the last two
-    bracketing its root. Inverse quadratic interpolation through the three latest points,
-    kept inside the bracket, regula falsi when it strays and bisection when the bracket
-    stalls; it stops when the next step would be below a quarter of ``xtol`` (the
-    convergence is superlinear, so the error is below that step), and the pair's mean
-    frequency at the last evaluation is the flutter frequency at onset.
+    bracketing its root. The root of the parabola through the three latest points, kept
+    inside the bracket, regula falsi when it strays and bisection when the bracket stalls;
+    it stops when the next step would be below a quarter of ``xtol`` (the convergence is
+    superlinear, so the error is below that step), and the pair's mean frequency at the
+    last evaluation is the flutter frequency at onset.
     """
     a, b = loads[-2], loads[-1]
     fa, fb = values[-2], values[-1]
@@ -577,7 +606,7 @@ def _coalescence(model: StructuralModel, j: int, loads: list[float], values: lis
     while True:
         x = math.nan
         if len(loads) >= 3:
-            x = _inverse_quadratic(loads[-3:], values[-3:])
+            x = _quadratic_root(loads[-3:], values[-3:], a, b)
         if not a < x < b:
             x = b - fb * (b - a) / (fb - fa)
         if count and count % 3 == 0:
@@ -601,34 +630,41 @@ def _coalescence(model: StructuralModel, j: int, loads: list[float], values: lis
         values.append(fx)
 
 
-def _any_suspicious(x: np.ndarray, y: np.ndarray, states: np.ndarray) -> bool:
-    """``_suspicious(x, y, states).any()`` for a scan whose samples are stable but the last.
+def _any_suspicious(y: np.ndarray, states: np.ndarray) -> bool:
+    """``_suspicious(x, y, states).any()`` for finite slots on an equally spaced x, when
+    every sample is stable but the last.
 
-    There a sign change is legitimate only in the last interval, alone, between different
-    states. The dip test runs on |y| (the three samples of a slot share a sign): a parabola
-    through them with positive curvature A, slope S at the middle sample and value Y there
-    has its bottom Y - S^2 / (4 A) at x1 - S / (2 A); both conditions are kept free of
-    division.
+    Then a sign change is legitimate only in the last interval, alone, between different
+    states. The dip test runs on |y| (the three samples of a slot share a sign): in units of
+    the spacing, the parabola through y0, y1, y2 has curvature c = y0 - 2 y1 + y2 and slope
+    d / 2 at the middle (d = y2 - y0), so its vertex lies within the three samples when
+    |d| <= 2 c and its bottom y1 - d^2 / (8 c) is below half the smaller end value when
+    d^2 > 4 c (2 y1 - min(y0, y2)).
     """
     sign = np.sign(y)
     change = sign[1:] != sign[:-1]
     last = np.count_nonzero(change[-1])
     if last > 1 or (last == 1 and states[-1] == states[-2]) or np.count_nonzero(change[:-1]):
         return True
-    if x.size < 3:
+    if y.shape[0] < 3:
         return False
     magnitude = np.abs(y)
     y0, y1, y2 = magnitude[:-2], magnitude[1:-1], magnitude[2:]
-    h0 = (x[1:-1] - x[:-2])[:, None]
-    h1 = (x[2:] - x[1:-1])[:, None]
-    d01 = (y1 - y0) / h0
-    curvature = ((y2 - y1) / h1 - d01) / (h0 + h1)
-    slope = d01 + curvature * h0
-    twice = 2.0 * curvature
-    same = (sign[:-2] == sign[1:-1]) & (sign[2:] == sign[1:-1]) & (curvature > 0.0)
-    deep = twice * (2.0 * y1 - np.minimum(y0, y2)) < slope * slope
-    inside = (slope <= twice * h0) & (slope >= -twice * h1)
-    return bool(np.count_nonzero(same & deep & inside))
+    curvature = y0 + y2 - 2.0 * y1
+    rise = y2 - y0
+    flagged = ((curvature > 0.0) & (np.abs(rise) <= 2.0 * curvature)
+               & (rise * rise > 4.0 * curvature * (2.0 * y1 - np.minimum(y0, y2))))
+    # Only the last interval may hold a sign change; a slot that changes sign there has no
+    # dip to look for.
+    flagged[-1] &= ~change[-1]
+    return bool(np.count_nonzero(flagged))
+
+
+@lru_cache(maxsize=32)
+def _grid(p_max: float, step: float) -> tuple[float, ...]:
+    """The loads of ``stability_windows``'s coarse grid (without divergence loads)."""
+    intervals = max(1, int(math.ceil(p_max / step)))
+    return tuple(p_max * k / intervals for k in range(intervals + 1))
 
 
 def _first_undamped(model: StructuralModel, p_max: float, step: float, resolution: float,
@@ -644,8 +680,7 @@ def _first_undamped(model: StructuralModel, p_max: float, step: float, resolutio
     search, which refines. Otherwise the result is the one the general search gives, with
     the exact divergence loads computed only when divergence is what comes first.
     """
-    intervals = max(1, int(math.ceil(p_max / step)))
-    loads = [p_max * k / intervals for k in range(intervals + 1)]
+    loads = _grid(p_max, step)
     # Unloaded, the reduced model is diagonal.
     wr = np.sort(np.diag(model.stiffness))
     states = [_STABLE]
@@ -659,9 +694,8 @@ def _first_undamped(model: StructuralModel, p_max: float, step: float, resolutio
             break
     count = len(states) - 1
     sampled = loads[:len(states)]
-    real = np.array([w for w, _ in spectra])
-    slots = np.hstack([real[:, :1], _undamped_slots(real, np.array([w for _, w in spectra]))])
-    if _any_suspicious(np.array(sampled), slots, np.array(states)):
+    slots = _undamped_slots(spectra)
+    if _any_suspicious(slots, np.array(states)):
         return None
     if state == _STABLE:
         return StabilityResult(None, None, None, (Window(0.0, p_max, State.STABLE),), p_max,
@@ -680,7 +714,7 @@ def _first_undamped(model: StructuralModel, p_max: float, step: float, resolutio
     else:
         j = int(change[0]) - 1
         values = [_discriminant(wr, wi, j) for wr, wi in spectra[-3:]]
-        edge, frequency, extra = _coalescence(model, j, sampled[-len(values):], values,
+        edge, frequency, extra = _coalescence(model, j, list(sampled[-len(values):]), values,
                                               tolerance * max(1.0, b))
         count += extra
     windows = (Window(0.0, edge, State.STABLE), Window(edge, b, _STATES[state]))

@@ -107,7 +107,7 @@ def test_quick_sample_tests_match_the_general_rules():
     for _ in range(3000):
         x, y, states = _sample_pattern(rng)
         expected = bool(stability._suspicious(x, y, states).any())
-        assert stability._any_suspicious(x, y, states) is expected, (x, y, states)
+        assert stability._any_suspicious(y, states) is expected, (x, y, states)
         outcomes.add(expected)
     assert outcomes == {True, False}
 
