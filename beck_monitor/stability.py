@@ -20,14 +20,18 @@ Divergence can start or end only where K - p L is singular; those loads are comp
 One slot changing sign between two different states is one boundary. Anything else sends
 the interval back to be sampled four times finer, down to ``resolution``: a slot that dips
 towards zero and turns back (a parabola through neighbouring samples shows it: a window
-narrower than the step), two slots changing sign in one interval, or a sign change between
-equal states (a window that opens and closes between two samples). So every window wider
-than ``resolution`` (1e-3 in p) is found. Boundaries are then located to ``tolerance`` by
-regula falsi on the slot that changes sign.
+narrower than the step), a sign change that the three samples on one side foresee (their
+parabola crosses zero) and the sample on the other side does not show, two slots changing
+sign in one interval, or a sign change between equal states (a window that opens and closes
+between two samples). Windows down to ``resolution`` (1e-3 in p) are resolved once flagged
+(a test finds one 0.002 wide). Boundaries are then located to ``tolerance`` by regula falsi
+on the slot that changes sign.
 
 The grid step is 2.0 for the whole window sequence and 4.0 when only the first instability
-is wanted; 300 random configurations (masses with rotary inertia, elastic and rigid supports,
-foundation, damping) give the same windows as a 0.2 grid.
+is wanted. Checked against the same search on a 0.25 grid, 6000 random configurations
+(masses with rotary inertia, elastic and rigid supports, foundation, damping; undamped and
+damped) give the same windows and first instabilities; without the foresight rule, four of
+them hid a window 0.2 to 1.8 wide between two samples (test_fast_paths.py keeps them).
 
 First instability of an undamped reduced model
 ----------------------------------------------
@@ -35,8 +39,9 @@ The monitor's payload path asks for this after every rebuild, so ``critical_load
 the same grid one load at a time and stops at the first unstable sample, with the same tests
 on the samples (plus one slot, the lowest Omega^2, whose sign change is divergence). When
 they raise no doubt, the boundary is the root of the coalescing pair's discriminant, found
-by inverse quadratic interpolation from the samples, or the exact divergence load; any
-doubt hands the model to the general search.
+from the polynomial through the last samples, or the exact divergence load; any doubt hands
+the model to the general search (about 1.5 % of random configurations, none of the default
+vehicle's).
 """
 
 from __future__ import annotations
@@ -59,6 +64,9 @@ FIRST_STEP = 4.0
 DEFAULT_RESOLUTION = 1e-3
 DEFAULT_TOLERANCE = 1e-6
 _REFINE = 4
+_FIT = 6
+_DIP = 0.5
+_STOP = 1.0
 _STABLE, _DIVERGENCE, _FLUTTER = 0, 1, 2
 
 
@@ -264,7 +272,7 @@ def _dips(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     a, d01, y1 = a[i, k], d01[i, k], y1[i, k]
     vertex = 0.5 * (x0 + x1) - d01 / (2.0 * a)
     bottom = y1 + (vertex - x1) * (d01 + a * (vertex - x0))
-    deep = (np.abs(bottom) < 0.5 * np.minimum(np.abs(y0[i, k]), np.abs(y2[i, k]))) | (
+    deep = (np.abs(bottom) < _DIP * np.minimum(np.abs(y0[i, k]), np.abs(y2[i, k]))) | (
         np.sign(bottom) != sign[i, k])
     left = deep & (vertex >= x0) & (vertex <= x1)
     right = deep & (vertex > x1) & (vertex <= x[i + 2])
@@ -273,16 +281,59 @@ def _dips(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return flag
 
 
+def _extrapolated(x: np.ndarray, y: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Each row's parabola through (x[:, k], y[:, k, :]) for k = 0, 1, 2, at ``target``."""
+    x0, x1, x2 = x[:, 0], x[:, 1], x[:, 2]
+    w0 = (target - x1) * (target - x2) / ((x0 - x1) * (x0 - x2))
+    w1 = (target - x0) * (target - x2) / ((x1 - x0) * (x1 - x2))
+    w2 = (target - x0) * (target - x1) / ((x2 - x0) * (x2 - x1))
+    return w0[:, None] * y[:, 0] + w1[:, None] * y[:, 1] + w2[:, None] * y[:, 2]
+
+
+def _foreseen(x: np.ndarray, y: np.ndarray, states: np.ndarray) -> np.ndarray:
+    """Per interval (x[i], x[i+1]): do the three samples on one side foresee a sign change
+    of a slot across it that the sample on the other side does not show?
+
+    A window that opens and closes inside one step shows no sign change at its ends, and
+    its dip may be too sharp for the samples around it to form a parabola with a minimum
+    there; but the slot's approach to zero is smooth, and the parabola through the samples
+    before the window carries it across zero (or the samples after it, backwards). The
+    three samples must share a state: across a boundary the slots have kinks.
+    """
+    n = x.size
+    flag = np.zeros(max(n - 1, 0), dtype=bool)
+    if n < 4:
+        return flag
+    sign = np.sign(y)
+    with np.errstate(invalid='ignore'):
+        # From the left: samples i-2, i-1, i foresee the value at i+1.
+        rows = np.arange(2, n - 1)
+        ahead = _extrapolated(x[rows[:, None] - np.arange(2, -1, -1)],
+                              y[rows[:, None] - np.arange(2, -1, -1)], x[rows + 1])
+        missed = (np.sign(ahead) == -sign[rows]) & (sign[rows + 1] == sign[rows])
+        same = (states[rows - 2] == states[rows]) & (states[rows - 1] == states[rows])
+        flag[rows] |= missed.any(axis=1) & same
+        # From the right: samples i+3, i+2, i+1 foresee the value at i.
+        rows = np.arange(0, n - 3)
+        behind = _extrapolated(x[rows[:, None] + np.arange(3, 0, -1)],
+                               y[rows[:, None] + np.arange(3, 0, -1)], x[rows])
+        missed = (np.sign(behind) == -sign[rows + 1]) & (sign[rows] == sign[rows + 1])
+        same = (states[rows + 2] == states[rows + 1]) & (states[rows + 3] == states[rows + 1])
+        flag[rows] |= missed.any(axis=1) & same
+    return flag
+
+
 def _suspicious(loads: np.ndarray, slots: np.ndarray, states: np.ndarray) -> np.ndarray:
     """Intervals that may hold more boundaries than their end states show.
 
     One slot changing sign between two different states is one boundary, located later.
     Anything else needs a finer look: a slot that dips towards zero and turns back (a narrow
-    window, revealed by a parabola through neighbouring samples), two slots changing sign in
+    window, revealed by a parabola through neighbouring samples), a sign change that the
+    samples on one side foresee and the other side does not show, two slots changing sign in
     one interval (two boundaries, or a window inside another), or a sign change between
     equal states (a window that opens and closes between the samples).
     """
-    flag = _dips(loads, slots)
+    flag = _dips(loads, slots) | _foreseen(loads, slots, states)
     finite = np.isfinite(slots[1:]) & np.isfinite(slots[:-1])
     changes = np.count_nonzero(finite & (np.sign(slots[1:]) != np.sign(slots[:-1])), axis=1)
     flag |= changes >= 2
@@ -449,7 +500,9 @@ def stability_windows(model: StructuralModel, p_max: float = DEFAULT_P_MAX, *,
 
     chunk = 3 if stop_at_first else loads.size
     for first in range(0, loads.size - 1, chunk):
-        scan(loads[first:first + chunk + 1])
+        # Three samples of overlap, so that the tests also see the samples on both sides
+        # of each chunk boundary.
+        scan(loads[max(0, first - 3):first + chunk + 1])
         if stop_at_first and any(s != _STABLE for s, _ in cache.values()):
             break
     points = sorted(cache)
@@ -517,8 +570,9 @@ def _undamped_sample(model: StructuralModel, load: float
                      ) -> tuple[int, np.ndarray, np.ndarray]:
     """State code and the sorted eigenvalues (real, imaginary parts) of K - p L at one
     load: ``_undamped_states`` for a single matrix."""
-    wr, wi, _, _, info = dgeev(model.stiffness - load * model.load, compute_vl=0,
-                               compute_vr=0)
+    # The transpose has the same eigenvalues and is already in LAPACK's column order.
+    wr, wi, _, _, info = dgeev((model.stiffness - load * model.load).T, compute_vl=0,
+                               compute_vr=0, overwrite_a=1)
     if info != 0:
         raise np.linalg.LinAlgError('eigenvalues did not converge')
     if not np.count_nonzero(wi):
@@ -562,29 +616,50 @@ def _discriminant(wr: np.ndarray, wi: np.ndarray, j: int) -> float:
     return float(dr * dr - di * di)
 
 
-def _quadratic_root(x: list[float], f: list[float], a: float, b: float) -> float:
-    """The root in (a, b) of the parabola f(x) through three points (NaN if none).
+def _polynomial_root(x: list[float], f: list[float], a: float, b: float) -> float:
+    """The root in (a, b) of the polynomial through the points (x, f), where f(a) and f(b)
+    (two of the points) differ in sign.
 
-    A pair's discriminant is a quadratic in p for two modes alone and close to one for
-    more, so this lands far closer than a line.
+    A pair's discriminant is a quadratic in p for two modes alone and an analytic function
+    close to one for more, so the polynomial through the last few samples lands far closer
+    than a line: the fourth degree through five grid samples at 4 apart puts a coalescence
+    near p = 20 within about 1e-6. Newton's divided differences, then Newton's iteration on
+    the polynomial, kept inside the bracket.
     """
-    (x0, x1, x2), (f0, f1, f2) = x, f
-    if x0 == x1 or x1 == x2 or x0 == x2:
+    n = len(x)
+    c = list(f)
+    for k in range(1, n):
+        for i in range(n - 1, k - 1, -1):
+            c[i] = (c[i] - c[i - 1]) / (x[i] - x[i - k])
+
+    def value_and_slope(t: float) -> tuple[float, float]:
+        value, slope = c[-1], 0.0
+        for i in range(n - 2, -1, -1):
+            slope = slope * (t - x[i]) + value
+            value = value * (t - x[i]) + c[i]
+        return value, slope
+
+    low = value_and_slope(a)[0]
+    high = value_and_slope(b)[0]
+    if not low * high < 0.0:
         return math.nan
-    d12 = (f2 - f1) / (x2 - x1)
-    curvature = (d12 - (f1 - f0) / (x1 - x0)) / (x2 - x0)
-    # f = f2 + slope u + curvature u^2 with u = x - x2.
-    slope = d12 + curvature * (x2 - x1)
-    if curvature == 0.0:
-        return x2 - f2 / slope if slope else math.nan
-    discriminant = slope * slope - 4.0 * curvature * f2
-    if discriminant < 0.0:
-        return math.nan
-    q = -0.5 * (slope + math.copysign(math.sqrt(discriminant), slope))
-    for u in ((q / curvature, f2 / q) if q else (0.0,)):
-        if a < x2 + u < b:
-            return x2 + u
-    return math.nan
+    t = a - low * (b - a) / (high - low)
+    for _ in range(30):
+        value, slope = value_and_slope(t)
+        if value == 0.0:
+            return t
+        if (value < 0.0) == (low < 0.0):
+            a = t
+        else:
+            b = t
+        step = value / slope if slope else math.inf
+        following = t - step
+        if not a < following < b:
+            following = 0.5 * (a + b)
+        if abs(following - t) <= 1e-14 * max(1.0, abs(t)):
+            return following
+        t = following
+    return t
 
 
 def _coalescence(model: StructuralModel, j: int, loads: list[float], values: list[float],
@@ -606,14 +681,14 @@ def _coalescence(model: StructuralModel, j: int, loads: list[float], values: lis
     while True:
         x = math.nan
         if len(loads) >= 3:
-            x = _quadratic_root(loads[-3:], values[-3:], a, b)
+            x = _polynomial_root(loads[-_FIT:], values[-_FIT:], a, b)
         if not a < x < b:
             x = b - fb * (b - a) / (fb - fa)
         if count and count % 3 == 0:
             if b - a > 0.5 * width:
                 x = 0.5 * (a + b)
             width = b - a
-        if count and (abs(x - loads[-1]) < 0.25 * xtol or b - a <= xtol):
+        if count and (abs(x - loads[-1]) < _STOP * xtol or b - a <= xtol):
             return x, frequency, count
         x = min(max(x, a + 0.25 * xtol), b - 0.25 * xtol)
         _, wr, wi = _undamped_sample(model, x)
@@ -653,11 +728,23 @@ def _any_suspicious(y: np.ndarray, states: np.ndarray) -> bool:
     curvature = y0 + y2 - 2.0 * y1
     rise = y2 - y0
     flagged = ((curvature > 0.0) & (np.abs(rise) <= 2.0 * curvature)
-               & (rise * rise > 4.0 * curvature * (2.0 * y1 - np.minimum(y0, y2))))
+               & (rise * rise > 8.0 * curvature * (y1 - _DIP * np.minimum(y0, y2))))
     # Only the last interval may hold a sign change; a slot that changes sign there has no
     # dip to look for.
     flagged[-1] &= ~change[-1]
-    return bool(np.count_nonzero(flagged))
+    if np.count_nonzero(flagged):
+        return True
+    if y.shape[0] < 4:
+        return False
+    # Foresight on the equal spacing, from the stable samples only (a slot has a kink where
+    # the state changes): 3 y[i] - 3 y[i-1] + y[i-2] at i+1, from the left, and
+    # 3 y[i+1] - 3 y[i+2] + y[i+3] at i, from the right.
+    ahead = 3.0 * (y[2:-1] - y[1:-2]) + y[:-3]
+    stable = y if states[-1] == _STABLE else y[:-1]
+    behind = 3.0 * (stable[1:-2] - stable[2:-1]) + stable[3:]
+    rows = behind.shape[0]
+    return bool(np.count_nonzero((np.sign(ahead) == -sign[2:-1]) & ~change[2:])
+                or np.count_nonzero((np.sign(behind) == -sign[1:rows + 1]) & ~change[:rows]))
 
 
 @lru_cache(maxsize=32)
@@ -713,7 +800,7 @@ def _first_undamped(model: StructuralModel, p_max: float, step: float, resolutio
         edge, frequency = float(inside[0]), 0.0
     else:
         j = int(change[0]) - 1
-        values = [_discriminant(wr, wi, j) for wr, wi in spectra[-3:]]
+        values = [_discriminant(wr, wi, j) for wr, wi in spectra[-_FIT:]]
         edge, frequency, extra = _coalescence(model, j, list(sampled[-len(values):]), values,
                                               tolerance * max(1.0, b))
         count += extra

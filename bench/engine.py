@@ -363,7 +363,7 @@ def run(settings: Settings, quick: bool) -> None:
             build_model(make_column(vehicle, payload, damping), ELEMENTS, modes), P_MAX)
 
     # Cold first call (bare-beam matrices and modes not cached yet), then warm-up.
-    model_module._cached.cache_clear()
+    model_module._modes.cache_clear()
     fem.bare_beam.cache_clear()
     start = time.perf_counter()
     crit(MODES)(configs[0])

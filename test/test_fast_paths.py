@@ -175,3 +175,42 @@ def test_attachments_almost_on_top_of_each_other_move_the_load_smoothly(stiffnes
         reduced, full = loads(gap)
         change = full / full_0 - 1.0
         assert reduced / reduced_0 - 1.0 == pytest.approx(change, abs=2e-6 + 0.03 * abs(change))
+
+
+# Found by comparing the searches with a 0.25 grid on 6000 random configurations: windows
+# 0.2 to 1.8 wide that the coarse grid's samples used to hide.
+HIDDEN_WINDOWS = [
+    # A flutter window 21.70-23.52 inside one step of the first-instability grid, seen by
+    # the dip test only across two chunks of the general search.
+    (Column(kappa=8.85387105918915, masses=(PointMass(0.9742529928161265, 0.602455106305479),),
+            supports=(Support(0.9742529928161265, 58.28338577726924),)), 150.0,
+     [21.696, 23.518, 27.648]),
+    # Pair (2, 3) merges at 25.35 and splits at 27.17 before pair (1, 2) merges at 27.42:
+    # one sign change at the ends of the step, the other window foreseen only.
+    (Column(masses=(PointMass(0.23233494816176803, 0.832693317456727, 0.03814068478656544),),
+            supports=(Support(0.7724005183707806, 360.48353338269993),)), 150.0,
+     [25.347, 27.168, 27.425]),
+    # Damped: stable again for 0.2 at 77.35.
+    (Column(internal_damping=0.018353159083654483, external_damping=1.9273942353113336,
+            masses=(PointMass(0.20165367145657506, 0.7591636318116524),),
+            supports=(Support(0.8425055065939604, 98.90261805207885),
+                      Support(0.19244353477836915))), 150.0, [33.884, 77.351, 77.556]),
+    # Damped: a divergence window of 0.35 at 98.85 inside a flutter stretch.
+    (Column(internal_damping=0.0006680257801517708, external_damping=1.4571368636004793,
+            masses=(PointMass(0.5404244726880499, 0.6923532787409252, 0.04886848476107292),),
+            supports=(Support(0.4753909586948491),)), 150.0, [89.343, 92.754, 98.85, 99.196]),
+]
+
+
+@pytest.mark.parametrize('column, p_max, edges', HIDDEN_WINDOWS)
+def test_windows_hidden_between_coarse_samples_are_found(column, p_max, edges):
+    model = build_model(column)
+    result = stability_windows(model, p_max)
+    assert [w.start for w in result.windows[1:len(edges) + 1]] == pytest.approx(edges, abs=2e-3)
+    # An independent look: the state in the middle of each window, from the spectrum.
+    for window in result.windows:
+        middle = 0.5 * (window.start + window.end)
+        assert stability.spectrum(model, middle).state is window.state
+    first = critical_load(model, p_max)
+    assert first.critical_load == pytest.approx(edges[0], abs=2e-3)
+    assert first.mode is result.windows[1].state
