@@ -566,10 +566,16 @@ def critical_load(model: StructuralModel, p_max: float = DEFAULT_P_MAX, *,
                              tolerance=tolerance, stop_at_first=True)
 
 
+# The imaginary parts of a spectrum with real eigenvalues only (read-only, any length).
+_REAL = np.zeros(0)
+_REAL.setflags(write=False)
+
+
 def _undamped_sample(model: StructuralModel, load: float
                      ) -> tuple[int, np.ndarray, np.ndarray]:
     """State code and the sorted eigenvalues (real, imaginary parts) of K - p L at one
-    load: ``_undamped_states`` for a single matrix."""
+    load: ``_undamped_states`` for a single matrix. All real, the imaginary parts are
+    ``_REAL``."""
     # The transpose has the same eigenvalues and is already in LAPACK's column order.
     wr, wi, _, _, info = dgeev((model.stiffness - load * model.load).T, compute_vl=0,
                                compute_vr=0, overwrite_a=1)
@@ -578,7 +584,7 @@ def _undamped_sample(model: StructuralModel, load: float
     if not np.count_nonzero(wi):
         wr.sort()
         top = max(-wr[0], wr[-1])
-        return (_DIVERGENCE if wr[0] < -1e-12 * top else _STABLE), wr, wi
+        return (_DIVERGENCE if wr[0] < -1e-12 * top else _STABLE), wr, _REAL
     order = np.lexsort((wi, wr))
     wr, wi = wr[order], wi[order]
     magnitude = np.hypot(wr, wi)
@@ -601,7 +607,7 @@ def _undamped_slots(spectra: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
               out=out[:, 1:])
     np.square(out[:, 1:], out=out[:, 1:])
     for k, (wr, wi) in enumerate(spectra):
-        if np.count_nonzero(wi):
+        if wi is not _REAL:
             dr, di = wr[1:] - wr[:-1], wi[1:] - wi[:-1]
             magnitude = np.hypot(wr, wi)
             scale = magnitude[1:] + magnitude[:-1] + 1.0
@@ -612,8 +618,11 @@ def _undamped_slots(spectra: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
 def _discriminant(wr: np.ndarray, wi: np.ndarray, j: int) -> float:
     """Re((w_{j+1} - w_j)^2): the pair's discriminant, smooth and nearly linear in p
     through their coalescence, positive for two real frequencies, negative for a pair."""
-    dr, di = wr[j + 1] - wr[j], wi[j + 1] - wi[j]
-    return float(dr * dr - di * di)
+    dr = float(wr[j + 1] - wr[j])
+    if wi is _REAL:
+        return dr * dr
+    di = float(wi[j + 1] - wi[j])
+    return dr * dr - di * di
 
 
 def _polynomial_root(x: list[float], f: list[float], a: float, b: float) -> float:
@@ -643,6 +652,8 @@ def _polynomial_root(x: list[float], f: list[float], a: float, b: float) -> floa
     high = value_and_slope(b)[0]
     if not low * high < 0.0:
         return math.nan
+    # Newton from the end nearer the root (a secant guess); far below any tolerance asked of
+    # a boundary, 1e-12 relative, the polynomial's own root is good enough.
     t = a - low * (b - a) / (high - low)
     for _ in range(30):
         value, slope = value_and_slope(t)
@@ -652,11 +663,10 @@ def _polynomial_root(x: list[float], f: list[float], a: float, b: float) -> floa
             a = t
         else:
             b = t
-        step = value / slope if slope else math.inf
-        following = t - step
+        following = t - value / slope if slope else math.nan
         if not a < following < b:
             following = 0.5 * (a + b)
-        if abs(following - t) <= 1e-14 * max(1.0, abs(t)):
+        if abs(following - t) <= 1e-12 * max(1.0, abs(t)):
             return following
         t = following
     return t
@@ -771,7 +781,7 @@ def _first_undamped(model: StructuralModel, p_max: float, step: float, resolutio
     # Unloaded, the reduced model is diagonal.
     wr = np.sort(np.diag(model.stiffness))
     states = [_STABLE]
-    spectra = [(wr, np.zeros_like(wr))]
+    spectra = [(wr, _REAL)]
     state = _STABLE
     for load in loads[1:]:
         state, wr, wi = _undamped_sample(model, load)

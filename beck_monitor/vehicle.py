@@ -7,7 +7,7 @@ at the tail (x = L). Scales (source paper, Eq. 7): load EI / L^2 (N), time L^2 s
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 import math
 
 from beck_monitor.column import Column, PointMass, Support
@@ -119,13 +119,23 @@ class Vehicle:
 
     def with_payload(self, mass: float | None = None, position: float | None = None,
                      rotary_inertia: float | None = None) -> 'Vehicle':
-        """A copy with the payload changed; raises ValueError on an invalid value."""
-        return replace(
-            self,
-            payload_mass=self.payload_mass if mass is None else mass,
-            payload_position=self.payload_position if position is None else position,
-            payload_rotary_inertia=(
-                self.payload_rotary_inertia if rotary_inertia is None else rotary_inertia))
+        """A copy with the payload changed; raises ValueError on an invalid value.
+
+        Only the payload is validated again (the monitor calls this on every payload
+        message); the rest was when this vehicle was made.
+        """
+        changes = {}
+        for name, value in (('payload_mass', mass), ('payload_position', position),
+                            ('payload_rotary_inertia', rotary_inertia)):
+            if value is not None:
+                changes[name] = _require(name, value)
+        if changes.get('payload_position', 0.0) > self.length:
+            raise ValueError(f'payload_position {changes["payload_position"]!r} m is off the '
+                             f'hull (0 to {self.length!r} m)')
+        copy = object.__new__(Vehicle)
+        copy.__dict__.update(self.__dict__)
+        copy.__dict__.update(changes)
+        return copy
 
     def column(self) -> Column:
         """The dimensionless column of this vehicle (shared/REFERENCE.md conventions)."""
