@@ -10,11 +10,11 @@ Step. Each critical load carries a relative error e; a central difference of ste
 truncation error O(h^2) and a noise error O(e / h), balanced at h ~ e^(1/3). With the engine's
 default tolerance (1e-6) that is h ~ 1e-2 of the variable's scale, too coarse to tell a kink
 1 % away from the point. The loads here are therefore computed with the tolerance tightened to
-1e-9 (Brent's method converges superlinearly on the smooth slot functions, so this costs about a
-fifth more eigenvalue evaluations), and h = 1e-3 of the scale balances the two errors at about
-1e-6 relative. A payload position between element nodes enters through Hermite shape functions,
-so the critical load is C1 but not C2 across a node: there the truncation error is O(h) times
-the jump in curvature, still about 1e-3 relative.
+1e-9 (the boundary's location converges superlinearly on the smooth slot functions, so this
+costs one or two more eigenvalue evaluations), and h = 1e-3 of the scale balances the two
+errors at about 1e-6 relative. A payload position between element nodes enters through
+Hermite shape functions, so the critical load is C1 but not C2 across a node: there the
+truncation error is O(h) times the jump in curvature, still about 1e-3 relative.
 """
 
 from __future__ import annotations
