@@ -83,8 +83,9 @@ STATE_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=1,
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
-# Thrust arriving while the executor is busy (a rebuild ~5 ms, the once-per-configuration
-# sensitivities ~0.1 s) waits here instead of being dropped: 0.2 s of a 1 kHz stream.
+# Thrust arriving while the executor is busy (a rebuild about 1 ms, the window search about
+# 10 ms and the sensitivities about 0.1 s once per configuration) waits here instead of being
+# dropped: 0.2 s of a 1 kHz stream.
 THRUST_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=200,
     reliability=qos_profile_sensor_data.reliability,
@@ -599,7 +600,7 @@ class StabilityMonitor(Node):
 
     def _publish(self, publisher: Any, msg: Any) -> None:
         # Ctrl-C shuts the context down from the signal handler, possibly in the middle of a
-        # callback (a rebuild takes tens of ms); publishing after that would raise.
+        # callback (the window search takes milliseconds); publishing after that would raise.
         if self.context.ok():
             publisher.publish(msg)
 
