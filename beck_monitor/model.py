@@ -241,11 +241,13 @@ def _static(x: float, xi: float, moment: bool) -> tuple[float, float]:
 
 
 def _distinct(loads: list[tuple[float, bool]]) -> list[tuple[float, bool]]:
-    """Sorted static loads without those within ``_SAME_LOAD`` of a kept one of their kind.
+    """Sorted static loads, one shape for loads of a kind closer than ``_SAME_LOAD``.
 
     Two attachments a hair apart would put two nearly equal static shapes into the basis, a
-    nearly singular Ritz mass matrix; the first one's shape carries both kinks to within the
-    model's accuracy, while each attachment still acts at its own position.
+    nearly singular Ritz mass matrix. The first one's shape serves both; and since the force
+    shape's derivative with respect to its position is the moment shape there, that shape
+    joins the basis for the second one's offset (two rigid supports close together react
+    with a couple). Each attachment still acts at its own position.
     """
     kept: list[tuple[float, bool]] = []
     last = {False: -1.0, True: -1.0}
@@ -253,7 +255,9 @@ def _distinct(loads: list[tuple[float, bool]]) -> list[tuple[float, bool]]:
         if xi - last[moment] >= _SAME_LOAD:
             kept.append((xi, moment))
             last[moment] = xi
-    return kept
+        elif not moment and xi != last[False] and (last[False], True) not in kept:
+            kept.append((last[False], True))
+    return sorted(set(kept))
 
 
 def _mode_terms(bare: _Modes, count: int, positions: list[float],
@@ -461,8 +465,11 @@ def _ritz(column: Column, elements: int, modes: int, mass: np.ndarray, stiffness
     """
     transform = None
     if constraints.shape[0]:
-        q, _ = np.linalg.qr(constraints.T, mode='complete')
-        transform = q[:, constraints.shape[0]:]
+        # The null space by SVD with a rank cutoff: rigid supports closer than about 1e-10
+        # give rows parallel to round-off, which act as one support.
+        _, strength, directions = np.linalg.svd(constraints)
+        rank = int(np.count_nonzero(strength > _DEPENDENT * strength[0]))
+        transform = directions[rank:].T
         mass, stiffness = (transform.T @ mass @ transform,
                            transform.T @ stiffness @ transform)
     # LAPACK's symmetric-definite solver directly: scipy's wrapper costs as much again.

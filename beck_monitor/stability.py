@@ -27,21 +27,27 @@ between two samples). Windows down to ``resolution`` (1e-3 in p) are resolved on
 (a test finds one 0.002 wide). Boundaries are then located to ``tolerance`` by regula falsi
 on the slot that changes sign.
 
-The grid step is 2.0 for the whole window sequence and 4.0 when only the first instability
-is wanted. Checked against the same search on a 0.25 grid, 6000 random configurations
-(masses with rotary inertia, elastic and rigid supports, foundation, damping; undamped and
-damped) give the same windows and first instabilities; without the foresight rule, four of
-them hid a window 0.2 to 1.8 wide between two samples (test_fast_paths.py keeps them).
+The grid step is 2.0 for the whole window sequence (1.0 damped, ``DAMPED_STEP``) and 4.0
+when only the first instability is wanted. Checked against the same search on a 0.25 grid on
+random configurations (masses with rotary inertia, elastic and rigid supports, foundation,
+damping): the same first instabilities in 9000, the same windows in all undamped ones;
+without the foresight rule four of them hid a window 0.2 to 1.8 wide between two samples
+(test_fast_paths.py keeps them). Damped, a flutter stretch can turn into divergence where an
+unstable pair splits on the real axis, which no slot shows: at the 1.0 step about one damped
+configuration in a thousand still hides such a divergence window (under 1 wide) inside a
+flutter stretch; the first instability is not affected.
 
 First instability of an undamped reduced model
 ----------------------------------------------
 The monitor's payload path asks for this after every rebuild, so ``critical_load`` scans
 the same grid one load at a time and stops at the first unstable sample, with the same tests
 on the samples (plus one slot, the lowest Omega^2, whose sign change is divergence). When
-they raise no doubt, the boundary is the root of the coalescing pair's discriminant, found
-from the polynomial through the last samples, or the exact divergence load; any doubt hands
-the model to the general search (about 1.5 % of random configurations, none of the default
-vehicle's).
+they raise no doubt and the first unstable sample is flutter, the boundary is the root of
+the coalescing pair's discriminant, found from the polynomial through the last samples. A
+divergence first, and any doubt, hand the model to the general search (about 2 % of random
+configurations, 2 of the default vehicle's 50 benchmark payloads): a flutter window may open
+and close between the last stable sample and the divergence load, which only samples either
+side of the exact load reveal.
 """
 
 from __future__ import annotations
@@ -58,6 +64,10 @@ from beck_monitor.model import StructuralModel
 
 DEFAULT_P_MAX = 150.0
 DEFAULT_STEP = 2.0
+# Damped, a complex pair that has lost stability can also meet on the real axis and split
+# into two real exponents (flutter turning into divergence) where no slot crosses zero: only
+# a sample inside shows it, so the grid is finer.
+DAMPED_STEP = 1.0
 # The first instability alone: a coarser grid, since only the stable stretch before it is
 # scanned, where the coalescence functions are smooth; tests compare it with the fine grid.
 FIRST_STEP = 4.0
@@ -440,7 +450,7 @@ def _check_options(p_max: float, step: float, resolution: float, tolerance: floa
 
 
 def stability_windows(model: StructuralModel, p_max: float = DEFAULT_P_MAX, *,
-                      step: float = DEFAULT_STEP, resolution: float = DEFAULT_RESOLUTION,
+                      step: float | None = None, resolution: float = DEFAULT_RESOLUTION,
                       tolerance: float = DEFAULT_TOLERANCE,
                       stop_at_first: bool = False) -> StabilityResult:
     """Every stability window of ``model`` on [0, p_max].
@@ -451,8 +461,9 @@ def stability_windows(model: StructuralModel, p_max: float = DEFAULT_P_MAX, *,
         Full or reduced model.
     p_max : float
         Largest dimensionless load searched (> 0).
-    step : float
-        Coarse grid step in p.
+    step : float or None
+        Coarse grid step in p; None for ``DEFAULT_STEP``, or ``DAMPED_STEP`` for a damped
+        model.
     resolution : float
         Smallest grid step of the local refinement: windows wider than it are found.
     tolerance : float
@@ -465,6 +476,8 @@ def stability_windows(model: StructuralModel, p_max: float = DEFAULT_P_MAX, *,
     -------
     StabilityResult
     """
+    if step is None:
+        step = DAMPED_STEP if model.damped else DEFAULT_STEP
     _check_options(p_max, step, resolution, tolerance)
     p_max = float(p_max)
     sampler = _Sampler(model)
@@ -771,11 +784,11 @@ def _first_undamped(model: StructuralModel, p_max: float, step: float, resolutio
     The grid of ``stability_windows`` is sampled from p = 0 upwards with one small LAPACK
     call each, and the scan stops at the first unstable sample. The samples then face the
     general search's tests (``_suspicious``) on its slot functions and on one more, the
-    lowest Omega^2, which crosses zero where divergence starts: a dip, two sign changes in
-    one interval, a sign change between equal states, or a boundary that is not one plain
-    coalescence or one exact divergence load returns None, and the caller runs the general
-    search, which refines. Otherwise the result is the one the general search gives, with
-    the exact divergence loads computed only when divergence is what comes first.
+    lowest Omega^2, which crosses zero where divergence starts: a dip, a foreseen sign
+    change, two sign changes in one interval, a sign change between equal states, or a
+    first unstable sample that is not one plain coalescence (divergence included) returns
+    None, and the caller runs the general search, which refines. Otherwise the result is
+    the one the general search gives.
     """
     loads = _grid(p_max, step)
     # Unloaded, the reduced model is diagonal.
@@ -797,23 +810,18 @@ def _first_undamped(model: StructuralModel, p_max: float, step: float, resolutio
     if state == _STABLE:
         return StabilityResult(None, None, None, (Window(0.0, p_max, State.STABLE),), p_max,
                                resolution, tolerance, count)
-    a, b = sampled[-2], sampled[-1]
+    b = sampled[-1]
     change = np.flatnonzero(np.sign(slots[-1]) != np.sign(slots[-2]))
-    if change.size != 1 or (change[0] == 0) != (state == _DIVERGENCE):
+    # A divergence first goes to the general search: a flutter window can open and close
+    # between the last stable sample and the divergence load without a trace on the samples,
+    # and only samples either side of the exact load show it.
+    if state != _FLUTTER or change.size != 1 or change[0] == 0:
         return None
-    if state == _DIVERGENCE:
-        divergence = model.divergence_loads()
-        count += 1
-        inside = divergence[(divergence > a) & (divergence < b)]
-        if inside.size != 1:
-            return None
-        edge, frequency = float(inside[0]), 0.0
-    else:
-        j = int(change[0]) - 1
-        values = [_discriminant(wr, wi, j) for wr, wi in spectra[-_FIT:]]
-        edge, frequency, extra = _coalescence(model, j, list(sampled[-len(values):]), values,
-                                              tolerance * max(1.0, b))
-        count += extra
+    j = int(change[0]) - 1
+    values = [_discriminant(wr, wi, j) for wr, wi in spectra[-_FIT:]]
+    edge, frequency, extra = _coalescence(model, j, list(sampled[-len(values):]), values,
+                                          tolerance * max(1.0, b))
+    count += extra
     windows = (Window(0.0, edge, State.STABLE), Window(edge, b, _STATES[state]))
     return StabilityResult(edge, _STATES[state], frequency, windows, p_max, resolution,
                            tolerance, count)

@@ -66,12 +66,25 @@ def test_sequential_first_instability_equals_the_general_search(seed):
     assert fast >= 10
 
 
-def test_sequential_scan_reports_divergence_at_the_exact_singular_load():
+def test_divergence_first_goes_to_the_general_search_at_the_exact_singular_load():
     model = build_model(Column(masses=(PointMass(0.6, 0.3),), supports=(Support(1.0),)))
-    result = stability._first_undamped(model, 150.0, stability.FIRST_STEP, 1e-3, 1e-6)
-    assert result is not None and result.mode is State.DIVERGENCE
-    assert result.critical_load == model.divergence_loads()[0]
+    assert stability._first_undamped(model, 150.0, stability.FIRST_STEP, 1e-3, 1e-6) is None
+    result = critical_load(model)
+    assert result.mode is State.DIVERGENCE
+    assert result.critical_load == pytest.approx(model.divergence_loads()[0], rel=1e-9)
     assert result.frequency == 0.0
+
+
+def test_flutter_window_just_before_a_divergence_is_not_skipped():
+    """A heavy mass near a supported tip: flutter 25.650-26.328, then divergence at 26.435,
+    all between two grid samples; the state at p = 26 is flutter."""
+    model = build_model(Column(kappa=54.82983872770869,
+                               masses=(PointMass(0.9716251626480112, 50.0),),
+                               supports=(Support(1.0, 242.44226003397642),)))
+    result = critical_load(model)
+    assert result.mode is State.FLUTTER
+    assert result.critical_load == pytest.approx(25.650, abs=2e-3)
+    assert stability.spectrum(model, 26.0).state is State.FLUTTER
 
 
 def test_sequential_scan_hands_a_window_inside_one_step_to_the_general_search():
@@ -214,3 +227,15 @@ def test_windows_hidden_between_coarse_samples_are_found(column, p_max, edges):
     first = critical_load(model, p_max)
     assert first.critical_load == pytest.approx(edges[0], abs=2e-3)
     assert first.mode is result.windows[1].state
+
+
+@pytest.mark.parametrize('gap', [1e-9, 1e-6, 5e-5, 1.01e-4, 1e-3])
+def test_two_rigid_supports_close_together_react_with_a_couple(gap):
+    """Two pins a gap apart nearly clamp the column there: about 80.2 instead of one pin's
+    80.75. One static shape cannot carry the couple of their reactions; the moment shape
+    added for the second one can."""
+    column = Column(supports=(Support(0.5), Support(0.5 + gap)))
+    reduced = critical_load(build_model(column, 40, 16)).critical_load
+    full = critical_load(build_model(column, 40, None)).critical_load
+    assert reduced == pytest.approx(full, rel=2e-4)
+    assert reduced < 80.5
