@@ -15,7 +15,11 @@ Divergence can start or end only where K - p L is singular; those loads are comp
 - undamped: for Omega^2 sorted by real part, g_k = Re((w_{k+1} - w_k)^2) / scale^2, positive
   for two real frequencies, negative for a complex pair, zero exactly at a coalescence. It is
   smooth through the coalescence, where the frequencies themselves are not;
-- damped: the largest real parts of lambda, which cross zero at every flutter boundary.
+- damped: the largest real parts of lambda, which cross zero at every flutter boundary, and
+  for the exponents with the largest real parts, side by side in order of real part,
+  Re((l_{k+1} - l_k)^2) / scale^2, which crosses zero where an unstable pair meets on the
+  real axis and splits (flutter turning into divergence, or back) with no growth rate
+  crossing zero.
 
 One slot changing sign between two different states is one boundary. Anything else sends
 the interval back to be sampled four times finer, down to ``resolution``: a slot that dips
@@ -27,15 +31,12 @@ between two samples). Windows down to ``resolution`` (1e-3 in p) are resolved on
 (a test finds one 0.002 wide). Boundaries are then located to ``tolerance`` by regula falsi
 on the slot that changes sign.
 
-The grid step is 2.0 for the whole window sequence (1.0 damped, ``DAMPED_STEP``) and 4.0
-when only the first instability is wanted. Checked against the same search on a 0.25 grid on
-random configurations (masses with rotary inertia, elastic and rigid supports, foundation,
-damping): the same first instabilities in 9000, the same windows in all undamped ones;
-without the foresight rule four of them hid a window 0.2 to 1.8 wide between two samples
-(test_fast_paths.py keeps them). Damped, a flutter stretch can turn into divergence where an
-unstable pair splits on the real axis, which no slot shows: at the 1.0 step about one damped
-configuration in a thousand still hides such a divergence window (under 1 wide) inside a
-flutter stretch; the first instability is not affected.
+The grid step is 2.0 for the whole window sequence and 4.0 when only the first instability
+is wanted. Checked against the same search on a 0.25 grid on random configurations (masses
+with rotary inertia, elastic and rigid supports, foundation, damping): the same windows and
+first instabilities in 9000 (2400 of them damped, the rest mixed); without the foresight rule
+and the real-axis slots, seven of them hid a window 0.2 to 1.8 wide between two samples
+(test_fast_paths.py keeps them).
 
 First instability of an undamped reduced model
 ----------------------------------------------
@@ -64,10 +65,8 @@ from beck_monitor.model import StructuralModel
 
 DEFAULT_P_MAX = 150.0
 DEFAULT_STEP = 2.0
-# Damped, a complex pair that has lost stability can also meet on the real axis and split
-# into two real exponents (flutter turning into divergence) where no slot crosses zero: only
-# a sample inside shows it, so the grid is finer.
-DAMPED_STEP = 1.0
+# Exponents with the largest real parts watched for meetings on the real axis (damped).
+_COLLIDING = 6
 # The first instability alone: a coarser grid, since only the stable stretch before it is
 # scanned, where the coalescence functions are smooth; tests compare it with the fine grid.
 FIRST_STEP = 4.0
@@ -211,7 +210,8 @@ class _Sampler:
             real = np.where(lam.imag >= 0.0, lam.real, -np.inf)
             slots = -np.sort(-real, axis=1)[:, :4]
             scale = np.max(np.abs(lam), axis=1, keepdims=True)
-            return states, slots / np.maximum(scale, 1.0) * 1e3
+            return states, np.hstack([slots / np.maximum(scale, 1.0) * 1e3,
+                                      _collisions(lam)])
         if self.model.modes is not None and loads.size == 1 and loads[0] == 0.0:
             # The reduced model is diagonal when unloaded.
             self.count -= 1
@@ -224,6 +224,23 @@ class _Sampler:
         gap = w[:, 1:] - w[:, :-1]
         scale = np.abs(w[:, 1:]) + np.abs(w[:, :-1]) + 1.0
         return states, (gap * gap).real / (scale * scale)
+
+
+def _collisions(lam: np.ndarray, count: int = _COLLIDING) -> np.ndarray:
+    """Damped: where an unstable pair meets on the real axis and splits (flutter turning into
+    divergence, or back), no growth rate crosses zero. The exponents with the largest real
+    parts, sorted by real part (a conjugate pair side by side), give for each neighbouring
+    two Re((l_{k+1} - l_k)^2) / scale^2: negative for a conjugate pair, positive for two
+    real exponents, zero where they meet, and smooth through it, like the undamped slots.
+    NaN where both are stable: their meeting changes no state.
+    """
+    order = np.lexsort((lam.imag, -lam.real))[:, :count]
+    top = np.take_along_axis(lam, order, axis=1)
+    gap = top[:, 1:] - top[:, :-1]
+    scale = np.abs(top[:, 1:]) + np.abs(top[:, :-1]) + 1.0
+    out = (gap * gap).real / (scale * scale)
+    out[(top[:, 1:].real < 0.0) & (top[:, :-1].real < 0.0)] = np.nan
+    return out
 
 
 def _eigen_states(model: StructuralModel, loads: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -450,7 +467,7 @@ def _check_options(p_max: float, step: float, resolution: float, tolerance: floa
 
 
 def stability_windows(model: StructuralModel, p_max: float = DEFAULT_P_MAX, *,
-                      step: float | None = None, resolution: float = DEFAULT_RESOLUTION,
+                      step: float = DEFAULT_STEP, resolution: float = DEFAULT_RESOLUTION,
                       tolerance: float = DEFAULT_TOLERANCE,
                       stop_at_first: bool = False) -> StabilityResult:
     """Every stability window of ``model`` on [0, p_max].
@@ -461,9 +478,8 @@ def stability_windows(model: StructuralModel, p_max: float = DEFAULT_P_MAX, *,
         Full or reduced model.
     p_max : float
         Largest dimensionless load searched (> 0).
-    step : float or None
-        Coarse grid step in p; None for ``DEFAULT_STEP``, or ``DAMPED_STEP`` for a damped
-        model.
+    step : float
+        Coarse grid step in p.
     resolution : float
         Smallest grid step of the local refinement: windows wider than it are found.
     tolerance : float
@@ -476,8 +492,6 @@ def stability_windows(model: StructuralModel, p_max: float = DEFAULT_P_MAX, *,
     -------
     StabilityResult
     """
-    if step is None:
-        step = DAMPED_STEP if model.damped else DEFAULT_STEP
     _check_options(p_max, step, resolution, tolerance)
     p_max = float(p_max)
     sampler = _Sampler(model)

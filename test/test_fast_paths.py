@@ -190,8 +190,8 @@ def test_attachments_almost_on_top_of_each_other_move_the_load_smoothly(stiffnes
         assert reduced / reduced_0 - 1.0 == pytest.approx(change, abs=2e-6 + 0.03 * abs(change))
 
 
-# Found by comparing the searches with a 0.25 grid on 6000 random configurations: windows
-# 0.2 to 1.8 wide that the coarse grid's samples used to hide.
+# Found by comparing the searches with a 0.25 grid on random configurations: windows 0.2 to
+# 1.8 wide that the coarse grid's samples used to hide.
 HIDDEN_WINDOWS = [
     # A flutter window 21.70-23.52 inside one step of the first-instability grid, seen by
     # the dip test only across two chunks of the general search.
@@ -212,6 +212,24 @@ HIDDEN_WINDOWS = [
     (Column(internal_damping=0.0006680257801517708, external_damping=1.4571368636004793,
             masses=(PointMass(0.5404244726880499, 0.6923532787409252, 0.04886848476107292),),
             supports=(Support(0.4753909586948491),)), 150.0, [89.343, 92.754, 98.85, 99.196]),
+    # Damped: an unstable pair meets on the real axis and splits (flutter turning into
+    # divergence) with no growth rate crossing zero, for 1.4, 0.6 and 0.8 in p.
+    (Column(internal_damping=0.004663367592597651, external_damping=1.720922278125394,
+            masses=(PointMass(0.934092060549325, 1.858302850061049, 0.016134562954650062),),
+            supports=(Support(0.5283327198788308, 222.63595635029446),
+                      Support(0.6835983738190611, 118.52182947732585))), 150.0,
+     [35.137, 82.232, 83.643, 104.15, 126.848]),
+    (Column(kappa=94.96930822482997, internal_damping=0.005732401731408754,
+            external_damping=0.20372584359648727,
+            masses=(PointMass(0.6929097695562495, 0.6197243005666444),
+                    PointMass(0.7976194780108817, 0.9692057287813347, 0.032915702314311866)),
+            supports=(Support(0.5905672841319113, 325.4108161863294),)), 150.0,
+     [29.765, 136.86, 137.458]),
+    (Column(kappa=26.62372266129436, internal_damping=0.014966631257958385,
+            external_damping=1.793173461518359,
+            masses=(PointMass(0.732778281203773, 1.552947048130493, 0.04128833908510663),),
+            supports=(Support(0.3833181389297275), Support(0.762310708254558, 77.14444319238119))),
+     150.0, [28.273, 120.181, 120.958]),
 ]
 
 
