@@ -45,10 +45,10 @@ the same grid one load at a time and stops at the first unstable sample, with th
 on the samples (plus one slot, the lowest Omega^2, whose sign change is divergence). When
 they raise no doubt and the first unstable sample is flutter, the boundary is the root of
 the coalescing pair's discriminant, found from the polynomial through the last samples. A
-divergence first, and any doubt, hand the model to the general search (about 2 % of random
-configurations, 2 of the default vehicle's 50 benchmark payloads): a flutter window may open
-and close between the last stable sample and the divergence load, which only samples either
-side of the exact load reveal.
+divergence first, and any doubt, hand the model to the general search (a quarter of random
+undamped configurations, many diverging on rigid supports; 2 of the default vehicle's 50
+benchmark payloads): a flutter window may open and close between the last stable sample and
+the divergence load, which only samples either side of the exact load reveal.
 """
 
 from __future__ import annotations
