@@ -232,14 +232,15 @@ def _collisions(lam: np.ndarray, count: int = _COLLIDING) -> np.ndarray:
     parts, sorted by real part (a conjugate pair side by side), give for each neighbouring
     two Re((l_{k+1} - l_k)^2) / scale^2: negative for a conjugate pair, positive for two
     real exponents, zero where they meet, and smooth through it, like the undamped slots.
-    NaN where both are stable: their meeting changes no state.
+    NaN unless both grow: only two growing exponents can meet and change the state (a stable
+    one must cross zero, a divergence load, before it meets a growing one).
     """
     order = np.lexsort((lam.imag, -lam.real))[:, :count]
     top = np.take_along_axis(lam, order, axis=1)
     gap = top[:, 1:] - top[:, :-1]
     scale = np.abs(top[:, 1:]) + np.abs(top[:, :-1]) + 1.0
     out = (gap * gap).real / (scale * scale)
-    out[(top[:, 1:].real < 0.0) & (top[:, :-1].real < 0.0)] = np.nan
+    out[(top[:, 1:].real <= 0.0) | (top[:, :-1].real <= 0.0)] = np.nan
     return out
 
 
