@@ -15,6 +15,7 @@ from beck_monitor.stability import spectrum, State, stability_windows, critical_
 
 sys.path.insert(0, os.path.dirname(__file__))
 import exact_column as ec  # noqa: E402
+from random_columns import random_column  # noqa: E402
 
 BECK = 20.051
 
@@ -198,24 +199,11 @@ def _dense_boundaries(model, p_max: float, step: float) -> np.ndarray:
     return loads[1:][states[1:] != states[:-1]]
 
 
-def _random_column(rng: np.random.Generator, damped: bool) -> Column:
-    masses = tuple(PointMass(float(rng.uniform(0.05, 1.0)), float(rng.uniform(0.0, 2.0)),
-                             float(rng.choice([0.0, rng.uniform(0.0, 0.05)])))
-                   for _ in range(rng.integers(0, 3)))
-    supports = tuple(Support(float(rng.uniform(0.05, 1.0)),
-                             float(rng.choice([math.inf, rng.uniform(1.0, 300.0)])))
-                     for _ in range(rng.integers(0, 3)))
-    return Column(kappa=float(rng.choice([0.0, rng.uniform(0.0, 100.0)])),
-                  internal_damping=float(rng.uniform(0.0, 0.02)) if damped else 0.0,
-                  external_damping=float(rng.uniform(0.0, 2.0)) if damped else 0.0,
-                  masses=masses, supports=supports)
-
-
 @pytest.mark.parametrize('seed', range(10))
 def test_window_search_finds_every_boundary_of_a_dense_scan(seed):
     """An independent brute-force scan (step 0.01) sees no boundary the search missed."""
     rng = np.random.default_rng(seed)
-    column = _random_column(rng, damped=seed >= 7)
+    column = random_column(rng, damped=seed >= 7)
     model = build_model(column)
     p_max = 150.0 if seed < 7 else 60.0
     dense = _dense_boundaries(model, p_max, 0.01)

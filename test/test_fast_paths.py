@@ -9,6 +9,8 @@ methods give, on configurations nobody tuned them for.
 from __future__ import annotations
 
 import math
+import os
+import sys
 
 import numpy as np
 import pytest
@@ -20,18 +22,12 @@ from beck_monitor.column import Column, PointMass, Support
 from beck_monitor.model import build_model
 from beck_monitor.stability import critical_load, stability_windows, State
 
+sys.path.insert(0, os.path.dirname(__file__))
+from random_columns import random_column  # noqa: E402
+
 
 def _random_column(rng: np.random.Generator, damped: bool = False) -> Column:
-    masses = tuple(PointMass(float(rng.uniform(0.02, 1.0)), float(rng.uniform(0.0, 2.0)),
-                             float(rng.choice([0.0, rng.uniform(0.0, 0.05)])))
-                   for _ in range(rng.integers(0, 3)))
-    supports = tuple(Support(float(rng.uniform(0.02, 1.0)),
-                             float(rng.choice([math.inf, rng.uniform(1.0, 400.0)])))
-                     for _ in range(rng.integers(0, 3)))
-    return Column(kappa=float(rng.choice([0.0, rng.uniform(0.0, 100.0)])),
-                  internal_damping=float(rng.uniform(0.0, 0.02)) if damped else 0.0,
-                  external_damping=float(rng.uniform(0.0, 2.0)) if damped else 0.0,
-                  masses=masses, supports=supports)
+    return random_column(rng, damped, nearest=0.02, stiffest=400.0)
 
 
 def _payload_column(rng: np.random.Generator) -> Column:
