@@ -142,30 +142,22 @@ class _Modes:
 
     Attributes
     ----------
-    bending : ndarray
-        The modes' eigenvalues: their bending energy (EI = 1, unit mass per length).
-    geometric : ndarray
-        Integrals of phi_i' phi_j'.
     tip : ndarray
         (2, 2 N): every mode's deflection and slope at the tip.
-    totals : ndarray
-        (2, 2 N): the integrals of phi and of x phi over the beam.
     local : ndarray
         (N, 4, 4 N): per element, the coefficients of t^0..t^3 (t the local coordinate)
         of every mode's deflection, then of its slope.
     moments : ndarray
         (N, 8, 14 N): per element, the coefficients of tau^0..tau^7 of A_k, the integral of
         x^k phi from 0 to a point tau of the element, for k = 0..3 in turn, then of the
-        constants T0, T1 (``totals``) and phi(1), so that one product gives all seven.
+        whole-beam constants T0 and T1 (the integrals of phi and of x phi) and phi(1), so
+        that one product gives all seven.
     forms : ndarray
-        (3, 2 N, 2 N): the modes' mass, geometric and bending forms: I, ``geometric`` and
-        diag(``bending``).
+        (3, 2 N, 2 N): the modes' mass, geometric and bending forms: I, the integrals of
+        phi_i' phi_j', and the diagonal of their eigenvalues (bending energies, EI = 1).
     """
 
-    bending: np.ndarray
-    geometric: np.ndarray
     tip: np.ndarray
-    totals: np.ndarray
     local: np.ndarray
     moments: np.ndarray
     forms: np.ndarray
@@ -176,7 +168,7 @@ class _Modes:
 
     @property
     def count(self) -> int:
-        return self.bending.size
+        return self.tip.shape[1]
 
     def locate(self, x: float) -> tuple[int, list[float]]:
         """Element holding ``x`` and the powers 0..7 of the local coordinate there."""
@@ -217,12 +209,10 @@ def _modes(elements: int) -> _Modes:
     extended[:, :, :4] = moments
     extended[:, 0, 4:6] = totals
     extended[:, 0, 6] = nodal[-2]
-    geometric = shapes.T @ beam.geometric @ shapes
-    forms = np.stack([np.eye(count), geometric, np.diag(bending)])
-    out = _Modes(bending, geometric, nodal[-2:].copy(), totals,
-                 local.reshape(elements, 4, -1), extended.reshape(elements, 8, -1), forms)
-    for array in (out.bending, out.geometric, out.tip, out.totals, out.local, out.moments,
-                  out.forms):
+    forms = np.stack([np.eye(count), shapes.T @ beam.geometric @ shapes, np.diag(bending)])
+    out = _Modes(nodal[-2:].copy(), local.reshape(elements, 4, -1),
+                 extended.reshape(elements, 8, -1), forms)
+    for array in (out.tip, out.local, out.moments, out.forms):
         array.setflags(write=False)
     return out
 
