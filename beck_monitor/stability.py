@@ -75,7 +75,6 @@ DEFAULT_TOLERANCE = 1e-6
 _REFINE = 4
 _FIT = 6
 _DIP = 0.5
-_STOP = 1.0
 _STABLE, _DIVERGENCE, _FLUTTER = 0, 1, 2
 
 
@@ -498,7 +497,7 @@ def stability_windows(model: StructuralModel, p_max: float = DEFAULT_P_MAX, *,
     sampler = _Sampler(model)
     divergence = [p for p in model.divergence_loads() if 0.0 < p < p_max]
     eps = 0.25 * tolerance
-    loads = np.linspace(0.0, p_max, max(2, int(math.ceil(p_max / step)) + 1))
+    loads = np.array(_grid(p_max, step))
     if divergence:
         around = np.array(divergence)[:, None] * np.array([1.0 - eps, 1.0 + eps])
         loads = np.union1d(loads, np.clip(around.ravel(), 0.0, p_max))
@@ -707,8 +706,8 @@ def _coalescence(model: StructuralModel, j: int, loads: list[float], values: lis
     ``loads`` and ``values`` are samples of the pair's discriminant, the last two
     bracketing its root. The root of the parabola through the three latest points, kept
     inside the bracket, regula falsi when it strays and bisection when the bracket stalls;
-    it stops when the next step would be below a quarter of ``xtol`` (the convergence is
-    superlinear, so the error is below that step), and the pair's mean frequency at the
+    it stops when the next step would be below ``xtol`` (the convergence is superlinear, so
+    the error is well below that step), and the pair's mean frequency at the
     last evaluation is the flutter frequency at onset.
     """
     a, b = loads[-2], loads[-1]
@@ -726,7 +725,7 @@ def _coalescence(model: StructuralModel, j: int, loads: list[float], values: lis
             if b - a > 0.5 * width:
                 x = 0.5 * (a + b)
             width = b - a
-        if count and (abs(x - loads[-1]) < _STOP * xtol or b - a <= xtol):
+        if count and (abs(x - loads[-1]) < xtol or b - a <= xtol):
             return x, frequency, count
         x = min(max(x, a + 0.25 * xtol), b - 0.25 * xtol)
         _, wr, wi = _undamped_sample(model, x)
@@ -787,7 +786,8 @@ def _any_suspicious(y: np.ndarray, states: np.ndarray) -> bool:
 
 @lru_cache(maxsize=32)
 def _grid(p_max: float, step: float) -> tuple[float, ...]:
-    """The loads of ``stability_windows``'s coarse grid (without divergence loads)."""
+    """The coarse grid of the window search, equal steps of at most ``step`` (without the
+    divergence loads)."""
     intervals = max(1, int(math.ceil(p_max / step)))
     return tuple(p_max * k / intervals for k in range(intervals + 1))
 

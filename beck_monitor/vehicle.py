@@ -27,6 +27,11 @@ def _require(name: str, value: float, *, positive: bool = False, allow_inf: bool
     return value
 
 
+def _on_hull(name: str, position: float, length: float) -> None:
+    if position > length:
+        raise ValueError(f'{name} {position!r} m is off the hull (0 to {length!r} m)')
+
+
 @dataclass(frozen=True)
 class Vehicle:
     """A slender hull under a follower thrust, with a payload and an optional support.
@@ -90,9 +95,7 @@ class Vehicle:
                 self, name,
                 _require(name, getattr(self, name), positive=positive, allow_inf=allow_inf))
         for name in ('payload_position', 'support_position'):
-            if getattr(self, name) > length:
-                raise ValueError(
-                    f'{name} {getattr(self, name)!r} m is off the hull (0 to {length!r} m)')
+            _on_hull(name, getattr(self, name), length)
         object.__setattr__(self, 'support_follows_payload', bool(self.support_follows_payload))
 
     @property
@@ -129,9 +132,7 @@ class Vehicle:
                             ('payload_rotary_inertia', rotary_inertia)):
             if value is not None:
                 changes[name] = _require(name, value)
-        if changes.get('payload_position', 0.0) > self.length:
-            raise ValueError(f'payload_position {changes["payload_position"]!r} m is off the '
-                             f'hull (0 to {self.length!r} m)')
+        _on_hull('payload_position', changes.get('payload_position', 0.0), self.length)
         copy = object.__new__(Vehicle)
         copy.__dict__.update(self.__dict__)
         copy.__dict__.update(changes)
