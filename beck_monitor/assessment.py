@@ -8,7 +8,7 @@ import time
 from typing import Any
 
 from beck_monitor.model import build_model, StructuralModel
-from beck_monitor.params import ModelSettings
+from beck_monitor.settings import ModelSettings
 from beck_monitor.stability import (critical_load, spectrum, StabilityResult, State,
                                     stability_windows)
 from beck_monitor.vehicle import Vehicle

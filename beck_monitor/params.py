@@ -12,7 +12,13 @@ import math
 from pathlib import Path
 from typing import Any, Mapping
 
+from beck_monitor.settings import (DEFAULT_ELEMENTS, DEFAULT_MODES, DEFAULT_P_MAX,
+                                   ModelSettings)
 from beck_monitor.vehicle import Vehicle
+
+# ModelSettings is re-exported: a parameter set maps onto it (model_settings_from).
+__all__ = ['ModelSettings', 'PARAMETERS', 'ParameterSpec', 'SPECS', 'DEFAULTS', 'validate',
+           'vehicle_from', 'model_settings_from', 'load_params_file']
 
 NODE_NAME = 'beck_monitor'
 
@@ -85,10 +91,11 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('support.position', 3.0, 'm',
                   'Support position from the clamped end when it does not follow the payload',
                   0.0, 1e4),
-    ParameterSpec('model.elements', 40, '', 'Finite elements along the hull', 2, 100),
-    ParameterSpec('model.modes', 16, '',
+    ParameterSpec('model.elements', DEFAULT_ELEMENTS, '', 'Finite elements along the hull',
+                  2, 100),
+    ParameterSpec('model.modes', DEFAULT_MODES, '',
                   'Modes of the reduced model (0 for the full finite-element model)', 0, 48),
-    ParameterSpec('model.p_max', 150.0, '',
+    ParameterSpec('model.p_max', DEFAULT_P_MAX, '',
                   'Largest dimensionless load P L^2 / EI searched for stability windows',
                   1.0, 1000.0),
     ParameterSpec('monitor.warn_margin', 0.2, '',
@@ -102,15 +109,6 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
 
 SPECS: dict[str, ParameterSpec] = {spec.name: spec for spec in PARAMETERS}
 DEFAULTS: dict[str, Any] = {spec.name: spec.default for spec in PARAMETERS}
-
-
-@dataclass(frozen=True)
-class ModelSettings:
-    """Discretisation and search range: elements, modes (None = full model), p_max."""
-
-    elements: int = 40
-    modes: int | None = 16
-    p_max: float = 150.0
 
 
 def validate(values: Mapping[str, Any]) -> dict[str, Any]:

@@ -25,8 +25,8 @@ from beck_monitor.assessment import assess
 from beck_monitor.column import Column, PointMass, Support
 from beck_monitor.model import build_model
 from beck_monitor.params import load_params_file, model_settings_from, vehicle_from
-from beck_monitor.params import ModelSettings
 from beck_monitor.sensitivity import column_sensitivities, sensitivities
+from beck_monitor.settings import ModelSettings
 from beck_monitor.stability import StabilityResult, stability_windows
 
 

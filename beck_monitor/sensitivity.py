@@ -25,7 +25,7 @@ from typing import Any, Callable, NamedTuple
 
 from beck_monitor.column import Column
 from beck_monitor.model import build_model
-from beck_monitor.params import ModelSettings
+from beck_monitor.settings import ModelSettings
 from beck_monitor.quantities import with_prefix
 from beck_monitor.stability import critical_load, State
 from beck_monitor.vehicle import Vehicle

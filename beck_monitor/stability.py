@@ -62,8 +62,8 @@ import numpy as np
 from scipy.linalg.lapack import dgeev
 
 from beck_monitor.model import StructuralModel
+from beck_monitor.settings import DEFAULT_P_MAX
 
-DEFAULT_P_MAX = 150.0
 DEFAULT_STEP = 2.0
 # Exponents with the largest real parts watched for meetings on the real axis (damped).
 _COLLIDING = 6

@@ -40,9 +40,9 @@ import numpy as np
 
 from beck_monitor.column import Column, PointMass, Support
 from beck_monitor.model import build_model
-from beck_monitor.params import load_params_file, model_settings_from, ModelSettings
-from beck_monitor.params import vehicle_from
+from beck_monitor.params import load_params_file, model_settings_from, vehicle_from
 from beck_monitor.quantities import with_prefix
+from beck_monitor.settings import ModelSettings
 from beck_monitor.stability import critical_load, stability_windows, State, Window
 from beck_monitor.vehicle import Vehicle
 

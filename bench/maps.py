@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from beck_monitor.params import ModelSettings
+from beck_monitor.settings import ModelSettings
 from beck_monitor.stability_map import Family, stability_chart
 
 POSITIONS = 100
