@@ -101,8 +101,8 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('monitor.warn_margin', 0.2, '',
                   'Margin 1 - thrust / critical thrust below which diagnostics warn', 0.0, 1.0),
     ParameterSpec('monitor.stale_timeout', 1.0, 's',
-                  'Inputs older than this make the state unknown and diagnostics stale',
-                  1e-3, 3600.0),
+                  'Thrust older than this makes the state unknown and diagnostics stale '
+                  '(0: never stale)', 0.0, 3600.0),
     ParameterSpec('monitor.diagnostics_period', 1.0, 's', 'Period of /diagnostics', 1e-2, 60.0),
     ParameterSpec('monitor.hardware_id', 'hull', '', 'hardware_id reported in /diagnostics'),
 )

@@ -59,7 +59,8 @@ class Vehicle:
     support_stiffness : float
         Stiffness of the intermediate support, N/m; 0 for none, ``math.inf`` for rigid.
     support_position : float
-        Axial position of the support, m, used when ``support_follows_payload`` is false.
+        Axial position of the support, m, used (and checked against the hull) only when
+        ``support_follows_payload`` is false.
     support_follows_payload : bool
         Place the support at the payload, as the source paper models the lumped mass.
     """
@@ -94,9 +95,11 @@ class Vehicle:
             object.__setattr__(
                 self, name,
                 _require(name, getattr(self, name), positive=positive, allow_inf=allow_inf))
-        for name in ('payload_position', 'support_position'):
-            _on_hull(name, getattr(self, name), length)
         object.__setattr__(self, 'support_follows_payload', bool(self.support_follows_payload))
+        _on_hull('payload_position', self.payload_position, length)
+        # Ignored while the support follows the payload, so not held against the hull then.
+        if not self.support_follows_payload:
+            _on_hull('support_position', self.support_position, length)
 
     @property
     def load_scale(self) -> float:

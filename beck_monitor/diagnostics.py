@@ -1,0 +1,126 @@
+"""The monitor's /diagnostics status, composed from pure task functions (no ROS).
+
+In diagnostic_updater's spirit: each task reads one snapshot (the core and its ``Outputs`` at
+one moment) and contributes string key-values; ``compose`` runs them in order and adds the
+summary (level and message) the output contract gives. The node converts the ``Report`` into
+a diagnostic_msgs/DiagnosticStatus. A deferred computation added to ``monitor.DEFERRED`` adds
+its values here with one more task.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+from beck_monitor.monitor import Failure, Level, MonitorCore, Outputs
+from beck_monitor.sensitivity import Derivative, Sensitivity
+
+SENSITIVITY_KEYS = ('d_critical_thrust_d_payload_mass', 'd_critical_thrust_d_payload_position',
+                    'd_critical_thrust_d_support_stiffness')
+
+
+@dataclass(frozen=True)
+class Report:
+    """One diagnostics status: diagnostic_msgs/DiagnosticStatus without ROS."""
+
+    level: Level
+    name: str
+    message: str
+    hardware_id: str
+    values: tuple[tuple[str, str], ...]
+
+
+def number(value: float | None, digits: int = 6) -> str:
+    """A diagnostics value: ``none`` for None, else ``%g`` (``nan`` and ``inf`` as such)."""
+    return 'none' if value is None else f'{value:.{digits}g}'
+
+
+def _derivative(derivative: Derivative) -> str:
+    if derivative.value is None:
+        return f'none ({derivative.reason})'
+    return number(derivative.value)
+
+
+Task = Callable[[MonitorCore, Outputs, float], dict[str, str]]
+
+
+def stability_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, str]:
+    """The published outputs and what the model says about the first instability."""
+    a = core.assessment if core.model_running else None
+    return {
+        'state': out.state,
+        'situation': out.situation,
+        'thrust_n': number(core.thrust),
+        'thrust_age_s': number(core.thrust_age(now), 3),
+        'critical_thrust_n': number(out.critical_thrust),
+        'margin': number(out.margin),
+        'first_instability': 'none' if a is None or a.mode is None else a.mode.value,
+        'flutter_frequency_hz': number(None if a is None else a.flutter_frequency_hz),
+        'searched_thrust_n': number(None if a is None else a.searched_thrust),
+        'windows_complete': 'none' if a is None else str(a.complete).lower(),
+    }
+
+
+def payload_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, str]:
+    """The effective payload (parameters, with the fields received on topics)."""
+    v = core.vehicle
+    return {
+        'payload_mass_kg': number(None if v is None else v.payload_mass),
+        'payload_position_m': number(None if v is None else v.payload_position),
+        'payload_rotary_inertia_kg_m2': number(None if v is None else v.payload_rotary_inertia),
+        'payload_from_topic': ','.join(sorted(core.payload_override)) or 'none',
+    }
+
+
+def model_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, str]:
+    """Rebuilds, engine failures and the configuration generation."""
+    seconds = core.last_rebuild_seconds
+    return {
+        'last_rebuild_ms': number(None if seconds is None else 1e3 * seconds, 3),
+        'rebuilds': str(core.rebuilds),
+        'generation': str(core.generation),
+        'deferred_running': ','.join(sorted(core.running)) or 'none',
+        'engine_errors': str(core.engine_errors),
+        'last_engine_error': core.last_engine_error or 'none',
+    }
+
+
+def input_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, str]:
+    """Messages taken, lost before the node and rejected."""
+    rejected = core.rejected
+    return {
+        'thrust_messages': str(core.thrust_messages),
+        'thrust_messages_lost': core.thrust_loss.describe(),
+        'rejected_messages': str(rejected['thrust'] + rejected['payload']),
+        **{f'rejected_{kind}': str(count) for kind, count in rejected.items()},
+    }
+
+
+def sensitivity_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, str]:
+    """The derivatives of the critical thrust, or why they are not known."""
+    known = core.results.get('sensitivity') if core.model_running else None
+    if isinstance(known, Sensitivity):
+        answer = {key: _derivative(getattr(known, key)) for key in SENSITIVITY_KEYS}
+        answer['sensitivity_hint'] = known.hint()
+        return answer
+    if isinstance(known, Failure):
+        reason = known.reason
+    elif not core.model_running:
+        reason = 'not computed: no valid model'
+    else:
+        reason = ('not computed yet: once the configuration has held for one diagnostics '
+                  'period, or on a ~/critical_load request')
+    return {**{key: reason for key in SENSITIVITY_KEYS}, 'sensitivity_hint': reason}
+
+
+TASKS: tuple[Task, ...] = (stability_values, payload_values, model_values, input_values,
+                           sensitivity_values)
+
+
+def compose(core: MonitorCore, out: Outputs, now: float, hardware_id: str) -> Report:
+    """The status of ``core`` at steady time ``now``, with ``out = core.outputs(now)``."""
+    values: dict[str, str] = {}
+    for task in TASKS:
+        values.update(task(core, out, now))
+    return Report(out.level, core.status_name, out.message, hardware_id,
+                  tuple(values.items()))

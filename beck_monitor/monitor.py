@@ -1,0 +1,558 @@
+"""The monitor's situation logic, without ROS: inputs in, what to publish out.
+
+``MonitorCore`` holds what the monitor knows (parameters, the payload received on topics, the
+latest thrust, the committed Assessment and the results of the deferred work) and answers, for
+any moment, one ``Outputs`` snapshot: margin, state, critical thrust and the diagnostics summary
+(the output contract of the README). The ROS node only converts messages, runs the engine jobs
+the core asks for and publishes; the tests drive this module with tables of situations.
+
+Configurations and generations. Every change of the wanted configuration (a parameter set that
+validates as a whole, a payload from a topic) bumps ``generation``. Engine work is described by
+a ``Job`` carrying the generation it was made for; ``commit`` takes its result only while that
+generation is still current, so a slow result never overwrites a newer configuration.
+
+Where the work runs. A rebuild of the reduced model is cheap and ``Job.inline`` says it may run
+on the thread that answers thrust; a rebuild of the full model and every deferred job (the
+window search, its extension beyond the searched range, the sensitivities) are for a worker.
+Deferred jobs are registered in ``DEFERRED``: one more deferred computation is one more entry
+and, for its outputs, one more diagnostics task.
+
+Time is the caller's steady clock in seconds (``time.monotonic``), never ROS time: a monitor
+must see its inputs stop even when a simulation clock stops or jumps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+import enum
+import math
+from typing import Any, Callable, Mapping
+
+from beck_monitor import params
+from beck_monitor.assessment import assess, Assessment
+from beck_monitor.sensitivity import sensitivities, Sensitivity
+from beck_monitor.settings import ModelSettings
+from beck_monitor.stability import State
+from beck_monitor.vehicle import Vehicle
+
+UNKNOWN = 'unknown'
+
+# The window search extends to a thrust beyond the searched range up to this dimensionless
+# load (the top of model.p_max's range), with a quarter of headroom above the thrust.
+SEARCH_CAP = params.SPECS['model.p_max'].high
+EXTENSION_HEADROOM = 1.25
+
+# Payload fields of a topic message and the parameter whose range each obeys.
+PAYLOAD_FIELDS = {'mass': 'payload.mass', 'position': 'payload.position',
+                  'rotary_inertia': 'payload.rotary_inertia'}
+
+# Parameters whose change needs a new Assessment; monitor.* only changes how results are shown.
+MODEL_PREFIXES = ('vehicle.', 'payload.', 'support.', 'model.')
+
+
+class Level(enum.IntEnum):
+    """Diagnostics levels, numbered as diagnostic_msgs/DiagnosticStatus."""
+
+    OK = 0
+    WARN = 1
+    ERROR = 2
+    STALE = 3
+
+
+@dataclass(frozen=True)
+class Failure:
+    """Why a computation has no result: a value, never an exception leaving a callback."""
+
+    reason: str
+
+    @classmethod
+    def of(cls, what: str, error: Exception) -> 'Failure':
+        return cls(f'{what} failed: {type(error).__name__}: {error}')
+
+
+@dataclass(frozen=True)
+class Outputs:
+    """What the monitor publishes at one moment.
+
+    Attributes
+    ----------
+    margin : float
+        1 - thrust / critical thrust; NaN when not known (no model, no fresh thrust).
+    state : str
+        ``stable``, ``flutter``, ``divergence`` or ``unknown``.
+    critical_thrust : float
+        First critical thrust, N; ``inf`` when stable up to the searched load; NaN without a
+        valid model.
+    level : Level
+        Diagnostics level.
+    message : str
+        Diagnostics summary, one or more sentences.
+    situation : str
+        Which row of the output contract applies (a key without numbers, for change
+        detection): ``no model``, ``rebuilding``, ``no thrust``, ``stale``, ``engine failure``,
+        ``beyond range``, ``beyond cap``, ``unstable``, ``restabilised``, ``low margin``,
+        ``stable``.
+    """
+
+    margin: float
+    state: str
+    critical_thrust: float
+    level: Level
+    message: str
+    situation: str
+
+
+@dataclass(frozen=True)
+class Job:
+    """One piece of engine work for configuration ``generation``; ``run`` is pure.
+
+    Attributes
+    ----------
+    kind : str
+        ``rebuild`` or the name of a ``DEFERRED`` task.
+    generation : int
+        The configuration it was made for.
+    vehicle : Vehicle
+        The configuration.
+    settings : ModelSettings
+        How to model and search it (for the window search: the p_max to search to).
+    assessment : Assessment or None
+        The committed assessment a deferred task starts from.
+    """
+
+    kind: str
+    generation: int
+    vehicle: Vehicle
+    settings: ModelSettings
+    assessment: Assessment | None = None
+
+    @property
+    def inline(self) -> bool:
+        """Cheap enough for the thread that answers thrust: a reduced-model rebuild."""
+        return self.kind == 'rebuild' and self.settings.modes is not None
+
+    def run(self) -> Any:
+        """The engine's answer, or a Failure with the reason; never raises."""
+        try:
+            if self.kind == 'rebuild':
+                return assess(self.vehicle, self.settings, windows=False)
+            return DEFERRED[self.kind](self)
+        except Exception as error:  # noqa: B902 - the engine's failure becomes a value
+            return Failure.of(JOB_NAMES.get(self.kind, self.kind), error)
+
+
+def _windows(job: Job) -> Assessment:
+    a = job.assessment
+    if job.settings.p_max == a.result.p_max:
+        return a.with_windows()
+    # Beyond the searched range: a search to the larger p_max on a fresh model (it is the
+    # same configuration, so the critical thrust agrees within the search's tolerance).
+    return assess(job.vehicle, job.settings, windows=True)
+
+
+def _sensitivity(job: Job) -> Sensitivity:
+    return sensitivities(job.vehicle, job.settings)
+
+
+# The deferred computations, run once per configuration off the thread that answers thrust.
+DEFERRED: dict[str, Callable[[Job], Any]] = {
+    'windows': _windows,
+    'sensitivity': _sensitivity,
+}
+JOB_NAMES = {'rebuild': 'model rebuild', 'windows': 'stability windows',
+             'sensitivity': 'sensitivities'}
+
+
+def _kilonewtons(thrust: float) -> str:
+    return f'{thrust / 1e3:.2f} kN'
+
+
+def _sentence(text: str) -> str:
+    return text[:1].upper() + text[1:]
+
+
+class ThrustLoss:
+    """Messages lost before the node, from gaps in the publisher's sequence numbers.
+
+    rclpy's message info carries the publication sequence number but not the publisher's
+    identity, so gaps are counted only while ``thrust`` has exactly one publisher; with
+    several, their numbers interleave and the count is reported as unknown instead.
+    """
+
+    def __init__(self) -> None:
+        self.lost = 0
+        self.publishers = 1
+        self._last: int | None = None
+
+    def seen(self, sequence: int | None) -> None:
+        """Account for one message with publication sequence number ``sequence``."""
+        if sequence is None or sequence <= 0:  # the middleware gave none
+            return
+        if self._last is not None and sequence > self._last + 1 and self.publishers == 1:
+            self.lost += sequence - self._last - 1
+        # A smaller number is a new (restarted) publisher: start again from it.
+        self._last = sequence
+
+    def set_publishers(self, count: int) -> None:
+        if count != self.publishers:
+            self._last = None
+        self.publishers = count
+
+    def describe(self) -> str:
+        if self.publishers > 1:
+            return (f'unknown ({self.publishers} publishers; message info names no publisher, '
+                    f'so their sequence numbers interleave)')
+        return str(self.lost)
+
+
+class MonitorCore:
+    """The monitor's knowledge and the rules that turn it into outputs.
+
+    Parameters
+    ----------
+    values : Mapping
+        The parameter values ROS holds (every name of ``params.PARAMETERS``).
+    name : str
+        The node's fully qualified name, for the diagnostics status name and messages.
+    startup_errors : sequence of str
+        Problems found while declaring the parameters (the node then starts without a model).
+    """
+
+    def __init__(self, values: Mapping[str, Any], name: str = '/' + params.NODE_NAME,
+                 startup_errors: tuple[str, ...] = ()) -> None:
+        self.name = name
+        self.parameters = dict(values)
+        self.payload_override: dict[str, float] = {}  # payload fields received on topics
+        self.generation = 0
+        self.vehicle: Vehicle | None = None  # the wanted configuration
+        self.settings: ModelSettings | None = None
+        self.assessment: Assessment | None = None  # committed, for assessed_generation
+        self.assessed_generation: int | None = None
+        self.problem: str | None = None  # why there is no valid configuration
+        self.rebuild_failure: Failure | None = None  # of the current generation
+        self.rebuild_running = False  # a rebuild job of the current generation is out
+        self.rebuilds = 0
+        self.last_rebuild_seconds: float | None = None
+        self.changed_at = -math.inf  # steady time of the current generation
+        # Deferred results of the current generation (a Failure is not retried), and which
+        # were asked for at once (the service, a thrust that needs them).
+        self.results: dict[str, Any] = {}
+        self.urgent: set[str] = set()
+        self.running: set[str] = set()
+        self.thrust: float | None = None
+        self.thrust_at: float | None = None  # steady time of the latest thrust
+        self.thrust_messages = 0
+        self.thrust_loss = ThrustLoss()
+        self.rejected = {'thrust': 0, 'payload': 0, 'parameters': 0}
+        self.engine_errors = 0
+        self.last_engine_error: str | None = None
+        self.published_state: str | None = None
+        # The state at a thrust beyond the first critical one, before the windows: one
+        # eigenproblem, reused while the thrust repeats.
+        self._spectrum_cache: tuple[Assessment, float, State | Failure] | None = None
+        if startup_errors:
+            self.problem = '; '.join(startup_errors)
+        else:
+            self._configure(0.0)
+
+    # Parameters -----------------------------------------------------------------------------
+
+    @property
+    def status_name(self) -> str:
+        return f'{self.name}: stability'
+
+    @property
+    def model_running(self) -> bool:
+        return self.assessment is not None and self.assessed_generation == self.generation
+
+    def check_parameters(self, changes: Mapping[str, Any]) -> Failure | None:
+        """Whether a parameter change may be stored (ROS's on-set hook); no side effects.
+
+        While a model runs, the whole resulting set must be valid, so the running model never
+        gives way to an invalid one. While none runs, each change valid on its own is taken,
+        so that two related bad values can be repaired one at a time.
+        """
+        owned = {name: value for name, value in changes.items() if name in params.SPECS}
+        if not owned:
+            return None
+        try:
+            for name, value in owned.items():
+                params.SPECS[name].check(value)
+            if self.model_running:
+                self._candidate({**self.parameters, **owned}, owned)
+        except ValueError as error:
+            if self.model_running:
+                keeps = 'the current model keeps running'
+            else:
+                keeps = f'no model is running ({self.problem or "the rebuild is pending"})'
+            return Failure(f'{error}; {keeps}')
+        return None
+
+    def apply_parameters(self, changes: Mapping[str, Any], now: float) -> None:
+        """Store a change ROS accepted (post-set hook) and configure the model if valid."""
+        owned = {name: value for name, value in changes.items() if name in params.SPECS}
+        self.parameters.update(owned)
+        for field, name in PAYLOAD_FIELDS.items():
+            if name in owned:  # a payload.* parameter replaces that field only
+                self.payload_override.pop(field, None)
+        if any(name.startswith(MODEL_PREFIXES) for name in owned) or self.vehicle is None:
+            self._configure(now)
+
+    def _candidate(self, values: Mapping[str, Any], changed: Mapping[str, Any] = {}
+                   ) -> tuple[Vehicle, ModelSettings]:
+        """The vehicle (with the payload received on topics) and settings; ValueError if bad."""
+        values = params.validate(values)
+        vehicle = params.vehicle_from(values)
+        override = {field: value for field, value in self.payload_override.items()
+                    if PAYLOAD_FIELDS[field] not in changed}
+        if override:
+            vehicle = vehicle.with_payload(**override)
+        return vehicle, params.model_settings_from(values)
+
+    def _configure(self, now: float) -> None:
+        try:
+            vehicle, settings = self._candidate(self.parameters)
+        except ValueError as error:
+            self.problem = str(error)
+            self.vehicle = self.settings = None
+            self._new_generation(now)
+            return
+        self.problem = None
+        if vehicle == self.vehicle and settings == self.settings:
+            return
+        self.vehicle, self.settings = vehicle, settings
+        self._new_generation(now)
+
+    def _new_generation(self, now: float) -> None:
+        self.generation += 1
+        self.changed_at = now
+        self.rebuild_failure = None
+        self.rebuild_running = False
+        self.results = {}
+        self.urgent = set()
+
+    # Inputs ---------------------------------------------------------------------------------
+
+    def on_thrust(self, thrust: float, now: float, sequence: int | None = None) -> str | None:
+        """Take a thrust message (N); return why it was rejected, or None."""
+        self.thrust_loss.seen(sequence)
+        if not math.isfinite(thrust):
+            self.rejected['thrust'] += 1
+            return f'thrust {thrust!r} N is not finite'
+        self.thrust = thrust
+        self.thrust_at = now
+        self.thrust_messages += 1
+        return None
+
+    def on_payload(self, now: float, **fields: float) -> str | None:
+        """Take payload fields from a topic (``mass`` kg, ``position`` m, ``rotary_inertia``
+        kg m^2); return why they were rejected, or None. They obey the payload.* ranges."""
+        try:
+            for field, value in fields.items():
+                params.SPECS[PAYLOAD_FIELDS[field]].check(value)
+            if self.vehicle is not None:
+                try:
+                    self.vehicle.with_payload(**fields)  # on the hull
+                except ValueError as error:  # Vehicle names its fields; say it in words
+                    raise ValueError(str(error).replace('_', ' ')) from None
+        except ValueError as error:
+            self.rejected['payload'] += 1
+            return str(error)
+        if self.vehicle is None:
+            self.payload_override.update(fields)
+            return None
+        moved = self.vehicle.with_payload(**fields)
+        self.payload_override.update(fields)
+        if moved != self.vehicle:
+            self.vehicle = moved
+            self._new_generation(now)
+        return None
+
+    # Engine jobs ----------------------------------------------------------------------------
+
+    def rebuild_job(self) -> Job | None:
+        """The rebuild the current configuration needs, if any is not out already."""
+        if (self.vehicle is None or self.model_running or self.rebuild_running
+                or self.rebuild_failure is not None):
+            return None
+        self.rebuild_running = True
+        return Job('rebuild', self.generation, self.vehicle, self.settings)
+
+    def deferred_job(self, now: float, hold: float) -> Job | None:
+        """The next deferred job for the worker, if one is due and none of its kind is out.
+
+        Due: at once for a thrust beyond the searched range or past the first critical thrust
+        (the state there needs the windows) and for what the service asked; otherwise once
+        the configuration has held for ``hold`` seconds (a streaming payload never pays).
+        """
+        if not self.model_running:
+            return None
+        a = self.assessment
+        held = now - self.changed_at >= hold
+        extension = self._extension()
+        for kind in DEFERRED:
+            if kind in self.results or kind in self.running:
+                continue
+            settings = self.settings
+            if kind == 'windows':
+                if extension is not None:
+                    settings = replace(settings, p_max=extension)
+                elif a.complete:
+                    continue
+                due = held or extension is not None or kind in self.urgent or (
+                    self._fresh(now) and self.thrust >= a.critical_thrust)
+            else:
+                due = held or kind in self.urgent
+            if due:
+                self.running.add(kind)
+                return Job(kind, self.generation, self.vehicle, settings, a)
+        return None
+
+    def request(self, *kinds: str) -> None:
+        """Ask for deferred results at once (the service)."""
+        self.urgent.update(kinds or DEFERRED)
+
+    def commit(self, job: Job, result: Any, now: float) -> bool:
+        """Take a job's result if its configuration is still current; return whether taken."""
+        if job.kind == 'rebuild':
+            if job.generation != self.generation:
+                return False
+            self.rebuild_running = False
+            if isinstance(result, Failure):
+                self.rebuild_failure = self._failed(result)
+                return True
+            self.assessment, self.assessed_generation = result, job.generation
+            self.rebuilds += 1
+            self.last_rebuild_seconds = result.build_seconds
+            return True
+        self.running.discard(job.kind)
+        if job.generation != self.generation:
+            return False
+        if isinstance(result, Failure):
+            self._failed(result)
+            self.results[job.kind] = result
+        elif job.kind == 'windows':
+            # An extension found for an older thrust may cover less than a newer thrust needs;
+            # the next deferred_job extends again.
+            if result.result.p_max >= self.assessment.result.p_max:
+                self.assessment = result
+        else:
+            self.results[job.kind] = result
+        return True
+
+    def _failed(self, failure: Failure) -> Failure:
+        self.engine_errors += 1
+        self.last_engine_error = failure.reason
+        return failure
+
+    def _extension(self) -> float | None:
+        """The p_max to search to for a fresh thrust beyond the searched range, below the cap."""
+        a, thrust = self.assessment, self.thrust
+        if a is None or thrust is None or a.covers(thrust) or 'windows' in self.results:
+            return None
+        load = a.vehicle.thrust_to_load(thrust)
+        if load > SEARCH_CAP:
+            return None
+        return min(SEARCH_CAP, EXTENSION_HEADROOM * load)
+
+    # Outputs --------------------------------------------------------------------------------
+
+    def thrust_age(self, now: float) -> float | None:
+        """Seconds since the latest thrust, None before any."""
+        return None if self.thrust_at is None else now - self.thrust_at
+
+    def _fresh(self, now: float) -> bool:
+        age = self.thrust_age(now)
+        timeout = self.parameters['monitor.stale_timeout']
+        return age is not None and (timeout == 0.0 or age <= timeout)
+
+    def outputs(self, now: float) -> Outputs:
+        """The output contract (README) applied to what is known at steady time ``now``."""
+        nan = math.nan
+        if self.vehicle is None:
+            return Outputs(nan, UNKNOWN, nan, Level.ERROR,
+                           f'No valid model: {self.problem}.', 'no model')
+        if self.rebuild_failure is not None:
+            return Outputs(nan, UNKNOWN, nan, Level.ERROR,
+                           f'No valid model: {_sentence(self.rebuild_failure.reason)}; the '
+                           f'outputs stay unknown until a configuration builds.', 'no model')
+        if not self.model_running:
+            return Outputs(nan, UNKNOWN, nan, Level.WARN,
+                           'Rebuilding the model for the new configuration.', 'rebuilding')
+        a = self.assessment
+        critical = a.critical_thrust
+        if self.thrust is None:
+            return Outputs(nan, UNKNOWN, critical, Level.STALE, 'No thrust received yet.',
+                           'no thrust')
+        if not self._fresh(now):
+            timeout = self.parameters['monitor.stale_timeout']
+            return Outputs(nan, UNKNOWN, critical, Level.STALE,
+                           f'No thrust for {self.thrust_age(now):.1f} s (timeout {timeout:g} s).',
+                           'stale')
+        thrust = self.thrust
+        margin = a.margin(thrust)
+        at = _kilonewtons(thrust)
+        first = ('no instability found up to ' + _kilonewtons(a.searched_thrust)
+                 if math.isinf(critical) else
+                 f'the first critical thrust is {_kilonewtons(critical)} ({a.mode.value})')
+        past = thrust >= critical
+        if not a.covers(thrust):
+            level = Level.ERROR if past else Level.WARN
+            if self._extension() is not None:
+                return Outputs(margin, UNKNOWN, critical, level,
+                               f'Thrust {at} is beyond the searched range; searching up to it '
+                               f'({first}).', 'beyond range')
+            searched = (f'p_max {a.result.p_max:g} = {_kilonewtons(a.searched_thrust)}')
+            why = ('the search failed' if isinstance(self.results.get('windows'), Failure)
+                   else f'the search stops at p_max {SEARCH_CAP:g}')
+            return Outputs(margin, UNKNOWN, critical, level,
+                           f'Thrust {at} is beyond the searched range ({searched}) and {why}; '
+                           f'{first}.', 'beyond cap')
+        state = self._state_at(a, thrust)
+        if isinstance(state, Failure):
+            return Outputs(margin, UNKNOWN, critical, Level.ERROR,
+                           f'{_sentence(state.reason)} (thrust {at}); {first}.', 'engine failure')
+        if state is None:
+            return Outputs(margin, UNKNOWN, critical, Level.ERROR,
+                           f'Thrust {at} is past the first critical thrust; the windows beyond '
+                           f'it are being searched ({first}).', 'unstable')
+        if state is not State.STABLE:
+            return Outputs(margin, state.value, critical, Level.ERROR,
+                           f'{state.value.capitalize()} at thrust {at}; {first}.', 'unstable')
+        if past:
+            return Outputs(margin, state.value, critical, Level.ERROR,
+                           f'Thrust {at} is past the first critical thrust, in a window that '
+                           f'restabilises; {first}.', 'restabilised')
+        warn_margin = self.parameters['monitor.warn_margin']
+        if margin < warn_margin:
+            return Outputs(margin, state.value, critical, Level.WARN,
+                           f'Stability margin {margin:.2f} is below {warn_margin:g}: thrust '
+                           f'{at}, {first}.', 'low margin')
+        return Outputs(margin, state.value, critical, Level.OK,
+                       f'Stable with margin {margin:.2f}: thrust {at}, {first}.', 'stable')
+
+    def _state_at(self, a: Assessment, thrust: float) -> State | Failure | None:
+        """The state at ``thrust``; None where only the deferred windows can tell."""
+        if a.complete or thrust < a.critical_thrust:
+            return a.state_at(thrust)
+        if a.model.modes is None:  # the full model's spectrum is too slow for this thread
+            return None
+        cache = self._spectrum_cache
+        if cache is None or cache[0] is not a or cache[1] != thrust:
+            try:
+                state: State | Failure = a.state_at(thrust)
+            except Exception as error:  # noqa: B902 - e.g. LinAlgError on an extreme model
+                state = self._failed(Failure.of('the state at the latest thrust', error))
+            cache = self._spectrum_cache = (a, thrust, state)
+        return cache[2]
+
+    def state_change(self, outputs: Outputs) -> tuple[Level, str] | None:
+        """The log line (level, text) for a change of the published state, once per change:
+        INFO (OK) back to stable, ERROR into flutter or divergence, WARN to unknown."""
+        before, after = self.published_state, outputs.state
+        self.published_state = after
+        if before == after or before is None and after == UNKNOWN:
+            return None
+        level = {'stable': Level.OK, UNKNOWN: Level.WARN}.get(after, Level.ERROR)
+        return level, f'{self.name}: stability state {before or "none"} -> {after}: ' \
+                      f'{outputs.message}'

@@ -1,0 +1,403 @@
+"""The monitor's situation logic without ROS: one row per situation of the output contract.
+
+Every row builds a ``MonitorCore`` from parameters, feeds it inputs at chosen steady times, runs
+the engine jobs it asks for (here, on this thread) and checks what it would publish. Expected
+numbers come from the engine itself (``assess``) for the same parameters.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+import math
+from typing import Any
+
+import pytest
+
+from beck_monitor import diagnostics, params
+from beck_monitor.assessment import assess, Assessment
+from beck_monitor.monitor import (DEFERRED, Failure, Level, MonitorCore, SEARCH_CAP,
+                                  ThrustLoss, UNKNOWN)
+from beck_monitor.stability import State
+
+RESTABILISING = {'support.stiffness': 2.0e6, 'payload.mass': 600.0, 'payload.position': 4.5}
+HOLD = 1.0  # s a configuration holds before the deferred work is due
+
+
+def values(**overrides: Any) -> dict[str, Any]:
+    return {**params.DEFAULTS, **{name.replace('__', '.'): v for name, v in overrides.items()}}
+
+
+def engine(overrides: dict[str, Any] | None = None, windows: bool = True) -> Assessment:
+    checked = params.validate(overrides or {})
+    return assess(params.vehicle_from(checked), params.model_settings_from(checked),
+                  windows=windows)
+
+
+def settle(core: MonitorCore, now: float, deferred: bool = True) -> None:
+    """Run every job the core asks for until it asks for none."""
+    while True:
+        job = core.rebuild_job()
+        if job is None and deferred:
+            job = core.deferred_job(now, HOLD)
+        if job is None:
+            return
+        core.commit(job, job.run(), now)
+
+
+def started(overrides: dict[str, Any] | None = None, **kwargs: Any) -> MonitorCore:
+    """A core on these parameters with its reduced model built (a full one is left to do)."""
+    core = MonitorCore({**params.DEFAULTS, **(overrides or {})}, '/v1/beck_monitor', **kwargs)
+    if core.settings is not None and core.settings.modes is not None:
+        settle(core, 0.0, deferred=False)
+    return core
+
+
+def middle(a: Assessment, state: State, after: float = 0.0) -> float:
+    for window in a.windows:
+        if window.state is state and window.start > after:
+            return 0.5 * (window.start + window.end)
+    raise AssertionError(f'no {state.value} window above {after} N')
+
+
+DEFAULT = engine()
+CRITICAL = DEFAULT.critical_thrust
+SHORT = {'model.p_max': 10.0}  # below the first critical load (about 20): none found
+SHORT_SEARCHED = engine(SHORT).searched_thrust
+REST = engine(RESTABILISING)
+
+
+def _no_model():
+    return started({'payload.position': 9.0}), 1.0
+
+
+def _rebuilding():
+    core = started({'model.modes': 0})  # a full-model rebuild is for a worker
+    assert not core.rebuild_job().inline
+    return core, 0.0
+
+
+def _no_thrust():
+    return started(), 1.0
+
+
+def _stale():
+    core = started()
+    core.on_thrust(0.5 * CRITICAL, 0.0)
+    return core, 1.5
+
+
+def _never_stale():
+    core = started({'monitor.stale_timeout': 0.0})
+    core.on_thrust(0.5 * CRITICAL, 0.0)
+    return core, 1e6
+
+
+def _fresh(fraction: float, deferred: bool = False, overrides: dict | None = None):
+    def build():
+        core = started(overrides)
+        critical = core.assessment.critical_thrust
+        core.on_thrust(fraction * critical, 0.0)
+        if deferred:
+            settle(core, 10.0)
+        return core, 0.5
+    return build
+
+
+def _flutter(deferred: bool):
+    def build():
+        core = started()
+        core.on_thrust(middle(DEFAULT, State.FLUTTER), 0.0)
+        if deferred:
+            settle(core, 0.0)
+        return core, 0.1
+    return build
+
+
+def _restabilised():
+    core = started(RESTABILISING)
+    core.on_thrust(middle(REST, State.STABLE, after=REST.critical_thrust), 0.0)
+    return core, 0.1
+
+
+def _full_model_past_critical():
+    core = started({'model.modes': 0, 'model.elements': 20})
+    job = core.rebuild_job()
+    core.commit(job, job.run(), 0.0)
+    core.on_thrust(1.5 * core.assessment.critical_thrust, 0.0)
+    return core, 0.1
+
+
+def _beyond_range(settled: bool):
+    def build():
+        core = started(SHORT)
+        core.on_thrust(middle(DEFAULT, State.FLUTTER), 0.0)
+        if settled:
+            settle(core, 0.0)
+        return core, 0.1
+    return build
+
+
+def _beyond_cap():
+    core = started()
+    core.on_thrust(1.1 * SEARCH_CAP * core.vehicle.load_scale, 0.0)
+    return core, 0.1
+
+
+def _engine_failure(monkeypatch):
+    core = started()
+    monkeypatch.setattr(Assessment, 'state_at', _raise(ArithmeticError('no spectrum')))
+    core.on_thrust(1.2 * CRITICAL, 0.0)
+    return core, 0.1
+
+
+def _rebuild_failure(monkeypatch):
+    monkeypatch.setattr('beck_monitor.monitor.assess', _raise(ArithmeticError('singular')))
+    return started(), 0.1
+
+
+def _raise(error: Exception):
+    def fail(*args: Any, **kwargs: Any) -> Any:
+        raise error
+    return fail
+
+
+# situation -> (state, margin known, critical thrust known, level, situation key)
+CONTRACT = [
+    ('no model', _no_model, UNKNOWN, False, False, Level.ERROR, 'no model'),
+    ('rebuild running', _rebuilding, UNKNOWN, False, False, Level.WARN, 'rebuilding'),
+    ('no thrust yet', _no_thrust, UNKNOWN, False, True, Level.STALE, 'no thrust'),
+    ('stale thrust', _stale, UNKNOWN, False, True, Level.STALE, 'stale'),
+    ('stale_timeout 0 never stale', _never_stale, 'stable', True, True, Level.OK, 'stable'),
+    ('fresh, stable', _fresh(0.5), 'stable', True, True, Level.OK, 'stable'),
+    ('fresh, below warn_margin', _fresh(0.9), 'stable', True, True, Level.WARN, 'low margin'),
+    ('tension', _fresh(-0.5), 'stable', True, True, Level.OK, 'stable'),
+    ('flutter, windows pending', _flutter(False), 'flutter', True, True, Level.ERROR,
+     'unstable'),
+    ('flutter, windows complete', _flutter(True), 'flutter', True, True, Level.ERROR,
+     'unstable'),
+    ('restabilised window', _restabilised, 'stable', True, True, Level.ERROR, 'restabilised'),
+    ('full model past critical, windows pending', _full_model_past_critical, UNKNOWN, True,
+     True, Level.ERROR, 'unstable'),
+    ('beyond the range, extension running', _beyond_range(False), UNKNOWN, True, True,
+     Level.WARN, 'beyond range'),
+    ('beyond the range, extended', _beyond_range(True), 'flutter', True, True, Level.ERROR,
+     'unstable'),
+    ('beyond the cap', _beyond_cap, UNKNOWN, True, True, Level.ERROR, 'beyond cap'),
+]
+
+
+@pytest.mark.parametrize('row', CONTRACT, ids=[row[0] for row in CONTRACT])
+def test_output_contract(row):
+    _, build, state, margin_known, critical_known, level, situation = row
+    core, now = build()
+    out = core.outputs(now)
+    assert (out.state, out.level, out.situation) == (state, level, situation), out.message
+    assert math.isnan(out.margin) != margin_known
+    assert math.isnan(out.critical_thrust) != critical_known
+    if margin_known:
+        assert out.margin == pytest.approx(core.assessment.margin(core.thrust), rel=1e-12)
+
+
+@pytest.mark.parametrize('build, situation', [
+    (_engine_failure, 'engine failure'), (_rebuild_failure, 'no model')],
+    ids=['state at the thrust fails', 'rebuild fails'])
+def test_engine_failures_are_errors_with_the_reason(monkeypatch, build, situation):
+    core, now = build(monkeypatch)
+    out = core.outputs(now)
+    assert (out.state, out.level, out.situation) == (UNKNOWN, Level.ERROR, situation)
+    assert 'ArithmeticError' in out.message
+    assert core.engine_errors == 1
+
+
+def test_the_margin_needs_only_the_first_critical_thrust_beyond_the_range():
+    core, now = _beyond_cap()
+    out = core.outputs(now)
+    assert out.margin == pytest.approx(1.0 - core.thrust / CRITICAL, rel=1e-6)
+    assert out.margin < 0.0
+
+
+def test_a_thrust_beyond_the_range_extends_the_search_to_cover_it():
+    core = started(SHORT)
+    thrust = 2.5 * SHORT_SEARCHED  # past the first critical thrust
+    core.on_thrust(thrust, 0.0)
+    job = core.deferred_job(0.0, HOLD)  # at once, without waiting for the hold
+    assert job.kind == 'windows'
+    assert job.settings.p_max == pytest.approx(1.25 * core.vehicle.thrust_to_load(thrust))
+    core.commit(job, job.run(), 0.0)
+    assert core.assessment.covers(thrust)
+    assert core.assessment.critical_thrust == pytest.approx(CRITICAL, rel=1e-5)
+
+
+def test_a_deferred_result_for_an_older_configuration_is_discarded():
+    core = started()
+    job = core.deferred_job(HOLD, HOLD)
+    assert job.kind == 'windows'
+    assert core.on_payload(HOLD, position=4.0) is None
+    assert not core.commit(job, job.run(), HOLD)
+    settle(core, HOLD, deferred=False)
+    assert not core.assessment.complete
+    assert core.assessment.vehicle.payload_position == 4.0
+
+
+def test_a_rebuild_for_an_older_configuration_is_discarded():
+    core = started({'model.modes': 0, 'model.elements': 10})
+    old = core.rebuild_job()
+    assert not old.inline
+    core.on_payload(0.0, position=4.0)
+    new = core.rebuild_job()
+    assert new.generation == old.generation + 1
+    assert not core.commit(old, old.run(), 0.0)
+    assert core.outputs(0.0).situation == 'rebuilding'
+    assert core.commit(new, new.run(), 0.0)
+    assert core.model_running and core.assessment.vehicle.payload_position == 4.0
+
+
+def test_deferred_work_waits_for_the_configuration_to_hold_unless_asked():
+    core = started()
+    assert core.deferred_job(0.5 * HOLD, HOLD) is None
+    core.request()
+    kinds = []
+    while (job := core.deferred_job(0.5 * HOLD, HOLD)) is not None:
+        kinds.append(job.kind)
+    assert kinds == list(DEFERRED)
+    assert core.deferred_job(0.5 * HOLD, HOLD) is None  # each kind once while out
+
+
+def test_a_failed_deferred_job_is_not_retried_for_the_same_configuration():
+    core = started()
+    job = core.deferred_job(HOLD, HOLD)
+    core.commit(job, Failure('stability windows failed: boom'), HOLD)
+    assert core.engine_errors == 1
+    assert all(j.kind != 'windows' for j in iter(lambda: core.deferred_job(HOLD, HOLD), None))
+
+
+@pytest.mark.parametrize('sequences, publishers, lost', [
+    ([1, 2, 3, 4], 1, '0'),
+    ([1, 2, 5, 6, 10], 1, '5'),
+    ([7, 8, 1, 2], 1, '0'),  # a restarted publisher starts again at 1
+    ([1, 3, 2, 5], 2, 'unknown'),  # interleaved publishers
+    ([None, None], 1, '0'),  # no sequence numbers from the middleware
+])
+def test_thrust_loss_is_counted_from_sequence_gaps(sequences, publishers, lost):
+    loss = ThrustLoss()
+    loss.set_publishers(publishers)
+    for sequence in sequences:
+        loss.seen(sequence)
+    assert loss.describe().startswith(lost)
+
+
+@pytest.mark.parametrize('before, after, level', [
+    ('stable', 'flutter', Level.ERROR), ('flutter', 'divergence', Level.ERROR),
+    ('flutter', 'stable', Level.OK), ('stable', UNKNOWN, Level.WARN),
+    (UNKNOWN, 'stable', Level.OK),
+])
+def test_each_state_change_is_logged_once_with_its_level(before, after, level):
+    core = started()
+    core.published_state = before
+    out = replace(core.outputs(0.0), state=after)
+    assert core.state_change(out) == (level, pytest.approx(
+        f'/v1/beck_monitor: stability state {before} -> {after}: {out.message}'))
+    assert core.state_change(out) is None
+
+
+def test_the_first_unknown_is_not_a_change():
+    core = started()
+    assert core.state_change(core.outputs(0.0)) is None
+
+
+# Parameters ---------------------------------------------------------------------------------
+
+def test_two_related_bad_values_are_repaired_one_at_a_time():
+    bad = {'payload.position': 9.0, 'support.follows_payload': False, 'support.position': 9.5}
+    core = started(bad)
+    assert core.vehicle is None and 'payload_position 9.0 m is off the hull' in core.problem
+    assert core.check_parameters({'payload.position': 3.0}) is None
+    core.apply_parameters({'payload.position': 3.0}, 1.0)
+    assert core.vehicle is None and 'support_position 9.5 m' in core.problem
+    refusal = core.check_parameters({'vehicle.length': -1.0})
+    assert 'vehicle.length must be >= 0.001 m' in refusal.reason
+    assert 'no model is running (support_position 9.5 m is off the hull' in refusal.reason
+    assert core.check_parameters({'support.position': 2.0}) is None
+    core.apply_parameters({'support.position': 2.0}, 1.0)
+    settle(core, 1.0, deferred=False)
+    assert core.model_running and core.vehicle.support_position == 2.0
+
+
+def test_a_refusal_while_a_model_runs_says_it_keeps_running():
+    core = started()
+    refusal = core.check_parameters({'payload.position': 9.0})
+    assert refusal.reason == ('payload_position 9.0 m is off the hull (0 to 6.0 m); the '
+                              'current model keeps running')
+    assert core.check_parameters({'use_sim_time': True}) is None  # not ours
+
+
+def test_support_position_is_not_checked_while_the_support_follows_the_payload():
+    core = started({'support.position': 9.0})
+    assert core.model_running
+    refusal = core.check_parameters({'support.follows_payload': False})
+    assert 'support_position 9.0 m is off the hull' in refusal.reason
+
+
+def test_a_payload_parameter_changes_only_its_field_of_the_effective_payload():
+    core = started()
+    assert core.on_payload(0.0, position=4.5, rotary_inertia=2.0) is None
+    core.apply_parameters({'payload.mass': 120.0}, 1.0)
+    v = core.vehicle
+    assert (v.payload_mass, v.payload_position, v.payload_rotary_inertia) == (120.0, 4.5, 2.0)
+    core.apply_parameters({'payload.position': 1.0}, 2.0)
+    assert core.vehicle.payload_position == 1.0
+    assert core.payload_override == {'rotary_inertia': 2.0}
+    # Other parameters keep the payload received on topics.
+    core.apply_parameters({'vehicle.foundation_stiffness': 0.0}, 3.0)
+    assert core.vehicle.payload_rotary_inertia == 2.0
+
+
+@pytest.mark.parametrize('fields, complaint', [
+    ({'mass': 1e308}, 'payload.mass must be <= 1000000000.0 kg'),
+    ({'mass': math.nan}, 'payload.mass must be finite'),
+    ({'position': 6.5}, 'payload position 6.5 m is off the hull'),
+    ({'rotary_inertia': -1.0}, 'payload.rotary_inertia must be >= 0.0'),
+])
+def test_topic_payloads_obey_the_payload_parameter_ranges(fields, complaint):
+    core = started()
+    generation = core.generation
+    assert complaint in core.on_payload(0.0, **fields)
+    assert core.rejected['payload'] == 1 and core.generation == generation
+
+
+def test_a_repeated_payload_is_no_new_configuration():
+    core = started()
+    generation = core.generation
+    assert core.on_payload(0.0, mass=60.0, position=3.0) is None
+    assert core.generation == generation and core.model_running
+
+
+def test_non_finite_thrust_is_rejected_and_the_last_good_one_kept():
+    core = started()
+    core.on_thrust(1.0e5, 0.0)
+    assert core.on_thrust(math.nan, 0.1) == 'thrust nan N is not finite'
+    assert core.thrust == 1.0e5 and core.rejected['thrust'] == 1
+
+
+# Diagnostics ----------------------------------------------------------------------------------
+
+def test_diagnostics_carry_the_full_name_and_every_counter():
+    core = started()
+    core.on_thrust(1.0e5, 0.0, sequence=1)
+    core.on_thrust(1.0e5, 0.0, sequence=4)
+    out = core.outputs(0.1)
+    report = diagnostics.compose(core, out, 0.1, 'hull')
+    assert report.name == '/v1/beck_monitor: stability'
+    kv = dict(report.values)
+    assert kv['thrust_messages_lost'] == '2' and kv['thrust_messages'] == '2'
+    assert kv['state'] == 'stable' and kv['margin'] == f'{out.margin:.6g}'
+    assert kv['sensitivity_hint'].startswith('not computed yet')
+    assert report.level is Level.OK
+
+
+def test_diagnostics_without_a_model_say_so_everywhere():
+    core, now = _no_model()
+    kv = dict(diagnostics.compose(core, core.outputs(now), now, 'hull').values)
+    assert kv['critical_thrust_n'] == 'nan' and kv['margin'] == 'nan'
+    assert kv['sensitivity_hint'] == 'not computed: no valid model'
+    assert kv['windows_complete'] == 'none'
