@@ -182,20 +182,21 @@ class ThrustLoss:
     def __init__(self) -> None:
         self.lost = 0
         self.publishers = 1
-        self._last: int | None = None
+        self.last_sequence: int | None = None
 
     def seen(self, sequence: int | None) -> None:
         """Account for one message with publication sequence number ``sequence``."""
         if sequence is None or sequence <= 0:  # the middleware gave none
             return
-        if self._last is not None and sequence > self._last + 1 and self.publishers == 1:
-            self.lost += sequence - self._last - 1
+        last = self.last_sequence
+        if last is not None and sequence > last + 1 and self.publishers == 1:
+            self.lost += sequence - last - 1
         # A smaller number is a new (restarted) publisher: start again from it.
-        self._last = sequence
+        self.last_sequence = sequence
 
     def set_publishers(self, count: int) -> None:
         if count != self.publishers:
-            self._last = None
+            self.last_sequence = None
         self.publishers = count
 
     def describe(self) -> str:
@@ -247,9 +248,10 @@ class MonitorCore:
         self.engine_errors = 0
         self.last_engine_error: str | None = None
         self.published_state: str | None = None
-        # The state at a thrust beyond the first critical one, before the windows: one
-        # eigenproblem, reused while the thrust repeats.
-        self._spectrum_cache: tuple[Assessment, float, State | Failure] | None = None
+        # The state at the latest thrust (beyond the first critical one and before the
+        # windows it is an eigenproblem), reused while the thrust and the assessment repeat;
+        # a failure there is counted once for them.
+        self._state_cache: tuple[Assessment, float, State | Failure] | None = None
         if startup_errors:
             self.problem = '; '.join(startup_errors)
         else:
@@ -419,7 +421,7 @@ class MonitorCore:
                 return False
             self.rebuild_running = False
             if isinstance(result, Failure):
-                self.rebuild_failure = self._failed(result)
+                self.rebuild_failure = self.failed(result)
                 return True
             self.assessment, self.assessed_generation = result, job.generation
             self.rebuilds += 1
@@ -429,7 +431,7 @@ class MonitorCore:
         if job.generation != self.generation:
             return False
         if isinstance(result, Failure):
-            self._failed(result)
+            self.failed(result)
             self.results[job.kind] = result
         elif job.kind == 'windows':
             # An extension found for an older thrust may cover less than a newer thrust needs;
@@ -440,7 +442,8 @@ class MonitorCore:
             self.results[job.kind] = result
         return True
 
-    def _failed(self, failure: Failure) -> Failure:
+    def failed(self, failure: Failure) -> Failure:
+        """Count a failure and keep its reason for diagnostics; return it."""
         self.engine_errors += 1
         self.last_engine_error = failure.reason
         return failure
@@ -533,17 +536,15 @@ class MonitorCore:
 
     def _state_at(self, a: Assessment, thrust: float) -> State | Failure | None:
         """The state at ``thrust``; None where only the deferred windows can tell."""
-        if a.complete or thrust < a.critical_thrust:
-            return a.state_at(thrust)
-        if a.model.modes is None:  # the full model's spectrum is too slow for this thread
-            return None
-        cache = self._spectrum_cache
+        if not (a.complete or thrust < a.critical_thrust) and a.model.modes is None:
+            return None  # the full model's spectrum is too slow for the thread asking
+        cache = self._state_cache
         if cache is None or cache[0] is not a or cache[1] != thrust:
             try:
                 state: State | Failure = a.state_at(thrust)
             except Exception as error:  # noqa: B902 - e.g. LinAlgError on an extreme model
-                state = self._failed(Failure.of('the state at the latest thrust', error))
-            cache = self._spectrum_cache = (a, thrust, state)
+                state = self.failed(Failure.of('the state at the latest thrust', error))
+            cache = self._state_cache = (a, thrust, state)
         return cache[2]
 
     def state_change(self, outputs: Outputs) -> tuple[Level, str] | None:

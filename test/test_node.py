@@ -1,10 +1,12 @@
-"""The monitor node on real DDS: topics, diagnostics, service, parameters and bad input.
+"""The monitor node on real DDS: the wiring of topics, QoS, diagnostics, service, parameters,
+worker threads and signals.
 
-No launch_testing: each test gets a fresh rclpy Context with the monitor and a probe node on one
-SingleThreadedExecutor, spun against deadlines (the shape of ros2/rclpy's own tests). Expected
-numbers come from the engine itself (``assess``) for the same parameters, so these tests check
-the adapter, not the mechanics. test/conftest.py keeps DDS on loopback in a domain of its own;
-each test also uses a namespace and hardware_id of its own.
+What the outputs mean in each situation is tested without ROS (test/test_monitor_core.py); here
+each situation appears only as far as it proves the wiring. No launch_testing: each test gets a
+fresh rclpy Context with the monitor and a probe node on one SingleThreadedExecutor, spun against
+deadlines (the shape of ros2/rclpy's own tests). Expected numbers come from the engine itself
+(``assess``) for the same parameters. test/conftest.py keeps DDS on loopback in a domain of its
+own; each test also uses a namespace and hardware_id of its own.
 """
 
 from __future__ import annotations
@@ -30,9 +32,9 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
 
-from beck_monitor import node as node_module, params
+from beck_monitor import monitor as monitor_module, node as node_module, params
 from beck_monitor.assessment import assess, Assessment
-from beck_monitor.node import SENSITIVITY_KEYS, STATE_QOS, STATUS_NAME, StabilityMonitor
+from beck_monitor.node import SENSITIVITY_KEYS, STATE_QOS, StabilityMonitor
 from beck_monitor.sensitivity import sensitivities
 from beck_monitor.stability import State
 
@@ -45,7 +47,8 @@ RESTABILISING = {'support.stiffness': 2.0e6, 'payload.mass': 600.0, 'payload.pos
 # A rigid support near the tip: the first instability is divergence.
 DIVERGING = {'support.rigid': True, 'payload.position': 5.5}
 # No periodic diagnostics within a test: the deferred work (windows, sensitivities) waits for
-# the service, and /diagnostics comes only when the state or level changes.
+# the service or a thrust that needs it, and /diagnostics comes only when the situation
+# changes.
 NO_TICKS = {'monitor.diagnostics_period': 60.0}
 
 
@@ -105,7 +108,7 @@ class Harness:
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
             if status.hardware_id == self.hardware_id:
-                assert status.name == STATUS_NAME
+                assert status.name == f'{self.namespace}/beck_monitor: stability'
                 self.status = status
 
     def close(self) -> None:
@@ -174,21 +177,37 @@ class Harness:
         assert self.spin_until(lambda: self.diagnostics.get_publisher_count() > 0
                                and self.monitor.count_subscribers('/diagnostics') > 0)
         self.received['stability_margin'].clear()
-        self.received['stability_state'].clear()
         assert self.send('thrust', Float64(data=thrust),
                          lambda: self.answered(thrust)), f'no answer to {thrust} N'
 
     def answered(self, thrust: float) -> bool:
-        """Margin, state and diagnostics have all arrived since the thrust was sent."""
-        return (self.last('stability_margin') is not None
-                and self.last('stability_state') is not None and self.status is not None
-                and self.values()['thrust_n'] == f'{thrust:.6g}')
+        """The monitor took this thrust and a margin has arrived since it was sent."""
+        return (self.monitor.core.thrust == thrust
+                and self.last('stability_margin') is not None
+                and not math.isnan(self.last('stability_margin'))
+                and self.last('stability_state') is not None and self.status is not None)
 
     def call_service(self) -> Trigger.Response:
         assert self.spin_until(self.client.service_is_ready)
         future = self.client.call_async(Trigger.Request())
         assert self.spin_until(future.done)
         return future.result()
+
+    def report(self, complete: bool = True) -> dict[str, Any]:
+        """The service's JSON answer (strict: no NaN tokens); with ``complete``, asked again
+        until the deferred work it starts has finished."""
+        def strict(token: str) -> None:
+            raise AssertionError(f'{token} in the service answer')
+
+        deadline = time.monotonic() + 10.0
+        while True:
+            answer = self.call_service()
+            assert answer.success, answer.message
+            report = json.loads(answer.message, parse_constant=strict)
+            done = report['windows_complete'] and 'pending' not in report['sensitivity']
+            if done or not complete or time.monotonic() > deadline:
+                return report
+            self.spin_for(0.05)
 
     def critical_thrust(self) -> float | None:
         """The critical thrust (N) the monitor's service reports, None without a model."""
@@ -213,14 +232,18 @@ def monitor():
         harness.close()
 
 
-def test_state_is_unknown_and_diagnostics_stale_before_any_thrust(monitor):
+def is_nan(value: Any) -> bool:
+    return isinstance(value, float) and math.isnan(value)
+
+
+def test_outputs_are_latched_and_unknown_before_any_thrust(monitor):
     h = monitor()
     expected = engine()
     assert h.receives('stability_state', 'unknown')
     assert h.receives('critical_thrust', expected.critical_thrust)
-    assert h.spin_until(h.diagnosed(DiagnosticStatus.STALE, thrust_n='none'))
+    assert h.spin_until(lambda: is_nan(h.last('stability_margin')))
+    assert h.spin_until(h.diagnosed(DiagnosticStatus.STALE, thrust_n='none', margin='nan'))
     assert h.status.message == 'No thrust received yet.'
-    assert h.received['stability_margin'] == []
 
 
 def test_margin_state_and_critical_thrust_match_the_engine(monitor):
@@ -229,123 +252,89 @@ def test_margin_state_and_critical_thrust_match_the_engine(monitor):
     thrust = 0.5 * expected.critical_thrust
     h.apply_thrust(thrust)
     assert h.last('stability_margin') == pytest.approx(expected.margin(thrust), rel=REL)
-    assert h.last('stability_state') == 'stable'
+    assert h.receives('stability_state', 'stable')
     assert h.receives('critical_thrust', expected.critical_thrust)
     assert h.spin_until(h.diagnosed(DiagnosticStatus.OK))
     values = h.values()
     assert float(values['critical_thrust_n']) == pytest.approx(expected.critical_thrust, rel=REL)
     assert float(values['margin']) == pytest.approx(0.5, rel=REL)
     assert values['first_instability'] == expected.mode.value == 'flutter'
-    assert float(values['flutter_frequency_hz']) == pytest.approx(
-        expected.flutter_frequency_hz, rel=REL)
     assert float(values['payload_mass_kg']) == 60.0
     assert float(values['payload_position_m']) == 3.0
-    assert float(values['last_rebuild_ms']) > 0.0
     assert values['rebuilds'] == '1'
+    assert values['thrust_messages_lost'] == '0'
     for key in ('rejected_messages', 'rejected_thrust', 'rejected_payload',
                 'rejected_parameters'):
         assert values[key] == '0'
 
 
-def test_tension_is_stable_with_a_margin_above_one(monitor):
+def test_a_late_subscriber_reads_the_current_outputs(monitor):
     h = monitor()
-    h.apply_thrust(-1.0e5)
-    assert h.last('stability_state') == 'stable'
-    assert h.last('stability_margin') > 1.0
-    assert h.spin_until(h.diagnosed(DiagnosticStatus.OK))
+    h.apply_thrust(1.0e5)
+    assert h.receives('stability_state', 'stable')
+    late: dict[str, list[Any]] = {'stability_margin': [], 'stability_state': []}
+    for topic, kind in (('stability_margin', Float64), ('stability_state', String)):
+        h.probe.create_subscription(
+            kind, topic, lambda msg, topic=topic: late[topic].append(msg.data), STATE_QOS)
+    # The first message is the latched one; later ones (the completed windows may move the
+    # critical thrust within its tolerance) follow as for everybody.
+    assert h.spin_until(lambda: late['stability_margin'] and late['stability_state'])
+    assert late['stability_margin'][0] == pytest.approx(h.last('stability_margin'), rel=1e-6)
+    assert late['stability_state'] == ['stable']
 
 
-def test_diagnostics_warn_below_the_warning_margin(monitor):
-    h = monitor(**{'monitor.warn_margin': 0.2})
-    expected = engine()
-    h.apply_thrust(0.9 * expected.critical_thrust)
-    assert h.last('stability_state') == 'stable'
-    assert h.spin_until(h.diagnosed(DiagnosticStatus.WARN))
-    assert 'below' in h.status.message
-
-
-def test_flutter_is_reached_and_reported_as_error(monitor):
+def test_flutter_is_published_and_diagnosed_as_error(monitor):
     h = monitor()
     expected = engine()
-    assert expected.mode is State.FLUTTER
     thrust = middle(expected, State.FLUTTER)
     h.apply_thrust(thrust)
-    assert h.last('stability_state') == 'flutter'
+    assert h.receives('stability_state', 'flutter')
     assert h.last('stability_margin') == pytest.approx(expected.margin(thrust), rel=REL)
-    assert h.last('stability_margin') < 0.0
     assert h.spin_until(h.diagnosed(DiagnosticStatus.ERROR, first_instability='flutter'))
     assert h.status.message.startswith('Flutter')
 
 
-def test_divergence_is_reached_with_a_rigid_support_near_the_tip(monitor):
-    h = monitor(**DIVERGING)
-    expected = engine(DIVERGING)
-    assert expected.mode is State.DIVERGENCE
-    h.apply_thrust(middle(expected, State.DIVERGENCE))
-    assert h.last('stability_state') == 'divergence'
-    assert h.receives('critical_thrust', expected.critical_thrust)
-    assert h.spin_until(h.diagnosed(DiagnosticStatus.ERROR, first_instability='divergence',
-                                    flutter_frequency_hz='none'))
+def test_a_stale_thrust_publishes_nan_and_unknown_at_once(monitor):
+    h = monitor(**{'monitor.stale_timeout': 0.3})
+    h.apply_thrust(1.0e5)
+    assert h.receives('stability_state', 'stable')
+    assert h.spin_until(lambda: is_nan(h.last('stability_margin')), timeout=2.0)
+    assert h.receives('stability_state', 'unknown')
+    assert h.spin_until(h.diagnosed(DiagnosticStatus.STALE), timeout=2.0)
+    assert h.status.message.startswith('No thrust for')
+    report = h.report(complete=False)
+    assert report['state'] == 'unknown' and report['margin'] is None
+    assert report['margin_reason'].startswith('No thrust for')
+    h.apply_thrust(1.0e5)
+    assert h.receives('stability_state', 'stable')
 
 
-def test_a_restabilised_window_beyond_the_critical_thrust_still_warns(monitor):
-    h = monitor(**RESTABILISING)
-    expected = engine(RESTABILISING)
-    thrust = middle(expected, State.STABLE, after=expected.critical_thrust)
-    h.apply_thrust(thrust)
-    assert h.last('stability_state') == 'stable'
-    assert h.spin_until(h.diagnosed(DiagnosticStatus.WARN))
-    assert 'beyond the first critical thrust' in h.status.message
-
-
-def test_a_restabilised_window_warns_before_and_after_the_windows_are_complete(monitor):
-    # Only the fast path (up to the first instability) has run until the service asks.
-    h = monitor(**RESTABILISING, **NO_TICKS)
-    expected = engine(RESTABILISING)
-    restabilised = middle(expected, State.STABLE, after=expected.critical_thrust)
-    h.apply_thrust(restabilised)
-    assert h.last('stability_state') == 'stable'
-    assert h.spin_until(h.diagnosed(DiagnosticStatus.WARN, windows_complete='false'))
-    assert 'beyond the first critical thrust' in h.status.message
-    h.apply_thrust(middle(expected, State.FLUTTER))
-    assert h.last('stability_state') == 'flutter'
-    assert h.spin_until(h.diagnosed(DiagnosticStatus.ERROR, windows_complete='false'))
-    report = json.loads(h.call_service().message)
-    assert [w['state'] for w in report['windows']] == [w.state.value for w in expected.windows]
-    h.apply_thrust(restabilised)
-    assert h.last('stability_state') == 'stable'
-    assert h.spin_until(h.diagnosed(DiagnosticStatus.WARN, windows_complete='true'))
-    assert 'beyond the first critical thrust' in h.status.message
-
-
-def test_windows_are_completed_by_the_timer_once_the_configuration_holds(monitor):
-    h = monitor(**RESTABILISING)
-    expected = engine(RESTABILISING)
-    h.apply_thrust(middle(expected, State.STABLE, after=expected.critical_thrust))
-    assert h.spin_until(h.diagnosed(DiagnosticStatus.WARN, windows_complete='true'))
-    assert 'beyond the first critical thrust' in h.status.message
-    assert h.last('stability_state') == 'stable'
-    assert h.values()['rebuilds'] == '1'
-    assert h.receives('critical_thrust', expected.critical_thrust)
-
-
-def test_critical_load_service_answers_the_assessment_as_json(monitor):
-    h = monitor()
+def test_the_service_answers_strict_json_with_windows_and_sensitivities(monitor):
+    h = monitor(**NO_TICKS)
     expected = engine()
     thrust = 0.25 * expected.critical_thrust
     h.apply_thrust(thrust)
-    answer = h.call_service()
-    assert answer.success
-    report = json.loads(answer.message)
-    assert set(report) == set(expected.to_dict(thrust)) | {'sensitivity', 'thrust_age_s'}
+    first = h.report(complete=False)  # starts the deferred work
+    assert first['node'] == f'{h.namespace}/beck_monitor'
+    report = h.report()
+    assert report['windows_complete'] is True
     assert report['critical_thrust_n'] == pytest.approx(expected.critical_thrust, rel=REL)
-    assert report['thrust_n'] == thrust
-    assert 0.0 <= report['thrust_age_s'] < 5.0
-    assert report['state'] == 'stable'
-    assert report['mode'] == 'flutter'
+    assert report['thrust_n'] == thrust and 0.0 <= report['thrust_age_s'] < 5.0
+    assert (report['state'], report['mode'], report['level']) == ('stable', 'flutter', 'OK')
     assert report['payload'] == {'mass_kg': 60.0, 'position_m': 3.0,
                                  'rotary_inertia_kg_m2': 0.0}
     assert [w['state'] for w in report['windows']] == [w.state.value for w in expected.windows]
+    sensitivity = _sensitivity_of({}).to_dict()
+    assert report['sensitivity']['hint'] == sensitivity['hint']
+    for key in SENSITIVITY_KEYS:
+        assert report['sensitivity'][key] == pytest.approx(sensitivity[key], rel=1e-9), key
+
+
+def test_the_service_says_infinite_critical_thrust_with_a_reason(monitor):
+    h = monitor(**{'model.p_max': 10.0})
+    report = h.report(complete=False)
+    assert report['critical_thrust_n'] is None
+    assert report['critical_thrust_n_reason'] == 'no instability up to searched_thrust_n'
 
 
 def _sensitivity_of(overrides: dict[str, Any]):
@@ -353,47 +342,70 @@ def _sensitivity_of(overrides: dict[str, Any]):
     return sensitivities(params.vehicle_from(values), params.model_settings_from(values))
 
 
-def test_critical_load_service_reports_the_sensitivities_of_the_configuration(monitor):
-    h = monitor(**NO_TICKS)
-    h.apply_thrust(1.0e5)
-    # Not computed before anyone asks, and saying so.
-    assert h.values()['sensitivity_hint'].startswith('not computed yet')
-    assert all(h.values()[key].startswith('not computed yet') for key in SENSITIVITY_KEYS)
-    expected = _sensitivity_of({}).to_dict()
-    assert set(expected) >= {*SENSITIVITY_KEYS, 'reasons', 'hint'}
-    report = json.loads(h.call_service().message)['sensitivity']
-    assert set(report) == set(expected)
-    assert report['hint'] == expected['hint']
-    assert report['reasons'] == expected['reasons'] == {}
-    for key in ('critical_thrust_n', *SENSITIVITY_KEYS):
-        assert report[key] == pytest.approx(expected[key], rel=1e-9), key
-    # Cached per configuration, and recomputed for a new one.
-    moved = {'payload.position': 4.0}
-    [result] = h.monitor.set_parameters([Parameter('payload.position', value=4.0)])
-    assert result.successful, result.reason
-    expected = _sensitivity_of(moved).to_dict()
-    report = json.loads(h.call_service().message)['sensitivity']
-    assert report['critical_thrust_n'] == pytest.approx(expected['critical_thrust_n'], rel=1e-9)
-    assert report['hint'] == expected['hint']
-
-
-def test_diagnostics_carry_the_sensitivities_and_hint_after_a_tick(monitor):
+def test_diagnostics_carry_the_sensitivities_once_the_configuration_holds(monitor):
     h = monitor()
     expected = _sensitivity_of({})
     h.apply_thrust(1.0e5)
     assert h.spin_until(lambda: h.values()['sensitivity_hint'] == expected.hint())
-    assert h.values()['sensitivity_hint'].startswith('moving the payload 0.1 m ')
     for key in SENSITIVITY_KEYS:
         assert h.values()[key] == f'{getattr(expected, key).value:.6g}', key
+    assert h.values()['windows_complete'] == 'true'
     assert h.values()['rebuilds'] == '1'
 
 
-def test_diagnostics_give_the_reason_where_a_sensitivity_does_not_exist(monitor):
-    h = monitor(**DIVERGING)
-    expected = _sensitivity_of(DIVERGING)
+def test_a_thrust_beyond_the_searched_range_is_searched_on_the_worker(monitor):
+    # p_max 10 is below the default's first critical load (about 20): none found there.
+    h = monitor(**{'model.p_max': 10.0}, **NO_TICKS)
+    expected = engine()
+    thrust = middle(expected, State.FLUTTER)
+    h.apply_thrust(thrust)
+    assert h.receives('stability_state', 'flutter')
+    assert h.spin_until(h.diagnosed(DiagnosticStatus.ERROR, state='flutter'))
+    assert float(h.values()['searched_thrust_n']) >= thrust
+    assert h.spin_until(lambda: h.last('critical_thrust')
+                        == pytest.approx(expected.critical_thrust, rel=1e-4))
+
+
+def test_thrust_is_answered_while_the_deferred_search_runs(monitor):
+    # The full model with many elements: its window search runs for seconds on the worker.
+    slow = {'model.modes': 0, 'model.elements': 100, 'model.p_max': 1000.0}
+    h = monitor(**slow, **NO_TICKS)
+    assert h.spin_until(lambda: h.last('critical_thrust') is not None
+                        and not is_nan(h.last('critical_thrust')), timeout=20.0)
     h.apply_thrust(1.0e5)
-    assert h.spin_until(lambda: h.values()['sensitivity_hint'] == expected.hint())
-    assert h.values()['d_critical_thrust_d_support_stiffness'] == 'none (the support is rigid)'
+    h.report(complete=False)  # starts the search
+    assert h.spin_until(lambda: 'windows' in h.monitor.core.running)
+    answered = 0
+    for k in range(5):
+        thrust = 1.0e5 + 1.0e3 * (k + 1)
+        h.apply_thrust(thrust)
+        answered += 'windows' in h.monitor.core.running
+        assert h.last('stability_state') == 'stable'
+    assert answered >= 1  # at least one answer came while the search was still running
+
+
+def test_thrust_lost_before_the_node_is_counted(monitor):
+    h = monitor(**NO_TICKS)
+    h.apply_thrust(1.0e5)
+    loss = h.monitor.core.thrust_loss
+    taken, lost, last = h.monitor.core.thrust_messages, loss.lost, loss.last_sequence
+    publisher = h.publishers['thrust']
+    sent = 0
+    for _ in range(3 * node_module.THRUST_QOS.depth // 2):
+        publisher.publish(Float64(data=2.0e5))  # faster than the monitor takes them
+        sent += 1
+    deadline = time.monotonic() + 10.0
+    while loss.last_sequence != last + sent and time.monotonic() < deadline:
+        publisher.publish(Float64(data=2.0e5))  # until the newest is seen, with every gap
+        sent += 1
+        h.spin_for(0.02)
+    assert loss.last_sequence == last + sent
+    # Every message after the first one seen is either taken or counted lost.
+    new_lost = loss.lost - lost
+    assert new_lost > 0
+    assert (h.monitor.core.thrust_messages - taken) + new_lost == sent
+    h.monitor._publish_diagnostics()
+    assert h.spin_until(lambda: h.values()['thrust_messages_lost'] == str(loss.lost))
 
 
 @pytest.mark.parametrize('overrides, complaint', [
@@ -407,13 +419,27 @@ def test_invalid_startup_parameters_leave_the_node_running_without_a_model(
     answer = h.call_service()
     assert not answer.success
     assert complaint in answer.message
-    assert h.spin_until(h.diagnosed(DiagnosticStatus.ERROR, critical_thrust_n='none'))
+    assert h.spin_until(h.diagnosed(DiagnosticStatus.ERROR, critical_thrust_n='nan'))
     assert h.receives('stability_state', 'unknown')
+    assert h.spin_until(lambda: is_nan(h.last('critical_thrust')))
     # Still useful: a valid change brings the model up.
     name = next(iter(overrides))
     [result] = h.monitor.set_parameters([Parameter(name, value=params.DEFAULTS[name])])
     assert result.successful, result.reason
     assert h.critical_thrust() == pytest.approx(engine().critical_thrust, rel=REL)
+
+
+def test_two_bad_startup_values_are_repaired_with_two_parameter_sets(monitor):
+    h = monitor(**{'payload.position': 9.0, 'support.follows_payload': False,
+                   'support.position': 9.5})
+    assert h.critical_thrust() is None
+    [result] = h.monitor.set_parameters([Parameter('payload.position', value=3.0)])
+    assert result.successful, result.reason
+    assert h.critical_thrust() is None
+    [result] = h.monitor.set_parameters([Parameter('support.position', value=3.0)])
+    assert result.successful, result.reason
+    expected = engine({'support.follows_payload': False, 'support.position': 3.0})
+    assert h.critical_thrust() == pytest.approx(expected.critical_thrust, rel=REL)
 
 
 def test_parameter_change_rebuilds_the_model(monitor):
@@ -432,13 +458,15 @@ def test_parameter_change_rebuilds_the_model(monitor):
     # Parameters of others (rclpy's own) are accepted untouched.
     [result] = h.monitor.set_parameters([Parameter('use_sim_time', value=False)])
     assert result.successful, result.reason
+    # Ignored while the support follows the payload, so not held against the hull.
+    [result] = h.monitor.set_parameters([Parameter('support.position', value=9.0)])
+    assert result.successful, result.reason
 
 
 @pytest.mark.parametrize('name, value', [
     ('vehicle.length', -1.0),
     ('vehicle.length', math.nan),
     ('payload.position', 9.0),
-    ('support.position', 6.5),
     ('vehicle.length', 'six'),
     ('model.elements', 2.5),
     ('support.rigid', 1),
@@ -453,13 +481,27 @@ def test_invalid_parameter_change_is_rejected_and_the_old_model_kept(monitor, na
     assert h.critical_thrust() == critical
 
 
-def test_a_rejected_parameter_change_is_counted_and_names_the_problem(monitor):
+def test_a_rejected_parameter_change_is_counted_and_says_what_keeps_running(monitor):
     h = monitor()
     [result] = h.monitor.set_parameters([Parameter('payload.position', value=9.0)])
     assert not result.successful
-    assert 'payload_position 9.0 m is off the hull (0 to 6.0 m)' in result.reason
+    assert result.reason == ('rejected: payload_position 9.0 m is off the hull (0 to 6.0 m); '
+                             'the current model keeps running')
     assert h.spin_until(h.diagnosed(DiagnosticStatus.STALE, rejected_parameters='1',
                                     rejected_messages='0'))
+
+
+def test_a_payload_parameter_keeps_the_position_received_on_the_topic(monitor):
+    h = monitor()
+    h.apply_thrust(1.0e5)
+    assert h.send('payload_position', Float64(data=4.5),
+                  lambda: h.values()['payload_position_m'] == '4.5')
+    [result] = h.monitor.set_parameters([Parameter('payload.mass', value=120.0)])
+    assert result.successful, result.reason
+    expected = assess(params.vehicle_from(params.DEFAULTS).with_payload(120.0, 4.5))
+    assert h.receives('critical_thrust', expected.critical_thrust)
+    assert h.spin_until(lambda: h.values()['payload_mass_kg'] == '120'
+                        and h.values()['payload_position_m'] == '4.5')
 
 
 def _inertia(m: float = 60.0, x: float = 3.0, iyy: float = 0.0) -> Inertia:
@@ -472,13 +514,13 @@ def _inertia(m: float = 60.0, x: float = 3.0, iyy: float = 0.0) -> Inertia:
     ('thrust', Float64(data=math.nan), 'thrust'),
     ('thrust', Float64(data=math.inf), 'thrust'),
     ('payload_mass', Float64(data=-1.0), 'payload'),
+    ('payload_mass', Float64(data=1e308), 'payload'),
     ('payload_position', Float64(data=9.0), 'payload'),
     ('payload', _inertia(m=math.nan), 'payload'),
     ('payload', _inertia(x=-0.5), 'payload'),
-    ('payload', _inertia(iyy=-1.0), 'payload'),
     ('payload', _inertia(iyy=math.inf), 'payload'),
-], ids=['nan-thrust', 'inf-thrust', 'negative-mass', 'off-hull-position', 'nan-inertia-mass',
-        'inertia-off-hull', 'negative-iyy', 'inf-iyy'])
+], ids=['nan-thrust', 'inf-thrust', 'negative-mass', 'huge-mass', 'off-hull-position',
+        'nan-inertia-mass', 'inertia-off-hull', 'inf-iyy'])
 def test_bad_messages_are_rejected_counted_and_the_last_good_state_kept(
         monitor, topic, msg, kind):
     h = monitor()
@@ -486,15 +528,13 @@ def test_bad_messages_are_rejected_counted_and_the_last_good_state_kept(
     thrust = 0.5 * expected.critical_thrust
     h.apply_thrust(thrust)
     margins = len(h.received['stability_margin'])
-    assert h.send(topic, msg, lambda: h.status is not None
-                  and h.values()[f'rejected_{kind}'] != '0')
+    assert h.send(topic, msg, lambda: h.monitor.core.rejected[kind] > 0)
+    assert h.spin_until(lambda: h.values()[f'rejected_{kind}'] != '0')
     values = h.values()
     assert int(values['rejected_messages']) == int(values[f'rejected_{kind}'])
-    assert values['thrust_n'] == f'{thrust:.6g}'
     assert values['payload_mass_kg'] == '60' and values['payload_position_m'] == '3'
     assert values['rebuilds'] == '1'
     assert len(h.received['stability_margin']) == margins
-    assert h.last('stability_state') == 'stable'
     # Alive and still answering.
     h.apply_thrust(0.25 * expected.critical_thrust)
     assert h.last('stability_margin') == pytest.approx(0.75, rel=REL)
@@ -515,7 +555,7 @@ def test_payload_messages_rebuild_only_when_the_payload_changes(monitor):
     assert h.send('payload_mass', Float64(data=0.0),
                   lambda: h.values()['payload_mass_kg'] == '0')
     assert h.values()['rebuilds'] == '3'
-    report = json.loads(h.call_service().message)
+    report = h.report(complete=False)
     assert report['payload'] == {'mass_kg': 0.0, 'position_m': 5.0,
                                  'rotary_inertia_kg_m2': 2.0}
 
@@ -543,108 +583,32 @@ def test_a_burst_of_payload_messages_is_answered_for_the_newest(monitor):
     assert int(h.values()['rebuilds']) <= 1 + bursts
 
 
-def test_state_turns_unknown_and_diagnostics_stale_when_thrust_stops(monitor):
-    h = monitor(**{'monitor.stale_timeout': 0.3})
-    h.apply_thrust(1.0e5)
-    assert h.last('stability_state') == 'stable'
-    assert h.spin_until(lambda: h.last('stability_state') == 'unknown', timeout=2.0)
-    assert h.spin_until(h.diagnosed(DiagnosticStatus.STALE), timeout=2.0)
-    assert h.status.message.startswith('No thrust for')
-    h.apply_thrust(1.0e5)
-    assert h.last('stability_state') == 'stable'
-
-
-def test_no_thrust_or_a_stale_one_is_unknown_in_the_service_too(monitor):
-    h = monitor(**{'monitor.stale_timeout': 0.3})
-    report = json.loads(h.call_service().message)
-    assert report['state'] == 'unknown'
-    assert report['thrust_n'] is None and report['thrust_age_s'] is None
-    assert report['margin'] is None
-    thrust = 1.0e5
-    h.apply_thrust(thrust)
-    report = json.loads(h.call_service().message)
-    assert report['state'] == h.last('stability_state') == 'stable'
-    assert report['thrust_n'] == thrust and 0.0 <= report['thrust_age_s'] < 0.3
-    assert h.spin_until(lambda: h.last('stability_state') == 'unknown', timeout=2.0)
-    report = json.loads(h.call_service().message)
-    assert report['state'] == 'unknown'
-    assert report['thrust_n'] == thrust and report['thrust_age_s'] > 0.3
-
-
-def test_a_thrust_beyond_the_searched_range_is_unknown_and_warns(monitor):
-    # p_max 10 is below the default's first critical load (~20): no instability found.
-    short = {'model.p_max': 10.0}
-    h = monitor(**short)
-    expected = engine(short)
-    assert math.isinf(expected.critical_thrust)
-    searched = expected.searched_thrust
-    h.apply_thrust(0.5 * searched)
-    assert h.last('stability_state') == 'stable'
-    assert h.last('stability_margin') == pytest.approx(expected.margin(0.5 * searched), rel=REL)
-    assert h.spin_until(h.diagnosed(DiagnosticStatus.OK))
-    beyond = 1.5 * searched
-    assert h.send('thrust', Float64(data=beyond),
-                  h.diagnosed(DiagnosticStatus.WARN, thrust_n=f'{beyond:.6g}', state='unknown'))
-    assert h.receives('stability_state', 'unknown')
-    assert (f'is beyond the searched range (p_max 10 = {searched / 1e3:.2f} kN); '
-            f'raise model.p_max') in h.status.message
-    assert json.loads(h.call_service().message)['state'] == 'unknown'
-
-
 def _raise(error: Exception) -> Callable[..., Any]:
     def fail(*args: Any, **kwargs: Any) -> Any:
         raise error
     return fail
 
 
-def test_engine_failures_never_leave_a_callback_and_are_diagnosed(monitor, monkeypatch):
+def test_an_engine_failure_at_the_thrust_is_diagnosed_and_the_node_recovers(
+        monitor, monkeypatch):
     h = monitor(**NO_TICKS)
     expected = engine()
-    h.apply_thrust(0.5 * expected.critical_thrust)
-    margins = len(h.received['stability_margin'])
-    # The state at a thrust (the spectrum there, on an extreme model) fails.
     monkeypatch.setattr(Assessment, 'state_at',
                         _raise(np.linalg.LinAlgError('eigenvalues did not converge')))
-    thrust = 0.6 * expected.critical_thrust
+    thrust = middle(expected, State.FLUTTER)
     assert h.send('thrust', Float64(data=thrust), h.diagnosed(
-        DiagnosticStatus.ERROR, thrust_n=f'{thrust:.6g}', engine_errors='1', state='stable'))
+        DiagnosticStatus.ERROR, thrust_n=f'{thrust:.6g}', state='unknown'))
     assert 'LinAlgError: eigenvalues did not converge' in h.status.message
-    assert 'the last good state (stable) is kept' in h.status.message
-    assert 'LinAlgError' in h.values()['last_engine_error']
-    assert len(h.received['stability_margin']) == margins
-    assert h.last('stability_state') == 'stable'
-    answer = h.call_service()
-    assert not answer.success and 'LinAlgError' in answer.message
-    # The margin fails.
+    assert int(h.values()['engine_errors']) >= 1
     monkeypatch.undo()
-    monkeypatch.setattr(Assessment, 'margin', _raise(ZeroDivisionError('float division')))
-    thrust = 0.55 * expected.critical_thrust
-    assert h.send('thrust', Float64(data=thrust), h.diagnosed(
-        DiagnosticStatus.ERROR, thrust_n=f'{thrust:.6g}'))
-    assert 'ZeroDivisionError: float division' in h.status.message
-    # Anything else a callback raises.
-    monkeypatch.undo()
-    monkeypatch.setattr(StabilityMonitor, '_update_payload', _raise(RuntimeError('boom')))
-    assert h.send('payload', _inertia(x=4.0), lambda: 'boom' in h.status.message)
-    assert h.status.level == DiagnosticStatus.ERROR
-    assert 'Payload message failed: RuntimeError: boom.' in h.status.message
-    errors = int(h.values()['engine_errors'])
-    assert errors >= 4
-    # Recovered: the node kept spinning and answers again.
-    monkeypatch.undo()
-    assert h.send('payload', _inertia(x=4.0), h.diagnosed(
-        DiagnosticStatus.OK, payload_position_m='4', engine_errors=str(errors)))
-    moved = assess(params.vehicle_from(params.DEFAULTS).with_payload(position=4.0))
-    thrust = 0.25 * moved.critical_thrust
-    assert h.send('thrust', Float64(data=thrust), lambda: h.last('stability_margin')
-                  == pytest.approx(moved.margin(thrust), rel=REL))
-    assert h.last('stability_state') == 'stable'
-    assert h.call_service().success
+    h.apply_thrust(0.25 * expected.critical_thrust)
+    assert h.receives('stability_state', 'stable')
 
 
-def test_failures_of_the_deferred_work_are_counted(monitor, monkeypatch):
+def test_failures_of_the_deferred_work_are_counted_once(monitor, monkeypatch):
     monkeypatch.setattr(Assessment, 'with_windows', _raise(RuntimeError('no windows')))
-    monkeypatch.setattr(node_module, 'sensitivities', _raise(RuntimeError('no sensitivity')))
+    monkeypatch.setitem(monitor_module.DEFERRED, 'sensitivity',
+                        _raise(RuntimeError('no sensitivity')))
     h = monitor()
     h.apply_thrust(1.0e5)
     assert h.spin_until(lambda: h.values()['engine_errors'] == '2')
@@ -655,39 +619,23 @@ def test_failures_of_the_deferred_work_are_counted(monitor, monkeypatch):
     assert h.status.level == DiagnosticStatus.OK  # the fast-path result stands
 
 
-def test_a_failed_rebuild_keeps_the_previous_model_and_settings(monitor, monkeypatch):
+def test_a_failed_rebuild_leaves_the_outputs_unknown_until_one_builds(monitor, monkeypatch):
     h = monitor()
     before = engine()
     h.apply_thrust(0.5 * before.critical_thrust)
-    calls = []
-
-    def fail_once(*args: Any, **kwargs: Any) -> Assessment:
-        calls.append(args)
-        if len(calls) == 1:
-            raise np.linalg.LinAlgError('singular matrix')
-        return assess(*args, **kwargs)
-
-    monkeypatch.setattr(node_module, 'assess', fail_once)
-    # Accepted by ROS and on-set (valid), but its rebuild fails: nothing of it applies.
-    [result] = h.monitor.set_parameters([Parameter('model.p_max', value=10.0)])
+    monkeypatch.setattr(monitor_module, 'assess',
+                        _raise(np.linalg.LinAlgError('singular matrix')))
+    [result] = h.monitor.set_parameters([Parameter('model.p_max', value=100.0)])
     assert result.successful, result.reason
     assert h.spin_until(h.diagnosed(DiagnosticStatus.ERROR, engine_errors='1'))
-    assert ('Model rebuild for the new parameters failed: LinAlgError: singular matrix; the '
-            'previous model and settings keep running.') in h.status.message
-    assert h.receives('critical_thrust', before.critical_thrust)
-    assert h.critical_thrust() == pytest.approx(before.critical_thrust, rel=REL)
-    assert h.last('stability_state') == 'stable'
-    # A payload rebuild still uses the old settings (p_max 10 would find no instability).
-    moved = params.vehicle_from(params.DEFAULTS).with_payload(position=4.0)
-    expected = assess(moved, params.model_settings_from(params.DEFAULTS))
-    assert h.send('payload_position', Float64(data=4.0),
-                  lambda: h.values()['payload_position_m'] == '4')
-    assert h.receives('critical_thrust', expected.critical_thrust)
-    assert h.status.level == DiagnosticStatus.ERROR  # the parameters are still not applied
-    # A parameter rebuild that succeeds clears it.
+    assert 'Model rebuild failed: LinAlgError: singular matrix' in h.status.message
+    assert h.spin_until(lambda: is_nan(h.last('critical_thrust')))
+    assert h.receives('stability_state', 'unknown')
+    assert h.spin_until(lambda: is_nan(h.last('stability_margin')))
+    monkeypatch.undo()
     [result] = h.monitor.set_parameters([Parameter('model.p_max', value=150.0)])
     assert result.successful, result.reason
-    assert h.spin_until(h.diagnosed(DiagnosticStatus.OK, engine_errors='1'))
+    assert h.receives('critical_thrust', before.critical_thrust)
 
 
 def test_more_modes_than_degrees_of_freedom_are_rejected(monitor):
@@ -716,7 +664,7 @@ def test_an_integer_startup_override_of_a_double_is_the_double_meant(monitor):
 def test_values_ros_rejects_itself_are_counted(monitor):
     h = monitor()
     bad = [('vehicle.length', -1.0), ('vehicle.length', math.nan), ('vehicle.length', 'abc'),
-           ('model.elements', 40.0), ('support.rigid', 1),
+           ('model.elements', 40.0), ('support.rigid', 1), ('monitor.stale_timeout', -1.0),
            # Within ROS's tolerance at the bound, beyond the spec: rejected once, by on-set.
            ('vehicle.length', 1e4 * (1.0 + 1e-7))]
     for name, value in bad:
@@ -724,56 +672,119 @@ def test_values_ros_rejects_itself_are_counted(monitor):
         assert not result.successful, (name, value)
         assert h.monitor.get_parameter(name).value == params.DEFAULTS[name]
     assert h.spin_until(h.diagnosed(DiagnosticStatus.STALE, rejected_parameters=str(len(bad))))
+    [result] = h.monitor.set_parameters([Parameter('monitor.stale_timeout', value=0.0)])
+    assert result.successful, result.reason
+
+
+class MonitorProcess:
+    """``python -m beck_monitor.node`` in a namespace of its own, and a probe driving it."""
+
+    def __init__(self, *arguments: str) -> None:
+        self.namespace = f'/proc_{uuid.uuid4().hex[:8]}'
+        # The environment from conftest.py (loopback, test domain) is inherited.
+        self.process = subprocess.Popen(
+            [sys.executable, '-m', 'beck_monitor.node', '--ros-args', '-r',
+             f'__ns:={self.namespace}', *arguments],
+            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=dict(os.environ))
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.probe = rclpy.create_node('probe', context=self.context, namespace=self.namespace)
+        self.executor.add_node(self.probe)
+        self.margins: list[float] = []
+        self.probe.create_subscription(
+            Float64, 'stability_margin', lambda msg: self.margins.append(msg.data), STATE_QOS)
+        self.thrust = self.probe.create_publisher(Float64, 'thrust', 10)
+        self.payload = self.probe.create_publisher(Inertia, 'payload', 10)
+        self.client = self.probe.create_client(Trigger, 'beck_monitor/critical_load')
+        self.output = ''
+
+    def spin_until(self, predicate: Callable[[], bool], timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while not predicate() and time.monotonic() < deadline and self.process.poll() is None:
+            self.executor.spin_once(timeout_sec=0.05)
+        return predicate()
+
+    def answered(self, thrust: float, timeout: float = 20.0) -> bool:
+        """Stream ``thrust`` until a margin (not NaN) for it arrives."""
+        assert self.spin_until(lambda: self.thrust.get_subscription_count() > 0, timeout)
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and self.process.poll() is None:
+            self.thrust.publish(Float64(data=thrust))
+            if self.spin_until(lambda: bool(self.margins) and not math.isnan(self.margins[-1]),
+                               0.1):
+                return True
+        return False
+
+    def load(self, seconds: float) -> None:
+        """Thrust as fast as this loop goes and a new payload position every 5 ms."""
+        deadline = time.monotonic() + seconds
+        next_payload = 0.0
+        k = 0
+        while time.monotonic() < deadline:
+            self.thrust.publish(Float64(data=1.0e5 + k))
+            now = time.monotonic()
+            if now >= next_payload:
+                self.payload.publish(_inertia(x=2.0 + 0.01 * (k % 100)))
+                next_payload = now + 0.005
+            k += 1
+            self.executor.spin_once(timeout_sec=0.0005)
+
+    def stop(self, signum: int = signal.SIGINT) -> float:
+        """Send ``signum``; return the seconds until the process ended."""
+        start = time.monotonic()
+        if self.process.poll() is None:
+            self.process.send_signal(signum)
+        try:
+            self.output, _ = self.process.communicate(timeout=10.0)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            self.output, _ = self.process.communicate()
+        return time.monotonic() - start
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.probe.destroy_node()
+        self.context.try_shutdown()
 
 
 def test_monitor_runs_as_a_process_and_exits_cleanly_on_sigint():
-    namespace = f'/proc_{uuid.uuid4().hex[:8]}'
-    # The environment from conftest.py (loopback, test domain) is inherited.
-    process = subprocess.Popen(
-        [sys.executable, '-m', 'beck_monitor.node', '--ros-args', '-r', f'__ns:={namespace}',
-         '-p', 'monitor.warn_margin:=0.3'],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=dict(os.environ))
-    context = Context()
-    rclpy.init(context=context)
-    executor = SingleThreadedExecutor(context=context)
-    probe = rclpy.create_node('probe', context=context, namespace=namespace)
-    executor.add_node(probe)
-    margins = []
-    probe.create_subscription(
-        Float64, 'stability_margin', lambda msg: margins.append(msg.data), STATE_QOS)
-    publisher = probe.create_publisher(Float64, 'thrust', 10)
-    client = probe.create_client(Trigger, 'beck_monitor/critical_load')
-
-    def spin_until(predicate: Callable[[], bool], timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        while not predicate() and time.monotonic() < deadline and process.poll() is None:
-            executor.spin_once(timeout_sec=0.05)
-        return predicate()
-
+    run = MonitorProcess('-p', 'monitor.warn_margin:=0.3')
     try:
-        assert spin_until(lambda: publisher.get_subscription_count() > 0, 20.0)
         expected = engine()
         thrust = 0.5 * expected.critical_thrust
-        deadline = time.monotonic() + 10.0
-        while not margins and time.monotonic() < deadline:
-            publisher.publish(Float64(data=thrust))
-            spin_until(lambda: bool(margins), 0.1)
-        assert margins and margins[-1] == pytest.approx(0.5, rel=REL)
-        assert spin_until(client.service_is_ready, 10.0)
-        future = client.call_async(Trigger.Request())
-        assert spin_until(future.done, 10.0)
+        assert run.answered(thrust)
+        assert run.margins[-1] == pytest.approx(0.5, rel=REL)
+        assert run.spin_until(run.client.service_is_ready, 10.0)
+        future = run.client.call_async(Trigger.Request())
+        assert run.spin_until(future.done, 10.0)
         assert future.result().success
         assert json.loads(future.result().message)['thrust_n'] == thrust
     finally:
-        executor.shutdown()
-        probe.destroy_node()
-        context.try_shutdown()
-        if process.poll() is None:
-            process.send_signal(signal.SIGINT)
+        run.close()
+        run.stop(signal.SIGINT)
+    assert run.process.returncode == 0, run.output
+    assert f'{run.namespace}/beck_monitor: ready: critical thrust' in run.output
+
+
+SLOW = ('-p', 'model.modes:=0', '-p', 'model.elements:=100', '-p', 'model.p_max:=1000.0')
+
+
+def test_twenty_signals_under_load_end_the_node_cleanly():
+    # Alternately SIGINT and SIGTERM; every other run in the middle of a long window search.
+    seconds = []
+    for k in range(20):
+        mid_search = k % 2 == 1
+        run = MonitorProcess(*(SLOW if mid_search else ()))
         try:
-            output, _ = process.communicate(timeout=10.0)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            output, _ = process.communicate()
-    assert process.returncode == 0, output
-    assert 'beck_monitor ready: critical thrust' in output
+            assert run.answered(1.0e5), run.stop()
+            if mid_search:
+                run.client.call_async(Trigger.Request())  # starts the search on the worker
+            run.load(0.3)
+        finally:
+            run.close()
+            seconds.append(run.stop(signal.SIGINT if k % 2 == 0 else signal.SIGTERM))
+        assert run.process.returncode == 0, (k, run.output)
+        assert 'Traceback' not in run.output, (k, run.output)
+    # Each run is allowed a loaded machine's stall; the requirement is about the usual case.
+    assert sorted(seconds)[len(seconds) // 2] < 1.0, seconds
