@@ -7,10 +7,12 @@ for. Nothing here knows any mechanics or decides what a situation means.
 
 Threads. Every callback runs on the executor's thread, which alone touches the core. A rebuild
 of the reduced model (about a millisecond) runs there, paced to at most half the thread's time
-so a payload flood cannot starve thrust. Everything slower runs on two daemon worker threads:
-full-model rebuilds on one, the deferred work (window search and its extension beyond the
-searched range, sensitivities) on the other. A worker hands its result back through a guard
-condition, and the core commits it only if its configuration is still current.
+so a payload flood cannot starve thrust. Everything slower runs on two ``EngineWorker``s, each
+a thread with a child process behind it (``beck_monitor.worker``: the engine keeps the GIL in
+its LAPACK calls): full-model rebuilds on one, the deferred work (window search and its
+extension beyond the searched range, sensitivities) on the other. A worker hands its result
+back through a guard condition, and the core commits it only if its configuration is still
+current.
 
 Topics (relative, so they can be remapped):
 
@@ -63,6 +65,7 @@ from std_srvs.srv import Trigger
 from beck_monitor import diagnostics, params, strict_json
 from beck_monitor.monitor import Failure, Job, Level, MonitorCore, Outputs
 from beck_monitor.sensitivity import Sensitivity
+from beck_monitor.worker import EngineWorker
 
 # The status name at the root namespace; under a namespace it is that node's full name.
 STATUS_NAME = f'/{params.NODE_NAME}: stability'
@@ -158,61 +161,19 @@ def _same(a: float, b: float | None) -> bool:
     return b is not None and (a == b or (math.isnan(a) and math.isnan(b)))
 
 
-class EngineWorker:
-    """A daemon thread running engine Jobs, the newest of each kind first come, first served.
-
-    Parameters
-    ----------
-    name : str
-        Thread name.
-    done : callable
-        Called on the worker thread with (job, result) after each job.
-    """
-
-    def __init__(self, name: str, done: Callable[[Job, Any], None]) -> None:
-        self._done = done
-        self._pending: dict[str, Job] = {}
-        self._wake = threading.Condition()
-        self._stopped = False
-        self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
-        self._thread.start()
-
-    def submit(self, job: Job) -> None:
-        """Queue ``job``; it replaces a job of the same kind that has not started yet."""
-        with self._wake:
-            self._pending.pop(job.kind, None)
-            self._pending[job.kind] = job
-            self._wake.notify()
-
-    def stop(self) -> None:
-        """Let the thread end after its current job (a daemon: exit does not wait for it)."""
-        with self._wake:
-            self._stopped = True
-            self._wake.notify()
-
-    def _loop(self) -> None:
-        while True:
-            with self._wake:
-                while not self._pending and not self._stopped:
-                    self._wake.wait()
-                if self._stopped:
-                    return
-                kind = next(iter(self._pending))
-                job = self._pending.pop(kind)
-            result = job.run()
-            self._done(job, result)
-
-
 class StabilityMonitor(Node):
     """Publishes the stability margin and state of the hull at the measured thrust.
 
     Parameters
     ----------
+    worker_processes : bool
+        Run the slow engine jobs in child processes (default; see ``beck_monitor.worker``);
+        False keeps them on worker threads of this process, for tests that patch the engine.
     **kwargs
         Forwarded to ``rclpy.node.Node`` (``context``, ``parameter_overrides``, ``namespace``).
     """
 
-    def __init__(self, **kwargs: Any) -> None:
+    def __init__(self, worker_processes: bool = True, **kwargs: Any) -> None:
         super().__init__(params.NODE_NAME, **kwargs)
         startup_errors = self._declare_parameters()
         self._name = self.get_fully_qualified_name()
@@ -250,8 +211,10 @@ class StabilityMonitor(Node):
         self._results: queue.SimpleQueue[tuple[Job, Any]] = queue.SimpleQueue()
         self._results_ready = self.create_guard_condition(
             self._guarded('engine result', self._on_results))
-        self._rebuild_worker = EngineWorker('beck_monitor rebuild', self._hand_back)
-        self._deferred_worker = EngineWorker('beck_monitor deferred', self._hand_back)
+        self._rebuild_worker = EngineWorker('beck_monitor rebuild', self._hand_back,
+                                            worker_processes)
+        self._deferred_worker = EngineWorker('beck_monitor deferred', self._hand_back,
+                                             worker_processes)
 
         self._timers: list[Any] = []
         self._restart_timers()

@@ -1,4 +1,20 @@
-"""End-to-end benchmark of the running node: payload -> updated margin latency, loss, memory.
+"""End-to-end benchmark of the running node: payload latency, thrust rate, stalls, memory.
+
+Three parts, each against a fresh ``python -m beck_monitor.node`` process:
+
+1. latency (below): payload -> updated margin, loss, CPU and memory at 1 kHz thrust;
+2. rate: the highest thrust rate (with payload at 200 Hz) the node takes without losing a
+   message, from a ladder of rates; a rate is sustained when every thrust message sent was
+   taken (``thrust_messages`` in /diagnostics) and the node counted no gap in the
+   publication sequence numbers (``thrust_messages_lost``);
+3. stall: the slowest settings the parameter table allows (``model.modes 0``,
+   ``model.elements 100``, ``model.p_max 1000``), the deferred window search started by a
+   ``~/critical_load`` request, thrust at 200 Hz with a distinct value per message: the
+   thrust -> margin latency of every message (target: all within 20 ms), the ``unknown``
+   states published while thrust was fresh (target none) and the time SIGTERM takes in the
+   middle of the search (target 1 s).
+
+Part 1 in detail:
 
 Starts ``python -m beck_monitor.node --ros-args --params-file config/monitor.yaml`` as a
 separate process, on loopback only (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, no static
@@ -36,7 +52,7 @@ Memory: VmRSS of the node every 0.5 s, VmHWM at the end; flat means the RSS grow
 2 MiB from the first quarter of the run (a warm-up: allocator, caches) to its end; the growth
 from the very start is printed too.
 
-Usage: ``python bench/latency.py [--quick] [--duration S]``.
+Usage: ``python bench/latency.py [--quick] [--duration S] [--parts latency,rate,stall]``.
 """
 
 from __future__ import annotations
@@ -58,6 +74,13 @@ CONFIG = ROOT / 'config' / 'monitor.yaml'
 THRUST = 300e3  # N, constant compression, well inside the stable range
 THRUST_HZ = 1000.0
 PAYLOAD_HZ = 200.0
+STATUS_NAME = '/beck_monitor: stability'
+RATES = (1000.0, 2000.0, 3000.0, 5000.0, 7000.0, 10000.0)  # Hz tried by part 2
+RATE_TARGET = 5000.0
+STALL_ARGS = ('-p', 'model.modes:=0', '-p', 'model.elements:=100', '-p', 'model.p_max:=1000.0')
+STALL_HZ = 200.0
+STALL_TARGET_MS = 20.0
+SIGNAL_TARGET_S = 1.0
 POSITIONS = tuple(2.0 + 0.03 * i for i in range(64))  # m, none equal to the initial 3.0
 PAYLOAD_MASS = 60.0
 SAMPLE_PERIOD = 0.5
@@ -111,11 +134,14 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--quick', action='store_true', help='5 s run')
     parser.add_argument('--duration', type=float, default=None, help='seconds (default 20)')
+    parser.add_argument('--parts', default='latency,rate,stall',
+                        help='comma-separated parts to run (default all)')
     parser.add_argument('--profile', action='store_true', help=argparse.SUPPRESS)
     args, _ = parser.parse_known_args(argv)
     if args.profile:
         return 0  # run.py forwards engine.py's --profile; nothing to profile here
     duration = args.duration if args.duration is not None else (5.0 if args.quick else 20.0)
+    parts = args.parts.split(',')
 
     # Loopback only, a domain of our own: set before rclpy is imported.
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -123,7 +149,24 @@ def main(argv=None) -> int:
     os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
     if str(ROOT) not in sys.path:
         sys.path.insert(0, str(ROOT))
+    import rclpy
 
+    rclpy.init(args=[])
+    status = 0
+    try:
+        if 'latency' in parts:
+            status |= _latency_part(duration)
+        if 'rate' in parts:
+            status |= _rate_part(2.0 if args.quick else 4.0)
+        if 'stall' in parts:
+            status |= _stall_part(5.0 if args.quick else 10.0)
+    finally:
+        rclpy.try_shutdown()
+    return status
+
+
+def _latency_part(duration: float) -> int:
+    """Part 1: payload -> updated margin latency, loss, CPU and memory."""
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import Inertia
     import rclpy
@@ -164,7 +207,6 @@ def main(argv=None) -> int:
     margins: list[tuple[float, float]] = []
     criticals: list[tuple[float, float]] = []
     diagnostics: list[tuple[float, dict[str, str]]] = []
-    rclpy.init(args=[])
     node = rclpy.create_node(f'beck_latency_bench_{os.getpid()}')
     executor = SingleThreadedExecutor()
     executor.add_node(node)
@@ -182,7 +224,7 @@ def main(argv=None) -> int:
 
         def on_diagnostics(msg: DiagnosticArray) -> None:
             for entry in msg.status:
-                if entry.name == 'beck_monitor: stability':
+                if entry.name == STATUS_NAME:
                     diagnostics.append(
                         (time.perf_counter(), {kv.key: kv.value for kv in entry.values}))
 
@@ -274,7 +316,6 @@ def main(argv=None) -> int:
             status = 1
         executor.shutdown()
         node.destroy_node()
-        rclpy.try_shutdown()
 
     # Updated margins: the first margin of each new configuration after the run started.
     def changes(arrivals: list[tuple[float, float]], table) -> tuple[list, int]:
@@ -355,7 +396,8 @@ def main(argv=None) -> int:
     if 'thrust_messages' in final:
         taken = int(final['thrust_messages']) - taken_before
         print(f'  the node took {taken} of {thrust_sent} thrust messages (dropped before it: '
-              f'{thrust_sent - taken}; margins lost after it: {lost - (thrust_sent - taken)})')
+              f'{thrust_sent - taken}, of which it counted {final.get("thrust_messages_lost")} '
+              f'from sequence gaps; margins lost after it: {lost - (thrust_sent - taken)})')
     if cpu_start is not None and cpu_stop is not None:
         print(f'CPU during the run: node {100.0 * (cpu_stop - cpu_start) / elapsed:.0f} %, this '
               f'process {100.0 * own_cpu / elapsed:.0f} % of one core ({os.cpu_count()} cores, '
@@ -386,6 +428,239 @@ def main(argv=None) -> int:
         print(log.read()[-2000:])
         status = 1
     return status
+
+
+class _Session:
+    """A monitor process and this process's node talking to it, spun on a thread."""
+
+    def __init__(self, *arguments: str) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.log = tempfile.TemporaryFile(mode='w+')
+        self.monitor = subprocess.Popen(
+            [sys.executable, '-m', 'beck_monitor.node', '--ros-args', '--params-file',
+             str(CONFIG), *arguments],
+            cwd=ROOT, env=dict(os.environ), stdout=self.log, stderr=subprocess.STDOUT)
+        self.node = rclpy.create_node(f'beck_latency_bench_{os.getpid()}')
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        self.diagnostics: list[dict[str, str]] = []
+        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
+
+    def start(self, ready) -> bool:
+        """Spin, and wait until ``ready()`` (discovery, the initial model) or 60 s."""
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        def on_diagnostics(msg) -> None:
+            for entry in msg.status:
+                if entry.name == STATUS_NAME:
+                    self.diagnostics.append({kv.key: kv.value for kv in entry.values})
+
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
+        self._thread.start()
+        deadline = time.perf_counter() + 60.0
+        while not (ready() and self.diagnostics):
+            if self.monitor.poll() is not None or time.perf_counter() > deadline:
+                self.log.seek(0)
+                print(f'monitor did not come up (exit code {self.monitor.poll()}); its '
+                      f'output:\n{self.log.read()[-3000:]}')
+                return False
+            time.sleep(0.05)
+        return True
+
+    def periodic_diagnostics(self, timeout: float = 3.0) -> dict[str, str]:
+        """The next /diagnostics (periodic, 1 s) after now, or the last one."""
+        count = len(self.diagnostics)
+        deadline = time.perf_counter() + timeout
+        while len(self.diagnostics) == count and time.perf_counter() < deadline:
+            time.sleep(0.05)
+        return self.diagnostics[-1] if self.diagnostics else {}
+
+    def stop(self, signum: int = signal.SIGINT) -> tuple[int, float]:
+        """Signal the monitor; return its exit code and the seconds it took to end."""
+        start = time.perf_counter()
+        if self.monitor.poll() is None:
+            self.monitor.send_signal(signum)
+        try:
+            code = self.monitor.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            self.monitor.kill()
+            code = self.monitor.wait()
+        seconds = time.perf_counter() - start
+        self.executor.shutdown()
+        self._thread.join(timeout=5.0)
+        self.node.destroy_node()
+        return code, seconds
+
+    def output(self) -> str:
+        self.log.seek(0)
+        return self.log.read()
+
+
+def _pace(rates: dict[str, float], send, duration: float) -> dict[str, int]:
+    """Call ``send(name, k)`` for the k-th message of each stream at its rate (Hz)."""
+    sent = {name: 0 for name in rates}
+    t0 = time.perf_counter()
+    due = {name: t0 for name in rates}
+    now = t0
+    while now < t0 + duration:
+        for name, rate in rates.items():
+            # Behind by a whole message: send the backlog now rather than drop it, so the
+            # sent count is the rate's.
+            while due[name] <= now:
+                send(name, sent[name])
+                sent[name] += 1
+                due[name] += 1.0 / rate
+        wait = min(due.values()) - time.perf_counter()
+        if wait > 0.0:
+            time.sleep(wait)
+        now = time.perf_counter()
+    return sent
+
+
+def _rate_part(duration: float) -> int:
+    """Part 2: the highest thrust rate taken without loss, with payload at 200 Hz."""
+    from geometry_msgs.msg import Inertia
+    from rclpy.qos import qos_profile_sensor_data
+    from std_msgs.msg import Float64
+
+    print()
+    print(f'# Thrust rate without loss ({duration:g} s per rate, payload {PAYLOAD_HZ:g} Hz)')
+    best = 0.0
+    for rate in RATES:
+        session = _Session()
+        thrust_pub = session.node.create_publisher(Float64, 'thrust', qos_profile_sensor_data)
+        payload_pub = session.node.create_publisher(Inertia, 'payload',
+                                                    qos_profile_sensor_data)
+        if not session.start(lambda: thrust_pub.get_subscription_count()
+                             and payload_pub.get_subscription_count()):
+            session.stop()
+            return 1
+        before = session.diagnostics[-1]
+        thrust_msg = Float64(data=THRUST)
+        payloads = []
+        for position in POSITIONS:
+            msg = Inertia(m=PAYLOAD_MASS, iyy=0.0)
+            msg.com.x = position
+            payloads.append(msg)
+
+        def send(name: str, k: int) -> None:
+            if name == 'thrust':
+                thrust_pub.publish(thrust_msg)
+            else:
+                payload_pub.publish(payloads[k % len(payloads)])
+
+        cpu_start = _cpu_seconds(session.monitor.pid)
+        start = time.perf_counter()
+        sent = _pace({'thrust': rate, 'payload': PAYLOAD_HZ}, send, duration)
+        elapsed = time.perf_counter() - start
+        cpu = _cpu_seconds(session.monitor.pid)
+        time.sleep(0.5)  # the backlog drains
+        final = session.periodic_diagnostics()
+        session.stop()
+        taken = int(final.get('thrust_messages', 0)) - int(before.get('thrust_messages', 0))
+        lost = final.get('thrust_messages_lost', '?')
+        ok = taken == sent['thrust'] and lost == '0'
+        node_cpu = ('?' if cpu is None or cpu_start is None
+                    else f'{100.0 * (cpu - cpu_start) / elapsed:.0f} %')
+        print(f'  {rate:6.0f} Hz: sent {sent["thrust"]} ({sent["thrust"] / elapsed:.0f} Hz), '
+              f'taken {taken}, counted lost {lost}, rebuilds '
+              f'{int(final.get("rebuilds", 0)) - int(before.get("rebuilds", 0))}, node CPU '
+              f'{node_cpu}: {"no loss" if ok else "LOSS"}')
+        if not ok:
+            break
+        best = rate
+    print(f'highest thrust rate sustained without loss: {best:.0f} Hz   target '
+          f'{RATE_TARGET:.0f} Hz: {_verdict(best >= RATE_TARGET)}   (load average '
+          f'{os.getloadavg()[0]:.2f})')
+    return 0
+
+
+def _stall_part(duration: float) -> int:
+    """Part 3: thrust latency before and during the slowest deferred search, SIGTERM in it."""
+    import json
+
+    from rclpy.qos import (DurabilityPolicy, HistoryPolicy, qos_profile_sensor_data,
+                           QoSProfile, ReliabilityPolicy)
+    from std_msgs.msg import Float64, String
+    from std_srvs.srv import Trigger
+
+    print()
+    print(f'# Thrust during the deferred search ({" ".join(STALL_ARGS[1::2])}, thrust '
+          f'{STALL_HZ:g} Hz, {duration:g} s without the search, then {duration:g} s with it)')
+    # No periodic deferred work: the search starts only when the request asks for it.
+    session = _Session(*STALL_ARGS, '-p', 'monitor.diagnostics_period:=60.0')
+    latched = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    margins: list[tuple[float, float]] = []
+    states: list[tuple[float, str]] = []
+    critical: list[float] = []
+    session.node.create_subscription(
+        Float64, 'stability_margin', lambda m: margins.append((time.perf_counter(), m.data)),
+        latched)
+    session.node.create_subscription(
+        String, 'stability_state', lambda m: states.append((time.perf_counter(), m.data)),
+        latched)
+    session.node.create_subscription(
+        Float64, 'critical_thrust', lambda m: critical.append(m.data), latched)
+    thrust_pub = session.node.create_publisher(Float64, 'thrust', qos_profile_sensor_data)
+    client = session.node.create_client(Trigger, 'beck_monitor/critical_load')
+    if not session.start(lambda: thrust_pub.get_subscription_count() and critical
+                         and math.isfinite(critical[-1]) and client.service_is_ready()):
+        session.stop()
+        return 1
+    base = 1.0e5
+    sends: list[float] = []
+
+    def send(name: str, k: int) -> None:
+        sends.append(time.perf_counter())
+        thrust_pub.publish(Float64(data=base + 1.0 + len(sends) - 1))
+
+    start = time.perf_counter()
+    _pace({'thrust': STALL_HZ}, send, duration)
+    split = len(sends)
+    client.call_async(Trigger.Request())  # starts the full window search and sensitivities
+    _pace({'thrust': STALL_HZ}, send, duration)
+    time.sleep(0.2)
+    future = client.call_async(Trigger.Request())
+    deadline = time.perf_counter() + 5.0
+    while not future.done() and time.perf_counter() < deadline:
+        time.sleep(0.01)
+    running = (not json.loads(future.result().message)['windows_complete']
+               if future.done() and future.result().success else None)
+    code, seconds = session.stop(signal.SIGTERM)
+    # Each margin names its thrust: T = (1 - margin) * critical thrust, T = base + 1 + k.
+    latency: dict[int, float] = {}
+    for arrival, margin in margins:
+        if arrival < start or math.isnan(margin):
+            continue
+        k = round((1.0 - margin) * critical[-1] - base - 1.0)
+        if 0 <= k < len(sends) and k not in latency:
+            latency[k] = arrival - sends[k]
+    unknown = sum(1 for arrival, state in states if arrival >= start and state == 'unknown')
+    ok = unknown == 0
+    for label, keys in (('without the search', range(split)),
+                        ('during the search', range(split, len(sends)))):
+        ms = [1e3 * latency[k] for k in keys if k in latency]
+        late = sum(1 for x in ms if x > STALL_TARGET_MS)
+        missing = len(keys) - len(ms)
+        print(f'  {label}: {len(keys)} sent, {missing} never answered; thrust -> margin p50 '
+              f'{_percentile(ms, 50):.2f} ms   p99 {_percentile(ms, 99):.2f} ms   max '
+              f'{max(ms, default=math.nan):.2f} ms; {late} above {STALL_TARGET_MS:g} ms')
+        ok = ok and late == 0 and missing == 0
+    print(f'  search still running at the end: {running}; unknown states published while '
+          f'thrust was fresh: {unknown}')
+    print(f'  every thrust within {STALL_TARGET_MS:g} ms and never unknown: {_verdict(ok)}   '
+          f'(load average {os.getloadavg()[0]:.2f})')
+    print(f'  SIGTERM during the search: exit code {code} after {seconds:.2f} s   target '
+          f'exit 0 within {SIGNAL_TARGET_S:g} s: '
+          f'{_verdict(code == 0 and seconds <= SIGNAL_TARGET_S)}')
+    if code != 0 or 'Traceback' in session.output():
+        print(session.output()[-2000:])
+        return 1
+    return 0
 
 
 if __name__ == '__main__':

@@ -69,7 +69,7 @@ def middle(a: Assessment, state: State, after: float = 0.0) -> float:
 class Harness:
     """The monitor under test and a probe node talking to it, on one fresh Context."""
 
-    def __init__(self, overrides: dict[str, Any]) -> None:
+    def __init__(self, overrides: dict[str, Any], worker_processes: bool = True) -> None:
         tag = uuid.uuid4().hex[:8]
         self.namespace = f'/test_{tag}'
         self.hardware_id = f'hull-{tag}'
@@ -80,7 +80,7 @@ class Harness:
         rclpy.init(context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.monitor = StabilityMonitor(
-            context=self.context, namespace=self.namespace,
+            worker_processes, context=self.context, namespace=self.namespace,
             parameter_overrides=[Parameter(name, value=value)
                                  for name, value in overrides.items()])
         self.probe = rclpy.create_node('probe', context=self.context, namespace=self.namespace)
@@ -222,8 +222,8 @@ def monitor():
     """A factory: ``monitor(**overrides)`` starts a Harness; all are closed after the test."""
     harnesses = []
 
-    def start(**overrides: Any) -> Harness:
-        harness = Harness(overrides)
+    def start(worker_processes: bool = True, **overrides: Any) -> Harness:
+        harness = Harness(overrides, worker_processes)
         harnesses.append(harness)
         return harness
 
@@ -534,7 +534,10 @@ def test_bad_messages_are_rejected_counted_and_the_last_good_state_kept(
     assert int(values['rejected_messages']) == int(values[f'rejected_{kind}'])
     assert values['payload_mass_kg'] == '60' and values['payload_position_m'] == '3'
     assert values['rebuilds'] == '1'
-    assert len(h.received['stability_margin']) == margins
+    # Nothing else was published for it (the completed windows may republish the same
+    # margin within the search's tolerance).
+    assert h.received['stability_margin'][margins:] == pytest.approx(
+        [0.5] * (len(h.received['stability_margin']) - margins), rel=1e-6)
     # Alive and still answering.
     h.apply_thrust(0.25 * expected.critical_thrust)
     assert h.last('stability_margin') == pytest.approx(0.75, rel=REL)
@@ -609,7 +612,7 @@ def test_failures_of_the_deferred_work_are_counted_once(monitor, monkeypatch):
     monkeypatch.setattr(Assessment, 'with_windows', _raise(RuntimeError('no windows')))
     monkeypatch.setitem(monitor_module.DEFERRED, 'sensitivity',
                         _raise(RuntimeError('no sensitivity')))
-    h = monitor()
+    h = monitor(worker_processes=False)  # the patches hold in this process only
     h.apply_thrust(1.0e5)
     assert h.spin_until(lambda: h.values()['engine_errors'] == '2')
     assert h.values()['windows_complete'] == 'false'

@@ -1,0 +1,122 @@
+"""Engine jobs off the caller's thread: a worker thread, and by default a process behind it.
+
+The engine's eigenvalue calls go through scipy's LAPACK wrappers, which keep the GIL for the
+whole call, and its Python bookkeeping keeps it too; a long window search on a thread of the
+node's own process would therefore delay the thread that answers thrust by tens of
+milliseconds at a time. So each ``EngineWorker`` owns a thread that hands its jobs to a child
+process (multiprocessing's forkserver context, which forks from a clean server instead of the
+running node) and waits for the answer with the GIL released. Jobs and results travel pickled;
+a job never needs ROS.
+
+Signals. The child ignores SIGINT (Ctrl-C reaches the whole process group; the node decides
+when to stop) and is terminated by ``stop``; it also ends by itself when its parent dies.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import multiprocessing.connection
+import os
+import signal
+import threading
+from typing import Any, Callable
+
+from beck_monitor.monitor import Failure, Job
+
+NICENESS = 10  # added to the child's nice value
+
+
+def _serve(connection: multiprocessing.connection.Connection) -> None:
+    """The child process: run each job received, send its result back."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # Background work: on a busy machine the node's own thread, which answers thrust, comes
+    # first.
+    os.nice(NICENESS)
+    while True:
+        try:
+            job = connection.recv()
+        except (EOFError, OSError):  # the parent is gone
+            return
+        connection.send(job.run())
+
+
+class EngineWorker:
+    """Runs ``Job``s in order on one thread (and its child process), newest of each kind.
+
+    Parameters
+    ----------
+    name : str
+        Name of the thread and the child process.
+    done : callable
+        Called on the worker thread with (job, result) after each job; the result is the
+        job's value or a Failure.
+    process : bool
+        Run the jobs in a child process (default); False runs them on the thread itself,
+        for tests that patch the engine in this process.
+    """
+
+    def __init__(self, name: str, done: Callable[[Job, Any], None], process: bool = True
+                 ) -> None:
+        self._name = name
+        self._done = done
+        self._process_wanted = process
+        self._process: Any = None
+        self._connection: multiprocessing.connection.Connection | None = None
+        self._pending: dict[str, Job] = {}
+        self._wake = threading.Condition()
+        self._stopped = False
+        self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
+        self._thread.start()
+
+    def submit(self, job: Job) -> None:
+        """Queue ``job``; it replaces a job of the same kind that has not started yet."""
+        with self._wake:
+            self._pending.pop(job.kind, None)
+            self._pending[job.kind] = job
+            self._wake.notify()
+
+    def stop(self) -> None:
+        """End the thread and terminate the child, even in the middle of a job."""
+        with self._wake:
+            self._stopped = True
+            self._wake.notify()
+            process = self._process
+        if process is not None and process.is_alive():
+            process.terminate()
+
+    def _start_process(self) -> None:
+        context = multiprocessing.get_context('forkserver')
+        context.set_forkserver_preload(['beck_monitor.monitor'])
+        ours, theirs = context.Pipe()
+        process = context.Process(target=_serve, args=(theirs,), name=self._name, daemon=True)
+        process.start()
+        theirs.close()
+        self._process, self._connection = process, ours
+
+    def _run(self, job: Job) -> Any:
+        if not self._process_wanted:
+            return job.run()
+        try:
+            if self._process is None or not self._process.is_alive():
+                self._start_process()
+            self._connection.send(job)
+            return self._connection.recv()
+        except (EOFError, OSError) as error:
+            # The child died (killed, out of memory): the next job starts a new one.
+            self._process = None
+            return Failure.of(f'the engine process for {job.kind}', error)
+
+    def _loop(self) -> None:
+        while True:
+            with self._wake:
+                while not self._pending and not self._stopped:
+                    self._wake.wait()
+                if self._stopped:
+                    return
+                kind = next(iter(self._pending))
+                job = self._pending.pop(kind)
+            result = self._run(job)
+            with self._wake:
+                if self._stopped:
+                    return
+            self._done(job, result)
