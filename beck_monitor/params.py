@@ -103,7 +103,9 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('monitor.stale_timeout', 1.0, 's',
                   'Thrust older than this makes the state unknown and diagnostics stale '
                   '(0: never stale)', 0.0, 3600.0),
-    ParameterSpec('monitor.diagnostics_period', 1.0, 's', 'Period of /diagnostics', 1e-2, 60.0),
+    ParameterSpec('monitor.diagnostics_period', 1.0, 's',
+                  'Period of /diagnostics, and how long a configuration holds before its '
+                  'deferred work starts', 1e-2, 60.0),
     ParameterSpec('monitor.hardware_id', 'hull', '', 'hardware_id reported in /diagnostics'),
 )
 
