@@ -46,7 +46,7 @@ Task = Callable[[MonitorCore, Outputs, float], dict[str, str]]
 
 def stability_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, str]:
     """The published outputs and what the model says about the first instability."""
-    a = core.assessment if core.model_running else None
+    a = core.shown
     return {
         'state': out.state,
         'situation': out.situation,

@@ -267,6 +267,20 @@ class MonitorCore:
     def model_running(self) -> bool:
         return self.assessment is not None and self.assessed_generation == self.generation
 
+    @property
+    def shown(self) -> Assessment | None:
+        """The assessment the outputs describe: the current configuration's or, while a
+        reduced-model rebuild waits for its turn (at most one rebuild's duration: the node
+        paces them), the previous configuration's; None while no model can be shown."""
+        if self.model_running:
+            return self.assessment
+        a, settings = self.assessment, self.settings
+        if (a is not None and self.rebuild_failure is None and settings is not None
+                and settings.modes is not None
+                and (a.model.elements, a.model.modes) == (settings.elements, settings.modes)):
+            return a
+        return None
+
     def check_parameters(self, changes: Mapping[str, Any]) -> Failure | None:
         """Whether a parameter change may be stored (ROS's on-set hook); no side effects.
 
@@ -479,10 +493,10 @@ class MonitorCore:
             return Outputs(nan, UNKNOWN, nan, Level.ERROR,
                            f'No valid model: {_sentence(self.rebuild_failure.reason)}; the '
                            f'outputs stay unknown until a configuration builds.', 'no model')
-        if not self.model_running:
+        a = self.shown
+        if a is None:
             return Outputs(nan, UNKNOWN, nan, Level.WARN,
                            'Rebuilding the model for the new configuration.', 'rebuilding')
-        a = self.assessment
         critical = a.critical_thrust
         if self.thrust is None:
             return Outputs(nan, UNKNOWN, critical, Level.STALE, 'No thrust received yet.',

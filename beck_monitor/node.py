@@ -18,7 +18,8 @@ Topics (relative, so they can be remapped):
 
 - subscribed best effort and volatile like ``qos_profile_sensor_data`` (any publisher
   matches): ``thrust`` (std_msgs/Float64, N, negative is tension; the callback takes the
-  message info, whose publication sequence numbers count messages lost before the node),
+  message info, whose publication sequence numbers count messages lost before the node, and
+  takes the thrust queued behind it in the same call, answering the newest),
   ``payload`` (geometry_msgs/Inertia: ``m`` kg, ``com.x`` m from the clamped end, ``iyy``
   kg m^2), ``payload_mass`` and ``payload_position`` (std_msgs/Float64, kg and m);
 - published RELIABLE + TRANSIENT_LOCAL, depth 1: ``stability_margin`` (Float64),
@@ -82,6 +83,10 @@ THRUST_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=1000,
     reliability=qos_profile_sensor_data.reliability,
     durability=qos_profile_sensor_data.durability)
+
+# At most this many queued thrust messages are taken in one callback, so the other callbacks
+# still get their turn.
+THRUST_BATCH = 100
 
 # Payload values are absolute, so only the newest matters: a rebuild never answers a payload
 # that a later message has already replaced (best effort and volatile like sensor data, so any
@@ -436,12 +441,26 @@ class StabilityMonitor(Node):
     # Inputs ---------------------------------------------------------------------------------
 
     def _on_thrust(self, msg: Float64, info: dict[str, Any]) -> None:
+        taken = self._take_thrust(msg, info)
+        # Thrust that queued up meanwhile is taken here too, as rclpy's executor takes it
+        # (one wait of the executor costs many times the callback): each message is counted
+        # and checked, and one margin answers the newest.
+        for _ in range(THRUST_BATCH - 1):
+            with self._thrust_sub.handle:
+                pending = self._thrust_sub.handle.take_message(Float64, False)
+            if pending is None:
+                break
+            taken = self._take_thrust(*pending) or taken
+        if taken:
+            self._refresh(new_thrust=True)
+
+    def _take_thrust(self, msg: Float64, info: dict[str, Any]) -> bool:
         rejected = self.core.on_thrust(msg.data, self._now(),
                                        info.get('publication_sequence_number'))
         if rejected is not None:
             self._log(Level.WARN, f'rejected thrust message: {rejected}', 'thrust')
-            return
-        self._refresh(new_thrust=True)
+            return False
+        return True
 
     def _on_payload(self, msg: Inertia) -> None:
         self._payload(mass=msg.m, position=msg.com.x, rotary_inertia=msg.iyy)
@@ -518,9 +537,10 @@ class StabilityMonitor(Node):
     def _report(self, out: Outputs, now: float) -> dict[str, Any] | None:
         """The service's answer: what the outputs say, with the windows and sensitivities."""
         core = self.core
-        if not core.model_running:
+        a = core.shown
+        if a is None:
             return None
-        a, v = core.assessment, core.vehicle
+        v = a.vehicle
         sensitivity = core.results.get('sensitivity')
         if isinstance(sensitivity, Sensitivity):
             answer = sensitivity.to_dict()

@@ -42,11 +42,11 @@ until the published margin reflects it *or a newer payload* (the staleness of th
 one also counts messages the node skipped). Times are ``time.perf_counter`` in this process;
 the arrival time includes this process's executor (one thread, sharing the two cores).
 
-Messages: the node publishes one margin per thrust message it takes plus one per rebuild
-(``rebuilds`` from ``/diagnostics``), so margin loss = thrust sent + rebuilds - margins
-received (thrust dropped by the node's queue and margins lost in transport both count).
-The CPU time of the node (``/proc/PID/stat``) and of this process over the run are printed
-too, with the load average: on a busy machine the node loses thrust for want of a core.
+Messages: the node counts the thrust messages it takes (``thrust_messages`` in /diagnostics)
+and the ones lost before it (``thrust_messages_lost``, gaps in the publication sequence
+numbers); no loss means every thrust sent was taken. The CPU time of the node
+(``/proc/PID/stat``) and of this process over the run are printed too, with the load average:
+on a busy machine the node loses thrust for want of a core.
 
 Memory: VmRSS of the node every 0.5 s, VmHWM at the end; flat means the RSS grows by at most
 2 MiB from the first quarter of the run (a warm-up: allocator, caches) to its end; the growth
@@ -75,7 +75,7 @@ THRUST = 300e3  # N, constant compression, well inside the stable range
 THRUST_HZ = 1000.0
 PAYLOAD_HZ = 200.0
 STATUS_NAME = '/beck_monitor: stability'
-RATES = (1000.0, 2000.0, 3000.0, 5000.0, 7000.0, 10000.0)  # Hz tried by part 2
+RATES = (1000.0, 2000.0, 3000.0, 5000.0, 7000.0, 10000.0, 15000.0, 20000.0)  # Hz, part 2
 RATE_TARGET = 5000.0
 STALL_ARGS = ('-p', 'model.modes:=0', '-p', 'model.elements:=100', '-p', 'model.p_max:=1000.0')
 STALL_HZ = 200.0
@@ -321,6 +321,8 @@ def _latency_part(duration: float) -> int:
     def changes(arrivals: list[tuple[float, float]], table) -> tuple[list, int]:
         events, previous, unmatched = [], None, 0
         for arrival, value in arrivals:
+            if math.isnan(value):  # not known (before the first thrust): not a configuration
+                continue
             k = _match(value, table)
             if k is None:
                 unmatched += 1
@@ -384,20 +386,22 @@ def _latency_part(duration: float) -> int:
     rebuilds_after = int(final.get('rebuilds', rebuilds_before))
     rebuilds = rebuilds_after - rebuilds_before
     run_margins = sum(1 for arrival, _ in margins if arrival >= t0)
-    expected = thrust_sent + rebuilds
-    lost = expected - run_margins
+    unknown_margins = sum(1 for arrival, value in margins if arrival >= t0 and math.isnan(value))
     print()
     print(f'node rebuilds {rebuilds} for {sent_payloads} payload messages '
           f'({sent_payloads - rebuilds} payload messages skipped); last rebuild '
           f'{final.get("last_rebuild_ms", "?")} ms')
-    print(f'margins received {run_margins} of {expected} (thrust sent + rebuilds): lost '
-          f'{lost} ({100.0 * lost / max(1, expected):.1f} %)   target no loss: '
-          f'{_verdict(lost <= 0)}')
     if 'thrust_messages' in final:
         taken = int(final['thrust_messages']) - taken_before
-        print(f'  the node took {taken} of {thrust_sent} thrust messages (dropped before it: '
-              f'{thrust_sent - taken}, of which it counted {final.get("thrust_messages_lost")} '
-              f'from sequence gaps; margins lost after it: {lost - (thrust_sent - taken)})')
+        lost = final.get('thrust_messages_lost', '?')
+        print(f'thrust messages taken by the node {taken} of {thrust_sent}, lost before it '
+              f'(sequence gaps) {lost}   target no loss: '
+              f'{_verdict(taken == thrust_sent and lost == "0")}')
+    # Thrust that queued up is taken in one callback and answered once, so a margin per
+    # thrust message is not expected; each rebuild publishes one more.
+    print(f'margins received {run_margins} (one per thrust callback and per rebuild), NaN '
+          f'(unknown) among them {unknown_margins}   target none: '
+          f'{_verdict(unknown_margins == 0)}')
     if cpu_start is not None and cpu_stop is not None:
         print(f'CPU during the run: node {100.0 * (cpu_stop - cpu_start) / elapsed:.0f} %, this '
               f'process {100.0 * own_cpu / elapsed:.0f} % of one core ({os.cpu_count()} cores, '

@@ -76,6 +76,13 @@ def _rebuilding():
     return core, 0.0
 
 
+def _reduced_rebuild_waiting():
+    core = started()
+    core.on_thrust(0.5 * CRITICAL, 0.0)
+    core.on_payload(0.0, position=4.0)  # its rebuild not run yet
+    return core, 0.1
+
+
 def _no_thrust():
     return started(), 1.0
 
@@ -165,6 +172,8 @@ def _raise(error: Exception):
 CONTRACT = [
     ('no model', _no_model, UNKNOWN, False, False, Level.ERROR, 'no model'),
     ('rebuild running', _rebuilding, UNKNOWN, False, False, Level.WARN, 'rebuilding'),
+    ('reduced rebuild waiting its turn: the previous model stands in',
+     _reduced_rebuild_waiting, 'stable', True, True, Level.OK, 'stable'),
     ('no thrust yet', _no_thrust, UNKNOWN, False, True, Level.STALE, 'no thrust'),
     ('stale thrust', _stale, UNKNOWN, False, True, Level.STALE, 'stale'),
     ('stale_timeout 0 never stale', _never_stale, 'stable', True, True, Level.OK, 'stable'),

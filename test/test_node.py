@@ -478,7 +478,8 @@ def test_invalid_parameter_change_is_rejected_and_the_old_model_kept(monitor, na
     assert not result.successful
     assert result.reason
     assert h.monitor.get_parameter(name).value == params.DEFAULTS[name]
-    assert h.critical_thrust() == critical
+    # The same model (the completed windows may move it within the search's tolerance).
+    assert h.critical_thrust() == pytest.approx(critical, rel=1e-6)
 
 
 def test_a_rejected_parameter_change_is_counted_and_says_what_keeps_running(monitor):
@@ -651,7 +652,8 @@ def test_more_modes_than_degrees_of_freedom_are_rejected(monitor):
     assert not result.successful
     assert 'model.modes' in result.reason
     assert h.monitor.get_parameter('model.elements').value == 40
-    assert h.critical_thrust() == critical
+    # The same model (the completed windows may move it within the search's tolerance).
+    assert h.critical_thrust() == pytest.approx(critical, rel=1e-6)
     assert h.spin_until(h.diagnosed(DiagnosticStatus.STALE, rejected_parameters='2',
                                     engine_errors='0'))
 
