@@ -419,6 +419,8 @@ class StabilityMonitor(Node):
     def _committed(self, job: Job, result: Any) -> None:
         if isinstance(result, Failure):
             self._log(Level.ERROR, result.reason, result.reason.split(':')[0])
+        elif job.kind == 'rebuild' and self.core.rebuilds == 1 and not job.inline:
+            self._announce()  # the first model, built on the worker
 
     def _on_rebuild_timer(self) -> None:
         self._rebuild_timer.cancel()
