@@ -309,6 +309,16 @@ def test_a_stale_thrust_publishes_nan_and_unknown_at_once(monitor):
     assert h.receives('stability_state', 'stable')
 
 
+def test_staleness_keeps_to_the_steady_clock_under_use_sim_time(monitor):
+    # No /clock is published: simulation time stands still at zero.
+    h = monitor(**{'use_sim_time': True, 'monitor.stale_timeout': 0.3})
+    h.apply_thrust(1.0e5)
+    assert h.receives('stability_state', 'stable')
+    assert h.spin_until(lambda: is_nan(h.last('stability_margin')), timeout=2.0)
+    assert h.receives('stability_state', 'unknown')
+    assert h.spin_until(h.diagnosed(DiagnosticStatus.STALE), timeout=2.0)
+
+
 def test_the_service_answers_strict_json_with_windows_and_sensitivities(monitor):
     h = monitor(**NO_TICKS)
     expected = engine()
