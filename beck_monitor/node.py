@@ -337,7 +337,10 @@ class StabilityMonitor(Node):
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         # Only validates: applying happens in _post_set_parameters once ROS has stored them.
         owned = {p.name: p.value for p in parameters if p.name in params.SPECS}
-        refusal = self.core.check_parameters(owned)
+        try:
+            refusal = self.core.check_parameters(owned)
+        except Exception as error:  # noqa: B902 - refuse rather than take the node down
+            refusal = self.core.failed(Failure.of('the parameter check', error))
         if refusal is None:
             return SetParametersResult(successful=True)
         if not self._failed_check & set(owned):  # else counted in the pre-set hook

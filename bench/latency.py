@@ -10,9 +10,10 @@ Three parts, each against a fresh ``python -m beck_monitor.node`` process:
 3. stall: the slowest settings the parameter table allows (``model.modes 0``,
    ``model.elements 100``, ``model.p_max 1000``), the deferred window search started by a
    ``~/critical_load`` request, thrust at 200 Hz with a distinct value per message: the
-   thrust -> margin latency of every message (target: all within 20 ms), the ``unknown``
-   states published while thrust was fresh (target none) and the time SIGTERM takes in the
-   middle of the search (target 1 s).
+   thrust -> margin latency of every message (until a margin for it or a newer thrust;
+   target: all within 20 ms), first without and then during the search (A/B in one run), the
+   ``unknown`` states published while thrust was fresh (target none) and the time SIGTERM
+   takes in the middle of the search (target 1 s).
 
 Part 1 in detail:
 
@@ -386,7 +387,9 @@ def _latency_part(duration: float) -> int:
     rebuilds_after = int(final.get('rebuilds', rebuilds_before))
     rebuilds = rebuilds_after - rebuilds_before
     run_margins = sum(1 for arrival, _ in margins if arrival >= t0)
-    unknown_margins = sum(1 for arrival, value in margins if arrival >= t0 and math.isnan(value))
+    # While thrust streams (after it stops, the margin turns NaN once the thrust is stale).
+    unknown_margins = sum(1 for arrival, value in margins
+                          if t0 <= arrival <= t_stop and math.isnan(value))
     print()
     print(f'node rebuilds {rebuilds} for {sent_payloads} payload messages '
           f'({sent_payloads - rebuilds} payload messages skipped); last rebuild '
@@ -635,14 +638,18 @@ def _stall_part(duration: float) -> int:
     running = (not json.loads(future.result().message)['windows_complete']
                if future.done() and future.result().success else None)
     code, seconds = session.stop(signal.SIGTERM)
-    # Each margin names its thrust: T = (1 - margin) * critical thrust, T = base + 1 + k.
+    # Each margin names its thrust: T = (1 - margin) * critical thrust, T = base + 1 + k. A
+    # thrust is answered by the first margin for it or a newer one (the node answers the
+    # newest of the thrust that queued up behind a busy moment).
     latency: dict[int, float] = {}
+    pending = 0
     for arrival, margin in margins:
         if arrival < start or math.isnan(margin):
             continue
         k = round((1.0 - margin) * critical[-1] - base - 1.0)
-        if 0 <= k < len(sends) and k not in latency:
-            latency[k] = arrival - sends[k]
+        while pending <= min(k, len(sends) - 1):
+            latency[pending] = arrival - sends[pending]
+            pending += 1
     unknown = sum(1 for arrival, state in states if arrival >= start and state == 'unknown')
     ok = unknown == 0
     for label, keys in (('without the search', range(split)),
