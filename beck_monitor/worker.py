@@ -24,6 +24,7 @@ from typing import Any, Callable
 from beck_monitor.monitor import Failure, Job
 
 NICENESS = 10  # added to the child's nice value
+BLAS_THREADS = ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS')
 
 
 def _serve(connection: multiprocessing.connection.Connection) -> None:
@@ -85,6 +86,11 @@ class EngineWorker:
             process.terminate()
 
     def _start_process(self) -> None:
+        # One BLAS thread in the children (read when the forkserver imports numpy, unless the
+        # user chose): a child then takes at most one core and leaves the other to the thread
+        # answering thrust.
+        for name in BLAS_THREADS:
+            os.environ.setdefault(name, '1')
         context = multiprocessing.get_context('forkserver')
         context.set_forkserver_preload(['beck_monitor.monitor'])
         ours, theirs = context.Pipe()

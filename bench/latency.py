@@ -455,8 +455,9 @@ class _Session:
         self.diagnostics: list[dict[str, str]] = []
         self._thread = threading.Thread(target=self.executor.spin, daemon=True)
 
-    def start(self, ready) -> bool:
-        """Spin, and wait until ``ready()`` (discovery, the initial model) or 60 s."""
+    def start(self, ready, diagnostics: bool = True) -> bool:
+        """Spin, and wait until ``ready()`` (discovery, the initial model) and, with
+        ``diagnostics``, a first /diagnostics, or 60 s."""
         from diagnostic_msgs.msg import DiagnosticArray
 
         def on_diagnostics(msg) -> None:
@@ -467,7 +468,7 @@ class _Session:
         self.node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
         self._thread.start()
         deadline = time.perf_counter() + 60.0
-        while not (ready() and self.diagnostics):
+        while not (ready() and (self.diagnostics or not diagnostics)):
             if self.monitor.poll() is not None or time.perf_counter() > deadline:
                 self.log.seek(0)
                 print(f'monitor did not come up (exit code {self.monitor.poll()}); its '
@@ -588,6 +589,7 @@ def _stall_part(duration: float) -> int:
     """Part 3: thrust latency before and during the slowest deferred search, SIGTERM in it."""
     import json
 
+    from geometry_msgs.msg import Inertia
     from rclpy.qos import (DurabilityPolicy, HistoryPolicy, qos_profile_sensor_data,
                            QoSProfile, ReliabilityPolicy)
     from std_msgs.msg import Float64, String
@@ -613,9 +615,12 @@ def _stall_part(duration: float) -> int:
     session.node.create_subscription(
         Float64, 'critical_thrust', lambda m: critical.append(m.data), latched)
     thrust_pub = session.node.create_publisher(Float64, 'thrust', qos_profile_sensor_data)
+    payload_pub = session.node.create_publisher(Inertia, 'payload', qos_profile_sensor_data)
     client = session.node.create_client(Trigger, 'beck_monitor/critical_load')
+    # Its /diagnostics come only on a change of situation here: not waited for.
     if not session.start(lambda: thrust_pub.get_subscription_count() and critical
-                         and math.isfinite(critical[-1]) and client.service_is_ready()):
+                         and math.isfinite(critical[-1]) and client.service_is_ready(),
+                         diagnostics=False):
         session.stop()
         return 1
     base = 1.0e5
@@ -630,7 +635,15 @@ def _stall_part(duration: float) -> int:
     split = len(sends)
     client.call_async(Trigger.Request())  # starts the full window search and sensitivities
     _pace({'thrust': STALL_HZ}, send, duration)
-    time.sleep(0.2)
+    time.sleep(0.1)  # the last answers arrive
+    end, critical_thrust = time.perf_counter(), critical[-1]
+    # A new payload and a request again, so that SIGTERM comes in the middle of a search.
+    payload = Inertia(m=PAYLOAD_MASS, iyy=0.0)
+    payload.com.x = POSITIONS[0]
+    payload_pub.publish(payload)
+    time.sleep(0.5)
+    client.call_async(Trigger.Request())
+    time.sleep(1.0)
     future = client.call_async(Trigger.Request())
     deadline = time.perf_counter() + 5.0
     while not future.done() and time.perf_counter() < deadline:
@@ -644,13 +657,14 @@ def _stall_part(duration: float) -> int:
     latency: dict[int, float] = {}
     pending = 0
     for arrival, margin in margins:
-        if arrival < start or math.isnan(margin):
+        if not start <= arrival <= end or math.isnan(margin):
             continue
-        k = round((1.0 - margin) * critical[-1] - base - 1.0)
+        k = round((1.0 - margin) * critical_thrust - base - 1.0)
         while pending <= min(k, len(sends) - 1):
             latency[pending] = arrival - sends[pending]
             pending += 1
-    unknown = sum(1 for arrival, state in states if arrival >= start and state == 'unknown')
+    unknown = sum(1 for arrival, state in states if start <= arrival <= end
+                  and state == 'unknown')
     ok = unknown == 0
     for label, keys in (('without the search', range(split)),
                         ('during the search', range(split, len(sends)))):
@@ -661,11 +675,11 @@ def _stall_part(duration: float) -> int:
               f'{_percentile(ms, 50):.2f} ms   p99 {_percentile(ms, 99):.2f} ms   max '
               f'{max(ms, default=math.nan):.2f} ms; {late} above {STALL_TARGET_MS:g} ms')
         ok = ok and late == 0 and missing == 0
-    print(f'  search still running at the end: {running}; unknown states published while '
-          f'thrust was fresh: {unknown}')
+    print(f'  unknown states published while thrust was fresh: {unknown}')
     print(f'  every thrust within {STALL_TARGET_MS:g} ms and never unknown: {_verdict(ok)}   '
           f'(load average {os.getloadavg()[0]:.2f})')
-    print(f'  SIGTERM during the search: exit code {code} after {seconds:.2f} s   target '
+    print(f'  SIGTERM (search of a new payload running: {running}): exit code {code} after '
+          f'{seconds:.2f} s   target '
           f'exit 0 within {SIGNAL_TARGET_S:g} s: '
           f'{_verdict(code == 0 and seconds <= SIGNAL_TARGET_S)}')
     if code != 0 or 'Traceback' in session.output():
