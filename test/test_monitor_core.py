@@ -1,4 +1,5 @@
-"""The monitor's situation logic without ROS: one row per situation of the output contract.
+"""The monitor's situation logic without ROS: one row per situation of the output contract,
+then parameters, diagnostics and the engine workers.
 
 Every row builds a ``MonitorCore`` from parameters, feeds it inputs at chosen steady times, runs
 the engine jobs it asks for (here, on this thread) and checks what it would publish. Expected
@@ -9,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 import math
+import time
 from typing import Any
 
 import pytest
@@ -18,6 +20,7 @@ from beck_monitor.assessment import assess, Assessment
 from beck_monitor.monitor import (DEFERRED, Failure, Level, MonitorCore, SEARCH_CAP,
                                   ThrustLoss, UNKNOWN)
 from beck_monitor.stability import State
+from beck_monitor.worker import EngineWorker
 
 RESTABILISING = {'support.stiffness': 2.0e6, 'payload.mass': 600.0, 'payload.position': 4.5}
 HOLD = 1.0  # s a configuration holds before the deferred work is due
@@ -410,3 +413,48 @@ def test_diagnostics_without_a_model_say_so_everywhere():
     assert kv['critical_thrust_n'] == 'nan' and kv['margin'] == 'nan'
     assert kv['sensitivity_hint'] == 'not computed: no valid model'
     assert kv['windows_complete'] == 'none'
+
+
+# Engine workers --------------------------------------------------------------------------------
+
+def _finished(worker_results: list, count: int, timeout: float = 30.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while len(worker_results) < count and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return len(worker_results) >= count
+
+
+def test_a_worker_process_answers_as_the_engine_here():
+    results: list = []
+    worker = EngineWorker('test worker', lambda job, result: results.append((job, result)))
+    try:
+        core = started()
+        job = core.deferred_job(HOLD, HOLD)
+        worker.submit(job)
+        assert _finished(results, 1)
+        [(done, result)] = results
+        assert done is job
+        assert result.complete
+        assert result.windows == job.run().windows
+    finally:
+        worker.stop()
+
+
+def test_a_stopped_worker_ends_its_process_in_the_middle_of_a_job():
+    results: list = []
+    worker = EngineWorker('test worker', lambda job, result: results.append(result))
+    core = started({'model.modes': 0, 'model.elements': 100, 'model.p_max': 1000.0})
+    job = core.rebuild_job()
+    worker.submit(replace(job, kind='windows', assessment=engine(
+        {'model.modes': 0, 'model.elements': 100}, windows=False),
+        settings=replace(job.settings, p_max=1000.0)))
+    deadline = time.monotonic() + 30.0
+    while worker._process is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    time.sleep(0.5)  # inside the search
+    process = worker._process
+    worker.stop()
+    process.join(timeout=5.0)
+    assert not process.is_alive()
+    time.sleep(0.2)
+    assert results == []  # nothing is handed back after stop
