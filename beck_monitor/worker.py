@@ -107,8 +107,9 @@ class EngineWorker:
                 self._start_process()
             self._connection.send(job)
             return self._connection.recv()
-        except (EOFError, OSError) as error:
-            # The child died (killed, out of memory): the next job starts a new one.
+        except Exception as error:  # noqa: B902 - the thread must keep serving
+            # The child died (killed, out of memory) or could not start: the next job starts
+            # a new one.
             self._process = None
             return Failure.of(f'the engine process for {job.kind}', error)
 
