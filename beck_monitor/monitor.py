@@ -405,7 +405,7 @@ class MonitorCore:
             return None
         a = self.assessment
         held = now - self.changed_at >= hold
-        extension = self._extension()
+        extension = self._extension() if self._fresh(now) else None
         for kind in DEFERRED:
             if kind in self.results or kind in self.running:
                 continue

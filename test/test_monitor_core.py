@@ -240,6 +240,15 @@ def test_a_thrust_beyond_the_range_extends_the_search_to_cover_it():
     assert core.assessment.critical_thrust == pytest.approx(CRITICAL, rel=1e-5)
 
 
+def test_a_stale_thrust_beyond_the_range_starts_no_search():
+    core = started(SHORT)
+    core.on_thrust(2.5 * SHORT_SEARCHED, 0.0)
+    assert core.deferred_job(0.5, 60.0) is not None
+    core = started(SHORT)
+    core.on_thrust(2.5 * SHORT_SEARCHED, 0.0)
+    assert core.deferred_job(5.0, 60.0) is None  # stale by then, and not held long enough
+
+
 def test_a_deferred_result_for_an_older_configuration_is_discarded():
     core = started()
     job = core.deferred_job(HOLD, HOLD)
