@@ -127,7 +127,9 @@ class _Watcher:
         thrust = '-' if self.thrust is None else f'{self.thrust / 1e3:.1f}'
         payload = '-' if self.payload is None else f'{self.payload[0]:.1f} @ {self.payload[1]:.2f}'
         critical = '-' if self.critical is None else f'{self.critical / 1e3:.1f}'
-        margin = '-' if self.margin is None else f'{self.margin:+.3f}'
+        # NaN: the monitor does not know the margin (no fresh thrust, no model).
+        margin = ('-' if self.margin is None or math.isnan(self.margin)
+                  else f'{self.margin:+.3f}')
         return f'{t:6.1f}  {thrust:>9}  {payload:>13}  {critical:>11}  {margin:>7}  {self.state}'
 
     def summary(self) -> str:
