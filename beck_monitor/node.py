@@ -75,7 +75,7 @@ from beck_monitor.sensitivity import Derivative, sensitivities, Sensitivity
 from beck_monitor.stability import State
 from beck_monitor.vehicle import Vehicle
 
-STATUS_NAME = f'{params.NODE_NAME}: stability'
+STATUS_NAME = f'/{params.NODE_NAME}: stability'  # in the root namespace
 UNKNOWN = 'unknown'
 
 # Latched state outputs: a late subscriber (a dashboard, a logger) sees the current value at once.
@@ -755,7 +755,7 @@ class StabilityMonitor(Node):
         values['last_engine_error'] = self._last_engine_error or 'none'
         values.update(self._sensitivity_values())
         status = DiagnosticStatus(
-            level=level, name=STATUS_NAME, message=message,
+            level=level, name=f'{self.get_fully_qualified_name()}: stability', message=message,
             hardware_id=self.get_parameter('monitor.hardware_id').value,
             values=[KeyValue(key=key, value=value) for key, value in values.items()])
         array = DiagnosticArray(status=[status])

@@ -105,7 +105,7 @@ class Harness:
     def _on_diagnostics(self, msg: DiagnosticArray) -> None:
         for status in msg.status:
             if status.hardware_id == self.hardware_id:
-                assert status.name == STATUS_NAME
+                assert status.name == f'{self.namespace}{STATUS_NAME}'
                 self.status = status
 
     def close(self) -> None:
