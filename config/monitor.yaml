@@ -1,8 +1,10 @@
 # Parameters of the beck_monitor node; the table of record is beck_monitor/params.py
 # (test/test_config.py keeps the two equal). Use with:
 #   monitor --ros-args --params-file config/monitor.yaml
+# Keyed /** so it applies under any namespace and node name (-r __ns:=/v1, -r __node:=...):
+# a section keyed by the bare node name would be silently ignored there.
 # Doubles are written with a decimal point so ROS declares them as doubles.
-beck_monitor:
+/**:
   ros__parameters:
     vehicle:
       length: 6.0                       # m, hull length L

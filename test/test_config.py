@@ -9,6 +9,9 @@ import yaml
 from beck_monitor import params
 
 CONFIG = Path(__file__).resolve().parent.parent / 'config' / 'monitor.yaml'
+# rcl applies a section keyed '/**' to every node, whatever its namespace and name; a section
+# keyed 'beck_monitor' applies only to /beck_monitor and is silently ignored under a namespace.
+WILDCARD = '/**'
 
 
 def _raw_values() -> dict[str, Any]:
@@ -22,7 +25,7 @@ def _raw_values() -> dict[str, Any]:
             else:
                 flat[f'{prefix}{key}'] = value
 
-    walk(document[params.NODE_NAME]['ros__parameters'], '')
+    walk(document[WILDCARD]['ros__parameters'], '')
     return flat
 
 
@@ -42,3 +45,14 @@ def test_config_file_writes_each_value_with_the_parameter_type(spec):
     assert type(value) is spec.kind, (
         f'{spec.name} is written as {value!r} ({type(value).__name__}), '
         f'expected a {spec.kind.__name__}')
+
+
+def test_config_file_has_one_section_keyed_for_every_namespace_and_node_name():
+    document = yaml.safe_load(CONFIG.read_text())
+    assert list(document) == [WILDCARD]
+    assert list(document[WILDCARD]) == ['ros__parameters']
+
+
+@pytest.mark.parametrize('node_name', [params.NODE_NAME, 'monitor_aft'])
+def test_config_file_applies_to_any_node_name(node_name):
+    assert params.load_params_file(CONFIG, node_name=node_name) == params.DEFAULTS
