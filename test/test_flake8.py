@@ -5,7 +5,7 @@ import subprocess
 import sys
 
 ROOT = Path(__file__).resolve().parent.parent
-CHECKED = ['beck_monitor', 'test', 'bench', 'setup.py']
+CHECKED = ['beck_monitor', 'test', 'bench', 'launch', 'setup.py']
 
 
 def test_flake8_finds_no_style_errors():

@@ -19,7 +19,8 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = 'beck_monitor'
 # What setup.py installs; everything else in the checkout (tests, venv, bench) stays out.
-PACKAGE_FILES = ['package.xml', 'setup.py', 'setup.cfg', 'resource', 'config', PACKAGE]
+PACKAGE_FILES = ['package.xml', 'setup.py', 'setup.cfg', 'resource', 'config', 'launch',
+                 PACKAGE]
 NODE_READY_TIMEOUT = 60.0  # s; the node imports numpy and scipy and may solve a model first
 SHUTDOWN_TIMEOUT = 15.0  # s
 
@@ -86,9 +87,18 @@ def test_colcon_installs_each_executable_where_ros2_run_looks(workspace, script)
     f'share/ament_index/resource_index/packages/{PACKAGE}',
     f'share/{PACKAGE}/package.xml',
     f'share/{PACKAGE}/config/monitor.yaml',
+    # Where `ros2 launch beck_monitor monitor.launch.py` looks for it.
+    f'share/{PACKAGE}/launch/monitor.launch.py',
 ])
-def test_colcon_installs_the_ament_index_marker_manifest_and_params_file(workspace, relative):
+def test_colcon_installs_the_ament_index_marker_manifest_params_and_launch_files(
+        workspace, relative):
     assert (_prefix(workspace) / relative).is_file(), f'{relative} missing from the install'
+
+
+@pytest.mark.parametrize('relative', ['config/monitor.yaml', 'launch/monitor.launch.py'])
+def test_colcon_installs_the_files_of_the_source_tree_unchanged(workspace, relative):
+    installed = _prefix(workspace) / 'share' / PACKAGE / relative
+    assert installed.read_bytes() == (ROOT / relative).read_bytes()
 
 
 def test_sourced_install_puts_the_package_on_the_ament_prefix_path(workspace, installed_env):
