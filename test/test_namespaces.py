@@ -192,15 +192,22 @@ def test_thrust_in_one_namespace_reaches_only_that_monitor(vehicles, file_values
     assert not any(math.isfinite(m) for m in vehicles.received['/v2/stability_margin'])
 
 
+def _loggers(log: str) -> set[str]:
+    """The logger names in rcl's console format: [LEVEL] [stamp] [logger]: message."""
+    return set(re.findall(r'^\S*\[[A-Z]+\] \[[\d.]+\] \[([^\]]+)\]', log, flags=re.MULTILINE))
+
+
 def test_each_monitor_logs_under_its_fully_qualified_name_and_stops_on_sigint(vehicles):
+    # A namespaced node's logger is its fully qualified name with dots. The start-up line may
+    # follow the first outputs, so wait for it rather than stop the node before it.
+    own = {namespace: f'{namespace[1:]}.{params.NODE_NAME}' for namespace in PAYLOADS}
+    assert vehicles.spin_until(
+        lambda: all(own[ns] in _loggers(vehicles.log(ns)) for ns in PAYLOADS),
+        READY_TIMEOUT), vehicles.all_logs()
     codes = vehicles.stop()
     assert codes == {namespace: 0 for namespace in PAYLOADS}, vehicles.all_logs()
     for namespace in PAYLOADS:
-        # rcl's console format: [LEVEL] [stamp] [logger]: message; a namespaced node's logger
-        # is its fully qualified name with dots.
-        loggers = set(re.findall(r'^\S*\[[A-Z]+\] \[[\d.]+\] \[([^\]]+)\]',
-                                 vehicles.log(namespace), flags=re.MULTILINE))
-        own = f'{namespace[1:]}.{params.NODE_NAME}'
-        assert own in loggers, vehicles.all_logs()
+        loggers = _loggers(vehicles.log(namespace))
+        assert own[namespace] in loggers, vehicles.all_logs()
         assert params.NODE_NAME not in loggers, vehicles.all_logs()
-        assert 'Traceback' not in vehicles.log(namespace)
+        assert 'Traceback' not in vehicles.log(namespace), vehicles.all_logs()
