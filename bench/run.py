@@ -10,7 +10,7 @@ from pathlib import Path
 import sys
 
 HERE = Path(__file__).resolve().parent
-BENCHMARKS = ('engine', 'maps', 'latency')
+BENCHMARKS = ('engine', 'robust', 'maps', 'latency')
 
 
 def _load(name: str):

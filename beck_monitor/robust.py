@@ -1,0 +1,854 @@
+"""Worst case of the first critical load over a box of uncertain parameters.
+
+Some parameters of a column are never known well: the hull's internal (Kelvin-Voigt) damping,
+the flow's damping and stiffness, the support stiffness and the payload mass. The worst case
+is the smallest first critical load over an interval of each (any subset of them):
+
+    p_worst = inf { p_cr(theta) : theta in the box }.
+
+It is a global minimum over continuous parameters, and it need not be attained. The critical
+load of a follower-loaded column is discontinuous where the whole damping vanishes (the
+destabilising paradox): Beck's column flutters at 20.05 undamped but at about 10.94 for any
+vanishing internal damping. The corners of the box are therefore not enough, and the search
+works in three steps:
+
+1. **Small-damping limit.** For a damping matrix eps D with eps -> 0+ and the undamped
+   exponents i Omega_k simple (every load below the undamped first instability), first-order
+   perturbation gives lambda_k = i Omega_k - eps (v_k^T D u_k) / (2 v_k^T u_k) + O(eps^2),
+   with u_k, v_k the right and left eigenvectors of K - p L for Omega_k^2 (real, as the
+   matrices are). So the column is stable for all small enough eps exactly while every ratio
+   r_k(p) = v_k^T D u_k / v_k^T u_k is positive, and the limit of the critical load is the
+   first load where one of them changes sign (or the undamped critical load, if that comes
+   first). Near a coalescence v^T u -> 0, so unless D is proportional to the mass one ratio of
+   the merging pair runs to -infinity and the limit lies strictly below the undamped flutter
+   load. The damping of the box is gamma D_i + c D_e; the ratio is linear in (gamma, c), and a
+   linear form is smallest over the quarter plane of damping directions on one of its two
+   axes, so the limit over every way the damping can vanish is the smaller of the
+   internal-only and external-only limits. Evaluated from the undamped eigenvectors alone.
+2. **Scan.** The engine's full search (``critical_load``) on a coarse grid of the box, damping
+   on a logarithmic axis from its upper end down to ``DAMPING_DECADES`` decades below it (a
+   damping range starting at zero continues below that in the limit of step 1).
+3. **Local refinement.** From the best scan points, bounded quasi-Newton steps
+   (``scipy.optimize.minimize``, L-BFGS-B) on the same coordinates, each evaluation following
+   the onset found there: the growth rate's root near the reference load (flutter), or the
+   nearest divergence load. The point it ends at is searched again in full, and only values
+   of full searches (or the limit of step 1) are reported.
+
+Only the first critical load is minimised: the result says nothing about windows beyond it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+import math
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+from scipy.linalg import eig
+from scipy.optimize import brentq, minimize
+
+from beck_monitor.column import Column
+from beck_monitor.model import build_model, StructuralModel
+from beck_monitor.params import ParameterSpec
+from beck_monitor.settings import ModelSettings
+from beck_monitor.stability import critical_load, State
+from beck_monitor.vehicle import Vehicle
+
+__all__ = ['NAMES', 'ParameterRanges', 'ranges_from', 'WorstCase', 'worst_case',
+           'DampingLimit', 'vanishing_damping_limit', 'PhysicalRanges', 'VehicleWorstCase',
+           'vehicle_worst_case', 'UNCERTAINTY_PARAMETERS', 'physical_ranges_from']
+
+# The uncertain parameters, by their names in batch lines and JSON (dimensionless, as Column).
+NAMES = ('internal_damping', 'external_damping', 'kappa', 'support_stiffness', 'mass_ratio')
+_DAMPING = ('internal_damping', 'external_damping')
+# A damping range is scanned on a logarithmic axis down to this many decades below its upper
+# end; below that the small-damping limit takes over where the range starts at zero.
+DAMPING_DECADES = 4.0
+# Below this a damping is indistinguishable from zero to the damped search's round-off test.
+_DAMPING_FLOOR = 1e-9
+# Load step of the limit's scan of the ratios r_k; it also approaches the undamped critical
+# load geometrically, where the ratio of the merging pair varies fastest.
+_LIMIT_STEP = 2.0
+_LIMIT_APPROACH = (1e-2, 1e-3, 1e-4, 1e-5, 1e-6)
+# Relative accuracy of located loads, as the engine's boundaries.
+_TOLERANCE = 1e-6
+# Relative bracket around the reference load in which a local evaluation looks for the onset.
+_LOCAL_BRACKET = 0.25
+# Scan points per parameter: one parameter is scanned more finely than a box of several,
+# which also starts from the centre.
+_POINTS_ONE = 5
+_POINTS_MANY = 2
+
+
+def _interval(name: str, value: Any) -> tuple[float, float]:
+    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or len(value) != 2:
+        raise ValueError(f'{name} must be a pair [lo, hi], got {value!r}')
+    out = []
+    for end in value:
+        if isinstance(end, bool) or not isinstance(end, (int, float)):
+            raise ValueError(f'{name} bounds must be numbers, got {value!r}')
+        end = float(end)
+        if not math.isfinite(end):
+            raise ValueError(f'{name} bounds must be finite, got {value!r}')
+        if end < 0.0:
+            raise ValueError(f'{name} bounds must be >= 0, got {value!r}')
+        out.append(end)
+    if out[0] > out[1]:
+        raise ValueError(f'{name} must have lo <= hi, got {value!r}')
+    return out[0], out[1]
+
+
+@dataclass(frozen=True)
+class ParameterRanges:
+    """Intervals of uncertain column parameters (dimensionless, as ``Column``); None: nominal.
+
+    Attributes
+    ----------
+    internal_damping : (float, float) or None
+        Kelvin-Voigt coefficient gamma.
+    external_damping : (float, float) or None
+        Viscous coefficient c L^2 / sqrt(m EI).
+    kappa : (float, float) or None
+        Winkler foundation k L^4 / EI.
+    support_stiffness : (float, float) or None
+        Stiffness s = k_s L^3 / EI of the first elastic support; every elastic support is
+        scaled by the same factor (all set to it when the first is 0), rigid ones stay.
+    mass_ratio : (float, float) or None
+        Ratio mu = M / (m L) of the first point mass.
+    """
+
+    internal_damping: tuple[float, float] | None = None
+    external_damping: tuple[float, float] | None = None
+    kappa: tuple[float, float] | None = None
+    support_stiffness: tuple[float, float] | None = None
+    mass_ratio: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        for name in NAMES:
+            value = getattr(self, name)
+            if value is not None:
+                object.__setattr__(self, name, _interval(name, value))
+
+    def items(self) -> list[tuple[str, tuple[float, float]]]:
+        """The given intervals, in the order of ``NAMES``."""
+        return [(name, getattr(self, name)) for name in NAMES if getattr(self, name) is not None]
+
+    def to_dict(self) -> dict[str, list[float]]:
+        return {name: list(value) for name, value in self.items()}
+
+
+def ranges_from(mapping: Mapping[str, Any]) -> ParameterRanges:
+    """Validated ranges from a mapping such as a batch line's ``"ranges"``.
+
+    Keys are ``NAMES``, each value ``[lo, hi]`` with 0 <= lo <= hi, finite numbers (booleans
+    are not). Raises ValueError naming the bad key or value.
+    """
+    if not isinstance(mapping, Mapping):
+        raise ValueError(f'ranges must be a mapping of parameter names to [lo, hi], '
+                         f'got {mapping!r}')
+    for key in mapping:
+        if key not in NAMES:
+            raise ValueError(f'unknown uncertain parameter {key!r}; known: {", ".join(NAMES)}')
+    return ParameterRanges(**{key: _interval(key, value) for key, value in mapping.items()})
+
+
+@dataclass(frozen=True)
+class WorstCase:
+    """The smallest first critical load over a box of parameters.
+
+    Attributes
+    ----------
+    critical_load : float or None
+        Worst (smallest) first critical load p = P L^2 / EI; None when every column of the
+        box is stable up to p_max.
+    mode : State or None
+        FLUTTER or DIVERGENCE there.
+    at : dict
+        Values of the uncertain parameters (``NAMES``, dimensionless) where it occurs, or,
+        for a limit, the point it is approached at (the vanishing damping at 0).
+    limit : str or None
+        None when the value is attained at ``at``; otherwise which limit it is, e.g.
+        ``internal_damping -> 0+``: the critical load tends to it, every damped column near
+        ``at`` has a critical load above it, and the undamped one at ``at`` its own (higher)
+        value.
+    nominal_critical_load : float or None
+        First critical load of the column as given (None: stable up to p_max).
+    nominal_mode : State or None
+        Its mode.
+    searches : int
+        Full critical-load searches run.
+    evaluations : int
+        Eigenvalue problems solved in all (a measure of the cost).
+    """
+
+    critical_load: float | None
+    mode: State | None
+    at: dict[str, float]
+    limit: str | None
+    nominal_critical_load: float | None
+    nominal_mode: State | None = None
+    searches: int = field(default=0, compare=False)
+    evaluations: int = field(default=0, compare=False)
+
+    def to_dict(self) -> dict[str, Any]:
+        """``critical_load``, ``mode``, ``at``, ``limit``, ``nominal_critical_load``."""
+        return {'critical_load': self.critical_load,
+                'mode': None if self.mode is None else str(self.mode),
+                'at': dict(self.at), 'limit': self.limit,
+                'nominal_critical_load': self.nominal_critical_load}
+
+
+@dataclass(frozen=True)
+class DampingLimit:
+    """First critical load of a column in the limit of a vanishing damping.
+
+    Attributes
+    ----------
+    critical_load : float or None
+        The limit of the damped first critical load as the damping tends to zero in the
+        worst of the allowed directions; None when stable up to p_max.
+    mode : State or None
+        FLUTTER or DIVERGENCE.
+    direction : str or None
+        The damping (``internal_damping`` or ``external_damping``) whose vanishing gives it;
+        None when it is the undamped critical load (no damping lowers it).
+    undamped_critical_load : float or None
+        First critical load of the undamped column, for comparison.
+    evaluations : int
+        Eigenvalue problems solved.
+    """
+
+    critical_load: float | None
+    mode: State | None
+    direction: str | None
+    undamped_critical_load: float | None
+    evaluations: int = field(default=0, compare=False)
+
+    @property
+    def paradox(self) -> bool:
+        """Whether the vanishing damping lowers the critical load (the limit is not attained)."""
+        return self.direction is not None
+
+
+def _direction_matrices(column: Column, settings: ModelSettings,
+                        directions: Sequence[str]) -> tuple[StructuralModel, list[np.ndarray]]:
+    """The undamped model and each direction's unit damping matrix in its coordinates.
+
+    The model's basis does not depend on the damping, which the engine only projects onto it;
+    so a model built with a unit damping carries that direction's matrix.
+    """
+    undamped = replace(column, internal_damping=0.0, external_damping=0.0)
+    model = build_model(undamped, settings.elements, settings.modes)
+    matrices = [build_model(replace(undamped, **{name: 1.0}), settings.elements,
+                            settings.modes).damping for name in directions]
+    return model, matrices
+
+
+class _Ratios:
+    """r_k(p) = v_k^T D u_k / v_k^T u_k of the undamped modes sorted by Omega^2."""
+
+    def __init__(self, model: StructuralModel, matrices: list[np.ndarray]) -> None:
+        self.model = model
+        self.matrices = matrices
+        self.count = 0
+
+    def __call__(self, load: float) -> tuple[np.ndarray, np.ndarray]:
+        """Omega^2 (sorted) and the ratios, shape (directions, modes); NaN off the real axis."""
+        self.count += 1
+        w, left, right = eig(self.model.stiffness - load * self.model.load, left=True,
+                             right=True)
+        order = np.argsort(w.real)
+        w, left, right = w[order], left[:, order], right[:, order]
+        scale = np.max(np.abs(w))
+        if np.any(np.abs(w.imag) > 1e-8 * scale):
+            return w.real, np.full((len(self.matrices), w.size), np.nan)
+        left, right = left.real, right.real
+        norm = np.einsum('ik,ik->k', left, right)
+        ratios = np.array([np.einsum('ik,ij,jk->k', left, d, right) / norm
+                           for d in self.matrices])
+        return w.real, ratios
+
+
+def vanishing_damping_limit(column: Column, settings: ModelSettings = ModelSettings(),
+                            directions: Sequence[str] = _DAMPING) -> DampingLimit:
+    """The first critical load of ``column`` as its damping tends to zero.
+
+    The column's own damping is ignored: the limit is of eps D with eps -> 0+, D a
+    combination with non-negative weights of the ``directions`` (unit internal damping,
+    gamma K_bending, and unit external damping, c M), the worst such combination (module
+    docstring, step 1). With a single direction, the limit of that damping alone.
+
+    Parameters
+    ----------
+    column : Column
+        The configuration (its damping is not used).
+    settings : ModelSettings
+        Model and search range.
+    directions : sequence of str
+        Damping directions that may vanish: ``internal_damping`` and/or ``external_damping``.
+
+    Returns
+    -------
+    DampingLimit
+    """
+    directions = tuple(directions)
+    if not directions or any(name not in _DAMPING for name in directions):
+        raise ValueError(f'directions must be a non-empty subset of {_DAMPING}, '
+                         f'got {directions!r}')
+    return _limit(column, settings, directions)[0]
+
+
+def _limit(column: Column, settings: ModelSettings, directions: tuple[str, ...]
+           ) -> tuple[DampingLimit, tuple[int, int] | None]:
+    """``vanishing_damping_limit`` and, for a paradox, the direction and mode that give it."""
+    model, matrices = _direction_matrices(column, settings, directions)
+    undamped = critical_load(model, settings.p_max)
+    count = undamped.evaluations
+    end = settings.p_max if undamped.critical_load is None else undamped.critical_load
+    ratios = _Ratios(model, matrices)
+    steps = max(1, int(math.ceil(end / _LIMIT_STEP)))
+    loads = [end * k / steps for k in range(steps)]
+    if undamped.critical_load is not None:
+        loads += [end * (1.0 - a) for a in _LIMIT_APPROACH if end * (1.0 - a) > loads[-1]]
+    found = None
+    previous = None
+    for load in loads:
+        _, values = ratios(load)
+        if previous is not None:
+            changed = np.argwhere((previous[1] > 0.0) & (values < 0.0))
+            if changed.size:
+                found = (previous[0], load, changed)
+                break
+        previous = (load, values)
+    if found is None:
+        return DampingLimit(undamped.critical_load, undamped.mode, None,
+                            undamped.critical_load, count + ratios.count), None
+    a, b, changed = found
+    best = None
+    for direction, mode in changed:
+        root = brentq(lambda p: ratios(p)[1][direction, mode], a, b,
+                      xtol=_TOLERANCE * max(1.0, b) * 1e-2)
+        if best is None or root < best[0]:
+            best = (root, int(direction), int(mode))
+    return DampingLimit(best[0], State.FLUTTER, directions[best[1]], undamped.critical_load,
+                        count + ratios.count), best[1:]
+
+
+def _local_limit(column: Column, settings: ModelSettings, direction: str, mode: int,
+                 reference: float) -> tuple[float | None, int]:
+    """The load near ``reference`` where ratio r_mode of ``direction`` turns negative (the
+    secant method), with the eigenvalue problems solved; None if it strays or rises."""
+    model, matrices = _direction_matrices(column, settings, (direction,))
+    ratios = _Ratios(model, matrices)
+
+    def ratio(load: float) -> float:
+        return float(ratios(load)[1][0, mode])
+
+    a, b = reference, reference * (1.0 - 1e-5)
+    fa, fb = ratio(a), ratio(b)
+    for _ in range(12):
+        if not (math.isfinite(fa) and math.isfinite(fb)) or fa == fb:
+            break
+        c = b - fb * (b - a) / (fb - fa)
+        if abs(c - reference) > _LOCAL_BRACKET * reference:
+            break
+        if abs(c - b) <= 1e-9 * reference:
+            return (c if (fb - fa) / (b - a) < 0.0 else None), ratios.count
+        a, fa = b, fb
+        b, fb = c, ratio(c)
+    return None, ratios.count
+
+
+@dataclass(frozen=True)
+class _Axis:
+    """One free parameter of the box and its coordinate t in [0, 1]."""
+
+    name: str
+    low: float
+    high: float
+    logarithmic: bool
+
+    def value(self, t: float) -> float:
+        t = min(max(float(t), 0.0), 1.0)
+        if self.logarithmic:
+            return self.low * (self.high / self.low) ** t
+        return self.low + t * (self.high - self.low)
+
+
+def _apply(column: Column, values: Mapping[str, float]) -> Column:
+    """``column`` with the uncertain parameters set (``ParameterRanges`` semantics)."""
+    changes: dict[str, Any] = {name: values[name] for name in ('internal_damping',
+                                                               'external_damping', 'kappa')
+                               if name in values}
+    if 'mass_ratio' in values:
+        first = column.masses[0]
+        changes['masses'] = (replace(first, ratio=values['mass_ratio']),) + column.masses[1:]
+    if 'support_stiffness' in values:
+        elastic = [s.stiffness for s in column.supports if not s.rigid]
+        value = values['support_stiffness']
+        factor = None if elastic[0] == 0.0 else value / elastic[0]
+        changes['supports'] = tuple(
+            s if s.rigid else replace(s, stiffness=value if factor is None
+                                      else s.stiffness * factor)
+            for s in column.supports)
+    return replace(column, **changes)
+
+
+def _check_applicable(column: Column, ranges: ParameterRanges) -> None:
+    if ranges.mass_ratio is not None and not column.masses:
+        raise ValueError('a mass_ratio range needs a point mass on the column')
+    if ranges.support_stiffness is not None and all(s.rigid for s in column.supports):
+        raise ValueError('a support_stiffness range needs an elastic support on the column')
+
+
+def _inf(load: float | None) -> float:
+    return math.inf if load is None else load
+
+
+class _Search:
+    """The box, its evaluations and their counts."""
+
+    def __init__(self, column: Column, ranges: ParameterRanges,
+                 settings: ModelSettings) -> None:
+        self.settings = settings
+        fixed = {name: low for name, (low, high) in ranges.items() if low == high}
+        self.base = _apply(column, fixed)
+        self.fixed = fixed
+        self.axes: list[_Axis] = []
+        self.vanishing: list[str] = []
+        for name, (low, high) in ranges.items():
+            if low == high:
+                continue
+            if name in _DAMPING:
+                if low == 0.0:
+                    self.vanishing.append(name)
+                floor = max(low, high * 10.0 ** -DAMPING_DECADES, min(high, _DAMPING_FLOOR))
+                self.axes.append(_Axis(name, floor, high, floor < high))
+            else:
+                self.axes.append(_Axis(name, low, high, False))
+        # The whole damping can vanish only if every damping the box does not vary is zero.
+        others = [name for name in _DAMPING if name not in self.vanishing]
+        if any(getattr(self.base, name) > 0.0 and not any(a.name == name for a in self.axes)
+               for name in others) or any(a.name in others for a in self.axes):
+            self.vanishing = []
+        self.searches = 0
+        self.evaluations = 0
+
+    def values(self, t: Sequence[float]) -> dict[str, float]:
+        return {axis.name: axis.value(x) for axis, x in zip(self.axes, t)}
+
+    def model(self, values: Mapping[str, float]) -> StructuralModel:
+        column = _apply(self.base, values)
+        return build_model(column, self.settings.elements, self.settings.modes)
+
+    def full(self, values: Mapping[str, float]) -> tuple[float, State | None]:
+        result = critical_load(self.model(values), self.settings.p_max)
+        self.searches += 1
+        self.evaluations += result.evaluations
+        return _inf(result.critical_load), result.mode
+
+    def local(self, values: Mapping[str, float], reference: float,
+              mode: State | None) -> float:
+        """The onset near ``reference`` (the same kind of instability), or a full search."""
+        model = self.model(values)
+        if mode is State.DIVERGENCE:
+            loads = model.divergence_loads()
+            self.evaluations += 1
+            near = [p for p in loads if abs(p - reference) <= _LOCAL_BRACKET * reference]
+            if near:
+                return float(min(near, key=lambda p: abs(p - reference)))
+        elif mode is State.FLUTTER and model.damped:
+            root = self._growth_root(model, reference)
+            if root is not None:
+                return root
+        result = critical_load(model, self.settings.p_max)
+        self.searches += 1
+        self.evaluations += result.evaluations
+        return _inf(result.critical_load)
+
+    def _growth_root(self, model: StructuralModel, reference: float) -> float | None:
+        """The load near ``reference`` where the largest growth rate crosses zero upwards:
+        the secant method from two loads beside it; None if it strays or does not rise."""
+        def growth(load: float) -> float:
+            self.evaluations += 1
+            return float(model.exponents(np.array([load]))[0].real.max())
+
+        a, b = reference, reference * (1.0 + 1e-5)
+        ga, gb = growth(a), growth(b)
+        for _ in range(12):
+            if gb == ga:
+                return None
+            c = b - gb * (b - a) / (gb - ga)
+            if abs(c - reference) > _LOCAL_BRACKET * reference:
+                return None
+            if abs(c - b) <= 1e-9 * reference:
+                return c if (gb - ga) / (b - a) > 0.0 else None
+            a, ga = b, gb
+            b, gb = c, growth(c)
+        return None
+
+
+def _scan_points(count: int, points: int | None) -> np.ndarray:
+    if count == 0:
+        return np.zeros((1, 0))
+    per_axis = points if points is not None else (_POINTS_ONE if count == 1 else _POINTS_MANY)
+    if per_axis < 2:
+        raise ValueError(f'points must be an integer >= 2, got {points!r}')
+    axis = np.linspace(0.0, 1.0, per_axis)
+    grid = np.stack(np.meshgrid(*[axis] * count, indexing='ij'), axis=-1).reshape(-1, count)
+    if points is None and count > 1:
+        grid = np.vstack([grid, np.full((1, count), 0.5)])
+    return grid
+
+
+def _refine(objective: Callable[[np.ndarray], float], start: np.ndarray) -> np.ndarray:
+    """Bounded local minimum of ``objective`` on [0, 1]^d from ``start``."""
+    result = minimize(objective, start, method='L-BFGS-B', bounds=[(0.0, 1.0)] * start.size,
+                      options={'eps': 1e-4, 'maxiter': 30, 'ftol': 1e-9, 'gtol': 1e-7})
+    return np.clip(result.x, 0.0, 1.0)
+
+
+def _limit_text(direction: str, vanishing: Sequence[str]) -> str:
+    others = [name for name in vanishing if name != direction]
+    if not others:
+        return f'{direction} -> 0+'
+    return f'{direction} -> 0+ with {others[0]} / {direction} -> 0'
+
+
+def worst_case(column: Column, ranges: ParameterRanges | Mapping[str, Any],
+               settings: ModelSettings = ModelSettings(), *,
+               points: int | None = None) -> WorstCase:
+    """The smallest first critical load of ``column`` over a box of parameters.
+
+    Parameters
+    ----------
+    column : Column
+        The nominal configuration; the box replaces the parameters it names.
+    ranges : ParameterRanges or mapping
+        The box (a mapping is read by ``ranges_from``). An interval with lo == hi fixes the
+        parameter at that value.
+    settings : ModelSettings
+        Model and search range (p_max).
+    points : int, optional
+        Scan points per parameter (>= 2); by default 5 for one parameter, 2 per parameter
+        and the centre for several.
+
+    Returns
+    -------
+    WorstCase
+    """
+    if not isinstance(ranges, ParameterRanges):
+        ranges = ranges_from(ranges)
+    if not isinstance(column, Column):
+        raise ValueError(f'column must be a Column, got {column!r}')
+    _check_applicable(column, ranges)
+    return _worst_case(column, ranges, settings, column, points)
+
+
+def _worst_case(column: Column, ranges: ParameterRanges, settings: ModelSettings,
+                nominal_column: Column, points: int | None) -> WorstCase:
+    search = _Search(column, ranges, settings)
+    nominal = critical_load(build_model(nominal_column, settings.elements, settings.modes),
+                            settings.p_max)
+    search.searches += 1
+    search.evaluations += nominal.evaluations
+    axes = search.axes
+    # Candidates: (load, mode, t or None, limit text or None).
+    candidates: list[tuple[float, State | None, dict[str, float], str | None]] = []
+    scanned: list[tuple[float, State | None, np.ndarray]] = []
+    for t in _scan_points(len(axes), points):
+        load, mode = search.full(search.values(t))
+        scanned.append((load, mode, t))
+        candidates.append((load, mode, search.values(t), None))
+
+    def with_fixed(values: dict[str, float]) -> dict[str, float]:
+        return {**search.fixed, **values}
+
+    if search.vanishing:
+        rest = [i for i, axis in enumerate(axes) if axis.name not in _DAMPING]
+        candidates.extend(_limit_candidates(search, scanned, rest))
+    scanned.sort(key=lambda item: item[0])
+    starts = [scanned[0]]
+    other = next((s for s in scanned[1:] if s[1] is not scanned[0][1]), None)
+    if other is not None and math.isfinite(other[0]):
+        starts.append(other)
+    if axes:
+        for load, mode, t in starts:
+            if not math.isfinite(load):
+                continue
+            cache: dict[tuple[float, ...], float] = {}
+
+            cache[tuple(t)] = load
+
+            def objective(x: np.ndarray, mode=mode, cache=cache) -> float:
+                key = tuple(np.round(x, 12))
+                if key not in cache:
+                    # The onset found nearest (in the box's coordinates) predicts this one.
+                    near = min(cache, key=lambda k: sum((a - b) ** 2 for a, b in zip(k, key)))
+                    cache[key] = search.local(search.values(x), cache[near], mode)
+                return cache[key]
+
+            best = _refine(objective, np.array(t, dtype=float))
+            if np.allclose(best, t):
+                continue
+            value, found = search.full(search.values(best))
+            candidates.append((value, found, search.values(best), None))
+    load, mode, at, limit = min(candidates, key=lambda c: (c[0], c[3] is None))
+    at = with_fixed(at)
+    at = {name: float(at[name]) for name in NAMES if name in at}
+    return WorstCase(None if math.isinf(load) else float(load), mode if math.isfinite(load)
+                     else None, at, limit, nominal.critical_load, nominal.mode,
+                     search.searches, search.evaluations)
+
+
+def _limit_candidates(search: _Search, scanned: list, rest: list[int]
+                      ) -> list[tuple[float, State | None, dict[str, float], str | None]]:
+    """The small-damping limit at the scanned values of the other parameters, refined."""
+    settings = search.settings
+    rest_axes = [search.axes[i] for i in rest]
+    directions = tuple(search.vanishing)
+
+    def column_at(x: Sequence[float]) -> Column:
+        return _apply(search.base, {axis.name: axis.value(v) for axis, v in zip(rest_axes, x)})
+
+    def limit_at(x: Sequence[float]) -> tuple[DampingLimit, tuple[int, int] | None]:
+        result = _limit(column_at(x), settings, directions)
+        search.searches += 1
+        search.evaluations += result[0].evaluations
+        return result
+
+    seen: dict[tuple[float, ...], tuple[DampingLimit, tuple[int, int] | None]] = {}
+    for _, _, t in scanned:
+        key = tuple(float(t[i]) for i in rest)
+        if key not in seen:
+            seen[key] = limit_at(key)
+    if rest:
+        key, (best, detail) = min(seen.items(), key=lambda item: _inf(item[1][0].critical_load))
+        if best.critical_load is not None:
+            cache = {key: best.critical_load}
+
+            def objective(x: np.ndarray) -> float:
+                k = tuple(np.round(x, 12))
+                if k not in cache:
+                    near = min(cache, key=lambda c: sum((a - b) ** 2 for a, b in zip(c, k)))
+                    if detail is None:
+                        # No damping lowers it here: the undamped critical load, whose point
+                        # the full limit at the end examines again.
+                        value = search.full({**dict(zip((a.name for a in rest_axes), map(
+                            float, (a.value(v) for a, v in zip(rest_axes, k))))), **{
+                            name: 0.0 for name in directions}})[0]
+                    else:
+                        value, count = _local_limit(column_at(k), settings,
+                                                    directions[detail[0]], detail[1],
+                                                    cache[near])
+                        search.evaluations += count
+                        if value is None:
+                            value = _inf(limit_at(k)[0].critical_load)
+                    cache[k] = value
+                return cache[k]
+
+            refined = tuple(float(v) for v in _refine(objective, np.array(key)))
+            if refined not in seen:
+                seen[refined] = limit_at(refined)
+    out = []
+    for key, (result, _) in seen.items():
+        values = {axis.name: axis.value(v) for axis, v in zip(rest_axes, key)}
+        values.update({name: 0.0 for name in directions})
+        text = _limit_text(result.direction, directions) if result.paradox else None
+        out.append((_inf(result.critical_load), result.mode, values, text))
+    return out
+
+
+# Physical ranges of a Vehicle, SI: (attribute of PhysicalRanges, its unit, Vehicle field).
+_PHYSICAL = (('internal_damping_time', 's', 'retardation_time'),
+             ('external_damping', 'N s/m^2', 'external_damping'),
+             ('foundation_stiffness', 'N/m^2', 'foundation_stiffness'),
+             ('support_stiffness', 'N/m', 'support_stiffness'),
+             ('payload_mass', 'kg', 'payload_mass'))
+
+
+@dataclass(frozen=True)
+class PhysicalRanges:
+    """Intervals of uncertain vehicle parameters in SI units; None: the vehicle's own value.
+
+    Attributes
+    ----------
+    internal_damping_time : (float, float) or None
+        Kelvin-Voigt retardation time E*/E of the hull, s.
+    external_damping : (float, float) or None
+        Viscous damping of the flow per unit length, N s/m^2.
+    foundation_stiffness : (float, float) or None
+        Winkler stiffness of the flow per unit length, N/m^2.
+    support_stiffness : (float, float) or None
+        Stiffness of the intermediate support, N/m.
+    payload_mass : (float, float) or None
+        Payload mass, kg.
+    """
+
+    internal_damping_time: tuple[float, float] | None = None
+    external_damping: tuple[float, float] | None = None
+    foundation_stiffness: tuple[float, float] | None = None
+    support_stiffness: tuple[float, float] | None = None
+    payload_mass: tuple[float, float] | None = None
+
+    def __post_init__(self) -> None:
+        for name, unit, _ in _PHYSICAL:
+            value = getattr(self, name)
+            if value is not None:
+                object.__setattr__(self, name, _interval(f'{name} ({unit})', value))
+
+    @property
+    def empty(self) -> bool:
+        return all(getattr(self, name) is None for name, _, _ in _PHYSICAL)
+
+
+def _scales(vehicle: Vehicle) -> dict[str, float]:
+    """Dimensionless value per SI unit of each physical range (Vehicle.column's scales)."""
+    L, EI, m = vehicle.length, vehicle.bending_stiffness, vehicle.mass_per_length
+    return {'internal_damping_time': 1.0 / vehicle.time_scale,
+            'external_damping': L ** 2 / math.sqrt(m * EI),
+            'foundation_stiffness': L ** 4 / EI,
+            'support_stiffness': L ** 3 / EI,
+            'payload_mass': 1.0 / (m * L)}
+
+
+_DIMENSIONLESS = dict(zip((name for name, _, _ in _PHYSICAL), NAMES))
+
+
+@dataclass(frozen=True)
+class VehicleWorstCase:
+    """The worst case of a vehicle over physical ranges, in newtons beside the dimensionless.
+
+    Attributes
+    ----------
+    vehicle : Vehicle
+        The nominal vehicle.
+    result : WorstCase
+        The dimensionless worst case (loads p = P L^2 / EI).
+    p_max : float
+        End of the searched load range.
+    at_si : dict
+        The worst point in SI: ``internal_damping_time`` (s), ``external_damping``
+        (N s/m^2), ``foundation_stiffness`` (N/m^2), ``support_stiffness`` (N/m),
+        ``payload_mass`` (kg), for the ranges given.
+    """
+
+    vehicle: Vehicle
+    result: WorstCase
+    p_max: float
+    at_si: dict[str, float]
+
+    @property
+    def critical_thrust_n(self) -> float:
+        """Worst-case first critical thrust, N; ``math.inf`` when stable up to p_max."""
+        if self.result.critical_load is None:
+            return math.inf
+        return self.vehicle.load_to_thrust(self.result.critical_load)
+
+    @property
+    def nominal_critical_thrust_n(self) -> float:
+        """Nominal first critical thrust, N; ``math.inf`` when stable up to p_max."""
+        if self.result.nominal_critical_load is None:
+            return math.inf
+        return self.vehicle.load_to_thrust(self.result.nominal_critical_load)
+
+    def margin(self, thrust: float) -> float:
+        """1 - thrust / worst-case critical thrust (``thrust`` in N); NaN for a NaN thrust.
+
+        With no instability up to p_max the thrust of p_max stands in for the critical
+        thrust, as for the nominal margin: a lower bound.
+        """
+        thrust = float(thrust)
+        critical = self.critical_thrust_n
+        if math.isinf(critical):
+            critical = self.vehicle.load_to_thrust(self.p_max)
+        return 1.0 - thrust / critical
+
+    def to_dict(self, thrust: float | None = None) -> dict[str, Any]:
+        """``WorstCase.to_dict`` plus ``critical_thrust_n``, ``at_si`` and ``margin`` (None
+        without a thrust)."""
+        out = self.result.to_dict()
+        out['critical_thrust_n'] = self.critical_thrust_n
+        out['at_si'] = dict(self.at_si)
+        out['margin'] = None if thrust is None else self.margin(thrust)
+        return out
+
+
+def vehicle_worst_case(vehicle: Vehicle, ranges: PhysicalRanges,
+                       settings: ModelSettings = ModelSettings(), *,
+                       points: int | None = None) -> VehicleWorstCase:
+    """The worst case of ``vehicle`` over ``ranges`` (SI), see ``worst_case``.
+
+    A payload-mass range on a vehicle without payload puts the mass at ``payload_position``,
+    a support-stiffness range on one without support puts it where the vehicle would
+    (``support_follows_payload``); a rigid support has no stiffness to vary (ValueError).
+    The nominal critical load is the vehicle's own.
+    """
+    if not isinstance(vehicle, Vehicle):
+        raise ValueError(f'vehicle must be a Vehicle, got {vehicle!r}')
+    if not isinstance(ranges, PhysicalRanges):
+        raise ValueError(f'ranges must be PhysicalRanges, got {ranges!r}')
+    if ranges.support_stiffness is not None and math.isinf(vehicle.support_stiffness):
+        raise ValueError('support_stiffness range: the vehicle\'s support is rigid')
+    scales = _scales(vehicle)
+    template = vehicle
+    # Vehicle.column() leaves out a zero payload or support; a range needs it in place.
+    if ranges.payload_mass is not None and vehicle.payload_mass == 0.0:
+        template = replace(template, payload_mass=1.0)
+    if ranges.support_stiffness is not None and vehicle.support_stiffness == 0.0:
+        template = replace(template, support_stiffness=1.0)
+    column = template.column()
+    dimensionless = {}
+    for name, _, _ in _PHYSICAL:
+        value = getattr(ranges, name)
+        if value is not None:
+            dimensionless[_DIMENSIONLESS[name]] = (value[0] * scales[name],
+                                                   value[1] * scales[name])
+    result = _worst_case(column, ParameterRanges(**dimensionless), settings,
+                         vehicle.column(), points)
+    at_si = {name: result.at[_DIMENSIONLESS[name]] / scales[name] for name, _, _ in _PHYSICAL
+             if _DIMENSIONLESS[name] in result.at}
+    return VehicleWorstCase(vehicle, result, float(settings.p_max), at_si)
+
+
+def _spec_pair(name: str, unit: str, what: str, high: float, default_max: float
+               ) -> tuple[ParameterSpec, ParameterSpec]:
+    return (ParameterSpec(f'uncertainty.{name}_min', 0.0, unit,
+                          f'Smallest {what} of the worst case (min = max: not uncertain)',
+                          0.0, high),
+            ParameterSpec(f'uncertainty.{name}_max', default_max, unit,
+                          f'Largest {what} of the worst case', 0.0, high))
+
+
+# The node's uncertainty parameters, for the one parameter table. By default only the
+# internal damping is uncertain: the vehicle's nominal value is zero (set it from
+# measurement), and any small real damping lowers the flutter thrust to about half (the
+# destabilising paradox); 1 ms covers retardation times of hull materials with loss factors
+# up to about 0.05 at the default hull's flutter frequency (about 8 Hz). The others default to
+# min = max = 0: not uncertain, the nominal values hold.
+UNCERTAINTY_PARAMETERS: tuple[ParameterSpec, ...] = (
+    *_spec_pair('internal_damping_time', 's', 'Kelvin-Voigt retardation time', 1e3, 1e-3),
+    *_spec_pair('external_damping', 'N s/m^2', 'viscous damping of the flow', 1e12, 0.0),
+    *_spec_pair('foundation_stiffness', 'N/m^2', 'Winkler stiffness of the flow', 1e15, 0.0),
+    *_spec_pair('support_stiffness', 'N/m', 'intermediate support stiffness', 1e15, 0.0),
+    *_spec_pair('payload_mass', 'kg', 'payload mass', 1e9, 0.0),
+)
+
+
+def physical_ranges_from(values: Mapping[str, Any]) -> PhysicalRanges:
+    """The SI ranges of a validated parameter set (``uncertainty.<name>_min`` / ``_max``).
+
+    A pair with min == max is not uncertain (the nominal value holds); missing names take
+    their defaults. Raises ValueError when a minimum exceeds its maximum, or a value is bad.
+    """
+    specs = {spec.name: spec for spec in UNCERTAINTY_PARAMETERS}
+    ranges: dict[str, tuple[float, float]] = {}
+    for name, unit, _ in _PHYSICAL:
+        low_name, high_name = f'uncertainty.{name}_min', f'uncertainty.{name}_max'
+        low = specs[low_name].check(values.get(low_name, specs[low_name].default))
+        high = specs[high_name].check(values.get(high_name, specs[high_name].default))
+        if low > high:
+            raise ValueError(f'{low_name} = {low!r} {unit} exceeds {high_name} = {high!r} {unit}')
+        if low < high:
+            ranges[name] = (low, high)
+    return PhysicalRanges(**ranges)
