@@ -488,14 +488,17 @@ class _Search:
         return None
 
 
-def _scan_points(count: int, points: int | None) -> np.ndarray:
+def _scan_points(count: int, points: int | None, limited: Sequence[bool]) -> np.ndarray:
+    """Scan coordinates in [0, 1]^count; the floor (0) of an axis whose damping may vanish
+    is left out, since the small-damping limit stands in for it there."""
     if count == 0:
         return np.zeros((1, 0))
     per_axis = points if points is not None else (_POINTS_ONE if count == 1 else _POINTS_MANY)
-    if per_axis < 2:
+    if isinstance(per_axis, bool) or not isinstance(per_axis, int) or per_axis < 2:
         raise ValueError(f'points must be an integer >= 2, got {points!r}')
     axis = np.linspace(0.0, 1.0, per_axis)
-    grid = np.stack(np.meshgrid(*[axis] * count, indexing='ij'), axis=-1).reshape(-1, count)
+    grids = [axis[1:] if skip else axis for skip in limited]
+    grid = np.stack(np.meshgrid(*grids, indexing='ij'), axis=-1).reshape(-1, count)
     if points is None and count > 1:
         grid = np.vstack([grid, np.full((1, count), 0.5)])
     return grid
@@ -556,7 +559,8 @@ def _worst_case(column: Column, ranges: ParameterRanges, settings: ModelSettings
     # Candidates: (load, mode, t or None, limit text or None).
     candidates: list[tuple[float, State | None, dict[str, float], str | None]] = []
     scanned: list[tuple[float, State | None, np.ndarray]] = []
-    for t in _scan_points(len(axes), points):
+    limited = [axis.name in search.vanishing for axis in axes]
+    for t in _scan_points(len(axes), points, limited):
         load, mode = search.full(search.values(t))
         scanned.append((load, mode, t))
         candidates.append((load, mode, search.values(t), None))
@@ -572,13 +576,20 @@ def _worst_case(column: Column, ranges: ParameterRanges, settings: ModelSettings
     other = next((s for s in scanned[1:] if s[1] is not scanned[0][1]), None)
     if other is not None and math.isfinite(other[0]):
         starts.append(other)
+    limits = {tuple(sorted((k, v) for k, v in c[2].items() if k not in _DAMPING)): c[0]
+              for c in candidates if c[3] is not None}
     if axes:
         for load, mode, t in starts:
             if not math.isfinite(load):
                 continue
-            cache: dict[tuple[float, ...], float] = {}
-
-            cache[tuple(t)] = load
+            # Not below the limit at the same other values (to the search's tolerance):
+            # the critical load near the start falls towards that limit as the damping
+            # vanishes, and the limit's own refinement follows it across the others.
+            rest_key = tuple(sorted((k, v) for k, v in search.values(t).items()
+                                    if k not in _DAMPING))
+            if limits.get(rest_key, math.inf) <= load * (1.0 + 10.0 * _TOLERANCE):
+                continue
+            cache: dict[tuple[float, ...], float] = {tuple(t): load}
 
             def objective(x: np.ndarray, mode=mode, cache=cache) -> float:
                 key = tuple(np.round(x, 12))

@@ -41,13 +41,17 @@ BOXES = (
 
 
 def _median_ms(run: Callable[[], object], reps: int) -> tuple[float, float, object]:
-    samples = []
+    """Median wall time and median CPU time of this process (ms), and the last result.
+
+    On a shared machine the CPU time leaves out the waits for other processes."""
+    wall, cpu = [], []
     result = None
     for _ in range(reps):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         result = run()
-        samples.append(time.perf_counter() - start)
-    return 1e3 * statistics.median(samples), 1e3 * min(samples), result
+        wall.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
+    return 1e3 * statistics.median(wall), 1e3 * statistics.median(cpu), result
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -70,19 +74,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(f'- Vehicle: params.DEFAULTS; reduced model r = {SETTINGS.modes}, '
           f'N = {SETTINGS.elements}, p_max = {SETTINGS.p_max:g}; {reps} repetitions each')
     print()
-    print('| case | median ms | min ms | searches | eigenvalue evaluations | worst kN | '
+    print('| case | median ms | median CPU ms | searches | eigenvalue evaluations | worst kN | '
           'nominal kN | limit |')
     print('|---|---:|---:|---:|---:|---:|---:|---|')
-    median, fastest, result = _median_ms(nominal, reps)
-    print(f'| nominal: rebuild + first critical load | {median:.2f} | {fastest:.2f} | 1 | '
+    median, cpu, result = _median_ms(nominal, reps)
+    print(f'| nominal: rebuild + first critical load | {median:.2f} | {cpu:.2f} | 1 | '
           f'{result.evaluations} | - | {vehicle.load_to_thrust(result.critical_load) / 1e3:.1f}'
           f' | - |')
     status = 0
     two = []
     for name, ranges in BOXES:
-        median, fastest, worst = _median_ms(
+        median, cpu, worst = _median_ms(
             lambda ranges=ranges: vehicle_worst_case(vehicle, ranges, SETTINGS), reps)
-        print(f'| {name} | {median:.1f} | {fastest:.1f} | {worst.result.searches} | '
+        print(f'| {name} | {median:.1f} | {cpu:.1f} | {worst.result.searches} | '
               f'{worst.result.evaluations} | {worst.critical_thrust_n / 1e3:.1f} | '
               f'{worst.nominal_critical_thrust_n / 1e3:.1f} | {worst.result.limit or "-"} |')
         if 'alone' not in name:
