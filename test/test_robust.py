@@ -1,0 +1,320 @@
+"""The worst first critical load over a box of uncertain parameters (beck_monitor.robust).
+
+References: the published destabilising paradox of Beck's column (shared/REFERENCE.md),
+the engine's own damped search at small damping (independent of the perturbation argument
+behind the limit), and brute-force grids over each box (log-spaced in damping down to 1e-6).
+"""
+
+import dataclasses
+import itertools
+import json
+import math
+
+import numpy as np
+import pytest
+
+from beck_monitor import params, strict_json
+from beck_monitor.column import Column, PointMass, Support
+from beck_monitor.model import build_model
+from beck_monitor.robust import (NAMES, ParameterRanges, PhysicalRanges, physical_ranges_from,
+                                 ranges_from, UNCERTAINTY_PARAMETERS, vanishing_damping_limit,
+                                 vehicle_worst_case, worst_case)
+from beck_monitor.settings import ModelSettings
+from beck_monitor.stability import critical_load, State
+
+BARE = Column()
+TIP_MASS = Column(masses=(PointMass(1.0, 1.0),))
+SUPPORTED = Column(supports=(Support(0.7, 100.0),))
+PAYLOAD = Column(kappa=2.36, masses=(PointMass(0.5, 0.25),), supports=(Support(0.5, 39.27),))
+RIGID_TIP = Column(supports=(Support(1.0),))
+DAMPING = ('internal_damping', 'external_damping')
+
+
+def _critical(column):
+    result = critical_load(build_model(column), 150.0)
+    return (math.inf if result.critical_load is None else result.critical_load), result.mode
+
+
+def _apply(column, values):
+    """The box's parameters set on a column, written out here independently of robust."""
+    changes = {k: v for k, v in values.items() if k in ('internal_damping', 'external_damping',
+                                                        'kappa')}
+    if 'mass_ratio' in values:
+        changes['masses'] = (dataclasses.replace(column.masses[0], ratio=values['mass_ratio']),
+                             ) + column.masses[1:]
+    if 'support_stiffness' in values:
+        changes['supports'] = (dataclasses.replace(column.supports[0],
+                                                   stiffness=values['support_stiffness']),)
+    return dataclasses.replace(column, **changes)
+
+
+def _brute_force(column, ranges, count=11):
+    """Smallest first critical load on a grid: damping log-spaced from 1e-6 (and 0), the
+    others evenly spaced."""
+    axes = []
+    for name, (low, high) in ranges.items():
+        if name in DAMPING:
+            values = list(np.geomspace(max(low, 1e-6), high, count))
+            axes.append([0.0] + values if low == 0.0 else values)
+        else:
+            axes.append(list(np.linspace(low, high, count)))
+    best = (math.inf, None, None)
+    for point in itertools.product(*axes):
+        values = dict(zip(ranges, point))
+        load, mode = _critical(_apply(column, values))
+        if load < best[0]:
+            best = (load, mode, values)
+    return best
+
+
+def test_beck_column_with_vanishing_internal_damping_has_the_published_worst_case():
+    worst = worst_case(BARE, {'internal_damping': [0.0, 0.01]})
+    # REFERENCE.md: 10.94 for gamma -> 0, 20.05 undamped.
+    assert worst.critical_load == pytest.approx(10.94, abs=0.005)
+    assert worst.mode is State.FLUTTER
+    assert worst.limit == 'internal_damping -> 0+'
+    assert worst.at == {'internal_damping': 0.0}
+    assert worst.nominal_critical_load == pytest.approx(20.05, abs=0.005)
+    assert worst.nominal_mode is State.FLUTTER
+
+
+def test_corners_of_the_damping_box_miss_the_worst_case():
+    worst = worst_case(BARE, {'internal_damping': [0.0, 0.01]})
+    corners = [_critical(dataclasses.replace(BARE, internal_damping=g))[0] for g in (0.0, 0.01)]
+    # 20.05 and 10.966 (REFERENCE.md: 10.97): both above the limit the box approaches.
+    assert min(corners) == pytest.approx(10.966, abs=0.001)
+    assert min(corners) - worst.critical_load > 0.02
+
+
+@pytest.mark.parametrize('column', [BARE, TIP_MASS, SUPPORTED, PAYLOAD],
+                         ids=['bare', 'tip-mass', 'supported', 'payload'])
+@pytest.mark.parametrize('direction', DAMPING)
+def test_vanishing_damping_limit_is_the_damped_search_at_small_damping(column, direction):
+    limit = vanishing_damping_limit(column, directions=(direction,))
+    damped, mode = _critical(dataclasses.replace(column, **{direction: 1e-5}))
+    assert limit.critical_load == pytest.approx(damped, rel=3e-5)
+    assert limit.mode is mode
+    undamped, _ = _critical(column)
+    assert limit.undamped_critical_load == pytest.approx(undamped, rel=1e-9)
+    # A paradox lowers the load (a little, for external damping against a point mass).
+    if limit.paradox:
+        assert limit.direction == direction
+        assert limit.critical_load < undamped * (1.0 - 1e-5)
+    else:
+        assert limit.critical_load == limit.undamped_critical_load
+
+
+def test_external_damping_of_the_bare_column_has_no_paradox():
+    # External damping is c times the mass of the bare column: every mode is damped alike.
+    limit = vanishing_damping_limit(BARE, directions=('external_damping',))
+    assert not limit.paradox
+    assert limit.critical_load == pytest.approx(20.05, abs=0.005)
+
+
+def test_limit_over_both_dampings_is_the_worse_of_the_two():
+    both = vanishing_damping_limit(TIP_MASS)
+    each = [vanishing_damping_limit(TIP_MASS, directions=(d,)).critical_load for d in DAMPING]
+    assert both.critical_load == pytest.approx(min(each), rel=1e-12)
+
+
+BOXES = [
+    ('bare, internal x external damping', BARE,
+     {'internal_damping': (0.0, 0.01), 'external_damping': (0.0, 2.0)}),
+    ('bare, internal damping x foundation', BARE,
+     {'internal_damping': (0.0, 0.05), 'kappa': (0.0, 100.0)}),
+    ('tip mass, internal damping x mass', TIP_MASS,
+     {'internal_damping': (0.0, 0.02), 'mass_ratio': (0.5, 1.5)}),
+    ('tip mass, external damping x mass', TIP_MASS,
+     {'external_damping': (0.0, 0.5), 'mass_ratio': (0.2, 1.5)}),
+    ('supported, internal damping x support', SUPPORTED,
+     {'internal_damping': (0.0, 0.01), 'support_stiffness': (20.0, 200.0)}),
+    ('supported, damped x support', Column(supports=(Support(0.8, 100.0),)),
+     {'internal_damping': (1e-3, 0.05), 'support_stiffness': (50.0, 300.0)}),
+    ('rigid tip support, internal damping', RIGID_TIP, {'internal_damping': (0.0, 0.05)}),
+    ('fixed external damping, internal damping', dataclasses.replace(BARE, external_damping=0.1),
+     {'internal_damping': (0.0, 0.1)}),
+]
+
+
+@pytest.mark.parametrize('column, ranges', [b[1:] for b in BOXES], ids=[b[0] for b in BOXES])
+def test_worst_case_agrees_with_a_brute_force_grid(column, ranges):
+    worst = worst_case(column, {k: list(v) for k, v in ranges.items()})
+    grid_load, grid_mode, _ = _brute_force(column, ranges)
+    # Never above the grid (the damped search carries about 1e-5 of round-off at damping
+    # 1e-6), and not below what a finer grid could reach.
+    assert worst.critical_load <= grid_load * (1.0 + 5e-5)
+    assert worst.critical_load >= grid_load * (1.0 - 2e-3)
+    assert worst.mode is grid_mode
+    assert set(worst.at) == set(ranges)
+    for name, (low, high) in ranges.items():
+        assert low <= worst.at[name] <= high
+    if worst.limit is None:
+        # Attained: the engine's search at that point gives the value itself.
+        assert _critical(_apply(column, worst.at))[0] == pytest.approx(worst.critical_load,
+                                                                     rel=1e-6)
+    else:
+        # A limit: damped columns next to the point approach it from above.
+        direction = worst.limit.split()[0]
+        near = _critical(_apply(column, {**worst.at, direction: 1e-5}))[0]
+        assert near == pytest.approx(worst.critical_load, rel=3e-5)
+
+
+def test_damping_that_cannot_vanish_gives_an_attained_interior_minimum():
+    column = dataclasses.replace(BARE, external_damping=0.1)
+    worst = worst_case(column, {'internal_damping': [0.0, 0.1]})
+    assert worst.limit is None
+    assert 0.0 < worst.at['internal_damping'] < 0.1
+    # Both ends are higher: external damping alone raises the load, internal damping
+    # against a fixed external one lowers it only so far.
+    ends = [_critical(dataclasses.replace(column, internal_damping=g))[0] for g in (0.0, 0.1)]
+    assert worst.critical_load < min(ends) - 0.01
+
+
+def test_divergence_load_does_not_depend_on_damping():
+    # A rigid support at the tip diverges at the clamped-pinned Euler load 20.19
+    # (REFERENCE.md); K - p L is singular there whatever the damping.
+    worst = worst_case(RIGID_TIP, {'internal_damping': [0.0, 0.05]})
+    assert worst.mode is State.DIVERGENCE
+    assert worst.critical_load == pytest.approx(20.19, abs=0.005)
+    assert worst.critical_load == pytest.approx(worst.nominal_critical_load, rel=1e-9)
+    assert worst.limit is None
+
+
+def test_a_box_stable_up_to_p_max_reports_no_critical_load():
+    worst = worst_case(BARE, {'internal_damping': [0.0, 0.01]}, ModelSettings(p_max=5.0))
+    assert worst.critical_load is None and worst.mode is None
+    assert worst.nominal_critical_load is None
+
+
+def test_a_degenerate_interval_fixes_the_parameter():
+    worst = worst_case(BARE, {'internal_damping': [0.01, 0.01], 'kappa': [0.0, 0.0]})
+    assert worst.critical_load == pytest.approx(_critical(
+        dataclasses.replace(BARE, internal_damping=0.01))[0], rel=1e-9)
+    assert worst.limit is None
+    assert worst.at == {'internal_damping': 0.01, 'kappa': 0.0}
+
+
+def test_to_dict_has_the_documented_keys_and_is_strict_json():
+    answer = worst_case(TIP_MASS, {'internal_damping': [0.0, 0.01]}).to_dict()
+    assert set(answer) == {'critical_load', 'mode', 'at', 'limit', 'nominal_critical_load'}
+    assert answer['mode'] == 'flutter'
+    assert json.loads(strict_json.dumps(answer)) == answer
+
+
+@pytest.mark.parametrize('mapping, message', [
+    ({'gamma': [0, 1]}, "unknown uncertain parameter 'gamma'"),
+    ({'kappa': [True, 1.0]}, 'kappa bounds must be numbers'),
+    ({'kappa': [0.0, math.nan]}, 'kappa bounds must be finite'),
+    ({'kappa': [0.0, math.inf]}, 'kappa bounds must be finite'),
+    ({'mass_ratio': [1.0, 0.5]}, 'mass_ratio must have lo <= hi'),
+    ({'internal_damping': [-0.1, 0.1]}, 'internal_damping bounds must be >= 0'),
+    ({'external_damping': '0:1'}, r'external_damping must be a pair \[lo, hi\]'),
+    ({'support_stiffness': [1.0]}, r'support_stiffness must be a pair \[lo, hi\]'),
+    ({'support_stiffness': ['1', 2]}, 'support_stiffness bounds must be numbers'),
+    ([('kappa', [0, 1])], 'ranges must be a mapping'),
+])
+def test_bad_ranges_are_rejected_with_the_name(mapping, message):
+    with pytest.raises(ValueError, match=message):
+        ranges_from(mapping)
+
+
+def test_ranges_read_every_name():
+    mapping = {name: [0.0, 1.0 + i] for i, name in enumerate(NAMES)}
+    ranges = ranges_from(mapping)
+    assert ranges.to_dict() == mapping
+    assert ParameterRanges(kappa=(1, 2)).kappa == (1.0, 2.0)
+
+
+def test_ranges_need_what_they_vary():
+    with pytest.raises(ValueError, match='mass_ratio range needs a point mass'):
+        worst_case(BARE, {'mass_ratio': [0.0, 1.0]})
+    with pytest.raises(ValueError, match='support_stiffness range needs an elastic support'):
+        worst_case(RIGID_TIP, {'support_stiffness': [0.0, 1.0]})
+    with pytest.raises(ValueError, match='points must be an integer >= 2'):
+        worst_case(BARE, {'kappa': [0.0, 1.0]}, points=1)
+
+
+def test_support_range_scales_every_elastic_support_together():
+    column = Column(supports=(Support(0.4, 20.0), Support(0.8, 40.0), Support(0.6)))
+    worst = worst_case(column, {'support_stiffness': [10.0, 10.0]})
+    scaled = Column(supports=(Support(0.4, 10.0), Support(0.8, 20.0), Support(0.6)))
+    assert worst.critical_load == pytest.approx(_critical(scaled)[0], rel=1e-9)
+
+
+VEHICLE = params.vehicle_from(params.DEFAULTS)
+
+
+def test_vehicle_worst_case_is_the_column_worst_case_in_newtons():
+    physical = vehicle_worst_case(VEHICLE, PhysicalRanges(internal_damping_time=(0.0, 1e-3)))
+    gamma = 1e-3 / VEHICLE.time_scale
+    direct = worst_case(VEHICLE.column(), {'internal_damping': [0.0, gamma]})
+    assert physical.result.critical_load == pytest.approx(direct.critical_load, rel=1e-12)
+    assert physical.critical_thrust_n == pytest.approx(
+        VEHICLE.load_to_thrust(direct.critical_load), rel=1e-12)
+    nominal = _critical(VEHICLE.column())[0]
+    assert physical.nominal_critical_thrust_n == pytest.approx(VEHICLE.load_to_thrust(nominal),
+                                                               rel=1e-12)
+    # The paradox on the default vehicle: about half the nominal critical thrust.
+    assert physical.critical_thrust_n < 0.55 * physical.nominal_critical_thrust_n
+    thrust = 2.0e5
+    assert physical.margin(thrust) == pytest.approx(1.0 - thrust / physical.critical_thrust_n)
+    assert math.isnan(physical.margin(math.nan))
+    answer = physical.to_dict(thrust)
+    assert answer['critical_thrust_n'] == physical.critical_thrust_n
+    assert answer['margin'] == physical.margin(thrust)
+    assert answer['at_si'] == {'internal_damping_time': 0.0}
+    assert physical.to_dict()['margin'] is None
+
+
+def test_vehicle_ranges_in_si_map_onto_the_dimensionless_point():
+    ranges = PhysicalRanges(support_stiffness=(1e5, 3e5), payload_mass=(30.0, 120.0))
+    physical = vehicle_worst_case(VEHICLE, ranges)
+    L, EI, m = VEHICLE.length, VEHICLE.bending_stiffness, VEHICLE.mass_per_length
+    at, si = physical.result.at, physical.at_si
+    assert at['support_stiffness'] == pytest.approx(si['support_stiffness'] * L ** 3 / EI)
+    assert at['mass_ratio'] == pytest.approx(si['payload_mass'] / (m * L))
+    assert 1e5 <= si['support_stiffness'] <= 3e5 and 30.0 <= si['payload_mass'] <= 120.0
+    again = VEHICLE.with_payload(mass=si['payload_mass'])
+    again = dataclasses.replace(again, support_stiffness=si['support_stiffness'])
+    assert VEHICLE.load_to_thrust(_critical(again.column())[0]) == pytest.approx(
+        physical.critical_thrust_n, rel=1e-5)
+
+
+def test_vehicle_without_payload_or_support_takes_ranges_for_them():
+    bare = dataclasses.replace(VEHICLE, payload_mass=0.0, support_stiffness=0.0)
+    physical = vehicle_worst_case(bare, PhysicalRanges(payload_mass=(0.0, 60.0),
+                                                       support_stiffness=(0.0, 2e5)))
+    assert physical.nominal_critical_thrust_n == pytest.approx(
+        bare.load_to_thrust(_critical(bare.column())[0]), rel=1e-12)
+    assert physical.critical_thrust_n <= physical.nominal_critical_thrust_n * (1.0 + 1e-4)
+    rigid = dataclasses.replace(VEHICLE, support_stiffness=math.inf)
+    with pytest.raises(ValueError, match='rigid'):
+        vehicle_worst_case(rigid, PhysicalRanges(support_stiffness=(0.0, 1.0)))
+    with pytest.raises(ValueError, match=r'payload_mass \(kg\) bounds must be >= 0'):
+        PhysicalRanges(payload_mass=(-1.0, 1.0))
+
+
+def test_uncertainty_parameters_come_in_si_min_max_pairs():
+    names = [spec.name for spec in UNCERTAINTY_PARAMETERS]
+    assert len(set(names)) == len(names) == 10
+    assert not set(names) & set(params.SPECS)
+    for low, high in zip(UNCERTAINTY_PARAMETERS[::2], UNCERTAINTY_PARAMETERS[1::2]):
+        assert low.name.startswith('uncertainty.') and low.name.endswith('_min')
+        assert high.name == low.name[:-4] + '_max'
+        assert low.unit == high.unit and low.unit
+        assert low.check(low.default) <= high.check(high.default)
+        assert low.kind is float and high.kind is float
+
+
+def test_uncertainty_parameters_turn_into_si_ranges():
+    defaults = {spec.name: spec.default for spec in UNCERTAINTY_PARAMETERS}
+    assert physical_ranges_from(defaults) == PhysicalRanges(internal_damping_time=(0.0, 1e-3))
+    values = {**defaults, 'uncertainty.payload_mass_min': 10.0,
+              'uncertainty.payload_mass_max': 90.0,
+              'uncertainty.internal_damping_time_max': 0.0}
+    assert physical_ranges_from(values) == PhysicalRanges(payload_mass=(10.0, 90.0))
+    with pytest.raises(ValueError, match='uncertainty.external_damping_min = 5.0 N s/m\\^2 '
+                                         'exceeds uncertainty.external_damping_max'):
+        physical_ranges_from({**defaults, 'uncertainty.external_damping_min': 5.0})
+    with pytest.raises(ValueError, match='uncertainty.payload_mass_max must be a number'):
+        physical_ranges_from({**defaults, 'uncertainty.payload_mass_max': True})
