@@ -150,8 +150,8 @@ def test_worst_case_agrees_with_a_brute_force_grid(column, ranges):
         assert low <= worst.at[name] <= high
     if worst.limit is None:
         # Attained: the engine's search at that point gives the value itself.
-        assert _critical(_apply(column, worst.at))[0] == pytest.approx(worst.critical_load,
-                                                                     rel=1e-6)
+        attained = _critical(_apply(column, worst.at))[0]
+        assert attained == pytest.approx(worst.critical_load, rel=1e-6)
     else:
         # A limit: damped columns next to the point approach it from above.
         direction = worst.limit.split()[0]
