@@ -834,9 +834,10 @@ def _spec_pair(name: str, unit: str, what: str, high: float, default_max: float
 # The node's uncertainty parameters, for the one parameter table. By default only the
 # internal damping is uncertain: the vehicle's nominal value is zero (set it from
 # measurement), and any small real damping lowers the flutter thrust to about half (the
-# destabilising paradox); 1 ms covers retardation times of hull materials with loss factors
-# up to about 0.05 at the default hull's flutter frequency (about 8 Hz). The others default to
-# min = max = 0: not uncertain, the nominal values hold.
+# destabilising paradox). A retardation time tau gives a loss factor omega tau, so 1 ms
+# covers loss factors up to about 0.03 at the default hull's paradox flutter (about 5 Hz),
+# well beyond structural metals; the worst case sits at the vanishing end whatever the
+# upper one. The others default to min = max = 0: not uncertain, the nominal values hold.
 UNCERTAINTY_PARAMETERS: tuple[ParameterSpec, ...] = (
     *_spec_pair('internal_damping_time', 's', 'Kelvin-Voigt retardation time', 1e3, 1e-3),
     *_spec_pair('external_damping', 'N s/m^2', 'viscous damping of the flow', 1e12, 0.0),
