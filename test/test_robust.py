@@ -130,6 +130,8 @@ BOXES = [
      {'internal_damping': (0.0, 0.01), 'support_stiffness': (20.0, 200.0)}),
     ('supported, damped x support', Column(supports=(Support(0.8, 100.0),)),
      {'internal_damping': (1e-3, 0.05), 'support_stiffness': (50.0, 300.0)}),
+    ('tip mass damped, foundation x mass', dataclasses.replace(TIP_MASS, internal_damping=0.01),
+     {'kappa': (0.0, 50.0), 'mass_ratio': (0.5, 1.0)}),
     ('rigid tip support, internal damping', RIGID_TIP, {'internal_damping': (0.0, 0.05)}),
     ('fixed external damping, internal damping', dataclasses.replace(BARE, external_damping=0.1),
      {'internal_damping': (0.0, 0.1)}),
@@ -157,6 +159,16 @@ def test_worst_case_agrees_with_a_brute_force_grid(column, ranges):
         direction = worst.limit.split()[0]
         near = _critical(_apply(column, {**worst.at, direction: 1e-5}))[0]
         assert near == pytest.approx(worst.critical_load, rel=3e-5)
+
+
+def test_worst_case_over_all_five_parameters_is_not_above_a_grid():
+    ranges = {'internal_damping': (0.0, 0.005), 'external_damping': (0.0, 0.5),
+              'kappa': (0.0, 10.0), 'support_stiffness': (20.0, 60.0), 'mass_ratio': (0.1, 0.5)}
+    worst = worst_case(PAYLOAD, {k: list(v) for k, v in ranges.items()})
+    grid_load, grid_mode, _ = _brute_force(PAYLOAD, ranges, count=3)
+    assert grid_load * (1.0 - 2e-3) <= worst.critical_load <= grid_load * (1.0 + 5e-5)
+    assert worst.mode is grid_mode
+    assert worst.limit is not None and worst.limit.startswith('internal_damping -> 0+')
 
 
 def test_damping_that_cannot_vanish_gives_an_attained_interior_minimum():
