@@ -26,8 +26,9 @@ works in three steps:
    axes, so the limit over every way the damping can vanish is the smaller of the
    internal-only and external-only limits. Evaluated from the undamped eigenvectors alone.
 2. **Scan.** The engine's full search (``critical_load``) on a coarse grid of the box, damping
-   on a logarithmic axis from its upper end down to ``DAMPING_DECADES`` decades below it (a
-   damping range starting at zero continues below that in the limit of step 1).
+   on a logarithmic axis; a damping range starting at zero is scanned from its upper end
+   down to ``DAMPING_DECADES`` decades below it, and the limit of step 1 takes the place of
+   that floor.
 3. **Local refinement.** From the best scan points, bounded quasi-Newton steps
    (``scipy.optimize.minimize``, L-BFGS-B) on the same coordinates, each evaluation following
    the onset found there: the growth rate's root near the reference load (flutter), or the
@@ -422,7 +423,8 @@ class _Search:
             if name in _DAMPING:
                 if low == 0.0:
                     self.vanishing.append(name)
-                floor = max(low, high * 10.0 ** -DAMPING_DECADES, min(high, _DAMPING_FLOOR))
+                    low = high * 10.0 ** -DAMPING_DECADES
+                floor = max(low, min(high, _DAMPING_FLOOR))
                 self.axes.append(_Axis(name, floor, high, floor < high))
             else:
                 self.axes.append(_Axis(name, low, high, False))
@@ -502,6 +504,11 @@ def _scan_points(count: int, points: int | None, limited: Sequence[bool]) -> np.
     if points is None and count > 1:
         grid = np.vstack([grid, np.full((1, count), 0.5)])
     return grid
+
+
+def _bounded(load: float, settings: ModelSettings) -> float:
+    """A load for the optimiser: stable up to p_max counts as twice p_max, not infinity."""
+    return min(load, 2.0 * settings.p_max)
 
 
 def _refine(objective: Callable[[np.ndarray], float], start: np.ndarray) -> np.ndarray:
@@ -597,7 +604,7 @@ def _worst_case(column: Column, ranges: ParameterRanges, settings: ModelSettings
                     # The onset found nearest (in the box's coordinates) predicts this one.
                     near = min(cache, key=lambda k: sum((a - b) ** 2 for a, b in zip(k, key)))
                     cache[key] = search.local(search.values(x), cache[near], mode)
-                return cache[key]
+                return _bounded(cache[key], search.settings)
 
             best = _refine(objective, np.array(t, dtype=float))
             if np.allclose(best, t):
@@ -645,9 +652,9 @@ def _limit_candidates(search: _Search, scanned: list, rest: list[int]
                     if detail is None:
                         # No damping lowers it here: the undamped critical load, whose point
                         # the full limit at the end examines again.
-                        value = search.full({**dict(zip((a.name for a in rest_axes), map(
-                            float, (a.value(v) for a, v in zip(rest_axes, k))))), **{
-                            name: 0.0 for name in directions}})[0]
+                        values = {axis.name: axis.value(v) for axis, v in zip(rest_axes, k)}
+                        values.update({name: 0.0 for name in directions})
+                        value = search.full(values)[0]
                     else:
                         value, count = _local_limit(column_at(k), settings,
                                                     directions[detail[0]], detail[1],
@@ -656,7 +663,7 @@ def _limit_candidates(search: _Search, scanned: list, rest: list[int]
                         if value is None:
                             value = _inf(limit_at(k)[0].critical_load)
                     cache[k] = value
-                return cache[k]
+                return _bounded(cache[k], settings)
 
             refined = tuple(float(v) for v in _refine(objective, np.array(key)))
             if refined not in seen:
