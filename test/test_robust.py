@@ -9,6 +9,8 @@ import dataclasses
 import itertools
 import json
 import math
+import os
+import sys
 
 import numpy as np
 import pytest
@@ -22,12 +24,19 @@ from beck_monitor.robust import (NAMES, ParameterRanges, PhysicalRanges, physica
 from beck_monitor.settings import ModelSettings
 from beck_monitor.stability import critical_load, State
 
+sys.path.insert(0, os.path.dirname(__file__))
+from random_columns import random_column  # noqa: E402
+
 BARE = Column()
 TIP_MASS = Column(masses=(PointMass(1.0, 1.0),))
 SUPPORTED = Column(supports=(Support(0.7, 100.0),))
 PAYLOAD = Column(kappa=2.36, masses=(PointMass(0.5, 0.25),), supports=(Support(0.5, 39.27),))
 RIGID_TIP = Column(supports=(Support(1.0),))
 DAMPING = ('internal_damping', 'external_damping')
+
+
+def _inf(load):
+    return math.inf if load is None else load
 
 
 def _critical(column):
@@ -330,3 +339,21 @@ def test_uncertainty_parameters_turn_into_si_ranges():
         physical_ranges_from({**defaults, 'uncertainty.external_damping_min': 5.0})
     with pytest.raises(ValueError, match='uncertainty.payload_mass_max must be a number'):
         physical_ranges_from({**defaults, 'uncertainty.payload_mass_max': True})
+
+
+def test_worst_case_is_not_above_random_points_of_random_boxes():
+    rng = np.random.default_rng(10)
+    for _ in range(16):
+        column = random_column(rng)
+        kappa = (column.kappa, column.kappa + 20.0)
+        ranges = {'internal_damping': (0.0, 0.01), 'kappa': kappa}
+        worst = worst_case(column, {k: list(v) for k, v in ranges.items()})
+        worst_load = math.inf if worst.critical_load is None else worst.critical_load
+        # The nominal column (undamped, at the lower foundation) is a point of the box.
+        nominal = _inf(worst.nominal_critical_load)
+        assert worst_load <= nominal * (1.0 + 1e-9)
+        for _ in range(5):
+            point = {'internal_damping': 10.0 ** rng.uniform(-6.0, -2.0),
+                     'kappa': rng.uniform(*kappa)}
+            load, _ = _critical(_apply(column, point))
+            assert worst_load <= load * (1.0 + 5e-5), (column, point)
