@@ -514,7 +514,7 @@ def _bounded(load: float, settings: ModelSettings) -> float:
 def _refine(objective: Callable[[np.ndarray], float], start: np.ndarray) -> np.ndarray:
     """Bounded local minimum of ``objective`` on [0, 1]^d from ``start``."""
     result = minimize(objective, start, method='L-BFGS-B', bounds=[(0.0, 1.0)] * start.size,
-                      options={'eps': 1e-4, 'maxiter': 30, 'ftol': 1e-9, 'gtol': 1e-7})
+                      options={'eps': 1e-4, 'maxiter': 30, 'ftol': 1e-7, 'gtol': 1e-7})
     return np.clip(result.x, 0.0, 1.0)
 
 

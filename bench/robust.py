@@ -35,6 +35,8 @@ BOXES = (
      PhysicalRanges(internal_damping_time=(0.0, 1e-3), support_stiffness=(1e5, 3e5))),
     ('internal damping time [0, 1 ms] x payload mass [30, 120 kg]',
      PhysicalRanges(internal_damping_time=(0.0, 1e-3), payload_mass=(30.0, 120.0))),
+    ('internal damping time [0.1, 1 ms] x support stiffness [100, 300 kN/m]',
+     PhysicalRanges(internal_damping_time=(1e-4, 1e-3), support_stiffness=(1e5, 3e5))),
     ('internal damping time [0, 1 ms] alone (the node\'s default box)',
      PhysicalRanges(internal_damping_time=(0.0, 1e-3))),
 )
