@@ -177,7 +177,7 @@ class WorstCase:
     nominal_mode : State or None
         Its mode.
     searches : int
-        Full critical-load searches run.
+        Full critical-load searches and small-damping limits computed.
     evaluations : int
         Eigenvalue problems solved in all (a measure of the cost).
     """

@@ -75,6 +75,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     print()
     print(f'- Vehicle: params.DEFAULTS; reduced model r = {SETTINGS.modes}, '
           f'N = {SETTINGS.elements}, p_max = {SETTINGS.p_max:g}; {reps} repetitions each')
+    print('- searches: full critical-load searches and small-damping limits; eigenvalue '
+          'evaluations: every eigenvalue problem solved; CPU ms: this process only')
     print()
     print('| case | median ms | median CPU ms | searches | eigenvalue evaluations | worst kN | '
           'nominal kN | limit |')
