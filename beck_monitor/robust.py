@@ -29,11 +29,12 @@ works in three steps:
    on a logarithmic axis; a damping range starting at zero is scanned from its upper end
    down to ``DAMPING_DECADES`` decades below it, and the limit of step 1 takes the place of
    that floor.
-3. **Local refinement.** From the best scan points, bounded quasi-Newton steps
-   (``scipy.optimize.minimize``, L-BFGS-B) on the same coordinates, each evaluation following
-   the onset found there: the growth rate's root near the reference load (flutter), or the
-   nearest divergence load. The point it ends at is searched again in full, and only values
-   of full searches (or the limit of step 1) are reported.
+3. **Local refinement.** From the best scan point, and the best of another mode, bounded
+   quasi-Newton steps (``scipy.optimize.minimize``, L-BFGS-B) on the same coordinates, each
+   evaluation following the onset found nearest: the growth rate's root (flutter), the
+   divergence load, or, for the limit over the other parameters, the root of the same ratio
+   r_k. The point it ends at is searched (or its limit computed) again in full, and only
+   values of full searches and full limits are reported.
 
 Only the first critical load is minimised: the result says nothing about windows beyond it.
 """
@@ -292,7 +293,8 @@ def vanishing_damping_limit(column: Column, settings: ModelSettings = ModelSetti
     -------
     DampingLimit
     """
-    directions = tuple(directions)
+    _check_inputs(column, settings)
+    directions = tuple(directions) if not isinstance(directions, str) else (directions,)
     if not directions or any(name not in _DAMPING for name in directions):
         raise ValueError(f'directions must be a non-empty subset of {_DAMPING}, '
                          f'got {directions!r}')
@@ -393,6 +395,13 @@ def _apply(column: Column, values: Mapping[str, float]) -> Column:
                                       else s.stiffness * factor)
             for s in column.supports)
     return replace(column, **changes)
+
+
+def _check_inputs(column: Column, settings: ModelSettings) -> None:
+    if not isinstance(column, Column):
+        raise ValueError(f'column must be a Column, got {column!r}')
+    if not isinstance(settings, ModelSettings):
+        raise ValueError(f'settings must be ModelSettings, got {settings!r}')
 
 
 def _check_applicable(column: Column, ranges: ParameterRanges) -> None:
@@ -549,8 +558,7 @@ def worst_case(column: Column, ranges: ParameterRanges | Mapping[str, Any],
     """
     if not isinstance(ranges, ParameterRanges):
         ranges = ranges_from(ranges)
-    if not isinstance(column, Column):
-        raise ValueError(f'column must be a Column, got {column!r}')
+    _check_inputs(column, settings)
     _check_applicable(column, ranges)
     return _worst_case(column, ranges, settings, column, points)
 
@@ -806,6 +814,8 @@ def vehicle_worst_case(vehicle: Vehicle, ranges: PhysicalRanges,
         raise ValueError(f'vehicle must be a Vehicle, got {vehicle!r}')
     if not isinstance(ranges, PhysicalRanges):
         raise ValueError(f'ranges must be PhysicalRanges, got {ranges!r}')
+    if not isinstance(settings, ModelSettings):
+        raise ValueError(f'settings must be ModelSettings, got {settings!r}')
     if ranges.support_stiffness is not None and math.isinf(vehicle.support_stiffness):
         raise ValueError('support_stiffness range: the vehicle\'s support is rigid')
     scales = _scales(vehicle)

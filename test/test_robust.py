@@ -253,6 +253,12 @@ def test_ranges_need_what_they_vary():
         worst_case(RIGID_TIP, {'support_stiffness': [0.0, 1.0]})
     with pytest.raises(ValueError, match='points must be an integer >= 2'):
         worst_case(BARE, {'kappa': [0.0, 1.0]}, points=1)
+    with pytest.raises(ValueError, match='column must be a Column'):
+        worst_case({'kappa': 1.0}, {'kappa': [0.0, 1.0]})
+    with pytest.raises(ValueError, match='settings must be ModelSettings'):
+        worst_case(BARE, {'kappa': [0.0, 1.0]}, {'p_max': 10.0})
+    with pytest.raises(ValueError, match='directions must be a non-empty subset'):
+        vanishing_damping_limit(BARE, directions=('kappa',))
 
 
 def test_support_range_scales_every_elastic_support_together():
