@@ -56,7 +56,7 @@ from beck_monitor.settings import ModelSettings
 from beck_monitor.stability import critical_load, State
 from beck_monitor.vehicle import Vehicle
 
-__all__ = ['NAMES', 'ParameterRanges', 'ranges_from', 'WorstCase', 'worst_case',
+__all__ = ['NAMES', 'ParameterRanges', 'parse_interval', 'ranges_from', 'WorstCase', 'worst_case',
            'DampingLimit', 'vanishing_damping_limit', 'PhysicalRanges', 'VehicleWorstCase',
            'vehicle_worst_case', 'UNCERTAINTY_PARAMETERS', 'physical_ranges_from']
 
@@ -137,6 +137,21 @@ class ParameterRanges:
 
     def to_dict(self) -> dict[str, list[float]]:
         return {name: list(value) for name, value in self.items()}
+
+
+def parse_interval(name: str, text: str) -> tuple[float, float]:
+    """``LO:HI`` (a command-line range) as a validated interval of parameter ``name``.
+
+    Raises ValueError naming the parameter when the text is not two numbers 0 <= LO <= HI.
+    """
+    parts = text.split(':') if isinstance(text, str) else []
+    if len(parts) != 2:
+        raise ValueError(f'{name} range must be LO:HI, got {text!r}')
+    try:
+        pair = [float(part) for part in parts]
+    except ValueError:
+        raise ValueError(f'{name} range must be LO:HI with numbers, got {text!r}') from None
+    return _interval(name, pair)
 
 
 def ranges_from(mapping: Mapping[str, Any]) -> ParameterRanges:

@@ -18,9 +18,9 @@ import pytest
 from beck_monitor import params, strict_json
 from beck_monitor.column import Column, PointMass, Support
 from beck_monitor.model import build_model
-from beck_monitor.robust import (NAMES, ParameterRanges, PhysicalRanges, physical_ranges_from,
-                                 ranges_from, UNCERTAINTY_PARAMETERS, vanishing_damping_limit,
-                                 vehicle_worst_case, worst_case)
+from beck_monitor.robust import (NAMES, ParameterRanges, parse_interval, PhysicalRanges,
+                                 physical_ranges_from, ranges_from, UNCERTAINTY_PARAMETERS,
+                                 vanishing_damping_limit, vehicle_worst_case, worst_case)
 from beck_monitor.settings import ModelSettings
 from beck_monitor.stability import critical_load, State
 
@@ -237,6 +237,27 @@ def test_to_dict_has_the_documented_keys_and_is_strict_json():
 def test_bad_ranges_are_rejected_with_the_name(mapping, message):
     with pytest.raises(ValueError, match=message):
         ranges_from(mapping)
+
+
+@pytest.mark.parametrize('text, message', [
+    ('0.1', 'kappa range must be LO:HI'), ('0:1:2', 'kappa range must be LO:HI'),
+    ('a:1', 'kappa range must be LO:HI with numbers'), ('nan:1', 'kappa bounds must be finite'),
+    ('2:1', 'kappa must have lo <= hi'), ('-1:1', 'kappa bounds must be >= 0'),
+])
+def test_command_line_ranges_are_checked(text, message):
+    with pytest.raises(ValueError, match=message):
+        parse_interval('kappa', text)
+
+
+def test_command_line_range_reads_two_numbers():
+    assert parse_interval('internal_damping', '0:1e-2') == (0.0, 0.01)
+    assert parse_interval('kappa', ' 5 : 5 ') == (5.0, 5.0)
+
+
+def test_empty_box_is_the_nominal_column():
+    worst = worst_case(TIP_MASS, {})
+    assert worst.critical_load == worst.nominal_critical_load
+    assert worst.at == {} and worst.limit is None
 
 
 def test_ranges_read_every_name():
