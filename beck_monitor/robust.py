@@ -185,8 +185,8 @@ class WorstCase:
         for a limit, the point it is approached at (the vanishing damping at 0).
     limit : str or None
         None when the value is attained at ``at``; otherwise which limit it is, e.g.
-        ``internal_damping -> 0+``: the critical load tends to it, every damped column near
-        ``at`` has a critical load above it, and the undamped one at ``at`` its own (higher)
+        ``internal_damping -> 0+``: the critical load of the damped columns near ``at`` tends
+        to it as their damping vanishes, and the undamped one at ``at`` has its own (higher)
         value.
     nominal_critical_load : float or None
         First critical load of the column as given (None: stable up to p_max).
