@@ -385,6 +385,7 @@ class _Axis:
     low: float
     high: float
     logarithmic: bool
+    from_zero: bool = False
 
     def value(self, t: float) -> float:
         t = min(max(float(t), 0.0), 1.0)
@@ -445,11 +446,12 @@ class _Search:
             if low == high:
                 continue
             if name in _DAMPING:
-                if low == 0.0:
+                from_zero = low == 0.0
+                if from_zero:
                     self.vanishing.append(name)
                     low = high * 10.0 ** -DAMPING_DECADES
                 floor = max(low, min(high, _DAMPING_FLOOR))
-                self.axes.append(_Axis(name, floor, high, floor < high))
+                self.axes.append(_Axis(name, floor, high, floor < high, from_zero))
             else:
                 self.axes.append(_Axis(name, low, high, False))
         # The whole damping can vanish only if every damping the box does not vary is zero.
@@ -601,6 +603,15 @@ def _worst_case(column: Column, ranges: ParameterRanges, settings: ModelSettings
     if search.vanishing:
         rest = [i for i, axis in enumerate(axes) if axis.name not in _DAMPING]
         candidates.extend(_limit_candidates(search, scanned, rest))
+    else:
+        # A damping range from zero beside a damping that stays: zero itself is a column
+        # of the box like any other (no limit), which the log axis does not reach.
+        for i, axis in enumerate(axes):
+            if axis.from_zero:
+                for t in {tuple(t) for _, _, t in scanned if t[i] == 0.0}:
+                    values = {**search.values(t), axis.name: 0.0}
+                    load, mode = search.full(values)
+                    candidates.append((load, mode, values, None))
     scanned.sort(key=lambda item: item[0])
     starts = [scanned[0]]
     other = next((s for s in scanned[1:] if s[1] is not scanned[0][1]), None)

@@ -32,6 +32,9 @@ TIP_MASS = Column(masses=(PointMass(1.0, 1.0),))
 SUPPORTED = Column(supports=(Support(0.7, 100.0),))
 PAYLOAD = Column(kappa=2.36, masses=(PointMass(0.5, 0.25),), supports=(Support(0.5, 39.27),))
 RIGID_TIP = Column(supports=(Support(1.0),))
+# A mass with rotary inertia near the clamp on a stiff foundation: vanishing external damping
+# lowers its flutter load more than vanishing internal damping does.
+EXTERNAL_PARADOX = Column(kappa=92.8, masses=(PointMass(0.232, 0.94, 0.0457),))
 DAMPING = ('internal_damping', 'external_damping')
 
 
@@ -95,8 +98,8 @@ def test_corners_of_the_damping_box_miss_the_worst_case():
     assert min(corners) - worst.critical_load > 0.02
 
 
-@pytest.mark.parametrize('column', [BARE, TIP_MASS, SUPPORTED, PAYLOAD],
-                         ids=['bare', 'tip-mass', 'supported', 'payload'])
+@pytest.mark.parametrize('column', [BARE, TIP_MASS, SUPPORTED, PAYLOAD, EXTERNAL_PARADOX],
+                         ids=['bare', 'tip-mass', 'supported', 'payload', 'external-paradox'])
 @pytest.mark.parametrize('direction', DAMPING)
 def test_vanishing_damping_limit_is_the_damped_search_at_small_damping(column, direction):
     limit = vanishing_damping_limit(column, directions=(direction,))
@@ -144,6 +147,11 @@ BOXES = [
     ('rigid tip support, internal damping', RIGID_TIP, {'internal_damping': (0.0, 0.05)}),
     ('fixed external damping, internal damping', dataclasses.replace(BARE, external_damping=0.1),
      {'internal_damping': (0.0, 0.1)}),
+    ('external paradox, internal x external damping', EXTERNAL_PARADOX,
+     {'internal_damping': (0.0, 0.01), 'external_damping': (0.0, 1.0)}),
+    ('external paradox, internal damping beside a small external one',
+     dataclasses.replace(EXTERNAL_PARADOX, external_damping=1e-4),
+     {'internal_damping': (0.0, 0.01)}),
 ]
 
 
@@ -189,6 +197,19 @@ def test_damping_that_cannot_vanish_gives_an_attained_interior_minimum():
     # against a fixed external one lowers it only so far.
     ends = [_critical(dataclasses.replace(column, internal_damping=g))[0] for g in (0.0, 0.1)]
     assert worst.critical_load < min(ends) - 0.01
+
+
+def test_zero_damping_beside_a_damping_that_stays_is_a_point_of_the_box():
+    # Internal damping from zero beside a small fixed external one: at zero the column has
+    # the external paradox alone, lower than any internal damping well above the external.
+    column = dataclasses.replace(EXTERNAL_PARADOX, external_damping=1e-4)
+    worst = worst_case(column, {'internal_damping': [0.0, 0.01]})
+    assert worst.at == {'internal_damping': 0.0} and worst.limit is None
+    assert worst.critical_load == pytest.approx(_critical(column)[0], rel=1e-9)
+    external = vanishing_damping_limit(EXTERNAL_PARADOX, directions=('external_damping',))
+    internal = vanishing_damping_limit(EXTERNAL_PARADOX, directions=('internal_damping',))
+    assert worst.critical_load == pytest.approx(external.critical_load, rel=1e-3)
+    assert external.critical_load < internal.critical_load - 5.0
 
 
 def test_divergence_load_does_not_depend_on_damping():
