@@ -391,15 +391,16 @@ def test_uncertainty_parameters_turn_into_si_ranges():
 
 def test_worst_case_is_not_above_random_points_of_random_boxes():
     rng = np.random.default_rng(10)
-    for _ in range(16):
-        column = random_column(rng)
+    for case in range(16):
+        # Every other column keeps its external damping beside the internal damping's range.
+        column = random_column(rng, damped=bool(case % 2))
         kappa = (column.kappa, column.kappa + 20.0)
         ranges = {'internal_damping': (0.0, 0.01), 'kappa': kappa}
         worst = worst_case(column, {k: list(v) for k, v in ranges.items()})
         worst_load = math.inf if worst.critical_load is None else worst.critical_load
-        # The nominal column (undamped, at the lower foundation) is a point of the box.
-        nominal = _inf(worst.nominal_critical_load)
-        assert worst_load <= nominal * (1.0 + 1e-9)
+        # The nominal column (at the lower foundation) is a point of the box when undamped.
+        if not column.damped:
+            assert worst_load <= _inf(worst.nominal_critical_load) * (1.0 + 1e-9)
         for _ in range(5):
             point = {'internal_damping': 10.0 ** rng.uniform(-6.0, -2.0),
                      'kappa': rng.uniform(*kappa)}
