@@ -461,6 +461,8 @@ class _Search:
             self.vanishing = []
         self.searches = 0
         self.evaluations = 0
+        # Slope of the growth rate in p at the last onset found by a local evaluation.
+        self._slope = 0.0
 
     def values(self, t: Sequence[float]) -> dict[str, float]:
         return {axis.name: axis.value(x) for axis, x in zip(self.axes, t)}
@@ -496,21 +498,32 @@ class _Search:
 
     def _growth_root(self, model: StructuralModel, reference: float) -> float | None:
         """The load near ``reference`` where the largest growth rate crosses zero upwards:
-        the secant method from two loads beside it; None if it strays or does not rise."""
+        the secant method from ``reference`` and a Newton step with the slope of the last
+        root (the refinement's points are close together); None if it strays or does not
+        rise."""
         def growth(load: float) -> float:
             self.evaluations += 1
             return float(model.exponents(np.array([load]))[0].real.max())
 
-        a, b = reference, reference * (1.0 + 1e-5)
-        ga, gb = growth(a), growth(b)
+        a = reference
+        ga = growth(a)
+        step = -ga / self._slope if self._slope else 0.0
+        if not 1e-7 * reference <= abs(step) <= 1e-3 * reference:
+            step = math.copysign(1e-5 * reference, step if step else 1.0)
+        b = a + step
+        gb = growth(b)
         for _ in range(12):
             if gb == ga:
                 return None
             c = b - gb * (b - a) / (gb - ga)
             if abs(c - reference) > _LOCAL_BRACKET * reference:
                 return None
+            slope = (gb - ga) / (b - a)
             if abs(c - b) <= 1e-9 * reference:
-                return c if (gb - ga) / (b - a) > 0.0 else None
+                if not slope > 0.0:
+                    return None
+                self._slope = slope
+                return c
             a, ga = b, gb
             b, gb = c, growth(c)
         return None
