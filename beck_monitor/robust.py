@@ -42,8 +42,9 @@ Only the first critical load is minimised: the result says nothing about windows
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 import math
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence, TYPE_CHECKING
 
 import numpy as np
 from scipy.linalg import eig
@@ -51,14 +52,17 @@ from scipy.optimize import brentq, minimize
 
 from beck_monitor.column import Column
 from beck_monitor.model import build_model, StructuralModel
-from beck_monitor.params import ParameterSpec
 from beck_monitor.settings import ModelSettings
 from beck_monitor.stability import critical_load, State
 from beck_monitor.vehicle import Vehicle
 
+if TYPE_CHECKING:
+    from beck_monitor.params import ParameterSpec
+
+# UNCERTAINTY_PARAMETERS is built on first use (module __getattr__), so it is not listed here.
 __all__ = ['NAMES', 'ParameterRanges', 'parse_interval', 'ranges_from', 'WorstCase', 'worst_case',
            'DampingLimit', 'vanishing_damping_limit', 'PhysicalRanges', 'VehicleWorstCase',
-           'vehicle_worst_case', 'UNCERTAINTY_PARAMETERS', 'physical_ranges_from']
+           'vehicle_worst_case', 'physical_ranges_from']
 
 # The uncertain parameters, by their names in batch lines and JSON (dimensionless, as Column).
 NAMES = ('internal_damping', 'external_damping', 'kappa', 'support_stiffness', 'mass_ratio')
@@ -878,29 +882,47 @@ def vehicle_worst_case(vehicle: Vehicle, ranges: PhysicalRanges,
     return VehicleWorstCase(vehicle, result, float(settings.p_max), at_si)
 
 
-def _spec_pair(name: str, unit: str, what: str, high: float, default_max: float
-               ) -> tuple[ParameterSpec, ParameterSpec]:
-    return (ParameterSpec(f'uncertainty.{name}_min', 0.0, unit,
-                          f'Smallest {what} of the worst case (min = max: not uncertain)',
-                          0.0, high),
-            ParameterSpec(f'uncertainty.{name}_max', default_max, unit,
-                          f'Largest {what} of the worst case', 0.0, high))
-
-
-# The node's uncertainty parameters, for the one parameter table. By default only the
-# internal damping is uncertain: the vehicle's nominal value is zero (set it from
-# measurement), and any small real damping lowers the flutter thrust to about half (the
-# destabilising paradox). A retardation time tau gives a loss factor omega tau, so 1 ms
-# covers loss factors up to about 0.03 at the default hull's paradox flutter (about 5 Hz),
-# well beyond structural metals; the worst case sits at the vanishing end whatever the
-# upper one. The others default to min = max = 0: not uncertain, the nominal values hold.
-UNCERTAINTY_PARAMETERS: tuple[ParameterSpec, ...] = (
-    *_spec_pair('internal_damping_time', 's', 'Kelvin-Voigt retardation time', 1e3, 1e-3),
-    *_spec_pair('external_damping', 'N s/m^2', 'viscous damping of the flow', 1e12, 0.0),
-    *_spec_pair('foundation_stiffness', 'N/m^2', 'Winkler stiffness of the flow', 1e15, 0.0),
-    *_spec_pair('support_stiffness', 'N/m', 'intermediate support stiffness', 1e15, 0.0),
-    *_spec_pair('payload_mass', 'kg', 'payload mass', 1e9, 0.0),
+# The node's uncertainty parameters (UNCERTAINTY_PARAMETERS), for the one parameter table: by
+# name, unit, what it bounds, the largest value allowed and the default of the maximum (every
+# minimum defaults to 0). By default only the internal damping is uncertain: the vehicle's
+# nominal value is zero (set it from measurement), and any small real damping lowers the
+# flutter thrust to about half (the destabilising paradox). A retardation time tau gives a
+# loss factor omega tau, so 1 ms covers loss factors up to about 0.03 at the default hull's
+# paradox flutter (about 5 Hz), well beyond structural metals; the worst case sits at the
+# vanishing end whatever the upper one. The others default to min = max = 0: not uncertain,
+# the nominal values hold.
+_UNCERTAINTY = (
+    ('internal_damping_time', 's', 'Kelvin-Voigt retardation time', 1e3, 1e-3),
+    ('external_damping', 'N s/m^2', 'viscous damping of the flow', 1e12, 0.0),
+    ('foundation_stiffness', 'N/m^2', 'Winkler stiffness of the flow', 1e15, 0.0),
+    ('support_stiffness', 'N/m', 'intermediate support stiffness', 1e15, 0.0),
+    ('payload_mass', 'kg', 'payload mass', 1e9, 0.0),
 )
+
+
+@lru_cache(maxsize=1)
+def _uncertainty_parameters() -> tuple[ParameterSpec, ...]:
+    # The parameter table in params takes these specs, so params imports this module; the
+    # import of ParameterSpec waits until the specs are first asked for, which works in
+    # either import order.
+    from beck_monitor.params import ParameterSpec
+
+    specs = []
+    for name, unit, what, high, default_max in _UNCERTAINTY:
+        specs.append(ParameterSpec(
+            f'uncertainty.{name}_min', 0.0, unit,
+            f'Smallest {what} of the worst case (min = max: not uncertain)', 0.0, high))
+        specs.append(ParameterSpec(f'uncertainty.{name}_max', default_max, unit,
+                                   f'Largest {what} of the worst case', 0.0, high))
+    return tuple(specs)
+
+
+def __getattr__(name: str) -> Any:
+    """``UNCERTAINTY_PARAMETERS``: the ParameterSpec pairs ``uncertainty.<name>_min`` /
+    ``_max`` (SI) of the node's worst case, built on first use (see above)."""
+    if name == 'UNCERTAINTY_PARAMETERS':
+        return _uncertainty_parameters()
+    raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
 
 
 def physical_ranges_from(values: Mapping[str, Any]) -> PhysicalRanges:
@@ -909,7 +931,7 @@ def physical_ranges_from(values: Mapping[str, Any]) -> PhysicalRanges:
     A pair with min == max is not uncertain (the nominal value holds); missing names take
     their defaults. Raises ValueError when a minimum exceeds its maximum, or a value is bad.
     """
-    specs = {spec.name: spec for spec in UNCERTAINTY_PARAMETERS}
+    specs = {spec.name: spec for spec in _uncertainty_parameters()}
     ranges: dict[str, tuple[float, float]] = {}
     for name, unit, _ in _PHYSICAL:
         low_name, high_name = f'uncertainty.{name}_min', f'uncertainty.{name}_max'
