@@ -188,6 +188,20 @@ def test_worst_case_over_all_five_parameters_is_not_above_a_grid():
     assert worst.limit is not None and worst.limit.startswith('internal_damping -> 0+')
 
 
+def test_a_sharp_minimum_between_scan_points_is_found():
+    # A support at xi = 0.78 tuned so that the first two frequencies nearly meet: a small
+    # follower load merges them, a narrow dip of the flutter load to about 0.82 near
+    # s = 262 (the full model agrees), far from every scan point.
+    column = Column(supports=(Support(0.78, 200.0),))
+    worst = worst_case(column, {'support_stiffness': [50.0, 400.0]})
+    dense = min(_critical(_apply(column, {'support_stiffness': s}))[0]
+                for s in np.arange(50.0, 400.0 + 1e-9, 2.5))
+    assert worst.critical_load <= dense * (1.0 + 1e-6)
+    assert worst.critical_load == pytest.approx(0.8167, abs=5e-4)
+    assert 255.0 < worst.at['support_stiffness'] < 270.0
+    assert worst.mode is State.FLUTTER
+
+
 def test_damping_that_cannot_vanish_gives_an_attained_interior_minimum():
     column = dataclasses.replace(BARE, external_damping=0.1)
     worst = worst_case(column, {'internal_damping': [0.0, 0.1]})
