@@ -19,16 +19,17 @@ works in three steps:
    matrices are). So the column is stable for all small enough eps exactly while every ratio
    r_k(p) = v_k^T D u_k / v_k^T u_k is positive, and the limit of the critical load is the
    first load where one of them changes sign (or the undamped critical load, if that comes
-   first). Near a coalescence v^T u -> 0, so unless D is proportional to the mass one ratio of
-   the merging pair runs to -infinity and the limit lies strictly below the undamped flutter
-   load. The damping of the box is gamma D_i + c D_e; the ratio is linear in (gamma, c), and a
-   linear form is smallest over the quarter plane of damping directions on one of its two
-   axes, so the limit over every way the damping can vanish is the smaller of the
-   internal-only and external-only limits. Evaluated from the undamped eigenvectors alone.
+   first). Near a coalescence v^T u -> 0, so unless v^T D u vanishes there too (D proportional
+   to the mass, for one) a ratio of the merging pair runs to -infinity and the limit lies
+   strictly below the undamped flutter load. The damping of the box is gamma D_i + c D_e;
+   the ratio is linear in (gamma, c), and a linear form is smallest over the quarter plane
+   of damping directions on one of its two axes, so the limit over every way the damping
+   can vanish is the smaller of the internal-only and external-only limits. Evaluated from
+   the undamped eigenvectors alone.
 2. **Scan.** The engine's full search (``critical_load``) on a coarse grid of the box, damping
    on a logarithmic axis; a damping range starting at zero is scanned from its upper end
    down to ``DAMPING_DECADES`` decades below it, and the limit of step 1 takes the place of
-   that floor.
+   that floor; beside a damping that stays (no limit), zero itself is searched as a point.
 3. **Local refinement.** From the best scan point, and the best of another mode, bounded
    quasi-Newton steps (``scipy.optimize.minimize``, L-BFGS-B) on the same coordinates, each
    evaluation following the onset found nearest: the growth rate's root (flutter), the
@@ -539,7 +540,7 @@ def _scan_points(count: int, points: int | None, limited: Sequence[bool]) -> np.
     if count == 0:
         return np.zeros((1, 0))
     per_axis = points if points is not None else (_POINTS_ONE if count == 1 else _POINTS_MANY)
-    if isinstance(per_axis, bool) or not isinstance(per_axis, int) or per_axis < 2:
+    if isinstance(per_axis, bool) or not isinstance(per_axis, (int, np.integer)) or per_axis < 2:
         raise ValueError(f'points must be an integer >= 2, got {points!r}')
     axis = np.linspace(0.0, 1.0, per_axis)
     grids = [axis[1:] if skip else axis for skip in limited]
