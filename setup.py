@@ -12,11 +12,12 @@ setup(
         ('share/' + package_name + '/config', ['config/monitor.yaml']),
     ],
     python_requires='>=3.10',
-    install_requires=['setuptools', 'numpy', 'scipy', 'PyYAML'],
+    install_requires=['setuptools', 'numpy', 'scipy', 'PyYAML', 'tqdm', 'threadpoolctl'],
     extras_require={
         'test': [
             'pytest',
             'flake8',
+            'hypothesis',
             # test/test_package_layout.py builds the package with colcon, as a ROS user would.
             'colcon-core',
             'colcon-ros',
