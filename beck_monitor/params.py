@@ -10,6 +10,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 from pathlib import Path
+import re
+import sys
 from typing import Any, Mapping
 
 from beck_monitor.settings import (DEFAULT_ELEMENTS, DEFAULT_MODES, DEFAULT_P_MAX,
@@ -166,35 +168,167 @@ def _flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
     return flat
 
 
+# rcl_yaml_param_parser's scalars (parse.c, get_value): a quoted scalar is a string; a plain
+# one is a boolean if it is one of these words, else an integer if strtol(base 0) reads all of
+# it without overflow, else a double if strtod does (or .inf/.nan), else a string. YAML 1.1
+# resolvers differ: PyYAML reads 1.0e12 as a string and 'on' as true in any case.
+_ROS_TRUE = frozenset('Y y yes Yes YES true True TRUE on On ON'.split())
+_ROS_FALSE = frozenset('N n no No NO false False FALSE off Off OFF'.split())
+_ROS_INTEGER = re.compile(r'[+-]?(?:0[xX][0-9a-fA-F]+|0[0-7]*|[1-9][0-9]*)')
+_ROS_DECIMAL = re.compile(r'[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?')
+_ROS_HEX_FLOAT = re.compile(
+    r'[+-]?0[xX](?:[0-9a-fA-F]+\.?[0-9a-fA-F]*|\.[0-9a-fA-F]+)(?:[pP][+-]?[0-9]+)?')
+_ROS_SPECIAL = re.compile(r'[+-]?(?:inf|infinity|nan(?:\([0-9A-Za-z_]*\))?)', re.IGNORECASE)
+_ROS_YAML_SPECIAL = {'.nan': math.nan, '.NaN': math.nan, '.NAN': math.nan}
+_ROS_YAML_SPECIAL.update({f'{sign}{word}': (-math.inf if sign == '-' else math.inf)
+                          for sign in ('', '+', '-') for word in ('.inf', '.Inf', '.INF')})
+_INT64 = 2 ** 63
+
+
+def _ros_scalar(text: str) -> Any:
+    """A plain (unquoted) YAML scalar as rcl_yaml_param_parser types it."""
+    if text in _ROS_TRUE:
+        return True
+    if text in _ROS_FALSE:
+        return False
+    if _ROS_INTEGER.fullmatch(text):
+        digits = text.lstrip('+-')
+        if digits[:2] in ('0x', '0X'):
+            magnitude = int(digits[2:], 16)
+        elif len(digits) > 1 and digits[0] == '0':
+            magnitude = int(digits, 8)
+        else:
+            magnitude = int(digits)
+        value = -magnitude if text.startswith('-') else magnitude
+        if -_INT64 <= value < _INT64:
+            return value
+        # strtol overflows (ERANGE): strtod reads it next.
+    if text in _ROS_YAML_SPECIAL:
+        return _ROS_YAML_SPECIAL[text]
+    if _ROS_DECIMAL.fullmatch(text) or _ROS_SPECIAL.fullmatch(text):
+        value = float(text.replace('(', ' ').split(' ')[0]) if '(' in text else float(text)
+    elif _ROS_HEX_FLOAT.fullmatch(text):
+        value = float.fromhex(text)
+    else:
+        return text
+    # strtod sets ERANGE on overflow and underflow; rcl then keeps the text as a string.
+    overflow = math.isinf(value) and not _ROS_SPECIAL.fullmatch(text)
+    underflow = abs(value) < sys.float_info.min and _nonzero_mantissa(text)
+    return text if overflow or underflow else value
+
+
+def _nonzero_mantissa(text: str) -> bool:
+    body = text.lstrip('+-')
+    if body[:2] in ('0x', '0X'):
+        mantissa = re.split('[pP]', body[2:])[0]
+    else:
+        mantissa = re.split('[eE]', body)[0]
+    return any(digit not in '0.' for digit in mantissa) and not _ROS_SPECIAL.fullmatch(text)
+
+
+def _ros_tree(node: Any, where: str) -> Any:
+    """A composed YAML node as rcl_yaml_param_parser reads it: mappings, lists, scalars."""
+    import yaml
+
+    if isinstance(node, yaml.MappingNode):
+        tree: dict[str, Any] = {}
+        for key, value in node.value:
+            if not isinstance(key, yaml.ScalarNode):
+                raise ValueError(f'{where}: a key must be a name, got {key.tag}')
+            tree[key.value] = _ros_tree(value, where)
+        return tree
+    if isinstance(node, yaml.SequenceNode):
+        return [_ros_tree(item, where) for item in node.value]
+    if node.style in ("'", '"'):
+        return node.value
+    if node.value == '':
+        line = node.start_mark.line + 1
+        raise ValueError(f'{where}: no value at line {line}')
+    return _ros_scalar(node.value)
+
+
+def _node_pattern(key: str) -> re.Pattern[str]:
+    """The fully qualified node names a section key applies to (``*`` one token, ``**`` any)."""
+    parts = []
+    for token in key.strip('/').split('/'):
+        if token == '**':
+            parts.append('(?:/[^/]+)*')
+        elif token == '*':
+            parts.append('/[^/]+')
+        else:
+            parts.append('/' + re.escape(token))
+    return re.compile(''.join(parts))
+
+
+def _sections(tree: Mapping[str, Any], prefix: str = ''
+              ) -> list[tuple[str, Mapping[str, Any]]]:
+    """(node name, ros__parameters) of every section, namespaces joined, in file order."""
+    found = []
+    for key, value in tree.items():
+        if not isinstance(value, Mapping):
+            continue
+        name = f"{prefix}/{str(key).strip('/')}"
+        if 'ros__parameters' in value:
+            found.append((name, value['ros__parameters']))
+        else:
+            found.extend(_sections(value, name))
+    return found
+
+
+def _as_declared(name: str, value: Any) -> Any:
+    """``value`` as the node declares it: an integer for a double is the double meant."""
+    spec = SPECS.get(name)
+    if spec is None:
+        return value
+    if spec.kind is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if spec.kind is int and isinstance(value, float):
+        # ROS refuses a double for an integer parameter; so does this reading.
+        raise ValueError(f'{name} must be an integer, got {value!r}')
+    return value
+
+
 def load_params_file(path: str | Path, node_name: str = NODE_NAME) -> dict[str, Any]:
     """Read a ROS 2 parameter file and return the validated parameter set of ``node_name``.
 
-    Accepts the node's own section, ``/<node_name>`` and the ``/**`` wildcard, as ROS does.
+    The file is read as ROS reads it for the node ``/<node_name>`` (rcl_yaml_param_parser's
+    types: ``1.0e12`` is a double, a quoted ``'1.0'`` a string; ``/**``, ``/**/<node_name>``,
+    ``<node_name>`` and ``/<node_name>`` sections apply, later ones over earlier ones), and an
+    integer for a double parameter is taken as the double, as the node does.
     Raises ValueError on a malformed file or a bad value.
     """
     import yaml
 
+    where = f'parameter file {str(path)!r}'
     try:
-        text = Path(path).read_text()
+        raw = Path(path).read_bytes()
     except OSError as error:
-        raise ValueError(f'cannot read parameter file {str(path)!r}: {error.strerror}') from None
+        raise ValueError(f'cannot read {where}: {error.strerror}') from None
     try:
-        document = yaml.safe_load(text)
+        text = raw.decode('utf-8')
+    except UnicodeDecodeError as error:
+        raise ValueError(f'{where} is not UTF-8 text (byte {error.start})') from None
+    try:
+        document = yaml.compose(text, Loader=yaml.SafeLoader)
     except yaml.YAMLError as error:
-        raise ValueError(f'parameter file {str(path)!r} is not valid YAML: {error}') from None
-    if not isinstance(document, Mapping):
-        raise ValueError(f'parameter file {str(path)!r} must map node names to ros__parameters')
+        problem = getattr(error, 'problem', None) or 'not valid YAML'
+        mark = getattr(error, 'problem_mark', None)
+        at = f' at line {mark.line + 1}' if mark is not None else ''
+        raise ValueError(f'{where} is not valid YAML: {problem}{at}') from None
+    except RecursionError:
+        raise ValueError(f'{where} is nested too deeply') from None
+    tree = None if document is None else _ros_tree(document, where)
+    if not isinstance(tree, Mapping):
+        raise ValueError(f'{where} must map node names to ros__parameters')
     merged: dict[str, Any] = {}
     found = False
-    for key in ('/**', node_name, '/' + node_name):
-        section = document.get(key)
-        if section is None:
+    for name, section in _sections(tree):
+        if not _node_pattern(name).fullmatch('/' + node_name):
             continue
-        if not isinstance(section, Mapping) or not isinstance(
-                section.get('ros__parameters'), Mapping):
-            raise ValueError(f'section {key!r} of {str(path)!r} has no ros__parameters mapping')
-        merged.update(_flatten(section['ros__parameters']))
+        if not isinstance(section, Mapping):
+            raise ValueError(f'section {name!r} of {where} has no ros__parameters mapping')
+        merged.update(_flatten(section))
         found = True
     if not found:
-        raise ValueError(f'parameter file {str(path)!r} has no section for {node_name!r}')
-    return validate(merged)
+        raise ValueError(f'{where} has no section for {node_name!r}')
+    return validate({name: _as_declared(name, value) for name, value in merged.items()})
