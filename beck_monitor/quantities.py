@@ -11,3 +11,13 @@ def with_prefix(value: float, unit: str, digits: int = 3) -> str:
         if abs(value) >= scale:
             return f'{value / scale:.{digits}g} {prefix}{unit}'
     return f'{value:.{digits}g} {unit}'
+
+
+def significant(value: float | None, digits: int = 6) -> str:
+    """``value`` with at most ``digits`` significant digits (exponent form when huge or tiny).
+
+    None reads 'none'; infinities and NaN read 'inf', '-inf', 'nan'.
+    """
+    if value is None:
+        return 'none'
+    return f'{value:.{digits}g}'

@@ -8,140 +8,132 @@ Physical case, from the node's parameter file::
 
     query --params config/monitor.yaml --thrust 2.0e5 --payload-position 4.0 --json
 
-Batch of dimensionless cases, one JSON object a line in and out::
+Batch of dimensionless cases, one JSON object a line in and out; the case options given on the
+command line are every line's defaults, and a line's own keys win::
 
-    query --batch cases.jsonl
+    query --batch cases.jsonl --p-max 60
+
+A case is a mapping of the keys in ``CASE_KEYS``: a batch line, or the options named after
+them. One checker per key serves both, so a key added there is a flag and a batch key at once.
 """
 
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass
 import json
 import math
 import sys
-from typing import Any, Sequence
+from typing import Any, BinaryIO, Callable, Iterator, Mapping, TextIO
 
+from beck_monitor import cli
 from beck_monitor.assessment import assess
 from beck_monitor.column import Column, PointMass, Support
 from beck_monitor.model import build_model
-from beck_monitor.params import load_params_file, model_settings_from, vehicle_from
+from beck_monitor.params import load_params_file, model_settings_from, SPECS, vehicle_from
+from beck_monitor.quantities import significant
 from beck_monitor.sensitivity import column_sensitivities, sensitivities
 from beck_monitor.settings import ModelSettings
 from beck_monitor.stability import StabilityResult, stability_windows
+from beck_monitor.strict_json import dumps
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:
-        # One line naming the problem, status 2, as argparse does, without the usage block.
-        self.exit(2, f'{self.prog}: error: {message}\n')
+# -- a case: checked keys, the same for a batch line and the command line -------------------
+
+def _coefficient(value: Any, name: str) -> float:
+    return cli.number(value, name, 0.0, cli.MAX_COEFFICIENT)
 
 
-def _number(text: str, what: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'{what} {text!r} is not a number') from None
-    return value
+def _entries(value: Any, name: str, parse: Callable[[Any, str], Any]) -> tuple[Any, ...]:
+    if not isinstance(value, list):
+        raise ValueError(f'{name} must be a list of entries, got {cli._shown(value)}')
+    if len(value) > cli.MAX_ATTACHMENTS:
+        raise ValueError(f'{name}: at most {cli.MAX_ATTACHMENTS} entries, got {len(value)}')
+    return tuple(parse(entry, f'{name} {i + 1}') for i, entry in enumerate(value))
 
 
-def _mass(text: str) -> PointMass:
-    parts = text.split(':')
-    if len(parts) not in (2, 3):
-        raise argparse.ArgumentTypeError(f'--mass takes XI:RATIO[:ROTARY], got {text!r}')
-    values = [_number(part, 'mass field') for part in parts]
-    try:
-        return PointMass(*values)
-    except ValueError as error:
-        raise argparse.ArgumentTypeError(f'--mass {text}: {error}') from None
+def _mass(entry: Any, name: str) -> PointMass:
+    if not isinstance(entry, list) or len(entry) not in (2, 3):
+        raise ValueError(f'{name} must be [xi, ratio] or [xi, ratio, rotary], got '
+                         f'{cli._shown(entry)}')
+    xi = cli.number(entry[0], f'{name}: mass position xi', 0.0, 1.0)
+    ratio = cli.number(entry[1], f'{name}: mass ratio', 0.0, cli.MAX_COEFFICIENT)
+    rotary = 0.0 if len(entry) == 2 else cli.number(
+        entry[2], f'{name}: rotary inertia ratio', 0.0, cli.MAX_COEFFICIENT)
+    return PointMass(xi, ratio, rotary)
 
 
-def _support(text: str) -> Support:
-    parts = text.split(':')
-    if len(parts) != 2:
-        raise argparse.ArgumentTypeError(f'--support takes XI:STIFFNESS or XI:rigid, got {text!r}')
-    xi = _number(parts[0], 'support position')
-    stiffness: float | str = parts[1] if parts[1].strip().lower() == 'rigid' else _number(
-        parts[1], 'support stiffness')
-    try:
-        return Support(xi, stiffness)
-    except ValueError as error:
-        raise argparse.ArgumentTypeError(f'--support {text}: {error}') from None
+def _support(entry: Any, name: str) -> Support:
+    if not isinstance(entry, list) or len(entry) != 2:
+        raise ValueError(f'{name} must be [xi, stiffness] or [xi, "rigid"], got '
+                         f'{cli._shown(entry)}')
+    xi = cli.number(entry[0], f'{name}: support position xi', 0.0, 1.0)
+    if isinstance(entry[1], str) and entry[1].strip().lower() == 'rigid':
+        return Support(xi, math.inf)
+    return Support(xi, cli.number(entry[1], f'{name}: support stiffness', 0.0,
+                                  cli.MAX_SUPPORT_STIFFNESS))
 
 
-def _modes(text: str) -> int | str:
-    if text == 'full':
-        return 'full'
-    message = f"--modes takes a positive integer or 'full', got {text!r}"
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(message) from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(message)
-    return value
+# Each checker takes the value and the name to call it by (the batch key, or the option).
+CASE_KEYS: dict[str, Callable[[Any, str], Any]] = {
+    'kappa': _coefficient,
+    'internal_damping': _coefficient,
+    'external_damping': _coefficient,
+    'masses': lambda value, name: _entries(value, name, _mass),
+    'supports': lambda value, name: _entries(value, name, _support),
+    'elements': lambda value, name: cli.integer(value, name, 2, cli.MAX_ELEMENTS),
+    'modes': cli.modes,
+    'p_max': lambda value, name: cli.number(value, name, 0.0, cli.MAX_P_MAX, low_open=True),
+}
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'--elements takes an integer >= 2, got {text!r}')
-    if value < 2:
-        raise argparse.ArgumentTypeError(f'--elements takes an integer >= 2, got {text!r}')
-    return value
+@dataclass(frozen=True)
+class Case:
+    """One dimensionless question: a column and how to model and search it."""
+
+    column: Column
+    settings: ModelSettings
 
 
-def _finite(what: str):
-    def parse(text: str) -> float:
-        value = _number(text, what)
-        if not math.isfinite(value):
-            raise argparse.ArgumentTypeError(f'{what} must be finite, got {text!r}')
-        return value
-    return parse
+def case_from(mapping: Any, names: Mapping[str, str] | None = None) -> Case:
+    """The Case a mapping of ``CASE_KEYS`` describes; ValueError naming the first bad key.
+
+    ``names`` calls keys by other names in messages (the command-line options).
+    """
+    names = names or {}
+    if not isinstance(mapping, dict):
+        raise ValueError(f'a case must be a JSON object, got {cli._shown(mapping)}')
+    unknown = sorted(str(key) for key in mapping if key not in CASE_KEYS)
+    if unknown:
+        raise ValueError(f'unknown key {cli._shown(unknown[0])} (known: '
+                         f"{', '.join(CASE_KEYS)})")
+    values = {key: CASE_KEYS[key](value, names.get(key, key)) for key, value in mapping.items()}
+    column = Column(values.get('kappa', 0.0), values.get('internal_damping', 0.0),
+                    values.get('external_damping', 0.0), values.get('masses', ()),
+                    values.get('supports', ()))
+    settings = cli.settings(values.get('elements'), values.get('modes', ''),
+                            values.get('p_max'))
+    cli.check_work(settings, len(column.masses) + len(column.supports), column.damped)
+    return Case(column, settings)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(
-        prog='query', description="Critical load and stability windows of Beck's column.")
-    parser.add_argument('--kappa', type=_finite('--kappa'), default=0.0,
-                        help='foundation stiffness k L^4 / EI (default 0)')
-    parser.add_argument('--internal-damping', type=_finite('--internal-damping'), default=0.0,
-                        help='Kelvin-Voigt damping gamma (default 0)')
-    parser.add_argument('--external-damping', type=_finite('--external-damping'), default=0.0,
-                        help='viscous damping c L^2 / sqrt(m EI) (default 0)')
-    parser.add_argument('--mass', type=_mass, action='append', default=[],
-                        metavar='XI:RATIO[:ROTARY]', help='point mass M/(mL), rotary J/(mL^3)')
-    parser.add_argument('--support', type=_support, action='append', default=[],
-                        metavar='XI:STIFFNESS', help="support k_s L^3 / EI, or 'rigid'")
-    parser.add_argument('--elements', type=_positive_int, default=None,
-                        help='finite elements (default 40)')
-    parser.add_argument('--modes', type=_modes, default=None, metavar='R|full',
-                        help="modes of the reduced model, or 'full' (default 16)")
-    parser.add_argument('--p-max', type=_finite('--p-max'), default=None,
-                        help='largest dimensionless load searched (default 150)')
-    parser.add_argument('--params', metavar='FILE',
-                        help="the node's YAML parameter file: physical case")
-    parser.add_argument('--thrust', type=_finite('--thrust'), default=0.0,
-                        help='thrust, N (physical case)')
-    parser.add_argument('--payload-mass', type=_finite('--payload-mass'), default=None,
-                        help='payload mass, kg (physical case)')
-    parser.add_argument('--payload-position', type=_finite('--payload-position'), default=None,
-                        help='payload position from the clamped end, m (physical case)')
-    parser.add_argument('--batch', metavar='FILE',
-                        help="JSON lines of dimensionless cases ('-' for standard input)")
-    parser.add_argument('--json', action='store_true', help='print one JSON object')
-    return parser
-
+# -- answers ---------------------------------------------------------------------------------
 
 def result_to_dict(result: StabilityResult) -> dict[str, Any]:
-    """The dimensionless part of the JSON answer."""
-    return {
+    """The dimensionless part of the JSON answer, with the reason beside every null."""
+    answer: dict[str, Any] = {
         'critical_load': result.critical_load,
         'mode': None if result.mode is None else result.mode.value,
         'frequency': result.frequency,
         'windows': [{'from': w.start, 'to': w.end, 'state': w.state.value}
                     for w in result.windows],
     }
+    if result.critical_load is None:
+        stable = f'stable up to p_max = {result.p_max:g}'
+        answer.update(critical_load_reason=stable, mode_reason=stable, frequency_reason=stable)
+    elif result.frequency is None:
+        answer['frequency_reason'] = f'the first instability is {result.mode.value}'
+    return answer
 
 
 def solve_case(column: Column, elements: int = 40, modes: int | None = 16,
@@ -151,137 +143,255 @@ def solve_case(column: Column, elements: int = 40, modes: int | None = 16,
     return result_to_dict(stability_windows(model, p_max))
 
 
-def _case_from_json(case: Any) -> tuple[Column, int, int | None, float]:
-    if not isinstance(case, dict):
-        raise ValueError('a case must be a JSON object')
-    known = {'kappa', 'internal_damping', 'external_damping', 'masses', 'supports', 'p_max',
-             'elements', 'modes'}
-    unknown = sorted(set(case) - known)
-    if unknown:
-        raise ValueError(f'unknown key {unknown[0]!r}')
-    masses = []
-    for entry in case.get('masses', []):
-        if not isinstance(entry, list) or len(entry) not in (2, 3):
-            raise ValueError(f'masses entries are [xi, ratio, rotary?], got {entry!r}')
-        masses.append(PointMass(*entry))
-    supports = []
-    for entry in case.get('supports', []):
-        if not isinstance(entry, list) or len(entry) != 2:
-            raise ValueError(f'supports entries are [xi, stiffness or "rigid"], got {entry!r}')
-        supports.append(Support(*entry))
-    column = Column(case.get('kappa', 0.0), case.get('internal_damping', 0.0),
-                    case.get('external_damping', 0.0), tuple(masses), tuple(supports))
-    elements = case.get('elements', 40)
-    if isinstance(elements, bool) or not isinstance(elements, int) or elements < 2:
-        raise ValueError(f'elements must be an integer >= 2, got {elements!r}')
-    modes = case.get('modes', 16)
-    if modes == 'full':
-        modes = None
-    elif isinstance(modes, bool) or not isinstance(modes, int) or modes < 1:
-        raise ValueError(f"modes must be a positive integer or 'full', got {modes!r}")
-    p_max = case.get('p_max', 150.0)
-    if isinstance(p_max, bool) or not isinstance(p_max, (int, float)) or not (
-            math.isfinite(p_max) and p_max > 0):
-        raise ValueError(f'p_max must be a finite number > 0, got {p_max!r}')
-    return column, elements, modes, float(p_max)
+def answer_case(case: Case) -> dict[str, Any]:
+    """The JSON answer to a dimensionless case: the windows and the sensitivities."""
+    s = case.settings
+    answer = solve_case(case.column, s.elements, s.modes, s.p_max)
+    answer['sensitivity'] = column_sensitivities(case.column, s).to_dict()
+    return answer
 
 
-def run_batch(lines: Sequence[str], out) -> None:
-    """One JSON result line per input line, in order; a bad line gives an error object."""
-    for number, line in enumerate(lines, start=1):
-        if not line.strip():
+def answer_physical(values: Mapping[str, Any], settings: ModelSettings,
+                    thrust: float) -> dict[str, Any]:
+    """The JSON answer to the vehicle of a parameter set at ``thrust`` (N)."""
+    vehicle = vehicle_from(values)
+    assessment = assess(vehicle, settings)
+    answer = result_to_dict(assessment.result)
+    physical = assessment.to_dict(thrust)
+    answer.update({key: physical[key] for key in (
+        'critical_thrust_n', 'margin', 'state', 'flutter_frequency_hz', 'thrust_n')})
+    if physical['critical_thrust_n'] is None:
+        answer['critical_thrust_n_reason'] = answer['critical_load_reason']
+        answer['margin_basis'] = 'the thrust of p_max (a lower bound)'
+    if physical['flutter_frequency_hz'] is None:
+        answer['flutter_frequency_hz_reason'] = answer['frequency_reason']
+    if physical['state'] == 'unknown':
+        answer['state_reason'] = 'the thrust is beyond the searched range (p_max)'
+    answer['windows_n'] = physical['windows']
+    answer['sensitivity'] = sensitivities(vehicle, settings).to_dict()
+    return answer
+
+
+# -- batch -----------------------------------------------------------------------------------
+
+def _lines(handle: BinaryIO) -> Iterator[bytes | None]:
+    """The lines of ``handle``; None for a line longer than ``cli.MAX_LINE`` (read past)."""
+    while True:
+        line = handle.readline(cli.MAX_LINE + 1)
+        if not line:
+            return
+        if len(line) > cli.MAX_LINE and not line.endswith(b'\n'):
+            while line and not line.endswith(b'\n'):
+                line = handle.readline(1 << 16)
+            yield None
             continue
+        yield line
+
+
+def answer_line(line: bytes | None, defaults: Mapping[str, Any]) -> dict[str, Any]:
+    """The answer to one batch line; an error object for anything that is not a good case."""
+    if line is None:
+        return {'error': f'longer than {cli.MAX_LINE} characters'}
+    try:
+        text = line.decode('utf-8')
+    except UnicodeDecodeError as error:
+        return {'error': f'not UTF-8 text (byte {error.start})'}
+    if not text.strip():
+        return {'error': 'empty line (a case is a JSON object)'}
+    try:
+        case = json.loads(text)
+    except json.JSONDecodeError as error:
+        return {'error': f'not valid JSON: {error.msg} at column {error.colno}'}
+    except RecursionError:
+        return {'error': 'JSON nested too deeply'}
+    try:
+        if isinstance(case, dict):
+            case = {**defaults, **case}
+        return answer_case(case_from(case))
+    except cli.ENGINE_ERRORS as error:
+        return {'error': cli.engine_failure(error)}
+
+
+def run_batch(handle: BinaryIO, out: TextIO, defaults: Mapping[str, Any] | None = None) -> None:
+    """One strict-JSON answer line per input line, in order, whatever the line holds."""
+    for number, line in enumerate(_lines(handle), start=1):
         try:
-            answer = solve_case(*_case_from_json(json.loads(line)))
-        except json.JSONDecodeError as error:
-            answer = {'error': f'line {number}: not valid JSON: {error.msg}'}
-        except (ValueError, TypeError) as error:
-            answer = {'error': f'line {number}: {error}'}
-        out.write(json.dumps(answer) + '\n')
+            answer = answer_line(line, defaults or {})
+        except Exception as error:  # noqa: B902 - the contract is one answer for every line
+            answer = {'error': cli.engine_failure(error)}
+        if 'error' in answer:
+            answer = {'error': f"line {number}: {answer['error']}"}
+        out.write(dumps(answer) + '\n')
         out.flush()
 
 
-def _print_text(answer: dict[str, Any], out) -> None:
+# -- command line ----------------------------------------------------------------------------
+
+def _mass_argument(text: str) -> list[Any]:
+    parts = text.split(':')
+    if len(parts) not in (2, 3):
+        raise ValueError(f'--mass takes XI:RATIO[:ROTARY], got {cli._shown(text)}')
+    return [cli.literal(part) for part in parts]
+
+
+def _support_argument(text: str) -> list[Any]:
+    parts = text.split(':')
+    if len(parts) != 2:
+        raise ValueError(f'--support takes XI:STIFFNESS or XI:rigid, got {cli._shown(text)}')
+    return [cli.literal(part) for part in parts]
+
+
+def _text_argument(check: Callable[[str], Any]) -> Callable[[str], Any]:
+    def parse(text: str) -> Any:
+        try:
+            return check(text)
+        except ValueError as error:
+            raise argparse.ArgumentTypeError(str(error)) from None
+    return parse
+
+
+# Options that are case keys: (flag, key, argparse type, help). Given on the command line they
+# make the case (or every batch line's defaults); the same checker reads them either way.
+CASE_OPTIONS: tuple[tuple[str, str, str], ...] = (
+    ('--kappa', 'kappa', 'foundation stiffness k L^4 / EI (default 0)'),
+    ('--internal-damping', 'internal_damping', 'Kelvin-Voigt damping gamma (default 0)'),
+    ('--external-damping', 'external_damping', 'viscous damping c L^2 / sqrt(m EI) (default 0)'),
+    ('--elements', 'elements', f'finite elements, 2 to {cli.MAX_ELEMENTS} (default 40)'),
+    ('--modes', 'modes',
+     f"modes of the reduced model, 1 to {cli.MAX_MODES}, or 'full' (default 16)"),
+    ('--p-max', 'p_max',
+     f'largest dimensionless load searched, up to {cli.MAX_P_MAX:g} (default 150)'),
+)
+FLAGS = {key: flag for flag, key, _ in CASE_OPTIONS}
+FLAGS.update(masses='--mass', supports='--support')
+# Options of the physical case only, refused without --params and with --batch.
+PHYSICAL_OPTIONS = ('thrust', 'payload_mass', 'payload_position')
+# Case options that describe a dimensionless column, refused with --params (the file does).
+COLUMN_KEYS = ('kappa', 'internal_damping', 'external_damping', 'masses', 'supports')
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = cli.Parser(
+        prog='query', description="Critical load and stability windows of Beck's column.")
+    for flag, key, text in CASE_OPTIONS:
+        parser.add_argument(flag, dest=key, type=cli.literal, default=None, help=text)
+    parser.add_argument('--mass', dest='masses', type=_text_argument(_mass_argument),
+                        action='append', default=None, metavar='XI:RATIO[:ROTARY]',
+                        help=f'point mass M/(mL), rotary J/(mL^3); up to {cli.MAX_ATTACHMENTS}')
+    parser.add_argument('--support', dest='supports',
+                        type=_text_argument(_support_argument),
+                        action='append', default=None, metavar='XI:STIFFNESS',
+                        help=f"support k_s L^3 / EI, or 'rigid'; up to {cli.MAX_ATTACHMENTS}")
+    parser.add_argument('--params', metavar='FILE',
+                        help="the node's YAML parameter file: physical case")
+    parser.add_argument('--thrust', default=None, help='thrust, N (physical case; default 0)')
+    parser.add_argument('--payload-mass', default=None,
+                        help='payload mass, kg (physical case)')
+    parser.add_argument('--payload-position', default=None,
+                        help='payload position from the clamped end, m (physical case)')
+    parser.add_argument('--batch', metavar='FILE',
+                        help="JSON lines of dimensionless cases ('-' for standard input); the "
+                        "case options above are every line's defaults")
+    parser.add_argument('--json', action='store_true',
+                        help='print one JSON object (a batch always prints JSON lines)')
+    return parser
+
+
+def _given_case(args: argparse.Namespace) -> dict[str, Any]:
+    """The case keys given on the command line, as a batch line would hold them."""
+    given = {key: getattr(args, key) for _, key, _ in CASE_OPTIONS
+             if getattr(args, key) is not None}
+    for key in ('masses', 'supports'):
+        if getattr(args, key) is not None:
+            given[key] = getattr(args, key)
+    return given
+
+
+def _physical(args: argparse.Namespace, given: Mapping[str, Any]) -> dict[str, Any]:
+    refused = [key for key in COLUMN_KEYS if key in given]
+    if refused:
+        raise ValueError(f'{FLAGS[refused[0]]} describes a dimensionless column; with '
+                         '--params the file describes the vehicle')
+    values = load_params_file(args.params)
+    if args.payload_mass is not None:
+        values['payload.mass'] = cli.number(cli.literal(args.payload_mass), '--payload-mass',
+                                            0.0, SPECS['payload.mass'].high)
+    if args.payload_position is not None:
+        values['payload.position'] = cli.number(cli.literal(args.payload_position),
+                                                '--payload-position', 0.0)
+    thrust = 0.0 if args.thrust is None else cli.number(
+        cli.literal(args.thrust), '--thrust', -cli.MAX_THRUST, cli.MAX_THRUST)
+    vehicle_from(values)
+    model = {key: CASE_KEYS[key](given[key], FLAGS[key]) for key in ('elements', 'modes', 'p_max')
+             if key in given}
+    settings = cli.settings(model.get('elements'), model.get('modes', ''), model.get('p_max'),
+                            model_settings_from(values))
+    column = vehicle_from(values).column()
+    cli.check_work(settings, len(column.masses) + len(column.supports), column.damped)
+    return answer_physical(values, settings, thrust)
+
+
+def _print_text(answer: dict[str, Any], out: TextIO) -> None:
+    def g(value: float) -> str:
+        return significant(value, 6)
+
     if answer['critical_load'] is None:
-        out.write(f"stable up to p = {answer['windows'][-1]['to']:g}\n")
+        out.write(f"stable up to p = {g(answer['windows'][-1]['to'])}\n")
     else:
-        line = f"critical load p = {answer['critical_load']:.5g} ({answer['mode']}"
+        line = f"critical load p = {significant(answer['critical_load'], 5)} ({answer['mode']}"
         if answer['mode'] == 'flutter':
-            line += f", Omega = {answer['frequency']:.5g}"
+            line += f", Omega = {significant(answer['frequency'], 5)}"
         out.write(line + ')\n')
     if 'critical_thrust_n' in answer:
         thrust = answer['critical_thrust_n']
-        out.write('critical thrust ' + ('none' if thrust is None else f'{thrust:.6g} N'))
+        out.write('critical thrust ' + ('none' if thrust is None else f'{g(thrust)} N'))
         if answer['flutter_frequency_hz'] is not None:
-            out.write(f", flutter at {answer['flutter_frequency_hz']:.4g} Hz")
-        out.write(f"\nat {answer['thrust_n']:g} N: {answer['state']}, "
-                  f"margin {answer['margin']:.4f}\n")
+            out.write(f", flutter at {significant(answer['flutter_frequency_hz'], 4)} Hz")
+        out.write(f"\nat {g(answer['thrust_n'])} N: {answer['state']}, "
+                  f"margin {significant(answer['margin'], 4)}\n")
     hint = answer.get('sensitivity', {}).get('hint')
     if hint:
         out.write(f'sensitivity: {hint}\n')
     out.write('windows:\n')
     key_from, key_to = ('from_n', 'to_n') if 'critical_thrust_n' in answer else ('from', 'to')
     for w in answer.get('windows_n', answer['windows']):
-        out.write(f"  {w[key_from]:12.6g} .. {w[key_to]:12.6g}  {w['state']}\n")
+        out.write(f"  {g(w[key_from]):>12} .. {g(w[key_to]):>12}  {w['state']}\n")
 
 
-def _chosen_modes(modes: int | str) -> int | None:
-    return None if modes == 'full' else modes
-
-
-def main(argv: Sequence[str] | None = None) -> int:
+def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    given = _given_case(args)
     if args.batch is not None:
+        refused = [name for name in ('params', *PHYSICAL_OPTIONS)
+                   if getattr(args, name) is not None]
+        if refused:
+            parser.error(f'--{refused[0].replace("_", "-")} is for one physical case; batch '
+                         'lines are dimensionless cases')
         try:
-            handle = sys.stdin if args.batch == '-' else open(args.batch)
+            # Checked once here, so that a bad default is refused before the first line.
+            case_from(given, FLAGS)
+        except ValueError as error:
+            parser.error(str(error))
+        try:
+            handle = sys.stdin.buffer if args.batch == '-' else open(args.batch, 'rb')
         except OSError as error:
             parser.error(f'cannot read --batch {args.batch}: {error.strerror}')
         with handle:
-            run_batch(handle.readlines(), sys.stdout)
+            run_batch(handle, sys.stdout, given)
         return 0
-    if args.params is not None:
-        try:
-            values = load_params_file(args.params)
-            if args.payload_mass is not None:
-                values['payload.mass'] = args.payload_mass
-            if args.payload_position is not None:
-                values['payload.position'] = args.payload_position
-            vehicle = vehicle_from(values)
-        except ValueError as error:
-            parser.error(str(error))
-        if args.p_max is not None and args.p_max <= 0:
-            parser.error(f'--p-max must be > 0, got {args.p_max!r}')
-        base = model_settings_from(values)
-        settings = ModelSettings(
-            args.elements or base.elements,
-            base.modes if args.modes is None else _chosen_modes(args.modes),
-            args.p_max or base.p_max)
-        assessment = assess(vehicle, settings)
-        answer = result_to_dict(assessment.result)
-        physical = assessment.to_dict(args.thrust)
-        answer.update({key: physical[key] for key in (
-            'critical_thrust_n', 'margin', 'state', 'flutter_frequency_hz', 'thrust_n')})
-        answer['windows_n'] = physical['windows']
-        answer['sensitivity'] = sensitivities(vehicle, settings).to_dict()
-    else:
-        if args.payload_mass is not None or args.payload_position is not None:
-            parser.error('--payload-mass and --payload-position need --params FILE')
-        try:
-            column = Column(args.kappa, args.internal_damping, args.external_damping,
-                            tuple(args.mass), tuple(args.support))
-            p_max = 150.0 if args.p_max is None else args.p_max
-            if p_max <= 0:
-                raise ValueError(f'--p-max must be > 0, got {p_max!r}')
-            settings = ModelSettings(
-                args.elements or 40, 16 if args.modes is None else _chosen_modes(args.modes),
-                p_max)
-            answer = solve_case(column, settings.elements, settings.modes, settings.p_max)
-            answer['sensitivity'] = column_sensitivities(column, settings).to_dict()
-        except ValueError as error:
-            parser.error(str(error))
+    try:
+        if args.params is not None:
+            answer = _physical(args, given)
+        else:
+            refused = [name for name in PHYSICAL_OPTIONS if getattr(args, name) is not None]
+            if refused:
+                raise ValueError(f'--{refused[0].replace("_", "-")} needs --params FILE')
+            answer = answer_case(case_from(given, FLAGS))
+    except cli.ENGINE_ERRORS as error:
+        parser.error(cli.engine_failure(error))
     if args.json:
-        sys.stdout.write(json.dumps(answer) + '\n')
+        sys.stdout.write(dumps(answer) + '\n')
     else:
         _print_text(answer, sys.stdout)
     return 0

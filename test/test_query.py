@@ -20,9 +20,24 @@ from beck_monitor.stability import stability_windows
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'monitor.yaml'
 
 
+def strict_loads(text: str):
+    def refuse(token: str):
+        raise ValueError(f'non-standard JSON token {token}')
+    return json.loads(text, parse_constant=refuse)
+
+
 def run(capsys, *argv: str) -> dict:
     assert main(list(argv)) == 0
-    return json.loads(capsys.readouterr().out)
+    return strict_loads(capsys.readouterr().out)
+
+
+def refusal(capsys, *argv: str) -> str:
+    with pytest.raises(SystemExit) as stop:
+        main(list(argv))
+    assert stop.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    return err
 
 
 def test_dimensionless_json_matches_the_engine(capsys):
@@ -42,11 +57,13 @@ def test_dimensionless_json_matches_the_engine(capsys):
                                           'd_critical_load_d_position'}
 
 
-def test_stable_column_reports_nulls(capsys):
+def test_stable_column_reports_nulls_with_the_reason(capsys):
     answer = run(capsys, '--p-max', '10', '--json')
     assert answer['critical_load'] is None
+    assert answer['critical_load_reason'] == 'stable up to p_max = 10'
     assert answer['mode'] is None
     assert answer['frequency'] is None
+    assert answer['frequency_reason'] == 'stable up to p_max = 10'
     assert answer['windows'] == [{'from': 0.0, 'to': 10.0, 'state': 'stable'}]
 
 
@@ -81,6 +98,29 @@ def test_thrust_beyond_the_searched_range_is_unknown_with_a_bounded_margin(capsy
     assert answer['state'] == 'unknown'
     assert answer['margin'] == pytest.approx(1.0 - 5e5 / searched)
     assert answer['margin'] < 0.0
+
+
+def test_physical_answer_is_strict_json_with_reasons_beside_its_nulls(capsys):
+    answer = run(capsys, '--params', str(CONFIG), '--p-max', '10', '--thrust=1e15', '--json')
+    assert answer['critical_thrust_n'] is None
+    assert answer['critical_thrust_n_reason'] == 'stable up to p_max = 10'
+    assert answer['state'] == 'unknown' and 'beyond the searched range' in answer['state_reason']
+    assert answer['margin'] < -1e8
+
+
+@pytest.mark.parametrize('argv', [
+    ['--thrust', '-1e5'], ['--thrust=-1e5'], ['--thrust', '-100000']])
+def test_a_negative_thrust_is_a_value_in_either_spelling(argv, capsys):
+    answer = run(capsys, '--params', str(CONFIG), *argv, '--json')
+    assert answer['thrust_n'] == -1e5
+    assert answer['state'] == 'stable'
+
+
+def test_text_output_keeps_numbers_short_for_a_huge_thrust(capsys):
+    assert main(['--params', str(CONFIG), '--thrust', '1e15']) == 0
+    out = capsys.readouterr().out
+    assert 'margin -1.639e+09' in out
+    assert max(len(word) for word in out.split()) < 20
 
 
 def test_batch_answers_every_line_in_order_and_survives_bad_ones(tmp_path, capsys):
@@ -133,3 +173,133 @@ def test_module_entry_point_runs(tmp_path):
     assert done.returncode == 0, done.stderr
     assert 'critical load p = 16.21' in done.stdout
     assert 'divergence' in done.stdout
+
+
+def test_batch_gives_exactly_one_answer_per_line_whatever_it_holds(tmp_path, capsys):
+    lines = [
+        b'{"kappa": 100.0, "p_max": 30}',
+        b'\xff\xfe not utf-8',
+        b'[' * 20000 + b']' * 20000,
+        b'"' + b'x' * 300000 + b'"',
+        b'{"kappa": true}',
+        b'{"masses": 5}',
+        b'{"elements": 100000}',
+        b'{"masses": ' + json.dumps([[0.5, 0.1]] * 1000).encode() + b'}',
+        b'',
+        b'{"p_max": 1e308}',
+        b'{"modes": "full", "elements": 100, "internal_damping": 0.01}',
+        b'{"kappa": 1' + b'0' * 400 + b'}',
+        b'"just a string"',
+        b'{"supports": [[0.5, "soft"]]}',
+        b'{"kappa": 10, "p_max": 30}',
+    ]
+    cases = tmp_path / 'cases.jsonl'
+    cases.write_bytes(b'\n'.join(lines) + b'\n')
+    assert main(['--batch', str(cases)]) == 0
+    answers = [strict_loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert len(answers) == len(lines)
+    assert answers[0]['critical_load'] == pytest.approx(20.05, rel=5e-4)
+    assert answers[-1]['critical_load'] == pytest.approx(20.05, rel=5e-4)
+    expected = ['not UTF-8', 'nested too deeply', 'longer than 100000',
+                'kappa must be a number, got True',
+                'masses must be a list', 'elements must be an integer from 2 to 100',
+                'masses: at most 8 entries', 'empty line', 'p_max must be <= 1000',
+                'case too large', 'kappa must be <= 1e+06', 'a case must be a JSON object',
+                'support stiffness must be a number']
+    for number, (answer, word) in enumerate(zip(answers[1:-1], expected), start=2):
+        assert answer['error'].startswith(f'line {number}: '), answer
+        assert word in answer['error'], answer
+
+
+def test_batch_takes_the_command_line_case_options_as_defaults(tmp_path, capsys):
+    cases = tmp_path / 'cases.jsonl'
+    cases.write_text('{}\n{"p_max": 30}\n{"masses": []}\n')
+    assert main(['--batch', str(cases), '--p-max', '10', '--mass', '1:1']) == 0
+    answers = [strict_loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert [a['windows'][-1]['to'] for a in answers] == [10.0, 30.0, 10.0]
+    # The default mass (tip mass, 16.21) applies until a line gives its own masses.
+    assert answers[0]['critical_load'] is None
+    assert answers[1]['critical_load'] == pytest.approx(16.21, rel=1e-3)
+    assert answers[2]['critical_load'] is None
+
+
+@pytest.mark.parametrize('option', [['--params', str(CONFIG)], ['--thrust', '5'],
+                                    ['--payload-mass', '3'], ['--payload-position', '1']])
+def test_batch_refuses_the_physical_options(option, tmp_path, capsys):
+    cases = tmp_path / 'cases.jsonl'
+    cases.write_text('{}\n')
+    assert option[0] in refusal(capsys, '--batch', str(cases), *option)
+
+
+def test_batch_refuses_a_bad_default_before_the_first_line(tmp_path, capsys):
+    cases = tmp_path / 'cases.jsonl'
+    cases.write_text('{}\n')
+    assert '--modes' in refusal(capsys, '--batch', str(cases), '--modes', '999')
+
+
+@pytest.mark.parametrize('argv, word', [
+    (['--elements', '100000'], '--elements must be an integer from 2 to 100'),
+    (['--modes', '999'], '--modes must be an integer from 1 to 48'),
+    (['--p-max', '1e6'], '--p-max must be <= 1000'),
+    (['--kappa', 'true'], '--kappa must be a number'),
+    (['--support', '0.5:1e308'], 'support stiffness must be <= 1e+09'),
+    (['--modes', 'full', '--elements', '100', '--internal-damping', '0.01'], 'case too large'),
+    (['--mass', '0.1:1'] * 9, '--mass: at most 8'),
+    (['--params', str(CONFIG), '--modes', '999'], '--modes'),
+    (['--params', str(CONFIG), '--kappa', '3'], '--kappa describes a dimensionless column'),
+    (['--params', str(CONFIG), '--thrust', '1e300'], '--thrust must be <= 1e+15'),
+    (['--elements', '40.0'], '--elements must be an integer'),
+])
+def test_oversized_arguments_are_refused_at_once(argv, word, capsys):
+    assert word in refusal(capsys, *argv)
+
+
+def _params_file(tmp_path: Path, body: str) -> Path:
+    path = tmp_path / 'monitor.yaml'
+    path.write_text(body)
+    return path
+
+
+ROS_VALUES = """/**:
+  ros__parameters:
+    vehicle:
+      length: 6                         # an integer for a double
+      bending_stiffness: 1.1e6          # a double to ROS, a string to YAML 1.1
+      foundation_stiffness: 2.0E+3
+    support:
+      stiffness: 2e5
+      rigid: False
+    monitor:
+      hardware_id: 'hull 7'
+"""
+
+
+def test_params_file_numbers_are_read_as_ros_reads_them(tmp_path):
+    values = params.load_params_file(_params_file(tmp_path, ROS_VALUES))
+    assert values['vehicle.length'] == 6.0 and isinstance(values['vehicle.length'], float)
+    assert values['vehicle.bending_stiffness'] == 1.1e6
+    assert values['vehicle.foundation_stiffness'] == 2000.0
+    assert values['support.stiffness'] == 2e5
+    assert values['support.rigid'] is False
+    assert values['monitor.hardware_id'] == 'hull 7'
+
+
+@pytest.mark.parametrize('body, word', [
+    ('/**:\n  ros__parameters:\n    vehicle:\n      length: "6.0"\n', 'must be a number'),
+    ('/**:\n  ros__parameters:\n    model:\n      elements: 40.0\n', 'must be an integer'),
+    ('/**:\n  ros__parameters:\n    vehicle:\n      length: 1e999\n', 'must be a number'),
+    ('/**:\n  ros__parameters:\n    support:\n      rigid: 1\n', 'true or false'),
+    ('other_node:\n  ros__parameters:\n    vehicle:\n      length: 6.0\n', 'no section'),
+    ('/**:\n  ros__parameters:\n    vehicle:\n      length:\n', 'no value at line 4'),
+])
+def test_params_file_values_ros_would_not_take_are_refused(tmp_path, body, word):
+    with pytest.raises(ValueError, match=word):
+        params.load_params_file(_params_file(tmp_path, body))
+
+
+def test_params_file_sections_apply_by_node_name_wildcards_in_file_order(tmp_path):
+    body = ('/**:\n  ros__parameters:\n    payload:\n      mass: 10.0\n'
+            '/**/beck_monitor:\n  ros__parameters:\n    payload:\n      mass: 20.0\n'
+            '/other:\n  ros__parameters:\n    payload:\n      mass: 30.0\n'
+            '/ns:\n  beck_monitor:\n    ros__parameters:\n      payload:\n        mass: 40.0\n')
+    assert params.load_params_file(_params_file(tmp_path, body))['payload.mass'] == 20.0

@@ -1,0 +1,240 @@
+"""Arguments, limits and refusals shared by the command-line tools (``query``, ``stability_map``).
+
+Every bad or oversized input is refused before any computation, with exit status 2 and one
+line naming the problem. The limits keep the largest allowed case to seconds and a few hundred
+MiB on a small machine (README, "Limits"); they are the same for a command-line option and for
+the batch key that means the same thing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from beck_monitor.settings import DEFAULT_ELEMENTS, DEFAULT_MODES, DEFAULT_P_MAX, ModelSettings
+
+MAX_ELEMENTS = 100
+MAX_MODES = 48
+MAX_P_MAX = 1000.0
+# Point masses and supports of one case: each adds a node to the full model and a static
+# shape to the reduced one.
+MAX_ATTACHMENTS = 8
+# Largest dimensionless coefficient (kappa, damping, mass and inertia ratios): far beyond any
+# hull, and small enough that the matrices stay well conditioned in double precision.
+MAX_COEFFICIENT = 1e6
+# Largest finite support stiffness s = k_s L^3 / EI; stiffer than this is 'rigid'.
+MAX_SUPPORT_STIFFNESS = 1e9
+# Largest thrust in newtons: a margin 1 - P / P_cr stays a finite number.
+MAX_THRUST = 1e15
+# Maps: positions, curves (values), chart rows, engine runs and picture pixels.
+MAX_POSITIONS = 400
+MAX_VALUES = 10
+MAX_LOADS = 2000
+MAX_MAP_POINTS = 2000
+MAX_PIXELS = (4000, 4000)
+MIN_PIXELS = (200, 150)
+# Damping values of the paradox picture and internal-damping samples per curve.
+MAX_GAMMA_COUNT = 200
+# Work of one window search: p_max x n^3, n the size of the eigenproblem solved at each load
+# (the model's degrees of freedom, twice that with damping). Its largest allowed cases (a
+# damped reduced model of 48 modes to p_max = 1000, a damped full model of 40 elements to
+# p_max = 400, an undamped one of 100 elements to 170) take the same time, within a factor 2.
+MAX_WORK = 1.6e9
+# One batch line, characters: far more than any case within the limits needs.
+MAX_LINE = 100_000
+
+# What the engine can raise on a case that passed the checks (an ill-conditioned eigenproblem,
+# a matrix too large for memory): the tools report it as one line, never a traceback.
+ENGINE_ERRORS = (ValueError, ArithmeticError, np.linalg.LinAlgError, MemoryError)
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with one-line errors and negative numbers as option values.
+
+    ``--thrust -1e5`` is read as ``--thrust=-1e5``: argparse alone takes ``-1e5`` for an
+    option, since only plain integers and decimals look like negative numbers to it.
+    """
+
+    def error(self, message: str) -> None:
+        # One line naming the problem, status 2, as argparse does, without the usage block.
+        self.exit(2, f'{self.prog}: error: {message}\n')
+
+    def parse_args(self, args: Sequence[str] | None = None,
+                   namespace: argparse.Namespace | None = None) -> argparse.Namespace:
+        import sys
+
+        argv = list(sys.argv[1:] if args is None else args)
+        return super().parse_args(self._join_negative_values(argv), namespace)
+
+    def _join_negative_values(self, argv: list[str]) -> list[str]:
+        takes_one = {option for action in self._actions if action.nargs is None
+                     and action.option_strings for option in action.option_strings}
+        out: list[str] = []
+        i = 0
+        while i < len(argv):
+            token = argv[i]
+            if (token in takes_one and i + 1 < len(argv) and argv[i + 1].startswith('-')
+                    and _is_number(argv[i + 1])):
+                out.append(f'{token}={argv[i + 1]}')
+                i += 2
+                continue
+            out.append(token)
+            i += 1
+        return out
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+# -- values: one check for a command-line text and for a JSON value -------------------------
+
+def literal(text: str) -> Any:
+    """A command-line text as the JSON value it spells: an int, a float, or the text itself."""
+    stripped = text.strip()
+    if stripped.lstrip('+-').isdigit() and len(stripped) <= 30:
+        return int(stripped)
+    try:
+        return float(stripped)
+    except ValueError:
+        return text
+
+
+def number(value: Any, name: str, low: float = -math.inf, high: float = math.inf, *,
+           low_open: bool = False) -> float:
+    """``value`` (a JSON number) as a finite float in [low, high]; ValueError naming it.
+
+    Booleans and strings are not numbers. ``low_open`` excludes ``low`` itself.
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f'{name} must be a number, got {_shown(value)}')
+    try:
+        parsed = float(value)
+    except OverflowError:
+        raise ValueError(f'{name} must be <= {high:g}, got an integer of '
+                         f'{len(str(abs(value)))} digits') from None
+    if not math.isfinite(parsed):
+        raise ValueError(f'{name} must be finite, got {_shown(value)}')
+    if parsed < low or (low_open and parsed == low):
+        relation = '>' if low_open else '>='
+        raise ValueError(f'{name} must be {relation} {low:g}, got {_shown(value)}')
+    if parsed > high:
+        raise ValueError(f'{name} must be <= {high:g}, got {_shown(value)}')
+    return parsed
+
+
+def integer(value: Any, name: str, low: int, high: int) -> int:
+    """``value`` (a JSON integer) as an int in [low, high]; ValueError naming it."""
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise ValueError(f'{name} must be an integer from {low} to {high}, got {_shown(value)}')
+    return value
+
+
+def modes(value: Any, name: str = 'modes') -> int | None:
+    """A mode count of the reduced model, or None for 'full' (the full model)."""
+    if value == 'full':
+        return None
+    try:
+        return integer(value, name, 1, MAX_MODES)
+    except ValueError:
+        raise ValueError(f"{name} must be an integer from 1 to {MAX_MODES} or 'full', got "
+                         f'{_shown(value)}') from None
+
+
+def settings(elements: int | None, mode_count: int | None | str, p_max: float | None,
+             base: ModelSettings | None = None) -> ModelSettings:
+    """ModelSettings from checked values (None: ``base``'s, or the engine's defaults).
+
+    ``mode_count`` is an int, None for the full model, or '' for the default.
+    """
+    base = base or ModelSettings(DEFAULT_ELEMENTS, DEFAULT_MODES, DEFAULT_P_MAX)
+    chosen = ModelSettings(base.elements if elements is None else elements,
+                           base.modes if mode_count == '' else mode_count,
+                           base.p_max if p_max is None else p_max)
+    if chosen.elements > MAX_ELEMENTS:
+        raise ValueError(f'elements must be <= {MAX_ELEMENTS}, got {chosen.elements}')
+    if chosen.p_max > MAX_P_MAX:
+        raise ValueError(f'p_max must be <= {MAX_P_MAX:g}, got {chosen.p_max:g}')
+    if chosen.modes is not None and chosen.modes > min(MAX_MODES, 2 * chosen.elements):
+        raise ValueError(f'modes must be <= {min(MAX_MODES, 2 * chosen.elements)} with '
+                         f'{chosen.elements} elements (2 * elements degrees of freedom, at '
+                         f'most {MAX_MODES}), got {chosen.modes}')
+    return chosen
+
+
+def check_work(chosen: ModelSettings, attachments: int, damped: bool) -> None:
+    """Refuse a case whose window search would exceed ``MAX_WORK`` (ValueError naming it)."""
+    if chosen.modes is None:
+        # Hermite elements: two degrees of freedom per node, a node added at each attachment.
+        size = 2 * (chosen.elements + attachments)
+        model = f'full model of {chosen.elements} elements'
+    else:
+        size = chosen.modes
+        model = f'reduced model of {chosen.modes} modes'
+    n = 2 * size if damped else size
+    work = chosen.p_max * n ** 3
+    if work > MAX_WORK:
+        raise ValueError(
+            f"case too large: p_max x n^3 = {work:.3g} > {MAX_WORK:.3g} ({model}, "
+            f"{'damped, ' if damped else ''}n = {n}); lower p_max or elements, or use fewer "
+            'modes')
+
+
+def _shown(value: Any) -> str:
+    """``repr(value)`` cut to a readable length (an oversized input stays one short line)."""
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + '...'
+
+
+def argument(check: Callable[[Any], Any]) -> Callable[[str], Any]:
+    """An argparse ``type``: ``check`` of the text's literal value; ValueError refuses it."""
+    def parse(text: str) -> Any:
+        try:
+            return check(literal(text))
+        except ValueError as error:
+            raise argparse.ArgumentTypeError(str(error)) from None
+    return parse
+
+
+# -- output files ----------------------------------------------------------------------------
+
+def check_output(text: str, suffix: str, option: str = '--output') -> Path:
+    """The output path ``text`` if a file with ``suffix`` can be written there; else ValueError.
+
+    Checked before any computation: an empty name, a directory, a missing or read-only
+    directory, or a file that cannot be replaced.
+    """
+    if not text or not text.strip():
+        raise ValueError(f'{option} must name a {suffix} file, got an empty name')
+    path = Path(text)
+    if path.suffix.lower() != suffix:
+        raise ValueError(f'{option} must name a {suffix} file, got {text!r}')
+    directory = path.parent
+    if not directory.is_dir():
+        raise ValueError(f'{option} directory {str(directory)!r} does not exist')
+    if not os.access(directory, os.W_OK | os.X_OK):
+        raise ValueError(f'{option} directory {str(directory)!r} is not writable')
+    for target in (path, path.with_suffix('.csv')):
+        if target.is_dir():
+            raise ValueError(f'{option} {str(target)!r} is a directory')
+        if target.exists() and not os.access(target, os.W_OK):
+            raise ValueError(f'{option} {str(target)!r} exists and is not writable')
+    return path
+
+
+def engine_failure(error: BaseException) -> str:
+    """One line for an error the engine raised on a case that passed the checks."""
+    if isinstance(error, MemoryError):
+        return 'the case needs more memory than this machine has'
+    if isinstance(error, ValueError):
+        return str(error)
+    return f'the engine could not solve this case ({type(error).__name__}: {error})'
