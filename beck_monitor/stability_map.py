@@ -37,7 +37,10 @@ import time
 from typing import Any, Callable, Iterable, Sequence, TextIO
 
 import numpy as np
+from threadpoolctl import threadpool_limits
+from tqdm import tqdm
 
+from beck_monitor import cli
 from beck_monitor.column import Column, PointMass, Support
 from beck_monitor.model import build_model
 from beck_monitor.params import load_params_file, model_settings_from, vehicle_from
@@ -256,64 +259,21 @@ def _windows_task(task: tuple[Family, float, float]) -> tuple[Window, ...]:
     return stability_windows(family.model(position, value), family.settings.p_max).windows
 
 
-class Progress:
-    """A one-line text bar on ``stream``, shown only once a sweep has run for ``delay`` s."""
-
-    def __init__(self, total: int, label: str, stream: TextIO | None = sys.stderr,
-                 delay: float = 0.5, width: int = 30) -> None:
-        self.total, self.label, self.stream = total, label, stream
-        self.delay, self.width = delay, width
-        self.start = time.perf_counter()
-        self.drawn = -math.inf
-        self.shown = False
-
-    def update(self, done: int) -> None:
-        elapsed = time.perf_counter() - self.start
-        if self.stream is None or (elapsed < self.delay and done < self.total):
-            return
-        if not self.shown and done >= self.total:
-            return
-        if elapsed - self.drawn < 0.1 and done < self.total:
-            return
-        self.drawn = elapsed
-        filled = int(self.width * done / max(self.total, 1))
-        bar = '#' * filled + '.' * (self.width - filled)
-        self.stream.write(f'\r{self.label} [{bar}] {done}/{self.total} {elapsed:5.1f} s')
-        self.stream.flush()
-        self.shown = True
-
-    def close(self) -> None:
-        if self.shown and self.stream is not None:
-            self.stream.write('\n')
-            self.stream.flush()
-
-
-# The engine's matrices are small (16 to 80 rows): BLAS threads only add overhead there (a
-# single-threaded window search is about a third faster), and with several workers they also
-# compete for the cores. Each forked worker therefore turns the OpenBLAS threads of numpy and
-# scipy off; best effort, without a dependency (threadpoolctl does the same thing generally).
-_BLAS_SETTERS = ('scipy_openblas_set_num_threads64_', 'scipy_openblas_set_num_threads',
-                 'openblas_set_num_threads64_', 'openblas_set_num_threads')
+def progress_bar(total: int, label: str, stream: TextIO | None = sys.stderr,
+                 delay: float = 0.5) -> tqdm:
+    """A tqdm bar on ``stream`` that appears only once a sweep has run for ``delay`` s."""
+    return tqdm(total=total, desc=label, file=stream, delay=delay, disable=stream is None,
+                leave=False, unit='run', dynamic_ncols=True)
 
 
 def _single_threaded_blas() -> None:
-    import ctypes
+    # The engine's matrices are small (16 to 80 rows): BLAS threads only add overhead there,
+    # and with several workers they also compete for the cores.
+    global _BLAS_LIMITS
+    _BLAS_LIMITS = threadpool_limits(limits=1, user_api='blas')
 
-    try:
-        with open('/proc/self/maps') as maps:
-            paths = {line.split()[-1] for line in maps if 'openblas' in line.lower()}
-    except OSError:
-        return
-    for path in paths:
-        try:
-            library = ctypes.CDLL(path)
-        except OSError:
-            continue
-        for name in _BLAS_SETTERS:
-            setter = getattr(library, name, None)
-            if setter is not None:
-                setter(1)
-                break
+
+_BLAS_LIMITS: threadpool_limits | None = None
 
 
 def _run(function: Callable[[Any], Any], tasks: list[Any], workers: int | None,
@@ -321,22 +281,19 @@ def _run(function: Callable[[Any], Any], tasks: list[Any], workers: int | None,
     workers = (os.cpu_count() or 1) if workers is None else workers
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f'workers must be a positive integer, got {workers!r}')
-    bar = Progress(len(tasks), label, progress)
     results = []
-    try:
+    with progress_bar(len(tasks), label, progress) as bar:
         if workers == 1 or len(tasks) < 2:
             for task in tasks:
                 results.append(function(task))
-                bar.update(len(results))
+                bar.update()
         else:
             chunk = max(1, len(tasks) // (workers * 16))
             with multiprocessing.get_context().Pool(
                     min(workers, len(tasks)), initializer=_single_threaded_blas) as pool:
                 for result in pool.imap(function, tasks, chunksize=chunk):
                     results.append(result)
-                    bar.update(len(results))
-    finally:
-        bar.close()
+                    bar.update()
     return results
 
 
@@ -432,6 +389,90 @@ def stability_chart(family: Family, positions: Iterable[float], value: float,
     return StabilityChart(family, value, positions, loads, states, windows)
 
 
+# -- the destabilising paradox ---------------------------------------------------------------
+
+@dataclass(frozen=True)
+class ParadoxCurves:
+    """First critical load against internal damping, one row per external damping.
+
+    Attributes
+    ----------
+    gammas : ndarray, shape (n,)
+        Internal (Kelvin-Voigt) damping gamma, all > 0 (a logarithmic axis).
+    external : ndarray, shape (k,)
+        External damping c L^2 / sqrt(m EI) of each row.
+    loads : ndarray, shape (k, n)
+        Dimensionless first critical load p; NaN where stable up to p_max.
+    modes : ndarray of str, shape (k, n)
+        'flutter', 'divergence', or 'stable'.
+    undamped_loads : ndarray, shape (k,)
+        First critical load at gamma = 0 for each row (NaN if stable up to p_max).
+    undamped_modes : ndarray of str, shape (k,)
+        Its type.
+    kappa : float
+        Foundation stiffness k L^4 / EI.
+    settings : ModelSettings
+        Elements, modes and p_max.
+    """
+
+    gammas: np.ndarray
+    external: np.ndarray
+    loads: np.ndarray
+    modes: np.ndarray
+    undamped_loads: np.ndarray
+    undamped_modes: np.ndarray
+    kappa: float
+    settings: ModelSettings
+
+
+def _paradox_task(task: tuple[float, float, float, ModelSettings]) -> tuple[float, str]:
+    kappa, gamma, external, settings = task
+    model = build_model(Column(kappa, gamma, external), settings.elements, settings.modes)
+    result = critical_load(model, settings.p_max)
+    if result.critical_load is None:
+        return math.nan, 'stable'
+    return result.critical_load, result.mode.value
+
+
+def paradox_curves(gammas: Iterable[float], external: Iterable[float], *, kappa: float = 0.0,
+                   settings: ModelSettings = ModelSettings(), workers: int | None = 1,
+                   progress: TextIO | None = None) -> ParadoxCurves:
+    """First critical load of Beck's column against internal damping (the paradox).
+
+    Parameters
+    ----------
+    gammas : sequence of float
+        Internal damping values gamma > 0.
+    external : sequence of float
+        External damping values c >= 0, one curve each.
+    kappa : float
+        Foundation stiffness k L^4 / EI.
+    settings : ModelSettings
+        Elements, modes and p_max.
+    workers, progress
+        As for ``critical_load_curves``.
+
+    Returns
+    -------
+    ParadoxCurves
+        With the value at gamma = 0 of every curve beside it.
+    """
+    gammas = np.asarray(list(gammas), dtype=float)
+    external = np.asarray(list(external), dtype=float)
+    if gammas.size == 0 or not np.all(np.isfinite(gammas)) or np.any(gammas <= 0.0):
+        raise ValueError('internal damping values must be finite and > 0 (a log axis)')
+    if external.size == 0 or not np.all(np.isfinite(external)) or np.any(external < 0.0):
+        raise ValueError('external damping values must be finite and >= 0')
+    axis = np.concatenate([[0.0], gammas])
+    tasks = [(float(kappa), float(g), float(c), settings) for c in external for g in axis]
+    results = _run(_paradox_task, tasks, workers, 'critical loads', progress)
+    shape = (external.size, axis.size)
+    loads = np.array([load for load, _ in results]).reshape(shape)
+    modes = np.array([mode for _, mode in results], dtype=object).reshape(shape)
+    return ParadoxCurves(gammas, external, loads[:, 1:], modes[:, 1:], loads[:, 0],
+                         modes[:, 0], float(kappa), settings)
+
+
 # -- CSV -------------------------------------------------------------------------------------
 
 def _number(value: float) -> str:
@@ -476,6 +517,19 @@ def write_chart_csv(chart: StabilityChart, path: str | Path) -> None:
                     row.append(repr(float(load * family.load_scale)))
                 row.append(STATE_NAMES[chart.states[i, j]])
                 writer.writerow(row)
+
+
+def write_paradox_csv(curves: ParadoxCurves, path: str | Path) -> None:
+    """One row per point, gamma = 0 first in each curve: c, gamma, critical load, type."""
+    with open(path, 'w', newline='') as handle:
+        writer = csv.writer(handle)
+        writer.writerow(['external_damping', 'internal_damping', 'critical_load', 'mode'])
+        for i, c in enumerate(curves.external):
+            writer.writerow([repr(float(c)), '0.0', _number(curves.undamped_loads[i]),
+                             curves.undamped_modes[i]])
+            for j, gamma in enumerate(curves.gammas):
+                writer.writerow([repr(float(c)), repr(float(gamma)),
+                                 _number(curves.loads[i, j]), curves.modes[i, j]])
 
 
 # -- pictures --------------------------------------------------------------------------------
@@ -593,115 +647,178 @@ def plot_chart(chart: StabilityChart, path: str | Path, size: tuple[int, int] = 
     plt.close(fig)
 
 
+def plot_paradox(curves: ParadoxCurves, path: str | Path, size: tuple[int, int] = (900, 560)
+                 ) -> None:
+    """Write the first critical load against internal damping (log axis) as a PNG."""
+    plt = _pyplot()
+    from matplotlib.lines import Line2D
+
+    fig, ax = plt.subplots(figsize=(size[0] / DPI, size[1] / DPI), dpi=DPI,
+                           layout='constrained')
+    colours = plt.get_cmap('viridis')(np.linspace(0.0, 0.85, max(len(curves.external), 2)))
+    left = curves.gammas.min() / 2.0
+    handles = []
+    for i, c in enumerate(curves.external):
+        colour = colours[i]
+        y = curves.loads[i]
+        modes = list(curves.modes[i])
+        for segment in _runs(modes):
+            ax.plot(curves.gammas[segment], y[segment], '-', color=colour, linewidth=1.3)
+        flutter = curves.modes[i] == 'flutter'
+        divergence = curves.modes[i] == 'divergence'
+        ax.plot(curves.gammas[flutter], y[flutter], 'o', color=colour, markersize=3.5)
+        ax.plot(curves.gammas[divergence], y[divergence], 's', markerfacecolor='white',
+                markeredgecolor=colour, markersize=4.0, linestyle='none')
+        undamped = curves.undamped_loads[i]
+        if math.isfinite(undamped):
+            # gamma = 0 has no place on a log axis: its value is a dashed level and a diamond
+            # on the left edge, so the jump to the damped limit stays visible.
+            ax.axhline(undamped, color=colour, linestyle='--', linewidth=0.9, alpha=0.7)
+            ax.plot([left], [undamped], 'D', color=colour, markersize=7, clip_on=False,
+                    zorder=5)
+        at_zero = f'{undamped:.4g}' if math.isfinite(undamped) else 'stable'
+        handles.append(Line2D([], [], color=colour, marker='o', markersize=4,
+                              label=f'c = {c:g} (\u03b3 = 0: {at_zero})'))
+    ax.set_xscale('log')
+    ax.set_xlim(left, curves.gammas.max())
+    ax.set_ylim(bottom=0.0)
+    ax.set_xlabel('internal (Kelvin-Voigt) damping \u03b3')
+    ax.set_ylabel('first critical load p = P L\u00b2 / EI')
+    foundation = f'\u03ba = {curves.kappa:g}' if curves.kappa else 'no foundation'
+    ax.set_title("Beck's column: the destabilising paradox\n"
+                 f'({foundation}; p_max = {curves.settings.p_max:g})', fontsize=11)
+    ax.grid(True, which='both', color='0.92')
+    fig.legend(handles=handles, title='external damping', loc='outside right upper',
+               fontsize=9, title_fontsize=9, frameon=False)
+    kinds = [Line2D([], [], marker='o', color='0.3', linestyle='none', label='flutter'),
+             Line2D([], [], marker='s', markerfacecolor='white', markeredgecolor='0.3',
+                    linestyle='none', label='divergence'),
+             Line2D([], [], marker='D', color='0.3', linestyle='--', label='\u03b3 = 0')]
+    fig.legend(handles=kinds, title='first instability', loc='outside right lower',
+               fontsize=9, title_fontsize=9, frameon=False)
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+
+
 # -- command line ----------------------------------------------------------------------------
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:
-        self.exit(2, f'{self.prog}: error: {message}\n')
+DEFAULT_OUTPUT = {'curves': 'critical_load_curves.png', 'chart': 'stability_chart.png',
+                  'paradox': 'paradox.png'}
+DEFAULT_EXTERNAL_DAMPING = (0.0, 0.5, 2.0, 5.0)
+DEFAULT_GAMMA_RANGE = (1e-6, 0.1)
+# Internal damping of the paradox picture: a log axis over at most these decades.
+GAMMA_LIMITS = (1e-8, 10.0)
+MAX_WORKERS = 64
 
 
 def _values(text: str) -> list[float]:
+    parts = text.split(',')
+    if len(parts) > cli.MAX_VALUES:
+        raise ValueError(f'--values takes at most {cli.MAX_VALUES} values, got {len(parts)}')
     out = []
-    for part in text.split(','):
-        part = part.strip()
-        if part.lower() in ('rigid', 'inf'):
+    for part in parts:
+        if part.strip().lower() in ('rigid', 'inf'):
             out.append(math.inf)
             continue
-        try:
-            value = float(part)
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"--values takes numbers separated by commas ('rigid' for a rigid support), "
-                f'got {part!r}') from None
-        if math.isnan(value) or value < 0.0:
-            raise argparse.ArgumentTypeError(f'--values must be >= 0, got {part!r}')
-        out.append(value)
+        value = cli.literal(part)
+        if isinstance(value, str):
+            raise ValueError("--values takes numbers separated by commas ('rigid' for a rigid "
+                             f'support), got {cli._shown(part)}')
+        out.append(cli.number(value, '--values', 0.0))
     return out
 
 
-def _integer(name: str, low: int) -> Callable[[str], int]:
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f'{name} takes an integer >= {low}, got {text!r}') from None
-        if value < low:
-            raise argparse.ArgumentTypeError(f'{name} takes an integer >= {low}, got {text!r}')
-        return value
-    return parse
-
-
-def _positive(name: str) -> Callable[[str], float]:
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f'{name} takes a number, got {text!r}') from None
-        if not (math.isfinite(value) and value > 0.0):
-            raise argparse.ArgumentTypeError(f'{name} must be finite and > 0, got {text!r}')
-        return value
-    return parse
-
-
-def _modes(text: str) -> int | None:
-    if text == 'full':
-        return None
-    return _integer('--modes', 1)(text)
-
-
 def _size(text: str) -> tuple[int, int]:
-    try:
-        width, height = (int(part) for part in text.lower().split('x'))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'--size takes WIDTHxHEIGHT in pixels, got {text!r}')
-    if width < 200 or height < 150:
-        raise argparse.ArgumentTypeError(f'--size must be at least 200x150, got {text!r}')
+    parts = text.lower().split('x')
+    if len(parts) != 2 or not all(part.strip().isdigit() for part in parts):
+        raise ValueError(f'--size takes WIDTHxHEIGHT in pixels, got {cli._shown(text)}')
+    width, height = (int(part) for part in parts)
+    (w_low, h_low), (w_high, h_high) = cli.MIN_PIXELS, cli.MAX_PIXELS
+    if not (w_low <= width <= w_high and h_low <= height <= h_high):
+        raise ValueError(f'--size must be from {w_low}x{h_low} to {w_high}x{h_high}, got '
+                         f'{cli._shown(text)}')
     return width, height
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog='stability_map', description=(
+    parser = cli.Parser(prog='stability_map', description=(
         "Critical-load curves and stability charts of Beck's column against the position of a "
-        'support or a point mass (or, with --params, of the payload along the hull).'))
-    parser.add_argument('kind', nargs='?', choices=KINDS, default='curves',
+        'support or a point mass (or, with --params, of the payload along the hull), and the '
+        'destabilising paradox: the first critical load against internal damping.'))
+    parser.add_argument('kind', nargs='?', choices=KINDS + ('paradox',), default='curves',
                         help='curves: first critical load per value; chart: states in the '
-                        '(position, load) plane for one value (default curves)')
+                        '(position, load) plane for one value; paradox: first critical load '
+                        'against internal damping, one curve per external damping '
+                        '(default curves)')
     parser.add_argument('--sweep', choices=SWEEPS, default='support',
                         help='vary a support (values: stiffnesses) or a mass (values: mass '
                         'ratios, or payload masses in kg with --params); default support')
-    parser.add_argument('--values', type=_values, default=None, metavar='V1,V2,...',
+    parser.add_argument('--values', type=cli.argument(lambda text: _values(str(text))),
+                        default=None, metavar='V1,V2,...',
                         help="stiffnesses s = k_s L^3/EI ('rigid' allowed) or mass ratios "
-                        'mu = M/(mL); N/m or kg with --params. Chart: one value. Default '
-                        'support 50,100,200,500,rigid (chart 200), mass 0.25,0.5,1,2 (chart 1); '
-                        "with --params the file's value (curves: x0.5, x1, x2)")
+                        'mu = M/(mL); N/m or kg with --params. Chart: one value. Paradox: '
+                        'external damping values c (default 0,0.5,2,5). Default support '
+                        '50,100,200,500,rigid (chart 200), mass 0.25,0.5,1,2 (chart 1); with '
+                        f"--params the file's value (curves: x0.5, x1, x2); at most "
+                        f'{cli.MAX_VALUES}')
     parser.add_argument('--range', type=float, nargs=2, default=None, metavar=('FROM', 'TO'),
                         help='position range: xi, or m with --params (default the whole '
-                        'column)')
-    parser.add_argument('--count', type=_integer('--count', 2), default=None,
-                        help='number of positions (default 61 for curves, 100 for a chart)')
-    parser.add_argument('--loads', type=_integer('--loads', 2), default=200,
-                        help='load rows of a chart (default 200)')
-    parser.add_argument('--p-max', type=_positive('--p-max'), default=None,
-                        help='largest dimensionless load P L^2/EI searched (default 150, or '
-                        "the file's model.p_max)")
-    parser.add_argument('--kappa', type=float, default=0.0,
-                        help='foundation stiffness k L^4/EI, dimensionless case (default 0)')
-    parser.add_argument('--elements', type=_integer('--elements', 2), default=None,
-                        help='finite elements (default 40)')
-    parser.add_argument('--modes', type=_modes, default=16, metavar='R|full',
+                        'column); paradox: internal damping range (default 1e-6 0.1)')
+    parser.add_argument('--count', type=cli.argument(
+        lambda value: cli.integer(value, '--count', 2, cli.MAX_POSITIONS)), default=None,
+        help='number of positions (default 61 for curves, 100 for a chart) or of damping '
+        f'values (paradox, default 41); at most {cli.MAX_POSITIONS}')
+    parser.add_argument('--loads', type=cli.argument(
+        lambda value: cli.integer(value, '--loads', 2, cli.MAX_LOADS)), default=200,
+        help=f'load rows of a chart (default 200, at most {cli.MAX_LOADS})')
+    parser.add_argument('--p-max', type=cli.argument(
+        lambda value: cli.number(value, '--p-max', 0.0, cli.MAX_P_MAX, low_open=True)),
+        default=None, help='largest dimensionless load P L^2/EI searched (default 150, or '
+        f"the file's model.p_max; at most {cli.MAX_P_MAX:g})")
+    parser.add_argument('--kappa', type=cli.argument(
+        lambda value: cli.number(value, '--kappa', 0.0, cli.MAX_COEFFICIENT)), default=0.0,
+        help='foundation stiffness k L^4/EI, dimensionless case (default 0)')
+    parser.add_argument('--elements', type=cli.argument(
+        lambda value: cli.integer(value, '--elements', 2, cli.MAX_ELEMENTS)), default=None,
+        help=f'finite elements (default 40, at most {cli.MAX_ELEMENTS})')
+    # '' stands for the default (the file's model.modes, else 16); None is the full model.
+    parser.add_argument('--modes', type=cli.argument(
+        lambda value: '' if value == '' else cli.modes(value, '--modes')),
+                        default='', metavar='R|full',
                         help="modes of the reduced model, or 'full' (default 16)")
     parser.add_argument('--params', metavar='FILE',
                         help="the node's YAML parameter file: physical axes (m, N)")
     parser.add_argument('--output', '-o', default=None, metavar='PNG',
                         help='picture to write, with a .csv of the same data next to it '
-                        '(default critical_load_curves.png or stability_chart.png)')
-    parser.add_argument('--size', type=_size, default=(900, 560), metavar='WxH',
+                        '(default critical_load_curves.png, stability_chart.png or '
+                        'paradox.png)')
+    parser.add_argument('--size', type=cli.argument(lambda text: _size(str(text))),
+                        default=(900, 560), metavar='WxH',
                         help='picture size in pixels (default 900x560)')
-    parser.add_argument('--workers', type=_integer('--workers', 1), default=None,
-                        help='worker processes (default: every core)')
+    parser.add_argument('--workers', type=cli.argument(
+        lambda value: cli.integer(value, '--workers', 1, MAX_WORKERS)), default=None,
+        help='worker processes (default: every core)')
     parser.add_argument('--quiet', action='store_true', help='no progress bar')
     return parser
+
+
+def _check_values(family: Family, values: Sequence[float]) -> None:
+    """Refuse values whose dimensionless stiffness or mass ratio is beyond the limits."""
+    for value in values:
+        if family.sweep == 'mass':
+            if math.isinf(value):
+                raise ValueError('--values: a mass cannot be rigid')
+            ratio = value if family.vehicle is None else value / (
+                family.vehicle.mass_per_length * family.vehicle.length)
+            if ratio > cli.MAX_COEFFICIENT:
+                raise ValueError(f'--values {value:g}: mass ratio {ratio:g} is beyond '
+                                 f'{cli.MAX_COEFFICIENT:g}')
+        elif not math.isinf(value):
+            v = family.vehicle
+            stiffness = value if v is None else value * v.length ** 3 / v.bending_stiffness
+            if stiffness > cli.MAX_SUPPORT_STIFFNESS:
+                raise ValueError(f'--values {value:g}: support stiffness s = {stiffness:g} is '
+                                 f"beyond {cli.MAX_SUPPORT_STIFFNESS:g}; use 'rigid'")
 
 
 def _family_from(args: argparse.Namespace) -> tuple[Family, list[float], tuple[float, float]]:
@@ -709,9 +826,8 @@ def _family_from(args: argparse.Namespace) -> tuple[Family, list[float], tuple[f
     if args.params is not None:
         values = load_params_file(args.params)
         vehicle = vehicle_from(values)
-        base = model_settings_from(values)
-        settings = ModelSettings(args.elements or base.elements, args.modes,
-                                 args.p_max or base.p_max)
+        settings = cli.settings(args.elements, args.modes, args.p_max,
+                                model_settings_from(values))
         family = Family(args.sweep, vehicle=vehicle, settings=settings)
         own = vehicle.support_stiffness if args.sweep == 'support' else vehicle.payload_mass
         if args.values is not None:
@@ -722,9 +838,7 @@ def _family_from(args: argparse.Namespace) -> tuple[Family, list[float], tuple[f
             chosen = [0.5 * own, own, 2.0 * own]
         span = (0.0, vehicle.length)
     else:
-        if not (math.isfinite(args.kappa) and args.kappa >= 0.0):
-            raise ValueError(f'--kappa must be finite and >= 0, got {args.kappa!r}')
-        settings = ModelSettings(args.elements or 40, args.modes, args.p_max or 150.0)
+        settings = cli.settings(args.elements, args.modes, args.p_max)
         family = Family(args.sweep, kappa=args.kappa, settings=settings)
         if args.values is not None:
             chosen = args.values
@@ -733,8 +847,10 @@ def _family_from(args: argparse.Namespace) -> tuple[Family, list[float], tuple[f
         else:
             chosen = list(DEFAULT_VALUES[args.sweep])
         span = (0.0, 1.0)
-    if args.sweep == 'mass' and any(math.isinf(v) for v in chosen):
-        raise ValueError('--values: a mass cannot be rigid')
+    _check_values(family, chosen)
+    damped = family.vehicle is not None and family.vehicle.column().damped
+    # At most a mass and a support (a payload with its support) at once.
+    cli.check_work(settings, 2, damped)
     if args.kind == 'chart' and len(chosen) != 1:
         raise ValueError(f'a chart takes one value, got --values {len(chosen)} values')
     if args.range is not None:
@@ -743,37 +859,76 @@ def _family_from(args: argparse.Namespace) -> tuple[Family, list[float], tuple[f
             raise ValueError(f'--range must satisfy {span[0]:g} <= FROM < TO <= {span[1]:g}, '
                              f'got {low:g} {high:g}')
         span = (low, high)
+    count = args.count or (61 if args.kind == 'curves' else 100)
+    if args.kind == 'curves' and count * len(chosen) > cli.MAX_MAP_POINTS:
+        raise ValueError(f'--count x values = {count * len(chosen)} engine runs, at most '
+                         f'{cli.MAX_MAP_POINTS}')
     return family, chosen, span
+
+
+def _paradox_from(args: argparse.Namespace) -> tuple[np.ndarray, list[float], ModelSettings]:
+    """Internal damping axis, external damping values and settings of a paradox picture."""
+    if args.params is not None:
+        raise ValueError('paradox is dimensionless: --params does not apply')
+    if args.sweep != 'support':
+        raise ValueError('paradox moves nothing along the column: --sweep does not apply')
+    external = list(DEFAULT_EXTERNAL_DAMPING if args.values is None else args.values)
+    for c in external:
+        if c > cli.MAX_COEFFICIENT:
+            raise ValueError(f'--values: external damping must be <= {cli.MAX_COEFFICIENT:g}, '
+                             f'got {c:g}')
+    low, high = DEFAULT_GAMMA_RANGE if args.range is None else args.range
+    if not (GAMMA_LIMITS[0] <= low < high <= GAMMA_LIMITS[1]):
+        raise ValueError(f'--range (internal damping) must satisfy {GAMMA_LIMITS[0]:g} <= FROM '
+                         f'< TO <= {GAMMA_LIMITS[1]:g}, got {low:g} {high:g}')
+    count = args.count or 41
+    if count > cli.MAX_GAMMA_COUNT:
+        raise ValueError(f'--count must be <= {cli.MAX_GAMMA_COUNT} for paradox, got {count}')
+    if (count + 1) * len(external) > cli.MAX_MAP_POINTS:
+        raise ValueError(f'(--count + 1) x values = {(count + 1) * len(external)} engine runs, '
+                         f'at most {cli.MAX_MAP_POINTS}')
+    settings = cli.settings(args.elements, args.modes, args.p_max)
+    cli.check_work(settings, 0, True)
+    return np.geomspace(low, high, count), external, settings
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        family, values, span = _family_from(args)
+        output = cli.check_output(
+            DEFAULT_OUTPUT[args.kind] if args.output is None else args.output, '.png')
+        if args.kind == 'paradox':
+            gammas, external, settings = _paradox_from(args)
+        else:
+            family, values, span = _family_from(args)
     except ValueError as error:
         parser.error(str(error))
-    count = args.count or (61 if args.kind == 'curves' else 100)
-    positions = np.linspace(span[0], span[1], count)
-    output = Path(args.output or ('critical_load_curves.png' if args.kind == 'curves'
-                                  else 'stability_chart.png'))
-    if output.suffix.lower() != '.png':
-        parser.error(f'--output must name a .png file, got {str(output)!r}')
-    if not output.parent.is_dir():
-        parser.error(f'--output directory {str(output.parent)!r} does not exist')
     progress = None if args.quiet else sys.stderr
     start = time.perf_counter()
     csv_path = output.with_suffix('.csv')
-    if args.kind == 'curves':
-        curves = critical_load_curves(family, positions, values, workers=args.workers,
-                                      progress=progress)
-        write_curves_csv(curves, csv_path)
-        plot_curves(curves, output, args.size)
-    else:
-        chart = stability_chart(family, positions, values[0], args.loads,
-                                workers=args.workers, progress=progress)
-        write_chart_csv(chart, csv_path)
-        plot_chart(chart, output, args.size)
+    try:
+        if args.kind == 'paradox':
+            paradox = paradox_curves(gammas, external, kappa=args.kappa, settings=settings,
+                                     workers=args.workers, progress=progress)
+            write_paradox_csv(paradox, csv_path)
+            plot_paradox(paradox, output, args.size)
+        elif args.kind == 'curves':
+            positions = np.linspace(span[0], span[1], args.count or 61)
+            curves = critical_load_curves(family, positions, values, workers=args.workers,
+                                          progress=progress)
+            write_curves_csv(curves, csv_path)
+            plot_curves(curves, output, args.size)
+        else:
+            positions = np.linspace(span[0], span[1], args.count or 100)
+            chart = stability_chart(family, positions, values[0], args.loads,
+                                    workers=args.workers, progress=progress)
+            write_chart_csv(chart, csv_path)
+            plot_chart(chart, output, args.size)
+    except OSError as error:
+        parser.error(f'cannot write {error.filename}: {error.strerror}')
+    except cli.ENGINE_ERRORS as error:
+        parser.error(cli.engine_failure(error))
     sys.stdout.write(f'wrote {output} and {csv_path} in {time.perf_counter() - start:.1f} s\n')
     return 0
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -15,8 +16,8 @@ from beck_monitor.column import Column, PointMass, Support
 from beck_monitor.model import build_model
 from beck_monitor.params import load_params_file, ModelSettings, vehicle_from
 from beck_monitor.stability import stability_windows
-from beck_monitor.stability_map import (critical_load_curves, Family, main, Progress,
-                                        rasterise, stability_chart)
+from beck_monitor.stability_map import (critical_load_curves, Family, main, paradox_curves,
+                                        progress_bar, rasterise, stability_chart)
 
 CONFIG = Path(__file__).resolve().parent.parent / 'config' / 'monitor.yaml'
 FAST = ModelSettings(elements=40, modes=12, p_max=60.0)
@@ -78,11 +79,12 @@ def test_rasterise_matches_state_at_on_and_between_boundaries():
         result.state_at(p).value for p in loads]
 
 
-@pytest.mark.parametrize('kind', ['curves', 'chart'])
+@pytest.mark.parametrize('kind', ['curves', 'chart', 'paradox'])
 def test_picture_has_the_asked_size_and_is_not_blank(tmp_path, kind):
     image = pytest.importorskip('matplotlib.image')
     png = tmp_path / f'{kind}.png'
-    args = [kind, '--values', '200', '--count', '3', '--loads', '10', '--size', '640x420',
+    value = '1' if kind == 'paradox' else '200'
+    args = [kind, '--values', value, '--count', '3', '--loads', '10', '--size', '640x420',
             '--workers', '1', '--output', str(png), *FAST_ARGS]
     assert main(args) == 0
     assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
@@ -122,16 +124,42 @@ def test_physical_curves_give_the_vehicles_critical_thrust(tmp_path):
 
 def test_progress_bar_appears_only_for_slow_sweeps():
     stream = io.StringIO()
-    quick = Progress(3, 'quick', stream, delay=10.0)
-    for done in range(1, 4):
-        quick.update(done)
-    quick.close()
+    with progress_bar(3, 'quick', stream, delay=10.0) as bar:
+        bar.update(3)
     assert stream.getvalue() == ''
-    slow = Progress(3, 'slow', stream, delay=0.0)
-    for done in range(1, 4):
-        slow.update(done)
-    slow.close()
-    assert '3/3' in stream.getvalue() and stream.getvalue().endswith('\n')
+    with progress_bar(3, 'slow', stream, delay=0.0) as bar:
+        bar.update(3)
+    assert 'slow' in stream.getvalue()
+
+
+def test_paradox_shows_the_published_jump_at_zero_internal_damping(tmp_path):
+    png = tmp_path / 'paradox.png'
+    assert main(['paradox', '--values', '0,10', '--range', '1e-6', '0.01', '--count', '3',
+                 '--workers', '1', '--output', str(png), '--quiet']) == 0
+    rows = _rows(png.with_suffix('.csv'))
+    assert len(rows) == 2 * 4
+    load = {(float(r['external_damping']), float(r['internal_damping'])):
+            float(r['critical_load']) for r in rows}
+    # REFERENCE.md: Beck's column 20.05 undamped, 10.94 as gamma -> 0+, 10.97 at 0.01; an
+    # external damping of 10 alone raises it to about 24.3.
+    assert load[0.0, 0.0] == pytest.approx(20.05, abs=0.01)
+    assert load[0.0, 1e-6] == pytest.approx(10.94, abs=0.01)
+    assert load[0.0, 0.01] == pytest.approx(10.97, abs=0.01)
+    assert load[10.0, 0.0] == pytest.approx(24.3, abs=0.1)
+    assert {r['mode'] for r in rows} == {'flutter'}
+
+
+def test_paradox_curves_are_the_engines_critical_loads():
+    settings = ModelSettings(elements=40, modes=12, p_max=60.0)
+    curves = paradox_curves([1e-3, 0.05], [0.5], settings=settings)
+    for j, gamma in enumerate(curves.gammas):
+        column = Column(internal_damping=gamma, external_damping=0.5)
+        load, mode = _first_instability(column, settings)
+        # The first-instability search and the window search locate it to 1e-6 each.
+        assert curves.loads[0, j] == pytest.approx(load, rel=2e-6)
+        assert curves.modes[0, j] == mode.value
+    load, _ = _first_instability(Column(external_damping=0.5), settings)
+    assert curves.undamped_loads[0] == pytest.approx(load, rel=2e-6)
 
 
 @pytest.mark.parametrize('args, message', [
@@ -146,3 +174,54 @@ def test_bad_arguments_exit_with_one_line(capsys, args, message):
     assert exit_info.value.code == 2
     error = capsys.readouterr().err
     assert message in error and error.count('\n') == 1
+
+
+@pytest.mark.parametrize('args, message', [
+    (['curves', '--modes', '999'], '--modes must be an integer from 1 to 48'),
+    (['curves', '--elements', '100000'], '--elements must be an integer from 2 to 100'),
+    (['curves', '--values', '1e308'], "beyond 1e+09; use 'rigid'"),
+    (['curves', '--values', ','.join(['1'] * 11)], 'at most 10 values'),
+    (['curves', '--count', '400', '--values', '1,2,3,4,5,6'], 'at most 2000'),
+    (['chart', '--size', '100000x100000'], '--size must be from 200x150 to 4000x4000'),
+    (['chart', '--loads', '100000000'], '--loads must be an integer from 2 to 2000'),
+    (['chart', '--count', '100000'], '--count must be an integer from 2 to 400'),
+    (['chart', '--p-max', '1e6'], '--p-max must be <= 1000'),
+    (['chart', '--modes', 'full', '--elements', '100', '--p-max', '1000'], 'case too large'),
+    (['chart', '--kappa', 'nan'], '--kappa must be finite'),
+    (['paradox', '--range', '0', '1'], '--range (internal damping)'),
+    (['paradox', '--params', str(CONFIG)], 'paradox is dimensionless'),
+    (['curves', '--workers', '0'], '--workers must be an integer from 1 to 64'),
+])
+def test_oversized_arguments_are_refused_with_one_line(capsys, args, message):
+    with pytest.raises(SystemExit) as exit_info:
+        main(args + ['--quiet'])
+    assert exit_info.value.code == 2
+    error = capsys.readouterr().err
+    assert message in error and error.count('\n') == 1
+
+
+@pytest.mark.parametrize('output, message', [
+    ('', 'empty name'),
+    ('{tmp}', 'must name a .png file'),
+    ('{tmp}/dir.png', 'is a directory'),
+    ('{tmp}/missing/map.png', 'does not exist'),
+    ('{tmp}/locked/map.png', 'is not writable'),
+])
+def test_output_is_checked_before_any_computation(tmp_path, capsys, monkeypatch, output,
+                                                  message):
+    (tmp_path / 'dir.png').mkdir()
+    locked = tmp_path / 'locked'
+    locked.mkdir()
+    locked.chmod(0o500)
+    # root may write anywhere: the directory reads as locked, as it is for anyone else.
+    real_access = os.access
+    monkeypatch.setattr(os, 'access', lambda path, mode: real_access(path, mode) and (
+        Path(path) != locked))
+    computed = []
+    monkeypatch.setattr('beck_monitor.stability_map.critical_load_curves',
+                        lambda *a, **k: computed.append(a))
+    with pytest.raises(SystemExit) as exit_info:
+        main(['curves', '--quiet', '-o', output.format(tmp=tmp_path)])
+    assert exit_info.value.code == 2
+    assert message in capsys.readouterr().err
+    assert computed == []
