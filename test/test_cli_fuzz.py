@@ -1,0 +1,210 @@
+"""Random arguments and batch lines for ``query`` and ``stability_map``.
+
+Whatever they are given, the tools exit 0 or 2, never with a traceback, and a batch answers
+every line. The work limits are lowered here so that every case the tools accept is solved in
+a fraction of a second: the checks and the engine both run, on small problems.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from datetime import timedelta
+import io
+import json
+import os
+from pathlib import Path
+import subprocess
+import sys
+import tempfile
+
+from hypothesis import given, HealthCheck, settings, strategies as st
+import pytest
+
+from beck_monitor import cli, query, stability_map
+
+CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'monitor.yaml'
+
+FUZZ = settings(max_examples=50, deadline=timedelta(seconds=20), database=None,
+                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+
+SPECIAL_TEXT = ['full', 'rigid', 'nan', '-nan', 'inf', '-inf', '1e308', '-1e308', '1e-320', '',
+                ' ', '0', '-0', '1', '2', '-1', '-1e5', '40', '40.0', '1:1', '0.5:rigid',
+                '1:1:1:1', '0.5:0.3:0.1', ':', 'x', 'true', '1_000', '0x10', '1e999',
+                '100000', '999', '3e5', '100x100', '100000x100000', '640x420', ',', '1,2',
+                '0,rigid', str(CONFIG), '/nonexistent.yaml', '-', '--json', '\x00', '\u00e9']
+VALUE = st.one_of(
+    st.sampled_from(SPECIAL_TEXT),
+    st.floats(allow_nan=True, allow_infinity=True).map(repr),
+    st.integers(-10 ** 30, 10 ** 30).map(str),
+    st.text(max_size=12))
+
+
+def _numbers(low: float, high: float) -> st.SearchStrategy[str]:
+    return st.floats(low, high).map(lambda x: f'{x:.6g}')
+
+
+def _integers(low: int, high: int) -> st.SearchStrategy[str]:
+    return st.integers(low, high).map(str)
+
+
+XI = _numbers(0.0, 1.0)
+# Values that mostly make sense for each option, so that many cases pass the checks and reach
+# the engine; VALUE mixes in anything else.
+PLAUSIBLE = {
+    '--kappa': _numbers(0.0, 1e3),
+    '--internal-damping': _numbers(0.0, 0.2),
+    '--external-damping': _numbers(0.0, 10.0),
+    '--mass': st.tuples(XI, _numbers(0.0, 5.0), _numbers(0.0, 0.1)).map(':'.join),
+    '--support': st.tuples(XI, st.one_of(_numbers(0.0, 1e3), st.just('rigid'))).map(':'.join),
+    '--elements': _integers(2, 60),
+    '--modes': st.one_of(_integers(1, 24), st.just('full')),
+    '--p-max': _numbers(1.0, 200.0),
+    '--params': st.just(str(CONFIG)),
+    '--thrust': _numbers(-1e6, 1e6),
+    '--payload-mass': _numbers(0.0, 200.0),
+    '--payload-position': _numbers(0.0, 6.0),
+    '--sweep': st.sampled_from(['support', 'mass']),
+    '--values': st.lists(st.one_of(_numbers(0.0, 1e3), st.just('rigid')), min_size=1,
+                         max_size=2).map(','.join),
+    '--range': st.tuples(_numbers(0.0, 0.5), _numbers(0.5, 1.0)).map(' '.join),
+    '--count': _integers(2, 4),
+    '--loads': _integers(2, 30),
+    '--size': st.tuples(_integers(200, 800), _integers(150, 600)).map('x'.join),
+    '--workers': _integers(1, 2),
+}
+PAIRS = {'--range'}
+
+
+def _argv(options: list[str]) -> st.SearchStrategy[list[str]]:
+    def option(name: str) -> st.SearchStrategy[list[str]]:
+        # Three times in four a plausible value, else anything.
+        value = st.integers(0, 3).flatmap(
+            lambda pick: VALUE if pick == 0 else PLAUSIBLE.get(name, VALUE))
+        if name in PAIRS:
+            pair = st.one_of(value.map(lambda v: v.split(' ', 1) if ' ' in v else [v, v]),
+                             st.tuples(VALUE, VALUE).map(list))
+            return pair.map(lambda values: [name, *values])
+        return st.one_of(value.map(lambda v: [name, v]), value.map(lambda v: [f'{name}={v}']))
+
+    chosen = st.one_of(st.sampled_from(options).flatmap(option),
+                       st.sampled_from(['--json', '--quiet', '-h']).map(lambda o: [o]),
+                       VALUE.map(lambda v: [v]))
+    weighted = st.one_of(*(option(name) for name in options), chosen)
+    return st.lists(weighted, max_size=5).map(
+        lambda parts: [token for part in parts for token in part])
+
+
+QUERY_OPTIONS = ['--kappa', '--internal-damping', '--external-damping', '--mass', '--support',
+                 '--elements', '--modes', '--p-max', '--params', '--thrust', '--payload-mass',
+                 '--payload-position']
+MAP_OPTIONS = ['--sweep', '--values', '--range', '--count', '--loads', '--p-max', '--kappa',
+               '--elements', '--modes', '--params', '--size', '--workers']
+
+
+@contextlib.contextmanager
+def small_limits():
+    """Limits that keep every accepted case small (the checks are the same)."""
+    saved = (cli.MAX_WORK, cli.MAX_MAP_POINTS, cli.MAX_LOADS)
+    cli.MAX_WORK, cli.MAX_MAP_POINTS, cli.MAX_LOADS = 5e6, 20, 40
+    try:
+        yield
+    finally:
+        cli.MAX_WORK, cli.MAX_MAP_POINTS, cli.MAX_LOADS = saved
+
+
+def run_in_process(main, argv: list[str]) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err), small_limits():
+        try:
+            code = main(argv)
+        except SystemExit as stop:
+            code = stop.code if isinstance(stop.code, int) else 2
+    return code, out.getvalue(), err.getvalue()
+
+
+def assert_clean(code: int, err: str) -> None:
+    assert code in (0, 2), err
+    assert 'Traceback' not in err
+    if code == 2:
+        assert err.strip().count('\n') == 0, err
+
+
+@FUZZ
+@given(_argv(QUERY_OPTIONS))
+def test_query_exits_0_or_2_without_a_traceback(argv):
+    code, out, err = run_in_process(query.main, argv)
+    assert_clean(code, err)
+    if code == 0 and '--json' in argv and '-h' not in argv:
+        json.loads(out, parse_constant=lambda token: pytest.fail(f'JSON token {token}'))
+
+
+@FUZZ
+@given(_argv(MAP_OPTIONS), st.sampled_from(['curves', 'chart', 'paradox', 'other']))
+def test_stability_map_exits_0_or_2_without_a_traceback(argv, kind):
+    with tempfile.TemporaryDirectory() as folder:
+        here = os.getcwd()
+        os.chdir(folder)
+        try:
+            code, _, err = run_in_process(stability_map.main,
+                                          [kind, *argv, '--quiet', '--workers', '1'])
+        finally:
+            os.chdir(here)
+    assert_clean(code, err)
+
+
+JSON_SCALAR = st.one_of(
+    st.none(), st.booleans(), st.integers(-10 ** 400, 10 ** 400),
+    st.floats(allow_nan=False, allow_infinity=False), st.sampled_from(['full', 'rigid', '']),
+    st.text(max_size=6))
+JSON_VALUE = st.recursive(JSON_SCALAR, lambda inner: st.one_of(
+    st.lists(inner, max_size=4), st.dictionaries(st.text(max_size=4), inner, max_size=3)),
+    max_leaves=12)
+CASE = st.dictionaries(st.sampled_from(list(query.CASE_KEYS) + ['colour']), JSON_VALUE,
+                       max_size=4)
+LINE = st.one_of(
+    CASE.map(lambda case: json.dumps(case).encode()),
+    st.binary(max_size=40),
+    st.integers(1, 30000).map(lambda depth: b'[' * depth + b']' * depth),
+    st.just(b''))
+
+
+@FUZZ
+@given(st.lists(LINE, min_size=1, max_size=6), st.booleans())
+def test_batch_answers_every_line_in_order(lines, final_newline):
+    lines = [line.replace(b'\n', b' ') for line in lines]
+    data = b'\n'.join(lines) + (b'\n' if final_newline else b'')
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / 'cases.jsonl'
+        path.write_bytes(data)
+        code, out, err = run_in_process(query.main, ['--batch', str(path)])
+    assert code == 0 and err == ''
+    answers = out.splitlines()
+    expected = len(lines) if final_newline or lines[-1] else len(lines) - 1
+    assert len(answers) == expected
+    for number, answer in enumerate(answers, start=1):
+        parsed = json.loads(answer, parse_constant=lambda token: pytest.fail(token))
+        assert 'error' not in parsed or parsed['error'].startswith(f'line {number}: ')
+
+
+@pytest.mark.parametrize('argv', [
+    ['-m', 'beck_monitor.query', '--elements', '100000'],
+    ['-m', 'beck_monitor.query', '--thrust', '-1e5'],
+    ['-m', 'beck_monitor.query', '--params', str(CONFIG), '--modes', '999'],
+    ['-m', 'beck_monitor.stability_map', 'chart', '--loads', '100000000'],
+    ['-m', 'beck_monitor.stability_map', 'curves', '-o', ''],
+])
+def test_entry_points_refuse_with_one_line(argv):
+    done = subprocess.run([sys.executable, *argv], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2
+    assert 'Traceback' not in done.stderr and done.stderr.count('\n') == 1
+
+
+def test_entry_point_batch_from_standard_input_answers_every_line():
+    lines = b'{"p_max": 30}\n\xff\n{"kappa": true}\n' + b'[' * 50000 + b']' * 50000 + b'\n'
+    done = subprocess.run([sys.executable, '-m', 'beck_monitor.query', '--batch', '-'],
+                          input=lines, capture_output=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    answers = [json.loads(line) for line in done.stdout.splitlines()]
+    assert len(answers) == 4
+    assert answers[0]['critical_load'] == pytest.approx(20.05, rel=5e-4)
+    assert all('error' in answer for answer in answers[1:])
