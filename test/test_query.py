@@ -4,9 +4,13 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
+import signal
 import subprocess
 import sys
+import time
+from typing import Any
 
 import pytest
 
@@ -303,3 +307,82 @@ def test_params_file_sections_apply_by_node_name_wildcards_in_file_order(tmp_pat
             '/other:\n  ros__parameters:\n    payload:\n      mass: 30.0\n'
             '/ns:\n  beck_monitor:\n    ros__parameters:\n      payload:\n        mass: 40.0\n')
     assert params.load_params_file(_params_file(tmp_path, body))['payload.mass'] == 20.0
+
+
+ROS_TYPED_FILE = """/**:
+  ros__parameters:
+    vehicle:
+      length: 7                         # an integer for a double
+      bending_stiffness: 1.2e6          # a double to ROS, a string to YAML 1.1
+      foundation_stiffness: 2.5E+3
+      mass_per_length: 4.1e+1
+    payload:
+      mass: 6.5e1
+      position: 3
+    support:
+      stiffness: 1.5e5
+      rigid: False
+    model:
+      elements: 30
+      p_max: 1.2e2
+    monitor:
+      warn_margin: .25
+      hardware_id: 'hull 7'
+"""
+
+
+def _node_parameters(path: Path) -> dict[str, Any]:
+    """Every parameter of the beck_monitor node started with ``--params-file path``, over DDS."""
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import parameter_value_to_python
+    from rclpy.parameter_client import AsyncParameterClient
+    import rclpy
+
+    # The environment from conftest.py (loopback, test domain) is inherited.
+    process = subprocess.Popen(
+        [sys.executable, '-m', 'beck_monitor.node', '--ros-args', '--params-file', str(path)],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=dict(os.environ))
+    context = Context()
+    rclpy.init(context=context)
+    executor = SingleThreadedExecutor(context=context)
+    probe = rclpy.create_node('params_probe', context=context)
+    executor.add_node(probe)
+    client = AsyncParameterClient(probe, params.NODE_NAME)
+
+    def spin_until(predicate, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while not predicate() and time.monotonic() < deadline and process.poll() is None:
+            executor.spin_once(timeout_sec=0.05)
+        return predicate()
+
+    try:
+        assert spin_until(lambda: client.services_are_ready(), 30.0), 'no parameter services'
+        names = [spec.name for spec in params.PARAMETERS]
+        future = client.get_parameters(names)
+        assert spin_until(future.done, 10.0)
+        return {name: parameter_value_to_python(value)
+                for name, value in zip(names, future.result().values)}
+    finally:
+        executor.shutdown()
+        probe.destroy_node()
+        context.try_shutdown()
+        if process.poll() is None:
+            process.send_signal(signal.SIGINT)
+        try:
+            process.communicate(timeout=10.0)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.communicate()
+
+
+@pytest.mark.parametrize('body', [None, ROS_TYPED_FILE], ids=['config', 'ros-typed'])
+def test_params_file_reads_as_the_node_reads_it_over_dds(tmp_path, body):
+    path = CONFIG if body is None else _params_file(tmp_path, body)
+    expected = params.load_params_file(path)
+    if body is not None:
+        assert expected['vehicle.bending_stiffness'] == 1.2e6
+        assert expected != params.DEFAULTS
+    got = _node_parameters(path)
+    assert got == expected
+    assert all(type(got[name]) is type(expected[name]) for name in got)
