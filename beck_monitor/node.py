@@ -48,7 +48,6 @@ applied. Parameter values that ROS itself rejects (type, range) are counted and 
 from __future__ import annotations
 
 import functools
-import json
 import math
 import time
 from typing import Any, Callable, NamedTuple
@@ -69,7 +68,7 @@ from rclpy.qos import (
 from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
 
-from beck_monitor import params
+from beck_monitor import params, strict_json
 from beck_monitor.assessment import assess, Assessment
 from beck_monitor.sensitivity import Derivative, sensitivities, Sensitivity
 from beck_monitor.stability import State
@@ -803,7 +802,7 @@ class StabilityMonitor(Node):
         report['sensitivity'] = (sensitivity.to_dict() if isinstance(sensitivity, Sensitivity)
                                  else {'error': sensitivity})
         response.success = True
-        response.message = json.dumps(report)
+        response.message = strict_json.dumps(report)
 
 
 def main(args: list[str] | None = None) -> None:
