@@ -16,6 +16,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from beck_monitor.column import Column
 from beck_monitor.settings import DEFAULT_ELEMENTS, DEFAULT_MODES, DEFAULT_P_MAX, ModelSettings
 
 MAX_ELEMENTS = 100
@@ -27,6 +28,9 @@ MAX_ATTACHMENTS = 8
 # Largest dimensionless coefficient (kappa, damping, mass and inertia ratios): far beyond any
 # hull, and small enough that the matrices stay well conditioned in double precision.
 MAX_COEFFICIENT = 1e6
+# Largest internal damping gamma: beyond it the window search does not settle (the damped
+# spectrum spans too many decades); real hulls have gamma well below 1.
+MAX_INTERNAL_DAMPING = 1e3
 # Largest finite support stiffness s = k_s L^3 / EI; stiffer than this is 'rigid'.
 MAX_SUPPORT_STIFFNESS = 1e9
 # Largest thrust in newtons: a margin 1 - P / P_cr stays a finite number.
@@ -42,9 +46,11 @@ MIN_PIXELS = (200, 150)
 MAX_GAMMA_COUNT = 200
 # Work of one window search: p_max x n^3, n the size of the eigenproblem solved at each load
 # (the model's degrees of freedom, twice that with damping). Its largest allowed cases (a
-# damped reduced model of 48 modes to p_max = 1000, a damped full model of 40 elements to
-# p_max = 400, an undamped one of 100 elements to 170) take the same time, within a factor 2.
-MAX_WORK = 1.6e9
+# damped reduced model of 48 modes to p_max = 900, a damped full model of 40 elements to
+# p_max = 195, an undamped one of 100 elements to 100) take about the same time.
+MAX_WORK = 8e8
+# The same for all the engine runs of one map together.
+MAX_MAP_WORK = 8e8
 # One batch line, characters: far more than any case within the limits needs.
 MAX_LINE = 100_000
 
@@ -171,8 +177,29 @@ def settings(elements: int | None, mode_count: int | None | str, p_max: float | 
     return chosen
 
 
-def check_work(chosen: ModelSettings, attachments: int, damped: bool) -> None:
-    """Refuse a case whose window search would exceed ``MAX_WORK`` (ValueError naming it)."""
+def check_column(column: Column, source: str = '') -> None:
+    """Refuse a column whose coefficients are beyond the limits (a vehicle's, say).
+
+    ``source`` says where the column came from, for the message.
+    """
+    where = f' ({source})' if source else ''
+    checks = [('kappa', column.kappa, MAX_COEFFICIENT),
+              ('internal damping gamma', column.internal_damping, MAX_INTERNAL_DAMPING),
+              ('external damping', column.external_damping, MAX_COEFFICIENT)]
+    checks += [('mass ratio', m.ratio, MAX_COEFFICIENT) for m in column.masses]
+    checks += [('rotary inertia ratio', m.rotary, MAX_COEFFICIENT) for m in column.masses]
+    checks += [('support stiffness s', s.stiffness, MAX_SUPPORT_STIFFNESS)
+               for s in column.supports if not s.rigid]
+    for name, value, limit in checks:
+        if value > limit:
+            raise ValueError(f'dimensionless {name} = {value:.4g}{where} is beyond {limit:g}')
+
+
+def check_work(chosen: ModelSettings, attachments: int, damped: bool, runs: int = 1) -> None:
+    """Refuse a case (or ``runs`` of them, a map) beyond ``MAX_WORK`` (``MAX_MAP_WORK``).
+
+    Raises ValueError naming the size of the problem and what would make it smaller.
+    """
     if chosen.modes is None:
         # Hermite elements: two degrees of freedom per node, a node added at each attachment.
         size = 2 * (chosen.elements + attachments)
@@ -182,11 +209,13 @@ def check_work(chosen: ModelSettings, attachments: int, damped: bool) -> None:
         model = f'reduced model of {chosen.modes} modes'
     n = 2 * size if damped else size
     work = chosen.p_max * n ** 3
-    if work > MAX_WORK:
+    limit = MAX_WORK if runs == 1 else MAX_MAP_WORK
+    if runs * work > limit:
+        times = '' if runs == 1 else f'{runs} runs x '
         raise ValueError(
-            f"case too large: p_max x n^3 = {work:.3g} > {MAX_WORK:.3g} ({model}, "
-            f"{'damped, ' if damped else ''}n = {n}); lower p_max or elements, or use fewer "
-            'modes')
+            f"case too large: {times}p_max x n^3 = {runs * work:.3g} > {limit:.3g} ({model}, "
+            f"{'damped, ' if damped else ''}n = {n}); lower p_max or elements, use fewer "
+            f"modes{'' if runs == 1 else ' or fewer positions'}")
 
 
 def _shown(value: Any) -> str:

@@ -77,7 +77,8 @@ def _support(entry: Any, name: str) -> Support:
 # Each checker takes the value and the name to call it by (the batch key, or the option).
 CASE_KEYS: dict[str, Callable[[Any, str], Any]] = {
     'kappa': _coefficient,
-    'internal_damping': _coefficient,
+    'internal_damping': lambda value, name: cli.number(value, name, 0.0,
+                                                       cli.MAX_INTERNAL_DAMPING),
     'external_damping': _coefficient,
     'masses': lambda value, name: _entries(value, name, _mass),
     'supports': lambda value, name: _entries(value, name, _support),
@@ -327,6 +328,7 @@ def _physical(args: argparse.Namespace, given: Mapping[str, Any]) -> dict[str, A
     settings = cli.settings(model.get('elements'), model.get('modes', ''), model.get('p_max'),
                             model_settings_from(values))
     column = vehicle_from(values).column()
+    cli.check_column(column, f'the vehicle of {args.params}')
     cli.check_work(settings, len(column.masses) + len(column.supports), column.damped)
     return answer_physical(values, settings, thrust)
 

@@ -1,6 +1,6 @@
 """Stability maps: the first critical load and the stability windows against a position.
 
-``stability_map`` or ``python -m beck_monitor.stability_map``. Two kinds of picture:
+``stability_map`` or ``python -m beck_monitor.stability_map``. Three kinds of picture:
 
 - ``curves``: the first critical load against the position of a support (or a point mass), one
   curve per support stiffness (or mass ratio), each point marked flutter or divergence. This is
@@ -9,6 +9,9 @@
 - ``chart``: the (position, load) plane shaded by state for one stiffness (or mass ratio),
   rasterised from the stability windows up to p_max; it shows the windows and the loads where
   the column restabilises.
+- ``paradox``: the first critical load of Beck's column against its internal (Kelvin-Voigt)
+  damping on a log axis, one curve per external damping, with the undamped value marked: the
+  destabilising paradox (20.05 undamped, 10.94 for any small internal damping).
 
 Dimensionless by default (xi, p = P L^2 / EI, s = k_s L^3 / EI, mu = M / (m L)). With
 ``--params FILE`` (the node's parameter file) the axes are physical: payload position along
@@ -18,9 +21,11 @@ the payload or stays put as the file says. Examples::
     stability_map curves --values 50,100,200,500,rigid --output doc/critical_load_curves.png
     stability_map chart --values 200 --count 100 --loads 100 --output doc/stability_chart.png
     stability_map curves --params config/monitor.yaml --sweep mass --values 30,60,120
+    stability_map paradox --values 0,0.5,2,5 --output doc/paradox.png
 
 Each picture is written as PNG with a CSV of the same data next to it. The computation lives in
-``critical_load_curves`` and ``stability_chart`` (plain data, no matplotlib).
+``critical_load_curves``, ``stability_chart`` and ``paradox_curves`` (plain data, no
+matplotlib).
 """
 
 from __future__ import annotations
@@ -50,7 +55,7 @@ from beck_monitor.stability import critical_load, stability_windows, State, Wind
 from beck_monitor.vehicle import Vehicle
 
 SWEEPS = ('support', 'mass')
-KINDS = ('curves', 'chart')
+KINDS = ('curves', 'chart', 'paradox')
 STATE_CODES = {State.STABLE: 0, State.FLUTTER: 1, State.DIVERGENCE: 2}
 STATE_NAMES = ('stable', 'flutter', 'divergence')
 DEFAULT_VALUES = {'support': (50.0, 100.0, 200.0, 500.0, math.inf), 'mass': (0.25, 0.5, 1.0, 2.0)}
@@ -745,7 +750,7 @@ def build_parser() -> argparse.ArgumentParser:
         "Critical-load curves and stability charts of Beck's column against the position of a "
         'support or a point mass (or, with --params, of the payload along the hull), and the '
         'destabilising paradox: the first critical load against internal damping.'))
-    parser.add_argument('kind', nargs='?', choices=KINDS + ('paradox',), default='curves',
+    parser.add_argument('kind', nargs='?', choices=KINDS, default='curves',
                         help='curves: first critical load per value; chart: states in the '
                         '(position, load) plane for one value; paradox: first critical load '
                         'against internal damping, one curve per external damping '
@@ -829,6 +834,7 @@ def _family_from(args: argparse.Namespace) -> tuple[Family, list[float], tuple[f
         settings = cli.settings(args.elements, args.modes, args.p_max,
                                 model_settings_from(values))
         family = Family(args.sweep, vehicle=vehicle, settings=settings)
+        cli.check_column(vehicle.column(), f'the vehicle of {args.params}')
         own = vehicle.support_stiffness if args.sweep == 'support' else vehicle.payload_mass
         if args.values is not None:
             chosen = args.values
@@ -848,9 +854,6 @@ def _family_from(args: argparse.Namespace) -> tuple[Family, list[float], tuple[f
             chosen = list(DEFAULT_VALUES[args.sweep])
         span = (0.0, 1.0)
     _check_values(family, chosen)
-    damped = family.vehicle is not None and family.vehicle.column().damped
-    # At most a mass and a support (a payload with its support) at once.
-    cli.check_work(settings, 2, damped)
     if args.kind == 'chart' and len(chosen) != 1:
         raise ValueError(f'a chart takes one value, got --values {len(chosen)} values')
     if args.range is not None:
@@ -863,6 +866,9 @@ def _family_from(args: argparse.Namespace) -> tuple[Family, list[float], tuple[f
     if args.kind == 'curves' and count * len(chosen) > cli.MAX_MAP_POINTS:
         raise ValueError(f'--count x values = {count * len(chosen)} engine runs, at most '
                          f'{cli.MAX_MAP_POINTS}')
+    damped = family.vehicle is not None and family.vehicle.column().damped
+    # At most a mass and a support (a payload with its support) at once.
+    cli.check_work(settings, 2, damped, count * len(chosen))
     return family, chosen, span
 
 
@@ -888,7 +894,7 @@ def _paradox_from(args: argparse.Namespace) -> tuple[np.ndarray, list[float], Mo
         raise ValueError(f'(--count + 1) x values = {(count + 1) * len(external)} engine runs, '
                          f'at most {cli.MAX_MAP_POINTS}')
     settings = cli.settings(args.elements, args.modes, args.p_max)
-    cli.check_work(settings, 0, True)
+    cli.check_work(settings, 0, True, (count + 1) * len(external))
     return np.geomspace(low, high, count), external, settings
 
 

@@ -104,12 +104,15 @@ MAP_OPTIONS = ['--sweep', '--values', '--range', '--count', '--loads', '--p-max'
 @contextlib.contextmanager
 def small_limits():
     """Limits that keep every accepted case small (the checks are the same)."""
-    saved = (cli.MAX_WORK, cli.MAX_MAP_POINTS, cli.MAX_LOADS)
-    cli.MAX_WORK, cli.MAX_MAP_POINTS, cli.MAX_LOADS = 5e6, 20, 40
+    names = ('MAX_WORK', 'MAX_MAP_WORK', 'MAX_MAP_POINTS', 'MAX_LOADS')
+    saved = [getattr(cli, name) for name in names]
+    for name, value in zip(names, (5e6, 3e7, 20, 40)):
+        setattr(cli, name, value)
     try:
         yield
     finally:
-        cli.MAX_WORK, cli.MAX_MAP_POINTS, cli.MAX_LOADS = saved
+        for name, value in zip(names, saved):
+            setattr(cli, name, value)
 
 
 def run_in_process(main, argv: list[str]) -> tuple[int, str, str]:

@@ -253,6 +253,7 @@ def test_batch_refuses_a_bad_default_before_the_first_line(tmp_path, capsys):
     (['--params', str(CONFIG), '--kappa', '3'], '--kappa describes a dimensionless column'),
     (['--params', str(CONFIG), '--thrust', '1e300'], '--thrust must be <= 1e+15'),
     (['--elements', '40.0'], '--elements must be an integer'),
+    (['--internal-damping', '1e5'], '--internal-damping must be <= 1000'),
 ])
 def test_oversized_arguments_are_refused_at_once(argv, word, capsys):
     assert word in refusal(capsys, *argv)
@@ -386,3 +387,12 @@ def test_params_file_reads_as_the_node_reads_it_over_dds(tmp_path, body):
     got = _node_parameters(path)
     assert got == expected
     assert all(type(got[name]) is type(expected[name]) for name in got)
+
+
+def test_a_vehicle_beyond_the_limits_is_refused_before_any_computation(tmp_path, capsys):
+    body = CONFIG.read_text().replace('internal_damping_time: 0.0',
+                                      'internal_damping_time: 1000.0')
+    path = _params_file(tmp_path, body)
+    assert params.load_params_file(path)['vehicle.internal_damping_time'] == 1000.0
+    error = refusal(capsys, '--params', str(path))
+    assert 'internal damping gamma = 4' in error and 'is beyond 1000' in error
