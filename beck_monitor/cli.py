@@ -1,9 +1,11 @@
 """Arguments, limits and refusals shared by the command-line tools (``query``, ``stability_map``).
 
 Every bad or oversized input is refused before any computation, with exit status 2 and one
-line naming the problem. The limits keep the largest allowed case to seconds and a few hundred
-MiB on a small machine (README, "Limits"); they are the same for a command-line option and for
-the batch key that means the same thing.
+line naming the problem; this module and what it imports stay free of numpy and scipy, and the
+tools import the engine only once the arguments are checked, so a refusal is immediate. The
+limits keep the largest allowed case to seconds and a few hundred MiB on a small machine
+(README, "Limits of the tools"); they are the same for a command-line option and for the batch
+key that means the same thing.
 """
 
 from __future__ import annotations
@@ -14,7 +16,6 @@ import os
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-import numpy as np
 
 from beck_monitor.column import Column
 from beck_monitor.settings import DEFAULT_ELEMENTS, DEFAULT_MODES, DEFAULT_P_MAX, ModelSettings
@@ -46,17 +47,18 @@ MIN_PIXELS = (200, 150)
 MAX_GAMMA_COUNT = 200
 # Work of one window search: p_max x n^3, n the size of the eigenproblem solved at each load
 # (the model's degrees of freedom, twice that with damping). Its largest allowed cases (a
-# damped reduced model of 48 modes to p_max = 900, a damped full model of 40 elements to
-# p_max = 195, an undamped one of 100 elements to 100) take about the same time.
-MAX_WORK = 8e8
+# damped reduced model of 48 modes to p_max = 450, a damped full model of 30 elements to
+# p_max = 230, an undamped one of 100 elements to 50) take about the same time.
+MAX_WORK = 4e8
 # The same for all the engine runs of one map together.
 MAX_MAP_WORK = 8e8
 # One batch line, characters: far more than any case within the limits needs.
 MAX_LINE = 100_000
 
-# What the engine can raise on a case that passed the checks (an ill-conditioned eigenproblem,
-# a matrix too large for memory): the tools report it as one line, never a traceback.
-ENGINE_ERRORS = (ValueError, ArithmeticError, np.linalg.LinAlgError, MemoryError)
+# What the engine can raise on a case that passed the checks (an ill-conditioned eigenproblem:
+# numpy's LinAlgError is a ValueError; a matrix too large for memory): the tools report it as
+# one line, never a traceback.
+ENGINE_ERRORS = (ValueError, ArithmeticError, MemoryError)
 
 
 class Parser(argparse.ArgumentParser):
@@ -195,10 +197,13 @@ def check_column(column: Column, source: str = '') -> None:
             raise ValueError(f'dimensionless {name} = {value:.4g}{where} is beyond {limit:g}')
 
 
-def check_work(chosen: ModelSettings, attachments: int, damped: bool, runs: int = 1) -> None:
+def check_work(chosen: ModelSettings, attachments: int, damped: bool, runs: int = 1, *,
+               first_only: bool = False) -> None:
     """Refuse a case (or ``runs`` of them, a map) beyond ``MAX_WORK`` (``MAX_MAP_WORK``).
 
-    Raises ValueError naming the size of the problem and what would make it smaller.
+    ``first_only``: the runs search the first instability only, which samples the load half
+    as densely and stops there, so it counts half. Raises ValueError naming the size of the
+    problem and what would make it smaller.
     """
     if chosen.modes is None:
         # Hermite elements: two degrees of freedom per node, a node added at each attachment.
@@ -208,12 +213,13 @@ def check_work(chosen: ModelSettings, attachments: int, damped: bool, runs: int 
         size = chosen.modes
         model = f'reduced model of {chosen.modes} modes'
     n = 2 * size if damped else size
-    work = chosen.p_max * n ** 3
+    work = runs * chosen.p_max * n ** 3 * (0.5 if first_only else 1.0)
     limit = MAX_WORK if runs == 1 else MAX_MAP_WORK
-    if runs * work > limit:
+    if work > limit:
         times = '' if runs == 1 else f'{runs} runs x '
+        half = ' / 2' if first_only else ''
         raise ValueError(
-            f"case too large: {times}p_max x n^3 = {runs * work:.3g} > {limit:.3g} ({model}, "
+            f"case too large: {times}p_max x n^3{half} = {work:.3g} > {limit:.3g} ({model}, "
             f"{'damped, ' if damped else ''}n = {n}); lower p_max or elements, use fewer "
             f"modes{'' if runs == 1 else ' or fewer positions'}")
 

@@ -24,18 +24,20 @@ from dataclasses import dataclass
 import json
 import math
 import sys
-from typing import Any, BinaryIO, Callable, Iterator, Mapping, TextIO
+from typing import Any, BinaryIO, Callable, Iterator, Mapping, TextIO, TYPE_CHECKING
 
 from beck_monitor import cli
-from beck_monitor.assessment import assess
 from beck_monitor.column import Column, PointMass, Support
-from beck_monitor.model import build_model
 from beck_monitor.params import load_params_file, model_settings_from, SPECS, vehicle_from
 from beck_monitor.quantities import significant
-from beck_monitor.sensitivity import column_sensitivities, sensitivities
 from beck_monitor.settings import ModelSettings
-from beck_monitor.stability import StabilityResult, stability_windows
 from beck_monitor.strict_json import dumps
+
+if TYPE_CHECKING:
+    from beck_monitor.stability import StabilityResult
+
+# The engine (numpy, scipy) is imported where a case is solved, after the arguments are
+# checked: a refusal does not wait for it.
 
 
 # -- a case: checked keys, the same for a batch line and the command line -------------------
@@ -120,7 +122,7 @@ def case_from(mapping: Any, names: Mapping[str, str] | None = None) -> Case:
 
 # -- answers ---------------------------------------------------------------------------------
 
-def result_to_dict(result: StabilityResult) -> dict[str, Any]:
+def result_to_dict(result: 'StabilityResult') -> dict[str, Any]:
     """The dimensionless part of the JSON answer, with the reason beside every null."""
     answer: dict[str, Any] = {
         'critical_load': result.critical_load,
@@ -140,12 +142,17 @@ def result_to_dict(result: StabilityResult) -> dict[str, Any]:
 def solve_case(column: Column, elements: int = 40, modes: int | None = 16,
                p_max: float = 150.0) -> dict[str, Any]:
     """Critical load and windows of a dimensionless case as a JSON-ready dict."""
+    from beck_monitor.model import build_model
+    from beck_monitor.stability import stability_windows
+
     model = build_model(column, elements, modes)
     return result_to_dict(stability_windows(model, p_max))
 
 
 def answer_case(case: Case) -> dict[str, Any]:
     """The JSON answer to a dimensionless case: the windows and the sensitivities."""
+    from beck_monitor.sensitivity import column_sensitivities
+
     s = case.settings
     answer = solve_case(case.column, s.elements, s.modes, s.p_max)
     answer['sensitivity'] = column_sensitivities(case.column, s).to_dict()
@@ -155,6 +162,9 @@ def answer_case(case: Case) -> dict[str, Any]:
 def answer_physical(values: Mapping[str, Any], settings: ModelSettings,
                     thrust: float) -> dict[str, Any]:
     """The JSON answer to the vehicle of a parameter set at ``thrust`` (N)."""
+    from beck_monitor.assessment import assess
+    from beck_monitor.sensitivity import sensitivities
+
     vehicle = vehicle_from(values)
     assessment = assess(vehicle, settings)
     answer = result_to_dict(assessment.result)

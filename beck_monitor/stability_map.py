@@ -39,7 +39,7 @@ import os
 from pathlib import Path
 import sys
 import time
-from typing import Any, Callable, Iterable, Sequence, TextIO
+from typing import Any, Callable, Iterable, Sequence, TextIO, TYPE_CHECKING
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -47,17 +47,22 @@ from tqdm import tqdm
 
 from beck_monitor import cli
 from beck_monitor.column import Column, PointMass, Support
-from beck_monitor.model import build_model
 from beck_monitor.params import load_params_file, model_settings_from, vehicle_from
 from beck_monitor.quantities import with_prefix
 from beck_monitor.settings import ModelSettings
-from beck_monitor.stability import critical_load, stability_windows, State, Window
 from beck_monitor.vehicle import Vehicle
+
+if TYPE_CHECKING:
+    from beck_monitor.stability import Window
+
+# The engine (scipy) is imported where a configuration is solved, after the arguments are
+# checked: a refusal does not wait for it.
 
 SWEEPS = ('support', 'mass')
 KINDS = ('curves', 'chart', 'paradox')
-STATE_CODES = {State.STABLE: 0, State.FLUTTER: 1, State.DIVERGENCE: 2}
 STATE_NAMES = ('stable', 'flutter', 'divergence')
+# Codes of the states by their value (State.value), in STATE_NAMES order.
+STATE_CODES = {name: code for code, name in enumerate(STATE_NAMES)}
 DEFAULT_VALUES = {'support': (50.0, 100.0, 200.0, 500.0, math.inf), 'mass': (0.25, 0.5, 1.0, 2.0)}
 DEFAULT_CHART_VALUE = {'support': 200.0, 'mass': 1.0}
 # Colours of the states (stable, flutter, divergence), kept apart for colour-blind readers.
@@ -119,6 +124,8 @@ class Family:
         return Column(self.kappa, masses=(PointMass(position, value),))
 
     def model(self, position: float, value: float):
+        from beck_monitor.model import build_model
+
         return build_model(self.column(position, value), self.settings.elements,
                            self.settings.modes)
 
@@ -234,24 +241,26 @@ class StabilityChart:
     positions: np.ndarray
     loads: np.ndarray
     states: np.ndarray
-    windows: tuple[tuple[Window, ...], ...]
+    windows: tuple[tuple['Window', ...], ...]
 
     @property
     def first_critical(self) -> np.ndarray:
         """First critical load at each position (NaN if none up to p_max)."""
-        return np.array([next((w.start for w in ws if w.state is not State.STABLE), math.nan)
+        return np.array([next((w.start for w in ws if w.state.value != 'stable'), math.nan)
                          for ws in self.windows])
 
     @property
     def first_modes(self) -> list[str]:
         """First instability at each position ('stable' if none up to p_max)."""
-        return [next((w.state.value for w in ws if w.state is not State.STABLE), 'stable')
+        return [next((w.state.value for w in ws if w.state.value != 'stable'), 'stable')
                 for ws in self.windows]
 
 
 # -- the sweeps ------------------------------------------------------------------------------
 
 def _critical_task(task: tuple[Family, float, float]) -> tuple[float, str]:
+    from beck_monitor.stability import critical_load
+
     family, position, value = task
     result = critical_load(family.model(position, value), family.settings.p_max)
     if result.critical_load is None:
@@ -259,7 +268,9 @@ def _critical_task(task: tuple[Family, float, float]) -> tuple[float, str]:
     return result.critical_load, result.mode.value
 
 
-def _windows_task(task: tuple[Family, float, float]) -> tuple[Window, ...]:
+def _windows_task(task: tuple[Family, float, float]) -> tuple['Window', ...]:
+    from beck_monitor.stability import stability_windows
+
     family, position, value = task
     return stability_windows(family.model(position, value), family.settings.p_max).windows
 
@@ -347,14 +358,14 @@ def critical_load_curves(family: Family, positions: Iterable[float], values: Ite
     return CriticalCurves(family, positions, values, loads, modes)
 
 
-def rasterise(windows: Sequence[Window], loads: np.ndarray) -> np.ndarray:
+def rasterise(windows: Sequence['Window'], loads: np.ndarray) -> np.ndarray:
     """State codes (``STATE_NAMES``) of ``windows`` at each load, as ``state_at`` gives them."""
     ends = np.array([w.end for w in windows])
-    codes = np.array([STATE_CODES[w.state] for w in windows])
+    codes = np.array([STATE_CODES[w.state.value] for w in windows])
     # state_at: the first window whose end is >= p; beyond the last end, the last window.
     index = np.minimum(np.searchsorted(ends, loads, side='left'), len(windows) - 1)
     out = codes[index]
-    out[~(loads > 0.0)] = STATE_CODES[State.STABLE]
+    out[~(loads > 0.0)] = STATE_CODES['stable']
     return out
 
 
@@ -431,6 +442,9 @@ class ParadoxCurves:
 
 
 def _paradox_task(task: tuple[float, float, float, ModelSettings]) -> tuple[float, str]:
+    from beck_monitor.model import build_model
+    from beck_monitor.stability import critical_load
+
     kappa, gamma, external, settings = task
     model = build_model(Column(kappa, gamma, external), settings.elements, settings.modes)
     result = critical_load(model, settings.p_max)
@@ -868,7 +882,7 @@ def _family_from(args: argparse.Namespace) -> tuple[Family, list[float], tuple[f
                          f'{cli.MAX_MAP_POINTS}')
     damped = family.vehicle is not None and family.vehicle.column().damped
     # At most a mass and a support (a payload with its support) at once.
-    cli.check_work(settings, 2, damped, count * len(chosen))
+    cli.check_work(settings, 2, damped, count * len(chosen), first_only=args.kind == 'curves')
     return family, chosen, span
 
 
@@ -894,7 +908,7 @@ def _paradox_from(args: argparse.Namespace) -> tuple[np.ndarray, list[float], Mo
         raise ValueError(f'(--count + 1) x values = {(count + 1) * len(external)} engine runs, '
                          f'at most {cli.MAX_MAP_POINTS}')
     settings = cli.settings(args.elements, args.modes, args.p_max)
-    cli.check_work(settings, 0, True, (count + 1) * len(external))
+    cli.check_work(settings, 0, True, (count + 1) * len(external), first_only=True)
     return np.geomspace(low, high, count), external, settings
 
 
