@@ -14,6 +14,7 @@ import argparse
 import math
 import os
 from pathlib import Path
+import sys
 from typing import Any, Callable, Sequence
 
 
@@ -74,8 +75,6 @@ class Parser(argparse.ArgumentParser):
 
     def parse_args(self, args: Sequence[str] | None = None,
                    namespace: argparse.Namespace | None = None) -> argparse.Namespace:
-        import sys
-
         argv = list(sys.argv[1:] if args is None else args)
         return super().parse_args(self._join_negative_values(argv), namespace)
 
@@ -124,26 +123,26 @@ def number(value: Any, name: str, low: float = -math.inf, high: float = math.inf
     Booleans and strings are not numbers. ``low_open`` excludes ``low`` itself.
     """
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f'{name} must be a number, got {_shown(value)}')
+        raise ValueError(f'{name} must be a number, got {shown(value)}')
     try:
         parsed = float(value)
     except OverflowError:
         raise ValueError(f'{name} must be <= {high:g}, got an integer of '
                          f'{len(str(abs(value)))} digits') from None
     if not math.isfinite(parsed):
-        raise ValueError(f'{name} must be finite, got {_shown(value)}')
+        raise ValueError(f'{name} must be finite, got {shown(value)}')
     if parsed < low or (low_open and parsed == low):
         relation = '>' if low_open else '>='
-        raise ValueError(f'{name} must be {relation} {low:g}, got {_shown(value)}')
+        raise ValueError(f'{name} must be {relation} {low:g}, got {shown(value)}')
     if parsed > high:
-        raise ValueError(f'{name} must be <= {high:g}, got {_shown(value)}')
+        raise ValueError(f'{name} must be <= {high:g}, got {shown(value)}')
     return parsed
 
 
 def integer(value: Any, name: str, low: int, high: int) -> int:
     """``value`` (a JSON integer) as an int in [low, high]; ValueError naming it."""
     if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
-        raise ValueError(f'{name} must be an integer from {low} to {high}, got {_shown(value)}')
+        raise ValueError(f'{name} must be an integer from {low} to {high}, got {shown(value)}')
     return value
 
 
@@ -155,7 +154,7 @@ def modes(value: Any, name: str = 'modes') -> int | None:
         return integer(value, name, 1, MAX_MODES)
     except ValueError:
         raise ValueError(f"{name} must be an integer from 1 to {MAX_MODES} or 'full', got "
-                         f'{_shown(value)}') from None
+                         f'{shown(value)}') from None
 
 
 def settings(elements: int | None, mode_count: int | None | str, p_max: float | None,
@@ -224,7 +223,7 @@ def check_work(chosen: ModelSettings, attachments: int, damped: bool, runs: int 
             f"modes{'' if runs == 1 else ' or fewer positions'}")
 
 
-def _shown(value: Any) -> str:
+def shown(value: Any) -> str:
     """``repr(value)`` cut to a readable length (an oversized input stays one short line)."""
     text = repr(value)
     return text if len(text) <= 60 else text[:57] + '...'

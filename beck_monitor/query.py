@@ -48,7 +48,7 @@ def _coefficient(value: Any, name: str) -> float:
 
 def _entries(value: Any, name: str, parse: Callable[[Any, str], Any]) -> tuple[Any, ...]:
     if not isinstance(value, list):
-        raise ValueError(f'{name} must be a list of entries, got {cli._shown(value)}')
+        raise ValueError(f'{name} must be a list of entries, got {cli.shown(value)}')
     if len(value) > cli.MAX_ATTACHMENTS:
         raise ValueError(f'{name}: at most {cli.MAX_ATTACHMENTS} entries, got {len(value)}')
     return tuple(parse(entry, f'{name} {i + 1}') for i, entry in enumerate(value))
@@ -57,7 +57,7 @@ def _entries(value: Any, name: str, parse: Callable[[Any, str], Any]) -> tuple[A
 def _mass(entry: Any, name: str) -> PointMass:
     if not isinstance(entry, list) or len(entry) not in (2, 3):
         raise ValueError(f'{name} must be [xi, ratio] or [xi, ratio, rotary], got '
-                         f'{cli._shown(entry)}')
+                         f'{cli.shown(entry)}')
     xi = cli.number(entry[0], f'{name}: mass position xi', 0.0, 1.0)
     ratio = cli.number(entry[1], f'{name}: mass ratio', 0.0, cli.MAX_COEFFICIENT)
     rotary = 0.0 if len(entry) == 2 else cli.number(
@@ -68,7 +68,7 @@ def _mass(entry: Any, name: str) -> PointMass:
 def _support(entry: Any, name: str) -> Support:
     if not isinstance(entry, list) or len(entry) != 2:
         raise ValueError(f'{name} must be [xi, stiffness] or [xi, "rigid"], got '
-                         f'{cli._shown(entry)}')
+                         f'{cli.shown(entry)}')
     xi = cli.number(entry[0], f'{name}: support position xi', 0.0, 1.0)
     if isinstance(entry[1], str) and entry[1].strip().lower() == 'rigid':
         return Support(xi, math.inf)
@@ -105,10 +105,10 @@ def case_from(mapping: Any, names: Mapping[str, str] | None = None) -> Case:
     """
     names = names or {}
     if not isinstance(mapping, dict):
-        raise ValueError(f'a case must be a JSON object, got {cli._shown(mapping)}')
+        raise ValueError(f'a case must be a JSON object, got {cli.shown(mapping)}')
     unknown = sorted(str(key) for key in mapping if key not in CASE_KEYS)
     if unknown:
-        raise ValueError(f'unknown key {cli._shown(unknown[0])} (known: '
+        raise ValueError(f'unknown key {cli.shown(unknown[0])} (known: '
                          f"{', '.join(CASE_KEYS)})")
     values = {key: CASE_KEYS[key](value, names.get(key, key)) for key, value in mapping.items()}
     column = Column(values.get('kappa', 0.0), values.get('internal_damping', 0.0),
@@ -241,14 +241,14 @@ def run_batch(handle: BinaryIO, out: TextIO, defaults: Mapping[str, Any] | None 
 def _mass_argument(text: str) -> list[Any]:
     parts = text.split(':')
     if len(parts) not in (2, 3):
-        raise ValueError(f'--mass takes XI:RATIO[:ROTARY], got {cli._shown(text)}')
+        raise ValueError(f'--mass takes XI:RATIO[:ROTARY], got {cli.shown(text)}')
     return [cli.literal(part) for part in parts]
 
 
 def _support_argument(text: str) -> list[Any]:
     parts = text.split(':')
     if len(parts) != 2:
-        raise ValueError(f'--support takes XI:STIFFNESS or XI:rigid, got {cli._shown(text)}')
+        raise ValueError(f'--support takes XI:STIFFNESS or XI:rigid, got {cli.shown(text)}')
     return [cli.literal(part) for part in parts]
 
 

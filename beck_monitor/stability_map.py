@@ -742,7 +742,7 @@ def _values(text: str) -> list[float]:
         value = cli.literal(part)
         if isinstance(value, str):
             raise ValueError("--values takes numbers separated by commas ('rigid' for a rigid "
-                             f'support), got {cli._shown(part)}')
+                             f'support), got {cli.shown(part)}')
         out.append(cli.number(value, '--values', 0.0))
     return out
 
@@ -750,12 +750,12 @@ def _values(text: str) -> list[float]:
 def _size(text: str) -> tuple[int, int]:
     parts = text.lower().split('x')
     if len(parts) != 2 or not all(part.strip().isdigit() for part in parts):
-        raise ValueError(f'--size takes WIDTHxHEIGHT in pixels, got {cli._shown(text)}')
+        raise ValueError(f'--size takes WIDTHxHEIGHT in pixels, got {cli.shown(text)}')
     width, height = (int(part) for part in parts)
     (w_low, h_low), (w_high, h_high) = cli.MIN_PIXELS, cli.MAX_PIXELS
     if not (w_low <= width <= w_high and h_low <= height <= h_high):
         raise ValueError(f'--size must be from {w_low}x{h_low} to {w_high}x{h_high}, got '
-                         f'{cli._shown(text)}')
+                         f'{cli.shown(text)}')
     return width, height
 
 
