@@ -260,18 +260,21 @@ def _node_pattern(key: str) -> re.Pattern[str]:
     return re.compile(''.join(parts))
 
 
-def _sections(tree: Mapping[str, Any], prefix: str = ''
-              ) -> list[tuple[str, Mapping[str, Any]]]:
-    """(node name, ros__parameters) of every section, namespaces joined, in file order."""
-    found = []
+def _sections(tree: Mapping[str, Any], prefix: str = '') -> list[tuple[str, Any]]:
+    """(node name, ros__parameters) of every section, namespaces joined, in file order.
+
+    A section that holds neither gives None in place of its parameters.
+    """
+    found: list[tuple[str, Any]] = []
     for key, value in tree.items():
-        if not isinstance(value, Mapping):
-            continue
         name = f"{prefix}/{str(key).strip('/')}"
-        if 'ros__parameters' in value:
+        if isinstance(value, Mapping) and 'ros__parameters' in value:
             found.append((name, value['ros__parameters']))
-        else:
+        elif isinstance(value, Mapping) and any(isinstance(v, Mapping) for v in value.values()):
             found.extend(_sections(value, name))
+        else:
+            # Neither parameters nor a namespace of nodes: malformed if it names this node.
+            found.append((name, None))
     return found
 
 
