@@ -48,8 +48,8 @@ MIN_PIXELS = (200, 150)
 MAX_GAMMA_COUNT = 200
 # Work of one window search: p_max x n^3, n the size of the eigenproblem solved at each load
 # (the model's degrees of freedom, twice that with damping). Its largest allowed cases (a
-# damped reduced model of 48 modes to p_max = 450, a damped full model of 30 elements to
-# p_max = 230, an undamped one of 100 elements to 50) take about the same time.
+# damped reduced model of 48 modes to p_max = 450, a damped full model of 40 elements to
+# p_max = 32, an undamped one of 100 elements to 50) take about the same time.
 MAX_WORK = 4e8
 # The same for all the engine runs of one map together.
 MAX_MAP_WORK = 8e8
@@ -213,12 +213,17 @@ def check_work(chosen: ModelSettings, attachments: int, damped: bool, runs: int 
         model = f'reduced model of {chosen.modes} modes'
     n = 2 * size if damped else size
     work = runs * chosen.p_max * n ** 3 * (0.5 if first_only else 1.0)
+    if damped and chosen.modes is None:
+        # The damped full model's search refines several times more than the others of the
+        # same p_max x n^3 (README, Limits), so it counts three times.
+        work *= 3.0
     limit = MAX_WORK if runs == 1 else MAX_MAP_WORK
     if work > limit:
         times = '' if runs == 1 else f'{runs} runs x '
-        half = ' / 2' if first_only else ''
+        weights = (' / 2' if first_only else '') + (
+            ' x 3' if damped and chosen.modes is None else '')
         raise ValueError(
-            f"case too large: {times}p_max x n^3{half} = {work:.3g} > {limit:.3g} ({model}, "
+            f"case too large: {times}p_max x n^3{weights} = {work:.3g} > {limit:.3g} ({model}, "
             f"{'damped, ' if damped else ''}n = {n}); lower p_max or elements, use fewer "
             f"modes{'' if runs == 1 else ' or fewer positions'}")
 
