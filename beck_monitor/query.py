@@ -76,6 +76,37 @@ def _support(entry: Any, name: str) -> Support:
                                   cli.MAX_SUPPORT_STIFFNESS))
 
 
+# Uncertain parameters of a worst-case question (``ranges``), by their batch names, with the
+# bound each interval obeys: the same as the case key it varies.
+RANGE_BOUNDS = {'internal_damping': cli.MAX_INTERNAL_DAMPING,
+                'external_damping': cli.MAX_COEFFICIENT, 'kappa': cli.MAX_COEFFICIENT,
+                'support_stiffness': cli.MAX_SUPPORT_STIFFNESS,
+                'mass_ratio': cli.MAX_COEFFICIENT}
+# What the range options are called together in messages (each is named on its own).
+FLAG_OF_RANGES = '--*-range'
+
+
+def _ranges(value: Any, name: str) -> dict[str, tuple[float, float]]:
+    """A ``ranges`` mapping {parameter: [lo, hi]}, checked; the engine reads it as it is."""
+    if not isinstance(value, dict) or not value:
+        raise ValueError(f'{name} must be an object of parameter: [lo, hi] (parameters: '
+                         f"{', '.join(RANGE_BOUNDS)}), got {cli.shown(value)}")
+    checked = {}
+    for key, pair in value.items():
+        label = (f"--{key.replace('_', '-')}-range" if name == FLAG_OF_RANGES
+                 else f'{name}: {key}')
+        if key not in RANGE_BOUNDS:
+            raise ValueError(f'{name}: unknown parameter {cli.shown(key)} (known: '
+                             f"{', '.join(RANGE_BOUNDS)})")
+        if not isinstance(pair, list) or len(pair) != 2:
+            raise ValueError(f'{label} must be [lo, hi], got {cli.shown(pair)}')
+        lo, hi = (cli.number(end, label, 0.0, RANGE_BOUNDS[key]) for end in pair)
+        if lo > hi:
+            raise ValueError(f'{label} must have lo <= hi, got {cli.shown(pair)}')
+        checked[key] = (lo, hi)
+    return checked
+
+
 # Each checker takes the value and the name to call it by (the batch key, or the option).
 CASE_KEYS: dict[str, Callable[[Any, str], Any]] = {
     'kappa': _coefficient,
@@ -87,15 +118,23 @@ CASE_KEYS: dict[str, Callable[[Any, str], Any]] = {
     'elements': lambda value, name: cli.integer(value, name, 2, cli.MAX_ELEMENTS),
     'modes': cli.modes,
     'p_max': lambda value, name: cli.number(value, name, 0.0, cli.MAX_P_MAX, low_open=True),
+    'ranges': _ranges,
 }
+
+# A worst case runs this many critical-load searches at most: the scan of the box (2 points
+# per parameter and the centre, or 5 for one), a small-damping limit and a refined point per
+# start; the work bound counts them all.
+_WORST_CASE_SEARCHES = {count: (5 if count == 1 else 2 ** count + 1) + 4 for count in range(6)}
 
 
 @dataclass(frozen=True)
 class Case:
-    """One dimensionless question: a column and how to model and search it."""
+    """One dimensionless question: a column, how to model and search it, and the box of
+    uncertain parameters whose worst case is asked for (None: none)."""
 
     column: Column
     settings: ModelSettings
+    ranges: Mapping[str, tuple[float, float]] | None = None
 
 
 def case_from(mapping: Any, names: Mapping[str, str] | None = None) -> Case:
@@ -116,8 +155,11 @@ def case_from(mapping: Any, names: Mapping[str, str] | None = None) -> Case:
                     values.get('supports', ()))
     settings = cli.settings(values.get('elements'), values.get('modes', ''),
                             values.get('p_max'))
-    cli.check_work(settings, len(column.masses) + len(column.supports), column.damped)
-    return Case(column, settings)
+    ranges = values.get('ranges')
+    damped = column.damped or any(key.endswith('damping') for key in ranges or ())
+    cli.check_work(settings, len(column.masses) + len(column.supports), damped,
+                   1 if ranges is None else _WORST_CASE_SEARCHES[len(ranges)])
+    return Case(column, settings, ranges)
 
 
 # -- answers ---------------------------------------------------------------------------------
@@ -156,7 +198,29 @@ def answer_case(case: Case) -> dict[str, Any]:
     s = case.settings
     answer = solve_case(case.column, s.elements, s.modes, s.p_max)
     answer['sensitivity'] = column_sensitivities(case.column, s).to_dict()
+    if case.ranges is not None:
+        from beck_monitor.robust import worst_case
+
+        answer['robust'] = robust_to_dict(
+            worst_case(case.column, {k: list(v) for k, v in case.ranges.items()}, s).to_dict(),
+            s.p_max)
     return answer
+
+
+def robust_to_dict(robust: dict[str, Any], p_max: float) -> dict[str, Any]:
+    """A worst case's JSON answer, with the reason beside its nulls."""
+    stable = f'every column of the box is stable up to p_max = {p_max:g}'
+    if robust['critical_load'] is None:
+        robust.update(critical_load_reason=stable, mode_reason=stable)
+        if 'critical_thrust_n' in robust:
+            robust['critical_thrust_n_reason'] = stable
+    if robust['nominal_critical_load'] is None:
+        robust['nominal_critical_load_reason'] = f'stable up to p_max = {p_max:g}'
+    if robust['limit'] is None:
+        robust['limit_reason'] = 'attained at the point "at"'
+    if robust.get('margin', 0.0) is None:
+        robust['margin_reason'] = 'no thrust given'
+    return robust
 
 
 def answer_physical(values: Mapping[str, Any], settings: ModelSettings,
@@ -252,6 +316,13 @@ def _support_argument(text: str) -> list[Any]:
     return [cli.literal(part) for part in parts]
 
 
+def _range_argument(text: str) -> list[Any]:
+    parts = text.split(':')
+    if len(parts) != 2:
+        raise ValueError(f'a range takes LO:HI, got {cli.shown(text)}')
+    return [cli.literal(part) for part in parts]
+
+
 def _text_argument(check: Callable[[str], Any]) -> Callable[[str], Any]:
     def parse(text: str) -> Any:
         try:
@@ -274,11 +345,11 @@ CASE_OPTIONS: tuple[tuple[str, str, str], ...] = (
      f'largest dimensionless load searched, up to {cli.MAX_P_MAX:g} (default 150)'),
 )
 FLAGS = {key: flag for flag, key, _ in CASE_OPTIONS}
-FLAGS.update(masses='--mass', supports='--support')
+FLAGS.update(masses='--mass', supports='--support', ranges=FLAG_OF_RANGES)
 # Options of the physical case only, refused without --params and with --batch.
 PHYSICAL_OPTIONS = ('thrust', 'payload_mass', 'payload_position')
 # Case options that describe a dimensionless column, refused with --params (the file does).
-COLUMN_KEYS = ('kappa', 'internal_damping', 'external_damping', 'masses', 'supports')
+COLUMN_KEYS = ('kappa', 'internal_damping', 'external_damping', 'masses', 'supports', 'ranges')
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -293,6 +364,11 @@ def build_parser() -> argparse.ArgumentParser:
                         type=_text_argument(_support_argument),
                         action='append', default=None, metavar='XI:STIFFNESS',
                         help=f"support k_s L^3 / EI, or 'rigid'; up to {cli.MAX_ATTACHMENTS}")
+    for key in RANGE_BOUNDS:
+        parser.add_argument(f"--{key.replace('_', '-')}-range", dest=f'range_{key}',
+                            type=_text_argument(_range_argument), default=None,
+                            metavar='LO:HI', help=f'uncertain {key.replace("_", " ")}: the '
+                            'worst case over it (with the other ranges)')
     parser.add_argument('--params', metavar='FILE',
                         help="the node's YAML parameter file: physical case")
     parser.add_argument('--thrust', default=None, help='thrust, N (physical case; default 0)')
@@ -315,10 +391,17 @@ def _given_case(args: argparse.Namespace) -> dict[str, Any]:
     for key in ('masses', 'supports'):
         if getattr(args, key) is not None:
             given[key] = getattr(args, key)
+    ranges = {key: getattr(args, f'range_{key}') for key in RANGE_BOUNDS
+              if getattr(args, f'range_{key}') is not None}
+    if ranges:
+        given['ranges'] = ranges
     return given
 
 
 def _physical(args: argparse.Namespace, given: Mapping[str, Any]) -> dict[str, Any]:
+    if 'ranges' in given:
+        raise ValueError('the --*-range options are dimensionless; with --params the '
+                         "file's uncertainty.* parameters give the box")
     refused = [key for key in COLUMN_KEYS if key in given]
     if refused:
         raise ValueError(f'{FLAGS[refused[0]]} describes a dimensionless column; with '
@@ -361,6 +444,18 @@ def _print_text(answer: dict[str, Any], out: TextIO) -> None:
             out.write(f", flutter at {significant(answer['flutter_frequency_hz'], 4)} Hz")
         out.write(f"\nat {g(answer['thrust_n'])} N: {answer['state']}, "
                   f"margin {significant(answer['margin'], 4)}\n")
+    robust = answer.get('robust')
+    if robust is not None:
+        if robust['critical_load'] is None:
+            out.write('worst case: stable up to p_max over the whole box\n')
+        else:
+            line = (f"worst case p = {significant(robust['critical_load'], 5)} "
+                    f"({robust['mode']}")
+            if robust.get('critical_thrust_n') is not None:
+                line += f", {g(robust['critical_thrust_n'])} N"
+            where = robust['limit'] or ', '.join(
+                f'{key} = {significant(value, 4)}' for key, value in robust['at'].items())
+            out.write(line + f'; {where})\n')
     hint = answer.get('sensitivity', {}).get('hint')
     if hint:
         out.write(f'sensitivity: {hint}\n')

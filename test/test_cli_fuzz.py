@@ -63,6 +63,9 @@ PLAUSIBLE = {
     '--thrust': _numbers(-1e6, 1e6),
     '--payload-mass': _numbers(0.0, 200.0),
     '--payload-position': _numbers(0.0, 6.0),
+    '--internal-damping-range': st.tuples(_numbers(0.0, 0.02), _numbers(0.0, 0.02)).map(
+        ':'.join),
+    '--kappa-range': st.tuples(_numbers(0.0, 100.0), _numbers(0.0, 100.0)).map(':'.join),
     '--sweep': st.sampled_from(['support', 'mass']),
     '--values': st.lists(st.one_of(_numbers(0.0, 1e3), st.just('rigid')), min_size=1,
                          max_size=2).map(','.join),
@@ -96,7 +99,7 @@ def _argv(options: list[str]) -> st.SearchStrategy[list[str]]:
 
 QUERY_OPTIONS = ['--kappa', '--internal-damping', '--external-damping', '--mass', '--support',
                  '--elements', '--modes', '--p-max', '--params', '--thrust', '--payload-mass',
-                 '--payload-position']
+                 '--payload-position', '--internal-damping-range', '--kappa-range']
 MAP_OPTIONS = ['--sweep', '--values', '--range', '--count', '--loads', '--p-max', '--kappa',
                '--elements', '--modes', '--params', '--size', '--workers']
 

@@ -396,3 +396,76 @@ def test_a_vehicle_beyond_the_limits_is_refused_before_any_computation(tmp_path,
     assert params.load_params_file(path)['vehicle.internal_damping_time'] == 1000.0
     error = refusal(capsys, '--params', str(path))
     assert 'internal damping gamma = 4' in error and 'is beyond 1000' in error
+
+
+# -- worst case over uncertain parameters ------------------------------------------------------
+
+def test_internal_damping_range_gives_the_destabilising_paradox_as_a_limit(capsys):
+    # REFERENCE.md: gamma -> 0+ lowers Beck's 20.05 to about 10.94 (flutter).
+    answer = run(capsys, '--internal-damping-range', '0:0.01', '--json')
+    robust = answer['robust']
+    assert robust['critical_load'] == pytest.approx(10.94, abs=0.01)
+    assert robust['mode'] == 'flutter'
+    assert robust['limit'] == 'internal_damping -> 0+'
+    assert robust['at'] == {'internal_damping': 0.0}
+    assert robust['nominal_critical_load'] == pytest.approx(20.05, abs=0.01)
+    assert answer['critical_load'] == pytest.approx(robust['nominal_critical_load'], rel=1e-5)
+
+
+def test_a_batch_line_ranges_equal_the_range_options(tmp_path, capsys):
+    from beck_monitor.robust import worst_case
+
+    argv = ['--mass', '1:1', '--kappa-range', '0:50', '--external-damping-range', '0.5:2']
+    flag = run(capsys, *argv, '--json')['robust']
+    cases = tmp_path / 'cases.jsonl'
+    cases.write_text(json.dumps({'masses': [[1.0, 1.0]], 'ranges': {
+        'kappa': [0, 50], 'external_damping': [0.5, 2]}}) + '\n')
+    assert main(['--batch', str(cases)]) == 0
+    line = strict_loads(capsys.readouterr().out)['robust']
+    assert line == flag
+    direct = worst_case(Column(masses=(PointMass(1.0, 1.0),)),
+                        {'kappa': [0.0, 50.0], 'external_damping': [0.5, 2.0]})
+    assert flag['critical_load'] == pytest.approx(direct.critical_load, rel=1e-9)
+    assert flag['at'] == pytest.approx(direct.at)
+
+
+def test_command_line_ranges_are_every_batch_lines_default(tmp_path, capsys):
+    cases = tmp_path / 'cases.jsonl'
+    cases.write_text('{}\n{"ranges": {"internal_damping": [0.01, 0.01]}}\n')
+    assert main(['--batch', str(cases), '--internal-damping-range', '0:0.01']) == 0
+    first, second = (strict_loads(line)['robust'] for line in
+                     capsys.readouterr().out.splitlines())
+    assert first['limit'] == 'internal_damping -> 0+'
+    # A line's own ranges win: a fixed damping of 0.01 is attained, 10.966 (REFERENCE.md).
+    assert second['limit'] is None
+    assert second['critical_load'] == pytest.approx(10.97, abs=0.01)
+
+
+@pytest.mark.parametrize('argv, word', [
+    (['--internal-damping-range', '1:0'], 'lo <= hi'),
+    (['--kappa-range', '0'], 'LO:HI'),
+    (['--kappa-range', '0:1e9'], '--kappa-range'),
+    (['--mass-ratio-range', '0:nan'], '--mass-ratio-range'),
+    (['--params', str(CONFIG), '--kappa-range', '0:1'], 'uncertainty'),
+])
+def test_bad_ranges_are_refused_with_one_line(argv, word, capsys):
+    assert word in refusal(capsys, *argv)
+
+
+def test_bad_batch_ranges_are_answered_with_an_error(tmp_path, capsys):
+    cases = tmp_path / 'cases.jsonl'
+    cases.write_text('\n'.join(json.dumps(line) for line in [
+        {'ranges': {'internal_damping': [0, True]}}, {'ranges': {'colour': [0, 1]}},
+        {'ranges': []}, {'ranges': {'kappa': [2, 1]}}]) + '\n')
+    assert main(['--batch', str(cases)]) == 0
+    errors = [strict_loads(line)['error'] for line in capsys.readouterr().out.splitlines()]
+    assert len(errors) == 4
+    assert 'must be a number' in errors[0]
+    assert "unknown parameter 'colour'" in errors[1]
+    assert 'parameter: [lo, hi]' in errors[2]
+    assert 'lo <= hi' in errors[3]
+
+
+def test_text_output_names_the_worst_case(capsys):
+    assert main(['--internal-damping-range', '0:0.01']) == 0
+    assert 'worst case p = 10.939 (flutter; internal_damping -> 0+)' in capsys.readouterr().out
