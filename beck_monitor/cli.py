@@ -70,7 +70,10 @@ class Parser(argparse.ArgumentParser):
     """
 
     def error(self, message: str) -> None:
-        # One line naming the problem, status 2, as argparse does, without the usage block.
+        # One line naming the problem, status 2, as argparse does, without the usage block;
+        # an argument's own line breaks (argparse quotes unrecognised ones as they are) shown
+        # escaped, so the message stays one line.
+        message = ' '.join(message.replace('\r', '\\r').replace('\n', '\\n').split())
         self.exit(2, f'{self.prog}: error: {message}\n')
 
     def parse_args(self, args: Sequence[str] | None = None,

@@ -469,3 +469,7 @@ def test_bad_batch_ranges_are_answered_with_an_error(tmp_path, capsys):
 def test_text_output_names_the_worst_case(capsys):
     assert main(['--internal-damping-range', '0:0.01']) == 0
     assert 'worst case p = 10.939 (flutter; internal_damping -> 0+)' in capsys.readouterr().out
+
+
+def test_an_argument_with_a_line_break_is_refused_on_one_line(capsys):
+    assert 'unrecognized arguments: \\n0' in refusal(capsys, '\n0')
