@@ -2,7 +2,9 @@
 
 Names, units, ranges and defaults live here once. The node declares ROS parameters from
 ``PARAMETERS``; ``query --params FILE`` reads the same YAML file (shaped
-``beck_monitor: ros__parameters: ...``) without ROS.
+``/**: ros__parameters: ...``) without ROS. The ranges of the worst case over uncertain
+parameters (``uncertainty.*``) are the engine's (``robust.UNCERTAINTY_PARAMETERS``), taken into
+the table here.
 """
 
 from __future__ import annotations
@@ -67,6 +69,10 @@ class ParameterSpec:
         return value
 
 
+# After ParameterSpec: robust builds its specs from it on first use, so this works in either
+# import order (robust never imports params at module level).
+from beck_monitor.robust import physical_ranges_from, UNCERTAINTY_PARAMETERS  # noqa: E402
+
 PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('vehicle.length', 6.0, 'm', 'Hull length L', 1e-3, 1e4),
     ParameterSpec('vehicle.bending_stiffness', 1.1e6, 'N m^2', 'Bending stiffness EI', 1e-6, 1e15),
@@ -107,7 +113,7 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
                   'Period of /diagnostics, and how long a configuration holds before its '
                   'deferred work starts', 1e-2, 60.0),
     ParameterSpec('monitor.hardware_id', 'hull', '', 'hardware_id reported in /diagnostics'),
-)
+) + UNCERTAINTY_PARAMETERS
 
 SPECS: dict[str, ParameterSpec] = {spec.name: spec for spec in PARAMETERS}
 DEFAULTS: dict[str, Any] = {spec.name: spec.default for spec in PARAMETERS}
@@ -116,7 +122,8 @@ DEFAULTS: dict[str, Any] = {spec.name: spec.default for spec in PARAMETERS}
 def validate(values: Mapping[str, Any]) -> dict[str, Any]:
     """Check every known parameter in ``values``; return the full set with defaults filled in.
 
-    Raises ValueError naming the first bad parameter, or an unknown one.
+    Raises ValueError naming the first bad parameter, or an unknown one, or both names of an
+    uncertainty range whose minimum exceeds its maximum.
     """
     result = dict(DEFAULTS)
     for name, value in values.items():
@@ -129,6 +136,7 @@ def validate(values: Mapping[str, Any]) -> dict[str, Any]:
         raise ValueError(
             f"model.modes must be <= 2 * model.elements = {2 * result['model.elements']} "
             f"(the degrees of freedom), got {result['model.modes']}")
+    physical_ranges_from(result)
     return result
 
 

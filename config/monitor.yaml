@@ -31,3 +31,14 @@
       stale_timeout: 1.0                # s, inputs older than this are stale
       diagnostics_period: 1.0           # s, period of /diagnostics
       hardware_id: 'hull'               # string, hardware_id in /diagnostics
+    uncertainty:                        # intervals of the worst case (min = max: not uncertain)
+      internal_damping_time_min: 0.0    # s, Kelvin-Voigt retardation time
+      internal_damping_time_max: 0.001  # s: any small real hull damping (the paradox)
+      external_damping_min: 0.0         # N s/m^2, viscous damping of the flow
+      external_damping_max: 0.0         # N s/m^2
+      foundation_stiffness_min: 0.0     # N/m^2, Winkler stiffness of the flow
+      foundation_stiffness_max: 0.0     # N/m^2
+      support_stiffness_min: 0.0        # N/m, intermediate support stiffness
+      support_stiffness_max: 0.0        # N/m
+      payload_mass_min: 0.0             # kg
+      payload_mass_max: 0.0             # kg
