@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable
 
+from beck_monitor import params
 from beck_monitor.monitor import Failure, Level, MonitorCore, Outputs
 from beck_monitor.sensitivity import Derivative, Sensitivity
 
@@ -96,6 +97,16 @@ def input_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, str]:
     }
 
 
+def _pending(core: MonitorCore, what: str) -> str:
+    known = core.results.get(what) if core.model_running else None
+    if isinstance(known, Failure):
+        return known.reason
+    if not core.model_running:
+        return 'not computed: no valid model'
+    return ('not computed yet: once the configuration has held for one diagnostics '
+            'period, or on a ~/critical_load request')
+
+
 def sensitivity_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, str]:
     """The derivatives of the critical thrust, or why they are not known."""
     known = core.results.get('sensitivity') if core.model_running else None
@@ -103,18 +114,30 @@ def sensitivity_values(core: MonitorCore, out: Outputs, now: float) -> dict[str,
         answer = {key: _derivative(getattr(known, key)) for key in SENSITIVITY_KEYS}
         answer['sensitivity_hint'] = known.hint()
         return answer
-    if isinstance(known, Failure):
-        reason = known.reason
-    elif not core.model_running:
-        reason = 'not computed: no valid model'
-    else:
-        reason = ('not computed yet: once the configuration has held for one diagnostics '
-                  'period, or on a ~/critical_load request')
+    reason = _pending(core, 'sensitivity')
     return {**{key: reason for key in SENSITIVITY_KEYS}, 'sensitivity_hint': reason}
 
 
+def worst_case_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, str]:
+    """The worst case over the uncertain parameters, or why it is not known."""
+    answer = {'critical_thrust_worst_n': number(out.critical_thrust_worst),
+              'margin_worst': number(out.margin_worst)}
+    worst = core.worst_case
+    if worst is None:
+        reason = _pending(core, 'worst_case')
+        return {**answer, 'worst_case_at': reason, 'worst_case_limit': reason}
+    if worst.critical_thrust_n > out.critical_thrust:
+        # The ranges leave out the configuration's own values, and it is worse.
+        return {**answer, 'worst_case_at': 'the configuration as given, outside the ranges',
+                'worst_case_limit': 'none (attained)'}
+    at = ', '.join(f'{name} {value:.6g} {params.SPECS[f"uncertainty.{name}_min"].unit}'
+                   for name, value in worst.at_si.items())
+    return {**answer, 'worst_case_at': at or 'the configuration as given (nothing uncertain)',
+            'worst_case_limit': worst.result.limit or 'none (attained)'}
+
+
 TASKS: tuple[Task, ...] = (stability_values, payload_values, model_values, input_values,
-                           sensitivity_values)
+                           worst_case_values, sensitivity_values)
 
 
 def compose(core: MonitorCore, out: Outputs, now: float, hardware_id: str) -> Report:

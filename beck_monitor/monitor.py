@@ -13,9 +13,15 @@ generation is still current, so a slow result never overwrites a newer configura
 
 Where the work runs. A rebuild of the reduced model is cheap and ``Job.inline`` says it may run
 on the thread that answers thrust; a rebuild of the full model and every deferred job (the
-window search, its extension beyond the searched range, the sensitivities) are for a worker.
-Deferred jobs are registered in ``DEFERRED``: one more deferred computation is one more entry
-and, for its outputs, one more diagnostics task.
+window search, its extension beyond the searched range, the worst case over the uncertain
+parameters, the sensitivities) are for a worker. Deferred jobs are registered in ``DEFERRED``:
+one more deferred computation is one more entry and, for its outputs, one more diagnostics task.
+
+The worst case. The ``uncertainty.*`` parameters give intervals of parameters that are never
+known well (``robust.physical_ranges_from``); they belong to the configuration like every
+other parameter, so a change of them is a new generation too. The smallest first critical
+thrust over them (``robust.vehicle_worst_case``) is one deferred job: until it is committed
+for the current generation, the worst-case outputs are NaN.
 
 Time is the caller's steady clock in seconds (``time.monotonic``), never ROS time: a monitor
 must see its inputs stop even when a simulation clock stops or jumps.
@@ -30,6 +36,8 @@ from typing import Any, Callable, Mapping
 
 from beck_monitor import params
 from beck_monitor.assessment import assess, Assessment
+from beck_monitor.robust import physical_ranges_from, PhysicalRanges, vehicle_worst_case, \
+    VehicleWorstCase
 from beck_monitor.sensitivity import sensitivities, Sensitivity
 from beck_monitor.settings import ModelSettings
 from beck_monitor.stability import State
@@ -46,8 +54,9 @@ EXTENSION_HEADROOM = 1.25
 PAYLOAD_FIELDS = {'mass': 'payload.mass', 'position': 'payload.position',
                   'rotary_inertia': 'payload.rotary_inertia'}
 
-# Parameters whose change needs a new Assessment; monitor.* only changes how results are shown.
-MODEL_PREFIXES = ('vehicle.', 'payload.', 'support.', 'model.')
+# Parameters whose change makes a new configuration; monitor.* only changes how results are
+# shown. An uncertainty.* change alone keeps the Assessment and needs only a new worst case.
+MODEL_PREFIXES = ('vehicle.', 'payload.', 'support.', 'model.', 'uncertainty.')
 
 
 class Level(enum.IntEnum):
@@ -91,7 +100,15 @@ class Outputs:
         Which row of the output contract applies (a key without numbers, for change
         detection): ``no model``, ``rebuilding``, ``no thrust``, ``stale``, ``engine failure``,
         ``beyond range``, ``beyond cap``, ``unstable``, ``restabilised``, ``low margin``,
-        ``stable``.
+        ``past worst case``, ``stable``.
+    critical_thrust_worst : float
+        Worst-case first critical thrust over the uncertain parameters, N, never above
+        ``critical_thrust``; ``inf`` when every case is stable up to the searched load; NaN
+        while the worst case of the current configuration is not known (no model, not
+        computed yet, failed).
+    margin_worst : float
+        1 - thrust / ``critical_thrust_worst`` (the searched thrust standing in for ``inf``);
+        NaN when either is not known.
     """
 
     margin: float
@@ -100,6 +117,8 @@ class Outputs:
     level: Level
     message: str
     situation: str
+    critical_thrust_worst: float = math.nan
+    margin_worst: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -118,6 +137,8 @@ class Job:
         How to model and search it (for the window search: the p_max to search to).
     assessment : Assessment or None
         The committed assessment a deferred task starts from.
+    ranges : PhysicalRanges
+        The uncertain parameters (SI), for the worst case.
     """
 
     kind: str
@@ -125,6 +146,7 @@ class Job:
     vehicle: Vehicle
     settings: ModelSettings
     assessment: Assessment | None = None
+    ranges: PhysicalRanges = PhysicalRanges()
 
     @property
     def inline(self) -> bool:
@@ -150,17 +172,28 @@ def _windows(job: Job) -> Assessment:
     return assess(job.vehicle, job.settings, windows=True)
 
 
+def _worst_case(job: Job) -> VehicleWorstCase:
+    ranges = job.ranges
+    if math.isinf(job.vehicle.support_stiffness):
+        # A rigid support has no stiffness to be uncertain about (as support.stiffness is
+        # ignored while support.rigid holds).
+        ranges = replace(ranges, support_stiffness=None)
+    return vehicle_worst_case(job.vehicle, ranges, job.settings)
+
+
 def _sensitivity(job: Job) -> Sensitivity:
     return sensitivities(job.vehicle, job.settings)
 
 
-# The deferred computations, run once per configuration off the thread that answers thrust.
+# The deferred computations, run once per configuration off the thread that answers thrust,
+# in this order of priority.
 DEFERRED: dict[str, Callable[[Job], Any]] = {
     'windows': _windows,
+    'worst_case': _worst_case,
     'sensitivity': _sensitivity,
 }
 JOB_NAMES = {'rebuild': 'model rebuild', 'windows': 'stability windows',
-             'sensitivity': 'sensitivities'}
+             'worst_case': 'worst case', 'sensitivity': 'sensitivities'}
 
 
 def _kilonewtons(thrust: float) -> str:
@@ -227,6 +260,7 @@ class MonitorCore:
         self.generation = 0
         self.vehicle: Vehicle | None = None  # the wanted configuration
         self.settings: ModelSettings | None = None
+        self.ranges = PhysicalRanges()  # its uncertain parameters
         self.assessment: Assessment | None = None  # committed, for assessed_generation
         self.assessed_generation: int | None = None
         self.problem: str | None = None  # why there is no valid configuration
@@ -315,19 +349,20 @@ class MonitorCore:
             self._configure(now)
 
     def _candidate(self, values: Mapping[str, Any], changed: Mapping[str, Any] = {}
-                   ) -> tuple[Vehicle, ModelSettings]:
-        """The vehicle (with the payload received on topics) and settings; ValueError if bad."""
+                   ) -> tuple[Vehicle, ModelSettings, PhysicalRanges]:
+        """The vehicle (with the payload received on topics), settings and uncertain ranges;
+        ValueError if bad."""
         values = params.validate(values)
         vehicle = params.vehicle_from(values)
         override = {field: value for field, value in self.payload_override.items()
                     if PAYLOAD_FIELDS[field] not in changed}
         if override:
             vehicle = vehicle.with_payload(**override)
-        return vehicle, params.model_settings_from(values)
+        return vehicle, params.model_settings_from(values), physical_ranges_from(values)
 
     def _configure(self, now: float) -> None:
         try:
-            vehicle, settings = self._candidate(self.parameters)
+            vehicle, settings, ranges = self._candidate(self.parameters)
         except ValueError as error:
             self.problem = str(error)
             self.vehicle = self.settings = None
@@ -335,8 +370,15 @@ class MonitorCore:
             return
         self.problem = None
         if vehicle == self.vehicle and settings == self.settings:
+            if ranges != self.ranges:
+                # The same model: it keeps running, only the worst case is computed anew.
+                running = self.model_running
+                self.ranges = ranges
+                self._new_generation(now)
+                if running:
+                    self.assessed_generation = self.generation
             return
-        self.vehicle, self.settings = vehicle, settings
+        self.vehicle, self.settings, self.ranges = vehicle, settings, ranges
         self._new_generation(now)
 
     def _new_generation(self, now: float) -> None:
@@ -421,7 +463,7 @@ class MonitorCore:
                 due = held or kind in self.urgent
             if due:
                 self.running.add(kind)
-                return Job(kind, self.generation, self.vehicle, settings, a)
+                return Job(kind, self.generation, self.vehicle, settings, a, self.ranges)
         return None
 
     def request(self, *kinds: str) -> None:
@@ -483,8 +525,38 @@ class MonitorCore:
         timeout = self.parameters['monitor.stale_timeout']
         return age is not None and (timeout == 0.0 or age <= timeout)
 
+    @property
+    def worst_case(self) -> VehicleWorstCase | None:
+        """The worst case of the current configuration, None while it is not known."""
+        known = self.results.get('worst_case') if self.model_running else None
+        return known if isinstance(known, VehicleWorstCase) else None
+
     def outputs(self, now: float) -> Outputs:
         """The output contract (README) applied to what is known at steady time ``now``."""
+        out = self._nominal_outputs(now)
+        worst = self.worst_case
+        if worst is None or math.isnan(out.critical_thrust):
+            return out
+        # The configuration itself is one of the cases, whether or not the box holds it.
+        critical = min(worst.critical_thrust_n, out.critical_thrust)
+        if math.isnan(out.margin):
+            return replace(out, critical_thrust_worst=critical)
+        bound = critical if math.isfinite(critical) else worst.vehicle.load_to_thrust(
+            worst.p_max)
+        margin = 1.0 - self.thrust / bound
+        out = replace(out, critical_thrust_worst=critical, margin_worst=margin)
+        if out.situation not in ('stable', 'low margin') or self.thrust < critical:
+            return out
+        how = worst.result.mode.value if worst.result.mode is not None else 'instability'
+        where = (f'as {worst.result.limit}' if worst.result.limit is not None
+                 else 'inside the uncertain ranges')
+        return replace(out, level=Level.WARN, situation='past worst case', message=(
+            f'Thrust {_kilonewtons(self.thrust)} is at or past the worst-case critical thrust '
+            f'{_kilonewtons(critical)} ({how} {where}): stable only if the uncertain '
+            f'parameters are as given. {out.message}'))
+
+    def _nominal_outputs(self, now: float) -> Outputs:
+        """The outputs of the configuration as given, without its worst case."""
         nan = math.nan
         if self.vehicle is None:
             return Outputs(nan, UNKNOWN, nan, Level.ERROR,

@@ -19,6 +19,7 @@ from beck_monitor import diagnostics, params
 from beck_monitor.assessment import assess, Assessment
 from beck_monitor.monitor import (DEFERRED, Failure, Level, MonitorCore, SEARCH_CAP,
                                   ThrustLoss, UNKNOWN)
+from beck_monitor.robust import physical_ranges_from, vehicle_worst_case, VehicleWorstCase
 from beck_monitor.stability import State
 from beck_monitor.worker import EngineWorker
 
@@ -467,3 +468,187 @@ def test_a_stopped_worker_ends_its_process_in_the_middle_of_a_job():
     assert not process.is_alive()
     time.sleep(0.2)
     assert results == []  # nothing is handed back after stop
+
+
+# The worst case over the uncertain parameters ----------------------------------------------
+
+def worst_of(overrides: dict[str, Any] | None = None) -> VehicleWorstCase:
+    """The engine's own worst case for the monitor's parameters with ``overrides``."""
+    checked = params.validate(overrides or {})
+    return vehicle_worst_case(params.vehicle_from(checked), physical_ranges_from(checked),
+                              params.model_settings_from(checked))
+
+
+WORST = worst_of()
+WORST_CRITICAL = WORST.critical_thrust_n
+NOTHING_UNCERTAIN = {'uncertainty.internal_damping_time_max': 0.0}
+
+
+def _worst(fraction: float, known: bool = True, overrides: dict | None = None,
+           critical: float = WORST_CRITICAL):
+    """A fresh thrust of ``fraction`` of ``critical``, the worst case computed if ``known``."""
+    def build():
+        core = started(overrides)
+        core.on_thrust(fraction * critical, 0.0)
+        if known:
+            settle(core, 10.0)
+        return core, 0.5
+    return build
+
+
+def _worst_stale():
+    core, _ = _worst(0.5)()
+    return core, 1.6
+
+
+def _worst_new_payload():
+    core, now = _worst(0.5)()
+    core.on_payload(now, position=4.0)
+    settle(core, now, deferred=False)  # the payload path: the nominal rebuild only
+    return core, now
+
+
+def _worst_new_ranges():
+    core, now = _worst(0.5)()
+    core.apply_parameters({'uncertainty.internal_damping_time_min': 1e-4}, now)
+    return core, now
+
+
+def _worst_failed():
+    core = started()
+    core.on_thrust(0.5 * WORST_CRITICAL, 0.0)
+    core.request('worst_case')
+    job = next(j for j in iter(lambda: core.deferred_job(0.0, HOLD), None)
+               if j.kind == 'worst_case')
+    core.commit(job, Failure('worst case failed: ArithmeticError: boom'), 0.0)
+    return core, 0.1
+
+
+# situation -> (critical_thrust_worst known, margin_worst known, level, situation key)
+WORST_CONTRACT = [
+    ('worst case known, thrust below it', _worst(0.5), True, True, Level.OK, 'stable'),
+    ('worst case not computed yet', _worst(0.5, known=False), False, False, Level.OK,
+     'stable'),
+    ('stale thrust', _worst_stale, True, False, Level.STALE, 'stale'),
+    ('new payload: the nominal value first', _worst_new_payload, False, False, Level.OK,
+     'stable'),
+    ('new uncertainty ranges', _worst_new_ranges, False, False, Level.OK, 'stable'),
+    ('worst case failed', _worst_failed, False, False, Level.OK, 'stable'),
+    ('no model', _no_model, False, False, Level.ERROR, 'no model'),
+    ('stable nominally, past the worst case', _worst(0.5, critical=WORST_CRITICAL + CRITICAL),
+     True, True, Level.WARN, 'past worst case'),
+    ('below warn_margin and past the worst case', _worst(0.9, critical=CRITICAL), True, True,
+     Level.WARN, 'past worst case'),
+    ('past the nominal critical thrust', _worst(1.2, critical=CRITICAL), True, True,
+     Level.ERROR, 'unstable'),
+    ('nothing uncertain: the nominal value', _worst(0.95, overrides=NOTHING_UNCERTAIN,
+                                                    critical=CRITICAL),
+     True, True, Level.WARN, 'low margin'),
+]
+
+
+@pytest.mark.parametrize('row', WORST_CONTRACT, ids=[row[0] for row in WORST_CONTRACT])
+def test_worst_case_output_contract(row):
+    _, build, critical_known, margin_known, level, situation = row
+    core, now = build()
+    out = core.outputs(now)
+    assert (out.level, out.situation) == (level, situation), out.message
+    assert math.isnan(out.critical_thrust_worst) != critical_known
+    assert math.isnan(out.margin_worst) != margin_known
+    if critical_known:
+        assert out.critical_thrust_worst <= out.critical_thrust
+        assert out.critical_thrust_worst == pytest.approx(
+            min(worst_of(core.parameters).critical_thrust_n, out.critical_thrust), rel=1e-9)
+    if margin_known:
+        assert out.margin_worst == pytest.approx(
+            1.0 - core.thrust / out.critical_thrust_worst, rel=1e-12)
+    kv = dict(diagnostics.compose(core, out, now, 'hull').values)
+    assert kv['critical_thrust_worst_n'] == diagnostics.number(out.critical_thrust_worst)
+    assert kv['margin_worst'] == diagnostics.number(out.margin_worst)
+
+
+def test_a_failed_worst_case_gives_its_reason_in_diagnostics():
+    core, now = _worst_failed()
+    kv = dict(diagnostics.compose(core, core.outputs(now), now, 'hull').values)
+    assert kv['worst_case_at'] == kv['worst_case_limit'] == (
+        'worst case failed: ArithmeticError: boom')
+    assert core.engine_errors == 1
+    kinds = [job.kind for job in iter(lambda: core.deferred_job(10.0, HOLD), None)]
+    assert 'worst_case' not in kinds  # not retried for the same configuration
+
+
+def test_the_default_worst_case_is_the_paradox_limit_at_about_half_the_nominal():
+    core, now = _worst(0.5)()
+    out = core.outputs(now)
+    assert out.critical_thrust_worst == pytest.approx(WORST_CRITICAL, rel=1e-12)
+    assert 0.4 < out.critical_thrust_worst / out.critical_thrust < 0.6
+    kv = dict(diagnostics.compose(core, out, now, 'hull').values)
+    assert kv['worst_case_limit'] == 'internal_damping -> 0+' == WORST.result.limit
+    assert kv['worst_case_at'] == 'internal_damping_time 0 s'
+
+
+def test_past_the_worst_case_the_warning_says_so():
+    core, now = _worst(1.2)()
+    out = core.outputs(now)
+    assert out.state == 'stable' and out.margin > 0.0 > out.margin_worst
+    assert out.message.startswith(
+        f'Thrust {core.thrust / 1e3:.2f} kN is at or past the worst-case critical thrust '
+        f'{WORST_CRITICAL / 1e3:.2f} kN (flutter as internal_damping -> 0+)')
+    assert 'Stable with margin' in out.message  # the nominal sentence follows
+
+
+def test_the_worst_case_is_deferred_and_never_computed_on_the_thrust_path():
+    core = started()
+    assert 'worst_case' in DEFERRED
+    core.on_thrust(1.2 * WORST_CRITICAL, 0.0)
+    assert core.rebuild_job() is None  # the reduced rebuild ran, the worst case did not
+    assert core.deferred_job(0.5 * HOLD, HOLD) is None  # waits for the configuration to hold
+    kinds = [job.kind for job in iter(lambda: core.deferred_job(HOLD, HOLD), None)]
+    assert 'worst_case' in kinds
+    assert core.outputs(HOLD).situation == 'stable'  # not WARN before it is known
+
+
+def test_a_worst_case_for_older_ranges_is_discarded():
+    core = started()
+    core.request('worst_case')
+    job = core.deferred_job(0.0, HOLD)
+    assert job.kind == 'worst_case'
+    core.apply_parameters({'uncertainty.internal_damping_time_min': 1e-4}, 0.0)
+    assert core.model_running and core.rebuild_job() is None  # the same model keeps running
+    assert not core.commit(job, job.run(), 0.0)
+    assert core.worst_case is None
+    core.request('worst_case')
+    job = core.deferred_job(0.0, HOLD)
+    assert job.ranges.internal_damping_time == (1e-4, 1e-3)
+    assert core.commit(job, job.run(), 0.0)
+    assert core.worst_case.critical_thrust_n == pytest.approx(
+        worst_of({'uncertainty.internal_damping_time_min': 1e-4}).critical_thrust_n, rel=1e-9)
+
+
+def test_a_support_stiffness_range_is_ignored_while_the_support_is_rigid():
+    rigid = {'support.rigid': True, 'uncertainty.support_stiffness_max': 1e5}
+    core, now = _worst(0.1, overrides=rigid, critical=CRITICAL)()
+    assert core.engine_errors == 0
+    expected = worst_of({**rigid, 'uncertainty.support_stiffness_max': 0.0})
+    assert core.outputs(now).critical_thrust_worst == pytest.approx(
+        min(expected.critical_thrust_n, core.assessment.critical_thrust), rel=1e-9)
+
+
+def test_an_uncertainty_minimum_above_its_maximum_is_refused_with_both_names():
+    core = started()
+    refusal = core.check_parameters({'uncertainty.payload_mass_min': 50.0})
+    assert refusal.reason == ('uncertainty.payload_mass_min = 50.0 kg exceeds '
+                              'uncertainty.payload_mass_max = 0.0 kg; the current model '
+                              'keeps running')
+    assert core.check_parameters({'uncertainty.payload_mass_min': 50.0,
+                                  'uncertainty.payload_mass_max': 70.0}) is None
+
+
+def test_an_uncertainty_range_bad_at_startup_is_repaired_like_any_parameter():
+    core = started({'uncertainty.external_damping_min': 10.0})
+    assert core.vehicle is None
+    assert 'uncertainty.external_damping_min = 10.0 N s/m^2 exceeds' in core.problem
+    assert core.check_parameters({'uncertainty.external_damping_max': 20.0}) is None
+    core.apply_parameters({'uncertainty.external_damping_max': 20.0}, 1.0)
+    settle(core, 1.0, deferred=False)
+    assert core.model_running and core.ranges.external_damping == (10.0, 20.0)
