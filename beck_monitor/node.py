@@ -10,7 +10,8 @@ of the reduced model (about a millisecond) runs there, paced to at most half the
 so a payload flood cannot starve thrust. Everything slower runs on two ``EngineWorker``s, each
 a thread with a child process behind it (``beck_monitor.worker``: the engine keeps the GIL in
 its LAPACK calls): full-model rebuilds on one, the deferred work (window search and its
-extension beyond the searched range, sensitivities) on the other. A worker hands its result
+extension beyond the searched range, the worst case over the uncertain parameters,
+sensitivities) on the other. A worker hands its result
 back through a guard condition, and the core commits it only if its configuration is still
 current.
 
@@ -23,7 +24,9 @@ Topics (relative, so they can be remapped):
   ``payload`` (geometry_msgs/Inertia: ``m`` kg, ``com.x`` m from the clamped end, ``iyy``
   kg m^2), ``payload_mass`` and ``payload_position`` (std_msgs/Float64, kg and m);
 - published RELIABLE + TRANSIENT_LOCAL, depth 1: ``stability_margin`` (Float64),
-  ``stability_state`` (String), ``critical_thrust`` (Float64, N);
+  ``stability_state`` (String), ``critical_thrust`` (Float64, N), and their worst cases over
+  the ``uncertainty.*`` ranges ``stability_margin_worst`` and ``critical_thrust_worst``
+  (Float64; NaN while not known);
 - ``/diagnostics`` (diagnostic_msgs/DiagnosticArray), status ``<fully qualified name>:
   stability``, every ``monitor.diagnostics_period`` and whenever the situation changes.
 
@@ -65,6 +68,7 @@ from std_srvs.srv import Trigger
 
 from beck_monitor import diagnostics, params, strict_json
 from beck_monitor.monitor import Failure, Job, Level, MonitorCore, Outputs
+from beck_monitor.robust import VehicleWorstCase
 from beck_monitor.sensitivity import Sensitivity
 from beck_monitor.worker import EngineWorker
 
@@ -198,6 +202,8 @@ class StabilityMonitor(Node):
         self._margin_pub = publisher(Float64, 'stability_margin')
         self._state_pub = publisher(String, 'stability_state')
         self._critical_pub = publisher(Float64, 'critical_thrust')
+        self._margin_worst_pub = publisher(Float64, 'stability_margin_worst')
+        self._critical_worst_pub = publisher(Float64, 'critical_thrust_worst')
         # diagnostic_updater's convention: absolute topic, reliable, volatile, depth 1. Its
         # readers may ask for more than volatile, so it keeps rclpy's warnings.
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 1)
@@ -503,6 +509,12 @@ class StabilityMonitor(Node):
         if not _same(out.critical_thrust, self._published.get('critical')):
             self._send('critical', self._critical_pub, Float64(data=out.critical_thrust),
                        out.critical_thrust)
+        if new_thrust or not _same(out.margin_worst, self._published.get('margin_worst')):
+            self._send('margin_worst', self._margin_worst_pub, Float64(data=out.margin_worst),
+                       out.margin_worst)
+        if not _same(out.critical_thrust_worst, self._published.get('critical_worst')):
+            self._send('critical_worst', self._critical_worst_pub,
+                       Float64(data=out.critical_thrust_worst), out.critical_thrust_worst)
         key = (out.level, out.situation, out.state)
         if key != self._diagnosed:
             self._publish_diagnostics(out)
@@ -553,6 +565,13 @@ class StabilityMonitor(Node):
             answer = {'error': sensitivity.reason}
         else:
             answer = {'pending': 'being computed; ask again'}
+        worst = core.results.get('worst_case')
+        if isinstance(worst, VehicleWorstCase):
+            robust = worst.to_dict(None if math.isnan(out.margin) else core.thrust)
+        elif isinstance(worst, Failure):
+            robust = {'error': worst.reason}
+        else:
+            robust = {'pending': 'being computed; ask again'}
         report = {
             'node': self._name,
             'critical_thrust_n': out.critical_thrust,
@@ -572,12 +591,22 @@ class StabilityMonitor(Node):
             'windows_complete': a.complete,
             'windows': [{'from_n': w.start, 'to_n': w.end, 'state': w.state.value}
                         for w in a.windows],
+            'critical_thrust_worst_n': out.critical_thrust_worst,
+            'margin_worst': out.margin_worst,
+            'robust': robust,
             'sensitivity': answer,
         }
         if math.isinf(out.critical_thrust):
             report['critical_thrust_n_reason'] = 'no instability up to searched_thrust_n'
         if math.isnan(out.margin):
             report['margin_reason'] = out.message
+        if math.isnan(out.critical_thrust_worst):
+            report['critical_thrust_worst_n_reason'] = (
+                robust.get('error') or robust.get('pending') or 'no valid model')
+        if math.isnan(out.margin_worst):
+            report['margin_worst_reason'] = (
+                out.message if math.isnan(out.margin)
+                else report['critical_thrust_worst_n_reason'])
         return report
 
     def close(self) -> None:

@@ -35,6 +35,7 @@ from std_srvs.srv import Trigger
 from beck_monitor import monitor as monitor_module, node as node_module, params
 from beck_monitor.assessment import assess, Assessment
 from beck_monitor.node import SENSITIVITY_KEYS, STATE_QOS, StabilityMonitor
+from beck_monitor.robust import physical_ranges_from, vehicle_worst_case
 from beck_monitor.sensitivity import sensitivities
 from beck_monitor.stability import State
 
@@ -92,9 +93,11 @@ class Harness:
             'payload_position': self.probe.create_publisher(Float64, 'payload_position', 10),
         }
         self.received: dict[str, list[Any]] = {
-            'stability_margin': [], 'stability_state': [], 'critical_thrust': []}
+            'stability_margin': [], 'stability_state': [], 'critical_thrust': [],
+            'stability_margin_worst': [], 'critical_thrust_worst': []}
         for topic, kind in (('stability_margin', Float64), ('stability_state', String),
-                            ('critical_thrust', Float64)):
+                            ('critical_thrust', Float64), ('stability_margin_worst', Float64),
+                            ('critical_thrust_worst', Float64)):
             self.probe.create_subscription(
                 kind, topic, lambda msg, topic=topic: self.received[topic].append(msg.data),
                 STATE_QOS)
@@ -204,7 +207,8 @@ class Harness:
             answer = self.call_service()
             assert answer.success, answer.message
             report = json.loads(answer.message, parse_constant=strict)
-            done = report['windows_complete'] and 'pending' not in report['sensitivity']
+            done = (report['windows_complete'] and 'pending' not in report['sensitivity']
+                    and 'pending' not in report['robust'])
             if done or not complete or time.monotonic() > deadline:
                 return report
             self.spin_for(0.05)
@@ -361,6 +365,53 @@ def test_diagnostics_carry_the_sensitivities_once_the_configuration_holds(monito
         assert h.values()[key] == f'{getattr(expected, key).value:.6g}', key
     assert h.values()['windows_complete'] == 'true'
     assert h.values()['rebuilds'] == '1'
+
+
+def _worst_of(overrides: dict[str, Any]):
+    values = params.validate(overrides)
+    return vehicle_worst_case(params.vehicle_from(values), physical_ranges_from(values),
+                              params.model_settings_from(values))
+
+
+def test_the_worst_case_topics_carry_the_worker_result_and_nan_before_it(monitor):
+    h = monitor(**NO_TICKS, **{'monitor.stale_timeout': 0.0})
+    nominal = engine()
+    thrust = 0.6 * nominal.critical_thrust  # stable, but past the default worst case
+    h.apply_thrust(thrust)
+    # The startup configuration holds already; its worst case follows the nominal value.
+    assert h.receives('critical_thrust_worst', _worst_of({}).critical_thrust_n, timeout=20.0)
+    # A new configuration: the nominal value first, the worst case unknown at once, and
+    # computed only when asked (NO_TICKS: the configuration would have to hold for 60 s).
+    moved = {'payload.position': 4.0}
+    nominal, worst = engine(moved), _worst_of(moved)
+    assert worst.critical_thrust_n < thrust < nominal.critical_thrust
+    assert h.send('payload_position', Float64(data=4.0), lambda: h.last('critical_thrust')
+                  == pytest.approx(nominal.critical_thrust, rel=REL))
+    # Published together with it (each topic arrives on its own).
+    assert h.spin_until(lambda: is_nan(h.last('critical_thrust_worst')))
+    assert h.spin_until(lambda: is_nan(h.last('stability_margin_worst')))
+    assert h.spin_until(h.diagnosed(DiagnosticStatus.OK, situation='stable',
+                                    critical_thrust_worst_n='nan'))
+    h.spin_for(0.3)
+    assert is_nan(h.last('critical_thrust_worst'))  # nothing computed it meanwhile
+    assert is_nan(h.last('stability_margin_worst'))
+    report = h.report(complete=False)  # starts the deferred work
+    assert report['critical_thrust_worst_n'] is None and report['margin_worst'] is None
+    assert h.receives('critical_thrust_worst', worst.critical_thrust_n, timeout=20.0)
+    assert h.receives('stability_margin_worst', worst.margin(thrust))
+    assert h.spin_until(h.diagnosed(DiagnosticStatus.WARN, situation='past worst case'))
+    assert 'worst-case critical thrust' in h.status.message
+    values = h.values()
+    assert float(values['critical_thrust_worst_n']) == pytest.approx(
+        worst.critical_thrust_n, rel=REL)
+    assert values['worst_case_limit'] == worst.result.limit == 'internal_damping -> 0+'
+    report = h.report()
+    assert report['level'] == 'WARN'
+    expected = worst.to_dict(thrust)
+    assert report['robust'].keys() == expected.keys()
+    for key in ('critical_load', 'critical_thrust_n', 'nominal_critical_load', 'margin'):
+        assert report['robust'][key] == pytest.approx(expected[key], rel=REL), key
+    assert (report['robust']['mode'], report['robust']['limit']) == ('flutter', worst.result.limit)
 
 
 def test_a_thrust_beyond_the_searched_range_is_searched_on_the_worker(monitor):
