@@ -86,6 +86,8 @@ class _Watcher:
         self.thrust: float | None = None
         self.payload: tuple[float, float] | None = None
         self.critical: float | None = None
+        self.critical_worst: float | None = None
+        self.min_critical_worst = math.inf
         self.margin: float | None = None
         self.state = 'unknown'
         self.diagnostics: dict[str, str] = {}
@@ -95,6 +97,8 @@ class _Watcher:
         node.create_subscription(Float64, 'thrust', self._on_thrust, qos_profile_sensor_data)
         node.create_subscription(Inertia, 'payload', self._on_payload, qos_profile_sensor_data)
         node.create_subscription(Float64, 'critical_thrust', self._on_critical, STATE_QOS)
+        node.create_subscription(Float64, 'critical_thrust_worst', self._on_critical_worst,
+                                 STATE_QOS)
         node.create_subscription(Float64, 'stability_margin', self._on_margin, STATE_QOS)
         node.create_subscription(String, 'stability_state', self._on_state, STATE_QOS)
         node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
@@ -108,6 +112,11 @@ class _Watcher:
 
     def _on_critical(self, msg: Any) -> None:
         self.critical = msg.data
+
+    def _on_critical_worst(self, msg: Any) -> None:
+        self.critical_worst = msg.data
+        if not math.isnan(msg.data):  # NaN: not known for the configuration of the moment
+            self.min_critical_worst = min(self.min_critical_worst, msg.data)
 
     def _on_margin(self, msg: Any) -> None:
         self.margin = msg.data
@@ -141,10 +150,16 @@ class _Watcher:
             f'  max thrust        {self.max_thrust / 1e3:.1f} kN',
             f'  min margin        {self.min_margin:+.3f}',
             f'  states seen       {seen}',
+            f'  worst critical    {_kilonewtons(self.min_critical_worst)} kN (the lowest '
+            f'published, over the uncertainty.* ranges)',
             f'  model rebuilds    {self.diagnostics.get("rebuilds", "-")}',
             f'  rejected messages {self.diagnostics.get("rejected_messages", "-")}',
             f'  last diagnostics  {self.diagnostics.get("message", "-")}',
         ])
+
+
+def _kilonewtons(thrust: float) -> str:
+    return '-' if math.isinf(thrust) else f'{thrust / 1e3:.1f}'
 
 
 def _interrupt(signum: int, frame: Any) -> None:
