@@ -380,7 +380,9 @@ def test_vehicle_without_payload_or_support_takes_ranges_for_them():
 def test_uncertainty_parameters_come_in_si_min_max_pairs():
     names = [spec.name for spec in UNCERTAINTY_PARAMETERS]
     assert len(set(names)) == len(names) == 10
-    assert not set(names) & set(params.SPECS)
+    # In the one parameter table, and no other parameter there has one of their names.
+    assert set(names) <= set(params.SPECS)
+    assert len(params.SPECS) == len(params.PARAMETERS)
     for low, high in zip(UNCERTAINTY_PARAMETERS[::2], UNCERTAINTY_PARAMETERS[1::2]):
         assert low.name.startswith('uncertainty.') and low.name.endswith('_min')
         assert high.name == low.name[:-4] + '_max'
