@@ -126,7 +126,7 @@ def worst_case_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, 
     if worst is None:
         reason = _pending(core, 'worst_case')
         return {**answer, 'worst_case_at': reason, 'worst_case_limit': reason}
-    if worst.critical_thrust_n > out.critical_thrust:
+    if out.critical_thrust_worst < worst.critical_thrust_n:
         # The ranges leave out the configuration's own values, and it is worse.
         return {**answer, 'worst_case_at': 'the configuration as given, outside the ranges',
                 'worst_case_limit': 'none (attained)'}

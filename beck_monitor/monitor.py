@@ -102,13 +102,14 @@ class Outputs:
         ``beyond range``, ``beyond cap``, ``unstable``, ``restabilised``, ``low margin``,
         ``past worst case``, ``stable``.
     critical_thrust_worst : float
-        Worst-case first critical thrust over the uncertain parameters, N, never above
-        ``critical_thrust``; ``inf`` when every case is stable up to the searched load; NaN
-        while the worst case of the current configuration is not known (no model, not
-        computed yet, failed).
+        Worst-case first critical thrust over the uncertain parameters and the configuration
+        as given, N, so never above a finite ``critical_thrust`` found within the worst
+        case's searched load; ``inf`` when every case is stable up to that load; NaN while
+        the worst case of the current configuration is not known (no model, not computed
+        yet, failed).
     margin_worst : float
-        1 - thrust / ``critical_thrust_worst`` (the searched thrust standing in for ``inf``);
-        NaN when either is not known.
+        1 - thrust / ``critical_thrust_worst`` (the worst case's searched thrust standing in
+        for ``inf``); NaN when either is not known.
     """
 
     margin: float
@@ -537,23 +538,30 @@ class MonitorCore:
         worst = self.worst_case
         if worst is None or math.isnan(out.critical_thrust):
             return out
-        # The configuration itself is one of the cases, whether or not the box holds it.
-        critical = min(worst.critical_thrust_n, out.critical_thrust)
+        # The configuration itself is one of the cases, whether or not the box holds it; but
+        # a box stable up to its searched thrust bounds the worst case only from below there.
+        searched = worst.vehicle.load_to_thrust(worst.p_max)
+        critical = worst.critical_thrust_n
+        if math.isfinite(critical) or out.critical_thrust <= searched:
+            critical = min(critical, out.critical_thrust)
         if math.isnan(out.margin):
             return replace(out, critical_thrust_worst=critical)
-        bound = critical if math.isfinite(critical) else worst.vehicle.load_to_thrust(
-            worst.p_max)
-        margin = 1.0 - self.thrust / bound
-        out = replace(out, critical_thrust_worst=critical, margin_worst=margin)
-        if out.situation not in ('stable', 'low margin') or self.thrust < critical:
+        bound = critical if math.isfinite(critical) else searched
+        thrust = self.thrust
+        out = replace(out, critical_thrust_worst=critical, margin_worst=1.0 - thrust / bound)
+        if out.situation not in ('stable', 'low margin') or thrust < bound:
             return out
-        how = worst.result.mode.value if worst.result.mode is not None else 'instability'
-        where = (f'as {worst.result.limit}' if worst.result.limit is not None
-                 else 'inside the uncertain ranges')
+        if math.isinf(critical):
+            past = (f'Thrust {_kilonewtons(thrust)} is beyond {_kilonewtons(searched)}, up to '
+                    f'which the worst case over the uncertain parameters was searched')
+        else:
+            how = 'instability' if worst.result.mode is None else worst.result.mode.value
+            where = ('inside the uncertain ranges' if worst.result.limit is None
+                     else f'as {worst.result.limit}')
+            past = (f'Thrust {_kilonewtons(thrust)} is at or past the worst-case critical '
+                    f'thrust {_kilonewtons(critical)} ({how} {where})')
         return replace(out, level=Level.WARN, situation='past worst case', message=(
-            f'Thrust {_kilonewtons(self.thrust)} is at or past the worst-case critical thrust '
-            f'{_kilonewtons(critical)} ({how} {where}): stable only if the uncertain '
-            f'parameters are as given. {out.message}'))
+            f'{past}: stable only if the uncertain parameters are as given. {out.message}'))
 
     def _nominal_outputs(self, now: float) -> Outputs:
         """The outputs of the configuration as given, without its worst case."""

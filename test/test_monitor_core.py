@@ -491,7 +491,8 @@ def _worst(fraction: float, known: bool = True, overrides: dict | None = None,
         core = started(overrides)
         core.on_thrust(fraction * critical, 0.0)
         if known:
-            settle(core, 10.0)
+            core.request()  # all deferred work at once, with the thrust fresh
+            settle(core, 0.5)
         return core, 0.5
     return build
 
@@ -544,6 +545,11 @@ WORST_CONTRACT = [
     ('nothing uncertain: the nominal value', _worst(0.95, overrides=NOTHING_UNCERTAIN,
                                                     critical=CRITICAL),
      True, True, Level.WARN, 'low margin'),
+    ('stable up to the searched range nominally, a worst case inside it',
+     _worst(0.5, overrides=SHORT), True, True, Level.OK, 'stable'),
+    ('stable nominally, past the thrust the worst case was searched to',
+     _worst(0.4, overrides={'model.p_max': 5.0}, critical=CRITICAL), True, True, Level.WARN,
+     'past worst case'),
 ]
 
 
@@ -556,12 +562,15 @@ def test_worst_case_output_contract(row):
     assert math.isnan(out.critical_thrust_worst) != critical_known
     assert math.isnan(out.margin_worst) != margin_known
     if critical_known:
+        worst = worst_of(core.parameters)
+        searched = worst.vehicle.load_to_thrust(worst.p_max)
         assert out.critical_thrust_worst <= out.critical_thrust
         assert out.critical_thrust_worst == pytest.approx(
-            min(worst_of(core.parameters).critical_thrust_n, out.critical_thrust), rel=1e-9)
+            min(worst.critical_thrust_n, out.critical_thrust), rel=1e-9)
     if margin_known:
+        bound = out.critical_thrust_worst
         assert out.margin_worst == pytest.approx(
-            1.0 - core.thrust / out.critical_thrust_worst, rel=1e-12)
+            1.0 - core.thrust / (bound if math.isfinite(bound) else searched), rel=1e-12)
     kv = dict(diagnostics.compose(core, out, now, 'hull').values)
     assert kv['critical_thrust_worst_n'] == diagnostics.number(out.critical_thrust_worst)
     assert kv['margin_worst'] == diagnostics.number(out.margin_worst)
@@ -595,6 +604,24 @@ def test_past_the_worst_case_the_warning_says_so():
         f'Thrust {core.thrust / 1e3:.2f} kN is at or past the worst-case critical thrust '
         f'{WORST_CRITICAL / 1e3:.2f} kN (flutter as internal_damping -> 0+)')
     assert 'Stable with margin' in out.message  # the nominal sentence follows
+
+
+def test_a_worst_case_searched_below_the_critical_thrust_is_not_taken_for_it():
+    # p_max 5 (about 150 kN): every case of the box is stable up to it, the extension for the
+    # thrust finds the nominal first critical thrust far above.
+    short = {'model.p_max': 5.0}
+    core = started(short)
+    core.on_thrust(1.1 * CRITICAL, 0.0)  # past the first critical thrust: extend to it
+    core.request()
+    settle(core, 0.5)
+    assert core.assessment.critical_thrust == pytest.approx(CRITICAL, rel=1e-5)
+    assert worst_of(short).critical_thrust_n == math.inf
+    core.on_thrust(0.5 * CRITICAL, 0.6)
+    out = core.outputs(0.7)
+    assert out.critical_thrust_worst == math.inf  # unknown between 150 kN and Tc: not Tc
+    assert (out.level, out.situation) == (Level.WARN, 'past worst case')
+    assert 'up to which the worst case over the uncertain parameters was searched' in (
+        out.message)
 
 
 def test_the_worst_case_is_deferred_and_never_computed_on_the_thrust_path():
