@@ -227,6 +227,7 @@ def answer_physical(values: Mapping[str, Any], settings: ModelSettings,
                     thrust: float) -> dict[str, Any]:
     """The JSON answer to the vehicle of a parameter set at ``thrust`` (N)."""
     from beck_monitor.assessment import assess
+    from beck_monitor.robust import physical_ranges_from, vehicle_worst_case
     from beck_monitor.sensitivity import sensitivities
 
     vehicle = vehicle_from(values)
@@ -244,6 +245,10 @@ def answer_physical(values: Mapping[str, Any], settings: ModelSettings,
         answer['state_reason'] = 'the thrust is beyond the searched range (p_max)'
     answer['windows_n'] = physical['windows']
     answer['sensitivity'] = sensitivities(vehicle, settings).to_dict()
+    ranges = physical_ranges_from(values)
+    if not ranges.empty:
+        worst = vehicle_worst_case(vehicle, ranges, settings)
+        answer['robust'] = robust_to_dict(worst.to_dict(thrust), settings.p_max)
     return answer
 
 
@@ -422,7 +427,11 @@ def _physical(args: argparse.Namespace, given: Mapping[str, Any]) -> dict[str, A
                             model_settings_from(values))
     column = vehicle_from(values).column()
     cli.check_column(column, f'the vehicle of {args.params}')
-    cli.check_work(settings, len(column.masses) + len(column.supports), column.damped)
+    uncertain = [key for key in values if key.startswith('uncertainty.') and key.endswith('_min')
+                 and values[key] < values[key[:-4] + '_max']]
+    damped = column.damped or any('damping' in key for key in uncertain)
+    cli.check_work(settings, len(column.masses) + len(column.supports), damped,
+                   _WORST_CASE_SEARCHES[len(uncertain)] if uncertain else 1)
     return answer_physical(values, settings, thrust)
 
 
@@ -455,7 +464,10 @@ def _print_text(answer: dict[str, Any], out: TextIO) -> None:
                 line += f", {g(robust['critical_thrust_n'])} N"
             where = robust['limit'] or ', '.join(
                 f'{key} = {significant(value, 4)}' for key, value in robust['at'].items())
-            out.write(line + f'; {where})\n')
+            line += f'; {where})'
+            if robust.get('margin') is not None:
+                line += f", margin {significant(robust['margin'], 4)}"
+            out.write(line + '\n')
     hint = answer.get('sensitivity', {}).get('hint')
     if hint:
         out.write(f'sensitivity: {hint}\n')

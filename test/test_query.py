@@ -473,3 +473,27 @@ def test_text_output_names_the_worst_case(capsys):
 
 def test_an_argument_with_a_line_break_is_refused_on_one_line(capsys):
     assert 'unrecognized arguments: \\n0' in refusal(capsys, '\n0')
+
+
+def test_physical_case_adds_the_worst_case_over_the_files_uncertainty(capsys):
+    from beck_monitor.robust import physical_ranges_from, vehicle_worst_case
+
+    answer = run(capsys, '--params', str(CONFIG), '--thrust', '3e5', '--json')
+    values = params.load_params_file(CONFIG)
+    worst = vehicle_worst_case(params.vehicle_from(values), physical_ranges_from(values),
+                               params.model_settings_from(values))
+    robust = answer['robust']
+    assert robust['critical_thrust_n'] == pytest.approx(worst.critical_thrust_n, rel=1e-9)
+    assert robust['margin'] == pytest.approx(1.0 - 3e5 / worst.critical_thrust_n, rel=1e-9)
+    # The default assumes vanishing internal damping may be real: about half the nominal.
+    assert robust['limit'] == 'internal_damping -> 0+'
+    assert robust['critical_thrust_n'] < 0.5 * answer['critical_thrust_n']
+
+
+def test_physical_case_without_uncertainty_has_no_worst_case(tmp_path, capsys):
+    body = CONFIG.read_text().replace('internal_damping_time_max: 0.001',
+                                      'internal_damping_time_max: 0.0')
+    assert body != CONFIG.read_text()
+    path = tmp_path / 'certain.yaml'
+    path.write_text(body)
+    assert 'robust' not in run(capsys, '--params', str(path), '--json')
