@@ -9,8 +9,8 @@ from typing import Any
 
 from beck_monitor.model import build_model, StructuralModel
 from beck_monitor.settings import ModelSettings
-from beck_monitor.stability import (critical_load, spectrum, StabilityResult, State,
-                                    stability_windows)
+from beck_monitor.stability import (critical_load, refine_windows, spectrum, StabilityResult,
+                                    State, stability_windows)
 from beck_monitor.vehicle import Vehicle
 
 
@@ -32,8 +32,8 @@ class Assessment:
     vehicle : Vehicle
         The configuration assessed.
     result : StabilityResult
-        The dimensionless window search, or only up to the first instability when
-        ``complete`` is false.
+        The dimensionless window search (its boundaries located on the full model, see
+        ``all_windows``), or only up to the first instability when ``complete`` is false.
     build_seconds : float
         Wall time of the model rebuild and search, s.
     model : StructuralModel
@@ -53,7 +53,7 @@ class Assessment:
         if self.complete:
             return self
         start = time.perf_counter()
-        result = stability_windows(self.model, self.result.p_max)
+        result = all_windows(self.model, self.result.p_max)
         return replace(self, result=result, complete=True,
                        build_seconds=self.build_seconds + time.perf_counter() - start)
 
@@ -140,6 +140,23 @@ class Assessment:
         }
 
 
+def all_windows(model: StructuralModel, p_max: float) -> StabilityResult:
+    """Every window up to ``p_max``, each boundary as accurate as the first critical load.
+
+    The search runs on ``model``. For a reduced model, whose first critical load is within
+    its truncation error of the full model's while a later boundary (at a higher load, or
+    where the damping of the truncated modes matters) can be several times further off,
+    every boundary after the first is then located again on the full model of the same
+    column and element count (``refine_windows``): a few full-model evaluations per boundary,
+    off the payload path. The first boundary stays, so the critical load ``critical_load``
+    gives on the payload path and the one of the completed windows agree.
+    """
+    result = stability_windows(model, p_max)
+    if model.modes is None or len(result.windows) < 3:
+        return result
+    return refine_windows(result, build_model(model.column, model.elements, None), keep=1)
+
+
 def assess(vehicle: Vehicle, settings: ModelSettings = ModelSettings(), *,
            windows: bool = True) -> Assessment:
     """Rebuild the model of ``vehicle`` and find its stability windows up to p_max.
@@ -151,7 +168,7 @@ def assess(vehicle: Vehicle, settings: ModelSettings = ModelSettings(), *,
     start = time.perf_counter()
     model = build_model(vehicle.column(), settings.elements, settings.modes)
     if windows:
-        result = stability_windows(model, settings.p_max)
+        result = all_windows(model, settings.p_max)
     else:
         result = critical_load(model, settings.p_max)
     return Assessment(vehicle, result, time.perf_counter() - start, model, windows)

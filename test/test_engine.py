@@ -9,6 +9,7 @@ import sys
 import numpy as np
 import pytest
 
+from beck_monitor.assessment import all_windows
 from beck_monitor.column import Column, PointMass, Support
 from beck_monitor.model import build_model
 from beck_monitor.stability import spectrum, State, stability_windows, critical_load
@@ -293,3 +294,44 @@ def test_search_options_are_validated():
     for bad in ({'p_max': 0.0}, {'p_max': math.nan}, {'step': -1.0}):
         with pytest.raises(ValueError, match=list(bad)[0]):
             stability_windows(model, **{'p_max': 150.0, **bad})
+
+
+# Damped, a light mass near the clamp and a stiff support at the tip: stable, divergence,
+# flutter, divergence. Converged boundaries: the full model, N = 160 (N = 80 gives the same
+# to 1e-5).
+LATER_BOUNDARIES = Column(kappa=8.0, internal_damping=0.006, external_damping=2.0,
+                          masses=(PointMass(0.07, 0.45),), supports=(Support(0.999, 650.0),))
+CONVERGED_BOUNDARIES = [21.2309, 82.4764, 106.6552]
+
+
+def test_later_window_boundaries_are_as_accurate_as_the_first():
+    """16 modes put the first boundary within 1e-5 but the later ones 0.1 to 0.4 % off (the
+    truncated modes' damping); the completed windows hold every one within 0.05 %."""
+    model = build_model(LATER_BOUNDARIES)
+    reduced = stability_windows(model)
+    assert abs(reduced.windows[-1].start / CONVERGED_BOUNDARIES[-1] - 1.0) > 1e-3
+    result = all_windows(model, 150.0)
+    assert [w.state for w in result.windows] == [State.STABLE, State.DIVERGENCE,
+                                                 State.FLUTTER, State.DIVERGENCE]
+    assert [w.start for w in result.windows[1:]] == pytest.approx(CONVERGED_BOUNDARIES,
+                                                                  rel=5e-4)
+    # The first boundary is the payload path's critical load, unchanged.
+    assert result.critical_load == pytest.approx(critical_load(model).critical_load, rel=2e-6)
+
+
+@pytest.mark.parametrize('seed', range(6))
+def test_every_completed_window_boundary_is_the_full_models(seed):
+    """On random configurations, damped and undamped, each boundary of the completed windows
+    is where the full model's own search puts it (the rest is the element count's error,
+    which test_critical_load_converges_with_the_number_of_elements bounds)."""
+    rng = np.random.default_rng(300 + seed)
+    damped = seed >= 4
+    column = random_column(rng, damped=damped)
+    p_max = 80.0 if damped else 150.0
+    result = all_windows(build_model(column), p_max)
+    full = stability_windows(build_model(column, 40, None), p_max)
+    assert [w.state for w in result.windows] == [w.state for w in full.windows], column
+    # The first boundary is the reduced model's (within its truncation error), the later
+    # ones the full model's.
+    for k, (a, b) in enumerate(zip(result.windows[1:], full.windows[1:])):
+        assert a.start == pytest.approx(b.start, rel=2e-4 if k == 0 else 2e-6), column

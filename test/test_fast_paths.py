@@ -42,14 +42,12 @@ def _payload_column(rng: np.random.Generator) -> Column:
 def test_sequential_first_instability_equals_the_general_search(seed):
     """The scan's first boundary, type and onset frequency are the fine-grid search's."""
     rng = np.random.default_rng(100 + seed)
-    fast = 0
+    cheap = 0
     for k in range(15):
         column = _payload_column(rng) if k % 3 == 0 else _random_column(rng)
         model = build_model(column)
         general = stability_windows(model, 150.0, step=0.5)
         first = critical_load(model, 150.0)
-        fast += stability._first_undamped(model, 150.0, stability.FIRST_STEP, 1e-3,
-                                          1e-6) is not None
         assert first.mode is general.mode, column
         if general.critical_load is None:
             assert first.critical_load is None
@@ -58,13 +56,18 @@ def test_sequential_first_instability_equals_the_general_search(seed):
         assert first.frequency == pytest.approx(general.frequency, rel=1e-4, abs=1e-6)
         assert first.windows[0] == stability.Window(0.0, first.critical_load, State.STABLE)
         assert first.windows[-1].state is first.mode
-    # The scan itself answers most configurations; handing over is the exception.
-    assert fast >= 10
+        # The scan stops at the first unstable grid sample.
+        assert first.windows[-1].end <= first.critical_load + stability.FIRST_STEP
+        # Without refinement: the grid samples up to it (the first is free) and at most four
+        # for the locator.
+        cheap += first.evaluations <= first.windows[-1].end / stability.FIRST_STEP + 4
+    # Most configurations are answered from the grid samples and the locator alone; refining
+    # is the exception.
+    assert cheap >= 10
 
 
 def test_divergence_first_goes_to_the_general_search_at_the_exact_singular_load():
     model = build_model(Column(masses=(PointMass(0.6, 0.3),), supports=(Support(1.0),)))
-    assert stability._first_undamped(model, 150.0, stability.FIRST_STEP, 1e-3, 1e-6) is None
     result = critical_load(model)
     assert result.mode is State.DIVERGENCE
     assert result.critical_load == pytest.approx(model.divergence_loads()[0], rel=1e-9)
@@ -90,35 +93,7 @@ def test_sequential_scan_hands_a_window_inside_one_step_to_the_general_search():
                                           PointMass(0.94362, 1.4787)),
                     supports=(Support(0.50856), Support(0.50028)))
     model = build_model(column)
-    assert stability._first_undamped(model, 150.0, 8.0, 1e-3, 1e-6) is None
     assert critical_load(model, step=8.0).critical_load == pytest.approx(88.74, abs=0.02)
-
-
-def _sample_pattern(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Smooth slot-like curves on a grid, some with a narrow dip, all stable but the last."""
-    count = int(rng.integers(3, 9))
-    x = np.linspace(0.0, 4.0 * (count - 1), count)
-    slots = []
-    for _ in range(6):
-        base = (rng.uniform(0.05, 1.0) - rng.uniform(0.0, 0.01) * x
-                + rng.uniform(-1.0, 1.0) * 1e-3 * x * x)
-        centre, width = rng.uniform(0.0, x[-1]), rng.uniform(1.0, 6.0)
-        dip = rng.uniform(0.0, 1.2) * np.exp(-((x - centre) / width) ** 2)
-        slots.append(base - dip * base.max())
-    states = np.zeros(count, dtype=int)
-    states[-1] = int(rng.integers(0, 3))
-    return x, np.array(slots).T, states
-
-
-def test_quick_sample_tests_match_the_general_rules():
-    rng = np.random.default_rng(7)
-    outcomes = set()
-    for _ in range(3000):
-        x, y, states = _sample_pattern(rng)
-        expected = bool(stability._suspicious(x, y, states).any())
-        assert stability._any_suspicious(y, states) is expected, (x, y, states)
-        outcomes.add(expected)
-    assert outcomes == {True, False}
 
 
 @pytest.mark.parametrize('loads', [[(0.37, False)], [(1.0, False)], [(0.02, False)],
