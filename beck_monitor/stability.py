@@ -172,7 +172,8 @@ class Spectrum:
 
 
 def _eigenvalues(matrices: np.ndarray) -> np.ndarray:
-    """Eigenvalues of each matrix of a stack (k, n, n), complex, shape (k, n).
+    """Eigenvalues of each matrix of a stack (k, n, n), shape (k, n); real (float) when
+    all are, as numpy's ``eigvals`` gives them, complex otherwise.
 
     The one eigenvalue routine of the search. A single small matrix goes straight to LAPACK,
     whose call costs less than numpy's wrapper; the transpose has the same eigenvalues and is
@@ -183,23 +184,25 @@ def _eigenvalues(matrices: np.ndarray) -> np.ndarray:
     wr, wi, _, _, info = dgeev(matrices[0].T, compute_vl=0, compute_vr=0, overwrite_a=1)
     if info != 0:
         raise np.linalg.LinAlgError('eigenvalues did not converge')
-    return (wr + 1j * wi)[None] if wi.any() else wr.astype(complex)[None]
+    return (wr + 1j * wi)[None] if wi.any() else wr[None]
 
 
 def _exponents(omega_squared: np.ndarray) -> np.ndarray:
     """Undamped: the exponents lambda = +-i Omega of each row of Omega^2, shape (k, 2n)."""
-    root = 1j * np.sqrt(omega_squared)
+    root = 1j * np.sqrt(omega_squared.astype(complex))
     return np.concatenate([root, -root], axis=1)
 
 
 def _undamped_states(w: np.ndarray) -> np.ndarray:
     """State codes of rows of Omega^2 (or of their inverses, which have the same signs and
     complex pairs)."""
+    if not np.iscomplexobj(w):
+        low = w.min(axis=1)
+        negative = low < -_NEGATIVE * np.maximum(-low, w.max(axis=1))
+        return np.where(negative, _DIVERGENCE, _STABLE)
     magnitude = np.abs(w)
     top = magnitude.max(axis=1)
     negative = w.real.min(axis=1) < -_NEGATIVE * top
-    if not w.imag.any():
-        return np.where(negative, _DIVERGENCE, _STABLE)
     tol = _PAIR * np.sqrt(top[:, None] * np.maximum(magnitude, 1.0))
     complex_pair = (np.abs(w.imag) > tol).any(axis=1)
     return np.where(complex_pair, _FLUTTER, np.where(negative, _DIVERGENCE, _STABLE))
@@ -251,7 +254,10 @@ def _squared_gaps(w: np.ndarray) -> np.ndarray:
 
 def _undamped_slots(w: np.ndarray) -> np.ndarray:
     """The lowest Omega^2, then the squared gaps of neighbours; ``w`` sorted by real part."""
-    return np.hstack([w[:, :1].real, _squared_gaps(w)])
+    out = np.empty(w.shape)
+    out[:, 0] = w[:, 0].real
+    out[:, 1:] = _squared_gaps(w)
+    return out
 
 
 def _collisions(lam: np.ndarray, count: int = _COLLIDING) -> np.ndarray:
@@ -288,6 +294,10 @@ class _Sampler:
         self.model = model
         self.count = 0
         self.pair: tuple[float, float] | None = None
+        self.damped = model.damped
+        self.diagonal = model.modes is not None
+        if self.diagonal and not self.damped:
+            self.unloaded = np.sort(np.diag(model.stiffness))[None]
 
     def __call__(self, loads: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """State codes (k,) and slots (k, m) at ``loads``."""
@@ -297,52 +307,57 @@ class _Sampler:
     def sample(self, loads: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """State codes, slots and the eigenvalues behind them (Omega^2 sorted, or lambda)."""
         loads = np.asarray(loads, dtype=float).reshape(-1)
-        model = self.model
-        if not model.damped and model.modes is not None and loads.size == 1 and loads[0] == 0.0:
+        if self.damped:
+            self.count += loads.size
+            lam, states = _eigen_states(self.model, loads)
+            return states, _damped_slots(lam), lam
+        if self.diagonal and loads.size == 1 and loads[0] == 0.0:
             # Unloaded, the reduced model is diagonal: no eigenproblem.
-            w = np.diag(model.stiffness).astype(complex)[None]
+            w = self.unloaded
             states = np.zeros(1, dtype=int)
         else:
             self.count += loads.size
-            w, states = _eigen_states(model, loads)
-        if model.damped:
-            return states, _damped_slots(w), w
-        # numpy sorts complex numbers by real part, then imaginary part.
-        w = np.sort(w, axis=1)
+            w, states = _eigen_states(self.model, loads)
+            # numpy sorts complex numbers by real part, then imaginary part.
+            w = np.sort(w, axis=1)
         return states, _undamped_slots(w[:, :_WATCHED]), w
 
     def slot(self, load: float, j: int) -> float:
         """Slot ``j`` at one load: the locator's evaluation."""
         _, slots, w = self.sample(np.array([load]))
-        if not self.model.damped and j > 0:
+        if not self.damped and j > 0:
             self.pair = (load, math.sqrt(max(0.5 * (w[0, j - 1] + w[0, j]).real, 0.0)))
         return float(slots[0, j])
 
 
-def _dips(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Per interval (x[i], x[i+1]): does a parabola through three neighbouring samples dip
-    towards zero inside it by more than half the smaller end value (two close roots)?"""
-    n = x.size
-    flag = np.zeros(max(n - 1, 0), dtype=bool)
-    if n < 3:
-        return flag
-    y0, y1, y2 = y[:-2], y[1:-1], y[2:]
+def _parabolas(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The parabola through each three neighbouring samples k, k+1, k+2 in Newton's form,
+    y[k] + d (t - x[k]) + c (t - x[k]) (t - x[k+1]): (d, c), each (n - 2, slots)."""
     h0 = (x[1:-1] - x[:-2])[:, None]
     h1 = (x[2:] - x[1:-1])[:, None]
-    d01 = (y1 - y0) / h0
-    a = ((y2 - y1) / h1 - d01) / (h0 + h1)
-    sign = np.sign(y1)
+    d = (y[1:-1] - y[:-2]) / h0
+    return d, ((y[2:] - y[1:-1]) / h1 - d) / (h0 + h1)
+
+
+def _dips(x: np.ndarray, y: np.ndarray, sign: np.ndarray, d01: np.ndarray,
+          a: np.ndarray) -> np.ndarray:
+    """Per interval (x[i], x[i+1]): does a parabola through three neighbouring samples dip
+    towards zero inside it by more than ``_DIP`` of the smaller end value (two close
+    roots)?"""
+    flag = np.zeros(x.size - 1, dtype=bool)
+    y0, y1, y2 = y[:-2], y[1:-1], y[2:]
+    middle = sign[1:-1]
     # Only a parabola curving back towards the samples' own side can dip towards zero
     # (NaN compares false, so missing slots drop out here).
-    i, k = np.nonzero((np.sign(a) == sign) & (np.sign(y0) == sign) & (np.sign(y2) == sign))
+    i, k = np.nonzero((np.sign(a) == middle) & (sign[:-2] == middle) & (sign[2:] == middle))
     if i.size == 0:
         return flag
     x0, x1 = x[i], x[i + 1]
-    a, d01, y1 = a[i, k], d01[i, k], y1[i, k]
+    a, d01, y1, middle = a[i, k], d01[i, k], y1[i, k], middle[i, k]
     vertex = 0.5 * (x0 + x1) - d01 / (2.0 * a)
     bottom = y1 + (vertex - x1) * (d01 + a * (vertex - x0))
     deep = (np.abs(bottom) < _DIP * np.minimum(np.abs(y0[i, k]), np.abs(y2[i, k]))) | (
-        np.sign(bottom) != sign[i, k])
+        np.sign(bottom) != middle)
     left = deep & (vertex >= x0) & (vertex <= x1)
     right = deep & (vertex > x1) & (vertex <= x[i + 2])
     flag[i[left]] = True
@@ -350,16 +365,8 @@ def _dips(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return flag
 
 
-def _extrapolated(x: np.ndarray, y: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """Each row's parabola through (x[:, k], y[:, k, :]) for k = 0, 1, 2, at ``target``."""
-    x0, x1, x2 = x[:, 0], x[:, 1], x[:, 2]
-    w0 = (target - x1) * (target - x2) / ((x0 - x1) * (x0 - x2))
-    w1 = (target - x0) * (target - x2) / ((x1 - x0) * (x1 - x2))
-    w2 = (target - x0) * (target - x1) / ((x2 - x0) * (x2 - x1))
-    return w0[:, None] * y[:, 0] + w1[:, None] * y[:, 1] + w2[:, None] * y[:, 2]
-
-
-def _foreseen(x: np.ndarray, y: np.ndarray, states: np.ndarray) -> np.ndarray:
+def _foreseen(x: np.ndarray, y: np.ndarray, states: np.ndarray, sign: np.ndarray,
+              d01: np.ndarray, a: np.ndarray) -> np.ndarray:
     """Per interval (x[i], x[i+1]): do the three samples on one side foresee a sign change
     of a slot across it that the sample on the other side does not show?
 
@@ -369,26 +376,22 @@ def _foreseen(x: np.ndarray, y: np.ndarray, states: np.ndarray) -> np.ndarray:
     before the window carries it across zero (or the samples after it, backwards). The
     three samples must share a state: across a boundary the slots have kinks.
     """
-    n = x.size
-    flag = np.zeros(max(n - 1, 0), dtype=bool)
-    if n < 4:
+    flag = np.zeros(x.size - 1, dtype=bool)
+    if x.size < 4:
         return flag
-    sign = np.sign(y)
     with np.errstate(invalid='ignore'):
-        # From the left: samples i-2, i-1, i foresee the value at i+1.
-        rows = np.arange(2, n - 1)
-        ahead = _extrapolated(x[rows[:, None] - np.arange(2, -1, -1)],
-                              y[rows[:, None] - np.arange(2, -1, -1)], x[rows + 1])
-        missed = (np.sign(ahead) == -sign[rows]) & (sign[rows + 1] == sign[rows])
-        same = (states[rows - 2] == states[rows]) & (states[rows - 1] == states[rows])
-        flag[rows] |= missed.any(axis=1) & same
-        # From the right: samples i+3, i+2, i+1 foresee the value at i.
-        rows = np.arange(0, n - 3)
-        behind = _extrapolated(x[rows[:, None] + np.arange(3, 0, -1)],
-                               y[rows[:, None] + np.arange(3, 0, -1)], x[rows])
-        missed = (np.sign(behind) == -sign[rows + 1]) & (sign[rows] == sign[rows + 1])
-        same = (states[rows + 2] == states[rows + 1]) & (states[rows + 3] == states[rows + 1])
-        flag[rows] |= missed.any(axis=1) & same
+        # From the left: samples i-2, i-1, i foresee the value at i+1 (i = 2 .. n-2).
+        t0, t1 = (x[3:] - x[:-3])[:, None], (x[3:] - x[1:-2])[:, None]
+        ahead = y[:-3] + t0 * (d01[:-1] + a[:-1] * t1)
+        missed = (np.sign(ahead) == -sign[2:-1]) & (sign[3:] == sign[2:-1])
+        same = (states[:-3] == states[2:-1]) & (states[1:-2] == states[2:-1])
+        flag[2:] |= missed.any(axis=1) & same
+        # From the right: samples i+1, i+2, i+3 foresee the value at i (i = 0 .. n-4).
+        t0, t1 = (x[:-3] - x[1:-2])[:, None], (x[:-3] - x[2:-1])[:, None]
+        behind = y[1:-2] + t0 * (d01[1:] + a[1:] * t1)
+        missed = (np.sign(behind) == -sign[1:-2]) & (sign[:-3] == sign[1:-2])
+        same = (states[2:-1] == states[1:-2]) & (states[3:] == states[1:-2])
+        flag[:-2] |= missed.any(axis=1) & same
     return flag
 
 
@@ -402,11 +405,15 @@ def _suspicious(loads: np.ndarray, slots: np.ndarray, states: np.ndarray) -> np.
     one interval (two boundaries, or a window inside another), or a sign change between
     equal states (a window that opens and closes between the samples).
     """
-    flag = _dips(loads, slots) | _foreseen(loads, slots, states)
-    finite = np.isfinite(slots[1:]) & np.isfinite(slots[:-1])
-    changes = np.count_nonzero(finite & (np.sign(slots[1:]) != np.sign(slots[:-1])), axis=1)
-    flag |= changes >= 2
-    flag |= (changes == 1) & (states[1:] == states[:-1])
+    sign = np.sign(slots)
+    # A missing (NaN) slot changes nothing.
+    change = (sign[1:] != sign[:-1]) & ~np.isnan(sign[1:]) & ~np.isnan(sign[:-1])
+    changes = np.count_nonzero(change, axis=1)
+    flag = (changes >= 2) | ((changes == 1) & (states[1:] == states[:-1]))
+    if loads.size >= 3:
+        d01, a = _parabolas(loads, slots)
+        flag |= _dips(loads, slots, sign, d01, a)
+        flag |= _foreseen(loads, slots, states, sign, d01, a)
     return flag
 
 
@@ -621,9 +628,10 @@ def _search(model: StructuralModel, p_max: float, step: float, resolution: float
         # The order of work only: one load at a time up to the first unstable sample, then
         # the rules on the samples taken.
         taken = loads.size
-        for k, load in enumerate(loads):
-            evaluate(loads[k:k + 1])
-            if cache[float(load)][0] != _STABLE:
+        for k, load in enumerate(loads.tolist()):
+            states, slots = sampler(loads[k:k + 1])
+            cache[load] = (int(states[0]), slots[0])
+            if states[0] != _STABLE:
                 taken = k + 1
                 break
         scan(loads[:taken])

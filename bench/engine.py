@@ -10,6 +10,9 @@ search. Measured side by side:
   matrices (``fem.assemble``), the generalised eigenproblem ``scipy.linalg.eig(K - p L, M)``
   on a uniform load step of 0.25 from 0, stopping at the first unstable load, then bisection
   between the last stable and the first unstable load to 1e-6;
+- the completed windows of an assessment (``assessment.all_windows``: the search on the reduced
+  model, every boundary after the first located again on the full model), their cost, and the
+  accuracy of the first and of the later boundaries against the full model at 2 N elements;
 - a converged reference, also independent of the engine's search: 160 elements, the ten
   largest eigenvalues 1 / Omega^2 of (K - p L)^-1 M (well conditioned for the low modes,
   unlike Omega^2 whose round-off grows with the largest, N^4-sized, eigenvalue), step 1 then
@@ -40,6 +43,7 @@ import scipy.linalg
 from scipy.sparse.linalg import ArpackNoConvergence, eigs, LinearOperator
 
 from beck_monitor import fem, model as model_module, params
+from beck_monitor.assessment import all_windows
 from beck_monitor.column import Column
 from beck_monitor.model import build_model
 from beck_monitor.stability import critical_load, stability_windows
@@ -495,6 +499,50 @@ def run(settings: Settings, quick: bool) -> None:
     if damped_vs_full:
         print(f'Damped critical load, reduced vs full N={ELEMENTS} on {len(damped_vs_full)} '
               f'configurations: max error {_pct(max(damped_vs_full))} %.')
+    sys.stdout.flush()
+
+    # 3b. Completed windows: reduced search, later boundaries on the full model.
+    completed, _ = time_runs(
+        configs, settings.windows_reps,
+        lambda payload: all_windows(build_model(make_column(vehicle, payload), ELEMENTS, MODES),
+                                    P_MAX))
+    damped_completed, _ = time_runs(
+        configs[::5], 1,
+        lambda payload: all_windows(build_model(make_column(vehicle, payload, DAMPING),
+                                                ELEMENTS, MODES), P_MAX))
+    first_errors: dict[str, list[float]] = {'reduced': [], 'completed': []}
+    later_errors: dict[str, list[float]] = {'reduced': [], 'completed': []}
+    mismatches = 0
+    for payload in full_windows_items:
+        column = make_column(vehicle, payload)
+        reference = stability_windows(build_model(column, 2 * ELEMENTS, None), P_MAX).windows
+        for name, result in (('reduced', stability_windows(build_model(column), P_MAX)),
+                             ('completed', all_windows(build_model(column), P_MAX))):
+            if [w.state for w in result.windows] != [w.state for w in reference]:
+                mismatches += 1
+                continue
+            errors = [abs(a.start / b.start - 1.0) for a, b in
+                      zip(result.windows[1:], reference[1:])]
+            first_errors[name].extend(errors[:1])
+            later_errors[name].extend(errors[1:])
+    print()
+    print('### 3b. Completed windows (assessment.all_windows: later boundaries on the full '
+          f'model N={ELEMENTS})')
+    print()
+    rows = [_timing_row('undamped: rebuild + search + full-model boundaries', completed),
+            _timing_row(f'damped (gamma = {DAMPING:g}): the same', damped_completed)]
+    print('\n'.join(_table(TIMING_HEADER, rows)))
+    print()
+    rows = [[name, str(len(first_errors[name])),
+             _pct(max(first_errors[name])) if first_errors[name] else 'n/a',
+             str(len(later_errors[name])),
+             _pct(max(later_errors[name])) if later_errors[name] else 'n/a']
+            for name in ('reduced', 'completed')]
+    print('\n'.join(_table(['Windows of', 'First boundaries', 'Max error %',
+                            'Later boundaries', 'Max error %'], rows)))
+    print()
+    print(f'Against the full model N={2 * ELEMENTS} on {len(full_windows_items)} payload '
+          f'configurations; {mismatches} window sequences differed from it.')
     sys.stdout.flush()
 
     # 4. Accuracy / speed curve over the number of modes.
