@@ -8,6 +8,7 @@ methods give, on configurations nobody tuned them for.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import sys
@@ -28,6 +29,12 @@ from random_columns import random_column  # noqa: E402
 
 def _random_column(rng: np.random.Generator, damped: bool = False) -> Column:
     return random_column(rng, damped, nearest=0.02, stiffest=400.0)
+
+
+# A heavy mass near a supported tip: flutter 25.650-26.328, stable, divergence from 26.435.
+FLUTTER_BEFORE_DIVERGENCE = Column(kappa=54.82983872770869,
+                                   masses=(PointMass(0.9716251626480112, 50.0),),
+                                   supports=(Support(1.0, 242.44226003397642),))
 
 
 def _payload_column(rng: np.random.Generator) -> Column:
@@ -76,14 +83,26 @@ def test_divergence_first_goes_to_the_general_search_at_the_exact_singular_load(
 
 def test_flutter_window_just_before_a_divergence_is_not_skipped():
     """A heavy mass near a supported tip: flutter 25.650-26.328, then divergence at 26.435,
-    all between two grid samples; the state at p = 26 is flutter."""
-    model = build_model(Column(kappa=54.82983872770869,
-                               masses=(PointMass(0.9716251626480112, 50.0),),
-                               supports=(Support(1.0, 242.44226003397642),)))
-    result = critical_load(model)
-    assert result.mode is State.FLUTTER
+    all between two grid samples. The search must report the flutter onset that a dense scan
+    of the same model's spectrum shows, not the divergence."""
+    for modes in (16, None):
+        model = build_model(FLUTTER_BEFORE_DIVERGENCE, 40, modes)
+        result = critical_load(model)
+        assert result.mode is State.FLUTTER
+        scan = np.arange(25.5, 26.5, 2e-3)
+        onset = next(p for p in scan if stability.spectrum(model, p).state is not State.STABLE)
+        assert stability.spectrum(model, onset).state is State.FLUTTER
+        assert result.critical_load == pytest.approx(onset, abs=2e-3)
+    # The full model's onset, which no reduction or BLAS kernel should move.
     assert result.critical_load == pytest.approx(25.650, abs=2e-3)
-    assert stability.spectrum(model, 26.0).state is State.FLUTTER
+
+
+def test_heavy_mass_beside_a_supported_tip_reduces_like_the_full_model():
+    """The same configuration: static shapes of a mass 50 times the hull's at 0.97 and a
+    support at the tip, 0.03 apart."""
+    reduced = critical_load(build_model(FLUTTER_BEFORE_DIVERGENCE, 40, 16)).critical_load
+    full = critical_load(build_model(FLUTTER_BEFORE_DIVERGENCE, 40, None)).critical_load
+    assert reduced == pytest.approx(full, rel=2e-4)
 
 
 def test_sequential_scan_hands_a_window_inside_one_step_to_the_general_search():
@@ -228,3 +247,36 @@ def test_two_rigid_supports_close_together_react_with_a_couple(gap):
     full = critical_load(build_model(column, 40, None)).critical_load
     assert reduced == pytest.approx(full, rel=2e-4)
     assert reduced < 80.5
+
+
+@pytest.mark.parametrize('column', [c for c, _, _ in HIDDEN_WINDOWS] + [
+    FLUTTER_BEFORE_DIVERGENCE] + [random_column(np.random.default_rng(400 + k), damped=k >= 5)
+                                  for k in range(8)])
+def test_search_decisions_do_not_flip_when_the_model_changes_in_its_last_digits(column):
+    """Another BLAS kernel rounds the same model differently. The search must not hinge on
+    that: with the load matrix perturbed by 1e-13 relative, the windows and the first
+    instability stay the same, boundaries within the search tolerance."""
+    model = build_model(column)
+    windows, first = stability_windows(model), critical_load(model)
+    rng = np.random.default_rng(9)
+    for _ in range(2):
+        noisy = dataclasses.replace(model, load=model.load * (
+            1.0 + 1e-13 * rng.standard_normal(model.load.shape)))
+        again = stability_windows(noisy)
+        assert [w.state for w in again.windows] == [w.state for w in windows.windows]
+        assert [w.start for w in again.windows] == pytest.approx(
+            [w.start for w in windows.windows], rel=1e-5)
+        assert critical_load(noisy).critical_load == pytest.approx(first.critical_load,
+                                                                   rel=1e-5)
+
+
+def test_refined_windows_fall_back_to_the_full_search_when_the_windows_differ():
+    """Boundaries carried over from another model's windows are re-located only where the
+    states either side agree; windows that do not exist on the richer model are not kept."""
+    tip = build_model(Column(masses=(PointMass(1.0, 1.0),)), 40, None)
+    wrong = stability_windows(build_model(Column()))
+    refined = stability.refine_windows(wrong, tip)
+    own = stability_windows(tip)
+    assert [w.state for w in refined.windows] == [w.state for w in own.windows]
+    assert [w.start for w in refined.windows] == pytest.approx(
+        [w.start for w in own.windows], rel=1e-6)
