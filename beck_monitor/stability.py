@@ -13,11 +13,11 @@ One sampler, one set of rules, one locator, whatever is asked:
 - *Sampler* (``_Sampler``): at each load the eigenvalues (``_eigenvalues``, the one LAPACK
   entry point), the state, and smooth "slot" functions that cross zero at every boundary.
   Undamped, for Omega^2 sorted by real part: the lowest Omega^2 (zero where divergence
-  starts), then g_k = Re((w_{k+1} - w_k)^2) / scale^2, positive for two real frequencies,
-  negative for a complex pair, zero at a coalescence and smooth through it, where the
-  frequencies themselves are not. Damped: the largest real parts of lambda, which cross zero
-  at every flutter boundary, and ``_collisions``, which crosses zero where an unstable pair
-  meets on the real axis and splits with no growth rate crossing zero.
+  starts), then the discriminants g_k = Re((w_{k+1} - w_k)^2), positive for two real
+  frequencies, negative for a complex pair, zero at a coalescence and analytic through it,
+  where the frequencies themselves are not. Damped: the largest real parts of lambda, which
+  cross zero at every flutter boundary, and ``_collisions``, which crosses zero where an
+  unstable pair meets on the real axis and splits with no growth rate crossing zero.
 - *Grid*: equal steps of at most ``step`` (``_grid``), plus the loads where K - p L is
   singular, the only loads where divergence can start or end, computed exactly (one small
   eigenproblem) and put in as a pair of samples either side.
@@ -36,8 +36,9 @@ One sampler, one set of rules, one locator, whatever is asked:
 The first instability alone (``critical_load``) changes only the order of work: the grid is
 sampled one load at a time from p = 0 and the scan stops at the first unstable sample; the
 rules then run on the samples taken, refine where they doubt, and the locator finds the first
-boundary. Below the first instability K - p L is positive definite, so no singular load lies
-there; a divergence first is a singular load, whose samples either side the grid holds.
+boundary. Below the first instability every Omega^2 is positive (damped: every lambda has a
+negative real part), so no singular load lies there; a divergence first is a singular load,
+whose samples either side the grid holds.
 
 Invariants and trade-offs: a window wider than ``resolution`` that leaves a trace on the
 samples around it (a sign change, a dip, a foreseen crossing) is found; the rules are
@@ -76,8 +77,11 @@ _FIT = 6
 _DIP = 0.5
 # Damped: the exponents with the largest real parts watched for meetings on the real axis.
 _COLLIDING = 6
-# Damped: the largest real parts of lambda used as slots.
+# Damped: the largest real parts of lambda used as slots, relative to the largest |lambda|,
+# times a fixed weight. The weight only orders the slots where several change sign in one
+# interval; the states either side confirm the locator's root whichever it takes.
 _GROWTH_SLOTS = 4
+_GROWTH_WEIGHT = 1e3
 # An Omega^2 below -_NEGATIVE times the largest |Omega^2| is negative (divergence): the relative
 # round-off of a symmetric-like spectrum, far below any physical stiffness margin.
 _NEGATIVE = 1e-12
@@ -195,10 +199,10 @@ def _exponents(omega_squared: np.ndarray) -> np.ndarray:
 
 def _undamped_states(w: np.ndarray) -> np.ndarray:
     """State codes of rows of Omega^2 (or of their inverses, which have the same signs and
-    complex pairs)."""
+    complex pairs), each row sorted by real part."""
     if not np.iscomplexobj(w):
-        low = w.min(axis=1)
-        negative = low < -_NEGATIVE * np.maximum(-low, w.max(axis=1))
+        low = w[:, 0]
+        negative = low < -_NEGATIVE * np.maximum(-low, w[:, -1])
         return np.where(negative, _DIVERGENCE, _STABLE)
     magnitude = np.abs(w)
     top = magnitude.max(axis=1)
@@ -228,14 +232,21 @@ def _eigen_states(model: StructuralModel, loads: np.ndarray) -> tuple[np.ndarray
     the round-off tolerance far above the low eigenvalues that decide stability; there the
     eigenvalues of A^-1 are classified instead: the slowest modes become the largest, and
     signs and complex pairs are the same.
+
+    Undamped, the values classified are sorted by real part (then imaginary part), as
+    ``_undamped_states`` expects; a reduced model's Omega^2 come back in that order.
     """
     undamped = not model.damped
     matrices = model.dynamic_matrices(loads) if undamped else model.state_matrices(loads)
     classify = _undamped_states if undamped else _damped_states
     if model.modes is not None:
         values = _eigenvalues(matrices)
+        if undamped:
+            values.sort(axis=1)
         return values, classify(values)
     inverse = _eigenvalues(np.linalg.inv(matrices))
+    if undamped:
+        inverse.sort(axis=1)
     return 1.0 / inverse, classify(inverse)
 
 
@@ -280,7 +291,7 @@ def _damped_slots(lam: np.ndarray) -> np.ndarray:
     real = np.where(lam.imag >= 0.0, lam.real, -np.inf)
     growth = -np.sort(-real, axis=1)[:, :_GROWTH_SLOTS]
     scale = np.max(np.abs(lam), axis=1, keepdims=True)
-    return np.hstack([growth / np.maximum(scale, 1.0) * 1e3, _collisions(lam)])
+    return np.hstack([growth / np.maximum(scale, 1.0) * _GROWTH_WEIGHT, _collisions(lam)])
 
 
 class _Sampler:
@@ -318,8 +329,9 @@ class _Sampler:
         else:
             self.count += loads.size
             w, states = _eigen_states(self.model, loads)
-            # numpy sorts complex numbers by real part, then imaginary part.
-            w = np.sort(w, axis=1)
+            if not self.diagonal:
+                # The full model's Omega^2 come from sorted inverses.
+                w = np.sort(w, axis=1)
         return states, _undamped_slots(w[:, :_WATCHED]), w
 
     def slot(self, load: float, j: int) -> float:
@@ -597,10 +609,12 @@ def _search(model: StructuralModel, p_max: float, step: float, resolution: float
     divergence = [p for p in model.divergence_loads() if 0.0 < p < p_max]
     # Samples this close either side of a singular load bracket the divergence boundary.
     eps = 0.25 * tolerance
-    loads = np.array(_grid(p_max, step))
+    grid = _grid(p_max, step)
     if divergence:
-        around = np.array(divergence)[:, None] * np.array([1.0 - eps, 1.0 + eps])
-        loads = np.union1d(loads, np.clip(around.ravel(), 0.0, p_max))
+        around = {min(max(p * factor, 0.0), p_max) for p in divergence
+                  for factor in (1.0 - eps, 1.0 + eps)}
+        grid = sorted(around.union(grid))
+    loads = np.array(grid)
 
     cache: dict[float, _Sample] = {}
 
@@ -628,7 +642,7 @@ def _search(model: StructuralModel, p_max: float, step: float, resolution: float
         # The order of work only: one load at a time up to the first unstable sample, then
         # the rules on the samples taken.
         taken = loads.size
-        for k, load in enumerate(loads.tolist()):
+        for k, load in enumerate(grid):
             states, slots = sampler(loads[k:k + 1])
             cache[load] = (int(states[0]), slots[0])
             if states[0] != _STABLE:
