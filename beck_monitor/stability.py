@@ -11,11 +11,11 @@ Window search
 One sampler, one set of rules, one locator, whatever is asked:
 
 - *Sampler* (``_Sampler``): at each load the eigenvalues (``_eigenvalues``, the one LAPACK
-  entry point), the state, and smooth "slot" functions that cross zero at every boundary.
-  Undamped, for Omega^2 sorted by real part: the lowest Omega^2 (zero where divergence
-  starts), then the discriminants g_k = Re((w_{k+1} - w_k)^2), positive for two real
-  frequencies, negative for a complex pair, zero at a coalescence and analytic through it,
-  where the frequencies themselves are not. Damped: the largest real parts of lambda, which
+  entry point), the state, and smooth "slot" functions that cross zero at every flutter
+  boundary. Undamped, for Omega^2 sorted by real part, the discriminants of neighbours
+  g_k = Re((w_{k+1} - w_k)^2), positive for two real frequencies, negative for a complex
+  pair, zero at a coalescence and analytic through it, where the frequencies themselves are
+  not. Damped: the largest real parts of lambda, which
   cross zero at every flutter boundary, and ``_collisions``, which crosses zero where an
   unstable pair meets on the real axis and splits with no growth rate crossing zero.
 - *Grid*: equal steps of at most ``step`` (``_grid``), plus the loads where K - p L is
@@ -263,14 +263,6 @@ def _squared_gaps(w: np.ndarray) -> np.ndarray:
     return (gap * gap).real
 
 
-def _undamped_slots(w: np.ndarray) -> np.ndarray:
-    """The lowest Omega^2, then the squared gaps of neighbours; ``w`` sorted by real part."""
-    out = np.empty(w.shape)
-    out[:, 0] = w[:, 0].real
-    out[:, 1:] = _squared_gaps(w)
-    return out
-
-
 def _collisions(lam: np.ndarray, count: int = _COLLIDING) -> np.ndarray:
     """Damped: where an unstable pair meets on the real axis and splits (flutter turning into
     divergence, or back), no growth rate crosses zero. The exponents with the largest real
@@ -332,13 +324,13 @@ class _Sampler:
             if not self.diagonal:
                 # The full model's Omega^2 come from sorted inverses.
                 w = np.sort(w, axis=1)
-        return states, _undamped_slots(w[:, :_WATCHED]), w
+        return states, _squared_gaps(w[:, :_WATCHED]), w
 
     def slot(self, load: float, j: int) -> float:
         """Slot ``j`` at one load: the locator's evaluation."""
         _, slots, w = self.sample(np.array([load]))
-        if not self.damped and j > 0:
-            self.pair = (load, math.sqrt(max(0.5 * (w[0, j - 1] + w[0, j]).real, 0.0)))
+        if not self.damped:
+            self.pair = (load, math.sqrt(max(0.5 * (w[0, j] + w[0, j + 1]).real, 0.0)))
         return float(slots[0, j])
 
 
