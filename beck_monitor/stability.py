@@ -92,11 +92,6 @@ _PAIR = 10.0 * math.sqrt(np.finfo(float).eps)
 # tolerance has a part relative to each eigenvalue too.
 _GROWTH_ABSOLUTE = 100.0 * np.finfo(float).eps
 _GROWTH_RELATIVE = 1e-12
-# Undamped: the lowest Omega^2 whose slots the rules watch. A full model's highest eigenvalues
-# come from the inverse with an absolute error of eps times its largest one, so their gaps are
-# round-off that would send intervals to be refined for nothing; the states still see every
-# eigenvalue.
-_WATCHED = 24
 _STABLE, _DIVERGENCE, _FLUTTER = 0, 1, 2
 
 
@@ -324,7 +319,7 @@ class _Sampler:
             if not self.diagonal:
                 # The full model's Omega^2 come from sorted inverses.
                 w = np.sort(w, axis=1)
-        return states, _squared_gaps(w[:, :_WATCHED]), w
+        return states, _squared_gaps(w), w
 
     def slot(self, load: float, j: int) -> float:
         """Slot ``j`` at one load: the locator's evaluation."""
