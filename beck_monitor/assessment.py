@@ -49,7 +49,8 @@ class Assessment:
     complete: bool = True
 
     def with_windows(self) -> 'Assessment':
-        """This assessment with every window up to p_max (the same model, no rebuild)."""
+        """This assessment with every window up to p_max: the search on the same model, the
+        boundaries after the first located again on the full model (``all_windows``)."""
         if self.complete:
             return self
         start = time.perf_counter()
