@@ -8,6 +8,7 @@ methods give, on configurations nobody tuned them for.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import sys
@@ -30,6 +31,12 @@ def _random_column(rng: np.random.Generator, damped: bool = False) -> Column:
     return random_column(rng, damped, nearest=0.02, stiffest=400.0)
 
 
+# A heavy mass near a supported tip: flutter 25.650-26.328, stable, divergence from 26.435.
+FLUTTER_BEFORE_DIVERGENCE = Column(kappa=54.82983872770869,
+                                   masses=(PointMass(0.9716251626480112, 50.0),),
+                                   supports=(Support(1.0, 242.44226003397642),))
+
+
 def _payload_column(rng: np.random.Generator) -> Column:
     """A payload with the support under it, as the monitor's default vehicle has."""
     xi = float(rng.uniform(0.05, 1.0))
@@ -42,14 +49,12 @@ def _payload_column(rng: np.random.Generator) -> Column:
 def test_sequential_first_instability_equals_the_general_search(seed):
     """The scan's first boundary, type and onset frequency are the fine-grid search's."""
     rng = np.random.default_rng(100 + seed)
-    fast = 0
+    cheap = 0
     for k in range(15):
         column = _payload_column(rng) if k % 3 == 0 else _random_column(rng)
         model = build_model(column)
         general = stability_windows(model, 150.0, step=0.5)
         first = critical_load(model, 150.0)
-        fast += stability._first_undamped(model, 150.0, stability.FIRST_STEP, 1e-3,
-                                          1e-6) is not None
         assert first.mode is general.mode, column
         if general.critical_load is None:
             assert first.critical_load is None
@@ -58,13 +63,18 @@ def test_sequential_first_instability_equals_the_general_search(seed):
         assert first.frequency == pytest.approx(general.frequency, rel=1e-4, abs=1e-6)
         assert first.windows[0] == stability.Window(0.0, first.critical_load, State.STABLE)
         assert first.windows[-1].state is first.mode
-    # The scan itself answers most configurations; handing over is the exception.
-    assert fast >= 10
+        # The scan stops at the first unstable grid sample.
+        assert first.windows[-1].end <= first.critical_load + stability.FIRST_STEP
+        # Without refinement: the grid samples up to it (the first is free) and at most four
+        # for the locator.
+        cheap += first.evaluations <= first.windows[-1].end / stability.FIRST_STEP + 4
+    # Most configurations are answered from the grid samples and the locator alone; refining
+    # is the exception.
+    assert cheap >= 10
 
 
 def test_divergence_first_goes_to_the_general_search_at_the_exact_singular_load():
     model = build_model(Column(masses=(PointMass(0.6, 0.3),), supports=(Support(1.0),)))
-    assert stability._first_undamped(model, 150.0, stability.FIRST_STEP, 1e-3, 1e-6) is None
     result = critical_load(model)
     assert result.mode is State.DIVERGENCE
     assert result.critical_load == pytest.approx(model.divergence_loads()[0], rel=1e-9)
@@ -73,14 +83,26 @@ def test_divergence_first_goes_to_the_general_search_at_the_exact_singular_load(
 
 def test_flutter_window_just_before_a_divergence_is_not_skipped():
     """A heavy mass near a supported tip: flutter 25.650-26.328, then divergence at 26.435,
-    all between two grid samples; the state at p = 26 is flutter."""
-    model = build_model(Column(kappa=54.82983872770869,
-                               masses=(PointMass(0.9716251626480112, 50.0),),
-                               supports=(Support(1.0, 242.44226003397642),)))
-    result = critical_load(model)
-    assert result.mode is State.FLUTTER
+    all between two grid samples. The search must report the flutter onset that a dense scan
+    of the same model's spectrum shows, not the divergence."""
+    for modes in (16, None):
+        model = build_model(FLUTTER_BEFORE_DIVERGENCE, 40, modes)
+        result = critical_load(model)
+        assert result.mode is State.FLUTTER
+        scan = np.arange(25.5, 26.5, 2e-3)
+        onset = next(p for p in scan if stability.spectrum(model, p).state is not State.STABLE)
+        assert stability.spectrum(model, onset).state is State.FLUTTER
+        assert result.critical_load == pytest.approx(onset, abs=2e-3)
+    # The full model's onset, which no reduction or BLAS kernel should move.
     assert result.critical_load == pytest.approx(25.650, abs=2e-3)
-    assert stability.spectrum(model, 26.0).state is State.FLUTTER
+
+
+def test_heavy_mass_beside_a_supported_tip_reduces_like_the_full_model():
+    """The same configuration: static shapes of a mass 50 times the hull's at 0.97 and a
+    support at the tip, 0.03 apart."""
+    reduced = critical_load(build_model(FLUTTER_BEFORE_DIVERGENCE, 40, 16)).critical_load
+    full = critical_load(build_model(FLUTTER_BEFORE_DIVERGENCE, 40, None)).critical_load
+    assert reduced == pytest.approx(full, rel=2e-4)
 
 
 def test_sequential_scan_hands_a_window_inside_one_step_to_the_general_search():
@@ -90,35 +112,7 @@ def test_sequential_scan_hands_a_window_inside_one_step_to_the_general_search():
                                           PointMass(0.94362, 1.4787)),
                     supports=(Support(0.50856), Support(0.50028)))
     model = build_model(column)
-    assert stability._first_undamped(model, 150.0, 8.0, 1e-3, 1e-6) is None
     assert critical_load(model, step=8.0).critical_load == pytest.approx(88.74, abs=0.02)
-
-
-def _sample_pattern(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Smooth slot-like curves on a grid, some with a narrow dip, all stable but the last."""
-    count = int(rng.integers(3, 9))
-    x = np.linspace(0.0, 4.0 * (count - 1), count)
-    slots = []
-    for _ in range(6):
-        base = (rng.uniform(0.05, 1.0) - rng.uniform(0.0, 0.01) * x
-                + rng.uniform(-1.0, 1.0) * 1e-3 * x * x)
-        centre, width = rng.uniform(0.0, x[-1]), rng.uniform(1.0, 6.0)
-        dip = rng.uniform(0.0, 1.2) * np.exp(-((x - centre) / width) ** 2)
-        slots.append(base - dip * base.max())
-    states = np.zeros(count, dtype=int)
-    states[-1] = int(rng.integers(0, 3))
-    return x, np.array(slots).T, states
-
-
-def test_quick_sample_tests_match_the_general_rules():
-    rng = np.random.default_rng(7)
-    outcomes = set()
-    for _ in range(3000):
-        x, y, states = _sample_pattern(rng)
-        expected = bool(stability._suspicious(x, y, states).any())
-        assert stability._any_suspicious(y, states) is expected, (x, y, states)
-        outcomes.add(expected)
-    assert outcomes == {True, False}
 
 
 @pytest.mark.parametrize('loads', [[(0.37, False)], [(1.0, False)], [(0.02, False)],
@@ -253,3 +247,36 @@ def test_two_rigid_supports_close_together_react_with_a_couple(gap):
     full = critical_load(build_model(column, 40, None)).critical_load
     assert reduced == pytest.approx(full, rel=2e-4)
     assert reduced < 80.5
+
+
+@pytest.mark.parametrize('column', [c for c, _, _ in HIDDEN_WINDOWS] + [
+    FLUTTER_BEFORE_DIVERGENCE] + [random_column(np.random.default_rng(400 + k), damped=k >= 5)
+                                  for k in range(8)])
+def test_search_decisions_do_not_flip_when_the_model_changes_in_its_last_digits(column):
+    """Another BLAS kernel rounds the same model differently. The search must not hinge on
+    that: with the load matrix perturbed by 1e-13 relative, the windows and the first
+    instability stay the same, boundaries within the search tolerance."""
+    model = build_model(column)
+    windows, first = stability_windows(model), critical_load(model)
+    rng = np.random.default_rng(9)
+    for _ in range(2):
+        noisy = dataclasses.replace(model, load=model.load * (
+            1.0 + 1e-13 * rng.standard_normal(model.load.shape)))
+        again = stability_windows(noisy)
+        assert [w.state for w in again.windows] == [w.state for w in windows.windows]
+        assert [w.start for w in again.windows] == pytest.approx(
+            [w.start for w in windows.windows], rel=1e-5)
+        assert critical_load(noisy).critical_load == pytest.approx(first.critical_load,
+                                                                   rel=1e-5)
+
+
+def test_refined_windows_fall_back_to_the_full_search_when_the_windows_differ():
+    """Boundaries carried over from another model's windows are re-located only where the
+    states either side agree; windows that do not exist on the richer model are not kept."""
+    tip = build_model(Column(masses=(PointMass(1.0, 1.0),)), 40, None)
+    wrong = stability_windows(build_model(Column()))
+    refined = stability.refine_windows(wrong, tip)
+    own = stability_windows(tip)
+    assert [w.state for w in refined.windows] == [w.state for w in own.windows]
+    assert [w.start for w in refined.windows] == pytest.approx(
+        [w.start for w in own.windows], rel=1e-6)
