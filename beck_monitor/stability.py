@@ -463,13 +463,16 @@ def _polynomial_root(x: list[float], f: list[float], a: float, b: float) -> floa
 
 
 def _root(f: Callable[[float], float], loads: list[float], values: list[float],
-          xtol: float) -> float:
+          xtol: float, smooth: bool = True) -> float:
     """The root of ``f`` bracketed by the last two of ``loads`` (ascending, samples of f).
 
     The root of the polynomial through the latest ``_FIT`` samples, kept inside the bracket,
-    regula falsi when it strays and bisection when the bracket stalls for three steps. It
-    stops when the next step would be below ``xtol``: the convergence is superlinear, so the
-    error is then well below that step.
+    regula falsi when it strays and bisection when the bracket stalls for three steps. For a
+    ``smooth`` f it stops when the next step would be below ``xtol``: the convergence is
+    superlinear, so the error is then well below that step. A growth rate is not smooth where
+    a pair meets (it bends like a square root, and with a vanishing damping it is flat on the
+    stable side), so steps can stall far from the root: otherwise it stops only when the
+    bracket itself is narrower than ``xtol``, probing just across the step that stalled.
     """
     loads, values = list(loads), list(values)
     a, b = loads[-2], loads[-1]
@@ -486,8 +489,14 @@ def _root(f: Callable[[float], float], loads: list[float], values: list[float],
             if b - a > 0.5 * width:
                 x = 0.5 * (a + b)
             width = b - a
-        if count and (abs(x - loads[-1]) < xtol or b - a <= xtol):
+        if count and b - a <= xtol:
             return x
+        if count and abs(x - loads[-1]) < xtol:
+            if smooth:
+                return x
+            # Probe one xtol across the stalled step: the bracket either closes there or
+            # loses that much, and the bisection above keeps halving it.
+            x = loads[-1] + (xtol if loads[-1] == a else -xtol)
         x = min(max(x, a + 0.25 * xtol), b - 0.25 * xtol)
         fx = f(x)
         count += 1
@@ -537,7 +546,7 @@ def _locate(sampler: _Sampler, points: list[float], cache: dict[float, _Sample],
                 break
             loads.insert(0, points[k])
             values.insert(0, float(slots[j]))
-        root = _root(lambda p: sampler.slot(p, j), loads, values, xtol)
+        root = _root(lambda p: sampler.slot(p, j), loads, values, xtol, not sampler.damped)
         if change.size == 1:
             return root
         left, right = max(a, root - 0.5 * xtol), min(b, root + 0.5 * xtol)

@@ -335,3 +335,22 @@ def test_every_completed_window_boundary_is_the_full_models(seed):
     # ones the full model's.
     for k, (a, b) in enumerate(zip(result.windows[1:], full.windows[1:])):
         assert a.start == pytest.approx(b.start, rel=2e-4 if k == 0 else 2e-6), column
+
+
+@pytest.mark.parametrize('column', [
+    Column(external_damping=1e-5),
+    Column(kappa=2.36, external_damping=1e-5, masses=(PointMass(0.5, 0.25),),
+           supports=(Support(0.5, 39.27),)),
+    Column(internal_damping=1e-6, masses=(PointMass(1.0, 1.0),)),
+], ids=['bare', 'payload', 'tip-mass-internal'])
+def test_a_vanishing_damping_boundary_is_located_where_the_growth_rate_crosses_zero(column):
+    # With a tiny damping the growth rate is flat on the stable side and bends up like a
+    # square root at the onset: a locator that stops on a small step stalls short of it.
+    model = build_model(column)
+    first = critical_load(model, 150.0)
+    windows = stability_windows(model, 150.0)
+    assert first.critical_load == pytest.approx(windows.critical_load, rel=2e-6)
+    load = first.critical_load
+    below, above = (model.exponents(np.array([p]))[0].real.max()
+                    for p in (load * (1 - 1e-5), load * (1 + 1e-5)))
+    assert below < 0.0 < above
