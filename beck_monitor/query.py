@@ -183,12 +183,13 @@ def result_to_dict(result: 'StabilityResult') -> dict[str, Any]:
 
 def solve_case(column: Column, elements: int = 40, modes: int | None = 16,
                p_max: float = 150.0) -> dict[str, Any]:
-    """Critical load and windows of a dimensionless case as a JSON-ready dict."""
+    """Critical load and windows of a dimensionless case as a JSON-ready dict; every boundary
+    after the first located on the full model (``assessment.all_windows``)."""
+    from beck_monitor.assessment import all_windows
     from beck_monitor.model import build_model
-    from beck_monitor.stability import stability_windows
 
     model = build_model(column, elements, modes)
-    return result_to_dict(stability_windows(model, p_max))
+    return result_to_dict(all_windows(model, p_max))
 
 
 def answer_case(case: Case) -> dict[str, Any]:
