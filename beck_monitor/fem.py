@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Callable
 
 import numpy as np
 from scipy.linalg import null_space
@@ -88,41 +89,52 @@ def uniform_nodes(elements: int) -> tuple[float, ...]:
     return tuple(np.linspace(0.0, 1.0, elements + 1).tolist())
 
 
+# Attachments closer together than this fraction of an element share one node (the first of
+# them; the others act through the element's shape functions), and so do attachments this
+# close to the clamp or the tip. Every element is then at least this fraction of the uniform
+# length, so no element stiffness exceeds 1 / SHARED_NODE^3 times the uniform one.
+SHARED_NODE = 0.25
+
+
+def attachment_nodes(elements: int, positions: tuple[float, ...]) -> tuple[float, ...]:
+    """The positions among ``positions`` that get a node of their own in ``mesh``.
+
+    Sorted positions closer than ``SHARED_NODE / elements`` to the previous node (or to the
+    clamp or the tip) share that node.
+    """
+    gap = SHARED_NODE / elements
+    placed: list[float] = []
+    last = 0.0
+    for x in sorted(set(positions)):
+        if x - last < gap or 1.0 - x < gap:
+            continue
+        placed.append(x)
+        last = x
+    return tuple(placed)
+
+
 def mesh(elements: int, positions: tuple[float, ...] = ()) -> tuple[float, ...]:
     """Nodes of ``elements`` near-equal elements with a node at every attachment position.
 
     A point mass with rotary inertia makes the bending moment jump, which cubic elements can
     only represent at a node: inside an element the error falls as h, on a node as h^4. The
-    nearest free node moves to each position; when it is taken, an extra node is inserted.
+    nearest node of the uniform mesh moves to each position (``attachment_nodes``); when it
+    is taken, a node is inserted. Nodes that moved lie within half an element of their
+    place and at least ``SHARED_NODE`` elements from each other, so no element is shorter
+    than ``SHARED_NODE`` elements.
     """
+    elements = _check_elements(elements)
     nodes = list(uniform_nodes(elements))
-    fixed = {0, len(nodes) - 1}
+    taken = {0, elements}
     extra = []
-    for x in sorted(set(positions)):
-        if x <= 0.0 or x >= 1.0:
-            continue
+    for x in attachment_nodes(elements, positions):
         k = int(round(x * elements))
-        if k not in fixed and abs(nodes[k] - x) < 0.5 / elements:
+        if k not in taken:
             nodes[k] = x
-            fixed.add(k)
-        elif not any(abs(x - nodes[j]) < 1e-12 for j in fixed):
+            taken.add(k)
+        else:
             extra.append(x)
-    nodes = sorted(set(nodes) | set(extra))
-    # A node moved by half an element next to an inserted one would leave a sliver; drop
-    # elements shorter than 1e-3 h by merging into the attachment node. The clamp and the
-    # tip never move: an attachment that close to either simply sits inside an element.
-    cleaned = [nodes[0]]
-    keep = set(positions)
-    for x in nodes[1:-1]:
-        if x - cleaned[-1] < 1e-3 / elements:
-            if x in keep and len(cleaned) > 1:
-                cleaned[-1] = x
-            continue
-        cleaned.append(x)
-    if 1.0 - cleaned[-1] < 1e-3 / elements and len(cleaned) > 1:
-        cleaned.pop()
-    cleaned.append(1.0)
-    return tuple(cleaned)
+    return tuple(sorted(nodes + extra))
 
 
 def _assemble(nodes: tuple[float, ...]) -> list[np.ndarray]:
@@ -148,6 +160,9 @@ def _uniform(elements: int) -> np.ndarray:
     matrices.setflags(write=False)
     return matrices
 
+
+# Two Gauss-Legendre points on [0, 1]: exact for the quadratic slope of a cubic.
+_GAUSS2 = tuple(zip((0.5 - 0.5 / np.sqrt(3.0), 0.5 + 0.5 / np.sqrt(3.0)), (0.5, 0.5)))
 
 _PATTERNS = np.stack([_MASS, _BENDING, _GEOMETRIC])
 
@@ -245,6 +260,35 @@ class FiniteElementModel:
         return self.column.damped
 
 
+def mean_slope(nodes: tuple[float, ...], a: float, b: float) -> np.ndarray:
+    """(eta(b) - eta(a)) / (b - a) as a row vector over the free coordinates, a < b.
+
+    The mean of the slope over [a, b], by Gauss points on each element piece (the slope is
+    quadratic there): no difference of two nearly equal deflections, however close a and b.
+    """
+    cuts = [a] + [x for x in nodes if a < x < b] + [b]
+    row = np.zeros(2 * (len(nodes) - 1))
+    for lo, hi in zip(cuts, cuts[1:]):
+        for t, w in _GAUSS2:
+            row += (w * (hi - lo) / (b - a)) * shape_vectors(nodes, lo + (hi - lo) * t)[1]
+    return row
+
+
+def rigid_rows(points: list[float], value: Callable[[float], np.ndarray],
+               slope_mean: Callable[[float, float], np.ndarray]) -> list[np.ndarray]:
+    """Constraint rows of rigid supports at ``points``, in a well-conditioned form.
+
+    eta = 0 at the first, then the divided differences (eta(x_k) - eta(x_{k-1})) /
+    (x_k - x_{k-1}) = 0: the same conditions as eta = 0 at each, whose rows become parallel
+    as two supports close in, while these tend to the slope at the point, so that two pins
+    close together clamp the column there with no threshold on their gap.
+    """
+    points = sorted(set(points))
+    rows = [value(points[0])] if points else []
+    rows += [slope_mean(a, b) for a, b in zip(points, points[1:])]
+    return rows
+
+
 def attachments(column: Column, nodes: tuple[float, ...]
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Point-mass and elastic-support additions and the rigid constraint rows.
@@ -255,26 +299,26 @@ def attachments(column: Column, nodes: tuple[float, ...]
     size = 2 * (len(nodes) - 1)
     extra_mass = np.zeros((size, size))
     extra_stiffness = np.zeros((size, size))
-    constraints = []
     for m in column.masses:
         n, d = shape_vectors(nodes, m.xi)
         extra_mass += m.ratio * np.outer(n, n) + m.rotary * np.outer(d, d)
     for s in column.supports:
-        n, _ = shape_vectors(nodes, s.xi)
-        if s.rigid:
-            if np.any(n):
-                constraints.append(n)
-        else:
+        if not s.rigid:
+            n, _ = shape_vectors(nodes, s.xi)
             extra_stiffness += s.stiffness * np.outer(n, n)
-    rows = np.array(constraints).reshape(-1, size)
-    return extra_mass, extra_stiffness, rows
+    # A pin on the clamp constrains nothing.
+    pins = [s.xi for s in column.supports if s.rigid and s.xi > 0.0]
+    rows = rigid_rows(pins, lambda x: shape_vectors(nodes, x)[0],
+                      lambda a, b: mean_slope(nodes, a, b))
+    return extra_mass, extra_stiffness, np.array(rows).reshape(-1, size)
 
 
 def constraint_basis(rows: np.ndarray, size: int) -> np.ndarray:
     """Orthonormal basis of the displacements that satisfy every rigid-support row."""
     if rows.shape[0] == 0:
         return np.eye(size)
-    return null_space(rows)
+    # Each condition at unit length: a pin near the clamp has a tiny row, still a condition.
+    return null_space(rows / np.linalg.norm(rows, axis=1, keepdims=True))
 
 
 def assemble(column: Column, elements: int = 40) -> FiniteElementModel:

@@ -31,7 +31,7 @@ from scipy.linalg import cholesky, eigh, solve_triangular
 from scipy.linalg.lapack import dgeev, dsygv
 
 from beck_monitor.column import Column
-from beck_monitor.fem import assemble, bare_beam, uniform_nodes
+from beck_monitor.fem import assemble, bare_beam, rigid_rows, uniform_nodes
 
 # Bare modes kept in the Ritz basis beyond the r modes wanted. With the static shapes of the
 # attachments, 0, 2, 4 or 6 more give the same first critical loads against the full model
@@ -120,20 +120,25 @@ class StructuralModel:
                                if abs(i) <= 1e-9 * scale and r > 1e-12 * scale))
 
 
-# Gauss-Legendre points on [0, 1]: four are exact for the degree-6 product of two cubics.
+# Gauss-Legendre points on [0, 1]: four are exact for the degree-6 product of two cubics (and
+# for the degree-7 moment integrals of a mode), two for the quadratic slope of a cubic.
 _GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(4)
 _GAUSS_X, _GAUSS_W = 0.5 * (_GAUSS_X + 1.0), 0.5 * _GAUSS_W
+_GAUSS = tuple(zip(_GAUSS_X.tolist(), _GAUSS_W.tolist()))
+_GAUSS2 = ((0.5 - 0.5 / math.sqrt(3.0), 0.5), (0.5 + 0.5 / math.sqrt(3.0), 0.5))
 # An attachment closer to the clamp than this (in elements) moves nothing: no static shape.
 _AT_CLAMP = 1e-6
 # Ritz basis directions with less mass norm than this (the basis has unit norms) are dropped.
 _DEPENDENT = 1e-10
-# Static shapes of loads closer than this are the same function to round-off; one serves.
-_SAME_LOAD = 1e-4
 # Hermite cubic shape functions of an element of unit length, by powers of the local
 # coordinate t (rows) and nodal value (w0, theta0, w1, theta1; columns). The slope
 # columns scale with the element length.
 _HERMITE = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0],
                      [-3.0, -2.0, 3.0, -1.0], [2.0, 1.0, -2.0, 1.0]])
+# A static load: (xi, False) a unit force at xi, (xi, True) a unit moment at xi, and
+# (xi, False, end) the divided difference of the force shapes at xi and end, a unit moment
+# spread evenly over [xi, end].
+Load = tuple
 
 
 @dataclass(frozen=True)
@@ -179,6 +184,13 @@ class _Modes:
             powers.append(powers[-1] * t)
         return element, powers
 
+    def pieces(self, a: float, b: float) -> list[tuple[float, float]]:
+        """[a, b] cut at the element nodes inside it."""
+        n = self.elements
+        cuts = [a] + [k / n for k in range(int(a * n) + 1, int(math.ceil(b * n)))
+                      if a < k / n < b] + [b]
+        return list(zip(cuts, cuts[1:]))
+
 
 @lru_cache(maxsize=8)
 def _modes(elements: int) -> _Modes:
@@ -217,91 +229,116 @@ def _modes(elements: int) -> _Modes:
     return out
 
 
-def _static(x: float, xi: float, moment: bool) -> tuple[float, float]:
+def _static(x: float, xi: float, moment: bool, end: float | None = None
+            ) -> tuple[float, float]:
     """Cantilever deflection and slope (EI = 1) at ``x`` under a unit force, or a unit
-    moment, at ``xi``.
+    moment, at ``xi``; with ``end``, under a unit moment spread evenly over [xi, end].
 
     The exact piecewise-cubic solution: the Green's function of that load, so its bending
-    energy with any clamped shape phi is phi(xi) (force) or phi'(xi) (moment).
+    energy with any clamped shape phi is phi(xi) (force), phi'(xi) (moment) or
+    (phi(end) - phi(xi)) / (end - xi) (spread moment). The spread moment's shape is the
+    divided difference of the force shapes at xi and end (the force shape's derivative
+    with respect to its position is the moment shape), written without that difference,
+    so it stays exact however close the two positions are.
     """
+    if end is not None:
+        if x <= xi:
+            return x * x / 2.0, x
+        if x >= end:
+            middle = 0.5 * (xi + end)
+            return middle * x - (xi * xi + xi * end + end * end) / 6.0, middle
+        width = end - xi
+        u, v = (x - xi) / width, (end - x) / width
+        return ((3.0 * x * x * v + u * (2.0 * x * x + 2.0 * x * xi - xi * xi)) / 6.0,
+                0.5 * u * (x + xi) + v * x)
     near = min(x, xi)
     if moment:
         return near * (2.0 * x - near) / 2.0, near
     return near * near * (3.0 * max(x, xi) - near) / 6.0, near * (2.0 * xi - near) / 2.0
 
 
-def _distinct(loads: list[tuple[float, bool]]) -> list[tuple[float, bool]]:
-    """Sorted static loads, one shape for loads of a kind closer than ``_SAME_LOAD``.
+def _breaks(load: Load) -> tuple[float, ...]:
+    """Where a static shape's polynomial pieces meet."""
+    return tuple(load[::2])
 
-    Two attachments a hair apart would put two nearly equal static shapes into the basis, a
-    nearly singular Ritz mass matrix. The first one's shape serves both; and since the force
-    shape's derivative with respect to its position is the moment shape there, that shape
-    joins the basis for the second one's offset (two rigid supports close together react
-    with a couple). Each attachment still acts at its own position.
+
+def _static_loads(column: Column, elements: int) -> list[Load]:
+    """The static loads of the Ritz basis: one shape per attachment position and one per
+    rotary inertia.
+
+    The force shapes at the sorted positions x_1 < ... < x_n enter as the force at x_1 and
+    the divided differences over [x_{k-1}, x_k]: the same space, but two attachments a hair
+    apart no longer give two nearly equal shapes (a nearly singular Ritz mass matrix); their
+    divided difference tends to the moment shape at the point, so the basis, and every
+    answer, is continuous in the gap with no threshold where it changes.
     """
-    kept: list[tuple[float, bool]] = []
-    last = {False: -1.0, True: -1.0}
-    for xi, moment in loads:
-        if xi - last[moment] >= _SAME_LOAD:
-            kept.append((xi, moment))
-            last[moment] = xi
-        elif not moment and xi != last[False] and (last[False], True) not in kept:
-            kept.append((last[False], True))
-    return sorted(set(kept))
+    positions = sorted({m.xi for m in column.masses} | {s.xi for s in column.supports})
+    positions = [x for x in positions if x * elements > _AT_CLAMP]
+    loads: list[Load] = [(positions[0], False)] if positions else []
+    loads += [(a, False, b) for a, b in zip(positions, positions[1:])]
+    loads += sorted({(m.xi, True) for m in column.masses
+                     if m.rotary > 0.0 and m.xi * elements > _AT_CLAMP})
+    return loads
 
 
-def _mode_terms(bare: _Modes, count: int, positions: list[float],
-                loads: list[tuple[float, bool]]) -> tuple[np.ndarray, ...]:
-    """What the first ``count`` modes contribute at the attachments.
+def _mode_point(bare: _Modes, count: int, x: float) -> tuple[np.ndarray, np.ndarray]:
+    """Deflections and slopes of the first ``count`` modes at ``x``."""
+    element, powers = bare.locate(x)
+    point = np.dot(powers[:4], bare.local[element])
+    return point[:count], point[bare.count:bare.count + count]
 
-    Returns their deflections and slopes at each position, (len(positions), count) each,
-    and their integrals with each static shape s, of phi s and of phi' s',
-    (len(loads), count) each. From s piecewise polynomial (cubic up to xi, linear beyond
-    for a force) those are combinations of the moments A_k(xi), the whole-beam integrals
-    T_k and phi(1): for a force, phi s: (3 xi A2 - A3) / 6 + xi^2 / 2 (T1 - A1)
-    - xi^3 / 6 (T0 - A0), phi' s' = A1 - xi A0 + xi^2 / 2 phi(1); for a moment,
-    A2 / 2 + xi (T1 - A1) - xi^2 / 2 (T0 - A0) and xi phi(1) - A0.
+
+def _mode_cross(bare: _Modes, count: int, x: float, moment: bool) -> np.ndarray:
+    """The first ``count`` modes' integrals with the static shape s of a force (or moment)
+    at ``x``, of phi s and of phi' s', (2, count).
+
+    From s piecewise polynomial (cubic up to x, linear beyond for a force) those are
+    combinations of the moments A_k(x), the whole-beam integrals T_k and phi(1): for a
+    force, phi s: (3 x A2 - A3) / 6 + x^2 / 2 (T1 - A1) - x^3 / 6 (T0 - A0),
+    phi' s' = A1 - x A0 + x^2 / 2 phi(1); for a moment, A2 / 2 + x (T1 - A1)
+    - x^2 / 2 (T0 - A0) and x phi(1) - A0.
     """
-    full = bare.count
-    deflection = np.empty((len(positions), count))
-    slope = np.empty_like(deflection)
-    cross_m = np.empty((len(loads), count))
-    cross_g = np.empty_like(cross_m)
-    for i, x in enumerate(positions):
-        element, powers = bare.locate(x)
-        point = np.dot(powers[:4], bare.local[element])
-        deflection[i], slope[i] = point[:count], point[full:full + count]
-        here = [k for k, (xi, _) in enumerate(loads) if xi == x]
-        if not here:
+    element, powers = bare.locate(x)
+    terms = np.dot(powers, bare.moments[element]).reshape(7, bare.count)[:, :count]
+    x2, x3 = x * x, x * x * x
+    # Columns: A0..A3 from here, T0, T1 and phi(1) for the whole beam.
+    if moment:
+        rows = [[x2 / 2.0, -x, 0.5, 0.0, -x2 / 2.0, x, 0.0],
+                [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, x]]
+    else:
+        rows = [[x3 / 6.0, -x2 / 2.0, x / 2.0, -1.0 / 6.0, -x3 / 6.0, x2 / 2.0, 0.0],
+                [-x, 1.0, 0.0, 0.0, 0.0, 0.0, x2 / 2.0]]
+    return np.dot(rows, terms)
+
+
+def _mode_terms(bare: _Modes, count: int, loads: list[Load]) -> np.ndarray:
+    """The first ``count`` modes' integrals with each static shape, (2, len(loads), count):
+    of phi s, then of phi' s'.
+
+    A spread moment's are the mean of the moment's over [xi, end], by Gauss points on each
+    element piece (polynomials of degree 7 at most there: exact).
+    """
+    out = np.empty((2, len(loads), count))
+    for k, load in enumerate(loads):
+        if len(load) == 2:
+            out[:, k] = _mode_cross(bare, count, load[0], load[1])
             continue
-        terms = np.dot(powers, bare.moments[element]).reshape(7, full)[:, :count]
-        x2, x3 = x * x, x * x * x
-        rows = []
-        for k in here:
-            if loads[k][1]:
-                rows.append([x2 / 2.0, -x, 0.5, 0.0, -x2 / 2.0, x, 0.0])
-                rows.append([-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, x])
-            else:
-                rows.append([x3 / 6.0, -x2 / 2.0, x / 2.0, -1.0 / 6.0, -x3 / 6.0, x2 / 2.0,
-                             0.0])
-                rows.append([-x, 1.0, 0.0, 0.0, 0.0, 0.0, x2 / 2.0])
-        # Columns: A0..A3 from here, T0, T1 and phi(1) for the whole beam.
-        combined = np.dot(rows, terms)
-        cross_m[here], cross_g[here] = combined[0::2], combined[1::2]
-    return deflection, slope, cross_m, cross_g
+        a, b = load[0], load[2]
+        total = np.zeros((2, count))
+        for lo, hi in bare.pieces(a, b):
+            for t, w in _GAUSS:
+                total += (w * (hi - lo)) * _mode_cross(bare, count, lo + (hi - lo) * t, True)
+        out[:, k] = total / (b - a)
+    return out
 
 
-_GAUSS = tuple(zip(_GAUSS_X.tolist(), _GAUSS_W.tolist()))
-
-
-def _static_products(loads: list[tuple[float, bool]]
-                     ) -> tuple[list[list[float]], list[list[float]]]:
+def _static_products(loads: list[Load]) -> tuple[list[list[float]], list[list[float]]]:
     """Integrals of s_k s_l and of s_k' s_l' over the beam for the static shapes.
 
     Gauss points on the pieces between the attachments, where every product is a
     polynomial of degree 6 at most; a handful of numbers, so plain Python.
     """
-    if len(loads) == 1 and not loads[0][1]:
+    if len(loads) == 1 and len(loads[0]) == 2 and not loads[0][1]:
         # One force (the payload with the support under it): the polynomials integrated.
         xi = loads[0][0]
         x4 = xi ** 4
@@ -310,12 +347,12 @@ def _static_products(loads: list[tuple[float, bool]]
     size = len(loads)
     mass = [[0.0] * size for _ in range(size)]
     geometric = [[0.0] * size for _ in range(size)]
-    cuts = sorted({0.0, 1.0} | {xi for xi, _ in loads})
+    cuts = sorted({0.0, 1.0} | {x for load in loads for x in _breaks(load)})
     for a, b in zip(cuts, cuts[1:]):
         for g, w in _GAUSS:
             x = a + (b - a) * g
             weight = (b - a) * w
-            values = [_static(x, xi, moment) for xi, moment in loads]
+            values = [_static(x, *load) for load in loads]
             for k, (wk, sk) in enumerate(values):
                 for j in range(k, size):
                     mass[k][j] += weight * wk * values[j][0]
@@ -324,6 +361,32 @@ def _static_products(loads: list[tuple[float, bool]]
         for j in range(k):
             mass[k][j], geometric[k][j] = mass[j][k], geometric[j][k]
     return mass, geometric
+
+
+class _Basis:
+    """Deflections and slopes of the Ritz basis (``count`` modes, then the static shapes,
+    unscaled) at points of the column."""
+
+    def __init__(self, bare: _Modes, count: int, loads: list[Load]) -> None:
+        self.bare, self.count, self.loads = bare, count, loads
+
+    def at(self, x: float) -> tuple[np.ndarray, np.ndarray]:
+        w, s = _mode_point(self.bare, self.count, x)
+        statics = [_static(x, *load) for load in self.loads]
+        return (np.concatenate([w, [v for v, _ in statics]]),
+                np.concatenate([s, [d for _, d in statics]]))
+
+    def mean_slope(self, a: float, b: float) -> np.ndarray:
+        """(f(b) - f(a)) / (b - a) for every basis function f, a < b, without the
+        difference: Gauss points on the pieces where each slope is one quadratic."""
+        cuts = {a, b} | {x for load in self.loads for x in _breaks(load) if a < x < b}
+        cuts |= {x for piece in self.bare.pieces(a, b) for x in piece}
+        cuts = sorted(cuts)
+        out = np.zeros(self.count + len(self.loads))
+        for lo, hi in zip(cuts, cuts[1:]):
+            for t, w in _GAUSS2:
+                out += (w * (hi - lo) / (b - a)) * self.at(lo + (hi - lo) * t)[1]
+        return out
 
 
 def _check_modes(modes: int | None, size: int) -> None:
@@ -348,7 +411,8 @@ def full_model(column: Column, elements: int = 40) -> StructuralModel:
                            normalise(fem.damping), column, fem.elements, None)
 
 
-def reduced_model(column: Column, elements: int = 40, modes: int = 16) -> StructuralModel:
+def reduced_model(column: Column, elements: int = 40, modes: int = 16, *,
+                  extra_modes: int = RITZ_EXTRA_MODES) -> StructuralModel:
     """Project onto the first ``modes`` unloaded modes of the current configuration.
 
     Parameters
@@ -359,6 +423,8 @@ def reduced_model(column: Column, elements: int = 40, modes: int = 16) -> Struct
         Finite elements of the bare-beam modes behind it.
     modes : int
         Number of modes r kept.
+    extra_modes : int
+        Bare modes in the Ritz basis beyond ``modes`` (and one per rigid support).
 
     Returns
     -------
@@ -370,25 +436,25 @@ def reduced_model(column: Column, elements: int = 40, modes: int = 16) -> Struct
     elements = int(elements)
     _check_modes(modes, 2 * elements)
     bare = _modes(elements)
-    rigid = sum(s.rigid and s.xi * elements > _AT_CLAMP for s in column.supports)
-    count = min(2 * elements, modes + RITZ_EXTRA_MODES + rigid)
-    # One static shape per attachment position (a force), and one per rotary inertia.
-    loads = {(m.xi, False) for m in column.masses} | {(s.xi, False) for s in column.supports}
-    loads |= {(m.xi, True) for m in column.masses if m.rotary > 0.0}
-    loads = _distinct(sorted(load for load in loads if load[0] * elements > _AT_CLAMP))
+    pins = sorted({s.xi for s in column.supports if s.rigid and s.xi * elements > _AT_CLAMP})
+    count = min(2 * elements, modes + extra_modes + len(pins))
+    loads = _static_loads(column, elements)
+    basis = _Basis(bare, count, loads)
     positions = sorted({m.xi for m in column.masses} | {s.xi for s in column.supports})
-    deflection, slope, cross_m, cross_g = _mode_terms(bare, count, positions, loads)
     size = count + len(loads)
     # Deflection and slope of every basis function at each attachment and at the tip.
     at_w = np.empty((len(positions) + 1, size))
     at_s = np.empty_like(at_w)
-    at_w[:-1, :count], at_s[:-1, :count] = deflection, slope
-    at_w[-1, :count], at_s[-1, :count] = bare.tip[:, :count]
+    for i, x in enumerate(positions + [1.0]):
+        at_w[i], at_s[i] = basis.at(x)
     # The mass, geometric and bending forms of the basis, one array.
     forms = np.zeros((3, size, size))
     forms[:, :count, :count] = bare.forms[:, :count, :count]
+    scale = np.ones(size)
     if loads:
-        _add_static_shapes(loads, positions, cross_m, cross_g, count, forms, at_w, at_s)
+        scale[count:] = _add_static_shapes(basis, positions, forms, at_w)
+    at_w /= scale
+    at_s /= scale
     mass, geometric, bending = forms
     stiffness = bending + column.kappa * mass
     inertia = mass.copy()
@@ -398,56 +464,55 @@ def reduced_model(column: Column, elements: int = 40, modes: int = 16) -> Struct
         if m.rotary > 0.0:
             w = at_s[positions.index(m.xi)]
             inertia += (m.rotary * w)[:, None] * w
-    constraints = []
     for support in column.supports:
-        w = at_w[positions.index(support.xi)]
-        if support.rigid:
-            if support.xi * elements > _AT_CLAMP:
-                constraints.append(w)
-        else:
+        if not support.rigid:
+            w = at_w[positions.index(support.xi)]
             stiffness += (support.stiffness * w)[:, None] * w
+    constraints = np.array(rigid_rows(pins, lambda x: at_w[positions.index(x)],
+                                      lambda a, b: basis.mean_slope(a, b) / scale))
     load = geometric - at_w[-1][:, None] * at_s[-1]
     damping = (column.internal_damping * bending + column.external_damping * mass
                if column.damped else None)
     return _ritz(column, elements, modes, inertia, stiffness, load, damping,
-                 np.array(constraints).reshape(-1, size), len(loads))
+                 constraints.reshape(-1, size))
 
 
-def _add_static_shapes(loads: list[tuple[float, bool]], positions: list[float],
-                       cross_m: np.ndarray, cross_g: np.ndarray, count: int,
-                       forms: np.ndarray, at_w: np.ndarray, at_s: np.ndarray) -> None:
-    """Fill the static shapes' rows and columns of the Ritz forms, in place.
+def _add_static_shapes(basis: _Basis, positions: list[float], forms: np.ndarray,
+                       at_w: np.ndarray) -> np.ndarray:
+    """Fill the static shapes' rows and columns of the Ritz forms, in place, and return
+    the shapes' mass norms, by which the caller scales them to unit norm like the
+    mass-normalised modes.
 
-    ``forms`` stacks the mass, geometric and bending forms; ``cross_m`` and ``cross_g`` are
-    the modes' integrals with each static shape (``_mode_terms``); ``at_w`` and ``at_s``
-    hold the modes' deflections and slopes at the positions and the tip already. Each
-    static shape is scaled to unit mass norm, like the mass-normalised modes.
+    ``forms`` stacks the mass, geometric and bending forms; ``at_w`` holds the basis'
+    deflections at the positions and the tip (unscaled).
     """
+    loads, count = basis.loads, basis.count
     inner_m, inner_g = _static_products(loads)
+    cross = _mode_terms(basis.bare, count, loads)
     size = len(loads)
-    norm = [math.sqrt(inner_m[k][k]) for k in range(size)]
-    values = [[_static(x, xi, moment) for xi, moment in loads] for x in positions + [1.0]]
-    at_w[:, count:] = [[v[0] / n for v, n in zip(row, norm)] for row in values]
-    at_s[:, count:] = [[v[1] / n for v, n in zip(row, norm)] for row in values]
     # A static shape is a Green's function: its bending energy with any shape is that
-    # shape's deflection (or slope) where its load acts.
-    where = [positions.index(xi) for xi, _ in loads]
-    green = [[values[i][j][1 if moment else 0] for j in range(size)]
-             for i, (_, moment) in zip(where, loads)]
-    blocks = np.array([inner_m, inner_g, green])
-    blocks[2] = 0.5 * (blocks[2] + blocks[2].T)
-    scale = np.array(norm)
-    forms[:, count:, count:] = blocks / (scale[:, None] * scale)
-    rows = np.array([cross_m, cross_g,
-                     [(at_s if moment else at_w)[i, :count] for i, (_, moment) in
-                      zip(where, loads)]]) / scale[:, None]
+    # shape's deflection, slope or mean slope where its load acts.
+    green = np.empty((size, count + size))
+    for k, load in enumerate(loads):
+        if len(load) == 3:
+            green[k] = basis.mean_slope(load[0], load[2])
+        elif load[1]:
+            green[k] = basis.at(load[0])[1]
+        else:
+            green[k] = at_w[positions.index(load[0])]
+    norm = np.sqrt(np.diag(inner_m))
+    statics = np.array([inner_m, inner_g, green[:, count:]])
+    statics[2] = 0.5 * (statics[2] + statics[2].T)
+    forms[:, count:, count:] = statics / (norm[:, None] * norm)
+    rows = np.array([cross[0], cross[1], green[:, :count]]) / norm[:, None]
     forms[:, count:, :count] = rows
     forms[:, :count, count:] = rows.transpose(0, 2, 1)
+    return norm
 
 
 def _ritz(column: Column, elements: int, modes: int, mass: np.ndarray, stiffness: np.ndarray,
-          load: np.ndarray, damping: np.ndarray | None, constraints: np.ndarray,
-          statics: int) -> StructuralModel:
+          load: np.ndarray, damping: np.ndarray | None,
+          constraints: np.ndarray) -> StructuralModel:
     """Rayleigh-Ritz on the basis behind the matrices: the first ``modes`` unloaded modes.
 
     Rigid supports restrict the coefficients to the null space of ``constraints``; nearly
@@ -455,9 +520,10 @@ def _ritz(column: Column, elements: int, modes: int, mass: np.ndarray, stiffness
     """
     transform = None
     if constraints.shape[0]:
-        # The null space by SVD with a rank cutoff: rigid supports closer than about 1e-10
-        # give rows parallel to round-off, which act as one support.
-        _, strength, directions = np.linalg.svd(constraints)
+        # The null space by SVD of the rows at unit length (``rigid_rows`` keeps supports
+        # side by side apart); the cutoff only drops a condition the others imply.
+        rows = constraints / np.linalg.norm(constraints, axis=1, keepdims=True)
+        _, strength, directions = np.linalg.svd(rows)
         rank = int(np.count_nonzero(strength > _DEPENDENT * strength[0]))
         transform = directions[rank:].T
         mass, stiffness = (transform.T @ mass @ transform,

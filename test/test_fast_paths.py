@@ -246,10 +246,18 @@ def test_windows_hidden_between_coarse_samples_are_found(column, p_max, edges):
 @pytest.mark.parametrize('gap', [1e-9, 1e-6, 5e-5, 1.01e-4, 1e-3])
 def test_two_rigid_supports_close_together_react_with_a_couple(gap):
     """Two pins a gap apart nearly clamp the column there: about 80.2 instead of one pin's
-    80.75. One static shape cannot carry the couple of their reactions; the moment shape
-    added for the second one can."""
+    80.75. One static shape cannot carry the couple of their reactions; the divided
+    difference of the two force shapes can. The full model with 40 elements puts pins
+    closer than a quarter element on one node and cannot either, so the reference is the
+    exact transfer-matrix solution (its own determinant degenerates below 1e-6, where the
+    load has reached its limit)."""
+    import exact_column
     column = Column(supports=(Support(0.5), Support(0.5 + gap)))
-    reduced = critical_load(build_model(column, 40, 16)).critical_load
-    full = critical_load(build_model(column, 40, None)).critical_load
-    assert reduced == pytest.approx(full, rel=2e-4)
-    assert reduced < 80.5
+    result = critical_load(build_model(column, 40, 16))
+    reference = Column(supports=(Support(0.5), Support(0.5 + max(gap, 1e-6))))
+    exact = exact_column.flutter_onset(reference, result.critical_load - 0.05,
+                                       result.critical_load + 0.05, 0.9 * result.frequency,
+                                       1.1 * result.frequency)[0]
+    assert result.mode is State.FLUTTER
+    assert result.critical_load == pytest.approx(exact, rel=2e-4)
+    assert result.critical_load < 80.5

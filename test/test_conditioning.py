@@ -1,0 +1,86 @@
+"""Answers that do not hang on round-off: attachments a hair apart, on any BLAS kernel.
+
+Two attachments closing in make nearly equal static shapes in the Ritz basis and nearly
+parallel rigid-support conditions. The engine writes both as divided differences, which have
+a limit when the gap closes, so the critical load must follow the exact transfer-matrix
+solution (test/exact_column.py) step by step from 1e-12 apart to 1e-2 apart, with no jump
+anywhere. CI runs this file under several OpenBLAS kernels (``make test``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+
+import numpy as np
+import pytest
+
+from beck_monitor.column import Column, PointMass, Support
+from beck_monitor.fem import mesh, SHARED_NODE
+from beck_monitor.model import build_model
+from beck_monitor.stability import critical_load, State
+
+sys.path.insert(0, os.path.dirname(__file__))
+import exact_column as ec  # noqa: E402
+
+GAPS = 10.0 ** np.arange(-12.0, -1.99, 0.5)
+
+
+def _exact_first(column: Column, load: float, mode: State, frequency: float) -> float:
+    """The exact critical load near the engine's, of the same kind."""
+    if mode is State.DIVERGENCE:
+        return ec.divergence_load(column, load - 0.05, load + 0.05)
+    return ec.flutter_onset(column, load - 0.05, load + 0.05, 0.9 * frequency,
+                            1.1 * frequency)[0]
+
+
+@pytest.mark.parametrize('stiffness, rotary', [(50.0, 0.0), (math.inf, 0.0)],
+                         ids=['elastic', 'rigid'])
+def test_support_moving_away_from_the_payload_moves_the_critical_load_continuously(
+        stiffness, rotary):
+    """No step of the engine's critical load is larger than the exact one's, beyond the
+    boundary tolerance: the error of the reduced model changes smoothly with the gap."""
+    engine, exact = [], []
+    for gap in GAPS:
+        column = Column(masses=(PointMass(0.5, 0.5, rotary),),
+                        supports=(Support(0.5 + gap, stiffness),))
+        result = critical_load(build_model(column))
+        engine.append(result.critical_load)
+        exact.append(_exact_first(column, result.critical_load, result.mode, result.frequency))
+    engine, exact = np.array(engine), np.array(exact)
+    # The critical load does move (by 1 % over the range), and the model stays close.
+    assert abs(exact[-1] - exact[0]) > 1e-3 * exact[0]
+    np.testing.assert_allclose(engine, exact, rtol=1e-3)
+    steps, exact_steps = np.diff(engine), np.diff(exact)
+    assert np.all(np.abs(steps - exact_steps) <= 4e-6 * engine[1:] + 0.01 * np.abs(exact_steps))
+
+
+@pytest.mark.parametrize('gap', [1e-12, 1e-9, 1e-6, 1e-4, 1.01e-4, 1e-3, 1e-2])
+def test_two_pins_close_together_clamp_the_column_like_the_exact_solution(gap):
+    """Two rigid supports a gap apart: their conditions as a value and a divided difference
+    keep the couple of their reactions down to any gap (80.20 against one pin's 80.75)."""
+    column = Column(supports=(Support(0.5), Support(0.5 + gap)))
+    result = critical_load(build_model(column))
+    # Below 1e-6 the exact determinant itself has two nearly equal reaction columns; the
+    # load has converged to its limit there (the clamp) to far below the tolerance.
+    reference = column if gap >= 1e-6 else Column(supports=(Support(0.5), Support(0.5 + 1e-6)))
+    exact = _exact_first(reference, result.critical_load, result.mode, result.frequency)
+    assert result.critical_load == pytest.approx(exact, rel=5e-5)
+    assert critical_load(build_model(Column(supports=(Support(0.5),)))).critical_load > 80.7
+
+
+@pytest.mark.parametrize('elements', [5, 40, 160])
+def test_mesh_never_makes_an_element_shorter_than_a_fraction_of_one(elements):
+    rng = np.random.default_rng(elements)
+    for _ in range(300):
+        count = int(rng.integers(1, 6))
+        centre = rng.uniform(0.0, 1.0)
+        positions = tuple(np.clip(centre + rng.choice([1e-12, 1e-6, 1e-3, 0.05], count)
+                                  * rng.uniform(-1.0, 1.0, count), 0.0, 1.0).tolist())
+        nodes = mesh(elements, positions)
+        assert min(np.diff(nodes)) >= SHARED_NODE / elements * (1.0 - 1e-12)
+        assert nodes[0] == 0.0 and nodes[-1] == 1.0
+        # Every attachment is a node or within the shared fraction of one.
+        for x in positions:
+            assert min(abs(np.array(nodes) - x)) < SHARED_NODE / elements
