@@ -105,11 +105,17 @@ class StructuralModel:
 
         Divergence can begin or end only at these loads, damped or not.
         """
-        # K is positive definite, so solve the pencil (L, K) for 1/p: finite, well scaled.
+        # K is positive definite, so solve the pencil (L, K) for 1/p, in coordinates where
+        # K is the identity: the loads where K - p L is singular are a static property,
+        # and there they do not depend on the masses that set the modal coordinates (a
+        # heavy payload's slow mode would otherwise swamp every other load).
         if self.modes is None:
-            pencil = np.linalg.solve(self.stiffness, self.load)
+            factor = cholesky(self.stiffness, lower=True)
+            half = solve_triangular(factor, self.load, lower=True)
+            pencil = solve_triangular(factor, half.T, lower=True).T
         else:
-            pencil = self.load / np.diag(self.stiffness)[:, None]
+            root = 1.0 / np.sqrt(np.diag(self.stiffness))
+            pencil = root[:, None] * self.load * root
         wr, wi, _, _, info = dgeev(pencil, compute_vl=0, compute_vr=0)
         if info != 0:
             raise np.linalg.LinAlgError('eigenvalues did not converge')
@@ -474,7 +480,7 @@ def reduced_model(column: Column, elements: int = 40, modes: int = 16, *,
     damping = (column.internal_damping * bending + column.external_damping * mass
                if column.damped else None)
     return _ritz(column, elements, modes, inertia, stiffness, load, damping,
-                 constraints.reshape(-1, size))
+                 constraints.reshape(-1, size), mass)
 
 
 def _add_static_shapes(basis: _Basis, positions: list[float], forms: np.ndarray,
@@ -511,12 +517,15 @@ def _add_static_shapes(basis: _Basis, positions: list[float], forms: np.ndarray,
 
 
 def _ritz(column: Column, elements: int, modes: int, mass: np.ndarray, stiffness: np.ndarray,
-          load: np.ndarray, damping: np.ndarray | None,
-          constraints: np.ndarray) -> StructuralModel:
+          load: np.ndarray, damping: np.ndarray | None, constraints: np.ndarray,
+          distributed: np.ndarray) -> StructuralModel:
     """Rayleigh-Ritz on the basis behind the matrices: the first ``modes`` unloaded modes.
 
-    Rigid supports restrict the coefficients to the null space of ``constraints``; nearly
-    dependent basis functions (attachments almost on top of each other) are dropped.
+    Rigid supports restrict the coefficients to the null space of ``constraints``. Where
+    the basis is nearly dependent (a static shape the modes nearly hold already), the
+    directions kept are those with a distributed-mass norm (``distributed``, the column's
+    own mass form) well above round-off: the point masses, up to a million times the
+    column's, must not decide which shapes count.
     """
     transform = None
     if constraints.shape[0]:
@@ -526,16 +535,17 @@ def _ritz(column: Column, elements: int, modes: int, mass: np.ndarray, stiffness
         _, strength, directions = np.linalg.svd(rows)
         rank = int(np.count_nonzero(strength > _DEPENDENT * strength[0]))
         transform = directions[rank:].T
-        mass, stiffness = (transform.T @ mass @ transform,
-                           transform.T @ stiffness @ transform)
+        mass, stiffness, distributed = (transform.T @ mass @ transform,
+                                        transform.T @ stiffness @ transform,
+                                        transform.T @ distributed @ transform)
     # LAPACK's symmetric-definite solver directly: scipy's wrapper costs as much again.
     omega2, vectors, info = dsygv(stiffness, mass)
     if info != 0 or not omega2[0] > 0.0:
         # Unloaded, the column is positive definite: anything else is a dependent basis.
-        strength, directions = np.linalg.eigh(mass)
+        strength, directions = np.linalg.eigh(distributed)
         keep = strength > _DEPENDENT * strength[-1]
         scale = directions[:, keep] / np.sqrt(strength[keep])
-        omega2, vectors = np.linalg.eigh(scale.T @ stiffness @ scale)
+        omega2, vectors = eigh(scale.T @ stiffness @ scale, scale.T @ mass @ scale)
         vectors = scale @ vectors
         if not omega2[0] > 0.0:
             raise np.linalg.LinAlgError('the reduced basis lost positive definiteness')

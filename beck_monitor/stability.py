@@ -350,7 +350,8 @@ def _foreseen(x: np.ndarray, y: np.ndarray, states: np.ndarray) -> np.ndarray:
     return flag
 
 
-def _suspicious(loads: np.ndarray, slots: np.ndarray, states: np.ndarray) -> np.ndarray:
+def _suspicious(loads: np.ndarray, slots: np.ndarray, states: np.ndarray,
+                singular: np.ndarray | None = None) -> np.ndarray:
     """Intervals that may hold more boundaries than their end states show.
 
     One slot changing sign between two different states is one boundary, located later.
@@ -359,12 +360,24 @@ def _suspicious(loads: np.ndarray, slots: np.ndarray, states: np.ndarray) -> np.
     samples on one side foresee and the other side does not show, two slots changing sign in
     one interval (two boundaries, or a window inside another), or a sign change between
     equal states (a window that opens and closes between the samples).
+
+    With ``singular``, the loads where K - p L is singular, also a stable sample next to a
+    diverging one with no singular load between them: an eigenvalue can only leave the
+    stable side through zero, at such a load, or through a complex pair, which is flutter
+    (a heavy payload's slow pair does so within a fraction of a step).
     """
     flag = _dips(loads, slots) | _foreseen(loads, slots, states)
     finite = np.isfinite(slots[1:]) & np.isfinite(slots[:-1])
     changes = np.count_nonzero(finite & (np.sign(slots[1:]) != np.sign(slots[:-1])), axis=1)
     flag |= changes >= 2
     flag |= (changes == 1) & (states[1:] == states[:-1])
+    if singular is not None:
+        static = (np.minimum(states[1:], states[:-1]) == _STABLE) & (
+            np.maximum(states[1:], states[:-1]) == _DIVERGENCE)
+        if np.any(static):
+            inside = np.searchsorted(singular, loads[1:]) - np.searchsorted(
+                singular, loads[:-1], side='right')
+            flag |= static & (inside == 0)
     return flag
 
 
@@ -496,6 +509,7 @@ def stability_windows(model: StructuralModel, p_max: float = DEFAULT_P_MAX, *,
     p_max = float(p_max)
     sampler = _Sampler(model)
     divergence = [p for p in model.divergence_loads() if 0.0 < p < p_max]
+    singular = np.array(divergence)
     eps = 0.25 * tolerance
     loads = np.array(_grid(p_max, step))
     if divergence:
@@ -517,7 +531,7 @@ def stability_windows(model: StructuralModel, p_max: float = DEFAULT_P_MAX, *,
             evaluate(local)
             slots = np.array([cache[p][1] for p in local])
             states = np.array([cache[p][0] for p in local])
-            flags = _suspicious(local, slots, states)
+            flags = _suspicious(local, slots, states, singular)
             for i in np.flatnonzero(flags):
                 width = local[i + 1] - local[i]
                 if width <= resolution * (1.0 + 1e-9):
