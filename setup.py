@@ -17,6 +17,8 @@ setup(
         'test': [
             'pytest',
             'flake8',
+            # Property tests of the engine at the extremes of its input range.
+            'hypothesis',
             # test/test_package_layout.py builds the package with colcon, as a ROS user would.
             'colcon-core',
             'colcon-ros',

@@ -92,8 +92,10 @@ def uniform_nodes(elements: int) -> tuple[float, ...]:
 # Attachments closer together than this fraction of an element share one node (the first of
 # them; the others act through the element's shape functions), and so do attachments this
 # close to the clamp or the tip. Every element is then at least this fraction of the uniform
-# length, so no element stiffness exceeds 1 / SHARED_NODE^3 times the uniform one.
-SHARED_NODE = 0.25
+# length, so no element stiffness exceeds 1 / SHARED_NODE^3 times the uniform one. The
+# trade-off: a rotary inertia off its node loses the jump of the bending moment there,
+# an error that grows with its distance from the node, so the fraction is kept small.
+SHARED_NODE = 0.05
 
 
 def attachment_nodes(elements: int, positions: tuple[float, ...]) -> tuple[float, ...]:

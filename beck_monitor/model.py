@@ -22,7 +22,7 @@ is tested against.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from functools import lru_cache
 import math
 
@@ -31,6 +31,7 @@ from scipy.linalg import cholesky, eigh, solve_triangular
 from scipy.linalg.lapack import dgeev, dsygv
 
 from beck_monitor.column import Column
+from beck_monitor.settings import ModelSettings
 from beck_monitor.fem import assemble, bare_beam, rigid_rows, uniform_nodes
 
 # Bare modes kept in the Ritz basis beyond the r modes wanted. With the static shapes of the
@@ -54,6 +55,9 @@ class StructuralModel:
         Finite elements behind it.
     modes : int or None
         Number of modes for a reduced model, None for the full one.
+    note : str
+        Why this kind of model answers, when it is not the one asked for (empty otherwise):
+        ``trusted_model`` says here why the reduced model was not trusted.
     """
 
     stiffness: np.ndarray
@@ -62,10 +66,16 @@ class StructuralModel:
     column: Column
     elements: int
     modes: int | None
+    note: str = field(default='', compare=False)
 
     @property
     def size(self) -> int:
         return self.stiffness.shape[0]
+
+    @property
+    def kind(self) -> str:
+        """'reduced' (a Ritz model on ``modes`` unloaded modes) or 'full' (finite elements)."""
+        return 'full' if self.modes is None else 'reduced'
 
     @property
     def damped(self) -> bool:
@@ -561,7 +571,71 @@ def _ritz(column: Column, elements: int, modes: int, mass: np.ndarray, stiffness
 
 
 def build_model(column: Column, elements: int = 40, modes: int | None = 16) -> StructuralModel:
-    """The reduced model with ``modes`` modes, or the full model when ``modes`` is None."""
+    """The reduced model with ``modes`` modes, or the full model when ``modes`` is None.
+
+    It answers with the model asked for, checked or not; ``trusted_model`` is the one a
+    monitor should use.
+    """
     if modes is None:
         return full_model(column, elements)
     return reduced_model(column, elements, modes)
+
+
+# The attachments within which the reduced model (16 modes or more) is trusted: random
+# configurations inside these limits, with any foundation (kappa <= 1e5) and support
+# stiffness (<= 1e9, or rigid), give first critical loads within 0.1 % of the full model
+# (test/test_extremes.py). Heavier payloads put slow modes below the column's own, and the
+# first r unloaded modes then miss the shapes of buckling and of the faster pairs (a rotary
+# inertia 1e7 times the hull's gave no instability up to p_max where the full model
+# diverges); there the full model answers.
+TRUSTED_MASS_RATIO = 100.0
+TRUSTED_ROTARY_RATIO = 10.0
+TRUSTED_MODES = 16
+
+
+def untrusted_reason(column: Column) -> str:
+    """Why no reduced model is trusted for ``column`` ('' if one with at least
+    ``TRUSTED_MODES`` modes is)."""
+    for m in column.masses:
+        if m.ratio > TRUSTED_MASS_RATIO:
+            return (f'mass ratio {m.ratio:.6g} at xi = {m.xi:.6g} above '
+                    f'{TRUSTED_MASS_RATIO:g}, where the reduced model is checked')
+        if m.rotary > TRUSTED_ROTARY_RATIO:
+            return (f'rotary inertia ratio {m.rotary:.6g} at xi = {m.xi:.6g} above '
+                    f'{TRUSTED_ROTARY_RATIO:g}, where the reduced model is checked')
+    return ''
+
+
+def trusted_model(column: Column, settings: ModelSettings = ModelSettings()) -> StructuralModel:
+    """The model the engine trusts for ``column``: the reduced one the settings ask for
+    where it is checked against the full model, the full model otherwise.
+
+    Parameters
+    ----------
+    column : Column
+        Configuration.
+    settings : ModelSettings
+        Elements N and modes r (None asks for the full model). Fewer than
+        ``TRUSTED_MODES`` modes are raised to that many.
+
+    Returns
+    -------
+    StructuralModel
+        ``kind`` says which model it is; ``note`` says why, where it is not the one asked
+        for.
+    """
+    if settings.modes is None:
+        return full_model(column, settings.elements)
+    elements = settings.elements
+    if isinstance(elements, (int, np.integer)) and not isinstance(elements, bool):
+        _check_modes(settings.modes, 2 * elements)
+    reason = untrusted_reason(column)
+    if reason:
+        return replace(full_model(column, settings.elements),
+                       note=f'full model instead of the reduced one: {reason}')
+    modes = min(max(settings.modes, TRUSTED_MODES), 2 * settings.elements)
+    model = reduced_model(column, settings.elements, modes)
+    if modes != settings.modes:
+        return replace(model, note=f'{modes} modes instead of {settings.modes}: the reduced '
+                                   f'model is checked with {TRUSTED_MODES} or more')
+    return model
