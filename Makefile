@@ -22,8 +22,21 @@ $(VENV)/.stamp: setup.py setup.cfg package.xml
 	$(VPY) -m pip install -e '.[test,maps]'
 	touch $@
 
+# The engine's answers must not depend on the machine: its tests run again on OpenBLAS
+# kernels other than the one this machine picks (older SIMD, other blockings).
+ENGINE_TESTS := test/test_engine.py test/test_exact_reference.py test/test_fast_paths.py \
+	test/test_conditioning.py test/test_extremes.py
+KERNELS := Prescott Haswell
+KERNEL_NAME := import numpy, threadpoolctl; \
+	print('== engine tests on', [i.get('architecture') for i in threadpoolctl.threadpool_info()])
+
 test: venv
 	$(VPY) -m pytest -q test
+	for kernel in $(KERNELS); do \
+	  OPENBLAS_CORETYPE=$$kernel $(VPY) -c "$(KERNEL_NAME)" \
+	  && OPENBLAS_CORETYPE=$$kernel $(VPY) -m pytest -q -p no:cacheprovider $(ENGINE_TESTS) \
+	  || exit 1; \
+	done
 
 demo: venv
 	$(VPY) -m beck_monitor.demo

@@ -27,6 +27,7 @@
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-flake8</test_depend>
   <test_depend>python3-hypothesis</test_depend>
+  <test_depend>python3-threadpoolctl</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -19,6 +19,8 @@ setup(
             'flake8',
             # Property tests of the engine at the extremes of its input range.
             'hypothesis',
+            # make test names the OpenBLAS kernel each engine run uses.
+            'threadpoolctl',
             # test/test_package_layout.py builds the package with colcon, as a ROS user would.
             'colcon-core',
             'colcon-ros',

@@ -257,6 +257,8 @@ def _static(x: float, xi: float, moment: bool, end: float | None = None
     with respect to its position is the moment shape), written without that difference,
     so it stays exact however close the two positions are.
     """
+    if end is not None and moment:
+        return _second_difference(x, xi, end)[:2]
     if end is not None:
         if x <= xi:
             return x * x / 2.0, x
@@ -273,6 +275,44 @@ def _static(x: float, xi: float, moment: bool, end: float | None = None
     return near * near * (3.0 * max(x, xi) - near) / 6.0, near * (2.0 * xi - near) / 2.0
 
 
+def _second_difference(x: float, xi: float, end: float) -> tuple[float, float, float]:
+    """Deflection, slope and curvature at ``x`` of the static shape of the second divided
+    difference of force shapes with the rotary inertia's moment shape at ``xi``: the
+    integral over zeta between xi and end of |end - zeta| / (end - xi)^2 times the shape
+    max(x - zeta, 0) (the shape under a unit curvature load at zeta).
+
+    For the moment shape m at xi and the divided difference D over [xi, end] it is
+    (D - m) / (end - xi): the same space as the two, but with a limit (no difference of
+    two nearly equal shapes) when a support closes in on a payload with rotary inertia.
+    """
+    low, high = min(xi, end), max(xi, end)
+    width = high - low
+    if x <= low:
+        return 0.0, 0.0, 0.0
+    if end > xi:
+        if x >= high:
+            return 0.5 * (x - high) + width / 3.0, 0.5, 0.0
+        t = (x - low) / width
+        return width * ((1.0 - t) * t * t / 2.0 + t ** 3 / 3.0), t - 0.5 * t * t, (1.0 - t) / width
+    if x >= high:
+        return 0.5 * (x - low) - width / 3.0, 0.5, 0.0
+    t = (x - low) / width
+    return width * t ** 3 / 6.0, 0.5 * t * t, t / width
+
+
+def _curvature(x: float, xi: float, moment: bool, end: float | None = None) -> float:
+    """Curvature at ``x`` of the static shape of a load (see ``_static``)."""
+    if end is not None and moment:
+        return _second_difference(x, xi, end)[2]
+    if end is not None:
+        if x <= xi:
+            return 1.0
+        return 0.0 if x >= end else (end - x) / (end - xi)
+    if x >= xi:
+        return 0.0
+    return 1.0 if moment else xi - x
+
+
 def _breaks(load: Load) -> tuple[float, ...]:
     """Where a static shape's polynomial pieces meet."""
     return tuple(load[::2])
@@ -286,15 +326,26 @@ def _static_loads(column: Column, elements: int) -> list[Load]:
     the divided differences over [x_{k-1}, x_k]: the same space, but two attachments a hair
     apart no longer give two nearly equal shapes (a nearly singular Ritz mass matrix); their
     divided difference tends to the moment shape at the point, so the basis, and every
-    answer, is continuous in the gap with no threshold where it changes.
+    answer, is continuous in the gap with no threshold where it changes. Where that moment
+    shape is in the basis already (a rotary inertia at one end), the second divided
+    difference takes the divided difference's place. Two rotary inertias closer together
+    than round-off can tell apart remain nearly dependent; ``_ritz`` drops what is left.
     """
     positions = sorted({m.xi for m in column.masses} | {s.xi for s in column.supports})
     positions = [x for x in positions if x * elements > _AT_CLAMP]
-    loads: list[Load] = [(positions[0], False)] if positions else []
-    loads += [(a, False, b) for a, b in zip(positions, positions[1:])]
-    loads += sorted({(m.xi, True) for m in column.masses
+    rotary = sorted({m.xi for m in column.masses
                      if m.rotary > 0.0 and m.xi * elements > _AT_CLAMP})
-    return loads
+    loads: list[Load] = [(positions[0], False)] if positions else []
+    for a, b in zip(positions, positions[1:]):
+        # Next to a rotary inertia the divided difference tends to its moment shape, so
+        # the pair enters as the second divided difference with that moment shape.
+        if a in rotary:
+            loads.append((a, True, b))
+        elif b in rotary:
+            loads.append((b, True, a))
+        else:
+            loads.append((a, False, b))
+    return loads + [(x, True) for x in rotary]
 
 
 def _mode_point(bare: _Modes, count: int, x: float) -> tuple[np.ndarray, np.ndarray]:
@@ -339,6 +390,9 @@ def _mode_terms(bare: _Modes, count: int, loads: list[Load]) -> np.ndarray:
         if len(load) == 2:
             out[:, k] = _mode_cross(bare, count, load[0], load[1])
             continue
+        if load[1]:
+            out[:, k] = _mode_second_difference(bare, count, load[0], load[2])
+            continue
         a, b = load[0], load[2]
         total = np.zeros((2, count))
         for lo, hi in bare.pieces(a, b):
@@ -346,6 +400,26 @@ def _mode_terms(bare: _Modes, count: int, loads: list[Load]) -> np.ndarray:
                 total += (w * (hi - lo)) * _mode_cross(bare, count, lo + (hi - lo) * t, True)
         out[:, k] = total / (b - a)
     return out
+
+
+def _mode_second_difference(bare: _Modes, count: int, xi: float, end: float) -> np.ndarray:
+    """The modes' integrals with the second-difference shape (``_second_difference``),
+    (2, count): the weighted mean over zeta of those with max(x - zeta, 0), which are
+    T1 - A1 - zeta (T0 - A0) and phi(1) - phi(zeta); Gauss points on each element piece
+    (degree 6 at most there: exact)."""
+    low, high = min(xi, end), max(xi, end)
+    width = high - low
+    total = np.zeros((2, count))
+    for lo, hi in bare.pieces(low, high):
+        for t, w in _GAUSS:
+            z = lo + (hi - lo) * t
+            element, powers = bare.locate(z)
+            terms = np.dot(powers, bare.moments[element]).reshape(7, bare.count)[:, :count]
+            value = _mode_point(bare, count, z)[0]
+            weight = w * (hi - lo) * abs(end - z) / (width * width)
+            total[0] += weight * (terms[5] - terms[1] - z * (terms[4] - terms[0]))
+            total[1] += weight * (terms[6] - value)
+    return total
 
 
 def _static_products(loads: list[Load]) -> tuple[list[list[float]], list[list[float]]]:
@@ -391,6 +465,30 @@ class _Basis:
         statics = [_static(x, *load) for load in self.loads]
         return (np.concatenate([w, [v for v, _ in statics]]),
                 np.concatenate([s, [d for _, d in statics]]))
+
+    def curvatures(self, x: float) -> np.ndarray:
+        """Curvature of every basis function at ``x``."""
+        bare = self.bare
+        element, powers = bare.locate(x)
+        slope = bare.local[element][:, bare.count:bare.count + self.count]
+        modes = (slope[1] + 2.0 * powers[1] * slope[2] + 3.0 * powers[2] * slope[3]) \
+            * bare.elements
+        return np.concatenate([modes, [_curvature(x, *load) for load in self.loads]])
+
+    def weighted_curvature(self, xi: float, end: float) -> np.ndarray:
+        """The bending energy of the second-difference shape with every basis function:
+        their curvature weighted by |end - zeta| / (end - xi)^2 between xi and end, by
+        Gauss points on the pieces where each curvature is one line."""
+        low, high = min(xi, end), max(xi, end)
+        cuts = {low, high} | {x for load in self.loads for x in _breaks(load) if low < x < high}
+        cuts |= {x for piece in self.bare.pieces(low, high) for x in piece}
+        cuts = sorted(cuts)
+        out = np.zeros(self.count + len(self.loads))
+        for lo, hi in zip(cuts, cuts[1:]):
+            for t, w in _GAUSS2:
+                z = lo + (hi - lo) * t
+                out += (w * (hi - lo) * abs(end - z) / (high - low) ** 2) * self.curvatures(z)
+        return out
 
     def mean_slope(self, a: float, b: float) -> np.ndarray:
         """(f(b) - f(a)) / (b - a) for every basis function f, a < b, without the
@@ -510,7 +608,9 @@ def _add_static_shapes(basis: _Basis, positions: list[float], forms: np.ndarray,
     # shape's deflection, slope or mean slope where its load acts.
     green = np.empty((size, count + size))
     for k, load in enumerate(loads):
-        if len(load) == 3:
+        if len(load) == 3 and load[1]:
+            green[k] = basis.weighted_curvature(load[0], load[2])
+        elif len(load) == 3:
             green[k] = basis.mean_slope(load[0], load[2])
         elif load[1]:
             green[k] = basis.at(load[0])[1]
@@ -548,8 +648,19 @@ def _ritz(column: Column, elements: int, modes: int, mass: np.ndarray, stiffness
         mass, stiffness, distributed = (transform.T @ mass @ transform,
                                         transform.T @ stiffness @ transform,
                                         transform.T @ distributed @ transform)
-    # LAPACK's symmetric-definite solver directly: scipy's wrapper costs as much again.
-    omega2, vectors, info = dsygv(stiffness, mass)
+    # LAPACK's symmetric-definite solver directly: scipy's wrapper costs as much again. The
+    # pencil is (M, K), for 1 / Omega^2: the slow modes are its largest eigenvalues, whose
+    # round-off scales with them and not with the stiffest direction of the basis (a second
+    # divided difference next to a rotary inertia grows stiff as its gap closes); and the
+    # Cholesky factor is K's, which no payload mass can make nearly singular.
+    inverse, vectors, info = dsygv(mass, stiffness)
+    if info == 0 and inverse[-1] > 0.0:
+        inverse, vectors = inverse[::-1], vectors[:, ::-1]
+        valid = inverse > 0.0
+        omega2 = 1.0 / inverse[valid]
+        vectors = vectors[:, valid] / np.sqrt(inverse[valid])
+    else:
+        omega2 = np.zeros(1)
     if info != 0 or not omega2[0] > 0.0:
         # Unloaded, the column is positive definite: anything else is a dependent basis.
         strength, directions = np.linalg.eigh(distributed)

@@ -35,8 +35,8 @@ def _exact_first(column: Column, load: float, mode: State, frequency: float) -> 
                             1.1 * frequency)[0]
 
 
-@pytest.mark.parametrize('stiffness, rotary', [(50.0, 0.0), (math.inf, 0.0)],
-                         ids=['elastic', 'rigid'])
+@pytest.mark.parametrize('stiffness, rotary', [(50.0, 0.0), (math.inf, 0.0), (300.0, 0.01)],
+                         ids=['elastic', 'rigid', 'rotary'])
 def test_support_moving_away_from_the_payload_moves_the_critical_load_continuously(
         stiffness, rotary):
     """No step of the engine's critical load is larger than the exact one's, beyond the
