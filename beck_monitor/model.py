@@ -11,13 +11,18 @@ The reduced model's modes come from a Rayleigh-Ritz step on the continuous colum
 the source paper) with a basis of two kinds: the bare uniform beam's low finite-element modes,
 cached per element count, and the exact static deflection under each attachment (a unit
 force, or a unit moment for rotary inertia), which carries the kink an attachment puts into
-the deflection and a rigid support's reaction. Every integral the Ritz matrices need is
-exact: the modes' own ones are cached, a static shape's bending energy with any shape is that
-shape's deflection (or slope) at the load (it is a Green's function), and its other integrals
-with the modes are closed-form combinations of the modes' cached moments. A payload change
-therefore costs a few small products and one small dense eigenproblem, with no mesh to
-rebuild; the full model, which does move a node onto each attachment, is the reference it
-is tested against.
+the deflection and a rigid support's reaction. Attachments side by side enter through
+divided differences of those shapes (``_static_loads``), which keep a limit as their gap
+closes, so the basis never holds two nearly equal functions. Every integral the Ritz matrices
+need is exact: the modes' own ones are cached, a static shape's bending energy with any shape
+is that shape's deflection (or slope, or mean slope) at the load (it is a Green's function),
+and its other integrals with the modes are closed-form combinations of the modes' cached
+moments. A payload change therefore costs a few small products and one small dense
+eigenproblem, with no mesh to rebuild; the full model, which does move a node onto each
+attachment, is the reference it is tested against.
+
+The reduced model is trusted only where it is checked: ``trusted_model`` answers with the
+full model beyond that range, and every model says which kind it is (``kind``, ``note``).
 """
 
 from __future__ import annotations
