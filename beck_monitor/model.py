@@ -530,8 +530,7 @@ def full_model(column: Column, elements: int = 40) -> StructuralModel:
                            normalise(fem.damping), column, fem.elements, None)
 
 
-def reduced_model(column: Column, elements: int = 40, modes: int = 16, *,
-                  extra_modes: int = RITZ_EXTRA_MODES) -> StructuralModel:
+def reduced_model(column: Column, elements: int = 40, modes: int = 16) -> StructuralModel:
     """Project onto the first ``modes`` unloaded modes of the current configuration.
 
     Parameters
@@ -542,8 +541,6 @@ def reduced_model(column: Column, elements: int = 40, modes: int = 16, *,
         Finite elements of the bare-beam modes behind it.
     modes : int
         Number of modes r kept.
-    extra_modes : int
-        Bare modes in the Ritz basis beyond ``modes`` (and one per rigid support).
 
     Returns
     -------
@@ -556,7 +553,7 @@ def reduced_model(column: Column, elements: int = 40, modes: int = 16, *,
     _check_modes(modes, 2 * elements)
     bare = _modes(elements)
     pins = sorted({s.xi for s in column.supports if s.rigid and s.xi * elements > _AT_CLAMP})
-    count = min(2 * elements, modes + extra_modes + len(pins))
+    count = min(2 * elements, modes + RITZ_EXTRA_MODES + len(pins))
     loads = _static_loads(column, elements)
     basis = _Basis(bare, count, loads)
     positions = sorted({m.xi for m in column.masses} | {s.xi for s in column.supports})
