@@ -173,16 +173,29 @@ def test_reduced_model_follows_the_full_model_on_random_configurations(seed):
 @pytest.mark.parametrize('stiffness', [50.0, math.inf], ids=['elastic', 'rigid'])
 def test_attachments_almost_on_top_of_each_other_move_the_load_smoothly(stiffness):
     """A support a hair beside the payload: nearly equal static shapes would make the Ritz
-    mass singular. The critical load must follow the full model as the gap opens."""
+    mass singular. The critical load must follow the exact transfer-matrix solution as the
+    gap opens. (The full model with 40 elements is no reference here: it puts attachments
+    closer than a fraction of an element on one node, and its pinned column has a pair of
+    frequencies that veer within 0.006 of each other near p = 71.8, where the exact ones
+    stay 0.13 apart.)"""
+    import exact_column
+
     def loads(gap: float) -> tuple[float, float]:
         column = Column(masses=(PointMass(0.5, 0.5),), supports=(Support(0.5 + gap,
                                                                          stiffness),))
-        return tuple(critical_load(build_model(column, 40, modes)).critical_load
-                     for modes in (16, None))
-    reduced_0, full_0 = loads(0.0)
+        result = critical_load(build_model(column, 40, 16))
+        p = result.critical_load
+        if result.mode is State.DIVERGENCE:
+            exact = exact_column.divergence_load(column, p - 0.05, p + 0.05)
+        else:
+            exact = exact_column.flutter_onset(column, p - 0.05, p + 0.05,
+                                               0.9 * result.frequency,
+                                               1.1 * result.frequency)[0]
+        return p, exact
+    reduced_0, exact_0 = loads(0.0)
     for gap in (1e-12, 1e-9, 1e-6, 1e-5, 1e-4, 1e-3):
-        reduced, full = loads(gap)
-        change = full / full_0 - 1.0
+        reduced, exact = loads(gap)
+        change = exact / exact_0 - 1.0
         assert reduced / reduced_0 - 1.0 == pytest.approx(change, abs=2e-6 + 0.03 * abs(change))
 
 
