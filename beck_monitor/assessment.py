@@ -7,7 +7,7 @@ import math
 import time
 from typing import Any
 
-from beck_monitor.model import build_model, StructuralModel
+from beck_monitor.model import build_model, StructuralModel, trusted_model
 from beck_monitor.settings import ModelSettings
 from beck_monitor.stability import (critical_load, refine_windows, spectrum, StabilityResult,
                                     State, stability_windows)
@@ -138,7 +138,15 @@ class Assessment:
                         'rotary_inertia_kg_m2': v.payload_rotary_inertia},
             'windows': [{'from_n': w.start, 'to_n': w.end, 'state': w.state.value}
                         for w in self.windows],
+            'model': model_description(self.model),
         }
+
+
+def model_description(model: StructuralModel) -> dict[str, Any]:
+    """Which model answered: ``kind`` (reduced or full), modes, elements and a ``note`` saying
+    why it is not the one asked for (empty when it is)."""
+    return {'kind': model.kind, 'modes': model.modes, 'elements': model.elements,
+            'note': model.note}
 
 
 def all_windows(model: StructuralModel, p_max: float) -> StabilityResult:
@@ -167,7 +175,8 @@ def assess(vehicle: Vehicle, settings: ModelSettings = ModelSettings(), *,
     ``Assessment.with_windows`` completes it later on the same model.
     """
     start = time.perf_counter()
-    model = build_model(vehicle.column(), settings.elements, settings.modes)
+    # The reduced model where it is checked against the full one, the full model beyond.
+    model = trusted_model(vehicle.column(), settings)
     if windows:
         result = all_windows(model, settings.p_max)
     else:

@@ -76,7 +76,14 @@ def payload_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, str
 def model_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, str]:
     """Rebuilds, engine failures and the configuration generation."""
     seconds = core.last_rebuild_seconds
+    model = None if core.shown is None else core.shown.model
     return {
+        # Which model answers: the reduced one, or the full one where the reduced model is
+        # not trusted (model_note says why).
+        'model': 'none' if model is None else (
+            f'{model.kind} ({model.modes} modes, {model.elements} elements)' if model.modes
+            else f'{model.kind} ({model.elements} elements)'),
+        'model_note': 'none' if model is None or not model.note else model.note,
         'last_rebuild_ms': number(None if seconds is None else 1e3 * seconds, 3),
         'rebuilds': str(core.rebuilds),
         'generation': str(core.generation),

@@ -36,6 +36,7 @@ from typing import Any, Callable, Mapping
 
 from beck_monitor import params
 from beck_monitor.assessment import assess, Assessment
+from beck_monitor.model import untrusted_reason
 from beck_monitor.robust import physical_ranges_from, PhysicalRanges, vehicle_worst_case, \
     VehicleWorstCase
 from beck_monitor.sensitivity import sensitivities, Sensitivity
@@ -151,8 +152,10 @@ class Job:
 
     @property
     def inline(self) -> bool:
-        """Cheap enough for the thread that answers thrust: a reduced-model rebuild."""
-        return self.kind == 'rebuild' and self.settings.modes is not None
+        """Cheap enough for the thread that answers thrust: a reduced-model rebuild (not one
+        the engine answers with the full model, a payload beyond the reduced model's range)."""
+        return (self.kind == 'rebuild' and self.settings.modes is not None
+                and not untrusted_reason(self.vehicle.column()))
 
     def run(self) -> Any:
         """The engine's answer, or a Failure with the reason; never raises."""

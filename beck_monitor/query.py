@@ -185,11 +185,13 @@ def solve_case(column: Column, elements: int = 40, modes: int | None = 16,
                p_max: float = 150.0) -> dict[str, Any]:
     """Critical load and windows of a dimensionless case as a JSON-ready dict; every boundary
     after the first located on the full model (``assessment.all_windows``)."""
-    from beck_monitor.assessment import all_windows
-    from beck_monitor.model import build_model
+    from beck_monitor.assessment import all_windows, model_description
+    from beck_monitor.model import trusted_model
 
-    model = build_model(column, elements, modes)
-    return result_to_dict(all_windows(model, p_max))
+    model = trusted_model(column, ModelSettings(elements, modes, p_max))
+    answer = result_to_dict(all_windows(model, p_max))
+    answer['model'] = model_description(model)
+    return answer
 
 
 def answer_case(case: Case) -> dict[str, Any]:
@@ -236,7 +238,7 @@ def answer_physical(values: Mapping[str, Any], settings: ModelSettings,
     answer = result_to_dict(assessment.result)
     physical = assessment.to_dict(thrust)
     answer.update({key: physical[key] for key in (
-        'critical_thrust_n', 'margin', 'state', 'flutter_frequency_hz', 'thrust_n')})
+        'critical_thrust_n', 'margin', 'state', 'flutter_frequency_hz', 'thrust_n', 'model')})
     if physical['critical_thrust_n'] is None:
         answer['critical_thrust_n_reason'] = answer['critical_load_reason']
         answer['margin_basis'] = 'the thrust of p_max (a lower bound)'

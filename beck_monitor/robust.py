@@ -52,7 +52,7 @@ from scipy.linalg import eig
 from scipy.optimize import brentq, minimize
 
 from beck_monitor.column import Column
-from beck_monitor.model import build_model, StructuralModel
+from beck_monitor.model import StructuralModel, trusted_model
 from beck_monitor.settings import ModelSettings
 from beck_monitor.stability import critical_load, State
 from beck_monitor.vehicle import Vehicle
@@ -260,9 +260,9 @@ def _direction_matrices(column: Column, settings: ModelSettings,
     so a model built with a unit damping carries that direction's matrix.
     """
     undamped = replace(column, internal_damping=0.0, external_damping=0.0)
-    model = build_model(undamped, settings.elements, settings.modes)
-    matrices = [build_model(replace(undamped, **{name: 1.0}), settings.elements,
-                            settings.modes).damping for name in directions]
+    model = trusted_model(undamped, settings)
+    matrices = [trusted_model(replace(undamped, **{name: 1.0}), settings).damping
+                for name in directions]
     return model, matrices
 
 
@@ -474,7 +474,7 @@ class _Search:
 
     def model(self, values: Mapping[str, float]) -> StructuralModel:
         column = _apply(self.base, values)
-        return build_model(column, self.settings.elements, self.settings.modes)
+        return trusted_model(column, self.settings)
 
     def full(self, values: Mapping[str, float]) -> tuple[float, State | None]:
         result = critical_load(self.model(values), self.settings.p_max)
@@ -601,7 +601,7 @@ def worst_case(column: Column, ranges: ParameterRanges | Mapping[str, Any],
 def _worst_case(column: Column, ranges: ParameterRanges, settings: ModelSettings,
                 nominal_column: Column, points: int | None) -> WorstCase:
     search = _Search(column, ranges, settings)
-    nominal = critical_load(build_model(nominal_column, settings.elements, settings.modes),
+    nominal = critical_load(trusted_model(nominal_column, settings),
                             settings.p_max)
     search.searches += 1
     search.evaluations += nominal.evaluations

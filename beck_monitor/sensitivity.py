@@ -24,7 +24,7 @@ import math
 from typing import Any, Callable, NamedTuple
 
 from beck_monitor.column import Column
-from beck_monitor.model import build_model
+from beck_monitor.model import trusted_model
 from beck_monitor.settings import ModelSettings
 from beck_monitor.quantities import with_prefix
 from beck_monitor.stability import critical_load, State
@@ -160,7 +160,8 @@ def _disagree(left: float, right: float, middle: float, h: float) -> bool:
 def _evaluator(build: Callable[[float], Column], settings: ModelSettings
                ) -> Callable[[float], Evaluation]:
     def evaluate(x: float) -> Evaluation:
-        model = build_model(build(x), settings.elements, settings.modes)
+        # The model the published critical load comes from, so the derivative is its own.
+        model = trusted_model(build(x), settings)
         result = critical_load(model, settings.p_max, tolerance=LOAD_TOLERANCE)
         frequency = result.frequency if result.mode is State.FLUTTER else None
         return Evaluation(result.critical_load, result.mode, frequency)

@@ -124,10 +124,9 @@ class Family:
         return Column(self.kappa, masses=(PointMass(position, value),))
 
     def model(self, position: float, value: float):
-        from beck_monitor.model import build_model
+        from beck_monitor.model import trusted_model
 
-        return build_model(self.column(position, value), self.settings.elements,
-                           self.settings.modes)
+        return trusted_model(self.column(position, value), self.settings)
 
     # Labels for pictures and CSV headers.
     def position_label(self) -> str:
@@ -442,11 +441,11 @@ class ParadoxCurves:
 
 
 def _paradox_task(task: tuple[float, float, float, ModelSettings]) -> tuple[float, str]:
-    from beck_monitor.model import build_model
+    from beck_monitor.model import trusted_model
     from beck_monitor.stability import critical_load
 
     kappa, gamma, external, settings = task
-    model = build_model(Column(kappa, gamma, external), settings.elements, settings.modes)
+    model = trusted_model(Column(kappa, gamma, external), settings)
     result = critical_load(model, settings.p_max)
     if result.critical_load is None:
         return math.nan, 'stable'

@@ -679,3 +679,24 @@ def test_an_uncertainty_range_bad_at_startup_is_repaired_like_any_parameter():
     core.apply_parameters({'uncertainty.external_damping_max': 20.0}, 1.0)
     settle(core, 1.0, deferred=False)
     assert core.model_running and core.ranges.external_damping == (10.0, 20.0)
+
+
+def test_diagnostics_name_the_model_that_answers():
+    kv = dict(diagnostics.compose(started(), started().outputs(0.1), 0.1, 'hull').values)
+    assert kv['model'] == 'reduced (16 modes, 40 elements)' and kv['model_note'] == 'none'
+
+
+def test_a_payload_beyond_the_reduced_models_range_is_rebuilt_on_the_full_model_off_thread():
+    # 1e7 kg on the default hull is a mass ratio of about 4e4: the reduced model is not
+    # checked there, the full model answers, and its rebuild is for a worker.
+    core = started()
+    core.on_payload(0.0, mass=1.0e7)
+    job = core.rebuild_job()
+    assert not job.inline
+    core.commit(job, job.run(), 0.0)
+    kv = dict(diagnostics.compose(core, core.outputs(0.1), 0.1, 'hull').values)
+    assert kv['model'] == 'full (40 elements)'
+    assert 'mass ratio' in kv['model_note']
+    # Flutter at 2.466 MN on the full model (the reduced one said 2.19 MN).
+    assert core.assessment.critical_thrust == pytest.approx(2.466e6, rel=1e-3)
+    assert core.assessment.mode is State.FLUTTER

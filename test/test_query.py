@@ -497,3 +497,14 @@ def test_physical_case_without_uncertainty_has_no_worst_case(tmp_path, capsys):
     path = tmp_path / 'certain.yaml'
     path.write_text(body)
     assert 'robust' not in run(capsys, '--params', str(path), '--json')
+
+
+def test_the_answer_names_the_model_that_gave_it(capsys):
+    assert run(capsys, '--json')['model'] == {'kind': 'reduced', 'modes': 16, 'elements': 40,
+                                              'note': ''}
+    fewer = run(capsys, '--modes', '8', '--json')['model']
+    assert fewer['modes'] == 16 and '16 modes instead of 8' in fewer['note']
+    heavy = run(capsys, '--mass', '1:10000', '--json')
+    assert heavy['model']['kind'] == 'full' and 'mass ratio' in heavy['model']['note']
+    # The heavy tip mass flutters briefly before it diverges (a complex pair at p = 20.15).
+    assert [w['state'] for w in heavy['windows'][:3]] == ['stable', 'flutter', 'divergence']

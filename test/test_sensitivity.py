@@ -11,7 +11,7 @@ import pytest
 
 from beck_monitor.assessment import assess
 from beck_monitor.column import Column, PointMass, Support
-from beck_monitor.model import build_model
+from beck_monitor.model import trusted_model
 from beck_monitor.params import load_params_file, ModelSettings, vehicle_from
 from beck_monitor.sensitivity import column_sensitivities, difference, Evaluation, sensitivities
 from beck_monitor.stability import critical_load, State, stability_windows
@@ -23,7 +23,7 @@ PAYLOAD = Column(masses=(PointMass(0.5, 1.0),), supports=(Support(0.5, 100.0),))
 
 
 def _load(column: Column, settings: ModelSettings = FAST) -> float:
-    model = build_model(column, settings.elements, settings.modes)
+    model = trusted_model(column, settings)
     return stability_windows(model, settings.p_max).critical_load
 
 
@@ -85,7 +85,7 @@ def test_rotary_inertia_alone_still_has_a_position_sensitivity():
 def _switch(column_at, low: float, high: float, settings: ModelSettings) -> float:
     """A position where the first instability changes type, found by a sweep and bisection."""
     def mode(xi: float) -> State | None:
-        model = build_model(column_at(xi), settings.elements, settings.modes)
+        model = trusted_model(column_at(xi), settings)
         return critical_load(model, settings.p_max).mode
 
     steps = 10
@@ -136,7 +136,7 @@ def test_position_sensitivity_is_refused_where_another_flutter_branch_takes_over
         return Column(supports=(Support(xi, 500.0),))
 
     def onset(xi: float):
-        model = build_model(supported(xi), FAST.elements, FAST.modes)
+        model = trusted_model(supported(xi), FAST)
         return critical_load(model, FAST.p_max).frequency
 
     # The flutter frequency jumps (about 23.6 to 29) between 0.54 and 0.56; both are flutter.

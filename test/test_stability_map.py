@@ -13,7 +13,7 @@ import pytest
 
 from beck_monitor.assessment import assess
 from beck_monitor.column import Column, PointMass, Support
-from beck_monitor.model import build_model
+from beck_monitor.model import trusted_model
 from beck_monitor.params import load_params_file, ModelSettings, vehicle_from
 from beck_monitor.stability import stability_windows
 from beck_monitor.stability_map import (critical_load_curves, Family, main, paradox_curves,
@@ -30,7 +30,7 @@ def _rows(path: Path) -> list[dict[str, str]]:
 
 
 def _first_instability(column: Column, settings: ModelSettings = FAST):
-    result = stability_windows(build_model(column, settings.elements, settings.modes),
+    result = stability_windows(trusted_model(column, settings),
                                settings.p_max)
     return result.critical_load, result.mode
 
@@ -63,13 +63,14 @@ def test_chart_csv_holds_the_engines_states(tmp_path):
     for row in rows[::7]:
         xi = float(row['xi'])
         if xi not in results:
-            model = build_model(Column(masses=(PointMass(xi, 1.0),)), 40, 12)
+            model = trusted_model(Column(masses=(PointMass(xi, 1.0),)),
+                                  ModelSettings(40, 12))
             results[xi] = stability_windows(model, 60.0)
         assert row['state'] == results[xi].state_at(float(row['load'])).value
 
 
 def test_rasterise_matches_state_at_on_and_between_boundaries():
-    model = build_model(Column(masses=(PointMass(1.0, 1.0),)), 40, 12)
+    model = trusted_model(Column(masses=(PointMass(1.0, 1.0),)), ModelSettings(40, 12))
     result = stability_windows(model, 60.0)
     edges = [w.end for w in result.windows]
     near = [e * (1.0 + d) for e in edges for d in (-1e-9, 1e-9)]
