@@ -36,13 +36,12 @@ from scipy.linalg import cholesky, eigh, solve_triangular
 from scipy.linalg.lapack import dgeev, dsygv
 
 from beck_monitor.column import Column
-from beck_monitor.settings import ModelSettings
 from beck_monitor.fem import assemble, bare_beam, rigid_rows, uniform_nodes
+from beck_monitor.settings import ModelSettings
 
 # Bare modes kept in the Ritz basis beyond the r modes wanted. With the static shapes of the
-# attachments, 0, 2, 4 or 6 more give the same first critical loads against the full model
-# (r = 16: at most 1.0e-4 apart on 90 payload and random configurations, median 1e-5): what
-# remains is the truncation to r modes itself. 2 keep a margin at the lowest cost.
+# attachments, more extra modes leave the first critical loads where they are: what remains
+# is the truncation to r modes itself. 2 keep a margin at the lowest cost.
 RITZ_EXTRA_MODES = 2
 
 
