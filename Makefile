@@ -25,7 +25,7 @@ $(VENV)/.stamp: setup.py setup.cfg package.xml
 # The engine's answers must not depend on the machine: its tests run again on OpenBLAS
 # kernels other than the one this machine picks (older SIMD, other blockings).
 ENGINE_TESTS := test/test_engine.py test/test_exact_reference.py test/test_fast_paths.py \
-	test/test_conditioning.py test/test_extremes.py
+	test/test_conditioning.py test/test_extremes.py test/test_robust.py test/test_sensitivity.py
 KERNELS := Prescott Haswell
 KERNEL_NAME := import numpy, threadpoolctl; \
 	print('== engine tests on', [i.get('architecture') for i in threadpoolctl.threadpool_info()])
