@@ -340,16 +340,21 @@ def _node_parameters(path: Path) -> dict[str, Any]:
     from rclpy.parameter_client import AsyncParameterClient
     import rclpy
 
-    # The environment from conftest.py (loopback, test domain) is inherited.
+    import uuid
+
+    # The environment from conftest.py (loopback, test domain) is inherited; a namespace of
+    # its own keeps any other monitor of the run from answering for this one.
+    namespace = f'/params_{uuid.uuid4().hex[:8]}'
     process = subprocess.Popen(
-        [sys.executable, '-m', 'beck_monitor.node', '--ros-args', '--params-file', str(path)],
+        [sys.executable, '-m', 'beck_monitor.node', '--ros-args', '--params-file', str(path),
+         '-r', f'__ns:={namespace}'],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=dict(os.environ))
     context = Context()
     rclpy.init(context=context)
     executor = SingleThreadedExecutor(context=context)
     probe = rclpy.create_node('params_probe', context=context)
     executor.add_node(probe)
-    client = AsyncParameterClient(probe, params.NODE_NAME)
+    client = AsyncParameterClient(probe, f'{namespace}/{params.NODE_NAME}')
 
     def spin_until(predicate, timeout: float) -> bool:
         deadline = time.monotonic() + timeout
