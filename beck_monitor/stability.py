@@ -171,19 +171,23 @@ class Spectrum:
 
 
 def _eigenvalues(matrices: np.ndarray) -> np.ndarray:
-    """Eigenvalues of each matrix of a stack (k, n, n), shape (k, n); real (float) when
-    all are, as numpy's ``eigvals`` gives them, complex otherwise.
+    """Eigenvalues of each matrix of a stack (k, n, n), shape (k, n), or of one matrix
+    (n, n), shape (n,); real (float) when all are, as numpy's ``eigvals`` gives them,
+    complex otherwise.
 
     The one eigenvalue routine of the search. A single small matrix goes straight to LAPACK,
     whose call costs less than numpy's wrapper; the transpose has the same eigenvalues and is
     already in LAPACK's column order. ``matrices`` may be overwritten.
     """
-    if matrices.shape[0] != 1:
+    single = matrices.ndim == 2
+    if not single and matrices.shape[0] != 1:
         return np.linalg.eigvals(matrices).astype(complex)
-    wr, wi, _, _, info = dgeev(matrices[0].T, compute_vl=0, compute_vr=0, overwrite_a=1)
+    wr, wi, _, _, info = dgeev(matrices.T if single else matrices[0].T, compute_vl=0,
+                               compute_vr=0, overwrite_a=1)
     if info != 0:
         raise np.linalg.LinAlgError('eigenvalues did not converge')
-    return (wr + 1j * wi)[None] if wi.any() else wr[None]
+    values = wr + 1j * wi if np.count_nonzero(wi) else wr
+    return values if single else values[None]
 
 
 def _exponents(omega_squared: np.ndarray) -> np.ndarray:
@@ -192,19 +196,26 @@ def _exponents(omega_squared: np.ndarray) -> np.ndarray:
     return np.concatenate([root, -root], axis=1)
 
 
-def _undamped_states(w: np.ndarray) -> np.ndarray:
-    """State codes of rows of Omega^2 (or of their inverses, which have the same signs and
-    complex pairs), each row sorted by real part."""
+def _undamped_state(w: np.ndarray) -> int:
+    """State code of one row of Omega^2 (or of their inverses, which have the same signs and
+    complex pairs), sorted by real part."""
     if not np.iscomplexobj(w):
-        low = w[:, 0]
-        negative = low < -_NEGATIVE * np.maximum(-low, w[:, -1])
-        return np.where(negative, _DIVERGENCE, _STABLE)
+        # Real and sorted: the largest magnitude is at one end. A few scalars: plain floats
+        # cost less than array operations.
+        low, high = float(w[0]), float(w[-1])
+        return _DIVERGENCE if low < -_NEGATIVE * max(-low, high) else _STABLE
     magnitude = np.abs(w)
-    top = magnitude.max(axis=1)
-    negative = w.real.min(axis=1) < -_NEGATIVE * top
-    tol = _PAIR * np.sqrt(top[:, None] * np.maximum(magnitude, 1.0))
-    complex_pair = (np.abs(w.imag) > tol).any(axis=1)
-    return np.where(complex_pair, _FLUTTER, np.where(negative, _DIVERGENCE, _STABLE))
+    top = magnitude.max()
+    tol = _PAIR * np.sqrt(top * np.maximum(magnitude, 1.0))
+    if np.count_nonzero(np.abs(w.imag) > tol):
+        return _FLUTTER
+    return _DIVERGENCE if w.real.min() < -_NEGATIVE * top else _STABLE
+
+
+def _undamped_states(w: np.ndarray) -> np.ndarray:
+    """State codes of rows of Omega^2 (or of their inverses), each row sorted by real part:
+    ``_undamped_state`` row by row."""
+    return np.array([_undamped_state(row) for row in w], dtype=int)
 
 
 def _damped_states(lam: np.ndarray) -> np.ndarray:
@@ -246,15 +257,15 @@ def _eigen_states(model: StructuralModel, loads: np.ndarray) -> tuple[np.ndarray
 
 
 def _squared_gaps(w: np.ndarray) -> np.ndarray:
-    """Re((w_{k+1} - w_k)^2) of neighbours in each row (sorted by real part): negative for a
-    conjugate pair, positive for two real values, zero where they meet.
+    """Re((w_{k+1} - w_k)^2) of neighbours in each row (or in one row), sorted by real part:
+    negative for a conjugate pair, positive for two real values, zero where they meet.
 
     Unscaled: the discriminant of two eigenvalues is analytic through their meeting (a
     quadratic in p for two modes alone), so the locator's polynomial through samples either
     side of a root lands close to it, and the parabolas of the rules follow it; any scale
     that varies with p would bend it. The rules compare each slot with itself only.
     """
-    gap = w[:, 1:] - w[:, :-1]
+    gap = w[..., 1:] - w[..., :-1]
     return (gap * gap).real
 
 
@@ -294,8 +305,12 @@ class _Sampler:
         self.pair: tuple[float, float] | None = None
         self.damped = model.damped
         self.diagonal = model.modes is not None
-        if self.diagonal and not self.damped:
-            self.unloaded = np.sort(np.diag(model.stiffness))[None]
+        # An undamped reduced model takes one load at a time without stacking (``one``).
+        self.direct = self.diagonal and not self.damped
+        if self.direct:
+            self.stiffness, self.load = model.stiffness, model.load
+            self.unloaded = np.sort(model.stiffness.diagonal())
+            self.unloaded_gaps = _squared_gaps(self.unloaded)
 
     def __call__(self, loads: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """State codes (k,) and slots (k, m) at ``loads``."""
@@ -309,33 +324,49 @@ class _Sampler:
             self.count += loads.size
             lam, states = _eigen_states(self.model, loads)
             return states, _damped_slots(lam), lam
-        if self.diagonal and loads.size == 1 and loads[0] == 0.0:
-            # Unloaded, the reduced model is diagonal: no eigenproblem.
-            w = self.unloaded
-            states = np.zeros(1, dtype=int)
-        else:
-            self.count += loads.size
-            w, states = _eigen_states(self.model, loads)
-            if not self.diagonal:
-                # The full model's Omega^2 come from sorted inverses.
-                w = np.sort(w, axis=1)
+        if self.direct and loads.size == 1:
+            state, slots, w = self.one(float(loads[0]))
+            return np.array([state]), slots[None], w[None]
+        self.count += loads.size
+        w, states = _eigen_states(self.model, loads)
+        if not self.diagonal:
+            # The full model's Omega^2 come from sorted inverses.
+            w = np.sort(w, axis=1)
         return states, _squared_gaps(w), w
+
+    def one(self, load: float) -> tuple[int, np.ndarray, np.ndarray]:
+        """State code, slots (m,) and eigenvalues at one load: ``sample`` of one load.
+
+        The scan and the locator take one load at a time; an undamped reduced model then
+        skips the stacking of ``_eigen_states``: the same matrix K - p L, the same LAPACK
+        call, the same sort and the same state rule, on one row.
+        """
+        if not self.direct:
+            states, slots, w = self.sample(np.array([load]))
+            return int(states[0]), slots[0], w[0]
+        if load == 0.0:
+            # Unloaded, the reduced model is diagonal: no eigenproblem.
+            return _STABLE, self.unloaded_gaps, self.unloaded
+        self.count += 1
+        w = _eigenvalues(self.stiffness - load * self.load)
+        w.sort()
+        return _undamped_state(w), _squared_gaps(w), w
 
     def slot(self, load: float, j: int) -> float:
         """Slot ``j`` at one load: the locator's evaluation."""
-        _, slots, w = self.sample(np.array([load]))
+        _, slots, w = self.one(load)
         if not self.damped:
-            self.pair = (load, math.sqrt(max(0.5 * (w[0, j] + w[0, j + 1]).real, 0.0)))
-        return float(slots[0, j])
+            self.pair = (load, math.sqrt(max(0.5 * (w[j] + w[j + 1]).real, 0.0)))
+        return float(slots[j])
 
 
 def _parabolas(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The parabola through each three neighbouring samples k, k+1, k+2 in Newton's form,
     y[k] + d (t - x[k]) + c (t - x[k]) (t - x[k+1]): (d, c), each (n - 2, slots)."""
-    h0 = (x[1:-1] - x[:-2])[:, None]
-    h1 = (x[2:] - x[1:-1])[:, None]
-    d = (y[1:-1] - y[:-2]) / h0
-    return d, ((y[2:] - y[1:-1]) / h1 - d) / (h0 + h1)
+    h = (x[1:] - x[:-1])[:, None]
+    slope = (y[1:] - y[:-1]) / h
+    d = slope[:-1]
+    return d, (slope[1:] - d) / (h[:-1] + h[1:])
 
 
 def _dips(x: np.ndarray, y: np.ndarray, sign: np.ndarray, d01: np.ndarray,
@@ -344,23 +375,28 @@ def _dips(x: np.ndarray, y: np.ndarray, sign: np.ndarray, d01: np.ndarray,
     towards zero inside it by more than ``_DIP`` of the smaller end value (two close
     roots)?"""
     flag = np.zeros(x.size - 1, dtype=bool)
-    y0, y1, y2 = y[:-2], y[1:-1], y[2:]
     middle = sign[1:-1]
     # Only a parabola curving back towards the samples' own side can dip towards zero
     # (NaN compares false, so missing slots drop out here).
     i, k = np.nonzero((np.sign(a) == middle) & (sign[:-2] == middle) & (sign[2:] == middle))
     if i.size == 0:
         return flag
-    x0, x1 = x[i], x[i + 1]
-    a, d01, y1, middle = a[i, k], d01[i, k], y1[i, k], middle[i, k]
+    x0, x1, x2 = x[i], x[i + 1], x[i + 2]
+    a, d01 = a[i, k], d01[i, k]
     vertex = 0.5 * (x0 + x1) - d01 / (2.0 * a)
-    bottom = y1 + (vertex - x1) * (d01 + a * (vertex - x0))
-    deep = (np.abs(bottom) < _DIP * np.minimum(np.abs(y0[i, k]), np.abs(y2[i, k]))) | (
-        np.sign(bottom) != middle)
-    left = deep & (vertex >= x0) & (vertex <= x1)
-    right = deep & (vertex > x1) & (vertex <= x[i + 2])
+    # Only a vertex between the three samples can be a dip between them; the test of its
+    # depth then runs on those alone.
+    near = ((vertex >= x0) & (vertex <= x2)).nonzero()[0]
+    if near.size == 0:
+        return flag
+    i, k, vertex, x0, x1 = i[near], k[near], vertex[near], x0[near], x1[near]
+    a, d01 = a[near], d01[near]
+    bottom = y[i + 1, k] + (vertex - x1) * (d01 + a * (vertex - x0))
+    deep = (np.abs(bottom) < _DIP * np.minimum(np.abs(y[i, k]), np.abs(y[i + 2, k]))) | (
+        np.sign(bottom) != sign[i + 1, k])
+    left = deep & (vertex <= x1)
     flag[i[left]] = True
-    flag[i[right] + 1] = True
+    flag[i[deep & ~left] + 1] = True
     return flag
 
 
@@ -378,19 +414,21 @@ def _foreseen(x: np.ndarray, y: np.ndarray, states: np.ndarray, sign: np.ndarray
     flag = np.zeros(x.size - 1, dtype=bool)
     if x.size < 4:
         return flag
-    with np.errstate(invalid='ignore'):
-        # From the left: samples i-2, i-1, i foresee the value at i+1 (i = 2 .. n-2).
-        t0, t1 = (x[3:] - x[:-3])[:, None], (x[3:] - x[1:-2])[:, None]
-        ahead = y[:-3] + t0 * (d01[:-1] + a[:-1] * t1)
-        missed = (np.sign(ahead) == -sign[2:-1]) & (sign[3:] == sign[2:-1])
+    opposite = -sign
+    # From the left: samples i-2, i-1, i foresee the value at i+1 (i = 2 .. n-2).
+    t0, t1 = (x[3:] - x[:-3])[:, None], (x[3:] - x[1:-2])[:, None]
+    ahead = y[:-3] + t0 * (d01[:-1] + a[:-1] * t1)
+    missed = (np.sign(ahead) == opposite[2:-1]) & (sign[3:] == sign[2:-1])
+    if missed.any():
         same = (states[:-3] == states[2:-1]) & (states[1:-2] == states[2:-1])
-        flag[2:] |= missed.any(axis=1) & same
-        # From the right: samples i+1, i+2, i+3 foresee the value at i (i = 0 .. n-4).
-        t0, t1 = (x[:-3] - x[1:-2])[:, None], (x[:-3] - x[2:-1])[:, None]
-        behind = y[1:-2] + t0 * (d01[1:] + a[1:] * t1)
-        missed = (np.sign(behind) == -sign[1:-2]) & (sign[:-3] == sign[1:-2])
+        flag[2:] |= np.logical_or.reduce(missed, axis=1) & same
+    # From the right: samples i+1, i+2, i+3 foresee the value at i (i = 0 .. n-4).
+    t0, t1 = (x[:-3] - x[1:-2])[:, None], (x[:-3] - x[2:-1])[:, None]
+    behind = y[1:-2] + t0 * (d01[1:] + a[1:] * t1)
+    missed = (np.sign(behind) == opposite[1:-2]) & (sign[:-3] == sign[1:-2])
+    if missed.any():
         same = (states[2:-1] == states[1:-2]) & (states[3:] == states[1:-2])
-        flag[:-2] |= missed.any(axis=1) & same
+        flag[:-2] |= np.logical_or.reduce(missed, axis=1) & same
     return flag
 
 
@@ -406,8 +444,9 @@ def _suspicious(loads: np.ndarray, slots: np.ndarray, states: np.ndarray) -> np.
     """
     sign = np.sign(slots)
     # A missing (NaN) slot changes nothing.
-    change = (sign[1:] != sign[:-1]) & ~np.isnan(sign[1:]) & ~np.isnan(sign[:-1])
-    changes = np.count_nonzero(change, axis=1)
+    missing = np.isnan(sign)
+    change = (sign[1:] != sign[:-1]) & ~(missing[1:] | missing[:-1])
+    changes = np.add.reduce(change, axis=1)
     flag = (changes >= 2) | ((changes == 1) & (states[1:] == states[:-1]))
     if loads.size >= 3:
         d01, a = _parabolas(loads, slots)
@@ -430,12 +469,16 @@ def _polynomial_root(x: list[float], f: list[float], a: float, b: float) -> floa
     for k in range(1, n):
         for i in range(n - 1, k - 1, -1):
             c[i] = (c[i] - c[i - 1]) / (x[i] - x[i - k])
+    # Horner's scheme from the highest coefficient down, in plain floats.
+    nodes = list(zip(x[n - 2::-1], c[n - 2::-1]))
+    top = c[-1]
 
     def value_and_slope(t: float) -> tuple[float, float]:
-        value, slope = c[-1], 0.0
-        for i in range(n - 2, -1, -1):
-            slope = slope * (t - x[i]) + value
-            value = value * (t - x[i]) + c[i]
+        value, slope = top, 0.0
+        for node, coefficient in nodes:
+            offset = t - node
+            slope = slope * offset + value
+            value = value * offset + coefficient
         return value, slope
 
     low = value_and_slope(a)[0]
@@ -513,7 +556,7 @@ def _root(f: Callable[[float], float], loads: list[float], values: list[float],
 def _bisect(sampler: _Sampler, a: float, b: float, state_a: int, tolerance: float) -> float:
     while b - a > tolerance * max(1.0, abs(b)):
         mid = 0.5 * (a + b)
-        if sampler(np.array([mid]))[0][0] == state_a:
+        if sampler.one(mid)[0] == state_a:
             a = mid
         else:
             b = mid
@@ -534,18 +577,22 @@ def _locate(sampler: _Sampler, points: list[float], cache: dict[float, _Sample],
     """
     a, b = points[i], points[i + 1]
     (state_a, slots_a), (state_b, slots_b) = cache[a], cache[b]
-    change = np.flatnonzero(np.isfinite(slots_a) & np.isfinite(slots_b)
-                            & (np.sign(slots_a) != np.sign(slots_b)))
+    change = (np.isfinite(slots_a) & np.isfinite(slots_b)
+              & (np.sign(slots_a) != np.sign(slots_b))).nonzero()[0]
     xtol = tolerance * max(1.0, abs(b))
     if change.size:
-        j = int(change[np.argmax(np.abs(slots_a[change] - slots_b[change]))])
+        if change.size == 1:
+            j = int(change[0])
+        else:
+            j = int(change[np.argmax(np.abs(slots_a[change] - slots_b[change]))])
         loads, values = [a, b], [float(slots_a[j]), float(slots_b[j])]
-        for k in range(i - 1, -1, -1):
+        for k in range(i - 1, max(i - _FIT + 1, 0) - 1, -1):
             state, slots = cache[points[k]]
-            if len(loads) >= _FIT or state != state_a or not np.isfinite(slots[j]):
+            value = float(slots[j])
+            if state != state_a or not math.isfinite(value):
                 break
             loads.insert(0, points[k])
-            values.insert(0, float(slots[j]))
+            values.insert(0, value)
         root = _root(lambda p: sampler.slot(p, j), loads, values, xtol, not sampler.damped)
         if change.size == 1:
             return root
@@ -614,20 +661,22 @@ def _search(model: StructuralModel, p_max: float, step: float, resolution: float
 
     cache: dict[float, _Sample] = {}
 
-    def evaluate(local: np.ndarray) -> None:
-        fresh = np.array([p for p in local if p not in cache])
-        if fresh.size:
-            states, slots = sampler(fresh)
-            cache.update(zip(fresh.tolist(), zip(states.tolist(), slots)))
+    def evaluate(local: np.ndarray) -> list[float]:
+        keys = local.tolist()
+        fresh = [p for p in keys if p not in cache]
+        if fresh:
+            states, slots = sampler(np.array(fresh))
+            cache.update(zip(fresh, zip(states.tolist(), slots)))
+        return keys
 
     def scan(local: np.ndarray) -> None:
         pending = [local]
         while pending:
             local = pending.pop()
-            evaluate(local)
-            slots = np.array([cache[p][1] for p in local])
-            states = np.array([cache[p][0] for p in local])
-            for i in np.flatnonzero(_suspicious(local, slots, states)):
+            samples = [cache[p] for p in evaluate(local)]
+            states = np.array([state for state, _ in samples])
+            slots = np.array([slot for _, slot in samples])
+            for i in _suspicious(local, slots, states).nonzero()[0]:
                 width = local[i + 1] - local[i]
                 if width <= resolution * (1.0 + 1e-9):
                     continue
@@ -639,9 +688,9 @@ def _search(model: StructuralModel, p_max: float, step: float, resolution: float
         # the rules on the samples taken.
         taken = loads.size
         for k, load in enumerate(grid):
-            states, slots = sampler(loads[k:k + 1])
-            cache[load] = (int(states[0]), slots[0])
-            if states[0] != _STABLE:
+            state, slots, _ = sampler.one(load)
+            cache[load] = (state, slots)
+            if state != _STABLE:
                 taken = k + 1
                 break
         scan(loads[:taken])
