@@ -196,26 +196,35 @@ def _exponents(omega_squared: np.ndarray) -> np.ndarray:
     return np.concatenate([root, -root], axis=1)
 
 
-def _undamped_state(w: np.ndarray) -> int:
-    """State code of one row of Omega^2 (or of their inverses, which have the same signs and
-    complex pairs), sorted by real part."""
-    if not np.iscomplexobj(w):
-        # Real and sorted: the largest magnitude is at one end. A few scalars: plain floats
-        # cost less than array operations.
-        low, high = float(w[0]), float(w[-1])
-        return _DIVERGENCE if low < -_NEGATIVE * max(-low, high) else _STABLE
-    magnitude = np.abs(w)
-    top = magnitude.max()
-    tol = _PAIR * np.sqrt(top * np.maximum(magnitude, 1.0))
-    if np.count_nonzero(np.abs(w.imag) > tol):
-        return _FLUTTER
-    return _DIVERGENCE if w.real.min() < -_NEGATIVE * top else _STABLE
+def _negative(low: float | np.ndarray, top: float | np.ndarray) -> bool | np.ndarray:
+    """Is the lowest Omega^2 ``low`` negative (divergence), against the largest magnitude
+    ``top`` of its spectrum?"""
+    return low < -_NEGATIVE * top
 
 
 def _undamped_states(w: np.ndarray) -> np.ndarray:
-    """State codes of rows of Omega^2 (or of their inverses), each row sorted by real part:
-    ``_undamped_state`` row by row."""
-    return np.array([_undamped_state(row) for row in w], dtype=int)
+    """State codes of rows of Omega^2 (or of their inverses, which have the same signs and
+    complex pairs), each row sorted by real part."""
+    if not np.iscomplexobj(w):
+        low = w[:, 0]
+        negative = _negative(low, np.maximum(-low, w[:, -1]))
+        return np.where(negative, _DIVERGENCE, _STABLE)
+    magnitude = np.abs(w)
+    top = magnitude.max(axis=1)
+    negative = _negative(w.real.min(axis=1), top)
+    tol = _PAIR * np.sqrt(top[:, None] * np.maximum(magnitude, 1.0))
+    complex_pair = (np.abs(w.imag) > tol).any(axis=1)
+    return np.where(complex_pair, _FLUTTER, np.where(negative, _DIVERGENCE, _STABLE))
+
+
+def _undamped_state(w: np.ndarray) -> int:
+    """``_undamped_states`` of one row."""
+    if w.dtype.kind == 'c':
+        return int(_undamped_states(w[None])[0])
+    # Real and sorted: the largest magnitude is at one end. Two scalars: plain floats cost
+    # less than array operations.
+    low = float(w[0])
+    return _DIVERGENCE if _negative(low, max(-low, float(w[-1]))) else _STABLE
 
 
 def _damped_states(lam: np.ndarray) -> np.ndarray:
