@@ -658,6 +658,10 @@ def _search(model: StructuralModel, p_max: float, step: float, resolution: float
     """The window search (see the module's description); ``first_only`` stops it at the
     first boundary, sampling the grid one load at a time from p = 0."""
     sampler = _Sampler(model)
+    # The singular loads come first, even for the first instability alone: a divergence
+    # window can open and close between two stable samples and leave no trace on them (no
+    # slot changes sign), so no sample can ask for them later; only the samples either
+    # side of the exact loads show such a window.
     divergence = [p for p in model.divergence_loads() if 0.0 < p < p_max]
     # Samples this close either side of a singular load bracket the divergence boundary.
     eps = 0.25 * tolerance
