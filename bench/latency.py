@@ -60,6 +60,7 @@ from __future__ import annotations
 
 import argparse
 import bisect
+import gc
 import math
 import os
 from pathlib import Path
@@ -475,6 +476,9 @@ class _Session:
                       f'output:\n{self.log.read()[-3000:]}')
                 return False
             time.sleep(0.05)
+        # The measuring process pauses no more than the node does: a full collection over
+        # its own imports would hold its timestamps back by tens of ms.
+        gc.freeze()
         return True
 
     def periodic_diagnostics(self, timeout: float = 3.0) -> dict[str, str]:
