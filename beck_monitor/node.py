@@ -42,7 +42,6 @@ paused. The diagnostics header stamp is the node's clock (simulation time with
 from __future__ import annotations
 
 import functools
-import gc
 import math
 import queue
 import signal
@@ -641,10 +640,6 @@ def main(args: list[str] | None = None) -> None:
         node = StabilityMonitor()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        # What start-up created (rclpy, numpy, scipy, the engine's caches) lives as long as
-        # the process: out of the collector's reach, a full collection scans only what came
-        # after it instead of pausing the thread that answers thrust for tens of ms.
-        gc.freeze()
         while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
