@@ -718,6 +718,13 @@ def untrusted_reason(column: Column) -> str:
     return ''
 
 
+def trusted_modes(settings: ModelSettings) -> int | None:
+    """Modes of the reduced model ``trusted_model`` builds for ``settings`` (None: full)."""
+    if settings.modes is None:
+        return None
+    return min(max(settings.modes, TRUSTED_MODES), 2 * settings.elements)
+
+
 def trusted_model(column: Column, settings: ModelSettings = ModelSettings()) -> StructuralModel:
     """The model the engine trusts for ``column``: the reduced one the settings ask for
     where it is checked against the full model, the full model otherwise.
@@ -745,7 +752,7 @@ def trusted_model(column: Column, settings: ModelSettings = ModelSettings()) -> 
     if reason:
         return replace(full_model(column, settings.elements),
                        note=f'full model instead of the reduced one: {reason}')
-    modes = min(max(settings.modes, TRUSTED_MODES), 2 * settings.elements)
+    modes = trusted_modes(settings)
     model = reduced_model(column, settings.elements, modes)
     if modes != settings.modes:
         return replace(model, note=f'{modes} modes instead of {settings.modes}: the reduced '

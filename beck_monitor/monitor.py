@@ -36,7 +36,7 @@ from typing import Any, Callable, Mapping
 
 from beck_monitor import params
 from beck_monitor.assessment import assess, Assessment
-from beck_monitor.model import untrusted_reason
+from beck_monitor.model import trusted_modes, untrusted_reason
 from beck_monitor.robust import physical_ranges_from, PhysicalRanges, vehicle_worst_case, \
     VehicleWorstCase
 from beck_monitor.sensitivity import sensitivities, Sensitivity
@@ -141,6 +141,10 @@ class Job:
         The committed assessment a deferred task starts from.
     ranges : PhysicalRanges
         The uncertain parameters (SI), for the worst case.
+    inline : bool
+        Cheap enough for the thread that answers thrust: a rebuild the engine answers with
+        the reduced model (not the full one, which a payload beyond the reduced model's
+        checked range also gets).
     """
 
     kind: str
@@ -149,13 +153,7 @@ class Job:
     settings: ModelSettings
     assessment: Assessment | None = None
     ranges: PhysicalRanges = PhysicalRanges()
-
-    @property
-    def inline(self) -> bool:
-        """Cheap enough for the thread that answers thrust: a reduced-model rebuild (not one
-        the engine answers with the full model, a payload beyond the reduced model's range)."""
-        return (self.kind == 'rebuild' and self.settings.modes is not None
-                and not untrusted_reason(self.vehicle.column()))
+    inline: bool = False
 
     def run(self) -> Any:
         """The engine's answer, or a Failure with the reason; never raises."""
@@ -263,6 +261,7 @@ class MonitorCore:
         self.payload_override: dict[str, float] = {}  # payload fields received on topics
         self.generation = 0
         self.vehicle: Vehicle | None = None  # the wanted configuration
+        self._reduced_for: tuple[Vehicle | None, bool] = (None, False)
         self.settings: ModelSettings | None = None
         self.ranges = PhysicalRanges()  # its uncertain parameters
         self.assessment: Assessment | None = None  # committed, for assessed_generation
@@ -309,15 +308,26 @@ class MonitorCore:
     def shown(self) -> Assessment | None:
         """The assessment the outputs describe: the current configuration's or, while a
         reduced-model rebuild waits for its turn (at most one rebuild's duration: the node
-        paces them), the previous configuration's; None while no model can be shown."""
+        paces them), the previous configuration's if it came from the same reduced model;
+        None while no model can be shown (a full-model rebuild takes far longer)."""
         if self.model_running:
             return self.assessment
         a, settings = self.assessment, self.settings
-        if (a is not None and self.rebuild_failure is None and settings is not None
-                and settings.modes is not None
-                and (a.model.elements, a.model.modes) == (settings.elements, settings.modes)):
+        if (a is not None and self.rebuild_failure is None and self._reduced_rebuild()
+                and a.model.kind == 'reduced' and a.model.elements == settings.elements
+                and a.model.modes == trusted_modes(settings)):
             return a
         return None
+
+    def _reduced_rebuild(self) -> bool:
+        """Does the wanted configuration get the reduced model? Decided once per vehicle:
+        ``shown`` asks on every thrust."""
+        vehicle, settings = self.vehicle, self.settings
+        if vehicle is None or settings is None or settings.modes is None:
+            return False
+        if self._reduced_for[0] is not vehicle:
+            self._reduced_for = (vehicle, not untrusted_reason(vehicle.column()))
+        return self._reduced_for[1]
 
     def check_parameters(self, changes: Mapping[str, Any]) -> Failure | None:
         """Whether a parameter change may be stored (ROS's on-set hook); no side effects.
@@ -438,7 +448,8 @@ class MonitorCore:
                 or self.rebuild_failure is not None):
             return None
         self.rebuild_running = True
-        return Job('rebuild', self.generation, self.vehicle, self.settings)
+        return Job('rebuild', self.generation, self.vehicle, self.settings,
+                   inline=self._reduced_rebuild())
 
     def deferred_job(self, now: float, hold: float) -> Job | None:
         """The next deferred job for the worker, if one is due and none of its kind is out.

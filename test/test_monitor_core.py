@@ -700,3 +700,22 @@ def test_a_payload_beyond_the_reduced_models_range_is_rebuilt_on_the_full_model_
     # Flutter at 2.466 MN on the full model (the reduced one said 2.19 MN).
     assert core.assessment.critical_thrust == pytest.approx(2.466e6, rel=1e-3)
     assert core.assessment.mode is State.FLUTTER
+
+
+def test_while_the_full_model_rebuilds_for_a_heavy_payload_nothing_old_is_shown():
+    core = started()
+    core.on_thrust(0.5 * CRITICAL, 0.0)
+    core.on_payload(0.0, mass=3.0e4)  # beyond the reduced model's checked range
+    out = core.outputs(0.1)
+    assert out.situation == 'rebuilding' and out.state == 'unknown'
+    assert math.isnan(out.margin) and math.isnan(out.critical_thrust)
+    assert not core.rebuild_job().inline
+
+
+def test_a_reduced_rebuild_raised_to_the_trusted_modes_keeps_the_last_answer_meanwhile():
+    core = started({'model.modes': 8})  # the engine answers with 16 modes
+    core.on_thrust(0.5 * CRITICAL, 0.0)
+    core.on_payload(0.0, position=3.5)
+    out = core.outputs(0.1)
+    assert out.state == 'stable' and out.critical_thrust == pytest.approx(CRITICAL, rel=1e-6)
+    assert core.rebuild_job().inline
