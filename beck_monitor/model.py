@@ -693,13 +693,11 @@ def build_model(column: Column, elements: int = 40, modes: int | None = 16) -> S
     return reduced_model(column, elements, modes)
 
 
-# The attachments within which the reduced model (16 modes or more) is trusted: random
-# configurations inside these limits, with any foundation (kappa <= 1e5) and support
-# stiffness (<= 1e9, or rigid), give first critical loads within 0.1 % of the full model
-# (test/test_extremes.py). Heavier payloads put slow modes below the column's own, and the
-# first r unloaded modes then miss the shapes of buckling and of the faster pairs (a rotary
-# inertia 1e7 times the hull's gave no instability up to p_max where the full model
-# diverges); there the full model answers.
+# The attachments within which the reduced model (16 modes or more) is trusted, with any
+# foundation and support stiffness: test/test_extremes.py holds it to the exact solution
+# there (README states how closely). Heavier payloads put slow modes below the column's own,
+# and the first r unloaded modes then miss the shapes of buckling and of the faster pairs;
+# there the full model answers.
 TRUSTED_MASS_RATIO = 100.0
 TRUSTED_ROTARY_RATIO = 10.0
 TRUSTED_MODES = 16

@@ -888,8 +888,8 @@ def vehicle_worst_case(vehicle: Vehicle, ranges: PhysicalRanges,
 # minimum defaults to 0). By default only the internal damping is uncertain: the vehicle's
 # nominal value is zero (set it from measurement), and any small real damping lowers the
 # flutter thrust to about half (the destabilising paradox). A retardation time tau gives a
-# loss factor omega tau, so 1 ms covers loss factors up to about 0.03 at the default hull's
-# paradox flutter (about 5 Hz), well beyond structural metals; the worst case sits at the
+# loss factor omega tau, so 1 ms covers loss factors omega x 1 ms at the hull's paradox
+# flutter frequency, beyond structural metals; the worst case sits at the
 # vanishing end whatever the upper one. The others default to min = max = 0: not uncertain,
 # the nominal values hold.
 _UNCERTAINTY = (

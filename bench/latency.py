@@ -476,8 +476,8 @@ class _Session:
                       f'output:\n{self.log.read()[-3000:]}')
                 return False
             time.sleep(0.05)
-        # The measuring process pauses no more than the node does: a full collection over
-        # its own imports would hold its timestamps back by tens of ms.
+        # A full collection over this process's own imports would hold its send and arrival
+        # timestamps back, and be counted against the node.
         gc.freeze()
         return True
 

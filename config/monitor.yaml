@@ -28,8 +28,8 @@
       p_max: 150.0                      # dimensionless, largest P L^2 / EI searched
     monitor:
       warn_margin: 0.2                  # dimensionless, 1 - thrust / critical thrust
-      stale_timeout: 1.0                # s, inputs older than this are stale
-      diagnostics_period: 1.0           # s, period of /diagnostics
+      stale_timeout: 1.0                # s, thrust older than this is stale (0: never)
+      diagnostics_period: 1.0           # s, /diagnostics period; hold before deferred work
       hardware_id: 'hull'               # string, hardware_id in /diagnostics
     uncertainty:                        # intervals of the worst case (min = max: not uncertain)
       internal_damping_time_min: 0.0    # s, Kelvin-Voigt retardation time
