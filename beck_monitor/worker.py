@@ -104,14 +104,25 @@ class EngineWorker:
             return job.run()
         try:
             if self._process is None or not self._process.is_alive():
+                self._discard_process()
                 self._start_process()
             self._connection.send(job)
             return self._connection.recv()
         except Exception as error:  # noqa: B902 - the thread must keep serving
             # The child died (killed, out of memory) or could not start: the next job starts
-            # a new one.
-            self._process = None
+            # a new one, and the dead one's pipe and process entry go with it.
+            self._discard_process()
             return Failure.of(f'the engine process for {job.kind}', error)
+
+    def _discard_process(self) -> None:
+        process, connection = self._process, self._connection
+        self._process = self._connection = None
+        if connection is not None:
+            connection.close()
+        if process is not None:
+            if process.is_alive():
+                process.kill()
+            process.join(timeout=1.0)
 
     def _loop(self) -> None:
         while True:

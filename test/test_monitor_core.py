@@ -719,3 +719,21 @@ def test_a_reduced_rebuild_raised_to_the_trusted_modes_keeps_the_last_answer_mea
     out = core.outputs(0.1)
     assert out.state == 'stable' and out.critical_thrust == pytest.approx(CRITICAL, rel=1e-6)
     assert core.rebuild_job().inline
+
+
+def test_a_killed_engine_process_is_replaced_and_its_pipe_closed():
+    results: list = []
+    worker = EngineWorker('test worker', lambda job, result: results.append((job, result)))
+    try:
+        core = started()
+        job = core.deferred_job(HOLD, HOLD)
+        worker.submit(job)
+        assert _finished(results, 1) and results[0][1].complete
+        dead, pipe = worker._process, worker._connection
+        dead.kill()
+        dead.join(5.0)
+        worker.submit(job)
+        assert _finished(results, 2) and results[1][1].complete
+        assert worker._process is not dead and pipe.closed
+    finally:
+        worker.stop()
