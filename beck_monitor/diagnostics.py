@@ -14,6 +14,7 @@ from typing import Callable
 
 from beck_monitor import params
 from beck_monitor.monitor import Failure, Level, MonitorCore, Outputs
+from beck_monitor.quantities import significant
 from beck_monitor.sensitivity import Derivative, Sensitivity
 
 SENSITIVITY_KEYS = ('d_critical_thrust_d_payload_mass', 'd_critical_thrust_d_payload_position',
@@ -31,15 +32,10 @@ class Report:
     values: tuple[tuple[str, str], ...]
 
 
-def number(value: float | None, digits: int = 6) -> str:
-    """A diagnostics value: ``none`` for None, else ``%g`` (``nan`` and ``inf`` as such)."""
-    return 'none' if value is None else f'{value:.{digits}g}'
-
-
 def _derivative(derivative: Derivative) -> str:
     if derivative.value is None:
         return f'none ({derivative.reason})'
-    return number(derivative.value)
+    return significant(derivative.value)
 
 
 Task = Callable[[MonitorCore, Outputs, float], dict[str, str]]
@@ -51,13 +47,13 @@ def stability_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, s
     return {
         'state': out.state,
         'situation': out.situation,
-        'thrust_n': number(core.thrust),
-        'thrust_age_s': number(core.thrust_age(now), 3),
-        'critical_thrust_n': number(out.critical_thrust),
-        'margin': number(out.margin),
+        'thrust_n': significant(core.thrust),
+        'thrust_age_s': significant(core.thrust_age(now), 3),
+        'critical_thrust_n': significant(out.critical_thrust),
+        'margin': significant(out.margin),
         'first_instability': 'none' if a is None or a.mode is None else a.mode.value,
-        'flutter_frequency_hz': number(None if a is None else a.flutter_frequency_hz),
-        'searched_thrust_n': number(None if a is None else a.searched_thrust),
+        'flutter_frequency_hz': significant(None if a is None else a.flutter_frequency_hz),
+        'searched_thrust_n': significant(None if a is None else a.searched_thrust),
         'windows_complete': 'none' if a is None else str(a.complete).lower(),
     }
 
@@ -66,9 +62,10 @@ def payload_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, str
     """The effective payload (parameters, with the fields received on topics)."""
     v = core.vehicle
     return {
-        'payload_mass_kg': number(None if v is None else v.payload_mass),
-        'payload_position_m': number(None if v is None else v.payload_position),
-        'payload_rotary_inertia_kg_m2': number(None if v is None else v.payload_rotary_inertia),
+        'payload_mass_kg': significant(None if v is None else v.payload_mass),
+        'payload_position_m': significant(None if v is None else v.payload_position),
+        'payload_rotary_inertia_kg_m2': significant(
+            None if v is None else v.payload_rotary_inertia),
         'payload_from_topic': ','.join(sorted(core.payload_override)) or 'none',
     }
 
@@ -84,7 +81,7 @@ def model_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, str]:
             f'{model.kind} ({model.modes} modes, {model.elements} elements)' if model.modes
             else f'{model.kind} ({model.elements} elements)'),
         'model_note': 'none' if model is None or not model.note else model.note,
-        'last_rebuild_ms': number(None if seconds is None else 1e3 * seconds, 3),
+        'last_rebuild_ms': significant(None if seconds is None else 1e3 * seconds, 3),
         'rebuilds': str(core.rebuilds),
         'generation': str(core.generation),
         'deferred_running': ','.join(sorted(core.running)) or 'none',
@@ -127,8 +124,8 @@ def sensitivity_values(core: MonitorCore, out: Outputs, now: float) -> dict[str,
 
 def worst_case_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, str]:
     """The worst case over the uncertain parameters, or why it is not known."""
-    answer = {'critical_thrust_worst_n': number(out.critical_thrust_worst),
-              'margin_worst': number(out.margin_worst)}
+    answer = {'critical_thrust_worst_n': significant(out.critical_thrust_worst),
+              'margin_worst': significant(out.margin_worst)}
     worst = core.worst_case
     if worst is None:
         reason = _pending(core, 'worst_case')

@@ -19,6 +19,7 @@ from beck_monitor import diagnostics, params
 from beck_monitor.assessment import assess, Assessment
 from beck_monitor.monitor import (DEFERRED, Failure, Level, MonitorCore, SEARCH_CAP,
                                   ThrustLoss, UNKNOWN)
+from beck_monitor.quantities import significant
 from beck_monitor.robust import physical_ranges_from, vehicle_worst_case, VehicleWorstCase
 from beck_monitor.stability import State
 from beck_monitor.worker import EngineWorker
@@ -572,8 +573,8 @@ def test_worst_case_output_contract(row):
         assert out.margin_worst == pytest.approx(
             1.0 - core.thrust / (bound if math.isfinite(bound) else searched), rel=1e-12)
     kv = dict(diagnostics.compose(core, out, now, 'hull').values)
-    assert kv['critical_thrust_worst_n'] == diagnostics.number(out.critical_thrust_worst)
-    assert kv['margin_worst'] == diagnostics.number(out.margin_worst)
+    assert kv['critical_thrust_worst_n'] == significant(out.critical_thrust_worst)
+    assert kv['margin_worst'] == significant(out.margin_worst)
 
 
 def test_a_failed_worst_case_gives_its_reason_in_diagnostics():
