@@ -419,23 +419,20 @@ class MonitorCore:
     def on_payload(self, now: float, **fields: float) -> str | None:
         """Take payload fields from a topic (``mass`` kg, ``position`` m, ``rotary_inertia``
         kg m^2); return why they were rejected, or None. They obey the payload.* ranges."""
+        moved = None
         try:
             for field, value in fields.items():
                 params.SPECS[PAYLOAD_FIELDS[field]].check(value)
             if self.vehicle is not None:
                 try:
-                    self.vehicle.with_payload(**fields)  # on the hull
+                    moved = self.vehicle.with_payload(**fields)  # on the hull
                 except ValueError as error:  # Vehicle names its fields; say it in words
                     raise ValueError(str(error).replace('_', ' ')) from None
         except ValueError as error:
             self.rejected['payload'] += 1
             return str(error)
-        if self.vehicle is None:
-            self.payload_override.update(fields)
-            return None
-        moved = self.vehicle.with_payload(**fields)
         self.payload_override.update(fields)
-        if moved != self.vehicle:
+        if moved is not None and moved != self.vehicle:
             self.vehicle = moved
             self._new_generation(now)
         return None
