@@ -128,16 +128,15 @@ class StructuralModel:
             half = solve_triangular(factor, self.load, lower=True)
             pencil = solve_triangular(factor, half.T, lower=True).T
         else:
-            root = 1.0 / np.sqrt(np.diag(self.stiffness))
+            root = 1.0 / np.sqrt(self.stiffness.diagonal())
             pencil = root[:, None] * self.load * root
-        wr, wi, _, _, info = dgeev(pencil, compute_vl=0, compute_vr=0)
+        # The transpose has the same eigenvalues and is already in LAPACK's column order.
+        wr, wi, _, _, info = dgeev(pencil.T, compute_vl=0, compute_vr=0, overwrite_a=1)
         if info != 0:
             raise np.linalg.LinAlgError('eigenvalues did not converge')
-        # A few values: plain Python is quicker than array operations here.
-        wr, wi = wr.tolist(), wi.tolist()
-        scale = max(max(math.hypot(r, i) for r, i in zip(wr, wi)), np.finfo(float).tiny)
-        return np.array(sorted(1.0 / r for r, i in zip(wr, wi)
-                               if abs(i) <= 1e-9 * scale and r > 1e-12 * scale))
+        scale = max(float(np.hypot(wr, wi).max()), np.finfo(float).tiny)
+        real = wr[(np.abs(wi) <= 1e-9 * scale) & (wr > 1e-12 * scale)]
+        return np.sort(1.0 / real)
 
 
 # Gauss-Legendre points on [0, 1]: four are exact for the degree-6 product of two cubics (and
@@ -656,10 +655,11 @@ def _ritz(column: Column, elements: int, modes: int, mass: np.ndarray, stiffness
     # Cholesky factor is K's, which no payload mass can make nearly singular.
     inverse, vectors, info = dsygv(mass, stiffness)
     if info == 0 and inverse[-1] > 0.0:
-        inverse, vectors = inverse[::-1], vectors[:, ::-1]
-        valid = inverse > 0.0
-        omega2 = 1.0 / inverse[valid]
-        vectors = vectors[:, valid] / np.sqrt(inverse[valid])
+        # Ascending 1 / Omega^2: the first modes are the last columns, backwards.
+        kept = min(modes, int(np.count_nonzero(inverse > 0.0)))
+        inverse = inverse[:-kept - 1:-1]
+        omega2 = 1.0 / inverse
+        shapes = vectors[:, :-kept - 1:-1] / np.sqrt(inverse)
     else:
         omega2 = np.zeros(1)
     if info != 0 or not omega2[0] > 0.0:
@@ -668,18 +668,17 @@ def _ritz(column: Column, elements: int, modes: int, mass: np.ndarray, stiffness
         keep = strength > _DEPENDENT * strength[-1]
         scale = directions[:, keep] / np.sqrt(strength[keep])
         omega2, vectors = eigh(scale.T @ stiffness @ scale, scale.T @ mass @ scale)
-        vectors = scale @ vectors
         if not omega2[0] > 0.0:
             raise np.linalg.LinAlgError('the reduced basis lost positive definiteness')
-    modes = min(modes, omega2.size)
-    shapes = vectors[:, :modes]
+        omega2 = omega2[:modes]
+        shapes = scale @ vectors[:, :modes]
+    modes = omega2.size
     if transform is not None:
         shapes = transform @ shapes
     projected = shapes.T @ load @ shapes
     damping = (shapes.T @ damping @ shapes if damping is not None
                else np.zeros((modes, modes)))
-    return StructuralModel(np.diag(omega2[:modes]), projected, damping, column, elements,
-                           modes)
+    return StructuralModel(np.diag(omega2), projected, damping, column, elements, modes)
 
 
 def build_model(column: Column, elements: int = 40, modes: int | None = 16) -> StructuralModel:

@@ -202,6 +202,12 @@ def _negative(low: float | np.ndarray, top: float | np.ndarray) -> bool | np.nda
     return low < -_NEGATIVE * top
 
 
+def _pairs(w: np.ndarray, magnitude: np.ndarray, top: np.ndarray | float) -> np.ndarray:
+    """Which Omega^2 of ``w`` (magnitudes ``magnitude``, largest ``top`` per row) belong to a
+    complex pair, beyond the round-off of a coalescence."""
+    return np.abs(w.imag) > _PAIR * np.sqrt(top * np.maximum(magnitude, 1.0))
+
+
 def _undamped_states(w: np.ndarray) -> np.ndarray:
     """State codes of rows of Omega^2 (or of their inverses, which have the same signs and
     complex pairs), each row sorted by real part."""
@@ -212,17 +218,19 @@ def _undamped_states(w: np.ndarray) -> np.ndarray:
     magnitude = np.abs(w)
     top = magnitude.max(axis=1)
     negative = _negative(w.real.min(axis=1), top)
-    tol = _PAIR * np.sqrt(top[:, None] * np.maximum(magnitude, 1.0))
-    complex_pair = (np.abs(w.imag) > tol).any(axis=1)
+    complex_pair = _pairs(w, magnitude, top[:, None]).any(axis=1)
     return np.where(complex_pair, _FLUTTER, np.where(negative, _DIVERGENCE, _STABLE))
 
 
 def _undamped_state(w: np.ndarray) -> int:
-    """``_undamped_states`` of one row."""
+    """``_undamped_states`` of one row, in plain floats where they cost less than arrays."""
     if w.dtype.kind == 'c':
-        return int(_undamped_states(w[None])[0])
-    # Real and sorted: the largest magnitude is at one end. Two scalars: plain floats cost
-    # less than array operations.
+        magnitude = np.abs(w)
+        top = float(magnitude.max())
+        if _pairs(w, magnitude, top).any():
+            return _FLUTTER
+        return _DIVERGENCE if _negative(float(w.real.min()), top) else _STABLE
+    # Real and sorted: the largest magnitude is at one end.
     low = float(w[0])
     return _DIVERGENCE if _negative(low, max(-low, float(w[-1]))) else _STABLE
 
@@ -386,31 +394,30 @@ def _dips(x: np.ndarray, y: np.ndarray, sign: np.ndarray, d01: np.ndarray,
     flag = np.zeros(x.size - 1, dtype=bool)
     middle = sign[1:-1]
     # Only a parabola curving back towards the samples' own side can dip towards zero
-    # (NaN compares false, so missing slots drop out here).
-    i, k = np.nonzero((np.sign(a) == middle) & (sign[:-2] == middle) & (sign[2:] == middle))
-    if i.size == 0:
+    # (NaN compares false, so missing slots drop out here, and so does a zero slot).
+    curving = (np.sign(a) * middle > 0.0) & (sign[:-2] == middle) & (sign[2:] == middle)
+    # Its vertex; only a vertex between the three samples can be a dip between them, and
+    # the test of its depth then runs on those alone. All on whole arrays: there are few
+    # samples, and every indexing step would cost more than the arithmetic it saves.
+    vertex = (0.5 * (x[:-2] + x[1:-1]))[:, None] - np.divide(
+        d01, 2.0 * a, out=np.zeros_like(a), where=curving)
+    near = curving & (vertex >= x[:-2, None]) & (vertex <= x[2:, None])
+    if not near.any():
         return flag
-    x0, x1, x2 = x[i], x[i + 1], x[i + 2]
-    a, d01 = a[i, k], d01[i, k]
-    vertex = 0.5 * (x0 + x1) - d01 / (2.0 * a)
-    # Only a vertex between the three samples can be a dip between them; the test of its
-    # depth then runs on those alone.
-    near = ((vertex >= x0) & (vertex <= x2)).nonzero()[0]
-    if near.size == 0:
+    x0, x1 = x[:-2, None], x[1:-1, None]
+    bottom = y[1:-1] + (vertex - x1) * (d01 + a * (vertex - x0))
+    deep = near & ((np.abs(bottom) < _DIP * np.minimum(np.abs(y[:-2]), np.abs(y[2:])))
+                   | (np.sign(bottom) != middle))
+    if not deep.any():
         return flag
-    i, k, vertex, x0, x1 = i[near], k[near], vertex[near], x0[near], x1[near]
-    a, d01 = a[near], d01[near]
-    bottom = y[i + 1, k] + (vertex - x1) * (d01 + a * (vertex - x0))
-    deep = (np.abs(bottom) < _DIP * np.minimum(np.abs(y[i, k]), np.abs(y[i + 2, k]))) | (
-        np.sign(bottom) != sign[i + 1, k])
     left = deep & (vertex <= x1)
-    flag[i[left]] = True
-    flag[i[deep & ~left] + 1] = True
+    flag[:-1] |= left.any(axis=1)
+    flag[1:] |= (deep & ~left).any(axis=1)
     return flag
 
 
 def _foreseen(x: np.ndarray, y: np.ndarray, states: np.ndarray, sign: np.ndarray,
-              d01: np.ndarray, a: np.ndarray) -> np.ndarray:
+              a: np.ndarray) -> np.ndarray:
     """Per interval (x[i], x[i+1]): do the three samples on one side foresee a sign change
     of a slot across it that the sample on the other side does not show?
 
@@ -419,25 +426,28 @@ def _foreseen(x: np.ndarray, y: np.ndarray, states: np.ndarray, sign: np.ndarray
     there; but the slot's approach to zero is smooth, and the parabola through the samples
     before the window carries it across zero (or the samples after it, backwards). The
     three samples must share a state: across a boundary the slots have kinks.
+
+    The parabola through three of four neighbouring samples misses the fourth by the
+    cubic's term: with ``a`` the second divided differences, through j..j+2 it foresees
+    y[j+3] - (a[j+1] - a[j]) (x[j+3] - x[j+1]) (x[j+3] - x[j+2]) at x[j+3], and through
+    j+1..j+3 it foresees y[j] + (a[j+1] - a[j]) (x[j+1] - x[j]) (x[j+2] - x[j]) at x[j].
     """
     flag = np.zeros(x.size - 1, dtype=bool)
     if x.size < 4:
         return flag
-    opposite = -sign
+    third = a[1:] - a[:-1]
     # From the left: samples i-2, i-1, i foresee the value at i+1 (i = 2 .. n-2).
-    t0, t1 = (x[3:] - x[:-3])[:, None], (x[3:] - x[1:-2])[:, None]
-    ahead = y[:-3] + t0 * (d01[:-1] + a[:-1] * t1)
-    missed = (np.sign(ahead) == opposite[2:-1]) & (sign[3:] == sign[2:-1])
+    ahead = y[3:] - third * ((x[3:] - x[1:-2]) * (x[3:] - x[2:-1]))[:, None]
+    missed = (np.sign(ahead) == -sign[2:-1]) & (sign[3:] == sign[2:-1])
     if missed.any():
         same = (states[:-3] == states[2:-1]) & (states[1:-2] == states[2:-1])
-        flag[2:] |= np.logical_or.reduce(missed, axis=1) & same
+        flag[2:] |= missed.any(axis=1) & same
     # From the right: samples i+1, i+2, i+3 foresee the value at i (i = 0 .. n-4).
-    t0, t1 = (x[:-3] - x[1:-2])[:, None], (x[:-3] - x[2:-1])[:, None]
-    behind = y[1:-2] + t0 * (d01[1:] + a[1:] * t1)
-    missed = (np.sign(behind) == opposite[1:-2]) & (sign[:-3] == sign[1:-2])
+    behind = y[:-3] + third * ((x[1:-2] - x[:-3]) * (x[2:-1] - x[:-3]))[:, None]
+    missed = (np.sign(behind) == -sign[1:-2]) & (sign[:-3] == sign[1:-2])
     if missed.any():
         same = (states[2:-1] == states[1:-2]) & (states[3:] == states[1:-2])
-        flag[:-2] |= np.logical_or.reduce(missed, axis=1) & same
+        flag[:-2] |= missed.any(axis=1) & same
     return flag
 
 
@@ -452,15 +462,14 @@ def _suspicious(loads: np.ndarray, slots: np.ndarray, states: np.ndarray) -> np.
     equal states (a window that opens and closes between the samples).
     """
     sign = np.sign(slots)
-    # A missing (NaN) slot changes nothing.
-    missing = np.isnan(sign)
-    change = (sign[1:] != sign[:-1]) & ~(missing[1:] | missing[:-1])
-    changes = np.add.reduce(change, axis=1)
+    # Any step of the sign is a change, to or from zero too; a missing (NaN) slot changes
+    # nothing (its step is NaN, which compares false).
+    changes = np.add.reduce(np.abs(sign[1:] - sign[:-1]) > 0.0, axis=1)
     flag = (changes >= 2) | ((changes == 1) & (states[1:] == states[:-1]))
     if loads.size >= 3:
         d01, a = _parabolas(loads, slots)
         flag |= _dips(loads, slots, sign, d01, a)
-        flag |= _foreseen(loads, slots, states, sign, d01, a)
+        flag |= _foreseen(loads, slots, states, sign, a)
     return flag
 
 
