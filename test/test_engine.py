@@ -6,9 +6,11 @@ import math
 import os
 import sys
 
+from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 
+from beck_monitor import stability
 from beck_monitor.assessment import all_windows
 from beck_monitor.column import Column, PointMass, Support
 from beck_monitor.model import build_model
@@ -354,3 +356,24 @@ def test_a_vanishing_damping_boundary_is_located_where_the_growth_rate_crosses_z
     below, above = (model.exponents(np.array([p]))[0].real.max()
                     for p in (load * (1 - 1e-5), load * (1 + 1e-5)))
     assert below < 0.0 < above
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.floats(-1e3, 1e3), min_size=3, max_size=6),
+       st.floats(1e-3, 1e2), st.floats(-1e3, 1e3))
+def test_locator_polynomial_root_is_the_interpolants_real_root(coefficients, width, shift):
+    """The locator's polynomial step: the root in the bracket of the polynomial through the
+    samples, as an independent root finder puts it, or NaN without a sign change there."""
+    x = [shift + width * k / (len(coefficients) - 1) for k in range(len(coefficients))]
+    f = np.polynomial.Polynomial(coefficients)
+    values = [float(f(t)) for t in x]
+    a, b = x[-2], x[-1]
+    root = stability._polynomial_root(x, values, a, b)
+    interpolant = np.polynomial.Polynomial.fit(x, values, len(x) - 1)
+    if not values[-2] * values[-1] < 0.0:
+        assert math.isnan(root)
+        return
+    assert a <= root <= b
+    exact = [r.real for r in interpolant.roots() if abs(r.imag) < 1e-9 and a <= r.real <= b]
+    assert exact
+    assert min(abs(root - r) for r in exact) <= 1e-9 * max(1.0, abs(root)) + 1e-12 * (b - a)
