@@ -18,7 +18,8 @@ import sys
 from typing import Any, Callable, Sequence
 
 
-from beck_monitor.column import Column
+from beck_monitor.column import (  # noqa: F401  (the tools' limits, re-exported)
+    check_column, MAX_COEFFICIENT, MAX_INTERNAL_DAMPING, MAX_SUPPORT_STIFFNESS)
 from beck_monitor.settings import DEFAULT_ELEMENTS, DEFAULT_MODES, DEFAULT_P_MAX, ModelSettings
 
 MAX_ELEMENTS = 100
@@ -27,14 +28,6 @@ MAX_P_MAX = 1000.0
 # Point masses and supports of one case: each adds a node to the full model and a static
 # shape to the reduced one.
 MAX_ATTACHMENTS = 8
-# Largest dimensionless coefficient (kappa, damping, mass and inertia ratios): far beyond any
-# hull, and small enough that the matrices stay well conditioned in double precision.
-MAX_COEFFICIENT = 1e6
-# Largest internal damping gamma: beyond it the window search does not settle (the damped
-# spectrum spans too many decades); real hulls have gamma well below 1.
-MAX_INTERNAL_DAMPING = 1e3
-# Largest finite support stiffness s = k_s L^3 / EI; stiffer than this is 'rigid'.
-MAX_SUPPORT_STIFFNESS = 1e9
 # Largest thrust in newtons: a margin 1 - P / P_cr stays a finite number.
 MAX_THRUST = 1e15
 # Maps: positions, curves (values), chart rows, engine runs and picture pixels.
@@ -179,24 +172,6 @@ def settings(elements: int | None, mode_count: int | None | str, p_max: float | 
                          f'{chosen.elements} elements (2 * elements degrees of freedom, at '
                          f'most {MAX_MODES}), got {chosen.modes}')
     return chosen
-
-
-def check_column(column: Column, source: str = '') -> None:
-    """Refuse a column whose coefficients are beyond the limits (a vehicle's, say).
-
-    ``source`` says where the column came from, for the message.
-    """
-    where = f' ({source})' if source else ''
-    checks = [('kappa', column.kappa, MAX_COEFFICIENT),
-              ('internal damping gamma', column.internal_damping, MAX_INTERNAL_DAMPING),
-              ('external damping', column.external_damping, MAX_COEFFICIENT)]
-    checks += [('mass ratio', m.ratio, MAX_COEFFICIENT) for m in column.masses]
-    checks += [('rotary inertia ratio', m.rotary, MAX_COEFFICIENT) for m in column.masses]
-    checks += [('support stiffness s', s.stiffness, MAX_SUPPORT_STIFFNESS)
-               for s in column.supports if not s.rigid]
-    for name, value, limit in checks:
-        if value > limit:
-            raise ValueError(f'dimensionless {name} = {value:.4g}{where} is beyond {limit:g}')
 
 
 def check_work(chosen: ModelSettings, attachments: int, damped: bool, runs: int = 1, *,

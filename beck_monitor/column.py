@@ -124,3 +124,32 @@ class Column:
     @property
     def damped(self) -> bool:
         return self.internal_damping > 0.0 or self.external_damping > 0.0
+
+
+# The range the engine is checked on (README, "Limits of the tools"; test/test_extremes.py):
+# every tool and the node refuse a column beyond it rather than answer from it.
+# Largest dimensionless coefficient (kappa, damping, mass and inertia ratios): far beyond any
+# hull, and small enough that the matrices stay well conditioned in double precision.
+MAX_COEFFICIENT = 1e6
+# Largest internal damping gamma: not far beyond it the damped spectrum spans so many decades
+# that the window search no longer settles (README, "Limits of the tools"); real hulls have
+# gamma well below 1.
+MAX_INTERNAL_DAMPING = 1e3
+# Largest finite support stiffness s = k_s L^3 / EI; stiffer than this is 'rigid'.
+MAX_SUPPORT_STIFFNESS = 1e9
+
+
+def check_column(column: Column, source: str = '') -> None:
+    """Refuse a column whose coefficients are beyond the engine's checked range (ValueError
+    naming the first, and ``source``, where the column came from)."""
+    where = f' ({source})' if source else ''
+    checks = [('kappa', column.kappa, MAX_COEFFICIENT),
+              ('internal damping gamma', column.internal_damping, MAX_INTERNAL_DAMPING),
+              ('external damping', column.external_damping, MAX_COEFFICIENT)]
+    checks += [('mass ratio', m.ratio, MAX_COEFFICIENT) for m in column.masses]
+    checks += [('rotary inertia ratio', m.rotary, MAX_COEFFICIENT) for m in column.masses]
+    checks += [('support stiffness s', s.stiffness, MAX_SUPPORT_STIFFNESS)
+               for s in column.supports if not s.rigid]
+    for name, value, limit in checks:
+        if value > limit:
+            raise ValueError(f'dimensionless {name} = {value:.4g}{where} is beyond {limit:g}')

@@ -36,6 +36,7 @@ from typing import Any, Callable, Mapping
 
 from beck_monitor import params
 from beck_monitor.assessment import assess, Assessment
+from beck_monitor.column import check_column
 from beck_monitor.model import trusted_modes, untrusted_reason
 from beck_monitor.robust import physical_ranges_from, PhysicalRanges, vehicle_worst_case, \
     VehicleWorstCase
@@ -372,6 +373,7 @@ class MonitorCore:
                     if PAYLOAD_FIELDS[field] not in changed}
         if override:
             vehicle = vehicle.with_payload(**override)
+        check_column(vehicle.column(), 'of the vehicle.*, payload.* and support.* values')
         return vehicle, params.model_settings_from(values), physical_ranges_from(values)
 
     def _configure(self, now: float) -> None:
@@ -428,6 +430,7 @@ class MonitorCore:
                     moved = self.vehicle.with_payload(**fields)  # on the hull
                 except ValueError as error:  # Vehicle names its fields; say it in words
                     raise ValueError(str(error).replace('_', ' ')) from None
+                check_column(moved.column(), 'with this payload')
         except ValueError as error:
             self.rejected['payload'] += 1
             return str(error)

@@ -139,10 +139,22 @@ class Vehicle:
         copy = object.__new__(Vehicle)
         copy.__dict__.update(self.__dict__)
         copy.__dict__.update(changes)
+        copy.__dict__.pop('_column', None)
         return copy
 
     def column(self) -> Column:
-        """The dimensionless column of this vehicle (shared/REFERENCE.md conventions)."""
+        """The dimensionless column of this vehicle (shared/REFERENCE.md conventions).
+
+        Made once per vehicle: a payload message checks it, and the rebuild and every
+        question about the vehicle ask for it again.
+        """
+        column = self.__dict__.get('_column')
+        if column is None:
+            column = self._column_of()
+            object.__setattr__(self, '_column', column)
+        return column
+
+    def _column_of(self) -> Column:
         L = self.length
         EI = self.bending_stiffness
         m = self.mass_per_length

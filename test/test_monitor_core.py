@@ -388,6 +388,36 @@ def test_topic_payloads_obey_the_payload_parameter_ranges(fields, complaint):
     assert core.rejected['payload'] == 1 and core.generation == generation
 
 
+@pytest.mark.parametrize('fields, complaint', [
+    # 1e9 kg on a 240 kg hull: a mass ratio the engine is not checked on.
+    ({'mass': 1e9}, 'dimensionless mass ratio = 4.167e+06 (with this payload) is beyond 1e+06'),
+    ({'rotary_inertia': 1e12}, 'dimensionless rotary inertia ratio = 1.157e+08'),
+])
+def test_a_payload_beyond_the_engines_range_is_rejected_and_the_model_kept(fields, complaint):
+    core = started()
+    generation, shown = core.generation, core.shown
+    assert complaint in core.on_payload(0.0, **fields)
+    assert core.rejected['payload'] == 1
+    assert core.generation == generation and core.shown is shown and core.model_running
+    assert core.payload_override == {}
+
+
+def test_parameters_beyond_the_engines_range_are_refused_before_any_search():
+    """A retardation time of 1000 s makes gamma 4606 for the default hull; from about 2e4 the
+    damped search no longer settles (a payload rebuild would stall the node), so the whole
+    range beyond the engine's limit is refused, as the tools refuse it."""
+    core = started()
+    refusal = core.check_parameters({'vehicle.internal_damping_time': 1000.0})
+    assert refusal.reason.startswith('dimensionless internal damping gamma = 4606 (of the '
+                                     'vehicle.*, payload.* and support.* values) is beyond '
+                                     '1000; the current model keeps running')
+    assert core.check_parameters({'vehicle.internal_damping_time': 0.01}) is None
+    # With no model running the value is stored and says why nothing runs.
+    idle = MonitorCore({**params.DEFAULTS, 'vehicle.internal_damping_time': 1000.0})
+    assert idle.vehicle is None and idle.rebuild_job() is None
+    assert 'internal damping gamma = 4606' in idle.problem
+
+
 def test_a_repeated_payload_is_no_new_configuration():
     core = started()
     generation = core.generation
