@@ -137,6 +137,10 @@ MAX_COEFFICIENT = 1e6
 MAX_INTERNAL_DAMPING = 1e3
 # Largest finite support stiffness s = k_s L^3 / EI; stiffer than this is 'rigid'.
 MAX_SUPPORT_STIFFNESS = 1e9
+# The same limits by the names of the parameters a worst case varies (robust.NAMES).
+RANGE_LIMITS = {'internal_damping': MAX_INTERNAL_DAMPING, 'external_damping': MAX_COEFFICIENT,
+                'kappa': MAX_COEFFICIENT, 'support_stiffness': MAX_SUPPORT_STIFFNESS,
+                'mass_ratio': MAX_COEFFICIENT}
 
 
 def check_column(column: Column, source: str = '') -> None:

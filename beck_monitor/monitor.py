@@ -38,8 +38,8 @@ from beck_monitor import params
 from beck_monitor.assessment import assess, Assessment
 from beck_monitor.column import check_column
 from beck_monitor.model import trusted_modes, untrusted_reason
-from beck_monitor.robust import physical_ranges_from, PhysicalRanges, vehicle_worst_case, \
-    VehicleWorstCase
+from beck_monitor.robust import (check_physical_ranges, physical_ranges_from, PhysicalRanges,
+                                 vehicle_worst_case, VehicleWorstCase)
 from beck_monitor.sensitivity import sensitivities, Sensitivity
 from beck_monitor.settings import ModelSettings
 from beck_monitor.stability import State
@@ -374,7 +374,9 @@ class MonitorCore:
         if override:
             vehicle = vehicle.with_payload(**override)
         check_column(vehicle.column(), 'of the vehicle.*, payload.* and support.* values')
-        return vehicle, params.model_settings_from(values), physical_ranges_from(values)
+        ranges = physical_ranges_from(values)
+        check_physical_ranges(vehicle, ranges)
+        return vehicle, params.model_settings_from(values), ranges
 
     def _configure(self, now: float) -> None:
         try:

@@ -27,7 +27,7 @@ import sys
 from typing import Any, BinaryIO, Callable, Iterator, Mapping, TextIO, TYPE_CHECKING
 
 from beck_monitor import cli
-from beck_monitor.column import Column, PointMass, Support
+from beck_monitor.column import Column, PointMass, RANGE_LIMITS, Support
 from beck_monitor.params import load_params_file, model_settings_from, SPECS, vehicle_from
 from beck_monitor.quantities import significant
 from beck_monitor.settings import ModelSettings
@@ -78,10 +78,7 @@ def _support(entry: Any, name: str) -> Support:
 
 # Uncertain parameters of a worst-case question (``ranges``), by their batch names, with the
 # bound each interval obeys: the same as the case key it varies.
-RANGE_BOUNDS = {'internal_damping': cli.MAX_INTERNAL_DAMPING,
-                'external_damping': cli.MAX_COEFFICIENT, 'kappa': cli.MAX_COEFFICIENT,
-                'support_stiffness': cli.MAX_SUPPORT_STIFFNESS,
-                'mass_ratio': cli.MAX_COEFFICIENT}
+RANGE_BOUNDS = RANGE_LIMITS
 # What the range options are called together in messages (each is named on its own).
 FLAG_OF_RANGES = '--*-range'
 

@@ -51,7 +51,7 @@ import numpy as np
 from scipy.linalg import eig
 from scipy.optimize import brentq, minimize
 
-from beck_monitor.column import Column
+from beck_monitor.column import Column, RANGE_LIMITS
 from beck_monitor.model import StructuralModel, trusted_model
 from beck_monitor.settings import ModelSettings
 from beck_monitor.stability import critical_load, State
@@ -842,6 +842,25 @@ class VehicleWorstCase:
         out['at_si'] = dict(self.at_si)
         out['margin'] = None if thrust is None else self.margin(thrust)
         return out
+
+
+def check_physical_ranges(vehicle: Vehicle, ranges: PhysicalRanges) -> None:
+    """Refuse ranges that reach beyond the engine's checked range once made dimensionless
+    (ValueError naming the range): the worst case would search columns the engine is not
+    checked on. A support-stiffness range beside a rigid support is ignored, as the worst
+    case ignores it."""
+    scales = _scales(vehicle)
+    for name, unit, _ in _PHYSICAL:
+        value = getattr(ranges, name)
+        if value is None or (name == 'support_stiffness'
+                             and math.isinf(vehicle.support_stiffness)):
+            continue
+        key = _DIMENSIONLESS[name]
+        top = value[1] * scales[name]
+        if top > RANGE_LIMITS[key]:
+            raise ValueError(f'uncertainty.{name}_max = {value[1]:g} {unit} makes the '
+                             f"dimensionless {key.replace('_', ' ')} {top:.4g}, beyond "
+                             f'{RANGE_LIMITS[key]:g}')
 
 
 def vehicle_worst_case(vehicle: Vehicle, ranges: PhysicalRanges,

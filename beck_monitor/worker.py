@@ -21,18 +21,20 @@ import signal
 import threading
 from typing import Any, Callable
 
+from threadpoolctl import threadpool_limits
+
 from beck_monitor.monitor import Failure, Job
 
 NICENESS = 10  # added to the child's nice value
-BLAS_THREADS = ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS')
 
 
 def _serve(connection: multiprocessing.connection.Connection) -> None:
     """The child process: run each job received, send its result back."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     # Background work: on a busy machine the node's own thread, which answers thrust, comes
-    # first.
+    # first; and one BLAS thread, so that a child takes at most one core.
     os.nice(NICENESS)
+    threadpool_limits(limits=1, user_api='blas')
     while True:
         try:
             job = connection.recv()
@@ -86,11 +88,6 @@ class EngineWorker:
             process.terminate()
 
     def _start_process(self) -> None:
-        # One BLAS thread in the children (read when the forkserver imports numpy, unless the
-        # user chose): a child then takes at most one core and leaves the other to the thread
-        # answering thrust.
-        for name in BLAS_THREADS:
-            os.environ.setdefault(name, '1')
         context = multiprocessing.get_context('forkserver')
         context.set_forkserver_preload(['beck_monitor.monitor'])
         ours, theirs = context.Pipe()

@@ -8,8 +8,9 @@ numbers come from the engine itself (``assess``) for the same parameters.
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import fields, replace
 import math
+import os
 import time
 from typing import Any
 
@@ -17,7 +18,7 @@ import pytest
 
 from beck_monitor import diagnostics, params
 from beck_monitor.assessment import assess, Assessment
-from beck_monitor.monitor import (DEFERRED, Failure, Level, MonitorCore, SEARCH_CAP,
+from beck_monitor.monitor import (DEFERRED, Failure, Job, Level, MonitorCore, SEARCH_CAP,
                                   ThrustLoss, UNKNOWN)
 from beck_monitor.quantities import significant
 from beck_monitor.robust import physical_ranges_from, vehicle_worst_case, VehicleWorstCase
@@ -418,6 +419,25 @@ def test_parameters_beyond_the_engines_range_are_refused_before_any_search():
     assert 'internal damping gamma = 4606' in idle.problem
 
 
+@pytest.mark.parametrize('overrides, complaint', [
+    ({'uncertainty.internal_damping_time_max': 1000.0},
+     'uncertainty.internal_damping_time_max = 1000 s makes the dimensionless internal damping '
+     '4606, beyond 1000'),
+    ({'uncertainty.payload_mass_max': 1e9},
+     'uncertainty.payload_mass_max = 1e+09 kg makes the dimensionless mass ratio 4.167e+06'),
+])
+def test_uncertainty_ranges_beyond_the_engines_range_are_refused(overrides, complaint):
+    """The worst case would search columns the engine is not checked on (and, for the
+    damping, searches that never settle)."""
+    core = started()
+    refusal = core.check_parameters(overrides)
+    assert refusal.reason.startswith(complaint)
+    assert refusal.reason.endswith('; the current model keeps running')
+    # A rigid support has no stiffness to be uncertain about: its range is not checked.
+    assert started({'support.rigid': True, 'uncertainty.support_stiffness_max': 1e15}
+                   ).model_running
+
+
 def test_a_repeated_payload_is_no_new_configuration():
     core = started()
     generation = core.generation
@@ -766,5 +786,31 @@ def test_a_killed_engine_process_is_replaced_and_its_pipe_closed():
         worker.submit(job)
         assert _finished(results, 2) and results[1][1].complete
         assert worker._process is not dead and pipe.closed
+    finally:
+        worker.stop()
+
+
+class _BlasThreads(Job):
+    """A job that answers with the BLAS thread counts of the process running it."""
+
+    def run(self) -> Any:
+        from threadpoolctl import threadpool_info
+        return [pool['num_threads'] for pool in threadpool_info() if pool['user_api'] == 'blas']
+
+
+def test_the_engine_process_takes_one_blas_thread_and_leaves_the_callers_alone():
+    """Whatever BLAS threads the node's process has, its engine child uses one: the other core
+    stays with the thread that answers thrust. The node's own environment is not changed."""
+    results: list = []
+    worker = EngineWorker('test worker', lambda job, result: results.append(result))
+    before = {name: os.environ.get(name) for name in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS')}
+    try:
+        core = started()
+        job = core.rebuild_job() or core.deferred_job(HOLD, HOLD)
+        worker.submit(_BlasThreads(**{f.name: getattr(job, f.name) for f in fields(job)}))
+        assert _finished(results, 1)
+        [threads] = results
+        assert threads and set(threads) == {1}
+        assert {name: os.environ.get(name) for name in before} == before
     finally:
         worker.stop()
