@@ -544,9 +544,10 @@ class StabilityMonitor(Node):
         try:
             report = self._report(out, now)
         except Exception as error:  # noqa: B902 - answer the failure instead of crashing
-            report = None
-            out = Outputs(out.margin, out.state, out.critical_thrust, Level.ERROR,
-                          Failure.of('the ~/critical_load request', error).reason, 'failure')
+            response.success = False
+            response.message = Failure.of('the ~/critical_load request', error).reason
+            self._log(Level.ERROR, response.message, 'critical_load')
+            return response
         response.success = report is not None
         response.message = out.message if report is None else strict_json.dumps(report)
         return response

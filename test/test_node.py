@@ -351,6 +351,17 @@ def test_the_service_says_infinite_critical_thrust_with_a_reason(monitor):
     assert report['critical_thrust_n_reason'] == 'no instability up to searched_thrust_n'
 
 
+def test_a_service_answer_that_cannot_be_composed_is_a_failure_with_the_reason(
+        monitor, monkeypatch):
+    h = monitor(**NO_TICKS)
+    monkeypatch.setattr(h.monitor, '_report', _raise(KeyError('windows')))
+    answer = h.call_service()
+    assert not answer.success
+    assert answer.message == "the ~/critical_load request failed: KeyError: 'windows'"
+    monkeypatch.undo()
+    assert h.call_service().success  # the node keeps answering
+
+
 def _sensitivity_of(overrides: dict[str, Any]):
     values = params.validate(overrides)
     return sensitivities(params.vehicle_from(values), params.model_settings_from(values))
