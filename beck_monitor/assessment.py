@@ -7,7 +7,9 @@ import math
 import time
 from typing import Any
 
-from beck_monitor.model import build_model, StructuralModel, trusted_model
+from beck_monitor.column import Column
+from beck_monitor.model import (build_model, DAMPED_AGREEMENT, DAMPED_CHECK_MODES, full_model,
+                                reduced_model, StructuralModel, trusted_model)
 from beck_monitor.settings import ModelSettings
 from beck_monitor.stability import (critical_load, refine_windows, spectrum, StabilityResult,
                                     State, stability_windows)
@@ -166,19 +168,57 @@ def all_windows(model: StructuralModel, p_max: float) -> StabilityResult:
     return refine_windows(result, build_model(model.column, model.elements, None), keep=1)
 
 
+class UntrustedReduction(Exception):
+    """A damped column's reduced answer moved beyond ``DAMPED_AGREEMENT`` with more modes:
+    the full model must answer (the message says how far it moved)."""
+
+
+def first_instability(column: Column, settings: ModelSettings = ModelSettings(), *,
+                      full: bool = True) -> tuple[StructuralModel, StabilityResult]:
+    """The model the engine answers with for ``column`` and its first critical load.
+
+    The trusted model (``model.trusted_model``); for a damped column its reduced answer is
+    located again on ``DAMPED_CHECK_MODES`` more modes, and that richer model answers if the
+    two agree, the full model (its ``note`` says why) if they do not. With ``full=False`` a
+    disagreement raises ``UntrustedReduction`` instead of building the full model (whose
+    search takes far longer: a monitor runs it elsewhere).
+    """
+    model = trusted_model(column, settings)
+    result = critical_load(model, settings.p_max)
+    if model.modes is None or not column.damped or result.critical_load is None:
+        return model, result
+    modes = min(model.modes + DAMPED_CHECK_MODES, 2 * model.elements)
+    richer = reduced_model(column, model.elements, modes)
+    if modes != settings.modes:
+        richer = replace(richer, note=f'{modes} modes instead of {settings.modes}: a damped '
+                                      f'answer is checked against {DAMPED_CHECK_MODES} more '
+                                      f'modes and the richer one answers')
+    checked = refine_windows(result, richer, search=False) if modes > model.modes else None
+    if checked is not None and checked.mode is result.mode:
+        moved = abs(checked.critical_load - result.critical_load) / max(1.0, result.critical_load)
+        if moved <= DAMPED_AGREEMENT:
+            return richer, checked
+        why = (f'the damped first critical load moved {100.0 * moved:.2g} % from '
+               f'{model.modes} to {modes} modes')
+    else:
+        why = f'the damped first instability is not found near the same load with {modes} modes'
+    if not full:
+        raise UntrustedReduction(why)
+    exact = replace(full_model(column, model.elements),
+                    note=f'full model instead of the reduced one: {why}')
+    return exact, critical_load(exact, settings.p_max)
+
+
 def assess(vehicle: Vehicle, settings: ModelSettings = ModelSettings(), *,
-           windows: bool = True) -> Assessment:
+           windows: bool = True, full: bool = True) -> Assessment:
     """Rebuild the model of ``vehicle`` and find its stability windows up to p_max.
 
     With ``windows=False`` the search stops at the first instability: the critical thrust,
     margin and state are the same, at a fraction of the cost (a monitor's payload update);
-    ``Assessment.with_windows`` completes it later on the same model.
+    ``Assessment.with_windows`` completes it later on the same model. The model is
+    ``first_instability``'s (``full`` as there).
     """
     start = time.perf_counter()
-    # The reduced model where it is checked against the full one, the full model beyond.
-    model = trusted_model(vehicle.column(), settings)
-    if windows:
-        result = all_windows(model, settings.p_max)
-    else:
-        result = critical_load(model, settings.p_max)
+    model, first = first_instability(vehicle.column(), settings, full=full)
+    result = all_windows(model, settings.p_max) if windows else first
     return Assessment(vehicle, result, time.perf_counter() - start, model, windows)

@@ -700,6 +700,14 @@ def build_model(column: Column, elements: int = 40, modes: int | None = 16) -> S
 TRUSTED_MASS_RATIO = 100.0
 TRUSTED_ROTARY_RATIO = 10.0
 TRUSTED_MODES = 16
+# Damped, the first critical load converges more slowly with the modes than undamped:
+# Kelvin-Voigt damping weighs each mode by its bending energy, so the truncated modes still move
+# the damped flutter boundary. A damped reduced answer is therefore located again on a model of
+# DAMPED_CHECK_MODES more modes, which answers where the two agree within DAMPED_AGREEMENT
+# (relative to max(1, p)); the full model answers where they do not (``assessment``,
+# ``first_instability``; test/test_extremes.py holds both to the exact column).
+DAMPED_CHECK_MODES = 8
+DAMPED_AGREEMENT = 2e-4
 
 
 def untrusted_reason(column: Column) -> str:

@@ -35,9 +35,9 @@ import math
 from typing import Any, Callable, Mapping
 
 from beck_monitor import params
-from beck_monitor.assessment import assess, Assessment
+from beck_monitor.assessment import assess, Assessment, UntrustedReduction
 from beck_monitor.column import check_column
-from beck_monitor.model import trusted_modes, untrusted_reason
+from beck_monitor.model import DAMPED_CHECK_MODES, trusted_modes, untrusted_reason
 from beck_monitor.robust import (check_physical_ranges, physical_ranges_from, PhysicalRanges,
                                  vehicle_worst_case, VehicleWorstCase)
 from beck_monitor.sensitivity import sensitivities, Sensitivity
@@ -61,6 +61,14 @@ PAYLOAD_FIELDS = {'mass': 'payload.mass', 'position': 'payload.position',
 MODEL_PREFIXES = ('vehicle.', 'payload.', 'support.', 'model.', 'uncertainty.')
 
 
+def _reduced_modes(settings: ModelSettings) -> tuple[int | None, int | None]:
+    """The modes of a reduced model a rebuild answers with: the trusted ones, or the richer
+    model a damped answer was checked on."""
+    modes = trusted_modes(settings)
+    return modes, None if modes is None else min(modes + DAMPED_CHECK_MODES,
+                                                 2 * settings.elements)
+
+
 class Level(enum.IntEnum):
     """Diagnostics levels, numbered as diagnostic_msgs/DiagnosticStatus."""
 
@@ -68,6 +76,14 @@ class Level(enum.IntEnum):
     WARN = 1
     ERROR = 2
     STALE = 3
+
+
+@dataclass(frozen=True)
+class Escalation:
+    """An inline rebuild's answer that the reduced model is not to be trusted for this
+    configuration (``reason``): the full model answers, on the worker."""
+
+    reason: str
 
 
 @dataclass(frozen=True)
@@ -145,7 +161,9 @@ class Job:
     inline : bool
         Cheap enough for the thread that answers thrust: a rebuild the engine answers with
         the reduced model (not the full one, which a payload beyond the reduced model's
-        checked range also gets).
+        checked range also gets). Where a damped answer of the reduced model fails its
+        check, the inline rebuild answers with an ``Escalation`` and the full model is
+        built on the worker.
     """
 
     kind: str
@@ -160,8 +178,11 @@ class Job:
         """The engine's answer, or a Failure with the reason; never raises."""
         try:
             if self.kind == 'rebuild':
-                return assess(self.vehicle, self.settings, windows=False)
+                # Inline, the full model's search would hold up the thread answering thrust.
+                return assess(self.vehicle, self.settings, windows=False, full=not self.inline)
             return DEFERRED[self.kind](self)
+        except UntrustedReduction as why:
+            return Escalation(str(why))
         except Exception as error:  # noqa: B902 - the engine's failure becomes a value
             return Failure.of(JOB_NAMES.get(self.kind, self.kind), error)
 
@@ -316,7 +337,7 @@ class MonitorCore:
         a, settings = self.assessment, self.settings
         if (a is not None and self.rebuild_failure is None and self._reduced_rebuild()
                 and a.model.kind == 'reduced' and a.model.elements == settings.elements
-                and a.model.modes == trusted_modes(settings)):
+                and a.model.modes in _reduced_modes(settings)):
             return a
         return None
 
@@ -495,6 +516,10 @@ class MonitorCore:
             self.rebuild_running = False
             if isinstance(result, Failure):
                 self.rebuild_failure = self.failed(result)
+                return True
+            if isinstance(result, Escalation):
+                # This vehicle gets the full model: the next rebuild goes to the worker.
+                self._reduced_for = (job.vehicle, False)
                 return True
             self.assessment, self.assessed_generation = result, job.generation
             self.rebuilds += 1

@@ -810,7 +810,7 @@ _REFINED_BRACKET = 2e-3
 
 
 def refine_windows(result: StabilityResult, model: StructuralModel, *,
-                   keep: int = 0) -> StabilityResult:
+                   keep: int = 0, search: bool = True) -> StabilityResult | None:
     """``result`` with its boundaries located again on ``model``, a richer model of the same
     column (more modes, or the full one).
 
@@ -819,7 +819,8 @@ def refine_windows(result: StabilityResult, model: StructuralModel, *,
     then carry over. When a bracket does not show those states (the richer model's windows
     differ), the whole search runs on ``model`` instead. The first ``keep`` boundaries (and
     the onset frequency, if the first is kept) stay as they are: a first critical load
-    already published keeps its value.
+    already published keeps its value. With ``search=False`` a bracket that does not show
+    the states gives None instead of the whole search (a check that the two models agree).
     """
     p_max, tolerance = result.p_max, result.tolerance
     sampler = _Sampler(model)
@@ -844,6 +845,8 @@ def refine_windows(result: StabilityResult, model: StructuralModel, *,
                 found = _locate(sampler, [a, b], cache, 0, tolerance)
                 break
         if found is None:
+            if not search:
+                return None
             full = stability_windows(model, p_max, resolution=result.resolution,
                                      tolerance=tolerance)
             return StabilityResult(full.critical_load, full.mode, full.frequency,

@@ -43,9 +43,10 @@ import scipy.linalg
 from scipy.sparse.linalg import ArpackNoConvergence, eigs, LinearOperator
 
 from beck_monitor import fem, model as model_module, params
-from beck_monitor.assessment import all_windows
+from beck_monitor.assessment import all_windows, first_instability
 from beck_monitor.column import Column
 from beck_monitor.model import build_model
+from beck_monitor.settings import ModelSettings
 from beck_monitor.stability import critical_load, stability_windows
 
 ELEMENTS = 40
@@ -467,6 +468,18 @@ def run(settings: Settings, quick: bool) -> None:
     damped_reduced, damped_results = time_runs(configs, settings.windows_reps,
                                                crit(MODES, DAMPING))
     damped_full, damped_full_results = time_runs(damped_full_items, 1, crit(None, DAMPING))
+    checked_models: list = []
+
+    def checked(payload):
+        # The engine's damped answer: located again on more modes, the full model where the
+        # two disagree (assessment.first_instability).
+        model, result = first_instability(make_column(vehicle, payload, DAMPING),
+                                          ModelSettings(ELEMENTS, MODES, P_MAX))
+        checked_models.append(model)
+        return result
+
+    damped_checked, _ = time_runs(configs, settings.windows_reps, checked)
+    escalated = sum(model.kind == 'full' for model in checked_models[-len(configs):])
     damped_models = prebuilt(MODES, DAMPING, configs)
     damped_search_only, _ = time_runs(
         configs, settings.windows_reps,
@@ -488,6 +501,8 @@ def run(settings: Settings, quick: bool) -> None:
         _timing_row(f'undamped, reduced r={MODES}: rebuild + search', reduced_windows),
         _timing_row(f'undamped, full N={ELEMENTS}: rebuild + search', full_windows),
         _timing_row(f'damped, reduced r={MODES}: rebuild + critical load', damped_reduced),
+        _timing_row(f'damped, the engine\'s answer (r={MODES} checked on more modes)',
+                    damped_checked),
         _timing_row(f'damped, full N={ELEMENTS}: rebuild + critical load', damped_full),
         _timing_row(f'damped, reduced r={MODES}: search only (model prebuilt)',
                     damped_search_only),
@@ -496,6 +511,8 @@ def run(settings: Settings, quick: bool) -> None:
     ]
     print('\n'.join(_table(TIMING_HEADER, rows)))
     print()
+    print(f'The damped check sent {escalated} of {len(configs)} configurations to the full '
+          f'model.')
     if damped_vs_full:
         print(f'Damped critical load, reduced vs full N={ELEMENTS} on {len(damped_vs_full)} '
               f'configurations: max error {_pct(max(damped_vs_full))} %.')

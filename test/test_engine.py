@@ -6,9 +6,10 @@ import math
 import os
 import sys
 
-from hypothesis import given, settings, strategies as st
+from hypothesis import assume, given, settings, strategies as st
 import numpy as np
 import pytest
+from scipy.interpolate import BarycentricInterpolator
 
 from beck_monitor import stability
 from beck_monitor.assessment import all_windows
@@ -361,19 +362,22 @@ def test_a_vanishing_damping_boundary_is_located_where_the_growth_rate_crosses_z
 @settings(max_examples=300, deadline=None)
 @given(st.lists(st.floats(-1e3, 1e3), min_size=3, max_size=6),
        st.floats(1e-3, 1e2), st.floats(-1e3, 1e3))
-def test_locator_polynomial_root_is_the_interpolants_real_root(coefficients, width, shift):
-    """The locator's polynomial step: the root in the bracket of the polynomial through the
-    samples, as an independent root finder puts it, or NaN without a sign change there."""
+def test_locator_polynomial_root_is_a_root_of_the_interpolant(coefficients, width, shift):
+    """The locator's polynomial step: a root in the bracket of the polynomial through the
+    samples, where an independent evaluation of that polynomial (barycentric) changes sign,
+    or NaN without a sign change there."""
     x = [shift + width * k / (len(coefficients) - 1) for k in range(len(coefficients))]
     f = np.polynomial.Polynomial(coefficients)
     values = [float(f(t)) for t in x]
     a, b = x[-2], x[-1]
     root = stability._polynomial_root(x, values, a, b)
-    interpolant = np.polynomial.Polynomial.fit(x, values, len(x) - 1)
     if not values[-2] * values[-1] < 0.0:
         assert math.isnan(root)
         return
     assert a <= root <= b
-    exact = [r.real for r in interpolant.roots() if abs(r.imag) < 1e-9 and a <= r.real <= b]
-    assert exact
-    assert min(abs(root - r) for r in exact) <= 1e-9 * max(1.0, abs(root)) + 1e-12 * (b - a)
+    interpolant = BarycentricInterpolator(x, values)
+    delta = 1e-9 * max(1.0, abs(root)) + 1e-12 * (b - a)
+    low, high = (float(interpolant(max(a, root - delta))),
+                 float(interpolant(min(b, root + delta))))
+    assume(max(abs(low), abs(high)) > 1e-9 * max(abs(v) for v in values))  # not flat
+    assert low * high <= 0.0, (root, low, high)

@@ -17,6 +17,7 @@ from hypothesis import assume, given, HealthCheck, settings, strategies as st
 import numpy as np
 import pytest
 
+from beck_monitor.assessment import first_instability, UntrustedReduction
 from beck_monitor.column import Column, PointMass, Support
 from beck_monitor.model import (build_model, trusted_model, TRUSTED_MASS_RATIO,
                                 TRUSTED_ROTARY_RATIO)
@@ -155,3 +156,53 @@ def test_reduced_model_inside_its_range_is_within_a_tenth_of_a_percent(column):
 def test_beyond_the_range_the_full_model_answers_within_a_tenth_of_a_percent(column):
     assert trusted_model(column).kind == 'full'
     _check_against_exact(column)
+
+
+def _damped(columns: st.SearchStrategy[Column]) -> st.SearchStrategy[Column]:
+    """The same columns with internal damping up to 1e-2 and external damping up to 2."""
+    return st.builds(lambda c, gamma, c_ext: Column(
+        kappa=c.kappa, internal_damping=gamma, external_damping=c_ext, masses=c.masses,
+        supports=c.supports), columns, _log(1e-4, 1e-2), st.one_of(st.just(0.0), _log(1e-2, 2.0)))
+
+
+@settings(max_examples=40, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(_damped(_columns(TRUSTED_MASS_RATIO, TRUSTED_ROTARY_RATIO)))
+def test_damped_answer_inside_the_range_is_within_a_tenth_of_a_percent(column):
+    """Damped, the reduced model's first critical load converges more slowly with the modes
+    (16 modes were up to 0.4 % off on such columns): the engine's answer, checked against
+    more modes or given by the full model, is within 0.1 % of the full model, and of the
+    exact column's axis crossing where the exact solver converges from it."""
+    model, result = first_instability(column)
+    reference = critical_load(build_model(column, 40, None), 150.0)
+    if reference.critical_load is None:
+        assert result.critical_load is None
+        return
+    assert result.mode is reference.mode, column
+    assert result.critical_load == pytest.approx(reference.critical_load, rel=1e-3), (
+        model.kind, model.modes, column)
+    if result.mode is State.FLUTTER:
+        try:
+            exact, _ = ec.axis_crossing(column, result.critical_load, result.frequency)
+        except RuntimeError:  # near-vanishing damping: the crossing is nearly tangent
+            return
+        assert result.critical_load == pytest.approx(exact, rel=1e-3), (model.kind, column)
+
+
+def test_a_damped_reduced_answer_that_moves_with_more_modes_gives_way_to_the_full_model():
+    """A stiff foundation and internal damping 0.009: 16 modes put the flutter boundary 0.42 %
+    low, 24 modes 0.30 %; the check sees them disagree and the full model answers, saying
+    why; inline (``full=False``) the disagreement is raised for the caller to move the
+    work."""
+    column = Column(kappa=19492.6, internal_damping=0.00945,
+                    masses=(PointMass(0.9812, 0.0593), PointMass(0.0654, 0.0203)))
+    model, result = first_instability(column)
+    assert model.kind == 'full' and 'moved 0.12 % from 16 to 24 modes' in model.note
+    full = critical_load(build_model(column, 80, None), 150.0)
+    assert result.critical_load == pytest.approx(full.critical_load, rel=1e-5)
+    with pytest.raises(UntrustedReduction, match='from 16 to 24 modes'):
+        first_instability(column, full=False)
+    # Beck's column with internal damping 0.01: the two agree, the richer model answers.
+    model, result = first_instability(Column(internal_damping=0.01))
+    assert (model.kind, model.modes) == ('reduced', 24)
+    assert result.critical_load == pytest.approx(10.97, rel=5e-3)

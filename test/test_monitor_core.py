@@ -17,9 +17,9 @@ from typing import Any
 import pytest
 
 from beck_monitor import diagnostics, params
-from beck_monitor.assessment import assess, Assessment
-from beck_monitor.monitor import (DEFERRED, Failure, Job, Level, MonitorCore, SEARCH_CAP,
-                                  ThrustLoss, UNKNOWN)
+from beck_monitor.assessment import assess, Assessment, first_instability
+from beck_monitor.monitor import (DEFERRED, Escalation, Failure, Job, Level, MonitorCore,
+                                  SEARCH_CAP, ThrustLoss, UNKNOWN)
 from beck_monitor.quantities import significant
 from beck_monitor.robust import physical_ranges_from, vehicle_worst_case, VehicleWorstCase
 from beck_monitor.stability import State
@@ -814,3 +814,42 @@ def test_the_engine_process_takes_one_blas_thread_and_leaves_the_callers_alone()
         assert {name: os.environ.get(name) for name in before} == before
     finally:
         worker.stop()
+
+
+# A stiff foundation with a little internal damping and the payload near the tail: the damped
+# first critical load of 16 modes moves by more than the agreement allowed with 24.
+ESCALATING = {'vehicle.foundation_stiffness': 1.0e6, 'vehicle.internal_damping_time': 5.0e-4,
+              'payload.position': 5.4}
+
+
+def test_a_damped_answer_failing_its_check_is_rebuilt_on_the_full_model_on_the_worker():
+    core = MonitorCore({**params.DEFAULTS, **ESCALATING})
+    job = core.rebuild_job()
+    assert job.inline
+    escalation = job.run()
+    assert isinstance(escalation, Escalation)
+    assert 'from 16 to 24 modes' in escalation.reason
+    assert core.commit(job, escalation, 0.0)
+    core.on_thrust(1.0e5, 0.0)
+    out = core.outputs(0.0)
+    assert math.isnan(out.margin) and out.state == UNKNOWN and out.situation == 'rebuilding'
+    job = core.rebuild_job()
+    assert not job.inline
+    core.commit(job, job.run(), 0.1)
+    a = core.assessment
+    assert a.model.kind == 'full' and escalation.reason in a.model.note
+    _, expected = first_instability(core.vehicle.column())
+    assert a.critical_load == pytest.approx(expected.critical_load, rel=1e-12)
+    assert core.outputs(0.1).situation == 'stable'
+    # The next payload is checked again, inline.
+    core.on_payload(0.2, mass=61.0)
+    assert core.rebuild_job().inline
+
+
+def test_a_damped_answer_passing_its_check_comes_from_the_richer_model_inline():
+    core = started({'vehicle.internal_damping_time': 5.0e-4})
+    a = core.assessment
+    assert (a.model.kind, a.model.modes) == ('reduced', 24)
+    assert a.critical_thrust == pytest.approx(
+        engine({'vehicle.internal_damping_time': 5.0e-4}, windows=False).critical_thrust,
+        rel=1e-12)
