@@ -180,12 +180,13 @@ def result_to_dict(result: 'StabilityResult') -> dict[str, Any]:
 
 def solve_case(column: Column, elements: int = 40, modes: int | None = 16,
                p_max: float = 150.0) -> dict[str, Any]:
-    """Critical load and windows of a dimensionless case as a JSON-ready dict; every boundary
-    after the first located on the full model (``assessment.all_windows``)."""
-    from beck_monitor.assessment import all_windows, model_description
-    from beck_monitor.model import trusted_model
+    """Critical load and windows of a dimensionless case as a JSON-ready dict, on the model
+    the engine answers with (``assessment.first_instability``: a damped reduced answer is
+    checked against more modes); every boundary after the first located on the full model
+    (``assessment.all_windows``)."""
+    from beck_monitor.assessment import all_windows, first_instability, model_description
 
-    model = trusted_model(column, ModelSettings(elements, modes, p_max))
+    model, _ = first_instability(column, ModelSettings(elements, modes, p_max))
     answer = result_to_dict(all_windows(model, p_max))
     answer['model'] = model_description(model)
     return answer
