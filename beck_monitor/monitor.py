@@ -12,10 +12,12 @@ a ``Job`` carrying the generation it was made for; ``commit`` takes its result o
 generation is still current, so a slow result never overwrites a newer configuration.
 
 Where the work runs. A rebuild of the reduced model is cheap and ``Job.inline`` says it may run
-on the thread that answers thrust; a rebuild of the full model and every deferred job (the
-window search, its extension beyond the searched range, the worst case over the uncertain
-parameters, the sensitivities) are for a worker. Deferred jobs are registered in ``DEFERRED``:
-one more deferred computation is one more entry and, for its outputs, one more diagnostics task.
+on the thread that answers thrust (a damped answer whose check against more modes fails comes
+back as an ``Escalation``, and the full model is built elsewhere); a rebuild of the full model
+and every deferred job (the window search, its extension beyond the searched range, the worst
+case over the uncertain parameters, the sensitivities) are for a worker. Deferred jobs are
+registered in ``DEFERRED``: one more deferred computation is one more entry and, for its
+outputs, one more diagnostics task.
 
 The worst case. The ``uncertainty.*`` parameters give intervals of parameters that are never
 known well (``robust.physical_ranges_from``); they belong to the configuration like every
