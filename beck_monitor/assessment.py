@@ -185,15 +185,17 @@ def first_instability(column: Column, settings: ModelSettings = ModelSettings(),
     """
     model = trusted_model(column, settings)
     result = critical_load(model, settings.p_max)
-    if model.modes is None or not column.damped or result.critical_load is None:
+    modes = None if model.modes is None else min(model.modes + DAMPED_CHECK_MODES,
+                                                 2 * model.elements)
+    # Nothing to check against where the reduced model holds every mode of its basis already.
+    if modes is None or modes == model.modes or not column.damped or result.critical_load is None:
         return model, result
-    modes = min(model.modes + DAMPED_CHECK_MODES, 2 * model.elements)
     richer = reduced_model(column, model.elements, modes)
     if modes != settings.modes:
         richer = replace(richer, note=f'{modes} modes instead of {settings.modes}: a damped '
                                       f'answer is checked against {DAMPED_CHECK_MODES} more '
                                       f'modes and the richer one answers')
-    checked = refine_windows(result, richer, search=False) if modes > model.modes else None
+    checked = refine_windows(result, richer, search=False)
     if checked is not None and checked.mode is result.mode:
         moved = abs(checked.critical_load - result.critical_load) / max(1.0, result.critical_load)
         if moved <= DAMPED_AGREEMENT:
@@ -204,9 +206,15 @@ def first_instability(column: Column, settings: ModelSettings = ModelSettings(),
         why = f'the damped first instability is not found near the same load with {modes} modes'
     if not full:
         raise UntrustedReduction(why)
-    exact = replace(full_model(column, model.elements),
-                    note=f'full model instead of the reduced one: {why}')
+    exact = escalated_model(column, model.elements, why)
     return exact, critical_load(exact, settings.p_max)
+
+
+def escalated_model(column: Column, elements: int, why: str) -> StructuralModel:
+    """The full model answering for ``column`` because of ``why`` (an ``UntrustedReduction``),
+    its ``note`` saying so."""
+    return replace(full_model(column, elements),
+                   note=f'full model instead of the reduced one: {why}')
 
 
 def assess(vehicle: Vehicle, settings: ModelSettings = ModelSettings(), *,

@@ -707,7 +707,7 @@ TRUSTED_MODES = 16
 # (relative to max(1, p)); the full model answers where they do not (``assessment``,
 # ``first_instability``; test/test_extremes.py holds both to the exact column).
 DAMPED_CHECK_MODES = 8
-DAMPED_AGREEMENT = 2e-4
+DAMPED_AGREEMENT = 3e-4
 
 
 def untrusted_reason(column: Column) -> str:

@@ -392,13 +392,16 @@ class StabilityMonitor(Node):
             else:
                 job = core.rebuild_job()
                 if job is not None and job.inline:
+                    start = self._now()
                     result = job.run()
                     core.commit(job, result, self._now())
                     self._committed(job, result)
-                    # At most half this thread's time for rebuilds (see the module docstring).
-                    seconds = getattr(result, 'build_seconds', 0.0)
-                    self._next_rebuild = self._now() + seconds
-                elif job is not None:
+                    # At most half this thread's time for rebuilds (see the module docstring),
+                    # whatever the rebuild answered (an Escalation costs its time too).
+                    self._next_rebuild = 2.0 * self._now() - start
+                    # An Escalation asks for the full model at once, on the worker.
+                    job = core.rebuild_job()
+                if job is not None and not job.inline:
                     self._rebuild_worker.submit(job)
         hold = self.get_parameter('monitor.diagnostics_period').value
         while (job := core.deferred_job(now, hold)) is not None:

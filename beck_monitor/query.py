@@ -20,7 +20,7 @@ them. One checker per key serves both, so a key added there is a flag and a batc
 from __future__ import annotations
 
 import argparse
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import json
 import math
 import sys
@@ -184,12 +184,28 @@ def solve_case(column: Column, elements: int = 40, modes: int | None = 16,
     the engine answers with (``assessment.first_instability``: a damped reduced answer is
     checked against more modes); every boundary after the first located on the full model
     (``assessment.all_windows``)."""
-    from beck_monitor.assessment import all_windows, first_instability, model_description
+    from beck_monitor.assessment import (all_windows, escalated_model, first_instability,
+                                         model_description, UntrustedReduction)
 
-    model, _ = first_instability(column, ModelSettings(elements, modes, p_max))
+    settings = ModelSettings(elements, modes, p_max)
+    try:
+        model, _ = first_instability(column, settings, full=False)
+    except UntrustedReduction as why:
+        _check_escalation(why, settings, column)
+        model = escalated_model(column, elements, str(why))
     answer = result_to_dict(all_windows(model, p_max))
     answer['model'] = model_description(model)
     return answer
+
+
+def _check_escalation(why: Exception, settings: ModelSettings, column: Column) -> None:
+    """A damped case the reduced model may not answer goes to the full model: refuse it if
+    the full model's search is beyond the work limit (the case was sized as reduced)."""
+    try:
+        cli.check_work(replace(settings, modes=None),
+                       len(column.masses) + len(column.supports), True)
+    except ValueError as error:
+        raise ValueError(f'{why}, so the full model would answer, and {error}') from None
 
 
 def answer_case(case: Case) -> dict[str, Any]:
@@ -231,8 +247,14 @@ def answer_physical(values: Mapping[str, Any], settings: ModelSettings,
     from beck_monitor.robust import physical_ranges_from, vehicle_worst_case
     from beck_monitor.sensitivity import sensitivities
 
+    from beck_monitor.assessment import UntrustedReduction
+
     vehicle = vehicle_from(values)
-    assessment = assess(vehicle, settings)
+    try:
+        assessment = assess(vehicle, settings, full=False)
+    except UntrustedReduction as why:
+        _check_escalation(why, settings, vehicle.column())
+        assessment = assess(vehicle, settings)
     answer = result_to_dict(assessment.result)
     physical = assessment.to_dict(thrust)
     answer.update({key: physical[key] for key in (

@@ -515,8 +515,8 @@ def _polynomial_root(x: list[float], f: list[float], a: float, b: float) -> floa
         else:
             b = t
         following = t - value / slope if slope else math.nan
-        # Converged before the bracket's safeguard: a step below the spacing of floats
-        # cannot move t inside the bracket, and halving it from there would only creep.
+        # Converged before the bracket's safeguard: a step this small may land on or just
+        # past a bracket end by rounding, and halving the bracket from there would only creep.
         if abs(following - t) <= 1e-12 * max(1.0, abs(t)):
             return min(max(following, a), b)
         if not a < following < b:

@@ -170,9 +170,9 @@ def _damped(columns: st.SearchStrategy[Column]) -> st.SearchStrategy[Column]:
 @given(_damped(_columns(TRUSTED_MASS_RATIO, TRUSTED_ROTARY_RATIO)))
 def test_damped_answer_inside_the_range_is_within_a_tenth_of_a_percent(column):
     """Damped, the reduced model's first critical load converges more slowly with the modes
-    (16 modes were up to 0.4 % off on such columns): the engine's answer, checked against
-    more modes or given by the full model, is within 0.1 % of the full model, and of the
-    exact column's axis crossing where the exact solver converges from it."""
+    (README: how far 16 modes can be off): the engine's answer, checked against more modes
+    or given by the full model, is within 0.1 % of the full model, and of the exact column's
+    axis crossing where the exact solver converges from it."""
     model, result = first_instability(column)
     reference = critical_load(build_model(column, 40, None), 150.0)
     if reference.critical_load is None:
@@ -190,10 +190,10 @@ def test_damped_answer_inside_the_range_is_within_a_tenth_of_a_percent(column):
 
 
 def test_a_damped_reduced_answer_that_moves_with_more_modes_gives_way_to_the_full_model():
-    """A stiff foundation and internal damping 0.009: 16 modes put the flutter boundary 0.42 %
-    low, 24 modes 0.30 %; the check sees them disagree and the full model answers, saying
-    why; inline (``full=False``) the disagreement is raised for the caller to move the
-    work."""
+    """A stiff foundation and internal damping 0.009: 16 and 24 modes both put the flutter
+    boundary low, by different amounts; the check sees them disagree and the full model
+    answers, saying why; inline (``full=False``) the disagreement is raised for the caller
+    to move the work."""
     column = Column(kappa=19492.6, internal_damping=0.00945,
                     masses=(PointMass(0.9812, 0.0593), PointMass(0.0654, 0.0203)))
     model, result = first_instability(column)
@@ -206,3 +206,12 @@ def test_a_damped_reduced_answer_that_moves_with_more_modes_gives_way_to_the_ful
     model, result = first_instability(Column(internal_damping=0.01))
     assert (model.kind, model.modes) == ('reduced', 24)
     assert result.critical_load == pytest.approx(10.97, rel=5e-3)
+
+
+def test_a_reduced_model_holding_every_mode_of_its_basis_answers_damped_without_a_check():
+    """Eight elements and 16 modes: no richer reduced model exists, and the answer is the
+    reduced one (not the full model for want of a check)."""
+    model, result = first_instability(Column(internal_damping=0.01),
+                                      ModelSettings(elements=8, modes=16))
+    assert (model.kind, model.modes) == ('reduced', 16)
+    assert result.critical_load == pytest.approx(10.97, rel=1e-2)

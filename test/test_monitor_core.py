@@ -404,9 +404,9 @@ def test_a_payload_beyond_the_engines_range_is_rejected_and_the_model_kept(field
 
 
 def test_parameters_beyond_the_engines_range_are_refused_before_any_search():
-    """A retardation time of 1000 s makes gamma 4606 for the default hull; from about 2e4 the
-    damped search no longer settles (a payload rebuild would stall the node), so the whole
-    range beyond the engine's limit is refused, as the tools refuse it."""
+    """A retardation time of 1000 s makes gamma 4606 for the default hull, beyond the range the
+    engine is checked on (not far beyond it the damped search no longer settles, and a
+    payload rebuild would stall the node): refused, as the tools refuse it."""
     core = started()
     refusal = core.check_parameters({'vehicle.internal_damping_time': 1000.0})
     assert refusal.reason.startswith('dimensionless internal damping gamma = 4606 (of the '

@@ -192,8 +192,13 @@ class Harness:
 
     def call_service(self) -> Trigger.Response:
         assert self.spin_until(self.client.service_is_ready)
-        future = self.client.call_async(Trigger.Request())
-        assert self.spin_until(future.done)
+        # A ready service gets the request; its answer can still go out before the way back
+        # is matched and be lost, so the request is repeated (it is only a query).
+        for _ in range(5):
+            future = self.client.call_async(Trigger.Request())
+            if self.spin_until(future.done, 2.0):
+                break
+        assert future.done(), 'no answer from ~/critical_load'
         return future.result()
 
     def report(self, complete: bool = True) -> dict[str, Any]:
@@ -833,9 +838,11 @@ def test_monitor_runs_as_a_process_and_exits_cleanly_on_sigint():
         assert run.answered(thrust)
         assert run.margins[-1] == pytest.approx(0.5, rel=REL)
         assert run.spin_until(run.client.service_is_ready, 10.0)
-        future = run.client.call_async(Trigger.Request())
-        assert run.spin_until(future.done, 10.0)
-        assert future.result().success
+        for _ in range(5):  # repeated if its answer is lost, as in Harness.call_service
+            future = run.client.call_async(Trigger.Request())
+            if run.spin_until(future.done, 2.0):
+                break
+        assert future.done() and future.result().success
         assert json.loads(future.result().message)['thrust_n'] == thrust
     finally:
         run.close()

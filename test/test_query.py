@@ -365,8 +365,13 @@ def _node_parameters(path: Path) -> dict[str, Any]:
     try:
         assert spin_until(lambda: client.services_are_ready(), 30.0), 'no parameter services'
         names = [spec.name for spec in params.PARAMETERS]
-        future = client.get_parameters(names)
-        assert spin_until(future.done, 10.0)
+        # A service being ready means the request reaches it; its answer can still go out
+        # before the way back is matched and be lost, so the request is repeated.
+        for _ in range(10):
+            future = client.get_parameters(names)
+            if spin_until(future.done, 3.0):
+                break
+        assert future.done(), 'no answer to get_parameters'
         return {name: parameter_value_to_python(value)
                 for name, value in zip(names, future.result().values)}
     finally:
@@ -513,3 +518,19 @@ def test_the_answer_names_the_model_that_gave_it(capsys):
     assert heavy['model']['kind'] == 'full' and 'mass ratio' in heavy['model']['note']
     # The heavy tip mass flutters briefly before it diverges (a complex pair at p = 20.15).
     assert [w['state'] for w in heavy['windows'][:3]] == ['stable', 'flutter', 'divergence']
+
+
+def test_a_damped_case_sent_to_the_full_model_beyond_the_work_limit_is_refused(capsys):
+    """Sized as a reduced case it passes the work limit; its damped answer moves with more
+    modes, so the full model would answer, whose search is beyond the limit: refused at
+    once, saying both."""
+    err = refusal(capsys, '--kappa', '19492.6', '--internal-damping', '0.00945',
+                  '--mass', '0.9812:0.0593', '--mass', '0.0654:0.0203', '--elements', '100')
+    assert 'from 16 to 24 modes, so the full model would answer, and case too large' in err
+    assert '(full model of 100 elements, damped' in err
+
+
+def test_a_damped_case_the_check_passes_is_answered_by_the_richer_model(capsys):
+    answer = run(capsys, '--internal-damping', '0.01', '--json')
+    assert (answer['model']['kind'], answer['model']['modes']) == ('reduced', 24)
+    assert answer['critical_load'] == pytest.approx(10.97, rel=5e-3)
