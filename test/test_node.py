@@ -664,6 +664,25 @@ def test_a_burst_of_payload_messages_is_answered_for_the_newest(monitor):
     assert int(h.values()['rebuilds']) <= 1 + bursts
 
 
+def test_a_damped_payload_failing_its_check_is_answered_by_the_full_model_from_the_worker(
+        monitor):
+    """A stiff foundation with a little internal damping: at mid-length the richer reduced
+    model answers; with the payload near the tail the check fails inline and the full model,
+    built on the worker, answers, saying why."""
+    overrides = {'vehicle.foundation_stiffness': 1.0e6, 'vehicle.internal_damping_time': 5.0e-4}
+    h = monitor(**overrides)
+    h.apply_thrust(1.0e5)
+    assert h.values()['model'] == 'reduced (24 modes, 40 elements)'
+    values = params.validate({**overrides, 'payload.position': 5.4})
+    expected = assess(params.vehicle_from(values), params.model_settings_from(values),
+                      windows=False)
+    assert expected.model.kind == 'full'
+    assert h.send('payload_position', Float64(data=5.4),
+                  lambda: h.values()['model'] == 'full (40 elements)', timeout=30.0)
+    assert 'from 16 to 24 modes' in h.values()['model_note']
+    assert h.receives('critical_thrust', expected.critical_thrust, timeout=10.0)
+
+
 def _raise(error: Exception) -> Callable[..., Any]:
     def fail(*args: Any, **kwargs: Any) -> Any:
         raise error
