@@ -205,7 +205,10 @@ def _check_escalation(why: Exception, settings: ModelSettings, column: Column) -
         cli.check_work(replace(settings, modes=None),
                        len(column.masses) + len(column.supports), True)
     except ValueError as error:
-        raise ValueError(f'{why}, so the full model would answer, and {error}') from None
+        # The limit's own advice (fewer modes among it) does not apply to the full model.
+        detail = str(error).split('; ')[0]
+        raise ValueError(f'{why}, so the full model would answer, and {detail}; lower p_max '
+                         f'or elements') from None
 
 
 def answer_case(case: Case) -> dict[str, Any]:
