@@ -178,8 +178,9 @@ def first_instability(column: Column, settings: ModelSettings = ModelSettings(),
     """The model the engine answers with for ``column`` and its first critical load.
 
     The trusted model (``model.trusted_model``); for a damped column its reduced answer is
-    located again on ``DAMPED_CHECK_MODES`` more modes, and that richer model answers if the
-    two agree, the full model (its ``note`` says why) if they do not. With ``full=False`` a
+    located again on ``DAMPED_CHECK_MODES`` more modes (an answer stable up to p_max must be
+    stable there with them too), and that richer model answers if the two agree, the full
+    model (its ``note`` says why) if they do not. With ``full=False`` a
     disagreement raises ``UntrustedReduction`` instead of building the full model (whose
     search takes far longer: a monitor runs it elsewhere).
     """
@@ -188,22 +189,29 @@ def first_instability(column: Column, settings: ModelSettings = ModelSettings(),
     modes = None if model.modes is None else min(model.modes + DAMPED_CHECK_MODES,
                                                  2 * model.elements)
     # Nothing to check against where the reduced model holds every mode of its basis already.
-    if modes is None or modes == model.modes or not column.damped or result.critical_load is None:
+    if modes is None or modes == model.modes or not column.damped:
         return model, result
     richer = reduced_model(column, model.elements, modes)
     if modes != settings.modes:
         richer = replace(richer, note=f'{modes} modes instead of {settings.modes}: a damped '
                                       f'answer is checked against {DAMPED_CHECK_MODES} more '
                                       f'modes and the richer one answers')
-    checked = refine_windows(result, richer, search=False)
+    if result.critical_load is None:
+        # Stable up to p_max: the richer model must be stable at p_max too.
+        if spectrum(richer, settings.p_max).state is State.STABLE:
+            return model, result
+        checked = None
+        why = (f'stable up to p_max with {model.modes} modes, unstable at p_max with '
+               f'{modes}')
+    else:
+        checked = refine_windows(result, richer, search=False)
+        why = f'the damped first instability is not found near the same load with {modes} modes'
     if checked is not None and checked.mode is result.mode:
         moved = abs(checked.critical_load - result.critical_load) / max(1.0, result.critical_load)
         if moved <= DAMPED_AGREEMENT:
             return richer, checked
         why = (f'the damped first critical load moved {100.0 * moved:.2g} % from '
                f'{model.modes} to {modes} modes')
-    else:
-        why = f'the damped first instability is not found near the same load with {modes} modes'
     if not full:
         raise UntrustedReduction(why)
     exact = escalated_model(column, model.elements, why)

@@ -215,3 +215,16 @@ def test_a_reduced_model_holding_every_mode_of_its_basis_answers_damped_without_
                                       ModelSettings(elements=8, modes=16))
     assert (model.kind, model.modes) == ('reduced', 16)
     assert result.critical_load == pytest.approx(10.97, rel=1e-2)
+
+
+def test_a_damped_answer_stable_up_to_p_max_is_checked_at_p_max():
+    """16 modes put this column's damped flutter boundary above 36.16, 24 modes and the full
+    model below it: with p_max = 36.16 the 16-mode answer 'stable up to p_max' is refused by
+    the richer model at p_max, and the full model answers with the instability."""
+    column = Column(internal_damping=0.01, masses=(PointMass(0.625, 1.0),),
+                    supports=(Support(0.75, 1000.0),))
+    settings = ModelSettings(p_max=36.16)
+    assert critical_load(build_model(column), 36.16).critical_load is None
+    model, result = first_instability(column, settings)
+    assert model.kind == 'full' and 'stable up to p_max with 16 modes' in model.note
+    assert result.critical_load == pytest.approx(36.1228, rel=1e-4)
