@@ -11,6 +11,7 @@ key that means the same thing.
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import os
 from pathlib import Path
@@ -21,6 +22,21 @@ from typing import Any, Callable, Sequence
 from beck_monitor.column import (  # noqa: F401  (the tools' limits, re-exported)
     check_column, MAX_COEFFICIENT, MAX_INTERNAL_DAMPING, MAX_SUPPORT_STIFFNESS)
 from beck_monitor.settings import DEFAULT_ELEMENTS, DEFAULT_MODES, DEFAULT_P_MAX, ModelSettings
+
+
+def quiet_on_broken_pipe(main: Callable[..., int]) -> Callable[..., int]:
+    """A command whose reader goes away (``query ... | head -1``) stops without a traceback,
+    with exit code 1 as Python gives for it: the rest of its output has no reader."""
+    @functools.wraps(main)
+    def run(argv: Sequence[str] | None = None) -> int:
+        try:
+            return main(argv)
+        except BrokenPipeError:
+            # Python flushes stdout once more on the way out: let that flush go nowhere.
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            return 1
+    return run
+
 
 MAX_ELEMENTS = 100
 MAX_MODES = 48

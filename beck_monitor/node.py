@@ -602,6 +602,11 @@ class StabilityMonitor(Node):
         }
         if math.isinf(out.critical_thrust):
             report['critical_thrust_n_reason'] = 'no instability up to searched_thrust_n'
+        if a.mode is None:
+            for key in ('critical_load', 'mode', 'flutter_frequency_hz'):
+                report[f'{key}_reason'] = 'no instability up to searched_thrust_n'
+        elif a.flutter_frequency_hz is None:
+            report['flutter_frequency_hz_reason'] = f'the first instability is {a.mode.value}'
         if math.isnan(out.margin):
             report['margin_reason'] = out.message
         if math.isnan(out.critical_thrust_worst):

@@ -163,17 +163,20 @@ def case_from(mapping: Any, names: Mapping[str, str] | None = None) -> Case:
 
 def result_to_dict(result: 'StabilityResult') -> dict[str, Any]:
     """The dimensionless part of the JSON answer, with the reason beside every null."""
+    from beck_monitor.stability import State
+
     answer: dict[str, Any] = {
         'critical_load': result.critical_load,
         'mode': None if result.mode is None else result.mode.value,
-        'frequency': result.frequency,
+        # The engine gives 0 for a divergence onset; the answer has no flutter frequency.
+        'frequency': result.frequency if result.mode is State.FLUTTER else None,
         'windows': [{'from': w.start, 'to': w.end, 'state': w.state.value}
                     for w in result.windows],
     }
     if result.critical_load is None:
         stable = f'stable up to p_max = {result.p_max:g}'
         answer.update(critical_load_reason=stable, mode_reason=stable, frequency_reason=stable)
-    elif result.frequency is None:
+    elif answer['frequency'] is None:
         answer['frequency_reason'] = f'the first instability is {result.mode.value}'
     return answer
 
@@ -503,6 +506,7 @@ def _print_text(answer: dict[str, Any], out: TextIO) -> None:
         out.write(f"  {g(w[key_from]):>12} .. {g(w[key_to]):>12}  {w['state']}\n")
 
 
+@cli.quiet_on_broken_pipe
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)

@@ -911,6 +911,7 @@ def _paradox_from(args: argparse.Namespace) -> tuple[np.ndarray, list[float], Mo
     return np.geomspace(low, high, count), external, settings
 
 
+@cli.quiet_on_broken_pipe
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)

@@ -354,6 +354,16 @@ def test_the_service_says_infinite_critical_thrust_with_a_reason(monitor):
     report = h.report(complete=False)
     assert report['critical_thrust_n'] is None
     assert report['critical_thrust_n_reason'] == 'no instability up to searched_thrust_n'
+    for key in ('critical_load', 'mode', 'flutter_frequency_hz'):
+        assert report[key] is None
+        assert report[f'{key}_reason'] == 'no instability up to searched_thrust_n'
+
+
+def test_the_service_says_why_a_divergence_has_no_flutter_frequency(monitor):
+    h = monitor(**{'support.rigid': True, 'support.follows_payload': False})
+    report = h.report(complete=False)
+    assert report['mode'] == 'divergence' and report['flutter_frequency_hz'] is None
+    assert report['flutter_frequency_hz_reason'] == 'the first instability is divergence'
 
 
 def test_a_service_answer_that_cannot_be_composed_is_a_failure_with_the_reason(

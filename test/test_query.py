@@ -534,3 +534,29 @@ def test_a_damped_case_the_check_passes_is_answered_by_the_richer_model(capsys):
     answer = run(capsys, '--internal-damping', '0.01', '--json')
     assert (answer['model']['kind'], answer['model']['modes']) == ('reduced', 24)
     assert answer['critical_load'] == pytest.approx(10.97, rel=5e-3)
+
+
+def test_a_divergence_first_has_no_frequency_and_says_why(capsys, tmp_path):
+    answer = run(capsys, '--support', '1:rigid', '--json')
+    assert answer['mode'] == 'divergence'
+    assert answer['frequency'] is None
+    assert answer['frequency_reason'] == 'the first instability is divergence'
+    # The same for a vehicle from a parameter file (a rigid support at mid-length).
+    text = CONFIG.read_text().replace('follows_payload: true', 'follows_payload: false')
+    path = _params_file(tmp_path, text.replace('rigid: false', 'rigid: true'))
+    answer = run(capsys, '--params', str(path), '--thrust', '1e5', '--json')
+    assert (answer['mode'], answer['frequency'], answer['flutter_frequency_hz']) == (
+        'divergence', None, None)
+    assert answer['flutter_frequency_hz_reason'] == 'the first instability is divergence'
+
+
+def test_a_reader_that_goes_away_stops_the_output_without_a_traceback(tmp_path):
+    """``query --batch - | head -c 100``: the rest of the answers have no reader."""
+    cases = tmp_path / 'cases.jsonl'
+    cases.write_text('{"kappa": 1}\n' * 3000)
+    err = tmp_path / 'err.txt'
+    script = (f'{sys.executable} -m beck_monitor.query --batch - < {cases} 2> {err} '
+              f'| head -c 100 > /dev/null; exit ${{PIPESTATUS[0]}}')
+    done = subprocess.run(['bash', '-c', script], timeout=120)
+    assert done.returncode == 1
+    assert err.read_text() == ''
