@@ -7,7 +7,7 @@ import math
 import time
 from typing import Any
 
-from beck_monitor.column import Column
+from beck_monitor.column import Column, DAMPING_FLOOR
 from beck_monitor.model import (build_model, DAMPED_AGREEMENT, DAMPED_CHECK_MODES, full_model,
                                 reduced_model, StructuralModel, trusted_model)
 from beck_monitor.settings import ModelSettings
@@ -188,8 +188,10 @@ def first_instability(column: Column, settings: ModelSettings = ModelSettings(),
     result = critical_load(model, settings.p_max)
     modes = None if model.modes is None else min(model.modes + DAMPED_CHECK_MODES,
                                                  2 * model.elements)
-    # Nothing to check against where the reduced model holds every mode of its basis already.
-    if modes is None or modes == model.modes or not column.damped:
+    # Nothing to check against where the reduced model holds every mode of its basis already,
+    # nor below the damping the search resolves, where neither model's answer moves with it.
+    if (modes is None or modes == model.modes
+            or max(column.internal_damping, column.external_damping) < DAMPING_FLOOR):
         return model, result
     richer = reduced_model(column, model.elements, modes)
     if modes != settings.modes:

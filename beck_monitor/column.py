@@ -137,6 +137,11 @@ MAX_COEFFICIENT = 1e6
 MAX_INTERNAL_DAMPING = 1e3
 # Largest finite support stiffness s = k_s L^3 / EI; stiffer than this is 'rigid'.
 MAX_SUPPORT_STIFFNESS = 1e9
+# Smallest non-zero damping (internal gamma or external): below it the damped search's
+# round-off test cannot tell a growth rate from zero, so a column there is neither undamped
+# nor resolved (its search can take very long); the small-damping limit of the worst case
+# (robust) answers for damping that vanishes.
+DAMPING_FLOOR = 1e-9
 # The same limits by the names of the parameters a worst case varies (robust.NAMES).
 RANGE_LIMITS = {'internal_damping': MAX_INTERNAL_DAMPING, 'external_damping': MAX_COEFFICIENT,
                 'kappa': MAX_COEFFICIENT, 'support_stiffness': MAX_SUPPORT_STIFFNESS,
@@ -157,3 +162,14 @@ def check_column(column: Column, source: str = '') -> None:
     for name, value, limit in checks:
         if value > limit:
             raise ValueError(f'dimensionless {name} = {value:.4g}{where} is beyond {limit:g}')
+    check_damping('internal damping gamma', column.internal_damping, where)
+    check_damping('external damping', column.external_damping, where)
+
+
+def check_damping(name: str, value: float, where: str = '') -> None:
+    """Refuse a damping above zero but below ``DAMPING_FLOOR`` (ValueError)."""
+    if 0.0 < value < DAMPING_FLOOR:
+        raise ValueError(f'dimensionless {name} = {value:.4g}{where} is below {DAMPING_FLOOR:g}, '
+                         f'where the damped search cannot tell it from zero: give 0 (or '
+                         f'a damping range from 0 for the small-damping limit) or at least '
+                         f'{DAMPING_FLOOR:g}')

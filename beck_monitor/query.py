@@ -27,7 +27,7 @@ import sys
 from typing import Any, BinaryIO, Callable, Iterator, Mapping, TextIO, TYPE_CHECKING
 
 from beck_monitor import cli
-from beck_monitor.column import Column, PointMass, RANGE_LIMITS, Support
+from beck_monitor.column import check_damping, Column, PointMass, RANGE_LIMITS, Support
 from beck_monitor.params import load_params_file, model_settings_from, SPECS, vehicle_from
 from beck_monitor.quantities import significant
 from beck_monitor.settings import ModelSettings
@@ -104,12 +104,22 @@ def _ranges(value: Any, name: str) -> dict[str, tuple[float, float]]:
     return checked
 
 
+def _damping(value: float, name: str) -> float:
+    """A damping, refused between zero and ``column.DAMPING_FLOOR``."""
+    try:
+        check_damping('damping', value)
+    except ValueError as error:
+        raise ValueError(f'{name}: {str(error).replace("dimensionless damping = ", "")}'
+                         ) from None
+    return value
+
+
 # Each checker takes the value and the name to call it by (the batch key, or the option).
 CASE_KEYS: dict[str, Callable[[Any, str], Any]] = {
     'kappa': _coefficient,
-    'internal_damping': lambda value, name: cli.number(value, name, 0.0,
-                                                       cli.MAX_INTERNAL_DAMPING),
-    'external_damping': _coefficient,
+    'internal_damping': lambda value, name: _damping(
+        cli.number(value, name, 0.0, cli.MAX_INTERNAL_DAMPING), name),
+    'external_damping': lambda value, name: _damping(_coefficient(value, name), name),
     'masses': lambda value, name: _entries(value, name, _mass),
     'supports': lambda value, name: _entries(value, name, _support),
     'elements': lambda value, name: cli.integer(value, name, 2, cli.MAX_ELEMENTS),

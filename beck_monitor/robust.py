@@ -51,7 +51,7 @@ import numpy as np
 from scipy.linalg import eig
 from scipy.optimize import brentq, minimize
 
-from beck_monitor.column import Column, RANGE_LIMITS
+from beck_monitor.column import Column, DAMPING_FLOOR, RANGE_LIMITS
 from beck_monitor.model import StructuralModel, trusted_model
 from beck_monitor.settings import ModelSettings
 from beck_monitor.stability import critical_load, State
@@ -72,7 +72,7 @@ _DAMPING = ('internal_damping', 'external_damping')
 # end; below that the small-damping limit takes over where the range starts at zero.
 DAMPING_DECADES = 4.0
 # Below this a damping is indistinguishable from zero to the damped search's round-off test.
-_DAMPING_FLOOR = 1e-9
+_DAMPING_FLOOR = DAMPING_FLOOR
 # Load step of the limit's scan of the ratios r_k; it also approaches the undamped critical
 # load geometrically, where the ratio of the merging pair varies fastest.
 _LIMIT_STEP = 2.0

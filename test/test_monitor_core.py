@@ -853,3 +853,10 @@ def test_a_damped_answer_passing_its_check_comes_from_the_richer_model_inline():
     assert a.critical_thrust == pytest.approx(
         engine({'vehicle.internal_damping_time': 5.0e-4}, windows=False).critical_thrust,
         rel=1e-12)
+
+
+def test_a_damping_too_small_to_resolve_is_refused_like_one_too_large():
+    core = started()
+    refusal = core.check_parameters({'vehicle.internal_damping_time': 1e-14})
+    assert 'is below 1e-09, where the damped search cannot tell it from zero' in refusal.reason
+    assert refusal.reason.endswith('; the current model keeps running')

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
@@ -19,7 +20,7 @@ from beck_monitor.assessment import assess
 from beck_monitor.column import Column, PointMass, Support
 from beck_monitor.model import build_model
 from beck_monitor.query import main
-from beck_monitor.stability import stability_windows
+from beck_monitor.stability import stability_windows, State
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'monitor.yaml'
 
@@ -51,7 +52,10 @@ def test_dimensionless_json_matches_the_engine(capsys):
     expected = stability_windows(build_model(column), 150.0)
     assert answer['critical_load'] == pytest.approx(expected.critical_load, rel=1e-9)
     assert answer['mode'] == expected.mode.value
-    assert answer['frequency'] == pytest.approx(expected.frequency, rel=1e-9)
+    if expected.mode is State.FLUTTER:
+        assert answer['frequency'] == pytest.approx(expected.frequency, rel=1e-9)
+    else:  # the engine's 0 for a divergence onset: no flutter frequency
+        assert answer['frequency'] is None and answer['frequency_reason']
     assert [w['state'] for w in answer['windows']] == [w.state.value for w in expected.windows]
     for got, want in zip(answer['windows'], expected.windows):
         assert (got['from'], got['to']) == pytest.approx((want.start, want.end), rel=1e-9)
@@ -560,3 +564,20 @@ def test_a_reader_that_goes_away_stops_the_output_without_a_traceback(tmp_path):
     done = subprocess.run(['bash', '-c', script], timeout=120)
     assert done.returncode == 1
     assert err.read_text() == ''
+
+
+@pytest.mark.parametrize('argv', [['--internal-damping=1e-12'], ['--external-damping=1.8e-60'],
+                                  ['--batch', '-']])
+def test_a_damping_too_small_to_resolve_is_refused(capsys, monkeypatch, argv):
+    """Between zero and 1e-9 the damped search cannot tell a growth rate from zero (and one
+    such search took 26 s): refused, with what to give instead."""
+    if argv[0] == '--batch':
+        monkeypatch.setattr(sys, 'stdin', io.TextIOWrapper(io.BytesIO(
+            b'{"internal_damping": 1e-12}\n')))
+        assert main(argv) == 0
+        answer = strict_loads(capsys.readouterr().out)
+        assert 'is below 1e-09, where the damped search cannot tell it from zero' in (
+            answer['error'])
+        return
+    err = refusal(capsys, *argv)
+    assert 'is below 1e-09, where the damped search cannot tell it from zero: give 0' in err
