@@ -186,12 +186,8 @@ def first_instability(column: Column, settings: ModelSettings = ModelSettings(),
     """
     model = trusted_model(column, settings)
     result = critical_load(model, settings.p_max)
-    modes = None if model.modes is None else min(model.modes + DAMPED_CHECK_MODES,
-                                                 2 * model.elements)
-    # Nothing to check against where the reduced model holds every mode of its basis already,
-    # nor below the damping the search resolves, where neither model's answer moves with it.
-    if (modes is None or modes == model.modes
-            or max(column.internal_damping, column.external_damping) < DAMPING_FLOOR):
+    modes = _richer_modes(model)
+    if modes is None:
         return model, result
     richer = reduced_model(column, model.elements, modes)
     if modes != settings.modes:
@@ -220,6 +216,29 @@ def first_instability(column: Column, settings: ModelSettings = ModelSettings(),
     return exact, critical_load(exact, settings.p_max)
 
 
+def _richer_modes(model: StructuralModel) -> int | None:
+    """The modes a damped answer of ``model`` is checked on; None where nothing is checked:
+    an undamped column, the full model, a reduced model holding every mode of its basis
+    already, or a damping below the one the search resolves (neither model's answer moves
+    with it)."""
+    column = model.column
+    if (model.modes is None
+            or max(column.internal_damping, column.external_damping) < DAMPING_FLOOR):
+        return None
+    modes = min(model.modes + DAMPED_CHECK_MODES, 2 * model.elements)
+    return None if modes == model.modes else modes
+
+
+def answering_model(column: Column, settings: ModelSettings = ModelSettings(), *,
+                    full: bool = True) -> StructuralModel:
+    """The model ``first_instability`` answers with, searched only where its check needs the
+    first critical load (a caller that searches every window then does not search twice)."""
+    model = trusted_model(column, settings)
+    if _richer_modes(model) is None:
+        return model
+    return first_instability(column, settings, full=full)[0]
+
+
 def escalated_model(column: Column, elements: int, why: str) -> StructuralModel:
     """The full model answering for ``column`` because of ``why`` (an ``UntrustedReduction``),
     its ``note`` saying so."""
@@ -228,15 +247,23 @@ def escalated_model(column: Column, elements: int, why: str) -> StructuralModel:
 
 
 def assess(vehicle: Vehicle, settings: ModelSettings = ModelSettings(), *,
-           windows: bool = True, full: bool = True) -> Assessment:
+           windows: bool = True, full: bool = True,
+           model: StructuralModel | None = None) -> Assessment:
     """Rebuild the model of ``vehicle`` and find its stability windows up to p_max.
 
     With ``windows=False`` the search stops at the first instability: the critical thrust,
     margin and state are the same, at a fraction of the cost (a monitor's payload update);
     ``Assessment.with_windows`` completes it later on the same model. The model is
-    ``first_instability``'s (``full`` as there).
+    ``first_instability``'s (``full`` as there), or ``model`` when the caller chose it (the
+    full model after an ``UntrustedReduction``, say).
     """
     start = time.perf_counter()
-    model, first = first_instability(vehicle.column(), settings, full=full)
-    result = all_windows(model, settings.p_max) if windows else first
+    if windows:
+        if model is None:
+            model = answering_model(vehicle.column(), settings, full=full)
+        result = all_windows(model, settings.p_max)
+    elif model is None:
+        model, result = first_instability(vehicle.column(), settings, full=full)
+    else:
+        result = critical_load(model, settings.p_max)
     return Assessment(vehicle, result, time.perf_counter() - start, model, windows)

@@ -478,16 +478,21 @@ class _Basis:
             * bare.elements
         return np.concatenate([modes, [_curvature(x, *load) for load in self.loads]])
 
+    def _pieces(self, a: float, b: float) -> list[tuple[float, float]]:
+        """[a, b] cut where a static shape or an element changes polynomial: on each piece
+        every basis function is one polynomial."""
+        cuts = {a, b} | {x for load in self.loads for x in _breaks(load) if a < x < b}
+        cuts |= {x for piece in self.bare.pieces(a, b) for x in piece}
+        cuts = sorted(cuts)
+        return list(zip(cuts, cuts[1:]))
+
     def weighted_curvature(self, xi: float, end: float) -> np.ndarray:
         """The bending energy of the second-difference shape with every basis function:
         their curvature weighted by |end - zeta| / (end - xi)^2 between xi and end, by
         Gauss points on the pieces where each curvature is one line."""
         low, high = min(xi, end), max(xi, end)
-        cuts = {low, high} | {x for load in self.loads for x in _breaks(load) if low < x < high}
-        cuts |= {x for piece in self.bare.pieces(low, high) for x in piece}
-        cuts = sorted(cuts)
         out = np.zeros(self.count + len(self.loads))
-        for lo, hi in zip(cuts, cuts[1:]):
+        for lo, hi in self._pieces(low, high):
             for t, w in _GAUSS2:
                 z = lo + (hi - lo) * t
                 out += (w * (hi - lo) * abs(end - z) / (high - low) ** 2) * self.curvatures(z)
@@ -496,11 +501,8 @@ class _Basis:
     def mean_slope(self, a: float, b: float) -> np.ndarray:
         """(f(b) - f(a)) / (b - a) for every basis function f, a < b, without the
         difference: Gauss points on the pieces where each slope is one quadratic."""
-        cuts = {a, b} | {x for load in self.loads for x in _breaks(load) if a < x < b}
-        cuts |= {x for piece in self.bare.pieces(a, b) for x in piece}
-        cuts = sorted(cuts)
         out = np.zeros(self.count + len(self.loads))
-        for lo, hi in zip(cuts, cuts[1:]):
+        for lo, hi in self._pieces(a, b):
             for t, w in _GAUSS2:
                 out += (w * (hi - lo) / (b - a)) * self.at(lo + (hi - lo) * t)[1]
         return out

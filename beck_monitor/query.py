@@ -194,15 +194,15 @@ def result_to_dict(result: 'StabilityResult') -> dict[str, Any]:
 def solve_case(column: Column, elements: int = 40, modes: int | None = 16,
                p_max: float = 150.0) -> dict[str, Any]:
     """Critical load and windows of a dimensionless case as a JSON-ready dict, on the model
-    the engine answers with (``assessment.first_instability``: a damped reduced answer is
+    the engine answers with (``assessment.answering_model``: a damped reduced answer is
     checked against more modes); every boundary after the first located on the full model
     (``assessment.all_windows``)."""
-    from beck_monitor.assessment import (all_windows, escalated_model, first_instability,
+    from beck_monitor.assessment import (all_windows, answering_model, escalated_model,
                                          model_description, UntrustedReduction)
 
     settings = ModelSettings(elements, modes, p_max)
     try:
-        model, _ = first_instability(column, settings, full=False)
+        model = answering_model(column, settings, full=False)
     except UntrustedReduction as why:
         _check_escalation(why, settings, column)
         model = escalated_model(column, elements, str(why))
@@ -263,14 +263,15 @@ def answer_physical(values: Mapping[str, Any], settings: ModelSettings,
     from beck_monitor.robust import physical_ranges_from, vehicle_worst_case
     from beck_monitor.sensitivity import sensitivities
 
-    from beck_monitor.assessment import UntrustedReduction
+    from beck_monitor.assessment import escalated_model, UntrustedReduction
 
     vehicle = vehicle_from(values)
     try:
         assessment = assess(vehicle, settings, full=False)
     except UntrustedReduction as why:
         _check_escalation(why, settings, vehicle.column())
-        assessment = assess(vehicle, settings)
+        assessment = assess(vehicle, settings, model=escalated_model(
+            vehicle.column(), settings.elements, str(why)))
     answer = result_to_dict(assessment.result)
     physical = assessment.to_dict(thrust)
     answer.update({key: physical[key] for key in (
