@@ -134,9 +134,21 @@ class StructuralModel:
         wr, wi, _, _, info = dgeev(pencil.T, compute_vl=0, compute_vr=0, overwrite_a=1)
         if info != 0:
             raise np.linalg.LinAlgError('eigenvalues did not converge')
-        scale = max(float(np.hypot(wr, wi).max()), np.finfo(float).tiny)
-        real = wr[(np.abs(wi) <= 1e-9 * scale) & (wr > 1e-12 * scale)]
-        return np.sort(1.0 / real)
+        return _real_loads(wr, wi)
+
+
+def _real_loads(wr: np.ndarray, wi: np.ndarray) -> np.ndarray:
+    """The loads 1 / mu, ascending, of the eigenvalues mu = wr + i wi of the pencil that are
+    real and positive: within 1e-9 of the axis and above 1e-12, both relative to the
+    largest |mu|."""
+    # A follower load often has no real singular load at all: every eigenvalue comes in a
+    # complex pair far from the axis, and |wr| + |wi| bounds the scale from above.
+    flat = np.abs(wi)
+    if float(flat.min()) > 1e-9 * (float(np.abs(wr).max()) + float(flat.max())):
+        return np.empty(0)
+    scale = max(float(np.hypot(wr, wi).max()), np.finfo(float).tiny)
+    real = wr[(flat <= 1e-9 * scale) & (wr > 1e-12 * scale)]
+    return np.sort(1.0 / real)
 
 
 # Gauss-Legendre points on [0, 1]: four are exact for the degree-6 product of two cubics (and

@@ -227,7 +227,12 @@ def _undamped_state(w: np.ndarray) -> int:
     if w.dtype.kind == 'c':
         magnitude = np.abs(w)
         top = float(magnitude.max())
-        if _pairs(w, magnitude, top).any():
+        # The pair test's bound lies between _PAIR sqrt(top) and _PAIR sqrt(top max(top, 1)):
+        # the largest imaginary part alone settles it unless it falls between the two.
+        widest = float(np.abs(w.imag).max())
+        if widest > _PAIR * math.sqrt(top * max(top, 1.0)):
+            return _FLUTTER
+        if widest > _PAIR * math.sqrt(top) and _pairs(w, magnitude, top).any():
             return _FLUTTER
         return _DIVERGENCE if _negative(float(w.real.min()), top) else _STABLE
     # Real and sorted: the largest magnitude is at one end.
@@ -395,7 +400,7 @@ def _dips(x: np.ndarray, y: np.ndarray, sign: np.ndarray, d01: np.ndarray,
     middle = sign[1:-1]
     # Only a parabola curving back towards the samples' own side can dip towards zero
     # (NaN compares false, so missing slots drop out here, and so does a zero slot).
-    curving = (np.sign(a) * middle > 0.0) & (sign[:-2] == middle) & (sign[2:] == middle)
+    curving = (a * middle > 0.0) & (sign[:-2] == middle) & (sign[2:] == middle)
     # Its vertex; only a vertex between the three samples can be a dip between them, and
     # the test of its depth then runs on those alone. All on whole arrays: there are few
     # samples, and every indexing step would cost more than the arithmetic it saves.

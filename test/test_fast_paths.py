@@ -13,6 +13,7 @@ import math
 import os
 import sys
 
+from hypothesis import given, settings, strategies as st
 import numpy as np
 import pytest
 from scipy.integrate import quad
@@ -301,3 +302,69 @@ def test_refined_windows_fall_back_to_the_full_search_when_the_windows_differ():
     assert [w.state for w in refined.windows] == [w.state for w in own.windows]
     assert [w.start for w in refined.windows] == pytest.approx(
         [w.start for w in own.windows], rel=1e-6)
+
+
+def _spectrum_row(seed: int, pairs: int, width: float, scale: float) -> np.ndarray:
+    """Sorted Omega^2 of one load: real values over eight decades, some conjugate pairs with
+    imaginary parts around the pair test's bound (``width`` times _PAIR sqrt(top))."""
+    rng = np.random.default_rng(seed)
+    real = np.sort(scale * 10.0 ** rng.uniform(-4.0, 4.0, 16))
+    real[0] *= rng.choice([1.0, -1e-13, -1e-11])
+    w = real.astype(complex)
+    top = float(np.abs(w).max())
+    for k in rng.choice(8, size=pairs, replace=False):
+        w[2 * k + 1] = w[2 * k]
+        bound = stability._PAIR * math.sqrt(top * max(abs(w[2 * k]), 1.0))
+        offset = width * bound * rng.uniform(0.5, 2.0)
+        w[2 * k] += 1j * offset
+        w[2 * k + 1] -= 1j * offset
+    return w[np.lexsort((w.imag, w.real))]
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(0, 3), st.sampled_from([0.0, 0.5, 1.0, 3.0, 1e3]),
+       st.sampled_from([1e-3, 1.0, 1e3, 1e6]))
+def test_one_row_state_is_the_stacked_rule(seed, pairs, width, scale):
+    """The scan's state of one row (with its shortcuts on the largest imaginary part) is the
+    rule the whole-array search applies, near the pair bound and the divergence bound too."""
+    w = _spectrum_row(seed, pairs, width, scale)
+    assert stability._undamped_state(w) == int(stability._undamped_states(w[None])[0])
+    if pairs == 0:
+        real = w.real.copy()
+        assert stability._undamped_state(real) == int(stability._undamped_states(real[None])[0])
+
+
+@pytest.mark.parametrize('seed', range(3))
+def test_singular_loads_are_the_real_eigenvalues_of_the_pencil(seed):
+    """``divergence_loads`` (with its shortcut for spectra without real values) keeps exactly
+    the real eigenvalues of the scaled pencil that its thresholds keep."""
+    rng = np.random.default_rng(300 + seed)
+    found = 0
+    for k in range(40):
+        model = build_model(_payload_column(rng) if k % 2 else _random_column(rng))
+        root = 1.0 / np.sqrt(model.stiffness.diagonal())
+        mu = np.linalg.eigvals(root[:, None] * model.load * root)
+        scale = float(np.abs(mu).max())
+        real = mu.real[(np.abs(mu.imag) <= 1e-9 * scale) & (mu.real > 1e-12 * scale)]
+        expected = np.sort(1.0 / real)
+        loads = model.divergence_loads()
+        found += loads.size > 0
+        np.testing.assert_allclose(loads, expected, rtol=1e-9)
+    assert found, 'no configuration with a real singular load was tried'
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from([0.0, 0.3, 0.9, 1.1, 3.0, 1e6]))
+def test_real_singular_loads_keep_what_the_thresholds_keep(seed, width):
+    """The pencil's eigenvalues are kept as singular loads where they lie within 1e-9 of the
+    real axis (relative to the largest), with the shortcut for spectra far from it too."""
+    rng = np.random.default_rng(seed)
+    wr = rng.uniform(-1.0, 1.0, 16) * 10.0 ** rng.uniform(-3.0, 0.0, 16)
+    scale = float(np.abs(wr).max())
+    wi = np.zeros(16)
+    wi[::2] = width * 1e-9 * scale * rng.uniform(0.9, 1.1, 8)
+    wi[1::2] = -wi[::2]
+    wr[1::2] = wr[::2]
+    magnitude = float(np.hypot(wr, wi).max())
+    expected = np.sort(1.0 / wr[(np.abs(wi) <= 1e-9 * magnitude) & (wr > 1e-12 * magnitude)])
+    np.testing.assert_array_equal(model_module._real_loads(wr, wi), expected)
