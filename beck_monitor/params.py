@@ -142,22 +142,41 @@ def validate(values: Mapping[str, Any]) -> dict[str, Any]:
     return result
 
 
+# The Vehicle's fields and the parameters that set them (support_stiffness also reads
+# support.rigid), so that a refusal from the Vehicle names the parameter a user sets.
+_VEHICLE_FIELDS = (
+    ('length', 'vehicle.length'),
+    ('bending_stiffness', 'vehicle.bending_stiffness'),
+    ('mass_per_length', 'vehicle.mass_per_length'),
+    ('foundation_stiffness', 'vehicle.foundation_stiffness'),
+    ('retardation_time', 'vehicle.internal_damping_time'),
+    ('external_damping', 'vehicle.external_damping'),
+    ('payload_mass', 'payload.mass'),
+    ('payload_position', 'payload.position'),
+    ('payload_rotary_inertia', 'payload.rotary_inertia'),
+    ('support_stiffness', 'support.stiffness'),
+    ('support_position', 'support.position'),
+    ('support_follows_payload', 'support.follows_payload'),
+)
+
+
 def vehicle_from(values: Mapping[str, Any]) -> Vehicle:
-    """The Vehicle described by a full parameter set (see ``validate``)."""
-    stiffness = math.inf if values['support.rigid'] else values['support.stiffness']
-    return Vehicle(
-        length=values['vehicle.length'],
-        bending_stiffness=values['vehicle.bending_stiffness'],
-        mass_per_length=values['vehicle.mass_per_length'],
-        foundation_stiffness=values['vehicle.foundation_stiffness'],
-        retardation_time=values['vehicle.internal_damping_time'],
-        external_damping=values['vehicle.external_damping'],
-        payload_mass=values['payload.mass'],
-        payload_position=values['payload.position'],
-        payload_rotary_inertia=values['payload.rotary_inertia'],
-        support_stiffness=stiffness,
-        support_position=values['support.position'],
-        support_follows_payload=values['support.follows_payload'])
+    """The Vehicle described by a full parameter set (see ``validate``).
+
+    Raises ValueError naming the parameter (``payload.position``, not the Vehicle's field)
+    where the values do not make a vehicle: a position off the hull.
+    """
+    fields = {field: values[name] for field, name in _VEHICLE_FIELDS}
+    if values['support.rigid']:
+        fields['support_stiffness'] = math.inf
+    try:
+        return Vehicle(**fields)
+    except ValueError as error:
+        field, _, rest = str(error).partition(' ')
+        names = dict(_VEHICLE_FIELDS)
+        if field in names:
+            raise ValueError(f'{names[field]} {rest}') from None
+        raise
 
 
 def model_settings_from(values: Mapping[str, Any]) -> ModelSettings:

@@ -92,12 +92,15 @@ def test_support_stays_put_unless_it_follows_the_payload():
     ('model.elements', 2.5, 'model.elements must be an integer'),
     ('model.modes', 1000, 'model.modes must be <='),
     ('support.rigid', 1, 'support.rigid must be true or false'),
-    ('payload.position', 7.0, 'off the hull'),
+    ('payload.position', 7.0, 'payload.position 7.0 m is off the hull'),
+    ({'support.follows_payload': False, 'support.position': 6.5},
+     None, 'support.position 6.5 m is off the hull'),
     ('colour', 1.0, "unknown parameter 'colour'"),
 ])
 def test_invalid_parameter_raises_naming_it(name, value, word):
+    values = name if isinstance(name, dict) else {name: value}
     with pytest.raises(ValueError, match=word):
-        params.validate({name: value})
+        params.validate(values)
 
 
 def test_more_modes_than_degrees_of_freedom_are_refused():

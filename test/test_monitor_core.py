@@ -334,13 +334,13 @@ def test_the_first_unknown_is_not_a_change():
 def test_two_related_bad_values_are_repaired_one_at_a_time():
     bad = {'payload.position': 9.0, 'support.follows_payload': False, 'support.position': 9.5}
     core = started(bad)
-    assert core.vehicle is None and 'payload_position 9.0 m is off the hull' in core.problem
+    assert core.vehicle is None and 'payload.position 9.0 m is off the hull' in core.problem
     assert core.check_parameters({'payload.position': 3.0}) is None
     core.apply_parameters({'payload.position': 3.0}, 1.0)
-    assert core.vehicle is None and 'support_position 9.5 m' in core.problem
+    assert core.vehicle is None and 'support.position 9.5 m' in core.problem
     refusal = core.check_parameters({'vehicle.length': -1.0})
     assert 'vehicle.length must be >= 0.001 m' in refusal.reason
-    assert 'no model is running (support_position 9.5 m is off the hull' in refusal.reason
+    assert 'no model is running (support.position 9.5 m is off the hull' in refusal.reason
     assert core.check_parameters({'support.position': 2.0}) is None
     core.apply_parameters({'support.position': 2.0}, 1.0)
     settle(core, 1.0, deferred=False)
@@ -350,7 +350,7 @@ def test_two_related_bad_values_are_repaired_one_at_a_time():
 def test_a_refusal_while_a_model_runs_says_it_keeps_running():
     core = started()
     refusal = core.check_parameters({'payload.position': 9.0})
-    assert refusal.reason == ('payload_position 9.0 m is off the hull (0 to 6.0 m); the '
+    assert refusal.reason == ('payload.position 9.0 m is off the hull (0 to 6.0 m); the '
                               'current model keeps running')
     assert core.check_parameters({'use_sim_time': True}) is None  # not ours
 
@@ -359,7 +359,7 @@ def test_support_position_is_not_checked_while_the_support_follows_the_payload()
     core = started({'support.position': 9.0})
     assert core.model_running
     refusal = core.check_parameters({'support.follows_payload': False})
-    assert 'support_position 9.0 m is off the hull' in refusal.reason
+    assert 'support.position 9.0 m is off the hull' in refusal.reason
 
 
 def test_a_payload_parameter_changes_only_its_field_of_the_effective_payload():

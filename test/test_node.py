@@ -573,7 +573,7 @@ def test_a_rejected_parameter_change_is_counted_and_says_what_keeps_running(moni
     h = monitor()
     [result] = h.monitor.set_parameters([Parameter('payload.position', value=9.0)])
     assert not result.successful
-    assert result.reason == ('rejected: payload_position 9.0 m is off the hull (0 to 6.0 m); '
+    assert result.reason == ('rejected: payload.position 9.0 m is off the hull (0 to 6.0 m); '
                              'the current model keeps running')
     assert h.spin_until(h.diagnosed(DiagnosticStatus.STALE, rejected_parameters='1',
                                     rejected_messages='0'))

@@ -164,7 +164,8 @@ def test_batch_answers_every_line_in_order_and_survives_bad_ones(tmp_path, capsy
     (['--p-max', '-5'], '--p-max'),
     (['--payload-mass', '10'], '--params'),
     (['--params', '/nonexistent.yaml'], 'cannot read'),
-    (['--params', str(CONFIG), '--payload-position', '99'], 'off the hull'),
+    (['--params', str(CONFIG), '--payload-position', '99'],
+     'payload.position 99.0 m is off the hull'),
 ])
 def test_bad_arguments_exit_2_with_one_line_naming_the_problem(argv, word, capsys):
     with pytest.raises(SystemExit) as stop:
