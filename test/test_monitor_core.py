@@ -485,25 +485,30 @@ def _finished(worker_results: list, count: int, timeout: float = 30.0) -> bool:
     return len(worker_results) >= count
 
 
-def test_a_worker_process_answers_as_the_engine_here():
+@pytest.fixture
+def worker():
+    """An engine worker of its own and the (job, result) pairs it hands back; stopped after
+    the test, whatever it did."""
     results: list = []
-    worker = EngineWorker('test worker', lambda job, result: results.append((job, result)))
-    try:
-        core = started()
-        job = core.deferred_job(HOLD, HOLD)
-        worker.submit(job)
-        assert _finished(results, 1)
-        [(done, result)] = results
-        assert done is job
-        assert result.complete
-        assert result.windows == job.run().windows
-    finally:
-        worker.stop()
+    engine_worker = EngineWorker('test worker', lambda job, result: results.append((job, result)))
+    yield engine_worker, results
+    engine_worker.stop()
 
 
-def test_a_stopped_worker_ends_its_process_in_the_middle_of_a_job():
-    results: list = []
-    worker = EngineWorker('test worker', lambda job, result: results.append(result))
+def test_a_worker_process_answers_as_the_engine_here(worker):
+    worker, results = worker
+    core = started()
+    job = core.deferred_job(HOLD, HOLD)
+    worker.submit(job)
+    assert _finished(results, 1)
+    [(done, result)] = results
+    assert done is job
+    assert result.complete
+    assert result.windows == job.run().windows
+
+
+def test_a_stopped_worker_ends_its_process_in_the_middle_of_a_job(worker):
+    worker, results = worker
     core = started({'model.modes': 0, 'model.elements': 100, 'model.p_max': 1000.0})
     job = core.rebuild_job()
     worker.submit(replace(job, kind='windows', assessment=engine(
@@ -772,22 +777,18 @@ def test_a_reduced_rebuild_raised_to_the_trusted_modes_keeps_the_last_answer_mea
     assert core.rebuild_job().inline
 
 
-def test_a_killed_engine_process_is_replaced_and_its_pipe_closed():
-    results: list = []
-    worker = EngineWorker('test worker', lambda job, result: results.append((job, result)))
-    try:
-        core = started()
-        job = core.deferred_job(HOLD, HOLD)
-        worker.submit(job)
-        assert _finished(results, 1) and results[0][1].complete
-        dead, pipe = worker._process, worker._connection
-        dead.kill()
-        dead.join(5.0)
-        worker.submit(job)
-        assert _finished(results, 2) and results[1][1].complete
-        assert worker._process is not dead and pipe.closed
-    finally:
-        worker.stop()
+def test_a_killed_engine_process_is_replaced_and_its_pipe_closed(worker):
+    worker, results = worker
+    core = started()
+    job = core.deferred_job(HOLD, HOLD)
+    worker.submit(job)
+    assert _finished(results, 1) and results[0][1].complete
+    dead, pipe = worker._process, worker._connection
+    dead.kill()
+    dead.join(5.0)
+    worker.submit(job)
+    assert _finished(results, 2) and results[1][1].complete
+    assert worker._process is not dead and pipe.closed
 
 
 class _BlasThreads(Job):
@@ -798,22 +799,18 @@ class _BlasThreads(Job):
         return [pool['num_threads'] for pool in threadpool_info() if pool['user_api'] == 'blas']
 
 
-def test_the_engine_process_takes_one_blas_thread_and_leaves_the_callers_alone():
+def test_the_engine_process_takes_one_blas_thread_and_leaves_the_callers_alone(worker):
     """Whatever BLAS threads the node's process has, its engine child uses one: the other core
     stays with the thread that answers thrust. The node's own environment is not changed."""
-    results: list = []
-    worker = EngineWorker('test worker', lambda job, result: results.append(result))
+    worker, results = worker
     before = {name: os.environ.get(name) for name in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS')}
-    try:
-        core = started()
-        job = core.rebuild_job() or core.deferred_job(HOLD, HOLD)
-        worker.submit(_BlasThreads(**{f.name: getattr(job, f.name) for f in fields(job)}))
-        assert _finished(results, 1)
-        [threads] = results
-        assert threads and set(threads) == {1}
-        assert {name: os.environ.get(name) for name in before} == before
-    finally:
-        worker.stop()
+    core = started()
+    job = core.rebuild_job() or core.deferred_job(HOLD, HOLD)
+    worker.submit(_BlasThreads(**{f.name: getattr(job, f.name) for f in fields(job)}))
+    assert _finished(results, 1)
+    [(_, threads)] = results
+    assert threads and set(threads) == {1}
+    assert {name: os.environ.get(name) for name in before} == before
 
 
 # A stiff foundation with a little internal damping and the payload near the tail: the damped
