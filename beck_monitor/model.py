@@ -144,7 +144,8 @@ def _real_loads(wr: np.ndarray, wi: np.ndarray) -> np.ndarray:
     # A follower load often has no real singular load at all: every eigenvalue comes in a
     # complex pair far from the axis, and |wr| + |wi| bounds the scale from above.
     flat = np.abs(wi)
-    if float(flat.min()) > 1e-9 * (float(np.abs(wr).max()) + float(flat.max())):
+    bound = max(float(np.abs(wr).max()) + float(flat.max()), np.finfo(float).tiny)
+    if float(flat.min()) > 1e-9 * bound:
         return np.empty(0)
     scale = max(float(np.hypot(wr, wi).max()), np.finfo(float).tiny)
     real = wr[(flat <= 1e-9 * scale) & (wr > 1e-12 * scale)]

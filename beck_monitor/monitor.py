@@ -222,6 +222,15 @@ JOB_NAMES = {'rebuild': 'model rebuild', 'windows': 'stability windows',
              'worst_case': 'worst case', 'sensitivity': 'sensitivities'}
 
 
+def _with_topic_payload(vehicle: Vehicle, fields: Mapping[str, float]) -> Vehicle:
+    """``vehicle`` with payload fields received on topics; a ValueError says what is wrong in
+    words ('payload position 6.5 m is off the hull'), not in the Vehicle's field names."""
+    try:
+        return vehicle.with_payload(**fields)
+    except ValueError as error:
+        raise ValueError(str(error).replace('_', ' ')) from None
+
+
 def _kilonewtons(thrust: float) -> str:
     return f'{thrust / 1e3:.2f} kN'
 
@@ -395,7 +404,7 @@ class MonitorCore:
         override = {field: value for field, value in self.payload_override.items()
                     if PAYLOAD_FIELDS[field] not in changed}
         if override:
-            vehicle = vehicle.with_payload(**override)
+            vehicle = _with_topic_payload(vehicle, override)
         check_column(vehicle.column(), 'of the vehicle.*, payload.* and support.* values')
         ranges = physical_ranges_from(values)
         check_physical_ranges(vehicle, ranges)
@@ -451,10 +460,7 @@ class MonitorCore:
             for field, value in fields.items():
                 params.SPECS[PAYLOAD_FIELDS[field]].check(value)
             if self.vehicle is not None:
-                try:
-                    moved = self.vehicle.with_payload(**fields)  # on the hull
-                except ValueError as error:  # Vehicle names its fields; say it in words
-                    raise ValueError(str(error).replace('_', ' ')) from None
+                moved = _with_topic_payload(self.vehicle, fields)  # on the hull
                 check_column(moved.column(), 'with this payload')
         except ValueError as error:
             self.rejected['payload'] += 1

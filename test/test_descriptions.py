@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import pytest
 
@@ -99,7 +100,7 @@ def test_support_stays_put_unless_it_follows_the_payload():
 ])
 def test_invalid_parameter_raises_naming_it(name, value, word):
     values = name if isinstance(name, dict) else {name: value}
-    with pytest.raises(ValueError, match=word):
+    with pytest.raises(ValueError, match=re.escape(word)):
         params.validate(values)
 
 

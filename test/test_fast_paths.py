@@ -368,3 +368,10 @@ def test_real_singular_loads_keep_what_the_thresholds_keep(seed, width):
     magnitude = float(np.hypot(wr, wi).max())
     expected = np.sort(1.0 / wr[(np.abs(wi) <= 1e-9 * magnitude) & (wr > 1e-12 * magnitude)])
     np.testing.assert_array_equal(model_module._real_loads(wr, wi), expected)
+
+
+def test_real_singular_loads_of_a_spectrum_below_the_smallest_normal_number():
+    """Where every |mu| is below the smallest normal float, the scale is that float and the
+    loads are kept (or not) by it, as the thresholds say."""
+    kept = model_module._real_loads(np.array([1e-308]), np.array([1.5e-317]))
+    np.testing.assert_array_equal(kept, [1e308])

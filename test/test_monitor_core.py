@@ -389,6 +389,14 @@ def test_topic_payloads_obey_the_payload_parameter_ranges(fields, complaint):
     assert core.rejected['payload'] == 1 and core.generation == generation
 
 
+def test_a_hull_too_short_for_the_payload_received_on_a_topic_is_refused_in_words():
+    core = started()
+    assert core.on_payload(0.0, position=5.5) is None
+    settle(core, 0.0, deferred=False)
+    refusal = core.check_parameters({'vehicle.length': 5.0})
+    assert refusal.reason.startswith('payload position 5.5 m is off the hull (0 to 5.0 m)')
+
+
 @pytest.mark.parametrize('fields, complaint', [
     # 1e9 kg on a 240 kg hull: a mass ratio the engine is not checked on.
     ({'mass': 1e9}, 'dimensionless mass ratio = 4.167e+06 (with this payload) is beyond 1e+06'),
