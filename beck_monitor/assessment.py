@@ -8,8 +8,9 @@ import time
 from typing import Any
 
 from beck_monitor.column import Column, DAMPING_FLOOR
-from beck_monitor.model import (build_model, DAMPED_AGREEMENT, DAMPED_CHECK_MODES, full_model,
-                                reduced_model, StructuralModel, trusted_model)
+from beck_monitor.model import (build_model, checked_modes, DAMPED_AGREEMENT,
+                                DAMPED_CHECK_MODES, full_model, reduced_model, StructuralModel,
+                                trusted_model)
 from beck_monitor.settings import ModelSettings
 from beck_monitor.stability import (critical_load, refine_windows, spectrum, StabilityResult,
                                     State, stability_windows)
@@ -184,7 +185,13 @@ def first_instability(column: Column, settings: ModelSettings = ModelSettings(),
     disagreement raises ``UntrustedReduction`` instead of building the full model (whose
     search takes far longer: a monitor runs it elsewhere).
     """
-    model = trusted_model(column, settings)
+    return _checked(trusted_model(column, settings), settings, full)
+
+
+def _checked(model: StructuralModel, settings: ModelSettings, full: bool
+             ) -> tuple[StructuralModel, StabilityResult]:
+    """``first_instability`` from the trusted model, built already."""
+    column = model.column
     result = critical_load(model, settings.p_max)
     modes = _richer_modes(model)
     if modes is None:
@@ -225,7 +232,7 @@ def _richer_modes(model: StructuralModel) -> int | None:
     if (model.modes is None
             or max(column.internal_damping, column.external_damping) < DAMPING_FLOOR):
         return None
-    modes = min(model.modes + DAMPED_CHECK_MODES, 2 * model.elements)
+    modes = checked_modes(model.modes, model.elements)
     return None if modes == model.modes else modes
 
 
@@ -236,7 +243,7 @@ def answering_model(column: Column, settings: ModelSettings = ModelSettings(), *
     model = trusted_model(column, settings)
     if _richer_modes(model) is None:
         return model
-    return first_instability(column, settings, full=full)[0]
+    return _checked(model, settings, full)[0]
 
 
 def escalated_model(column: Column, elements: int, why: str) -> StructuralModel:

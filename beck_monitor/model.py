@@ -738,6 +738,12 @@ def untrusted_reason(column: Column) -> str:
     return ''
 
 
+def checked_modes(modes: int, elements: int) -> int:
+    """Modes of the richer model a damped answer of ``modes`` modes is checked on (capped
+    at the basis' degrees of freedom)."""
+    return min(modes + DAMPED_CHECK_MODES, 2 * elements)
+
+
 def trusted_modes(settings: ModelSettings) -> int | None:
     """Modes of the reduced model ``trusted_model`` builds for ``settings`` (None: full)."""
     if settings.modes is None:

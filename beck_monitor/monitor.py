@@ -39,7 +39,7 @@ from typing import Any, Callable, Mapping
 from beck_monitor import params
 from beck_monitor.assessment import assess, Assessment, UntrustedReduction
 from beck_monitor.column import check_column
-from beck_monitor.model import DAMPED_CHECK_MODES, trusted_modes, untrusted_reason
+from beck_monitor.model import checked_modes, trusted_modes, untrusted_reason
 from beck_monitor.robust import (check_physical_ranges, physical_ranges_from, PhysicalRanges,
                                  vehicle_worst_case, VehicleWorstCase)
 from beck_monitor.sensitivity import sensitivities, Sensitivity
@@ -67,8 +67,7 @@ def _reduced_modes(settings: ModelSettings) -> tuple[int | None, int | None]:
     """The modes of a reduced model a rebuild answers with: the trusted ones, or the richer
     model a damped answer was checked on."""
     modes = trusted_modes(settings)
-    return modes, None if modes is None else min(modes + DAMPED_CHECK_MODES,
-                                                 2 * settings.elements)
+    return modes, None if modes is None else checked_modes(modes, settings.elements)
 
 
 class Level(enum.IntEnum):

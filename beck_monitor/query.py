@@ -34,6 +34,7 @@ from beck_monitor.settings import ModelSettings
 from beck_monitor.strict_json import dumps
 
 if TYPE_CHECKING:
+    from beck_monitor.model import StructuralModel
     from beck_monitor.stability import StabilityResult
 
 # The engine (numpy, scipy) is imported where a case is solved, after the arguments are
@@ -76,9 +77,6 @@ def _support(entry: Any, name: str) -> Support:
                                   cli.MAX_SUPPORT_STIFFNESS))
 
 
-# Uncertain parameters of a worst-case question (``ranges``), by their batch names, with the
-# bound each interval obeys: the same as the case key it varies.
-RANGE_BOUNDS = RANGE_LIMITS
 # What the range options are called together in messages (each is named on its own).
 FLAG_OF_RANGES = '--*-range'
 
@@ -87,17 +85,17 @@ def _ranges(value: Any, name: str) -> dict[str, tuple[float, float]]:
     """A ``ranges`` mapping {parameter: [lo, hi]}, checked; the engine reads it as it is."""
     if not isinstance(value, dict) or not value:
         raise ValueError(f'{name} must be an object of parameter: [lo, hi] (parameters: '
-                         f"{', '.join(RANGE_BOUNDS)}), got {cli.shown(value)}")
+                         f"{', '.join(RANGE_LIMITS)}), got {cli.shown(value)}")
     checked = {}
     for key, pair in value.items():
         label = (f"--{key.replace('_', '-')}-range" if name == FLAG_OF_RANGES
                  else f'{name}: {key}')
-        if key not in RANGE_BOUNDS:
+        if key not in RANGE_LIMITS:
             raise ValueError(f'{name}: unknown parameter {cli.shown(key)} (known: '
-                             f"{', '.join(RANGE_BOUNDS)})")
+                             f"{', '.join(RANGE_LIMITS)})")
         if not isinstance(pair, list) or len(pair) != 2:
             raise ValueError(f'{label} must be [lo, hi], got {cli.shown(pair)}')
-        lo, hi = (cli.number(end, label, 0.0, RANGE_BOUNDS[key]) for end in pair)
+        lo, hi = (cli.number(end, label, 0.0, RANGE_LIMITS[key]) for end in pair)
         if lo > hi:
             raise ValueError(f'{label} must have lo <= hi, got {cli.shown(pair)}')
         checked[key] = (lo, hi)
@@ -197,31 +195,32 @@ def solve_case(column: Column, elements: int = 40, modes: int | None = 16,
     the engine answers with (``assessment.answering_model``: a damped reduced answer is
     checked against more modes); every boundary after the first located on the full model
     (``assessment.all_windows``)."""
-    from beck_monitor.assessment import (all_windows, answering_model, escalated_model,
-                                         model_description, UntrustedReduction)
+    from beck_monitor.assessment import all_windows, model_description
 
-    settings = ModelSettings(elements, modes, p_max)
-    try:
-        model = answering_model(column, settings, full=False)
-    except UntrustedReduction as why:
-        _check_escalation(why, settings, column)
-        model = escalated_model(column, elements, str(why))
+    model = _answering_model(column, ModelSettings(elements, modes, p_max))
     answer = result_to_dict(all_windows(model, p_max))
     answer['model'] = model_description(model)
     return answer
 
 
-def _check_escalation(why: Exception, settings: ModelSettings, column: Column) -> None:
-    """A damped case the reduced model may not answer goes to the full model: refuse it if
-    the full model's search is beyond the work limit (the case was sized as reduced)."""
+def _answering_model(column: Column, settings: ModelSettings) -> 'StructuralModel':
+    """The model the engine answers with (``assessment.answering_model``). A damped case the
+    reduced model may not answer goes to the full model, refused if the full model's search
+    is beyond the work limit (the case was sized as reduced)."""
+    from beck_monitor.assessment import answering_model, escalated_model, UntrustedReduction
+
     try:
-        cli.check_work(replace(settings, modes=None),
-                       len(column.masses) + len(column.supports), True)
-    except ValueError as error:
-        # The limit's own advice (fewer modes among it) does not apply to the full model.
-        detail = str(error).split('; ')[0]
-        raise ValueError(f'{why}, so the full model would answer, and {detail}; lower p_max '
-                         f'or elements') from None
+        return answering_model(column, settings, full=False)
+    except UntrustedReduction as why:
+        try:
+            cli.check_work(replace(settings, modes=None),
+                           len(column.masses) + len(column.supports), True)
+        except ValueError as error:
+            # The limit's own advice (fewer modes among it) does not apply to the full model.
+            detail = str(error).split('; ')[0]
+            raise ValueError(f'{why}, so the full model would answer, and {detail}; lower '
+                             f'p_max or elements') from None
+        return escalated_model(column, settings.elements, str(why))
 
 
 def answer_case(case: Case) -> dict[str, Any]:
@@ -263,15 +262,8 @@ def answer_physical(values: Mapping[str, Any], settings: ModelSettings,
     from beck_monitor.robust import physical_ranges_from, vehicle_worst_case
     from beck_monitor.sensitivity import sensitivities
 
-    from beck_monitor.assessment import escalated_model, UntrustedReduction
-
     vehicle = vehicle_from(values)
-    try:
-        assessment = assess(vehicle, settings, full=False)
-    except UntrustedReduction as why:
-        _check_escalation(why, settings, vehicle.column())
-        assessment = assess(vehicle, settings, model=escalated_model(
-            vehicle.column(), settings.elements, str(why)))
+    assessment = assess(vehicle, settings, model=_answering_model(vehicle.column(), settings))
     answer = result_to_dict(assessment.result)
     physical = assessment.to_dict(thrust)
     answer.update({key: physical[key] for key in (
@@ -409,7 +401,7 @@ def build_parser() -> argparse.ArgumentParser:
                         type=_text_argument(_support_argument),
                         action='append', default=None, metavar='XI:STIFFNESS',
                         help=f"support k_s L^3 / EI, or 'rigid'; up to {cli.MAX_ATTACHMENTS}")
-    for key in RANGE_BOUNDS:
+    for key in RANGE_LIMITS:
         parser.add_argument(f"--{key.replace('_', '-')}-range", dest=f'range_{key}',
                             type=_text_argument(_range_argument), default=None,
                             metavar='LO:HI', help=f'uncertain {key.replace("_", " ")}: the '
@@ -436,7 +428,7 @@ def _given_case(args: argparse.Namespace) -> dict[str, Any]:
     for key in ('masses', 'supports'):
         if getattr(args, key) is not None:
             given[key] = getattr(args, key)
-    ranges = {key: getattr(args, f'range_{key}') for key in RANGE_BOUNDS
+    ranges = {key: getattr(args, f'range_{key}') for key in RANGE_LIMITS
               if getattr(args, f'range_{key}') is not None}
     if ranges:
         given['ranges'] = ranges

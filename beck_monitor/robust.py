@@ -71,8 +71,6 @@ _DAMPING = ('internal_damping', 'external_damping')
 # A damping range is scanned on a logarithmic axis down to this many decades below its upper
 # end; below that the small-damping limit takes over where the range starts at zero.
 DAMPING_DECADES = 4.0
-# Below this a damping is indistinguishable from zero to the damped search's round-off test.
-_DAMPING_FLOOR = DAMPING_FLOOR
 # Load step of the limit's scan of the ratios r_k; it also approaches the undamped critical
 # load geometrically, where the ratio of the merging pair varies fastest.
 _LIMIT_STEP = 2.0
@@ -455,7 +453,7 @@ class _Search:
                 if from_zero:
                     self.vanishing.append(name)
                     low = high * 10.0 ** -DAMPING_DECADES
-                floor = max(low, min(high, _DAMPING_FLOOR))
+                floor = max(low, min(high, DAMPING_FLOOR))
                 self.axes.append(_Axis(name, floor, high, floor < high, from_zero))
             else:
                 self.axes.append(_Axis(name, low, high, False))
