@@ -114,11 +114,9 @@ class StructuralModel:
             return np.concatenate([root, -root], axis=1)
         return np.linalg.eigvals(self.state_matrices(loads))
 
-    def divergence_loads(self) -> np.ndarray:
-        """Real loads p >= 0 where K - p L is singular (a zero eigenvalue), ascending.
-
-        Divergence can begin or end only at these loads, damped or not.
-        """
+    def singular_pencil(self) -> np.ndarray:
+        """The matrix whose eigenvalues mu give the loads p = 1 / mu where K - p L is
+        singular: K^(-1/2) L K^(-T/2)."""
         # K is positive definite, so solve the pencil (L, K) for 1/p, in coordinates where
         # K is the identity: the loads where K - p L is singular are a static property,
         # and there they do not depend on the masses that set the modal coordinates (a
@@ -126,15 +124,61 @@ class StructuralModel:
         if self.modes is None:
             factor = cholesky(self.stiffness, lower=True)
             half = solve_triangular(factor, self.load, lower=True)
-            pencil = solve_triangular(factor, half.T, lower=True).T
-        else:
-            root = 1.0 / np.sqrt(self.stiffness.diagonal())
-            pencil = root[:, None] * self.load * root
-        # The transpose has the same eigenvalues and is already in LAPACK's column order.
-        wr, wi, _, _, info = dgeev(pencil.T, compute_vl=0, compute_vr=0, overwrite_a=1)
-        if info != 0:
-            raise np.linalg.LinAlgError('eigenvalues did not converge')
-        return _real_loads(wr, wi)
+            return solve_triangular(factor, half.T, lower=True).T
+        root = 1.0 / np.sqrt(self.stiffness.diagonal())
+        return root[:, None] * self.load * root
+
+    def divergence_loads(self) -> np.ndarray:
+        """Real loads p >= 0 where K - p L is singular (a zero eigenvalue), ascending.
+
+        Divergence can begin or end only at these loads, damped or not.
+        """
+        return singular_loads(self.singular_pencil())
+
+
+def singular_loads(pencil: np.ndarray) -> np.ndarray:
+    """``StructuralModel.divergence_loads`` from its ``singular_pencil``, which may be
+    overwritten."""
+    # The transpose has the same eigenvalues and is already in LAPACK's column order.
+    wr, wi, _, _, info = dgeev(pencil.T, compute_vl=0, compute_vr=0, overwrite_a=1)
+    if info != 0:
+        raise np.linalg.LinAlgError('eigenvalues did not converge')
+    return _real_loads(wr, wi)
+
+
+# The power of the pencil behind ``singular_floor``, 2^_FLOOR_SQUARINGS: the bound falls to
+# the spectral radius as the power grows, each doubling for one more small product.
+_FLOOR_SQUARINGS = 3
+_FLOOR_POWER = 2 ** _FLOOR_SQUARINGS
+# Per degree of freedom, an upper bound of the squarings' round-off in the unit norm.
+_FLOOR_SLACK = 2.0 * _FLOOR_POWER * float(np.finfo(float).eps)
+
+
+def singular_floor(pencil: np.ndarray) -> float:
+    """A load below which K - p L is never singular, from its ``singular_pencil`` without
+    its eigenvalues: 1 / rho for a bound rho >= |mu| of every eigenvalue mu.
+
+    rho(B)^k = rho(B^k) <= ||B^k||_F for any power k (Gelfand: the bound falls to the
+    spectral radius as k grows), here k = ``_FLOOR_POWER`` by repeated squaring of B scaled
+    to unit norm. The squarings' round-off, a few n eps in that norm, is added to the
+    power's norm, which keeps the bound an upper one however nearly nilpotent B is. 0 where
+    the pencil is not finite, infinity where it is zero.
+    """
+    # Scaled by its largest entry first: no square overflows, and those that underflow are
+    # negligible against the largest, one.
+    top = float(np.abs(pencil).max())
+    if not (math.isfinite(top) and top > 0.0):
+        return math.inf if top == 0.0 else 0.0
+    power = pencil / top
+    flat = power.ravel()
+    unit = math.sqrt(flat @ flat)
+    power /= unit
+    norm = top * unit
+    for _ in range(_FLOOR_SQUARINGS):
+        power = power @ power
+    slack = _FLOOR_SLACK * pencil.shape[0]
+    flat = power.ravel()
+    return 1.0 / (norm * (math.sqrt(flat @ flat) + slack) ** (1.0 / _FLOOR_POWER))
 
 
 def _real_loads(wr: np.ndarray, wi: np.ndarray) -> np.ndarray:

@@ -38,7 +38,10 @@ sampled one load at a time from p = 0 and the scan stops at the first unstable s
 rules then run on the samples taken, refine where they doubt, and the locator finds the first
 boundary. Below the first instability every Omega^2 is positive (damped: every lambda has a
 negative real part), so no singular load lies there; a divergence first is a singular load,
-whose samples either side the grid holds.
+whose samples either side the grid holds. The exact singular loads are needed only if the
+scan gets beyond the pencil's floor (``model.singular_floor``, a bound below every singular
+load from a few small products); before it, no load can be singular, and the samples the
+exact loads would add all lie beyond it.
 
 Invariants and trade-offs: a window wider than ``resolution`` that leaves a trace on the
 samples around it (a sign change, a dip, a foreseen crossing) is found; the rules are
@@ -58,7 +61,7 @@ from typing import Callable
 import numpy as np
 from scipy.linalg.lapack import dgeev
 
-from beck_monitor.model import StructuralModel
+from beck_monitor.model import StructuralModel, singular_floor, singular_loads
 from beck_monitor.settings import DEFAULT_P_MAX
 
 DEFAULT_STEP = 2.0
@@ -674,21 +677,46 @@ def _search(model: StructuralModel, p_max: float, step: float, resolution: float
     """The window search (see the module's description); ``first_only`` stops it at the
     first boundary, sampling the grid one load at a time from p = 0."""
     sampler = _Sampler(model)
-    # The singular loads come first, even for the first instability alone: a divergence
-    # window can open and close between two stable samples and leave no trace on them (no
-    # slot changes sign), so no sample can ask for them later; only the samples either
-    # side of the exact loads show such a window.
-    divergence = [p for p in model.divergence_loads() if 0.0 < p < p_max]
+    cache: dict[float, _Sample] = {}
     # Samples this close either side of a singular load bracket the divergence boundary.
     eps = 0.25 * tolerance
-    grid = _grid(p_max, step)
-    if divergence:
-        around = {min(max(p * factor, 0.0), p_max) for p in divergence
-                  for factor in (1.0 - eps, 1.0 + eps)}
-        grid = sorted(around.union(grid))
-    loads = np.array(grid)
+    grid = list(_grid(p_max, step))
+    pencil = model.singular_pencil()
 
-    cache: dict[float, _Sample] = {}
+    def first_unstable(points: list[float], below: float = math.inf) -> int | None:
+        """The count of samples up to the first unstable one, taken one load at a time from
+        p = 0; None at the first load not ``below``."""
+        for k, load in enumerate(points):
+            if load >= below:
+                return None
+            if load not in cache:
+                state, slots, _ = sampler.one(load)
+                cache[load] = (state, slots)
+            if cache[load][0] != _STABLE:
+                return k + 1
+        return len(points)
+
+    divergence: list[float] | None = None
+    if first_only:
+        # No load below the pencil's floor is singular: up to it the grid alone is scanned,
+        # and only a scan that gets there needs the exact singular loads, whose samples all
+        # lie beyond it (so the scan goes on with the samples it has).
+        taken = first_unstable(grid, singular_floor(pencil) * (1.0 - eps))
+        if taken is not None:
+            divergence = []
+    if divergence is None:
+        # The singular loads come first for the whole search: a divergence window can open
+        # and close between two stable samples and leave no trace on them (no slot changes
+        # sign), so no sample can ask for them later; only the samples either side of the
+        # exact loads show such a window.
+        divergence = [p for p in singular_loads(pencil) if 0.0 < p < p_max]
+        if divergence:
+            around = {min(max(p * factor, 0.0), p_max) for p in divergence
+                      for factor in (1.0 - eps, 1.0 + eps)}
+            grid = sorted(around.union(grid))
+        if first_only:
+            taken = first_unstable(grid)
+    loads = np.array(grid)
 
     def evaluate(local: np.ndarray) -> list[float]:
         keys = local.tolist()
@@ -712,19 +740,9 @@ def _search(model: StructuralModel, p_max: float, step: float, resolution: float
                 count = min(_REFINE, int(math.ceil(width / resolution)))
                 pending.append(np.linspace(local[i], local[i + 1], count + 1))
 
-    if first_only:
-        # The order of work only: one load at a time up to the first unstable sample, then
-        # the rules on the samples taken.
-        taken = loads.size
-        for k, load in enumerate(grid):
-            state, slots, _ = sampler.one(load)
-            cache[load] = (state, slots)
-            if state != _STABLE:
-                taken = k + 1
-                break
-        scan(loads[:taken])
-    else:
-        scan(loads)
+    # The first instability alone changes the order of work only: the rules run on the
+    # samples taken one at a time.
+    scan(loads[:taken] if first_only else loads)
     points = sorted(cache)
 
     boundaries: list[float] = []

@@ -375,3 +375,136 @@ def test_real_singular_loads_of_a_spectrum_below_the_smallest_normal_number():
     loads are kept (or not) by it, as the thresholds say."""
     kept = model_module._real_loads(np.array([1e-308]), np.array([1.5e-317]))
     np.testing.assert_array_equal(kept, [1e308])
+
+
+def _matrix_with_spectrum(rng: np.random.Generator, mu: np.ndarray, skew: float,
+                          jordan: float) -> np.ndarray:
+    """A real matrix with eigenvalues ``mu`` (closed under conjugation, pairs side by side),
+    ``jordan`` on the superdiagonal of its first four (zero: a nilpotent block), and
+    eigenvectors whose condition grows with ``skew``."""
+    n = mu.size
+    block = np.zeros((n, n))
+    k = 0
+    while k < n:
+        if mu[k].imag == 0.0:
+            block[k, k] = mu[k].real
+            k += 1
+            continue
+        a, b = mu[k].real, mu[k].imag
+        block[k:k + 2, k:k + 2] = [[a, b], [-b, a]]
+        k += 2
+    block[:4, :4] += jordan * np.diag(np.ones(3), 1)
+    basis = np.eye(n) + skew * np.triu(rng.standard_normal((n, n)), 1)
+    return basis @ block @ np.linalg.inv(basis)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(0, 4), st.sampled_from([0.0, 0.3, 3.0, 30.0]),
+       st.sampled_from([1e-200, 1e-6, 1.0, 1e6, 1e200]), st.booleans())
+def test_singular_floor_lies_below_every_singular_load_of_its_pencil(
+        seed, pairs, skew, scale, nilpotent):
+    """1 / |mu| >= the floor for every eigenvalue mu, however far from normal the pencil
+    (and nearly nilpotent, with a Jordan block), whatever its scale."""
+    rng = np.random.default_rng(seed)
+    mu = (scale * rng.uniform(-1.0, 1.0, 12) * 10.0 ** rng.uniform(-6.0, 0.0, 12)).astype(complex)
+    if nilpotent:
+        mu[:4] = 0.0
+    for k in range(2 * nilpotent, 2 * nilpotent + pairs):
+        mu[2 * k] += 1j * scale * rng.uniform(0.0, 1.0)
+        mu[2 * k + 1] = mu[2 * k].conjugate()
+    pencil = _matrix_with_spectrum(rng, mu, skew, scale if nilpotent else 0.0)
+    radius = float(np.abs(np.linalg.eigvals(pencil)).max())
+    floor = model_module.singular_floor(pencil)
+    assert floor > 0.0
+    assert floor * radius <= 1.0 + 1e-9
+
+
+def test_singular_floor_of_a_pencil_it_cannot_bound():
+    assert model_module.singular_floor(np.zeros((3, 3))) == math.inf
+    for bad in (math.nan, math.inf):
+        pencil = np.eye(3)
+        pencil[1, 2] = bad
+        assert model_module.singular_floor(pencil) == 0.0
+
+
+@pytest.mark.parametrize('seed', range(3))
+def test_singular_floor_of_columns_lies_below_their_singular_loads(seed):
+    rng = np.random.default_rng(500 + seed)
+    tight = []
+    for k in range(30):
+        column = _payload_column(rng) if k % 2 else _random_column(rng, damped=k % 3 == 0)
+        for modes in ((16, None) if k % 5 == 0 else (16,)):
+            model = build_model(column, 40, modes)
+            pencil = model.singular_pencil()
+            radius = float(np.abs(np.linalg.eigvals(pencil)).max())
+            floor = model_module.singular_floor(pencil)
+            assert floor * radius <= 1.0 + 1e-9
+            loads = model.divergence_loads()
+            if loads.size:
+                assert floor <= loads[0] * (1.0 + 1e-12)
+            tight.append(floor * radius)
+    # A floor far below 1 / rho would leave the shortcut unused on most payloads.
+    assert np.median(tight) > 0.3
+
+
+def _without_floor(monkeypatch) -> None:
+    monkeypatch.setattr(stability, 'singular_floor', lambda pencil: 0.0)
+
+
+@pytest.mark.parametrize('seed', range(4))
+def test_first_instability_is_the_same_with_and_without_the_singular_floor(seed, monkeypatch):
+    """Where the floor rules out a singular load below the first unstable sample the exact
+    loads are not computed: the answer, the samples and their count stay what the exact
+    loads give."""
+    rng = np.random.default_rng(600 + seed)
+    models = []
+    for k in range(40):
+        column = _payload_column(rng) if k % 2 else _random_column(rng, damped=k % 4 == 0)
+        models.append(build_model(column, 40, None if k % 10 == 0 else 16))
+    models.append(build_model(FLUTTER_BEFORE_DIVERGENCE))
+    fast = [critical_load(m, p_max) for m in models for p_max in (30.0, 150.0)]
+    _without_floor(monkeypatch)
+    exact = [critical_load(m, p_max) for m in models for p_max in (30.0, 150.0)]
+    for a, b in zip(fast, exact):
+        assert a == b
+        assert a.evaluations == b.evaluations
+
+
+def test_divergence_window_between_two_stable_samples_below_a_later_flutter(monkeypatch):
+    """det(K - p L) dips below zero on 26.509-26.827 between the scan's samples at 23.7 and
+    27.6, both stable, and flutter begins at 37.35: no sample shows the window, and the
+    pencil's floor (17.7) lies below it, so the scan takes the exact singular loads."""
+    pair = 78.125 - 1e-3
+    model = model_module.StructuralModel(
+        np.diag([100.0, 200.0]), np.array([[10.0, pair / 10.0], [-10.0, -5.0]]),
+        np.zeros((2, 2)), Column(), 40, 2)
+    loads = model.divergence_loads()
+    assert loads == pytest.approx([26.5086, 26.8266], abs=1e-4)
+    assert model_module.singular_floor(model.singular_pencil()) < loads[0]
+    windows = stability_windows(model)
+    assert [w.state for w in windows.windows] == [State.STABLE, State.DIVERGENCE,
+                                                  State.STABLE, State.FLUTTER]
+    result = critical_load(model)
+    assert result.mode is State.DIVERGENCE
+    assert result.critical_load == pytest.approx(loads[0], rel=1e-9)
+    # Without the exact loads the scan would miss the window.
+    monkeypatch.setattr(stability, 'singular_loads', lambda pencil: np.empty(0))
+    assert critical_load(model).mode is State.FLUTTER
+
+
+def test_payload_path_of_the_default_vehicle_needs_no_singular_loads(monkeypatch):
+    """The floor of the default vehicle's pencils lies above their first unstable samples,
+    on a sweep of payloads like the benchmark's: the payload path solves no eigenproblem
+    for the singular loads. (A payload on the supported tip makes divergence come first:
+    that one needs them.)"""
+    from beck_monitor import params
+
+    def refuse(pencil):
+        raise AssertionError('exact singular loads computed')
+
+    monkeypatch.setattr(stability, 'singular_loads', refuse)
+    vehicle = params.vehicle_from(params.DEFAULTS)
+    for mass in (15.0, 120.0, 480.0):
+        for position in (0.6, 1.8, 3.0, 4.2, 4.8, 5.4):
+            column = vehicle.with_payload(mass=mass, position=position).column()
+            assert critical_load(build_model(column)).mode is State.FLUTTER
