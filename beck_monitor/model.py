@@ -147,7 +147,8 @@ def singular_loads(pencil: np.ndarray) -> np.ndarray:
 
 
 # The power of the pencil behind ``singular_floor``, 2^_FLOOR_SQUARINGS: the bound falls to
-# the spectral radius as the power grows, each doubling for one more small product.
+# the spectral radius as the power grows, each doubling for one more small product, but the
+# round-off added to keep it a bound weighs more against the shrinking power's norm.
 _FLOOR_SQUARINGS = 3
 _FLOOR_POWER = 2 ** _FLOOR_SQUARINGS
 # Per degree of freedom, an upper bound of the squarings' round-off in the unit norm.
