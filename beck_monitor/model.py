@@ -151,19 +151,19 @@ def singular_loads(pencil: np.ndarray) -> np.ndarray:
 # round-off added to keep it a bound weighs more against the shrinking power's norm.
 _FLOOR_SQUARINGS = 3
 _FLOOR_POWER = 2 ** _FLOOR_SQUARINGS
-# Per degree of freedom, an upper bound of the squarings' round-off in the unit norm.
-_FLOOR_SLACK = 2.0 * _FLOOR_POWER * float(np.finfo(float).eps)
+_EPS = float(np.finfo(float).eps)
 
 
 def singular_floor(pencil: np.ndarray) -> float:
     """A load below which K - p L is never singular, from its ``singular_pencil`` without
     its eigenvalues: 1 / rho for a bound rho >= |mu| of every eigenvalue mu.
 
-    rho(B)^k = rho(B^k) <= ||B^k||_F for any power k (Gelfand: the bound falls to the
-    spectral radius as k grows), here k = ``_FLOOR_POWER`` by repeated squaring of B scaled
-    to unit norm. The squarings' round-off, a few n eps in that norm, is added to the
-    power's norm, which keeps the bound an upper one however nearly nilpotent B is. 0 where
-    the pencil is not finite, infinity where it is zero.
+    rho(B)^k = rho(B^k) <= ||B^k||_F for any power k and any consistent norm (Gelfand's
+    formula makes the bound tend to the spectral radius as k grows), here k =
+    ``_FLOOR_POWER`` by repeated squaring of B scaled to unit norm. The round-off of the
+    squarings (a few n eps in that norm) and of the last norm's sum (n^2 eps at most) is
+    added to that norm, which keeps the bound an upper one however nearly nilpotent B is.
+    0 where the pencil is not finite, infinity where it is zero.
     """
     # Scaled by its largest entry first: no square overflows, and those that underflow are
     # negligible against the largest, one.
@@ -177,7 +177,8 @@ def singular_floor(pencil: np.ndarray) -> float:
     norm = top * unit
     for _ in range(_FLOOR_SQUARINGS):
         power = power @ power
-    slack = _FLOOR_SLACK * pencil.shape[0]
+    n = pencil.shape[0]
+    slack = _EPS * n * (2.0 * _FLOOR_POWER + n)
     flat = power.ravel()
     return 1.0 / (norm * (math.sqrt(flat @ flat) + slack) ** (1.0 / _FLOOR_POWER))
 
@@ -254,12 +255,15 @@ class _Modes:
 
     def locate(self, x: float) -> tuple[int, list[float]]:
         """Element holding ``x`` and the powers 0..7 of the local coordinate there."""
-        element = min(int(x * self.elements), self.elements - 1)
-        t = x * self.elements - element
-        powers = [1.0]
-        for _ in range(7):
-            powers.append(powers[-1] * t)
-        return element, powers
+        elements = self.local.shape[0]
+        element = min(int(x * elements), elements - 1)
+        t = x * elements - element
+        t2 = t * t
+        t3 = t2 * t
+        t4 = t3 * t
+        t5 = t4 * t
+        t6 = t5 * t
+        return element, [1.0, t, t2, t3, t4, t5, t6, t6 * t]
 
     def pieces(self, a: float, b: float) -> list[tuple[float, float]]:
         """[a, b] cut at the element nodes inside it."""

@@ -39,9 +39,10 @@ rules then run on the samples taken, refine where they doubt, and the locator fi
 boundary. Below the first instability every Omega^2 is positive (damped: every lambda has a
 negative real part), so no singular load lies there; a divergence first is a singular load,
 whose samples either side the grid holds. The exact singular loads are needed only if the
-scan gets beyond the pencil's floor (``model.singular_floor``, a bound below every singular
-load from a few small products); before it, no load can be singular, and the samples the
-exact loads would add all lie beyond it.
+scan gets close to the pencil's floor (``model.singular_floor``, a bound below every singular
+load from a few small products): below it no load is singular, and the samples the exact
+loads would add, a relative 0.25 ``tolerance`` either side of each, all lie beyond the point
+where the scan stops short of it.
 
 Invariants and trade-offs: a window wider than ``resolution`` that leaves a trace on the
 samples around it (a sign change, a dip, a foreseen crossing) is found; the rules are
@@ -698,17 +699,18 @@ def _search(model: StructuralModel, p_max: float, step: float, resolution: float
 
     divergence: list[float] | None = None
     if first_only:
-        # No load below the pencil's floor is singular: up to it the grid alone is scanned,
-        # and only a scan that gets there needs the exact singular loads, whose samples all
-        # lie beyond it (so the scan goes on with the samples it has).
-        taken = first_unstable(grid, singular_floor(pencil) * (1.0 - eps))
+        # No load below the pencil's floor is singular: the grid alone is scanned up to
+        # just short of it, and only a scan that gets there needs the exact singular loads.
+        # Their samples all lie beyond that point, even with the round-off of their own
+        # eigenvalues (2 eps short: far more), so the scan goes on with the samples it has.
+        taken = first_unstable(grid, singular_floor(pencil) * (1.0 - 2.0 * eps))
         if taken is not None:
             divergence = []
     if divergence is None:
-        # The singular loads come first for the whole search: a divergence window can open
-        # and close between two stable samples and leave no trace on them (no slot changes
-        # sign), so no sample can ask for them later; only the samples either side of the
-        # exact loads show such a window.
+        # The singular loads come first (for the whole search, or a first instability past
+        # the floor): a divergence window can open and close between two stable samples and
+        # leave no trace on them (no slot changes sign), so no sample can ask for them
+        # later; only the samples either side of the exact loads show such a window.
         divergence = [p for p in singular_loads(pencil) if 0.0 < p < p_max]
         if divergence:
             around = {min(max(p * factor, 0.0), p_max) for p in divergence

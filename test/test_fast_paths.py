@@ -416,7 +416,20 @@ def test_singular_floor_lies_below_every_singular_load_of_its_pencil(
     radius = float(np.abs(np.linalg.eigvals(pencil)).max())
     floor = model_module.singular_floor(pencil)
     assert floor > 0.0
-    assert floor * radius <= 1.0 + 1e-9
+    assert floor * radius <= 1.0 + 1e-12
+
+
+@pytest.mark.parametrize('size', [2, 5, 40, 200])
+@pytest.mark.parametrize('tiny', [0.0, 1e-300, 1e-60, 1e-8])
+def test_singular_floor_of_a_pencil_with_a_vanishing_spectrum(size, tiny):
+    """A shift matrix with ``tiny`` closing the cycle: all its eigenvalues have the
+    modulus tiny^(1/n) (none for tiny = 0), while its powers up to n - 1 keep unit norms.
+    The round-off added to the power's norm keeps the floor finite and below 1 / rho."""
+    pencil = np.diag(np.ones(size - 1), 1)
+    pencil[-1, 0] = tiny
+    floor = model_module.singular_floor(pencil)
+    assert 0.0 < floor < math.inf
+    assert floor * tiny ** (1.0 / size) <= 1.0 + 1e-12
 
 
 def test_singular_floor_of_a_pencil_it_cannot_bound():
@@ -438,7 +451,7 @@ def test_singular_floor_of_columns_lies_below_their_singular_loads(seed):
             pencil = model.singular_pencil()
             radius = float(np.abs(np.linalg.eigvals(pencil)).max())
             floor = model_module.singular_floor(pencil)
-            assert floor * radius <= 1.0 + 1e-9
+            assert floor * radius <= 1.0 + 1e-12
             loads = model.divergence_loads()
             if loads.size:
                 assert floor <= loads[0] * (1.0 + 1e-12)
@@ -462,12 +475,38 @@ def test_first_instability_is_the_same_with_and_without_the_singular_floor(seed,
         column = _payload_column(rng) if k % 2 else _random_column(rng, damped=k % 4 == 0)
         models.append(build_model(column, 40, None if k % 10 == 0 else 16))
     models.append(build_model(FLUTTER_BEFORE_DIVERGENCE))
-    fast = [critical_load(m, p_max) for m in models for p_max in (30.0, 150.0)]
+    fast = [critical_load(m, p_max) for m in models for p_max in (3.0, 30.0, 150.0)]
     _without_floor(monkeypatch)
-    exact = [critical_load(m, p_max) for m in models for p_max in (30.0, 150.0)]
+    exact = [critical_load(m, p_max) for m in models for p_max in (3.0, 30.0, 150.0)]
     for a, b in zip(fast, exact):
         assert a == b
         assert a.evaluations == b.evaluations
+
+
+def test_scan_stops_short_of_a_floor_that_touches_the_singular_load(monkeypatch):
+    """A floor within round-off of the singular load 30 (its pencil is normal, one real
+    eigenvalue dominant) and flutter from 28.98: with p_max chosen so that a grid sample lies
+    between 30 (1 - eps) and the floor, the scan must stop short of the floor, take the
+    exact loads and their sample 30 (1 - eps), as the exact loads alone would."""
+    eps = 0.25 * stability.DEFAULT_TOLERANCE
+    stiffness = np.array([5.0, 1.0, 1.2128])
+    pencil = np.array([[1.0 / 30.0, 0.0, 0.0], [0.0, 0.0, 1.0 / 300.0],
+                       [0.0, -1.0 / 300.0, 0.0]])
+    load = np.sqrt(stiffness)[:, None] * pencil * np.sqrt(stiffness)
+    model = model_module.StructuralModel(np.diag(stiffness), load, np.zeros((3, 3)), Column(),
+                                         40, 3)
+    singular = model.divergence_loads()[0]
+    floor = model_module.singular_floor(model.singular_pencil())
+    assert singular == pytest.approx(30.0, rel=1e-14)
+    assert singular * (1.0 - eps) < floor <= singular
+    p_max = 15.0 / 8.0 * singular * (1.0 - 0.5 * eps)
+    assert singular * (1.0 - eps) < stability._grid(p_max, stability.FIRST_STEP)[8] < floor
+    fast = critical_load(model, p_max)
+    _without_floor(monkeypatch)
+    exact = critical_load(model, p_max)
+    assert fast.mode is State.FLUTTER
+    assert fast == exact
+    assert fast.evaluations == exact.evaluations
 
 
 def test_divergence_window_between_two_stable_samples_below_a_later_flutter(monkeypatch):
