@@ -700,9 +700,10 @@ def _search(model: StructuralModel, p_max: float, step: float, resolution: float
     divergence: list[float] | None = None
     if first_only:
         # No load below the pencil's floor is singular: the grid alone is scanned up to
-        # just short of it, and only a scan that gets there needs the exact singular loads.
-        # Their samples all lie beyond that point, even with the round-off of their own
-        # eigenvalues (2 eps short: far more), so the scan goes on with the samples it has.
+        # 2 eps short of it, and only a scan that gets there needs the exact singular loads.
+        # Their samples (eps short of each) all lie beyond that point: where the floor comes
+        # close to a singular load, its eigenvalue is well conditioned and its round-off far
+        # below eps. So the scan goes on with the samples it has.
         taken = first_unstable(grid, singular_floor(pencil) * (1.0 - 2.0 * eps))
         if taken is not None:
             divergence = []
