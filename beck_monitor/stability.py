@@ -561,7 +561,9 @@ def _root(f: Callable[[float], float], loads: list[float], values: list[float],
             if b - a > 0.5 * width:
                 x = 0.5 * (a + b)
             width = b - a
-        if count and b - a <= xtol:
+        # A bracket within ``xtol`` holds its root closely enough, from the start too (two
+        # samples a hair apart): a step kept a quarter ``xtol`` inside it would leave it.
+        if b - a <= xtol:
             return x
         if count and abs(x - loads[-1]) < xtol:
             if smooth:

@@ -547,3 +547,24 @@ def test_payload_path_of_the_default_vehicle_needs_no_singular_loads(monkeypatch
         for position in (0.6, 1.8, 3.0, 4.2, 4.8, 5.4):
             column = vehicle.with_payload(mass=mass, position=position).column()
             assert critical_load(build_model(column)).mode is State.FLUTTER
+
+
+def test_locator_keeps_to_a_bracket_narrower_than_its_tolerance():
+    """With p_max chosen so that a grid sample falls on a singular load, the first boundary
+    is bracketed by that sample and the singular load's lower sample, 5e-6 apart, a quarter
+    of the tolerance: the locator answers inside the bracket without sampling again (a step
+    kept a quarter tolerance inside it would land outside, on a load sampled already, and
+    divide zero by zero)."""
+    import warnings
+    column = Column(kappa=6.599744150528453,
+                    masses=(PointMass(0.7508950742098658, 1.3831141026393077),
+                            PointMass(0.5346650469537065, 1.3787196070505137)),
+                    supports=(Support(0.9764136083952661),))
+    model = build_model(column, 40, None)
+    singular = model.divergence_loads()[0]
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        result = critical_load(model, 36.161637814176935)
+    assert result.mode is State.DIVERGENCE
+    assert result.critical_load == pytest.approx(singular, rel=stability.DEFAULT_TOLERANCE)
+    assert result.windows[0].end < result.windows[1].end
