@@ -168,8 +168,16 @@ def check_column(column: Column, source: str = '') -> None:
 
 def check_damping(name: str, value: float, where: str = '') -> None:
     """Refuse a damping above zero but below ``DAMPING_FLOOR`` (ValueError)."""
-    if 0.0 < value < DAMPING_FLOOR:
-        raise ValueError(f'dimensionless {name} = {value:.4g}{where} is below {DAMPING_FLOOR:g}, '
-                         f'where the damped search cannot tell it from zero: give 0 (or '
-                         f'a damping range from 0 for the small-damping limit) or at least '
-                         f'{DAMPING_FLOOR:g}')
+    refusal = damping_refusal(value)
+    if refusal:
+        raise ValueError(f'dimensionless {name} = {value:.4g}{where} {refusal}')
+
+
+def damping_refusal(value: float) -> str:
+    """Why a damping above zero but below ``DAMPING_FLOOR`` is refused ('' otherwise), in
+    words that follow the value."""
+    if not 0.0 < value < DAMPING_FLOOR:
+        return ''
+    return (f'is below {DAMPING_FLOOR:g}, where the damped search cannot tell it from zero: '
+            f'give 0 (or a damping range from 0 for the small-damping limit) or at least '
+            f'{DAMPING_FLOOR:g}')

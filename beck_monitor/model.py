@@ -152,6 +152,7 @@ def singular_loads(pencil: np.ndarray) -> np.ndarray:
 _FLOOR_SQUARINGS = 3
 _FLOOR_POWER = 2 ** _FLOOR_SQUARINGS
 _EPS = float(np.finfo(float).eps)
+_TINY = float(np.finfo(float).tiny)
 
 
 def singular_floor(pencil: np.ndarray) -> float:
@@ -190,10 +191,10 @@ def _real_loads(wr: np.ndarray, wi: np.ndarray) -> np.ndarray:
     # A follower load often has no real singular load at all: every eigenvalue comes in a
     # complex pair far from the axis, and |wr| + |wi| bounds the scale from above.
     flat = np.abs(wi)
-    bound = max(float(np.abs(wr).max()) + float(flat.max()), np.finfo(float).tiny)
+    bound = max(float(np.abs(wr).max()) + float(flat.max()), _TINY)
     if float(flat.min()) > 1e-9 * bound:
         return np.empty(0)
-    scale = max(float(np.hypot(wr, wi).max()), np.finfo(float).tiny)
+    scale = max(float(np.hypot(wr, wi).max()), _TINY)
     real = wr[(flat <= 1e-9 * scale) & (wr > 1e-12 * scale)]
     return np.sort(1.0 / real)
 

@@ -45,7 +45,7 @@ from beck_monitor.robust import (check_physical_ranges, physical_ranges_from, Ph
 from beck_monitor.sensitivity import sensitivities, Sensitivity
 from beck_monitor.settings import ModelSettings
 from beck_monitor.stability import State
-from beck_monitor.vehicle import Vehicle
+from beck_monitor.vehicle import FieldError, Vehicle
 
 UNKNOWN = 'unknown'
 
@@ -226,8 +226,8 @@ def _with_topic_payload(vehicle: Vehicle, fields: Mapping[str, float]) -> Vehicl
     words ('payload position 6.5 m is off the hull'), not in the Vehicle's field names."""
     try:
         return vehicle.with_payload(**fields)
-    except ValueError as error:
-        raise ValueError(str(error).replace('_', ' ')) from None
+    except FieldError as error:
+        raise ValueError(f"{error.field.replace('_', ' ')} {error.detail}") from None
 
 
 def _kilonewtons(thrust: float) -> str:

@@ -67,7 +67,7 @@ from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
 
 from beck_monitor import diagnostics, params, strict_json
-from beck_monitor.monitor import Failure, Job, Level, MonitorCore, Outputs
+from beck_monitor.monitor import Escalation, Failure, Job, Level, MonitorCore, Outputs
 from beck_monitor.robust import VehicleWorstCase
 from beck_monitor.sensitivity import Sensitivity
 from beck_monitor.worker import EngineWorker
@@ -400,7 +400,7 @@ class StabilityMonitor(Node):
                     # whatever the rebuild answered (an Escalation costs its time too).
                     self._next_rebuild = 2.0 * self._now() - start
                     # An Escalation asks for the full model at once, on the worker.
-                    job = core.rebuild_job()
+                    job = core.rebuild_job() if isinstance(result, Escalation) else None
                 if job is not None and not job.inline:
                     self._rebuild_worker.submit(job)
         hold = self.get_parameter('monitor.diagnostics_period').value

@@ -18,7 +18,7 @@ from typing import Any, Mapping
 
 from beck_monitor.settings import (DEFAULT_ELEMENTS, DEFAULT_MODES, DEFAULT_P_MAX,
                                    ModelSettings)
-from beck_monitor.vehicle import Vehicle
+from beck_monitor.vehicle import FieldError, Vehicle
 
 # ModelSettings is re-exported: a parameter set maps onto it (model_settings_from).
 __all__ = ['ModelSettings', 'PARAMETERS', 'ParameterSpec', 'SPECS', 'DEFAULTS', 'validate',
@@ -171,12 +171,8 @@ def vehicle_from(values: Mapping[str, Any]) -> Vehicle:
         fields['support_stiffness'] = math.inf
     try:
         return Vehicle(**fields)
-    except ValueError as error:
-        field, _, rest = str(error).partition(' ')
-        names = dict(_VEHICLE_FIELDS)
-        if field in names:
-            raise ValueError(f'{names[field]} {rest}') from None
-        raise
+    except FieldError as error:
+        raise ValueError(f'{dict(_VEHICLE_FIELDS)[error.field]} {error.detail}') from None
 
 
 def model_settings_from(values: Mapping[str, Any]) -> ModelSettings:

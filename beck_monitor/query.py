@@ -27,7 +27,7 @@ import sys
 from typing import Any, BinaryIO, Callable, Iterator, Mapping, TextIO, TYPE_CHECKING
 
 from beck_monitor import cli
-from beck_monitor.column import check_damping, Column, PointMass, RANGE_LIMITS, Support
+from beck_monitor.column import Column, damping_refusal, PointMass, RANGE_LIMITS, Support
 from beck_monitor.params import load_params_file, model_settings_from, SPECS, vehicle_from
 from beck_monitor.quantities import significant
 from beck_monitor.settings import ModelSettings
@@ -104,11 +104,9 @@ def _ranges(value: Any, name: str) -> dict[str, tuple[float, float]]:
 
 def _damping(value: float, name: str) -> float:
     """A damping, refused between zero and ``column.DAMPING_FLOOR``."""
-    try:
-        check_damping('damping', value)
-    except ValueError as error:
-        raise ValueError(f'{name}: {str(error).replace("dimensionless damping = ", "")}'
-                         ) from None
+    refusal = damping_refusal(value)
+    if refusal:
+        raise ValueError(f'{name}: {value:.4g} {refusal}')
     return value
 
 

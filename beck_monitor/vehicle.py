@@ -13,23 +13,33 @@ import math
 from beck_monitor.column import Column, PointMass, Support
 
 
+class FieldError(ValueError):
+    """A refused value of the Vehicle's ``field``; ``detail`` says what is wrong, in words
+    that follow the field's name (the message is both), so that a caller can name the field
+    as its user knows it."""
+
+    def __init__(self, field: str, detail: str) -> None:
+        super().__init__(f'{field} {detail}')
+        self.field, self.detail = field, detail
+
+
 def _require(name: str, value: float, *, positive: bool = False, allow_inf: bool = False) -> float:
     try:
         value = float(value)
     except (TypeError, ValueError):
-        raise ValueError(f'{name} must be a number, got {value!r}') from None
+        raise FieldError(name, f'must be a number, got {value!r}') from None
     if math.isnan(value) or (math.isinf(value) and not allow_inf):
-        raise ValueError(f'{name} must be finite, got {value!r}')
+        raise FieldError(name, f'must be finite, got {value!r}')
     if positive and not value > 0.0:
-        raise ValueError(f'{name} must be > 0, got {value!r}')
+        raise FieldError(name, f'must be > 0, got {value!r}')
     if value < 0.0:
-        raise ValueError(f'{name} must be >= 0, got {value!r}')
+        raise FieldError(name, f'must be >= 0, got {value!r}')
     return value
 
 
 def _on_hull(name: str, position: float, length: float) -> None:
     if position > length:
-        raise ValueError(f'{name} {position!r} m is off the hull (0 to {length!r} m)')
+        raise FieldError(name, f'{position!r} m is off the hull (0 to {length!r} m)')
 
 
 @dataclass(frozen=True)
