@@ -8,12 +8,25 @@ import time
 from typing import Any
 
 from beck_monitor.column import Column, DAMPING_FLOOR
-from beck_monitor.model import (build_model, checked_modes, DAMPED_AGREEMENT,
-                                DAMPED_CHECK_MODES, full_model, reduced_model, StructuralModel,
-                                trusted_model)
+from beck_monitor.model import (
+    build_model,
+    checked_modes,
+    DAMPED_AGREEMENT,
+    DAMPED_CHECK_MODES,
+    full_model,
+    reduced_model,
+    StructuralModel,
+    trusted_model,
+)
 from beck_monitor.settings import ModelSettings
-from beck_monitor.stability import (critical_load, refine_windows, spectrum, StabilityResult,
-                                    State, stability_windows)
+from beck_monitor.stability import (
+    critical_load,
+    refine_windows,
+    spectrum,
+    stability_windows,
+    StabilityResult,
+    State,
+)
 from beck_monitor.vehicle import Vehicle
 
 
@@ -51,15 +64,19 @@ class Assessment:
     model: StructuralModel
     complete: bool = True
 
-    def with_windows(self) -> 'Assessment':
+    def with_windows(self) -> Assessment:
         """This assessment with every window up to p_max: the search on the same model, the
         boundaries after the first located again on the full model (``all_windows``)."""
         if self.complete:
             return self
         start = time.perf_counter()
         result = all_windows(self.model, self.result.p_max)
-        return replace(self, result=result, complete=True,
-                       build_seconds=self.build_seconds + time.perf_counter() - start)
+        return replace(
+            self,
+            result=result,
+            complete=True,
+            build_seconds=self.build_seconds + time.perf_counter() - start,
+        )
 
     @property
     def critical_load(self) -> float | None:
@@ -88,8 +105,9 @@ class Assessment:
     def windows(self) -> tuple[ThrustWindow, ...]:
         """Windows in newtons; up to the first instability only unless ``complete``."""
         to_n = self.vehicle.load_to_thrust
-        return tuple(ThrustWindow(to_n(w.start), to_n(w.end), w.state)
-                     for w in self.result.windows)
+        return tuple(
+            ThrustWindow(to_n(w.start), to_n(w.end), w.state) for w in self.result.windows
+        )
 
     def state_at(self, thrust: float) -> State:
         """State at ``thrust`` (N); tension is stable.
@@ -137,10 +155,14 @@ class Assessment:
             'margin': self.margin(thrust),
             'state': self.state_at(thrust).value if self.covers(thrust) else 'unknown',
             'thrust_n': thrust,
-            'payload': {'mass_kg': v.payload_mass, 'position_m': v.payload_position,
-                        'rotary_inertia_kg_m2': v.payload_rotary_inertia},
-            'windows': [{'from_n': w.start, 'to_n': w.end, 'state': w.state.value}
-                        for w in self.windows],
+            'payload': {
+                'mass_kg': v.payload_mass,
+                'position_m': v.payload_position,
+                'rotary_inertia_kg_m2': v.payload_rotary_inertia,
+            },
+            'windows': [
+                {'from_n': w.start, 'to_n': w.end, 'state': w.state.value} for w in self.windows
+            ],
             'model': model_description(self.model),
         }
 
@@ -148,8 +170,12 @@ class Assessment:
 def model_description(model: StructuralModel) -> dict[str, Any]:
     """Which model answered: ``kind`` (reduced or full), modes, elements and a ``note`` saying
     why it is not the one asked for (empty when it is)."""
-    return {'kind': model.kind, 'modes': model.modes, 'elements': model.elements,
-            'note': model.note}
+    return {
+        'kind': model.kind,
+        'modes': model.modes,
+        'elements': model.elements,
+        'note': model.note,
+    }
 
 
 def all_windows(model: StructuralModel, p_max: float) -> StabilityResult:
@@ -174,8 +200,9 @@ class UntrustedReduction(Exception):
     the full model must answer (the message says how far it moved)."""
 
 
-def first_instability(column: Column, settings: ModelSettings = ModelSettings(), *,
-                      full: bool = True) -> tuple[StructuralModel, StabilityResult]:
+def first_instability(
+    column: Column, settings: ModelSettings = ModelSettings(), *, full: bool = True
+) -> tuple[StructuralModel, StabilityResult]:
     """The model the engine answers with for ``column`` and its first critical load.
 
     The trusted model (``model.trusted_model``); for a damped column its reduced answer is
@@ -188,8 +215,9 @@ def first_instability(column: Column, settings: ModelSettings = ModelSettings(),
     return _checked(trusted_model(column, settings), settings, full)
 
 
-def _checked(model: StructuralModel, settings: ModelSettings, full: bool
-             ) -> tuple[StructuralModel, StabilityResult]:
+def _checked(
+    model: StructuralModel, settings: ModelSettings, full: bool
+) -> tuple[StructuralModel, StabilityResult]:
     """``first_instability`` from the trusted model, built already."""
     column = model.column
     result = critical_load(model, settings.p_max)
@@ -198,16 +226,18 @@ def _checked(model: StructuralModel, settings: ModelSettings, full: bool
         return model, result
     richer = reduced_model(column, model.elements, modes)
     if modes != settings.modes:
-        richer = replace(richer, note=f'{modes} modes instead of {settings.modes}: a damped '
-                                      f'answer is checked against {DAMPED_CHECK_MODES} more '
-                                      f'modes and the richer one answers')
+        richer = replace(
+            richer,
+            note=f'{modes} modes instead of {settings.modes}: a damped '
+            f'answer is checked against {DAMPED_CHECK_MODES} more '
+            f'modes and the richer one answers',
+        )
     if result.critical_load is None:
         # Stable up to p_max: the richer model must be stable at p_max too.
         if spectrum(richer, settings.p_max).state is State.STABLE:
             return model, result
         checked = None
-        why = (f'stable up to p_max with {model.modes} modes, unstable at p_max with '
-               f'{modes}')
+        why = f'stable up to p_max with {model.modes} modes, unstable at p_max with {modes}'
     else:
         checked = refine_windows(result, richer, search=False)
         why = f'the damped first instability is not found near the same load with {modes} modes'
@@ -215,8 +245,10 @@ def _checked(model: StructuralModel, settings: ModelSettings, full: bool
         moved = abs(checked.critical_load - result.critical_load) / max(1.0, result.critical_load)
         if moved <= DAMPED_AGREEMENT:
             return richer, checked
-        why = (f'the damped first critical load moved {100.0 * moved:.2g} % from '
-               f'{model.modes} to {modes} modes')
+        why = (
+            f'the damped first critical load moved {100.0 * moved:.2g} % from '
+            f'{model.modes} to {modes} modes'
+        )
     if not full:
         raise UntrustedReduction(why)
     exact = escalated_model(column, model.elements, why)
@@ -229,15 +261,18 @@ def _richer_modes(model: StructuralModel) -> int | None:
     already, or a damping below the one the search resolves (neither model's answer moves
     with it)."""
     column = model.column
-    if (model.modes is None
-            or max(column.internal_damping, column.external_damping) < DAMPING_FLOOR):
+    if (
+        model.modes is None
+        or max(column.internal_damping, column.external_damping) < DAMPING_FLOOR
+    ):
         return None
     modes = checked_modes(model.modes, model.elements)
     return None if modes == model.modes else modes
 
 
-def answering_model(column: Column, settings: ModelSettings = ModelSettings(), *,
-                    full: bool = True) -> StructuralModel:
+def answering_model(
+    column: Column, settings: ModelSettings = ModelSettings(), *, full: bool = True
+) -> StructuralModel:
     """The model ``first_instability`` answers with, searched only where its check needs the
     first critical load (a caller that searches every window then does not search twice)."""
     model = trusted_model(column, settings)
@@ -249,13 +284,19 @@ def answering_model(column: Column, settings: ModelSettings = ModelSettings(), *
 def escalated_model(column: Column, elements: int, why: str) -> StructuralModel:
     """The full model answering for ``column`` because of ``why`` (an ``UntrustedReduction``),
     its ``note`` saying so."""
-    return replace(full_model(column, elements),
-                   note=f'full model instead of the reduced one: {why}')
+    return replace(
+        full_model(column, elements), note=f'full model instead of the reduced one: {why}'
+    )
 
 
-def assess(vehicle: Vehicle, settings: ModelSettings = ModelSettings(), *,
-           windows: bool = True, full: bool = True,
-           model: StructuralModel | None = None) -> Assessment:
+def assess(
+    vehicle: Vehicle,
+    settings: ModelSettings = ModelSettings(),
+    *,
+    windows: bool = True,
+    full: bool = True,
+    model: StructuralModel | None = None,
+) -> Assessment:
     """Rebuild the model of ``vehicle`` and find its stability windows up to p_max.
 
     With ``windows=False`` the search stops at the first instability: the critical thrust,

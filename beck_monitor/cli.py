@@ -11,22 +11,27 @@ key that means the same thing.
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable, Sequence
 import functools
 import math
 import os
 from pathlib import Path
 import sys
-from typing import Any, Callable, Sequence
-
+from typing import Any
 
 from beck_monitor.column import (  # noqa: F401  (the tools' limits, re-exported)
-    check_column, MAX_COEFFICIENT, MAX_INTERNAL_DAMPING, MAX_SUPPORT_STIFFNESS)
+    check_column,
+    MAX_COEFFICIENT,
+    MAX_INTERNAL_DAMPING,
+    MAX_SUPPORT_STIFFNESS,
+)
 from beck_monitor.settings import DEFAULT_ELEMENTS, DEFAULT_MODES, DEFAULT_P_MAX, ModelSettings
 
 
 def quiet_on_broken_pipe(main: Callable[..., int]) -> Callable[..., int]:
     """A command whose reader goes away (``query ... | head -1``) stops without a traceback,
     with exit code 1 as Python gives for it: the rest of its output has no reader."""
+
     @functools.wraps(main)
     def run(argv: Sequence[str] | None = None) -> int:
         try:
@@ -35,6 +40,7 @@ def quiet_on_broken_pipe(main: Callable[..., int]) -> Callable[..., int]:
             # Python flushes stdout once more on the way out: let that flush go nowhere.
             os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
             return 1
+
     return run
 
 
@@ -85,20 +91,29 @@ class Parser(argparse.ArgumentParser):
         message = ' '.join(message.replace('\r', '\\r').replace('\n', '\\n').split())
         self.exit(2, f'{self.prog}: error: {message}\n')
 
-    def parse_args(self, args: Sequence[str] | None = None,
-                   namespace: argparse.Namespace | None = None) -> argparse.Namespace:
+    def parse_args(
+        self, args: Sequence[str] | None = None, namespace: argparse.Namespace | None = None
+    ) -> argparse.Namespace:
         argv = list(sys.argv[1:] if args is None else args)
         return super().parse_args(self._join_negative_values(argv), namespace)
 
     def _join_negative_values(self, argv: list[str]) -> list[str]:
-        takes_one = {option for action in self._actions if action.nargs is None
-                     and action.option_strings for option in action.option_strings}
+        takes_one = {
+            option
+            for action in self._actions
+            if action.nargs is None and action.option_strings
+            for option in action.option_strings
+        }
         out: list[str] = []
         i = 0
         while i < len(argv):
             token = argv[i]
-            if (token in takes_one and i + 1 < len(argv) and argv[i + 1].startswith('-')
-                    and _is_number(argv[i + 1])):
+            if (
+                token in takes_one
+                and i + 1 < len(argv)
+                and argv[i + 1].startswith('-')
+                and _is_number(argv[i + 1])
+            ):
                 out.append(f'{token}={argv[i + 1]}')
                 i += 2
                 continue
@@ -117,6 +132,7 @@ def _is_number(text: str) -> bool:
 
 # -- values: one check for a command-line text and for a JSON value -------------------------
 
+
 def literal(text: str) -> Any:
     """A command-line text as the JSON value it spells: an int, a float, or the text itself."""
     stripped = text.strip()
@@ -128,8 +144,14 @@ def literal(text: str) -> Any:
         return text
 
 
-def number(value: Any, name: str, low: float = -math.inf, high: float = math.inf, *,
-           low_open: bool = False) -> float:
+def number(
+    value: Any,
+    name: str,
+    low: float = -math.inf,
+    high: float = math.inf,
+    *,
+    low_open: bool = False,
+) -> float:
     """``value`` (a JSON number) as a finite float in [low, high]; ValueError naming it.
 
     Booleans and strings are not numbers. ``low_open`` excludes ``low`` itself.
@@ -139,8 +161,9 @@ def number(value: Any, name: str, low: float = -math.inf, high: float = math.inf
     try:
         parsed = float(value)
     except OverflowError:
-        raise ValueError(f'{name} must be <= {high:g}, got an integer of '
-                         f'{len(str(abs(value)))} digits') from None
+        raise ValueError(
+            f'{name} must be <= {high:g}, got an integer of {len(str(abs(value)))} digits'
+        ) from None
     if not math.isfinite(parsed):
         raise ValueError(f'{name} must be finite, got {shown(value)}')
     if parsed < low or (low_open and parsed == low):
@@ -165,33 +188,48 @@ def modes(value: Any, name: str = 'modes') -> int | None:
     try:
         return integer(value, name, 1, MAX_MODES)
     except ValueError:
-        raise ValueError(f"{name} must be an integer from 1 to {MAX_MODES} or 'full', got "
-                         f'{shown(value)}') from None
+        raise ValueError(
+            f"{name} must be an integer from 1 to {MAX_MODES} or 'full', got {shown(value)}"
+        ) from None
 
 
-def settings(elements: int | None, mode_count: int | None | str, p_max: float | None,
-             base: ModelSettings | None = None) -> ModelSettings:
+def settings(
+    elements: int | None,
+    mode_count: int | None | str,
+    p_max: float | None,
+    base: ModelSettings | None = None,
+) -> ModelSettings:
     """ModelSettings from checked values (None: ``base``'s, or the engine's defaults).
 
     ``mode_count`` is an int, None for the full model, or '' for the default.
     """
     base = base or ModelSettings(DEFAULT_ELEMENTS, DEFAULT_MODES, DEFAULT_P_MAX)
-    chosen = ModelSettings(base.elements if elements is None else elements,
-                           base.modes if mode_count == '' else mode_count,
-                           base.p_max if p_max is None else p_max)
+    chosen = ModelSettings(
+        base.elements if elements is None else elements,
+        base.modes if mode_count == '' else mode_count,
+        base.p_max if p_max is None else p_max,
+    )
     if chosen.elements > MAX_ELEMENTS:
         raise ValueError(f'elements must be <= {MAX_ELEMENTS}, got {chosen.elements}')
     if chosen.p_max > MAX_P_MAX:
         raise ValueError(f'p_max must be <= {MAX_P_MAX:g}, got {chosen.p_max:g}')
     if chosen.modes is not None and chosen.modes > min(MAX_MODES, 2 * chosen.elements):
-        raise ValueError(f'modes must be <= {min(MAX_MODES, 2 * chosen.elements)} with '
-                         f'{chosen.elements} elements (2 * elements degrees of freedom, at '
-                         f'most {MAX_MODES}), got {chosen.modes}')
+        raise ValueError(
+            f'modes must be <= {min(MAX_MODES, 2 * chosen.elements)} with '
+            f'{chosen.elements} elements (2 * elements degrees of freedom, at '
+            f'most {MAX_MODES}), got {chosen.modes}'
+        )
     return chosen
 
 
-def check_work(chosen: ModelSettings, attachments: int, damped: bool, runs: int = 1, *,
-               first_only: bool = False) -> None:
+def check_work(
+    chosen: ModelSettings,
+    attachments: int,
+    damped: bool,
+    runs: int = 1,
+    *,
+    first_only: bool = False,
+) -> None:
     """Refuse a case (or ``runs`` of them, a map) beyond ``MAX_WORK`` (``MAX_MAP_WORK``).
 
     ``first_only``: the runs search the first instability only, which samples the load half
@@ -206,7 +244,7 @@ def check_work(chosen: ModelSettings, attachments: int, damped: bool, runs: int 
         size = chosen.modes
         model = f'reduced model of {chosen.modes} modes'
     n = 2 * size if damped else size
-    work = runs * chosen.p_max * n ** 3 * (0.5 if first_only else 1.0)
+    work = runs * chosen.p_max * n**3 * (0.5 if first_only else 1.0)
     if damped and chosen.modes is None:
         # The damped full model's search refines several times more than the others of the
         # same p_max x n^3 (README, Limits), so it counts three times.
@@ -215,11 +253,13 @@ def check_work(chosen: ModelSettings, attachments: int, damped: bool, runs: int 
     if work > limit:
         times = '' if runs == 1 else f'{runs} runs x '
         weights = (' / 2' if first_only else '') + (
-            ' x 3' if damped and chosen.modes is None else '')
+            ' x 3' if damped and chosen.modes is None else ''
+        )
         raise ValueError(
-            f"case too large: {times}p_max x n^3{weights} = {work:.3g} > {limit:.3g} ({model}, "
-            f"{'damped, ' if damped else ''}n = {n}); lower p_max or elements, use fewer "
-            f"modes{'' if runs == 1 else ' or fewer positions'}")
+            f'case too large: {times}p_max x n^3{weights} = {work:.3g} > {limit:.3g} ({model}, '
+            f'{"damped, " if damped else ""}n = {n}); lower p_max or elements, use fewer '
+            f'modes{"" if runs == 1 else " or fewer positions"}'
+        )
 
 
 def shown(value: Any) -> str:
@@ -230,15 +270,18 @@ def shown(value: Any) -> str:
 
 def argument(check: Callable[[Any], Any]) -> Callable[[str], Any]:
     """An argparse ``type``: ``check`` of the text's literal value; ValueError refuses it."""
+
     def parse(text: str) -> Any:
         try:
             return check(literal(text))
         except ValueError as error:
             raise argparse.ArgumentTypeError(str(error)) from None
+
     return parse
 
 
 # -- output files ----------------------------------------------------------------------------
+
 
 def check_output(text: str, suffix: str, option: str = '--output') -> Path:
     """The output path ``text`` if a file with ``suffix`` can be written there; else ValueError.

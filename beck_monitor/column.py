@@ -64,13 +64,15 @@ class Support:
         if isinstance(stiffness, str):
             if stiffness.strip().lower() != 'rigid':
                 raise ValueError(
-                    f"support stiffness must be a number or 'rigid', got {stiffness!r}")
+                    f"support stiffness must be a number or 'rigid', got {stiffness!r}"
+                )
             stiffness = math.inf
         try:
             stiffness = float(stiffness)
         except (TypeError, ValueError):
             raise ValueError(
-                f"support stiffness must be a number or 'rigid', got {stiffness!r}") from None
+                f"support stiffness must be a number or 'rigid', got {stiffness!r}"
+            ) from None
         if math.isnan(stiffness) or stiffness < 0.0:
             raise ValueError(f'support stiffness must be >= 0 or rigid, got {stiffness!r}')
         object.__setattr__(self, 'stiffness', stiffness)
@@ -107,9 +109,11 @@ class Column:
     def __post_init__(self) -> None:
         object.__setattr__(self, 'kappa', _non_negative('kappa', self.kappa))
         object.__setattr__(
-            self, 'internal_damping', _non_negative('internal_damping', self.internal_damping))
+            self, 'internal_damping', _non_negative('internal_damping', self.internal_damping)
+        )
         object.__setattr__(
-            self, 'external_damping', _non_negative('external_damping', self.external_damping))
+            self, 'external_damping', _non_negative('external_damping', self.external_damping)
+        )
         masses = tuple(self.masses)
         supports = tuple(self.supports)
         for m in masses:
@@ -143,22 +147,31 @@ MAX_SUPPORT_STIFFNESS = 1e9
 # (robust) answers for damping that vanishes.
 DAMPING_FLOOR = 1e-9
 # The same limits by the names of the parameters a worst case varies (robust.NAMES).
-RANGE_LIMITS = {'internal_damping': MAX_INTERNAL_DAMPING, 'external_damping': MAX_COEFFICIENT,
-                'kappa': MAX_COEFFICIENT, 'support_stiffness': MAX_SUPPORT_STIFFNESS,
-                'mass_ratio': MAX_COEFFICIENT}
+RANGE_LIMITS = {
+    'internal_damping': MAX_INTERNAL_DAMPING,
+    'external_damping': MAX_COEFFICIENT,
+    'kappa': MAX_COEFFICIENT,
+    'support_stiffness': MAX_SUPPORT_STIFFNESS,
+    'mass_ratio': MAX_COEFFICIENT,
+}
 
 
 def check_column(column: Column, source: str = '') -> None:
     """Refuse a column whose coefficients are beyond the engine's checked range (ValueError
     naming the first, and ``source``, where the column came from)."""
     where = f' ({source})' if source else ''
-    checks = [('kappa', column.kappa, MAX_COEFFICIENT),
-              ('internal damping gamma', column.internal_damping, MAX_INTERNAL_DAMPING),
-              ('external damping', column.external_damping, MAX_COEFFICIENT)]
+    checks = [
+        ('kappa', column.kappa, MAX_COEFFICIENT),
+        ('internal damping gamma', column.internal_damping, MAX_INTERNAL_DAMPING),
+        ('external damping', column.external_damping, MAX_COEFFICIENT),
+    ]
     checks += [('mass ratio', m.ratio, MAX_COEFFICIENT) for m in column.masses]
     checks += [('rotary inertia ratio', m.rotary, MAX_COEFFICIENT) for m in column.masses]
-    checks += [('support stiffness s', s.stiffness, MAX_SUPPORT_STIFFNESS)
-               for s in column.supports if not s.rigid]
+    checks += [
+        ('support stiffness s', s.stiffness, MAX_SUPPORT_STIFFNESS)
+        for s in column.supports
+        if not s.rigid
+    ]
     for name, value, limit in checks:
         if value > limit:
             raise ValueError(f'dimensionless {name} = {value:.4g}{where} is beyond {limit:g}')
@@ -178,6 +191,8 @@ def damping_refusal(value: float) -> str:
     words that follow the value."""
     if not 0.0 < value < DAMPING_FLOOR:
         return ''
-    return (f'is below {DAMPING_FLOOR:g}, where the damped search cannot tell it from zero: '
-            f'give 0 (or a damping range from 0 for the small-damping limit) or at least '
-            f'{DAMPING_FLOOR:g}')
+    return (
+        f'is below {DAMPING_FLOOR:g}, where the damped search cannot tell it from zero: '
+        f'give 0 (or a damping range from 0 for the small-damping limit) or at least '
+        f'{DAMPING_FLOOR:g}'
+    )

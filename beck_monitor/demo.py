@@ -20,8 +20,10 @@ from typing import Any, IO
 ROW_PERIOD = 0.5  # s between table rows
 READY_TIMEOUT = 30.0  # s for the monitor to publish its first critical thrust
 STOP_TIMEOUT = 5.0  # s a child gets to exit on SIGINT before it is killed
-HEADER = ('  time     thrust        payload     critical   margin  state\n'
-          '     s         kN         kg @ m           kN')
+HEADER = (
+    '  time     thrust        payload     critical   margin  state\n'
+    '     s         kN         kg @ m           kN'
+)
 
 
 def params_file() -> Path | None:
@@ -97,8 +99,9 @@ class _Watcher:
         node.create_subscription(Float64, 'thrust', self._on_thrust, qos_profile_sensor_data)
         node.create_subscription(Inertia, 'payload', self._on_payload, qos_profile_sensor_data)
         node.create_subscription(Float64, 'critical_thrust', self._on_critical, STATE_QOS)
-        node.create_subscription(Float64, 'critical_thrust_worst', self._on_critical_worst,
-                                 STATE_QOS)
+        node.create_subscription(
+            Float64, 'critical_thrust_worst', self._on_critical_worst, STATE_QOS
+        )
         node.create_subscription(Float64, 'stability_margin', self._on_margin, STATE_QOS)
         node.create_subscription(String, 'stability_state', self._on_state, STATE_QOS)
         node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
@@ -137,25 +140,27 @@ class _Watcher:
         payload = '-' if self.payload is None else f'{self.payload[0]:.1f} @ {self.payload[1]:.2f}'
         critical = '-' if self.critical is None else f'{self.critical / 1e3:.1f}'
         # NaN: the monitor does not know the margin (no fresh thrust, no model).
-        margin = ('-' if self.margin is None or math.isnan(self.margin)
-                  else f'{self.margin:+.3f}')
+        margin = '-' if self.margin is None or math.isnan(self.margin) else f'{self.margin:+.3f}'
         return f'{t:6.1f}  {thrust:>9}  {payload:>13}  {critical:>11}  {margin:>7}  {self.state}'
 
     def summary(self) -> str:
         seen = ', '.join(
             f'{state} (first at {"-" if thrust is None else f"{thrust / 1e3:.1f}"} kN)'
-            for state, thrust in self.first_seen.items())
-        return '\n'.join([
-            'summary',
-            f'  max thrust        {self.max_thrust / 1e3:.1f} kN',
-            f'  min margin        {self.min_margin:+.3f}',
-            f'  states seen       {seen}',
-            f'  worst critical    {_kilonewtons(self.min_critical_worst)} kN (the lowest '
-            f'published, over the uncertainty.* ranges)',
-            f'  model rebuilds    {self.diagnostics.get("rebuilds", "-")}',
-            f'  rejected messages {self.diagnostics.get("rejected_messages", "-")}',
-            f'  last diagnostics  {self.diagnostics.get("message", "-")}',
-        ])
+            for state, thrust in self.first_seen.items()
+        )
+        return '\n'.join(
+            [
+                'summary',
+                f'  max thrust        {self.max_thrust / 1e3:.1f} kN',
+                f'  min margin        {self.min_margin:+.3f}',
+                f'  states seen       {seen}',
+                f'  worst critical    {_kilonewtons(self.min_critical_worst)} kN (the lowest '
+                f'published, over the uncertainty.* ranges)',
+                f'  model rebuilds    {self.diagnostics.get("rebuilds", "-")}',
+                f'  rejected messages {self.diagnostics.get("rejected_messages", "-")}',
+                f'  last diagnostics  {self.diagnostics.get("message", "-")}',
+            ]
+        )
 
 
 def _kilonewtons(thrust: float) -> str:
@@ -186,10 +191,18 @@ def main(args: list[str] | None = None) -> int:
     config = params_file()
     if config is not None:
         monitor_command += ['--params-file', str(config)]
-    scenario_command = [sys.executable, '-m', 'beck_monitor.scenario', '--ros-args',
-                        '-p', 'min_subscribers:=2']
-    print(f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, parameters from '
-          f'{config or "built-in defaults"}, child logs in {log_dir}')
+    scenario_command = [
+        sys.executable,
+        '-m',
+        'beck_monitor.scenario',
+        '--ros-args',
+        '-p',
+        'min_subscribers:=2',
+    ]
+    print(
+        f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, parameters from '
+        f'{config or "built-in defaults"}, child logs in {log_dir}'
+    )
 
     # Ctrl-C as a plain KeyboardInterrupt: the demo stops its children before rclpy goes down.
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -248,8 +261,9 @@ def main(args: list[str] | None = None) -> int:
             # interrupt their own clean shutdown.
             code = child.stop(grace=2.0 if status == 130 else 0.0)
             if status == 0 and code != 0:
-                print(f'{child.name} exited with {code}; its log:\n{child.tail()}',
-                      file=sys.stderr)
+                print(
+                    f'{child.name} exited with {code}; its log:\n{child.tail()}', file=sys.stderr
+                )
                 status = 1
         executor.shutdown()
         node.destroy_node()

@@ -9,16 +9,19 @@ its values here with one more task.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from beck_monitor import params
 from beck_monitor.monitor import Failure, Level, MonitorCore, Outputs
 from beck_monitor.quantities import significant
 from beck_monitor.sensitivity import Derivative, Sensitivity
 
-SENSITIVITY_KEYS = ('d_critical_thrust_d_payload_mass', 'd_critical_thrust_d_payload_position',
-                    'd_critical_thrust_d_support_stiffness')
+SENSITIVITY_KEYS = (
+    'd_critical_thrust_d_payload_mass',
+    'd_critical_thrust_d_payload_position',
+    'd_critical_thrust_d_support_stiffness',
+)
 
 
 @dataclass(frozen=True)
@@ -65,7 +68,8 @@ def payload_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, str
         'payload_mass_kg': significant(None if v is None else v.payload_mass),
         'payload_position_m': significant(None if v is None else v.payload_position),
         'payload_rotary_inertia_kg_m2': significant(
-            None if v is None else v.payload_rotary_inertia),
+            None if v is None else v.payload_rotary_inertia
+        ),
         'payload_from_topic': ','.join(sorted(core.payload_override)) or 'none',
     }
 
@@ -77,9 +81,13 @@ def model_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, str]:
     return {
         # Which model answers: the reduced one, or the full one where the reduced model is
         # not trusted (model_note says why).
-        'model': 'none' if model is None else (
-            f'{model.kind} ({model.modes} modes, {model.elements} elements)' if model.modes
-            else f'{model.kind} ({model.elements} elements)'),
+        'model': 'none'
+        if model is None
+        else (
+            f'{model.kind} ({model.modes} modes, {model.elements} elements)'
+            if model.modes
+            else f'{model.kind} ({model.elements} elements)'
+        ),
         'model_note': 'none' if model is None or not model.note else model.note,
         'last_rebuild_ms': significant(None if seconds is None else 1e3 * seconds, 3),
         'rebuilds': str(core.rebuilds),
@@ -107,8 +115,10 @@ def _pending(core: MonitorCore, what: str) -> str:
         return known.reason
     if not core.model_running:
         return 'not computed: no valid model'
-    return ('not computed yet: once the configuration has held for one diagnostics '
-            'period, or on a ~/critical_load request')
+    return (
+        'not computed yet: once the configuration has held for one diagnostics '
+        'period, or on a ~/critical_load request'
+    )
 
 
 def sensitivity_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, str]:
@@ -124,24 +134,40 @@ def sensitivity_values(core: MonitorCore, out: Outputs, now: float) -> dict[str,
 
 def worst_case_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, str]:
     """The worst case over the uncertain parameters, or why it is not known."""
-    answer = {'critical_thrust_worst_n': significant(out.critical_thrust_worst),
-              'margin_worst': significant(out.margin_worst)}
+    answer = {
+        'critical_thrust_worst_n': significant(out.critical_thrust_worst),
+        'margin_worst': significant(out.margin_worst),
+    }
     worst = core.worst_case
     if worst is None:
         reason = _pending(core, 'worst_case')
         return {**answer, 'worst_case_at': reason, 'worst_case_limit': reason}
     if out.critical_thrust_worst < worst.critical_thrust_n:
         # The ranges leave out the configuration's own values, and it is worse.
-        return {**answer, 'worst_case_at': 'the configuration as given, outside the ranges',
-                'worst_case_limit': 'none (attained)'}
-    at = ', '.join(f'{name} {value:.6g} {params.SPECS[f"uncertainty.{name}_min"].unit}'
-                   for name, value in worst.at_si.items())
-    return {**answer, 'worst_case_at': at or 'the configuration as given (nothing uncertain)',
-            'worst_case_limit': worst.result.limit or 'none (attained)'}
+        return {
+            **answer,
+            'worst_case_at': 'the configuration as given, outside the ranges',
+            'worst_case_limit': 'none (attained)',
+        }
+    at = ', '.join(
+        f'{name} {value:.6g} {params.SPECS[f"uncertainty.{name}_min"].unit}'
+        for name, value in worst.at_si.items()
+    )
+    return {
+        **answer,
+        'worst_case_at': at or 'the configuration as given (nothing uncertain)',
+        'worst_case_limit': worst.result.limit or 'none (attained)',
+    }
 
 
-TASKS: tuple[Task, ...] = (stability_values, payload_values, model_values, input_values,
-                           worst_case_values, sensitivity_values)
+TASKS: tuple[Task, ...] = (
+    stability_values,
+    payload_values,
+    model_values,
+    input_values,
+    worst_case_values,
+    sensitivity_values,
+)
 
 
 def compose(core: MonitorCore, out: Outputs, now: float, hardware_id: str) -> Report:
@@ -149,5 +175,4 @@ def compose(core: MonitorCore, out: Outputs, now: float, hardware_id: str) -> Re
     values: dict[str, str] = {}
     for task in TASKS:
         values.update(task(core, out, now))
-    return Report(out.level, core.status_name, out.message, hardware_id,
-                  tuple(values.items()))
+    return Report(out.level, core.status_name, out.message, hardware_id, tuple(values.items()))

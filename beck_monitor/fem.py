@@ -16,9 +16,9 @@ expressed in that basis.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Callable
 
 import numpy as np
 from scipy.linalg import null_space
@@ -51,18 +51,30 @@ def _split(pattern: list[list[tuple[float, int]]]) -> np.ndarray:
 
 
 # Hermite cubic element matrices (per unit of their prefactor), by powers of the length h.
-_MASS = _split([[(156, 0), (22, 1), (54, 0), (-13, 1)],
-                [(22, 1), (4, 2), (13, 1), (-3, 2)],
-                [(54, 0), (13, 1), (156, 0), (-22, 1)],
-                [(-13, 1), (-3, 2), (-22, 1), (4, 2)]])
-_BENDING = _split([[(12, 0), (6, 1), (-12, 0), (6, 1)],
-                   [(6, 1), (4, 2), (-6, 1), (2, 2)],
-                   [(-12, 0), (-6, 1), (12, 0), (-6, 1)],
-                   [(6, 1), (2, 2), (-6, 1), (4, 2)]])
-_GEOMETRIC = _split([[(36, 0), (3, 1), (-36, 0), (3, 1)],
-                     [(3, 1), (4, 2), (-3, 1), (-1, 2)],
-                     [(-36, 0), (-3, 1), (36, 0), (-3, 1)],
-                     [(3, 1), (-1, 2), (-3, 1), (4, 2)]])
+_MASS = _split(
+    [
+        [(156, 0), (22, 1), (54, 0), (-13, 1)],
+        [(22, 1), (4, 2), (13, 1), (-3, 2)],
+        [(54, 0), (13, 1), (156, 0), (-22, 1)],
+        [(-13, 1), (-3, 2), (-22, 1), (4, 2)],
+    ]
+)
+_BENDING = _split(
+    [
+        [(12, 0), (6, 1), (-12, 0), (6, 1)],
+        [(6, 1), (4, 2), (-6, 1), (2, 2)],
+        [(-12, 0), (-6, 1), (12, 0), (-6, 1)],
+        [(6, 1), (2, 2), (-6, 1), (4, 2)],
+    ]
+)
+_GEOMETRIC = _split(
+    [
+        [(36, 0), (3, 1), (-36, 0), (3, 1)],
+        [(3, 1), (4, 2), (-3, 1), (-1, 2)],
+        [(-36, 0), (-3, 1), (36, 0), (-3, 1)],
+        [(3, 1), (-1, 2), (-3, 1), (4, 2)],
+    ]
+)
 
 
 def _element_matrices(h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -72,8 +84,12 @@ def _element_matrices(h: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray
 
     def scaled(pattern: np.ndarray, factor: np.ndarray) -> np.ndarray:
         return factor[:, None, None] * np.einsum('ek,kij->eij', powers, pattern)
-    return (scaled(_MASS, h / 420.0), scaled(_BENDING, h ** -3.0),
-            scaled(_GEOMETRIC, 1.0 / (30.0 * h)))
+
+    return (
+        scaled(_MASS, h / 420.0),
+        scaled(_BENDING, h**-3.0),
+        scaled(_GEOMETRIC, 1.0 / (30.0 * h)),
+    )
 
 
 def _check_elements(elements: int) -> int:
@@ -171,9 +187,10 @@ _PATTERNS = np.stack([_MASS, _BENDING, _GEOMETRIC])
 
 def _element_block(h: float) -> np.ndarray:
     """Mass, bending and geometric matrices of one element of length ``h``, stacked."""
-    factors = np.array([h / 420.0, h ** -3.0, 1.0 / (30.0 * h)])
-    return factors[:, None, None] * (_PATTERNS[:, 0] + h * _PATTERNS[:, 1]
-                                     + h * h * _PATTERNS[:, 2])
+    factors = np.array([h / 420.0, h**-3.0, 1.0 / (30.0 * h)])
+    return factors[:, None, None] * (
+        _PATTERNS[:, 0] + h * _PATTERNS[:, 1] + h * h * _PATTERNS[:, 2]
+    )
 
 
 @lru_cache(maxsize=64)
@@ -215,14 +232,26 @@ def shape_vectors(nodes: tuple[float, ...], xi: float) -> tuple[np.ndarray, np.n
     e = min(max(int(np.searchsorted(nodes, xi, side='right')) - 1, 0), elements - 1)
     h = nodes[e + 1] - nodes[e]
     s = (xi - nodes[e]) / h
-    values = np.array([1.0 - 3.0 * s ** 2 + 2.0 * s ** 3, h * (s - 2.0 * s ** 2 + s ** 3),
-                       3.0 * s ** 2 - 2.0 * s ** 3, h * (-s ** 2 + s ** 3)])
-    slopes = np.array([(-6.0 * s + 6.0 * s ** 2) / h, 1.0 - 4.0 * s + 3.0 * s ** 2,
-                       (6.0 * s - 6.0 * s ** 2) / h, -2.0 * s + 3.0 * s ** 2])
+    values = np.array(
+        [
+            1.0 - 3.0 * s**2 + 2.0 * s**3,
+            h * (s - 2.0 * s**2 + s**3),
+            3.0 * s**2 - 2.0 * s**3,
+            h * (-(s**2) + s**3),
+        ]
+    )
+    slopes = np.array(
+        [
+            (-6.0 * s + 6.0 * s**2) / h,
+            1.0 - 4.0 * s + 3.0 * s**2,
+            (6.0 * s - 6.0 * s**2) / h,
+            -2.0 * s + 3.0 * s**2,
+        ]
+    )
     n = np.zeros(2 * (elements + 1))
     d = np.zeros(2 * (elements + 1))
-    n[2 * e:2 * e + 4] = values
-    d[2 * e:2 * e + 4] = slopes
+    n[2 * e : 2 * e + 4] = values
+    d[2 * e : 2 * e + 4] = slopes
     return n[2:], d[2:]
 
 
@@ -276,8 +305,11 @@ def mean_slope(nodes: tuple[float, ...], a: float, b: float) -> np.ndarray:
     return row
 
 
-def rigid_rows(points: list[float], value: Callable[[float], np.ndarray],
-               slope_mean: Callable[[float, float], np.ndarray]) -> list[np.ndarray]:
+def rigid_rows(
+    points: list[float],
+    value: Callable[[float], np.ndarray],
+    slope_mean: Callable[[float, float], np.ndarray],
+) -> list[np.ndarray]:
     """Constraint rows of rigid supports at ``points``, in a well-conditioned form.
 
     eta = 0 at the first, then the divided differences (eta(x_k) - eta(x_{k-1})) /
@@ -291,8 +323,9 @@ def rigid_rows(points: list[float], value: Callable[[float], np.ndarray],
     return rows
 
 
-def attachments(column: Column, nodes: tuple[float, ...]
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def attachments(
+    column: Column, nodes: tuple[float, ...]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Point-mass and elastic-support additions and the rigid constraint rows.
 
     Returns (extra mass, extra stiffness, constraint rows), each over the free nodal
@@ -310,8 +343,9 @@ def attachments(column: Column, nodes: tuple[float, ...]
             extra_stiffness += s.stiffness * np.outer(n, n)
     # A pin on the clamp constrains nothing.
     pins = [s.xi for s in column.supports if s.rigid and s.xi > 0.0]
-    rows = rigid_rows(pins, lambda x: shape_vectors(nodes, x)[0],
-                      lambda a, b: mean_slope(nodes, a, b))
+    rows = rigid_rows(
+        pins, lambda x: shape_vectors(nodes, x)[0], lambda a, b: mean_slope(nodes, a, b)
+    )
     return extra_mass, extra_stiffness, np.array(rows).reshape(-1, size)
 
 
@@ -350,5 +384,12 @@ def assemble(column: Column, elements: int = 40) -> FiniteElementModel:
     def project(matrix: np.ndarray) -> np.ndarray:
         return basis.T @ matrix @ basis
 
-    return FiniteElementModel(project(mass), project(stiffness), project(load),
-                              project(damping), basis, column, beam.elements)
+    return FiniteElementModel(
+        project(mass),
+        project(stiffness),
+        project(load),
+        project(damping),
+        basis,
+        column,
+        beam.elements,
+    )

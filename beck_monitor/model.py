@@ -150,7 +150,7 @@ def singular_loads(pencil: np.ndarray) -> np.ndarray:
 # the spectral radius as the power grows, each doubling for one more small product, but the
 # round-off added to keep it a bound weighs more against the shrinking power's norm.
 _FLOOR_SQUARINGS = 3
-_FLOOR_POWER = 2 ** _FLOOR_SQUARINGS
+_FLOOR_POWER = 2**_FLOOR_SQUARINGS
 _EPS = float(np.finfo(float).eps)
 _TINY = float(np.finfo(float).tiny)
 
@@ -212,8 +212,9 @@ _DEPENDENT = 1e-10
 # Hermite cubic shape functions of an element of unit length, by powers of the local
 # coordinate t (rows) and nodal value (w0, theta0, w1, theta1; columns). The slope
 # columns scale with the element length.
-_HERMITE = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0],
-                     [-3.0, -2.0, 3.0, -1.0], [2.0, 1.0, -2.0, 1.0]])
+_HERMITE = np.array(
+    [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [-3.0, -2.0, 3.0, -1.0], [2.0, 1.0, -2.0, 1.0]]
+)
 # A static load: (xi, False) a unit force at xi, (xi, True) a unit moment at xi, and
 # (xi, False, end) the divided difference of the force shapes at xi and end, a unit moment
 # spread evenly over [xi, end].
@@ -269,8 +270,11 @@ class _Modes:
     def pieces(self, a: float, b: float) -> list[tuple[float, float]]:
         """[a, b] cut at the element nodes inside it."""
         n = self.elements
-        cuts = [a] + [k / n for k in range(int(a * n) + 1, int(math.ceil(b * n)))
-                      if a < k / n < b] + [b]
+        cuts = (
+            [a]
+            + [k / n for k in range(int(a * n) + 1, int(math.ceil(b * n))) if a < k / n < b]
+            + [b]
+        )
         return list(zip(cuts, cuts[1:]))
 
 
@@ -286,16 +290,16 @@ def _modes(elements: int) -> _Modes:
     moments = np.zeros((elements, 8, 4, count))
     for e in range(elements):
         # Deflection coefficients by power of t; d/dx = (1/h) d/dt.
-        value = (_HERMITE * scale) @ nodal[2 * e:2 * e + 4]
+        value = (_HERMITE * scale) @ nodal[2 * e : 2 * e + 4]
         local[e, :, 0] = value
         local[e, :3, 1] = np.arange(1, 4)[:, None] * value[1:] / h
         for k in range(4):
             # x^k = (e h + h t)^k by powers of t, times the deflection, integrated in t.
-            power = [math.comb(k, a) * (e * h) ** (k - a) * h ** a for a in range(k + 1)]
+            power = [math.comb(k, a) * (e * h) ** (k - a) * h**a for a in range(k + 1)]
             product = np.zeros((k + 4, count))
             for a in range(k + 1):
-                product[a:a + 4] += power[a] * value
-            moments[e, 1:k + 5, k] = h * product / np.arange(1, k + 5)[:, None]
+                product[a : a + 4] += power[a] * value
+            moments[e, 1 : k + 5, k] = h * product / np.arange(1, k + 5)[:, None]
     # From the clamp to each element's start, folded into the constant term.
     moments[1:, 0] = np.cumsum(moments[:-1].sum(axis=1), axis=0)
     totals = (moments[-1, 0] + moments[-1, 1:].sum(axis=0))[:2]
@@ -304,15 +308,15 @@ def _modes(elements: int) -> _Modes:
     extended[:, 0, 4:6] = totals
     extended[:, 0, 6] = nodal[-2]
     forms = np.stack([np.eye(count), shapes.T @ beam.geometric @ shapes, np.diag(bending)])
-    out = _Modes(nodal[-2:].copy(), local.reshape(elements, 4, -1),
-                 extended.reshape(elements, 8, -1), forms)
+    out = _Modes(
+        nodal[-2:].copy(), local.reshape(elements, 4, -1), extended.reshape(elements, 8, -1), forms
+    )
     for array in (out.tip, out.local, out.moments, out.forms):
         array.setflags(write=False)
     return out
 
 
-def _static(x: float, xi: float, moment: bool, end: float | None = None
-            ) -> tuple[float, float]:
+def _static(x: float, xi: float, moment: bool, end: float | None = None) -> tuple[float, float]:
     """Cantilever deflection and slope (EI = 1) at ``x`` under a unit force, or a unit
     moment, at ``xi``; with ``end``, under a unit moment spread evenly over [xi, end].
 
@@ -333,8 +337,10 @@ def _static(x: float, xi: float, moment: bool, end: float | None = None
             return middle * x - (xi * xi + xi * end + end * end) / 6.0, middle
         width = end - xi
         u, v = (x - xi) / width, (end - x) / width
-        return ((3.0 * x * x * v + u * (2.0 * x * x + 2.0 * x * xi - xi * xi)) / 6.0,
-                0.5 * u * (x + xi) + v * x)
+        return (
+            (3.0 * x * x * v + u * (2.0 * x * x + 2.0 * x * xi - xi * xi)) / 6.0,
+            0.5 * u * (x + xi) + v * x,
+        )
     near = min(x, xi)
     if moment:
         return near * (2.0 * x - near) / 2.0, near
@@ -359,11 +365,11 @@ def _second_difference(x: float, xi: float, end: float) -> tuple[float, float, f
         if x >= high:
             return 0.5 * (x - high) + width / 3.0, 0.5, 0.0
         t = (x - low) / width
-        return width * ((1.0 - t) * t * t / 2.0 + t ** 3 / 3.0), t - 0.5 * t * t, (1.0 - t) / width
+        return width * ((1.0 - t) * t * t / 2.0 + t**3 / 3.0), t - 0.5 * t * t, (1.0 - t) / width
     if x >= high:
         return 0.5 * (x - low) - width / 3.0, 0.5, 0.0
     t = (x - low) / width
-    return width * t ** 3 / 6.0, 0.5 * t * t, t / width
+    return width * t**3 / 6.0, 0.5 * t * t, t / width
 
 
 def _curvature(x: float, xi: float, moment: bool, end: float | None = None) -> float:
@@ -399,8 +405,9 @@ def _static_loads(column: Column, elements: int) -> list[Load]:
     """
     positions = sorted({m.xi for m in column.masses} | {s.xi for s in column.supports})
     positions = [x for x in positions if x * elements > _AT_CLAMP]
-    rotary = sorted({m.xi for m in column.masses
-                     if m.rotary > 0.0 and m.xi * elements > _AT_CLAMP})
+    rotary = sorted(
+        {m.xi for m in column.masses if m.rotary > 0.0 and m.xi * elements > _AT_CLAMP}
+    )
     loads: list[Load] = [(positions[0], False)] if positions else []
     for a, b in zip(positions, positions[1:]):
         # Next to a rotary inertia the divided difference tends to its moment shape, so
@@ -418,7 +425,7 @@ def _mode_point(bare: _Modes, count: int, x: float) -> tuple[np.ndarray, np.ndar
     """Deflections and slopes of the first ``count`` modes at ``x``."""
     element, powers = bare.locate(x)
     point = np.dot(powers[:4], bare.local[element])
-    return point[:count], point[bare.count:bare.count + count]
+    return point[:count], point[bare.count : bare.count + count]
 
 
 def _mode_cross(bare: _Modes, count: int, x: float, moment: bool) -> np.ndarray:
@@ -436,11 +443,12 @@ def _mode_cross(bare: _Modes, count: int, x: float, moment: bool) -> np.ndarray:
     x2, x3 = x * x, x * x * x
     # Columns: A0..A3 from here, T0, T1 and phi(1) for the whole beam.
     if moment:
-        rows = [[x2 / 2.0, -x, 0.5, 0.0, -x2 / 2.0, x, 0.0],
-                [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, x]]
+        rows = [[x2 / 2.0, -x, 0.5, 0.0, -x2 / 2.0, x, 0.0], [-1.0, 0.0, 0.0, 0.0, 0.0, 0.0, x]]
     else:
-        rows = [[x3 / 6.0, -x2 / 2.0, x / 2.0, -1.0 / 6.0, -x3 / 6.0, x2 / 2.0, 0.0],
-                [-x, 1.0, 0.0, 0.0, 0.0, 0.0, x2 / 2.0]]
+        rows = [
+            [x3 / 6.0, -x2 / 2.0, x / 2.0, -1.0 / 6.0, -x3 / 6.0, x2 / 2.0, 0.0],
+            [-x, 1.0, 0.0, 0.0, 0.0, 0.0, x2 / 2.0],
+        ]
     return np.dot(rows, terms)
 
 
@@ -497,9 +505,11 @@ def _static_products(loads: list[Load]) -> tuple[list[list[float]], list[list[fl
     if len(loads) == 1 and len(loads[0]) == 2 and not loads[0][1]:
         # One force (the payload with the support under it): the polynomials integrated.
         xi = loads[0][0]
-        x4 = xi ** 4
-        return ([[x4 * xi ** 3 * 33.0 / 1260.0 + x4 / 324.0 * ((3.0 - xi) ** 3 - 8.0 * xi ** 3)]],
-                [[2.0 * x4 * xi / 15.0 + (1.0 - xi) * x4 / 4.0]])
+        x4 = xi**4
+        return (
+            [[x4 * xi**3 * 33.0 / 1260.0 + x4 / 324.0 * ((3.0 - xi) ** 3 - 8.0 * xi**3)]],
+            [[2.0 * x4 * xi / 15.0 + (1.0 - xi) * x4 / 4.0]],
+        )
     size = len(loads)
     mass = [[0.0] * size for _ in range(size)]
     geometric = [[0.0] * size for _ in range(size)]
@@ -529,16 +539,19 @@ class _Basis:
     def at(self, x: float) -> tuple[np.ndarray, np.ndarray]:
         w, s = _mode_point(self.bare, self.count, x)
         statics = [_static(x, *load) for load in self.loads]
-        return (np.concatenate([w, [v for v, _ in statics]]),
-                np.concatenate([s, [d for _, d in statics]]))
+        return (
+            np.concatenate([w, [v for v, _ in statics]]),
+            np.concatenate([s, [d for _, d in statics]]),
+        )
 
     def curvatures(self, x: float) -> np.ndarray:
         """Curvature of every basis function at ``x``."""
         bare = self.bare
         element, powers = bare.locate(x)
-        slope = bare.local[element][:, bare.count:bare.count + self.count]
-        modes = (slope[1] + 2.0 * powers[1] * slope[2] + 3.0 * powers[2] * slope[3]) \
-            * bare.elements
+        slope = bare.local[element][:, bare.count : bare.count + self.count]
+        modes = (
+            slope[1] + 2.0 * powers[1] * slope[2] + 3.0 * powers[2] * slope[3]
+        ) * bare.elements
         return np.concatenate([modes, [_curvature(x, *load) for load in self.loads]])
 
     def _pieces(self, a: float, b: float) -> list[tuple[float, float]]:
@@ -589,8 +602,14 @@ def full_model(column: Column, elements: int = 40) -> StructuralModel:
         half = solve_triangular(factor, matrix, lower=True)
         return solve_triangular(factor, half.T, lower=True).T
 
-    return StructuralModel(normalise(fem.stiffness), normalise(fem.load),
-                           normalise(fem.damping), column, fem.elements, None)
+    return StructuralModel(
+        normalise(fem.stiffness),
+        normalise(fem.load),
+        normalise(fem.damping),
+        column,
+        fem.elements,
+        None,
+    )
 
 
 def reduced_model(column: Column, elements: int = 40, modes: int = 16) -> StructuralModel:
@@ -647,17 +666,33 @@ def reduced_model(column: Column, elements: int = 40, modes: int = 16) -> Struct
         if not support.rigid:
             w = at_w[positions.index(support.xi)]
             stiffness += (support.stiffness * w)[:, None] * w
-    constraints = np.array(rigid_rows(pins, lambda x: at_w[positions.index(x)],
-                                      lambda a, b: basis.mean_slope(a, b) / scale))
+    constraints = np.array(
+        rigid_rows(
+            pins, lambda x: at_w[positions.index(x)], lambda a, b: basis.mean_slope(a, b) / scale
+        )
+    )
     load = geometric - at_w[-1][:, None] * at_s[-1]
-    damping = (column.internal_damping * bending + column.external_damping * mass
-               if column.damped else None)
-    return _ritz(column, elements, modes, inertia, stiffness, load, damping,
-                 constraints.reshape(-1, size), mass)
+    damping = (
+        column.internal_damping * bending + column.external_damping * mass
+        if column.damped
+        else None
+    )
+    return _ritz(
+        column,
+        elements,
+        modes,
+        inertia,
+        stiffness,
+        load,
+        damping,
+        constraints.reshape(-1, size),
+        mass,
+    )
 
 
-def _add_static_shapes(basis: _Basis, positions: list[float], forms: np.ndarray,
-                       at_w: np.ndarray) -> np.ndarray:
+def _add_static_shapes(
+    basis: _Basis, positions: list[float], forms: np.ndarray, at_w: np.ndarray
+) -> np.ndarray:
     """Fill the static shapes' rows and columns of the Ritz forms, in place, and return
     the shapes' mass norms, by which the caller scales them to unit norm like the
     mass-normalised modes.
@@ -691,9 +726,17 @@ def _add_static_shapes(basis: _Basis, positions: list[float], forms: np.ndarray,
     return norm
 
 
-def _ritz(column: Column, elements: int, modes: int, mass: np.ndarray, stiffness: np.ndarray,
-          load: np.ndarray, damping: np.ndarray | None, constraints: np.ndarray,
-          distributed: np.ndarray) -> StructuralModel:
+def _ritz(
+    column: Column,
+    elements: int,
+    modes: int,
+    mass: np.ndarray,
+    stiffness: np.ndarray,
+    load: np.ndarray,
+    damping: np.ndarray | None,
+    constraints: np.ndarray,
+    distributed: np.ndarray,
+) -> StructuralModel:
     """Rayleigh-Ritz on the basis behind the matrices: the first ``modes`` unloaded modes.
 
     Rigid supports restrict the coefficients to the null space of ``constraints``. Where
@@ -710,9 +753,11 @@ def _ritz(column: Column, elements: int, modes: int, mass: np.ndarray, stiffness
         _, strength, directions = np.linalg.svd(rows)
         rank = int(np.count_nonzero(strength > _DEPENDENT * strength[0]))
         transform = directions[rank:].T
-        mass, stiffness, distributed = (transform.T @ mass @ transform,
-                                        transform.T @ stiffness @ transform,
-                                        transform.T @ distributed @ transform)
+        mass, stiffness, distributed = (
+            transform.T @ mass @ transform,
+            transform.T @ stiffness @ transform,
+            transform.T @ distributed @ transform,
+        )
     # LAPACK's symmetric-definite solver directly: scipy's wrapper costs as much again. The
     # pencil is (M, K), for 1 / Omega^2: the slow modes are its largest eigenvalues, whose
     # round-off scales with them and not with the stiffest direction of the basis (a second
@@ -722,9 +767,9 @@ def _ritz(column: Column, elements: int, modes: int, mass: np.ndarray, stiffness
     if info == 0 and inverse[-1] > 0.0:
         # Ascending 1 / Omega^2: the first modes are the last columns, backwards.
         kept = min(modes, int(np.count_nonzero(inverse > 0.0)))
-        inverse = inverse[:-kept - 1:-1]
+        inverse = inverse[: -kept - 1 : -1]
         omega2 = 1.0 / inverse
-        shapes = vectors[:, :-kept - 1:-1] / np.sqrt(inverse)
+        shapes = vectors[:, : -kept - 1 : -1] / np.sqrt(inverse)
     else:
         omega2 = np.zeros(1)
     if info != 0 or not omega2[0] > 0.0:
@@ -741,8 +786,7 @@ def _ritz(column: Column, elements: int, modes: int, mass: np.ndarray, stiffness
     if transform is not None:
         shapes = transform @ shapes
     projected = shapes.T @ load @ shapes
-    damping = (shapes.T @ damping @ shapes if damping is not None
-               else np.zeros((modes, modes)))
+    damping = shapes.T @ damping @ shapes if damping is not None else np.zeros((modes, modes))
     return StructuralModel(np.diag(omega2), projected, damping, column, elements, modes)
 
 
@@ -780,11 +824,15 @@ def untrusted_reason(column: Column) -> str:
     ``TRUSTED_MODES`` modes is)."""
     for m in column.masses:
         if m.ratio > TRUSTED_MASS_RATIO:
-            return (f'mass ratio {m.ratio:.6g} at xi = {m.xi:.6g} above '
-                    f'{TRUSTED_MASS_RATIO:g}, where the reduced model is checked')
+            return (
+                f'mass ratio {m.ratio:.6g} at xi = {m.xi:.6g} above '
+                f'{TRUSTED_MASS_RATIO:g}, where the reduced model is checked'
+            )
         if m.rotary > TRUSTED_ROTARY_RATIO:
-            return (f'rotary inertia ratio {m.rotary:.6g} at xi = {m.xi:.6g} above '
-                    f'{TRUSTED_ROTARY_RATIO:g}, where the reduced model is checked')
+            return (
+                f'rotary inertia ratio {m.rotary:.6g} at xi = {m.xi:.6g} above '
+                f'{TRUSTED_ROTARY_RATIO:g}, where the reduced model is checked'
+            )
     return ''
 
 
@@ -826,11 +874,16 @@ def trusted_model(column: Column, settings: ModelSettings = ModelSettings()) -> 
         _check_modes(settings.modes, 2 * elements)
     reason = untrusted_reason(column)
     if reason:
-        return replace(full_model(column, settings.elements),
-                       note=f'full model instead of the reduced one: {reason}')
+        return replace(
+            full_model(column, settings.elements),
+            note=f'full model instead of the reduced one: {reason}',
+        )
     modes = trusted_modes(settings)
     model = reduced_model(column, settings.elements, modes)
     if modes != settings.modes:
-        return replace(model, note=f'{modes} modes instead of {settings.modes}: the reduced '
-                                   f'model is checked with {TRUSTED_MODES} or more')
+        return replace(
+            model,
+            note=f'{modes} modes instead of {settings.modes}: the reduced '
+            f'model is checked with {TRUSTED_MODES} or more',
+        )
     return model

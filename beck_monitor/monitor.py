@@ -31,17 +31,23 @@ must see its inputs stop even when a simulation clock stops or jumps.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 import enum
 import math
-from typing import Any, Callable, Mapping
+from typing import Any
 
 from beck_monitor import params
 from beck_monitor.assessment import assess, Assessment, UntrustedReduction
 from beck_monitor.column import check_column
 from beck_monitor.model import checked_modes, trusted_modes, untrusted_reason
-from beck_monitor.robust import (check_physical_ranges, physical_ranges_from, PhysicalRanges,
-                                 vehicle_worst_case, VehicleWorstCase)
+from beck_monitor.robust import (
+    check_physical_ranges,
+    physical_ranges_from,
+    PhysicalRanges,
+    vehicle_worst_case,
+    VehicleWorstCase,
+)
 from beck_monitor.sensitivity import sensitivities, Sensitivity
 from beck_monitor.settings import ModelSettings
 from beck_monitor.stability import State
@@ -55,8 +61,11 @@ SEARCH_CAP = params.SPECS['model.p_max'].high
 EXTENSION_HEADROOM = 1.25
 
 # Payload fields of a topic message and the parameter whose range each obeys.
-PAYLOAD_FIELDS = {'mass': 'payload.mass', 'position': 'payload.position',
-                  'rotary_inertia': 'payload.rotary_inertia'}
+PAYLOAD_FIELDS = {
+    'mass': 'payload.mass',
+    'position': 'payload.position',
+    'rotary_inertia': 'payload.rotary_inertia',
+}
 
 # Parameters whose change makes a new configuration; monitor.* only changes how results are
 # shown. An uncertainty.* change alone keeps the Assessment and needs only a new worst case.
@@ -94,7 +103,7 @@ class Failure:
     reason: str
 
     @classmethod
-    def of(cls, what: str, error: Exception) -> 'Failure':
+    def of(cls, what: str, error: Exception) -> Failure:
         return cls(f'{what} failed: {type(error).__name__}: {error}')
 
 
@@ -217,8 +226,12 @@ DEFERRED: dict[str, Callable[[Job], Any]] = {
     'worst_case': _worst_case,
     'sensitivity': _sensitivity,
 }
-JOB_NAMES = {'rebuild': 'model rebuild', 'windows': 'stability windows',
-             'worst_case': 'worst case', 'sensitivity': 'sensitivities'}
+JOB_NAMES = {
+    'rebuild': 'model rebuild',
+    'windows': 'stability windows',
+    'worst_case': 'worst case',
+    'sensitivity': 'sensitivities',
+}
 
 
 def _with_topic_payload(vehicle: Vehicle, fields: Mapping[str, float]) -> Vehicle:
@@ -227,7 +240,7 @@ def _with_topic_payload(vehicle: Vehicle, fields: Mapping[str, float]) -> Vehicl
     try:
         return vehicle.with_payload(**fields)
     except FieldError as error:
-        raise ValueError(f"{error.field.replace('_', ' ')} {error.detail}") from None
+        raise ValueError(f'{error.field.replace("_", " ")} {error.detail}') from None
 
 
 def _kilonewtons(thrust: float) -> str:
@@ -268,8 +281,10 @@ class ThrustLoss:
 
     def describe(self) -> str:
         if self.publishers > 1:
-            return (f'unknown ({self.publishers} publishers; message info names no publisher, '
-                    f'so their sequence numbers interleave)')
+            return (
+                f'unknown ({self.publishers} publishers; message info names no publisher, '
+                f'so their sequence numbers interleave)'
+            )
         return str(self.lost)
 
 
@@ -286,8 +301,12 @@ class MonitorCore:
         Problems found while declaring the parameters (the node then starts without a model).
     """
 
-    def __init__(self, values: Mapping[str, Any], name: str = '/' + params.NODE_NAME,
-                 startup_errors: tuple[str, ...] = ()) -> None:
+    def __init__(
+        self,
+        values: Mapping[str, Any],
+        name: str = '/' + params.NODE_NAME,
+        startup_errors: tuple[str, ...] = (),
+    ) -> None:
         self.name = name
         self.parameters = dict(values)
         self.payload_override: dict[str, float] = {}  # payload fields received on topics
@@ -345,9 +364,14 @@ class MonitorCore:
         if self.model_running:
             return self.assessment
         a, settings = self.assessment, self.settings
-        if (a is not None and self.rebuild_failure is None and self._reduced_rebuild()
-                and a.model.kind == 'reduced' and a.model.elements == settings.elements
-                and a.model.modes in _reduced_modes(settings)):
+        if (
+            a is not None
+            and self.rebuild_failure is None
+            and self._reduced_rebuild()
+            and a.model.kind == 'reduced'
+            and a.model.elements == settings.elements
+            and a.model.modes in _reduced_modes(settings)
+        ):
             return a
         return None
 
@@ -394,14 +418,18 @@ class MonitorCore:
         if any(name.startswith(MODEL_PREFIXES) for name in owned) or self.vehicle is None:
             self._configure(now)
 
-    def _candidate(self, values: Mapping[str, Any], changed: Mapping[str, Any] = {}
-                   ) -> tuple[Vehicle, ModelSettings, PhysicalRanges]:
+    def _candidate(
+        self, values: Mapping[str, Any], changed: Mapping[str, Any] = {}
+    ) -> tuple[Vehicle, ModelSettings, PhysicalRanges]:
         """The vehicle (with the payload received on topics), settings and uncertain ranges;
         ValueError if bad."""
         values = params.validate(values)
         vehicle = params.vehicle_from(values)
-        override = {field: value for field, value in self.payload_override.items()
-                    if PAYLOAD_FIELDS[field] not in changed}
+        override = {
+            field: value
+            for field, value in self.payload_override.items()
+            if PAYLOAD_FIELDS[field] not in changed
+        }
         if override:
             vehicle = _with_topic_payload(vehicle, override)
         check_column(vehicle.column(), 'of the vehicle.*, payload.* and support.* values')
@@ -474,12 +502,17 @@ class MonitorCore:
 
     def rebuild_job(self) -> Job | None:
         """The rebuild the current configuration needs, if any is not out already."""
-        if (self.vehicle is None or self.model_running or self.rebuild_running
-                or self.rebuild_failure is not None):
+        if (
+            self.vehicle is None
+            or self.model_running
+            or self.rebuild_running
+            or self.rebuild_failure is not None
+        ):
             return None
         self.rebuild_running = True
-        return Job('rebuild', self.generation, self.vehicle, self.settings,
-                   inline=self._reduced_rebuild())
+        return Job(
+            'rebuild', self.generation, self.vehicle, self.settings, inline=self._reduced_rebuild()
+        )
 
     def deferred_job(self, now: float, hold: float) -> Job | None:
         """The next deferred job for the worker, if one is due and none of its kind is out.
@@ -502,8 +535,12 @@ class MonitorCore:
                     settings = replace(settings, p_max=extension)
                 elif a.complete:
                     continue
-                due = held or extension is not None or kind in self.urgent or (
-                    self._fresh(now) and self.thrust >= a.critical_thrust)
+                due = (
+                    held
+                    or extension is not None
+                    or kind in self.urgent
+                    or (self._fresh(now) and self.thrust >= a.critical_thrust)
+                )
             else:
                 due = held or kind in self.urgent
             if due:
@@ -600,81 +637,163 @@ class MonitorCore:
         if out.situation not in ('stable', 'low margin') or thrust < bound:
             return out
         if math.isinf(critical):
-            past = (f'Thrust {_kilonewtons(thrust)} is beyond {_kilonewtons(searched)}, up to '
-                    f'which the worst case over the uncertain parameters was searched')
+            past = (
+                f'Thrust {_kilonewtons(thrust)} is beyond {_kilonewtons(searched)}, up to '
+                f'which the worst case over the uncertain parameters was searched'
+            )
         else:
             how = 'instability' if worst.result.mode is None else worst.result.mode.value
-            where = ('inside the uncertain ranges' if worst.result.limit is None
-                     else f'as {worst.result.limit}')
-            past = (f'Thrust {_kilonewtons(thrust)} is at or past the worst-case critical '
-                    f'thrust {_kilonewtons(critical)} ({how} {where})')
-        return replace(out, level=Level.WARN, situation='past worst case', message=(
-            f'{past}: stable only if the uncertain parameters are as given. {out.message}'))
+            where = (
+                'inside the uncertain ranges'
+                if worst.result.limit is None
+                else f'as {worst.result.limit}'
+            )
+            past = (
+                f'Thrust {_kilonewtons(thrust)} is at or past the worst-case critical '
+                f'thrust {_kilonewtons(critical)} ({how} {where})'
+            )
+        return replace(
+            out,
+            level=Level.WARN,
+            situation='past worst case',
+            message=(
+                f'{past}: stable only if the uncertain parameters are as given. {out.message}'
+            ),
+        )
 
     def _nominal_outputs(self, now: float) -> Outputs:
         """The outputs of the configuration as given, without its worst case."""
         nan = math.nan
         if self.vehicle is None:
-            return Outputs(nan, UNKNOWN, nan, Level.ERROR,
-                           f'No valid model: {self.problem}.', 'no model')
+            return Outputs(
+                nan, UNKNOWN, nan, Level.ERROR, f'No valid model: {self.problem}.', 'no model'
+            )
         if self.rebuild_failure is not None:
-            return Outputs(nan, UNKNOWN, nan, Level.ERROR,
-                           f'No valid model: {_sentence(self.rebuild_failure.reason)}; the '
-                           f'outputs stay unknown until a configuration builds.', 'no model')
+            return Outputs(
+                nan,
+                UNKNOWN,
+                nan,
+                Level.ERROR,
+                f'No valid model: {_sentence(self.rebuild_failure.reason)}; the '
+                f'outputs stay unknown until a configuration builds.',
+                'no model',
+            )
         a = self.shown
         if a is None:
-            return Outputs(nan, UNKNOWN, nan, Level.WARN,
-                           'Rebuilding the model for the new configuration.', 'rebuilding')
+            return Outputs(
+                nan,
+                UNKNOWN,
+                nan,
+                Level.WARN,
+                'Rebuilding the model for the new configuration.',
+                'rebuilding',
+            )
         critical = a.critical_thrust
         if self.thrust is None:
-            return Outputs(nan, UNKNOWN, critical, Level.STALE, 'No thrust received yet.',
-                           'no thrust')
+            return Outputs(
+                nan, UNKNOWN, critical, Level.STALE, 'No thrust received yet.', 'no thrust'
+            )
         if not self._fresh(now):
             timeout = self.parameters['monitor.stale_timeout']
-            return Outputs(nan, UNKNOWN, critical, Level.STALE,
-                           f'No thrust for {self.thrust_age(now):.1f} s (timeout {timeout:g} s).',
-                           'stale')
+            return Outputs(
+                nan,
+                UNKNOWN,
+                critical,
+                Level.STALE,
+                f'No thrust for {self.thrust_age(now):.1f} s (timeout {timeout:g} s).',
+                'stale',
+            )
         thrust = self.thrust
         margin = a.margin(thrust)
         at = _kilonewtons(thrust)
-        first = ('no instability found up to ' + _kilonewtons(a.searched_thrust)
-                 if math.isinf(critical) else
-                 f'the first critical thrust is {_kilonewtons(critical)} ({a.mode.value})')
+        first = (
+            'no instability found up to ' + _kilonewtons(a.searched_thrust)
+            if math.isinf(critical)
+            else f'the first critical thrust is {_kilonewtons(critical)} ({a.mode.value})'
+        )
         past = thrust >= critical
         if not a.covers(thrust):
             level = Level.ERROR if past else Level.WARN
             if self._extension() is not None:
-                return Outputs(margin, UNKNOWN, critical, level,
-                               f'Thrust {at} is beyond the searched range; searching up to it '
-                               f'({first}).', 'beyond range')
-            searched = (f'p_max {a.result.p_max:g} = {_kilonewtons(a.searched_thrust)}')
-            why = ('the search failed' if isinstance(self.results.get('windows'), Failure)
-                   else f'the search stops at p_max {SEARCH_CAP:g}')
-            return Outputs(margin, UNKNOWN, critical, level,
-                           f'Thrust {at} is beyond the searched range ({searched}) and {why}; '
-                           f'{first}.', 'beyond cap')
+                return Outputs(
+                    margin,
+                    UNKNOWN,
+                    critical,
+                    level,
+                    f'Thrust {at} is beyond the searched range; searching up to it ({first}).',
+                    'beyond range',
+                )
+            searched = f'p_max {a.result.p_max:g} = {_kilonewtons(a.searched_thrust)}'
+            why = (
+                'the search failed'
+                if isinstance(self.results.get('windows'), Failure)
+                else f'the search stops at p_max {SEARCH_CAP:g}'
+            )
+            return Outputs(
+                margin,
+                UNKNOWN,
+                critical,
+                level,
+                f'Thrust {at} is beyond the searched range ({searched}) and {why}; {first}.',
+                'beyond cap',
+            )
         state = self._state_at(a, thrust)
         if isinstance(state, Failure):
-            return Outputs(margin, UNKNOWN, critical, Level.ERROR,
-                           f'{_sentence(state.reason)} (thrust {at}); {first}.', 'engine failure')
+            return Outputs(
+                margin,
+                UNKNOWN,
+                critical,
+                Level.ERROR,
+                f'{_sentence(state.reason)} (thrust {at}); {first}.',
+                'engine failure',
+            )
         if state is None:
-            return Outputs(margin, UNKNOWN, critical, Level.ERROR,
-                           f'Thrust {at} is past the first critical thrust; the windows beyond '
-                           f'it are being searched ({first}).', 'unstable')
+            return Outputs(
+                margin,
+                UNKNOWN,
+                critical,
+                Level.ERROR,
+                f'Thrust {at} is past the first critical thrust; the windows beyond '
+                f'it are being searched ({first}).',
+                'unstable',
+            )
         if state is not State.STABLE:
-            return Outputs(margin, state.value, critical, Level.ERROR,
-                           f'{state.value.capitalize()} at thrust {at}; {first}.', 'unstable')
+            return Outputs(
+                margin,
+                state.value,
+                critical,
+                Level.ERROR,
+                f'{state.value.capitalize()} at thrust {at}; {first}.',
+                'unstable',
+            )
         if past:
-            return Outputs(margin, state.value, critical, Level.ERROR,
-                           f'Thrust {at} is past the first critical thrust, in a window that '
-                           f'restabilises; {first}.', 'restabilised')
+            return Outputs(
+                margin,
+                state.value,
+                critical,
+                Level.ERROR,
+                f'Thrust {at} is past the first critical thrust, in a window that '
+                f'restabilises; {first}.',
+                'restabilised',
+            )
         warn_margin = self.parameters['monitor.warn_margin']
         if margin < warn_margin:
-            return Outputs(margin, state.value, critical, Level.WARN,
-                           f'Stability margin {margin:.2f} is below {warn_margin:g}: thrust '
-                           f'{at}, {first}.', 'low margin')
-        return Outputs(margin, state.value, critical, Level.OK,
-                       f'Stable with margin {margin:.2f}: thrust {at}, {first}.', 'stable')
+            return Outputs(
+                margin,
+                state.value,
+                critical,
+                Level.WARN,
+                f'Stability margin {margin:.2f} is below {warn_margin:g}: thrust {at}, {first}.',
+                'low margin',
+            )
+        return Outputs(
+            margin,
+            state.value,
+            critical,
+            Level.OK,
+            f'Stable with margin {margin:.2f}: thrust {at}, {first}.',
+            'stable',
+        )
 
     def _state_at(self, a: Assessment, thrust: float) -> State | Failure | None:
         """The state at ``thrust``; None where only the deferred windows can tell."""
@@ -697,5 +816,7 @@ class MonitorCore:
         if before == after or before is None and after == UNKNOWN:
             return None
         level = {'stable': Level.OK, UNKNOWN: Level.WARN}.get(after, Level.ERROR)
-        return level, f'{self.name}: stability state {before or "none"} -> {after}: ' \
-                      f'{outputs.message}'
+        return (
+            level,
+            f'{self.name}: stability state {before or "none"} -> {after}: {outputs.message}',
+        )

@@ -41,18 +41,23 @@ paused. The diagnostics header stamp is the node's clock (simulation time with
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import functools
 import math
 import queue
 import signal
 import threading
 import time
-from typing import Any, Callable
+from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Inertia
 from rcl_interfaces.msg import (
-    FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult)
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
@@ -61,7 +66,12 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import (
-    DurabilityPolicy, HistoryPolicy, qos_profile_sensor_data, QoSProfile, ReliabilityPolicy)
+    DurabilityPolicy,
+    HistoryPolicy,
+    qos_profile_sensor_data,
+    QoSProfile,
+    ReliabilityPolicy,
+)
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
@@ -78,15 +88,20 @@ SENSITIVITY_KEYS = diagnostics.SENSITIVITY_KEYS
 
 # Latched state outputs: a late subscriber (a dashboard, a logger) sees the current value at once.
 STATE_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1,
-    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.TRANSIENT_LOCAL,
+)
 
 # Thrust arriving while the executor is busy (a reduced rebuild, a burst of other callbacks)
 # waits here instead of being dropped: 0.2 s of a 5 kHz stream.
 THRUST_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1000,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1000,
     reliability=qos_profile_sensor_data.reliability,
-    durability=qos_profile_sensor_data.durability)
+    durability=qos_profile_sensor_data.durability,
+)
 
 # At most this many queued thrust messages are taken in one callback, so the other callbacks
 # still get their turn.
@@ -96,9 +111,11 @@ THRUST_BATCH = 100
 # that a later message has already replaced (best effort and volatile like sensor data, so any
 # publisher matches).
 PAYLOAD_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=1,
+    history=HistoryPolicy.KEEP_LAST,
+    depth=1,
     reliability=qos_profile_sensor_data.reliability,
-    durability=qos_profile_sensor_data.durability)
+    durability=qos_profile_sensor_data.durability,
+)
 
 # rclpy's default QoS-event handlers warn of a peer with incompatible QoS or type. These
 # readers (best effort, volatile) accept every writer and these writers (reliable, transient
@@ -133,17 +150,18 @@ def parameter_descriptor(spec: params.ParameterSpec) -> ParameterDescriptor:
     elif not unit and spec.kind is int:
         unit = 'count'
     descriptor = ParameterDescriptor(
-        description=f'{spec.description} ({unit})' if unit else spec.description)
+        description=f'{spec.description} ({unit})' if unit else spec.description
+    )
     if spec.low is None and spec.high is None:
         return descriptor
     low = -math.inf if spec.low is None else spec.low
     high = math.inf if spec.high is None else spec.high
     if spec.kind is float:
         descriptor.floating_point_range = [
-            FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
+            FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)
+        ]
     elif spec.kind is int:
-        descriptor.integer_range = [
-            IntegerRange(from_value=int(low), to_value=int(high), step=1)]
+        descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
     descriptor.additional_constraints = f'{low:g} to {high:g} {spec.unit}'.rstrip()
     return descriptor
 
@@ -161,8 +179,9 @@ def _check_type(spec: params.ParameterSpec, parameter: Parameter) -> None:
     # spec.check accepts 2.0 for an integer; the declared type does not.
     declared = Parameter.Type.from_parameter_value(spec.default)
     if parameter.type_ is not declared:
-        raise ValueError(f'{spec.name} must be of type {declared.name.lower()}, got '
-                         f'{parameter.value!r}')
+        raise ValueError(
+            f'{spec.name} must be of type {declared.name.lower()}, got {parameter.value!r}'
+        )
 
 
 def _same(a: float, b: float | None) -> bool:
@@ -196,8 +215,9 @@ class StabilityMonitor(Node):
         self.core = MonitorCore(self._parameter_values(), self._name, tuple(startup_errors))
 
         def publisher(kind: Any, topic: str) -> Any:
-            return self.create_publisher(kind, topic, STATE_QOS,
-                                         event_callbacks=_NO_PUBLISHER_EVENTS)
+            return self.create_publisher(
+                kind, topic, STATE_QOS, event_callbacks=_NO_PUBLISHER_EVENTS
+            )
 
         self._margin_pub = publisher(Float64, 'stability_margin')
         self._state_pub = publisher(String, 'stability_state')
@@ -210,8 +230,12 @@ class StabilityMonitor(Node):
 
         def subscribe(kind: Any, topic: str, callback: Any, qos: QoSProfile) -> Any:
             return self.create_subscription(
-                kind, topic, self._guarded(f'{topic} message', callback), qos,
-                event_callbacks=_NO_SUBSCRIPTION_EVENTS)
+                kind,
+                topic,
+                self._guarded(f'{topic} message', callback),
+                qos,
+                event_callbacks=_NO_SUBSCRIPTION_EVENTS,
+            )
 
         self._thrust_sub = subscribe(Float64, 'thrust', self._on_thrust, THRUST_QOS)
         subscribe(Inertia, 'payload', self._on_payload, PAYLOAD_QOS)
@@ -221,25 +245,35 @@ class StabilityMonitor(Node):
 
         self._results: queue.SimpleQueue[tuple[Job, Any]] = queue.SimpleQueue()
         self._results_ready = self.create_guard_condition(
-            self._guarded('engine result', self._on_results))
-        self._rebuild_worker = EngineWorker('beck_monitor rebuild', self._hand_back,
-                                            worker_processes)
-        self._deferred_worker = EngineWorker('beck_monitor deferred', self._hand_back,
-                                             worker_processes)
+            self._guarded('engine result', self._on_results)
+        )
+        self._rebuild_worker = EngineWorker(
+            'beck_monitor rebuild', self._hand_back, worker_processes
+        )
+        self._deferred_worker = EngineWorker(
+            'beck_monitor deferred', self._hand_back, worker_processes
+        )
 
         self._timers: list[Any] = []
         self._restart_timers()
         self._rebuild_timer = self.create_timer(
-            1.0, self._guarded('payload rebuild', self._on_rebuild_timer), clock=self._steady,
-            autostart=False)
-        self.create_timer(1.0, self._guarded('publisher count', self._count_thrust_publishers),
-                          clock=self._steady)
+            1.0,
+            self._guarded('payload rebuild', self._on_rebuild_timer),
+            clock=self._steady,
+            autostart=False,
+        )
+        self.create_timer(
+            1.0,
+            self._guarded('publisher count', self._count_thrust_publishers),
+            clock=self._steady,
+        )
 
         # Registered after declaration so the callbacks see only runtime changes.
         self.add_pre_set_parameters_callback(self._pre_set_parameters)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(
-            self._guarded('parameter change', self._post_set_parameters))
+            self._guarded('parameter change', self._post_set_parameters)
+        )
 
         self._dispatch()
         self._refresh(new_thrust=False)
@@ -247,6 +281,7 @@ class StabilityMonitor(Node):
 
     def _guarded(self, what: str, callback: Callable[..., None]) -> Callable[..., None]:
         """``callback`` for ROS: whatever it raises is counted, logged and diagnosed."""
+
         @functools.wraps(callback)  # keeps the signature rclpy reads (message info or not)
         def run(*args: Any) -> None:
             try:
@@ -258,6 +293,7 @@ class StabilityMonitor(Node):
                     self._publish_diagnostics()
                 except Exception:  # noqa: B902 - logged above already
                     pass
+
         return run
 
     def _now(self) -> float:
@@ -282,14 +318,20 @@ class StabilityMonitor(Node):
     def _announce(self) -> None:
         core = self.core
         if core.vehicle is None:
-            self._log(Level.ERROR, f'invalid parameters, running without a model until they '
-                                   f'are corrected: {core.problem}')
+            self._log(
+                Level.ERROR,
+                f'invalid parameters, running without a model until they '
+                f'are corrected: {core.problem}',
+            )
         elif core.model_running:
             a, v = core.assessment, core.vehicle
             mode = 'none' if a.mode is None else a.mode.value
-            self._log(Level.OK, f'ready: critical thrust {a.critical_thrust:.1f} N ({mode}), '
-                                f'payload {v.payload_mass:g} kg at {v.payload_position:g} m, '
-                                f'model built in {1e3 * a.build_seconds:.1f} ms')
+            self._log(
+                Level.OK,
+                f'ready: critical thrust {a.critical_thrust:.1f} N ({mode}), '
+                f'payload {v.payload_mass:g} kg at {v.payload_position:g} m, '
+                f'model built in {1e3 * a.build_seconds:.1f} ms',
+            )
         else:
             self._log(Level.OK, 'ready: the model is being built')
 
@@ -308,7 +350,8 @@ class StabilityMonitor(Node):
                 # Keep running on the default so the parameter can still be set at runtime;
                 # the model stays off until the whole set is valid.
                 self.declare_parameter(
-                    spec.name, spec.default, parameter_descriptor(spec), ignore_override=True)
+                    spec.name, spec.default, parameter_descriptor(spec), ignore_override=True
+                )
                 errors.append(str(error))
         return errors
 
@@ -330,8 +373,11 @@ class StabilityMonitor(Node):
                 except Exception as error:  # noqa: B902 - ROS or on-set rejects it
                     self._failed_check.add(parameter.name)
                     self.core.rejected['parameters'] += 1
-                    self._log(Level.WARN, f'parameter change rejected: {error}; '
-                                          f'{self._what_keeps_running()}', 'parameters')
+                    self._log(
+                        Level.WARN,
+                        f'parameter change rejected: {error}; {self._what_keeps_running()}',
+                        'parameters',
+                    )
             result.append(parameter)
         return result
 
@@ -374,10 +420,15 @@ class StabilityMonitor(Node):
         # Checked a few times per timeout so 'unknown' follows within a fraction of it.
         check = 0.1 if timeout == 0.0 else min(0.1, max(0.01, timeout / 4.0))
         self._timers = [
-            self.create_timer(period, self._guarded('diagnostics', self._on_diagnostics_timer),
-                              clock=self._steady),
-            self.create_timer(check, self._guarded('stale check', self._on_check_timer),
-                              clock=self._steady)]
+            self.create_timer(
+                period,
+                self._guarded('diagnostics', self._on_diagnostics_timer),
+                clock=self._steady,
+            ),
+            self.create_timer(
+                check, self._guarded('stale check', self._on_check_timer), clock=self._steady
+            ),
+        ]
 
     # Engine jobs ----------------------------------------------------------------------------
 
@@ -449,8 +500,7 @@ class StabilityMonitor(Node):
         self._publish_diagnostics()
 
     def _count_thrust_publishers(self) -> None:
-        self.core.thrust_loss.set_publishers(
-            self.count_publishers(self._thrust_sub.topic_name))
+        self.core.thrust_loss.set_publishers(self.count_publishers(self._thrust_sub.topic_name))
 
     # Inputs ---------------------------------------------------------------------------------
 
@@ -469,8 +519,9 @@ class StabilityMonitor(Node):
             self._refresh(new_thrust=True)
 
     def _take_thrust(self, msg: Float64, info: dict[str, Any]) -> bool:
-        rejected = self.core.on_thrust(msg.data, self._now(),
-                                       info.get('publication_sequence_number'))
+        rejected = self.core.on_thrust(
+            msg.data, self._now(), info.get('publication_sequence_number')
+        )
         if rejected is not None:
             self._log(Level.WARN, f'rejected thrust message: {rejected}', 'thrust')
             return False
@@ -510,14 +561,26 @@ class StabilityMonitor(Node):
             if change is not None:
                 self._log(*change)
         if not _same(out.critical_thrust, self._published.get('critical')):
-            self._send('critical', self._critical_pub, Float64(data=out.critical_thrust),
-                       out.critical_thrust)
+            self._send(
+                'critical',
+                self._critical_pub,
+                Float64(data=out.critical_thrust),
+                out.critical_thrust,
+            )
         if new_thrust or not _same(out.margin_worst, self._published.get('margin_worst')):
-            self._send('margin_worst', self._margin_worst_pub, Float64(data=out.margin_worst),
-                       out.margin_worst)
+            self._send(
+                'margin_worst',
+                self._margin_worst_pub,
+                Float64(data=out.margin_worst),
+                out.margin_worst,
+            )
         if not _same(out.critical_thrust_worst, self._published.get('critical_worst')):
-            self._send('critical_worst', self._critical_worst_pub,
-                       Float64(data=out.critical_thrust_worst), out.critical_thrust_worst)
+            self._send(
+                'critical_worst',
+                self._critical_worst_pub,
+                Float64(data=out.critical_thrust_worst),
+                out.critical_thrust_worst,
+            )
         key = (out.level, out.situation, out.state)
         if key != self._diagnosed:
             self._publish_diagnostics(out)
@@ -529,17 +592,22 @@ class StabilityMonitor(Node):
         out = self.core.outputs(now) if out is None else out
         self._diagnosed = (out.level, out.situation, out.state)
         report = diagnostics.compose(
-            self.core, out, now, self.get_parameter('monitor.hardware_id').value)
+            self.core, out, now, self.get_parameter('monitor.hardware_id').value
+        )
         status = DiagnosticStatus(
-            level=int(report.level).to_bytes(1, 'little'), name=report.name,
-            message=report.message, hardware_id=report.hardware_id,
-            values=[KeyValue(key=key, value=value) for key, value in report.values])
+            level=int(report.level).to_bytes(1, 'little'),
+            name=report.name,
+            message=report.message,
+            hardware_id=report.hardware_id,
+            values=[KeyValue(key=key, value=value) for key, value in report.values],
+        )
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
         self._diagnostics_pub.publish(array)
 
-    def _on_critical_load(self, request: Trigger.Request,
-                          response: Trigger.Response) -> Trigger.Response:
+    def _on_critical_load(
+        self, request: Trigger.Request, response: Trigger.Response
+    ) -> Trigger.Response:
         self.core.request()
         self._dispatch()
         now = self._now()
@@ -589,12 +657,16 @@ class StabilityMonitor(Node):
             'message': out.message,
             'thrust_n': core.thrust,
             'thrust_age_s': core.thrust_age(now),
-            'payload': {'mass_kg': v.payload_mass, 'position_m': v.payload_position,
-                        'rotary_inertia_kg_m2': v.payload_rotary_inertia},
+            'payload': {
+                'mass_kg': v.payload_mass,
+                'position_m': v.payload_position,
+                'rotary_inertia_kg_m2': v.payload_rotary_inertia,
+            },
             'searched_thrust_n': a.searched_thrust,
             'windows_complete': a.complete,
-            'windows': [{'from_n': w.start, 'to_n': w.end, 'state': w.state.value}
-                        for w in a.windows],
+            'windows': [
+                {'from_n': w.start, 'to_n': w.end, 'state': w.state.value} for w in a.windows
+            ],
             'critical_thrust_worst_n': out.critical_thrust_worst,
             'margin_worst': out.margin_worst,
             'robust': robust,
@@ -611,11 +683,12 @@ class StabilityMonitor(Node):
             report['margin_reason'] = out.message
         if math.isnan(out.critical_thrust_worst):
             report['critical_thrust_worst_n_reason'] = (
-                robust.get('error') or robust.get('pending') or 'no valid model')
+                robust.get('error') or robust.get('pending') or 'no valid model'
+            )
         if math.isnan(out.margin_worst):
             report['margin_worst_reason'] = (
-                out.message if math.isnan(out.margin)
-                else report['critical_thrust_worst_n_reason'])
+                out.message if math.isnan(out.margin) else report['critical_thrust_worst_n_reason']
+            )
         return report
 
     def close(self) -> None:

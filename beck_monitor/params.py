@@ -9,20 +9,29 @@ the table here.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 import math
 from pathlib import Path
 import re
 import sys
-from typing import Any, Mapping
+from typing import Any
 
-from beck_monitor.settings import (DEFAULT_ELEMENTS, DEFAULT_MODES, DEFAULT_P_MAX,
-                                   ModelSettings)
+from beck_monitor.settings import DEFAULT_ELEMENTS, DEFAULT_MODES, DEFAULT_P_MAX, ModelSettings
 from beck_monitor.vehicle import FieldError, Vehicle
 
 # ModelSettings is re-exported: a parameter set maps onto it (model_settings_from).
-__all__ = ['ModelSettings', 'PARAMETERS', 'ParameterSpec', 'SPECS', 'DEFAULTS', 'validate',
-           'vehicle_from', 'model_settings_from', 'load_params_file']
+__all__ = [
+    'ModelSettings',
+    'PARAMETERS',
+    'ParameterSpec',
+    'SPECS',
+    'DEFAULTS',
+    'validate',
+    'vehicle_from',
+    'model_settings_from',
+    'load_params_file',
+]
 
 NODE_NAME = 'beck_monitor'
 
@@ -79,41 +88,119 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('vehicle.length', 6.0, 'm', 'Hull length L', 1e-3, 1e4),
     ParameterSpec('vehicle.bending_stiffness', 1.1e6, 'N m^2', 'Bending stiffness EI', 1e-6, 1e15),
     ParameterSpec('vehicle.mass_per_length', 40.0, 'kg/m', 'Distributed mass m', 1e-6, 1e9),
-    ParameterSpec('vehicle.foundation_stiffness', 2000.0, 'N/m^2',
-                  'Winkler stiffness k of the flow per unit length', 0.0, 1e15),
-    ParameterSpec('vehicle.internal_damping_time', 0.0, 's',
-                  'Kelvin-Voigt retardation time E*/E of the hull material', 0.0, 1e3),
-    ParameterSpec('vehicle.external_damping', 0.0, 'N s/m^2',
-                  'Viscous damping c of the surrounding flow per unit length', 0.0, 1e12),
+    ParameterSpec(
+        'vehicle.foundation_stiffness',
+        2000.0,
+        'N/m^2',
+        'Winkler stiffness k of the flow per unit length',
+        0.0,
+        1e15,
+    ),
+    ParameterSpec(
+        'vehicle.internal_damping_time',
+        0.0,
+        's',
+        'Kelvin-Voigt retardation time E*/E of the hull material',
+        0.0,
+        1e3,
+    ),
+    ParameterSpec(
+        'vehicle.external_damping',
+        0.0,
+        'N s/m^2',
+        'Viscous damping c of the surrounding flow per unit length',
+        0.0,
+        1e12,
+    ),
     ParameterSpec('payload.mass', 60.0, 'kg', 'Initial payload mass', 0.0, 1e9),
-    ParameterSpec('payload.position', 3.0, 'm',
-                  'Initial payload position from the clamped end (drag point)', 0.0, 1e4),
-    ParameterSpec('payload.rotary_inertia', 0.0, 'kg m^2',
-                  'Initial payload rotary inertia about the transverse axis', 0.0, 1e12),
-    ParameterSpec('support.stiffness', 2.0e5, 'N/m',
-                  'Intermediate support stiffness (0 for no support)', 0.0, 1e15),
-    ParameterSpec('support.rigid', False, '',
-                  'Make the intermediate support rigid (ignores support.stiffness)'),
-    ParameterSpec('support.follows_payload', True, '',
-                  'Place the support at the payload, as the lumped mass of the source paper'),
-    ParameterSpec('support.position', 3.0, 'm',
-                  'Support position from the clamped end when it does not follow the payload',
-                  0.0, 1e4),
-    ParameterSpec('model.elements', DEFAULT_ELEMENTS, '', 'Finite elements along the hull',
-                  2, 100),
-    ParameterSpec('model.modes', DEFAULT_MODES, '',
-                  'Modes of the reduced model (0 for the full finite-element model)', 0, 48),
-    ParameterSpec('model.p_max', DEFAULT_P_MAX, '',
-                  'Largest dimensionless load P L^2 / EI searched for stability windows',
-                  1.0, 1000.0),
-    ParameterSpec('monitor.warn_margin', 0.2, '',
-                  'Margin 1 - thrust / critical thrust below which diagnostics warn', 0.0, 1.0),
-    ParameterSpec('monitor.stale_timeout', 1.0, 's',
-                  'Thrust older than this makes the state unknown and diagnostics stale '
-                  '(0: never stale)', 0.0, 3600.0),
-    ParameterSpec('monitor.diagnostics_period', 1.0, 's',
-                  'Period of /diagnostics, and how long a configuration holds before its '
-                  'deferred work starts', 1e-2, 60.0),
+    ParameterSpec(
+        'payload.position',
+        3.0,
+        'm',
+        'Initial payload position from the clamped end (drag point)',
+        0.0,
+        1e4,
+    ),
+    ParameterSpec(
+        'payload.rotary_inertia',
+        0.0,
+        'kg m^2',
+        'Initial payload rotary inertia about the transverse axis',
+        0.0,
+        1e12,
+    ),
+    ParameterSpec(
+        'support.stiffness',
+        2.0e5,
+        'N/m',
+        'Intermediate support stiffness (0 for no support)',
+        0.0,
+        1e15,
+    ),
+    ParameterSpec(
+        'support.rigid',
+        False,
+        '',
+        'Make the intermediate support rigid (ignores support.stiffness)',
+    ),
+    ParameterSpec(
+        'support.follows_payload',
+        True,
+        '',
+        'Place the support at the payload, as the lumped mass of the source paper',
+    ),
+    ParameterSpec(
+        'support.position',
+        3.0,
+        'm',
+        'Support position from the clamped end when it does not follow the payload',
+        0.0,
+        1e4,
+    ),
+    ParameterSpec(
+        'model.elements', DEFAULT_ELEMENTS, '', 'Finite elements along the hull', 2, 100
+    ),
+    ParameterSpec(
+        'model.modes',
+        DEFAULT_MODES,
+        '',
+        'Modes of the reduced model (0 for the full finite-element model)',
+        0,
+        48,
+    ),
+    ParameterSpec(
+        'model.p_max',
+        DEFAULT_P_MAX,
+        '',
+        'Largest dimensionless load P L^2 / EI searched for stability windows',
+        1.0,
+        1000.0,
+    ),
+    ParameterSpec(
+        'monitor.warn_margin',
+        0.2,
+        '',
+        'Margin 1 - thrust / critical thrust below which diagnostics warn',
+        0.0,
+        1.0,
+    ),
+    ParameterSpec(
+        'monitor.stale_timeout',
+        1.0,
+        's',
+        'Thrust older than this makes the state unknown and diagnostics stale (0: never stale)',
+        0.0,
+        3600.0,
+    ),
+    ParameterSpec(
+        'monitor.diagnostics_period',
+        1.0,
+        's',
+        'Period of /diagnostics, and how long a configuration holds before its '
+        'deferred work starts',
+        1e-2,
+        60.0,
+    ),
     ParameterSpec('monitor.hardware_id', 'hull', '', 'hardware_id reported in /diagnostics'),
 ) + UNCERTAINTY_PARAMETERS
 
@@ -136,8 +223,9 @@ def validate(values: Mapping[str, Any]) -> dict[str, Any]:
     vehicle_from(result)
     if result['model.modes'] > 2 * result['model.elements']:
         raise ValueError(
-            f"model.modes must be <= 2 * model.elements = {2 * result['model.elements']} "
-            f"(the degrees of freedom), got {result['model.modes']}")
+            f'model.modes must be <= 2 * model.elements = {2 * result["model.elements"]} '
+            f'(the degrees of freedom), got {result["model.modes"]}'
+        )
     physical_ranges_from(result)
     return result
 
@@ -178,8 +266,9 @@ def vehicle_from(values: Mapping[str, Any]) -> Vehicle:
 def model_settings_from(values: Mapping[str, Any]) -> ModelSettings:
     """The ModelSettings of a full parameter set (``model.modes`` 0 means the full model)."""
     modes = values['model.modes']
-    return ModelSettings(values['model.elements'], modes if modes > 0 else None,
-                         values['model.p_max'])
+    return ModelSettings(
+        values['model.elements'], modes if modes > 0 else None, values['model.p_max']
+    )
 
 
 def _flatten(tree: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
@@ -202,12 +291,18 @@ _ROS_FALSE = frozenset('N n no No NO false False FALSE off Off OFF'.split())
 _ROS_INTEGER = re.compile(r'[+-]?(?:0[xX][0-9a-fA-F]+|0[0-7]*|[1-9][0-9]*)')
 _ROS_DECIMAL = re.compile(r'[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?')
 _ROS_HEX_FLOAT = re.compile(
-    r'[+-]?0[xX](?:[0-9a-fA-F]+\.?[0-9a-fA-F]*|\.[0-9a-fA-F]+)(?:[pP][+-]?[0-9]+)?')
+    r'[+-]?0[xX](?:[0-9a-fA-F]+\.?[0-9a-fA-F]*|\.[0-9a-fA-F]+)(?:[pP][+-]?[0-9]+)?'
+)
 _ROS_SPECIAL = re.compile(r'[+-]?(?:inf|infinity|nan(?:\([0-9A-Za-z_]*\))?)', re.IGNORECASE)
 _ROS_YAML_SPECIAL = {'.nan': math.nan, '.NaN': math.nan, '.NAN': math.nan}
-_ROS_YAML_SPECIAL.update({f'{sign}{word}': (-math.inf if sign == '-' else math.inf)
-                          for sign in ('', '+', '-') for word in ('.inf', '.Inf', '.INF')})
-_INT64 = 2 ** 63
+_ROS_YAML_SPECIAL.update(
+    {
+        f'{sign}{word}': (-math.inf if sign == '-' else math.inf)
+        for sign in ('', '+', '-')
+        for word in ('.inf', '.Inf', '.INF')
+    }
+)
+_INT64 = 2**63
 
 
 def _ros_scalar(text: str) -> Any:
@@ -292,7 +387,7 @@ def _sections(tree: Mapping[str, Any], prefix: str = '') -> list[tuple[str, Any]
     """
     found: list[tuple[str, Any]] = []
     for key, value in tree.items():
-        name = f"{prefix}/{str(key).strip('/')}"
+        name = f'{prefix}/{str(key).strip("/")}'
         if isinstance(value, Mapping) and 'ros__parameters' in value:
             found.append((name, value['ros__parameters']))
         elif isinstance(value, Mapping) and any(isinstance(v, Mapping) for v in value.values()):

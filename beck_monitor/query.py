@@ -20,11 +20,12 @@ them. One checker per key serves both, so a key added there is a flag and a batc
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, replace
 import json
 import math
 import sys
-from typing import Any, BinaryIO, Callable, Iterator, Mapping, TextIO, TYPE_CHECKING
+from typing import Any, BinaryIO, TextIO, TYPE_CHECKING
 
 from beck_monitor import cli
 from beck_monitor.column import Column, damping_refusal, PointMass, RANGE_LIMITS, Support
@@ -43,6 +44,7 @@ if TYPE_CHECKING:
 
 # -- a case: checked keys, the same for a batch line and the command line -------------------
 
+
 def _coefficient(value: Any, name: str) -> float:
     return cli.number(value, name, 0.0, cli.MAX_COEFFICIENT)
 
@@ -57,24 +59,30 @@ def _entries(value: Any, name: str, parse: Callable[[Any, str], Any]) -> tuple[A
 
 def _mass(entry: Any, name: str) -> PointMass:
     if not isinstance(entry, list) or len(entry) not in (2, 3):
-        raise ValueError(f'{name} must be [xi, ratio] or [xi, ratio, rotary], got '
-                         f'{cli.shown(entry)}')
+        raise ValueError(
+            f'{name} must be [xi, ratio] or [xi, ratio, rotary], got {cli.shown(entry)}'
+        )
     xi = cli.number(entry[0], f'{name}: mass position xi', 0.0, 1.0)
     ratio = cli.number(entry[1], f'{name}: mass ratio', 0.0, cli.MAX_COEFFICIENT)
-    rotary = 0.0 if len(entry) == 2 else cli.number(
-        entry[2], f'{name}: rotary inertia ratio', 0.0, cli.MAX_COEFFICIENT)
+    rotary = (
+        0.0
+        if len(entry) == 2
+        else cli.number(entry[2], f'{name}: rotary inertia ratio', 0.0, cli.MAX_COEFFICIENT)
+    )
     return PointMass(xi, ratio, rotary)
 
 
 def _support(entry: Any, name: str) -> Support:
     if not isinstance(entry, list) or len(entry) != 2:
-        raise ValueError(f'{name} must be [xi, stiffness] or [xi, "rigid"], got '
-                         f'{cli.shown(entry)}')
+        raise ValueError(
+            f'{name} must be [xi, stiffness] or [xi, "rigid"], got {cli.shown(entry)}'
+        )
     xi = cli.number(entry[0], f'{name}: support position xi', 0.0, 1.0)
     if isinstance(entry[1], str) and entry[1].strip().lower() == 'rigid':
         return Support(xi, math.inf)
-    return Support(xi, cli.number(entry[1], f'{name}: support stiffness', 0.0,
-                                  cli.MAX_SUPPORT_STIFFNESS))
+    return Support(
+        xi, cli.number(entry[1], f'{name}: support stiffness', 0.0, cli.MAX_SUPPORT_STIFFNESS)
+    )
 
 
 # What the range options are called together in messages (each is named on its own).
@@ -84,15 +92,17 @@ FLAG_OF_RANGES = '--*-range'
 def _ranges(value: Any, name: str) -> dict[str, tuple[float, float]]:
     """A ``ranges`` mapping {parameter: [lo, hi]}, checked; the engine reads it as it is."""
     if not isinstance(value, dict) or not value:
-        raise ValueError(f'{name} must be an object of parameter: [lo, hi] (parameters: '
-                         f"{', '.join(RANGE_LIMITS)}), got {cli.shown(value)}")
+        raise ValueError(
+            f'{name} must be an object of parameter: [lo, hi] (parameters: '
+            f'{", ".join(RANGE_LIMITS)}), got {cli.shown(value)}'
+        )
     checked = {}
     for key, pair in value.items():
-        label = (f"--{key.replace('_', '-')}-range" if name == FLAG_OF_RANGES
-                 else f'{name}: {key}')
+        label = f'--{key.replace("_", "-")}-range' if name == FLAG_OF_RANGES else f'{name}: {key}'
         if key not in RANGE_LIMITS:
-            raise ValueError(f'{name}: unknown parameter {cli.shown(key)} (known: '
-                             f"{', '.join(RANGE_LIMITS)})")
+            raise ValueError(
+                f'{name}: unknown parameter {cli.shown(key)} (known: {", ".join(RANGE_LIMITS)})'
+            )
         if not isinstance(pair, list) or len(pair) != 2:
             raise ValueError(f'{label} must be [lo, hi], got {cli.shown(pair)}')
         lo, hi = (cli.number(end, label, 0.0, RANGE_LIMITS[key]) for end in pair)
@@ -114,7 +124,8 @@ def _damping(value: float, name: str) -> float:
 CASE_KEYS: dict[str, Callable[[Any, str], Any]] = {
     'kappa': _coefficient,
     'internal_damping': lambda value, name: _damping(
-        cli.number(value, name, 0.0, cli.MAX_INTERNAL_DAMPING), name),
+        cli.number(value, name, 0.0, cli.MAX_INTERNAL_DAMPING), name
+    ),
     'external_damping': lambda value, name: _damping(_coefficient(value, name), name),
     'masses': lambda value, name: _entries(value, name, _mass),
     'supports': lambda value, name: _entries(value, name, _support),
@@ -127,7 +138,7 @@ CASE_KEYS: dict[str, Callable[[Any, str], Any]] = {
 # A worst case runs this many critical-load searches at most: the scan of the box (2 points
 # per parameter and the centre, or 5 for one), a small-damping limit and a refined point per
 # start; the work bound counts them all.
-_WORST_CASE_SEARCHES = {count: (5 if count == 1 else 2 ** count + 1) + 4 for count in range(6)}
+_WORST_CASE_SEARCHES = {count: (5 if count == 1 else 2**count + 1) + 4 for count in range(6)}
 
 
 @dataclass(frozen=True)
@@ -150,24 +161,31 @@ def case_from(mapping: Any, names: Mapping[str, str] | None = None) -> Case:
         raise ValueError(f'a case must be a JSON object, got {cli.shown(mapping)}')
     unknown = sorted(str(key) for key in mapping if key not in CASE_KEYS)
     if unknown:
-        raise ValueError(f'unknown key {cli.shown(unknown[0])} (known: '
-                         f"{', '.join(CASE_KEYS)})")
+        raise ValueError(f'unknown key {cli.shown(unknown[0])} (known: {", ".join(CASE_KEYS)})')
     values = {key: CASE_KEYS[key](value, names.get(key, key)) for key, value in mapping.items()}
-    column = Column(values.get('kappa', 0.0), values.get('internal_damping', 0.0),
-                    values.get('external_damping', 0.0), values.get('masses', ()),
-                    values.get('supports', ()))
-    settings = cli.settings(values.get('elements'), values.get('modes', ''),
-                            values.get('p_max'))
+    column = Column(
+        values.get('kappa', 0.0),
+        values.get('internal_damping', 0.0),
+        values.get('external_damping', 0.0),
+        values.get('masses', ()),
+        values.get('supports', ()),
+    )
+    settings = cli.settings(values.get('elements'), values.get('modes', ''), values.get('p_max'))
     ranges = values.get('ranges')
     damped = column.damped or any(key.endswith('damping') for key in ranges or ())
-    cli.check_work(settings, len(column.masses) + len(column.supports), damped,
-                   1 if ranges is None else _WORST_CASE_SEARCHES[len(ranges)])
+    cli.check_work(
+        settings,
+        len(column.masses) + len(column.supports),
+        damped,
+        1 if ranges is None else _WORST_CASE_SEARCHES[len(ranges)],
+    )
     return Case(column, settings, ranges)
 
 
 # -- answers ---------------------------------------------------------------------------------
 
-def result_to_dict(result: 'StabilityResult') -> dict[str, Any]:
+
+def result_to_dict(result: StabilityResult) -> dict[str, Any]:
     """The dimensionless part of the JSON answer, with the reason beside every null."""
     from beck_monitor.stability import State
 
@@ -176,8 +194,9 @@ def result_to_dict(result: 'StabilityResult') -> dict[str, Any]:
         'mode': None if result.mode is None else result.mode.value,
         # The engine gives 0 for a divergence onset; the answer has no flutter frequency.
         'frequency': result.frequency if result.mode is State.FLUTTER else None,
-        'windows': [{'from': w.start, 'to': w.end, 'state': w.state.value}
-                    for w in result.windows],
+        'windows': [
+            {'from': w.start, 'to': w.end, 'state': w.state.value} for w in result.windows
+        ],
     }
     if result.critical_load is None:
         stable = f'stable up to p_max = {result.p_max:g}'
@@ -187,8 +206,9 @@ def result_to_dict(result: 'StabilityResult') -> dict[str, Any]:
     return answer
 
 
-def solve_case(column: Column, elements: int = 40, modes: int | None = 16,
-               p_max: float = 150.0) -> dict[str, Any]:
+def solve_case(
+    column: Column, elements: int = 40, modes: int | None = 16, p_max: float = 150.0
+) -> dict[str, Any]:
     """Critical load and windows of a dimensionless case as a JSON-ready dict, on the model
     the engine answers with (``assessment.answering_model``: a damped reduced answer is
     checked against more modes); every boundary after the first located on the full model
@@ -201,7 +221,7 @@ def solve_case(column: Column, elements: int = 40, modes: int | None = 16,
     return answer
 
 
-def _answering_model(column: Column, settings: ModelSettings) -> 'StructuralModel':
+def _answering_model(column: Column, settings: ModelSettings) -> StructuralModel:
     """The model the engine answers with (``assessment.answering_model``). A damped case the
     reduced model may not answer goes to the full model, refused if the full model's search
     is beyond the work limit (the case was sized as reduced)."""
@@ -211,13 +231,15 @@ def _answering_model(column: Column, settings: ModelSettings) -> 'StructuralMode
         return answering_model(column, settings, full=False)
     except UntrustedReduction as why:
         try:
-            cli.check_work(replace(settings, modes=None),
-                           len(column.masses) + len(column.supports), True)
+            cli.check_work(
+                replace(settings, modes=None), len(column.masses) + len(column.supports), True
+            )
         except ValueError as error:
             # The limit's own advice (fewer modes among it) does not apply to the full model.
             detail = str(error).split('; ')[0]
-            raise ValueError(f'{why}, so the full model would answer, and {detail}; lower '
-                             f'p_max or elements') from None
+            raise ValueError(
+                f'{why}, so the full model would answer, and {detail}; lower p_max or elements'
+            ) from None
         return escalated_model(column, settings.elements, str(why))
 
 
@@ -233,7 +255,8 @@ def answer_case(case: Case) -> dict[str, Any]:
 
         answer['robust'] = robust_to_dict(
             worst_case(case.column, {k: list(v) for k, v in case.ranges.items()}, s).to_dict(),
-            s.p_max)
+            s.p_max,
+        )
     return answer
 
 
@@ -253,8 +276,9 @@ def robust_to_dict(robust: dict[str, Any], p_max: float) -> dict[str, Any]:
     return robust
 
 
-def answer_physical(values: Mapping[str, Any], settings: ModelSettings,
-                    thrust: float) -> dict[str, Any]:
+def answer_physical(
+    values: Mapping[str, Any], settings: ModelSettings, thrust: float
+) -> dict[str, Any]:
     """The JSON answer to the vehicle of a parameter set at ``thrust`` (N)."""
     from beck_monitor.assessment import assess
     from beck_monitor.robust import physical_ranges_from, vehicle_worst_case
@@ -264,8 +288,19 @@ def answer_physical(values: Mapping[str, Any], settings: ModelSettings,
     assessment = assess(vehicle, settings, model=_answering_model(vehicle.column(), settings))
     answer = result_to_dict(assessment.result)
     physical = assessment.to_dict(thrust)
-    answer.update({key: physical[key] for key in (
-        'critical_thrust_n', 'margin', 'state', 'flutter_frequency_hz', 'thrust_n', 'model')})
+    answer.update(
+        {
+            key: physical[key]
+            for key in (
+                'critical_thrust_n',
+                'margin',
+                'state',
+                'flutter_frequency_hz',
+                'thrust_n',
+                'model',
+            )
+        }
+    )
     if physical['critical_thrust_n'] is None:
         answer['critical_thrust_n_reason'] = answer['critical_load_reason']
         answer['margin_basis'] = 'the thrust of p_max (a lower bound)'
@@ -283,6 +318,7 @@ def answer_physical(values: Mapping[str, Any], settings: ModelSettings,
 
 
 # -- batch -----------------------------------------------------------------------------------
+
 
 def _lines(handle: BinaryIO) -> Iterator[bytes | None]:
     """The lines of ``handle``; None for a line longer than ``cli.MAX_LINE`` (read past)."""
@@ -330,12 +366,13 @@ def run_batch(handle: BinaryIO, out: TextIO, defaults: Mapping[str, Any] | None 
         except Exception as error:  # noqa: B902 - the contract is one answer for every line
             answer = {'error': cli.engine_failure(error)}
         if 'error' in answer:
-            answer = {'error': f"line {number}: {answer['error']}"}
+            answer = {'error': f'line {number}: {answer["error"]}'}
         out.write(dumps(answer) + '\n')
         out.flush()
 
 
 # -- command line ----------------------------------------------------------------------------
+
 
 def _mass_argument(text: str) -> list[Any]:
     parts = text.split(':')
@@ -364,6 +401,7 @@ def _text_argument(check: Callable[[str], Any]) -> Callable[[str], Any]:
             return check(text)
         except ValueError as error:
             raise argparse.ArgumentTypeError(str(error)) from None
+
     return parse
 
 
@@ -374,10 +412,16 @@ CASE_OPTIONS: tuple[tuple[str, str, str], ...] = (
     ('--internal-damping', 'internal_damping', 'Kelvin-Voigt damping gamma (default 0)'),
     ('--external-damping', 'external_damping', 'viscous damping c L^2 / sqrt(m EI) (default 0)'),
     ('--elements', 'elements', f'finite elements, 2 to {cli.MAX_ELEMENTS} (default 40)'),
-    ('--modes', 'modes',
-     f"modes of the reduced model, 1 to {cli.MAX_MODES}, or 'full' (default 16)"),
-    ('--p-max', 'p_max',
-     f'largest dimensionless load searched, up to {cli.MAX_P_MAX:g} (default 150)'),
+    (
+        '--modes',
+        'modes',
+        f"modes of the reduced model, 1 to {cli.MAX_MODES}, or 'full' (default 16)",
+    ),
+    (
+        '--p-max',
+        'p_max',
+        f'largest dimensionless load searched, up to {cli.MAX_P_MAX:g} (default 150)',
+    ),
 )
 FLAGS = {key: flag for flag, key, _ in CASE_OPTIONS}
 FLAGS.update(masses='--mass', supports='--support', ranges=FLAG_OF_RANGES)
@@ -389,45 +433,75 @@ COLUMN_KEYS = ('kappa', 'internal_damping', 'external_damping', 'masses', 'suppo
 
 def build_parser() -> argparse.ArgumentParser:
     parser = cli.Parser(
-        prog='query', description="Critical load and stability windows of Beck's column.")
+        prog='query', description="Critical load and stability windows of Beck's column."
+    )
     for flag, key, text in CASE_OPTIONS:
         parser.add_argument(flag, dest=key, type=cli.literal, default=None, help=text)
-    parser.add_argument('--mass', dest='masses', type=_text_argument(_mass_argument),
-                        action='append', default=None, metavar='XI:RATIO[:ROTARY]',
-                        help=f'point mass M/(mL), rotary J/(mL^3); up to {cli.MAX_ATTACHMENTS}')
-    parser.add_argument('--support', dest='supports',
-                        type=_text_argument(_support_argument),
-                        action='append', default=None, metavar='XI:STIFFNESS',
-                        help=f"support k_s L^3 / EI, or 'rigid'; up to {cli.MAX_ATTACHMENTS}")
+    parser.add_argument(
+        '--mass',
+        dest='masses',
+        type=_text_argument(_mass_argument),
+        action='append',
+        default=None,
+        metavar='XI:RATIO[:ROTARY]',
+        help=f'point mass M/(mL), rotary J/(mL^3); up to {cli.MAX_ATTACHMENTS}',
+    )
+    parser.add_argument(
+        '--support',
+        dest='supports',
+        type=_text_argument(_support_argument),
+        action='append',
+        default=None,
+        metavar='XI:STIFFNESS',
+        help=f"support k_s L^3 / EI, or 'rigid'; up to {cli.MAX_ATTACHMENTS}",
+    )
     for key in RANGE_LIMITS:
-        parser.add_argument(f"--{key.replace('_', '-')}-range", dest=f'range_{key}',
-                            type=_text_argument(_range_argument), default=None,
-                            metavar='LO:HI', help=f'uncertain {key.replace("_", " ")}: the '
-                            'worst case over it (with the other ranges)')
-    parser.add_argument('--params', metavar='FILE',
-                        help="the node's YAML parameter file: physical case")
+        parser.add_argument(
+            f'--{key.replace("_", "-")}-range',
+            dest=f'range_{key}',
+            type=_text_argument(_range_argument),
+            default=None,
+            metavar='LO:HI',
+            help=f'uncertain {key.replace("_", " ")}: the '
+            'worst case over it (with the other ranges)',
+        )
+    parser.add_argument(
+        '--params', metavar='FILE', help="the node's YAML parameter file: physical case"
+    )
     parser.add_argument('--thrust', default=None, help='thrust, N (physical case; default 0)')
-    parser.add_argument('--payload-mass', default=None,
-                        help='payload mass, kg (physical case)')
-    parser.add_argument('--payload-position', default=None,
-                        help='payload position from the clamped end, m (physical case)')
-    parser.add_argument('--batch', metavar='FILE',
-                        help="JSON lines of dimensionless cases ('-' for standard input); the "
-                        "case options above are every line's defaults")
-    parser.add_argument('--json', action='store_true',
-                        help='print one JSON object (a batch always prints JSON lines)')
+    parser.add_argument('--payload-mass', default=None, help='payload mass, kg (physical case)')
+    parser.add_argument(
+        '--payload-position',
+        default=None,
+        help='payload position from the clamped end, m (physical case)',
+    )
+    parser.add_argument(
+        '--batch',
+        metavar='FILE',
+        help="JSON lines of dimensionless cases ('-' for standard input); the "
+        "case options above are every line's defaults",
+    )
+    parser.add_argument(
+        '--json',
+        action='store_true',
+        help='print one JSON object (a batch always prints JSON lines)',
+    )
     return parser
 
 
 def _given_case(args: argparse.Namespace) -> dict[str, Any]:
     """The case keys given on the command line, as a batch line would hold them."""
-    given = {key: getattr(args, key) for _, key, _ in CASE_OPTIONS
-             if getattr(args, key) is not None}
+    given = {
+        key: getattr(args, key) for _, key, _ in CASE_OPTIONS if getattr(args, key) is not None
+    }
     for key in ('masses', 'supports'):
         if getattr(args, key) is not None:
             given[key] = getattr(args, key)
-    ranges = {key: getattr(args, f'range_{key}') for key in RANGE_LIMITS
-              if getattr(args, f'range_{key}') is not None}
+    ranges = {
+        key: getattr(args, f'range_{key}')
+        for key in RANGE_LIMITS
+        if getattr(args, f'range_{key}') is not None
+    }
     if ranges:
         given['ranges'] = ranges
     return given
@@ -435,33 +509,58 @@ def _given_case(args: argparse.Namespace) -> dict[str, Any]:
 
 def _physical(args: argparse.Namespace, given: Mapping[str, Any]) -> dict[str, Any]:
     if 'ranges' in given:
-        raise ValueError('the --*-range options are dimensionless; with --params the '
-                         "file's uncertainty.* parameters give the box")
+        raise ValueError(
+            'the --*-range options are dimensionless; with --params the '
+            "file's uncertainty.* parameters give the box"
+        )
     refused = [key for key in COLUMN_KEYS if key in given]
     if refused:
-        raise ValueError(f'{FLAGS[refused[0]]} describes a dimensionless column; with '
-                         '--params the file describes the vehicle')
+        raise ValueError(
+            f'{FLAGS[refused[0]]} describes a dimensionless column; with '
+            '--params the file describes the vehicle'
+        )
     values = load_params_file(args.params)
     if args.payload_mass is not None:
-        values['payload.mass'] = cli.number(cli.literal(args.payload_mass), '--payload-mass',
-                                            0.0, SPECS['payload.mass'].high)
+        values['payload.mass'] = cli.number(
+            cli.literal(args.payload_mass), '--payload-mass', 0.0, SPECS['payload.mass'].high
+        )
     if args.payload_position is not None:
-        values['payload.position'] = cli.number(cli.literal(args.payload_position),
-                                                '--payload-position', 0.0)
-    thrust = 0.0 if args.thrust is None else cli.number(
-        cli.literal(args.thrust), '--thrust', -cli.MAX_THRUST, cli.MAX_THRUST)
+        values['payload.position'] = cli.number(
+            cli.literal(args.payload_position), '--payload-position', 0.0
+        )
+    thrust = (
+        0.0
+        if args.thrust is None
+        else cli.number(cli.literal(args.thrust), '--thrust', -cli.MAX_THRUST, cli.MAX_THRUST)
+    )
     vehicle_from(values)
-    model = {key: CASE_KEYS[key](given[key], FLAGS[key]) for key in ('elements', 'modes', 'p_max')
-             if key in given}
-    settings = cli.settings(model.get('elements'), model.get('modes', ''), model.get('p_max'),
-                            model_settings_from(values))
+    model = {
+        key: CASE_KEYS[key](given[key], FLAGS[key])
+        for key in ('elements', 'modes', 'p_max')
+        if key in given
+    }
+    settings = cli.settings(
+        model.get('elements'),
+        model.get('modes', ''),
+        model.get('p_max'),
+        model_settings_from(values),
+    )
     column = vehicle_from(values).column()
     cli.check_column(column, f'the vehicle of {args.params}')
-    uncertain = [key for key in values if key.startswith('uncertainty.') and key.endswith('_min')
-                 and values[key] < values[key[:-4] + '_max']]
+    uncertain = [
+        key
+        for key in values
+        if key.startswith('uncertainty.')
+        and key.endswith('_min')
+        and values[key] < values[key[:-4] + '_max']
+    ]
     damped = column.damped or any('damping' in key for key in uncertain)
-    cli.check_work(settings, len(column.masses) + len(column.supports), damped,
-                   _WORST_CASE_SEARCHES[len(uncertain)] if uncertain else 1)
+    cli.check_work(
+        settings,
+        len(column.masses) + len(column.supports),
+        damped,
+        _WORST_CASE_SEARCHES[len(uncertain)] if uncertain else 1,
+    )
     return answer_physical(values, settings, thrust)
 
 
@@ -470,33 +569,35 @@ def _print_text(answer: dict[str, Any], out: TextIO) -> None:
         return significant(value, 6)
 
     if answer['critical_load'] is None:
-        out.write(f"stable up to p = {g(answer['windows'][-1]['to'])}\n")
+        out.write(f'stable up to p = {g(answer["windows"][-1]["to"])}\n')
     else:
-        line = f"critical load p = {significant(answer['critical_load'], 5)} ({answer['mode']}"
+        line = f'critical load p = {significant(answer["critical_load"], 5)} ({answer["mode"]}'
         if answer['mode'] == 'flutter':
-            line += f", Omega = {significant(answer['frequency'], 5)}"
+            line += f', Omega = {significant(answer["frequency"], 5)}'
         out.write(line + ')\n')
     if 'critical_thrust_n' in answer:
         thrust = answer['critical_thrust_n']
         out.write('critical thrust ' + ('none' if thrust is None else f'{g(thrust)} N'))
         if answer['flutter_frequency_hz'] is not None:
-            out.write(f", flutter at {significant(answer['flutter_frequency_hz'], 4)} Hz")
-        out.write(f"\nat {g(answer['thrust_n'])} N: {answer['state']}, "
-                  f"margin {significant(answer['margin'], 4)}\n")
+            out.write(f', flutter at {significant(answer["flutter_frequency_hz"], 4)} Hz')
+        out.write(
+            f'\nat {g(answer["thrust_n"])} N: {answer["state"]}, '
+            f'margin {significant(answer["margin"], 4)}\n'
+        )
     robust = answer.get('robust')
     if robust is not None:
         if robust['critical_load'] is None:
             out.write('worst case: stable up to p_max over the whole box\n')
         else:
-            line = (f"worst case p = {significant(robust['critical_load'], 5)} "
-                    f"({robust['mode']}")
+            line = f'worst case p = {significant(robust["critical_load"], 5)} ({robust["mode"]}'
             if robust.get('critical_thrust_n') is not None:
-                line += f", {g(robust['critical_thrust_n'])} N"
+                line += f', {g(robust["critical_thrust_n"])} N'
             where = robust['limit'] or ', '.join(
-                f'{key} = {significant(value, 4)}' for key, value in robust['at'].items())
+                f'{key} = {significant(value, 4)}' for key, value in robust['at'].items()
+            )
             line += f'; {where})'
             if robust.get('margin') is not None:
-                line += f", margin {significant(robust['margin'], 4)}"
+                line += f', margin {significant(robust["margin"], 4)}'
             out.write(line + '\n')
     hint = answer.get('sensitivity', {}).get('hint')
     if hint:
@@ -504,7 +605,7 @@ def _print_text(answer: dict[str, Any], out: TextIO) -> None:
     out.write('windows:\n')
     key_from, key_to = ('from_n', 'to_n') if 'critical_thrust_n' in answer else ('from', 'to')
     for w in answer.get('windows_n', answer['windows']):
-        out.write(f"  {g(w[key_from]):>12} .. {g(w[key_to]):>12}  {w['state']}\n")
+        out.write(f'  {g(w[key_from]):>12} .. {g(w[key_to]):>12}  {w["state"]}\n')
 
 
 @cli.quiet_on_broken_pipe
@@ -513,11 +614,14 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     given = _given_case(args)
     if args.batch is not None:
-        refused = [name for name in ('params', *PHYSICAL_OPTIONS)
-                   if getattr(args, name) is not None]
+        refused = [
+            name for name in ('params', *PHYSICAL_OPTIONS) if getattr(args, name) is not None
+        ]
         if refused:
-            parser.error(f'--{refused[0].replace("_", "-")} is for one physical case; batch '
-                         'lines are dimensionless cases')
+            parser.error(
+                f'--{refused[0].replace("_", "-")} is for one physical case; batch '
+                'lines are dimensionless cases'
+            )
         try:
             # Checked once here, so that a bad default is refused before the first line.
             case_from(given, FLAGS)

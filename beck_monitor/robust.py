@@ -42,10 +42,11 @@ Only the first critical load is minimised: the result says nothing about windows
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 import math
-from typing import Any, Callable, Mapping, Sequence, TYPE_CHECKING
+from typing import Any, TYPE_CHECKING
 
 import numpy as np
 from scipy.linalg import eig
@@ -61,9 +62,20 @@ if TYPE_CHECKING:
     from beck_monitor.params import ParameterSpec
 
 # UNCERTAINTY_PARAMETERS is built on first use (module __getattr__), so it is not listed here.
-__all__ = ['NAMES', 'ParameterRanges', 'parse_interval', 'ranges_from', 'WorstCase', 'worst_case',
-           'DampingLimit', 'vanishing_damping_limit', 'PhysicalRanges', 'VehicleWorstCase',
-           'vehicle_worst_case', 'physical_ranges_from']
+__all__ = [
+    'NAMES',
+    'ParameterRanges',
+    'parse_interval',
+    'ranges_from',
+    'WorstCase',
+    'worst_case',
+    'DampingLimit',
+    'vanishing_damping_limit',
+    'PhysicalRanges',
+    'VehicleWorstCase',
+    'vehicle_worst_case',
+    'physical_ranges_from',
+]
 
 # The uncertain parameters, by their names in batch lines and JSON (dimensionless, as Column).
 NAMES = ('internal_damping', 'external_damping', 'kappa', 'support_stiffness', 'mass_ratio')
@@ -164,8 +176,9 @@ def ranges_from(mapping: Mapping[str, Any]) -> ParameterRanges:
     are not). Raises ValueError naming the bad key or value.
     """
     if not isinstance(mapping, Mapping):
-        raise ValueError(f'ranges must be a mapping of parameter names to [lo, hi], '
-                         f'got {mapping!r}')
+        raise ValueError(
+            f'ranges must be a mapping of parameter names to [lo, hi], got {mapping!r}'
+        )
     for key in mapping:
         if key not in NAMES:
             raise ValueError(f'unknown uncertain parameter {key!r}; known: {", ".join(NAMES)}')
@@ -212,10 +225,13 @@ class WorstCase:
 
     def to_dict(self) -> dict[str, Any]:
         """``critical_load``, ``mode``, ``at``, ``limit``, ``nominal_critical_load``."""
-        return {'critical_load': self.critical_load,
-                'mode': None if self.mode is None else str(self.mode),
-                'at': dict(self.at), 'limit': self.limit,
-                'nominal_critical_load': self.nominal_critical_load}
+        return {
+            'critical_load': self.critical_load,
+            'mode': None if self.mode is None else str(self.mode),
+            'at': dict(self.at),
+            'limit': self.limit,
+            'nominal_critical_load': self.nominal_critical_load,
+        }
 
 
 @dataclass(frozen=True)
@@ -250,8 +266,9 @@ class DampingLimit:
         return self.direction is not None
 
 
-def _direction_matrices(column: Column, settings: ModelSettings,
-                        directions: Sequence[str]) -> tuple[StructuralModel, list[np.ndarray]]:
+def _direction_matrices(
+    column: Column, settings: ModelSettings, directions: Sequence[str]
+) -> tuple[StructuralModel, list[np.ndarray]]:
     """The undamped model and each direction's unit damping matrix in its coordinates.
 
     The model's basis does not depend on the damping, which the engine only projects onto it;
@@ -259,8 +276,9 @@ def _direction_matrices(column: Column, settings: ModelSettings,
     """
     undamped = replace(column, internal_damping=0.0, external_damping=0.0)
     model = trusted_model(undamped, settings)
-    matrices = [trusted_model(replace(undamped, **{name: 1.0}), settings).damping
-                for name in directions]
+    matrices = [
+        trusted_model(replace(undamped, **{name: 1.0}), settings).damping for name in directions
+    ]
     return model, matrices
 
 
@@ -275,8 +293,7 @@ class _Ratios:
     def __call__(self, load: float) -> tuple[np.ndarray, np.ndarray]:
         """Omega^2 (sorted) and the ratios, shape (directions, modes); NaN off the real axis."""
         self.count += 1
-        w, left, right = eig(self.model.stiffness - load * self.model.load, left=True,
-                             right=True)
+        w, left, right = eig(self.model.stiffness - load * self.model.load, left=True, right=True)
         order = np.argsort(w.real)
         w, left, right = w[order], left[:, order], right[:, order]
         scale = np.max(np.abs(w))
@@ -284,13 +301,13 @@ class _Ratios:
             return w.real, np.full((len(self.matrices), w.size), np.nan)
         left, right = left.real, right.real
         norm = np.einsum('ik,ik->k', left, right)
-        ratios = np.array([np.einsum('ik,ij,jk->k', left, d, right) / norm
-                           for d in self.matrices])
+        ratios = np.array([np.einsum('ik,ij,jk->k', left, d, right) / norm for d in self.matrices])
         return w.real, ratios
 
 
-def vanishing_damping_limit(column: Column, settings: ModelSettings = ModelSettings(),
-                            directions: Sequence[str] = _DAMPING) -> DampingLimit:
+def vanishing_damping_limit(
+    column: Column, settings: ModelSettings = ModelSettings(), directions: Sequence[str] = _DAMPING
+) -> DampingLimit:
     """The first critical load of ``column`` as its damping tends to zero.
 
     The column's own damping is ignored: the limit is of eps D with eps -> 0+, D a
@@ -314,13 +331,15 @@ def vanishing_damping_limit(column: Column, settings: ModelSettings = ModelSetti
     _check_inputs(column, settings)
     directions = tuple(directions) if not isinstance(directions, str) else (directions,)
     if not directions or any(name not in _DAMPING for name in directions):
-        raise ValueError(f'directions must be a non-empty subset of {_DAMPING}, '
-                         f'got {directions!r}')
+        raise ValueError(
+            f'directions must be a non-empty subset of {_DAMPING}, got {directions!r}'
+        )
     return _limit(column, settings, directions)[0]
 
 
-def _limit(column: Column, settings: ModelSettings, directions: tuple[str, ...]
-           ) -> tuple[DampingLimit, tuple[int, int] | None]:
+def _limit(
+    column: Column, settings: ModelSettings, directions: tuple[str, ...]
+) -> tuple[DampingLimit, tuple[int, int] | None]:
     """``vanishing_damping_limit`` and, for a paradox, the direction and mode that give it."""
     model, matrices = _direction_matrices(column, settings, directions)
     undamped = critical_load(model, settings.p_max)
@@ -342,21 +361,29 @@ def _limit(column: Column, settings: ModelSettings, directions: tuple[str, ...]
                 break
         previous = (load, values)
     if found is None:
-        return DampingLimit(undamped.critical_load, undamped.mode, None,
-                            undamped.critical_load, count + ratios.count), None
+        return DampingLimit(
+            undamped.critical_load,
+            undamped.mode,
+            None,
+            undamped.critical_load,
+            count + ratios.count,
+        ), None
     a, b, changed = found
     best = None
     for direction, mode in changed:
-        root = brentq(lambda p: ratios(p)[1][direction, mode], a, b,
-                      xtol=_TOLERANCE * max(1.0, b) * 1e-2)
+        root = brentq(
+            lambda p: ratios(p)[1][direction, mode], a, b, xtol=_TOLERANCE * max(1.0, b) * 1e-2
+        )
         if best is None or root < best[0]:
             best = (root, int(direction), int(mode))
-    return DampingLimit(best[0], State.FLUTTER, directions[best[1]], undamped.critical_load,
-                        count + ratios.count), best[1:]
+    return DampingLimit(
+        best[0], State.FLUTTER, directions[best[1]], undamped.critical_load, count + ratios.count
+    ), best[1:]
 
 
-def _local_limit(column: Column, settings: ModelSettings, direction: str, mode: int,
-                 reference: float) -> tuple[float | None, int]:
+def _local_limit(
+    column: Column, settings: ModelSettings, direction: str, mode: int, reference: float
+) -> tuple[float | None, int]:
     """The load near ``reference`` where ratio r_mode of ``direction`` turns negative (the
     secant method), with the eigenvalue problems solved; None if it strays or rises."""
     model, matrices = _direction_matrices(column, settings, (direction,))
@@ -399,9 +426,11 @@ class _Axis:
 
 def _apply(column: Column, values: Mapping[str, float]) -> Column:
     """``column`` with the uncertain parameters set (``ParameterRanges`` semantics)."""
-    changes: dict[str, Any] = {name: values[name] for name in ('internal_damping',
-                                                               'external_damping', 'kappa')
-                               if name in values}
+    changes: dict[str, Any] = {
+        name: values[name]
+        for name in ('internal_damping', 'external_damping', 'kappa')
+        if name in values
+    }
     if 'mass_ratio' in values:
         first = column.masses[0]
         changes['masses'] = (replace(first, ratio=values['mass_ratio']),) + column.masses[1:]
@@ -410,9 +439,11 @@ def _apply(column: Column, values: Mapping[str, float]) -> Column:
         value = values['support_stiffness']
         factor = None if elastic[0] == 0.0 else value / elastic[0]
         changes['supports'] = tuple(
-            s if s.rigid else replace(s, stiffness=value if factor is None
-                                      else s.stiffness * factor)
-            for s in column.supports)
+            s
+            if s.rigid
+            else replace(s, stiffness=value if factor is None else s.stiffness * factor)
+            for s in column.supports
+        )
     return replace(column, **changes)
 
 
@@ -437,8 +468,7 @@ def _inf(load: float | None) -> float:
 class _Search:
     """The box, its evaluations and their counts."""
 
-    def __init__(self, column: Column, ranges: ParameterRanges,
-                 settings: ModelSettings) -> None:
+    def __init__(self, column: Column, ranges: ParameterRanges, settings: ModelSettings) -> None:
         self.settings = settings
         fixed = {name: low for name, (low, high) in ranges.items() if low == high}
         self.base = _apply(column, fixed)
@@ -452,15 +482,17 @@ class _Search:
                 from_zero = low == 0.0
                 if from_zero:
                     self.vanishing.append(name)
-                    low = high * 10.0 ** -DAMPING_DECADES
+                    low = high * 10.0**-DAMPING_DECADES
                 floor = max(low, min(high, DAMPING_FLOOR))
                 self.axes.append(_Axis(name, floor, high, floor < high, from_zero))
             else:
                 self.axes.append(_Axis(name, low, high, False))
         # The whole damping can vanish only if every damping the box does not vary is zero.
         others = [name for name in _DAMPING if name not in self.vanishing]
-        if any(getattr(self.base, name) > 0.0 and not any(a.name == name for a in self.axes)
-               for name in others) or any(a.name in others for a in self.axes):
+        if any(
+            getattr(self.base, name) > 0.0 and not any(a.name == name for a in self.axes)
+            for name in others
+        ) or any(a.name in others for a in self.axes):
             self.vanishing = []
         self.searches = 0
         self.evaluations = 0
@@ -480,8 +512,7 @@ class _Search:
         self.evaluations += result.evaluations
         return _inf(result.critical_load), result.mode
 
-    def local(self, values: Mapping[str, float], reference: float,
-              mode: State | None) -> float:
+    def local(self, values: Mapping[str, float], reference: float, mode: State | None) -> float:
         """The onset near ``reference`` (the same kind of instability), or a full search."""
         model = self.model(values)
         if mode is State.DIVERGENCE:
@@ -504,6 +535,7 @@ class _Search:
         the secant method from ``reference`` and a Newton step with the slope of the last
         root (the refinement's points are close together); None if it strays or does not
         rise."""
+
         def growth(load: float) -> float:
             self.evaluations += 1
             return float(model.exponents(np.array([load]))[0].real.max())
@@ -555,8 +587,13 @@ def _bounded(load: float, settings: ModelSettings) -> float:
 
 def _refine(objective: Callable[[np.ndarray], float], start: np.ndarray) -> np.ndarray:
     """Bounded local minimum of ``objective`` on [0, 1]^d from ``start``."""
-    result = minimize(objective, start, method='L-BFGS-B', bounds=[(0.0, 1.0)] * start.size,
-                      options={'eps': 1e-4, 'maxiter': 30, 'ftol': 1e-7, 'gtol': 1e-7})
+    result = minimize(
+        objective,
+        start,
+        method='L-BFGS-B',
+        bounds=[(0.0, 1.0)] * start.size,
+        options={'eps': 1e-4, 'maxiter': 30, 'ftol': 1e-7, 'gtol': 1e-7},
+    )
     return np.clip(result.x, 0.0, 1.0)
 
 
@@ -567,9 +604,13 @@ def _limit_text(direction: str, vanishing: Sequence[str]) -> str:
     return f'{direction} -> 0+ with {others[0]} / {direction} -> 0'
 
 
-def worst_case(column: Column, ranges: ParameterRanges | Mapping[str, Any],
-               settings: ModelSettings = ModelSettings(), *,
-               points: int | None = None) -> WorstCase:
+def worst_case(
+    column: Column,
+    ranges: ParameterRanges | Mapping[str, Any],
+    settings: ModelSettings = ModelSettings(),
+    *,
+    points: int | None = None,
+) -> WorstCase:
     """The smallest first critical load of ``column`` over a box of parameters.
 
     Parameters
@@ -596,11 +637,15 @@ def worst_case(column: Column, ranges: ParameterRanges | Mapping[str, Any],
     return _worst_case(column, ranges, settings, column, points)
 
 
-def _worst_case(column: Column, ranges: ParameterRanges, settings: ModelSettings,
-                nominal_column: Column, points: int | None) -> WorstCase:
+def _worst_case(
+    column: Column,
+    ranges: ParameterRanges,
+    settings: ModelSettings,
+    nominal_column: Column,
+    points: int | None,
+) -> WorstCase:
     search = _Search(column, ranges, settings)
-    nominal = critical_load(trusted_model(nominal_column, settings),
-                            settings.p_max)
+    nominal = critical_load(trusted_model(nominal_column, settings), settings.p_max)
     search.searches += 1
     search.evaluations += nominal.evaluations
     axes = search.axes
@@ -633,8 +678,11 @@ def _worst_case(column: Column, ranges: ParameterRanges, settings: ModelSettings
     other = next((s for s in scanned[1:] if s[1] is not scanned[0][1]), None)
     if other is not None and math.isfinite(other[0]):
         starts.append(other)
-    limits = {tuple(sorted((k, v) for k, v in c[2].items() if k not in _DAMPING)): c[0]
-              for c in candidates if c[3] is not None}
+    limits = {
+        tuple(sorted((k, v) for k, v in c[2].items() if k not in _DAMPING)): c[0]
+        for c in candidates
+        if c[3] is not None
+    }
     if axes:
         for load, mode, t in starts:
             if not math.isfinite(load):
@@ -642,8 +690,9 @@ def _worst_case(column: Column, ranges: ParameterRanges, settings: ModelSettings
             # Not below the limit at the same other values (to the search's tolerance):
             # the critical load near the start falls towards that limit as the damping
             # vanishes, and the limit's own refinement follows it across the others.
-            rest_key = tuple(sorted((k, v) for k, v in search.values(t).items()
-                                    if k not in _DAMPING))
+            rest_key = tuple(
+                sorted((k, v) for k, v in search.values(t).items() if k not in _DAMPING)
+            )
             if limits.get(rest_key, math.inf) <= load * (1.0 + 10.0 * _TOLERANCE):
                 continue
             cache: dict[tuple[float, ...], float] = {tuple(t): load}
@@ -664,13 +713,21 @@ def _worst_case(column: Column, ranges: ParameterRanges, settings: ModelSettings
     load, mode, at, limit = min(candidates, key=lambda c: (c[0], c[3] is None))
     at = with_fixed(at)
     at = {name: float(at[name]) for name in NAMES if name in at}
-    return WorstCase(None if math.isinf(load) else float(load), mode if math.isfinite(load)
-                     else None, at, limit, nominal.critical_load, nominal.mode,
-                     search.searches, search.evaluations)
+    return WorstCase(
+        None if math.isinf(load) else float(load),
+        mode if math.isfinite(load) else None,
+        at,
+        limit,
+        nominal.critical_load,
+        nominal.mode,
+        search.searches,
+        search.evaluations,
+    )
 
 
-def _limit_candidates(search: _Search, scanned: list, rest: list[int]
-                      ) -> list[tuple[float, State | None, dict[str, float], str | None]]:
+def _limit_candidates(
+    search: _Search, scanned: list, rest: list[int]
+) -> list[tuple[float, State | None, dict[str, float], str | None]]:
     """The small-damping limit at the scanned values of the other parameters, refined."""
     settings = search.settings
     rest_axes = [search.axes[i] for i in rest]
@@ -706,9 +763,9 @@ def _limit_candidates(search: _Search, scanned: list, rest: list[int]
                         values.update({name: 0.0 for name in directions})
                         value = search.full(values)[0]
                     else:
-                        value, count = _local_limit(column_at(k), settings,
-                                                    directions[detail[0]], detail[1],
-                                                    cache[near])
+                        value, count = _local_limit(
+                            column_at(k), settings, directions[detail[0]], detail[1], cache[near]
+                        )
                         search.evaluations += count
                         if value is None:
                             value = _inf(limit_at(k)[0].critical_load)
@@ -728,11 +785,13 @@ def _limit_candidates(search: _Search, scanned: list, rest: list[int]
 
 
 # Physical ranges of a Vehicle, SI: (attribute of PhysicalRanges, its unit, Vehicle field).
-_PHYSICAL = (('internal_damping_time', 's', 'retardation_time'),
-             ('external_damping', 'N s/m^2', 'external_damping'),
-             ('foundation_stiffness', 'N/m^2', 'foundation_stiffness'),
-             ('support_stiffness', 'N/m', 'support_stiffness'),
-             ('payload_mass', 'kg', 'payload_mass'))
+_PHYSICAL = (
+    ('internal_damping_time', 's', 'retardation_time'),
+    ('external_damping', 'N s/m^2', 'external_damping'),
+    ('foundation_stiffness', 'N/m^2', 'foundation_stiffness'),
+    ('support_stiffness', 'N/m', 'support_stiffness'),
+    ('payload_mass', 'kg', 'payload_mass'),
+)
 
 
 @dataclass(frozen=True)
@@ -773,11 +832,13 @@ class PhysicalRanges:
 def _scales(vehicle: Vehicle) -> dict[str, float]:
     """Dimensionless value per SI unit of each physical range (Vehicle.column's scales)."""
     L, EI, m = vehicle.length, vehicle.bending_stiffness, vehicle.mass_per_length
-    return {'internal_damping_time': 1.0 / vehicle.time_scale,
-            'external_damping': L ** 2 / math.sqrt(m * EI),
-            'foundation_stiffness': L ** 4 / EI,
-            'support_stiffness': L ** 3 / EI,
-            'payload_mass': 1.0 / (m * L)}
+    return {
+        'internal_damping_time': 1.0 / vehicle.time_scale,
+        'external_damping': L**2 / math.sqrt(m * EI),
+        'foundation_stiffness': L**4 / EI,
+        'support_stiffness': L**3 / EI,
+        'payload_mass': 1.0 / (m * L),
+    }
 
 
 _DIMENSIONLESS = dict(zip((name for name, _, _ in _PHYSICAL), NAMES))
@@ -850,20 +911,27 @@ def check_physical_ranges(vehicle: Vehicle, ranges: PhysicalRanges) -> None:
     scales = _scales(vehicle)
     for name, unit, _ in _PHYSICAL:
         value = getattr(ranges, name)
-        if value is None or (name == 'support_stiffness'
-                             and math.isinf(vehicle.support_stiffness)):
+        if value is None or (
+            name == 'support_stiffness' and math.isinf(vehicle.support_stiffness)
+        ):
             continue
         key = _DIMENSIONLESS[name]
         top = value[1] * scales[name]
         if top > RANGE_LIMITS[key]:
-            raise ValueError(f'uncertainty.{name}_max = {value[1]:g} {unit} makes the '
-                             f"dimensionless {key.replace('_', ' ')} {top:.4g}, beyond "
-                             f'{RANGE_LIMITS[key]:g}')
+            raise ValueError(
+                f'uncertainty.{name}_max = {value[1]:g} {unit} makes the '
+                f'dimensionless {key.replace("_", " ")} {top:.4g}, beyond '
+                f'{RANGE_LIMITS[key]:g}'
+            )
 
 
-def vehicle_worst_case(vehicle: Vehicle, ranges: PhysicalRanges,
-                       settings: ModelSettings = ModelSettings(), *,
-                       points: int | None = None) -> VehicleWorstCase:
+def vehicle_worst_case(
+    vehicle: Vehicle,
+    ranges: PhysicalRanges,
+    settings: ModelSettings = ModelSettings(),
+    *,
+    points: int | None = None,
+) -> VehicleWorstCase:
     """The worst case of ``vehicle`` over ``ranges`` (SI), see ``worst_case``.
 
     A payload-mass range on a vehicle without payload puts the mass at ``payload_position``,
@@ -878,7 +946,7 @@ def vehicle_worst_case(vehicle: Vehicle, ranges: PhysicalRanges,
     if not isinstance(settings, ModelSettings):
         raise ValueError(f'settings must be ModelSettings, got {settings!r}')
     if ranges.support_stiffness is not None and math.isinf(vehicle.support_stiffness):
-        raise ValueError('support_stiffness range: the vehicle\'s support is rigid')
+        raise ValueError("support_stiffness range: the vehicle's support is rigid")
     scales = _scales(vehicle)
     template = vehicle
     # Vehicle.column() leaves out a zero payload or support; a range needs it in place.
@@ -891,12 +959,18 @@ def vehicle_worst_case(vehicle: Vehicle, ranges: PhysicalRanges,
     for name, _, _ in _PHYSICAL:
         value = getattr(ranges, name)
         if value is not None:
-            dimensionless[_DIMENSIONLESS[name]] = (value[0] * scales[name],
-                                                   value[1] * scales[name])
-    result = _worst_case(column, ParameterRanges(**dimensionless), settings,
-                         vehicle.column(), points)
-    at_si = {name: result.at[_DIMENSIONLESS[name]] / scales[name] for name, _, _ in _PHYSICAL
-             if _DIMENSIONLESS[name] in result.at}
+            dimensionless[_DIMENSIONLESS[name]] = (
+                value[0] * scales[name],
+                value[1] * scales[name],
+            )
+    result = _worst_case(
+        column, ParameterRanges(**dimensionless), settings, vehicle.column(), points
+    )
+    at_si = {
+        name: result.at[_DIMENSIONLESS[name]] / scales[name]
+        for name, _, _ in _PHYSICAL
+        if _DIMENSIONLESS[name] in result.at
+    }
     return VehicleWorstCase(vehicle, result, float(settings.p_max), at_si)
 
 
@@ -927,11 +1001,26 @@ def _uncertainty_parameters() -> tuple[ParameterSpec, ...]:
 
     specs = []
     for name, unit, what, high, default_max in _UNCERTAINTY:
-        specs.append(ParameterSpec(
-            f'uncertainty.{name}_min', 0.0, unit,
-            f'Smallest {what} of the worst case (min = max: not uncertain)', 0.0, high))
-        specs.append(ParameterSpec(f'uncertainty.{name}_max', default_max, unit,
-                                   f'Largest {what} of the worst case', 0.0, high))
+        specs.append(
+            ParameterSpec(
+                f'uncertainty.{name}_min',
+                0.0,
+                unit,
+                f'Smallest {what} of the worst case (min = max: not uncertain)',
+                0.0,
+                high,
+            )
+        )
+        specs.append(
+            ParameterSpec(
+                f'uncertainty.{name}_max',
+                default_max,
+                unit,
+                f'Largest {what} of the worst case',
+                0.0,
+                high,
+            )
+        )
     return tuple(specs)
 
 

@@ -60,7 +60,8 @@ class Scenario(Node):
         position = self.start_position + travel * (self.end_position - self.start_position)
         if self.position_step > 0.0:
             position = self.start_position + self.position_step * round(
-                (position - self.start_position) / self.position_step)
+                (position - self.start_position) / self.position_step
+            )
         mass = self.mass if t < 0.75 * d else 0.0
         return thrust, mass, position
 
@@ -72,7 +73,8 @@ class Scenario(Node):
             if self._thrust_pub.get_subscription_count() < self.min_subscribers:
                 if waited > self.wait_timeout:
                     self.get_logger().error(
-                        f'no subscriber on thrust after {self.wait_timeout:g} s, giving up')
+                        f'no subscriber on thrust after {self.wait_timeout:g} s, giving up'
+                    )
                     self.done = True
                 return
             self._started = now

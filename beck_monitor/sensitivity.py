@@ -19,14 +19,15 @@ truncation error is O(h) times the jump in curvature, still about 1e-3 relative.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 import math
-from typing import Any, Callable, NamedTuple
+from typing import Any, NamedTuple
 
 from beck_monitor.column import Column
 from beck_monitor.model import trusted_model
-from beck_monitor.settings import ModelSettings
 from beck_monitor.quantities import with_prefix
+from beck_monitor.settings import ModelSettings
 from beck_monitor.stability import critical_load, State
 from beck_monitor.vehicle import Vehicle
 
@@ -70,7 +71,7 @@ class Derivative:
     def differentiable(self) -> bool:
         return self.value is not None
 
-    def scaled(self, factor: float) -> 'Derivative':
+    def scaled(self, factor: float) -> Derivative:
         """The same derivative multiplied by ``factor`` (a change of units)."""
         return replace(self, value=None if self.value is None else self.value * factor)
 
@@ -79,9 +80,17 @@ def _undefined(reason: str) -> Derivative:
     return Derivative(None, reason)
 
 
-def difference(function: Callable[[float], Evaluation], x: float, h: float, *,
-               lower: float = -math.inf, upper: float = math.inf, name: str = 'x',
-               unit: str = '', center: Evaluation | None = None) -> Derivative:
+def difference(
+    function: Callable[[float], Evaluation],
+    x: float,
+    h: float,
+    *,
+    lower: float = -math.inf,
+    upper: float = math.inf,
+    name: str = 'x',
+    unit: str = '',
+    center: Evaluation | None = None,
+) -> Derivative:
     """Central difference of a piecewise smooth critical load, or None where it has no slope.
 
     Parameters
@@ -114,8 +123,7 @@ def difference(function: Callable[[float], Evaluation], x: float, h: float, *,
         points = (x - 2.0 * h, x - h, x)
     else:
         points = (x - h, x, x + h)
-    values = [center if point == x and center is not None else function(point)
-              for point in points]
+    values = [center if point == x and center is not None else function(point) for point in points]
     loads = [value.load for value in values]
     modes = [value.mode for value in values]
     where = f'between {name} = {points[0]:.6g} and {points[-1]:.6g}{unit}'
@@ -130,14 +138,16 @@ def difference(function: Callable[[float], Evaluation], x: float, h: float, *,
     if _disagree(left, right, loads[1], h):
         return _undefined(
             f'the first critical load has a kink or a jump {where} (one-sided slopes '
-            f'{left:.4g} and {right:.4g})')
+            f'{left:.4g} and {right:.4g})'
+        )
     frequencies = [value.frequency for value in values]
     if None not in frequencies and _disagree(*_one_sided(frequencies, h), frequencies[1], h):
         # The load may climb steeply into the jump, hiding it; the flutter frequency jumps
         # when another pair of modes takes over, so it tells the two branches apart.
         return _undefined(
             f'another pair of modes takes over the flutter {where} (frequency '
-            f'{frequencies[0]:.4g} to {frequencies[-1]:.4g})')
+            f'{frequencies[0]:.4g} to {frequencies[-1]:.4g})'
+        )
     if points[1] == x:
         value = 0.5 * (left + right)
     elif points[0] == x:
@@ -157,30 +167,33 @@ def _disagree(left: float, right: float, middle: float, h: float) -> bool:
     return gap > DISAGREEMENT * max(abs(left), abs(right)) and gap > floor
 
 
-def _evaluator(build: Callable[[float], Column], settings: ModelSettings
-               ) -> Callable[[float], Evaluation]:
+def _evaluator(
+    build: Callable[[float], Column], settings: ModelSettings
+) -> Callable[[float], Evaluation]:
     def evaluate(x: float) -> Evaluation:
         # The model the published critical load comes from, so the derivative is its own.
         model = trusted_model(build(x), settings)
         result = critical_load(model, settings.p_max, tolerance=LOAD_TOLERANCE)
         frequency = result.frequency if result.mode is State.FLUTTER else None
         return Evaluation(result.critical_load, result.mode, frequency)
+
     return evaluate
 
 
 def _nice(value: float) -> float:
     """A 1-2-5 round number close to ``value`` (> 0)."""
     exponent = math.floor(math.log10(value))
-    base = value / 10.0 ** exponent
+    base = value / 10.0**exponent
     digit = 1.0 if base < 1.5 else 2.0 if base < 3.5 else 5.0 if base < 7.5 else 10.0
-    return digit * 10.0 ** exponent
+    return digit * 10.0**exponent
 
 
 def _derivatives(owner: Any, keys: tuple[str, ...]) -> dict[str, Any]:
     """Values (None where not differentiable) of ``owner``'s derivatives, and the reasons."""
     answer: dict[str, Any] = {key: getattr(owner, key).value for key in keys}
-    answer['reasons'] = {key: getattr(owner, key).reason for key in keys
-                         if getattr(owner, key).reason is not None}
+    answer['reasons'] = {
+        key: getattr(owner, key).reason for key in keys if getattr(owner, key).reason is not None
+    }
     return answer
 
 
@@ -217,8 +230,11 @@ class Sensitivity:
     d_critical_thrust_d_payload_position: Derivative
     d_critical_thrust_d_support_stiffness: Derivative
 
-    _KEYS = ('d_critical_thrust_d_payload_mass', 'd_critical_thrust_d_payload_position',
-             'd_critical_thrust_d_support_stiffness')
+    _KEYS = (
+        'd_critical_thrust_d_payload_mass',
+        'd_critical_thrust_d_payload_position',
+        'd_critical_thrust_d_support_stiffness',
+    )
 
     def hint(self) -> str:
         """One plain-language sentence on what moving or changing the payload does."""
@@ -232,23 +248,32 @@ class Sensitivity:
         slope = max(abs(position.value or 0.0), 1e-300)
         step = _nice(min(self.vehicle.length / 60.0, limit / slope))
         if position.value is None:
-            parts.append(f'the critical thrust has no slope in payload position here '
-                         f'({position.reason})')
+            parts.append(
+                f'the critical thrust has no slope in payload position here ({position.reason})'
+            )
         else:
             change = position.value * step
             toward = 'aft' if change >= 0.0 else 'forward'
-            parts.append(f'moving the payload {step:g} m {toward} raises the critical thrust by '
-                         f'{_force(change)}')
+            parts.append(
+                f'moving the payload {step:g} m {toward} raises the critical thrust by '
+                f'{_force(change)}'
+            )
         mass = self.d_critical_thrust_d_payload_mass
         if mass.value is None:
             parts.append(f'it has no slope in payload mass ({mass.reason})')
         else:
-            typical = max(self.vehicle.payload_mass,
-                          0.1 * self.vehicle.length * self.vehicle.mass_per_length) / 10.0
+            typical = (
+                max(
+                    self.vehicle.payload_mass,
+                    0.1 * self.vehicle.length * self.vehicle.mass_per_length,
+                )
+                / 10.0
+            )
             kilograms = _nice(min(typical, limit / max(abs(mass.value), 1e-300)))
             verb = 'raises' if mass.value >= 0.0 else 'lowers'
-            parts.append(f'adding {kilograms:g} kg of payload {verb} it by '
-                         f'{_force(mass.value * kilograms)}')
+            parts.append(
+                f'adding {kilograms:g} kg of payload {verb} it by {_force(mass.value * kilograms)}'
+            )
         return '; '.join(parts) + '.'
 
     def to_dict(self) -> dict[str, Any]:
@@ -286,8 +311,11 @@ class ColumnSensitivity:
     d_critical_load_d_position: Derivative
     d_critical_load_d_support_stiffness: Derivative
 
-    _KEYS = ('d_critical_load_d_mass_ratio', 'd_critical_load_d_position',
-             'd_critical_load_d_support_stiffness')
+    _KEYS = (
+        'd_critical_load_d_mass_ratio',
+        'd_critical_load_d_position',
+        'd_critical_load_d_support_stiffness',
+    )
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form: values (None where not differentiable) and reasons."""
@@ -322,30 +350,58 @@ def sensitivities(vehicle: Vehicle, settings: ModelSettings = ModelSettings()) -
         return _evaluator(lambda x: replace(vehicle, **{field: x}).column(), settings)
 
     mass_scale = max(vehicle.payload_mass, vehicle.mass_per_length * L)
-    d_mass = difference(along('payload_mass'), vehicle.payload_mass,
-                        RELATIVE_STEP * mass_scale, lower=0.0, name='payload mass',
-                        unit=' kg', center=here)
-    if vehicle.payload_mass == 0.0 and vehicle.payload_rotary_inertia == 0.0 and not (
-            vehicle.support_follows_payload and vehicle.support_stiffness > 0.0):
+    d_mass = difference(
+        along('payload_mass'),
+        vehicle.payload_mass,
+        RELATIVE_STEP * mass_scale,
+        lower=0.0,
+        name='payload mass',
+        unit=' kg',
+        center=here,
+    )
+    if (
+        vehicle.payload_mass == 0.0
+        and vehicle.payload_rotary_inertia == 0.0
+        and not (vehicle.support_follows_payload and vehicle.support_stiffness > 0.0)
+    ):
         d_position = Derivative(0.0, None, 0.0)
     else:
-        d_position = difference(along('payload_position'), vehicle.payload_position,
-                                RELATIVE_STEP * L, lower=0.0, upper=L,
-                                name='payload position', unit=' m', center=here)
+        d_position = difference(
+            along('payload_position'),
+            vehicle.payload_position,
+            RELATIVE_STEP * L,
+            lower=0.0,
+            upper=L,
+            name='payload position',
+            unit=' m',
+            center=here,
+        )
     if math.isinf(vehicle.support_stiffness):
         d_stiffness = _undefined('the support is rigid')
     else:
-        natural = vehicle.bending_stiffness / L ** 3
+        natural = vehicle.bending_stiffness / L**3
         d_stiffness = difference(
-            along('support_stiffness'), vehicle.support_stiffness,
-            RELATIVE_STEP * max(vehicle.support_stiffness, 10.0 * natural), lower=0.0,
-            name='support stiffness', unit=' N/m', center=here)
-    return Sensitivity(vehicle, load * scale, mode, d_mass.scaled(scale),
-                       d_position.scaled(scale), d_stiffness.scaled(scale))
+            along('support_stiffness'),
+            vehicle.support_stiffness,
+            RELATIVE_STEP * max(vehicle.support_stiffness, 10.0 * natural),
+            lower=0.0,
+            name='support stiffness',
+            unit=' N/m',
+            center=here,
+        )
+    return Sensitivity(
+        vehicle,
+        load * scale,
+        mode,
+        d_mass.scaled(scale),
+        d_position.scaled(scale),
+        d_stiffness.scaled(scale),
+    )
 
 
-def column_sensitivities(column: Column, settings: ModelSettings = ModelSettings()
-                         ) -> ColumnSensitivity:
+def column_sensitivities(
+    column: Column, settings: ModelSettings = ModelSettings()
+) -> ColumnSensitivity:
     """Derivatives of the first critical load of ``column`` (dimensionless).
 
     Parameters
@@ -373,9 +429,14 @@ def column_sensitivities(column: Column, settings: ModelSettings = ModelSettings
         def with_ratio(mu: float) -> Column:
             return replace(column, masses=(replace(mass, ratio=mu),) + masses[1:])
 
-        d_ratio = difference(_evaluator(with_ratio, settings), mass.ratio,
-                             RELATIVE_STEP * max(mass.ratio, 1.0), lower=0.0,
-                             name='mass ratio', center=here)
+        d_ratio = difference(
+            _evaluator(with_ratio, settings),
+            mass.ratio,
+            RELATIVE_STEP * max(mass.ratio, 1.0),
+            lower=0.0,
+            name='mass ratio',
+            center=here,
+        )
         anchor = mass.xi
     else:
         d_ratio = _undefined('the column has no point mass')
@@ -384,13 +445,21 @@ def column_sensitivities(column: Column, settings: ModelSettings = ModelSettings
     if anchor is None:
         d_position = _undefined('the column has no point mass or support')
     else:
+
         def moved(xi: float) -> Column:
             new_masses = ((replace(masses[0], xi=xi),) + masses[1:]) if masses else ()
             new_supports = tuple(replace(s, xi=xi) if s.xi == anchor else s for s in supports)
             return replace(column, masses=new_masses, supports=new_supports)
 
-        d_position = difference(_evaluator(moved, settings), anchor, RELATIVE_STEP,
-                                lower=0.0, upper=1.0, name='xi', center=here)
+        d_position = difference(
+            _evaluator(moved, settings),
+            anchor,
+            RELATIVE_STEP,
+            lower=0.0,
+            upper=1.0,
+            name='xi',
+            center=here,
+        )
 
     if not supports:
         d_stiffness = _undefined('the column has no support')
@@ -402,7 +471,12 @@ def column_sensitivities(column: Column, settings: ModelSettings = ModelSettings
         def stiffened(s: float) -> Column:
             return replace(column, supports=(replace(support, stiffness=s),) + supports[1:])
 
-        d_stiffness = difference(_evaluator(stiffened, settings), support.stiffness,
-                                 RELATIVE_STEP * max(support.stiffness, 10.0), lower=0.0,
-                                 name='support stiffness', center=here)
+        d_stiffness = difference(
+            _evaluator(stiffened, settings),
+            support.stiffness,
+            RELATIVE_STEP * max(support.stiffness, 10.0),
+            lower=0.0,
+            name='support stiffness',
+            center=here,
+        )
     return ColumnSensitivity(column, load, mode, d_ratio, d_position, d_stiffness)

@@ -53,16 +53,16 @@ rules; the README gives the cases they were checked on.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
 from functools import lru_cache
 import math
-from typing import Callable
 
 import numpy as np
 from scipy.linalg.lapack import dgeev
 
-from beck_monitor.model import StructuralModel, singular_floor, singular_loads
+from beck_monitor.model import singular_floor, singular_loads, StructuralModel
 from beck_monitor.settings import DEFAULT_P_MAX
 
 DEFAULT_STEP = 2.0
@@ -186,8 +186,9 @@ def _eigenvalues(matrices: np.ndarray) -> np.ndarray:
     single = matrices.ndim == 2
     if not single and matrices.shape[0] != 1:
         return np.linalg.eigvals(matrices).astype(complex)
-    wr, wi, _, _, info = dgeev(matrices.T if single else matrices[0].T, compute_vl=0,
-                               compute_vr=0, overwrite_a=1)
+    wr, wi, _, _, info = dgeev(
+        matrices.T if single else matrices[0].T, compute_vl=0, compute_vr=0, overwrite_a=1
+    )
     if info != 0:
         raise np.linalg.LinAlgError('eigenvalues did not converge')
     values = wr + 1j * wi if np.count_nonzero(wi) else wr
@@ -395,8 +396,9 @@ def _parabolas(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return d, (slope[1:] - d) / (h[:-1] + h[1:])
 
 
-def _dips(x: np.ndarray, y: np.ndarray, sign: np.ndarray, d01: np.ndarray,
-          a: np.ndarray) -> np.ndarray:
+def _dips(
+    x: np.ndarray, y: np.ndarray, sign: np.ndarray, d01: np.ndarray, a: np.ndarray
+) -> np.ndarray:
     """Per interval (x[i], x[i+1]): does a parabola through three neighbouring samples dip
     towards zero inside it by more than ``_DIP`` of the smaller end value (two close
     roots)?"""
@@ -409,14 +411,17 @@ def _dips(x: np.ndarray, y: np.ndarray, sign: np.ndarray, d01: np.ndarray,
     # the test of its depth then runs on those alone. All on whole arrays: there are few
     # samples, and every indexing step would cost more than the arithmetic it saves.
     vertex = (0.5 * (x[:-2] + x[1:-1]))[:, None] - np.divide(
-        d01, 2.0 * a, out=np.zeros_like(a), where=curving)
+        d01, 2.0 * a, out=np.zeros_like(a), where=curving
+    )
     near = curving & (vertex >= x[:-2, None]) & (vertex <= x[2:, None])
     if not near.any():
         return flag
     x0, x1 = x[:-2, None], x[1:-1, None]
     bottom = y[1:-1] + (vertex - x1) * (d01 + a * (vertex - x0))
-    deep = near & ((np.abs(bottom) < _DIP * np.minimum(np.abs(y[:-2]), np.abs(y[2:])))
-                   | (np.sign(bottom) != middle))
+    deep = near & (
+        (np.abs(bottom) < _DIP * np.minimum(np.abs(y[:-2]), np.abs(y[2:])))
+        | (np.sign(bottom) != middle)
+    )
     if not deep.any():
         return flag
     left = deep & (vertex <= x1)
@@ -425,8 +430,9 @@ def _dips(x: np.ndarray, y: np.ndarray, sign: np.ndarray, d01: np.ndarray,
     return flag
 
 
-def _foreseen(x: np.ndarray, y: np.ndarray, states: np.ndarray, sign: np.ndarray,
-              a: np.ndarray) -> np.ndarray:
+def _foreseen(
+    x: np.ndarray, y: np.ndarray, states: np.ndarray, sign: np.ndarray, a: np.ndarray
+) -> np.ndarray:
     """Per interval (x[i], x[i+1]): do the three samples on one side foresee a sign change
     of a slot across it that the sample on the other side does not show?
 
@@ -497,7 +503,7 @@ def _polynomial_root(x: list[float], f: list[float], a: float, b: float) -> floa
         for i in range(n - 1, k - 1, -1):
             c[i] = (c[i] - c[i - 1]) / (x[i] - x[i - k])
     # Horner's scheme from the highest coefficient down, in plain floats.
-    nodes = list(zip(x[n - 2::-1], c[n - 2::-1]))
+    nodes = list(zip(x[n - 2 :: -1], c[n - 2 :: -1]))
     top = c[-1]
 
     def value_and_slope(t: float) -> tuple[float, float]:
@@ -534,8 +540,13 @@ def _polynomial_root(x: list[float], f: list[float], a: float, b: float) -> floa
     return t
 
 
-def _root(f: Callable[[float], float], loads: list[float], values: list[float],
-          xtol: float, smooth: bool = True) -> float:
+def _root(
+    f: Callable[[float], float],
+    loads: list[float],
+    values: list[float],
+    xtol: float,
+    smooth: bool = True,
+) -> float:
     """The root of ``f`` bracketed by the last two of ``loads`` (ascending, samples of f).
 
     The root of the polynomial through the latest ``_FIT`` samples, kept inside the bracket,
@@ -597,8 +608,9 @@ def _bisect(sampler: _Sampler, a: float, b: float, state_a: int, tolerance: floa
 _Sample = tuple[int, np.ndarray]
 
 
-def _locate(sampler: _Sampler, points: list[float], cache: dict[float, _Sample], i: int,
-            tolerance: float) -> float:
+def _locate(
+    sampler: _Sampler, points: list[float], cache: dict[float, _Sample], i: int, tolerance: float
+) -> float:
     """The boundary between the states sampled at ``points[i]`` and ``points[i + 1]``.
 
     The root of the slot that changes sign (``_root``), from the bracket and up to
@@ -608,8 +620,9 @@ def _locate(sampler: _Sampler, points: list[float], cache: dict[float, _Sample],
     """
     a, b = points[i], points[i + 1]
     (state_a, slots_a), (state_b, slots_b) = cache[a], cache[b]
-    change = (np.isfinite(slots_a) & np.isfinite(slots_b)
-              & (np.sign(slots_a) != np.sign(slots_b))).nonzero()[0]
+    change = (
+        np.isfinite(slots_a) & np.isfinite(slots_b) & (np.sign(slots_a) != np.sign(slots_b))
+    ).nonzero()[0]
     xtol = tolerance * max(1.0, abs(b))
     if change.size:
         if change.size == 1:
@@ -659,8 +672,12 @@ def spectrum(model: StructuralModel, load: float) -> Spectrum:
 
 
 def _check_options(p_max: float, step: float, resolution: float, tolerance: float) -> None:
-    for name, value in (('p_max', p_max), ('step', step), ('resolution', resolution),
-                        ('tolerance', tolerance)):
+    for name, value in (
+        ('p_max', p_max),
+        ('step', step),
+        ('resolution', resolution),
+        ('tolerance', tolerance),
+    ):
         if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
             raise ValueError(f'{name} must be a finite number > 0, got {value!r}')
     if resolution > step:
@@ -675,8 +692,14 @@ def _grid(p_max: float, step: float) -> tuple[float, ...]:
     return tuple(p_max * k / intervals for k in range(intervals + 1))
 
 
-def _search(model: StructuralModel, p_max: float, step: float, resolution: float,
-            tolerance: float, first_only: bool) -> StabilityResult:
+def _search(
+    model: StructuralModel,
+    p_max: float,
+    step: float,
+    resolution: float,
+    tolerance: float,
+    first_only: bool,
+) -> StabilityResult:
     """The window search (see the module's description); ``first_only`` stops it at the
     first boundary, sampling the grid one load at a time from p = 0."""
     sampler = _Sampler(model)
@@ -716,8 +739,11 @@ def _search(model: StructuralModel, p_max: float, step: float, resolution: float
         # later; only the samples either side of the exact loads show such a window.
         divergence = [p for p in singular_loads(pencil) if 0.0 < p < p_max]
         if divergence:
-            around = {min(max(p * factor, 0.0), p_max) for p in divergence
-                      for factor in (1.0 - eps, 1.0 + eps)}
+            around = {
+                min(max(p * factor, 0.0), p_max)
+                for p in divergence
+                for factor in (1.0 - eps, 1.0 + eps)
+            }
             grid = sorted(around.union(grid))
         if first_only:
             taken = first_unstable(grid)
@@ -763,8 +789,9 @@ def _search(model: StructuralModel, p_max: float, step: float, resolution: float
             sampler.pair = None
             edge = _locate(sampler, points, cache, i, tolerance)
         pair = sampler.pair
-        frequencies.append(pair[1] if pair and abs(pair[0] - edge) <= tolerance * max(
-            1.0, edge) else None)
+        frequencies.append(
+            pair[1] if pair and abs(pair[0] - edge) <= tolerance * max(1.0, edge) else None
+        )
         sampler.pair = None
         boundaries.append(float(edge))
         windows_states.append(_STATES[cache[b][0]])
@@ -773,26 +800,34 @@ def _search(model: StructuralModel, p_max: float, step: float, resolution: float
 
     edges = [0.0] + boundaries
     last = p_max if not first_only else float(points[-1])
-    windows = tuple(Window(edges[i], edges[i + 1] if i + 1 < len(edges) else last,
-                           windows_states[i]) for i in range(len(edges)))
-    critical = next(((w.start, w.state) for w in windows if w.state is not State.STABLE),
-                    None)
+    windows = tuple(
+        Window(edges[i], edges[i + 1] if i + 1 < len(edges) else last, windows_states[i])
+        for i in range(len(edges))
+    )
+    critical = next(((w.start, w.state) for w in windows if w.state is not State.STABLE), None)
     if critical is None:
-        return StabilityResult(None, None, None, windows, p_max, resolution, tolerance,
-                               sampler.count)
+        return StabilityResult(
+            None, None, None, windows, p_max, resolution, tolerance, sampler.count
+        )
     load, mode = critical
     frequency = frequencies[boundaries.index(load)] if load in boundaries else None
     if frequency is None or mode is not State.FLUTTER or model.damped:
         probe = load * (1.0 + 2.0 * tolerance) + 2.0 * tolerance
         frequency = _onset_frequency(model, probe, mode)
-    return StabilityResult(load, mode, frequency, windows, p_max,
-                           resolution, tolerance, sampler.count)
+    return StabilityResult(
+        load, mode, frequency, windows, p_max, resolution, tolerance, sampler.count
+    )
 
 
-def stability_windows(model: StructuralModel, p_max: float = DEFAULT_P_MAX, *,
-                      step: float = DEFAULT_STEP, resolution: float = DEFAULT_RESOLUTION,
-                      tolerance: float = DEFAULT_TOLERANCE,
-                      stop_at_first: bool = False) -> StabilityResult:
+def stability_windows(
+    model: StructuralModel,
+    p_max: float = DEFAULT_P_MAX,
+    *,
+    step: float = DEFAULT_STEP,
+    resolution: float = DEFAULT_RESOLUTION,
+    tolerance: float = DEFAULT_TOLERANCE,
+    stop_at_first: bool = False,
+) -> StabilityResult:
     """Every stability window of ``model`` on [0, p_max].
 
     Parameters
@@ -819,16 +854,22 @@ def stability_windows(model: StructuralModel, p_max: float = DEFAULT_P_MAX, *,
     return _search(model, float(p_max), step, resolution, tolerance, stop_at_first)
 
 
-def critical_load(model: StructuralModel, p_max: float = DEFAULT_P_MAX, *,
-                  step: float = FIRST_STEP, resolution: float = DEFAULT_RESOLUTION,
-                  tolerance: float = DEFAULT_TOLERANCE) -> StabilityResult:
+def critical_load(
+    model: StructuralModel,
+    p_max: float = DEFAULT_P_MAX,
+    *,
+    step: float = FIRST_STEP,
+    resolution: float = DEFAULT_RESOLUTION,
+    tolerance: float = DEFAULT_TOLERANCE,
+) -> StabilityResult:
     """The first instability only: ``stability_windows`` stopped at the first boundary, on a
     coarser grid by default.
 
     The last window of the result ends at the last load sampled, past the critical load.
     """
-    return stability_windows(model, p_max, step=step, resolution=resolution,
-                             tolerance=tolerance, stop_at_first=True)
+    return stability_windows(
+        model, p_max, step=step, resolution=resolution, tolerance=tolerance, stop_at_first=True
+    )
 
 
 # A boundary re-located on a richer model is looked for this far (relative to max(1, p)) from
@@ -837,8 +878,9 @@ def critical_load(model: StructuralModel, p_max: float = DEFAULT_P_MAX, *,
 _REFINED_BRACKET = 2e-3
 
 
-def refine_windows(result: StabilityResult, model: StructuralModel, *,
-                   keep: int = 0, search: bool = True) -> StabilityResult | None:
+def refine_windows(
+    result: StabilityResult, model: StructuralModel, *, keep: int = 0, search: bool = True
+) -> StabilityResult | None:
     """``result`` with its boundaries located again on ``model``, a richer model of the same
     column (more modes, or the full one).
 
@@ -875,23 +917,54 @@ def refine_windows(result: StabilityResult, model: StructuralModel, *,
         if found is None:
             if not search:
                 return None
-            full = stability_windows(model, p_max, resolution=result.resolution,
-                                     tolerance=tolerance)
-            return StabilityResult(full.critical_load, full.mode, full.frequency,
-                                   full.windows, p_max, full.resolution, tolerance,
-                                   result.evaluations + sampler.count + full.evaluations)
+            full = stability_windows(
+                model, p_max, resolution=result.resolution, tolerance=tolerance
+            )
+            return StabilityResult(
+                full.critical_load,
+                full.mode,
+                full.frequency,
+                full.windows,
+                p_max,
+                full.resolution,
+                tolerance,
+                result.evaluations + sampler.count + full.evaluations,
+            )
         located.append(found)
     bounds = [0.0] + located + [result.windows[-1].end]
     windows = tuple(Window(bounds[i], bounds[i + 1], state) for i, state in enumerate(states))
     if result.critical_load is None:
-        return StabilityResult(None, None, None, windows, p_max, result.resolution, tolerance,
-                               result.evaluations + sampler.count)
+        return StabilityResult(
+            None,
+            None,
+            None,
+            windows,
+            p_max,
+            result.resolution,
+            tolerance,
+            result.evaluations + sampler.count,
+        )
     if keep:
-        return StabilityResult(result.critical_load, result.mode, result.frequency, windows,
-                               p_max, result.resolution, tolerance,
-                               result.evaluations + sampler.count)
+        return StabilityResult(
+            result.critical_load,
+            result.mode,
+            result.frequency,
+            windows,
+            p_max,
+            result.resolution,
+            tolerance,
+            result.evaluations + sampler.count,
+        )
     load = located[0]
     probe = load * (1.0 + 2.0 * tolerance) + 2.0 * tolerance
     frequency = _onset_frequency(model, probe, result.mode)
-    return StabilityResult(load, result.mode, frequency, windows, p_max, result.resolution,
-                           tolerance, result.evaluations + sampler.count + 1)
+    return StabilityResult(
+        load,
+        result.mode,
+        frequency,
+        windows,
+        p_max,
+        result.resolution,
+        tolerance,
+        result.evaluations + sampler.count + 1,
+    )

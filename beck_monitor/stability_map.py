@@ -31,6 +31,7 @@ matplotlib).
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable, Iterable, Sequence
 import csv
 from dataclasses import dataclass, replace
 import math
@@ -39,7 +40,7 @@ import os
 from pathlib import Path
 import sys
 import time
-from typing import Any, Callable, Iterable, Sequence, TextIO, TYPE_CHECKING
+from typing import Any, TextIO, TYPE_CHECKING
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -113,8 +114,7 @@ class Family:
         """The column with the attachment at ``position`` and stiffness/mass ``value``."""
         if self.vehicle is not None:
             if self.sweep == 'support':
-                vehicle = replace(self.vehicle, payload_position=position,
-                                  support_stiffness=value)
+                vehicle = replace(self.vehicle, payload_position=position, support_stiffness=value)
             else:
                 vehicle = replace(self.vehicle, payload_position=position, payload_mass=value)
             return vehicle.column()
@@ -240,22 +240,29 @@ class StabilityChart:
     positions: np.ndarray
     loads: np.ndarray
     states: np.ndarray
-    windows: tuple[tuple['Window', ...], ...]
+    windows: tuple[tuple[Window, ...], ...]
 
     @property
     def first_critical(self) -> np.ndarray:
         """First critical load at each position (NaN if none up to p_max)."""
-        return np.array([next((w.start for w in ws if w.state.value != 'stable'), math.nan)
-                         for ws in self.windows])
+        return np.array(
+            [
+                next((w.start for w in ws if w.state.value != 'stable'), math.nan)
+                for ws in self.windows
+            ]
+        )
 
     @property
     def first_modes(self) -> list[str]:
         """First instability at each position ('stable' if none up to p_max)."""
-        return [next((w.state.value for w in ws if w.state.value != 'stable'), 'stable')
-                for ws in self.windows]
+        return [
+            next((w.state.value for w in ws if w.state.value != 'stable'), 'stable')
+            for ws in self.windows
+        ]
 
 
 # -- the sweeps ------------------------------------------------------------------------------
+
 
 def _critical_task(task: tuple[Family, float, float]) -> tuple[float, str]:
     from beck_monitor.stability import critical_load
@@ -267,18 +274,27 @@ def _critical_task(task: tuple[Family, float, float]) -> tuple[float, str]:
     return result.critical_load, result.mode.value
 
 
-def _windows_task(task: tuple[Family, float, float]) -> tuple['Window', ...]:
+def _windows_task(task: tuple[Family, float, float]) -> tuple[Window, ...]:
     from beck_monitor.stability import stability_windows
 
     family, position, value = task
     return stability_windows(family.model(position, value), family.settings.p_max).windows
 
 
-def progress_bar(total: int, label: str, stream: TextIO | None = sys.stderr,
-                 delay: float = 0.5) -> tqdm:
+def progress_bar(
+    total: int, label: str, stream: TextIO | None = sys.stderr, delay: float = 0.5
+) -> tqdm:
     """A tqdm bar on ``stream`` that appears only once a sweep has run for ``delay`` s."""
-    return tqdm(total=total, desc=label, file=stream, delay=delay, disable=stream is None,
-                leave=False, unit='run', dynamic_ncols=True)
+    return tqdm(
+        total=total,
+        desc=label,
+        file=stream,
+        delay=delay,
+        disable=stream is None,
+        leave=False,
+        unit='run',
+        dynamic_ncols=True,
+    )
 
 
 def _single_threaded_blas() -> None:
@@ -291,8 +307,13 @@ def _single_threaded_blas() -> None:
 _BLAS_LIMITS: threadpool_limits | None = None
 
 
-def _run(function: Callable[[Any], Any], tasks: list[Any], workers: int | None,
-         label: str, progress: TextIO | None) -> list[Any]:
+def _run(
+    function: Callable[[Any], Any],
+    tasks: list[Any],
+    workers: int | None,
+    label: str,
+    progress: TextIO | None,
+) -> list[Any]:
     workers = (os.cpu_count() or 1) if workers is None else workers
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f'workers must be a positive integer, got {workers!r}')
@@ -305,7 +326,8 @@ def _run(function: Callable[[Any], Any], tasks: list[Any], workers: int | None,
         else:
             chunk = max(1, len(tasks) // (workers * 16))
             with multiprocessing.get_context().Pool(
-                    min(workers, len(tasks)), initializer=_single_threaded_blas) as pool:
+                min(workers, len(tasks)), initializer=_single_threaded_blas
+            ) as pool:
                 for result in pool.imap(function, tasks, chunksize=chunk):
                     results.append(result)
                     bar.update()
@@ -316,16 +338,26 @@ def _check_positions(family: Family, positions: Iterable[float]) -> np.ndarray:
     positions = np.asarray(list(positions), dtype=float)
     if positions.ndim != 1 or positions.size == 0:
         raise ValueError('positions must be a non-empty sequence of numbers')
-    if not np.all(np.isfinite(positions)) or positions.min() < 0.0 or (
-            positions.max() > family.length):
-        raise ValueError(f'positions must lie on the column, 0 to {family.length:g}, got '
-                         f'{positions.min():g} to {positions.max():g}')
+    if (
+        not np.all(np.isfinite(positions))
+        or positions.min() < 0.0
+        or (positions.max() > family.length)
+    ):
+        raise ValueError(
+            f'positions must lie on the column, 0 to {family.length:g}, got '
+            f'{positions.min():g} to {positions.max():g}'
+        )
     return positions
 
 
-def critical_load_curves(family: Family, positions: Iterable[float], values: Iterable[float],
-                         *, workers: int | None = 1,
-                         progress: TextIO | None = None) -> CriticalCurves:
+def critical_load_curves(
+    family: Family,
+    positions: Iterable[float],
+    values: Iterable[float],
+    *,
+    workers: int | None = 1,
+    progress: TextIO | None = None,
+) -> CriticalCurves:
     """First critical load and its type at every (value, position).
 
     Parameters
@@ -357,7 +389,7 @@ def critical_load_curves(family: Family, positions: Iterable[float], values: Ite
     return CriticalCurves(family, positions, values, loads, modes)
 
 
-def rasterise(windows: Sequence['Window'], loads: np.ndarray) -> np.ndarray:
+def rasterise(windows: Sequence[Window], loads: np.ndarray) -> np.ndarray:
     """State codes (``STATE_NAMES``) of ``windows`` at each load, as ``state_at`` gives them."""
     ends = np.array([w.end for w in windows])
     codes = np.array([STATE_CODES[w.state.value] for w in windows])
@@ -368,9 +400,15 @@ def rasterise(windows: Sequence['Window'], loads: np.ndarray) -> np.ndarray:
     return out
 
 
-def stability_chart(family: Family, positions: Iterable[float], value: float,
-                    load_count: int = 200, *, workers: int | None = 1,
-                    progress: TextIO | None = None) -> StabilityChart:
+def stability_chart(
+    family: Family,
+    positions: Iterable[float],
+    value: float,
+    load_count: int = 200,
+    *,
+    workers: int | None = 1,
+    progress: TextIO | None = None,
+) -> StabilityChart:
     """States on a (position, load) raster from the windows up to p_max at each position.
 
     Parameters
@@ -405,6 +443,7 @@ def stability_chart(family: Family, positions: Iterable[float], value: float,
 
 
 # -- the destabilising paradox ---------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class ParadoxCurves:
@@ -452,9 +491,15 @@ def _paradox_task(task: tuple[float, float, float, ModelSettings]) -> tuple[floa
     return result.critical_load, result.mode.value
 
 
-def paradox_curves(gammas: Iterable[float], external: Iterable[float], *, kappa: float = 0.0,
-                   settings: ModelSettings = ModelSettings(), workers: int | None = 1,
-                   progress: TextIO | None = None) -> ParadoxCurves:
+def paradox_curves(
+    gammas: Iterable[float],
+    external: Iterable[float],
+    *,
+    kappa: float = 0.0,
+    settings: ModelSettings = ModelSettings(),
+    workers: int | None = 1,
+    progress: TextIO | None = None,
+) -> ParadoxCurves:
     """First critical load of Beck's column against internal damping (the paradox).
 
     Parameters
@@ -487,11 +532,20 @@ def paradox_curves(gammas: Iterable[float], external: Iterable[float], *, kappa:
     shape = (external.size, axis.size)
     loads = np.array([load for load, _ in results]).reshape(shape)
     modes = np.array([mode for _, mode in results], dtype=object).reshape(shape)
-    return ParadoxCurves(gammas, external, loads[:, 1:], modes[:, 1:], loads[:, 0],
-                         modes[:, 0], float(kappa), settings)
+    return ParadoxCurves(
+        gammas,
+        external,
+        loads[:, 1:],
+        modes[:, 1:],
+        loads[:, 0],
+        modes[:, 0],
+        float(kappa),
+        settings,
+    )
 
 
 # -- CSV -------------------------------------------------------------------------------------
+
 
 def _number(value: float) -> str:
     return '' if math.isnan(value) else repr(float(value))
@@ -523,8 +577,11 @@ def write_curves_csv(curves: CriticalCurves, path: str | Path) -> None:
 def write_chart_csv(chart: StabilityChart, path: str | Path) -> None:
     """One row per raster cell: position, load (and thrust, N), state."""
     family = chart.family
-    header = (['payload_position_m', 'load', 'thrust_n', 'state'] if family.physical
-              else ['xi', 'load', 'state'])
+    header = (
+        ['payload_position_m', 'load', 'thrust_n', 'state']
+        if family.physical
+        else ['xi', 'load', 'state']
+    )
     with open(path, 'w', newline='') as handle:
         writer = csv.writer(handle)
         writer.writerow(header)
@@ -543,26 +600,44 @@ def write_paradox_csv(curves: ParadoxCurves, path: str | Path) -> None:
         writer = csv.writer(handle)
         writer.writerow(['external_damping', 'internal_damping', 'critical_load', 'mode'])
         for i, c in enumerate(curves.external):
-            writer.writerow([repr(float(c)), '0.0', _number(curves.undamped_loads[i]),
-                             curves.undamped_modes[i]])
+            writer.writerow(
+                [
+                    repr(float(c)),
+                    '0.0',
+                    _number(curves.undamped_loads[i]),
+                    curves.undamped_modes[i],
+                ]
+            )
             for j, gamma in enumerate(curves.gammas):
-                writer.writerow([repr(float(c)), repr(float(gamma)),
-                                 _number(curves.loads[i, j]), curves.modes[i, j]])
+                writer.writerow(
+                    [
+                        repr(float(c)),
+                        repr(float(gamma)),
+                        _number(curves.loads[i, j]),
+                        curves.modes[i, j],
+                    ]
+                )
 
 
 # -- pictures --------------------------------------------------------------------------------
 
+
 def _pyplot():
     import matplotlib
+
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
+
     return plt
 
 
 def _switches(positions: np.ndarray, modes: Sequence[str]) -> list[float]:
     """Midpoints between neighbouring positions whose first instability differs."""
-    return [0.5 * (positions[j] + positions[j + 1]) for j in range(len(positions) - 1)
-            if modes[j] != modes[j + 1] and 'stable' not in (modes[j], modes[j + 1])]
+    return [
+        0.5 * (positions[j] + positions[j + 1])
+        for j in range(len(positions) - 1)
+        if modes[j] != modes[j + 1] and 'stable' not in (modes[j], modes[j + 1])
+    ]
 
 
 def _runs(kinds: Sequence[str]) -> list[slice]:
@@ -571,15 +646,15 @@ def _runs(kinds: Sequence[str]) -> list[slice]:
     return [slice(a, b) for a, b in zip(cuts, cuts[1:])]
 
 
-def plot_curves(curves: CriticalCurves, path: str | Path, size: tuple[int, int] = (900, 560)
-                ) -> None:
+def plot_curves(
+    curves: CriticalCurves, path: str | Path, size: tuple[int, int] = (900, 560)
+) -> None:
     """Write the critical-load curves as a PNG of ``size`` pixels."""
     plt = _pyplot()
     from matplotlib.lines import Line2D
 
     family = curves.family
-    fig, ax = plt.subplots(figsize=(size[0] / DPI, size[1] / DPI), dpi=DPI,
-                           layout='constrained')
+    fig, ax = plt.subplots(figsize=(size[0] / DPI, size[1] / DPI), dpi=DPI, layout='constrained')
     scale = 1e-3 * family.load_scale if family.physical else 1.0
     colours = plt.get_cmap('viridis')(np.linspace(0.0, 0.85, max(len(curves.values), 2)))
     handles = []
@@ -590,42 +665,87 @@ def plot_curves(curves: CriticalCurves, path: str | Path, size: tuple[int, int] 
         # Lines join neighbours of one kind only: across a switch the load jumps or kinks,
         # and the dotted vertical line marks it instead.
         for segment in _runs(list(modes)):
-            ax.plot(curves.positions[segment], y[segment], '-', color=colour, linewidth=1.2,
-                    alpha=0.7)
-        handles.append(Line2D([], [], color=colour, marker='o', markersize=4.5,
-                              label=family.value_text(value)))
+            ax.plot(
+                curves.positions[segment], y[segment], '-', color=colour, linewidth=1.2, alpha=0.7
+            )
+        handles.append(
+            Line2D(
+                [], [], color=colour, marker='o', markersize=4.5, label=family.value_text(value)
+            )
+        )
         flutter = modes == 'flutter'
         divergence = modes == 'divergence'
-        ax.plot(curves.positions[flutter], y[flutter], 'o', color=colour, markersize=4.5,
-                linestyle='none')
-        ax.plot(curves.positions[divergence], y[divergence], 's', markerfacecolor='white',
-                markeredgecolor=colour, markeredgewidth=1.3, markersize=4.5, linestyle='none')
+        ax.plot(
+            curves.positions[flutter],
+            y[flutter],
+            'o',
+            color=colour,
+            markersize=4.5,
+            linestyle='none',
+        )
+        ax.plot(
+            curves.positions[divergence],
+            y[divergence],
+            's',
+            markerfacecolor='white',
+            markeredgecolor=colour,
+            markeredgewidth=1.3,
+            markersize=4.5,
+            linestyle='none',
+        )
         for x in _switches(curves.positions, list(modes)):
             ax.axvline(x, color=colour, linestyle=':', linewidth=1.0, alpha=0.8)
     ax.set_xlabel(family.position_label())
     ax.set_ylabel('first critical ' + family.load_label())
-    what = 'support' if family.sweep == 'support' else (
-        'payload' if family.physical else 'point mass')
-    ax.set_title(f"Beck's column: first critical load against {what} position\n"
-                 f'({family.setting_text()}; p_max = {family.settings.p_max:g})',
-                 fontsize=11)
+    what = (
+        'support'
+        if family.sweep == 'support'
+        else ('payload' if family.physical else 'point mass')
+    )
+    ax.set_title(
+        f"Beck's column: first critical load against {what} position\n"
+        f'({family.setting_text()}; p_max = {family.settings.p_max:g})',
+        fontsize=11,
+    )
     ax.grid(True, color='0.9')
     ax.set_xlim(curves.positions.min(), curves.positions.max())
     ax.set_ylim(bottom=0.0)
-    fig.legend(handles=handles, title=family.value_name(), loc='outside right upper',
-               fontsize=9, title_fontsize=9, frameon=False)
-    kinds = [Line2D([], [], marker='o', color='0.3', linestyle='none', label='flutter'),
-             Line2D([], [], marker='s', markerfacecolor='white', markeredgecolor='0.3',
-                    linestyle='none', label='divergence'),
-             Line2D([], [], color='0.3', linestyle=':', label='switch')]
-    fig.legend(handles=kinds, title='first instability', loc='outside right lower',
-               fontsize=9, title_fontsize=9, frameon=False)
+    fig.legend(
+        handles=handles,
+        title=family.value_name(),
+        loc='outside right upper',
+        fontsize=9,
+        title_fontsize=9,
+        frameon=False,
+    )
+    kinds = [
+        Line2D([], [], marker='o', color='0.3', linestyle='none', label='flutter'),
+        Line2D(
+            [],
+            [],
+            marker='s',
+            markerfacecolor='white',
+            markeredgecolor='0.3',
+            linestyle='none',
+            label='divergence',
+        ),
+        Line2D([], [], color='0.3', linestyle=':', label='switch'),
+    ]
+    fig.legend(
+        handles=kinds,
+        title='first instability',
+        loc='outside right lower',
+        fontsize=9,
+        title_fontsize=9,
+        frameon=False,
+    )
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
 
 
-def plot_chart(chart: StabilityChart, path: str | Path, size: tuple[int, int] = (900, 560)
-               ) -> None:
+def plot_chart(
+    chart: StabilityChart, path: str | Path, size: tuple[int, int] = (900, 560)
+) -> None:
     """Write the stability chart as a PNG of ``size`` pixels."""
     plt = _pyplot()
     from matplotlib.colors import BoundaryNorm, ListedColormap
@@ -633,19 +753,22 @@ def plot_chart(chart: StabilityChart, path: str | Path, size: tuple[int, int] = 
     from matplotlib.patches import Patch
 
     family = chart.family
-    fig, ax = plt.subplots(figsize=(size[0] / DPI, size[1] / DPI), dpi=DPI,
-                           layout='constrained')
+    fig, ax = plt.subplots(figsize=(size[0] / DPI, size[1] / DPI), dpi=DPI, layout='constrained')
     scale = 1e-3 * family.load_scale if family.physical else 1.0
     x = chart.positions
     # Cell edges halfway between the positions (the first and last cells are half-cells).
-    x_edges = np.concatenate([[x[0]], 0.5 * (x[1:] + x[:-1]), [x[-1]]]) if x.size > 1 else (
-        np.array([x[0] - 0.5, x[0] + 0.5]))
+    x_edges = (
+        np.concatenate([[x[0]], 0.5 * (x[1:] + x[:-1]), [x[-1]]])
+        if x.size > 1
+        else (np.array([x[0] - 0.5, x[0] + 0.5]))
+    )
     p_max = family.settings.p_max
     y_edges = np.linspace(0.0, p_max, chart.loads.size + 1) * scale
     cmap = ListedColormap(STATE_COLOURS)
     norm = BoundaryNorm([-0.5, 0.5, 1.5, 2.5], cmap.N)
-    ax.pcolormesh(x_edges, y_edges, chart.states, cmap=cmap, norm=norm, shading='flat',
-                  rasterized=True)
+    ax.pcolormesh(
+        x_edges, y_edges, chart.states, cmap=cmap, norm=norm, shading='flat', rasterized=True
+    )
     first = chart.first_critical * scale
     for segment in _runs(chart.first_modes):
         ax.plot(x[segment], first[segment], color='black', linewidth=1.2)
@@ -653,26 +776,36 @@ def plot_chart(chart: StabilityChart, path: str | Path, size: tuple[int, int] = 
     ax.set_ylim(0.0, p_max * scale)
     ax.set_xlabel(family.position_label())
     ax.set_ylabel(family.load_label())
-    ax.set_title(f"Beck's column: stability chart, {family.subject(chart.value)}\n"
-                 f'({family.setting_text()}; {x.size} positions x {chart.loads.size} loads)',
-                 fontsize=11)
-    handles = [Patch(facecolor=colour, edgecolor='0.5', label=name)
-               for colour, name in zip(STATE_COLOURS, STATE_NAMES)]
+    ax.set_title(
+        f"Beck's column: stability chart, {family.subject(chart.value)}\n"
+        f'({family.setting_text()}; {x.size} positions x {chart.loads.size} loads)',
+        fontsize=11,
+    )
+    handles = [
+        Patch(facecolor=colour, edgecolor='0.5', label=name)
+        for colour, name in zip(STATE_COLOURS, STATE_NAMES)
+    ]
     handles.append(Line2D([], [], color='black', label='first critical load'))
-    fig.legend(handles=handles, loc='outside right upper', fontsize=9, frameon=False,
-               title='state', title_fontsize=9)
+    fig.legend(
+        handles=handles,
+        loc='outside right upper',
+        fontsize=9,
+        frameon=False,
+        title='state',
+        title_fontsize=9,
+    )
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
 
 
-def plot_paradox(curves: ParadoxCurves, path: str | Path, size: tuple[int, int] = (900, 560)
-                 ) -> None:
+def plot_paradox(
+    curves: ParadoxCurves, path: str | Path, size: tuple[int, int] = (900, 560)
+) -> None:
     """Write the first critical load against internal damping (log axis) as a PNG."""
     plt = _pyplot()
     from matplotlib.lines import Line2D
 
-    fig, ax = plt.subplots(figsize=(size[0] / DPI, size[1] / DPI), dpi=DPI,
-                           layout='constrained')
+    fig, ax = plt.subplots(figsize=(size[0] / DPI, size[1] / DPI), dpi=DPI, layout='constrained')
     colours = plt.get_cmap('viridis')(np.linspace(0.0, 0.85, max(len(curves.external), 2)))
     left = curves.gammas.min() / 2.0
     handles = []
@@ -685,43 +818,84 @@ def plot_paradox(curves: ParadoxCurves, path: str | Path, size: tuple[int, int] 
         flutter = curves.modes[i] == 'flutter'
         divergence = curves.modes[i] == 'divergence'
         ax.plot(curves.gammas[flutter], y[flutter], 'o', color=colour, markersize=3.5)
-        ax.plot(curves.gammas[divergence], y[divergence], 's', markerfacecolor='white',
-                markeredgecolor=colour, markersize=4.0, linestyle='none')
+        ax.plot(
+            curves.gammas[divergence],
+            y[divergence],
+            's',
+            markerfacecolor='white',
+            markeredgecolor=colour,
+            markersize=4.0,
+            linestyle='none',
+        )
         undamped = curves.undamped_loads[i]
         if math.isfinite(undamped):
             # gamma = 0 has no place on a log axis: its value is a dashed level and a diamond
             # on the left edge, so the jump to the damped limit stays visible.
             ax.axhline(undamped, color=colour, linestyle='--', linewidth=0.9, alpha=0.7)
-            ax.plot([left], [undamped], 'D', color=colour, markersize=7, clip_on=False,
-                    zorder=5)
+            ax.plot([left], [undamped], 'D', color=colour, markersize=7, clip_on=False, zorder=5)
         at_zero = f'{undamped:.4g}' if math.isfinite(undamped) else 'stable'
-        handles.append(Line2D([], [], color=colour, marker='o', markersize=4,
-                              label=f'c = {c:g} (\u03b3 = 0: {at_zero})'))
+        handles.append(
+            Line2D(
+                [],
+                [],
+                color=colour,
+                marker='o',
+                markersize=4,
+                label=f'c = {c:g} (\u03b3 = 0: {at_zero})',
+            )
+        )
     ax.set_xscale('log')
     ax.set_xlim(left, curves.gammas.max())
     ax.set_ylim(bottom=0.0)
     ax.set_xlabel('internal (Kelvin-Voigt) damping \u03b3')
     ax.set_ylabel('first critical load p = P L\u00b2 / EI')
     foundation = f'\u03ba = {curves.kappa:g}' if curves.kappa else 'no foundation'
-    ax.set_title("Beck's column: the destabilising paradox\n"
-                 f'({foundation}; p_max = {curves.settings.p_max:g})', fontsize=11)
+    ax.set_title(
+        "Beck's column: the destabilising paradox\n"
+        f'({foundation}; p_max = {curves.settings.p_max:g})',
+        fontsize=11,
+    )
     ax.grid(True, which='both', color='0.92')
-    fig.legend(handles=handles, title='external damping', loc='outside right upper',
-               fontsize=9, title_fontsize=9, frameon=False)
-    kinds = [Line2D([], [], marker='o', color='0.3', linestyle='none', label='flutter'),
-             Line2D([], [], marker='s', markerfacecolor='white', markeredgecolor='0.3',
-                    linestyle='none', label='divergence'),
-             Line2D([], [], marker='D', color='0.3', linestyle='--', label='\u03b3 = 0')]
-    fig.legend(handles=kinds, title='first instability', loc='outside right lower',
-               fontsize=9, title_fontsize=9, frameon=False)
+    fig.legend(
+        handles=handles,
+        title='external damping',
+        loc='outside right upper',
+        fontsize=9,
+        title_fontsize=9,
+        frameon=False,
+    )
+    kinds = [
+        Line2D([], [], marker='o', color='0.3', linestyle='none', label='flutter'),
+        Line2D(
+            [],
+            [],
+            marker='s',
+            markerfacecolor='white',
+            markeredgecolor='0.3',
+            linestyle='none',
+            label='divergence',
+        ),
+        Line2D([], [], marker='D', color='0.3', linestyle='--', label='\u03b3 = 0'),
+    ]
+    fig.legend(
+        handles=kinds,
+        title='first instability',
+        loc='outside right lower',
+        fontsize=9,
+        title_fontsize=9,
+        frameon=False,
+    )
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
 
 
 # -- command line ----------------------------------------------------------------------------
 
-DEFAULT_OUTPUT = {'curves': 'critical_load_curves.png', 'chart': 'stability_chart.png',
-                  'paradox': 'paradox.png'}
+DEFAULT_OUTPUT = {
+    'curves': 'critical_load_curves.png',
+    'chart': 'stability_chart.png',
+    'paradox': 'paradox.png',
+}
 DEFAULT_EXTERNAL_DAMPING = (0.0, 0.5, 2.0, 5.0)
 DEFAULT_GAMMA_RANGE = (1e-6, 0.1)
 # Internal damping of the paradox picture: a log axis over at most these decades.
@@ -740,8 +914,10 @@ def _values(text: str) -> list[float]:
             continue
         value = cli.literal(part)
         if isinstance(value, str):
-            raise ValueError("--values takes numbers separated by commas ('rigid' for a rigid "
-                             f'support), got {cli.shown(part)}')
+            raise ValueError(
+                "--values takes numbers separated by commas ('rigid' for a rigid "
+                f'support), got {cli.shown(part)}'
+            )
         out.append(cli.number(value, '--values', 0.0))
     return out
 
@@ -753,69 +929,126 @@ def _size(text: str) -> tuple[int, int]:
     width, height = (int(part) for part in parts)
     (w_low, h_low), (w_high, h_high) = cli.MIN_PIXELS, cli.MAX_PIXELS
     if not (w_low <= width <= w_high and h_low <= height <= h_high):
-        raise ValueError(f'--size must be from {w_low}x{h_low} to {w_high}x{h_high}, got '
-                         f'{cli.shown(text)}')
+        raise ValueError(
+            f'--size must be from {w_low}x{h_low} to {w_high}x{h_high}, got {cli.shown(text)}'
+        )
     return width, height
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = cli.Parser(prog='stability_map', description=(
-        "Critical-load curves and stability charts of Beck's column against the position of a "
-        'support or a point mass (or, with --params, of the payload along the hull), and the '
-        'destabilising paradox: the first critical load against internal damping.'))
-    parser.add_argument('kind', nargs='?', choices=KINDS, default='curves',
-                        help='curves: first critical load per value; chart: states in the '
-                        '(position, load) plane for one value; paradox: first critical load '
-                        'against internal damping, one curve per external damping '
-                        '(default curves)')
-    parser.add_argument('--sweep', choices=SWEEPS, default='support',
-                        help='vary a support (values: stiffnesses) or a mass (values: mass '
-                        'ratios, or payload masses in kg with --params); default support')
-    parser.add_argument('--values', type=cli.argument(lambda text: _values(str(text))),
-                        default=None, metavar='V1,V2,...',
-                        help="stiffnesses s = k_s L^3/EI ('rigid' allowed) or mass ratios "
-                        'mu = M/(mL); N/m or kg with --params. Chart: one value. Paradox: '
-                        'external damping values c (default 0,0.5,2,5). Default support '
-                        '50,100,200,500,rigid (chart 200), mass 0.25,0.5,1,2 (chart 1); with '
-                        f"--params the file's value (curves: x0.5, x1, x2); at most "
-                        f'{cli.MAX_VALUES}')
-    parser.add_argument('--range', type=float, nargs=2, default=None, metavar=('FROM', 'TO'),
-                        help='position range: xi, or m with --params (default the whole '
-                        'column); paradox: internal damping range (default 1e-6 0.1)')
-    parser.add_argument('--count', type=cli.argument(
-        lambda value: cli.integer(value, '--count', 2, cli.MAX_POSITIONS)), default=None,
+    parser = cli.Parser(
+        prog='stability_map',
+        description=(
+            "Critical-load curves and stability charts of Beck's column against the position of a "
+            'support or a point mass (or, with --params, of the payload along the hull), and the '
+            'destabilising paradox: the first critical load against internal damping.'
+        ),
+    )
+    parser.add_argument(
+        'kind',
+        nargs='?',
+        choices=KINDS,
+        default='curves',
+        help='curves: first critical load per value; chart: states in the '
+        '(position, load) plane for one value; paradox: first critical load '
+        'against internal damping, one curve per external damping '
+        '(default curves)',
+    )
+    parser.add_argument(
+        '--sweep',
+        choices=SWEEPS,
+        default='support',
+        help='vary a support (values: stiffnesses) or a mass (values: mass '
+        'ratios, or payload masses in kg with --params); default support',
+    )
+    parser.add_argument(
+        '--values',
+        type=cli.argument(lambda text: _values(str(text))),
+        default=None,
+        metavar='V1,V2,...',
+        help="stiffnesses s = k_s L^3/EI ('rigid' allowed) or mass ratios "
+        'mu = M/(mL); N/m or kg with --params. Chart: one value. Paradox: '
+        'external damping values c (default 0,0.5,2,5). Default support '
+        '50,100,200,500,rigid (chart 200), mass 0.25,0.5,1,2 (chart 1); with '
+        f"--params the file's value (curves: x0.5, x1, x2); at most "
+        f'{cli.MAX_VALUES}',
+    )
+    parser.add_argument(
+        '--range',
+        type=float,
+        nargs=2,
+        default=None,
+        metavar=('FROM', 'TO'),
+        help='position range: xi, or m with --params (default the whole '
+        'column); paradox: internal damping range (default 1e-6 0.1)',
+    )
+    parser.add_argument(
+        '--count',
+        type=cli.argument(lambda value: cli.integer(value, '--count', 2, cli.MAX_POSITIONS)),
+        default=None,
         help='number of positions (default 61 for curves, 100 for a chart) or of damping '
-        f'values (paradox, default 41); at most {cli.MAX_POSITIONS}')
-    parser.add_argument('--loads', type=cli.argument(
-        lambda value: cli.integer(value, '--loads', 2, cli.MAX_LOADS)), default=200,
-        help=f'load rows of a chart (default 200, at most {cli.MAX_LOADS})')
-    parser.add_argument('--p-max', type=cli.argument(
-        lambda value: cli.number(value, '--p-max', 0.0, cli.MAX_P_MAX, low_open=True)),
-        default=None, help='largest dimensionless load P L^2/EI searched (default 150, or '
-        f"the file's model.p_max; at most {cli.MAX_P_MAX:g})")
-    parser.add_argument('--kappa', type=cli.argument(
-        lambda value: cli.number(value, '--kappa', 0.0, cli.MAX_COEFFICIENT)), default=0.0,
-        help='foundation stiffness k L^4/EI, dimensionless case (default 0)')
-    parser.add_argument('--elements', type=cli.argument(
-        lambda value: cli.integer(value, '--elements', 2, cli.MAX_ELEMENTS)), default=None,
-        help=f'finite elements (default 40, at most {cli.MAX_ELEMENTS})')
+        f'values (paradox, default 41); at most {cli.MAX_POSITIONS}',
+    )
+    parser.add_argument(
+        '--loads',
+        type=cli.argument(lambda value: cli.integer(value, '--loads', 2, cli.MAX_LOADS)),
+        default=200,
+        help=f'load rows of a chart (default 200, at most {cli.MAX_LOADS})',
+    )
+    parser.add_argument(
+        '--p-max',
+        type=cli.argument(
+            lambda value: cli.number(value, '--p-max', 0.0, cli.MAX_P_MAX, low_open=True)
+        ),
+        default=None,
+        help='largest dimensionless load P L^2/EI searched (default 150, or '
+        f"the file's model.p_max; at most {cli.MAX_P_MAX:g})",
+    )
+    parser.add_argument(
+        '--kappa',
+        type=cli.argument(lambda value: cli.number(value, '--kappa', 0.0, cli.MAX_COEFFICIENT)),
+        default=0.0,
+        help='foundation stiffness k L^4/EI, dimensionless case (default 0)',
+    )
+    parser.add_argument(
+        '--elements',
+        type=cli.argument(lambda value: cli.integer(value, '--elements', 2, cli.MAX_ELEMENTS)),
+        default=None,
+        help=f'finite elements (default 40, at most {cli.MAX_ELEMENTS})',
+    )
     # '' stands for the default (the file's model.modes, else 16); None is the full model.
-    parser.add_argument('--modes', type=cli.argument(
-        lambda value: '' if value == '' else cli.modes(value, '--modes')),
-                        default='', metavar='R|full',
-                        help="modes of the reduced model, or 'full' (default 16)")
-    parser.add_argument('--params', metavar='FILE',
-                        help="the node's YAML parameter file: physical axes (m, N)")
-    parser.add_argument('--output', '-o', default=None, metavar='PNG',
-                        help='picture to write, with a .csv of the same data next to it '
-                        '(default critical_load_curves.png, stability_chart.png or '
-                        'paradox.png)')
-    parser.add_argument('--size', type=cli.argument(lambda text: _size(str(text))),
-                        default=(900, 560), metavar='WxH',
-                        help='picture size in pixels (default 900x560)')
-    parser.add_argument('--workers', type=cli.argument(
-        lambda value: cli.integer(value, '--workers', 1, MAX_WORKERS)), default=None,
-        help='worker processes (default: every core)')
+    parser.add_argument(
+        '--modes',
+        type=cli.argument(lambda value: '' if value == '' else cli.modes(value, '--modes')),
+        default='',
+        metavar='R|full',
+        help="modes of the reduced model, or 'full' (default 16)",
+    )
+    parser.add_argument(
+        '--params', metavar='FILE', help="the node's YAML parameter file: physical axes (m, N)"
+    )
+    parser.add_argument(
+        '--output',
+        '-o',
+        default=None,
+        metavar='PNG',
+        help='picture to write, with a .csv of the same data next to it '
+        '(default critical_load_curves.png, stability_chart.png or '
+        'paradox.png)',
+    )
+    parser.add_argument(
+        '--size',
+        type=cli.argument(lambda text: _size(str(text))),
+        default=(900, 560),
+        metavar='WxH',
+        help='picture size in pixels (default 900x560)',
+    )
+    parser.add_argument(
+        '--workers',
+        type=cli.argument(lambda value: cli.integer(value, '--workers', 1, MAX_WORKERS)),
+        default=None,
+        help='worker processes (default: every core)',
+    )
     parser.add_argument('--quiet', action='store_true', help='no progress bar')
     return parser
 
@@ -826,17 +1059,23 @@ def _check_values(family: Family, values: Sequence[float]) -> None:
         if family.sweep == 'mass':
             if math.isinf(value):
                 raise ValueError('--values: a mass cannot be rigid')
-            ratio = value if family.vehicle is None else value / (
-                family.vehicle.mass_per_length * family.vehicle.length)
+            ratio = (
+                value
+                if family.vehicle is None
+                else value / (family.vehicle.mass_per_length * family.vehicle.length)
+            )
             if ratio > cli.MAX_COEFFICIENT:
-                raise ValueError(f'--values {value:g}: mass ratio {ratio:g} is beyond '
-                                 f'{cli.MAX_COEFFICIENT:g}')
+                raise ValueError(
+                    f'--values {value:g}: mass ratio {ratio:g} is beyond {cli.MAX_COEFFICIENT:g}'
+                )
         elif not math.isinf(value):
             v = family.vehicle
-            stiffness = value if v is None else value * v.length ** 3 / v.bending_stiffness
+            stiffness = value if v is None else value * v.length**3 / v.bending_stiffness
             if stiffness > cli.MAX_SUPPORT_STIFFNESS:
-                raise ValueError(f'--values {value:g}: support stiffness s = {stiffness:g} is '
-                                 f"beyond {cli.MAX_SUPPORT_STIFFNESS:g}; use 'rigid'")
+                raise ValueError(
+                    f'--values {value:g}: support stiffness s = {stiffness:g} is '
+                    f"beyond {cli.MAX_SUPPORT_STIFFNESS:g}; use 'rigid'"
+                )
 
 
 def _family_from(args: argparse.Namespace) -> tuple[Family, list[float], tuple[float, float]]:
@@ -844,8 +1083,7 @@ def _family_from(args: argparse.Namespace) -> tuple[Family, list[float], tuple[f
     if args.params is not None:
         values = load_params_file(args.params)
         vehicle = vehicle_from(values)
-        settings = cli.settings(args.elements, args.modes, args.p_max,
-                                model_settings_from(values))
+        settings = cli.settings(args.elements, args.modes, args.p_max, model_settings_from(values))
         family = Family(args.sweep, vehicle=vehicle, settings=settings)
         cli.check_column(vehicle.column(), f'the vehicle of {args.params}')
         own = vehicle.support_stiffness if args.sweep == 'support' else vehicle.payload_mass
@@ -872,13 +1110,16 @@ def _family_from(args: argparse.Namespace) -> tuple[Family, list[float], tuple[f
     if args.range is not None:
         low, high = args.range
         if not (span[0] <= low < high <= span[1]):
-            raise ValueError(f'--range must satisfy {span[0]:g} <= FROM < TO <= {span[1]:g}, '
-                             f'got {low:g} {high:g}')
+            raise ValueError(
+                f'--range must satisfy {span[0]:g} <= FROM < TO <= {span[1]:g}, '
+                f'got {low:g} {high:g}'
+            )
         span = (low, high)
     count = args.count or (61 if args.kind == 'curves' else 100)
     if args.kind == 'curves' and count * len(chosen) > cli.MAX_MAP_POINTS:
-        raise ValueError(f'--count x values = {count * len(chosen)} engine runs, at most '
-                         f'{cli.MAX_MAP_POINTS}')
+        raise ValueError(
+            f'--count x values = {count * len(chosen)} engine runs, at most {cli.MAX_MAP_POINTS}'
+        )
     damped = family.vehicle is not None and family.vehicle.column().damped
     # At most a mass and a support (a payload with its support) at once.
     cli.check_work(settings, 2, damped, count * len(chosen), first_only=args.kind == 'curves')
@@ -894,18 +1135,23 @@ def _paradox_from(args: argparse.Namespace) -> tuple[np.ndarray, list[float], Mo
     external = list(DEFAULT_EXTERNAL_DAMPING if args.values is None else args.values)
     for c in external:
         if c > cli.MAX_COEFFICIENT:
-            raise ValueError(f'--values: external damping must be <= {cli.MAX_COEFFICIENT:g}, '
-                             f'got {c:g}')
+            raise ValueError(
+                f'--values: external damping must be <= {cli.MAX_COEFFICIENT:g}, got {c:g}'
+            )
     low, high = DEFAULT_GAMMA_RANGE if args.range is None else args.range
     if not (GAMMA_LIMITS[0] <= low < high <= GAMMA_LIMITS[1]):
-        raise ValueError(f'--range (internal damping) must satisfy {GAMMA_LIMITS[0]:g} <= FROM '
-                         f'< TO <= {GAMMA_LIMITS[1]:g}, got {low:g} {high:g}')
+        raise ValueError(
+            f'--range (internal damping) must satisfy {GAMMA_LIMITS[0]:g} <= FROM '
+            f'< TO <= {GAMMA_LIMITS[1]:g}, got {low:g} {high:g}'
+        )
     count = args.count or 41
     if count > cli.MAX_GAMMA_COUNT:
         raise ValueError(f'--count must be <= {cli.MAX_GAMMA_COUNT} for paradox, got {count}')
     if (count + 1) * len(external) > cli.MAX_MAP_POINTS:
-        raise ValueError(f'(--count + 1) x values = {(count + 1) * len(external)} engine runs, '
-                         f'at most {cli.MAX_MAP_POINTS}')
+        raise ValueError(
+            f'(--count + 1) x values = {(count + 1) * len(external)} engine runs, '
+            f'at most {cli.MAX_MAP_POINTS}'
+        )
     settings = cli.settings(args.elements, args.modes, args.p_max)
     cli.check_work(settings, 0, True, (count + 1) * len(external), first_only=True)
     return np.geomspace(low, high, count), external, settings
@@ -917,7 +1163,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         output = cli.check_output(
-            DEFAULT_OUTPUT[args.kind] if args.output is None else args.output, '.png')
+            DEFAULT_OUTPUT[args.kind] if args.output is None else args.output, '.png'
+        )
         if args.kind == 'paradox':
             gammas, external, settings = _paradox_from(args)
         else:
@@ -929,20 +1176,28 @@ def main(argv: Sequence[str] | None = None) -> int:
     csv_path = output.with_suffix('.csv')
     try:
         if args.kind == 'paradox':
-            paradox = paradox_curves(gammas, external, kappa=args.kappa, settings=settings,
-                                     workers=args.workers, progress=progress)
+            paradox = paradox_curves(
+                gammas,
+                external,
+                kappa=args.kappa,
+                settings=settings,
+                workers=args.workers,
+                progress=progress,
+            )
             write_paradox_csv(paradox, csv_path)
             plot_paradox(paradox, output, args.size)
         elif args.kind == 'curves':
             positions = np.linspace(span[0], span[1], args.count or 61)
-            curves = critical_load_curves(family, positions, values, workers=args.workers,
-                                          progress=progress)
+            curves = critical_load_curves(
+                family, positions, values, workers=args.workers, progress=progress
+            )
             write_curves_csv(curves, csv_path)
             plot_curves(curves, output, args.size)
         else:
             positions = np.linspace(span[0], span[1], args.count or 100)
-            chart = stability_chart(family, positions, values[0], args.loads,
-                                    workers=args.workers, progress=progress)
+            chart = stability_chart(
+                family, positions, values[0], args.loads, workers=args.workers, progress=progress
+            )
             write_chart_csv(chart, csv_path)
             plot_chart(chart, output, args.size)
     except OSError as error:

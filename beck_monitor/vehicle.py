@@ -91,20 +91,23 @@ class Vehicle:
     def __post_init__(self) -> None:
         length = _require('length', self.length, positive=True)
         for name, positive, allow_inf in (
-                ('length', True, False),
-                ('bending_stiffness', True, False),
-                ('mass_per_length', True, False),
-                ('foundation_stiffness', False, False),
-                ('retardation_time', False, False),
-                ('external_damping', False, False),
-                ('payload_mass', False, False),
-                ('payload_position', False, False),
-                ('payload_rotary_inertia', False, False),
-                ('support_stiffness', False, True),
-                ('support_position', False, False)):
+            ('length', True, False),
+            ('bending_stiffness', True, False),
+            ('mass_per_length', True, False),
+            ('foundation_stiffness', False, False),
+            ('retardation_time', False, False),
+            ('external_damping', False, False),
+            ('payload_mass', False, False),
+            ('payload_position', False, False),
+            ('payload_rotary_inertia', False, False),
+            ('support_stiffness', False, True),
+            ('support_position', False, False),
+        ):
             object.__setattr__(
-                self, name,
-                _require(name, getattr(self, name), positive=positive, allow_inf=allow_inf))
+                self,
+                name,
+                _require(name, getattr(self, name), positive=positive, allow_inf=allow_inf),
+            )
         object.__setattr__(self, 'support_follows_payload', bool(self.support_follows_payload))
         _on_hull('payload_position', self.payload_position, length)
         # Ignored while the support follows the payload, so not held against the hull then.
@@ -114,12 +117,12 @@ class Vehicle:
     @property
     def load_scale(self) -> float:
         """Newtons per unit of dimensionless load p (EI / L^2)."""
-        return self.bending_stiffness / self.length ** 2
+        return self.bending_stiffness / self.length**2
 
     @property
     def time_scale(self) -> float:
         """Seconds per unit of dimensionless time tau (L^2 sqrt(m / EI))."""
-        return self.length ** 2 * math.sqrt(self.mass_per_length / self.bending_stiffness)
+        return self.length**2 * math.sqrt(self.mass_per_length / self.bending_stiffness)
 
     def thrust_to_load(self, thrust: float) -> float:
         """Dimensionless load p of a thrust in newtons."""
@@ -133,16 +136,23 @@ class Vehicle:
         """Hertz of a dimensionless circular frequency Omega = omega L^2 sqrt(m / EI)."""
         return omega / (2.0 * math.pi * self.time_scale)
 
-    def with_payload(self, mass: float | None = None, position: float | None = None,
-                     rotary_inertia: float | None = None) -> 'Vehicle':
+    def with_payload(
+        self,
+        mass: float | None = None,
+        position: float | None = None,
+        rotary_inertia: float | None = None,
+    ) -> Vehicle:
         """A copy with the payload changed; raises ValueError on an invalid value.
 
         Only the payload is validated again (the monitor calls this on every payload
         message); the rest was when this vehicle was made.
         """
         changes = {}
-        for name, value in (('payload_mass', mass), ('payload_position', position),
-                            ('payload_rotary_inertia', rotary_inertia)):
+        for name, value in (
+            ('payload_mass', mass),
+            ('payload_position', position),
+            ('payload_rotary_inertia', rotary_inertia),
+        ):
             if value is not None:
                 changes[name] = _require(name, value)
         _on_hull('payload_position', changes.get('payload_position', 0.0), self.length)
@@ -170,15 +180,21 @@ class Vehicle:
         m = self.mass_per_length
         masses = ()
         if self.payload_mass > 0.0 or self.payload_rotary_inertia > 0.0:
-            masses = (PointMass(self.payload_position / L, self.payload_mass / (m * L),
-                                self.payload_rotary_inertia / (m * L ** 3)),)
+            masses = (
+                PointMass(
+                    self.payload_position / L,
+                    self.payload_mass / (m * L),
+                    self.payload_rotary_inertia / (m * L**3),
+                ),
+            )
         supports = ()
         if self.support_stiffness > 0.0:
             xs = self.payload_position if self.support_follows_payload else self.support_position
-            supports = (Support(xs / L, self.support_stiffness * L ** 3 / EI),)
+            supports = (Support(xs / L, self.support_stiffness * L**3 / EI),)
         return Column(
-            kappa=self.foundation_stiffness * L ** 4 / EI,
+            kappa=self.foundation_stiffness * L**4 / EI,
             internal_damping=self.retardation_time / self.time_scale,
-            external_damping=self.external_damping * L ** 2 / math.sqrt(m * EI),
+            external_damping=self.external_damping * L**2 / math.sqrt(m * EI),
             masses=masses,
-            supports=supports)
+            supports=supports,
+        )

@@ -14,12 +14,13 @@ when to stop) and is terminated by ``stop``; it also ends by itself when its par
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import multiprocessing
 import multiprocessing.connection
 import os
 import signal
 import threading
-from typing import Any, Callable
+from typing import Any
 
 from threadpoolctl import threadpool_limits
 
@@ -58,8 +59,7 @@ class EngineWorker:
         for tests that patch the engine in this process.
     """
 
-    def __init__(self, name: str, done: Callable[[Job, Any], None], process: bool = True
-                 ) -> None:
+    def __init__(self, name: str, done: Callable[[Job, Any], None], process: bool = True) -> None:
         self._name = name
         self._done = done
         self._process_wanted = process

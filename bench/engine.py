@@ -25,6 +25,7 @@ of the reduced rebuild + critical load.
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable, Sequence
 import cProfile
 import ctypes
 import dataclasses
@@ -35,14 +36,14 @@ import platform
 import pstats
 import sys
 import time
-from typing import Callable, Sequence
 
 import numpy as np
 import scipy
 import scipy.linalg
 from scipy.sparse.linalg import ArpackNoConvergence, eigs, LinearOperator
 
-from beck_monitor import fem, model as model_module, params
+from beck_monitor import fem, params
+from beck_monitor import model as model_module
 from beck_monitor.assessment import all_windows, first_instability
 from beck_monitor.column import Column
 from beck_monitor.model import build_model
@@ -84,15 +85,34 @@ class Settings:
     curve_reps: int
 
 
-FULL_RUN = Settings(configs=50, reduced_reps=5, full_configs=50, naive_configs=50,
-                    converged_configs=5, windows_reps=2, full_windows_configs=8,
-                    damped_full_configs=1, damped_full_windows_configs=1, curve_reps=2)
-QUICK_RUN = Settings(configs=10, reduced_reps=2, full_configs=10, naive_configs=5,
-                     converged_configs=1, windows_reps=1, full_windows_configs=2,
-                     damped_full_configs=1, damped_full_windows_configs=1, curve_reps=1)
+FULL_RUN = Settings(
+    configs=50,
+    reduced_reps=5,
+    full_configs=50,
+    naive_configs=50,
+    converged_configs=5,
+    windows_reps=2,
+    full_windows_configs=8,
+    damped_full_configs=1,
+    damped_full_windows_configs=1,
+    curve_reps=2,
+)
+QUICK_RUN = Settings(
+    configs=10,
+    reduced_reps=2,
+    full_configs=10,
+    naive_configs=5,
+    converged_configs=1,
+    windows_reps=1,
+    full_windows_configs=2,
+    damped_full_configs=1,
+    damped_full_windows_configs=1,
+    curve_reps=1,
+)
 
 
 # --- machine ------------------------------------------------------------------------------
+
 
 def _cpu_model() -> str:
     try:
@@ -109,12 +129,21 @@ def _blas_threads() -> list[str]:
     """Threads of every OpenBLAS loaded in this process (numpy's and scipy's may differ)."""
     try:
         with open('/proc/self/maps') as handle:
-            paths = sorted({line.split()[-1] for line in handle
-                            if 'openblas' in line.lower() and line.split()[-1].startswith('/')})
+            paths = sorted(
+                {
+                    line.split()[-1]
+                    for line in handle
+                    if 'openblas' in line.lower() and line.split()[-1].startswith('/')
+                }
+            )
     except OSError:
         return ['unknown (no /proc/self/maps)']
-    names = ('scipy_openblas_get_num_threads64_', 'scipy_openblas_get_num_threads',
-             'openblas_get_num_threads64_', 'openblas_get_num_threads')
+    names = (
+        'scipy_openblas_get_num_threads64_',
+        'scipy_openblas_get_num_threads',
+        'openblas_get_num_threads64_',
+        'openblas_get_num_threads',
+    )
     out = []
     for path in paths:
         try:
@@ -131,8 +160,11 @@ def _blas_threads() -> list[str]:
 
 
 def machine_info() -> list[str]:
-    env = ', '.join(f'{k}={os.environ[k]}' for k in (
-        'OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS') if k in os.environ)
+    env = ', '.join(
+        f'{k}={os.environ[k]}'
+        for k in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS')
+        if k in os.environ
+    )
     try:
         with open('/proc/loadavg') as handle:
             load = ' '.join(handle.read().split()[:3])
@@ -147,6 +179,7 @@ def machine_info() -> list[str]:
 
 
 # --- configurations -------------------------------------------------------------------------
+
 
 def payloads(count: int) -> list[tuple[float, float]]:
     """(mass kg, position m) pairs, positions cycling fastest, spread over the full sweep."""
@@ -164,8 +197,14 @@ def make_column(vehicle, payload: tuple[float, float], damping: float = 0.0) -> 
 
 # --- baselines written here -----------------------------------------------------------------
 
-def naive_critical(column: Column, elements: int = ELEMENTS, step: float = 0.25,
-                   p_max: float = P_MAX, tolerance: float = 1e-6) -> tuple[float | None, str]:
+
+def naive_critical(
+    column: Column,
+    elements: int = ELEMENTS,
+    step: float = 0.25,
+    p_max: float = P_MAX,
+    tolerance: float = 1e-6,
+) -> tuple[float | None, str]:
     """The typical research script: uniform load steps of scipy.linalg.eig(K - p L, M)."""
     matrices = fem.assemble(column, elements)
     stiffness, load, mass = matrices.stiffness, matrices.load, matrices.mass
@@ -199,8 +238,14 @@ def naive_critical(column: Column, elements: int = ELEMENTS, step: float = 0.25,
     return 0.5 * (a + b), state(b)
 
 
-def converged_critical(column: Column, elements: int = CONVERGED_ELEMENTS, step: float = 1.0,
-                       p_max: float = P_MAX, rtol: float = 1e-9, count: int = 10) -> float | None:
+def converged_critical(
+    column: Column,
+    elements: int = CONVERGED_ELEMENTS,
+    step: float = 1.0,
+    p_max: float = P_MAX,
+    rtol: float = 1e-9,
+    count: int = 10,
+) -> float | None:
     """Reference first critical load from the ``count`` lowest modes, N elements.
 
     At each load the largest eigenvalues mu = 1 / Omega^2 of (K - p L)^-1 M come from ARPACK
@@ -221,8 +266,15 @@ def converged_critical(column: Column, elements: int = CONVERGED_ELEMENTS, step:
 
         operator = LinearOperator((size, size), matvec=apply, dtype=float)
         try:
-            mu = eigs(operator, k=count, which='LM', v0=start, ncv=4 * count, tol=1e-13,
-                      return_eigenvectors=False)
+            mu = eigs(
+                operator,
+                k=count,
+                which='LM',
+                v0=start,
+                ncv=4 * count,
+                tol=1e-13,
+                return_eigenvectors=False,
+            )
         except ArpackNoConvergence:
             mu = scipy.linalg.eigvals(np.linalg.solve(dynamic, mass), check_finite=False)
         top = np.max(np.abs(mu))
@@ -247,6 +299,7 @@ def converged_critical(column: Column, elements: int = CONVERGED_ELEMENTS, step:
 
 
 # --- timing ---------------------------------------------------------------------------------
+
 
 @dataclasses.dataclass
 class Timing:
@@ -310,19 +363,28 @@ def _pct(value: float) -> str:
 
 
 def _table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
-    lines = ['| ' + ' | '.join(header) + ' |',
-             '|' + '|'.join('---' if i == 0 else '---:' for i in range(len(header))) + '|']
+    lines = [
+        '| ' + ' | '.join(header) + ' |',
+        '|' + '|'.join('---' if i == 0 else '---:' for i in range(len(header))) + '|',
+    ]
     lines += ['| ' + ' | '.join(str(c) for c in row) + ' |' for row in rows]
     return lines
 
 
 def _timing_row(case: str, timing: Timing) -> list[str]:
     evals = str(int(np.median(timing.evaluations))) if timing.evaluations else '-'
-    return [case, _fmt(timing.median_ms), _fmt(timing.p90_ms), _fmt(timing.min_ms),
-            str(len(timing.seconds)), evals]
+    return [
+        case,
+        _fmt(timing.median_ms),
+        _fmt(timing.p90_ms),
+        _fmt(timing.min_ms),
+        str(len(timing.seconds)),
+        evals,
+    ]
 
 
 # --- the benchmark --------------------------------------------------------------------------
+
 
 def profile_reduced(vehicle, configs: list, reps: int = 20) -> None:
     """cProfile of rebuild + critical load of the reduced model (the node's payload path)."""
@@ -336,8 +398,10 @@ def profile_reduced(vehicle, configs: list, reps: int = 20) -> None:
         stream = io.StringIO()
         stats = pstats.Stats(profiler, stream=stream).strip_dirs().sort_stats(key)
         stats.print_stats(25)
-        print(f'\n### cProfile, reduced rebuild + critical load, {reps * len(configs)} calls, '
-              f'sorted by {key}\n')
+        print(
+            f'\n### cProfile, reduced rebuild + critical load, {reps * len(configs)} calls, '
+            f'sorted by {key}\n'
+        )
         print('```')
         print(stream.getvalue().strip())
         print('```')
@@ -349,23 +413,30 @@ def run(settings: Settings, quick: bool) -> None:
     configs = payloads(settings.configs)
 
     def subset(count: int) -> list:
-        return [configs[i] for i in
-                np.unique(np.linspace(0, len(configs) - 1, count).round().astype(int))]
+        return [
+            configs[i]
+            for i in np.unique(np.linspace(0, len(configs) - 1, count).round().astype(int))
+        ]
 
     print('## beck_monitor engine benchmark' + (' (--quick)' if quick else ''))
     print()
     print('\n'.join(machine_info()))
-    print(f'- Vehicle: params.DEFAULTS (L = {vehicle.length} m, m = {vehicle.mass_per_length} '
-          f'kg/m, support {vehicle.support_stiffness:g} N/m following the payload); '
-          f'{len(configs)} payload configurations from masses {MASSES_KG} kg x positions '
-          f'{POSITIONS_M[0]:.1f}..{POSITIONS_M[-1]:.1f} m')
-    print(f'- Each timed iteration: with_payload().column(), build_model(elements={ELEMENTS}), '
-          f'then critical_load or stability_windows(p_max={P_MAX:g})')
+    print(
+        f'- Vehicle: params.DEFAULTS (L = {vehicle.length} m, m = {vehicle.mass_per_length} '
+        f'kg/m, support {vehicle.support_stiffness:g} N/m following the payload); '
+        f'{len(configs)} payload configurations from masses {MASSES_KG} kg x positions '
+        f'{POSITIONS_M[0]:.1f}..{POSITIONS_M[-1]:.1f} m'
+    )
+    print(
+        f'- Each timed iteration: with_payload().column(), build_model(elements={ELEMENTS}), '
+        f'then critical_load or stability_windows(p_max={P_MAX:g})'
+    )
     sys.stdout.flush()
 
     def crit(modes, damping=0.0):
         return lambda payload: critical_load(
-            build_model(make_column(vehicle, payload, damping), ELEMENTS, modes), P_MAX)
+            build_model(make_column(vehicle, payload, damping), ELEMENTS, modes), P_MAX
+        )
 
     # Cold first call (bare-beam matrices and modes not cached yet), then warm-up.
     model_module._modes.cache_clear()
@@ -385,7 +456,8 @@ def run(settings: Settings, quick: bool) -> None:
     full, full_results = time_runs(full_items, 1, crit(None))
     naive_items = subset(settings.naive_configs)
     naive, naive_results = time_runs(
-        naive_items, 1, lambda payload: naive_critical(make_column(vehicle, payload)))
+        naive_items, 1, lambda payload: naive_critical(make_column(vehicle, payload))
+    )
     sys.stdout.flush()
     converged_items = subset(settings.converged_configs)
     converged_start = time.perf_counter()
@@ -396,15 +468,18 @@ def run(settings: Settings, quick: bool) -> None:
     full_by = {c: r.critical_load for c, r in zip(full_items, full_results)}
     naive_by = {c: r[0] for c, r in zip(naive_items, naive_results)}
     reduced_vs_converged = relative_errors([reduced_by[c] for c in converged_items], converged)
-    full_vs_converged = relative_errors([full_by.get(c) for c in converged_items
-                                         if c in full_by],
-                                        [v for c, v in zip(converged_items, converged)
-                                         if c in full_by])
-    naive_vs_converged = relative_errors([naive_by[c] for c in converged_items if c in naive_by],
-                                         [v for c, v in zip(converged_items, converged)
-                                          if c in naive_by])
-    naive_vs_full = relative_errors([naive_by[c] for c in naive_items if c in full_by],
-                                    [full_by[c] for c in naive_items if c in full_by])
+    full_vs_converged = relative_errors(
+        [full_by.get(c) for c in converged_items if c in full_by],
+        [v for c, v in zip(converged_items, converged) if c in full_by],
+    )
+    naive_vs_converged = relative_errors(
+        [naive_by[c] for c in converged_items if c in naive_by],
+        [v for c, v in zip(converged_items, converged) if c in naive_by],
+    )
+    naive_vs_full = relative_errors(
+        [naive_by[c] for c in naive_items if c in full_by],
+        [full_by[c] for c in naive_items if c in full_by],
+    )
     speedup = naive.median_ms / reduced.median_ms
     criticals = [v for v in reduced_by.values() if v is not None]
     modes_seen = sorted({str(r.mode) for r in reduced_results})
@@ -416,150 +491,214 @@ def run(settings: Settings, quick: bool) -> None:
         _timing_row(f'reduced r={MODES}, N={ELEMENTS}', reduced),
         _timing_row(f'full, N={ELEMENTS} ({2 * ELEMENTS} dof)', full),
         _timing_row(f'naive eig(K - pL, M) step 0.25 + bisection, N={ELEMENTS}', naive),
-        [f'reduced r={MODES}, cold first call (caches empty)', _fmt(cold_ms), '-', '-', '1',
-         '-'],
-        [f'converged reference, N={CONVERGED_ELEMENTS}, own solver', _fmt(
-            converged_seconds * 1e3, 0), '-', '-', str(len(converged_items)), '-'],
+        [f'reduced r={MODES}, cold first call (caches empty)', _fmt(cold_ms), '-', '-', '1', '-'],
+        [
+            f'converged reference, N={CONVERGED_ELEMENTS}, own solver',
+            _fmt(converged_seconds * 1e3, 0),
+            '-',
+            '-',
+            str(len(converged_items)),
+            '-',
+        ],
     ]
     print('\n'.join(_table(TIMING_HEADER, rows)))
     print()
-    print(f'Speed-up reduced vs naive (medians): {speedup:.1f}x; reduced vs full: '
-          f'{full.median_ms / reduced.median_ms:.1f}x. Critical loads found '
-          f'{min(criticals):.3f}..{max(criticals):.3f} ({", ".join(modes_seen)}); '
-          f'{len(reduced_by) - len(criticals)} configurations stable up to p_max.')
+    print(
+        f'Speed-up reduced vs naive (medians): {speedup:.1f}x; reduced vs full: '
+        f'{full.median_ms / reduced.median_ms:.1f}x. Critical loads found '
+        f'{min(criticals):.3f}..{max(criticals):.3f} ({", ".join(modes_seen)}); '
+        f'{len(reduced_by) - len(criticals)} configurations stable up to p_max.'
+    )
     print()
     acc_rows = []
     for name, errors, against in (
-            (f'reduced r={MODES}, N={ELEMENTS}', reduced_vs_converged, 'converged'),
-            (f'full, N={ELEMENTS}', full_vs_converged, 'converged'),
-            (f'naive, N={ELEMENTS}', naive_vs_converged, 'converged'),
-            (f'naive, N={ELEMENTS}', naive_vs_full, f'full N={ELEMENTS}')):
-        acc_rows.append([name, against, str(len(errors)),
-                         _pct(float(np.mean(errors))) if errors else 'n/a',
-                         _pct(max(errors)) if errors else 'n/a'])
-    print('\n'.join(_table(['Critical load of', 'vs', 'Configs', 'Mean error %',
-                            'Max error %'], acc_rows)))
+        (f'reduced r={MODES}, N={ELEMENTS}', reduced_vs_converged, 'converged'),
+        (f'full, N={ELEMENTS}', full_vs_converged, 'converged'),
+        (f'naive, N={ELEMENTS}', naive_vs_converged, 'converged'),
+        (f'naive, N={ELEMENTS}', naive_vs_full, f'full N={ELEMENTS}'),
+    ):
+        acc_rows.append(
+            [
+                name,
+                against,
+                str(len(errors)),
+                _pct(float(np.mean(errors))) if errors else 'n/a',
+                _pct(max(errors)) if errors else 'n/a',
+            ]
+        )
+    print(
+        '\n'.join(
+            _table(['Critical load of', 'vs', 'Configs', 'Mean error %', 'Max error %'], acc_rows)
+        )
+    )
     print()
-    print(f'Converged reference: N={CONVERGED_ELEMENTS} on {len(converged_items)} of the '
-          f'configurations, values ' + ', '.join(_fmt(v, 6) for v in converged) + '.')
+    print(
+        f'Converged reference: N={CONVERGED_ELEMENTS} on {len(converged_items)} of the '
+        f'configurations, values ' + ', '.join(_fmt(v, 6) for v in converged) + '.'
+    )
     sys.stdout.flush()
 
     # 2. and 3. Window search up to p_max, undamped and damped.
     def windows(modes, damping=0.0):
         def search(payload):
             return stability_windows(
-                build_model(make_column(vehicle, payload, damping), ELEMENTS, modes), P_MAX)
+                build_model(make_column(vehicle, payload, damping), ELEMENTS, modes), P_MAX
+            )
+
         return search
 
     def prebuilt(modes, damping, items):
-        return {payload: build_model(make_column(vehicle, payload, damping), ELEMENTS, modes)
-                for payload in items}
+        return {
+            payload: build_model(make_column(vehicle, payload, damping), ELEMENTS, modes)
+            for payload in items
+        }
 
     full_windows_items = subset(settings.full_windows_configs)
     models = prebuilt(MODES, 0.0, configs)
-    search_only, _ = time_runs(configs, settings.windows_reps,
-                               lambda payload: stability_windows(models[payload], P_MAX))
+    search_only, _ = time_runs(
+        configs, settings.windows_reps, lambda payload: stability_windows(models[payload], P_MAX)
+    )
     reduced_windows, _ = time_runs(configs, settings.windows_reps, windows(MODES))
     full_windows, _ = time_runs(full_windows_items, 1, windows(None))
     sys.stdout.flush()
 
     damped_full_items = subset(settings.damped_full_configs)
     damped_full_windows_items = subset(settings.damped_full_windows_configs)
-    damped_reduced, damped_results = time_runs(configs, settings.windows_reps,
-                                               crit(MODES, DAMPING))
+    damped_reduced, damped_results = time_runs(
+        configs, settings.windows_reps, crit(MODES, DAMPING)
+    )
     damped_full, damped_full_results = time_runs(damped_full_items, 1, crit(None, DAMPING))
     checked_models: list = []
 
     def checked(payload):
         # The engine's damped answer: located again on more modes, the full model where the
         # two disagree (assessment.first_instability).
-        model, result = first_instability(make_column(vehicle, payload, DAMPING),
-                                          ModelSettings(ELEMENTS, MODES, P_MAX))
+        model, result = first_instability(
+            make_column(vehicle, payload, DAMPING), ModelSettings(ELEMENTS, MODES, P_MAX)
+        )
         checked_models.append(model)
         return result
 
     damped_checked, _ = time_runs(configs, settings.windows_reps, checked)
-    escalated = sum(model.kind == 'full' for model in checked_models[-len(configs):])
+    escalated = sum(model.kind == 'full' for model in checked_models[-len(configs) :])
     damped_models = prebuilt(MODES, DAMPING, configs)
     damped_search_only, _ = time_runs(
-        configs, settings.windows_reps,
-        lambda payload: stability_windows(damped_models[payload], P_MAX))
-    damped_reduced_windows, _ = time_runs(configs, settings.windows_reps,
-                                          windows(MODES, DAMPING))
+        configs,
+        settings.windows_reps,
+        lambda payload: stability_windows(damped_models[payload], P_MAX),
+    )
+    damped_reduced_windows, _ = time_runs(configs, settings.windows_reps, windows(MODES, DAMPING))
     damped_full_windows, _ = time_runs(damped_full_windows_items, 1, windows(None, DAMPING))
     damped_by = {c: r.critical_load for c, r in zip(configs, damped_results)}
     damped_vs_full = relative_errors(
-        [damped_by[c] for c in damped_full_items],
-        [r.critical_load for r in damped_full_results])
+        [damped_by[c] for c in damped_full_items], [r.critical_load for r in damped_full_results]
+    )
 
     print()
-    print(f'### 2. Window search on [0, {P_MAX:g}] (stability_windows) and '
-          f'3. the damped path (internal damping gamma = {DAMPING:g})')
+    print(
+        f'### 2. Window search on [0, {P_MAX:g}] (stability_windows) and '
+        f'3. the damped path (internal damping gamma = {DAMPING:g})'
+    )
     print()
     rows = [
         _timing_row(f'undamped, reduced r={MODES}: search only (model prebuilt)', search_only),
         _timing_row(f'undamped, reduced r={MODES}: rebuild + search', reduced_windows),
         _timing_row(f'undamped, full N={ELEMENTS}: rebuild + search', full_windows),
         _timing_row(f'damped, reduced r={MODES}: rebuild + critical load', damped_reduced),
-        _timing_row(f'damped, the engine\'s answer (r={MODES} checked on more modes)',
-                    damped_checked),
+        _timing_row(
+            f"damped, the engine's answer (r={MODES} checked on more modes)", damped_checked
+        ),
         _timing_row(f'damped, full N={ELEMENTS}: rebuild + critical load', damped_full),
-        _timing_row(f'damped, reduced r={MODES}: search only (model prebuilt)',
-                    damped_search_only),
+        _timing_row(
+            f'damped, reduced r={MODES}: search only (model prebuilt)', damped_search_only
+        ),
         _timing_row(f'damped, reduced r={MODES}: rebuild + search', damped_reduced_windows),
         _timing_row(f'damped, full N={ELEMENTS}: rebuild + search', damped_full_windows),
     ]
     print('\n'.join(_table(TIMING_HEADER, rows)))
     print()
-    print(f'The damped check sent {escalated} of {len(configs)} configurations to the full '
-          f'model.')
+    print(f'The damped check sent {escalated} of {len(configs)} configurations to the full model.')
     if damped_vs_full:
-        print(f'Damped critical load, reduced vs full N={ELEMENTS} on {len(damped_vs_full)} '
-              f'configurations: max error {_pct(max(damped_vs_full))} %.')
+        print(
+            f'Damped critical load, reduced vs full N={ELEMENTS} on {len(damped_vs_full)} '
+            f'configurations: max error {_pct(max(damped_vs_full))} %.'
+        )
     sys.stdout.flush()
 
     # 3b. Completed windows: reduced search, later boundaries on the full model.
     completed, _ = time_runs(
-        configs, settings.windows_reps,
-        lambda payload: all_windows(build_model(make_column(vehicle, payload), ELEMENTS, MODES),
-                                    P_MAX))
+        configs,
+        settings.windows_reps,
+        lambda payload: all_windows(
+            build_model(make_column(vehicle, payload), ELEMENTS, MODES), P_MAX
+        ),
+    )
     damped_completed, _ = time_runs(
-        configs[::5], 1,
-        lambda payload: all_windows(build_model(make_column(vehicle, payload, DAMPING),
-                                                ELEMENTS, MODES), P_MAX))
+        configs[::5],
+        1,
+        lambda payload: all_windows(
+            build_model(make_column(vehicle, payload, DAMPING), ELEMENTS, MODES), P_MAX
+        ),
+    )
     first_errors: dict[str, list[float]] = {'reduced': [], 'completed': []}
     later_errors: dict[str, list[float]] = {'reduced': [], 'completed': []}
     mismatches = 0
     for payload in full_windows_items:
         column = make_column(vehicle, payload)
         reference = stability_windows(build_model(column, 2 * ELEMENTS, None), P_MAX).windows
-        for name, result in (('reduced', stability_windows(build_model(column), P_MAX)),
-                             ('completed', all_windows(build_model(column), P_MAX))):
+        for name, result in (
+            ('reduced', stability_windows(build_model(column), P_MAX)),
+            ('completed', all_windows(build_model(column), P_MAX)),
+        ):
             if [w.state for w in result.windows] != [w.state for w in reference]:
                 mismatches += 1
                 continue
-            errors = [abs(a.start / b.start - 1.0) for a, b in
-                      zip(result.windows[1:], reference[1:])]
+            errors = [
+                abs(a.start / b.start - 1.0) for a, b in zip(result.windows[1:], reference[1:])
+            ]
             first_errors[name].extend(errors[:1])
             later_errors[name].extend(errors[1:])
     print()
-    print('### 3b. Completed windows (assessment.all_windows: later boundaries on the full '
-          f'model N={ELEMENTS})')
+    print(
+        '### 3b. Completed windows (assessment.all_windows: later boundaries on the full '
+        f'model N={ELEMENTS})'
+    )
     print()
-    rows = [_timing_row('undamped: rebuild + search + full-model boundaries', completed),
-            _timing_row(f'damped (gamma = {DAMPING:g}): the same', damped_completed)]
+    rows = [
+        _timing_row('undamped: rebuild + search + full-model boundaries', completed),
+        _timing_row(f'damped (gamma = {DAMPING:g}): the same', damped_completed),
+    ]
     print('\n'.join(_table(TIMING_HEADER, rows)))
     print()
-    rows = [[name, str(len(first_errors[name])),
-             _pct(max(first_errors[name])) if first_errors[name] else 'n/a',
-             str(len(later_errors[name])),
-             _pct(max(later_errors[name])) if later_errors[name] else 'n/a']
-            for name in ('reduced', 'completed')]
-    print('\n'.join(_table(['Windows of', 'First boundaries', 'Max error %',
-                            'Later boundaries', 'Max error %'], rows)))
+    rows = [
+        [
+            name,
+            str(len(first_errors[name])),
+            _pct(max(first_errors[name])) if first_errors[name] else 'n/a',
+            str(len(later_errors[name])),
+            _pct(max(later_errors[name])) if later_errors[name] else 'n/a',
+        ]
+        for name in ('reduced', 'completed')
+    ]
+    print(
+        '\n'.join(
+            _table(
+                [
+                    'Windows of',
+                    'First boundaries',
+                    'Max error %',
+                    'Later boundaries',
+                    'Max error %',
+                ],
+                rows,
+            )
+        )
+    )
     print()
-    print(f'Against the full model N={2 * ELEMENTS} on {len(full_windows_items)} payload '
-          f'configurations; {mismatches} window sequences differed from it.')
+    print(
+        f'Against the full model N={2 * ELEMENTS} on {len(full_windows_items)} payload '
+        f'configurations; {mismatches} window sequences differed from it.'
+    )
     sys.stdout.flush()
 
     # 4. Accuracy / speed curve over the number of modes.
@@ -569,42 +708,86 @@ def run(settings: Settings, quick: bool) -> None:
         timing, results = time_runs(configs, settings.curve_reps, crit(modes))
         errors = relative_errors([r.critical_load for r in results], full_values)
         errors = [e for e, f in zip(errors, full_values) if f is not None or math.isinf(e)]
-        curve_rows.append([str(modes), _fmt(timing.median_ms), _fmt(timing.p90_ms),
-                           _fmt(timing.min_ms),
-                           str(int(np.median(timing.evaluations))),
-                           _pct(float(np.mean(errors))) if errors else 'n/a',
-                           _pct(max(errors)) if errors else 'n/a'])
+        curve_rows.append(
+            [
+                str(modes),
+                _fmt(timing.median_ms),
+                _fmt(timing.p90_ms),
+                _fmt(timing.min_ms),
+                str(int(np.median(timing.evaluations))),
+                _pct(float(np.mean(errors))) if errors else 'n/a',
+                _pct(max(errors)) if errors else 'n/a',
+            ]
+        )
     print()
-    print(f'### 4. Modes r: rebuild + critical load time and error vs the full model '
-          f'(N={ELEMENTS}), {len(configs)} configurations')
+    print(
+        f'### 4. Modes r: rebuild + critical load time and error vs the full model '
+        f'(N={ELEMENTS}), {len(configs)} configurations'
+    )
     print()
-    print('\n'.join(_table(['r', 'Median ms', 'p90 ms', 'Min ms', 'Evaluations', 'Mean error %',
-                            'Max error %'], curve_rows)))
+    print(
+        '\n'.join(
+            _table(
+                [
+                    'r',
+                    'Median ms',
+                    'p90 ms',
+                    'Min ms',
+                    'Evaluations',
+                    'Mean error %',
+                    'Max error %',
+                ],
+                curve_rows,
+            )
+        )
+    )
     print()
     if any(c not in full_by for c in configs):
-        print(f'(Errors over the {sum(c in full_by for c in configs)} configurations that have '
-              f'a full-model value.)')
+        print(
+            f'(Errors over the {sum(c in full_by for c in configs)} configurations that have '
+            f'a full-model value.)'
+        )
         print()
 
     # Targets.
     accuracy = max(reduced_vs_converged) if reduced_vs_converged else math.nan
     targets = [
-        ('reduced rebuild + critical load, median', f'{reduced.median_ms:.2f} ms',
-         f'<= {TARGET_CRITICAL_MS:g} ms', reduced.median_ms <= TARGET_CRITICAL_MS),
-        ('speed-up vs naive baseline', f'{speedup:.1f}x', f'>= {TARGET_SPEEDUP:g}x',
-         speedup >= TARGET_SPEEDUP),
-        ('reduced critical load vs converged, max error', f'{accuracy:.2e} %',
-         f'<= {TARGET_ACCURACY_PCT:g} %', accuracy <= TARGET_ACCURACY_PCT),
-        ('window search (reduced, search only), median', f'{search_only.median_ms:.2f} ms',
-         f'<= {TARGET_WINDOWS_MS:g} ms', search_only.median_ms <= TARGET_WINDOWS_MS),
-        ('window search (reduced, rebuild + search), median',
-         f'{reduced_windows.median_ms:.2f} ms', f'<= {TARGET_WINDOWS_MS:g} ms',
-         reduced_windows.median_ms <= TARGET_WINDOWS_MS),
+        (
+            'reduced rebuild + critical load, median',
+            f'{reduced.median_ms:.2f} ms',
+            f'<= {TARGET_CRITICAL_MS:g} ms',
+            reduced.median_ms <= TARGET_CRITICAL_MS,
+        ),
+        (
+            'speed-up vs naive baseline',
+            f'{speedup:.1f}x',
+            f'>= {TARGET_SPEEDUP:g}x',
+            speedup >= TARGET_SPEEDUP,
+        ),
+        (
+            'reduced critical load vs converged, max error',
+            f'{accuracy:.2e} %',
+            f'<= {TARGET_ACCURACY_PCT:g} %',
+            accuracy <= TARGET_ACCURACY_PCT,
+        ),
+        (
+            'window search (reduced, search only), median',
+            f'{search_only.median_ms:.2f} ms',
+            f'<= {TARGET_WINDOWS_MS:g} ms',
+            search_only.median_ms <= TARGET_WINDOWS_MS,
+        ),
+        (
+            'window search (reduced, rebuild + search), median',
+            f'{reduced_windows.median_ms:.2f} ms',
+            f'<= {TARGET_WINDOWS_MS:g} ms',
+            reduced_windows.median_ms <= TARGET_WINDOWS_MS,
+        ),
     ]
     print('### Targets')
     print()
-    rows = [[name, measured, goal, 'PASS' if ok else 'MISS']
-            for name, measured, goal, ok in targets]
+    rows = [
+        [name, measured, goal, 'PASS' if ok else 'MISS'] for name, measured, goal, ok in targets
+    ]
     print('\n'.join(_table(['Target', 'Measured', 'Goal', 'Result'], rows)))
     print()
     print(f'Total benchmark time: {time.perf_counter() - started:.0f} s')
@@ -614,8 +797,11 @@ def run(settings: Settings, quick: bool) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--quick', action='store_true', help='fewer configurations and reps')
-    parser.add_argument('--profile', action='store_true',
-                        help='only print a cProfile of the reduced rebuild + critical load')
+    parser.add_argument(
+        '--profile',
+        action='store_true',
+        help='only print a cProfile of the reduced rebuild + critical load',
+    )
     args, _ = parser.parse_known_args(argv)
     if args.profile:
         vehicle = params.vehicle_from(params.DEFAULTS)

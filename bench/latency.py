@@ -136,8 +136,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--quick', action='store_true', help='5 s run')
     parser.add_argument('--duration', type=float, default=None, help='seconds (default 20)')
-    parser.add_argument('--parts', default='latency,rate,stall',
-                        help='comma-separated parts to run (default all)')
+    parser.add_argument(
+        '--parts', default='latency,rate,stall', help='comma-separated parts to run (default all)'
+    )
     parser.add_argument('--profile', action='store_true', help=argparse.SUPPRESS)
     args, _ = parser.parse_known_args(argv)
     if args.profile:
@@ -174,15 +175,21 @@ def _latency_part(duration: float) -> int:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import (
-        DurabilityPolicy, HistoryPolicy, qos_profile_sensor_data, QoSProfile,
-        ReliabilityPolicy)
+        DurabilityPolicy,
+        HistoryPolicy,
+        qos_profile_sensor_data,
+        QoSProfile,
+        ReliabilityPolicy,
+    )
     from std_msgs.msg import Float64
 
     from beck_monitor import params
     from beck_monitor.assessment import assess
 
-    print(f'# Node latency benchmark ({duration:g} s, thrust {THRUST_HZ:g} Hz, payload '
-          f'{PAYLOAD_HZ:g} Hz, domain {os.environ["ROS_DOMAIN_ID"]}, loopback only)')
+    print(
+        f'# Node latency benchmark ({duration:g} s, thrust {THRUST_HZ:g} Hz, payload '
+        f'{PAYLOAD_HZ:g} Hz, domain {os.environ["ROS_DOMAIN_ID"]}, loopback only)'
+    )
 
     # Expected outputs of every payload the run sends (and of the initial one, index -1).
     values = params.load_params_file(CONFIG)
@@ -191,20 +198,28 @@ def _latency_part(duration: float) -> int:
     start = time.perf_counter()
     critical = {-1: assess(vehicle, settings, windows=False).critical_thrust}
     for k, position in enumerate(POSITIONS):
-        critical[k] = assess(vehicle.with_payload(
-            mass=PAYLOAD_MASS, position=position, rotary_inertia=0.0), settings,
-            windows=False).critical_thrust
+        critical[k] = assess(
+            vehicle.with_payload(mass=PAYLOAD_MASS, position=position, rotary_inertia=0.0),
+            settings,
+            windows=False,
+        ).critical_thrust
     build_ms = 1e3 * (time.perf_counter() - start) / len(critical)
     margin_table = [(1.0 - THRUST / c, k) for k, c in critical.items()]
     critical_table = [(c, k) for k, c in critical.items()]
-    print(f'precomputed {len(critical)} configurations in this process, {build_ms:.1f} ms '
-          f'per rebuild (critical thrust {min(critical.values()):.0f} to '
-          f'{max(critical.values()):.0f} N)')
+    print(
+        f'precomputed {len(critical)} configurations in this process, {build_ms:.1f} ms '
+        f'per rebuild (critical thrust {min(critical.values()):.0f} to '
+        f'{max(critical.values()):.0f} N)'
+    )
 
     log = tempfile.TemporaryFile(mode='w+')
     monitor = subprocess.Popen(
         [sys.executable, '-m', 'beck_monitor.node', '--ros-args', '--params-file', str(CONFIG)],
-        cwd=ROOT, env=dict(os.environ), stdout=log, stderr=subprocess.STDOUT)
+        cwd=ROOT,
+        env=dict(os.environ),
+        stdout=log,
+        stderr=subprocess.STDOUT,
+    )
 
     margins: list[tuple[float, float]] = []
     criticals: list[tuple[float, float]] = []
@@ -215,12 +230,18 @@ def _latency_part(duration: float) -> int:
     thread = threading.Thread(target=executor.spin, daemon=True)
     status = 0
     try:
-        reliable = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
-                              reliability=ReliabilityPolicy.RELIABLE,
-                              durability=DurabilityPolicy.VOLATILE)
-        latched = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
-                             reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        reliable = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=10000,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.VOLATILE,
+        )
+        latched = QoSProfile(
+            history=HistoryPolicy.KEEP_LAST,
+            depth=10000,
+            reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL,
+        )
         thrust_pub = node.create_publisher(Float64, 'thrust', qos_profile_sensor_data)
         payload_pub = node.create_publisher(Inertia, 'payload', qos_profile_sensor_data)
 
@@ -228,26 +249,40 @@ def _latency_part(duration: float) -> int:
             for entry in msg.status:
                 if entry.name == STATUS_NAME:
                     diagnostics.append(
-                        (time.perf_counter(), {kv.key: kv.value for kv in entry.values}))
+                        (time.perf_counter(), {kv.key: kv.value for kv in entry.values})
+                    )
 
         margin_sub = node.create_subscription(
-            Float64, 'stability_margin',
-            lambda msg: margins.append((time.perf_counter(), msg.data)), reliable)
+            Float64,
+            'stability_margin',
+            lambda msg: margins.append((time.perf_counter(), msg.data)),
+            reliable,
+        )
         critical_sub = node.create_subscription(
-            Float64, 'critical_thrust',
-            lambda msg: criticals.append((time.perf_counter(), msg.data)), latched)
+            Float64,
+            'critical_thrust',
+            lambda msg: criticals.append((time.perf_counter(), msg.data)),
+            latched,
+        )
         node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
         thread.start()
 
         # Discovery both ways, then the node's initial model (the latched critical thrust).
         deadline = time.perf_counter() + 60.0
-        while not (thrust_pub.get_subscription_count() and payload_pub.get_subscription_count()
-                   and margin_sub.get_publisher_count() and critical_sub.get_publisher_count()
-                   and criticals and diagnostics):
+        while not (
+            thrust_pub.get_subscription_count()
+            and payload_pub.get_subscription_count()
+            and margin_sub.get_publisher_count()
+            and critical_sub.get_publisher_count()
+            and criticals
+            and diagnostics
+        ):
             if monitor.poll() is not None or time.perf_counter() > deadline:
                 log.seek(0)
-                print('monitor did not come up (exit code '
-                      f'{monitor.poll()}); its output:\n{log.read()[-3000:]}')
+                print(
+                    'monitor did not come up (exit code '
+                    f'{monitor.poll()}); its output:\n{log.read()[-3000:]}'
+                )
                 return 1
             time.sleep(0.05)
         rebuilds_before = int(diagnostics[-1][1].get('rebuilds', '0'))
@@ -364,55 +399,82 @@ def _latency_part(duration: float) -> int:
     stale_ms = [1e3 * x for x in staleness]
     sent_payloads = len(payload_log)
     elapsed = t_stop - t0
-    print(f'sent {thrust_sent} thrust ({thrust_sent / elapsed:.0f} Hz) and {sent_payloads} '
-          f'payload ({sent_payloads / elapsed:.0f} Hz) messages in {elapsed:.2f} s')
+    print(
+        f'sent {thrust_sent} thrust ({thrust_sent / elapsed:.0f} Hz) and {sent_payloads} '
+        f'payload ({sent_payloads / elapsed:.0f} Hz) messages in {elapsed:.2f} s'
+    )
     print()
-    print('payload -> updated margin latency, answered payload messages '
-          f'({len(ms)} of {sent_payloads}, {sent_payloads - len(ms)} never answered):')
-    print(f'  p50 {p50:.2f} ms   p99 {p99:.2f} ms   max {worst:.2f} ms   '
-          f'target p99 <= {P99_TARGET_MS:g} ms: {_verdict(p99 <= P99_TARGET_MS)}')
+    print(
+        'payload -> updated margin latency, answered payload messages '
+        f'({len(ms)} of {sent_payloads}, {sent_payloads - len(ms)} never answered):'
+    )
+    print(
+        f'  p50 {p50:.2f} ms   p99 {p99:.2f} ms   max {worst:.2f} ms   '
+        f'target p99 <= {P99_TARGET_MS:g} ms: {_verdict(p99 <= P99_TARGET_MS)}'
+    )
     crit_ms = [1e3 * x for x in critical_lat]
-    print(f'  (critical_thrust: p50 {_percentile(crit_ms, 50):.2f} ms, p99 '
-          f'{_percentile(crit_ms, 99):.2f} ms, {len(crit_ms)} updates)')
-    print(f'payload -> margin reflecting it or a newer payload, every sent message '
-          f'({len(stale_ms)}; {never} at the end never reflected):')
-    print(f'  p50 {_percentile(stale_ms, 50):.2f} ms   p99 {_percentile(stale_ms, 99):.2f} ms'
-          f'   max {max(stale_ms, default=math.nan):.2f} ms')
+    print(
+        f'  (critical_thrust: p50 {_percentile(crit_ms, 50):.2f} ms, p99 '
+        f'{_percentile(crit_ms, 99):.2f} ms, {len(crit_ms)} updates)'
+    )
+    print(
+        f'payload -> margin reflecting it or a newer payload, every sent message '
+        f'({len(stale_ms)}; {never} at the end never reflected):'
+    )
+    print(
+        f'  p50 {_percentile(stale_ms, 50):.2f} ms   p99 {_percentile(stale_ms, 99):.2f} ms'
+        f'   max {max(stale_ms, default=math.nan):.2f} ms'
+    )
     if worst > 1e3 * ALIAS_WARN:
-        print(f'  WARNING: latency above {1e3 * ALIAS_WARN:.0f} ms; attribution may alias '
-              f'(K / {PAYLOAD_HZ:g} Hz = {1e3 * len(POSITIONS) / PAYLOAD_HZ:.0f} ms)')
+        print(
+            f'  WARNING: latency above {1e3 * ALIAS_WARN:.0f} ms; attribution may alias '
+            f'(K / {PAYLOAD_HZ:g} Hz = {1e3 * len(POSITIONS) / PAYLOAD_HZ:.0f} ms)'
+        )
     if out_of_order or margin_unmatched:
-        print(f'  note: {out_of_order} out-of-order attributions, {margin_unmatched} margins '
-              'matching no precomputed configuration')
+        print(
+            f'  note: {out_of_order} out-of-order attributions, {margin_unmatched} margins '
+            'matching no precomputed configuration'
+        )
 
     rebuilds_after = int(final.get('rebuilds', rebuilds_before))
     rebuilds = rebuilds_after - rebuilds_before
     run_margins = sum(1 for arrival, _ in margins if arrival >= t0)
     # While thrust streams (after it stops, the margin turns NaN once the thrust is stale).
-    unknown_margins = sum(1 for arrival, value in margins
-                          if t0 <= arrival <= t_stop and math.isnan(value))
+    unknown_margins = sum(
+        1 for arrival, value in margins if t0 <= arrival <= t_stop and math.isnan(value)
+    )
     print()
-    print(f'node rebuilds {rebuilds} for {sent_payloads} payload messages '
-          f'({sent_payloads - rebuilds} payload messages skipped); last rebuild '
-          f'{final.get("last_rebuild_ms", "?")} ms')
+    print(
+        f'node rebuilds {rebuilds} for {sent_payloads} payload messages '
+        f'({sent_payloads - rebuilds} payload messages skipped); last rebuild '
+        f'{final.get("last_rebuild_ms", "?")} ms'
+    )
     if 'thrust_messages' in final:
         taken = int(final['thrust_messages']) - taken_before
         lost = final.get('thrust_messages_lost', '?')
-        print(f'thrust messages taken by the node {taken} of {thrust_sent}, lost before it '
-              f'(sequence gaps) {lost}   target no loss: '
-              f'{_verdict(taken == thrust_sent and lost == "0")}')
+        print(
+            f'thrust messages taken by the node {taken} of {thrust_sent}, lost before it '
+            f'(sequence gaps) {lost}   target no loss: '
+            f'{_verdict(taken == thrust_sent and lost == "0")}'
+        )
     # Thrust that queued up is taken in one callback and answered once, so a margin per
     # thrust message is not expected; each rebuild publishes one more.
-    print(f'margins received {run_margins} (one per thrust callback and per rebuild), NaN '
-          f'(unknown) among them {unknown_margins}   target none: '
-          f'{_verdict(unknown_margins == 0)}')
+    print(
+        f'margins received {run_margins} (one per thrust callback and per rebuild), NaN '
+        f'(unknown) among them {unknown_margins}   target none: '
+        f'{_verdict(unknown_margins == 0)}'
+    )
     if cpu_start is not None and cpu_stop is not None:
-        print(f'CPU during the run: node {100.0 * (cpu_stop - cpu_start) / elapsed:.0f} %, this '
-              f'process {100.0 * own_cpu / elapsed:.0f} % of one core ({os.cpu_count()} cores, '
-              f'load average {load:.2f} at the end)')
-    print(f'node rejected (from /diagnostics): thrust {final.get("rejected_thrust", "?")}, '
-          f'payload {final.get("rejected_payload", "?")}, parameters '
-          f'{final.get("rejected_parameters", "?")}')
+        print(
+            f'CPU during the run: node {100.0 * (cpu_stop - cpu_start) / elapsed:.0f} %, this '
+            f'process {100.0 * own_cpu / elapsed:.0f} % of one core ({os.cpu_count()} cores, '
+            f'load average {load:.2f} at the end)'
+        )
+    print(
+        f'node rejected (from /diagnostics): thrust {final.get("rejected_thrust", "?")}, '
+        f'payload {final.get("rejected_payload", "?")}, parameters '
+        f'{final.get("rejected_parameters", "?")}'
+    )
 
     print()
     if rss:
@@ -420,13 +482,17 @@ def _latency_part(duration: float) -> int:
         warm = next(kib for t, kib in rss if t >= duration / 4.0 or (t, kib) == rss[-1])
         peak = max(kib for _, kib in rss)
         flat = (last - warm) * 1024 <= FLAT_BYTES
-        print(f'node memory: RSS start {first / 1024:.1f} MiB, end {last / 1024:.1f} MiB, max '
-              f'{peak / 1024:.1f} MiB ({len(rss)} samples every {SAMPLE_PERIOD:g} s); VmHWM '
-              f'{(hwm or 0) / 1024:.1f} MiB')
-        print(f'  growth {(last - first) / 1024:+.1f} MiB from the start, '
-              f'{(last - warm) / 1024:+.1f} MiB after the first quarter   target flat '
-              f'(<= 2 MiB after the first quarter): {_verdict(flat)}')
-        trace = ' '.join(f'{kib / 1024:.1f}' for _, kib in rss[::max(1, len(rss) // 10)])
+        print(
+            f'node memory: RSS start {first / 1024:.1f} MiB, end {last / 1024:.1f} MiB, max '
+            f'{peak / 1024:.1f} MiB ({len(rss)} samples every {SAMPLE_PERIOD:g} s); VmHWM '
+            f'{(hwm or 0) / 1024:.1f} MiB'
+        )
+        print(
+            f'  growth {(last - first) / 1024:+.1f} MiB from the start, '
+            f'{(last - warm) / 1024:+.1f} MiB after the first quarter   target flat '
+            f'(<= 2 MiB after the first quarter): {_verdict(flat)}'
+        )
+        trace = ' '.join(f'{kib / 1024:.1f}' for _, kib in rss[:: max(1, len(rss) // 10)])
         print(f'  RSS trace (MiB): {trace}')
     else:
         print('node memory: no samples (/proc not readable)')
@@ -447,9 +513,20 @@ class _Session:
 
         self.log = tempfile.TemporaryFile(mode='w+')
         self.monitor = subprocess.Popen(
-            [sys.executable, '-m', 'beck_monitor.node', '--ros-args', '--params-file',
-             str(CONFIG), *arguments],
-            cwd=ROOT, env=dict(os.environ), stdout=self.log, stderr=subprocess.STDOUT)
+            [
+                sys.executable,
+                '-m',
+                'beck_monitor.node',
+                '--ros-args',
+                '--params-file',
+                str(CONFIG),
+                *arguments,
+            ],
+            cwd=ROOT,
+            env=dict(os.environ),
+            stdout=self.log,
+            stderr=subprocess.STDOUT,
+        )
         self.node = rclpy.create_node(f'beck_latency_bench_{os.getpid()}')
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
@@ -472,8 +549,10 @@ class _Session:
         while not (ready() and (self.diagnostics or not diagnostics)):
             if self.monitor.poll() is not None or time.perf_counter() > deadline:
                 self.log.seek(0)
-                print(f'monitor did not come up (exit code {self.monitor.poll()}); its '
-                      f'output:\n{self.log.read()[-3000:]}')
+                print(
+                    f'monitor did not come up (exit code {self.monitor.poll()}); its '
+                    f'output:\n{self.log.read()[-3000:]}'
+                )
                 return False
             time.sleep(0.05)
         # A full collection over this process's own imports would hold its send and arrival
@@ -543,10 +622,10 @@ def _rate_part(duration: float) -> int:
     for rate in RATES:
         session = _Session()
         thrust_pub = session.node.create_publisher(Float64, 'thrust', qos_profile_sensor_data)
-        payload_pub = session.node.create_publisher(Inertia, 'payload',
-                                                    qos_profile_sensor_data)
-        if not session.start(lambda: thrust_pub.get_subscription_count()
-                             and payload_pub.get_subscription_count()):
+        payload_pub = session.node.create_publisher(Inertia, 'payload', qos_profile_sensor_data)
+        if not session.start(
+            lambda: thrust_pub.get_subscription_count() and payload_pub.get_subscription_count()
+        ):
             session.stop()
             return 1
         before = session.diagnostics[-1]
@@ -574,18 +653,25 @@ def _rate_part(duration: float) -> int:
         taken = int(final.get('thrust_messages', 0)) - int(before.get('thrust_messages', 0))
         lost = final.get('thrust_messages_lost', '?')
         ok = taken == sent['thrust'] and lost == '0'
-        node_cpu = ('?' if cpu is None or cpu_start is None
-                    else f'{100.0 * (cpu - cpu_start) / elapsed:.0f} %')
-        print(f'  {rate:6.0f} Hz: sent {sent["thrust"]} ({sent["thrust"] / elapsed:.0f} Hz), '
-              f'taken {taken}, counted lost {lost}, rebuilds '
-              f'{int(final.get("rebuilds", 0)) - int(before.get("rebuilds", 0))}, node CPU '
-              f'{node_cpu}: {"no loss" if ok else "LOSS"}')
+        node_cpu = (
+            '?'
+            if cpu is None or cpu_start is None
+            else f'{100.0 * (cpu - cpu_start) / elapsed:.0f} %'
+        )
+        print(
+            f'  {rate:6.0f} Hz: sent {sent["thrust"]} ({sent["thrust"] / elapsed:.0f} Hz), '
+            f'taken {taken}, counted lost {lost}, rebuilds '
+            f'{int(final.get("rebuilds", 0)) - int(before.get("rebuilds", 0))}, node CPU '
+            f'{node_cpu}: {"no loss" if ok else "LOSS"}'
+        )
         if not ok:
             break
         best = rate
-    print(f'highest thrust rate sustained without loss: {best:.0f} Hz   target '
-          f'{RATE_TARGET:.0f} Hz: {_verdict(best >= RATE_TARGET)}   (load average '
-          f'{os.getloadavg()[0]:.2f})')
+    print(
+        f'highest thrust rate sustained without loss: {best:.0f} Hz   target '
+        f'{RATE_TARGET:.0f} Hz: {_verdict(best >= RATE_TARGET)}   (load average '
+        f'{os.getloadavg()[0]:.2f})'
+    )
     return 0
 
 
@@ -594,37 +680,57 @@ def _stall_part(duration: float) -> int:
     import json
 
     from geometry_msgs.msg import Inertia
-    from rclpy.qos import (DurabilityPolicy, HistoryPolicy, qos_profile_sensor_data,
-                           QoSProfile, ReliabilityPolicy)
+    from rclpy.qos import (
+        DurabilityPolicy,
+        HistoryPolicy,
+        qos_profile_sensor_data,
+        QoSProfile,
+        ReliabilityPolicy,
+    )
     from std_msgs.msg import Float64, String
     from std_srvs.srv import Trigger
 
     print()
-    print(f'# Thrust during the deferred search ({" ".join(STALL_ARGS[1::2])}, thrust '
-          f'{STALL_HZ:g} Hz, {duration:g} s without the search, then {duration:g} s with it)')
+    print(
+        f'# Thrust during the deferred search ({" ".join(STALL_ARGS[1::2])}, thrust '
+        f'{STALL_HZ:g} Hz, {duration:g} s without the search, then {duration:g} s with it)'
+    )
     # No periodic deferred work: the search starts only when the request asks for it.
     session = _Session(*STALL_ARGS, '-p', 'monitor.diagnostics_period:=60.0')
-    latched = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10000,
-                         reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    latched = QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=10000,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
     margins: list[tuple[float, float]] = []
     states: list[tuple[float, str]] = []
     critical: list[float] = []
     session.node.create_subscription(
-        Float64, 'stability_margin', lambda m: margins.append((time.perf_counter(), m.data)),
-        latched)
+        Float64,
+        'stability_margin',
+        lambda m: margins.append((time.perf_counter(), m.data)),
+        latched,
+    )
     session.node.create_subscription(
-        String, 'stability_state', lambda m: states.append((time.perf_counter(), m.data)),
-        latched)
+        String, 'stability_state', lambda m: states.append((time.perf_counter(), m.data)), latched
+    )
     session.node.create_subscription(
-        Float64, 'critical_thrust', lambda m: critical.append(m.data), latched)
+        Float64, 'critical_thrust', lambda m: critical.append(m.data), latched
+    )
     thrust_pub = session.node.create_publisher(Float64, 'thrust', qos_profile_sensor_data)
     payload_pub = session.node.create_publisher(Inertia, 'payload', qos_profile_sensor_data)
     client = session.node.create_client(Trigger, 'beck_monitor/critical_load')
     # Its /diagnostics come only on a change of situation here: not waited for.
-    if not session.start(lambda: thrust_pub.get_subscription_count() and critical
-                         and math.isfinite(critical[-1]) and client.service_is_ready(),
-                         diagnostics=False):
+    if not session.start(
+        lambda: (
+            thrust_pub.get_subscription_count()
+            and critical
+            and math.isfinite(critical[-1])
+            and client.service_is_ready()
+        ),
+        diagnostics=False,
+    ):
         session.stop()
         return 1
     base = 1.0e5
@@ -652,8 +758,11 @@ def _stall_part(duration: float) -> int:
     deadline = time.perf_counter() + 5.0
     while not future.done() and time.perf_counter() < deadline:
         time.sleep(0.01)
-    running = (not json.loads(future.result().message)['windows_complete']
-               if future.done() and future.result().success else None)
+    running = (
+        not json.loads(future.result().message)['windows_complete']
+        if future.done() and future.result().success
+        else None
+    )
     code, seconds = session.stop(signal.SIGTERM)
     # Each margin names its thrust: T = (1 - margin) * critical thrust, T = base + 1 + k. A
     # thrust is answered by the first margin for it or a newer one (the node answers the
@@ -667,25 +776,32 @@ def _stall_part(duration: float) -> int:
         while pending <= min(k, len(sends) - 1):
             latency[pending] = arrival - sends[pending]
             pending += 1
-    unknown = sum(1 for arrival, state in states if start <= arrival <= end
-                  and state == 'unknown')
+    unknown = sum(1 for arrival, state in states if start <= arrival <= end and state == 'unknown')
     ok = unknown == 0
-    for label, keys in (('without the search', range(split)),
-                        ('during the search', range(split, len(sends)))):
+    for label, keys in (
+        ('without the search', range(split)),
+        ('during the search', range(split, len(sends))),
+    ):
         ms = [1e3 * latency[k] for k in keys if k in latency]
         late = sum(1 for x in ms if x > STALL_TARGET_MS)
         missing = len(keys) - len(ms)
-        print(f'  {label}: {len(keys)} sent, {missing} never answered; thrust -> margin p50 '
-              f'{_percentile(ms, 50):.2f} ms   p99 {_percentile(ms, 99):.2f} ms   max '
-              f'{max(ms, default=math.nan):.2f} ms; {late} above {STALL_TARGET_MS:g} ms')
+        print(
+            f'  {label}: {len(keys)} sent, {missing} never answered; thrust -> margin p50 '
+            f'{_percentile(ms, 50):.2f} ms   p99 {_percentile(ms, 99):.2f} ms   max '
+            f'{max(ms, default=math.nan):.2f} ms; {late} above {STALL_TARGET_MS:g} ms'
+        )
         ok = ok and late == 0 and missing == 0
     print(f'  unknown states published while thrust was fresh: {unknown}')
-    print(f'  every thrust within {STALL_TARGET_MS:g} ms and never unknown: {_verdict(ok)}   '
-          f'(load average {os.getloadavg()[0]:.2f})')
-    print(f'  SIGTERM (search of a new payload running: {running}): exit code {code} after '
-          f'{seconds:.2f} s   target '
-          f'exit 0 within {SIGNAL_TARGET_S:g} s: '
-          f'{_verdict(code == 0 and seconds <= SIGNAL_TARGET_S)}')
+    print(
+        f'  every thrust within {STALL_TARGET_MS:g} ms and never unknown: {_verdict(ok)}   '
+        f'(load average {os.getloadavg()[0]:.2f})'
+    )
+    print(
+        f'  SIGTERM (search of a new payload running: {running}): exit code {code} after '
+        f'{seconds:.2f} s   target '
+        f'exit 0 within {SIGNAL_TARGET_S:g} s: '
+        f'{_verdict(code == 0 and seconds <= SIGNAL_TARGET_S)}'
+    )
     if code != 0 or 'Traceback' in session.output():
         print(session.output()[-2000:])
         return 1

@@ -17,8 +17,13 @@ import time
 import numpy as np
 
 from beck_monitor.settings import ModelSettings
-from beck_monitor.stability_map import (DEFAULT_EXTERNAL_DAMPING, DEFAULT_GAMMA_RANGE, Family,
-                                        paradox_curves, stability_chart)
+from beck_monitor.stability_map import (
+    DEFAULT_EXTERNAL_DAMPING,
+    DEFAULT_GAMMA_RANGE,
+    Family,
+    paradox_curves,
+    stability_chart,
+)
 
 POSITIONS = 100
 LOADS = 100
@@ -50,9 +55,11 @@ def time_paradox() -> tuple[float, int]:
 
 def main() -> int:
     cores = os.cpu_count() or 1
-    print(f'stability chart {POSITIONS} positions x {LOADS} loads (s = 200, 16 modes, '
-          f'p_max = 150), best of {REPEATS}; load average {os.getloadavg()[0]:.1f} on '
-          f'{cores} cores')
+    print(
+        f'stability chart {POSITIONS} positions x {LOADS} loads (s = 200, 16 modes, '
+        f'p_max = 150), best of {REPEATS}; load average {os.getloadavg()[0]:.1f} on '
+        f'{cores} cores'
+    )
     serial, states = time_chart(1)
     print(f'  1 worker : {serial:6.2f} s  ({1e3 * serial / POSITIONS:.1f} ms per position)')
     parallel, same = time_chart(cores)
@@ -61,8 +68,10 @@ def main() -> int:
         print('  the two charts differ', file=sys.stderr)
         return 1
     paradox, runs = time_paradox()
-    print(f'paradox sweep, {runs} first critical loads (damped, 16 modes), 1 worker: '
-          f'{paradox:6.2f} s  ({1e3 * paradox / runs:.1f} ms each)')
+    print(
+        f'paradox sweep, {runs} first critical loads (damped, 16 modes), 1 worker: '
+        f'{paradox:6.2f} s  ({1e3 * paradox / runs:.1f} ms each)'
+    )
     return 0
 
 

@@ -14,10 +14,10 @@ Usage: ``python bench/robust.py [--quick]``.
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable, Sequence
 import statistics
 import sys
 import time
-from typing import Callable, Sequence
 
 from beck_monitor import params
 from beck_monitor.model import build_model
@@ -29,16 +29,26 @@ TARGET_MS = 50.0
 SETTINGS = ModelSettings(elements=40, modes=16, p_max=150.0)
 # Two-parameter boxes (SI) around the default vehicle, and the default box of the node.
 BOXES = (
-    ('internal damping time [0, 1 ms] x external damping [0, 500 N s/m^2]',
-     PhysicalRanges(internal_damping_time=(0.0, 1e-3), external_damping=(0.0, 500.0))),
-    ('internal damping time [0, 1 ms] x support stiffness [100, 300 kN/m]',
-     PhysicalRanges(internal_damping_time=(0.0, 1e-3), support_stiffness=(1e5, 3e5))),
-    ('internal damping time [0, 1 ms] x payload mass [30, 120 kg]',
-     PhysicalRanges(internal_damping_time=(0.0, 1e-3), payload_mass=(30.0, 120.0))),
-    ('internal damping time [0.1, 1 ms] x support stiffness [100, 300 kN/m]',
-     PhysicalRanges(internal_damping_time=(1e-4, 1e-3), support_stiffness=(1e5, 3e5))),
-    ('internal damping time [0, 1 ms] alone (the node\'s default box)',
-     PhysicalRanges(internal_damping_time=(0.0, 1e-3))),
+    (
+        'internal damping time [0, 1 ms] x external damping [0, 500 N s/m^2]',
+        PhysicalRanges(internal_damping_time=(0.0, 1e-3), external_damping=(0.0, 500.0)),
+    ),
+    (
+        'internal damping time [0, 1 ms] x support stiffness [100, 300 kN/m]',
+        PhysicalRanges(internal_damping_time=(0.0, 1e-3), support_stiffness=(1e5, 3e5)),
+    ),
+    (
+        'internal damping time [0, 1 ms] x payload mass [30, 120 kg]',
+        PhysicalRanges(internal_damping_time=(0.0, 1e-3), payload_mass=(30.0, 120.0)),
+    ),
+    (
+        'internal damping time [0.1, 1 ms] x support stiffness [100, 300 kN/m]',
+        PhysicalRanges(internal_damping_time=(1e-4, 1e-3), support_stiffness=(1e5, 3e5)),
+    ),
+    (
+        "internal damping time [0, 1 ms] alone (the node's default box)",
+        PhysicalRanges(internal_damping_time=(0.0, 1e-3)),
+    ),
 )
 
 
@@ -67,38 +77,54 @@ def main(argv: Sequence[str] | None = None) -> int:
     critical_load(build_model(column, SETTINGS.elements, SETTINGS.modes), SETTINGS.p_max)
 
     def nominal() -> object:
-        return critical_load(build_model(column, SETTINGS.elements, SETTINGS.modes),
-                             SETTINGS.p_max)
+        return critical_load(
+            build_model(column, SETTINGS.elements, SETTINGS.modes), SETTINGS.p_max
+        )
 
-    print('## beck_monitor worst case over uncertain parameters' + (
-        ' (--quick)' if args.quick else ''))
+    print(
+        '## beck_monitor worst case over uncertain parameters'
+        + (' (--quick)' if args.quick else '')
+    )
     print()
-    print(f'- Vehicle: params.DEFAULTS; reduced model r = {SETTINGS.modes}, '
-          f'N = {SETTINGS.elements}, p_max = {SETTINGS.p_max:g}; {reps} repetitions each')
-    print('- searches: full critical-load searches and small-damping limits; eigenvalue '
-          'evaluations: every eigenvalue problem solved; CPU ms: this process only')
+    print(
+        f'- Vehicle: params.DEFAULTS; reduced model r = {SETTINGS.modes}, '
+        f'N = {SETTINGS.elements}, p_max = {SETTINGS.p_max:g}; {reps} repetitions each'
+    )
+    print(
+        '- searches: full critical-load searches and small-damping limits; eigenvalue '
+        'evaluations: every eigenvalue problem solved; CPU ms: this process only'
+    )
     print()
-    print('| case | median ms | median CPU ms | searches | eigenvalue evaluations | worst kN | '
-          'nominal kN | limit |')
+    print(
+        '| case | median ms | median CPU ms | searches | eigenvalue evaluations | worst kN | '
+        'nominal kN | limit |'
+    )
     print('|---|---:|---:|---:|---:|---:|---:|---|')
     median, cpu, result = _median_ms(nominal, reps)
-    print(f'| nominal: rebuild + first critical load | {median:.2f} | {cpu:.2f} | 1 | '
-          f'{result.evaluations} | - | {vehicle.load_to_thrust(result.critical_load) / 1e3:.1f}'
-          f' | - |')
+    print(
+        f'| nominal: rebuild + first critical load | {median:.2f} | {cpu:.2f} | 1 | '
+        f'{result.evaluations} | - | {vehicle.load_to_thrust(result.critical_load) / 1e3:.1f}'
+        f' | - |'
+    )
     status = 0
     two = []
     for name, ranges in BOXES:
         median, cpu, worst = _median_ms(
-            lambda ranges=ranges: vehicle_worst_case(vehicle, ranges, SETTINGS), reps)
-        print(f'| {name} | {median:.1f} | {cpu:.1f} | {worst.result.searches} | '
-              f'{worst.result.evaluations} | {worst.critical_thrust_n / 1e3:.1f} | '
-              f'{worst.nominal_critical_thrust_n / 1e3:.1f} | {worst.result.limit or "-"} |')
+            lambda ranges=ranges: vehicle_worst_case(vehicle, ranges, SETTINGS), reps
+        )
+        print(
+            f'| {name} | {median:.1f} | {cpu:.1f} | {worst.result.searches} | '
+            f'{worst.result.evaluations} | {worst.critical_thrust_n / 1e3:.1f} | '
+            f'{worst.nominal_critical_thrust_n / 1e3:.1f} | {worst.result.limit or "-"} |'
+        )
         if 'alone' not in name:
             two.append(median)
     print()
     met = max(two) <= TARGET_MS
-    print(f'Two-parameter boxes: slowest median {max(two):.1f} ms (target {TARGET_MS:g} ms: '
-          f'{"met" if met else "NOT met"}).')
+    print(
+        f'Two-parameter boxes: slowest median {max(two):.1f} ms (target {TARGET_MS:g} ms: '
+        f'{"met" if met else "NOT met"}).'
+    )
     return status
 
 

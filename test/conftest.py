@@ -13,4 +13,5 @@ os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 # Domains 1-100 keep Fast DDS's ports valid; the pid spreads concurrent runs (two checkouts, CI
 # beside a developer) over different domains. BECK_MONITOR_TEST_DOMAIN_ID pins one explicitly.
 os.environ['ROS_DOMAIN_ID'] = os.environ.get('BECK_MONITOR_TEST_DOMAIN_ID') or str(
-    1 + os.getpid() % 100)
+    1 + os.getpid() % 100
+)

@@ -38,9 +38,9 @@ companion matrix is then balanced, and the determinant changes only by a positiv
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import math
 import os
-from typing import Callable
 
 # Everything here is 4x4 algebra, which multithreaded OpenBLAS slows down by an order of
 # magnitude on a busy machine (threads spin for tiny products). This only takes effect if
@@ -95,8 +95,9 @@ def _stations(column: Column) -> list[tuple[float, float, float, float, bool]]:
             entry[3] = True
         else:
             entry[2] += s.stiffness
-    return sorted((xi, *map(float, v[:3]), bool(v[3]))
-                  for xi, v in table.items() if xi > _SAME_STATION)
+    return sorted(
+        (xi, *map(float, v[:3]), bool(v[3])) for xi, v in table.items() if xi > _SAME_STATION
+    )
 
 
 def auto_scale(column: Column, p: float, lam: complex) -> float:
@@ -131,8 +132,8 @@ def _condition_matrix(column: Column, p: float, lam: complex, r0: float) -> np.n
     # Balanced companion matrix of z = (w, w'/r0, w''/r0^2, w'''/r0^3): z' = r0 * A z.
     comp = np.zeros((4, 4), dtype=complex)
     comp[0, 1] = comp[1, 2] = comp[2, 3] = 1.0
-    comp[3, 0] = -q / (a * r0 ** 4)
-    comp[3, 2] = -p / (a * r0 ** 2)
+    comp[3, 0] = -q / (a * r0**4)
+    comp[3, 2] = -p / (a * r0**2)
     state = np.zeros((4, n), dtype=complex)
     state[2, 0] = 1.0
     state[3, 1] = 1.0
@@ -145,7 +146,7 @@ def _condition_matrix(column: Column, p: float, lam: complex, r0: float) -> np.n
         xi_prev = xi
         # Jumps of the scaled state: [[w'']] = j lam^2 w' / a, [[w''']] = -(mu lam^2 + s) w / a.
         state[2] += rotary * lam2 / (a * r0) * state[1]
-        state[3] -= (mass * lam2 + spring) / (a * r0 ** 3) * state[0]
+        state[3] -= (mass * lam2 + spring) / (a * r0**3) * state[0]
         if rigid:
             rows.append(state[0].copy())
             state[3, 2 + k_rigid] += 1.0
@@ -201,13 +202,16 @@ def normalised_characteristic(column: Column, p: float, lam: complex) -> complex
 
 def _real_d(column: Column, p: float) -> Callable[[float], float]:
     """Return Omega -> normalised D(i Omega), real for an undamped column."""
+
     def d(omega: float) -> float:
         return normalised_characteristic(column, p, 1j * omega).real
+
     return d
 
 
-def undamped_omegas(column: Column, p: float, count: int, step: float = 0.01,
-                    omega_max: float | None = None) -> np.ndarray:
+def undamped_omegas(
+    column: Column, p: float, count: int, step: float = 0.01, omega_max: float | None = None
+) -> np.ndarray:
     """Return the lowest ``count`` real circular frequencies Omega of an undamped column.
 
     D(i Omega) is real for gamma = c = 0. It is scanned on a grid uniform in sqrt(Omega)
@@ -240,27 +244,32 @@ def undamped_omegas(column: Column, p: float, count: int, step: float = 0.01,
     if count < 1:
         return np.zeros(0)
     if omega_max is None:
-        r_max = ((count + 2 + len(column.supports)) * math.pi
-                 + column.kappa ** 0.25 + abs(p) ** 0.5)
-        omega_max = r_max ** 2
+        r_max = (count + 2 + len(column.supports)) * math.pi + column.kappa**0.25 + abs(p) ** 0.5
+        omega_max = r_max**2
     d = _real_d(column, p)
     roots: list[float] = []
     r_lo = 1e-3
-    f_lo = d(r_lo ** 2)
+    f_lo = d(r_lo**2)
     r_top = math.sqrt(omega_max)
     while r_lo < r_top and len(roots) < count:
         r_hi = min(r_lo + step, r_top)
-        f_hi = d(r_hi ** 2)
+        f_hi = d(r_hi**2)
         if f_lo == 0.0:
-            roots.append(r_lo ** 2)
+            roots.append(r_lo**2)
         elif f_lo * f_hi < 0.0:
-            roots.append(scipy.optimize.brentq(d, r_lo ** 2, r_hi ** 2, xtol=1e-13, rtol=1e-15))
+            roots.append(scipy.optimize.brentq(d, r_lo**2, r_hi**2, xtol=1e-13, rtol=1e-15))
         r_lo, f_lo = r_hi, f_hi
     return np.array(roots[:count])
 
 
-def refine_exponent(column: Column, p: float, lam0: complex, tol: float = 1e-11,
-                    max_iter: int = 100, max_move: float | None = None) -> complex:
+def refine_exponent(
+    column: Column,
+    p: float,
+    lam0: complex,
+    tol: float = 1e-11,
+    max_iter: int = 100,
+    max_move: float | None = None,
+) -> complex:
     """Polish an exponent: the zero of D(lam; p) in the complex plane nearest to ``lam0``.
 
     Muller's method on D with the state scale and a normaliser frozen at lam0, so the
@@ -342,6 +351,7 @@ def divergence_load(column: Column, p_lo: float, p_hi: float) -> float:
 
     D(0; p) is real; the bracket must contain exactly one sign change.
     """
+
     def g(p: float) -> float:
         return normalised_characteristic(column, p, 0.0).real
 
@@ -360,8 +370,15 @@ def _real_line(column: Column, p: float, axis: str) -> Callable[[float], float]:
     raise ValueError(f"axis must be 'imag' or 'real', got {axis!r}")
 
 
-def coalescence(column: Column, p_a: float, p_b: float, t_lo: float, t_hi: float,
-                axis: str = 'imag', n_grid: int = 201) -> tuple[float, float]:
+def coalescence(
+    column: Column,
+    p_a: float,
+    p_b: float,
+    t_lo: float,
+    t_hi: float,
+    axis: str = 'imag',
+    n_grid: int = 201,
+) -> tuple[float, float]:
     """Return (p, t) where two real roots of D on a line merge, for an undamped column.
 
     At one of p_a, p_b the window t_lo <= t <= t_hi of the line (``axis = 'imag'``:
@@ -393,11 +410,12 @@ def coalescence(column: Column, p_a: float, p_b: float, t_lo: float, t_hi: float
     for p_ref, p_other in ((p_a, p_b), (p_b, p_a)):
         vals, changes = signs(p_ref)
         if len(changes) == 2 and len(signs(p_other)[1]) == 0:
-            sigma = float(np.sign(vals[changes[0] + 1: changes[1] + 1].mean()))
+            sigma = float(np.sign(vals[changes[0] + 1 : changes[1] + 1].mean()))
             break
     if sigma == 0.0:
-        raise ValueError('need two roots in the window at one end of [p_a, p_b] and none at '
-                         'the other')
+        raise ValueError(
+            'need two roots in the window at one end of [p_a, p_b] and none at the other'
+        )
 
     # Fast path: the double root solves D = 0 and dD/dt = 0, a regular 2x2 system in (p, t),
     # with the state scale and the normaliser frozen at the guess so both are smooth.
@@ -405,8 +423,9 @@ def coalescence(column: Column, p_a: float, p_b: float, t_lo: float, t_hi: float
     p_guess = 0.5 * (p_a + p_b)
     lam_of = (lambda t: 1j * t) if axis == 'imag' else (lambda t: complex(t))
     r0 = auto_scale(column, p_guess, lam_of(t_guess))
-    norm = float(np.prod(np.linalg.norm(
-        _condition_matrix(column, p_guess, lam_of(t_guess), r0), axis=0)))
+    norm = float(
+        np.prod(np.linalg.norm(_condition_matrix(column, p_guess, lam_of(t_guess), r0), axis=0))
+    )
     step = 1e-5 * max(1.0, abs(t_guess))
 
     def d_frozen(p: float, t: float) -> float:
@@ -427,16 +446,18 @@ def coalescence(column: Column, p_a: float, p_b: float, t_lo: float, t_hi: float
         vals = np.array([sigma * d(t) for t in grid])
         k = int(np.argmax(vals))
         lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
-        res = scipy.optimize.minimize_scalar(lambda t: -sigma * d(t), bounds=(lo, hi),
-                                             method='bounded', options={'xatol': 1e-10})
+        res = scipy.optimize.minimize_scalar(
+            lambda t: -sigma * d(t), bounds=(lo, hi), method='bounded', options={'xatol': 1e-10}
+        )
         return -float(res.fun), float(res.x)
 
     p_c = scipy.optimize.brentq(lambda p: extremum(p)[0], p_a, p_b, xtol=1e-10, rtol=1e-15)
     return float(p_c), extremum(p_c)[1]
 
 
-def flutter_onset(column: Column, p_lo: float, p_hi: float, omega_lo: float,
-                  omega_hi: float) -> tuple[float, float]:
+def flutter_onset(
+    column: Column, p_lo: float, p_hi: float, omega_lo: float, omega_hi: float
+) -> tuple[float, float]:
     """Return (p, Omega) where two real frequencies in [omega_lo, omega_hi] coalesce.
 
     Shorthand for :func:`coalescence` on the imaginary axis: at p_lo the window holds two
@@ -455,16 +476,15 @@ def axis_crossing(column: Column, p0: float, omega0: float) -> tuple[float, floa
     """
     lam0 = 1j * float(omega0)
     r0 = auto_scale(column, float(p0), lam0)
-    norm = float(np.prod(np.linalg.norm(_condition_matrix(column, float(p0), lam0, r0),
-                                        axis=0)))
+    norm = float(np.prod(np.linalg.norm(_condition_matrix(column, float(p0), lam0, r0), axis=0)))
 
     def eqs(x: np.ndarray) -> list[float]:
         d = characteristic(column, x[0], 1j * x[1], scale=r0) / norm
         return [d.real, d.imag]
 
-    sol = scipy.optimize.root(eqs, [float(p0), float(omega0)], method='hybr',
-                              options={'xtol': 1e-13})
+    sol = scipy.optimize.root(
+        eqs, [float(p0), float(omega0)], method='hybr', options={'xtol': 1e-13}
+    )
     if not sol.success:
-        raise RuntimeError(f'axis_crossing did not converge from {(p0, omega0)!r}: '
-                           f'{sol.message}')
+        raise RuntimeError(f'axis_crossing did not converge from {(p0, omega0)!r}: {sol.message}')
     return float(sol.x[0]), float(sol.x[1])

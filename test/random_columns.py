@@ -9,18 +9,35 @@ import numpy as np
 from beck_monitor.column import Column, PointMass, Support
 
 
-def random_column(rng: np.random.Generator, damped: bool = False, *, nearest: float = 0.05,
-                  stiffest: float = 300.0) -> Column:
+def random_column(
+    rng: np.random.Generator,
+    damped: bool = False,
+    *,
+    nearest: float = 0.05,
+    stiffest: float = 300.0,
+) -> Column:
     """Up to two masses (with or without rotary inertia) and two supports (elastic up to
     ``stiffest`` or rigid), no closer to the clamp than ``nearest``, an optional foundation,
     and damping when ``damped``."""
-    masses = tuple(PointMass(float(rng.uniform(nearest, 1.0)), float(rng.uniform(0.0, 2.0)),
-                             float(rng.choice([0.0, rng.uniform(0.0, 0.05)])))
-                   for _ in range(rng.integers(0, 3)))
-    supports = tuple(Support(float(rng.uniform(nearest, 1.0)),
-                             float(rng.choice([math.inf, rng.uniform(1.0, stiffest)])))
-                     for _ in range(rng.integers(0, 3)))
-    return Column(kappa=float(rng.choice([0.0, rng.uniform(0.0, 100.0)])),
-                  internal_damping=float(rng.uniform(0.0, 0.02)) if damped else 0.0,
-                  external_damping=float(rng.uniform(0.0, 2.0)) if damped else 0.0,
-                  masses=masses, supports=supports)
+    masses = tuple(
+        PointMass(
+            float(rng.uniform(nearest, 1.0)),
+            float(rng.uniform(0.0, 2.0)),
+            float(rng.choice([0.0, rng.uniform(0.0, 0.05)])),
+        )
+        for _ in range(rng.integers(0, 3))
+    )
+    supports = tuple(
+        Support(
+            float(rng.uniform(nearest, 1.0)),
+            float(rng.choice([math.inf, rng.uniform(1.0, stiffest)])),
+        )
+        for _ in range(rng.integers(0, 3))
+    )
+    return Column(
+        kappa=float(rng.choice([0.0, rng.uniform(0.0, 100.0)])),
+        internal_damping=float(rng.uniform(0.0, 0.02)) if damped else 0.0,
+        external_damping=float(rng.uniform(0.0, 2.0)) if damped else 0.0,
+        masses=masses,
+        supports=supports,
+    )

@@ -17,26 +17,73 @@ import subprocess
 import sys
 import tempfile
 
-from hypothesis import given, HealthCheck, settings, strategies as st
+from hypothesis import given, HealthCheck, settings
+from hypothesis import strategies as st
 import pytest
 
 from beck_monitor import cli, query, stability_map
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'monitor.yaml'
 
-FUZZ = settings(max_examples=50, deadline=timedelta(seconds=20), database=None,
-                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+FUZZ = settings(
+    max_examples=50,
+    deadline=timedelta(seconds=20),
+    database=None,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+)
 
-SPECIAL_TEXT = ['full', 'rigid', 'nan', '-nan', 'inf', '-inf', '1e308', '-1e308', '1e-320', '',
-                ' ', '0', '-0', '1', '2', '-1', '-1e5', '40', '40.0', '1:1', '0.5:rigid',
-                '1:1:1:1', '0.5:0.3:0.1', ':', 'x', 'true', '1_000', '0x10', '1e999',
-                '100000', '999', '3e5', '100x100', '100000x100000', '640x420', ',', '1,2',
-                '0,rigid', str(CONFIG), '/nonexistent.yaml', '-', '--json', '\x00', '\u00e9']
+SPECIAL_TEXT = [
+    'full',
+    'rigid',
+    'nan',
+    '-nan',
+    'inf',
+    '-inf',
+    '1e308',
+    '-1e308',
+    '1e-320',
+    '',
+    ' ',
+    '0',
+    '-0',
+    '1',
+    '2',
+    '-1',
+    '-1e5',
+    '40',
+    '40.0',
+    '1:1',
+    '0.5:rigid',
+    '1:1:1:1',
+    '0.5:0.3:0.1',
+    ':',
+    'x',
+    'true',
+    '1_000',
+    '0x10',
+    '1e999',
+    '100000',
+    '999',
+    '3e5',
+    '100x100',
+    '100000x100000',
+    '640x420',
+    ',',
+    '1,2',
+    '0,rigid',
+    str(CONFIG),
+    '/nonexistent.yaml',
+    '-',
+    '--json',
+    '\x00',
+    '\u00e9',
+]
 VALUE = st.one_of(
     st.sampled_from(SPECIAL_TEXT),
     st.floats(allow_nan=True, allow_infinity=True).map(repr),
-    st.integers(-10 ** 30, 10 ** 30).map(str),
-    st.text(max_size=12))
+    st.integers(-(10**30), 10**30).map(str),
+    st.text(max_size=12),
+)
 
 
 def _numbers(low: float, high: float) -> st.SearchStrategy[str]:
@@ -63,12 +110,12 @@ PLAUSIBLE = {
     '--thrust': _numbers(-1e6, 1e6),
     '--payload-mass': _numbers(0.0, 200.0),
     '--payload-position': _numbers(0.0, 6.0),
-    '--internal-damping-range': st.tuples(_numbers(0.0, 0.02), _numbers(0.0, 0.02)).map(
-        ':'.join),
+    '--internal-damping-range': st.tuples(_numbers(0.0, 0.02), _numbers(0.0, 0.02)).map(':'.join),
     '--kappa-range': st.tuples(_numbers(0.0, 100.0), _numbers(0.0, 100.0)).map(':'.join),
     '--sweep': st.sampled_from(['support', 'mass']),
-    '--values': st.lists(st.one_of(_numbers(0.0, 1e3), st.just('rigid')), min_size=1,
-                         max_size=2).map(','.join),
+    '--values': st.lists(
+        st.one_of(_numbers(0.0, 1e3), st.just('rigid')), min_size=1, max_size=2
+    ).map(','.join),
     '--range': st.tuples(_numbers(0.0, 0.5), _numbers(0.5, 1.0)).map(' '.join),
     '--count': _integers(2, 4),
     '--loads': _integers(2, 30),
@@ -82,26 +129,57 @@ def _argv(options: list[str]) -> st.SearchStrategy[list[str]]:
     def option(name: str) -> st.SearchStrategy[list[str]]:
         # Three times in four a plausible value, else anything.
         value = st.integers(0, 3).flatmap(
-            lambda pick: VALUE if pick == 0 else PLAUSIBLE.get(name, VALUE))
+            lambda pick: VALUE if pick == 0 else PLAUSIBLE.get(name, VALUE)
+        )
         if name in PAIRS:
-            pair = st.one_of(value.map(lambda v: v.split(' ', 1) if ' ' in v else [v, v]),
-                             st.tuples(VALUE, VALUE).map(list))
+            pair = st.one_of(
+                value.map(lambda v: v.split(' ', 1) if ' ' in v else [v, v]),
+                st.tuples(VALUE, VALUE).map(list),
+            )
             return pair.map(lambda values: [name, *values])
         return st.one_of(value.map(lambda v: [name, v]), value.map(lambda v: [f'{name}={v}']))
 
-    chosen = st.one_of(st.sampled_from(options).flatmap(option),
-                       st.sampled_from(['--json', '--quiet', '-h']).map(lambda o: [o]),
-                       VALUE.map(lambda v: [v]))
+    chosen = st.one_of(
+        st.sampled_from(options).flatmap(option),
+        st.sampled_from(['--json', '--quiet', '-h']).map(lambda o: [o]),
+        VALUE.map(lambda v: [v]),
+    )
     weighted = st.one_of(*(option(name) for name in options), chosen)
     return st.lists(weighted, max_size=5).map(
-        lambda parts: [token for part in parts for token in part])
+        lambda parts: [token for part in parts for token in part]
+    )
 
 
-QUERY_OPTIONS = ['--kappa', '--internal-damping', '--external-damping', '--mass', '--support',
-                 '--elements', '--modes', '--p-max', '--params', '--thrust', '--payload-mass',
-                 '--payload-position', '--internal-damping-range', '--kappa-range']
-MAP_OPTIONS = ['--sweep', '--values', '--range', '--count', '--loads', '--p-max', '--kappa',
-               '--elements', '--modes', '--params', '--size', '--workers']
+QUERY_OPTIONS = [
+    '--kappa',
+    '--internal-damping',
+    '--external-damping',
+    '--mass',
+    '--support',
+    '--elements',
+    '--modes',
+    '--p-max',
+    '--params',
+    '--thrust',
+    '--payload-mass',
+    '--payload-position',
+    '--internal-damping-range',
+    '--kappa-range',
+]
+MAP_OPTIONS = [
+    '--sweep',
+    '--values',
+    '--range',
+    '--count',
+    '--loads',
+    '--p-max',
+    '--kappa',
+    '--elements',
+    '--modes',
+    '--params',
+    '--size',
+    '--workers',
+]
 
 
 @contextlib.contextmanager
@@ -151,27 +229,36 @@ def test_stability_map_exits_0_or_2_without_a_traceback(argv, kind):
         here = os.getcwd()
         os.chdir(folder)
         try:
-            code, _, err = run_in_process(stability_map.main,
-                                          [kind, *argv, '--quiet', '--workers', '1'])
+            code, _, err = run_in_process(
+                stability_map.main, [kind, *argv, '--quiet', '--workers', '1']
+            )
         finally:
             os.chdir(here)
     assert_clean(code, err)
 
 
 JSON_SCALAR = st.one_of(
-    st.none(), st.booleans(), st.integers(-10 ** 400, 10 ** 400),
-    st.floats(allow_nan=False, allow_infinity=False), st.sampled_from(['full', 'rigid', '']),
-    st.text(max_size=6))
-JSON_VALUE = st.recursive(JSON_SCALAR, lambda inner: st.one_of(
-    st.lists(inner, max_size=4), st.dictionaries(st.text(max_size=4), inner, max_size=3)),
-    max_leaves=12)
-CASE = st.dictionaries(st.sampled_from(list(query.CASE_KEYS) + ['colour']), JSON_VALUE,
-                       max_size=4)
+    st.none(),
+    st.booleans(),
+    st.integers(-(10**400), 10**400),
+    st.floats(allow_nan=False, allow_infinity=False),
+    st.sampled_from(['full', 'rigid', '']),
+    st.text(max_size=6),
+)
+JSON_VALUE = st.recursive(
+    JSON_SCALAR,
+    lambda inner: st.one_of(
+        st.lists(inner, max_size=4), st.dictionaries(st.text(max_size=4), inner, max_size=3)
+    ),
+    max_leaves=12,
+)
+CASE = st.dictionaries(st.sampled_from(list(query.CASE_KEYS) + ['colour']), JSON_VALUE, max_size=4)
 LINE = st.one_of(
     CASE.map(lambda case: json.dumps(case).encode()),
     st.binary(max_size=40),
     st.integers(1, 30000).map(lambda depth: b'[' * depth + b']' * depth),
-    st.just(b''))
+    st.just(b''),
+)
 
 
 @FUZZ
@@ -192,13 +279,16 @@ def test_batch_answers_every_line_in_order(lines, final_newline):
         assert 'error' not in parsed or parsed['error'].startswith(f'line {number}: ')
 
 
-@pytest.mark.parametrize('argv', [
-    ['-m', 'beck_monitor.query', '--elements', '100000'],
-    ['-m', 'beck_monitor.query', '--thrust', '-1e5'],
-    ['-m', 'beck_monitor.query', '--params', str(CONFIG), '--modes', '999'],
-    ['-m', 'beck_monitor.stability_map', 'chart', '--loads', '100000000'],
-    ['-m', 'beck_monitor.stability_map', 'curves', '-o', ''],
-])
+@pytest.mark.parametrize(
+    'argv',
+    [
+        ['-m', 'beck_monitor.query', '--elements', '100000'],
+        ['-m', 'beck_monitor.query', '--thrust', '-1e5'],
+        ['-m', 'beck_monitor.query', '--params', str(CONFIG), '--modes', '999'],
+        ['-m', 'beck_monitor.stability_map', 'chart', '--loads', '100000000'],
+        ['-m', 'beck_monitor.stability_map', 'curves', '-o', ''],
+    ],
+)
 def test_entry_points_refuse_with_one_line(argv):
     done = subprocess.run([sys.executable, *argv], capture_output=True, text=True, timeout=60)
     assert done.returncode == 2
@@ -207,8 +297,12 @@ def test_entry_points_refuse_with_one_line(argv):
 
 def test_entry_point_batch_from_standard_input_answers_every_line():
     lines = b'{"p_max": 30}\n\xff\n{"kappa": true}\n' + b'[' * 50000 + b']' * 50000 + b'\n'
-    done = subprocess.run([sys.executable, '-m', 'beck_monitor.query', '--batch', '-'],
-                          input=lines, capture_output=True, timeout=60)
+    done = subprocess.run(
+        [sys.executable, '-m', 'beck_monitor.query', '--batch', '-'],
+        input=lines,
+        capture_output=True,
+        timeout=60,
+    )
     assert done.returncode == 0, done.stderr
     answers = [json.loads(line) for line in done.stdout.splitlines()]
     assert len(answers) == 4

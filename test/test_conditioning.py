@@ -31,20 +31,24 @@ def _exact_first(column: Column, load: float, mode: State, frequency: float) -> 
     """The exact critical load near the engine's, of the same kind."""
     if mode is State.DIVERGENCE:
         return ec.divergence_load(column, load - 0.05, load + 0.05)
-    return ec.flutter_onset(column, load - 0.05, load + 0.05, 0.9 * frequency,
-                            1.1 * frequency)[0]
+    return ec.flutter_onset(column, load - 0.05, load + 0.05, 0.9 * frequency, 1.1 * frequency)[0]
 
 
-@pytest.mark.parametrize('stiffness, rotary', [(50.0, 0.0), (math.inf, 0.0), (300.0, 0.01)],
-                         ids=['elastic', 'rigid', 'rotary'])
+@pytest.mark.parametrize(
+    'stiffness, rotary',
+    [(50.0, 0.0), (math.inf, 0.0), (300.0, 0.01)],
+    ids=['elastic', 'rigid', 'rotary'],
+)
 def test_support_moving_away_from_the_payload_moves_the_critical_load_continuously(
-        stiffness, rotary):
+    stiffness, rotary
+):
     """No step of the engine's critical load is larger than the exact one's, beyond the
     boundary tolerance: the error of the reduced model changes smoothly with the gap."""
     engine, exact = [], []
     for gap in GAPS:
-        column = Column(masses=(PointMass(0.5, 0.5, rotary),),
-                        supports=(Support(0.5 + gap, stiffness),))
+        column = Column(
+            masses=(PointMass(0.5, 0.5, rotary),), supports=(Support(0.5 + gap, stiffness),)
+        )
         result = critical_load(build_model(column))
         engine.append(result.critical_load)
         exact.append(_exact_first(column, result.critical_load, result.mode, result.frequency))
@@ -76,8 +80,14 @@ def test_mesh_never_makes_an_element_shorter_than_a_fraction_of_one(elements):
     for _ in range(300):
         count = int(rng.integers(1, 6))
         centre = rng.uniform(0.0, 1.0)
-        positions = tuple(np.clip(centre + rng.choice([1e-12, 1e-6, 1e-3, 0.05], count)
-                                  * rng.uniform(-1.0, 1.0, count), 0.0, 1.0).tolist())
+        positions = tuple(
+            np.clip(
+                centre
+                + rng.choice([1e-12, 1e-6, 1e-3, 0.05], count) * rng.uniform(-1.0, 1.0, count),
+                0.0,
+                1.0,
+            ).tolist()
+        )
         nodes = mesh(elements, positions)
         assert min(np.diff(nodes)) >= SHARED_NODE / elements * (1.0 - 1e-12)
         assert nodes[0] == 0.0 and nodes[-1] == 1.0

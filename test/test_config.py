@@ -1,7 +1,8 @@
 """config/monitor.yaml is the parameter table of beck_monitor/params.py, as ROS reads it."""
 
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import pytest
 import yaml
@@ -44,7 +45,8 @@ def test_config_file_writes_each_value_with_the_parameter_type(spec):
     value = _raw_values()[spec.name]
     assert type(value) is spec.kind, (
         f'{spec.name} is written as {value!r} ({type(value).__name__}), '
-        f'expected a {spec.kind.__name__}')
+        f'expected a {spec.kind.__name__}'
+    )
 
 
 def test_config_file_has_one_section_keyed_for_every_namespace_and_node_name():

@@ -6,7 +6,8 @@ import math
 import os
 import sys
 
-from hypothesis import assume, given, settings, strategies as st
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 import numpy as np
 import pytest
 from scipy.interpolate import BarycentricInterpolator
@@ -15,7 +16,7 @@ from beck_monitor import stability
 from beck_monitor.assessment import all_windows
 from beck_monitor.column import Column, PointMass, Support
 from beck_monitor.model import build_model
-from beck_monitor.stability import spectrum, State, stability_windows, critical_load
+from beck_monitor.stability import critical_load, spectrum, stability_windows, State
 
 sys.path.insert(0, os.path.dirname(__file__))
 import exact_column as ec  # noqa: E402
@@ -31,22 +32,55 @@ def windows(column: Column, modes: int | None = 16, p_max: float = 150.0, elemen
 # Published critical loads: (case, column, critical p, relative tolerance, type, source).
 REFERENCE_ROWS = [
     ('beck', Column(), BECK, 5e-4, State.FLUTTER, 'Beck 1952; Bolotin 1963'),
-    ('beck_on_foundation_100', Column(kappa=100.0), BECK, 5e-4, State.FLUTTER,
-     'Smith and Herrmann 1972'),
-    ('beck_on_foundation_1000', Column(kappa=1000.0), BECK, 5e-4, State.FLUTTER,
-     'Smith and Herrmann 1972'),
-    ('small_internal_damping', Column(internal_damping=0.01), 10.97, 5e-3, State.FLUTTER,
-     'Bolotin: destabilising small internal damping'),
-    ('external_damping_10', Column(external_damping=10.0), 24.3, 5e-3, State.FLUTTER,
-     'The effect of external damping on the stability of Beck\'s column'),
-    ('rigid_tip_support', Column(supports=(Support(1.0),)), 2.046 * math.pi ** 2, 5e-4,
-     State.DIVERGENCE, 'Euler, clamped-pinned'),
+    (
+        'beck_on_foundation_100',
+        Column(kappa=100.0),
+        BECK,
+        5e-4,
+        State.FLUTTER,
+        'Smith and Herrmann 1972',
+    ),
+    (
+        'beck_on_foundation_1000',
+        Column(kappa=1000.0),
+        BECK,
+        5e-4,
+        State.FLUTTER,
+        'Smith and Herrmann 1972',
+    ),
+    (
+        'small_internal_damping',
+        Column(internal_damping=0.01),
+        10.97,
+        5e-3,
+        State.FLUTTER,
+        'Bolotin: destabilising small internal damping',
+    ),
+    (
+        'external_damping_10',
+        Column(external_damping=10.0),
+        24.3,
+        5e-3,
+        State.FLUTTER,
+        "The effect of external damping on the stability of Beck's column",
+    ),
+    (
+        'rigid_tip_support',
+        Column(supports=(Support(1.0),)),
+        2.046 * math.pi**2,
+        5e-4,
+        State.DIVERGENCE,
+        'Euler, clamped-pinned',
+    ),
 ]
 
 
 @pytest.mark.parametrize('modes', [16, None], ids=['reduced', 'full'])
-@pytest.mark.parametrize('case, column, load, rtol, mode, source', REFERENCE_ROWS,
-                         ids=[row[0] for row in REFERENCE_ROWS])
+@pytest.mark.parametrize(
+    'case, column, load, rtol, mode, source',
+    REFERENCE_ROWS,
+    ids=[row[0] for row in REFERENCE_ROWS],
+)
 def test_published_critical_loads(case, column, load, rtol, mode, source, modes):
     result = windows(column, modes)
     assert result.mode is mode, source
@@ -79,8 +113,7 @@ def test_external_damping_raises_flutter_load_towards_its_limit():
 def test_tension_is_stable_at_every_load(load):
     # The full model: strong tension reshapes the modes far from the unloaded ones that the
     # reduced model is built on, which is meant for compression (0 <= p <= p_max).
-    for column in (Column(), Column(masses=(PointMass(1.0, 1.0),)),
-                   Column(internal_damping=0.01)):
+    for column in (Column(), Column(masses=(PointMass(1.0, 1.0),)), Column(internal_damping=0.01)):
         assert spectrum(build_model(column, 40, None), load).state is State.STABLE
         assert windows(column).state_at(load) is State.STABLE
 
@@ -95,8 +128,13 @@ def test_tip_mass_window_sequence():
     """REFERENCE.md: mu = 1 at the tip: stable, flutter, divergence, flutter, divergence."""
     result = windows(Column(masses=(PointMass(1.0, 1.0),)))
     states = [w.state for w in result.windows]
-    assert states == [State.STABLE, State.FLUTTER, State.DIVERGENCE, State.FLUTTER,
-                      State.DIVERGENCE]
+    assert states == [
+        State.STABLE,
+        State.FLUTTER,
+        State.DIVERGENCE,
+        State.FLUTTER,
+        State.DIVERGENCE,
+    ]
     edges = [w.start for w in result.windows[1:]]
     assert edges == pytest.approx([16.21, 34.5, 112.0, 141.0], rel=3e-3)
 
@@ -111,8 +149,12 @@ def test_windows_cover_the_load_range_without_gaps():
 
 
 def test_critical_load_alone_matches_the_full_window_search():
-    for column in (Column(), Column(masses=(PointMass(1.0, 1.0),)),
-                   Column(supports=(Support(0.9),)), Column(internal_damping=0.01)):
+    for column in (
+        Column(),
+        Column(masses=(PointMass(1.0, 1.0),)),
+        Column(supports=(Support(0.9),)),
+        Column(internal_damping=0.01),
+    ):
         model = build_model(column)
         full, first = stability_windows(model), critical_load(model)
         assert first.critical_load == pytest.approx(full.critical_load, rel=1e-6)
@@ -149,15 +191,18 @@ def test_critical_load_matches_the_exact_instability(column):
         assert ec.divergence_load(column, p - 0.5, p + 0.5) == pytest.approx(p, rel=1e-3)
     else:
         omega = result.frequency
-        p_exact, omega_exact = ec.flutter_onset(column, p - 0.5, p + 0.5, omega - 3.0,
-                                                omega + 3.0)
+        p_exact, omega_exact = ec.flutter_onset(column, p - 0.5, p + 0.5, omega - 3.0, omega + 3.0)
         assert p_exact == pytest.approx(p, rel=1e-3)
         assert omega_exact == pytest.approx(omega, rel=2e-3)
 
 
 def test_damped_flutter_boundary_matches_the_exact_axis_crossing():
-    column = Column(internal_damping=0.005, external_damping=0.5,
-                    masses=(PointMass(0.66, 0.4, 0.01),), supports=(Support(0.35, 40.0),))
+    column = Column(
+        internal_damping=0.005,
+        external_damping=0.5,
+        masses=(PointMass(0.66, 0.4, 0.01),),
+        supports=(Support(0.35, 40.0),),
+    )
     result = windows(column, None)
     assert result.mode is State.FLUTTER
     p_exact, omega_exact = ec.axis_crossing(column, result.critical_load, result.frequency)
@@ -165,8 +210,9 @@ def test_damped_flutter_boundary_matches_the_exact_axis_crossing():
     assert omega_exact == pytest.approx(result.frequency, rel=1e-3)
 
 
-@pytest.mark.parametrize('column', OFF_NODE + [Column(masses=(PointMass(1.0, 1.0),)),
-                                               Column(internal_damping=0.01)])
+@pytest.mark.parametrize(
+    'column', OFF_NODE + [Column(masses=(PointMass(1.0, 1.0),)), Column(internal_damping=0.01)]
+)
 def test_reduced_model_agrees_with_the_full_model(column):
     full, reduced = windows(column, None), windows(column, 16)
     assert reduced.mode is full.mode
@@ -185,8 +231,9 @@ def test_full_model_divergence_onset_is_the_exact_singular_load():
     heavier = Column(kappa=2.36, masses=(PointMass(1.0, 0.25),), supports=tip)
     loads = [critical_load(build_model(c, 40, None)).critical_load for c in (supported, heavier)]
     assert loads[0] == pytest.approx(loads[1], rel=1e-7)
-    assert loads[0] == pytest.approx(build_model(supported, 40, None).divergence_loads()[0],
-                                     rel=1e-6)
+    assert loads[0] == pytest.approx(
+        build_model(supported, 40, None).divergence_loads()[0], rel=1e-6
+    )
 
 
 def test_critical_load_converges_with_the_number_of_elements():
@@ -238,15 +285,22 @@ def test_window_that_opens_and_closes_inside_one_grid_step_is_found(step):
     Between the samples 89 and 90 one pair splits and another merges, so both ends are
     flutter; the sign changes of two coalescence functions reveal the stable window.
     """
-    column = Column(kappa=71.768, masses=(PointMass(0.27775, 1.27053), PointMass(0.94362, 1.4787)),
-                    supports=(Support(0.50856), Support(0.50028)))
+    column = Column(
+        kappa=71.768,
+        masses=(PointMass(0.27775, 1.27053), PointMass(0.94362, 1.4787)),
+        supports=(Support(0.50856), Support(0.50028)),
+    )
     result = stability_windows(build_model(column), 150.0, step=step)
-    assert [w.state for w in result.windows[:4]] == [State.STABLE, State.FLUTTER,
-                                                     State.STABLE, State.FLUTTER]
-    assert [w.start for w in result.windows[1:4]] == pytest.approx([88.74, 89.52, 89.87],
-                                                                   abs=0.02)
+    assert [w.state for w in result.windows[:4]] == [
+        State.STABLE,
+        State.FLUTTER,
+        State.STABLE,
+        State.FLUTTER,
+    ]
+    assert [w.start for w in result.windows[1:4]] == pytest.approx([88.74, 89.52, 89.87], abs=0.02)
     assert critical_load(build_model(column)).critical_load == pytest.approx(
-        result.critical_load, rel=1e-6)
+        result.critical_load, rel=1e-6
+    )
 
 
 @pytest.mark.parametrize('xi', [1e-9, 1e-6, 1e-4])
@@ -277,8 +331,10 @@ def test_window_at_the_documented_resolution_is_found():
     """Moving one of two close rigid supports shrinks a stable window to 0.002 wide (about
     2e-5 of p), a thousandth of the 2.0 grid step; the default search must still report it.
     A dense scan of the spectrum (step 2e-4) confirms the window independently."""
-    column = Column(masses=(PointMass(0.27775, 1.27053), PointMass(0.94362, 1.4787)),
-                    supports=(Support(0.50856), Support(0.4957)))
+    column = Column(
+        masses=(PointMass(0.27775, 1.27053), PointMass(0.94362, 1.4787)),
+        supports=(Support(0.50856), Support(0.4957)),
+    )
     model = build_model(column)
     result = stability_windows(model, 150.0)
     stable = [w for w in result.windows[1:] if w.state is State.STABLE]
@@ -302,8 +358,13 @@ def test_search_options_are_validated():
 # Damped, a light mass near the clamp and a stiff support at the tip: stable, divergence,
 # flutter, divergence. Converged boundaries: the full model, N = 160 (N = 80 gives the same
 # to 1e-5).
-LATER_BOUNDARIES = Column(kappa=8.0, internal_damping=0.006, external_damping=2.0,
-                          masses=(PointMass(0.07, 0.45),), supports=(Support(0.999, 650.0),))
+LATER_BOUNDARIES = Column(
+    kappa=8.0,
+    internal_damping=0.006,
+    external_damping=2.0,
+    masses=(PointMass(0.07, 0.45),),
+    supports=(Support(0.999, 650.0),),
+)
 CONVERGED_BOUNDARIES = [21.2309, 82.4764, 106.6552]
 
 
@@ -314,10 +375,13 @@ def test_later_window_boundaries_are_as_accurate_as_the_first():
     reduced = stability_windows(model)
     assert abs(reduced.windows[-1].start / CONVERGED_BOUNDARIES[-1] - 1.0) > 1e-3
     result = all_windows(model, 150.0)
-    assert [w.state for w in result.windows] == [State.STABLE, State.DIVERGENCE,
-                                                 State.FLUTTER, State.DIVERGENCE]
-    assert [w.start for w in result.windows[1:]] == pytest.approx(CONVERGED_BOUNDARIES,
-                                                                  rel=5e-4)
+    assert [w.state for w in result.windows] == [
+        State.STABLE,
+        State.DIVERGENCE,
+        State.FLUTTER,
+        State.DIVERGENCE,
+    ]
+    assert [w.start for w in result.windows[1:]] == pytest.approx(CONVERGED_BOUNDARIES, rel=5e-4)
     # The first boundary is the payload path's critical load, unchanged.
     assert result.critical_load == pytest.approx(critical_load(model).critical_load, rel=2e-6)
 
@@ -340,12 +404,20 @@ def test_every_completed_window_boundary_is_the_full_models(seed):
         assert a.start == pytest.approx(b.start, rel=2e-4 if k == 0 else 2e-6), column
 
 
-@pytest.mark.parametrize('column', [
-    Column(external_damping=1e-5),
-    Column(kappa=2.36, external_damping=1e-5, masses=(PointMass(0.5, 0.25),),
-           supports=(Support(0.5, 39.27),)),
-    Column(internal_damping=1e-6, masses=(PointMass(1.0, 1.0),)),
-], ids=['bare', 'payload', 'tip-mass-internal'])
+@pytest.mark.parametrize(
+    'column',
+    [
+        Column(external_damping=1e-5),
+        Column(
+            kappa=2.36,
+            external_damping=1e-5,
+            masses=(PointMass(0.5, 0.25),),
+            supports=(Support(0.5, 39.27),),
+        ),
+        Column(internal_damping=1e-6, masses=(PointMass(1.0, 1.0),)),
+    ],
+    ids=['bare', 'payload', 'tip-mass-internal'],
+)
 def test_a_vanishing_damping_boundary_is_located_where_the_growth_rate_crosses_zero(column):
     # With a tiny damping the growth rate is flat on the stable side and bends up like a
     # square root at the onset: a locator that stops on a small step stalls short of it.
@@ -354,14 +426,19 @@ def test_a_vanishing_damping_boundary_is_located_where_the_growth_rate_crosses_z
     windows = stability_windows(model, 150.0)
     assert first.critical_load == pytest.approx(windows.critical_load, rel=2e-6)
     load = first.critical_load
-    below, above = (model.exponents(np.array([p]))[0].real.max()
-                    for p in (load * (1 - 1e-5), load * (1 + 1e-5)))
+    below, above = (
+        model.exponents(np.array([p]))[0].real.max()
+        for p in (load * (1 - 1e-5), load * (1 + 1e-5))
+    )
     assert below < 0.0 < above
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.lists(st.floats(-1e3, 1e3), min_size=3, max_size=6),
-       st.floats(1e-3, 1e2), st.floats(-1e3, 1e3))
+@given(
+    st.lists(st.floats(-1e3, 1e3), min_size=3, max_size=6),
+    st.floats(1e-3, 1e2),
+    st.floats(-1e3, 1e3),
+)
 def test_locator_polynomial_root_is_a_root_of_the_interpolant(coefficients, width, shift):
     """The locator's polynomial step: a root in the bracket of the polynomial through the
     samples, where an independent evaluation of that polynomial (barycentric) changes sign,
@@ -377,7 +454,9 @@ def test_locator_polynomial_root_is_a_root_of_the_interpolant(coefficients, widt
     assert a <= root <= b
     interpolant = BarycentricInterpolator(x, values)
     delta = 1e-9 * max(1.0, abs(root)) + 1e-12 * (b - a)
-    low, high = (float(interpolant(max(a, root - delta))),
-                 float(interpolant(min(b, root + delta))))
+    low, high = (
+        float(interpolant(max(a, root - delta))),
+        float(interpolant(min(b, root + delta))),
+    )
     assume(max(abs(low), abs(high)) > 1e-9 * max(abs(v) for v in values))  # not flat
     assert low * high <= 0.0, (root, low, high)

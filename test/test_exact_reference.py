@@ -9,10 +9,10 @@ written below, which is a Rayleigh-Ritz method (upper bounds at p = 0) convergin
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import math
 import os
 import sys
-from typing import Callable
 
 # Tiny dense algebra: single-threaded OpenBLAS is ten times faster on a loaded machine (only
 # effective if numpy is not imported yet).
@@ -42,6 +42,7 @@ CLAMPED_PINNED_K = 4.49340945790906
 
 # -- an independent check: Hermite cubic finite elements of the same weak form --------------
 
+
 def _fem_matrices(column: Column, p: float, n_el: int) -> tuple[np.ndarray, np.ndarray]:
     """Return (A, M) with A q = Omega^2 M q for an undamped column, clamped dofs removed.
 
@@ -49,22 +50,47 @@ def _fem_matrices(column: Column, p: float, n_el: int) -> tuple[np.ndarray, np.n
     elements in each interval between them. The tip
     term p w'(1) dw(1) goes in the row of the tip deflection and the column of the tip slope.
     """
-    stations = np.unique(np.concatenate([
-        [0.0, 1.0], [m.xi for m in column.masses], [s.xi for s in column.supports]]))
+    stations = np.unique(
+        np.concatenate(
+            [[0.0, 1.0], [m.xi for m in column.masses], [s.xi for s in column.supports]]
+        )
+    )
     # n_el elements between consecutive stations: the meshes are nested under refinement.
-    nodes = np.unique(np.concatenate([np.linspace(a, b, n_el + 1)
-                                      for a, b in zip(stations[:-1], stations[1:])]))
+    nodes = np.unique(
+        np.concatenate([np.linspace(a, b, n_el + 1) for a, b in zip(stations[:-1], stations[1:])])
+    )
     n_dof = 2 * len(nodes)
     stiff = np.zeros((n_dof, n_dof))
     mass = np.zeros((n_dof, n_dof))
     for e, h in enumerate(np.diff(nodes)):
-        k_e = np.array([[12, 6 * h, -12, 6 * h], [6 * h, 4 * h * h, -6 * h, 2 * h * h],
-                        [-12, -6 * h, 12, -6 * h], [6 * h, 2 * h * h, -6 * h, 4 * h * h]]) / h ** 3
-        m_e = np.array([[156, 22 * h, 54, -13 * h], [22 * h, 4 * h * h, 13 * h, -3 * h * h],
-                        [54, 13 * h, 156, -22 * h], [-13 * h, -3 * h * h, -22 * h, 4 * h * h]])
+        k_e = (
+            np.array(
+                [
+                    [12, 6 * h, -12, 6 * h],
+                    [6 * h, 4 * h * h, -6 * h, 2 * h * h],
+                    [-12, -6 * h, 12, -6 * h],
+                    [6 * h, 2 * h * h, -6 * h, 4 * h * h],
+                ]
+            )
+            / h**3
+        )
+        m_e = np.array(
+            [
+                [156, 22 * h, 54, -13 * h],
+                [22 * h, 4 * h * h, 13 * h, -3 * h * h],
+                [54, 13 * h, 156, -22 * h],
+                [-13 * h, -3 * h * h, -22 * h, 4 * h * h],
+            ]
+        )
         m_e = m_e * h / 420.0
-        g_e = np.array([[36, 3 * h, -36, 3 * h], [3 * h, 4 * h * h, -3 * h, -h * h],
-                        [-36, -3 * h, 36, -3 * h], [3 * h, -h * h, -3 * h, 4 * h * h]]) / (30 * h)
+        g_e = np.array(
+            [
+                [36, 3 * h, -36, 3 * h],
+                [3 * h, 4 * h * h, -3 * h, -h * h],
+                [-36, -3 * h, 36, -3 * h],
+                [3 * h, -h * h, -3 * h, 4 * h * h],
+            ]
+        ) / (30 * h)
         idx = slice(2 * e, 2 * e + 4)
         stiff[idx, idx] += k_e - p * g_e + column.kappa * m_e
         mass[idx, idx] += m_e
@@ -92,18 +118,19 @@ def fem_omega_squared(column: Column, p: float, n_el: int, count: int) -> np.nda
 
 # -- closed forms -----------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize('n, beta', list(enumerate(CANTILEVER_BETA)))
 def test_cantilever_frequencies(n: int, beta: float) -> None:
     # Omega = 3.5160, 22.0345, 61.6972, 120.9019 (Euler-Bernoulli clamped-free beam).
     omegas = ec.undamped_omegas(BARE, 0.0, 4)
-    assert omegas[n] == pytest.approx(beta ** 2, rel=5e-8)
+    assert omegas[n] == pytest.approx(beta**2, rel=5e-8)
 
 
 @pytest.mark.parametrize('n, beta', list(enumerate(CLAMPED_PINNED_BETA)))
 def test_clamped_pinned_frequencies(n: int, beta: float) -> None:
     # A rigid support at the tip: the reaction is an extra unknown of the determinant.
     omegas = ec.undamped_omegas(Column(supports=(Support(1.0),)), 0.0, 3)
-    assert omegas[n] == pytest.approx(beta ** 2, rel=5e-8)
+    assert omegas[n] == pytest.approx(beta**2, rel=5e-8)
 
 
 def test_clamped_pinned_divergence() -> None:
@@ -112,8 +139,8 @@ def test_clamped_pinned_divergence() -> None:
     d = [ec.normalised_characteristic(pinned, p, 0.0).real for p in (20.18, 20.20)]
     assert d[0] * d[1] < 0.0
     p_div = ec.divergence_load(pinned, 15.0, 25.0)
-    assert p_div == pytest.approx(CLAMPED_PINNED_K ** 2, rel=1e-9)
-    assert p_div / math.pi ** 2 == pytest.approx(2.046, abs=5e-4)
+    assert p_div == pytest.approx(CLAMPED_PINNED_K**2, rel=1e-9)
+    assert p_div / math.pi**2 == pytest.approx(2.046, abs=5e-4)
 
 
 def test_characteristic_is_real_on_the_imaginary_axis_when_undamped() -> None:
@@ -125,15 +152,18 @@ def test_characteristic_is_real_on_the_imaginary_axis_when_undamped() -> None:
 def test_scale_keeps_roots_and_signs() -> None:
     # D at another state scale differs by the positive factor r0^(3 n_rigid): the scalings of
     # the unknowns w''(0), w'''(0) and of the tip rows cancel, each reaction keeps r0^3.
-    col = Column(masses=(PointMass(0.5, 1.0, 0.1),),
-                 supports=(Support(0.3), Support(0.8), Support(0.6, 9.0)))
+    col = Column(
+        masses=(PointMass(0.5, 1.0, 0.1),),
+        supports=(Support(0.3), Support(0.8), Support(0.6, 9.0)),
+    )
     for lam in (4.0j, 30.0j, 2.0 + 7.0j):
         raw = ec.characteristic(col, 5.0, lam)
         scaled = ec.characteristic(col, 5.0, lam, scale=3.0)
-        assert scaled == pytest.approx(raw * 3.0 ** 6, rel=1e-9)
+        assert scaled == pytest.approx(raw * 3.0**6, rel=1e-9)
 
 
 # -- Beck's column and the numbers of shared/REFERENCE.md --------------------------------------
+
 
 def test_beck_pair_exists_below_and_vanishes_above_flutter() -> None:
     # Two real frequencies near 11 at p = 20.0; at p = 20.1 they have merged into a complex pair.
@@ -148,10 +178,10 @@ def test_beck_flutter_load(kappa: float) -> None:
     # Beck 1952: p = 20.05 (20.051), Omega about 11.0; on a Winkler foundation the load is
     # unchanged (Smith and Herrmann 1972) and Omega^2 shifts by kappa.
     omega = 11.0156
-    window = math.sqrt(omega ** 2 + kappa)
+    window = math.sqrt(omega**2 + kappa)
     p_c, omega_c = ec.flutter_onset(Column(kappa=kappa), 20.0, 20.1, 0.75 * window, 1.25 * window)
     assert p_c == pytest.approx(20.051, abs=5e-4)
-    assert omega_c ** 2 - kappa == pytest.approx(omega ** 2, rel=1e-3)
+    assert omega_c**2 - kappa == pytest.approx(omega**2, rel=1e-3)
 
 
 def test_tip_mass_windows() -> None:
@@ -173,20 +203,23 @@ def test_tension_is_stable(p: float) -> None:
     # (0.915 at p = -50, confirmed by the FEM), but D(lam; p) keeps no real positive root.
     omegas = ec.undamped_omegas(BARE, p, 3)
     assert len(omegas) == 3 and omegas[0] > 0.0
-    np.testing.assert_allclose(np.sqrt(fem_omega_squared(BARE, p, 32, 3).real), omegas,
-                               rtol=1e-5)
+    np.testing.assert_allclose(np.sqrt(fem_omega_squared(BARE, p, 32, 3).real), omegas, rtol=1e-5)
     rates = np.linspace(1e-3, 40.0, 400)
     d = np.array([ec.normalised_characteristic(BARE, p, lam).real for lam in rates])
     assert np.all(d[:-1] * d[1:] > 0.0)
 
 
-@pytest.mark.parametrize('column, guess, p_expected, tol, source', [
-    (Column(internal_damping=0.01), (11.0, 5.4), 10.97, 0.01, 'Bolotin; REFERENCE.md'),
-    (Column(internal_damping=0.001), (11.0, 5.4), 10.94, 0.01, 'gamma -> 0 limit 10.94'),
-    (Column(external_damping=10.0), (24.3, 9.66), 24.3, 0.05, 'external damping, c = 10'),
-])
-def test_damped_flutter_load(column: Column, guess: tuple[float, float], p_expected: float,
-                             tol: float, source: str) -> None:
+@pytest.mark.parametrize(
+    'column, guess, p_expected, tol, source',
+    [
+        (Column(internal_damping=0.01), (11.0, 5.4), 10.97, 0.01, 'Bolotin; REFERENCE.md'),
+        (Column(internal_damping=0.001), (11.0, 5.4), 10.94, 0.01, 'gamma -> 0 limit 10.94'),
+        (Column(external_damping=10.0), (24.3, 9.66), 24.3, 0.05, 'external damping, c = 10'),
+    ],
+)
+def test_damped_flutter_load(
+    column: Column, guess: tuple[float, float], p_expected: float, tol: float, source: str
+) -> None:
     p_c, omega_c = ec.axis_crossing(column, *guess)
     assert p_c == pytest.approx(p_expected, abs=tol), source
     # The exponent crosses from the left half-plane to the right one as p grows.
@@ -197,6 +230,7 @@ def test_damped_flutter_load(column: Column, guess: tuple[float, float], p_expec
 
 # -- exact shifts -------------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize('p', [0.0, 10.0])
 @pytest.mark.parametrize('kappa', [100.0, 1000.0])
 def test_winkler_shift(p: float, kappa: float) -> None:
@@ -206,12 +240,16 @@ def test_winkler_shift(p: float, kappa: float) -> None:
     np.testing.assert_allclose(shifted, base + kappa, rtol=1e-10)
 
 
-@pytest.mark.parametrize('column, shift', [
-    (Column(external_damping=2.0), lambda om: (2.0, om ** 2)),
-    (Column(internal_damping=0.01), lambda om: (0.01 * om ** 2, om ** 2)),
-])
+@pytest.mark.parametrize(
+    'column, shift',
+    [
+        (Column(external_damping=2.0), lambda om: (2.0, om**2)),
+        (Column(internal_damping=0.01), lambda om: (0.01 * om**2, om**2)),
+    ],
+)
 def test_proportional_damping_at_zero_load(
-        column: Column, shift: Callable[[float], tuple[float, float]]) -> None:
+    column: Column, shift: Callable[[float], tuple[float, float]]
+) -> None:
     # At p = 0 both dampings are proportional: lam^2 + b lam + Omega^2 = 0 per mode, with
     # b = c (external) or gamma Omega^2 (internal).
     for omega in ec.undamped_omegas(BARE, 0.0, 3):
@@ -223,10 +261,12 @@ def test_proportional_damping_at_zero_load(
 
 # -- attachments: consistency and an independent FEM check -----------------------------------
 
+
 def test_attachments_at_the_clamp_do_nothing() -> None:
     col = Column(masses=(PointMass(0.0, 3.0, 1.0),), supports=(Support(0.0), Support(0.0, 7.0)))
-    np.testing.assert_allclose(ec.undamped_omegas(col, 5.0, 3),
-                               ec.undamped_omegas(BARE, 5.0, 3), rtol=1e-12)
+    np.testing.assert_allclose(
+        ec.undamped_omegas(col, 5.0, 3), ec.undamped_omegas(BARE, 5.0, 3), rtol=1e-12
+    )
 
 
 def test_stiff_spring_approaches_rigid_support() -> None:
@@ -235,12 +275,19 @@ def test_stiff_spring_approaches_rigid_support() -> None:
     np.testing.assert_allclose(stiff, rigid, rtol=1e-5)
 
 
-@pytest.mark.parametrize('column', [
-    OFF_NODE,
-    Column(masses=(PointMass(0.37, 0.5, 0.01),), supports=(Support(0.61),)),
-    Column(kappa=30.0, masses=(PointMass(1.0, 0.3, 0.02), PointMass(0.5, 0.2)),
-           supports=(Support(0.8, 20.0),)),
-], ids=['mass-0.37-spring-0.61', 'mass-0.37-rigid-0.61', 'tip-mass-foundation'])
+@pytest.mark.parametrize(
+    'column',
+    [
+        OFF_NODE,
+        Column(masses=(PointMass(0.37, 0.5, 0.01),), supports=(Support(0.61),)),
+        Column(
+            kappa=30.0,
+            masses=(PointMass(1.0, 0.3, 0.02), PointMass(0.5, 0.2)),
+            supports=(Support(0.8, 20.0),),
+        ),
+    ],
+    ids=['mass-0.37-spring-0.61', 'mass-0.37-rigid-0.61', 'tip-mass-foundation'],
+)
 def test_fem_upper_bounds_converge_at_zero_load(column: Column) -> None:
     # At p = 0 the FEM is Rayleigh-Ritz on the same quadratic forms: each Omega^2 is an upper
     # bound of the exact one and the error falls about 16 times per halving of h.

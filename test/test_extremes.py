@@ -13,14 +13,14 @@ import math
 import os
 import sys
 
-from hypothesis import assume, given, HealthCheck, settings, strategies as st
+from hypothesis import assume, given, HealthCheck, settings
+from hypothesis import strategies as st
 import numpy as np
 import pytest
 
 from beck_monitor.assessment import first_instability, UntrustedReduction
 from beck_monitor.column import Column, PointMass, Support
-from beck_monitor.model import (build_model, trusted_model, TRUSTED_MASS_RATIO,
-                                TRUSTED_ROTARY_RATIO)
+from beck_monitor.model import build_model, TRUSTED_MASS_RATIO, trusted_model, TRUSTED_ROTARY_RATIO
 from beck_monitor.settings import ModelSettings
 from beck_monitor.stability import critical_load, stability_windows, State
 from beck_monitor.vehicle import Vehicle
@@ -29,13 +29,21 @@ sys.path.insert(0, os.path.dirname(__file__))
 import exact_column as ec  # noqa: E402
 
 # The default vehicle of config/monitor.yaml: payload at mid-length on its elastic support.
-VEHICLE = Vehicle(length=6.0, bending_stiffness=1.1e6, mass_per_length=40.0,
-                  foundation_stiffness=2000.0, payload_mass=60.0, payload_position=3.0,
-                  support_stiffness=2e5, support_follows_payload=True)
+VEHICLE = Vehicle(
+    length=6.0,
+    bending_stiffness=1.1e6,
+    mass_per_length=40.0,
+    foundation_stiffness=2000.0,
+    payload_mass=60.0,
+    payload_position=3.0,
+    support_stiffness=2e5,
+    support_follows_payload=True,
+)
 
 
-def _exact_first(column: Column, load: float, mode: State, frequency: float,
-                 spread: float = 2e-3) -> float:
+def _exact_first(
+    column: Column, load: float, mode: State, frequency: float, spread: float = 2e-3
+) -> float:
     """The exact critical load of the same kind within ``spread`` (relative) of ``load``:
     the exact solvers need a bracket, so an engine answer further off fails here."""
     low, high = load * (1.0 - spread), load * (1.0 + spread)
@@ -56,8 +64,7 @@ def test_heavy_rotary_payload_turns_unstable_where_the_exact_column_does():
     model = trusted_model(column)
     assert model.kind == 'full' and 'rotary inertia ratio' in model.note
     result = stability_windows(model, 150.0)
-    assert [w.state for w in result.windows[:3]] == [State.STABLE, State.FLUTTER,
-                                                     State.DIVERGENCE]
+    assert [w.state for w in result.windows[:3]] == [State.STABLE, State.FLUTTER, State.DIVERGENCE]
     # Exact frequencies: 0.039 and 0.322 at p = 55.38, none below 18 at 55.395.
     exact = ec.flutter_onset(column, 55.38, 55.395, 0.01, 0.5)[0]
     assert result.critical_load == pytest.approx(exact, rel=1e-3)
@@ -71,19 +78,20 @@ def test_heavy_payload_flutters_briefly_before_it_diverges():
     model = trusted_model(column)
     assert model.kind == 'full' and 'mass ratio' in model.note
     result = stability_windows(model, 150.0)
-    assert [w.state for w in result.windows[:3]] == [State.STABLE, State.FLUTTER,
-                                                     State.DIVERGENCE]
+    assert [w.state for w in result.windows[:3]] == [State.STABLE, State.FLUTTER, State.DIVERGENCE]
     assert VEHICLE.load_to_thrust(result.critical_load) == pytest.approx(2.466e6, rel=1e-3)
     assert result.critical_load == pytest.approx(
-        _exact_first(column, result.critical_load, State.FLUTTER, result.frequency), rel=1e-3)
+        _exact_first(column, result.critical_load, State.FLUTTER, result.frequency), rel=1e-3
+    )
 
 
 def test_heavy_tip_mass_flutter_window_before_divergence():
     """mu = 1e4 at the tip: flutter from 20.113 to 20.27 (Omega^2 = 0.248 +- 0.404i at
     20.15), then divergence; relative thresholds once lost the slow pair."""
     column = Column(masses=(PointMass(1.0, 1e4),))
-    windows = [stability_windows(build_model(column, 40, modes), 150.0).windows
-               for modes in (16, None)]
+    windows = [
+        stability_windows(build_model(column, 40, modes), 150.0).windows for modes in (16, None)
+    ]
     for found in windows:
         assert [w.state for w in found[:3]] == [State.STABLE, State.FLUTTER, State.DIVERGENCE]
     assert windows[0][1].start == pytest.approx(windows[1][1].start, rel=1e-3)
@@ -109,18 +117,24 @@ def test_trusted_model_is_the_reduced_one_asked_for_inside_its_range():
 
 
 def _log(low: float, high: float) -> st.SearchStrategy[float]:
-    return st.floats(math.log10(low), math.log10(high)).map(lambda e: 10.0 ** e)
+    return st.floats(math.log10(low), math.log10(high)).map(lambda e: 10.0**e)
 
 
 def _columns(mass_high: float, rotary_high: float) -> st.SearchStrategy[Column]:
     position = st.floats(0.05, 1.0)
-    mass = st.builds(PointMass, position, _log(1e-2, mass_high),
-                     st.one_of(st.just(0.0), _log(1e-4, rotary_high)))
-    support = st.builds(Support, position,
-                        st.one_of(st.just(math.inf), _log(1e-1, 1e9)))
-    return st.builds(Column, kappa=st.one_of(st.just(0.0), _log(1e-1, 1e5)),
-                     masses=st.lists(mass, min_size=1, max_size=2).map(tuple),
-                     supports=st.lists(support, max_size=2).map(tuple))
+    mass = st.builds(
+        PointMass,
+        position,
+        _log(1e-2, mass_high),
+        st.one_of(st.just(0.0), _log(1e-4, rotary_high)),
+    )
+    support = st.builds(Support, position, st.one_of(st.just(math.inf), _log(1e-1, 1e9)))
+    return st.builds(
+        Column,
+        kappa=st.one_of(st.just(0.0), _log(1e-1, 1e5)),
+        masses=st.lists(mass, min_size=1, max_size=2).map(tuple),
+        supports=st.lists(support, max_size=2).map(tuple),
+    )
 
 
 def _check_against_exact(column: Column) -> None:
@@ -141,18 +155,25 @@ def _check_against_exact(column: Column) -> None:
     assert result.critical_load == pytest.approx(exact, rel=1e-3), (model.kind, column)
 
 
-@settings(max_examples=60, deadline=None, derandomize=True,
-          suppress_health_check=[HealthCheck.too_slow])
+@settings(
+    max_examples=60, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
+)
 @given(_columns(TRUSTED_MASS_RATIO, TRUSTED_ROTARY_RATIO))
 def test_reduced_model_inside_its_range_is_within_a_tenth_of_a_percent(column):
     assert trusted_model(column).kind == 'reduced'
     _check_against_exact(column)
 
 
-@settings(max_examples=30, deadline=None, derandomize=True,
-          suppress_health_check=[HealthCheck.too_slow])
-@given(_columns(1e6, 1e4).filter(lambda c: any(
-    m.ratio > TRUSTED_MASS_RATIO or m.rotary > TRUSTED_ROTARY_RATIO for m in c.masses)))
+@settings(
+    max_examples=30, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
+)
+@given(
+    _columns(1e6, 1e4).filter(
+        lambda c: any(
+            m.ratio > TRUSTED_MASS_RATIO or m.rotary > TRUSTED_ROTARY_RATIO for m in c.masses
+        )
+    )
+)
 def test_beyond_the_range_the_full_model_answers_within_a_tenth_of_a_percent(column):
     assert trusted_model(column).kind == 'full'
     _check_against_exact(column)
@@ -160,13 +181,23 @@ def test_beyond_the_range_the_full_model_answers_within_a_tenth_of_a_percent(col
 
 def _damped(columns: st.SearchStrategy[Column]) -> st.SearchStrategy[Column]:
     """The same columns with internal damping up to 1e-2 and external damping up to 2."""
-    return st.builds(lambda c, gamma, c_ext: Column(
-        kappa=c.kappa, internal_damping=gamma, external_damping=c_ext, masses=c.masses,
-        supports=c.supports), columns, _log(1e-4, 1e-2), st.one_of(st.just(0.0), _log(1e-2, 2.0)))
+    return st.builds(
+        lambda c, gamma, c_ext: Column(
+            kappa=c.kappa,
+            internal_damping=gamma,
+            external_damping=c_ext,
+            masses=c.masses,
+            supports=c.supports,
+        ),
+        columns,
+        _log(1e-4, 1e-2),
+        st.one_of(st.just(0.0), _log(1e-2, 2.0)),
+    )
 
 
-@settings(max_examples=40, deadline=None, derandomize=True,
-          suppress_health_check=[HealthCheck.too_slow])
+@settings(
+    max_examples=40, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
+)
 @given(_damped(_columns(TRUSTED_MASS_RATIO, TRUSTED_ROTARY_RATIO)))
 def test_damped_answer_inside_the_range_is_within_a_tenth_of_a_percent(column):
     """Damped, the reduced model's first critical load converges more slowly with the modes
@@ -180,7 +211,10 @@ def test_damped_answer_inside_the_range_is_within_a_tenth_of_a_percent(column):
         return
     assert result.mode is reference.mode, column
     assert result.critical_load == pytest.approx(reference.critical_load, rel=1e-3), (
-        model.kind, model.modes, column)
+        model.kind,
+        model.modes,
+        column,
+    )
     if result.mode is State.FLUTTER:
         try:
             exact, _ = ec.axis_crossing(column, result.critical_load, result.frequency)
@@ -194,8 +228,11 @@ def test_a_damped_reduced_answer_that_moves_with_more_modes_gives_way_to_the_ful
     boundary low, by different amounts; the check sees them disagree and the full model
     answers, saying why; inline (``full=False``) the disagreement is raised for the caller
     to move the work."""
-    column = Column(kappa=19492.6, internal_damping=0.00945,
-                    masses=(PointMass(0.9812, 0.0593), PointMass(0.0654, 0.0203)))
+    column = Column(
+        kappa=19492.6,
+        internal_damping=0.00945,
+        masses=(PointMass(0.9812, 0.0593), PointMass(0.0654, 0.0203)),
+    )
     model, result = first_instability(column)
     assert model.kind == 'full' and 'moved 0.12 % from 16 to 24 modes' in model.note
     full = critical_load(build_model(column, 80, None), 150.0)
@@ -211,8 +248,9 @@ def test_a_damped_reduced_answer_that_moves_with_more_modes_gives_way_to_the_ful
 def test_a_reduced_model_holding_every_mode_of_its_basis_answers_damped_without_a_check():
     """Eight elements and 16 modes: no richer reduced model exists, and the answer is the
     reduced one (not the full model for want of a check)."""
-    model, result = first_instability(Column(internal_damping=0.01),
-                                      ModelSettings(elements=8, modes=16))
+    model, result = first_instability(
+        Column(internal_damping=0.01), ModelSettings(elements=8, modes=16)
+    )
     assert (model.kind, model.modes) == ('reduced', 16)
     assert result.critical_load == pytest.approx(10.97, rel=1e-2)
 
@@ -221,8 +259,9 @@ def test_a_damped_answer_stable_up_to_p_max_is_checked_at_p_max():
     """16 modes put this column's damped flutter boundary above 36.16, 24 modes and the full
     model below it: with p_max = 36.16 the 16-mode answer 'stable up to p_max' is refused by
     the richer model at p_max, and the full model answers with the instability."""
-    column = Column(internal_damping=0.01, masses=(PointMass(0.625, 1.0),),
-                    supports=(Support(0.75, 1000.0),))
+    column = Column(
+        internal_damping=0.01, masses=(PointMass(0.625, 1.0),), supports=(Support(0.75, 1000.0),)
+    )
     settings = ModelSettings(p_max=36.16)
     assert critical_load(build_model(column), 36.16).critical_load is None
     model, result = first_instability(column, settings)

@@ -13,7 +13,8 @@ import math
 import os
 import sys
 
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 import numpy as np
 import pytest
 from scipy.integrate import quad
@@ -33,17 +34,21 @@ def _random_column(rng: np.random.Generator, damped: bool = False) -> Column:
 
 
 # A heavy mass near a supported tip: flutter 25.650-26.328, stable, divergence from 26.435.
-FLUTTER_BEFORE_DIVERGENCE = Column(kappa=54.82983872770869,
-                                   masses=(PointMass(0.9716251626480112, 50.0),),
-                                   supports=(Support(1.0, 242.44226003397642),))
+FLUTTER_BEFORE_DIVERGENCE = Column(
+    kappa=54.82983872770869,
+    masses=(PointMass(0.9716251626480112, 50.0),),
+    supports=(Support(1.0, 242.44226003397642),),
+)
 
 
 def _payload_column(rng: np.random.Generator) -> Column:
     """A payload with the support under it, as the monitor's default vehicle has."""
     xi = float(rng.uniform(0.05, 1.0))
-    return Column(kappa=float(rng.uniform(0.0, 10.0)),
-                  masses=(PointMass(xi, float(rng.uniform(0.0, 2.0))),),
-                  supports=(Support(xi, float(rng.uniform(0.0, 100.0))),))
+    return Column(
+        kappa=float(rng.uniform(0.0, 10.0)),
+        masses=(PointMass(xi, float(rng.uniform(0.0, 2.0))),),
+        supports=(Support(xi, float(rng.uniform(0.0, 100.0))),),
+    )
 
 
 @pytest.mark.parametrize('seed', range(6))
@@ -109,24 +114,34 @@ def test_heavy_mass_beside_a_supported_tip_reduces_like_the_full_model():
 def test_sequential_scan_hands_a_window_inside_one_step_to_the_general_search():
     """Two close rigid supports: flutter 88.74-89.52 and a stable window to 89.87. With a
     coarse step the samples show a dip; the scan must not answer from them."""
-    column = Column(kappa=71.768, masses=(PointMass(0.27775, 1.27053),
-                                          PointMass(0.94362, 1.4787)),
-                    supports=(Support(0.50856), Support(0.50028)))
+    column = Column(
+        kappa=71.768,
+        masses=(PointMass(0.27775, 1.27053), PointMass(0.94362, 1.4787)),
+        supports=(Support(0.50856), Support(0.50028)),
+    )
     model = build_model(column)
     assert critical_load(model, step=8.0).critical_load == pytest.approx(88.74, abs=0.02)
 
 
-@pytest.mark.parametrize('loads', [[(0.37, False)], [(1.0, False)], [(0.02, False)],
-                                   [(0.4, False), (0.4, True)],
-                                   [(0.2, False), (0.7, False), (0.7, True)]])
+@pytest.mark.parametrize(
+    'loads',
+    [
+        [(0.37, False)],
+        [(1.0, False)],
+        [(0.02, False)],
+        [(0.4, False), (0.4, True)],
+        [(0.2, False), (0.7, False), (0.7, True)],
+    ],
+)
 def test_static_shape_integrals_are_exact(loads):
     mass, geometric = model_module._static_products(loads)
     breaks = sorted({xi for xi, _ in loads})
     for k, a in enumerate(loads):
         for j, b in enumerate(loads):
+
             def product(x, index):
-                return (model_module._static(x, *a)[index]
-                        * model_module._static(x, *b)[index])
+                return model_module._static(x, *a)[index] * model_module._static(x, *b)[index]
+
             expected_m = quad(product, 0.0, 1.0, args=(0,), points=breaks)[0]
             expected_g = quad(product, 0.0, 1.0, args=(1,), points=breaks)[0]
             assert mass[k][j] == pytest.approx(expected_m, rel=1e-10)
@@ -140,8 +155,8 @@ def test_static_shapes_are_the_cantilever_deflections():
     for moment in (False, True):
         points = (xi - 2 * h, xi - h, xi, xi + h, xi + 2 * h)
         w = [model_module._static(x, xi, moment)[0] for x in points]
-        curvature_left = (w[0] - 2 * w[1] + w[2]) / h ** 2
-        curvature_right = (w[2] - 2 * w[3] + w[4]) / h ** 2
+        curvature_left = (w[0] - 2 * w[1] + w[2]) / h**2
+        curvature_right = (w[2] - 2 * w[3] + w[4]) / h**2
         if moment:
             # The bending moment jumps by the applied unit moment.
             assert curvature_left - curvature_right == pytest.approx(1.0, rel=1e-3)
@@ -176,17 +191,17 @@ def test_attachments_almost_on_top_of_each_other_move_the_load_smoothly(stiffnes
     import exact_column
 
     def loads(gap: float) -> tuple[float, float]:
-        column = Column(masses=(PointMass(0.5, 0.5),), supports=(Support(0.5 + gap,
-                                                                         stiffness),))
+        column = Column(masses=(PointMass(0.5, 0.5),), supports=(Support(0.5 + gap, stiffness),))
         result = critical_load(build_model(column, 40, 16))
         p = result.critical_load
         if result.mode is State.DIVERGENCE:
             exact = exact_column.divergence_load(column, p - 0.05, p + 0.05)
         else:
-            exact = exact_column.flutter_onset(column, p - 0.05, p + 0.05,
-                                               0.9 * result.frequency,
-                                               1.1 * result.frequency)[0]
+            exact = exact_column.flutter_onset(
+                column, p - 0.05, p + 0.05, 0.9 * result.frequency, 1.1 * result.frequency
+            )[0]
         return p, exact
+
     reduced_0, exact_0 = loads(0.0)
     for gap in (1e-12, 1e-9, 1e-6, 1e-5, 1e-4, 1e-3):
         reduced, exact = loads(gap)
@@ -199,41 +214,90 @@ def test_attachments_almost_on_top_of_each_other_move_the_load_smoothly(stiffnes
 HIDDEN_WINDOWS = [
     # A flutter window 21.70-23.52 inside one step of the first-instability grid, seen by
     # the dip test only across two chunks of the general search.
-    (Column(kappa=8.85387105918915, masses=(PointMass(0.9742529928161265, 0.602455106305479),),
-            supports=(Support(0.9742529928161265, 58.28338577726924),)), 150.0,
-     [21.696, 23.518, 27.648]),
+    (
+        Column(
+            kappa=8.85387105918915,
+            masses=(PointMass(0.9742529928161265, 0.602455106305479),),
+            supports=(Support(0.9742529928161265, 58.28338577726924),),
+        ),
+        150.0,
+        [21.696, 23.518, 27.648],
+    ),
     # Pair (2, 3) merges at 25.35 and splits at 27.17 before pair (1, 2) merges at 27.42:
     # one sign change at the ends of the step, the other window foreseen only.
-    (Column(masses=(PointMass(0.23233494816176803, 0.832693317456727, 0.03814068478656544),),
-            supports=(Support(0.7724005183707806, 360.48353338269993),)), 150.0,
-     [25.347, 27.168, 27.425]),
+    (
+        Column(
+            masses=(PointMass(0.23233494816176803, 0.832693317456727, 0.03814068478656544),),
+            supports=(Support(0.7724005183707806, 360.48353338269993),),
+        ),
+        150.0,
+        [25.347, 27.168, 27.425],
+    ),
     # Damped: stable again for 0.2 at 77.35.
-    (Column(internal_damping=0.018353159083654483, external_damping=1.9273942353113336,
+    (
+        Column(
+            internal_damping=0.018353159083654483,
+            external_damping=1.9273942353113336,
             masses=(PointMass(0.20165367145657506, 0.7591636318116524),),
-            supports=(Support(0.8425055065939604, 98.90261805207885),
-                      Support(0.19244353477836915))), 150.0, [33.884, 77.351, 77.556]),
+            supports=(
+                Support(0.8425055065939604, 98.90261805207885),
+                Support(0.19244353477836915),
+            ),
+        ),
+        150.0,
+        [33.884, 77.351, 77.556],
+    ),
     # Damped: a divergence window of 0.35 at 98.85 inside a flutter stretch.
-    (Column(internal_damping=0.0006680257801517708, external_damping=1.4571368636004793,
+    (
+        Column(
+            internal_damping=0.0006680257801517708,
+            external_damping=1.4571368636004793,
             masses=(PointMass(0.5404244726880499, 0.6923532787409252, 0.04886848476107292),),
-            supports=(Support(0.4753909586948491),)), 150.0, [89.343, 92.754, 98.85, 99.196]),
+            supports=(Support(0.4753909586948491),),
+        ),
+        150.0,
+        [89.343, 92.754, 98.85, 99.196],
+    ),
     # Damped: an unstable pair meets on the real axis and splits (flutter turning into
     # divergence) with no growth rate crossing zero, for 1.4, 0.6 and 0.8 in p.
-    (Column(internal_damping=0.004663367592597651, external_damping=1.720922278125394,
+    (
+        Column(
+            internal_damping=0.004663367592597651,
+            external_damping=1.720922278125394,
             masses=(PointMass(0.934092060549325, 1.858302850061049, 0.016134562954650062),),
-            supports=(Support(0.5283327198788308, 222.63595635029446),
-                      Support(0.6835983738190611, 118.52182947732585))), 150.0,
-     [35.137, 82.232, 83.643, 104.15, 126.848]),
-    (Column(kappa=94.96930822482997, internal_damping=0.005732401731408754,
+            supports=(
+                Support(0.5283327198788308, 222.63595635029446),
+                Support(0.6835983738190611, 118.52182947732585),
+            ),
+        ),
+        150.0,
+        [35.137, 82.232, 83.643, 104.15, 126.848],
+    ),
+    (
+        Column(
+            kappa=94.96930822482997,
+            internal_damping=0.005732401731408754,
             external_damping=0.20372584359648727,
-            masses=(PointMass(0.6929097695562495, 0.6197243005666444),
-                    PointMass(0.7976194780108817, 0.9692057287813347, 0.032915702314311866)),
-            supports=(Support(0.5905672841319113, 325.4108161863294),)), 150.0,
-     [29.765, 136.86, 137.458]),
-    (Column(kappa=26.62372266129436, internal_damping=0.014966631257958385,
+            masses=(
+                PointMass(0.6929097695562495, 0.6197243005666444),
+                PointMass(0.7976194780108817, 0.9692057287813347, 0.032915702314311866),
+            ),
+            supports=(Support(0.5905672841319113, 325.4108161863294),),
+        ),
+        150.0,
+        [29.765, 136.86, 137.458],
+    ),
+    (
+        Column(
+            kappa=26.62372266129436,
+            internal_damping=0.014966631257958385,
             external_damping=1.793173461518359,
             masses=(PointMass(0.732778281203773, 1.552947048130493, 0.04128833908510663),),
-            supports=(Support(0.3833181389297275), Support(0.762310708254558, 77.14444319238119))),
-     150.0, [28.273, 120.181, 120.958]),
+            supports=(Support(0.3833181389297275), Support(0.762310708254558, 77.14444319238119)),
+        ),
+        150.0,
+        [28.273, 120.181, 120.958],
+    ),
 ]
 
 
@@ -241,7 +305,7 @@ HIDDEN_WINDOWS = [
 def test_windows_hidden_between_coarse_samples_are_found(column, p_max, edges):
     model = build_model(column)
     result = stability_windows(model, p_max)
-    assert [w.start for w in result.windows[1:len(edges) + 1]] == pytest.approx(edges, abs=2e-3)
+    assert [w.start for w in result.windows[1 : len(edges) + 1]] == pytest.approx(edges, abs=2e-3)
     # An independent look: the state in the middle of each window, from the spectrum.
     for window in result.windows:
         middle = 0.5 * (window.start + window.end)
@@ -260,20 +324,28 @@ def test_two_rigid_supports_close_together_react_with_a_couple(gap):
     exact transfer-matrix solution (its own determinant degenerates below 1e-6, where the
     load has reached its limit)."""
     import exact_column
+
     column = Column(supports=(Support(0.5), Support(0.5 + gap)))
     result = critical_load(build_model(column, 40, 16))
     reference = Column(supports=(Support(0.5), Support(0.5 + max(gap, 1e-6))))
-    exact = exact_column.flutter_onset(reference, result.critical_load - 0.05,
-                                       result.critical_load + 0.05, 0.9 * result.frequency,
-                                       1.1 * result.frequency)[0]
+    exact = exact_column.flutter_onset(
+        reference,
+        result.critical_load - 0.05,
+        result.critical_load + 0.05,
+        0.9 * result.frequency,
+        1.1 * result.frequency,
+    )[0]
     assert result.mode is State.FLUTTER
     assert result.critical_load == pytest.approx(exact, rel=2e-4)
     assert result.critical_load < 80.5
 
 
-@pytest.mark.parametrize('column', [c for c, _, _ in HIDDEN_WINDOWS] + [
-    FLUTTER_BEFORE_DIVERGENCE] + [random_column(np.random.default_rng(400 + k), damped=k >= 5)
-                                  for k in range(8)])
+@pytest.mark.parametrize(
+    'column',
+    [c for c, _, _ in HIDDEN_WINDOWS]
+    + [FLUTTER_BEFORE_DIVERGENCE]
+    + [random_column(np.random.default_rng(400 + k), damped=k >= 5) for k in range(8)],
+)
 def test_search_decisions_do_not_flip_when_the_model_changes_in_its_last_digits(column):
     """Another BLAS kernel rounds the same model differently. The search must not hinge on
     that: with the load matrix perturbed by 1e-13 relative, the windows and the first
@@ -282,14 +354,15 @@ def test_search_decisions_do_not_flip_when_the_model_changes_in_its_last_digits(
     windows, first = stability_windows(model), critical_load(model)
     rng = np.random.default_rng(9)
     for _ in range(2):
-        noisy = dataclasses.replace(model, load=model.load * (
-            1.0 + 1e-13 * rng.standard_normal(model.load.shape)))
+        noisy = dataclasses.replace(
+            model, load=model.load * (1.0 + 1e-13 * rng.standard_normal(model.load.shape))
+        )
         again = stability_windows(noisy)
         assert [w.state for w in again.windows] == [w.state for w in windows.windows]
         assert [w.start for w in again.windows] == pytest.approx(
-            [w.start for w in windows.windows], rel=1e-5)
-        assert critical_load(noisy).critical_load == pytest.approx(first.critical_load,
-                                                                   rel=1e-5)
+            [w.start for w in windows.windows], rel=1e-5
+        )
+        assert critical_load(noisy).critical_load == pytest.approx(first.critical_load, rel=1e-5)
 
 
 def test_refined_windows_fall_back_to_the_full_search_when_the_windows_differ():
@@ -301,7 +374,8 @@ def test_refined_windows_fall_back_to_the_full_search_when_the_windows_differ():
     own = stability_windows(tip)
     assert [w.state for w in refined.windows] == [w.state for w in own.windows]
     assert [w.start for w in refined.windows] == pytest.approx(
-        [w.start for w in own.windows], rel=1e-6)
+        [w.start for w in own.windows], rel=1e-6
+    )
 
 
 def _spectrum_row(seed: int, pairs: int, width: float, scale: float) -> np.ndarray:
@@ -322,8 +396,12 @@ def _spectrum_row(seed: int, pairs: int, width: float, scale: float) -> np.ndarr
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.integers(0, 2**32 - 1), st.integers(0, 3), st.sampled_from([0.0, 0.5, 1.0, 3.0, 1e3]),
-       st.sampled_from([1e-3, 1.0, 1e3, 1e6]))
+@given(
+    st.integers(0, 2**32 - 1),
+    st.integers(0, 3),
+    st.sampled_from([0.0, 0.5, 1.0, 3.0, 1e3]),
+    st.sampled_from([1e-3, 1.0, 1e3, 1e6]),
+)
 def test_one_row_state_is_the_stacked_rule(seed, pairs, width, scale):
     """The scan's state of one row (with its shortcuts on the largest imaginary part) is the
     rule the whole-array search applies, near the pair bound and the divergence bound too."""
@@ -377,8 +455,9 @@ def test_real_singular_loads_of_a_spectrum_below_the_smallest_normal_number():
     np.testing.assert_array_equal(kept, [1e308])
 
 
-def _matrix_with_spectrum(rng: np.random.Generator, mu: np.ndarray, skew: float,
-                          jordan: float) -> np.ndarray:
+def _matrix_with_spectrum(
+    rng: np.random.Generator, mu: np.ndarray, skew: float, jordan: float
+) -> np.ndarray:
     """A real matrix with eigenvalues ``mu`` (closed under conjugation, pairs side by side),
     ``jordan`` on the superdiagonal of its first four (zero: a nilpotent block), and
     eigenvectors whose condition grows with ``skew``."""
@@ -391,7 +470,7 @@ def _matrix_with_spectrum(rng: np.random.Generator, mu: np.ndarray, skew: float,
             k += 1
             continue
         a, b = mu[k].real, mu[k].imag
-        block[k:k + 2, k:k + 2] = [[a, b], [-b, a]]
+        block[k : k + 2, k : k + 2] = [[a, b], [-b, a]]
         k += 2
     block[:4, :4] += jordan * np.diag(np.ones(3), 1)
     basis = np.eye(n) + skew * np.triu(rng.standard_normal((n, n)), 1)
@@ -399,10 +478,16 @@ def _matrix_with_spectrum(rng: np.random.Generator, mu: np.ndarray, skew: float,
 
 
 @settings(max_examples=200, deadline=None)
-@given(st.integers(0, 2**32 - 1), st.integers(0, 4), st.sampled_from([0.0, 0.3, 3.0, 30.0]),
-       st.sampled_from([1e-200, 1e-6, 1.0, 1e6, 1e200]), st.booleans())
+@given(
+    st.integers(0, 2**32 - 1),
+    st.integers(0, 4),
+    st.sampled_from([0.0, 0.3, 3.0, 30.0]),
+    st.sampled_from([1e-200, 1e-6, 1.0, 1e6, 1e200]),
+    st.booleans(),
+)
 def test_singular_floor_lies_below_every_singular_load_of_its_pencil(
-        seed, pairs, skew, scale, nilpotent):
+    seed, pairs, skew, scale, nilpotent
+):
     """1 / |mu| >= the floor for every eigenvalue mu, however far from normal the pencil
     (and nearly nilpotent, with a Jordan block), whatever its scale."""
     rng = np.random.default_rng(seed)
@@ -446,7 +531,7 @@ def test_singular_floor_of_columns_lies_below_their_singular_loads(seed):
     tight = []
     for k in range(30):
         column = _payload_column(rng) if k % 2 else _random_column(rng, damped=k % 3 == 0)
-        for modes in ((16, None) if k % 5 == 0 else (16,)):
+        for modes in (16, None) if k % 5 == 0 else (16,):
             model = build_model(column, 40, modes)
             pencil = model.singular_pencil()
             radius = float(np.abs(np.linalg.eigvals(pencil)).max())
@@ -490,11 +575,11 @@ def test_scan_stops_short_of_a_floor_that_touches_the_singular_load(monkeypatch)
     exact loads and their sample 30 (1 - eps), as the exact loads alone would."""
     eps = 0.25 * stability.DEFAULT_TOLERANCE
     stiffness = np.array([5.0, 1.0, 1.2128])
-    pencil = np.array([[1.0 / 30.0, 0.0, 0.0], [0.0, 0.0, 1.0 / 300.0],
-                       [0.0, -1.0 / 300.0, 0.0]])
+    pencil = np.array([[1.0 / 30.0, 0.0, 0.0], [0.0, 0.0, 1.0 / 300.0], [0.0, -1.0 / 300.0, 0.0]])
     load = np.sqrt(stiffness)[:, None] * pencil * np.sqrt(stiffness)
-    model = model_module.StructuralModel(np.diag(stiffness), load, np.zeros((3, 3)), Column(),
-                                         40, 3)
+    model = model_module.StructuralModel(
+        np.diag(stiffness), load, np.zeros((3, 3)), Column(), 40, 3
+    )
     singular = model.divergence_loads()[0]
     floor = model_module.singular_floor(model.singular_pencil())
     assert singular == pytest.approx(30.0, rel=1e-14)
@@ -515,14 +600,23 @@ def test_divergence_window_between_two_stable_samples_below_a_later_flutter(monk
     pencil's floor (17.7) lies below it, so the scan takes the exact singular loads."""
     pair = 78.125 - 1e-3
     model = model_module.StructuralModel(
-        np.diag([100.0, 200.0]), np.array([[10.0, pair / 10.0], [-10.0, -5.0]]),
-        np.zeros((2, 2)), Column(), 40, 2)
+        np.diag([100.0, 200.0]),
+        np.array([[10.0, pair / 10.0], [-10.0, -5.0]]),
+        np.zeros((2, 2)),
+        Column(),
+        40,
+        2,
+    )
     loads = model.divergence_loads()
     assert loads == pytest.approx([26.5086, 26.8266], abs=1e-4)
     assert model_module.singular_floor(model.singular_pencil()) < loads[0]
     windows = stability_windows(model)
-    assert [w.state for w in windows.windows] == [State.STABLE, State.DIVERGENCE,
-                                                  State.STABLE, State.FLUTTER]
+    assert [w.state for w in windows.windows] == [
+        State.STABLE,
+        State.DIVERGENCE,
+        State.STABLE,
+        State.FLUTTER,
+    ]
     result = critical_load(model)
     assert result.mode is State.DIVERGENCE
     assert result.critical_load == pytest.approx(loads[0], rel=1e-9)
@@ -556,10 +650,15 @@ def test_locator_keeps_to_a_bracket_narrower_than_its_tolerance():
     kept a quarter tolerance inside it would land outside, on a load sampled already, and
     divide zero by zero)."""
     import warnings
-    column = Column(kappa=6.599744150528453,
-                    masses=(PointMass(0.7508950742098658, 1.3831141026393077),
-                            PointMass(0.5346650469537065, 1.3787196070505137)),
-                    supports=(Support(0.9764136083952661),))
+
+    column = Column(
+        kappa=6.599744150528453,
+        masses=(
+            PointMass(0.7508950742098658, 1.3831141026393077),
+            PointMass(0.5346650469537065, 1.3787196070505137),
+        ),
+        supports=(Support(0.9764136083952661),),
+    )
     model = build_model(column, 40, None)
     singular = model.divergence_loads()[0]
     with warnings.catch_warnings():

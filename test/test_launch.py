@@ -22,15 +22,16 @@ import yaml
 
 # launch_ros imports launch; importing launch alone would find this checkout's launch/ folder.
 pytest.importorskip(
-    'launch_ros', reason='launch_ros comes with a ROS 2 installation and is not on PyPI')
+    'launch_ros', reason='launch_ros comes with a ROS 2 installation and is not on PyPI'
+)
 
-from launch import LaunchContext, LaunchDescription  # noqa: E402 - only where launch exists
 from launch.actions import DeclareLaunchArgument  # noqa: E402
-from launch.launch_description_sources import (  # noqa: E402
-    get_launch_description_from_python_launch_file)
+from launch.launch_description_sources import get_launch_description_from_python_launch_file  # noqa: E402
 from launch.substitutions import LocalSubstitution  # noqa: E402
 from launch.utilities import perform_substitutions  # noqa: E402
 from launch_ros.actions import Node  # noqa: E402
+
+from launch import LaunchContext, LaunchDescription  # noqa: E402 - only where launch exists
 
 ROOT = Path(__file__).resolve().parent.parent
 LAUNCH_FILE = ROOT / 'launch' / 'monitor.launch.py'
@@ -59,7 +60,8 @@ def prefix(tmp_path, monkeypatch):
     (root / 'share' / 'ament_index' / 'resource_index' / 'packages' / PACKAGE).touch()
     (root / 'share' / PACKAGE / 'config').mkdir(parents=True)
     (root / 'share' / PACKAGE / 'config' / 'monitor.yaml').write_text(
-        (ROOT / 'config' / 'monitor.yaml').read_text())
+        (ROOT / 'config' / 'monitor.yaml').read_text()
+    )
     (root / 'lib' / PACKAGE).mkdir(parents=True)
     executable = root / 'lib' / PACKAGE / 'monitor'
     executable.write_text(f'#!/bin/sh\nexec "{sys.executable}" -m beck_monitor.node "$@"\n')
@@ -73,8 +75,11 @@ def _description() -> LaunchDescription:
 
 
 def _arguments(description: LaunchDescription) -> dict[str, DeclareLaunchArgument]:
-    return {action.name: action for action in description.entities
-            if isinstance(action, DeclareLaunchArgument)}
+    return {
+        action.name: action
+        for action in description.entities
+        if isinstance(action, DeclareLaunchArgument)
+    }
 
 
 def _resolve(arguments: dict[str, str]) -> tuple[Node, LaunchContext, list[str]]:
@@ -119,7 +124,8 @@ def test_launch_file_runs_the_installed_monitor_executable(prefix):
 def test_launch_file_defaults_to_the_installed_params_file_info_log_and_root_namespace(prefix):
     node, _, command = _resolve({})
     assert _option(command, '--params-file') == [
-        str(prefix / 'share' / PACKAGE / 'config' / 'monitor.yaml')]
+        str(prefix / 'share' / PACKAGE / 'config' / 'monitor.yaml')
+    ]
     assert _option(command, '--log-level') == ['info']
     # The root namespace: the node is /beck_monitor, its topics /thrust, /stability_margin, ...
     assert node.expanded_node_namespace == '/'
@@ -145,7 +151,8 @@ def test_launch_file_refuses_an_unknown_log_level(prefix):
 
 
 def test_launch_file_starts_the_monitor_in_the_namespace_with_the_params_file_and_log_level(
-        prefix, tmp_path):
+    prefix, tmp_path
+):
     from diagnostic_msgs.msg import DiagnosticArray
     import rclpy
     from rclpy.context import Context
@@ -158,8 +165,11 @@ def test_launch_file_starts_the_monitor_in_the_namespace_with_the_params_file_an
     document['/**']['ros__parameters']['monitor']['diagnostics_period'] = 0.2
     params_file = tmp_path / 'vehicle.yaml'
     params_file.write_text(yaml.safe_dump(document))
-    env = {**os.environ, 'PYTHONUNBUFFERED': '1',
-           'PYTHONPATH': os.pathsep.join([str(ROOT), os.environ.get('PYTHONPATH', '')])}
+    env = {
+        **os.environ,
+        'PYTHONUNBUFFERED': '1',
+        'PYTHONPATH': os.pathsep.join([str(ROOT), os.environ.get('PYTHONPATH', '')]),
+    }
     log_path = tmp_path / 'launch.log'
     statuses = []
     context = Context()
@@ -168,13 +178,26 @@ def test_launch_file_starts_the_monitor_in_the_namespace_with_the_params_file_an
     probe = rclpy.create_node('launch_probe', context=context)
     executor.add_node(probe)
     probe.create_subscription(
-        DiagnosticArray, '/diagnostics',
-        lambda msg: statuses.extend(s for s in msg.status if s.hardware_id == f'hull-{tag}'), 10)
+        DiagnosticArray,
+        '/diagnostics',
+        lambda msg: statuses.extend(s for s in msg.status if s.hardware_id == f'hull-{tag}'),
+        10,
+    )
     with open(log_path, 'w') as log:
         process = subprocess.Popen(
-            [sys.executable, '-c', LAUNCHER, str(LAUNCH_FILE), f'namespace:={namespace}',
-             f'params_file:={params_file}', 'log_level:=warn'],
-            env=env, stdout=log, stderr=subprocess.STDOUT)
+            [
+                sys.executable,
+                '-c',
+                LAUNCHER,
+                str(LAUNCH_FILE),
+                f'namespace:={namespace}',
+                f'params_file:={params_file}',
+                'log_level:=warn',
+            ],
+            env=env,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+        )
     try:
         deadline = time.monotonic() + READY_TIMEOUT
         while not statuses and time.monotonic() < deadline and process.poll() is None:

@@ -18,8 +18,17 @@ import pytest
 
 from beck_monitor import diagnostics, params
 from beck_monitor.assessment import assess, Assessment, first_instability
-from beck_monitor.monitor import (DEFERRED, Escalation, Failure, Job, Level, MonitorCore,
-                                  SEARCH_CAP, ThrustLoss, UNKNOWN)
+from beck_monitor.monitor import (
+    DEFERRED,
+    Escalation,
+    Failure,
+    Job,
+    Level,
+    MonitorCore,
+    SEARCH_CAP,
+    ThrustLoss,
+    UNKNOWN,
+)
 from beck_monitor.quantities import significant
 from beck_monitor.robust import physical_ranges_from, vehicle_worst_case, VehicleWorstCase
 from beck_monitor.stability import State
@@ -35,8 +44,9 @@ def values(**overrides: Any) -> dict[str, Any]:
 
 def engine(overrides: dict[str, Any] | None = None, windows: bool = True) -> Assessment:
     checked = params.validate(overrides or {})
-    return assess(params.vehicle_from(checked), params.model_settings_from(checked),
-                  windows=windows)
+    return assess(
+        params.vehicle_from(checked), params.model_settings_from(checked), windows=windows
+    )
 
 
 def settle(core: MonitorCore, now: float, deferred: bool = True) -> None:
@@ -113,6 +123,7 @@ def _fresh(fraction: float, deferred: bool = False, overrides: dict | None = Non
         if deferred:
             settle(core, 10.0)
         return core, 0.5
+
     return build
 
 
@@ -123,6 +134,7 @@ def _flutter(deferred: bool):
         if deferred:
             settle(core, 0.0)
         return core, 0.1
+
     return build
 
 
@@ -147,6 +159,7 @@ def _beyond_range(settled: bool):
         if settled:
             settle(core, 0.0)
         return core, 0.1
+
     return build
 
 
@@ -171,6 +184,7 @@ def _rebuild_failure(monkeypatch):
 def _raise(error: Exception):
     def fail(*args: Any, **kwargs: Any) -> Any:
         raise error
+
     return fail
 
 
@@ -178,25 +192,51 @@ def _raise(error: Exception):
 CONTRACT = [
     ('no model', _no_model, UNKNOWN, False, False, Level.ERROR, 'no model'),
     ('rebuild running', _rebuilding, UNKNOWN, False, False, Level.WARN, 'rebuilding'),
-    ('reduced rebuild waiting its turn: the previous model stands in',
-     _reduced_rebuild_waiting, 'stable', True, True, Level.OK, 'stable'),
+    (
+        'reduced rebuild waiting its turn: the previous model stands in',
+        _reduced_rebuild_waiting,
+        'stable',
+        True,
+        True,
+        Level.OK,
+        'stable',
+    ),
     ('no thrust yet', _no_thrust, UNKNOWN, False, True, Level.STALE, 'no thrust'),
     ('stale thrust', _stale, UNKNOWN, False, True, Level.STALE, 'stale'),
     ('stale_timeout 0 never stale', _never_stale, 'stable', True, True, Level.OK, 'stable'),
     ('fresh, stable', _fresh(0.5), 'stable', True, True, Level.OK, 'stable'),
     ('fresh, below warn_margin', _fresh(0.9), 'stable', True, True, Level.WARN, 'low margin'),
     ('tension', _fresh(-0.5), 'stable', True, True, Level.OK, 'stable'),
-    ('flutter, windows pending', _flutter(False), 'flutter', True, True, Level.ERROR,
-     'unstable'),
-    ('flutter, windows complete', _flutter(True), 'flutter', True, True, Level.ERROR,
-     'unstable'),
+    ('flutter, windows pending', _flutter(False), 'flutter', True, True, Level.ERROR, 'unstable'),
+    ('flutter, windows complete', _flutter(True), 'flutter', True, True, Level.ERROR, 'unstable'),
     ('restabilised window', _restabilised, 'stable', True, True, Level.ERROR, 'restabilised'),
-    ('full model past critical, windows pending', _full_model_past_critical, UNKNOWN, True,
-     True, Level.ERROR, 'unstable'),
-    ('beyond the range, extension running', _beyond_range(False), UNKNOWN, True, True,
-     Level.WARN, 'beyond range'),
-    ('beyond the range, extended', _beyond_range(True), 'flutter', True, True, Level.ERROR,
-     'unstable'),
+    (
+        'full model past critical, windows pending',
+        _full_model_past_critical,
+        UNKNOWN,
+        True,
+        True,
+        Level.ERROR,
+        'unstable',
+    ),
+    (
+        'beyond the range, extension running',
+        _beyond_range(False),
+        UNKNOWN,
+        True,
+        True,
+        Level.WARN,
+        'beyond range',
+    ),
+    (
+        'beyond the range, extended',
+        _beyond_range(True),
+        'flutter',
+        True,
+        True,
+        Level.ERROR,
+        'unstable',
+    ),
     ('beyond the cap', _beyond_cap, UNKNOWN, True, True, Level.ERROR, 'beyond cap'),
 ]
 
@@ -213,9 +253,11 @@ def test_output_contract(row):
         assert out.margin == pytest.approx(core.assessment.margin(core.thrust), rel=1e-12)
 
 
-@pytest.mark.parametrize('build, situation', [
-    (_engine_failure, 'engine failure'), (_rebuild_failure, 'no model')],
-    ids=['state at the thrust fails', 'rebuild fails'])
+@pytest.mark.parametrize(
+    'build, situation',
+    [(_engine_failure, 'engine failure'), (_rebuild_failure, 'no model')],
+    ids=['state at the thrust fails', 'rebuild fails'],
+)
 def test_engine_failures_are_errors_with_the_reason(monkeypatch, build, situation):
     core, now = build(monkeypatch)
     out = core.outputs(now)
@@ -295,13 +337,16 @@ def test_a_failed_deferred_job_is_not_retried_for_the_same_configuration():
     assert all(j.kind != 'windows' for j in iter(lambda: core.deferred_job(HOLD, HOLD), None))
 
 
-@pytest.mark.parametrize('sequences, publishers, lost', [
-    ([1, 2, 3, 4], 1, '0'),
-    ([1, 2, 5, 6, 10], 1, '5'),
-    ([7, 8, 1, 2], 1, '0'),  # a restarted publisher starts again at 1
-    ([1, 3, 2, 5], 2, 'unknown'),  # interleaved publishers
-    ([None, None], 1, '0'),  # no sequence numbers from the middleware
-])
+@pytest.mark.parametrize(
+    'sequences, publishers, lost',
+    [
+        ([1, 2, 3, 4], 1, '0'),
+        ([1, 2, 5, 6, 10], 1, '5'),
+        ([7, 8, 1, 2], 1, '0'),  # a restarted publisher starts again at 1
+        ([1, 3, 2, 5], 2, 'unknown'),  # interleaved publishers
+        ([None, None], 1, '0'),  # no sequence numbers from the middleware
+    ],
+)
 def test_thrust_loss_is_counted_from_sequence_gaps(sequences, publishers, lost):
     loss = ThrustLoss()
     loss.set_publishers(publishers)
@@ -310,17 +355,24 @@ def test_thrust_loss_is_counted_from_sequence_gaps(sequences, publishers, lost):
     assert loss.describe().startswith(lost)
 
 
-@pytest.mark.parametrize('before, after, level', [
-    ('stable', 'flutter', Level.ERROR), ('flutter', 'divergence', Level.ERROR),
-    ('flutter', 'stable', Level.OK), ('stable', UNKNOWN, Level.WARN),
-    (UNKNOWN, 'stable', Level.OK),
-])
+@pytest.mark.parametrize(
+    'before, after, level',
+    [
+        ('stable', 'flutter', Level.ERROR),
+        ('flutter', 'divergence', Level.ERROR),
+        ('flutter', 'stable', Level.OK),
+        ('stable', UNKNOWN, Level.WARN),
+        (UNKNOWN, 'stable', Level.OK),
+    ],
+)
 def test_each_state_change_is_logged_once_with_its_level(before, after, level):
     core = started()
     core.published_state = before
     out = replace(core.outputs(0.0), state=after)
-    assert core.state_change(out) == (level, pytest.approx(
-        f'/v1/beck_monitor: stability state {before} -> {after}: {out.message}'))
+    assert core.state_change(out) == (
+        level,
+        pytest.approx(f'/v1/beck_monitor: stability state {before} -> {after}: {out.message}'),
+    )
     assert core.state_change(out) is None
 
 
@@ -330,6 +382,7 @@ def test_the_first_unknown_is_not_a_change():
 
 
 # Parameters ---------------------------------------------------------------------------------
+
 
 def test_two_related_bad_values_are_repaired_one_at_a_time():
     bad = {'payload.position': 9.0, 'support.follows_payload': False, 'support.position': 9.5}
@@ -350,8 +403,9 @@ def test_two_related_bad_values_are_repaired_one_at_a_time():
 def test_a_refusal_while_a_model_runs_says_it_keeps_running():
     core = started()
     refusal = core.check_parameters({'payload.position': 9.0})
-    assert refusal.reason == ('payload.position 9.0 m is off the hull (0 to 6.0 m); the '
-                              'current model keeps running')
+    assert refusal.reason == (
+        'payload.position 9.0 m is off the hull (0 to 6.0 m); the current model keeps running'
+    )
     assert core.check_parameters({'use_sim_time': True}) is None  # not ours
 
 
@@ -376,12 +430,15 @@ def test_a_payload_parameter_changes_only_its_field_of_the_effective_payload():
     assert core.vehicle.payload_rotary_inertia == 2.0
 
 
-@pytest.mark.parametrize('fields, complaint', [
-    ({'mass': 1e308}, 'payload.mass must be <= 1000000000.0 kg'),
-    ({'mass': math.nan}, 'payload.mass must be finite'),
-    ({'position': 6.5}, 'payload position 6.5 m is off the hull'),
-    ({'rotary_inertia': -1.0}, 'payload.rotary_inertia must be >= 0.0'),
-])
+@pytest.mark.parametrize(
+    'fields, complaint',
+    [
+        ({'mass': 1e308}, 'payload.mass must be <= 1000000000.0 kg'),
+        ({'mass': math.nan}, 'payload.mass must be finite'),
+        ({'position': 6.5}, 'payload position 6.5 m is off the hull'),
+        ({'rotary_inertia': -1.0}, 'payload.rotary_inertia must be >= 0.0'),
+    ],
+)
 def test_topic_payloads_obey_the_payload_parameter_ranges(fields, complaint):
     core = started()
     generation = core.generation
@@ -397,11 +454,17 @@ def test_a_hull_too_short_for_the_payload_received_on_a_topic_is_refused_in_word
     assert refusal.reason.startswith('payload position 5.5 m is off the hull (0 to 5.0 m)')
 
 
-@pytest.mark.parametrize('fields, complaint', [
-    # 1e9 kg on a 240 kg hull: a mass ratio the engine is not checked on.
-    ({'mass': 1e9}, 'dimensionless mass ratio = 4.167e+06 (with this payload) is beyond 1e+06'),
-    ({'rotary_inertia': 1e12}, 'dimensionless rotary inertia ratio = 1.157e+08'),
-])
+@pytest.mark.parametrize(
+    'fields, complaint',
+    [
+        # 1e9 kg on a 240 kg hull: a mass ratio the engine is not checked on.
+        (
+            {'mass': 1e9},
+            'dimensionless mass ratio = 4.167e+06 (with this payload) is beyond 1e+06',
+        ),
+        ({'rotary_inertia': 1e12}, 'dimensionless rotary inertia ratio = 1.157e+08'),
+    ],
+)
 def test_a_payload_beyond_the_engines_range_is_rejected_and_the_model_kept(fields, complaint):
     core = started()
     generation, shown = core.generation, core.shown
@@ -417,9 +480,11 @@ def test_parameters_beyond_the_engines_range_are_refused_before_any_search():
     payload rebuild would stall the node): refused, as the tools refuse it."""
     core = started()
     refusal = core.check_parameters({'vehicle.internal_damping_time': 1000.0})
-    assert refusal.reason.startswith('dimensionless internal damping gamma = 4606 (of the '
-                                     'vehicle.*, payload.* and support.* values) is beyond '
-                                     '1000; the current model keeps running')
+    assert refusal.reason.startswith(
+        'dimensionless internal damping gamma = 4606 (of the '
+        'vehicle.*, payload.* and support.* values) is beyond '
+        '1000; the current model keeps running'
+    )
     assert core.check_parameters({'vehicle.internal_damping_time': 0.01}) is None
     # With no model running the value is stored and says why nothing runs.
     idle = MonitorCore({**params.DEFAULTS, 'vehicle.internal_damping_time': 1000.0})
@@ -427,13 +492,20 @@ def test_parameters_beyond_the_engines_range_are_refused_before_any_search():
     assert 'internal damping gamma = 4606' in idle.problem
 
 
-@pytest.mark.parametrize('overrides, complaint', [
-    ({'uncertainty.internal_damping_time_max': 1000.0},
-     'uncertainty.internal_damping_time_max = 1000 s makes the dimensionless internal damping '
-     '4606, beyond 1000'),
-    ({'uncertainty.payload_mass_max': 1e9},
-     'uncertainty.payload_mass_max = 1e+09 kg makes the dimensionless mass ratio 4.167e+06'),
-])
+@pytest.mark.parametrize(
+    'overrides, complaint',
+    [
+        (
+            {'uncertainty.internal_damping_time_max': 1000.0},
+            'uncertainty.internal_damping_time_max = 1000 s makes the dimensionless internal damping '
+            '4606, beyond 1000',
+        ),
+        (
+            {'uncertainty.payload_mass_max': 1e9},
+            'uncertainty.payload_mass_max = 1e+09 kg makes the dimensionless mass ratio 4.167e+06',
+        ),
+    ],
+)
 def test_uncertainty_ranges_beyond_the_engines_range_are_refused(overrides, complaint):
     """The worst case would search columns the engine is not checked on (and, for the
     damping, searches that never settle)."""
@@ -442,8 +514,9 @@ def test_uncertainty_ranges_beyond_the_engines_range_are_refused(overrides, comp
     assert refusal.reason.startswith(complaint)
     assert refusal.reason.endswith('; the current model keeps running')
     # A rigid support has no stiffness to be uncertain about: its range is not checked.
-    assert started({'support.rigid': True, 'uncertainty.support_stiffness_max': 1e15}
-                   ).model_running
+    assert started(
+        {'support.rigid': True, 'uncertainty.support_stiffness_max': 1e15}
+    ).model_running
 
 
 def test_a_repeated_payload_is_no_new_configuration():
@@ -461,6 +534,7 @@ def test_non_finite_thrust_is_rejected_and_the_last_good_one_kept():
 
 
 # Diagnostics ----------------------------------------------------------------------------------
+
 
 def test_diagnostics_carry_the_full_name_and_every_counter():
     core = started()
@@ -485,6 +559,7 @@ def test_diagnostics_without_a_model_say_so_everywhere():
 
 
 # Engine workers --------------------------------------------------------------------------------
+
 
 def _finished(worker_results: list, count: int, timeout: float = 30.0) -> bool:
     deadline = time.monotonic() + timeout
@@ -519,9 +594,14 @@ def test_a_stopped_worker_ends_its_process_in_the_middle_of_a_job(worker):
     worker, results = worker
     core = started({'model.modes': 0, 'model.elements': 100, 'model.p_max': 1000.0})
     job = core.rebuild_job()
-    worker.submit(replace(job, kind='windows', assessment=engine(
-        {'model.modes': 0, 'model.elements': 100}, windows=False),
-        settings=replace(job.settings, p_max=1000.0)))
+    worker.submit(
+        replace(
+            job,
+            kind='windows',
+            assessment=engine({'model.modes': 0, 'model.elements': 100}, windows=False),
+            settings=replace(job.settings, p_max=1000.0),
+        )
+    )
     deadline = time.monotonic() + 30.0
     while worker._process is None and time.monotonic() < deadline:
         time.sleep(0.01)
@@ -536,11 +616,15 @@ def test_a_stopped_worker_ends_its_process_in_the_middle_of_a_job(worker):
 
 # The worst case over the uncertain parameters ----------------------------------------------
 
+
 def worst_of(overrides: dict[str, Any] | None = None) -> VehicleWorstCase:
     """The engine's own worst case for the monitor's parameters with ``overrides``."""
     checked = params.validate(overrides or {})
-    return vehicle_worst_case(params.vehicle_from(checked), physical_ranges_from(checked),
-                              params.model_settings_from(checked))
+    return vehicle_worst_case(
+        params.vehicle_from(checked),
+        physical_ranges_from(checked),
+        params.model_settings_from(checked),
+    )
 
 
 WORST = worst_of()
@@ -548,9 +632,14 @@ WORST_CRITICAL = WORST.critical_thrust_n
 NOTHING_UNCERTAIN = {'uncertainty.internal_damping_time_max': 0.0}
 
 
-def _worst(fraction: float, known: bool = True, overrides: dict | None = None,
-           critical: float = WORST_CRITICAL):
+def _worst(
+    fraction: float,
+    known: bool = True,
+    overrides: dict | None = None,
+    critical: float = WORST_CRITICAL,
+):
     """A fresh thrust of ``fraction`` of ``critical``, the worst case computed if ``known``."""
+
     def build():
         core = started(overrides)
         core.on_thrust(fraction * critical, 0.0)
@@ -558,6 +647,7 @@ def _worst(fraction: float, known: bool = True, overrides: dict | None = None,
             core.request()  # all deferred work at once, with the thrust fresh
             settle(core, 0.5)
         return core, 0.5
+
     return build
 
 
@@ -583,8 +673,9 @@ def _worst_failed():
     core = started()
     core.on_thrust(0.5 * WORST_CRITICAL, 0.0)
     core.request('worst_case')
-    job = next(j for j in iter(lambda: core.deferred_job(0.0, HOLD), None)
-               if j.kind == 'worst_case')
+    job = next(
+        j for j in iter(lambda: core.deferred_job(0.0, HOLD), None) if j.kind == 'worst_case'
+    )
     core.commit(job, Failure('worst case failed: ArithmeticError: boom'), 0.0)
     return core, 0.1
 
@@ -592,28 +683,60 @@ def _worst_failed():
 # situation -> (critical_thrust_worst known, margin_worst known, level, situation key)
 WORST_CONTRACT = [
     ('worst case known, thrust below it', _worst(0.5), True, True, Level.OK, 'stable'),
-    ('worst case not computed yet', _worst(0.5, known=False), False, False, Level.OK,
-     'stable'),
+    ('worst case not computed yet', _worst(0.5, known=False), False, False, Level.OK, 'stable'),
     ('stale thrust', _worst_stale, True, False, Level.STALE, 'stale'),
-    ('new payload: the nominal value first', _worst_new_payload, False, False, Level.OK,
-     'stable'),
+    ('new payload: the nominal value first', _worst_new_payload, False, False, Level.OK, 'stable'),
     ('new uncertainty ranges', _worst_new_ranges, False, False, Level.OK, 'stable'),
     ('worst case failed', _worst_failed, False, False, Level.OK, 'stable'),
     ('no model', _no_model, False, False, Level.ERROR, 'no model'),
-    ('stable nominally, past the worst case', _worst(0.5, critical=WORST_CRITICAL + CRITICAL),
-     True, True, Level.WARN, 'past worst case'),
-    ('below warn_margin and past the worst case', _worst(0.9, critical=CRITICAL), True, True,
-     Level.WARN, 'past worst case'),
-    ('past the nominal critical thrust', _worst(1.2, critical=CRITICAL), True, True,
-     Level.ERROR, 'unstable'),
-    ('nothing uncertain: the nominal value', _worst(0.95, overrides=NOTHING_UNCERTAIN,
-                                                    critical=CRITICAL),
-     True, True, Level.WARN, 'low margin'),
-    ('stable up to the searched range nominally, a worst case inside it',
-     _worst(0.5, overrides=SHORT), True, True, Level.OK, 'stable'),
-    ('stable nominally, past the thrust the worst case was searched to',
-     _worst(0.4, overrides={'model.p_max': 5.0}, critical=CRITICAL), True, True, Level.WARN,
-     'past worst case'),
+    (
+        'stable nominally, past the worst case',
+        _worst(0.5, critical=WORST_CRITICAL + CRITICAL),
+        True,
+        True,
+        Level.WARN,
+        'past worst case',
+    ),
+    (
+        'below warn_margin and past the worst case',
+        _worst(0.9, critical=CRITICAL),
+        True,
+        True,
+        Level.WARN,
+        'past worst case',
+    ),
+    (
+        'past the nominal critical thrust',
+        _worst(1.2, critical=CRITICAL),
+        True,
+        True,
+        Level.ERROR,
+        'unstable',
+    ),
+    (
+        'nothing uncertain: the nominal value',
+        _worst(0.95, overrides=NOTHING_UNCERTAIN, critical=CRITICAL),
+        True,
+        True,
+        Level.WARN,
+        'low margin',
+    ),
+    (
+        'stable up to the searched range nominally, a worst case inside it',
+        _worst(0.5, overrides=SHORT),
+        True,
+        True,
+        Level.OK,
+        'stable',
+    ),
+    (
+        'stable nominally, past the thrust the worst case was searched to',
+        _worst(0.4, overrides={'model.p_max': 5.0}, critical=CRITICAL),
+        True,
+        True,
+        Level.WARN,
+        'past worst case',
+    ),
 ]
 
 
@@ -630,11 +753,13 @@ def test_worst_case_output_contract(row):
         searched = worst.vehicle.load_to_thrust(worst.p_max)
         assert out.critical_thrust_worst <= out.critical_thrust
         assert out.critical_thrust_worst == pytest.approx(
-            min(worst.critical_thrust_n, out.critical_thrust), rel=1e-9)
+            min(worst.critical_thrust_n, out.critical_thrust), rel=1e-9
+        )
     if margin_known:
         bound = out.critical_thrust_worst
         assert out.margin_worst == pytest.approx(
-            1.0 - core.thrust / (bound if math.isfinite(bound) else searched), rel=1e-12)
+            1.0 - core.thrust / (bound if math.isfinite(bound) else searched), rel=1e-12
+        )
     kv = dict(diagnostics.compose(core, out, now, 'hull').values)
     assert kv['critical_thrust_worst_n'] == significant(out.critical_thrust_worst)
     assert kv['margin_worst'] == significant(out.margin_worst)
@@ -643,8 +768,11 @@ def test_worst_case_output_contract(row):
 def test_a_failed_worst_case_gives_its_reason_in_diagnostics():
     core, now = _worst_failed()
     kv = dict(diagnostics.compose(core, core.outputs(now), now, 'hull').values)
-    assert kv['worst_case_at'] == kv['worst_case_limit'] == (
-        'worst case failed: ArithmeticError: boom')
+    assert (
+        kv['worst_case_at']
+        == kv['worst_case_limit']
+        == ('worst case failed: ArithmeticError: boom')
+    )
     assert core.engine_errors == 1
     kinds = [job.kind for job in iter(lambda: core.deferred_job(10.0, HOLD), None)]
     assert 'worst_case' not in kinds  # not retried for the same configuration
@@ -666,7 +794,8 @@ def test_past_the_worst_case_the_warning_says_so():
     assert out.state == 'stable' and out.margin > 0.0 > out.margin_worst
     assert out.message.startswith(
         f'Thrust {core.thrust / 1e3:.2f} kN is at or past the worst-case critical thrust '
-        f'{WORST_CRITICAL / 1e3:.2f} kN (flutter as internal_damping -> 0+)')
+        f'{WORST_CRITICAL / 1e3:.2f} kN (flutter as internal_damping -> 0+)'
+    )
     assert 'Stable with margin' in out.message  # the nominal sentence follows
 
 
@@ -684,8 +813,7 @@ def test_a_worst_case_searched_below_the_critical_thrust_is_not_taken_for_it():
     out = core.outputs(0.7)
     assert out.critical_thrust_worst == math.inf  # unknown between 150 kN and Tc: not Tc
     assert (out.level, out.situation) == (Level.WARN, 'past worst case')
-    assert 'up to which the worst case over the uncertain parameters was searched' in (
-        out.message)
+    assert 'up to which the worst case over the uncertain parameters was searched' in (out.message)
 
 
 def test_the_worst_case_is_deferred_and_never_computed_on_the_thrust_path():
@@ -713,7 +841,8 @@ def test_a_worst_case_for_older_ranges_is_discarded():
     assert job.ranges.internal_damping_time == (1e-4, 1e-3)
     assert core.commit(job, job.run(), 0.0)
     assert core.worst_case.critical_thrust_n == pytest.approx(
-        worst_of({'uncertainty.internal_damping_time_min': 1e-4}).critical_thrust_n, rel=1e-9)
+        worst_of({'uncertainty.internal_damping_time_min': 1e-4}).critical_thrust_n, rel=1e-9
+    )
 
 
 def test_a_support_stiffness_range_is_ignored_while_the_support_is_rigid():
@@ -722,17 +851,24 @@ def test_a_support_stiffness_range_is_ignored_while_the_support_is_rigid():
     assert core.engine_errors == 0
     expected = worst_of({**rigid, 'uncertainty.support_stiffness_max': 0.0})
     assert core.outputs(now).critical_thrust_worst == pytest.approx(
-        min(expected.critical_thrust_n, core.assessment.critical_thrust), rel=1e-9)
+        min(expected.critical_thrust_n, core.assessment.critical_thrust), rel=1e-9
+    )
 
 
 def test_an_uncertainty_minimum_above_its_maximum_is_refused_with_both_names():
     core = started()
     refusal = core.check_parameters({'uncertainty.payload_mass_min': 50.0})
-    assert refusal.reason == ('uncertainty.payload_mass_min = 50.0 kg exceeds '
-                              'uncertainty.payload_mass_max = 0.0 kg; the current model '
-                              'keeps running')
-    assert core.check_parameters({'uncertainty.payload_mass_min': 50.0,
-                                  'uncertainty.payload_mass_max': 70.0}) is None
+    assert refusal.reason == (
+        'uncertainty.payload_mass_min = 50.0 kg exceeds '
+        'uncertainty.payload_mass_max = 0.0 kg; the current model '
+        'keeps running'
+    )
+    assert (
+        core.check_parameters(
+            {'uncertainty.payload_mass_min': 50.0, 'uncertainty.payload_mass_max': 70.0}
+        )
+        is None
+    )
 
 
 def test_an_uncertainty_range_bad_at_startup_is_repaired_like_any_parameter():
@@ -804,6 +940,7 @@ class _BlasThreads(Job):
 
     def run(self) -> Any:
         from threadpoolctl import threadpool_info
+
         return [pool['num_threads'] for pool in threadpool_info() if pool['user_api'] == 'blas']
 
 
@@ -823,8 +960,11 @@ def test_the_engine_process_takes_one_blas_thread_and_leaves_the_callers_alone(w
 
 # A stiff foundation with a little internal damping and the payload near the tail: the damped
 # first critical load of 16 modes moves by more than the agreement allowed with 24.
-ESCALATING = {'vehicle.foundation_stiffness': 1.0e6, 'vehicle.internal_damping_time': 5.0e-4,
-              'payload.position': 5.4}
+ESCALATING = {
+    'vehicle.foundation_stiffness': 1.0e6,
+    'vehicle.internal_damping_time': 5.0e-4,
+    'payload.position': 5.4,
+}
 
 
 def test_a_damped_answer_failing_its_check_is_rebuilt_on_the_full_model_on_the_worker():
@@ -856,8 +996,8 @@ def test_a_damped_answer_passing_its_check_comes_from_the_richer_model_inline():
     a = core.assessment
     assert (a.model.kind, a.model.modes) == ('reduced', 24)
     assert a.critical_thrust == pytest.approx(
-        engine({'vehicle.internal_damping_time': 5.0e-4}, windows=False).critical_thrust,
-        rel=1e-12)
+        engine({'vehicle.internal_damping_time': 5.0e-4}, windows=False).critical_thrust, rel=1e-12
+    )
 
 
 def test_a_damping_too_small_to_resolve_is_refused_like_one_too_large():

@@ -9,6 +9,7 @@ namespace. test/conftest.py keeps DDS on loopback in a domain of its own.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import math
 import os
 from pathlib import Path
@@ -17,7 +18,7 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Any, Callable
+from typing import Any
 import uuid
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -56,18 +57,33 @@ class Vehicles:
 
     def __init__(self, params_file: Path, hardware_id: str, log_dir: Path) -> None:
         self.hardware_id = hardware_id
-        self.logs = {namespace: log_dir / f'monitor{namespace.replace("/", "_")}.log'
-                     for namespace in PAYLOADS}
+        self.logs = {
+            namespace: log_dir / f'monitor{namespace.replace("/", "_")}.log'
+            for namespace in PAYLOADS
+        }
         env = {**os.environ, 'PYTHONUNBUFFERED': '1'}
         self.processes: dict[str, subprocess.Popen] = {}
         for namespace, payload in PAYLOADS.items():
-            overrides = [word for name, value in payload.items()
-                         for word in ('-p', f'{name}:={value!r}')]
+            overrides = [
+                word for name, value in payload.items() for word in ('-p', f'{name}:={value!r}')
+            ]
             with open(self.logs[namespace], 'w') as log:
                 self.processes[namespace] = subprocess.Popen(
-                    [sys.executable, '-m', 'beck_monitor.node', '--ros-args',
-                     '-r', f'__ns:={namespace}', '--params-file', str(params_file), *overrides],
-                    env=env, stdout=log, stderr=subprocess.STDOUT)
+                    [
+                        sys.executable,
+                        '-m',
+                        'beck_monitor.node',
+                        '--ros-args',
+                        '-r',
+                        f'__ns:={namespace}',
+                        '--params-file',
+                        str(params_file),
+                        *overrides,
+                    ],
+                    env=env,
+                    stdout=log,
+                    stderr=subprocess.STDOUT,
+                )
         self.context = Context()
         rclpy.init(context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
@@ -75,13 +91,19 @@ class Vehicles:
         self.executor.add_node(self.probe)
         self.received: dict[str, list[Any]] = {}
         for namespace in PAYLOADS:
-            for topic, kind in (('critical_thrust', Float64), ('stability_margin', Float64),
-                                ('stability_state', String)):
+            for topic, kind in (
+                ('critical_thrust', Float64),
+                ('stability_margin', Float64),
+                ('stability_state', String),
+            ):
                 name = f'{namespace}/{topic}'
                 self.received[name] = []
                 self.probe.create_subscription(
-                    kind, name, lambda msg, name=name: self.received[name].append(msg.data),
-                    STATE_QOS)
+                    kind,
+                    name,
+                    lambda msg, name=name: self.received[name].append(msg.data),
+                    STATE_QOS,
+                )
         self.statuses: dict[str, DiagnosticStatus] = {}
         self.probe.create_subscription(DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
         self.thrust = self.probe.create_publisher(Float64, '/v1/thrust', 10)
@@ -103,16 +125,21 @@ class Vehicles:
         return self.logs[namespace].read_text()
 
     def all_logs(self) -> str:
-        return '\n'.join(f'--- {namespace} (exit code {self.processes[namespace].poll()}):\n'
-                         f'{self.log(namespace)}' for namespace in PAYLOADS)
+        return '\n'.join(
+            f'--- {namespace} (exit code {self.processes[namespace].poll()}):\n'
+            f'{self.log(namespace)}'
+            for namespace in PAYLOADS
+        )
 
     def stop(self) -> dict[str, int]:
         """SIGINT to each monitor, as Ctrl-C in its terminal; their exit codes."""
         for process in self.processes.values():
             if process.poll() is None:
                 process.send_signal(signal.SIGINT)
-        return {namespace: process.wait(timeout=SHUTDOWN_TIMEOUT)
-                for namespace, process in self.processes.items()}
+        return {
+            namespace: process.wait(timeout=SHUTDOWN_TIMEOUT)
+            for namespace, process in self.processes.items()
+        }
 
     def close(self) -> None:
         for process in self.processes.values():
@@ -142,24 +169,33 @@ def vehicles(tmp_path, file_values):
     graph = Vehicles(params_file, hardware_id, tmp_path)
     try:
         ready = graph.spin_until(
-            lambda: all(graph.received[f'{namespace}/critical_thrust'] for namespace in PAYLOADS)
-            and len(graph.statuses) == len(PAYLOADS), READY_TIMEOUT)
-        assert ready, (f'the monitors did not both publish critical_thrust and /diagnostics '
-                       f'(statuses {sorted(graph.statuses)}):\n{graph.all_logs()}')
+            lambda: (
+                all(graph.received[f'{namespace}/critical_thrust'] for namespace in PAYLOADS)
+                and len(graph.statuses) == len(PAYLOADS)
+            ),
+            READY_TIMEOUT,
+        )
+        assert ready, (
+            f'the monitors did not both publish critical_thrust and /diagnostics '
+            f'(statuses {sorted(graph.statuses)}):\n{graph.all_logs()}'
+        )
         yield graph
     finally:
         graph.close()
 
 
 def test_two_namespaced_monitors_from_one_file_are_told_apart(vehicles, file_values):
-    expected = {namespace: _critical_thrust({**file_values, **payload})
-                for namespace, payload in PAYLOADS.items()}
+    expected = {
+        namespace: _critical_thrust({**file_values, **payload})
+        for namespace, payload in PAYLOADS.items()
+    }
     assert expected['/v2'] != pytest.approx(expected['/v1'], rel=1e-2)
 
     # Each monitor's outputs are under its own namespace, for its own payload.
     for namespace in PAYLOADS:
         assert vehicles.received[f'{namespace}/critical_thrust'][-1] == pytest.approx(
-            expected[namespace], rel=REL)
+            expected[namespace], rel=REL
+        )
     nodes = set(vehicles.probe.get_node_names_and_namespaces())
     assert {(params.NODE_NAME, namespace) for namespace in PAYLOADS} <= nodes
 
@@ -179,13 +215,19 @@ def test_thrust_in_one_namespace_reaches_only_that_monitor(vehicles, file_values
         vehicles.thrust.publish(Float64(data=0.5 * critical))
         margins = vehicles.received['/v1/stability_margin']
         states = vehicles.received['/v1/stability_state']
-        return bool(states) and states[-1] == 'stable' and bool(margins) and math.isfinite(
-            margins[-1])
+        return (
+            bool(states)
+            and states[-1] == 'stable'
+            and bool(margins)
+            and math.isfinite(margins[-1])
+        )
 
     assert vehicles.spin_until(
-        lambda: vehicles.thrust.get_subscription_count() > 0, READY_TIMEOUT), vehicles.all_logs()
+        lambda: vehicles.thrust.get_subscription_count() > 0, READY_TIMEOUT
+    ), vehicles.all_logs()
     assert vehicles.spin_until(v1_stable, 10.0), (
-        f"/v1 did not turn stable: {vehicles.received['/v1/stability_state']}")
+        f'/v1 did not turn stable: {vehicles.received["/v1/stability_state"]}'
+    )
     assert vehicles.received['/v1/stability_margin'][-1] == pytest.approx(0.5, rel=REL)
     # /v2 never saw that thrust: no state and no margin are known there.
     assert vehicles.received['/v2/stability_state'][-1] == 'unknown'
@@ -202,8 +244,8 @@ def test_each_monitor_logs_under_its_fully_qualified_name_and_stops_on_sigint(ve
     # follow the first outputs, so wait for it rather than stop the node before it.
     own = {namespace: f'{namespace[1:]}.{params.NODE_NAME}' for namespace in PAYLOADS}
     assert vehicles.spin_until(
-        lambda: all(own[ns] in _loggers(vehicles.log(ns)) for ns in PAYLOADS),
-        READY_TIMEOUT), vehicles.all_logs()
+        lambda: all(own[ns] in _loggers(vehicles.log(ns)) for ns in PAYLOADS), READY_TIMEOUT
+    ), vehicles.all_logs()
     codes = vehicles.stop()
     assert codes == {namespace: 0 for namespace in PAYLOADS}, vehicles.all_logs()
     for namespace in PAYLOADS:

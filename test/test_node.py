@@ -11,6 +11,7 @@ own; each test also uses a namespace and hardware_id of its own.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 import json
 import math
 import os
@@ -18,7 +19,7 @@ import signal
 import subprocess
 import sys
 import time
-from typing import Any, Callable
+from typing import Any
 import uuid
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
@@ -32,9 +33,11 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
 
-from beck_monitor import monitor as monitor_module, node as node_module, params
+from beck_monitor import monitor as monitor_module
+from beck_monitor import node as node_module
+from beck_monitor import params
 from beck_monitor.assessment import assess, Assessment
-from beck_monitor.node import SENSITIVITY_KEYS, STATE_QOS, StabilityMonitor
+from beck_monitor.node import SENSITIVITY_KEYS, StabilityMonitor, STATE_QOS
 from beck_monitor.robust import physical_ranges_from, vehicle_worst_case
 from beck_monitor.sensitivity import sensitivities
 from beck_monitor.stability import State
@@ -75,15 +78,22 @@ class Harness:
         self.namespace = f'/test_{tag}'
         self.hardware_id = f'hull-{tag}'
         # Fast diagnostics so tests wait on the periodic message for a fraction of a second.
-        overrides = {'monitor.hardware_id': self.hardware_id,
-                     'monitor.diagnostics_period': 0.2, **overrides}
+        overrides = {
+            'monitor.hardware_id': self.hardware_id,
+            'monitor.diagnostics_period': 0.2,
+            **overrides,
+        }
         self.context = Context()
         rclpy.init(context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.monitor = StabilityMonitor(
-            worker_processes, context=self.context, namespace=self.namespace,
-            parameter_overrides=[Parameter(name, value=value)
-                                 for name, value in overrides.items()])
+            worker_processes,
+            context=self.context,
+            namespace=self.namespace,
+            parameter_overrides=[
+                Parameter(name, value=value) for name, value in overrides.items()
+            ],
+        )
         self.probe = rclpy.create_node('probe', context=self.context, namespace=self.namespace)
         # Reliable publishers: the monitor's sensor-data subscriptions accept them.
         self.publishers = {
@@ -93,17 +103,29 @@ class Harness:
             'payload_position': self.probe.create_publisher(Float64, 'payload_position', 10),
         }
         self.received: dict[str, list[Any]] = {
-            'stability_margin': [], 'stability_state': [], 'critical_thrust': [],
-            'stability_margin_worst': [], 'critical_thrust_worst': []}
-        for topic, kind in (('stability_margin', Float64), ('stability_state', String),
-                            ('critical_thrust', Float64), ('stability_margin_worst', Float64),
-                            ('critical_thrust_worst', Float64)):
+            'stability_margin': [],
+            'stability_state': [],
+            'critical_thrust': [],
+            'stability_margin_worst': [],
+            'critical_thrust_worst': [],
+        }
+        for topic, kind in (
+            ('stability_margin', Float64),
+            ('stability_state', String),
+            ('critical_thrust', Float64),
+            ('stability_margin_worst', Float64),
+            ('critical_thrust_worst', Float64),
+        ):
             self.probe.create_subscription(
-                kind, topic, lambda msg, topic=topic: self.received[topic].append(msg.data),
-                STATE_QOS)
+                kind,
+                topic,
+                lambda msg, topic=topic: self.received[topic].append(msg.data),
+                STATE_QOS,
+            )
         self.status: DiagnosticStatus | None = None
         self.diagnostics = self.probe.create_subscription(
-            DiagnosticArray, '/diagnostics', self._on_diagnostics, 10)
+            DiagnosticArray, '/diagnostics', self._on_diagnostics, 10
+        )
         self.client = self.probe.create_client(Trigger, 'beck_monitor/critical_load')
         self.executor.add_node(self.monitor)
         self.executor.add_node(self.probe)
@@ -132,8 +154,9 @@ class Harness:
         while time.monotonic() < deadline:
             self.executor.spin_once(timeout_sec=0.02)
 
-    def send(self, topic: str, msg: Any, predicate: Callable[[], bool],
-             timeout: float = 5.0) -> bool:
+    def send(
+        self, topic: str, msg: Any, predicate: Callable[[], bool], timeout: float = 5.0
+    ) -> bool:
         """Publish ``msg`` every 0.1 s until ``predicate()`` holds.
 
         The monitor subscribes best-effort, so a message sent while discovery is still
@@ -167,28 +190,38 @@ class Harness:
 
     def diagnosed(self, level: int, **values: str) -> Callable[[], bool]:
         """A predicate: the latest status has ``level`` and these key-values."""
+
         def check() -> bool:
             if self.status is None or self.status.level != level:
                 return False
             current = self.values()
             return all(current.get(key) == value for key, value in values.items())
+
         return check
 
     def apply_thrust(self, thrust: float) -> None:
         """Send a thrust and wait for the margin and state computed from it."""
         # Without periodic diagnostics (NO_TICKS) the status answering it is sent only once.
-        assert self.spin_until(lambda: self.diagnostics.get_publisher_count() > 0
-                               and self.monitor.count_subscribers('/diagnostics') > 0)
+        assert self.spin_until(
+            lambda: (
+                self.diagnostics.get_publisher_count() > 0
+                and self.monitor.count_subscribers('/diagnostics') > 0
+            )
+        )
         self.received['stability_margin'].clear()
-        assert self.send('thrust', Float64(data=thrust),
-                         lambda: self.answered(thrust)), f'no answer to {thrust} N'
+        assert self.send('thrust', Float64(data=thrust), lambda: self.answered(thrust)), (
+            f'no answer to {thrust} N'
+        )
 
     def answered(self, thrust: float) -> bool:
         """The monitor took this thrust and a margin has arrived since it was sent."""
-        return (self.monitor.core.thrust == thrust
-                and self.last('stability_margin') is not None
-                and not math.isnan(self.last('stability_margin'))
-                and self.last('stability_state') is not None and self.status is not None)
+        return (
+            self.monitor.core.thrust == thrust
+            and self.last('stability_margin') is not None
+            and not math.isnan(self.last('stability_margin'))
+            and self.last('stability_state') is not None
+            and self.status is not None
+        )
 
     def call_service(self) -> Trigger.Response:
         assert self.spin_until(self.client.service_is_ready)
@@ -204,6 +237,7 @@ class Harness:
     def report(self, complete: bool = True) -> dict[str, Any]:
         """The service's JSON answer (strict: no NaN tokens); with ``complete``, asked again
         until the deferred work it starts has finished."""
+
         def strict(token: str) -> None:
             raise AssertionError(f'{token} in the service answer')
 
@@ -212,8 +246,11 @@ class Harness:
             answer = self.call_service()
             assert answer.success, answer.message
             report = json.loads(answer.message, parse_constant=strict)
-            done = (report['windows_complete'] and 'pending' not in report['sensitivity']
-                    and 'pending' not in report['robust'])
+            done = (
+                report['windows_complete']
+                and 'pending' not in report['sensitivity']
+                and 'pending' not in report['robust']
+            )
             if done or not complete or time.monotonic() > deadline:
                 return report
             self.spin_for(0.05)
@@ -272,8 +309,7 @@ def test_margin_state_and_critical_thrust_match_the_engine(monitor):
     assert float(values['payload_position_m']) == 3.0
     assert values['rebuilds'] == '1'
     assert values['thrust_messages_lost'] == '0'
-    for key in ('rejected_messages', 'rejected_thrust', 'rejected_payload',
-                'rejected_parameters'):
+    for key in ('rejected_messages', 'rejected_thrust', 'rejected_payload', 'rejected_parameters'):
         assert values[key] == '0'
 
 
@@ -284,7 +320,8 @@ def test_a_late_subscriber_reads_the_current_outputs(monitor):
     late: dict[str, list[Any]] = {'stability_margin': [], 'stability_state': []}
     for topic, kind in (('stability_margin', Float64), ('stability_state', String)):
         h.probe.create_subscription(
-            kind, topic, lambda msg, topic=topic: late[topic].append(msg.data), STATE_QOS)
+            kind, topic, lambda msg, topic=topic: late[topic].append(msg.data), STATE_QOS
+        )
     # The first message is the latched one; later ones (the completed windows may move the
     # critical thrust within its tolerance) follow as for everybody.
     assert h.spin_until(lambda: late['stability_margin'] and late['stability_state'])
@@ -340,8 +377,7 @@ def test_the_service_answers_strict_json_with_windows_and_sensitivities(monitor)
     assert report['critical_thrust_n'] == pytest.approx(expected.critical_thrust, rel=REL)
     assert report['thrust_n'] == thrust and 0.0 <= report['thrust_age_s'] < 5.0
     assert (report['state'], report['mode'], report['level']) == ('stable', 'flutter', 'OK')
-    assert report['payload'] == {'mass_kg': 60.0, 'position_m': 3.0,
-                                 'rotary_inertia_kg_m2': 0.0}
+    assert report['payload'] == {'mass_kg': 60.0, 'position_m': 3.0, 'rotary_inertia_kg_m2': 0.0}
     assert [w['state'] for w in report['windows']] == [w.state.value for w in expected.windows]
     sensitivity = _sensitivity_of({}).to_dict()
     assert report['sensitivity']['hint'] == sensitivity['hint']
@@ -367,7 +403,8 @@ def test_the_service_says_why_a_divergence_has_no_flutter_frequency(monitor):
 
 
 def test_a_service_answer_that_cannot_be_composed_is_a_failure_with_the_reason(
-        monitor, monkeypatch):
+    monitor, monkeypatch
+):
     h = monitor(**NO_TICKS)
     monkeypatch.setattr(h.monitor, '_report', _raise(KeyError('windows')))
     answer = h.call_service()
@@ -395,8 +432,11 @@ def test_diagnostics_carry_the_sensitivities_once_the_configuration_holds(monito
 
 def _worst_of(overrides: dict[str, Any]):
     values = params.validate(overrides)
-    return vehicle_worst_case(params.vehicle_from(values), physical_ranges_from(values),
-                              params.model_settings_from(values))
+    return vehicle_worst_case(
+        params.vehicle_from(values),
+        physical_ranges_from(values),
+        params.model_settings_from(values),
+    )
 
 
 def test_the_worst_case_topics_carry_the_worker_result_and_nan_before_it(monitor):
@@ -411,13 +451,17 @@ def test_the_worst_case_topics_carry_the_worker_result_and_nan_before_it(monitor
     moved = {'payload.position': 4.0}
     nominal, worst = engine(moved), _worst_of(moved)
     assert worst.critical_thrust_n < thrust < nominal.critical_thrust
-    assert h.send('payload_position', Float64(data=4.0), lambda: h.last('critical_thrust')
-                  == pytest.approx(nominal.critical_thrust, rel=REL))
+    assert h.send(
+        'payload_position',
+        Float64(data=4.0),
+        lambda: h.last('critical_thrust') == pytest.approx(nominal.critical_thrust, rel=REL),
+    )
     # Published together with it (each topic arrives on its own).
     assert h.spin_until(lambda: is_nan(h.last('critical_thrust_worst')))
     assert h.spin_until(lambda: is_nan(h.last('stability_margin_worst')))
-    assert h.spin_until(h.diagnosed(DiagnosticStatus.OK, situation='stable',
-                                    critical_thrust_worst_n='nan'))
+    assert h.spin_until(
+        h.diagnosed(DiagnosticStatus.OK, situation='stable', critical_thrust_worst_n='nan')
+    )
     h.spin_for(0.3)
     assert is_nan(h.last('critical_thrust_worst'))  # nothing computed it meanwhile
     assert is_nan(h.last('stability_margin_worst'))
@@ -429,7 +473,8 @@ def test_the_worst_case_topics_carry_the_worker_result_and_nan_before_it(monitor
     assert 'worst-case critical thrust' in h.status.message
     values = h.values()
     assert float(values['critical_thrust_worst_n']) == pytest.approx(
-        worst.critical_thrust_n, rel=REL)
+        worst.critical_thrust_n, rel=REL
+    )
     assert values['worst_case_limit'] == worst.result.limit == 'internal_damping -> 0+'
     report = h.report()
     assert report['level'] == 'WARN'
@@ -449,16 +494,19 @@ def test_a_thrust_beyond_the_searched_range_is_searched_on_the_worker(monitor):
     assert h.receives('stability_state', 'flutter')
     assert h.spin_until(h.diagnosed(DiagnosticStatus.ERROR, state='flutter'))
     assert float(h.values()['searched_thrust_n']) >= thrust
-    assert h.spin_until(lambda: h.last('critical_thrust')
-                        == pytest.approx(expected.critical_thrust, rel=1e-4))
+    assert h.spin_until(
+        lambda: h.last('critical_thrust') == pytest.approx(expected.critical_thrust, rel=1e-4)
+    )
 
 
 def test_thrust_is_answered_while_the_deferred_search_runs(monitor):
     # The full model with many elements: its window search runs for seconds on the worker.
     slow = {'model.modes': 0, 'model.elements': 100, 'model.p_max': 1000.0}
     h = monitor(**slow, **NO_TICKS)
-    assert h.spin_until(lambda: h.last('critical_thrust') is not None
-                        and not is_nan(h.last('critical_thrust')), timeout=20.0)
+    assert h.spin_until(
+        lambda: h.last('critical_thrust') is not None and not is_nan(h.last('critical_thrust')),
+        timeout=20.0,
+    )
     h.apply_thrust(1.0e5)
     h.report(complete=False)  # starts the search
     assert h.spin_until(lambda: 'windows' in h.monitor.core.running)
@@ -495,13 +543,17 @@ def test_thrust_lost_before_the_node_is_counted(monitor):
     assert h.spin_until(lambda: h.values()['thrust_messages_lost'] == str(loss.lost))
 
 
-@pytest.mark.parametrize('overrides, complaint', [
-    ({'payload.position': 9.0}, 'off the hull'),
-    ({'vehicle.length': -1.0}, 'vehicle.length'),
-    ({'model.elements': 'forty'}, 'model.elements'),
-])
+@pytest.mark.parametrize(
+    'overrides, complaint',
+    [
+        ({'payload.position': 9.0}, 'off the hull'),
+        ({'vehicle.length': -1.0}, 'vehicle.length'),
+        ({'model.elements': 'forty'}, 'model.elements'),
+    ],
+)
 def test_invalid_startup_parameters_leave_the_node_running_without_a_model(
-        monitor, overrides, complaint):
+    monitor, overrides, complaint
+):
     h = monitor(**overrides)
     answer = h.call_service()
     assert not answer.success
@@ -517,8 +569,9 @@ def test_invalid_startup_parameters_leave_the_node_running_without_a_model(
 
 
 def test_two_bad_startup_values_are_repaired_with_two_parameter_sets(monitor):
-    h = monitor(**{'payload.position': 9.0, 'support.follows_payload': False,
-                   'support.position': 9.5})
+    h = monitor(
+        **{'payload.position': 9.0, 'support.follows_payload': False, 'support.position': 9.5}
+    )
     assert h.critical_thrust() is None
     [result] = h.monitor.set_parameters([Parameter('payload.position', value=3.0)])
     assert result.successful, result.reason
@@ -550,14 +603,17 @@ def test_parameter_change_rebuilds_the_model(monitor):
     assert result.successful, result.reason
 
 
-@pytest.mark.parametrize('name, value', [
-    ('vehicle.length', -1.0),
-    ('vehicle.length', math.nan),
-    ('payload.position', 9.0),
-    ('vehicle.length', 'six'),
-    ('model.elements', 2.5),
-    ('support.rigid', 1),
-])
+@pytest.mark.parametrize(
+    'name, value',
+    [
+        ('vehicle.length', -1.0),
+        ('vehicle.length', math.nan),
+        ('payload.position', 9.0),
+        ('vehicle.length', 'six'),
+        ('model.elements', 2.5),
+        ('support.rigid', 1),
+    ],
+)
 def test_invalid_parameter_change_is_rejected_and_the_old_model_kept(monitor, name, value):
     h = monitor()
     critical = h.critical_thrust()
@@ -573,23 +629,30 @@ def test_a_rejected_parameter_change_is_counted_and_says_what_keeps_running(moni
     h = monitor()
     [result] = h.monitor.set_parameters([Parameter('payload.position', value=9.0)])
     assert not result.successful
-    assert result.reason == ('rejected: payload.position 9.0 m is off the hull (0 to 6.0 m); '
-                             'the current model keeps running')
-    assert h.spin_until(h.diagnosed(DiagnosticStatus.STALE, rejected_parameters='1',
-                                    rejected_messages='0'))
+    assert result.reason == (
+        'rejected: payload.position 9.0 m is off the hull (0 to 6.0 m); '
+        'the current model keeps running'
+    )
+    assert h.spin_until(
+        h.diagnosed(DiagnosticStatus.STALE, rejected_parameters='1', rejected_messages='0')
+    )
 
 
 def test_a_payload_parameter_keeps_the_position_received_on_the_topic(monitor):
     h = monitor()
     h.apply_thrust(1.0e5)
-    assert h.send('payload_position', Float64(data=4.5),
-                  lambda: h.values()['payload_position_m'] == '4.5')
+    assert h.send(
+        'payload_position', Float64(data=4.5), lambda: h.values()['payload_position_m'] == '4.5'
+    )
     [result] = h.monitor.set_parameters([Parameter('payload.mass', value=120.0)])
     assert result.successful, result.reason
     expected = assess(params.vehicle_from(params.DEFAULTS).with_payload(120.0, 4.5))
     assert h.receives('critical_thrust', expected.critical_thrust)
-    assert h.spin_until(lambda: h.values()['payload_mass_kg'] == '120'
-                        and h.values()['payload_position_m'] == '4.5')
+    assert h.spin_until(
+        lambda: (
+            h.values()['payload_mass_kg'] == '120' and h.values()['payload_position_m'] == '4.5'
+        )
+    )
 
 
 def _inertia(m: float = 60.0, x: float = 3.0, iyy: float = 0.0) -> Inertia:
@@ -598,19 +661,30 @@ def _inertia(m: float = 60.0, x: float = 3.0, iyy: float = 0.0) -> Inertia:
     return msg
 
 
-@pytest.mark.parametrize('topic, msg, kind', [
-    ('thrust', Float64(data=math.nan), 'thrust'),
-    ('thrust', Float64(data=math.inf), 'thrust'),
-    ('payload_mass', Float64(data=-1.0), 'payload'),
-    ('payload_mass', Float64(data=1e308), 'payload'),
-    ('payload_position', Float64(data=9.0), 'payload'),
-    ('payload', _inertia(m=math.nan), 'payload'),
-    ('payload', _inertia(x=-0.5), 'payload'),
-    ('payload', _inertia(iyy=math.inf), 'payload'),
-], ids=['nan-thrust', 'inf-thrust', 'negative-mass', 'huge-mass', 'off-hull-position',
-        'nan-inertia-mass', 'inertia-off-hull', 'inf-iyy'])
-def test_bad_messages_are_rejected_counted_and_the_last_good_state_kept(
-        monitor, topic, msg, kind):
+@pytest.mark.parametrize(
+    'topic, msg, kind',
+    [
+        ('thrust', Float64(data=math.nan), 'thrust'),
+        ('thrust', Float64(data=math.inf), 'thrust'),
+        ('payload_mass', Float64(data=-1.0), 'payload'),
+        ('payload_mass', Float64(data=1e308), 'payload'),
+        ('payload_position', Float64(data=9.0), 'payload'),
+        ('payload', _inertia(m=math.nan), 'payload'),
+        ('payload', _inertia(x=-0.5), 'payload'),
+        ('payload', _inertia(iyy=math.inf), 'payload'),
+    ],
+    ids=[
+        'nan-thrust',
+        'inf-thrust',
+        'negative-mass',
+        'huge-mass',
+        'off-hull-position',
+        'nan-inertia-mass',
+        'inertia-off-hull',
+        'inf-iyy',
+    ],
+)
+def test_bad_messages_are_rejected_counted_and_the_last_good_state_kept(monitor, topic, msg, kind):
     h = monitor()
     expected = engine()
     thrust = 0.5 * expected.critical_thrust
@@ -625,7 +699,8 @@ def test_bad_messages_are_rejected_counted_and_the_last_good_state_kept(
     # Nothing else was published for it (the completed windows may republish the same
     # margin within the search's tolerance).
     assert h.received['stability_margin'][margins:] == pytest.approx(
-        [0.5] * (len(h.received['stability_margin']) - margins), rel=1e-6)
+        [0.5] * (len(h.received['stability_margin']) - margins), rel=1e-6
+    )
     # Alive and still answering.
     h.apply_thrust(0.25 * expected.critical_thrust)
     assert h.last('stability_margin') == pytest.approx(0.75, rel=REL)
@@ -639,16 +714,17 @@ def test_payload_messages_rebuild_only_when_the_payload_changes(monitor):
     assert h.values()['rebuilds'] == '1'
     moved = params.vehicle_from(params.DEFAULTS).with_payload(position=5.0, rotary_inertia=2.0)
     expected = assess(moved, params.model_settings_from(params.DEFAULTS))
-    assert h.send('payload', _inertia(m=60.0, x=5.0, iyy=2.0),
-                  lambda: h.values()['payload_position_m'] == '5')
+    assert h.send(
+        'payload',
+        _inertia(m=60.0, x=5.0, iyy=2.0),
+        lambda: h.values()['payload_position_m'] == '5',
+    )
     assert h.receives('critical_thrust', expected.critical_thrust)
     assert h.values()['rebuilds'] == '2'
-    assert h.send('payload_mass', Float64(data=0.0),
-                  lambda: h.values()['payload_mass_kg'] == '0')
+    assert h.send('payload_mass', Float64(data=0.0), lambda: h.values()['payload_mass_kg'] == '0')
     assert h.values()['rebuilds'] == '3'
     report = h.report(complete=False)
-    assert report['payload'] == {'mass_kg': 0.0, 'position_m': 5.0,
-                                 'rotary_inertia_kg_m2': 2.0}
+    assert report['payload'] == {'mass_kg': 0.0, 'position_m': 5.0, 'rotary_inertia_kg_m2': 2.0}
 
 
 def test_a_burst_of_payload_messages_is_answered_for_the_newest(monitor):
@@ -674,8 +750,7 @@ def test_a_burst_of_payload_messages_is_answered_for_the_newest(monitor):
     assert int(h.values()['rebuilds']) <= 1 + bursts
 
 
-def test_a_damped_payload_failing_its_check_is_answered_by_the_full_model_from_the_worker(
-        monitor):
+def test_a_damped_payload_failing_its_check_is_answered_by_the_full_model_from_the_worker(monitor):
     """A stiff foundation with a little internal damping: at mid-length the richer reduced
     model answers; with the payload near the tail the check fails inline and the full model,
     built on the worker, answers, saying why."""
@@ -684,11 +759,16 @@ def test_a_damped_payload_failing_its_check_is_answered_by_the_full_model_from_t
     h.apply_thrust(1.0e5)
     assert h.values()['model'] == 'reduced (24 modes, 40 elements)'
     values = params.validate({**overrides, 'payload.position': 5.4})
-    expected = assess(params.vehicle_from(values), params.model_settings_from(values),
-                      windows=False)
+    expected = assess(
+        params.vehicle_from(values), params.model_settings_from(values), windows=False
+    )
     assert expected.model.kind == 'full'
-    assert h.send('payload_position', Float64(data=5.4),
-                  lambda: h.values()['model'] == 'full (40 elements)', timeout=30.0)
+    assert h.send(
+        'payload_position',
+        Float64(data=5.4),
+        lambda: h.values()['model'] == 'full (40 elements)',
+        timeout=30.0,
+    )
     assert 'from 16 to 24 modes' in h.values()['model_note']
     assert h.receives('critical_thrust', expected.critical_thrust, timeout=10.0)
 
@@ -696,18 +776,22 @@ def test_a_damped_payload_failing_its_check_is_answered_by_the_full_model_from_t
 def _raise(error: Exception) -> Callable[..., Any]:
     def fail(*args: Any, **kwargs: Any) -> Any:
         raise error
+
     return fail
 
 
-def test_an_engine_failure_at_the_thrust_is_diagnosed_and_the_node_recovers(
-        monitor, monkeypatch):
+def test_an_engine_failure_at_the_thrust_is_diagnosed_and_the_node_recovers(monitor, monkeypatch):
     h = monitor(**NO_TICKS)
     expected = engine()
-    monkeypatch.setattr(Assessment, 'state_at',
-                        _raise(np.linalg.LinAlgError('eigenvalues did not converge')))
+    monkeypatch.setattr(
+        Assessment, 'state_at', _raise(np.linalg.LinAlgError('eigenvalues did not converge'))
+    )
     thrust = middle(expected, State.FLUTTER)
-    assert h.send('thrust', Float64(data=thrust), h.diagnosed(
-        DiagnosticStatus.ERROR, thrust_n=f'{thrust:.6g}', state='unknown'))
+    assert h.send(
+        'thrust',
+        Float64(data=thrust),
+        h.diagnosed(DiagnosticStatus.ERROR, thrust_n=f'{thrust:.6g}', state='unknown'),
+    )
     assert 'LinAlgError: eigenvalues did not converge' in h.status.message
     assert int(h.values()['engine_errors']) >= 1
     monkeypatch.undo()
@@ -717,8 +801,9 @@ def test_an_engine_failure_at_the_thrust_is_diagnosed_and_the_node_recovers(
 
 def test_failures_of_the_deferred_work_are_counted_once(monitor, monkeypatch):
     monkeypatch.setattr(Assessment, 'with_windows', _raise(RuntimeError('no windows')))
-    monkeypatch.setitem(monitor_module.DEFERRED, 'sensitivity',
-                        _raise(RuntimeError('no sensitivity')))
+    monkeypatch.setitem(
+        monitor_module.DEFERRED, 'sensitivity', _raise(RuntimeError('no sensitivity'))
+    )
     h = monitor(worker_processes=False)  # the patches hold in this process only
     h.apply_thrust(1.0e5)
     assert h.spin_until(lambda: h.values()['engine_errors'] == '2')
@@ -733,8 +818,7 @@ def test_a_failed_rebuild_leaves_the_outputs_unknown_until_one_builds(monitor, m
     h = monitor()
     before = engine()
     h.apply_thrust(0.5 * before.critical_thrust)
-    monkeypatch.setattr(monitor_module, 'assess',
-                        _raise(np.linalg.LinAlgError('singular matrix')))
+    monkeypatch.setattr(monitor_module, 'assess', _raise(np.linalg.LinAlgError('singular matrix')))
     [result] = h.monitor.set_parameters([Parameter('model.p_max', value=100.0)])
     assert result.successful, result.reason
     assert h.spin_until(h.diagnosed(DiagnosticStatus.ERROR, engine_errors='1'))
@@ -760,8 +844,9 @@ def test_more_modes_than_degrees_of_freedom_are_rejected(monitor):
     assert h.monitor.get_parameter('model.elements').value == 40
     # The same model (the completed windows may move it within the search's tolerance).
     assert h.critical_thrust() == pytest.approx(critical, rel=1e-6)
-    assert h.spin_until(h.diagnosed(DiagnosticStatus.STALE, rejected_parameters='2',
-                                    engine_errors='0'))
+    assert h.spin_until(
+        h.diagnosed(DiagnosticStatus.STALE, rejected_parameters='2', engine_errors='0')
+    )
 
 
 def test_an_integer_startup_override_of_a_double_is_the_double_meant(monitor):
@@ -774,10 +859,16 @@ def test_an_integer_startup_override_of_a_double_is_the_double_meant(monitor):
 
 def test_values_ros_rejects_itself_are_counted(monitor):
     h = monitor()
-    bad = [('vehicle.length', -1.0), ('vehicle.length', math.nan), ('vehicle.length', 'abc'),
-           ('model.elements', 40.0), ('support.rigid', 1), ('monitor.stale_timeout', -1.0),
-           # Within ROS's tolerance at the bound, beyond the spec: rejected once, by on-set.
-           ('vehicle.length', 1e4 * (1.0 + 1e-7))]
+    bad = [
+        ('vehicle.length', -1.0),
+        ('vehicle.length', math.nan),
+        ('vehicle.length', 'abc'),
+        ('model.elements', 40.0),
+        ('support.rigid', 1),
+        ('monitor.stale_timeout', -1.0),
+        # Within ROS's tolerance at the bound, beyond the spec: rejected once, by on-set.
+        ('vehicle.length', 1e4 * (1.0 + 1e-7)),
+    ]
     for name, value in bad:
         [result] = h.monitor.set_parameters([Parameter(name, value=value)])
         assert not result.successful, (name, value)
@@ -794,9 +885,20 @@ class MonitorProcess:
         self.namespace = f'/proc_{uuid.uuid4().hex[:8]}'
         # The environment from conftest.py (loopback, test domain) is inherited.
         self.process = subprocess.Popen(
-            [sys.executable, '-m', 'beck_monitor.node', '--ros-args', '-r',
-             f'__ns:={self.namespace}', *arguments],
-            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=dict(os.environ))
+            [
+                sys.executable,
+                '-m',
+                'beck_monitor.node',
+                '--ros-args',
+                '-r',
+                f'__ns:={self.namespace}',
+                *arguments,
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env=dict(os.environ),
+        )
         self.context = Context()
         rclpy.init(context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
@@ -804,7 +906,8 @@ class MonitorProcess:
         self.executor.add_node(self.probe)
         self.margins: list[float] = []
         self.probe.create_subscription(
-            Float64, 'stability_margin', lambda msg: self.margins.append(msg.data), STATE_QOS)
+            Float64, 'stability_margin', lambda msg: self.margins.append(msg.data), STATE_QOS
+        )
         self.thrust = self.probe.create_publisher(Float64, 'thrust', 10)
         self.payload = self.probe.create_publisher(Inertia, 'payload', 10)
         self.client = self.probe.create_client(Trigger, 'beck_monitor/critical_load')
@@ -822,8 +925,9 @@ class MonitorProcess:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline and self.process.poll() is None:
             self.thrust.publish(Float64(data=thrust))
-            if self.spin_until(lambda: bool(self.margins) and not math.isnan(self.margins[-1]),
-                               0.1):
+            if self.spin_until(
+                lambda: bool(self.margins) and not math.isnan(self.margins[-1]), 0.1
+            ):
                 return True
         return False
 

@@ -19,8 +19,7 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = 'beck_monitor'
 # What setup.py installs; everything else in the checkout (tests, venv, bench) stays out.
-PACKAGE_FILES = ['package.xml', 'setup.py', 'setup.cfg', 'resource', 'config', 'launch',
-                 PACKAGE]
+PACKAGE_FILES = ['package.xml', 'setup.py', 'setup.cfg', 'resource', 'config', 'launch', PACKAGE]
 NODE_READY_TIMEOUT = 60.0  # s; the node imports numpy and scipy and may solve a model first
 SHUTDOWN_TIMEOUT = 15.0  # s
 
@@ -29,15 +28,21 @@ def _colcon() -> str:
     colcon = shutil.which('colcon', path=sysconfig.get_path('scripts'))
     assert colcon is not None, (
         f'colcon is not installed beside {sys.executable}: install the test extra '
-        "(pip install -e '.[test]', as make venv does)")
+        "(pip install -e '.[test]', as make venv does)"
+    )
     return colcon
 
 
 def _sourced_environment(setup_script: Path) -> dict[str, str]:
     """The environment after ``. install/setup.sh``, as a shell user would have it."""
     result = subprocess.run(
-        ['bash', '-c', '. "$0" && env -0', str(setup_script)], env=os.environ.copy(),
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, timeout=60, check=False)
+        ['bash', '-c', '. "$0" && env -0', str(setup_script)],
+        env=os.environ.copy(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        timeout=60,
+        check=False,
+    )
     assert result.returncode == 0, f'sourcing {setup_script} failed:\n{result.stderr.decode()}'
     pairs = (item.split('=', 1) for item in result.stdout.decode().split('\0') if '=' in item)
     return dict(pairs)
@@ -52,15 +57,32 @@ def workspace(tmp_path_factory):
     for name in PACKAGE_FILES:
         path = ROOT / name
         if path.is_dir():
-            shutil.copytree(path, source / name,
-                            ignore=shutil.ignore_patterns('__pycache__', '*.pyc'))
+            shutil.copytree(
+                path, source / name, ignore=shutil.ignore_patterns('__pycache__', '*.pyc')
+            )
         else:
             shutil.copy2(path, source / name)
     result = subprocess.run(
-        [_colcon(), '--log-base', str(root / 'log'), 'build', '--base-paths', str(root / 'src'),
-         '--build-base', str(root / 'build'), '--install-base', str(root / 'install'),
-         '--event-handlers', 'console_direct+'],
-        cwd=root, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, timeout=600)
+        [
+            _colcon(),
+            '--log-base',
+            str(root / 'log'),
+            'build',
+            '--base-paths',
+            str(root / 'src'),
+            '--build-base',
+            str(root / 'build'),
+            '--install-base',
+            str(root / 'install'),
+            '--event-handlers',
+            'console_direct+',
+        ],
+        cwd=root,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        timeout=600,
+    )
     assert result.returncode == 0, f'colcon build failed:\n{result.stdout}'
     return root
 
@@ -83,15 +105,19 @@ def test_colcon_installs_each_executable_where_ros2_run_looks(workspace, script)
     assert os.access(path, os.X_OK), f'{path} is not executable'
 
 
-@pytest.mark.parametrize('relative', [
-    f'share/ament_index/resource_index/packages/{PACKAGE}',
-    f'share/{PACKAGE}/package.xml',
-    f'share/{PACKAGE}/config/monitor.yaml',
-    # Where `ros2 launch beck_monitor monitor.launch.py` looks for it.
-    f'share/{PACKAGE}/launch/monitor.launch.py',
-])
+@pytest.mark.parametrize(
+    'relative',
+    [
+        f'share/ament_index/resource_index/packages/{PACKAGE}',
+        f'share/{PACKAGE}/package.xml',
+        f'share/{PACKAGE}/config/monitor.yaml',
+        # Where `ros2 launch beck_monitor monitor.launch.py` looks for it.
+        f'share/{PACKAGE}/launch/monitor.launch.py',
+    ],
+)
 def test_colcon_installs_the_ament_index_marker_manifest_params_and_launch_files(
-        workspace, relative):
+    workspace, relative
+):
     assert (_prefix(workspace) / relative).is_file(), f'{relative} missing from the install'
 
 
@@ -108,8 +134,13 @@ def test_sourced_install_puts_the_package_on_the_ament_prefix_path(workspace, in
 
 def test_installed_query_prints_help(workspace, installed_env):
     result = subprocess.run(
-        [str(_prefix(workspace) / 'lib' / PACKAGE / 'query'), '--help'], env=installed_env,
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, timeout=120)
+        [str(_prefix(workspace) / 'lib' / PACKAGE / 'query'), '--help'],
+        env=installed_env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        timeout=120,
+    )
     assert result.returncode == 0, f'query --help exited {result.returncode}:\n{result.stdout}'
     assert 'usage' in result.stdout.lower()
 
@@ -137,19 +168,28 @@ def _wait_for_node(name: str, process: subprocess.Popen, timeout: float) -> bool
 
 
 def test_installed_monitor_runs_with_installed_params_file_and_stops_on_sigint(
-        workspace, installed_env, tmp_path):
+    workspace, installed_env, tmp_path
+):
     params_file = _prefix(workspace) / 'share' / PACKAGE / 'config' / 'monitor.yaml'
     log_path = tmp_path / 'monitor.log'
     with open(log_path, 'w') as log:
         process = subprocess.Popen(
-            [str(_prefix(workspace) / 'lib' / PACKAGE / 'monitor'),
-             '--ros-args', '--params-file', str(params_file)],
-            env=installed_env, stdout=log, stderr=subprocess.STDOUT)
+            [
+                str(_prefix(workspace) / 'lib' / PACKAGE / 'monitor'),
+                '--ros-args',
+                '--params-file',
+                str(params_file),
+            ],
+            env=installed_env,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+        )
         try:
             joined = _wait_for_node(PACKAGE, process, NODE_READY_TIMEOUT)
             assert joined, (
                 f'node {PACKAGE} did not appear (exit code {process.poll()}):\n'
-                f'{log_path.read_text()}')
+                f'{log_path.read_text()}'
+            )
             process.send_signal(signal.SIGINT)
             code = process.wait(timeout=SHUTDOWN_TIMEOUT)
         finally:

@@ -28,6 +28,7 @@ CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'monitor.yaml'
 def strict_loads(text: str):
     def refuse(token: str):
         raise ValueError(f'non-standard JSON token {token}')
+
     return json.loads(text, parse_constant=refuse)
 
 
@@ -46,8 +47,9 @@ def refusal(capsys, *argv: str) -> str:
 
 
 def test_dimensionless_json_matches_the_engine(capsys):
-    answer = run(capsys, '--kappa', '10', '--mass', '0.6:0.5:0.01', '--support', '0.8:rigid',
-                 '--json')
+    answer = run(
+        capsys, '--kappa', '10', '--mass', '0.6:0.5:0.01', '--support', '0.8:rigid', '--json'
+    )
     column = Column(kappa=10.0, masses=(PointMass(0.6, 0.5, 0.01),), supports=(Support(0.8),))
     expected = stability_windows(build_model(column), 150.0)
     assert answer['critical_load'] == pytest.approx(expected.critical_load, rel=1e-9)
@@ -61,8 +63,10 @@ def test_dimensionless_json_matches_the_engine(capsys):
         assert (got['from'], got['to']) == pytest.approx((want.start, want.end), rel=1e-9)
     assert answer['windows'][0]['from'] == 0.0
     assert answer['windows'][-1]['to'] == 150.0
-    assert set(answer['sensitivity']) >= {'d_critical_load_d_mass_ratio',
-                                          'd_critical_load_d_position'}
+    assert set(answer['sensitivity']) >= {
+        'd_critical_load_d_mass_ratio',
+        'd_critical_load_d_position',
+    }
 
 
 def test_stable_column_reports_nulls_with_the_reason(capsys):
@@ -83,16 +87,25 @@ def test_full_model_and_mode_count_are_honoured(capsys):
 
 
 def test_physical_case_reads_the_node_parameter_file(capsys):
-    answer = run(capsys, '--params', str(CONFIG), '--thrust', '3e5', '--payload-position',
-                 '4.5', '--payload-mass', '80', '--json')
+    answer = run(
+        capsys,
+        '--params',
+        str(CONFIG),
+        '--thrust',
+        '3e5',
+        '--payload-position',
+        '4.5',
+        '--payload-mass',
+        '80',
+        '--json',
+    )
     values = params.load_params_file(CONFIG)
     vehicle = params.vehicle_from(values).with_payload(mass=80.0, position=4.5)
     expected = assess(vehicle, params.model_settings_from(values))
     assert answer['critical_thrust_n'] == pytest.approx(expected.critical_thrust, rel=1e-9)
     assert answer['margin'] == pytest.approx(1.0 - 3e5 / expected.critical_thrust, rel=1e-9)
     assert answer['state'] == expected.state_at(3e5).value
-    assert answer['flutter_frequency_hz'] == pytest.approx(expected.flutter_frequency_hz,
-                                                           rel=1e-9)
+    assert answer['flutter_frequency_hz'] == pytest.approx(expected.flutter_frequency_hz, rel=1e-9)
     sensitivity = answer['sensitivity']
     assert math.isfinite(sensitivity['d_critical_thrust_d_payload_mass'])
     assert math.isfinite(sensitivity['d_critical_thrust_d_payload_position'])
@@ -116,8 +129,9 @@ def test_physical_answer_is_strict_json_with_reasons_beside_its_nulls(capsys):
     assert answer['margin'] < -1e8
 
 
-@pytest.mark.parametrize('argv', [
-    ['--thrust', '-1e5'], ['--thrust=-1e5'], ['--thrust', '-100000']])
+@pytest.mark.parametrize(
+    'argv', [['--thrust', '-1e5'], ['--thrust=-1e5'], ['--thrust', '-100000']]
+)
 def test_a_negative_thrust_is_a_value_in_either_spelling(argv, capsys):
     answer = run(capsys, '--params', str(CONFIG), *argv, '--json')
     assert answer['thrust_n'] == -1e5
@@ -133,14 +147,19 @@ def test_text_output_keeps_numbers_short_for_a_huge_thrust(capsys):
 
 def test_batch_answers_every_line_in_order_and_survives_bad_ones(tmp_path, capsys):
     cases = tmp_path / 'cases.jsonl'
-    cases.write_text('\n'.join([
-        json.dumps({'kappa': 100.0}),
-        'not json',
-        json.dumps({'masses': [[1.0, 1.0]], 'p_max': 40.0, 'modes': 'full'}),
-        json.dumps({'supports': [[0.5, -1.0]]}),
-        json.dumps({'supports': [[1.0, 'rigid']], 'elements': 20}),
-        json.dumps({'colour': 'red'}),
-    ]) + '\n')
+    cases.write_text(
+        '\n'.join(
+            [
+                json.dumps({'kappa': 100.0}),
+                'not json',
+                json.dumps({'masses': [[1.0, 1.0]], 'p_max': 40.0, 'modes': 'full'}),
+                json.dumps({'supports': [[0.5, -1.0]]}),
+                json.dumps({'supports': [[1.0, 'rigid']], 'elements': 20}),
+                json.dumps({'colour': 'red'}),
+            ]
+        )
+        + '\n'
+    )
     assert main(['--batch', str(cases)]) == 0
     lines = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
     assert len(lines) == 6
@@ -153,20 +172,25 @@ def test_batch_answers_every_line_in_order_and_survives_bad_ones(tmp_path, capsy
     assert "unknown key 'colour'" in lines[5]['error']
 
 
-@pytest.mark.parametrize('argv, word', [
-    (['--mass', '1.5:1'], 'mass position'),
-    (['--mass', '0.5'], 'XI:RATIO'),
-    (['--support', '0.5:soft'], 'support stiffness'),
-    (['--kappa', 'nan'], '--kappa'),
-    (['--kappa', '-1'], 'kappa'),
-    (['--modes', '0'], '--modes'),
-    (['--elements', '1'], '--elements'),
-    (['--p-max', '-5'], '--p-max'),
-    (['--payload-mass', '10'], '--params'),
-    (['--params', '/nonexistent.yaml'], 'cannot read'),
-    (['--params', str(CONFIG), '--payload-position', '99'],
-     'payload.position 99.0 m is off the hull'),
-])
+@pytest.mark.parametrize(
+    'argv, word',
+    [
+        (['--mass', '1.5:1'], 'mass position'),
+        (['--mass', '0.5'], 'XI:RATIO'),
+        (['--support', '0.5:soft'], 'support stiffness'),
+        (['--kappa', 'nan'], '--kappa'),
+        (['--kappa', '-1'], 'kappa'),
+        (['--modes', '0'], '--modes'),
+        (['--elements', '1'], '--elements'),
+        (['--p-max', '-5'], '--p-max'),
+        (['--payload-mass', '10'], '--params'),
+        (['--params', '/nonexistent.yaml'], 'cannot read'),
+        (
+            ['--params', str(CONFIG), '--payload-position', '99'],
+            'payload.position 99.0 m is off the hull',
+        ),
+    ],
+)
 def test_bad_arguments_exit_2_with_one_line_naming_the_problem(argv, word, capsys):
     with pytest.raises(SystemExit) as stop:
         main(argv)
@@ -177,8 +201,12 @@ def test_bad_arguments_exit_2_with_one_line_naming_the_problem(argv, word, capsy
 
 
 def test_module_entry_point_runs(tmp_path):
-    done = subprocess.run([sys.executable, '-m', 'beck_monitor.query', '--mass', '1:1'],
-                          capture_output=True, text=True, timeout=60)
+    done = subprocess.run(
+        [sys.executable, '-m', 'beck_monitor.query', '--mass', '1:1'],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert done.returncode == 0, done.stderr
     assert 'critical load p = 16.21' in done.stdout
     assert 'divergence' in done.stdout
@@ -209,12 +237,21 @@ def test_batch_gives_exactly_one_answer_per_line_whatever_it_holds(tmp_path, cap
     assert len(answers) == len(lines)
     assert answers[0]['critical_load'] == pytest.approx(20.05, rel=5e-4)
     assert answers[-1]['critical_load'] == pytest.approx(20.05, rel=5e-4)
-    expected = ['not UTF-8', 'nested too deeply', 'longer than 100000',
-                'kappa must be a number, got True',
-                'masses must be a list', 'elements must be an integer from 2 to 100',
-                'masses: at most 8 entries', 'empty line', 'p_max must be <= 1000',
-                'case too large', 'kappa must be <= 1e+06', 'a case must be a JSON object',
-                'support stiffness must be a number']
+    expected = [
+        'not UTF-8',
+        'nested too deeply',
+        'longer than 100000',
+        'kappa must be a number, got True',
+        'masses must be a list',
+        'elements must be an integer from 2 to 100',
+        'masses: at most 8 entries',
+        'empty line',
+        'p_max must be <= 1000',
+        'case too large',
+        'kappa must be <= 1e+06',
+        'a case must be a JSON object',
+        'support stiffness must be a number',
+    ]
     for number, (answer, word) in enumerate(zip(answers[1:-1], expected), start=2):
         assert answer['error'].startswith(f'line {number}: '), answer
         assert word in answer['error'], answer
@@ -232,8 +269,15 @@ def test_batch_takes_the_command_line_case_options_as_defaults(tmp_path, capsys)
     assert answers[2]['critical_load'] is None
 
 
-@pytest.mark.parametrize('option', [['--params', str(CONFIG)], ['--thrust', '5'],
-                                    ['--payload-mass', '3'], ['--payload-position', '1']])
+@pytest.mark.parametrize(
+    'option',
+    [
+        ['--params', str(CONFIG)],
+        ['--thrust', '5'],
+        ['--payload-mass', '3'],
+        ['--payload-position', '1'],
+    ],
+)
 def test_batch_refuses_the_physical_options(option, tmp_path, capsys):
     cases = tmp_path / 'cases.jsonl'
     cases.write_text('{}\n')
@@ -246,20 +290,23 @@ def test_batch_refuses_a_bad_default_before_the_first_line(tmp_path, capsys):
     assert '--modes' in refusal(capsys, '--batch', str(cases), '--modes', '999')
 
 
-@pytest.mark.parametrize('argv, word', [
-    (['--elements', '100000'], '--elements must be an integer from 2 to 100'),
-    (['--modes', '999'], '--modes must be an integer from 1 to 48'),
-    (['--p-max', '1e6'], '--p-max must be <= 1000'),
-    (['--kappa', 'true'], '--kappa must be a number'),
-    (['--support', '0.5:1e308'], 'support stiffness must be <= 1e+09'),
-    (['--modes', 'full', '--elements', '100', '--internal-damping', '0.01'], 'case too large'),
-    (['--mass', '0.1:1'] * 9, '--mass: at most 8'),
-    (['--params', str(CONFIG), '--modes', '999'], '--modes'),
-    (['--params', str(CONFIG), '--kappa', '3'], '--kappa describes a dimensionless column'),
-    (['--params', str(CONFIG), '--thrust', '1e300'], '--thrust must be <= 1e+15'),
-    (['--elements', '40.0'], '--elements must be an integer'),
-    (['--internal-damping', '1e5'], '--internal-damping must be <= 1000'),
-])
+@pytest.mark.parametrize(
+    'argv, word',
+    [
+        (['--elements', '100000'], '--elements must be an integer from 2 to 100'),
+        (['--modes', '999'], '--modes must be an integer from 1 to 48'),
+        (['--p-max', '1e6'], '--p-max must be <= 1000'),
+        (['--kappa', 'true'], '--kappa must be a number'),
+        (['--support', '0.5:1e308'], 'support stiffness must be <= 1e+09'),
+        (['--modes', 'full', '--elements', '100', '--internal-damping', '0.01'], 'case too large'),
+        (['--mass', '0.1:1'] * 9, '--mass: at most 8'),
+        (['--params', str(CONFIG), '--modes', '999'], '--modes'),
+        (['--params', str(CONFIG), '--kappa', '3'], '--kappa describes a dimensionless column'),
+        (['--params', str(CONFIG), '--thrust', '1e300'], '--thrust must be <= 1e+15'),
+        (['--elements', '40.0'], '--elements must be an integer'),
+        (['--internal-damping', '1e5'], '--internal-damping must be <= 1000'),
+    ],
+)
 def test_oversized_arguments_are_refused_at_once(argv, word, capsys):
     assert word in refusal(capsys, *argv)
 
@@ -294,24 +341,29 @@ def test_params_file_numbers_are_read_as_ros_reads_them(tmp_path):
     assert values['monitor.hardware_id'] == 'hull 7'
 
 
-@pytest.mark.parametrize('body, word', [
-    ('/**:\n  ros__parameters:\n    vehicle:\n      length: "6.0"\n', 'must be a number'),
-    ('/**:\n  ros__parameters:\n    model:\n      elements: 40.0\n', 'must be an integer'),
-    ('/**:\n  ros__parameters:\n    vehicle:\n      length: 1e999\n', 'must be a number'),
-    ('/**:\n  ros__parameters:\n    support:\n      rigid: 1\n', 'true or false'),
-    ('other_node:\n  ros__parameters:\n    vehicle:\n      length: 6.0\n', 'no section'),
-    ('/**:\n  ros__parameters:\n    vehicle:\n      length:\n', 'no value at line 4'),
-])
+@pytest.mark.parametrize(
+    'body, word',
+    [
+        ('/**:\n  ros__parameters:\n    vehicle:\n      length: "6.0"\n', 'must be a number'),
+        ('/**:\n  ros__parameters:\n    model:\n      elements: 40.0\n', 'must be an integer'),
+        ('/**:\n  ros__parameters:\n    vehicle:\n      length: 1e999\n', 'must be a number'),
+        ('/**:\n  ros__parameters:\n    support:\n      rigid: 1\n', 'true or false'),
+        ('other_node:\n  ros__parameters:\n    vehicle:\n      length: 6.0\n', 'no section'),
+        ('/**:\n  ros__parameters:\n    vehicle:\n      length:\n', 'no value at line 4'),
+    ],
+)
 def test_params_file_values_ros_would_not_take_are_refused(tmp_path, body, word):
     with pytest.raises(ValueError, match=word):
         params.load_params_file(_params_file(tmp_path, body))
 
 
 def test_params_file_sections_apply_by_node_name_wildcards_in_file_order(tmp_path):
-    body = ('/**:\n  ros__parameters:\n    payload:\n      mass: 10.0\n'
-            '/**/beck_monitor:\n  ros__parameters:\n    payload:\n      mass: 20.0\n'
-            '/other:\n  ros__parameters:\n    payload:\n      mass: 30.0\n'
-            '/ns:\n  beck_monitor:\n    ros__parameters:\n      payload:\n        mass: 40.0\n')
+    body = (
+        '/**:\n  ros__parameters:\n    payload:\n      mass: 10.0\n'
+        '/**/beck_monitor:\n  ros__parameters:\n    payload:\n      mass: 20.0\n'
+        '/other:\n  ros__parameters:\n    payload:\n      mass: 30.0\n'
+        '/ns:\n  beck_monitor:\n    ros__parameters:\n      payload:\n        mass: 40.0\n'
+    )
     assert params.load_params_file(_params_file(tmp_path, body))['payload.mass'] == 20.0
 
 
@@ -339,21 +391,33 @@ ROS_TYPED_FILE = """/**:
 
 def _node_parameters(path: Path) -> dict[str, Any]:
     """Every parameter of the beck_monitor node started with ``--params-file path``, over DDS."""
+    import uuid
+
+    import rclpy
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import parameter_value_to_python
     from rclpy.parameter_client import AsyncParameterClient
-    import rclpy
-
-    import uuid
 
     # The environment from conftest.py (loopback, test domain) is inherited; a namespace of
     # its own keeps any other monitor of the run from answering for this one.
     namespace = f'/params_{uuid.uuid4().hex[:8]}'
     process = subprocess.Popen(
-        [sys.executable, '-m', 'beck_monitor.node', '--ros-args', '--params-file', str(path),
-         '-r', f'__ns:={namespace}'],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=dict(os.environ))
+        [
+            sys.executable,
+            '-m',
+            'beck_monitor.node',
+            '--ros-args',
+            '--params-file',
+            str(path),
+            '-r',
+            f'__ns:={namespace}',
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=dict(os.environ),
+    )
     context = Context()
     rclpy.init(context=context)
     executor = SingleThreadedExecutor(context=context)
@@ -377,8 +441,10 @@ def _node_parameters(path: Path) -> dict[str, Any]:
             if spin_until(future.done, 3.0):
                 break
         assert future.done(), 'no answer to get_parameters'
-        return {name: parameter_value_to_python(value)
-                for name, value in zip(names, future.result().values)}
+        return {
+            name: parameter_value_to_python(value)
+            for name, value in zip(names, future.result().values)
+        }
     finally:
         executor.shutdown()
         probe.destroy_node()
@@ -405,8 +471,9 @@ def test_params_file_reads_as_the_node_reads_it_over_dds(tmp_path, body):
 
 
 def test_a_vehicle_beyond_the_limits_is_refused_before_any_computation(tmp_path, capsys):
-    body = CONFIG.read_text().replace('internal_damping_time: 0.0',
-                                      'internal_damping_time: 1000.0')
+    body = CONFIG.read_text().replace(
+        'internal_damping_time: 0.0', 'internal_damping_time: 1000.0'
+    )
     path = _params_file(tmp_path, body)
     assert params.load_params_file(path)['vehicle.internal_damping_time'] == 1000.0
     error = refusal(capsys, '--params', str(path))
@@ -414,6 +481,7 @@ def test_a_vehicle_beyond_the_limits_is_refused_before_any_computation(tmp_path,
 
 
 # -- worst case over uncertain parameters ------------------------------------------------------
+
 
 def test_internal_damping_range_gives_the_destabilising_paradox_as_a_limit(capsys):
     # REFERENCE.md: gamma -> 0+ lowers Beck's 20.05 to about 10.94 (flutter).
@@ -433,13 +501,19 @@ def test_a_batch_line_ranges_equal_the_range_options(tmp_path, capsys):
     argv = ['--mass', '1:1', '--kappa-range', '0:50', '--external-damping-range', '0.5:2']
     flag = run(capsys, *argv, '--json')['robust']
     cases = tmp_path / 'cases.jsonl'
-    cases.write_text(json.dumps({'masses': [[1.0, 1.0]], 'ranges': {
-        'kappa': [0, 50], 'external_damping': [0.5, 2]}}) + '\n')
+    cases.write_text(
+        json.dumps(
+            {'masses': [[1.0, 1.0]], 'ranges': {'kappa': [0, 50], 'external_damping': [0.5, 2]}}
+        )
+        + '\n'
+    )
     assert main(['--batch', str(cases)]) == 0
     line = strict_loads(capsys.readouterr().out)['robust']
     assert line == flag
-    direct = worst_case(Column(masses=(PointMass(1.0, 1.0),)),
-                        {'kappa': [0.0, 50.0], 'external_damping': [0.5, 2.0]})
+    direct = worst_case(
+        Column(masses=(PointMass(1.0, 1.0),)),
+        {'kappa': [0.0, 50.0], 'external_damping': [0.5, 2.0]},
+    )
     assert flag['critical_load'] == pytest.approx(direct.critical_load, rel=1e-9)
     assert flag['at'] == pytest.approx(direct.at)
 
@@ -448,30 +522,41 @@ def test_command_line_ranges_are_every_batch_lines_default(tmp_path, capsys):
     cases = tmp_path / 'cases.jsonl'
     cases.write_text('{}\n{"ranges": {"internal_damping": [0.01, 0.01]}}\n')
     assert main(['--batch', str(cases), '--internal-damping-range', '0:0.01']) == 0
-    first, second = (strict_loads(line)['robust'] for line in
-                     capsys.readouterr().out.splitlines())
+    first, second = (strict_loads(line)['robust'] for line in capsys.readouterr().out.splitlines())
     assert first['limit'] == 'internal_damping -> 0+'
     # A line's own ranges win: a fixed damping of 0.01 is attained, 10.966 (REFERENCE.md).
     assert second['limit'] is None
     assert second['critical_load'] == pytest.approx(10.97, abs=0.01)
 
 
-@pytest.mark.parametrize('argv, word', [
-    (['--internal-damping-range', '1:0'], 'lo <= hi'),
-    (['--kappa-range', '0'], 'LO:HI'),
-    (['--kappa-range', '0:1e9'], '--kappa-range'),
-    (['--mass-ratio-range', '0:nan'], '--mass-ratio-range'),
-    (['--params', str(CONFIG), '--kappa-range', '0:1'], 'uncertainty'),
-])
+@pytest.mark.parametrize(
+    'argv, word',
+    [
+        (['--internal-damping-range', '1:0'], 'lo <= hi'),
+        (['--kappa-range', '0'], 'LO:HI'),
+        (['--kappa-range', '0:1e9'], '--kappa-range'),
+        (['--mass-ratio-range', '0:nan'], '--mass-ratio-range'),
+        (['--params', str(CONFIG), '--kappa-range', '0:1'], 'uncertainty'),
+    ],
+)
 def test_bad_ranges_are_refused_with_one_line(argv, word, capsys):
     assert word in refusal(capsys, *argv)
 
 
 def test_bad_batch_ranges_are_answered_with_an_error(tmp_path, capsys):
     cases = tmp_path / 'cases.jsonl'
-    cases.write_text('\n'.join(json.dumps(line) for line in [
-        {'ranges': {'internal_damping': [0, True]}}, {'ranges': {'colour': [0, 1]}},
-        {'ranges': []}, {'ranges': {'kappa': [2, 1]}}]) + '\n')
+    cases.write_text(
+        '\n'.join(
+            json.dumps(line)
+            for line in [
+                {'ranges': {'internal_damping': [0, True]}},
+                {'ranges': {'colour': [0, 1]}},
+                {'ranges': []},
+                {'ranges': {'kappa': [2, 1]}},
+            ]
+        )
+        + '\n'
+    )
     assert main(['--batch', str(cases)]) == 0
     errors = [strict_loads(line)['error'] for line in capsys.readouterr().out.splitlines()]
     assert len(errors) == 4
@@ -495,8 +580,11 @@ def test_physical_case_adds_the_worst_case_over_the_files_uncertainty(capsys):
 
     answer = run(capsys, '--params', str(CONFIG), '--thrust', '3e5', '--json')
     values = params.load_params_file(CONFIG)
-    worst = vehicle_worst_case(params.vehicle_from(values), physical_ranges_from(values),
-                               params.model_settings_from(values))
+    worst = vehicle_worst_case(
+        params.vehicle_from(values),
+        physical_ranges_from(values),
+        params.model_settings_from(values),
+    )
     robust = answer['robust']
     assert robust['critical_thrust_n'] == pytest.approx(worst.critical_thrust_n, rel=1e-9)
     assert robust['margin'] == pytest.approx(1.0 - 3e5 / worst.critical_thrust_n, rel=1e-9)
@@ -506,8 +594,9 @@ def test_physical_case_adds_the_worst_case_over_the_files_uncertainty(capsys):
 
 
 def test_physical_case_without_uncertainty_has_no_worst_case(tmp_path, capsys):
-    body = CONFIG.read_text().replace('internal_damping_time_max: 0.001',
-                                      'internal_damping_time_max: 0.0')
+    body = CONFIG.read_text().replace(
+        'internal_damping_time_max: 0.001', 'internal_damping_time_max: 0.0'
+    )
     assert body != CONFIG.read_text()
     path = tmp_path / 'certain.yaml'
     path.write_text(body)
@@ -515,8 +604,12 @@ def test_physical_case_without_uncertainty_has_no_worst_case(tmp_path, capsys):
 
 
 def test_the_answer_names_the_model_that_gave_it(capsys):
-    assert run(capsys, '--json')['model'] == {'kind': 'reduced', 'modes': 16, 'elements': 40,
-                                              'note': ''}
+    assert run(capsys, '--json')['model'] == {
+        'kind': 'reduced',
+        'modes': 16,
+        'elements': 40,
+        'note': '',
+    }
     fewer = run(capsys, '--modes', '8', '--json')['model']
     assert fewer['modes'] == 16 and '16 modes instead of 8' in fewer['note']
     heavy = run(capsys, '--mass', '1:10000', '--json')
@@ -529,8 +622,19 @@ def test_a_damped_case_sent_to_the_full_model_beyond_the_work_limit_is_refused(c
     """Sized as a reduced case it passes the work limit; its damped answer moves with more
     modes, so the full model would answer, whose search is beyond the limit: refused at
     once, saying both."""
-    err = refusal(capsys, '--kappa', '19492.6', '--internal-damping', '0.00945',
-                  '--mass', '0.9812:0.0593', '--mass', '0.0654:0.0203', '--elements', '100')
+    err = refusal(
+        capsys,
+        '--kappa',
+        '19492.6',
+        '--internal-damping',
+        '0.00945',
+        '--mass',
+        '0.9812:0.0593',
+        '--mass',
+        '0.0654:0.0203',
+        '--elements',
+        '100',
+    )
     assert 'from 16 to 24 modes, so the full model would answer, and case too large' in err
     assert '(full model of 100 elements, damped' in err
 
@@ -551,7 +655,10 @@ def test_a_divergence_first_has_no_frequency_and_says_why(capsys, tmp_path):
     path = _params_file(tmp_path, text.replace('rigid: false', 'rigid: true'))
     answer = run(capsys, '--params', str(path), '--thrust', '1e5', '--json')
     assert (answer['mode'], answer['frequency'], answer['flutter_frequency_hz']) == (
-        'divergence', None, None)
+        'divergence',
+        None,
+        None,
+    )
     assert answer['flutter_frequency_hz_reason'] == 'the first instability is divergence'
 
 
@@ -560,25 +667,30 @@ def test_a_reader_that_goes_away_stops_the_output_without_a_traceback(tmp_path):
     cases = tmp_path / 'cases.jsonl'
     cases.write_text('{"kappa": 1}\n' * 3000)
     err = tmp_path / 'err.txt'
-    script = (f'{sys.executable} -m beck_monitor.query --batch - < {cases} 2> {err} '
-              f'| head -c 100 > /dev/null; exit ${{PIPESTATUS[0]}}')
+    script = (
+        f'{sys.executable} -m beck_monitor.query --batch - < {cases} 2> {err} '
+        f'| head -c 100 > /dev/null; exit ${{PIPESTATUS[0]}}'
+    )
     done = subprocess.run(['bash', '-c', script], timeout=120)
     assert done.returncode == 1
     assert err.read_text() == ''
 
 
-@pytest.mark.parametrize('argv', [['--internal-damping=1e-12'], ['--external-damping=1.8e-60'],
-                                  ['--batch', '-']])
+@pytest.mark.parametrize(
+    'argv', [['--internal-damping=1e-12'], ['--external-damping=1.8e-60'], ['--batch', '-']]
+)
 def test_a_damping_too_small_to_resolve_is_refused(capsys, monkeypatch, argv):
     """Between zero and 1e-9 the damped search cannot tell a growth rate from zero (and one
     such search took 26 s): refused, with what to give instead."""
     if argv[0] == '--batch':
-        monkeypatch.setattr(sys, 'stdin', io.TextIOWrapper(io.BytesIO(
-            b'{"internal_damping": 1e-12}\n')))
+        monkeypatch.setattr(
+            sys, 'stdin', io.TextIOWrapper(io.BytesIO(b'{"internal_damping": 1e-12}\n'))
+        )
         assert main(argv) == 0
         answer = strict_loads(capsys.readouterr().out)
-        assert 'is below 1e-09, where the damped search cannot tell it from zero' in (
-            answer['error'])
+        assert (
+            'is below 1e-09, where the damped search cannot tell it from zero' in (answer['error'])
+        )
         return
     err = refusal(capsys, *argv)
     assert 'is below 1e-09, where the damped search cannot tell it from zero: give 0' in err

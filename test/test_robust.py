@@ -18,9 +18,18 @@ import pytest
 from beck_monitor import params, strict_json
 from beck_monitor.column import Column, PointMass, Support
 from beck_monitor.model import build_model
-from beck_monitor.robust import (NAMES, ParameterRanges, parse_interval, PhysicalRanges,
-                                 physical_ranges_from, ranges_from, UNCERTAINTY_PARAMETERS,
-                                 vanishing_damping_limit, vehicle_worst_case, worst_case)
+from beck_monitor.robust import (
+    NAMES,
+    ParameterRanges,
+    parse_interval,
+    physical_ranges_from,
+    PhysicalRanges,
+    ranges_from,
+    UNCERTAINTY_PARAMETERS,
+    vanishing_damping_limit,
+    vehicle_worst_case,
+    worst_case,
+)
 from beck_monitor.settings import ModelSettings
 from beck_monitor.stability import critical_load, State
 
@@ -49,14 +58,17 @@ def _critical(column):
 
 def _apply(column, values):
     """The box's parameters set on a column, written out here independently of robust."""
-    changes = {k: v for k, v in values.items() if k in ('internal_damping', 'external_damping',
-                                                        'kappa')}
+    changes = {
+        k: v for k, v in values.items() if k in ('internal_damping', 'external_damping', 'kappa')
+    }
     if 'mass_ratio' in values:
-        changes['masses'] = (dataclasses.replace(column.masses[0], ratio=values['mass_ratio']),
-                             ) + column.masses[1:]
+        changes['masses'] = (
+            dataclasses.replace(column.masses[0], ratio=values['mass_ratio']),
+        ) + column.masses[1:]
     if 'support_stiffness' in values:
-        changes['supports'] = (dataclasses.replace(column.supports[0],
-                                                   stiffness=values['support_stiffness']),)
+        changes['supports'] = (
+            dataclasses.replace(column.supports[0], stiffness=values['support_stiffness']),
+        )
     return dataclasses.replace(column, **changes)
 
 
@@ -98,8 +110,11 @@ def test_corners_of_the_damping_box_miss_the_worst_case():
     assert min(corners) - worst.critical_load > 0.02
 
 
-@pytest.mark.parametrize('column', [BARE, TIP_MASS, SUPPORTED, PAYLOAD, EXTERNAL_PARADOX],
-                         ids=['bare', 'tip-mass', 'supported', 'payload', 'external-paradox'])
+@pytest.mark.parametrize(
+    'column',
+    [BARE, TIP_MASS, SUPPORTED, PAYLOAD, EXTERNAL_PARADOX],
+    ids=['bare', 'tip-mass', 'supported', 'payload', 'external-paradox'],
+)
 @pytest.mark.parametrize('direction', DAMPING)
 def test_vanishing_damping_limit_is_the_damped_search_at_small_damping(column, direction):
     limit = vanishing_damping_limit(column, directions=(direction,))
@@ -130,28 +145,57 @@ def test_limit_over_both_dampings_is_the_worse_of_the_two():
 
 
 BOXES = [
-    ('bare, internal x external damping', BARE,
-     {'internal_damping': (0.0, 0.01), 'external_damping': (0.0, 2.0)}),
-    ('bare, internal damping x foundation', BARE,
-     {'internal_damping': (0.0, 0.05), 'kappa': (0.0, 100.0)}),
-    ('tip mass, internal damping x mass', TIP_MASS,
-     {'internal_damping': (0.0, 0.02), 'mass_ratio': (0.5, 1.5)}),
-    ('tip mass, external damping x mass', TIP_MASS,
-     {'external_damping': (0.0, 0.5), 'mass_ratio': (0.2, 1.5)}),
-    ('supported, internal damping x support', SUPPORTED,
-     {'internal_damping': (0.0, 0.01), 'support_stiffness': (20.0, 200.0)}),
-    ('supported, damped x support', Column(supports=(Support(0.8, 100.0),)),
-     {'internal_damping': (1e-3, 0.05), 'support_stiffness': (50.0, 300.0)}),
-    ('tip mass damped, foundation x mass', dataclasses.replace(TIP_MASS, internal_damping=0.01),
-     {'kappa': (0.0, 50.0), 'mass_ratio': (0.5, 1.0)}),
+    (
+        'bare, internal x external damping',
+        BARE,
+        {'internal_damping': (0.0, 0.01), 'external_damping': (0.0, 2.0)},
+    ),
+    (
+        'bare, internal damping x foundation',
+        BARE,
+        {'internal_damping': (0.0, 0.05), 'kappa': (0.0, 100.0)},
+    ),
+    (
+        'tip mass, internal damping x mass',
+        TIP_MASS,
+        {'internal_damping': (0.0, 0.02), 'mass_ratio': (0.5, 1.5)},
+    ),
+    (
+        'tip mass, external damping x mass',
+        TIP_MASS,
+        {'external_damping': (0.0, 0.5), 'mass_ratio': (0.2, 1.5)},
+    ),
+    (
+        'supported, internal damping x support',
+        SUPPORTED,
+        {'internal_damping': (0.0, 0.01), 'support_stiffness': (20.0, 200.0)},
+    ),
+    (
+        'supported, damped x support',
+        Column(supports=(Support(0.8, 100.0),)),
+        {'internal_damping': (1e-3, 0.05), 'support_stiffness': (50.0, 300.0)},
+    ),
+    (
+        'tip mass damped, foundation x mass',
+        dataclasses.replace(TIP_MASS, internal_damping=0.01),
+        {'kappa': (0.0, 50.0), 'mass_ratio': (0.5, 1.0)},
+    ),
     ('rigid tip support, internal damping', RIGID_TIP, {'internal_damping': (0.0, 0.05)}),
-    ('fixed external damping, internal damping', dataclasses.replace(BARE, external_damping=0.1),
-     {'internal_damping': (0.0, 0.1)}),
-    ('external paradox, internal x external damping', EXTERNAL_PARADOX,
-     {'internal_damping': (0.0, 0.01), 'external_damping': (0.0, 1.0)}),
-    ('external paradox, internal damping beside a small external one',
-     dataclasses.replace(EXTERNAL_PARADOX, external_damping=1e-4),
-     {'internal_damping': (0.0, 0.01)}),
+    (
+        'fixed external damping, internal damping',
+        dataclasses.replace(BARE, external_damping=0.1),
+        {'internal_damping': (0.0, 0.1)},
+    ),
+    (
+        'external paradox, internal x external damping',
+        EXTERNAL_PARADOX,
+        {'internal_damping': (0.0, 0.01), 'external_damping': (0.0, 1.0)},
+    ),
+    (
+        'external paradox, internal damping beside a small external one',
+        dataclasses.replace(EXTERNAL_PARADOX, external_damping=1e-4),
+        {'internal_damping': (0.0, 0.01)},
+    ),
 ]
 
 
@@ -179,8 +223,13 @@ def test_worst_case_agrees_with_a_brute_force_grid(column, ranges):
 
 
 def test_worst_case_over_all_five_parameters_is_not_above_a_grid():
-    ranges = {'internal_damping': (0.0, 0.005), 'external_damping': (0.0, 0.5),
-              'kappa': (0.0, 10.0), 'support_stiffness': (20.0, 60.0), 'mass_ratio': (0.1, 0.5)}
+    ranges = {
+        'internal_damping': (0.0, 0.005),
+        'external_damping': (0.0, 0.5),
+        'kappa': (0.0, 10.0),
+        'support_stiffness': (20.0, 60.0),
+        'mass_ratio': (0.1, 0.5),
+    }
     worst = worst_case(PAYLOAD, {k: list(v) for k, v in ranges.items()})
     grid_load, grid_mode, _ = _brute_force(PAYLOAD, ranges, count=3)
     assert grid_load * (1.0 - 2e-3) <= worst.critical_load <= grid_load * (1.0 + 5e-5)
@@ -194,8 +243,10 @@ def test_a_sharp_minimum_between_scan_points_is_found():
     # s = 262 (the full model agrees), far from every scan point.
     column = Column(supports=(Support(0.78, 200.0),))
     worst = worst_case(column, {'support_stiffness': [50.0, 400.0]})
-    dense = min(_critical(_apply(column, {'support_stiffness': s}))[0]
-                for s in np.arange(50.0, 400.0 + 1e-9, 2.5))
+    dense = min(
+        _critical(_apply(column, {'support_stiffness': s}))[0]
+        for s in np.arange(50.0, 400.0 + 1e-9, 2.5)
+    )
     assert worst.critical_load <= dense * (1.0 + 1e-6)
     assert worst.critical_load == pytest.approx(0.8167, abs=5e-4)
     assert 255.0 < worst.at['support_stiffness'] < 270.0
@@ -244,8 +295,9 @@ def test_a_box_stable_up_to_p_max_reports_no_critical_load():
 
 def test_a_degenerate_interval_fixes_the_parameter():
     worst = worst_case(BARE, {'internal_damping': [0.01, 0.01], 'kappa': [0.0, 0.0]})
-    assert worst.critical_load == pytest.approx(_critical(
-        dataclasses.replace(BARE, internal_damping=0.01))[0], rel=1e-9)
+    assert worst.critical_load == pytest.approx(
+        _critical(dataclasses.replace(BARE, internal_damping=0.01))[0], rel=1e-9
+    )
     assert worst.limit is None
     assert worst.at == {'internal_damping': 0.01, 'kappa': 0.0}
 
@@ -257,28 +309,37 @@ def test_to_dict_has_the_documented_keys_and_is_strict_json():
     assert json.loads(strict_json.dumps(answer)) == answer
 
 
-@pytest.mark.parametrize('mapping, message', [
-    ({'gamma': [0, 1]}, "unknown uncertain parameter 'gamma'"),
-    ({'kappa': [True, 1.0]}, 'kappa bounds must be numbers'),
-    ({'kappa': [0.0, math.nan]}, 'kappa bounds must be finite'),
-    ({'kappa': [0.0, math.inf]}, 'kappa bounds must be finite'),
-    ({'mass_ratio': [1.0, 0.5]}, 'mass_ratio must have lo <= hi'),
-    ({'internal_damping': [-0.1, 0.1]}, 'internal_damping bounds must be >= 0'),
-    ({'external_damping': '0:1'}, r'external_damping must be a pair \[lo, hi\]'),
-    ({'support_stiffness': [1.0]}, r'support_stiffness must be a pair \[lo, hi\]'),
-    ({'support_stiffness': ['1', 2]}, 'support_stiffness bounds must be numbers'),
-    ([('kappa', [0, 1])], 'ranges must be a mapping'),
-])
+@pytest.mark.parametrize(
+    'mapping, message',
+    [
+        ({'gamma': [0, 1]}, "unknown uncertain parameter 'gamma'"),
+        ({'kappa': [True, 1.0]}, 'kappa bounds must be numbers'),
+        ({'kappa': [0.0, math.nan]}, 'kappa bounds must be finite'),
+        ({'kappa': [0.0, math.inf]}, 'kappa bounds must be finite'),
+        ({'mass_ratio': [1.0, 0.5]}, 'mass_ratio must have lo <= hi'),
+        ({'internal_damping': [-0.1, 0.1]}, 'internal_damping bounds must be >= 0'),
+        ({'external_damping': '0:1'}, r'external_damping must be a pair \[lo, hi\]'),
+        ({'support_stiffness': [1.0]}, r'support_stiffness must be a pair \[lo, hi\]'),
+        ({'support_stiffness': ['1', 2]}, 'support_stiffness bounds must be numbers'),
+        ([('kappa', [0, 1])], 'ranges must be a mapping'),
+    ],
+)
 def test_bad_ranges_are_rejected_with_the_name(mapping, message):
     with pytest.raises(ValueError, match=message):
         ranges_from(mapping)
 
 
-@pytest.mark.parametrize('text, message', [
-    ('0.1', 'kappa range must be LO:HI'), ('0:1:2', 'kappa range must be LO:HI'),
-    ('a:1', 'kappa range must be LO:HI with numbers'), ('nan:1', 'kappa bounds must be finite'),
-    ('2:1', 'kappa must have lo <= hi'), ('-1:1', 'kappa bounds must be >= 0'),
-])
+@pytest.mark.parametrize(
+    'text, message',
+    [
+        ('0.1', 'kappa range must be LO:HI'),
+        ('0:1:2', 'kappa range must be LO:HI'),
+        ('a:1', 'kappa range must be LO:HI with numbers'),
+        ('nan:1', 'kappa bounds must be finite'),
+        ('2:1', 'kappa must have lo <= hi'),
+        ('-1:1', 'kappa bounds must be >= 0'),
+    ],
+)
 def test_command_line_ranges_are_checked(text, message):
     with pytest.raises(ValueError, match=message):
         parse_interval('kappa', text)
@@ -333,10 +394,12 @@ def test_vehicle_worst_case_is_the_column_worst_case_in_newtons():
     direct = worst_case(VEHICLE.column(), {'internal_damping': [0.0, gamma]})
     assert physical.result.critical_load == pytest.approx(direct.critical_load, rel=1e-12)
     assert physical.critical_thrust_n == pytest.approx(
-        VEHICLE.load_to_thrust(direct.critical_load), rel=1e-12)
+        VEHICLE.load_to_thrust(direct.critical_load), rel=1e-12
+    )
     nominal = _critical(VEHICLE.column())[0]
-    assert physical.nominal_critical_thrust_n == pytest.approx(VEHICLE.load_to_thrust(nominal),
-                                                               rel=1e-12)
+    assert physical.nominal_critical_thrust_n == pytest.approx(
+        VEHICLE.load_to_thrust(nominal), rel=1e-12
+    )
     # The paradox on the default vehicle: about half the nominal critical thrust.
     assert physical.critical_thrust_n < 0.55 * physical.nominal_critical_thrust_n
     thrust = 2.0e5
@@ -354,21 +417,24 @@ def test_vehicle_ranges_in_si_map_onto_the_dimensionless_point():
     physical = vehicle_worst_case(VEHICLE, ranges)
     L, EI, m = VEHICLE.length, VEHICLE.bending_stiffness, VEHICLE.mass_per_length
     at, si = physical.result.at, physical.at_si
-    assert at['support_stiffness'] == pytest.approx(si['support_stiffness'] * L ** 3 / EI)
+    assert at['support_stiffness'] == pytest.approx(si['support_stiffness'] * L**3 / EI)
     assert at['mass_ratio'] == pytest.approx(si['payload_mass'] / (m * L))
     assert 1e5 <= si['support_stiffness'] <= 3e5 and 30.0 <= si['payload_mass'] <= 120.0
     again = VEHICLE.with_payload(mass=si['payload_mass'])
     again = dataclasses.replace(again, support_stiffness=si['support_stiffness'])
     assert VEHICLE.load_to_thrust(_critical(again.column())[0]) == pytest.approx(
-        physical.critical_thrust_n, rel=1e-5)
+        physical.critical_thrust_n, rel=1e-5
+    )
 
 
 def test_vehicle_without_payload_or_support_takes_ranges_for_them():
     bare = dataclasses.replace(VEHICLE, payload_mass=0.0, support_stiffness=0.0)
-    physical = vehicle_worst_case(bare, PhysicalRanges(payload_mass=(0.0, 60.0),
-                                                       support_stiffness=(0.0, 2e5)))
+    physical = vehicle_worst_case(
+        bare, PhysicalRanges(payload_mass=(0.0, 60.0), support_stiffness=(0.0, 2e5))
+    )
     assert physical.nominal_critical_thrust_n == pytest.approx(
-        bare.load_to_thrust(_critical(bare.column())[0]), rel=1e-12)
+        bare.load_to_thrust(_critical(bare.column())[0]), rel=1e-12
+    )
     assert physical.critical_thrust_n <= physical.nominal_critical_thrust_n * (1.0 + 1e-4)
     rigid = dataclasses.replace(VEHICLE, support_stiffness=math.inf)
     with pytest.raises(ValueError, match='rigid'):
@@ -394,12 +460,18 @@ def test_uncertainty_parameters_come_in_si_min_max_pairs():
 def test_uncertainty_parameters_turn_into_si_ranges():
     defaults = {spec.name: spec.default for spec in UNCERTAINTY_PARAMETERS}
     assert physical_ranges_from(defaults) == PhysicalRanges(internal_damping_time=(0.0, 1e-3))
-    values = {**defaults, 'uncertainty.payload_mass_min': 10.0,
-              'uncertainty.payload_mass_max': 90.0,
-              'uncertainty.internal_damping_time_max': 0.0}
+    values = {
+        **defaults,
+        'uncertainty.payload_mass_min': 10.0,
+        'uncertainty.payload_mass_max': 90.0,
+        'uncertainty.internal_damping_time_max': 0.0,
+    }
     assert physical_ranges_from(values) == PhysicalRanges(payload_mass=(10.0, 90.0))
-    with pytest.raises(ValueError, match='uncertainty.external_damping_min = 5.0 N s/m\\^2 '
-                                         'exceeds uncertainty.external_damping_max'):
+    with pytest.raises(
+        ValueError,
+        match='uncertainty.external_damping_min = 5.0 N s/m\\^2 '
+        'exceeds uncertainty.external_damping_max',
+    ):
         physical_ranges_from({**defaults, 'uncertainty.external_damping_min': 5.0})
     with pytest.raises(ValueError, match='uncertainty.payload_mass_max must be a number'):
         physical_ranges_from({**defaults, 'uncertainty.payload_mass_max': True})
@@ -418,7 +490,9 @@ def test_worst_case_is_not_above_random_points_of_random_boxes():
         if not column.damped:
             assert worst_load <= _inf(worst.nominal_critical_load) * (1.0 + 1e-9)
         for _ in range(5):
-            point = {'internal_damping': 10.0 ** rng.uniform(-6.0, -2.0),
-                     'kappa': rng.uniform(*kappa)}
+            point = {
+                'internal_damping': 10.0 ** rng.uniform(-6.0, -2.0),
+                'kappa': rng.uniform(*kappa),
+            }
             load, _ = _critical(_apply(column, point))
             assert worst_load <= load * (1.0 + 5e-5), (column, point)

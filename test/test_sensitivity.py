@@ -14,7 +14,7 @@ from beck_monitor.column import Column, PointMass, Support
 from beck_monitor.model import trusted_model
 from beck_monitor.params import load_params_file, ModelSettings, vehicle_from
 from beck_monitor.sensitivity import column_sensitivities, difference, Evaluation, sensitivities
-from beck_monitor.stability import critical_load, State, stability_windows
+from beck_monitor.stability import critical_load, stability_windows, State
 
 CONFIG = Path(__file__).resolve().parent.parent / 'config' / 'monitor.yaml'
 FAST = ModelSettings(elements=40, modes=12, p_max=60.0)
@@ -43,9 +43,11 @@ def test_column_sensitivities_equal_finite_differences_of_the_engine():
     expected = {
         'd_critical_load_d_position': _central(lambda xi: _load(_moved(xi)), 0.5, h),
         'd_critical_load_d_mass_ratio': _central(
-            lambda mu: _load(replace(PAYLOAD, masses=(PointMass(0.5, mu),))), 1.0, h),
+            lambda mu: _load(replace(PAYLOAD, masses=(PointMass(0.5, mu),))), 1.0, h
+        ),
         'd_critical_load_d_support_stiffness': _central(
-            lambda s: _load(replace(PAYLOAD, supports=(Support(0.5, s),))), 100.0, 100.0 * h),
+            lambda s: _load(replace(PAYLOAD, supports=(Support(0.5, s),))), 100.0, 100.0 * h
+        ),
     }
     for key, value in expected.items():
         assert getattr(result, key).value == pytest.approx(value, rel=1e-3), key
@@ -62,28 +64,38 @@ def test_vehicle_sensitivities_equal_finite_differences_of_the_critical_thrust()
     by_position = _central(lambda x: thrust(position=x), vehicle.payload_position, 0.03)
     assert result.d_critical_thrust_d_payload_mass.value == pytest.approx(by_mass, rel=2e-3)
     assert result.d_critical_thrust_d_payload_position.value == pytest.approx(
-        by_position, rel=2e-3)
+        by_position, rel=2e-3
+    )
     assert result.d_critical_thrust_d_support_stiffness.value is not None
     answer = json.loads(json.dumps(result.to_dict()))
     assert answer['d_critical_thrust_d_payload_position'] == pytest.approx(by_position, rel=2e-3)
     assert answer['critical_thrust_n'] == pytest.approx(
-        assess(vehicle, FAST).critical_thrust, rel=1e-6)
+        assess(vehicle, FAST).critical_thrust, rel=1e-6
+    )
 
 
 def test_rotary_inertia_alone_still_has_a_position_sensitivity():
-    vehicle = replace(vehicle_from(load_params_file(CONFIG)), payload_mass=0.0,
-                      payload_rotary_inertia=30.0, support_stiffness=0.0)
+    vehicle = replace(
+        vehicle_from(load_params_file(CONFIG)),
+        payload_mass=0.0,
+        payload_rotary_inertia=30.0,
+        support_stiffness=0.0,
+    )
     result = sensitivities(vehicle, FAST)
     by_position = _central(
         lambda x: assess(vehicle.with_payload(position=x), FAST).critical_thrust,
-        vehicle.payload_position, 0.03)
+        vehicle.payload_position,
+        0.03,
+    )
     assert abs(by_position) > 100.0
     assert result.d_critical_thrust_d_payload_position.value == pytest.approx(
-        by_position, rel=5e-3)
+        by_position, rel=5e-3
+    )
 
 
 def _switch(column_at, low: float, high: float, settings: ModelSettings) -> float:
     """A position where the first instability changes type, found by a sweep and bisection."""
+
     def mode(xi: float) -> State | None:
         model = trusted_model(column_at(xi), settings)
         return critical_load(model, settings.p_max).mode

@@ -16,8 +16,15 @@ from beck_monitor.column import Column, PointMass, Support
 from beck_monitor.model import trusted_model
 from beck_monitor.params import load_params_file, ModelSettings, vehicle_from
 from beck_monitor.stability import stability_windows
-from beck_monitor.stability_map import (critical_load_curves, Family, main, paradox_curves,
-                                        progress_bar, rasterise, stability_chart)
+from beck_monitor.stability_map import (
+    critical_load_curves,
+    Family,
+    main,
+    paradox_curves,
+    progress_bar,
+    rasterise,
+    stability_chart,
+)
 
 CONFIG = Path(__file__).resolve().parent.parent / 'config' / 'monitor.yaml'
 FAST = ModelSettings(elements=40, modes=12, p_max=60.0)
@@ -30,15 +37,32 @@ def _rows(path: Path) -> list[dict[str, str]]:
 
 
 def _first_instability(column: Column, settings: ModelSettings = FAST):
-    result = stability_windows(trusted_model(column, settings),
-                               settings.p_max)
+    result = stability_windows(trusted_model(column, settings), settings.p_max)
     return result.critical_load, result.mode
 
 
 def test_curves_csv_holds_the_engines_first_critical_loads(tmp_path):
     png = tmp_path / 'curves.png'
-    assert main(['curves', '--values', '100,rigid', '--range', '0.3', '0.9', '--count', '4',
-                 '--workers', '1', '--output', str(png), *FAST_ARGS]) == 0
+    assert (
+        main(
+            [
+                'curves',
+                '--values',
+                '100,rigid',
+                '--range',
+                '0.3',
+                '0.9',
+                '--count',
+                '4',
+                '--workers',
+                '1',
+                '--output',
+                str(png),
+                *FAST_ARGS,
+            ]
+        )
+        == 0
+    )
     rows = _rows(png.with_suffix('.csv'))
     assert len(rows) == 8
     for row in rows[::3]:
@@ -54,17 +78,37 @@ def test_curves_csv_holds_the_engines_first_critical_loads(tmp_path):
 
 def test_chart_csv_holds_the_engines_states(tmp_path):
     png = tmp_path / 'chart.png'
-    assert main(['chart', '--sweep', 'mass', '--values', '1', '--range', '0.6', '1.0',
-                 '--count', '3', '--loads', '30', '--workers', '1', '--output', str(png),
-                 *FAST_ARGS]) == 0
+    assert (
+        main(
+            [
+                'chart',
+                '--sweep',
+                'mass',
+                '--values',
+                '1',
+                '--range',
+                '0.6',
+                '1.0',
+                '--count',
+                '3',
+                '--loads',
+                '30',
+                '--workers',
+                '1',
+                '--output',
+                str(png),
+                *FAST_ARGS,
+            ]
+        )
+        == 0
+    )
     rows = _rows(png.with_suffix('.csv'))
     assert len(rows) == 3 * 30
     results = {}
     for row in rows[::7]:
         xi = float(row['xi'])
         if xi not in results:
-            model = trusted_model(Column(masses=(PointMass(xi, 1.0),)),
-                                  ModelSettings(40, 12))
+            model = trusted_model(Column(masses=(PointMass(xi, 1.0),)), ModelSettings(40, 12))
             results[xi] = stability_windows(model, 60.0)
         assert row['state'] == results[xi].state_at(float(row['load'])).value
 
@@ -77,7 +121,8 @@ def test_rasterise_matches_state_at_on_and_between_boundaries():
     loads = np.array(sorted(edges + near + list(np.linspace(-1.0, 70.0, 57))))
     names = ('stable', 'flutter', 'divergence')
     assert [names[c] for c in rasterise(result.windows, loads)] == [
-        result.state_at(p).value for p in loads]
+        result.state_at(p).value for p in loads
+    ]
 
 
 @pytest.mark.parametrize('kind', ['curves', 'chart', 'paradox'])
@@ -85,8 +130,22 @@ def test_picture_has_the_asked_size_and_is_not_blank(tmp_path, kind):
     image = pytest.importorskip('matplotlib.image')
     png = tmp_path / f'{kind}.png'
     value = '1' if kind == 'paradox' else '200'
-    args = [kind, '--values', value, '--count', '3', '--loads', '10', '--size', '640x420',
-            '--workers', '1', '--output', str(png), *FAST_ARGS]
+    args = [
+        kind,
+        '--values',
+        value,
+        '--count',
+        '3',
+        '--loads',
+        '10',
+        '--size',
+        '640x420',
+        '--workers',
+        '1',
+        '--output',
+        str(png),
+        *FAST_ARGS,
+    ]
     assert main(args) == 0
     assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
     pixels = image.imread(png)
@@ -112,8 +171,28 @@ def test_two_workers_give_the_same_data_as_one():
 
 def test_physical_curves_give_the_vehicles_critical_thrust(tmp_path):
     png = tmp_path / 'physical.png'
-    assert main(['curves', '--params', str(CONFIG), '--values', '2e5', '--range', '4', '6',
-                 '--count', '3', '--workers', '1', '--output', str(png), *FAST_ARGS]) == 0
+    assert (
+        main(
+            [
+                'curves',
+                '--params',
+                str(CONFIG),
+                '--values',
+                '2e5',
+                '--range',
+                '4',
+                '6',
+                '--count',
+                '3',
+                '--workers',
+                '1',
+                '--output',
+                str(png),
+                *FAST_ARGS,
+            ]
+        )
+        == 0
+    )
     rows = _rows(png.with_suffix('.csv'))
     vehicle = vehicle_from(load_params_file(CONFIG))
     row = rows[1]
@@ -135,12 +214,32 @@ def test_progress_bar_appears_only_for_slow_sweeps():
 
 def test_paradox_shows_the_published_jump_at_zero_internal_damping(tmp_path):
     png = tmp_path / 'paradox.png'
-    assert main(['paradox', '--values', '0,10', '--range', '1e-6', '0.01', '--count', '3',
-                 '--workers', '1', '--output', str(png), '--quiet']) == 0
+    assert (
+        main(
+            [
+                'paradox',
+                '--values',
+                '0,10',
+                '--range',
+                '1e-6',
+                '0.01',
+                '--count',
+                '3',
+                '--workers',
+                '1',
+                '--output',
+                str(png),
+                '--quiet',
+            ]
+        )
+        == 0
+    )
     rows = _rows(png.with_suffix('.csv'))
     assert len(rows) == 2 * 4
-    load = {(float(r['external_damping']), float(r['internal_damping'])):
-            float(r['critical_load']) for r in rows}
+    load = {
+        (float(r['external_damping']), float(r['internal_damping'])): float(r['critical_load'])
+        for r in rows
+    }
     # REFERENCE.md: Beck's column 20.05 undamped, 10.94 as gamma -> 0+, 10.97 at 0.01; an
     # external damping of 10 alone raises it to about 24.3.
     assert load[0.0, 0.0] == pytest.approx(20.05, abs=0.01)
@@ -163,12 +262,15 @@ def test_paradox_curves_are_the_engines_critical_loads():
     assert curves.undamped_loads[0] == pytest.approx(load, rel=2e-6)
 
 
-@pytest.mark.parametrize('args, message', [
-    (['chart', '--values', '1,2'], 'one value'),
-    (['curves', '--sweep', 'mass', '--values', 'rigid'], 'cannot be rigid'),
-    (['curves', '--range', '0.5', '1.5'], '--range'),
-    (['curves', '--values', 'soft'], '--values'),
-])
+@pytest.mark.parametrize(
+    'args, message',
+    [
+        (['chart', '--values', '1,2'], 'one value'),
+        (['curves', '--sweep', 'mass', '--values', 'rigid'], 'cannot be rigid'),
+        (['curves', '--range', '0.5', '1.5'], '--range'),
+        (['curves', '--values', 'soft'], '--values'),
+    ],
+)
 def test_bad_arguments_exit_with_one_line(capsys, args, message):
     with pytest.raises(SystemExit) as exit_info:
         main(args + ['--quiet'])
@@ -177,22 +279,25 @@ def test_bad_arguments_exit_with_one_line(capsys, args, message):
     assert message in error and error.count('\n') == 1
 
 
-@pytest.mark.parametrize('args, message', [
-    (['curves', '--modes', '999'], '--modes must be an integer from 1 to 48'),
-    (['curves', '--elements', '100000'], '--elements must be an integer from 2 to 100'),
-    (['curves', '--values', '1e308'], "beyond 1e+09; use 'rigid'"),
-    (['curves', '--values', ','.join(['1'] * 11)], 'at most 10 values'),
-    (['curves', '--count', '400', '--values', '1,2,3,4,5,6'], 'at most 2000'),
-    (['chart', '--size', '100000x100000'], '--size must be from 200x150 to 4000x4000'),
-    (['chart', '--loads', '100000000'], '--loads must be an integer from 2 to 2000'),
-    (['chart', '--count', '100000'], '--count must be an integer from 2 to 400'),
-    (['chart', '--p-max', '1e6'], '--p-max must be <= 1000'),
-    (['chart', '--modes', 'full', '--elements', '100', '--p-max', '1000'], 'case too large'),
-    (['chart', '--kappa', 'nan'], '--kappa must be finite'),
-    (['paradox', '--range', '0', '1'], '--range (internal damping)'),
-    (['paradox', '--params', str(CONFIG)], 'paradox is dimensionless'),
-    (['curves', '--workers', '0'], '--workers must be an integer from 1 to 64'),
-])
+@pytest.mark.parametrize(
+    'args, message',
+    [
+        (['curves', '--modes', '999'], '--modes must be an integer from 1 to 48'),
+        (['curves', '--elements', '100000'], '--elements must be an integer from 2 to 100'),
+        (['curves', '--values', '1e308'], "beyond 1e+09; use 'rigid'"),
+        (['curves', '--values', ','.join(['1'] * 11)], 'at most 10 values'),
+        (['curves', '--count', '400', '--values', '1,2,3,4,5,6'], 'at most 2000'),
+        (['chart', '--size', '100000x100000'], '--size must be from 200x150 to 4000x4000'),
+        (['chart', '--loads', '100000000'], '--loads must be an integer from 2 to 2000'),
+        (['chart', '--count', '100000'], '--count must be an integer from 2 to 400'),
+        (['chart', '--p-max', '1e6'], '--p-max must be <= 1000'),
+        (['chart', '--modes', 'full', '--elements', '100', '--p-max', '1000'], 'case too large'),
+        (['chart', '--kappa', 'nan'], '--kappa must be finite'),
+        (['paradox', '--range', '0', '1'], '--range (internal damping)'),
+        (['paradox', '--params', str(CONFIG)], 'paradox is dimensionless'),
+        (['curves', '--workers', '0'], '--workers must be an integer from 1 to 64'),
+    ],
+)
 def test_oversized_arguments_are_refused_with_one_line(capsys, args, message):
     with pytest.raises(SystemExit) as exit_info:
         main(args + ['--quiet'])
@@ -201,26 +306,30 @@ def test_oversized_arguments_are_refused_with_one_line(capsys, args, message):
     assert message in error and error.count('\n') == 1
 
 
-@pytest.mark.parametrize('output, message', [
-    ('', 'empty name'),
-    ('{tmp}', 'must name a .png file'),
-    ('{tmp}/dir.png', 'is a directory'),
-    ('{tmp}/missing/map.png', 'does not exist'),
-    ('{tmp}/locked/map.png', 'is not writable'),
-])
-def test_output_is_checked_before_any_computation(tmp_path, capsys, monkeypatch, output,
-                                                  message):
+@pytest.mark.parametrize(
+    'output, message',
+    [
+        ('', 'empty name'),
+        ('{tmp}', 'must name a .png file'),
+        ('{tmp}/dir.png', 'is a directory'),
+        ('{tmp}/missing/map.png', 'does not exist'),
+        ('{tmp}/locked/map.png', 'is not writable'),
+    ],
+)
+def test_output_is_checked_before_any_computation(tmp_path, capsys, monkeypatch, output, message):
     (tmp_path / 'dir.png').mkdir()
     locked = tmp_path / 'locked'
     locked.mkdir()
     locked.chmod(0o500)
     # root may write anywhere: the directory reads as locked, as it is for anyone else.
     real_access = os.access
-    monkeypatch.setattr(os, 'access', lambda path, mode: real_access(path, mode) and (
-        Path(path) != locked))
+    monkeypatch.setattr(
+        os, 'access', lambda path, mode: real_access(path, mode) and (Path(path) != locked)
+    )
     computed = []
-    monkeypatch.setattr('beck_monitor.stability_map.critical_load_curves',
-                        lambda *a, **k: computed.append(a))
+    monkeypatch.setattr(
+        'beck_monitor.stability_map.critical_load_curves', lambda *a, **k: computed.append(a)
+    )
     with pytest.raises(SystemExit) as exit_info:
         main(['curves', '--quiet', '-o', output.format(tmp=tmp_path)])
     assert exit_info.value.code == 2
