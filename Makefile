@@ -1,4 +1,4 @@
-# One obvious way to run each thing: make venv | test | demo | bench | clean.
+# One obvious way to run each thing: make venv | test | lint | demo | bench | clean.
 # Every target keeps DDS on this machine; tests pick their own domain (test/conftest.py).
 
 PYTHON ?= python3.11
@@ -10,7 +10,7 @@ ROS_DOMAIN_ID ?= 42
 export ROS_DOMAIN_ID
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: venv test demo bench clean
+.PHONY: venv test lint demo bench clean
 
 venv: $(VENV)/.stamp
 
@@ -19,7 +19,7 @@ $(VENV)/.stamp: setup.py setup.cfg package.xml
 	test -x $(VPY) || $(PYTHON) -m venv $(VENV)
 	$(VPY) -m pip install --upgrade pip
 	$(VPY) -m pip install 'ros-jazzy-rclpy[fastrtps]' ros-jazzy-common-interfaces
-	$(VPY) -m pip install -e '.[test,maps]'
+	$(VPY) -m pip install -e '.[test,maps,lint]'
 	touch $@
 
 # The engine's answers must not depend on the machine: its tests run again on OpenBLAS
@@ -38,8 +38,13 @@ test: venv
 	  || exit 1; \
 	done
 
+# ruff with ament's settings (ruff.toml): lint and format check.
+lint: venv
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
+
 demo: venv
-	$(VPY) -m beck_monitor.demo
+	$(VPY) -m beck_monitor.tools.demo
 
 bench: venv
 	$(VPY) bench/run.py

@@ -30,7 +30,6 @@
   <exec_depend>python3-threadpoolctl</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
-  <test_depend>python3-flake8</test_depend>
   <test_depend>python3-hypothesis</test_depend>
 
   <export>

@@ -1,11 +1,13 @@
 from setuptools import setup
 
 package_name = 'beck_monitor'
+# The package's layers, lowest first (test/test_layering.py keeps their imports in this order).
+LAYERS = ('engine', 'core', 'ros', 'tools')
 
 setup(
     name=package_name,
     version='0.1.0',
-    packages=[package_name],
+    packages=[package_name] + [f'{package_name}.{layer}' for layer in LAYERS],
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -17,7 +19,6 @@ setup(
     extras_require={
         'test': [
             'pytest',
-            'flake8',
             'hypothesis',
             # test/test_package_layout.py builds the package with colcon, as a ROS user would.
             'colcon-core',
@@ -25,6 +26,8 @@ setup(
             'colcon-python-setup-py',
         ],
         'maps': ['matplotlib'],
+        # make lint: ruff (ruff.toml) and mypy (setup.cfg).
+        'lint': ['ruff', 'mypy', 'scipy-stubs'],
     },
     zip_safe=True,
     maintainer='beck_monitor maintainers',
@@ -33,10 +36,10 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'monitor = beck_monitor.node:main',
-            'query = beck_monitor.query:main',
-            'scenario = beck_monitor.scenario:main',
-            'stability_map = beck_monitor.stability_map:main',
+            'monitor = beck_monitor.ros.node:main',
+            'query = beck_monitor.tools.query:main',
+            'scenario = beck_monitor.tools.scenario:main',
+            'stability_map = beck_monitor.tools.stability_map:main',
         ],
     },
 )

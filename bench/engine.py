@@ -42,13 +42,14 @@ import scipy
 import scipy.linalg
 from scipy.sparse.linalg import ArpackNoConvergence, eigs, LinearOperator
 
-from beck_monitor import fem, params
-from beck_monitor import model as model_module
-from beck_monitor.assessment import all_windows, first_instability
-from beck_monitor.column import Column
-from beck_monitor.model import build_model
-from beck_monitor.settings import ModelSettings
-from beck_monitor.stability import critical_load, stability_windows
+from beck_monitor.core import params
+from beck_monitor.engine import fem
+from beck_monitor.engine import model as model_module
+from beck_monitor.engine.assessment import all_windows, first_instability
+from beck_monitor.engine.column import Column
+from beck_monitor.engine.model import build_model
+from beck_monitor.engine.settings import ModelSettings
+from beck_monitor.engine.stability import critical_load, stability_windows
 
 ELEMENTS = 40
 MODES = 16

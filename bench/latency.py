@@ -1,6 +1,6 @@
 """End-to-end benchmark of the running node: payload latency, thrust rate, stalls, memory.
 
-Three parts, each against a fresh ``python -m beck_monitor.node`` process:
+Three parts, each against a fresh ``python -m beck_monitor.ros.node`` process:
 
 1. latency (below): payload -> updated margin, loss, CPU and memory at 1 kHz thrust;
 2. rate: the highest thrust rate (with payload at 200 Hz) the node takes without losing a
@@ -17,7 +17,7 @@ Three parts, each against a fresh ``python -m beck_monitor.node`` process:
 
 Part 1 in detail:
 
-Starts ``python -m beck_monitor.node --ros-args --params-file config/monitor.yaml`` as a
+Starts ``python -m beck_monitor.ros.node --ros-args --params-file config/monitor.yaml`` as a
 separate process, on loopback only (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, no static
 peers) and on a domain of its own, and drives it from this process for ``--duration`` seconds
 (default 20, ``--quick`` 5): ``thrust`` at 1 kHz, a constant THRUST, and ``payload`` at 200 Hz.
@@ -26,7 +26,7 @@ How a margin is matched to the payload it answers (no data is encoded in the mes
 
 - the payload messages cycle through K = 64 distinct positions (same mass, no rotary inertia),
   so every message differs from the one before and, if the node takes it, triggers a rebuild;
-- before the run, ``beck_monitor.assessment.assess`` computes, on the vehicle of the same
+- before the run, ``beck_monitor.engine.assessment.assess`` computes, on the vehicle of the same
   config file and with the node's fast path (``windows=False``), the critical thrust of each
   position, hence the margin 1 - THRUST / critical the node must publish for it; an arriving
   ``stability_margin`` (or ``critical_thrust``) value therefore names the position it was
@@ -183,8 +183,8 @@ def _latency_part(duration: float) -> int:
     )
     from std_msgs.msg import Float64
 
-    from beck_monitor import params
-    from beck_monitor.assessment import assess
+    from beck_monitor.core import params
+    from beck_monitor.engine.assessment import assess
 
     print(
         f'# Node latency benchmark ({duration:g} s, thrust {THRUST_HZ:g} Hz, payload '
@@ -214,7 +214,14 @@ def _latency_part(duration: float) -> int:
 
     log = tempfile.TemporaryFile(mode='w+')
     monitor = subprocess.Popen(
-        [sys.executable, '-m', 'beck_monitor.node', '--ros-args', '--params-file', str(CONFIG)],
+        [
+            sys.executable,
+            '-m',
+            'beck_monitor.ros.node',
+            '--ros-args',
+            '--params-file',
+            str(CONFIG),
+        ],
         cwd=ROOT,
         env=dict(os.environ),
         stdout=log,
@@ -516,7 +523,7 @@ class _Session:
             [
                 sys.executable,
                 '-m',
-                'beck_monitor.node',
+                'beck_monitor.ros.node',
                 '--ros-args',
                 '--params-file',
                 str(CONFIG),

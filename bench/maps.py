@@ -16,8 +16,8 @@ import time
 
 import numpy as np
 
-from beck_monitor.settings import ModelSettings
-from beck_monitor.stability_map import (
+from beck_monitor.engine.settings import ModelSettings
+from beck_monitor.tools.stability_map import (
     DEFAULT_EXTERNAL_DAMPING,
     DEFAULT_GAMMA_RANGE,
     Family,

@@ -1,4 +1,4 @@
-"""Benchmark of the worst case over uncertain parameters (beck_monitor.robust).
+"""Benchmark of the worst case over uncertain parameters (beck_monitor.engine.robust).
 
 Prints figures (a markdown table, to paste into the README), it is not a test. The vehicle
 is the default one (``params.DEFAULTS``: 6 m hull, 60 kg payload at mid-length on a
@@ -19,11 +19,12 @@ import statistics
 import sys
 import time
 
-from beck_monitor import params
-from beck_monitor.model import build_model
-from beck_monitor.robust import PhysicalRanges, vehicle_worst_case
-from beck_monitor.settings import ModelSettings
-from beck_monitor.stability import critical_load
+from beck_monitor.core import params
+from beck_monitor.engine.model import build_model
+from beck_monitor.engine.ranges import PhysicalRanges
+from beck_monitor.engine.robust import vehicle_worst_case
+from beck_monitor.engine.settings import ModelSettings
+from beck_monitor.engine.stability import critical_load
 
 TARGET_MS = 50.0
 SETTINGS = ModelSettings(elements=40, modes=16, p_max=150.0)

@@ -1,7 +1,7 @@
 """Exact characteristic equation of Beck's column with point attachments (test reference).
 
 This module is an independent reference for the physics tests: it shares nothing with the
-engine except the dataclasses of :mod:`beck_monitor.column`. With time dependence
+engine except the dataclasses of :mod:`beck_monitor.engine.column`. With time dependence
 ``exp(lam * tau)`` the deflection ``w(xi)`` of every uniform segment obeys
 
     (1 + gamma lam) w'''' + p w'' + (kappa + lam^2 + c lam) w = 0,
@@ -51,7 +51,7 @@ import numpy as np  # noqa: E402
 import scipy.linalg  # noqa: E402
 import scipy.optimize  # noqa: E402
 
-from beck_monitor.column import Column  # noqa: E402
+from beck_monitor.engine.column import Column  # noqa: E402
 
 __all__ = [
     'characteristic',

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from beck_monitor.column import Column, PointMass, Support
+from beck_monitor.engine.column import Column, PointMass, Support
 
 
 def random_column(

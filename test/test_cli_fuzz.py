@@ -21,7 +21,7 @@ from hypothesis import given, HealthCheck, settings
 from hypothesis import strategies as st
 import pytest
 
-from beck_monitor import cli, query, stability_map
+from beck_monitor.tools import cli, query, stability_map
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'monitor.yaml'
 
@@ -282,11 +282,11 @@ def test_batch_answers_every_line_in_order(lines, final_newline):
 @pytest.mark.parametrize(
     'argv',
     [
-        ['-m', 'beck_monitor.query', '--elements', '100000'],
-        ['-m', 'beck_monitor.query', '--thrust', '-1e5'],
-        ['-m', 'beck_monitor.query', '--params', str(CONFIG), '--modes', '999'],
-        ['-m', 'beck_monitor.stability_map', 'chart', '--loads', '100000000'],
-        ['-m', 'beck_monitor.stability_map', 'curves', '-o', ''],
+        ['-m', 'beck_monitor.tools.query', '--elements', '100000'],
+        ['-m', 'beck_monitor.tools.query', '--thrust', '-1e5'],
+        ['-m', 'beck_monitor.tools.query', '--params', str(CONFIG), '--modes', '999'],
+        ['-m', 'beck_monitor.tools.stability_map', 'chart', '--loads', '100000000'],
+        ['-m', 'beck_monitor.tools.stability_map', 'curves', '-o', ''],
     ],
 )
 def test_entry_points_refuse_with_one_line(argv):
@@ -298,7 +298,7 @@ def test_entry_points_refuse_with_one_line(argv):
 def test_entry_point_batch_from_standard_input_answers_every_line():
     lines = b'{"p_max": 30}\n\xff\n{"kappa": true}\n' + b'[' * 50000 + b']' * 50000 + b'\n'
     done = subprocess.run(
-        [sys.executable, '-m', 'beck_monitor.query', '--batch', '-'],
+        [sys.executable, '-m', 'beck_monitor.tools.query', '--batch', '-'],
         input=lines,
         capture_output=True,
         timeout=60,

@@ -16,10 +16,10 @@ import sys
 import numpy as np
 import pytest
 
-from beck_monitor.column import Column, PointMass, Support
-from beck_monitor.fem import mesh, SHARED_NODE
-from beck_monitor.model import build_model
-from beck_monitor.stability import critical_load, State
+from beck_monitor.engine.column import Column, PointMass, Support
+from beck_monitor.engine.fem import mesh, SHARED_NODE
+from beck_monitor.engine.model import build_model
+from beck_monitor.engine.stability import critical_load, State
 
 sys.path.insert(0, os.path.dirname(__file__))
 import exact_column as ec  # noqa: E402

@@ -1,4 +1,4 @@
-"""config/monitor.yaml is the parameter table of beck_monitor/params.py, as ROS reads it."""
+"""config/monitor.yaml is the parameter table of beck_monitor/core/params.py, as ROS reads it."""
 
 from collections.abc import Mapping
 from pathlib import Path
@@ -7,7 +7,7 @@ from typing import Any
 import pytest
 import yaml
 
-from beck_monitor import params
+from beck_monitor.core import params
 
 CONFIG = Path(__file__).resolve().parent.parent / 'config' / 'monitor.yaml'
 # rcl applies a section keyed '/**' to every node, whatever its namespace and name; a section

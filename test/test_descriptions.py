@@ -7,9 +7,9 @@ import re
 
 import pytest
 
-from beck_monitor import params
-from beck_monitor.column import Column, PointMass, Support
-from beck_monitor.vehicle import Vehicle
+from beck_monitor.core import params
+from beck_monitor.engine.column import Column, PointMass, Support
+from beck_monitor.engine.vehicle import Vehicle
 
 HULL = dict(length=6.0, bending_stiffness=1.1e6, mass_per_length=40.0)
 

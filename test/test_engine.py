@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 from scipy.interpolate import BarycentricInterpolator
 
-from beck_monitor import stability
-from beck_monitor.assessment import all_windows
-from beck_monitor.column import Column, PointMass, Support
-from beck_monitor.model import build_model
-from beck_monitor.stability import critical_load, spectrum, stability_windows, State
+from beck_monitor.engine import stability
+from beck_monitor.engine.assessment import all_windows
+from beck_monitor.engine.column import Column, PointMass, Support
+from beck_monitor.engine.model import build_model
+from beck_monitor.engine.stability import critical_load, spectrum, stability_windows, State
 
 sys.path.insert(0, os.path.dirname(__file__))
 import exact_column as ec  # noqa: E402

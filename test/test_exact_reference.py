@@ -22,7 +22,7 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 import scipy.linalg  # noqa: E402
 
-from beck_monitor.column import Column, PointMass, Support  # noqa: E402
+from beck_monitor.engine.column import Column, PointMass, Support  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(__file__))
 import exact_column as ec  # noqa: E402

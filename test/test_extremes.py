@@ -1,6 +1,6 @@
 """The engine at the extremes of its input range: right, or honest about which model answers.
 
-Inside the range where the reduced model is trusted (``beck_monitor.model.TRUSTED_*``) its first
+Inside the range where the reduced model is trusted (``engine.model.TRUSTED_*``) its first
 critical load is within 0.1 % of the exact transfer-matrix solution (test/exact_column.py) on
 random configurations with foundations up to 1e5, supports up to 1e9 or rigid and several
 attachments; beyond it, ``trusted_model`` answers with the full model and says so, and that
@@ -18,12 +18,17 @@ from hypothesis import strategies as st
 import numpy as np
 import pytest
 
-from beck_monitor.assessment import first_instability, UntrustedReduction
-from beck_monitor.column import Column, PointMass, Support
-from beck_monitor.model import build_model, TRUSTED_MASS_RATIO, trusted_model, TRUSTED_ROTARY_RATIO
-from beck_monitor.settings import ModelSettings
-from beck_monitor.stability import critical_load, stability_windows, State
-from beck_monitor.vehicle import Vehicle
+from beck_monitor.engine.assessment import first_instability, UntrustedReduction
+from beck_monitor.engine.column import Column, PointMass, Support
+from beck_monitor.engine.model import (
+    build_model,
+    TRUSTED_MASS_RATIO,
+    trusted_model,
+    TRUSTED_ROTARY_RATIO,
+)
+from beck_monitor.engine.settings import ModelSettings
+from beck_monitor.engine.stability import critical_load, stability_windows, State
+from beck_monitor.engine.vehicle import Vehicle
 
 sys.path.insert(0, os.path.dirname(__file__))
 import exact_column as ec  # noqa: E402

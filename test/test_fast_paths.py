@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from beck_monitor import model as model_module
-from beck_monitor import stability
-from beck_monitor.column import Column, PointMass, Support
-from beck_monitor.model import build_model
-from beck_monitor.stability import critical_load, stability_windows, State
+from beck_monitor.engine import model as model_module
+from beck_monitor.engine import stability
+from beck_monitor.engine.column import Column, PointMass, Support
+from beck_monitor.engine.model import build_model
+from beck_monitor.engine.stability import critical_load, stability_windows, State
 
 sys.path.insert(0, os.path.dirname(__file__))
 from random_columns import random_column  # noqa: E402
@@ -630,7 +630,7 @@ def test_payload_path_of_the_default_vehicle_needs_no_singular_loads(monkeypatch
     on a sweep of payloads like the benchmark's: the payload path solves no eigenproblem
     for the singular loads. (A payload on the supported tip makes divergence come first:
     that one needs them.)"""
-    from beck_monitor import params
+    from beck_monitor.core import params
 
     def refuse(pencil):
         raise AssertionError('exact singular loads computed')

@@ -16,9 +16,8 @@ from typing import Any
 
 import pytest
 
-from beck_monitor import diagnostics, params
-from beck_monitor.assessment import assess, Assessment, first_instability
-from beck_monitor.monitor import (
+from beck_monitor.core import diagnostics, params
+from beck_monitor.core.monitor import (
     DEFERRED,
     Escalation,
     Failure,
@@ -29,10 +28,12 @@ from beck_monitor.monitor import (
     ThrustLoss,
     UNKNOWN,
 )
-from beck_monitor.quantities import significant
-from beck_monitor.robust import physical_ranges_from, vehicle_worst_case, VehicleWorstCase
-from beck_monitor.stability import State
-from beck_monitor.worker import EngineWorker
+from beck_monitor.core.params import physical_ranges_from
+from beck_monitor.core.worker import EngineWorker
+from beck_monitor.engine.assessment import assess, Assessment, first_instability
+from beck_monitor.engine.quantities import significant
+from beck_monitor.engine.robust import vehicle_worst_case, VehicleWorstCase
+from beck_monitor.engine.stability import State
 
 RESTABILISING = {'support.stiffness': 2.0e6, 'payload.mass': 600.0, 'payload.position': 4.5}
 HOLD = 1.0  # s a configuration holds before the deferred work is due
@@ -177,7 +178,7 @@ def _engine_failure(monkeypatch):
 
 
 def _rebuild_failure(monkeypatch):
-    monkeypatch.setattr('beck_monitor.monitor.assess', _raise(ArithmeticError('singular')))
+    monkeypatch.setattr('beck_monitor.core.monitor.assess', _raise(ArithmeticError('singular')))
     return started(), 0.1
 
 
@@ -497,8 +498,8 @@ def test_parameters_beyond_the_engines_range_are_refused_before_any_search():
     [
         (
             {'uncertainty.internal_damping_time_max': 1000.0},
-            'uncertainty.internal_damping_time_max = 1000 s makes the dimensionless internal damping '
-            '4606, beyond 1000',
+            'uncertainty.internal_damping_time_max = 1000 s makes the dimensionless internal '
+            'damping 4606, beyond 1000',
         ),
         (
             {'uncertainty.payload_mass_max': 1e9},

@@ -29,9 +29,9 @@ from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import Float64, String
 import yaml
 
-from beck_monitor import params
-from beck_monitor.assessment import assess
-from beck_monitor.node import STATE_QOS
+from beck_monitor.core import params
+from beck_monitor.engine.assessment import assess
+from beck_monitor.ros.node import STATE_QOS
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / 'config' / 'monitor.yaml'
@@ -72,7 +72,7 @@ class Vehicles:
                     [
                         sys.executable,
                         '-m',
-                        'beck_monitor.node',
+                        'beck_monitor.ros.node',
                         '--ros-args',
                         '-r',
                         f'__ns:={namespace}',

@@ -33,14 +33,15 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
 
-from beck_monitor import monitor as monitor_module
-from beck_monitor import node as node_module
-from beck_monitor import params
-from beck_monitor.assessment import assess, Assessment
-from beck_monitor.node import SENSITIVITY_KEYS, StabilityMonitor, STATE_QOS
-from beck_monitor.robust import physical_ranges_from, vehicle_worst_case
-from beck_monitor.sensitivity import sensitivities
-from beck_monitor.stability import State
+from beck_monitor.core import monitor as monitor_module
+from beck_monitor.core import params
+from beck_monitor.core.params import physical_ranges_from
+from beck_monitor.engine.assessment import assess, Assessment
+from beck_monitor.engine.robust import vehicle_worst_case
+from beck_monitor.engine.sensitivity import sensitivities
+from beck_monitor.engine.stability import State
+from beck_monitor.ros import node as node_module
+from beck_monitor.ros.node import SENSITIVITY_KEYS, StabilityMonitor, STATE_QOS
 
 # Close enough for numbers that went through a Float64 or a '%.6g' diagnostics value.
 REL = 1e-5
@@ -879,7 +880,7 @@ def test_values_ros_rejects_itself_are_counted(monitor):
 
 
 class MonitorProcess:
-    """``python -m beck_monitor.node`` in a namespace of its own, and a probe driving it."""
+    """``python -m beck_monitor.ros.node`` in a namespace of its own, and a probe driving it."""
 
     def __init__(self, *arguments: str) -> None:
         self.namespace = f'/proc_{uuid.uuid4().hex[:8]}'
@@ -888,7 +889,7 @@ class MonitorProcess:
             [
                 sys.executable,
                 '-m',
-                'beck_monitor.node',
+                'beck_monitor.ros.node',
                 '--ros-args',
                 '-r',
                 f'__ns:={self.namespace}',

@@ -38,8 +38,7 @@ def _sourced_environment(setup_script: Path) -> dict[str, str]:
     result = subprocess.run(
         ['bash', '-c', '. "$0" && env -0', str(setup_script)],
         env=os.environ.copy(),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
+        capture_output=True,
         timeout=60,
         check=False,
     )

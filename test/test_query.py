@@ -15,12 +15,12 @@ from typing import Any
 
 import pytest
 
-from beck_monitor import params
-from beck_monitor.assessment import assess
-from beck_monitor.column import Column, PointMass, Support
-from beck_monitor.model import build_model
-from beck_monitor.query import main
-from beck_monitor.stability import stability_windows, State
+from beck_monitor.core import params
+from beck_monitor.engine.assessment import assess
+from beck_monitor.engine.column import Column, PointMass, Support
+from beck_monitor.engine.model import build_model
+from beck_monitor.engine.stability import stability_windows, State
+from beck_monitor.tools.query import main
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'monitor.yaml'
 
@@ -202,7 +202,7 @@ def test_bad_arguments_exit_2_with_one_line_naming_the_problem(argv, word, capsy
 
 def test_module_entry_point_runs(tmp_path):
     done = subprocess.run(
-        [sys.executable, '-m', 'beck_monitor.query', '--mass', '1:1'],
+        [sys.executable, '-m', 'beck_monitor.tools.query', '--mass', '1:1'],
         capture_output=True,
         text=True,
         timeout=60,
@@ -406,7 +406,7 @@ def _node_parameters(path: Path) -> dict[str, Any]:
         [
             sys.executable,
             '-m',
-            'beck_monitor.node',
+            'beck_monitor.ros.node',
             '--ros-args',
             '--params-file',
             str(path),
@@ -496,7 +496,7 @@ def test_internal_damping_range_gives_the_destabilising_paradox_as_a_limit(capsy
 
 
 def test_a_batch_line_ranges_equal_the_range_options(tmp_path, capsys):
-    from beck_monitor.robust import worst_case
+    from beck_monitor.engine.robust import worst_case
 
     argv = ['--mass', '1:1', '--kappa-range', '0:50', '--external-damping-range', '0.5:2']
     flag = run(capsys, *argv, '--json')['robust']
@@ -576,7 +576,8 @@ def test_an_argument_with_a_line_break_is_refused_on_one_line(capsys):
 
 
 def test_physical_case_adds_the_worst_case_over_the_files_uncertainty(capsys):
-    from beck_monitor.robust import physical_ranges_from, vehicle_worst_case
+    from beck_monitor.core.params import physical_ranges_from
+    from beck_monitor.engine.robust import vehicle_worst_case
 
     answer = run(capsys, '--params', str(CONFIG), '--thrust', '3e5', '--json')
     values = params.load_params_file(CONFIG)
@@ -668,7 +669,7 @@ def test_a_reader_that_goes_away_stops_the_output_without_a_traceback(tmp_path):
     cases.write_text('{"kappa": 1}\n' * 3000)
     err = tmp_path / 'err.txt'
     script = (
-        f'{sys.executable} -m beck_monitor.query --batch - < {cases} 2> {err} '
+        f'{sys.executable} -m beck_monitor.tools.query --batch - < {cases} 2> {err} '
         f'| head -c 100 > /dev/null; exit ${{PIPESTATUS[0]}}'
     )
     done = subprocess.run(['bash', '-c', script], timeout=120)

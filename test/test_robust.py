@@ -1,4 +1,4 @@
-"""The worst first critical load over a box of uncertain parameters (beck_monitor.robust).
+"""The worst first critical load over a box of uncertain parameters (beck_monitor.engine.robust).
 
 References: the published destabilising paradox of Beck's column (shared/REFERENCE.md),
 the engine's own damped search at small damping (independent of the perturbation argument
@@ -15,23 +15,20 @@ import sys
 import numpy as np
 import pytest
 
-from beck_monitor import params, strict_json
-from beck_monitor.column import Column, PointMass, Support
-from beck_monitor.model import build_model
-from beck_monitor.robust import (
+from beck_monitor.core import params, strict_json
+from beck_monitor.core.params import physical_ranges_from, UNCERTAINTY_PARAMETERS
+from beck_monitor.engine.column import Column, PointMass, Support
+from beck_monitor.engine.model import build_model
+from beck_monitor.engine.ranges import (
     NAMES,
     ParameterRanges,
     parse_interval,
-    physical_ranges_from,
     PhysicalRanges,
     ranges_from,
-    UNCERTAINTY_PARAMETERS,
-    vanishing_damping_limit,
-    vehicle_worst_case,
-    worst_case,
 )
-from beck_monitor.settings import ModelSettings
-from beck_monitor.stability import critical_load, State
+from beck_monitor.engine.robust import vanishing_damping_limit, vehicle_worst_case, worst_case
+from beck_monitor.engine.settings import ModelSettings
+from beck_monitor.engine.stability import critical_load, State
 
 sys.path.insert(0, os.path.dirname(__file__))
 from random_columns import random_column  # noqa: E402

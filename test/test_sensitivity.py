@@ -9,12 +9,17 @@ from pathlib import Path
 
 import pytest
 
-from beck_monitor.assessment import assess
-from beck_monitor.column import Column, PointMass, Support
-from beck_monitor.model import trusted_model
-from beck_monitor.params import load_params_file, ModelSettings, vehicle_from
-from beck_monitor.sensitivity import column_sensitivities, difference, Evaluation, sensitivities
-from beck_monitor.stability import critical_load, stability_windows, State
+from beck_monitor.core.params import load_params_file, ModelSettings, vehicle_from
+from beck_monitor.engine.assessment import assess
+from beck_monitor.engine.column import Column, PointMass, Support
+from beck_monitor.engine.model import trusted_model
+from beck_monitor.engine.sensitivity import (
+    column_sensitivities,
+    difference,
+    Evaluation,
+    sensitivities,
+)
+from beck_monitor.engine.stability import critical_load, stability_windows, State
 
 CONFIG = Path(__file__).resolve().parent.parent / 'config' / 'monitor.yaml'
 FAST = ModelSettings(elements=40, modes=12, p_max=60.0)

@@ -11,12 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from beck_monitor.assessment import assess
-from beck_monitor.column import Column, PointMass, Support
-from beck_monitor.model import trusted_model
-from beck_monitor.params import load_params_file, ModelSettings, vehicle_from
-from beck_monitor.stability import stability_windows
-from beck_monitor.stability_map import (
+from beck_monitor.core.params import load_params_file, ModelSettings, vehicle_from
+from beck_monitor.engine.assessment import assess
+from beck_monitor.engine.column import Column, PointMass, Support
+from beck_monitor.engine.model import trusted_model
+from beck_monitor.engine.stability import stability_windows
+from beck_monitor.tools.stability_map import (
     critical_load_curves,
     Family,
     main,
@@ -328,7 +328,7 @@ def test_output_is_checked_before_any_computation(tmp_path, capsys, monkeypatch,
     )
     computed = []
     monkeypatch.setattr(
-        'beck_monitor.stability_map.critical_load_curves', lambda *a, **k: computed.append(a)
+        'beck_monitor.tools.stability_map.critical_load_curves', lambda *a, **k: computed.append(a)
     )
     with pytest.raises(SystemExit) as exit_info:
         main(['curves', '--quiet', '-o', output.format(tmp=tmp_path)])

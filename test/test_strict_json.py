@@ -3,7 +3,7 @@ import math
 
 import pytest
 
-from beck_monitor.strict_json import dumps
+from beck_monitor.core.strict_json import dumps
 
 
 def _parse_strictly(text: str):

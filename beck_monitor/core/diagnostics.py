@@ -12,10 +12,10 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from beck_monitor import params
-from beck_monitor.monitor import Failure, Level, MonitorCore, Outputs
-from beck_monitor.quantities import significant
-from beck_monitor.sensitivity import Derivative, Sensitivity
+from beck_monitor.core import params
+from beck_monitor.core.monitor import Failure, Level, MonitorCore, Outputs
+from beck_monitor.engine.quantities import significant
+from beck_monitor.engine.sensitivity import Derivative, Sensitivity
 
 SENSITIVITY_KEYS = (
     'd_critical_thrust_d_payload_mass',

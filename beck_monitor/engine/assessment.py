@@ -7,8 +7,8 @@ import math
 import time
 from typing import Any
 
-from beck_monitor.column import Column, DAMPING_FLOOR
-from beck_monitor.model import (
+from beck_monitor.engine.column import Column, DAMPING_FLOOR
+from beck_monitor.engine.model import (
     build_model,
     checked_modes,
     DAMPED_AGREEMENT,
@@ -18,8 +18,8 @@ from beck_monitor.model import (
     StructuralModel,
     trusted_model,
 )
-from beck_monitor.settings import ModelSettings
-from beck_monitor.stability import (
+from beck_monitor.engine.settings import ModelSettings
+from beck_monitor.engine.stability import (
     critical_load,
     refine_windows,
     spectrum,
@@ -27,7 +27,7 @@ from beck_monitor.stability import (
     StabilityResult,
     State,
 )
-from beck_monitor.vehicle import Vehicle
+from beck_monitor.engine.vehicle import Vehicle
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""Watch the monitor fly the scripted mission: ``python -m beck_monitor.demo`` (``make demo``).
+"""Watch the monitor fly the scripted mission: ``make demo``.
 
 Starts the monitor (with config/monitor.yaml) and the scenario as child processes, listens to
 their topics and prints a live table, then a summary. DDS stays on this machine. Exits 0 when the
@@ -82,7 +82,7 @@ class _Watcher:
         from rclpy.qos import qos_profile_sensor_data
         from std_msgs.msg import Float64, String
 
-        from beck_monitor.node import STATE_QOS, STATUS_NAME
+        from beck_monitor.ros.node import STATE_QOS, STATUS_NAME
 
         self._status_name = STATUS_NAME
         self.thrust: float | None = None
@@ -187,14 +187,14 @@ def main(args: list[str] | None = None) -> int:
     from rclpy.signals import SignalHandlerOptions
 
     log_dir = Path(tempfile.mkdtemp(prefix='beck_monitor_demo_'))
-    monitor_command = [sys.executable, '-m', 'beck_monitor.node', '--ros-args']
+    monitor_command = [sys.executable, '-m', 'beck_monitor.ros.node', '--ros-args']
     config = params_file()
     if config is not None:
         monitor_command += ['--params-file', str(config)]
     scenario_command = [
         sys.executable,
         '-m',
-        'beck_monitor.scenario',
+        'beck_monitor.tools.scenario',
         '--ros-args',
         '-p',
         'min_subscribers:=2',

@@ -1,7 +1,7 @@
 """Settings of the stability engine: discretisation, reduced-model size and search range.
 
 They belong to the engine, which every front end (node, ``query``, ``stability_map``) drives;
-the ROS parameter table (``beck_monitor.params``) takes its defaults from here.
+the ROS parameter table (``beck_monitor.core.params``) takes its defaults from here.
 """
 
 from __future__ import annotations

@@ -62,8 +62,8 @@ import math
 import numpy as np
 from scipy.linalg.lapack import dgeev
 
-from beck_monitor.model import singular_floor, singular_loads, StructuralModel
-from beck_monitor.settings import DEFAULT_P_MAX
+from beck_monitor.engine.model import singular_floor, singular_loads, StructuralModel
+from beck_monitor.engine.settings import DEFAULT_P_MAX
 
 DEFAULT_STEP = 2.0
 # The first instability alone: a coarser grid, since only the stable stretch before it is

@@ -3,8 +3,8 @@
 Names, units, ranges and defaults live here once. The node declares ROS parameters from
 ``PARAMETERS``; ``query --params FILE`` reads the same YAML file (shaped
 ``/**: ros__parameters: ...``) without ROS. The ranges of the worst case over uncertain
-parameters (``uncertainty.*``) are the engine's (``robust.UNCERTAINTY_PARAMETERS``), taken into
-the table here.
+parameters (``uncertainty.*``) are made from the engine's default box (``ranges.UNCERTAIN``):
+settings flow from the engine into this table, never back.
 """
 
 from __future__ import annotations
@@ -17,8 +17,20 @@ import re
 import sys
 from typing import Any
 
-from beck_monitor.settings import DEFAULT_ELEMENTS, DEFAULT_MODES, DEFAULT_P_MAX, ModelSettings
-from beck_monitor.vehicle import FieldError, Vehicle
+from beck_monitor.engine.ranges import (
+    check_physical_ranges,
+    PHYSICAL,
+    PhysicalRanges,
+    RangeError,
+    UNCERTAIN,
+)
+from beck_monitor.engine.settings import (
+    DEFAULT_ELEMENTS,
+    DEFAULT_MODES,
+    DEFAULT_P_MAX,
+    ModelSettings,
+)
+from beck_monitor.engine.vehicle import FieldError, Vehicle
 
 # ModelSettings is re-exported: a parameter set maps onto it (model_settings_from).
 __all__ = [
@@ -30,6 +42,8 @@ __all__ = [
     'validate',
     'vehicle_from',
     'model_settings_from',
+    'physical_ranges_from',
+    'checked_ranges',
     'load_params_file',
 ]
 
@@ -80,9 +94,30 @@ class ParameterSpec:
         return value
 
 
-# After ParameterSpec: robust builds its specs from it on first use, so this works in either
-# import order (robust never imports params at module level).
-from beck_monitor.robust import physical_ranges_from, UNCERTAINTY_PARAMETERS  # noqa: E402
+_UNITS = {name: unit for name, unit, _, _ in PHYSICAL}
+# The pairs uncertainty.<name>_min / _max (SI) of the node's worst case, from the engine's box.
+UNCERTAINTY_PARAMETERS: tuple[ParameterSpec, ...] = tuple(
+    spec
+    for name, what, high, default_max in UNCERTAIN
+    for spec in (
+        ParameterSpec(
+            f'uncertainty.{name}_min',
+            0.0,
+            _UNITS[name],
+            f'Smallest {what} of the worst case (min = max: not uncertain)',
+            0.0,
+            high,
+        ),
+        ParameterSpec(
+            f'uncertainty.{name}_max',
+            default_max,
+            _UNITS[name],
+            f'Largest {what} of the worst case',
+            0.0,
+            high,
+        ),
+    )
+)
 
 PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec('vehicle.length', 6.0, 'm', 'Hull length L', 1e-3, 1e4),
@@ -228,6 +263,35 @@ def validate(values: Mapping[str, Any]) -> dict[str, Any]:
         )
     physical_ranges_from(result)
     return result
+
+
+def physical_ranges_from(values: Mapping[str, Any]) -> PhysicalRanges:
+    """The SI ranges of a parameter set (``uncertainty.<name>_min`` / ``_max``).
+
+    A pair with min == max is not uncertain (the nominal value holds); missing names take
+    their defaults. Raises ValueError when a minimum exceeds its maximum, or a value is bad.
+    """
+    ranges: dict[str, tuple[float, float]] = {}
+    for name, unit, _, _ in PHYSICAL:
+        low_name, high_name = f'uncertainty.{name}_min', f'uncertainty.{name}_max'
+        low = SPECS[low_name].check(values.get(low_name, SPECS[low_name].default))
+        high = SPECS[high_name].check(values.get(high_name, SPECS[high_name].default))
+        if low > high:
+            raise ValueError(f'{low_name} = {low!r} {unit} exceeds {high_name} = {high!r} {unit}')
+        if low < high:
+            ranges[name] = (low, high)
+    return PhysicalRanges(**ranges)
+
+
+def checked_ranges(vehicle: Vehicle, values: Mapping[str, Any]) -> PhysicalRanges:
+    """``physical_ranges_from(values)``, refused (ValueError naming the parameter) where a
+    range reaches beyond the engine's checked range for ``vehicle``."""
+    ranges = physical_ranges_from(values)
+    try:
+        check_physical_ranges(vehicle, ranges)
+    except RangeError as error:
+        raise ValueError(f'uncertainty.{error.field}_max {error.detail}') from None
+    return ranges
 
 
 # The Vehicle's fields and the parameters that set them (support_stiffness also reads

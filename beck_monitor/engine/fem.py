@@ -23,7 +23,7 @@ from functools import lru_cache
 import numpy as np
 from scipy.linalg import null_space
 
-from beck_monitor.column import Column
+from beck_monitor.engine.column import Column
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ registered in ``DEFERRED``: one more deferred computation is one more entry and,
 outputs, one more diagnostics task.
 
 The worst case. The ``uncertainty.*`` parameters give intervals of parameters that are never
-known well (``robust.physical_ranges_from``); they belong to the configuration like every
+known well (``params.physical_ranges_from``); they belong to the configuration like every
 other parameter, so a change of them is a new generation too. The smallest first critical
 thrust over them (``robust.vehicle_worst_case``) is one deferred job: until it is committed
 for the current generation, the worst-case outputs are NaN.
@@ -37,21 +37,16 @@ import enum
 import math
 from typing import Any
 
-from beck_monitor import params
-from beck_monitor.assessment import assess, Assessment, UntrustedReduction
-from beck_monitor.column import check_column
-from beck_monitor.model import checked_modes, trusted_modes, untrusted_reason
-from beck_monitor.robust import (
-    check_physical_ranges,
-    physical_ranges_from,
-    PhysicalRanges,
-    vehicle_worst_case,
-    VehicleWorstCase,
-)
-from beck_monitor.sensitivity import sensitivities, Sensitivity
-from beck_monitor.settings import ModelSettings
-from beck_monitor.stability import State
-from beck_monitor.vehicle import FieldError, Vehicle
+from beck_monitor.core import params
+from beck_monitor.engine.assessment import assess, Assessment, UntrustedReduction
+from beck_monitor.engine.column import check_column
+from beck_monitor.engine.model import checked_modes, trusted_modes, untrusted_reason
+from beck_monitor.engine.ranges import PhysicalRanges
+from beck_monitor.engine.robust import vehicle_worst_case, VehicleWorstCase
+from beck_monitor.engine.sensitivity import sensitivities, Sensitivity
+from beck_monitor.engine.settings import ModelSettings
+from beck_monitor.engine.stability import State
+from beck_monitor.engine.vehicle import FieldError, Vehicle
 
 UNKNOWN = 'unknown'
 
@@ -433,8 +428,7 @@ class MonitorCore:
         if override:
             vehicle = _with_topic_payload(vehicle, override)
         check_column(vehicle.column(), 'of the vehicle.*, payload.* and support.* values')
-        ranges = physical_ranges_from(values)
-        check_physical_ranges(vehicle, ranges)
+        ranges = params.checked_ranges(vehicle, values)
         return vehicle, params.model_settings_from(values), ranges
 
     def _configure(self, now: float) -> None:

@@ -24,12 +24,12 @@ from dataclasses import dataclass, replace
 import math
 from typing import Any, NamedTuple
 
-from beck_monitor.column import Column
-from beck_monitor.model import trusted_model
-from beck_monitor.quantities import with_prefix
-from beck_monitor.settings import ModelSettings
-from beck_monitor.stability import critical_load, State
-from beck_monitor.vehicle import Vehicle
+from beck_monitor.engine.column import Column
+from beck_monitor.engine.model import trusted_model
+from beck_monitor.engine.quantities import with_prefix
+from beck_monitor.engine.settings import ModelSettings
+from beck_monitor.engine.stability import critical_load, State
+from beck_monitor.engine.vehicle import Vehicle
 
 RELATIVE_STEP = 1e-3
 LOAD_TOLERANCE = 1e-9

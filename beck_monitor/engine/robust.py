@@ -44,41 +44,37 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from functools import lru_cache
 import math
-from typing import Any, TYPE_CHECKING
+from typing import Any
 
 import numpy as np
 from scipy.linalg import eig
 from scipy.optimize import brentq, minimize
 
-from beck_monitor.column import Column, DAMPING_FLOOR, RANGE_LIMITS
-from beck_monitor.model import StructuralModel, trusted_model
-from beck_monitor.settings import ModelSettings
-from beck_monitor.stability import critical_load, State
-from beck_monitor.vehicle import Vehicle
+from beck_monitor.engine.column import Column, DAMPING_FLOOR
+from beck_monitor.engine.model import StructuralModel, trusted_model
+from beck_monitor.engine.ranges import (
+    dimensionless_ranges,
+    NAMES,
+    ParameterRanges,
+    PHYSICAL,
+    PhysicalRanges,
+    ranges_from,
+)
+from beck_monitor.engine.settings import ModelSettings
+from beck_monitor.engine.stability import critical_load, State
+from beck_monitor.engine.vehicle import Vehicle
 
-if TYPE_CHECKING:
-    from beck_monitor.params import ParameterSpec
-
-# UNCERTAINTY_PARAMETERS is built on first use (module __getattr__), so it is not listed here.
+# The boxes it searches (ParameterRanges, PhysicalRanges) are in beck_monitor.engine.ranges.
 __all__ = [
-    'NAMES',
-    'ParameterRanges',
-    'parse_interval',
-    'ranges_from',
     'WorstCase',
     'worst_case',
     'DampingLimit',
     'vanishing_damping_limit',
-    'PhysicalRanges',
     'VehicleWorstCase',
     'vehicle_worst_case',
-    'physical_ranges_from',
 ]
 
-# The uncertain parameters, by their names in batch lines and JSON (dimensionless, as Column).
-NAMES = ('internal_damping', 'external_damping', 'kappa', 'support_stiffness', 'mass_ratio')
 _DAMPING = ('internal_damping', 'external_damping')
 # A damping range is scanned on a logarithmic axis down to this many decades below its upper
 # end; below that the small-damping limit takes over where the range starts at zero.
@@ -95,94 +91,6 @@ _LOCAL_BRACKET = 0.25
 # which also starts from the centre.
 _POINTS_ONE = 5
 _POINTS_MANY = 2
-
-
-def _interval(name: str, value: Any) -> tuple[float, float]:
-    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) or len(value) != 2:
-        raise ValueError(f'{name} must be a pair [lo, hi], got {value!r}')
-    out = []
-    for end in value:
-        if isinstance(end, bool) or not isinstance(end, (int, float)):
-            raise ValueError(f'{name} bounds must be numbers, got {value!r}')
-        end = float(end)
-        if not math.isfinite(end):
-            raise ValueError(f'{name} bounds must be finite, got {value!r}')
-        if end < 0.0:
-            raise ValueError(f'{name} bounds must be >= 0, got {value!r}')
-        out.append(end)
-    if out[0] > out[1]:
-        raise ValueError(f'{name} must have lo <= hi, got {value!r}')
-    return out[0], out[1]
-
-
-@dataclass(frozen=True)
-class ParameterRanges:
-    """Intervals of uncertain column parameters (dimensionless, as ``Column``); None: nominal.
-
-    Attributes
-    ----------
-    internal_damping : (float, float) or None
-        Kelvin-Voigt coefficient gamma.
-    external_damping : (float, float) or None
-        Viscous coefficient c L^2 / sqrt(m EI).
-    kappa : (float, float) or None
-        Winkler foundation k L^4 / EI.
-    support_stiffness : (float, float) or None
-        Stiffness s = k_s L^3 / EI of the first elastic support; every elastic support is
-        scaled by the same factor (all set to it when the first is 0), rigid ones stay.
-    mass_ratio : (float, float) or None
-        Ratio mu = M / (m L) of the first point mass.
-    """
-
-    internal_damping: tuple[float, float] | None = None
-    external_damping: tuple[float, float] | None = None
-    kappa: tuple[float, float] | None = None
-    support_stiffness: tuple[float, float] | None = None
-    mass_ratio: tuple[float, float] | None = None
-
-    def __post_init__(self) -> None:
-        for name in NAMES:
-            value = getattr(self, name)
-            if value is not None:
-                object.__setattr__(self, name, _interval(name, value))
-
-    def items(self) -> list[tuple[str, tuple[float, float]]]:
-        """The given intervals, in the order of ``NAMES``."""
-        return [(name, getattr(self, name)) for name in NAMES if getattr(self, name) is not None]
-
-    def to_dict(self) -> dict[str, list[float]]:
-        return {name: list(value) for name, value in self.items()}
-
-
-def parse_interval(name: str, text: str) -> tuple[float, float]:
-    """``LO:HI`` (a command-line range) as a validated interval of parameter ``name``.
-
-    Raises ValueError naming the parameter when the text is not two numbers 0 <= LO <= HI.
-    """
-    parts = text.split(':') if isinstance(text, str) else []
-    if len(parts) != 2:
-        raise ValueError(f'{name} range must be LO:HI, got {text!r}')
-    try:
-        pair = [float(part) for part in parts]
-    except ValueError:
-        raise ValueError(f'{name} range must be LO:HI with numbers, got {text!r}') from None
-    return _interval(name, pair)
-
-
-def ranges_from(mapping: Mapping[str, Any]) -> ParameterRanges:
-    """Validated ranges from a mapping such as a batch line's ``"ranges"``.
-
-    Keys are ``NAMES``, each value ``[lo, hi]`` with 0 <= lo <= hi, finite numbers (booleans
-    are not). Raises ValueError naming the bad key or value.
-    """
-    if not isinstance(mapping, Mapping):
-        raise ValueError(
-            f'ranges must be a mapping of parameter names to [lo, hi], got {mapping!r}'
-        )
-    for key in mapping:
-        if key not in NAMES:
-            raise ValueError(f'unknown uncertain parameter {key!r}; known: {", ".join(NAMES)}')
-    return ParameterRanges(**{key: _interval(key, value) for key, value in mapping.items()})
 
 
 @dataclass(frozen=True)
@@ -784,66 +692,6 @@ def _limit_candidates(
     return out
 
 
-# Physical ranges of a Vehicle, SI: (attribute of PhysicalRanges, its unit, Vehicle field).
-_PHYSICAL = (
-    ('internal_damping_time', 's', 'retardation_time'),
-    ('external_damping', 'N s/m^2', 'external_damping'),
-    ('foundation_stiffness', 'N/m^2', 'foundation_stiffness'),
-    ('support_stiffness', 'N/m', 'support_stiffness'),
-    ('payload_mass', 'kg', 'payload_mass'),
-)
-
-
-@dataclass(frozen=True)
-class PhysicalRanges:
-    """Intervals of uncertain vehicle parameters in SI units; None: the vehicle's own value.
-
-    Attributes
-    ----------
-    internal_damping_time : (float, float) or None
-        Kelvin-Voigt retardation time E*/E of the hull, s.
-    external_damping : (float, float) or None
-        Viscous damping of the flow per unit length, N s/m^2.
-    foundation_stiffness : (float, float) or None
-        Winkler stiffness of the flow per unit length, N/m^2.
-    support_stiffness : (float, float) or None
-        Stiffness of the intermediate support, N/m.
-    payload_mass : (float, float) or None
-        Payload mass, kg.
-    """
-
-    internal_damping_time: tuple[float, float] | None = None
-    external_damping: tuple[float, float] | None = None
-    foundation_stiffness: tuple[float, float] | None = None
-    support_stiffness: tuple[float, float] | None = None
-    payload_mass: tuple[float, float] | None = None
-
-    def __post_init__(self) -> None:
-        for name, unit, _ in _PHYSICAL:
-            value = getattr(self, name)
-            if value is not None:
-                object.__setattr__(self, name, _interval(f'{name} ({unit})', value))
-
-    @property
-    def empty(self) -> bool:
-        return all(getattr(self, name) is None for name, _, _ in _PHYSICAL)
-
-
-def _scales(vehicle: Vehicle) -> dict[str, float]:
-    """Dimensionless value per SI unit of each physical range (Vehicle.column's scales)."""
-    L, EI, m = vehicle.length, vehicle.bending_stiffness, vehicle.mass_per_length
-    return {
-        'internal_damping_time': 1.0 / vehicle.time_scale,
-        'external_damping': L**2 / math.sqrt(m * EI),
-        'foundation_stiffness': L**4 / EI,
-        'support_stiffness': L**3 / EI,
-        'payload_mass': 1.0 / (m * L),
-    }
-
-
-_DIMENSIONLESS = dict(zip((name for name, _, _ in _PHYSICAL), NAMES))
-
-
 @dataclass(frozen=True)
 class VehicleWorstCase:
     """The worst case of a vehicle over physical ranges, in newtons beside the dimensionless.
@@ -903,28 +751,6 @@ class VehicleWorstCase:
         return out
 
 
-def check_physical_ranges(vehicle: Vehicle, ranges: PhysicalRanges) -> None:
-    """Refuse ranges that reach beyond the engine's checked range once made dimensionless
-    (ValueError naming the range): the worst case would search columns the engine is not
-    checked on. A support-stiffness range beside a rigid support is ignored, as the worst
-    case ignores it."""
-    scales = _scales(vehicle)
-    for name, unit, _ in _PHYSICAL:
-        value = getattr(ranges, name)
-        if value is None or (
-            name == 'support_stiffness' and math.isinf(vehicle.support_stiffness)
-        ):
-            continue
-        key = _DIMENSIONLESS[name]
-        top = value[1] * scales[name]
-        if top > RANGE_LIMITS[key]:
-            raise ValueError(
-                f'uncertainty.{name}_max = {value[1]:g} {unit} makes the '
-                f'dimensionless {key.replace("_", " ")} {top:.4g}, beyond '
-                f'{RANGE_LIMITS[key]:g}'
-            )
-
-
 def vehicle_worst_case(
     vehicle: Vehicle,
     ranges: PhysicalRanges,
@@ -947,105 +773,23 @@ def vehicle_worst_case(
         raise ValueError(f'settings must be ModelSettings, got {settings!r}')
     if ranges.support_stiffness is not None and math.isinf(vehicle.support_stiffness):
         raise ValueError("support_stiffness range: the vehicle's support is rigid")
-    scales = _scales(vehicle)
     template = vehicle
     # Vehicle.column() leaves out a zero payload or support; a range needs it in place.
     if ranges.payload_mass is not None and vehicle.payload_mass == 0.0:
         template = replace(template, payload_mass=1.0)
     if ranges.support_stiffness is not None and vehicle.support_stiffness == 0.0:
         template = replace(template, support_stiffness=1.0)
-    column = template.column()
-    dimensionless = {}
-    for name, _, _ in _PHYSICAL:
-        value = getattr(ranges, name)
-        if value is not None:
-            dimensionless[_DIMENSIONLESS[name]] = (
-                value[0] * scales[name],
-                value[1] * scales[name],
-            )
     result = _worst_case(
-        column, ParameterRanges(**dimensionless), settings, vehicle.column(), points
+        template.column(),
+        dimensionless_ranges(vehicle, ranges),
+        settings,
+        vehicle.column(),
+        points,
     )
+    scales = vehicle.scales
     at_si = {
-        name: result.at[_DIMENSIONLESS[name]] / scales[name]
-        for name, _, _ in _PHYSICAL
-        if _DIMENSIONLESS[name] in result.at
+        name: result.at[key] / getattr(scales, field)
+        for name, _, field, key in PHYSICAL
+        if key in result.at
     }
     return VehicleWorstCase(vehicle, result, float(settings.p_max), at_si)
-
-
-# The node's uncertainty parameters (UNCERTAINTY_PARAMETERS), for the one parameter table: by
-# name, unit, what it bounds, the largest value allowed and the default of the maximum (every
-# minimum defaults to 0). By default only the internal damping is uncertain: the vehicle's
-# nominal value is zero (set it from measurement), and any small real damping lowers the
-# flutter thrust to about half (the destabilising paradox). A retardation time tau gives a
-# loss factor omega tau, so 1 ms covers loss factors omega x 1 ms at the hull's paradox
-# flutter frequency, beyond structural metals; the worst case sits at the
-# vanishing end whatever the upper one. The others default to min = max = 0: not uncertain,
-# the nominal values hold.
-_UNCERTAINTY = (
-    ('internal_damping_time', 's', 'Kelvin-Voigt retardation time', 1e3, 1e-3),
-    ('external_damping', 'N s/m^2', 'viscous damping of the flow', 1e12, 0.0),
-    ('foundation_stiffness', 'N/m^2', 'Winkler stiffness of the flow', 1e15, 0.0),
-    ('support_stiffness', 'N/m', 'intermediate support stiffness', 1e15, 0.0),
-    ('payload_mass', 'kg', 'payload mass', 1e9, 0.0),
-)
-
-
-@lru_cache(maxsize=1)
-def _uncertainty_parameters() -> tuple[ParameterSpec, ...]:
-    # The parameter table in params takes these specs, so params imports this module; the
-    # import of ParameterSpec waits until the specs are first asked for, which works in
-    # either import order.
-    from beck_monitor.params import ParameterSpec
-
-    specs = []
-    for name, unit, what, high, default_max in _UNCERTAINTY:
-        specs.append(
-            ParameterSpec(
-                f'uncertainty.{name}_min',
-                0.0,
-                unit,
-                f'Smallest {what} of the worst case (min = max: not uncertain)',
-                0.0,
-                high,
-            )
-        )
-        specs.append(
-            ParameterSpec(
-                f'uncertainty.{name}_max',
-                default_max,
-                unit,
-                f'Largest {what} of the worst case',
-                0.0,
-                high,
-            )
-        )
-    return tuple(specs)
-
-
-def __getattr__(name: str) -> Any:
-    """``UNCERTAINTY_PARAMETERS``: the ParameterSpec pairs ``uncertainty.<name>_min`` /
-    ``_max`` (SI) of the node's worst case, built on first use (see above)."""
-    if name == 'UNCERTAINTY_PARAMETERS':
-        return _uncertainty_parameters()
-    raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
-
-
-def physical_ranges_from(values: Mapping[str, Any]) -> PhysicalRanges:
-    """The SI ranges of a validated parameter set (``uncertainty.<name>_min`` / ``_max``).
-
-    A pair with min == max is not uncertain (the nominal value holds); missing names take
-    their defaults. Raises ValueError when a minimum exceeds its maximum, or a value is bad.
-    """
-    specs = {spec.name: spec for spec in _uncertainty_parameters()}
-    ranges: dict[str, tuple[float, float]] = {}
-    for name, unit, _ in _PHYSICAL:
-        low_name, high_name = f'uncertainty.{name}_min', f'uncertainty.{name}_max'
-        low = specs[low_name].check(values.get(low_name, specs[low_name].default))
-        high = specs[high_name].check(values.get(high_name, specs[high_name].default))
-        if low > high:
-            raise ValueError(f'{low_name} = {low!r} {unit} exceeds {high_name} = {high!r} {unit}')
-        if low < high:
-            ranges[name] = (low, high)
-    return PhysicalRanges(**ranges)

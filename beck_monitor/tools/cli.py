@@ -19,13 +19,18 @@ from pathlib import Path
 import sys
 from typing import Any
 
-from beck_monitor.column import (  # noqa: F401  (the tools' limits, re-exported)
+from beck_monitor.engine.column import (  # noqa: F401  (the tools' limits, re-exported)
     check_column,
     MAX_COEFFICIENT,
     MAX_INTERNAL_DAMPING,
     MAX_SUPPORT_STIFFNESS,
 )
-from beck_monitor.settings import DEFAULT_ELEMENTS, DEFAULT_MODES, DEFAULT_P_MAX, ModelSettings
+from beck_monitor.engine.settings import (
+    DEFAULT_ELEMENTS,
+    DEFAULT_MODES,
+    DEFAULT_P_MAX,
+    ModelSettings,
+)
 
 
 def quiet_on_broken_pipe(main: Callable[..., int]) -> Callable[..., int]:

@@ -35,9 +35,9 @@ import numpy as np
 from scipy.linalg import cholesky, eigh, solve_triangular
 from scipy.linalg.lapack import dgeev, dsygv
 
-from beck_monitor.column import Column
-from beck_monitor.fem import assemble, bare_beam, rigid_rows, uniform_nodes
-from beck_monitor.settings import ModelSettings
+from beck_monitor.engine.column import Column
+from beck_monitor.engine.fem import assemble, bare_beam, rigid_rows, uniform_nodes
+from beck_monitor.engine.settings import ModelSettings
 
 # Bare modes kept in the Ritz basis beyond the r modes wanted. With the static shapes of the
 # attachments, more extra modes leave the first critical loads where they are: what remains

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 
-from beck_monitor.column import Column, PointMass, Support
+from beck_monitor.engine.column import Column, PointMass, Support
 
 
 class FieldError(ValueError):
@@ -40,6 +40,53 @@ def _require(name: str, value: float, *, positive: bool = False, allow_inf: bool
 def _on_hull(name: str, position: float, length: float) -> None:
     if position > length:
         raise FieldError(name, f'{position!r} m is off the hull (0 to {length!r} m)')
+
+
+@dataclass(frozen=True)
+class Scales:
+    """Dimensionless value per SI unit of each quantity of a vehicle (source paper, Eq. 7).
+
+    Every conversion between a Vehicle and its Column, and between their results, goes
+    through one of these factors, named by the Vehicle field (or quantity) they scale.
+
+    Attributes
+    ----------
+    load : float
+        Newtons per unit of dimensionless load p (EI / L^2).
+    time : float
+        Seconds per unit of dimensionless time tau (L^2 sqrt(m / EI)).
+    length : float
+        Metres per unit of xi (L); positions are divided by it, so that the tip is exactly 1.
+    retardation_time, external_damping, foundation_stiffness, support_stiffness,
+    payload_mass, payload_rotary_inertia : float
+        Dimensionless value per s, N s/m^2, N/m^2, N/m, kg and kg m^2.
+    """
+
+    load: float
+    time: float
+    length: float
+    retardation_time: float
+    external_damping: float
+    foundation_stiffness: float
+    support_stiffness: float
+    payload_mass: float
+    payload_rotary_inertia: float
+
+    @classmethod
+    def of(cls, length: float, bending_stiffness: float, mass_per_length: float) -> Scales:
+        L, EI, m = length, bending_stiffness, mass_per_length
+        time = L**2 * math.sqrt(m / EI)
+        return cls(
+            load=EI / L**2,
+            time=time,
+            length=L,
+            retardation_time=1.0 / time,
+            external_damping=L**2 / math.sqrt(m * EI),
+            foundation_stiffness=L**4 / EI,
+            support_stiffness=L**3 / EI,
+            payload_mass=1.0 / (m * L),
+            payload_rotary_inertia=1.0 / (m * L**3),
+        )
 
 
 @dataclass(frozen=True)
@@ -115,14 +162,23 @@ class Vehicle:
             _on_hull('support_position', self.support_position, length)
 
     @property
+    def scales(self) -> Scales:
+        """The factors between this vehicle's SI quantities and its column's."""
+        scales = self.__dict__.get('_scales')
+        if scales is None:
+            scales = Scales.of(self.length, self.bending_stiffness, self.mass_per_length)
+            object.__setattr__(self, '_scales', scales)
+        return scales
+
+    @property
     def load_scale(self) -> float:
         """Newtons per unit of dimensionless load p (EI / L^2)."""
-        return self.bending_stiffness / self.length**2
+        return self.scales.load
 
     @property
     def time_scale(self) -> float:
         """Seconds per unit of dimensionless time tau (L^2 sqrt(m / EI))."""
-        return self.length**2 * math.sqrt(self.mass_per_length / self.bending_stiffness)
+        return self.scales.time
 
     def thrust_to_load(self, thrust: float) -> float:
         """Dimensionless load p of a thrust in newtons."""
@@ -175,26 +231,24 @@ class Vehicle:
         return column
 
     def _column_of(self) -> Column:
-        L = self.length
-        EI = self.bending_stiffness
-        m = self.mass_per_length
+        s = self.scales
         masses = ()
         if self.payload_mass > 0.0 or self.payload_rotary_inertia > 0.0:
             masses = (
                 PointMass(
-                    self.payload_position / L,
-                    self.payload_mass / (m * L),
-                    self.payload_rotary_inertia / (m * L**3),
+                    self.payload_position / s.length,
+                    self.payload_mass * s.payload_mass,
+                    self.payload_rotary_inertia * s.payload_rotary_inertia,
                 ),
             )
         supports = ()
         if self.support_stiffness > 0.0:
             xs = self.payload_position if self.support_follows_payload else self.support_position
-            supports = (Support(xs / L, self.support_stiffness * L**3 / EI),)
+            supports = (Support(xs / s.length, self.support_stiffness * s.support_stiffness),)
         return Column(
-            kappa=self.foundation_stiffness * L**4 / EI,
-            internal_damping=self.retardation_time / self.time_scale,
-            external_damping=self.external_damping * L**2 / math.sqrt(m * EI),
+            kappa=self.foundation_stiffness * s.foundation_stiffness,
+            internal_damping=self.retardation_time * s.retardation_time,
+            external_damping=self.external_damping * s.external_damping,
             masses=masses,
             supports=supports,
         )

@@ -24,7 +24,7 @@ from typing import Any
 
 from threadpoolctl import threadpool_limits
 
-from beck_monitor.monitor import Failure, Job
+from beck_monitor.core.monitor import Failure, Job
 
 NICENESS = 10  # added to the child's nice value
 
@@ -89,7 +89,7 @@ class EngineWorker:
 
     def _start_process(self) -> None:
         context = multiprocessing.get_context('forkserver')
-        context.set_forkserver_preload(['beck_monitor.monitor'])
+        context.set_forkserver_preload(['beck_monitor.core.monitor'])
         ours, theirs = context.Pipe()
         process = context.Process(target=_serve, args=(theirs,), name=self._name, daemon=True)
         process.start()

@@ -1,6 +1,6 @@
 """Stability maps: the first critical load and the stability windows against a position.
 
-``stability_map`` or ``python -m beck_monitor.stability_map``. Three kinds of picture:
+``stability_map`` or ``python -m beck_monitor.tools.stability_map``. Three kinds of picture:
 
 - ``curves``: the first critical load against the position of a support (or a point mass), one
   curve per support stiffness (or mass ratio), each point marked flutter or divergence. This is
@@ -46,15 +46,15 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
-from beck_monitor import cli
-from beck_monitor.column import Column, PointMass, Support
-from beck_monitor.params import load_params_file, model_settings_from, vehicle_from
-from beck_monitor.quantities import with_prefix
-from beck_monitor.settings import ModelSettings
-from beck_monitor.vehicle import Vehicle
+from beck_monitor.core.params import load_params_file, model_settings_from, vehicle_from
+from beck_monitor.engine.column import Column, PointMass, Support
+from beck_monitor.engine.quantities import with_prefix
+from beck_monitor.engine.settings import ModelSettings
+from beck_monitor.engine.vehicle import Vehicle
+from beck_monitor.tools import cli
 
 if TYPE_CHECKING:
-    from beck_monitor.stability import Window
+    from beck_monitor.engine.stability import Window
 
 # The engine (scipy) is imported where a configuration is solved, after the arguments are
 # checked: a refusal does not wait for it.
@@ -124,7 +124,7 @@ class Family:
         return Column(self.kappa, masses=(PointMass(position, value),))
 
     def model(self, position: float, value: float):
-        from beck_monitor.model import trusted_model
+        from beck_monitor.engine.model import trusted_model
 
         return trusted_model(self.column(position, value), self.settings)
 
@@ -265,7 +265,7 @@ class StabilityChart:
 
 
 def _critical_task(task: tuple[Family, float, float]) -> tuple[float, str]:
-    from beck_monitor.stability import critical_load
+    from beck_monitor.engine.stability import critical_load
 
     family, position, value = task
     result = critical_load(family.model(position, value), family.settings.p_max)
@@ -275,7 +275,7 @@ def _critical_task(task: tuple[Family, float, float]) -> tuple[float, str]:
 
 
 def _windows_task(task: tuple[Family, float, float]) -> tuple[Window, ...]:
-    from beck_monitor.stability import stability_windows
+    from beck_monitor.engine.stability import stability_windows
 
     family, position, value = task
     return stability_windows(family.model(position, value), family.settings.p_max).windows
@@ -480,8 +480,8 @@ class ParadoxCurves:
 
 
 def _paradox_task(task: tuple[float, float, float, ModelSettings]) -> tuple[float, str]:
-    from beck_monitor.model import trusted_model
-    from beck_monitor.stability import critical_load
+    from beck_monitor.engine.model import trusted_model
+    from beck_monitor.engine.stability import critical_load
 
     kappa, gamma, external, settings = task
     model = trusted_model(Column(kappa, gamma, external), settings)

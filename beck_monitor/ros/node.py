@@ -1,14 +1,14 @@
 """The ROS 2 node: thrust and payload messages in, stability margin, state and diagnostics out.
 
-A thin adapter: messages and parameters go to ``beck_monitor.monitor.MonitorCore``, which holds
-the situation logic (the output contract of the README); the node publishes the core's
-``Outputs`` and the ``beck_monitor.diagnostics`` report, and runs the engine jobs the core asks
-for. Nothing here knows any mechanics or decides what a situation means.
+A thin adapter: messages and parameters go to ``beck_monitor.core.monitor.MonitorCore``, which
+holds the situation logic (the output contract, doc/node.md); the node publishes the core's
+``Outputs`` and the ``beck_monitor.core.diagnostics`` report, and runs the engine jobs the core
+asks for. Nothing here knows any mechanics or decides what a situation means.
 
 Threads. Every callback runs on the executor's thread, which alone touches the core. A rebuild
 of the reduced model (cheap: small dense eigenproblems) runs there, paced to at most half the
 thread's time so a payload flood cannot starve thrust. Everything slower runs on two
-``EngineWorker``s, each a thread with a child process behind it (``beck_monitor.worker``: the
+``EngineWorker``s, each a thread with a child process behind it (``beck_monitor.core.worker``: the
 engine keeps the GIL in its LAPACK calls): full-model rebuilds on one, the deferred work
 (window search and its extension beyond the searched range, the worst case over the uncertain
 parameters, sensitivities) on the other. A worker hands its result back through a guard
@@ -76,11 +76,11 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
 
-from beck_monitor import diagnostics, params, strict_json
-from beck_monitor.monitor import Escalation, Failure, Job, Level, MonitorCore, Outputs
-from beck_monitor.robust import VehicleWorstCase
-from beck_monitor.sensitivity import Sensitivity
-from beck_monitor.worker import EngineWorker
+from beck_monitor.core import diagnostics, params, strict_json
+from beck_monitor.core.monitor import Escalation, Failure, Job, Level, MonitorCore, Outputs
+from beck_monitor.core.worker import EngineWorker
+from beck_monitor.engine.robust import VehicleWorstCase
+from beck_monitor.engine.sensitivity import Sensitivity
 
 # The status name at the root namespace; under a namespace it is that node's full name.
 STATUS_NAME = f'/{params.NODE_NAME}: stability'
@@ -195,7 +195,7 @@ class StabilityMonitor(Node):
     Parameters
     ----------
     worker_processes : bool
-        Run the slow engine jobs in child processes (default; see ``beck_monitor.worker``);
+        Run the slow engine jobs in child processes (default; see ``beck_monitor.core.worker``);
         False keeps them on worker threads of this process, for tests that patch the engine.
     **kwargs
         Forwarded to ``rclpy.node.Node`` (``context``, ``parameter_overrides``, ``namespace``).
