@@ -1,4 +1,4 @@
-"""The folders say the layers: engine < core < ros < tools; no import goes up or round.
+"""The folders say the layers: engine < measure < core < ros < tools; no import goes up or round.
 
 Every import in the package is read (ast, lazy ones inside functions too): a module may import
 its own layer and the layers below it, and the third-party libraries its layer allows.
@@ -17,8 +17,8 @@ PACKAGE = ROOT / 'beck_monitor'
 # Layer of each subpackage, lowest first. Only the ROS-facing tools (ROS_TOOLS) may use the
 # ros layer. The package's own top-level modules (``python -m beck_monitor.query``) are entry
 # points above every layer.
-RANK = {'engine': 0, 'core': 1, 'ros': 2, 'tools': 3}
-ENTRY = 4
+RANK = {'engine': 0, 'measure': 1, 'core': 2, 'ros': 3, 'tools': 4}
+ENTRY = 5
 # Third-party imports each layer may make (beyond the standard library and the layers below).
 ROS = {
     'rclpy',
@@ -31,11 +31,27 @@ ROS = {
     'builtin_interfaces',
     'ament_index_python',
 }
+# measure: what is learnt from vibration records (operational modal analysis, rosbag2 files
+# read without ROS); tools: the design studies' distributed engine and reliability library.
+_MEASURE = {'pyoma2', 'rosbags'}
 ALLOWED = {
     'engine': {'numpy', 'scipy'},
-    'core': {'numpy', 'scipy', 'threadpoolctl', 'yaml'},
-    'ros': {'numpy', 'scipy', 'threadpoolctl', 'yaml'} | ROS,
-    'tools': {'numpy', 'scipy', 'threadpoolctl', 'yaml', 'matplotlib', 'tqdm'},
+    'measure': {'numpy', 'scipy'} | _MEASURE,
+    'core': {'numpy', 'scipy', 'threadpoolctl', 'yaml'} | _MEASURE,
+    'ros': {'numpy', 'scipy', 'threadpoolctl', 'yaml'} | _MEASURE | ROS,
+    'tools': {
+        'numpy',
+        'scipy',
+        'threadpoolctl',
+        'yaml',
+        'matplotlib',
+        'tqdm',
+        'dask',
+        'distributed',
+        'openturns',
+        'pyarrow',
+    }
+    | _MEASURE,
 }
 # ROS-facing tools publish and subscribe themselves (STYLE: 'besides ... the scenario
 # publisher'): the scenario publisher and the demo's live table.
@@ -92,7 +108,9 @@ def _graph() -> dict[str, set[str]]:
 def test_every_module_sits_in_a_layer():
     loose = [name for name in _modules() if _layer(name) is None and name.count('.') > 1]
     assert not loose, f'modules outside the layers: {loose}'
-    assert set(RANK) <= {path.name for path in PACKAGE.iterdir() if path.is_dir()}
+    present = {path.name for path in PACKAGE.iterdir() if (path / '__init__.py').exists()}
+    assert present <= set(RANK), f'a subpackage outside the layers: {present - set(RANK)}'
+    assert {'engine', 'core', 'ros', 'tools'} <= present
 
 
 def test_no_import_goes_up_or_across_the_layers():
