@@ -58,3 +58,14 @@ def test_config_file_has_one_section_keyed_for_every_namespace_and_node_name():
 @pytest.mark.parametrize('node_name', [params.NODE_NAME, 'monitor_aft'])
 def test_config_file_applies_to_any_node_name(node_name):
     assert params.load_params_file(CONFIG, node_name=node_name) == params.DEFAULTS
+
+
+def test_the_parameter_table_in_the_docs_is_the_table_of_record():
+    doc = (CONFIG.parent.parent / 'doc' / 'node.md').read_text()
+    table = params.markdown_table()
+    assert table in doc, (
+        'doc/node.md must hold params.markdown_table() as it is: regenerate it with\n'
+        "python -c 'from beck_monitor.core import params; print(params.markdown_table())'")
+    # Every parameter, and no other, appears in the documented table.
+    documented = {row.split('`')[1] for row in table.splitlines()[2:]}
+    assert documented == set(params.SPECS)

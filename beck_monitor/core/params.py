@@ -265,6 +265,17 @@ def validate(values: Mapping[str, Any]) -> dict[str, Any]:
     return result
 
 
+def markdown_table() -> str:
+    """The parameter table as the Markdown table of doc/node.md (a test keeps them equal)."""
+    rows = ['| name | default | unit | range | meaning |', '|---|---|---|---|---|']
+    for spec in PARAMETERS:
+        # As the YAML file writes them: true/false, doubles with their point, quoted strings.
+        default = str(spec.default).lower() if spec.kind is bool else repr(spec.default)
+        limits = '' if spec.low is None else f'{spec.low:g} .. {spec.high:g}'
+        rows.append(f'| `{spec.name}` | {default} | {spec.unit} | {limits} | {spec.description} |')
+    return '\n'.join(rows)
+
+
 def physical_ranges_from(values: Mapping[str, Any]) -> PhysicalRanges:
     """The SI ranges of a parameter set (``uncertainty.<name>_min`` / ``_max``).
 
