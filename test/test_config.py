@@ -65,7 +65,8 @@ def test_the_parameter_table_in_the_docs_is_the_table_of_record():
     table = params.markdown_table()
     assert table in doc, (
         'doc/node.md must hold params.markdown_table() as it is: regenerate it with\n'
-        "python -c 'from beck_monitor.core import params; print(params.markdown_table())'")
+        "python -c 'from beck_monitor.core import params; print(params.markdown_table())'"
+    )
     # Every parameter, and no other, appears in the documented table.
     documented = {row.split('`')[1] for row in table.splitlines()[2:]}
     assert documented == set(params.SPECS)

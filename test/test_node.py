@@ -367,7 +367,8 @@ def test_staleness_keeps_to_the_steady_clock_under_use_sim_time(monitor):
 
 
 def test_the_service_answers_strict_json_with_windows_and_sensitivities(monitor):
-    h = monitor(**NO_TICKS)
+    # The thrust stays fresh however long the engine worker takes to start on a busy machine.
+    h = monitor(**NO_TICKS, **{'monitor.stale_timeout': 0.0})
     expected = engine()
     thrust = 0.25 * expected.critical_thrust
     h.apply_thrust(thrust)

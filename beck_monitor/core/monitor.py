@@ -38,7 +38,12 @@ import math
 from typing import Any
 
 from beck_monitor.core import params
-from beck_monitor.engine.assessment import assess, Assessment, UntrustedReduction
+from beck_monitor.engine.assessment import (
+    assess,
+    Assessment,
+    stability_margin,
+    UntrustedReduction,
+)
 from beck_monitor.engine.column import check_column
 from beck_monitor.engine.model import checked_modes, trusted_modes, untrusted_reason
 from beck_monitor.engine.ranges import PhysicalRanges
@@ -619,7 +624,7 @@ class MonitorCore:
             return out
         # The configuration itself is one of the cases, whether or not the box holds it; but
         # a box stable up to its searched thrust bounds the worst case only from below there.
-        searched = worst.vehicle.load_to_thrust(worst.p_max)
+        searched = worst.searched_thrust_n
         critical = worst.critical_thrust_n
         if math.isfinite(critical) or out.critical_thrust <= searched:
             critical = min(critical, out.critical_thrust)
@@ -627,7 +632,8 @@ class MonitorCore:
             return replace(out, critical_thrust_worst=critical)
         bound = critical if math.isfinite(critical) else searched
         thrust = self.thrust
-        out = replace(out, critical_thrust_worst=critical, margin_worst=1.0 - thrust / bound)
+        margin = stability_margin(thrust, critical, searched)
+        out = replace(out, critical_thrust_worst=critical, margin_worst=margin)
         if out.situation not in ('stable', 'low margin') or thrust < bound:
             return out
         if math.isinf(critical):

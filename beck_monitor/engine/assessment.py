@@ -30,6 +30,17 @@ from beck_monitor.engine.stability import (
 from beck_monitor.engine.vehicle import Vehicle
 
 
+def stability_margin(thrust: float, critical_thrust: float, searched_thrust: float) -> float:
+    """The margin 1 - thrust / critical thrust (N), the one rule of every margin.
+
+    With no instability up to the searched thrust (``critical_thrust`` infinite) the searched
+    thrust stands in for the critical thrust: a conservative margin, since the critical
+    thrust is at least that. NaN for a NaN thrust.
+    """
+    bound = critical_thrust if math.isfinite(critical_thrust) else searched_thrust
+    return 1.0 - thrust / bound
+
+
 @dataclass(frozen=True)
 class ThrustWindow:
     """Thrusts start <= P <= end (N) share ``state``."""
@@ -97,7 +108,7 @@ class Assessment:
     @property
     def flutter_frequency_hz(self) -> float | None:
         """Frequency at the flutter onset, Hz; None unless the first instability is flutter."""
-        if self.result.mode is not State.FLUTTER:
+        if self.result.mode is not State.FLUTTER or self.result.frequency is None:
             return None
         return self.vehicle.frequency_to_hz(self.result.frequency)
 
@@ -131,20 +142,12 @@ class Assessment:
         return thrust <= self.searched_thrust
 
     def margin(self, thrust: float) -> float:
-        """1 - thrust / critical thrust.
+        """``stability_margin`` of ``thrust`` (N) against this critical thrust."""
+        return stability_margin(thrust, self.critical_thrust, self.searched_thrust)
 
-        With no instability up to p_max the thrust of p_max stands in for the critical
-        thrust: a conservative margin, since the critical thrust is at least that.
-        """
-        critical = self.critical_thrust
-        if math.isinf(critical):
-            critical = self.searched_thrust
-        return 1.0 - thrust / critical
-
-    def to_dict(self, thrust: float) -> dict[str, Any]:
-        """JSON-ready summary at ``thrust`` (N), with every window up to p_max."""
-        if not self.complete:
-            return self.with_windows().to_dict(thrust)
+    def summary(self) -> dict[str, Any]:
+        """The JSON-ready fields that do not depend on the thrust, as far as they are known
+        (windows up to the first instability unless ``complete``)."""
         v = self.vehicle
         critical = self.critical_thrust
         return {
@@ -152,18 +155,28 @@ class Assessment:
             'critical_load': self.result.critical_load,
             'mode': None if self.mode is None else self.mode.value,
             'flutter_frequency_hz': self.flutter_frequency_hz,
-            'margin': self.margin(thrust),
-            'state': self.state_at(thrust).value if self.covers(thrust) else 'unknown',
-            'thrust_n': thrust,
             'payload': {
                 'mass_kg': v.payload_mass,
                 'position_m': v.payload_position,
                 'rotary_inertia_kg_m2': v.payload_rotary_inertia,
             },
+            'searched_thrust_n': self.searched_thrust,
+            'windows_complete': self.complete,
             'windows': [
                 {'from_n': w.start, 'to_n': w.end, 'state': w.state.value} for w in self.windows
             ],
             'model': model_description(self.model),
+        }
+
+    def to_dict(self, thrust: float) -> dict[str, Any]:
+        """JSON-ready summary at ``thrust`` (N), with every window up to p_max."""
+        if not self.complete:
+            return self.with_windows().to_dict(thrust)
+        return {
+            **self.summary(),
+            'margin': self.margin(thrust),
+            'state': self.state_at(thrust).value if self.covers(thrust) else 'unknown',
+            'thrust_n': thrust,
         }
 
 
@@ -241,7 +254,12 @@ def _checked(
     else:
         checked = refine_windows(result, richer, search=False)
         why = f'the damped first instability is not found near the same load with {modes} modes'
-    if checked is not None and checked.mode is result.mode:
+    if (
+        checked is not None
+        and checked.mode is result.mode
+        and checked.critical_load is not None
+        and result.critical_load is not None
+    ):
         moved = abs(checked.critical_load - result.critical_load) / max(1.0, result.critical_load)
         if moved <= DAMPED_AGREEMENT:
             return richer, checked

@@ -218,7 +218,7 @@ _HERMITE = np.array(
 # A static load: (xi, False) a unit force at xi, (xi, True) a unit moment at xi, and
 # (xi, False, end) the divided difference of the force shapes at xi and end, a unit moment
 # spread evenly over [xi, end].
-Load = tuple
+Load = tuple[float, bool] | tuple[float, bool, float]
 
 
 @dataclass(frozen=True)
@@ -557,9 +557,9 @@ class _Basis:
     def _pieces(self, a: float, b: float) -> list[tuple[float, float]]:
         """[a, b] cut where a static shape or an element changes polynomial: on each piece
         every basis function is one polynomial."""
-        cuts = {a, b} | {x for load in self.loads for x in _breaks(load) if a < x < b}
-        cuts |= {x for piece in self.bare.pieces(a, b) for x in piece}
-        cuts = sorted(cuts)
+        found = {a, b} | {x for load in self.loads for x in _breaks(load) if a < x < b}
+        found |= {x for piece in self.bare.pieces(a, b) for x in piece}
+        cuts = sorted(found)
         return list(zip(cuts, cuts[1:]))
 
     def weighted_curvature(self, xi: float, end: float) -> np.ndarray:
@@ -846,7 +846,11 @@ def trusted_modes(settings: ModelSettings) -> int | None:
     """Modes of the reduced model ``trusted_model`` builds for ``settings`` (None: full)."""
     if settings.modes is None:
         return None
-    return min(max(settings.modes, TRUSTED_MODES), 2 * settings.elements)
+    return _trusted_count(settings.modes, settings.elements)
+
+
+def _trusted_count(modes: int, elements: int) -> int:
+    return min(max(modes, TRUSTED_MODES), 2 * elements)
 
 
 def trusted_model(column: Column, settings: ModelSettings = ModelSettings()) -> StructuralModel:
@@ -878,7 +882,7 @@ def trusted_model(column: Column, settings: ModelSettings = ModelSettings()) -> 
             full_model(column, settings.elements),
             note=f'full model instead of the reduced one: {reason}',
         )
-    modes = trusted_modes(settings)
+    modes = _trusted_count(settings.modes, settings.elements)
     model = reduced_model(column, settings.elements, modes)
     if modes != settings.modes:
         return replace(

@@ -51,6 +51,7 @@ import numpy as np
 from scipy.linalg import eig
 from scipy.optimize import brentq, minimize
 
+from beck_monitor.engine.assessment import stability_margin
 from beck_monitor.engine.column import Column, DAMPING_FLOOR
 from beck_monitor.engine.model import StructuralModel, trusted_model
 from beck_monitor.engine.ranges import (
@@ -185,7 +186,8 @@ def _direction_matrices(
     undamped = replace(column, internal_damping=0.0, external_damping=0.0)
     model = trusted_model(undamped, settings)
     matrices = [
-        trusted_model(replace(undamped, **{name: 1.0}), settings).damping for name in directions
+        trusted_model(replace(undamped, **{name: 1.0}), settings).damping  # type: ignore[arg-type]
+        for name in directions
     ]
     return model, matrices
 
@@ -277,13 +279,14 @@ def _limit(
             count + ratios.count,
         ), None
     a, b, changed = found
-    best = None
+    best: tuple[float, int, int] | None = None
     for direction, mode in changed:
         root = brentq(
             lambda p: ratios(p)[1][direction, mode], a, b, xtol=_TOLERANCE * max(1.0, b) * 1e-2
         )
         if best is None or root < best[0]:
             best = (root, int(direction), int(mode))
+    assert best is not None  # ``changed`` holds at least one sign change
     return DampingLimit(
         best[0], State.FLUTTER, directions[best[1]], undamped.critical_load, count + ratios.count
     ), best[1:]
@@ -407,7 +410,7 @@ class _Search:
         # Slope of the growth rate in p at the last onset found by a local evaluation.
         self._slope = 0.0
 
-    def values(self, t: Sequence[float]) -> dict[str, float]:
+    def values(self, t: Sequence[float] | np.ndarray) -> dict[str, float]:
         return {axis.name: axis.value(x) for axis, x in zip(self.axes, t)}
 
     def model(self, values: Mapping[str, float]) -> StructuralModel:
@@ -605,7 +608,11 @@ def _worst_case(
                 continue
             cache: dict[tuple[float, ...], float] = {tuple(t): load}
 
-            def objective(x: np.ndarray, mode=mode, cache=cache) -> float:
+            def objective(
+                x: np.ndarray,
+                mode: State | None = mode,
+                cache: dict[tuple[float, ...], float] = cache,
+            ) -> float:
                 key = tuple(np.round(x, 12))
                 if key not in cache:
                     # The onset found nearest (in the box's coordinates) predicts this one.
@@ -634,7 +641,7 @@ def _worst_case(
 
 
 def _limit_candidates(
-    search: _Search, scanned: list, rest: list[int]
+    search: _Search, scanned: list[tuple[float, State | None, np.ndarray]], rest: list[int]
 ) -> list[tuple[float, State | None, dict[str, float], str | None]]:
     """The small-damping limit at the scanned values of the other parameters, refined."""
     settings = search.settings
@@ -671,12 +678,14 @@ def _limit_candidates(
                         values.update({name: 0.0 for name in directions})
                         value = search.full(values)[0]
                     else:
-                        value, count = _local_limit(
+                        local, count = _local_limit(
                             column_at(k), settings, directions[detail[0]], detail[1], cache[near]
                         )
                         search.evaluations += count
-                        if value is None:
+                        if local is None:
                             value = _inf(limit_at(k)[0].critical_load)
+                        else:
+                            value = local
                     cache[k] = value
                 return _bounded(cache[k], settings)
 
@@ -687,7 +696,11 @@ def _limit_candidates(
     for key, (result, _) in seen.items():
         values = {axis.name: axis.value(v) for axis, v in zip(rest_axes, key)}
         values.update({name: 0.0 for name in directions})
-        text = _limit_text(result.direction, directions) if result.paradox else None
+        text = (
+            _limit_text(result.direction, directions)
+            if result.paradox and result.direction is not None
+            else None
+        )
         out.append((_inf(result.critical_load), result.mode, values, text))
     return out
 
@@ -729,17 +742,14 @@ class VehicleWorstCase:
             return math.inf
         return self.vehicle.load_to_thrust(self.result.nominal_critical_load)
 
-    def margin(self, thrust: float) -> float:
-        """1 - thrust / worst-case critical thrust (``thrust`` in N); NaN for a NaN thrust.
+    @property
+    def searched_thrust_n(self) -> float:
+        """Thrust of p_max, N: the end of the searched range."""
+        return self.vehicle.load_to_thrust(self.p_max)
 
-        With no instability up to p_max the thrust of p_max stands in for the critical
-        thrust, as for the nominal margin: a lower bound.
-        """
-        thrust = float(thrust)
-        critical = self.critical_thrust_n
-        if math.isinf(critical):
-            critical = self.vehicle.load_to_thrust(self.p_max)
-        return 1.0 - thrust / critical
+    def margin(self, thrust: float) -> float:
+        """``stability_margin`` of ``thrust`` (N) against the worst-case critical thrust."""
+        return stability_margin(float(thrust), self.critical_thrust_n, self.searched_thrust_n)
 
     def to_dict(self, thrust: float | None = None) -> dict[str, Any]:
         """``WorstCase.to_dict`` plus ``critical_thrust_n``, ``at_si`` and ``margin`` (None

@@ -124,12 +124,13 @@ def difference(
     else:
         points = (x - h, x, x + h)
     values = [center if point == x and center is not None else function(point) for point in points]
-    loads = [value.load for value in values]
+    found = [value.load for value in values]
     modes = [value.mode for value in values]
     where = f'between {name} = {points[0]:.6g} and {points[-1]:.6g}{unit}'
-    if all(load is None for load in loads):
+    loads = [load for load in found if load is not None]
+    if not loads:
         return _undefined(f'no instability up to p_max {where}')
-    if any(load is None for load in loads):
+    if len(loads) < len(found):
         return _undefined(f'the first instability leaves the searched load range {where}')
     if len(set(modes)) > 1:
         first, last = modes[0], next(m for m in modes if m is not modes[0])
@@ -140,8 +141,10 @@ def difference(
             f'the first critical load has a kink or a jump {where} (one-sided slopes '
             f'{left:.4g} and {right:.4g})'
         )
-    frequencies = [value.frequency for value in values]
-    if None not in frequencies and _disagree(*_one_sided(frequencies, h), frequencies[1], h):
+    frequencies = [value.frequency for value in values if value.frequency is not None]
+    if len(frequencies) == len(values) and _disagree(
+        *_one_sided(frequencies, h), frequencies[1], h
+    ):
         # The load may climb steeply into the jump, hiding it; the flutter frequency jumps
         # when another pair of modes takes over, so it tells the two branches apart.
         return _undefined(
@@ -347,7 +350,10 @@ def sensitivities(vehicle: Vehicle, settings: ModelSettings = ModelSettings()) -
         return Sensitivity(vehicle, None, None, none, none, none)
 
     def along(field: str) -> Callable[[float], Evaluation]:
-        return _evaluator(lambda x: replace(vehicle, **{field: x}).column(), settings)
+        def moved(x: float) -> Column:
+            return replace(vehicle, **{field: x}).column()  # type: ignore[arg-type]
+
+        return _evaluator(moved, settings)
 
     mass_scale = max(vehicle.payload_mass, vehicle.mass_per_length * L)
     d_mass = difference(
@@ -437,7 +443,7 @@ def column_sensitivities(
             name='mass ratio',
             center=here,
         )
-        anchor = mass.xi
+        anchor: float | None = mass.xi
     else:
         d_ratio = _undefined('the column has no point mass')
         anchor = supports[0].xi if supports else None

@@ -232,7 +232,7 @@ class Vehicle:
 
     def _column_of(self) -> Column:
         s = self.scales
-        masses = ()
+        masses: tuple[PointMass, ...] = ()
         if self.payload_mass > 0.0 or self.payload_rotary_inertia > 0.0:
             masses = (
                 PointMass(
@@ -241,7 +241,7 @@ class Vehicle:
                     self.payload_rotary_inertia * s.payload_rotary_inertia,
                 ),
             )
-        supports = ()
+        supports: tuple[Support, ...] = ()
         if self.support_stiffness > 0.0:
             xs = self.payload_position if self.support_follows_payload else self.support_position
             supports = (Support(xs / s.length, self.support_stiffness * s.support_stiffness),)

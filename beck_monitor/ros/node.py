@@ -76,11 +76,9 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
 
-from beck_monitor.core import diagnostics, params, strict_json
+from beck_monitor.core import diagnostics, params, report, strict_json
 from beck_monitor.core.monitor import Escalation, Failure, Job, Level, MonitorCore, Outputs
 from beck_monitor.core.worker import EngineWorker
-from beck_monitor.engine.robust import VehicleWorstCase
-from beck_monitor.engine.sensitivity import Sensitivity
 
 # The status name at the root namespace; under a namespace it is that node's full name.
 STATUS_NAME = f'/{params.NODE_NAME}: stability'
@@ -624,72 +622,8 @@ class StabilityMonitor(Node):
         return response
 
     def _report(self, out: Outputs, now: float) -> dict[str, Any] | None:
-        """The service's answer: what the outputs say, with the windows and sensitivities."""
-        core = self.core
-        a = core.shown
-        if a is None:
-            return None
-        v = a.vehicle
-        sensitivity = core.results.get('sensitivity')
-        if isinstance(sensitivity, Sensitivity):
-            answer = sensitivity.to_dict()
-        elif isinstance(sensitivity, Failure):
-            answer = {'error': sensitivity.reason}
-        else:
-            answer = {'pending': 'being computed; ask again'}
-        worst = core.results.get('worst_case')
-        if isinstance(worst, VehicleWorstCase):
-            robust = worst.to_dict(None if math.isnan(out.margin) else core.thrust)
-        elif isinstance(worst, Failure):
-            robust = {'error': worst.reason}
-        else:
-            robust = {'pending': 'being computed; ask again'}
-        report = {
-            'node': self._name,
-            'critical_thrust_n': out.critical_thrust,
-            'critical_load': a.critical_load,
-            'mode': None if a.mode is None else a.mode.value,
-            'flutter_frequency_hz': a.flutter_frequency_hz,
-            'margin': out.margin,
-            'state': out.state,
-            'situation': out.situation,
-            'level': out.level.name,
-            'message': out.message,
-            'thrust_n': core.thrust,
-            'thrust_age_s': core.thrust_age(now),
-            'payload': {
-                'mass_kg': v.payload_mass,
-                'position_m': v.payload_position,
-                'rotary_inertia_kg_m2': v.payload_rotary_inertia,
-            },
-            'searched_thrust_n': a.searched_thrust,
-            'windows_complete': a.complete,
-            'windows': [
-                {'from_n': w.start, 'to_n': w.end, 'state': w.state.value} for w in a.windows
-            ],
-            'critical_thrust_worst_n': out.critical_thrust_worst,
-            'margin_worst': out.margin_worst,
-            'robust': robust,
-            'sensitivity': answer,
-        }
-        if math.isinf(out.critical_thrust):
-            report['critical_thrust_n_reason'] = 'no instability up to searched_thrust_n'
-        if a.mode is None:
-            for key in ('critical_load', 'mode', 'flutter_frequency_hz'):
-                report[f'{key}_reason'] = 'no instability up to searched_thrust_n'
-        elif a.flutter_frequency_hz is None:
-            report['flutter_frequency_hz_reason'] = f'the first instability is {a.mode.value}'
-        if math.isnan(out.margin):
-            report['margin_reason'] = out.message
-        if math.isnan(out.critical_thrust_worst):
-            report['critical_thrust_worst_n_reason'] = (
-                robust.get('error') or robust.get('pending') or 'no valid model'
-            )
-        if math.isnan(out.margin_worst):
-            report['margin_worst_reason'] = (
-                out.message if math.isnan(out.margin) else report['critical_thrust_worst_n_reason']
-            )
-        return report
+        """The service's answer (``report.service_report``)."""
+        return report.service_report(self.core, out, now, self._name)
 
     def close(self) -> None:
         """Stop the worker threads (the node's destroy_node does the rest)."""
