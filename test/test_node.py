@@ -12,6 +12,7 @@ own; each test also uses a namespace and hardware_id of its own.
 from __future__ import annotations
 
 from collections.abc import Callable
+import dataclasses
 import json
 import math
 import os
@@ -803,8 +804,11 @@ def test_an_engine_failure_at_the_thrust_is_diagnosed_and_the_node_recovers(moni
 
 def test_failures_of_the_deferred_work_are_counted_once(monitor, monkeypatch):
     monkeypatch.setattr(Assessment, 'with_windows', _raise(RuntimeError('no windows')))
+    sensitivity = monitor_module.DEFERRED['sensitivity']
     monkeypatch.setitem(
-        monitor_module.DEFERRED, 'sensitivity', _raise(RuntimeError('no sensitivity'))
+        monitor_module.DEFERRED,
+        'sensitivity',
+        dataclasses.replace(sensitivity, run=_raise(RuntimeError('no sensitivity'))),
     )
     h = monitor(worker_processes=False)  # the patches hold in this process only
     h.apply_thrust(1.0e5)

@@ -13,7 +13,15 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from beck_monitor.core import params
-from beck_monitor.core.monitor import Failure, Level, MonitorCore, Outputs
+from beck_monitor.core.monitor import (
+    Deferred,
+    Failure,
+    Level,
+    MonitorCore,
+    Outputs,
+    SENSITIVITY,
+    WORST_CASE,
+)
 from beck_monitor.engine.quantities import significant
 from beck_monitor.engine.sensitivity import Derivative, Sensitivity
 
@@ -109,8 +117,8 @@ def input_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, str]:
     }
 
 
-def _pending(core: MonitorCore, what: str) -> str:
-    known = core.results.get(what) if core.model_running else None
+def _pending(core: MonitorCore, task: Deferred) -> str:
+    known = core.results.get(task.kind) if core.model_running else None
     if isinstance(known, Failure):
         return known.reason
     if not core.model_running:
@@ -123,12 +131,12 @@ def _pending(core: MonitorCore, what: str) -> str:
 
 def sensitivity_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, str]:
     """The derivatives of the critical thrust, or why they are not known."""
-    known = core.results.get('sensitivity') if core.model_running else None
+    known = core.results.get(SENSITIVITY.kind) if core.model_running else None
     if isinstance(known, Sensitivity):
         answer = {key: _derivative(getattr(known, key)) for key in SENSITIVITY_KEYS}
         answer['sensitivity_hint'] = known.hint()
         return answer
-    reason = _pending(core, 'sensitivity')
+    reason = _pending(core, SENSITIVITY)
     return {**{key: reason for key in SENSITIVITY_KEYS}, 'sensitivity_hint': reason}
 
 
@@ -140,7 +148,7 @@ def worst_case_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, 
     }
     worst = core.worst_case
     if worst is None:
-        reason = _pending(core, 'worst_case')
+        reason = _pending(core, WORST_CASE)
         return {**answer, 'worst_case_at': reason, 'worst_case_limit': reason}
     if out.critical_thrust_worst < worst.critical_thrust_n:
         # The ranges leave out the configuration's own values, and it is worse.

@@ -190,11 +190,11 @@ class Job:
             if self.kind == 'rebuild':
                 # Inline, the full model's search would hold up the thread answering thrust.
                 return assess(self.vehicle, self.settings, windows=False, full=not self.inline)
-            return DEFERRED[self.kind](self)
+            return DEFERRED[self.kind].run(self)
         except UntrustedReduction as why:
             return Escalation(str(why))
         except Exception as error:  # noqa: B902 - the engine's failure becomes a value
-            return Failure.of(JOB_NAMES.get(self.kind, self.kind), error)
+            return Failure.of(job_name(self.kind), error)
 
 
 def _windows(job: Job) -> Assessment:
@@ -219,19 +219,87 @@ def _sensitivity(job: Job) -> Sensitivity:
     return sensitivities(job.vehicle, job.settings)
 
 
-# The deferred computations, run once per configuration off the thread that answers thrust,
-# in this order of priority.
-DEFERRED: dict[str, Callable[[Job], Any]] = {
-    'windows': _windows,
-    'worst_case': _worst_case,
-    'sensitivity': _sensitivity,
-}
-JOB_NAMES = {
-    'rebuild': 'model rebuild',
-    'windows': 'stability windows',
-    'worst_case': 'worst case',
-    'sensitivity': 'sensitivities',
-}
+@dataclass(frozen=True)
+class Deferred:
+    """A deferred computation: run once per configuration, off the thread that answers
+    thrust, its result kept in ``MonitorCore.results`` under ``kind``.
+
+    Attributes
+    ----------
+    kind : str
+        Its name in ``results``, ``Job.kind`` and the ``deferred_running`` diagnostics key.
+    label : str
+        How messages name it ('the worst case failed: ...').
+    run : callable
+        The engine's work for a ``Job``; pure.
+    section : str or None
+        The key of its result in the service answer (``report``); None for one that
+        completes the Assessment instead.
+    to_json : callable or None
+        Its result as JSON, given the thrust (N) where one is known, else None.
+    """
+
+    kind: str
+    label: str
+    run: Callable[[Job], Any]
+    section: str | None = None
+    to_json: Callable[[Any, float | None], dict[str, Any]] | None = None
+
+    def settings(self, core: MonitorCore, now: float) -> ModelSettings | None:
+        """The settings to run with for the current configuration; None: nothing to do."""
+        return core.settings
+
+    def due(self, core: MonitorCore, now: float, held: bool) -> bool:
+        """Whether to start now: once the configuration has held, or when asked for."""
+        return held or self.kind in core.urgent
+
+    def commit(self, core: MonitorCore, result: Any) -> None:
+        """Keep the (current configuration's, not failed) result."""
+        core.results[self.kind] = result
+
+
+@dataclass(frozen=True)
+class _Windows(Deferred):
+    """The complete window sequence, or its extension to a thrust beyond the searched range:
+    it completes the committed Assessment instead of keeping a result of its own."""
+
+    def settings(self, core: MonitorCore, now: float) -> ModelSettings | None:
+        extension = core.extension() if core.fresh(now) else None
+        if extension is not None:
+            return replace(core.settings, p_max=extension)
+        return None if core.assessment.complete else core.settings
+
+    def due(self, core: MonitorCore, now: float, held: bool) -> bool:
+        # The state past the first critical thrust (or beyond the searched range) needs the
+        # windows at once.
+        a, fresh = core.assessment, core.fresh(now)
+        return (
+            super().due(core, now, held)
+            or (fresh and core.extension() is not None)
+            or (fresh and core.thrust >= a.critical_thrust)
+        )
+
+    def commit(self, core: MonitorCore, result: Any) -> None:
+        # An extension found for an older thrust may cover less than a newer thrust needs;
+        # the next deferred_job extends again.
+        if result.result.p_max >= core.assessment.result.p_max:
+            core.assessment = result
+
+
+WINDOWS = _Windows('windows', 'stability windows', _windows)
+WORST_CASE = Deferred(
+    'worst_case', 'worst case', _worst_case, 'robust', lambda worst, thrust: worst.to_dict(thrust)
+)
+SENSITIVITY = Deferred(
+    'sensitivity', 'sensitivities', _sensitivity, 'sensitivity', lambda s, _: s.to_dict()
+)
+# The deferred computations, in this order of priority.
+DEFERRED: dict[str, Deferred] = {task.kind: task for task in (WINDOWS, WORST_CASE, SENSITIVITY)}
+
+
+def job_name(kind: str) -> str:
+    """How messages name a job of ``kind``."""
+    return 'model rebuild' if kind == 'rebuild' else DEFERRED[kind].label
 
 
 def _with_topic_payload(vehicle: Vehicle, fields: Mapping[str, float]) -> Vehicle:
@@ -522,29 +590,16 @@ class MonitorCore:
         """
         if not self.model_running:
             return None
-        a = self.assessment
         held = now - self.changed_at >= hold
-        extension = self._extension() if self._fresh(now) else None
-        for kind in DEFERRED:
+        for kind, task in DEFERRED.items():
             if kind in self.results or kind in self.running:
                 continue
-            settings = self.settings
-            if kind == 'windows':
-                if extension is not None:
-                    settings = replace(settings, p_max=extension)
-                elif a.complete:
-                    continue
-                due = (
-                    held
-                    or extension is not None
-                    or kind in self.urgent
-                    or (self._fresh(now) and self.thrust >= a.critical_thrust)
-                )
-            else:
-                due = held or kind in self.urgent
-            if due:
+            settings = task.settings(self, now)
+            if settings is not None and task.due(self, now, held):
                 self.running.add(kind)
-                return Job(kind, self.generation, self.vehicle, settings, a, self.ranges)
+                return Job(
+                    kind, self.generation, self.vehicle, settings, self.assessment, self.ranges
+                )
         return None
 
     def request(self, *kinds: str) -> None:
@@ -574,13 +629,8 @@ class MonitorCore:
         if isinstance(result, Failure):
             self.failed(result)
             self.results[job.kind] = result
-        elif job.kind == 'windows':
-            # An extension found for an older thrust may cover less than a newer thrust needs;
-            # the next deferred_job extends again.
-            if result.result.p_max >= self.assessment.result.p_max:
-                self.assessment = result
         else:
-            self.results[job.kind] = result
+            DEFERRED[job.kind].commit(self, result)
         return True
 
     def failed(self, failure: Failure) -> Failure:
@@ -589,10 +639,10 @@ class MonitorCore:
         self.last_engine_error = failure.reason
         return failure
 
-    def _extension(self) -> float | None:
+    def extension(self) -> float | None:
         """The p_max to search to for a fresh thrust beyond the searched range, below the cap."""
         a, thrust = self.assessment, self.thrust
-        if a is None or thrust is None or a.covers(thrust) or 'windows' in self.results:
+        if a is None or thrust is None or a.covers(thrust) or WINDOWS.kind in self.results:
             return None
         load = a.vehicle.thrust_to_load(thrust)
         if load > SEARCH_CAP:
@@ -605,7 +655,7 @@ class MonitorCore:
         """Seconds since the latest thrust, None before any."""
         return None if self.thrust_at is None else now - self.thrust_at
 
-    def _fresh(self, now: float) -> bool:
+    def fresh(self, now: float) -> bool:
         age = self.thrust_age(now)
         timeout = self.parameters['monitor.stale_timeout']
         return age is not None and (timeout == 0.0 or age <= timeout)
@@ -613,7 +663,7 @@ class MonitorCore:
     @property
     def worst_case(self) -> VehicleWorstCase | None:
         """The worst case of the current configuration, None while it is not known."""
-        known = self.results.get('worst_case') if self.model_running else None
+        known = self.results.get(WORST_CASE.kind) if self.model_running else None
         return known if isinstance(known, VehicleWorstCase) else None
 
     def outputs(self, now: float) -> Outputs:
@@ -693,7 +743,7 @@ class MonitorCore:
             return Outputs(
                 nan, UNKNOWN, critical, Level.STALE, 'No thrust received yet.', 'no thrust'
             )
-        if not self._fresh(now):
+        if not self.fresh(now):
             timeout = self.parameters['monitor.stale_timeout']
             return Outputs(
                 nan,
@@ -714,7 +764,7 @@ class MonitorCore:
         past = thrust >= critical
         if not a.covers(thrust):
             level = Level.ERROR if past else Level.WARN
-            if self._extension() is not None:
+            if self.extension() is not None:
                 return Outputs(
                     margin,
                     UNKNOWN,
@@ -726,7 +776,7 @@ class MonitorCore:
             searched = f'p_max {a.result.p_max:g} = {_kilonewtons(a.searched_thrust)}'
             why = (
                 'the search failed'
-                if isinstance(self.results.get('windows'), Failure)
+                if isinstance(self.results.get(WINDOWS.kind), Failure)
                 else f'the search stops at p_max {SEARCH_CAP:g}'
             )
             return Outputs(

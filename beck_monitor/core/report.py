@@ -1,8 +1,8 @@
 """The answer of the ``~/critical_load`` service: what the outputs say, with the windows, the
 worst case and the sensitivities, and the reason beside every null.
 
-Built from the engine's result objects (``Assessment.summary``, ``VehicleWorstCase.to_dict``,
-``Sensitivity.to_dict``) and the core's ``Outputs``; the node only serialises it.
+Built from the engine's result objects (``Assessment.summary``, and each deferred
+computation's own ``to_json``) and the core's ``Outputs``; the node only serialises it.
 """
 
 from __future__ import annotations
@@ -10,21 +10,20 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from beck_monitor.core.monitor import Failure, MonitorCore, Outputs
-from beck_monitor.engine.robust import VehicleWorstCase
-from beck_monitor.engine.sensitivity import Sensitivity
+from beck_monitor.core.monitor import DEFERRED, Deferred, Failure, MonitorCore, Outputs
 
 PENDING = {'pending': 'being computed; ask again'}
 NO_INSTABILITY = 'no instability up to searched_thrust_n'
 
 
-def _deferred(result: Any, kind: type, known: Any) -> dict[str, Any]:
-    """A deferred job's section: its answer, its failure, or that it is pending."""
-    if isinstance(result, kind):
-        return known(result)
+def _section(core: MonitorCore, task: Deferred, thrust: float | None) -> dict[str, Any]:
+    """A deferred computation's section: its answer, its failure, or that it is pending."""
+    result = core.results.get(task.kind)
     if isinstance(result, Failure):
         return {'error': result.reason}
-    return dict(PENDING)
+    if result is None or task.to_json is None:
+        return dict(PENDING)
+    return task.to_json(result, thrust)
 
 
 def service_report(
@@ -36,11 +35,11 @@ def service_report(
     if a is None:
         return None
     thrust_known = not math.isnan(out.margin)
-    robust = _deferred(
-        core.results.get('worst_case'),
-        VehicleWorstCase,
-        lambda worst: worst.to_dict(core.thrust if thrust_known else None),
-    )
+    sections = {
+        task.section: _section(core, task, core.thrust if thrust_known else None)
+        for task in DEFERRED.values()
+        if task.section is not None
+    }
     summary = a.summary()
     del summary['model']
     report = {
@@ -58,11 +57,9 @@ def service_report(
         'thrust_age_s': core.thrust_age(now),
         'critical_thrust_worst_n': out.critical_thrust_worst,
         'margin_worst': out.margin_worst,
-        'robust': robust,
-        'sensitivity': _deferred(
-            core.results.get('sensitivity'), Sensitivity, lambda s: s.to_dict()
-        ),
+        **sections,
     }
+    robust = sections['robust']
     if math.isinf(out.critical_thrust):
         report['critical_thrust_n_reason'] = NO_INSTABILITY
     if a.mode is None:

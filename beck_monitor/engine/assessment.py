@@ -21,6 +21,7 @@ from beck_monitor.engine.model import (
 from beck_monitor.engine.settings import ModelSettings
 from beck_monitor.engine.stability import (
     critical_load,
+    DEFAULT_TOLERANCE,
     refine_windows,
     spectrum,
     stability_windows,
@@ -214,7 +215,11 @@ class UntrustedReduction(Exception):
 
 
 def first_instability(
-    column: Column, settings: ModelSettings = ModelSettings(), *, full: bool = True
+    column: Column,
+    settings: ModelSettings = ModelSettings(),
+    *,
+    full: bool = True,
+    tolerance: float = DEFAULT_TOLERANCE,
 ) -> tuple[StructuralModel, StabilityResult]:
     """The model the engine answers with for ``column`` and its first critical load.
 
@@ -223,17 +228,24 @@ def first_instability(
     stable there with them too), and that richer model answers if the two agree, the full
     model (its ``note`` says why) if they do not. With ``full=False`` a
     disagreement raises ``UntrustedReduction`` instead of building the full model (whose
-    search takes far longer: a monitor runs it elsewhere).
+    search takes far longer: a monitor runs it elsewhere). ``tolerance`` is the relative
+    accuracy of the located load (``critical_load``'s).
+
+    This is the one answering path: every answer of a first critical load (the node, the
+    tools, the worst case, the sensitivities) comes from it.
     """
-    return _checked(trusted_model(column, settings), settings, full)
+    return _checked(trusted_model(column, settings), settings, full, tolerance)
 
 
 def _checked(
-    model: StructuralModel, settings: ModelSettings, full: bool
+    model: StructuralModel,
+    settings: ModelSettings,
+    full: bool,
+    tolerance: float = DEFAULT_TOLERANCE,
 ) -> tuple[StructuralModel, StabilityResult]:
     """``first_instability`` from the trusted model, built already."""
     column = model.column
-    result = critical_load(model, settings.p_max)
+    result = critical_load(model, settings.p_max, tolerance=tolerance)
     modes = _richer_modes(model)
     if modes is None:
         return model, result
@@ -270,7 +282,7 @@ def _checked(
     if not full:
         raise UntrustedReduction(why)
     exact = escalated_model(column, model.elements, why)
-    return exact, critical_load(exact, settings.p_max)
+    return exact, critical_load(exact, settings.p_max, tolerance=tolerance)
 
 
 def _richer_modes(model: StructuralModel) -> int | None:

@@ -418,6 +418,10 @@ class _Search:
         return trusted_model(column, self.settings)
 
     def full(self, values: Mapping[str, float]) -> tuple[float, State | None]:
+        # The trusted model, not the damped check of the answering path: the scan's values
+        # are compared with the small-damping limit, which comes from the undamped
+        # eigenvectors of this same model, and a minimum over answers of two discretisations
+        # would rank round-off. The node holds the worst case at or below its checked answer.
         result = critical_load(self.model(values), self.settings.p_max)
         self.searches += 1
         self.evaluations += result.evaluations

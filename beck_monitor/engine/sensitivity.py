@@ -1,10 +1,11 @@
 """How fast the first critical load moves with the payload and the support.
 
-Derivatives are central differences of the engine's first critical load (``critical_load``,
-the first boundary of ``stability_windows``). The first critical load is only piecewise smooth:
-it has a kink where the first instability switches between flutter and divergence (the source
-paper's conclusion) and a jump where a narrow stable window opens or closes. There a derivative
-means nothing, so it is reported as None with the reason rather than as a huge number.
+Derivatives are central differences of the engine's first critical load as it is answered
+(``assessment.first_instability``, the first boundary of the window search). The first
+critical load is only piecewise smooth: it has a kink where the first instability switches
+between flutter and divergence (the source paper's conclusion) and a jump where a narrow stable
+window opens or closes. There a derivative means nothing, so it is reported as None with the
+reason rather than as a huge number.
 
 Step. Each critical load carries a relative error e; a central difference of step h has a
 truncation error O(h^2) and a noise error O(e / h), balanced at h ~ e^(1/3). With the engine's
@@ -24,11 +25,11 @@ from dataclasses import dataclass, replace
 import math
 from typing import Any, NamedTuple
 
+from beck_monitor.engine.assessment import first_instability
 from beck_monitor.engine.column import Column
-from beck_monitor.engine.model import trusted_model
 from beck_monitor.engine.quantities import with_prefix
 from beck_monitor.engine.settings import ModelSettings
-from beck_monitor.engine.stability import critical_load, State
+from beck_monitor.engine.stability import State
 from beck_monitor.engine.vehicle import Vehicle
 
 RELATIVE_STEP = 1e-3
@@ -174,9 +175,9 @@ def _evaluator(
     build: Callable[[float], Column], settings: ModelSettings
 ) -> Callable[[float], Evaluation]:
     def evaluate(x: float) -> Evaluation:
-        # The model the published critical load comes from, so the derivative is its own.
-        model = trusted_model(build(x), settings)
-        result = critical_load(model, settings.p_max, tolerance=LOAD_TOLERANCE)
+        # The answering path the published critical load comes from, so the derivative is
+        # its own (a damped column's answer checked on more modes, as the node's).
+        _, result = first_instability(build(x), settings, tolerance=LOAD_TOLERANCE)
         frequency = result.frequency if result.mode is State.FLUTTER else None
         return Evaluation(result.critical_load, result.mode, frequency)
 
