@@ -2,7 +2,7 @@ from setuptools import setup
 
 package_name = 'beck_monitor'
 # The package's layers, lowest first (test/test_layering.py keeps their imports in this order).
-LAYERS = ('engine', 'core', 'ros', 'tools')
+LAYERS = ('engine', 'measure', 'core', 'ros', 'tools')
 
 setup(
     name=package_name,
@@ -26,6 +26,8 @@ setup(
             'colcon-python-setup-py',
         ],
         'maps': ['matplotlib'],
+        # beck_monitor.measure: vibration records as rosbag2 bags, read and written without ROS.
+        'measure': ['rosbags'],
         # make lint: ruff (ruff.toml) and mypy (setup.cfg).
         'lint': ['ruff', 'mypy', 'scipy-stubs'],
     },

@@ -1,0 +1,381 @@
+"""From a vibration record to the hull's damping, its critical thrust and a model-free check.
+
+1. The record is checked (``records.check_record``) and cut into segments of constant thrust.
+2. In each segment the lowest modes are identified by SSI-cov (``ssi``), where the model of
+   the vehicle (with its starting damping) puts them: a frequency window around each model
+   frequency and the MAC with its shape at the sensors.
+3. The two dampings are fitted to every identified damping ratio (``updating``).
+4. The updated vehicle's critical thrust (``engine.assessment``) and the worst case over the
+   fitted intervals (``engine.robust``).
+5. The flutter margin of the pair of modes that coalesce in the updated model, against the
+   thrust, extrapolated to zero (``margin``); for a divergence, the frequency squared of the
+   mode that goes to zero.
+6. Agreement: the updated model's frequencies against the identified ones.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+import math
+from typing import Any
+
+import numpy as np
+
+from beck_monitor.engine.column import DAMPING_FLOOR
+from beck_monitor.engine.ranges import PhysicalRanges
+from beck_monitor.engine.settings import ModelSettings
+from beck_monitor.engine.vehicle import Vehicle
+from beck_monitor.measure import margin as margins
+from beck_monitor.measure.hull import hull_matrices, HullModes, reduced_hull, ReducedHull
+from beck_monitor.measure.records import check_record, Record, RecordError, segments
+from beck_monitor.measure.ssi import identify_modes, SegmentModes, Target
+from beck_monitor.measure.updating import DampingFit, fit_damping, Observation
+
+# Modes identified per segment (the lowest, below 45 % of the sampling rate).
+MODES = 3
+# A segment shorter than this many periods of its lowest model mode (or MIN_SEGMENT_S) is
+# left out: its correlations cannot settle.
+MIN_PERIODS = 100
+MIN_SEGMENT_S = 10.0
+# A target's search window: this fraction of the gap to its neighbouring model modes, and
+# at most MAX_WINDOW of its frequency.
+WINDOW_OF_GAP = 0.5
+MAX_WINDOW = 0.15
+# The updated model agrees with the measurement when every identified frequency is within
+# this relative error of the model's.
+AGREEMENT = 0.01
+
+
+@dataclass(frozen=True)
+class SegmentResult:
+    """One segment: its thrust, start and duration, the identified modes, or the reason it
+    was left out."""
+
+    thrust_n: float
+    start_s: float
+    duration_s: float
+    identified: SegmentModes | None
+    model: HullModes
+    reason: str = ''
+
+
+@dataclass(frozen=True)
+class RecordIdentification:
+    """Everything ``identify_record`` found; see the module docstring for the steps."""
+
+    vehicle: Vehicle
+    updated: Vehicle | None
+    segments: tuple[SegmentResult, ...]
+    fit: DampingFit | None
+    fit_reason: str
+    critical_thrust_n: float
+    mode: str | None
+    critical_reason: str
+    worst_thrust_n: float
+    worst_reason: str
+    extrapolation: margins.Extrapolation
+    worst_frequency_error: float
+    pair: tuple[int, int] | None
+
+    @property
+    def agrees(self) -> bool | None:
+        if not math.isfinite(self.worst_frequency_error):
+            return None
+        return bool(self.worst_frequency_error <= AGREEMENT)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The strict-JSON answer of the ``identify`` tool (nulls with reasons)."""
+        segs = []
+        for s in self.segments:
+            entry: dict[str, Any] = {
+                'thrust_n': s.thrust_n,
+                'start_s': s.start_s,
+                'duration_s': s.duration_s,
+                'modes': [],
+            }
+            if s.identified is None:
+                entry['modes_reason'] = s.reason
+            else:
+                for k, m in enumerate(s.identified.modes):
+                    mode: dict[str, Any] = {
+                        'frequency_hz': m.frequency_hz if m.found else None,
+                        'damping_ratio': m.damping_ratio if m.found else None,
+                        'mac': m.mac if m.found else None,
+                        'frequency_std_hz': m.frequency_std if m.found else None,
+                        'damping_std': m.damping_std if m.found else None,
+                        'model_frequency_hz': float(s.model.frequency_hz[k]),
+                    }
+                    if not m.found:
+                        for key in ('frequency_hz', 'damping_ratio', 'mac'):
+                            mode[f'{key}_reason'] = m.reason
+                    entry['modes'].append(mode)
+            segs.append(entry)
+        out: dict[str, Any] = {'segments': segs}
+        if self.fit is None:
+            out['identified'] = None
+            out['identified_reason'] = self.fit_reason
+        else:
+            out['identified'] = {
+                'internal_damping_time': self.fit.internal_damping_time.to_dict(),
+                'external_damping': self.fit.external_damping.to_dict(),
+                'chi_square': self.fit.chi_square,
+                'observations': self.fit.observations,
+            }
+        out['critical_thrust_n'] = self.critical_thrust_n
+        if not math.isfinite(self.critical_thrust_n):
+            out['critical_thrust_n_reason'] = self.critical_reason
+        out['mode'] = self.mode
+        if self.mode is None:
+            out['mode_reason'] = self.critical_reason
+        out['critical_thrust_worst_n'] = self.worst_thrust_n
+        if not math.isfinite(self.worst_thrust_n):
+            out['critical_thrust_worst_n_reason'] = self.worst_reason
+        out['extrapolated_critical_thrust_n'] = self.extrapolation.to_dict()
+        out['extrapolated_kind'] = self.extrapolation.kind
+        if self.extrapolation.value is None:
+            out['extrapolated_reason'] = self.extrapolation.reason
+        out['model_agreement'] = {
+            'agrees': self.agrees,
+            'worst_frequency_error': self.worst_frequency_error,
+            'tolerance': AGREEMENT,
+        }
+        if self.agrees is None:
+            out['model_agreement']['agrees_reason'] = 'no mode identified'
+        return out
+
+
+def _targets(model: HullModes, rate_hz: float, count: int) -> list[Target]:
+    f = model.frequency_hz
+    usable = [k for k in range(len(f)) if 0.0 < f[k] < 0.45 * rate_hz][:count]
+    targets = []
+    for k in usable:
+        gaps = [f[k] - f[k - 1] if k else f[k], f[k + 1] - f[k] if k + 1 < len(f) else f[k]]
+        window = min(WINDOW_OF_GAP * min(gaps), MAX_WINDOW * f[k])
+        targets.append(Target(float(f[k]), float(window), model.shapes[:, k]))
+    return targets
+
+
+def _segment(hull: ReducedHull, piece, prior: Vehicle, count: int) -> SegmentResult:
+    model = hull.modes(piece.thrust_n, prior.retardation_time, prior.external_damping)
+    duration = piece.duration_s
+    if len(model.frequency_hz) == 0:
+        return SegmentResult(piece.thrust_n, piece.start_s, duration, None, model, 'no model mode')
+    needed = max(MIN_SEGMENT_S, MIN_PERIODS / float(model.frequency_hz[0]))
+    if duration < needed:
+        return SegmentResult(
+            piece.thrust_n,
+            piece.start_s,
+            duration,
+            None,
+            model,
+            f'{duration:.3g} s at this thrust, at least {needed:.3g} s needed '
+            f'({MIN_PERIODS} periods of the lowest mode)',
+        )
+    targets = _targets(model, piece.rate_hz, count)
+    if not targets:
+        return SegmentResult(
+            piece.thrust_n,
+            piece.start_s,
+            duration,
+            None,
+            model,
+            'no model mode below 45 % of the sampling rate',
+        )
+    found = identify_modes(piece.accel, piece.rate_hz, targets)
+    return SegmentResult(piece.thrust_n, piece.start_s, duration, found, model)
+
+
+def _critical(
+    vehicle: Vehicle, settings: ModelSettings
+) -> tuple[float, str | None, float | None, str]:
+    from beck_monitor.engine.assessment import (
+        answering_model,
+        assess,
+        escalated_model,
+        UntrustedReduction,
+    )
+
+    column = vehicle.column()
+    try:
+        model = answering_model(column, settings, full=False)
+    except UntrustedReduction as why:
+        model = escalated_model(column, settings.elements, str(why))
+    a = assess(vehicle, settings, windows=False, model=model)
+    if a.critical_load is None:
+        return math.inf, None, None, f'stable up to p_max = {settings.p_max:g}'
+    return a.critical_thrust, a.mode.value, a.flutter_frequency_hz, ''
+
+
+def _snapped(value_si: float, factor: float) -> float:
+    """A damping below the engine's floor (dimensionless) is zero for the engine."""
+    return 0.0 if value_si * factor < DAMPING_FLOOR else value_si
+
+
+def _pair(model: HullModes, flutter_hz: float | None, identified: int) -> tuple[int, int] | None:
+    """The adjacent pair of model modes nearest the flutter frequency."""
+    f = model.frequency_hz[:identified]
+    if flutter_hz is None or len(f) < 2:
+        return None
+    k = int(np.argmin(np.abs(f[:-1] - flutter_hz) + np.abs(f[1:] - flutter_hz)))
+    return k, k + 1
+
+
+def identify_record(
+    vehicle: Vehicle,
+    record: Record,
+    settings: ModelSettings = ModelSettings(),
+    *,
+    modes: int = MODES,
+    worst_case: bool = True,
+) -> RecordIdentification:
+    """Identify, update and extrapolate from ``record`` for ``vehicle`` (its damping values
+    are the starting point only). RecordError for a record that cannot be used."""
+    check_record(record)
+    hull = reduced_hull(hull_matrices(vehicle, record.positions_m))
+    pieces = segments(record)
+    results = tuple(_segment(hull, piece, vehicle, modes) for piece in pieces)
+    used = [r for r in results if r.identified is not None]
+    if not used:
+        raise RecordError(
+            'no segment of the record can be identified: ' + '; '.join(r.reason for r in results)
+        )
+    observations = []
+    for r in used:
+        for k, m in enumerate(r.identified.modes):
+            if m.found:
+                observations.append(
+                    Observation(r.thrust_n, k, m.damping_ratio, m.damping_std, m.frequency_hz)
+                )
+    fit, fit_reason = None, ''
+    try:
+        fit = fit_damping(hull, observations)
+    except ValueError as error:
+        fit_reason = str(error)
+    scales = vehicle.scales
+    updated = None
+    critical, mode, flutter_hz, critical_reason = math.inf, None, None, 'no damping identified'
+    worst, worst_reason = math.inf, 'no damping identified'
+    if fit is not None:
+        updated = replace(
+            vehicle,
+            retardation_time=_snapped(fit.internal_damping_time.value, scales.retardation_time),
+            external_damping=_snapped(fit.external_damping.value, scales.external_damping),
+        )
+        critical, mode, flutter_hz, critical_reason = _critical(updated, settings)
+        if worst_case:
+            worst, worst_reason = _worst(updated, fit, settings)
+        else:
+            worst_reason = 'not asked for'
+    # The pair that coalesces, from the updated model near the highest level.
+    top = max(used, key=lambda r: r.thrust_n)
+    damping = (
+        (updated.retardation_time, updated.external_damping)
+        if updated is not None
+        else (vehicle.retardation_time, vehicle.external_damping)
+    )
+    pair = (
+        _pair(hull.modes(top.thrust_n, *damping), flutter_hz, modes) if mode == 'flutter' else None
+    )
+    extrapolation = _extrapolate(used, mode, pair)
+    errors = []
+    for r in used:
+        model = hull.modes(r.thrust_n, *damping)
+        for k, m in enumerate(r.identified.modes):
+            if m.found and k < len(model.frequency_hz):
+                errors.append(abs(m.frequency_hz / model.frequency_hz[k] - 1.0))
+    worst_error = max(errors) if errors else math.nan
+    return RecordIdentification(
+        vehicle,
+        updated,
+        results,
+        fit,
+        fit_reason,
+        critical,
+        mode,
+        critical_reason,
+        worst,
+        worst_reason,
+        extrapolation,
+        worst_error,
+        pair,
+    )
+
+
+def _worst(updated: Vehicle, fit: DampingFit, settings: ModelSettings) -> tuple[float, str]:
+    from beck_monitor.engine.robust import vehicle_worst_case
+
+    s = updated.scales
+    tau = fit.internal_damping_time
+    c = fit.external_damping
+    ranges = PhysicalRanges(
+        internal_damping_time=(
+            _snapped(tau.low, s.retardation_time),
+            _snapped(tau.high, s.retardation_time),
+        ),
+        external_damping=(
+            _snapped(c.low, s.external_damping),
+            _snapped(c.high, s.external_damping),
+        ),
+    )
+    try:
+        result = vehicle_worst_case(updated, ranges, settings)
+    except ValueError as error:
+        return math.inf, f'the worst case is refused: {error}'
+    thrust = result.critical_thrust_n
+    return thrust, '' if math.isfinite(thrust) else f'stable up to p_max = {settings.p_max:g}'
+
+
+def _extrapolate(
+    used: list[SegmentResult], mode: str | None, pair: tuple[int, int] | None
+) -> margins.Extrapolation:
+    thrusts, values, stds = [], [], []
+    if mode == 'flutter' and pair is not None:
+        kind = 'flutter'
+        for r in used:
+            m1, m2 = (r.identified.modes[k] for k in pair)
+            if not (m1.found and m2.found):
+                continue
+            value = margins.flutter_margin(
+                *margins.roots_of(m1.damping_ratio, m1.frequency_hz),
+                *margins.roots_of(m2.damping_ratio, m2.frequency_hz),
+            )
+            # The jackknife replicates hold both modes of one sub-record set together.
+            reps = [
+                margins.flutter_margin(*margins.roots_of(z1, f1), *margins.roots_of(z2, f2))
+                for (f1, z1), (f2, z2) in zip(m1.replicates, m2.replicates)
+            ]
+            reps = np.array([x for x in reps if np.isfinite(x)])
+            std = (
+                math.sqrt((len(reps) - 1) / len(reps) * np.sum((reps - reps.mean()) ** 2))
+                if len(reps) > 2
+                else math.nan
+            )
+            thrusts.append(r.thrust_n)
+            values.append(float(value))
+            stds.append(std)
+    elif mode == 'divergence':
+        kind = 'divergence'
+        for r in used:
+            m = r.identified.modes[0]
+            if m.found:
+                thrusts.append(r.thrust_n)
+                values.append(m.frequency_hz**2)
+                stds.append(2.0 * m.frequency_hz * m.frequency_std)
+    else:
+        reason = (
+            'no instability in the updated model to tell which modes to follow'
+            if mode is None
+            else 'the modes that coalesce are not among those identified'
+        )
+        return margins.Extrapolation(
+            'flutter',
+            None,
+            None,
+            None,
+            reason,
+            np.array([]),
+            np.array([]),
+            np.array([]),
+            np.array([]),
+        )
+    return margins.extrapolate(kind, thrusts, values, stds)

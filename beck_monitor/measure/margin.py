@@ -1,0 +1,163 @@
+"""Model-free extrapolation of the critical thrust from modes measured at several thrusts.
+
+Flutter: the Zimmerman-Weissenburger flutter margin of the two modes that will coalesce, with
+roots lambda_i = beta_i +/- i omega_i (beta_i = -zeta_i omega_n,i < 0 while stable),
+
+    F = b1 b2 [(b1 + b2)^2 + (w1 - w2)^2] [(b1 + b2)^2 + (w1 + w2)^2] / (b1 + b2)^2
+
+(Zimmerman & Weissenburger, J. Aircraft 1(4), 1964; shared/REFERENCE.md), is the Routh
+discriminant of the two-mode characteristic quartic: F > 0 stable, F = 0 at flutter. For
+M s^2 + C s + K - P L with C independent of P it is exactly quadratic in the thrust, so a
+quadratic fitted over the measured levels, extrapolated to F = 0, gives the flutter thrust
+without the model.
+
+Divergence: the frequency squared of the mode that goes to zero, fitted linearly against the
+thrust (the vibration correlation technique, Lurie, J. Appl. Mech. 19, 1952).
+
+Band: each level's value is drawn from a normal law with its jackknife standard deviation,
+the fit and its root repeated (``BAND_DRAWS`` times), and the 5 % and 95 % quantiles taken.
+When the data do not reach far enough the answer is None and the reason says why.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+BAND_DRAWS = 2000
+BAND_QUANTILES = (0.05, 0.95)
+# The levels must reach this fraction of the extrapolated thrust: below it an extrapolation
+# is a guess (the vibration correlation technique is reliable from about 60 %; flutter
+# margins from about half the flutter speed: Dimitriadis & Cooper, J. Aircraft 38(2), 2001).
+MIN_REACH = 0.5
+# A band wider than this fraction of the extrapolated thrust says too little to report.
+MAX_BAND = 1.0
+
+
+def flutter_margin(b1: float, w1: float, b2: float, w2: float) -> float:
+    """Zimmerman-Weissenburger flutter margin of two modes, (rad/s)^4 (decay rates
+    ``b`` < 0 and damped frequencies ``w`` in rad/s); broadcasts over arrays."""
+    b1, w1, b2, w2 = (np.asarray(v, dtype=float) for v in (b1, w1, b2, w2))
+    s = b1 + b2
+    return b1 * b2 * (s**2 + (w1 - w2) ** 2) * (s**2 + (w1 + w2) ** 2) / s**2
+
+
+def roots_of(zeta: float, frequency_hz: float) -> tuple[float, float]:
+    """(beta, omega) of a mode from its damping ratio and natural frequency |s| / (2 pi)."""
+    wn = 2.0 * math.pi * frequency_hz
+    return -zeta * wn, wn * math.sqrt(max(1.0 - zeta * zeta, 0.0))
+
+
+@dataclass(frozen=True)
+class Extrapolation:
+    """An extrapolated critical thrust with its band, or None and the reason.
+
+    Attributes
+    ----------
+    kind : str
+        'flutter' (flutter margin) or 'divergence' (frequency squared).
+    value, low, high : float or None
+        The extrapolated thrust and its 5-95 % band, N.
+    reason : str
+        Why there is no value ('' when there is one).
+    thrusts, indicator, indicator_std : ndarray
+        The levels (N), the flutter margin ((rad/s)^4) or frequency squared (Hz^2) there and
+        its standard deviation.
+    coefficients : ndarray
+        The fit, highest power first (empty without one).
+    """
+
+    kind: str
+    value: float | None
+    low: float | None
+    high: float | None
+    reason: str
+    thrusts: np.ndarray
+    indicator: np.ndarray
+    indicator_std: np.ndarray
+    coefficients: np.ndarray
+
+    def to_dict(self) -> dict[str, float | None] | None:
+        if self.value is None:
+            return None
+        return {'value': self.value, 'low': self.low, 'high': self.high}
+
+
+def _first_root(coefficients: np.ndarray, above: float) -> float:
+    """The smallest real root of the polynomial above ``above`` where it falls to zero."""
+    roots = np.roots(coefficients)
+    real = roots[np.abs(roots.imag) <= 1e-9 * np.maximum(np.abs(roots), 1.0)].real
+    real = np.sort(real[real > above])
+    return float(real[0]) if real.size else math.inf
+
+
+def extrapolate(
+    kind: str,
+    thrusts: Sequence[float],
+    values: Sequence[float],
+    stds: Sequence[float],
+    *,
+    seed: int = 0,
+) -> Extrapolation:
+    """Fit ``values`` (flutter margin or frequency squared) against ``thrusts`` (N) and
+    extrapolate to zero; see the module docstring."""
+    p = np.asarray(thrusts, dtype=float)
+    f = np.asarray(values, dtype=float)
+    s = np.asarray(stds, dtype=float)
+    degree = 2 if kind == 'flutter' else 1
+    empty = np.array([])
+
+    def none(reason: str, coefficients: np.ndarray = empty) -> Extrapolation:
+        return Extrapolation(kind, None, None, None, reason, p, f, s, coefficients)
+
+    ok = np.isfinite(f) & np.isfinite(s)
+    p, f, s = p[ok], f[ok], s[ok]
+    if len(np.unique(p)) < degree + 1:
+        return none(
+            f'{len(np.unique(p))} thrust level(s) with the modes identified; a '
+            f'{"quadratic" if degree == 2 else "line"} needs at least {degree + 1}'
+        )
+    if np.any(f <= 0.0):
+        return none('the indicator is already at or below zero at a measured level')
+    scale = float(np.max(p)) or 1.0
+    x = p / scale
+    sigma = np.maximum(s, 1e-12 * np.max(np.abs(f)))
+    weight = 1.0 / sigma
+
+    def fit(y: np.ndarray) -> np.ndarray:
+        design = np.vander(x, degree + 1) * weight[:, None]
+        return np.linalg.lstsq(design, y * weight, rcond=None)[0]
+
+    coefficients = fit(f)
+    top = float(np.max(x))
+    root = _first_root(coefficients, top)
+    rescaled = coefficients / scale ** np.arange(degree, -1, -1)
+    if not math.isfinite(root):
+        return none(
+            'the fitted indicator does not fall to zero beyond the highest level: '
+            'the modes do not approach an instability over the measured range',
+            rescaled,
+        )
+    rng = np.random.default_rng(seed)
+    draws = f[None, :] + sigma[None, :] * rng.standard_normal((BAND_DRAWS, len(f)))
+    found = np.array([_first_root(fit(y), top) for y in draws])
+    value = root * scale
+    lo, hi = (float(np.quantile(found, q)) * scale for q in BAND_QUANTILES)
+    reach = float(np.max(p)) / value
+    if reach < MIN_REACH:
+        return none(
+            f'the highest level ({np.max(p):.4g} N) is {reach:.0%} of the extrapolated '
+            f'{value:.4g} N: too far from critical to extrapolate (at least '
+            f'{MIN_REACH:.0%} needed)',
+            rescaled,
+        )
+    if not math.isfinite(hi) or (hi - lo) > MAX_BAND * value:
+        return none(
+            f'the extrapolation ({value:.4g} N) is too uncertain: its band reaches '
+            f'{lo:.4g} to {hi:.4g} N',
+            rescaled,
+        )
+    return Extrapolation(kind, value, lo, hi, '', p, f, s, rescaled)

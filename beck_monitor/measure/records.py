@@ -1,0 +1,366 @@
+"""Vibration records: lateral accelerations at hull positions with the thrust beside them.
+
+Two file forms hold a record:
+
+- **CSV**: a header line ``time_s,thrust_n,accel_<position_m>,...`` (``accel_1.5`` is an
+  accelerometer 1.5 m from the clamped end), lateral acceleration in m/s^2, one line per
+  sample; lines starting with ``#`` are comments.
+- **rosbag2** (a directory, read and written with ``rosbags``, no ROS needed): the node's
+  topics, ``thrust`` (``std_msgs/msg/Float64``, N, held until the next message) and
+  ``acceleration`` (``sensor_msgs/msg/Imu``, one message per accelerometer and sample, its
+  ``header.frame_id`` naming the accelerometer as ``accel_<position_m>``, the lateral
+  acceleration in ``linear_acceleration.y``, the header stamp the sample's time).
+
+``check_record`` refuses what an identification cannot use (RecordError, one line naming
+what is wrong), and ``segments`` cuts a record into pieces of constant thrust.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+from pathlib import Path
+import re
+
+import numpy as np
+
+THRUST_TOPIC = 'thrust'
+ACCELERATION_TOPIC = 'acceleration'
+_COLUMN = re.compile(r'accel_([0-9]+(?:\.[0-9]*)?(?:[eE][+-]?[0-9]+)?)$')
+# Sampling intervals may wander by this fraction of the median interval (clock jitter);
+# a longer interval is a gap.
+GAP_TOLERANCE = 0.5
+# A thrust change larger than this fraction of the largest thrust (or 1 N) starts a segment.
+THRUST_STEP = 1e-3
+# Fewer samples than this in a record cannot hold a mode.
+MIN_SAMPLES = 64
+# A channel whose largest magnitude is reached by more than this fraction of its samples is
+# clipped (a saturated sensor's flat tops).
+CLIPPED_FRACTION = 0.01
+
+
+class RecordError(ValueError):
+    """A record that cannot be used, with the reason in one line."""
+
+
+@dataclass(frozen=True)
+class Record:
+    """Accelerations (m/s^2) at hull positions, sampled at common times, with the thrust.
+
+    Attributes
+    ----------
+    time_s : ndarray
+        Sample times, s, increasing.
+    thrust_n : ndarray
+        Thrust at each sample, N.
+    positions_m : tuple of float
+        Accelerometer positions, m from the clamped end, one per column of ``accel``.
+    accel : ndarray
+        Lateral accelerations, shape (samples, sensors), m/s^2.
+    """
+
+    time_s: np.ndarray
+    thrust_n: np.ndarray
+    positions_m: tuple[float, ...]
+    accel: np.ndarray
+
+    @property
+    def rate_hz(self) -> float:
+        """Sampling rate from the median interval, Hz."""
+        return 1.0 / float(np.median(np.diff(self.time_s)))
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.time_s[-1] - self.time_s[0]) + 1.0 / self.rate_hz
+
+    def columns(self) -> list[str]:
+        return ['time_s', 'thrust_n'] + [column_name(x) for x in self.positions_m]
+
+
+def column_name(position_m: float) -> str:
+    """The CSV column of an accelerometer at ``position_m`` m: ``accel_1.5``."""
+    return f'accel_{position_m:g}'
+
+
+def position_of(name: str) -> float | None:
+    """The position (m) in a column name ``accel_<position_m>``; None for another name."""
+    match = _COLUMN.match(name.strip())
+    return float(match.group(1)) if match else None
+
+
+def check_record(record: Record) -> Record:
+    """``record`` if an identification can use it; RecordError saying why not."""
+    time, thrust, accel = record.time_s, record.thrust_n, record.accel
+    if accel.ndim != 2 or accel.shape[1] == 0:
+        raise RecordError('the record has no accelerometer column (accel_<position_m>)')
+    if len(time) < MIN_SAMPLES:
+        raise RecordError(f'the record is too short: {len(time)} samples, at least {MIN_SAMPLES}')
+    for name, values in (('time_s', time), ('thrust_n', thrust)):
+        bad = np.flatnonzero(~np.isfinite(values))
+        if bad.size:
+            raise RecordError(f'{name} is not a finite number at sample {bad[0] + 1}')
+    bad = np.argwhere(~np.isfinite(accel))
+    if bad.size:
+        row, col = bad[0]
+        raise RecordError(
+            f'{column_name(record.positions_m[col])} is not a finite number at sample {row + 1}'
+        )
+    steps = np.diff(time)
+    back = np.flatnonzero(steps <= 0.0)
+    if back.size:
+        raise RecordError(
+            f'time goes backwards or stands still at sample {back[0] + 2} '
+            f'({time[back[0]]:g} s then {time[back[0] + 1]:g} s)'
+        )
+    interval = float(np.median(steps))
+    gaps = np.flatnonzero(np.abs(steps - interval) > GAP_TOLERANCE * interval)
+    if gaps.size:
+        k = gaps[0]
+        raise RecordError(
+            f'the sampling is uneven at {time[k]:g} s: {steps[k]:g} s between samples where '
+            f'the record samples every {interval:g} s (a gap, or a changed rate)'
+        )
+    for col, x in enumerate(record.positions_m):
+        channel = accel[:, col]
+        name = column_name(x)
+        if np.ptp(channel) == 0.0:
+            raise RecordError(f'{name} is constant: no vibration to identify')
+        top = np.max(np.abs(channel))
+        if np.mean(np.abs(channel) >= top * (1.0 - 1e-9)) > CLIPPED_FRACTION:
+            raise RecordError(
+                f'{name} is clipped: {np.mean(np.abs(channel) >= top):.1%} of its samples sit '
+                f'at its largest magnitude {top:g} m/s^2 (a saturated sensor)'
+            )
+    return record
+
+
+@dataclass(frozen=True)
+class Segment:
+    """A piece of a record at constant thrust."""
+
+    thrust_n: float
+    start_s: float
+    accel: np.ndarray
+    rate_hz: float
+
+    @property
+    def duration_s(self) -> float:
+        return self.accel.shape[0] / self.rate_hz
+
+
+def segments(record: Record) -> list[Segment]:
+    """The pieces of ``record`` at constant thrust, in order (see ``THRUST_STEP``)."""
+    thrust = record.thrust_n
+    step = max(THRUST_STEP * float(np.max(np.abs(thrust))), 1.0)
+    starts = [0] + [int(k) + 1 for k in np.flatnonzero(np.abs(np.diff(thrust)) > step)]
+    ends = starts[1:] + [len(thrust)]
+    rate = record.rate_hz
+    return [
+        Segment(float(np.median(thrust[a:b])), float(record.time_s[a]), record.accel[a:b], rate)
+        for a, b in zip(starts, ends)
+    ]
+
+
+# -- CSV -------------------------------------------------------------------------------------
+
+
+def write_csv(record: Record, path: str | Path, comment: str = '') -> None:
+    """Write ``record`` as CSV (the header line, then one line per sample)."""
+    table = np.column_stack([record.time_s, record.thrust_n, record.accel])
+    with open(path, 'w', encoding='utf-8') as handle:
+        for line in comment.splitlines():
+            handle.write(f'# {line}\n')
+        handle.write(','.join(record.columns()) + '\n')
+        np.savetxt(handle, table, delimiter=',', fmt='%.9g')
+
+
+def read_csv(path: str | Path) -> Record:
+    """Read a CSV record; RecordError for a file that is not one."""
+    try:
+        with open(path, encoding='utf-8') as handle:
+            lines = [line for line in handle if line.strip() and not line.startswith('#')]
+    except OSError as error:
+        raise RecordError(f'cannot read {path}: {error.strerror}') from None
+    except UnicodeDecodeError:
+        raise RecordError(f'{path} is not UTF-8 text') from None
+    if not lines:
+        raise RecordError(f'{path} holds no header line (time_s,thrust_n,accel_<position_m>,...)')
+    header = [name.strip() for name in lines[0].split(',')]
+    positions = _positions(header, str(path))
+    try:
+        table = np.loadtxt(lines[1:], delimiter=',', ndmin=2)
+    except ValueError as error:
+        raise RecordError(f'{path}: {str(error).splitlines()[0][:160]}') from None
+    if table.shape[0] == 0:
+        raise RecordError(f'{path} holds no samples')
+    if table.shape[1] != len(header):
+        raise RecordError(
+            f'{path}: the data have {table.shape[1]} fields, the header {len(header)}'
+        )
+    order = [header.index('time_s'), header.index('thrust_n')]
+    accel_cols = [i for i, name in enumerate(header) if name.startswith('accel_')]
+    return Record(table[:, order[0]], table[:, order[1]], positions, table[:, accel_cols])
+
+
+def _positions(header: list[str], where: str) -> tuple[float, ...]:
+    for needed in ('time_s', 'thrust_n'):
+        if header.count(needed) != 1:
+            raise RecordError(
+                f'{where}: the header needs one {needed} column, has {header.count(needed)} '
+                '(time_s,thrust_n,accel_<position_m>,...)'
+            )
+    positions = []
+    for name in header:
+        if name in ('time_s', 'thrust_n'):
+            continue
+        x = position_of(name)
+        if x is None:
+            raise RecordError(
+                f'{where}: unknown column {name[:40]!r} (known: time_s, thrust_n, '
+                'accel_<position_m>)'
+            )
+        positions.append(x)
+    if not positions:
+        raise RecordError(f'{where}: no accelerometer column (accel_<position_m>)')
+    if len(set(positions)) != len(positions):
+        raise RecordError(f'{where}: two accelerometer columns at one position')
+    return tuple(positions)
+
+
+# -- rosbag2 ---------------------------------------------------------------------------------
+
+
+def _typestore():
+    from rosbags.typesys import get_typestore, Stores
+
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def write_bag(record: Record, path: str | Path, thrust_rate_hz: float = 20.0) -> None:
+    """Write ``record`` as a rosbag2 directory of the node's topics (``thrust`` held at
+    ``thrust_rate_hz``, as a stream the node keeps fresh, and at every change)."""
+    from rosbags.rosbag2 import Writer
+
+    store = _typestore()
+    types = store.types
+    header_t, stamp_t = types['std_msgs/msg/Header'], types['builtin_interfaces/msg/Time']
+    vector_t, quat_t = types['geometry_msgs/msg/Vector3'], types['geometry_msgs/msg/Quaternion']
+    imu_t, float_t = types['sensor_msgs/msg/Imu'], types['std_msgs/msg/Float64']
+    unknown = np.zeros(9)
+    unknown[0] = -1.0  # REP 145: -1 in the first element marks a quantity not measured.
+    names = [column_name(x) for x in record.positions_m]
+    t0 = float(record.time_s[0])
+    next_thrust, last = -math.inf, None
+    with Writer(path, version=9) as writer:
+        thrust_c = writer.add_connection(f'/{THRUST_TOPIC}', float_t.__msgtype__, typestore=store)
+        accel_c = writer.add_connection(
+            f'/{ACCELERATION_TOPIC}', imu_t.__msgtype__, typestore=store
+        )
+        for k, t in enumerate(record.time_s):
+            ns = int(round(float(t) * 1e9))
+            thrust = float(record.thrust_n[k])
+            if t - t0 >= next_thrust or thrust != last:
+                writer.write(
+                    thrust_c, ns, store.serialize_cdr(float_t(thrust), 'std_msgs/msg/Float64')
+                )
+                next_thrust, last = t - t0 + 1.0 / thrust_rate_hz, thrust
+            stamp = stamp_t(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+            for name, value in zip(names, record.accel[k]):
+                message = imu_t(
+                    header=header_t(stamp=stamp, frame_id=name),
+                    orientation=quat_t(0.0, 0.0, 0.0, 1.0),
+                    orientation_covariance=unknown,
+                    angular_velocity=vector_t(0.0, 0.0, 0.0),
+                    angular_velocity_covariance=unknown,
+                    linear_acceleration=vector_t(0.0, float(value), 0.0),
+                    linear_acceleration_covariance=np.zeros(9),
+                )
+                writer.write(accel_c, ns, store.serialize_cdr(message, imu_t.__msgtype__))
+
+
+def read_bag(path: str | Path) -> Record:
+    """Read a rosbag2 directory of the node's topics; RecordError for one that is not."""
+    from rosbags.rosbag2 import Reader
+
+    store = _typestore()
+    try:
+        reader = Reader(path)
+        reader.open()
+    except Exception as error:  # noqa: B902 - rosbags raises its own types for a bad bag
+        raise RecordError(
+            f'cannot read the bag {path}: {str(error).splitlines()[0][:200]}'
+        ) from None
+    try:
+        wanted = {THRUST_TOPIC: 'std_msgs/msg/Float64', ACCELERATION_TOPIC: 'sensor_msgs/msg/Imu'}
+        found = {}
+        for connection in reader.connections:
+            base = connection.topic.rsplit('/', 1)[-1]
+            if base in wanted and connection.msgtype == wanted[base]:
+                found.setdefault(base, []).append(connection)
+        for base, msgtype in wanted.items():
+            if base not in found:
+                raise RecordError(f'the bag {path} has no {base} topic of type {msgtype}')
+        thrust_t, thrust_v, samples = [], [], {}
+        for connection, timestamp, raw in reader.messages(
+            connections=found[THRUST_TOPIC] + found[ACCELERATION_TOPIC]
+        ):
+            message = store.deserialize_cdr(raw, connection.msgtype)
+            if connection.msgtype == 'std_msgs/msg/Float64':
+                thrust_t.append(timestamp * 1e-9)
+                thrust_v.append(float(message.data))
+            else:
+                stamp = message.header.stamp
+                t = stamp.sec + stamp.nanosec * 1e-9
+                samples.setdefault(message.header.frame_id, {})[t] = float(
+                    message.linear_acceleration.y
+                )
+    except RecordError:
+        raise
+    except Exception as error:  # noqa: B902 - a damaged bag fails inside rosbags
+        raise RecordError(
+            f'cannot read the bag {path}: {str(error).splitlines()[0][:200]}'
+        ) from None
+    finally:
+        reader.close()
+    return _record_of(str(path), thrust_t, thrust_v, samples)
+
+
+def _record_of(
+    where: str, thrust_t: list[float], thrust_v: list[float], samples: dict[str, dict]
+) -> Record:
+    names = sorted(samples, key=lambda name: position_of(name) or 0.0)
+    for name in names:
+        if position_of(name) is None:
+            raise RecordError(
+                f'{where}: unknown accelerometer frame_id {name[:40]!r} (accel_<position_m>)'
+            )
+    if not names:
+        raise RecordError(f'{where}: no acceleration message')
+    if not thrust_t:
+        raise RecordError(f'{where}: no thrust message')
+    times = sorted(set().union(*(set(samples[name]) for name in names)))
+    for name in names:
+        if len(samples[name]) != len(times):
+            raise RecordError(
+                f'{where}: {name} has {len(samples[name])} samples where the record has '
+                f'{len(times)} sample times (missing samples)'
+            )
+    time = np.array(times)
+    accel = np.column_stack([[samples[name][t] for t in times] for name in names])
+    order = np.argsort(thrust_t, kind='stable')
+    tt, tv = np.asarray(thrust_t)[order], np.asarray(thrust_v)[order]
+    index = np.searchsorted(tt, time + 1e-9, side='right') - 1
+    if index[0] < 0:
+        raise RecordError(f'{where}: accelerations before the first thrust message')
+    positions = tuple(position_of(name) for name in names)
+    return Record(time, tv[index], positions, accel)
+
+
+def read_record(path: str | Path) -> Record:
+    """A record from a CSV file or a rosbag2 directory (or its .mcap/.db3 file)."""
+    path = Path(path)
+    if path.is_dir() or path.suffix in ('.db3', '.mcap'):
+        return read_bag(path.parent if path.suffix in ('.db3', '.mcap') else path)
+    if not path.exists():
+        raise RecordError(f'cannot read {path}: no such file')
+    return read_csv(path)

@@ -1,0 +1,157 @@
+"""Model updating: the hull's two dampings fitted to identified damping ratios.
+
+Unknowns: the Kelvin-Voigt retardation time tau_r (s), whose damping acts as the bending
+stiffness (a mode's damping ratio grows about as tau_r omega / 2), and the flow's viscous
+damping c (N s/m^2), acting on the distributed mass (about c / (2 m omega)). Two or three
+modes at one thrust, or one mode at several, separate them. The residuals are the differences
+between the model's damping ratios (its complex eigenvalues at each segment's thrust) and the
+identified ones, each divided by its standard deviation (the jackknife's, with a floor). The
+start is the linear least-squares solution of the small-damping expansion, where a damping
+ratio is linear in (tau_r, c); the exact model then refines it with bounds tau_r, c >= 0.
+
+Intervals: the fit's covariance (J^T J)^-1, inflated by the reduced chi-square when the fit
+is worse than the identification's scatter explains, times ``INTERVAL_SIGMAS``, clipped at 0.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+import math
+
+import numpy as np
+from scipy.optimize import least_squares, nnls
+
+from beck_monitor.measure.hull import ReducedHull
+
+# Half-width of the intervals in standard deviations of the fit: the worst case over them
+# must lie at or below the true critical thrust in nine cases out of ten with both
+# parameters uncertain at once (doc/identification.md).
+INTERVAL_SIGMAS = 3.0
+# Floor of a damping ratio's standard deviation: relative, and absolute. The jackknife's
+# scatter over ten sub-records itself scatters, and SSI's damping has a bias of this order.
+RELATIVE_FLOOR = 0.05
+ABSOLUTE_FLOOR = 2e-5
+# Probes of the small-damping expansion: far below any hull's damping, where a damping ratio
+# is linear in both (in the units of each: s and N s/m^2).
+_PROBE = (1e-8, 1e-4)
+
+
+@dataclass(frozen=True)
+class Observation:
+    """An identified mode used by the fit: segment thrust (N), model mode index (by
+    frequency), damping ratio and its standard deviation, and frequency (Hz)."""
+
+    thrust_n: float
+    index: int
+    damping_ratio: float
+    damping_std: float
+    frequency_hz: float
+
+
+@dataclass(frozen=True)
+class Interval:
+    """A fitted value with its interval (``low`` <= ``value`` <= ``high``), in SI."""
+
+    value: float
+    low: float
+    high: float
+
+    def to_dict(self) -> dict[str, float]:
+        return {'value': self.value, 'low': self.low, 'high': self.high}
+
+
+@dataclass(frozen=True)
+class DampingFit:
+    """The fitted dampings and how well they explain the observations.
+
+    Attributes
+    ----------
+    internal_damping_time : Interval
+        Kelvin-Voigt retardation time, s.
+    external_damping : Interval
+        Viscous damping of the flow, N s/m^2.
+    chi_square : float
+        Sum of squared normalised residuals at the fit.
+    observations : int
+        Damping ratios fitted.
+    correlation : float
+        Correlation of the two estimates (-1 to 1; NaN when one is not resolved).
+    """
+
+    internal_damping_time: Interval
+    external_damping: Interval
+    chi_square: float
+    observations: int
+    correlation: float
+
+
+def _ratios(hull: ReducedHull, observations: Sequence[Observation], tau: float, c: float):
+    out = np.empty(len(observations))
+    cache: dict[float, np.ndarray] = {}
+    for k, obs in enumerate(observations):
+        if obs.thrust_n not in cache:
+            cache[obs.thrust_n] = hull.modes(obs.thrust_n, tau, c).damping_ratio
+        ratios = cache[obs.thrust_n]
+        out[k] = ratios[obs.index] if obs.index < len(ratios) else math.nan
+    return out
+
+
+def fit_damping(hull: ReducedHull, observations: Sequence[Observation]) -> DampingFit:
+    """Fit the retardation time and the flow damping to ``observations``.
+
+    Raises ValueError when there are fewer than two observations (two unknowns).
+    """
+    observations = list(observations)
+    if len(observations) < 2:
+        raise ValueError(
+            f'{len(observations)} identified damping ratio(s): at least two are needed to '
+            'separate internal from external damping'
+        )
+    zeta = np.array([o.damping_ratio for o in observations])
+    sigma = np.array(
+        [
+            max(o.damping_std, RELATIVE_FLOOR * abs(o.damping_ratio), ABSOLUTE_FLOOR)
+            if math.isfinite(o.damping_std)
+            else math.inf
+            for o in observations
+        ]
+    )
+    weight = np.where(np.isfinite(sigma), 1.0 / sigma, 0.0)
+    # Small-damping expansion: zeta ~ tau a + c b.
+    base = _ratios(hull, observations, 0.0, 0.0)
+    a = (_ratios(hull, observations, _PROBE[0], 0.0) - base) / _PROBE[0]
+    b = (_ratios(hull, observations, 0.0, _PROBE[1]) - base) / _PROBE[1]
+    design = np.column_stack([a, b]) * weight[:, None]
+    start, _ = nnls(design, (zeta - base) * weight)
+    # Unknowns in units where each moves the damping ratios alike.
+    unit = np.array(
+        [1.0 / max(np.max(np.abs(a)), 1e-30), 1.0 / max(np.max(np.abs(b)), 1e-30)]
+    ) * max(float(np.median(np.abs(zeta))), 1e-6)
+
+    def residuals(x: np.ndarray) -> np.ndarray:
+        tau, c = x * unit
+        return (_ratios(hull, observations, tau, c) - zeta) * weight
+
+    x0 = start / unit
+    solution = least_squares(residuals, x0, bounds=([0.0, 0.0], [np.inf, np.inf]), x_scale=1.0)
+    x = solution.x
+    r = residuals(x)
+    chi = float(np.sum(r**2))
+    jac = solution.jac
+    dof = max(len(observations) - 2, 1)
+    inflation = max(1.0, chi / dof)
+    try:
+        cov = np.linalg.inv(jac.T @ jac) * inflation
+        std = np.sqrt(np.maximum(np.diag(cov), 0.0)) * unit
+        corr = float(cov[0, 1] / math.sqrt(cov[0, 0] * cov[1, 1]))
+    except np.linalg.LinAlgError:
+        std, corr = np.array([math.inf, math.inf]), math.nan
+    values = x * unit
+    intervals = [
+        Interval(
+            float(v), max(0.0, float(v - INTERVAL_SIGMAS * s)), float(v + INTERVAL_SIGMAS * s)
+        )
+        for v, s in zip(values, std)
+    ]
+    return DampingFit(intervals[0], intervals[1], chi, len(observations), corr)
