@@ -40,6 +40,8 @@ setup(
         'console_scripts': [
             'monitor = beck_monitor.ros.node:main',
             'query = beck_monitor.tools.query:main',
+            'identify = beck_monitor.tools.identify:main',
+            'simulate = beck_monitor.tools.simulate:main',
             'scenario = beck_monitor.tools.scenario:main',
             'stability_map = beck_monitor.tools.stability_map:main',
         ],
