@@ -1,0 +1,306 @@
+"""What is learnt from vibration: simulator, records, SSI-cov, damping fit, flutter margin.
+
+The references are independent of the code under test: the Routh discriminant of a quartic
+built from its roots, the model's complex eigenvalues (the simulator's truth), and the
+engine's critical-thrust search.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+import math
+from pathlib import Path
+import subprocess
+import sys
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+import numpy as np
+import pytest
+
+from beck_monitor.core.params import load_params_file, vehicle_from
+from beck_monitor.measure import margin
+from beck_monitor.measure.hull import hull_matrices, reduced_hull
+from beck_monitor.measure.identification import identify_record
+from beck_monitor.measure.records import (
+    check_record,
+    read_bag,
+    read_csv,
+    read_record,
+    Record,
+    RecordError,
+    segments,
+    write_bag,
+    write_csv,
+)
+from beck_monitor.measure.simulate import Level, simulate
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / 'config' / 'monitor.yaml'
+SENSORS = (1.5, 4.0, 6.0)
+
+
+@pytest.fixture(scope='module')
+def vehicle():
+    return replace(
+        vehicle_from(load_params_file(CONFIG)), retardation_time=1e-4, external_damping=10.0
+    )
+
+
+@pytest.fixture(scope='module')
+def record(vehicle):
+    # Two 150 s levels: short enough for a test, long enough for the lowest three modes.
+    return simulate(vehicle, [Level(0.0, 150.0), Level(3.0e5, 150.0)], SENSORS, seed=3)
+
+
+# -- flutter margin -------------------------------------------------------------------------
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    st.floats(0.01, 5.0),
+    st.floats(1.0, 50.0),
+    st.floats(0.01, 5.0),
+    st.floats(1.0, 50.0),
+)
+def test_flutter_margin_is_the_routh_discriminant_of_the_two_mode_quartic(b1, w1, b2, w2):
+    b1, b2 = -b1, -b2
+    roots = [complex(b1, w1), complex(b1, -w1), complex(b2, w2), complex(b2, -w2)]
+    a4, a3, a2, a1, a0 = np.poly(roots).real
+    assert a4 == pytest.approx(1.0)
+    routh = (a3 * a2 * a1 - a1**2 - a0 * a3**2) / a3**2
+    assert margin.flutter_margin(b1, w1, b2, w2) == pytest.approx(routh, rel=1e-8, abs=1e-9)
+
+
+def test_flutter_margin_of_the_model_is_quadratic_in_thrust_and_vanishes_at_flutter(vehicle):
+    from beck_monitor.engine.assessment import assess
+
+    critical = assess(vehicle, windows=False).critical_thrust
+    hull = reduced_hull(hull_matrices(vehicle, SENSORS))
+    thrusts = np.linspace(0.0, 0.7, 5) * critical
+    values = []
+    for p in thrusts:
+        m = hull.modes(p, vehicle.retardation_time, vehicle.external_damping)
+        values.append(
+            margin.flutter_margin(
+                m.roots[0].real, m.roots[0].imag, m.roots[1].real, m.roots[1].imag
+            )
+        )
+    fit = margin.extrapolate('flutter', thrusts, values, np.full(5, 1e-6 * values[0]))
+    assert fit.value == pytest.approx(critical, rel=0.02)
+
+
+def test_extrapolation_refuses_too_few_levels_and_levels_far_from_critical():
+    few = margin.extrapolate('flutter', [0.0, 1.0], [2.0, 1.0], [0.1, 0.1])
+    assert few.value is None and 'at least 3' in few.reason
+    # A parabola with its zero at 10, measured up to 1 only.
+    p = np.array([0.0, 0.5, 1.0])
+    far = margin.extrapolate('flutter', p, 100.0 - p**2, np.full(3, 1e-6))
+    assert far.value is None and 'too far from critical' in far.reason
+
+
+# -- records ---------------------------------------------------------------------------------
+
+
+def test_csv_and_bag_round_trips_keep_the_record(record, tmp_path):
+    short = Record(
+        record.time_s[:400], record.thrust_n[:400], record.positions_m, record.accel[:400]
+    )
+    write_csv(short, tmp_path / 'r.csv', 'a comment')
+    back = read_csv(tmp_path / 'r.csv')
+    assert back.positions_m == SENSORS
+    np.testing.assert_allclose(back.accel, short.accel, rtol=1e-8)
+    write_bag(short, tmp_path / 'bag')
+    bag = read_record(tmp_path / 'bag')
+    assert bag.positions_m == SENSORS
+    np.testing.assert_allclose(bag.accel, short.accel)
+    np.testing.assert_allclose(bag.time_s, short.time_s, atol=1e-9)
+    np.testing.assert_array_equal(bag.thrust_n, short.thrust_n)
+    assert read_bag(tmp_path / 'bag').accel.shape == short.accel.shape
+
+
+def test_a_staircase_is_cut_into_its_levels(record):
+    pieces = segments(record)
+    assert [p.thrust_n for p in pieces] == [0.0, 3.0e5]
+    assert [round(p.duration_s) for p in pieces] == [150, 150]
+
+
+def _good(n: int = 200) -> Record:
+    rng = np.random.default_rng(0)
+    return Record(np.arange(n) / 100.0, np.zeros(n), (1.0, 2.0), rng.standard_normal((n, 2)))
+
+
+@pytest.mark.parametrize(
+    'change, words',
+    [
+        (
+            lambda r: replace(r, accel=np.where(np.arange(200)[:, None] == 5, np.nan, r.accel)),
+            'accel_1 is not a finite number at sample 6',
+        ),
+        (
+            lambda r: replace(r, time_s=np.concatenate([r.time_s[:50], r.time_s[50:] + 1.0])),
+            'uneven',
+        ),
+        (lambda r: replace(r, time_s=r.time_s[::-1]), 'time goes backwards'),
+        (
+            lambda r: Record(r.time_s[:10], r.thrust_n[:10], r.positions_m, r.accel[:10]),
+            'too short',
+        ),
+        (
+            lambda r: replace(r, accel=np.column_stack([r.accel[:, 0], np.ones(200)])),
+            'accel_2 is constant',
+        ),
+        (lambda r: replace(r, accel=np.clip(r.accel, -1.0, 1.0)), 'clipped'),
+    ],
+)
+def test_a_bad_record_is_refused_with_its_reason(change, words):
+    check_record(_good())
+    with pytest.raises(RecordError, match=words):
+        check_record(change(_good()))
+
+
+@pytest.mark.parametrize(
+    'text, words',
+    [
+        ('time_s,thrust_n\n0,0\n', 'no accelerometer'),
+        ('time_s,accel_1\n0,0\n', 'one thrust_n column'),
+        ('time_s,thrust_n,speed\n0,0,0\n', "unknown column 'speed'"),
+        ('# only a comment\n', 'no header'),
+        ('time_s,thrust_n,accel_1\n0,0,x\n', 'accel|could not convert|x'),
+    ],
+)
+def test_a_bad_csv_is_refused_with_its_reason(tmp_path, text, words):
+    path = tmp_path / 'bad.csv'
+    path.write_text(text)
+    with pytest.raises(RecordError, match=words):
+        read_csv(path)
+
+
+# -- simulation and identification -----------------------------------------------------------
+
+
+def test_simulator_refuses_a_thrust_above_critical(vehicle):
+    with pytest.raises(ValueError, match='unstable at 700000 N'):
+        simulate(vehicle, [Level(7.0e5, 10.0)], SENSORS)
+
+
+def test_identified_modes_and_damping_match_the_simulated_hull(vehicle, record):
+    from beck_monitor.engine.assessment import assess
+
+    prior = replace(vehicle, retardation_time=0.0, external_damping=0.0)
+    result = identify_record(prior, record, worst_case=False)
+    hull = reduced_hull(hull_matrices(vehicle, SENSORS))
+    for segment in result.segments:
+        truth = hull.modes(segment.thrust_n, vehicle.retardation_time, vehicle.external_damping)
+        for k, mode in enumerate(segment.identified.modes):
+            assert mode.frequency_hz == pytest.approx(truth.frequency_hz[k], rel=5e-3)
+            assert mode.mac > 0.95
+    fit = result.fit
+    assert fit.internal_damping_time.low <= 1e-4 <= fit.internal_damping_time.high
+    assert fit.external_damping.low <= 10.0 <= fit.external_damping.high
+    true_critical = assess(vehicle, windows=False).critical_thrust
+    assert result.critical_thrust_n == pytest.approx(true_critical, rel=0.05)
+    assert result.agrees
+
+
+# -- the tools -------------------------------------------------------------------------------
+
+
+def _run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, '-m', 'beck_monitor.tools.identify', *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+def test_identify_prints_strict_json_with_the_contract_keys(record, tmp_path):
+    import json
+
+    write_csv(record, tmp_path / 'r.csv')
+    done = _run(
+        '--params',
+        str(CONFIG),
+        '--record',
+        str(tmp_path / 'r.csv'),
+        '--json',
+        '--plot',
+        str(tmp_path / 'p.png'),
+    )
+    assert done.returncode == 0, done.stderr
+    answer = json.loads(done.stdout, parse_constant=lambda c: pytest.fail(c))
+    assert {
+        'segments',
+        'identified',
+        'critical_thrust_n',
+        'mode',
+        'critical_thrust_worst_n',
+        'extrapolated_critical_thrust_n',
+        'model_agreement',
+    } <= set(answer)
+    assert answer['segments'][0]['modes'][0].keys() >= {'frequency_hz', 'damping_ratio', 'mac'}
+    if answer['extrapolated_critical_thrust_n'] is None:
+        assert answer['extrapolated_reason']
+    assert answer['critical_thrust_worst_n'] <= answer['critical_thrust_n'] * (1 + 1e-9)
+    assert (tmp_path / 'p.png').stat().st_size > 0
+
+
+@pytest.mark.parametrize(
+    'content, words',
+    [
+        (
+            'time_s,thrust_n,accel_1.5\n' + ''.join(f'{k / 200},0,nan\n' for k in range(100)),
+            'not a finite number',
+        ),
+        (
+            'time_s,thrust_n,accel_99\n'
+            + ''.join(f'{k / 200},0,{math.sin(k)}\n' for k in range(100)),
+            'off the hull',
+        ),
+        (
+            'time_s,thrust_n,accel_3\n'
+            + ''.join(f'{k / 200},0,{math.sin(k)}\n' for k in range(100)),
+            'at least',
+        ),
+    ],
+)
+def test_identify_refuses_a_bad_record_in_one_line(tmp_path, content, words):
+    path = tmp_path / 'bad.csv'
+    path.write_text(content)
+    done = _run('--params', str(CONFIG), '--record', str(path))
+    assert done.returncode == 2
+    assert len(done.stderr.strip().splitlines()) == 1 and 'Traceback' not in done.stderr
+    assert words in done.stderr
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    st.lists(
+        st.sampled_from(
+            [
+                '--params',
+                '--record',
+                '--json',
+                '--plot',
+                str(CONFIG),
+                '/nonexistent',
+                'x.png',
+                '',
+                'nan',
+                '-1',
+                str(ROOT),
+            ]
+        ),
+        max_size=6,
+    )
+)
+def test_identify_exits_0_or_2_whatever_it_is_given(arguments):
+    from beck_monitor.tools import identify
+
+    try:
+        code = identify.main(arguments)
+    except SystemExit as exit:
+        code = exit.code
+    assert code in (0, 2)
