@@ -97,7 +97,9 @@ def _prefix(workspace: Path) -> Path:
     return workspace / 'install' / PACKAGE
 
 
-@pytest.mark.parametrize('script', ['monitor', 'query', 'scenario', 'stability_map'])
+@pytest.mark.parametrize(
+    'script', ['monitor', 'query', 'identify', 'simulate', 'scenario', 'stability_map']
+)
 def test_colcon_installs_each_executable_where_ros2_run_looks(workspace, script):
     path = _prefix(workspace) / 'lib' / PACKAGE / script
     assert path.is_file(), f'{path} missing'

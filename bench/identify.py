@@ -1,0 +1,129 @@
+"""Identification from vibration: speed of one 300 s record and accuracy on random vehicles.
+
+Usage: ``python bench/identify.py [--quick] [--vehicles N]``. Random vehicles cover the
+paradox region (internal damping time 1e-5 to 1e-3 s, log-uniform; external damping 0 to
+1000 N s/m^2; payload 20 to 100 kg anywhere on the hull) on the default hull; each is
+simulated at 200 Hz with three accelerometers and 5 % noise, 300 s per thrust level, at 0,
+35, 50, 60 and 70 % of its true critical thrust.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+import math
+from pathlib import Path
+import sys
+import time
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from beck_monitor.core.params import load_params_file, vehicle_from  # noqa: E402
+from beck_monitor.engine.assessment import assess  # noqa: E402
+from beck_monitor.measure.identification import identify_record  # noqa: E402
+from beck_monitor.measure.simulate import Level, simulate  # noqa: E402
+
+SENSORS = (1.5, 4.0, 6.0)
+FRACTIONS = (0.0, 0.35, 0.5, 0.6, 0.7)
+
+
+def _speed(nominal) -> None:
+    truth = replace(nominal, retardation_time=1e-4, external_damping=10.0)
+    record = simulate(truth, [Level(2.0e5, 300.0)], SENSORS, seed=1)
+    identify_record(nominal, record, worst_case=False)  # caches and imports
+    times, worst = [], []
+    for _ in range(3):
+        start = time.perf_counter()
+        identify_record(nominal, record, worst_case=False)
+        times.append(time.perf_counter() - start)
+        start = time.perf_counter()
+        identify_record(nominal, record)
+        worst.append(time.perf_counter() - start)
+    print(
+        f'identify + update, 300 s x 3 channels at 200 Hz: {min(times):.2f} s '
+        f'(best of 3; with the worst case over the intervals {min(worst):.2f} s)'
+    )
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    count = 3 if '--quick' in argv else 12
+    if '--vehicles' in argv:
+        count = int(argv[argv.index('--vehicles') + 1])
+    print('== identification from vibration (bench/identify.py)')
+    with threadpool_limits(limits=1, user_api='blas'):
+        nominal = vehicle_from(load_params_file(ROOT / 'config' / 'monitor.yaml'))
+        _speed(nominal)
+        rng = np.random.default_rng(2024)
+        rows = []
+        for k in range(count):
+            tau = 10.0 ** rng.uniform(-5.0, -3.0)
+            c = rng.uniform(0.0, 1000.0)
+            truth = replace(
+                nominal,
+                retardation_time=tau,
+                external_damping=c,
+                payload_mass=rng.uniform(20.0, 100.0),
+                payload_position=rng.uniform(0.0, nominal.length),
+            )
+            critical = assess(truth, windows=False).critical_thrust
+            levels = [Level(f * critical, 300.0) for f in FRACTIONS]
+            record = simulate(truth, levels, SENSORS, seed=k)
+            prior = replace(truth, retardation_time=0.0, external_damping=0.0)
+            result = identify_record(prior, record)
+            errors = []
+            from beck_monitor.measure.hull import hull_matrices, reduced_hull
+
+            hull = reduced_hull(hull_matrices(truth, SENSORS))
+            for s in result.segments:
+                model = hull.modes(s.thrust_n, tau, c)
+                for j, m in enumerate(s.identified.modes):
+                    errors.append(abs(m.frequency_hz / model.frequency_hz[j] - 1.0))
+            e = result.extrapolation
+            inside = e.value is not None and e.low <= critical <= e.high
+            rows.append(
+                (
+                    max(errors),
+                    result.critical_thrust_n / critical - 1.0,
+                    result.worst_thrust_n / critical,
+                    (e.value / critical - 1.0) if e.value is not None else math.nan,
+                    inside,
+                )
+            )
+            print(
+                f'  tau {tau:.2e} s, c {c:6.1f}: critical {critical / 1e3:7.1f} kN, updated '
+                f'{rows[-1][1]:+.2%}, worst {rows[-1][2]:.1%} of true, extrapolated '
+                + (
+                    f'{rows[-1][3]:+.1%} (band holds truth: {inside})'
+                    if e.value
+                    else f'none ({e.reason[:60]})'
+                )
+            )
+        a = np.array(rows, dtype=float)
+        print(f'vehicles: {count}')
+        print(
+            'frequency error, worst over modes and levels: '
+            f'median {np.median(a[:, 0]):.3%}, max {np.max(a[:, 0]):.3%}'
+        )
+        err = np.abs(a[:, 1])
+        print(f'updated critical thrust error: median {np.median(err):.2%}, max {np.max(err):.2%}')
+        below = np.mean(a[:, 2] <= 1.0 + 1e-9)
+        print(
+            f'worst case at or below truth: {below:.0%}; median {np.median(a[:, 2]):.1%} of truth'
+        )
+        found = np.isfinite(a[:, 3])
+        line = f'extrapolated: {found.sum()} of {count}'
+        if found.any():
+            line += (
+                f'; median error {np.median(np.abs(a[found, 3])):.1%}, max '
+                f'{np.max(np.abs(a[found, 3])):.1%}, band holds truth in {np.mean(a[found, 4]):.0%}'
+            )
+        print(line)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
