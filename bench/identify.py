@@ -119,7 +119,8 @@ def main(argv=None) -> int:
         if found.any():
             line += (
                 f'; median error {np.median(np.abs(a[found, 3])):.1%}, max '
-                f'{np.max(np.abs(a[found, 3])):.1%}, band holds truth in {np.mean(a[found, 4]):.0%}'
+                f'{np.max(np.abs(a[found, 3])):.1%}, band holds truth in '
+                f'{np.mean(a[found, 4]):.0%}'
             )
         print(line)
     return 0
