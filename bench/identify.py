@@ -86,7 +86,7 @@ def main(argv=None) -> int:
             inside = e.value is not None and e.low <= critical <= e.high
             rows.append(
                 (
-                    max(errors),
+                    float(np.nanmax(errors)) if np.isfinite(errors).any() else math.nan,
                     result.critical_thrust_n / critical - 1.0,
                     result.worst_thrust_n / critical,
                     (e.value / critical - 1.0) if e.value is not None else math.nan,
@@ -106,7 +106,7 @@ def main(argv=None) -> int:
         print(f'vehicles: {count}')
         print(
             'frequency error, worst over modes and levels: '
-            f'median {np.median(a[:, 0]):.3%}, max {np.max(a[:, 0]):.3%}'
+            f'median {np.nanmedian(a[:, 0]):.3%}, max {np.nanmax(a[:, 0]):.3%} (modes not found left out)'
         )
         err = np.abs(a[:, 1])
         print(f'updated critical thrust error: median {np.median(err):.2%}, max {np.max(err):.2%}')
