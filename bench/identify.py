@@ -106,7 +106,8 @@ def main(argv=None) -> int:
         print(f'vehicles: {count}')
         print(
             'frequency error, worst over modes and levels: '
-            f'median {np.nanmedian(a[:, 0]):.3%}, max {np.nanmax(a[:, 0]):.3%} (modes not found left out)'
+            f'median {np.nanmedian(a[:, 0]):.3%}, max {np.nanmax(a[:, 0]):.3%} '
+            '(modes not found left out)'
         )
         err = np.abs(a[:, 1])
         print(f'updated critical thrust error: median {np.median(err):.2%}, max {np.max(err):.2%}')
