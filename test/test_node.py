@@ -392,10 +392,10 @@ def test_the_service_says_infinite_critical_thrust_with_a_reason(monitor):
     h = monitor(**{'model.p_max': 10.0})
     report = h.report(complete=False)
     assert report['critical_thrust_n'] is None
-    assert report['critical_thrust_n_reason'] == 'no instability up to searched_thrust_n'
+    assert report['critical_thrust_n_reason'] == 'stable up to p_max = 10'
     for key in ('critical_load', 'mode', 'flutter_frequency_hz'):
         assert report[key] is None
-        assert report[f'{key}_reason'] == 'no instability up to searched_thrust_n'
+        assert report[f'{key}_reason'] == 'stable up to p_max = 10'
 
 
 def test_the_service_says_why_a_divergence_has_no_flutter_frequency(monitor):

@@ -469,12 +469,14 @@ class MonitorCore:
             if self.model_running:
                 self._candidate({**self.parameters, **owned}, owned)
         except ValueError as error:
-            if self.model_running:
-                keeps = 'the current model keeps running'
-            else:
-                keeps = f'no model is running ({self.problem or "the rebuild is pending"})'
-            return Failure(f'{error}; {keeps}')
+            return Failure(f'{error}; {self.what_keeps_running()}')
         return None
+
+    def what_keeps_running(self) -> str:
+        """What a refused parameter change leaves in place, in words that follow a refusal."""
+        if self.model_running:
+            return 'the current model keeps running'
+        return f'no model is running ({self.problem or "the rebuild is pending"})'
 
     def apply_parameters(self, changes: Mapping[str, Any], now: float) -> None:
         """Store a change ROS accepted (post-set hook) and configure the model if valid."""

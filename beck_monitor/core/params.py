@@ -65,6 +65,13 @@ class ParameterSpec:
     def kind(self) -> type:
         return type(self.default)
 
+    def as_declared(self, value: Any) -> Any:
+        """``value`` as the parameter is declared: an integer for a double is the double
+        meant (ROS types ``7`` as an integer); anything else as it is."""
+        if self.kind is float and isinstance(value, int) and not isinstance(value, bool):
+            return float(value)
+        return value
+
     def check(self, value: Any) -> Any:
         """Return ``value`` converted to the parameter's type, or raise ValueError naming it."""
         kind = self.kind
@@ -478,12 +485,10 @@ def _as_declared(name: str, value: Any) -> Any:
     spec = SPECS.get(name)
     if spec is None:
         return value
-    if spec.kind is float and isinstance(value, int) and not isinstance(value, bool):
-        return float(value)
     if spec.kind is int and isinstance(value, float):
         # ROS refuses a double for an integer parameter; so does this reading.
         raise ValueError(f'{name} must be an integer, got {value!r}')
-    return value
+    return spec.as_declared(value)
 
 
 def load_params_file(path: str | Path, node_name: str = NODE_NAME) -> dict[str, Any]:

@@ -13,7 +13,6 @@ from typing import Any
 from beck_monitor.core.monitor import DEFERRED, Deferred, Failure, MonitorCore, Outputs
 
 PENDING = {'pending': 'being computed; ask again'}
-NO_INSTABILITY = 'no instability up to searched_thrust_n'
 
 
 def _section(core: MonitorCore, task: Deferred, thrust: float | None) -> dict[str, Any]:
@@ -60,13 +59,6 @@ def service_report(
         **sections,
     }
     robust = sections['robust']
-    if math.isinf(out.critical_thrust):
-        report['critical_thrust_n_reason'] = NO_INSTABILITY
-    if a.mode is None:
-        for key in ('critical_load', 'mode', 'flutter_frequency_hz'):
-            report[f'{key}_reason'] = NO_INSTABILITY
-    elif a.flutter_frequency_hz is None:
-        report['flutter_frequency_hz_reason'] = f'the first instability is {a.mode.value}'
     if math.isnan(out.margin):
         report['margin_reason'] = out.message
     if math.isnan(out.critical_thrust_worst):

@@ -148,10 +148,11 @@ class Assessment:
 
     def summary(self) -> dict[str, Any]:
         """The JSON-ready fields that do not depend on the thrust, as far as they are known
-        (windows up to the first instability unless ``complete``)."""
+        (windows up to the first instability unless ``complete``), with the reason beside
+        each null (``<key>_reason``)."""
         v = self.vehicle
         critical = self.critical_thrust
-        return {
+        answer = {
             'critical_thrust_n': None if math.isinf(critical) else critical,
             'critical_load': self.result.critical_load,
             'mode': None if self.mode is None else self.mode.value,
@@ -168,17 +169,27 @@ class Assessment:
             ],
             'model': model_description(self.model),
         }
+        if self.mode is None:
+            stable = f'stable up to p_max = {self.result.p_max:g}'
+            for key in ('critical_thrust_n', 'critical_load', 'mode', 'flutter_frequency_hz'):
+                answer[f'{key}_reason'] = stable
+        elif answer['flutter_frequency_hz'] is None:
+            answer['flutter_frequency_hz_reason'] = f'the first instability is {self.mode.value}'
+        return answer
 
     def to_dict(self, thrust: float) -> dict[str, Any]:
         """JSON-ready summary at ``thrust`` (N), with every window up to p_max."""
         if not self.complete:
             return self.with_windows().to_dict(thrust)
-        return {
+        answer = {
             **self.summary(),
             'margin': self.margin(thrust),
             'state': self.state_at(thrust).value if self.covers(thrust) else 'unknown',
             'thrust_n': thrust,
         }
+        if answer['state'] == 'unknown':
+            answer['state_reason'] = 'the thrust is beyond the searched range (p_max)'
+        return answer
 
 
 def model_description(model: StructuralModel) -> dict[str, Any]:

@@ -166,9 +166,10 @@ def parameter_descriptor(spec: params.ParameterSpec) -> ParameterDescriptor:
 
 def _as_declared(spec: params.ParameterSpec, parameter: Parameter) -> Parameter:
     """An integer for a double parameter as the double meant (`-p vehicle.length:=7`)."""
-    if spec.kind is float and parameter.type_ is Parameter.Type.INTEGER:
-        return Parameter(parameter.name, Parameter.Type.DOUBLE, float(parameter.value))
-    return parameter
+    value = spec.as_declared(parameter.value)
+    if value is parameter.value:
+        return parameter
+    return Parameter(parameter.name, Parameter.Type.DOUBLE, value)
 
 
 def _check_type(spec: params.ParameterSpec, parameter: Parameter) -> None:
@@ -373,16 +374,11 @@ class StabilityMonitor(Node):
                     self.core.rejected['parameters'] += 1
                     self._log(
                         Level.WARN,
-                        f'parameter change rejected: {error}; {self._what_keeps_running()}',
+                        f'parameter change rejected: {error}; {self.core.what_keeps_running()}',
                         'parameters',
                     )
             result.append(parameter)
         return result
-
-    def _what_keeps_running(self) -> str:
-        if self.core.model_running:
-            return 'the current model keeps running'
-        return f'no model is running ({self.core.problem or "the rebuild is pending"})'
 
     def _on_set_parameters(self, parameters: list[Parameter]) -> SetParametersResult:
         # Only validates: applying happens in _post_set_parameters once ROS has stored them.

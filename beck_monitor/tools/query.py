@@ -294,26 +294,13 @@ def answer_physical(
     assessment = assess(vehicle, settings, model=_answering_model(vehicle.column(), settings))
     answer = result_to_dict(assessment.result)
     physical = assessment.to_dict(thrust)
-    answer.update(
-        {
-            key: physical[key]
-            for key in (
-                'critical_thrust_n',
-                'margin',
-                'state',
-                'flutter_frequency_hz',
-                'thrust_n',
-                'model',
-            )
-        }
-    )
+    taken = ('critical_thrust_n', 'margin', 'state', 'flutter_frequency_hz', 'thrust_n', 'model')
+    for key in taken:
+        answer[key] = physical[key]
+        if f'{key}_reason' in physical:
+            answer[f'{key}_reason'] = physical[f'{key}_reason']
     if physical['critical_thrust_n'] is None:
-        answer['critical_thrust_n_reason'] = answer['critical_load_reason']
         answer['margin_basis'] = 'the thrust of p_max (a lower bound)'
-    if physical['flutter_frequency_hz'] is None:
-        answer['flutter_frequency_hz_reason'] = answer['frequency_reason']
-    if physical['state'] == 'unknown':
-        answer['state_reason'] = 'the thrust is beyond the searched range (p_max)'
     answer['windows_n'] = physical['windows']
     answer['sensitivity'] = sensitivities(vehicle, settings).to_dict()
     ranges = physical_ranges_from(values)
