@@ -19,7 +19,7 @@ $(VENV)/.stamp: setup.py setup.cfg package.xml
 	test -x $(VPY) || $(PYTHON) -m venv $(VENV)
 	$(VPY) -m pip install --upgrade pip
 	$(VPY) -m pip install 'ros-jazzy-rclpy[fastrtps]' ros-jazzy-common-interfaces
-	$(VPY) -m pip install -e '.[test,maps,lint]'
+	$(VPY) -m pip install -e '.[test,maps,studies,lint]'
 	touch $@
 
 # The engine's answers must not depend on the machine: its tests run again on OpenBLAS

@@ -26,6 +26,8 @@ setup(
             'colcon-python-setup-py',
         ],
         'maps': ['matplotlib'],
+        # sweep, reliability and stability_map's cluster: dask.distributed, OpenTURNS, Parquet.
+        'studies': ['dask', 'distributed', 'openturns', 'pyarrow'],
         # make lint: ruff (ruff.toml) and mypy (setup.cfg).
         'lint': ['ruff', 'mypy', 'scipy-stubs'],
     },
@@ -40,6 +42,8 @@ setup(
             'query = beck_monitor.tools.query:main',
             'scenario = beck_monitor.tools.scenario:main',
             'stability_map = beck_monitor.tools.stability_map:main',
+            'sweep = beck_monitor.tools.sweep:main',
+            'reliability = beck_monitor.tools.reliability:main',
         ],
     },
 )

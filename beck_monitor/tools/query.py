@@ -41,6 +41,7 @@ from beck_monitor.engine.settings import ModelSettings
 from beck_monitor.tools import cli
 
 if TYPE_CHECKING:
+    from beck_monitor.engine.assessment import Assessment
     from beck_monitor.engine.model import StructuralModel
     from beck_monitor.engine.stability import StabilityResult
 
@@ -282,16 +283,35 @@ def robust_to_dict(robust: dict[str, Any], p_max: float) -> dict[str, Any]:
     return robust
 
 
+def physical_assessment(
+    values: Mapping[str, Any], settings: ModelSettings, *, windows: bool = True
+) -> Assessment:
+    """The engine's assessment of the vehicle of a parameter set, as ``query --params`` makes
+    it: the answering model (``_answering_model``), every window up to p_max with ``windows``,
+    else the first instability only (the same critical thrust, within the search's tolerance,
+    at a fraction of the cost: ``sweep`` without ``--windows``). ValueError where the case
+    needs a full model beyond the work limit."""
+    from beck_monitor.engine.assessment import assess, UntrustedReduction
+
+    vehicle = vehicle_from(values)
+    if windows:
+        return assess(vehicle, settings, model=_answering_model(vehicle.column(), settings))
+    try:
+        return assess(vehicle, settings, windows=False, full=False)
+    except UntrustedReduction:
+        model = _answering_model(vehicle.column(), settings)
+        return assess(vehicle, settings, windows=False, model=model)
+
+
 def answer_physical(
     values: Mapping[str, Any], settings: ModelSettings, thrust: float
 ) -> dict[str, Any]:
     """The JSON answer to the vehicle of a parameter set at ``thrust`` (N)."""
-    from beck_monitor.engine.assessment import assess
     from beck_monitor.engine.robust import vehicle_worst_case
     from beck_monitor.engine.sensitivity import sensitivities
 
     vehicle = vehicle_from(values)
-    assessment = assess(vehicle, settings, model=_answering_model(vehicle.column(), settings))
+    assessment = physical_assessment(values, settings)
     answer = result_to_dict(assessment.result)
     physical = assessment.to_dict(thrust)
     answer.update(
