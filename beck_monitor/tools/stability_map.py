@@ -35,15 +35,12 @@ from collections.abc import Callable, Iterable, Sequence
 import csv
 from dataclasses import dataclass, replace
 import math
-import multiprocessing
-import os
 from pathlib import Path
 import sys
 import time
 from typing import Any, TextIO, TYPE_CHECKING
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
 from beck_monitor.core.params import load_params_file, model_settings_from, vehicle_from
@@ -51,7 +48,7 @@ from beck_monitor.engine.column import Column, PointMass, Support
 from beck_monitor.engine.quantities import with_prefix
 from beck_monitor.engine.settings import ModelSettings
 from beck_monitor.engine.vehicle import Vehicle
-from beck_monitor.tools import cli
+from beck_monitor.tools import cli, cluster
 
 if TYPE_CHECKING:
     from beck_monitor.engine.stability import Window
@@ -285,26 +282,17 @@ def progress_bar(
     total: int, label: str, stream: TextIO | None = sys.stderr, delay: float = 0.5
 ) -> tqdm:
     """A tqdm bar on ``stream`` that appears only once a sweep has run for ``delay`` s."""
-    return tqdm(
-        total=total,
-        desc=label,
-        file=stream,
-        delay=delay,
-        disable=stream is None,
-        leave=False,
-        unit='run',
-        dynamic_ncols=True,
-    )
+    return cluster.progress_bar(total, label, stream, delay)
 
 
-def _single_threaded_blas() -> None:
-    # The engine's matrices are small (16 to 80 rows): BLAS threads only add overhead there,
-    # and with several workers they also compete for the cores.
-    global _BLAS_LIMITS
-    _BLAS_LIMITS = threadpool_limits(limits=1, user_api='blas')
+@dataclass(frozen=True)
+class _Each:
+    """``function`` of every task of a batch (a picklable task of the cluster)."""
 
+    function: Callable[[Any], Any]
 
-_BLAS_LIMITS: threadpool_limits | None = None
+    def __call__(self, batch: list[Any]) -> list[Any]:
+        return [self.function(task) for task in batch]
 
 
 def _run(
@@ -313,25 +301,35 @@ def _run(
     workers: int | None,
     label: str,
     progress: TextIO | None,
+    scheduler: str | None = None,
 ) -> list[Any]:
-    workers = (os.cpu_count() or 1) if workers is None else workers
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+    """``function`` of every task, in order: here with one worker, else on the dask cluster
+    (``cluster.open_cluster``: a local one of ``workers`` processes, or ``scheduler``'s)."""
+    if workers is not None and (
+        isinstance(workers, bool) or not isinstance(workers, int) or workers < 1
+    ):
         raise ValueError(f'workers must be a positive integer, got {workers!r}')
-    results = []
-    with progress_bar(len(tasks), label, progress) as bar:
-        if workers == 1 or len(tasks) < 2:
-            for task in tasks:
-                results.append(function(task))
-                bar.update()
-        else:
-            chunk = max(1, len(tasks) // (workers * 16))
-            with multiprocessing.get_context().Pool(
-                min(workers, len(tasks)), initializer=_single_threaded_blas
-            ) as pool:
-                for result in pool.imap(function, tasks, chunksize=chunk):
-                    results.append(result)
-                    bar.update()
-    return results
+    each = _Each(function)
+    if scheduler is None and (workers == 1 or len(tasks) < 2):
+        results = {}
+        for number, batch in cluster.map_batches(
+            None, each, cluster.chunks(tasks, 1), total=len(tasks), label=label, progress=progress
+        ):
+            results[number] = batch
+        return [result for number in sorted(results) for result in results[number]]
+    with cluster.open_cluster(scheduler, workers) as client:
+        size = cluster.batch_size(len(tasks), cluster.worker_count(client))
+        results = dict(
+            cluster.map_batches(
+                client,
+                each,
+                cluster.chunks(tasks, size),
+                total=len(tasks),
+                label=label,
+                progress=progress,
+            )
+        )
+    return [result for number in sorted(results) for result in results[number]]
 
 
 def _check_positions(family: Family, positions: Iterable[float]) -> np.ndarray:
@@ -357,6 +355,7 @@ def critical_load_curves(
     *,
     workers: int | None = 1,
     progress: TextIO | None = None,
+    scheduler: str | None = None,
 ) -> CriticalCurves:
     """First critical load and its type at every (value, position).
 
@@ -369,9 +368,11 @@ def critical_load_curves(
     values : sequence of float
         Support stiffnesses s (N/m; inf for rigid) or mass ratios mu (payload masses, kg).
     workers : int or None
-        Processes; None uses every core.
+        Worker processes of a local dask cluster; None uses every core, 1 runs here.
     progress : file or None
         Where to draw a progress bar (e.g. ``sys.stderr``); None for none.
+    scheduler : str or None
+        Address of a running dask scheduler to run on instead (``--scheduler``).
 
     Returns
     -------
@@ -382,7 +383,7 @@ def critical_load_curves(
     if values.size == 0 or np.any(np.isnan(values)) or np.any(values < 0.0):
         raise ValueError(f'values must be numbers >= 0, got {values.tolist()!r}')
     tasks = [(family, float(x), float(v)) for v in values for x in positions]
-    results = _run(_critical_task, tasks, workers, 'critical loads', progress)
+    results = _run(_critical_task, tasks, workers, 'critical loads', progress, scheduler)
     shape = (values.size, positions.size)
     loads = np.array([load for load, _ in results]).reshape(shape)
     modes = np.array([mode for _, mode in results], dtype=object).reshape(shape)
@@ -408,6 +409,7 @@ def stability_chart(
     *,
     workers: int | None = 1,
     progress: TextIO | None = None,
+    scheduler: str | None = None,
 ) -> StabilityChart:
     """States on a (position, load) raster from the windows up to p_max at each position.
 
@@ -421,7 +423,7 @@ def stability_chart(
         Support stiffness s or mass ratio mu (N/m or kg in the physical case).
     load_count : int
         Rows of the raster: loads at the cell centres (i + 1/2) p_max / load_count.
-    workers, progress
+    workers, progress, scheduler
         As for ``critical_load_curves``.
 
     Returns
@@ -435,7 +437,7 @@ def stability_chart(
     if isinstance(load_count, bool) or not isinstance(load_count, int) or load_count < 2:
         raise ValueError(f'load_count must be an integer >= 2, got {load_count!r}')
     tasks = [(family, float(x), value) for x in positions]
-    windows = tuple(_run(_windows_task, tasks, workers, 'stability windows', progress))
+    windows = tuple(_run(_windows_task, tasks, workers, 'stability windows', progress, scheduler))
     p_max = family.settings.p_max
     loads = (np.arange(load_count) + 0.5) * p_max / load_count
     states = np.stack([rasterise(ws, loads) for ws in windows], axis=1)
@@ -499,6 +501,7 @@ def paradox_curves(
     settings: ModelSettings = ModelSettings(),
     workers: int | None = 1,
     progress: TextIO | None = None,
+    scheduler: str | None = None,
 ) -> ParadoxCurves:
     """First critical load of Beck's column against internal damping (the paradox).
 
@@ -512,7 +515,7 @@ def paradox_curves(
         Foundation stiffness k L^4 / EI.
     settings : ModelSettings
         Elements, modes and p_max.
-    workers, progress
+    workers, progress, scheduler
         As for ``critical_load_curves``.
 
     Returns
@@ -528,7 +531,7 @@ def paradox_curves(
         raise ValueError('external damping values must be finite and >= 0')
     axis = np.concatenate([[0.0], gammas])
     tasks = [(float(kappa), float(g), float(c), settings) for c in external for g in axis]
-    results = _run(_paradox_task, tasks, workers, 'critical loads', progress)
+    results = _run(_paradox_task, tasks, workers, 'critical loads', progress, scheduler)
     shape = (external.size, axis.size)
     loads = np.array([load for load, _ in results]).reshape(shape)
     modes = np.array([mode for _, mode in results], dtype=object).reshape(shape)
@@ -1047,7 +1050,15 @@ def build_parser() -> argparse.ArgumentParser:
         '--workers',
         type=cli.argument(lambda value: cli.integer(value, '--workers', 1, MAX_WORKERS)),
         default=None,
-        help='worker processes (default: every core)',
+        help='worker processes of the local dask cluster (default: every core; 1 runs '
+        'here, without a cluster)',
+    )
+    parser.add_argument(
+        '--scheduler',
+        type=cli.argument(lambda value: cluster.check_scheduler(str(value))),
+        default=None,
+        metavar='ADDRESS',
+        help='a running dask scheduler to run on (default: a local cluster on 127.0.0.1)',
     )
     parser.add_argument('--quiet', action='store_true', help='no progress bar')
     return parser
@@ -1183,25 +1194,39 @@ def main(argv: Sequence[str] | None = None) -> int:
                 settings=settings,
                 workers=args.workers,
                 progress=progress,
+                scheduler=args.scheduler,
             )
             write_paradox_csv(paradox, csv_path)
             plot_paradox(paradox, output, args.size)
         elif args.kind == 'curves':
             positions = np.linspace(span[0], span[1], args.count or 61)
             curves = critical_load_curves(
-                family, positions, values, workers=args.workers, progress=progress
+                family,
+                positions,
+                values,
+                workers=args.workers,
+                progress=progress,
+                scheduler=args.scheduler,
             )
             write_curves_csv(curves, csv_path)
             plot_curves(curves, output, args.size)
         else:
             positions = np.linspace(span[0], span[1], args.count or 100)
             chart = stability_chart(
-                family, positions, values[0], args.loads, workers=args.workers, progress=progress
+                family,
+                positions,
+                values[0],
+                args.loads,
+                workers=args.workers,
+                progress=progress,
+                scheduler=args.scheduler,
             )
             write_chart_csv(chart, csv_path)
             plot_chart(chart, output, args.size)
     except OSError as error:
         parser.error(f'cannot write {error.filename}: {error.strerror}')
+    except cluster.ClusterError as error:
+        parser.error(str(error))
     except cli.ENGINE_ERRORS as error:
         parser.error(cli.engine_failure(error))
     sys.stdout.write(f'wrote {output} and {csv_path} in {time.perf_counter() - start:.1f} s\n')

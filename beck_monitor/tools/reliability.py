@@ -1,0 +1,683 @@
+"""The probability of instability below a thrust, for uncertain parameters: ``reliability``.
+
+``reliability`` or ``python -m beck_monitor.tools.reliability``. The vehicle is the node's
+parameter file; the uncertain parameters, named as in the parameter table and in SI, with their
+distributions in a YAML file::
+
+    distributions:
+      vehicle.external_damping: {distribution: lognormal, mean: 20.0, std: 15.0}
+      payload.mass: {distribution: normal, mean: 150.0, std: 60.0,
+                     truncate: {low: 60.0, high: 300.0}}
+      vehicle.internal_damping_time: {distribution: uniform, low: 0.0, high: 0.002}
+    correlations:
+      - [vehicle.external_damping, payload.mass, 0.3]
+
+(correlations are those of a normal copula). The failure event is ``critical thrust <= T``: the
+first critical thrust as ``query --params`` gives it (``sweep``'s evaluation), a configuration
+stable up to p_max counted at the thrust of p_max (a lower bound: the probability is then an
+upper bound, and ``censored`` says how many points that concerned). Methods (OpenTURNS):
+
+- ``form``: the design point (most probable failure point) and the importance factors; no
+  sampling interval (an approximation whose error is not estimated).
+- ``sorm``: FORM's design point with the curvatures there; the probability is Breitung's and the
+  interval spans Breitung's, Hohenbichler's and Tvedt's approximations.
+- ``subset``: subset simulation, for small probabilities; interval from its variance estimate.
+- ``mc``: crude Monte Carlo on the dask cluster, the check of the others; Clopper-Pearson
+  interval.
+
+::
+
+    reliability --params config/monitor.yaml --distributions damping.yaml --thrust 3.0e5 \\
+        --method form --json
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+import math
+from pathlib import Path
+import sys
+import time
+from typing import Any, TYPE_CHECKING
+
+from beck_monitor.core.params import load_params_file, model_settings_from, SPECS, validate
+from beck_monitor.core.strict_json import dumps
+from beck_monitor.tools import cli
+from beck_monitor.tools.cluster import check_scheduler, ClusterError
+from beck_monitor.tools.sweep import Evaluator, FAILED, SWEPT_GROUPS
+
+if TYPE_CHECKING:
+    import numpy as np
+
+METHODS = ('form', 'sorm', 'subset', 'mc')
+KINDS = ('normal', 'lognormal', 'uniform')
+CONFIDENCE = 0.95
+# A distribution's reach checked against the parameter's range: its quantiles at these levels.
+REACH = 1e-12
+MAX_SAMPLES = 10**7
+DEFAULT_SAMPLES = {'mc': 10000, 'subset': 1000}
+# Thrust levels of the picture, as fractions of --thrust.
+PLOT_LEVELS = (0.6, 0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 1.3, 1.4)
+
+
+@dataclass(frozen=True)
+class Marginal:
+    """One uncertain parameter: its table name, distribution and parameters (SI)."""
+
+    name: str
+    kind: str
+    first: float
+    second: float
+    truncate: tuple[float, float] | None = None
+
+    def distribution(self):
+        """The OpenTURNS distribution."""
+        import openturns as ot
+
+        if self.kind == 'normal':
+            base = ot.Normal(self.first, self.second)
+        elif self.kind == 'lognormal':
+            base = ot.LogNormalMuSigma(self.first, self.second, 0.0).getDistribution()
+        else:
+            base = ot.Uniform(self.first, self.second)
+        if self.truncate is None:
+            return base
+        return ot.TruncatedDistribution(base, ot.Interval(*self.truncate))
+
+
+@dataclass(frozen=True)
+class Uncertainty:
+    """The marginals and the normal copula's correlation matrix (rows in marginal order)."""
+
+    marginals: tuple[Marginal, ...]
+    correlation: tuple[tuple[float, ...], ...]
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(m.name for m in self.marginals)
+
+    def distribution(self):
+        import openturns as ot
+
+        d = len(self.marginals)
+        matrix = ot.CorrelationMatrix(d)
+        for i in range(d):
+            for j in range(d):
+                matrix[i, j] = self.correlation[i][j]
+        copula = ot.NormalCopula(matrix) if d > 1 else ot.IndependentCopula(1)
+        return ot.JointDistribution([m.distribution() for m in self.marginals], copula)
+
+
+def _number(value: Any, name: str) -> float:
+    return cli.number(value, name)
+
+
+def _marginal(name: str, entry: Any, base: Mapping[str, Any], where: str) -> Marginal:
+    spec = SPECS.get(name)
+    if spec is None or not name.startswith(SWEPT_GROUPS) or spec.kind is not float:
+        raise ValueError(f'{where}: {name!r} is not an uncertain number of the parameter table')
+    if not isinstance(entry, dict) or entry.get('distribution') not in KINDS:
+        raise ValueError(
+            f'{where}: {name} must be {{distribution: {"|".join(KINDS)}, ...}}, got '
+            f'{cli.shown(entry)}'
+        )
+    kind = entry['distribution']
+    keys = ('low', 'high') if kind == 'uniform' else ('mean', 'std')
+    allowed = {'distribution', 'truncate', *keys}
+    extra = sorted(str(key) for key in entry if key not in allowed)
+    missing = [key for key in keys if key not in entry]
+    if extra or missing:
+        problem = f'unknown key {extra[0]!r}' if extra else f'no {missing[0]}'
+        raise ValueError(
+            f'{where}: {name} ({kind}): {problem} (keys: {", ".join(keys)}, truncate)'
+        )
+    first, second = (_number(entry[key], f'{where}: {name}.{key}') for key in keys)
+    if kind == 'uniform' and not first < second:
+        raise ValueError(f'{where}: {name} must have low < high, got {first!r} and {second!r}')
+    if kind != 'uniform' and not second > 0.0:
+        raise ValueError(f'{where}: {name}.std must be > 0, got {second!r}')
+    if kind == 'lognormal' and not first > 0.0:
+        raise ValueError(f'{where}: {name}.mean of a lognormal must be > 0, got {first!r}')
+    truncate = None
+    if 'truncate' in entry:
+        bounds = entry['truncate']
+        if not isinstance(bounds, dict) or set(bounds) != {'low', 'high'}:
+            raise ValueError(
+                f'{where}: {name}.truncate must be {{low: .., high: ..}}, got {cli.shown(bounds)}'
+            )
+        low, high = (_number(bounds[k], f'{where}: {name}.truncate.{k}') for k in ('low', 'high'))
+        if not low < high:
+            raise ValueError(f'{where}: {name}.truncate must have low < high')
+        truncate = (low, high)
+    marginal = Marginal(name, kind, first, second, truncate)
+    if truncate is not None:
+        import openturns as ot
+
+        if (
+            Marginal(name, kind, first, second)
+            .distribution()
+            .computeProbability(ot.Interval(*truncate))
+            <= 1e-300
+        ):
+            raise ValueError(f'{where}: {name}.truncate holds no probability')
+    distribution = marginal.distribution()
+    unit = f' {spec.unit}' if spec.unit else ''
+    for level in (REACH, 1.0 - REACH):
+        value = distribution.computeQuantile(level)[0]
+        try:
+            validate({**base, name: value})
+        except ValueError as error:
+            raise ValueError(
+                f'{where}: {name} reaches {value:.4g}{unit} (quantile {level:g}), where {error}; '
+                'truncate it'
+            ) from None
+    return marginal
+
+
+def read_distributions(path: str | Path, base: Mapping[str, Any]) -> Uncertainty:
+    """The distributions of a YAML file (module docstring), checked: every parameter a
+    number of the table's vehicle, payload or support groups, each distribution within the
+    parameter's range (quantiles ``REACH`` and ``1 - REACH``), the correlation matrix
+    positive definite. ValueError naming the file and the bad entry."""
+    import yaml
+
+    where = f'--distributions {str(path)!r}'
+    try:
+        document = yaml.safe_load(Path(path).read_text(encoding='utf-8'))
+    except OSError as error:
+        raise ValueError(f'cannot read {where}: {error.strerror}') from None
+    except UnicodeDecodeError as error:
+        raise ValueError(f'{where} is not UTF-8 text (byte {error.start})') from None
+    except yaml.YAMLError:
+        raise ValueError(f'{where} is not valid YAML') from None
+    except RecursionError:
+        raise ValueError(f'{where} is nested too deeply') from None
+    if not isinstance(document, dict) or not isinstance(document.get('distributions'), dict):
+        raise ValueError(f'{where} must hold a mapping distributions: {{name: {{...}}}}')
+    unknown = sorted(str(k) for k in document if k not in ('distributions', 'correlations'))
+    if unknown:
+        raise ValueError(
+            f'{where}: unknown key {unknown[0]!r} (known: distributions, correlations)'
+        )
+    entries = document['distributions']
+    if not entries or len(entries) > 12:
+        raise ValueError(f'{where}: from 1 to 12 distributions, got {len(entries)}')
+    marginals = tuple(_marginal(str(n), e, base, where) for n, e in entries.items())
+    names = [m.name for m in marginals]
+    d = len(names)
+    matrix = [[1.0 if i == j else 0.0 for j in range(d)] for i in range(d)]
+    pairs = document.get('correlations') or []
+    if not isinstance(pairs, list):
+        raise ValueError(f'{where}: correlations must be a list of [name, name, rho]')
+    for pair in pairs:
+        if not (isinstance(pair, list) and len(pair) == 3 and all(p in names for p in pair[:2])):
+            raise ValueError(
+                f'{where}: a correlation must be [name, name, rho] of two distributions, '
+                f'got {cli.shown(pair)}'
+            )
+        i, j = names.index(pair[0]), names.index(pair[1])
+        if i == j:
+            raise ValueError(f'{where}: a correlation joins two parameters, got {pair[0]} twice')
+        rho = cli.number(pair[2], f'{where}: correlation of {pair[0]} and {pair[1]}', -1.0, 1.0)
+        matrix[i][j] = matrix[j][i] = rho
+    import numpy as np
+
+    if d > 1 and np.linalg.eigvalsh(np.array(matrix)).min() <= 1e-10:
+        raise ValueError(f'{where}: the correlations do not make a positive definite matrix')
+    return Uncertainty(marginals, tuple(tuple(row) for row in matrix))
+
+
+# -- the limit state -------------------------------------------------------------------------
+
+
+class LimitState:
+    """Critical thrusts of samples of the uncertain parameters, on the cluster or here.
+
+    A configuration stable up to p_max counts at the thrust of p_max (a lower bound). An engine
+    refusal raises ValueError naming the point: a probability over points that cannot be
+    assessed is not known.
+    """
+
+    def __init__(self, evaluator: Evaluator, client: Any = None, batch: int | None = None):
+        self.evaluator = evaluator
+        self.client = client
+        self.batch = batch
+        self.evaluations = 0
+        self.censored_thrusts: list[float] = []
+
+    def thrusts(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(critical thrust, N, with p_max's thrust for a stable one; whether stable) of
+        every row of ``points``."""
+        import numpy as np
+
+        from beck_monitor.tools.cluster import batch_size, map_batches, worker_count
+
+        points = np.atleast_2d(np.asarray(points, dtype=float))
+        n = len(points)
+        workers = 1 if self.client is None else worker_count(self.client)
+        size = batch_size(n, workers, self.batch)
+        batches = (
+            (k, (k * size, points[k * size : (k + 1) * size])) for k in range(-(-n // size))
+        )
+        thrust = np.empty(n)
+        stable = np.zeros(n, dtype=bool)
+        for number, columns in map_batches(
+            self.client if n > 1 else None, self.evaluator, batches, sizes=lambda b: len(b[1])
+        ):
+            for k, mode in enumerate(columns['mode']):
+                if mode == FAILED:
+                    where = ', '.join(
+                        f'{name} = {columns[name][k]:.6g}' for name in self.evaluator.names
+                    )
+                    raise ValueError(
+                        f'the engine refused the point {where}: {columns["reason"][k]}'
+                    )
+            first = number * size
+            critical = np.array(columns['critical_thrust_n'])
+            searched = np.array(columns['searched_thrust_n'])
+            is_stable = np.isnan(critical)
+            thrust[first : first + len(critical)] = np.where(is_stable, searched, critical)
+            stable[first : first + len(critical)] = is_stable
+        self.evaluations += n
+        return thrust, stable
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """A probability of ``critical thrust <= thrust`` and how it was found.
+
+    ``interval`` is None where the method gives none (``interval_reason`` says why);
+    ``design_point`` and ``importance`` None for the sampling methods.
+    """
+
+    method: str
+    thrust: float
+    probability: float
+    interval: tuple[float, float] | None
+    interval_reason: str
+    evaluations: int
+    design_point: dict[str, float] | None = None
+    importance: dict[str, float] | None = None
+    reliability_index: float | None = None
+    censored: int = 0
+    samples: int | None = None
+    # 'confidence': a confidence interval at CONFIDENCE; 'spread': the range of SORM's
+    # approximations, a measure of the curvature's effect and no confidence interval.
+    interval_kind: str = 'confidence'
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            'probability': self.probability,
+            'interval': None if self.interval is None else list(self.interval),
+            'confidence': (
+                CONFIDENCE
+                if self.interval is not None and self.interval_kind == 'confidence'
+                else None
+            ),
+            'method': self.method,
+            'evaluations': self.evaluations,
+            'thrust_n': self.thrust,
+            'design_point': self.design_point,
+            'importance': self.importance,
+            'reliability_index': self.reliability_index,
+            'censored': self.censored,
+            'samples': self.samples,
+        }
+        if self.interval is None:
+            out['interval_reason'] = self.interval_reason
+            out['confidence_reason'] = self.interval_reason
+        elif self.interval_kind == 'spread':
+            out['confidence_reason'] = (
+                "the interval spans Breitung's, Hohenbichler's and Tvedt's approximations: "
+                'not a confidence interval'
+            )
+        if self.design_point is None:
+            why = f'{self.method} samples the distribution: it has no design point (use form)'
+            out.update(design_point_reason=why, importance_reason=why)
+            out['reliability_index_reason'] = why
+        if self.samples is None:
+            out['samples_reason'] = f'{self.method} is not a sampling method'
+        return out
+
+
+def _ot_event(uncertainty: Uncertainty, limit: LimitState, thrust: float):
+    import numpy as np
+    import openturns as ot
+
+    def g(sample: Any) -> list[list[float]]:
+        # Relative to the thrust: the optimiser's tolerances are absolute (1e-5).
+        values, _ = limit.thrusts(np.array(sample))
+        return [[float(v / thrust - 1.0)] for v in values]
+
+    distribution = uncertainty.distribution()
+    function = ot.PythonFunction(len(uncertainty.names), 1, func_sample=g)
+    output = ot.CompositeRandomVector(function, ot.RandomVector(distribution))
+    return distribution, ot.ThresholdEvent(output, ot.LessOrEqual(), 0.0)
+
+
+def _analytical(
+    method: str, uncertainty: Uncertainty, limit: LimitState, thrust: float
+) -> Estimate:
+    import openturns as ot
+
+    before = limit.evaluations
+    distribution, event = _ot_event(uncertainty, limit, thrust)
+    solver = ot.AbdoRackwitz()
+    solver.setStartingPoint(distribution.getMean())
+    algorithm = ot.FORM(solver, event) if method == 'form' else ot.SORM(solver, event)
+    algorithm.run()
+    result = algorithm.getResult()
+    names = uncertainty.names
+    point = result.getPhysicalSpaceDesignPoint()
+    factors = result.getImportanceFactors()
+    common = dict(
+        design_point={n: float(point[i]) for i, n in enumerate(names)},
+        importance={n: float(factors[i]) for i, n in enumerate(names)},
+        reliability_index=float(result.getHasoferReliabilityIndex()),
+        evaluations=limit.evaluations - before,
+    )
+    if method == 'form':
+        return Estimate(
+            'form',
+            thrust,
+            float(result.getEventProbability()),
+            None,
+            'FORM linearises the limit state at the design point: its error is not '
+            'estimated (check it with --method mc or subset)',
+            **common,
+        )
+    variants = [
+        float(result.getEventProbabilityBreitung()),
+        float(result.getEventProbabilityHohenbichler()),
+        float(result.getEventProbabilityTvedt()),
+    ]
+    finite = [v for v in variants if math.isfinite(v)]
+    return Estimate(
+        'sorm',
+        thrust,
+        variants[0],
+        (min(finite), max(finite)) if finite else None,
+        'no SORM approximation is finite here',
+        interval_kind='spread',
+        **common,
+    )
+
+
+def _subset(
+    uncertainty: Uncertainty, limit: LimitState, thrust: float, samples: int, seed: int
+) -> Estimate:
+    import openturns as ot
+
+    ot.RandomGenerator.SetSeed(seed)
+    before = limit.evaluations
+    _, event = _ot_event(uncertainty, limit, thrust)
+    algorithm = ot.SubsetSampling(event)
+    # One block is one call of the limit state: the cluster evaluates it in batches.
+    block = min(samples, 200)
+    algorithm.setBlockSize(block)
+    algorithm.setMaximumOuterSampling(max(1, samples // block))
+    algorithm.setKeepSample(False)
+    algorithm.run()
+    result = algorithm.getResult()
+    p = float(result.getProbabilityEstimate())
+    half = _z() * float(result.getStandardDeviation())
+    return Estimate(
+        'subset',
+        thrust,
+        p,
+        (max(0.0, p - half), min(1.0, p + half)),
+        '',
+        limit.evaluations - before,
+        samples=block * max(1, samples // block),
+    )
+
+
+def _z() -> float:
+    from scipy.stats import norm
+
+    return float(norm.ppf(0.5 + 0.5 * CONFIDENCE))
+
+
+def clopper_pearson(failures: int, n: int) -> tuple[float, float]:
+    """The exact binomial (Clopper-Pearson) interval of ``failures`` in ``n`` at
+    ``CONFIDENCE``."""
+    from scipy.stats import beta
+
+    alpha = 1.0 - CONFIDENCE
+    low = 0.0 if failures == 0 else float(beta.ppf(alpha / 2, failures, n - failures + 1))
+    high = 1.0 if failures == n else float(beta.ppf(1 - alpha / 2, failures + 1, n - failures))
+    return low, high
+
+
+@dataclass(frozen=True)
+class MonteCarlo:
+    """Critical thrusts (N) of a crude Monte Carlo sample, for estimates at any thrust."""
+
+    thrusts: np.ndarray
+    stable: np.ndarray
+
+    def estimate(self, thrust: float, evaluations: int) -> Estimate:
+        n = len(self.thrusts)
+        failed = self.thrusts <= thrust
+        failures = int(failed.sum())
+        return Estimate(
+            'mc',
+            thrust,
+            failures / n,
+            clopper_pearson(failures, n),
+            '',
+            evaluations,
+            censored=int((failed & self.stable).sum()),
+            samples=n,
+        )
+
+
+def monte_carlo(uncertainty: Uncertainty, limit: LimitState, samples: int, seed: int):
+    """Critical thrusts of ``samples`` points drawn from the distribution (seeded)."""
+    import numpy as np
+    import openturns as ot
+
+    ot.RandomGenerator.SetSeed(seed)
+    points = np.array(uncertainty.distribution().getSample(samples))
+    thrusts, stable = limit.thrusts(points)
+    return MonteCarlo(thrusts, stable)
+
+
+def estimate(
+    method: str,
+    uncertainty: Uncertainty,
+    limit: LimitState,
+    thrust: float,
+    samples: int,
+    seed: int,
+) -> Estimate:
+    """``method``'s estimate of the probability that the critical thrust is <= ``thrust``."""
+    if method in ('form', 'sorm'):
+        return _analytical(method, uncertainty, limit, thrust)
+    if method == 'subset':
+        return _subset(uncertainty, limit, thrust, samples, seed)
+    before = limit.evaluations
+    sample = monte_carlo(uncertainty, limit, samples, seed)
+    return sample.estimate(thrust, limit.evaluations - before)
+
+
+def plot_probability(estimates: Sequence[Estimate], thrust: float, path: Path) -> None:
+    """The probability against thrust with its intervals, ``thrust`` marked."""
+    import matplotlib
+
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8.0, 5.0), dpi=100, layout='constrained')
+    xs = [e.thrust * 1e-3 for e in estimates]
+    ys = [e.probability for e in estimates]
+    ax.plot(xs, ys, 'o-', color='#e66100', label=f'{estimates[0].method} estimate')
+    with_interval = [e for e in estimates if e.interval is not None]
+    if with_interval:
+        ax.fill_between(
+            [e.thrust * 1e-3 for e in with_interval],
+            [max(e.interval[0], 1e-12) for e in with_interval],
+            [e.interval[1] for e in with_interval],
+            color='#e66100',
+            alpha=0.2,
+            label=f'{100 * CONFIDENCE:g} % interval',
+        )
+    ax.axvline(thrust * 1e-3, color='0.3', linestyle=':', label='--thrust')
+    if any(y > 0 for y in ys):
+        ax.set_yscale('log')
+    ax.set_xlabel('thrust T (kN)')
+    ax.set_ylabel('P(first critical thrust <= T)')
+    ax.set_title('Probability of instability below a thrust', fontsize=11)
+    ax.grid(True, which='both', color='0.92')
+    ax.legend(fontsize=9)
+    fig.savefig(path)
+    plt.close(fig)
+
+
+# -- command line ----------------------------------------------------------------------------
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = cli.Parser(
+        prog='reliability',
+        description='Probability that the first critical thrust lies below a thrust, for '
+        'parameter distributions (OpenTURNS; Monte Carlo on a dask cluster).',
+    )
+    parser.add_argument('--params', required=True, metavar='FILE', help="the node's YAML file")
+    parser.add_argument(
+        '--distributions', required=True, metavar='FILE', help='YAML of the distributions (SI)'
+    )
+    parser.add_argument(
+        '--thrust',
+        required=True,
+        type=cli.argument(lambda value: cli.number(value, '--thrust', 0.0, cli.MAX_THRUST)),
+        help='thrust T, N: the probability of a first critical thrust <= T',
+    )
+    parser.add_argument('--method', choices=METHODS, default='form', help='default form')
+    parser.add_argument(
+        '--samples',
+        type=cli.argument(lambda value: cli.integer(value, '--samples', 10, MAX_SAMPLES)),
+        default=None,
+        help='mc: sample size (default 10000); subset: points per step (default 1000)',
+    )
+    parser.add_argument(
+        '--seed',
+        type=cli.argument(lambda value: cli.integer(value, '--seed', 0, 2**31 - 1)),
+        default=0,
+        help='seed of the sampling methods (default 0)',
+    )
+    parser.add_argument(
+        '--scheduler',
+        type=cli.argument(lambda value: check_scheduler(str(value))),
+        default=None,
+        metavar='ADDRESS',
+        help='a running dask scheduler (default: a local cluster on 127.0.0.1)',
+    )
+    parser.add_argument(
+        '--workers',
+        type=cli.argument(lambda value: cli.integer(value, '--workers', 1, 256)),
+        default=None,
+        help='local worker processes (default: every core; 1 runs here, without a cluster)',
+    )
+    parser.add_argument(
+        '--plot',
+        metavar='PNG',
+        default=None,
+        help='picture of the probability against thrust (0.6 T to 1.4 T)',
+    )
+    parser.add_argument('--json', action='store_true', help='print one strict JSON object')
+    return parser
+
+
+def prepare(args: argparse.Namespace) -> tuple[Evaluator, Uncertainty]:
+    values = load_params_file(args.params)
+    uncertainty = read_distributions(args.distributions, values)
+    settings = model_settings_from(values)
+    damped = any('damping' in name for name in uncertainty.names) or any(
+        values[name] > 0.0
+        for name in ('vehicle.internal_damping_time', 'vehicle.external_damping')
+    )
+    cli.check_work(settings, 2, damped)
+    if args.method in ('form', 'sorm') and args.samples is not None:
+        raise ValueError(f'--samples is for mc and subset; {args.method} chooses its points')
+    if args.plot is not None:
+        cli.check_output(args.plot, '.png', '--plot')
+    evaluator = Evaluator(tuple(values.items()), uncertainty.names, settings)
+    return evaluator, uncertainty
+
+
+@cli.quiet_on_broken_pipe
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        evaluator, uncertainty = prepare(args)
+    except ValueError as error:
+        parser.error(str(error))
+    from beck_monitor.tools.cluster import open_cluster
+
+    samples = args.samples or DEFAULT_SAMPLES.get(args.method, 0)
+    start = time.perf_counter()
+    try:
+        if args.workers == 1 and args.scheduler is None:
+            estimates = _run(args, evaluator, uncertainty, None, samples)
+        else:
+            with open_cluster(args.scheduler, args.workers) as client:
+                estimates = _run(args, evaluator, uncertainty, client, samples)
+        if args.plot is not None:
+            plot_probability(estimates[1:] or estimates, args.thrust, Path(args.plot))
+    except ClusterError as error:
+        parser.error(str(error))
+    except OSError as error:
+        parser.error(f'cannot write {error.filename}: {error.strerror}')
+    except cli.ENGINE_ERRORS as error:
+        parser.error(cli.engine_failure(error))
+    except RuntimeError as error:
+        # OpenTURNS raises its failures (an optimiser that finds no design point) as these.
+        parser.error(f'{args.method} failed: {" ".join(str(error).split())}')
+    answer = estimates[0].to_dict()
+    answer['seconds'] = time.perf_counter() - start
+    if args.json:
+        sys.stdout.write(dumps(answer) + '\n')
+    else:
+        interval = answer['interval']
+        shown = (
+            f'[{interval[0]:.4g}, {interval[1]:.4g}]'
+            if interval is not None
+            else f'no interval ({answer["interval_reason"]})'
+        )
+        sys.stdout.write(
+            f'P(critical thrust <= {args.thrust:g} N) = {answer["probability"]:.4g} '
+            f'({args.method}, {answer["evaluations"]} evaluations), {shown}\n'
+        )
+        if answer['design_point'] is not None:
+            for name, value in answer['design_point'].items():
+                sys.stdout.write(
+                    f'  design point {name} = {value:.6g}, importance '
+                    f'{answer["importance"][name]:.3f}\n'
+                )
+    return 0
+
+
+def _run(
+    args: argparse.Namespace,
+    evaluator: Evaluator,
+    uncertainty: Uncertainty,
+    client: Any,
+    samples: int,
+) -> list[Estimate]:
+    """The estimate at --thrust, then (with --plot) at ``PLOT_LEVELS`` of it."""
+    limit = LimitState(evaluator, client)
+    levels = [args.thrust * level for level in PLOT_LEVELS] if args.plot else []
+    if args.method == 'mc':
+        sample = monte_carlo(uncertainty, limit, samples, args.seed)
+        return [sample.estimate(t, limit.evaluations) for t in [args.thrust, *levels]]
+    first = estimate(args.method, uncertainty, limit, args.thrust, samples, args.seed)
+    rest = [estimate(args.method, uncertainty, limit, t, samples, args.seed) for t in levels]
+    return [first, *rest]
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,317 @@
+"""Design studies on a real dask cluster: sweeps, reliability, and the maps on the cluster.
+
+A scheduler and two worker processes run on 127.0.0.1 for the module; a worker is killed in the
+middle of a sweep and the result compared with an undisturbed run. The reliability methods are
+checked on a one-parameter case whose probability follows independently from the monotone
+critical-thrust curve (located with brentq on the engine) and the parameter's distribution
+function (scipy).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import json
+import math
+import os
+from pathlib import Path
+import signal
+
+import numpy as np
+import pytest
+
+from beck_monitor.core.params import load_params_file, model_settings_from, validate
+from beck_monitor.tools import query, reliability, stability_map, sweep
+from beck_monitor.tools.query import physical_assessment
+
+distributed = pytest.importorskip('distributed')
+pytest.importorskip('openturns')
+pytest.importorskip('pyarrow')
+
+CONFIG = Path(__file__).resolve().parent.parent / 'config' / 'monitor.yaml'
+# The default vehicle with no uncertainty box (query's worst case is not asked for here).
+PARAMS = """/**:
+  ros__parameters:
+    uncertainty:
+      internal_damping_time_max: 0.0
+"""
+RANGES = """ranges:
+  payload.mass: {low: 20.0, high: 100.0}
+  payload.position: {low: 1.0, high: 5.0}
+"""
+# Critical thrust rises monotonically with payload mass from about 50 kg to 300 kg at the
+# default payload position (the support following it).
+MASS = """distributions:
+  payload.mass: {distribution: normal, mean: 150.0, std: 60.0,
+                 truncate: {low: 60.0, high: 300.0}}
+"""
+THRUST = 6.8e5
+
+
+@pytest.fixture(scope='module')
+def client():
+    cluster = distributed.LocalCluster(
+        host='127.0.0.1',
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        env={'OPENBLAS_NUM_THREADS': '1'},
+    )
+    client = distributed.Client(cluster)
+    yield client
+    client.close()
+    cluster.close()
+
+
+@pytest.fixture(scope='module')
+def files(tmp_path_factory):
+    folder = tmp_path_factory.mktemp('studies')
+    (folder / 'params.yaml').write_text(PARAMS)
+    (folder / 'ranges.yaml').write_text(RANGES)
+    (folder / 'mass.yaml').write_text(MASS)
+    return folder
+
+
+def _evaluator(files: Path, *, windows: bool = False) -> sweep.Evaluator:
+    values = load_params_file(files / 'params.yaml')
+    ranges = sweep.read_ranges(files / 'ranges.yaml', values)
+    return sweep.Evaluator(
+        tuple(values.items()),
+        tuple(r.name for r in ranges),
+        model_settings_from(values),
+        windows=windows,
+        ranges=ranges,
+    )
+
+
+def _run(main, argv: list[str]) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main(argv)
+        except SystemExit as stop:
+            code = stop.code
+    return code, out.getvalue(), err.getvalue()
+
+
+@pytest.mark.parametrize('windows', [True, False])
+def test_a_sweep_point_equals_query_on_the_same_configuration(files, tmp_path, windows):
+    evaluator = _evaluator(files, windows=windows)
+    sweep.run_sweep(evaluator, sweep.Design('grid', 2), tmp_path)
+    table = sweep.read_points(tmp_path).to_pylist()
+    assert [row['point'] for row in table] == [0, 1, 2, 3]
+    for row in table[::3]:
+        params = tmp_path / f'point{row["point"]}.yaml'
+        params.write_text(
+            PARAMS
+            + f'    payload:\n      mass: {row["payload.mass"]!r}\n'
+            + f'      position: {row["payload.position"]!r}\n'
+        )
+        code, out, err = _run(query.main, ['--params', str(params), '--json'])
+        assert code == 0, err
+        answer = json.loads(out)
+        # Without windows the first instability is located alone: the same crossing, to
+        # the search's tolerance (1e-6 of the load).
+        rel = 0.0 if windows else 1e-6
+        assert row['critical_thrust_n'] == pytest.approx(answer['critical_thrust_n'], rel=rel)
+        assert row['mode'] == answer['mode']
+        assert row['flutter_frequency_hz'] == pytest.approx(
+            answer['flutter_frequency_hz'], rel=1e-4 if not windows else 0.0
+        )
+        if windows:
+            assert row['windows'] == answer['windows_n']
+
+
+def test_a_worker_killed_mid_sweep_loses_nothing(files, client, tmp_path):
+    evaluator = _evaluator(files)
+    design = sweep.Design('grid', 7)
+    quiet = sweep.run_sweep(evaluator, design, tmp_path / 'here', batch=3)
+    pids = list(client.run(os.getpid).values())
+    assert len(pids) == 2
+    killed = []
+
+    def kill_once(number, result):
+        if not killed:
+            os.kill(pids[0], signal.SIGKILL)
+            killed.append(number)
+
+    disturbed = sweep.run_sweep(
+        evaluator, design, tmp_path / 'cluster', client=client, batch=3, on_result=kill_once
+    )
+    assert killed and disturbed.points == quiet.points == 49 and disturbed.files == 17
+    one = sweep.read_points(tmp_path / 'here')
+    two = sweep.read_points(tmp_path / 'cluster')
+    assert one.column_names == two.column_names
+    for name in one.column_names:
+        assert one.column(name).to_pylist() == two.column(name).to_pylist(), name
+    client.wait_for_workers(2, timeout=60)
+
+
+def test_sweep_writes_parquet_manifest_and_pictures(files, client, tmp_path):
+    out = tmp_path / 'study'
+    address = client.scheduler.address
+    argv = ['--params', str(files / 'params.yaml'), '--ranges', str(files / 'ranges.yaml')]
+    argv += ['--samples', '12', '--design', 'sobol', '--scheduler', address, '--out', str(out)]
+    code, text, err = _run(sweep.main, [*argv, '--quiet', '--thrust', '6.0e5'])
+    assert code == 0, err
+    manifest = json.loads((out / 'sweep.json').read_text())
+    assert manifest['points'] == 12 and manifest['failed'] == 0
+    table = sweep.read_points(out)
+    assert table.num_rows == 12
+    assert set(table.column('mode').to_pylist()) <= {'flutter', 'divergence', 'stable'}
+    margins = np.array(table.column('margin').to_pylist())
+    thrusts = np.array(table.column('critical_thrust_n').to_pylist())
+    np.testing.assert_allclose(margins, 1.0 - 6.0e5 / thrusts, rtol=1e-12)
+    assert (out / 'pairs.png').stat().st_size > 10_000
+    # A second sweep into the same directory is refused before any work.
+    code, _, err = _run(sweep.main, [*argv, '--quiet'])
+    assert code == 2 and 'holds a sweep already' in err
+
+
+def _truth(thrust: float) -> float:
+    """P(critical thrust <= thrust) of MASS, from the monotone critical-thrust curve."""
+    from scipy.optimize import brentq
+    from scipy.stats import truncnorm
+
+    base = load_params_file(CONFIG)
+
+    def excess(mass: float) -> float:
+        values = validate({**base, 'payload.mass': mass})
+        result = physical_assessment(values, model_settings_from(values), windows=False)
+        return result.critical_thrust - thrust
+
+    mass = brentq(excess, 60.0, 300.0, xtol=1e-9)
+    return float(truncnorm((60.0 - 150.0) / 60.0, (300.0 - 150.0) / 60.0, 150.0, 60.0).cdf(mass))
+
+
+@pytest.fixture(scope='module')
+def mass_case(files):
+    values = load_params_file(CONFIG)
+    uncertainty = reliability.read_distributions(files / 'mass.yaml', values)
+    evaluator = sweep.Evaluator(
+        tuple(values.items()), uncertainty.names, model_settings_from(values)
+    )
+    return uncertainty, evaluator, _truth(THRUST)
+
+
+@pytest.mark.parametrize('method', ['form', 'sorm'])
+def test_form_and_sorm_give_the_one_parameter_probability(mass_case, method):
+    uncertainty, evaluator, truth = mass_case
+    limit = reliability.LimitState(evaluator)
+    found = reliability.estimate(method, uncertainty, limit, THRUST, 0, 0)
+    # One parameter and a monotone limit state: the failure set is a half-line in the
+    # standard space, which FORM's hyperplane is exactly.
+    assert found.probability == pytest.approx(truth, abs=1e-4)
+    assert found.evaluations == limit.evaluations > 0
+    assert found.importance == {'payload.mass': pytest.approx(1.0)}
+    assert evaluator.point({'payload.mass': found.design_point['payload.mass']})[
+        'critical_thrust_n'
+    ] == pytest.approx(THRUST, rel=1e-4)
+
+
+def test_monte_carlo_on_the_cluster_holds_the_probability_in_its_interval(mass_case, client):
+    uncertainty, evaluator, truth = mass_case
+    limit = reliability.LimitState(evaluator, client)
+    found = reliability.estimate('mc', uncertainty, limit, THRUST, 400, 3)
+    assert found.samples == found.evaluations == 400
+    low, high = found.interval
+    assert low < truth < high and high - low < 0.1
+    here = reliability.estimate(
+        'mc', uncertainty, reliability.LimitState(evaluator), THRUST, 400, 3
+    )
+    assert here.probability == found.probability
+
+
+def test_subset_simulation_holds_the_probability_in_its_interval(mass_case):
+    uncertainty, evaluator, _ = mass_case
+    # A small probability, where subset simulation earns its keep: several levels.
+    thrust = 6.12e5
+    truth = _truth(thrust)
+    assert truth < 0.05
+    limit = reliability.LimitState(evaluator)
+    found = reliability.estimate('subset', uncertainty, limit, thrust, 200, 1)
+    low, high = found.interval
+    assert low < truth < high
+    assert found.evaluations > 200
+
+
+def test_reliability_json_is_strict_and_complete(files):
+    argv = ['--params', str(CONFIG), '--distributions', str(files / 'mass.yaml')]
+    code, out, err = _run(
+        reliability.main, [*argv, '--thrust', '6.8e5', '--workers', '1', '--json']
+    )
+    assert code == 0, err
+    answer = json.loads(out, parse_constant=lambda token: pytest.fail(token))
+    for key in ('probability', 'interval', 'method', 'evaluations', 'design_point', 'importance'):
+        assert key in answer
+    assert answer['interval'] is None and answer['interval_reason']
+
+
+def test_stability_map_on_a_running_scheduler_equals_one_worker(client, tmp_path):
+    family = stability_map.Family('support', settings=stability_map.ModelSettings(40, 12, 60.0))
+    positions = np.linspace(0.3, 0.9, 5)
+    here = stability_map.critical_load_curves(family, positions, [200.0, math.inf])
+    there = stability_map.critical_load_curves(
+        family, positions, [200.0, math.inf], scheduler=client.scheduler.address
+    )
+    np.testing.assert_array_equal(here.loads, there.loads)
+    np.testing.assert_array_equal(here.modes, there.modes)
+
+
+@pytest.mark.parametrize(
+    'main, argv, message',
+    [
+        (sweep.main, ['--ranges', '{ranges}', '--out', '{out}'], 'give --grid N or --samples N'),
+        (
+            sweep.main,
+            ['--ranges', '{bad_name}', '--grid', '3', '--out', '{out}'],
+            'not a parameter',
+        ),
+        (sweep.main, ['--ranges', '{inverted}', '--grid', '3', '--out', '{out}'], 'low < high'),
+        (sweep.main, ['--ranges', '{ranges}', '--grid', '1', '--out', '{out}'], '--grid must be'),
+        (
+            sweep.main,
+            ['--ranges', '{ranges}', '--grid', '3', '--out', '{out}', '--scheduler', 'nowhere'],
+            '--scheduler must be an address',
+        ),
+        (
+            reliability.main,
+            ['--distributions', '{untruncated}', '--thrust', '6e5'],
+            'truncate it',
+        ),
+        (
+            reliability.main,
+            [
+                '--distributions',
+                '{mass}',
+                '--thrust',
+                '6e5',
+                '--method',
+                'form',
+                '--samples',
+                '50',
+            ],
+            '--samples is for mc and subset',
+        ),
+        (reliability.main, ['--distributions', '{ranges}', '--thrust', '6e5'], 'distributions:'),
+    ],
+)
+def test_tools_refuse_bad_input_with_one_line(files, tmp_path, main, argv, message):
+    (tmp_path / 'bad.yaml').write_text('ranges:\n  model.elements: {low: 2, high: 3}\n')
+    (tmp_path / 'inverted.yaml').write_text('ranges:\n  payload.mass: {low: 5.0, high: 1.0}\n')
+    (tmp_path / 'untruncated.yaml').write_text(
+        'distributions:\n  payload.mass: {distribution: normal, mean: 60.0, std: 20.0}\n'
+    )
+    names = {
+        'ranges': files / 'ranges.yaml',
+        'mass': files / 'mass.yaml',
+        'bad_name': tmp_path / 'bad.yaml',
+        'inverted': tmp_path / 'inverted.yaml',
+        'untruncated': tmp_path / 'untruncated.yaml',
+        'out': tmp_path / 'out',
+    }
+    argv = ['--params', str(CONFIG), *(a.format(**names) for a in argv)]
+    code, out, err = _run(main, argv)
+    assert code == 2 and out == ''
+    assert err.count('\n') == 1 and 'Traceback' not in err and message in err, err
