@@ -1,4 +1,4 @@
-"""Run the benchmarks: bench/engine.py, bench/maps.py and bench/latency.py.
+"""Run the benchmarks: bench/engine.py, robust.py, maps.py, latency.py and studies.py.
 
 Usage: ``python bench/run.py [--quick]``; the arguments are passed on to each benchmark's
 ``main``.
@@ -10,7 +10,7 @@ from pathlib import Path
 import sys
 
 HERE = Path(__file__).resolve().parent
-BENCHMARKS = ('engine', 'robust', 'maps', 'latency')
+BENCHMARKS = ('engine', 'robust', 'maps', 'latency', 'studies')
 
 
 def _load(name: str):

@@ -1,4 +1,4 @@
-"""Random arguments and batch lines for ``query`` and ``stability_map``.
+"""Random arguments and batch lines for ``query``, ``stability_map``, ``sweep``, ``reliability``.
 
 Whatever they are given, the tools exit 0 or 2, never with a traceback, and a batch answers
 every line. The work limits are lowered here so that every case the tools accept is solved in
@@ -21,9 +21,16 @@ from hypothesis import given, HealthCheck, settings
 from hypothesis import strategies as st
 import pytest
 
-from beck_monitor.tools import cli, query, stability_map
+from beck_monitor.tools import cli, query, reliability, stability_map, sweep
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'monitor.yaml'
+STUDY_FILES = Path(tempfile.mkdtemp(prefix='beck_fuzz_'))
+RANGES = STUDY_FILES / 'ranges.yaml'
+RANGES.write_text('ranges:\n  payload.mass: {low: 20.0, high: 100.0}\n')
+DISTRIBUTIONS = STUDY_FILES / 'mass.yaml'
+DISTRIBUTIONS.write_text(
+    'distributions:\n  payload.mass: {distribution: uniform, low: 60.0, high: 300.0}\n'
+)
 
 FUZZ = settings(
     max_examples=50,
@@ -121,6 +128,15 @@ PLAUSIBLE = {
     '--loads': _integers(2, 30),
     '--size': st.tuples(_integers(200, 800), _integers(150, 600)).map('x'.join),
     '--workers': _integers(1, 2),
+    '--ranges': st.sampled_from([str(RANGES), str(DISTRIBUTIONS), str(CONFIG)]),
+    '--distributions': st.sampled_from([str(DISTRIBUTIONS), str(RANGES), str(CONFIG)]),
+    '--grid': _integers(2, 3),
+    '--samples': _integers(1, 12),
+    '--design': st.sampled_from(['lhs', 'sobol']),
+    '--seed': _integers(0, 5),
+    '--method': st.sampled_from(['form', 'mc']),
+    '--batch-size': _integers(1, 4),
+    '--scheduler': st.sampled_from(['tcp://', 'host', 'tcp://127.0.0.1:99999']),
 }
 PAIRS = {'--range'}
 
@@ -182,6 +198,28 @@ MAP_OPTIONS = [
 ]
 
 
+SWEEP_OPTIONS = [
+    '--params',
+    '--ranges',
+    '--grid',
+    '--samples',
+    '--design',
+    '--seed',
+    '--thrust',
+    '--batch-size',
+    '--scheduler',
+]
+RELIABILITY_OPTIONS = [
+    '--params',
+    '--distributions',
+    '--thrust',
+    '--method',
+    '--samples',
+    '--seed',
+    '--scheduler',
+]
+
+
 @contextlib.contextmanager
 def small_limits():
     """Limits that keep every accepted case small (the checks are the same)."""
@@ -237,6 +275,29 @@ def test_stability_map_exits_0_or_2_without_a_traceback(argv, kind):
     assert_clean(code, err)
 
 
+@FUZZ
+@given(_argv(SWEEP_OPTIONS))
+def test_sweep_exits_0_or_2_without_a_traceback(argv):
+    with tempfile.TemporaryDirectory() as folder:
+        out = str(Path(folder) / 'out')
+        code, _, err = run_in_process(
+            sweep.main, [*argv, '--out', out, '--quiet', '--no-plots', '--workers', '1']
+        )
+    assert_clean(code, err)
+
+
+@FUZZ
+@given(_argv(RELIABILITY_OPTIONS))
+def test_reliability_exits_0_or_2_without_a_traceback(argv):
+    # Monte Carlo's default sample (10^4 points) is beyond a fuzz case's time: a small one
+    # after the others (the last --samples counts).
+    small = ['--samples', '12'] if any('mc' in token for token in argv) else []
+    code, out, err = run_in_process(reliability.main, [*argv, *small, '--workers', '1', '--json'])
+    assert_clean(code, err)
+    if code == 0 and '-h' not in argv:
+        json.loads(out, parse_constant=lambda token: pytest.fail(f'JSON token {token}'))
+
+
 JSON_SCALAR = st.one_of(
     st.none(),
     st.booleans(),
@@ -287,6 +348,8 @@ def test_batch_answers_every_line_in_order(lines, final_newline):
         ['-m', 'beck_monitor.tools.query', '--params', str(CONFIG), '--modes', '999'],
         ['-m', 'beck_monitor.tools.stability_map', 'chart', '--loads', '100000000'],
         ['-m', 'beck_monitor.tools.stability_map', 'curves', '-o', ''],
+        ['-m', 'beck_monitor.tools.sweep', '--params', str(CONFIG), '--grid', '2'],
+        ['-m', 'beck_monitor.tools.reliability', '--params', str(CONFIG), '--thrust', 'x'],
     ],
 )
 def test_entry_points_refuse_with_one_line(argv):
