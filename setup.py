@@ -28,6 +28,8 @@ setup(
         'maps': ['matplotlib'],
         # beck_monitor.measure: vibration records as rosbag2 bags, read and written without ROS.
         'measure': ['rosbags'],
+        # sweep, reliability and stability_map's cluster: dask.distributed, OpenTURNS, Parquet.
+        'studies': ['dask', 'distributed', 'openturns', 'pyarrow'],
         # make lint: ruff (ruff.toml) and mypy (setup.cfg).
         'lint': ['ruff', 'mypy', 'scipy-stubs'],
     },
@@ -44,6 +46,8 @@ setup(
             'simulate = beck_monitor.tools.simulate:main',
             'scenario = beck_monitor.tools.scenario:main',
             'stability_map = beck_monitor.tools.stability_map:main',
+            'sweep = beck_monitor.tools.sweep:main',
+            'reliability = beck_monitor.tools.reliability:main',
         ],
     },
 )
