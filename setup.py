@@ -1,13 +1,12 @@
-from setuptools import setup
+from setuptools import find_packages, setup
 
 package_name = 'beck_monitor'
-# The package's layers, lowest first (test/test_layering.py keeps their imports in this order).
-LAYERS = ('engine', 'measure', 'core', 'ros', 'tools')
 
 setup(
     name=package_name,
     version='0.1.0',
-    packages=[package_name] + [f'{package_name}.{layer}' for layer in LAYERS],
+    # The layers (engine, measure, core, ros, tools: test/test_layering.py) and their parts.
+    packages=find_packages(include=[package_name, package_name + '.*']),
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),

@@ -17,13 +17,8 @@ import time
 import numpy as np
 
 from beck_monitor.engine.settings import ModelSettings
-from beck_monitor.tools.stability_map import (
-    DEFAULT_EXTERNAL_DAMPING,
-    DEFAULT_GAMMA_RANGE,
-    Family,
-    paradox_curves,
-    stability_chart,
-)
+from beck_monitor.tools.maps.sweeps import Family, paradox_curves, stability_chart
+from beck_monitor.tools.stability_map import DEFAULT_EXTERNAL_DAMPING, DEFAULT_GAMMA_RANGE
 
 POSITIONS = 100
 LOADS = 100

@@ -16,15 +16,15 @@ from beck_monitor.engine.assessment import assess
 from beck_monitor.engine.column import Column, PointMass, Support
 from beck_monitor.engine.model import trusted_model
 from beck_monitor.engine.stability import stability_windows
-from beck_monitor.tools.stability_map import (
+from beck_monitor.tools.maps.sweeps import (
     critical_load_curves,
     Family,
-    main,
     paradox_curves,
     progress_bar,
     rasterise,
     stability_chart,
 )
+from beck_monitor.tools.stability_map import main
 
 CONFIG = Path(__file__).resolve().parent.parent / 'config' / 'monitor.yaml'
 FAST = ModelSettings(elements=40, modes=12, p_max=60.0)

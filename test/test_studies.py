@@ -21,7 +21,9 @@ import numpy as np
 import pytest
 
 from beck_monitor.core.params import load_params_file, model_settings_from, validate
-from beck_monitor.tools import query, reliability, stability_map, sweep
+from beck_monitor.engine.settings import ModelSettings
+from beck_monitor.tools import query, reliability, sweep
+from beck_monitor.tools.maps import sweeps
 from beck_monitor.tools.query import physical_assessment
 
 distributed = pytest.importorskip('distributed')
@@ -249,10 +251,10 @@ def test_reliability_json_is_strict_and_complete(files):
 
 
 def test_stability_map_on_a_running_scheduler_equals_one_worker(client, tmp_path):
-    family = stability_map.Family('support', settings=stability_map.ModelSettings(40, 12, 60.0))
+    family = sweeps.Family('support', settings=ModelSettings(40, 12, 60.0))
     positions = np.linspace(0.3, 0.9, 5)
-    here = stability_map.critical_load_curves(family, positions, [200.0, math.inf])
-    there = stability_map.critical_load_curves(
+    here = sweeps.critical_load_curves(family, positions, [200.0, math.inf])
+    there = sweeps.critical_load_curves(
         family, positions, [200.0, math.inf], scheduler=client.scheduler.address
     )
     np.testing.assert_array_equal(here.loads, there.loads)
