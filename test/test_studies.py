@@ -317,3 +317,13 @@ def test_tools_refuse_bad_input_with_one_line(files, tmp_path, main, argv, messa
     code, out, err = _run(main, argv)
     assert code == 2 and out == ''
     assert err.count('\n') == 1 and 'Traceback' not in err and message in err, err
+
+
+def test_a_point_beyond_the_engines_checked_range_is_refused_with_its_reason(files):
+    # A distribution's tail can reach a damping whose search would not settle; the point is
+    # a failure with the reason, as the vehicle of the parameter file would be.
+    evaluator = _evaluator(files)
+    row = evaluator.point({'vehicle.external_damping': 1.0e11})
+    assert row['mode'] == sweep.FAILED
+    assert 'dimensionless external damping' in row['reason'] and 'beyond' in row['reason']
+    assert math.isnan(row['critical_thrust_n'])

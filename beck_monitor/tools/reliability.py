@@ -54,6 +54,8 @@ if TYPE_CHECKING:
 METHODS = ('form', 'sorm', 'subset', 'mc')
 KINDS = ('normal', 'lognormal', 'uniform')
 CONFIDENCE = 0.95
+# Evaluations FORM's and SORM's optimiser may spend looking for the design point.
+DESIGN_POINT_CALLS = 200
 # A distribution's reach checked against the parameter's range: its quantiles at these levels.
 REACH = 1e-12
 MAX_SAMPLES = 10**7
@@ -366,6 +368,9 @@ def _analytical(
     distribution, event = _ot_event(uncertainty, limit, thrust)
     solver = ot.AbdoRackwitz()
     solver.setStartingPoint(distribution.getMean())
+    # Where no instability lies at or below the thrust, the optimiser walks towards the
+    # distributions' tails, whose columns (huge damping) are the slowest to search: bound it.
+    solver.setMaximumCallsNumber(DESIGN_POINT_CALLS)
     algorithm = ot.FORM(solver, event) if method == 'form' else ot.SORM(solver, event)
     algorithm.run()
     result = algorithm.getResult()
@@ -636,7 +641,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(cli.engine_failure(error))
     except RuntimeError as error:
         # OpenTURNS raises its failures (an optimiser that finds no design point) as these.
-        parser.error(f'{args.method} failed: {" ".join(str(error).split())}')
+        why = ' '.join(str(error).split())
+        if 'maximum calls' in why:
+            why = (
+                f'no design point within {DESIGN_POINT_CALLS} evaluations: perhaps no '
+                f'instability lies at or below {args.thrust:g} N within the distributions '
+                f'(try --method mc)'
+            )
+        parser.error(f'{args.method} failed: {why}')
     answer = estimates[0].to_dict()
     answer['seconds'] = time.perf_counter() - start
     if args.json:

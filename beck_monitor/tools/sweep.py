@@ -265,6 +265,9 @@ class Evaluator:
             row['windows'] = []
         try:
             values = validate({**dict(self.base), **overrides})
+            # Every point, not only the file's vehicle, must lie in the engine's checked
+            # range: beyond it (a tail of a distribution, say) a damped search may not settle.
+            cli.check_column(vehicle_from(values).column(), 'at this point')
             assessment = physical_assessment(values, self.settings, windows=self.windows)
         except cli.ENGINE_ERRORS as error:
             row['reason'] = cli.engine_failure(error)
