@@ -25,14 +25,21 @@ $(VENV)/.stamp: setup.py setup.cfg package.xml
 # The engine's answers must not depend on the machine: its tests run again on OpenBLAS
 # kernels other than the one this machine picks (older SIMD, other blockings).
 ENGINE_TESTS := test/test_engine.py test/test_exact_reference.py test/test_fast_paths.py \
-	test/test_conditioning.py test/test_extremes.py test/test_robust.py test/test_sensitivity.py
-KERNELS := Prescott Haswell
+	test/test_conditioning.py test/test_extremes.py test/test_robust.py test/test_sensitivity.py \
+	test/test_measure.py
+# Each kernel runs only where the processor has its instructions (SkylakeX needs AVX-512;
+# /proc/cpuinfo names SSE3 pni).
+KERNELS := Prescott Sandybridge Haswell SkylakeX
 KERNEL_NAME := import numpy, threadpoolctl; \
 	print('== engine tests on', [i.get('architecture') for i in threadpoolctl.threadpool_info()])
 
 test: venv
 	$(VPY) -m pytest -q test
 	for kernel in $(KERNELS); do \
+	  case $$kernel in SkylakeX) flag=avx512f;; Haswell) flag=avx2;; Sandybridge) flag=avx;; \
+	    *) flag=pni;; esac; \
+	  if ! grep -qw $$flag /proc/cpuinfo; then echo "== $$kernel skipped: no $$flag here"; \
+	    continue; fi; \
 	  OPENBLAS_CORETYPE=$$kernel $(VPY) -c "$(KERNEL_NAME)" \
 	  && OPENBLAS_CORETYPE=$$kernel $(VPY) -m pytest -q -p no:cacheprovider $(ENGINE_TESTS) \
 	  || exit 1; \
