@@ -22,6 +22,7 @@ from beck_monitor.engine.settings import ModelSettings
 from beck_monitor.engine.stability import (
     critical_load,
     refine_windows,
+    refine_windows_from,
     spectrum,
     stability_windows,
     StabilityResult,
@@ -185,14 +186,16 @@ def all_windows(model: StructuralModel, p_max: float) -> StabilityResult:
     its truncation error of the full model's while a later boundary (at a higher load, or
     where the damping of the truncated modes matters) can be several times further off,
     every boundary after the first is then located again on the full model of the same
-    column and element count (``refine_windows``): a few full-model evaluations per boundary,
-    off the payload path. The first boundary stays, so the critical load ``critical_load``
-    gives on the payload path and the one of the completed windows agree.
+    column and element count (``refine_windows_from``: Newton's method on the eigenvalues
+    that cross at each boundary, a few full-model factorisations per boundary), off the
+    payload path. The first boundary stays, so the critical load ``critical_load`` gives on
+    the payload path and the one of the completed windows agree.
     """
     result = stability_windows(model, p_max)
     if model.modes is None or len(result.windows) < 3:
         return result
-    return refine_windows(result, build_model(model.column, model.elements, None), keep=1)
+    full = build_model(model.column, model.elements, None)
+    return refine_windows_from(result, model, full, keep=1)
 
 
 class UntrustedReduction(Exception):

@@ -60,7 +60,7 @@ from functools import lru_cache
 import math
 
 import numpy as np
-from scipy.linalg.lapack import dgeev
+from scipy.linalg.lapack import dgeev, get_lapack_funcs
 
 from beck_monitor.engine.model import singular_floor, singular_loads, StructuralModel
 from beck_monitor.engine.settings import DEFAULT_P_MAX
@@ -876,6 +876,83 @@ def critical_load(
 # where the first model put it, then four and sixteen times as far: reduced and richer models
 # differ by far less where the reduced model is trusted.
 _REFINED_BRACKET = 2e-3
+_WIDENINGS = (1.0, 4.0, 16.0)
+
+
+def _relocate(
+    sampler: _Sampler,
+    edge: float,
+    low: float,
+    high: float,
+    before: int,
+    after: int,
+    tolerance: float,
+) -> float | None:
+    """The boundary of ``sampler``'s model between the states ``before`` and ``after`` near
+    ``edge``, bracketed between ``low`` and ``high`` (the neighbouring boundaries) by
+    ``_WIDENINGS`` of ``_REFINED_BRACKET`` and located by the search's locator; None when no
+    bracket shows those states."""
+    for widen in _WIDENINGS:
+        reach = widen * _REFINED_BRACKET * max(1.0, edge)
+        a = max(edge - reach, 0.5 * (low + edge))
+        b = min(edge + reach, 0.5 * (edge + high))
+        codes, slots = sampler(np.array([a, b]))
+        if codes[0] == before and codes[1] == after:
+            cache = {a: (before, slots[0]), b: (after, slots[1])}
+            return _locate(sampler, [a, b], cache, 0, tolerance)
+    return None
+
+
+def _carried(
+    result: StabilityResult,
+    model: StructuralModel,
+    located: list[float],
+    keep: int,
+    evaluations: int,
+) -> StabilityResult:
+    """``result``'s windows with the boundaries ``located`` on ``model``; the onset frequency
+    from ``model`` unless the first boundary is kept."""
+    p_max, tolerance = result.p_max, result.tolerance
+    bounds = [0.0] + located + [result.windows[-1].end]
+    windows = tuple(
+        Window(bounds[i], bounds[i + 1], w.state) for i, w in enumerate(result.windows)
+    )
+    if result.critical_load is None or keep:
+        return StabilityResult(
+            result.critical_load,
+            result.mode,
+            result.frequency,
+            windows,
+            p_max,
+            result.resolution,
+            tolerance,
+            evaluations,
+        )
+    load = located[0]
+    probe = load * (1.0 + 2.0 * tolerance) + 2.0 * tolerance
+    frequency = _onset_frequency(model, probe, result.mode)
+    return StabilityResult(
+        load, result.mode, frequency, windows, p_max, result.resolution, tolerance, evaluations + 1
+    )
+
+
+def _searched_again(
+    result: StabilityResult, model: StructuralModel, evaluations: int
+) -> StabilityResult:
+    """The whole search on ``model``: a richer model whose windows differ from ``result``'s."""
+    full = stability_windows(
+        model, result.p_max, resolution=result.resolution, tolerance=result.tolerance
+    )
+    return StabilityResult(
+        full.critical_load,
+        full.mode,
+        full.frequency,
+        full.windows,
+        result.p_max,
+        full.resolution,
+        result.tolerance,
+        evaluations + full.evaluations,
+    )
 
 
 def refine_windows(
@@ -891,80 +968,314 @@ def refine_windows(
     the onset frequency, if the first is kept) stay as they are: a first critical load
     already published keeps its value. With ``search=False`` a bracket that does not show
     the states gives None instead of the whole search (a check that the two models agree).
+    ``refine_windows_from`` does the same in a few factorisations per boundary when the
+    model ``result`` was found on is at hand.
     """
-    p_max, tolerance = result.p_max, result.tolerance
     sampler = _Sampler(model)
     edges = [w.start for w in result.windows[1:]]
-    states = [w.state for w in result.windows]
+    codes = [_STATES.index(w.state) for w in result.windows]
     located: list[float] = []
     for k, edge in enumerate(edges):
         if k < keep:
             located.append(edge)
             continue
         low = located[-1] if located else 0.0
-        high = edges[k + 1] if k + 1 < len(edges) else p_max
-        before, after = _STATES.index(states[k]), _STATES.index(states[k + 1])
-        found = None
-        for widen in (1.0, 4.0, 16.0):
-            reach = widen * _REFINED_BRACKET * max(1.0, edge)
-            a = max(edge - reach, 0.5 * (low + edge))
-            b = min(edge + reach, 0.5 * (edge + high))
-            codes, slots = sampler(np.array([a, b]))
-            if codes[0] == before and codes[1] == after:
-                cache = {a: (before, slots[0]), b: (after, slots[1])}
-                found = _locate(sampler, [a, b], cache, 0, tolerance)
-                break
+        high = edges[k + 1] if k + 1 < len(edges) else result.p_max
+        found = _relocate(sampler, edge, low, high, codes[k], codes[k + 1], result.tolerance)
         if found is None:
             if not search:
                 return None
-            full = stability_windows(
-                model, p_max, resolution=result.resolution, tolerance=tolerance
-            )
-            return StabilityResult(
-                full.critical_load,
-                full.mode,
-                full.frequency,
-                full.windows,
-                p_max,
-                full.resolution,
-                tolerance,
-                result.evaluations + sampler.count + full.evaluations,
-            )
+            return _searched_again(result, model, result.evaluations + sampler.count)
         located.append(found)
-    bounds = [0.0] + located + [result.windows[-1].end]
-    windows = tuple(Window(bounds[i], bounds[i + 1], state) for i, state in enumerate(states))
-    if result.critical_load is None:
-        return StabilityResult(
-            None,
-            None,
-            None,
-            windows,
-            p_max,
-            result.resolution,
-            tolerance,
-            result.evaluations + sampler.count,
+    return _carried(result, model, located, keep, result.evaluations + sampler.count)
+
+
+# Local solves of the richer model near one boundary (``_Crossing``): inverse-iteration steps
+# from the fixed start, then from the previous load's subspaces; Newton steps before giving up.
+_FIRST_STEPS = 3
+_NEXT_STEPS = 2
+_NEWTON_STEPS = 6
+# Boundary kinds: an Omega^2 of K - p L through zero (a singular load, damped or not), two
+# Omega^2 meeting (undamped flutter), a damped pair crossing the imaginary axis, and two
+# growing damped exponents meeting on the real axis.
+_SINGULAR, _COALESCENCE, _HOPF, _COLLISION = range(4)
+
+
+@lru_cache(maxsize=8)
+def _start(size: int, count: int) -> np.ndarray:
+    """A fixed start block for the inverse iteration: the same answer on every run."""
+    block = np.random.default_rng(20).standard_normal((size, count))
+    block.setflags(write=False)
+    return block
+
+
+def _crossing_kind(
+    guide: _Sampler, edge: float, before: int, after: int, tolerance: float
+) -> tuple[int, complex] | None:
+    """What crosses at ``edge``, a boundary of ``guide``'s model between the states
+    ``before`` and ``after``: (kind, eigenvalue at the crossing: Omega^2 for the static
+    kinds, lambda for the damped ones); None where ``guide`` does not show those states just
+    either side of ``edge`` (beyond the locator's error), or no eigenvalue explains the
+    change."""
+    delta = 4.0 * tolerance * max(1.0, edge)
+    codes, _, values = guide.sample(np.array([edge - delta, edge + delta]))
+    if codes[0] != before or codes[1] != after:
+        return None
+    states = {before, after}
+    if states == {_STABLE, _DIVERGENCE}:
+        return _SINGULAR, 0.0
+    side = values[0] if before == _FLUTTER else values[1]
+    if not guide.damped:
+        # The nascent (or vanishing) pair: the complex Omega^2 nearest the real axis.
+        pairs = side[side.imag > 0.0]
+        if not pairs.size:
+            return None
+        w = pairs[np.argmin(np.abs(pairs.imag) / np.maximum(np.abs(pairs), 1.0))]
+        return _COALESCENCE, complex(w.real, 0.0)
+    growing = side[(side.real > 0.0) & (side.imag > 0.0)]
+    if not growing.size:
+        return None
+    size = np.maximum(np.abs(growing), 1.0)
+    hopf = int(np.argmin(growing.real / size))
+    collision = int(np.argmin(growing.imag / size))
+    if states == {_STABLE, _FLUTTER} or (
+        growing[hopf].real / size[hopf] <= growing[collision].imag / size[collision]
+    ):
+        return _HOPF, complex(0.0, growing[hopf].imag)
+    return _COLLISION, complex(growing[collision].real, 0.0)
+
+
+def _orthonormal(block: np.ndarray) -> np.ndarray:
+    """Orthonormal columns spanning one or two columns (Gram-Schmidt, twice for the second:
+    inverse iteration turns both towards the dominant direction)."""
+    first = block[:, 0] / np.linalg.norm(block[:, 0])
+    if block.shape[1] == 1:
+        return first[:, None]
+    second = block[:, 1]
+    for _ in range(2):
+        second = second - first * (first.conj() @ second)
+    return np.stack([first, second / np.linalg.norm(second)], axis=1)
+
+
+class _Crossing:
+    """One boundary of the richer ``model`` by Newton's method on the eigenvalues crossing
+    there, each step from one factorisation near them instead of the whole spectrum.
+
+    The operator is T(p) = T0 + p T1: K - p L (eigenvalues Omega^2) for the static kinds, the
+    first-order matrix [[0, I], [-(K - p L), -C]] (eigenvalues lambda) for the damped ones.
+    At a load p and a shift sigma next to the crossing eigenvalues, a few inverse-iteration
+    steps of (T(p) - sigma)^-1 and of its transpose give their right and left invariant
+    subspaces X and Y (one eigenvalue, or the two that meet), and the oblique restriction
+    B(q) = (Y^T X)^-1 Y^T T(q) X is exact at q = p with an exact first derivative (first-order
+    perturbation of an invariant subspace): the load where B crosses is a Newton step. The
+    crossing function f of B: its eigenvalue (singular load), its discriminant (two that
+    meet) or its eigenvalue's real part (a pair through the imaginary axis).
+    """
+
+    def __init__(self, model: StructuralModel, kind: int) -> None:
+        self.model = model
+        self.kind = kind
+        self.state = kind in (_HOPF, _COLLISION)
+        self.count = 1 if kind in (_SINGULAR, _HOPF) else 2
+        n = model.size
+        self.size = 2 * n if self.state else n
+        self.evaluations = 0
+
+    def _factor(self, p: float, sigma: complex) -> Callable[[np.ndarray, int], np.ndarray]:
+        """Solves of (T(p) - sigma) x = v (trans 0) and (T(p) - sigma)^T y = v (trans 1)."""
+        model = self.model
+        n = model.size
+        dynamic = model.stiffness - p * model.load
+        if not self.state:
+            shifted = dynamic - sigma.real * np.eye(n)
+        else:
+            damping = model.damping
+            shifted = dynamic + sigma * damping + (sigma * sigma) * np.eye(n)
+            if sigma.imag == 0.0:
+                sigma = sigma.real
+                shifted = shifted.real
+        getrf, getrs = get_lapack_funcs(('getrf', 'getrs'), (shifted,))
+        lu, pivots, info = getrf(shifted)
+        if info != 0:
+            raise np.linalg.LinAlgError('singular shifted matrix')
+        self.evaluations += 1
+        if not self.state:
+            return lambda v, trans: getrs(lu, pivots, v, trans=trans)[0]
+
+        def solve(v: np.ndarray, trans: int) -> np.ndarray:
+            u, w = v[:n], v[n:]
+            if trans == 0:
+                a = -getrs(lu, pivots, w + damping @ u + sigma * u, trans=0)[0]
+                return np.concatenate([a, u + sigma * a])
+            b = -getrs(lu, pivots, u + sigma * w, trans=1)[0]
+            return np.concatenate([w + damping.T @ b + sigma * b, b])
+
+        return solve
+
+    def _products(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """T0 X and T1 X."""
+        model = self.model
+        if not self.state:
+            return model.stiffness @ x, -(model.load @ x)
+        n = model.size
+        top, bottom = x[:n], x[n:]
+        zero = np.zeros_like(top)
+        return (
+            np.concatenate([bottom, -(model.stiffness @ top) - model.damping @ bottom]),
+            np.concatenate([zero, model.load @ top]),
         )
-    if keep:
-        return StabilityResult(
-            result.critical_load,
-            result.mode,
-            result.frequency,
-            windows,
-            p_max,
-            result.resolution,
-            tolerance,
-            result.evaluations + sampler.count,
+
+    def _crossing(self, b0: np.ndarray, b1: np.ndarray, p: float) -> tuple[float, float]:
+        """The root of f nearest ``p`` and f' there (NaN where f has no real root)."""
+        if self.kind in (_SINGULAR, _HOPF):
+            c0, c1 = float(b0[0, 0].real), float(b1[0, 0].real)
+            return (-c0 / c1 if c1 else math.nan), c1
+        # disc(B0 + q B1) = (t0 + q t1)^2 - 4 (d0 + q d1 + q^2 d2), real for real X and Y.
+        t0, t1 = float(np.trace(b0).real), float(np.trace(b1).real)
+        d0 = float((b0[0, 0] * b0[1, 1] - b0[0, 1] * b0[1, 0]).real)
+        d2 = float((b1[0, 0] * b1[1, 1] - b1[0, 1] * b1[1, 0]).real)
+        d1 = float(
+            (
+                b0[0, 0] * b1[1, 1]
+                + b1[0, 0] * b0[1, 1]
+                - b0[0, 1] * b1[1, 0]
+                - b1[0, 1] * b0[1, 0]
+            ).real
         )
-    load = located[0]
-    probe = load * (1.0 + 2.0 * tolerance) + 2.0 * tolerance
-    frequency = _onset_frequency(model, probe, result.mode)
-    return StabilityResult(
-        load,
-        result.mode,
-        frequency,
-        windows,
-        p_max,
-        result.resolution,
-        tolerance,
-        result.evaluations + sampler.count + 1,
-    )
+        a, b, c = t1 * t1 - 4.0 * d2, 2.0 * t0 * t1 - 4.0 * d1, t0 * t0 - 4.0 * d0
+        square = b * b - 4.0 * a * c
+        if not (square >= 0.0 and (a or b)):
+            return math.nan, math.nan
+        # The root without cancellation, the other from the product of the roots.
+        q = -0.5 * (b + math.copysign(math.sqrt(square), b))
+        roots = [c / q] if q else []
+        if a:
+            roots.append(q / a)
+        root = min(roots, key=lambda r: abs(r - p), default=math.nan)
+        return root, 2.0 * a * root + b
+
+    def _shift(self, b: np.ndarray) -> complex:
+        """The next shift from the restriction B at the new load."""
+        if self.kind == _SINGULAR:
+            return 0.0
+        if self.kind == _HOPF:
+            return complex(0.0, b[0, 0].imag)
+        return complex(0.5 * np.trace(b).real, 0.0)
+
+    def locate(
+        self, p: float, sigma: complex, low: float, high: float, xtol: float
+    ) -> tuple[float, float] | None:
+        """The crossing load from ``p`` and the shift ``sigma``, within (``low``, ``high``),
+        with f' there; None if Newton's steps leave the interval or do not settle."""
+        right = left = _start(self.size, self.count)
+        steps = _FIRST_STEPS
+        for _ in range(_NEWTON_STEPS):
+            try:
+                solve = self._factor(p, sigma)
+            except np.linalg.LinAlgError:
+                return None
+            for _ in range(steps):
+                right = _orthonormal(solve(right, 0))
+                left = _orthonormal(solve(left, 1))
+            steps = _NEXT_STEPS
+            gram = left.T @ right
+            t0, t1 = self._products(right)
+            try:
+                b0 = np.linalg.solve(gram, left.T @ t0)
+                b1 = np.linalg.solve(gram, left.T @ t1)
+            except np.linalg.LinAlgError:
+                return None
+            root, slope = self._crossing(b0, b1, p)
+            if not low < root < high:
+                return None
+            if abs(root - p) <= xtol:
+                return root, slope
+            p = root
+            sigma = self._shift(b0 + root * b1)
+        return None
+
+
+def _newton_boundary(
+    guide: _Sampler,
+    model: StructuralModel,
+    edge: float,
+    low: float,
+    high: float,
+    before: int,
+    after: int,
+    tolerance: float,
+) -> tuple[float | None, int]:
+    """The boundary of ``model`` near ``edge``, a boundary of ``guide`` between the states
+    ``before`` and ``after``, by ``_Crossing``, with the factorisations of ``model`` it took;
+    None where ``guide`` does not tell what crosses, Newton's steps leave the bracket of
+    ``_relocate``'s widest reach, or the crossing goes the other way (f' of the wrong sign
+    for the states either side)."""
+    crossing = _crossing_kind(guide, edge, before, after, tolerance)
+    if crossing is None:
+        return None, 0
+    kind, sigma = crossing
+    reach = _WIDENINGS[-1] * _REFINED_BRACKET * max(1.0, edge)
+    a = max(edge - reach, 0.5 * (low + edge))
+    b = min(edge + reach, 0.5 * (edge + high))
+    newton = _Crossing(model, kind)
+    found = newton.locate(edge, sigma, a, b, tolerance * max(1.0, edge))
+    evaluations = newton.evaluations
+    if found is None:
+        return None, evaluations
+    root, slope = found
+    # Which side f is negative on: divergence (an Omega^2 below zero), flutter (a complex
+    # pair's negative discriminant); a pair's real part is positive where it flutters.
+    if kind == _SINGULAR:
+        rising = before == _DIVERGENCE
+    elif kind == _HOPF:
+        rising = after == _FLUTTER
+    else:
+        rising = before == _FLUTTER
+    if not (slope > 0.0 if rising else slope < 0.0):
+        return None, evaluations
+    return root, evaluations
+
+
+def refine_windows_from(
+    result: StabilityResult,
+    searched: StructuralModel,
+    model: StructuralModel,
+    *,
+    keep: int = 0,
+) -> StabilityResult:
+    """``refine_windows`` (searching ``model`` where its windows differ) for a ``result``
+    found on ``searched``, each boundary in a few factorisations of ``model``.
+
+    ``searched`` tells, just either side of each boundary, which eigenvalues cross there and
+    where; Newton's method on those alone (``_Crossing``) then locates the boundary on
+    ``model`` within the search's tolerance, kept inside the bracket ``refine_windows``
+    would search. Where ``searched`` does not show the states either side, a step leaves the
+    bracket or the crossing goes the wrong way, ``refine_windows``' locator settles that
+    boundary.
+
+    Trade-off: ``refine_windows`` checks the states of ``model`` (the whole spectrum) either
+    side of each boundary; here the states are ``searched``'s, and ``model`` moves the
+    crossing eigenvalues' boundary only.
+    """
+    sampler, guide = _Sampler(model), _Sampler(searched)
+    edges = [w.start for w in result.windows[1:]]
+    codes = [_STATES.index(w.state) for w in result.windows]
+    located: list[float] = []
+    evaluations = result.evaluations
+    for k, edge in enumerate(edges):
+        if k < keep:
+            located.append(edge)
+            continue
+        low = located[-1] if located else 0.0
+        high = edges[k + 1] if k + 1 < len(edges) else result.p_max
+        before, after = codes[k], codes[k + 1]
+        found, spent = _newton_boundary(
+            guide, model, edge, low, high, before, after, result.tolerance
+        )
+        evaluations += spent
+        if found is None:
+            found = _relocate(sampler, edge, low, high, before, after, result.tolerance)
+        if found is None:
+            return _searched_again(result, model, evaluations + guide.count + sampler.count)
+        located.append(found)
+    return _carried(result, model, located, keep, evaluations + guide.count + sampler.count)
