@@ -41,3 +41,20 @@ def random_column(
         masses=masses,
         supports=supports,
     )
+
+
+def tip_payload_column(rng: np.random.Generator, damped: bool = False) -> Column:
+    """A payload near the tip (mass ratio 0.6 to 1.4, at xi 0.9 to 1), an optional elastic
+    support and foundation, and light damping when ``damped``: columns whose windows go
+    stable -> flutter -> divergence -> flutter (shared/REFERENCE.md, "Stability windows"),
+    several boundaries up to p = 150."""
+    supports = ()
+    if rng.random() < 0.5:
+        supports = (Support(float(rng.uniform(0.2, 0.9)), float(rng.uniform(1.0, 100.0))),)
+    return Column(
+        kappa=float(rng.choice([0.0, rng.uniform(0.0, 30.0)])),
+        internal_damping=float(rng.uniform(0.001, 0.005)) if damped else 0.0,
+        external_damping=float(rng.uniform(0.0, 0.5)) if damped else 0.0,
+        masses=(PointMass(float(rng.uniform(0.9, 1.0)), float(rng.uniform(0.6, 1.4))),),
+        supports=supports,
+    )

@@ -20,7 +20,7 @@ from beck_monitor.engine.stability import critical_load, spectrum, stability_win
 
 sys.path.insert(0, os.path.dirname(__file__))
 import exact_column as ec  # noqa: E402
-from random_columns import random_column  # noqa: E402
+from random_columns import random_column, tip_payload_column  # noqa: E402
 
 BECK = 20.051
 
@@ -402,6 +402,92 @@ def test_every_completed_window_boundary_is_the_full_models(seed):
     # ones the full model's.
     for k, (a, b) in enumerate(zip(result.windows[1:], full.windows[1:])):
         assert a.start == pytest.approx(b.start, rel=2e-4 if k == 0 else 2e-6), column
+
+
+# Completed windows to 0.05 % of the full model (issue 20): every boundary, first and later.
+COMPLETED_ACCURACY = 5e-4
+
+
+def test_completed_tip_mass_windows_match_the_exact_column():
+    """mu = 1 at the tip: stable, flutter, divergence, flutter, divergence; each boundary of
+    the completed windows within 0.05 % of the exact column's (transfer matrices, no
+    elements)."""
+    tip = Column(masses=(PointMass(1.0, 1.0),))
+    exact = [
+        ec.flutter_onset(tip, 16.0, 16.3, 4.0, 9.0)[0],
+        ec.coalescence(tip, 34.4, 34.6, 2.0, 15.0, axis='real')[0],
+        ec.coalescence(tip, 111.0, 113.0, 10.0, 40.0)[0],
+        ec.coalescence(tip, 140.0, 142.0, 5.0, 40.0, axis='real')[0],
+    ]
+    result = all_windows(build_model(tip), 150.0)
+    assert [w.state for w in result.windows] == [
+        State.STABLE,
+        State.FLUTTER,
+        State.DIVERGENCE,
+        State.FLUTTER,
+        State.DIVERGENCE,
+    ]
+    assert [w.start for w in result.windows[1:]] == pytest.approx(exact, rel=COMPLETED_ACCURACY)
+
+
+@pytest.mark.parametrize('seed', range(8))
+def test_completed_windows_of_payloads_near_the_tip_are_the_full_models(seed, monkeypatch):
+    """Payloads near the tip give several windows; every boundary of the completed windows
+    is within 0.05 % of the full model's own search, the later ones within a few search
+    tolerances, each settled by Newton's method on the crossing eigenvalues (the locator,
+    its fallback, is not called)."""
+    rng = np.random.default_rng(2020 + seed)
+    damped = seed >= 6
+    column = tip_payload_column(rng, damped=damped)
+    p_max = 80.0 if damped else 150.0
+    model = build_model(column)
+
+    def refused(*args):
+        raise AssertionError('the locator was called')
+
+    with monkeypatch.context() as patch:
+        patch.setattr(stability, '_relocate', refused)
+        result = all_windows(model, p_max)
+    full = stability_windows(build_model(column, 40, None), p_max)
+    assert len(result.windows) >= 3, column
+    assert [w.state for w in result.windows] == [w.state for w in full.windows], column
+    starts = [w.start for w in result.windows[1:]]
+    expected = [w.start for w in full.windows[1:]]
+    assert starts == pytest.approx(expected, rel=COMPLETED_ACCURACY), column
+    assert starts[1:] == pytest.approx(expected[1:], rel=1e-5), column
+
+
+def test_newton_boundaries_agree_with_the_locator():
+    """The two ways of locating the later boundaries on the full model, Newton's method
+    guided by the reduced model and the bracket and locator, agree within the search's
+    tolerance, damped and undamped."""
+    for column in (
+        Column(kappa=20.0, masses=(PointMass(1.0, 1.2),)),
+        LATER_BOUNDARIES,
+    ):
+        model = build_model(column)
+        result = stability_windows(model, 150.0)
+        full = build_model(column, 40, None)
+        newton = stability.refine_windows_from(result, model, full, keep=1)
+        located = stability.refine_windows(result, full, keep=1)
+        assert [w.state for w in newton.windows] == [w.state for w in located.windows]
+        assert [w.start for w in newton.windows] == pytest.approx(
+            [w.start for w in located.windows], rel=3e-6
+        )
+
+
+def test_guided_windows_fall_back_to_the_full_search_when_the_windows_differ():
+    """A result whose boundaries the full model does not have near them (another column's)
+    is searched again on the full model: no Newton step or bracket reaches them."""
+    tip = build_model(Column(masses=(PointMass(1.0, 1.0),)), 40, None)
+    bare = build_model(Column())
+    wrong = stability_windows(bare)
+    refined = stability.refine_windows_from(wrong, bare, tip)
+    own = stability_windows(tip)
+    assert [w.state for w in refined.windows] == [w.state for w in own.windows]
+    assert [w.start for w in refined.windows] == pytest.approx(
+        [w.start for w in own.windows], rel=1e-6
+    )
 
 
 @pytest.mark.parametrize(
