@@ -30,6 +30,7 @@ import cProfile
 import ctypes
 import dataclasses
 import io
+import json
 import math
 import os
 import platform
@@ -43,13 +44,14 @@ import scipy.linalg
 from scipy.sparse.linalg import ArpackNoConvergence, eigs, LinearOperator
 
 from beck_monitor.core import params
-from beck_monitor.engine import fem
+from beck_monitor.engine import assessment, fem
 from beck_monitor.engine import model as model_module
 from beck_monitor.engine.assessment import all_windows, first_instability
-from beck_monitor.engine.column import Column
+from beck_monitor.engine.column import Column, PointMass, Support
 from beck_monitor.engine.model import build_model
 from beck_monitor.engine.settings import ModelSettings
-from beck_monitor.engine.stability import critical_load, stability_windows
+from beck_monitor.engine.stability import critical_load, refine_windows, stability_windows
+from beck_monitor.tools import query
 
 ELEMENTS = 40
 MODES = 16
@@ -65,6 +67,16 @@ TARGET_CRITICAL_MS = 1.0
 TARGET_SPEEDUP = 100.0
 TARGET_ACCURACY_PCT = 0.1
 TARGET_WINDOWS_MS = 10.0
+TARGET_BATCH_SPEEDUP = 30.0
+TARGET_BATCH_ACCURACY_PCT = 0.05
+# query --batch with windows: dimensionless cases with a payload at or near the tip, whose
+# windows go stable -> flutter -> divergence -> flutter (shared/REFERENCE.md): (xi, mass
+# ratio, kappa, support (xi, stiffness) or None).
+BATCH_CASES = tuple(
+    (xi, ratio, kappa, support)
+    for xi, ratio in ((1.0, 0.8), (1.0, 1.0), (1.0, 1.2), (0.95, 1.0))
+    for kappa, support in ((0.0, None), (20.0, None), (0.0, (0.5, 50.0)))
+)
 
 _STABLE, _DIVERGENCE, _FLUTTER = 'stable', 'divergence', 'flutter'
 TIMING_HEADER = ('Case', 'Median ms', 'p90 ms', 'Min ms', 'Samples', 'Evaluations')
@@ -84,6 +96,8 @@ class Settings:
     damped_full_configs: int
     damped_full_windows_configs: int
     curve_reps: int
+    batch_reps: int
+    batch_accuracy_columns: int
 
 
 FULL_RUN = Settings(
@@ -97,6 +111,8 @@ FULL_RUN = Settings(
     damped_full_configs=1,
     damped_full_windows_configs=1,
     curve_reps=2,
+    batch_reps=5,
+    batch_accuracy_columns=40,
 )
 QUICK_RUN = Settings(
     configs=10,
@@ -109,6 +125,8 @@ QUICK_RUN = Settings(
     damped_full_configs=1,
     damped_full_windows_configs=1,
     curve_reps=1,
+    batch_reps=2,
+    batch_accuracy_columns=6,
 )
 
 
@@ -382,6 +400,184 @@ def _timing_row(case: str, timing: Timing) -> list[str]:
         str(len(timing.seconds)),
         evals,
     ]
+
+
+# --- query --batch with windows -------------------------------------------------------------
+
+
+def located_windows(model, p_max: float):
+    """``assessment.all_windows`` as it was before Newton's steps: every later boundary
+    bracketed and located on the full model by ``refine_windows`` (the A of the A/B)."""
+    result = stability_windows(model, p_max)
+    if model.modes is None or len(result.windows) < 3:
+        return result
+    return refine_windows(result, build_model(model.column, model.elements, None), keep=1)
+
+
+def batch_columns() -> list[Column]:
+    return [
+        Column(
+            kappa=kappa,
+            masses=(PointMass(xi, ratio),),
+            supports=() if support is None else (Support(*support),),
+        )
+        for xi, ratio, kappa, support in BATCH_CASES
+    ]
+
+
+def batch_input(columns: Sequence[Column]) -> bytes:
+    lines = [
+        json.dumps(
+            {
+                'kappa': c.kappa,
+                'masses': [[m.xi, m.ratio] for m in c.masses],
+                'supports': [[s.xi, s.stiffness] for s in c.supports],
+                'p_max': P_MAX,
+            }
+        )
+        for c in columns
+    ]
+    return ('\n'.join(lines) + '\n').encode()
+
+
+def tip_columns(count: int, seed: int = 2020) -> list[Column]:
+    """Random payloads near the tip (undamped; every fourth lightly damped), as
+    test/random_columns.py's ``tip_payload_column``."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(count):
+        support = (
+            (Support(float(rng.uniform(0.2, 0.9)), float(rng.uniform(1.0, 100.0))),)
+            if rng.random() < 0.5
+            else ()
+        )
+        damped = i % 4 == 3
+        out.append(
+            Column(
+                kappa=float(rng.choice([0.0, rng.uniform(0.0, 30.0)])),
+                internal_damping=float(rng.uniform(0.001, 0.005)) if damped else 0.0,
+                external_damping=float(rng.uniform(0.0, 0.5)) if damped else 0.0,
+                masses=(PointMass(float(rng.uniform(0.9, 1.0)), float(rng.uniform(0.6, 1.4))),),
+                supports=support,
+            )
+        )
+    return out
+
+
+def run_batch_windows(settings: Settings) -> tuple[float, float]:
+    """query --batch with windows against the naive script, same run, A/B on the completed
+    windows; the boundaries against the full model's own search. Returns (ratio, worst
+    boundary error %)."""
+    columns = batch_columns()
+    data = batch_input(columns)
+    newton_all = assessment.all_windows
+
+    def batch_ms(windows) -> float:
+        assessment.all_windows = windows
+        try:
+            start = time.perf_counter()
+            query.run_batch(io.BytesIO(data), io.StringIO())
+            return (time.perf_counter() - start) / len(columns) * 1e3
+        finally:
+            assessment.all_windows = newton_all
+
+    def without_refinement(model, p_max):
+        return stability_windows(model, p_max)
+
+    variants = (
+        ('Newton steps on the full model (refine_windows_from)', newton_all),
+        ('bracket + locator on the full model (refine_windows, before)', located_windows),
+        ('no full-model boundaries (the reduced search alone)', without_refinement),
+    )
+    for _, windows in variants:
+        batch_ms(windows)
+    # Interleaved, best of the repetitions: the machine's load moves all three alike.
+    best = {name: math.inf for name, _ in variants}
+    for _ in range(settings.batch_reps):
+        for name, windows in variants:
+            best[name] = min(best[name], batch_ms(windows))
+    start = time.perf_counter()
+    for column in columns:
+        naive_critical(column)
+    naive_ms = (time.perf_counter() - start) / len(columns) * 1e3
+
+    # The completed windows' cost alone, A/B on prebuilt reduced models.
+    models = [build_model(c, ELEMENTS, MODES) for c in columns]
+    completed = {name: math.inf for name, _ in variants[:2]}
+    for _ in range(settings.batch_reps):
+        for name, windows in variants[:2]:
+            start = time.perf_counter()
+            results = [windows(m, P_MAX) for m in models]
+            completed[name] = min(
+                completed[name], (time.perf_counter() - start) / len(models) * 1e3
+            )
+    boundaries = sum(len(r.windows) - 1 for r in results)
+
+    print()
+    print(
+        f'### 3c. query --batch with windows (p_max {P_MAX:g}) against the naive script, same run'
+    )
+    print()
+    print(
+        f'{len(columns)} cases: payload mass ratios 0.8 to 1.2 at xi 0.95 and 1, with and '
+        'without a foundation (kappa 20) or a support (xi 0.5, 50); each answer has the '
+        'windows, model and sensitivities. Best of '
+        f'{settings.batch_reps} interleaved runs of the whole batch; the naive script once '
+        f'per case on the same columns ({boundaries} boundaries in all).'
+    )
+    print()
+    rows = [
+        [
+            name,
+            _fmt(best[name]),
+            _fmt(completed[name]) if name in completed else '-',
+            f'{naive_ms / best[name]:.1f}x',
+        ]
+        for name, _ in variants
+    ]
+    rows.append(
+        [f'naive eig(K - pL, M) step 0.25 + bisection, N={ELEMENTS}', _fmt(naive_ms, 0), '-', '1x']
+    )
+    print(
+        '\n'.join(
+            _table(
+                [
+                    'Completed windows by',
+                    'ms per case (query --batch)',
+                    'ms per case (all_windows alone)',
+                    'naive / query',
+                ],
+                rows,
+            )
+        )
+    )
+    sys.stdout.flush()
+
+    # Accuracy: every boundary against the full model's own search, N = 40.
+    errors: list[float] = []
+    mismatches = 0
+    accuracy_columns = tip_columns(settings.batch_accuracy_columns) + columns
+    for column in accuracy_columns:
+        p_max = 80.0 if column.damped else P_MAX
+        result = all_windows(build_model(column, ELEMENTS, MODES), p_max)
+        reference = stability_windows(build_model(column, ELEMENTS, None), p_max).windows
+        if [w.state for w in result.windows] != [w.state for w in reference]:
+            mismatches += 1
+            continue
+        errors.extend(
+            abs(a.start / b.start - 1.0) * 100.0 for a, b in zip(result.windows[1:], reference[1:])
+        )
+    worst = max(errors) if errors else math.nan
+    print()
+    print(
+        f'Completed windows against the full model N={ELEMENTS} (its own search): '
+        f'{len(accuracy_columns)} columns ({settings.batch_accuracy_columns} random payloads '
+        f'near the tip, a quarter damped with p_max 80, and the {len(columns)} batch cases), '
+        f'{len(errors)} boundaries, worst {_pct(worst)} %; {mismatches} window sequences '
+        'differed.'
+    )
+    sys.stdout.flush()
+    return naive_ms / best[variants[0][0]], worst
 
 
 # --- the benchmark --------------------------------------------------------------------------
@@ -750,6 +946,9 @@ def run(settings: Settings, quick: bool) -> None:
         )
         print()
 
+    batch_speedup, batch_worst = run_batch_windows(settings)
+    print()
+
     # Targets.
     accuracy = max(reduced_vs_converged) if reduced_vs_converged else math.nan
     targets = [
@@ -782,6 +981,18 @@ def run(settings: Settings, quick: bool) -> None:
             f'{reduced_windows.median_ms:.2f} ms',
             f'<= {TARGET_WINDOWS_MS:g} ms',
             reduced_windows.median_ms <= TARGET_WINDOWS_MS,
+        ),
+        (
+            'query --batch with windows vs naive script (3c)',
+            f'{batch_speedup:.1f}x',
+            f'>= {TARGET_BATCH_SPEEDUP:g}x',
+            batch_speedup >= TARGET_BATCH_SPEEDUP,
+        ),
+        (
+            'completed windows vs full model, worst boundary (3c)',
+            f'{batch_worst:.2e} %',
+            f'<= {TARGET_BATCH_ACCURACY_PCT:g} %',
+            batch_worst <= TARGET_BATCH_ACCURACY_PCT,
         ),
     ]
     print('### Targets')

@@ -992,8 +992,8 @@ def refine_windows(
 
 # Local solves of the richer model near one boundary (``_Crossing``): inverse-iteration steps
 # from the fixed start, then from the previous load's subspaces; Newton steps before giving up.
-_FIRST_STEPS = 3
-_NEXT_STEPS = 2
+_FIRST_STEPS = 2
+_NEXT_STEPS = 1
 _NEWTON_STEPS = 6
 # Boundary kinds: an Omega^2 of K - p L through zero (a singular load, damped or not), two
 # Omega^2 meeting (undamped flutter), a damped pair crossing the imaginary axis, and two
@@ -1014,19 +1014,25 @@ def _crossing_kind(
 ) -> tuple[int, complex] | None:
     """What crosses at ``edge``, a boundary of ``guide``'s model between the states
     ``before`` and ``after``: (kind, eigenvalue at the crossing: Omega^2 for the static
-    kinds, lambda for the damped ones); None where ``guide`` does not show those states just
-    either side of ``edge`` (beyond the locator's error), or no eigenvalue explains the
-    change."""
-    delta = 4.0 * tolerance * max(1.0, edge)
-    codes, _, values = guide.sample(np.array([edge - delta, edge + delta]))
-    if codes[0] != before or codes[1] != after:
-        return None
+    kinds, lambda for the damped ones); None where ``guide`` does not flutter just on the
+    flutter side of ``edge`` (beyond the locator's error), or no eigenvalue explains the
+    change.
+
+    Between stable and divergence an Omega^2 of K - p L goes through zero, damped or not (a
+    pair through the imaginary axis would flutter): no eigenvalue is needed. Every other
+    change begins or ends a flutter, and the spectrum on the flutter side shows the pair:
+    undamped, the complex Omega^2 nearest the real axis (the two that meet); damped, the
+    growing pair nearest the imaginary axis, or nearest the real axis where two growing
+    exponents meet there (flutter to divergence either way).
+    """
     states = {before, after}
     if states == {_STABLE, _DIVERGENCE}:
         return _SINGULAR, 0.0
-    side = values[0] if before == _FLUTTER else values[1]
+    delta = 4.0 * tolerance * max(1.0, edge)
+    code, _, side = guide.one(edge - delta if before == _FLUTTER else edge + delta)
+    if code != _FLUTTER:
+        return None
     if not guide.damped:
-        # The nascent (or vanishing) pair: the complex Omega^2 nearest the real axis.
         pairs = side[side.imag > 0.0]
         if not pairs.size:
             return None
@@ -1038,7 +1044,7 @@ def _crossing_kind(
     size = np.maximum(np.abs(growing), 1.0)
     hopf = int(np.argmin(growing.real / size))
     collision = int(np.argmin(growing.imag / size))
-    if states == {_STABLE, _FLUTTER} or (
+    if _DIVERGENCE not in states or (
         growing[hopf].real / size[hopf] <= growing[collision].imag / size[collision]
     ):
         return _HOPF, complex(0.0, growing[hopf].imag)
@@ -1085,17 +1091,17 @@ class _Crossing:
         """Solves of (T(p) - sigma) x = v (trans 0) and (T(p) - sigma)^T y = v (trans 1)."""
         model = self.model
         n = model.size
-        dynamic = model.stiffness - p * model.load
+        shifted = model.stiffness - p * model.load
         if not self.state:
-            shifted = dynamic - sigma.real * np.eye(n)
+            shifted.flat[:: n + 1] -= sigma.real
         else:
             damping = model.damping
-            shifted = dynamic + sigma * damping + (sigma * sigma) * np.eye(n)
             if sigma.imag == 0.0:
                 sigma = sigma.real
-                shifted = shifted.real
+            shifted = shifted + sigma * damping
+            shifted.flat[:: n + 1] += sigma * sigma
         getrf, getrs = get_lapack_funcs(('getrf', 'getrs'), (shifted,))
-        lu, pivots, info = getrf(shifted)
+        lu, pivots, info = getrf(shifted, overwrite_a=1)
         if info != 0:
             raise np.linalg.LinAlgError('singular shifted matrix')
         self.evaluations += 1
@@ -1178,11 +1184,11 @@ class _Crossing:
                 right = _orthonormal(solve(right, 0))
                 left = _orthonormal(solve(left, 1))
             steps = _NEXT_STEPS
-            gram = left.T @ right
             t0, t1 = self._products(right)
             try:
-                b0 = np.linalg.solve(gram, left.T @ t0)
-                b1 = np.linalg.solve(gram, left.T @ t1)
+                b0, b1 = np.split(
+                    np.linalg.solve(left.T @ right, left.T @ np.hstack([t0, t1])), 2, axis=1
+                )
             except np.linalg.LinAlgError:
                 return None
             root, slope = self._crossing(b0, b1, p)
