@@ -49,6 +49,16 @@ samples around it (a sign change, a dip, a foreseen crossing) is found; the rule
 heuristics on smooth functions, not a proof, and a window narrower than the grid step that
 leaves no trace could pass. A coarser step costs fewer evaluations and leans more on the
 rules; the README gives the cases they were checked on.
+
+Richer models
+-------------
+A reduced model's boundaries are located again on a richer one (more modes, or the full
+model) near where the reduced search put them: ``refine_windows`` brackets each with the
+same states either side and runs the locator on the richer model's whole spectrum;
+``refine_windows_from``, given the model the windows were found on, takes Newton steps on
+the eigenvalues that cross there alone (``_Crossing``: a factorisation shifted next to
+them, their right and left invariant subspaces, the oblique restriction of the operator to
+them), two factorisations per boundary, and the locator where a step does not settle it.
 """
 
 from __future__ import annotations
@@ -1252,16 +1262,34 @@ def refine_windows_from(
     """``refine_windows`` (searching ``model`` where its windows differ) for a ``result``
     found on ``searched``, each boundary in a few factorisations of ``model``.
 
-    ``searched`` tells, just either side of each boundary, which eigenvalues cross there and
-    where; Newton's method on those alone (``_Crossing``) then locates the boundary on
-    ``model`` within the search's tolerance, kept inside the bracket ``refine_windows``
-    would search. Where ``searched`` does not show the states either side, a step leaves the
-    bracket or the crossing goes the wrong way, ``refine_windows``' locator settles that
-    boundary.
+    ``searched`` tells, just on the flutter side of each boundary, which eigenvalues cross
+    there and where (``_crossing_kind``); Newton's method on those alone (``_Crossing``)
+    then locates the boundary on ``model`` within the search's tolerance, inside the widest
+    bracket ``refine_windows`` would search. Where ``searched`` does not flutter there, a
+    step leaves the bracket or the crossing goes the wrong way for the states either side,
+    ``refine_windows``' locator settles that boundary.
 
-    Trade-off: ``refine_windows`` checks the states of ``model`` (the whole spectrum) either
+    Trade-off: ``refine_windows`` checks the states of ``model`` (its whole spectrum) either
     side of each boundary; here the states are ``searched``'s, and ``model`` moves the
-    crossing eigenvalues' boundary only.
+    boundary of the eigenvalues that cross there.
+
+    Parameters
+    ----------
+    result : StabilityResult
+        Windows found on ``searched`` (dimensionless loads).
+    searched : StructuralModel
+        The model ``result`` was found on, a reduced one.
+    model : StructuralModel
+        A richer model of the same column (the full one).
+    keep : int
+        The first ``keep`` boundaries (and the onset frequency, if the first is kept) stay
+        as they are.
+
+    Returns
+    -------
+    StabilityResult
+        ``result``'s windows with the boundaries on ``model``, or ``model``'s own search
+        where a boundary is not found near ``result``'s.
     """
     sampler, guide = _Sampler(model), _Sampler(searched)
     edges = [w.start for w in result.windows[1:]]
