@@ -1098,7 +1098,9 @@ class _Crossing:
         self.evaluations = 0
 
     def _factor(self, p: float, sigma: complex) -> Callable[[np.ndarray, int], np.ndarray]:
-        """Solves of (T(p) - sigma) x = v (trans 0) and (T(p) - sigma)^T y = v (trans 1)."""
+        """Solves of (T(p) - sigma) x = v (trans 0) and (T(p) - sigma)^T y = v (trans 1), from
+        one factorisation of the shifted n x n matrix (K - p L - sigma, or the quadratic
+        sigma^2 + sigma C + K - p L behind the first-order one, whose solves follow from it)."""
         model = self.model
         n = model.size
         shifted = model.stiffness - p * model.load
@@ -1115,15 +1117,21 @@ class _Crossing:
         if info != 0:
             raise np.linalg.LinAlgError('singular shifted matrix')
         self.evaluations += 1
+
+        def static(v: np.ndarray, trans: int) -> np.ndarray:
+            # One right-hand side per call: OpenBLAS spreads several over all its threads
+            # whatever the size, and on a busy machine waiting for them costs milliseconds.
+            return np.stack([getrs(lu, pivots, column, trans=trans)[0] for column in v.T], axis=1)
+
         if not self.state:
-            return lambda v, trans: getrs(lu, pivots, v, trans=trans)[0]
+            return static
 
         def solve(v: np.ndarray, trans: int) -> np.ndarray:
             u, w = v[:n], v[n:]
             if trans == 0:
-                a = -getrs(lu, pivots, w + damping @ u + sigma * u, trans=0)[0]
+                a = -static(w + damping @ u + sigma * u, 0)
                 return np.concatenate([a, u + sigma * a])
-            b = -getrs(lu, pivots, u + sigma * w, trans=1)[0]
+            b = -static(u + sigma * w, 1)
             return np.concatenate([w + damping.T @ b + sigma * b, b])
 
         return solve
