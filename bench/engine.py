@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Callable, Sequence
+import contextlib
 import cProfile
 import ctypes
 import dataclasses
@@ -42,6 +43,7 @@ import numpy as np
 import scipy
 import scipy.linalg
 from scipy.sparse.linalg import ArpackNoConvergence, eigs, LinearOperator
+from threadpoolctl import threadpool_limits
 
 from beck_monitor.core import params
 from beck_monitor.engine import assessment, fem
@@ -464,44 +466,61 @@ def tip_columns(count: int, seed: int = 2020) -> list[Column]:
     return out
 
 
-def run_batch_windows(settings: Settings) -> tuple[float, float]:
-    """query --batch with windows against the naive script, same run, A/B on the completed
-    windows; the boundaries against the full model's own search. Returns (ratio, worst
-    boundary error %)."""
-    columns = batch_columns()
-    data = batch_input(columns)
+def _batch_figures(columns: Sequence[Column], variants, reps: int) -> dict:
+    """Per case, the best of ``reps`` interleaved query --batch answers of each variant
+    (the machine's load moves them alike), and the naive script once; ms."""
+    lines = [batch_input([c]) for c in columns]
     newton_all = assessment.all_windows
 
-    def batch_ms(windows) -> float:
+    def case_ms(line: bytes, windows) -> float:
         assessment.all_windows = windows
         try:
             start = time.perf_counter()
-            query.run_batch(io.BytesIO(data), io.StringIO())
-            return (time.perf_counter() - start) / len(columns) * 1e3
+            query.run_batch(io.BytesIO(line), io.StringIO())
+            return (time.perf_counter() - start) * 1e3
         finally:
             assessment.all_windows = newton_all
+
+    for _, windows in variants:
+        case_ms(lines[0], windows)
+    best = {name: [math.inf] * len(lines) for name, _ in variants}
+    for _ in range(reps):
+        for i, line in enumerate(lines):
+            for name, windows in variants:
+                best[name][i] = min(best[name][i], case_ms(line, windows))
+    naive = []
+    for column in columns:
+        start = time.perf_counter()
+        naive_critical(column)
+        naive.append((time.perf_counter() - start) * 1e3)
+    return {'query': best, 'naive': naive}
+
+
+def run_batch_windows(settings: Settings) -> tuple[float, float, float]:
+    """query --batch with windows against the naive script, same run, A/B on the completed
+    windows, with the BLAS threads as set and with one; the boundaries against the full
+    model's own search. Returns (ratio as set, ratio with one thread, worst boundary
+    error %)."""
+    columns = batch_columns()
 
     def without_refinement(model, p_max):
         return stability_windows(model, p_max)
 
     variants = (
-        ('Newton steps on the full model (refine_windows_from)', newton_all),
+        ('Newton steps on the full model (refine_windows_from)', assessment.all_windows),
         ('bracket + locator on the full model (refine_windows, before)', located_windows),
         ('no full-model boundaries (the reduced search alone)', without_refinement),
     )
-    for _, windows in variants:
-        batch_ms(windows)
-    # Interleaved, best of the repetitions: the machine's load moves all three alike.
-    best = {name: math.inf for name, _ in variants}
-    for _ in range(settings.batch_reps):
-        for name, windows in variants:
-            best[name] = min(best[name], batch_ms(windows))
-    start = time.perf_counter()
-    for column in columns:
-        naive_critical(column)
-    naive_ms = (time.perf_counter() - start) / len(columns) * 1e3
+    contexts = (
+        ('BLAS threads as set', contextlib.nullcontext),
+        ('one BLAS thread (threadpoolctl)', lambda: threadpool_limits(limits=1)),
+    )
+    figures = {}
+    for label, context in contexts:
+        with context():
+            figures[label] = _batch_figures(columns, variants, settings.batch_reps)
 
-    # The completed windows' cost alone, A/B on prebuilt reduced models.
+    # The completed windows' cost alone, A/B on prebuilt reduced models (threads as set).
     models = [build_model(c, ELEMENTS, MODES) for c in columns]
     completed = {name: math.inf for name, _ in variants[:2]}
     for _ in range(settings.batch_reps):
@@ -521,30 +540,55 @@ def run_batch_windows(settings: Settings) -> tuple[float, float]:
     print(
         f'{len(columns)} cases: payload mass ratios 0.8 to 1.2 at xi 0.95 and 1, with and '
         'without a foundation (kappa 20) or a support (xi 0.5, 50); each answer has the '
-        'windows, model and sensitivities. Best of '
-        f'{settings.batch_reps} interleaved runs of the whole batch; the naive script once '
-        f'per case on the same columns ({boundaries} boundaries in all).'
+        f'windows, model and sensitivities ({boundaries} boundaries in all). Per case the best '
+        f'of {settings.batch_reps} interleaved answers of each variant, the naive script once '
+        'on the same column; means over the cases, and the case mu = 1 at the tip alone '
+        '(`{"masses": [[1, 1]]}`). Completed windows alone (prebuilt reduced models, threads '
+        'as set): '
+        + '; '.join(f'{name.split(" (")[0]} {_fmt(ms)} ms' for name, ms in completed.items())
+        + '.'
     )
     print()
-    rows = [
-        [
-            name,
-            _fmt(best[name]),
-            _fmt(completed[name]) if name in completed else '-',
-            f'{naive_ms / best[name]:.1f}x',
-        ]
-        for name, _ in variants
-    ]
-    rows.append(
-        [f'naive eig(K - pL, M) step 0.25 + bisection, N={ELEMENTS}', _fmt(naive_ms, 0), '-', '1x']
+    tip = next(
+        i
+        for i, (xi, ratio, kappa, support) in enumerate(BATCH_CASES)
+        if (xi, ratio, kappa, support) == (1.0, 1.0, 0.0, None)
     )
+    rows = []
+    for label, _ in contexts:
+        best, naive = figures[label]['query'], figures[label]['naive']
+        naive_mean = float(np.mean(naive))
+        for name, _ in variants:
+            mean = float(np.mean(best[name]))
+            rows.append(
+                [
+                    label,
+                    name,
+                    _fmt(mean),
+                    f'{naive_mean / mean:.1f}x',
+                    _fmt(best[name][tip]),
+                    f'{naive[tip] / best[name][tip]:.1f}x',
+                ]
+            )
+        rows.append(
+            [
+                label,
+                f'naive eig(K - pL, M) step 0.25 + bisection, N={ELEMENTS}',
+                _fmt(naive_mean, 0),
+                '1x',
+                _fmt(naive[tip], 0),
+                '1x',
+            ]
+        )
     print(
         '\n'.join(
             _table(
                 [
+                    'BLAS',
                     'Completed windows by',
-                    'ms per case (query --batch)',
-                    'ms per case (all_windows alone)',
+                    'ms per case',
+                    'naive / query',
+                    'mu = 1 at the tip, ms',
                     'naive / query',
                 ],
                 rows,
@@ -552,6 +596,10 @@ def run_batch_windows(settings: Settings) -> tuple[float, float]:
         )
     )
     sys.stdout.flush()
+    ratios = []
+    for label, _ in contexts:
+        best, naive = figures[label]['query'], figures[label]['naive']
+        ratios.append(float(np.mean(naive)) / float(np.mean(best[variants[0][0]])))
 
     # Accuracy: every boundary against the full model's own search, N = 40.
     errors: list[float] = []
@@ -577,7 +625,7 @@ def run_batch_windows(settings: Settings) -> tuple[float, float]:
         'differed.'
     )
     sys.stdout.flush()
-    return naive_ms / best[variants[0][0]], worst
+    return ratios[0], ratios[1], worst
 
 
 # --- the benchmark --------------------------------------------------------------------------
@@ -946,7 +994,7 @@ def run(settings: Settings, quick: bool) -> None:
         )
         print()
 
-    batch_speedup, batch_worst = run_batch_windows(settings)
+    batch_speedup, batch_speedup_one, batch_worst = run_batch_windows(settings)
     print()
 
     # Targets.
@@ -987,6 +1035,12 @@ def run(settings: Settings, quick: bool) -> None:
             f'{batch_speedup:.1f}x',
             f'>= {TARGET_BATCH_SPEEDUP:g}x',
             batch_speedup >= TARGET_BATCH_SPEEDUP,
+        ),
+        (
+            'query --batch with windows vs naive script, one BLAS thread (3c)',
+            f'{batch_speedup_one:.1f}x',
+            f'>= {TARGET_BATCH_SPEEDUP:g}x',
+            batch_speedup_one >= TARGET_BATCH_SPEEDUP,
         ),
         (
             'completed windows vs full model, worst boundary (3c)',
