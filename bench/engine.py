@@ -13,6 +13,11 @@ search. Measured side by side:
 - the completed windows of an assessment (``assessment.all_windows``: the search on the reduced
   model, every boundary after the first located again on the full model), their cost, and the
   accuracy of the first and of the later boundaries against the full model at 2 N elements;
+- ``query --batch`` with windows on payloads at the tip (section 3c) against the naive script
+  in the same run, A/B: the later boundaries by Newton steps (``refine_windows_from``), by the
+  bracket and locator as before (``refine_windows``), and not at all; with the BLAS threads as
+  set and with one; and every boundary of the completed windows against the full model's own
+  search on random payloads near the tip;
 - a converged reference, also independent of the engine's search: 160 elements, the ten
   largest eigenvalues 1 / Omega^2 of (K - p L)^-1 M (well conditioned for the low modes,
   unlike Omega^2 whose round-off grows with the largest, N^4-sized, eigenvalue), step 1 then
