@@ -606,8 +606,10 @@ def run_batch_windows(settings: Settings) -> tuple[float, float, float]:
         best, naive = figures[label]['query'], figures[label]['naive']
         ratios.append(float(np.mean(naive)) / float(np.mean(best[variants[0][0]])))
 
-    # Accuracy: every boundary against the full model's own search, N = 40.
-    errors: list[float] = []
+    # Accuracy: every boundary against the full model's own search, N = 40; the first is the
+    # reduced model's (the payload path's critical load), the later ones located again.
+    first: list[float] = []
+    later: list[float] = []
     mismatches = 0
     accuracy_columns = tip_columns(settings.batch_accuracy_columns) + columns
     for column in accuracy_columns:
@@ -617,16 +619,20 @@ def run_batch_windows(settings: Settings) -> tuple[float, float, float]:
         if [w.state for w in result.windows] != [w.state for w in reference]:
             mismatches += 1
             continue
-        errors.extend(
+        errors = [
             abs(a.start / b.start - 1.0) * 100.0 for a, b in zip(result.windows[1:], reference[1:])
-        )
-    worst = max(errors) if errors else math.nan
+        ]
+        first.extend(errors[:1])
+        later.extend(errors[1:])
+    worst = max(first + later) if first + later else math.nan
     print()
     print(
         f'Completed windows against the full model N={ELEMENTS} (its own search): '
         f'{len(accuracy_columns)} columns ({settings.batch_accuracy_columns} random payloads '
-        f'near the tip, a quarter damped with p_max 80, and the {len(columns)} batch cases), '
-        f'{len(errors)} boundaries, worst {_pct(worst)} %; {mismatches} window sequences '
+        f'near the tip, a quarter damped with p_max 80, and the {len(columns)} batch cases); '
+        f"{len(first)} first boundaries (the reduced model's) within "
+        f'{_pct(max(first) if first else math.nan)} %, {len(later)} later ones (Newton steps) '
+        f'within {_pct(max(later) if later else math.nan)} %; {mismatches} window sequences '
         'differed.'
     )
     sys.stdout.flush()
