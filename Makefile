@@ -45,10 +45,12 @@ test: venv
 	  || exit 1; \
 	done
 
-# ruff with ament's settings (ruff.toml): lint and format check.
+# ruff with ament's settings (ruff.toml): lint and format check; mypy, strict on the engine
+# (setup.cfg).
 lint: venv
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
+	$(VENV)/bin/mypy
 
 demo: venv
 	$(VPY) -m beck_monitor.tools.demo

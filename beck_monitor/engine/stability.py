@@ -68,6 +68,7 @@ from dataclasses import dataclass, field
 from enum import Enum
 from functools import lru_cache
 import math
+from typing import Any, cast
 
 import numpy as np
 from scipy.linalg.lapack import dgeev, get_lapack_funcs
@@ -661,7 +662,7 @@ def _locate(
     return _bisect(sampler, a, b, state_a, tolerance)
 
 
-def _onset_frequency(model: StructuralModel, load: float, state: State) -> float:
+def _onset_frequency(model: StructuralModel, load: float, state: State | None) -> float:
     if state is State.DIVERGENCE:
         return 0.0
     values = _eigen_states(model, np.array([load]))[0]
@@ -1112,7 +1113,8 @@ class _Crossing:
                 sigma = sigma.real
             shifted = shifted + sigma * damping
             shifted.flat[:: n + 1] += sigma * sigma
-        getrf, getrs = get_lapack_funcs(('getrf', 'getrs'), (shifted,))
+        # A tuple of names gives a tuple of routines (the stubs know only the single form).
+        getrf, getrs = cast(tuple[Any, Any], get_lapack_funcs(('getrf', 'getrs'), (shifted,)))
         lu, pivots, info = getrf(shifted, overwrite_a=1)
         if info != 0:
             raise np.linalg.LinAlgError('singular shifted matrix')

@@ -24,6 +24,7 @@ from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, replace
 import json
 import math
+import os
 import sys
 from typing import Any, BinaryIO, TextIO, TYPE_CHECKING
 
@@ -623,6 +624,11 @@ def _print_text(answer: dict[str, Any], out: TextIO) -> None:
 
 @cli.quiet_on_broken_pipe
 def main(argv: list[str] | None = None) -> int:
+    # The engine's matrices are small: BLAS threads only add their start-up and, on a busy
+    # machine, their waits (a full model's build took 33 ms on two threads, 2.5 ms on one).
+    # Set before numpy loads, which is after the arguments are checked; a user's own setting
+    # stands.
+    os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
     parser = build_parser()
     args = parser.parse_args(argv)
     given = _given_case(args)
@@ -648,13 +654,7 @@ def main(argv: list[str] | None = None) -> int:
             run_batch(handle, sys.stdout, given)
         return 0
     try:
-        if args.params is not None:
-            answer = _physical(args, given)
-        else:
-            refused = [name for name in PHYSICAL_OPTIONS if getattr(args, name) is not None]
-            if refused:
-                raise ValueError(f'--{refused[0].replace("_", "-")} needs --params FILE')
-            answer = answer_case(case_from(given, FLAGS))
+        answer = _answer(args, given)
     except cli.ENGINE_ERRORS as error:
         parser.error(cli.engine_failure(error))
     if args.json:
@@ -662,6 +662,15 @@ def main(argv: list[str] | None = None) -> int:
     else:
         _print_text(answer, sys.stdout)
     return 0
+
+
+def _answer(args: argparse.Namespace, given: Mapping[str, Any]) -> dict[str, Any]:
+    if args.params is not None:
+        return _physical(args, given)
+    refused = [name for name in PHYSICAL_OPTIONS if getattr(args, name) is not None]
+    if refused:
+        raise ValueError(f'--{refused[0].replace("_", "-")} needs --params FILE')
+    return answer_case(case_from(given, FLAGS))
 
 
 if __name__ == '__main__':
