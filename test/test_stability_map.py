@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from beck_monitor.core.params import load_params_file, ModelSettings, vehicle_from
-from beck_monitor.engine.assessment import assess
+from beck_monitor.engine.assessment import answering_model, assess
 from beck_monitor.engine.column import Column, PointMass, Support
 from beck_monitor.engine.model import trusted_model
 from beck_monitor.engine.stability import stability_windows
@@ -37,7 +37,8 @@ def _rows(path: Path) -> list[dict[str, str]]:
 
 
 def _first_instability(column: Column, settings: ModelSettings = FAST):
-    result = stability_windows(trusted_model(column, settings), settings.p_max)
+    # The window search (a search of its own) on the model the engine answers with.
+    result = stability_windows(answering_model(column, settings), settings.p_max)
     return result.critical_load, result.mode
 
 

@@ -91,9 +91,10 @@ class Family:
         return Column(self.kappa, masses=(PointMass(position, value),))
 
     def model(self, position: float, value: float):
-        from beck_monitor.engine.model import trusted_model
+        """The model the engine answers this configuration with (the answering path)."""
+        from beck_monitor.engine.assessment import answering_model
 
-        return trusted_model(self.column(position, value), self.settings)
+        return answering_model(self.column(position, value), self.settings)
 
     # Labels for pictures and CSV headers.
     def position_label(self) -> str:
@@ -232,10 +233,10 @@ class StabilityChart:
 
 
 def _critical_task(task: tuple[Family, float, float]) -> tuple[float, str]:
-    from beck_monitor.engine.stability import critical_load
+    from beck_monitor.engine.assessment import first_instability
 
     family, position, value = task
-    result = critical_load(family.model(position, value), family.settings.p_max)
+    _, result = first_instability(family.column(position, value), family.settings)
     if result.critical_load is None:
         return math.nan, 'stable'
     return result.critical_load, result.mode.value
@@ -452,12 +453,11 @@ class ParadoxCurves:
 
 
 def _paradox_task(task: tuple[float, float, float, ModelSettings]) -> tuple[float, str]:
-    from beck_monitor.engine.model import trusted_model
-    from beck_monitor.engine.stability import critical_load
+    from beck_monitor.engine.assessment import first_instability
 
     kappa, gamma, external, settings = task
-    model = trusted_model(Column(kappa, gamma, external), settings)
-    result = critical_load(model, settings.p_max)
+    # The answering path: a damped answer is checked on more modes, as the node's is.
+    _, result = first_instability(Column(kappa, gamma, external), settings)
     if result.critical_load is None:
         return math.nan, 'stable'
     return result.critical_load, result.mode.value
