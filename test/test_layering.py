@@ -54,8 +54,13 @@ ALLOWED = {
     | _MEASURE,
 }
 # ROS-facing tools publish and subscribe themselves (STYLE: 'besides ... the scenario
-# publisher'): the scenario publisher and the demo's live table.
-ROS_TOOLS = {'beck_monitor.tools.scenario', 'beck_monitor.tools.demo'}
+# publisher'): the scenario publisher, the demo's live table and the vibration simulator's
+# real-time publisher.
+ROS_TOOLS = {
+    'beck_monitor.tools.scenario',
+    'beck_monitor.tools.demo',
+    'beck_monitor.tools.simulate',
+}
 
 
 def _module_name(path: Path) -> str:

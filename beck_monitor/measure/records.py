@@ -5,11 +5,14 @@ Two file forms hold a record:
 - **CSV**: a header line ``time_s,thrust_n,accel_<position_m>,...`` (``accel_1.5`` is an
   accelerometer 1.5 m from the clamped end), lateral acceleration in m/s^2, one line per
   sample; lines starting with ``#`` are comments.
-- **rosbag2** (a directory, read and written with ``rosbags``, no ROS needed): the node's
-  topics, ``thrust`` (``std_msgs/msg/Float64``, N, held until the next message) and
-  ``acceleration`` (``sensor_msgs/msg/Imu``, one message per accelerometer and sample, its
-  ``header.frame_id`` naming the accelerometer as ``accel_<position_m>``, the lateral
-  acceleration in ``linear_acceleration.y``, the header stamp the sample's time).
+- **rosbag2** (a directory, read and written with ``rosbags``, no ROS needed): the topics
+  ``simulate --publish`` sends, so that a ``ros2 bag record`` of them is a record:
+  ``thrust`` (``std_msgs/msg/Float64``, N, held until the next message) and one topic
+  ``accelerometer_<i>`` (i = 0, 1, ...) per accelerometer (``sensor_msgs/msg/Imu``, one
+  message per sample, the lateral acceleration in ``linear_acceleration.y``, the header stamp
+  the sample's time, ``header.frame_id`` naming its position as ``accel_<position_m>``).
+  Each sample takes the thrust last received before it (in the bag's receive order, so a
+  record published faster than real time keeps its thrust steps at the right samples).
 
 ``check_record`` refuses what an identification cannot use (RecordError, one line naming
 what is wrong), and ``segments`` cuts a record into pieces of constant thrust.
@@ -18,14 +21,15 @@ what is wrong), and ``segments`` cuts a record into pieces of constant thrust.
 from __future__ import annotations
 
 from dataclasses import dataclass
-import math
 from pathlib import Path
 import re
 
 import numpy as np
 
 THRUST_TOPIC = 'thrust'
-ACCELERATION_TOPIC = 'acceleration'
+# One topic per accelerometer: accelerometer_0, accelerometer_1, ...
+ACCELEROMETER_TOPIC = 'accelerometer_{}'
+_TOPIC = re.compile(r'accelerometer_([0-9]+)$')
 _COLUMN = re.compile(r'accel_([0-9]+(?:\.[0-9]*)?(?:[eE][+-]?[0-9]+)?)$')
 # Sampling intervals may wander by this fraction of the median interval (clock jitter);
 # a longer interval is a gap.
@@ -236,9 +240,36 @@ def _typestore():
     return get_typestore(Stores.ROS2_JAZZY)
 
 
+def imu_fields(position_m: float, value: float) -> dict:
+    """The fields of the ``sensor_msgs/msg/Imu`` of one sample (all but the stamp): the
+    lateral acceleration in ``linear_acceleration.y``, the position in ``header.frame_id``,
+    orientation and angular velocity marked as not measured (REP 145: -1 in the first
+    element of their covariance)."""
+    unknown = [0.0] * 9
+    unknown[0] = -1.0
+    return {
+        'frame_id': column_name(position_m),
+        'orientation': (0.0, 0.0, 0.0, 1.0),
+        'orientation_covariance': unknown,
+        'angular_velocity_covariance': unknown,
+        'linear_acceleration': (0.0, float(value), 0.0),
+    }
+
+
+def thrust_messages(record: Record, rate_hz: float = 20.0) -> np.ndarray:
+    """The samples at which a held ``thrust`` stream publishes: every ``1 / rate_hz`` s (a
+    stream the node keeps fresh) and at every change."""
+    t = record.time_s - record.time_s[0]
+    tick = np.floor(t * rate_hz + 1e-9)
+    new_tick = np.concatenate([[True], np.diff(tick) > 0])
+    change = np.concatenate([[True], np.diff(record.thrust_n) != 0.0])
+    return np.flatnonzero(new_tick | change)
+
+
 def write_bag(record: Record, path: str | Path, thrust_rate_hz: float = 20.0) -> None:
-    """Write ``record`` as a rosbag2 directory of the node's topics (``thrust`` held at
-    ``thrust_rate_hz``, as a stream the node keeps fresh, and at every change)."""
+    """Write ``record`` as a rosbag2 directory of the topics ``simulate --publish`` sends
+    (``thrust`` held at ``thrust_rate_hz`` and at every change; one ``accelerometer_<i>``
+    topic per sensor), each message received at its sample's time."""
     from rosbags.rosbag2 import Writer
 
     store = _typestore()
@@ -246,40 +277,39 @@ def write_bag(record: Record, path: str | Path, thrust_rate_hz: float = 20.0) ->
     header_t, stamp_t = types['std_msgs/msg/Header'], types['builtin_interfaces/msg/Time']
     vector_t, quat_t = types['geometry_msgs/msg/Vector3'], types['geometry_msgs/msg/Quaternion']
     imu_t, float_t = types['sensor_msgs/msg/Imu'], types['std_msgs/msg/Float64']
-    unknown = np.zeros(9)
-    unknown[0] = -1.0  # REP 145: -1 in the first element marks a quantity not measured.
-    names = [column_name(x) for x in record.positions_m]
-    t0 = float(record.time_s[0])
-    next_thrust, last = -math.inf, None
+    fields = [imu_fields(x, 0.0) for x in record.positions_m]
+    thrust_at = set(thrust_messages(record, thrust_rate_hz).tolist())
     with Writer(path, version=9) as writer:
         thrust_c = writer.add_connection(f'/{THRUST_TOPIC}', float_t.__msgtype__, typestore=store)
-        accel_c = writer.add_connection(
-            f'/{ACCELERATION_TOPIC}', imu_t.__msgtype__, typestore=store
-        )
+        accel_c = [
+            writer.add_connection(
+                f'/{ACCELEROMETER_TOPIC.format(i)}', imu_t.__msgtype__, typestore=store
+            )
+            for i in range(len(record.positions_m))
+        ]
         for k, t in enumerate(record.time_s):
             ns = int(round(float(t) * 1e9))
-            thrust = float(record.thrust_n[k])
-            if t - t0 >= next_thrust or thrust != last:
-                writer.write(
-                    thrust_c, ns, store.serialize_cdr(float_t(thrust), 'std_msgs/msg/Float64')
-                )
-                next_thrust, last = t - t0 + 1.0 / thrust_rate_hz, thrust
+            if k in thrust_at:
+                message = float_t(float(record.thrust_n[k]))
+                writer.write(thrust_c, ns, store.serialize_cdr(message, float_t.__msgtype__))
             stamp = stamp_t(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-            for name, value in zip(names, record.accel[k]):
+            for connection, f, value in zip(accel_c, fields, record.accel[k]):
+                unknown = np.array(f['orientation_covariance'])
                 message = imu_t(
-                    header=header_t(stamp=stamp, frame_id=name),
-                    orientation=quat_t(0.0, 0.0, 0.0, 1.0),
+                    header=header_t(stamp=stamp, frame_id=f['frame_id']),
+                    orientation=quat_t(*f['orientation']),
                     orientation_covariance=unknown,
                     angular_velocity=vector_t(0.0, 0.0, 0.0),
                     angular_velocity_covariance=unknown,
                     linear_acceleration=vector_t(0.0, float(value), 0.0),
                     linear_acceleration_covariance=np.zeros(9),
                 )
-                writer.write(accel_c, ns, store.serialize_cdr(message, imu_t.__msgtype__))
+                writer.write(connection, ns, store.serialize_cdr(message, imu_t.__msgtype__))
 
 
 def read_bag(path: str | Path) -> Record:
-    """Read a rosbag2 directory of the node's topics; RecordError for one that is not."""
+    """Read a rosbag2 directory of the ``thrust`` and ``accelerometer_<i>`` topics;
+    RecordError for one that is not such a bag."""
     from rosbags.rosbag2 import Reader
 
     store = _typestore()
@@ -291,28 +321,31 @@ def read_bag(path: str | Path) -> Record:
             f'cannot read the bag {path}: {str(error).splitlines()[0][:200]}'
         ) from None
     try:
-        wanted = {THRUST_TOPIC: 'std_msgs/msg/Float64', ACCELERATION_TOPIC: 'sensor_msgs/msg/Imu'}
-        found = {}
+        thrust_c, accel_c = [], []
         for connection in reader.connections:
             base = connection.topic.rsplit('/', 1)[-1]
-            if base in wanted and connection.msgtype == wanted[base]:
-                found.setdefault(base, []).append(connection)
-        for base, msgtype in wanted.items():
-            if base not in found:
-                raise RecordError(f'the bag {path} has no {base} topic of type {msgtype}')
+            if base == THRUST_TOPIC and connection.msgtype == 'std_msgs/msg/Float64':
+                thrust_c.append(connection)
+            elif _TOPIC.match(base) and connection.msgtype == 'sensor_msgs/msg/Imu':
+                accel_c.append(connection)
+        if not thrust_c:
+            raise RecordError(f'the bag {path} has no thrust topic of type std_msgs/msg/Float64')
+        if not accel_c:
+            raise RecordError(
+                f'the bag {path} has no accelerometer_<i> topic of type sensor_msgs/msg/Imu'
+            )
         thrust_t, thrust_v, samples = [], [], {}
-        for connection, timestamp, raw in reader.messages(
-            connections=found[THRUST_TOPIC] + found[ACCELERATION_TOPIC]
-        ):
+        for connection, timestamp, raw in reader.messages(connections=thrust_c + accel_c):
             message = store.deserialize_cdr(raw, connection.msgtype)
             if connection.msgtype == 'std_msgs/msg/Float64':
-                thrust_t.append(timestamp * 1e-9)
+                thrust_t.append(timestamp)
                 thrust_v.append(float(message.data))
             else:
                 stamp = message.header.stamp
-                t = stamp.sec + stamp.nanosec * 1e-9
-                samples.setdefault(message.header.frame_id, {})[t] = float(
-                    message.linear_acceleration.y
+                t = stamp.sec * 1_000_000_000 + stamp.nanosec
+                samples.setdefault(message.header.frame_id, {})[t] = (
+                    float(message.linear_acceleration.y),
+                    timestamp,
                 )
     except RecordError:
         raise
@@ -326,8 +359,10 @@ def read_bag(path: str | Path) -> Record:
 
 
 def _record_of(
-    where: str, thrust_t: list[float], thrust_v: list[float], samples: dict[str, dict]
+    where: str, thrust_t: list[int], thrust_v: list[float], samples: dict[str, dict]
 ) -> Record:
+    """The record of a bag's messages: ``samples[frame_id][stamp_ns] = (value, received_ns)``
+    and the thrusts with their receive times (ns)."""
     names = sorted(samples, key=lambda name: position_of(name) or 0.0)
     for name in names:
         if position_of(name) is None:
@@ -345,15 +380,16 @@ def _record_of(
                 f'{where}: {name} has {len(samples[name])} samples where the record has '
                 f'{len(times)} sample times (missing samples)'
             )
-    time = np.array(times)
-    accel = np.column_stack([[samples[name][t] for t in times] for name in names])
+    accel = np.column_stack([[samples[name][t][0] for t in times] for name in names])
+    # A sample holds the thrust received last before the first of its messages.
+    received = np.min([[samples[name][t][1] for t in times] for name in names], axis=0)
     order = np.argsort(thrust_t, kind='stable')
     tt, tv = np.asarray(thrust_t)[order], np.asarray(thrust_v)[order]
-    index = np.searchsorted(tt, time + 1e-9, side='right') - 1
+    index = np.searchsorted(tt, received, side='right') - 1
     if index[0] < 0:
         raise RecordError(f'{where}: accelerations before the first thrust message')
     positions = tuple(position_of(name) for name in names)
-    return Record(time, tv[index], positions, accel)
+    return Record(np.array(times, dtype=float) * 1e-9, tv[index], positions, accel)
 
 
 def read_record(path: str | Path) -> Record:

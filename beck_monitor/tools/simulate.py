@@ -8,7 +8,15 @@
 The vehicle is the parameter file's, with its damping values as the truth (or those given by
 ``--internal-damping-time`` and ``--external-damping``); the thrust follows the staircase of
 ``--levels`` (THRUST_N:DURATION_S, in order). The output is CSV (``.csv``) or, for any other
-name, a rosbag2 directory of the node's ``thrust`` and ``acceleration`` topics.
+name, a rosbag2 directory of the ``thrust`` and ``accelerometer_<i>`` topics.
+
+``--publish`` sends the record on those topics in real time (or ``--rate-factor`` times
+faster), after waiting for ``--wait-for-subscribers`` subscribers on each: ``thrust``
+(``std_msgs/msg/Float64``, N, at 20 Hz and at every change) and ``accelerometer_<i>``
+(``sensor_msgs/msg/Imu``, one message per sample, lateral acceleration in
+``linear_acceleration.y``, ``header.stamp`` the sample's time from the start of publishing,
+``header.frame_id`` = ``accel_<position_m>``). A ``ros2 bag record`` of them is a record that
+``identify`` reads. Only this option needs ROS (rclpy).
 """
 
 from __future__ import annotations
@@ -17,14 +25,23 @@ import argparse
 import dataclasses
 from pathlib import Path
 import sys
+from typing import TYPE_CHECKING
 
 from beck_monitor.core.params import load_params_file, vehicle_from
 from beck_monitor.tools import cli
+
+if TYPE_CHECKING:
+    from beck_monitor.measure.records import Record
 
 # Longest record simulated, s: a day of flight testing at most, and bounded memory.
 MAX_DURATION = 86400.0
 MAX_SENSORS = 16
 MAX_RATE = 10000.0
+MAX_RATE_FACTOR = 1000.0
+# Publishers keep this many messages for a subscriber that falls behind (0.5 s at 200 Hz).
+PUBLISH_DEPTH = 100
+# The thrust stream's rate while it is constant, Hz (the node treats a silent thrust as lost).
+THRUST_RATE_HZ = 20.0
 
 
 def _levels(text: str) -> list[tuple[float, float]]:
@@ -63,7 +80,21 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         '--sensors', required=True, metavar='X,...', help='accelerometer positions, m'
     )
-    parser.add_argument('--output', required=True, metavar='FILE', help='.csv, or a bag directory')
+    parser.add_argument('--output', metavar='FILE', help='.csv, or a bag directory')
+    parser.add_argument(
+        '--publish', action='store_true', help='publish the record on the ROS topics as well'
+    )
+    parser.add_argument(
+        '--rate-factor', default='1', help='publish this many times faster than real time'
+    )
+    parser.add_argument(
+        '--wait-for-subscribers',
+        default='0',
+        help='before publishing, wait for this many subscribers on every topic (default 0)',
+    )
+    parser.add_argument(
+        '--wait-timeout', default='30', help='give up waiting for subscribers after this, s'
+    )
     parser.add_argument('--rate', default='200', help='sampling rate, Hz (default 200)')
     parser.add_argument(
         '--noise', default='0.05', help='sensor noise, fraction of RMS (default 0.05)'
@@ -84,8 +115,19 @@ def main(argv: list[str] | None = None) -> int:
         rate = cli.number(cli.literal(args.rate), '--rate', 0.0, MAX_RATE, low_open=True)
         noise = cli.number(cli.literal(args.noise), '--noise', 0.0, 10.0)
         seed = cli.integer(cli.literal(args.seed), '--seed', 0, 2**32 - 1)
-        output = Path(args.output)
-        if output.suffix.lower() == '.csv':
+        factor = cli.number(
+            cli.literal(args.rate_factor), '--rate-factor', 0.0, MAX_RATE_FACTOR, low_open=True
+        )
+        subscribers = cli.integer(
+            cli.literal(args.wait_for_subscribers), '--wait-for-subscribers', 0, 1000
+        )
+        wait_timeout = cli.number(cli.literal(args.wait_timeout), '--wait-timeout', 0.0, 3600.0)
+        if args.output is None and not args.publish:
+            raise ValueError('give --output FILE, --publish, or both')
+        output = None if args.output is None else Path(args.output)
+        if output is None:
+            pass
+        elif output.suffix.lower() == '.csv':
             cli.check_output(args.output, '.csv')
         elif output.exists():
             raise ValueError(f'--output {args.output!r} exists (a bag is a new directory)')
@@ -132,11 +174,92 @@ def main(argv: list[str] | None = None) -> int:
         f'simulated by beck_monitor: retardation time {vehicle.retardation_time:g} s, '
         f'external damping {vehicle.external_damping:g} N s/m^2, noise {noise:g}, seed {seed}'
     )
-    if output.suffix.lower() == '.csv':
+    if output is None:
+        pass
+    elif output.suffix.lower() == '.csv':
         write_csv(record, output, comment)
     else:
-        write_bag(record, output)
+        write_bag(record, output, THRUST_RATE_HZ)
+    if args.publish:
+        return publish(record, factor, subscribers, wait_timeout)
     return 0
+
+
+def publish(
+    record: Record, rate_factor: float = 1.0, subscribers: int = 0, wait_timeout: float = 30.0
+) -> int:
+    """Publish ``record`` on ``thrust`` and ``accelerometer_<i>`` at its samples' times
+    divided by ``rate_factor``; 0 once sent, 1 when nobody subscribed in time or ROS stopped.
+
+    The stamps count the record's time from the moment publishing starts, at the record's
+    own rate whatever ``rate_factor`` is, so that a recording keeps the sampling rate.
+    """
+    import time
+
+    import numpy as np
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.qos import QoSProfile
+    from sensor_msgs.msg import Imu
+    from std_msgs.msg import Float64
+
+    from beck_monitor.measure.records import ACCELEROMETER_TOPIC, imu_fields, thrust_messages
+
+    rclpy.init()
+    node = None
+    try:
+        node = rclpy.create_node('beck_simulate')
+        qos = QoSProfile(depth=PUBLISH_DEPTH)
+        thrust_pub = node.create_publisher(Float64, 'thrust', qos)
+        accel_pubs = [
+            node.create_publisher(Imu, ACCELEROMETER_TOPIC.format(i), qos)
+            for i in range(len(record.positions_m))
+        ]
+        deadline = time.monotonic() + wait_timeout
+        everyone = [thrust_pub, *accel_pubs]
+        while min(p.get_subscription_count() for p in everyone) < subscribers:
+            if time.monotonic() > deadline:
+                node.get_logger().error(
+                    f'fewer than {subscribers} subscriber(s) on every topic after '
+                    f'{wait_timeout:g} s; nothing published'
+                )
+                return 1
+            time.sleep(0.05)
+        messages = []
+        for x in record.positions_m:
+            f = imu_fields(x, 0.0)
+            m = Imu()
+            m.header.frame_id = f['frame_id']
+            m.orientation.w = 1.0
+            m.orientation_covariance = np.array(f['orientation_covariance'])
+            m.angular_velocity_covariance = np.array(f['angular_velocity_covariance'])
+            messages.append(m)
+        thrust_at = set(thrust_messages(record, THRUST_RATE_HZ).tolist())
+        start_ns = node.get_clock().now().nanoseconds
+        start = time.monotonic()
+        t0 = float(record.time_s[0])
+        for k, t in enumerate(record.time_s):
+            wait = start + (float(t) - t0) / rate_factor - time.monotonic()
+            if wait > 0.0:
+                time.sleep(wait)
+            if not rclpy.ok():
+                return 1
+            if k in thrust_at:
+                thrust_pub.publish(Float64(data=float(record.thrust_n[k])))
+            ns = start_ns + int(round((float(t) - t0) * 1e9))
+            for publisher, m, value in zip(accel_pubs, messages, record.accel[k]):
+                m.header.stamp.sec, m.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+                m.linear_acceleration.y = float(value)
+                publisher.publish(m)
+        # Let the last reliable messages reach the subscribers before the node goes.
+        time.sleep(0.5)
+        return 0
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
 
 
 if __name__ == '__main__':
