@@ -1,4 +1,4 @@
-"""Random arguments and batch lines for ``query`` and ``stability_map``.
+"""Random arguments and batch lines for the tools: query, stability_map, identify, simulate.
 
 Whatever they are given, the tools exit 0 or 2, never with a traceback, and a batch answers
 every line. The work limits are lowered here so that every case the tools accept is solved in
@@ -7,12 +7,16 @@ a fraction of a second: the checks and the engine both run, on small problems.
 
 from __future__ import annotations
 
+import atexit
 import contextlib
+import dataclasses
 from datetime import timedelta
+import functools
 import io
 import json
 import os
 from pathlib import Path
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -21,7 +25,7 @@ from hypothesis import given, HealthCheck, settings
 from hypothesis import strategies as st
 import pytest
 
-from beck_monitor.tools import cli, query, stability_map
+from beck_monitor.tools import cli, identify, query, simulate, stability_map
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'monitor.yaml'
 
@@ -182,6 +186,39 @@ MAP_OPTIONS = [
 ]
 
 
+IDENTIFY_OPTIONS = ['--params', '--record', '--plot', '--json', '--no-worst-case']
+SIMULATE_OPTIONS = [
+    '--params',
+    '--levels',
+    '--sensors',
+    '--output',
+    '--rate',
+    '--noise',
+    '--seed',
+    '--internal-damping-time',
+    '--external-damping',
+    '--rate-factor',
+    '--wait-for-subscribers',
+    '--wait-timeout',
+]
+_LEVEL = st.tuples(_numbers(-2e5, 7e5), _numbers(0.0, 3.0)).map(':'.join)
+PLAUSIBLE.update(
+    {
+        '--levels': st.lists(_LEVEL, min_size=1, max_size=3).map(','.join),
+        '--sensors': st.lists(_numbers(0.0, 7.0), min_size=1, max_size=3).map(','.join),
+        '--output': st.sampled_from(['r.csv', 'bag', 'r.txt', '/nonexistent/r.csv', '.']),
+        '--rate': _numbers(10.0, 300.0),
+        '--noise': _numbers(0.0, 0.2),
+        '--seed': _integers(0, 100),
+        '--internal-damping-time': _numbers(0.0, 1e-3),
+        '--rate-factor': _numbers(0.0, 100.0),
+        '--wait-for-subscribers': _integers(0, 2),
+        '--wait-timeout': _numbers(0.0, 10.0),
+        '--plot': st.sampled_from(['p.png', 'p.jpg', '/nonexistent/p.png']),
+    }
+)
+
+
 @contextlib.contextmanager
 def small_limits():
     """Limits that keep every accepted case small (the checks are the same)."""
@@ -189,11 +226,15 @@ def small_limits():
     saved = [getattr(cli, name) for name in names]
     for name, value in zip(names, (5e6, 3e7, 20, 40)):
         setattr(cli, name, value)
+    # A simulated record of a few seconds at a few hundred hertz at most.
+    simulated = (simulate.MAX_DURATION, simulate.MAX_RATE)
+    simulate.MAX_DURATION, simulate.MAX_RATE = 5.0, 400.0
     try:
         yield
     finally:
         for name, value in zip(names, saved):
             setattr(cli, name, value)
+        simulate.MAX_DURATION, simulate.MAX_RATE = simulated
 
 
 def run_in_process(main, argv: list[str]) -> tuple[int, str, str]:
@@ -234,6 +275,80 @@ def test_stability_map_exits_0_or_2_without_a_traceback(argv, kind):
             )
         finally:
             os.chdir(here)
+    assert_clean(code, err)
+
+
+def _in_folder(main, argv: list[str], folder: str) -> tuple[int, str, str]:
+    here = os.getcwd()
+    os.chdir(folder)
+    try:
+        return run_in_process(main, argv)
+    finally:
+        os.chdir(here)
+
+
+@functools.cache
+def _records() -> dict[str, str]:
+    """Records for ``identify``: one it can use (30 s of the default vehicle, damped), one
+    too short, one with a NaN, one not a record at all, and the first as a bag."""
+    from beck_monitor.core.params import load_params_file, vehicle_from
+    from beck_monitor.measure.records import Record, write_bag, write_csv
+    from beck_monitor.measure.simulate import Level
+    from beck_monitor.measure.simulate import simulate as simulated
+
+    folder = Path(tempfile.mkdtemp(prefix='fuzz_records_'))
+    atexit.register(shutil.rmtree, folder, ignore_errors=True)
+    vehicle = dataclasses.replace(
+        vehicle_from(load_params_file(CONFIG)), retardation_time=1e-4, external_damping=10.0
+    )
+    good = simulated(vehicle, [Level(0.0, 30.0)], (1.5, 4.0, 6.0), rate_hz=100.0, seed=1)
+    write_csv(good, folder / 'good.csv')
+    write_bag(good, folder / 'good_bag')
+    short = Record(good.time_s[:200], good.thrust_n[:200], good.positions_m, good.accel[:200])
+    write_csv(short, folder / 'short.csv')
+    accel = good.accel.copy()
+    accel[7, 1] = float('nan')
+    write_csv(dataclasses.replace(good, accel=accel), folder / 'nan.csv')
+    (folder / 'text.csv').write_text('hello\n1,2\n')
+    return {
+        name: str(folder / name)
+        for name in ('good.csv', 'good_bag', 'short.csv', 'nan.csv', 'text.csv')
+    }
+
+
+def _with_required(options: list[str], required: list[str]) -> st.SearchStrategy[list[str]]:
+    """``_argv(options)`` after, three times in four, a plausible value of each required
+    option, so that many cases reach the work itself."""
+    joined = st.tuples(*(PLAUSIBLE[name].map(lambda v, n=name: [n, v]) for name in required)).map(
+        lambda parts: [token for part in parts for token in part]
+    )
+    prefix = st.integers(0, 3).flatmap(lambda pick: st.just([]) if pick == 0 else joined)
+    return st.tuples(prefix, _argv(options)).map(lambda pair: pair[0] + pair[1])
+
+
+# Drawn only once a test asks for them: the records are simulated on first use.
+PLAUSIBLE['--record'] = st.deferred(
+    lambda: st.sampled_from([*_records().values(), '/nonexistent.csv'])
+)
+
+
+@settings(FUZZ, max_examples=30)
+@given(_with_required(IDENTIFY_OPTIONS, ['--params', '--record']))
+def test_identify_exits_0_or_2_without_a_traceback(argv):
+    with tempfile.TemporaryDirectory() as folder:
+        code, out, err = _in_folder(identify.main, argv, folder)
+    assert_clean(code, err)
+    if code == 0 and '--json' in argv and '-h' not in argv:
+        json.loads(out, parse_constant=lambda token: pytest.fail(f'JSON token {token}'))
+
+
+@settings(FUZZ, max_examples=30)
+@given(_with_required(SIMULATE_OPTIONS, ['--params', '--levels', '--sensors', '--output']))
+def test_simulate_exits_0_or_2_without_a_traceback(argv):
+    # Publishing waits on DDS and the clock: its own test is test/test_simulate_publish.py.
+    argv = [token for token in argv if not token.startswith('--pu')]
+    with tempfile.TemporaryDirectory() as folder:
+        code, _, err = _in_folder(simulate.main, argv, folder)
     assert_clean(code, err)
 
 
@@ -287,6 +402,20 @@ def test_batch_answers_every_line_in_order(lines, final_newline):
         ['-m', 'beck_monitor.tools.query', '--params', str(CONFIG), '--modes', '999'],
         ['-m', 'beck_monitor.tools.stability_map', 'chart', '--loads', '100000000'],
         ['-m', 'beck_monitor.tools.stability_map', 'curves', '-o', ''],
+        ['-m', 'beck_monitor.tools.identify', '--params', str(CONFIG), '--record', str(CONFIG)],
+        ['-m', 'beck_monitor.tools.simulate', '--params', str(CONFIG), '--levels', '0:1'],
+        [
+            '-m',
+            'beck_monitor.tools.simulate',
+            '--params',
+            str(CONFIG),
+            '--levels',
+            '7e5:1',
+            '--sensors',
+            '6',
+            '--output',
+            '/nonexistent/r.csv',
+        ],
     ],
 )
 def test_entry_points_refuse_with_one_line(argv):
