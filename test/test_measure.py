@@ -90,6 +90,20 @@ def test_flutter_margin_of_the_model_is_quadratic_in_thrust_and_vanishes_at_flut
     assert fit.value == pytest.approx(critical, rel=0.02)
 
 
+def test_propagated_deviation_of_the_margin_matches_the_scatter_of_draws():
+    # Two modes near coalescence with small deviations (the linear regime): the first-order
+    # propagation against the scatter of the margin over normal draws of the four values.
+    f, z = np.array([5.0, 11.0]), np.array([0.05, 0.03])
+    sf, sz = np.array([0.005, 0.01]), np.array([0.001, 0.0006])
+    rng = np.random.default_rng(1)
+    draws = rng.standard_normal((4, 20000))
+    values = margin.flutter_margin(
+        *margin.roots_of(z[0] + sz[0] * draws[1], f[0] + sf[0] * draws[0]),
+        *margin.roots_of(z[1] + sz[1] * draws[3], f[1] + sf[1] * draws[2]),
+    )
+    assert margin.propagated_std(f, z, sf, sz) == pytest.approx(np.std(values), rel=0.03)
+
+
 def test_extrapolation_refuses_too_few_levels_and_levels_far_from_critical():
     few = margin.extrapolate('flutter', [0.0, 1.0], [2.0, 1.0], [0.1, 0.1])
     assert few.value is None and 'at least 3' in few.reason
@@ -201,6 +215,51 @@ def test_identified_modes_and_damping_match_the_simulated_hull(vehicle, record):
     true_critical = assess(vehicle, windows=False).critical_thrust
     assert result.critical_thrust_n == pytest.approx(true_critical, rel=0.05)
     assert result.agrees
+
+
+def test_a_hull_that_diverges_first_has_its_divergence_extrapolated_with_a_band(vehicle):
+    from beck_monitor.engine.assessment import assess
+
+    # A stiff support near the tip turns the first instability into divergence (the source
+    # paper's conclusion; `query` gives 696 kN, divergence, for these values).
+    stiff = replace(
+        vehicle,
+        support_stiffness=2.0e6,
+        support_position=5.75,
+        support_follows_payload=False,
+        external_damping=50.0,
+    )
+    truth = assess(stiff, windows=False)
+    assert truth.mode.value == 'divergence'
+    levels = [Level(f * truth.critical_thrust, 40.0) for f in (0.0, 0.4, 0.55, 0.7)]
+    record = simulate(stiff, levels, SENSORS, seed=1)
+    prior = replace(stiff, retardation_time=0.0, external_damping=0.0)
+    result = identify_record(prior, record, worst_case=False)
+    assert result.mode == 'divergence'
+    e = result.extrapolation
+    assert e.kind == 'divergence'
+    assert e.value == pytest.approx(truth.critical_thrust, rel=0.02)
+    assert e.low <= truth.critical_thrust <= e.high
+    answer = result.to_dict()
+    assert answer['extrapolated_kind'] == 'divergence'
+    assert answer['extrapolated_critical_thrust_n']['value'] == e.value
+
+
+def test_the_band_widens_with_the_scatter_the_fit_leaves():
+    # Exactly quadratic margins with alternating offsets of 3 standard deviations: the fit
+    # leaves residuals far beyond what the deviations explain.
+    p = np.linspace(0.0, 0.7, 6)
+    exact = 1.0 - p**2
+    sigma = np.full(6, 0.004)
+    offset = 3.0 * sigma * np.array([1, -1, 1, -1, 1, -1])
+    consistent = margin.extrapolate('flutter', p, exact + offset / 10.0, sigma)
+    scattered = margin.extrapolate('flutter', p, exact + offset, sigma)
+    assert consistent.birge_ratio < 1.0 < scattered.birge_ratio
+    width = scattered.high - scattered.low
+    # The same offsets, with deviations as large as the scatter: the same band.
+    honest = margin.extrapolate('flutter', p, exact + offset, sigma * scattered.birge_ratio)
+    assert width == pytest.approx(honest.high - honest.low, rel=0.1)
+    assert width > 2.0 * (consistent.high - consistent.low)
 
 
 # -- the tools -------------------------------------------------------------------------------

@@ -28,8 +28,13 @@ from beck_monitor.engine.vehicle import Vehicle
 from beck_monitor.measure import margin as margins
 from beck_monitor.measure.hull import hull_matrices, HullModes, reduced_hull, ReducedHull
 from beck_monitor.measure.records import check_record, Record, RecordError, segments
-from beck_monitor.measure.ssi import identify_modes, SegmentModes, Target
-from beck_monitor.measure.updating import DampingFit, fit_damping, Observation
+from beck_monitor.measure.ssi import identify_modes, JACKKNIFE_BLOCKS, SegmentModes, Target
+from beck_monitor.measure.updating import (
+    damping_deviation,
+    DampingFit,
+    fit_damping,
+    Observation,
+)
 
 # Modes identified per segment (the lowest, below 45 % of the sampling rate).
 MODES = 3
@@ -345,11 +350,20 @@ def _extrapolate(
                 for (f1, z1), (f2, z2) in zip(m1.replicates, m2.replicates)
             ]
             reps = np.array([x for x in reps if np.isfinite(x)])
-            std = (
+            jackknife = (
                 math.sqrt((len(reps) - 1) / len(reps) * np.sum((reps - reps.mean()) ** 2))
                 if len(reps) > 2
                 else math.nan
             )
+            # The margin's deviation is at least what the modes' deviations give it, with
+            # the damping ratios' floors of the damping fit (the bias SSI's damping has).
+            propagated = margins.propagated_std(
+                (m1.frequency_hz, m2.frequency_hz),
+                (m1.damping_ratio, m2.damping_ratio),
+                (m1.frequency_std, m2.frequency_std),
+                tuple(damping_deviation(m.damping_ratio, m.damping_std) for m in (m1, m2)),
+            )
+            std = max(jackknife, propagated) if math.isfinite(propagated) else jackknife
             thrusts.append(r.thrust_n)
             values.append(float(value))
             stds.append(std)
@@ -367,15 +381,6 @@ def _extrapolate(
             if mode is None
             else 'the modes that coalesce are not among those identified'
         )
-        return margins.Extrapolation(
-            'flutter',
-            None,
-            None,
-            None,
-            reason,
-            np.array([]),
-            np.array([]),
-            np.array([]),
-            np.array([]),
-        )
-    return margins.extrapolate(kind, thrusts, values, stds)
+        return margins.no_extrapolation('flutter', reason)
+    # Each level's deviation comes from a delete-one jackknife over the sub-records.
+    return margins.extrapolate(kind, thrusts, values, stds, dof=JACKKNIFE_BLOCKS - 1)

@@ -11,11 +11,23 @@ M s^2 + C s + K - P L with C independent of P it is exactly quadratic in the thr
 quadratic fitted over the measured levels, extrapolated to F = 0, gives the flutter thrust
 without the model.
 
-Divergence: the frequency squared of the mode that goes to zero, fitted linearly against the
-thrust (the vibration correlation technique, Lurie, J. Appl. Mech. 19, 1952).
+Divergence: the frequency squared of the mode that goes to zero, fitted against the thrust
+and extrapolated to zero: the vibration correlation technique (Lurie, J. Appl. Mech. 19,
+1952), whose straight line is exact only when the vibration mode is the buckling mode. On a
+hull whose lowest mode changes shape as the thrust rises (a payload near the tip) the line
+through noise-free levels at 0-70 % of critical was 18.6 % unconservative, a quadratic 2.4 %
+conservative (doc/identification.md), so a quadratic is fitted here too.
 
-Band: each level's value is drawn from a normal law with its jackknife standard deviation,
-the fit and its root repeated (``BAND_DRAWS`` times), and the 5 % and 95 % quantiles taken.
+Band: each level's value is drawn about the measured one with its standard deviation, the
+fit and its root repeated (``BAND_DRAWS`` times), and the 5 % and 95 % quantiles taken. Two
+things widen the draws beyond a normal law with the measured deviation:
+
+- the deviation is itself estimated (a jackknife over ten sub-records has nine degrees of
+  freedom), so the draws follow Student's t with those degrees of freedom;
+- when the fit leaves residuals larger than the deviations explain, every deviation is
+  scaled by the Birge ratio sqrt(chi^2 / (levels - parameters)) (Birge, Phys. Rev. 40,
+  1932), as the Particle Data Group does for inconsistent measurements.
+
 When the data do not reach far enough the answer is None and the reason says why.
 """
 
@@ -45,10 +57,42 @@ def flutter_margin(b1: float, w1: float, b2: float, w2: float) -> float:
     return b1 * b2 * (s**2 + (w1 - w2) ** 2) * (s**2 + (w1 + w2) ** 2) / s**2
 
 
+def propagated_std(
+    frequencies_hz: Sequence[float],
+    damping_ratios: Sequence[float],
+    frequency_stds: Sequence[float],
+    damping_stds: Sequence[float],
+) -> float:
+    """Standard deviation of the flutter margin of two modes ((rad/s)^4) from those of their
+    natural frequencies (Hz) and damping ratios, to first order, as if independent.
+
+    The margin is far more sensitive to the decay rates than to the frequencies: with
+    b1 b2 as a factor, a relative error of a damping ratio passes into it whole.
+    """
+    theta = np.array(
+        [frequencies_hz[0], damping_ratios[0], frequencies_hz[1], damping_ratios[1]], float
+    )
+    sd = np.array([frequency_stds[0], damping_stds[0], frequency_stds[1], damping_stds[1]], float)
+
+    def margin_of(t: np.ndarray) -> float:
+        return float(flutter_margin(*roots_of(t[1], t[0]), *roots_of(t[3], t[2])))
+
+    variance = 0.0
+    for j in range(4):
+        step = 1e-6 * max(abs(theta[j]), 1e-9)
+        up, down = theta.copy(), theta.copy()
+        up[j] += step
+        down[j] -= step
+        variance += ((margin_of(up) - margin_of(down)) / (2.0 * step) * sd[j]) ** 2
+    return math.sqrt(variance)
+
+
 def roots_of(zeta: float, frequency_hz: float) -> tuple[float, float]:
-    """(beta, omega) of a mode from its damping ratio and natural frequency |s| / (2 pi)."""
-    wn = 2.0 * math.pi * frequency_hz
-    return -zeta * wn, wn * math.sqrt(max(1.0 - zeta * zeta, 0.0))
+    """(beta, omega) of a mode from its damping ratio and natural frequency |s| / (2 pi),
+    in 1/s and rad/s; broadcasts over arrays."""
+    zeta = np.asarray(zeta, dtype=float)
+    wn = 2.0 * math.pi * np.asarray(frequency_hz, dtype=float)
+    return -zeta * wn, wn * np.sqrt(np.maximum(1.0 - zeta * zeta, 0.0))
 
 
 @dataclass(frozen=True)
@@ -68,6 +112,9 @@ class Extrapolation:
         its standard deviation.
     coefficients : ndarray
         The fit, highest power first (empty without one).
+    birge_ratio : float
+        sqrt(chi^2 / degrees of freedom) of the fit (NaN without a degree of freedom); the
+        band's deviations are scaled by it when it exceeds 1.
     """
 
     kind: str
@@ -79,11 +126,18 @@ class Extrapolation:
     indicator: np.ndarray
     indicator_std: np.ndarray
     coefficients: np.ndarray
+    birge_ratio: float = math.nan
 
     def to_dict(self) -> dict[str, float | None] | None:
         if self.value is None:
             return None
         return {'value': self.value, 'low': self.low, 'high': self.high}
+
+
+def no_extrapolation(kind: str, reason: str) -> Extrapolation:
+    """An Extrapolation without data: None and ``reason``."""
+    empty = np.array([])
+    return Extrapolation(kind, None, None, None, reason, empty, empty, empty, empty)
 
 
 def _first_root(coefficients: np.ndarray, above: float) -> float:
@@ -100,14 +154,31 @@ def extrapolate(
     values: Sequence[float],
     stds: Sequence[float],
     *,
+    dof: float = math.inf,
     seed: int = 0,
 ) -> Extrapolation:
-    """Fit ``values`` (flutter margin or frequency squared) against ``thrusts`` (N) and
-    extrapolate to zero; see the module docstring."""
+    """Fit ``values`` against ``thrusts`` and extrapolate to zero; see the module docstring.
+
+    Parameters
+    ----------
+    kind : {'flutter', 'divergence'}
+        'flutter': ``values`` are flutter margins ((rad/s)^4); 'divergence': frequencies
+        squared (Hz^2) of the mode that goes to zero. Both are fitted by a quadratic.
+    thrusts, values, stds : sequence of float
+        The levels (N), the indicator there and its standard deviation.
+    dof : float
+        Degrees of freedom of each standard deviation (inf when it is known exactly).
+    seed : int
+        Seed of the band's draws.
+    """
+    if kind not in ('flutter', 'divergence'):
+        raise ValueError(f"kind must be 'flutter' or 'divergence', got {kind!r}")
+    if not (dof > 0.0):
+        raise ValueError(f'dof must be > 0, got {dof!r}')
     p = np.asarray(thrusts, dtype=float)
     f = np.asarray(values, dtype=float)
     s = np.asarray(stds, dtype=float)
-    degree = 2 if kind == 'flutter' else 1
+    degree = 2
     empty = np.array([])
 
     def none(reason: str, coefficients: np.ndarray = empty) -> Extrapolation:
@@ -118,7 +189,7 @@ def extrapolate(
     if len(np.unique(p)) < degree + 1:
         return none(
             f'{len(np.unique(p))} thrust level(s) with the modes identified; a '
-            f'{"quadratic" if degree == 2 else "line"} needs at least {degree + 1}'
+            f'quadratic needs at least {degree + 1}'
         )
     if np.any(f <= 0.0):
         return none('the indicator is already at or below zero at a measured level')
@@ -135,6 +206,9 @@ def extrapolate(
     top = float(np.max(x))
     root = _first_root(coefficients, top)
     rescaled = coefficients / scale ** np.arange(degree, -1, -1)
+    free = len(f) - (degree + 1)
+    residual = (np.polyval(coefficients, x) - f) * weight
+    birge = math.sqrt(float(np.sum(residual**2)) / free) if free > 0 else math.nan
     if not math.isfinite(root):
         return none(
             'the fitted indicator does not fall to zero beyond the highest level: '
@@ -142,7 +216,10 @@ def extrapolate(
             rescaled,
         )
     rng = np.random.default_rng(seed)
-    draws = f[None, :] + sigma[None, :] * rng.standard_normal((BAND_DRAWS, len(f)))
+    shape = (BAND_DRAWS, len(f))
+    unit = rng.standard_t(dof, shape) if math.isfinite(dof) else rng.standard_normal(shape)
+    spread = sigma * (birge if birge > 1.0 else 1.0)
+    draws = f[None, :] + spread[None, :] * unit
     found = np.array([_first_root(fit(y), top) for y in draws])
     value = root * scale
     lo, hi = (float(np.quantile(found, q)) * scale for q in BAND_QUANTILES)
@@ -160,4 +237,4 @@ def extrapolate(
             f'{lo:.4g} to {hi:.4g} N',
             rescaled,
         )
-    return Extrapolation(kind, value, lo, hi, '', p, f, s, rescaled)
+    return Extrapolation(kind, value, lo, hi, '', p, f, s, rescaled, birge)

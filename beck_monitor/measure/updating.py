@@ -86,6 +86,14 @@ class DampingFit:
     correlation: float
 
 
+def damping_deviation(damping_ratio: float, std: float) -> float:
+    """The standard deviation a damping ratio is given: its jackknife's ``std`` with the
+    floors (``RELATIVE_FLOOR`` of the ratio, ``ABSOLUTE_FLOOR``); inf for an unknown one."""
+    if not math.isfinite(std):
+        return math.inf
+    return max(std, RELATIVE_FLOOR * abs(damping_ratio), ABSOLUTE_FLOOR)
+
+
 def _ratios(hull: ReducedHull, observations: Sequence[Observation], tau: float, c: float):
     out = np.empty(len(observations))
     cache: dict[float, np.ndarray] = {}
@@ -109,14 +117,7 @@ def fit_damping(hull: ReducedHull, observations: Sequence[Observation]) -> Dampi
             'separate internal from external damping'
         )
     zeta = np.array([o.damping_ratio for o in observations])
-    sigma = np.array(
-        [
-            max(o.damping_std, RELATIVE_FLOOR * abs(o.damping_ratio), ABSOLUTE_FLOOR)
-            if math.isfinite(o.damping_std)
-            else math.inf
-            for o in observations
-        ]
-    )
+    sigma = np.array([damping_deviation(o.damping_ratio, o.damping_std) for o in observations])
     weight = np.where(np.isfinite(sigma), 1.0 / sigma, 0.0)
     # Small-damping expansion: zeta ~ tau a + c b.
     base = _ratios(hull, observations, 0.0, 0.0)

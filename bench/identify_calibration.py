@@ -1,0 +1,150 @@
+"""Is the extrapolated critical thrust's band honest? Coverage on many simulated records.
+
+Usage: ``python bench/identify_calibration.py [--vehicles N] [--cache DIR] [--spread]``.
+
+Calibration: N random vehicles (default 40, seed 77) over the paradox region (internal
+damping time 1e-5 to 1e-3 s log-uniform, external damping 0 to 1000 N s/m^2, payload 20 to
+100 kg anywhere on the default hull), each simulated once (200 Hz, accelerometers at 1.5, 4
+and 6 m, 5 % noise, 300 s at 0, 35, 50, 60 and 70 % of its true critical thrust) and
+identified from zero prior damping. It prints how often an extrapolation is given, its
+error, and how often its nominal 90 % band (5-95 %) holds the true critical thrust.
+
+``--spread``: the scatter of each level's flutter margin over eight independent records
+(seeds) of one vehicle against the jackknife's deviation within one record (a ratio near 1:
+the jackknife neither under- nor overstates it).
+
+Simulating a record costs about ten seconds; ``--cache DIR`` keeps them for a second run.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+import pickle
+import sys
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from beck_monitor.core.params import load_params_file, vehicle_from  # noqa: E402
+from beck_monitor.engine.assessment import assess  # noqa: E402
+from beck_monitor.measure import margin  # noqa: E402
+from beck_monitor.measure.identification import identify_record  # noqa: E402
+from beck_monitor.measure.simulate import Level, simulate  # noqa: E402
+
+SENSORS = (1.5, 4.0, 6.0)
+FRACTIONS = (0.0, 0.35, 0.5, 0.6, 0.7)
+
+
+def _vehicles(seed: int, count: int) -> list:
+    nominal = vehicle_from(load_params_file(ROOT / 'config' / 'monitor.yaml'))
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(count):
+        tau = 10.0 ** rng.uniform(-5.0, -3.0)
+        c = rng.uniform(0.0, 1000.0)
+        out.append(
+            replace(
+                nominal,
+                retardation_time=tau,
+                external_damping=c,
+                payload_mass=rng.uniform(20.0, 100.0),
+                payload_position=rng.uniform(0.0, nominal.length),
+            )
+        )
+    return out
+
+
+def _record(name: str, vehicle, seed: int, cache: Path | None):
+    """(vehicle, true critical thrust, mode, record), simulated or from the cache."""
+    path = None if cache is None else cache / f'{name}.pkl'
+    if path is not None and path.exists():
+        with open(path, 'rb') as handle:
+            return pickle.load(handle)
+    truth = assess(vehicle, windows=False)
+    levels = [Level(f * truth.critical_thrust, 300.0) for f in FRACTIONS]
+    record = simulate(vehicle, levels, SENSORS, seed=seed)
+    entry = (vehicle, truth.critical_thrust, truth.mode.value, record)
+    if path is not None:
+        with open(path, 'wb') as handle:
+            pickle.dump(entry, handle)
+    return entry
+
+
+def _identify(vehicle, record):
+    prior = replace(vehicle, retardation_time=0.0, external_damping=0.0)
+    return identify_record(prior, record, worst_case=False)
+
+
+def calibration(count: int, cache: Path | None) -> None:
+    rows, reasons = [], {}
+    for k, vehicle in enumerate(_vehicles(77, count)):
+        _, critical, mode, record = _record(f'cal{k}', vehicle, 1000 + k, cache)
+        e = _identify(vehicle, record).extrapolation
+        if e.value is None:
+            key = e.reason.split(':')[0].split('(')[0].strip()
+            reasons[key] = reasons.get(key, 0) + 1
+            print(f'  {k:2d} {mode:10s} none ({e.reason[:90]})')
+            continue
+        inside = e.low <= critical <= e.high
+        rows.append((e.value / critical - 1.0, inside, (e.high - e.low) / critical))
+        print(
+            f'  {k:2d} {mode:10s} {e.kind:10s} {rows[-1][0]:+.1%} band '
+            f'{e.low / critical - 1.0:+.1%} to {e.high / critical - 1.0:+.1%} '
+            f'(Birge {e.birge_ratio:.2f}) {"holds" if inside else "MISSES"} the truth'
+        )
+    a = np.array(rows, dtype=float).reshape(-1, 3)
+    print(f'vehicles: {count}; extrapolation given for {len(a)}')
+    if len(a):
+        print(
+            f'error: median {np.median(np.abs(a[:, 0])):.1%}, max {np.max(np.abs(a[:, 0])):.1%};'
+            f' band width median {np.median(a[:, 2]):.1%} of the truth'
+        )
+        print(
+            f'nominal 90 % band holds the truth: {int(a[:, 1].sum())} of {len(a)} '
+            f'({np.mean(a[:, 1]):.0%})'
+        )
+    for reason, n in sorted(reasons.items(), key=lambda item: -item[1]):
+        print(f'  none, {n}x: {reason}')
+
+
+def spread(cache: Path | None, seeds: int = 8) -> None:
+    vehicles = _vehicles(2024, 3)
+    for k in (0, 2):
+        values, stds = [], []
+        for s in range(seeds):
+            _, critical, _, record = _record(f'seed{k}_{s}', vehicles[k], 500 + s, cache)
+            e = _identify(vehicles[k], record).extrapolation
+            if len(e.indicator) != len(FRACTIONS):
+                continue
+            values.append(e.indicator)
+            stds.append(e.indicator_std)
+        v, s = np.array(values), np.array(stds)
+        ratio = np.std(v, axis=0, ddof=1) / np.sqrt(np.mean(s**2, axis=0))
+        print(
+            f'vehicle {k} ({len(v)} seeds): flutter margin scatter over seeds / its deviation '
+            'within a record, per level: ' + ', '.join(f'{r:.2f}' for r in ratio)
+        )
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    count = int(argv[argv.index('--vehicles') + 1]) if '--vehicles' in argv else 40
+    cache = Path(argv[argv.index('--cache') + 1]) if '--cache' in argv else None
+    if cache is not None:
+        cache.mkdir(parents=True, exist_ok=True)
+    print('== calibration of the extrapolated critical thrust (bench/identify_calibration.py)')
+    print(f'band: {margin.BAND_QUANTILES[0]:.0%} to {margin.BAND_QUANTILES[1]:.0%} quantiles')
+    with threadpool_limits(limits=1, user_api='blas'):
+        if '--spread' in argv:
+            spread(cache)
+        else:
+            calibration(count, cache)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
