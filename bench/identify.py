@@ -1,10 +1,13 @@
 """Identification from vibration: speed of one 300 s record and accuracy on random vehicles.
 
-Usage: ``python bench/identify.py [--quick] [--vehicles N]``. Random vehicles cover the
-paradox region (internal damping time 1e-5 to 1e-3 s, log-uniform; external damping 0 to
-1000 N s/m^2; payload 20 to 100 kg anywhere on the hull) on the default hull; each is
+Usage: ``python bench/identify.py [--quick] [--vehicles N] [--cache DIR]``. Random vehicles
+cover the paradox region (internal damping time 1e-5 to 1e-3 s, log-uniform; external
+damping 0 to 1000 N s/m^2; payload 20 to 100 kg anywhere on the hull) on the default hull;
+each is
 simulated at 200 Hz with three accelerometers and 5 % noise, 300 s per thrust level, at 0,
-35, 50, 60 and 70 % of its true critical thrust.
+35, 50, 60 and 70 % of its true critical thrust. ``--cache DIR`` keeps the simulated
+records (about ten seconds each) for a second run. The band's calibration over more records
+is bench/identify_calibration.py.
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ from __future__ import annotations
 from dataclasses import replace
 import math
 from pathlib import Path
+import pickle
 import sys
 import time
 
@@ -53,6 +57,7 @@ def main(argv=None) -> int:
     count = 3 if '--quick' in argv else 12
     if '--vehicles' in argv:
         count = int(argv[argv.index('--vehicles') + 1])
+    cache = Path(argv[argv.index('--cache') + 1]) if '--cache' in argv else None
     print('== identification from vibration (bench/identify.py)')
     with threadpool_limits(limits=1, user_api='blas'):
         nominal = vehicle_from(load_params_file(ROOT / 'config' / 'monitor.yaml'))
@@ -71,7 +76,15 @@ def main(argv=None) -> int:
             )
             critical = assess(truth, windows=False).critical_thrust
             levels = [Level(f * critical, 300.0) for f in FRACTIONS]
-            record = simulate(truth, levels, SENSORS, seed=k)
+            path = None if cache is None else cache / f'rec{k}.pkl'
+            if path is not None and path.exists():
+                with open(path, 'rb') as handle:
+                    record = pickle.load(handle)
+            else:
+                record = simulate(truth, levels, SENSORS, seed=k)
+                if path is not None:
+                    with open(path, 'wb') as handle:
+                        pickle.dump(record, handle)
             prior = replace(truth, retardation_time=0.0, external_damping=0.0)
             result = identify_record(prior, record)
             errors = []
@@ -81,7 +94,7 @@ def main(argv=None) -> int:
             for s in result.segments:
                 model = hull.modes(s.thrust_n, tau, c)
                 for j, m in enumerate(s.identified.modes):
-                    errors.append(abs(m.frequency_hz / model.frequency_hz[j] - 1.0))
+                    errors.append(abs(m.frequency_hz / model.natural_hz[j] - 1.0))
             e = result.extrapolation
             inside = e.value is not None and e.low <= critical <= e.high
             rows.append(
@@ -97,7 +110,7 @@ def main(argv=None) -> int:
                 f'  tau {tau:.2e} s, c {c:6.1f}: critical {critical / 1e3:7.1f} kN, updated '
                 f'{rows[-1][1]:+.2%}, worst {rows[-1][2]:.1%} of true, extrapolated '
                 + (
-                    f'{rows[-1][3]:+.1%} (band holds truth: {inside})'
+                    f'{e.kind} {rows[-1][3]:+.1%} (band holds truth: {inside})'
                     if e.value
                     else f'none ({e.reason[:60]})'
                 )

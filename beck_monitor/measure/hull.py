@@ -58,6 +58,12 @@ class HullModes:
     roots: np.ndarray
     shapes: np.ndarray
 
+    @property
+    def natural_hz(self) -> np.ndarray:
+        """Natural frequencies |s| / (2 pi), Hz: what SSI identifies as a mode's frequency
+        (above the damped one by 1 / sqrt(1 - zeta^2), 5 % at zeta = 0.3)."""
+        return np.abs(self.roots) / (2.0 * math.pi)
+
 
 @dataclass(frozen=True)
 class HullMatrices:

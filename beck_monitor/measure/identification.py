@@ -108,7 +108,7 @@ class RecordIdentification:
                         'mac': m.mac if m.found else None,
                         'frequency_std_hz': m.frequency_std if m.found else None,
                         'damping_std': m.damping_std if m.found else None,
-                        'model_frequency_hz': float(s.model.frequency_hz[k]),
+                        'model_frequency_hz': float(s.model.natural_hz[k]),
                     }
                     if not m.found:
                         for key in ('frequency_hz', 'damping_ratio', 'mac'):
@@ -150,7 +150,7 @@ class RecordIdentification:
 
 
 def _targets(model: HullModes, rate_hz: float, count: int) -> list[Target]:
-    f = model.frequency_hz
+    f = model.natural_hz
     usable = [k for k in range(len(f)) if 0.0 < f[k] < 0.45 * rate_hz][:count]
     targets = []
     for k in usable:
@@ -287,7 +287,7 @@ def identify_record(
         model = hull.modes(r.thrust_n, *damping)
         for k, m in enumerate(r.identified.modes):
             if m.found and k < len(model.frequency_hz):
-                errors.append(abs(m.frequency_hz / model.frequency_hz[k] - 1.0))
+                errors.append(abs(m.frequency_hz / model.natural_hz[k] - 1.0))
     worst_error = max(errors) if errors else math.nan
     return RecordIdentification(
         vehicle,

@@ -222,7 +222,10 @@ def extrapolate(
     draws = f[None, :] + spread[None, :] * unit
     found = np.array([_first_root(fit(y), top) for y in draws])
     value = root * scale
-    lo, hi = (float(np.quantile(found, q)) * scale for q in BAND_QUANTILES)
+    # A draw whose fit never falls to zero has its root at +inf: it counts above the band.
+    capped = np.where(np.isfinite(found), found, np.finfo(float).max)
+    lo, hi = (float(np.quantile(capped, q, method='nearest')) * scale for q in BAND_QUANTILES)
+    open_share = float(np.mean(~np.isfinite(found)))
     reach = float(np.max(p)) / value
     if reach < MIN_REACH:
         return none(
@@ -231,7 +234,14 @@ def extrapolate(
             f'{MIN_REACH:.0%} needed)',
             rescaled,
         )
-    if not math.isfinite(hi) or (hi - lo) > MAX_BAND * value:
+    if open_share > 1.0 - BAND_QUANTILES[1]:
+        return none(
+            f'the extrapolation ({value:.4g} N) is too uncertain: within the measured '
+            f"levels' uncertainty the fit does not fall to zero at all in {open_share:.0%} "
+            f'of the draws (band from {lo:.4g} N upwards)',
+            rescaled,
+        )
+    if (hi - lo) > MAX_BAND * value:
         return none(
             f'the extrapolation ({value:.4g} N) is too uncertain: its band reaches '
             f'{lo:.4g} to {hi:.4g} N',

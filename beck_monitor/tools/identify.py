@@ -6,10 +6,12 @@
 
 The vehicle is the parameter file's (its damping values are only the starting point); the
 record is a CSV file (``time_s,thrust_n,accel_<position_m>,...``) or a rosbag2 directory of
-the node's ``thrust`` and ``acceleration`` topics. It prints the modes identified in each
-segment of constant thrust, the fitted internal damping time and external damping with their
-intervals, the updated critical thrust and its worst case over the intervals, the flutter
-thrust extrapolated from the measurement alone, and whether model and measurement agree.
+the ``thrust`` and ``accelerometer_<i>`` topics (what ``simulate --publish`` sends). It
+prints the modes identified in each segment of constant thrust, the fitted internal damping
+time and external damping with their intervals, the updated critical thrust and its worst
+case over the intervals, the flutter (or divergence) thrust extrapolated from the
+measurement alone with its 5-95 % band (``extrapolated_kind`` says which), and whether model
+and measurement agree.
 """
 
 from __future__ import annotations
@@ -115,7 +117,7 @@ def print_text(answer: dict[str, Any], out: TextIO) -> None:
     else:
         out.write(
             f'extrapolated {answer["extrapolated_kind"]} thrust: {_g(extrapolated["value"], 5)} N'
-            f' (band {_g(extrapolated["low"], 4)} to {_g(extrapolated["high"], 4)} N)\n'
+            f' (5-95 % band {_g(extrapolated["low"], 4)} to {_g(extrapolated["high"], 4)} N)\n'
         )
     agreement = answer['model_agreement']
     error = agreement['worst_frequency_error']
