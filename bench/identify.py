@@ -96,7 +96,8 @@ def main(argv=None) -> int:
                 for j, m in enumerate(s.identified.modes):
                     errors.append(abs(m.frequency_hz / model.natural_hz[j] - 1.0))
             e = result.extrapolation
-            inside = e.value is not None and e.low <= critical <= e.high
+            high = math.inf if e.high is None else e.high
+            inside = e.value is not None and e.low <= critical <= high
             rows.append(
                 (
                     float(np.nanmax(errors)) if np.isfinite(errors).any() else math.nan,

@@ -19,6 +19,7 @@ Simulating a record costs about ten seconds; ``--cache DIR`` keeps them for a se
 from __future__ import annotations
 
 from dataclasses import replace
+import math
 from pathlib import Path
 import pickle
 import sys
@@ -89,19 +90,22 @@ def calibration(count: int, cache: Path | None) -> None:
             reasons[key] = reasons.get(key, 0) + 1
             print(f'  {k:2d} {mode:10s} none ({e.reason[:90]})')
             continue
-        inside = e.low <= critical <= e.high
-        rows.append((e.value / critical - 1.0, inside, (e.high - e.low) / critical))
+        high = math.inf if e.high is None else e.high
+        inside = e.low <= critical <= high
+        rows.append((e.value / critical - 1.0, inside, (high - e.low) / critical))
         print(
             f'  {k:2d} {mode:10s} {e.kind:10s} {rows[-1][0]:+.1%} band '
-            f'{e.low / critical - 1.0:+.1%} to {e.high / critical - 1.0:+.1%} '
+            f'{e.low / critical - 1.0:+.1%} to {high / critical - 1.0:+.1%} '
             f'(Birge {e.birge_ratio:.2f}) {"holds" if inside else "MISSES"} the truth'
         )
     a = np.array(rows, dtype=float).reshape(-1, 3)
     print(f'vehicles: {count}; extrapolation given for {len(a)}')
     if len(a):
+        closed = np.isfinite(a[:, 2])
         print(
             f'error: median {np.median(np.abs(a[:, 0])):.1%}, max {np.max(np.abs(a[:, 0])):.1%};'
-            f' band width median {np.median(a[:, 2]):.1%} of the truth'
+            f' band open upwards for {int((~closed).sum())}; closed band width median '
+            f'{np.median(a[closed, 2]) if closed.any() else math.nan:.1%} of the truth'
         )
         print(
             f'nominal 90 % band holds the truth: {int(a[:, 1].sum())} of {len(a)} '

@@ -104,6 +104,25 @@ def test_propagated_deviation_of_the_margin_matches_the_scatter_of_draws():
     assert margin.propagated_std(f, z, sf, sz) == pytest.approx(np.std(values), rel=0.03)
 
 
+def test_a_band_opens_upwards_before_the_extrapolation_is_refused():
+    # Noise-free margins falling to zero at 1, measured to 0.7, with growing deviations:
+    # first a closed band, then only its lower end (open upwards), then no value.
+    p = np.array([0.0, 0.35, 0.5, 0.6, 0.7])
+    states = []
+    for sigma in np.geomspace(1e-3, 0.3, 14):
+        e = margin.extrapolate('flutter', p, 1.0 - p**2, np.full(5, sigma))
+        if e.value is None:
+            states.append(2)
+            assert e.reason
+        elif e.high is None:
+            states.append(1)
+            assert e.low < 1.0 and 'open upwards' in e.to_dict()['high_reason']
+        else:
+            states.append(0)
+            assert e.low <= 1.0 <= e.high
+    assert states == sorted(states) and {0, 1, 2} <= set(states)
+
+
 def test_extrapolation_refuses_too_few_levels_and_levels_far_from_critical():
     few = margin.extrapolate('flutter', [0.0, 1.0], [2.0, 1.0], [0.1, 0.1])
     assert few.value is None and 'at least 3' in few.reason

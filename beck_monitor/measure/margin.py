@@ -47,6 +47,9 @@ BAND_QUANTILES = (0.05, 0.95)
 MIN_REACH = 0.5
 # A band wider than this fraction of the extrapolated thrust says too little to report.
 MAX_BAND = 1.0
+# When more than 5 % of the draws never fall to zero the band is open upwards (only its
+# lower end is reported); when more than this share, even the value is a guess.
+MAX_OPEN = 0.25
 
 
 def flutter_margin(b1: float, w1: float, b2: float, w2: float) -> float:
@@ -115,6 +118,9 @@ class Extrapolation:
     birge_ratio : float
         sqrt(chi^2 / degrees of freedom) of the fit (NaN without a degree of freedom); the
         band's deviations are scaled by it when it exceeds 1.
+    high_reason : str
+        Why ``high`` is None while there is a value: the band is open upwards (within the
+        levels' uncertainty the indicator may not fall to zero at all).
     """
 
     kind: str
@@ -127,11 +133,19 @@ class Extrapolation:
     indicator_std: np.ndarray
     coefficients: np.ndarray
     birge_ratio: float = math.nan
+    high_reason: str = ''
 
-    def to_dict(self) -> dict[str, float | None] | None:
+    def to_dict(self) -> dict[str, float | str | None] | None:
         if self.value is None:
             return None
-        return {'value': self.value, 'low': self.low, 'high': self.high}
+        out: dict[str, float | str | None] = {
+            'value': self.value,
+            'low': self.low,
+            'high': self.high,
+        }
+        if self.high is None:
+            out['high_reason'] = self.high_reason
+        return out
 
 
 def no_extrapolation(kind: str, reason: str) -> Extrapolation:
@@ -234,12 +248,28 @@ def extrapolate(
             f'{MIN_REACH:.0%} needed)',
             rescaled,
         )
-    if open_share > 1.0 - BAND_QUANTILES[1]:
+    if open_share > MAX_OPEN:
         return none(
             f'the extrapolation ({value:.4g} N) is too uncertain: within the measured '
             f"levels' uncertainty the fit does not fall to zero at all in {open_share:.0%} "
-            f'of the draws (band from {lo:.4g} N upwards)',
+            f'of the draws',
             rescaled,
+        )
+    if open_share > 1.0 - BAND_QUANTILES[1]:
+        # The lower end is known, the upper is not: the conservative half of the answer.
+        return Extrapolation(
+            kind,
+            value,
+            lo,
+            None,
+            '',
+            p,
+            f,
+            s,
+            rescaled,
+            birge,
+            f"the band is open upwards: within the measured levels' uncertainty the fit "
+            f'does not fall to zero at all in {open_share:.0%} of the draws',
         )
     if (hi - lo) > MAX_BAND * value:
         return none(

@@ -117,7 +117,12 @@ def print_text(answer: dict[str, Any], out: TextIO) -> None:
     else:
         out.write(
             f'extrapolated {answer["extrapolated_kind"]} thrust: {_g(extrapolated["value"], 5)} N'
-            f' (5-95 % band {_g(extrapolated["low"], 4)} to {_g(extrapolated["high"], 4)} N)\n'
+            + (
+                f' (5-95 % band {_g(extrapolated["low"], 4)} to {_g(extrapolated["high"], 4)} N)\n'
+                if extrapolated['high'] is not None
+                else f' (at least {_g(extrapolated["low"], 4)} N at 95 %: '
+                f'{extrapolated["high_reason"]})\n'
+            )
         )
     agreement = answer['model_agreement']
     error = agreement['worst_frequency_error']
@@ -177,7 +182,8 @@ def plot(result: Any, path: Path) -> None:
             p = np.linspace(0.0, 1.1 * span, 200)
             right.plot(p, np.polyval(e.coefficients, p), label='fit')
         if e.value is not None:
-            right.axvspan(e.low, e.high, color='C1', alpha=0.2, label='extrapolated band')
+            high = e.high if e.high is not None else 1.1 * span
+            right.axvspan(e.low, high, color='C1', alpha=0.2, label='extrapolated band')
             right.axvline(e.value, color='C1', label='extrapolated')
     if math.isfinite(result.critical_thrust_n):
         right.axvline(result.critical_thrust_n, color='C2', ls='--', label='updated model')
