@@ -32,6 +32,8 @@ from beck_monitor.measure.simulate import Level, simulate  # noqa: E402
 
 SENSORS = (1.5, 4.0, 6.0)
 FRACTIONS = (0.0, 0.35, 0.5, 0.6, 0.7)
+# Modes below this damping ratio are 'lightly damped' in the frequency figure.
+LIGHT = 0.05
 
 
 def _speed(nominal) -> None:
@@ -87,20 +89,25 @@ def main(argv=None) -> int:
                         pickle.dump(record, handle)
             prior = replace(truth, retardation_time=0.0, external_damping=0.0)
             result = identify_record(prior, record)
-            errors = []
+            errors, light = [], []
             from beck_monitor.measure.hull import hull_matrices, reduced_hull
 
             hull = reduced_hull(hull_matrices(truth, SENSORS))
             for s in result.segments:
                 model = hull.modes(s.thrust_n, tau, c)
                 for j, m in enumerate(s.identified.modes):
-                    errors.append(abs(m.frequency_hz / model.natural_hz[j] - 1.0))
+                    error = abs(m.frequency_hz / model.natural_hz[j] - 1.0)
+                    errors.append(error)
+                    # A broad resonance (heavy damping) is located less sharply.
+                    if model.damping_ratio[j] < LIGHT:
+                        light.append(error)
             e = result.extrapolation
             high = math.inf if e.high is None else e.high
             inside = e.value is not None and e.low <= critical <= high
             rows.append(
                 (
                     float(np.nanmax(errors)) if np.isfinite(errors).any() else math.nan,
+                    float(np.nanmax(light)) if np.isfinite(light).any() else math.nan,
                     result.critical_thrust_n / critical - 1.0,
                     result.worst_thrust_n / critical,
                     (e.value / critical - 1.0) if e.value is not None else math.nan,
@@ -109,9 +116,9 @@ def main(argv=None) -> int:
             )
             print(
                 f'  tau {tau:.2e} s, c {c:6.1f}: critical {critical / 1e3:7.1f} kN, updated '
-                f'{rows[-1][1]:+.2%}, worst {rows[-1][2]:.1%} of true, extrapolated '
+                f'{rows[-1][2]:+.2%}, worst {rows[-1][3]:.1%} of true, extrapolated '
                 + (
-                    f'{e.kind} {rows[-1][3]:+.1%} (band holds truth: {inside})'
+                    f'{e.kind} {rows[-1][4]:+.1%} (band holds truth: {inside})'
                     if e.value
                     else f'none ({e.reason[:60]})'
                 )
@@ -121,8 +128,10 @@ def main(argv=None) -> int:
         print(
             'frequency error, worst over modes and levels: '
             f'median {np.nanmedian(a[:, 0]):.3%}, max {np.nanmax(a[:, 0]):.3%} '
-            '(modes not found left out)'
+            f'(modes not found left out); over modes with damping ratio below {LIGHT:g}: '
+            f'median {np.nanmedian(a[:, 1]):.3%}, max {np.nanmax(a[:, 1]):.3%}'
         )
+        a = a[:, [0, 2, 3, 4, 5]]
         err = np.abs(a[:, 1])
         print(f'updated critical thrust error: median {np.median(err):.2%}, max {np.max(err):.2%}')
         below = np.mean(a[:, 2] <= 1.0 + 1e-9)
