@@ -186,7 +186,14 @@ MAP_OPTIONS = [
 ]
 
 
-IDENTIFY_OPTIONS = ['--params', '--record', '--plot', '--json', '--no-worst-case']
+IDENTIFY_OPTIONS = [
+    '--params',
+    '--record',
+    '--plot',
+    '--json',
+    '--no-worst-case',
+    '--fit-foundation',
+]
 SIMULATE_OPTIONS = [
     '--params',
     '--levels',

@@ -236,6 +236,26 @@ def test_identified_modes_and_damping_match_the_simulated_hull(vehicle, record):
     assert result.agrees
 
 
+def test_the_foundation_stiffness_is_fitted_to_the_frequencies_when_asked(vehicle, record):
+    from beck_monitor.engine.assessment import assess
+
+    # The record's hull has the file's foundation (2000 N/m^2); the prior says 6000.
+    prior = replace(
+        vehicle, retardation_time=0.0, external_damping=0.0, foundation_stiffness=6000.0
+    )
+    held = identify_record(prior, record, worst_case=False)
+    fitted = identify_record(prior, record, worst_case=False, fit_foundation=True)
+    k = fitted.fit.foundation_stiffness
+    assert held.fit.foundation_stiffness is None
+    assert k.low <= vehicle.foundation_stiffness <= k.high
+    assert abs(k.value - 2000.0) < 0.25 * 4000.0
+    assert fitted.worst_frequency_error < held.worst_frequency_error
+    assert fitted.agrees
+    true_critical = assess(vehicle, windows=False).critical_thrust
+    assert fitted.critical_thrust_n == pytest.approx(true_critical, rel=0.05)
+    assert fitted.to_dict()['identified']['foundation_stiffness']['value'] == k.value
+
+
 def test_a_hull_that_diverges_first_has_its_divergence_extrapolated_with_a_band(vehicle):
     from beck_monitor.engine.assessment import assess
 

@@ -102,12 +102,18 @@ class HullMatrices:
         ) * self.beam_mass
 
     def modes(
-        self, thrust_n: float, retardation_time: float, external_damping: float
+        self,
+        thrust_n: float,
+        retardation_time: float,
+        external_damping: float,
+        foundation_stiffness: float | None = None,
     ) -> HullModes:
-        """The complex modes at ``thrust_n`` with the given damping (s, N s/m^2)."""
+        """The complex modes at ``thrust_n`` with the given damping (s, N s/m^2) and, when
+        given, foundation stiffness (N/m^2; else the vehicle's)."""
         p = self.vehicle.thrust_to_load(thrust_n)
         n = self.size
-        dynamic = self.stiffness - p * self.load
+        shift = _foundation_shift(self.vehicle, foundation_stiffness)
+        dynamic = self.stiffness + shift * self.beam_mass - p * self.load
         damping = self.damping(retardation_time, external_damping)
         # The state-space pencil: x = [q, q'], B x' = A x.
         a = np.zeros((2 * n, 2 * n))
@@ -116,6 +122,17 @@ class HullMatrices:
         a[n:, n:] = -np.linalg.solve(self.mass, damping)
         lam, vectors = eig(a)
         return _modes_from(self, thrust_n, lam, vectors[:n])
+
+
+def _foundation_shift(vehicle: Vehicle, foundation_stiffness: float | None) -> float:
+    """kappa - kappa_vehicle (dimensionless) of another foundation stiffness (N/m^2): the
+    Winkler foundation acts on the distributed mass matrix (``engine.fem``), so the stiffness
+    of another foundation is K + (kappa - kappa_vehicle) Mb."""
+    if foundation_stiffness is None:
+        return 0.0
+    return (
+        foundation_stiffness - vehicle.foundation_stiffness
+    ) * vehicle.scales.foundation_stiffness
 
 
 def _modes_from(
@@ -216,15 +233,21 @@ class ReducedHull:
         return self.stiffness.shape[0]
 
     def modes(
-        self, thrust_n: float, retardation_time: float, external_damping: float
+        self,
+        thrust_n: float,
+        retardation_time: float,
+        external_damping: float,
+        foundation_stiffness: float | None = None,
     ) -> HullModes:
-        """The complex modes at ``thrust_n`` with the given damping (s, N s/m^2)."""
+        """The complex modes at ``thrust_n`` with the given damping (s, N s/m^2) and, when
+        given, foundation stiffness (N/m^2; else the vehicle's)."""
         s = self.vehicle.scales
         p = self.vehicle.thrust_to_load(thrust_n)
         n = self.size
+        shift = _foundation_shift(self.vehicle, foundation_stiffness)
         a = np.zeros((2 * n, 2 * n))
         a[:n, n:] = np.eye(n)
-        a[n:, :n] = -(self.stiffness - p * self.load)
+        a[n:, :n] = -(self.stiffness + shift * self.beam_mass - p * self.load)
         a[n:, n:] = -(
             (retardation_time * s.retardation_time) * self.bending
             + (external_damping * s.external_damping) * self.beam_mass

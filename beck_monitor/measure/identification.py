@@ -125,6 +125,11 @@ class RecordIdentification:
                 'external_damping': self.fit.external_damping.to_dict(),
                 'chi_square': self.fit.chi_square,
                 'observations': self.fit.observations,
+                'foundation_stiffness': (
+                    None
+                    if self.fit.foundation_stiffness is None
+                    else self.fit.foundation_stiffness.to_dict()
+                ),
             }
         out['critical_thrust_n'] = self.critical_thrust_n
         if not math.isfinite(self.critical_thrust_n):
@@ -139,6 +144,10 @@ class RecordIdentification:
         out['extrapolated_kind'] = self.extrapolation.kind
         if self.extrapolation.value is None:
             out['extrapolated_reason'] = self.extrapolation.reason
+        if self.fit is not None and self.fit.foundation_stiffness is None:
+            out['identified']['foundation_stiffness_reason'] = (
+                "held at the vehicle's (fitted with --fit-foundation)"
+            )
         out['model_agreement'] = {
             'agrees': self.agrees,
             'worst_frequency_error': self.worst_frequency_error,
@@ -232,9 +241,11 @@ def identify_record(
     *,
     modes: int = MODES,
     worst_case: bool = True,
+    fit_foundation: bool = False,
 ) -> RecordIdentification:
     """Identify, update and extrapolate from ``record`` for ``vehicle`` (its damping values
-    are the starting point only). RecordError for a record that cannot be used."""
+    are the starting point only; with ``fit_foundation`` its foundation stiffness too).
+    RecordError for a record that cannot be used."""
     check_record(record)
     hull = reduced_hull(hull_matrices(vehicle, record.positions_m))
     pieces = segments(record)
@@ -249,11 +260,18 @@ def identify_record(
         for k, m in enumerate(r.identified.modes):
             if m.found:
                 observations.append(
-                    Observation(r.thrust_n, k, m.damping_ratio, m.damping_std, m.frequency_hz)
+                    Observation(
+                        r.thrust_n,
+                        k,
+                        m.damping_ratio,
+                        m.damping_std,
+                        m.frequency_hz,
+                        m.frequency_std,
+                    )
                 )
     fit, fit_reason = None, ''
     try:
-        fit = fit_damping(hull, observations)
+        fit = fit_damping(hull, observations, fit_foundation=fit_foundation)
     except ValueError as error:
         fit_reason = str(error)
     scales = vehicle.scales
@@ -265,6 +283,11 @@ def identify_record(
             vehicle,
             retardation_time=_snapped(fit.internal_damping_time.value, scales.retardation_time),
             external_damping=_snapped(fit.external_damping.value, scales.external_damping),
+            foundation_stiffness=(
+                vehicle.foundation_stiffness
+                if fit.foundation_stiffness is None
+                else fit.foundation_stiffness.value
+            ),
         )
         critical, mode, flutter_hz, critical_reason = _critical(updated, settings)
         if worst_case:
@@ -274,9 +297,9 @@ def identify_record(
     # The pair that coalesces, from the updated model near the highest level.
     top = max(used, key=lambda r: r.thrust_n)
     damping = (
-        (updated.retardation_time, updated.external_damping)
+        (updated.retardation_time, updated.external_damping, updated.foundation_stiffness)
         if updated is not None
-        else (vehicle.retardation_time, vehicle.external_damping)
+        else (vehicle.retardation_time, vehicle.external_damping, vehicle.foundation_stiffness)
     )
     pair = (
         _pair(hull.modes(top.thrust_n, *damping), flutter_hz, modes) if mode == 'flutter' else None
@@ -320,6 +343,11 @@ def _worst(updated: Vehicle, fit: DampingFit, settings: ModelSettings) -> tuple[
         external_damping=(
             _snapped(c.low, s.external_damping),
             _snapped(c.high, s.external_damping),
+        ),
+        foundation_stiffness=(
+            None
+            if fit.foundation_stiffness is None
+            else (fit.foundation_stiffness.low, fit.foundation_stiffness.high)
         ),
     )
     try:

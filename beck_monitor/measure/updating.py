@@ -32,6 +32,11 @@ INTERVAL_SIGMAS = 3.0
 # scatter over ten sub-records itself scatters, and SSI's damping has a bias of this order.
 RELATIVE_FLOOR = 0.05
 ABSOLUTE_FLOOR = 2e-5
+# Floor of a natural frequency's standard deviation, relative: the scatter and bias of SSI's
+# frequencies of lightly damped modes (doc/identification.md: median 0.3 %).
+FREQUENCY_FLOOR = 0.003
+# Unit of the fitted foundation stiffness when the prior one is smaller, N/m^2.
+FOUNDATION_UNIT = 100.0
 # Probes of the small-damping expansion: far below any hull's damping, where a damping ratio
 # is linear in both (in the units of each: s and N s/m^2).
 _PROBE = (1e-8, 1e-4)
@@ -47,6 +52,7 @@ class Observation:
     damping_ratio: float
     damping_std: float
     frequency_hz: float
+    frequency_std: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -76,7 +82,10 @@ class DampingFit:
     observations : int
         Damping ratios fitted.
     correlation : float
-        Correlation of the two estimates (-1 to 1; NaN when one is not resolved).
+        Correlation of the two damping estimates (-1 to 1; NaN when one is not resolved).
+    foundation_stiffness : Interval or None
+        Winkler stiffness of the flow, N/m^2, when it was fitted too (to the natural
+        frequencies); None when it was held at the vehicle's.
     """
 
     internal_damping_time: Interval
@@ -84,6 +93,7 @@ class DampingFit:
     chi_square: float
     observations: int
     correlation: float
+    foundation_stiffness: Interval | None = None
 
 
 def damping_deviation(damping_ratio: float, std: float) -> float:
@@ -94,20 +104,41 @@ def damping_deviation(damping_ratio: float, std: float) -> float:
     return max(std, RELATIVE_FLOOR * abs(damping_ratio), ABSOLUTE_FLOOR)
 
 
-def _ratios(hull: ReducedHull, observations: Sequence[Observation], tau: float, c: float):
+def _ratios(
+    hull: ReducedHull,
+    observations: Sequence[Observation],
+    tau: float,
+    c: float,
+    foundation: float | None = None,
+    natural: bool = False,
+):
+    """The model's damping ratios (or natural frequencies, Hz) of the observed modes."""
     out = np.empty(len(observations))
     cache: dict[float, np.ndarray] = {}
     for k, obs in enumerate(observations):
         if obs.thrust_n not in cache:
-            cache[obs.thrust_n] = hull.modes(obs.thrust_n, tau, c).damping_ratio
-        ratios = cache[obs.thrust_n]
-        out[k] = ratios[obs.index] if obs.index < len(ratios) else math.nan
+            modes = hull.modes(obs.thrust_n, tau, c, foundation)
+            cache[obs.thrust_n] = modes.natural_hz if natural else modes.damping_ratio
+        values = cache[obs.thrust_n]
+        out[k] = values[obs.index] if obs.index < len(values) else math.nan
     return out
 
 
-def fit_damping(hull: ReducedHull, observations: Sequence[Observation]) -> DampingFit:
+def frequency_deviation(frequency_hz: float, std: float) -> float:
+    """The standard deviation a natural frequency is given: its jackknife's ``std`` with a
+    floor of ``FREQUENCY_FLOOR`` of it; inf for an unknown one."""
+    if not math.isfinite(std):
+        return math.inf
+    return max(std, FREQUENCY_FLOOR * abs(frequency_hz))
+
+
+def fit_damping(
+    hull: ReducedHull, observations: Sequence[Observation], *, fit_foundation: bool = False
+) -> DampingFit:
     """Fit the retardation time and the flow damping to ``observations``.
 
+    With ``fit_foundation`` the foundation stiffness is fitted too, to the identified
+    natural frequencies (the foundation moves the frequencies, the dampings hardly do).
     Raises ValueError when there are fewer than two observations (two unknowns).
     """
     observations = list(observations)
@@ -129,25 +160,42 @@ def fit_damping(hull: ReducedHull, observations: Sequence[Observation]) -> Dampi
     unit = np.array(
         [1.0 / max(np.max(np.abs(a)), 1e-30), 1.0 / max(np.max(np.abs(b)), 1e-30)]
     ) * max(float(np.median(np.abs(zeta))), 1e-6)
+    frequency = np.array([o.frequency_hz for o in observations])
+    f_sigma = np.array(
+        [frequency_deviation(o.frequency_hz, o.frequency_std) for o in observations]
+    )
+    f_weight = np.where(np.isfinite(f_sigma), 1.0 / f_sigma, 0.0)
+    prior_k = hull.vehicle.foundation_stiffness
+    if fit_foundation:
+        start = np.append(start, prior_k)
+        unit = np.append(unit, max(prior_k, FOUNDATION_UNIT))
 
     def residuals(x: np.ndarray) -> np.ndarray:
-        tau, c = x * unit
-        return (_ratios(hull, observations, tau, c) - zeta) * weight
+        values = x * unit
+        ratios = (_ratios(hull, observations, values[0], values[1]) - zeta) * weight
+        if not fit_foundation:
+            return ratios
+        ratios = (_ratios(hull, observations, values[0], values[1], values[2]) - zeta) * weight
+        natural = _ratios(hull, observations, values[0], values[1], values[2], natural=True)
+        return np.concatenate([ratios, (natural - frequency) * f_weight])
 
+    unknowns = len(unit)
     x0 = start / unit
-    solution = least_squares(residuals, x0, bounds=([0.0, 0.0], [np.inf, np.inf]), x_scale=1.0)
+    solution = least_squares(
+        residuals, x0, bounds=(np.zeros(unknowns), np.full(unknowns, np.inf)), x_scale=1.0
+    )
     x = solution.x
     r = residuals(x)
     chi = float(np.sum(r**2))
     jac = solution.jac
-    dof = max(len(observations) - 2, 1)
+    dof = max(len(r) - unknowns, 1)
     inflation = max(1.0, chi / dof)
     try:
         cov = np.linalg.inv(jac.T @ jac) * inflation
         std = np.sqrt(np.maximum(np.diag(cov), 0.0)) * unit
         corr = float(cov[0, 1] / math.sqrt(cov[0, 0] * cov[1, 1]))
     except np.linalg.LinAlgError:
-        std, corr = np.array([math.inf, math.inf]), math.nan
+        std, corr = np.full(unknowns, math.inf), math.nan
     values = x * unit
     intervals = [
         Interval(
@@ -155,4 +203,11 @@ def fit_damping(hull: ReducedHull, observations: Sequence[Observation]) -> Dampi
         )
         for v, s in zip(values, std)
     ]
-    return DampingFit(intervals[0], intervals[1], chi, len(observations), corr)
+    return DampingFit(
+        intervals[0],
+        intervals[1],
+        chi,
+        len(observations),
+        corr,
+        intervals[2] if fit_foundation else None,
+    )

@@ -52,6 +52,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         '--no-worst-case', action='store_true', help='skip the worst case over the intervals'
     )
+    parser.add_argument(
+        '--fit-foundation',
+        action='store_true',
+        help="fit the foundation stiffness too, to the natural frequencies (else the file's)",
+    )
     return parser
 
 
@@ -85,8 +90,14 @@ def print_text(answer: dict[str, Any], out: TextIO) -> None:
     if ident is None:
         out.write(f'damping: not identified ({answer["identified_reason"]})\n')
     else:
-        for key, unit in (('internal_damping_time', 's'), ('external_damping', 'N s/m^2')):
+        for key, unit in (
+            ('internal_damping_time', 's'),
+            ('external_damping', 'N s/m^2'),
+            ('foundation_stiffness', 'N/m^2'),
+        ):
             v = ident[key]
+            if v is None:
+                continue
             out.write(
                 f'{key.replace("_", " ")}: {_g(v["value"], 4)} {unit} '
                 f'({_g(v["low"], 3)} to {_g(v["high"], 3)})\n'
@@ -225,7 +236,13 @@ def main(argv: list[str] | None = None) -> int:
     with threadpool_limits(limits=1, user_api='blas'):
         try:
             record = read_record(record_path)
-            result = identify_record(vehicle, record, settings, worst_case=not args.no_worst_case)
+            result = identify_record(
+                vehicle,
+                record,
+                settings,
+                worst_case=not args.no_worst_case,
+                fit_foundation=args.fit_foundation,
+            )
         except cli.ENGINE_ERRORS as error:
             parser.error(cli.engine_failure(error))
         except (OSError, RuntimeError) as error:
