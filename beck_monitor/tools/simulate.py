@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib.util
 from pathlib import Path
 import sys
 from typing import TYPE_CHECKING
@@ -124,6 +125,8 @@ def main(argv: list[str] | None = None) -> int:
         wait_timeout = cli.number(cli.literal(args.wait_timeout), '--wait-timeout', 0.0, 3600.0)
         if args.output is None and not args.publish:
             raise ValueError('give --output FILE, --publish, or both')
+        if args.publish and importlib.util.find_spec('rclpy') is None:
+            raise ValueError('--publish needs ROS 2 (rclpy), which is not importable here')
         output = None if args.output is None else Path(args.output)
         if output is None:
             pass
