@@ -1,13 +1,12 @@
-from setuptools import setup
+from setuptools import find_packages, setup
 
 package_name = 'beck_monitor'
-# The package's layers, lowest first (test/test_layering.py keeps their imports in this order).
-LAYERS = ('engine', 'measure', 'core', 'ros', 'tools')
 
 setup(
     name=package_name,
     version='0.1.0',
-    packages=[package_name] + [f'{package_name}.{layer}' for layer in LAYERS],
+    # The layers (engine, measure, core, ros, tools: test/test_layering.py) and their parts.
+    packages=find_packages(include=[package_name, package_name + '.*']),
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -28,6 +27,8 @@ setup(
         'maps': ['matplotlib'],
         # beck_monitor.measure: vibration records as rosbag2 bags, read and written without ROS.
         'measure': ['rosbags'],
+        # sweep, reliability and stability_map's cluster: dask.distributed, OpenTURNS, Parquet.
+        'studies': ['dask', 'distributed', 'openturns', 'pyarrow'],
         # make lint: ruff (ruff.toml) and mypy (setup.cfg).
         'lint': ['ruff', 'mypy', 'scipy-stubs'],
     },
@@ -44,6 +45,8 @@ setup(
             'simulate = beck_monitor.tools.simulate:main',
             'scenario = beck_monitor.tools.scenario:main',
             'stability_map = beck_monitor.tools.stability_map:main',
+            'sweep = beck_monitor.tools.sweep:main',
+            'reliability = beck_monitor.tools.reliability:main',
         ],
     },
 )

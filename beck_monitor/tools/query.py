@@ -24,6 +24,7 @@ from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, replace
 import json
 import math
+import os
 import sys
 from typing import Any, BinaryIO, TextIO, TYPE_CHECKING
 
@@ -41,6 +42,7 @@ from beck_monitor.engine.settings import ModelSettings
 from beck_monitor.tools import cli
 
 if TYPE_CHECKING:
+    from beck_monitor.engine.assessment import Assessment
     from beck_monitor.engine.model import StructuralModel
     from beck_monitor.engine.stability import StabilityResult
 
@@ -282,16 +284,35 @@ def robust_to_dict(robust: dict[str, Any], p_max: float) -> dict[str, Any]:
     return robust
 
 
+def physical_assessment(
+    values: Mapping[str, Any], settings: ModelSettings, *, windows: bool = True
+) -> Assessment:
+    """The engine's assessment of the vehicle of a parameter set, as ``query --params`` makes
+    it: the answering model (``_answering_model``), every window up to p_max with ``windows``,
+    else the first instability only (the same critical thrust, within the search's tolerance,
+    at a fraction of the cost: ``sweep`` without ``--windows``). ValueError where the case
+    needs a full model beyond the work limit."""
+    from beck_monitor.engine.assessment import assess, UntrustedReduction
+
+    vehicle = vehicle_from(values)
+    if windows:
+        return assess(vehicle, settings, model=_answering_model(vehicle.column(), settings))
+    try:
+        return assess(vehicle, settings, windows=False, full=False)
+    except UntrustedReduction:
+        model = _answering_model(vehicle.column(), settings)
+        return assess(vehicle, settings, windows=False, model=model)
+
+
 def answer_physical(
     values: Mapping[str, Any], settings: ModelSettings, thrust: float
 ) -> dict[str, Any]:
     """The JSON answer to the vehicle of a parameter set at ``thrust`` (N)."""
-    from beck_monitor.engine.assessment import assess
     from beck_monitor.engine.robust import vehicle_worst_case
     from beck_monitor.engine.sensitivity import sensitivities
 
     vehicle = vehicle_from(values)
-    assessment = assess(vehicle, settings, model=_answering_model(vehicle.column(), settings))
+    assessment = physical_assessment(values, settings)
     answer = result_to_dict(assessment.result)
     physical = assessment.to_dict(thrust)
     taken = ('critical_thrust_n', 'margin', 'state', 'flutter_frequency_hz', 'thrust_n', 'model')
@@ -603,6 +624,11 @@ def _print_text(answer: dict[str, Any], out: TextIO) -> None:
 
 @cli.quiet_on_broken_pipe
 def main(argv: list[str] | None = None) -> int:
+    # The engine's matrices are small: BLAS threads only add their start-up and, on a busy
+    # machine, their waits (a full model's build took 33 ms on two threads, 2.5 ms on one).
+    # Set before numpy loads, which is after the arguments are checked; a user's own setting
+    # stands.
+    os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
     parser = build_parser()
     args = parser.parse_args(argv)
     given = _given_case(args)
@@ -628,13 +654,7 @@ def main(argv: list[str] | None = None) -> int:
             run_batch(handle, sys.stdout, given)
         return 0
     try:
-        if args.params is not None:
-            answer = _physical(args, given)
-        else:
-            refused = [name for name in PHYSICAL_OPTIONS if getattr(args, name) is not None]
-            if refused:
-                raise ValueError(f'--{refused[0].replace("_", "-")} needs --params FILE')
-            answer = answer_case(case_from(given, FLAGS))
+        answer = _answer(args, given)
     except cli.ENGINE_ERRORS as error:
         parser.error(cli.engine_failure(error))
     if args.json:
@@ -642,6 +662,15 @@ def main(argv: list[str] | None = None) -> int:
     else:
         _print_text(answer, sys.stdout)
     return 0
+
+
+def _answer(args: argparse.Namespace, given: Mapping[str, Any]) -> dict[str, Any]:
+    if args.params is not None:
+        return _physical(args, given)
+    refused = [name for name in PHYSICAL_OPTIONS if getattr(args, name) is not None]
+    if refused:
+        raise ValueError(f'--{refused[0].replace("_", "-")} needs --params FILE')
+    return answer_case(case_from(given, FLAGS))
 
 
 if __name__ == '__main__':
