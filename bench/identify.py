@@ -1,10 +1,13 @@
 """Identification from vibration: speed of one 300 s record and accuracy on random vehicles.
 
-Usage: ``python bench/identify.py [--quick] [--vehicles N]``. Random vehicles cover the
-paradox region (internal damping time 1e-5 to 1e-3 s, log-uniform; external damping 0 to
-1000 N s/m^2; payload 20 to 100 kg anywhere on the hull) on the default hull; each is
+Usage: ``python bench/identify.py [--quick] [--vehicles N] [--cache DIR]``. Random vehicles
+cover the paradox region (internal damping time 1e-5 to 1e-3 s, log-uniform; external
+damping 0 to 1000 N s/m^2; payload 20 to 100 kg anywhere on the hull) on the default hull;
+each is
 simulated at 200 Hz with three accelerometers and 5 % noise, 300 s per thrust level, at 0,
-35, 50, 60 and 70 % of its true critical thrust.
+35, 50, 60 and 70 % of its true critical thrust. ``--cache DIR`` keeps the simulated
+records (about ten seconds each) for a second run. The band's calibration over more records
+is bench/identify_calibration.py.
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ from __future__ import annotations
 from dataclasses import replace
 import math
 from pathlib import Path
+import pickle
 import sys
 import time
 
@@ -28,6 +32,8 @@ from beck_monitor.measure.simulate import Level, simulate  # noqa: E402
 
 SENSORS = (1.5, 4.0, 6.0)
 FRACTIONS = (0.0, 0.35, 0.5, 0.6, 0.7)
+# Modes below this damping ratio are 'lightly damped' in the frequency figure.
+LIGHT = 0.05
 
 
 def _speed(nominal) -> None:
@@ -53,6 +59,7 @@ def main(argv=None) -> int:
     count = 3 if '--quick' in argv else 12
     if '--vehicles' in argv:
         count = int(argv[argv.index('--vehicles') + 1])
+    cache = Path(argv[argv.index('--cache') + 1]) if '--cache' in argv else None
     print('== identification from vibration (bench/identify.py)')
     with threadpool_limits(limits=1, user_api='blas'):
         nominal = vehicle_from(load_params_file(ROOT / 'config' / 'monitor.yaml'))
@@ -71,22 +78,36 @@ def main(argv=None) -> int:
             )
             critical = assess(truth, windows=False).critical_thrust
             levels = [Level(f * critical, 300.0) for f in FRACTIONS]
-            record = simulate(truth, levels, SENSORS, seed=k)
+            path = None if cache is None else cache / f'rec{k}.pkl'
+            if path is not None and path.exists():
+                with open(path, 'rb') as handle:
+                    record = pickle.load(handle)
+            else:
+                record = simulate(truth, levels, SENSORS, seed=k)
+                if path is not None:
+                    with open(path, 'wb') as handle:
+                        pickle.dump(record, handle)
             prior = replace(truth, retardation_time=0.0, external_damping=0.0)
             result = identify_record(prior, record)
-            errors = []
+            errors, light = [], []
             from beck_monitor.measure.hull import hull_matrices, reduced_hull
 
             hull = reduced_hull(hull_matrices(truth, SENSORS))
             for s in result.segments:
                 model = hull.modes(s.thrust_n, tau, c)
                 for j, m in enumerate(s.identified.modes):
-                    errors.append(abs(m.frequency_hz / model.frequency_hz[j] - 1.0))
+                    error = abs(m.frequency_hz / model.natural_hz[j] - 1.0)
+                    errors.append(error)
+                    # A broad resonance (heavy damping) is located less sharply.
+                    if model.damping_ratio[j] < LIGHT:
+                        light.append(error)
             e = result.extrapolation
-            inside = e.value is not None and e.low <= critical <= e.high
+            high = math.inf if e.high is None else e.high
+            inside = e.value is not None and e.low <= critical <= high
             rows.append(
                 (
                     float(np.nanmax(errors)) if np.isfinite(errors).any() else math.nan,
+                    float(np.nanmax(light)) if np.isfinite(light).any() else math.nan,
                     result.critical_thrust_n / critical - 1.0,
                     result.worst_thrust_n / critical,
                     (e.value / critical - 1.0) if e.value is not None else math.nan,
@@ -95,9 +116,9 @@ def main(argv=None) -> int:
             )
             print(
                 f'  tau {tau:.2e} s, c {c:6.1f}: critical {critical / 1e3:7.1f} kN, updated '
-                f'{rows[-1][1]:+.2%}, worst {rows[-1][2]:.1%} of true, extrapolated '
+                f'{rows[-1][2]:+.2%}, worst {rows[-1][3]:.1%} of true, extrapolated '
                 + (
-                    f'{rows[-1][3]:+.1%} (band holds truth: {inside})'
+                    f'{e.kind} {rows[-1][4]:+.1%} (band holds truth: {inside})'
                     if e.value
                     else f'none ({e.reason[:60]})'
                 )
@@ -107,8 +128,10 @@ def main(argv=None) -> int:
         print(
             'frequency error, worst over modes and levels: '
             f'median {np.nanmedian(a[:, 0]):.3%}, max {np.nanmax(a[:, 0]):.3%} '
-            '(modes not found left out)'
+            f'(modes not found left out); over modes with damping ratio below {LIGHT:g}: '
+            f'median {np.nanmedian(a[:, 1]):.3%}, max {np.nanmax(a[:, 1]):.3%}'
         )
+        a = a[:, [0, 2, 3, 4, 5]]
         err = np.abs(a[:, 1])
         print(f'updated critical thrust error: median {np.median(err):.2%}, max {np.max(err):.2%}')
         below = np.mean(a[:, 2] <= 1.0 + 1e-9)

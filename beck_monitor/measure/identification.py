@@ -28,8 +28,13 @@ from beck_monitor.engine.vehicle import Vehicle
 from beck_monitor.measure import margin as margins
 from beck_monitor.measure.hull import hull_matrices, HullModes, reduced_hull, ReducedHull
 from beck_monitor.measure.records import check_record, Record, RecordError, segments
-from beck_monitor.measure.ssi import identify_modes, SegmentModes, Target
-from beck_monitor.measure.updating import DampingFit, fit_damping, Observation
+from beck_monitor.measure.ssi import identify_modes, JACKKNIFE_BLOCKS, SegmentModes, Target
+from beck_monitor.measure.updating import (
+    damping_deviation,
+    DampingFit,
+    fit_damping,
+    Observation,
+)
 
 # Modes identified per segment (the lowest, below 45 % of the sampling rate).
 MODES = 3
@@ -103,7 +108,7 @@ class RecordIdentification:
                         'mac': m.mac if m.found else None,
                         'frequency_std_hz': m.frequency_std if m.found else None,
                         'damping_std': m.damping_std if m.found else None,
-                        'model_frequency_hz': float(s.model.frequency_hz[k]),
+                        'model_frequency_hz': float(s.model.natural_hz[k]),
                     }
                     if not m.found:
                         for key in ('frequency_hz', 'damping_ratio', 'mac'):
@@ -120,6 +125,11 @@ class RecordIdentification:
                 'external_damping': self.fit.external_damping.to_dict(),
                 'chi_square': self.fit.chi_square,
                 'observations': self.fit.observations,
+                'foundation_stiffness': (
+                    None
+                    if self.fit.foundation_stiffness is None
+                    else self.fit.foundation_stiffness.to_dict()
+                ),
             }
         out['critical_thrust_n'] = self.critical_thrust_n
         if not math.isfinite(self.critical_thrust_n):
@@ -134,6 +144,10 @@ class RecordIdentification:
         out['extrapolated_kind'] = self.extrapolation.kind
         if self.extrapolation.value is None:
             out['extrapolated_reason'] = self.extrapolation.reason
+        if self.fit is not None and self.fit.foundation_stiffness is None:
+            out['identified']['foundation_stiffness_reason'] = (
+                "held at the vehicle's (fitted with --fit-foundation)"
+            )
         out['model_agreement'] = {
             'agrees': self.agrees,
             'worst_frequency_error': self.worst_frequency_error,
@@ -145,7 +159,7 @@ class RecordIdentification:
 
 
 def _targets(model: HullModes, rate_hz: float, count: int) -> list[Target]:
-    f = model.frequency_hz
+    f = model.natural_hz
     usable = [k for k in range(len(f)) if 0.0 < f[k] < 0.45 * rate_hz][:count]
     targets = []
     for k in usable:
@@ -227,9 +241,11 @@ def identify_record(
     *,
     modes: int = MODES,
     worst_case: bool = True,
+    fit_foundation: bool = False,
 ) -> RecordIdentification:
     """Identify, update and extrapolate from ``record`` for ``vehicle`` (its damping values
-    are the starting point only). RecordError for a record that cannot be used."""
+    are the starting point only; with ``fit_foundation`` its foundation stiffness too).
+    RecordError for a record that cannot be used."""
     check_record(record)
     hull = reduced_hull(hull_matrices(vehicle, record.positions_m))
     pieces = segments(record)
@@ -244,11 +260,18 @@ def identify_record(
         for k, m in enumerate(r.identified.modes):
             if m.found:
                 observations.append(
-                    Observation(r.thrust_n, k, m.damping_ratio, m.damping_std, m.frequency_hz)
+                    Observation(
+                        r.thrust_n,
+                        k,
+                        m.damping_ratio,
+                        m.damping_std,
+                        m.frequency_hz,
+                        m.frequency_std,
+                    )
                 )
     fit, fit_reason = None, ''
     try:
-        fit = fit_damping(hull, observations)
+        fit = fit_damping(hull, observations, fit_foundation=fit_foundation)
     except ValueError as error:
         fit_reason = str(error)
     scales = vehicle.scales
@@ -260,6 +283,11 @@ def identify_record(
             vehicle,
             retardation_time=_snapped(fit.internal_damping_time.value, scales.retardation_time),
             external_damping=_snapped(fit.external_damping.value, scales.external_damping),
+            foundation_stiffness=(
+                vehicle.foundation_stiffness
+                if fit.foundation_stiffness is None
+                else fit.foundation_stiffness.value
+            ),
         )
         critical, mode, flutter_hz, critical_reason = _critical(updated, settings)
         if worst_case:
@@ -269,9 +297,9 @@ def identify_record(
     # The pair that coalesces, from the updated model near the highest level.
     top = max(used, key=lambda r: r.thrust_n)
     damping = (
-        (updated.retardation_time, updated.external_damping)
+        (updated.retardation_time, updated.external_damping, updated.foundation_stiffness)
         if updated is not None
-        else (vehicle.retardation_time, vehicle.external_damping)
+        else (vehicle.retardation_time, vehicle.external_damping, vehicle.foundation_stiffness)
     )
     pair = (
         _pair(hull.modes(top.thrust_n, *damping), flutter_hz, modes) if mode == 'flutter' else None
@@ -282,7 +310,7 @@ def identify_record(
         model = hull.modes(r.thrust_n, *damping)
         for k, m in enumerate(r.identified.modes):
             if m.found and k < len(model.frequency_hz):
-                errors.append(abs(m.frequency_hz / model.frequency_hz[k] - 1.0))
+                errors.append(abs(m.frequency_hz / model.natural_hz[k] - 1.0))
     worst_error = max(errors) if errors else math.nan
     return RecordIdentification(
         vehicle,
@@ -316,6 +344,11 @@ def _worst(updated: Vehicle, fit: DampingFit, settings: ModelSettings) -> tuple[
             _snapped(c.low, s.external_damping),
             _snapped(c.high, s.external_damping),
         ),
+        foundation_stiffness=(
+            None
+            if fit.foundation_stiffness is None
+            else (fit.foundation_stiffness.low, fit.foundation_stiffness.high)
+        ),
     )
     try:
         result = vehicle_worst_case(updated, ranges, settings)
@@ -345,11 +378,20 @@ def _extrapolate(
                 for (f1, z1), (f2, z2) in zip(m1.replicates, m2.replicates)
             ]
             reps = np.array([x for x in reps if np.isfinite(x)])
-            std = (
+            jackknife = (
                 math.sqrt((len(reps) - 1) / len(reps) * np.sum((reps - reps.mean()) ** 2))
                 if len(reps) > 2
                 else math.nan
             )
+            # The margin's deviation is at least what the modes' deviations give it, with
+            # the damping ratios' floors of the damping fit (the bias SSI's damping has).
+            propagated = margins.propagated_std(
+                (m1.frequency_hz, m2.frequency_hz),
+                (m1.damping_ratio, m2.damping_ratio),
+                (m1.frequency_std, m2.frequency_std),
+                tuple(damping_deviation(m.damping_ratio, m.damping_std) for m in (m1, m2)),
+            )
+            std = max(jackknife, propagated) if math.isfinite(propagated) else jackknife
             thrusts.append(r.thrust_n)
             values.append(float(value))
             stds.append(std)
@@ -367,15 +409,6 @@ def _extrapolate(
             if mode is None
             else 'the modes that coalesce are not among those identified'
         )
-        return margins.Extrapolation(
-            'flutter',
-            None,
-            None,
-            None,
-            reason,
-            np.array([]),
-            np.array([]),
-            np.array([]),
-            np.array([]),
-        )
-    return margins.extrapolate(kind, thrusts, values, stds)
+        return margins.no_extrapolation('flutter', reason)
+    # Each level's deviation comes from a delete-one jackknife over the sub-records.
+    return margins.extrapolate(kind, thrusts, values, stds, dof=JACKKNIFE_BLOCKS - 1)

@@ -6,10 +6,12 @@
 
 The vehicle is the parameter file's (its damping values are only the starting point); the
 record is a CSV file (``time_s,thrust_n,accel_<position_m>,...``) or a rosbag2 directory of
-the node's ``thrust`` and ``acceleration`` topics. It prints the modes identified in each
-segment of constant thrust, the fitted internal damping time and external damping with their
-intervals, the updated critical thrust and its worst case over the intervals, the flutter
-thrust extrapolated from the measurement alone, and whether model and measurement agree.
+the ``thrust`` and ``accelerometer_<i>`` topics (what ``simulate --publish`` sends). It
+prints the modes identified in each segment of constant thrust, the fitted internal damping
+time and external damping with their intervals, the updated critical thrust and its worst
+case over the intervals, the flutter (or divergence) thrust extrapolated from the
+measurement alone with its 5-95 % band (``extrapolated_kind`` says which), and whether model
+and measurement agree.
 """
 
 from __future__ import annotations
@@ -50,6 +52,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         '--no-worst-case', action='store_true', help='skip the worst case over the intervals'
     )
+    parser.add_argument(
+        '--fit-foundation',
+        action='store_true',
+        help="fit the foundation stiffness too, to the natural frequencies (else the file's)",
+    )
     return parser
 
 
@@ -83,8 +90,14 @@ def print_text(answer: dict[str, Any], out: TextIO) -> None:
     if ident is None:
         out.write(f'damping: not identified ({answer["identified_reason"]})\n')
     else:
-        for key, unit in (('internal_damping_time', 's'), ('external_damping', 'N s/m^2')):
+        for key, unit in (
+            ('internal_damping_time', 's'),
+            ('external_damping', 'N s/m^2'),
+            ('foundation_stiffness', 'N/m^2'),
+        ):
             v = ident[key]
+            if v is None:
+                continue
             out.write(
                 f'{key.replace("_", " ")}: {_g(v["value"], 4)} {unit} '
                 f'({_g(v["low"], 3)} to {_g(v["high"], 3)})\n'
@@ -115,7 +128,12 @@ def print_text(answer: dict[str, Any], out: TextIO) -> None:
     else:
         out.write(
             f'extrapolated {answer["extrapolated_kind"]} thrust: {_g(extrapolated["value"], 5)} N'
-            f' (band {_g(extrapolated["low"], 4)} to {_g(extrapolated["high"], 4)} N)\n'
+            + (
+                f' (5-95 % band {_g(extrapolated["low"], 4)} to {_g(extrapolated["high"], 4)} N)\n'
+                if extrapolated['high'] is not None
+                else f' (at least {_g(extrapolated["low"], 4)} N at 95 %: '
+                f'{extrapolated["high_reason"]})\n'
+            )
         )
     agreement = answer['model_agreement']
     error = agreement['worst_frequency_error']
@@ -175,7 +193,8 @@ def plot(result: Any, path: Path) -> None:
             p = np.linspace(0.0, 1.1 * span, 200)
             right.plot(p, np.polyval(e.coefficients, p), label='fit')
         if e.value is not None:
-            right.axvspan(e.low, e.high, color='C1', alpha=0.2, label='extrapolated band')
+            high = e.high if e.high is not None else 1.1 * span
+            right.axvspan(e.low, high, color='C1', alpha=0.2, label='extrapolated band')
             right.axvline(e.value, color='C1', label='extrapolated')
     if math.isfinite(result.critical_thrust_n):
         right.axvline(result.critical_thrust_n, color='C2', ls='--', label='updated model')
@@ -217,7 +236,13 @@ def main(argv: list[str] | None = None) -> int:
     with threadpool_limits(limits=1, user_api='blas'):
         try:
             record = read_record(record_path)
-            result = identify_record(vehicle, record, settings, worst_case=not args.no_worst_case)
+            result = identify_record(
+                vehicle,
+                record,
+                settings,
+                worst_case=not args.no_worst_case,
+                fit_foundation=args.fit_foundation,
+            )
         except cli.ENGINE_ERRORS as error:
             parser.error(cli.engine_failure(error))
         except (OSError, RuntimeError) as error:
