@@ -24,9 +24,11 @@ from beck_monitor.core.monitor import (
     Job,
     Level,
     MonitorCore,
+    RETRY_DELAYS,
     SEARCH_CAP,
     ThrustLoss,
     UNKNOWN,
+    WorkerLost,
 )
 from beck_monitor.core.params import physical_ranges_from
 from beck_monitor.core.worker import EngineWorker
@@ -330,6 +332,13 @@ def test_deferred_work_waits_for_the_configuration_to_hold_unless_asked():
     assert core.deferred_job(0.5 * HOLD, HOLD) is None  # each kind once while out
 
 
+def test_the_first_configuration_holds_from_the_start_not_from_time_zero():
+    core = MonitorCore(params.DEFAULTS, now=100.0)
+    settle(core, 100.0, deferred=False)
+    assert core.deferred_job(100.0 + 0.5 * HOLD, HOLD) is None
+    assert core.deferred_job(100.0 + HOLD, HOLD) is not None
+
+
 def test_a_failed_deferred_job_is_not_retried_for_the_same_configuration():
     core = started()
     job = core.deferred_job(HOLD, HOLD)
@@ -613,6 +622,124 @@ def test_a_stopped_worker_ends_its_process_in_the_middle_of_a_job(worker):
     assert not process.is_alive()
     time.sleep(0.2)
     assert results == []  # nothing is handed back after stop
+
+
+# Jobs whose engine process died --------------------------------------------------------------
+
+LOST = WorkerLost('the engine process of the job died (killed by SIGKILL)')
+SLOW_FULL = {'model.modes': 0, 'model.elements': 20}
+
+
+def _out_job(core: MonitorCore, kind: str, now: float) -> Job:
+    """The core's next job of ``kind``, the others it gives run here."""
+    while True:
+        job = core.rebuild_job(now) or core.deferred_job(now, HOLD)
+        assert job is not None, f'no {kind} job given'
+        if job.kind == kind:
+            return job
+        core.commit(job, job.run(), now)
+
+
+def _past_critical_full() -> MonitorCore:
+    core = started({**SLOW_FULL, 'monitor.stale_timeout': 0.0})
+    job = core.rebuild_job(0.0)
+    core.commit(job, job.run(), 0.0)
+    core.on_thrust(1.5 * core.assessment.critical_thrust, 0.0)
+    return core
+
+
+# kind -> (core, the situation while its retry waits, and what shows the job's result)
+FAULT_ROWS = {
+    'rebuild': (lambda: started(SLOW_FULL), 'worker retry'),
+    'windows': (_past_critical_full, 'worker retry'),
+    'worst_case': (started, 'no thrust'),
+    'sensitivity': (started, 'no thrust'),
+}
+
+
+@pytest.mark.parametrize('kind', FAULT_ROWS)
+def test_a_job_whose_engine_process_died_is_retried_after_a_backoff(kind):
+    build, situation = FAULT_ROWS[kind]
+    core = build()
+    now = 2.0 * HOLD
+    job = _out_job(core, kind, now)
+    assert core.commit(job, LOST, now)
+    assert core.engine_errors == 1 and 'killed by SIGKILL' in core.last_engine_error
+    out = core.outputs(now)
+    assert out.situation == situation
+    assert out.state == UNKNOWN
+    if situation == 'worker retry':
+        assert 'killed by SIGKILL' in out.message and 'retry 1 of 3 in' in out.message
+        assert 'being searched' not in out.message  # nothing runs while the retry waits
+    report = dict(diagnostics.compose(core, out, now, 'hull').values)
+    assert report['deferred_running'] == 'none'
+    if kind in ('worst_case', 'sensitivity'):
+        key = 'worst_case_at' if kind == 'worst_case' else 'sensitivity_hint'
+        assert 'killed by SIGKILL' in report[key] and 'retry 1 of 3 in' in report[key]
+    # Nothing of that kind before the backoff, then the same job again.
+    early = [
+        j.kind for j in iter(lambda: core.rebuild_job(now) or core.deferred_job(now, HOLD), None)
+    ]
+    assert kind not in early
+    later = now + RETRY_DELAYS[0]
+    retry = _out_job(core, kind, later)
+    assert retry.generation == job.generation
+    assert core.commit(retry, retry.run(), later)
+    assert kind not in core.faults
+    out = core.outputs(later)
+    assert out.situation != 'worker retry' and core.engine_errors == 1
+    if kind == 'rebuild':
+        assert core.model_running
+    elif kind == 'windows':
+        assert core.assessment.complete and out.state != UNKNOWN
+    else:
+        assert kind in core.results and not isinstance(core.results[kind], Failure)
+
+
+def test_retries_are_bounded_and_a_request_tries_again():
+    core = started()
+    now = 2.0 * HOLD
+    for attempt, delay in enumerate(RETRY_DELAYS):
+        job = _out_job(core, 'worst_case', now)
+        core.commit(job, LOST, now)
+        assert core.faults['worst_case'].attempts == attempt + 1
+        now += delay
+    job = _out_job(core, 'worst_case', now)
+    core.commit(job, LOST, now)
+    assert core.engine_errors == len(RETRY_DELAYS) + 1
+    given_up = core.results['worst_case']
+    assert isinstance(given_up, WorkerLost) and 'given up after 3 retries' in given_up.reason
+    assert all(
+        j.kind != 'worst_case' for j in iter(lambda: core.deferred_job(now + 60, HOLD), None)
+    )
+    core.request()
+    job = _out_job(core, 'worst_case', now + 60)
+    core.commit(job, job.run(), now + 60)
+    assert core.worst_case is not None
+
+
+def test_a_superseded_job_out_holds_back_no_job_of_the_new_configuration():
+    core = started()
+    old = _out_job(core, 'windows', HOLD)
+    assert core.running == {'windows'}
+    core.apply_parameters({'payload.mass': 90.0}, HOLD)
+    settle(core, HOLD, deferred=False)
+    assert core.running == set()  # the old job is no news for deferred_running
+    new = core.deferred_job(3.0 * HOLD, HOLD)
+    assert new is not None and new.kind == 'windows' and new.generation > old.generation
+    assert not core.commit(old, LOST, 3.0 * HOLD)  # its abandonment is no fault
+    assert core.engine_errors == 0 and core.running == {'windows'}
+    assert core.commit(new, new.run(), 3.0 * HOLD)
+    assert core.assessment.complete
+
+
+def test_a_failed_window_search_is_an_engine_failure_not_a_search_under_way(monkeypatch):
+    core = _past_critical_full()
+    job = _out_job(core, 'windows', 0.0)
+    core.commit(job, Failure('the stability windows failed: RuntimeError: no windows'), 0.0)
+    out = core.outputs(0.1)
+    assert out.situation == 'engine failure' and out.level is Level.ERROR
+    assert 'no windows' in out.message and 'being searched' not in out.message
 
 
 # The worst case over the uncertain parameters ----------------------------------------------

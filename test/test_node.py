@@ -447,7 +447,11 @@ def test_the_worst_case_topics_carry_the_worker_result_and_nan_before_it(monitor
     nominal = engine()
     thrust = 0.6 * nominal.critical_thrust  # stable, but past the default worst case
     h.apply_thrust(thrust)
-    # The startup configuration holds already; its worst case follows the nominal value.
+    # The startup configuration holds from the start, not from time zero: its worst case
+    # waits for the hold (60 s) or a request.
+    h.spin_for(0.3)
+    assert is_nan(h.last('critical_thrust_worst'))
+    h.report(complete=False)
     assert h.receives('critical_thrust_worst', _worst_of({}).critical_thrust_n, timeout=20.0)
     # A new configuration: the nominal value first, the worst case unknown at once, and
     # computed only when asked (NO_TICKS: the configuration would have to hold for 60 s).
@@ -836,6 +840,103 @@ def test_a_failed_rebuild_leaves_the_outputs_unknown_until_one_builds(monitor, m
     [result] = h.monitor.set_parameters([Parameter('model.p_max', value=150.0)])
     assert result.successful, result.reason
     assert h.receives('critical_thrust', before.critical_thrust)
+
+
+def _child(worker: Any, timeout: float = 60.0) -> Any:
+    """The worker's child process, once it runs (a loaded machine may take seconds)."""
+    deadline = time.monotonic() + timeout
+    while (worker._process is None or not worker._process.is_alive()) and (
+        time.monotonic() < deadline
+    ):
+        time.sleep(0.02)
+    assert worker._process is not None, 'the worker started no process'
+    return worker._process
+
+
+def _held(h: Harness, worker: Any, start: Callable[[], None], kind: str) -> Any:
+    """Stop the worker's child (SIGSTOP), then ``start`` a job of ``kind``: it is out to the
+    child, which cannot finish it. Return that child."""
+    child = _child(worker)
+    os.kill(child.pid, signal.SIGSTOP)
+    start()
+    assert h.spin_until(
+        lambda: worker._current is not None and worker._current.kind == kind, 30.0
+    ), f'no {kind} job out'
+    return child
+
+
+def _ask(h: Harness, kind: str) -> Callable[[], None]:
+    def start() -> None:
+        h.monitor.core.request(kind)
+        h.monitor._dispatch()
+
+    return start
+
+
+@pytest.mark.parametrize('kind', ['windows', 'worst_case', 'sensitivity'])
+def test_a_deferred_job_whose_engine_process_is_killed_is_retried_on_a_fresh_one(monitor, kind):
+    h = monitor(**NO_TICKS, **{'monitor.stale_timeout': 0.0})
+    h.apply_thrust(1.0e5)
+    warm = 'windows' if kind != 'windows' else 'sensitivity'
+    _ask(h, warm)()  # the deferred worker's child starts with its first job
+    assert h.spin_until(
+        lambda: warm in h.monitor.core.results or h.monitor.core.assessment.complete, 60.0
+    )
+    worker = h.monitor._deferred_worker
+    child = _held(h, worker, _ask(h, kind), kind)
+    os.kill(child.pid, signal.SIGKILL)
+    assert h.spin_until(h.diagnosed(DiagnosticStatus.OK, engine_errors='1'), 10.0)
+    assert 'killed by SIGKILL' in h.values()['last_engine_error']
+    # Retried on a fresh process: the result arrives without a configuration change.
+    core = h.monitor.core
+    if kind == 'windows':
+        done = lambda: core.assessment.complete  # noqa: E731
+    else:
+        done = lambda: kind in core.results  # noqa: E731
+    assert h.spin_until(done, 60.0)
+    assert not isinstance(core.results.get(kind), monitor_module.Failure)
+    assert worker._process is not child
+    report = h.report()
+    assert report['windows_complete'] and 'error' not in report['robust']
+    assert h.values()['engine_errors'] == '1'
+
+
+def test_a_full_rebuild_whose_engine_process_is_killed_is_retried(monitor):
+    h = monitor(
+        **{**NO_TICKS, 'monitor.stale_timeout': 0.0, 'model.modes': 0, 'model.elements': 20}
+    )
+    h.apply_thrust(1.0e5)
+    worker = h.monitor._rebuild_worker
+
+    def heavier() -> None:
+        [result] = h.monitor.set_parameters([Parameter('payload.mass', value=90.0)])
+        assert result.successful, result.reason
+
+    child = _held(h, worker, heavier, 'rebuild')
+    os.kill(child.pid, signal.SIGKILL)
+    assert h.spin_until(lambda: h.values()['engine_errors'] == '1', 10.0)
+    assert 'killed by SIGKILL' in h.values()['last_engine_error']
+    expected = engine({'model.modes': 0, 'model.elements': 20, 'payload.mass': 90.0})
+    assert h.receives('critical_thrust', expected.critical_thrust, 60.0)
+    assert h.spin_until(h.diagnosed(DiagnosticStatus.OK, engine_errors='1'), 10.0)
+
+
+def test_a_configuration_change_abandons_the_older_configurations_job(monitor):
+    h = monitor(**NO_TICKS, **{'monitor.stale_timeout': 0.0})
+    h.apply_thrust(1.0e5)
+    _ask(h, 'sensitivity')()
+    assert h.spin_until(lambda: 'sensitivity' in h.monitor.core.results, 60.0)
+    worker = h.monitor._deferred_worker
+    # A job that never ends on its own: its child is stopped.
+    child = _held(h, worker, _ask(h, 'worst_case'), 'worst_case')
+    [result] = h.monitor.set_parameters([Parameter('payload.mass', value=90.0)])
+    assert result.successful, result.reason
+    child.join(timeout=10.0)
+    assert not child.is_alive()  # the child was killed, not left to hold the worker
+    _ask(h, 'worst_case')()
+    expected = _worst_of({'payload.mass': 90.0})
+    assert h.receives('critical_thrust_worst', expected.critical_thrust_n, 60.0)
+    assert h.values()['engine_errors'] == '0'  # an abandonment is no fault
 
 
 def test_more_modes_than_degrees_of_freedom_are_rejected(monitor):

@@ -117,12 +117,17 @@ def input_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, str]:
     }
 
 
-def _pending(core: MonitorCore, task: Deferred) -> str:
+def _pending(core: MonitorCore, task: Deferred, now: float) -> str:
     known = core.results.get(task.kind) if core.model_running else None
     if isinstance(known, Failure):
         return known.reason
     if not core.model_running:
         return 'not computed: no valid model'
+    fault = core.faults.get(task.kind)
+    if fault is not None:
+        return fault.describe(task.kind in core.running, now)
+    if task.kind in core.running:
+        return 'being computed'
     return (
         'not computed yet: once the configuration has held for one diagnostics '
         'period, or on a ~/critical_load request'
@@ -136,7 +141,7 @@ def sensitivity_values(core: MonitorCore, out: Outputs, now: float) -> dict[str,
         answer = {key: _derivative(getattr(known, key)) for key in SENSITIVITY_KEYS}
         answer['sensitivity_hint'] = known.hint()
         return answer
-    reason = _pending(core, SENSITIVITY)
+    reason = _pending(core, SENSITIVITY, now)
     return {**{key: reason for key in SENSITIVITY_KEYS}, 'sensitivity_hint': reason}
 
 
@@ -148,7 +153,7 @@ def worst_case_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, 
     }
     worst = core.worst_case
     if worst is None:
-        reason = _pending(core, WORST_CASE)
+        reason = _pending(core, WORST_CASE, now)
         return {**answer, 'worst_case_at': reason, 'worst_case_limit': reason}
     if out.critical_thrust_worst < worst.critical_thrust_n:
         # The ranges leave out the configuration's own values, and it is worse.

@@ -108,6 +108,36 @@ class Failure:
 
 
 @dataclass(frozen=True)
+class WorkerLost(Failure):
+    """The engine process died or was ended in the middle of a job (killed, out of memory):
+    no answer of the engine's, so the job is retried on a fresh process (``RETRY_DELAYS``)."""
+
+
+# Seconds before each retry of a job whose engine process died; after the last, the job is
+# given up for its configuration until a ~/critical_load request or a new configuration.
+RETRY_DELAYS = (0.1, 1.0, 4.0)
+
+
+@dataclass(frozen=True)
+class Fault:
+    """A job of the current configuration whose engine process died: how often, the latest
+    reason, and the steady time (s) its next attempt waits for."""
+
+    attempts: int
+    failure: WorkerLost
+    retry_at: float
+
+    def describe(self, running: bool, now: float) -> str:
+        """The fault and what happens next, in words."""
+        if running:
+            then = f'retry {self.attempts} of {len(RETRY_DELAYS)} running'
+        else:
+            wait = max(0.0, self.retry_at - now)
+            then = f'retry {self.attempts} of {len(RETRY_DELAYS)} in {wait:.1f} s'
+        return f'{self.failure.reason}; {then}'
+
+
+@dataclass(frozen=True)
 class Outputs:
     """What the monitor publishes at one moment.
 
@@ -128,7 +158,8 @@ class Outputs:
         Which row of the output contract applies (a key without numbers, for change
         detection): ``no model``, ``rebuilding``, ``no thrust``, ``stale``, ``engine failure``,
         ``beyond range``, ``beyond cap``, ``unstable``, ``restabilised``, ``low margin``,
-        ``past worst case``, ``stable``.
+        ``past worst case``, ``stable``, ``worker retry`` (the engine process of the job the
+        outputs wait for died; the job is retried).
     critical_thrust_worst : float
         Worst-case first critical thrust over the uncertain parameters and the configuration
         as given, N, so never above a finite ``critical_thrust`` found within the worst
@@ -367,6 +398,8 @@ class MonitorCore:
         The node's fully qualified name, for the diagnostics status name and messages.
     startup_errors : sequence of str
         Problems found while declaring the parameters (the node then starts without a model).
+    now : float
+        Steady time of the start, s: the first configuration holds from then.
     """
 
     def __init__(
@@ -374,6 +407,7 @@ class MonitorCore:
         values: Mapping[str, Any],
         name: str = '/' + params.NODE_NAME,
         startup_errors: tuple[str, ...] = (),
+        now: float = 0.0,
     ) -> None:
         self.name = name
         self.parameters = dict(values)
@@ -391,11 +425,15 @@ class MonitorCore:
         self.rebuilds = 0
         self.last_rebuild_seconds: float | None = None
         self.changed_at = -math.inf  # steady time of the current generation
-        # Deferred results of the current generation (a Failure is not retried), and which
-        # were asked for at once (the service, a thrust that needs them).
+        # Deferred results of the current generation (a Failure of the engine is not
+        # retried), and which were asked for at once (the service, a thrust that needs them).
         self.results: dict[str, Any] = {}
         self.urgent: set[str] = set()
-        self.running: set[str] = set()
+        # The generation of each kind of deferred job out on the worker; one of an older
+        # generation is being abandoned and holds back no job of the current one.
+        self.out: dict[str, int] = {}
+        # Jobs of the current generation whose engine process died, by kind ('rebuild' too).
+        self.faults: dict[str, Fault] = {}
         self.thrust: float | None = None
         self.thrust_at: float | None = None  # steady time of the latest thrust
         self.thrust_messages = 0
@@ -411,7 +449,7 @@ class MonitorCore:
         if startup_errors:
             self.problem = '; '.join(startup_errors)
         else:
-            self._configure(0.0)
+            self._configure(now)
 
     # Parameters -----------------------------------------------------------------------------
 
@@ -534,6 +572,12 @@ class MonitorCore:
         self.rebuild_running = False
         self.results = {}
         self.urgent = set()
+        self.faults = {}
+
+    @property
+    def running(self) -> set[str]:
+        """The kinds of deferred job out for the current configuration."""
+        return {kind for kind, generation in self.out.items() if generation == self.generation}
 
     # Inputs ---------------------------------------------------------------------------------
 
@@ -569,13 +613,15 @@ class MonitorCore:
 
     # Engine jobs ----------------------------------------------------------------------------
 
-    def rebuild_job(self) -> Job | None:
-        """The rebuild the current configuration needs, if any is not out already."""
+    def rebuild_job(self, now: float = math.inf) -> Job | None:
+        """The rebuild the current configuration needs, if any is not out already; one whose
+        engine process died waits for its retry time (steady time ``now``, s)."""
         if (
             self.vehicle is None
             or self.model_running
             or self.rebuild_running
             or self.rebuild_failure is not None
+            or self._waiting('rebuild', now)
         ):
             return None
         self.rebuild_running = True
@@ -593,20 +639,50 @@ class MonitorCore:
         if not self.model_running:
             return None
         held = now - self.changed_at >= hold
+        running = self.running
         for kind, task in DEFERRED.items():
-            if kind in self.results or kind in self.running:
+            if kind in self.results or kind in running or self._waiting(kind, now):
                 continue
             settings = task.settings(self, now)
-            if settings is not None and task.due(self, now, held):
-                self.running.add(kind)
+            # A retry is due whenever its first attempt was.
+            if settings is not None and (kind in self.faults or task.due(self, now, held)):
+                self.out[kind] = self.generation
                 return Job(
                     kind, self.generation, self.vehicle, settings, self.assessment, self.ranges
                 )
         return None
 
+    def _waiting(self, kind: str, now: float) -> bool:
+        fault = self.faults.get(kind)
+        return fault is not None and now < fault.retry_at
+
     def request(self, *kinds: str) -> None:
-        """Ask for deferred results at once (the service)."""
-        self.urgent.update(kinds or DEFERRED)
+        """Ask for deferred results at once (the service); a job given up after its engine
+        process died is tried again, with its retries anew."""
+        kinds = kinds or tuple(DEFERRED)
+        self.urgent.update(kinds)
+        for kind in (*kinds, 'rebuild'):
+            given_up = self.rebuild_failure if kind == 'rebuild' else self.results.get(kind)
+            if isinstance(given_up, WorkerLost):
+                self.faults.pop(kind, None)
+                if kind == 'rebuild':
+                    self.rebuild_failure = None
+                else:
+                    del self.results[kind]
+
+    def _worker_lost(self, kind: str, failure: WorkerLost, now: float) -> WorkerLost | None:
+        """Count a job's lost engine process and schedule its retry; return the failure to
+        keep once the retries are used up, else None."""
+        self.failed(failure)
+        attempts = self.faults[kind].attempts + 1 if kind in self.faults else 1
+        if attempts > len(RETRY_DELAYS):
+            del self.faults[kind]
+            return WorkerLost(
+                f'{failure.reason}; given up after {len(RETRY_DELAYS)} retries (a '
+                f'~/critical_load request tries again)'
+            )
+        self.faults[kind] = Fault(attempts, failure, now + RETRY_DELAYS[attempts - 1])
+        return None
 
     def commit(self, job: Job, result: Any, now: float) -> bool:
         """Take a job's result if its configuration is still current; return whether taken."""
@@ -614,6 +690,10 @@ class MonitorCore:
             if job.generation != self.generation:
                 return False
             self.rebuild_running = False
+            if isinstance(result, WorkerLost):
+                self.rebuild_failure = self._worker_lost(job.kind, result, now)
+                return True
+            self.faults.pop(job.kind, None)
             if isinstance(result, Failure):
                 self.rebuild_failure = self.failed(result)
                 return True
@@ -625,9 +705,16 @@ class MonitorCore:
             self.rebuilds += 1
             self.last_rebuild_seconds = result.build_seconds
             return True
-        self.running.discard(job.kind)
+        if self.out.get(job.kind) == job.generation:
+            del self.out[job.kind]
         if job.generation != self.generation:
             return False
+        if isinstance(result, WorkerLost):
+            given_up = self._worker_lost(job.kind, result, now)
+            if given_up is not None:
+                self.results[job.kind] = given_up
+            return True
+        self.faults.pop(job.kind, None)
         if isinstance(result, Failure):
             self.failed(result)
             self.results[job.kind] = result
@@ -732,6 +819,16 @@ class MonitorCore:
             )
         a = self.shown
         if a is None:
+            fault = self.faults.get('rebuild')
+            if fault is not None:
+                return Outputs(
+                    nan,
+                    UNKNOWN,
+                    nan,
+                    Level.WARN,
+                    f'No model yet: {_sentence(fault.describe(self.rebuild_running, now))}.',
+                    'worker retry',
+                )
             return Outputs(
                 nan,
                 UNKNOWN,
@@ -766,6 +863,17 @@ class MonitorCore:
         past = thrust >= critical
         if not a.covers(thrust):
             level = Level.ERROR if past else Level.WARN
+            search = self._search_status(now)
+            if isinstance(search, Fault):
+                return Outputs(
+                    margin,
+                    UNKNOWN,
+                    critical,
+                    level,
+                    f'Thrust {at} is beyond the searched range, and the search up to it '
+                    f'waits: {search.describe(False, now)} ({first}).',
+                    'worker retry',
+                )
             if self.extension() is not None:
                 return Outputs(
                     margin,
@@ -800,13 +908,35 @@ class MonitorCore:
                 'engine failure',
             )
         if state is None:
+            search = self._search_status(now)
+            if isinstance(search, Failure):
+                return Outputs(
+                    margin,
+                    UNKNOWN,
+                    critical,
+                    Level.ERROR,
+                    f'Thrust {at} is past the first critical thrust and the windows beyond '
+                    f'it are not known: {search.reason} ({first}).',
+                    'engine failure',
+                )
+            if isinstance(search, Fault):
+                return Outputs(
+                    margin,
+                    UNKNOWN,
+                    critical,
+                    Level.ERROR,
+                    f'Thrust {at} is past the first critical thrust; the search of the '
+                    f'windows beyond it waits: {search.describe(False, now)} ({first}).',
+                    'worker retry',
+                )
+            being = 'are being searched' if search else 'are to be searched'
             return Outputs(
                 margin,
                 UNKNOWN,
                 critical,
                 Level.ERROR,
                 f'Thrust {at} is past the first critical thrust; the windows beyond '
-                f'it are being searched ({first}).',
+                f'it {being} ({first}).',
                 'unstable',
             )
         if state is not State.STABLE:
@@ -846,6 +976,17 @@ class MonitorCore:
             f'Stable with margin {margin:.2f}: thrust {at}, {first}.',
             'stable',
         )
+
+    def _search_status(self, now: float) -> bool | Fault | Failure:
+        """Where the window search stands: running (True), waiting for a retry after its
+        engine process died (its Fault), failed (its Failure), or not out (False)."""
+        kind = WINDOWS.kind
+        if kind in self.running:
+            return True
+        if self._waiting(kind, now):
+            return self.faults[kind]
+        known = self.results.get(kind)
+        return known if isinstance(known, Failure) else False
 
     def _state_at(self, a: Assessment, thrust: float) -> State | Failure | None:
         """The state at ``thrust``; None where only the deferred windows can tell."""

@@ -15,11 +15,16 @@ from beck_monitor.core.monitor import DEFERRED, Deferred, Failure, MonitorCore, 
 PENDING = {'pending': 'being computed; ask again'}
 
 
-def _section(core: MonitorCore, task: Deferred, thrust: float | None) -> dict[str, Any]:
+def _section(
+    core: MonitorCore, task: Deferred, thrust: float | None, now: float
+) -> dict[str, Any]:
     """A deferred computation's section: its answer, its failure, or that it is pending."""
     result = core.results.get(task.kind)
     if isinstance(result, Failure):
         return {'error': result.reason}
+    fault = core.faults.get(task.kind)
+    if result is None and fault is not None:
+        return {'pending': fault.describe(task.kind in core.running, now)}
     if result is None or task.to_json is None:
         return dict(PENDING)
     return task.to_json(result, thrust)
@@ -35,7 +40,7 @@ def service_report(
         return None
     thrust_known = not math.isnan(out.margin)
     sections = {
-        task.section: _section(core, task, core.thrust if thrust_known else None)
+        task.section: _section(core, task, core.thrust if thrust_known else None, now)
         for task in DEFERRED.values()
         if task.section is not None
     }

@@ -8,6 +8,12 @@ process (multiprocessing's forkserver context, which forks from a clean server i
 running node) and waits for the answer with the GIL released. Jobs and results travel pickled;
 a job never needs ROS.
 
+Faults and supersession. A child that dies in the middle of a job (killed, out of memory) ends
+the wait for its answer at once: the job comes back as a ``WorkerLost``, which the core retries
+(``monitor.RETRY_DELAYS``), and the next job starts a fresh child. ``abandon`` kills the child
+while it works for a configuration that is no longer current, so that superseded work never
+holds the worker.
+
 Signals. The child ignores SIGINT (Ctrl-C reaches the whole process group; the node decides
 when to stop) and is terminated by ``stop``; it also ends by itself when its parent dies.
 """
@@ -24,7 +30,7 @@ from typing import Any
 
 from threadpoolctl import threadpool_limits
 
-from beck_monitor.core.monitor import Failure, Job
+from beck_monitor.core.monitor import Job, job_name, WorkerLost
 
 NICENESS = 10  # added to the child's nice value
 
@@ -42,6 +48,10 @@ def _serve(connection: multiprocessing.connection.Connection) -> None:
         except (EOFError, OSError):  # the parent is gone
             return
         connection.send(job.run())
+
+
+def _superseded(job: Job) -> WorkerLost:
+    return WorkerLost(f'the {job_name(job.kind)} was abandoned: its configuration changed')
 
 
 class EngineWorker:
@@ -66,6 +76,9 @@ class EngineWorker:
         self._process: Any = None
         self._connection: multiprocessing.connection.Connection | None = None
         self._pending: dict[str, Job] = {}
+        self._current: Job | None = None  # the job the child works on
+        self._doomed: Any = None  # the child ``abandon`` killed
+        self._floor = 0  # jobs of older generations are abandoned
         self._wake = threading.Condition()
         self._stopped = False
         self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
@@ -78,6 +91,21 @@ class EngineWorker:
             self._pending[job.kind] = job
             self._wake.notify()
 
+    def abandon(self, generation: int) -> None:
+        """Give up the jobs of configurations older than ``generation``: drop those queued and
+        kill the child if it works on one (a job run on the thread itself cannot be stopped:
+        it finishes and the core discards its result)."""
+        with self._wake:
+            self._floor = max(self._floor, generation)
+            for kind, job in list(self._pending.items()):
+                if job.generation < generation:
+                    del self._pending[kind]
+            job, process = self._current, self._process
+            if job is not None and job.generation < generation and process is not None:
+                if process is not self._doomed:
+                    self._doomed = process
+                    process.kill()
+
     def stop(self) -> None:
         """End the thread and terminate the child, even in the middle of a job."""
         with self._wake:
@@ -85,7 +113,7 @@ class EngineWorker:
             self._wake.notify()
             process = self._process
         if process is not None and process.is_alive():
-            process.terminate()
+            process.kill()  # nothing of a job's to clean up; it works on a stopped child too
 
     def _start_process(self) -> None:
         context = multiprocessing.get_context('forkserver')
@@ -100,26 +128,47 @@ class EngineWorker:
         if not self._process_wanted:
             return job.run()
         try:
-            if self._process is None or not self._process.is_alive():
+            with self._wake:
+                fresh = self._process is None or self._process is self._doomed
+            if fresh or not self._process.is_alive():
                 self._discard_process()
                 self._start_process()
+            with self._wake:
+                if job.generation < self._floor:
+                    return _superseded(job)
             self._connection.send(job)
             return self._connection.recv()
         except Exception as error:  # noqa: B902 - the thread must keep serving
             # The child died (killed, out of memory) or could not start: the next job starts
             # a new one, and the dead one's pipe and process entry go with it.
-            self._discard_process()
-            return Failure.of(f'the engine process for {job.kind}', error)
+            return WorkerLost(
+                f'the engine process of the {job_name(job.kind)} died '
+                f'({self._discard_process() or type(error).__name__})'
+            )
 
-    def _discard_process(self) -> None:
-        process, connection = self._process, self._connection
-        self._process = self._connection = None
+    def _discard_process(self) -> str | None:
+        """End the child and drop its pipe; return how it ended, if it has ('killed by
+        SIGKILL', 'exit code 1')."""
+        with self._wake:
+            process, connection = self._process, self._connection
+            self._process = self._connection = None
         if connection is not None:
             connection.close()
-        if process is not None:
-            if process.is_alive():
-                process.kill()
+        if process is None:
+            return None
+        process.join(timeout=0.5)  # a dead child's pipe closes as it exits
+        if process.is_alive():
+            process.kill()
             process.join(timeout=1.0)
+        code = process.exitcode
+        if code is None:
+            return None
+        if code < 0:
+            try:
+                return f'killed by {signal.Signals(-code).name}'
+            except ValueError:
+                return f'killed by signal {-code}'
+        return f'exit code {code}'
 
     def _loop(self) -> None:
         while True:
@@ -129,8 +178,12 @@ class EngineWorker:
                 if self._stopped:
                     return
                 kind = next(iter(self._pending))
-                job = self._pending.pop(kind)
-            result = self._run(job)
+                job = self._current = self._pending.pop(kind)
+            try:
+                result = self._run(job)
+            finally:
+                with self._wake:
+                    self._current = None
             with self._wake:
                 if self._stopped:
                     return

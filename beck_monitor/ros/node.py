@@ -211,7 +211,9 @@ class StabilityMonitor(Node):
         self._diagnosed: tuple | None = None  # (level, situation, state) last diagnosed
         self._next_rebuild = 0.0  # steady time before which an inline rebuild waits
         self._closed = False
-        self.core = MonitorCore(self._parameter_values(), self._name, tuple(startup_errors))
+        self.core = MonitorCore(
+            self._parameter_values(), self._name, tuple(startup_errors), self._now()
+        )
 
         def publisher(kind: Any, topic: str) -> Any:
             return self.create_publisher(
@@ -429,13 +431,16 @@ class StabilityMonitor(Node):
     def _dispatch(self) -> None:
         """Start what the core asks for: a rebuild (here if cheap, paced), deferred jobs."""
         core, now = self.core, self._now()
+        # Work for an older configuration holds neither worker (its result would be discarded).
+        self._rebuild_worker.abandon(core.generation)
+        self._deferred_worker.abandon(core.generation)
         if not core.model_running:
             if now < self._next_rebuild:
                 if self._rebuild_timer.is_canceled():
                     self._rebuild_timer.timer_period_ns = int((self._next_rebuild - now) * 1e9)
                     self._rebuild_timer.reset()
             else:
-                job = core.rebuild_job()
+                job = core.rebuild_job(now)
                 if job is not None and job.inline:
                     start = self._now()
                     result = job.run()
@@ -445,7 +450,7 @@ class StabilityMonitor(Node):
                     # whatever the rebuild answered (an Escalation costs its time too).
                     self._next_rebuild = 2.0 * self._now() - start
                     # An Escalation asks for the full model at once, on the worker.
-                    job = core.rebuild_job() if isinstance(result, Escalation) else None
+                    job = core.rebuild_job(now) if isinstance(result, Escalation) else None
                 if job is not None and not job.inline:
                     self._rebuild_worker.submit(job)
         hold = self.get_parameter('monitor.diagnostics_period').value
@@ -476,6 +481,8 @@ class StabilityMonitor(Node):
     def _committed(self, job: Job, result: Any) -> None:
         if isinstance(result, Failure):
             self._log(Level.ERROR, result.reason, result.reason.split(':')[0])
+            # At once, whether or not the situation changes (engine_errors, the reason).
+            self._publish_diagnostics()
         elif job.kind == 'rebuild' and self.core.rebuilds == 1 and not job.inline:
             self._announce()  # the first model, built on the worker
 
