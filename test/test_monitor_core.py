@@ -31,11 +31,13 @@ from beck_monitor.core.monitor import (
     WorkerLost,
 )
 from beck_monitor.core.params import physical_ranges_from
+from beck_monitor.core.report import service_report
 from beck_monitor.core.worker import EngineWorker
 from beck_monitor.engine.assessment import assess, Assessment, first_instability
 from beck_monitor.engine.quantities import significant
 from beck_monitor.engine.robust import vehicle_worst_case, VehicleWorstCase
 from beck_monitor.engine.stability import State
+from beck_monitor.tools import cli
 
 RESTABILISING = {'support.stiffness': 2.0e6, 'payload.mass': 600.0, 'payload.position': 4.5}
 HOLD = 1.0  # s a configuration holds before the deferred work is due
@@ -921,8 +923,8 @@ def test_past_the_worst_case_the_warning_says_so():
     out = core.outputs(now)
     assert out.state == 'stable' and out.margin > 0.0 > out.margin_worst
     assert out.message.startswith(
-        f'Thrust {core.thrust / 1e3:.2f} kN is at or past the worst-case critical thrust '
-        f'{WORST_CRITICAL / 1e3:.2f} kN (flutter as internal_damping -> 0+)'
+        f'Thrust {significant(core.thrust / 1e3, 5)} kN is at or past the worst-case critical '
+        f'thrust {significant(WORST_CRITICAL / 1e3, 5)} kN (flutter as internal_damping -> 0+)'
     )
     assert 'Stable with margin' in out.message  # the nominal sentence follows
 
@@ -939,9 +941,75 @@ def test_a_worst_case_searched_below_the_critical_thrust_is_not_taken_for_it():
     assert worst_of(short).critical_thrust_n == math.inf
     core.on_thrust(0.5 * CRITICAL, 0.6)
     out = core.outputs(0.7)
-    assert out.critical_thrust_worst == math.inf  # unknown between 150 kN and Tc: not Tc
+    # The configuration is one case of the box: the worst case is never above its Tc, and
+    # known only to lie above the searched 150 kN, against which its margin is taken.
+    assert out.critical_thrust_worst == out.critical_thrust
+    searched = worst_of(short).searched_thrust_n
+    assert out.margin_worst == pytest.approx(1.0 - 0.5 * CRITICAL / searched)
     assert (out.level, out.situation) == (Level.WARN, 'past worst case')
     assert 'up to which the worst case over the uncertain parameters was searched' in (out.message)
+    report = dict(diagnostics.compose(core, out, 0.7, 'hull').values)
+    assert report['worst_case_at'].startswith('between ')
+    answer = service_report(core, out, 0.7, core.name)
+    assert answer['critical_thrust_worst_n'] <= answer['critical_thrust_n']
+    assert answer['robust']['nominal_critical_load'] is None
+    assert 'stable up to p_max = 5' in answer['robust']['nominal_critical_load_reason']
+    _assert_every_null_has_a_reason(answer)
+
+
+def _assert_every_null_has_a_reason(answer: dict, where: str = '') -> None:
+    for key, value in answer.items():
+        if isinstance(value, dict):
+            _assert_every_null_has_a_reason(value, f'{where}{key}.')
+        elif value is None:
+            # Beside it, or (the derivatives) in the section's ``reasons``.
+            reason = answer.get(f'{key}_reason') or answer.get('reasons', {}).get(key)
+            assert reason, f'{where}{key} is null without a reason'
+
+
+@pytest.mark.parametrize(
+    'build, now',
+    [
+        (lambda: started(), 1.0),  # no thrust yet
+        (_stale, None),
+        (_fresh(0.5, deferred=True), None),
+        (_beyond_range(settled=False), None),
+    ],
+)
+def test_every_null_of_the_service_answer_carries_a_reason(build, now):
+    built = build()
+    core, at = built if isinstance(built, tuple) else (built, now)
+    answer = service_report(core, core.outputs(at), at, core.name)
+    _assert_every_null_has_a_reason(answer)
+
+
+def test_at_exactly_the_first_critical_thrust_the_state_is_the_instability():
+    for deferred in (False, True):
+        core = started()
+        core.on_thrust(0.5 * CRITICAL, 0.0)
+        if deferred:
+            core.request()
+            settle(core, 0.0)
+        tc = core.assessment.critical_thrust
+        core.on_thrust(tc, 0.0)
+        out = core.outputs(0.1)
+        assert out.state == core.assessment.mode.value == 'flutter', deferred
+        assert out.situation == 'unstable' and out.level is Level.ERROR
+        assert 'restabilises' not in out.message
+
+
+def test_a_thrust_beyond_the_tools_limit_is_rejected_in_few_digits():
+    core = started()
+    assert cli.MAX_THRUST == 1e15
+    assert core.on_thrust(cli.MAX_THRUST, 0.0) is None
+    assert core.on_thrust(-cli.MAX_THRUST, 0.0) is None
+    why = core.on_thrust(1e16, 0.0)
+    assert why is not None and '1e+16' in why and '1e+15' in why
+    why = core.on_thrust(1e300, 0.0)
+    assert '1e+300' in why and len(why) < 120
+    assert core.rejected['thrust'] == 2 and core.thrust == -cli.MAX_THRUST
+    core.on_thrust(0.5 * CRITICAL, 0.0)
+    assert '305.02 kN' in core.outputs(0.0).message  # significant digits, not decimals
 
 
 def test_the_worst_case_is_deferred_and_never_computed_on_the_thrust_path():

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+import math
 
 from beck_monitor.core import params
 from beck_monitor.core.monitor import (
@@ -155,6 +156,18 @@ def worst_case_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, 
     if worst is None:
         reason = _pending(core, WORST_CASE, now)
         return {**answer, 'worst_case_at': reason, 'worst_case_limit': reason}
+    if math.isinf(worst.critical_thrust_n) and math.isfinite(out.critical_thrust_worst):
+        # Stable up to the worst case's searched thrust, and the configuration itself found
+        # unstable beyond it (an extended search): the worst case lies between the two.
+        searched = significant(worst.searched_thrust_n)
+        return {
+            **answer,
+            'worst_case_at': (
+                f'between {searched} N, up to which the ranges are stable, and the '
+                f'configuration as given'
+            ),
+            'worst_case_limit': f'none (every case stable up to {searched} N)',
+        }
     if out.critical_thrust_worst < worst.critical_thrust_n:
         # The ranges leave out the configuration's own values, and it is worse.
         return {

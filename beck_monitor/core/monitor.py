@@ -46,8 +46,9 @@ from beck_monitor.engine.assessment import (
 )
 from beck_monitor.engine.column import check_column
 from beck_monitor.engine.model import checked_modes, trusted_modes, untrusted_reason
+from beck_monitor.engine.quantities import MAX_THRUST_N, significant
 from beck_monitor.engine.ranges import PhysicalRanges
-from beck_monitor.engine.robust import vehicle_worst_case, VehicleWorstCase
+from beck_monitor.engine.robust import vehicle_worst_case, VehicleWorstCase, with_reasons
 from beck_monitor.engine.sensitivity import sensitivities, Sensitivity
 from beck_monitor.engine.settings import ModelSettings
 from beck_monitor.engine.stability import State
@@ -319,7 +320,11 @@ class _Windows(Deferred):
 
 WINDOWS = _Windows('windows', 'stability windows', _windows)
 WORST_CASE = Deferred(
-    'worst_case', 'worst case', _worst_case, 'robust', lambda worst, thrust: worst.to_dict(thrust)
+    'worst_case',
+    'worst case',
+    _worst_case,
+    'robust',
+    lambda worst, thrust: with_reasons(worst.to_dict(thrust), worst.p_max, 'no fresh thrust'),
 )
 SENSITIVITY = Deferred(
     'sensitivity', 'sensitivities', _sensitivity, 'sensitivity', lambda s, _: s.to_dict()
@@ -343,7 +348,7 @@ def _with_topic_payload(vehicle: Vehicle, fields: Mapping[str, float]) -> Vehicl
 
 
 def _kilonewtons(thrust: float) -> str:
-    return f'{thrust / 1e3:.2f} kN'
+    return f'{significant(thrust / 1e3, 5)} kN'
 
 
 def _sentence(text: str) -> str:
@@ -587,6 +592,12 @@ class MonitorCore:
         if not math.isfinite(thrust):
             self.rejected['thrust'] += 1
             return f'thrust {thrust!r} N is not finite'
+        if abs(thrust) > MAX_THRUST_N:
+            self.rejected['thrust'] += 1
+            return (
+                f'thrust {significant(thrust)} N is beyond the largest thrust taken, '
+                f'{significant(MAX_THRUST_N)} N in magnitude'
+            )
         self.thrust = thrust
         self.thrust_at = now
         self.thrust_messages += 1
@@ -763,19 +774,21 @@ class MonitorCore:
             return out
         # The configuration itself is one of the cases, whether or not the box holds it; but
         # a box stable up to its searched thrust bounds the worst case only from below there.
+        # The configuration itself is one of the cases, whether or not the box holds it, so
+        # the worst case is never above its critical thrust. A box stable up to its searched
+        # thrust puts the worst case above that thrust only: the margin is taken against it.
         searched = worst.searched_thrust_n
-        critical = worst.critical_thrust_n
-        if math.isfinite(critical) or out.critical_thrust <= searched:
-            critical = min(critical, out.critical_thrust)
+        found = worst.critical_thrust_n
+        critical = min(found, out.critical_thrust)
         if math.isnan(out.margin):
             return replace(out, critical_thrust_worst=critical)
-        bound = critical if math.isfinite(critical) else searched
+        bound = found if math.isfinite(found) else min(searched, critical)
         thrust = self.thrust
-        margin = stability_margin(thrust, critical, searched)
+        margin = stability_margin(thrust, critical if math.isfinite(found) else math.inf, bound)
         out = replace(out, critical_thrust_worst=critical, margin_worst=margin)
         if out.situation not in ('stable', 'low margin') or thrust < bound:
             return out
-        if math.isinf(critical):
+        if math.isinf(found):
             past = (
                 f'Thrust {_kilonewtons(thrust)} is beyond {_kilonewtons(searched)}, up to '
                 f'which the worst case over the uncertain parameters was searched'
@@ -789,7 +802,7 @@ class MonitorCore:
             )
             past = (
                 f'Thrust {_kilonewtons(thrust)} is at or past the worst-case critical '
-                f'thrust {_kilonewtons(critical)} ({how} {where})'
+                f'thrust {_kilonewtons(found)} ({how} {where})'
             )
         return replace(
             out,
@@ -989,7 +1002,19 @@ class MonitorCore:
         return known if isinstance(known, Failure) else False
 
     def _state_at(self, a: Assessment, thrust: float) -> State | Failure | None:
-        """The state at ``thrust``; None where only the deferred windows can tell."""
+        """The state at ``thrust``; None where only the deferred windows can tell. From the
+        first critical thrust on, stable only strictly inside a window that restabilises:
+        at Tc itself the spectrum is on the boundary, and the first instability holds."""
+        state = self._spectrum_state(a, thrust)
+        if state is not State.STABLE or not thrust >= a.critical_thrust:
+            return state
+        if a.complete:
+            inside = any(w.state is State.STABLE and w.start < thrust < w.end for w in a.windows)
+        else:
+            inside = thrust > a.critical_thrust
+        return state if inside else a.mode
+
+    def _spectrum_state(self, a: Assessment, thrust: float) -> State | Failure | None:
         if not (a.complete or thrust < a.critical_thrust) and a.model.modes is None:
             return None  # the full model's spectrum is too slow for the thread asking
         cache = self._state_cache

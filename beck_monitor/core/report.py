@@ -63,6 +63,8 @@ def service_report(
         'margin_worst': out.margin_worst,
         **sections,
     }
+    if core.thrust is None:
+        report['thrust_n_reason'] = report['thrust_age_s_reason'] = 'no thrust received yet'
     robust = sections['robust']
     if math.isnan(out.margin):
         report['margin_reason'] = out.message

@@ -4,6 +4,10 @@ from __future__ import annotations
 
 _PREFIXES = ((1e6, 'M'), (1e3, 'k'))
 
+# The largest thrust magnitude taken, N (tools and node alike): a margin 1 - P / P_cr stays a
+# finite number, and no hull comes near it.
+MAX_THRUST_N = 1e15
+
 
 def with_prefix(value: float, unit: str, digits: int = 3) -> str:
     """``value`` in ``unit`` with a k or M prefix and ``digits`` significant digits."""

@@ -765,6 +765,25 @@ class VehicleWorstCase:
         return out
 
 
+def with_reasons(
+    robust: dict[str, Any], p_max: float, no_thrust: str = 'no thrust given'
+) -> dict[str, Any]:
+    """A worst case's JSON answer (``to_dict``) with the reason beside each null
+    (``<key>_reason``); ``no_thrust`` says why the margin is null."""
+    stable = f'every column of the box is stable up to p_max = {p_max:g}'
+    if robust['critical_load'] is None:
+        robust.update(critical_load_reason=stable, mode_reason=stable)
+        if 'critical_thrust_n' in robust:
+            robust['critical_thrust_n_reason'] = stable
+    if robust['nominal_critical_load'] is None:
+        robust['nominal_critical_load_reason'] = f'stable up to p_max = {p_max:g}'
+    if robust['limit'] is None:
+        robust['limit_reason'] = 'attained at the point "at"'
+    if robust.get('margin', 0.0) is None:
+        robust['margin_reason'] = no_thrust
+    return robust
+
+
 def vehicle_worst_case(
     vehicle: Vehicle,
     ranges: PhysicalRanges,

@@ -283,6 +283,8 @@ class Sensitivity:
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form: values (None where not differentiable), reasons and the hint."""
         answer = {'critical_thrust_n': self.critical_thrust, **_derivatives(self, self._KEYS)}
+        if self.critical_thrust is None:
+            answer['critical_thrust_n_reason'] = 'no instability up to the searched thrust'
         answer['hint'] = self.hint()
         return answer
 

@@ -25,6 +25,7 @@ from beck_monitor.engine.column import (  # noqa: F401  (the tools' limits, re-e
     MAX_INTERNAL_DAMPING,
     MAX_SUPPORT_STIFFNESS,
 )
+from beck_monitor.engine.quantities import MAX_THRUST_N
 from beck_monitor.engine.settings import (
     DEFAULT_ELEMENTS,
     DEFAULT_MODES,
@@ -55,8 +56,7 @@ MAX_P_MAX = 1000.0
 # Point masses and supports of one case: each adds a node to the full model and a static
 # shape to the reduced one.
 MAX_ATTACHMENTS = 8
-# Largest thrust in newtons: a margin 1 - P / P_cr stays a finite number.
-MAX_THRUST = 1e15
+MAX_THRUST = MAX_THRUST_N  # N, shared with the node
 # Maps: positions, curves (values), chart rows, engine runs and picture pixels.
 MAX_POSITIONS = 400
 MAX_VALUES = 10

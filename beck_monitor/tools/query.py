@@ -268,18 +268,9 @@ def answer_case(case: Case) -> dict[str, Any]:
 
 def robust_to_dict(robust: dict[str, Any], p_max: float) -> dict[str, Any]:
     """A worst case's JSON answer, with the reason beside its nulls."""
-    stable = f'every column of the box is stable up to p_max = {p_max:g}'
-    if robust['critical_load'] is None:
-        robust.update(critical_load_reason=stable, mode_reason=stable)
-        if 'critical_thrust_n' in robust:
-            robust['critical_thrust_n_reason'] = stable
-    if robust['nominal_critical_load'] is None:
-        robust['nominal_critical_load_reason'] = f'stable up to p_max = {p_max:g}'
-    if robust['limit'] is None:
-        robust['limit_reason'] = 'attained at the point "at"'
-    if robust.get('margin', 0.0) is None:
-        robust['margin_reason'] = 'no thrust given'
-    return robust
+    from beck_monitor.engine.robust import with_reasons
+
+    return with_reasons(robust, p_max)
 
 
 def answer_physical(
