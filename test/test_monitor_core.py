@@ -355,8 +355,8 @@ def test_a_failed_deferred_job_is_not_retried_for_the_same_configuration():
         ([1, 2, 3, 4], 1, '0'),
         ([1, 2, 5, 6, 10], 1, '5'),
         ([7, 8, 1, 2], 1, '0'),  # a restarted publisher starts again at 1
-        ([1, 3, 2, 5], 2, 'unknown'),  # interleaved publishers
-        ([None, None], 1, '0'),  # no sequence numbers from the middleware
+        ([1, 3, 2, 5], 2, 'at least 0 (not counted while 2 publishers'),  # interleaved
+        ([None, None], 1, 'at least 0 (messages came without'),  # the middleware gave none
     ],
 )
 def test_thrust_loss_is_counted_from_sequence_gaps(sequences, publishers, lost):
@@ -365,6 +365,22 @@ def test_thrust_loss_is_counted_from_sequence_gaps(sequences, publishers, lost):
     for sequence in sequences:
         loss.seen(sequence)
     assert loss.describe().startswith(lost)
+
+
+def test_thrust_loss_never_decreases_and_stays_a_lower_bound_once_not_counted():
+    loss = ThrustLoss()
+    for sequence in (1, 2, 6):
+        loss.seen(sequence)
+    assert loss.describe() == '3'
+    loss.set_publishers(2)  # an idle second publisher joins during the stream
+    for sequence in (7, 1, 20, 2):
+        loss.seen(sequence)
+    assert loss.describe().startswith('at least 3 (not counted while 2 publishers')
+    loss.set_publishers(1)  # it leaves: counting resumes, the gap it hid is not forgotten
+    for sequence in (30, 31, 35):
+        loss.seen(sequence)
+    assert loss.lost == 6
+    assert loss.describe().startswith('at least 6 (not counted since 2 publishers')
 
 
 @pytest.mark.parametrize(

@@ -359,18 +359,24 @@ class ThrustLoss:
     """Messages lost before the node, from gaps in the publisher's sequence numbers.
 
     rclpy's message info carries the publication sequence number but not the publisher's
-    identity, so gaps are counted only while ``thrust`` has exactly one publisher; with
-    several, their numbers interleave and the count is reported as unknown instead.
+    identity, so gaps are counted only while ``thrust`` has exactly one publisher (no count
+    per publisher is possible). While several are matched their numbers interleave, and
+    nothing is counted: from the first such moment until the node restarts, ``lost`` is a
+    lower bound and ``describe`` says so. ``lost`` never decreases.
     """
 
     def __init__(self) -> None:
         self.lost = 0
         self.publishers = 1
         self.last_sequence: int | None = None
+        # The most publishers matched at once while the count could not be kept (0: kept).
+        self.uncounted = 0
+        self.unnumbered = False  # messages came without sequence numbers
 
     def seen(self, sequence: int | None) -> None:
         """Account for one message with publication sequence number ``sequence``."""
         if sequence is None or sequence <= 0:  # the middleware gave none
+            self.unnumbered = True
             return
         last = self.last_sequence
         if last is not None and sequence > last + 1 and self.publishers == 1:
@@ -381,15 +387,27 @@ class ThrustLoss:
     def set_publishers(self, count: int) -> None:
         if count != self.publishers:
             self.last_sequence = None
+        if count > 1:
+            self.uncounted = max(self.uncounted, count)
         self.publishers = count
 
+    @property
+    def exact(self) -> bool:
+        """Whether ``lost`` is the count, not only a lower bound of it."""
+        return not self.uncounted and not self.unnumbered
+
     def describe(self) -> str:
-        if self.publishers > 1:
-            return (
-                f'unknown ({self.publishers} publishers; message info names no publisher, '
-                f'so their sequence numbers interleave)'
+        if self.exact:
+            return str(self.lost)
+        if self.unnumbered:
+            why = 'messages came without publication sequence numbers'
+        else:
+            when = 'while' if self.publishers > 1 else 'since'
+            why = (
+                f'not counted {when} {self.uncounted} publishers were matched: message info '
+                f'names no publisher, so their sequence numbers interleave'
             )
-        return str(self.lost)
+        return f'at least {self.lost} ({why})'
 
 
 class MonitorCore:
