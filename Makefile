@@ -1,13 +1,14 @@
 # One obvious way to run each thing: make venv | test | lint | demo | bench | clean.
-# Every target keeps DDS on this machine; tests pick their own domain (test/conftest.py).
+# Every target keeps DDS on this machine. The demo and the benchmarks run in ROS_DOMAIN_ID
+# (42 unless exported); the tests in an exported one, or else in one of their own
+# (test/conftest.py), so two checkouts testing side by side do not meet.
 
 PYTHON ?= python3.11
 VENV := .venv
 VPY := $(VENV)/bin/python
 
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
-ROS_DOMAIN_ID ?= 42
-export ROS_DOMAIN_ID
+DOMAIN := ROS_DOMAIN_ID=$${ROS_DOMAIN_ID:-42}
 export PYTHONDONTWRITEBYTECODE := 1
 
 .PHONY: venv test lint demo bench clean
@@ -44,10 +45,10 @@ lint: venv
 	$(VENV)/bin/ruff format --check .
 
 demo: venv
-	$(VPY) -m beck_monitor.tools.demo
+	$(DOMAIN) $(VPY) -m beck_monitor.tools.demo
 
 bench: venv
-	$(VPY) bench/run.py
+	$(DOMAIN) $(VPY) bench/run.py
 
 clean:
 	rm -rf $(VENV) build install log *.egg-info .pytest_cache

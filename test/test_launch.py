@@ -30,6 +30,7 @@ from launch.launch_description_sources import get_launch_description_from_python
 from launch.substitutions import LocalSubstitution  # noqa: E402
 from launch.utilities import perform_substitutions  # noqa: E402
 from launch_ros.actions import Node  # noqa: E402
+import processes  # test/processes.py
 
 from launch import LaunchContext, LaunchDescription  # noqa: E402 - only where launch exists
 
@@ -184,7 +185,7 @@ def test_launch_file_starts_the_monitor_in_the_namespace_with_the_params_file_an
         10,
     )
     with open(log_path, 'w') as log:
-        process = subprocess.Popen(
+        process = processes.start(
             [
                 sys.executable,
                 '-c',
@@ -204,14 +205,19 @@ def test_launch_file_starts_the_monitor_in_the_namespace_with_the_params_file_an
             executor.spin_once(timeout_sec=0.1)
         assert statuses, f'no diagnostics from the launched monitor:\n{log_path.read_text()}'
         # The namespace and the file both reached the node (the hardware_id is the file's).
+        # Its diagnostics can arrive before the probe's discovery has the node's name.
+        deadline = time.monotonic() + READY_TIMEOUT
+        while (PACKAGE, namespace) not in probe.get_node_names_and_namespaces() and (
+            time.monotonic() < deadline
+        ):
+            executor.spin_once(timeout_sec=0.1)
         assert (PACKAGE, namespace) in probe.get_node_names_and_namespaces()
         assert {status.name for status in statuses} == {f'{namespace}/{PACKAGE}: stability'}
         process.send_signal(signal.SIGINT)
         code = process.wait(timeout=SHUTDOWN_TIMEOUT)
     finally:
-        if process.poll() is None:
-            process.kill()
-            process.wait()
+        # The launcher and the monitor it started are one group: neither outlives the test.
+        processes.stop(process)
         executor.shutdown()
         probe.destroy_node()
         context.try_shutdown()

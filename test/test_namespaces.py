@@ -22,6 +22,7 @@ from typing import Any
 import uuid
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+import processes  # test/processes.py
 import pytest
 import rclpy
 from rclpy.context import Context
@@ -68,7 +69,7 @@ class Vehicles:
                 word for name, value in payload.items() for word in ('-p', f'{name}:={value!r}')
             ]
             with open(self.logs[namespace], 'w') as log:
-                self.processes[namespace] = subprocess.Popen(
+                self.processes[namespace] = processes.start(
                     [
                         sys.executable,
                         '-m',
@@ -143,9 +144,7 @@ class Vehicles:
 
     def close(self) -> None:
         for process in self.processes.values():
-            if process.poll() is None:
-                process.kill()
-                process.wait()
+            processes.stop(process)
         self.executor.shutdown()
         self.probe.destroy_node()
         self.context.try_shutdown()

@@ -26,6 +26,7 @@ import uuid
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Inertia
 import numpy as np
+import processes  # test/processes.py
 import pytest
 import rclpy
 from rclpy.context import Context
@@ -991,7 +992,7 @@ class MonitorProcess:
     def __init__(self, *arguments: str) -> None:
         self.namespace = f'/proc_{uuid.uuid4().hex[:8]}'
         # The environment from conftest.py (loopback, test domain) is inherited.
-        self.process = subprocess.Popen(
+        self.process = processes.start(
             [
                 sys.executable,
                 '-m',
@@ -1052,17 +1053,24 @@ class MonitorProcess:
             k += 1
             self.executor.spin_once(timeout_sec=0.0005)
 
-    def stop(self, signum: int = signal.SIGINT) -> float:
-        """Send ``signum``; return the seconds until the process ended."""
+    def stop(self, signum: int = signal.SIGINT, group: bool = False) -> float:
+        """Send ``signum`` to the process, or with ``group`` to its process group (as Ctrl-C
+        does); return the seconds until the process ended. Whatever of the group outlives 10
+        s is ended (SIGTERM, then SIGKILL)."""
         start = time.monotonic()
         if self.process.poll() is None:
-            self.process.send_signal(signum)
+            if group:
+                processes.signal_group(self.process, signum)
+            else:
+                self.process.send_signal(signum)
         try:
             self.output, _ = self.process.communicate(timeout=10.0)
         except subprocess.TimeoutExpired:
-            self.process.kill()
+            processes.stop(self.process)
             self.output, _ = self.process.communicate()
-        return time.monotonic() - start
+        seconds = time.monotonic() - start
+        processes.stop(self.process)  # the worker children too, were any left
+        return seconds
 
     def close(self) -> None:
         self.executor.shutdown()

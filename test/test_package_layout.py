@@ -14,6 +14,7 @@ import sys
 import sysconfig
 import time
 
+import processes  # test/processes.py
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -174,7 +175,7 @@ def test_installed_monitor_runs_with_installed_params_file_and_stops_on_sigint(
     params_file = _prefix(workspace) / 'share' / PACKAGE / 'config' / 'monitor.yaml'
     log_path = tmp_path / 'monitor.log'
     with open(log_path, 'w') as log:
-        process = subprocess.Popen(
+        process = processes.start(
             [
                 str(_prefix(workspace) / 'lib' / PACKAGE / 'monitor'),
                 '--ros-args',
@@ -194,7 +195,5 @@ def test_installed_monitor_runs_with_installed_params_file_and_stops_on_sigint(
             process.send_signal(signal.SIGINT)
             code = process.wait(timeout=SHUTDOWN_TIMEOUT)
         finally:
-            if process.poll() is None:
-                process.kill()
-                process.wait()
+            processes.stop(process)
     assert code == 0, f'monitor exited {code} on SIGINT:\n{log_path.read_text()}'

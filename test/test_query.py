@@ -13,6 +13,7 @@ import sys
 import time
 from typing import Any
 
+import processes  # test/processes.py
 import pytest
 
 from beck_monitor.core import params
@@ -402,7 +403,7 @@ def _node_parameters(path: Path) -> dict[str, Any]:
     # The environment from conftest.py (loopback, test domain) is inherited; a namespace of
     # its own keeps any other monitor of the run from answering for this one.
     namespace = f'/params_{uuid.uuid4().hex[:8]}'
-    process = subprocess.Popen(
+    process = processes.start(
         [
             sys.executable,
             '-m',
@@ -454,7 +455,7 @@ def _node_parameters(path: Path) -> dict[str, Any]:
         try:
             process.communicate(timeout=10.0)
         except subprocess.TimeoutExpired:
-            process.kill()
+            processes.stop(process)
             process.communicate()
 
 
