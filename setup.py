@@ -38,7 +38,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'monitor = beck_monitor.ros.node:main',
+            'monitor = beck_monitor.ros.main:main',
             'query = beck_monitor.tools.query:main',
             'identify = beck_monitor.tools.identify:main',
             'simulate = beck_monitor.tools.simulate:main',

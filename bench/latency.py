@@ -1,6 +1,6 @@
 """End-to-end benchmark of the running node: payload latency, thrust rate, stalls, memory.
 
-Three parts, each against a fresh ``python -m beck_monitor.ros.node`` process:
+Three parts, each against a fresh ``python -m beck_monitor.ros`` process:
 
 1. latency (below): payload -> updated margin, loss, CPU and memory at 1 kHz thrust;
 2. rate: the highest thrust rate (with payload at 200 Hz) the node takes without losing a
@@ -17,7 +17,7 @@ Three parts, each against a fresh ``python -m beck_monitor.ros.node`` process:
 
 Part 1 in detail:
 
-Starts ``python -m beck_monitor.ros.node --ros-args --params-file config/monitor.yaml`` as a
+Starts ``python -m beck_monitor.ros --ros-args --params-file config/monitor.yaml`` as a
 separate process, on loopback only (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, no static
 peers) and on a domain of its own, and drives it from this process for ``--duration`` seconds
 (default 20, ``--quick`` 5): ``thrust`` at 1 kHz, a constant THRUST, and ``payload`` at 200 Hz.
@@ -217,7 +217,7 @@ def _latency_part(duration: float) -> int:
         [
             sys.executable,
             '-m',
-            'beck_monitor.ros.node',
+            'beck_monitor.ros',
             '--ros-args',
             '--params-file',
             str(CONFIG),
@@ -523,7 +523,7 @@ class _Session:
             [
                 sys.executable,
                 '-m',
-                'beck_monitor.ros.node',
+                'beck_monitor.ros',
                 '--ros-args',
                 '--params-file',
                 str(CONFIG),

@@ -65,7 +65,7 @@ def prefix(tmp_path, monkeypatch):
     )
     (root / 'lib' / PACKAGE).mkdir(parents=True)
     executable = root / 'lib' / PACKAGE / 'monitor'
-    executable.write_text(f'#!/bin/sh\nexec "{sys.executable}" -m beck_monitor.ros.node "$@"\n')
+    executable.write_text(f'#!/bin/sh\nexec "{sys.executable}" -m beck_monitor.ros "$@"\n')
     executable.chmod(0o755)
     monkeypatch.setenv('AMENT_PREFIX_PATH', str(root))
     return root

@@ -73,7 +73,7 @@ class Vehicles:
                     [
                         sys.executable,
                         '-m',
-                        'beck_monitor.ros.node',
+                        'beck_monitor.ros',
                         '--ros-args',
                         '-r',
                         f'__ns:={namespace}',

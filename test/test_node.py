@@ -16,6 +16,7 @@ import dataclasses
 import json
 import math
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
@@ -987,7 +988,7 @@ def test_values_ros_rejects_itself_are_counted(monitor):
 
 
 class MonitorProcess:
-    """``python -m beck_monitor.ros.node`` in a namespace of its own, and a probe driving it."""
+    """``python -m beck_monitor.ros`` in a namespace of its own, and a probe driving it."""
 
     def __init__(self, *arguments: str) -> None:
         self.namespace = f'/proc_{uuid.uuid4().hex[:8]}'
@@ -996,7 +997,7 @@ class MonitorProcess:
             [
                 sys.executable,
                 '-m',
-                'beck_monitor.ros.node',
+                'beck_monitor.ros',
                 '--ros-args',
                 '-r',
                 f'__ns:={self.namespace}',
@@ -1102,21 +1103,75 @@ def test_monitor_runs_as_a_process_and_exits_cleanly_on_sigint():
 SLOW = ('-p', 'model.modes:=0', '-p', 'model.elements:=100', '-p', 'model.p_max:=1000.0')
 
 
-def test_twenty_signals_under_load_end_the_node_cleanly():
-    # Alternately SIGINT and SIGTERM; every other run in the middle of a long window search.
-    seconds = []
-    for k in range(20):
-        mid_search = k % 2 == 1
-        run = MonitorProcess(*(SLOW if mid_search else ()))
+def _handles_sigterm(process: subprocess.Popen, timeout: float = 30.0) -> bool:
+    """Wait until ``process`` catches SIGTERM: its first line (``beck_monitor.ros.main``)
+    has run. Before it, the interpreter is still starting (a few milliseconds), where no
+    Python code can take a signal yet."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and process.poll() is None:
         try:
-            assert run.answered(1.0e5), run.stop()
-            if mid_search:
-                run.client.call_async(Trigger.Request())  # starts the search on the worker
-            run.load(0.3)
-        finally:
-            run.close()
-            seconds.append(run.stop(signal.SIGINT if k % 2 == 0 else signal.SIGTERM))
-        assert run.process.returncode == 0, (k, run.output)
-        assert 'Traceback' not in run.output, (k, run.output)
+            status = Path(f'/proc/{process.pid}/status').read_text()
+        except OSError:
+            return False
+        caught = int(status.split('SigCgt:')[1].split()[0], 16)
+        if caught & (1 << (signal.SIGTERM - 1)):
+            return True
+        time.sleep(0.0005)
+    return False
+
+
+# When the signal comes after the node's first line (s): in the imports, in rclpy.init,
+# while the node is made, and running; the SLOW runs in the middle of a full-model rebuild.
+SIGNAL_DELAYS = (0.0, 0.001, 0.005, 0.02, 0.05, 0.1, 0.2, 0.35, 0.5, 0.7, 1.0, 1.5, 2.5)
+
+
+def test_signals_at_any_moment_end_the_node_cleanly_beside_a_busy_core(tmp_path):
+    # SIGINT and SIGTERM alternately, to the process or to its whole group (as Ctrl-C does),
+    # from the first millisecond on; every fourth run while a worker process computes.
+    busy = processes.start([sys.executable, '-c', 'while True: pass'])
+    seconds = []
+    try:
+        for k in range(20):
+            signum = signal.SIGINT if k % 2 == 0 else signal.SIGTERM
+            group = k % 4 >= 2
+            mid_job = k % 4 == 3
+            delay = 3.0 if mid_job else SIGNAL_DELAYS[k % len(SIGNAL_DELAYS)]
+            temp = tmp_path / f'run{k}'
+            temp.mkdir()
+            log_path = tmp_path / f'run{k}.log'
+            with open(log_path, 'w') as log:  # a pipe would also wait for the children
+                process = processes.start(
+                    [
+                        sys.executable,
+                        '-m',
+                        'beck_monitor.ros',
+                        '--ros-args',
+                        *(SLOW if mid_job else ()),
+                    ],
+                    stdout=log,
+                    stderr=subprocess.STDOUT,
+                    env={**os.environ, 'TMPDIR': str(temp)},  # multiprocessing's temporary dir
+                )
+            assert _handles_sigterm(process), log_path.read_text()
+            time.sleep(delay)
+            start = time.monotonic()
+            if group:
+                processes.signal_group(process, signum)
+            else:
+                process.send_signal(signum)
+            try:
+                process.wait(timeout=20.0)
+            finally:
+                seconds.append(time.monotonic() - start)
+                processes.stop(process, timeout=2.0)  # had anything of it survived
+            output = log_path.read_text()
+            what = (k, signum.name, 'group' if group else 'process', delay, output)
+            assert process.returncode == 0, what
+            assert 'Traceback' not in output and 'Fatal' not in output, what
+            assert list(temp.iterdir()) == [], what
+            assert processes.members(process.pid) == [], what
+    finally:
+        processes.stop(busy, timeout=1.0)
     # Each run is allowed a loaded machine's stall; the requirement is about the usual case.
+    print('seconds from signal to exit:', [round(t, 3) for t in seconds])
     assert sorted(seconds)[len(seconds) // 2] < 1.0, seconds

@@ -407,7 +407,7 @@ def _node_parameters(path: Path) -> dict[str, Any]:
         [
             sys.executable,
             '-m',
-            'beck_monitor.ros.node',
+            'beck_monitor.ros',
             '--ros-args',
             '--params-file',
             str(path),

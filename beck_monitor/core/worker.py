@@ -14,8 +14,12 @@ the wait for its answer at once: the job comes back as a ``WorkerLost``, which t
 while it works for a configuration that is no longer current, so that superseded work never
 holds the worker.
 
-Signals. The child ignores SIGINT (Ctrl-C reaches the whole process group; the node decides
-when to stop) and is terminated by ``stop``; it also ends by itself when its parent dies.
+Signals. Ctrl-C, or a SIGTERM to the process group, reaches every process of the group; the
+node decides when to stop. So the executable starts the forkserver while both are ignored, and
+its children are born ignoring them (``beck_monitor.core.forkserver``); a forkserver started
+here imports ``beck_monitor.core.quiet`` first, which ignores them. ``stop`` kills the engine
+process. An engine process also dies with
+the forkserver, which ends when the node does.
 """
 
 from __future__ import annotations
@@ -30,14 +34,27 @@ from typing import Any
 
 from threadpoolctl import threadpool_limits
 
+from beck_monitor.core import forkserver
 from beck_monitor.core.monitor import Job, job_name, WorkerLost
 
 NICENESS = 10  # added to the child's nice value
 
 
+def _die_with_parent() -> None:
+    """Ask Linux for SIGKILL when the parent (the forkserver) ends; elsewhere a no-op."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGKILL))  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 def _serve(connection: multiprocessing.connection.Connection) -> None:
     """The child process: run each job received, send its result back."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with_parent()
     # Background work: on a busy machine the node's own thread, which answers thrust, comes
     # first; and one BLAS thread, so that a child takes at most one core.
     os.nice(NICENESS)
@@ -45,9 +62,9 @@ def _serve(connection: multiprocessing.connection.Connection) -> None:
     while True:
         try:
             job = connection.recv()
+            connection.send(job.run())
         except (EOFError, OSError):  # the parent is gone
             return
-        connection.send(job.run())
 
 
 def _superseded(job: Job) -> WorkerLost:
@@ -116,13 +133,16 @@ class EngineWorker:
             process.kill()  # nothing of a job's to clean up; it works on a stopped child too
 
     def _start_process(self) -> None:
-        context = multiprocessing.get_context('forkserver')
-        context.set_forkserver_preload(['beck_monitor.core.monitor'])
+        context = forkserver.context()
         ours, theirs = context.Pipe()
         process = context.Process(target=_serve, args=(theirs,), name=self._name, daemon=True)
         process.start()
         theirs.close()
-        self._process, self._connection = process, ours
+        with self._wake:
+            self._process, self._connection = process, ours
+            if self._stopped:  # stopped while the process started: it gets no job
+                process.kill()
+                raise RuntimeError('the worker was stopped')
 
     def _run(self, job: Job) -> Any:
         if not self._process_wanted:

@@ -644,7 +644,9 @@ def main(args: list[str] | None = None) -> None:
 
     rclpy's own signal handler shuts the context down from the handler, which races an
     executor in the middle of taking a message; here the handler only asks the spin loop to
-    stop, and the node, the executor and then the context go down in order.
+    stop, and the node, the executor and then the context go down in order. A signal while
+    the node is being made stops it before it spins. (The executable,
+    ``beck_monitor.ros.main``, takes the signals before this module is even imported.)
     """
     stop = threading.Event()
 
@@ -656,6 +658,8 @@ def main(args: list[str] | None = None) -> None:
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = executor = None
     try:
+        if stop.is_set():
+            return
         node = StabilityMonitor()
         executor = SingleThreadedExecutor()
         executor.add_node(node)
@@ -672,4 +676,6 @@ def main(args: list[str] | None = None) -> None:
 
 
 if __name__ == '__main__':
+    # Signals during the imports above are not taken here: ``python -m beck_monitor.ros`` and
+    # the ``monitor`` executable take them from their first line (beck_monitor.ros.main).
     main()

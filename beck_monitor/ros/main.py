@@ -1,0 +1,67 @@
+"""The ``monitor`` executable (also ``python -m beck_monitor.ros``): SIGINT and SIGTERM are
+taken from its first line on.
+
+Importing the node (rclpy, numpy, scipy) takes most of a start; a signal then would end the
+process with a KeyboardInterrupt traceback, or by SIGTERM's default action with exit code
+-15. So this module, which imports nothing heavy, first starts the engine workers'
+forkserver with both signals ignored (its children are born ignoring them), then installs
+its handlers: until ROS is initialised, a signal ends the process at once with exit code 0,
+the forkserver and multiprocessing's temporary directory gone; from then on
+``beck_monitor.ros.node.main`` stops the node in order, and the process leaves the same way.
+Only the interpreter's own start, before this module runs (a few milliseconds), is not
+covered.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+from typing import Any
+
+
+def _before_ros(signum: int, frame: Any) -> None:
+    _leave()  # nothing of ROS to clean up yet
+
+
+def _leave() -> None:
+    """End the process now with exit code 0, its forkserver and temporary directory gone.
+
+    multiprocessing's own exit handler would wait for an engine process still being started
+    (the forkserver's imports can take seconds on a busy machine); nothing of it is needed.
+    """
+    forkserver = sys.modules.get('beck_monitor.core.forkserver')
+    if forkserver is not None:
+        forkserver.stop()
+    process = sys.modules.get('multiprocessing.process')
+    temp = None if process is None else process.current_process()._config.get('tempdir')
+    if temp is not None:
+        import shutil
+
+        shutil.rmtree(temp, ignore_errors=True)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the monitor until SIGINT or SIGTERM, whenever it comes."""
+    stopping = {signal.SIGINT, signal.SIGTERM}
+    # The engine workers' forkserver and resource tracker are born ignoring both, so that a
+    # signal to the process group never interrupts them (their interpreter's own start
+    # included). Meanwhile the signals are blocked: one sent now stays pending, not lost.
+    signal.pthread_sigmask(signal.SIG_BLOCK, stopping)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    try:
+        from beck_monitor.core import forkserver
+
+        forkserver.start()
+    finally:
+        signal.signal(signal.SIGINT, _before_ros)
+        signal.signal(signal.SIGTERM, _before_ros)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, stopping)
+    from beck_monitor.ros import node
+
+    node.main(args)  # the node, the executor and the context go down in order
+    _leave()
