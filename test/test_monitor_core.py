@@ -334,6 +334,23 @@ def test_deferred_work_waits_for_the_configuration_to_hold_unless_asked():
     assert core.deferred_job(0.5 * HOLD, HOLD) is None  # each kind once while out
 
 
+def test_a_new_element_count_is_rebuilt_on_the_worker_and_a_known_one_here():
+    from beck_monitor.engine import model
+
+    count = 47  # an element count no other test here uses
+    assert not model.reduction_ready(count)
+    core = started()
+    core.apply_parameters({'model.elements': count}, 1.0)
+    job = core.rebuild_job(1.0)
+    assert job is not None and not job.inline  # its bare-beam modes would cost here
+    result = job.run()  # the worker's answer (run here, which caches the count)
+    assert core.commit(job, result, 1.0) and result.model.kind == 'reduced'
+    assert model.reduction_ready(count)
+    core.on_payload(1.0, position=4.0)
+    job = core.rebuild_job(1.0)
+    assert job.inline  # the same count again: about a millisecond
+
+
 def test_the_first_configuration_holds_from_the_start_not_from_time_zero():
     core = MonitorCore(params.DEFAULTS, now=100.0)
     settle(core, 100.0, deferred=False)

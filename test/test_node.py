@@ -941,6 +941,17 @@ def test_a_configuration_change_abandons_the_older_configurations_job(monitor):
     assert h.values()['engine_errors'] == '0'  # an abandonment is no fault
 
 
+def test_a_new_element_count_is_rebuilt_on_the_worker(monitor):
+    h = monitor(**NO_TICKS)
+    h.apply_thrust(1.0e5)
+    assert h.monitor._rebuild_worker._process is None  # the first model was built here
+    [result] = h.monitor.set_parameters([Parameter('model.elements', value=53)])
+    assert result.successful, result.reason
+    expected = engine({'model.elements': 53})
+    assert h.receives('critical_thrust', expected.critical_thrust, 60.0)
+    assert h.monitor._rebuild_worker._process is not None  # not on the thrust thread
+
+
 def test_more_modes_than_degrees_of_freedom_are_rejected(monitor):
     h = monitor()
     critical = h.critical_thrust()

@@ -45,7 +45,12 @@ from beck_monitor.engine.assessment import (
     UntrustedReduction,
 )
 from beck_monitor.engine.column import check_column
-from beck_monitor.engine.model import checked_modes, trusted_modes, untrusted_reason
+from beck_monitor.engine.model import (
+    checked_modes,
+    reduction_ready,
+    trusted_modes,
+    untrusted_reason,
+)
 from beck_monitor.engine.quantities import MAX_THRUST_N, significant
 from beck_monitor.engine.ranges import PhysicalRanges
 from beck_monitor.engine.robust import vehicle_worst_case, VehicleWorstCase, with_reasons
@@ -203,7 +208,8 @@ class Job:
     inline : bool
         Cheap enough for the thread that answers thrust: a rebuild the engine answers with
         the reduced model (not the full one, which a payload beyond the reduced model's
-        checked range also gets). Where a damped answer of the reduced model fails its
+        checked range also gets) on an element count whose bare-beam modes this process
+        holds already. Where a damped answer of the reduced model fails its
         check, the inline rebuild answers with an ``Escalation`` and the full model is
         built on the worker.
     """
@@ -655,8 +661,19 @@ class MonitorCore:
             return None
         self.rebuild_running = True
         return Job(
-            'rebuild', self.generation, self.vehicle, self.settings, inline=self._reduced_rebuild()
+            'rebuild',
+            self.generation,
+            self.vehicle,
+            self.settings,
+            inline=self._reduced_rebuild() and self._cheap(self.settings.elements),
         )
+
+    def _cheap(self, elements: int) -> bool:
+        """Whether a reduced rebuild on ``elements`` costs about a millisecond here. The bare
+        beam's modes of a new element count cost up to hundreds of milliseconds, so such a
+        rebuild goes to the worker; only the first model, which no thrust waits for yet, is
+        built here whatever it costs."""
+        return reduction_ready(elements) or self.assessment is None
 
     def deferred_job(self, now: float, hold: float) -> Job | None:
         """The next deferred job for the worker, if one is due and none of its kind is out.

@@ -28,7 +28,6 @@ full model beyond that range, and every model says which kind it is (``kind``, `
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from functools import lru_cache
 import math
 
 import numpy as np
@@ -278,8 +277,29 @@ class _Modes:
         return list(zip(cuts, cuts[1:]))
 
 
-@lru_cache(maxsize=8)
+# The bare beam's modes per element count, the only part of a reduced model whose cost
+# grows with the mesh: the newest _MODES_KEPT counts are kept.
+_MODES: dict[int, _Modes] = {}
+_MODES_KEPT = 8
+
+
+def reduction_ready(elements: int) -> bool:
+    """Whether a reduced model on ``elements`` elements costs only its small products here:
+    the bare beam's modes for that count are cached in this process."""
+    return elements in _MODES
+
+
 def _modes(elements: int) -> _Modes:
+    known = _MODES.pop(elements, None)
+    if known is None:
+        known = _bare_modes(elements)
+    _MODES[elements] = known  # the newest last
+    while len(_MODES) > _MODES_KEPT:
+        del _MODES[next(iter(_MODES))]
+    return known
+
+
+def _bare_modes(elements: int) -> _Modes:
     beam = bare_beam(uniform_nodes(elements))
     bending, shapes = eigh(beam.bending, beam.mass)
     nodal = np.vstack([np.zeros((2, shapes.shape[1])), shapes])
