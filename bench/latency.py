@@ -13,7 +13,12 @@ Three parts, each against a fresh ``python -m beck_monitor.ros`` process:
    thrust -> margin latency of every message (until a margin for it or a newer thrust;
    target: all within 20 ms), first without and then during the search (A/B in one run), the
    ``unknown`` states published while thrust was fresh (target none) and the time SIGTERM
-   takes in the middle of the search (target 1 s).
+   takes in the middle of the search (target 1 s);
+4. parameters: thrust at 200 Hz with a distinct value per message while a parameter changes
+   every half second (``PARAMETER_STEPS``: element counts not used before, payload, search
+   range, damping, uncertain ranges): how long each parameter request takes to answer
+   (target 20 ms) and the thrust -> margin latency of every message through the changes
+   (target 20 ms; a NaN margin while a model is rebuilt on the worker is an answer too).
 
 Part 1 in detail:
 
@@ -70,6 +75,7 @@ import sys
 import tempfile
 import threading
 import time
+from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 CONFIG = ROOT / 'config' / 'monitor.yaml'
@@ -80,6 +86,19 @@ STATUS_NAME = '/beck_monitor: stability'
 RATES = (1000.0, 2000.0, 3000.0, 5000.0, 7000.0, 10000.0, 15000.0, 20000.0)  # Hz, part 2
 RATE_TARGET = 5000.0
 STALL_ARGS = ('-p', 'model.modes:=0', '-p', 'model.elements:=100', '-p', 'model.p_max:=1000.0')
+# Part 4: each a parameter set request, half a second apart.
+PARAMETER_STEPS = (
+    ('model.elements', 87),
+    ('model.elements', 71),
+    ('model.elements', 53),
+    ('payload.mass', 80.0),
+    ('model.p_max', 200.0),
+    ('model.elements', 40),
+    ('vehicle.internal_damping_time', 0.0001),
+    ('uncertainty.payload_mass_max', 90.0),
+    ('model.modes', 12),
+    ('payload.position', 4.0),
+)
 STALL_HZ = 200.0
 STALL_TARGET_MS = 20.0
 SIGNAL_TARGET_S = 1.0
@@ -137,7 +156,9 @@ def main(argv=None) -> int:
     parser.add_argument('--quick', action='store_true', help='5 s run')
     parser.add_argument('--duration', type=float, default=None, help='seconds (default 20)')
     parser.add_argument(
-        '--parts', default='latency,rate,stall', help='comma-separated parts to run (default all)'
+        '--parts',
+        default='latency,rate,stall,parameters',
+        help='comma-separated parts to run (default all)',
     )
     parser.add_argument('--profile', action='store_true', help=argparse.SUPPRESS)
     args, _ = parser.parse_known_args(argv)
@@ -163,6 +184,8 @@ def main(argv=None) -> int:
             status |= _rate_part(2.0 if args.quick else 4.0)
         if 'stall' in parts:
             status |= _stall_part(5.0 if args.quick else 10.0)
+        if 'parameters' in parts:
+            status |= _parameters_part()
     finally:
         rclpy.try_shutdown()
     return status
@@ -813,6 +836,123 @@ def _stall_part(duration: float) -> int:
         print(session.output()[-2000:])
         return 1
     return 0
+
+
+def _parameters_part() -> int:
+    """Part 4: parameter requests and thrust -> margin through parameter changes."""
+    from rcl_interfaces.srv import SetParameters
+    from rclpy.parameter import Parameter
+    from rclpy.qos import (
+        DurabilityPolicy,
+        HistoryPolicy,
+        qos_profile_sensor_data,
+        QoSProfile,
+        ReliabilityPolicy,
+    )
+    from std_msgs.msg import Float64
+
+    print()
+    print(
+        f'# Parameter changes under thrust ({len(PARAMETER_STEPS)} requests 0.5 s apart, '
+        f'thrust {STALL_HZ:g} Hz)'
+    )
+    session = _Session('-p', 'monitor.diagnostics_period:=60.0')
+    latched = QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=10000,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
+    margins: list[tuple[float, float]] = []
+    critical: list[float] = []
+    session.node.create_subscription(
+        Float64,
+        'stability_margin',
+        lambda m: margins.append((time.perf_counter(), m.data)),
+        latched,
+    )
+    session.node.create_subscription(
+        Float64, 'critical_thrust', lambda m: critical.append(m.data), latched
+    )
+    thrust_pub = session.node.create_publisher(Float64, 'thrust', qos_profile_sensor_data)
+    client = session.node.create_client(SetParameters, 'beck_monitor/set_parameters')
+    if not session.start(
+        lambda: (
+            thrust_pub.get_subscription_count()
+            and critical
+            and math.isfinite(critical[-1])
+            and client.service_is_ready()
+        ),
+        diagnostics=False,
+    ):
+        session.stop()
+        return 1
+    base = 1.0e5
+    sends: list[float] = []
+    answers: list[tuple[str, float, Any]] = []
+
+    def send(name: str, k: int) -> None:
+        if name == 'thrust':
+            sends.append(time.perf_counter())
+            thrust_pub.publish(Float64(data=base + 1.0 + len(sends) - 1))
+            return
+        if k >= len(PARAMETER_STEPS):
+            return
+        key, value = PARAMETER_STEPS[k]
+        request = SetParameters.Request(
+            parameters=[Parameter(key, value=value).to_parameter_msg()]
+        )
+        sent = time.perf_counter()
+        future = client.call_async(request)
+        entry = [f'{key} {value}', sent, None]
+        answers.append(entry)
+        future.add_done_callback(lambda _, entry=entry: entry.__setitem__(2, time.perf_counter()))
+
+    start = time.perf_counter()
+    _pace({'thrust': STALL_HZ, 'parameter': 2.0}, send, 0.5 * len(PARAMETER_STEPS) + 1.0)
+    time.sleep(0.5)  # the last answers arrive
+    end = time.perf_counter()
+    code, _ = session.stop(signal.SIGTERM)
+    # A margin names its thrust T = base + 1 + k through one of the critical thrusts seen,
+    # T = (1 - margin) Tc; a NaN margin (a model being rebuilt) answers what was sent before.
+    known = sorted(set(c for c in critical if math.isfinite(c)))
+    latency: dict[int, float] = {}
+    pending = 0
+    for arrival, margin in margins:
+        if not start <= arrival <= end:
+            continue
+        if math.isnan(margin):
+            k = bisect.bisect_left(sends, arrival) - 1
+        else:
+            fits = [(1.0 - margin) * c - base - 1.0 for c in known]
+            ks = [
+                round(x) for x in fits if abs(x - round(x)) < 1e-3 and 0 <= round(x) < len(sends)
+            ]
+            if not ks:
+                continue
+            k = max(ks)
+        while pending <= min(k, len(sends) - 1):
+            latency[pending] = arrival - sends[pending]
+            pending += 1
+    ms = [1e3 * latency[k] for k in range(len(sends)) if k in latency]
+    missing = len(sends) - len(ms)
+    late = sum(1 for x in ms if x > STALL_TARGET_MS)
+    print(
+        f'  thrust: {len(sends)} sent, {missing} never answered; thrust -> margin p50 '
+        f'{_percentile(ms, 50):.2f} ms   p99 {_percentile(ms, 99):.2f} ms   max '
+        f'{max(ms, default=math.nan):.2f} ms; {late} above {STALL_TARGET_MS:g} ms'
+    )
+    slowest = 0.0
+    for what, sent, done in answers:
+        took = math.nan if done is None else 1e3 * (done - sent)
+        slowest = max(slowest, took) if math.isfinite(took) else math.inf
+        print(f'  set {what}: answered in {took:.1f} ms')
+    ok = late == 0 and missing == 0 and slowest <= STALL_TARGET_MS
+    print(
+        f'  every request and every thrust within {STALL_TARGET_MS:g} ms: {_verdict(ok)}   '
+        f'(load average {os.getloadavg()[0]:.2f})'
+    )
+    return 0 if code == 0 else 1
 
 
 if __name__ == '__main__':
