@@ -70,3 +70,20 @@ def test_the_parameter_table_in_the_docs_is_the_table_of_record():
     # Every parameter, and no other, appears in the documented table.
     documented = {row.split('`')[1] for row in table.splitlines()[2:]}
     assert documented == set(params.SPECS)
+
+
+def test_the_parameter_table_writes_values_as_the_ros2_command_line_reads_them():
+    import yaml
+
+    for spec in params.PARAMETERS:
+        values = [spec.default] + ([] if spec.low is None else [spec.low, spec.high])
+        for value in values:
+            text = params.ros_literal(value, spec.kind)
+            read = yaml.safe_load(text)  # as `ros2 param set` and a params file read it
+            assert type(read) is spec.kind or (spec.kind is float and type(read) is float), (
+                spec.name,
+                text,
+            )
+            assert read == value, (spec.name, text)
+    assert params.ros_literal(1e5, float) == '100000.0'
+    assert params.ros_literal(1e-6, float) == '1.0e-06'

@@ -317,6 +317,27 @@ def test_margin_state_and_critical_thrust_match_the_engine(monitor):
         assert values[key] == '0'
 
 
+def test_the_documented_qos_is_what_discovery_shows(monitor):
+    # doc/node.md's Publications table, as `ros2 topic info -v` reads the node's writers.
+    doc = (Path(__file__).resolve().parent.parent / 'doc' / 'node.md').read_text()
+    rows = {
+        row.split('|')[1].strip(' `'): row.split('|')[3].strip()
+        for row in doc.splitlines()
+        if row.startswith('| `') and ('RELIABLE' in row or 'BEST_EFFORT' in row)
+    }
+    assert len(rows) == 6, rows
+    h = monitor()
+    for topic, documented in rows.items():
+        name = topic if topic.startswith('/') else f'{h.namespace}/{topic}'
+        assert h.spin_until(lambda: h.probe.get_publishers_info_by_topic(name), 10.0), name
+        [info] = [
+            i for i in h.probe.get_publishers_info_by_topic(name) if i.node_name == 'beck_monitor'
+        ]
+        qos = info.qos_profile
+        shown = f'{qos.reliability.name}, {qos.durability.name}'
+        assert documented.startswith(shown), (topic, documented, shown)
+
+
 def test_a_late_subscriber_reads_the_current_outputs(monitor):
     h = monitor()
     h.apply_thrust(1.0e5)
@@ -589,6 +610,18 @@ def test_two_bad_startup_values_are_repaired_with_two_parameter_sets(monitor):
     assert result.successful, result.reason
     expected = engine({'support.follows_payload': False, 'support.position': 3.0})
     assert h.critical_thrust() == pytest.approx(expected.critical_thrust, rel=REL)
+
+
+def test_a_model_repaired_at_runtime_is_logged_ready(monitor):
+    h = monitor(**{'payload.position': 9.0})  # off the 6 m hull: no model
+    lines: list[str] = []
+    log = h.monitor._log
+    h.monitor._log = lambda level, text, kind=None: (lines.append(text), log(level, text, kind))
+    [result] = h.monitor.set_parameters([Parameter('payload.position', value=3.0)])
+    assert result.successful, result.reason
+    assert h.spin_until(lambda: any('ready: critical thrust' in line for line in lines))
+    [line] = [line for line in lines if 'ready: critical thrust' in line]
+    assert 'payload 60 kg at 3 m' in line
 
 
 def test_parameter_change_rebuilds_the_model(monitor):
@@ -1109,6 +1142,22 @@ def test_monitor_runs_as_a_process_and_exits_cleanly_on_sigint():
         run.stop(signal.SIGINT)
     assert run.process.returncode == 0, run.output
     assert f'{run.namespace}/beck_monitor: ready: critical thrust' in run.output
+
+
+def test_a_wrong_type_override_after_a_params_file_is_reported_like_any_refusal():
+    config = Path(__file__).resolve().parent.parent / 'config' / 'monitor.yaml'
+    run = MonitorProcess(
+        '--params-file', str(config), '-p', 'payload.mass:=heavy', '-p', 'model.modes:=20.5'
+    )
+    try:
+        assert run.answered(1.0e5)
+    finally:
+        run.close()
+        run.stop(signal.SIGINT)
+    assert run.process.returncode == 0, run.output
+    assert 'parameter override rejected: payload.mass:=heavy' in run.output, run.output
+    assert 'payload.mass is 60.0' in run.output  # the file's value holds
+    assert 'parameter override rejected: model.modes:=20.5' in run.output
 
 
 SLOW = ('-p', 'model.modes:=0', '-p', 'model.elements:=100', '-p', 'model.p_max:=1000.0')

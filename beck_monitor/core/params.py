@@ -272,13 +272,32 @@ def validate(values: Mapping[str, Any]) -> dict[str, Any]:
     return result
 
 
+def ros_literal(value: Any, kind: type) -> str:
+    """``value`` written as ``ros2 param set`` and a YAML file read it as ``kind``: a double
+    always with its point (``100000.0``, ``1.0e+15``: YAML reads ``1e5`` as a string),
+    true/false, integers and quoted strings as they are."""
+    if kind is bool:
+        return str(value).lower()
+    if kind is float:
+        text = repr(float(value))
+        mantissa, e, exponent = text.partition('e')
+        if e and '.' not in mantissa:
+            text = f'{mantissa}.0e{exponent}'
+        return text
+    return repr(value)
+
+
 def markdown_table() -> str:
     """The parameter table as the Markdown table of doc/node.md (a test keeps them equal)."""
     rows = ['| name | default | unit | range | meaning |', '|---|---|---|---|---|']
     for spec in PARAMETERS:
-        # As the YAML file writes them: true/false, doubles with their point, quoted strings.
-        default = str(spec.default).lower() if spec.kind is bool else repr(spec.default)
-        limits = '' if spec.low is None else f'{spec.low:g} .. {spec.high:g}'
+        # As the YAML file and the ros2 command line write them.
+        default = ros_literal(spec.default, spec.kind)
+        limits = (
+            ''
+            if spec.low is None
+            else f'{ros_literal(spec.low, spec.kind)} .. {ros_literal(spec.high, spec.kind)}'
+        )
         rows.append(f'| `{spec.name}` | {default} | {spec.unit} | {limits} | {spec.description} |')
     return '\n'.join(rows)
 

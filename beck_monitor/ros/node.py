@@ -46,6 +46,7 @@ import functools
 import math
 import queue
 import signal
+import sys
 import threading
 import time
 from typing import Any
@@ -79,6 +80,7 @@ from std_srvs.srv import Trigger
 from beck_monitor.core import diagnostics, params, report, strict_json
 from beck_monitor.core.monitor import Escalation, Failure, Job, Level, MonitorCore, Outputs
 from beck_monitor.core.worker import EngineWorker
+from beck_monitor.engine.quantities import significant
 
 # The status name at the root namespace; under a namespace it is that node's full name.
 STATUS_NAME = f'/{params.NODE_NAME}: stability'
@@ -183,6 +185,24 @@ def _check_type(spec: params.ParameterSpec, parameter: Parameter) -> None:
         )
 
 
+def _command_line_parameters(arguments: list[str]) -> dict[str, str]:
+    """``name -> value text`` of the ``-p``/``--param`` options in the ROS arguments of a
+    command line (the last of each name, as ROS takes them)."""
+    found: dict[str, str] = {}
+    inside = False
+    words = iter(arguments)
+    for word in words:
+        if word == '--ros-args':
+            inside = True
+        elif word == '--':
+            inside = False
+        elif inside and word in ('-p', '--param'):
+            name, _, text = next(words, '').partition(':=')
+            if text:
+                found[name] = text
+    return found
+
+
 def _same(a: float, b: float | None) -> bool:
     """Equal, with NaN equal to NaN (an unknown value republished is no news)."""
     return b is not None and (a == b or (math.isnan(a) and math.isnan(b)))
@@ -200,9 +220,12 @@ class StabilityMonitor(Node):
         Forwarded to ``rclpy.node.Node`` (``context``, ``parameter_overrides``, ``namespace``).
     """
 
-    def __init__(self, worker_processes: bool = True, **kwargs: Any) -> None:
+    def __init__(
+        self, worker_processes: bool = True, arguments: list[str] | None = None, **kwargs: Any
+    ) -> None:
         super().__init__(params.NODE_NAME, **kwargs)
         startup_errors = self._declare_parameters()
+        ignored = self._ignored_overrides(arguments or [], startup_errors)
         self._name = self.get_fully_qualified_name()
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._failed_check: set[str] = set()  # counted in the pre-set hook of this call
@@ -211,6 +234,7 @@ class StabilityMonitor(Node):
         self._diagnosed: tuple | None = None  # (level, situation, state) last diagnosed
         self._next_rebuild = 0.0  # steady time before which an inline rebuild waits
         self._closed = False
+        self._ready = False  # a 'ready: ...' line was logged for the running model
         self.core = MonitorCore(
             self._parameter_values(), self._name, tuple(startup_errors), self._now()
         )
@@ -276,9 +300,13 @@ class StabilityMonitor(Node):
             self._guarded('parameter change', self._post_set_parameters)
         )
 
+        for refusal in ignored:
+            self.core.rejected['parameters'] += 1
+            self._log(Level.WARN, f'parameter override rejected: {refusal}')
         self._dispatch()
-        self._refresh(new_thrust=False)
-        self._announce()
+        self._refresh(new_thrust=False)  # logs 'ready: ...' for a model built already
+        if not self._ready:
+            self._announce()
 
     def _guarded(self, what: str, callback: Callable[..., None]) -> Callable[..., None]:
         """``callback`` for ROS: whatever it raises is counted, logged and diagnosed."""
@@ -325,13 +353,14 @@ class StabilityMonitor(Node):
                 f'are corrected: {core.problem}',
             )
         elif core.model_running:
+            self._ready = True
             a, v = core.assessment, core.vehicle
             mode = 'none' if a.mode is None else a.mode.value
             self._log(
                 Level.OK,
-                f'ready: critical thrust {a.critical_thrust:.1f} N ({mode}), '
-                f'payload {v.payload_mass:g} kg at {v.payload_position:g} m, '
-                f'model built in {1e3 * a.build_seconds:.1f} ms',
+                f'ready: critical thrust {significant(a.critical_thrust)} N ({mode}), '
+                f'payload {significant(v.payload_mass)} kg at {significant(v.payload_position)} '
+                f'm, model built in {significant(1e3 * a.build_seconds, 3)} ms',
             )
         else:
             self._log(Level.OK, 'ready: the model is being built')
@@ -355,6 +384,27 @@ class StabilityMonitor(Node):
                 )
                 errors.append(str(error))
         return errors
+
+    def _ignored_overrides(self, arguments: list[str], startup_errors: list[str]) -> list[str]:
+        """The ``-p name:=value`` of the command line ``arguments`` that did not take: with
+        ``--params-file``, ROS drops an override whose type differs from the file's value
+        without a word. Each as a refusal in words, naming the value that holds instead."""
+        import yaml
+
+        refusals = []
+        for name, text in _command_line_parameters(arguments).items():
+            spec = params.SPECS.get(name)
+            if spec is None or any(name in error for error in startup_errors):
+                continue
+            held = self.get_parameter(name).value
+            try:
+                value = yaml.safe_load(text)
+                if value == held:
+                    continue
+                _check_type(spec, _as_declared(spec, Parameter(name, value=value)))
+            except Exception as error:  # noqa: B902 - yaml, Parameter or the check
+                refusals.append(f'{name}:={text}: {error}; {name} is {held!r}')
+        return refusals
 
     def _parameter_values(self) -> dict[str, Any]:
         return {spec.name: self.get_parameter(spec.name).value for spec in params.PARAMETERS}
@@ -483,8 +533,6 @@ class StabilityMonitor(Node):
             self._log(Level.ERROR, result.reason, result.reason.split(':')[0])
             # At once, whether or not the situation changes (engine_errors, the reason).
             self._publish_diagnostics()
-        elif job.kind == 'rebuild' and self.core.rebuilds == 1 and not job.inline:
-            self._announce()  # the first model, built on the worker
 
     def _on_rebuild_timer(self) -> None:
         self._rebuild_timer.cancel()
@@ -553,6 +601,10 @@ class StabilityMonitor(Node):
 
     def _refresh(self, new_thrust: bool) -> None:
         """Publish what changed; the margin also on every new thrust."""
+        if self.core.vehicle is None:
+            self._ready = False  # the next model is a repair, and logged as one
+        elif not self._ready and self.core.model_running:
+            self._announce()
         out = self.core.outputs(self._now())
         if new_thrust or not _same(out.margin, self._published.get('margin')):
             self._send('margin', self._margin_pub, Float64(data=out.margin), out.margin)
@@ -660,7 +712,7 @@ def main(args: list[str] | None = None) -> None:
     try:
         if stop.is_set():
             return
-        node = StabilityMonitor()
+        node = StabilityMonitor(arguments=list(sys.argv if args is None else args))
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         while not stop.is_set() and rclpy.ok():
