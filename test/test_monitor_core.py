@@ -24,16 +24,20 @@ from beck_monitor.core.monitor import (
     Job,
     Level,
     MonitorCore,
+    RETRY_DELAYS,
     SEARCH_CAP,
     ThrustLoss,
     UNKNOWN,
+    WorkerLost,
 )
 from beck_monitor.core.params import physical_ranges_from
+from beck_monitor.core.report import service_report
 from beck_monitor.core.worker import EngineWorker
 from beck_monitor.engine.assessment import assess, Assessment, first_instability
 from beck_monitor.engine.quantities import significant
 from beck_monitor.engine.robust import vehicle_worst_case, VehicleWorstCase
 from beck_monitor.engine.stability import State
+from beck_monitor.tools import cli
 
 RESTABILISING = {'support.stiffness': 2.0e6, 'payload.mass': 600.0, 'payload.position': 4.5}
 HOLD = 1.0  # s a configuration holds before the deferred work is due
@@ -330,6 +334,30 @@ def test_deferred_work_waits_for_the_configuration_to_hold_unless_asked():
     assert core.deferred_job(0.5 * HOLD, HOLD) is None  # each kind once while out
 
 
+def test_a_new_element_count_is_rebuilt_on_the_worker_and_a_known_one_here():
+    from beck_monitor.engine import model
+
+    count = 47  # an element count no other test here uses
+    assert not model.reduction_ready(count)
+    core = started()
+    core.apply_parameters({'model.elements': count}, 1.0)
+    job = core.rebuild_job(1.0)
+    assert job is not None and not job.inline  # its bare-beam modes would cost here
+    result = job.run()  # the worker's answer (run here, which caches the count)
+    assert core.commit(job, result, 1.0) and result.model.kind == 'reduced'
+    assert model.reduction_ready(count)
+    core.on_payload(1.0, position=4.0)
+    job = core.rebuild_job(1.0)
+    assert job.inline  # the same count again: about a millisecond
+
+
+def test_the_first_configuration_holds_from_the_start_not_from_time_zero():
+    core = MonitorCore(params.DEFAULTS, now=100.0)
+    settle(core, 100.0, deferred=False)
+    assert core.deferred_job(100.0 + 0.5 * HOLD, HOLD) is None
+    assert core.deferred_job(100.0 + HOLD, HOLD) is not None
+
+
 def test_a_failed_deferred_job_is_not_retried_for_the_same_configuration():
     core = started()
     job = core.deferred_job(HOLD, HOLD)
@@ -344,8 +372,8 @@ def test_a_failed_deferred_job_is_not_retried_for_the_same_configuration():
         ([1, 2, 3, 4], 1, '0'),
         ([1, 2, 5, 6, 10], 1, '5'),
         ([7, 8, 1, 2], 1, '0'),  # a restarted publisher starts again at 1
-        ([1, 3, 2, 5], 2, 'unknown'),  # interleaved publishers
-        ([None, None], 1, '0'),  # no sequence numbers from the middleware
+        ([1, 3, 2, 5], 2, 'at least 0 (not counted while 2 publishers'),  # interleaved
+        ([None, None], 1, 'at least 0 (messages came without'),  # the middleware gave none
     ],
 )
 def test_thrust_loss_is_counted_from_sequence_gaps(sequences, publishers, lost):
@@ -354,6 +382,22 @@ def test_thrust_loss_is_counted_from_sequence_gaps(sequences, publishers, lost):
     for sequence in sequences:
         loss.seen(sequence)
     assert loss.describe().startswith(lost)
+
+
+def test_thrust_loss_never_decreases_and_stays_a_lower_bound_once_not_counted():
+    loss = ThrustLoss()
+    for sequence in (1, 2, 6):
+        loss.seen(sequence)
+    assert loss.describe() == '3'
+    loss.set_publishers(2)  # an idle second publisher joins during the stream
+    for sequence in (7, 1, 20, 2):
+        loss.seen(sequence)
+    assert loss.describe().startswith('at least 3 (not counted while 2 publishers')
+    loss.set_publishers(1)  # it leaves: counting resumes, the gap it hid is not forgotten
+    for sequence in (30, 31, 35):
+        loss.seen(sequence)
+    assert loss.lost == 6
+    assert loss.describe().startswith('at least 6 (not counted since 2 publishers')
 
 
 @pytest.mark.parametrize(
@@ -615,6 +659,124 @@ def test_a_stopped_worker_ends_its_process_in_the_middle_of_a_job(worker):
     assert results == []  # nothing is handed back after stop
 
 
+# Jobs whose engine process died --------------------------------------------------------------
+
+LOST = WorkerLost('the engine process of the job died (killed by SIGKILL)')
+SLOW_FULL = {'model.modes': 0, 'model.elements': 20}
+
+
+def _out_job(core: MonitorCore, kind: str, now: float) -> Job:
+    """The core's next job of ``kind``, the others it gives run here."""
+    while True:
+        job = core.rebuild_job(now) or core.deferred_job(now, HOLD)
+        assert job is not None, f'no {kind} job given'
+        if job.kind == kind:
+            return job
+        core.commit(job, job.run(), now)
+
+
+def _past_critical_full() -> MonitorCore:
+    core = started({**SLOW_FULL, 'monitor.stale_timeout': 0.0})
+    job = core.rebuild_job(0.0)
+    core.commit(job, job.run(), 0.0)
+    core.on_thrust(1.5 * core.assessment.critical_thrust, 0.0)
+    return core
+
+
+# kind -> (core, the situation while its retry waits, and what shows the job's result)
+FAULT_ROWS = {
+    'rebuild': (lambda: started(SLOW_FULL), 'worker retry'),
+    'windows': (_past_critical_full, 'worker retry'),
+    'worst_case': (started, 'no thrust'),
+    'sensitivity': (started, 'no thrust'),
+}
+
+
+@pytest.mark.parametrize('kind', FAULT_ROWS)
+def test_a_job_whose_engine_process_died_is_retried_after_a_backoff(kind):
+    build, situation = FAULT_ROWS[kind]
+    core = build()
+    now = 2.0 * HOLD
+    job = _out_job(core, kind, now)
+    assert core.commit(job, LOST, now)
+    assert core.engine_errors == 1 and 'killed by SIGKILL' in core.last_engine_error
+    out = core.outputs(now)
+    assert out.situation == situation
+    assert out.state == UNKNOWN
+    if situation == 'worker retry':
+        assert 'killed by SIGKILL' in out.message and 'retry 1 of 3 in' in out.message
+        assert 'being searched' not in out.message  # nothing runs while the retry waits
+    report = dict(diagnostics.compose(core, out, now, 'hull').values)
+    assert report['deferred_running'] == 'none'
+    if kind in ('worst_case', 'sensitivity'):
+        key = 'worst_case_at' if kind == 'worst_case' else 'sensitivity_hint'
+        assert 'killed by SIGKILL' in report[key] and 'retry 1 of 3 in' in report[key]
+    # Nothing of that kind before the backoff, then the same job again.
+    early = [
+        j.kind for j in iter(lambda: core.rebuild_job(now) or core.deferred_job(now, HOLD), None)
+    ]
+    assert kind not in early
+    later = now + RETRY_DELAYS[0]
+    retry = _out_job(core, kind, later)
+    assert retry.generation == job.generation
+    assert core.commit(retry, retry.run(), later)
+    assert kind not in core.faults
+    out = core.outputs(later)
+    assert out.situation != 'worker retry' and core.engine_errors == 1
+    if kind == 'rebuild':
+        assert core.model_running
+    elif kind == 'windows':
+        assert core.assessment.complete and out.state != UNKNOWN
+    else:
+        assert kind in core.results and not isinstance(core.results[kind], Failure)
+
+
+def test_retries_are_bounded_and_a_request_tries_again():
+    core = started()
+    now = 2.0 * HOLD
+    for attempt, delay in enumerate(RETRY_DELAYS):
+        job = _out_job(core, 'worst_case', now)
+        core.commit(job, LOST, now)
+        assert core.faults['worst_case'].attempts == attempt + 1
+        now += delay
+    job = _out_job(core, 'worst_case', now)
+    core.commit(job, LOST, now)
+    assert core.engine_errors == len(RETRY_DELAYS) + 1
+    given_up = core.results['worst_case']
+    assert isinstance(given_up, WorkerLost) and 'given up after 3 retries' in given_up.reason
+    assert all(
+        j.kind != 'worst_case' for j in iter(lambda: core.deferred_job(now + 60, HOLD), None)
+    )
+    core.request()
+    job = _out_job(core, 'worst_case', now + 60)
+    core.commit(job, job.run(), now + 60)
+    assert core.worst_case is not None
+
+
+def test_a_superseded_job_out_holds_back_no_job_of_the_new_configuration():
+    core = started()
+    old = _out_job(core, 'windows', HOLD)
+    assert core.running == {'windows'}
+    core.apply_parameters({'payload.mass': 90.0}, HOLD)
+    settle(core, HOLD, deferred=False)
+    assert core.running == set()  # the old job is no news for deferred_running
+    new = core.deferred_job(3.0 * HOLD, HOLD)
+    assert new is not None and new.kind == 'windows' and new.generation > old.generation
+    assert not core.commit(old, LOST, 3.0 * HOLD)  # its abandonment is no fault
+    assert core.engine_errors == 0 and core.running == {'windows'}
+    assert core.commit(new, new.run(), 3.0 * HOLD)
+    assert core.assessment.complete
+
+
+def test_a_failed_window_search_is_an_engine_failure_not_a_search_under_way(monkeypatch):
+    core = _past_critical_full()
+    job = _out_job(core, 'windows', 0.0)
+    core.commit(job, Failure('the stability windows failed: RuntimeError: no windows'), 0.0)
+    out = core.outputs(0.1)
+    assert out.situation == 'engine failure' and out.level is Level.ERROR
+    assert 'no windows' in out.message and 'being searched' not in out.message
+
+
 # The worst case over the uncertain parameters ----------------------------------------------
 
 
@@ -794,8 +956,8 @@ def test_past_the_worst_case_the_warning_says_so():
     out = core.outputs(now)
     assert out.state == 'stable' and out.margin > 0.0 > out.margin_worst
     assert out.message.startswith(
-        f'Thrust {core.thrust / 1e3:.2f} kN is at or past the worst-case critical thrust '
-        f'{WORST_CRITICAL / 1e3:.2f} kN (flutter as internal_damping -> 0+)'
+        f'Thrust {significant(core.thrust / 1e3, 5)} kN is at or past the worst-case critical '
+        f'thrust {significant(WORST_CRITICAL / 1e3, 5)} kN (flutter as internal_damping -> 0+)'
     )
     assert 'Stable with margin' in out.message  # the nominal sentence follows
 
@@ -812,9 +974,75 @@ def test_a_worst_case_searched_below_the_critical_thrust_is_not_taken_for_it():
     assert worst_of(short).critical_thrust_n == math.inf
     core.on_thrust(0.5 * CRITICAL, 0.6)
     out = core.outputs(0.7)
-    assert out.critical_thrust_worst == math.inf  # unknown between 150 kN and Tc: not Tc
+    # The configuration is one case of the box: the worst case is never above its Tc, and
+    # known only to lie above the searched 150 kN, against which its margin is taken.
+    assert out.critical_thrust_worst == out.critical_thrust
+    searched = worst_of(short).searched_thrust_n
+    assert out.margin_worst == pytest.approx(1.0 - 0.5 * CRITICAL / searched)
     assert (out.level, out.situation) == (Level.WARN, 'past worst case')
     assert 'up to which the worst case over the uncertain parameters was searched' in (out.message)
+    report = dict(diagnostics.compose(core, out, 0.7, 'hull').values)
+    assert report['worst_case_at'].startswith('between ')
+    answer = service_report(core, out, 0.7, core.name)
+    assert answer['critical_thrust_worst_n'] <= answer['critical_thrust_n']
+    assert answer['robust']['nominal_critical_load'] is None
+    assert 'stable up to p_max = 5' in answer['robust']['nominal_critical_load_reason']
+    _assert_every_null_has_a_reason(answer)
+
+
+def _assert_every_null_has_a_reason(answer: dict, where: str = '') -> None:
+    for key, value in answer.items():
+        if isinstance(value, dict):
+            _assert_every_null_has_a_reason(value, f'{where}{key}.')
+        elif value is None:
+            # Beside it, or (the derivatives) in the section's ``reasons``.
+            reason = answer.get(f'{key}_reason') or answer.get('reasons', {}).get(key)
+            assert reason, f'{where}{key} is null without a reason'
+
+
+@pytest.mark.parametrize(
+    'build, now',
+    [
+        (lambda: started(), 1.0),  # no thrust yet
+        (_stale, None),
+        (_fresh(0.5, deferred=True), None),
+        (_beyond_range(settled=False), None),
+    ],
+)
+def test_every_null_of_the_service_answer_carries_a_reason(build, now):
+    built = build()
+    core, at = built if isinstance(built, tuple) else (built, now)
+    answer = service_report(core, core.outputs(at), at, core.name)
+    _assert_every_null_has_a_reason(answer)
+
+
+def test_at_exactly_the_first_critical_thrust_the_state_is_the_instability():
+    for deferred in (False, True):
+        core = started()
+        core.on_thrust(0.5 * CRITICAL, 0.0)
+        if deferred:
+            core.request()
+            settle(core, 0.0)
+        tc = core.assessment.critical_thrust
+        core.on_thrust(tc, 0.0)
+        out = core.outputs(0.1)
+        assert out.state == core.assessment.mode.value == 'flutter', deferred
+        assert out.situation == 'unstable' and out.level is Level.ERROR
+        assert 'restabilises' not in out.message
+
+
+def test_a_thrust_beyond_the_tools_limit_is_rejected_in_few_digits():
+    core = started()
+    assert cli.MAX_THRUST == 1e15
+    assert core.on_thrust(cli.MAX_THRUST, 0.0) is None
+    assert core.on_thrust(-cli.MAX_THRUST, 0.0) is None
+    why = core.on_thrust(1e16, 0.0)
+    assert why is not None and '1e+16' in why and '1e+15' in why
+    why = core.on_thrust(1e300, 0.0)
+    assert '1e+300' in why and len(why) < 120
+    assert core.rejected['thrust'] == 2 and core.thrust == -cli.MAX_THRUST
+    core.on_thrust(0.5 * CRITICAL, 0.0)
+    assert '305.02 kN' in core.outputs(0.0).message  # significant digits, not decimals
 
 
 def test_the_worst_case_is_deferred_and_never_computed_on_the_thrust_path():

@@ -16,6 +16,7 @@ import dataclasses
 import json
 import math
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
@@ -26,6 +27,7 @@ import uuid
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Inertia
 import numpy as np
+import processes  # test/processes.py
 import pytest
 import rclpy
 from rclpy.context import Context
@@ -315,6 +317,27 @@ def test_margin_state_and_critical_thrust_match_the_engine(monitor):
         assert values[key] == '0'
 
 
+def test_the_documented_qos_is_what_discovery_shows(monitor):
+    # doc/node.md's Publications table, as `ros2 topic info -v` reads the node's writers.
+    doc = (Path(__file__).resolve().parent.parent / 'doc' / 'node.md').read_text()
+    rows = {
+        row.split('|')[1].strip(' `'): row.split('|')[3].strip()
+        for row in doc.splitlines()
+        if row.startswith('| `') and ('RELIABLE' in row or 'BEST_EFFORT' in row)
+    }
+    assert len(rows) == 6, rows
+    h = monitor()
+    for topic, documented in rows.items():
+        name = topic if topic.startswith('/') else f'{h.namespace}/{topic}'
+        assert h.spin_until(lambda: h.probe.get_publishers_info_by_topic(name), 10.0), name
+        [info] = [
+            i for i in h.probe.get_publishers_info_by_topic(name) if i.node_name == 'beck_monitor'
+        ]
+        qos = info.qos_profile
+        shown = f'{qos.reliability.name}, {qos.durability.name}'
+        assert documented.startswith(shown), (topic, documented, shown)
+
+
 def test_a_late_subscriber_reads_the_current_outputs(monitor):
     h = monitor()
     h.apply_thrust(1.0e5)
@@ -447,7 +470,11 @@ def test_the_worst_case_topics_carry_the_worker_result_and_nan_before_it(monitor
     nominal = engine()
     thrust = 0.6 * nominal.critical_thrust  # stable, but past the default worst case
     h.apply_thrust(thrust)
-    # The startup configuration holds already; its worst case follows the nominal value.
+    # The startup configuration holds from the start, not from time zero: its worst case
+    # waits for the hold (60 s) or a request.
+    h.spin_for(0.3)
+    assert is_nan(h.last('critical_thrust_worst'))
+    h.report(complete=False)
     assert h.receives('critical_thrust_worst', _worst_of({}).critical_thrust_n, timeout=20.0)
     # A new configuration: the nominal value first, the worst case unknown at once, and
     # computed only when asked (NO_TICKS: the configuration would have to hold for 60 s).
@@ -583,6 +610,18 @@ def test_two_bad_startup_values_are_repaired_with_two_parameter_sets(monitor):
     assert result.successful, result.reason
     expected = engine({'support.follows_payload': False, 'support.position': 3.0})
     assert h.critical_thrust() == pytest.approx(expected.critical_thrust, rel=REL)
+
+
+def test_a_model_repaired_at_runtime_is_logged_ready(monitor):
+    h = monitor(**{'payload.position': 9.0})  # off the 6 m hull: no model
+    lines: list[str] = []
+    log = h.monitor._log
+    h.monitor._log = lambda level, text, kind=None: (lines.append(text), log(level, text, kind))
+    [result] = h.monitor.set_parameters([Parameter('payload.position', value=3.0)])
+    assert result.successful, result.reason
+    assert h.spin_until(lambda: any('ready: critical thrust' in line for line in lines))
+    [line] = [line for line in lines if 'ready: critical thrust' in line]
+    assert 'payload 60 kg at 3 m' in line
 
 
 def test_parameter_change_rebuilds_the_model(monitor):
@@ -838,6 +877,114 @@ def test_a_failed_rebuild_leaves_the_outputs_unknown_until_one_builds(monitor, m
     assert h.receives('critical_thrust', before.critical_thrust)
 
 
+def _child(worker: Any, timeout: float = 60.0) -> Any:
+    """The worker's child process, once it runs (a loaded machine may take seconds)."""
+    deadline = time.monotonic() + timeout
+    while (worker._process is None or not worker._process.is_alive()) and (
+        time.monotonic() < deadline
+    ):
+        time.sleep(0.02)
+    assert worker._process is not None, 'the worker started no process'
+    return worker._process
+
+
+def _held(h: Harness, worker: Any, start: Callable[[], None], kind: str) -> Any:
+    """Stop the worker's child (SIGSTOP), then ``start`` a job of ``kind``: it is out to the
+    child, which cannot finish it. Return that child."""
+    child = _child(worker)
+    os.kill(child.pid, signal.SIGSTOP)
+    start()
+    assert h.spin_until(
+        lambda: worker._current is not None and worker._current.kind == kind, 30.0
+    ), f'no {kind} job out'
+    return child
+
+
+def _ask(h: Harness, kind: str) -> Callable[[], None]:
+    def start() -> None:
+        h.monitor.core.request(kind)
+        h.monitor._dispatch()
+
+    return start
+
+
+@pytest.mark.parametrize('kind', ['windows', 'worst_case', 'sensitivity'])
+def test_a_deferred_job_whose_engine_process_is_killed_is_retried_on_a_fresh_one(monitor, kind):
+    h = monitor(**NO_TICKS, **{'monitor.stale_timeout': 0.0})
+    h.apply_thrust(1.0e5)
+    warm = 'windows' if kind != 'windows' else 'sensitivity'
+    _ask(h, warm)()  # the deferred worker's child starts with its first job
+    assert h.spin_until(
+        lambda: warm in h.monitor.core.results or h.monitor.core.assessment.complete, 60.0
+    )
+    worker = h.monitor._deferred_worker
+    child = _held(h, worker, _ask(h, kind), kind)
+    os.kill(child.pid, signal.SIGKILL)
+    assert h.spin_until(h.diagnosed(DiagnosticStatus.OK, engine_errors='1'), 10.0)
+    assert 'killed by SIGKILL' in h.values()['last_engine_error']
+    # Retried on a fresh process: the result arrives without a configuration change.
+    core = h.monitor.core
+    if kind == 'windows':
+        done = lambda: core.assessment.complete  # noqa: E731
+    else:
+        done = lambda: kind in core.results  # noqa: E731
+    assert h.spin_until(done, 60.0)
+    assert not isinstance(core.results.get(kind), monitor_module.Failure)
+    assert worker._process is not child
+    report = h.report()
+    assert report['windows_complete'] and 'error' not in report['robust']
+    assert h.values()['engine_errors'] == '1'
+
+
+def test_a_full_rebuild_whose_engine_process_is_killed_is_retried(monitor):
+    h = monitor(
+        **{**NO_TICKS, 'monitor.stale_timeout': 0.0, 'model.modes': 0, 'model.elements': 20}
+    )
+    h.apply_thrust(1.0e5)
+    worker = h.monitor._rebuild_worker
+
+    def heavier() -> None:
+        [result] = h.monitor.set_parameters([Parameter('payload.mass', value=90.0)])
+        assert result.successful, result.reason
+
+    child = _held(h, worker, heavier, 'rebuild')
+    os.kill(child.pid, signal.SIGKILL)
+    assert h.spin_until(lambda: h.values()['engine_errors'] == '1', 10.0)
+    assert 'killed by SIGKILL' in h.values()['last_engine_error']
+    expected = engine({'model.modes': 0, 'model.elements': 20, 'payload.mass': 90.0})
+    assert h.receives('critical_thrust', expected.critical_thrust, 60.0)
+    assert h.spin_until(h.diagnosed(DiagnosticStatus.OK, engine_errors='1'), 10.0)
+
+
+def test_a_configuration_change_abandons_the_older_configurations_job(monitor):
+    h = monitor(**NO_TICKS, **{'monitor.stale_timeout': 0.0})
+    h.apply_thrust(1.0e5)
+    _ask(h, 'sensitivity')()
+    assert h.spin_until(lambda: 'sensitivity' in h.monitor.core.results, 60.0)
+    worker = h.monitor._deferred_worker
+    # A job that never ends on its own: its child is stopped.
+    child = _held(h, worker, _ask(h, 'worst_case'), 'worst_case')
+    [result] = h.monitor.set_parameters([Parameter('payload.mass', value=90.0)])
+    assert result.successful, result.reason
+    child.join(timeout=10.0)
+    assert not child.is_alive()  # the child was killed, not left to hold the worker
+    _ask(h, 'worst_case')()
+    expected = _worst_of({'payload.mass': 90.0})
+    assert h.receives('critical_thrust_worst', expected.critical_thrust_n, 60.0)
+    assert h.values()['engine_errors'] == '0'  # an abandonment is no fault
+
+
+def test_a_new_element_count_is_rebuilt_on_the_worker(monitor):
+    h = monitor(**NO_TICKS)
+    h.apply_thrust(1.0e5)
+    assert h.monitor._rebuild_worker._process is None  # the first model was built here
+    [result] = h.monitor.set_parameters([Parameter('model.elements', value=53)])
+    assert result.successful, result.reason
+    expected = engine({'model.elements': 53})
+    assert h.receives('critical_thrust', expected.critical_thrust, 60.0)
+    assert h.monitor._rebuild_worker._process is not None  # not on the thrust thread
+
+
 def test_more_modes_than_degrees_of_freedom_are_rejected(monitor):
     h = monitor()
     critical = h.critical_thrust()
@@ -885,16 +1032,16 @@ def test_values_ros_rejects_itself_are_counted(monitor):
 
 
 class MonitorProcess:
-    """``python -m beck_monitor.ros.node`` in a namespace of its own, and a probe driving it."""
+    """``python -m beck_monitor.ros`` in a namespace of its own, and a probe driving it."""
 
     def __init__(self, *arguments: str) -> None:
         self.namespace = f'/proc_{uuid.uuid4().hex[:8]}'
         # The environment from conftest.py (loopback, test domain) is inherited.
-        self.process = subprocess.Popen(
+        self.process = processes.start(
             [
                 sys.executable,
                 '-m',
-                'beck_monitor.ros.node',
+                'beck_monitor.ros',
                 '--ros-args',
                 '-r',
                 f'__ns:={self.namespace}',
@@ -951,17 +1098,24 @@ class MonitorProcess:
             k += 1
             self.executor.spin_once(timeout_sec=0.0005)
 
-    def stop(self, signum: int = signal.SIGINT) -> float:
-        """Send ``signum``; return the seconds until the process ended."""
+    def stop(self, signum: int = signal.SIGINT, group: bool = False) -> float:
+        """Send ``signum`` to the process, or with ``group`` to its process group (as Ctrl-C
+        does); return the seconds until the process ended. Whatever of the group outlives 10
+        s is ended (SIGTERM, then SIGKILL)."""
         start = time.monotonic()
         if self.process.poll() is None:
-            self.process.send_signal(signum)
+            if group:
+                processes.signal_group(self.process, signum)
+            else:
+                self.process.send_signal(signum)
         try:
             self.output, _ = self.process.communicate(timeout=10.0)
         except subprocess.TimeoutExpired:
-            self.process.kill()
+            processes.stop(self.process)
             self.output, _ = self.process.communicate()
-        return time.monotonic() - start
+        seconds = time.monotonic() - start
+        processes.stop(self.process)  # the worker children too, were any left
+        return seconds
 
     def close(self) -> None:
         self.executor.shutdown()
@@ -990,24 +1144,94 @@ def test_monitor_runs_as_a_process_and_exits_cleanly_on_sigint():
     assert f'{run.namespace}/beck_monitor: ready: critical thrust' in run.output
 
 
+def test_a_wrong_type_override_after_a_params_file_is_reported_like_any_refusal():
+    config = Path(__file__).resolve().parent.parent / 'config' / 'monitor.yaml'
+    run = MonitorProcess(
+        '--params-file', str(config), '-p', 'payload.mass:=heavy', '-p', 'model.modes:=20.5'
+    )
+    try:
+        assert run.answered(1.0e5)
+    finally:
+        run.close()
+        run.stop(signal.SIGINT)
+    assert run.process.returncode == 0, run.output
+    assert 'parameter override rejected: payload.mass:=heavy' in run.output, run.output
+    assert 'payload.mass is 60.0' in run.output  # the file's value holds
+    assert 'parameter override rejected: model.modes:=20.5' in run.output
+
+
 SLOW = ('-p', 'model.modes:=0', '-p', 'model.elements:=100', '-p', 'model.p_max:=1000.0')
 
 
-def test_twenty_signals_under_load_end_the_node_cleanly():
-    # Alternately SIGINT and SIGTERM; every other run in the middle of a long window search.
-    seconds = []
-    for k in range(20):
-        mid_search = k % 2 == 1
-        run = MonitorProcess(*(SLOW if mid_search else ()))
+def _handles_sigterm(process: subprocess.Popen, timeout: float = 30.0) -> bool:
+    """Wait until ``process`` catches SIGTERM: its first line (``beck_monitor.ros.main``)
+    has run. Before it, the interpreter is still starting (a few milliseconds), where no
+    Python code can take a signal yet."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and process.poll() is None:
         try:
-            assert run.answered(1.0e5), run.stop()
-            if mid_search:
-                run.client.call_async(Trigger.Request())  # starts the search on the worker
-            run.load(0.3)
-        finally:
-            run.close()
-            seconds.append(run.stop(signal.SIGINT if k % 2 == 0 else signal.SIGTERM))
-        assert run.process.returncode == 0, (k, run.output)
-        assert 'Traceback' not in run.output, (k, run.output)
+            status = Path(f'/proc/{process.pid}/status').read_text()
+        except OSError:
+            return False
+        caught = int(status.split('SigCgt:')[1].split()[0], 16)
+        if caught & (1 << (signal.SIGTERM - 1)):
+            return True
+        time.sleep(0.0005)
+    return False
+
+
+# When the signal comes after the node's first line (s): in the imports, in rclpy.init,
+# while the node is made, and running; the SLOW runs in the middle of a full-model rebuild.
+SIGNAL_DELAYS = (0.0, 0.001, 0.005, 0.02, 0.05, 0.1, 0.2, 0.35, 0.5, 0.7, 1.0, 1.5, 2.5)
+
+
+def test_signals_at_any_moment_end_the_node_cleanly_beside_a_busy_core(tmp_path):
+    # SIGINT and SIGTERM alternately, to the process or to its whole group (as Ctrl-C does),
+    # from the first millisecond on; every fourth run while a worker process computes.
+    busy = processes.start([sys.executable, '-c', 'while True: pass'])
+    seconds = []
+    try:
+        for k in range(20):
+            signum = signal.SIGINT if k % 2 == 0 else signal.SIGTERM
+            group = k % 4 >= 2
+            mid_job = k % 4 == 3
+            delay = 3.0 if mid_job else SIGNAL_DELAYS[k % len(SIGNAL_DELAYS)]
+            temp = tmp_path / f'run{k}'
+            temp.mkdir()
+            log_path = tmp_path / f'run{k}.log'
+            with open(log_path, 'w') as log:  # a pipe would also wait for the children
+                process = processes.start(
+                    [
+                        sys.executable,
+                        '-m',
+                        'beck_monitor.ros',
+                        '--ros-args',
+                        *(SLOW if mid_job else ()),
+                    ],
+                    stdout=log,
+                    stderr=subprocess.STDOUT,
+                    env={**os.environ, 'TMPDIR': str(temp)},  # multiprocessing's temporary dir
+                )
+            assert _handles_sigterm(process), log_path.read_text()
+            time.sleep(delay)
+            start = time.monotonic()
+            if group:
+                processes.signal_group(process, signum)
+            else:
+                process.send_signal(signum)
+            try:
+                process.wait(timeout=20.0)
+            finally:
+                seconds.append(time.monotonic() - start)
+                processes.stop(process, timeout=2.0)  # had anything of it survived
+            output = log_path.read_text()
+            what = (k, signum.name, 'group' if group else 'process', delay, output)
+            assert process.returncode == 0, what
+            assert 'Traceback' not in output and 'Fatal' not in output, what
+            assert list(temp.iterdir()) == [], what
+            assert processes.members(process.pid) == [], what
+    finally:
+        processes.stop(busy, timeout=1.0)
     # Each run is allowed a loaded machine's stall; the requirement is about the usual case.
+    print('seconds from signal to exit:', [round(t, 3) for t in seconds])
     assert sorted(seconds)[len(seconds) // 2] < 1.0, seconds

@@ -45,9 +45,15 @@ from beck_monitor.engine.assessment import (
     UntrustedReduction,
 )
 from beck_monitor.engine.column import check_column
-from beck_monitor.engine.model import checked_modes, trusted_modes, untrusted_reason
+from beck_monitor.engine.model import (
+    checked_modes,
+    reduction_ready,
+    trusted_modes,
+    untrusted_reason,
+)
+from beck_monitor.engine.quantities import MAX_THRUST_N, significant
 from beck_monitor.engine.ranges import PhysicalRanges
-from beck_monitor.engine.robust import vehicle_worst_case, VehicleWorstCase
+from beck_monitor.engine.robust import vehicle_worst_case, VehicleWorstCase, with_reasons
 from beck_monitor.engine.sensitivity import sensitivities, Sensitivity
 from beck_monitor.engine.settings import ModelSettings
 from beck_monitor.engine.stability import State
@@ -108,6 +114,36 @@ class Failure:
 
 
 @dataclass(frozen=True)
+class WorkerLost(Failure):
+    """The engine process died or was ended in the middle of a job (killed, out of memory):
+    no answer of the engine's, so the job is retried on a fresh process (``RETRY_DELAYS``)."""
+
+
+# Seconds before each retry of a job whose engine process died; after the last, the job is
+# given up for its configuration until a ~/critical_load request or a new configuration.
+RETRY_DELAYS = (0.1, 1.0, 4.0)
+
+
+@dataclass(frozen=True)
+class Fault:
+    """A job of the current configuration whose engine process died: how often, the latest
+    reason, and the steady time (s) its next attempt waits for."""
+
+    attempts: int
+    failure: WorkerLost
+    retry_at: float
+
+    def describe(self, running: bool, now: float) -> str:
+        """The fault and what happens next, in words."""
+        if running:
+            then = f'retry {self.attempts} of {len(RETRY_DELAYS)} running'
+        else:
+            wait = max(0.0, self.retry_at - now)
+            then = f'retry {self.attempts} of {len(RETRY_DELAYS)} in {wait:.1f} s'
+        return f'{self.failure.reason}; {then}'
+
+
+@dataclass(frozen=True)
 class Outputs:
     """What the monitor publishes at one moment.
 
@@ -128,7 +164,8 @@ class Outputs:
         Which row of the output contract applies (a key without numbers, for change
         detection): ``no model``, ``rebuilding``, ``no thrust``, ``stale``, ``engine failure``,
         ``beyond range``, ``beyond cap``, ``unstable``, ``restabilised``, ``low margin``,
-        ``past worst case``, ``stable``.
+        ``past worst case``, ``stable``, ``worker retry`` (the engine process of the job the
+        outputs wait for died; the job is retried).
     critical_thrust_worst : float
         Worst-case first critical thrust over the uncertain parameters and the configuration
         as given, N, so never above a finite ``critical_thrust`` found within the worst
@@ -171,7 +208,8 @@ class Job:
     inline : bool
         Cheap enough for the thread that answers thrust: a rebuild the engine answers with
         the reduced model (not the full one, which a payload beyond the reduced model's
-        checked range also gets). Where a damped answer of the reduced model fails its
+        checked range also gets) on an element count whose bare-beam modes this process
+        holds already. Where a damped answer of the reduced model fails its
         check, the inline rebuild answers with an ``Escalation`` and the full model is
         built on the worker.
     """
@@ -288,7 +326,11 @@ class _Windows(Deferred):
 
 WINDOWS = _Windows('windows', 'stability windows', _windows)
 WORST_CASE = Deferred(
-    'worst_case', 'worst case', _worst_case, 'robust', lambda worst, thrust: worst.to_dict(thrust)
+    'worst_case',
+    'worst case',
+    _worst_case,
+    'robust',
+    lambda worst, thrust: with_reasons(worst.to_dict(thrust), worst.p_max, 'no fresh thrust'),
 )
 SENSITIVITY = Deferred(
     'sensitivity', 'sensitivities', _sensitivity, 'sensitivity', lambda s, _: s.to_dict()
@@ -312,7 +354,7 @@ def _with_topic_payload(vehicle: Vehicle, fields: Mapping[str, float]) -> Vehicl
 
 
 def _kilonewtons(thrust: float) -> str:
-    return f'{thrust / 1e3:.2f} kN'
+    return f'{significant(thrust / 1e3, 5)} kN'
 
 
 def _sentence(text: str) -> str:
@@ -323,18 +365,24 @@ class ThrustLoss:
     """Messages lost before the node, from gaps in the publisher's sequence numbers.
 
     rclpy's message info carries the publication sequence number but not the publisher's
-    identity, so gaps are counted only while ``thrust`` has exactly one publisher; with
-    several, their numbers interleave and the count is reported as unknown instead.
+    identity, so gaps are counted only while ``thrust`` has exactly one publisher (no count
+    per publisher is possible). While several are matched their numbers interleave, and
+    nothing is counted: from the first such moment until the node restarts, ``lost`` is a
+    lower bound and ``describe`` says so. ``lost`` never decreases.
     """
 
     def __init__(self) -> None:
         self.lost = 0
         self.publishers = 1
         self.last_sequence: int | None = None
+        # The most publishers matched at once while the count could not be kept (0: kept).
+        self.uncounted = 0
+        self.unnumbered = False  # messages came without sequence numbers
 
     def seen(self, sequence: int | None) -> None:
         """Account for one message with publication sequence number ``sequence``."""
         if sequence is None or sequence <= 0:  # the middleware gave none
+            self.unnumbered = True
             return
         last = self.last_sequence
         if last is not None and sequence > last + 1 and self.publishers == 1:
@@ -345,15 +393,27 @@ class ThrustLoss:
     def set_publishers(self, count: int) -> None:
         if count != self.publishers:
             self.last_sequence = None
+        if count > 1:
+            self.uncounted = max(self.uncounted, count)
         self.publishers = count
 
+    @property
+    def exact(self) -> bool:
+        """Whether ``lost`` is the count, not only a lower bound of it."""
+        return not self.uncounted and not self.unnumbered
+
     def describe(self) -> str:
-        if self.publishers > 1:
-            return (
-                f'unknown ({self.publishers} publishers; message info names no publisher, '
-                f'so their sequence numbers interleave)'
+        if self.exact:
+            return str(self.lost)
+        if self.unnumbered:
+            why = 'messages came without publication sequence numbers'
+        else:
+            when = 'while' if self.publishers > 1 else 'since'
+            why = (
+                f'not counted {when} {self.uncounted} publishers were matched: message info '
+                f'names no publisher, so their sequence numbers interleave'
             )
-        return str(self.lost)
+        return f'at least {self.lost} ({why})'
 
 
 class MonitorCore:
@@ -367,6 +427,8 @@ class MonitorCore:
         The node's fully qualified name, for the diagnostics status name and messages.
     startup_errors : sequence of str
         Problems found while declaring the parameters (the node then starts without a model).
+    now : float
+        Steady time of the start, s: the first configuration holds from then.
     """
 
     def __init__(
@@ -374,6 +436,7 @@ class MonitorCore:
         values: Mapping[str, Any],
         name: str = '/' + params.NODE_NAME,
         startup_errors: tuple[str, ...] = (),
+        now: float = 0.0,
     ) -> None:
         self.name = name
         self.parameters = dict(values)
@@ -391,11 +454,15 @@ class MonitorCore:
         self.rebuilds = 0
         self.last_rebuild_seconds: float | None = None
         self.changed_at = -math.inf  # steady time of the current generation
-        # Deferred results of the current generation (a Failure is not retried), and which
-        # were asked for at once (the service, a thrust that needs them).
+        # Deferred results of the current generation (a Failure of the engine is not
+        # retried), and which were asked for at once (the service, a thrust that needs them).
         self.results: dict[str, Any] = {}
         self.urgent: set[str] = set()
-        self.running: set[str] = set()
+        # The generation of each kind of deferred job out on the worker; one of an older
+        # generation is being abandoned and holds back no job of the current one.
+        self.out: dict[str, int] = {}
+        # Jobs of the current generation whose engine process died, by kind ('rebuild' too).
+        self.faults: dict[str, Fault] = {}
         self.thrust: float | None = None
         self.thrust_at: float | None = None  # steady time of the latest thrust
         self.thrust_messages = 0
@@ -411,7 +478,7 @@ class MonitorCore:
         if startup_errors:
             self.problem = '; '.join(startup_errors)
         else:
-            self._configure(0.0)
+            self._configure(now)
 
     # Parameters -----------------------------------------------------------------------------
 
@@ -534,6 +601,12 @@ class MonitorCore:
         self.rebuild_running = False
         self.results = {}
         self.urgent = set()
+        self.faults = {}
+
+    @property
+    def running(self) -> set[str]:
+        """The kinds of deferred job out for the current configuration."""
+        return {kind for kind, generation in self.out.items() if generation == self.generation}
 
     # Inputs ---------------------------------------------------------------------------------
 
@@ -543,6 +616,12 @@ class MonitorCore:
         if not math.isfinite(thrust):
             self.rejected['thrust'] += 1
             return f'thrust {thrust!r} N is not finite'
+        if abs(thrust) > MAX_THRUST_N:
+            self.rejected['thrust'] += 1
+            return (
+                f'thrust {significant(thrust)} N is beyond the largest thrust taken, '
+                f'{significant(MAX_THRUST_N)} N in magnitude'
+            )
         self.thrust = thrust
         self.thrust_at = now
         self.thrust_messages += 1
@@ -569,19 +648,32 @@ class MonitorCore:
 
     # Engine jobs ----------------------------------------------------------------------------
 
-    def rebuild_job(self) -> Job | None:
-        """The rebuild the current configuration needs, if any is not out already."""
+    def rebuild_job(self, now: float = math.inf) -> Job | None:
+        """The rebuild the current configuration needs, if any is not out already; one whose
+        engine process died waits for its retry time (steady time ``now``, s)."""
         if (
             self.vehicle is None
             or self.model_running
             or self.rebuild_running
             or self.rebuild_failure is not None
+            or self._waiting('rebuild', now)
         ):
             return None
         self.rebuild_running = True
         return Job(
-            'rebuild', self.generation, self.vehicle, self.settings, inline=self._reduced_rebuild()
+            'rebuild',
+            self.generation,
+            self.vehicle,
+            self.settings,
+            inline=self._reduced_rebuild() and self._cheap(self.settings.elements),
         )
+
+    def _cheap(self, elements: int) -> bool:
+        """Whether a reduced rebuild on ``elements`` costs about a millisecond here. The bare
+        beam's modes of a new element count cost up to hundreds of milliseconds, so such a
+        rebuild goes to the worker; only the first model, which no thrust waits for yet, is
+        built here whatever it costs."""
+        return reduction_ready(elements) or self.assessment is None
 
     def deferred_job(self, now: float, hold: float) -> Job | None:
         """The next deferred job for the worker, if one is due and none of its kind is out.
@@ -593,20 +685,50 @@ class MonitorCore:
         if not self.model_running:
             return None
         held = now - self.changed_at >= hold
+        running = self.running
         for kind, task in DEFERRED.items():
-            if kind in self.results or kind in self.running:
+            if kind in self.results or kind in running or self._waiting(kind, now):
                 continue
             settings = task.settings(self, now)
-            if settings is not None and task.due(self, now, held):
-                self.running.add(kind)
+            # A retry is due whenever its first attempt was.
+            if settings is not None and (kind in self.faults or task.due(self, now, held)):
+                self.out[kind] = self.generation
                 return Job(
                     kind, self.generation, self.vehicle, settings, self.assessment, self.ranges
                 )
         return None
 
+    def _waiting(self, kind: str, now: float) -> bool:
+        fault = self.faults.get(kind)
+        return fault is not None and now < fault.retry_at
+
     def request(self, *kinds: str) -> None:
-        """Ask for deferred results at once (the service)."""
-        self.urgent.update(kinds or DEFERRED)
+        """Ask for deferred results at once (the service); a job given up after its engine
+        process died is tried again, with its retries anew."""
+        kinds = kinds or tuple(DEFERRED)
+        self.urgent.update(kinds)
+        for kind in (*kinds, 'rebuild'):
+            given_up = self.rebuild_failure if kind == 'rebuild' else self.results.get(kind)
+            if isinstance(given_up, WorkerLost):
+                self.faults.pop(kind, None)
+                if kind == 'rebuild':
+                    self.rebuild_failure = None
+                else:
+                    del self.results[kind]
+
+    def _worker_lost(self, kind: str, failure: WorkerLost, now: float) -> WorkerLost | None:
+        """Count a job's lost engine process and schedule its retry; return the failure to
+        keep once the retries are used up, else None."""
+        self.failed(failure)
+        attempts = self.faults[kind].attempts + 1 if kind in self.faults else 1
+        if attempts > len(RETRY_DELAYS):
+            del self.faults[kind]
+            return WorkerLost(
+                f'{failure.reason}; given up after {len(RETRY_DELAYS)} retries (a '
+                f'~/critical_load request tries again)'
+            )
+        self.faults[kind] = Fault(attempts, failure, now + RETRY_DELAYS[attempts - 1])
+        return None
 
     def commit(self, job: Job, result: Any, now: float) -> bool:
         """Take a job's result if its configuration is still current; return whether taken."""
@@ -614,6 +736,10 @@ class MonitorCore:
             if job.generation != self.generation:
                 return False
             self.rebuild_running = False
+            if isinstance(result, WorkerLost):
+                self.rebuild_failure = self._worker_lost(job.kind, result, now)
+                return True
+            self.faults.pop(job.kind, None)
             if isinstance(result, Failure):
                 self.rebuild_failure = self.failed(result)
                 return True
@@ -625,9 +751,16 @@ class MonitorCore:
             self.rebuilds += 1
             self.last_rebuild_seconds = result.build_seconds
             return True
-        self.running.discard(job.kind)
+        if self.out.get(job.kind) == job.generation:
+            del self.out[job.kind]
         if job.generation != self.generation:
             return False
+        if isinstance(result, WorkerLost):
+            given_up = self._worker_lost(job.kind, result, now)
+            if given_up is not None:
+                self.results[job.kind] = given_up
+            return True
+        self.faults.pop(job.kind, None)
         if isinstance(result, Failure):
             self.failed(result)
             self.results[job.kind] = result
@@ -676,19 +809,21 @@ class MonitorCore:
             return out
         # The configuration itself is one of the cases, whether or not the box holds it; but
         # a box stable up to its searched thrust bounds the worst case only from below there.
+        # The configuration itself is one of the cases, whether or not the box holds it, so
+        # the worst case is never above its critical thrust. A box stable up to its searched
+        # thrust puts the worst case above that thrust only: the margin is taken against it.
         searched = worst.searched_thrust_n
-        critical = worst.critical_thrust_n
-        if math.isfinite(critical) or out.critical_thrust <= searched:
-            critical = min(critical, out.critical_thrust)
+        found = worst.critical_thrust_n
+        critical = min(found, out.critical_thrust)
         if math.isnan(out.margin):
             return replace(out, critical_thrust_worst=critical)
-        bound = critical if math.isfinite(critical) else searched
+        bound = found if math.isfinite(found) else min(searched, critical)
         thrust = self.thrust
-        margin = stability_margin(thrust, critical, searched)
+        margin = stability_margin(thrust, critical if math.isfinite(found) else math.inf, bound)
         out = replace(out, critical_thrust_worst=critical, margin_worst=margin)
         if out.situation not in ('stable', 'low margin') or thrust < bound:
             return out
-        if math.isinf(critical):
+        if math.isinf(found):
             past = (
                 f'Thrust {_kilonewtons(thrust)} is beyond {_kilonewtons(searched)}, up to '
                 f'which the worst case over the uncertain parameters was searched'
@@ -702,7 +837,7 @@ class MonitorCore:
             )
             past = (
                 f'Thrust {_kilonewtons(thrust)} is at or past the worst-case critical '
-                f'thrust {_kilonewtons(critical)} ({how} {where})'
+                f'thrust {_kilonewtons(found)} ({how} {where})'
             )
         return replace(
             out,
@@ -732,6 +867,16 @@ class MonitorCore:
             )
         a = self.shown
         if a is None:
+            fault = self.faults.get('rebuild')
+            if fault is not None:
+                return Outputs(
+                    nan,
+                    UNKNOWN,
+                    nan,
+                    Level.WARN,
+                    f'No model yet: {_sentence(fault.describe(self.rebuild_running, now))}.',
+                    'worker retry',
+                )
             return Outputs(
                 nan,
                 UNKNOWN,
@@ -766,6 +911,17 @@ class MonitorCore:
         past = thrust >= critical
         if not a.covers(thrust):
             level = Level.ERROR if past else Level.WARN
+            search = self._search_status(now)
+            if isinstance(search, Fault):
+                return Outputs(
+                    margin,
+                    UNKNOWN,
+                    critical,
+                    level,
+                    f'Thrust {at} is beyond the searched range, and the search up to it '
+                    f'waits: {search.describe(False, now)} ({first}).',
+                    'worker retry',
+                )
             if self.extension() is not None:
                 return Outputs(
                     margin,
@@ -800,13 +956,35 @@ class MonitorCore:
                 'engine failure',
             )
         if state is None:
+            search = self._search_status(now)
+            if isinstance(search, Failure):
+                return Outputs(
+                    margin,
+                    UNKNOWN,
+                    critical,
+                    Level.ERROR,
+                    f'Thrust {at} is past the first critical thrust and the windows beyond '
+                    f'it are not known: {search.reason} ({first}).',
+                    'engine failure',
+                )
+            if isinstance(search, Fault):
+                return Outputs(
+                    margin,
+                    UNKNOWN,
+                    critical,
+                    Level.ERROR,
+                    f'Thrust {at} is past the first critical thrust; the search of the '
+                    f'windows beyond it waits: {search.describe(False, now)} ({first}).',
+                    'worker retry',
+                )
+            being = 'are being searched' if search else 'are to be searched'
             return Outputs(
                 margin,
                 UNKNOWN,
                 critical,
                 Level.ERROR,
                 f'Thrust {at} is past the first critical thrust; the windows beyond '
-                f'it are being searched ({first}).',
+                f'it {being} ({first}).',
                 'unstable',
             )
         if state is not State.STABLE:
@@ -847,8 +1025,31 @@ class MonitorCore:
             'stable',
         )
 
+    def _search_status(self, now: float) -> bool | Fault | Failure:
+        """Where the window search stands: running (True), waiting for a retry after its
+        engine process died (its Fault), failed (its Failure), or not out (False)."""
+        kind = WINDOWS.kind
+        if kind in self.running:
+            return True
+        if self._waiting(kind, now):
+            return self.faults[kind]
+        known = self.results.get(kind)
+        return known if isinstance(known, Failure) else False
+
     def _state_at(self, a: Assessment, thrust: float) -> State | Failure | None:
-        """The state at ``thrust``; None where only the deferred windows can tell."""
+        """The state at ``thrust``; None where only the deferred windows can tell. From the
+        first critical thrust on, stable only strictly inside a window that restabilises:
+        at Tc itself the spectrum is on the boundary, and the first instability holds."""
+        state = self._spectrum_state(a, thrust)
+        if state is not State.STABLE or not thrust >= a.critical_thrust:
+            return state
+        if a.complete:
+            inside = any(w.state is State.STABLE and w.start < thrust < w.end for w in a.windows)
+        else:
+            inside = thrust > a.critical_thrust
+        return state if inside else a.mode
+
+    def _spectrum_state(self, a: Assessment, thrust: float) -> State | Failure | None:
         if not (a.complete or thrust < a.critical_thrust) and a.model.modes is None:
             return None  # the full model's spectrum is too slow for the thread asking
         cache = self._state_cache
