@@ -296,7 +296,7 @@ def test_bad_arguments_exit_with_one_line(capsys, args, message):
         (['chart', '--kappa', 'nan'], '--kappa must be finite'),
         (['paradox', '--range', '0', '1'], '--range (internal damping)'),
         (['paradox', '--params', str(CONFIG)], 'paradox is dimensionless'),
-        (['curves', '--workers', '0'], '--workers must be an integer from 1 to 64'),
+        (['curves', '--workers', '0'], '--workers must be an integer from 1 to 256'),
     ],
 )
 def test_oversized_arguments_are_refused_with_one_line(capsys, args, message):

@@ -51,6 +51,29 @@ class ClusterError(ValueError):
     """The cluster could not be reached or started (the message says which and why)."""
 
 
+# Local worker processes a study may ask for.
+MAX_WORKERS = 256
+
+
+def add_arguments(parser: Any) -> None:
+    """The options of every study tool for where it runs: ``--scheduler`` and ``--workers``."""
+    from beck_monitor.tools import cli
+
+    parser.add_argument(
+        '--scheduler',
+        type=cli.argument(lambda value: check_scheduler(str(value))),
+        default=None,
+        metavar='ADDRESS',
+        help='a running dask scheduler (default: a local cluster on 127.0.0.1)',
+    )
+    parser.add_argument(
+        '--workers',
+        type=cli.argument(lambda value: cli.integer(value, '--workers', 1, MAX_WORKERS)),
+        default=None,
+        help='local worker processes (default: every core; 1 runs here, without a cluster)',
+    )
+
+
 def check_scheduler(text: str) -> str:
     """A scheduler address as dask takes it (``tcp://host:port``, ``host:port``), checked for
     shape only (ValueError naming it); reaching it is ``open_cluster``'s."""

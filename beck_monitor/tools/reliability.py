@@ -44,8 +44,8 @@ from typing import Any, TYPE_CHECKING
 
 from beck_monitor.core.params import load_params_file, model_settings_from, SPECS, validate
 from beck_monitor.core.strict_json import dumps
-from beck_monitor.tools import cli
-from beck_monitor.tools.cluster import check_scheduler, ClusterError
+from beck_monitor.tools import cli, cluster
+from beck_monitor.tools.cluster import ClusterError
 from beck_monitor.tools.sweep import Evaluator, FAILED, SWEPT_GROUPS
 
 if TYPE_CHECKING:
@@ -573,19 +573,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=0,
         help='seed of the sampling methods (default 0)',
     )
-    parser.add_argument(
-        '--scheduler',
-        type=cli.argument(lambda value: check_scheduler(str(value))),
-        default=None,
-        metavar='ADDRESS',
-        help='a running dask scheduler (default: a local cluster on 127.0.0.1)',
-    )
-    parser.add_argument(
-        '--workers',
-        type=cli.argument(lambda value: cli.integer(value, '--workers', 1, 256)),
-        default=None,
-        help='local worker processes (default: every core; 1 runs here, without a cluster)',
-    )
+    cluster.add_arguments(parser)
     parser.add_argument(
         '--plot',
         metavar='PNG',

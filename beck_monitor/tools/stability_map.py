@@ -68,7 +68,6 @@ DEFAULT_EXTERNAL_DAMPING = (0.0, 0.5, 2.0, 5.0)
 DEFAULT_GAMMA_RANGE = (1e-6, 0.1)
 # Internal damping of the paradox picture: a log axis over at most these decades.
 GAMMA_LIMITS = (1e-8, 10.0)
-MAX_WORKERS = 64
 
 
 def _values(text: str) -> list[float]:
@@ -211,20 +210,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar='WxH',
         help='picture size in pixels (default 900x560)',
     )
-    parser.add_argument(
-        '--workers',
-        type=cli.argument(lambda value: cli.integer(value, '--workers', 1, MAX_WORKERS)),
-        default=None,
-        help='worker processes of the local dask cluster (default: every core; 1 runs '
-        'here, without a cluster)',
-    )
-    parser.add_argument(
-        '--scheduler',
-        type=cli.argument(lambda value: cluster.check_scheduler(str(value))),
-        default=None,
-        metavar='ADDRESS',
-        help='a running dask scheduler to run on (default: a local cluster on 127.0.0.1)',
-    )
+    cluster.add_arguments(parser)
     parser.add_argument('--quiet', action='store_true', help='no progress bar')
     return parser
 

@@ -47,8 +47,8 @@ from beck_monitor.core.params import (
 )
 from beck_monitor.core.strict_json import dumps
 from beck_monitor.engine.settings import ModelSettings
-from beck_monitor.tools import cli
-from beck_monitor.tools.cluster import check_scheduler, ClusterError
+from beck_monitor.tools import cli, cluster
+from beck_monitor.tools.cluster import ClusterError
 
 if TYPE_CHECKING:
     import numpy as np
@@ -685,19 +685,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="the worst case over the file's uncertainty.* box at every point",
     )
     parser.add_argument('--out', required=True, metavar='DIR', help='directory of the results')
-    parser.add_argument(
-        '--scheduler',
-        type=cli.argument(lambda value: check_scheduler(str(value))),
-        default=None,
-        metavar='ADDRESS',
-        help='a running dask scheduler (default: a local cluster on 127.0.0.1)',
-    )
-    parser.add_argument(
-        '--workers',
-        type=cli.argument(lambda value: cli.integer(value, '--workers', 1, 256)),
-        default=None,
-        help='local worker processes (default: every core; 1 runs here, without a cluster)',
-    )
+    cluster.add_arguments(parser)
     parser.add_argument(
         '--batch-size',
         type=cli.argument(lambda value: cli.integer(value, '--batch-size', 1, 100000)),
