@@ -659,6 +659,51 @@ def test_a_stopped_worker_ends_its_process_in_the_middle_of_a_job(worker):
     assert results == []  # nothing is handed back after stop
 
 
+def _started_job(worker: EngineWorker, job: Job) -> Any:
+    """Submit ``job`` and return the process once the job has been sent to it."""
+    submitted = time.monotonic()
+    worker.submit(job)
+    deadline = submitted + 30.0
+    while worker._started < submitted and time.monotonic() < deadline:
+        time.sleep(0.001)
+    return worker._process
+
+
+def test_a_superseded_job_is_killed_only_once_it_has_run_abandon_after(worker, monkeypatch):
+    from beck_monitor.core import worker as worker_module
+
+    worker, results = worker
+    core = started({'vehicle.internal_damping_time': 1.0e-4})
+    core.on_payload(1.0, mass=70.0)
+    short = core.rebuild_job(1.0)
+    # Not yet run long enough: it ends on its own, and its process serves the next job.
+    monkeypatch.setattr(worker_module, 'ABANDON_AFTER', 60.0)
+    process = _started_job(worker, short)
+    worker.abandon(short.generation + 1)
+    assert _finished(results, 1)
+    [(done, answer)] = results
+    assert done is short and isinstance(answer, Assessment)
+    assert worker._process is process and process.is_alive()
+    # Run long enough: killed, and handed back as lost.
+    monkeypatch.setattr(worker_module, 'ABANDON_AFTER', 0.1)
+    slow = started({'model.modes': 0, 'model.elements': 100, 'model.p_max': 1000.0})
+    job = slow.rebuild_job()
+    long = replace(
+        job,
+        kind='windows',
+        generation=short.generation + 1,
+        assessment=engine({'model.modes': 0, 'model.elements': 100}, windows=False),
+        settings=replace(job.settings, p_max=1000.0),
+    )
+    process = _started_job(worker, long)
+    worker.abandon(long.generation + 1)
+    assert _finished(results, 2)
+    done, lost = results[1]
+    assert done is long and isinstance(lost, WorkerLost) and 'SIGKILL' in lost.reason
+    process.join(timeout=5.0)
+    assert not process.is_alive()
+
+
 # Jobs whose engine process died --------------------------------------------------------------
 
 LOST = WorkerLost('the engine process of the job died (killed by SIGKILL)')
@@ -1215,9 +1260,50 @@ def test_a_damped_answer_failing_its_check_is_rebuilt_on_the_full_model_on_the_w
     _, expected = first_instability(core.vehicle.column())
     assert a.critical_load == pytest.approx(expected.critical_load, rel=1e-12)
     assert core.outputs(0.1).situation == 'stable'
-    # The next payload is checked again, inline.
+    # The next payload is tried on the reduced model again, on the worker (a damped column).
     core.on_payload(0.2, mass=61.0)
-    assert core.rebuild_job().inline
+    assert core._reduced_rebuild()
+    assert not core.rebuild_job().inline
+
+
+def test_a_damped_reduced_rebuild_runs_on_the_worker_and_an_undamped_one_inline():
+    # A damped search solves many state-space eigenproblems: tens of milliseconds, too long
+    # for the thread answering thrust; the undamped one, about a millisecond, stays there.
+    for damping, inline in ((0.0, True), (1.0e-4, False)):
+        core = started({'vehicle.internal_damping_time': damping})
+        core.on_payload(1.0, mass=70.0)
+        job = core.rebuild_job(1.0)
+        assert job.inline is inline
+        assert core.commit(job, job.run(), 1.0)
+        assert core.model_running and core.assessment.model.kind == 'reduced'
+
+
+def test_a_superseded_reduced_answer_is_shown_until_the_current_one_arrives():
+    # Under a payload streaming faster than the worker rebuilds, every answer arrives
+    # superseded: the outputs follow the newest one rather than freeze at the first.
+    core = started({'vehicle.internal_damping_time': 1.0e-4})
+    first = core.assessment
+    core.on_thrust(1.0e5, 1.0)
+    core.on_payload(1.0, mass=70.0)
+    old = core.rebuild_job(1.0)
+    core.on_payload(1.1, mass=80.0)
+    current = core.rebuild_job(1.1)
+    answer = old.run()
+    assert not core.commit(old, answer, 1.2)  # not the current configuration's
+    assert core.shown is answer and core.shown is not first
+    assert core.outputs(1.2).critical_thrust == answer.critical_thrust
+    # An older answer arriving later does not replace a newer one.
+    assert not core.commit(replace(old, generation=old.generation - 1), first, 1.25)
+    assert core.shown is answer
+    assert core.commit(current, current.run(), 1.3)
+    assert core.model_running and core.shown.vehicle.payload_mass == 80.0
+    # A full model's superseded answer is not one the reduced rebuild can stand in for.
+    core.on_payload(1.4, mass=90.0)
+    stale = core.rebuild_job(1.4)
+    core.on_payload(1.5, mass=95.0)
+    full = assess(stale.vehicle, replace(stale.settings, modes=None), windows=False)
+    assert not core.commit(stale, full, 1.6)
+    assert core.shown.vehicle.payload_mass == 80.0
 
 
 def test_a_damped_answer_passing_its_check_comes_from_the_richer_model_inline():

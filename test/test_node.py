@@ -985,6 +985,21 @@ def test_a_new_element_count_is_rebuilt_on_the_worker(monitor):
     assert h.monitor._rebuild_worker._process is not None  # not on the thrust thread
 
 
+def test_a_damped_reduced_rebuild_runs_on_the_worker(monitor):
+    # Its search solves many state-space eigenproblems: too long for the thrust thread.
+    h = monitor(**NO_TICKS)
+    h.apply_thrust(1.0e5)
+    assert h.monitor._rebuild_worker._process is None  # the first model was built here
+    damped = {'vehicle.internal_damping_time': 1.0e-4}
+    [result] = h.monitor.set_parameters([Parameter('vehicle.internal_damping_time', value=1.0e-4)])
+    assert result.successful, result.reason
+    expected = engine(damped)
+    assert expected.model.kind == 'reduced'
+    assert h.receives('critical_thrust', expected.critical_thrust, 60.0)
+    assert h.monitor._rebuild_worker._process is not None
+    assert h.monitor.core.assessment.model.kind == 'reduced'
+
+
 def test_more_modes_than_degrees_of_freedom_are_rejected(monitor):
     h = monitor()
     critical = h.critical_thrust()

@@ -208,9 +208,10 @@ class Job:
     inline : bool
         Cheap enough for the thread that answers thrust: a rebuild the engine answers with
         the reduced model (not the full one, which a payload beyond the reduced model's
-        checked range also gets) on an element count whose bare-beam modes this process
-        holds already. Where a damped answer of the reduced model fails its
-        check, the inline rebuild answers with an ``Escalation`` and the full model is
+        checked range also gets) of an undamped column, on an element count whose bare-beam
+        modes this process holds already (``MonitorCore._cheap``). Where a damped answer of
+        the reduced model fails its check (the first model is built inline whatever it
+        costs), the inline rebuild answers with an ``Escalation`` and the full model is
         built on the worker.
     """
 
@@ -665,15 +666,19 @@ class MonitorCore:
             self.generation,
             self.vehicle,
             self.settings,
-            inline=self._reduced_rebuild() and self._cheap(self.settings.elements),
+            inline=self._reduced_rebuild() and self._cheap(),
         )
 
-    def _cheap(self, elements: int) -> bool:
-        """Whether a reduced rebuild on ``elements`` costs about a millisecond here. The bare
-        beam's modes of a new element count cost up to hundreds of milliseconds, so such a
-        rebuild goes to the worker; only the first model, which no thrust waits for yet, is
-        built here whatever it costs."""
-        return reduction_ready(elements) or self.assessment is None
+    def _cheap(self) -> bool:
+        """Whether the wanted configuration's reduced rebuild costs about a millisecond here.
+        The bare beam's modes of a new element count cost up to hundreds of milliseconds, and
+        a damped column's search and its check on more modes tens (many eigenproblems of
+        the state-space model instead of one real one per load), so either goes to the
+        worker; only the first model, which no thrust waits for yet, is built here whatever
+        it costs."""
+        if self.assessment is None:
+            return True
+        return reduction_ready(self.settings.elements) and not self.vehicle.column().damped
 
     def deferred_job(self, now: float, hold: float) -> Job | None:
         """The next deferred job for the worker, if one is due and none of its kind is out.
@@ -734,6 +739,7 @@ class MonitorCore:
         """Take a job's result if its configuration is still current; return whether taken."""
         if job.kind == 'rebuild':
             if job.generation != self.generation:
+                self._superseded_rebuild(job, result)
                 return False
             self.rebuild_running = False
             if isinstance(result, WorkerLost):
@@ -767,6 +773,20 @@ class MonitorCore:
         else:
             DEFERRED[job.kind].commit(self, result)
         return True
+
+    def _superseded_rebuild(self, job: Job, result: Any) -> None:
+        """Keep a reduced answer for a configuration superseded since as the one ``shown``
+        while the current one is rebuilt, if it is newer than the one kept: under a payload
+        that streams faster than a worker rebuild ends, every answer is superseded by the
+        time it arrives, and the outputs then follow the newest one, as they do an inline
+        rebuild's."""
+        if (
+            isinstance(result, Assessment)
+            and result.model.kind == 'reduced'
+            and not self.model_running
+            and (self.assessed_generation is None or job.generation > self.assessed_generation)
+        ):
+            self.assessment, self.assessed_generation = result, job.generation
 
     def failed(self, failure: Failure) -> Failure:
         """Count a failure and keep its reason for diagnostics; return it."""

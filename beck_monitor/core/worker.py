@@ -10,9 +10,11 @@ a job never needs ROS.
 
 Faults and supersession. A child that dies in the middle of a job (killed, out of memory) ends
 the wait for its answer at once: the job comes back as a ``WorkerLost``, which the core retries
-(``monitor.RETRY_DELAYS``), and the next job starts a fresh child. ``abandon`` kills the child
-while it works for a configuration that is no longer current, so that superseded work never
-holds the worker.
+(``monitor.RETRY_DELAYS``), and the next job starts a fresh child. A job for a configuration
+that is no longer current (``abandon``) is killed once it has run ``ABANDON_AFTER``: superseded
+work never holds the worker for longer, while a short job (a damped reduced rebuild under a
+streaming payload) ends on its own and keeps its child, whose bare-beam modes a new child would
+compute again.
 
 Signals. Ctrl-C, or a SIGTERM to the process group, reaches every process of the group; the
 node decides when to stop. So the executable starts the forkserver while both are ignored, and
@@ -30,6 +32,7 @@ import multiprocessing.connection
 import os
 import signal
 import threading
+import time
 from typing import Any
 
 from threadpoolctl import threadpool_limits
@@ -38,6 +41,11 @@ from beck_monitor.core import forkserver
 from beck_monitor.core.monitor import Job, job_name, WorkerLost
 
 NICENESS = 10  # added to the child's nice value
+# s: a superseded job is killed once it has run this long. Killing costs a new child, which
+# computes again the bare-beam modes of its element count (a few hundred ms): a job that ends
+# sooner is cheaper left to end.
+ABANDON_AFTER = 0.25
+POLL = 0.02  # s, how often the thread looks whether its job was superseded
 
 
 def _die_with_parent() -> None:
@@ -95,6 +103,7 @@ class EngineWorker:
         self._pending: dict[str, Job] = {}
         self._current: Job | None = None  # the job the child works on
         self._doomed: Any = None  # the child ``abandon`` killed
+        self._started = 0.0  # monotonic time the current job was sent to the child
         self._floor = 0  # jobs of older generations are abandoned
         self._wake = threading.Condition()
         self._stopped = False
@@ -109,19 +118,28 @@ class EngineWorker:
             self._wake.notify()
 
     def abandon(self, generation: int) -> None:
-        """Give up the jobs of configurations older than ``generation``: drop those queued and
-        kill the child if it works on one (a job run on the thread itself cannot be stopped:
-        it finishes and the core discards its result)."""
+        """Give up the jobs of configurations older than ``generation``: drop those queued;
+        one the child works on is killed once it has run ``ABANDON_AFTER`` (a job run on the
+        thread itself cannot be stopped: it finishes and the core discards its result)."""
         with self._wake:
             self._floor = max(self._floor, generation)
             for kind, job in list(self._pending.items()):
                 if job.generation < generation:
                     del self._pending[kind]
-            job, process = self._current, self._process
-            if job is not None and job.generation < generation and process is not None:
-                if process is not self._doomed:
-                    self._doomed = process
-                    process.kill()
+            self._kill_if_superseded()
+
+    def _kill_if_superseded(self) -> None:
+        # Called with self._wake held.
+        job, process = self._current, self._process
+        if (
+            job is not None
+            and job.generation < self._floor
+            and process is not None
+            and process is not self._doomed
+            and time.monotonic() - self._started >= ABANDON_AFTER
+        ):
+            self._doomed = process
+            process.kill()
 
     def stop(self) -> None:
         """End the thread and terminate the child, even in the middle of a job."""
@@ -156,8 +174,13 @@ class EngineWorker:
             with self._wake:
                 if job.generation < self._floor:
                     return _superseded(job)
-            self._connection.send(job)
-            return self._connection.recv()
+                self._started = time.monotonic()
+                connection = self._connection
+            connection.send(job)
+            while not connection.poll(POLL):
+                with self._wake:
+                    self._kill_if_superseded()
+            return connection.recv()
         except Exception as error:  # noqa: B902 - the thread must keep serving
             # The child died (killed, out of memory) or could not start: the next job starts
             # a new one, and the dead one's pipe and process entry go with it.
