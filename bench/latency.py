@@ -925,8 +925,14 @@ def _parameters_part() -> int:
             k = bisect.bisect_left(sends, arrival) - 1
         else:
             fits = [(1.0 - margin) * c - base - 1.0 for c in known]
+            # Only a thrust sent before the margin arrived can be its thrust: with several
+            # critical thrusts seen, a margin can also fit a later one by chance.
             ks = [
-                round(x) for x in fits if abs(x - round(x)) < 1e-3 and 0 <= round(x) < len(sends)
+                round(x)
+                for x in fits
+                if abs(x - round(x)) < 1e-3
+                and 0 <= round(x) < len(sends)
+                and sends[round(x)] <= arrival
             ]
             if not ks:
                 continue
