@@ -37,9 +37,12 @@ setup(
     maintainer_email='maintainers@beck-monitor.invalid',
     description='Flutter-stability monitor for a slender hull modelled as a Beck column.',
     license='Apache-2.0',
+    # The monitor executable is a launcher that blocks SIGINT and SIGTERM before the
+    # interpreter starts (scripts/monitor), then runs monitor_node.
+    scripts=['scripts/monitor'],
     entry_points={
         'console_scripts': [
-            'monitor = beck_monitor.ros.main:main',
+            'monitor_node = beck_monitor.ros.main:main',
             'query = beck_monitor.tools.query:main',
             'identify = beck_monitor.tools.identify:main',
             'simulate = beck_monitor.tools.simulate:main',

@@ -1250,3 +1250,64 @@ def test_signals_at_any_moment_end_the_node_cleanly_beside_a_busy_core(tmp_path)
     # Each run is allowed a loaded machine's stall; the requirement is about the usual case.
     print('seconds from signal to exit:', [round(t, 3) for t in seconds])
     assert sorted(seconds)[len(seconds) // 2] < 1.0, seconds
+
+
+def _blocks_signals(process: subprocess.Popen, timeout: float = 30.0) -> bool:
+    """Wait until ``process`` blocks SIGINT and SIGTERM: the executable's ``env`` has run its
+    first instructions (before them, a signal takes its default action)."""
+    wanted = (1 << (signal.SIGINT - 1)) | (1 << (signal.SIGTERM - 1))
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and process.poll() is None:
+        try:
+            status = Path(f'/proc/{process.pid}/status').read_text()
+        except OSError:
+            return False
+        if int(status.split('SigBlk:')[1].split()[0], 16) & wanted == wanted:
+            return True
+        time.sleep(0.0002)
+    return False
+
+
+# After the executable blocked the signals (s): in the interpreter's own start (twice, as the
+# ROS wheels re-execute it), then in the node's first imports.
+EARLY_DELAYS = (0.0, 0.002, 0.005, 0.01, 0.02, 0.04, 0.07, 0.12)
+
+
+def test_a_signal_in_the_interpreters_start_ends_the_monitor_executable_cleanly(tmp_path):
+    # The executable blocks both signals before the interpreter starts (scripts/monitor):
+    # without that, Python dies in its start with a traceback or "Fatal Python error".
+    executable = Path(sys.executable).parent / 'monitor'
+    busy = processes.start([sys.executable, '-c', 'while True: pass'])
+    try:
+        for k in range(2 * len(EARLY_DELAYS)):
+            signum = signal.SIGINT if k % 2 == 0 else signal.SIGTERM
+            group = k % 4 >= 2
+            delay = EARLY_DELAYS[k % len(EARLY_DELAYS)]
+            temp = tmp_path / f'run{k}'
+            temp.mkdir()
+            log_path = tmp_path / f'run{k}.log'
+            with open(log_path, 'w') as log:
+                process = processes.start(
+                    [str(executable), '--ros-args'],
+                    stdout=log,
+                    stderr=subprocess.STDOUT,
+                    env={**os.environ, 'TMPDIR': str(temp)},
+                )
+            assert _blocks_signals(process), log_path.read_text()
+            time.sleep(delay)
+            if group:
+                processes.signal_group(process, signum)
+            else:
+                process.send_signal(signum)
+            try:
+                process.wait(timeout=20.0)
+            finally:
+                processes.stop(process, timeout=2.0)
+            output = log_path.read_text()
+            what = (k, signum.name, 'group' if group else 'process', delay, output)
+            assert process.returncode == 0, what
+            assert 'Traceback' not in output and 'Fatal' not in output, what
+            assert list(temp.iterdir()) == [], what
+            assert processes.members(process.pid) == [], what
+    finally:
+        processes.stop(busy, timeout=1.0)

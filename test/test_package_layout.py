@@ -20,7 +20,16 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGE = 'beck_monitor'
 # What setup.py installs; everything else in the checkout (tests, venv, bench) stays out.
-PACKAGE_FILES = ['package.xml', 'setup.py', 'setup.cfg', 'resource', 'config', 'launch', PACKAGE]
+PACKAGE_FILES = [
+    'package.xml',
+    'setup.py',
+    'setup.cfg',
+    'resource',
+    'config',
+    'launch',
+    'scripts',
+    PACKAGE,
+]
 NODE_READY_TIMEOUT = 60.0  # s; the node imports numpy and scipy and may solve a model first
 SHUTDOWN_TIMEOUT = 15.0  # s
 
@@ -197,3 +206,34 @@ def test_installed_monitor_runs_with_installed_params_file_and_stops_on_sigint(
         finally:
             processes.stop(process)
     assert code == 0, f'monitor exited {code} on SIGINT:\n{log_path.read_text()}'
+
+
+def test_the_installed_monitor_takes_a_signal_sent_while_its_interpreter_starts(
+    workspace, installed_env, tmp_path
+):
+    # scripts/monitor blocks SIGINT and SIGTERM before the interpreter starts: one sent then
+    # stays pending until the node's first line ends it with exit code 0.
+    log_path = tmp_path / 'monitor.log'
+    wanted = (1 << (signal.SIGINT - 1)) | (1 << (signal.SIGTERM - 1))
+    with open(log_path, 'w') as log:
+        process = processes.start(
+            [str(_prefix(workspace) / 'lib' / PACKAGE / 'monitor'), '--ros-args'],
+            env=installed_env,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+        )
+        try:
+            blocked = False
+            deadline = time.monotonic() + 30.0
+            while not blocked and time.monotonic() < deadline and process.poll() is None:
+                status = Path(f'/proc/{process.pid}/status').read_text()
+                blocked = int(status.split('SigBlk:')[1].split()[0], 16) & wanted == wanted
+            assert blocked, log_path.read_text()
+            time.sleep(0.01)  # in the interpreter's start
+            process.send_signal(signal.SIGINT)
+            code = process.wait(timeout=SHUTDOWN_TIMEOUT)
+        finally:
+            processes.stop(process)
+    output = log_path.read_text()
+    assert code == 0, output
+    assert 'Traceback' not in output and 'Fatal' not in output, output

@@ -1,9 +1,10 @@
 """The engine workers' forkserver (multiprocessing): what it preloads, started once.
 
 Light on purpose (the standard library only): the executable starts the forkserver before it
-imports anything heavy, while SIGINT and SIGTERM are ignored (``beck_monitor.ros.main``), so
-that the forkserver, multiprocessing's resource tracker and every engine process are born
-ignoring them; ``beck_monitor.core.worker`` then uses the running server.
+imports anything heavy, while SIGINT and SIGTERM are blocked (``beck_monitor.ros.main``), so
+that the forkserver is born with them blocked until its first preload ignores them and every
+engine process is born ignoring them; ``beck_monitor.core.worker`` then uses the running
+server.
 """
 
 from __future__ import annotations

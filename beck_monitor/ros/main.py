@@ -8,8 +8,10 @@ forkserver with both signals ignored (its children are born ignoring them), then
 its handlers: until ROS is initialised, a signal ends the process at once with exit code 0,
 the forkserver and multiprocessing's temporary directory gone; from then on
 ``beck_monitor.ros.node.main`` stops the node in order, and the process leaves the same way.
-Only the interpreter's own start, before this module runs (a few milliseconds), is not
-covered.
+The interpreter's own start, before this module runs, is covered by the ``monitor``
+executable (``scripts/monitor``), which starts it with both signals blocked: one sent then is
+pending here and ends the process the same way. ``monitor_node`` and ``python -m
+beck_monitor.ros`` start without it.
 """
 
 from __future__ import annotations
@@ -47,19 +49,27 @@ def _leave() -> None:
 def main(args: list[str] | None = None) -> None:
     """Run the monitor until SIGINT or SIGTERM, whenever it comes."""
     stopping = {signal.SIGINT, signal.SIGTERM}
-    # The engine workers' forkserver and resource tracker are born ignoring both, so that a
-    # signal to the process group never interrupts them (their interpreter's own start
-    # included). Meanwhile the signals are blocked: one sent now stays pending, not lost.
+    # Blocked until the handlers below take them: one sent now stays pending, not lost (the
+    # monitor executable, scripts/monitor, has blocked both since before the interpreter
+    # started, so one sent then is pending already). The handlers come first because
+    # multiprocessing's resource tracker unblocks both once it has started it; they are
+    # blocked again at once. So the engine workers' forkserver is born with them blocked
+    # (its interpreter's start included) until its first preload ignores them
+    # (beck_monitor.core.quiet), and the engine processes it forks are born ignoring them;
+    # the resource tracker ignores them on its own. Ignoring them here instead would discard
+    # one pending.
     signal.pthread_sigmask(signal.SIG_BLOCK, stopping)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, _before_ros)
+    signal.signal(signal.SIGTERM, _before_ros)
     try:
+        from multiprocessing import resource_tracker
+
+        resource_tracker.ensure_running()
+        signal.pthread_sigmask(signal.SIG_BLOCK, stopping)
         from beck_monitor.core import forkserver
 
         forkserver.start()
     finally:
-        signal.signal(signal.SIGINT, _before_ros)
-        signal.signal(signal.SIGTERM, _before_ros)
         signal.pthread_sigmask(signal.SIG_UNBLOCK, stopping)
     from beck_monitor.ros import node
 
