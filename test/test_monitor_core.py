@@ -17,6 +17,7 @@ from typing import Any
 import pytest
 
 from beck_monitor.core import diagnostics, params
+from beck_monitor.core import monitor as monitor_module
 from beck_monitor.core.monitor import (
     DEFERRED,
     Escalation,
@@ -334,7 +335,33 @@ def test_deferred_work_waits_for_the_configuration_to_hold_unless_asked():
     assert core.deferred_job(0.5 * HOLD, HOLD) is None  # each kind once while out
 
 
-def test_a_new_element_count_is_rebuilt_on_the_worker_and_a_known_one_here():
+@pytest.fixture
+def generous_budget(monkeypatch):
+    """Every measured rebuild counts as cheap: the rules other than its cost, whatever the
+    load of the machine running the test."""
+    monkeypatch.setattr(monitor_module, 'INLINE_BUDGET', math.inf)
+
+
+def test_an_undamped_rebuild_runs_inline_while_the_newest_on_the_same_settings_was_cheap():
+    budget = monitor_module.INLINE_BUDGET
+    core = started()
+    for k, (seconds, other_settings, inline) in enumerate(
+        (
+            (10.0 * budget, False, False),  # too slow for the thread answering thrust
+            (0.2 * budget, False, True),
+            (0.2 * budget, True, False),  # measured on other settings: not known here
+        )
+    ):
+        core.on_payload(1.0, position=3.5 + 0.1 * k)
+        job = core.rebuild_job(1.0)
+        if other_settings:
+            job = replace(job, settings=replace(job.settings, modes=20))
+        assert core.commit(job, replace(job.run(), build_seconds=seconds), 1.0)
+        core.on_payload(1.0, position=4.5 + 0.1 * k)
+        assert core.rebuild_job(1.0).inline is inline, (seconds, other_settings)
+
+
+def test_a_new_element_count_is_rebuilt_on_the_worker_and_a_known_one_here(generous_budget):
     from beck_monitor.engine import model
 
     count = 47  # an element count no other test here uses
@@ -1186,7 +1213,9 @@ def test_while_the_full_model_rebuilds_for_a_heavy_payload_nothing_old_is_shown(
     assert not core.rebuild_job().inline
 
 
-def test_a_reduced_rebuild_raised_to_the_trusted_modes_keeps_the_last_answer_meanwhile():
+def test_a_reduced_rebuild_raised_to_the_trusted_modes_keeps_the_last_answer_meanwhile(
+    generous_budget,
+):
     core = started({'model.modes': 8})  # the engine answers with 16 modes
     core.on_thrust(0.5 * CRITICAL, 0.0)
     core.on_payload(0.0, position=3.5)
@@ -1266,7 +1295,9 @@ def test_a_damped_answer_failing_its_check_is_rebuilt_on_the_full_model_on_the_w
     assert not core.rebuild_job().inline
 
 
-def test_a_damped_reduced_rebuild_runs_on_the_worker_and_an_undamped_one_inline():
+def test_a_damped_reduced_rebuild_runs_on_the_worker_and_an_undamped_one_inline(
+    generous_budget,
+):
     # A damped search solves many state-space eigenproblems: tens of milliseconds, too long
     # for the thread answering thrust; the undamped one, about a millisecond, stays there.
     for damping, inline in ((0.0, True), (1.0e-4, False)):

@@ -764,7 +764,8 @@ def test_payload_messages_rebuild_only_when_the_payload_changes(monitor):
     assert h.receives('critical_thrust', expected.critical_thrust)
     assert h.values()['rebuilds'] == '2'
     assert h.send('payload_mass', Float64(data=0.0), lambda: h.values()['payload_mass_kg'] == '0')
-    assert h.values()['rebuilds'] == '3'
+    # Inline, or on the worker where the newest rebuild took longer than INLINE_BUDGET.
+    assert h.spin_until(lambda: h.values()['rebuilds'] == '3')
     report = h.report(complete=False)
     assert report['payload'] == {'mass_kg': 0.0, 'position_m': 5.0, 'rotary_inertia_kg_m2': 2.0}
 
@@ -863,8 +864,11 @@ def test_a_failed_rebuild_leaves_the_outputs_unknown_until_one_builds(monitor, m
     h = monitor()
     before = engine()
     h.apply_thrust(0.5 * before.critical_thrust)
+    # The rebuild runs here, where the patch holds (not on the worker), however long the
+    # newest one took on a loaded machine.
+    monkeypatch.setattr(monitor_module, 'INLINE_BUDGET', math.inf)
     monkeypatch.setattr(monitor_module, 'assess', _raise(np.linalg.LinAlgError('singular matrix')))
-    [result] = h.monitor.set_parameters([Parameter('model.p_max', value=100.0)])
+    [result] = h.monitor.set_parameters([Parameter('payload.mass', value=70.0)])
     assert result.successful, result.reason
     assert h.spin_until(h.diagnosed(DiagnosticStatus.ERROR, engine_errors='1'))
     assert 'Model rebuild failed: LinAlgError: singular matrix' in h.status.message
@@ -872,7 +876,7 @@ def test_a_failed_rebuild_leaves_the_outputs_unknown_until_one_builds(monitor, m
     assert h.receives('stability_state', 'unknown')
     assert h.spin_until(lambda: is_nan(h.last('stability_margin')))
     monkeypatch.undo()
-    [result] = h.monitor.set_parameters([Parameter('model.p_max', value=150.0)])
+    [result] = h.monitor.set_parameters([Parameter('payload.mass', value=60.0)])
     assert result.successful, result.reason
     assert h.receives('critical_thrust', before.critical_thrust)
 

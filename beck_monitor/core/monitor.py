@@ -47,6 +47,7 @@ from beck_monitor.engine.assessment import (
 from beck_monitor.engine.column import check_column
 from beck_monitor.engine.model import (
     checked_modes,
+    prepare_reduction,
     reduction_ready,
     trusted_modes,
     untrusted_reason,
@@ -72,6 +73,10 @@ PAYLOAD_FIELDS = {
     'position': 'payload.position',
     'rotary_inertia': 'payload.rotary_inertia',
 }
+
+# s: an undamped reduced rebuild runs on the thread answering thrust only while the newest
+# one on the same settings took at most this (half the 20 ms a thrust may wait).
+INLINE_BUDGET = 0.01
 
 # Parameters whose change makes a new configuration; monitor.* only changes how results are
 # shown. An uncertainty.* change alone keeps the Assessment and needs only a new worst case.
@@ -227,6 +232,10 @@ class Job:
         """The engine's answer, or a Failure with the reason; never raises."""
         try:
             if self.kind == 'rebuild':
+                if self.settings.modes is not None:
+                    # Once per element count and process: outside the build time, which
+                    # then tells what the next rebuild costs (MonitorCore._cheap).
+                    prepare_reduction(self.settings.elements)
                 # Inline, the full model's search would hold up the thread answering thrust.
                 return assess(self.vehicle, self.settings, windows=False, full=not self.inline)
             return DEFERRED[self.kind].run(self)
@@ -454,6 +463,8 @@ class MonitorCore:
         self.rebuild_running = False  # a rebuild job of the current generation is out
         self.rebuilds = 0
         self.last_rebuild_seconds: float | None = None
+        # The settings and seconds of the newest reduced rebuild answered (``_cheap``).
+        self._rebuild_cost: tuple[ModelSettings, float] | None = None
         self.changed_at = -math.inf  # steady time of the current generation
         # Deferred results of the current generation (a Failure of the engine is not
         # retried), and which were asked for at once (the service, a thrust that needs them).
@@ -671,14 +682,26 @@ class MonitorCore:
 
     def _cheap(self) -> bool:
         """Whether the wanted configuration's reduced rebuild costs about a millisecond here.
-        The bare beam's modes of a new element count cost up to hundreds of milliseconds, and
-        a damped column's search and its check on more modes tens (many eigenproblems of
-        the state-space model instead of one real one per load), so either goes to the
-        worker; only the first model, which no thrust waits for yet, is built here whatever
-        it costs."""
+
+        The bare beam's modes of a new element count cost up to hundreds of milliseconds, a
+        damped column's search and its check on more modes tens (many eigenproblems of the
+        state-space model instead of one real one per load), and so do many modes or a
+        stiff support (a search of tens of eigenproblems): such a rebuild goes to the
+        worker. Which undamped rebuild is cheap is measured, not guessed: the newest rebuild
+        on the same model settings took at most ``INLINE_BUDGET`` (a new setting's first
+        rebuild runs on the worker). Only the first model, which no thrust waits for yet, is
+        built here whatever it costs.
+        """
         if self.assessment is None:
             return True
-        return reduction_ready(self.settings.elements) and not self.vehicle.column().damped
+        cost = self._rebuild_cost
+        return (
+            cost is not None
+            and cost[0] == self.settings
+            and cost[1] <= INLINE_BUDGET
+            and reduction_ready(self.settings.elements)
+            and not self.vehicle.column().damped
+        )
 
     def deferred_job(self, now: float, hold: float) -> Job | None:
         """The next deferred job for the worker, if one is due and none of its kind is out.
@@ -756,6 +779,7 @@ class MonitorCore:
             self.assessment, self.assessed_generation = result, job.generation
             self.rebuilds += 1
             self.last_rebuild_seconds = result.build_seconds
+            self._measured(job, result)
             return True
         if self.out.get(job.kind) == job.generation:
             del self.out[job.kind]
@@ -780,6 +804,8 @@ class MonitorCore:
         that streams faster than a worker rebuild ends, every answer is superseded by the
         time it arrives, and the outputs then follow the newest one, as they do an inline
         rebuild's."""
+        if isinstance(result, Assessment):
+            self._measured(job, result)
         if (
             isinstance(result, Assessment)
             and result.model.kind == 'reduced'
@@ -787,6 +813,11 @@ class MonitorCore:
             and (self.assessed_generation is None or job.generation > self.assessed_generation)
         ):
             self.assessment, self.assessed_generation = result, job.generation
+
+    def _measured(self, job: Job, result: Assessment) -> None:
+        """Keep what a reduced rebuild cost, for the next one's choice of thread."""
+        if result.model.kind == 'reduced':
+            self._rebuild_cost = (job.settings, result.build_seconds)
 
     def failed(self, failure: Failure) -> Failure:
         """Count a failure and keep its reason for diagnostics; return it."""

@@ -289,6 +289,12 @@ def reduction_ready(elements: int) -> bool:
     return elements in _MODES
 
 
+def prepare_reduction(elements: int) -> None:
+    """Compute and cache the bare beam's modes for ``elements`` elements, if not cached yet:
+    so that the time of a reduced model's rebuild that follows is its recurring cost."""
+    _modes(elements)
+
+
 def _modes(elements: int) -> _Modes:
     known = _MODES.pop(elements, None)
     if known is None:
