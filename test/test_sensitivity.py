@@ -5,7 +5,9 @@ from __future__ import annotations
 
 from dataclasses import replace
 import json
+import os
 from pathlib import Path
+import sys
 
 import pytest
 
@@ -14,12 +16,16 @@ from beck_monitor.engine.assessment import assess
 from beck_monitor.engine.column import Column, PointMass, Support
 from beck_monitor.engine.model import trusted_model
 from beck_monitor.engine.sensitivity import (
+    attached_column,
     column_sensitivities,
     difference,
     Evaluation,
     sensitivities,
 )
 from beck_monitor.engine.stability import critical_load, stability_windows, State
+
+sys.path.insert(0, os.path.dirname(__file__))
+import exact_column as ec  # noqa: E402
 
 CONFIG = Path(__file__).resolve().parent.parent / 'config' / 'monitor.yaml'
 FAST = ModelSettings(elements=40, modes=12, p_max=60.0)
@@ -144,8 +150,112 @@ def test_vehicle_hint_names_the_switch_when_the_payload_sits_on_it():
     result = sensitivities(vehicle.with_payload(position=x), FAST)
     assert result.d_critical_thrust_d_payload_position.value is None
     assert result.to_dict()['d_critical_thrust_d_payload_position'] is None
-    assert 'switches' in result.to_dict()['reasons']['d_critical_thrust_d_payload_position']
+    reason = result.to_dict()['reasons']['d_critical_thrust_d_payload_position']
+    assert 'switches' in reason
     assert 'no slope in payload position' in result.hint()
+    # The interval the difference looked at, in metres about the payload (the column's is in
+    # xi): 1e-3 of the hull's length on either side.
+    low, high = (float(word) for word in reason.split(' = ')[1].split(' m')[0].split(' and '))
+    assert low == pytest.approx(x - 0.006, abs=1e-5) and high == pytest.approx(x + 0.006, abs=1e-5)
+
+
+def test_the_vehicle_derivatives_are_the_column_ones_through_the_scales():
+    vehicle = vehicle_from(load_params_file(CONFIG))
+    result = sensitivities(vehicle, FAST)
+    column = column_sensitivities(vehicle.column(), FAST)
+    L, EI, m = vehicle.length, vehicle.bending_stiffness, vehicle.mass_per_length
+    load = EI / L**2
+    assert result.critical_thrust == column.critical_load * load
+    pairs = [
+        ('payload_mass', 'mass_ratio', load / (m * L)),
+        ('payload_position', 'position', load / L),
+        ('support_stiffness', 'support_stiffness', load * L**3 / EI),
+    ]
+    for si, dimensionless, factor in pairs:
+        value = getattr(column, f'd_critical_load_d_{dimensionless}').value * factor
+        assert getattr(result, f'd_critical_thrust_d_{si}').value == pytest.approx(
+            value, rel=1e-12
+        )
+
+
+def _exact_one_sided(column, change, h: float, near: Evaluation) -> float:
+    """d p / d x at x = 0 from the exact column, by the second-order one-sided difference."""
+
+    def onset(x: float) -> float:
+        p, omega = near.load, near.frequency
+        return ec.flutter_onset(change(column, x), p - 0.05, p + 0.05, 0.9 * omega, 1.1 * omega)[0]
+
+    f = [onset(k * h) for k in range(3)]
+    return (-3.0 * f[0] + 4.0 * f[1] - f[2]) / (2.0 * h)
+
+
+@pytest.mark.parametrize('modes', [None, 16])
+def test_derivatives_from_zero_payload_and_zero_support_match_the_exact_column(modes):
+    # No payload and no support: the derivatives at zero mass and zero stiffness are those
+    # with a zero payload and a zero support in place, off the element nodes, each point of
+    # the difference on the basis (reduced) or mesh (full) that holds them.
+    vehicle = replace(
+        vehicle_from(load_params_file(CONFIG)),
+        payload_mass=0.0,
+        payload_position=3.1,
+        support_stiffness=0.0,
+        support_follows_payload=False,
+        support_position=4.3,
+    )
+    settings = replace(FAST, modes=modes)
+    result = sensitivities(vehicle, settings)
+    assert result.critical_thrust == pytest.approx(assess(vehicle, settings).critical_thrust)
+    column = attached_column(vehicle)
+    assert column.masses[0].ratio == 0.0 and column.supports[0].stiffness == 0.0
+    near = result.dimensionless
+    here = Evaluation(
+        near.critical_load,
+        near.mode,
+        critical_load(trusted_model(column, settings), 60.0).frequency,
+    )
+    scales = vehicle.scales
+
+    def with_mass(c: Column, mu: float) -> Column:
+        return replace(c, masses=(replace(c.masses[0], ratio=mu),))
+
+    def with_support(c: Column, s: float) -> Column:
+        return replace(c, supports=(replace(c.supports[0], stiffness=s),))
+
+    by_mass = _exact_one_sided(column, with_mass, 1e-3, here) * scales.load * scales.payload_mass
+    by_stiffness = (
+        _exact_one_sided(column, with_support, 1e-2, here) * scales.load * scales.support_stiffness
+    )
+    # The full model is the exact column to its discretisation; the reduced one to its
+    # truncation, larger on the mass derivative.
+    mass_tolerance, stiffness_tolerance = (1e-5, 2e-5) if modes is None else (1e-3, 1e-4)
+    assert result.d_critical_thrust_d_payload_mass.value == pytest.approx(
+        by_mass, rel=mass_tolerance
+    )
+    assert result.d_critical_thrust_d_support_stiffness.value == pytest.approx(
+        by_stiffness, rel=stiffness_tolerance
+    )
+    # Nothing physical sits at the payload position: moving it changes nothing.
+    assert result.d_critical_thrust_d_payload_position.value == 0.0
+
+
+def test_a_support_that_does_not_follow_stays_when_the_payload_moves_over_it():
+    vehicle = replace(
+        vehicle_from(load_params_file(CONFIG)), support_follows_payload=False, support_position=3.0
+    )
+    assert vehicle.column() == vehicle_from(load_params_file(CONFIG)).column()
+    result = sensitivities(vehicle, FAST)
+    by_position = _central(
+        lambda x: assess(vehicle.with_payload(position=x), FAST).critical_thrust,
+        vehicle.payload_position,
+        0.03,
+    )
+    assert result.d_critical_thrust_d_payload_position.value == pytest.approx(
+        by_position, rel=2e-3
+    )
+    carried = sensitivities(replace(vehicle, support_follows_payload=True), FAST)
+    assert abs(carried.d_critical_thrust_d_payload_position.value - by_position) > 0.1 * abs(
+        by_position
+    )
 
 
 def test_position_sensitivity_is_refused_where_another_flutter_branch_takes_over():

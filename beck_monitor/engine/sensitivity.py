@@ -21,12 +21,12 @@ truncation error is O(h) times the jump in curvature, still about 1e-3 relative.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 import math
 from typing import Any, NamedTuple
 
 from beck_monitor.engine.assessment import first_instability
-from beck_monitor.engine.column import Column
+from beck_monitor.engine.column import Column, PointMass, Support
 from beck_monitor.engine.quantities import with_prefix
 from beck_monitor.engine.settings import ModelSettings
 from beck_monitor.engine.stability import State
@@ -51,6 +51,76 @@ class Evaluation(NamedTuple):
 
 
 @dataclass(frozen=True)
+class Units:
+    """How a derivative of the column's critical load p reads to its reader.
+
+    Attributes
+    ----------
+    name : str
+        The variable's name ('xi', 'payload position').
+    unit : str
+        Its unit as printed after a number (' m'; '' for a dimensionless one).
+    variable : float
+        Units of the variable per unit of the column's variable (metres per xi, ...).
+    load : float
+        Units of the differentiated quantity per unit of p (newtons per p, ...).
+    slope_unit : str
+        The derivative's unit as printed after a number (' N/m'; '').
+    frequency : float
+        Units of frequency per unit of the column's Omega (Hz per Omega, ...).
+    frequency_unit : str
+        Its unit as printed after a number (' Hz'; '').
+    """
+
+    name: str
+    unit: str = ''
+    variable: float = 1.0
+    load: float = 1.0
+    slope_unit: str = ''
+    frequency: float = 1.0
+    frequency_unit: str = ''
+
+
+@dataclass(frozen=True)
+class Refusal:
+    """Why a difference has no slope, with the numbers it quotes in the column's units, so
+    that a reader in other units (``Derivative.in_units``) is told them in its own.
+
+    Attributes
+    ----------
+    cause : str
+        What happens ('the first instability switches from flutter to divergence').
+    interval : tuple of float or None
+        The first and last value of the variable the difference looked at; None when it
+        looked at none (the cause then follows the variable's name).
+    slopes : tuple of float or None
+        The one-sided slopes, dp per unit of the variable, where they disagree.
+    frequencies : tuple of float or None
+        The flutter frequencies Omega at the ends of the interval, where another pair of
+        modes takes over.
+    """
+
+    cause: str
+    interval: tuple[float, float] | None = None
+    slopes: tuple[float, float] | None = None
+    frequencies: tuple[float, float] | None = None
+
+    def text(self, units: Units) -> str:
+        """The reason in ``units``."""
+        if self.interval is None:
+            return f'{units.name} {self.cause}'
+        low, high = (x * units.variable for x in self.interval)
+        text = f'{self.cause} between {units.name} = {low:.6g} and {high:.6g}{units.unit}'
+        if self.slopes is not None:
+            left, right = (s * units.load / units.variable for s in self.slopes)
+            text += f' (one-sided slopes {left:.4g} and {right:.4g}{units.slope_unit})'
+        if self.frequencies is not None:
+            first, last = (f * units.frequency for f in self.frequencies)
+            text += f' (frequency {first:.4g} to {last:.4g}{units.frequency_unit})'
+        return text
+
+
+@dataclass(frozen=True)
 class Derivative:
     """One derivative, or None with the reason it does not exist here.
 
@@ -62,23 +132,36 @@ class Derivative:
         Why ``value`` is None (a flutter/divergence switch, a jump, no instability, ...).
     step : float
         Finite-difference step, in the variable's unit (0 when not evaluated).
+    refusal : Refusal or None
+        The parts of a finite difference's ``reason``, in the column's units.
     """
 
     value: float | None
     reason: str | None = None
     step: float = 0.0
+    refusal: Refusal | None = field(default=None, repr=False, compare=False)
 
     @property
     def differentiable(self) -> bool:
         return self.value is not None
 
-    def scaled(self, factor: float) -> Derivative:
-        """The same derivative multiplied by ``factor`` (a change of units)."""
-        return replace(self, value=None if self.value is None else self.value * factor)
+    def in_units(self, units: Units) -> Derivative:
+        """This derivative of the column's p with respect to a column variable, read in
+        ``units``: the chain rule through their factors, and the reason in their words."""
+        return Derivative(
+            None if self.value is None else self.value * units.load / units.variable,
+            self.reason if self.refusal is None else self.refusal.text(units),
+            self.step * units.variable,
+            self.refusal,
+        )
 
 
 def _undefined(reason: str) -> Derivative:
     return Derivative(None, reason)
+
+
+def _refused(refusal: Refusal, units: Units) -> Derivative:
+    return Derivative(None, refusal.text(units), 0.0, refusal)
 
 
 def difference(
@@ -116,8 +199,9 @@ def difference(
     """
     if not (math.isfinite(h) and h > 0.0):
         raise ValueError(f'step h must be a finite number > 0, got {h!r}')
+    units = Units(name, unit)
     if upper - lower < 2.0 * h:
-        return _undefined(f'{name} range is narrower than the step')
+        return _refused(Refusal('range is narrower than the step'), units)
     if x - h < lower:
         points = (x, x + h, x + 2.0 * h)
     elif x + h > upper:
@@ -127,31 +211,30 @@ def difference(
     values = [center if point == x and center is not None else function(point) for point in points]
     found = [value.load for value in values]
     modes = [value.mode for value in values]
-    where = f'between {name} = {points[0]:.6g} and {points[-1]:.6g}{unit}'
+    interval = (points[0], points[-1])
     loads = [load for load in found if load is not None]
     if not loads:
-        return _undefined(f'no instability up to p_max {where}')
+        return _refused(Refusal('no instability up to p_max', interval), units)
     if len(loads) < len(found):
-        return _undefined(f'the first instability leaves the searched load range {where}')
+        cause = 'the first instability leaves the searched load range'
+        return _refused(Refusal(cause, interval), units)
     if len(set(modes)) > 1:
         first, last = modes[0], next(m for m in modes if m is not modes[0])
-        return _undefined(f'the first instability switches from {first} to {last} {where}')
+        cause = f'the first instability switches from {first} to {last}'
+        return _refused(Refusal(cause, interval), units)
     left, right = _one_sided(loads, h)
     if _disagree(left, right, loads[1], h):
-        return _undefined(
-            f'the first critical load has a kink or a jump {where} (one-sided slopes '
-            f'{left:.4g} and {right:.4g})'
-        )
+        cause = 'the first critical load has a kink or a jump'
+        return _refused(Refusal(cause, interval, slopes=(left, right)), units)
     frequencies = [value.frequency for value in values if value.frequency is not None]
     if len(frequencies) == len(values) and _disagree(
         *_one_sided(frequencies, h), frequencies[1], h
     ):
         # The load may climb steeply into the jump, hiding it; the flutter frequency jumps
         # when another pair of modes takes over, so it tells the two branches apart.
-        return _undefined(
-            f'another pair of modes takes over the flutter {where} (frequency '
-            f'{frequencies[0]:.4g} to {frequencies[-1]:.4g})'
-        )
+        cause = 'another pair of modes takes over the flutter'
+        ends = (frequencies[0], frequencies[-1])
+        return _refused(Refusal(cause, interval, frequencies=ends), units)
     if points[1] == x:
         value = 0.5 * (left + right)
     elif points[0] == x:
@@ -171,17 +254,18 @@ def _disagree(left: float, right: float, middle: float, h: float) -> bool:
     return gap > DISAGREEMENT * max(abs(left), abs(right)) and gap > floor
 
 
+def _evaluation(column: Column, settings: ModelSettings) -> Evaluation:
+    # The answering path the published critical load comes from, so the derivative is its
+    # own (a damped column's answer checked on more modes, as the node's).
+    _, result = first_instability(column, settings, tolerance=LOAD_TOLERANCE)
+    frequency = result.frequency if result.mode is State.FLUTTER else None
+    return Evaluation(result.critical_load, result.mode, frequency)
+
+
 def _evaluator(
     build: Callable[[float], Column], settings: ModelSettings
 ) -> Callable[[float], Evaluation]:
-    def evaluate(x: float) -> Evaluation:
-        # The answering path the published critical load comes from, so the derivative is
-        # its own (a damped column's answer checked on more modes, as the node's).
-        _, result = first_instability(build(x), settings, tolerance=LOAD_TOLERANCE)
-        frequency = result.frequency if result.mode is State.FLUTTER else None
-        return Evaluation(result.critical_load, result.mode, frequency)
-
-    return evaluate
+    return lambda x: _evaluation(build(x), settings)
 
 
 def _nice(value: float) -> float:
@@ -207,17 +291,102 @@ def _force(value: float) -> str:
 
 
 @dataclass(frozen=True)
+class ColumnSensitivity:
+    """Derivatives of a column's first critical load p (dimensionless).
+
+    Attributes
+    ----------
+    column : Column
+        The configuration.
+    critical_load : float or None
+        First critical load; None when stable up to p_max.
+    mode : State or None
+        First instability.
+    d_critical_load_d_mass_ratio : Derivative
+        With respect to the ratio mu of the first point mass.
+    d_critical_load_d_position : Derivative
+        With respect to the position xi of the first point mass (of the first support when
+        there is no mass); supports at the same position move with it unless told not to
+        (``column_sensitivities``). Exactly 0 where everything that moves is zero (a mass
+        and rotary inertia of 0, supports of stiffness 0): nothing physical moves then, even
+        though the reduced basis follows the attachment's position.
+    d_critical_load_d_support_stiffness : Derivative
+        With respect to the stiffness s of the first support; None for a rigid one.
+    """
+
+    column: Column
+    critical_load: float | None
+    mode: State | None
+    d_critical_load_d_mass_ratio: Derivative
+    d_critical_load_d_position: Derivative
+    d_critical_load_d_support_stiffness: Derivative
+
+    _KEYS = (
+        'd_critical_load_d_mass_ratio',
+        'd_critical_load_d_position',
+        'd_critical_load_d_support_stiffness',
+    )
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form: values (None where not differentiable) and reasons."""
+        return {'critical_load': self.critical_load, **_derivatives(self, self._KEYS)}
+
+
+# The vehicle's derivatives: the column derivative each is a view of, and the vehicle field
+# (a ``Scales`` factor) whose variable it is differentiated with respect to.
+_VIEWS = {
+    'd_critical_thrust_d_payload_mass': ('d_critical_load_d_mass_ratio', 'payload_mass'),
+    'd_critical_thrust_d_payload_position': ('d_critical_load_d_position', 'length'),
+    'd_critical_thrust_d_support_stiffness': (
+        'd_critical_load_d_support_stiffness',
+        'support_stiffness',
+    ),
+}
+# How the variables read to the vehicle's user: name, unit and the derivative's unit.
+_SI_WORDS = {
+    'payload_mass': ('payload mass', ' kg', ' N/kg'),
+    'length': ('payload position', ' m', ' N/m'),
+    'support_stiffness': ('support stiffness', ' N/m', ' N per N/m'),
+}
+
+
+def si_units(vehicle: Vehicle, variable: str) -> Units:
+    """``Units`` of the vehicle variable ``variable`` ('payload_mass', 'length' for the payload
+    position, 'support_stiffness'), from ``vehicle.scales``: thrust in N per p, the variable
+    in its SI unit per column unit, frequencies in Hz."""
+    scales = vehicle.scales
+    factor = getattr(scales, variable)
+    # Scales holds dimensionless per SI for the attachments, metres per xi for the length.
+    per_column = factor if variable == 'length' else 1.0 / factor
+    name, unit, slope_unit = _SI_WORDS[variable]
+    return Units(
+        name,
+        unit,
+        per_column,
+        scales.load,
+        slope_unit,
+        1.0 / (2.0 * math.pi * scales.time),
+        ' Hz',
+    )
+
+
+@dataclass(frozen=True)
 class Sensitivity:
-    """Derivatives of a vehicle's first critical thrust (SI units).
+    """Derivatives of a vehicle's first critical thrust (SI units): a view of the column's
+    (``dimensionless``) through the vehicle's ``Scales``.
 
     Attributes
     ----------
     vehicle : Vehicle
         The configuration.
     critical_thrust : float or None
-        First critical thrust, N; None when stable up to p_max.
+        First critical thrust, N, as the answering path gives it for the vehicle; None when
+        stable up to p_max.
     mode : State or None
         First instability.
+    dimensionless : ColumnSensitivity
+        The derivatives on the vehicle's column, with a payload of zero mass and a support
+        of zero stiffness in place where the vehicle has none (``attached_column``).
     d_critical_thrust_d_payload_mass : Derivative
         N/kg.
     d_critical_thrust_d_payload_position : Derivative
@@ -230,15 +399,28 @@ class Sensitivity:
     vehicle: Vehicle
     critical_thrust: float | None
     mode: State | None
-    d_critical_thrust_d_payload_mass: Derivative
-    d_critical_thrust_d_payload_position: Derivative
-    d_critical_thrust_d_support_stiffness: Derivative
+    dimensionless: ColumnSensitivity = field(repr=False)
 
-    _KEYS = (
-        'd_critical_thrust_d_payload_mass',
-        'd_critical_thrust_d_payload_position',
-        'd_critical_thrust_d_support_stiffness',
-    )
+    _KEYS = tuple(_VIEWS)
+
+    def _view(self, key: str) -> Derivative:
+        if self.critical_thrust is None:
+            return _undefined('no instability up to p_max')
+        source, variable = _VIEWS[key]
+        derivative: Derivative = getattr(self.dimensionless, source)
+        return derivative.in_units(si_units(self.vehicle, variable))
+
+    @property
+    def d_critical_thrust_d_payload_mass(self) -> Derivative:
+        return self._view('d_critical_thrust_d_payload_mass')
+
+    @property
+    def d_critical_thrust_d_payload_position(self) -> Derivative:
+        return self._view('d_critical_thrust_d_payload_position')
+
+    @property
+    def d_critical_thrust_d_support_stiffness(self) -> Derivative:
+        return self._view('d_critical_thrust_d_support_stiffness')
 
     def hint(self) -> str:
         """One plain-language sentence on what moving or changing the payload does."""
@@ -289,47 +471,45 @@ class Sensitivity:
         return answer
 
 
-@dataclass(frozen=True)
-class ColumnSensitivity:
-    """Derivatives of a column's first critical load p (dimensionless).
+def attached_column(vehicle: Vehicle) -> Column:
+    """The vehicle's column with every attachment a derivative varies in place: a point mass
+    of ratio 0 at the payload position where the vehicle has no payload, a support of
+    stiffness 0 where the vehicle would put its support (``support_follows_payload``) where
+    it has none.
 
-    Attributes
-    ----------
-    column : Column
-        The configuration.
-    critical_load : float or None
-        First critical load; None when stable up to p_max.
-    mode : State or None
-        First instability.
-    d_critical_load_d_mass_ratio : Derivative
-        With respect to the ratio mu of the first point mass.
-    d_critical_load_d_position : Derivative
-        With respect to the position xi of the first point mass (of the first support when
-        there is no mass); supports at the same position move with it.
-    d_critical_load_d_support_stiffness : Derivative
-        With respect to the stiffness s of the first support; None for a rigid one.
+    A zero attachment changes no matrix entry, but the reduced basis holds a static shape at
+    every attachment position and the full model a node there: differentiated from zero,
+    every point of the difference is then computed on the same basis, the one its nonzero
+    neighbours have (the vehicle's own column would give the point at zero a basis without
+    that shape).
     """
-
-    column: Column
-    critical_load: float | None
-    mode: State | None
-    d_critical_load_d_mass_ratio: Derivative
-    d_critical_load_d_position: Derivative
-    d_critical_load_d_support_stiffness: Derivative
-
-    _KEYS = (
-        'd_critical_load_d_mass_ratio',
-        'd_critical_load_d_position',
-        'd_critical_load_d_support_stiffness',
-    )
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form: values (None where not differentiable) and reasons."""
-        return {'critical_load': self.critical_load, **_derivatives(self, self._KEYS)}
+    column = vehicle.column()
+    to_xi = vehicle.scales.length
+    masses = column.masses or (PointMass(vehicle.payload_position / to_xi, 0.0),)
+    if column.supports:
+        supports = column.supports
+    else:
+        x = (
+            vehicle.payload_position
+            if vehicle.support_follows_payload
+            else vehicle.support_position
+        )
+        supports = (Support(x / to_xi, 0.0),)
+    if masses is column.masses and supports is column.supports:
+        return column
+    return replace(column, masses=masses, supports=supports)
 
 
 def sensitivities(vehicle: Vehicle, settings: ModelSettings = ModelSettings()) -> Sensitivity:
     """Derivatives of the first critical thrust of ``vehicle`` (N/kg, N/m, N per N/m).
+
+    The derivatives of the column's critical load (``column_sensitivities`` on
+    ``attached_column``), read through ``vehicle.scales`` by the chain rule: with
+    Tc = p EI / L^2, mu = M / (m L), xi = x / L and s = k_s L^3 / EI, dTc/dM =
+    (EI / L^2) dp/dmu / (m L), dTc/dx = (EI / L^2) dp/dxi / L and dTc/dk_s = dp/ds L. Their
+    steps in the column's variables are the same fractions (``RELATIVE_STEP``) of the same
+    scales as in SI (the larger of the payload and the hull's mass, the hull's length, the
+    larger of the support and 10 EI / L^3).
 
     Parameters
     ----------
@@ -343,73 +523,32 @@ def sensitivities(vehicle: Vehicle, settings: ModelSettings = ModelSettings()) -
     -------
     Sensitivity
     """
-    evaluate = _evaluator(lambda _: vehicle.column(), settings)
-    here = evaluate(0.0)
-    load, mode = here.load, here.mode
-    scale = vehicle.load_scale
-    L = vehicle.length
-    if load is None:
-        none = _undefined('no instability up to p_max')
-        return Sensitivity(vehicle, None, None, none, none, none)
-
-    def along(field: str) -> Callable[[float], Evaluation]:
-        def moved(x: float) -> Column:
-            return replace(vehicle, **{field: x}).column()  # type: ignore[arg-type]
-
-        return _evaluator(moved, settings)
-
-    mass_scale = max(vehicle.payload_mass, vehicle.mass_per_length * L)
-    d_mass = difference(
-        along('payload_mass'),
-        vehicle.payload_mass,
-        RELATIVE_STEP * mass_scale,
-        lower=0.0,
-        name='payload mass',
-        unit=' kg',
-        center=here,
+    column = attached_column(vehicle)
+    dimensionless = column_sensitivities(
+        column, settings, supports_follow=vehicle.support_follows_payload
     )
-    if (
-        vehicle.payload_mass == 0.0
-        and vehicle.payload_rotary_inertia == 0.0
-        and not (vehicle.support_follows_payload and vehicle.support_stiffness > 0.0)
-    ):
-        d_position = Derivative(0.0, None, 0.0)
+    if column is vehicle.column():
+        load, mode = dimensionless.critical_load, dimensionless.mode
     else:
-        d_position = difference(
-            along('payload_position'),
-            vehicle.payload_position,
-            RELATIVE_STEP * L,
-            lower=0.0,
-            upper=L,
-            name='payload position',
-            unit=' m',
-            center=here,
-        )
-    if math.isinf(vehicle.support_stiffness):
-        d_stiffness = _undefined('the support is rigid')
-    else:
-        natural = vehicle.bending_stiffness / L**3
-        d_stiffness = difference(
-            along('support_stiffness'),
-            vehicle.support_stiffness,
-            RELATIVE_STEP * max(vehicle.support_stiffness, 10.0 * natural),
-            lower=0.0,
-            name='support stiffness',
-            unit=' N/m',
-            center=here,
-        )
-    return Sensitivity(
-        vehicle,
-        load * scale,
-        mode,
-        d_mass.scaled(scale),
-        d_position.scaled(scale),
-        d_stiffness.scaled(scale),
-    )
+        # The published answer is the vehicle's own column's, which lacks the zero
+        # attachments (their static shapes) that the derivatives' basis holds.
+        load, mode = _evaluation(vehicle.column(), settings)[:2]
+    thrust = None if load is None else vehicle.load_to_thrust(load)
+    return Sensitivity(vehicle, thrust, mode if load is not None else None, dimensionless)
+
+
+def _zero(mass: PointMass | None, supports: tuple[Support, ...]) -> bool:
+    """Whether the attachments are all of zero value (nothing physical there)."""
+    if mass is not None and (mass.ratio > 0.0 or mass.rotary > 0.0):
+        return False
+    return all(s.stiffness == 0.0 for s in supports)
 
 
 def column_sensitivities(
-    column: Column, settings: ModelSettings = ModelSettings()
+    column: Column,
+    settings: ModelSettings = ModelSettings(),
+    *,
+    supports_follow: bool = True,
 ) -> ColumnSensitivity:
     """Derivatives of the first critical load of ``column`` (dimensionless).
 
@@ -419,13 +558,15 @@ def column_sensitivities(
         The configuration; see ``ColumnSensitivity`` for which attachment each derivative moves.
     settings : ModelSettings
         Elements, modes and p_max of the model.
+    supports_follow : bool
+        Whether supports at the first point mass' position move with it (a vehicle's
+        ``support_follows_payload``); without a point mass the first support moves anyway.
 
     Returns
     -------
     ColumnSensitivity
     """
-    evaluate = _evaluator(lambda _: column, settings)
-    here = evaluate(0.0)
+    here = _evaluation(column, settings)
     load, mode = here.load, here.mode
     if load is None:
         none = _undefined('no instability up to p_max')
@@ -447,17 +588,22 @@ def column_sensitivities(
             center=here,
         )
         anchor: float | None = mass.xi
+        carried = supports_follow
     else:
         d_ratio = _undefined('the column has no point mass')
         anchor = supports[0].xi if supports else None
+        carried = True
 
+    moving = tuple(s for s in supports if carried and s.xi == anchor)
     if anchor is None:
         d_position = _undefined('the column has no point mass or support')
+    elif _zero(masses[0] if masses else None, moving):
+        d_position = Derivative(0.0, None, 0.0)
     else:
 
         def moved(xi: float) -> Column:
             new_masses = ((replace(masses[0], xi=xi),) + masses[1:]) if masses else ()
-            new_supports = tuple(replace(s, xi=xi) if s.xi == anchor else s for s in supports)
+            new_supports = tuple(replace(s, xi=xi) if s in moving else s for s in supports)
             return replace(column, masses=new_masses, supports=new_supports)
 
         d_position = difference(
