@@ -33,7 +33,7 @@ from beck_monitor.core.monitor import (
 from beck_monitor.core.params import physical_ranges_from
 from beck_monitor.core.report import service_report
 from beck_monitor.core.worker import EngineWorker
-from beck_monitor.engine.assessment import assess, Assessment, first_instability
+from beck_monitor.engine.assessment import assess, Assessment, first_instability, model_description
 from beck_monitor.engine.quantities import significant
 from beck_monitor.engine.robust import vehicle_worst_case, VehicleWorstCase
 from beck_monitor.engine.stability import State
@@ -1113,6 +1113,9 @@ def test_an_uncertainty_range_bad_at_startup_is_repaired_like_any_parameter():
 def test_diagnostics_name_the_model_that_answers():
     kv = dict(diagnostics.compose(started(), started().outputs(0.1), 0.1, 'hull').values)
     assert kv['model'] == 'reduced (16 modes, 40 elements)' and kv['model_note'] == 'none'
+    core = started()
+    answer = service_report(core, core.outputs(0.1), 0.1, core.name)
+    assert answer['model'] == {'kind': 'reduced', 'modes': 16, 'elements': 40, 'note': ''}
 
 
 def test_a_payload_beyond_the_reduced_models_range_is_rebuilt_on_the_full_model_off_thread():
@@ -1126,6 +1129,11 @@ def test_a_payload_beyond_the_reduced_models_range_is_rebuilt_on_the_full_model_
     kv = dict(diagnostics.compose(core, core.outputs(0.1), 0.1, 'hull').values)
     assert kv['model'] == 'full (40 elements)'
     assert 'mass ratio' in kv['model_note']
+    # The service names it as query does, with the reason beside the null of its modes.
+    answer = service_report(core, core.outputs(0.1), 0.1, core.name)
+    assert answer['model'] == model_description(core.assessment.model)
+    assert (answer['model']['kind'], answer['model']['modes']) == ('full', None)
+    _assert_every_null_has_a_reason(answer)
     # Flutter at 2.466 MN on the full model (the reduced one said 2.19 MN).
     assert core.assessment.critical_thrust == pytest.approx(2.466e6, rel=1e-3)
     assert core.assessment.mode is State.FLUTTER

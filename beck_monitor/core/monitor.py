@@ -283,13 +283,11 @@ class Deferred:
     section: str | None = None
     to_json: Callable[[Any, float | None], dict[str, Any]] | None = None
 
-    def settings(self, core: MonitorCore, now: float) -> ModelSettings | None:
-        """The settings to run with for the current configuration; None: nothing to do."""
-        return core.settings
-
-    def due(self, core: MonitorCore, now: float, held: bool) -> bool:
-        """Whether to start now: once the configuration has held, or when asked for."""
-        return held or self.kind in core.urgent
+    def start(self, core: MonitorCore, now: float, held: bool) -> ModelSettings | None:
+        """The settings to run with now for the current configuration; None when there is
+        nothing to do or it is not due yet. Due once the configuration has held (``held``,
+        which a retry passes as its first attempt was due), or when asked for."""
+        return core.settings if held or self.kind in core.urgent else None
 
     def commit(self, core: MonitorCore, result: Any) -> None:
         """Keep the (current configuration's, not failed) result."""
@@ -301,21 +299,18 @@ class _Windows(Deferred):
     """The complete window sequence, or its extension to a thrust beyond the searched range:
     it completes the committed Assessment instead of keeping a result of its own."""
 
-    def settings(self, core: MonitorCore, now: float) -> ModelSettings | None:
-        extension = core.extension() if core.fresh(now) else None
+    def start(self, core: MonitorCore, now: float, held: bool) -> ModelSettings | None:
+        # The state beyond the searched range (or past the first critical thrust) needs the
+        # windows at once.
+        fresh = core.fresh(now)
+        extension = core.extension() if fresh else None
         if extension is not None:
             return replace(core.settings, p_max=extension)
-        return None if core.assessment.complete else core.settings
-
-    def due(self, core: MonitorCore, now: float, held: bool) -> bool:
-        # The state past the first critical thrust (or beyond the searched range) needs the
-        # windows at once.
-        a, fresh = core.assessment, core.fresh(now)
-        return (
-            super().due(core, now, held)
-            or (fresh and core.extension() is not None)
-            or (fresh and core.thrust >= a.critical_thrust)
-        )
+        a = core.assessment
+        if a.complete:
+            return None
+        past = fresh and core.thrust >= a.critical_thrust
+        return super().start(core, now, held or past)
 
     def commit(self, core: MonitorCore, result: Any) -> None:
         # An extension found for an older thrust may cover less than a newer thrust needs;
@@ -689,9 +684,9 @@ class MonitorCore:
         for kind, task in DEFERRED.items():
             if kind in self.results or kind in running or self._waiting(kind, now):
                 continue
-            settings = task.settings(self, now)
             # A retry is due whenever its first attempt was.
-            if settings is not None and (kind in self.faults or task.due(self, now, held)):
+            settings = task.start(self, now, held or kind in self.faults)
+            if settings is not None:
                 self.out[kind] = self.generation
                 return Job(
                     kind, self.generation, self.vehicle, settings, self.assessment, self.ranges
@@ -807,8 +802,6 @@ class MonitorCore:
         worst = self.worst_case
         if worst is None or math.isnan(out.critical_thrust):
             return out
-        # The configuration itself is one of the cases, whether or not the box holds it; but
-        # a box stable up to its searched thrust bounds the worst case only from below there.
         # The configuration itself is one of the cases, whether or not the box holds it, so
         # the worst case is never above its critical thrust. A box stable up to its searched
         # thrust puts the worst case above that thrust only: the margin is taken against it.

@@ -44,11 +44,10 @@ def service_report(
         for task in DEFERRED.values()
         if task.section is not None
     }
-    summary = a.summary()
-    del summary['model']
     report = {
         'node': node,
-        **summary,
+        # Including which model answers (``model``: kind, modes, elements, note), as query's.
+        **a.summary(),
         # The published values, which the contract may hold back (NaN) where the
         # configuration alone would give one.
         'critical_thrust_n': out.critical_thrust,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 import math
 import time
@@ -195,13 +196,17 @@ class Assessment:
 
 def model_description(model: StructuralModel) -> dict[str, Any]:
     """Which model answered: ``kind`` (reduced or full), modes, elements and a ``note`` saying
-    why it is not the one asked for (empty when it is)."""
-    return {
+    why it is not the one asked for (empty when it is); ``modes_reason`` beside the null
+    modes of the full model."""
+    answer: dict[str, Any] = {
         'kind': model.kind,
         'modes': model.modes,
         'elements': model.elements,
         'note': model.note,
     }
+    if model.modes is None:
+        answer['modes_reason'] = 'the full model is not reduced to modes'
+    return answer
 
 
 def all_windows(model: StructuralModel, p_max: float) -> StabilityResult:
@@ -228,12 +233,18 @@ class UntrustedReduction(Exception):
     the full model must answer (the message says how far it moved)."""
 
 
+# How the full model is made where the reduced one is not trusted: (column, elements, why)
+# -> the model (``escalated_model``); a caller that must refuse the full model's cost raises.
+Escalation = Callable[[Column, int, str], StructuralModel]
+
+
 def first_instability(
     column: Column,
     settings: ModelSettings = ModelSettings(),
     *,
     full: bool = True,
     tolerance: float = DEFAULT_TOLERANCE,
+    escalate: Escalation | None = None,
 ) -> tuple[StructuralModel, StabilityResult]:
     """The model the engine answers with for ``column`` and its first critical load.
 
@@ -242,13 +253,14 @@ def first_instability(
     stable there with them too), and that richer model answers if the two agree, the full
     model (its ``note`` says why) if they do not. With ``full=False`` a
     disagreement raises ``UntrustedReduction`` instead of building the full model (whose
-    search takes far longer: a monitor runs it elsewhere). ``tolerance`` is the relative
-    accuracy of the located load (``critical_load``'s).
+    search takes far longer: a monitor runs it elsewhere), and ``escalate`` (by default
+    ``escalated_model``) builds it otherwise. ``tolerance`` is the relative accuracy of the
+    located load (``critical_load``'s).
 
     This is the one answering path: every answer of a first critical load (the node, the
     tools, the worst case, the sensitivities) comes from it.
     """
-    return _checked(trusted_model(column, settings), settings, full, tolerance)
+    return _checked(trusted_model(column, settings), settings, full, tolerance, escalate)
 
 
 def _checked(
@@ -256,6 +268,7 @@ def _checked(
     settings: ModelSettings,
     full: bool,
     tolerance: float = DEFAULT_TOLERANCE,
+    escalate: Escalation | None = None,
 ) -> tuple[StructuralModel, StabilityResult]:
     """``first_instability`` from the trusted model, built already."""
     column = model.column
@@ -295,7 +308,7 @@ def _checked(
         )
     if not full:
         raise UntrustedReduction(why)
-    exact = escalated_model(column, model.elements, why)
+    exact = (escalate or escalated_model)(column, model.elements, why)
     return exact, critical_load(exact, settings.p_max, tolerance=tolerance)
 
 
@@ -315,14 +328,19 @@ def _richer_modes(model: StructuralModel) -> int | None:
 
 
 def answering_model(
-    column: Column, settings: ModelSettings = ModelSettings(), *, full: bool = True
+    column: Column,
+    settings: ModelSettings = ModelSettings(),
+    *,
+    full: bool = True,
+    escalate: Escalation | None = None,
 ) -> StructuralModel:
-    """The model ``first_instability`` answers with, searched only where its check needs the
-    first critical load (a caller that searches every window then does not search twice)."""
+    """The model ``first_instability`` answers with (``full`` and ``escalate`` as there),
+    searched only where its check needs the first critical load (a caller that searches
+    every window then does not search twice)."""
     model = trusted_model(column, settings)
     if _richer_modes(model) is None:
         return model
-    return _checked(model, settings, full)[0]
+    return _checked(model, settings, full, escalate=escalate)[0]
 
 
 def escalated_model(column: Column, elements: int, why: str) -> StructuralModel:
@@ -340,22 +358,23 @@ def assess(
     windows: bool = True,
     full: bool = True,
     model: StructuralModel | None = None,
+    escalate: Escalation | None = None,
 ) -> Assessment:
     """Rebuild the model of ``vehicle`` and find its stability windows up to p_max.
 
     With ``windows=False`` the search stops at the first instability: the critical thrust,
     margin and state are the same, at a fraction of the cost (a monitor's payload update);
     ``Assessment.with_windows`` completes it later on the same model. The model is
-    ``first_instability``'s (``full`` as there), or ``model`` when the caller chose it (the
-    full model after an ``UntrustedReduction``, say).
+    ``first_instability``'s (``full`` and ``escalate`` as there), or ``model`` when the
+    caller chose it (the full model after an ``UntrustedReduction``, say).
     """
     start = time.perf_counter()
     if windows:
         if model is None:
-            model = answering_model(vehicle.column(), settings, full=full)
+            model = answering_model(vehicle.column(), settings, full=full, escalate=escalate)
         result = all_windows(model, settings.p_max)
     elif model is None:
-        model, result = first_instability(vehicle.column(), settings, full=full)
+        model, result = first_instability(vehicle.column(), settings, full=full, escalate=escalate)
     else:
         result = critical_load(model, settings.p_max)
     return Assessment(vehicle, result, time.perf_counter() - start, model, windows)

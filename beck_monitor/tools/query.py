@@ -42,7 +42,7 @@ from beck_monitor.engine.settings import ModelSettings
 from beck_monitor.tools import cli
 
 if TYPE_CHECKING:
-    from beck_monitor.engine.assessment import Assessment
+    from beck_monitor.engine.assessment import Assessment, Escalation
     from beck_monitor.engine.model import StructuralModel
     from beck_monitor.engine.stability import StabilityResult
 
@@ -233,11 +233,17 @@ def _answering_model(column: Column, settings: ModelSettings) -> StructuralModel
     """The model the engine answers with (``assessment.answering_model``). A damped case the
     reduced model may not answer goes to the full model, refused if the full model's search
     is beyond the work limit (the case was sized as reduced)."""
-    from beck_monitor.engine.assessment import answering_model, escalated_model, UntrustedReduction
+    from beck_monitor.engine.assessment import answering_model
 
-    try:
-        return answering_model(column, settings, full=False)
-    except UntrustedReduction as why:
+    return answering_model(column, settings, escalate=_within_work_limit(settings))
+
+
+def _within_work_limit(settings: ModelSettings) -> Escalation:
+    """The answering path's escalation to the full model, refused (ValueError) where the full
+    model's search is beyond the work limit."""
+    from beck_monitor.engine.assessment import escalated_model
+
+    def escalate(column: Column, elements: int, why: str) -> StructuralModel:
         try:
             cli.check_work(
                 replace(settings, modes=None), len(column.masses) + len(column.supports), True
@@ -248,7 +254,9 @@ def _answering_model(column: Column, settings: ModelSettings) -> StructuralModel
             raise ValueError(
                 f'{why}, so the full model would answer, and {detail}; lower p_max or elements'
             ) from None
-        return escalated_model(column, settings.elements, str(why))
+        return escalated_model(column, elements, why)
+
+    return escalate
 
 
 def answer_case(case: Case) -> dict[str, Any]:
@@ -283,16 +291,10 @@ def physical_assessment(
     else the first instability only (the same critical thrust, within the search's tolerance,
     at a fraction of the cost: ``sweep`` without ``--windows``). ValueError where the case
     needs a full model beyond the work limit."""
-    from beck_monitor.engine.assessment import assess, UntrustedReduction
+    from beck_monitor.engine.assessment import assess
 
-    vehicle = vehicle_from(values)
-    if windows:
-        return assess(vehicle, settings, model=_answering_model(vehicle.column(), settings))
-    try:
-        return assess(vehicle, settings, windows=False, full=False)
-    except UntrustedReduction:
-        model = _answering_model(vehicle.column(), settings)
-        return assess(vehicle, settings, windows=False, model=model)
+    escalate = _within_work_limit(settings)
+    return assess(vehicle_from(values), settings, windows=windows, escalate=escalate)
 
 
 def answer_physical(
