@@ -17,6 +17,7 @@ import pytest
 
 from beck_monitor.core import params, strict_json
 from beck_monitor.core.params import physical_ranges_from, UNCERTAINTY_PARAMETERS
+from beck_monitor.engine.assessment import assess
 from beck_monitor.engine.column import Column, PointMass, Support
 from beck_monitor.engine.model import build_model
 from beck_monitor.engine.ranges import (
@@ -493,3 +494,15 @@ def test_worst_case_is_not_above_random_points_of_random_boxes():
             }
             load, _ = _critical(_apply(column, point))
             assert worst_load <= load * (1.0 + 5e-5), (column, point)
+
+
+def test_the_nominal_of_a_damped_vehicle_is_its_answered_critical_thrust():
+    # The answering path locates a damped column's answer again on more modes; the nominal
+    # beside the worst case is that published answer, not the trusted model's own.
+    damped = dataclasses.replace(VEHICLE, retardation_time=1e-4)
+    physical = vehicle_worst_case(damped, PhysicalRanges(foundation_stiffness=(0.0, 4000.0)))
+    answered = assess(damped, windows=False)
+    assert answered.model.modes == 24
+    assert physical.nominal_critical_thrust_n == pytest.approx(answered.critical_thrust, rel=1e-9)
+    trusted = damped.load_to_thrust(_critical(damped.column())[0])
+    assert abs(trusted - answered.critical_thrust) > 1e-7 * answered.critical_thrust

@@ -51,7 +51,7 @@ import numpy as np
 from scipy.linalg import eig
 from scipy.optimize import brentq, minimize
 
-from beck_monitor.engine.assessment import stability_margin
+from beck_monitor.engine.assessment import first_instability, stability_margin
 from beck_monitor.engine.column import Column, DAMPING_FLOOR
 from beck_monitor.engine.model import StructuralModel, trusted_model
 from beck_monitor.engine.ranges import (
@@ -418,10 +418,13 @@ class _Search:
         return trusted_model(column, self.settings)
 
     def full(self, values: Mapping[str, float]) -> tuple[float, State | None]:
-        # The trusted model, not the damped check of the answering path: the scan's values
-        # are compared with the small-damping limit, which comes from the undamped
-        # eigenvectors of this same model, and a minimum over answers of two discretisations
-        # would rank round-off. The node holds the worst case at or below its checked answer.
+        # The trusted model, not the answering path's: that path answers an undamped column
+        # on the trusted model and a damped one on the richer model of its check, so a box
+        # around an undamped column (every damping range from zero) holds answers of two
+        # discretisations, and a minimum over them ranks their truncation (doc/worst_case.md
+        # measures it). Every candidate (these searches, the local onsets and the
+        # small-damping limit from the undamped eigenvectors) is on this one model instead;
+        # the node holds the worst case at or below its answered critical thrust.
         result = critical_load(self.model(values), self.settings.p_max)
         self.searches += 1
         self.evaluations += result.evaluations
@@ -560,7 +563,8 @@ def _worst_case(
     points: int | None,
 ) -> WorstCase:
     search = _Search(column, ranges, settings)
-    nominal = critical_load(trusted_model(nominal_column, settings), settings.p_max)
+    # Not a candidate: the published answer for the column as given, from the answering path.
+    nominal = first_instability(nominal_column, settings)[1]
     search.searches += 1
     search.evaluations += nominal.evaluations
     axes = search.axes
