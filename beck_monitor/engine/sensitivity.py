@@ -7,6 +7,10 @@ between flutter and divergence (the source paper's conclusion) and a jump where 
 window opens or closes. There a derivative means nothing, so it is reported as None with the
 reason rather than as a huge number.
 
+The differences are taken once, on the dimensionless column (``column_sensitivities``); a
+vehicle's derivatives in SI (``sensitivities``) are a view of those through its ``Scales``,
+the reasons' numbers converted with them (``Units``, ``Refusal``).
+
 Step. Each critical load carries a relative error e; a central difference of step h has a
 truncation error O(h^2) and a noise error O(e / h), balanced at h ~ e^(1/3). With the engine's
 default tolerance (1e-6) that is h ~ 1e-2 of the variable's scale, too coarse to tell a kink
@@ -573,20 +577,25 @@ def column_sensitivities(
         return ColumnSensitivity(column, None, None, none, none, none)
     masses, supports = column.masses, column.supports
 
+    def along(
+        build: Callable[[float], Column],
+        x: float,
+        scale: float,
+        name: str,
+        upper: float = math.inf,
+    ) -> Derivative:
+        # Each variable is >= 0, stepped by RELATIVE_STEP of its scale.
+        evaluate = _evaluator(build, settings)
+        h = RELATIVE_STEP * scale
+        return difference(evaluate, x, h, lower=0.0, upper=upper, name=name, center=here)
+
     if masses:
         mass = masses[0]
 
         def with_ratio(mu: float) -> Column:
             return replace(column, masses=(replace(mass, ratio=mu),) + masses[1:])
 
-        d_ratio = difference(
-            _evaluator(with_ratio, settings),
-            mass.ratio,
-            RELATIVE_STEP * max(mass.ratio, 1.0),
-            lower=0.0,
-            name='mass ratio',
-            center=here,
-        )
+        d_ratio = along(with_ratio, mass.ratio, max(mass.ratio, 1.0), 'mass ratio')
         anchor: float | None = mass.xi
         carried = supports_follow
     else:
@@ -606,15 +615,7 @@ def column_sensitivities(
             new_supports = tuple(replace(s, xi=xi) if s in moving else s for s in supports)
             return replace(column, masses=new_masses, supports=new_supports)
 
-        d_position = difference(
-            _evaluator(moved, settings),
-            anchor,
-            RELATIVE_STEP,
-            lower=0.0,
-            upper=1.0,
-            name='xi',
-            center=here,
-        )
+        d_position = along(moved, anchor, 1.0, 'xi', upper=1.0)
 
     if not supports:
         d_stiffness = _undefined('the column has no support')
@@ -626,12 +627,6 @@ def column_sensitivities(
         def stiffened(s: float) -> Column:
             return replace(column, supports=(replace(support, stiffness=s),) + supports[1:])
 
-        d_stiffness = difference(
-            _evaluator(stiffened, settings),
-            support.stiffness,
-            RELATIVE_STEP * max(support.stiffness, 10.0),
-            lower=0.0,
-            name='support stiffness',
-            center=here,
-        )
+        scale = max(support.stiffness, 10.0)
+        d_stiffness = along(stiffened, support.stiffness, scale, 'support stiffness')
     return ColumnSensitivity(column, load, mode, d_ratio, d_position, d_stiffness)
