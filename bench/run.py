@@ -1,4 +1,5 @@
-"""Run the benchmarks: bench/engine.py, robust.py, maps.py, latency.py, identify.py and studies.py.
+"""Run the benchmarks: bench/engine.py, robust.py, sensitivity.py, maps.py, latency.py,
+identify.py and studies.py.
 
 Usage: ``python bench/run.py [--quick]``; the arguments are passed on to each benchmark. Each
 runs as a script in a process of its own, as it would alone: its timings do not carry the
@@ -10,7 +11,7 @@ import subprocess
 import sys
 
 HERE = Path(__file__).resolve().parent
-BENCHMARKS = ('engine', 'robust', 'maps', 'latency', 'identify', 'studies')
+BENCHMARKS = ('engine', 'robust', 'sensitivity', 'maps', 'latency', 'identify', 'studies')
 
 
 def main(argv=None) -> int:
