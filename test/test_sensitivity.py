@@ -21,6 +21,7 @@ from beck_monitor.engine.sensitivity import (
     difference,
     Evaluation,
     sensitivities,
+    Units,
 )
 from beck_monitor.engine.stability import critical_load, stability_windows, State
 
@@ -293,6 +294,28 @@ def test_a_jump_of_one_kind_is_refused_and_a_smooth_extremum_is_not():
     assert jump.value is None and 'jump' in jump.reason
     top = difference(summit, 0.0, 1e-3, name='xi')
     assert top.value == pytest.approx(0.0, abs=1e-9)
+
+
+def test_a_refusal_read_in_other_units_converts_every_number_it_quotes():
+    def step(x: float):
+        return Evaluation(10.0 + x + (1.0 if x > 0.5 else 0.0), State.FLUTTER, 4.0)
+
+    def branches(x: float):
+        return Evaluation(10.0 + x, State.FLUTTER, 4.0 + (1.0 if x > 0.0 else 0.0))
+
+    # Metres per xi 6, newtons per p 1000, hertz per Omega 0.5.
+    metres = Units('payload position', ' m', 6.0, 1000.0, ' N/m', 0.5, ' Hz')
+    jump = difference(step, 0.5, 1e-3, name='xi').in_units(metres)
+    assert jump.value is None and jump.step == 0.0
+    assert jump.reason == (
+        'the first critical load has a kink or a jump between payload position = 2.994 and '
+        '3.006 m (one-sided slopes 166.7 and 1.668e+05 N/m)'
+    )
+    flutter = difference(branches, 0.0, 1e-3, name='xi').in_units(metres)
+    assert flutter.reason.endswith('(frequency 2 to 2.5 Hz)')
+    slope = difference(lambda x: Evaluation(2.0 * x, State.DIVERGENCE), 0.5, 1e-3)
+    assert slope.in_units(metres).value == pytest.approx(2.0 * 1000.0 / 6.0)
+    assert slope.in_units(metres).step == pytest.approx(6e-3)
 
 
 def test_one_sided_difference_at_the_end_of_the_range():
