@@ -266,6 +266,16 @@ class _Modes:
         t6 = t5 * t
         return element, [1.0, t, t2, t3, t4, t5, t6, t6 * t]
 
+    def locate_many(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``locate`` of every point of ``x``: elements (k,) and powers (k, 8)."""
+        elements = self.local.shape[0]
+        element = np.minimum((x * elements).astype(int), elements - 1)
+        t = x * elements - element
+        powers = np.empty((x.size, 8))
+        powers[:, 0] = 1.0
+        powers[:, 1:] = t[:, None]
+        return element, np.cumprod(powers, axis=1)
+
     def pieces(self, a: float, b: float) -> list[tuple[float, float]]:
         """[a, b] cut at the element nodes inside it."""
         n = self.elements
@@ -472,12 +482,35 @@ def _mode_cross(bare: _Modes, count: int, x: float, moment: bool) -> np.ndarray:
     return np.dot(rows, terms)
 
 
+def _gauss_points(
+    pieces: list[tuple[float, float]], rule: tuple[tuple[float, float], ...]
+) -> tuple[np.ndarray, np.ndarray]:
+    """The points of the Gauss ``rule`` on each piece and their weights (times the piece's
+    length), as arrays: the integrals over many pieces in a few array products."""
+    lo = np.array([a for a, _ in pieces])
+    width = np.array([b - a for a, b in pieces])
+    nodes = np.array([t for t, _ in rule])
+    weights = np.array([w for _, w in rule])
+    return (
+        (lo[:, None] + width[:, None] * nodes).ravel(),
+        (width[:, None] * weights).ravel(),
+    )
+
+
+def _moment_terms(bare: _Modes, count: int, z: np.ndarray) -> np.ndarray:
+    """A0..A3, T0, T1 and phi(1) of the first ``count`` modes at each point of ``z``
+    (``_mode_cross``'s terms), (len(z), 7, count)."""
+    element, powers = bare.locate_many(z)
+    moments = bare.moments.reshape(bare.elements, 8, 7, bare.count)[:, :, :, :count]
+    return np.einsum('jk,jkic->jic', powers, moments[element])
+
+
 def _mode_terms(bare: _Modes, count: int, loads: list[Load]) -> np.ndarray:
     """The first ``count`` modes' integrals with each static shape, (2, len(loads), count):
     of phi s, then of phi' s'.
 
     A spread moment's are the mean of the moment's over [xi, end], by Gauss points on each
-    element piece (polynomials of degree 7 at most there: exact).
+    element piece (polynomials of degree 7 at most there: exact), all points at once.
     """
     out = np.empty((2, len(loads), count))
     for k, load in enumerate(loads):
@@ -488,11 +521,18 @@ def _mode_terms(bare: _Modes, count: int, loads: list[Load]) -> np.ndarray:
             out[:, k] = _mode_second_difference(bare, count, load[0], load[2])
             continue
         a, b = load[0], load[2]
-        total = np.zeros((2, count))
-        for lo, hi in bare.pieces(a, b):
-            for t, w in _GAUSS:
-                total += (w * (hi - lo)) * _mode_cross(bare, count, lo + (hi - lo) * t, True)
-        out[:, k] = total / (b - a)
+        z, w = _gauss_points(bare.pieces(a, b), _GAUSS)
+        terms = _moment_terms(bare, count, z)
+        # ``_mode_cross``'s rows of a moment at each point, weighted.
+        rows = np.zeros((z.size, 2, 7))
+        rows[:, 0, 0] = 0.5 * z * z
+        rows[:, 0, 1] = -z
+        rows[:, 0, 2] = 0.5
+        rows[:, 0, 4] = -0.5 * z * z
+        rows[:, 0, 5] = z
+        rows[:, 1, 0] = -1.0
+        rows[:, 1, 6] = z
+        out[:, k] = np.einsum('j,jri,jic->rc', w, rows, terms) / (b - a)
     return out
 
 
@@ -500,19 +540,17 @@ def _mode_second_difference(bare: _Modes, count: int, xi: float, end: float) -> 
     """The modes' integrals with the second-difference shape (``_second_difference``),
     (2, count): the weighted mean over zeta of those with max(x - zeta, 0), which are
     T1 - A1 - zeta (T0 - A0) and phi(1) - phi(zeta); Gauss points on each element piece
-    (degree 6 at most there: exact)."""
+    (degree 6 at most there: exact), all points at once."""
     low, high = min(xi, end), max(xi, end)
     width = high - low
-    total = np.zeros((2, count))
-    for lo, hi in bare.pieces(low, high):
-        for t, w in _GAUSS:
-            z = lo + (hi - lo) * t
-            element, powers = bare.locate(z)
-            terms = np.dot(powers, bare.moments[element]).reshape(7, bare.count)[:, :count]
-            value = _mode_point(bare, count, z)[0]
-            weight = w * (hi - lo) * abs(end - z) / (width * width)
-            total[0] += weight * (terms[5] - terms[1] - z * (terms[4] - terms[0]))
-            total[1] += weight * (terms[6] - value)
+    z, w = _gauss_points(bare.pieces(low, high), _GAUSS)
+    terms = _moment_terms(bare, count, z)
+    element, powers = bare.locate_many(z)
+    value = np.einsum('jk,jkc->jc', powers[:, :4], bare.local[:, :, :count][element])
+    weight = w * np.abs(end - z) / (width * width)
+    total = np.empty((2, count))
+    total[0] = weight @ (terms[:, 5] - terms[:, 1] - z[:, None] * (terms[:, 4] - terms[:, 0]))
+    total[1] = weight @ (terms[:, 6] - value)
     return total
 
 
@@ -564,15 +602,31 @@ class _Basis:
             np.concatenate([s, [d for _, d in statics]]),
         )
 
-    def curvatures(self, x: float) -> np.ndarray:
-        """Curvature of every basis function at ``x``."""
+    def slopes(self, x: np.ndarray) -> np.ndarray:
+        """Slope of every basis function at each point of ``x``, (len(x), size)."""
         bare = self.bare
-        element, powers = bare.locate(x)
-        slope = bare.local[element][:, bare.count : bare.count + self.count]
-        modes = (
-            slope[1] + 2.0 * powers[1] * slope[2] + 3.0 * powers[2] * slope[3]
+        element, powers = bare.locate_many(x)
+        local = bare.local[:, :, bare.count : bare.count + self.count]
+        out = np.empty((x.size, self.count + len(self.loads)))
+        out[:, : self.count] = np.einsum('jk,jkc->jc', powers[:, :4], local[element])
+        for i, point in enumerate(x.tolist()):
+            out[i, self.count :] = [_static(point, *load)[1] for load in self.loads]
+        return out
+
+    def curvatures(self, x: np.ndarray) -> np.ndarray:
+        """Curvature of every basis function at each point of ``x``, (len(x), size)."""
+        bare = self.bare
+        element, powers = bare.locate_many(x)
+        slope = bare.local[:, :, bare.count : bare.count + self.count][element]
+        out = np.empty((x.size, self.count + len(self.loads)))
+        out[:, : self.count] = (
+            slope[:, 1]
+            + 2.0 * powers[:, 1, None] * slope[:, 2]
+            + 3.0 * powers[:, 2, None] * slope[:, 3]
         ) * bare.elements
-        return np.concatenate([modes, [_curvature(x, *load) for load in self.loads]])
+        for i, point in enumerate(x.tolist()):
+            out[i, self.count :] = [_curvature(point, *load) for load in self.loads]
+        return out
 
     def _pieces(self, a: float, b: float) -> list[tuple[float, float]]:
         """[a, b] cut where a static shape or an element changes polynomial: on each piece
@@ -587,21 +641,16 @@ class _Basis:
         their curvature weighted by |end - zeta| / (end - xi)^2 between xi and end, by
         Gauss points on the pieces where each curvature is one line."""
         low, high = min(xi, end), max(xi, end)
-        out = np.zeros(self.count + len(self.loads))
-        for lo, hi in self._pieces(low, high):
-            for t, w in _GAUSS2:
-                z = lo + (hi - lo) * t
-                out += (w * (hi - lo) * abs(end - z) / (high - low) ** 2) * self.curvatures(z)
-        return out
+        z, w = _gauss_points(self._pieces(low, high), _GAUSS2)
+        weight: np.ndarray = w * np.abs(end - z) / (high - low) ** 2
+        return weight @ self.curvatures(z)
 
     def mean_slope(self, a: float, b: float) -> np.ndarray:
         """(f(b) - f(a)) / (b - a) for every basis function f, a < b, without the
         difference: Gauss points on the pieces where each slope is one quadratic."""
-        out = np.zeros(self.count + len(self.loads))
-        for lo, hi in self._pieces(a, b):
-            for t, w in _GAUSS2:
-                out += (w * (hi - lo) / (b - a)) * self.at(lo + (hi - lo) * t)[1]
-        return out
+        z, w = _gauss_points(self._pieces(a, b), _GAUSS2)
+        weight: np.ndarray = w / (b - a)
+        return weight @ self.slopes(z)
 
 
 def _check_modes(modes: int | None, size: int) -> None:
