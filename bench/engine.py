@@ -51,11 +51,12 @@ from scipy.sparse.linalg import ArpackNoConvergence, eigs, LinearOperator
 from threadpoolctl import threadpool_limits
 
 from beck_monitor.core import params
-from beck_monitor.engine import assessment, fem
+from beck_monitor.engine import assessment, fem, stability
 from beck_monitor.engine import model as model_module
 from beck_monitor.engine.assessment import all_windows, first_instability
 from beck_monitor.engine.column import Column, PointMass, Support
 from beck_monitor.engine.model import build_model
+from beck_monitor.engine.sensitivity import column_sensitivities
 from beck_monitor.engine.settings import ModelSettings
 from beck_monitor.engine.stability import critical_load, refine_windows, stability_windows
 from beck_monitor.tools import query
@@ -501,6 +502,47 @@ def _batch_figures(columns: Sequence[Column], variants, reps: int) -> dict:
     return {'query': best, 'naive': naive}
 
 
+SENSITIVITY_PART = 'sensitivities (column_sensitivities: central differences)'
+
+
+def batch_breakdown(columns: Sequence[Column], reps: int) -> dict[str, float]:
+    """Per part of a batch line's answer, the best of ``reps`` runs per case, mean over
+    the cases (ms): the answering model, the reduced window search, the full model and its
+    Newton boundaries, the sensitivities."""
+    settings = ModelSettings(ELEMENTS, MODES, P_MAX)
+
+    def best(run: Callable[[], object]) -> float:
+        out = math.inf
+        for _ in range(reps):
+            start = time.perf_counter()
+            run()
+            out = min(out, time.perf_counter() - start)
+        return out * 1e3
+
+    names = (
+        f'answering model (reduced r={MODES}, N={ELEMENTS})',
+        'reduced window search (stability_windows)',
+        f'full model N={ELEMENTS} (build_model)',
+        'later boundaries by Newton steps (refine_windows_from)',
+        SENSITIVITY_PART,
+    )
+    parts: dict[str, list[float]] = {name: [] for name in names}
+    for column in columns:
+        model = query._answering_model(column, settings)
+        result = stability_windows(model, P_MAX)
+        full = build_model(column, ELEMENTS, None)
+        runs = (
+            lambda: query._answering_model(column, settings),
+            lambda: stability_windows(model, P_MAX),
+            lambda: build_model(column, ELEMENTS, None),
+            lambda: stability.refine_windows_from(result, model, full, keep=1),
+            lambda: column_sensitivities(column, settings),
+        )
+        for name, run in zip(names, runs):
+            parts[name].append(best(run))
+    return {name: float(np.mean(values)) for name, values in parts.items()}
+
+
 def run_batch_windows(settings: Settings) -> tuple[float, float, float]:
     """query --batch with windows against the naive script, same run, A/B on the completed
     windows, with the BLAS threads as set and with one; the boundaries against the full
@@ -605,6 +647,30 @@ def run_batch_windows(settings: Settings) -> tuple[float, float, float]:
     for label, _ in contexts:
         best, naive = figures[label]['query'], figures[label]['naive']
         ratios.append(float(np.mean(naive)) / float(np.mean(best[variants[0][0]])))
+
+    with threadpool_limits(limits=1):
+        parts = batch_breakdown(columns, settings.batch_reps)
+    total = float(np.mean(figures['one BLAS thread (threadpoolctl)']['query'][variants[0][0]]))
+    naive_one = float(np.mean(figures['one BLAS thread (threadpoolctl)']['naive']))
+    print()
+    print(
+        'Where a case goes (one BLAS thread, each part alone, best of '
+        f'{settings.batch_reps}, means over the cases). A batch line answers the windows, the '
+        'model and the sensitivities; the naive script finds the first critical load only '
+        '(no windows, no derivatives).'
+    )
+    print()
+    rows = [[name, _fmt(ms), f'{ms / total * 100.0:.0f} %'] for name, ms in parts.items()]
+    rows.append(['query --batch line, all of it (above)', _fmt(total), '100 %'])
+    rows.append(['the same without the sensitivities', _fmt(total - parts[SENSITIVITY_PART]), '-'])
+    print('\n'.join(_table(['Part of a batch case', 'ms', 'share'], rows)))
+    print()
+    print(
+        f'Naive script per case {_fmt(naive_one, 0)} ms: {naive_one / total:.1f}x the whole '
+        f'line, {naive_one / (total - parts[SENSITIVITY_PART]):.1f}x the line without the '
+        'sensitivities.'
+    )
+    sys.stdout.flush()
 
     # Accuracy: every boundary against the full model's own search, N = 40; the first is the
     # reduced model's (the payload path's critical load), the later ones located again.

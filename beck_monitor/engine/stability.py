@@ -1065,13 +1065,17 @@ def _crossing_kind(
 def _orthonormal(block: np.ndarray) -> np.ndarray:
     """Orthonormal columns spanning one or two columns (Gram-Schmidt, twice for the second:
     inverse iteration turns both towards the dominant direction)."""
-    first = block[:, 0] / np.linalg.norm(block[:, 0])
+    first = block[:, 0]
+    first = first / math.sqrt((first.conj() @ first).real)
     if block.shape[1] == 1:
         return first[:, None]
     second = block[:, 1]
     for _ in range(2):
         second = second - first * (first.conj() @ second)
-    return np.stack([first, second / np.linalg.norm(second)], axis=1)
+    out = np.empty(block.shape, dtype=block.dtype)
+    out[:, 0] = first
+    out[:, 1] = second / math.sqrt((second.conj() @ second).real)
+    return out
 
 
 class _Crossing:
@@ -1123,7 +1127,10 @@ class _Crossing:
         def static(v: np.ndarray, trans: int) -> np.ndarray:
             # One right-hand side per call: OpenBLAS spreads several over all its threads
             # whatever the size, and on a busy machine waiting for them costs milliseconds.
-            return np.stack([getrs(lu, pivots, column, trans=trans)[0] for column in v.T], axis=1)
+            out = np.empty(v.shape, dtype=np.result_type(v, lu))
+            for k in range(v.shape[1]):
+                out[:, k] = getrs(lu, pivots, v[:, k], trans=trans)[0]
+            return out
 
         if not self.state:
             return static
