@@ -595,6 +595,8 @@ def test_invalid_startup_parameters_leave_the_node_running_without_a_model(
     name = next(iter(overrides))
     [result] = h.monitor.set_parameters([Parameter(name, value=params.DEFAULTS[name])])
     assert result.successful, result.reason
+    # Built on the worker: the request is answered before the model is.
+    assert h.receives('critical_thrust', engine().critical_thrust, 60.0)
     assert h.critical_thrust() == pytest.approx(engine().critical_thrust, rel=REL)
 
 
@@ -609,6 +611,7 @@ def test_two_bad_startup_values_are_repaired_with_two_parameter_sets(monitor):
     [result] = h.monitor.set_parameters([Parameter('support.position', value=3.0)])
     assert result.successful, result.reason
     expected = engine({'support.follows_payload': False, 'support.position': 3.0})
+    assert h.receives('critical_thrust', expected.critical_thrust, 60.0)
     assert h.critical_thrust() == pytest.approx(expected.critical_thrust, rel=REL)
 
 

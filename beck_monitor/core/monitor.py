@@ -486,6 +486,9 @@ class MonitorCore:
             self.problem = '; '.join(startup_errors)
         else:
             self._configure(now)
+        # The configuration the node starts with, whose first model no thrust or parameter
+        # request waits for yet (``_cheap``); None when it starts without a valid one.
+        self._first_generation = self.generation if self.vehicle is not None else None
 
     # Parameters -----------------------------------------------------------------------------
 
@@ -684,11 +687,12 @@ class MonitorCore:
         stiff support (a search of tens of eigenproblems): such a rebuild goes to the
         worker. Which undamped rebuild is cheap is measured, not guessed: the newest rebuild
         on the same model settings took at most ``INLINE_BUDGET`` (a new setting's first
-        rebuild runs on the worker). Only the first model, which no thrust waits for yet, is
-        built here whatever it costs.
+        rebuild runs on the worker). Only the first model of the configuration the node starts
+        with, which no thrust waits for yet, is built here whatever it costs; a model repaired
+        by a parameter request is built on the worker, so that the request is answered at once.
         """
         if self.assessment is None:
-            return True
+            return self.generation == self._first_generation
         cost = self._rebuild_cost
         return (
             cost is not None
