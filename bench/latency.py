@@ -16,7 +16,7 @@ Three parts, each against a fresh ``python -m beck_monitor.ros`` process:
    takes in the middle of the search (target 1 s);
 4. parameters: thrust at 200 Hz with a distinct value per message while a parameter changes
    every half second (``PARAMETER_STEPS``: element counts not used before, payload, search
-   range, damping, uncertain ranges): how long each parameter request takes to answer
+   range, a rigid support, a heavy payload, many modes, damping, uncertain ranges): how long each parameter request takes to answer
    (target 20 ms) and the thrust -> margin latency of every message through the changes
    (target 20 ms; a NaN margin while a model is rebuilt on the worker is an answer too).
 
@@ -94,6 +94,11 @@ PARAMETER_STEPS = (
     ('payload.mass', 80.0),
     ('model.p_max', 200.0),
     ('model.elements', 40),
+    # Undamped rebuilds far from a millisecond: a rigid support, a heavy payload, many modes.
+    ('support.rigid', True),
+    ('payload.mass', 5000.0),
+    ('model.modes', 48),
+    ('payload.mass', 60.0),
     ('vehicle.internal_damping_time', 0.0001),
     ('uncertainty.payload_mass_max', 90.0),
     ('model.modes', 12),
