@@ -695,7 +695,7 @@ def run(settings: Settings, quick: bool) -> None:
         )
 
     # Cold first call (bare-beam matrices and modes not cached yet), then warm-up.
-    model_module._modes.cache_clear()
+    model_module._MODES.clear()
     fem.bare_beam.cache_clear()
     start = time.perf_counter()
     crit(MODES)(configs[0])
