@@ -182,9 +182,7 @@ def test_reduced_model_inside_its_range_is_within_a_tenth_of_a_percent(column):
 def test_beyond_the_range_the_full_model_answers_within_a_tenth_of_a_percent(column):
     model = trusted_model(column)
     assert model.kind == 'full'
-    # A known defect, pinned below: the state called stable just below the critical load
-    # while the spectrum there already grows (a slow pair's flutter missed by the pair test).
-    assume(not _stable_but_growing(model))
+    assert not _stable_but_growing(model), column
     _check_against_exact(column)
 
 
@@ -197,25 +195,44 @@ def _stable_but_growing(model) -> bool:
     return below.state is State.STABLE and float(below.exponents.real.max()) > 1e-3 * slowest
 
 
-# Found on a heavy payload (mass ratio 3.2e4, 1e6 allowed) beside a rotary inertia: the slowest
-# pair (Omega about 0.158) flutters from p = 102.563 (the exact column; the exponents' real part
-# is 0.06 at 102.57 and 0.15 at 102.6 on the full model too), but the full model's pair test,
-# whose bound scales with the stiffest mode (Omega^2 9e9), calls it stable until 102.668.
+# Found on a heavy payload (mass ratio 3.2e4, 1e6 allowed) beside a rotary inertia: a pair at
+# Omega about 81 flutters from p = 102.563 (the exact column), four decades of Omega^2 above
+# the slowest mode (Omega about 0.158), whose 1 / Omega^2 is the largest value of the inverse
+# form the full model is classified in. A pair test whose coupling scale had a floor of 1 in
+# those units gave every value but the slowest the slowest one's bound, and called the state
+# stable until 102.669 while the exponents already grew.
 SLOW_PAIR_COLUMN = Column(
     kappa=10.0**3.625,
     masses=(PointMass(0.5, 10.0**4.5, 0.0), PointMass(0.568359375, 10.0, 1.0)),
 )
 
 
-@pytest.mark.xfail(
-    strict=True, reason='the pair test misses a slow pair far below the stiffest mode'
-)
-def test_a_slow_pair_far_below_the_stiffest_mode_flutters_where_the_exact_column_does():
+def test_a_pair_far_above_the_slowest_mode_flutters_where_the_exact_column_does():
     model = trusted_model(SLOW_PAIR_COLUMN)
-    assert _stable_but_growing(model)
+    assert model.kind == 'full'
+    assert not _stable_but_growing(model)
     result = critical_load(model, 150.0)
     exact = _exact_first(SLOW_PAIR_COLUMN, result.critical_load, result.mode, result.frequency)
-    assert result.critical_load == pytest.approx(exact, rel=1e-3)
+    # The discretisation error of 40 elements, not the 1e-3 of the state's round-off bound.
+    assert result.critical_load == pytest.approx(exact, rel=1e-5)
+    assert result.frequency == pytest.approx(81.261, rel=1e-4)
+
+
+@pytest.mark.parametrize('elements', [40, 80])
+def test_the_full_model_state_turns_where_its_own_spectrum_grows(elements):
+    """Past the exact onset the full model's exponents grow (the pair's own round-off is
+    about 1e-9 of its Omega^2 there): the state says flutter wherever the growth rate is
+    beyond that, and stable below the onset, where every exponent is on the axis."""
+    model = build_model(SLOW_PAIR_COLUMN, elements, None)
+    exact = ec.flutter_onset(SLOW_PAIR_COLUMN, 102.4, 102.7, 70.0, 90.0)[0]
+    for load in exact + np.array([1e-3, 5e-3, 0.03, 0.1]):
+        found = spectrum(model, load)
+        assert found.state is State.FLUTTER, load
+        assert found.exponents.real.max() > 1e-3, load
+    for load in exact - np.array([1e-3, 0.03, 1.0]):
+        found = spectrum(model, load)
+        assert found.state is State.STABLE, load
+        assert abs(found.exponents.real).max() < 1e-6, load
 
 
 def _damped(columns: st.SearchStrategy[Column]) -> st.SearchStrategy[Column]:

@@ -667,3 +667,55 @@ def test_locator_keeps_to_a_bracket_narrower_than_its_tolerance():
     assert result.mode is State.DIVERGENCE
     assert result.critical_load == pytest.approx(singular, rel=stability.DEFAULT_TOLERANCE)
     assert result.windows[0].end < result.windows[1].end
+
+
+def test_inverse_form_pair_bound_is_set_by_each_value_not_by_the_slowest():
+    """The full model is classified on 1 / Omega^2, whose largest value is the slowest mode.
+    A pair four decades below it is complex once its imaginary part passes its own round-off
+    (of order sqrt(eps |A| |w|)), not the slowest mode's; values near the absolute round-off
+    eps |A| keep a bound far above it."""
+    top, pair = 40.0, 1.5e-4
+    own = stability._PAIR * math.sqrt(top * pair)
+    stiff = 1e-10 * np.arange(1.0, 9.0)
+    for width, state in ((3.0, stability._FLUTTER), (0.3, stability._STABLE)):
+        w = np.concatenate([stiff, [pair - 1j * width * own, pair + 1j * width * own, top]])
+        assert int(stability._undamped_states(w[None], inverse=True)[0]) == state
+    # A pair of values at the absolute round-off, split by a few times that round-off.
+    eps = np.finfo(float).eps
+    noise = np.array([1e-16 - 30j * eps * top, 1e-16 + 30j * eps * top])
+    w = np.concatenate([noise, stiff, [top]])
+    assert int(stability._undamped_states(w[None], inverse=True)[0]) == stability._STABLE
+
+
+@pytest.mark.parametrize(
+    'column',
+    [
+        Column(
+            kappa=10.0**3.625,
+            masses=(PointMass(0.5, 10.0**4.5, 0.0), PointMass(0.568359375, 10.0, 1.0)),
+        ),
+        Column(masses=(PointMass(1.0, 1e4),)),
+        Column(masses=(PointMass(1.0, 1.0),)),
+        Column(masses=(PointMass(0.5, 1e6, 1e4),), supports=(Support(0.7, 1e9),)),
+        Column(kappa=1e5, masses=(PointMass(0.3, 1e5),), supports=(Support(1.0),)),
+    ],
+    ids=['slow-pair', 'heavy-tip', 'tip', 'heaviest', 'stiff-foundation'],
+)
+def test_full_model_states_do_not_flip_when_the_model_changes_in_its_last_digits(column):
+    """The full model's pair test is set by each value's own scale: with the load matrix
+    perturbed by 1e-13 relative, every window and the first instability stay the same,
+    boundaries within the search tolerance, on the columns with the widest spread of scales
+    (a heavy payload's slowest mode 1e10 below the stiffest, a stiff foundation and support)
+    and at their real pairs closest to meeting."""
+    model = build_model(column, 40, None)
+    windows = stability_windows(model, 150.0)
+    rng = np.random.default_rng(11)
+    for _ in range(2):
+        noisy = dataclasses.replace(
+            model, load=model.load * (1.0 + 1e-13 * rng.standard_normal(model.load.shape))
+        )
+        again = stability_windows(noisy, 150.0)
+        assert [w.state for w in again.windows] == [w.state for w in windows.windows]
+        assert [w.start for w in again.windows] == pytest.approx(
+            [w.start for w in windows.windows], rel=1e-5
+        )

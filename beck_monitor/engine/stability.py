@@ -100,9 +100,15 @@ _GROWTH_WEIGHT = 1e3
 # An Omega^2 below -_NEGATIVE times the largest |Omega^2| is negative (divergence): the relative
 # round-off of a symmetric-like spectrum, far below any physical stiffness margin.
 _NEGATIVE = 1e-12
-# Undamped: near a coalescence the imaginary parts carry round-off of order sqrt(eps |A| |w|);
-# a pair is complex beyond this multiple of it.
+# Undamped: near a coalescence the imaginary parts carry round-off of order sqrt(eps |A| c),
+# eps |A| the backward error of the eigenvalues (|A| their largest magnitude) and c the
+# coupling of the two that meet, which in mass-normalised coordinates is of the order of
+# their own value (``_coupling``); a pair is complex beyond this multiple of it.
 _PAIR = 10.0 * math.sqrt(np.finfo(float).eps)
+# Inverse form: a value this small against the largest one lies a few decades from the
+# absolute round-off, eps |A|, which is then its imaginary part's size; the coupling is taken
+# at least this, which keeps the bound 1000 times above it.
+_PAIR_FLOOR = 1e4 * np.finfo(float).eps
 # Damped: absolute round-off is eps |A|; heavily damped high modes make |A| large, so the
 # tolerance has a part relative to each eigenvalue too.
 _GROWTH_ABSOLUTE = 100.0 * np.finfo(float).eps
@@ -218,15 +224,35 @@ def _negative(low: float | np.ndarray, top: float | np.ndarray) -> bool | np.nda
     return low < -_NEGATIVE * top
 
 
-def _pairs(w: np.ndarray, magnitude: np.ndarray, top: np.ndarray | float) -> np.ndarray:
-    """Which Omega^2 of ``w`` (magnitudes ``magnitude``, largest ``top`` per row) belong to a
-    complex pair, beyond the round-off of a coalescence."""
-    return np.abs(w.imag) > _PAIR * np.sqrt(top * np.maximum(magnitude, 1.0))
+def _coupling(magnitude: np.ndarray, top: np.ndarray | float, inverse: bool) -> np.ndarray:
+    """The coupling scale c of the pair test for eigenvalues of magnitudes ``magnitude``
+    (largest ``top`` per row) of K - p L, or of its inverse (``inverse``).
+
+    Two Omega^2 meet when p L has moved them by their gap, so the coupling of a merging pair
+    is of the order of its own value, in either form. Where a pair meets near Omega^2 = 0
+    (divergence-type, the lowest of K - p L) the coupling stays of the order of the column's
+    own Omega^2, 1 in these units, while the value vanishes: the direct form keeps that
+    floor. The inverse form has those pairs at its top, and its smallest values are the
+    stiffest modes, whose coupling is their own size down to the round-off floor
+    ``_PAIR_FLOOR``: a floor of 1 there would be one Omega^2 of 1 / 1, far above every value
+    but the slowest, and would hide a pair a few decades below them.
+    """
+    if inverse:
+        return np.maximum(magnitude, _PAIR_FLOOR * top)
+    return np.maximum(magnitude, 1.0)
 
 
-def _undamped_states(w: np.ndarray) -> np.ndarray:
-    """State codes of rows of Omega^2 (or of their inverses, which have the same signs and
-    complex pairs), each row sorted by real part."""
+def _pairs(
+    w: np.ndarray, magnitude: np.ndarray, top: np.ndarray | float, inverse: bool = False
+) -> np.ndarray:
+    """Which values of ``w`` (Omega^2, or their inverses; magnitudes ``magnitude``, largest
+    ``top`` per row) belong to a complex pair, beyond the round-off of a coalescence."""
+    return np.abs(w.imag) > _PAIR * np.sqrt(top * _coupling(magnitude, top, inverse))
+
+
+def _undamped_states(w: np.ndarray, inverse: bool = False) -> np.ndarray:
+    """State codes of rows of Omega^2 (or of their inverses, ``inverse``, which have the same
+    signs and complex pairs), each row sorted by real part."""
     if not np.iscomplexobj(w):
         low = w[:, 0]
         negative = _negative(low, np.maximum(-low, w[:, -1]))
@@ -234,12 +260,13 @@ def _undamped_states(w: np.ndarray) -> np.ndarray:
     magnitude = np.abs(w)
     top = magnitude.max(axis=1)
     negative = _negative(w.real.min(axis=1), top)
-    complex_pair = _pairs(w, magnitude, top[:, None]).any(axis=1)
+    complex_pair = _pairs(w, magnitude, top[:, None], inverse).any(axis=1)
     return np.where(complex_pair, _FLUTTER, np.where(negative, _DIVERGENCE, _STABLE))
 
 
 def _undamped_state(w: np.ndarray) -> int:
-    """``_undamped_states`` of one row, in plain floats where they cost less than arrays."""
+    """``_undamped_states`` of one row of Omega^2 (the direct form), in plain floats where
+    they cost less than arrays."""
     if w.dtype.kind == 'c':
         magnitude = np.abs(w)
         top = float(magnitude.max())
@@ -289,9 +316,10 @@ def _eigen_states(model: StructuralModel, loads: np.ndarray) -> tuple[np.ndarray
             values.sort(axis=1)
         return values, classify(values)
     inverse = _eigenvalues(np.linalg.inv(matrices))
-    if undamped:
-        inverse.sort(axis=1)
-    return 1.0 / inverse, classify(inverse)
+    if not undamped:
+        return 1.0 / inverse, _damped_states(inverse)
+    inverse.sort(axis=1)
+    return 1.0 / inverse, _undamped_states(inverse, inverse=True)
 
 
 def _squared_gaps(w: np.ndarray) -> np.ndarray:
