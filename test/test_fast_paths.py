@@ -704,9 +704,10 @@ def test_inverse_form_pair_bound_is_set_by_each_value_not_by_the_slowest():
 def test_full_model_states_do_not_flip_when_the_model_changes_in_its_last_digits(column):
     """The full model's pair test is set by each value's own scale: with the load matrix
     perturbed by 1e-13 relative, every window and the first instability stay the same,
-    boundaries within the search tolerance, on the columns with the widest spread of scales
-    (a heavy payload's slowest mode 1e10 below the stiffest, a stiff foundation and support)
-    and at their real pairs closest to meeting."""
+    boundaries within the search tolerance: flutter that starts and ends, divergence after
+    flutter and first, and stable up to p_max, on the widest spreads of scale (the slowest and
+    stiffest Omega^2 2e14 apart with a payload of mass ratio 1e6 and a support of 1e9, 4e10
+    with a payload of 1e5 on a foundation of 1e5)."""
     model = build_model(column, 40, None)
     windows = stability_windows(model, 150.0)
     rng = np.random.default_rng(11)

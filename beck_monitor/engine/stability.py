@@ -234,8 +234,8 @@ def _coupling(magnitude: np.ndarray, top: np.ndarray | float, inverse: bool) -> 
     own Omega^2, 1 in these units, while the value vanishes: the direct form keeps that
     floor. The inverse form has those pairs at its top, and its smallest values are the
     stiffest modes, whose coupling is their own size down to the round-off floor
-    ``_PAIR_FLOOR``: a floor of 1 there would be one Omega^2 of 1 / 1, far above every value
-    but the slowest, and would hide a pair a few decades below them.
+    ``_PAIR_FLOOR``: a floor of 1 there (an Omega^2 of 1) lies above every value but the
+    slowest modes' and would give every pair the slowest mode's bound.
     """
     if inverse:
         return np.maximum(magnitude, _PAIR_FLOOR * top)
