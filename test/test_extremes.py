@@ -213,16 +213,17 @@ def test_a_pair_far_above_the_slowest_mode_flutters_where_the_exact_column_does(
     assert not _stable_but_growing(model)
     result = critical_load(model, 150.0)
     exact = _exact_first(SLOW_PAIR_COLUMN, result.critical_load, result.mode, result.frequency)
-    # The discretisation error of 40 elements, not the 1e-3 of the state's round-off bound.
+    # 40 elements are 7e-6 off the exact onset; the slowest mode's bound put it 1e-3 off.
     assert result.critical_load == pytest.approx(exact, rel=1e-5)
     assert result.frequency == pytest.approx(81.261, rel=1e-4)
 
 
 @pytest.mark.parametrize('elements', [40, 80])
 def test_the_full_model_state_turns_where_its_own_spectrum_grows(elements):
-    """Past the exact onset the full model's exponents grow (the pair's own round-off is
-    about 1e-9 of its Omega^2 there): the state says flutter wherever the growth rate is
-    beyond that, and stable below the onset, where every exponent is on the axis."""
+    """Past the exact onset the full model's exponents grow: within 1e-3 of it the pair's
+    imaginary part is past its own bound (8e-5 of its value), though not the slowest mode's
+    (6e-3 of it), and the state says flutter; below the onset every exponent is on the axis
+    and the state says stable."""
     model = build_model(SLOW_PAIR_COLUMN, elements, None)
     exact = ec.flutter_onset(SLOW_PAIR_COLUMN, 102.4, 102.7, 70.0, 90.0)[0]
     for load in exact + np.array([1e-3, 5e-3, 0.03, 0.1]):
