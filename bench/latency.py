@@ -16,9 +16,10 @@ Three parts, each against a fresh ``python -m beck_monitor.ros`` process:
    takes in the middle of the search (target 1 s);
 4. parameters: thrust at 200 Hz with a distinct value per message while a parameter changes
    every half second (``PARAMETER_STEPS``: element counts not used before, payload, search
-   range, a rigid support, a heavy payload, many modes, damping, uncertain ranges): how long each parameter request takes to answer
-   (target 20 ms) and the thrust -> margin latency of every message through the changes
-   (target 20 ms; a NaN margin while a model is rebuilt on the worker is an answer too).
+   range, a rigid support, a heavy payload, many modes, damping, uncertain ranges): how long
+   each parameter request takes to answer (target 20 ms) and the thrust -> margin latency of
+   every message through the changes (target 20 ms; a NaN margin while a model is rebuilt on
+   the worker is an answer too).
 
 Part 1 in detail:
 
