@@ -17,9 +17,9 @@ import pytest
 
 from beck_monitor.core import params, strict_json
 from beck_monitor.core.params import physical_ranges_from, UNCERTAINTY_PARAMETERS
-from beck_monitor.engine.assessment import assess
+from beck_monitor.engine.assessment import assess, first_instability
 from beck_monitor.engine.column import Column, PointMass, Support
-from beck_monitor.engine.model import build_model
+from beck_monitor.engine.model import build_model, trusted_model
 from beck_monitor.engine.ranges import (
     NAMES,
     ParameterRanges,
@@ -54,6 +54,18 @@ def _critical(column):
     return (math.inf if result.critical_load is None else result.critical_load), result.mode
 
 
+def _answered(column):
+    """``_critical``, or the full model's answer where the answering path does not trust
+    the reduced model's damped one (its check on more modes moved it): the engine's answer
+    for that column."""
+    if not column.damped:
+        return _critical(column)  # the answering path checks damped answers only
+    model, result = first_instability(column)
+    if model.modes is None:
+        return (math.inf if result.critical_load is None else result.critical_load), result.mode
+    return _critical(column)
+
+
 def _apply(column, values):
     """The box's parameters set on a column, written out here independently of robust."""
     changes = {
@@ -83,7 +95,7 @@ def _brute_force(column, ranges, count=11):
     best = (math.inf, None, None)
     for point in itertools.product(*axes):
         values = dict(zip(ranges, point))
-        load, mode = _critical(_apply(column, values))
+        load, mode = _answered(_apply(column, values))
         if load < best[0]:
             best = (load, mode, values)
     return best
@@ -210,8 +222,8 @@ def test_worst_case_agrees_with_a_brute_force_grid(column, ranges):
     for name, (low, high) in ranges.items():
         assert low <= worst.at[name] <= high
     if worst.limit is None:
-        # Attained: the engine's search at that point gives the value itself.
-        attained = _critical(_apply(column, worst.at))[0]
+        # Attained: the engine's answer at that point gives the value itself.
+        attained = _answered(_apply(column, worst.at))[0]
         assert attained == pytest.approx(worst.critical_load, rel=1e-6)
     else:
         # A limit: damped columns next to the point approach it from above.
@@ -506,3 +518,25 @@ def test_the_nominal_of_a_damped_vehicle_is_its_answered_critical_thrust():
     assert physical.nominal_critical_thrust_n == pytest.approx(answered.critical_thrust, rel=1e-9)
     trusted = damped.load_to_thrust(_critical(damped.column())[0])
     assert abs(trusted - answered.critical_thrust) > 1e-7 * answered.critical_thrust
+
+
+def test_a_winning_column_whose_damped_reduced_answer_is_not_trusted_is_answered_in_full():
+    # A stiff foundation, internal damping and the payload near the tail: at every payload
+    # mass of the box the damped answer of 16 modes moves beyond the agreement with 24, so
+    # the answering path answers with the full model, 0.03 % below the reduced one. The
+    # worst case ranks on one model but publishes the winning column's answer.
+    overrides = {
+        'vehicle.foundation_stiffness': 1.0e6,
+        'vehicle.internal_damping_time': 5.0e-4,
+        'payload.position': 5.4,
+    }
+    values = params.validate(overrides)
+    vehicle, settings = params.vehicle_from(values), params.model_settings_from(values)
+    worst = vehicle_worst_case(vehicle, PhysicalRanges(payload_mass=(59.0, 61.0)), settings)
+    assert worst.at_si == {'payload_mass': 59.0}
+    column = dataclasses.replace(vehicle, payload_mass=59.0).column()
+    model, answer = first_instability(column, settings)
+    assert model.modes is None  # the full model answers this column
+    assert worst.result.critical_load == pytest.approx(answer.critical_load, rel=1e-9)
+    reduced = critical_load(trusted_model(column, settings), settings.p_max)
+    assert reduced.critical_load > answer.critical_load * (1.0 + 1e-4)

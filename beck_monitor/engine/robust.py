@@ -423,8 +423,8 @@ class _Search:
         # around an undamped column (every damping range from zero) holds answers of two
         # discretisations, and a minimum over them ranks their truncation (doc/worst_case.md
         # measures it). Every candidate (these searches, the local onsets and the
-        # small-damping limit from the undamped eigenvectors) is on this one model instead;
-        # the node holds the worst case at or below its answered critical thrust.
+        # small-damping limit from the undamped eigenvectors) is ranked on this one model
+        # instead, and the answering path answers the winning column (_answered_minimum).
         result = critical_load(self.model(values), self.settings.p_max)
         self.searches += 1
         self.evaluations += result.evaluations
@@ -633,7 +633,7 @@ def _worst_case(
                 continue
             value, found = search.full(search.values(best))
             candidates.append((value, found, search.values(best), None))
-    load, mode, at, limit = min(candidates, key=lambda c: (c[0], c[3] is None))
+    load, mode, at, limit = _answered_minimum(search, candidates)
     at = with_fixed(at)
     at = {name: float(at[name]) for name in NAMES if name in at}
     return WorstCase(
@@ -646,6 +646,36 @@ def _worst_case(
         search.searches,
         search.evaluations,
     )
+
+
+def _answered_minimum(
+    search: _Search, candidates: list[tuple[float, State | None, dict[str, float], str | None]]
+) -> tuple[float, State | None, dict[str, float], str | None]:
+    """The least candidate, its column answered as the answering path answers it.
+
+    The candidates are ranked on one model (``_Search.full``). The answering path decides
+    which model answers the winning column: where it does not trust the reduced model's
+    damped answer there (its check on more modes moved it) it answers with the full model,
+    whose load replaces the candidate's, and the candidates are ranked again. So the worst
+    case is never an unchecked damped answer, which may lie above the column's own.
+    """
+    loads = [c[0] for c in candidates]
+    answered: set[int] = set()
+    while True:
+        i = min(range(len(candidates)), key=lambda k: (loads[k], candidates[k][3] is None))
+        _, mode, values, limit = candidates[i]
+        if limit is not None or i in answered or not math.isfinite(loads[i]):
+            return loads[i], mode, values, limit
+        answered.add(i)
+        column = _apply(search.base, values)
+        if not column.damped or search.model(values).modes is None:
+            continue  # the answering path answers on this same model
+        model, result = first_instability(column, search.settings)
+        search.searches += 1
+        search.evaluations += result.evaluations
+        if model.modes is None:
+            loads[i] = _inf(result.critical_load)
+            candidates[i] = (loads[i], result.mode, values, None)
 
 
 def _limit_candidates(
