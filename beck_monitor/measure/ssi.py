@@ -9,6 +9,16 @@ give the continuous-time roots s = ln(mu) * fs, so the natural frequency |s| / (
 damping ratio -Re s / |s| and the mode shape C psi (Peeters & De Roeck, Mech. Syst. Signal
 Process. 13(6), 1999).
 
+The Hankel matrix is weighted by canonical variate analysis (CVA): H -> L+^-1 H L-^-T, L+ and
+L- the Cholesky factors of the covariances of the stacked future and past outputs, so that
+its singular values are the canonical correlations between past and future (Van Overschee &
+De Moor, Subspace Identification for Linear Systems, 1996, ch. 3; Peeters & De Roeck 1999).
+Unweighted, the singular values follow each mode's share of the signal power; a hull's
+accelerations are dominated by its higher modes (a mode's acceleration variance grows as
+omega^3 / zeta), so a heavily damped lowest mode holding a percent of the power falls below
+the noise of the others' and is lost. CVA weighs each mode by how predictable it is, not by
+its power.
+
 The model tells where to look: each target mode (a frequency and a shape at the sensors) is
 matched by the poles, over the orders of the stabilisation diagram, within a frequency window
 around it and with the best MAC, and the estimate is the median of that cluster. Uncertainty is
@@ -136,11 +146,48 @@ def _hankel(r: np.ndarray, rows: int) -> np.ndarray:
     return h
 
 
+def _toeplitz(r: np.ndarray, rows: int, future: bool) -> np.ndarray:
+    """Covariance of the stacked future (y_t ... y_{t+rows-1}) or past (y_{t-1} ...
+    y_{t-rows}) outputs, from R of shape (lags + 1, l, l)."""
+    size = r.shape[1]
+    t = np.empty((rows * size, rows * size))
+    for a in range(rows):
+        for b in range(rows):
+            k = a - b if future else b - a
+            block = r[k] if k >= 0 else r[-k].T
+            t[a * size : (a + 1) * size, b * size : (b + 1) * size] = block
+    return t
+
+
+def _cholesky(t: np.ndarray) -> np.ndarray:
+    """Lower Cholesky factor of a covariance estimate. The correlations are normalised by
+    their sample counts (unbiased), which does not guarantee a positive definite Toeplitz
+    matrix: a vanishing eigenvalue is lifted by a jitter relative to its trace."""
+    jitter = 0.0
+    scale = float(np.trace(t)) / len(t)
+    for _ in range(8):
+        try:
+            return np.linalg.cholesky(t + jitter * scale * np.eye(len(t)))
+        except np.linalg.LinAlgError:
+            jitter = 1e-10 if jitter == 0.0 else 100.0 * jitter
+    raise np.linalg.LinAlgError('the output covariance is not positive definite')
+
+
 def _poles(
-    hankel: np.ndarray, sensors: int, rate_hz: float, scale: np.ndarray
+    hankel: np.ndarray,
+    sensors: int,
+    rate_hz: float,
+    scale: np.ndarray,
+    weights: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> list[tuple[int, np.ndarray, np.ndarray, np.ndarray]]:
     """(order, frequencies Hz, damping ratios, shapes) of each order of the diagram."""
-    u, s, _ = np.linalg.svd(hankel)
+    if weights is None:
+        u, s, _ = np.linalg.svd(hankel)
+    else:
+        lf, lp = weights
+        # Canonical correlations: L+^-1 H L-^-T; the observability matrix is then L+ U S^1/2.
+        u, s, _ = np.linalg.svd(np.linalg.solve(lf, np.linalg.solve(lp, hankel.T).T))
+        u = lf @ u
     out = []
     top = min(MAX_ORDER, len(s) - sensors)
     for order in range(2, top + 1, 2):
@@ -232,11 +279,31 @@ def identify_modes(
     targets: list[Target],
     *,
     blocks: int = JACKKNIFE_BLOCKS,
+    weighting: str = 'cva',
 ) -> SegmentModes:
     """SSI-cov identification of ``targets`` in ``accel`` (samples x sensors) at ``rate_hz``.
 
-    Returns the modes with jackknife standard deviations over ``blocks`` sub-records.
+    Parameters
+    ----------
+    accel : ndarray
+        Accelerations, samples x sensors (any unit: each channel is scaled by its RMS).
+    rate_hz : float
+        Sampling rate, Hz.
+    targets : list of Target
+        Where the model puts the modes.
+    blocks : int
+        Sub-records of the jackknife.
+    weighting : {'cva', 'none'}
+        'cva': canonical variate weighting of the Hankel matrix (see the module docstring);
+        'none': the plain Hankel matrix.
+
+    Returns
+    -------
+    SegmentModes
+        The modes with jackknife standard deviations over ``blocks`` sub-records.
     """
+    if weighting not in ('cva', 'none'):
+        raise ValueError(f"weighting must be 'cva' or 'none', got {weighting!r}")
     y = np.asarray(accel, dtype=float)
     y = y - y.mean(axis=0)
     scale = y.std(axis=0)
@@ -248,7 +315,14 @@ def identify_modes(
     total_sum, total_count = sums.sum(axis=0), counts.sum(axis=0)
 
     def run(s: np.ndarray, c: np.ndarray):
-        diagram = _poles(_hankel(s / c[:, None, None], rows), sensors, rate_hz, scale)
+        r = s / c[:, None, None]
+        weights = None
+        if weighting == 'cva':
+            weights = (
+                _cholesky(_toeplitz(r, rows, True)),
+                _cholesky(_toeplitz(r, rows, False)),
+            )
+        diagram = _poles(_hankel(r, rows), sensors, rate_hz, scale, weights)
         return diagram, [_select(diagram, t) for t in targets]
 
     diagram, chosen = run(total_sum, total_count)
