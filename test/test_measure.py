@@ -284,6 +284,65 @@ def test_a_hull_that_diverges_first_has_its_divergence_extrapolated_with_a_band(
     assert answer['extrapolated_critical_thrust_n']['value'] == e.value
 
 
+def test_the_band_takes_in_the_quadratics_own_error():
+    from beck_monitor.engine.assessment import assess
+
+    # A light payload near the tip (a calibration vehicle of doc/identification.md): the
+    # lowest mode is not the buckling mode, so the quadratic in thrust through its exact
+    # frequency squared at 0-70 % misses the engine's divergence thrust by more than the
+    # band of precise levels is wide.
+    tip = replace(
+        vehicle_from(load_params_file(CONFIG)),
+        retardation_time=3.68e-5,
+        external_damping=302.0,
+        payload_mass=29.7,
+        payload_position=5.81,
+    )
+    truth = assess(tip, windows=False)
+    assert truth.mode.value == 'divergence'
+    hull = reduced_hull(hull_matrices(tip, SENSORS))
+    p = np.array([0.0, 0.35, 0.5, 0.6, 0.7]) * truth.critical_thrust
+    exact = np.array(
+        [hull.modes(x, tip.retardation_time, tip.external_damping).natural_hz[0] ** 2 for x in p]
+    )
+    sigma = 2e-3 * exact
+    form = margin.model_form_error(p, exact, sigma, truth.critical_thrust)
+    assert abs(form) > 0.01
+    bare = margin.extrapolate('divergence', p, exact, sigma)
+    assert not bare.low <= truth.critical_thrust <= bare.high
+    held = margin.extrapolate('divergence', p, exact, sigma, form_error=form)
+    assert held.value == bare.value
+    assert held.low <= truth.critical_thrust <= held.high
+
+
+def test_canonical_weighting_finds_modes_of_a_heavily_damped_hull_to_their_information_limit():
+    from beck_monitor.measure.identification import _targets
+    from beck_monitor.measure.ssi import identify_modes
+
+    # Flow damping near the top of the paradox region: damping ratios 0.43, 0.09, 0.05 of
+    # the lowest three modes. A natural frequency cannot be known better from a record of
+    # T seconds than about sqrt(zeta / (2 pi f T)) (the Whittle bound of one mode under
+    # white load); the modes 2 and 3 must come within three of it.
+    heavy = replace(
+        vehicle_from(load_params_file(CONFIG)),
+        retardation_time=1e-4,
+        external_damping=900.0,
+        payload_mass=60.0,
+        payload_position=3.0,
+    )
+    duration = 300.0
+    record = simulate(heavy, [Level(0.0, duration)], SENSORS, seed=101)
+    hull = reduced_hull(hull_matrices(heavy, SENSORS))
+    truth = hull.modes(0.0, heavy.retardation_time, heavy.external_damping)
+    targets = _targets(hull.modes(0.0, 0.0, 0.0), 200.0, 3)
+    found = identify_modes(record.accel, 200.0, targets)
+    for k in (1, 2):
+        f, zeta = truth.natural_hz[k], truth.damping_ratio[k]
+        bound = math.sqrt(zeta / (2.0 * math.pi * f * duration))
+        assert found.modes[k].frequency_hz == pytest.approx(f, rel=3.0 * bound)
+        assert found.modes[k].damping_ratio == pytest.approx(zeta, rel=0.25)
+
+
 def test_the_band_widens_with_the_scatter_the_fit_leaves():
     # Exactly quadratic margins with alternating offsets of 3 standard deviations: the fit
     # leaves residuals far beyond what the deviations explain.

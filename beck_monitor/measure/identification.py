@@ -15,6 +15,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 import math
 from typing import Any
@@ -304,7 +305,9 @@ def identify_record(
     pair = (
         _pair(hull.modes(top.thrust_n, *damping), flutter_hz, modes) if mode == 'flutter' else None
     )
-    extrapolation = _extrapolate(used, mode, pair)
+    extrapolation = _extrapolate(
+        used, mode, pair, lambda thrust: hull.modes(thrust, *damping), critical
+    )
     errors = []
     for r in used:
         model = hull.modes(r.thrust_n, *damping)
@@ -359,9 +362,15 @@ def _worst(updated: Vehicle, fit: DampingFit, settings: ModelSettings) -> tuple[
 
 
 def _extrapolate(
-    used: list[SegmentResult], mode: str | None, pair: tuple[int, int] | None
+    used: list[SegmentResult],
+    mode: str | None,
+    pair: tuple[int, int] | None,
+    model: Callable[[float], HullModes],
+    critical: float,
 ) -> margins.Extrapolation:
-    thrusts, values, stds = [], [], []
+    """The model-free extrapolation of the identified modes; ``model`` (the updated hull's
+    modes at a thrust) and its ``critical`` thrust (N) size only the quadratic's own error."""
+    thrusts, values, stds, exact = [], [], [], []
     if mode == 'flutter' and pair is not None:
         kind = 'flutter'
         for r in used:
@@ -395,6 +404,12 @@ def _extrapolate(
             thrusts.append(r.thrust_n)
             values.append(float(value))
             stds.append(std)
+            roots = model(r.thrust_n).roots
+            if max(pair) < len(roots):
+                r1, r2 = roots[pair[0]], roots[pair[1]]
+                exact.append(float(margins.flutter_margin(r1.real, r1.imag, r2.real, r2.imag)))
+            else:
+                exact.append(math.nan)
     elif mode == 'divergence':
         kind = 'divergence'
         for r in used:
@@ -403,6 +418,8 @@ def _extrapolate(
                 thrusts.append(r.thrust_n)
                 values.append(m.frequency_hz**2)
                 stds.append(2.0 * m.frequency_hz * m.frequency_std)
+                natural = model(r.thrust_n).natural_hz
+                exact.append(float(natural[0]) ** 2 if len(natural) else math.nan)
     else:
         reason = (
             'no instability in the updated model to tell which modes to follow'
@@ -410,5 +427,20 @@ def _extrapolate(
             else 'the modes that coalesce are not among those identified'
         )
         return margins.no_extrapolation('flutter', reason)
+    ok = np.isfinite(values) & np.isfinite(stds) & np.isfinite(exact)
+    form = (
+        margins.model_form_error(
+            np.array(thrusts)[ok], np.array(exact)[ok], np.array(stds)[ok], critical
+        )
+        if ok.sum() >= 3
+        else math.nan
+    )
     # Each level's deviation comes from a delete-one jackknife over the sub-records.
-    return margins.extrapolate(kind, thrusts, values, stds, dof=JACKKNIFE_BLOCKS - 1)
+    return margins.extrapolate(
+        kind,
+        thrusts,
+        values,
+        stds,
+        dof=JACKKNIFE_BLOCKS - 1,
+        form_error=form if math.isfinite(form) else 0.0,
+    )

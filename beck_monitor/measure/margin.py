@@ -18,6 +18,13 @@ hull whose lowest mode changes shape as the thrust rises (a payload near the tip
 through noise-free levels at 0-70 % of critical was 18.6 % unconservative, a quadratic 2.4 %
 conservative (doc/identification.md), so a quadratic is fitted here too.
 
+Model-form error: the quadratic is exact only for two modes alone. With more modes, or a
+vibration mode unlike the buckling mode, the root of the quadratic through exact values at
+the measured levels differs from the critical thrust (by up to 1.4 % for flutter and 2.6 %
+for divergence at 0-70 % of critical over the calibration vehicles of doc/identification.md);
+``model_form_error`` measures it on the updated model at the measured levels, and the band
+takes it in.
+
 Band: each level's value is drawn about the measured one with its standard deviation, the
 fit and its root repeated (``BAND_DRAWS`` times), and the 5 % and 95 % quantiles taken. Two
 things widen the draws beyond a normal law with the measured deviation:
@@ -154,6 +161,28 @@ def no_extrapolation(kind: str, reason: str) -> Extrapolation:
     return Extrapolation(kind, None, None, None, reason, empty, empty, empty, empty)
 
 
+def model_form_error(
+    thrusts: Sequence[float],
+    exact: Sequence[float],
+    stds: Sequence[float],
+    critical_thrust: float,
+) -> float:
+    """Relative error of the quadratic extrapolation itself: the root of the weighted fit
+    (weights 1 / ``stds``, those of the measured fit) through a model's ``exact`` indicator
+    values at ``thrusts`` (N), against the model's ``critical_thrust`` (N); NaN when the
+    fit does not fall to zero."""
+    p = np.asarray(thrusts, dtype=float)
+    f = np.asarray(exact, dtype=float)
+    w = 1.0 / np.maximum(np.asarray(stds, dtype=float), 1e-12 * np.max(np.abs(f)))
+    scale = float(np.max(p)) or 1.0
+    design = np.vander(p / scale, 3) * w[:, None]
+    coefficients = np.linalg.lstsq(design, f * w, rcond=None)[0]
+    root = _first_root(coefficients, float(np.max(p)) / scale) * scale
+    if not (math.isfinite(root) and math.isfinite(critical_thrust) and critical_thrust > 0.0):
+        return math.nan
+    return root / critical_thrust - 1.0
+
+
 def _first_root(coefficients: np.ndarray, above: float) -> float:
     """The smallest real root of the polynomial above ``above`` where it falls to zero."""
     roots = np.roots(coefficients)
@@ -170,6 +199,7 @@ def extrapolate(
     *,
     dof: float = math.inf,
     seed: int = 0,
+    form_error: float = 0.0,
 ) -> Extrapolation:
     """Fit ``values`` against ``thrusts`` and extrapolate to zero; see the module docstring.
 
@@ -184,11 +214,18 @@ def extrapolate(
         Degrees of freedom of each standard deviation (inf when it is known exactly).
     seed : int
         Seed of the band's draws.
+    form_error : float
+        Relative error of the quadratic itself at these levels, (its root from exact
+        indicator values) / (the true critical thrust) - 1, as a model of the hull gives it
+        (``model_form_error``). The band is widened to hold both its draws and the draws
+        corrected by it; the value is left as measured.
     """
     if kind not in ('flutter', 'divergence'):
         raise ValueError(f"kind must be 'flutter' or 'divergence', got {kind!r}")
     if not (dof > 0.0):
         raise ValueError(f'dof must be > 0, got {dof!r}')
+    if not (math.isfinite(form_error) and form_error > -1.0):
+        raise ValueError(f'form_error must be a finite number > -1, got {form_error!r}')
     p = np.asarray(thrusts, dtype=float)
     f = np.asarray(values, dtype=float)
     s = np.asarray(stds, dtype=float)
@@ -239,6 +276,10 @@ def extrapolate(
     # A draw whose fit never falls to zero has its root at +inf: it counts above the band.
     capped = np.where(np.isfinite(found), found, np.finfo(float).max)
     lo, hi = (float(np.quantile(capped, q, method='nearest')) * scale for q in BAND_QUANTILES)
+    # The band holds the measured draws and the same draws corrected for the quadratic's own
+    # error: which of the two is nearer the truth, the data cannot tell.
+    lo = min(lo, lo / (1.0 + form_error))
+    hi = max(hi, hi / (1.0 + form_error))
     open_share = float(np.mean(~np.isfinite(found)))
     reach = float(np.max(p)) / value
     if reach < MIN_REACH:
