@@ -1,19 +1,23 @@
 """Is the extrapolated critical thrust's band honest? Coverage on many simulated records.
 
-Usage: ``python bench/identify_calibration.py [--vehicles N] [--cache DIR] [--spread]``.
+Usage: ``python bench/identify_calibration.py [--vehicles N] [--seed S] [--noise X]
+[--cache DIR] [--spread]``.
 
 Calibration: N random vehicles (default 40, seed 77) over the paradox region (internal
 damping time 1e-5 to 1e-3 s log-uniform, external damping 0 to 1000 N s/m^2, payload 20 to
-100 kg anywhere on the default hull), each simulated once (200 Hz, accelerometers at 1.5, 4
-and 6 m, 5 % noise, 300 s at 0, 35, 50, 60 and 70 % of its true critical thrust) and
-identified from zero prior damping. It prints how often an extrapolation is given, its
-error, and how often its nominal 90 % band (5-95 %) holds the true critical thrust.
+100 kg anywhere on the default hull; drawn with seed S, default 77), each simulated once
+(200 Hz, accelerometers at 1.5, 4 and 6 m, noise X of each channel's RMS, default 0.05, 300 s
+at 0, 35, 50, 60 and 70 % of its true critical thrust) and identified from zero prior
+damping. It prints the identified natural frequencies' errors against the true vehicle's
+(lightly and heavily damped modes apart), how often an extrapolation is given, its error,
+and how often its nominal 90 % band (5-95 %) holds the true critical thrust.
 
 ``--spread``: the scatter of each level's flutter margin over eight independent records
 (seeds) of one vehicle against the jackknife's deviation within one record (a ratio near 1:
 the jackknife neither under- nor overstates it).
 
-Simulating a record costs about ten seconds; ``--cache DIR`` keeps them for a second run.
+Simulating a record costs about ten seconds; ``--cache DIR`` keeps them (noise-free; the
+noise is added at each run) for a second run.
 """
 
 from __future__ import annotations
@@ -33,11 +37,14 @@ sys.path.insert(0, str(ROOT))
 from beck_monitor.core.params import load_params_file, vehicle_from  # noqa: E402
 from beck_monitor.engine.assessment import assess  # noqa: E402
 from beck_monitor.measure import margin  # noqa: E402
+from beck_monitor.measure.hull import hull_matrices, reduced_hull  # noqa: E402
 from beck_monitor.measure.identification import identify_record  # noqa: E402
 from beck_monitor.measure.simulate import Level, simulate  # noqa: E402
 
 SENSORS = (1.5, 4.0, 6.0)
 FRACTIONS = (0.0, 0.35, 0.5, 0.6, 0.7)
+# Classes of true damping ratio in the frequency figures.
+DAMPING_CLASSES = ((-1.0, 0.05), (0.05, 0.3), (0.3, 1.0))
 
 
 def _vehicles(seed: int, count: int) -> list:
@@ -59,20 +66,27 @@ def _vehicles(seed: int, count: int) -> list:
     return out
 
 
-def _record(name: str, vehicle, seed: int, cache: Path | None):
-    """(vehicle, true critical thrust, mode, record), simulated or from the cache."""
+def _record(name: str, vehicle, seed: int, cache: Path | None, noise: float = 0.05):
+    """(vehicle, true critical thrust, mode, record), the noise-free record simulated or from
+    the cache, then sensor noise of ``noise`` times each channel's RMS added (drawn from
+    ``seed``, so the levels of noise of one study share the response)."""
     path = None if cache is None else cache / f'{name}.pkl'
     if path is not None and path.exists():
         with open(path, 'rb') as handle:
-            return pickle.load(handle)
-    truth = assess(vehicle, windows=False)
-    levels = [Level(f * truth.critical_thrust, 300.0) for f in FRACTIONS]
-    record = simulate(vehicle, levels, SENSORS, seed=seed)
-    entry = (vehicle, truth.critical_thrust, truth.mode.value, record)
-    if path is not None:
-        with open(path, 'wb') as handle:
-            pickle.dump(entry, handle)
-    return entry
+            entry = pickle.load(handle)
+    else:
+        truth = assess(vehicle, windows=False)
+        levels = [Level(f * truth.critical_thrust, 300.0) for f in FRACTIONS]
+        record = simulate(vehicle, levels, SENSORS, seed=seed, noise=0.0)
+        entry = (vehicle, truth.critical_thrust, truth.mode.value, record)
+        if path is not None:
+            with open(path, 'wb') as handle:
+                pickle.dump(entry, handle)
+    vehicle, critical, mode, record = entry
+    rms = np.sqrt(np.mean(record.accel**2, axis=0))
+    rng = np.random.default_rng([seed, 1])
+    accel = record.accel + noise * rms * rng.standard_normal(record.accel.shape)
+    return vehicle, critical, mode, replace(record, accel=accel)
 
 
 def _identify(vehicle, record):
@@ -80,11 +94,44 @@ def _identify(vehicle, record):
     return identify_record(prior, record, worst_case=False)
 
 
-def calibration(count: int, cache: Path | None) -> None:
-    rows, reasons = [], {}
-    for k, vehicle in enumerate(_vehicles(77, count)):
-        _, critical, mode, record = _record(f'cal{k}', vehicle, 1000 + k, cache)
-        e = _identify(vehicle, record).extrapolation
+def _frequency_errors(vehicle, result) -> list[tuple[float, float]]:
+    """(true damping ratio, relative error of the natural frequency, NaN when not found) of
+    each mode and segment, against the true vehicle's complex eigenvalues."""
+    hull = reduced_hull(hull_matrices(vehicle, SENSORS))
+    out = []
+    for s in result.segments:
+        if s.identified is None:
+            continue
+        truth = hull.modes(s.thrust_n, vehicle.retardation_time, vehicle.external_damping)
+        for j, m in enumerate(s.identified.modes):
+            out.append((float(truth.damping_ratio[j]), m.frequency_hz / truth.natural_hz[j] - 1.0))
+    return out
+
+
+def _frequency_table(errors: list[tuple[float, float]]) -> None:
+    e = np.array(errors, dtype=float).reshape(-1, 2)
+    for low, high in DAMPING_CLASSES:
+        inside = (e[:, 0] >= low) & (e[:, 0] < high)
+        err = np.abs(e[inside, 1])
+        found = np.isfinite(err)
+        if not inside.any():
+            continue
+        print(
+            f'frequency error, damping ratio {low:g} to {high:g}: {inside.sum()} modes, found '
+            f'{found.sum()}; median {np.median(err[found]) if found.any() else math.nan:.2%}, '
+            f'90 % {np.quantile(err[found], 0.9) if found.any() else math.nan:.2%}, max '
+            f'{np.max(err[found]) if found.any() else math.nan:.2%}; within 0.5 %: '
+            f'{np.mean(err[found] <= 0.005) if found.any() else math.nan:.0%}'
+        )
+
+
+def calibration(count: int, cache: Path | None, seed: int = 77, noise: float = 0.05) -> None:
+    rows, reasons, errors = [], {}, []
+    for k, vehicle in enumerate(_vehicles(seed, count)):
+        _, critical, mode, record = _record(f'cal{k}', vehicle, 1000 * seed + k, cache, noise)
+        result = _identify(vehicle, record)
+        errors += _frequency_errors(vehicle, result)
+        e = result.extrapolation
         if e.value is None:
             key = e.reason.split(':')[0].split('(')[0].strip()
             reasons[key] = reasons.get(key, 0) + 1
@@ -99,7 +146,8 @@ def calibration(count: int, cache: Path | None) -> None:
             f'(Birge {e.birge_ratio:.2f}) {"holds" if inside else "MISSES"} the truth'
         )
     a = np.array(rows, dtype=float).reshape(-1, 3)
-    print(f'vehicles: {count}; extrapolation given for {len(a)}')
+    print(f'vehicles: {count} (seed {seed}, noise {noise:g}); extrapolation given for {len(a)}')
+    _frequency_table(errors)
     if len(a):
         closed = np.isfinite(a[:, 2])
         print(
@@ -137,6 +185,8 @@ def spread(cache: Path | None, seeds: int = 8) -> None:
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     count = int(argv[argv.index('--vehicles') + 1]) if '--vehicles' in argv else 40
+    seed = int(argv[argv.index('--seed') + 1]) if '--seed' in argv else 77
+    noise = float(argv[argv.index('--noise') + 1]) if '--noise' in argv else 0.05
     cache = Path(argv[argv.index('--cache') + 1]) if '--cache' in argv else None
     if cache is not None:
         cache.mkdir(parents=True, exist_ok=True)
@@ -146,7 +196,7 @@ def main(argv=None) -> int:
         if '--spread' in argv:
             spread(cache)
         else:
-            calibration(count, cache)
+            calibration(count, cache, seed, noise)
     return 0
 
 
