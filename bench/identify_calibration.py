@@ -45,6 +45,8 @@ SENSORS = (1.5, 4.0, 6.0)
 FRACTIONS = (0.0, 0.35, 0.5, 0.6, 0.7)
 # Classes of true damping ratio in the frequency figures.
 DAMPING_CLASSES = ((-1.0, 0.05), (0.05, 0.3), (0.3, 1.0))
+# A frequency error above this is listed with the mode (a wrong pole, not a scatter).
+GROSS = 0.2
 
 
 def _vehicles(seed: int, count: int) -> list:
@@ -104,7 +106,14 @@ def _frequency_errors(vehicle, result) -> list[tuple[float, float]]:
             continue
         truth = hull.modes(s.thrust_n, vehicle.retardation_time, vehicle.external_damping)
         for j, m in enumerate(s.identified.modes):
-            out.append((float(truth.damping_ratio[j]), m.frequency_hz / truth.natural_hz[j] - 1.0))
+            error = m.frequency_hz / truth.natural_hz[j] - 1.0
+            out.append((float(truth.damping_ratio[j]), error))
+            if abs(error) > GROSS:
+                print(
+                    f'     mode {j + 1} at {s.thrust_n:.4g} N: {m.frequency_hz:.4g} Hz '
+                    f'(damping ratio {m.damping_ratio:.3f}, MAC {m.mac:.3f}) for the true '
+                    f'{truth.natural_hz[j]:.4g} Hz ({truth.damping_ratio[j]:.3f})'
+                )
     return out
 
 
