@@ -226,7 +226,8 @@ def test_identified_modes_and_damping_match_the_simulated_hull(vehicle, record):
     for segment in result.segments:
         truth = hull.modes(segment.thrust_n, vehicle.retardation_time, vehicle.external_damping)
         for k, mode in enumerate(segment.identified.modes):
-            assert mode.frequency_hz == pytest.approx(truth.frequency_hz[k], rel=5e-3)
+            # SSI gives the natural frequency |s| / (2 pi), not the damped one.
+            assert mode.frequency_hz == pytest.approx(truth.natural_hz[k], rel=5e-3)
             assert mode.mac > 0.95
     fit = result.fit
     assert fit.internal_damping_time.low <= 1e-4 <= fit.internal_damping_time.high
