@@ -285,6 +285,21 @@ def test_a_hull_that_diverges_first_has_its_divergence_extrapolated_with_a_band(
     assert answer['extrapolated_critical_thrust_n']['value'] == e.value
 
 
+def test_model_modes_come_in_order_of_natural_frequency_under_strong_internal_damping(vehicle):
+    from scipy.linalg import eigh
+
+    # Kelvin-Voigt damping grows as omega^2: at tau = 1e-3 s a mode near 300 Hz is close to
+    # critical damping, its damped frequency |Im s| small. Modes are paired by index, so
+    # they must come by natural frequency, which stays near the undamped one (eigenvalues of
+    # the unit-mass reduced model's stiffness).
+    strong = replace(vehicle, retardation_time=1e-3, external_damping=0.0)
+    hull = reduced_hull(hull_matrices(strong, SENSORS))
+    modes = hull.modes(0.0, strong.retardation_time, strong.external_damping)
+    undamped = np.sqrt(eigh(hull.stiffness, eigvals_only=True)) / strong.time_scale
+    assert np.all(np.diff(modes.natural_hz) > 0.0)
+    np.testing.assert_allclose(modes.natural_hz[:5], undamped[:5] / (2.0 * math.pi), rtol=0.01)
+
+
 def test_the_band_takes_in_the_quadratics_own_error():
     from beck_monitor.engine.assessment import assess
 

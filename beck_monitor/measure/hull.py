@@ -36,7 +36,7 @@ REDUCED_MODES = 14
 
 @dataclass(frozen=True)
 class HullModes:
-    """The complex modes of a hull at one thrust, lowest frequency first.
+    """The complex modes of a hull at one thrust, lowest natural frequency first.
 
     Attributes
     ----------
@@ -138,7 +138,7 @@ def _foundation_shift(vehicle: Vehicle, foundation_stiffness: float | None) -> f
 def _modes_from(
     hull: HullMatrices, thrust_n: float, lam: np.ndarray, vectors: np.ndarray
 ) -> HullModes:
-    """Keep one root of each oscillating pair (Im > 0) and every real root, by frequency."""
+    """Keep one root of each oscillating pair (Im > 0), by natural frequency."""
     scale = hull.vehicle.time_scale
     # A pair's two roots are conjugate: one with Im > 0 stands for both. Real roots (the
     # overdamped high modes under internal damping, a mode past divergence) do not vibrate,
@@ -146,7 +146,10 @@ def _modes_from(
     keep = lam.imag > 1e-9 * np.max(np.abs(lam))
     lam, vectors = lam[keep], vectors[:, keep]
     roots = lam / scale
-    order = np.argsort(np.abs(roots.imag) + 1e-9 * np.abs(roots.real))
+    # By natural frequency |s|: a high mode near critical damping (internal damping grows as
+    # omega^2) keeps a small damped frequency |Im s|, and ordered by it would slip in among
+    # the lowest modes the identification pairs by index.
+    order = np.argsort(np.abs(roots))
     roots, vectors = roots[order], vectors[:, order]
     shapes = hull.sensors @ vectors
     norms = np.linalg.norm(shapes, axis=0)
