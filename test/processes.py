@@ -75,3 +75,40 @@ def survivors(grace: float = 5.0) -> list[tuple[int, str]]:
         if not alive or time.monotonic() >= deadline:
             return alive
         time.sleep(0.1)
+
+
+STOPPING = (1 << (signal.SIGINT - 1)) | (1 << (signal.SIGTERM - 1))
+
+
+def signal_masks(pid: int) -> tuple[int, int] | None:
+    """The blocked and the caught signal masks (SigBlk, SigCgt) of ``pid``; None once gone."""
+    try:
+        status = Path(f'/proc/{pid}/status').read_text()
+    except OSError:
+        return None
+    fields = dict(line.split(':', 1) for line in status.splitlines() if ':' in line)
+    return int(fields['SigBlk'], 16), int(fields['SigCgt'], 16)
+
+
+def past_its_launch(process: subprocess.Popen, timeout: float = 30.0) -> bool:
+    """Wait until ``process`` blocks SIGINT and SIGTERM (the monitor executable's ``env``
+    has run its first instructions) or catches SIGTERM (the node's first line has run, had
+    the blocked moment passed unseen); False if it ends or the time runs out first."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and process.poll() is None:
+        masks = signal_masks(process.pid)
+        if masks is None:
+            return False
+        blocked, caught = masks
+        if blocked & STOPPING == STOPPING or caught & (1 << (signal.SIGTERM - 1)):
+            return True
+        time.sleep(0.0002)
+    return False
+
+
+def lingering(group: int, grace: float = 3.0) -> list[tuple[int, str]]:
+    """The members of ``group`` still alive after ``grace`` s (none left: at once)."""
+    deadline = time.monotonic() + grace
+    while (found := members(group)) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return found

@@ -1187,19 +1187,56 @@ SLOW = ('-p', 'model.modes:=0', '-p', 'model.elements:=100', '-p', 'model.p_max:
 
 def _handles_sigterm(process: subprocess.Popen, timeout: float = 30.0) -> bool:
     """Wait until ``process`` catches SIGTERM: its first line (``beck_monitor.ros.main``)
-    has run. Before it, the interpreter is still starting (a few milliseconds), where no
-    Python code can take a signal yet."""
+    has run."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline and process.poll() is None:
-        try:
-            status = Path(f'/proc/{process.pid}/status').read_text()
-        except OSError:
+        masks = processes.signal_masks(process.pid)
+        if masks is None:
             return False
-        caught = int(status.split('SigCgt:')[1].split()[0], 16)
-        if caught & (1 << (signal.SIGTERM - 1)):
+        if masks[1] & (1 << (signal.SIGTERM - 1)):
             return True
         time.sleep(0.0005)
     return False
+
+
+def _signal_ends_it_cleanly(
+    argv: list[str], ready: Callable[[subprocess.Popen], bool], delay: float, k: int, tmp: Path
+) -> float:
+    """Start ``argv``, wait for ``ready``, then ``delay`` s, send SIGINT or SIGTERM (by ``k``)
+    to the process or its group, and check the run ended cleanly: exit 0, no traceback, no
+    temporary directory and no process of its group left. Return the seconds to the exit."""
+    signum = signal.SIGINT if k % 2 == 0 else signal.SIGTERM
+    group = k % 4 >= 2
+    temp = tmp / f'run{k}'
+    temp.mkdir()
+    log_path = tmp / f'run{k}.log'
+    with open(log_path, 'w') as log:  # a pipe would also wait for the children
+        process = processes.start(
+            argv,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            env={**os.environ, 'TMPDIR': str(temp)},  # multiprocessing's temporary dir
+        )
+    try:
+        assert ready(process), log_path.read_text()
+        time.sleep(delay)
+        start = time.monotonic()
+        if group:
+            processes.signal_group(process, signum)
+        else:
+            process.send_signal(signum)
+        process.wait(timeout=20.0)
+        seconds = time.monotonic() - start
+        what = (k, signum.name, 'group' if group else 'process', delay, log_path.read_text())
+        # Before any clean-up of ours: whatever the run left behind is its own.
+        assert processes.lingering(process.pid) == [], what
+        assert process.returncode == 0, what
+        output = log_path.read_text()
+        assert 'Traceback' not in output and 'Fatal' not in output, what
+        assert list(temp.iterdir()) == [], what
+    finally:
+        processes.stop(process, timeout=2.0)
+    return seconds
 
 
 # When the signal comes after the node's first line (s): in the imports, in rclpy.init,
@@ -1214,15 +1251,9 @@ def test_signals_at_any_moment_end_the_node_cleanly_beside_a_busy_core(tmp_path)
     seconds = []
     try:
         for k in range(20):
-            signum = signal.SIGINT if k % 2 == 0 else signal.SIGTERM
-            group = k % 4 >= 2
             mid_job = k % 4 == 3
-            delay = 3.0 if mid_job else SIGNAL_DELAYS[k % len(SIGNAL_DELAYS)]
-            temp = tmp_path / f'run{k}'
-            temp.mkdir()
-            log_path = tmp_path / f'run{k}.log'
-            with open(log_path, 'w') as log:  # a pipe would also wait for the children
-                process = processes.start(
+            seconds.append(
+                _signal_ends_it_cleanly(
                     [
                         sys.executable,
                         '-m',
@@ -1230,49 +1261,17 @@ def test_signals_at_any_moment_end_the_node_cleanly_beside_a_busy_core(tmp_path)
                         '--ros-args',
                         *(SLOW if mid_job else ()),
                     ],
-                    stdout=log,
-                    stderr=subprocess.STDOUT,
-                    env={**os.environ, 'TMPDIR': str(temp)},  # multiprocessing's temporary dir
+                    _handles_sigterm,
+                    3.0 if mid_job else SIGNAL_DELAYS[k % len(SIGNAL_DELAYS)],
+                    k,
+                    tmp_path,
                 )
-            assert _handles_sigterm(process), log_path.read_text()
-            time.sleep(delay)
-            start = time.monotonic()
-            if group:
-                processes.signal_group(process, signum)
-            else:
-                process.send_signal(signum)
-            try:
-                process.wait(timeout=20.0)
-            finally:
-                seconds.append(time.monotonic() - start)
-                processes.stop(process, timeout=2.0)  # had anything of it survived
-            output = log_path.read_text()
-            what = (k, signum.name, 'group' if group else 'process', delay, output)
-            assert process.returncode == 0, what
-            assert 'Traceback' not in output and 'Fatal' not in output, what
-            assert list(temp.iterdir()) == [], what
-            assert processes.members(process.pid) == [], what
+            )
     finally:
         processes.stop(busy, timeout=1.0)
     # Each run is allowed a loaded machine's stall; the requirement is about the usual case.
     print('seconds from signal to exit:', [round(t, 3) for t in seconds])
     assert sorted(seconds)[len(seconds) // 2] < 1.0, seconds
-
-
-def _blocks_signals(process: subprocess.Popen, timeout: float = 30.0) -> bool:
-    """Wait until ``process`` blocks SIGINT and SIGTERM: the executable's ``env`` has run its
-    first instructions (before them, a signal takes its default action)."""
-    wanted = (1 << (signal.SIGINT - 1)) | (1 << (signal.SIGTERM - 1))
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline and process.poll() is None:
-        try:
-            status = Path(f'/proc/{process.pid}/status').read_text()
-        except OSError:
-            return False
-        if int(status.split('SigBlk:')[1].split()[0], 16) & wanted == wanted:
-            return True
-        time.sleep(0.0002)
-    return False
 
 
 # After the executable blocked the signals (s): in the interpreter's own start (twice, as the
@@ -1287,34 +1286,12 @@ def test_a_signal_in_the_interpreters_start_ends_the_monitor_executable_cleanly(
     busy = processes.start([sys.executable, '-c', 'while True: pass'])
     try:
         for k in range(2 * len(EARLY_DELAYS)):
-            signum = signal.SIGINT if k % 2 == 0 else signal.SIGTERM
-            group = k % 4 >= 2
-            delay = EARLY_DELAYS[k % len(EARLY_DELAYS)]
-            temp = tmp_path / f'run{k}'
-            temp.mkdir()
-            log_path = tmp_path / f'run{k}.log'
-            with open(log_path, 'w') as log:
-                process = processes.start(
-                    [str(executable), '--ros-args'],
-                    stdout=log,
-                    stderr=subprocess.STDOUT,
-                    env={**os.environ, 'TMPDIR': str(temp)},
-                )
-            assert _blocks_signals(process), log_path.read_text()
-            time.sleep(delay)
-            if group:
-                processes.signal_group(process, signum)
-            else:
-                process.send_signal(signum)
-            try:
-                process.wait(timeout=20.0)
-            finally:
-                processes.stop(process, timeout=2.0)
-            output = log_path.read_text()
-            what = (k, signum.name, 'group' if group else 'process', delay, output)
-            assert process.returncode == 0, what
-            assert 'Traceback' not in output and 'Fatal' not in output, what
-            assert list(temp.iterdir()) == [], what
-            assert processes.members(process.pid) == [], what
+            _signal_ends_it_cleanly(
+                [str(executable), '--ros-args'],
+                processes.past_its_launch,
+                EARLY_DELAYS[k % len(EARLY_DELAYS)],
+                k,
+                tmp_path,
+            )
     finally:
         processes.stop(busy, timeout=1.0)

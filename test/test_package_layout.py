@@ -214,7 +214,6 @@ def test_the_installed_monitor_takes_a_signal_sent_while_its_interpreter_starts(
     # scripts/monitor blocks SIGINT and SIGTERM before the interpreter starts: one sent then
     # stays pending until the node's first line ends it with exit code 0.
     log_path = tmp_path / 'monitor.log'
-    wanted = (1 << (signal.SIGINT - 1)) | (1 << (signal.SIGTERM - 1))
     with open(log_path, 'w') as log:
         process = processes.start(
             [str(_prefix(workspace) / 'lib' / PACKAGE / 'monitor'), '--ros-args'],
@@ -223,12 +222,7 @@ def test_the_installed_monitor_takes_a_signal_sent_while_its_interpreter_starts(
             stderr=subprocess.STDOUT,
         )
         try:
-            blocked = False
-            deadline = time.monotonic() + 30.0
-            while not blocked and time.monotonic() < deadline and process.poll() is None:
-                status = Path(f'/proc/{process.pid}/status').read_text()
-                blocked = int(status.split('SigBlk:')[1].split()[0], 16) & wanted == wanted
-            assert blocked, log_path.read_text()
+            assert processes.past_its_launch(process), log_path.read_text()
             time.sleep(0.01)  # in the interpreter's start
             process.send_signal(signal.SIGINT)
             code = process.wait(timeout=SHUTDOWN_TIMEOUT)

@@ -540,3 +540,13 @@ def test_a_winning_column_whose_damped_reduced_answer_is_not_trusted_is_answered
     assert worst.result.critical_load == pytest.approx(answer.critical_load, rel=1e-9)
     reduced = critical_load(trusted_model(column, settings), settings.p_max)
     assert reduced.critical_load > answer.critical_load * (1.0 + 1e-4)
+
+
+@pytest.mark.parametrize('retardation_time', [1e-4, 1e-3, 1e-2])
+def test_a_box_holding_the_column_as_given_is_never_above_its_answer(retardation_time):
+    # The answering path answers the damped column on 24 modes, the candidates are ranked on
+    # 16: without the cap the worst case came out 2e-6 above the nominal answer.
+    values = params.validate({'vehicle.internal_damping_time': retardation_time})
+    vehicle, settings = params.vehicle_from(values), params.model_settings_from(values)
+    worst = vehicle_worst_case(vehicle, PhysicalRanges(payload_mass=(60.0, 60.006)), settings)
+    assert worst.result.critical_load <= worst.result.nominal_critical_load

@@ -11,11 +11,13 @@ validates as a whole, a payload from a topic) bumps ``generation``. Engine work 
 a ``Job`` carrying the generation it was made for; ``commit`` takes its result only while that
 generation is still current, so a slow result never overwrites a newer configuration.
 
-Where the work runs. A rebuild of the reduced model is cheap and ``Job.inline`` says it may run
-on the thread that answers thrust (a damped answer whose check against more modes fails comes
-back as an ``Escalation``, and the full model is built elsewhere); a rebuild of the full model
-and every deferred job (the window search, its extension beyond the searched range, the worst
-case over the uncertain parameters, the sensitivities) are for a worker. Deferred jobs are
+Where the work runs. ``Job.inline`` says a rebuild may run on the thread that answers thrust:
+the reduced model of an undamped column whose newest rebuild on the same settings was cheap
+(``MonitorCore._cheap``; the first model too, which comes back as an ``Escalation`` where a
+damped answer fails its check against more modes, and the full model is built elsewhere);
+every other rebuild and every deferred job (the window search, its extension beyond the
+searched range, the worst case over the uncertain parameters, the sensitivities) are for a
+worker. Deferred jobs are
 registered in ``DEFERRED``: one more deferred computation is one more entry and, for its
 outputs, one more diagnostics task.
 
@@ -228,14 +230,22 @@ class Job:
     ranges: PhysicalRanges = PhysicalRanges()
     inline: bool = False
 
+    def prepare(self) -> None:
+        """What a rebuild computes once per element count and process (the bare beam's
+        modes), apart from the job's own time; never raises (``run`` reports a failure)."""
+        if self.kind == 'rebuild' and self.settings.modes is not None:
+            try:
+                prepare_reduction(self.settings.elements)
+            except Exception:  # noqa: B902 - run meets it again and reports it
+                pass
+
     def run(self) -> Any:
         """The engine's answer, or a Failure with the reason; never raises."""
         try:
             if self.kind == 'rebuild':
-                if self.settings.modes is not None:
-                    # Once per element count and process: outside the build time, which
-                    # then tells what the next rebuild costs (MonitorCore._cheap).
-                    prepare_reduction(self.settings.elements)
+                # Outside the build time, which then tells what the next rebuild costs
+                # (MonitorCore._cheap).
+                self.prepare()
                 # Inline, the full model's search would hold up the thread answering thrust.
                 return assess(self.vehicle, self.settings, windows=False, full=not self.inline)
             return DEFERRED[self.kind].run(self)
@@ -503,15 +513,17 @@ class MonitorCore:
     @property
     def shown(self) -> Assessment | None:
         """The assessment the outputs describe: the current configuration's or, while a
-        reduced-model rebuild waits for its turn (at most one rebuild's duration: the node
-        paces them), the previous configuration's if it came from the same reduced model;
-        None while no model can be shown (a full-model rebuild takes far longer)."""
+        reduced-model rebuild is out or waits for its paced turn, the newest one of the same
+        reduced model (a configuration superseded since); None while no model can be shown:
+        a full-model rebuild (far longer), a failed rebuild, or one whose engine process
+        died and waits for its retry (which may take seconds)."""
         if self.model_running:
             return self.assessment
         a, settings = self.assessment, self.settings
         if (
             a is not None
             and self.rebuild_failure is None
+            and 'rebuild' not in self.faults
             and self._reduced_rebuild()
             and a.model.kind == 'reduced'
             and a.model.elements == settings.elements
@@ -681,13 +693,13 @@ class MonitorCore:
     def _cheap(self) -> bool:
         """Whether the wanted configuration's reduced rebuild costs about a millisecond here.
 
-        The bare beam's modes of a new element count cost up to hundreds of milliseconds, a
-        damped column's search and its check on more modes tens (many eigenproblems of the
-        state-space model instead of one real one per load), and so do many modes or a
-        stiff support (a search of tens of eigenproblems): such a rebuild goes to the
-        worker. Which undamped rebuild is cheap is measured, not guessed: the newest rebuild
-        on the same model settings took at most ``INLINE_BUDGET`` (a new setting's first
-        rebuild runs on the worker). Only the first model of the configuration the node starts
+        The bare beam's modes of a new element count, a damped column's search and its check
+        on more modes (many eigenproblems of the state-space model instead of one real one
+        per load), many modes or a stiff support (a longer search) all cost far more than a
+        millisecond (doc/benchmarks.md): such a rebuild goes to the worker. Which undamped
+        rebuild is cheap is measured, not guessed: the newest rebuild on the same model
+        settings took at most ``INLINE_BUDGET`` (a new setting's first rebuild runs on the
+        worker). Only the first model of the configuration the node starts
         with, which no thrust waits for yet, is built here whatever it costs; a model repaired
         by a parameter request is built on the worker, so that the request is answered at once.
         """

@@ -17,9 +17,9 @@ streaming payload) ends on its own and keeps its child, whose bare-beam modes a 
 compute again.
 
 Signals. Ctrl-C, or a SIGTERM to the process group, reaches every process of the group; the
-node decides when to stop. So the executable starts the forkserver while both are ignored, and
-its children are born ignoring them (``beck_monitor.core.forkserver``); a forkserver started
-here imports ``beck_monitor.core.quiet`` first, which ignores them. ``stop`` kills the engine
+node decides when to stop. So the executable starts the forkserver while both are blocked,
+and the forkserver ignores them from its first import (``beck_monitor.core.quiet``), so its
+children are born ignoring them (``beck_monitor.core.forkserver``). ``stop`` kills the engine
 process. An engine process also dies with
 the forkserver, which ends when the node does.
 """
@@ -27,6 +27,7 @@ the forkserver, which ends when the node does.
 from __future__ import annotations
 
 from collections.abc import Callable
+import math
 import multiprocessing
 import multiprocessing.connection
 import os
@@ -42,8 +43,8 @@ from beck_monitor.core.monitor import Job, job_name, WorkerLost
 
 NICENESS = 10  # added to the child's nice value
 # s: a superseded job is killed once it has run this long. Killing costs a new child, which
-# computes again the bare-beam modes of its element count (a few hundred ms): a job that ends
-# sooner is cheaper left to end.
+# computes again the bare-beam modes of its element count: a job that ends sooner is cheaper
+# left to end.
 ABANDON_AFTER = 0.25
 POLL = 0.02  # s, how often the thread looks whether its job was superseded
 
@@ -70,9 +71,20 @@ def _serve(connection: multiprocessing.connection.Connection) -> None:
     while True:
         try:
             job = connection.recv()
+            # Once per element count and process, and not the job's own time: the parent
+            # counts ABANDON_AFTER from the marker.
+            job.prepare()
+            connection.send(_STARTED)
             connection.send(job.run())
         except (EOFError, OSError):  # the parent is gone
             return
+
+
+class _Started:
+    """What the child sends as it starts a job's own work (after ``Job.prepare``)."""
+
+
+_STARTED = _Started()
 
 
 def _superseded(job: Job) -> WorkerLost:
@@ -103,7 +115,8 @@ class EngineWorker:
         self._pending: dict[str, Job] = {}
         self._current: Job | None = None  # the job the child works on
         self._doomed: Any = None  # the child ``abandon`` killed
-        self._started = 0.0  # monotonic time the current job was sent to the child
+        # Monotonic time the child started the current job's own work; inf before.
+        self._started = math.inf
         self._floor = 0  # jobs of older generations are abandoned
         self._wake = threading.Condition()
         self._stopped = False
@@ -174,13 +187,17 @@ class EngineWorker:
             with self._wake:
                 if job.generation < self._floor:
                     return _superseded(job)
-                self._started = time.monotonic()
                 connection = self._connection
             connection.send(job)
-            while not connection.poll(POLL):
+            while True:
+                if connection.poll(POLL):
+                    message = connection.recv()
+                    if not isinstance(message, _Started):
+                        return message
+                    with self._wake:
+                        self._started = time.monotonic()
                 with self._wake:
                     self._kill_if_superseded()
-            return connection.recv()
         except Exception as error:  # noqa: B902 - the thread must keep serving
             # The child died (killed, out of memory) or could not start: the next job starts
             # a new one, and the dead one's pipe and process entry go with it.
@@ -222,6 +239,7 @@ class EngineWorker:
                     return
                 kind = next(iter(self._pending))
                 job = self._current = self._pending.pop(kind)
+                self._started = math.inf  # not started in the child yet
             try:
                 result = self._run(job)
             finally:

@@ -358,6 +358,25 @@ def _apply(column: Column, values: Mapping[str, float]) -> Column:
     return replace(column, **changes)
 
 
+def _values_of(column: Column, ranges: ParameterRanges) -> dict[str, float] | None:
+    """The column's own values of the box's parameters (``_apply``'s inverse); None where it
+    lacks the point mass or the elastic support a range is about."""
+    values: dict[str, float] = {}
+    for name, _ in ranges.items():
+        if name in ('internal_damping', 'external_damping', 'kappa'):
+            values[name] = getattr(column, name)
+        elif name == 'mass_ratio':
+            if not column.masses:
+                return None
+            values[name] = column.masses[0].ratio
+        elif name == 'support_stiffness':
+            elastic = [s.stiffness for s in column.supports if not s.rigid]
+            if not elastic:
+                return None
+            values[name] = elastic[0]
+    return values
+
+
 def _check_inputs(column: Column, settings: ModelSettings) -> None:
     if not isinstance(column, Column):
         raise ValueError(f'column must be a Column, got {column!r}')
@@ -634,6 +653,16 @@ def _worst_case(
             value, found = search.full(search.values(best))
             candidates.append((value, found, search.values(best), None))
     load, mode, at, limit = _answered_minimum(search, candidates)
+    # The column as given is one case of a box that holds it: the worst case is never above
+    # its answer (which the answering path may give on a richer model than the candidates').
+    own = _values_of(nominal_column, ranges)
+    if (
+        own is not None
+        and nominal.critical_load is not None
+        and nominal.critical_load < load
+        and all(low <= own[name] <= high for name, (low, high) in ranges.items())
+    ):
+        load, mode, at, limit = nominal.critical_load, nominal.mode, own, None
     at = with_fixed(at)
     at = {name: float(at[name]) for name in NAMES if name in at}
     return WorstCase(

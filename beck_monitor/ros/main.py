@@ -1,17 +1,17 @@
-"""The ``monitor`` executable (also ``python -m beck_monitor.ros``): SIGINT and SIGTERM are
-taken from its first line on.
+"""The node's first line (``monitor_node``, run by the ``monitor`` executable; also ``python -m
+beck_monitor.ros``): SIGINT and SIGTERM are taken from here on.
 
 Importing the node (rclpy, numpy, scipy) takes most of a start; a signal then would end the
 process with a KeyboardInterrupt traceback, or by SIGTERM's default action with exit code
--15. So this module, which imports nothing heavy, first starts the engine workers'
-forkserver with both signals ignored (its children are born ignoring them), then installs
-its handlers: until ROS is initialised, a signal ends the process at once with exit code 0,
-the forkserver and multiprocessing's temporary directory gone; from then on
-``beck_monitor.ros.node.main`` stops the node in order, and the process leaves the same way.
-The interpreter's own start, before this module runs, is covered by the ``monitor``
-executable (``scripts/monitor``), which starts it with both signals blocked: one sent then is
-pending here and ends the process the same way. ``monitor_node`` and ``python -m
-beck_monitor.ros`` start without it.
+-15. So this module, which imports nothing heavy, installs its handlers with both signals
+blocked, starts the engine workers' forkserver while they stay blocked (it ignores them from
+its first import, and its children are born ignoring them), then unblocks them: until ROS is
+initialised, a signal ends the process at once with exit code 0, the forkserver and
+multiprocessing's temporary directory gone; from then on ``beck_monitor.ros.node.main`` stops
+the node in order, and the process leaves the same way. The interpreter's own start, before
+this module runs, is covered by the ``monitor`` executable (``scripts/monitor``), which starts
+it with both signals blocked: one sent then is pending here and ends the process the same
+way. ``monitor_node`` and ``python -m beck_monitor.ros`` start without it.
 """
 
 from __future__ import annotations

@@ -6,14 +6,15 @@ holds the situation logic (the output contract, doc/node.md); the node publishes
 asks for. Nothing here knows any mechanics or decides what a situation means.
 
 Threads. Every callback runs on the executor's thread, which alone touches the core. A rebuild
-of the reduced model (cheap: small dense eigenproblems) runs there, paced to at most half the
-thread's time so a payload flood cannot starve thrust. Everything slower runs on two
-``EngineWorker``s, each a thread with a child process behind it (``beck_monitor.core.worker``: the
-engine keeps the GIL in its LAPACK calls): full-model rebuilds on one, the deferred work
-(window search and its extension beyond the searched range, the worst case over the uncertain
-parameters, sensitivities) on the other. A worker hands its result back through a guard
-condition, and the core commits it only if its configuration is still
-current.
+the core calls cheap (``Job.inline``: the reduced model of an undamped column, measured cheap
+on the same settings) runs there, paced to at most half the thread's time so a payload flood
+cannot starve thrust. Everything slower runs on two ``EngineWorker``s, each a thread with a
+child process behind it (``beck_monitor.core.worker``: the engine keeps the GIL in its LAPACK
+calls): the other rebuilds (damped, a new element count, many modes, the full model) on one,
+the deferred work (window search and its extension beyond the searched range, the worst case
+over the uncertain parameters, sensitivities) on the other. A worker hands its result back
+through a guard condition, and the core commits it only if its configuration is still current
+(the newest superseded reduced answer is kept to be shown meanwhile).
 
 Topics (relative, so they can be remapped):
 
