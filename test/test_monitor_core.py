@@ -687,11 +687,13 @@ def test_a_stopped_worker_ends_its_process_in_the_middle_of_a_job(worker):
 
 
 def _started_job(worker: EngineWorker, job: Job) -> Any:
-    """Submit ``job`` and return the process once the job has been sent to it."""
+    """Submit ``job`` and return the process once it has started the job's own work."""
     submitted = time.monotonic()
     worker.submit(job)
     deadline = submitted + 30.0
-    while not submitted <= worker._started < math.inf and time.monotonic() < deadline:
+    while not (worker._prepared and submitted <= worker._started < math.inf) and (
+        time.monotonic() < deadline
+    ):
         time.sleep(0.001)
     return worker._process
 

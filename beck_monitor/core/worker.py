@@ -46,6 +46,10 @@ NICENESS = 10  # added to the child's nice value
 # computes again the bare-beam modes of its element count: a job that ends sooner is cheaper
 # left to end.
 ABANDON_AFTER = 0.25
+# s: before the child says it has started the job's own work (after Job.prepare, a fresh
+# child's bare-beam modes), it is given this much more; a child that never says so (stopped,
+# hung) is killed all the same.
+PREPARE_GRACE = 2.0
 POLL = 0.02  # s, how often the thread looks whether its job was superseded
 
 
@@ -72,7 +76,7 @@ def _serve(connection: multiprocessing.connection.Connection) -> None:
         try:
             job = connection.recv()
             # Once per element count and process, and not the job's own time: the parent
-            # counts ABANDON_AFTER from the marker.
+            # counts ABANDON_AFTER from the marker (PREPARE_GRACE more before it).
             job.prepare()
             connection.send(_STARTED)
             connection.send(job.run())
@@ -115,8 +119,10 @@ class EngineWorker:
         self._pending: dict[str, Job] = {}
         self._current: Job | None = None  # the job the child works on
         self._doomed: Any = None  # the child ``abandon`` killed
-        # Monotonic time the child started the current job's own work; inf before.
+        # Monotonic time the current job was sent to the child, then the time the child
+        # started its own work (``_prepared``); inf before it is sent.
         self._started = math.inf
+        self._prepared = False
         self._floor = 0  # jobs of older generations are abandoned
         self._wake = threading.Condition()
         self._stopped = False
@@ -149,7 +155,8 @@ class EngineWorker:
             and job.generation < self._floor
             and process is not None
             and process is not self._doomed
-            and time.monotonic() - self._started >= ABANDON_AFTER
+            and time.monotonic() - self._started
+            >= ABANDON_AFTER + (0.0 if self._prepared else PREPARE_GRACE)
         ):
             self._doomed = process
             process.kill()
@@ -188,6 +195,7 @@ class EngineWorker:
                 if job.generation < self._floor:
                     return _superseded(job)
                 connection = self._connection
+                self._started = time.monotonic()
             connection.send(job)
             while True:
                 if connection.poll(POLL):
@@ -195,7 +203,7 @@ class EngineWorker:
                     if not isinstance(message, _Started):
                         return message
                     with self._wake:
-                        self._started = time.monotonic()
+                        self._started, self._prepared = time.monotonic(), True
                 with self._wake:
                     self._kill_if_superseded()
         except Exception as error:  # noqa: B902 - the thread must keep serving
@@ -239,7 +247,7 @@ class EngineWorker:
                     return
                 kind = next(iter(self._pending))
                 job = self._current = self._pending.pop(kind)
-                self._started = math.inf  # not started in the child yet
+                self._started, self._prepared = math.inf, False  # not sent yet
             try:
                 result = self._run(job)
             finally:
