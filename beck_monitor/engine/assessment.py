@@ -235,7 +235,7 @@ class UntrustedReduction(Exception):
 
 # How the full model is made where the reduced one is not trusted: (column, elements, why)
 # -> the model (``escalated_model``); a caller that must refuse the full model's cost raises.
-Escalation = Callable[[Column, int, str], StructuralModel]
+FullModelMaker = Callable[[Column, int, str], StructuralModel]
 
 
 def first_instability(
@@ -244,7 +244,7 @@ def first_instability(
     *,
     full: bool = True,
     tolerance: float = DEFAULT_TOLERANCE,
-    escalate: Escalation | None = None,
+    escalate: FullModelMaker | None = None,
 ) -> tuple[StructuralModel, StabilityResult]:
     """The model the engine answers with for ``column`` and its first critical load.
 
@@ -268,7 +268,7 @@ def _checked(
     settings: ModelSettings,
     full: bool,
     tolerance: float = DEFAULT_TOLERANCE,
-    escalate: Escalation | None = None,
+    escalate: FullModelMaker | None = None,
 ) -> tuple[StructuralModel, StabilityResult]:
     """``first_instability`` from the trusted model, built already."""
     column = model.column
@@ -332,7 +332,7 @@ def answering_model(
     settings: ModelSettings = ModelSettings(),
     *,
     full: bool = True,
-    escalate: Escalation | None = None,
+    escalate: FullModelMaker | None = None,
 ) -> StructuralModel:
     """The model ``first_instability`` answers with (``full`` and ``escalate`` as there),
     searched only where its check needs the first critical load (a caller that searches
@@ -358,7 +358,7 @@ def assess(
     windows: bool = True,
     full: bool = True,
     model: StructuralModel | None = None,
-    escalate: Escalation | None = None,
+    escalate: FullModelMaker | None = None,
 ) -> Assessment:
     """Rebuild the model of ``vehicle`` and find its stability windows up to p_max.
 

@@ -42,7 +42,7 @@ from beck_monitor.engine.settings import ModelSettings
 from beck_monitor.tools import cli
 
 if TYPE_CHECKING:
-    from beck_monitor.engine.assessment import Assessment, Escalation
+    from beck_monitor.engine.assessment import Assessment, FullModelMaker
     from beck_monitor.engine.model import StructuralModel
     from beck_monitor.engine.stability import StabilityResult
 
@@ -238,7 +238,7 @@ def _answering_model(column: Column, settings: ModelSettings) -> StructuralModel
     return answering_model(column, settings, escalate=_within_work_limit(settings))
 
 
-def _within_work_limit(settings: ModelSettings) -> Escalation:
+def _within_work_limit(settings: ModelSettings) -> FullModelMaker:
     """The answering path's escalation to the full model, refused (ValueError) where the full
     model's search is beyond the work limit."""
     from beck_monitor.engine.assessment import escalated_model
