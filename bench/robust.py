@@ -14,10 +14,10 @@ Usage: ``python bench/robust.py [--quick]``.
 from __future__ import annotations
 
 import argparse
-from collections.abc import Callable, Sequence
-import statistics
+from collections.abc import Sequence
 import sys
-import time
+
+from timing import median_ms  # bench/timing.py, beside this script
 
 from beck_monitor.core import params
 from beck_monitor.engine.model import build_model
@@ -51,20 +51,6 @@ BOXES = (
         PhysicalRanges(internal_damping_time=(0.0, 1e-3)),
     ),
 )
-
-
-def _median_ms(run: Callable[[], object], reps: int) -> tuple[float, float, object]:
-    """Median wall time and median CPU time of this process (ms), and the last result.
-
-    On a shared machine the CPU time leaves out the waits for other processes."""
-    wall, cpu = [], []
-    result = None
-    for _ in range(reps):
-        start, start_cpu = time.perf_counter(), time.process_time()
-        result = run()
-        wall.append(time.perf_counter() - start)
-        cpu.append(time.process_time() - start_cpu)
-    return 1e3 * statistics.median(wall), 1e3 * statistics.median(cpu), result
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -101,7 +87,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         'nominal kN | limit |'
     )
     print('|---|---:|---:|---:|---:|---:|---:|---|')
-    median, cpu, result = _median_ms(nominal, reps)
+    median, cpu, result = median_ms(nominal, reps)
     print(
         f'| nominal: rebuild + first critical load | {median:.2f} | {cpu:.2f} | 1 | '
         f'{result.evaluations} | - | {vehicle.load_to_thrust(result.critical_load) / 1e3:.1f}'
@@ -110,7 +96,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     status = 0
     two = []
     for name, ranges in BOXES:
-        median, cpu, worst = _median_ms(
+        median, cpu, worst = median_ms(
             lambda ranges=ranges: vehicle_worst_case(vehicle, ranges, SETTINGS), reps
         )
         print(

@@ -16,9 +16,9 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable, Sequence
 import dataclasses
-import statistics
 import sys
-import time
+
+from timing import median_ms  # bench/timing.py, beside this script
 
 from beck_monitor.core import params
 from beck_monitor.engine import sensitivity
@@ -44,17 +44,6 @@ def _counted(run: Callable[[], object]) -> int:
     finally:
         sensitivity.first_instability = original
     return count
-
-
-def _median_ms(run: Callable[[], object], reps: int) -> tuple[float, float]:
-    """Median wall time and median CPU time of this process (ms)."""
-    wall, cpu = [], []
-    for _ in range(reps):
-        start, start_cpu = time.perf_counter(), time.process_time()
-        run()
-        wall.append(time.perf_counter() - start)
-        cpu.append(time.process_time() - start_cpu)
-    return 1e3 * statistics.median(wall), 1e3 * statistics.median(cpu)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -87,7 +76,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         def run(case: Vehicle = case) -> object:
             return sensitivity.sensitivities(dataclasses.replace(case), SETTINGS)
 
-        median, cpu = _median_ms(run, reps)
+        median, cpu, _ = median_ms(run, reps)
         result = sensitivity.sensitivities(case, SETTINGS)
         mass = result.d_critical_thrust_d_payload_mass.value
         position = result.d_critical_thrust_d_payload_position.value
