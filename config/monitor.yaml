@@ -1,4 +1,4 @@
-# Parameters of the beck_monitor node; the table of record is beck_monitor/params.py
+# Parameters of the beck_monitor node; the table of record is beck_monitor/core/params.py
 # (test/test_config.py keeps the two equal). Use with:
 #   monitor --ros-args --params-file config/monitor.yaml
 # Keyed /** so it applies under any namespace and node name (-r __ns:=/v1, -r __node:=...):

@@ -28,14 +28,15 @@ HEADER = (
 
 def params_file() -> Path | None:
     """The monitor's parameter file: the source tree's, else the installed share directory's."""
-    source = Path(__file__).resolve().parent.parent / 'config' / 'monitor.yaml'
+    source = Path(__file__).resolve().parents[2] / 'config' / 'monitor.yaml'  # beside setup.py
     if source.is_file():
         return source
     try:
         from ament_index_python.packages import get_package_share_directory
 
         installed = Path(get_package_share_directory('beck_monitor')) / 'config' / 'monitor.yaml'
-    except (ImportError, LookupError, ValueError):
+    except (ImportError, LookupError, ValueError, OSError):
+        # No ament index (OSError: AMENT_PREFIX_PATH unset, as with ROS from PyPI wheels).
         return None
     return installed if installed.is_file() else None
 
@@ -186,9 +187,9 @@ def main(args: list[str] | None = None) -> int:
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
+    config = params_file()
     log_dir = Path(tempfile.mkdtemp(prefix='beck_monitor_demo_'))
     monitor_command = [sys.executable, '-m', 'beck_monitor.ros.node', '--ros-args']
-    config = params_file()
     if config is not None:
         monitor_command += ['--params-file', str(config)]
     scenario_command = [
