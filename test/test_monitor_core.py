@@ -331,7 +331,7 @@ def test_deferred_work_waits_for_the_configuration_to_hold_unless_asked():
     kinds = []
     while (job := core.deferred_job(0.5 * HOLD, HOLD)) is not None:
         kinds.append(job.kind)
-    assert kinds == list(DEFERRED)
+    assert kinds == [kind for kind, task in DEFERRED.items() if task.on_request]
     assert core.deferred_job(0.5 * HOLD, HOLD) is None  # each kind once while out
 
 

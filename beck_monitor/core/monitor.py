@@ -35,11 +35,13 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
+from dataclasses import fields as dataclass_fields
 import enum
 import math
 from typing import Any
 
 from beck_monitor.core import params
+from beck_monitor.core.vibration import Pieces, VibrationWindow, window_pieces, WindowData
 from beck_monitor.engine.assessment import (
     assess,
     Assessment,
@@ -61,6 +63,12 @@ from beck_monitor.engine.sensitivity import sensitivities, Sensitivity
 from beck_monitor.engine.settings import ModelSettings
 from beck_monitor.engine.stability import State
 from beck_monitor.engine.vehicle import FieldError, Vehicle
+from beck_monitor.measure.identification import (
+    identified_ranges,
+    identify_segments,
+    RecordIdentification,
+)
+from beck_monitor.measure.records import RecordError
 
 UNKNOWN = 'unknown'
 
@@ -182,6 +190,15 @@ class Outputs:
     margin_worst : float
         1 - thrust / ``critical_thrust_worst`` (the worst case's searched thrust standing in
         for ``inf``); NaN when either is not known.
+    critical_thrust_identified : float
+        First critical thrust of the vehicle with its identified damping, N (``inf`` when
+        stable up to the searched load); NaN unless an identification is in use
+        (``IdentificationStatus.used``).
+    margin_identified : float
+        1 - thrust / ``critical_thrust_identified``; NaN when either is not known.
+    identification : str
+        The identification row (``IdentificationStatus.situation``); its level joins
+        ``level`` and its message ``message``.
     """
 
     margin: float
@@ -192,6 +209,48 @@ class Outputs:
     situation: str
     critical_thrust_worst: float = math.nan
     margin_worst: float = math.nan
+    critical_thrust_identified: float = math.nan
+    margin_identified: float = math.nan
+    identification: str = 'off'
+
+
+@dataclass(frozen=True)
+class Identified:
+    """The newest identification of the hull: a ``WindowIdentification`` or the Failure,
+    numbered (``serial``), with the stamp its window ends at and the steady time its newest
+    sample arrived (the identification's age counts from there)."""
+
+    serial: int
+    found: Any
+    end_s: float
+    arrived_at: float
+
+
+@dataclass(frozen=True)
+class UsedIdentification:
+    """An identification the outputs may use: the updated vehicle (identified damping),
+    the worst case's box over it (the identified damping intervals in place of the
+    ``uncertainty.*`` damping ranges) and its critical thrust (N, ``inf`` when stable up to
+    the searched load)."""
+
+    serial: int
+    updated: Vehicle
+    ranges: PhysicalRanges
+    critical_thrust: float
+
+
+@dataclass(frozen=True)
+class IdentificationStatus:
+    """The identification row that applies (``situation``: ``off``, ``no vibration data``,
+    ``too little data``, ``identifying``, ``identification failed``, ``identification
+    stale``, ``model mismatch``, ``extrapolation disagrees``, ``identified``), its level and
+    message, and the identification the outputs use (None: their identified values are
+    NaN)."""
+
+    situation: str
+    level: Level
+    message: str
+    used: UsedIdentification | None = None
 
 
 @dataclass(frozen=True)
@@ -212,6 +271,8 @@ class Job:
         The committed assessment a deferred task starts from.
     ranges : PhysicalRanges
         The uncertain parameters (SI), for the worst case.
+    data : object
+        What else the job works on: an identification's ``IdentificationInput``.
     inline : bool
         Cheap enough for the thread that answers thrust: a rebuild the engine answers with
         the reduced model (not the full one, which a payload beyond the reduced model's
@@ -229,6 +290,7 @@ class Job:
     assessment: Assessment | None = None
     ranges: PhysicalRanges = PhysicalRanges()
     inline: bool = False
+    data: Any = None
 
     def prepare(self) -> None:
         """What a rebuild computes once per element count and process (the bare beam's
@@ -278,6 +340,44 @@ def _sensitivity(job: Job) -> Sensitivity:
 
 
 @dataclass(frozen=True)
+class IdentificationInput:
+    """An identification's window and how to cut and identify it."""
+
+    window: WindowData
+    thrust_band_n: float
+    modes: int
+
+
+@dataclass(frozen=True)
+class WindowIdentification:
+    """What the identification of one window found (``measure.identification``)."""
+
+    result: RecordIdentification
+    pieces: Pieces
+
+
+def _identify(job: Job) -> WindowIdentification:
+    given: IdentificationInput = job.data
+    try:
+        pieces = window_pieces(given.window, given.thrust_band_n)
+        result = identify_segments(
+            job.vehicle,
+            given.window.positions_m,
+            pieces.segments,
+            job.settings,
+            modes=given.modes,
+            worst_case=False,
+        )
+    except RecordError as why:
+        raise IdentificationError(str(why)) from None
+    return WindowIdentification(result, pieces)
+
+
+class IdentificationError(ValueError):
+    """The window cannot be identified, in one line."""
+
+
+@dataclass(frozen=True)
 class Deferred:
     """A deferred computation: run once per configuration, off the thread that answers
     thrust, its result kept in ``MonitorCore.results`` under ``kind``.
@@ -295,6 +395,9 @@ class Deferred:
         completes the Assessment instead.
     to_json : callable or None
         Its result as JSON, given the thrust (N) where one is known, else None.
+    on_request : bool
+        Started at once by a ~/critical_load request (the identification's tasks follow
+        their data instead).
     """
 
     kind: str
@@ -302,6 +405,7 @@ class Deferred:
     run: Callable[[Job], Any]
     section: str | None = None
     to_json: Callable[[Any, float | None], dict[str, Any]] | None = None
+    on_request: bool = True
 
     def start(self, core: MonitorCore, now: float, held: bool) -> ModelSettings | None:
         """The settings to run with now for the current configuration; None when there is
@@ -309,8 +413,14 @@ class Deferred:
         which a retry passes as its first attempt was due), or when asked for."""
         return core.settings if held or self.kind in core.urgent else None
 
-    def commit(self, core: MonitorCore, result: Any) -> None:
-        """Keep the (current configuration's, not failed) result."""
+    def job(self, core: MonitorCore, now: float, settings: ModelSettings) -> Job:
+        """The job for the current configuration (``start`` said it is due)."""
+        return Job(
+            self.kind, core.generation, core.vehicle, settings, core.assessment, core.ranges
+        )
+
+    def commit(self, core: MonitorCore, job: Job, result: Any) -> None:
+        """Keep the current configuration's result (or Failure: it is not retried)."""
         core.results[self.kind] = result
 
 
@@ -332,11 +442,59 @@ class _Windows(Deferred):
         past = fresh and core.thrust >= a.critical_thrust
         return super().start(core, now, held or past)
 
-    def commit(self, core: MonitorCore, result: Any) -> None:
+    def commit(self, core: MonitorCore, job: Job, result: Any) -> None:
+        if isinstance(result, Failure):
+            core.results[self.kind] = result
         # An extension found for an older thrust may cover less than a newer thrust needs;
         # the next deferred_job extends again.
-        if result.result.p_max >= core.assessment.result.p_max:
+        elif result.result.p_max >= core.assessment.result.p_max:
             core.assessment = result
+
+
+@dataclass(frozen=True)
+class _Identification(Deferred):
+    """The identification of the vibration window: due whenever the window's newest
+    stamps pass the next window end (``MonitorCore.identification_due``), not once per
+    configuration; its result belongs to the hull (``MonitorCore.identified``)."""
+
+    def start(self, core: MonitorCore, now: float, held: bool) -> ModelSettings | None:
+        return core.settings if core.identification_due() is not None else None
+
+    def job(self, core: MonitorCore, now: float, settings: ModelSettings) -> Job:
+        return core.identification_job(settings)
+
+    def commit(self, core: MonitorCore, job: Job, result: Any) -> None:
+        raise AssertionError('an identification is committed by MonitorCore.commit')
+
+
+@dataclass(frozen=True)
+class _IdentifiedWorstCase(Deferred):
+    """The worst case over the identified damping intervals (with the other
+    ``uncertainty.*`` ranges) on the updated vehicle: due at once for each new usable
+    identification while ``identification.use`` holds."""
+
+    def start(self, core: MonitorCore, now: float, held: bool) -> ModelSettings | None:
+        used = core.identification_used(now)
+        if used is None:
+            return None
+        known = core.identified_worst
+        return core.settings if known is None or known[0] != used.serial else None
+
+    def job(self, core: MonitorCore, now: float, settings: ModelSettings) -> Job:
+        used = core.identification_used(now)
+        return Job(
+            self.kind,
+            core.generation,
+            used.updated,
+            settings,
+            core.assessment,
+            used.ranges,
+            data=used.serial,
+        )
+
+    def commit(self, core: MonitorCore, job: Job, result: Any) -> None:
+        # For the identification it was made for (``Job.data``), over its box.
+        core.identified_worst = (job.data, job.ranges, result)
 
 
 WINDOWS = _Windows('windows', 'stability windows', _windows)
@@ -350,8 +508,49 @@ WORST_CASE = Deferred(
 SENSITIVITY = Deferred(
     'sensitivity', 'sensitivities', _sensitivity, 'sensitivity', lambda s, _: s.to_dict()
 )
+IDENTIFICATION = _Identification(
+    'identification', 'identification', _identify, on_request=False
+)
+WORST_IDENTIFIED = _IdentifiedWorstCase(
+    'worst_identified', 'identified worst case', _worst_case, on_request=False
+)
 # The deferred computations, in this order of priority.
-DEFERRED: dict[str, Deferred] = {task.kind: task for task in (WINDOWS, WORST_CASE, SENSITIVITY)}
+DEFERRED: dict[str, Deferred] = {
+    task.kind: task
+    for task in (WINDOWS, WORST_CASE, IDENTIFICATION, WORST_IDENTIFIED, SENSITIVITY)
+}
+
+
+# The Vehicle's field that each PhysicalRanges field varies.
+_RANGED_FIELDS = {
+    'internal_damping_time': 'retardation_time',
+    'external_damping': 'external_damping',
+    'foundation_stiffness': 'foundation_stiffness',
+    'support_stiffness': 'support_stiffness',
+    'payload_mass': 'payload_mass',
+}
+
+
+def _holds(
+    outer: PhysicalRanges, outer_vehicle: Vehicle, inner: PhysicalRanges, inner_vehicle: Vehicle
+) -> bool:
+    """Whether the box ``outer`` about ``outer_vehicle`` holds ``inner`` about
+    ``inner_vehicle`` (a field without a range is the vehicle's own value), the two vehicles
+    alike in every field no range varies."""
+    ranged = set(_RANGED_FIELDS.values())
+    for field in dataclass_fields(Vehicle):
+        if field.name not in ranged and getattr(outer_vehicle, field.name) != getattr(
+            inner_vehicle, field.name
+        ):
+            return False
+    for name, field_name in _RANGED_FIELDS.items():
+        own_outer = getattr(outer_vehicle, field_name)
+        own_inner = getattr(inner_vehicle, field_name)
+        low_o, high_o = getattr(outer, name) or (own_outer, own_outer)
+        low_i, high_i = getattr(inner, name) or (own_inner, own_inner)
+        if low_i < low_o or high_i > high_o:
+            return False
+    return True
 
 
 def job_name(kind: str) -> str:
@@ -492,6 +691,16 @@ class MonitorCore:
         # windows it is an eigenproblem), reused while the thrust and the assessment repeat;
         # a failure there is counted once for them.
         self._state_cache: tuple[Assessment, float, State | Failure] | None = None
+        # What the accelerometers told of the hull (``vibration.*``, read-only parameters).
+        positions = tuple(self.parameters.get('vibration.positions', ()))
+        self.window = VibrationWindow(positions) if positions else None
+        self._window_since = now  # steady time the window (re)started
+        self._next_end: float | None = None  # sample stamp the next identification ends at
+        self._identification_out: tuple[float, float] | None = None  # (end stamp, arrival)
+        self.identified: Identified | None = None  # the newest for this hull
+        self.identifications = 0
+        # (serial, box, VehicleWorstCase or Failure) of the newest identified worst case.
+        self.identified_worst: tuple[int, PhysicalRanges, Any] | None = None
         if startup_errors:
             self.problem = '; '.join(startup_errors)
         else:
@@ -613,8 +822,20 @@ class MonitorCore:
                 if running:
                     self.assessed_generation = self.generation
             return
+        if vehicle != self.vehicle:
+            self._new_hull(now)
         self.vehicle, self.settings, self.ranges = vehicle, settings, ranges
         self._new_generation(now)
+
+    def _new_hull(self, now: float) -> None:
+        """Another vehicle: what was identified belongs to the one before."""
+        if self.window is not None:
+            self.window.clear()
+        self._window_since = now
+        self._next_end = None
+        self._identification_out = None
+        self.identified = None
+        self.identified_worst = None
 
     def _new_generation(self, now: float) -> None:
         self.generation += 1
@@ -664,9 +885,180 @@ class MonitorCore:
             return str(error)
         self.payload_override.update(fields)
         if moved is not None and moved != self.vehicle:
+            self._new_hull(now)
             self.vehicle = moved
             self._new_generation(now)
         return None
+
+    def on_vibration(self, sensor: int, stamp: float, value: float, now: float) -> str | None:
+        """Take one accelerometer sample: the index of its ``vibration.topics`` entry, its
+        stamp (s, the sensor's clock), lateral acceleration (m/s^2), steady time ``now``;
+        return why it was rejected, or None. It pairs with the latest thrust if fresh."""
+        window = self.window
+        if window is None:
+            return None
+        thrust = self.thrust if self.fresh(now) else math.nan
+        keep = self.parameters['identification.window'] + self.parameters['identification.period']
+        return window.add(sensor, stamp, value, math.nan if thrust is None else thrust, now, keep)
+
+    # Identification -------------------------------------------------------------------------
+
+    def identification_due(self) -> float | None:
+        """The stamp (s) the identification due now ends at; None when none is due: no
+        model, one out already, or the window not yet past its next end. The first waits
+        until ``identification.window`` is full; later ones follow every
+        ``identification.period`` of stamps (skipping to the newest when the samples came
+        faster than the worker could follow)."""
+        window = self.window
+        if window is None or not self.model_running or self._identification_out is not None:
+            return None
+        length = self.parameters['identification.window']
+        period = self.parameters['identification.period']
+        newest = window.newest
+        if window.first_stamp is None or window.span() < length:
+            return None
+        if self._next_end is None:
+            self._next_end = window.first_stamp + length
+        if newest < self._next_end:
+            return None
+        behind = math.floor((newest - self._next_end) / period)
+        return self._next_end + behind * period
+
+    def identification_job(self, settings: ModelSettings) -> Job:
+        end = self.identification_due()
+        window = self.window
+        length = self.parameters['identification.window']
+        self._identification_out = (end, window.arrived_at)
+        self._next_end = end + self.parameters['identification.period']
+        a = self.assessment
+        scale = a.critical_thrust if math.isfinite(a.critical_thrust) else a.searched_thrust
+        given = IdentificationInput(
+            window.data(end - length, end),
+            self.parameters['identification.thrust_band'] * scale,
+            self.parameters['identification.modes'],
+        )
+        return Job(IDENTIFICATION.kind, self.generation, self.vehicle, settings, a, data=given)
+
+    def _commit_identification_job(self, job: Job, result: Any, now: float) -> bool:
+        out, self._identification_out = self._identification_out, None
+        if job.vehicle != self.vehicle or out is None:
+            return False  # another hull since, or its window was started again
+        if job.generation != self.generation:
+            # The same hull under another configuration (uncertainty.*): identify again.
+            self._next_end = out[0]
+            return False
+        # A lost engine process is a failed identification too; the next window tries again.
+        if isinstance(result, Failure):
+            self.failed(result)
+        self.identifications += 1
+        self.identified = Identified(self.identifications, result, out[0], out[1])
+        return True
+
+    def identification_used(self, now: float) -> UsedIdentification | None:
+        """The identification the worst case takes its damping intervals from: the newest,
+        if it succeeded, is not stale and matches the model, while ``identification.use``
+        holds; else None."""
+        if not self.parameters['identification.use']:
+            return None
+        return self.identification_status(now).used
+
+    def identification_status(self, now: float) -> IdentificationStatus:
+        """Which row of the identification contract applies (doc/node.md)."""
+        window = self.window
+        if window is None:
+            return IdentificationStatus('off', Level.OK, '')
+        p = self.parameters
+        stale_after = p['identification.stale_after']
+        running = self._identification_out is not None
+        found = self.identified
+        if found is None:
+            if running:
+                return IdentificationStatus(
+                    'identifying',
+                    Level.OK,
+                    'Identifying the hull from its first vibration window.',
+                )
+            waited = now - self._window_since
+            if window.first_stamp is None:
+                level = Level.WARN if waited > stale_after else Level.OK
+                return IdentificationStatus(
+                    'no vibration data',
+                    level,
+                    f'No vibration data for {waited:.0f} s on {len(window.positions_m)} '
+                    f'accelerometer topic(s).',
+                )
+            return IdentificationStatus(
+                'too little data',
+                Level.OK,
+                f'Vibration for {window.span():.0f} s of the {p["identification.window"]:g} s '
+                f'window; identifying once it is full.',
+            )
+        age = now - found.arrived_at
+        if age > stale_after:
+            return IdentificationStatus(
+                'identification stale',
+                Level.WARN,
+                f'Identification stale: its newest sample arrived {age:.0f} s ago (stale after '
+                f'{stale_after:g} s).',
+            )
+        if isinstance(found.found, Failure):
+            return IdentificationStatus(
+                'identification failed',
+                Level.WARN,
+                f'{_sentence(found.found.reason)}.',
+            )
+        result = found.found.result
+        if result.fit is None or result.updated is None:
+            return IdentificationStatus(
+                'identification failed',
+                Level.WARN,
+                f'Identification failed: no damping identified: {result.fit_reason}.',
+            )
+        mismatch = result.mismatch(p['identification.frequency_tolerance'])
+        if mismatch is not None:
+            return IdentificationStatus(
+                'model mismatch',
+                Level.WARN,
+                f'Model does not match the hull: mode {mismatch.mode + 1} measured '
+                f'{significant(mismatch.measured_hz, 3)} Hz, model '
+                f'{significant(mismatch.model_hz, 3)} Hz (at thrust '
+                f'{_kilonewtons(mismatch.thrust_n)}).',
+            )
+        critical = result.critical_thrust_n
+        used = UsedIdentification(
+            found.serial,
+            result.updated,
+            identified_ranges(result.updated, result.fit, self.ranges),
+            critical,
+        )
+        band = result.extrapolation
+        fit = result.fit
+        what = (
+            f'internal damping time {significant(fit.internal_damping_time.value, 3)} s, '
+            f'external damping {significant(fit.external_damping.value, 3)} N s/m^2'
+        )
+        if band.value is not None and math.isfinite(critical) and band.kind == result.mode:
+            below = critical < band.low
+            above = band.high is not None and critical > band.high
+            if below or above:
+                high = 'open' if band.high is None else _kilonewtons(band.high)
+                return IdentificationStatus(
+                    'extrapolation disagrees',
+                    Level.WARN,
+                    f'The vibration trend puts the {band.kind} thrust at '
+                    f'{_kilonewtons(band.value)} ({_kilonewtons(band.low)} to {high}), the '
+                    f'identified model at {_kilonewtons(critical)}: the model may miss what '
+                    f'the hull does.',
+                    used,
+                )
+        return IdentificationStatus(
+            'identified',
+            Level.OK,
+            f'Identified {what}; identified critical thrust '
+            + (_kilonewtons(critical) if math.isfinite(critical) else 'beyond the searched range')
+            + '.',
+            used,
+        )
 
     # Engine jobs ----------------------------------------------------------------------------
 
@@ -732,9 +1124,7 @@ class MonitorCore:
             settings = task.start(self, now, held or kind in self.faults)
             if settings is not None:
                 self.out[kind] = self.generation
-                return Job(
-                    kind, self.generation, self.vehicle, settings, self.assessment, self.ranges
-                )
+                return task.job(self, now, settings)
         return None
 
     def _waiting(self, kind: str, now: float) -> bool:
@@ -744,7 +1134,7 @@ class MonitorCore:
     def request(self, *kinds: str) -> None:
         """Ask for deferred results at once (the service); a job given up after its engine
         process died is tried again, with its retries anew."""
-        kinds = kinds or tuple(DEFERRED)
+        kinds = kinds or tuple(kind for kind, task in DEFERRED.items() if task.on_request)
         self.urgent.update(kinds)
         for kind in (*kinds, 'rebuild'):
             given_up = self.rebuild_failure if kind == 'rebuild' else self.results.get(kind)
@@ -794,19 +1184,19 @@ class MonitorCore:
             return True
         if self.out.get(job.kind) == job.generation:
             del self.out[job.kind]
+        if job.kind == IDENTIFICATION.kind:
+            return self._commit_identification_job(job, result, now)
         if job.generation != self.generation:
             return False
         if isinstance(result, WorkerLost):
             given_up = self._worker_lost(job.kind, result, now)
             if given_up is not None:
-                self.results[job.kind] = given_up
+                DEFERRED[job.kind].commit(self, job, given_up)
             return True
         self.faults.pop(job.kind, None)
         if isinstance(result, Failure):
             self.failed(result)
-            self.results[job.kind] = result
-        else:
-            DEFERRED[job.kind].commit(self, result)
+        DEFERRED[job.kind].commit(self, job, result)
         return True
 
     def _superseded_rebuild(self, job: Job, result: Any) -> None:
@@ -864,17 +1254,20 @@ class MonitorCore:
         return known if isinstance(known, VehicleWorstCase) else None
 
     def outputs(self, now: float) -> Outputs:
-        """The output contract (README) applied to what is known at steady time ``now``."""
+        """The output contract (doc/node.md) applied to what is known at steady time ``now``."""
         out = self._nominal_outputs(now)
-        worst = self.worst_case
-        if worst is None or math.isnan(out.critical_thrust):
+        status = self.identification_status(now)
+        out = self._with_identification(out, status)
+        worst, cap = self._worst_shown(out, status)
+        if worst is None or math.isnan(cap):
             return out
-        # The configuration itself is one of the cases, whether or not the box holds it, so
-        # the worst case is never above its critical thrust. A box stable up to its searched
-        # thrust puts the worst case above that thrust only: the margin is taken against it.
+        # The configuration itself (with its identified damping, where that is in use) is
+        # one of the cases, whether or not the box holds it, so the worst case is never above
+        # its critical thrust. A box stable up to its searched thrust puts the worst case
+        # above that thrust only: the margin is taken against it.
         searched = worst.searched_thrust_n
         found = worst.critical_thrust_n
-        critical = min(found, out.critical_thrust)
+        critical = min(found, cap)
         if math.isnan(out.margin):
             return replace(out, critical_thrust_worst=critical)
         bound = found if math.isfinite(found) else min(searched, critical)
@@ -907,6 +1300,64 @@ class MonitorCore:
                 f'{past}: stable only if the uncertain parameters are as given. {out.message}'
             ),
         )
+
+    def _with_identification(self, out: Outputs, status: IdentificationStatus) -> Outputs:
+        """``out`` with the identification's row: its situation, a warning's level and
+        message, and the identified critical thrust and margin where one is in use."""
+        out = replace(out, identification=status.situation)
+        if status.level > out.level:
+            out = replace(out, level=status.level)
+        if status.level is not Level.OK:
+            out = replace(out, message=f'{out.message} {status.message}')
+        used = status.used
+        if used is None or math.isnan(out.critical_thrust):
+            return out
+        critical = used.critical_thrust
+        margin = (
+            math.nan
+            if math.isnan(out.margin)
+            else stability_margin(self.thrust, critical, self.shown.searched_thrust)
+        )
+        return replace(out, critical_thrust_identified=critical, margin_identified=margin)
+
+    def worst_case_shown(self, now: float) -> tuple[VehicleWorstCase | None, str]:
+        """The worst case the outputs show at ``now`` and over what, in words."""
+        out = self._nominal_outputs(now)
+        status = self.identification_status(now)
+        worst, _ = self._worst_shown(out, status)
+        if worst is None:
+            return None, ''
+        if worst is self.worst_case:
+            return worst, 'the uncertainty.* ranges'
+        return worst, 'the identified damping intervals and the other uncertainty.* ranges'
+
+    def _worst_shown(
+        self, out: Outputs, status: IdentificationStatus
+    ) -> tuple[VehicleWorstCase | None, float]:
+        """The worst case the outputs show and the critical thrust that caps it: over the
+        ``uncertainty.*`` box and capped by the configuration's own critical thrust; while an
+        identification is in use, over its box and capped by the identified critical thrust.
+        Until that box's worst case is known, the newest known worst case over a box that
+        holds it stands in (a worst case over more is never above one over less); else none.
+        """
+        used = status.used if self.parameters['identification.use'] else None
+        if used is None:
+            return self.worst_case, out.critical_thrust
+        if math.isnan(out.critical_thrust):
+            return None, math.nan
+        known = []
+        if self.identified_worst is not None:
+            serial, box, worst = self.identified_worst
+            if isinstance(worst, VehicleWorstCase):
+                if serial == used.serial:
+                    return worst, used.critical_thrust
+                known.append((box, worst))
+        if self.worst_case is not None:
+            known.append((self.ranges, self.worst_case))
+        for box, worst in known:
+            if _holds(box, worst.vehicle, used.ranges, used.updated):
+                return worst, used.critical_thrust
+        return None, math.nan
 
     def _nominal_outputs(self, now: float) -> Outputs:
         """The outputs of the configuration as given, without its worst case."""

@@ -9,7 +9,7 @@ settings flow from the engine into this table, never back.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 import math
 from pathlib import Path
@@ -52,7 +52,12 @@ NODE_NAME = 'beck_monitor'
 
 @dataclass(frozen=True)
 class ParameterSpec:
-    """One parameter: dotted ROS name, default (its type is the parameter's type), unit, range."""
+    """One parameter: dotted ROS name, default (its type is the parameter's type), unit, range.
+
+    An array parameter has a tuple default and ``items``, the type of its elements (``str``
+    or ``float``); ``low`` and ``high`` then bound each element. ``read_only`` parameters are
+    set when the node starts (what it subscribes to) and refused at runtime.
+    """
 
     name: str
     default: Any
@@ -60,6 +65,8 @@ class ParameterSpec:
     description: str
     low: float | None = None
     high: float | None = None
+    items: type | None = None
+    read_only: bool = False
 
     @property
     def kind(self) -> type:
@@ -67,13 +74,22 @@ class ParameterSpec:
 
     def as_declared(self, value: Any) -> Any:
         """``value`` as the parameter is declared: an integer for a double is the double
-        meant (ROS types ``7`` as an integer); anything else as it is."""
+        meant (ROS types ``7`` as an integer, ``[1, 4]`` as an integer array); anything else
+        as it is."""
         if self.kind is float and isinstance(value, int) and not isinstance(value, bool):
             return float(value)
+        if (
+            self.items is float
+            and isinstance(value, (list, tuple))
+            and all(isinstance(v, int) and not isinstance(v, bool) for v in value)
+        ):
+            return tuple(float(v) for v in value)
         return value
 
     def check(self, value: Any) -> Any:
         """Return ``value`` converted to the parameter's type, or raise ValueError naming it."""
+        if self.items is not None:
+            return self._check_array(value)
         kind = self.kind
         if kind is bool:
             if not isinstance(value, bool):
@@ -83,22 +99,49 @@ class ParameterSpec:
             if not isinstance(value, str):
                 raise ValueError(f'{self.name} must be a string, got {value!r}')
             return value
+        return self._check_number(value, self.name, kind)
+
+    def _check_number(self, value: Any, name: str, kind: type) -> Any:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError(f'{self.name} must be a number, got {value!r}')
+            raise ValueError(f'{name} must be a number, got {value!r}')
         if kind is int:
             if isinstance(value, float) and not value.is_integer():
-                raise ValueError(f'{self.name} must be an integer, got {value!r}')
+                raise ValueError(f'{name} must be an integer, got {value!r}')
             value = int(value)
         else:
             value = float(value)
             if not math.isfinite(value):
-                raise ValueError(f'{self.name} must be finite, got {value!r}')
+                raise ValueError(f'{name} must be finite, got {value!r}')
         unit = f' {self.unit}' if self.unit else ''
         if self.low is not None and value < self.low:
-            raise ValueError(f'{self.name} must be >= {self.low}{unit}, got {value!r}')
+            raise ValueError(f'{name} must be >= {self.low}{unit}, got {value!r}')
         if self.high is not None and value > self.high:
-            raise ValueError(f'{self.name} must be <= {self.high}{unit}, got {value!r}')
+            raise ValueError(f'{name} must be <= {self.high}{unit}, got {value!r}')
         return value
+
+    def _check_array(self, value: Any) -> tuple[Any, ...]:
+        what = 'strings' if self.items is str else 'numbers'
+        # rclpy gives a double array as array.array('d'), a string array as a list.
+        if isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
+            raise ValueError(f'{self.name} must be a list of {what}, got {value!r}')
+        if len(value) > MAX_ARRAY:
+            raise ValueError(
+                f'{self.name} must have at most {MAX_ARRAY} entries, got {len(value)}'
+            )
+        checked = []
+        for k, item in enumerate(value):
+            name = f'{self.name}[{k}]'
+            if self.items is str:
+                if not isinstance(item, str) or not item.strip():
+                    raise ValueError(f'{name} must be a non-empty string, got {item!r}')
+                checked.append(item)
+            else:
+                checked.append(self._check_number(item, name, float))
+        return tuple(checked)
+
+
+# The most entries an array parameter takes (accelerometers on one hull).
+MAX_ARRAY = 32
 
 
 _UNITS = {name: unit for name, unit, _, _ in PHYSICAL}
@@ -244,6 +287,77 @@ PARAMETERS: tuple[ParameterSpec, ...] = (
         60.0,
     ),
     ParameterSpec('monitor.hardware_id', 'hull', '', 'hardware_id reported in /diagnostics'),
+    ParameterSpec(
+        'vibration.topics',
+        (),
+        '',
+        'Accelerometer topics (sensor_msgs/Imu, lateral acceleration in linear_acceleration.y), '
+        'relative names, one per sensor; empty: no vibration input',
+        items=str,
+        read_only=True,
+    ),
+    ParameterSpec(
+        'vibration.positions',
+        (),
+        'm',
+        'Accelerometer positions from the clamped end, one per vibration topic',
+        0.0,
+        1e4,
+        items=float,
+        read_only=True,
+    ),
+    ParameterSpec(
+        'identification.use',
+        True,
+        '',
+        'Identified damping intervals replace the uncertainty.* damping intervals of the '
+        'worst case',
+    ),
+    ParameterSpec(
+        'identification.window',
+        300.0,
+        's',
+        'Vibration identified at once (sample stamps): the first identification waits until '
+        'the window is full',
+        10.0,
+        3600.0,
+    ),
+    ParameterSpec(
+        'identification.period',
+        60.0,
+        's',
+        'Sample-stamp time between two identifications of the sliding window',
+        1.0,
+        3600.0,
+    ),
+    ParameterSpec(
+        'identification.stale_after',
+        600.0,
+        's',
+        'An identification whose newest sample arrived longer ago than this is stale and no '
+        'longer used',
+        1.0,
+        86400.0,
+    ),
+    ParameterSpec('identification.modes', 3, '', 'Lowest modes identified', 1, 6),
+    ParameterSpec(
+        'identification.frequency_tolerance',
+        0.02,
+        '',
+        'Relative difference of an identified frequency from the updated model beyond which '
+        '(and beyond 3 of its standard deviations) the model does not match the hull',
+        1e-4,
+        1.0,
+    ),
+    ParameterSpec(
+        'identification.thrust_band',
+        0.01,
+        '',
+        'Thrust changes smaller than this fraction of the critical thrust stay in one '
+        'segment of constant thrust',
+        0.0,
+        0.5,
+    ),
 ) + UNCERTAINTY_PARAMETERS
 
 SPECS: dict[str, ParameterSpec] = {spec.name: spec for spec in PARAMETERS}
@@ -269,7 +383,27 @@ def validate(values: Mapping[str, Any]) -> dict[str, Any]:
             f'(the degrees of freedom), got {result["model.modes"]}'
         )
     physical_ranges_from(result)
+    _check_vibration(result)
     return result
+
+
+def _check_vibration(values: Mapping[str, Any]) -> None:
+    topics, positions = values['vibration.topics'], values['vibration.positions']
+    if len(topics) != len(positions):
+        raise ValueError(
+            f'vibration.positions must give one position per vibration.topics entry: '
+            f'{len(topics)} topics, {len(positions)} positions'
+        )
+    repeated = sorted({t for t in topics if topics.count(t) > 1})
+    if repeated:
+        raise ValueError(f'vibration.topics names {repeated[0]!r} more than once')
+    length = values['vehicle.length']
+    for k, x in enumerate(positions):
+        if not 0.0 < x <= length:
+            raise ValueError(
+                f'vibration.positions[{k}] = {x!r} m is off the hull (0 < x <= '
+                f'vehicle.length = {length!r} m; at the clamped end nothing moves)'
+            )
 
 
 def ros_literal(value: Any, kind: type) -> str:
@@ -278,6 +412,8 @@ def ros_literal(value: Any, kind: type) -> str:
     true/false, integers and quoted strings as they are."""
     if kind is bool:
         return str(value).lower()
+    if kind is tuple:
+        return '[' + ', '.join(ros_literal(v, type(v)) for v in value) + ']'
     if kind is float:
         text = repr(float(value))
         mantissa, e, exponent = text.partition('e')
@@ -293,10 +429,11 @@ def markdown_table() -> str:
     for spec in PARAMETERS:
         # As the YAML file and the ros2 command line write them.
         default = ros_literal(spec.default, spec.kind)
+        bound = spec.items or spec.kind
         limits = (
             ''
             if spec.low is None
-            else f'{ros_literal(spec.low, spec.kind)} .. {ros_literal(spec.high, spec.kind)}'
+            else f'{ros_literal(spec.low, bound)} .. {ros_literal(spec.high, bound)}'
         )
         rows.append(f'| `{spec.name}` | {default} | {spec.unit} | {limits} | {spec.description} |')
     return '\n'.join(rows)
@@ -507,6 +644,13 @@ def _as_declared(name: str, value: Any) -> Any:
     if spec.kind is int and isinstance(value, float):
         # ROS refuses a double for an integer parameter; so does this reading.
         raise ValueError(f'{name} must be an integer, got {value!r}')
+    if isinstance(value, list):
+        kinds = {type(v) for v in value}
+        if len(kinds) > 1:
+            # rcl_yaml_param_parser: a sequence holds one type.
+            raise ValueError(f'{name} mixes types in one list: {value!r}')
+        if any(isinstance(v, list) for v in value):
+            raise ValueError(f'{name} must be a flat list, got {value!r}')
     return spec.as_declared(value)
 
 
@@ -549,7 +693,8 @@ def load_params_file(path: str | Path, node_name: str = NODE_NAME) -> dict[str, 
             continue
         if not isinstance(section, Mapping):
             raise ValueError(f'section {name!r} of {where} has no ros__parameters mapping')
-        merged.update(_flatten(section))
+        # rcl reads an empty sequence as no value: the default holds.
+        merged.update({k: v for k, v in _flatten(section).items() if v != []})
         found = True
     if not found:
         raise ValueError(f'{where} has no section for {node_name!r}')

@@ -15,7 +15,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 import math
 from typing import Any
@@ -28,7 +28,7 @@ from beck_monitor.engine.settings import ModelSettings
 from beck_monitor.engine.vehicle import Vehicle
 from beck_monitor.measure import margin as margins
 from beck_monitor.measure.hull import hull_matrices, HullModes, reduced_hull, ReducedHull
-from beck_monitor.measure.records import check_record, Record, RecordError, segments
+from beck_monitor.measure.records import check_record, Record, RecordError, Segment, segments
 from beck_monitor.measure.ssi import identify_modes, JACKKNIFE_BLOCKS, SegmentModes, Target
 from beck_monitor.measure.updating import (
     damping_deviation,
@@ -66,6 +66,30 @@ class SegmentResult:
 
 
 @dataclass(frozen=True)
+class FrequencyCheck:
+    """One identified mode against the updated model at its segment's thrust."""
+
+    thrust_n: float
+    mode: int  # 0 for the lowest
+    measured_hz: float
+    std_hz: float
+    model_hz: float
+
+    @property
+    def error(self) -> float:
+        """Relative difference of the measured natural frequency from the model's."""
+        return abs(self.measured_hz / self.model_hz - 1.0)
+
+    def beyond(self, tolerance: float, sigmas: float = 3.0) -> bool:
+        """Whether the two differ by more than ``tolerance`` (relative) and by more than
+        ``sigmas`` of the measurement's standard deviation, which a heavily damped mode
+        has larger than any fixed tolerance (doc/identification.md)."""
+        difference = abs(self.measured_hz - self.model_hz)
+        spread = sigmas * self.std_hz if math.isfinite(self.std_hz) else 0.0
+        return difference > max(tolerance * self.model_hz, spread)
+
+
+@dataclass(frozen=True)
 class RecordIdentification:
     """Everything ``identify_record`` found; see the module docstring for the steps."""
 
@@ -82,6 +106,15 @@ class RecordIdentification:
     extrapolation: margins.Extrapolation
     worst_frequency_error: float
     pair: tuple[int, int] | None
+    checks: tuple[FrequencyCheck, ...] = ()
+    positions_m: tuple[float, ...] = ()
+
+    def mismatch(self, tolerance: float, sigmas: float = 3.0) -> FrequencyCheck | None:
+        """The identified mode farthest from the updated model among those beyond
+        ``tolerance`` and ``sigmas`` standard deviations (``FrequencyCheck.beyond``), None
+        when the model matches every one."""
+        beyond = [c for c in self.checks if c.beyond(tolerance, sigmas)]
+        return max(beyond, key=lambda c: c.error) if beyond else None
 
     @property
     def agrees(self) -> bool | None:
@@ -248,8 +281,31 @@ def identify_record(
     are the starting point only; with ``fit_foundation`` its foundation stiffness too).
     RecordError for a record that cannot be used."""
     check_record(record)
-    hull = reduced_hull(hull_matrices(vehicle, record.positions_m))
-    pieces = segments(record)
+    return identify_segments(
+        vehicle,
+        record.positions_m,
+        segments(record),
+        settings,
+        modes=modes,
+        worst_case=worst_case,
+        fit_foundation=fit_foundation,
+    )
+
+
+def identify_segments(
+    vehicle: Vehicle,
+    positions_m: tuple[float, ...],
+    pieces: Sequence[Segment],
+    settings: ModelSettings = ModelSettings(),
+    *,
+    modes: int = MODES,
+    worst_case: bool = True,
+    fit_foundation: bool = False,
+) -> RecordIdentification:
+    """``identify_record`` on segments of constant thrust cut already (each gap-free and
+    checked, ``records.check_channels``), with accelerometers at ``positions_m``: the
+    monitor's sliding window is such a set of pieces."""
+    hull = reduced_hull(hull_matrices(vehicle, positions_m))
     results = tuple(_segment(hull, piece, vehicle, modes) for piece in pieces)
     used = [r for r in results if r.identified is not None]
     if not used:
@@ -308,13 +364,17 @@ def identify_record(
     extrapolation = _extrapolate(
         used, mode, pair, lambda thrust: hull.modes(thrust, *damping), critical
     )
-    errors = []
+    checks = []
     for r in used:
         model = hull.modes(r.thrust_n, *damping)
         for k, m in enumerate(r.identified.modes):
             if m.found and k < len(model.frequency_hz):
-                errors.append(abs(m.frequency_hz / model.natural_hz[k] - 1.0))
-    worst_error = max(errors) if errors else math.nan
+                checks.append(
+                    FrequencyCheck(
+                        r.thrust_n, k, m.frequency_hz, m.frequency_std, float(model.natural_hz[k])
+                    )
+                )
+    worst_error = max(c.error for c in checks) if checks else math.nan
     return RecordIdentification(
         vehicle,
         updated,
@@ -329,16 +389,23 @@ def identify_record(
         extrapolation,
         worst_error,
         pair,
+        tuple(checks),
+        tuple(positions_m),
     )
 
 
-def _worst(updated: Vehicle, fit: DampingFit, settings: ModelSettings) -> tuple[float, str]:
-    from beck_monitor.engine.robust import vehicle_worst_case
-
+def identified_ranges(
+    updated: Vehicle, fit: DampingFit, base: PhysicalRanges = PhysicalRanges()
+) -> PhysicalRanges:
+    """``base`` with the fitted intervals in place of its damping ranges (and of its
+    foundation range where the foundation was fitted); dampings below the engine's floor
+    are zero."""
     s = updated.scales
     tau = fit.internal_damping_time
     c = fit.external_damping
-    ranges = PhysicalRanges(
+    foundation = fit.foundation_stiffness
+    return replace(
+        base,
         internal_damping_time=(
             _snapped(tau.low, s.retardation_time),
             _snapped(tau.high, s.retardation_time),
@@ -348,11 +415,17 @@ def _worst(updated: Vehicle, fit: DampingFit, settings: ModelSettings) -> tuple[
             _snapped(c.high, s.external_damping),
         ),
         foundation_stiffness=(
-            None
-            if fit.foundation_stiffness is None
-            else (fit.foundation_stiffness.low, fit.foundation_stiffness.high)
+            base.foundation_stiffness
+            if foundation is None
+            else (foundation.low, foundation.high)
         ),
     )
+
+
+def _worst(updated: Vehicle, fit: DampingFit, settings: ModelSettings) -> tuple[float, str]:
+    from beck_monitor.engine.robust import vehicle_worst_case
+
+    ranges = identified_ranges(updated, fit)
     try:
         result = vehicle_worst_case(updated, ranges, settings)
     except ValueError as error:

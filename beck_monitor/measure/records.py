@@ -124,7 +124,14 @@ def check_record(record: Record) -> Record:
             f'the sampling is uneven at {time[k]:g} s: {steps[k]:g} s between samples where '
             f'the record samples every {interval:g} s (a gap, or a changed rate)'
         )
-    for col, x in enumerate(record.positions_m):
+    check_channels(accel, record.positions_m)
+    return record
+
+
+def check_channels(accel: np.ndarray, positions_m: tuple[float, ...]) -> None:
+    """RecordError naming the first channel of ``accel`` (samples x sensors at
+    ``positions_m``) that is constant or clipped."""
+    for col, x in enumerate(positions_m):
         channel = accel[:, col]
         name = column_name(x)
         if np.ptp(channel) == 0.0:
@@ -135,7 +142,6 @@ def check_record(record: Record) -> Record:
                 f'{name} is clipped: {np.mean(np.abs(channel) >= top):.1%} of its samples sit '
                 f'at its largest magnitude {top:g} m/s^2 (a saturated sensor)'
             )
-    return record
 
 
 @dataclass(frozen=True)
