@@ -508,9 +508,7 @@ WORST_CASE = Deferred(
 SENSITIVITY = Deferred(
     'sensitivity', 'sensitivities', _sensitivity, 'sensitivity', lambda s, _: s.to_dict()
 )
-IDENTIFICATION = _Identification(
-    'identification', 'identification', _identify, on_request=False
-)
+IDENTIFICATION = _Identification('identification', 'identification', _identify, on_request=False)
 WORST_IDENTIFIED = _IdentifiedWorstCase(
     'worst_identified', 'identified worst case', _worst_case, on_request=False
 )

@@ -415,9 +415,7 @@ def identified_ranges(
             _snapped(c.high, s.external_damping),
         ),
         foundation_stiffness=(
-            base.foundation_stiffness
-            if foundation is None
-            else (foundation.low, foundation.high)
+            base.foundation_stiffness if foundation is None else (foundation.low, foundation.high)
         ),
     )
 
