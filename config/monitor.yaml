@@ -31,6 +31,17 @@
       stale_timeout: 1.0                # s, thrust older than this is stale (0: never)
       diagnostics_period: 1.0           # s, /diagnostics period; hold before deferred work
       hardware_id: 'hull'               # string, hardware_id in /diagnostics
+    vibration:                          # accelerometers (sensor_msgs/Imu); empty: none
+      topics: []                        # e.g. [accelerometer_0, accelerometer_1, accelerometer_2]
+      positions: []                     # m from the clamped end, e.g. [1.5, 4.0, 6.0]
+    identification:                     # damping learnt from the vibration (doc/identification.md)
+      use: true                         # bool, identified damping intervals replace uncertainty.*'s
+      window: 300.0                     # s of sample stamps identified at once
+      period: 60.0                      # s of sample stamps between identifications
+      stale_after: 600.0                # s, older identifications are not used
+      modes: 3                          # count, lowest modes identified
+      frequency_tolerance: 0.02         # dimensionless, beyond it (and 3 sigma): model mismatch
+      thrust_band: 0.01                 # dimensionless, of the critical thrust: one segment
     uncertainty:                        # intervals of the worst case (min = max: not uncertain)
       internal_damping_time_min: 0.0    # s, Kelvin-Voigt retardation time
       internal_damping_time_max: 0.001  # s: any small real hull damping (the paradox)

@@ -43,6 +43,10 @@ def test_config_file_writes_each_value_with_the_parameter_type(spec):
     # ROS types a parameter by how YAML spells it: `1` declares an integer and then rejects a
     # double, and PyYAML reads `1.1e6` (no dot in the mantissa) as a string.
     value = _raw_values()[spec.name]
+    if spec.items is not None:
+        # An empty list is no value for rcl: the (empty) default holds.
+        assert isinstance(value, list) and all(type(v) is spec.items for v in value)
+        return
     assert type(value) is spec.kind, (
         f'{spec.name} is written as {value!r} ({type(value).__name__}), '
         f'expected a {spec.kind.__name__}'

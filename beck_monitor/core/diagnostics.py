@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 import math
+from typing import Any
 
 from beck_monitor.core import params
 from beck_monitor.core.monitor import (
@@ -113,7 +114,7 @@ def input_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, str]:
     return {
         'thrust_messages': str(core.thrust_messages),
         'thrust_messages_lost': core.thrust_loss.describe(),
-        'rejected_messages': str(rejected['thrust'] + rejected['payload']),
+        'rejected_messages': str(rejected['thrust'] + rejected['payload'] + rejected['vibration']),
         **{f'rejected_{kind}': str(count) for kind, count in rejected.items()},
     }
 
@@ -152,10 +153,17 @@ def worst_case_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, 
         'critical_thrust_worst_n': significant(out.critical_thrust_worst),
         'margin_worst': significant(out.margin_worst),
     }
-    worst = core.worst_case
+    worst, over = core.worst_case_shown(now)
     if worst is None:
-        reason = _pending(core, WORST_CASE, now)
+        if (
+            out.identification in ('identified', 'extrapolation disagrees')
+            and (core.parameters['identification.use'])
+        ):
+            reason = 'being computed over the identified damping intervals'
+        else:
+            reason = _pending(core, WORST_CASE, now)
         return {**answer, 'worst_case_at': reason, 'worst_case_limit': reason}
+    answer['worst_case_over'] = over
     if math.isinf(worst.critical_thrust_n) and math.isfinite(out.critical_thrust_worst):
         # Stable up to the worst case's searched thrust, and the configuration itself found
         # unstable beyond it (an extended search): the worst case lies between the two.
@@ -186,12 +194,63 @@ def worst_case_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, 
     }
 
 
+def _interval(interval: Any, unit: str) -> str:
+    return (
+        f'{significant(interval.value, 4)} {unit} ({significant(interval.low, 4)} to '
+        f'{significant(interval.high, 4)})'
+    )
+
+
+def identification_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, str]:
+    """What the accelerometers told of the hull, or why nothing yet."""
+    window = core.window
+    if window is None:
+        return {'identification': 'off (no vibration.topics)'}
+    status = core.identification_status(now)
+    counts = window.counts
+    values = {
+        'identification': out.identification,
+        'identification_message': status.message,
+        'vibration_window_s': (
+            f'{window.span():.1f} of {core.parameters["identification.window"]:g}'
+        ),
+        **{f'vibration_{name}': str(count) for name, count in counts.items()},
+        'identifications': str(core.identifications),
+        'critical_thrust_identified_n': significant(out.critical_thrust_identified),
+        'margin_identified': significant(out.margin_identified),
+    }
+    found = core.identified
+    result = getattr(getattr(found, 'found', None), 'result', None)
+    if found is not None:
+        values['identification_age_s'] = f'{now - found.arrived_at:.1f}'
+    if result is None or result.fit is None:
+        why = status.message or 'not identified yet'
+        values['identified_internal_damping_time'] = values['identified_external_damping'] = why
+        return values
+    values['identified_internal_damping_time'] = _interval(result.fit.internal_damping_time, 's')
+    values['identified_external_damping'] = _interval(result.fit.external_damping, 'N s/m^2')
+    band = result.extrapolation
+    values['extrapolated_critical_thrust_n'] = (
+        f'none ({band.reason})'
+        if band.value is None
+        else f'{significant(band.value, 4)} ({significant(band.low, 4)} to '
+        f'{"open" if band.high is None else significant(band.high, 4)}, {band.kind})'
+    )
+    values['model_frequency_error'] = (
+        'none (no mode identified)'
+        if not math.isfinite(result.worst_frequency_error)
+        else f'{100 * result.worst_frequency_error:.2f} %'
+    )
+    return values
+
+
 TASKS: tuple[Task, ...] = (
     stability_values,
     payload_values,
     model_values,
     input_values,
     worst_case_values,
+    identification_values,
     sensitivity_values,
 )
 

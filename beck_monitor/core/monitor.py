@@ -129,6 +129,12 @@ class Failure:
 
 
 @dataclass(frozen=True)
+class IdentificationFailure(Failure):
+    """The vibration window holds nothing to identify (too short at one thrust, a dead
+    sensor): a fact of the data, not an error of the engine."""
+
+
+@dataclass(frozen=True)
 class WorkerLost(Failure):
     """The engine process died or was ended in the middle of a job (killed, out of memory):
     no answer of the engine's, so the job is retried on a fresh process (``RETRY_DELAYS``)."""
@@ -356,7 +362,7 @@ class WindowIdentification:
     pieces: Pieces
 
 
-def _identify(job: Job) -> WindowIdentification:
+def _identify(job: Job) -> WindowIdentification | IdentificationFailure:
     given: IdentificationInput = job.data
     try:
         pieces = window_pieces(given.window, given.thrust_band_n)
@@ -369,12 +375,8 @@ def _identify(job: Job) -> WindowIdentification:
             worst_case=False,
         )
     except RecordError as why:
-        raise IdentificationError(str(why)) from None
+        return IdentificationFailure(f'identification failed: {why}')
     return WindowIdentification(result, pieces)
-
-
-class IdentificationError(ValueError):
-    """The window cannot be identified, in one line."""
 
 
 @dataclass(frozen=True)
@@ -681,7 +683,7 @@ class MonitorCore:
         self.thrust_at: float | None = None  # steady time of the latest thrust
         self.thrust_messages = 0
         self.thrust_loss = ThrustLoss()
-        self.rejected = {'thrust': 0, 'payload': 0, 'parameters': 0}
+        self.rejected = {'thrust': 0, 'payload': 0, 'vibration': 0, 'parameters': 0}
         self.engine_errors = 0
         self.last_engine_error: str | None = None
         self.published_state: str | None = None
@@ -897,7 +899,12 @@ class MonitorCore:
             return None
         thrust = self.thrust if self.fresh(now) else math.nan
         keep = self.parameters['identification.window'] + self.parameters['identification.period']
-        return window.add(sensor, stamp, value, math.nan if thrust is None else thrust, now, keep)
+        refused = window.add(
+            sensor, stamp, value, math.nan if thrust is None else thrust, now, keep
+        )
+        if refused is not None:
+            self.rejected['vibration'] += 1
+        return refused
 
     # Identification -------------------------------------------------------------------------
 
@@ -946,7 +953,7 @@ class MonitorCore:
             self._next_end = out[0]
             return False
         # A lost engine process is a failed identification too; the next window tries again.
-        if isinstance(result, Failure):
+        if isinstance(result, Failure) and not isinstance(result, IdentificationFailure):
             self.failed(result)
         self.identifications += 1
         self.identified = Identified(self.identifications, result, out[0], out[1])

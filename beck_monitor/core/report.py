@@ -30,6 +30,36 @@ def _section(
     return task.to_json(result, thrust)
 
 
+def _identification(core: MonitorCore, out: Outputs, now: float) -> dict[str, Any]:
+    """The identification section: its row, and what the newest identification found."""
+    status = core.identification_status(now)
+    section: dict[str, Any] = {
+        'situation': status.situation,
+        'message': status.message,
+        'in_use': status.used is not None and bool(core.parameters['identification.use']),
+        'critical_thrust_identified_n': out.critical_thrust_identified,
+        'margin_identified': out.margin_identified,
+    }
+    if status.used is None:
+        section['critical_thrust_identified_n_reason'] = status.message or 'no vibration.topics'
+    if math.isnan(out.margin_identified):
+        section['margin_identified_reason'] = status.message or out.message
+    found = core.identified
+    if found is None:
+        section['newest'] = None
+        section['newest_reason'] = status.message or 'no vibration.topics'
+        return section
+    section['age_s'] = now - found.arrived_at
+    section['window_end_stamp_s'] = found.end_s
+    if isinstance(found.found, Failure):
+        section['newest'] = None
+        section['newest_reason'] = found.found.reason
+        return section
+    section['pieces'] = found.found.pieces.note
+    section['newest'] = found.found.result.to_dict()
+    return section
+
+
 def service_report(
     core: MonitorCore, out: Outputs, now: float, node: str
 ) -> dict[str, Any] | None:
@@ -64,6 +94,7 @@ def service_report(
     }
     if core.thrust is None:
         report['thrust_n_reason'] = report['thrust_age_s_reason'] = 'no thrust received yet'
+    report['identification'] = _identification(core, out, now)
     robust = sections['robust']
     if math.isnan(out.margin):
         report['margin_reason'] = out.message

@@ -75,11 +75,20 @@ from rclpy.qos import (
     ReliabilityPolicy,
 )
 from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
 
 from beck_monitor.core import diagnostics, params, report, strict_json
-from beck_monitor.core.monitor import Escalation, Failure, Job, Level, MonitorCore, Outputs
+from beck_monitor.core.monitor import (
+    Escalation,
+    Failure,
+    IdentificationFailure,
+    Job,
+    Level,
+    MonitorCore,
+    Outputs,
+)
 from beck_monitor.core.worker import EngineWorker
 from beck_monitor.engine.quantities import significant
 
@@ -107,6 +116,16 @@ THRUST_QOS = QoSProfile(
 # At most this many queued thrust messages are taken in one callback, so the other callbacks
 # still get their turn.
 THRUST_BATCH = 100
+
+# Accelerometer samples (sensor data): best effort and volatile, any publisher matches; 0.5 s
+# of a 1 kHz sensor waits here while the executor is busy.
+IMU_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST,
+    depth=500,
+    reliability=qos_profile_sensor_data.reliability,
+    durability=qos_profile_sensor_data.durability,
+)
+VIBRATION_BATCH = 100
 
 # Payload values are absolute, so only the newest matters: a rebuild never answers a payload
 # that a later message has already replaced (best effort and volatile like sensor data, so any
@@ -151,12 +170,19 @@ def parameter_descriptor(spec: params.ParameterSpec) -> ParameterDescriptor:
     elif not unit and spec.kind is int:
         unit = 'count'
     descriptor = ParameterDescriptor(
-        description=f'{spec.description} ({unit})' if unit else spec.description
+        description=f'{spec.description} ({unit})' if unit else spec.description,
+        read_only=spec.read_only,
     )
     if spec.low is None and spec.high is None:
         return descriptor
     low = -math.inf if spec.low is None else spec.low
     high = math.inf if spec.high is None else spec.high
+    if spec.items is not None:
+        # ROS bounds scalars only; each element is checked against the spec.
+        descriptor.additional_constraints = (
+            f'each {spec.low:g} to {spec.high:g} {spec.unit}'.rstrip()
+        )
+        return descriptor
     if spec.kind is float:
         descriptor.floating_point_range = [
             FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)
@@ -167,19 +193,31 @@ def parameter_descriptor(spec: params.ParameterSpec) -> ParameterDescriptor:
     return descriptor
 
 
+def _declared_type(spec: params.ParameterSpec) -> Parameter.Type:
+    """The ROS type a parameter is declared with (an empty array's type is its items')."""
+    if spec.items is str:
+        return Parameter.Type.STRING_ARRAY
+    if spec.items is float:
+        return Parameter.Type.DOUBLE_ARRAY
+    return Parameter.Type.from_parameter_value(spec.default)
+
+
 def _as_declared(spec: params.ParameterSpec, parameter: Parameter) -> Parameter:
-    """An integer for a double parameter as the double meant (`-p vehicle.length:=7`)."""
+    """An integer for a double parameter as the double meant (`-p vehicle.length:=7`, and
+    `[1, 4]` for a double array)."""
+    if parameter.type_ is Parameter.Type.NOT_SET:
+        return parameter
     value = spec.as_declared(parameter.value)
     if value is parameter.value:
         return parameter
-    return Parameter(parameter.name, Parameter.Type.DOUBLE, value)
+    return Parameter(parameter.name, _declared_type(spec), list(value) if spec.items else value)
 
 
 def _check_type(spec: params.ParameterSpec, parameter: Parameter) -> None:
     """Raise ValueError naming the problem unless ``parameter`` fits ``spec`` (and ROS)."""
     spec.check(parameter.value)
     # spec.check accepts 2.0 for an integer; the declared type does not.
-    declared = Parameter.Type.from_parameter_value(spec.default)
+    declared = _declared_type(spec)
     if parameter.type_ is not declared:
         raise ValueError(
             f'{spec.name} must be of type {declared.name.lower()}, got {parameter.value!r}'
@@ -250,6 +288,8 @@ class StabilityMonitor(Node):
         self._critical_pub = publisher(Float64, 'critical_thrust')
         self._margin_worst_pub = publisher(Float64, 'stability_margin_worst')
         self._critical_worst_pub = publisher(Float64, 'critical_thrust_worst')
+        self._margin_identified_pub = publisher(Float64, 'stability_margin_identified')
+        self._critical_identified_pub = publisher(Float64, 'critical_thrust_identified')
         # diagnostic_updater's convention: absolute topic, reliable, volatile, depth 1. Its
         # readers may ask for more than volatile, so it keeps rclpy's warnings.
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 1)
@@ -267,6 +307,10 @@ class StabilityMonitor(Node):
         subscribe(Inertia, 'payload', self._on_payload, PAYLOAD_QOS)
         subscribe(Float64, 'payload_mass', self._on_payload_mass, PAYLOAD_QOS)
         subscribe(Float64, 'payload_position', self._on_payload_position, PAYLOAD_QOS)
+        self._vibration_subs = []
+        for index, topic in enumerate(self.core.parameters['vibration.topics']):
+            sub = subscribe(Imu, topic, functools.partial(self._on_vibration, index), IMU_QOS)
+            self._vibration_subs.append(sub)
         self.create_service(Trigger, '~/critical_load', self._on_critical_load)
 
         self._results: queue.SimpleQueue[tuple[Job, Any]] = queue.SimpleQueue()
@@ -375,14 +419,24 @@ class StabilityMonitor(Node):
             override = self._parameter_overrides.get(spec.name)
             if override is not None:
                 self._parameter_overrides[spec.name] = _as_declared(spec, override)
+            # An array's default is empty, which ROS cannot type: it is declared by its type
+            # (unset until a file or -p gives it; unset reads as the empty default).
+            default = _declared_type(spec) if spec.items is not None else spec.default
             try:
-                self.declare_parameter(spec.name, spec.default, parameter_descriptor(spec))
-            except (InvalidParameterTypeException, InvalidParameterValueException) as error:
+                self.declare_parameter(spec.name, default, parameter_descriptor(spec))
+                if spec.items is not None and override is not None:
+                    spec.check(self.get_parameter(spec.name).value)
+            except (
+                InvalidParameterTypeException,
+                InvalidParameterValueException,
+                ValueError,
+            ) as error:
                 # Keep running on the default so the parameter can still be set at runtime;
                 # the model stays off until the whole set is valid.
-                self.declare_parameter(
-                    spec.name, spec.default, parameter_descriptor(spec), ignore_override=True
-                )
+                if not self.has_parameter(spec.name):
+                    self.declare_parameter(
+                        spec.name, default, parameter_descriptor(spec), ignore_override=True
+                    )
                 errors.append(str(error))
         return errors
 
@@ -397,7 +451,7 @@ class StabilityMonitor(Node):
             spec = params.SPECS.get(name)
             if spec is None or any(name in error for error in startup_errors):
                 continue
-            held = self.get_parameter(name).value
+            held = self._value(spec)
             try:
                 value = yaml.safe_load(text)
                 if value == held:
@@ -408,7 +462,13 @@ class StabilityMonitor(Node):
         return refusals
 
     def _parameter_values(self) -> dict[str, Any]:
-        return {spec.name: self.get_parameter(spec.name).value for spec in params.PARAMETERS}
+        return {spec.name: self._value(spec) for spec in params.PARAMETERS}
+
+    def _value(self, spec: params.ParameterSpec) -> Any:
+        if spec.items is None:
+            return self.get_parameter(spec.name).value
+        value = self.get_parameter_or(spec.name, Parameter(spec.name, value=None)).value
+        return () if value is None else tuple(value)
 
     def _pre_set_parameters(self, parameters: list[Parameter]) -> list[Parameter]:
         # `ros2 param set ... vehicle.length 7` arrives as an integer; take it as the double
@@ -530,7 +590,10 @@ class StabilityMonitor(Node):
         self._refresh(new_thrust=False)
 
     def _committed(self, job: Job, result: Any) -> None:
-        if isinstance(result, Failure):
+        if isinstance(result, IdentificationFailure):
+            self._log(Level.WARN, result.reason, 'identification')
+            self._publish_diagnostics()
+        elif isinstance(result, Failure):
             self._log(Level.ERROR, result.reason, result.reason.split(':')[0])
             # At once, whether or not the situation changes (engine_errors, the reason).
             self._publish_diagnostics()
@@ -576,6 +639,27 @@ class StabilityMonitor(Node):
             self._log(Level.WARN, f'rejected thrust message: {rejected}', 'thrust')
             return False
         return True
+
+    def _on_vibration(self, index: int, msg: Imu) -> None:
+        # Samples queued behind this one are taken in the same call, as for thrust: at a few
+        # kHz of samples, one wait of the executor per message would cost more than the rest.
+        sub = self._vibration_subs[index]
+        self._take_vibration(index, msg)
+        for _ in range(VIBRATION_BATCH - 1):
+            with sub.handle:
+                pending = sub.handle.take_message(Imu, False)
+            if pending is None:
+                break
+            self._take_vibration(index, pending[0])
+
+    def _take_vibration(self, index: int, msg: Imu) -> None:
+        stamp = msg.header.stamp
+        rejected = self.core.on_vibration(
+            index, stamp.sec + 1e-9 * stamp.nanosec, msg.linear_acceleration.y, self._now()
+        )
+        if rejected is not None:
+            topic = self.core.parameters['vibration.topics'][index]
+            self._log(Level.WARN, f'rejected {topic} message: {rejected}', 'vibration')
 
     def _on_payload(self, msg: Inertia) -> None:
         self._payload(mass=msg.m, position=msg.com.x, rotary_inertia=msg.iyy)
@@ -635,7 +719,23 @@ class StabilityMonitor(Node):
                 Float64(data=out.critical_thrust_worst),
                 out.critical_thrust_worst,
             )
-        key = (out.level, out.situation, out.state)
+        if new_thrust or not _same(
+            out.margin_identified, self._published.get('margin_identified')
+        ):
+            self._send(
+                'margin_identified',
+                self._margin_identified_pub,
+                Float64(data=out.margin_identified),
+                out.margin_identified,
+            )
+        if not _same(out.critical_thrust_identified, self._published.get('critical_identified')):
+            self._send(
+                'critical_identified',
+                self._critical_identified_pub,
+                Float64(data=out.critical_thrust_identified),
+                out.critical_thrust_identified,
+            )
+        key = (out.level, out.situation, out.state, out.identification)
         if key != self._diagnosed:
             self._publish_diagnostics(out)
         if new_thrust and out.situation in _NEEDS_SEARCH:
@@ -644,7 +744,7 @@ class StabilityMonitor(Node):
     def _publish_diagnostics(self, out: Outputs | None = None) -> None:
         now = self._now()
         out = self.core.outputs(now) if out is None else out
-        self._diagnosed = (out.level, out.situation, out.state)
+        self._diagnosed = (out.level, out.situation, out.state, out.identification)
         report = diagnostics.compose(
             self.core, out, now, self.get_parameter('monitor.hardware_id').value
         )
