@@ -231,13 +231,14 @@ def window_pieces(data: WindowData, thrust_band_n: float) -> Pieces:
         ):
             starts.append(k)
     ends = starts[1:] + [len(t)]
-    rate = 1.0 / interval
+    runs = [(a, b) for a, b in zip(starts, ends) if b - a >= MIN_SAMPLES]
+    short = len(starts) - len(runs)
+    # The rate from the mean interval of the gap-free runs: stamps near 1.7e9 s (a wall-clock
+    # epoch) are rounded to 0.24 us, which moves a median interval by up to 5e-5.
+    steps = sum(b - a - 1 for a, b in runs)
+    rate = steps / sum(t[b - 1] - t[a] for a, b in runs) if steps else 1.0 / interval
     pieces = []
-    short = 0
-    for a, b in zip(starts, ends):
-        if b - a < MIN_SAMPLES:
-            short += 1
-            continue
+    for a, b in runs:
         check_channels(accel[a:b], data.positions_m)
         pieces.append(Segment(float(np.mean(thrust[a:b])), float(t[a]), accel[a:b], rate))
     if not pieces:

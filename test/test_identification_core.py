@@ -1,0 +1,387 @@
+"""The monitor core learning from its accelerometers (no ROS): the identification rows of the
+output contract, the vibration window, and what an identification changes in the outputs."""
+
+from dataclasses import replace
+import math
+
+import numpy as np
+import pytest
+
+from beck_monitor.core import params
+from beck_monitor.core.monitor import (
+    IdentificationFailure,
+    Level,
+    MonitorCore,
+    WindowIdentification,
+)
+from beck_monitor.core.vibration import VibrationWindow, window_pieces
+from beck_monitor.engine.assessment import assess
+from beck_monitor.measure.identification import FrequencyCheck
+from beck_monitor.measure.records import RecordError
+from beck_monitor.measure.simulate import Level as Stair, simulate
+
+POSITIONS = (1.5, 4.0, 6.0)
+WINDOW = 60.0
+PERIOD = 30.0
+STAMP0 = 1.7e9  # the sensors' clock: a wall-clock epoch, unrelated to the steady clock
+RATE = 200.0
+
+
+def values(**changes):
+    base = {
+        'vibration.topics': ['accelerometer_0', 'accelerometer_1', 'accelerometer_2'],
+        'vibration.positions': list(POSITIONS),
+        'identification.window': WINDOW,
+        'identification.period': PERIOD,
+        'monitor.stale_timeout': 0.0,
+    }
+    base.update(changes)
+    return params.validate(base)
+
+
+def built(**changes) -> MonitorCore:
+    core = MonitorCore(values(**changes), now=0.0)
+    job = core.rebuild_job(0.0)
+    core.commit(job, job.run(), 0.0)
+    assert core.model_running
+    return core
+
+
+def run_due(core: MonitorCore, now: float, hold: float = 1.0) -> list[str]:
+    done = []
+    while (job := core.deferred_job(now, hold)) is not None:
+        core.commit(job, job.run(), now)
+        done.append(job.kind)
+    return done
+
+
+def feed(core: MonitorCore, record, start_now: float, stamp0: float = STAMP0) -> float:
+    """Thrust at 20 Hz and every sample, the steady clock following the stamps; returns the
+    steady time of the last sample. Jobs run as they fall due."""
+    now = start_now
+    for k, t in enumerate(record.time_s):
+        now = start_now + float(t)
+        if k % 10 == 0:
+            core.on_thrust(float(record.thrust_n[k]), now)
+        for s in range(record.accel.shape[1]):
+            assert core.on_vibration(s, stamp0 + float(t), float(record.accel[k, s]), now) is None
+        if k % 200 == 0:
+            run_due(core, now)
+    run_due(core, now)
+    return now
+
+
+@pytest.fixture(scope='module')
+def hull():
+    """The default vehicle with a real hull's damping, its critical thrust, and 120 s of its
+    vibration at 300 kN."""
+    core = built()
+    true = replace(core.vehicle, retardation_time=1e-4, external_damping=10.0)
+    truth = assess(true, core.settings, windows=False).critical_thrust
+    record = simulate(true, [Stair(300e3, 2 * WINDOW)], POSITIONS, rate_hz=RATE, seed=11)
+    return true, truth, record
+
+
+@pytest.fixture(scope='module')
+def identified_core(hull):
+    _, _, record = hull
+    core = built()
+    end = feed(core, record, 1.0)
+    assert core.identified is not None
+    return core, end
+
+
+def test_without_vibration_topics_nothing_changes():
+    core = built(**{'vibration.topics': [], 'vibration.positions': []})
+    core.on_thrust(3e5, 1.0)
+    out = core.outputs(1.0)
+    assert core.window is None and out.identification == 'off'
+    assert math.isnan(out.critical_thrust_identified) and math.isnan(out.margin_identified)
+    assert core.on_vibration(0, STAMP0, 0.1, 1.0) is None  # nothing subscribed sends here
+
+
+@pytest.mark.parametrize(
+    'wait, level', [(10.0, Level.OK), (700.0, Level.WARN)], ids=['at start', 'for long']
+)
+def test_no_vibration_data_is_said_and_warns_once_it_lasts(wait, level):
+    core = built()
+    core.on_thrust(3e5, wait)
+    out = core.outputs(wait)
+    assert out.identification == 'no vibration data'
+    assert core.identification_status(wait).level is level
+    assert out.level is max(Level.OK, level)
+    assert math.isnan(out.critical_thrust_identified)
+    if level is Level.WARN:
+        assert 'No vibration data for 700 s' in out.message
+
+
+def test_too_little_data_until_the_window_is_full(hull):
+    _, _, record = hull
+    core = built()
+    head = replace(
+        record,
+        time_s=record.time_s[:2000],
+        thrust_n=record.thrust_n[:2000],
+        accel=record.accel[:2000],
+    )
+    now = feed(core, head, 1.0)
+    out = core.outputs(now)
+    assert out.identification == 'too little data'
+    assert core.identification_status(now).level is Level.OK
+    assert core.identification_status(now).message.startswith('Vibration for 10 s of the 60 s')
+    assert core.identified is None and core.deferred_job(now, 1.0) is None
+    assert math.isnan(out.critical_thrust_identified)
+
+
+def test_an_identification_is_due_once_the_window_is_full_then_every_period(hull):
+    _, _, record = hull
+    core = built()
+    ends = []
+    original = core.identification_job
+
+    def recording(settings):
+        job = original(settings)
+        ends.append(job.data.window.end_s - STAMP0)
+        return job
+
+    core.identification_job = recording
+    feed(core, record, 1.0)
+    # Stamps 0 .. 120 s: full at 60 s (the first sample at stamp 0 s), then every 30 s.
+    assert ends == pytest.approx([WINDOW, WINDOW + PERIOD], abs=1e-9)
+    assert core.identifications == 2
+
+
+def test_identified_values_narrow_the_worst_case_toward_the_truth(hull, identified_core):
+    true, truth, _ = hull
+    core, end = identified_core
+    core.on_thrust(3e5, end)
+    out = core.outputs(end)
+    assert out.identification == 'identified', core.identification_status(end).message
+    assert out.critical_thrust_identified == pytest.approx(truth, rel=0.05)
+    assert out.margin_identified == pytest.approx(1 - 3e5 / out.critical_thrust_identified)
+    prior = core.worst_case.critical_thrust_n  # the uncertainty.* box: 290 kN
+    assert prior < out.critical_thrust_worst <= out.critical_thrust_identified
+    assert out.critical_thrust_worst <= truth * 1.01
+    # The nominal (YAML, undamped) answer stays what it was.
+    assert out.critical_thrust == pytest.approx(core.assessment.critical_thrust)
+    fit = core.identified.found.result.fit
+    assert fit.internal_damping_time.low <= true.retardation_time
+    assert true.retardation_time <= fit.internal_damping_time.high
+    assert fit.external_damping.low <= true.external_damping <= fit.external_damping.high
+
+
+def test_with_identification_use_false_the_worst_case_stays_on_the_prior_box(identified_core):
+    core, end = identified_core
+    core.parameters['identification.use'] = False
+    try:
+        out = core.outputs(end)
+        assert out.critical_thrust_worst == pytest.approx(
+            min(core.worst_case.critical_thrust_n, out.critical_thrust)
+        )
+        assert not math.isnan(out.critical_thrust_identified)  # still shown
+    finally:
+        core.parameters['identification.use'] = True
+
+
+def _with_result(core: MonitorCore, **changes) -> MonitorCore:
+    """``core`` (a copy of its state) whose newest identification's result is changed."""
+    found = core.identified
+    result = replace(found.found.result, **changes)
+    core.identified = replace(found, found=WindowIdentification(result, found.found.pieces))
+    return core
+
+
+@pytest.fixture
+def fresh(identified_core):
+    """The identified core, its newest identification restored after each test."""
+    core, end = identified_core
+    kept = core.identified, core.identified_worst
+    yield core, end
+    core.identified, core.identified_worst = kept
+
+
+ROWS = {
+    # row: (how to get there, level, a NaN identified output, the worst case on the prior box)
+    'identification failed': Level.WARN,
+    'identification stale': Level.WARN,
+    'model mismatch': Level.WARN,
+    'extrapolation disagrees': Level.WARN,
+}
+
+
+@pytest.mark.parametrize('row', list(ROWS))
+def test_identification_rows_never_leave_an_old_number_standing(fresh, row):
+    core, end = fresh
+    now = end
+    before = core.outputs(now)
+    assert before.identification == 'identified'
+    result = core.identified.found.result
+    if row == 'identification failed':
+        core.identified = replace(
+            core.identified,
+            found=IdentificationFailure('identification failed: no segment of the record'),
+        )
+    elif row == 'identification stale':
+        now = end + core.parameters['identification.stale_after'] + 1.0
+    elif row == 'model mismatch':
+        c = result.checks[1]
+        bad = replace(c, measured_hz=c.model_hz * 1.08, std_hz=0.001 * c.model_hz)
+        _with_result(core, checks=(result.checks[0], bad, *result.checks[2:]))
+    else:
+        crit = result.critical_thrust_n
+        band = replace(
+            result.extrapolation,
+            kind=result.mode,
+            value=0.7 * crit,
+            low=0.6 * crit,
+            high=0.8 * crit,
+        )
+        _with_result(core, extrapolation=band)
+    core.on_thrust(3e5, now)
+    out = core.outputs(now)
+    assert out.identification == row
+    assert core.identification_status(now).level is ROWS[row] and out.level >= ROWS[row]
+    status = core.identification_status(now)
+    assert status.message in out.message
+    if row == 'extrapolation disagrees':
+        # Both numbers are current: the identified model is still used, with a warning.
+        assert out.critical_thrust_identified == before.critical_thrust_identified
+        assert 'the identified model at' in out.message
+        return
+    assert math.isnan(out.critical_thrust_identified) and math.isnan(out.margin_identified)
+    # The worst case falls back on the uncertainty.* box (known), never the identified one.
+    assert out.critical_thrust_worst == pytest.approx(
+        min(core.worst_case.critical_thrust_n, out.critical_thrust)
+    )
+    if row == 'model mismatch':
+        assert 'Model does not match the hull: mode 2 measured' in out.message
+        assert f'model {c.model_hz:.3g} Hz' in out.message
+
+
+def test_a_difference_within_the_measurement_spread_is_no_mismatch():
+    check = FrequencyCheck(3e5, 0, measured_hz=4.2, std_hz=0.1, model_hz=4.0)
+    assert not check.beyond(0.02)  # 5 % off, but 2 sigma
+    assert check.beyond(0.02, sigmas=1.0)
+    assert not FrequencyCheck(3e5, 0, 4.05, 0.001, 4.0).beyond(0.02)
+
+
+def test_a_payload_change_starts_the_window_again(hull):
+    _, _, record = hull
+    core = built()
+    end = feed(core, record, 1.0)
+    assert core.outputs(end).identification == 'identified'
+    assert core.on_payload(end, mass=80.0) is None
+    job = core.rebuild_job(end)
+    core.commit(job, job.run(), end)
+    out = core.outputs(end)
+    assert out.identification == 'no vibration data'
+    assert math.isnan(out.critical_thrust_identified) and core.identified is None
+    assert core.window.span() == 0.0
+
+
+def test_an_identification_of_a_superseded_hull_is_discarded(hull):
+    _, _, record = hull
+    core = built(**{'identification.window': 20.0})
+    head = replace(
+        record,
+        time_s=record.time_s[:4100],
+        thrust_n=record.thrust_n[:4100],
+        accel=record.accel[:4100],
+    )
+    now = 1.0 + float(head.time_s[-1])
+    for k, t in enumerate(head.time_s):
+        if k % 10 == 0:
+            core.on_thrust(float(head.thrust_n[k]), 1.0 + t)
+        for s in range(3):
+            core.on_vibration(s, STAMP0 + t, float(head.accel[k, s]), 1.0 + t)
+    jobs = []
+    while (job := core.deferred_job(now, 0.0)) is not None:
+        jobs.append(job)
+    job = next(j for j in jobs if j.kind == 'identification')
+    core.on_payload(now, mass=80.0)
+    assert not core.commit(job, job.run(), now)
+    assert core.identified is None
+
+
+def test_samples_late_duplicated_and_with_gaps_are_counted_and_handled():
+    window = VibrationWindow((1.5, 6.0))
+    keep = 100.0
+    rng = np.random.default_rng(0)
+    stamps = STAMP0 + np.arange(4000) / RATE
+    for k, t in enumerate(stamps):
+        if 1000 <= k < 1100:
+            continue  # a gap of 0.5 s in both sensors
+        for s in range(2):
+            assert window.add(s, float(t), float(rng.normal()), 3e5, k / RATE, keep) is None
+    window.add(0, float(stamps[-1]), 0.5, 3e5, 20.0, keep)  # the newest again
+    window.add(1, float(stamps[500]), 0.5, 3e5, 20.0, keep)  # late (and already held)
+    assert window.counts['duplicated'] == 1
+    assert window.counts['late'] == 1
+    assert window.counts['gaps'] == 2  # one per sensor
+    data = window.data(STAMP0 - 1.0, float(stamps[-1]))
+    pieces = window_pieces(data, thrust_band_n=1e3)
+    # The gap cuts the window in two; the late duplicate is dropped, nothing is lost twice.
+    assert len(pieces.segments) == 2
+    assert [len(p.accel) for p in pieces.segments] == [1000, 2900]
+    # Stamps near 1.7e9 s are rounded to 0.24 us; the rate is their mean interval.
+    assert pieces.rate_hz == pytest.approx(RATE, rel=1e-7)
+
+
+@pytest.mark.parametrize(
+    'value, stamp, reason',
+    [
+        (math.nan, STAMP0, 'acceleration nan m/s^2 is not finite'),
+        (math.inf, STAMP0, 'acceleration inf m/s^2 is not finite'),
+        (2e4, STAMP0, 'beyond any accelerometer'),
+        (0.1, 0.0, 'header.stamp unset'),
+        (0.1, math.nan, 'is not a time'),
+    ],
+)
+def test_bad_samples_are_refused_and_counted(value, stamp, reason):
+    core = built()
+    refused = core.on_vibration(0, stamp, value, 1.0)
+    assert refused is not None and reason in refused
+    assert core.rejected['vibration'] == 1 and core.window.counts['samples'] == 0
+
+
+def test_a_restarted_clock_starts_the_window_again():
+    window = VibrationWindow((1.5,))
+    for k in range(100):
+        window.add(0, STAMP0 + k / RATE, 0.1 * (-1) ** k, 3e5, 0.0, 10.0)
+    window.add(0, STAMP0 - 500.0, 0.1, 3e5, 1.0, 10.0)
+    assert window.counts['restarts'] == 1 and window.span() == 0.0
+    assert window.first_stamp == STAMP0 - 500.0
+
+
+def test_sensors_sampled_apart_or_without_thrust_cannot_be_cut():
+    window = VibrationWindow((1.5, 6.0))
+    for k in range(1000):
+        window.add(0, STAMP0 + k / RATE, float(np.sin(k)), 3e5, 0.0, 100.0)
+        window.add(1, STAMP0 + (k + 0.5) / RATE, float(np.cos(k)), 3e5, 0.0, 100.0)
+    with pytest.raises(RecordError, match='no instant of the window has a sample of every'):
+        window_pieces(window.data(0.0, math.inf), 1e3)
+    window = VibrationWindow((1.5,))
+    for k in range(1000):
+        window.add(0, STAMP0 + k / RATE, float(np.sin(k)), math.nan, 0.0, 100.0)
+    with pytest.raises(RecordError, match='no instant'):
+        window_pieces(window.data(0.0, math.inf), 1e3)
+
+
+def test_a_dead_sensor_fails_the_identification_with_its_name():
+    window = VibrationWindow((1.5, 6.0))
+    for k in range(4000):
+        window.add(0, STAMP0 + k / RATE, float(np.sin(0.3 * k)), 3e5, 0.0, 100.0)
+        window.add(1, STAMP0 + k / RATE, 0.25, 3e5, 0.0, 100.0)
+    with pytest.raises(RecordError, match='accel_6 is constant'):
+        window_pieces(window.data(0.0, math.inf), 1e3)
+
+
+def test_memory_stays_bounded_by_the_window():
+    window = VibrationWindow((1.5,))
+    for k in range(200_000):
+        window.add(0, STAMP0 + k / RATE, 0.1, 3e5, 0.0, 60.0)
+    channel = window._channels[0]
+    # What the window reaches back to is held; the buffer is at most a few times that.
+    held = channel.data[: channel.size, 0]
+    assert held.min() <= STAMP0 + (200_000 - 1) / RATE - 60.0
+    assert len(channel.data) <= 4 * 60.0 * RATE
