@@ -18,7 +18,8 @@ from beck_monitor.core.vibration import VibrationWindow, window_pieces
 from beck_monitor.engine.assessment import assess
 from beck_monitor.measure.identification import FrequencyCheck
 from beck_monitor.measure.records import RecordError
-from beck_monitor.measure.simulate import Level as Stair, simulate
+from beck_monitor.measure.simulate import Level as Stair
+from beck_monitor.measure.simulate import simulate
 
 POSITIONS = (1.5, 4.0, 6.0)
 WINDOW = 60.0
