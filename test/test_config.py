@@ -80,6 +80,12 @@ def test_the_parameter_table_writes_values_as_the_ros2_command_line_reads_them()
     import yaml
 
     for spec in params.PARAMETERS:
+        if spec.items is not None:
+            sample = (spec.low, spec.high) if spec.items is float else ('a', 'b_1')
+            for value in (spec.default, sample):
+                read = yaml.safe_load(params.ros_literal(value, spec.kind))
+                assert read == list(value) and all(type(v) is spec.items for v in read)
+            continue
         values = [spec.default] + ([] if spec.low is None else [spec.low, spec.high])
         for value in values:
             text = params.ros_literal(value, spec.kind)

@@ -325,7 +325,7 @@ def test_the_documented_qos_is_what_discovery_shows(monitor):
         for row in doc.splitlines()
         if row.startswith('| `') and ('RELIABLE' in row or 'BEST_EFFORT' in row)
     }
-    assert len(rows) == 6, rows
+    assert len(rows) == 8, rows
     h = monitor()
     for topic, documented in rows.items():
         name = topic if topic.startswith('/') else f'{h.namespace}/{topic}'

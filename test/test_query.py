@@ -387,6 +387,9 @@ ROS_TYPED_FILE = """/**:
     monitor:
       warn_margin: .25
       hardware_id: 'hull 7'
+    vibration:
+      topics: [accelerometer_0, 'aft/accel']
+      positions: [1, 7]                 # an integer array for a double array
 """
 
 
@@ -442,10 +445,12 @@ def _node_parameters(path: Path) -> dict[str, Any]:
             if spin_until(future.done, 3.0):
                 break
         assert future.done(), 'no answer to get_parameters'
-        return {
+        got = {
             name: parameter_value_to_python(value)
             for name, value in zip(names, future.result().values)
         }
+        # ROS answers an array as a list, the table holds it as a tuple.
+        return {k: tuple(v) if isinstance(v, list) else v for k, v in got.items()}
     finally:
         executor.shutdown()
         probe.destroy_node()

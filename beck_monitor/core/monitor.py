@@ -699,6 +699,7 @@ class MonitorCore:
         self._identification_out: tuple[float, float] | None = None  # (end stamp, arrival)
         self.identified: Identified | None = None  # the newest for this hull
         self.identifications = 0
+        self._status_cache: tuple[Identified, Any, IdentificationStatus] | None = None
         # (serial, box, VehicleWorstCase or Failure) of the newest identified worst case.
         self.identified_worst: tuple[int, PhysicalRanges, Any] | None = None
         if startup_errors:
@@ -1006,6 +1007,16 @@ class MonitorCore:
                 f'Identification stale: its newest sample arrived {age:.0f} s ago (stale after '
                 f'{stale_after:g} s).',
             )
+        # What follows depends on the identification and the parameters only, and is asked
+        # on every thrust: kept until either changes.
+        settings = (self.ranges, p['identification.frequency_tolerance'])
+        cached = self._status_cache
+        if cached is None or cached[0] is not found or cached[1] != settings:
+            cached = self._status_cache = (found, settings, self._identified_status(found))
+        return cached[2]
+
+    def _identified_status(self, found: Identified) -> IdentificationStatus:
+        p = self.parameters
         if isinstance(found.found, Failure):
             return IdentificationStatus(
                 'identification failed',

@@ -173,16 +173,21 @@ def parameter_descriptor(spec: params.ParameterSpec) -> ParameterDescriptor:
         description=f'{spec.description} ({unit})' if unit else spec.description,
         read_only=spec.read_only,
     )
+    if spec.items is not None:
+        # An empty list has no ROS type (rclpy would call it a byte array) and an unset
+        # parameter breaks `ros2 param get` and `dump`: an array is declared empty and
+        # dynamically typed, and its elements are checked against the spec.
+        descriptor.dynamic_typing = True
+        descriptor.additional_constraints = (
+            'a list of non-empty strings'
+            if spec.items is str
+            else f'a list of numbers, each {spec.low:g} to {spec.high:g} {spec.unit}'.rstrip()
+        )
+        return descriptor
     if spec.low is None and spec.high is None:
         return descriptor
     low = -math.inf if spec.low is None else spec.low
     high = math.inf if spec.high is None else spec.high
-    if spec.items is not None:
-        # ROS bounds scalars only; each element is checked against the spec.
-        descriptor.additional_constraints = (
-            f'each {spec.low:g} to {spec.high:g} {spec.unit}'.rstrip()
-        )
-        return descriptor
     if spec.kind is float:
         descriptor.floating_point_range = [
             FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)
@@ -216,6 +221,8 @@ def _as_declared(spec: params.ParameterSpec, parameter: Parameter) -> Parameter:
 def _check_type(spec: params.ParameterSpec, parameter: Parameter) -> None:
     """Raise ValueError naming the problem unless ``parameter`` fits ``spec`` (and ROS)."""
     spec.check(parameter.value)
+    if spec.items is not None and not parameter.value:
+        return  # an empty array, whatever type ROS gives it
     # spec.check accepts 2.0 for an integer; the declared type does not.
     declared = _declared_type(spec)
     if parameter.type_ is not declared:
@@ -419,13 +426,14 @@ class StabilityMonitor(Node):
             override = self._parameter_overrides.get(spec.name)
             if override is not None:
                 self._parameter_overrides[spec.name] = _as_declared(spec, override)
-            # An array's default is empty, which ROS cannot type: it is declared by its type
-            # (unset until a file or -p gives it; unset reads as the empty default).
-            default = _declared_type(spec) if spec.items is not None else spec.default
+            default = list(spec.default) if spec.items is not None else spec.default
+            if override is not None and override.type_ is Parameter.Type.NOT_SET:
+                # rcl reads `topics: []` as no value: the (empty) default holds.
+                del self._parameter_overrides[spec.name]
             try:
                 self.declare_parameter(spec.name, default, parameter_descriptor(spec))
-                if spec.items is not None and override is not None:
-                    spec.check(self.get_parameter(spec.name).value)
+                if spec.items is not None:
+                    spec.check(self._value(spec))
             except (
                 InvalidParameterTypeException,
                 InvalidParameterValueException,
@@ -465,10 +473,8 @@ class StabilityMonitor(Node):
         return {spec.name: self._value(spec) for spec in params.PARAMETERS}
 
     def _value(self, spec: params.ParameterSpec) -> Any:
-        if spec.items is None:
-            return self.get_parameter(spec.name).value
-        value = self.get_parameter_or(spec.name, Parameter(spec.name, value=None)).value
-        return () if value is None else tuple(value)
+        value = self.get_parameter(spec.name).value
+        return tuple(value) if spec.items is not None else value
 
     def _pre_set_parameters(self, parameters: list[Parameter]) -> list[Parameter]:
         # `ros2 param set ... vehicle.length 7` arrives as an integer; take it as the double
