@@ -386,3 +386,31 @@ def test_memory_stays_bounded_by_the_window():
     held = channel.data[: channel.size, 0]
     assert held.min() <= STAMP0 + (200_000 - 1) / RATE - 60.0
     assert len(channel.data) <= 4 * 60.0 * RATE
+
+
+def test_new_uncertainty_ranges_recompute_the_identified_worst_case(identified_core):
+    core, end = identified_core
+    kept = dict(core.parameters), core.identified_worst
+    try:
+        before = core.outputs(end).critical_thrust_worst
+        # A payload mass range joins the box: the identified worst case over the old box no
+        # longer answers; until the new one is computed only a box holding it may stand in.
+        core.apply_parameters(
+            {'uncertainty.payload_mass_min': 40.0, 'uncertainty.payload_mass_max': 80.0}, end
+        )
+        out = core.outputs(end)
+        assert out.identification == 'identified'
+        assert math.isnan(out.critical_thrust_worst)
+        assert 'worst_identified' in run_due(core, end, hold=0.0)
+        after = core.outputs(end).critical_thrust_worst
+        assert math.isfinite(after) and after <= before
+    finally:
+        core.apply_parameters(
+            {
+                name: kept[0][name]
+                for name in ('uncertainty.payload_mass_min', 'uncertainty.payload_mass_max')
+            },
+            end,
+        )
+        core.identified_worst = kept[1]
+        run_due(core, end, hold=0.0)

@@ -480,7 +480,8 @@ class _IdentifiedWorstCase(Deferred):
         if used is None:
             return None
         known = core.identified_worst
-        return core.settings if known is None or known[0] != used.serial else None
+        current = known is not None and known[0] == used.serial and known[1] == used.ranges
+        return None if current else core.settings
 
     def job(self, core: MonitorCore, now: float, settings: ModelSettings) -> Job:
         used = core.identification_used(now)
@@ -1365,7 +1366,7 @@ class MonitorCore:
         if self.identified_worst is not None:
             serial, box, worst = self.identified_worst
             if isinstance(worst, VehicleWorstCase):
-                if serial == used.serial:
+                if serial == used.serial and box == used.ranges:
                     return worst, used.critical_thrust
                 known.append((box, worst))
         if self.worst_case is not None:
