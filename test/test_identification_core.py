@@ -414,3 +414,25 @@ def test_new_uncertainty_ranges_recompute_the_identified_worst_case(identified_c
         )
         core.identified_worst = kept[1]
         run_due(core, end, hold=0.0)
+
+
+def test_a_silent_accelerometer_is_named_and_warns_once_it_lasts():
+    core = built(**{'identification.stale_after': 30.0})
+    for k in range(400):
+        for s in (0, 2):  # accelerometer_1 never sends
+            core.on_vibration(s, STAMP0 + k / RATE, 0.1 * (-1) ** k, 1.0 + k / RATE)
+    early = core.identification_status(3.0)
+    assert early.situation == 'too little data' and early.level is Level.OK
+    assert 'from accelerometer_1' in early.message
+    assert core.identification_status(40.0).level is Level.WARN
+
+
+def test_a_restarted_sensor_clock_identifies_again(hull):
+    _, _, record = hull
+    core = built()
+    end = feed(core, record, 1.0)
+    assert core.identifications == 2
+    # The same record again with stamps from an earlier origin (a bag played again).
+    feed(core, record, end + 1.0, stamp0=STAMP0 - 1000.0)
+    assert core.window.counts['restarts'] == 1
+    assert core.identifications == 4

@@ -697,6 +697,7 @@ class MonitorCore:
         self.window = VibrationWindow(positions) if positions else None
         self._window_since = now  # steady time the window (re)started
         self._next_end: float | None = None  # sample stamp the next identification ends at
+        self._restarts_seen = 0
         self._identification_out: tuple[float, float] | None = None  # (end stamp, arrival)
         self.identified: Identified | None = None  # the newest for this hull
         self.identifications = 0
@@ -921,6 +922,10 @@ class MonitorCore:
             return None
         length = self.parameters['identification.window']
         period = self.parameters['identification.period']
+        if window.counts['restarts'] != self._restarts_seen:
+            # The sensors' clock started again: so does the count of window ends.
+            self._restarts_seen = window.counts['restarts']
+            self._next_end = None
         newest = window.newest
         if window.first_stamp is None or window.span() < length:
             return None
@@ -993,6 +998,19 @@ class MonitorCore:
                     level,
                     f'No vibration data for {waited:.0f} s on {len(window.positions_m)} '
                     f'accelerometer topic(s).',
+                )
+            silent = [
+                topic
+                for topic, count in zip(p['vibration.topics'], window.sample_counts())
+                if count == 0
+            ]
+            if silent:
+                level = Level.WARN if waited > stale_after else Level.OK
+                return IdentificationStatus(
+                    'too little data',
+                    level,
+                    f'No vibration data for {waited:.0f} s from {", ".join(silent)}: the '
+                    f'window fills only with every accelerometer.',
                 )
             return IdentificationStatus(
                 'too little data',

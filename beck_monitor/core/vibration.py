@@ -118,6 +118,10 @@ class VibrationWindow:
         """The stamp up to which every sensor has delivered (-inf before all have)."""
         return min(channel.newest for channel in self._channels)
 
+    def sample_counts(self) -> list[int]:
+        """Samples held per sensor."""
+        return [channel.size for channel in self._channels]
+
     def span(self) -> float:
         """Stamp time (s) covered since the window started, by every sensor; 0 before."""
         if self.first_stamp is None or not math.isfinite(self.newest):
