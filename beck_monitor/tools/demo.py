@@ -31,22 +31,26 @@ STOP_TIMEOUT = 5.0  # s a child gets to exit on SIGINT before it is killed
 # s for the last identification and its worst case after the vibration ends (a loaded machine).
 SETTLE_TIMEOUT = 30.0
 
-# The hull flown in the second phase: its damping differs from the YAML's (none). With an
-# external damping this far from zero, one window of under a minute bounds it away from zero,
-# so the worst case over the identified intervals rises clear of the prior box's; nearer zero
-# the interval reaches zero and the worst case stays at the prior's paradox value.
-TRUE_RETARDATION_TIME = 1e-4  # s
-TRUE_EXTERNAL_DAMPING = 30.0  # N s/m^2
+# The hull flown in the second phase: its damping differs from the YAML's (none). The critical
+# thrust follows the ratio of the two dampings; with both this far from zero, one window of a
+# minute bounds the external damping away from zero, so the worst case over the identified
+# intervals rises clear of the prior box's (nearer zero the interval reaches zero and the worst
+# case stays at the prior's paradox value), while the frequencies still match the model well
+# within identification.frequency_tolerance (more damping blurs them).
+TRUE_RETARDATION_TIME = 1.5e-4  # s
+TRUE_EXTERNAL_DAMPING = 45.0  # N s/m^2
 # Thrust staircase (N, s of sample time): two levels in every window (levels of half a window,
 # windows a period apart starting with the record), so that each identification sees the
 # damping at two thrusts, each piece long enough to identify (100 periods of the lowest mode);
 # the last level runs on a little so that the last window fills.
 LEVELS = ((2.0e5, 30.0), (3.0e5, 30.0), (2.0e5, 30.0), (3.0e5, 32.0))
 SENSORS = (1.5, 4.0, 6.0)  # m from the clamped end
-# Hz: the three lowest modes lie below 45 % of it; 3 sensors x 100 Hz x RATE_FACTOR messages
-# a second is what the simulator and the monitor carry on a shared 2-core machine.
+# Hz: the three lowest modes lie below 45 % of it.
 SAMPLE_RATE = 100.0
-RATE_FACTOR = 4.0  # the record is sent this many times faster than real time
+# The record is sent this many times faster than real time: 3 sensors x SAMPLE_RATE x this
+# messages a second, which a shared 2-core machine carries with few lost samples (the monitor
+# reads them best effort; a lost sample is a gap that cuts a piece of the window).
+RATE_FACTOR = 2.0
 # s of sample stamps: shorter than the node's defaults (300, 60) so that the demo ends in a
 # minute or two; the stamps, not the wall clock, measure the window.
 WINDOW = 60.0
