@@ -276,8 +276,8 @@ class _Watcher:
         return f'mode frequencies off the model by {error}'
 
     def identification_done(self, since: float) -> bool:
-        """Whether the diagnostics show an identification of samples that arrived at most
-        ``since`` s (time.monotonic()) ago, with its worst case no longer being computed."""
+        """Whether the diagnostics show an identification whose newest sample arrived at or
+        after ``since`` (time.monotonic(), s), with its worst case no longer being computed."""
         age = self.diagnostics.get('identification_age_s')
         if age is None or self.diagnostics.get('identifications', '0') == '0':
             return False
@@ -482,10 +482,10 @@ def main(args: list[str] | None = None) -> int:
                 # Repeated: the monitor reads the payload best effort; the same one is no change.
                 payload_pub.publish(payload)
                 next_payload += 0.5
-            if watcher.diagnostics.get('identifications', '0') == '0' and not _is_nan(
-                watcher.critical_worst
-            ):
-                prior_worst = watcher.critical_worst  # type: ignore[assignment]
+            worst = watcher.critical_worst
+            if watcher.diagnostics.get('identifications', '0') == '0' and worst is not None:
+                # The worst case before anything was identified: the prior box's.
+                prior_worst = worst if not math.isnan(worst) else prior_worst
             if not monitor.running():
                 print(f'the monitor died; its log:\n{monitor.tail()}', file=sys.stderr)
                 status = 1
