@@ -1,5 +1,5 @@
-"""`make demo` as a user runs it: the monitor, the scenario publisher and the live table on
-DDS (in this test run's domain), from the source tree's parameter file."""
+"""`make demo` as a user runs it: the monitor, the scenario, the vibration simulator and the live
+table on DDS (in this test run's domain), from the source tree's parameter file."""
 
 from __future__ import annotations
 
