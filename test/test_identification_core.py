@@ -17,7 +17,7 @@ from beck_monitor.core.monitor import (
 from beck_monitor.core.vibration import VibrationWindow, window_pieces
 from beck_monitor.engine.assessment import assess
 from beck_monitor.measure.identification import FrequencyCheck
-from beck_monitor.measure.records import RecordError
+from beck_monitor.measure.records import check_channels, RecordError
 from beck_monitor.measure.simulate import Level as Stair
 from beck_monitor.measure.simulate import simulate
 
@@ -308,9 +308,9 @@ def test_samples_late_duplicated_and_with_gaps_are_counted_and_handled():
     window = VibrationWindow((1.5, 6.0))
     keep = 100.0
     rng = np.random.default_rng(0)
-    stamps = STAMP0 + np.arange(4000) / RATE
+    stamps = STAMP0 + np.arange(6000) / RATE
     for k, t in enumerate(stamps):
-        if 1000 <= k < 1100:
+        if 3000 <= k < 3100:
             continue  # a gap of 0.5 s in both sensors
         for s in range(2):
             assert window.add(s, float(t), float(rng.normal()), 3e5, k / RATE, keep) is None
@@ -323,7 +323,7 @@ def test_samples_late_duplicated_and_with_gaps_are_counted_and_handled():
     pieces = window_pieces(data, thrust_band_n=1e3)
     # The gap cuts the window in two; the late duplicate is dropped, nothing is lost twice.
     assert len(pieces.segments) == 2
-    assert [len(p.accel) for p in pieces.segments] == [1000, 2900]
+    assert [len(p.accel) for p in pieces.segments] == [3000, 2900]
     # Stamps near 1.7e9 s are rounded to 0.24 us; the rate is their mean interval.
     assert pieces.rate_hz == pytest.approx(RATE, rel=1e-7)
 
@@ -436,3 +436,16 @@ def test_a_restarted_sensor_clock_identifies_again(hull):
     feed(core, record, end + 1.0, stamp0=STAMP0 - 1000.0)
     assert core.window.counts['restarts'] == 1
     assert core.identifications == 4
+
+
+def test_a_piece_too_short_to_identify_is_left_out_not_called_clipped():
+    window = VibrationWindow((1.5,))
+    rng = np.random.default_rng(1)
+    for k in range(3000):
+        if k == 2930:
+            continue  # a gap leaves a last piece of 69 samples, one of them its largest
+        window.add(0, STAMP0 + k / RATE, float(rng.normal()), 3e5, 0.0, 100.0)
+    pieces = window_pieces(window.data(0.0, math.inf), 1e3)
+    assert [len(p.accel) for p in pieces.segments] == [2930]
+    assert '1 piece(s) too short left out' in pieces.note
+    check_channels(rng.normal(size=(70, 1)), (1.5,))  # one sample at the top is no clip

@@ -22,6 +22,7 @@ import math
 import numpy as np
 
 from beck_monitor.engine.quantities import significant
+from beck_monitor.measure.identification import MIN_SEGMENT_S
 from beck_monitor.measure.records import check_channels, MIN_SAMPLES, RecordError, Segment
 
 # m/s^2: no accelerometer on a hull reads beyond this (1000 g); a larger value is a fault.
@@ -235,7 +236,10 @@ def window_pieces(data: WindowData, thrust_band_n: float) -> Pieces:
         ):
             starts.append(k)
     ends = starts[1:] + [len(t)]
-    runs = [(a, b) for a, b in zip(starts, ends) if b - a >= MIN_SAMPLES]
+    # A piece shorter than an identification can use (identification.MIN_SEGMENT_S) is left
+    # out here, with the count, rather than reported piece by piece.
+    least = max(MIN_SAMPLES, math.ceil(MIN_SEGMENT_S / interval))
+    runs = [(a, b) for a, b in zip(starts, ends) if b - a >= least]
     short = len(starts) - len(runs)
     # The rate from the mean interval of the gap-free runs: stamps near 1.7e9 s (a wall-clock
     # epoch) are rounded to 0.24 us, which moves a median interval by up to 5e-5.
@@ -247,8 +251,8 @@ def window_pieces(data: WindowData, thrust_band_n: float) -> Pieces:
         pieces.append(Segment(float(np.mean(thrust[a:b])), float(t[a]), accel[a:b], rate))
     if not pieces:
         raise RecordError(
-            f'the window falls apart into {len(starts)} pieces of fewer than {MIN_SAMPLES} '
-            'samples (gaps, or a thrust that keeps changing)'
+            f'the window falls apart into {len(starts)} pieces shorter than '
+            f'{MIN_SEGMENT_S:g} s (gaps, or a thrust that keeps changing)'
         )
     used = sum(p.duration_s for p in pieces)
     note = f'{len(pieces)} piece(s) of constant thrust, {used:.0f} s of {window:.0f} s used'

@@ -137,7 +137,10 @@ def check_channels(accel: np.ndarray, positions_m: tuple[float, ...]) -> None:
         if np.ptp(channel) == 0.0:
             raise RecordError(f'{name} is constant: no vibration to identify')
         top = np.max(np.abs(channel))
-        if np.mean(np.abs(channel) >= top * (1.0 - 1e-9)) > CLIPPED_FRACTION:
+        at_top = np.abs(channel) >= top * (1.0 - 1e-9)
+        # A short piece has one sample at its top that is more than 1 % of it: clipping is
+        # a flat top, several samples at one magnitude.
+        if np.count_nonzero(at_top) > max(CLIPPED_FRACTION * len(channel), 2):
             raise RecordError(
                 f'{name} is clipped: {np.mean(np.abs(channel) >= top):.1%} of its samples sit '
                 f'at its largest magnitude {top:g} m/s^2 (a saturated sensor)'
