@@ -45,6 +45,7 @@ setup(
             'monitor_node = beck_monitor.ros.main:main',
             'query = beck_monitor.tools.query:main',
             'identify = beck_monitor.tools.identify:main',
+            'replay = beck_monitor.tools.replay:main',
             'simulate = beck_monitor.tools.simulate:main',
             'scenario = beck_monitor.tools.scenario:main',
             'stability_map = beck_monitor.tools.stability_map:main',

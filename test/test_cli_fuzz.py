@@ -1,5 +1,5 @@
 """Random arguments and batch lines for the tools: query, stability_map, sweep,
-reliability, identify and simulate.
+reliability, identify, simulate and replay.
 
 Whatever they are given, the tools exit 0 or 2, never with a traceback, and a batch answers
 every line. The work limits are lowered here so that every case the tools accept is solved in
@@ -31,6 +31,7 @@ from beck_monitor.tools import (
     identify,
     query,
     reliability,
+    replay,
     simulate,
     stability_map,
     sweep,
@@ -396,6 +397,45 @@ def test_identify_exits_0_or_2_without_a_traceback(argv):
         json.loads(out, parse_constant=lambda token: pytest.fail(f'JSON token {token}'))
 
 
+REPLAY_OPTIONS = ['--params', '--bag', '--out', '--plot', '--every', '--namespace', '--json']
+
+
+@functools.cache
+def _bags() -> dict[str, str]:
+    """Bags for ``replay``: a short one of thrust and payloads (one of each bad), too short
+    for any deferred work; one under the namespace /v1; one without any input topic."""
+    import bags  # test/bags.py
+
+    folder = Path(tempfile.mkdtemp(prefix='fuzz_bags_'))
+    atexit.register(shutil.rmtree, folder, ignore_errors=True)
+    for name, prefix in (('inputs', ''), ('v1', '/v1')):
+        messages = [(f'{prefix}/thrust', 0.01 * k, bags.float64(1e5 * k)) for k in range(20)]
+        messages.append((f'{prefix}/thrust', 0.105, bags.float64(float('inf'))))
+        messages.append((f'{prefix}/payload', 0.05, bags.inertia(70.0, 2.0)))
+        messages.append((f'{prefix}/payload_position', 0.15, bags.float64(-1.0)))
+        bags.write(folder / name, messages)
+    bags.write(folder / 'chatter', [('/chatter', 0.0, bags.text('x'))])
+    return {name: str(folder / name) for name in ('inputs', 'v1', 'chatter')}
+
+
+PLAUSIBLE['--bag'] = st.deferred(
+    lambda: st.sampled_from([*_bags().values(), '/nonexistent', str(CONFIG), '.'])
+)
+PLAUSIBLE['--every'] = st.one_of(_numbers(1e-3, 1.0), st.just('1e-9'))
+PLAUSIBLE['--namespace'] = st.sampled_from(['/', '/v1', 'v1/', '', '1x', '/a//b'])
+PLAUSIBLE['--out'] = st.sampled_from(['t.csv', 't.txt', '/nonexistent/t.csv', '.'])
+
+
+@settings(FUZZ, max_examples=30)
+@given(_with_required(REPLAY_OPTIONS, ['--params', '--bag']))
+def test_replay_exits_0_or_2_without_a_traceback(argv):
+    with tempfile.TemporaryDirectory() as folder:
+        code, out, err = _in_folder(replay.main, argv, folder)
+    assert_clean(code, err)
+    if code == 0 and '--json' in argv and '-h' not in argv:
+        json.loads(out, parse_constant=lambda token: pytest.fail(f'JSON token {token}'))
+
+
 @settings(FUZZ, max_examples=30)
 @given(_with_required(SIMULATE_OPTIONS, ['--params', '--levels', '--sensors', '--output']))
 def test_simulate_exits_0_or_2_without_a_traceback(argv):
@@ -480,6 +520,7 @@ def test_batch_answers_every_line_in_order(lines, final_newline):
         ['-m', 'beck_monitor.tools.stability_map', 'chart', '--loads', '100000000'],
         ['-m', 'beck_monitor.tools.stability_map', 'curves', '-o', ''],
         ['-m', 'beck_monitor.tools.identify', '--params', str(CONFIG), '--record', str(CONFIG)],
+        ['-m', 'beck_monitor.tools.replay', '--params', str(CONFIG), '--bag', '/nonexistent'],
         ['-m', 'beck_monitor.tools.simulate', '--params', str(CONFIG), '--levels', '0:1'],
         [
             '-m',
