@@ -147,7 +147,7 @@ def test_csv_and_bag_round_trips_keep_the_record(record, tmp_path):
     bag = read_record(tmp_path / 'bag')
     assert bag.positions_m == SENSORS
     np.testing.assert_allclose(bag.accel, short.accel)
-    np.testing.assert_allclose(bag.time_s, short.time_s, atol=1e-9)
+    np.testing.assert_allclose(bag.time_s, short.time_s + 1.0, atol=1e-9)  # origin_s
     np.testing.assert_array_equal(bag.thrust_n, short.thrust_n)
     assert read_bag(tmp_path / 'bag').accel.shape == short.accel.shape
 

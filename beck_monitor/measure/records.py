@@ -275,10 +275,13 @@ def thrust_messages(record: Record, rate_hz: float = 20.0) -> np.ndarray:
     return np.flatnonzero(new_tick | change)
 
 
-def write_bag(record: Record, path: str | Path, thrust_rate_hz: float = 20.0) -> None:
+def write_bag(
+    record: Record, path: str | Path, thrust_rate_hz: float = 20.0, origin_s: float = 1.0
+) -> None:
     """Write ``record`` as a rosbag2 directory of the topics ``simulate --publish`` sends
     (``thrust`` held at ``thrust_rate_hz`` and at every change; one ``accelerometer_<i>``
-    topic per sensor), each message received at its sample's time."""
+    topic per sensor), each message stamped and received at its sample's time plus
+    ``origin_s`` (s): a stamp of zero is an unset stamp, which the monitor refuses."""
     from rosbags.rosbag2 import Writer
 
     store = _typestore()
@@ -297,7 +300,7 @@ def write_bag(record: Record, path: str | Path, thrust_rate_hz: float = 20.0) ->
             for i in range(len(record.positions_m))
         ]
         for k, t in enumerate(record.time_s):
-            ns = int(round(float(t) * 1e9))
+            ns = int(round((float(t) + origin_s) * 1e9))
             if k in thrust_at:
                 message = float_t(float(record.thrust_n[k]))
                 writer.write(thrust_c, ns, store.serialize_cdr(message, float_t.__msgtype__))
