@@ -449,3 +449,40 @@ def test_a_piece_too_short_to_identify_is_left_out_not_called_clipped():
     assert [len(p.accel) for p in pieces.segments] == [2930]
     assert '1 piece(s) too short left out' in pieces.note
     check_channels(rng.normal(size=(70, 1)), (1.5,))  # one sample at the top is no clip
+
+
+@pytest.mark.parametrize(
+    'changes, refusal',
+    [
+        ({'vibration.topics': ['a b', 'x', 'y']}, 'is not a relative ROS topic name'),
+        ({'vibration.positions': [1.5, 4.0, 9.0]}, 'is off the hull'),
+        ({'vibration.positions': [1.5]}, 'one position per vibration.topics entry'),
+    ],
+)
+def test_bad_accelerometer_parameters_are_refused_and_nothing_subscribed(changes, refusal):
+    base = {
+        'vibration.topics': ['accelerometer_0', 'accelerometer_1', 'accelerometer_2'],
+        'vibration.positions': list(POSITIONS),
+        **changes,
+    }
+    with pytest.raises(ValueError, match=refusal):
+        params.validate(base)
+    spec_checked = {name: params.SPECS[name].check(value) for name, value in base.items()}
+    core = MonitorCore({**params.DEFAULTS, **spec_checked}, now=0.0)
+    assert core.vehicle is None and refusal in core.problem
+    assert core.window is None and core.outputs(1.0).identification == 'off'
+
+
+def test_valid_accelerometers_survive_a_start_whose_vehicle_is_repaired_later():
+    values = {**params.DEFAULTS, **values_of_vibration(), 'payload.position': 9.0}
+    core = MonitorCore(values, now=0.0)
+    assert core.vehicle is None and core.window is not None
+    core.apply_parameters({'payload.position': 3.0}, 1.0)
+    assert core.vehicle is not None and core.window is not None
+
+
+def values_of_vibration():
+    return {
+        'vibration.topics': ('accelerometer_0', 'accelerometer_1', 'accelerometer_2'),
+        'vibration.positions': POSITIONS,
+    }

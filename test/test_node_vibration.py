@@ -126,3 +126,10 @@ def test_accelerometer_topics_are_sensor_data_and_read_only(monitor):
     result = h.monitor.set_parameters([Parameter('vibration.positions', value=[1.0, 2.0, 3.0])])[0]
     assert not result.successful and 'read-only' in result.reason.lower()
     assert tuple(h.monitor.core.parameters['vibration.positions']) == tuple(POSITIONS)
+
+
+def test_a_bad_accelerometer_name_leaves_the_node_running_without_a_model(monitor):
+    h = monitor(**{**VIBRATION, 'vibration.topics': ['accelerometer_0', '9lives', 'x']})
+    assert h.spin_until(lambda: h.status is not None, 10.0)
+    assert 'is not a relative ROS topic name' in h.status.message
+    assert h.monitor.core.window is None and not h.monitor._vibration_subs

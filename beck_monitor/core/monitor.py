@@ -693,8 +693,15 @@ class MonitorCore:
         # a failure there is counted once for them.
         self._state_cache: tuple[Assessment, float, State | Failure] | None = None
         # What the accelerometers told of the hull (``vibration.*``, read-only parameters).
-        positions = tuple(self.parameters.get('vibration.positions', ()))
-        self.window = VibrationWindow(positions) if positions else None
+        # Read-only parameters: accelerometers valid at the start are kept (whatever else
+        # is wrong, and later repaired); invalid ones are a startup problem, and none.
+        self.window: VibrationWindow | None = None
+        try:
+            params.check_vibration(self.parameters)
+            positions = tuple(self.parameters['vibration.positions'])
+            self.window = VibrationWindow(positions) if positions else None
+        except (KeyError, ValueError, TypeError):
+            pass  # validate() refuses the same set: the configuration says why
         self._window_since = now  # steady time the window (re)started
         self._next_end: float | None = None  # sample stamp the next identification ends at
         self._restarts_seen = 0

@@ -383,17 +383,32 @@ def validate(values: Mapping[str, Any]) -> dict[str, Any]:
             f'(the degrees of freedom), got {result["model.modes"]}'
         )
     physical_ranges_from(result)
-    _check_vibration(result)
+    check_vibration(result)
     return result
 
 
-def _check_vibration(values: Mapping[str, Any]) -> None:
+# rcl's topic name rules for a relative name (rcl_validate_topic_name): remappable, so that
+# one file serves vehicles under any namespace.
+_RELATIVE_NAME = re.compile(r'[A-Za-z_][A-Za-z0-9_]*(?:/[A-Za-z_][A-Za-z0-9_]*)*')
+
+
+def check_vibration(values: Mapping[str, Any]) -> None:
+    """ValueError naming the problem unless the ``vibration.*`` entries of a full parameter
+    set describe accelerometers on the hull: one position per topic, relative topic names
+    said once each, positions on the hull."""
     topics, positions = values['vibration.topics'], values['vibration.positions']
     if len(topics) != len(positions):
         raise ValueError(
             f'vibration.positions must give one position per vibration.topics entry: '
             f'{len(topics)} topics, {len(positions)} positions'
         )
+    for k, topic in enumerate(topics):
+        if not _RELATIVE_NAME.fullmatch(topic) or '__' in topic:
+            raise ValueError(
+                f'vibration.topics[{k}] = {topic!r} is not a relative ROS topic name (tokens '
+                f'of letters, digits and single underscores, not starting with a digit, '
+                f'joined by /)'
+            )
     repeated = sorted({t for t in topics if topics.count(t) > 1})
     if repeated:
         raise ValueError(f'vibration.topics names {repeated[0]!r} more than once')

@@ -315,7 +315,9 @@ class StabilityMonitor(Node):
         subscribe(Float64, 'payload_mass', self._on_payload_mass, PAYLOAD_QOS)
         subscribe(Float64, 'payload_position', self._on_payload_position, PAYLOAD_QOS)
         self._vibration_subs = []
-        for index, topic in enumerate(self.core.parameters['vibration.topics']):
+        # Only a valid configuration's topics (a refused name would raise here).
+        topics = self.core.parameters['vibration.topics'] if self.core.window else ()
+        for index, topic in enumerate(topics):
             sub = subscribe(Imu, topic, functools.partial(self._on_vibration, index), IMU_QOS)
             self._vibration_subs.append(sub)
         self.create_service(Trigger, '~/critical_load', self._on_critical_load)
