@@ -114,6 +114,21 @@ SAMPLE_PERIOD = 0.5
 ALIAS_WARN = 0.25  # s
 P99_TARGET_MS = 5.0
 FLAT_BYTES = 2 * 1024 * 1024
+# The params file the node is started with: CONFIG, or its copy without empty arrays.
+_NODE_CONFIG = [CONFIG]
+# Vibration beside the thrust: three accelerometers (sensor_msgs/Imu) at 500 Hz each, from a
+# record of the default vehicle with some damping, simulated at the benchmark's thrust.
+IMU_TOPICS = ('accelerometer_0', 'accelerometer_1', 'accelerometer_2')
+IMU_POSITIONS = (1.5, 4.0, 6.0)  # m from the clamped end
+IMU_HZ = 500.0
+RECORD_S = 120.0  # s of simulated record, published in a loop with increasing stamps
+TRUE_DAMPING = {'retardation_time': 1e-4, 'external_damping': 10.0}
+# Windows short enough that identifications run during a 20 s measurement, and during a soak.
+BENCH_WINDOW = (10.0, 5.0)  # s: identification.window, identification.period
+SOAK_WINDOW = (60.0, 20.0)
+SOAK_THRUST_HZ = 200.0
+SOAK_PAYLOAD_PERIOD = 150.0  # s between payload changes (each starts a new window)
+SOAK_SAMPLE_PERIOD = 5.0  # s between RSS samples
 
 
 def _proc_kib(pid: int, key: str) -> int | None:
@@ -166,12 +181,23 @@ def main(argv=None) -> int:
         default='latency,rate,stall,parameters',
         help='comma-separated parts to run (default all)',
     )
+    parser.add_argument(
+        '--soak-minutes', type=float, default=10.0, help='length of part soak (default 10)'
+    )
     parser.add_argument('--profile', action='store_true', help=argparse.SUPPRESS)
+    parser.add_argument('--publish-vibration', default=None, help=argparse.SUPPRESS)
     args, _ = parser.parse_known_args(argv)
     if args.profile:
         return 0  # run.py forwards engine.py's --profile; nothing to profile here
+    if args.soak_minutes <= 0.0 or not math.isfinite(args.soak_minutes):
+        print(f'--soak-minutes must be > 0, got {args.soak_minutes!r}', file=sys.stderr)
+        return 2
     duration = args.duration if args.duration is not None else (5.0 if args.quick else 20.0)
     parts = args.parts.split(',')
+    unknown = sorted(set(parts) - {'latency', 'rate', 'stall', 'parameters', 'soak'})
+    if unknown:
+        print(f'--parts: no part {unknown[0]!r}', file=sys.stderr)
+        return 2
 
     # Loopback only, a domain of our own: set before rclpy is imported.
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -179,26 +205,47 @@ def main(argv=None) -> int:
     os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
     if str(ROOT) not in sys.path:
         sys.path.insert(0, str(ROOT))
+    if args.publish_vibration is not None:
+        return _vibration_publisher(args.publish_vibration)
     import rclpy
 
     rclpy.init(args=[])
     status = 0
+    scratch = tempfile.TemporaryDirectory(prefix='beck_latency_')
     try:
+        _NODE_CONFIG[0] = _without_empty_arrays(CONFIG, Path(scratch.name))
+        record = None
+        if {'latency', 'rate', 'soak'} & set(parts):
+            record = _vibration_record(Path(scratch.name))
         if 'latency' in parts:
-            status |= _latency_part(duration)
+            quiet, quiet_status = _latency_part(duration)
+            loud, loud_status = _latency_part(
+                duration, _Vibration(record, Path(scratch.name), BENCH_WINDOW)
+            )
+            status |= quiet_status | loud_status
+            _print_ab(quiet, loud)
         if 'rate' in parts:
             status |= _rate_part(2.0 if args.quick else 4.0)
+            status |= _rate_part(
+                2.0 if args.quick else 4.0, _Vibration(record, Path(scratch.name), BENCH_WINDOW)
+            )
         if 'stall' in parts:
             status |= _stall_part(5.0 if args.quick else 10.0)
         if 'parameters' in parts:
             status |= _parameters_part()
+        if 'soak' in parts:
+            status |= _soak_part(
+                60.0 * args.soak_minutes, _Vibration(record, Path(scratch.name), SOAK_WINDOW)
+            )
     finally:
         rclpy.try_shutdown()
+        scratch.cleanup()
     return status
 
 
-def _latency_part(duration: float) -> int:
-    """Part 1: payload -> updated margin latency, loss, CPU and memory."""
+def _latency_part(duration: float, vibration: _Vibration | None = None) -> tuple[dict, int]:
+    """Part 1: payload -> updated margin latency, loss, CPU and memory; with ``vibration``,
+    three accelerometers stream beside thrust and payload. Returns the figures and a status."""
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import Inertia
     import rclpy
@@ -215,9 +262,11 @@ def _latency_part(duration: float) -> int:
     from beck_monitor.core import params
     from beck_monitor.engine.assessment import assess
 
+    print()
     print(
         f'# Node latency benchmark ({duration:g} s, thrust {THRUST_HZ:g} Hz, payload '
-        f'{PAYLOAD_HZ:g} Hz, domain {os.environ["ROS_DOMAIN_ID"]}, loopback only)'
+        f'{PAYLOAD_HZ:g} Hz, {"with " + vibration.describe() if vibration else "no vibration"},'
+        f' domain {os.environ["ROS_DOMAIN_ID"]}, loopback only)'
     )
 
     # Expected outputs of every payload the run sends (and of the initial one, index -1).
@@ -249,7 +298,8 @@ def _latency_part(duration: float) -> int:
             'beck_monitor.ros',
             '--ros-args',
             '--params-file',
-            str(CONFIG),
+            str(_NODE_CONFIG[0]),
+            *(vibration.arguments() if vibration else ()),
         ],
         cwd=ROOT,
         env=dict(os.environ),
@@ -319,8 +369,10 @@ def _latency_part(duration: float) -> int:
                     'monitor did not come up (exit code '
                     f'{monitor.poll()}); its output:\n{log.read()[-3000:]}'
                 )
-                return 1
+                return {}, 1
             time.sleep(0.05)
+        if vibration is not None and not vibration.start():
+            return {}, 1
         rebuilds_before = int(diagnostics[-1][1].get('rebuilds', '0'))
         taken_before = int(diagnostics[-1][1].get('thrust_messages', '0'))
         print(f'monitor pid {monitor.pid} discovered and ready')
@@ -331,6 +383,7 @@ def _latency_part(duration: float) -> int:
         thrust_sent = 0
         thrust_msg = Float64(data=THRUST)
         cpu_start = _cpu_seconds(monitor.pid)
+        publisher_start = vibration.cpu() if vibration else None
         own_start = time.process_time()
         t0 = time.perf_counter()
         t_end = t0 + duration
@@ -365,6 +418,8 @@ def _latency_part(duration: float) -> int:
             now = time.perf_counter()
         t_stop = time.perf_counter()
         cpu_stop = _cpu_seconds(monitor.pid)
+        publisher_stop = vibration.cpu() if vibration else None
+        published = vibration.stop() if vibration else {}  # before the count of samples taken
         own_cpu = time.process_time() - own_start
         load = os.getloadavg()[0]
         # Let the backlog drain, then take a periodic /diagnostics (1 s period).
@@ -379,6 +434,8 @@ def _latency_part(duration: float) -> int:
         hwm = _proc_kib(monitor.pid, 'VmHWM')
         final = diagnostics[-1][1] if diagnostics else {}
     finally:
+        if vibration is not None:
+            vibration.stop()
         if monitor.poll() is None:
             monitor.send_signal(signal.SIGINT)
         try:
@@ -485,9 +542,9 @@ def _latency_part(duration: float) -> int:
         f'({sent_payloads - rebuilds} payload messages skipped); last rebuild '
         f'{final.get("last_rebuild_ms", "?")} ms'
     )
+    taken, lost = None, final.get('thrust_messages_lost', '?')
     if 'thrust_messages' in final:
         taken = int(final['thrust_messages']) - taken_before
-        lost = final.get('thrust_messages_lost', '?')
         print(
             f'thrust messages taken by the node {taken} of {thrust_sent}, lost before it '
             f'(sequence gaps) {lost}   target no loss: '
@@ -500,12 +557,19 @@ def _latency_part(duration: float) -> int:
         f'(unknown) among them {unknown_margins}   target none: '
         f'{_verdict(unknown_margins == 0)}'
     )
+    node_cpu = math.nan
     if cpu_start is not None and cpu_stop is not None:
+        node_cpu = 100.0 * (cpu_stop - cpu_start) / elapsed
         print(
-            f'CPU during the run: node {100.0 * (cpu_stop - cpu_start) / elapsed:.0f} %, this '
-            f'process {100.0 * own_cpu / elapsed:.0f} % of one core ({os.cpu_count()} cores, '
-            f'load average {load:.2f} at the end)'
+            f'CPU during the run: node {node_cpu:.0f} %, this process '
+            f'{100.0 * own_cpu / elapsed:.0f} % of one core ({os.cpu_count()} cores, load '
+            f'average {load:.2f} at the end)'
         )
+    publisher_cpu = math.nan
+    if vibration is not None:
+        if publisher_start is not None and publisher_stop is not None:
+            publisher_cpu = 100.0 * (publisher_stop - publisher_start) / elapsed
+        _print_vibration(final, published, publisher_cpu)
     print(
         f'node rejected (from /diagnostics): thrust {final.get("rejected_thrust", "?")}, '
         f'payload {final.get("rejected_payload", "?")}, parameters '
@@ -537,7 +601,72 @@ def _latency_part(duration: float) -> int:
         log.seek(0)
         print(log.read()[-2000:])
         status = 1
-    return status
+    summary = {
+        'p50': p50,
+        'p99': p99,
+        'max': worst,
+        'answered': f'{len(ms)} of {sent_payloads}',
+        'thrust': f'{taken} of {thrust_sent}, lost {lost}',
+        'thrust_ok': taken == thrust_sent and lost == '0',
+        'node_cpu': node_cpu,
+        'publisher_cpu': publisher_cpu,
+        'load': load,
+        'rss': f'{rss[0][1] / 1024:.1f} -> {rss[-1][1] / 1024:.1f} MiB' if rss else '?',
+        'identifications': final.get('identifications', '-'),
+        'vibration': (
+            f'{final.get("vibration_samples", "?")} of {published.get("sent", "?")}'
+            if vibration
+            else '-'
+        ),
+    }
+    return summary, status
+
+
+def _print_vibration(final: dict[str, str], published: dict, publisher_cpu: float) -> None:
+    """The accelerometer figures of a run: samples sent and taken, identifications."""
+    sent = published.get('sent', '?')
+    print(
+        f'vibration: {sent} Imu messages sent ({published.get("rate_hz", math.nan):.0f} /s, '
+        f'publisher process CPU {publisher_cpu:.0f} %), node took '
+        f'{final.get("vibration_samples", "?")} (late {final.get("vibration_late", "?")}, '
+        f'duplicated {final.get("vibration_duplicated", "?")}, gaps '
+        f'{final.get("vibration_gaps", "?")}, restarts {final.get("vibration_restarts", "?")}, '
+        f'rejected {final.get("rejected_vibration", "?")})'
+    )
+    print(
+        f'identifications done {final.get("identifications", "?")}; window '
+        f'{final.get("vibration_window_s", "?")} s; state {final.get("identification", "?")}'
+        f' ({final.get("identification_message", "")})'
+    )
+
+
+def _print_ab(quiet: dict, loud: dict) -> None:
+    """Part 1 without and with vibration side by side."""
+    if not quiet or not loud:
+        return
+    print()
+    print('# Payload -> margin and thrust, without and with vibration (same run)')
+    print(f'| figure | without | with 3 x {IMU_HZ:g} Hz Imu |')
+    print('|---|---:|---:|')
+    rows = (
+        ('payload -> margin p50 / p99 / max, ms', lambda r: _ms3(r)),
+        ('payload messages answered', lambda r: r['answered']),
+        ('thrust messages taken', lambda r: r['thrust']),
+        ('node CPU, % of one core', lambda r: f'{r["node_cpu"]:.0f}'),
+        ('vibration publisher CPU, % of one core', lambda r: f'{r["publisher_cpu"]:.0f}'),
+        ('Imu samples taken of sent', lambda r: r['vibration']),
+        ('identifications during the run', lambda r: r['identifications']),
+        ('node RSS', lambda r: r['rss']),
+        ('load average at the end', lambda r: f'{r["load"]:.2f}'),
+    )
+    for label, cell in rows:
+        print(f'| {label} | {cell(quiet)} | {cell(loud)} |')
+    both = all(r['p99'] <= P99_TARGET_MS and r['thrust_ok'] for r in (quiet, loud))
+    print(f'p99 <= {P99_TARGET_MS:g} ms and no thrust lost, both runs: {_verdict(both)}')
+
+
+def _ms3(r: dict) -> str:
+    return f'{r["p50"]:.2f} / {r["p99"]:.2f} / {r["max"]:.2f}'
 
 
 class _Session:
@@ -555,7 +684,7 @@ class _Session:
                 'beck_monitor.ros',
                 '--ros-args',
                 '--params-file',
-                str(CONFIG),
+                str(_NODE_CONFIG[0]),
                 *arguments,
             ],
             cwd=ROOT,
@@ -646,22 +775,30 @@ def _pace(rates: dict[str, float], send, duration: float) -> dict[str, int]:
     return sent
 
 
-def _rate_part(duration: float) -> int:
-    """Part 2: the highest thrust rate taken without loss, with payload at 200 Hz."""
+def _rate_part(duration: float, vibration: _Vibration | None = None) -> int:
+    """Part 2: the highest thrust rate taken without loss, with payload at 200 Hz; with
+    ``vibration``, the accelerometers beside it, up to the target rate."""
     from geometry_msgs.msg import Inertia
     from rclpy.qos import qos_profile_sensor_data
     from std_msgs.msg import Float64
 
     print()
-    print(f'# Thrust rate without loss ({duration:g} s per rate, payload {PAYLOAD_HZ:g} Hz)')
+    print(
+        f'# Thrust rate without loss ({duration:g} s per rate, payload {PAYLOAD_HZ:g} Hz, '
+        f'{"with " + vibration.describe() if vibration else "no vibration"})'
+    )
     best = 0.0
-    for rate in RATES:
-        session = _Session()
+    rates = [r for r in RATES if r <= RATE_TARGET] if vibration else RATES
+    for rate in rates:
+        session = _Session(*(vibration.arguments() if vibration else ()))
         thrust_pub = session.node.create_publisher(Float64, 'thrust', qos_profile_sensor_data)
         payload_pub = session.node.create_publisher(Inertia, 'payload', qos_profile_sensor_data)
         if not session.start(
             lambda: thrust_pub.get_subscription_count() and payload_pub.get_subscription_count()
         ):
+            session.stop()
+            return 1
+        if vibration is not None and not vibration.start():
             session.stop()
             return 1
         before = session.diagnostics[-1]
@@ -684,6 +821,7 @@ def _rate_part(duration: float) -> int:
         elapsed = time.perf_counter() - start
         cpu = _cpu_seconds(session.monitor.pid)
         time.sleep(0.5)  # the backlog drains
+        published = vibration.stop() if vibration else {}
         final = session.periodic_diagnostics()
         session.stop()
         taken = int(final.get('thrust_messages', 0)) - int(before.get('thrust_messages', 0))
@@ -699,12 +837,20 @@ def _rate_part(duration: float) -> int:
             f'taken {taken}, counted lost {lost}, rebuilds '
             f'{int(final.get("rebuilds", 0)) - int(before.get("rebuilds", 0))}, node CPU '
             f'{node_cpu}: {"no loss" if ok else "LOSS"}'
+            + (
+                f'; Imu taken {final.get("vibration_samples", "?")} of '
+                f'{published.get("sent", "?")}, identifications '
+                f'{final.get("identifications", "?")}'
+                if vibration
+                else ''
+            )
         )
         if not ok:
             break
         best = rate
     print(
-        f'highest thrust rate sustained without loss: {best:.0f} Hz   target '
+        f'highest thrust rate sustained without loss'
+        f'{" (ladder up to the target)" if vibration else ""}: {best:.0f} Hz   target '
         f'{RATE_TARGET:.0f} Hz: {_verdict(best >= RATE_TARGET)}   (load average '
         f'{os.getloadavg()[0]:.2f})'
     )
@@ -965,6 +1111,306 @@ def _parameters_part() -> int:
         f'(load average {os.getloadavg()[0]:.2f})'
     )
     return 0 if code == 0 else 1
+
+
+def _without_empty_arrays(config: Path, scratch: Path) -> Path:
+    """``config`` without its ``name: []`` lines, written to ``scratch`` if it has any.
+
+    ROS reads an empty array in a params file as a parameter without a type, which the node
+    refuses at start (ParameterUninitializedException on ``vibration.topics``); left out, the
+    arrays take their empty defaults, which is what the file means.
+    """
+    lines = config.read_text().splitlines(keepends=True)
+    kept = [line for line in lines if line.split('#', 1)[0].split(':', 1)[-1].strip() != '[]']
+    if len(kept) == len(lines):
+        return config
+    copy = scratch / config.name
+    copy.write_text(''.join(kept))
+    print(f'note: the {len(lines) - len(kept)} empty arrays of {config.name} left out')
+    return copy
+
+
+def _vibration_record(scratch: Path) -> Path:
+    """Simulate RECORD_S of the default vehicle with TRUE_DAMPING at THRUST, three sensors at
+    IMU_HZ; saved as an .npy array (samples x sensors, m/s^2) in ``scratch``."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from beck_monitor.core import params
+    from beck_monitor.measure.simulate import Level, simulate
+
+    start = time.perf_counter()
+    vehicle = params.vehicle_from(params.load_params_file(CONFIG))
+    truth = replace(vehicle, **TRUE_DAMPING)
+    record = simulate(truth, [Level(THRUST, RECORD_S)], IMU_POSITIONS, rate_hz=IMU_HZ)
+    path = scratch / 'vibration.npy'
+    np.save(path, np.ascontiguousarray(record.accel))
+    print(
+        f'simulated {RECORD_S:g} s of vibration ({len(IMU_POSITIONS)} sensors at '
+        f'{IMU_HZ:g} Hz, internal damping time {TRUE_DAMPING["retardation_time"]:g} s, '
+        f'external damping {TRUE_DAMPING["external_damping"]:g} N s/m^2, thrust '
+        f'{THRUST:.0f} N) in {time.perf_counter() - start:.1f} s'
+    )
+    return path
+
+
+class _Vibration:
+    """Three accelerometers beside thrust and payload: the node's parameters for them (an
+    overlay params file) and a publisher process of their own, so that this process paces
+    thrust and payload alone (its one executor thread already carries them and the arrivals)
+    and the publisher's CPU is measured apart."""
+
+    def __init__(self, record: Path | None, scratch: Path, window: tuple[float, float]) -> None:
+        if record is None:
+            raise ValueError('a vibration run needs the simulated record')
+        self.record = record
+        self.window = window
+        self.overlay = scratch / f'vibration_{window[0]:g}_{window[1]:g}.yaml'
+        topics = ', '.join(IMU_TOPICS)
+        positions = ', '.join(f'{x!r}' for x in IMU_POSITIONS)
+        self.overlay.write_text(
+            '/**:\n'
+            '  ros__parameters:\n'
+            '    vibration:\n'
+            f'      topics: [{topics}]\n'
+            f'      positions: [{positions}]\n'
+            '    identification:\n'
+            f'      window: {float(window[0])!r}\n'
+            f'      period: {float(window[1])!r}\n'
+        )
+        self.process: subprocess.Popen | None = None
+        self._log = None
+
+    def describe(self) -> str:
+        return (
+            f'{len(IMU_TOPICS)} x {IMU_HZ:g} Hz Imu, identification window '
+            f'{self.window[0]:g} s every {self.window[1]:g} s'
+        )
+
+    def arguments(self) -> tuple[str, ...]:
+        return ('--params-file', str(self.overlay))
+
+    def start(self, timeout: float = 60.0) -> bool:
+        """Start the publisher and wait until it has found the node's subscriptions."""
+        import select
+
+        self._log = tempfile.TemporaryFile(mode='w+')
+        self.process = subprocess.Popen(
+            [
+                sys.executable,
+                str(Path(__file__).resolve()),
+                '--publish-vibration',
+                str(self.record),
+            ],
+            cwd=ROOT,
+            env=dict(os.environ),
+            stdout=subprocess.PIPE,
+            stderr=self._log,
+            text=True,
+        )
+        ready, _, _ = select.select([self.process.stdout], [], [], timeout)
+        line = self.process.stdout.readline() if ready else ''
+        if line.strip() != 'ready':
+            self.stop()
+            self._log.seek(0)
+            print(f'vibration publisher did not come up: {line!r} {self._log.read()[-2000:]}')
+            return False
+        return True
+
+    def cpu(self) -> float | None:
+        return None if self.process is None else _cpu_seconds(self.process.pid)
+
+    def stop(self) -> dict:
+        """Stop the publisher; return what it sent (``sent``, ``seconds``, ``rate_hz``)."""
+        import json
+
+        process, self.process = self.process, None
+        if process is None:
+            return {}
+        if process.poll() is None:
+            process.send_signal(signal.SIGINT)
+        try:
+            out, _ = process.communicate(timeout=15)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            out, _ = process.communicate()
+        lines = [line for line in (out or '').splitlines() if line.startswith('{')]
+        return json.loads(lines[-1]) if lines else {}
+
+
+def _vibration_publisher(record: str) -> int:
+    """The publisher process: the record's samples on IMU_TOPICS at IMU_HZ, looped, stamps
+    1 s + k / IMU_HZ (one stamp for the three sensors of an instant, as sampled together);
+    prints ``ready`` once the node's subscriptions are found and, on SIGINT, what it sent."""
+    import json
+
+    import numpy as np
+    import rclpy
+    from rclpy.qos import qos_profile_sensor_data
+    from rclpy.signals import SignalHandlerOptions
+    from sensor_msgs.msg import Imu
+
+    accel = np.load(record)
+    samples = [[float(x) for x in accel[:, i]] for i in range(len(IMU_TOPICS))]
+    stop = []
+    signal.signal(signal.SIGINT, lambda *_: stop.append(True))
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
+    rclpy.init(args=[], signal_handler_options=SignalHandlerOptions.NO)
+    node = rclpy.create_node(f'beck_latency_vibration_{os.getpid()}')
+    try:
+        pubs = [node.create_publisher(Imu, t, qos_profile_sensor_data) for t in IMU_TOPICS]
+        deadline = time.perf_counter() + 60.0
+        while not all(pub.get_subscription_count() for pub in pubs):
+            if stop or time.perf_counter() > deadline:
+                return 1
+            time.sleep(0.05)
+        print('ready', flush=True)
+        messages = [Imu() for _ in pubs]
+        period_ns = round(1e9 / IMU_HZ)
+        length = len(samples[0])
+        k = 0
+        t0 = time.perf_counter()
+        while not stop:
+            wait = t0 + k / IMU_HZ - time.perf_counter()
+            if wait > 0.0:
+                time.sleep(wait)
+            sec, nanosec = divmod(1_000_000_000 + k * period_ns, 1_000_000_000)
+            for pub, msg, values in zip(pubs, messages, samples):
+                msg.header.stamp.sec = sec
+                msg.header.stamp.nanosec = nanosec
+                msg.linear_acceleration.y = values[k % length]
+                pub.publish(msg)
+            k += 1
+        seconds = time.perf_counter() - t0
+        sent = k * len(pubs)
+        print(json.dumps({'sent': sent, 'seconds': seconds, 'rate_hz': sent / seconds}))
+        return 0
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def _soak_part(duration: float, vibration: _Vibration) -> int:
+    """Part 5: memory over a long run with vibration, thrust at 200 Hz and a payload change
+    every SOAK_PAYLOAD_PERIOD (each starts a new identification window)."""
+    from geometry_msgs.msg import Inertia
+    from rclpy.qos import qos_profile_sensor_data
+    from std_msgs.msg import Float64
+
+    print()
+    print(
+        f'# Soak ({duration / 60.0:g} min, thrust {SOAK_THRUST_HZ:g} Hz, payload change every '
+        f'{SOAK_PAYLOAD_PERIOD:g} s, {vibration.describe()}; RSS every '
+        f'{SOAK_SAMPLE_PERIOD:g} s)'
+    )
+    session = _Session(*vibration.arguments())
+    thrust_pub = session.node.create_publisher(Float64, 'thrust', qos_profile_sensor_data)
+    payload_pub = session.node.create_publisher(Inertia, 'payload', qos_profile_sensor_data)
+    if not session.start(
+        lambda: thrust_pub.get_subscription_count() and payload_pub.get_subscription_count()
+    ):
+        session.stop()
+        return 1
+    if not vibration.start():
+        session.stop()
+        return 1
+    before = session.diagnostics[-1]
+    thrust_msg = Float64(data=THRUST)
+    # The configured payload and one beside it, in turn.
+    payloads = []
+    for position in (3.0, 3.3):
+        msg = Inertia(m=PAYLOAD_MASS, iyy=0.0)
+        msg.com.x = position
+        payloads.append(msg)
+    pid = session.monitor.pid
+    rss: list[tuple[float, int]] = []
+    identifications: list[tuple[float, str]] = []
+    t0 = time.perf_counter()
+
+    def send(name: str, k: int) -> None:
+        if name == 'thrust':
+            thrust_pub.publish(thrust_msg)
+        elif name == 'payload':
+            if k:  # the first change after one period
+                payload_pub.publish(payloads[k % len(payloads)])
+        else:
+            kib = _proc_kib(pid, 'VmRSS')
+            if kib is not None:
+                rss.append((time.perf_counter() - t0, kib))
+            last = session.diagnostics[-1] if session.diagnostics else {}
+            identifications.append((time.perf_counter() - t0, last.get('identifications', '?')))
+
+    status = 0
+    cpu_start = _cpu_seconds(pid)
+    publisher_start = vibration.cpu()
+    try:
+        sent = _pace(
+            {
+                'thrust': SOAK_THRUST_HZ,
+                'payload': 1.0 / SOAK_PAYLOAD_PERIOD,
+                'rss': 1.0 / SOAK_SAMPLE_PERIOD,
+            },
+            send,
+            duration,
+        )
+        elapsed = time.perf_counter() - t0
+        cpu = _cpu_seconds(pid)
+        publisher_cpu = vibration.cpu()
+        load = os.getloadavg()[0]
+        published = vibration.stop()  # before the count of samples taken
+        time.sleep(0.5)
+        final = session.periodic_diagnostics()
+        kib = _proc_kib(pid, 'VmRSS')
+        if kib is not None:
+            rss.append((time.perf_counter() - t0, kib))
+        hwm = _proc_kib(pid, 'VmHWM')
+    finally:
+        vibration.stop()
+        code, _ = session.stop()
+    taken = int(final.get('thrust_messages', 0)) - int(before.get('thrust_messages', 0))
+    lost = final.get('thrust_messages_lost', '?')
+    print(
+        f'thrust: sent {sent["thrust"]}, taken {taken}, counted lost {lost}; payload changes '
+        f'{max(0, sent["payload"] - 1)}, rebuilds '
+        f'{int(final.get("rebuilds", 0)) - int(before.get("rebuilds", 0))}'
+    )
+    node_cpu = math.nan if cpu is None or cpu_start is None else 100 * (cpu - cpu_start) / elapsed
+    pub_cpu = (
+        math.nan
+        if publisher_cpu is None or publisher_start is None
+        else 100.0 * (publisher_cpu - publisher_start) / elapsed
+    )
+    print(f'node CPU {node_cpu:.0f} % of one core (load average {load:.2f} at the end)')
+    _print_vibration(final, published, pub_cpu)
+    steps = ' '.join(
+        f'{t / 60.0:.1f} min: {n}'
+        for t, n in identifications[:: max(1, len(identifications) // 8)]
+    )
+    print(f'  identifications done, over the run: {steps}')
+    if not rss:
+        print('node memory: no samples (/proc not readable)')
+        return 1
+    first, last = rss[0][1], rss[-1][1]
+    warm = next(kib for t, kib in rss if t >= duration / 4.0 or (t, kib) == rss[-1])
+    peak = max(kib for _, kib in rss)
+    flat = (last - warm) * 1024 <= FLAT_BYTES
+    print(
+        f'node memory: RSS start {first / 1024:.1f} MiB, end of the first quarter '
+        f'{warm / 1024:.1f} MiB, end {last / 1024:.1f} MiB, max {peak / 1024:.1f} MiB '
+        f'({len(rss)} samples); VmHWM {(hwm or 0) / 1024:.1f} MiB'
+    )
+    print(
+        f'  growth {(last - first) / 1024:+.1f} MiB from the start, '
+        f'{(last - warm) / 1024:+.1f} MiB after the first quarter   target flat '
+        f'(<= 2 MiB after the first quarter): {_verdict(flat)}   (load average {load:.2f})'
+    )
+    trace = ' '.join(f'{kib / 1024:.1f}' for _, kib in rss[:: max(1, len(rss) // 12)])
+    print(f'  RSS trace (MiB, every {duration / 12.0:.0f} s): {trace}')
+    if code != 0 or 'Traceback' in session.output():
+        print(session.output()[-2000:])
+        status = 1
+    return status
 
 
 if __name__ == '__main__':
