@@ -129,6 +129,7 @@ SOAK_WINDOW = (60.0, 20.0)
 SOAK_THRUST_HZ = 200.0
 SOAK_PAYLOAD_PERIOD = 150.0  # s between payload changes (each starts a new window)
 SOAK_SAMPLE_PERIOD = 5.0  # s between RSS samples
+SOAK_RESIDUES = 500  # distinct thrust values, 1 N apart
 
 
 def _proc_kib(pid: int, key: str) -> int | None:
@@ -1120,10 +1121,25 @@ def _without_empty_arrays(config: Path, scratch: Path) -> Path:
     refuses at start (ParameterUninitializedException on ``vibration.topics``); left out, the
     arrays take their empty defaults, which is what the file means.
     """
+
+    def code(line: str) -> str:
+        return line.split('#', 1)[0].rstrip()
+
+    def indent(line: str) -> int:
+        return len(line) - len(line.lstrip())
+
     lines = config.read_text().splitlines(keepends=True)
-    kept = [line for line in lines if line.split('#', 1)[0].split(':', 1)[-1].strip() != '[]']
+    kept = [line for line in lines if code(line).split(':', 1)[-1].strip() != '[]']
     if len(kept) == len(lines):
         return config
+    # A section left without entries has no value, which ROS refuses too.
+    entries = [line for line in kept if code(line)]
+    empty = {
+        id(line)
+        for line, after in zip(entries, entries[1:] + [''])
+        if code(line).endswith(':') and (not after or indent(after) <= indent(line))
+    }
+    kept = [line for line in kept if id(line) not in empty]
     copy = scratch / config.name
     copy.write_text(''.join(kept))
     print(f'note: the {len(lines) - len(kept)} empty arrays of {config.name} left out')
@@ -1293,9 +1309,20 @@ def _vibration_publisher(record: str) -> int:
 
 def _soak_part(duration: float, vibration: _Vibration) -> int:
     """Part 5: memory over a long run with vibration, thrust at 200 Hz and a payload change
-    every SOAK_PAYLOAD_PERIOD (each starts a new identification window)."""
+    every SOAK_PAYLOAD_PERIOD (each starts a new identification window).
+
+    The thrust of message k is THRUST + (k mod SOAK_RESIDUES) N: one segment of constant
+    thrust for the identification (a spread far inside ``identification.thrust_band``), and
+    a margin names its message as in part stall, so the thrust -> margin latency is measured
+    through the identifications too (exact while below SOAK_RESIDUES / 200 Hz)."""
     from geometry_msgs.msg import Inertia
-    from rclpy.qos import qos_profile_sensor_data
+    from rclpy.qos import (
+        DurabilityPolicy,
+        HistoryPolicy,
+        qos_profile_sensor_data,
+        QoSProfile,
+        ReliabilityPolicy,
+    )
     from std_msgs.msg import Float64
 
     print()
@@ -1305,10 +1332,32 @@ def _soak_part(duration: float, vibration: _Vibration) -> int:
         f'{SOAK_SAMPLE_PERIOD:g} s)'
     )
     session = _Session(*vibration.arguments())
+    latched = QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=10000,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
+    margins: list[tuple[float, float]] = []
+    critical: list[float] = []
+    session.node.create_subscription(
+        Float64,
+        'stability_margin',
+        lambda m: margins.append((time.perf_counter(), m.data)),
+        latched,
+    )
+    session.node.create_subscription(
+        Float64, 'critical_thrust', lambda m: critical.append(m.data), latched
+    )
     thrust_pub = session.node.create_publisher(Float64, 'thrust', qos_profile_sensor_data)
     payload_pub = session.node.create_publisher(Inertia, 'payload', qos_profile_sensor_data)
     if not session.start(
-        lambda: thrust_pub.get_subscription_count() and payload_pub.get_subscription_count()
+        lambda: (
+            thrust_pub.get_subscription_count()
+            and payload_pub.get_subscription_count()
+            and critical
+            and math.isfinite(critical[-1])
+        )
     ):
         session.stop()
         return 1
@@ -1316,7 +1365,7 @@ def _soak_part(duration: float, vibration: _Vibration) -> int:
         session.stop()
         return 1
     before = session.diagnostics[-1]
-    thrust_msg = Float64(data=THRUST)
+    sends: list[float] = []
     # The configured payload and one beside it, in turn.
     payloads = []
     for position in (3.0, 3.3):
@@ -1330,7 +1379,8 @@ def _soak_part(duration: float, vibration: _Vibration) -> int:
 
     def send(name: str, k: int) -> None:
         if name == 'thrust':
-            thrust_pub.publish(thrust_msg)
+            sends.append(time.perf_counter())
+            thrust_pub.publish(Float64(data=THRUST + float(k % SOAK_RESIDUES)))
         elif name == 'payload':
             if k:  # the first change after one period
                 payload_pub.publish(payloads[k % len(payloads)])
@@ -1375,6 +1425,7 @@ def _soak_part(duration: float, vibration: _Vibration) -> int:
         f'{max(0, sent["payload"] - 1)}, rebuilds '
         f'{int(final.get("rebuilds", 0)) - int(before.get("rebuilds", 0))}'
     )
+    _print_soak_thrust(t0, sends, margins, critical, identifications)
     node_cpu = math.nan if cpu is None or cpu_start is None else 100 * (cpu - cpu_start) / elapsed
     pub_cpu = (
         math.nan
@@ -1411,6 +1462,59 @@ def _soak_part(duration: float, vibration: _Vibration) -> int:
         print(session.output()[-2000:])
         status = 1
     return status
+
+
+def _print_soak_thrust(
+    t0: float,
+    sends: list[float],
+    margins: list[tuple[float, float]],
+    critical: list[float],
+    identifications: list[tuple[float, str]],
+) -> None:
+    """Thrust -> margin latency over the soak, and in the sampling intervals in which an
+    identification was done (the count in /diagnostics rose; widened by its 1 s period)."""
+    known = sorted(set(c for c in critical if math.isfinite(c)))
+    latency: dict[int, float] = {}
+    pending = 0
+    for arrival, margin in margins:
+        if arrival < t0 or math.isnan(margin):
+            continue
+        # The newest message sent before the arrival whose residue fits a critical thrust.
+        limit = bisect.bisect_right(sends, arrival) - 1
+        best = None
+        for c in known:
+            x = (1.0 - margin) * c - THRUST
+            r = round(x)
+            if abs(x - r) > 1e-3 or not 0 <= r < SOAK_RESIDUES:
+                continue
+            k = limit - (limit - r) % SOAK_RESIDUES
+            if k >= 0 and (best is None or k > best):
+                best = k
+        if best is None:
+            continue
+        while pending <= best:
+            latency[pending] = arrival - sends[pending]
+            pending += 1
+    busy = []
+    for (a, n0), (b, n1) in zip(identifications, identifications[1:]):
+        if n0 != n1:
+            busy.append((t0 + a - 1.0, t0 + b))
+    groups: dict[str, list[float]] = {'all': [], 'during identifications': []}
+    for k, sent in enumerate(sends):
+        if k not in latency:
+            continue
+        ms = 1e3 * latency[k]
+        groups['all'].append(ms)
+        if any(a <= sent <= b for a, b in busy):
+            groups['during identifications'].append(ms)
+    print(f'thrust -> margin ({len(sends) - len(latency)} of {len(sends)} never answered):')
+    for label, ms in groups.items():
+        late = sum(1 for x in ms if x > STALL_TARGET_MS)
+        print(
+            f'  {label} ({len(ms)}): p50 {_percentile(ms, 50):.2f} ms   p99 '
+            f'{_percentile(ms, 99):.2f} ms   max {max(ms, default=math.nan):.2f} ms; {late} '
+            f'above {STALL_TARGET_MS:g} ms'
+        )
 
 
 if __name__ == '__main__':
