@@ -47,6 +47,7 @@ import functools
 import math
 import queue
 import signal
+import struct
 import sys
 import threading
 import time
@@ -74,6 +75,7 @@ from rclpy.qos import (
     QoSProfile,
     ReliabilityPolicy,
 )
+from rclpy.serialization import deserialize_message
 from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64, String
@@ -126,6 +128,37 @@ IMU_QOS = QoSProfile(
     durability=qos_profile_sensor_data.durability,
 )
 VIBRATION_BATCH = 100
+
+# An Imu is taken serialized and only its stamp and linear_acceleration.y are read from the
+# CDR bytes: converting the whole message to Python (three covariance arrays) costs many
+# times the rest of a sample's path (bench/latency.py, doc/benchmarks.md). Plain CDR, after
+# the 4-byte encapsulation header (byte 1: 1 little endian, 0 big endian): stamp sec (int32),
+# nanosec (uint32), frame_id (uint32 length with the NUL, the bytes), then doubles aligned to
+# 8 from the start of the data: orientation (4), its covariance (9), angular_velocity (3),
+# its covariance (9), linear_acceleration (x, y, z).
+_CDR_ORDER = {b'\x00\x01': '<', b'\x00\x00': '>'}
+_IMU_Y_AFTER_FRAME = 8 * (4 + 9 + 3 + 9 + 1)
+_IMU_AFTER_FRAME = 8 * (4 + 9 + 3 + 9 + 3 + 9)
+
+
+def imu_sample(raw: bytes) -> tuple[float, float]:
+    """Stamp (s) and lateral acceleration ``linear_acceleration.y`` (m/s^2) of a serialized
+    ``sensor_msgs/Imu``; any other encoding than plain CDR is deserialized in full."""
+    order = _CDR_ORDER.get(raw[:2])
+    if order is not None:
+        try:
+            sec, nanosec, length = struct.unpack_from(order + 'iII', raw, 4)
+            doubles = (12 + length + 7) & ~7
+            if len(raw) >= 4 + doubles + _IMU_AFTER_FRAME:
+                (y,) = struct.unpack_from(order + 'd', raw, 4 + doubles + _IMU_Y_AFTER_FRAME)
+                return sec + 1e-9 * nanosec, y
+        except struct.error:
+            pass
+    # Not plain CDR, or shorter than an Imu: the full deserialization reads it or says why.
+    msg = deserialize_message(raw, Imu)
+    stamp = msg.header.stamp
+    return stamp.sec + 1e-9 * stamp.nanosec, msg.linear_acceleration.y
+
 
 # Payload values are absolute, so only the newest matters: a rebuild never answers a payload
 # that a later message has already replaced (best effort and volatile like sensor data, so any
@@ -294,13 +327,16 @@ class StabilityMonitor(Node):
         # readers may ask for more than volatile, so it keeps rclpy's warnings.
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 1)
 
-        def subscribe(kind: Any, topic: str, callback: Any, qos: QoSProfile) -> Any:
+        def subscribe(
+            kind: Any, topic: str, callback: Any, qos: QoSProfile, raw: bool = False
+        ) -> Any:
             return self.create_subscription(
                 kind,
                 topic,
                 self._guarded(f'{topic} message', callback),
                 qos,
                 event_callbacks=_NO_SUBSCRIPTION_EVENTS,
+                raw=raw,
             )
 
         self._thrust_sub = subscribe(Float64, 'thrust', self._on_thrust, THRUST_QOS)
@@ -309,7 +345,9 @@ class StabilityMonitor(Node):
         subscribe(Float64, 'payload_position', self._on_payload_position, PAYLOAD_QOS)
         self._vibration_subs = []
         for index, topic in enumerate(self.core.parameters['vibration.topics']):
-            sub = subscribe(Imu, topic, functools.partial(self._on_vibration, index), IMU_QOS)
+            sub = subscribe(
+                Imu, topic, functools.partial(self._on_vibration, index), IMU_QOS, raw=True
+            )
             self._vibration_subs.append(sub)
         self.create_service(Trigger, '~/critical_load', self._on_critical_load)
 
@@ -640,23 +678,21 @@ class StabilityMonitor(Node):
             return False
         return True
 
-    def _on_vibration(self, index: int, msg: Imu) -> None:
+    def _on_vibration(self, index: int, raw: bytes) -> None:
         # Samples queued behind this one are taken in the same call, as for thrust: at a few
         # kHz of samples, one wait of the executor per message would cost more than the rest.
         sub = self._vibration_subs[index]
-        self._take_vibration(index, msg)
+        self._take_vibration(index, raw)
         for _ in range(VIBRATION_BATCH - 1):
             with sub.handle:
-                pending = sub.handle.take_message(Imu, False)
+                pending = sub.handle.take_message(Imu, True)
             if pending is None:
                 break
             self._take_vibration(index, pending[0])
 
-    def _take_vibration(self, index: int, msg: Imu) -> None:
-        stamp = msg.header.stamp
-        rejected = self.core.on_vibration(
-            index, stamp.sec + 1e-9 * stamp.nanosec, msg.linear_acceleration.y, self._now()
-        )
+    def _take_vibration(self, index: int, raw: bytes) -> None:
+        stamp, value = imu_sample(raw)
+        rejected = self.core.on_vibration(index, stamp, value, self._now())
         if rejected is not None:
             topic = self.core.parameters['vibration.topics'][index]
             self._log(Level.WARN, f'rejected {topic} message: {rejected}', 'vibration')
