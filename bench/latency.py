@@ -1,12 +1,14 @@
 """End-to-end benchmark of the running node: payload latency, thrust rate, stalls, memory.
 
-Three parts, each against a fresh ``python -m beck_monitor.ros`` process:
+Five parts, each against a fresh ``python -m beck_monitor.ros`` process:
 
-1. latency (below): payload -> updated margin, loss, CPU and memory at 1 kHz thrust;
+1. latency (below): payload -> updated margin, loss, CPU and memory at 1 kHz thrust, run
+   twice in one run: without and then with vibration (below), and the two side by side;
 2. rate: the highest thrust rate (with payload at 200 Hz) the node takes without losing a
    message, from a ladder of rates; a rate is sustained when every thrust message sent was
    taken (``thrust_messages`` in /diagnostics) and the node counted no gap in the
-   publication sequence numbers (``thrust_messages_lost``);
+   publication sequence numbers (``thrust_messages_lost``); then the ladder again up to the
+   target (5 kHz) with vibration;
 3. stall: the slowest settings the parameter table allows (``model.modes 0``,
    ``model.elements 100``, ``model.p_max 1000``), the deferred window search started by a
    ``~/critical_load`` request, thrust at 200 Hz with a distinct value per message: the
@@ -19,7 +21,28 @@ Three parts, each against a fresh ``python -m beck_monitor.ros`` process:
    range, a rigid support, a heavy payload, many modes, damping, uncertain ranges): how long
    each parameter request takes to answer (target 20 ms) and the thrust -> margin latency of
    every message through the changes (target 20 ms; a NaN margin while a model is rebuilt on
-   the worker is an answer too).
+   the worker is an answer too);
+5. soak (not in the default parts; ``--soak-minutes``, default 10): vibration, thrust at
+   200 Hz (values 1 N apart, one segment of constant thrust for the identification, each
+   naming its margin), a payload change every 150 s (each starts a new identification
+   window): the node's RSS every 5 s (flat: at most 2 MiB of growth from the end of the first
+   quarter to the end), the identifications done (``identifications`` in /diagnostics), thrust
+   loss and thrust -> margin latency, also in the intervals in which an identification ran.
+
+Vibration: three accelerometers (``accelerometer_0..2`` at 1.5, 4.0 and 6.0 m, given to the
+node in an overlay params file) at 500 Hz each, 1500 ``sensor_msgs/Imu`` a second, from a
+second process (``--publish-vibration``; this process already paces 1 kHz of thrust and
+200 Hz of payload and takes the arrivals on one executor thread, and the publisher's CPU is
+then measured apart). The samples are a 120 s record of the default vehicle with some damping
+(0.1 ms internal damping time, 10 N s/m^2) simulated at the benchmark's thrust
+(``beck_monitor.measure.simulate``), published in a loop with stamps 1 s + k / 500 Hz. Parts
+latency and rate set ``identification.window`` 10 s and ``identification.period`` 5 s, the
+soak 60 s and 20 s; but a payload change starts a new window, so under payload at 200 Hz no
+identification runs: the identifications beside the thrust path are the soak's.
+
+The node is started with ``config/monitor.yaml`` less its empty arrays (``vibration.topics:
+[]``): ROS reads an empty array in a params file as a parameter without a type, which the
+node refuses at start.
 
 Part 1 in detail:
 
@@ -59,7 +82,8 @@ Memory: VmRSS of the node every 0.5 s, VmHWM at the end; flat means the RSS grow
 2 MiB from the first quarter of the run (a warm-up: allocator, caches) to its end; the growth
 from the very start is printed too.
 
-Usage: ``python bench/latency.py [--quick] [--duration S] [--parts latency,rate,stall]``.
+Usage: ``python bench/latency.py [--quick] [--duration S] [--parts latency,rate,stall,soak]
+[--soak-minutes N]``.
 """
 
 from __future__ import annotations
