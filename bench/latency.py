@@ -138,8 +138,6 @@ SAMPLE_PERIOD = 0.5
 ALIAS_WARN = 0.25  # s
 P99_TARGET_MS = 5.0
 FLAT_BYTES = 2 * 1024 * 1024
-# The params file the node is started with: CONFIG, or its copy without empty arrays.
-_NODE_CONFIG = [CONFIG]
 # Vibration beside the thrust: three accelerometers (sensor_msgs/Imu) at 500 Hz each, from a
 # record of the default vehicle with some damping, simulated at the benchmark's thrust.
 IMU_TOPICS = ('accelerometer_0', 'accelerometer_1', 'accelerometer_2')
@@ -238,7 +236,6 @@ def main(argv=None) -> int:
     status = 0
     scratch = tempfile.TemporaryDirectory(prefix='beck_latency_')
     try:
-        _NODE_CONFIG[0] = _without_empty_arrays(CONFIG, Path(scratch.name))
         record = None
         if {'latency', 'rate', 'soak'} & set(parts):
             record = _vibration_record(Path(scratch.name))
@@ -323,7 +320,7 @@ def _latency_part(duration: float, vibration: _Vibration | None = None) -> tuple
             'beck_monitor.ros',
             '--ros-args',
             '--params-file',
-            str(_NODE_CONFIG[0]),
+            str(CONFIG),
             *(vibration.arguments() if vibration else ()),
         ],
         cwd=ROOT,
@@ -709,7 +706,7 @@ class _Session:
                 'beck_monitor.ros',
                 '--ros-args',
                 '--params-file',
-                str(_NODE_CONFIG[0]),
+                str(CONFIG),
                 *arguments,
             ],
             cwd=ROOT,
@@ -1136,38 +1133,6 @@ def _parameters_part() -> int:
         f'(load average {os.getloadavg()[0]:.2f})'
     )
     return 0 if code == 0 else 1
-
-
-def _without_empty_arrays(config: Path, scratch: Path) -> Path:
-    """``config`` without its ``name: []`` lines, written to ``scratch`` if it has any.
-
-    ROS reads an empty array in a params file as a parameter without a type, which the node
-    refuses at start (ParameterUninitializedException on ``vibration.topics``); left out, the
-    arrays take their empty defaults, which is what the file means.
-    """
-
-    def code(line: str) -> str:
-        return line.split('#', 1)[0].rstrip()
-
-    def indent(line: str) -> int:
-        return len(line) - len(line.lstrip())
-
-    lines = config.read_text().splitlines(keepends=True)
-    kept = [line for line in lines if code(line).split(':', 1)[-1].strip() != '[]']
-    if len(kept) == len(lines):
-        return config
-    # A section left without entries has no value, which ROS refuses too.
-    entries = [line for line in kept if code(line)]
-    empty = {
-        id(line)
-        for line, after in zip(entries, entries[1:] + [''])
-        if code(line).endswith(':') and (not after or indent(after) <= indent(line))
-    }
-    kept = [line for line in kept if id(line) not in empty]
-    copy = scratch / config.name
-    copy.write_text(''.join(kept))
-    print(f'note: the {len(lines) - len(kept)} empty arrays of {config.name} left out')
-    return copy
 
 
 def _vibration_record(scratch: Path) -> Path:
