@@ -54,7 +54,9 @@ class _Channel:
     def append(self, stamp: float, value: float, thrust: float, keep_after: float) -> None:
         if self.size == len(self.data):
             self.compact(keep_after)
-            if self.size > len(self.data) // 2:
+            # Grown only when the window itself fills most of it: a buffer twice the window
+            # would take several windows to be written through, and the RSS with it.
+            if self.size > 3 * len(self.data) // 4:
                 grown = np.empty((2 * len(self.data), 3))
                 grown[: self.size] = self.data[: self.size]
                 self.data = grown
