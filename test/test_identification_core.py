@@ -315,7 +315,7 @@ def test_samples_late_duplicated_and_with_gaps_are_counted_and_handled():
         for s in range(2):
             assert window.add(s, float(t), float(rng.normal()), 3e5, k / RATE, keep) is None
     window.add(0, float(stamps[-1]), 0.5, 3e5, 20.0, keep)  # the newest again
-    window.add(1, float(stamps[500]), 0.5, 3e5, 20.0, keep)  # late (and already held)
+    window.add(1, float(stamps[-10]), 0.5, 3e5, 20.0, keep)  # late (and already held)
     assert window.counts['duplicated'] == 1
     assert window.counts['late'] == 1
     assert window.counts['gaps'] == 2  # one per sensor
@@ -343,6 +343,16 @@ def test_bad_samples_are_refused_and_counted(value, stamp, reason):
     refused = core.on_vibration(0, stamp, value, 1.0)
     assert refused is not None and reason in refused
     assert core.rejected['vibration'] == 1 and core.window.counts['samples'] == 0
+
+
+def test_a_clock_set_back_by_less_than_the_window_is_a_restart_not_late_samples():
+    window = VibrationWindow((1.5,))
+    for k in range(20000):  # 100 s at 200 Hz
+        window.add(0, STAMP0 + 100.0 + k / RATE, float(np.sin(0.1 * k)), 3e5, 0.0, 360.0)
+    # A simulation reset: the same stamps again, 100 s back (far more than a queue holds).
+    window.add(0, STAMP0 + 100.0025, 0.1, 3e5, 0.0, 360.0)
+    assert window.counts['restarts'] == 1 and window.counts['late'] == 0
+    assert window.span() == 0.0
 
 
 def test_a_restarted_clock_starts_the_window_again():
@@ -486,3 +496,36 @@ def values_of_vibration():
         'vibration.topics': ('accelerometer_0', 'accelerometer_1', 'accelerometer_2'),
         'vibration.positions': POSITIONS,
     }
+
+
+def test_a_longer_window_set_at_runtime_waits_for_its_samples(hull):
+    _, _, record = hull
+    core = built()
+    end = feed(core, record, 1.0)  # 120 s of stamps, 60 s window, 30 s period: 2 done
+    assert core.identifications == 2
+    core.apply_parameters({'identification.window': 200.0}, end)
+    # 120 s held: a 200 s window is not full, whatever the window's start was.
+    assert core.window.span() < 200.0
+    assert core.identification_due() is None
+    core.apply_parameters({'identification.window': 100.0}, end)
+    due = core.identification_due()
+    assert due is not None and core.window.oldest + 100.0 <= due
+
+
+def test_other_model_settings_identify_the_samples_again(identified_core):
+    core, end = identified_core
+    kept = dict(core.parameters), core.identified, core.identified_worst
+    try:
+        core.apply_parameters({'model.elements': 30}, end)
+        job = core.rebuild_job(end)
+        core.commit(job, job.run(), end)
+        out = core.outputs(end)
+        assert core.identified is None and math.isnan(out.critical_thrust_identified)
+        assert 'identification' in run_due(core, end, hold=0.0)
+        assert core.outputs(end).identification == 'identified'
+        assert core.identified.found.result.critical_thrust_n > 0
+    finally:
+        core.apply_parameters({'model.elements': kept[0]['model.elements']}, end)
+        job = core.rebuild_job(end)
+        core.commit(job, job.run(), end)
+        core.identified, core.identified_worst = kept[1], kept[2]

@@ -155,11 +155,14 @@ def worst_case_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, 
     }
     worst, over = core.worst_case_shown(now)
     if worst is None:
-        if (
-            out.identification in ('identified', 'extrapolation disagrees')
-            and (core.parameters['identification.use'])
-        ):
-            reason = 'being computed over the identified damping intervals'
+        used = core.identification_status(now).used
+        known = core.identified_worst
+        if used is not None and core.parameters['identification.use']:
+            failed = known[2] if known is not None and known[0] == used.serial else None
+            if isinstance(failed, Failure):
+                reason = f'over the identified damping intervals: {failed.reason}'
+            else:
+                reason = 'being computed over the identified damping intervals'
         else:
             reason = _pending(core, WORST_CASE, now)
         return {**answer, 'worst_case_at': reason, 'worst_case_limit': reason}
@@ -227,8 +230,11 @@ def identification_values(core: MonitorCore, out: Outputs, now: float) -> dict[s
         why = status.message or 'not identified yet'
         values['identified_internal_damping_time'] = values['identified_external_damping'] = why
         return values
-    values['identified_internal_damping_time'] = _interval(result.fit.internal_damping_time, 's')
-    values['identified_external_damping'] = _interval(result.fit.external_damping, 'N s/m^2')
+    # What the newest identification found, marked when it is not in use (stale, mismatch).
+    mark = '' if status.used is not None else f' (not in use: {status.situation})'
+    fit = result.fit
+    values['identified_internal_damping_time'] = _interval(fit.internal_damping_time, 's') + mark
+    values['identified_external_damping'] = _interval(fit.external_damping, 'N s/m^2') + mark
     band = result.extrapolation
     values['extrapolated_critical_thrust_n'] = (
         f'none ({band.reason})'

@@ -190,9 +190,11 @@ class Outputs:
     critical_thrust_worst : float
         Worst-case first critical thrust over the uncertain parameters and the configuration
         as given, N, so never above a finite ``critical_thrust`` found within the worst
-        case's searched load; ``inf`` when every case is stable up to that load; NaN while
-        the worst case of the current configuration is not known (no model, not computed
-        yet, failed).
+        case's searched load; while an identification is in use, over its box and the
+        vehicle with the identified damping instead, so never above a finite
+        ``critical_thrust_identified`` (which damping can put above ``critical_thrust``);
+        ``inf`` when every case is stable up to that load; NaN while the worst case of the
+        current configuration is not known (no model, not computed yet, failed).
     margin_worst : float
         1 - thrust / ``critical_thrust_worst`` (the worst case's searched thrust standing in
         for ``inf``); NaN when either is not known.
@@ -697,8 +699,12 @@ class MonitorCore:
         # is wrong, and later repaired); invalid ones are a startup problem, and none.
         self.window: VibrationWindow | None = None
         try:
-            params.check_vibration(self.parameters)
-            positions = tuple(self.parameters['vibration.positions'])
+            checked = {
+                name: params.SPECS[name].check(self.parameters[name])
+                for name in ('vibration.topics', 'vibration.positions')
+            }
+            params.check_vibration({**self.parameters, **checked})
+            positions = checked['vibration.positions']
             self.window = VibrationWindow(positions) if positions else None
         except (KeyError, ValueError, TypeError):
             pass  # validate() refuses the same set: the configuration says why
@@ -790,6 +796,8 @@ class MonitorCore:
         """Store a change ROS accepted (post-set hook) and configure the model if valid."""
         owned = {name: value for name, value in changes.items() if name in params.SPECS}
         self.parameters.update(owned)
+        if owned.keys() & {'identification.window', 'identification.period'}:
+            self._next_end = None  # the window ends follow from the samples held
         for field, name in PAYLOAD_FIELDS.items():
             if name in owned:  # a payload.* parameter replaces that field only
                 self.payload_override.pop(field, None)
@@ -834,6 +842,8 @@ class MonitorCore:
             return
         if vehicle != self.vehicle:
             self._new_hull(now)
+        elif settings != self.settings:
+            self._new_model()
         self.vehicle, self.settings, self.ranges = vehicle, settings, ranges
         self._new_generation(now)
 
@@ -842,6 +852,11 @@ class MonitorCore:
         if self.window is not None:
             self.window.clear()
         self._window_since = now
+        self._new_model()
+
+    def _new_model(self) -> None:
+        """Other model settings of the same hull (or another hull): what was identified
+        was computed on the model before; the samples held are identified again at once."""
         self._next_end = None
         self._identification_out = None
         self.identified = None
@@ -937,7 +952,7 @@ class MonitorCore:
         if window.first_stamp is None or window.span() < length:
             return None
         if self._next_end is None:
-            self._next_end = window.first_stamp + length
+            self._next_end = window.oldest + length
         if newest < self._next_end:
             return None
         behind = math.floor((newest - self._next_end) / period)
@@ -1178,6 +1193,8 @@ class MonitorCore:
         process died is tried again, with its retries anew."""
         kinds = kinds or tuple(kind for kind, task in DEFERRED.items() if task.on_request)
         self.urgent.update(kinds)
+        if self.identified_worst is not None and isinstance(self.identified_worst[2], WorkerLost):
+            self.identified_worst = None  # tried again for the identification in use
         for kind in (*kinds, 'rebuild'):
             given_up = self.rebuild_failure if kind == 'rebuild' else self.results.get(kind)
             if isinstance(given_up, WorkerLost):

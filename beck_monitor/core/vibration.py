@@ -35,6 +35,10 @@ GAP_INTERVALS = 1.5
 # sampling intervals (synchronously sampled sensors share their stamps).
 ALIGN_INTERVALS = 0.25
 COUNTS = ('samples', 'late', 'duplicated', 'gaps', 'restarts')
+# A sample is late when it comes after a newer one of its sensor, by at most what a queue
+# holds (the node's subscription keeps 500); one further back is from a restarted clock.
+LATE_LIMIT_S = 2.0
+LATE_LIMIT_INTERVALS = 1000
 
 
 class _Channel:
@@ -44,11 +48,13 @@ class _Channel:
         self.data = np.empty((INITIAL_CAPACITY, 3))
         self.size = 0
         self.newest = -math.inf
+        self.oldest = math.inf  # of the samples held
         self.interval: float | None = None
 
     def clear(self) -> None:
         self.size = 0
         self.newest = -math.inf
+        self.oldest = math.inf
         self.interval = None
 
     def append(self, stamp: float, value: float, thrust: float, keep_after: float) -> None:
@@ -62,13 +68,18 @@ class _Channel:
                 self.data = grown
         self.data[self.size] = (stamp, value, thrust)
         self.size += 1
+        self.oldest = min(self.oldest, stamp)
 
     def compact(self, keep_after: float) -> None:
-        """Drop the samples stamped at or before ``keep_after``."""
-        held = self.data[: self.size]
-        kept = held[held[:, 0] > keep_after]
-        self.size = len(kept)
-        self.data[: self.size] = kept
+        """Drop the samples that arrived before the first one stamped after
+        ``keep_after``: one move of the rest, on the thread that answers thrust (a late
+        sample among them is dropped by its stamp in ``window_pieces``)."""
+        newer = self.data[: self.size, 0] > keep_after
+        first = int(np.argmax(newer)) if newer.any() else self.size
+        rest = self.size - first
+        self.data[:rest] = self.data[first : self.size]
+        self.size = rest
+        self.oldest = float(self.data[:rest, 0].min()) if rest else math.inf
 
 
 @dataclass(frozen=True)
@@ -125,11 +136,16 @@ class VibrationWindow:
         """Samples held per sensor."""
         return [channel.size for channel in self._channels]
 
+    @property
+    def oldest(self) -> float:
+        """The stamp from which every sensor holds its samples (inf before all have)."""
+        return max(channel.oldest for channel in self._channels)
+
     def span(self) -> float:
-        """Stamp time (s) covered since the window started, by every sensor; 0 before."""
+        """Stamp time (s) every sensor holds; 0 before."""
         if self.first_stamp is None or not math.isfinite(self.newest):
             return 0.0
-        return max(0.0, self.newest - self.first_stamp)
+        return max(0.0, self.newest - self.oldest)
 
     def add(
         self, sensor: int, stamp: float, value: float, thrust: float, now: float, keep: float
@@ -154,8 +170,10 @@ class VibrationWindow:
         if stamp == newest:
             self.counts['duplicated'] += 1
             return None
-        if stamp < newest - keep:
-            # Further back than the whole window: the sender's clock started again.
+        late_limit = max(LATE_LIMIT_S, LATE_LIMIT_INTERVALS * (channel.interval or 0.0))
+        if stamp < newest - min(keep, late_limit):
+            # Further back than any queue holds a sample: the sender's clock started again
+            # (a bag played again, a simulation reset); its samples are another run.
             self.counts['restarts'] += 1
             self.clear()
             newest = -math.inf
@@ -180,12 +198,10 @@ class VibrationWindow:
         return None
 
     def data(self, start_s: float, end_s: float) -> WindowData:
-        """A copy of the samples stamped in (``start_s``, ``end_s``] for the worker."""
-        copies = []
-        for channel in self._channels:
-            held = channel.data[: channel.size]
-            copies.append(held[(held[:, 0] > start_s) & (held[:, 0] <= end_s)].copy())
-        return WindowData(tuple(copies), self.positions_m, start_s, end_s)
+        """A copy of the samples held, for the worker, which takes those stamped in
+        (``start_s``, ``end_s``]: a plain copy here, on the thread that answers thrust."""
+        copies = tuple(channel.data[: channel.size].copy() for channel in self._channels)
+        return WindowData(copies, self.positions_m, start_s, end_s)
 
 
 def _sorted(rows: np.ndarray) -> np.ndarray:
@@ -206,7 +222,10 @@ def window_pieces(data: WindowData, thrust_band_n: float) -> Pieces:
     (constant or clipped).
     """
     window = data.end_s - data.start_s
-    channels = [_sorted(rows) for rows in data.channels]
+    channels = [
+        _sorted(rows[(rows[:, 0] > data.start_s) & (rows[:, 0] <= data.end_s)])
+        for rows in data.channels
+    ]
     reference = channels[0]
     if min(len(c) for c in channels) < MIN_SAMPLES:
         raise RecordError(

@@ -137,15 +137,21 @@ class EngineWorker:
             self._wake.notify()
 
     def abandon(self, generation: int) -> None:
-        """Give up the jobs of configurations older than ``generation``: drop those queued;
-        one the child works on is killed once it has run ``ABANDON_AFTER`` (a job run on the
-        thread itself cannot be stopped: it finishes and the core discards its result)."""
+        """Give up the jobs of configurations older than ``generation``: drop those queued
+        (each answered as superseded, a ``WorkerLost``); one the child works on is killed
+        once it has run ``ABANDON_AFTER`` (a job run on the thread itself cannot be stopped:
+        it finishes and the core discards its result)."""
+        dropped = []
         with self._wake:
             self._floor = max(self._floor, generation)
             for kind, job in list(self._pending.items()):
                 if job.generation < generation:
-                    del self._pending[kind]
+                    dropped.append(self._pending.pop(kind))
             self._kill_if_superseded()
+        # Each job gets an answer, so that the core knows it is no longer out (an
+        # identification waits for its own before the next is due).
+        for job in dropped:
+            self._done(job, _superseded(job))
 
     def _kill_if_superseded(self) -> None:
         # Called with self._wake held.

@@ -699,8 +699,13 @@ class StabilityMonitor(Node):
             self._take_vibration(index, pending[0])
 
     def _take_vibration(self, index: int, raw: bytes) -> None:
-        stamp, value = imu_sample(raw)
-        rejected = self.core.on_vibration(index, stamp, value, self._now())
+        try:
+            stamp, value = imu_sample(raw)
+        except Exception as error:  # noqa: B902 - a malformed message is bad input
+            self.core.rejected['vibration'] += 1
+            rejected: str | None = f'not a sensor_msgs/Imu: {type(error).__name__}: {error}'
+        else:
+            rejected = self.core.on_vibration(index, stamp, value, self._now())
         if rejected is not None:
             topic = self.core.parameters['vibration.topics'][index]
             self._log(Level.WARN, f'rejected {topic} message: {rejected}', 'vibration')
