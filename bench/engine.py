@@ -23,8 +23,9 @@ search. Measured side by side:
   unlike Omega^2 whose round-off grows with the largest, N^4-sized, eigenvalue), step 1 then
   bisection to 1e-9 relative. It costs seconds per configuration, so it runs on a subset.
 
-Usage: ``python bench/engine.py [--quick] [--profile]``; ``--profile`` prints only a cProfile
-of the reduced rebuild + critical load.
+Usage: ``python bench/engine.py [--quick] [--profile] [--part batch]``; ``--profile`` prints
+only a cProfile of the reduced rebuild + critical load; ``--part batch`` runs section 3c alone
+(query --batch with windows against the naive script, its breakdown and its accuracy).
 """
 
 from __future__ import annotations
@@ -502,7 +503,7 @@ def _batch_figures(columns: Sequence[Column], variants, reps: int) -> dict:
     return {'query': best, 'naive': naive}
 
 
-SENSITIVITY_PART = 'sensitivities (column_sensitivities: central differences)'
+SENSITIVITY_PART = "sensitivities (column_sensitivities from the windows' first boundary)"
 
 
 def batch_breakdown(columns: Sequence[Column], reps: int) -> dict[str, float]:
@@ -531,12 +532,13 @@ def batch_breakdown(columns: Sequence[Column], reps: int) -> dict[str, float]:
         model = query._answering_model(column, settings)
         result = stability_windows(model, P_MAX)
         full = build_model(column, ELEMENTS, None)
+        answered = (model, all_windows(model, P_MAX))
         runs = (
             lambda: query._answering_model(column, settings),
             lambda: stability_windows(model, P_MAX),
             lambda: build_model(column, ELEMENTS, None),
             lambda: stability.refine_windows_from(result, model, full, keep=1),
-            lambda: column_sensitivities(column, settings),
+            lambda: column_sensitivities(column, settings, answered=answered),
         )
         for name, run in zip(names, runs):
             parts[name].append(best(run))
@@ -1145,7 +1147,28 @@ def main(argv: Sequence[str] | None = None) -> int:
         action='store_true',
         help='only print a cProfile of the reduced rebuild + critical load',
     )
+    parser.add_argument(
+        '--part',
+        choices=('all', 'batch'),
+        default='all',
+        help='batch: only section 3c (query --batch with windows against the naive script)',
+    )
     args, _ = parser.parse_known_args(argv)
+    if args.part == 'batch':
+        settings = QUICK_RUN if args.quick else FULL_RUN
+        print(
+            '## beck_monitor engine benchmark, section 3c' + (' (--quick)' if args.quick else '')
+        )
+        print()
+        print('\n'.join(machine_info()))
+        ratio, ratio_one, worst = run_batch_windows(settings)
+        print()
+        print(
+            f'3c: {ratio:.1f}x as set, {ratio_one:.1f}x with one BLAS thread (target '
+            f'{TARGET_BATCH_SPEEDUP:g}x); worst boundary {worst:.2e} % (target '
+            f'{TARGET_BATCH_ACCURACY_PCT:g} %)'
+        )
+        return 0
     if args.profile:
         vehicle = params.vehicle_from(params.DEFAULTS)
         configs = payloads(QUICK_RUN.configs if args.quick else FULL_RUN.configs)

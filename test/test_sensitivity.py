@@ -342,3 +342,90 @@ def test_hint_is_one_plain_sentence_with_units():
     assert hint.startswith('moving the payload 0.1 m ')
     assert ' kN' in hint or ' N' in hint
     assert hint.endswith('.') and hint.count('.') <= 3
+
+
+def _reference_slopes(column: Column, settings: ModelSettings) -> dict[str, float]:
+    """Central differences of whole first-instability searches at a tight tolerance, where
+    both one-sided slopes agree (the derivative exists there): an independent check."""
+    from beck_monitor.engine.assessment import first_instability
+
+    def load(c: Column) -> tuple[float | None, State | None]:
+        result = first_instability(c, settings, tolerance=1e-10)[1]
+        return result.critical_load, result.mode
+
+    here = load(column)
+    out = {}
+    mass = column.masses[0] if column.masses else None
+    support = column.supports[0] if column.supports else None
+    variables = []
+    if mass is not None:
+        variables.append(
+            (
+                'd_critical_load_d_mass_ratio',
+                lambda mu: replace(column, masses=(replace(mass, ratio=mu),) + column.masses[1:]),
+                mass.ratio,
+                max(mass.ratio, 1.0),
+            )
+        )
+    if support is not None and not support.rigid:
+        variables.append(
+            (
+                'd_critical_load_d_support_stiffness',
+                lambda s: replace(
+                    column, supports=(replace(support, stiffness=s),) + column.supports[1:]
+                ),
+                support.stiffness,
+                max(support.stiffness, 10.0),
+            )
+        )
+    for key, build, x, scale in variables:
+        h = 1e-3 * scale
+        if x - h < 0.0:
+            continue
+        (low, m0), (high, m1) = load(build(x - h)), load(build(x + h))
+        if low is None or high is None or {m0, m1} != {here[1]}:
+            continue
+        left, right = (here[0] - low) / h, (high - here[0]) / h
+        if abs(left - right) > 0.01 * max(abs(left), abs(right), 1e-3):
+            continue
+        out[key] = 0.5 * (left + right)
+    return out
+
+
+@pytest.mark.parametrize('damped', [False, True])
+def test_eigenvalue_derivatives_equal_differences_of_whole_searches(damped):
+    # Random masses and supports (seeded): flutter and divergence first, reduced models;
+    # the mass ratio and support stiffness derivatives come from eigenvalue derivatives at
+    # the boundary, the reference from whole searches either side.
+    import numpy as np
+    from random_columns import random_column
+
+    rng = np.random.default_rng(7)
+    compared = {State.FLUTTER: 0, State.DIVERGENCE: 0}
+    for _ in range(12):
+        column = random_column(rng, damped=damped)
+        result = column_sensitivities(column, FAST)
+        if result.critical_load is None:
+            continue
+        for key, expected in _reference_slopes(column, FAST).items():
+            value = getattr(result, key).value
+            if value is None:
+                continue
+            # The reference's own noise: 1e-10 of the load over a step of 1e-3.
+            noise = 1e-5 * max(1.0, result.critical_load)
+            assert value == pytest.approx(expected, rel=2e-3, abs=noise), (column, key)
+            compared[result.mode] += 1
+    assert compared[State.FLUTTER] >= 3
+    assert damped or compared[State.DIVERGENCE] >= 2
+
+
+def test_sensitivities_from_the_windows_first_boundary_equal_their_own_search():
+    from beck_monitor.engine.assessment import all_windows, answering_model
+
+    model = answering_model(PAYLOAD, FAST)
+    answered = (model, all_windows(model, FAST.p_max))
+    given = column_sensitivities(PAYLOAD, FAST, answered=answered)
+    own = column_sensitivities(PAYLOAD, FAST)
+    assert given.critical_load == pytest.approx(own.critical_load, rel=1e-9)
+    for key in type(own)._KEYS:
+        assert getattr(given, key).value == pytest.approx(getattr(own, key).value, rel=1e-6)

@@ -45,6 +45,94 @@ RITZ_EXTRA_MODES = 2
 
 
 @dataclass(frozen=True)
+class ModelDerivative:
+    """The derivative of a model's matrices with respect to one parameter, in the model's
+    coordinates: d(K), d(L), d(C) and d(M), the mass matrix being the identity at the
+    parameter's value (so the motion's operator changes by -dM (K - p L) besides).
+
+    Attributes
+    ----------
+    stiffness, load, damping, mass : ndarray
+        Square, of the model's size.
+    """
+
+    stiffness: np.ndarray
+    load: np.ndarray
+    damping: np.ndarray
+    mass: np.ndarray
+
+
+@dataclass(frozen=True)
+class RitzModes:
+    """What a reduced model keeps of its Rayleigh-Ritz step, for derivatives of its
+    matrices: every unloaded Ritz mode (the first ``kept`` are the model's coordinates),
+    the Ritz load and damping forms and the basis' deflections at the attachments.
+
+    Attributes
+    ----------
+    inverse : ndarray
+        1 / Omega^2 of every mode, ascending (all > 0), as LAPACK's dsygv gives them.
+    vectors : ndarray
+        Their eigenvectors, K-normalised, in the constrained coordinates.
+    transform : ndarray or None
+        Ritz coefficients per constrained coordinate (rigid supports), None without.
+    kept : int
+        Modes kept by the model: the last ``kept`` columns of ``vectors``, backwards.
+    load, damping : ndarray or None
+        The Ritz load form L and damping form C (None undamped).
+    deflections : dict of float to ndarray
+        Deflection of every basis function at each attachment position.
+    """
+
+    inverse: np.ndarray
+    vectors: np.ndarray
+    transform: np.ndarray | None
+    kept: int
+    load: np.ndarray
+    damping: np.ndarray | None
+    deflections: dict[float, np.ndarray]
+
+    def derivative(self, at: float, mass: bool) -> ModelDerivative:
+        """The derivative of the model's matrices with respect to a point mass ratio
+        (``mass``) or a support stiffness at the attachment position ``at``.
+
+        Either adds w w^T (w the basis' deflections at ``at``) to the Ritz mass or stiffness
+        form, which does not change the Ritz basis; the kept modes then turn towards the
+        others (first-order perturbation of a symmetric-definite eigenproblem: component
+        (phi_j^T dK phi_i - Omega_i^2 phi_j^T dM phi_i) / (Omega_i^2 - Omega_j^2) along each
+        mode j not kept), which moves L and C in the model's coordinates. A turn within the
+        kept modes is a change of coordinates that leaves every eigenvalue as it is, and is
+        left out.
+        """
+        kept = self.kept
+        order = self.inverse[::-1]
+        omega2 = 1.0 / order
+        shapes = self.vectors[:, ::-1] * np.sqrt(omega2)
+        if self.transform is not None:
+            shapes = self.transform @ shapes
+        inside, outside = shapes[:, :kept], shapes[:, kept:]
+        c = shapes.T @ self.deflections[at]
+        gap = omega2[None, :kept] - omega2[kept:, None]
+        weight = -omega2[None, :kept] if mass else 1.0
+        turn = c[kept:, None] * c[None, :kept] * weight / gap
+        moved = outside @ turn
+
+        def change(form: np.ndarray | None) -> np.ndarray:
+            if form is None:
+                return np.zeros((kept, kept))
+            return inside.T @ form @ moved + moved.T @ form @ inside
+
+        outer = np.outer(c[:kept], c[:kept])
+        zero = np.zeros((kept, kept))
+        return ModelDerivative(
+            zero if mass else outer,
+            change(self.load),
+            change(self.damping),
+            outer if mass else zero,
+        )
+
+
+@dataclass(frozen=True)
 class StructuralModel:
     """z'' + C z' + (K - p L) z = 0, identity mass; time unit of the source paper's Eq. 7.
 
@@ -61,6 +149,9 @@ class StructuralModel:
     note : str
         Why this kind of model answers, when it is not the one asked for (empty otherwise):
         ``trusted_model`` says here why the reduced model was not trusted.
+    ritz : RitzModes or None
+        A reduced model's Ritz modes, for the derivatives of its matrices (None for the full
+        model, or where the Ritz basis was nearly dependent).
     """
 
     stiffness: np.ndarray
@@ -70,6 +161,7 @@ class StructuralModel:
     elements: int
     modes: int | None
     note: str = field(default='', compare=False)
+    ritz: RitzModes | None = field(default=None, compare=False, repr=False)
 
     @property
     def size(self) -> int:
@@ -752,6 +844,7 @@ def reduced_model(column: Column, elements: int = 40, modes: int = 16) -> Struct
         if column.damped
         else None
     )
+    deflections = {x: at_w[i] for i, x in enumerate(positions)}
     return _ritz(
         column,
         elements,
@@ -762,6 +855,7 @@ def reduced_model(column: Column, elements: int = 40, modes: int = 16) -> Struct
         damping,
         constraints.reshape(-1, size),
         mass,
+        deflections,
     )
 
 
@@ -811,6 +905,7 @@ def _ritz(
     damping: np.ndarray | None,
     constraints: np.ndarray,
     distributed: np.ndarray,
+    deflections: dict[float, np.ndarray] | None = None,
 ) -> StructuralModel:
     """Rayleigh-Ritz on the basis behind the matrices: the first ``modes`` unloaded modes.
 
@@ -821,6 +916,7 @@ def _ritz(
     column's, must not decide which shapes count.
     """
     transform = None
+    every = None
     if constraints.shape[0]:
         # The null space by SVD of the rows at unit length (``rigid_rows`` keeps supports
         # side by side apart); the cutoff only drops a condition the others imply.
@@ -839,16 +935,20 @@ def _ritz(
     # divided difference next to a rotary inertia grows stiff as its gap closes); and the
     # Cholesky factor is K's, which no payload mass can make nearly singular.
     inverse, vectors, info = dsygv(mass, stiffness)
+    every_inverse = inverse
     if info == 0 and inverse[-1] > 0.0:
         # Ascending 1 / Omega^2: the first modes are the last columns, backwards.
         kept = min(modes, int(np.count_nonzero(inverse > 0.0)))
         inverse = inverse[: -kept - 1 : -1]
         omega2 = 1.0 / inverse
         shapes = vectors[:, : -kept - 1 : -1] / np.sqrt(inverse)
+        if every_inverse[0] > 0.0:
+            every = (every_inverse, vectors)
     else:
         omega2 = np.zeros(1)
     if info != 0 or not omega2[0] > 0.0:
         # Unloaded, the column is positive definite: anything else is a dependent basis.
+        every = None
         strength, directions = np.linalg.eigh(distributed)
         keep = strength > _DEPENDENT * strength[-1]
         scale = directions[:, keep] / np.sqrt(strength[keep])
@@ -861,8 +961,30 @@ def _ritz(
     if transform is not None:
         shapes = transform @ shapes
     projected = shapes.T @ load @ shapes
+    ritz = None
+    if every is not None and deflections is not None:
+        # Kept as they are: the derivatives' products are made only when asked for.
+        ritz = RitzModes(*every, transform, modes, load, damping, dict(deflections))
     damping = shapes.T @ damping @ shapes if damping is not None else np.zeros((modes, modes))
-    return StructuralModel(np.diag(omega2), projected, damping, column, elements, modes)
+    return StructuralModel(np.diag(omega2), projected, damping, column, elements, modes, ritz=ritz)
+
+
+def perturbed(model: StructuralModel, derivative: ModelDerivative, step: float) -> StructuralModel:
+    """``model`` with its matrices moved by ``step`` along ``derivative`` (to first order),
+    in the identity-mass form again (K, L and C times M^-1)."""
+    mass = np.eye(model.size) + step * derivative.mass
+
+    def moved(matrix: np.ndarray, change: np.ndarray) -> np.ndarray:
+        return np.linalg.solve(mass, matrix + step * change)
+
+    return StructuralModel(
+        moved(model.stiffness, derivative.stiffness),
+        moved(model.load, derivative.load),
+        moved(model.damping, derivative.damping),
+        model.column,
+        model.elements,
+        model.modes,
+    )
 
 
 def build_model(column: Column, elements: int = 40, modes: int | None = 16) -> StructuralModel:

@@ -1,8 +1,17 @@
 """How fast the first critical load moves with the payload and the support.
 
-Derivatives are central differences of the engine's first critical load as it is answered
-(``assessment.first_instability``, the first boundary of the window search). The first
-critical load is only piecewise smooth: it has a kink where the first instability switches
+Derivatives are those of the engine's first critical load as it is answered
+(``assessment.first_instability``, the first boundary of the window search). On a reduced
+model the first boundary is located by Newton's method on the eigenvalues crossing there,
+and the derivatives with respect to the mass ratio and the support stiffness are eigenvalue
+derivatives of that crossing (``stability.boundary_slopes``); the boundary is then followed
+onto the column changed by a step either way (the model moved along the derivative of its
+matrices, or rebuilt for a position), where the column must be stable just below it and at
+the loads where it came close to another instability (``stability.near_misses``), and those
+loads pass the tests below; the position derivative is their central difference. Where the
+boundary cannot be followed so, where the eigenvalue derivative and the followed loads
+disagree, and on the full model, central differences of whole first-instability searches
+answer, as described below. The first critical load is only piecewise smooth: it has a kink where the first instability switches
 between flutter and divergence (the source paper's conclusion) and a jump where a narrow stable
 window opens or closes. There a derivative means nothing, so it is reported as None with the
 reason rather than as a huge number.
@@ -31,9 +40,18 @@ from typing import Any, NamedTuple
 
 from beck_monitor.engine.assessment import first_instability
 from beck_monitor.engine.column import Column, PointMass, Support
+from beck_monitor.engine.model import build_model, ModelDerivative, perturbed, StructuralModel
 from beck_monitor.engine.quantities import with_prefix
 from beck_monitor.engine.settings import ModelSettings
-from beck_monitor.engine.stability import State
+from beck_monitor.engine.stability import (
+    Boundary,
+    boundary_slopes,
+    follow_boundary,
+    near_misses,
+    spectrum,
+    StabilityResult,
+    State,
+)
 from beck_monitor.engine.vehicle import Vehicle
 
 RELATIVE_STEP = 1e-3
@@ -44,6 +62,14 @@ LOAD_TOLERANCE = 1e-9
 DISAGREEMENT = 0.5
 CURVATURE_FLOOR = 0.05
 HINT_CHANGE = 0.02
+# The states either side of a boundary followed onto a nearby model are checked this far
+# (relative to max(1, p)) from it: far beyond the located load's error, close enough that
+# another boundary nearer than this is one the difference could not tell apart either.
+_SIDE = 1e-6
+# The eigenvalue derivative and the difference of the followed loads agree to their
+# truncation; beyond this (relative, and absolute per unit of the variable's scale) the
+# difference of whole searches answers.
+_AGREEMENT = 1e-3
 
 
 class Evaluation(NamedTuple):
@@ -548,13 +574,106 @@ def _zero(mass: PointMass | None, supports: tuple[Support, ...]) -> bool:
     return all(s.stiffness == 0.0 for s in supports)
 
 
+class _Unfollowed(Exception):
+    """The first boundary could not be followed onto a nearby model with the same states
+    either side: the difference of whole searches must tell why."""
+
+
+class _Follower:
+    """The first critical load of a column and of columns a little changed, from its
+    boundary followed by Newton's method (``stability.follow_boundary``) instead of a
+    search, and the states just either side checked."""
+
+    def __init__(
+        self,
+        model: StructuralModel,
+        boundary: Boundary,
+        mode: State,
+        directions: tuple[ModelDerivative, ...],
+    ) -> None:
+        self.model, self.boundary, self.mode = model, boundary, mode
+        self.directions = directions
+        self.watched = near_misses(model, boundary.load)
+        self.here = Evaluation(boundary.load, mode, self._frequency(boundary.frequency))
+
+    def _frequency(self, frequency: float | None) -> float | None:
+        return frequency if self.mode is State.FLUTTER else None
+
+    def at(self, model: StructuralModel, guess: float | None = None) -> Evaluation:
+        """The boundary followed onto ``model`` (from ``guess`` when predicted), which must
+        be stable just below it: otherwise another instability comes first."""
+        found = follow_boundary(model, self.boundary, LOAD_TOLERANCE, guess)
+        if found is None:
+            raise _Unfollowed
+        load, frequency = found
+        # The crossing's direction (checked by the follower) makes it unstable just above;
+        # a window opening below it would open where the column came close to one.
+        for watched in (load - _SIDE * max(1.0, load),) + self.watched:
+            if spectrum(model, watched).state is not State.STABLE:
+                raise _Unfollowed
+        return Evaluation(load, self.mode, self._frequency(frequency))
+
+
+def _follower(
+    column: Column,
+    settings: ModelSettings,
+    answered: tuple[StructuralModel, StabilityResult] | None,
+) -> tuple[_Follower | None, Evaluation]:
+    """The first instability of ``column`` on the answering path, and the follower of its
+    boundary (None where Newton's method does not settle it: whole searches answer)."""
+    model, result = answered or first_instability(column, settings, tolerance=LOAD_TOLERANCE)
+    if result.critical_load is None or result.mode is None:
+        return None, Evaluation(None, None)
+    directions = _directions(model)
+    boundary = boundary_slopes(
+        model, result.critical_load, State.STABLE, result.mode, directions, LOAD_TOLERANCE
+    )
+    if boundary is None:
+        if answered is not None:
+            return None, _evaluation(column, settings)
+        frequency = result.frequency if result.mode is State.FLUTTER else None
+        return None, Evaluation(result.critical_load, result.mode, frequency)
+    follower = _Follower(model, boundary, result.mode, directions)
+    return follower, follower.here
+
+
+def _directions(model: StructuralModel) -> tuple[ModelDerivative, ...]:
+    """The derivatives of ``model``'s matrices with respect to the first mass ratio and
+    the first support's stiffness, those it has (a reduced model's Ritz modes give them)."""
+    column, ritz = model.column, model.ritz
+    if ritz is None:
+        return ()
+    out = []
+    if column.masses:
+        out.append(ritz.derivative(column.masses[0].xi, True))
+    if column.supports and not column.supports[0].rigid:
+        out.append(ritz.derivative(column.supports[0].xi, False))
+    return tuple(out)
+
+
 def column_sensitivities(
     column: Column,
     settings: ModelSettings = ModelSettings(),
     *,
     supports_follow: bool = True,
+    answered: tuple[StructuralModel, StabilityResult] | None = None,
 ) -> ColumnSensitivity:
     """Derivatives of the first critical load of ``column`` (dimensionless).
+
+    On a reduced model, the derivatives with respect to the mass ratio and the support
+    stiffness are eigenvalue derivatives at the first boundary (``stability.boundary_slopes``
+    on the derivatives of the model's matrices, ``model.RitzModes.derivative``), and the one
+    with respect to the position a difference of the boundary followed onto the rebuilt
+    models either side (``stability.follow_boundary``); the boundary is followed onto the
+    nearby models either side of each variable, the states just either side of it checked,
+    and those loads go through ``difference``'s tests of a kink or a jump as before. Where
+    it cannot be followed with the same states either side (another instability comes
+    first: a flutter/divergence switch, another pair, a window closing), where the two
+    estimates disagree, and on the full model, the difference of whole first-instability
+    searches answers, with its reasons.
+
+    Trade-off: the followed boundary's check looks at the states next to it, so a window
+    that opens far below it within the step is seen by the whole search only.
 
     Parameters
     ----------
@@ -565,17 +684,22 @@ def column_sensitivities(
     supports_follow : bool
         Whether supports at the first point mass' position move with it (a vehicle's
         ``support_follows_payload``); without a point mass the first support moves anyway.
+    answered : (StructuralModel, StabilityResult), optional
+        ``first_instability(column, settings)`` (or the answering model's windows), when
+        known already; its first boundary is located again to ``LOAD_TOLERANCE``.
 
     Returns
     -------
     ColumnSensitivity
     """
-    here = _evaluation(column, settings)
+    follower, here = _follower(column, settings, answered)
     load, mode = here.load, here.mode
     if load is None:
         none = _undefined('no instability up to p_max')
         return ColumnSensitivity(column, None, None, none, none, none)
     masses, supports = column.masses, column.supports
+
+    directions = 0
 
     def along(
         build: Callable[[float], Column],
@@ -583,10 +707,20 @@ def column_sensitivities(
         scale: float,
         name: str,
         upper: float = math.inf,
+        analytic: bool = False,
     ) -> Derivative:
         # Each variable is >= 0, stepped by RELATIVE_STEP of its scale.
-        evaluate = _evaluator(build, settings)
+        nonlocal directions
         h = RELATIVE_STEP * scale
+        direction: tuple[ModelDerivative, float] | None = None
+        if analytic and follower is not None and follower.boundary.slopes:
+            direction = (follower.directions[directions], follower.boundary.slopes[directions])
+            directions += 1
+        if follower is not None:
+            fast = _followed(follower, build, x, h, direction, upper, name, scale)
+            if fast is not None:
+                return fast
+        evaluate = _evaluator(build, settings)
         return difference(evaluate, x, h, lower=0.0, upper=upper, name=name, center=here)
 
     if masses:
@@ -595,7 +729,7 @@ def column_sensitivities(
         def with_ratio(mu: float) -> Column:
             return replace(column, masses=(replace(mass, ratio=mu),) + masses[1:])
 
-        d_ratio = along(with_ratio, mass.ratio, max(mass.ratio, 1.0), 'mass ratio')
+        d_ratio = along(with_ratio, mass.ratio, max(mass.ratio, 1.0), 'mass ratio', analytic=True)
         anchor: float | None = mass.xi
         carried = supports_follow
     else:
@@ -628,5 +762,44 @@ def column_sensitivities(
             return replace(column, supports=(replace(support, stiffness=s),) + supports[1:])
 
         scale = max(support.stiffness, 10.0)
-        d_stiffness = along(stiffened, support.stiffness, scale, 'support stiffness')
+        d_stiffness = along(
+            stiffened, support.stiffness, scale, 'support stiffness', analytic=True
+        )
     return ColumnSensitivity(column, load, mode, d_ratio, d_position, d_stiffness)
+
+
+def _followed(
+    follower: _Follower,
+    build: Callable[[float], Column],
+    x: float,
+    h: float,
+    direction: tuple[ModelDerivative, float] | None,
+    upper: float,
+    name: str,
+    scale: float,
+) -> Derivative | None:
+    """The derivative at ``x`` from the followed boundary: ``difference`` of the loads it is
+    followed to either side (on the model moved along the derivative of its matrices where
+    ``direction`` gives it with the eigenvalue derivative, on the rebuilt model otherwise),
+    and that eigenvalue derivative as the value where it agrees; None where whole searches
+    must answer (not followed, refused, or the two disagree)."""
+    model = follower.model
+
+    def evaluate(point: float) -> Evaluation:
+        if direction is not None:
+            step = point - x
+            guess = follower.boundary.load + step * direction[1]
+            return follower.at(perturbed(model, direction[0], step), guess)
+        return follower.at(build_model(build(point), model.elements, model.modes))
+
+    try:
+        fast = difference(evaluate, x, h, lower=0.0, upper=upper, name=name, center=follower.here)
+    except _Unfollowed:
+        return None
+    if fast.value is None or direction is None:
+        return fast if fast.value is not None else None
+    slope = direction[1]
+    floor = 1e-6 * max(1.0, follower.here.load or 1.0) / scale
+    if abs(slope - fast.value) > _AGREEMENT * max(abs(slope), abs(fast.value)) + floor:
+        return None
+    return Derivative(slope, None, h)

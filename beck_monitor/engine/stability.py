@@ -73,7 +73,12 @@ from typing import Any, cast
 import numpy as np
 from scipy.linalg.lapack import dgeev, get_lapack_funcs
 
-from beck_monitor.engine.model import singular_floor, singular_loads, StructuralModel
+from beck_monitor.engine.model import (
+    ModelDerivative,
+    singular_floor,
+    singular_loads,
+    StructuralModel,
+)
 from beck_monitor.engine.settings import DEFAULT_P_MAX
 
 DEFAULT_STEP = 2.0
@@ -1129,6 +1134,8 @@ class _Crossing:
         n = model.size
         self.size = 2 * n if self.state else n
         self.evaluations = 0
+        # X, Y and the restrictions B0, B1 behind the last located crossing.
+        self.subspaces: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def _factor(self, p: float, sigma: complex) -> Callable[[np.ndarray, int], np.ndarray]:
         """Solves of (T(p) - sigma) x = v (trans 0) and (T(p) - sigma)^T y = v (trans 1), from
@@ -1224,12 +1231,23 @@ class _Crossing:
         return complex(0.5 * np.trace(b).real, 0.0)
 
     def locate(
-        self, p: float, sigma: complex, low: float, high: float, xtol: float
+        self,
+        p: float,
+        sigma: complex,
+        low: float,
+        high: float,
+        xtol: float,
+        start: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> tuple[float, float] | None:
         """The crossing load from ``p`` and the shift ``sigma``, within (``low``, ``high``),
-        with f' there; None if Newton's steps leave the interval or do not settle."""
+        with f' there; None if Newton's steps leave the interval or do not settle. ``start``
+        holds right and left subspaces near the crossing's (those of a nearby model's), from
+        which one inverse-iteration step per factorisation is enough."""
         right = left = _start(self.size, self.count)
         steps = _FIRST_STEPS
+        if start is not None:
+            right, left = start
+            steps = _NEXT_STEPS
         for _ in range(_NEWTON_STEPS):
             try:
                 solve = self._factor(p, sigma)
@@ -1250,6 +1268,7 @@ class _Crossing:
             if not low < root < high:
                 return None
             if abs(root - p) <= xtol:
+                self.subspaces = (right, left, b0, b1)
                 return root, slope
             p = root
             sigma = self._shift(b0 + root * b1)
@@ -1358,3 +1377,220 @@ def refine_windows_from(
             return _searched_again(result, model, evaluations + guide.count + sampler.count)
         located.append(found)
     return _carried(result, model, located, keep, evaluations + guide.count + sampler.count)
+
+
+# Boundary slopes ----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Boundary:
+    """A boundary located by Newton's method on the eigenvalues crossing there
+    (``boundary_slopes``), and what it takes to follow it on a nearby model
+    (``follow_boundary``).
+
+    Attributes
+    ----------
+    load : float
+        Where the eigenvalues cross (dimensionless).
+    frequency : float or None
+        Omega of the pair at a flutter onset; None for a singular load.
+    slopes : tuple of float
+        dp / d theta for each direction asked for, in its order.
+    kind : int
+        What crosses (``_SINGULAR``, ``_COALESCENCE``, ``_HOPF``, ``_COLLISION``).
+    shift : complex
+        The crossing eigenvalue (Omega^2 or lambda) at ``load``, the shift of the
+        factorisations.
+    rising : bool
+        Whether the crossing function f rises through the boundary.
+    subspaces : (ndarray, ndarray)
+        The right and left invariant subspaces of the crossing eigenvalues there.
+    """
+
+    load: float
+    frequency: float | None
+    slopes: tuple[float, ...]
+    kind: int = field(repr=False)
+    shift: complex = field(repr=False)
+    rising: bool = field(repr=False)
+    subspaces: tuple[np.ndarray, np.ndarray] = field(repr=False, compare=False)
+
+
+def _direction(
+    kind: int, model: StructuralModel, derivative: ModelDerivative, p: float, x: np.ndarray
+) -> np.ndarray:
+    """dT / d theta X for the operator T of ``_Crossing``: K - p L with the mass the identity
+    (d(M^-1 (K - p L)) = dK - p dL - dM (K - p L)), or its first-order form."""
+    d = derivative
+    if kind in (_SINGULAR, _COALESCENCE):
+        dynamic = model.stiffness @ x - p * (model.load @ x)
+        return d.stiffness @ x - p * (d.load @ x) - d.mass @ dynamic
+    n = model.size
+    top, bottom = x[:n], x[n:]
+    dynamic = model.stiffness @ top - p * (model.load @ top)
+    lower = (
+        -(d.stiffness @ top - p * (d.load @ top))
+        + d.mass @ dynamic
+        - d.damping @ bottom
+        + d.mass @ (model.damping @ bottom)
+    )
+    return np.concatenate([np.zeros_like(top), lower])
+
+
+def _crossing_slope(kind: int, b: np.ndarray, db: np.ndarray) -> float:
+    """The change of the crossing function f (``_Crossing``) of the restriction ``b`` along
+    ``db``: its real part (one eigenvalue) or its discriminant's (two that meet)."""
+    if kind in (_SINGULAR, _HOPF):
+        return float(db[0, 0].real)
+    mixed = b[0, 0] * db[1, 1] + db[0, 0] * b[1, 1] - b[0, 1] * db[1, 0] - db[0, 1] * b[1, 0]
+    return float((2.0 * np.trace(b) * np.trace(db) - 4.0 * mixed).real)
+
+
+def _frequency(kind: int, b: np.ndarray) -> float | None:
+    if kind == _COALESCENCE:
+        return math.sqrt(max(0.5 * float(np.trace(b).real), 0.0))
+    if kind == _HOPF:
+        return abs(float(b[0, 0].imag))
+    return None
+
+
+def boundary_slopes(
+    model: StructuralModel,
+    load: float,
+    before: State,
+    after: State,
+    directions: tuple[ModelDerivative, ...],
+    tolerance: float,
+) -> Boundary | None:
+    """The boundary of ``model`` near ``load`` between the states ``before`` and ``after``,
+    located within ``tolerance`` (relative to max(1, p)) by Newton's method on the
+    eigenvalues crossing there, and its derivative along each of ``directions``.
+
+    At the crossing the restriction B of the operator to the crossing eigenvalues' right and
+    left invariant subspaces X, Y (``_Crossing``) has a first derivative that is that of the
+    operator projected, (Y^T X)^-1 Y^T dT X, whichever parameter moves it (first-order
+    perturbation of an invariant subspace): the crossing function f of B (an eigenvalue's
+    real part, or the discriminant of the two that meet) then gives
+    dp / d theta = -(df / d theta) / (df / dp).
+
+    Returns
+    -------
+    Boundary or None
+        None where the eigenvalues that cross are not told (``_crossing_kind``), Newton's
+        steps do not settle near ``load`` or the crossing goes the wrong way for the states.
+    """
+    guide = _Sampler(model)
+    codes = _STATES.index(before), _STATES.index(after)
+    crossing = _crossing_kind(guide, load, *codes, tolerance)
+    if crossing is None:
+        return None
+    kind, shift = crossing
+    newton = _Crossing(model, kind)
+    found = _follow(newton, load, shift, tolerance)
+    if found is None or newton.subspaces is None:
+        return None
+    root, slope = found
+    rising = _rising(kind, *codes)
+    if not (slope > 0.0 if rising else slope < 0.0):
+        return None
+    right, left, b0, b1 = newton.subspaces
+    b = b0 + root * b1
+    gram = left.T @ right
+    try:
+        moved = [
+            np.linalg.solve(gram, left.T @ _direction(kind, model, d, root, right))
+            for d in directions
+        ]
+    except np.linalg.LinAlgError:
+        return None
+    rate = _crossing_slope(kind, b, b1)
+    if not (rate and math.isfinite(rate)):
+        return None
+    slopes = tuple(-_crossing_slope(kind, b, db) / rate for db in moved)
+    return Boundary(
+        root, _frequency(kind, b), slopes, kind, newton._shift(b), rising, (right, left)
+    )
+
+
+def _rising(kind: int, before: int, after: int) -> bool:
+    """Whether the crossing function f of ``kind`` rises from the state ``before`` to
+    ``after``: f is negative on the divergence side of a singular load (an Omega^2 below
+    zero) and on the flutter side of two that meet (a complex pair's discriminant); a
+    pair's real part is positive where it flutters."""
+    if kind == _SINGULAR:
+        return before == _DIVERGENCE
+    if kind == _HOPF:
+        return after == _FLUTTER
+    return before == _FLUTTER
+
+
+def _follow(
+    newton: _Crossing,
+    load: float,
+    shift: complex,
+    tolerance: float,
+    start: tuple[np.ndarray, np.ndarray] | None = None,
+    guess: float | None = None,
+) -> tuple[float, float] | None:
+    reach = _WIDENINGS[-1] * _REFINED_BRACKET * max(1.0, load)
+    low, high = max(load - reach, 0.0), load + reach
+    begin = guess if guess is not None and low < guess < high else load
+    return newton.locate(begin, shift, low, high, tolerance * max(1.0, load), start)
+
+
+def follow_boundary(
+    model: StructuralModel, boundary: Boundary, tolerance: float, guess: float | None = None
+) -> tuple[float, float | None] | None:
+    """The boundary ``boundary`` of another model followed onto ``model`` (the same column
+    a little changed): the load where the same crossing happens nearest it, by Newton's
+    method from it (or from ``guess``, a load predicted from its slopes), and the onset
+    frequency; None where the steps do not settle or the crossing goes the other way.
+    Nothing here says that it is still ``model``'s first boundary: the caller checks the
+    state below it."""
+    newton = _Crossing(model, boundary.kind)
+    found = _follow(newton, boundary.load, boundary.shift, tolerance, boundary.subspaces, guess)
+    if found is None or newton.subspaces is None:
+        return None
+    root, slope = found
+    if not (slope > 0.0 if boundary.rising else slope < 0.0):
+        return None
+    _, _, b0, b1 = newton.subspaces
+    return root, _frequency(boundary.kind, b0 + root * b1)
+
+
+# A stretch's near miss: a slot whose dip between samples comes within this fraction of its
+# largest magnitude there; the closest few are watched.
+_NEAR_MISS = 0.1
+_NEAR_MISSES = 4
+
+
+def near_misses(
+    model: StructuralModel, load: float, step: float = FIRST_STEP
+) -> tuple[float, ...]:
+    """Loads below ``load`` where ``model`` (stable up to ``load``) comes closest to an
+    instability it does not reach: where a slot, or undamped the lowest Omega^2, dips
+    towards zero on the first instability's grid (the vertex of the parabola through three
+    neighbouring samples of one sign, when it lies between them and comes within
+    ``_NEAR_MISS`` of the slot's largest magnitude, or crosses).
+
+    A column a little changed whose first instability jumps below ``load`` opens its new
+    window at such a dip; its state there tells (``sensitivity``)."""
+    count = max(4, int(math.ceil(load / step)))
+    loads = np.linspace(0.0, load, count + 1)
+    loads[-1] = load * (1.0 - 1e-4)
+    _, slots, values = _Sampler(model).sample(loads)
+    if not model.damped:
+        slots = np.hstack([slots, values[:, :1].real])
+    sign = np.sign(slots)
+    d, c = _parabolas(loads, slots)
+    x0, x1, x2 = loads[:-2, None], loads[1:-1, None], loads[2:, None]
+    same = (sign[:-2] == sign[1:-1]) & (sign[2:] == sign[1:-1]) & (sign[1:-1] != 0.0)
+    curving = same & (c * sign[1:-1] > 0.0)
+    vertex = 0.5 * (x0 + x1) - np.divide(d, 2.0 * c, out=np.zeros_like(c), where=curving)
+    inside = curving & (vertex > x0) & (vertex < x2)
+    bottom = slots[:-2] + d * (vertex - x0) + c * (vertex - x0) * (vertex - x1)
+    scale = np.max(np.where(np.isfinite(slots), np.abs(slots), 0.0), axis=0)[None, :]
+    depth = np.where(inside, bottom * sign[1:-1] / np.where(scale > 0.0, scale, 1.0), np.inf)
+    near = (depth < _NEAR_MISS).nonzero()
+    found = sorted(zip(depth[near].tolist(), vertex[near].tolist()))
+    return tuple(p for _, p in found[:_NEAR_MISSES])

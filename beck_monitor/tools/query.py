@@ -221,12 +221,20 @@ def solve_case(
     the engine answers with (``assessment.answering_model``: a damped reduced answer is
     checked against more modes); every boundary after the first located on the full model
     (``assessment.all_windows``)."""
+    return _solved(column, ModelSettings(elements, modes, p_max))[0]
+
+
+def _solved(
+    column: Column, settings: ModelSettings
+) -> tuple[dict[str, Any], StructuralModel, StabilityResult]:
+    """``solve_case``'s answer, with the model and the windows behind it."""
     from beck_monitor.engine.assessment import all_windows, model_description
 
-    model = _answering_model(column, ModelSettings(elements, modes, p_max))
-    answer = result_to_dict(all_windows(model, p_max))
+    model = _answering_model(column, settings)
+    result = all_windows(model, settings.p_max)
+    answer = result_to_dict(result)
     answer['model'] = model_description(model)
-    return answer
+    return answer, model, result
 
 
 def _answering_model(column: Column, settings: ModelSettings) -> StructuralModel:
@@ -264,8 +272,10 @@ def answer_case(case: Case) -> dict[str, Any]:
     from beck_monitor.engine.sensitivity import column_sensitivities
 
     s = case.settings
-    answer = solve_case(case.column, s.elements, s.modes, s.p_max)
-    answer['sensitivity'] = column_sensitivities(case.column, s).to_dict()
+    answer, model, result = _solved(case.column, s)
+    # The sensitivities start from the same model's first boundary, found already.
+    answered = (model, result)
+    answer['sensitivity'] = column_sensitivities(case.column, s, answered=answered).to_dict()
     if case.ranges is not None:
         from beck_monitor.engine.robust import worst_case
 
