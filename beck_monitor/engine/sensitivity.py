@@ -2,33 +2,37 @@
 
 Derivatives are those of the engine's first critical load as it is answered
 (``assessment.first_instability``, the first boundary of the window search). On a reduced
-model the first boundary is located by Newton's method on the eigenvalues crossing there,
-and the derivatives with respect to the mass ratio and the support stiffness are eigenvalue
-derivatives of that crossing (``stability.boundary_slopes``); the boundary is then followed
-onto the column changed by a step either way (the model moved along the derivative of its
-matrices, or rebuilt for a position), where the column must be stable just below it and at
-the loads where it came close to another instability (``stability.near_misses``), and those
-loads pass the tests below; the position derivative is their central difference. Where the
-boundary cannot be followed so, where the eigenvalue derivative and the followed loads
-disagree, and on the full model, central differences of whole first-instability searches
-answer, as described below. The first critical load is only piecewise smooth: it has a kink where the first instability switches
-between flutter and divergence (the source paper's conclusion) and a jump where a narrow stable
-window opens or closes. There a derivative means nothing, so it is reported as None with the
-reason rather than as a huge number.
+model the first boundary is located again by Newton's method on the eigenvalues crossing
+there, and the derivatives with respect to the mass ratio and the support stiffness are
+eigenvalue derivatives of that crossing (``stability.boundary_slopes``, on the derivatives of
+the model's matrices from its Ritz modes); the model moved a step either way along them must
+be stable just below the load they predict there and where the column came close to another
+instability (``stability.near_misses``), and unstable in the same mode just above it. The
+position derivative is a central difference of the boundary followed by Newton's method onto
+the models rebuilt either side (``stability.follow_boundary``), with the same checks and the
+tests below. Where a check fails (another instability comes first: a flutter/divergence
+switch, another pair, a window closing) and on the full model without a followed boundary,
+central differences of whole first-instability searches answer, with their reasons.
 
-The differences are taken once, on the dimensionless column (``column_sensitivities``); a
+The first critical load is only piecewise smooth: it has a kink where the first instability
+switches between flutter and divergence (the source paper's conclusion) and a jump where a
+narrow stable window opens or closes. There a derivative means nothing, so it is reported as
+None with the reason rather than as a huge number.
+
+The derivatives are taken once, on the dimensionless column (``column_sensitivities``); a
 vehicle's derivatives in SI (``sensitivities``) are a view of those through its ``Scales``,
 the reasons' numbers converted with them (``Units``, ``Refusal``).
 
-Step. Each critical load carries a relative error e; a central difference of step h has a
-truncation error O(h^2) and a noise error O(e / h), balanced at h ~ e^(1/3). With the engine's
-default tolerance (1e-6) that is h ~ 1e-2 of the variable's scale, too coarse to tell a kink
-1 % away from the point. The loads here are therefore computed with the tolerance tightened to
-1e-9 (the boundary's location converges superlinearly on the smooth slot functions, so this
-costs one or two more eigenvalue evaluations), and h = 1e-3 of the scale balances the two
-errors at about 1e-6 relative. A payload position between element nodes enters through
-Hermite shape functions, so the critical load is C1 but not C2 across a node: there the
-truncation error is O(h) times the jump in curvature, still about 1e-3 relative.
+Step of the differences of whole searches (and of the followed boundary). Each critical
+load carries a relative error e; a central difference of step h has a truncation error
+O(h^2) and a noise error O(e / h), balanced at h ~ e^(1/3). With the engine's default
+tolerance (1e-6) that is h ~ 1e-2 of the variable's scale, too coarse to tell a kink 1 % away
+from the point. The loads here are therefore computed with the tolerance tightened to 1e-9
+(the boundary's location converges superlinearly on the smooth slot functions, so this costs
+one or two more eigenvalue evaluations), and h = 1e-3 of the scale balances the two errors at
+about 1e-6 relative. A payload position between element nodes enters through Hermite shape
+functions, so the critical load is C1 but not C2 across a node: there the truncation error
+is O(h) times the jump in curvature, still about 1e-3 relative.
 """
 
 from __future__ import annotations
@@ -48,9 +52,9 @@ from beck_monitor.engine.stability import (
     boundary_slopes,
     follow_boundary,
     near_misses,
-    spectrum,
     StabilityResult,
     State,
+    states,
 )
 from beck_monitor.engine.vehicle import Vehicle
 
@@ -66,10 +70,11 @@ HINT_CHANGE = 0.02
 # (relative to max(1, p)) from it: far beyond the located load's error, close enough that
 # another boundary nearer than this is one the difference could not tell apart either.
 _SIDE = 1e-6
-# The eigenvalue derivative and the difference of the followed loads agree to their
-# truncation; beyond this (relative, and absolute per unit of the variable's scale) the
-# difference of whole searches answers.
-_AGREEMENT = 1e-3
+# A load predicted by the eigenvalue derivative a step away is off by the curvature's term,
+# h^2 p'' / 2, about 1e-6 of p for a step of 1e-3 of the variable's scale; the states are
+# checked this far (relative to max(1, p)) either side of it. A curvature beyond that sends
+# the derivative to whole searches.
+_PREDICTED = 2e-5
 
 
 class Evaluation(NamedTuple):
@@ -599,18 +604,26 @@ class _Follower:
     def _frequency(self, frequency: float | None) -> float | None:
         return frequency if self.mode is State.FLUTTER else None
 
-    def at(self, model: StructuralModel, guess: float | None = None) -> Evaluation:
-        """The boundary followed onto ``model`` (from ``guess`` when predicted), which must
-        be stable just below it: otherwise another instability comes first."""
-        found = follow_boundary(model, self.boundary, LOAD_TOLERANCE, guess)
+    def holds(self, model: StructuralModel, load: float) -> bool:
+        """Whether ``model`` is stable just below ``load`` and where the column came close
+        to another instability, and unstable in the same mode just above it."""
+        side = _PREDICTED * max(1.0, load)
+        found = states(model, (load - side,) + self.watched + (load + side,))
+        return found[-1] is self.mode and all(state is State.STABLE for state in found[:-1])
+
+    def at(self, model: StructuralModel) -> Evaluation:
+        """The boundary followed onto ``model``, which must be stable just below it and
+        where the column came close to another instability: otherwise another instability
+        comes first."""
+        found = follow_boundary(model, self.boundary, LOAD_TOLERANCE)
         if found is None:
             raise _Unfollowed
         load, frequency = found
         # The crossing's direction (checked by the follower) makes it unstable just above;
         # a window opening below it would open where the column came close to one.
-        for watched in (load - _SIDE * max(1.0, load),) + self.watched:
-            if spectrum(model, watched).state is not State.STABLE:
-                raise _Unfollowed
+        watched = (load - _SIDE * max(1.0, load),) + self.watched
+        if any(state is not State.STABLE for state in states(model, watched)):
+            raise _Unfollowed
         return Evaluation(load, self.mode, self._frequency(frequency))
 
 
@@ -717,7 +730,7 @@ def column_sensitivities(
             direction = (follower.directions[directions], follower.boundary.slopes[directions])
             directions += 1
         if follower is not None:
-            fast = _followed(follower, build, x, h, direction, upper, name, scale)
+            fast = _followed(follower, build, x, h, direction, upper, name)
             if fast is not None:
                 return fast
         evaluate = _evaluator(build, settings)
@@ -776,30 +789,36 @@ def _followed(
     direction: tuple[ModelDerivative, float] | None,
     upper: float,
     name: str,
-    scale: float,
 ) -> Derivative | None:
-    """The derivative at ``x`` from the followed boundary: ``difference`` of the loads it is
-    followed to either side (on the model moved along the derivative of its matrices where
-    ``direction`` gives it with the eigenvalue derivative, on the rebuilt model otherwise),
-    and that eigenvalue derivative as the value where it agrees; None where whole searches
-    must answer (not followed, refused, or the two disagree)."""
+    """The derivative at ``x`` from the followed boundary; None where whole searches must
+    answer (the boundary not followed with the same states, or ``difference`` refuses).
+
+    With ``direction`` (the derivative of the model's matrices and the eigenvalue
+    derivative), the model moved by a step either way must be stable just below the load
+    the eigenvalue derivative predicts there and where the column came close to another
+    instability, and unstable in the same mode just above it; the value is the eigenvalue
+    derivative. Otherwise the boundary is followed onto the rebuilt models either side and
+    ``difference`` takes their loads."""
     model = follower.model
+    if direction is not None:
+        change, slope = direction
+        if x - h < 0.0:
+            steps = (h, 2.0 * h)
+        elif x + h > upper:
+            steps = (-2.0 * h, -h)
+        else:
+            steps = (-h, h)
+        for step in steps:
+            predicted = follower.boundary.load + step * slope
+            if not follower.holds(perturbed(model, change, step), predicted):
+                return None
+        return Derivative(slope, None, h)
 
     def evaluate(point: float) -> Evaluation:
-        if direction is not None:
-            step = point - x
-            guess = follower.boundary.load + step * direction[1]
-            return follower.at(perturbed(model, direction[0], step), guess)
         return follower.at(build_model(build(point), model.elements, model.modes))
 
     try:
         fast = difference(evaluate, x, h, lower=0.0, upper=upper, name=name, center=follower.here)
     except _Unfollowed:
         return None
-    if fast.value is None or direction is None:
-        return fast if fast.value is not None else None
-    slope = direction[1]
-    floor = 1e-6 * max(1.0, follower.here.load or 1.0) / scale
-    if abs(slope - fast.value) > _AGREEMENT * max(abs(slope), abs(fast.value)) + floor:
-        return None
-    return Derivative(slope, None, h)
+    return fast if fast.value is not None else None

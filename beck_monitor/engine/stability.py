@@ -704,6 +704,12 @@ def _onset_frequency(model: StructuralModel, load: float, state: State | None) -
     return float(abs(unstable[np.argmax(unstable.real)].imag))
 
 
+def states(model: StructuralModel, loads: tuple[float, ...]) -> tuple[State, ...]:
+    """The state at each of ``loads`` (finite), from one stacked eigenvalue call."""
+    codes = _eigen_states(model, np.array(loads, dtype=float))[1]
+    return tuple(_STATES[code] for code in codes.tolist())
+
+
 def spectrum(model: StructuralModel, load: float) -> Spectrum:
     """Eigenvalues lambda (motion exp(lambda tau)) and the state at one load."""
     load = float(load)
@@ -1095,20 +1101,46 @@ def _crossing_kind(
     return _COLLISION, complex(growing[collision].real, 0.0)
 
 
+@lru_cache(maxsize=4)
+def _lu_routines(kind: str) -> tuple[Any, Any]:
+    """LAPACK's getrf and getrs for arrays of type ``kind``, looked up once."""
+    # A tuple of names gives a tuple of routines (the stubs know only the single form).
+    return cast(tuple[Any, Any], get_lapack_funcs(('getrf', 'getrs'), dtype=np.dtype(kind)))
+
+
 def _orthonormal(block: np.ndarray) -> np.ndarray:
     """Orthonormal columns spanning one or two columns (Gram-Schmidt, twice for the second:
     inverse iteration turns both towards the dominant direction)."""
     first = block[:, 0]
-    first = first / math.sqrt((first.conj() @ first).real)
+    first = first / math.sqrt(np.vdot(first, first).real)
     if block.shape[1] == 1:
         return first[:, None]
     second = block[:, 1]
     for _ in range(2):
-        second = second - first * (first.conj() @ second)
+        second = second - first * np.vdot(first, second)
     out = np.empty(block.shape, dtype=block.dtype)
     out[:, 0] = first
-    out[:, 1] = second / math.sqrt((second.conj() @ second).real)
+    out[:, 1] = second / math.sqrt(np.vdot(second, second).real)
     return out
+
+
+def _restricted(
+    left: np.ndarray, right: np.ndarray, t0: np.ndarray, t1: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The oblique restrictions (Y^T X)^-1 Y^T T0 X and (Y^T X)^-1 Y^T T1 X of one or two
+    columns, the 2 x 2 inverse written out (LinAlgError where Y^T X is singular)."""
+    gram = left.T @ right
+    a, b = left.T @ t0, left.T @ t1
+    if gram.shape[0] == 1:
+        g = gram[0, 0]
+        if g == 0.0:
+            raise np.linalg.LinAlgError('the subspaces are orthogonal')
+        return a / g, b / g
+    det = gram[0, 0] * gram[1, 1] - gram[0, 1] * gram[1, 0]
+    if det == 0.0:
+        raise np.linalg.LinAlgError('the subspaces are orthogonal')
+    inverse = np.array([[gram[1, 1], -gram[0, 1]], [-gram[1, 0], gram[0, 0]]]) / det
+    return inverse @ a, inverse @ b
 
 
 class _Crossing:
@@ -1152,8 +1184,7 @@ class _Crossing:
                 sigma = sigma.real
             shifted = shifted + sigma * damping
             shifted.flat[:: n + 1] += sigma * sigma
-        # A tuple of names gives a tuple of routines (the stubs know only the single form).
-        getrf, getrs = cast(tuple[Any, Any], get_lapack_funcs(('getrf', 'getrs'), (shifted,)))
+        getrf, getrs = _lu_routines(shifted.dtype.char)
         lu, pivots, info = getrf(shifted, overwrite_a=1)
         if info != 0:
             raise np.linalg.LinAlgError('singular shifted matrix')
@@ -1259,9 +1290,7 @@ class _Crossing:
             steps = _NEXT_STEPS
             t0, t1 = self._products(right)
             try:
-                b0, b1 = np.split(
-                    np.linalg.solve(left.T @ right, left.T @ np.hstack([t0, t1])), 2, axis=1
-                )
+                b0, b1 = _restricted(left, right, t0, t1)
             except np.linalg.LinAlgError:
                 return None
             root, slope = self._crossing(b0, b1, p)
@@ -1530,25 +1559,25 @@ def _follow(
     shift: complex,
     tolerance: float,
     start: tuple[np.ndarray, np.ndarray] | None = None,
-    guess: float | None = None,
 ) -> tuple[float, float] | None:
+    if start is not None and start[0].shape[0] != newton.size:
+        # A full model rebuilt with an attachment elsewhere has its nodes elsewhere.
+        start = None
     reach = _WIDENINGS[-1] * _REFINED_BRACKET * max(1.0, load)
     low, high = max(load - reach, 0.0), load + reach
-    begin = guess if guess is not None and low < guess < high else load
-    return newton.locate(begin, shift, low, high, tolerance * max(1.0, load), start)
+    return newton.locate(load, shift, low, high, tolerance * max(1.0, load), start)
 
 
 def follow_boundary(
-    model: StructuralModel, boundary: Boundary, tolerance: float, guess: float | None = None
+    model: StructuralModel, boundary: Boundary, tolerance: float
 ) -> tuple[float, float | None] | None:
     """The boundary ``boundary`` of another model followed onto ``model`` (the same column
     a little changed): the load where the same crossing happens nearest it, by Newton's
-    method from it (or from ``guess``, a load predicted from its slopes), and the onset
-    frequency; None where the steps do not settle or the crossing goes the other way.
-    Nothing here says that it is still ``model``'s first boundary: the caller checks the
-    state below it."""
+    method from it, and the onset frequency; None where the steps do not settle or the
+    crossing goes the other way. Nothing here says that it is still ``model``'s first
+    boundary: the caller checks the states below it."""
     newton = _Crossing(model, boundary.kind)
-    found = _follow(newton, boundary.load, boundary.shift, tolerance, boundary.subspaces, guess)
+    found = _follow(newton, boundary.load, boundary.shift, tolerance, boundary.subspaces)
     if found is None or newton.subspaces is None:
         return None
     root, slope = found
