@@ -15,7 +15,8 @@ search. Measured side by side:
   accuracy of the first and of the later boundaries against the full model at 2 N elements;
 - ``query --batch`` with windows on payloads at the tip (section 3c) against the naive script
   in the same run, A/B: the later boundaries by Newton steps (``refine_windows_from``), by the
-  bracket and locator as before (``refine_windows``), and not at all; with the BLAS threads as
+  bracket and locator (``refine_windows``), and not at all; the sensitivities from eigenvalue
+  derivatives and, as before, from differences of whole searches; with the BLAS threads as
   set and with one; and every boundary of the completed windows against the full model's own
   search on random payloads near the tip;
 - a converged reference, also independent of the engine's search: 160 elements, the ten
@@ -52,7 +53,7 @@ from scipy.sparse.linalg import ArpackNoConvergence, eigs, LinearOperator
 from threadpoolctl import threadpool_limits
 
 from beck_monitor.core import params
-from beck_monitor.engine import assessment, fem, stability
+from beck_monitor.engine import assessment, fem, sensitivity, stability
 from beck_monitor.engine import model as model_module
 from beck_monitor.engine.assessment import all_windows, first_instability
 from beck_monitor.engine.column import Column, PointMass, Support
@@ -473,28 +474,44 @@ def tip_columns(count: int, seed: int = 2020) -> list[Column]:
     return out
 
 
+def searched_sensitivities(column, settings, *, supports_follow=True, answered=None):
+    """``column_sensitivities`` as they were before eigenvalue derivatives: every
+    derivative a central difference of whole first-instability searches (the B of the A/B
+    on the sensitivities)."""
+    follower = sensitivity._follower
+    sensitivity._follower = lambda c, s, a: (None, sensitivity._evaluation(c, s))
+    try:
+        return column_sensitivities(column, settings, supports_follow=supports_follow)
+    finally:
+        sensitivity._follower = follower
+
+
 def _batch_figures(columns: Sequence[Column], variants, reps: int) -> dict:
     """Per case, the best of ``reps`` interleaved query --batch answers of each variant
-    (the machine's load moves them alike), and the naive script once; ms."""
+    (the machine's load moves them alike), and the naive script once; ms. A variant is
+    (name, completed windows, sensitivities)."""
     lines = [batch_input([c]) for c in columns]
     newton_all = assessment.all_windows
+    derivatives = sensitivity.column_sensitivities
 
-    def case_ms(line: bytes, windows) -> float:
+    def case_ms(line: bytes, windows, sensitivities=derivatives) -> float:
         assessment.all_windows = windows
+        sensitivity.column_sensitivities = sensitivities
         try:
             start = time.perf_counter()
             query.run_batch(io.BytesIO(line), io.StringIO())
             return (time.perf_counter() - start) * 1e3
         finally:
             assessment.all_windows = newton_all
+            sensitivity.column_sensitivities = derivatives
 
-    for _, windows in variants:
-        case_ms(lines[0], windows)
-    best = {name: [math.inf] * len(lines) for name, _ in variants}
+    for _, windows, sensitivities in variants:
+        case_ms(lines[0], windows, sensitivities)
+    best = {name: [math.inf] * len(lines) for name, _, _ in variants}
     for _ in range(reps):
         for i, line in enumerate(lines):
-            for name, windows in variants:
-                best[name][i] = min(best[name][i], case_ms(line, windows))
+            for name, windows, sensitivities in variants:
+                best[name][i] = min(best[name][i], case_ms(line, windows, sensitivities))
     naive = []
     for column in columns:
         start = time.perf_counter()
@@ -555,10 +572,16 @@ def run_batch_windows(settings: Settings) -> tuple[float, float, float]:
     def without_refinement(model, p_max):
         return stability_windows(model, p_max)
 
+    eigen = column_sensitivities
     variants = (
-        ('Newton steps on the full model (refine_windows_from)', assessment.all_windows),
-        ('bracket + locator on the full model (refine_windows, before)', located_windows),
-        ('no full-model boundaries (the reduced search alone)', without_refinement),
+        ('Newton steps on the full model (refine_windows_from)', assessment.all_windows, eigen),
+        (
+            'the same, sensitivities by whole searches (before)',
+            assessment.all_windows,
+            searched_sensitivities,
+        ),
+        ('bracket + locator on the full model (refine_windows)', located_windows, eigen),
+        ('no full-model boundaries (the reduced search alone)', without_refinement, eigen),
     )
     contexts = (
         ('BLAS threads as set', contextlib.nullcontext),
@@ -571,9 +594,10 @@ def run_batch_windows(settings: Settings) -> tuple[float, float, float]:
 
     # The completed windows' cost alone, A/B on prebuilt reduced models (threads as set).
     models = [build_model(c, ELEMENTS, MODES) for c in columns]
-    completed = {name: math.inf for name, _ in variants[:2]}
+    refinements = (variants[0][:2], variants[2][:2])
+    completed = {name: math.inf for name, _ in refinements}
     for _ in range(settings.batch_reps):
-        for name, windows in variants[:2]:
+        for name, windows in refinements:
             start = time.perf_counter()
             results = [windows(m, P_MAX) for m in models]
             completed[name] = min(
@@ -607,7 +631,7 @@ def run_batch_windows(settings: Settings) -> tuple[float, float, float]:
     for label, _ in contexts:
         best, naive = figures[label]['query'], figures[label]['naive']
         naive_mean = float(np.mean(naive))
-        for name, _ in variants:
+        for name, _, _ in variants:
             mean = float(np.mean(best[name]))
             rows.append(
                 [
