@@ -344,16 +344,29 @@ def test_hint_is_one_plain_sentence_with_units():
     assert hint.endswith('.') and hint.count('.') <= 3
 
 
-def _reference_slopes(column: Column, settings: ModelSettings) -> dict[str, float]:
+def _reference_slopes(
+    column: Column, settings: ModelSettings, followed: bool = False
+) -> dict[str, float]:
     """Central differences of whole first-instability searches at a tight tolerance, where
-    both one-sided slopes agree (the derivative exists there): an independent check."""
+    both one-sided slopes agree (the derivative exists there): an independent check. With
+    ``followed``, of the first boundary followed by Newton's method onto the models rebuilt
+    either side instead (no eigenvalue derivative, no derivative of the matrices), far less
+    noisy than a damped search."""
     from beck_monitor.engine.assessment import first_instability
+    from beck_monitor.engine.model import build_model
+    from beck_monitor.engine.stability import boundary_slopes, follow_boundary
+
+    model, first = first_instability(column, settings, tolerance=1e-10)
+    boundary = boundary_slopes(model, first.critical_load, State.STABLE, first.mode, (), 1e-10)
 
     def load(c: Column) -> tuple[float | None, State | None]:
+        if followed:
+            found = follow_boundary(build_model(c, model.elements, model.modes), boundary, 1e-10)
+            return (None, None) if found is None else (found[0], first.mode)
         result = first_instability(c, settings, tolerance=1e-10)[1]
         return result.critical_load, result.mode
 
-    here = load(column)
+    here = (boundary.load, first.mode) if followed else load(column)
     out = {}
     mass = column.masses[0] if column.masses else None
     support = column.supports[0] if column.supports else None
@@ -407,13 +420,21 @@ def test_eigenvalue_derivatives_equal_differences_of_whole_searches(damped):
         result = column_sensitivities(column, FAST)
         if result.critical_load is None:
             continue
-        for key, expected in _reference_slopes(column, FAST).items():
+        # A damped search's load carries noise of about 1e-6 of it (the growth rate bends
+        # where a pair meets), which a step of 1e-3 turns into a few % of the slope; a damped
+        # reduced model rebuilt a step away moves by as much on some BLAS kernels (a rigid
+        # support's constraint with a mass), 0.5 % of the slope.
+        noise = (2e-3 if damped else 1e-5) * max(1.0, result.critical_load)
+        close = 1e-2 if damped else 1e-3
+        floor = 1e-5 * max(1.0, result.critical_load)
+        searched = _reference_slopes(column, FAST)
+        for key, expected in _reference_slopes(column, FAST, followed=True).items():
             value = getattr(result, key).value
             if value is None:
                 continue
-            # The reference's own noise: 1e-10 of the load over a step of 1e-3.
-            noise = 1e-5 * max(1.0, result.critical_load)
-            assert value == pytest.approx(expected, rel=2e-3, abs=noise), (column, key)
+            assert value == pytest.approx(expected, rel=close, abs=floor), (column, key)
+            if key in searched:
+                assert value == pytest.approx(searched[key], rel=2e-3, abs=noise), (column, key)
             compared[result.mode] += 1
     assert compared[State.FLUTTER] >= 3
     assert damped or compared[State.DIVERGENCE] >= 2

@@ -1510,7 +1510,9 @@ def boundary_slopes(
     """
     guide = _Sampler(model)
     codes = _STATES.index(before), _STATES.index(after)
-    crossing = _crossing_kind(guide, load, *codes, tolerance)
+    # What crosses is seen a search's tolerance past the boundary: closer, a damped pair's
+    # growth rate is still within the round-off of the state rule.
+    crossing = _crossing_kind(guide, load, *codes, max(tolerance, DEFAULT_TOLERANCE))
     if crossing is None:
         return None
     kind, shift = crossing
