@@ -215,7 +215,8 @@ def identification_values(core: MonitorCore, out: Outputs, now: float) -> dict[s
         'identification': out.identification,
         'identification_message': status.message,
         'vibration_window_s': (
-            f'{window.span():.1f} of {core.parameters["identification.window"]:g}'
+            f'{min(window.span(), core.parameters["identification.window"]):.1f} of '
+            f'{core.parameters["identification.window"]:g}'
         ),
         **{f'vibration_{name}': str(count) for name, count in counts.items()},
         'identifications': str(core.identifications),
