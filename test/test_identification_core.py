@@ -427,14 +427,16 @@ def test_new_uncertainty_ranges_recompute_the_identified_worst_case(identified_c
 
 
 def test_a_silent_accelerometer_is_named_and_warns_once_it_lasts():
-    core = built(**{'identification.stale_after': 30.0})
+    core = built()
     for k in range(400):
         for s in (0, 2):  # accelerometer_1 never sends
             core.on_vibration(s, STAMP0 + k / RATE, 0.1 * (-1) ** k, 1.0 + k / RATE)
     early = core.identification_status(3.0)
     assert early.situation == 'too little data' and early.level is Level.OK
     assert 'from accelerometer_1' in early.message
-    assert core.identification_status(40.0).level is Level.WARN
+    # The others could have filled the window meanwhile: a dead sensor, not a late one.
+    assert core.identification_status(40.0).level is Level.OK
+    assert core.identification_status(1.0 + WINDOW + 1.0).level is Level.WARN
 
 
 def test_a_restarted_sensor_clock_identifies_again(hull):
@@ -469,18 +471,23 @@ def test_a_piece_too_short_to_identify_is_left_out_not_called_clipped():
         ({'vibration.positions': [1.5]}, 'one position per vibration.topics entry'),
     ],
 )
-def test_bad_accelerometer_parameters_are_refused_and_nothing_subscribed(changes, refusal):
+def test_bad_accelerometer_parameters_turn_the_vibration_input_off_not_the_monitor(
+    changes, refusal
+):
     base = {
         'vibration.topics': ['accelerometer_0', 'accelerometer_1', 'accelerometer_2'],
         'vibration.positions': list(POSITIONS),
         **changes,
     }
     with pytest.raises(ValueError, match=refusal):
-        params.validate(base)
+        params.validate(base)  # as the tools read a parameter file
     spec_checked = {name: params.SPECS[name].check(value) for name, value in base.items()}
     core = MonitorCore({**params.DEFAULTS, **spec_checked}, now=0.0)
-    assert core.vehicle is None and refusal in core.problem
-    assert core.window is None and core.outputs(1.0).identification == 'off'
+    assert core.vehicle is not None and core.problem is None  # the stability monitor runs
+    out = core.outputs(1.0)
+    assert core.window is None and out.identification == 'vibration refused'
+    assert out.level is Level.WARN and refusal in out.message and 'restart' in out.message
+    assert math.isnan(out.critical_thrust_identified)
 
 
 def test_valid_accelerometers_survive_a_start_whose_vehicle_is_repaired_later():

@@ -128,8 +128,10 @@ def test_accelerometer_topics_are_sensor_data_and_read_only(monitor):
     assert tuple(h.monitor.core.parameters['vibration.positions']) == tuple(POSITIONS)
 
 
-def test_a_bad_accelerometer_name_leaves_the_node_running_without_a_model(monitor):
+def test_a_bad_accelerometer_name_turns_the_vibration_input_off_not_the_monitor(monitor):
     h = monitor(**{**VIBRATION, 'vibration.topics': ['accelerometer_0', '9lives', 'x']})
-    assert h.spin_until(lambda: h.status is not None, 10.0)
+    assert h.spin_until(lambda: h.monitor.core.model_running, 20.0)
+    assert h.spin_until(lambda: h.status is not None and 'Vibration input off' in h.status.message)
     assert 'is not a relative ROS topic name' in h.status.message
+    assert h.values()['identification'] == 'vibration refused'
     assert h.monitor.core.window is None and not h.monitor._vibration_subs

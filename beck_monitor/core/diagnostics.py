@@ -207,9 +207,11 @@ def _interval(interval: Any, unit: str) -> str:
 def identification_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, str]:
     """What the accelerometers told of the hull, or why nothing yet."""
     window = core.window
-    if window is None:
-        return {'identification': 'off (no vibration.topics)'}
     status = core.identification_status(now)
+    if window is None:
+        if core.vibration_problem is not None:
+            return {'identification': status.situation, 'identification_message': status.message}
+        return {'identification': 'off (no vibration.topics)'}
     counts = window.counts
     values = {
         'identification': out.identification,
@@ -228,7 +230,7 @@ def identification_values(core: MonitorCore, out: Outputs, now: float) -> dict[s
     if found is not None:
         values['identification_age_s'] = f'{now - found.arrived_at:.1f}'
     if result is None or result.fit is None:
-        why = status.message or 'not identified yet'
+        why = f'none ({status.message or "not identified yet"})'
         values['identified_internal_damping_time'] = values['identified_external_damping'] = why
         return values
     # What the newest identification found, marked when it is not in use (stale, mismatch).

@@ -698,6 +698,7 @@ class MonitorCore:
         # Read-only parameters: accelerometers valid at the start are kept (whatever else
         # is wrong, and later repaired); invalid ones are a startup problem, and none.
         self.window: VibrationWindow | None = None
+        self.vibration_problem: str | None = None  # why the accelerometers are not taken
         try:
             checked = {
                 name: params.SPECS[name].check(self.parameters[name])
@@ -706,8 +707,9 @@ class MonitorCore:
             params.check_vibration({**self.parameters, **checked})
             positions = checked['vibration.positions']
             self.window = VibrationWindow(positions) if positions else None
-        except (KeyError, ValueError, TypeError):
-            pass  # validate() refuses the same set: the configuration says why
+        except (KeyError, ValueError, TypeError) as error:
+            # The stability monitoring goes on without them.
+            self.vibration_problem = str(error)
         self._window_since = now  # steady time the window (re)started
         self._next_end: float | None = None  # sample stamp the next identification ends at
         self._restarts_seen = 0
@@ -809,7 +811,7 @@ class MonitorCore:
     ) -> tuple[Vehicle, ModelSettings, PhysicalRanges]:
         """The vehicle (with the payload received on topics), settings and uncertain ranges;
         ValueError if bad."""
-        values = params.validate(values)
+        values = params.validate(values, accelerometers=False)  # see self.window
         vehicle = params.vehicle_from(values)
         override = {
             field: value
@@ -999,6 +1001,13 @@ class MonitorCore:
     def identification_status(self, now: float) -> IdentificationStatus:
         """Which row of the identification contract applies (doc/node.md)."""
         window = self.window
+        if self.vibration_problem is not None:
+            return IdentificationStatus(
+                'vibration refused',
+                Level.WARN,
+                f'Vibration input off: {self.vibration_problem}; vibration.* are read-only: '
+                f'restart the node with corrected values.',
+            )
         if window is None:
             return IdentificationStatus('off', Level.OK, '')
         p = self.parameters
@@ -1027,7 +1036,8 @@ class MonitorCore:
                 if count == 0
             ]
             if silent:
-                level = Level.WARN if waited > stale_after else Level.OK
+                # The others have filled a window meanwhile: this one is dead, not late.
+                level = Level.WARN if waited > p['identification.window'] else Level.OK
                 return IdentificationStatus(
                     'too little data',
                     level,

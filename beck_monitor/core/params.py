@@ -364,18 +364,20 @@ SPECS: dict[str, ParameterSpec] = {spec.name: spec for spec in PARAMETERS}
 DEFAULTS: dict[str, Any] = {spec.name: spec.default for spec in PARAMETERS}
 
 
-def validate(values: Mapping[str, Any]) -> dict[str, Any]:
+def validate(values: Mapping[str, Any], accelerometers: bool = True) -> dict[str, Any]:
     """Check every known parameter in ``values``; return the full set with defaults filled in.
 
     Raises ValueError naming the first bad parameter, or an unknown one, or both names of an
-    uncertainty range whose minimum exceeds its maximum.
+    uncertainty range whose minimum exceeds its maximum. With ``accelerometers`` False the
+    ``vibration.*`` entries are taken as they are (the monitor checks them on their own: a
+    wrong accelerometer turns its vibration input off, not its stability monitoring).
     """
     result = dict(DEFAULTS)
     for name, value in values.items():
         spec = SPECS.get(name)
         if spec is None:
             raise ValueError(f'unknown parameter {name!r}')
-        result[name] = spec.check(value)
+        result[name] = value if not accelerometers and spec.items else spec.check(value)
     vehicle_from(result)
     if result['model.modes'] > 2 * result['model.elements']:
         raise ValueError(
@@ -383,7 +385,8 @@ def validate(values: Mapping[str, Any]) -> dict[str, Any]:
             f'(the degrees of freedom), got {result["model.modes"]}'
         )
     physical_ranges_from(result)
-    check_vibration(result)
+    if accelerometers:
+        check_vibration(result)
     return result
 
 

@@ -144,6 +144,13 @@ def simulate(
         a[n:, n:] = -inverse_mass @ damping
         lam, vectors = eig(a)
         if np.max(lam.real) >= 0.0:
+            if not vehicle.column().damped:
+                raise ValueError(
+                    'the hull has no damping (internal damping time and external damping '
+                    'both 0): its vibration never settles, so there is nothing stationary to '
+                    'record; give it the damping of a real hull (simulate '
+                    '--internal-damping-time, --external-damping)'
+                )
             raise ValueError(
                 f'the hull is unstable at {level.thrust_n:g} N (level {index + 1}): its '
                 'vibration grows without bound, so there is nothing stationary to record'

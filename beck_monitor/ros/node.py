@@ -471,14 +471,9 @@ class StabilityMonitor(Node):
                 # rcl reads `topics: []` as no value: the (empty) default holds.
                 del self._parameter_overrides[spec.name]
             try:
+                # An array's elements are the core's to check (MonitorCore.vibration_problem).
                 self.declare_parameter(spec.name, default, parameter_descriptor(spec))
-                if spec.items is not None:
-                    spec.check(self._value(spec))
-            except (
-                InvalidParameterTypeException,
-                InvalidParameterValueException,
-                ValueError,
-            ) as error:
+            except (InvalidParameterTypeException, InvalidParameterValueException) as error:
                 # Keep running on the default so the parameter can still be set at runtime;
                 # the model stays off until the whole set is valid.
                 if not self.has_parameter(spec.name):
