@@ -1172,18 +1172,15 @@ class _Vibration:
         self.record = record
         self.window = window
         self.overlay = scratch / f'vibration_{window[0]:g}_{window[1]:g}.yaml'
-        topics = ', '.join(IMU_TOPICS)
-        positions = ', '.join(f'{x!r}' for x in IMU_POSITIONS)
-        self.overlay.write_text(
-            '/**:\n'
-            '  ros__parameters:\n'
-            '    vibration:\n'
-            f'      topics: [{topics}]\n'
-            f'      positions: [{positions}]\n'
-            '    identification:\n'
-            f'      window: {float(window[0])!r}\n'
-            f'      period: {float(window[1])!r}\n'
-        )
+        from beck_monitor.core.params import params_file_text
+
+        values = {
+            'vibration.topics': list(IMU_TOPICS),
+            'vibration.positions': list(IMU_POSITIONS),
+            'identification.window': float(window[0]),
+            'identification.period': float(window[1]),
+        }
+        self.overlay.write_text(params_file_text(values))
         self.process: subprocess.Popen | None = None
         self._log = None
 

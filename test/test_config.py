@@ -97,3 +97,22 @@ def test_the_parameter_table_writes_values_as_the_ros2_command_line_reads_them()
             assert read == value, (spec.name, text)
     assert params.ros_literal(1e5, float) == '100000.0'
     assert params.ros_literal(1e-6, float) == '1.0e-06'
+
+
+def test_a_written_parameter_file_reads_back_as_its_values(tmp_path):
+    values = {
+        'vehicle.length': 7,
+        'vibration.topics': ['accelerometer_0', 'aft/accel'],
+        'vibration.positions': [1, 6.5],
+        'identification.window': 60.0,
+        'monitor.hardware_id': 'hull 7',
+        'support.rigid': True,
+    }
+    path = tmp_path / 'overlay.yaml'
+    path.write_text(params.params_file_text(values, 'an overlay\nof two lines'))
+    assert path.read_text().startswith('# an overlay\n# of two lines\n/**:\n')
+    assert params.load_params_file(path) == params.validate(
+        {name: params.SPECS[name].as_declared(v) for name, v in values.items()}
+    )
+    with pytest.raises(ValueError, match="unknown parameter 'vehicle.colour'"):
+        params.params_file_text({'vehicle.colour': 'red'})

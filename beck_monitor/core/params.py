@@ -441,6 +441,26 @@ def ros_literal(value: Any, kind: type) -> str:
     return repr(value)
 
 
+def params_file_text(values: Mapping[str, Any], comment: str = '') -> str:
+    """A ROS parameter file (``/**: ros__parameters: ...``) setting ``values`` (dotted names
+    of the table, checked; each written as ROS reads it back, ``ros_literal``), with
+    ``comment`` lines above it: an overlay for ``--params-file`` or ``--params``."""
+    lines = [f'# {line}' for line in comment.splitlines()]
+    lines += ['/**:', '  ros__parameters:']
+    group = None
+    for name, value in values.items():
+        spec = SPECS.get(name)
+        if spec is None:
+            raise ValueError(f'unknown parameter {name!r}')
+        value = spec.check(spec.as_declared(value))
+        section, _, key = name.partition('.')
+        if section != group:
+            lines.append(f'    {section}:')
+            group = section
+        lines.append(f'      {key}: {ros_literal(value, spec.kind)}')
+    return '\n'.join(lines) + '\n'
+
+
 def markdown_table() -> str:
     """The parameter table as the Markdown table of doc/node.md (a test keeps them equal)."""
     rows = ['| name | default | unit | range | meaning |', '|---|---|---|---|---|']

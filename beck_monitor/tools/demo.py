@@ -85,20 +85,19 @@ def params_file() -> Path | None:
 def write_overlay(directory: Path) -> Path:
     """Write the demo's parameter overlay (accelerometers, a short window) into ``directory``."""
     path = directory / 'vibration.yaml'
-    topics = ', '.join(f'accelerometer_{i}' for i in range(len(SENSORS)))
-    positions = ', '.join(f'{x:.1f}' for x in SENSORS)
-    path.write_text(
-        "# The demo's overlay on the monitor's parameter file: three accelerometers and an\n"
-        '# identification window shorter than the defaults, so that the demo ends soon.\n'
-        '/**:\n'
-        '  ros__parameters:\n'
-        '    vibration:\n'
-        f'      topics: [{topics}]\n'
-        f'      positions: [{positions}]\n'
-        '    identification:\n'
-        f'      window: {WINDOW:.1f}\n'
-        f'      period: {PERIOD:.1f}\n'
+    from beck_monitor.core.params import params_file_text
+
+    values = {
+        'vibration.topics': [f'accelerometer_{i}' for i in range(len(SENSORS))],
+        'vibration.positions': list(SENSORS),
+        'identification.window': WINDOW,
+        'identification.period': PERIOD,
+    }
+    comment = (
+        "The demo's overlay on the monitor's parameter file: three accelerometers and an\n"
+        'identification window shorter than the defaults, so that the demo ends soon.'
     )
+    path.write_text(params_file_text(values, comment))
     return path
 
 
