@@ -776,6 +776,38 @@ class _Session:
         return self.log.read()
 
 
+def _latched() -> Any:
+    """The node's latched outputs with every message kept: a reader that must see each
+    margin (rclpy is imported once the environment is set, see main)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST,
+        depth=10000,
+        reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL,
+    )
+
+
+def _watch_outputs(session: _Session) -> tuple[list[tuple[float, float]], list[float]]:
+    """The margins (arrival time, value) and critical thrusts ``session``'s node receives."""
+    from std_msgs.msg import Float64
+
+    latched = _latched()
+    margins: list[tuple[float, float]] = []
+    critical: list[float] = []
+    session.node.create_subscription(
+        Float64,
+        'stability_margin',
+        lambda m: margins.append((time.perf_counter(), m.data)),
+        latched,
+    )
+    session.node.create_subscription(
+        Float64, 'critical_thrust', lambda m: critical.append(m.data), latched
+    )
+    return margins, critical
+
+
 def _pace(rates: dict[str, float], send, duration: float) -> dict[str, int]:
     """Call ``send(name, k)`` for the k-th message of each stream at its rate (Hz)."""
     sent = {name: 0 for name in rates}
@@ -885,11 +917,7 @@ def _stall_part(duration: float) -> int:
 
     from geometry_msgs.msg import Inertia
     from rclpy.qos import (
-        DurabilityPolicy,
-        HistoryPolicy,
         qos_profile_sensor_data,
-        QoSProfile,
-        ReliabilityPolicy,
     )
     from std_msgs.msg import Float64, String
     from std_srvs.srv import Trigger
@@ -901,26 +929,13 @@ def _stall_part(duration: float) -> int:
     )
     # No periodic deferred work: the search starts only when the request asks for it.
     session = _Session(*STALL_ARGS, '-p', 'monitor.diagnostics_period:=60.0')
-    latched = QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=10000,
-        reliability=ReliabilityPolicy.RELIABLE,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL,
-    )
-    margins: list[tuple[float, float]] = []
+    margins, critical = _watch_outputs(session)
     states: list[tuple[float, str]] = []
-    critical: list[float] = []
     session.node.create_subscription(
-        Float64,
-        'stability_margin',
-        lambda m: margins.append((time.perf_counter(), m.data)),
-        latched,
-    )
-    session.node.create_subscription(
-        String, 'stability_state', lambda m: states.append((time.perf_counter(), m.data)), latched
-    )
-    session.node.create_subscription(
-        Float64, 'critical_thrust', lambda m: critical.append(m.data), latched
+        String,
+        'stability_state',
+        lambda m: states.append((time.perf_counter(), m.data)),
+        _latched(),
     )
     thrust_pub = session.node.create_publisher(Float64, 'thrust', qos_profile_sensor_data)
     payload_pub = session.node.create_publisher(Inertia, 'payload', qos_profile_sensor_data)
@@ -1017,11 +1032,7 @@ def _parameters_part() -> int:
     from rcl_interfaces.srv import SetParameters
     from rclpy.parameter import Parameter
     from rclpy.qos import (
-        DurabilityPolicy,
-        HistoryPolicy,
         qos_profile_sensor_data,
-        QoSProfile,
-        ReliabilityPolicy,
     )
     from std_msgs.msg import Float64
 
@@ -1031,23 +1042,7 @@ def _parameters_part() -> int:
         f'thrust {STALL_HZ:g} Hz)'
     )
     session = _Session('-p', 'monitor.diagnostics_period:=60.0')
-    latched = QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=10000,
-        reliability=ReliabilityPolicy.RELIABLE,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL,
-    )
-    margins: list[tuple[float, float]] = []
-    critical: list[float] = []
-    session.node.create_subscription(
-        Float64,
-        'stability_margin',
-        lambda m: margins.append((time.perf_counter(), m.data)),
-        latched,
-    )
-    session.node.create_subscription(
-        Float64, 'critical_thrust', lambda m: critical.append(m.data), latched
-    )
+    margins, critical = _watch_outputs(session)
     thrust_pub = session.node.create_publisher(Float64, 'thrust', qos_profile_sensor_data)
     client = session.node.create_client(SetParameters, 'beck_monitor/set_parameters')
     if not session.start(
@@ -1303,11 +1298,7 @@ def _soak_part(duration: float, vibration: _Vibration) -> int:
     through the identifications too (exact while below SOAK_RESIDUES / 200 Hz)."""
     from geometry_msgs.msg import Inertia
     from rclpy.qos import (
-        DurabilityPolicy,
-        HistoryPolicy,
         qos_profile_sensor_data,
-        QoSProfile,
-        ReliabilityPolicy,
     )
     from std_msgs.msg import Float64
 
@@ -1318,23 +1309,7 @@ def _soak_part(duration: float, vibration: _Vibration) -> int:
         f'{SOAK_SAMPLE_PERIOD:g} s)'
     )
     session = _Session(*vibration.arguments())
-    latched = QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
-        depth=10000,
-        reliability=ReliabilityPolicy.RELIABLE,
-        durability=DurabilityPolicy.TRANSIENT_LOCAL,
-    )
-    margins: list[tuple[float, float]] = []
-    critical: list[float] = []
-    session.node.create_subscription(
-        Float64,
-        'stability_margin',
-        lambda m: margins.append((time.perf_counter(), m.data)),
-        latched,
-    )
-    session.node.create_subscription(
-        Float64, 'critical_thrust', lambda m: critical.append(m.data), latched
-    )
+    margins, critical = _watch_outputs(session)
     thrust_pub = session.node.create_publisher(Float64, 'thrust', qos_profile_sensor_data)
     payload_pub = session.node.create_publisher(Inertia, 'payload', qos_profile_sensor_data)
     if not session.start(

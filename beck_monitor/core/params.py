@@ -392,7 +392,7 @@ def validate(values: Mapping[str, Any], accelerometers: bool = True) -> dict[str
 
 # rcl's topic name rules for a relative name (rcl_validate_topic_name): remappable, so that
 # one file serves vehicles under any namespace.
-_RELATIVE_NAME = re.compile(r'[A-Za-z_][A-Za-z0-9_]*(?:/[A-Za-z_][A-Za-z0-9_]*)*')
+RELATIVE_NAME = re.compile(r'[A-Za-z_][A-Za-z0-9_]*(?:/[A-Za-z_][A-Za-z0-9_]*)*')
 
 
 def check_vibration(values: Mapping[str, Any]) -> None:
@@ -406,7 +406,7 @@ def check_vibration(values: Mapping[str, Any]) -> None:
             f'{len(topics)} topics, {len(positions)} positions'
         )
     for k, topic in enumerate(topics):
-        if not _RELATIVE_NAME.fullmatch(topic) or '__' in topic:
+        if not RELATIVE_NAME.fullmatch(topic) or '__' in topic:
             raise ValueError(
                 f'vibration.topics[{k}] = {topic!r} is not a relative ROS topic name (tokens '
                 f'of letters, digits and single underscores, not starting with a digit, '

@@ -39,7 +39,7 @@ from pathlib import Path
 import sys
 from typing import Any, TextIO
 
-from beck_monitor.core.params import load_params_file
+from beck_monitor.core.params import load_params_file, RELATIVE_NAME
 from beck_monitor.core.strict_json import dumps, strict
 from beck_monitor.engine.quantities import significant
 from beck_monitor.tools import cli
@@ -114,14 +114,8 @@ def _namespace(text: str) -> str:
     if not name.startswith('/'):
         name = '/' + name
     name = name.rstrip('/')
-    parts = name.split('/')[1:]
-    for part in parts:
-        if (
-            not part
-            or not (part[0].isalpha() or part[0] == '_')
-            or not all(c.isalnum() or c == '_' for c in part)
-        ):
-            raise ValueError(f'--namespace must be a ROS namespace such as /v1, got {text!r}')
+    if name and not RELATIVE_NAME.fullmatch(name[1:]):
+        raise ValueError(f'--namespace must be a ROS namespace such as /v1, got {text!r}')
     return name
 
 
