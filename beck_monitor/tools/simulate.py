@@ -43,6 +43,8 @@ MAX_RATE_FACTOR = 1000.0
 PUBLISH_DEPTH = 100
 # The thrust stream's rate while it is constant, Hz (the node treats a silent thrust as lost).
 THRUST_RATE_HZ = 20.0
+# s the first thrust leads the first samples by (see publish).
+FIRST_THRUST_LEAD = 0.1
 
 
 def _levels(text: str) -> list[tuple[float, float]]:
@@ -238,6 +240,12 @@ def publish(
             m.angular_velocity_covariance = np.array(f['angular_velocity_covariance'])
             messages.append(m)
         thrust_at = set(thrust_messages(record, THRUST_RATE_HZ).tolist())
+        # The first thrust goes out alone, a moment ahead of the first samples: a subscriber
+        # (a recorder, the monitor) takes messages of different topics in its own order, and
+        # a sample taken before any thrust has no thrust to pair with.
+        thrust_pub.publish(Float64(data=float(record.thrust_n[0])))
+        thrust_at.discard(0)
+        time.sleep(FIRST_THRUST_LEAD)
         start_ns = node.get_clock().now().nanoseconds
         start = time.monotonic()
         t0 = float(record.time_s[0])
