@@ -12,6 +12,7 @@ from beck_monitor.core.monitor import (
     IdentificationFailure,
     Level,
     MonitorCore,
+    NO_DATA_AFTER,
     WindowIdentification,
 )
 from beck_monitor.core.vibration import VibrationWindow, window_pieces
@@ -275,9 +276,16 @@ def test_a_payload_change_starts_the_window_again(hull):
     job = core.rebuild_job(end)
     core.commit(job, job.run(), end)
     out = core.outputs(end)
-    assert out.identification == 'no vibration data'
+    # The accelerometers were sending a moment ago: the new window is collecting.
+    assert out.identification == 'too little data'
+    assert 'Vibration for 0 s of the' in core.identification_status(end).message
     assert math.isnan(out.critical_thrust_identified) and core.identified is None
     assert core.window.span() == 0.0
+    # Nothing since: without data once they have been silent for NO_DATA_AFTER.
+    later = end + NO_DATA_AFTER + 0.5
+    assert core.outputs(later).identification == 'no vibration data'
+    message = core.identification_status(later).message
+    assert message == 'No vibration data for 2 s on 3 accelerometer topic(s).'
 
 
 def test_an_identification_of_a_superseded_hull_is_discarded(hull):

@@ -88,6 +88,10 @@ PAYLOAD_FIELDS = {
 # one on the same settings took at most this (half the 20 ms a thrust may wait).
 INLINE_BUDGET = 0.01
 
+# Samples taken less than this long ago (s, steady) mean the accelerometers are sending: a
+# window started again (a payload change) is collecting, not without data.
+NO_DATA_AFTER = 1.0
+
 # Parameters whose change makes a new configuration; monitor.* only changes how results are
 # shown. An uncertainty.* change alone keeps the Assessment and needs only a new worst case.
 MODEL_PREFIXES = ('vehicle.', 'payload.', 'support.', 'model.', 'uncertainty.')
@@ -711,6 +715,7 @@ class MonitorCore:
             # The stability monitoring goes on without them.
             self.vibration_problem = str(error)
         self._window_since = now  # steady time the window (re)started
+        self._sample_at: float | None = None  # steady time of the newest sample taken
         self._next_end: float | None = None  # sample stamp the next identification ends at
         self._restarts_seen = 0
         self._identification_out: tuple[float, float] | None = None  # (end stamp, arrival)
@@ -931,6 +936,8 @@ class MonitorCore:
         )
         if refused is not None:
             self.rejected['vibration'] += 1
+        else:
+            self._sample_at = now
         return refused
 
     # Identification -------------------------------------------------------------------------
@@ -1022,7 +1029,10 @@ class MonitorCore:
                     'Identifying the hull from its first vibration window.',
                 )
             waited = now - self._window_since
-            if window.first_stamp is None:
+            flowing = self._sample_at is not None and now - self._sample_at < NO_DATA_AFTER
+            if window.first_stamp is None and not flowing:
+                if self._sample_at is not None:
+                    waited = min(waited, now - self._sample_at)
                 level = Level.WARN if waited > stale_after else Level.OK
                 return IdentificationStatus(
                     'no vibration data',
@@ -1033,7 +1043,7 @@ class MonitorCore:
             silent = [
                 topic
                 for topic, count in zip(p['vibration.topics'], window.sample_counts())
-                if count == 0
+                if count == 0 and window.first_stamp is not None
             ]
             if silent:
                 # The others have filled a window meanwhile: this one is dead, not late.
