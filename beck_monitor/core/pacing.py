@@ -1,0 +1,43 @@
+"""How much of the thread that takes thrust the inline rebuilds may use.
+
+A payload stream faster than its rebuilds must not starve thrust, so inline rebuilds get at
+most a ``share`` of the thread's time. The share is a budget over time, not a rest after each
+rebuild: a rest as long as the rebuild before it delayed every payload message that arrived a
+little early (arrivals jitter by milliseconds), although the stream as a whole needed far less
+than half the thread. The budget refills at ``share`` seconds per second up to ``burst``, so
+after a quiet spell at most ``burst`` (plus one rebuild) of rebuilds run back to back, and a
+flood settles at the share.
+"""
+
+from __future__ import annotations
+
+
+class RebuildPacer:
+    """A budget of rebuild time: ``share`` of the elapsed time, at most ``burst`` saved up."""
+
+    def __init__(self, share: float = 0.5, burst: float = 0.004) -> None:
+        if not 0.0 < share <= 1.0:
+            raise ValueError(f'share must be in (0, 1], got {share!r}')
+        if not burst >= 0.0:
+            raise ValueError(f'burst must be >= 0, got {burst!r}')
+        self.share = share
+        self.burst = burst
+        self._credit = burst
+        self._at: float | None = None  # steady time of ``_credit``
+
+    def _credit_at(self, now: float) -> float:
+        if self._at is None:
+            return self._credit
+        return min(self.burst, self._credit + self.share * max(0.0, now - self._at))
+
+    def wait(self, now: float) -> float:
+        """Seconds until a rebuild may start (0 when it may start now)."""
+        credit = self._credit_at(now)
+        return 0.0 if credit >= 0.0 else -credit / self.share
+
+    def spent(self, start: float, end: float) -> None:
+        """A rebuild ran from ``start`` to ``end`` (steady seconds)."""
+        took = max(0.0, end - start)
+        # The budget refills during the rebuild too, so that a flood settles at the share.
+        self._credit = min(self.burst, self._credit_at(start) - took + self.share * took)
+        self._at = end

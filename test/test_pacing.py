@@ -1,0 +1,66 @@
+"""The budget of rebuild time on the thread that takes thrust (beck_monitor.core.pacing)."""
+
+import random
+
+import pytest
+
+from beck_monitor.core.pacing import RebuildPacer
+
+
+def test_a_stream_that_needs_less_than_the_share_is_never_paced_by_its_jitter():
+    # 200 Hz of payload, 1.8 ms rebuilds (36 % of the thread), each message up to 2 ms early
+    # or late: a rest as long as each rebuild would have held back every message that came
+    # less than 1.8 ms after the rebuild before it ended (about one in six here).
+    pacer = RebuildPacer(share=0.5, burst=0.004)
+    rng = random.Random(7)
+    free = 0.0  # when the thread is free again
+    rested = 0
+    for k in range(2000):
+        arrival = 0.005 * k + rng.uniform(-0.002, 0.002)
+        start = max(arrival, free)
+        rested += start < free + 0.0018 and k > 0
+        assert pacer.wait(start) == 0.0
+        pacer.spent(start, start + 0.0018)
+        free = start + 0.0018
+    assert rested > 200  # what the old rule would have paced
+
+
+@pytest.mark.parametrize('share', [0.25, 0.5, 1.0])
+def test_a_flood_settles_at_the_share(share):
+    pacer = RebuildPacer(share=share, burst=0.004)
+    now, busy = 0.0, 0.0
+    for _ in range(5000):
+        now += pacer.wait(now)  # the next message is always there
+        pacer.spent(now, now + 0.002)
+        now += 0.002
+        busy += 0.002
+    assert busy / now == pytest.approx(share, rel=0.01)
+
+
+def test_after_a_quiet_spell_at_most_the_burst_runs_back_to_back():
+    pacer = RebuildPacer(share=0.5, burst=0.004)
+    now = 10.0  # quiet since the start: the budget is full, never more
+    run = 0.0
+    while pacer.wait(now) == 0.0:
+        pacer.spent(now, now + 0.0015)
+        now += 0.0015
+        run += 0.0015
+    # The budget refills at half the rate it is spent: 4 ms lasts about 8 ms of rebuilds.
+    assert 0.008 - 0.0015 <= run <= 0.008 + 0.0015
+    # Then the flood's pace: a rest about as long as a rebuild.
+    assert 0.0 < pacer.wait(now) <= 0.0015
+
+
+def test_a_rebuild_longer_than_the_budget_rests_as_long_as_the_share_asks():
+    pacer = RebuildPacer(share=0.5, burst=0.0)
+    pacer.spent(0.0, 0.010)
+    # 10 ms spent, 5 ms refilled meanwhile: 5 ms owed, repaid at half speed.
+    assert pacer.wait(0.010) == pytest.approx(0.010)
+    assert pacer.wait(0.015) == pytest.approx(0.005)
+    assert pacer.wait(0.020) == 0.0
+
+
+@pytest.mark.parametrize('share, burst', [(0.0, 0.004), (1.5, 0.004), (0.5, -1.0)])
+def test_a_budget_that_means_nothing_is_refused(share, burst):
+    with pytest.raises(ValueError):
+        RebuildPacer(share=share, burst=burst)
