@@ -283,6 +283,7 @@ def _latency_part(duration: float, vibration: _Vibration | None = None) -> tuple
 
     from beck_monitor.core import params
     from beck_monitor.engine.assessment import assess
+    from beck_monitor.ros.inputs import InputThread, unserved
 
     print()
     print(
@@ -336,6 +337,7 @@ def _latency_part(duration: float, vibration: _Vibration | None = None) -> tuple
     executor = SingleThreadedExecutor()
     executor.add_node(node)
     thread = threading.Thread(target=executor.spin, daemon=True)
+    readers = None
     status = 0
     try:
         reliable = QoSProfile(
@@ -360,20 +362,30 @@ def _latency_part(duration: float, vibration: _Vibration | None = None) -> tuple
                         (time.perf_counter(), {kv.key: kv.value for kv in entry.values})
                     )
 
+        # The outputs timed are taken on a wait-set thread of their own (the node's input
+        # thread, beck_monitor.ros.inputs), so that their arrival times do not queue behind
+        # this process's executor, which waits on every entity on every message.
+        group = unserved()
         margin_sub = node.create_subscription(
             Float64,
             'stability_margin',
             lambda msg: margins.append((time.perf_counter(), msg.data)),
             reliable,
+            callback_group=group,
         )
         critical_sub = node.create_subscription(
             Float64,
             'critical_thrust',
             lambda msg: criticals.append((time.perf_counter(), msg.data)),
             latched,
+            callback_group=group,
+        )
+        readers = InputThread(
+            node.context, [margin_sub, critical_sub], [False, False], 'latency readers'
         )
         node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
         thread.start()
+        readers.start()
 
         # Discovery both ways, then the node's initial model (the latched critical thrust).
         deadline = time.perf_counter() + 60.0
@@ -466,6 +478,8 @@ def _latency_part(duration: float, vibration: _Vibration | None = None) -> tuple
             monitor.kill()
             code = monitor.wait()
             status = 1
+        if readers is not None:
+            readers.stop()
         executor.shutdown()
         node.destroy_node()
 

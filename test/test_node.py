@@ -556,9 +556,12 @@ def test_thrust_lost_before_the_node_is_counted(monitor):
     taken, lost, last = h.monitor.core.thrust_messages, loss.lost, loss.last_sequence
     publisher = h.publishers['thrust']
     sent = 0
-    for _ in range(3 * node_module.THRUST_QOS.depth // 2):
-        publisher.publish(Float64(data=2.0e5))  # faster than the monitor takes them
-        sent += 1
+    # The node busy (its callbacks wait for the lock): the burst overflows its queue.
+    with h.monitor._lock:
+        for _ in range(3 * node_module.THRUST_QOS.depth // 2):
+            publisher.publish(Float64(data=2.0e5))
+            sent += 1
+        time.sleep(0.2)  # delivered into the queue meanwhile
     deadline = time.monotonic() + 10.0
     while loss.last_sequence != last + sent and time.monotonic() < deadline:
         publisher.publish(Float64(data=2.0e5))  # until the newest is seen, with every gap

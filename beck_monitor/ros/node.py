@@ -5,16 +5,19 @@ holds the situation logic (the output contract, doc/node.md); the node publishes
 ``Outputs`` and the ``beck_monitor.core.diagnostics`` report, and runs the engine jobs the core
 asks for. Nothing here knows any mechanics or decides what a situation means.
 
-Threads. Every callback runs on the executor's thread, which alone touches the core. A rebuild
-the core calls cheap (``Job.inline``: the reduced model of an undamped column, measured cheap
-on the same settings) runs there, paced to at most half the thread's time so a payload flood
-cannot starve thrust. Everything slower runs on two ``EngineWorker``s, each a thread with a
-child process behind it (``beck_monitor.core.worker``: the engine keeps the GIL in its LAPACK
-calls): the other rebuilds (damped, a new element count, many modes, the full model) on one,
-the deferred work (window search and its extension beyond the searched range, the worst case
-over the uncertain parameters, sensitivities) on the other. A worker hands its result back
-through a guard condition, and the core commits it only if its configuration is still current
-(the newest superseded reduced answer is kept to be shown meanwhile).
+Threads. The inputs (thrust, payload, accelerometers) are taken on the node's input thread
+(``beck_monitor.ros.inputs``), everything else (timers, services, parameters, results) on the
+executor's thread; both hold one lock around every callback, so the core has one owner at a
+time. A rebuild the core calls cheap (``Job.inline``: the reduced model of an undamped column,
+measured cheap on the same settings) runs where its payload arrived, within a budget of half
+the thread's time (``beck_monitor.core.pacing``) so a payload flood cannot starve thrust.
+Everything slower runs on two ``EngineWorker``s, each a thread with a child process behind it
+(``beck_monitor.core.worker``: the engine keeps the GIL in its LAPACK calls): the other
+rebuilds (damped, a new element count, many modes, the full model) on one, the deferred work
+(window search and its extension beyond the searched range, the worst case over the uncertain
+parameters, sensitivities) on the other. A worker hands its result back through a guard
+condition, and the core commits it only if its configuration is still current (the newest
+superseded reduced answer is kept to be shown meanwhile).
 
 Topics (relative, so they can be remapped):
 
@@ -91,8 +94,10 @@ from beck_monitor.core.monitor import (
     MonitorCore,
     Outputs,
 )
+from beck_monitor.core.pacing import RebuildPacer
 from beck_monitor.core.worker import EngineWorker
 from beck_monitor.engine.quantities import significant
+from beck_monitor.ros.inputs import InputThread, unserved
 
 # The status name at the root namespace; under a namespace it is that node's full name.
 STATUS_NAME = f'/{params.NODE_NAME}: stability'
@@ -311,8 +316,11 @@ class StabilityMonitor(Node):
         self._logged: dict[str, float] = {}  # steady time each kind of line was last logged
         self._published: dict[str, Any] = {}  # the last value sent on each output
         self._diagnosed: tuple | None = None  # (level, situation, state) last diagnosed
-        self._next_rebuild = 0.0  # steady time before which an inline rebuild waits
+        self._pacer = RebuildPacer()  # inline rebuilds: at most half this thread's time
         self._closed = False
+        # Held by every callback: the executor's thread and the input thread take turns at
+        # the core (re-entrant: a parameter set from a callback runs the parameter hooks).
+        self._lock = threading.RLock()
         self._ready = False  # a 'ready: ...' line was logged for the running model
         self.core = MonitorCore(
             self._parameter_values(), self._name, tuple(startup_errors), self._now()
@@ -334,6 +342,10 @@ class StabilityMonitor(Node):
         # readers may ask for more than volatile, so it keeps rclpy's warnings.
         self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 1)
 
+        # The inputs are taken on a thread of their own (beck_monitor.ros.inputs), under the
+        # lock every other callback holds.
+        inputs_group = unserved()
+
         def subscribe(
             kind: Any, topic: str, callback: Any, qos: QoSProfile, raw: bool = False
         ) -> Any:
@@ -342,14 +354,17 @@ class StabilityMonitor(Node):
                 topic,
                 self._guarded(f'{topic} message', callback),
                 qos,
+                callback_group=inputs_group,
                 event_callbacks=_NO_SUBSCRIPTION_EVENTS,
                 raw=raw,
             )
 
         self._thrust_sub = subscribe(Float64, 'thrust', self._on_thrust, THRUST_QOS)
-        subscribe(Inertia, 'payload', self._on_payload, PAYLOAD_QOS)
-        subscribe(Float64, 'payload_mass', self._on_payload_mass, PAYLOAD_QOS)
-        subscribe(Float64, 'payload_position', self._on_payload_position, PAYLOAD_QOS)
+        self._payload_subs = [
+            subscribe(Inertia, 'payload', self._on_payload, PAYLOAD_QOS),
+            subscribe(Float64, 'payload_mass', self._on_payload_mass, PAYLOAD_QOS),
+            subscribe(Float64, 'payload_position', self._on_payload_position, PAYLOAD_QOS),
+        ]
         self._vibration_subs = []
         # Only a valid configuration's topics (a refused name would raise here).
         topics = self.core.parameters['vibration.topics'] if self.core.window else ()
@@ -358,7 +373,13 @@ class StabilityMonitor(Node):
                 Imu, topic, functools.partial(self._on_vibration, index), IMU_QOS, raw=True
             )
             self._vibration_subs.append(sub)
-        self.create_service(Trigger, '~/critical_load', self._on_critical_load)
+        self._inputs_reported = False  # a failed input thread was logged
+        self._inputs = InputThread(
+            self.context,
+            [self._thrust_sub, *self._payload_subs, *self._vibration_subs],
+            [True] + [False] * (len(self._payload_subs) + len(self._vibration_subs)),
+        )
+        self.create_service(Trigger, '~/critical_load', self._locked(self._on_critical_load))
 
         self._results: queue.SimpleQueue[tuple[Job, Any]] = queue.SimpleQueue()
         self._results_ready = self.create_guard_condition(
@@ -386,8 +407,8 @@ class StabilityMonitor(Node):
         )
 
         # Registered after declaration so the callbacks see only runtime changes.
-        self.add_pre_set_parameters_callback(self._pre_set_parameters)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_pre_set_parameters_callback(self._locked(self._pre_set_parameters))
+        self.add_on_set_parameters_callback(self._locked(self._on_set_parameters))
         self.add_post_set_parameters_callback(
             self._guarded('parameter change', self._post_set_parameters)
         )
@@ -399,26 +420,41 @@ class StabilityMonitor(Node):
         self._refresh(new_thrust=False)  # logs 'ready: ...' for a model built already
         if not self._ready:
             self._announce()
+        self._inputs.start()
 
     def _guarded(self, what: str, callback: Callable[..., None]) -> Callable[..., None]:
         """``callback`` for ROS: whatever it raises is counted, logged and diagnosed."""
 
         @functools.wraps(callback)  # keeps the signature rclpy reads (message info or not)
         def run(*args: Any) -> None:
-            try:
-                callback(*args)
-            except Exception as error:  # noqa: B902 - no exception may leave a callback
-                failure = self.core.failed(Failure.of(what, error))
-                self._log(Level.ERROR, failure.reason, what)
+            with self._lock:
                 try:
-                    self._publish_diagnostics()
-                except Exception:  # noqa: B902 - logged above already
-                    pass
+                    callback(*args)
+                except Exception as error:  # noqa: B902 - no exception may leave a callback
+                    failure = self.core.failed(Failure.of(what, error))
+                    self._log(Level.ERROR, failure.reason, what)
+                    try:
+                        self._publish_diagnostics()
+                    except Exception:  # noqa: B902 - logged above already
+                        pass
+
+        return run
+
+    def _locked(self, callback: Callable[..., Any]) -> Callable[..., Any]:
+        """``callback`` run under the lock of the core (the executor's and the input
+        thread's callbacks take turns)."""
+
+        @functools.wraps(callback)
+        def run(*args: Any) -> Any:
+            with self._lock:
+                return callback(*args)
 
         return run
 
     def _now(self) -> float:
-        return self._steady.now().nanoseconds * 1e-9
+        # The steady clock of the timers (rcutils' steady time is CLOCK_MONOTONIC, as is
+        # time.monotonic), read without making an rclpy Time: asked several times per message.
+        return time.monotonic()
 
     def _log(self, level: Level, text: str, kind: str | None = None) -> None:
         """Log ``text`` under the node's full name; a ``kind`` is throttled to _LOG_PERIOD."""
@@ -587,9 +623,10 @@ class StabilityMonitor(Node):
         self._rebuild_worker.abandon(core.generation)
         self._deferred_worker.abandon(core.generation)
         if not core.model_running:
-            if now < self._next_rebuild:
+            wait = self._pacer.wait(now)
+            if wait > 0.0:
                 if self._rebuild_timer.is_canceled():
-                    self._rebuild_timer.timer_period_ns = int((self._next_rebuild - now) * 1e9)
+                    self._rebuild_timer.timer_period_ns = max(1, int(wait * 1e9))
                     self._rebuild_timer.reset()
             else:
                 job = core.rebuild_job(now)
@@ -598,9 +635,8 @@ class StabilityMonitor(Node):
                     result = job.run()
                     core.commit(job, result, self._now())
                     self._committed(job, result)
-                    # At most half this thread's time for rebuilds (see the module docstring),
-                    # whatever the rebuild answered (an Escalation costs its time too).
-                    self._next_rebuild = 2.0 * self._now() - start
+                    # Whatever the rebuild answered (an Escalation costs its time too).
+                    self._pacer.spent(start, self._now())
                     # An Escalation asks for the full model at once, on the worker.
                     job = core.rebuild_job(now) if isinstance(result, Escalation) else None
                 if job is not None and not job.inline:
@@ -645,6 +681,14 @@ class StabilityMonitor(Node):
         self._refresh(new_thrust=False)
 
     def _on_check_timer(self) -> None:
+        failed = self._inputs.failed
+        if failed is not None and not self._inputs_reported:
+            # Nothing is taken any more: the thrust goes stale and the outputs unknown.
+            self._inputs_reported = True
+            failure = self.core.failed(Failure.of('the input thread', failed))
+            reason = f'{failure.reason}; no thrust, payload or vibration is taken'
+            self._log(Level.ERROR, reason, 'inputs')
+            self._publish_diagnostics()
         self._dispatch()
         self._refresh(new_thrust=False)
 
@@ -826,8 +870,9 @@ class StabilityMonitor(Node):
         return report.service_report(self.core, out, now, self._name)
 
     def close(self) -> None:
-        """Stop the worker threads (the node's destroy_node does the rest)."""
+        """Stop the input and worker threads (the node's destroy_node does the rest)."""
         self._closed = True
+        self._inputs.stop()
         self._rebuild_worker.stop()
         self._deferred_worker.stop()
 
