@@ -152,6 +152,23 @@ def test_csv_and_bag_round_trips_keep_the_record(record, tmp_path):
     assert read_bag(tmp_path / 'bag').accel.shape == short.accel.shape
 
 
+def test_a_bag_whose_recorder_started_before_the_thrust_leaves_those_samples_out():
+    from beck_monitor.measure.records import _record_of
+
+    # Two sensors at 100 Hz, received 1 ms after their stamps; thrust first heard at 30 ms.
+    stamps = [10_000_000 * k for k in range(1, 11)]
+    samples = {
+        name: {t: (float(k), t + 1_000_000) for k, t in enumerate(stamps)}
+        for name in ('accel_1.5', 'accel_4.0')
+    }
+    record = _record_of('bag', [30_500_000, 70_500_000], [2.0e5, 3.0e5], samples)
+    np.testing.assert_allclose(record.time_s, np.array(stamps[2:]) * 1e-9)
+    np.testing.assert_array_equal(record.accel[:, 0], np.arange(2.0, 10.0))
+    assert record.thrust_n.tolist() == [2.0e5] * 4 + [3.0e5] * 4
+    with pytest.raises(RecordError, match='every acceleration came before the first thrust'):
+        _record_of('bag', [200_000_000], [2.0e5], samples)
+
+
 def test_a_staircase_is_cut_into_its_levels(record):
     pieces = segments(record)
     assert [p.thrust_n for p in pieces] == [0.0, 3.0e5]

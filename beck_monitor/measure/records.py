@@ -398,10 +398,17 @@ def _record_of(
     order = np.argsort(thrust_t, kind='stable')
     tt, tv = np.asarray(thrust_t)[order], np.asarray(thrust_v)[order]
     index = np.searchsorted(tt, received, side='right') - 1
-    if index[0] < 0:
+    # A recorder started with the stream may hold samples from before the first thrust: they
+    # have no thrust to pair with and are left out, so long as they are the record's start.
+    paired = index >= 0
+    first = int(np.argmax(paired)) if paired.any() else len(index)
+    if first == len(index):
+        raise RecordError(f'{where}: every acceleration came before the first thrust message')
+    if not paired[first:].all():
         raise RecordError(f'{where}: accelerations before the first thrust message')
     positions = tuple(position_of(name) for name in names)
-    return Record(np.array(times, dtype=float) * 1e-9, tv[index], positions, accel)
+    stamps = np.array(times[first:], dtype=float) * 1e-9
+    return Record(stamps, tv[index[first:]], positions, accel[first:])
 
 
 def read_record(path: str | Path) -> Record:
