@@ -139,6 +139,21 @@ def test_a_negative_thrust_is_a_value_in_either_spelling(argv, capsys):
     assert answer['state'] == 'stable'
 
 
+@pytest.mark.parametrize(
+    'argv, given',
+    [
+        (['--thrust', '1e5', '--thrust=-2e5'], "--thrust given twice ('1e5', then '-2e5')"),
+        (['--json', '--json'], '--json given twice'),
+    ],
+)
+def test_an_option_given_twice_is_refused_not_half_taken(argv, given, capsys):
+    with pytest.raises(SystemExit) as stop:
+        main(['--params', str(CONFIG), *argv])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err
+    assert given in err and err.count('\n') == 1
+
+
 def test_text_output_keeps_numbers_short_for_a_huge_thrust(capsys):
     assert main(['--params', str(CONFIG), '--thrust', '1e15']) == 0
     out = capsys.readouterr().out

@@ -263,6 +263,7 @@ def test_inputs_under_a_namespace_rejections_and_ignored_topics(tmp_path):
         ('bad out', '--out must name a .csv file'),
         ('bad plot', '--plot directory'),
         ('bad namespace', '--namespace must be a ROS namespace'),
+        ('params twice', '--params given twice ('),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(tmp_path, case, message):
@@ -285,6 +286,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path, case, message):
         'bad out': ['--params', str(CONFIG), '--bag', str(good_bag), '--out', 'x.txt'],
         'bad plot': ['--params', str(CONFIG), '--bag', str(good_bag), '--plot', '/no/p.png'],
         'bad namespace': ['--params', str(CONFIG), '--bag', str(good_bag), '--namespace', '1x'],
+        'params twice': ['--params', str(CONFIG), '--bag', str(good_bag), '--params', 'b.yaml'],
     }[case]
     code, stdout, err = run(argv)
     assert code == 2

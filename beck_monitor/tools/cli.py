@@ -99,8 +99,33 @@ class Parser(argparse.ArgumentParser):
     def parse_args(
         self, args: Sequence[str] | None = None, namespace: argparse.Namespace | None = None
     ) -> argparse.Namespace:
-        argv = list(sys.argv[1:] if args is None else args)
-        return super().parse_args(self._join_negative_values(argv), namespace)
+        argv = self._join_negative_values(list(sys.argv[1:] if args is None else args))
+        self._refuse_repeats(argv)
+        return super().parse_args(argv, namespace)
+
+    def _refuse_repeats(self, argv: list[str]) -> None:
+        # argparse keeps the last of an option given twice; a second --params or --thrust is
+        # far more often a slip than a wish, and the first would be dropped without a word.
+        single = {
+            option: action
+            for action in self._actions
+            if isinstance(action, (argparse._StoreAction, argparse._StoreTrueAction))
+            for option in action.option_strings
+        }
+        seen: dict[argparse.Action, str] = {}
+        for i, token in enumerate(argv):
+            if token == '--':
+                break
+            option, _, value = token.partition('=') if token.startswith('--') else (token, '', '')
+            action = single.get(option)
+            if action is None:
+                continue
+            if not value and action.nargs != 0 and i + 1 < len(argv):
+                value = argv[i + 1]
+            given = repr(value) if value else option
+            if action in seen:
+                self.error(f'{option} given twice ({seen[action]}, then {given}): give it once')
+            seen[action] = given
 
     def _join_negative_values(self, argv: list[str]) -> list[str]:
         takes_one = {
