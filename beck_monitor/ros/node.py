@@ -111,7 +111,7 @@ STATE_QOS = QoSProfile(
     durability=DurabilityPolicy.TRANSIENT_LOCAL,
 )
 
-# Thrust arriving while the executor is busy (a reduced rebuild, a burst of other callbacks)
+# Thrust arriving while the node is busy (a reduced rebuild, a parameter request, a burst)
 # waits here instead of being dropped: 0.2 s of a 5 kHz stream.
 THRUST_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST,
