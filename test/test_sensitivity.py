@@ -450,3 +450,123 @@ def test_sensitivities_from_the_windows_first_boundary_equal_their_own_search():
     assert given.critical_load == pytest.approx(own.critical_load, rel=1e-9)
     for key in type(own)._KEYS:
         assert getattr(given, key).value == pytest.approx(getattr(own, key).value, rel=1e-6)
+
+
+def _position_columns(damped: bool) -> list[Column]:
+    import numpy as np
+    from random_columns import random_column, tip_payload_column
+
+    rng = np.random.default_rng(11 if damped else 3)
+    tips = [tip_payload_column(rng, damped) for _ in range(6)]
+    # Masses anywhere, a spring under the payload or beside it, two masses (divided
+    # differences of their static shapes): those without a rigid support or a rotary
+    # inertia, which the eigenvalue derivative leaves to the followed difference.
+    others = [
+        c
+        for c in (random_column(rng, damped) for _ in range(60))
+        if c.masses
+        and not any(s.rigid for s in c.supports)
+        and all(m.rotary == 0.0 for m in c.masses)
+    ]
+    on_spring = [replace(c, supports=(Support(c.masses[0].xi, 40.0),)) for c in tips[:2]]
+    return tips + on_spring + others[:8]
+
+
+@pytest.mark.parametrize('damped', [False, True])
+def test_position_eigenvalue_derivative_equals_the_difference_of_rebuilt_models(damped):
+    # The reduced model's basis moves with the payload (its static shape sits under it):
+    # the derivative of the matrices on the moving basis is the rebuilt models' slope,
+    # to the difference's own error (1e-6, and O(h) times the jump of curvature where the
+    # payload crosses an element node).
+    from beck_monitor.engine.assessment import first_instability
+    from beck_monitor.engine.model import build_model, position_derivative
+    from beck_monitor.engine.stability import boundary_slopes, follow_boundary
+
+    settings = replace(FAST, modes=16, p_max=150.0)
+    compared = 0
+    for column in _position_columns(damped):
+        model, first = first_instability(column, settings, tolerance=1e-10)
+        if first.critical_load is None or model.modes is None:
+            # Stable, or a damped reduction that the full model answers for.
+            continue
+        xi = column.masses[0].xi
+        moving = position_derivative(model, xi)
+        assert moving is not None, column
+        boundary = boundary_slopes(
+            model, first.critical_load, State.STABLE, first.mode, (moving.derivative,), 1e-10
+        )
+        if boundary is None:
+            continue
+
+        def moved(x: float) -> float | None:
+            c = replace(
+                column,
+                masses=tuple(replace(m, xi=x) if m.xi == xi else m for m in column.masses),
+                supports=tuple(replace(s, xi=x) if s.xi == xi else s for s in column.supports),
+            )
+            found = follow_boundary(build_model(c, model.elements, model.modes), boundary, 1e-10)
+            return None if found is None else found[0]
+
+        h = 1e-3
+        if xi + h > 1.0:
+            loads = [moved(xi - 2.0 * h), moved(xi - h), boundary.load]
+            if None in loads:
+                continue
+            expected = (loads[0] - 4.0 * loads[1] + 3.0 * loads[2]) / (2.0 * h)
+        else:
+            low, high = moved(xi - h), moved(xi + h)
+            if low is None or high is None:
+                continue
+            expected = (high - low) / (2.0 * h)
+        floor = 1e-4 * max(1.0, boundary.load)
+        assert boundary.slopes[0] == pytest.approx(expected, rel=3e-4, abs=floor), column
+        compared += 1
+    assert compared >= 10
+
+
+def test_model_on_the_moved_basis_has_the_rebuilt_models_boundary():
+    from beck_monitor.engine.model import build_model, position_derivative
+
+    column = Column(masses=(PointMass(0.93, 1.1),), supports=(Support(0.4, 30.0),))
+    model = build_model(column, 40, 16)
+    moving = position_derivative(model, 0.93)
+    for step in (-2e-3, 1e-3, 4e-3):
+        rebuilt = build_model(replace(column, masses=(PointMass(0.93 + step, 1.1),)), 40, 16)
+        expected = critical_load(rebuilt, tolerance=1e-10).critical_load
+        on_moved = critical_load(moving.model_at(step), tolerance=1e-10).critical_load
+        # Both are Ritz models of the moved column, on bases that differ to second order.
+        assert on_moved == pytest.approx(expected, rel=2e-5)
+        assert abs(on_moved - expected) < 0.1 * abs(expected - critical_load(model).critical_load)
+
+
+def test_position_derivative_needs_no_rebuilt_model_where_it_is_written_out(monkeypatch):
+    from beck_monitor.engine import sensitivity
+
+    column = Column(masses=(PointMass(0.97, 0.9),), supports=(Support(0.6, 20.0),))
+    settings = replace(FAST, modes=16, p_max=150.0)
+    expected = column_sensitivities(column, settings).d_critical_load_d_position.value
+
+    def refused(*args, **kwargs):
+        raise AssertionError('a model was rebuilt')
+
+    monkeypatch.setattr(sensitivity, 'build_model', refused)
+    value = column_sensitivities(column, settings).d_critical_load_d_position.value
+    assert value == expected and value < 0.0
+
+
+@pytest.mark.parametrize(
+    'column',
+    [
+        Column(masses=(PointMass(0.7, 1.0, 0.02),)),
+        Column(masses=(PointMass(0.7, 1.0),), supports=(Support(0.3),)),
+        Column(masses=(PointMass(0.7, 1.0),), supports=(Support(0.7),)),
+    ],
+    ids=['rotary inertia', 'rigid support elsewhere', 'rigid support under it'],
+)
+def test_position_derivative_is_left_to_the_difference_where_not_written_out(column):
+    from beck_monitor.engine.model import build_model, position_derivative
+
+    assert position_derivative(build_model(column, 40, 16), 0.7) is None
+    assert position_derivative(build_model(column, 40, None), 0.7) is None
+    # The followed difference still answers.
+    assert column_sensitivities(column, FAST).d_critical_load_d_position.value is not None

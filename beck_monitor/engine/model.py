@@ -80,8 +80,8 @@ class RitzModes:
         Modes kept by the model: the last ``kept`` columns of ``vectors``, backwards.
     load, damping : ndarray or None
         The Ritz load form L and damping form C (None undamped).
-    deflections : dict of float to ndarray
-        Deflection of every basis function at each attachment position.
+    deflections, slopes : dict of float to ndarray
+        Deflection and slope of every basis function at each attachment position.
     """
 
     inverse: np.ndarray
@@ -91,6 +91,7 @@ class RitzModes:
     load: np.ndarray
     damping: np.ndarray | None
     deflections: dict[float, np.ndarray]
+    slopes: dict[float, np.ndarray]
 
     def derivative(self, at: float, mass: bool) -> ModelDerivative:
         """The derivative of the model's matrices with respect to a point mass ratio
@@ -104,6 +105,20 @@ class RitzModes:
         kept modes is a change of coordinates that leaves every eigenvalue as it is, and is
         left out.
         """
+        w = self.deflections[at]
+        outer = np.outer(w, w)
+        return self.form_derivative(None if mass else outer, outer if mass else None)
+
+    def form_derivative(
+        self,
+        stiffness: np.ndarray | None,
+        mass: np.ndarray | None,
+        load: np.ndarray | None = None,
+        damping: np.ndarray | None = None,
+    ) -> ModelDerivative:
+        """The derivative of the model's matrices for changes of the Ritz stiffness, mass,
+        load and damping forms (square, over the basis; None for no change): the change of
+        the kept modes' forms, and their turn towards the others as in ``derivative``."""
         kept = self.kept
         order = self.inverse[::-1]
         omega2 = 1.0 / order
@@ -111,24 +126,29 @@ class RitzModes:
         if self.transform is not None:
             shapes = self.transform @ shapes
         inside, outside = shapes[:, :kept], shapes[:, kept:]
-        c = shapes.T @ self.deflections[at]
+        size = shapes.shape[1]
+
+        def modal(change: np.ndarray | None) -> np.ndarray:
+            return np.zeros((size, size)) if change is None else shapes.T @ change @ shapes
+
+        d_stiffness, d_mass = modal(stiffness), modal(mass)
         gap = omega2[None, :kept] - omega2[kept:, None]
-        weight = -omega2[None, :kept] if mass else 1.0
-        turn = c[kept:, None] * c[None, :kept] * weight / gap
+        turn = (d_stiffness[kept:, :kept] - omega2[None, :kept] * d_mass[kept:, :kept]) / gap
         moved = outside @ turn
 
-        def change(form: np.ndarray | None) -> np.ndarray:
-            if form is None:
-                return np.zeros((kept, kept))
-            return inside.T @ form @ moved + moved.T @ form @ inside
+        def carried(form: np.ndarray | None, change: np.ndarray | None) -> np.ndarray:
+            out = np.zeros((kept, kept))
+            if form is not None:
+                out += inside.T @ form @ moved + moved.T @ form @ inside
+            if change is not None:
+                out += inside.T @ change @ inside
+            return out
 
-        outer = np.outer(c[:kept], c[:kept])
-        zero = np.zeros((kept, kept))
         return ModelDerivative(
-            zero if mass else outer,
-            change(self.load),
-            change(self.damping),
-            outer if mass else zero,
+            d_stiffness[:kept, :kept],
+            carried(self.load, load),
+            carried(self.damping, damping),
+            d_mass[:kept, :kept],
         )
 
 
@@ -800,10 +820,70 @@ def reduced_model(column: Column, elements: int = 40, modes: int = 16) -> Struct
         raise ValueError(f'elements must be an integer >= 2, got {elements!r}')
     elements = int(elements)
     _check_modes(modes, 2 * elements)
+    forms = _ritz_forms(column, elements, modes)
+    attachments = (
+        {x: forms.at_w[i] for i, x in enumerate(forms.positions)},
+        {x: forms.at_s[i] for i, x in enumerate(forms.positions)},
+    )
+    return _ritz(
+        column,
+        elements,
+        modes,
+        forms.inertia,
+        forms.stiffness,
+        forms.load,
+        forms.damping,
+        forms.constraints.reshape(-1, forms.inertia.shape[0]),
+        forms.mass,
+        attachments,
+    )
+
+
+@dataclass(frozen=True)
+class _Forms:
+    """The Ritz forms of a column on its basis (``_ritz_forms``).
+
+    Attributes
+    ----------
+    inertia, stiffness, load : ndarray
+        Mass (point masses and rotary inertias included), stiffness (foundation and elastic
+        supports included) and follower-load forms.
+    damping : ndarray or None
+        Damping form (None undamped).
+    constraints : ndarray
+        Rows of the rigid supports' conditions.
+    mass : ndarray
+        The column's own mass form.
+    positions : list of float
+        Attachment positions, ascending; ``at_w`` and ``at_s`` hold the basis' deflections
+        and slopes there (then at the tip).
+    loads : list of Load
+        The static shapes' loads, after the ``count`` bare modes.
+    scale : ndarray
+        The basis functions' scale (1 for the modes, the static shapes' mass norms).
+    """
+
+    inertia: np.ndarray
+    stiffness: np.ndarray
+    load: np.ndarray
+    damping: np.ndarray | None
+    constraints: np.ndarray
+    mass: np.ndarray
+    positions: list[float]
+    at_w: np.ndarray
+    at_s: np.ndarray
+    loads: list[Load]
+    count: int
+    scale: np.ndarray
+
+
+def _ritz_forms(column: Column, elements: int, modes: int, extra: tuple[Load, ...] = ()) -> _Forms:
+    """The Ritz forms of ``column`` on the basis of ``modes`` modes (``reduced_model``), with
+    the static shapes of the ``extra`` loads after the attachments' own."""
     bare = _modes(elements)
     pins = sorted({s.xi for s in column.supports if s.rigid and s.xi * elements > _AT_CLAMP})
     count = min(2 * elements, modes + RITZ_EXTRA_MODES + len(pins))
-    loads = _static_loads(column, elements)
+    loads = _static_loads(column, elements) + list(extra)
     basis = _Basis(bare, count, loads)
     positions = sorted({m.xi for m in column.masses} | {s.xi for s in column.supports})
     size = count + len(loads)
@@ -844,19 +924,151 @@ def reduced_model(column: Column, elements: int = 40, modes: int = 16) -> Struct
         if column.damped
         else None
     )
-    deflections = {x: at_w[i] for i, x in enumerate(positions)}
-    return _ritz(
-        column,
-        elements,
-        modes,
+    return _Forms(
         inertia,
         stiffness,
         load,
         damping,
-        constraints.reshape(-1, size),
+        constraints,
         mass,
-        deflections,
+        positions,
+        at_w,
+        at_s,
+        loads,
+        count,
+        scale,
     )
+
+
+@dataclass(frozen=True)
+class PositionDerivative:
+    """The derivative of a reduced model's matrices with respect to the position of
+    everything attached at one point (``position_derivative``), and the models nearby.
+
+    Attributes
+    ----------
+    derivative : ModelDerivative
+        In the model's coordinates.
+    column : Column
+        The configuration differentiated.
+    at : float
+        The attachments' position.
+    """
+
+    derivative: ModelDerivative
+    column: Column
+    at: float
+    elements: int = field(repr=False)
+    modes: int = field(repr=False)
+    forms: _Forms = field(repr=False)
+    motion: np.ndarray = field(repr=False)
+
+    def model_at(self, step: float) -> StructuralModel:
+        """The reduced model with the attachments moved by ``step`` (in xi), on the basis
+        whose force shape at ``at`` has moved by ``step`` along the moment shape there:
+        a Ritz model of the moved column, off the rebuilt one by the Ritz error's change
+        only, from the forms at hand and one small eigenproblem."""
+        forms, at = self.forms, self.at
+        size = forms.inertia.shape[0] - 1
+        to = at + step
+        column = self.column
+        moved = replace(
+            column,
+            masses=tuple(replace(m, xi=to) if m.xi == at else m for m in column.masses),
+            supports=tuple(replace(s, xi=to) if s.xi == at else s for s in column.supports),
+        )
+        basis = _Basis(_modes(self.elements), forms.count, forms.loads)
+        there = basis.at(to)[0] / forms.scale
+        here = forms.at_w[forms.positions.index(at)]
+        ratio = sum(m.ratio for m in column.masses if m.xi == at)
+        spring = sum(s.stiffness for s in column.supports if s.xi == at)
+        inertia = forms.inertia + ratio * (np.outer(there, there) - np.outer(here, here))
+        stiffness = forms.stiffness + spring * (np.outer(there, there) - np.outer(here, here))
+        # The moved basis in terms of the basis with the moment shape: V + step m motion^T.
+        onto = np.zeros((size + 1, size))
+        onto[:size] = np.eye(size)
+        onto[size] = step * self.motion
+
+        def on(form: np.ndarray) -> np.ndarray:
+            return onto.T @ form @ onto
+
+        damping = None if forms.damping is None else on(forms.damping)
+        return _ritz(
+            moved,
+            self.elements,
+            self.modes,
+            on(inertia),
+            on(stiffness),
+            on(forms.load),
+            damping,
+            np.zeros((0, size)),
+            on(forms.mass),
+        )
+
+
+def position_derivative(model: StructuralModel, at: float) -> PositionDerivative | None:
+    """The derivative of a reduced model's matrices with respect to the position of
+    everything attached at ``at`` (point masses and elastic supports, moving together).
+
+    The Ritz basis moves with the attachments: the force shape at ``at`` moves along the
+    moment shape there (the derivative of a force's Green's function with respect to its
+    position), so the forms are taken on the basis with that moment shape added, and the
+    basis' motion enters each form besides the attachments' own (a point mass or spring's
+    m w w^T changes by m (w' w^T + w w'^T), w' the basis' slopes). The kept modes then turn
+    towards the others (``RitzModes.form_derivative``). Exact to first order for the
+    model as ``reduced_model`` builds it at each position.
+
+    Returns
+    -------
+    PositionDerivative or None
+        None where it is not written out here: the full model, a reduced model without Ritz
+        modes, rigid supports (their conditions move with the basis too), a rotary inertia
+        at ``at`` or next to it, or an attachment at the clamp.
+    """
+    ritz, column = model.ritz, model.column
+    if model.modes is None or ritz is None or ritz.transform is not None:
+        return None
+    elements = model.elements
+    at_clamp = at * elements <= _AT_CLAMP
+    if at_clamp or any(m.rotary > 0.0 for m in column.masses if m.xi == at):
+        return None
+    forms = _ritz_forms(column, elements, model.modes, ((at, True),))
+    size = forms.inertia.shape[0] - 1
+    count = forms.count
+    if size != ritz.vectors.shape[0]:
+        return None
+    # How much of the force shape at ``at`` each static shape holds: its motion is that much
+    # of the moment shape (the last basis function, scaled to unit mass norm).
+    motion = np.zeros(size)
+    for k, load in enumerate(forms.loads[:-1]):
+        if len(load) == 2:
+            weight = 1.0 if load[0] == at and not load[1] else 0.0
+        elif load[1]:
+            if at in (load[0], load[2]):
+                return None
+            weight = 0.0
+        else:
+            width = load[2] - load[0]
+            weight = -1.0 / width if load[0] == at else 1.0 / width if load[2] == at else 0.0
+        motion[count + k] = weight * forms.scale[-1] / forms.scale[count + k]
+    i = forms.positions.index(at)
+    w, slope = forms.at_w[i, :size], forms.at_s[i, :size]
+    attached = np.outer(slope, w)
+    attached += attached.T
+    ratio = sum(m.ratio for m in column.masses if m.xi == at)
+    spring = sum(s.stiffness for s in column.supports if s.xi == at)
+
+    def basis_motion(form: np.ndarray) -> np.ndarray:
+        return np.outer(motion, form[size, :size]) + np.outer(form[:size, size], motion)
+
+    damping = None if forms.damping is None else basis_motion(forms.damping)
+    derivative = ritz.form_derivative(
+        spring * attached + basis_motion(forms.stiffness),
+        ratio * attached + basis_motion(forms.inertia),
+        basis_motion(forms.load),
+        damping,
+    )
+    return PositionDerivative(derivative, column, at, elements, model.modes, forms, motion)
 
 
 def _add_static_shapes(
@@ -905,7 +1117,7 @@ def _ritz(
     damping: np.ndarray | None,
     constraints: np.ndarray,
     distributed: np.ndarray,
-    deflections: dict[float, np.ndarray] | None = None,
+    attachments: tuple[dict[float, np.ndarray], dict[float, np.ndarray]] | None = None,
 ) -> StructuralModel:
     """Rayleigh-Ritz on the basis behind the matrices: the first ``modes`` unloaded modes.
 
@@ -962,9 +1174,9 @@ def _ritz(
         shapes = transform @ shapes
     projected = shapes.T @ load @ shapes
     ritz = None
-    if every is not None and deflections is not None:
+    if every is not None and attachments is not None:
         # Kept as they are: the derivatives' products are made only when asked for.
-        ritz = RitzModes(*every, transform, modes, load, damping, dict(deflections))
+        ritz = RitzModes(*every, transform, modes, load, damping, *attachments)
     damping = shapes.T @ damping @ shapes if damping is not None else np.zeros((modes, modes))
     return StructuralModel(np.diag(omega2), projected, damping, column, elements, modes, ritz=ritz)
 

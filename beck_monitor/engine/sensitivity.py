@@ -8,11 +8,14 @@ eigenvalue derivatives of that crossing (``stability.boundary_slopes``, on the d
 the model's matrices from its Ritz modes); the model moved a step either way along them must
 be stable just below the load they predict there and where the column came close to another
 instability (``stability.near_misses``), and unstable in the same mode just above it. The
-position derivative is a central difference of the boundary followed by Newton's method onto
-the models rebuilt either side (``stability.follow_boundary``), with the same checks and the
-tests below. Where a check fails (another instability comes first: a flutter/divergence
-switch, another pair, a window closing) and on the full model without a followed boundary,
-central differences of whole first-instability searches answer, with their reasons.
+position derivative is one too, on the matrices' derivative with the Ritz basis moving with
+the payload (``model.position_derivative``), checked on the models of the moved basis a step
+either way. Where it is not written out (rigid supports, a rotary inertia), it is a central
+difference of the boundary followed by Newton's method onto the models rebuilt either side
+(``stability.follow_boundary``), with the same checks and the tests below. Where a check
+fails (another instability comes first: a flutter/divergence switch, another pair, a window
+closing) and on the full model without a followed boundary, central differences of whole
+first-instability searches answer, with their reasons.
 
 The first critical load is only piecewise smooth: it has a kink where the first instability
 switches between flutter and divergence (the source paper's conclusion) and a jump where a
@@ -44,7 +47,13 @@ from typing import Any, NamedTuple
 
 from beck_monitor.engine.assessment import first_instability
 from beck_monitor.engine.column import Column, PointMass, Support
-from beck_monitor.engine.model import build_model, ModelDerivative, perturbed, StructuralModel
+from beck_monitor.engine.model import (
+    build_model,
+    ModelDerivative,
+    perturbed,
+    position_derivative,
+    StructuralModel,
+)
 from beck_monitor.engine.quantities import with_prefix
 from beck_monitor.engine.settings import ModelSettings
 from beck_monitor.engine.stability import (
@@ -594,10 +603,14 @@ class _Follower:
         model: StructuralModel,
         boundary: Boundary,
         mode: State,
-        directions: tuple[ModelDerivative, ...],
+        directions: dict[str, _Direction],
     ) -> None:
         self.model, self.boundary, self.mode = model, boundary, mode
-        self.directions = directions
+        # Each variable's boundary slope, with the models a step away along it.
+        self.directions = {
+            key: (slope, nearby)
+            for (key, (_, nearby)), slope in zip(directions.items(), boundary.slopes)
+        }
         self.watched = near_misses(model, boundary.load)
         self.here = Evaluation(boundary.load, mode, self._frequency(boundary.frequency))
 
@@ -631,15 +644,23 @@ def _follower(
     column: Column,
     settings: ModelSettings,
     answered: tuple[StructuralModel, StabilityResult] | None,
+    position: float | None = None,
 ) -> tuple[_Follower | None, Evaluation]:
     """The first instability of ``column`` on the answering path, and the follower of its
-    boundary (None where Newton's method does not settle it: whole searches answer)."""
+    boundary (None where Newton's method does not settle it: whole searches answer);
+    ``position`` is where the attachments that the position derivative moves sit, when
+    they are all that is attached there."""
     model, result = answered or first_instability(column, settings, tolerance=LOAD_TOLERANCE)
     if result.critical_load is None or result.mode is None:
         return None, Evaluation(None, None)
-    directions = _directions(model)
+    directions = _directions(model, position)
     boundary = boundary_slopes(
-        model, result.critical_load, State.STABLE, result.mode, directions, LOAD_TOLERANCE
+        model,
+        result.critical_load,
+        State.STABLE,
+        result.mode,
+        tuple(change for change, _ in directions.values()),
+        LOAD_TOLERANCE,
     )
     if boundary is None:
         if answered is not None:
@@ -650,18 +671,38 @@ def _follower(
     return follower, follower.here
 
 
-def _directions(model: StructuralModel) -> tuple[ModelDerivative, ...]:
-    """The derivatives of ``model``'s matrices with respect to the first mass ratio and
-    the first support's stiffness, those it has (a reduced model's Ritz modes give them)."""
+# A derivative of the model's matrices, and the model a step away along it.
+_Direction = tuple[ModelDerivative, Callable[[float], StructuralModel]]
+
+
+def _directions(model: StructuralModel, position: float | None) -> dict[str, _Direction]:
+    """The derivatives of ``model``'s matrices with respect to the first mass ratio, the
+    position of the attachments at ``position`` (None: not asked for) and the first
+    support's stiffness, those it has (a reduced model's Ritz modes give them), each with
+    the models a step away: ``model`` moved to first order along a mass or a stiffness
+    (the change of a point mass or spring in the Ritz forms is that), the model on the
+    moved basis along the position (whose first-order change grows with the stiffness of
+    the basis' shapes)."""
     column, ritz = model.column, model.ritz
     if ritz is None:
-        return ()
-    out = []
+        return {}
+    out: dict[str, _Direction] = {}
+
+    def linear(change: ModelDerivative) -> _Direction:
+        return change, lambda step: perturbed(model, change, step)
+
     if column.masses:
-        out.append(ritz.derivative(column.masses[0].xi, True))
+        out[_RATIO] = linear(ritz.derivative(column.masses[0].xi, True))
+    if position is not None:
+        moved = position_derivative(model, position)
+        if moved is not None:
+            out[_POSITION] = (moved.derivative, moved.model_at)
     if column.supports and not column.supports[0].rigid:
-        out.append(ritz.derivative(column.supports[0].xi, False))
-    return tuple(out)
+        out[_STIFFNESS] = linear(ritz.derivative(column.supports[0].xi, False))
+    return out
+
+
+_RATIO, _POSITION, _STIFFNESS = 'mass ratio', 'xi', 'support stiffness'
 
 
 def column_sensitivities(
@@ -673,13 +714,14 @@ def column_sensitivities(
 ) -> ColumnSensitivity:
     """Derivatives of the first critical load of ``column`` (dimensionless).
 
-    On a reduced model, the derivatives with respect to the mass ratio and the support
-    stiffness are eigenvalue derivatives at the first boundary (``stability.boundary_slopes``
-    on the derivatives of the model's matrices, ``model.RitzModes.derivative``), and the one
-    with respect to the position a difference of the boundary followed onto the rebuilt
-    models either side (``stability.follow_boundary``); the boundary is followed onto the
-    nearby models either side of each variable, the states just either side of it checked,
-    and those loads go through ``difference``'s tests of a kink or a jump as before. Where
+    On a reduced model, the derivatives are eigenvalue derivatives at the first boundary
+    (``stability.boundary_slopes`` on the derivatives of the model's matrices,
+    ``model.RitzModes.derivative`` and, where everything at the anchor moves and no rigid
+    support or rotary inertia is involved, ``model.position_derivative``), the states
+    checked on the models a step either way. Otherwise the position derivative is a
+    difference of the boundary followed onto the rebuilt models either side
+    (``stability.follow_boundary``), the states just either side of it checked, and those
+    loads go through ``difference``'s tests of a kink or a jump as before. Where
     it cannot be followed with the same states either side (another instability comes
     first: a flutter/divergence switch, another pair, a window closing), where the two
     estimates disagree, and on the full model, the difference of whole first-instability
@@ -705,14 +747,25 @@ def column_sensitivities(
     -------
     ColumnSensitivity
     """
-    follower, here = _follower(column, settings, answered)
+    masses, supports = column.masses, column.supports
+    if masses:
+        anchor: float | None = masses[0].xi
+        carried = supports_follow
+    else:
+        anchor = supports[0].xi if supports else None
+        carried = True
+    moving = tuple(s for s in supports if carried and s.xi == anchor)
+    # The position's eigenvalue derivative moves everything attached at the anchor.
+    together = (
+        anchor is not None
+        and all(m.xi != anchor for m in masses[1:])
+        and all(s in moving for s in supports if s.xi == anchor)
+    )
+    follower, here = _follower(column, settings, answered, anchor if together else None)
     load, mode = here.load, here.mode
     if load is None:
         none = _undefined('no instability up to p_max')
         return ColumnSensitivity(column, None, None, none, none, none)
-    masses, supports = column.masses, column.supports
-
-    directions = 0
 
     def along(
         build: Callable[[float], Column],
@@ -720,17 +773,11 @@ def column_sensitivities(
         scale: float,
         name: str,
         upper: float = math.inf,
-        analytic: bool = False,
     ) -> Derivative:
         # Each variable is >= 0, stepped by RELATIVE_STEP of its scale.
-        nonlocal directions
         h = RELATIVE_STEP * scale
-        direction: tuple[ModelDerivative, float] | None = None
-        if analytic and follower is not None and follower.boundary.slopes:
-            direction = (follower.directions[directions], follower.boundary.slopes[directions])
-            directions += 1
         if follower is not None:
-            fast = _followed(follower, build, x, h, direction, upper, name)
+            fast = _followed(follower, build, x, h, follower.directions.get(name), upper, name)
             if fast is not None:
                 return fast
         evaluate = _evaluator(build, settings)
@@ -742,15 +789,10 @@ def column_sensitivities(
         def with_ratio(mu: float) -> Column:
             return replace(column, masses=(replace(mass, ratio=mu),) + masses[1:])
 
-        d_ratio = along(with_ratio, mass.ratio, max(mass.ratio, 1.0), 'mass ratio', analytic=True)
-        anchor: float | None = mass.xi
-        carried = supports_follow
+        d_ratio = along(with_ratio, mass.ratio, max(mass.ratio, 1.0), _RATIO)
     else:
         d_ratio = _undefined('the column has no point mass')
-        anchor = supports[0].xi if supports else None
-        carried = True
 
-    moving = tuple(s for s in supports if carried and s.xi == anchor)
     if anchor is None:
         d_position = _undefined('the column has no point mass or support')
     elif _zero(masses[0] if masses else None, moving):
@@ -762,7 +804,7 @@ def column_sensitivities(
             new_supports = tuple(replace(s, xi=xi) if s in moving else s for s in supports)
             return replace(column, masses=new_masses, supports=new_supports)
 
-        d_position = along(moved, anchor, 1.0, 'xi', upper=1.0)
+        d_position = along(moved, anchor, 1.0, _POSITION, upper=1.0)
 
     if not supports:
         d_stiffness = _undefined('the column has no support')
@@ -775,9 +817,7 @@ def column_sensitivities(
             return replace(column, supports=(replace(support, stiffness=s),) + supports[1:])
 
         scale = max(support.stiffness, 10.0)
-        d_stiffness = along(
-            stiffened, support.stiffness, scale, 'support stiffness', analytic=True
-        )
+        d_stiffness = along(stiffened, support.stiffness, scale, _STIFFNESS)
     return ColumnSensitivity(column, load, mode, d_ratio, d_position, d_stiffness)
 
 
@@ -786,33 +826,32 @@ def _followed(
     build: Callable[[float], Column],
     x: float,
     h: float,
-    direction: tuple[ModelDerivative, float] | None,
+    direction: tuple[float, Callable[[float], StructuralModel]] | None,
     upper: float,
     name: str,
 ) -> Derivative | None:
     """The derivative at ``x`` from the followed boundary; None where whole searches must
     answer (the boundary not followed with the same states, or ``difference`` refuses).
 
-    With ``direction`` (the derivative of the model's matrices and the eigenvalue
-    derivative), the model moved by a step either way must be stable just below the load
+    With ``direction`` (the eigenvalue derivative and the models a step away along the
+    variable), the model moved by a step either way must be stable just below the load
     the eigenvalue derivative predicts there and where the column came close to another
     instability, and unstable in the same mode just above it; the value is the eigenvalue
-    derivative. Otherwise the boundary is followed onto the rebuilt models either side and
-    ``difference`` takes their loads."""
+    derivative. Otherwise, or where those states differ, the boundary is followed onto the
+    rebuilt models either side and ``difference`` takes their loads."""
     model = follower.model
     if direction is not None:
-        change, slope = direction
+        slope, nearby = direction
         if x - h < 0.0:
             steps = (h, 2.0 * h)
         elif x + h > upper:
             steps = (-2.0 * h, -h)
         else:
             steps = (-h, h)
-        for step in steps:
-            predicted = follower.boundary.load + step * slope
-            if not follower.holds(perturbed(model, change, step), predicted):
-                return None
-        return Derivative(slope, None, h)
+        if all(
+            follower.holds(nearby(step), follower.boundary.load + step * slope) for step in steps
+        ):
+            return Derivative(slope, None, h)
 
     def evaluate(point: float) -> Evaluation:
         return follower.at(build_model(build(point), model.elements, model.modes))
