@@ -382,7 +382,8 @@ def assemble(column: Column, elements: int = 40) -> FiniteElementModel:
     damping = column.internal_damping * beam.bending + column.external_damping * beam.mass
 
     def project(matrix: np.ndarray) -> np.ndarray:
-        return basis.T @ matrix @ basis
+        # Without a rigid support the basis is the identity: nothing to project.
+        return basis.T @ matrix @ basis if rows.shape[0] else matrix
 
     return FiniteElementModel(
         project(mass),

@@ -784,15 +784,20 @@ def full_model(column: Column, elements: int = 40) -> StructuralModel:
     """The full finite-element model, mass-normalised through the Cholesky factor of M."""
     fem = assemble(column, elements)
     factor = cholesky(fem.mass, lower=True)
-
-    def normalise(matrix: np.ndarray) -> np.ndarray:
-        half = solve_triangular(factor, matrix, lower=True)
-        return solve_triangular(factor, half.T, lower=True).T
-
+    n = fem.mass.shape[0]
+    # F^-1 A F^-T for K, L (and C) from two triangular solves with every matrix side by
+    # side; an undamped column's C is zero, and stays so.
+    matrices = [fem.stiffness, fem.load] + ([fem.damping] if column.damped else [])
+    half = solve_triangular(factor, np.hstack(matrices), lower=True)
+    blocks = np.hstack([half[:, k * n : (k + 1) * n].T for k in range(len(matrices))])
+    normalised = solve_triangular(factor, blocks, lower=True)
+    stiffness, load, *damping = (
+        normalised[:, k * n : (k + 1) * n].T for k in range(len(matrices))
+    )
     return StructuralModel(
-        normalise(fem.stiffness),
-        normalise(fem.load),
-        normalise(fem.damping),
+        stiffness,
+        load,
+        damping[0] if damping else np.zeros((n, n)),
         column,
         fem.elements,
         None,
