@@ -315,6 +315,46 @@ def test_windows_hidden_between_coarse_samples_are_found(column, p_max, edges):
     assert first.mode is result.windows[1].state
 
 
+@pytest.mark.parametrize('column, p_max, edges', HIDDEN_WINDOWS)
+def test_hidden_windows_are_the_same_from_the_default_grid_and_one_eight_times_finer(
+    column, p_max, edges
+):
+    model = build_model(column)
+    coarse = stability_windows(model, p_max)
+    fine = stability_windows(model, p_max, step=stability.DEFAULT_STEP / 8.0)
+    assert [w.state for w in coarse.windows] == [w.state for w in fine.windows]
+    assert [w.start for w in coarse.windows] == pytest.approx(
+        [w.start for w in fine.windows], rel=1e-6, abs=1e-6
+    )
+    assert fine.evaluations > 2 * coarse.evaluations
+
+
+def _same_windows(a: stability.StabilityResult, b: stability.StabilityResult) -> bool:
+    return [w.state for w in a.windows] == [w.state for w in b.windows] and np.allclose(
+        [w.start for w in a.windows], [w.start for w in b.windows], rtol=1e-6, atol=1e-6
+    )
+
+
+def test_default_grid_finds_every_window_of_a_grid_twice_as_fine():
+    """Random columns, payloads near the tip (windows everywhere up to p = 150) and a
+    quarter damped: the same windows from the default grid as from one twice as fine,
+    windows narrower than the default step among them."""
+    from random_columns import tip_payload_column
+
+    rng = np.random.default_rng(2026)
+    short = 0
+    for k in range(120):
+        damped = k % 4 == 3
+        column = tip_payload_column(rng, damped) if k % 2 else _random_column(rng, damped)
+        model = build_model(column)
+        p_max = 80.0 if damped else 150.0
+        coarse = stability_windows(model, p_max)
+        fine = stability_windows(model, p_max, step=stability.DEFAULT_STEP / 2.0)
+        assert _same_windows(coarse, fine), column
+        short += sum(w.end - w.start < stability.DEFAULT_STEP for w in fine.windows[1:-1])
+    assert short >= 3
+
+
 @pytest.mark.parametrize('gap', [1e-9, 1e-6, 5e-5, 1.01e-4, 1e-3])
 def test_two_rigid_supports_close_together_react_with_a_couple(gap):
     """Two pins a gap apart nearly clamp the column there: about 80.2 instead of one pin's

@@ -81,10 +81,14 @@ from beck_monitor.engine.model import (
 )
 from beck_monitor.engine.settings import DEFAULT_P_MAX
 
-DEFAULT_STEP = 2.0
-# The first instability alone: a coarser grid, since only the stable stretch before it is
-# scanned, where the slot functions are smooth; tests compare it with the fine grid.
-FIRST_STEP = 4.0
+# The coarse grid's step. The rules, not the grid, find a window narrower than a step (a
+# dip, a foreseen crossing, two sign changes): they see the same windows from a step half
+# as fine and from one half as coarse again, and a coarser grid leans on them more
+# (doc/benchmarks.md gives the comparison, test/test_fast_paths.py repeats it).
+DEFAULT_STEP = 4.0
+# The first instability alone: the same grid, scanned from p = 0 up to its first unstable
+# sample; tests compare it with a fine grid.
+FIRST_STEP = DEFAULT_STEP
 DEFAULT_RESOLUTION = 1e-3
 DEFAULT_TOLERANCE = 1e-6
 # A flagged interval is sampled this many times finer.
