@@ -298,6 +298,20 @@ HIDDEN_WINDOWS = [
         150.0,
         [28.273, 120.181, 120.958],
     ),
+    # A flutter window 0.06 wide beside two pins close together, which a grid of step 8
+    # hides: the default step keeps a margin below that.
+    (
+        Column(
+            kappa=45.7566075444973,
+            masses=(
+                PointMass(0.2096169746914009, 0.3760506519997959, 0.015559346975389483),
+                PointMass(0.4372891880177623, 1.5993452217682673, 0.03401573914188348),
+            ),
+            supports=(Support(0.5217622740225007), Support(0.5303839550211673)),
+        ),
+        150.0,
+        [89.3522, 89.4155, 89.86],
+    ),
 ]
 
 

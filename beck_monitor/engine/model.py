@@ -1189,15 +1189,21 @@ def _ritz(
 def perturbed(model: StructuralModel, derivative: ModelDerivative, step: float) -> StructuralModel:
     """``model`` with its matrices moved by ``step`` along ``derivative`` (to first order),
     in the identity-mass form again (K, L and C times M^-1)."""
-    mass = np.eye(model.size) + step * derivative.mass
-
-    def moved(matrix: np.ndarray, change: np.ndarray) -> np.ndarray:
-        return np.linalg.solve(mass, matrix + step * change)
-
+    n = model.size
+    moved = np.hstack(
+        [
+            model.stiffness + step * derivative.stiffness,
+            model.load + step * derivative.load,
+            model.damping + step * derivative.damping,
+        ]
+    )
+    if derivative.mass.any():
+        # One solve with the three side by side.
+        moved = np.linalg.solve(np.eye(n) + step * derivative.mass, moved)
     return StructuralModel(
-        moved(model.stiffness, derivative.stiffness),
-        moved(model.load, derivative.load),
-        moved(model.damping, derivative.damping),
+        moved[:, :n],
+        moved[:, n : 2 * n],
+        moved[:, 2 * n :],
         model.column,
         model.elements,
         model.modes,
