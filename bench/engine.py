@@ -479,7 +479,7 @@ def searched_sensitivities(column, settings, *, supports_follow=True, answered=N
     derivative a central difference of whole first-instability searches (the B of the A/B
     on the sensitivities)."""
     follower = sensitivity._follower
-    sensitivity._follower = lambda c, s, a: (None, sensitivity._evaluation(c, s))
+    sensitivity._follower = lambda c, s, a, *_: (None, sensitivity._evaluation(c, s))
     try:
         return column_sensitivities(column, settings, supports_follow=supports_follow)
     finally:
