@@ -498,9 +498,15 @@ def _batch_figures(columns: Sequence[Column], variants, reps: int) -> dict:
         assessment.all_windows = windows
         sensitivity.column_sensitivities = sensitivities
         try:
+            out = io.StringIO()
             start = time.perf_counter()
-            query.run_batch(io.BytesIO(line), io.StringIO())
-            return (time.perf_counter() - start) * 1e3
+            query.run_batch(io.BytesIO(line), out)
+            elapsed = (time.perf_counter() - start) * 1e3
+            # An error line is fast and answers nothing: a variant must answer every case.
+            answer = json.loads(out.getvalue())
+            if 'error' in answer:
+                raise RuntimeError(f'query --batch answered an error: {answer["error"]}')
+            return elapsed
         finally:
             assessment.all_windows = newton_all
             sensitivity.column_sensitivities = derivatives
