@@ -64,6 +64,7 @@ from beck_monitor.engine.stability import (
     StabilityResult,
     State,
     states,
+    states_of,
 )
 from beck_monitor.engine.vehicle import Vehicle
 
@@ -617,12 +618,33 @@ class _Follower:
     def _frequency(self, frequency: float | None) -> float | None:
         return frequency if self.mode is State.FLUTTER else None
 
-    def holds(self, model: StructuralModel, load: float) -> bool:
-        """Whether ``model`` is stable just below ``load`` and where the column came close
-        to another instability, and unstable in the same mode just above it."""
-        side = _PREDICTED * max(1.0, load)
-        found = states(model, (load - side,) + self.watched + (load + side,))
-        return found[-1] is self.mode and all(state is State.STABLE for state in found[:-1])
+    def checked(self, steps: dict[str, tuple[float, float, float]]) -> dict[str, float]:
+        """The eigenvalue derivatives of the variables ``steps`` names (its value x, step h
+        and upper end, each), those whose models a step either way are stable just below
+        the load the derivative predicts there and where the column came close to another
+        instability, and unstable in the same mode just above it; every state from one
+        stacked eigenvalue call."""
+        checks, owners = [], []
+        for key, (x, h, upper) in steps.items():
+            if key not in self.directions:
+                continue
+            slope, nearby = self.directions[key]
+            if x - h < 0.0:
+                moves = (h, 2.0 * h)
+            elif x + h > upper:
+                moves = (-2.0 * h, -h)
+            else:
+                moves = (-h, h)
+            for step in moves:
+                load = self.boundary.load + step * slope
+                side = _PREDICTED * max(1.0, load)
+                checks.append((nearby(step), (load - side,) + self.watched + (load + side,)))
+                owners.append(key)
+        held = dict.fromkeys(owners, True)
+        for key, found in zip(owners, states_of(checks)):
+            below, above = found[:-1], found[-1]
+            held[key] &= above is self.mode and all(state is State.STABLE for state in below)
+        return {key: self.directions[key][0] for key, ok in held.items() if ok}
 
     def at(self, model: StructuralModel) -> Evaluation:
         """The boundary followed onto ``model``, which must be stable just below it and
@@ -767,57 +789,63 @@ def column_sensitivities(
         none = _undefined('no instability up to p_max')
         return ColumnSensitivity(column, None, None, none, none, none)
 
-    def along(
-        build: Callable[[float], Column],
-        x: float,
-        scale: float,
-        name: str,
-        upper: float = math.inf,
-    ) -> Derivative:
-        # Each variable is >= 0, stepped by RELATIVE_STEP of its scale.
-        h = RELATIVE_STEP * scale
-        if follower is not None:
-            fast = _followed(follower, build, x, h, follower.directions.get(name), upper, name)
-            if fast is not None:
-                return fast
-        evaluate = _evaluator(build, settings)
-        return difference(evaluate, x, h, lower=0.0, upper=upper, name=name, center=here)
-
+    # Each variable: how a column is built at a value of it, its value, the scale its step
+    # is RELATIVE_STEP of (each is >= 0), and its upper end.
+    variables: dict[str, tuple[Callable[[float], Column], float, float, float]] = {}
     if masses:
         mass = masses[0]
 
         def with_ratio(mu: float) -> Column:
             return replace(column, masses=(replace(mass, ratio=mu),) + masses[1:])
 
-        d_ratio = along(with_ratio, mass.ratio, max(mass.ratio, 1.0), _RATIO)
-    else:
-        d_ratio = _undefined('the column has no point mass')
-
-    if anchor is None:
-        d_position = _undefined('the column has no point mass or support')
-    elif _zero(masses[0] if masses else None, moving):
-        d_position = Derivative(0.0, None, 0.0)
-    else:
+        variables[_RATIO] = (with_ratio, mass.ratio, max(mass.ratio, 1.0), math.inf)
+    moves = anchor is not None and not _zero(masses[0] if masses else None, moving)
+    if anchor is not None and moves:
 
         def moved(xi: float) -> Column:
             new_masses = ((replace(masses[0], xi=xi),) + masses[1:]) if masses else ()
             new_supports = tuple(replace(s, xi=xi) if s in moving else s for s in supports)
             return replace(column, masses=new_masses, supports=new_supports)
 
-        d_position = along(moved, anchor, 1.0, _POSITION, upper=1.0)
-
-    if not supports:
-        d_stiffness = _undefined('the column has no support')
-    elif supports[0].rigid:
-        d_stiffness = _undefined('the support is rigid')
-    else:
+        variables[_POSITION] = (moved, anchor, 1.0, 1.0)
+    if supports and not supports[0].rigid:
         support = supports[0]
 
         def stiffened(s: float) -> Column:
             return replace(column, supports=(replace(support, stiffness=s),) + supports[1:])
 
         scale = max(support.stiffness, 10.0)
-        d_stiffness = along(stiffened, support.stiffness, scale, _STIFFNESS)
+        variables[_STIFFNESS] = (stiffened, support.stiffness, scale, math.inf)
+    steps = {
+        key: (x, RELATIVE_STEP * scale, upper) for key, (_, x, scale, upper) in variables.items()
+    }
+    slopes = follower.checked(steps) if follower is not None else {}
+
+    def along(name: str) -> Derivative:
+        build, x, _, upper = variables[name]
+        h = steps[name][1]
+        if name in slopes:
+            return Derivative(slopes[name], None, h)
+        if follower is not None:
+            fast = _followed(follower, build, x, h, upper, name)
+            if fast is not None:
+                return fast
+        evaluate = _evaluator(build, settings)
+        return difference(evaluate, x, h, lower=0.0, upper=upper, name=name, center=here)
+
+    d_ratio = along(_RATIO) if masses else _undefined('the column has no point mass')
+    if anchor is None:
+        d_position = _undefined('the column has no point mass or support')
+    elif not moves:
+        d_position = Derivative(0.0, None, 0.0)
+    else:
+        d_position = along(_POSITION)
+    if not supports:
+        d_stiffness = _undefined('the column has no support')
+    elif supports[0].rigid:
+        d_stiffness = _undefined('the support is rigid')
+    else:
+        d_stiffness = along(_STIFFNESS)
     return ColumnSensitivity(column, load, mode, d_ratio, d_position, d_stiffness)
 
 
@@ -826,32 +854,13 @@ def _followed(
     build: Callable[[float], Column],
     x: float,
     h: float,
-    direction: tuple[float, Callable[[float], StructuralModel]] | None,
     upper: float,
     name: str,
 ) -> Derivative | None:
-    """The derivative at ``x`` from the followed boundary; None where whole searches must
-    answer (the boundary not followed with the same states, or ``difference`` refuses).
-
-    With ``direction`` (the eigenvalue derivative and the models a step away along the
-    variable), the model moved by a step either way must be stable just below the load
-    the eigenvalue derivative predicts there and where the column came close to another
-    instability, and unstable in the same mode just above it; the value is the eigenvalue
-    derivative. Otherwise, or where those states differ, the boundary is followed onto the
-    rebuilt models either side and ``difference`` takes their loads."""
+    """The derivative at ``x`` from the boundary followed onto the rebuilt models either
+    side, whose loads ``difference`` takes; None where whole searches must answer (the
+    boundary not followed with the same states, or ``difference`` refuses)."""
     model = follower.model
-    if direction is not None:
-        slope, nearby = direction
-        if x - h < 0.0:
-            steps = (h, 2.0 * h)
-        elif x + h > upper:
-            steps = (-2.0 * h, -h)
-        else:
-            steps = (-h, h)
-        if all(
-            follower.holds(nearby(step), follower.boundary.load + step * slope) for step in steps
-        ):
-            return Derivative(slope, None, h)
 
     def evaluate(point: float) -> Evaluation:
         return follower.at(build_model(build(point), model.elements, model.modes))

@@ -63,7 +63,7 @@ them), two factorisations per boundary, and the locator where a step does not se
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
 from functools import lru_cache
@@ -316,10 +316,23 @@ def _eigen_states(model: StructuralModel, loads: np.ndarray) -> tuple[np.ndarray
     Undamped, the values classified are sorted by real part (then imaginary part), as
     ``_undamped_states`` expects; a reduced model's Omega^2 come back in that order.
     """
-    undamped = not model.damped
-    matrices = model.dynamic_matrices(loads) if undamped else model.state_matrices(loads)
+    return _matrix_states(_matrices(model, loads), model.damped, model.modes is None)
+
+
+def _matrices(model: StructuralModel, loads: np.ndarray) -> np.ndarray:
+    """The matrices whose eigenvalues decide the state at each load: K - p L undamped, the
+    first-order matrices damped."""
+    return model.state_matrices(loads) if model.damped else model.dynamic_matrices(loads)
+
+
+def _matrix_states(
+    matrices: np.ndarray, damped: bool, full: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """``_eigen_states`` of a stack of ``_matrices`` of a damped or undamped, full or
+    reduced model."""
+    undamped = not damped
     classify = _undamped_states if undamped else _damped_states
-    if model.modes is not None:
+    if not full:
         values = _eigenvalues(matrices)
         if undamped:
             values.sort(axis=1)
@@ -713,8 +726,26 @@ def _onset_frequency(model: StructuralModel, load: float, state: State | None) -
 
 def states(model: StructuralModel, loads: tuple[float, ...]) -> tuple[State, ...]:
     """The state at each of ``loads`` (finite), from one stacked eigenvalue call."""
-    codes = _eigen_states(model, np.array(loads, dtype=float))[1]
-    return tuple(_STATES[code] for code in codes.tolist())
+    return states_of([(model, loads)])[0]
+
+
+def states_of(
+    checks: Sequence[tuple[StructuralModel, tuple[float, ...]]],
+) -> list[tuple[State, ...]]:
+    """``states`` of several models, each at its loads, from one stacked eigenvalue call
+    per kind of model (its size, damped or not, full or reduced)."""
+    kinds: dict[tuple[int, bool, bool], list[int]] = {}
+    for i, (model, _) in enumerate(checks):
+        kinds.setdefault((model.size, model.damped, model.modes is None), []).append(i)
+    out: list[tuple[State, ...]] = [()] * len(checks)
+    for (_, damped, full), members in kinds.items():
+        stacks = [_matrices(checks[i][0], np.array(checks[i][1], dtype=float)) for i in members]
+        codes = _matrix_states(np.concatenate(stacks), damped, full)[1].tolist()
+        start = 0
+        for i, stack in zip(members, stacks):
+            out[i] = tuple(_STATES[code] for code in codes[start : start + stack.shape[0]])
+            start += stack.shape[0]
+    return out
 
 
 def spectrum(model: StructuralModel, load: float) -> Spectrum:
