@@ -476,6 +476,40 @@ def test_newton_boundaries_agree_with_the_locator():
         )
 
 
+@pytest.mark.parametrize('damped', [False, True])
+def test_banded_factorisations_locate_the_dense_ones_boundaries(damped):
+    """Newton's steps on the full model factorise K - p L - sigma M in band storage; the
+    same steps on the dense mass-normalised matrices land on the same boundaries."""
+    from dataclasses import replace
+
+    rng = np.random.default_rng(41 if damped else 40)
+    compared = 0
+    for k in range(10):
+        column = tip_payload_column(rng, damped) if k % 2 else random_column(rng, damped)
+        model = build_model(column)
+        result = stability_windows(model, 80.0 if damped else 150.0)
+        full = build_model(column, 40, None)
+        if full.banded is None:
+            assert any(s.rigid for s in column.supports), column
+            continue
+        banded = stability.refine_windows_from(result, model, full, keep=1)
+        dense = stability.refine_windows_from(result, model, replace(full, banded=None), keep=1)
+        assert [w.state for w in banded.windows] == [w.state for w in dense.windows]
+        assert [w.start for w in banded.windows] == pytest.approx(
+            [w.start for w in dense.windows], rel=1e-8
+        )
+        compared += len(banded.windows) > 2
+    assert compared >= 4
+
+
+def test_rigid_supports_leave_the_full_model_dense():
+    pinned = build_model(Column(supports=(Support(0.5),)), 40, None)
+    assert pinned.banded is None
+    sprung = build_model(Column(supports=(Support(0.5, 10.0),)), 40, None)
+    assert sprung.banded is not None
+    assert sprung.banded.stiffness.shape == (10, 80)
+
+
 def test_guided_windows_fall_back_to_the_full_search_when_the_windows_differ():
     """A result whose boundaries the full model does not have near them (another column's)
     is searched again on the full model: no Newton step or bracket reaches them."""

@@ -152,6 +152,49 @@ class RitzModes:
         )
 
 
+# Half-bandwidth of the finite-element matrices: a Hermite element couples the deflection and
+# slope of two neighbouring nodes, and every attachment sits on a node.
+BAND = 3
+
+
+@dataclass(frozen=True)
+class BandedForms:
+    """A full model's finite-element matrices in LAPACK's band storage (``BAND`` sub- and
+    superdiagonals, and ``BAND`` rows above them for the factorisation's fill-in), with the
+    Cholesky factor F of M behind its mass-normalised form: K - p L - sigma is F^-1 (K - p L
+    - sigma M) F^-T there, whose factorisation costs O(n) instead of O(n^3).
+
+    Attributes
+    ----------
+    stiffness, load, damping, mass : ndarray
+        K, L, C and M, each (3 ``BAND`` + 1, n).
+    factor : ndarray
+        F, lower triangular (n, n).
+    """
+
+    stiffness: np.ndarray
+    load: np.ndarray
+    damping: np.ndarray
+    mass: np.ndarray
+    factor: np.ndarray
+
+
+def _banded(matrix: np.ndarray) -> np.ndarray | None:
+    """``matrix`` in band storage (``BandedForms``), None if it has entries beyond the band."""
+    n = matrix.shape[0]
+    if np.any(np.triu(matrix, BAND + 1)) or np.any(np.tril(matrix, -BAND - 1)):
+        return None
+    out = np.zeros((3 * BAND + 1, n))
+    for offset in range(-BAND, BAND + 1):
+        # Entry (i, j) goes to row 2 BAND + i - j of column j.
+        diagonal = np.diagonal(matrix, offset)
+        if offset >= 0:
+            out[2 * BAND - offset, offset:] = diagonal
+        else:
+            out[2 * BAND - offset, : n + offset] = diagonal
+    return out
+
+
 @dataclass(frozen=True)
 class StructuralModel:
     """z'' + C z' + (K - p L) z = 0, identity mass; time unit of the source paper's Eq. 7.
@@ -172,6 +215,9 @@ class StructuralModel:
     ritz : RitzModes or None
         A reduced model's Ritz modes, for the derivatives of its matrices (None for the full
         model, or where the Ritz basis was nearly dependent).
+    banded : BandedForms or None
+        A full model's banded finite-element matrices (None for a reduced model, or with
+        rigid supports, whose constraints couple distant nodes).
     """
 
     stiffness: np.ndarray
@@ -182,6 +228,7 @@ class StructuralModel:
     modes: int | None
     note: str = field(default='', compare=False)
     ritz: RitzModes | None = field(default=None, compare=False, repr=False)
+    banded: BandedForms | None = field(default=None, compare=False, repr=False)
 
     @property
     def size(self) -> int:
@@ -794,6 +841,10 @@ def full_model(column: Column, elements: int = 40) -> StructuralModel:
     stiffness, load, *damping = (
         normalised[:, k * n : (k + 1) * n].T for k in range(len(matrices))
     )
+    k, g, c, m = (_banded(a) for a in (fem.stiffness, fem.load, fem.damping, fem.mass))
+    banded = None
+    if k is not None and g is not None and c is not None and m is not None:
+        banded = BandedForms(k, g, c, m, factor)
     return StructuralModel(
         stiffness,
         load,
@@ -801,6 +852,7 @@ def full_model(column: Column, elements: int = 40) -> StructuralModel:
         column,
         fem.elements,
         None,
+        banded=banded,
     )
 
 

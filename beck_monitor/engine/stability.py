@@ -74,6 +74,8 @@ import numpy as np
 from scipy.linalg.lapack import dgeev, get_lapack_funcs
 
 from beck_monitor.engine.model import (
+    BAND,
+    BandedForms,
     ModelDerivative,
     singular_floor,
     singular_loads,
@@ -1140,6 +1142,12 @@ def _crossing_kind(
 
 
 @lru_cache(maxsize=4)
+def _band_routines(kind: str) -> tuple[Any, Any]:
+    """LAPACK's gbtrf and gbtrs for arrays of type ``kind``, looked up once."""
+    return cast(tuple[Any, Any], get_lapack_funcs(('gbtrf', 'gbtrs'), dtype=np.dtype(kind)))
+
+
+@lru_cache(maxsize=4)
 def _lu_routines(kind: str) -> tuple[Any, Any]:
     """LAPACK's getrf and getrs for arrays of type ``kind``, looked up once."""
     # A tuple of names gives a tuple of routines (the stubs know only the single form).
@@ -1193,7 +1201,9 @@ class _Crossing:
     B(q) = (Y^T X)^-1 Y^T T(q) X is exact at q = p with an exact first derivative (first-order
     perturbation of an invariant subspace): the load where B crosses is a Newton step. The
     crossing function f of B: its eigenvalue (singular load), its discriminant (two that
-    meet) or its eigenvalue's real part (a pair through the imaginary axis).
+    meet) or its eigenvalue's real part (a pair through the imaginary axis). A full model
+    without rigid supports is factorised in its banded finite-element form
+    (``model.BandedForms``), the products taken on its mass-normalised matrices.
     """
 
     def __init__(self, model: StructuralModel, kind: int) -> None:
@@ -1213,6 +1223,8 @@ class _Crossing:
         sigma^2 + sigma C + K - p L behind the first-order one, whose solves follow from it)."""
         model = self.model
         n = model.size
+        if model.banded is not None:
+            return self._banded_factor(p, sigma)
         shifted = model.stiffness - p * model.load
         if not self.state:
             shifted.flat[:: n + 1] -= sigma.real
@@ -1238,6 +1250,47 @@ class _Crossing:
 
         if not self.state:
             return static
+
+        def solve(v: np.ndarray, trans: int) -> np.ndarray:
+            u, w = v[:n], v[n:]
+            if trans == 0:
+                a = -static(w + damping @ u + sigma * u, 0)
+                return np.concatenate([a, u + sigma * a])
+            b = -static(u + sigma * w, 1)
+            return np.concatenate([w + damping.T @ b + sigma * b, b])
+
+        return solve
+
+    def _banded_factor(self, p: float, sigma: complex) -> Callable[[np.ndarray, int], np.ndarray]:
+        """``_factor`` from the banded finite-element matrices: (K - p L - sigma M), or
+        K - p L + sigma C + sigma^2 M, factorised in band storage, its solves carried to the
+        mass-normalised form through F (F^T A^-1 F, and F^T A^-T F for the transpose)."""
+        model = self.model
+        banded = cast(BandedForms, model.banded)
+        n = model.size
+        band = banded.stiffness - p * banded.load
+        if not self.state:
+            band = band - sigma.real * banded.mass
+        else:
+            if sigma.imag == 0.0:
+                sigma = sigma.real
+            band = band + sigma * banded.damping + sigma * sigma * banded.mass
+        gbtrf, gbtrs = _band_routines(band.dtype.char)
+        lu, pivots, info = gbtrf(band, BAND, BAND, overwrite_ab=1)
+        if info != 0:
+            raise np.linalg.LinAlgError('singular shifted matrix')
+        self.evaluations += 1
+        factor = banded.factor
+
+        def static(v: np.ndarray, trans: int) -> np.ndarray:
+            solved, info = gbtrs(lu, BAND, BAND, factor @ v, pivots, trans=trans)
+            if info != 0:
+                raise np.linalg.LinAlgError('band solve failed')
+            return factor.T @ solved
+
+        if not self.state:
+            return static
+        damping = model.damping
 
         def solve(v: np.ndarray, trans: int) -> np.ndarray:
             u, w = v[:n], v[n:]
