@@ -28,6 +28,7 @@ full model beyond that range, and every model says which kind it is (``kind``, `
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 import math
 
 import numpy as np
@@ -181,18 +182,21 @@ class BandedForms:
 
 def _banded(matrix: np.ndarray) -> np.ndarray | None:
     """``matrix`` in band storage (``BandedForms``), None if it has entries beyond the band."""
-    n = matrix.shape[0]
-    if np.any(np.triu(matrix, BAND + 1)) or np.any(np.tril(matrix, -BAND - 1)):
+    rows, columns, target = _band_indices(matrix.shape[0])
+    inside = matrix[rows, columns]
+    if np.count_nonzero(inside) != np.count_nonzero(matrix):
         return None
-    out = np.zeros((3 * BAND + 1, n))
-    for offset in range(-BAND, BAND + 1):
-        # Entry (i, j) goes to row 2 BAND + i - j of column j.
-        diagonal = np.diagonal(matrix, offset)
-        if offset >= 0:
-            out[2 * BAND - offset, offset:] = diagonal
-        else:
-            out[2 * BAND - offset, : n + offset] = diagonal
+    out = np.zeros((3 * BAND + 1, matrix.shape[0]))
+    out[target, columns] = inside
     return out
+
+
+@lru_cache(maxsize=8)
+def _band_indices(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rows i and columns j of the entries within ``BAND`` of the diagonal of an n x n
+    matrix, and the row 2 BAND + i - j of band storage where each goes."""
+    rows, columns = np.nonzero(np.abs(np.subtract.outer(np.arange(n), np.arange(n))) <= BAND)
+    return rows, columns, 2 * BAND + rows - columns
 
 
 @dataclass(frozen=True)
