@@ -24,9 +24,11 @@ search. Measured side by side:
   unlike Omega^2 whose round-off grows with the largest, N^4-sized, eigenvalue), step 1 then
   bisection to 1e-9 relative. It costs seconds per configuration, so it runs on a subset.
 
-Usage: ``python bench/engine.py [--quick] [--profile] [--part batch]``; ``--profile`` prints
-only a cProfile of the reduced rebuild + critical load; ``--part batch`` runs section 3c alone
-(query --batch with windows against the naive script, its breakdown and its accuracy).
+Usage: ``python bench/engine.py [--quick] [--profile] [--part batch|grid]``; ``--profile``
+prints only a cProfile of the reduced rebuild + critical load; ``--part batch`` runs section 3c
+alone (query --batch with windows against the naive script, its breakdown and its accuracy);
+``--part grid`` only compares the window search from its default grid with the same search
+from a grid twice as fine and from grids 1.5 and 2 times as coarse, on random reduced models.
 """
 
 from __future__ import annotations
@@ -79,6 +81,8 @@ TARGET_ACCURACY_PCT = 0.1
 TARGET_WINDOWS_MS = 10.0
 TARGET_BATCH_SPEEDUP = 30.0
 TARGET_BATCH_ACCURACY_PCT = 0.05
+# The completed windows' reference: the full model's own search on a grid this fine.
+REFERENCE_STEP = stability.DEFAULT_STEP / 4.0
 # query --batch with windows: dimensionless cases with a payload at or near the tip, whose
 # windows go stable -> flutter -> divergence -> flutter (shared/REFERENCE.md): (xi, mass
 # ratio, kappa, support (xi, stiffness) or None).
@@ -713,7 +717,11 @@ def run_batch_windows(settings: Settings) -> tuple[float, float, float]:
     for column in accuracy_columns:
         p_max = 80.0 if column.damped else P_MAX
         result = all_windows(build_model(column, ELEMENTS, MODES), p_max)
-        reference = stability_windows(build_model(column, ELEMENTS, None), p_max).windows
+        # The reference on a grid four times finer than the default: its windows do not
+        # lean on the rules that find the narrow ones from the default grid.
+        reference = stability_windows(
+            build_model(column, ELEMENTS, None), p_max, step=REFERENCE_STEP
+        ).windows
         if [w.state for w in result.windows] != [w.state for w in reference]:
             mismatches += 1
             continue
@@ -725,7 +733,8 @@ def run_batch_windows(settings: Settings) -> tuple[float, float, float]:
     worst = max(first + later) if first + later else math.nan
     print()
     print(
-        f'Completed windows against the full model N={ELEMENTS} (its own search): '
+        f'Completed windows against the full model N={ELEMENTS} (its own search, step '
+        f'{REFERENCE_STEP:g}): '
         f'{len(accuracy_columns)} columns ({settings.batch_accuracy_columns} random payloads '
         f'near the tip, a quarter damped with p_max 80, and the {len(columns)} batch cases); '
         f"{len(first)} first boundaries (the reduced model's) within "
@@ -735,6 +744,114 @@ def run_batch_windows(settings: Settings) -> tuple[float, float, float]:
     )
     sys.stdout.flush()
     return ratios[0], ratios[1], worst
+
+
+# --- the window search's grid -------------------------------------------------------------
+
+
+def mixed_columns(count: int, seed: int, damped: bool) -> list[Column]:
+    """Random columns, as test/random_columns.py's: every other one a payload near the tip
+    (``tip_columns``' kind, windows everywhere up to p = 150), the others up to two masses
+    (with rotary inertia or not) and two supports (elastic or rigid) anywhere, a foundation
+    or not; lightly damped throughout when ``damped``."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for i in range(count):
+        if i % 2:
+            support = (
+                (Support(float(rng.uniform(0.2, 0.9)), float(rng.uniform(1.0, 100.0))),)
+                if rng.random() < 0.5
+                else ()
+            )
+            out.append(
+                Column(
+                    kappa=float(rng.choice([0.0, rng.uniform(0.0, 30.0)])),
+                    internal_damping=float(rng.uniform(0.001, 0.005)) if damped else 0.0,
+                    external_damping=float(rng.uniform(0.0, 0.5)) if damped else 0.0,
+                    masses=(
+                        PointMass(float(rng.uniform(0.9, 1.0)), float(rng.uniform(0.6, 1.4))),
+                    ),
+                    supports=support,
+                )
+            )
+            continue
+        masses = tuple(
+            PointMass(
+                float(rng.uniform(0.05, 1.0)),
+                float(rng.uniform(0.0, 2.0)),
+                float(rng.choice([0.0, rng.uniform(0.0, 0.05)])),
+            )
+            for _ in range(rng.integers(0, 3))
+        )
+        supports = tuple(
+            Support(
+                float(rng.uniform(0.05, 1.0)),
+                float(rng.choice([math.inf, rng.uniform(1.0, 300.0)])),
+            )
+            for _ in range(rng.integers(0, 3))
+        )
+        out.append(
+            Column(
+                kappa=float(rng.choice([0.0, rng.uniform(0.0, 100.0)])),
+                internal_damping=float(rng.uniform(0.0, 0.02)) if damped else 0.0,
+                external_damping=float(rng.uniform(0.0, 2.0)) if damped else 0.0,
+                masses=masses,
+                supports=supports,
+            )
+        )
+    return out
+
+
+def run_grid(quick: bool) -> None:
+    """The window search from its default grid against the same search from finer and
+    coarser ones, on random reduced models: how many window sequences differ."""
+    undamped, damped = (200, 40) if quick else (2000, 400)
+    steps = (
+        stability.DEFAULT_STEP / 2.0,
+        stability.DEFAULT_STEP * 1.5,
+        stability.DEFAULT_STEP * 2.0,
+    )
+    print()
+    print(f'### Window search grid: step {stability.DEFAULT_STEP:g} against others')
+    print()
+    rows = []
+    for label, columns, p_max in (
+        ('undamped, p_max 150', mixed_columns(undamped, 7, False), 150.0),
+        ('damped, p_max 80', mixed_columns(damped, 8, True), 80.0),
+    ):
+        differ = dict.fromkeys(steps, 0)
+        evaluations = dict.fromkeys((stability.DEFAULT_STEP,) + steps, 0)
+        narrow = 0
+        for column in columns:
+            model = build_model(column, ELEMENTS, MODES)
+            default = stability_windows(model, p_max)
+            evaluations[stability.DEFAULT_STEP] += default.evaluations
+            for step in steps:
+                other = stability_windows(model, p_max, step=step)
+                evaluations[step] += other.evaluations
+                same = [w.state for w in other.windows] == [w.state for w in default.windows]
+                if same:
+                    same = np.allclose(
+                        [w.start for w in other.windows],
+                        [w.start for w in default.windows],
+                        rtol=1e-6,
+                        atol=1e-6,
+                    )
+                differ[step] += not same
+                if step < stability.DEFAULT_STEP:
+                    narrow += sum(
+                        w.end - w.start < stability.DEFAULT_STEP for w in other.windows[1:-1]
+                    )
+        rows.append(
+            [label, str(len(columns)), str(narrow)]
+            + [f'{differ[step]} ({evaluations[step] / len(columns):.0f})' for step in steps]
+            + [f'{evaluations[stability.DEFAULT_STEP] / len(columns):.0f}']
+        )
+        sys.stdout.flush()
+    header = ['Columns', 'count', f'windows narrower than {stability.DEFAULT_STEP:g}']
+    header += [f'differ from step {step:g} (evaluations)' for step in steps]
+    header += [f'evaluations at step {stability.DEFAULT_STEP:g}']
+    print('\n'.join(_table(header, rows)))
 
 
 # --- the benchmark --------------------------------------------------------------------------
@@ -1179,11 +1296,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     parser.add_argument(
         '--part',
-        choices=('all', 'batch'),
+        choices=('all', 'batch', 'grid'),
         default='all',
-        help='batch: only section 3c (query --batch with windows against the naive script)',
+        help='batch: only section 3c (query --batch with windows against the naive script); '
+        'grid: only the window search from its default grid against finer and coarser ones',
     )
     args, _ = parser.parse_known_args(argv)
+    if args.part == 'grid':
+        print('## beck_monitor engine benchmark, the window search grid')
+        run_grid(args.quick)
+        return 0
     if args.part == 'batch':
         settings = QUICK_RUN if args.quick else FULL_RUN
         print(
