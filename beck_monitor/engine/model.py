@@ -30,6 +30,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 import math
+from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg import cholesky, eigh, solve_triangular
@@ -900,8 +901,7 @@ def reduced_model(column: Column, elements: int = 40, modes: int = 16) -> Struct
     )
 
 
-@dataclass(frozen=True)
-class _Forms:
+class _Forms(NamedTuple):
     """The Ritz forms of a column on its basis (``_ritz_forms``).
 
     Attributes
@@ -919,7 +919,9 @@ class _Forms:
         Attachment positions, ascending; ``at_w`` and ``at_s`` hold the basis' deflections
         and slopes there (then at the tip).
     loads : list of Load
-        The static shapes' loads, after the ``count`` bare modes.
+        The static shapes' loads, after the ``bare_modes`` modes of the bare beam.
+    bare_modes : int
+        How many of the bare beam's modes the basis holds.
     scale : ndarray
         The basis functions' scale (1 for the modes, the static shapes' mass norms).
     """
@@ -934,7 +936,7 @@ class _Forms:
     at_w: np.ndarray
     at_s: np.ndarray
     loads: list[Load]
-    count: int
+    bare_modes: int
     scale: np.ndarray
 
 
@@ -1038,7 +1040,7 @@ class PositionDerivative:
             masses=tuple(replace(m, xi=to) if m.xi == at else m for m in column.masses),
             supports=tuple(replace(s, xi=to) if s.xi == at else s for s in column.supports),
         )
-        basis = _Basis(_modes(self.elements), forms.count, forms.loads)
+        basis = _Basis(_modes(self.elements), forms.bare_modes, forms.loads)
         there = basis.at(to)[0] / forms.scale
         here = forms.at_w[forms.positions.index(at)]
         ratio = sum(m.ratio for m in column.masses if m.xi == at)
@@ -1095,7 +1097,7 @@ def position_derivative(model: StructuralModel, at: float) -> PositionDerivative
         return None
     forms = _ritz_forms(column, elements, model.modes, ((at, True),))
     size = forms.inertia.shape[0] - 1
-    count = forms.count
+    count = forms.bare_modes
     if size != ritz.vectors.shape[0]:
         return None
     # How much of the force shape at ``at`` each static shape holds: its motion is that much

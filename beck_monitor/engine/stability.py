@@ -579,9 +579,8 @@ def _polynomial_root(x: list[float], f: list[float], a: float, b: float) -> floa
 
     # The samples' own values where the ends are samples: the polynomial through them can
     # miss a zero sample by a rounding of the other sign.
-    given = dict(zip(x, f))
-    low = given[a] if a in given else value_and_slope(a)[0]
-    high = given[b] if b in given else value_and_slope(b)[0]
+    low = f[x.index(a)] if a in x else value_and_slope(a)[0]
+    high = f[x.index(b)] if b in x else value_and_slope(b)[0]
     if not low * high < 0.0:
         return math.nan
     # Newton from a secant guess; far below any tolerance asked of a boundary, 1e-12
