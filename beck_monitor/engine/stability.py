@@ -48,7 +48,7 @@ Invariants and trade-offs: a window wider than ``resolution`` that leaves a trac
 samples around it (a sign change, a dip, a foreseen crossing) is found; the rules are
 heuristics on smooth functions, not a proof, and a window narrower than the grid step that
 leaves no trace could pass. A coarser step costs fewer evaluations and leans more on the
-rules; the README gives the cases they were checked on.
+rules; doc/engine.md and doc/benchmarks.md give the cases they were checked on.
 
 Richer models
 -------------
@@ -84,9 +84,10 @@ from beck_monitor.engine.model import (
 from beck_monitor.engine.settings import DEFAULT_P_MAX
 
 # The coarse grid's step. The rules, not the grid, find a window narrower than a step (a
-# dip, a foreseen crossing, two sign changes): they see the same windows from a step half
-# as fine and from one half as coarse again, and a coarser grid leans on them more
-# (doc/benchmarks.md gives the comparison, test/test_fast_paths.py repeats it).
+# dip, a foreseen crossing, two sign changes): from this step they see the windows a grid
+# twice as fine sees; a coarser grid leans on them more, and one twice as coarse hides a
+# window of the regression cases (doc/benchmarks.md gives the comparison on random columns,
+# test/test_fast_paths.py repeats it).
 DEFAULT_STEP = 4.0
 # The first instability alone: the same grid, scanned from p = 0 up to its first unstable
 # sample; tests compare it with a fine grid.
@@ -951,8 +952,8 @@ def critical_load(
     resolution: float = DEFAULT_RESOLUTION,
     tolerance: float = DEFAULT_TOLERANCE,
 ) -> StabilityResult:
-    """The first instability only: ``stability_windows`` stopped at the first boundary, on a
-    coarser grid by default.
+    """The first instability only: ``stability_windows`` stopped at the first boundary, on
+    the same grid by default.
 
     The last window of the result ends at the last load sampled, past the critical load.
     """
