@@ -48,7 +48,7 @@ Invariants and trade-offs: a window wider than ``resolution`` that leaves a trac
 samples around it (a sign change, a dip, a foreseen crossing) is found; the rules are
 heuristics on smooth functions, not a proof, and a window narrower than the grid step that
 leaves no trace could pass. A coarser step costs fewer evaluations and leans more on the
-rules; the README gives the cases they were checked on.
+rules; doc/engine.md and doc/benchmarks.md give the cases they were checked on.
 
 Richer models
 -------------
@@ -63,7 +63,7 @@ them), two factorisations per boundary, and the locator where a step does not se
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from enum import Enum
 from functools import lru_cache
@@ -74,6 +74,8 @@ import numpy as np
 from scipy.linalg.lapack import dgeev, get_lapack_funcs
 
 from beck_monitor.engine.model import (
+    BAND,
+    BandedForms,
     ModelDerivative,
     singular_floor,
     singular_loads,
@@ -81,10 +83,15 @@ from beck_monitor.engine.model import (
 )
 from beck_monitor.engine.settings import DEFAULT_P_MAX
 
-DEFAULT_STEP = 2.0
-# The first instability alone: a coarser grid, since only the stable stretch before it is
-# scanned, where the slot functions are smooth; tests compare it with the fine grid.
-FIRST_STEP = 4.0
+# The coarse grid's step. The rules, not the grid, find a window narrower than a step (a
+# dip, a foreseen crossing, two sign changes): from this step they see the windows a grid
+# twice as fine sees; a coarser grid leans on them more, and one twice as coarse hides a
+# window of the regression cases (doc/benchmarks.md gives the comparison on random columns,
+# test/test_fast_paths.py repeats it).
+DEFAULT_STEP = 4.0
+# The first instability alone: the same grid, scanned from p = 0 up to its first unstable
+# sample; tests compare it with a fine grid.
+FIRST_STEP = DEFAULT_STEP
 DEFAULT_RESOLUTION = 1e-3
 DEFAULT_TOLERANCE = 1e-6
 # A flagged interval is sampled this many times finer.
@@ -312,10 +319,23 @@ def _eigen_states(model: StructuralModel, loads: np.ndarray) -> tuple[np.ndarray
     Undamped, the values classified are sorted by real part (then imaginary part), as
     ``_undamped_states`` expects; a reduced model's Omega^2 come back in that order.
     """
-    undamped = not model.damped
-    matrices = model.dynamic_matrices(loads) if undamped else model.state_matrices(loads)
+    return _matrix_states(_matrices(model, loads), model.damped, model.modes is None)
+
+
+def _matrices(model: StructuralModel, loads: np.ndarray) -> np.ndarray:
+    """The matrices whose eigenvalues decide the state at each load: K - p L undamped, the
+    first-order matrices damped."""
+    return model.state_matrices(loads) if model.damped else model.dynamic_matrices(loads)
+
+
+def _matrix_states(
+    matrices: np.ndarray, damped: bool, full: bool
+) -> tuple[np.ndarray, np.ndarray]:
+    """``_eigen_states`` of a stack of ``_matrices`` of a damped or undamped, full or
+    reduced model."""
+    undamped = not damped
     classify = _undamped_states if undamped else _damped_states
-    if model.modes is not None:
+    if not full:
         values = _eigenvalues(matrices)
         if undamped:
             values.sort(axis=1)
@@ -558,8 +578,10 @@ def _polynomial_root(x: list[float], f: list[float], a: float, b: float) -> floa
             value = value * offset + coefficient
         return value, slope
 
-    low = value_and_slope(a)[0]
-    high = value_and_slope(b)[0]
+    # The samples' own values where the ends are samples: the polynomial through them can
+    # miss a zero sample by a rounding of the other sign.
+    low = f[x.index(a)] if a in x else value_and_slope(a)[0]
+    high = f[x.index(b)] if b in x else value_and_slope(b)[0]
     if not low * high < 0.0:
         return math.nan
     # Newton from a secant guess; far below any tolerance asked of a boundary, 1e-12
@@ -706,8 +728,26 @@ def _onset_frequency(model: StructuralModel, load: float, state: State | None) -
 
 def states(model: StructuralModel, loads: tuple[float, ...]) -> tuple[State, ...]:
     """The state at each of ``loads`` (finite), from one stacked eigenvalue call."""
-    codes = _eigen_states(model, np.array(loads, dtype=float))[1]
-    return tuple(_STATES[code] for code in codes.tolist())
+    return states_of([(model, loads)])[0]
+
+
+def states_of(
+    checks: Sequence[tuple[StructuralModel, tuple[float, ...]]],
+) -> list[tuple[State, ...]]:
+    """``states`` of several models, each at its loads, from one stacked eigenvalue call
+    per kind of model (its size, damped or not, full or reduced)."""
+    kinds: dict[tuple[int, bool, bool], list[int]] = {}
+    for i, (model, _) in enumerate(checks):
+        kinds.setdefault((model.size, model.damped, model.modes is None), []).append(i)
+    out: list[tuple[State, ...]] = [()] * len(checks)
+    for (_, damped, full), members in kinds.items():
+        stacks = [_matrices(checks[i][0], np.array(checks[i][1], dtype=float)) for i in members]
+        codes = _matrix_states(np.concatenate(stacks), damped, full)[1].tolist()
+        start = 0
+        for i, stack in zip(members, stacks):
+            out[i] = tuple(_STATES[code] for code in codes[start : start + stack.shape[0]])
+            start += stack.shape[0]
+    return out
 
 
 def spectrum(model: StructuralModel, load: float) -> Spectrum:
@@ -912,8 +952,8 @@ def critical_load(
     resolution: float = DEFAULT_RESOLUTION,
     tolerance: float = DEFAULT_TOLERANCE,
 ) -> StabilityResult:
-    """The first instability only: ``stability_windows`` stopped at the first boundary, on a
-    coarser grid by default.
+    """The first instability only: ``stability_windows`` stopped at the first boundary, on
+    the same grid by default.
 
     The last window of the result ends at the last load sampled, past the critical load.
     """
@@ -1102,6 +1142,12 @@ def _crossing_kind(
 
 
 @lru_cache(maxsize=4)
+def _band_routines(kind: str) -> tuple[Any, Any]:
+    """LAPACK's gbtrf and gbtrs for arrays of type ``kind``, looked up once."""
+    return cast(tuple[Any, Any], get_lapack_funcs(('gbtrf', 'gbtrs'), dtype=np.dtype(kind)))
+
+
+@lru_cache(maxsize=4)
 def _lu_routines(kind: str) -> tuple[Any, Any]:
     """LAPACK's getrf and getrs for arrays of type ``kind``, looked up once."""
     # A tuple of names gives a tuple of routines (the stubs know only the single form).
@@ -1155,7 +1201,9 @@ class _Crossing:
     B(q) = (Y^T X)^-1 Y^T T(q) X is exact at q = p with an exact first derivative (first-order
     perturbation of an invariant subspace): the load where B crosses is a Newton step. The
     crossing function f of B: its eigenvalue (singular load), its discriminant (two that
-    meet) or its eigenvalue's real part (a pair through the imaginary axis).
+    meet) or its eigenvalue's real part (a pair through the imaginary axis). A full model
+    without rigid supports is factorised in its banded finite-element form
+    (``model.BandedForms``), the products taken on its mass-normalised matrices.
     """
 
     def __init__(self, model: StructuralModel, kind: int) -> None:
@@ -1175,6 +1223,8 @@ class _Crossing:
         sigma^2 + sigma C + K - p L behind the first-order one, whose solves follow from it)."""
         model = self.model
         n = model.size
+        if model.banded is not None:
+            return self._banded_factor(p, sigma)
         shifted = model.stiffness - p * model.load
         if not self.state:
             shifted.flat[:: n + 1] -= sigma.real
@@ -1200,6 +1250,47 @@ class _Crossing:
 
         if not self.state:
             return static
+
+        def solve(v: np.ndarray, trans: int) -> np.ndarray:
+            u, w = v[:n], v[n:]
+            if trans == 0:
+                a = -static(w + damping @ u + sigma * u, 0)
+                return np.concatenate([a, u + sigma * a])
+            b = -static(u + sigma * w, 1)
+            return np.concatenate([w + damping.T @ b + sigma * b, b])
+
+        return solve
+
+    def _banded_factor(self, p: float, sigma: complex) -> Callable[[np.ndarray, int], np.ndarray]:
+        """``_factor`` from the banded finite-element matrices: (K - p L - sigma M), or
+        K - p L + sigma C + sigma^2 M, factorised in band storage, its solves carried to the
+        mass-normalised form through F (F^T A^-1 F, and F^T A^-T F for the transpose)."""
+        model = self.model
+        banded = cast(BandedForms, model.banded)
+        n = model.size
+        band = banded.stiffness - p * banded.load
+        if not self.state:
+            band = band - sigma.real * banded.mass
+        else:
+            if sigma.imag == 0.0:
+                sigma = sigma.real
+            band = band + sigma * banded.damping + sigma * sigma * banded.mass
+        gbtrf, gbtrs = _band_routines(band.dtype.char)
+        lu, pivots, info = gbtrf(band, BAND, BAND, overwrite_ab=1)
+        if info != 0:
+            raise np.linalg.LinAlgError('singular shifted matrix')
+        self.evaluations += 1
+        factor = banded.factor
+
+        def static(v: np.ndarray, trans: int) -> np.ndarray:
+            solved, info = gbtrs(lu, BAND, BAND, factor @ v, pivots, trans=trans)
+            if info != 0:
+                raise np.linalg.LinAlgError('band solve failed')
+            return factor.T @ solved
+
+        if not self.state:
+            return static
+        damping = model.damping
 
         def solve(v: np.ndarray, trans: int) -> np.ndarray:
             u, w = v[:n], v[n:]
