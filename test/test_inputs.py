@@ -28,7 +28,7 @@ def ros():
         thread.stop()
     executor.shutdown()
     node.destroy_node()
-    rclpy.shutdown(context=context)
+    rclpy.try_shutdown(context=context)
 
 
 def _spin_until(executor, condition, timeout=10.0):
@@ -118,3 +118,17 @@ def test_a_wait_that_fails_ends_the_thread_and_is_kept(ros, monkeypatch):
     thread._thread.join(5.0)
     assert not thread._thread.is_alive()
     assert isinstance(thread.failed, RuntimeError) and 'wait set gone' in str(thread.failed)
+
+
+def test_a_context_shut_down_under_it_ends_the_thread(ros):
+    context, node, executor, inputs = ros
+    sub = node.create_subscription(
+        Float64, f'gone_{uuid.uuid4().hex[:8]}', lambda m: None, 10, callback_group=unserved()
+    )
+    thread = InputThread(context, [sub], [False])
+    inputs.append(thread)
+    thread.start()
+    time.sleep(0.05)
+    context.try_shutdown()
+    thread._thread.join(1.0)
+    assert not thread._thread.is_alive() and thread.failed is None

@@ -549,6 +549,16 @@ def test_thrust_is_answered_while_the_deferred_search_runs(monitor):
     assert answered >= 1  # at least one answer came while the search was still running
 
 
+def test_a_dead_input_thread_stops_the_node_saying_why(monitor):
+    h = monitor()
+    h.apply_thrust(1.0e5)
+    # What InputThread keeps when its wait fails; the check timer looks for it.
+    h.monitor._inputs.failed = RuntimeError('wait set gone')
+    assert h.spin_until(lambda: h.monitor.fatal is not None)
+    assert 'the input thread' in h.monitor.fatal and 'wait set gone' in h.monitor.fatal
+    assert 'no thrust, payload or vibration is taken' in h.monitor.fatal
+
+
 def test_thrust_lost_before_the_node_is_counted(monitor):
     h = monitor(**NO_TICKS)
     h.apply_thrust(1.0e5)

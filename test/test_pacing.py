@@ -11,7 +11,7 @@ def test_a_stream_that_needs_less_than_the_share_is_never_paced_by_its_jitter():
     # 200 Hz of payload, 1.8 ms rebuilds (36 % of the thread), each message up to 2 ms early
     # or late: a rest as long as each rebuild would have held back every message that came
     # less than 1.8 ms after the rebuild before it ended (about one in six here).
-    pacer = RebuildPacer(share=0.5, burst=0.004)
+    pacer = RebuildPacer()  # the node's
     rng = random.Random(7)
     free = 0.0  # when the thread is free again
     rested = 0
@@ -37,7 +37,7 @@ def test_a_flood_settles_at_the_share(share):
     assert busy / now == pytest.approx(share, rel=0.01)
 
 
-def test_after_a_quiet_spell_at_most_the_burst_runs_back_to_back():
+def test_after_a_quiet_spell_about_twice_the_burst_runs_back_to_back():
     pacer = RebuildPacer(share=0.5, burst=0.004)
     now = 10.0  # quiet since the start: the budget is full, never more
     run = 0.0
@@ -58,6 +58,14 @@ def test_a_rebuild_longer_than_the_budget_rests_as_long_as_the_share_asks():
     assert pacer.wait(0.010) == pytest.approx(0.010)
     assert pacer.wait(0.015) == pytest.approx(0.005)
     assert pacer.wait(0.020) == 0.0
+
+
+def test_the_nodes_budget_lets_no_second_long_rebuild_follow_a_first():
+    # Two rebuilds just under the inline budget (10 ms) back to back would hold thrust for
+    # 20 ms: after one, the node's budget makes the next wait.
+    pacer = RebuildPacer()
+    pacer.spent(10.0, 10.0079)
+    assert pacer.wait(10.0079) > 0.0
 
 
 @pytest.mark.parametrize('share, burst', [(0.0, 0.004), (1.5, 0.004), (0.5, -1.0)])

@@ -4,9 +4,10 @@ A payload stream faster than its rebuilds must not starve thrust, so inline rebu
 most a ``share`` of the thread's time. The share is a budget over time, not a rest after each
 rebuild: a rest as long as the rebuild before it delayed every payload message that arrived a
 little early (arrivals jitter by milliseconds), although the stream as a whole needed far less
-than half the thread. The budget refills at ``share`` seconds per second up to ``burst``, so
-after a quiet spell at most ``burst`` (plus one rebuild) of rebuilds run back to back, and a
-flood settles at the share.
+than half the thread. The budget refills at ``share`` seconds per second up to ``burst`` (it
+refills during a rebuild too), so after a quiet spell about ``burst / (1 - share)`` of
+rebuilds run back to back (4 ms with the node's 2 ms), no more than one rebuild a little over
+the burst, and a flood settles at the share.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from __future__ import annotations
 class RebuildPacer:
     """A budget of rebuild time: ``share`` of the elapsed time, at most ``burst`` saved up."""
 
-    def __init__(self, share: float = 0.5, burst: float = 0.004) -> None:
+    def __init__(self, share: float = 0.5, burst: float = 0.002) -> None:
         if not 0.0 < share <= 1.0:
             raise ValueError(f'share must be in (0, 1], got {share!r}')
         if not burst >= 0.0:

@@ -70,19 +70,30 @@ class InputThread:
         self._wake = GuardCondition(None, None, context=context)
         self.failed: BaseException | None = None
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        # A context shut down under the thread (rclpy.shutdown before destroy_node) ends it.
+        context.on_shutdown(self._wake_up)
 
     def start(self) -> None:
         self._thread.start()
 
-    def stop(self) -> None:
-        """Stop taking messages and wait for a callback in progress to end."""
+    def stop(self, timeout: float = 5.0) -> None:
+        """Stop taking messages and wait (up to ``timeout`` s) for a callback in progress to
+        end."""
         self._stop.set()
+        self._wake_up()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(timeout)
+        if not self._thread.is_alive():
+            try:
+                self._wake.destroy()
+            except Exception:  # noqa: B902 - already gone with its context
+                pass
+
+    def _wake_up(self) -> None:
         try:
             self._wake.trigger()
         except Exception:  # noqa: B902 - the context is gone; the wait's timeout ends it
             pass
-        if self._thread.is_alive() and self._thread is not threading.current_thread():
-            self._thread.join()
 
     def _run(self) -> None:
         try:
@@ -94,8 +105,9 @@ class InputThread:
                 stack.enter_context(self._context.handle)
                 self._loop()
         except BaseException as error:  # noqa: B902 - recorded; the node reports a dead input
-            if not self._stop.is_set():
-                self.failed = error
+            if not self._stop.is_set() and self._context.ok():
+                # Without its traceback, which would hold the thread's frames and wait set.
+                self.failed = error.with_traceback(None)
 
     def _loop(self) -> None:
         wait_set = _rclpy.WaitSet(len(self._subscriptions), 1, 0, 0, 0, 0, self._context.handle)
@@ -110,7 +122,7 @@ class InputThread:
                 wait_set.add_subscription(handle)
             wait_set.add_guard_condition(wake)
             wait_set.wait(_WAIT_NS)
-            if self._stop.is_set():
+            if self._stop.is_set() or not self._context.ok():
                 return
             ready = wait_set.get_ready_entities('subscription')
             if not ready:

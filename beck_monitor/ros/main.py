@@ -26,8 +26,9 @@ def _before_ros(signum: int, frame: Any) -> None:
     _leave()  # nothing of ROS to clean up yet
 
 
-def _leave() -> None:
-    """End the process now with exit code 0, its forkserver and temporary directory gone.
+def _leave(status: int = 0) -> None:
+    """End the process now with exit code ``status``, its forkserver and temporary directory
+    gone.
 
     multiprocessing's own exit handler would wait for an engine process still being started
     (the forkserver's imports can take seconds on a busy machine); nothing of it is needed.
@@ -43,7 +44,7 @@ def _leave() -> None:
         shutil.rmtree(temp, ignore_errors=True)
     sys.stdout.flush()
     sys.stderr.flush()
-    os._exit(0)
+    os._exit(status)
 
 
 def main(args: list[str] | None = None) -> None:
@@ -73,5 +74,5 @@ def main(args: list[str] | None = None) -> None:
         signal.pthread_sigmask(signal.SIG_UNBLOCK, stopping)
     from beck_monitor.ros import node
 
-    node.main(args)  # the node, the executor and the context go down in order
-    _leave()
+    status = node.main(args)  # the executor, the node and the context go down in order
+    _leave(status)

@@ -8,9 +8,11 @@ asks for. Nothing here knows any mechanics or decides what a situation means.
 Threads. The inputs (thrust, payload, accelerometers) are taken on the node's input thread
 (``beck_monitor.ros.inputs``), everything else (timers, services, parameters, results) on the
 executor's thread; both hold one lock around every callback, so the core has one owner at a
-time. A rebuild the core calls cheap (``Job.inline``: the reduced model of an undamped column,
-measured cheap on the same settings) runs where its payload arrived, within a budget of half
-the thread's time (``beck_monitor.core.pacing``) so a payload flood cannot starve thrust.
+time (a parameter set holds it from its check to its apply). A rebuild the core calls cheap
+(``Job.inline``: the reduced model of an undamped column, measured cheap on the same
+settings) runs on the thread that asked for it (a payload message, a parameter request, a
+timer), within a budget of half the time (``beck_monitor.core.pacing``) so a payload flood
+cannot starve thrust.
 Everything slower runs on two ``EngineWorker``s, each a thread with a child process behind it
 (``beck_monitor.core.worker``: the engine keeps the GIL in its LAPACK calls): the other
 rebuilds (damped, a new element count, many modes, the full model) on one, the deferred work
@@ -373,7 +375,7 @@ class StabilityMonitor(Node):
                 Imu, topic, functools.partial(self._on_vibration, index), IMU_QOS, raw=True
             )
             self._vibration_subs.append(sub)
-        self._inputs_reported = False  # a failed input thread was logged
+        self.fatal: str | None = None  # why the node cannot go on (main stops it)
         self._inputs = InputThread(
             self.context,
             [self._thrust_sub, *self._payload_subs, *self._vibration_subs],
@@ -439,6 +441,16 @@ class StabilityMonitor(Node):
                         pass
 
         return run
+
+    def set_parameters(self, parameter_list: list[Parameter]) -> list[SetParametersResult]:
+        # The whole set under the lock, not each hook alone: between the on-set check and the
+        # post-set apply no payload message may change what was checked.
+        with self._lock:
+            return super().set_parameters(parameter_list)
+
+    def set_parameters_atomically(self, parameter_list: list[Parameter]) -> SetParametersResult:
+        with self._lock:  # the parameter services' path (ros2 param set)
+            return super().set_parameters_atomically(parameter_list)
 
     def _locked(self, callback: Callable[..., Any]) -> Callable[..., Any]:
         """``callback`` run under the lock of the core (the executor's and the input
@@ -682,12 +694,13 @@ class StabilityMonitor(Node):
 
     def _on_check_timer(self) -> None:
         failed = self._inputs.failed
-        if failed is not None and not self._inputs_reported:
-            # Nothing is taken any more: the thrust goes stale and the outputs unknown.
-            self._inputs_reported = True
+        if failed is not None and self.fatal is None:
+            # Nothing is taken any more, and with monitor.stale_timeout 0 the outputs would
+            # never turn unknown: the node says why and stops (main exits with status 1, so a
+            # respawning launch starts it again).
             failure = self.core.failed(Failure.of('the input thread', failed))
-            reason = f'{failure.reason}; no thrust, payload or vibration is taken'
-            self._log(Level.ERROR, reason, 'inputs')
+            self.fatal = f'{failure.reason}; no thrust, payload or vibration is taken'
+            self._log(Level.ERROR, f'{self.fatal}: stopping')
             self._publish_diagnostics()
         self._dispatch()
         self._refresh(new_thrust=False)
@@ -871,22 +884,24 @@ class StabilityMonitor(Node):
 
     def close(self) -> None:
         """Stop the input and worker threads (the node's destroy_node does the rest)."""
-        self._closed = True
         self._inputs.stop()
-        self._rebuild_worker.stop()
-        self._deferred_worker.stop()
+        with self._lock:  # a callback of the executor in progress ends first
+            self._closed = True
+            self._rebuild_worker.stop()
+            self._deferred_worker.stop()
 
     def destroy_node(self) -> None:
         self.close()
         super().destroy_node()
 
 
-def main(args: list[str] | None = None) -> None:
-    """Run the monitor until SIGINT or SIGTERM (the ``monitor`` executable).
+def main(args: list[str] | None = None) -> int:
+    """Run the monitor until SIGINT or SIGTERM (the ``monitor`` executable); return the exit
+    status: 0, or 1 when the node could not go on (``StabilityMonitor.fatal``, logged).
 
     rclpy's own signal handler shuts the context down from the handler, which races an
     executor in the middle of taking a message; here the handler only asks the spin loop to
-    stop, and the node, the executor and then the context go down in order. A signal while
+    stop, and the executor, the node and then the context go down in order. A signal while
     the node is being made stops it before it spins. (The executable,
     ``beck_monitor.ros.main``, takes the signals before this module is even imported.)
     """
@@ -899,14 +914,16 @@ def main(args: list[str] | None = None) -> None:
     signal.signal(signal.SIGTERM, on_signal)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = executor = None
+    status = 0
     try:
         if stop.is_set():
-            return
+            return status
         node = StabilityMonitor(arguments=list(sys.argv if args is None else args))
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        while not stop.is_set() and rclpy.ok():
+        while not stop.is_set() and rclpy.ok() and node.fatal is None:
             executor.spin_once(timeout_sec=0.1)
+        status = 0 if node.fatal is None else 1
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -915,9 +932,10 @@ def main(args: list[str] | None = None) -> None:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+    return status
 
 
 if __name__ == '__main__':
     # Signals during the imports above are not taken here: ``python -m beck_monitor.ros`` and
     # the ``monitor`` executable take them from their first line (beck_monitor.ros.main).
-    main()
+    sys.exit(main())
