@@ -80,7 +80,9 @@ on a busy machine the node loses thrust for want of a core.
 
 Memory: VmRSS of the node every 0.5 s, VmHWM at the end; flat means the RSS grows by at most
 2 MiB from the first quarter of the run (a warm-up: allocator, caches) to its end; the growth
-from the very start is printed too.
+from the very start is printed too. The soak's inputs repeat every two payload periods, and
+the node's live memory with them (its glibc returns large blocks), so there flat compares the
+highest RSS of the last cycle with that of the cycle before it.
 
 Usage: ``python bench/latency.py [--quick] [--duration S] [--parts latency,rate,stall,soak]
 [--soak-minutes N]``.
@@ -1420,7 +1422,14 @@ def _soak_part(duration: float, vibration: _Vibration) -> int:
     first, last = rss[0][1], rss[-1][1]
     warm = next(kib for t, kib in rss if t >= duration / 4.0 or (t, kib) == rss[-1])
     peak = max(kib for _, kib in rss)
-    flat = (last - warm) * 1024 <= FLAT_BYTES
+    # The inputs repeat every two payload periods (the two payloads in turn, each with its own
+    # window and identifications), and so does the live memory: compared at the same phase,
+    # the highest RSS of the last cycle against that of the cycle before it.
+    cycle = 2.0 * SOAK_PAYLOAD_PERIOD
+    last_cycle = [kib for t, kib in rss if t > duration - cycle]
+    cycle_before = [kib for t, kib in rss if duration - 2.0 * cycle < t <= duration - cycle]
+    growth = (max(last_cycle) - max(cycle_before)) if cycle_before else last - warm
+    flat = growth * 1024 <= FLAT_BYTES
     print(
         f'node memory: RSS start {first / 1024:.1f} MiB, end of the first quarter '
         f'{warm / 1024:.1f} MiB, end {last / 1024:.1f} MiB, max {peak / 1024:.1f} MiB '
@@ -1428,8 +1437,10 @@ def _soak_part(duration: float, vibration: _Vibration) -> int:
     )
     print(
         f'  growth {(last - first) / 1024:+.1f} MiB from the start, '
-        f'{(last - warm) / 1024:+.1f} MiB after the first quarter   target flat '
-        f'(<= 2 MiB after the first quarter): {_verdict(flat)}   (load average {load:.2f})'
+        f'{(last - warm) / 1024:+.1f} MiB from the end of the first quarter to the end; '
+        f'highest RSS of the last {cycle:g} s against the {cycle:g} s before: '
+        f'{growth / 1024:+.1f} MiB   target flat (<= 2 MiB cycle to cycle): {_verdict(flat)}'
+        f'   (load average {load:.2f})'
     )
     trace = ' '.join(f'{kib / 1024:.1f}' for _, kib in rss[:: max(1, len(rss) // 12)])
     print(f'  RSS trace (MiB, every {duration / 12.0:.0f} s): {trace}')
