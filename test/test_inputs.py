@@ -132,3 +132,32 @@ def test_a_context_shut_down_under_it_ends_the_thread(ros):
     context.try_shutdown()
     thread._thread.join(1.0)
     assert not thread._thread.is_alive() and thread.failed is None
+
+
+def test_work_that_falls_due_runs_on_time_without_any_message(ros):
+    # A rebuild held back by the budget: due in 30 ms, with nothing arriving meanwhile.
+    context, node, executor, inputs = ros
+    sub = node.create_subscription(
+        Float64, f'due_{uuid.uuid4().hex[:8]}', lambda m: None, 10, callback_group=unserved()
+    )
+    ran = []
+    at = {'due': None}
+
+    def due():
+        return None if at['due'] is None else at['due'] - time.monotonic()
+
+    def on_due():
+        ran.append(time.monotonic())
+        at['due'] = None
+
+    thread = InputThread(context, [sub], [False], due=due, on_due=on_due)
+    inputs.append(thread)
+    thread.start()
+    time.sleep(0.05)
+    start = time.monotonic()
+    at['due'] = start + 0.03
+    thread.wake()  # asked again at once, not at the end of the idle wait
+    while not ran and time.monotonic() < start + 2.0:
+        time.sleep(0.005)
+    assert len(ran) == 1
+    assert 0.03 <= ran[0] - start < 0.15  # on time, well before the 0.2 s idle timeout

@@ -5,9 +5,10 @@ most a ``share`` of the thread's time. The share is a budget over time, not a re
 rebuild: a rest as long as the rebuild before it delayed every payload message that arrived a
 little early (arrivals jitter by milliseconds), although the stream as a whole needed far less
 than half the thread. The budget refills at ``share`` seconds per second up to ``burst`` (it
-refills during a rebuild too), so after a quiet spell about ``burst / (1 - share)`` of
-rebuilds run back to back (4 ms with the node's 2 ms), no more than one rebuild a little over
-the burst, and a flood settles at the share.
+refills during a rebuild too), and a rebuild starts only while the budget holds what the
+last one cost it, ``(1 - share)`` of its time (at most the whole burst): so after a quiet
+spell a few short rebuilds run back to back, never two long ones (two just under the 10 ms
+inline budget would have held thrust for 16 ms), and a flood settles at the share.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from __future__ import annotations
 class RebuildPacer:
     """A budget of rebuild time: ``share`` of the elapsed time, at most ``burst`` saved up."""
 
-    def __init__(self, share: float = 0.5, burst: float = 0.002) -> None:
+    def __init__(self, share: float = 0.5, burst: float = 0.004) -> None:
         if not 0.0 < share <= 1.0:
             raise ValueError(f'share must be in (0, 1], got {share!r}')
         if not burst >= 0.0:
@@ -25,6 +26,7 @@ class RebuildPacer:
         self.burst = burst
         self._credit = burst
         self._at: float | None = None  # steady time of ``_credit``
+        self._last = 0.0  # s, the last rebuild's time
 
     def _credit_at(self, now: float) -> float:
         if self._at is None:
@@ -33,12 +35,13 @@ class RebuildPacer:
 
     def wait(self, now: float) -> float:
         """Seconds until a rebuild may start (0 when it may start now)."""
+        need = min(self.burst, (1.0 - self.share) * self._last)
         credit = self._credit_at(now)
-        return 0.0 if credit >= 0.0 else -credit / self.share
+        return 0.0 if credit >= need else (need - credit) / self.share
 
     def spent(self, start: float, end: float) -> None:
         """A rebuild ran from ``start`` to ``end`` (steady seconds)."""
-        took = max(0.0, end - start)
+        took = self._last = max(0.0, end - start)
         # The budget refills during the rebuild too, so that a flood settles at the share.
         self._credit = min(self.burst, self._credit_at(start) - took + self.share * took)
         self._at = end

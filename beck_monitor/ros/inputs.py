@@ -51,7 +51,9 @@ class InputThread:
     one's callback with what ``take_message`` gave (message and info, or the raw bytes and
     info), in order of the subscriptions when several are ready.
 
-    ``wants_info[i]`` says whether the i-th callback takes the message info too. Exceptions
+    ``wants_info[i]`` says whether the i-th callback takes the message info too. ``due``, if
+    given, says in how many seconds ``on_due`` is to be called (None: nothing due); it is
+    asked before and after every wait, and ``wake`` makes the thread ask again. Exceptions
     are the callbacks' to handle; an error of the wait itself (the context shut down) ends
     the thread, and ``failed`` keeps it.
     """
@@ -62,8 +64,12 @@ class InputThread:
         subscriptions: Sequence[Subscription],
         wants_info: Sequence[bool],
         name: str = 'beck_monitor inputs',
+        due: Callable[[], float | None] | None = None,
+        on_due: Callable[[], Any] | None = None,
     ) -> None:
         self._context = context
+        self._due = due
+        self._on_due = on_due
         self._subscriptions = list(subscriptions)
         self._wants_info = list(wants_info)
         self._stop = threading.Event()
@@ -88,6 +94,10 @@ class InputThread:
                 self._wake.destroy()
             except Exception:  # noqa: B902 - already gone with its context
                 pass
+
+    def wake(self) -> None:
+        """Make the thread ask ``due`` again now."""
+        self._wake_up()
 
     def _wake_up(self) -> None:
         try:
@@ -121,12 +131,14 @@ class InputThread:
             for _, handle, _, _, _ in entries:
                 wait_set.add_subscription(handle)
             wait_set.add_guard_condition(wake)
-            wait_set.wait(_WAIT_NS)
+            timeout = _WAIT_NS
+            due = None if self._due is None else self._due()
+            if due is not None:
+                timeout = max(0, min(timeout, int(due * 1e9)))
+            wait_set.wait(timeout)
             if self._stop.is_set() or not self._context.ok():
                 return
             ready = wait_set.get_ready_entities('subscription')
-            if not ready:
-                continue
             for pointer, handle, sub, callback, wants in entries:
                 if pointer in ready:
                     taken = handle.take_message(sub.msg_type, sub.raw)
@@ -135,3 +147,7 @@ class InputThread:
                             callback(*taken)
                         else:
                             callback(taken[0])
+            if self._due is not None and self._on_due is not None:
+                due = self._due()
+                if due is not None and due <= 0.0:
+                    self._on_due()

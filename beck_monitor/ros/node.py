@@ -376,10 +376,13 @@ class StabilityMonitor(Node):
             )
             self._vibration_subs.append(sub)
         self.fatal: str | None = None  # why the node cannot go on (main stops it)
+        self._rebuild_held = False  # an inline rebuild waits for the budget
         self._inputs = InputThread(
             self.context,
             [self._thrust_sub, *self._payload_subs, *self._vibration_subs],
             [True] + [False] * (len(self._payload_subs) + len(self._vibration_subs)),
+            due=self._held_rebuild_due,
+            on_due=self._guarded('payload rebuild', self._on_held_rebuild),
         )
         self.create_service(Trigger, '~/critical_load', self._locked(self._on_critical_load))
 
@@ -396,12 +399,6 @@ class StabilityMonitor(Node):
 
         self._timers: list[Any] = []
         self._restart_timers()
-        self._rebuild_timer = self.create_timer(
-            1.0,
-            self._guarded('payload rebuild', self._on_rebuild_timer),
-            clock=self._steady,
-            autostart=False,
-        )
         self.create_timer(
             1.0,
             self._guarded('publisher count', self._count_thrust_publishers),
@@ -637,9 +634,11 @@ class StabilityMonitor(Node):
         if not core.model_running:
             wait = self._pacer.wait(now)
             if wait > 0.0:
-                if self._rebuild_timer.is_canceled():
-                    self._rebuild_timer.timer_period_ns = max(1, int(wait * 1e9))
-                    self._rebuild_timer.reset()
+                # The input thread runs it once the budget allows (a timer reset from this
+                # thread would not wake an executor already waiting: it was seen to fire up to
+                # its 0.1 s spin period late).
+                self._rebuild_held = True
+                self._inputs.wake()
             else:
                 job = core.rebuild_job(now)
                 if job is not None and job.inline:
@@ -687,8 +686,12 @@ class StabilityMonitor(Node):
             # At once, whether or not the situation changes (engine_errors, the reason).
             self._publish_diagnostics()
 
-    def _on_rebuild_timer(self) -> None:
-        self._rebuild_timer.cancel()
+    def _held_rebuild_due(self) -> float | None:
+        # Asked by the input thread before and after each wait (a flag and a float: no lock).
+        return self._pacer.wait(self._now()) if self._rebuild_held else None
+
+    def _on_held_rebuild(self) -> None:
+        self._rebuild_held = False
         self._dispatch()
         self._refresh(new_thrust=False)
 
