@@ -1189,6 +1189,26 @@ def _restricted(
     return inverse @ a, inverse @ b
 
 
+def _first_order_solve(
+    static: Callable[[np.ndarray, int], np.ndarray],
+    damping: np.ndarray,
+    sigma: complex,
+    n: int,
+) -> Callable[[np.ndarray, int], np.ndarray]:
+    """Solves of the shifted first-order (state-space) operator from ``static``, the solves of
+    its n x n quadratic K - p L + sigma C + sigma^2 M (trans 0 and 1)."""
+
+    def solve(v: np.ndarray, trans: int) -> np.ndarray:
+        u, w = v[:n], v[n:]
+        if trans == 0:
+            a = -static(w + damping @ u + sigma * u, 0)
+            return np.concatenate([a, u + sigma * a])
+        b = -static(u + sigma * w, 1)
+        return np.concatenate([w + damping.T @ b + sigma * b, b])
+
+    return solve
+
+
 class _Crossing:
     """One boundary of the richer ``model`` by Newton's method on the eigenvalues crossing
     there, each step from one factorisation near them instead of the whole spectrum.
@@ -1250,16 +1270,7 @@ class _Crossing:
 
         if not self.state:
             return static
-
-        def solve(v: np.ndarray, trans: int) -> np.ndarray:
-            u, w = v[:n], v[n:]
-            if trans == 0:
-                a = -static(w + damping @ u + sigma * u, 0)
-                return np.concatenate([a, u + sigma * a])
-            b = -static(u + sigma * w, 1)
-            return np.concatenate([w + damping.T @ b + sigma * b, b])
-
-        return solve
+        return _first_order_solve(static, damping, sigma, n)
 
     def _banded_factor(self, p: float, sigma: complex) -> Callable[[np.ndarray, int], np.ndarray]:
         """``_factor`` from the banded finite-element matrices: (K - p L - sigma M), or
@@ -1290,17 +1301,7 @@ class _Crossing:
 
         if not self.state:
             return static
-        damping = model.damping
-
-        def solve(v: np.ndarray, trans: int) -> np.ndarray:
-            u, w = v[:n], v[n:]
-            if trans == 0:
-                a = -static(w + damping @ u + sigma * u, 0)
-                return np.concatenate([a, u + sigma * a])
-            b = -static(u + sigma * w, 1)
-            return np.concatenate([w + damping.T @ b + sigma * b, b])
-
-        return solve
+        return _first_order_solve(static, model.damping, sigma, n)
 
     def _products(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """T0 X and T1 X."""
