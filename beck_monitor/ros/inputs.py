@@ -4,7 +4,7 @@ rclpy's executors rebuild their wait set in Python on every wait, over every ent
 (the parameter services, the timers, the QoS-event handlers, the service): about 0.4 ms of a
 core per wait on the machines of doc/benchmarks.md, so at 1 kHz of thrust the executor alone
 took half a core and queued a payload behind its own waits. These subscriptions belong to a
-callback group no executor serves (``UNSERVED``); ``InputThread`` waits on them alone and
+callback group no executor serves (``unserved()``); ``InputThread`` waits on them alone and
 calls their callbacks, which the node guards with the same lock as its executor callbacks, so
 the core still has one owner at a time. (rclpy's EventsExecutor would avoid the rebuild too,
 but the Jazzy one cannot call a callback that takes the message info, and thrust loss is
@@ -77,7 +77,7 @@ class InputThread:
         self.failed: BaseException | None = None
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         # A context shut down under the thread (rclpy.shutdown before destroy_node) ends it.
-        context.on_shutdown(self._wake_up)
+        context.on_shutdown(self.wake)
 
     def start(self) -> None:
         self._thread.start()
@@ -86,7 +86,7 @@ class InputThread:
         """Stop taking messages and wait (up to ``timeout`` s) for a callback in progress to
         end."""
         self._stop.set()
-        self._wake_up()
+        self.wake()
         if self._thread.is_alive() and self._thread is not threading.current_thread():
             self._thread.join(timeout)
         if not self._thread.is_alive():
@@ -97,9 +97,6 @@ class InputThread:
 
     def wake(self) -> None:
         """Make the thread ask ``due`` again now."""
-        self._wake_up()
-
-    def _wake_up(self) -> None:
         try:
             self._wake.trigger()
         except Exception:  # noqa: B902 - the context is gone; the wait's timeout ends it
