@@ -406,8 +406,9 @@ class StabilityMonitor(Node):
         )
 
         # Registered after declaration so the callbacks see only runtime changes.
-        self.add_pre_set_parameters_callback(self._locked(self._pre_set_parameters))
-        self.add_on_set_parameters_callback(self._locked(self._on_set_parameters))
+        # Under the lock already: set_parameters holds it around the whole set.
+        self.add_pre_set_parameters_callback(self._pre_set_parameters)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(
             self._guarded('parameter change', self._post_set_parameters)
         )
