@@ -1308,3 +1308,25 @@ def test_a_signal_in_the_interpreters_start_ends_the_monitor_executable_cleanly(
             )
     finally:
         processes.stop(busy, timeout=1.0)
+
+
+def test_the_node_process_holds_blas_to_one_thread():
+    # Two BLAS threads asked for, so that the check fails on any machine if the hold is lost.
+    code = (
+        'import json, threadpoolctl\n'
+        'from beck_monitor.ros.node import _one_blas_thread\n'
+        'before = [i["num_threads"] for i in threadpoolctl.threadpool_info()'
+        ' if i["user_api"] == "blas"]\n'
+        '_one_blas_thread()\n'
+        'after = [i["num_threads"] for i in threadpoolctl.threadpool_info()'
+        ' if i["user_api"] == "blas"]\n'
+        'print(json.dumps([before, after]))\n'
+    )
+    env = {**os.environ, 'OPENBLAS_NUM_THREADS': '2', 'OMP_NUM_THREADS': '2'}
+    done = subprocess.run(
+        [sys.executable, '-c', code], env=env, capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr
+    before, after = json.loads(done.stdout.strip().splitlines()[-1])
+    assert before and max(before) == 2
+    assert after == [1] * len(before)

@@ -85,6 +85,7 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
+from threadpoolctl import threadpool_limits
 
 from beck_monitor.core import diagnostics, params, report, strict_json
 from beck_monitor.core.monitor import (
@@ -919,6 +920,16 @@ def _return_large_blocks() -> None:
         pass
 
 
+def _one_blas_thread() -> None:
+    """Hold BLAS to the calling thread for the process's life.
+
+    The node's eigenproblems are small (the reduced model's, on the input thread): a second
+    BLAS thread only adds its wake-up to a call, on a core the middleware's threads and the
+    node's peers need. The engine processes hold to one thread too (``core.worker``).
+    """
+    threadpool_limits(limits=1, user_api='blas')
+
+
 def main(args: list[str] | None = None) -> int:
     """Run the monitor until SIGINT or SIGTERM (the ``monitor`` executable); return the exit
     status: 0, or 1 when the node could not go on (``StabilityMonitor.fatal``, logged).
@@ -937,6 +948,7 @@ def main(args: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     _return_large_blocks()
+    _one_blas_thread()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = executor = None
     status = 0
