@@ -32,7 +32,7 @@ Five parts, each against a fresh ``python -m beck_monitor.ros`` process:
 Vibration: three accelerometers (``accelerometer_0..2`` at 1.5, 4.0 and 6.0 m, given to the
 node in an overlay params file) at 500 Hz each, 1500 ``sensor_msgs/Imu`` a second, from a
 second process (``--publish-vibration``; this process already paces 1 kHz of thrust and
-200 Hz of payload and takes the arrivals on one executor thread, and the publisher's CPU is
+200 Hz of payload and takes the arrivals, and the publisher's CPU is
 then measured apart). The samples are a 120 s record of the default vehicle with some damping
 (0.1 ms internal damping time, 10 N s/m^2) simulated at the benchmark's thrust
 (``beck_monitor.measure.simulate``), published in a loop with stamps 1 s + k / 500 Hz. Parts
@@ -70,7 +70,15 @@ How a margin is matched to the payload it answers (no data is encoded in the mes
 Two latency figures are printed: per answered payload message, and per sent message the time
 until the published margin reflects it *or a newer payload* (the staleness of the output; this
 one also counts messages the node skipped). Times are ``time.perf_counter`` in this process;
-the arrival time includes this process's executor (one thread, sharing the two cores).
+the margins and critical thrusts are taken on a wait-set thread of their own
+(``beck_monitor.ros.inputs``), so that their arrival times do not queue behind this process's
+executor.
+Where the time of an answer went comes from the DDS stamps of the margin (its source and
+reception stamps, system clock): payload sent -> margin written (the payload's delivery and
+the node's work), written -> received by this process's middleware, received -> taken; the
+five slowest answers are printed so split. The CPU time the hypervisor gave to others during
+the run (``steal`` in /proc/stat) is printed too: on a shared virtual machine it moves the
+tail more than anything the node does.
 
 Messages: the node counts the thrust messages it takes (``thrust_messages`` in /diagnostics)
 and the ones lost before it (``thrust_messages_lost``, gaps in the publication sequence
@@ -175,6 +183,16 @@ def _cpu_seconds(pid: int) -> float | None:
     except OSError:
         return None
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def _stolen_seconds() -> float | None:
+    """CPU time the hypervisor gave to others so far (steal, /proc/stat), all cores."""
+    try:
+        with open('/proc/stat') as f:
+            fields = f.readline().split()
+        return int(fields[8]) / os.sysconf('SC_CLK_TCK')
+    except (OSError, IndexError, ValueError):
+        return None
 
 
 def _percentile(values: list[float], q: float) -> float:
@@ -333,6 +351,8 @@ def _latency_part(duration: float, vibration: _Vibration | None = None) -> tuple
     )
 
     margins: list[tuple[float, float]] = []
+    # Per margin, its DDS source and reception stamps (system clock) on this time line.
+    margin_stamps: list[tuple[float, float]] = []
     criticals: list[tuple[float, float]] = []
     diagnostics: list[tuple[float, dict[str, str]]] = []
     node = rclpy.create_node(f'beck_latency_bench_{os.getpid()}')
@@ -368,12 +388,19 @@ def _latency_part(duration: float, vibration: _Vibration | None = None) -> tuple
         # thread, beck_monitor.ros.inputs), so that their arrival times do not queue behind
         # this process's executor, which waits on every entity on every message.
         group = unserved()
+        offset = time.perf_counter() - 1e-9 * time.time_ns()
+
+        def on_margin(msg: Float64, info: dict) -> None:
+            margins.append((time.perf_counter(), msg.data))
+            margin_stamps.append(
+                (
+                    1e-9 * info['source_timestamp'] + offset,
+                    1e-9 * info['received_timestamp'] + offset,
+                )
+            )
+
         margin_sub = node.create_subscription(
-            Float64,
-            'stability_margin',
-            lambda msg: margins.append((time.perf_counter(), msg.data)),
-            reliable,
-            callback_group=group,
+            Float64, 'stability_margin', on_margin, reliable, callback_group=group
         )
         critical_sub = node.create_subscription(
             Float64,
@@ -383,7 +410,7 @@ def _latency_part(duration: float, vibration: _Vibration | None = None) -> tuple
             callback_group=group,
         )
         readers = InputThread(
-            node.context, [margin_sub, critical_sub], [False, False], 'latency readers'
+            node.context, [margin_sub, critical_sub], [True, False], 'latency readers'
         )
         node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
         thread.start()
@@ -419,6 +446,7 @@ def _latency_part(duration: float, vibration: _Vibration | None = None) -> tuple
         thrust_sent = 0
         thrust_msg = Float64(data=THRUST)
         cpu_start = _cpu_seconds(monitor.pid)
+        stolen_start = _stolen_seconds()
         publisher_start = vibration.cpu() if vibration else None
         own_start = time.process_time()
         t0 = time.perf_counter()
@@ -454,6 +482,7 @@ def _latency_part(duration: float, vibration: _Vibration | None = None) -> tuple
             now = time.perf_counter()
         t_stop = time.perf_counter()
         cpu_stop = _cpu_seconds(monitor.pid)
+        stolen_stop = _stolen_seconds()
         publisher_stop = vibration.cpu() if vibration else None
         published = vibration.stop() if vibration else {}  # before the count of samples taken
         own_cpu = time.process_time() - own_start
@@ -487,8 +516,10 @@ def _latency_part(duration: float, vibration: _Vibration | None = None) -> tuple
 
     # Updated margins: the first margin of each new configuration after the run started.
     def changes(arrivals: list[tuple[float, float]], table) -> tuple[list, int]:
+        """(arrival, configuration, index in ``arrivals``) of each change, and the count of
+        values matching no configuration."""
         events, previous, unmatched = [], None, 0
-        for arrival, value in arrivals:
+        for index, (arrival, value) in enumerate(arrivals):
             if math.isnan(value):  # not known (before the first thrust): not a configuration
                 continue
             k = _match(value, table)
@@ -496,30 +527,31 @@ def _latency_part(duration: float, vibration: _Vibration | None = None) -> tuple
                 unmatched += 1
                 continue
             if k != previous and arrival >= t0 and k >= 0:
-                events.append((arrival, k))
+                events.append((arrival, k, index))
             previous = k
         return events, unmatched
 
-    def latencies(events) -> list[tuple[float, int, float]]:
-        """(arrival, index of the payload message answered, latency) per event."""
+    def latencies(events) -> list[tuple[float, int, float, int]]:
+        """(arrival, index of the payload message answered, latency, index of the output)
+        per event."""
         result = []
-        for arrival, k in events:
+        for arrival, k, index in events:
             sends = payload_sends[k]
             i = bisect.bisect_right(sends, arrival) - 1
             if i >= 0:
-                result.append((arrival, i * len(POSITIONS) + k, arrival - sends[i]))
+                result.append((arrival, i * len(POSITIONS) + k, arrival - sends[i], index))
         return result
 
     margin_events, margin_unmatched = changes(margins, margin_table)
     critical_events, _ = changes(criticals, critical_table)
     answers = latencies(margin_events)
-    margin_lat = [latency for _, _, latency in answers]
-    critical_lat = [latency for _, _, latency in latencies(critical_events)]
-    answered = [j for _, j, _ in answers]
+    margin_lat = [latency for _, _, latency, _ in answers]
+    critical_lat = [latency for _, _, latency, _ in latencies(critical_events)]
+    answered = [j for _, j, _, _ in answers]
     out_of_order = sum(1 for a, b in zip(answered, answered[1:]) if b <= a)
     # Staleness: for each sent payload, until a margin answers it or a newer one.
     staleness, pending = [], 0
-    for arrival, j, _ in answers:
+    for arrival, j, _, _ in answers:
         while pending <= j:
             staleness.append(arrival - payload_log[pending][0])
             pending += 1
@@ -556,6 +588,7 @@ def _latency_part(duration: float, vibration: _Vibration | None = None) -> tuple
         f'  p50 {_percentile(stale_ms, 50):.2f} ms   p99 {_percentile(stale_ms, 99):.2f} ms'
         f'   max {max(stale_ms, default=math.nan):.2f} ms'
     )
+    _print_legs(answers, payload_sends, margin_stamps)
     if worst > 1e3 * ALIAS_WARN:
         print(
             f'  WARNING: latency above {1e3 * ALIAS_WARN:.0f} ms; attribution may alias '
@@ -603,6 +636,10 @@ def _latency_part(duration: float, vibration: _Vibration | None = None) -> tuple
             f'{100.0 * own_cpu / elapsed:.0f} % of one core ({os.cpu_count()} cores, load '
             f'average {load:.2f} at the end)'
         )
+    stolen = math.nan
+    if stolen_start is not None and stolen_stop is not None:
+        stolen = 100.0 * (stolen_stop - stolen_start) / elapsed
+        print(f'CPU taken by the hypervisor (steal) during the run: {stolen:.0f} % of one core')
     publisher_cpu = math.nan
     if vibration is not None:
         if publisher_start is not None and publisher_stop is not None:
@@ -649,6 +686,7 @@ def _latency_part(duration: float, vibration: _Vibration | None = None) -> tuple
         'node_cpu': node_cpu,
         'publisher_cpu': publisher_cpu,
         'load': load,
+        'stolen': stolen,
         'rss': f'{rss[0][1] / 1024:.1f} -> {rss[-1][1] / 1024:.1f} MiB' if rss else '?',
         'identifications': final.get('identifications', '-'),
         'vibration': (
@@ -658,6 +696,35 @@ def _latency_part(duration: float, vibration: _Vibration | None = None) -> tuple
         ),
     }
     return summary, status
+
+
+def _print_legs(answers, payload_sends, stamps) -> None:
+    """Where the time of each answer went, from the margin's DDS stamps: payload sent ->
+    margin written by the node (the payload's delivery and the node's work), written ->
+    received by this process's middleware (the margin's delivery), received -> taken here."""
+    legs = []
+    for arrival, j, latency, index in answers:
+        source, received = stamps[index]
+        sent = payload_sends[j % len(POSITIONS)][j // len(POSITIONS)]
+        legs.append((latency, source - sent, received - source, arrival - received))
+    if not legs:
+        return
+    names = ('payload sent -> margin written', 'written -> received here', 'received -> taken')
+    parts = []
+    for name, column in zip(names, list(zip(*legs))[1:]):
+        ms = [1e3 * x for x in column]
+        parts.append(
+            f'{name} {_percentile(ms, 50):.2f} / {_percentile(ms, 99):.2f} / {max(ms):.2f}'
+        )
+    print('  of which (p50 / p99 / max, ms): ' + ', '.join(parts))
+    slow = sorted(legs, reverse=True)[:5]
+    print(
+        '  slowest: '
+        + '; '.join(
+            f'{1e3 * total:.1f} = {1e3 * a:.1f} + {1e3 * b:.1f} + {1e3 * c:.1f}'
+            for total, a, b, c in slow
+        )
+    )
 
 
 def _print_vibration(final: dict[str, str], published: dict, publisher_cpu: float) -> None:
@@ -696,6 +763,7 @@ def _print_ab(quiet: dict, loud: dict) -> None:
         ('identifications during the run', lambda r: r['identifications']),
         ('node RSS', lambda r: r['rss']),
         ('load average at the end', lambda r: f'{r["load"]:.2f}'),
+        ('CPU taken by the hypervisor, % of one core', lambda r: f'{r["stolen"]:.0f}'),
     )
     for label, cell in rows:
         print(f'| {label} | {cell(quiet)} | {cell(loud)} |')
