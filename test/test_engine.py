@@ -502,6 +502,19 @@ def test_banded_factorisations_locate_the_dense_ones_boundaries(damped):
     assert compared >= 4
 
 
+@pytest.mark.parametrize('kind', [float, complex])
+def test_newton_subspaces_are_orthonormal_however_close_their_columns_turn(kind):
+    """Inverse iteration turns both columns towards the dominant direction; their
+    orthonormal basis keeps the second one orthogonal to round-off and spans the same."""
+    rng = np.random.default_rng(3)
+    first = rng.standard_normal(80) + (1j * rng.standard_normal(80) if kind is complex else 0)
+    for turn in (1e-2, 1e-8, 1e-13):
+        block = np.stack([first, first + turn * rng.standard_normal(80)], axis=1)
+        q = stability._orthonormal(np.asfortranarray(block))
+        np.testing.assert_allclose(q.conj().T @ q, np.eye(2), atol=1e-13)
+        np.testing.assert_allclose(q @ (q.conj().T @ block), block, atol=1e-13 * 80)
+
+
 def test_rigid_supports_leave_the_full_model_dense():
     pinned = build_model(Column(supports=(Support(0.5),)), 40, None)
     assert pinned.banded is None

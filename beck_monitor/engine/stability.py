@@ -71,6 +71,7 @@ import math
 from typing import Any, cast
 
 import numpy as np
+from scipy.linalg.blas import dtrmm
 from scipy.linalg.lapack import dgeev, get_lapack_funcs
 
 from beck_monitor.engine.model import (
@@ -1154,39 +1155,72 @@ def _lu_routines(kind: str) -> tuple[Any, Any]:
     return cast(tuple[Any, Any], get_lapack_funcs(('getrf', 'getrs'), dtype=np.dtype(kind)))
 
 
+@lru_cache(maxsize=4)
+def _qr_routines(kind: str) -> tuple[Any, Any]:
+    """LAPACK's geqrf and orgqr (ungqr for complex) for arrays of type ``kind``, looked up
+    once."""
+    orthogonal = 'ungqr' if np.dtype(kind).kind == 'c' else 'orgqr'
+    return cast(tuple[Any, Any], get_lapack_funcs(('geqrf', orthogonal), dtype=np.dtype(kind)))
+
+
+def _lower_times(factor: np.ndarray, v: np.ndarray, trans: int) -> np.ndarray:
+    """F v, or F^T v (``trans``), for a lower triangular F: BLAS's triangular product for
+    real v (half the work of a full one, on F's own storage), the full product otherwise."""
+    if v.dtype.kind == 'f':
+        return cast(np.ndarray, dtrmm(1.0, factor, v, lower=1, trans_a=trans))
+    return factor.T @ v if trans else factor @ v
+
+
 def _orthonormal(block: np.ndarray) -> np.ndarray:
-    """Orthonormal columns spanning one or two columns (Gram-Schmidt, twice for the second:
-    inverse iteration turns both towards the dominant direction)."""
-    first = block[:, 0]
-    first = first / math.sqrt(np.vdot(first, first).real)
-    if block.shape[1] == 1:
-        return first[:, None]
-    second = block[:, 1]
-    for _ in range(2):
-        second = second - first * np.vdot(first, second)
-    out = np.empty(block.shape, dtype=block.dtype)
-    out[:, 0] = first
-    out[:, 1] = second / math.sqrt(np.vdot(second, second).real)
-    return out
+    """Orthonormal columns spanning one or two columns: Householder QR, which keeps the
+    second orthogonal to the first however close inverse iteration has turned the two
+    towards the dominant direction."""
+    geqrf, orgqr = _qr_routines(block.dtype.char)
+    qr, tau, _, info = geqrf(block, overwrite_a=1)
+    if info == 0:
+        q, _, info = orgqr(qr, tau, overwrite_a=1)
+    if info != 0:
+        raise np.linalg.LinAlgError('QR factorisation failed')
+    return cast(np.ndarray, q)
+
+
+# A restriction B of ``_Crossing`` as rows of plain numbers: the Newton steps' arithmetic on
+# 1 x 1 and 2 x 2 matrices costs less in floats than in arrays.
+_Small = list[list[Any]]
 
 
 def _restricted(
     left: np.ndarray, right: np.ndarray, t0: np.ndarray, t1: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[_Small, _Small]:
     """The oblique restrictions (Y^T X)^-1 Y^T T0 X and (Y^T X)^-1 Y^T T1 X of one or two
-    columns, the 2 x 2 inverse written out (LinAlgError where Y^T X is singular)."""
-    gram = left.T @ right
-    a, b = left.T @ t0, left.T @ t1
-    if gram.shape[0] == 1:
-        g = gram[0, 0]
+    columns, from one product, the 2 x 2 inverse written out (LinAlgError where Y^T X is
+    singular)."""
+    rows = (left.T @ np.concatenate((right, t0, t1), axis=1)).tolist()
+    if len(rows) == 1:
+        g, a, b = rows[0]
         if g == 0.0:
             raise np.linalg.LinAlgError('the subspaces are orthogonal')
-        return a / g, b / g
-    det = gram[0, 0] * gram[1, 1] - gram[0, 1] * gram[1, 0]
+        return [[a / g]], [[b / g]]
+    (g00, g01, a00, a01, b00, b01), (g10, g11, a10, a11, b10, b11) = rows
+    det = g00 * g11 - g01 * g10
     if det == 0.0:
         raise np.linalg.LinAlgError('the subspaces are orthogonal')
-    inverse = np.array([[gram[1, 1], -gram[0, 1]], [-gram[1, 0], gram[0, 0]]]) / det
-    return inverse @ a, inverse @ b
+    i00, i01, i10, i11 = g11 / det, -g01 / det, -g10 / det, g00 / det
+    return (
+        [
+            [i00 * a00 + i01 * a10, i00 * a01 + i01 * a11],
+            [i10 * a00 + i11 * a10, i10 * a01 + i11 * a11],
+        ],
+        [
+            [i00 * b00 + i01 * b10, i00 * b01 + i01 * b11],
+            [i10 * b00 + i11 * b10, i10 * b01 + i11 * b11],
+        ],
+    )
+
+
+def _along(b0: _Small, b1: _Small, q: float) -> _Small:
+    """B0 + q B1."""
+    return [[x + q * y for x, y in zip(r0, r1)] for r0, r1 in zip(b0, b1)]
 
 
 def _first_order_solve(
@@ -1294,10 +1328,10 @@ class _Crossing:
         factor = banded.factor
 
         def static(v: np.ndarray, trans: int) -> np.ndarray:
-            solved, info = gbtrs(lu, BAND, BAND, factor @ v, pivots, trans=trans)
+            solved, info = gbtrs(lu, BAND, BAND, _lower_times(factor, v, 0), pivots, trans=trans)
             if info != 0:
                 raise np.linalg.LinAlgError('band solve failed')
-            return factor.T @ solved
+            return _lower_times(factor, solved, 1)
 
         if not self.state:
             return static
@@ -1316,23 +1350,18 @@ class _Crossing:
             np.concatenate([zero, model.load @ top]),
         )
 
-    def _crossing(self, b0: np.ndarray, b1: np.ndarray, p: float) -> tuple[float, float]:
+    def _crossing(self, b0: _Small, b1: _Small, p: float) -> tuple[float, float]:
         """The root of f nearest ``p`` and f' there (NaN where f has no real root)."""
         if self.kind in (_SINGULAR, _HOPF):
-            c0, c1 = float(b0[0, 0].real), float(b1[0, 0].real)
+            c0, c1 = float(b0[0][0].real), float(b1[0][0].real)
             return (-c0 / c1 if c1 else math.nan), c1
+        (p00, p01), (p10, p11) = b0
+        (q00, q01), (q10, q11) = b1
         # disc(B0 + q B1) = (t0 + q t1)^2 - 4 (d0 + q d1 + q^2 d2), real for real X and Y.
-        t0, t1 = float(np.trace(b0).real), float(np.trace(b1).real)
-        d0 = float((b0[0, 0] * b0[1, 1] - b0[0, 1] * b0[1, 0]).real)
-        d2 = float((b1[0, 0] * b1[1, 1] - b1[0, 1] * b1[1, 0]).real)
-        d1 = float(
-            (
-                b0[0, 0] * b1[1, 1]
-                + b1[0, 0] * b0[1, 1]
-                - b0[0, 1] * b1[1, 0]
-                - b1[0, 1] * b0[1, 0]
-            ).real
-        )
+        t0, t1 = float((p00 + p11).real), float((q00 + q11).real)
+        d0 = float((p00 * p11 - p01 * p10).real)
+        d2 = float((q00 * q11 - q01 * q10).real)
+        d1 = float((p00 * q11 + q00 * p11 - p01 * q10 - q01 * p10).real)
         a, b, c = t1 * t1 - 4.0 * d2, 2.0 * t0 * t1 - 4.0 * d1, t0 * t0 - 4.0 * d0
         square = b * b - 4.0 * a * c
         if not (square >= 0.0 and (a or b)):
@@ -1345,13 +1374,13 @@ class _Crossing:
         root = min(roots, key=lambda r: abs(r - p), default=math.nan)
         return root, 2.0 * a * root + b
 
-    def _shift(self, b: np.ndarray) -> complex:
+    def _shift(self, b: _Small | np.ndarray) -> complex:
         """The next shift from the restriction B at the new load."""
         if self.kind == _SINGULAR:
             return 0.0
         if self.kind == _HOPF:
-            return complex(0.0, b[0, 0].imag)
-        return complex(0.5 * np.trace(b).real, 0.0)
+            return complex(0.0, b[0][0].imag)
+        return complex(0.5 * (b[0][0] + b[1][1]).real, 0.0)
 
     def locate(
         self,
@@ -1389,10 +1418,10 @@ class _Crossing:
             if not low < root < high:
                 return None
             if abs(root - p) <= xtol:
-                self.subspaces = (right, left, b0, b1)
+                self.subspaces = (right, left, np.array(b0), np.array(b1))
                 return root, slope
             p = root
-            sigma = self._shift(b0 + root * b1)
+            sigma = self._shift(_along(b0, b1, root))
         return None
 
 
