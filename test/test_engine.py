@@ -515,6 +515,31 @@ def test_newton_subspaces_are_orthonormal_however_close_their_columns_turn(kind)
         np.testing.assert_allclose(q @ (q.conj().T @ block), block, atol=1e-13 * 80)
 
 
+def test_full_model_is_the_finite_elements_mass_normalised_by_the_cholesky_factor():
+    from scipy.linalg import cholesky, solve_triangular
+
+    from beck_monitor.engine.fem import assemble
+
+    column = Column(
+        kappa=5.0,
+        internal_damping=0.01,
+        masses=(PointMass(0.7, 1.0),),
+        supports=(Support(0.4, 30.0),),
+    )
+    fem = assemble(column, 40)
+    factor = cholesky(fem.mass, lower=True)
+    model = build_model(column, 40, None)
+    for matrix, normalised in (
+        (fem.stiffness, model.stiffness),
+        (fem.load, model.load),
+        (fem.damping, model.damping),
+    ):
+        half = solve_triangular(factor, matrix, lower=True)
+        expected = solve_triangular(factor, half.T, lower=True).T
+        np.testing.assert_allclose(normalised, expected, rtol=0, atol=1e-13 * abs(expected).max())
+    np.testing.assert_array_equal(model.banded.factor, factor)
+
+
 def test_rigid_supports_leave_the_full_model_dense():
     pinned = build_model(Column(supports=(Support(0.5),)), 40, None)
     assert pinned.banded is None

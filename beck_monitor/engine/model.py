@@ -30,11 +30,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 import math
-from typing import NamedTuple
+from typing import cast, NamedTuple
 
 import numpy as np
-from scipy.linalg import cholesky, eigh, solve_triangular
-from scipy.linalg.lapack import dgeev, dsygv
+from scipy.linalg import eigh
+from scipy.linalg.lapack import dgeev, dpotrf, dsygv, dtrtrs
 
 from beck_monitor.engine.column import Column
 from beck_monitor.engine.fem import assemble, bare_beam, rigid_rows, uniform_nodes
@@ -181,14 +181,15 @@ class BandedForms:
     factor: np.ndarray
 
 
-def _banded(matrix: np.ndarray) -> np.ndarray | None:
-    """``matrix`` in band storage (``BandedForms``), None if it has entries beyond the band."""
-    rows, columns, target = _band_indices(matrix.shape[0])
-    inside = matrix[rows, columns]
-    if np.count_nonzero(inside) != np.count_nonzero(matrix):
+def _banded(matrices: np.ndarray) -> np.ndarray | None:
+    """A stack of matrices (k, n, n) in band storage (``BandedForms``), (k, 3 ``BAND`` + 1,
+    n); None if any has entries beyond the band."""
+    rows, columns, target = _band_indices(matrices.shape[1])
+    inside = matrices[:, rows, columns]
+    if np.count_nonzero(inside) != np.count_nonzero(matrices):
         return None
-    out = np.zeros((3 * BAND + 1, matrix.shape[0]))
-    out[target, columns] = inside
+    out = np.zeros((matrices.shape[0], 3 * BAND + 1, matrices.shape[1]))
+    out[:, target, columns] = inside
     return out
 
 
@@ -285,9 +286,8 @@ class StructuralModel:
         # and there they do not depend on the masses that set the modal coordinates (a
         # heavy payload's slow mode would otherwise swamp every other load).
         if self.modes is None:
-            factor = cholesky(self.stiffness, lower=True)
-            half = solve_triangular(factor, self.load, lower=True)
-            return solve_triangular(factor, half.T, lower=True).T
+            factor = _cholesky(self.stiffness)
+            return _lower_solve(factor, _lower_solve(factor, self.load).T).T
         root = 1.0 / np.sqrt(self.stiffness.diagonal())
         return root[:, None] * self.load * root
 
@@ -297,6 +297,23 @@ class StructuralModel:
         Divergence can begin or end only at these loads, damped or not.
         """
         return singular_loads(self.singular_pencil())
+
+
+def _cholesky(matrix: np.ndarray) -> np.ndarray:
+    """The lower Cholesky factor of a symmetric positive definite ``matrix``, from LAPACK
+    directly (scipy's wrapper costs as much again on these sizes)."""
+    factor, info = dpotrf(matrix, lower=1, clean=1)
+    if info != 0:
+        raise np.linalg.LinAlgError(f'{info}-th leading minor is not positive definite')
+    return cast(np.ndarray, factor)
+
+
+def _lower_solve(factor: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """F^-1 ``rhs`` for the lower triangular ``factor`` F, from LAPACK directly."""
+    solved, info = dtrtrs(factor, rhs, lower=1)
+    if info != 0:
+        raise np.linalg.LinAlgError('singular triangular factor')
+    return cast(np.ndarray, solved)
 
 
 def singular_loads(pencil: np.ndarray) -> np.ndarray:
@@ -835,21 +852,19 @@ def _check_modes(modes: int | None, size: int) -> None:
 def full_model(column: Column, elements: int = 40) -> StructuralModel:
     """The full finite-element model, mass-normalised through the Cholesky factor of M."""
     fem = assemble(column, elements)
-    factor = cholesky(fem.mass, lower=True)
+    factor = _cholesky(fem.mass)
     n = fem.mass.shape[0]
     # F^-1 A F^-T for K, L (and C) from two triangular solves with every matrix side by
     # side; an undamped column's C is zero, and stays so.
     matrices = [fem.stiffness, fem.load] + ([fem.damping] if column.damped else [])
-    half = solve_triangular(factor, np.hstack(matrices), lower=True)
+    half = _lower_solve(factor, np.hstack(matrices))
     blocks = np.hstack([half[:, k * n : (k + 1) * n].T for k in range(len(matrices))])
-    normalised = solve_triangular(factor, blocks, lower=True)
+    normalised = _lower_solve(factor, blocks)
     stiffness, load, *damping = (
         normalised[:, k * n : (k + 1) * n].T for k in range(len(matrices))
     )
-    k, g, c, m = (_banded(a) for a in (fem.stiffness, fem.load, fem.damping, fem.mass))
-    banded = None
-    if k is not None and g is not None and c is not None and m is not None:
-        banded = BandedForms(k, g, c, m, factor)
+    bands = _banded(np.stack((fem.stiffness, fem.load, fem.damping, fem.mass)))
+    banded = None if bands is None else BandedForms(*bands, factor)
     return StructuralModel(
         stiffness,
         load,
