@@ -502,6 +502,18 @@ def test_banded_factorisations_locate_the_dense_ones_boundaries(damped):
     assert compared >= 4
 
 
+def test_unloaded_reduced_model_is_sampled_without_an_eigenproblem():
+    model = build_model(Column(kappa=20.0, masses=(PointMass(0.95, 1.0),)))
+    loads = np.array(stability._grid(150.0, stability.DEFAULT_STEP))
+    sampler = stability._Sampler(model)
+    states, slots, values = sampler.sample(loads)
+    assert sampler.count == loads.size - 1
+    every, codes = stability._eigen_states(model, loads)
+    every.sort(axis=1)
+    assert np.array_equal(values, every) and np.array_equal(states, codes)
+    assert np.array_equal(slots, stability._squared_gaps(every))
+
+
 @pytest.mark.parametrize('kind', [float, complex])
 def test_newton_subspaces_are_orthonormal_however_close_their_columns_turn(kind):
     """Inverse iteration turns both columns towards the dominant direction; their

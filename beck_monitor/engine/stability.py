@@ -419,6 +419,11 @@ class _Sampler:
         if self.direct and loads.size == 1:
             state, slots, w = self.one(float(loads[0]))
             return np.array([state]), slots[None], w[None]
+        if self.direct and loads[0] == 0.0:
+            # A grid from p = 0: unloaded, the reduced model is diagonal (as in ``one``).
+            states, slots, w = self.sample(loads[1:])
+            w = np.vstack((self.unloaded, w))
+            return np.concatenate(([_STABLE], states)), np.vstack((self.unloaded_gaps, slots)), w
         self.count += loads.size
         w, states = _eigen_states(self.model, loads)
         if not self.diagonal:
