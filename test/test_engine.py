@@ -502,6 +502,54 @@ def test_banded_factorisations_locate_the_dense_ones_boundaries(damped):
     assert compared >= 4
 
 
+@pytest.mark.parametrize('seed', range(4))
+def test_newton_steps_from_the_searchs_meetings_solve_no_reduced_eigenproblem(seed, monkeypatch):
+    """Undamped, the search tells where the pair meets at each boundary it located on that
+    pair's slot (``meetings``): Newton's steps on the full model start from there, with no
+    eigenvalue problem of the reduced model, and land where they land from its spectrum."""
+    from dataclasses import replace
+
+    rng = np.random.default_rng(60 + seed)
+    column = tip_payload_column(rng)
+    model = build_model(column)
+    result = stability_windows(model, 150.0)
+    full = build_model(column, 40, None)
+    assert len(result.meetings) == len(result.windows) - 1 >= 2
+    assert all(m is not None for m in result.meetings[1:]), column
+    probed = stability.refine_windows_from(replace(result, meetings=()), model, full, keep=1)
+
+    def refused(*args):
+        raise AssertionError('an eigenvalue problem of the reduced model was solved')
+
+    with monkeypatch.context() as patch:
+        patch.setattr(stability._Sampler, 'one', refused)
+        guided = stability.refine_windows_from(result, model, full, keep=1)
+    assert [w.state for w in guided.windows] == [w.state for w in probed.windows]
+    assert [w.start for w in guided.windows] == pytest.approx(
+        [w.start for w in probed.windows], rel=1e-8
+    )
+    # The meetings belong to the search's own boundaries: refined, only the kept ones stay.
+    assert guided.meetings == result.meetings[:1] + (None,) * (len(result.meetings) - 1)
+
+
+def test_search_samples_below_the_first_boundary_are_its_own():
+    column = Column(masses=(PointMass(1.0, 1.0),))
+    model = build_model(column)
+    result = stability_windows(model, 150.0)
+    samples = result.samples
+    assert samples is not None and samples.loads[0] == 0.0
+    assert max(samples.loads) < result.critical_load <= samples.loads[-1] + stability.DEFAULT_STEP
+    assert list(samples.loads) == sorted(samples.loads)
+    _, slots, values = stability._Sampler(model).sample(np.array(samples.loads))
+    assert np.array(samples.slots) == pytest.approx(slots, rel=1e-12)
+    assert samples.lowest == pytest.approx(values[:, 0].real, rel=1e-12)
+    # The first critical load alone keeps the same samples; a damped search no lowest.
+    assert critical_load(model).samples.loads == samples.loads
+    damped = stability_windows(build_model(Column(internal_damping=0.01)), 80.0).samples
+    assert damped is not None and damped.lowest == () and len(damped.slots) == len(damped.loads)
+    assert stability_windows(model, 10.0).samples is None
+
+
 def test_unloaded_reduced_model_is_sampled_without_an_eigenproblem():
     model = build_model(Column(kappa=20.0, masses=(PointMass(0.95, 1.0),)))
     loads = np.array(stability._grid(150.0, stability.DEFAULT_STEP))

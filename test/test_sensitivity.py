@@ -570,3 +570,75 @@ def test_position_derivative_is_left_to_the_difference_where_not_written_out(col
     assert position_derivative(build_model(column, 40, None), 0.7) is None
     # The followed difference still answers.
     assert column_sensitivities(column, FAST).d_critical_load_d_position.value is not None
+
+
+# Columns whose first instability comes close to another below it (seeded random ones).
+NEAR_MISSES = [
+    (
+        Column(
+            masses=(PointMass(0.87363, 1.53248, 0.02181),), supports=(Support(0.75060, 291.25),)
+        ),
+        (31.6, 31.9),
+    ),
+    (
+        Column(
+            kappa=32.083,
+            masses=(PointMass(0.68660, 1.95043, 0.02558), PointMass(0.18326, 1.79108, 0.02182)),
+        ),
+        (1.06,),
+    ),
+    (
+        Column(
+            kappa=45.252,
+            masses=(PointMass(0.36389, 0.93023, 0.00858), PointMass(0.45348, 1.85519)),
+            supports=(Support(0.55918, 190.88),),
+        ),
+        (2.97,),
+    ),
+]
+
+
+@pytest.mark.parametrize('column, expected', NEAR_MISSES)
+def test_near_misses_come_from_the_searchs_own_samples(column, expected, monkeypatch):
+    """Below the first boundary the search has sampled the first instability's grid: the
+    near misses come from those samples, with no eigenvalue problem of their own, where a
+    grid of its own finds them too (each within a step's tenth)."""
+    from beck_monitor.engine import stability
+    from beck_monitor.engine.model import build_model
+    from beck_monitor.engine.stability import near_misses
+
+    model = build_model(column)
+    result = critical_load(model, 150.0)
+    own = near_misses(model, result.critical_load)
+
+    def refused(*args):
+        raise AssertionError('an eigenvalue problem was solved')
+
+    with monkeypatch.context() as patch:
+        patch.setattr(stability._Sampler, 'sample', refused)
+        found = near_misses(model, result.critical_load, samples=result.samples)
+    assert sorted(own) == pytest.approx(expected, abs=0.4)
+    assert sorted(found) == pytest.approx(expected, abs=0.4)
+
+
+def test_near_misses_sample_their_own_grid_below_a_low_first_boundary():
+    """A first boundary within a few grid steps of p = 0 leaves fewer samples below it than
+    the near misses' grid of at least four steps: that grid is sampled then."""
+    from beck_monitor.engine.model import build_model
+    from beck_monitor.engine.stability import _Sampler, near_misses
+
+    # Bolotin's destabilising internal damping: the first flutter near p = 11.
+    model = build_model(Column(internal_damping=0.01))
+    result = critical_load(model, 150.0)
+    assert result.critical_load < 12.0 and len(result.samples.loads) < 4
+    calls = []
+    sample = _Sampler.sample
+
+    def counted(self, loads):
+        calls.append(len(loads))
+        return sample(self, loads)
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(_Sampler, 'sample', counted)
+        near_misses(model, result.critical_load, samples=result.samples)
+    assert calls == [5]

@@ -61,6 +61,7 @@ from beck_monitor.engine.stability import (
     boundary_slopes,
     follow_boundary,
     near_misses,
+    Samples,
     StabilityResult,
     State,
     states,
@@ -605,6 +606,7 @@ class _Follower:
         boundary: Boundary,
         mode: State,
         directions: dict[str, _Direction],
+        samples: Samples | None = None,
     ) -> None:
         self.model, self.boundary, self.mode = model, boundary, mode
         # Each variable's boundary slope, with the models a step away along it.
@@ -612,7 +614,7 @@ class _Follower:
             key: (slope, nearby)
             for (key, (_, nearby)), slope in zip(directions.items(), boundary.slopes)
         }
-        self.watched = near_misses(model, boundary.load)
+        self.watched = near_misses(model, boundary.load, samples=samples)
         self.here = Evaluation(boundary.load, mode, self._frequency(boundary.frequency))
 
     def _frequency(self, frequency: float | None) -> float | None:
@@ -683,13 +685,14 @@ def _follower(
         result.mode,
         tuple(change for change, _ in directions.values()),
         LOAD_TOLERANCE,
+        result.meetings[0] if result.meetings else None,
     )
     if boundary is None:
         if answered is not None:
             return None, _evaluation(column, settings)
         frequency = result.frequency if result.mode is State.FLUTTER else None
         return None, Evaluation(result.critical_load, result.mode, frequency)
-    follower = _Follower(model, boundary, result.mode, directions)
+    follower = _Follower(model, boundary, result.mode, directions, result.samples)
     return follower, follower.here
 
 

@@ -153,6 +153,25 @@ class Window:
 
 
 @dataclass(frozen=True)
+class Samples:
+    """A search's samples below its first boundary, on the model searched.
+
+    Attributes
+    ----------
+    loads : tuple of float
+        Ascending, from p = 0.
+    slots : tuple of ndarray
+        The slot functions at each load (``_Sampler``).
+    lowest : tuple of float
+        Undamped, the real part of the lowest Omega^2 at each load; empty damped.
+    """
+
+    loads: tuple[float, ...]
+    slots: tuple[np.ndarray, ...]
+    lowest: tuple[float, ...]
+
+
+@dataclass(frozen=True)
 class StabilityResult:
     """Outcome of a window search on [0, p_max].
 
@@ -174,6 +193,13 @@ class StabilityResult:
         Boundaries are located within this (relative to max(1, p)).
     evaluations : int
         Eigenvalue problems solved by the search (a measure of its cost).
+    meetings : tuple of (float or None)
+        Undamped, at each boundary located on the slot of a pair of Omega^2, the Omega^2
+        where the two meet there (on the model searched); None elsewhere, and empty where
+        the boundaries are not the search's own.
+    samples : Samples or None
+        The search's samples below the first boundary (on the model searched); None where
+        there is none, or the first boundary is not the search's own.
     """
 
     critical_load: float | None
@@ -184,6 +210,8 @@ class StabilityResult:
     resolution: float
     tolerance: float
     evaluations: int = field(default=0, compare=False)
+    meetings: tuple[float | None, ...] = field(default=(), compare=False, repr=False)
+    samples: Samples | None = field(default=None, compare=False, repr=False)
 
     def state_at(self, load: float) -> State:
         """State at ``load``; tension (p < 0) is stable, beyond p_max the last window holds."""
@@ -387,8 +415,9 @@ def _damped_slots(lam: np.ndarray) -> np.ndarray:
 class _Sampler:
     """States and slot functions at any loads; counts eigenvalue evaluations.
 
-    ``pair`` holds (load, frequency) of the pair whose slot was evaluated last (undamped):
-    at a coalescence their common frequency is the flutter frequency.
+    ``pair`` holds (load, Omega^2 midway between the two) of the pair whose slot was
+    evaluated last (undamped): at a coalescence that is where they meet, and its root the
+    flutter frequency.
     """
 
     def __init__(self, model: StructuralModel) -> None:
@@ -453,7 +482,7 @@ class _Sampler:
         """Slot ``j`` at one load: the locator's evaluation."""
         _, slots, w = self.one(load)
         if not self.damped:
-            self.pair = (load, math.sqrt(max(0.5 * (w[j] + w[j + 1]).real, 0.0)))
+            self.pair = (load, 0.5 * float((w[j] + w[j + 1]).real))
         return float(slots[j])
 
 
@@ -804,6 +833,8 @@ def _search(
     eps = 0.25 * tolerance
     grid = list(_grid(p_max, step))
     pencil = model.singular_pencil()
+    # Undamped, the real part of the lowest Omega^2 at each sample (``Samples``).
+    lowest: dict[float, float] = {}
 
     def first_unstable(points: list[float], below: float = math.inf) -> int | None:
         """The count of samples up to the first unstable one, taken one load at a time from
@@ -812,8 +843,9 @@ def _search(
             if load >= below:
                 return None
             if load not in cache:
-                state, slots, _ = sampler.one(load)
+                state, slots, w = sampler.one(load)
                 cache[load] = (state, slots)
+                lowest[load] = float(w[0].real)
             if cache[load][0] != _STABLE:
                 return k + 1
         return len(points)
@@ -849,8 +881,10 @@ def _search(
         keys = local.tolist()
         fresh = [p for p in keys if p not in cache]
         if fresh:
-            states, slots = sampler(np.array(fresh))
+            states, slots, values = sampler.sample(np.array(fresh))
             cache.update(zip(fresh, zip(states.tolist(), slots)))
+            if not sampler.damped:
+                lowest.update(zip(fresh, values[:, 0].real.tolist()))
         return keys
 
     def scan(local: np.ndarray) -> None:
@@ -874,6 +908,7 @@ def _search(
 
     boundaries: list[float] = []
     frequencies: list[float | None] = []
+    meetings: list[float | None] = []
     windows_states = [_STATES[cache[points[0]][0]]]
     for i, (a, b) in enumerate(zip(points, points[1:])):
         if cache[a][0] == cache[b][0]:
@@ -885,9 +920,9 @@ def _search(
             sampler.pair = None
             edge = _locate(sampler, points, cache, i, tolerance)
         pair = sampler.pair
-        frequencies.append(
-            pair[1] if pair and abs(pair[0] - edge) <= tolerance * max(1.0, edge) else None
-        )
+        met = pair[1] if pair and abs(pair[0] - edge) <= tolerance * max(1.0, edge) else None
+        meetings.append(met)
+        frequencies.append(None if met is None else math.sqrt(max(met, 0.0)))
         sampler.pair = None
         boundaries.append(float(edge))
         windows_states.append(_STATES[cache[b][0]])
@@ -903,15 +938,30 @@ def _search(
     critical = next(((w.start, w.state) for w in windows if w.state is not State.STABLE), None)
     if critical is None:
         return StabilityResult(
-            None, None, None, windows, p_max, resolution, tolerance, sampler.count
+            None, None, None, windows, p_max, resolution, tolerance, sampler.count, tuple(meetings)
         )
     load, mode = critical
     frequency = frequencies[boundaries.index(load)] if load in boundaries else None
     if frequency is None or mode is not State.FLUTTER or model.damped:
         probe = load * (1.0 + 2.0 * tolerance) + 2.0 * tolerance
         frequency = _onset_frequency(model, probe, mode)
+    below = [p for p in points if p < load]
+    samples = Samples(
+        tuple(below),
+        tuple(cache[p][1] for p in below),
+        tuple(lowest[p] for p in below) if not sampler.damped else (),
+    )
     return StabilityResult(
-        load, mode, frequency, windows, p_max, resolution, tolerance, sampler.count
+        load,
+        mode,
+        frequency,
+        windows,
+        p_max,
+        resolution,
+        tolerance,
+        sampler.count,
+        tuple(meetings),
+        samples,
     )
 
 
@@ -1007,13 +1057,15 @@ def _carried(
     evaluations: int,
 ) -> StabilityResult:
     """``result``'s windows with the boundaries ``located`` on ``model``; the onset frequency
-    from ``model`` unless the first boundary is kept."""
+    from ``model`` unless the first boundary is kept, and the meetings of the kept ones and
+    the samples below the first (on the model searched)."""
     p_max, tolerance = result.p_max, result.tolerance
     bounds = [0.0] + located + [result.windows[-1].end]
     windows = tuple(
         Window(bounds[i], bounds[i + 1], w.state) for i, w in enumerate(result.windows)
     )
     if result.critical_load is None or keep:
+        kept = result.meetings[:keep] if len(result.meetings) == len(located) else ()
         return StabilityResult(
             result.critical_load,
             result.mode,
@@ -1023,6 +1075,8 @@ def _carried(
             result.resolution,
             tolerance,
             evaluations,
+            kept + (None,) * (len(located) - len(kept)) if kept else (),
+            result.samples if keep else None,
         )
     load = located[0]
     probe = load * (1.0 + 2.0 * tolerance) + 2.0 * tolerance
@@ -1106,7 +1160,12 @@ def _start(size: int, count: int) -> np.ndarray:
 
 
 def _crossing_kind(
-    guide: _Sampler, edge: float, before: int, after: int, tolerance: float
+    guide: _Sampler,
+    edge: float,
+    before: int,
+    after: int,
+    tolerance: float,
+    meeting: float | None = None,
 ) -> tuple[int, complex] | None:
     """What crosses at ``edge``, a boundary of ``guide``'s model between the states
     ``before`` and ``after``: (kind, eigenvalue at the crossing: Omega^2 for the static
@@ -1119,11 +1178,15 @@ def _crossing_kind(
     change begins or ends a flutter, and the spectrum on the flutter side shows the pair:
     undamped, the complex Omega^2 nearest the real axis (the two that meet); damped, the
     growing pair nearest the imaginary axis, or nearest the real axis where two growing
-    exponents meet there (flutter to divergence either way).
+    exponents meet there (flutter to divergence either way). Undamped, where the search
+    located ``edge`` on the slot of the pair that meets there, ``meeting`` (the search's
+    ``StabilityResult.meetings``) is where they meet, and no eigenvalue is needed either.
     """
     states = {before, after}
     if states == {_STABLE, _DIVERGENCE}:
         return _SINGULAR, 0.0
+    if meeting is not None and not guide.damped:
+        return _COALESCENCE, complex(meeting, 0.0)
     delta = 4.0 * tolerance * max(1.0, edge)
     code, _, side = guide.one(edge - delta if before == _FLUTTER else edge + delta)
     if code != _FLUTTER:
@@ -1439,13 +1502,15 @@ def _newton_boundary(
     before: int,
     after: int,
     tolerance: float,
+    meeting: float | None = None,
 ) -> tuple[float | None, int]:
     """The boundary of ``model`` near ``edge``, a boundary of ``guide`` between the states
-    ``before`` and ``after``, by ``_Crossing``, with the factorisations of ``model`` it took;
+    ``before`` and ``after`` (``meeting`` as ``_crossing_kind``'s), by ``_Crossing``, with
+    the factorisations of ``model`` it took;
     None where ``guide`` does not tell what crosses, Newton's steps leave the bracket of
     ``_relocate``'s widest reach, or the crossing goes the other way (f' of the wrong sign
     for the states either side)."""
-    crossing = _crossing_kind(guide, edge, before, after, tolerance)
+    crossing = _crossing_kind(guide, edge, before, after, tolerance, meeting)
     if crossing is None:
         return None, 0
     kind, sigma = crossing
@@ -1482,7 +1547,8 @@ def refine_windows_from(
     found on ``searched``, each boundary in a few factorisations of ``model``.
 
     ``searched`` tells, just on the flutter side of each boundary, which eigenvalues cross
-    there and where (``_crossing_kind``); Newton's method on those alone (``_Crossing``)
+    there and where (``_crossing_kind``; undamped, the search's ``result.meetings`` tell it
+    without an eigenvalue problem); Newton's method on those alone (``_Crossing``)
     then locates the boundary on ``model`` within the search's tolerance, inside the widest
     bracket ``refine_windows`` would search. Where ``searched`` does not flutter there, a
     step leaves the bracket or the crossing goes the wrong way for the states either side,
@@ -1515,6 +1581,7 @@ def refine_windows_from(
     codes = [_STATES.index(w.state) for w in result.windows]
     located: list[float] = []
     evaluations = result.evaluations
+    meetings = result.meetings if len(result.meetings) == len(edges) else (None,) * len(edges)
     for k, edge in enumerate(edges):
         if k < keep:
             located.append(edge)
@@ -1523,7 +1590,7 @@ def refine_windows_from(
         high = edges[k + 1] if k + 1 < len(edges) else result.p_max
         before, after = codes[k], codes[k + 1]
         found, spent = _newton_boundary(
-            guide, model, edge, low, high, before, after, result.tolerance
+            guide, model, edge, low, high, before, after, result.tolerance, meetings[k]
         )
         evaluations += spent
         if found is None:
@@ -1616,6 +1683,7 @@ def boundary_slopes(
     after: State,
     directions: tuple[ModelDerivative, ...],
     tolerance: float,
+    meeting: float | None = None,
 ) -> Boundary | None:
     """The boundary of ``model`` near ``load`` between the states ``before`` and ``after``,
     located within ``tolerance`` (relative to max(1, p)) by Newton's method on the
@@ -1626,7 +1694,9 @@ def boundary_slopes(
     operator projected, (Y^T X)^-1 Y^T dT X, whichever parameter moves it (first-order
     perturbation of an invariant subspace): the crossing function f of B (an eigenvalue's
     real part, or the discriminant of the two that meet) then gives
-    dp / d theta = -(df / d theta) / (df / dp).
+    dp / d theta = -(df / d theta) / (df / dp). ``meeting``: where the pair meets at
+    ``load``, undamped, as the search that found ``load`` on ``model`` tells it
+    (``StabilityResult.meetings``), or None.
 
     Returns
     -------
@@ -1638,7 +1708,7 @@ def boundary_slopes(
     codes = _STATES.index(before), _STATES.index(after)
     # What crosses is seen a search's tolerance past the boundary: closer, a damped pair's
     # growth rate is still within the round-off of the state rule.
-    crossing = _crossing_kind(guide, load, *codes, max(tolerance, DEFAULT_TOLERANCE))
+    crossing = _crossing_kind(guide, load, *codes, max(tolerance, DEFAULT_TOLERANCE), meeting)
     if crossing is None:
         return None
     kind, shift = crossing
@@ -1722,7 +1792,10 @@ _NEAR_MISSES = 4
 
 
 def near_misses(
-    model: StructuralModel, load: float, step: float = FIRST_STEP
+    model: StructuralModel,
+    load: float,
+    step: float = FIRST_STEP,
+    samples: Samples | None = None,
 ) -> tuple[float, ...]:
     """Loads below ``load`` where ``model`` (stable up to ``load``) comes closest to an
     instability it does not reach: where a slot, or undamped the lowest Omega^2, dips
@@ -1730,14 +1803,26 @@ def near_misses(
     neighbouring samples of one sign, when it lies between them and comes within
     ``_NEAR_MISS`` of the slot's largest magnitude, or crosses).
 
+    The grid is equal steps of at most ``step`` up to just below ``load``, or the samples of
+    the search that found ``load`` on ``model`` (``StabilityResult.samples``, steps of at
+    most the search's) where, with the step from the last of them to ``load``, they take
+    as many steps: the search has solved those eigenvalue problems already.
+
     A column a little changed whose first instability jumps below ``load`` opens its new
     window at such a dip; its state there tells (``sensitivity``)."""
     count = max(4, int(math.ceil(load / step)))
-    loads = np.linspace(0.0, load, count + 1)
-    loads[-1] = load * (1.0 - 1e-4)
-    _, slots, values = _Sampler(model).sample(loads)
-    if not model.damped:
-        slots = np.hstack([slots, values[:, :1].real])
+    taken = [] if samples is None else [k for k, p in enumerate(samples.loads) if p < load]
+    if samples is not None and len(taken) >= count:
+        loads = np.array([samples.loads[k] for k in taken])
+        slots = np.array([samples.slots[k] for k in taken])
+        if not model.damped:
+            slots = np.hstack([slots, np.array([[samples.lowest[k]] for k in taken])])
+    else:
+        loads = np.linspace(0.0, load, count + 1)
+        loads[-1] = load * (1.0 - 1e-4)
+        _, slots, values = _Sampler(model).sample(loads)
+        if not model.damped:
+            slots = np.hstack([slots, values[:, :1].real])
     sign = np.sign(slots)
     d, c = _parabolas(loads, slots)
     x0, x1, x2 = loads[:-2, None], loads[1:-1, None], loads[2:, None]
