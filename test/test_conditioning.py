@@ -9,6 +9,7 @@ anywhere. CI runs this file under several OpenBLAS kernels (``make test``).
 
 from __future__ import annotations
 
+from dataclasses import replace
 import math
 import os
 import sys
@@ -94,3 +95,47 @@ def test_mesh_never_makes_an_element_shorter_than_a_fraction_of_one(elements):
         # Every attachment is a node or within the shared fraction of one.
         for x in positions:
             assert min(abs(np.array(nodes) - x)) < SHARED_NODE / elements
+
+
+def _long_double_derivative(ritz, at: float, mass: bool) -> list[np.ndarray]:
+    """``RitzModes.derivative`` in long double: the change w w^T of the form on every mode,
+    the kept modes' turn towards the others, and the load form carried with them."""
+    wide = np.longdouble
+    omega2 = 1.0 / ritz.inverse[::-1].astype(wide)
+    shapes = ritz.vectors[:, ::-1].astype(wide) * np.sqrt(omega2)
+    w = ritz.deflections[at].astype(wide)
+    change = shapes.T @ np.outer(w, w) @ shapes
+    zero = np.zeros_like(change)
+    d_stiffness, d_mass = (zero, change) if mass else (change, zero)
+    kept = ritz.kept
+    gap = omega2[None, :kept] - omega2[kept:, None]
+    turn = (d_stiffness[kept:, :kept] - omega2[None, :kept] * d_mass[kept:, :kept]) / gap
+    moved = shapes[:, kept:] @ turn
+    inside = shapes[:, :kept]
+    load = ritz.load.astype(wide)
+    d_load = inside.T @ load @ moved + moved.T @ load @ inside
+    return [d_stiffness[:kept, :kept], d_load, d_mass[:kept, :kept]]
+
+
+@pytest.mark.parametrize('seed', range(3))
+def test_mass_and_spring_derivatives_hold_to_round_off_on_the_stiffest_modes(seed):
+    """The change of a point mass or spring, w w^T, enters the modes as (Phi^T w)(Phi^T w)^T:
+    the stiffest Ritz modes have coefficients of size Omega over a nearly dependent basis,
+    and Phi^T (w w^T) Phi lets them cancel (errors of percents in some entries), where the
+    rank-one form keeps each mode's own round-off."""
+    from random_columns import tip_payload_column
+
+    rng = np.random.default_rng(90 + seed)
+    for _ in range(6):
+        column = tip_payload_column(rng)
+        if not column.supports:
+            column = replace(column, supports=(Support(0.6, 40.0),))
+        ritz = build_model(column).ritz
+        for at, mass in ((column.masses[0].xi, True), (column.supports[0].xi, False)):
+            derivative = ritz.derivative(at, mass)
+            expected = _long_double_derivative(ritz, at, mass)
+            for value, reference in zip(
+                (derivative.stiffness, derivative.load, derivative.mass), expected
+            ):
+                scale = float(np.abs(reference).max())
+                assert np.abs(value - reference).max() <= 1e-4 * scale, column

@@ -28,7 +28,7 @@ full model beyond that range, and every model says which kind it is (``kind``, `
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from functools import lru_cache
+from functools import cached_property, lru_cache
 import math
 from typing import cast, NamedTuple
 
@@ -107,9 +107,24 @@ class RitzModes:
         kept modes is a change of coordinates that leaves every eigenvalue as it is, and is
         left out.
         """
-        w = self.deflections[at]
+        _, shapes = self._mode_shapes
+        # On the modes w w^T is (Phi^T w)(Phi^T w)^T. The stiffest modes' coefficients are of
+        # the size of their Omega over a nearly dependent basis: Phi^T (w w^T) Phi would let
+        # them cancel (percents of error in some entries), the rank-one product keeps each
+        # mode's own round-off.
+        w = self.deflections[at] @ shapes
         outer = np.outer(w, w)
-        return self.form_derivative(None if mass else outer, outer if mass else None)
+        zero = np.zeros_like(outer)
+        return self._turned(zero if mass else outer, outer if mass else zero, None, None)
+
+    @cached_property
+    def _mode_shapes(self) -> tuple[np.ndarray, np.ndarray]:
+        """Omega^2 of every mode, ascending, and the modes' shapes over the basis."""
+        omega2 = 1.0 / self.inverse[::-1]
+        shapes = self.vectors[:, ::-1] * np.sqrt(omega2)
+        if self.transform is not None:
+            shapes = self.transform @ shapes
+        return omega2, shapes
 
     def form_derivative(
         self,
@@ -121,19 +136,26 @@ class RitzModes:
         """The derivative of the model's matrices for changes of the Ritz stiffness, mass,
         load and damping forms (square, over the basis; None for no change): the change of
         the kept modes' forms, and their turn towards the others as in ``derivative``."""
-        kept = self.kept
-        order = self.inverse[::-1]
-        omega2 = 1.0 / order
-        shapes = self.vectors[:, ::-1] * np.sqrt(omega2)
-        if self.transform is not None:
-            shapes = self.transform @ shapes
-        inside, outside = shapes[:, :kept], shapes[:, kept:]
+        _, shapes = self._mode_shapes
         size = shapes.shape[1]
 
         def modal(change: np.ndarray | None) -> np.ndarray:
             return np.zeros((size, size)) if change is None else shapes.T @ change @ shapes
 
-        d_stiffness, d_mass = modal(stiffness), modal(mass)
+        return self._turned(modal(stiffness), modal(mass), load, damping)
+
+    def _turned(
+        self,
+        d_stiffness: np.ndarray,
+        d_mass: np.ndarray,
+        load: np.ndarray | None,
+        damping: np.ndarray | None,
+    ) -> ModelDerivative:
+        """``form_derivative`` from the changes of the stiffness and mass forms on the modes
+        (``d_stiffness``, ``d_mass``) and of the load and damping forms over the basis."""
+        kept = self.kept
+        omega2, shapes = self._mode_shapes
+        inside, outside = shapes[:, :kept], shapes[:, kept:]
         gap = omega2[None, :kept] - omega2[kept:, None]
         turn = (d_stiffness[kept:, :kept] - omega2[None, :kept] * d_mass[kept:, :kept]) / gap
         moved = outside @ turn
