@@ -1638,25 +1638,34 @@ class Boundary:
     subspaces: tuple[np.ndarray, np.ndarray] = field(repr=False, compare=False)
 
 
-def _direction(
-    kind: int, model: StructuralModel, derivative: ModelDerivative, p: float, x: np.ndarray
+def _directions(
+    kind: int,
+    model: StructuralModel,
+    derivatives: tuple[ModelDerivative, ...],
+    p: float,
+    x: np.ndarray,
 ) -> np.ndarray:
-    """dT / d theta X for the operator T of ``_Crossing``: K - p L with the mass the identity
-    (d(M^-1 (K - p L)) = dK - p dL - dM (K - p L)), or its first-order form."""
-    d = derivative
+    """dT / d theta X for the operator T of ``_Crossing`` along each of ``derivatives``,
+    side by side: K - p L with the mass the identity (d(M^-1 (K - p L)) = dK - p dL -
+    dM (K - p L)), or its first-order form."""
     if kind in (_SINGULAR, _COALESCENCE):
         dynamic = model.stiffness @ x - p * (model.load @ x)
-        return d.stiffness @ x - p * (d.load @ x) - d.mass @ dynamic
+        return np.concatenate(
+            [d.stiffness @ x - p * (d.load @ x) - d.mass @ dynamic for d in derivatives], axis=1
+        )
     n = model.size
     top, bottom = x[:n], x[n:]
     dynamic = model.stiffness @ top - p * (model.load @ top)
-    lower = (
+    damped = model.damping @ bottom
+    lower = [
         -(d.stiffness @ top - p * (d.load @ top))
         + d.mass @ dynamic
         - d.damping @ bottom
-        + d.mass @ (model.damping @ bottom)
-    )
-    return np.concatenate([np.zeros_like(top), lower])
+        + d.mass @ damped
+        for d in derivatives
+    ]
+    zero = np.zeros_like(top)
+    return np.concatenate([np.concatenate([zero, block]) for block in lower], axis=1)
 
 
 def _crossing_slope(kind: int, b: np.ndarray, db: np.ndarray) -> float:
@@ -1722,14 +1731,15 @@ def boundary_slopes(
         return None
     right, left, b0, b1 = newton.subspaces
     b = b0 + root * b1
-    gram = left.T @ right
-    try:
-        moved = [
-            np.linalg.solve(gram, left.T @ _direction(kind, model, d, root, right))
-            for d in directions
-        ]
-    except np.linalg.LinAlgError:
-        return None
+    moved: list[np.ndarray] = []
+    if directions:
+        # Every direction's projection from one product and one solve.
+        block = left.T @ _directions(kind, model, directions, root, right)
+        try:
+            solved = np.linalg.solve(left.T @ right, block)
+        except np.linalg.LinAlgError:
+            return None
+        moved = np.hsplit(solved, len(directions))
     rate = _crossing_slope(kind, b, b1)
     if not (rate and math.isfinite(rate)):
         return None
