@@ -811,55 +811,70 @@ class _Basis:
             np.concatenate([s, [d for _, d in statics]]),
         )
 
-    def slopes(self, x: np.ndarray) -> np.ndarray:
-        """Slope of every basis function at each point of ``x``, (len(x), size)."""
+    def _mode_slopes(self, x: np.ndarray) -> np.ndarray:
+        """Slope of every mode at each point of ``x``, (len(x), count)."""
         bare = self.bare
         element, powers = bare.locate_many(x)
         local = bare.local[:, :, bare.count : bare.count + self.count]
-        out = np.empty((x.size, self.count + len(self.loads)))
-        out[:, : self.count] = np.einsum('jk,jkc->jc', powers[:, :4], local[element])
-        for i, point in enumerate(x.tolist()):
-            out[i, self.count :] = [_static(point, *load)[1] for load in self.loads]
-        return out
+        return cast(np.ndarray, np.einsum('jk,jkc->jc', powers[:, :4], local[element]))
 
-    def curvatures(self, x: np.ndarray) -> np.ndarray:
-        """Curvature of every basis function at each point of ``x``, (len(x), size)."""
+    def _mode_curvatures(self, x: np.ndarray) -> np.ndarray:
+        """Curvature of every mode at each point of ``x``, (len(x), count)."""
         bare = self.bare
         element, powers = bare.locate_many(x)
         slope = bare.local[:, :, bare.count : bare.count + self.count][element]
-        out = np.empty((x.size, self.count + len(self.loads)))
-        out[:, : self.count] = (
-            slope[:, 1]
-            + 2.0 * powers[:, 1, None] * slope[:, 2]
-            + 3.0 * powers[:, 2, None] * slope[:, 3]
-        ) * bare.elements
-        for i, point in enumerate(x.tolist()):
-            out[i, self.count :] = [_curvature(point, *load) for load in self.loads]
-        return out
+        return cast(
+            np.ndarray,
+            (
+                slope[:, 1]
+                + 2.0 * powers[:, 1, None] * slope[:, 2]
+                + 3.0 * powers[:, 2, None] * slope[:, 3]
+            )
+            * bare.elements,
+        )
 
-    def _pieces(self, a: float, b: float) -> list[tuple[float, float]]:
-        """[a, b] cut where a static shape or an element changes polynomial: on each piece
-        every basis function is one polynomial."""
+    def _pieces(self, a: float, b: float, elements: bool) -> list[tuple[float, float]]:
+        """[a, b] cut where a static shape changes polynomial, and where an element does
+        (``elements``, for the modes): on each piece each of them is one polynomial."""
         found = {a, b} | {x for load in self.loads for x in _breaks(load) if a < x < b}
-        found |= {x for piece in self.bare.pieces(a, b) for x in piece}
+        if elements:
+            found |= {x for piece in self.bare.pieces(a, b) for x in piece}
         cuts = sorted(found)
         return list(zip(cuts, cuts[1:]))
 
     def weighted_curvature(self, xi: float, end: float) -> np.ndarray:
         """The bending energy of the second-difference shape with every basis function:
         their curvature weighted by |end - zeta| / (end - xi)^2 between xi and end, by
-        Gauss points on the pieces where each curvature is one line."""
+        Gauss points on the pieces where each curvature is one line (the modes' per
+        element, the static shapes' between their breaks)."""
         low, high = min(xi, end), max(xi, end)
-        z, w = _gauss_points(self._pieces(low, high), _GAUSS2)
-        weight: np.ndarray = w * np.abs(end - z) / (high - low) ** 2
-        return weight @ self.curvatures(z)
+        out = np.empty(self.count + len(self.loads))
+        z, w = _gauss_points(self._pieces(low, high, True), _GAUSS2)
+        out[: self.count] = (w * np.abs(end - z) / (high - low) ** 2) @ self._mode_curvatures(z)
+        z, w = _gauss_points(self._pieces(low, high, False), _GAUSS2)
+        weight = (w * np.abs(end - z) / (high - low) ** 2).tolist()
+        points = z.tolist()
+        out[self.count :] = [
+            math.fsum(c * _curvature(x, *load) for c, x in zip(weight, points))
+            for load in self.loads
+        ]
+        return out
 
     def mean_slope(self, a: float, b: float) -> np.ndarray:
         """(f(b) - f(a)) / (b - a) for every basis function f, a < b, without the
-        difference: Gauss points on the pieces where each slope is one quadratic."""
-        z, w = _gauss_points(self._pieces(a, b), _GAUSS2)
-        weight: np.ndarray = w / (b - a)
-        return weight @ self.slopes(z)
+        difference: Gauss points on the pieces where each slope is one quadratic (the
+        modes' per element, the static shapes' between their breaks)."""
+        out = np.empty(self.count + len(self.loads))
+        z, w = _gauss_points(self._pieces(a, b, True), _GAUSS2)
+        out[: self.count] = (w / (b - a)) @ self._mode_slopes(z)
+        z, w = _gauss_points(self._pieces(a, b, False), _GAUSS2)
+        weight = (w / (b - a)).tolist()
+        points = z.tolist()
+        out[self.count :] = [
+            math.fsum(c * _static(x, *load)[1] for c, x in zip(weight, points))
+            for load in self.loads
+        ]
+        return out
 
 
 def _check_modes(modes: int | None, size: int) -> None:
@@ -1082,8 +1097,9 @@ class PositionDerivative:
         here = forms.at_w[forms.positions.index(at)]
         ratio = sum(m.ratio for m in column.masses if m.xi == at)
         spring = sum(s.stiffness for s in column.supports if s.xi == at)
-        inertia = forms.inertia + ratio * (np.outer(there, there) - np.outer(here, here))
-        stiffness = forms.stiffness + spring * (np.outer(there, there) - np.outer(here, here))
+        moving = np.outer(there, there) - np.outer(here, here)
+        inertia = forms.inertia + ratio * moving if ratio else forms.inertia
+        stiffness = forms.stiffness + spring * moving if spring else forms.stiffness
         # The moved basis in terms of the basis with the moment shape: V + step m motion^T.
         onto = np.zeros((size + 1, size))
         onto[:size] = np.eye(size)
