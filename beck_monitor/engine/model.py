@@ -901,7 +901,9 @@ def full_model(column: Column, elements: int = 40) -> StructuralModel:
         normalised[:, k * n : (k + 1) * n].T for k in range(len(matrices))
     )
     bands = _banded(np.stack((fem.stiffness, fem.load, fem.damping, fem.mass)))
-    banded = None if bands is None else BandedForms(*bands, factor)
+    banded = None
+    if bands is not None:
+        banded = BandedForms(bands[0], bands[1], bands[2], bands[3], factor)
     return StructuralModel(
         stiffness,
         load,
