@@ -502,6 +502,104 @@ def test_banded_factorisations_locate_the_dense_ones_boundaries(damped):
     assert compared >= 4
 
 
+@pytest.mark.parametrize('seed', range(4))
+def test_newton_steps_from_the_searchs_meetings_solve_no_reduced_eigenproblem(seed, monkeypatch):
+    """Undamped, the search tells where the pair meets at each boundary it located on that
+    pair's slot (``meetings``): Newton's steps on the full model start from there, with no
+    eigenvalue problem of the reduced model, and land where they land from its spectrum."""
+    from dataclasses import replace
+
+    rng = np.random.default_rng(60 + seed)
+    column = tip_payload_column(rng)
+    model = build_model(column)
+    result = stability_windows(model, 150.0)
+    full = build_model(column, 40, None)
+    assert len(result.meetings) == len(result.windows) - 1 >= 2
+    assert all(m is not None for m in result.meetings[1:]), column
+    probed = stability.refine_windows_from(replace(result, meetings=()), model, full, keep=1)
+
+    def refused(*args):
+        raise AssertionError('an eigenvalue problem of the reduced model was solved')
+
+    with monkeypatch.context() as patch:
+        patch.setattr(stability._Sampler, 'one', refused)
+        guided = stability.refine_windows_from(result, model, full, keep=1)
+    assert [w.state for w in guided.windows] == [w.state for w in probed.windows]
+    assert [w.start for w in guided.windows] == pytest.approx(
+        [w.start for w in probed.windows], rel=1e-8
+    )
+    # The meetings belong to the search's own boundaries: refined, only the kept ones stay.
+    assert guided.meetings == result.meetings[:1] + (None,) * (len(result.meetings) - 1)
+
+
+def test_search_samples_below_the_first_boundary_are_its_own():
+    column = Column(masses=(PointMass(1.0, 1.0),))
+    model = build_model(column)
+    result = stability_windows(model, 150.0)
+    samples = result.samples
+    assert samples is not None and samples.loads[0] == 0.0
+    assert max(samples.loads) < result.critical_load <= samples.loads[-1] + stability.DEFAULT_STEP
+    assert list(samples.loads) == sorted(samples.loads)
+    _, slots, values = stability._Sampler(model).sample(np.array(samples.loads))
+    assert np.array(samples.slots) == pytest.approx(slots, rel=1e-12)
+    assert samples.lowest == pytest.approx(values[:, 0].real, rel=1e-12)
+    # The first critical load alone keeps the same samples; a damped search no lowest.
+    assert critical_load(model).samples.loads == samples.loads
+    damped = stability_windows(build_model(Column(internal_damping=0.01)), 80.0).samples
+    assert damped is not None and damped.lowest == () and len(damped.slots) == len(damped.loads)
+    assert stability_windows(model, 10.0).samples is None
+
+
+def test_unloaded_reduced_model_is_sampled_without_an_eigenproblem():
+    model = build_model(Column(kappa=20.0, masses=(PointMass(0.95, 1.0),)))
+    loads = np.array(stability._grid(150.0, stability.DEFAULT_STEP))
+    sampler = stability._Sampler(model)
+    states, slots, values = sampler.sample(loads)
+    assert sampler.count == loads.size - 1
+    every, codes = stability._eigen_states(model, loads)
+    every.sort(axis=1)
+    assert np.array_equal(values, every) and np.array_equal(states, codes)
+    assert np.array_equal(slots, stability._squared_gaps(every))
+
+
+@pytest.mark.parametrize('kind', [float, complex])
+def test_newton_subspaces_are_orthonormal_however_close_their_columns_turn(kind):
+    """Inverse iteration turns both columns towards the dominant direction; their
+    orthonormal basis keeps the second one orthogonal to round-off and spans the same."""
+    rng = np.random.default_rng(3)
+    first = rng.standard_normal(80) + (1j * rng.standard_normal(80) if kind is complex else 0)
+    for turn in (1e-2, 1e-8, 1e-13):
+        block = np.stack([first, first + turn * rng.standard_normal(80)], axis=1)
+        q = stability._orthonormal(np.asfortranarray(block))
+        np.testing.assert_allclose(q.conj().T @ q, np.eye(2), atol=1e-13)
+        np.testing.assert_allclose(q @ (q.conj().T @ block), block, atol=1e-13 * 80)
+
+
+def test_full_model_is_the_finite_elements_mass_normalised_by_the_cholesky_factor():
+    from scipy.linalg import cholesky, solve_triangular
+
+    from beck_monitor.engine.fem import assemble
+
+    column = Column(
+        kappa=5.0,
+        internal_damping=0.01,
+        masses=(PointMass(0.7, 1.0),),
+        supports=(Support(0.4, 30.0),),
+    )
+    fem = assemble(column, 40)
+    factor = cholesky(fem.mass, lower=True)
+    model = build_model(column, 40, None)
+    for matrix, normalised in (
+        (fem.stiffness, model.stiffness),
+        (fem.load, model.load),
+        (fem.damping, model.damping),
+    ):
+        half = solve_triangular(factor, matrix, lower=True)
+        expected = solve_triangular(factor, half.T, lower=True).T
+        np.testing.assert_allclose(normalised, expected, rtol=0, atol=1e-13 * abs(expected).max())
+    np.testing.assert_array_equal(model.banded.factor, factor)
+
+
 def test_rigid_supports_leave_the_full_model_dense():
     pinned = build_model(Column(supports=(Support(0.5),)), 40, None)
     assert pinned.banded is None

@@ -28,13 +28,13 @@ full model beyond that range, and every model says which kind it is (``kind``, `
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from functools import lru_cache
+from functools import cached_property, lru_cache
 import math
-from typing import NamedTuple
+from typing import cast, NamedTuple
 
 import numpy as np
-from scipy.linalg import cholesky, eigh, solve_triangular
-from scipy.linalg.lapack import dgeev, dsygv
+from scipy.linalg import eigh
+from scipy.linalg.lapack import dgeev, dpotrf, dsygv, dtrtrs
 
 from beck_monitor.engine.column import Column
 from beck_monitor.engine.fem import assemble, bare_beam, rigid_rows, uniform_nodes
@@ -107,9 +107,24 @@ class RitzModes:
         kept modes is a change of coordinates that leaves every eigenvalue as it is, and is
         left out.
         """
-        w = self.deflections[at]
+        _, shapes = self._mode_shapes
+        # On the modes w w^T is (Phi^T w)(Phi^T w)^T. The stiffest modes' coefficients are of
+        # the size of their Omega over a nearly dependent basis: Phi^T (w w^T) Phi would let
+        # them cancel (percents of error in some entries), the rank-one product keeps each
+        # mode's own round-off.
+        w = self.deflections[at] @ shapes
         outer = np.outer(w, w)
-        return self.form_derivative(None if mass else outer, outer if mass else None)
+        zero = np.zeros_like(outer)
+        return self._turned(zero if mass else outer, outer if mass else zero, None, None)
+
+    @cached_property
+    def _mode_shapes(self) -> tuple[np.ndarray, np.ndarray]:
+        """Omega^2 of every mode, ascending, and the modes' shapes over the basis."""
+        omega2 = 1.0 / self.inverse[::-1]
+        shapes = self.vectors[:, ::-1] * np.sqrt(omega2)
+        if self.transform is not None:
+            shapes = self.transform @ shapes
+        return omega2, shapes
 
     def form_derivative(
         self,
@@ -121,19 +136,26 @@ class RitzModes:
         """The derivative of the model's matrices for changes of the Ritz stiffness, mass,
         load and damping forms (square, over the basis; None for no change): the change of
         the kept modes' forms, and their turn towards the others as in ``derivative``."""
-        kept = self.kept
-        order = self.inverse[::-1]
-        omega2 = 1.0 / order
-        shapes = self.vectors[:, ::-1] * np.sqrt(omega2)
-        if self.transform is not None:
-            shapes = self.transform @ shapes
-        inside, outside = shapes[:, :kept], shapes[:, kept:]
+        _, shapes = self._mode_shapes
         size = shapes.shape[1]
 
         def modal(change: np.ndarray | None) -> np.ndarray:
             return np.zeros((size, size)) if change is None else shapes.T @ change @ shapes
 
-        d_stiffness, d_mass = modal(stiffness), modal(mass)
+        return self._turned(modal(stiffness), modal(mass), load, damping)
+
+    def _turned(
+        self,
+        d_stiffness: np.ndarray,
+        d_mass: np.ndarray,
+        load: np.ndarray | None,
+        damping: np.ndarray | None,
+    ) -> ModelDerivative:
+        """``form_derivative`` from the changes of the stiffness and mass forms on the modes
+        (``d_stiffness``, ``d_mass``) and of the load and damping forms over the basis."""
+        kept = self.kept
+        omega2, shapes = self._mode_shapes
+        inside, outside = shapes[:, :kept], shapes[:, kept:]
         gap = omega2[None, :kept] - omega2[kept:, None]
         turn = (d_stiffness[kept:, :kept] - omega2[None, :kept] * d_mass[kept:, :kept]) / gap
         moved = outside @ turn
@@ -181,14 +203,15 @@ class BandedForms:
     factor: np.ndarray
 
 
-def _banded(matrix: np.ndarray) -> np.ndarray | None:
-    """``matrix`` in band storage (``BandedForms``), None if it has entries beyond the band."""
-    rows, columns, target = _band_indices(matrix.shape[0])
-    inside = matrix[rows, columns]
-    if np.count_nonzero(inside) != np.count_nonzero(matrix):
+def _banded(matrices: np.ndarray) -> np.ndarray | None:
+    """A stack of matrices (k, n, n) in band storage (``BandedForms``), (k, 3 ``BAND`` + 1,
+    n); None if any has entries beyond the band."""
+    rows, columns, target = _band_indices(matrices.shape[1])
+    inside = matrices[:, rows, columns]
+    if np.count_nonzero(inside) != np.count_nonzero(matrices):
         return None
-    out = np.zeros((3 * BAND + 1, matrix.shape[0]))
-    out[target, columns] = inside
+    out = np.zeros((matrices.shape[0], 3 * BAND + 1, matrices.shape[1]))
+    out[:, target, columns] = inside
     return out
 
 
@@ -285,9 +308,8 @@ class StructuralModel:
         # and there they do not depend on the masses that set the modal coordinates (a
         # heavy payload's slow mode would otherwise swamp every other load).
         if self.modes is None:
-            factor = cholesky(self.stiffness, lower=True)
-            half = solve_triangular(factor, self.load, lower=True)
-            return solve_triangular(factor, half.T, lower=True).T
+            factor = _cholesky(self.stiffness)
+            return _lower_solve(factor, _lower_solve(factor, self.load).T).T
         root = 1.0 / np.sqrt(self.stiffness.diagonal())
         return root[:, None] * self.load * root
 
@@ -297,6 +319,23 @@ class StructuralModel:
         Divergence can begin or end only at these loads, damped or not.
         """
         return singular_loads(self.singular_pencil())
+
+
+def _cholesky(matrix: np.ndarray) -> np.ndarray:
+    """The lower Cholesky factor of a symmetric positive definite ``matrix``, from LAPACK
+    directly (scipy's wrapper costs as much again on these sizes)."""
+    factor, info = dpotrf(matrix, lower=1, clean=1)
+    if info != 0:
+        raise np.linalg.LinAlgError(f'{info}-th leading minor is not positive definite')
+    return cast(np.ndarray, factor)
+
+
+def _lower_solve(factor: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """F^-1 ``rhs`` for the lower triangular ``factor`` F, from LAPACK directly."""
+    solved, info = dtrtrs(factor, rhs, lower=1)
+    if info != 0:
+        raise np.linalg.LinAlgError('singular triangular factor')
+    return cast(np.ndarray, solved)
 
 
 def singular_loads(pencil: np.ndarray) -> np.ndarray:
@@ -772,55 +811,70 @@ class _Basis:
             np.concatenate([s, [d for _, d in statics]]),
         )
 
-    def slopes(self, x: np.ndarray) -> np.ndarray:
-        """Slope of every basis function at each point of ``x``, (len(x), size)."""
+    def _mode_slopes(self, x: np.ndarray) -> np.ndarray:
+        """Slope of every mode at each point of ``x``, (len(x), count)."""
         bare = self.bare
         element, powers = bare.locate_many(x)
         local = bare.local[:, :, bare.count : bare.count + self.count]
-        out = np.empty((x.size, self.count + len(self.loads)))
-        out[:, : self.count] = np.einsum('jk,jkc->jc', powers[:, :4], local[element])
-        for i, point in enumerate(x.tolist()):
-            out[i, self.count :] = [_static(point, *load)[1] for load in self.loads]
-        return out
+        return cast(np.ndarray, np.einsum('jk,jkc->jc', powers[:, :4], local[element]))
 
-    def curvatures(self, x: np.ndarray) -> np.ndarray:
-        """Curvature of every basis function at each point of ``x``, (len(x), size)."""
+    def _mode_curvatures(self, x: np.ndarray) -> np.ndarray:
+        """Curvature of every mode at each point of ``x``, (len(x), count)."""
         bare = self.bare
         element, powers = bare.locate_many(x)
         slope = bare.local[:, :, bare.count : bare.count + self.count][element]
-        out = np.empty((x.size, self.count + len(self.loads)))
-        out[:, : self.count] = (
-            slope[:, 1]
-            + 2.0 * powers[:, 1, None] * slope[:, 2]
-            + 3.0 * powers[:, 2, None] * slope[:, 3]
-        ) * bare.elements
-        for i, point in enumerate(x.tolist()):
-            out[i, self.count :] = [_curvature(point, *load) for load in self.loads]
-        return out
+        return cast(
+            np.ndarray,
+            (
+                slope[:, 1]
+                + 2.0 * powers[:, 1, None] * slope[:, 2]
+                + 3.0 * powers[:, 2, None] * slope[:, 3]
+            )
+            * bare.elements,
+        )
 
-    def _pieces(self, a: float, b: float) -> list[tuple[float, float]]:
-        """[a, b] cut where a static shape or an element changes polynomial: on each piece
-        every basis function is one polynomial."""
+    def _pieces(self, a: float, b: float, elements: bool) -> list[tuple[float, float]]:
+        """[a, b] cut where a static shape changes polynomial, and where an element does
+        (``elements``, for the modes): on each piece each of them is one polynomial."""
         found = {a, b} | {x for load in self.loads for x in _breaks(load) if a < x < b}
-        found |= {x for piece in self.bare.pieces(a, b) for x in piece}
+        if elements:
+            found |= {x for piece in self.bare.pieces(a, b) for x in piece}
         cuts = sorted(found)
         return list(zip(cuts, cuts[1:]))
 
     def weighted_curvature(self, xi: float, end: float) -> np.ndarray:
         """The bending energy of the second-difference shape with every basis function:
         their curvature weighted by |end - zeta| / (end - xi)^2 between xi and end, by
-        Gauss points on the pieces where each curvature is one line."""
+        Gauss points on the pieces where each curvature is one line (the modes' per
+        element, the static shapes' between their breaks)."""
         low, high = min(xi, end), max(xi, end)
-        z, w = _gauss_points(self._pieces(low, high), _GAUSS2)
-        weight: np.ndarray = w * np.abs(end - z) / (high - low) ** 2
-        return weight @ self.curvatures(z)
+        out = np.empty(self.count + len(self.loads))
+        z, w = _gauss_points(self._pieces(low, high, True), _GAUSS2)
+        out[: self.count] = (w * np.abs(end - z) / (high - low) ** 2) @ self._mode_curvatures(z)
+        z, w = _gauss_points(self._pieces(low, high, False), _GAUSS2)
+        weight = (w * np.abs(end - z) / (high - low) ** 2).tolist()
+        points = z.tolist()
+        out[self.count :] = [
+            math.fsum(c * _curvature(x, *load) for c, x in zip(weight, points))
+            for load in self.loads
+        ]
+        return out
 
     def mean_slope(self, a: float, b: float) -> np.ndarray:
         """(f(b) - f(a)) / (b - a) for every basis function f, a < b, without the
-        difference: Gauss points on the pieces where each slope is one quadratic."""
-        z, w = _gauss_points(self._pieces(a, b), _GAUSS2)
-        weight: np.ndarray = w / (b - a)
-        return weight @ self.slopes(z)
+        difference: Gauss points on the pieces where each slope is one quadratic (the
+        modes' per element, the static shapes' between their breaks)."""
+        out = np.empty(self.count + len(self.loads))
+        z, w = _gauss_points(self._pieces(a, b, True), _GAUSS2)
+        out[: self.count] = (w / (b - a)) @ self._mode_slopes(z)
+        z, w = _gauss_points(self._pieces(a, b, False), _GAUSS2)
+        weight = (w / (b - a)).tolist()
+        points = z.tolist()
+        out[self.count :] = [
+            math.fsum(c * _static(x, *load)[1] for c, x in zip(weight, points))
+            for load in self.loads
+        ]
+        return out
 
 
 def _check_modes(modes: int | None, size: int) -> None:
@@ -835,21 +889,21 @@ def _check_modes(modes: int | None, size: int) -> None:
 def full_model(column: Column, elements: int = 40) -> StructuralModel:
     """The full finite-element model, mass-normalised through the Cholesky factor of M."""
     fem = assemble(column, elements)
-    factor = cholesky(fem.mass, lower=True)
+    factor = _cholesky(fem.mass)
     n = fem.mass.shape[0]
     # F^-1 A F^-T for K, L (and C) from two triangular solves with every matrix side by
     # side; an undamped column's C is zero, and stays so.
     matrices = [fem.stiffness, fem.load] + ([fem.damping] if column.damped else [])
-    half = solve_triangular(factor, np.hstack(matrices), lower=True)
+    half = _lower_solve(factor, np.hstack(matrices))
     blocks = np.hstack([half[:, k * n : (k + 1) * n].T for k in range(len(matrices))])
-    normalised = solve_triangular(factor, blocks, lower=True)
+    normalised = _lower_solve(factor, blocks)
     stiffness, load, *damping = (
         normalised[:, k * n : (k + 1) * n].T for k in range(len(matrices))
     )
-    k, g, c, m = (_banded(a) for a in (fem.stiffness, fem.load, fem.damping, fem.mass))
+    bands = _banded(np.stack((fem.stiffness, fem.load, fem.damping, fem.mass)))
     banded = None
-    if k is not None and g is not None and c is not None and m is not None:
-        banded = BandedForms(k, g, c, m, factor)
+    if bands is not None:
+        banded = BandedForms(bands[0], bands[1], bands[2], bands[3], factor)
     return StructuralModel(
         stiffness,
         load,
@@ -1045,8 +1099,9 @@ class PositionDerivative:
         here = forms.at_w[forms.positions.index(at)]
         ratio = sum(m.ratio for m in column.masses if m.xi == at)
         spring = sum(s.stiffness for s in column.supports if s.xi == at)
-        inertia = forms.inertia + ratio * (np.outer(there, there) - np.outer(here, here))
-        stiffness = forms.stiffness + spring * (np.outer(there, there) - np.outer(here, here))
+        moving = np.outer(there, there) - np.outer(here, here)
+        inertia = forms.inertia + ratio * moving if ratio else forms.inertia
+        stiffness = forms.stiffness + spring * moving if spring else forms.stiffness
         # The moved basis in terms of the basis with the moment shape: V + step m motion^T.
         onto = np.zeros((size + 1, size))
         onto[:size] = np.eye(size)

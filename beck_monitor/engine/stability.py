@@ -71,6 +71,7 @@ import math
 from typing import Any, cast
 
 import numpy as np
+from scipy.linalg.blas import dtrmm
 from scipy.linalg.lapack import dgeev, get_lapack_funcs
 
 from beck_monitor.engine.model import (
@@ -152,6 +153,25 @@ class Window:
 
 
 @dataclass(frozen=True)
+class Samples:
+    """A search's samples below its first boundary, on the model searched.
+
+    Attributes
+    ----------
+    loads : tuple of float
+        Ascending, from p = 0.
+    slots : tuple of ndarray
+        The slot functions at each load (``_Sampler``).
+    lowest : tuple of float
+        Undamped, the real part of the lowest Omega^2 at each load; empty damped.
+    """
+
+    loads: tuple[float, ...]
+    slots: tuple[np.ndarray, ...]
+    lowest: tuple[float, ...]
+
+
+@dataclass(frozen=True)
 class StabilityResult:
     """Outcome of a window search on [0, p_max].
 
@@ -173,6 +193,13 @@ class StabilityResult:
         Boundaries are located within this (relative to max(1, p)).
     evaluations : int
         Eigenvalue problems solved by the search (a measure of its cost).
+    meetings : tuple of (float or None)
+        Undamped, at each boundary located on the slot of a pair of Omega^2, the Omega^2
+        where the two meet there (on the model searched); None elsewhere, and empty where
+        the boundaries are not the search's own.
+    samples : Samples or None
+        The search's samples below the first boundary (on the model searched); None where
+        there is none, or the first boundary is not the search's own.
     """
 
     critical_load: float | None
@@ -183,6 +210,8 @@ class StabilityResult:
     resolution: float
     tolerance: float
     evaluations: int = field(default=0, compare=False)
+    meetings: tuple[float | None, ...] = field(default=(), compare=False, repr=False)
+    samples: Samples | None = field(default=None, compare=False, repr=False)
 
     def state_at(self, load: float) -> State:
         """State at ``load``; tension (p < 0) is stable, beyond p_max the last window holds."""
@@ -386,8 +415,9 @@ def _damped_slots(lam: np.ndarray) -> np.ndarray:
 class _Sampler:
     """States and slot functions at any loads; counts eigenvalue evaluations.
 
-    ``pair`` holds (load, frequency) of the pair whose slot was evaluated last (undamped):
-    at a coalescence their common frequency is the flutter frequency.
+    ``pair`` holds (load, Omega^2 midway between the two) of the pair whose slot was
+    evaluated last (undamped): at a coalescence that is where they meet, and its root the
+    flutter frequency.
     """
 
     def __init__(self, model: StructuralModel) -> None:
@@ -418,6 +448,11 @@ class _Sampler:
         if self.direct and loads.size == 1:
             state, slots, w = self.one(float(loads[0]))
             return np.array([state]), slots[None], w[None]
+        if self.direct and loads[0] == 0.0:
+            # A grid from p = 0: unloaded, the reduced model is diagonal (as in ``one``).
+            states, slots, w = self.sample(loads[1:])
+            w = np.vstack((self.unloaded, w))
+            return np.concatenate(([_STABLE], states)), np.vstack((self.unloaded_gaps, slots)), w
         self.count += loads.size
         w, states = _eigen_states(self.model, loads)
         if not self.diagonal:
@@ -447,7 +482,7 @@ class _Sampler:
         """Slot ``j`` at one load: the locator's evaluation."""
         _, slots, w = self.one(load)
         if not self.damped:
-            self.pair = (load, math.sqrt(max(0.5 * (w[j] + w[j + 1]).real, 0.0)))
+            self.pair = (load, 0.5 * float((w[j] + w[j + 1]).real))
         return float(slots[j])
 
 
@@ -798,6 +833,8 @@ def _search(
     eps = 0.25 * tolerance
     grid = list(_grid(p_max, step))
     pencil = model.singular_pencil()
+    # Undamped, the real part of the lowest Omega^2 at each sample (``Samples``).
+    lowest: dict[float, float] = {}
 
     def first_unstable(points: list[float], below: float = math.inf) -> int | None:
         """The count of samples up to the first unstable one, taken one load at a time from
@@ -806,8 +843,9 @@ def _search(
             if load >= below:
                 return None
             if load not in cache:
-                state, slots, _ = sampler.one(load)
+                state, slots, w = sampler.one(load)
                 cache[load] = (state, slots)
+                lowest[load] = float(w[0].real)
             if cache[load][0] != _STABLE:
                 return k + 1
         return len(points)
@@ -843,8 +881,10 @@ def _search(
         keys = local.tolist()
         fresh = [p for p in keys if p not in cache]
         if fresh:
-            states, slots = sampler(np.array(fresh))
+            states, slots, values = sampler.sample(np.array(fresh))
             cache.update(zip(fresh, zip(states.tolist(), slots)))
+            if not sampler.damped:
+                lowest.update(zip(fresh, values[:, 0].real.tolist()))
         return keys
 
     def scan(local: np.ndarray) -> None:
@@ -868,6 +908,7 @@ def _search(
 
     boundaries: list[float] = []
     frequencies: list[float | None] = []
+    meetings: list[float | None] = []
     windows_states = [_STATES[cache[points[0]][0]]]
     for i, (a, b) in enumerate(zip(points, points[1:])):
         if cache[a][0] == cache[b][0]:
@@ -879,9 +920,9 @@ def _search(
             sampler.pair = None
             edge = _locate(sampler, points, cache, i, tolerance)
         pair = sampler.pair
-        frequencies.append(
-            pair[1] if pair and abs(pair[0] - edge) <= tolerance * max(1.0, edge) else None
-        )
+        met = pair[1] if pair and abs(pair[0] - edge) <= tolerance * max(1.0, edge) else None
+        meetings.append(met)
+        frequencies.append(None if met is None else math.sqrt(max(met, 0.0)))
         sampler.pair = None
         boundaries.append(float(edge))
         windows_states.append(_STATES[cache[b][0]])
@@ -897,15 +938,30 @@ def _search(
     critical = next(((w.start, w.state) for w in windows if w.state is not State.STABLE), None)
     if critical is None:
         return StabilityResult(
-            None, None, None, windows, p_max, resolution, tolerance, sampler.count
+            None, None, None, windows, p_max, resolution, tolerance, sampler.count, tuple(meetings)
         )
     load, mode = critical
     frequency = frequencies[boundaries.index(load)] if load in boundaries else None
     if frequency is None or mode is not State.FLUTTER or model.damped:
         probe = load * (1.0 + 2.0 * tolerance) + 2.0 * tolerance
         frequency = _onset_frequency(model, probe, mode)
+    below = [p for p in points if p < load]
+    samples = Samples(
+        tuple(below),
+        tuple(cache[p][1] for p in below),
+        tuple(lowest[p] for p in below) if not sampler.damped else (),
+    )
     return StabilityResult(
-        load, mode, frequency, windows, p_max, resolution, tolerance, sampler.count
+        load,
+        mode,
+        frequency,
+        windows,
+        p_max,
+        resolution,
+        tolerance,
+        sampler.count,
+        tuple(meetings),
+        samples,
     )
 
 
@@ -1001,13 +1057,15 @@ def _carried(
     evaluations: int,
 ) -> StabilityResult:
     """``result``'s windows with the boundaries ``located`` on ``model``; the onset frequency
-    from ``model`` unless the first boundary is kept."""
+    from ``model`` unless the first boundary is kept, and the meetings of the kept ones and
+    the samples below the first (on the model searched)."""
     p_max, tolerance = result.p_max, result.tolerance
     bounds = [0.0] + located + [result.windows[-1].end]
     windows = tuple(
         Window(bounds[i], bounds[i + 1], w.state) for i, w in enumerate(result.windows)
     )
     if result.critical_load is None or keep:
+        kept = result.meetings[:keep] if len(result.meetings) == len(located) else ()
         return StabilityResult(
             result.critical_load,
             result.mode,
@@ -1017,6 +1075,8 @@ def _carried(
             result.resolution,
             tolerance,
             evaluations,
+            kept + (None,) * (len(located) - len(kept)) if kept else (),
+            result.samples if keep else None,
         )
     load = located[0]
     probe = load * (1.0 + 2.0 * tolerance) + 2.0 * tolerance
@@ -1100,7 +1160,12 @@ def _start(size: int, count: int) -> np.ndarray:
 
 
 def _crossing_kind(
-    guide: _Sampler, edge: float, before: int, after: int, tolerance: float
+    guide: _Sampler,
+    edge: float,
+    before: int,
+    after: int,
+    tolerance: float,
+    meeting: float | None = None,
 ) -> tuple[int, complex] | None:
     """What crosses at ``edge``, a boundary of ``guide``'s model between the states
     ``before`` and ``after``: (kind, eigenvalue at the crossing: Omega^2 for the static
@@ -1113,11 +1178,15 @@ def _crossing_kind(
     change begins or ends a flutter, and the spectrum on the flutter side shows the pair:
     undamped, the complex Omega^2 nearest the real axis (the two that meet); damped, the
     growing pair nearest the imaginary axis, or nearest the real axis where two growing
-    exponents meet there (flutter to divergence either way).
+    exponents meet there (flutter to divergence either way). Undamped, where the search
+    located ``edge`` on the slot of the pair that meets there, ``meeting`` (the search's
+    ``StabilityResult.meetings``) is where they meet, and no eigenvalue is needed either.
     """
     states = {before, after}
     if states == {_STABLE, _DIVERGENCE}:
         return _SINGULAR, 0.0
+    if meeting is not None and not guide.damped:
+        return _COALESCENCE, complex(meeting, 0.0)
     delta = 4.0 * tolerance * max(1.0, edge)
     code, _, side = guide.one(edge - delta if before == _FLUTTER else edge + delta)
     if code != _FLUTTER:
@@ -1154,39 +1223,72 @@ def _lu_routines(kind: str) -> tuple[Any, Any]:
     return cast(tuple[Any, Any], get_lapack_funcs(('getrf', 'getrs'), dtype=np.dtype(kind)))
 
 
+@lru_cache(maxsize=4)
+def _qr_routines(kind: str) -> tuple[Any, Any]:
+    """LAPACK's geqrf and orgqr (ungqr for complex) for arrays of type ``kind``, looked up
+    once."""
+    orthogonal = 'ungqr' if np.dtype(kind).kind == 'c' else 'orgqr'
+    return cast(tuple[Any, Any], get_lapack_funcs(('geqrf', orthogonal), dtype=np.dtype(kind)))
+
+
+def _lower_times(factor: np.ndarray, v: np.ndarray, trans: int) -> np.ndarray:
+    """F v, or F^T v (``trans``), for a lower triangular F: BLAS's triangular product for
+    real v (half the work of a full one, on F's own storage), the full product otherwise."""
+    if v.dtype.kind == 'f':
+        return cast(np.ndarray, dtrmm(1.0, factor, v, lower=1, trans_a=trans))
+    return factor.T @ v if trans else factor @ v
+
+
 def _orthonormal(block: np.ndarray) -> np.ndarray:
-    """Orthonormal columns spanning one or two columns (Gram-Schmidt, twice for the second:
-    inverse iteration turns both towards the dominant direction)."""
-    first = block[:, 0]
-    first = first / math.sqrt(np.vdot(first, first).real)
-    if block.shape[1] == 1:
-        return first[:, None]
-    second = block[:, 1]
-    for _ in range(2):
-        second = second - first * np.vdot(first, second)
-    out = np.empty(block.shape, dtype=block.dtype)
-    out[:, 0] = first
-    out[:, 1] = second / math.sqrt(np.vdot(second, second).real)
-    return out
+    """Orthonormal columns spanning one or two columns: Householder QR, which keeps the
+    second orthogonal to the first however close inverse iteration has turned the two
+    towards the dominant direction."""
+    geqrf, orgqr = _qr_routines(block.dtype.char)
+    qr, tau, _, info = geqrf(block, overwrite_a=1)
+    if info == 0:
+        q, _, info = orgqr(qr, tau, overwrite_a=1)
+    if info != 0:
+        raise np.linalg.LinAlgError('QR factorisation failed')
+    return cast(np.ndarray, q)
+
+
+# A restriction B of ``_Crossing`` as rows of plain numbers: the Newton steps' arithmetic on
+# 1 x 1 and 2 x 2 matrices costs less in floats than in arrays.
+_Small = list[list[Any]]
 
 
 def _restricted(
     left: np.ndarray, right: np.ndarray, t0: np.ndarray, t1: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[_Small, _Small]:
     """The oblique restrictions (Y^T X)^-1 Y^T T0 X and (Y^T X)^-1 Y^T T1 X of one or two
-    columns, the 2 x 2 inverse written out (LinAlgError where Y^T X is singular)."""
-    gram = left.T @ right
-    a, b = left.T @ t0, left.T @ t1
-    if gram.shape[0] == 1:
-        g = gram[0, 0]
+    columns, from one product, the 2 x 2 inverse written out (LinAlgError where Y^T X is
+    singular)."""
+    rows = (left.T @ np.concatenate((right, t0, t1), axis=1)).tolist()
+    if len(rows) == 1:
+        g, a, b = rows[0]
         if g == 0.0:
             raise np.linalg.LinAlgError('the subspaces are orthogonal')
-        return a / g, b / g
-    det = gram[0, 0] * gram[1, 1] - gram[0, 1] * gram[1, 0]
+        return [[a / g]], [[b / g]]
+    (g00, g01, a00, a01, b00, b01), (g10, g11, a10, a11, b10, b11) = rows
+    det = g00 * g11 - g01 * g10
     if det == 0.0:
         raise np.linalg.LinAlgError('the subspaces are orthogonal')
-    inverse = np.array([[gram[1, 1], -gram[0, 1]], [-gram[1, 0], gram[0, 0]]]) / det
-    return inverse @ a, inverse @ b
+    i00, i01, i10, i11 = g11 / det, -g01 / det, -g10 / det, g00 / det
+    return (
+        [
+            [i00 * a00 + i01 * a10, i00 * a01 + i01 * a11],
+            [i10 * a00 + i11 * a10, i10 * a01 + i11 * a11],
+        ],
+        [
+            [i00 * b00 + i01 * b10, i00 * b01 + i01 * b11],
+            [i10 * b00 + i11 * b10, i10 * b01 + i11 * b11],
+        ],
+    )
+
+
+def _along(b0: _Small, b1: _Small, q: float) -> _Small:
+    """B0 + q B1."""
+    return [[x + q * y for x, y in zip(r0, r1)] for r0, r1 in zip(b0, b1)]
 
 
 def _first_order_solve(
@@ -1294,10 +1396,10 @@ class _Crossing:
         factor = banded.factor
 
         def static(v: np.ndarray, trans: int) -> np.ndarray:
-            solved, info = gbtrs(lu, BAND, BAND, factor @ v, pivots, trans=trans)
+            solved, info = gbtrs(lu, BAND, BAND, _lower_times(factor, v, 0), pivots, trans=trans)
             if info != 0:
                 raise np.linalg.LinAlgError('band solve failed')
-            return factor.T @ solved
+            return _lower_times(factor, solved, 1)
 
         if not self.state:
             return static
@@ -1316,23 +1418,18 @@ class _Crossing:
             np.concatenate([zero, model.load @ top]),
         )
 
-    def _crossing(self, b0: np.ndarray, b1: np.ndarray, p: float) -> tuple[float, float]:
+    def _crossing(self, b0: _Small, b1: _Small, p: float) -> tuple[float, float]:
         """The root of f nearest ``p`` and f' there (NaN where f has no real root)."""
         if self.kind in (_SINGULAR, _HOPF):
-            c0, c1 = float(b0[0, 0].real), float(b1[0, 0].real)
+            c0, c1 = float(b0[0][0].real), float(b1[0][0].real)
             return (-c0 / c1 if c1 else math.nan), c1
+        (p00, p01), (p10, p11) = b0
+        (q00, q01), (q10, q11) = b1
         # disc(B0 + q B1) = (t0 + q t1)^2 - 4 (d0 + q d1 + q^2 d2), real for real X and Y.
-        t0, t1 = float(np.trace(b0).real), float(np.trace(b1).real)
-        d0 = float((b0[0, 0] * b0[1, 1] - b0[0, 1] * b0[1, 0]).real)
-        d2 = float((b1[0, 0] * b1[1, 1] - b1[0, 1] * b1[1, 0]).real)
-        d1 = float(
-            (
-                b0[0, 0] * b1[1, 1]
-                + b1[0, 0] * b0[1, 1]
-                - b0[0, 1] * b1[1, 0]
-                - b1[0, 1] * b0[1, 0]
-            ).real
-        )
+        t0, t1 = float((p00 + p11).real), float((q00 + q11).real)
+        d0 = float((p00 * p11 - p01 * p10).real)
+        d2 = float((q00 * q11 - q01 * q10).real)
+        d1 = float((p00 * q11 + q00 * p11 - p01 * q10 - q01 * p10).real)
         a, b, c = t1 * t1 - 4.0 * d2, 2.0 * t0 * t1 - 4.0 * d1, t0 * t0 - 4.0 * d0
         square = b * b - 4.0 * a * c
         if not (square >= 0.0 and (a or b)):
@@ -1345,13 +1442,13 @@ class _Crossing:
         root = min(roots, key=lambda r: abs(r - p), default=math.nan)
         return root, 2.0 * a * root + b
 
-    def _shift(self, b: np.ndarray) -> complex:
+    def _shift(self, b: _Small | np.ndarray) -> complex:
         """The next shift from the restriction B at the new load."""
         if self.kind == _SINGULAR:
             return 0.0
         if self.kind == _HOPF:
-            return complex(0.0, b[0, 0].imag)
-        return complex(0.5 * np.trace(b).real, 0.0)
+            return complex(0.0, b[0][0].imag)
+        return complex(0.5 * (b[0][0] + b[1][1]).real, 0.0)
 
     def locate(
         self,
@@ -1389,10 +1486,10 @@ class _Crossing:
             if not low < root < high:
                 return None
             if abs(root - p) <= xtol:
-                self.subspaces = (right, left, b0, b1)
+                self.subspaces = (right, left, np.array(b0), np.array(b1))
                 return root, slope
             p = root
-            sigma = self._shift(b0 + root * b1)
+            sigma = self._shift(_along(b0, b1, root))
         return None
 
 
@@ -1405,13 +1502,15 @@ def _newton_boundary(
     before: int,
     after: int,
     tolerance: float,
+    meeting: float | None = None,
 ) -> tuple[float | None, int]:
     """The boundary of ``model`` near ``edge``, a boundary of ``guide`` between the states
-    ``before`` and ``after``, by ``_Crossing``, with the factorisations of ``model`` it took;
+    ``before`` and ``after`` (``meeting`` as ``_crossing_kind``'s), by ``_Crossing``, with
+    the factorisations of ``model`` it took;
     None where ``guide`` does not tell what crosses, Newton's steps leave the bracket of
     ``_relocate``'s widest reach, or the crossing goes the other way (f' of the wrong sign
     for the states either side)."""
-    crossing = _crossing_kind(guide, edge, before, after, tolerance)
+    crossing = _crossing_kind(guide, edge, before, after, tolerance, meeting)
     if crossing is None:
         return None, 0
     kind, sigma = crossing
@@ -1448,7 +1547,8 @@ def refine_windows_from(
     found on ``searched``, each boundary in a few factorisations of ``model``.
 
     ``searched`` tells, just on the flutter side of each boundary, which eigenvalues cross
-    there and where (``_crossing_kind``); Newton's method on those alone (``_Crossing``)
+    there and where (``_crossing_kind``; undamped, the search's ``result.meetings`` tell it
+    without an eigenvalue problem); Newton's method on those alone (``_Crossing``)
     then locates the boundary on ``model`` within the search's tolerance, inside the widest
     bracket ``refine_windows`` would search. Where ``searched`` does not flutter there, a
     step leaves the bracket or the crossing goes the wrong way for the states either side,
@@ -1481,6 +1581,7 @@ def refine_windows_from(
     codes = [_STATES.index(w.state) for w in result.windows]
     located: list[float] = []
     evaluations = result.evaluations
+    meetings = result.meetings if len(result.meetings) == len(edges) else (None,) * len(edges)
     for k, edge in enumerate(edges):
         if k < keep:
             located.append(edge)
@@ -1489,7 +1590,7 @@ def refine_windows_from(
         high = edges[k + 1] if k + 1 < len(edges) else result.p_max
         before, after = codes[k], codes[k + 1]
         found, spent = _newton_boundary(
-            guide, model, edge, low, high, before, after, result.tolerance
+            guide, model, edge, low, high, before, after, result.tolerance, meetings[k]
         )
         evaluations += spent
         if found is None:
@@ -1537,25 +1638,34 @@ class Boundary:
     subspaces: tuple[np.ndarray, np.ndarray] = field(repr=False, compare=False)
 
 
-def _direction(
-    kind: int, model: StructuralModel, derivative: ModelDerivative, p: float, x: np.ndarray
+def _directions(
+    kind: int,
+    model: StructuralModel,
+    derivatives: tuple[ModelDerivative, ...],
+    p: float,
+    x: np.ndarray,
 ) -> np.ndarray:
-    """dT / d theta X for the operator T of ``_Crossing``: K - p L with the mass the identity
-    (d(M^-1 (K - p L)) = dK - p dL - dM (K - p L)), or its first-order form."""
-    d = derivative
+    """dT / d theta X for the operator T of ``_Crossing`` along each of ``derivatives``,
+    side by side: K - p L with the mass the identity (d(M^-1 (K - p L)) = dK - p dL -
+    dM (K - p L)), or its first-order form."""
     if kind in (_SINGULAR, _COALESCENCE):
         dynamic = model.stiffness @ x - p * (model.load @ x)
-        return d.stiffness @ x - p * (d.load @ x) - d.mass @ dynamic
+        return np.concatenate(
+            [d.stiffness @ x - p * (d.load @ x) - d.mass @ dynamic for d in derivatives], axis=1
+        )
     n = model.size
     top, bottom = x[:n], x[n:]
     dynamic = model.stiffness @ top - p * (model.load @ top)
-    lower = (
+    damped = model.damping @ bottom
+    lower = [
         -(d.stiffness @ top - p * (d.load @ top))
         + d.mass @ dynamic
         - d.damping @ bottom
-        + d.mass @ (model.damping @ bottom)
-    )
-    return np.concatenate([np.zeros_like(top), lower])
+        + d.mass @ damped
+        for d in derivatives
+    ]
+    zero = np.zeros_like(top)
+    return np.concatenate([np.concatenate([zero, block]) for block in lower], axis=1)
 
 
 def _crossing_slope(kind: int, b: np.ndarray, db: np.ndarray) -> float:
@@ -1582,6 +1692,7 @@ def boundary_slopes(
     after: State,
     directions: tuple[ModelDerivative, ...],
     tolerance: float,
+    meeting: float | None = None,
 ) -> Boundary | None:
     """The boundary of ``model`` near ``load`` between the states ``before`` and ``after``,
     located within ``tolerance`` (relative to max(1, p)) by Newton's method on the
@@ -1592,7 +1703,9 @@ def boundary_slopes(
     operator projected, (Y^T X)^-1 Y^T dT X, whichever parameter moves it (first-order
     perturbation of an invariant subspace): the crossing function f of B (an eigenvalue's
     real part, or the discriminant of the two that meet) then gives
-    dp / d theta = -(df / d theta) / (df / dp).
+    dp / d theta = -(df / d theta) / (df / dp). ``meeting``: where the pair meets at
+    ``load``, undamped, as the search that found ``load`` on ``model`` tells it
+    (``StabilityResult.meetings``), or None.
 
     Returns
     -------
@@ -1604,7 +1717,7 @@ def boundary_slopes(
     codes = _STATES.index(before), _STATES.index(after)
     # What crosses is seen a search's tolerance past the boundary: closer, a damped pair's
     # growth rate is still within the round-off of the state rule.
-    crossing = _crossing_kind(guide, load, *codes, max(tolerance, DEFAULT_TOLERANCE))
+    crossing = _crossing_kind(guide, load, *codes, max(tolerance, DEFAULT_TOLERANCE), meeting)
     if crossing is None:
         return None
     kind, shift = crossing
@@ -1618,14 +1731,15 @@ def boundary_slopes(
         return None
     right, left, b0, b1 = newton.subspaces
     b = b0 + root * b1
-    gram = left.T @ right
-    try:
-        moved = [
-            np.linalg.solve(gram, left.T @ _direction(kind, model, d, root, right))
-            for d in directions
-        ]
-    except np.linalg.LinAlgError:
-        return None
+    moved: list[np.ndarray] = []
+    if directions:
+        # Every direction's projection from one product and one solve.
+        block = left.T @ _directions(kind, model, directions, root, right)
+        try:
+            solved = np.linalg.solve(left.T @ right, block)
+        except np.linalg.LinAlgError:
+            return None
+        moved = np.hsplit(solved, len(directions))
     rate = _crossing_slope(kind, b, b1)
     if not (rate and math.isfinite(rate)):
         return None
@@ -1688,7 +1802,10 @@ _NEAR_MISSES = 4
 
 
 def near_misses(
-    model: StructuralModel, load: float, step: float = FIRST_STEP
+    model: StructuralModel,
+    load: float,
+    step: float = FIRST_STEP,
+    samples: Samples | None = None,
 ) -> tuple[float, ...]:
     """Loads below ``load`` where ``model`` (stable up to ``load``) comes closest to an
     instability it does not reach: where a slot, or undamped the lowest Omega^2, dips
@@ -1696,14 +1813,26 @@ def near_misses(
     neighbouring samples of one sign, when it lies between them and comes within
     ``_NEAR_MISS`` of the slot's largest magnitude, or crosses).
 
+    The grid is equal steps of at most ``step`` up to just below ``load``, or the samples of
+    the search that found ``load`` on ``model`` (``StabilityResult.samples``, steps of at
+    most the search's) where, with the step from the last of them to ``load``, they take
+    as many steps: the search has solved those eigenvalue problems already.
+
     A column a little changed whose first instability jumps below ``load`` opens its new
     window at such a dip; its state there tells (``sensitivity``)."""
     count = max(4, int(math.ceil(load / step)))
-    loads = np.linspace(0.0, load, count + 1)
-    loads[-1] = load * (1.0 - 1e-4)
-    _, slots, values = _Sampler(model).sample(loads)
-    if not model.damped:
-        slots = np.hstack([slots, values[:, :1].real])
+    taken = [] if samples is None else [k for k, p in enumerate(samples.loads) if p < load]
+    if samples is not None and len(taken) >= count:
+        loads = np.array([samples.loads[k] for k in taken])
+        slots = np.array([samples.slots[k] for k in taken])
+        if not model.damped:
+            slots = np.hstack([slots, np.array([[samples.lowest[k]] for k in taken])])
+    else:
+        loads = np.linspace(0.0, load, count + 1)
+        loads[-1] = load * (1.0 - 1e-4)
+        _, slots, values = _Sampler(model).sample(loads)
+        if not model.damped:
+            slots = np.hstack([slots, values[:, :1].real])
     sign = np.sign(slots)
     d, c = _parabolas(loads, slots)
     x0, x1, x2 = loads[:-2, None], loads[1:-1, None], loads[2:, None]
