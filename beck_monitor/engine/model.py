@@ -27,6 +27,7 @@ full model beyond that range, and every model says which kind it is (``kind``, `
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from functools import cached_property, lru_cache
 import math
@@ -842,39 +843,50 @@ class _Basis:
         cuts = sorted(found)
         return list(zip(cuts, cuts[1:]))
 
+    def _integrated(
+        self,
+        a: float,
+        b: float,
+        weigh: Callable[[np.ndarray, np.ndarray], np.ndarray],
+        modes: Callable[[np.ndarray], np.ndarray],
+        static: Callable[[float, Load], float],
+    ) -> np.ndarray:
+        """The integral over [a, b] of a weight times a property of every basis function, by
+        Gauss points on the pieces where each is one polynomial: the modes' per element
+        (``modes`` at the points), the static shapes' between their breaks (``static`` at a
+        point). ``weigh(z, w)`` turns the Gauss weights w at the points z into the weight's."""
+        out = np.empty(self.count + len(self.loads))
+        z, w = _gauss_points(self._pieces(a, b, True), _GAUSS2)
+        out[: self.count] = weigh(z, w) @ modes(z)
+        z, w = _gauss_points(self._pieces(a, b, False), _GAUSS2)
+        weight = weigh(z, w).tolist()
+        points = z.tolist()
+        out[self.count :] = [
+            math.fsum(c * static(x, load) for c, x in zip(weight, points)) for load in self.loads
+        ]
+        return out
+
     def weighted_curvature(self, xi: float, end: float) -> np.ndarray:
         """The bending energy of the second-difference shape with every basis function:
         their curvature weighted by |end - zeta| / (end - xi)^2 between xi and end, by
         Gauss points on the pieces where each curvature is one line (the modes' per
         element, the static shapes' between their breaks)."""
         low, high = min(xi, end), max(xi, end)
-        out = np.empty(self.count + len(self.loads))
-        z, w = _gauss_points(self._pieces(low, high, True), _GAUSS2)
-        out[: self.count] = (w * np.abs(end - z) / (high - low) ** 2) @ self._mode_curvatures(z)
-        z, w = _gauss_points(self._pieces(low, high, False), _GAUSS2)
-        weight = (w * np.abs(end - z) / (high - low) ** 2).tolist()
-        points = z.tolist()
-        out[self.count :] = [
-            math.fsum(c * _curvature(x, *load) for c, x in zip(weight, points))
-            for load in self.loads
-        ]
-        return out
+        return self._integrated(
+            low,
+            high,
+            lambda z, w: w * np.abs(end - z) / (high - low) ** 2,
+            self._mode_curvatures,
+            lambda x, load: _curvature(x, *load),
+        )
 
     def mean_slope(self, a: float, b: float) -> np.ndarray:
         """(f(b) - f(a)) / (b - a) for every basis function f, a < b, without the
         difference: Gauss points on the pieces where each slope is one quadratic (the
         modes' per element, the static shapes' between their breaks)."""
-        out = np.empty(self.count + len(self.loads))
-        z, w = _gauss_points(self._pieces(a, b, True), _GAUSS2)
-        out[: self.count] = (w / (b - a)) @ self._mode_slopes(z)
-        z, w = _gauss_points(self._pieces(a, b, False), _GAUSS2)
-        weight = (w / (b - a)).tolist()
-        points = z.tolist()
-        out[self.count :] = [
-            math.fsum(c * _static(x, *load)[1] for c, x in zip(weight, points))
-            for load in self.loads
-        ]
-        return out
+        return self._integrated(
+            a, b, lambda z, w: w / (b - a), self._mode_slopes, lambda x, load: _static(x, *load)[1]
+        )
 
 
 def _check_modes(modes: int | None, size: int) -> None:
