@@ -491,9 +491,10 @@ def searched_sensitivities(column, settings, *, supports_follow=True, answered=N
 
 
 def _batch_figures(columns: Sequence[Column], variants, reps: int) -> dict:
-    """Per case, the best of ``reps`` interleaved query --batch answers of each variant
-    (the machine's load moves them alike), and the naive script once; ms. A variant is
-    (name, completed windows, sensitivities)."""
+    """Per case, the best of ``reps`` interleaved answers of each query --batch variant and
+    of the naive script (the machine's load moves them alike, and each gets the same
+    statistic, so a disturbed run favours neither); ms. A variant is (name, completed
+    windows, sensitivities)."""
     lines = [batch_input([c]) for c in columns]
     newton_all = assessment.all_windows
     derivatives = sensitivity.column_sensitivities
@@ -517,16 +518,19 @@ def _batch_figures(columns: Sequence[Column], variants, reps: int) -> dict:
 
     for _, windows, sensitivities in variants:
         case_ms(lines[0], windows, sensitivities)
-    best = {name: [math.inf] * len(lines) for name, _, _ in variants}
-    for _ in range(reps):
-        for i, line in enumerate(lines):
-            for name, windows, sensitivities in variants:
-                best[name][i] = min(best[name][i], case_ms(line, windows, sensitivities))
-    naive = []
-    for column in columns:
+
+    def naive_ms(column: Column) -> float:
         start = time.perf_counter()
         naive_critical(column)
-        naive.append((time.perf_counter() - start) * 1e3)
+        return (time.perf_counter() - start) * 1e3
+
+    best = {name: [math.inf] * len(lines) for name, _, _ in variants}
+    naive = [math.inf] * len(lines)
+    for _ in range(reps):
+        for i, (line, column) in enumerate(zip(lines, columns)):
+            for name, windows, sensitivities in variants:
+                best[name][i] = min(best[name][i], case_ms(line, windows, sensitivities))
+            naive[i] = min(naive[i], naive_ms(column))
     return {'query': best, 'naive': naive}
 
 
@@ -624,7 +628,7 @@ def run_batch_windows(settings: Settings) -> tuple[float, float, float]:
         f'{len(columns)} cases: payload mass ratios 0.8 to 1.2 at xi 0.95 and 1, with and '
         'without a foundation (kappa 20) or a support (xi 0.5, 50); each answer has the '
         f'windows, model and sensitivities ({boundaries} boundaries in all). Per case the best '
-        f'of {settings.batch_reps} interleaved answers of each variant, the naive script once '
+        f'of {settings.batch_reps} interleaved answers of each variant and of the naive script '
         'on the same column; means over the cases, and the case mu = 1 at the tip alone '
         '(`{"masses": [[1, 1]]}`). Completed windows alone (prebuilt reduced models, threads '
         'as set): '
