@@ -147,6 +147,9 @@ PAYLOAD_MASS = 60.0
 SAMPLE_PERIOD = 0.5
 ALIAS_WARN = 0.25  # s
 P99_TARGET_MS = 5.0
+# The wake-up probe: a sleeper at the lowest real-time priority, every 2 ms (about 1 % of a
+# core), beside each latency run.
+PROBE_PERIOD_S = 0.002
 FLAT_BYTES = 2 * 1024 * 1024
 # Vibration beside the thrust: three accelerometers (sensor_msgs/Imu) at 500 Hz each, from a
 # record of the default vehicle with some damping, simulated at the benchmark's thrust.
@@ -195,6 +198,81 @@ def _stolen_seconds() -> float | None:
         return None
 
 
+class _WakeProbe:
+    """How late the machine itself wakes a thread that nothing on it may hold up: a process
+    at SCHED_FIFO priority 1 (above every normal thread, the node's and this process's
+    included) sleeping ``PROBE_PERIOD_S`` at a time. What delays it is the hypervisor taking
+    the virtual CPU (steal) and the kernel, not the node; its lateness is a floor under any
+    answer's. Without the right to real-time scheduling it runs as a normal thread and says
+    so (its lateness then includes the other processes' share of the cores)."""
+
+    def __init__(self) -> None:
+        self.process: subprocess.Popen | None = None
+
+    def start(self) -> None:
+        self.process = subprocess.Popen(
+            [sys.executable, str(Path(__file__).resolve()), '--wake-probe'],
+            cwd=ROOT,
+            env=dict(os.environ),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+            start_new_session=True,
+        )
+
+    def stop(self) -> dict:
+        """Stop the probe; return its figures (``p50``, ``p99``, ``max`` in ms, ``count``,
+        ``policy``), or {} if it gave none."""
+        import json
+
+        process, self.process = self.process, None
+        if process is None:
+            return {}
+        if process.poll() is None:
+            process.send_signal(signal.SIGINT)
+        try:
+            out, _ = process.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            out, _ = process.communicate()
+        lines = [line for line in (out or '').splitlines() if line.startswith('{')]
+        return json.loads(lines[-1]) if lines else {}
+
+
+def _wake_probe() -> int:
+    """The probe process (``_WakeProbe``): sleeps to absolute deadlines ``PROBE_PERIOD_S``
+    apart until SIGINT, then prints its lateness figures as one JSON line."""
+    import json
+
+    policy = 'SCHED_FIFO 1'
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    except (AttributeError, OSError) as error:
+        policy = f'normal ({type(error).__name__}: no real-time scheduling)'
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    late: list[float] = []
+    due = time.monotonic() + PROBE_PERIOD_S
+    while not stop.is_set():
+        wait = due - time.monotonic()
+        if wait > 0.0:
+            time.sleep(wait)
+        now = time.monotonic()
+        late.append((now - due) * 1e3)
+        # A deadline missed by whole periods is one late wake-up, not many.
+        due = max(due + PROBE_PERIOD_S, now + 0.5 * PROBE_PERIOD_S)
+    figures = {
+        'count': len(late),
+        'p50': _percentile(late, 50.0),
+        'p99': _percentile(late, 99.0),
+        'max': max(late, default=math.nan),
+        'over_1ms': sum(1 for x in late if x > 1.0),
+        'policy': policy,
+    }
+    print(json.dumps(figures), flush=True)
+    return 0
+
+
 def _percentile(values: list[float], q: float) -> float:
     if not values:
         return math.nan
@@ -229,6 +307,7 @@ def main(argv=None) -> int:
     )
     parser.add_argument('--profile', action='store_true', help=argparse.SUPPRESS)
     parser.add_argument('--publish-vibration', default=None, help=argparse.SUPPRESS)
+    parser.add_argument('--wake-probe', action='store_true', help=argparse.SUPPRESS)
     args, _ = parser.parse_known_args(argv)
     if args.profile:
         return 0  # run.py forwards engine.py's --profile; nothing to profile here
@@ -250,6 +329,8 @@ def main(argv=None) -> int:
         sys.path.insert(0, str(ROOT))
     if args.publish_vibration is not None:
         return _vibration_publisher(args.publish_vibration)
+    if args.wake_probe:
+        return _wake_probe()
     import rclpy
 
     rclpy.init(args=[])
@@ -334,6 +415,7 @@ def _latency_part(duration: float, vibration: _Vibration | None = None) -> tuple
     )
 
     log = tempfile.TemporaryFile(mode='w+')
+    probe = _WakeProbe()
     monitor = subprocess.Popen(
         [
             sys.executable,
@@ -445,6 +527,7 @@ def _latency_part(duration: float, vibration: _Vibration | None = None) -> tuple
         payload_log: list[tuple[float, int]] = []
         thrust_sent = 0
         thrust_msg = Float64(data=THRUST)
+        probe.start()
         cpu_start = _cpu_seconds(monitor.pid)
         stolen_start = _stolen_seconds()
         publisher_start = vibration.cpu() if vibration else None
@@ -483,6 +566,7 @@ def _latency_part(duration: float, vibration: _Vibration | None = None) -> tuple
         t_stop = time.perf_counter()
         cpu_stop = _cpu_seconds(monitor.pid)
         stolen_stop = _stolen_seconds()
+        woken = probe.stop()
         publisher_stop = vibration.cpu() if vibration else None
         published = vibration.stop() if vibration else {}  # before the count of samples taken
         own_cpu = time.process_time() - own_start
@@ -499,6 +583,7 @@ def _latency_part(duration: float, vibration: _Vibration | None = None) -> tuple
         hwm = _proc_kib(monitor.pid, 'VmHWM')
         final = diagnostics[-1][1] if diagnostics else {}
     finally:
+        probe.stop()
         if vibration is not None:
             vibration.stop()
         if monitor.poll() is None:
@@ -640,6 +725,14 @@ def _latency_part(duration: float, vibration: _Vibration | None = None) -> tuple
     if stolen_start is not None and stolen_stop is not None:
         stolen = 100.0 * (stolen_stop - stolen_start) / elapsed
         print(f'CPU taken by the hypervisor (steal) during the run: {stolen:.0f} % of one core')
+    probe_p99 = woken.get('p99', math.nan)
+    if woken:
+        print(
+            f'the machine itself woke a sleeper ({woken["policy"]}, every '
+            f'{PROBE_PERIOD_S * 1e3:g} ms, {woken["count"]} wake-ups) late by p50 / p99 / max '
+            f'{woken["p50"]:.2f} / {woken["p99"]:.2f} / {woken["max"]:.2f} ms, '
+            f'{woken["over_1ms"]} times by more than 1 ms'
+        )
     publisher_cpu = math.nan
     if vibration is not None:
         if publisher_start is not None and publisher_stop is not None:
@@ -687,6 +780,7 @@ def _latency_part(duration: float, vibration: _Vibration | None = None) -> tuple
         'publisher_cpu': publisher_cpu,
         'load': load,
         'stolen': stolen,
+        'probe_p99': probe_p99,
         'rss': f'{rss[0][1] / 1024:.1f} -> {rss[-1][1] / 1024:.1f} MiB' if rss else '?',
         'identifications': final.get('identifications', '-'),
         'vibration': (
@@ -764,6 +858,7 @@ def _print_ab(quiet: dict, loud: dict) -> None:
         ('node RSS', lambda r: r['rss']),
         ('load average at the end', lambda r: f'{r["load"]:.2f}'),
         ('CPU taken by the hypervisor, % of one core', lambda r: f'{r["stolen"]:.0f}'),
+        ('a real-time sleeper woken late, p99 ms', lambda r: f'{r["probe_p99"]:.2f}'),
     )
     for label, cell in rows:
         print(f'| {label} | {cell(quiet)} | {cell(loud)} |')
