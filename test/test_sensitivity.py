@@ -5,10 +5,12 @@ from __future__ import annotations
 
 from dataclasses import replace
 import json
+import math
 import os
 from pathlib import Path
 import sys
 
+import numpy as np
 import pytest
 
 from beck_monitor.core.params import load_params_file, ModelSettings, vehicle_from
@@ -601,8 +603,9 @@ NEAR_MISSES = [
 @pytest.mark.parametrize('column, expected', NEAR_MISSES)
 def test_near_misses_come_from_the_searchs_own_samples(column, expected, monkeypatch):
     """Below the first boundary the search has sampled the first instability's grid: the
-    near misses come from those samples, with no eigenvalue problem of their own, where a
-    grid of its own finds them too (each within a step's tenth)."""
+    near misses come from those samples and one eigenvalue problem of their own (the end
+    sample just below the boundary, as on their own grid), where a grid of their own finds
+    them too (each within a step's tenth)."""
     from beck_monitor.engine import stability
     from beck_monitor.engine.model import build_model
     from beck_monitor.engine.stability import near_misses
@@ -610,15 +613,57 @@ def test_near_misses_come_from_the_searchs_own_samples(column, expected, monkeyp
     model = build_model(column)
     result = critical_load(model, 150.0)
     own = near_misses(model, result.critical_load)
+    calls = []
+    sample = stability._Sampler.sample
 
-    def refused(*args):
-        raise AssertionError('an eigenvalue problem was solved')
+    def counted(self, loads):
+        calls.append(np.asarray(loads).tolist())
+        return sample(self, loads)
 
     with monkeypatch.context() as patch:
-        patch.setattr(stability._Sampler, 'sample', refused)
+        patch.setattr(stability._Sampler, 'sample', counted)
         found = near_misses(model, result.critical_load, samples=result.samples)
+    assert calls == [[result.critical_load * (1.0 - 1e-4)]]
     assert sorted(own) == pytest.approx(expected, abs=0.4)
     assert sorted(found) == pytest.approx(expected, abs=0.4)
+
+
+def test_near_misses_do_not_depend_on_where_the_searchs_samples_fell():
+    """The dips are scaled by each slot's largest magnitude below the boundary, where the
+    slots grow: from the search's samples (which stop up to a step short of the boundary)
+    and from a grid of their own, which ends just below it, the same near misses are found
+    on most random columns (each within a step of one of the other's). Without the end
+    sample, the samples' smaller scale let most dips pass unseen."""
+    from beck_monitor.engine.model import reduced_model
+    from beck_monitor.engine.stability import near_misses
+
+    rng = np.random.default_rng(2)
+    with_any = agree = 0
+    for _ in range(300):
+        masses = tuple(
+            PointMass(float(rng.uniform(0.1, 1.0)), float(10 ** rng.uniform(-1, 2)))
+            for _ in range(rng.integers(0, 3))
+        )
+        supports = tuple(
+            Support(float(rng.uniform(0.1, 1.0)), float(10 ** rng.uniform(0, 3.5)))
+            for _ in range(rng.integers(0, 3))
+        )
+        column = Column(kappa=float(rng.uniform(0, 60)), masses=masses, supports=supports)
+        model = reduced_model(column, 20, 16)
+        result = critical_load(model, 150.0)
+        if result.critical_load is None or result.samples is None:
+            continue
+        own = near_misses(model, result.critical_load)
+        found = near_misses(model, result.critical_load, samples=result.samples)
+        if not (own or found):
+            continue
+        with_any += 1
+        step = result.critical_load / max(4, math.ceil(result.critical_load / 4.0))
+        agree += all(any(abs(x - y) <= step for y in found) for x in own) and all(
+            any(abs(x - y) <= step for x in own) for y in found
+        )
+    assert with_any >= 30
+    assert agree >= 0.7 * with_any
 
 
 def test_near_misses_sample_their_own_grid_below_a_low_first_boundary():

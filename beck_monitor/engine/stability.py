@@ -1816,20 +1816,31 @@ def near_misses(
     The grid is equal steps of at most ``step`` up to just below ``load``, or the samples of
     the search that found ``load`` on ``model`` (``StabilityResult.samples``, steps of at
     most the search's) where, with the step from the last of them to ``load``, they take
-    as many steps: the search has solved those eigenvalue problems already.
+    as many steps: the search has solved those eigenvalue problems already. Either ends at
+    the same sample just below ``load``: the slots grow towards the boundary, and the
+    largest magnitude that scales the dips must not depend on where the last sample before
+    it fell (up to a step short of it, a scale several times smaller).
 
     A column a little changed whose first instability jumps below ``load`` opens its new
     window at such a dip; its state there tells (``sensitivity``)."""
     count = max(4, int(math.ceil(load / step)))
-    taken = [] if samples is None else [k for k, p in enumerate(samples.loads) if p < load]
-    if samples is not None and len(taken) >= count:
-        loads = np.array([samples.loads[k] for k in taken])
-        slots = np.array([samples.slots[k] for k in taken])
-        if not model.damped:
-            slots = np.hstack([slots, np.array([[samples.lowest[k]] for k in taken])])
-    else:
+    end = load * (1.0 - 1e-4)
+    loads = np.array([])
+    if samples is not None:
+        # A sample a hair short of the end would make the last parabola's steps unequal
+        # enough to bend it into a dip: the samples kept (the first ``n``, as they ascend)
+        # stop a quarter of a step short of the end.
+        n = sum(1 for p in samples.loads if p < end - 0.1 * load / count)
+        if n >= count:
+            _, last, values = _Sampler(model).sample(np.array([end]))
+            loads = np.array(list(samples.loads[:n]) + [end])
+            slots = np.vstack([np.array(samples.slots[:n]), last])
+            if not model.damped:
+                lowest = list(samples.lowest[:n]) + values[:, 0].real.tolist()
+                slots = np.hstack([slots, np.array(lowest)[:, None]])
+    if not loads.size:
         loads = np.linspace(0.0, load, count + 1)
-        loads[-1] = load * (1.0 - 1e-4)
+        loads[-1] = end
         _, slots, values = _Sampler(model).sample(loads)
         if not model.damped:
             slots = np.hstack([slots, values[:, :1].real])
