@@ -562,6 +562,23 @@ def test_unloaded_reduced_model_is_sampled_without_an_eigenproblem():
     assert np.array_equal(slots, stability._squared_gaps(every))
 
 
+def test_a_reduced_model_moved_off_its_modes_solves_its_unloaded_eigenproblem():
+    """Moved along a derivative (``model.perturbed``), a reduced model's K is no longer
+    diagonal: its unloaded Omega^2 are the eigenvalues of K, not K's diagonal, one load at a
+    time and in a grid from p = 0 alike."""
+    from beck_monitor.engine.model import perturbed
+
+    model = build_model(Column(masses=(PointMass(0.9, 1.0),), supports=(Support(0.7, 30.0),)))
+    moved = perturbed(model, model.ritz.derivative(0.7, False), 0.5)
+    expected = np.sort(np.linalg.eigvals(moved.stiffness).real)
+    assert not np.allclose(np.sort(moved.stiffness.diagonal()), expected, rtol=1e-6)
+    sampler = stability._Sampler(moved)
+    _, _, one = sampler.one(0.0)
+    _, _, grid = sampler.sample(np.array([0.0, 1.0, 2.0]))
+    np.testing.assert_allclose(one.real, expected, rtol=1e-10)
+    np.testing.assert_allclose(grid[0].real, expected, rtol=1e-10)
+
+
 @pytest.mark.parametrize('kind', [float, complex])
 def test_newton_subspaces_are_orthonormal_however_close_their_columns_turn(kind):
     """Inverse iteration turns both columns towards the dominant direction; their

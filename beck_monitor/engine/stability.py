@@ -428,10 +428,15 @@ class _Sampler:
         self.diagonal = model.modes is not None
         # An undamped reduced model takes one load at a time without stacking (``one``).
         self.direct = self.diagonal and not self.damped
+        # Unloaded, a reduced model on its own modes is diagonal: p = 0 needs no eigenvalue
+        # problem. A model moved off its modes (``model.perturbed``) is not, and solves it.
+        self.unloaded: np.ndarray | None = None
         if self.direct:
             self.stiffness, self.load = model.stiffness, model.load
-            self.unloaded = np.sort(model.stiffness.diagonal())
-            self.unloaded_gaps = _squared_gaps(self.unloaded)
+            diagonal = model.stiffness.diagonal()
+            if np.array_equal(model.stiffness, np.diag(diagonal)):
+                self.unloaded = np.sort(diagonal)
+                self.unloaded_gaps = _squared_gaps(self.unloaded)
 
     def __call__(self, loads: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """State codes (k,) and slots (k, m) at ``loads``."""
@@ -448,7 +453,7 @@ class _Sampler:
         if self.direct and loads.size == 1:
             state, slots, w = self.one(float(loads[0]))
             return np.array([state]), slots[None], w[None]
-        if self.direct and loads[0] == 0.0:
+        if self.unloaded is not None and loads[0] == 0.0:
             # A grid from p = 0: unloaded, the reduced model is diagonal (as in ``one``).
             states, slots, w = self.sample(loads[1:])
             w = np.vstack((self.unloaded, w))
@@ -470,8 +475,7 @@ class _Sampler:
         if not self.direct:
             states, slots, w = self.sample(np.array([load]))
             return int(states[0]), slots[0], w[0]
-        if load == 0.0:
-            # Unloaded, the reduced model is diagonal: no eigenproblem.
+        if load == 0.0 and self.unloaded is not None:
             return _STABLE, self.unloaded_gaps, self.unloaded
         self.count += 1
         w = _eigenvalues(self.stiffness - load * self.load)
