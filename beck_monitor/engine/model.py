@@ -326,8 +326,10 @@ def _cholesky(matrix: np.ndarray) -> np.ndarray:
     """The lower Cholesky factor of a symmetric positive definite ``matrix``, from LAPACK
     directly (scipy's wrapper costs as much again on these sizes)."""
     factor, info = dpotrf(matrix, lower=1, clean=1)
-    if info != 0:
+    if info > 0:
         raise np.linalg.LinAlgError(f'{info}-th leading minor is not positive definite')
+    if info < 0:
+        raise np.linalg.LinAlgError(f'dpotrf: argument {-info} is not valid')
     return cast(np.ndarray, factor)
 
 
