@@ -147,9 +147,9 @@ PAYLOAD_MASS = 60.0
 SAMPLE_PERIOD = 0.5
 ALIAS_WARN = 0.25  # s
 P99_TARGET_MS = 5.0
-# The wake-up probe: a sleeper at the lowest real-time priority, every 2 ms (about 1 % of a
-# core), beside each latency run.
-PROBE_PERIOD_S = 0.002
+# The wake-up probe: a sleeper at the lowest real-time priority, every 10 ms (about 0.3 % of
+# a core, so that it takes from the node as little as it can), beside each latency run.
+PROBE_PERIOD_S = 0.01
 FLAT_BYTES = 2 * 1024 * 1024
 # Vibration beside the thrust: three accelerometers (sensor_msgs/Imu) at 500 Hz each, from a
 # record of the default vehicle with some damping, simulated at the benchmark's thrust.
@@ -669,9 +669,11 @@ def _latency_part(duration: float, vibration: _Vibration | None = None) -> tuple
         f'payload -> margin reflecting it or a newer payload, every sent message '
         f'({len(stale_ms)}; {never} at the end never reflected):'
     )
+    longest = max(range(len(stale_ms)), key=stale_ms.__getitem__, default=None)
     print(
         f'  p50 {_percentile(stale_ms, 50):.2f} ms   p99 {_percentile(stale_ms, 99):.2f} ms'
         f'   max {max(stale_ms, default=math.nan):.2f} ms'
+        + ('' if longest is None else f' (sent {payload_log[longest][0] - t0:.2f} s into the run)')
     )
     _print_legs(answers, payload_sends, margin_stamps)
     if worst > 1e3 * ALIAS_WARN:
