@@ -31,8 +31,9 @@ ENGINE_TESTS := test/test_engine.py test/test_exact_reference.py test/test_fast_
 # Each kernel runs only where the processor has its instructions (SkylakeX needs AVX-512;
 # /proc/cpuinfo names SSE3 pni).
 KERNELS := Prescott Sandybridge Haswell SkylakeX
-KERNEL_NAME := import numpy, threadpoolctl; \
-	print('== engine tests on', [i.get('architecture') for i in threadpoolctl.threadpool_info()])
+KERNEL_NAME := import os, numpy, threadpoolctl; \
+	print('== engine tests, OPENBLAS_CORETYPE=' + os.environ['OPENBLAS_CORETYPE'] + ', as OpenBLAS \
+	names it:', [i.get('architecture') for i in threadpoolctl.threadpool_info()])
 
 test: venv
 	$(VPY) -m pytest -q test

@@ -319,6 +319,38 @@ def test_tools_refuse_bad_input_with_one_line(files, tmp_path, main, argv, messa
     assert err.count('\n') == 1 and 'Traceback' not in err and message in err, err
 
 
+def test_swept_values_make_the_vehicle_together_point_by_point(files, tmp_path):
+    """The file's own payload position (3 m) is off a hull of 1 to 3 m, but the sweep moves
+    the payload too: the study runs; where the swept values make no vehicle together (a
+    payload aft of a shorter hull) that point fails with the reason. Refused only when the
+    centre of the box makes no vehicle (the file's payload on a hull swept shorter)."""
+    both = tmp_path / 'both.yaml'
+    both.write_text(
+        'ranges:\n  vehicle.length: {low: 1.0, high: 3.0}\n'
+        '  payload.position: {low: 0.5, high: 2.5}\n'
+    )
+    values = load_params_file(files / 'params.yaml')
+    ranges = sweep.read_ranges(both, values)
+    evaluator = sweep.Evaluator(
+        tuple(values.items()),
+        tuple(r.name for r in ranges),
+        model_settings_from(values),
+        ranges=ranges,
+    )
+    inside = evaluator.point({'vehicle.length': 2.0, 'payload.position': 1.5})
+    assert inside['mode'] in ('flutter', 'divergence', 'stable') and inside['reason'] == ''
+    aft = evaluator.point({'vehicle.length': 1.0, 'payload.position': 2.5})
+    assert aft['mode'] == sweep.FAILED and 'off the hull' in aft['reason']
+    shorter = tmp_path / 'shorter.yaml'
+    shorter.write_text('ranges:\n  vehicle.length: {low: 1.0, high: 3.0}\n')
+    with pytest.raises(ValueError, match='at the centre of the ranges .*off the hull'):
+        sweep.read_ranges(shorter, values)
+    negative = tmp_path / 'negative.yaml'
+    negative.write_text('ranges:\n  payload.mass: {low: -5.0, high: 3.0}\n')
+    with pytest.raises(ValueError, match='payload.mass must be >= 0'):
+        sweep.read_ranges(negative, values)
+
+
 def test_a_point_beyond_the_engines_checked_range_is_refused_with_its_reason(files):
     # A distribution's tail can reach a damping whose search would not settle; the point is
     # a failure with the reason, as the vehicle of the parameter file would be.

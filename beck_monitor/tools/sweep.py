@@ -85,13 +85,23 @@ class Range:
             return self.low * (self.high / self.low) ** unit
         return self.low + (self.high - self.low) * np.asarray(unit)
 
+    @property
+    def centre(self) -> float:
+        """The value at the unit coordinate 0.5."""
+        if self.scale == 'log':
+            return math.sqrt(self.low * self.high)
+        return 0.5 * (self.low + self.high)
+
 
 def read_ranges(path: str | Path, base: Mapping[str, Any]) -> tuple[Range, ...]:
     """The ranges of a YAML file ``ranges: {name: {low, high[, scale]}}``, checked.
 
     Every name must be a number of the parameter table's vehicle, payload or support groups;
-    each bound must pass the table's check and make a vehicle with the other parameters of
-    ``base``. Raises ValueError naming the file and the bad entry.
+    each bound must pass the table's check of that parameter, and the centre of the ranges
+    (the other parameters as in ``base``) must make a vehicle. Whether a point's values make
+    one together (a payload position within a length swept too) is the point's own answer: a
+    point that does not is a failure with its reason, as one beyond the engine's checked
+    range is. Raises ValueError naming the file and the bad entry.
     """
     import yaml
 
@@ -120,10 +130,17 @@ def read_ranges(path: str | Path, base: Mapping[str, Any]) -> tuple[Range, ...]:
         raise ValueError(f'{where}: ranges is empty')
     if len(entries) > MAX_PARAMETERS:
         raise ValueError(f'{where}: at most {MAX_PARAMETERS} parameters, got {len(entries)}')
-    return tuple(_range(str(name), entry, base, where) for name, entry in entries.items())
+    ranges = tuple(_range(str(name), entry, where) for name, entry in entries.items())
+    centre = {r.name: r.centre for r in ranges}
+    try:
+        validate({**base, **centre})
+    except ValueError as error:
+        shown = ', '.join(f'{name} = {value:g}' for name, value in centre.items())
+        raise ValueError(f'{where}: at the centre of the ranges ({shown}): {error}') from None
+    return ranges
 
 
-def _range(name: str, entry: Any, base: Mapping[str, Any], where: str) -> Range:
+def _range(name: str, entry: Any, where: str) -> Range:
     spec = SPECS.get(name)
     if spec is None or not name.startswith(SWEPT_GROUPS) or spec.kind is not float:
         swept = sorted(
@@ -150,7 +167,7 @@ def _range(name: str, entry: Any, base: Mapping[str, Any], where: str) -> Range:
         raise ValueError(f'{where}: {name} on a log scale must have low > 0, got {low!r}')
     for bound in (low, high):
         try:
-            validate({**base, name: bound})
+            spec.check(bound)
         except ValueError as error:
             raise ValueError(f'{where}: {error}') from None
     return Range(name, low, high, scale)
