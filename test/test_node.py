@@ -1330,3 +1330,39 @@ def test_the_node_process_holds_blas_to_one_thread():
     before, after = json.loads(done.stdout.strip().splitlines()[-1])
     assert before and max(before) == 2
     assert after == [1] * len(before)
+
+
+@pytest.mark.parametrize(
+    'argv, code, expected',
+    [
+        (['--help'], 0, 'usage: monitor'),
+        (['-h', '--ros-args', '-p', 'payload.mass:=1.0'], 0, 'usage: monitor'),
+        (['--ros-args', '--params-file', '{missing}'], 1, "Couldn't parse params file"),
+        (['--ros-args', '--params-file', '{broken}'], 1, "Couldn't parse params file"),
+    ],
+)
+def test_the_executable_answers_help_and_a_bad_parameter_file_in_words(
+    tmp_path, argv, code, expected
+):
+    """``monitor --help`` prints its usage and starts no node; a parameter file rcl cannot
+    open or parse ends it with one line of rcl's reason and status 1, no traceback."""
+    broken = tmp_path / 'broken.yaml'
+    broken.write_text('/**:\n  ros__parameters:\n    payload: [\n')
+    names = {'missing': str(tmp_path / 'nosuch.yaml'), 'broken': str(broken)}
+    executable = Path(sys.executable).parent / 'monitor'
+    process = processes.start(
+        [str(executable), *(a.format(**names) for a in argv)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        out, err = process.communicate(timeout=60)
+    finally:
+        processes.stop(process)
+    assert process.returncode == code, (out, err)
+    assert expected in out + err and 'Traceback' not in out + err, (out, err)
+    if code == 0:
+        assert 'ready' not in out + err
+    else:
+        assert sum('monitor: cannot start' in line for line in err.splitlines()) == 1

@@ -47,8 +47,29 @@ def _leave(status: int = 0) -> None:
     os._exit(status)
 
 
+USAGE = """usage: monitor [-h] [--ros-args ...]
+
+The beck_monitor node: the stability margin of a slender hull under follower thrust, from its
+thrust, payload and accelerometer topics, with the flutter/divergence state and diagnostics.
+
+  ros2 run beck_monitor monitor --ros-args --params-file monitor.yaml
+  ros2 run beck_monitor monitor --ros-args -p payload.mass:=300.0 -r __ns:=/vehicle_1
+
+Its parameters, topics, service and what each output means in every situation: the package's
+doc/node.md; its parameter file: share/beck_monitor/config/monitor.yaml."""
+
+
+def _wants_help(args: list[str]) -> bool:
+    """Whether the arguments before any ``--ros-args`` ask for the usage."""
+    own = args[1 : args.index('--ros-args')] if '--ros-args' in args else args[1:]
+    return any(a in ('-h', '--help') for a in own)
+
+
 def main(args: list[str] | None = None) -> None:
     """Run the monitor until SIGINT or SIGTERM, whenever it comes."""
+    if _wants_help(sys.argv if args is None else args):
+        print(USAGE)
+        return
     stopping = {signal.SIGINT, signal.SIGTERM}
     # Blocked until the handlers below take them: one sent now stays pending, not lost (the
     # monitor executable, scripts/monitor, has blocked both since before the interpreter
