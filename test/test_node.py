@@ -1195,6 +1195,23 @@ def test_a_wrong_type_override_after_a_params_file_is_reported_like_any_refusal(
     assert 'parameter override rejected: model.modes:=20.5' in run.output
 
 
+def test_a_name_the_node_does_not_have_is_warned_of_not_left_silently(tmp_path):
+    # rclpy keeps overrides of undeclared names aside: a typo would leave the default with no
+    # word of it.
+    typo = tmp_path / 'typo.yaml'
+    typo.write_text('/**:\n  ros__parameters:\n    vehicle:\n      lenght: 6.0\n')
+    run = MonitorProcess('--params-file', str(typo), '-p', 'payload.mas:=80.0')
+    try:
+        assert run.answered(1.0e5)
+    finally:
+        run.close()
+        run.stop(signal.SIGINT)
+    assert run.process.returncode == 0, run.output
+    for name in ('vehicle.lenght', 'payload.mas'):
+        assert f'{name} is not a parameter of beck_monitor: ignored' in run.output, run.output
+    assert 'use_sim_time' not in run.output
+
+
 SLOW = ('-p', 'model.modes:=0', '-p', 'model.elements:=100', '-p', 'model.p_max:=1000.0')
 
 

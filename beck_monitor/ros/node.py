@@ -418,6 +418,9 @@ class StabilityMonitor(Node):
         for refusal in ignored:
             self.core.rejected['parameters'] += 1
             self._log(Level.WARN, f'parameter override rejected: {refusal}')
+        for name in self._unknown_overrides():
+            self.core.rejected['parameters'] += 1
+            self._log(Level.WARN, f'{name} is not a parameter of beck_monitor: ignored (a typo?)')
         self._dispatch()
         self._refresh(new_thrust=False)  # logs 'ready: ...' for a model built already
         if not self._ready:
@@ -530,6 +533,19 @@ class StabilityMonitor(Node):
                     )
                 errors.append(str(error))
         return errors
+
+    def _unknown_overrides(self) -> list[str]:
+        """The names given in a parameter file or ``-p`` that the node does not declare, but
+        for rclpy's own (``use_sim_time``, the QoS overrides, the type description service):
+        rclpy keeps them aside unused, so a misspelt name would leave its default silently."""
+        own = ('use_sim_time', 'start_type_description_service')
+        return sorted(
+            name
+            for name in self._parameter_overrides
+            if not self.has_parameter(name)
+            and name not in own
+            and not name.startswith('qos_overrides.')
+        )
 
     def _ignored_overrides(self, arguments: list[str], startup_errors: list[str]) -> list[str]:
         """The ``-p name:=value`` of the command line ``arguments`` that did not take: with
