@@ -465,6 +465,24 @@ def test_identify_refuses_a_bad_record_in_one_line(tmp_path, content, words):
     assert words in done.stderr
 
 
+def test_identify_names_what_a_record_lacks_in_its_own_words(tmp_path):
+    """A truncated last line is a change in the number of columns, without numpy's advice to
+    its own callers; a directory without metadata.yaml is not a bag, and says so."""
+    cut = tmp_path / 'cut.csv'
+    cut.write_text(
+        'time_s,thrust_n,accel_1.5\n'
+        + ''.join(f'{k / 200},0,{math.sin(k)}\n' for k in range(100))
+        + '0.5,0\n'
+    )
+    done = _run('--params', str(CONFIG), '--record', str(cut))
+    assert done.returncode == 2 and 'number of columns changed' in done.stderr
+    assert 'usecols' not in done.stderr
+    (tmp_path / 'folder').mkdir()
+    done = _run('--params', str(CONFIG), '--record', str(tmp_path / 'folder'))
+    assert done.returncode == 2 and 'no metadata.yaml in it' in done.stderr, done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1
+
+
 @settings(max_examples=25, deadline=None)
 @given(
     st.lists(

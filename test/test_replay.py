@@ -256,6 +256,7 @@ def test_inputs_under_a_namespace_rejections_and_ignored_topics(tmp_path):
         ('missing bag', 'cannot read --bag'),
         ('file as bag', 'cannot read --bag'),
         ('not a bag', 'cannot read the bag'),
+        ('not a bag', 'no metadata.yaml in it'),
         ('no inputs', "holds none of the monitor's inputs"),
         ('missing params', 'cannot read parameter file'),
         ('bad params', 'vibration.positions must give one position per vibration.topics'),

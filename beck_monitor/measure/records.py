@@ -23,6 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 import re
+from typing import Any
 
 import numpy as np
 
@@ -203,7 +204,9 @@ def read_csv(path: str | Path) -> Record:
     try:
         table = np.loadtxt(lines[1:], delimiter=',', ndmin=2)
     except ValueError as error:
-        raise RecordError(f'{path}: {str(error).splitlines()[0][:160]}') from None
+        # numpy's advice (``usecols``) is for its own callers, not for a record's.
+        text = str(error).splitlines()[0].split('; use `usecols`')[0]
+        raise RecordError(f'{path}: {text[:160]}') from None
     if table.shape[0] == 0:
         raise RecordError(f'{path} holds no samples')
     if table.shape[1] != len(header):
@@ -319,12 +322,17 @@ def write_bag(
                 writer.write(connection, ns, store.serialize_cdr(message, imu_t.__msgtype__))
 
 
-def read_bag(path: str | Path) -> Record:
-    """Read a rosbag2 directory of the ``thrust`` and ``accelerometer_<i>`` topics;
-    RecordError for one that is not such a bag."""
+def open_bag(path: str | Path) -> Any:
+    """A rosbags ``Reader`` of the rosbag2 directory ``path``, open; RecordError naming what
+    is wrong with one that cannot be read."""
     from rosbags.rosbag2 import Reader
 
-    store = _typestore()
+    where = Path(path)
+    if where.is_dir() and not (where / 'metadata.yaml').is_file():
+        raise RecordError(
+            f'cannot read the bag {path}: no metadata.yaml in it (a rosbag2 directory, as '
+            f'ros2 bag record writes it, holds one)'
+        )
     try:
         reader = Reader(path)
         reader.open()
@@ -332,6 +340,14 @@ def read_bag(path: str | Path) -> Record:
         raise RecordError(
             f'cannot read the bag {path}: {str(error).splitlines()[0][:200]}'
         ) from None
+    return reader
+
+
+def read_bag(path: str | Path) -> Record:
+    """Read a rosbag2 directory of the ``thrust`` and ``accelerometer_<i>`` topics;
+    RecordError for one that is not such a bag."""
+    store = _typestore()
+    reader = open_bag(path)
     try:
         thrust_c, accel_c = [], []
         for connection in reader.connections:

@@ -276,18 +276,17 @@ def replay(
     BagError
         A bag that cannot be read, or holds none of the monitor's inputs.
     """
-    from rosbags.rosbag2 import Reader
     from rosbags.typesys import get_typestore, Stores
 
     from beck_monitor.core.monitor import Escalation, MonitorCore
+    from beck_monitor.measure.records import open_bag, RecordError
 
     store = get_typestore(Stores.ROS2_JAZZY)
     vibration = tuple(values['vibration.topics'])
     try:
-        reader = Reader(bag)
-        reader.open()
-    except Exception as error:  # noqa: B902 - rosbags raises its own types for a bad bag
-        raise BagError(f'cannot read the bag {bag}: {_first_line(error)}') from None
+        reader = open_bag(bag)
+    except RecordError as error:
+        raise BagError(str(error)) from None
     try:
         inputs = _inputs(list(reader.connections), namespace, vibration)
         if not inputs.handlers:
