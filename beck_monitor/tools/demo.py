@@ -310,7 +310,9 @@ class _Watcher:
 
     def summary(self) -> str:
         seen = ', '.join(
-            f'{state} (first at {"-" if thrust is None else f"{thrust / 1e3:.1f}"} kN)'
+            f'{state} (first '
+            + ('before any thrust' if thrust is None else f'at {thrust / 1e3:.1f} kN')
+            + ')'
             for state, thrust in self.first_seen.items()
         )
         return '\n'.join(
