@@ -308,6 +308,11 @@ def main(argv=None) -> int:
     parser.add_argument('--profile', action='store_true', help=argparse.SUPPRESS)
     parser.add_argument('--publish-vibration', default=None, help=argparse.SUPPRESS)
     parser.add_argument('--wake-probe', action='store_true', help=argparse.SUPPRESS)
+    parser.add_argument(
+        '--no-probe',
+        action='store_true',
+        help='part latency without the real-time sleeper beside it (an A/B of its own cost)',
+    )
     args, _ = parser.parse_known_args(argv)
     if args.profile:
         return 0  # run.py forwards engine.py's --profile; nothing to profile here
@@ -341,9 +346,10 @@ def main(argv=None) -> int:
         if {'latency', 'rate', 'soak'} & set(parts):
             record = _vibration_record(Path(scratch.name))
         if 'latency' in parts:
-            quiet, quiet_status = _latency_part(duration)
+            probe = not args.no_probe
+            quiet, quiet_status = _latency_part(duration, probe=probe)
             loud, loud_status = _latency_part(
-                duration, _Vibration(record, Path(scratch.name), BENCH_WINDOW)
+                duration, _Vibration(record, Path(scratch.name), BENCH_WINDOW), probe=probe
             )
             status |= quiet_status | loud_status
             _print_ab(quiet, loud)
@@ -366,7 +372,9 @@ def main(argv=None) -> int:
     return status
 
 
-def _latency_part(duration: float, vibration: _Vibration | None = None) -> tuple[dict, int]:
+def _latency_part(
+    duration: float, vibration: _Vibration | None = None, probe: bool = True
+) -> tuple[dict, int]:
     """Part 1: payload -> updated margin latency, loss, CPU and memory; with ``vibration``,
     three accelerometers stream beside thrust and payload. Returns the figures and a status."""
     from diagnostic_msgs.msg import DiagnosticArray
@@ -415,7 +423,7 @@ def _latency_part(duration: float, vibration: _Vibration | None = None) -> tuple
     )
 
     log = tempfile.TemporaryFile(mode='w+')
-    probe = _WakeProbe()
+    sleeper = _WakeProbe()
     monitor = subprocess.Popen(
         [
             sys.executable,
@@ -527,7 +535,8 @@ def _latency_part(duration: float, vibration: _Vibration | None = None) -> tuple
         payload_log: list[tuple[float, int]] = []
         thrust_sent = 0
         thrust_msg = Float64(data=THRUST)
-        probe.start()
+        if probe:
+            sleeper.start()
         cpu_start = _cpu_seconds(monitor.pid)
         stolen_start = _stolen_seconds()
         publisher_start = vibration.cpu() if vibration else None
@@ -566,7 +575,7 @@ def _latency_part(duration: float, vibration: _Vibration | None = None) -> tuple
         t_stop = time.perf_counter()
         cpu_stop = _cpu_seconds(monitor.pid)
         stolen_stop = _stolen_seconds()
-        woken = probe.stop()
+        woken = sleeper.stop()
         publisher_stop = vibration.cpu() if vibration else None
         published = vibration.stop() if vibration else {}  # before the count of samples taken
         own_cpu = time.process_time() - own_start
@@ -583,7 +592,7 @@ def _latency_part(duration: float, vibration: _Vibration | None = None) -> tuple
         hwm = _proc_kib(monitor.pid, 'VmHWM')
         final = diagnostics[-1][1] if diagnostics else {}
     finally:
-        probe.stop()
+        sleeper.stop()
         if vibration is not None:
             vibration.stop()
         if monitor.poll() is None:
