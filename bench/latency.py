@@ -223,20 +223,26 @@ class _WakeProbe:
     def stop(self) -> dict:
         """Stop the probe; return its figures (``p50``, ``p99``, ``max`` in ms, ``count``,
         ``policy``), or {} if it gave none."""
-        import json
-
         process, self.process = self.process, None
-        if process is None:
-            return {}
-        if process.poll() is None:
-            process.send_signal(signal.SIGINT)
-        try:
-            out, _ = process.communicate(timeout=10)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            out, _ = process.communicate()
-        lines = [line for line in (out or '').splitlines() if line.startswith('{')]
-        return json.loads(lines[-1]) if lines else {}
+        return _interrupted_report(process, 10.0)
+
+
+def _interrupted_report(process: subprocess.Popen | None, timeout: float) -> dict:
+    """SIGINT to a helper process that prints its report as a JSON line when interrupted
+    (killed after ``timeout`` s); the report, or {} if it gave none."""
+    import json
+
+    if process is None:
+        return {}
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+    try:
+        out, _ = process.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        out, _ = process.communicate()
+    lines = [line for line in (out or '').splitlines() if line.startswith('{')]
+    return json.loads(lines[-1]) if lines else {}
 
 
 def _wake_probe() -> int:
@@ -1410,20 +1416,8 @@ class _Vibration:
 
     def stop(self) -> dict:
         """Stop the publisher; return what it sent (``sent``, ``seconds``, ``rate_hz``)."""
-        import json
-
         process, self.process = self.process, None
-        if process is None:
-            return {}
-        if process.poll() is None:
-            process.send_signal(signal.SIGINT)
-        try:
-            out, _ = process.communicate(timeout=15)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            out, _ = process.communicate()
-        lines = [line for line in (out or '').splitlines() if line.startswith('{')]
-        return json.loads(lines[-1]) if lines else {}
+        return _interrupted_report(process, 15.0)
 
 
 def _vibration_publisher(record: str) -> int:

@@ -1179,17 +1179,24 @@ def test_monitor_runs_as_a_process_and_exits_cleanly_on_sigint():
     assert f'{run.namespace}/beck_monitor: ready: critical thrust' in run.output
 
 
-def test_a_wrong_type_override_after_a_params_file_is_reported_like_any_refusal():
-    config = Path(__file__).resolve().parent.parent / 'config' / 'monitor.yaml'
-    run = MonitorProcess(
-        '--params-file', str(config), '-p', 'payload.mass:=heavy', '-p', 'model.modes:=20.5'
-    )
+def _answered_once(*arguments: str) -> MonitorProcess:
+    """A monitor process with ``arguments`` that answered a thrust and stopped on SIGINT with
+    exit code 0."""
+    run = MonitorProcess(*arguments)
     try:
         assert run.answered(1.0e5)
     finally:
         run.close()
         run.stop(signal.SIGINT)
     assert run.process.returncode == 0, run.output
+    return run
+
+
+def test_a_wrong_type_override_after_a_params_file_is_reported_like_any_refusal():
+    config = Path(__file__).resolve().parent.parent / 'config' / 'monitor.yaml'
+    run = _answered_once(
+        '--params-file', str(config), '-p', 'payload.mass:=heavy', '-p', 'model.modes:=20.5'
+    )
     assert 'parameter override rejected: payload.mass:=heavy' in run.output, run.output
     assert 'payload.mass is 60.0' in run.output  # the file's value holds
     assert 'parameter override rejected: model.modes:=20.5' in run.output
@@ -1200,13 +1207,7 @@ def test_a_name_the_node_does_not_have_is_warned_of_not_left_silently(tmp_path):
     # word of it.
     typo = tmp_path / 'typo.yaml'
     typo.write_text('/**:\n  ros__parameters:\n    vehicle:\n      lenght: 6.0\n')
-    run = MonitorProcess('--params-file', str(typo), '-p', 'payload.mas:=80.0')
-    try:
-        assert run.answered(1.0e5)
-    finally:
-        run.close()
-        run.stop(signal.SIGINT)
-    assert run.process.returncode == 0, run.output
+    run = _answered_once('--params-file', str(typo), '-p', 'payload.mas:=80.0')
     for name in ('vehicle.lenght', 'payload.mas'):
         assert f'{name} is not a parameter of beck_monitor: ignored' in run.output, run.output
     assert 'use_sim_time' not in run.output
