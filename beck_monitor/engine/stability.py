@@ -1834,7 +1834,7 @@ def near_misses(
         # A sample a hair short of the end would make the last parabola's steps unequal
         # enough to bend it into a dip: the samples kept (the first ``n``, as they ascend)
         # stop a quarter of a step short of the end.
-        n = sum(1 for p in samples.loads if p < end - 0.1 * load / count)
+        n = sum(1 for p in samples.loads if p < end - 0.25 * load / count)
         if n >= count:
             _, last, values = _Sampler(model).sample(np.array([end]))
             loads = np.array(list(samples.loads[:n]) + [end])
