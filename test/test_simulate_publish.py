@@ -40,7 +40,10 @@ def listener():
     keep_all = QoSProfile(depth=10000)
 
     def keep(topic):
-        return lambda msg: received[topic].append((msg, time.time_ns()))
+        # The middleware's reception stamp, as rosbag2 records it: the executor takes ready
+        # messages of different topics in its own order, so the time of the callback could
+        # put a sample received after the first thrust before it.
+        return lambda msg, info: received[topic].append((msg, info['received_timestamp']))
 
     node.create_subscription(Float64, 'thrust', keep('thrust'), keep_all)
     for i in range(SENSORS):
