@@ -33,6 +33,7 @@ import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
+from rclpy.qos import qos_profile_sensor_data
 from std_msgs.msg import Float64, String
 from std_srvs.srv import Trigger
 
@@ -43,6 +44,7 @@ from beck_monitor.engine.assessment import assess, Assessment
 from beck_monitor.engine.robust import vehicle_worst_case
 from beck_monitor.engine.sensitivity import sensitivities
 from beck_monitor.engine.stability import State
+from beck_monitor.ros import dds
 from beck_monitor.ros import node as node_module
 from beck_monitor.ros.node import SENSITIVITY_KEYS, StabilityMonitor, STATE_QOS
 
@@ -1069,9 +1071,10 @@ def test_values_ros_rejects_itself_are_counted(monitor):
 class MonitorProcess:
     """``python -m beck_monitor.ros`` in a namespace of its own, and a probe driving it."""
 
-    def __init__(self, *arguments: str) -> None:
+    def __init__(self, *arguments: str, env: dict[str, str] | None = None) -> None:
         self.namespace = f'/proc_{uuid.uuid4().hex[:8]}'
-        # The environment from conftest.py (loopback, test domain) is inherited.
+        # The environment from conftest.py (loopback, test domain) is inherited; ``env``
+        # adds to it.
         self.process = processes.start(
             [
                 sys.executable,
@@ -1085,7 +1088,7 @@ class MonitorProcess:
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,
-            env=dict(os.environ),
+            env={**os.environ, **(env or {})},
         )
         self.context = Context()
         rclpy.init(context=self.context)
@@ -1177,6 +1180,86 @@ def test_monitor_runs_as_a_process_and_exits_cleanly_on_sigint():
         run.stop(signal.SIGINT)
     assert run.process.returncode == 0, run.output
     assert f'{run.namespace}/beck_monitor: ready: critical thrust' in run.output
+
+
+# Thrust messages from each of two publishing processes' participants while the node is
+# stopped: each within what Fast DDS lets one participant have in flight by default (512
+# buffers of its shared-memory segment), together more than its default port holds (512),
+# and fewer than the node's own thrust queue (node.THRUST_QOS).
+BURST = 400
+
+
+def _burst_while_stopped(run: MonitorProcess) -> int:
+    """Publish ``BURST`` thrust messages (best effort, as sensors do) from each of two DDS
+    participants while ``run``'s process is stopped; return how many it took."""
+    taken: list[int] = []
+    status = f'{run.namespace}/beck_monitor: stability'
+
+    def on_diagnostics(msg: DiagnosticArray) -> None:
+        for entry in msg.status:
+            if entry.name == status:
+                values = {kv.key: kv.value for kv in entry.values}
+                taken.append(int(values['thrust_messages']))
+
+    run.probe.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 100)
+    run.probe.destroy_publisher(run.thrust)
+    # A second participant, as a second sensor process would have.
+    other = Context()
+    rclpy.init(context=other)
+    sender = rclpy.create_node('sender', context=other, namespace=run.namespace)
+    try:
+        publishers = [
+            node.create_publisher(Float64, 'thrust', qos_profile_sensor_data)
+            for node in (run.probe, sender)
+        ]
+        # Until the node has taken messages of both and said so.
+        assert run.spin_until(lambda: publishers[1].get_subscription_count() > 0, 20.0)
+        deadline = time.monotonic() + 20.0
+        while not (taken and taken[-1] >= 10) and time.monotonic() < deadline:
+            for publisher in publishers:
+                publisher.publish(Float64(data=1.0e5))
+            run.spin_until(lambda: False, 0.2)
+        assert taken and taken[-1] >= 10, run.output
+        run.spin_until(lambda: False, 0.5)  # diagnostics come every 0.2 s
+        before = taken[-1]
+        os.kill(run.process.pid, signal.SIGSTOP)
+        try:
+            for k in range(BURST):
+                for publisher in publishers:
+                    publisher.publish(Float64(data=1.0e5 + k))
+        finally:
+            os.kill(run.process.pid, signal.SIGCONT)
+        run.spin_until(lambda: taken[-1] - before >= 2 * BURST, 5.0)
+        run.spin_until(lambda: False, 0.5)  # nothing more comes
+        return taken[-1] - before
+    finally:
+        sender.destroy_node()
+        other.try_shutdown()
+
+
+def test_a_burst_from_two_sensors_while_the_node_is_stopped_waits_in_its_profiles_port():
+    run = MonitorProcess('-p', 'monitor.diagnostics_period:=0.2')
+    try:
+        taken = _burst_while_stopped(run)
+    finally:
+        run.close()
+        run.stop(signal.SIGINT)
+    assert taken == 2 * BURST
+    assert f'shared-memory port of {dds.PORT_QUEUE} messages' in run.output, run.output
+
+
+def test_with_fast_dds_defaults_the_same_burst_overflows_the_port():
+    # The user's choice (here an empty variable: Fast DDS's defaults) is kept.
+    run = MonitorProcess(
+        '-p', 'monitor.diagnostics_period:=0.2', env={dds.PROFILE_VARIABLES[0]: ''}
+    )
+    try:
+        taken = _burst_while_stopped(run)
+    finally:
+        run.close()
+        run.stop(signal.SIGINT)
+    assert taken < 2 * BURST
+    assert 'Fast DDS defaults' in run.output, run.output
 
 
 def _answered_once(*arguments: str) -> MonitorProcess:

@@ -206,6 +206,8 @@ def test_installed_monitor_runs_with_installed_params_file_and_stops_on_sigint(
         finally:
             processes.stop(process)
     assert code == 0, f'monitor exited {code} on SIGINT:\n{log_path.read_text()}'
+    # Its Fast DDS profile (beck_monitor/ros/dds.py) is installed beside its module.
+    assert 'shared-memory port of 8192 messages' in log_path.read_text(), log_path.read_text()
 
 
 def test_the_installed_monitor_takes_a_signal_sent_while_its_interpreter_starts(

@@ -70,6 +70,11 @@ def main(args: list[str] | None = None) -> None:
     if _wants_help(sys.argv if args is None else args):
         print(USAGE)
         return
+    # Before the interpreter is re-executed for ROS (the wheels do) and before Fast DDS
+    # reads its profile.
+    from beck_monitor.ros import dds
+
+    dds.choose_profile()
     stopping = {signal.SIGINT, signal.SIGTERM}
     # Blocked until the handlers below take them: one sent now stays pending, not lost (the
     # monitor executable, scripts/monitor, has blocked both since before the interpreter

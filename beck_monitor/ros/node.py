@@ -101,6 +101,7 @@ from beck_monitor.core.monitor import (
 from beck_monitor.core.pacing import RebuildPacer
 from beck_monitor.core.worker import EngineWorker
 from beck_monitor.engine.quantities import significant
+from beck_monitor.ros import dds
 from beck_monitor.ros.inputs import InputThread, unserved
 
 # The status name at the root namespace; under a namespace it is that node's full name.
@@ -415,6 +416,7 @@ class StabilityMonitor(Node):
             self._guarded('parameter change', self._post_set_parameters)
         )
 
+        self._log(Level.OK, dds.describe())
         for refusal in ignored:
             self.core.rejected['parameters'] += 1
             self._log(Level.WARN, f'parameter override rejected: {refusal}')

@@ -1,0 +1,32 @@
+<?xml version="1.0" encoding="UTF-8" ?>
+<!--
+  The node's Fast DDS participant (beck_monitor/ros/dds.py, doc/node.md): Fast DDS's own
+  transports, shared memory and UDPv4, with a shared-memory port of 8192 messages instead of
+  512, so that a stall of the node's process of up to about a second at its design input
+  rates loses nothing before its subscriptions' queues. The UDPv4 transport is Fast DDS's
+  default one; ROS_AUTOMATIC_DISCOVERY_RANGE still decides how far discovery reaches.
+-->
+<dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <profiles>
+    <transport_descriptors>
+      <transport_descriptor>
+        <transport_id>beck_monitor_shm</transport_id>
+        <type>SHM</type>
+        <port_queue_capacity>8192</port_queue_capacity>
+      </transport_descriptor>
+      <transport_descriptor>
+        <transport_id>beck_monitor_udp</transport_id>
+        <type>UDPv4</type>
+      </transport_descriptor>
+    </transport_descriptors>
+    <participant profile_name="beck_monitor" is_default_profile="true">
+      <rtps>
+        <userTransports>
+          <transport_id>beck_monitor_shm</transport_id>
+          <transport_id>beck_monitor_udp</transport_id>
+        </userTransports>
+        <useBuiltinTransports>false</useBuiltinTransports>
+      </rtps>
+    </participant>
+  </profiles>
+</dds>
