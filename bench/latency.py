@@ -139,6 +139,10 @@ PARAMETER_STEPS = (
     ('model.modes', 12),
     ('payload.position', 4.0),
 )
+# Part freeze: the node's process stopped this long, this far into a run of this length (s).
+FREEZE_S = 0.15
+FREEZE_AT_S = 3.0
+FREEZE_RUN_S = 6.0
 STALL_HZ = 200.0
 STALL_TARGET_MS = 20.0
 SIGNAL_TARGET_S = 1.0
@@ -327,7 +331,7 @@ def main(argv=None) -> int:
         return 2
     duration = args.duration if args.duration is not None else (5.0 if args.quick else 20.0)
     parts = args.parts.split(',')
-    unknown = sorted(set(parts) - {'latency', 'rate', 'stall', 'parameters', 'soak'})
+    unknown = sorted(set(parts) - {'latency', 'rate', 'stall', 'parameters', 'soak', 'freeze'})
     if unknown:
         print(f'--parts: no part {unknown[0]!r}', file=sys.stderr)
         return 2
@@ -349,7 +353,7 @@ def main(argv=None) -> int:
     scratch = tempfile.TemporaryDirectory(prefix='beck_latency_')
     try:
         record = None
-        if {'latency', 'rate', 'soak'} & set(parts):
+        if {'latency', 'rate', 'soak', 'freeze'} & set(parts):
             record = _vibration_record(Path(scratch.name))
         if 'latency' in parts:
             probe = not args.no_probe
@@ -364,6 +368,8 @@ def main(argv=None) -> int:
             status |= _rate_part(
                 2.0 if args.quick else 4.0, _Vibration(record, Path(scratch.name), BENCH_WINDOW)
             )
+        if 'freeze' in parts:
+            status |= _freeze_part(_Vibration(record, Path(scratch.name), BENCH_WINDOW))
         if 'stall' in parts:
             status |= _stall_part(5.0 if args.quick else 10.0)
         if 'parameters' in parts:
@@ -890,7 +896,7 @@ def _ms3(r: dict) -> str:
 class _Session:
     """A monitor process and this process's node talking to it, spun on a thread."""
 
-    def __init__(self, *arguments: str) -> None:
+    def __init__(self, *arguments: str, env: dict[str, str] | None = None) -> None:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
@@ -906,7 +912,7 @@ class _Session:
                 *arguments,
             ],
             cwd=ROOT,
-            env=dict(os.environ),
+            env={**os.environ, **(env or {})},
             stdout=self.log,
             stderr=subprocess.STDOUT,
         )
@@ -1104,6 +1110,95 @@ def _rate_part(duration: float, vibration: _Vibration | None = None) -> int:
         f'{RATE_TARGET:.0f} Hz: {_verdict(best >= RATE_TARGET)}   (load average '
         f'{os.getloadavg()[0]:.2f})'
     )
+    return 0
+
+
+def _freeze_part(vibration: _Vibration) -> int:
+    """Part freeze: the node's process stopped for FREEZE_S while thrust streams at the
+    target rate beside the accelerometers; what reaches it, with its Fast DDS profile and with
+    Fast DDS's defaults. Inputs that arrive while it is stopped wait in the middleware: the
+    node's shared-memory port (512 descriptors by default, for every topic together; its
+    profile's 8192), the buffers of each sending participant's segment (512 by default, for
+    everything it has in flight; more where the sender runs with a profile like the node's:
+    FASTRTPS_DEFAULT_PROFILES_FILE for this benchmark) and the node's own queues (node.py)."""
+    from geometry_msgs.msg import Inertia
+    from rclpy.qos import qos_profile_sensor_data
+    from std_msgs.msg import Float64
+
+    from beck_monitor.ros import dds
+
+    sender = next((os.environ[n] for n in dds.PROFILE_VARIABLES if os.environ.get(n)), None)
+    print()
+    print(
+        f'# Node stopped for {FREEZE_S * 1e3:g} ms ({FREEZE_RUN_S:g} s runs, thrust '
+        f'{RATE_TARGET:g} Hz, payload {PAYLOAD_HZ:g} Hz, {vibration.describe()}; the senders '
+        f'with {"the Fast DDS profile " + sender if sender else "Fast DDS defaults"})'
+    )
+    rows = []
+    for label, env in (
+        ("the node's profile", {dds.PROFILE_VARIABLES[0]: str(dds.PROFILE)}),
+        ('Fast DDS defaults', {dds.PROFILE_VARIABLES[0]: ''}),
+    ):
+        session = _Session(*vibration.arguments(), env=env)
+        thrust_pub = session.node.create_publisher(Float64, 'thrust', qos_profile_sensor_data)
+        payload_pub = session.node.create_publisher(Inertia, 'payload', qos_profile_sensor_data)
+        if (
+            not session.start(
+                lambda: (
+                    thrust_pub.get_subscription_count() and payload_pub.get_subscription_count()
+                )
+            )
+            or not vibration.start()
+        ):
+            vibration.stop()
+            session.stop()
+            return 1
+        before = session.diagnostics[-1]
+        thrust_msg = Float64(data=THRUST)
+        payloads = []
+        for position in POSITIONS:
+            msg = Inertia(m=PAYLOAD_MASS, iyy=0.0)
+            msg.com.x = position
+            payloads.append(msg)
+
+        def send(name: str, k: int) -> None:
+            if name == 'thrust':
+                thrust_pub.publish(thrust_msg)
+            else:
+                payload_pub.publish(payloads[k % len(payloads)])
+
+        pid = session.monitor.pid
+        stop = threading.Timer(FREEZE_AT_S, os.kill, (pid, signal.SIGSTOP))
+        resume = threading.Timer(FREEZE_AT_S + FREEZE_S, os.kill, (pid, signal.SIGCONT))
+        stop.start()
+        resume.start()
+        try:
+            sent = _pace({'thrust': RATE_TARGET, 'payload': PAYLOAD_HZ}, send, FREEZE_RUN_S)
+        finally:
+            stop.cancel()
+            resume.join()
+            os.kill(pid, signal.SIGCONT)  # whatever the timers did
+        time.sleep(0.5)  # the backlog drains
+        published = vibration.stop()
+        final = session.periodic_diagnostics()
+        session.stop()
+        taken = int(final.get('thrust_messages', 0)) - int(before.get('thrust_messages', 0))
+        samples = int(final.get('vibration_samples', 0)) - int(before.get('vibration_samples', 0))
+        log = session.output()
+        line = next((x for x in log.splitlines() if 'middleware' in x), '(not logged)')
+        print(f'  {label}: {line[line.find("middleware") :]}')
+        rows.append(
+            [
+                label,
+                f'{taken} of {sent["thrust"]}',
+                final.get('thrust_messages_lost', '?'),
+                f'{samples} of {published.get("sent", "?")}',
+            ]
+        )
+    print('| node | thrust taken | thrust counted lost | Imu samples taken |')
+    print('|---|---:|---:|---:|')
+    for row in rows:
+        print('| ' + ' | '.join(row) + ' |')
     return 0
 
 
