@@ -87,6 +87,12 @@ def test_full_model_and_mode_count_are_honoured(capsys):
     assert reduced['critical_load'] == pytest.approx(16.21, rel=2e-3)
 
 
+def test_modes_0_is_the_full_model_as_in_the_parameter_file(capsys):
+    full = run(capsys, '--mass', '1:1', '--modes', 'full', '--json')
+    assert run(capsys, '--mass', '1:1', '--modes', '0', '--json') == full
+    assert full['model']['kind'] == 'full'
+
+
 def test_physical_case_reads_the_node_parameter_file(capsys):
     answer = run(
         capsys,
@@ -196,7 +202,9 @@ def test_batch_answers_every_line_in_order_and_survives_bad_ones(tmp_path, capsy
         (['--support', '0.5:soft'], 'support stiffness'),
         (['--kappa', 'nan'], '--kappa'),
         (['--kappa', '-1'], 'kappa'),
-        (['--modes', '0'], '--modes'),
+        (['--modes=-1'], "--modes must be an integer from 1 to 48, or 0 or 'full'"),
+        (['--modes', '2.5'], "--modes must be an integer from 1 to 48, or 0 or 'full'"),
+        (['--modes', 'half'], "--modes must be an integer from 1 to 48, or 0 or 'full'"),
         (['--elements', '1'], '--elements'),
         (['--p-max', '-5'], '--p-max'),
         (['--payload-mass', '10'], '--params'),

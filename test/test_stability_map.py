@@ -293,6 +293,9 @@ def test_bad_arguments_exit_with_one_line(capsys, args, message):
         (['chart', '--count', '100000'], '--count must be an integer from 2 to 400'),
         (['chart', '--p-max', '1e6'], '--p-max must be <= 1000'),
         (['chart', '--modes', 'full', '--elements', '100', '--p-max', '1000'], 'case too large'),
+        # 0 is the full model, as in the parameter file: refused for its size, not its count.
+        (['chart', '--modes', '0', '--elements', '100', '--p-max', '1000'], 'case too large'),
+        (['curves', '--modes=-1'], "--modes must be an integer from 1 to 48, or 0 or 'full'"),
         (['chart', '--kappa', 'nan'], '--kappa must be finite'),
         (['paradox', '--range', '0', '1'], '--range (internal damping)'),
         (['paradox', '--params', str(CONFIG)], 'paradox is dimensionless'),

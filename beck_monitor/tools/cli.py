@@ -212,15 +212,19 @@ def integer(value: Any, name: str, low: int, high: int) -> int:
 
 
 def modes(value: Any, name: str = 'modes') -> int | None:
-    """A mode count of the reduced model, or None for 'full' (the full model)."""
+    """A mode count of the reduced model, or None for the full model ('full' or 0)."""
     if value == 'full':
         return None
     try:
-        return integer(value, name, 1, MAX_MODES)
+        count = integer(value, name, 0, MAX_MODES)
     except ValueError:
         raise ValueError(
-            f"{name} must be an integer from 1 to {MAX_MODES} or 'full', got {shown(value)}"
+            f'{name} must be an integer from 1 to {MAX_MODES}, or 0 or '
+            f"'full' for the full model, got {shown(value)}"
         ) from None
+    # 0 is the parameter table's full model (model.modes), so a value copied from the node's
+    # YAML means the same here.
+    return count or None
 
 
 def settings(

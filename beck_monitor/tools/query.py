@@ -432,7 +432,8 @@ CASE_OPTIONS: tuple[tuple[str, str, str], ...] = (
     (
         '--modes',
         'modes',
-        f"modes of the reduced model, 1 to {cli.MAX_MODES}, or 'full' (default 16)",
+        f"modes of the reduced model, 1 to {cli.MAX_MODES}; 0 or 'full': the full model "
+        '(default 16)',
     ),
     (
         '--p-max',

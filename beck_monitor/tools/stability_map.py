@@ -189,7 +189,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=cli.argument(lambda value: '' if value == '' else cli.modes(value, '--modes')),
         default='',
         metavar='R|full',
-        help="modes of the reduced model, or 'full' (default 16)",
+        help="modes of the reduced model; 0 or 'full': the full model (default 16)",
     )
     parser.add_argument(
         '--params', metavar='FILE', help="the node's YAML parameter file: physical axes (m, N)"
