@@ -234,6 +234,48 @@ def test_simulator_refuses_a_thrust_above_critical(vehicle):
         simulate(vehicle, [Level(7.0e5, 10.0)], SENSORS)
 
 
+def _simulate_cli(output: Path, rate: str, capsys, damping: str = '1e-4') -> tuple[int, str]:
+    from beck_monitor.tools import simulate as tool
+
+    argv = ['--params', str(CONFIG), '--levels', '0:5,3.5e5:5', '--sensors', '1.5,4,6']
+    argv += ['--internal-damping-time', damping, '--external-damping', '10', '--rate', rate]
+    argv += ['--output', str(output)]
+    try:
+        code = tool.main(argv)
+    except SystemExit as stop:
+        code = stop.code
+    return code, capsys.readouterr().err
+
+
+@pytest.mark.parametrize('rate', ['3', '7.7'])
+def test_simulate_refuses_a_rate_whose_nyquist_frequency_lies_below_the_first_mode(
+    tmp_path, capsys, rate
+):
+    # The default hull's first mode is 3.86 Hz unloaded, higher under the 350 kN level.
+    code, err = _simulate_cli(tmp_path / 'r.csv', rate, capsys)
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert f'--rate {rate} Hz samples up to {float(rate) / 2:g} Hz' in err
+    assert 'below the first mode (3.86 Hz): the record would hold no mode' in err
+    assert not (tmp_path / 'r.csv').exists()
+
+
+def test_simulate_keeps_a_rate_with_some_modes_below_its_nyquist_frequency(tmp_path, capsys):
+    # 10 Hz keeps the first mode (3.86 Hz unloaded) and filters out the second (14.3 Hz).
+    code, err = _simulate_cli(tmp_path / 'r.csv', '20', capsys)
+    assert code == 0 and (tmp_path / 'r.csv').exists()
+    assert err == (
+        'simulate: note: --rate 20 Hz samples up to 10 Hz: at 0 N only 1 of the 3 modes '
+        'identify looks for lies below it\n'
+    )
+    code, err = _simulate_cli(tmp_path / 'fast.csv', '200', capsys)
+    assert code == 0 and err == ''
+    # Modes lost to damping are not lost to the rate: only the first still oscillates.
+    code, err = _simulate_cli(tmp_path / 'damped.csv', '200', capsys, damping='0.1')
+    assert code == 0 and err == ''
+    code, err = _simulate_cli(tmp_path / 'overdamped.csv', '200', capsys, damping='1')
+    assert code == 0 and 'overdamped in every mode at every level' in err
+
+
 def test_identified_modes_and_damping_match_the_simulated_hull(vehicle, record):
     from beck_monitor.engine.assessment import assess
 

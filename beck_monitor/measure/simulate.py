@@ -75,6 +75,31 @@ def _check(rate_hz: float, noise: float, intensity: float) -> None:
         raise ValueError(f'intensity must be > 0, got {intensity!r}')
 
 
+def natural_frequencies(
+    vehicle: Vehicle,
+    levels: Sequence[Level],
+    positions_m: Sequence[float],
+    elements: int = SIMULATION_ELEMENTS,
+) -> list[np.ndarray]:
+    """The natural frequencies of the hull ``simulate`` would simulate, at each level.
+
+    Parameters
+    ----------
+    vehicle, levels, positions_m, elements
+        As for ``simulate``.
+
+    Returns
+    -------
+    list of ndarray
+        One array per level, Hz, lowest first (``HullModes.natural_hz``).
+    """
+    hull = hull_matrices(vehicle, tuple(positions_m), elements)
+    return [
+        hull.modes(level.thrust_n, vehicle.retardation_time, vehicle.external_damping).natural_hz
+        for level in levels
+    ]
+
+
 def simulate(
     vehicle: Vehicle,
     levels: Sequence[Level],

@@ -32,6 +32,8 @@ from beck_monitor.core.params import load_params_file, vehicle_from
 from beck_monitor.tools import cli
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from beck_monitor.measure.records import Record
 
 # Longest record simulated, s: a day of flight testing at most, and bounded memory.
@@ -74,6 +76,43 @@ def _sensors(text: str) -> tuple[float, ...]:
     )
 
 
+def _nyquist_note(
+    rate: float, levels: list[tuple[float, float]], frequencies: list[np.ndarray], wanted: int
+) -> str:
+    """'' when the Nyquist frequency keeps the lowest ``wanted`` modes of every level, else a
+    note of the level losing the most (or that the hull oscillates in no mode at all);
+    ValueError when no level keeps any.
+
+    A mode above the Nyquist frequency is filtered out before decimation, so such a record
+    holds nothing of it for ``identify`` to find.
+    """
+    nyquist = rate / 2.0
+    oscillating = [float(f[0]) for f in frequencies if f.size]
+    if not oscillating:
+        return (
+            'the hull is overdamped in every mode at every level: the record holds no mode '
+            'for identify to find, whatever the rate'
+        )
+    first = min(oscillating)
+    if nyquist <= first:
+        raise ValueError(
+            f'--rate {rate:g} Hz samples up to {nyquist:g} Hz, below the first mode '
+            f'({first:.3g} Hz): the record would hold no mode'
+        )
+    counts = [int((f < nyquist).sum()) for f in frequencies]
+    # Modes the rate loses, level by level: an overdamped mode has no frequency to lose.
+    lost = [min(wanted, f.size) - count for f, count in zip(frequencies, counts)]
+    worst = max(range(len(lost)), key=lost.__getitem__)
+    if lost[worst] <= 0:
+        return ''
+    count = counts[worst]
+    held = 'none' if count == 0 else f'only {count}'
+    return (
+        f'--rate {rate:g} Hz samples up to {nyquist:g} Hz: at {levels[worst][0]:g} N {held} '
+        f'of the {wanted} modes identify looks for {"lies" if count == 1 else "lie"} below it'
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = cli.Parser(prog='simulate', description='Simulated accelerometer records of a hull.')
     parser.add_argument(
@@ -98,7 +137,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         '--wait-timeout', default='30', help='give up waiting for subscribers after this, s'
     )
-    parser.add_argument('--rate', default='200', help='sampling rate, Hz (default 200)')
+    parser.add_argument(
+        '--rate',
+        default='200',
+        help="sampling rate, Hz (default 200); its half must lie above the hull's first mode",
+    )
     parser.add_argument(
         '--noise', default='0.05', help='sensor noise, fraction of RMS (default 0.05)'
     )
@@ -160,14 +203,19 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(cli.engine_failure(error))
     from threadpoolctl import threadpool_limits
 
+    from beck_monitor.measure.identification import MODES
     from beck_monitor.measure.records import write_bag, write_csv
-    from beck_monitor.measure.simulate import Level, simulate
+    from beck_monitor.measure.simulate import Level, natural_frequencies, simulate
 
+    steps = [Level(p, d) for p, d in levels]
     with threadpool_limits(limits=1, user_api='blas'):
         try:
+            note = _nyquist_note(rate, levels, natural_frequencies(vehicle, steps, sensors), MODES)
+            if note:
+                print(f'{parser.prog}: note: {note}', file=sys.stderr)
             record = simulate(
                 vehicle,
-                [Level(p, d) for p, d in levels],
+                steps,
                 sensors,
                 rate_hz=rate,
                 noise=noise,
