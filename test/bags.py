@@ -32,6 +32,29 @@ def inertia(mass: float, position: float, rotary_inertia: float = 0.0) -> tuple[
     )
 
 
+def imu(stamp: float, lateral: float, frame_id: str = '') -> tuple[str, Any]:
+    """An Imu sample stamped ``stamp`` (s), lateral acceleration ``lateral`` (m/s^2) in
+    ``linear_acceleration.y``; orientation and angular velocity marked not measured (REP 145)."""
+    import numpy as np
+
+    types = typestore().types
+    vector = types['geometry_msgs/msg/Vector3']
+    sec, nanosec = divmod(int(round(stamp * 1e9)), 1_000_000_000)
+    unmeasured = np.array([-1.0] + [0.0] * 8)
+    return 'sensor_msgs/msg/Imu', types['sensor_msgs/msg/Imu'](
+        header=types['std_msgs/msg/Header'](
+            stamp=types['builtin_interfaces/msg/Time'](sec=sec, nanosec=nanosec),
+            frame_id=frame_id,
+        ),
+        orientation=types['geometry_msgs/msg/Quaternion'](0.0, 0.0, 0.0, 1.0),
+        orientation_covariance=unmeasured,
+        angular_velocity=vector(0.0, 0.0, 0.0),
+        angular_velocity_covariance=unmeasured,
+        linear_acceleration=vector(0.0, float(lateral), 0.0),
+        linear_acceleration_covariance=np.zeros(9),
+    )
+
+
 def text(value: str) -> tuple[str, Any]:
     return 'std_msgs/msg/String', typestore().types['std_msgs/msg/String'](value)
 

@@ -212,6 +212,55 @@ def test_a_payload_message_starts_the_identification_again(flight):
     assert 'payload 1' in stdout
 
 
+def test_plot_labels_a_state_and_an_identification_changing_together_apart(tmp_path, monkeypatch):
+    """The first thrust makes the state stable and the first sample makes the identification
+    row 'too little data', both at t = 0: their labels must not cover each other, nor the
+    legend."""
+    import matplotlib
+
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    params = tmp_path / 'params.yaml'
+    params.write_text(PARAMS.format(window=WINDOW))
+    messages = [('/thrust', 0.0, bags.float64(1e5))]
+    messages += [
+        (f'/accelerometer_{i}', 0.005 * k, bags.imu(START + 0.005 * k, math.sin(k), f'accel_{x}'))
+        for k in range(100)
+        for i, x in enumerate(SENSORS)
+    ]
+    bag = tmp_path / 'first'
+    bags.write(bag, messages)
+    out, png = tmp_path / 'first.csv', tmp_path / 'first.png'
+    # plot closes its figure once written; kept open here to measure what it drew.
+    figures = []
+    monkeypatch.setattr(plt, 'close', figures.append)
+    code, _, err = run(
+        ['--params', str(params), '--bag', str(bag), '--out', str(out), '--plot', str(png)]
+    )
+    monkeypatch.undo()
+    assert code == 0, err
+    assert png.stat().st_size > 0
+    rows = read_rows(out)
+    assert [(r['state'], r['identification']) for r in rows if r['time_s'] == 0.0] == [
+        ('unknown', 'no vibration data'),
+        ('stable', 'no vibration data'),
+        ('stable', 'too little data'),
+    ]
+    (figure,) = figures
+    try:
+        figure.canvas.draw()
+        (axes,) = figure.axes
+        renderer = figure.canvas.get_renderer()
+        labels = {text.get_text(): text.get_window_extent(renderer) for text in axes.texts}
+        assert set(labels) == {'stable', 'too little data'}
+        assert not labels['stable'].overlaps(labels['too little data'])
+        frame = axes.get_legend().get_window_extent(renderer)
+        assert not any(extent.overlaps(frame) for extent in labels.values())
+    finally:
+        plt.close(figure)
+
+
 # -- bad input --------------------------------------------------------------------------------
 
 

@@ -23,7 +23,8 @@ with the older results).
 
 Output: a timeline row every ``--every`` seconds of bag time and at every change of the state,
 the situation or the identification row (``--out`` CSV, columns ``COLUMNS``; not-a-number as
-``nan``), a picture of the critical thrusts against time (``--plot``), and a summary on
+``nan``), a picture of the critical thrusts against time with the changes of state (labelled
+at the top) and of the identification row (at the bottom) marked (``--plot``), and a summary on
 stdout (``--json``: one strict JSON object): messages per topic, those the monitor rejected
 and why, topics ignored, identifications, the last outputs, the first time an identification
 was in use.
@@ -452,6 +453,12 @@ def write_csv(result: Replay, path: Path) -> None:
             writer.writerow(r.cells())
 
 
+# Each kind of change: its colour, and where its labels sit (height in axes fraction, vertical
+# alignment). State labels hang from the top and identification labels stand on the bottom,
+# so two changes at the same time (a bag's first messages) do not write over each other.
+_CHANGE_LABELS = {'state': ('C1', 1.0, 'top'), 'identification': ('C4', 0.0, 'bottom')}
+
+
 def plot(result: Replay, path: Path) -> None:
     """Thrust and the critical thrusts against bag time, with the changes of state and of
     the identification row marked."""
@@ -474,7 +481,7 @@ def plot(result: Replay, path: Path) -> None:
         axes.plot(t, [v / 1e3 for v in values], label=label, **style)
     marked: set[str] = set()
     for before, after in zip(rows, rows[1:]):
-        for what, colour in (('state', 'C1'), ('identification', 'C4')):
+        for what, (colour, height, align) in _CHANGE_LABELS.items():
             if getattr(before, what) != getattr(after, what):
                 axes.axvline(
                     after.time_s,
@@ -486,17 +493,20 @@ def plot(result: Replay, path: Path) -> None:
                 marked.add(what)
                 axes.annotate(
                     getattr(after, what),
-                    (after.time_s, 1.0),
+                    (after.time_s, height),
                     xycoords=('data', 'axes fraction'),
+                    xytext=(1.5, -2.0 if align == 'top' else 2.0),
+                    textcoords='offset points',
                     rotation=90,
-                    va='top',
+                    va=align,
                     fontsize=7,
                     color=colour,
                 )
     axes.set_xlabel('bag time (s)')
     axes.set_ylabel('thrust (kN)')
     axes.set_title('replay (engine taken as instant)')
-    axes.legend(loc='lower right', fontsize=8)
+    # Beside the axes: inside, it would cover the labels at the top or the bottom.
+    axes.legend(loc='upper left', bbox_to_anchor=(1.01, 1.0), fontsize=8)
     figure.tight_layout()
     figure.savefig(path, dpi=100)
     plt.close(figure)
