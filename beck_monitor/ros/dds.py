@@ -12,7 +12,8 @@ queues, which hold 0.2 s of thrust, had room (bench/latency.py, part freeze; doc
 
 So the node starts Fast DDS with the profile beside this module (``fastdds.xml``): Fast DDS's
 own two transports, its shared-memory port 8192 deep. A profile the user has chosen (either
-variable below set, even empty) is left alone, and so is any other middleware.
+variable below set, even empty, or a default profile file in the working directory) is left
+alone, and so is any other middleware.
 """
 
 from __future__ import annotations
@@ -23,8 +24,9 @@ from pathlib import Path
 
 PROFILE = Path(__file__).resolve().with_name('fastdds.xml')
 PORT_QUEUE = 8192  # descriptors in the profile's shared-memory port (fastdds.xml)
-# Fast DDS 2 reads the first; Fast DDS 3 the second, and the first still.
+# Fast DDS 2 (ROS 2 Jazzy's) reads the first variable and file, Fast DDS 3 the second.
 PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+PROFILE_FILES = ('DEFAULT_FASTRTPS_PROFILES.xml', 'DEFAULT_FASTDDS_PROFILES.xml')
 # ROS 2 Jazzy's default middleware is Fast DDS: unset means it too.
 FAST_DDS = ('', 'rmw_fastrtps_cpp', 'rmw_fastrtps_dynamic_cpp')
 
@@ -33,10 +35,19 @@ def _fast_dds(environ: MutableMapping[str, str]) -> bool:
     return environ.get('RMW_IMPLEMENTATION', '') in FAST_DDS
 
 
+def _chosen_file() -> str | None:
+    return next((name for name in PROFILE_FILES if Path(name).is_file()), None)
+
+
 def choose_profile(environ: MutableMapping[str, str] = os.environ) -> None:
     """Point Fast DDS at the node's profile, before ROS starts, unless the user chose one or
     another middleware runs."""
-    if _fast_dds(environ) and not any(name in environ for name in PROFILE_VARIABLES):
+    if (
+        _fast_dds(environ)
+        and not any(name in environ for name in PROFILE_VARIABLES)
+        and _chosen_file() is None
+        and PROFILE.is_file()  # not where an install without its data files put the module
+    ):
         environ[PROFILE_VARIABLES[0]] = str(PROFILE)
 
 
@@ -52,6 +63,9 @@ def describe(environ: MutableMapping[str, str] = os.environ) -> str:
             f"(beck_monitor's Fast DDS profile {PROFILE})"
         )
     if not chosen:
+        found = _chosen_file()
+        if found is not None:
+            return f'middleware {middleware}: the Fast DDS profile {found} (working directory)'
         return f'middleware {middleware}: Fast DDS defaults (shared-memory port of 512 messages)'
     name, value = chosen[0]
     if not value:
