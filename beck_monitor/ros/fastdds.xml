@@ -2,9 +2,10 @@
 <!--
   The node's Fast DDS participant (beck_monitor/ros/dds.py, doc/node.md): Fast DDS's own
   transports, shared memory and UDPv4, with a shared-memory port of 8192 messages instead of
-  512, so that a stall of the node's process of up to about a second at its design input
-  rates loses nothing before its subscriptions' queues. The UDPv4 transport is Fast DDS's
-  default one; ROS_AUTOMATIC_DISCOVERY_RANGE still decides how far discovery reaches.
+  512 for all of its inputs together, so that a stall of the node's process no longer fills
+  the port before the node's own queues. A sender started with this profile too has 8192
+  buffers in flight instead of 512. The UDPv4 transport is Fast DDS's default one;
+  ROS_AUTOMATIC_DISCOVERY_RANGE still decides how far discovery reaches.
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
