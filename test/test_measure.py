@@ -21,7 +21,7 @@ import pytest
 from beck_monitor.core.params import load_params_file, vehicle_from
 from beck_monitor.measure import margin
 from beck_monitor.measure.hull import hull_matrices, reduced_hull
-from beck_monitor.measure.identification import identify_record
+from beck_monitor.measure.identification import AGREEMENT, FrequencyCheck, identify_record
 from beck_monitor.measure.records import (
     check_record,
     read_bag,
@@ -293,7 +293,36 @@ def test_identified_modes_and_damping_match_the_simulated_hull(vehicle, record):
     assert fit.external_damping.low <= 10.0 <= fit.external_damping.high
     true_critical = assess(vehicle, windows=False).critical_thrust
     assert result.critical_thrust_n == pytest.approx(true_critical, rel=0.05)
-    assert result.agrees
+    assert result.agrees() is True
+
+
+def test_the_model_agreement_allows_a_heavily_damped_modes_spread_as_the_node_does(
+    vehicle, record
+):
+    prior = replace(vehicle, retardation_time=0.0, external_damping=0.0)
+    result = identify_record(prior, record, worst_case=False)
+    # 3 % off the model: within 3 standard deviations of 1.5 %, not of 0.1 %.
+    spread = FrequencyCheck(3.0e5, 1, 10.3, 0.15, 10.0)
+    sharp = FrequencyCheck(3.0e5, 1, 10.3, 0.01, 10.0)
+    assert replace(result, checks=(spread,)).agrees() is True
+    judged = replace(result, checks=(sharp,))
+    assert judged.agrees() is False
+    assert judged.mismatch(AGREEMENT) == sharp  # the node's row names this mode
+    agreement = judged.to_dict(AGREEMENT)['model_agreement']
+    assert agreement['mismatch'] == {
+        'mode': 2,
+        'thrust_n': 3.0e5,
+        'measured_hz': 10.3,
+        'std_hz': 0.01,
+        'model_hz': 10.0,
+    }
+    # A looser tolerance of the parameter file is taken as given.
+    assert judged.agrees(0.05) is True
+    assert judged.to_dict(0.05)['model_agreement']['agrees'] is True
+    # No damping identified: no updated model, nothing judged.
+    unfitted = replace(result, updated=None, checks=(sharp,))
+    assert unfitted.agrees() is None
+    assert 'no updated model' in unfitted.to_dict()['model_agreement']['agrees_reason']
 
 
 def test_the_foundation_stiffness_is_fitted_to_the_frequencies_when_asked(vehicle, record):
@@ -310,7 +339,7 @@ def test_the_foundation_stiffness_is_fitted_to_the_frequencies_when_asked(vehicl
     assert k.low <= vehicle.foundation_stiffness <= k.high
     assert abs(k.value - 2000.0) < 0.25 * 4000.0
     assert fitted.worst_frequency_error < held.worst_frequency_error
-    assert fitted.agrees
+    assert fitted.agrees() is True
     true_critical = assess(vehicle, windows=False).critical_thrust
     assert fitted.critical_thrust_n == pytest.approx(true_critical, rel=0.05)
     assert fitted.to_dict()['identified']['foundation_stiffness']['value'] == k.value

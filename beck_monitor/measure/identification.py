@@ -47,9 +47,13 @@ MIN_SEGMENT_S = 10.0
 # at most MAX_WINDOW of its frequency.
 WINDOW_OF_GAP = 0.5
 MAX_WINDOW = 0.15
-# The updated model agrees with the measurement when every identified frequency is within
-# this relative error of the model's.
-AGREEMENT = 0.01
+# The updated model agrees with the measurement when no identified frequency differs from
+# the model's by more than this relative error and by more than AGREEMENT_SIGMAS of its own
+# standard deviation (``FrequencyCheck.beyond``): the node's parameter
+# identification.frequency_tolerance has this default, and the identify tool reads it from
+# the same file, so both judge a record alike.
+AGREEMENT = 0.02
+AGREEMENT_SIGMAS = 3.0
 
 
 @dataclass(frozen=True)
@@ -109,21 +113,29 @@ class RecordIdentification:
     checks: tuple[FrequencyCheck, ...] = ()
     positions_m: tuple[float, ...] = ()
 
-    def mismatch(self, tolerance: float, sigmas: float = 3.0) -> FrequencyCheck | None:
+    def mismatch(
+        self, tolerance: float = AGREEMENT, sigmas: float = AGREEMENT_SIGMAS
+    ) -> FrequencyCheck | None:
         """The identified mode farthest from the updated model among those beyond
         ``tolerance`` and ``sigmas`` standard deviations (``FrequencyCheck.beyond``), None
         when the model matches every one."""
         beyond = [c for c in self.checks if c.beyond(tolerance, sigmas)]
         return max(beyond, key=lambda c: c.error) if beyond else None
 
-    @property
-    def agrees(self) -> bool | None:
-        if not math.isfinite(self.worst_frequency_error):
+    def agrees(
+        self, tolerance: float = AGREEMENT, sigmas: float = AGREEMENT_SIGMAS
+    ) -> bool | None:
+        """Whether the updated model matches every identified mode (``mismatch``); None
+        when there is nothing to judge: no damping identified (no updated model, as the
+        node's 'identification failed'), or no mode to compare."""
+        if self.updated is None or not self.checks:
             return None
-        return bool(self.worst_frequency_error <= AGREEMENT)
+        return self.mismatch(tolerance, sigmas) is None
 
-    def to_dict(self) -> dict[str, Any]:
-        """The strict-JSON answer of the ``identify`` tool (nulls with reasons)."""
+    def to_dict(self, tolerance: float = AGREEMENT) -> dict[str, Any]:
+        """The strict-JSON answer of the ``identify`` tool (nulls with reasons); the model
+        agreement judged with ``tolerance`` (the parameter file's
+        identification.frequency_tolerance)."""
         segs = []
         for s in self.segments:
             entry: dict[str, Any] = {
@@ -182,13 +194,29 @@ class RecordIdentification:
             out['identified']['foundation_stiffness_reason'] = (
                 "held at the vehicle's (fitted with --fit-foundation)"
             )
+        agrees = self.agrees(tolerance)
+        mismatch = self.mismatch(tolerance)
         out['model_agreement'] = {
-            'agrees': self.agrees,
+            'agrees': agrees,
             'worst_frequency_error': self.worst_frequency_error,
-            'tolerance': AGREEMENT,
+            'tolerance': tolerance,
+            'sigmas': AGREEMENT_SIGMAS,
+            'mismatch': None
+            if mismatch is None
+            else {
+                'mode': mismatch.mode + 1,
+                'thrust_n': mismatch.thrust_n,
+                'measured_hz': mismatch.measured_hz,
+                'std_hz': mismatch.std_hz,
+                'model_hz': mismatch.model_hz,
+            },
         }
-        if self.agrees is None:
-            out['model_agreement']['agrees_reason'] = 'no mode identified'
+        if agrees is None:
+            out['model_agreement']['agrees_reason'] = (
+                'no damping identified, so no updated model'
+                if self.updated is None
+                else 'no identified mode to compare'
+            )
         return out
 
 

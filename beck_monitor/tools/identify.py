@@ -137,11 +137,21 @@ def print_text(answer: dict[str, Any], out: TextIO) -> None:
         )
     agreement = answer['model_agreement']
     error = agreement['worst_frequency_error']
-    verdict = {True: 'agree', False: 'disagree', None: 'cannot be compared'}[agreement['agrees']]
-    out.write(
-        f'model and measurement {verdict}: worst frequency error '
-        f'{"none" if error is None else f"{error:.3%}"} (tolerance {agreement["tolerance"]:.0%})\n'
+    rule = (
+        f'(tolerance {agreement["tolerance"]:.3g} relative and '
+        f'{agreement["sigmas"]:g} standard deviations)'
     )
+    if agreement['agrees'] is None:
+        out.write(f'model and measurement cannot be compared: {agreement["agrees_reason"]}\n')
+    elif agreement['agrees']:
+        out.write(f'model and measurement agree: worst frequency error {error:.3%} {rule}\n')
+    else:
+        m = agreement['mismatch']
+        out.write(
+            f'model and measurement disagree: mode {m["mode"]} measured '
+            f'{_g(m["measured_hz"], 4)} Hz +/- {_g(m["std_hz"], 2)}, model '
+            f'{_g(m["model_hz"], 4)} Hz at {_g(m["thrust_n"], 6)} N {rule}\n'
+        )
 
 
 def plot(result: Any, path: Path) -> None:
@@ -247,7 +257,8 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(cli.engine_failure(error))
         except (OSError, RuntimeError) as error:
             parser.error(f'cannot identify from {args.record}: {error}')
-    answer = result.to_dict()
+    # The node's tolerance from the same file: both judge the model's agreement alike.
+    answer = result.to_dict(values['identification.frequency_tolerance'])
     if plot_path is not None:
         plot(result, plot_path)
     if args.json:
