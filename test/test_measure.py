@@ -132,6 +132,19 @@ def test_extrapolation_refuses_too_few_levels_and_levels_far_from_critical():
     assert far.value is None and 'too far from critical' in far.reason
 
 
+def test_a_trend_that_does_not_reach_zero_says_whether_its_uncertainty_would():
+    # Falling towards zero, then bending up before it: within a scatter of a tenth of the
+    # first value the fit reaches zero in many draws; within a thousandth, in none.
+    p = np.array([0.0, 0.6, 0.8, 0.9])
+    values = 1.0 - 1.2 * p + 0.8 * p**2
+    unsure = margin.extrapolate('flutter', p, values, np.full(4, 0.1))
+    assert unsure.value is None
+    assert 'falls to 57%' in unsure.reason and 'too uncertain to extrapolate' in unsure.reason
+    sure = margin.extrapolate('flutter', p, values, np.full(4, 1e-3))
+    assert sure.value is None
+    assert 'in 0% of the draws: no instability foreseen' in sure.reason
+
+
 # -- records ---------------------------------------------------------------------------------
 
 

@@ -260,18 +260,28 @@ def extrapolate(
     free = len(f) - (degree + 1)
     residual = (np.polyval(coefficients, x) - f) * weight
     birge = math.sqrt(float(np.sum(residual**2)) / free) if free > 0 else math.nan
-    if not math.isfinite(root):
-        return none(
-            'the fitted indicator does not fall to zero beyond the highest level: '
-            'the modes do not approach an instability over the measured range',
-            rescaled,
-        )
     rng = np.random.default_rng(seed)
     shape = (BAND_DRAWS, len(f))
     unit = rng.standard_t(dof, shape) if math.isfinite(dof) else rng.standard_normal(shape)
     spread = sigma * (birge if birge > 1.0 else 1.0)
     draws = f[None, :] + spread[None, :] * unit
     found = np.array([_first_root(fit(y), top) for y in draws])
+    if not math.isfinite(root):
+        # Whether the measured trend says "no instability ahead" or only "not sure": the
+        # share of the levels' uncertainty in which the fit does fall to zero.
+        closed = float(np.mean(np.isfinite(found)))
+        fallen = f[np.argmax(p)] / f[np.argmin(p)]
+        told = (
+            'too uncertain to extrapolate'
+            if closed >= 1.0 - BAND_QUANTILES[1]
+            else 'no instability foreseen from the measured trend'
+        )
+        return none(
+            'the fitted indicator does not fall to zero beyond the highest level (from '
+            f"the lowest level to the highest it falls to {fallen:.0%}), and within the levels' "
+            f'uncertainty it does in {closed:.0%} of the draws: {told}',
+            rescaled,
+        )
     value = root * scale
     # A draw whose fit never falls to zero has its root at +inf: it counts above the band.
     capped = np.where(np.isfinite(found), found, np.finfo(float).max)
