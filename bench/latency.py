@@ -1031,13 +1031,38 @@ def _pace(rates: dict[str, float], send, duration: float) -> dict[str, int]:
     return sent
 
 
-def _rate_part(duration: float, vibration: _Vibration | None = None) -> int:
-    """Part 2: the highest thrust rate taken without loss, with payload at 200 Hz; with
-    ``vibration``, the accelerometers beside it, up to the target rate."""
+def _thrust_and_payload(session: _Session) -> tuple[Any, Any]:
+    """Publishers on ``session``'s node of thrust (THRUST) and payload (the POSITIONS in
+    turn), best effort as sensors publish: whether the node matched both, and ``_pace``'s
+    ``send`` for the streams 'thrust' and 'payload'."""
     from geometry_msgs.msg import Inertia
     from rclpy.qos import qos_profile_sensor_data
     from std_msgs.msg import Float64
 
+    thrust_pub = session.node.create_publisher(Float64, 'thrust', qos_profile_sensor_data)
+    payload_pub = session.node.create_publisher(Inertia, 'payload', qos_profile_sensor_data)
+    thrust_msg = Float64(data=THRUST)
+    payloads = []
+    for position in POSITIONS:
+        msg = Inertia(m=PAYLOAD_MASS, iyy=0.0)
+        msg.com.x = position
+        payloads.append(msg)
+
+    def matched() -> bool:
+        return bool(thrust_pub.get_subscription_count() and payload_pub.get_subscription_count())
+
+    def send(name: str, k: int) -> None:
+        if name == 'thrust':
+            thrust_pub.publish(thrust_msg)
+        else:
+            payload_pub.publish(payloads[k % len(payloads)])
+
+    return matched, send
+
+
+def _rate_part(duration: float, vibration: _Vibration | None = None) -> int:
+    """Part 2: the highest thrust rate taken without loss, with payload at 200 Hz; with
+    ``vibration``, the accelerometers beside it, up to the target rate."""
     print()
     print(
         f'# Thrust rate without loss ({duration:g} s per rate, payload {PAYLOAD_HZ:g} Hz, '
@@ -1047,30 +1072,14 @@ def _rate_part(duration: float, vibration: _Vibration | None = None) -> int:
     rates = [r for r in RATES if r <= RATE_TARGET] if vibration else RATES
     for rate in rates:
         session = _Session(*(vibration.arguments() if vibration else ()))
-        thrust_pub = session.node.create_publisher(Float64, 'thrust', qos_profile_sensor_data)
-        payload_pub = session.node.create_publisher(Inertia, 'payload', qos_profile_sensor_data)
-        if not session.start(
-            lambda: thrust_pub.get_subscription_count() and payload_pub.get_subscription_count()
-        ):
+        matched, send = _thrust_and_payload(session)
+        if not session.start(matched):
             session.stop()
             return 1
         if vibration is not None and not vibration.start():
             session.stop()
             return 1
         before = session.diagnostics[-1]
-        thrust_msg = Float64(data=THRUST)
-        payloads = []
-        for position in POSITIONS:
-            msg = Inertia(m=PAYLOAD_MASS, iyy=0.0)
-            msg.com.x = position
-            payloads.append(msg)
-
-        def send(name: str, k: int) -> None:
-            if name == 'thrust':
-                thrust_pub.publish(thrust_msg)
-            else:
-                payload_pub.publish(payloads[k % len(payloads)])
-
         cpu_start = _cpu_seconds(session.monitor.pid)
         start = time.perf_counter()
         sent = _pace({'thrust': rate, 'payload': PAYLOAD_HZ}, send, duration)
@@ -1121,10 +1130,6 @@ def _freeze_part(vibration: _Vibration) -> int:
     profile's 8192), the buffers of each sending participant's segment (512 by default, for
     everything it has in flight; more where the sender runs with a profile like the node's:
     FASTRTPS_DEFAULT_PROFILES_FILE for this benchmark) and the node's own queues (node.py)."""
-    from geometry_msgs.msg import Inertia
-    from rclpy.qos import qos_profile_sensor_data
-    from std_msgs.msg import Float64
-
     from beck_monitor.ros import dds
 
     sender = next((os.environ[n] for n in dds.PROFILE_VARIABLES if os.environ.get(n)), None)
@@ -1140,33 +1145,12 @@ def _freeze_part(vibration: _Vibration) -> int:
         ('Fast DDS defaults', {dds.PROFILE_VARIABLES[0]: ''}),
     ):
         session = _Session(*vibration.arguments(), env=env)
-        thrust_pub = session.node.create_publisher(Float64, 'thrust', qos_profile_sensor_data)
-        payload_pub = session.node.create_publisher(Inertia, 'payload', qos_profile_sensor_data)
-        if (
-            not session.start(
-                lambda: (
-                    thrust_pub.get_subscription_count() and payload_pub.get_subscription_count()
-                )
-            )
-            or not vibration.start()
-        ):
+        matched, send = _thrust_and_payload(session)
+        if not session.start(matched) or not vibration.start():
             vibration.stop()
             session.stop()
             return 1
         before = session.diagnostics[-1]
-        thrust_msg = Float64(data=THRUST)
-        payloads = []
-        for position in POSITIONS:
-            msg = Inertia(m=PAYLOAD_MASS, iyy=0.0)
-            msg.com.x = position
-            payloads.append(msg)
-
-        def send(name: str, k: int) -> None:
-            if name == 'thrust':
-                thrust_pub.publish(thrust_msg)
-            else:
-                payload_pub.publish(payloads[k % len(payloads)])
-
         pid = session.monitor.pid
         stop = threading.Timer(FREEZE_AT_S, os.kill, (pid, signal.SIGSTOP))
         resume = threading.Timer(FREEZE_AT_S + FREEZE_S, os.kill, (pid, signal.SIGCONT))

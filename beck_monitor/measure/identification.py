@@ -389,8 +389,12 @@ def identify_segments(
     pair = (
         _pair(hull.modes(top.thrust_n, *damping), flutter_hz, modes) if mode == 'flutter' else None
     )
-    extrapolation = _extrapolate(
-        used, mode, pair, lambda thrust: hull.modes(thrust, *damping), critical
+    extrapolation = (
+        _extrapolate(used, mode, pair, lambda thrust: hull.modes(thrust, *damping), critical)
+        if updated is not None
+        else margins.no_extrapolation(
+            'flutter', 'no damping identified, so no updated model to tell which modes to follow'
+        )
     )
     checks = []
     for r in used:
