@@ -7,8 +7,8 @@ setup(
     version='0.1.0',
     # The layers (engine, measure, core, ros, tools: test/test_layering.py) and their parts.
     packages=find_packages(include=[package_name, package_name + '.*']),
-    # The node's Fast DDS profile (beck_monitor/ros/dds.py), found beside its module.
-    package_data={package_name + '.ros': ['fastdds.xml']},
+    # The node's Fast DDS profiles (beck_monitor/ros/dds.py), found beside its module.
+    package_data={package_name + '.ros': ['fastdds.xml', 'fastdds_defaults.xml']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),

@@ -1142,7 +1142,7 @@ def _freeze_part(vibration: _Vibration) -> int:
     rows = []
     for label, env in (
         ("the node's profile", {dds.PROFILE_VARIABLES[0]: str(dds.PROFILE)}),
-        ('Fast DDS defaults', {dds.PROFILE_VARIABLES[0]: ''}),
+        ('Fast DDS defaults', {dds.PROFILE_VARIABLES[0]: str(dds.DEFAULTS)}),
     ):
         session = _Session(*vibration.arguments(), env=env)
         matched, send = _thrust_and_payload(session)

@@ -15,6 +15,11 @@ def _empty_working_directory(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
 
 
+def test_the_defaults_profile_makes_no_profile_the_default():
+    text = dds.DEFAULTS.read_text()
+    assert '<participant ' in text and 'is_default_profile' not in text
+
+
 def test_the_profile_is_a_file_beside_the_module_with_the_documented_port():
     text = dds.PROFILE.read_text()
     assert f'<port_queue_capacity>{dds.PORT_QUEUE}</port_queue_capacity>' in text
@@ -36,6 +41,7 @@ def test_without_a_choice_fast_dds_gets_the_nodes_profile(rmw):
         ({VARIABLE: '/etc/mine.xml'}, 'the Fast DDS profile /etc/mine.xml'),
         ({'FASTDDS_DEFAULT_PROFILES_FILE': '/etc/mine.xml'}, 'the Fast DDS profile /etc/mine.xml'),
         ({VARIABLE: ''}, 'Fast DDS defaults'),
+        ({VARIABLE: str(dds.DEFAULTS)}, 'Fast DDS defaults (shared-memory port of 512'),
         ({'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp'}, 'middleware rmw_cyclonedds_cpp'),
     ],
 )

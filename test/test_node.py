@@ -1249,9 +1249,9 @@ def test_a_burst_from_two_sensors_while_the_node_is_stopped_waits_in_its_profile
 
 
 def test_with_fast_dds_defaults_the_same_burst_overflows_the_port():
-    # The user's choice (here an empty variable: Fast DDS's defaults) is kept.
+    # The user's choice (here Fast DDS's own defaults) is kept.
     run = MonitorProcess(
-        '-p', 'monitor.diagnostics_period:=0.2', env={dds.PROFILE_VARIABLES[0]: ''}
+        '-p', 'monitor.diagnostics_period:=0.2', env={dds.PROFILE_VARIABLES[0]: str(dds.DEFAULTS)}
     )
     try:
         taken = _burst_while_stopped(run)

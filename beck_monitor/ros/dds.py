@@ -23,6 +23,8 @@ import os
 from pathlib import Path
 
 PROFILE = Path(__file__).resolve().with_name('fastdds.xml')
+# A profile file that makes none the default: Fast DDS's own defaults, chosen explicitly.
+DEFAULTS = PROFILE.with_name('fastdds_defaults.xml')
 PORT_QUEUE = 8192  # descriptors in the profile's shared-memory port (fastdds.xml)
 # Fast DDS 2 (ROS 2 Jazzy's) reads the first variable and file, Fast DDS 3 the second.
 PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
@@ -57,6 +59,8 @@ def describe(environ: MutableMapping[str, str] = os.environ) -> str:
     if not _fast_dds(environ):
         return f'middleware {middleware}: its own queues before the subscriptions'
     chosen = [(name, environ[name]) for name in PROFILE_VARIABLES if name in environ]
+    if chosen and all(value == str(DEFAULTS) for _, value in chosen):
+        return f'middleware {middleware}: Fast DDS defaults (shared-memory port of 512 messages)'
     if chosen and all(value == str(PROFILE) for _, value in chosen):
         return (
             f'middleware {middleware}: shared-memory port of {PORT_QUEUE} messages '
