@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 import numpy as np
 import pytest
 
-from beck_monitor.core.params import load_params_file, vehicle_from
+from beck_monitor.core.params import load_params_file, SPECS, vehicle_from
 from beck_monitor.measure import margin
 from beck_monitor.measure.hull import hull_matrices, reduced_hull
 from beck_monitor.measure.identification import AGREEMENT, FrequencyCheck, identify_record
@@ -335,7 +335,12 @@ def test_the_model_agreement_allows_a_heavily_damped_modes_spread_as_the_node_do
     # No damping identified: no updated model, nothing judged.
     unfitted = replace(result, updated=None, checks=(sharp,))
     assert unfitted.agrees() is None
-    assert 'no updated model' in unfitted.to_dict()['model_agreement']['agrees_reason']
+    nothing = unfitted.to_dict()['model_agreement']
+    assert nothing['mismatch'] is None and 'no updated model' in nothing['agrees_reason']
+
+
+def test_the_tools_agreement_tolerance_is_the_nodes_default():
+    assert SPECS['identification.frequency_tolerance'].default == AGREEMENT
 
 
 def test_the_foundation_stiffness_is_fitted_to_the_frequencies_when_asked(vehicle, record):

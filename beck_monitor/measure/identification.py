@@ -195,7 +195,7 @@ class RecordIdentification:
                 "held at the vehicle's (fitted with --fit-foundation)"
             )
         agrees = self.agrees(tolerance)
-        mismatch = self.mismatch(tolerance)
+        mismatch = self.mismatch(tolerance) if agrees is False else None
         out['model_agreement'] = {
             'agrees': agrees,
             'worst_frequency_error': self.worst_frequency_error,
