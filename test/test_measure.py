@@ -278,8 +278,12 @@ def test_simulate_keeps_a_rate_with_some_modes_below_its_nyquist_frequency(tmp_p
     assert code == 0 and (tmp_path / 'r.csv').exists()
     assert err == (
         'simulate: note: --rate 20 Hz samples up to 10 Hz: at 0 N only 1 of the 3 modes '
-        'identify looks for lies below it\n'
+        'identify looks for lies below 9 Hz, where it looks\n'
     )
+    # The third mode (45.2 Hz unloaded) lies below the Nyquist frequency of 100 Hz but above
+    # the band identify looks in (45 Hz).
+    code, err = _simulate_cli(tmp_path / 'edge.csv', '100', capsys)
+    assert code == 0 and 'at 0 N only 2 of the 3 modes identify looks for lie below 45 Hz' in err
     code, err = _simulate_cli(tmp_path / 'fast.csv', '200', capsys)
     assert code == 0 and err == ''
     # Modes lost to damping are not lost to the rate: only the first still oscillates.

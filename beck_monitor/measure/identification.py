@@ -37,8 +37,10 @@ from beck_monitor.measure.updating import (
     Observation,
 )
 
-# Modes identified per segment (the lowest, below 45 % of the sampling rate).
+# Modes identified per segment: the lowest, below BAND times the sampling rate (short of the
+# Nyquist frequency, where the acquisition's anti-alias filter bends the response).
 MODES = 3
+BAND = 0.45
 # A segment shorter than this many periods of its lowest model mode (or MIN_SEGMENT_S) is
 # left out: its correlations cannot settle.
 MIN_PERIODS = 100
@@ -222,7 +224,7 @@ class RecordIdentification:
 
 def _targets(model: HullModes, rate_hz: float, count: int) -> list[Target]:
     f = model.natural_hz
-    usable = [k for k in range(len(f)) if 0.0 < f[k] < 0.45 * rate_hz][:count]
+    usable = [k for k in range(len(f)) if 0.0 < f[k] < BAND * rate_hz][:count]
     targets = []
     for k in usable:
         gaps = [f[k] - f[k - 1] if k else f[k], f[k + 1] - f[k] if k + 1 < len(f) else f[k]]

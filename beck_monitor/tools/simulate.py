@@ -77,7 +77,11 @@ def _sensors(text: str) -> tuple[float, ...]:
 
 
 def _nyquist_note(
-    rate: float, levels: list[tuple[float, float]], frequencies: list[np.ndarray], wanted: int
+    rate: float,
+    levels: list[tuple[float, float]],
+    frequencies: list[np.ndarray],
+    wanted: int,
+    band: float,
 ) -> str:
     """'' when the Nyquist frequency keeps the lowest ``wanted`` modes of every level, else a
     note of the level losing the most (or that the hull oscillates in no mode at all);
@@ -99,7 +103,8 @@ def _nyquist_note(
             f'--rate {rate:g} Hz samples up to {nyquist:g} Hz, below the first mode '
             f'({first:.3g} Hz): the record would hold no mode'
         )
-    counts = [int((f < nyquist).sum()) for f in frequencies]
+    looked = band * rate
+    counts = [int((f < looked).sum()) for f in frequencies]
     # Modes the rate loses, level by level: an overdamped mode has no frequency to lose.
     lost = [min(wanted, f.size) - count for f, count in zip(frequencies, counts)]
     worst = max(range(len(lost)), key=lost.__getitem__)
@@ -109,7 +114,8 @@ def _nyquist_note(
     held = 'none' if count == 0 else f'only {count}'
     return (
         f'--rate {rate:g} Hz samples up to {nyquist:g} Hz: at {levels[worst][0]:g} N {held} '
-        f'of the {wanted} modes identify looks for {"lies" if count == 1 else "lie"} below it'
+        f'of the {wanted} modes identify looks for {"lies" if count == 1 else "lie"} below '
+        f'{looked:g} Hz, where it looks'
     )
 
 
@@ -203,14 +209,16 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(cli.engine_failure(error))
     from threadpoolctl import threadpool_limits
 
-    from beck_monitor.measure.identification import MODES
+    from beck_monitor.measure.identification import BAND, MODES
     from beck_monitor.measure.records import write_bag, write_csv
     from beck_monitor.measure.simulate import Level, natural_frequencies, simulate
 
     steps = [Level(p, d) for p, d in levels]
     with threadpool_limits(limits=1, user_api='blas'):
         try:
-            note = _nyquist_note(rate, levels, natural_frequencies(vehicle, steps, sensors), MODES)
+            note = _nyquist_note(
+                rate, levels, natural_frequencies(vehicle, steps, sensors), MODES, BAND
+            )
             if note:
                 print(f'{parser.prog}: note: {note}', file=sys.stderr)
             record = simulate(
