@@ -203,32 +203,49 @@ def _stolen_seconds() -> float | None:
 
 
 class _WakeProbe:
-    """How late the machine itself wakes a thread that nothing on it may hold up: a process
-    at SCHED_FIFO priority 1 (above every normal thread, the node's and this process's
-    included) sleeping ``PROBE_PERIOD_S`` at a time. What delays it is the hypervisor taking
-    the virtual CPU (steal) and the kernel, not the node; its lateness is a floor under any
-    answer's. Without the right to real-time scheduling it runs as a normal thread and says
-    so (its lateness then includes the other processes' share of the cores)."""
+    """How late the machine itself wakes a thread that nothing on it may hold up: on each CPU
+    a process pinned there at SCHED_FIFO priority 1 (above every normal thread, the node's
+    and this process's included) sleeping ``PROBE_PERIOD_S`` at a time. What delays it is the
+    hypervisor taking that virtual CPU (steal) and the kernel, not the node; its lateness is
+    a floor under any answer's. One per CPU, because the hypervisor takes one virtual CPU at
+    a time: a sleeper on the other would not see it. Without the right to real-time
+    scheduling each runs as a normal thread and says so (its lateness then includes the other
+    processes' share of the cores)."""
 
     def __init__(self) -> None:
-        self.process: subprocess.Popen | None = None
+        self.processes: list[subprocess.Popen] = []
 
     def start(self) -> None:
-        self.process = subprocess.Popen(
-            [sys.executable, str(Path(__file__).resolve()), '--wake-probe'],
-            cwd=ROOT,
-            env=dict(os.environ),
-            stdout=subprocess.PIPE,
-            stderr=subprocess.DEVNULL,
-            text=True,
-            start_new_session=True,
-        )
+        self.processes = [
+            subprocess.Popen(
+                [sys.executable, str(Path(__file__).resolve()), '--wake-probe', str(cpu)],
+                cwd=ROOT,
+                env=dict(os.environ),
+                stdout=subprocess.PIPE,
+                stderr=subprocess.DEVNULL,
+                text=True,
+                start_new_session=True,
+            )
+            for cpu in sorted(os.sched_getaffinity(0))
+        ]
 
     def stop(self) -> dict:
-        """Stop the probe; return its figures (``p50``, ``p99``, ``max`` in ms, ``count``,
-        ``policy``), or {} if it gave none."""
-        process, self.process = self.process, None
-        return _interrupted_report(process, 10.0)
+        """Stop the probes; return their figures together (``p50``, ``p99`` and ``max`` in
+        ms, the largest over the CPUs; ``count`` and ``over_1ms`` summed; ``policy``; and
+        ``max_per_cpu``), or {} if none gave any."""
+        processes, self.processes = self.processes, []
+        reports = [r for r in (_interrupted_report(p, 10.0) for p in processes) if r]
+        if not reports:
+            return {}
+        return {
+            'p50': max(r['p50'] for r in reports),
+            'p99': max(r['p99'] for r in reports),
+            'max': max(r['max'] for r in reports),
+            'count': sum(r['count'] for r in reports),
+            'over_1ms': sum(r['over_1ms'] for r in reports),
+            'policy': reports[0]['policy'],
+            'max_per_cpu': {r['cpu']: r['max'] for r in reports},
+        }
 
 
 def _interrupted_report(process: subprocess.Popen | None, timeout: float) -> dict:
@@ -249,11 +266,16 @@ def _interrupted_report(process: subprocess.Popen | None, timeout: float) -> dic
     return json.loads(lines[-1]) if lines else {}
 
 
-def _wake_probe() -> int:
-    """The probe process (``_WakeProbe``): sleeps to absolute deadlines ``PROBE_PERIOD_S``
-    apart until SIGINT, then prints its lateness figures as one JSON line."""
+def _wake_probe(cpu: int) -> int:
+    """The probe process (``_WakeProbe``) on ``cpu``: sleeps to absolute deadlines
+    ``PROBE_PERIOD_S`` apart until SIGINT, then prints its lateness figures as one JSON
+    line."""
     import json
 
+    try:
+        os.sched_setaffinity(0, {cpu})
+    except (AttributeError, OSError):
+        pass  # the scheduler's choice of CPU, then
     policy = 'SCHED_FIFO 1'
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
@@ -278,6 +300,7 @@ def _wake_probe() -> int:
         'max': max(late, default=math.nan),
         'over_1ms': sum(1 for x in late if x > 1.0),
         'policy': policy,
+        'cpu': cpu,
     }
     print(json.dumps(figures), flush=True)
     return 0
@@ -317,7 +340,7 @@ def main(argv=None) -> int:
     )
     parser.add_argument('--profile', action='store_true', help=argparse.SUPPRESS)
     parser.add_argument('--publish-vibration', default=None, help=argparse.SUPPRESS)
-    parser.add_argument('--wake-probe', action='store_true', help=argparse.SUPPRESS)
+    parser.add_argument('--wake-probe', type=int, default=None, help=argparse.SUPPRESS)
     parser.add_argument(
         '--no-probe',
         action='store_true',
@@ -344,8 +367,8 @@ def main(argv=None) -> int:
         sys.path.insert(0, str(ROOT))
     if args.publish_vibration is not None:
         return _vibration_publisher(args.publish_vibration)
-    if args.wake_probe:
-        return _wake_probe()
+    if args.wake_probe is not None:
+        return _wake_probe(args.wake_probe)
     import rclpy
 
     rclpy.init(args=[])
@@ -751,10 +774,12 @@ def _latency_part(
     probe_p99 = woken.get('p99', math.nan)
     if woken:
         print(
-            f'the machine itself woke a sleeper ({woken["policy"]}, every '
+            f'the machine itself woke a sleeper on each CPU ({woken["policy"]}, every '
             f'{PROBE_PERIOD_S * 1e3:g} ms, {woken["count"]} wake-ups) late by p50 / p99 / max '
-            f'{woken["p50"]:.2f} / {woken["p99"]:.2f} / {woken["max"]:.2f} ms, '
-            f'{woken["over_1ms"]} times by more than 1 ms'
+            f'{woken["p50"]:.2f} / {woken["p99"]:.2f} / {woken["max"]:.2f} ms (the largest '
+            'of the CPUs; max per CPU '
+            + ', '.join(f'{cpu}: {m:.2f}' for cpu, m in sorted(woken['max_per_cpu'].items()))
+            + f'), {woken["over_1ms"]} times by more than 1 ms'
         )
     publisher_cpu = math.nan
     if vibration is not None:
