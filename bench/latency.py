@@ -100,6 +100,7 @@ from __future__ import annotations
 
 import argparse
 import bisect
+from collections.abc import Sequence
 import gc
 import math
 import os
@@ -1056,6 +1057,18 @@ def _pace(rates: dict[str, float], send, duration: float) -> dict[str, int]:
     return sent
 
 
+def _inertias(positions: Sequence[float]) -> list[Any]:
+    """Payload messages of PAYLOAD_MASS at each of ``positions`` (m), without rotary inertia."""
+    from geometry_msgs.msg import Inertia
+
+    out = []
+    for position in positions:
+        msg = Inertia(m=PAYLOAD_MASS, iyy=0.0)
+        msg.com.x = position
+        out.append(msg)
+    return out
+
+
 def _thrust_and_payload(session: _Session) -> tuple[Any, Any]:
     """Publishers on ``session``'s node of thrust (THRUST) and payload (the POSITIONS in
     turn), best effort as sensors publish: whether the node matched both, and ``_pace``'s
@@ -1067,11 +1080,7 @@ def _thrust_and_payload(session: _Session) -> tuple[Any, Any]:
     thrust_pub = session.node.create_publisher(Float64, 'thrust', qos_profile_sensor_data)
     payload_pub = session.node.create_publisher(Inertia, 'payload', qos_profile_sensor_data)
     thrust_msg = Float64(data=THRUST)
-    payloads = []
-    for position in POSITIONS:
-        msg = Inertia(m=PAYLOAD_MASS, iyy=0.0)
-        msg.com.x = position
-        payloads.append(msg)
+    payloads = _inertias(POSITIONS)
 
     def matched() -> bool:
         return bool(thrust_pub.get_subscription_count() and payload_pub.get_subscription_count())
@@ -1616,11 +1625,7 @@ def _soak_part(duration: float, vibration: _Vibration) -> int:
     before = session.diagnostics[-1]
     sends: list[float] = []
     # The configured payload and one beside it, in turn.
-    payloads = []
-    for position in (3.0, 3.3):
-        msg = Inertia(m=PAYLOAD_MASS, iyy=0.0)
-        msg.com.x = position
-        payloads.append(msg)
+    payloads = _inertias((3.0, 3.3))
     pid = session.monitor.pid
     rss: list[tuple[float, int]] = []
     identifications: list[tuple[float, str]] = []

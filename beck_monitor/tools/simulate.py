@@ -236,11 +236,12 @@ def main(argv: list[str] | None = None) -> int:
         f'external damping {vehicle.external_damping:g} N s/m^2, noise {noise:g}, seed {seed}'
     )
     if output is not None:
-        if output.suffix.lower() == '.csv':
+        csv = output.suffix.lower() == '.csv'
+        if csv:
             write_csv(record, output, comment)
         else:
             write_bag(record, output, THRUST_RATE_HZ)
-        kind = 'CSV record' if output.suffix.lower() == '.csv' else 'rosbag2 directory'
+        kind = 'CSV record' if csv else 'rosbag2 directory'
         print(
             f'wrote {record.time_s.size} samples of {len(record.positions_m)} accelerometers '
             f'({record.time_s[-1] - record.time_s[0]:.0f} s at {rate:g} Hz) to {kind} {output}'

@@ -88,9 +88,7 @@ class Range:
     @property
     def centre(self) -> float:
         """The value at the unit coordinate 0.5."""
-        if self.scale == 'log':
-            return math.sqrt(self.low * self.high)
-        return 0.5 * (self.low + self.high)
+        return float(self.at(0.5))
 
 
 def read_ranges(path: str | Path, base: Mapping[str, Any]) -> tuple[Range, ...]:
