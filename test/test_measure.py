@@ -272,6 +272,22 @@ def test_simulate_refuses_a_rate_whose_nyquist_frequency_lies_below_the_first_mo
     assert not (tmp_path / 'r.csv').exists()
 
 
+def test_a_refused_simulation_says_only_why_not_what_its_record_would_have_missed(
+    tmp_path, capsys
+):
+    from beck_monitor.tools import simulate as tool
+
+    # 20 Hz alone would earn a note; the file's hull has no damping, which is refused.
+    argv = ['--params', str(CONFIG), '--levels', '0:1', '--sensors', '1', '--rate', '20']
+    try:
+        code = tool.main([*argv, '--output', str(tmp_path / 'u.csv')])
+    except SystemExit as stop:
+        code = stop.code
+    err = capsys.readouterr().err
+    assert code == 2
+    assert len(err.strip().splitlines()) == 1 and 'has no damping' in err
+
+
 def test_simulate_keeps_a_rate_with_some_modes_below_its_nyquist_frequency(tmp_path, capsys):
     # 10 Hz keeps the first mode (3.86 Hz unloaded) and filters out the second (14.3 Hz).
     code, err = _simulate_cli(tmp_path / 'r.csv', '20', capsys)

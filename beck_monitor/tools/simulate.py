@@ -219,8 +219,6 @@ def main(argv: list[str] | None = None) -> int:
             note = _nyquist_note(
                 rate, levels, natural_frequencies(vehicle, steps, sensors), MODES, BAND
             )
-            if note:
-                print(f'{parser.prog}: note: {note}', file=sys.stderr)
             record = simulate(
                 vehicle,
                 steps,
@@ -231,6 +229,9 @@ def main(argv: list[str] | None = None) -> int:
             )
         except cli.ENGINE_ERRORS as error:
             parser.error(cli.engine_failure(error))
+    # Only about a record that is made: a refusal stays the one line it is.
+    if note:
+        print(f'{parser.prog}: note: {note}', file=sys.stderr)
     comment = (
         f'simulated by beck_monitor: retardation time {vehicle.retardation_time:g} s, '
         f'external damping {vehicle.external_damping:g} N s/m^2, noise {noise:g}, seed {seed}'
