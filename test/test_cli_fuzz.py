@@ -39,6 +39,7 @@ from beck_monitor.tools import (
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'monitor.yaml'
 STUDY_FILES = Path(tempfile.mkdtemp(prefix='beck_fuzz_'))
+atexit.register(shutil.rmtree, STUDY_FILES, ignore_errors=True)
 RANGES = STUDY_FILES / 'ranges.yaml'
 RANGES.write_text('ranges:\n  payload.mass: {low: 20.0, high: 100.0}\n')
 DISTRIBUTIONS = STUDY_FILES / 'mass.yaml'
