@@ -260,6 +260,47 @@ def _simulate_cli(output: Path, rate: str, capsys, damping: str = '1e-4') -> tup
     return code, capsys.readouterr().err
 
 
+@pytest.mark.parametrize('seed', [2, 3])
+def test_a_hull_whose_high_modes_ring_keeps_its_first_mode_in_the_record(seed):
+    """Without internal damping a stiff hull's high modes ring, and their accelerations (a
+    mode weighs as its frequency squared) outweigh the first mode's: what folds into the
+    band, at the fine rate or at the output rate, must stay far below it. With the
+    simulator's former 4 x oversampling and 53 dB filter, mode 1 was not found in these
+    records (nor at 35 % of the critical thrust with seed 2 or 3)."""
+    stiff = replace(
+        vehicle_from(load_params_file(CONFIG)),
+        bending_stiffness=1.5e6,
+        payload_mass=40.0,
+        payload_position=5.5,
+        support_stiffness=1.0e6,
+        support_follows_payload=False,
+        support_position=4.0,
+        retardation_time=0.0,
+        external_damping=50.0,
+    )
+    record = simulate(stiff, [Level(0.0, 300.0)], SENSORS, rate_hz=200.0, seed=seed)
+    found = identify_record(stiff, record)
+    assert sorted(c.mode for c in found.checks) == [0, 1, 2]
+    # The identification's own figure for lightly damped modes (doc/identification.md).
+    assert all(c.error < 0.005 for c in found.checks), [(c.mode, c.error) for c in found.checks]
+    assert found.agrees() is True
+
+
+def test_the_decimating_filter_keeps_the_band_identify_looks_in_and_stops_what_folds_into_it():
+    from scipy.signal import freqz
+
+    from beck_monitor.measure import simulate as simulator
+    from beck_monitor.measure.identification import BAND
+
+    assert simulator.PASSBAND >= BAND
+    factor = simulator.OVERSAMPLING
+    frequency, response = freqz(simulator._anti_alias(factor), worN=1 << 16)
+    rate = frequency / np.pi * factor / 2.0  # in output rates
+    decibels = 20.0 * np.log10(np.maximum(np.abs(response), 1e-300))
+    assert np.ptp(decibels[rate <= simulator.PASSBAND]) < 1e-3
+    assert decibels[rate >= 1.0 - simulator.PASSBAND].max() < -115.0
+
+
 @pytest.mark.parametrize('rate', ['3', '7.7'])
 def test_simulate_refuses_a_rate_whose_nyquist_frequency_lies_below_the_first_mode(
     tmp_path, capsys, rate

@@ -13,9 +13,20 @@ Discretisation, exact for a load held over each step (zero-order hold): the stat
 diagonalised, and each complex mode advances as xi[k+1] = exp(lambda h) xi[k] +
 (exp(lambda h) - 1) / lambda b u[k]; the held load varies at ``OVERSAMPLING`` times the
 output rate, so it is white far beyond the band the record keeps. The accelerations at the
-sensors, (L / T^2) n (M^-1 (f - C q' - (K - p L) q)), are then low-pass filtered (an FIR
-anti-alias filter, zero phase) and decimated to the output rate, and sensor noise is added:
-white, with a standard deviation of ``noise`` times each channel's RMS.
+sensors, (L / T^2) n (M^-1 (f - C q' - (K - p L) q)), are then low-pass filtered and
+decimated to the output rate as an oversampling converter's digital filter does (``_anti_alias``:
+flat to ``PASSBAND`` of the rate, ``STOPBAND_DB`` down from 1 - ``PASSBAND`` of it, so nothing
+folds into the band identification looks in), and sensor noise is added: white, with a
+standard deviation of ``noise`` times each channel's RMS.
+
+Aliasing is the simulator's own risk, not only the hull's: accelerations weight a mode by
+its frequency squared, and without internal damping the high modes ring, so a mode far above
+the band can outweigh the lowest one in the record. Two folds matter. At the output rate, a
+mode between 0.55 and 1 times the rate folds into the band: the digital filter takes it out
+(scipy's default decimation filter, 53 dB, left a hull's mode near 190 Hz at 200 Hz beside its
+first mode at 9 Hz). At the fine rate, a mode near a multiple of it folds before any filter:
+the fine rate is ``OVERSAMPLING`` times the output rate, as far above the band as that fold
+needs (doc/identification.md).
 
 The thrust follows a staircase of constant levels; the state runs on across a step (the new
 level's modes take it from the old ones), after a warm-up at the first level that lets the
@@ -30,16 +41,24 @@ import math
 
 import numpy as np
 from scipy.linalg import cholesky, eig
-from scipy.signal import decimate, lfilter
+from scipy.signal import decimate, dlti, firwin, kaiserord, lfilter
 
 from beck_monitor.engine.vehicle import Vehicle
 from beck_monitor.measure.hull import hull_matrices
 from beck_monitor.measure.records import Record
 
-# The held load changes this many times per output sample: the decimating filter keeps the
-# band below the output Nyquist frequency, where the held load's spectrum is flat to within
-# sinc(1 / (2 OVERSAMPLING)) ~ 0.4 dB.
-OVERSAMPLING = 4
+# The held load changes, and the accelerations are sampled, this many times per output
+# sample. At 4 a stiff hull without internal damping lost its first mode at three of five
+# thrust levels to what folds at the fine rate; at 8 and 16 it was found at every level,
+# within 0.2 % (doc/identification.md). The held load's spectrum is flat over the band to
+# within sinc(1 / (2 OVERSAMPLING)) ~ 0.1 dB.
+OVERSAMPLING = 8
+# The decimating filter: flat up to PASSBAND of the output rate (identification.BAND, where
+# identify looks), at least STOPBAND_DB down from 1 - PASSBAND of it, whose content would
+# otherwise fold below PASSBAND. 120 dB: a ringing mode's acceleration can exceed the first
+# mode's by 80 dB and more.
+PASSBAND = 0.45
+STOPBAND_DB = 120.0
 # The response settles over this many decay times of its slowest mode before the record
 # starts, but at most WARM_UP_MAX seconds (an undamped hull never settles).
 WARM_UP_DECAYS = 5.0
@@ -64,6 +83,14 @@ class Level:
                 raise ValueError(f'{name} must be a finite number, got {value!r}')
         if self.duration_s <= 0.0:
             raise ValueError(f'duration_s must be > 0, got {self.duration_s!r}')
+
+
+def _anti_alias(factor: int) -> np.ndarray:
+    """Taps of the linear-phase FIR low-pass that decimates by ``factor``: Kaiser window,
+    cut at the output Nyquist frequency, its transition from ``PASSBAND`` to 1 - ``PASSBAND``
+    of the output rate (in units of the fine Nyquist frequency, the rate is 2 / factor)."""
+    taps, beta = kaiserord(STOPBAND_DB, (1.0 - 2.0 * PASSBAND) * 2.0 / factor)
+    return firwin(taps | 1, 1.0 / factor, window=('kaiser', beta))
 
 
 def _check(rate_hz: float, noise: float, intensity: float) -> None:
@@ -160,6 +187,11 @@ def simulate(
     load_factor = cholesky(hull.beam_mass, lower=True) * math.sqrt(density / h)
     acceleration_unit = vehicle.length / scales.time**2
     state = np.zeros(2 * n, dtype=complex)
+    taps = _anti_alias(OVERSAMPLING)
+    # Fine samples the filter reaches either side of an output sample, whole output steps:
+    # the warm-up runs at least this long and the last level this much longer, so that the
+    # record's first and last samples are filtered from the response, not from zeros.
+    edge = -(-(taps.size // 2) // OVERSAMPLING) * OVERSAMPLING
     pieces, thrusts = [], []
     for index, level in enumerate(levels):
         p = vehicle.thrust_to_load(level.thrust_n)
@@ -193,7 +225,10 @@ def simulate(
         if index == 0:
             slowest = -np.max(lam.real) / scales.time
             skip = int(round(min(WARM_UP_DECAYS / slowest, WARM_UP_MAX) * rate_hz)) * OVERSAMPLING
+            skip = max(skip, edge)
             count += skip
+        if index == len(levels) - 1:
+            count += edge
         accel = np.empty((len(hull.positions_m), count))
         for start in range(0, count, _CHUNK):
             loads = load_factor @ rng.standard_normal((n, min(_CHUNK, count - start)))
@@ -210,10 +245,10 @@ def simulate(
         state = (vectors @ modal).real.astype(complex)
         pieces.append(accel * acceleration_unit)
         thrusts.append(np.full(count, level.thrust_n))
-    fine = np.concatenate(pieces, axis=1)[:, skip:]
-    thrust_fine = np.concatenate(thrusts)[skip:]
-    coarse = decimate(fine, OVERSAMPLING, ftype='fir', axis=1, zero_phase=True)
-    thrust = thrust_fine[::OVERSAMPLING][: coarse.shape[1]]
+    fine = np.concatenate(pieces, axis=1)
+    filtered = decimate(fine, OVERSAMPLING, ftype=dlti(taps, 1.0), axis=1, zero_phase=True)
+    coarse = filtered[:, skip // OVERSAMPLING : (fine.shape[1] - edge) // OVERSAMPLING]
+    thrust = np.concatenate(thrusts)[skip::OVERSAMPLING][: coarse.shape[1]]
     rms = np.sqrt(np.mean(coarse**2, axis=1, keepdims=True))
     coarse = coarse + noise * rms * rng.standard_normal(coarse.shape)
     time = np.arange(coarse.shape[1]) / rate_hz
