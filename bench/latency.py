@@ -1166,7 +1166,7 @@ def _freeze_part(vibration: _Vibration) -> int:
     FASTRTPS_DEFAULT_PROFILES_FILE for this benchmark) and the node's own queues (node.py)."""
     from beck_monitor.ros import dds
 
-    sender = next((os.environ[n] for n in dds.PROFILE_VARIABLES if os.environ.get(n)), None)
+    sender = os.environ.get(dds.PROFILE_VARIABLE) or None
     print()
     print(
         f'# Node stopped for {FREEZE_S * 1e3:g} ms ({FREEZE_RUN_S:g} s runs, thrust '
@@ -1175,8 +1175,8 @@ def _freeze_part(vibration: _Vibration) -> int:
     )
     rows = []
     for label, env in (
-        ("the node's profile", {dds.PROFILE_VARIABLES[0]: str(dds.PROFILE)}),
-        ('Fast DDS defaults', {dds.PROFILE_VARIABLES[0]: str(dds.DEFAULTS)}),
+        ("the node's profile", {dds.PROFILE_VARIABLE: str(dds.PROFILE)}),
+        ('Fast DDS defaults', {dds.PROFILE_VARIABLE: str(dds.DEFAULTS)}),
     ):
         session = _Session(*vibration.arguments(), env=env)
         matched, send = _thrust_and_payload(session)
@@ -1203,8 +1203,8 @@ def _freeze_part(vibration: _Vibration) -> int:
         taken = int(final.get('thrust_messages', 0)) - int(before.get('thrust_messages', 0))
         samples = int(final.get('vibration_samples', 0)) - int(before.get('vibration_samples', 0))
         log = session.output()
-        line = next((x for x in log.splitlines() if 'middleware' in x), '(not logged)')
-        print(f'  {label}: {line[line.find("middleware") :]}')
+        line = next((x[x.find('middleware') :] for x in log.splitlines() if 'middleware' in x), '')
+        print(f'  {label}: {line or "(the node logged no middleware line)"}')
         rows.append(
             [
                 label,

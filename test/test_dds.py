@@ -7,7 +7,7 @@ import pytest
 
 from beck_monitor.ros import dds
 
-VARIABLE = dds.PROFILE_VARIABLES[0]
+VARIABLE = dds.PROFILE_VARIABLE
 
 
 @pytest.fixture(autouse=True)
@@ -39,7 +39,6 @@ def test_without_a_choice_fast_dds_gets_the_nodes_profile(rmw):
     'environ, said',
     [
         ({VARIABLE: '/etc/mine.xml'}, 'the Fast DDS profile /etc/mine.xml'),
-        ({'FASTDDS_DEFAULT_PROFILES_FILE': '/etc/mine.xml'}, 'the Fast DDS profile /etc/mine.xml'),
         ({VARIABLE: ''}, 'Fast DDS defaults'),
         ({VARIABLE: str(dds.DEFAULTS)}, 'Fast DDS defaults (shared-memory port of 512'),
         ({'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp'}, 'middleware rmw_cyclonedds_cpp'),
@@ -67,3 +66,46 @@ def test_the_profile_is_chosen_once_across_the_interpreters_re_execution():
     dds.choose_profile(again)  # the re-executed interpreter sees it set already
     assert again == environ
     assert f'port of {dds.PORT_QUEUE}' in dds.describe(again)
+
+
+def test_fast_dds_3s_variable_is_not_a_choice_fast_dds_2_reads_and_the_log_says_so():
+    environ = {'FASTDDS_DEFAULT_PROFILES_FILE': '/etc/mine.xml'}
+    dds.choose_profile(environ)
+    assert environ[VARIABLE] == str(dds.PROFILE)
+    said = dds.describe(environ)
+    assert f'port of {dds.PORT_QUEUE}' in said
+    assert 'FASTDDS_DEFAULT_PROFILES_FILE ignored (Fast DDS 2 reads' in said
+
+
+def test_fast_dds_3s_file_in_the_working_directory_is_not_a_choice_either(tmp_path):
+    (tmp_path / 'DEFAULT_FASTDDS_PROFILES.xml').write_text('<dds/>')
+    environ: dict[str, str] = {}
+    dds.choose_profile(environ)
+    assert environ[VARIABLE] == str(dds.PROFILE)
+    assert 'DEFAULT_FASTDDS_PROFILES.xml in the working directory ignored' in dds.describe(environ)
+
+
+def test_a_working_directory_file_fast_dds_is_told_to_skip_is_not_a_choice(tmp_path):
+    (tmp_path / 'DEFAULT_FASTRTPS_PROFILES.xml').write_text('<dds/>')
+    environ = {'SKIP_DEFAULT_XML_FILE': '1'}
+    dds.choose_profile(environ)
+    assert environ[VARIABLE] == str(dds.PROFILE)
+    assert f'port of {dds.PORT_QUEUE}' in dds.describe(environ)
+
+
+def test_the_working_directory_file_wins_over_the_variable_as_in_fast_dds(tmp_path):
+    (tmp_path / 'DEFAULT_FASTRTPS_PROFILES.xml').write_text('<dds/>')
+    environ = {VARIABLE: str(dds.PROFILE)}
+    assert 'DEFAULT_FASTRTPS_PROFILES.xml (working directory)' in dds.describe(environ)
+
+
+def test_a_working_directory_that_cannot_be_searched_hides_its_file(tmp_path, monkeypatch):
+    # As Fast DDS finds no file where it may not look; the check must not raise.
+    def refused(name):
+        raise PermissionError(13, 'Permission denied', str(name))
+
+    monkeypatch.setattr(dds.os, 'stat', refused)
+    environ: dict[str, str] = {}
+    dds.choose_profile(environ)  # the node's own profile is then not found either
+    assert environ == {}
+    assert 'Fast DDS defaults' in dds.describe(environ)

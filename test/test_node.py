@@ -1248,18 +1248,21 @@ def test_a_burst_from_two_sensors_while_the_node_is_stopped_waits_in_its_profile
     assert f'shared-memory port of {dds.PORT_QUEUE} messages' in run.output, run.output
 
 
-def test_with_fast_dds_defaults_the_same_burst_overflows_the_port():
-    # The user's choice (here Fast DDS's own defaults) is kept.
+def test_a_users_choice_of_fast_dds_defaults_is_kept_and_said():
+    # With Fast DDS's own defaults the same burst overflowed the port in some runs and not in
+    # others (bench/latency.py --parts freeze measures that loss); what the node owns is that
+    # the user's choice is kept and said.
     run = MonitorProcess(
-        '-p', 'monitor.diagnostics_period:=0.2', env={dds.PROFILE_VARIABLES[0]: str(dds.DEFAULTS)}
+        '-p', 'monitor.diagnostics_period:=0.2', env={dds.PROFILE_VARIABLE: str(dds.DEFAULTS)}
     )
     try:
         taken = _burst_while_stopped(run)
     finally:
         run.close()
         run.stop(signal.SIGINT)
-    assert taken < 2 * BURST
-    assert 'Fast DDS defaults' in run.output, run.output
+    assert taken <= 2 * BURST
+    assert 'Fast DDS defaults (shared-memory port of 512 messages)' in run.output, run.output
+    assert f'port of {dds.PORT_QUEUE}' not in run.output
 
 
 def _answered_once(*arguments: str) -> MonitorProcess:

@@ -11,9 +11,11 @@ machine's other work, a hypervisor taking the virtual CPU) lost input although t
 queues, which hold 0.2 s of thrust, had room (bench/latency.py, part freeze; doc/node.md).
 
 So the node starts Fast DDS with the profile beside this module (``fastdds.xml``): Fast DDS's
-own two transports, its shared-memory port 8192 deep. A profile the user has chosen (either
-variable below set, even empty, or a default profile file in the working directory) is left
-alone, and so is any other middleware.
+own two transports, its shared-memory port 8192 deep. A profile the user has chosen as Jazzy's
+Fast DDS 2 reads one (``FASTRTPS_DEFAULT_PROFILES_FILE`` set, even empty, or
+``DEFAULT_FASTRTPS_PROFILES.xml`` in the working directory without ``SKIP_DEFAULT_XML_FILE=1``)
+is left alone, and so is any other middleware. Fast DDS 3's names (``FASTDDS_*``) are not read
+by Fast DDS 2: set alone, the node takes its own profile and its log says the name is ignored.
 """
 
 from __future__ import annotations
@@ -26,9 +28,13 @@ PROFILE = Path(__file__).resolve().with_name('fastdds.xml')
 # A profile file that makes none the default: Fast DDS's own defaults, chosen explicitly.
 DEFAULTS = PROFILE.with_name('fastdds_defaults.xml')
 PORT_QUEUE = 8192  # descriptors in the profile's shared-memory port (fastdds.xml)
-# Fast DDS 2 (ROS 2 Jazzy's) reads the first variable and file, Fast DDS 3 the second.
-PROFILE_VARIABLES = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
-PROFILE_FILES = ('DEFAULT_FASTRTPS_PROFILES.xml', 'DEFAULT_FASTDDS_PROFILES.xml')
+# What Fast DDS 2 (ROS 2 Jazzy's) reads: this variable, then this file in the working
+# directory unless SKIP_DEFAULT_XML_FILE is 1; when both are there the file's default profile
+# wins. Fast DDS 3 reads the FASTDDS_ names instead, which Fast DDS 2 ignores.
+PROFILE_VARIABLE = 'FASTRTPS_DEFAULT_PROFILES_FILE'
+PROFILE_FILE = 'DEFAULT_FASTRTPS_PROFILES.xml'
+SKIP_FILE = 'SKIP_DEFAULT_XML_FILE'
+UNREAD = ('FASTDDS_DEFAULT_PROFILES_FILE', 'DEFAULT_FASTDDS_PROFILES.xml')
 # ROS 2 Jazzy's default middleware is Fast DDS: unset means it too.
 FAST_DDS = ('', 'rmw_fastrtps_cpp', 'rmw_fastrtps_dynamic_cpp')
 
@@ -37,8 +43,17 @@ def _fast_dds(environ: MutableMapping[str, str]) -> bool:
     return environ.get('RMW_IMPLEMENTATION', '') in FAST_DDS
 
 
-def _chosen_file() -> str | None:
-    return next((name for name in PROFILE_FILES if Path(name).is_file()), None)
+def _is_file(name: str | Path) -> bool:
+    # os.path.isfile answers False on any OSError: a working directory that cannot be
+    # searched hides a file from Fast DDS too.
+    return os.path.isfile(name)
+
+
+def _chosen_file(environ: MutableMapping[str, str]) -> str | None:
+    """The working directory's default profile file, if Fast DDS reads it."""
+    if environ.get(SKIP_FILE) == '1' or not _is_file(PROFILE_FILE):
+        return None
+    return PROFILE_FILE
 
 
 def choose_profile(environ: MutableMapping[str, str] = os.environ) -> None:
@@ -46,11 +61,22 @@ def choose_profile(environ: MutableMapping[str, str] = os.environ) -> None:
     another middleware runs."""
     if (
         _fast_dds(environ)
-        and not any(name in environ for name in PROFILE_VARIABLES)
-        and _chosen_file() is None
-        and PROFILE.is_file()  # not where an install without its data files put the module
+        and PROFILE_VARIABLE not in environ
+        and _chosen_file(environ) is None
+        and _is_file(PROFILE)  # not where an install without its data files put the module
     ):
-        environ[PROFILE_VARIABLES[0]] = str(PROFILE)
+        environ[PROFILE_VARIABLE] = str(PROFILE)
+
+
+def _ignored(environ: MutableMapping[str, str]) -> str:
+    """What of Fast DDS 3's names is set, which Fast DDS 2 does not read."""
+    variable, file = UNREAD
+    names = [variable] if variable in environ else []
+    if _is_file(file):
+        names.append(f'{file} in the working directory')
+    if not names:
+        return ''
+    return f'; {" and ".join(names)} ignored (Fast DDS 2 reads {PROFILE_VARIABLE})'
 
 
 def describe(environ: MutableMapping[str, str] = os.environ) -> str:
@@ -58,20 +84,24 @@ def describe(environ: MutableMapping[str, str] = os.environ) -> str:
     middleware = environ.get('RMW_IMPLEMENTATION', '') or 'rmw_fastrtps_cpp'
     if not _fast_dds(environ):
         return f'middleware {middleware}: its own queues before the subscriptions'
-    chosen = [(name, environ[name]) for name in PROFILE_VARIABLES if name in environ]
-    if chosen and all(value == str(DEFAULTS) for _, value in chosen):
-        return f'middleware {middleware}: Fast DDS defaults (shared-memory port of 512 messages)'
-    if chosen and all(value == str(PROFILE) for _, value in chosen):
+    return f'middleware {middleware}: {_queue(environ)}{_ignored(environ)}'
+
+
+def _queue(environ: MutableMapping[str, str]) -> str:
+    defaults = 'Fast DDS defaults (shared-memory port of 512 messages)'
+    found = _chosen_file(environ)
+    if found is not None:
+        return f'the Fast DDS profile {found} (working directory)'
+    if PROFILE_VARIABLE not in environ:
+        return defaults
+    value = environ[PROFILE_VARIABLE]
+    if value == str(DEFAULTS):
+        return defaults
+    if value == str(PROFILE):
         return (
-            f'middleware {middleware}: shared-memory port of {PORT_QUEUE} messages '
+            f'shared-memory port of {PORT_QUEUE} messages '
             f"(beck_monitor's Fast DDS profile {PROFILE})"
         )
-    if not chosen:
-        found = _chosen_file()
-        if found is not None:
-            return f'middleware {middleware}: the Fast DDS profile {found} (working directory)'
-        return f'middleware {middleware}: Fast DDS defaults (shared-memory port of 512 messages)'
-    name, value = chosen[0]
     if not value:
-        return f'middleware {middleware}: Fast DDS defaults ({name} is empty)'
-    return f'middleware {middleware}: the Fast DDS profile {value} ({name})'
+        return f'Fast DDS defaults ({PROFILE_VARIABLE} is empty)'
+    return f'the Fast DDS profile {value} ({PROFILE_VARIABLE})'

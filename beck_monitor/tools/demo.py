@@ -368,7 +368,7 @@ def main(args: list[str] | None = None) -> int:
     log_dir = Path(tempfile.mkdtemp(prefix='beck_monitor_demo_'))
     overlay = write_overlay(log_dir)
     vehicle_file = config or overlay  # the overlay alone: the built-in vehicle
-    monitor_command = [sys.executable, '-m', 'beck_monitor.ros.node', '--ros-args']
+    monitor_command = [sys.executable, '-m', 'beck_monitor.ros', '--ros-args']
     if config is not None:
         monitor_command += ['--params-file', str(config)]
     monitor_command += ['--params-file', str(overlay)]
