@@ -142,7 +142,28 @@ def test_a_trend_that_does_not_reach_zero_says_whether_its_uncertainty_would():
     assert 'falls to 57%' in unsure.reason and 'too uncertain to extrapolate' in unsure.reason
     sure = margin.extrapolate('flutter', p, values, np.full(4, 1e-3))
     assert sure.value is None
-    assert 'in 0% of the draws: no instability foreseen' in sure.reason
+    assert 'in 0 of 2000 draws: no instability foreseen' in sure.reason
+
+
+def test_the_verdict_on_an_unclosed_trend_turns_at_a_twentieth_of_the_draws_exactly():
+    p = np.array([0.0, 0.6, 0.8, 0.9])
+    values = 1.0 - 1.2 * p + 0.8 * p**2
+    verdicts = {}
+    for std in np.linspace(0.060, 0.066, 25):
+        reason = margin.extrapolate('flutter', p, values, np.full(4, std)).reason
+        closed = int(reason.split('it does in ')[1].split(' of ')[0])
+        verdicts[closed] = 'too uncertain' in reason
+    assert verdicts and all(uncertain == (closed >= 100) for closed, uncertain in verdicts.items())
+    assert {*verdicts.values()} == {True, False}
+    # Exactly a twentieth (100 of 2000): 1 - 0.95 in floats once put it on the other side.
+    exact = margin.extrapolate('flutter', p, values, np.full(4, 0.0624625)).reason
+    assert 'it does in 100 of 2000 draws: too uncertain to extrapolate' in exact
+
+
+def test_a_rising_indicator_is_said_to_rise():
+    p = np.array([0.0, 1.0, 2.0, 3.0])
+    found = margin.extrapolate('flutter', p, 1.0 + 0.2 * p + 0.3 * p**2, np.full(4, 0.01))
+    assert found.value is None and 'it rises to' in found.reason
 
 
 # -- records ---------------------------------------------------------------------------------

@@ -48,6 +48,8 @@ import numpy as np
 
 BAND_DRAWS = 2000
 BAND_QUANTILES = (0.05, 0.95)
+# Draws in the band's upper tail, counted (1 - 0.95 in floats is not 0.05).
+_TAIL = round((1.0 - BAND_QUANTILES[1]) * BAND_DRAWS)
 # The levels must reach this fraction of the extrapolated thrust: below it an extrapolation
 # is a guess (the vibration correlation technique is reliable from about 60 %; flutter
 # margins from about half the flutter speed: Dimitriadis & Cooper, J. Aircraft 38(2), 2001).
@@ -269,17 +271,18 @@ def extrapolate(
     if not math.isfinite(root):
         # Whether the measured trend says "no instability ahead" or only "not sure": the
         # share of the levels' uncertainty in which the fit does fall to zero.
-        closed = float(np.mean(np.isfinite(found)))
-        fallen = f[np.argmax(p)] / f[np.argmin(p)]
+        closed = int(np.count_nonzero(np.isfinite(found)))
+        ratio = f[np.argmax(p)] / f[np.argmin(p)]
+        moved = 'falls' if ratio < 1.0 else 'rises'
         told = (
             'too uncertain to extrapolate'
-            if closed >= 1.0 - BAND_QUANTILES[1]
+            if closed >= _TAIL
             else 'no instability foreseen from the measured trend'
         )
         return none(
             'the fitted indicator does not fall to zero beyond the highest level (from '
-            f"the lowest level to the highest it falls to {fallen:.0%}), and within the levels' "
-            f'uncertainty it does in {closed:.0%} of the draws: {told}',
+            f'the lowest level to the highest it {moved} to {ratio:.0%}), and within the '
+            f"levels' uncertainty it does in {closed} of {BAND_DRAWS} draws: {told}",
             rescaled,
         )
     value = root * scale
@@ -290,7 +293,8 @@ def extrapolate(
     # error: which of the two is nearer the truth, the data cannot tell.
     lo = min(lo, lo / (1.0 + form_error))
     hi = max(hi, hi / (1.0 + form_error))
-    open_share = float(np.mean(~np.isfinite(found)))
+    unclosed = int(np.count_nonzero(~np.isfinite(found)))
+    open_share = unclosed / BAND_DRAWS
     reach = float(np.max(p)) / value
     if reach < MIN_REACH:
         return none(
@@ -306,7 +310,7 @@ def extrapolate(
             f'of the draws',
             rescaled,
         )
-    if open_share > 1.0 - BAND_QUANTILES[1]:
+    if unclosed > _TAIL:
         # The lower end is known, the upper is not: the conservative half of the answer.
         return Extrapolation(
             kind,

@@ -83,9 +83,10 @@ def _nyquist_note(
     wanted: int,
     band: float,
 ) -> str:
-    """'' when the Nyquist frequency keeps the lowest ``wanted`` modes of every level, else a
-    note of the level losing the most (or that the hull oscillates in no mode at all);
-    ValueError when no level keeps any.
+    """'' when the lowest ``wanted`` modes of every level lie below ``band`` times the rate
+    (where ``identify`` looks), else a note of the level losing the most (or that the hull
+    oscillates in no mode at all); ValueError when no level keeps its first mode below the
+    Nyquist frequency.
 
     A mode above the Nyquist frequency is filtered out before decimation, so such a record
     holds nothing of it for ``identify`` to find.
