@@ -42,6 +42,7 @@ def test_without_a_choice_fast_dds_gets_the_nodes_profile(rmw):
         ({VARIABLE: ''}, 'Fast DDS defaults'),
         ({VARIABLE: str(dds.DEFAULTS)}, 'Fast DDS defaults (shared-memory port of 512'),
         ({'RMW_IMPLEMENTATION': 'rmw_cyclonedds_cpp'}, 'middleware rmw_cyclonedds_cpp'),
+        ({'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4'}, 'FASTDDS_BUILTIN_TRANSPORTS=UDPv4 chooses'),
     ],
 )
 def test_a_users_choice_is_kept_and_said(environ, said):

@@ -14,8 +14,10 @@ So the node starts Fast DDS with the profile beside this module (``fastdds.xml``
 own two transports, its shared-memory port 8192 deep. A profile the user has chosen as Jazzy's
 Fast DDS 2 reads one (``FASTRTPS_DEFAULT_PROFILES_FILE`` set, even empty, or
 ``DEFAULT_FASTRTPS_PROFILES.xml`` in the working directory without ``SKIP_DEFAULT_XML_FILE=1``)
-is left alone, and so is any other middleware. Fast DDS 3's names (``FASTDDS_*``) are not read
-by Fast DDS 2: set alone, the node takes its own profile and its log says the name is ignored.
+is left alone, as is a choice of Fast DDS's transports (``FASTDDS_BUILTIN_TRANSPORTS``, which
+the profile's own transports would override) and any other middleware. Fast DDS 3's profile
+names (``FASTDDS_DEFAULT_PROFILES_FILE``, ``DEFAULT_FASTDDS_PROFILES.xml``) are not read by
+Fast DDS 2: set alone, the node takes its own profile and its log says they are ignored.
 """
 
 from __future__ import annotations
@@ -35,6 +37,9 @@ PROFILE_VARIABLE = 'FASTRTPS_DEFAULT_PROFILES_FILE'
 PROFILE_FILE = 'DEFAULT_FASTRTPS_PROFILES.xml'
 SKIP_FILE = 'SKIP_DEFAULT_XML_FILE'
 UNREAD = ('FASTDDS_DEFAULT_PROFILES_FILE', 'DEFAULT_FASTDDS_PROFILES.xml')
+# Fast DDS 2.13 and later: the builtin transports by name (UDPv4 only, for a container
+# without a shared /dev/shm); the profile declares its own, which would override them.
+TRANSPORTS_VARIABLE = 'FASTDDS_BUILTIN_TRANSPORTS'
 # ROS 2 Jazzy's default middleware is Fast DDS: unset means it too.
 FAST_DDS = ('', 'rmw_fastrtps_cpp', 'rmw_fastrtps_dynamic_cpp')
 
@@ -62,6 +67,7 @@ def choose_profile(environ: MutableMapping[str, str] = os.environ) -> None:
     if (
         _fast_dds(environ)
         and PROFILE_VARIABLE not in environ
+        and TRANSPORTS_VARIABLE not in environ
         and _chosen_file(environ) is None
         and _is_file(PROFILE)  # not where an install without its data files put the module
     ):
@@ -93,6 +99,9 @@ def _queue(environ: MutableMapping[str, str]) -> str:
     if found is not None:
         return f'the Fast DDS profile {found} (working directory)'
     if PROFILE_VARIABLE not in environ:
+        if TRANSPORTS_VARIABLE in environ:
+            chosen = environ[TRANSPORTS_VARIABLE]
+            return f"Fast DDS's transports as {TRANSPORTS_VARIABLE}={chosen} chooses them"
         return defaults
     value = environ[PROFILE_VARIABLE]
     if value == str(DEFAULTS):
