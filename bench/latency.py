@@ -1186,16 +1186,23 @@ def _freeze_part(vibration: _Vibration) -> int:
             return 1
         before = session.diagnostics[-1]
         pid = session.monitor.pid
-        stop = threading.Timer(FREEZE_AT_S, os.kill, (pid, signal.SIGSTOP))
-        resume = threading.Timer(FREEZE_AT_S + FREEZE_S, os.kill, (pid, signal.SIGCONT))
-        stop.start()
-        resume.start()
+        # One thread stops and resumes, in that order, however late it is woken.
+        cancelled = threading.Event()
+
+        def freeze(pid: int = pid) -> None:
+            if not cancelled.wait(FREEZE_AT_S):
+                os.kill(pid, signal.SIGSTOP)
+                time.sleep(FREEZE_S)
+                os.kill(pid, signal.SIGCONT)
+
+        freezer = threading.Thread(target=freeze, daemon=True)
+        freezer.start()
         try:
             sent = _pace({'thrust': RATE_TARGET, 'payload': PAYLOAD_HZ}, send, FREEZE_RUN_S)
         finally:
-            stop.cancel()
-            resume.join()
-            os.kill(pid, signal.SIGCONT)  # whatever the timers did
+            cancelled.set()
+            freezer.join()
+            os.kill(pid, signal.SIGCONT)  # whatever the thread did
         time.sleep(0.5)  # the backlog drains
         published = vibration.stop()
         final = session.periodic_diagnostics()
