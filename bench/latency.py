@@ -105,6 +105,7 @@ import gc
 import math
 import os
 from pathlib import Path
+import select
 import signal
 import subprocess
 import sys
@@ -216,7 +217,7 @@ class _WakeProbe:
     def __init__(self) -> None:
         self.processes: list[subprocess.Popen] = []
 
-    def start(self) -> None:
+    def start(self, timeout: float = 30.0) -> None:
         self.processes = [
             subprocess.Popen(
                 [sys.executable, str(Path(__file__).resolve()), '--wake-probe', str(cpu)],
@@ -229,6 +230,14 @@ class _WakeProbe:
             )
             for cpu in sorted(os.sched_getaffinity(0))
         ]
+        # Each interpreter's start costs a core for a few hundred ms: the run starts once
+        # they sleep, or its first payloads wait behind them.
+        deadline = time.monotonic() + timeout
+        for process in self.processes:
+            ready, _, _ = select.select([process.stdout], [], [], deadline - time.monotonic())
+            line = process.stdout.readline() if ready else ''
+            if line.strip() != 'ready':
+                print(f'a wake probe did not start (it said {line.strip()!r})')
 
     def stop(self) -> dict:
         """Stop the probes; return their figures together (``p50``, ``p99`` and ``max`` in
@@ -285,6 +294,7 @@ def _wake_probe(cpu: int) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     late: list[float] = []
+    print('ready', flush=True)
     due = time.monotonic() + PROBE_PERIOD_S
     while not stop.is_set():
         wait = due - time.monotonic()
@@ -1506,8 +1516,6 @@ class _Vibration:
 
     def start(self, timeout: float = 60.0) -> bool:
         """Start the publisher and wait until it has found the node's subscriptions."""
-        import select
-
         self._log = tempfile.TemporaryFile(mode='w+')
         self.process = subprocess.Popen(
             [
