@@ -12,6 +12,7 @@ is bench/identify_calibration.py.
 
 from __future__ import annotations
 
+import argparse
 from dataclasses import replace
 import math
 from pathlib import Path
@@ -55,11 +56,13 @@ def _speed(nominal) -> None:
 
 
 def main(argv=None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    count = 3 if '--quick' in argv else 12
-    if '--vehicles' in argv:
-        count = int(argv[argv.index('--vehicles') + 1])
-    cache = Path(argv[argv.index('--cache') + 1]) if '--cache' in argv else None
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--quick', action='store_true', help='3 vehicles')
+    parser.add_argument('--vehicles', type=int, default=None, help='how many (default 12)')
+    parser.add_argument('--cache', type=Path, default=None, help='keep the records here')
+    args = parser.parse_args(argv)
+    count = args.vehicles if args.vehicles is not None else 3 if args.quick else 12
+    cache = args.cache
     print('== identification from vibration (bench/identify.py)')
     with threadpool_limits(limits=1, user_api='blas'):
         nominal = vehicle_from(load_params_file(ROOT / 'config' / 'monitor.yaml'))

@@ -22,6 +22,7 @@ noise is added at each run) for a second run.
 
 from __future__ import annotations
 
+import argparse
 from dataclasses import replace
 import math
 from pathlib import Path
@@ -192,17 +193,26 @@ def spread(cache: Path | None, seeds: int = 8) -> None:
 
 
 def main(argv=None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    count = int(argv[argv.index('--vehicles') + 1]) if '--vehicles' in argv else 40
-    seed = int(argv[argv.index('--seed') + 1]) if '--seed' in argv else 77
-    noise = float(argv[argv.index('--noise') + 1]) if '--noise' in argv else 0.05
-    cache = Path(argv[argv.index('--cache') + 1]) if '--cache' in argv else None
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--vehicles', type=int, default=40, help='how many (default 40)')
+    parser.add_argument('--seed', type=int, default=77, help='of the vehicles (default 77)')
+    parser.add_argument(
+        '--noise', type=float, default=0.05, help='sensor noise, of the RMS (default 0.05)'
+    )
+    parser.add_argument(
+        '--cache', type=Path, default=None, help='keep the noise-free responses here'
+    )
+    parser.add_argument(
+        '--spread', action='store_true', help='the jackknife check instead of the calibration'
+    )
+    args = parser.parse_args(argv)
+    count, seed, noise, cache = args.vehicles, args.seed, args.noise, args.cache
     if cache is not None:
         cache.mkdir(parents=True, exist_ok=True)
     print('== calibration of the extrapolated critical thrust (bench/identify_calibration.py)')
     print(f'band: {margin.BAND_QUANTILES[0]:.0%} to {margin.BAND_QUANTILES[1]:.0%} quantiles')
     with threadpool_limits(limits=1, user_api='blas'):
-        if '--spread' in argv:
+        if args.spread:
             spread(cache)
         else:
             calibration(count, cache, seed, noise)
