@@ -13,10 +13,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 import dataclasses
+import ipaddress
 import json
 import math
 import os
 from pathlib import Path
+import re
+import shutil
 import signal
 import subprocess
 import sys
@@ -1071,12 +1074,15 @@ def test_values_ros_rejects_itself_are_counted(monitor):
 class MonitorProcess:
     """``python -m beck_monitor.ros`` in a namespace of its own, and a probe driving it."""
 
-    def __init__(self, *arguments: str, env: dict[str, str] | None = None) -> None:
+    def __init__(
+        self, *arguments: str, env: dict[str, str] | None = None, prefix: tuple[str, ...] = ()
+    ) -> None:
         self.namespace = f'/proc_{uuid.uuid4().hex[:8]}'
         # The environment from conftest.py (loopback, test domain) is inherited; ``env``
-        # adds to it.
+        # adds to it. ``prefix`` runs the node under another program (strace).
         self.process = processes.start(
             [
+                *prefix,
                 sys.executable,
                 '-m',
                 'beck_monitor.ros',
@@ -1263,6 +1269,34 @@ def test_a_users_choice_of_fast_dds_defaults_is_kept_and_said():
     assert taken <= 2 * BURST
     assert 'Fast DDS defaults (shared-memory port of 512 messages)' in run.output, run.output
     assert f'port of {dds.PORT_QUEUE}' not in run.output
+
+
+# Where a sendto or sendmsg of strace's trace sends an IP datagram.
+_DESTINATION = re.compile(r'sin_addr=inet_addr\("([^"]+)"\)|inet_pton\(AF_INET6, "([^"]+)"')
+
+
+@pytest.mark.skipif(shutil.which('strace') is None, reason='needs strace to see the sends')
+def test_under_localhost_discovery_the_node_on_its_profile_sends_to_loopback_only(tmp_path):
+    # The node's Fast DDS profile declares its own UDPv4 transport; the discovery range of the
+    # environment (LOCALHOST here, conftest.py) must still keep every datagram on this host,
+    # discovery and data alike, while a peer (this process) discovers it and is answered.
+    trace = tmp_path / 'sends.txt'
+    strace = ('strace', '-f', '-qq', '-e', 'trace=sendto,sendmsg,sendmmsg', '-o', str(trace))
+    run = MonitorProcess('-p', 'monitor.diagnostics_period:=0.2', prefix=strace)
+    try:
+        assert run.answered(1.0e5, timeout=60.0)
+        run.spin_until(lambda: False, 4.0)  # participant announcements go out every few s
+    finally:
+        run.close()
+        # strace blocks fatal signals while it runs a program (-o): the group's SIGINT ends
+        # the node, and strace with it.
+        run.stop(signal.SIGINT, group=True)
+    destinations = [v4 or v6 for v4, v6 in _DESTINATION.findall(trace.read_text(errors='replace'))]
+    assert destinations, 'the trace holds no IP datagram: strace saw no sends'
+    assert all(ipaddress.ip_address(a).is_loopback for a in destinations), sorted(
+        set(destinations)
+    )
+    assert f'port of {dds.PORT_QUEUE}' in run.output, run.output  # it was on its profile
 
 
 def _answered_once(*arguments: str) -> MonitorProcess:
