@@ -144,8 +144,10 @@ def calibration(count: int, cache: Path | None, seed: int = 77, noise: float = 0
         e = result.extrapolation
         if e.value is None:
             key = e.reason.split(':')[0].split('(')[0].strip()
+            if ' draws: ' in e.reason:  # an unclosed trend: its verdict tells the two apart
+                key += ': ' + e.reason.rsplit(' draws: ', 1)[1]
             reasons[key] = reasons.get(key, 0) + 1
-            print(f'  {k:2d} {mode:10s} none ({e.reason[:90]})')
+            print(f'  {k:2d} {mode:10s} none ({e.reason})')
             continue
         high = math.inf if e.high is None else e.high
         inside = e.low <= critical <= high
