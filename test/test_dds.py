@@ -3,6 +3,8 @@ node's own unless the user chose one or runs another middleware."""
 
 from __future__ import annotations
 
+import os
+
 import pytest
 
 from beck_monitor.ros import dds
@@ -52,12 +54,60 @@ def test_a_users_choice_is_kept_and_said(environ, said):
     assert said in dds.describe(environ)
 
 
-def test_a_default_profile_file_in_the_working_directory_is_a_choice(tmp_path):
-    (tmp_path / 'DEFAULT_FASTRTPS_PROFILES.xml').write_text('<dds/>')
+# A working directory's profile file with a default participant profile, and one without.
+PARTICIPANT = (
+    '<dds><profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">'
+    '<participant profile_name="mine" is_default_profile="true"><rtps/></participant>'
+    '</profiles></dds>'
+)
+WRITER_ONLY = (
+    '<profiles><data_writer profile_name="w" is_default_profile="true"><qos/></data_writer>'
+    '<participant profile_name="other"><rtps/></participant></profiles>'
+)
+
+
+def test_a_working_directory_file_with_a_default_participant_is_the_users_choice(tmp_path):
+    (tmp_path / 'DEFAULT_FASTRTPS_PROFILES.xml').write_text(PARTICIPANT)
     environ: dict[str, str] = {}
     dds.choose_profile(environ)
-    assert environ == {}
-    assert 'DEFAULT_FASTRTPS_PROFILES.xml (working directory)' in dds.describe(environ)
+    # Fast DDS reads the node's profile first and the working directory's after it, whose
+    # default participant profile then replaces the node's.
+    assert environ[VARIABLE] == str(dds.PROFILE)
+    said = dds.describe(environ)
+    assert 'the Fast DDS profile DEFAULT_FASTRTPS_PROFILES.xml (working directory)' in said
+    assert f'port of {dds.PORT_QUEUE}' not in said
+
+
+def test_a_working_directory_file_without_a_default_participant_adds_to_the_profile(tmp_path):
+    (tmp_path / 'DEFAULT_FASTRTPS_PROFILES.xml').write_text(WRITER_ONLY)
+    environ: dict[str, str] = {}
+    dds.choose_profile(environ)
+    assert environ[VARIABLE] == str(dds.PROFILE)
+    said = dds.describe(environ)
+    assert f'port of {dds.PORT_QUEUE}' in said
+    assert 'with DEFAULT_FASTRTPS_PROFILES.xml (working directory; no default participant' in said
+
+
+def test_a_working_directory_file_that_is_not_xml_is_said_to_be_skipped(tmp_path):
+    # Fast DDS skips an unreadable default file without a word.
+    (tmp_path / 'DEFAULT_FASTRTPS_PROFILES.xml').write_text('<dds><profiles>')
+    environ: dict[str, str] = {}
+    dds.choose_profile(environ)
+    said = dds.describe(environ)
+    assert f'port of {dds.PORT_QUEUE}' in said
+    assert 'DEFAULT_FASTRTPS_PROFILES.xml in the working directory is not XML' in said
+
+
+def test_a_working_directory_file_that_cannot_be_read_is_not_a_choice(tmp_path, monkeypatch):
+    (tmp_path / 'DEFAULT_FASTRTPS_PROFILES.xml').write_text(PARTICIPANT)
+    readable = dds.os.access
+    monkeypatch.setattr(
+        dds.os, 'access', lambda name, mode: name != dds.PROFILE_FILE and readable(name, mode)
+    )
+    environ: dict[str, str] = {}
+    dds.choose_profile(environ)
+    assert f'port of {dds.PORT_QUEUE}' in dds.describe(environ)
+    assert 'working directory' not in dds.describe(environ)
 
 
 def test_the_profile_is_chosen_once_across_the_interpreters_re_execution():
@@ -86,27 +136,46 @@ def test_fast_dds_3s_file_in_the_working_directory_is_not_a_choice_either(tmp_pa
     assert 'DEFAULT_FASTDDS_PROFILES.xml in the working directory ignored' in dds.describe(environ)
 
 
-def test_a_working_directory_file_fast_dds_is_told_to_skip_is_not_a_choice(tmp_path):
-    (tmp_path / 'DEFAULT_FASTRTPS_PROFILES.xml').write_text('<dds/>')
-    environ = {'SKIP_DEFAULT_XML_FILE': '1'}
+@pytest.mark.parametrize('skip', ['1', '10', '1 '])
+def test_a_working_directory_file_fast_dds_is_told_to_skip_is_not_a_choice(tmp_path, skip):
+    # Fast DDS skips the file when the variable's first character is 1.
+    (tmp_path / 'DEFAULT_FASTRTPS_PROFILES.xml').write_text(PARTICIPANT)
+    environ = {'SKIP_DEFAULT_XML_FILE': skip}
     dds.choose_profile(environ)
     assert environ[VARIABLE] == str(dds.PROFILE)
-    assert f'port of {dds.PORT_QUEUE}' in dds.describe(environ)
+    said = dds.describe(environ)
+    assert f'port of {dds.PORT_QUEUE}' in said and 'working directory' not in said
 
 
-def test_the_working_directory_file_wins_over_the_variable_as_in_fast_dds(tmp_path):
-    (tmp_path / 'DEFAULT_FASTRTPS_PROFILES.xml').write_text('<dds/>')
-    environ = {VARIABLE: str(dds.PROFILE)}
+def test_a_skip_variable_not_beginning_with_1_leaves_the_file_read(tmp_path):
+    (tmp_path / 'DEFAULT_FASTRTPS_PROFILES.xml').write_text(PARTICIPANT)
+    environ = {'SKIP_DEFAULT_XML_FILE': '0'}
+    dds.choose_profile(environ)
     assert 'DEFAULT_FASTRTPS_PROFILES.xml (working directory)' in dds.describe(environ)
 
 
-def test_a_working_directory_that_cannot_be_searched_hides_its_file(tmp_path, monkeypatch):
-    # As Fast DDS finds no file where it may not look; the check must not raise.
-    def refused(name):
-        raise PermissionError(13, 'Permission denied', str(name))
+def test_the_working_directory_file_wins_over_the_variable_as_in_fast_dds(tmp_path):
+    (tmp_path / 'DEFAULT_FASTRTPS_PROFILES.xml').write_text(PARTICIPANT)
+    environ = {VARIABLE: '/etc/mine.xml'}
+    assert 'DEFAULT_FASTRTPS_PROFILES.xml (working directory)' in dds.describe(environ)
+    (tmp_path / 'DEFAULT_FASTRTPS_PROFILES.xml').write_text(WRITER_ONLY)
+    assert 'the Fast DDS profile /etc/mine.xml' in dds.describe(environ)
 
+
+def test_a_working_directory_that_cannot_be_searched_hides_its_file(tmp_path, monkeypatch):
+    # As Fast DDS finds no file where it may not look; the check must not raise. The node's
+    # profile, named by its whole path, is found.
+    stat = dds.os.stat
+
+    def refused(name, *args, **kwargs):
+        if not os.path.isabs(name):
+            raise PermissionError(13, 'Permission denied', str(name))
+        return stat(name, *args, **kwargs)
+
+    (tmp_path / 'DEFAULT_FASTRTPS_PROFILES.xml').write_text(PARTICIPANT)
     monkeypatch.setattr(dds.os, 'stat', refused)
     environ: dict[str, str] = {}
-    dds.choose_profile(environ)  # the node's own profile is then not found either
-    assert environ == {}
-    assert 'Fast DDS defaults' in dds.describe(environ)
+    dds.choose_profile(environ)
+    assert environ[VARIABLE] == str(dds.PROFILE)
+    said = dds.describe(environ)
+    assert f'port of {dds.PORT_QUEUE}' in said and 'working directory' not in said

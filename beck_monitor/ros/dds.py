@@ -11,13 +11,17 @@ machine's other work, a hypervisor taking the virtual CPU) lost input although t
 queues, which hold 0.2 s of thrust, had room (bench/latency.py, part freeze; doc/node.md).
 
 So the node starts Fast DDS with the profile beside this module (``fastdds.xml``): Fast DDS's
-own two transports, its shared-memory port 8192 deep. A profile the user has chosen as Jazzy's
-Fast DDS 2 reads one (``FASTRTPS_DEFAULT_PROFILES_FILE`` set, even empty, or
-``DEFAULT_FASTRTPS_PROFILES.xml`` in the working directory without ``SKIP_DEFAULT_XML_FILE=1``)
-is left alone, as is a choice of Fast DDS's transports (``FASTDDS_BUILTIN_TRANSPORTS``, which
-the profile's own transports would override) and any other middleware. Fast DDS 3's profile
-names (``FASTDDS_DEFAULT_PROFILES_FILE``, ``DEFAULT_FASTDDS_PROFILES.xml``) are not read by
-Fast DDS 2: set alone, the node takes its own profile and its log says they are ignored.
+own two transports, its shared-memory port 8192 deep, as the default participant profile. A
+profile the user has chosen in ``FASTRTPS_DEFAULT_PROFILES_FILE`` (set, even empty) is left
+alone, as is a choice of Fast DDS's transports (``FASTDDS_BUILTIN_TRANSPORTS``, which the
+profile's own transports would override) and any other middleware. Jazzy's Fast DDS 2 reads
+that variable's file and then ``DEFAULT_FASTRTPS_PROFILES.xml`` in the working directory
+(unless ``SKIP_DEFAULT_XML_FILE`` begins with 1): a default participant profile in the later
+file replaces the earlier one, and its other profiles are added. So a file in the working
+directory is the user's choice where it has a default participant profile, and otherwise
+adds to the node's. Fast DDS 3's profile names (``FASTDDS_DEFAULT_PROFILES_FILE``,
+``DEFAULT_FASTDDS_PROFILES.xml``) are not read by Fast DDS 2: set alone, the node takes its
+own profile and its log says they are ignored.
 """
 
 from __future__ import annotations
@@ -25,14 +29,16 @@ from __future__ import annotations
 from collections.abc import MutableMapping
 import os
 from pathlib import Path
+from xml.etree import ElementTree
 
 PROFILE = Path(__file__).resolve().with_name('fastdds.xml')
 # A profile file that makes none the default: Fast DDS's own defaults, chosen explicitly.
 DEFAULTS = PROFILE.with_name('fastdds_defaults.xml')
 PORT_QUEUE = 8192  # descriptors in the profile's shared-memory port (fastdds.xml)
-# What Fast DDS 2 (ROS 2 Jazzy's) reads: this variable, then this file in the working
-# directory unless SKIP_DEFAULT_XML_FILE is 1; when both are there the file's default profile
-# wins. Fast DDS 3 reads the FASTDDS_ names instead, which Fast DDS 2 ignores.
+# What Fast DDS 2 (ROS 2 Jazzy's) reads: this variable's file, then this file in the working
+# directory unless SKIP_DEFAULT_XML_FILE begins with 1 (XMLProfileManager::loadDefaultXMLFile);
+# a default participant profile of the later replaces the earlier's. Fast DDS 3 reads the
+# FASTDDS_ names instead, which Fast DDS 2 ignores.
 PROFILE_VARIABLE = 'FASTRTPS_DEFAULT_PROFILES_FILE'
 PROFILE_FILE = 'DEFAULT_FASTRTPS_PROFILES.xml'
 SKIP_FILE = 'SKIP_DEFAULT_XML_FILE'
@@ -50,25 +56,41 @@ def _fast_dds(environ: MutableMapping[str, str]) -> bool:
 
 def _is_file(name: str | Path) -> bool:
     # os.path.isfile answers False on any OSError: a working directory that cannot be
-    # searched hides a file from Fast DDS too.
-    return os.path.isfile(name)
+    # searched hides a file from Fast DDS too, as does a file it may not read.
+    return os.path.isfile(name) and os.access(name, os.R_OK)
 
 
-def _chosen_file(environ: MutableMapping[str, str]) -> str | None:
-    """The working directory's default profile file, if Fast DDS reads it."""
-    if environ.get(SKIP_FILE) == '1' or not _is_file(PROFILE_FILE):
+def _local_name(element: ElementTree.Element) -> str:
+    return element.tag.rpartition('}')[2]
+
+
+def _working_file(environ: MutableMapping[str, str]) -> tuple[str, bool | None] | None:
+    """The working directory's default profile file where Fast DDS reads it: its name, and
+    whether it has a default participant profile (None: not XML that could be read)."""
+    if environ.get(SKIP_FILE, '').startswith('1') or not _is_file(PROFILE_FILE):
         return None
-    return PROFILE_FILE
+    try:
+        root = ElementTree.parse(PROFILE_FILE).getroot()
+    except (ElementTree.ParseError, OSError, ValueError):
+        return PROFILE_FILE, None
+    # Fast DDS takes the root <profiles>, or the first <profiles> of a root <dds>.
+    profiles = root if _local_name(root) == 'profiles' else None
+    if profiles is None and _local_name(root) == 'dds':
+        profiles = next((c for c in root if _local_name(c) == 'profiles'), None)
+    default = profiles is not None and any(
+        _local_name(c) == 'participant' and c.get('is_default_profile') == 'true' for c in profiles
+    )
+    return PROFILE_FILE, default
 
 
 def choose_profile(environ: MutableMapping[str, str] = os.environ) -> None:
-    """Point Fast DDS at the node's profile, before ROS starts, unless the user chose one or
-    another middleware runs."""
+    """Point Fast DDS at the node's profile, before ROS starts, unless the user chose a
+    profile file or Fast DDS's transports, or another middleware runs. A default profile file
+    in the working directory is read after it and overrides what it sets itself."""
     if (
         _fast_dds(environ)
         and PROFILE_VARIABLE not in environ
         and TRANSPORTS_VARIABLE not in environ
-        and _chosen_file(environ) is None
         and _is_file(PROFILE)  # not where an install without its data files put the module
     ):
         environ[PROFILE_VARIABLE] = str(PROFILE)
@@ -94,10 +116,19 @@ def describe(environ: MutableMapping[str, str] = os.environ) -> str:
 
 
 def _queue(environ: MutableMapping[str, str]) -> str:
+    found = _working_file(environ)
+    if found is not None and found[1]:
+        return f'the Fast DDS profile {found[0]} (working directory)'
+    queue = _variable_queue(environ)
+    if found is None:
+        return queue
+    if found[1] is None:
+        return f'{queue}; {found[0]} in the working directory is not XML: Fast DDS skips it'
+    return f'{queue}, with {found[0]} (working directory; no default participant profile)'
+
+
+def _variable_queue(environ: MutableMapping[str, str]) -> str:
     defaults = 'Fast DDS defaults (shared-memory port of 512 messages)'
-    found = _chosen_file(environ)
-    if found is not None:
-        return f'the Fast DDS profile {found} (working directory)'
     if PROFILE_VARIABLE not in environ:
         if TRANSPORTS_VARIABLE in environ:
             chosen = environ[TRANSPORTS_VARIABLE]
