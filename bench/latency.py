@@ -234,7 +234,8 @@ class _WakeProbe:
         # they sleep, or its first payloads wait behind them.
         deadline = time.monotonic() + timeout
         for process in self.processes:
-            ready, _, _ = select.select([process.stdout], [], [], deadline - time.monotonic())
+            wait = max(0.0, deadline - time.monotonic())
+            ready, _, _ = select.select([process.stdout], [], [], wait)
             line = process.stdout.readline() if ready else ''
             if line.strip() != 'ready':
                 print(f'a wake probe did not start (it said {line.strip()!r})')

@@ -274,6 +274,8 @@ def extrapolate(
         closed = int(np.count_nonzero(np.isfinite(found)))
         ratio = f[np.argmax(p)] / f[np.argmin(p)]
         moved = 'falls' if ratio < 1.0 else 'rises'
+        # From a twentieth of the draws on (the band's 5 % quantile, by nearest rank, is
+        # finite one draw later): at the edge the cautious verdict.
         told = (
             'too uncertain to extrapolate'
             if closed >= _TAIL
