@@ -4,6 +4,7 @@ node's own unless the user chose one or runs another middleware."""
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import pytest
 
@@ -66,48 +67,47 @@ WRITER_ONLY = (
 )
 
 
-def test_a_working_directory_file_with_a_default_participant_is_the_users_choice(tmp_path):
-    (tmp_path / 'DEFAULT_FASTRTPS_PROFILES.xml').write_text(PARTICIPANT)
-    environ: dict[str, str] = {}
+def _start(profile_file: str | None = None, **environ: str) -> tuple[dict[str, str], str]:
+    """The node's choice with ``profile_file``'s text as DEFAULT_FASTRTPS_PROFILES.xml in the
+    working directory (none: no such file) and ``environ``: the environment it leaves, and
+    the line its log gives."""
+    if profile_file is not None:
+        Path(dds.PROFILE_FILE).write_text(profile_file)
     dds.choose_profile(environ)
+    return environ, dds.describe(environ)
+
+
+def test_a_working_directory_file_with_a_default_participant_is_the_users_choice():
+    environ, said = _start(PARTICIPANT)
     # Fast DDS reads the node's profile first and the working directory's after it, whose
     # default participant profile then replaces the node's.
     assert environ[VARIABLE] == str(dds.PROFILE)
-    said = dds.describe(environ)
     assert 'the Fast DDS profile DEFAULT_FASTRTPS_PROFILES.xml (working directory)' in said
     assert f'port of {dds.PORT_QUEUE}' not in said
 
 
-def test_a_working_directory_file_without_a_default_participant_adds_to_the_profile(tmp_path):
-    (tmp_path / 'DEFAULT_FASTRTPS_PROFILES.xml').write_text(WRITER_ONLY)
-    environ: dict[str, str] = {}
-    dds.choose_profile(environ)
+def test_a_working_directory_file_without_a_default_participant_adds_to_the_profile():
+    environ, said = _start(WRITER_ONLY)
     assert environ[VARIABLE] == str(dds.PROFILE)
-    said = dds.describe(environ)
     assert f'port of {dds.PORT_QUEUE}' in said
     assert 'with DEFAULT_FASTRTPS_PROFILES.xml (working directory; no default participant' in said
 
 
-def test_a_working_directory_file_that_is_not_xml_is_said_to_be_skipped(tmp_path):
+def test_a_working_directory_file_that_is_not_xml_is_said_to_be_skipped():
     # Fast DDS skips an unreadable default file without a word.
-    (tmp_path / 'DEFAULT_FASTRTPS_PROFILES.xml').write_text('<dds><profiles>')
-    environ: dict[str, str] = {}
-    dds.choose_profile(environ)
-    said = dds.describe(environ)
+    _, said = _start('<dds><profiles>')
     assert f'port of {dds.PORT_QUEUE}' in said
     assert 'DEFAULT_FASTRTPS_PROFILES.xml in the working directory is not XML' in said
 
 
-def test_a_working_directory_file_that_cannot_be_read_is_not_a_choice(tmp_path, monkeypatch):
-    (tmp_path / 'DEFAULT_FASTRTPS_PROFILES.xml').write_text(PARTICIPANT)
+def test_a_working_directory_file_that_cannot_be_read_is_not_a_choice(monkeypatch):
     readable = dds.os.access
     monkeypatch.setattr(
         dds.os, 'access', lambda name, mode: name != dds.PROFILE_FILE and readable(name, mode)
     )
-    environ: dict[str, str] = {}
-    dds.choose_profile(environ)
-    assert f'port of {dds.PORT_QUEUE}' in dds.describe(environ)
-    assert 'working directory' not in dds.describe(environ)
+    _, said = _start(PARTICIPANT)
+    assert f'port of {dds.PORT_QUEUE}' in said
+    assert 'working directory' not in said
 
 
 def test_the_profile_is_chosen_once_across_the_interpreters_re_execution():
@@ -137,21 +137,16 @@ def test_fast_dds_3s_file_in_the_working_directory_is_not_a_choice_either(tmp_pa
 
 
 @pytest.mark.parametrize('skip', ['1', '10', '1 '])
-def test_a_working_directory_file_fast_dds_is_told_to_skip_is_not_a_choice(tmp_path, skip):
+def test_a_working_directory_file_fast_dds_is_told_to_skip_is_not_a_choice(skip):
     # Fast DDS skips the file when the variable's first character is 1.
-    (tmp_path / 'DEFAULT_FASTRTPS_PROFILES.xml').write_text(PARTICIPANT)
-    environ = {'SKIP_DEFAULT_XML_FILE': skip}
-    dds.choose_profile(environ)
+    environ, said = _start(PARTICIPANT, SKIP_DEFAULT_XML_FILE=skip)
     assert environ[VARIABLE] == str(dds.PROFILE)
-    said = dds.describe(environ)
     assert f'port of {dds.PORT_QUEUE}' in said and 'working directory' not in said
 
 
-def test_a_skip_variable_not_beginning_with_1_leaves_the_file_read(tmp_path):
-    (tmp_path / 'DEFAULT_FASTRTPS_PROFILES.xml').write_text(PARTICIPANT)
-    environ = {'SKIP_DEFAULT_XML_FILE': '0'}
-    dds.choose_profile(environ)
-    assert 'DEFAULT_FASTRTPS_PROFILES.xml (working directory)' in dds.describe(environ)
+def test_a_skip_variable_not_beginning_with_1_leaves_the_file_read():
+    _, said = _start(PARTICIPANT, SKIP_DEFAULT_XML_FILE='0')
+    assert 'DEFAULT_FASTRTPS_PROFILES.xml (working directory)' in said
 
 
 def test_the_working_directory_file_wins_over_the_variable_as_in_fast_dds(tmp_path):
@@ -162,7 +157,7 @@ def test_the_working_directory_file_wins_over_the_variable_as_in_fast_dds(tmp_pa
     assert 'the Fast DDS profile /etc/mine.xml' in dds.describe(environ)
 
 
-def test_a_working_directory_that_cannot_be_searched_hides_its_file(tmp_path, monkeypatch):
+def test_a_working_directory_that_cannot_be_searched_hides_its_file(monkeypatch):
     # As Fast DDS finds no file where it may not look; the check must not raise. The node's
     # profile, named by its whole path, is found.
     stat = dds.os.stat
@@ -172,10 +167,8 @@ def test_a_working_directory_that_cannot_be_searched_hides_its_file(tmp_path, mo
             raise PermissionError(13, 'Permission denied', str(name))
         return stat(name, *args, **kwargs)
 
-    (tmp_path / 'DEFAULT_FASTRTPS_PROFILES.xml').write_text(PARTICIPANT)
+    Path(dds.PROFILE_FILE).write_text(PARTICIPANT)
     monkeypatch.setattr(dds.os, 'stat', refused)
-    environ: dict[str, str] = {}
-    dds.choose_profile(environ)
+    environ, said = _start()
     assert environ[VARIABLE] == str(dds.PROFILE)
-    said = dds.describe(environ)
     assert f'port of {dds.PORT_QUEUE}' in said and 'working directory' not in said
