@@ -234,11 +234,9 @@ class _WakeProbe:
         # they sleep, or its first payloads wait behind them.
         deadline = time.monotonic() + timeout
         for process in self.processes:
-            wait = max(0.0, deadline - time.monotonic())
-            ready, _, _ = select.select([process.stdout], [], [], wait)
-            line = process.stdout.readline() if ready else ''
-            if line.strip() != 'ready':
-                print(f'a wake probe did not start (it said {line.strip()!r})')
+            line = _first_line(process, deadline - time.monotonic())
+            if line != 'ready':
+                print(f'a wake probe did not start (it said {line!r})')
 
     def stop(self) -> dict:
         """Stop the probes; return their figures together (``p50``, ``p99`` and ``max`` in
@@ -257,6 +255,13 @@ class _WakeProbe:
             'policy': reports[0]['policy'],
             'max_per_cpu': {r['cpu']: r['max'] for r in reports},
         }
+
+
+def _first_line(process: subprocess.Popen, timeout: float) -> str:
+    """The first line a helper process prints on its stdout (text mode), stripped, or ''
+    when none comes within ``timeout`` s."""
+    ready, _, _ = select.select([process.stdout], [], [], max(0.0, timeout))
+    return process.stdout.readline().strip() if ready else ''
 
 
 def _interrupted_report(process: subprocess.Popen | None, timeout: float) -> dict:
@@ -582,6 +587,7 @@ def _latency_part(
         payload_log: list[tuple[float, int]] = []
         thrust_sent = 0
         thrust_msg = Float64(data=THRUST)
+        payload_msgs = _inertias(POSITIONS)
         if probe:
             sleeper.start()
         cpu_start = _cpu_seconds(monitor.pid)
@@ -606,10 +612,8 @@ def _latency_part(
                     next_thrust = now
             if now >= next_payload:
                 k = len(payload_log) % len(POSITIONS)
-                msg = Inertia(m=PAYLOAD_MASS, iyy=0.0)
-                msg.com.x = POSITIONS[k]
                 sent = time.perf_counter()
-                payload_pub.publish(msg)
+                payload_pub.publish(payload_msgs[k])
                 payload_sends[k].append(sent)
                 payload_log.append((sent, k))
                 next_payload += 1.0 / PAYLOAD_HZ
@@ -1294,9 +1298,7 @@ def _stall_part(duration: float) -> int:
     time.sleep(0.1)  # the last answers arrive
     end, critical_thrust = time.perf_counter(), critical[-1]
     # A new payload and a request again, so that SIGTERM comes in the middle of a search.
-    payload = Inertia(m=PAYLOAD_MASS, iyy=0.0)
-    payload.com.x = POSITIONS[0]
-    payload_pub.publish(payload)
+    payload_pub.publish(_inertias(POSITIONS[:1])[0])
     time.sleep(0.5)
     client.call_async(Trigger.Request())
     time.sleep(1.0)
@@ -1531,9 +1533,8 @@ class _Vibration:
             stderr=self._log,
             text=True,
         )
-        ready, _, _ = select.select([self.process.stdout], [], [], timeout)
-        line = self.process.stdout.readline() if ready else ''
-        if line.strip() != 'ready':
+        line = _first_line(self.process, timeout)
+        if line != 'ready':
             self.stop()
             self._log.seek(0)
             print(f'vibration publisher did not come up: {line!r} {self._log.read()[-2000:]}')

@@ -64,23 +64,28 @@ def _local_name(element: ElementTree.Element) -> str:
     return element.tag.rpartition('}')[2]
 
 
-def _working_file(environ: MutableMapping[str, str]) -> tuple[str, bool | None] | None:
-    """The working directory's default profile file where Fast DDS reads it: its name, and
-    whether it has a default participant profile (None: not XML that could be read)."""
-    if environ.get(SKIP_FILE, '').startswith('1') or not _is_file(PROFILE_FILE):
+def _working_file(environ: MutableMapping[str, str]) -> bool | None:
+    """What the working directory's default profile file (``PROFILE_FILE``) is to Fast DDS
+    there: True if it has a default participant profile, False if not, None if Fast DDS
+    reads none or cannot parse it (``_readable_working_file`` tells which)."""
+    if not _readable_working_file(environ):
         return None
     try:
         root = ElementTree.parse(PROFILE_FILE).getroot()
     except (ElementTree.ParseError, OSError, ValueError):
-        return PROFILE_FILE, None
+        return None
     # Fast DDS takes the root <profiles>, or the first <profiles> of a root <dds>.
     profiles = root if _local_name(root) == 'profiles' else None
     if profiles is None and _local_name(root) == 'dds':
         profiles = next((c for c in root if _local_name(c) == 'profiles'), None)
-    default = profiles is not None and any(
+    return profiles is not None and any(
         _local_name(c) == 'participant' and c.get('is_default_profile') == 'true' for c in profiles
     )
-    return PROFILE_FILE, default
+
+
+def _readable_working_file(environ: MutableMapping[str, str]) -> bool:
+    """Whether Fast DDS reads a ``PROFILE_FILE`` in the working directory."""
+    return not environ.get(SKIP_FILE, '').startswith('1') and _is_file(PROFILE_FILE)
 
 
 def choose_profile(environ: MutableMapping[str, str] = os.environ) -> None:
@@ -116,15 +121,15 @@ def describe(environ: MutableMapping[str, str] = os.environ) -> str:
 
 
 def _queue(environ: MutableMapping[str, str]) -> str:
-    found = _working_file(environ)
-    if found is not None and found[1]:
-        return f'the Fast DDS profile {found[0]} (working directory)'
+    default = _working_file(environ)
+    if default:
+        return f'the Fast DDS profile {PROFILE_FILE} (working directory)'
     queue = _variable_queue(environ)
-    if found is None:
-        return queue
-    if found[1] is None:
-        return f'{queue}; {found[0]} in the working directory is not XML: Fast DDS skips it'
-    return f'{queue}, with {found[0]} (working directory; no default participant profile)'
+    if default is False:
+        return f'{queue}, with {PROFILE_FILE} (working directory; no default participant profile)'
+    if _readable_working_file(environ):
+        return f'{queue}; {PROFILE_FILE} in the working directory is not XML: Fast DDS skips it'
+    return queue
 
 
 def _variable_queue(environ: MutableMapping[str, str]) -> str:
