@@ -1193,11 +1193,28 @@ def test_monitor_runs_as_a_process_and_exits_cleanly_on_sigint():
 # buffers of its shared-memory segment), together more than its default port holds (512),
 # and fewer than the node's own thrust queue (node.THRUST_QOS).
 BURST = 400
+# Messages from each sender once the node runs again.
+AFTER = 20
+# Fast DDS gives up on a shared-memory port whose reader's process has not run for about a
+# second, and drops what the port held: its watchdog finds the reader's counter unchanged
+# over two checks 1 s apart (healthy_check_timeout_ms), and a sender waits at most 1 s for
+# the port's lock, which the stopped process may hold. That is the middleware's, not the
+# node's; a stop the machine stretched that long (this process did not run, or the senders
+# waited on that lock) does not test the port's depth, so the burst is sent again.
+STOP_LIMIT_S = 0.5
 
 
-def _burst_while_stopped(run: MonitorProcess) -> int:
+@dataclasses.dataclass
+class Burst:
+    taken: int  # of the 2 * BURST messages sent while the node was stopped
+    after: int  # of the 2 * AFTER sent once it ran again
+    stops: list[float]  # how long each try kept the node stopped (s)
+
+
+def _burst_while_stopped(run: MonitorProcess) -> Burst:
     """Publish ``BURST`` thrust messages (best effort, as sensors do) from each of two DDS
-    participants while ``run``'s process is stopped; return how many it took."""
+    participants while ``run``'s process is stopped, then ``AFTER`` each while it runs; say
+    how many it took of each."""
     taken: list[int] = []
     status = f'{run.namespace}/beck_monitor: stability'
 
@@ -1206,6 +1223,13 @@ def _burst_while_stopped(run: MonitorProcess) -> int:
             if entry.name == status:
                 values = {kv.key: kv.value for kv in entry.values}
                 taken.append(int(values['thrust_messages']))
+
+    def settled(count: int, expected: int) -> int:
+        """How many came since ``taken`` read ``count``, read 0.5 s (diagnostics come every
+        0.2 s) after ``expected`` more came or 5 s passed, so that a surplus counts too."""
+        run.spin_until(lambda: taken[-1] - count >= expected, 5.0)
+        run.spin_until(lambda: False, 0.5)
+        return taken[-1] - count
 
     run.probe.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 100)
     run.probe.destroy_publisher(run.thrust)
@@ -1227,17 +1251,25 @@ def _burst_while_stopped(run: MonitorProcess) -> int:
             run.spin_until(lambda: False, 0.2)
         assert taken and taken[-1] >= 10, run.output
         run.spin_until(lambda: False, 0.5)  # diagnostics come every 0.2 s
+        stops: list[float] = []
+        while len(stops) < 3 and (not stops or stops[-1] >= STOP_LIMIT_S):
+            before = taken[-1]
+            os.kill(run.process.pid, signal.SIGSTOP)
+            start = time.monotonic()
+            try:
+                for k in range(BURST):
+                    for publisher in publishers:
+                        publisher.publish(Float64(data=1.0e5 + k))
+            finally:
+                stops.append(time.monotonic() - start)
+                os.kill(run.process.pid, signal.SIGCONT)
+            burst = settled(before, 2 * BURST)
         before = taken[-1]
-        os.kill(run.process.pid, signal.SIGSTOP)
-        try:
-            for k in range(BURST):
-                for publisher in publishers:
-                    publisher.publish(Float64(data=1.0e5 + k))
-        finally:
-            os.kill(run.process.pid, signal.SIGCONT)
-        run.spin_until(lambda: taken[-1] - before >= 2 * BURST, 5.0)
-        run.spin_until(lambda: False, 0.5)  # nothing more comes
-        return taken[-1] - before
+        for k in range(AFTER):
+            for publisher in publishers:
+                publisher.publish(Float64(data=2.0e5 + k))
+            run.spin_until(lambda: False, 0.01)
+        return Burst(burst, settled(before, 2 * AFTER), stops)
     finally:
         sender.destroy_node()
         other.try_shutdown()
@@ -1246,27 +1278,29 @@ def _burst_while_stopped(run: MonitorProcess) -> int:
 def test_a_burst_from_two_sensors_while_the_node_is_stopped_waits_in_its_profiles_port():
     run = MonitorProcess('-p', 'monitor.diagnostics_period:=0.2')
     try:
-        taken = _burst_while_stopped(run)
+        burst = _burst_while_stopped(run)
     finally:
         run.close()
         run.stop(signal.SIGINT)
-    assert taken == 2 * BURST
+    assert burst.stops[-1] < STOP_LIMIT_S, f'the node stayed stopped {burst.stops} s'
+    assert burst.taken == 2 * BURST, (burst, run.output)
+    assert burst.after == 2 * AFTER, (burst, run.output)
     assert f'shared-memory port of {dds.PORT_QUEUE} messages' in run.output, run.output
 
 
 def test_a_users_choice_of_fast_dds_defaults_is_kept_and_said():
     # With Fast DDS's own defaults the same burst overflowed the port in some runs and not in
     # others (bench/latency.py --parts freeze measures that loss); what the node owns is that
-    # the user's choice is kept and said.
+    # the user's choice is kept and said, and that input is taken again after the stop.
     run = MonitorProcess(
         '-p', 'monitor.diagnostics_period:=0.2', env={dds.PROFILE_VARIABLE: str(dds.DEFAULTS)}
     )
     try:
-        taken = _burst_while_stopped(run)
+        burst = _burst_while_stopped(run)
     finally:
         run.close()
         run.stop(signal.SIGINT)
-    assert taken > 0, run.output  # it took input again after the stop
+    assert burst.after == 2 * AFTER, (burst, run.output)
     assert 'Fast DDS defaults (shared-memory port of 512 messages)' in run.output, run.output
     assert f'port of {dds.PORT_QUEUE}' not in run.output
 

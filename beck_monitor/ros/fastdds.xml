@@ -5,7 +5,9 @@
   512 for all of its inputs together, so that a stall of the node's process no longer fills
   the port before the node's own queues. A sender started with this profile too has 8192
   buffers in flight instead of 512. The UDPv4 transport is Fast DDS's default one;
-  ROS_AUTOMATIC_DISCOVERY_RANGE still decides how far discovery reaches.
+  ROS_AUTOMATIC_DISCOVERY_RANGE still decides how far discovery reaches. The port's health
+  check stays Fast DDS's 1 s (doc/node.md): a longer one would keep a longer stop's input and
+  hold the senders as long on a stopped node.
 -->
 <dds xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <profiles>
