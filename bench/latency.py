@@ -1210,10 +1210,21 @@ def _freeze_part(vibration: _Vibration) -> int:
                 time.sleep(FREEZE_S)
                 os.kill(pid, signal.SIGCONT)
 
+        # A stop that catches the node's receive thread holding its port's lock makes each
+        # send wait for it (up to 1 s) until Fast DDS drops the port (doc/node.md): the
+        # longest send tells such a run from one the port's depth decides.
+        longest = 0.0
+
+        def timed(name: str, k: int) -> None:
+            nonlocal longest
+            start = time.perf_counter()
+            send(name, k)
+            longest = max(longest, time.perf_counter() - start)
+
         freezer = threading.Thread(target=freeze, daemon=True)
         freezer.start()
         try:
-            sent = _pace({'thrust': RATE_TARGET, 'payload': PAYLOAD_HZ}, send, FREEZE_RUN_S)
+            sent = _pace({'thrust': RATE_TARGET, 'payload': PAYLOAD_HZ}, timed, FREEZE_RUN_S)
         finally:
             cancelled.set()
             freezer.join()
@@ -1227,6 +1238,7 @@ def _freeze_part(vibration: _Vibration) -> int:
         log = session.output()
         line = next((x[x.find('middleware') :] for x in log.splitlines() if 'middleware' in x), '')
         print(f'  {label}: {line or "(the node logged no middleware line)"}')
+        print(f'  {label}: the longest send took {longest * 1e3:.2f} ms')
         rows.append(
             [
                 label,
