@@ -143,10 +143,7 @@ def calibration(count: int, cache: Path | None, seed: int = 77, noise: float = 0
         errors += _frequency_errors(vehicle, result)
         e = result.extrapolation
         if e.value is None:
-            key = e.reason.split(':')[0].split('(')[0].strip()
-            if ' draws: ' in e.reason:  # an unclosed trend: its verdict tells the two apart
-                key += ': ' + e.reason.rsplit(' draws: ', 1)[1]
-            reasons[key] = reasons.get(key, 0) + 1
+            reasons[e.code] = reasons.get(e.code, 0) + 1
             print(f'  {k:2d} {mode:10s} none ({e.reason})')
             continue
         high = math.inf if e.high is None else e.high
@@ -171,8 +168,8 @@ def calibration(count: int, cache: Path | None, seed: int = 77, noise: float = 0
             f'nominal 90 % band holds the truth: {int(a[:, 1].sum())} of {len(a)} '
             f'({np.mean(a[:, 1]):.0%})'
         )
-    for reason, n in sorted(reasons.items(), key=lambda item: -item[1]):
-        print(f'  none, {n}x: {reason}')
+    for code, n in sorted(reasons.items(), key=lambda item: -item[1]):
+        print(f'  none, {n}x: {code}')
 
 
 def spread(cache: Path | None, seeds: int = 8) -> None:

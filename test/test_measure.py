@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from beck_monitor.core.params import load_params_file, SPECS, vehicle_from
-from beck_monitor.measure import margin
+from beck_monitor.measure import identification, margin
 from beck_monitor.measure.hull import hull_matrices, reduced_hull
 from beck_monitor.measure.identification import AGREEMENT, FrequencyCheck, identify_record
 from beck_monitor.measure.records import (
@@ -113,23 +113,29 @@ def test_a_band_opens_upwards_before_the_extrapolation_is_refused():
         e = margin.extrapolate('flutter', p, 1.0 - p**2, np.full(5, sigma))
         if e.value is None:
             states.append(2)
-            assert e.reason
+            assert e.reason and e.code in (margin.OPEN_DRAWS, margin.WIDE_BAND), e.reason
         elif e.high is None:
             states.append(1)
             assert e.low < 1.0 and 'open upwards' in e.to_dict()['high_reason']
+            assert e.code == ''
         else:
             states.append(0)
-            assert e.low <= 1.0 <= e.high
+            assert e.low <= 1.0 <= e.high and e.code == ''
     assert states == sorted(states) and {0, 1, 2} <= set(states)
 
 
 def test_extrapolation_refuses_too_few_levels_and_levels_far_from_critical():
     few = margin.extrapolate('flutter', [0.0, 1.0], [2.0, 1.0], [0.1, 0.1])
     assert few.value is None and 'at least 3' in few.reason
+    assert few.code == margin.FEW_LEVELS
     # A parabola with its zero at 10, measured up to 1 only.
     p = np.array([0.0, 0.5, 1.0])
     far = margin.extrapolate('flutter', p, 100.0 - p**2, np.full(3, 1e-6))
     assert far.value is None and 'too far from critical' in far.reason
+    assert far.code == margin.FAR_FROM_CRITICAL
+    below = margin.extrapolate('flutter', p, 0.5 - p**2, np.full(3, 1e-3))
+    assert below.value is None and 'at or below zero' in below.reason
+    assert below.code == margin.AT_ZERO
 
 
 def test_a_trend_that_does_not_reach_zero_says_whether_its_uncertainty_would():
@@ -140,9 +146,11 @@ def test_a_trend_that_does_not_reach_zero_says_whether_its_uncertainty_would():
     unsure = margin.extrapolate('flutter', p, values, np.full(4, 0.1))
     assert unsure.value is None
     assert 'falls to 57%' in unsure.reason and 'too uncertain to extrapolate' in unsure.reason
+    assert unsure.code == margin.UNCERTAIN_TREND
     sure = margin.extrapolate('flutter', p, values, np.full(4, 1e-3))
     assert sure.value is None
     assert 'in 0 of 2000 draws: no instability foreseen' in sure.reason
+    assert sure.code == margin.NOT_FORESEEN
 
 
 def test_the_verdict_on_an_unclosed_trend_turns_at_a_twentieth_of_the_draws_exactly():
@@ -150,9 +158,10 @@ def test_the_verdict_on_an_unclosed_trend_turns_at_a_twentieth_of_the_draws_exac
     values = 1.0 - 1.2 * p + 0.8 * p**2
     verdicts = {}
     for std in np.linspace(0.060, 0.066, 25):
-        reason = margin.extrapolate('flutter', p, values, np.full(4, std)).reason
-        closed = int(reason.split('it does in ')[1].split(' of ')[0])
-        verdicts[closed] = 'too uncertain' in reason
+        found = margin.extrapolate('flutter', p, values, np.full(4, std))
+        closed = int(found.reason.split('it does in ')[1].split(' of ')[0])
+        verdicts[closed] = 'too uncertain' in found.reason
+        assert found.code == (margin.UNCERTAIN_TREND if closed >= 100 else margin.NOT_FORESEEN)
     assert verdicts and all(uncertain == (closed >= 100) for closed, uncertain in verdicts.items())
     assert {*verdicts.values()} == {True, False}
     # Exactly a twentieth (100 of 2000): 1 - 0.95 in floats once put it on the other side.
@@ -164,6 +173,19 @@ def test_a_rising_indicator_is_said_to_rise():
     p = np.array([0.0, 1.0, 2.0, 3.0])
     found = margin.extrapolate('flutter', p, 1.0 + 0.2 * p + 0.3 * p**2, np.full(4, 0.01))
     assert found.value is None and 'it rises to' in found.reason
+
+
+def test_an_extrapolation_not_tried_says_why_in_its_code():
+    # Without an instability in the updated model, or with its coalescing modes unidentified,
+    # there is nothing to follow: no segment is looked at.
+    def unused(thrust: float):
+        raise AssertionError('no model is asked for')
+
+    stable = identification._extrapolate([], None, None, unused, math.inf)
+    assert stable.value is None and stable.code == identification.NO_INSTABILITY
+    unpaired = identification._extrapolate([], 'flutter', None, unused, 5.0e5)
+    assert unpaired.value is None and unpaired.code == identification.NOT_IDENTIFIED
+    assert 'not among those identified' in unpaired.reason
 
 
 # -- records ---------------------------------------------------------------------------------
@@ -603,7 +625,7 @@ def test_identify_prints_strict_json_with_the_contract_keys(record, tmp_path):
     } <= set(answer)
     assert answer['segments'][0]['modes'][0].keys() >= {'frequency_hz', 'damping_ratio', 'mac'}
     if answer['extrapolated_critical_thrust_n'] is None:
-        assert answer['extrapolated_reason']
+        assert answer['extrapolated_reason'] and answer['extrapolated_code']
     assert answer['critical_thrust_worst_n'] <= answer['critical_thrust_n'] * (1 + 1e-9)
     assert (tmp_path / 'p.png').stat().st_size > 0
 

@@ -56,6 +56,11 @@ MAX_WINDOW = 0.15
 # the same file, so both judge a record alike.
 AGREEMENT = 0.02
 AGREEMENT_SIGMAS = 3.0
+# Why no extrapolation was tried (``Extrapolation.code``, beside margin's own codes): no
+# damping identified, no instability in the updated model, the coalescing modes unidentified.
+NO_UPDATED_MODEL = 'no_updated_model'
+NO_INSTABILITY = 'no_instability'
+NOT_IDENTIFIED = 'modes_not_identified'
 
 
 @dataclass(frozen=True)
@@ -192,6 +197,7 @@ class RecordIdentification:
         out['extrapolated_kind'] = self.extrapolation.kind
         if self.extrapolation.value is None:
             out['extrapolated_reason'] = self.extrapolation.reason
+            out['extrapolated_code'] = self.extrapolation.code
         if self.fit is not None and self.fit.foundation_stiffness is None:
             out['identified']['foundation_stiffness_reason'] = (
                 "held at the vehicle's (fitted with --fit-foundation)"
@@ -395,7 +401,9 @@ def identify_segments(
         _extrapolate(used, mode, pair, lambda thrust: hull.modes(thrust, *damping), critical)
         if updated is not None
         else margins.no_extrapolation(
-            'flutter', 'no damping identified, so no updated model to tell which modes to follow'
+            'flutter',
+            'no damping identified, so no updated model to tell which modes to follow',
+            NO_UPDATED_MODEL,
         )
     )
     checks = []
@@ -526,12 +534,15 @@ def _extrapolate(
                 natural = model(r.thrust_n).natural_hz
                 exact.append(float(natural[0]) ** 2 if len(natural) else math.nan)
     else:
-        reason = (
-            'no instability in the updated model to tell which modes to follow'
-            if mode is None
-            else 'the modes that coalesce are not among those identified'
+        if mode is None:
+            return margins.no_extrapolation(
+                'flutter',
+                'no instability in the updated model to tell which modes to follow',
+                NO_INSTABILITY,
+            )
+        return margins.no_extrapolation(
+            'flutter', 'the modes that coalesce are not among those identified', NOT_IDENTIFIED
         )
-        return margins.no_extrapolation('flutter', reason)
     ok = np.isfinite(values) & np.isfinite(stds) & np.isfinite(exact)
     form = (
         margins.model_form_error(

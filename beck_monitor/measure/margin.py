@@ -60,6 +60,16 @@ MAX_BAND = 1.0
 # lower end is reported); when more than this share, even the value is a guess.
 MAX_OPEN = 0.25
 
+# Why an Extrapolation has no value, as a key for scripts (``Extrapolation.code``); the
+# sentence (``reason``) says it with the figures.
+FEW_LEVELS = 'few_levels'  # fewer levels than the quadratic needs
+AT_ZERO = 'at_zero'  # the indicator is at or below zero at a measured level
+NOT_FORESEEN = 'not_foreseen'  # the trend does not fall to zero, nor in the draws
+UNCERTAIN_TREND = 'uncertain_trend'  # the trend does not fall to zero, some draws do
+FAR_FROM_CRITICAL = 'far_from_critical'  # the levels reach too little of the value
+OPEN_DRAWS = 'open_draws'  # too many draws never fall to zero
+WIDE_BAND = 'wide_band'  # the band is wider than MAX_BAND of the value
+
 
 def flutter_margin(b1: float, w1: float, b2: float, w2: float) -> float:
     """Zimmerman-Weissenburger flutter margin of two modes, (rad/s)^4 (decay rates
@@ -119,6 +129,9 @@ class Extrapolation:
         The extrapolated thrust and its 5-95 % band, N.
     reason : str
         Why there is no value ('' when there is one).
+    code : str
+        The same as a key: one of this module's codes (``FEW_LEVELS`` ...) or the caller's
+        (``no_extrapolation``); '' when there is a value.
     thrusts, indicator, indicator_std : ndarray
         The levels (N), the flutter margin ((rad/s)^4) or frequency squared (Hz^2) there and
         its standard deviation.
@@ -143,6 +156,7 @@ class Extrapolation:
     coefficients: np.ndarray
     birge_ratio: float = math.nan
     high_reason: str = ''
+    code: str = ''
 
     def to_dict(self) -> dict[str, float | str | None] | None:
         if self.value is None:
@@ -157,10 +171,10 @@ class Extrapolation:
         return out
 
 
-def no_extrapolation(kind: str, reason: str) -> Extrapolation:
-    """An Extrapolation without data: None and ``reason``."""
+def no_extrapolation(kind: str, reason: str, code: str) -> Extrapolation:
+    """An Extrapolation without data: None, ``reason`` and its key ``code``."""
     empty = np.array([])
-    return Extrapolation(kind, None, None, None, reason, empty, empty, empty, empty)
+    return Extrapolation(kind, None, None, None, reason, empty, empty, empty, empty, code=code)
 
 
 def model_form_error(
@@ -234,18 +248,19 @@ def extrapolate(
     degree = 2
     empty = np.array([])
 
-    def none(reason: str, coefficients: np.ndarray = empty) -> Extrapolation:
-        return Extrapolation(kind, None, None, None, reason, p, f, s, coefficients)
+    def none(code: str, reason: str, coefficients: np.ndarray = empty) -> Extrapolation:
+        return Extrapolation(kind, None, None, None, reason, p, f, s, coefficients, code=code)
 
     ok = np.isfinite(f) & np.isfinite(s)
     p, f, s = p[ok], f[ok], s[ok]
     if len(np.unique(p)) < degree + 1:
         return none(
+            FEW_LEVELS,
             f'{len(np.unique(p))} thrust level(s) with the modes identified; a '
-            f'quadratic needs at least {degree + 1}'
+            f'quadratic needs at least {degree + 1}',
         )
     if np.any(f <= 0.0):
-        return none('the indicator is already at or below zero at a measured level')
+        return none(AT_ZERO, 'the indicator is already at or below zero at a measured level')
     scale = float(np.max(p)) or 1.0
     x = p / scale
     sigma = np.maximum(s, 1e-12 * np.max(np.abs(f)))
@@ -276,12 +291,14 @@ def extrapolate(
         moved = 'falls' if ratio < 1.0 else 'rises'
         # From a twentieth of the draws on (the band's 5 % quantile, by nearest rank, is
         # finite one draw later): at the edge the cautious verdict.
+        uncertain = closed >= _TAIL
         told = (
             'too uncertain to extrapolate'
-            if closed >= _TAIL
+            if uncertain
             else 'no instability foreseen from the measured trend'
         )
         return none(
+            UNCERTAIN_TREND if uncertain else NOT_FORESEEN,
             'the fitted indicator does not fall to zero beyond the highest level (from '
             f'the lowest level to the highest it {moved} to {ratio:.0%}), and within the '
             f"levels' uncertainty it does in {closed} of {BAND_DRAWS} draws: {told}",
@@ -300,6 +317,7 @@ def extrapolate(
     reach = float(np.max(p)) / value
     if reach < MIN_REACH:
         return none(
+            FAR_FROM_CRITICAL,
             f'the highest level ({np.max(p):.4g} N) is {reach:.0%} of the extrapolated '
             f'{value:.4g} N: too far from critical to extrapolate (at least '
             f'{MIN_REACH:.0%} needed)',
@@ -307,6 +325,7 @@ def extrapolate(
         )
     if open_share > MAX_OPEN:
         return none(
+            OPEN_DRAWS,
             f'the extrapolation ({value:.4g} N) is too uncertain: within the measured '
             f"levels' uncertainty the fit does not fall to zero at all in {open_share:.0%} "
             f'of the draws',
@@ -330,6 +349,7 @@ def extrapolate(
         )
     if (hi - lo) > MAX_BAND * value:
         return none(
+            WIDE_BAND,
             f'the extrapolation ({value:.4g} N) is too uncertain: its band reaches '
             f'{lo:.4g} to {hi:.4g} N',
             rescaled,
