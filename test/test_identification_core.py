@@ -15,8 +15,10 @@ from beck_monitor.core.monitor import (
     NO_DATA_AFTER,
     WindowIdentification,
 )
+from beck_monitor.core.report import service_report
 from beck_monitor.core.vibration import VibrationWindow, window_pieces
 from beck_monitor.engine.assessment import assess
+from beck_monitor.measure import margin
 from beck_monitor.measure.identification import FrequencyCheck
 from beck_monitor.measure.records import check_channels, RecordError
 from beck_monitor.measure.simulate import Level as Stair
@@ -546,3 +548,16 @@ def test_other_model_settings_identify_the_samples_again(identified_core):
         job = core.rebuild_job(end)
         core.commit(job, job.run(), end)
         core.identified, core.identified_worst = kept[1], kept[2]
+
+
+def test_the_service_answer_keys_a_missing_extrapolation_by_its_code(fresh):
+    core, end = fresh
+    refused = margin.no_extrapolation(
+        'flutter', '2 thrust level(s) with the modes identified', margin.FEW_LEVELS
+    )
+    _with_result(core, extrapolation=refused)
+    answer = service_report(core, core.outputs(end), end, core.name)
+    newest = answer['identification']['newest']
+    assert newest['extrapolated_critical_thrust_n'] is None
+    assert newest['extrapolated_code'] == margin.FEW_LEVELS
+    assert newest['extrapolated_reason'].startswith('2 thrust level(s)')
