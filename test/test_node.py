@@ -1511,13 +1511,17 @@ def test_the_node_process_holds_blas_to_one_thread():
         (['-h', '--ros-args', '-p', 'payload.mass:=1.0'], 0, 'usage: monitor'),
         (['--ros-args', '--params-file', '{missing}'], 1, "Couldn't parse params file"),
         (['--ros-args', '--params-file', '{broken}'], 1, "Couldn't parse params file"),
+        # Without --ros-args rcl would ignore them, and the node run on its defaults.
+        (['--params-file', '{broken}'], 2, 'unrecognized arguments: --params-file'),
+        (['--ros-args', '-p', 'payload.mass:=1.0', '--', 'extra'], 2, 'arguments: extra'),
     ],
 )
 def test_the_executable_answers_help_and_a_bad_parameter_file_in_words(
     tmp_path, argv, code, expected
 ):
     """``monitor --help`` prints its usage and starts no node; a parameter file rcl cannot
-    open or parse ends it with one line of rcl's reason and status 1, no traceback."""
+    open or parse ends it with one line of rcl's reason and status 1, arguments outside
+    ``--ros-args`` with one line and status 2; no traceback."""
     broken = tmp_path / 'broken.yaml'
     broken.write_text('/**:\n  ros__parameters:\n    payload: [\n')
     names = {'missing': str(tmp_path / 'nosuch.yaml'), 'broken': str(broken)}
@@ -1536,5 +1540,8 @@ def test_the_executable_answers_help_and_a_bad_parameter_file_in_words(
     assert expected in out + err and 'Traceback' not in out + err, (out, err)
     if code == 0:
         assert 'ready' not in out + err
+    elif code == 2:
+        assert 'ready' not in out + err
+        assert sum('monitor: error:' in line for line in err.splitlines()) == 1
     else:
         assert sum('monitor: cannot start' in line for line in err.splitlines()) == 1

@@ -59,17 +59,37 @@ Its parameters, topics, service and what each output means in every situation: t
 doc/node.md; its parameter file: share/beck_monitor/config/monitor.yaml."""
 
 
-def _wants_help(args: list[str]) -> bool:
-    """Whether the arguments before any ``--ros-args`` ask for the usage."""
-    own = args[1 : args.index('--ros-args')] if '--ros-args' in args else args[1:]
-    return any(a in ('-h', '--help') for a in own)
+def _own_arguments(args: list[str]) -> list[str]:
+    """The arguments that are not ROS's: those outside every ``--ros-args`` section (which
+    ends at ``--`` or at the end, as rcl reads them)."""
+    own, in_ros = [], False
+    for a in args[1:]:
+        if in_ros:
+            in_ros = a != '--'
+        elif a == '--ros-args':
+            in_ros = True
+        else:
+            own.append(a)
+    return own
 
 
 def main(args: list[str] | None = None) -> None:
     """Run the monitor until SIGINT or SIGTERM, whenever it comes."""
-    if _wants_help(sys.argv if args is None else args):
+    own = _own_arguments(sys.argv if args is None else args)
+    if any(a in ('-h', '--help') for a in own):
         print(USAGE)
         return
+    if own:
+        # rcl would ignore them: a --params-file without --ros-args before it would start
+        # the monitor on its defaults, not on the file meant.
+        print(USAGE.split('\n\n', 1)[0], file=sys.stderr)
+        print(
+            f'monitor: error: unrecognized arguments: {" ".join(own)} (its parameters, '
+            'parameter file and remappings go after --ros-args: monitor --ros-args '
+            '--params-file FILE)',
+            file=sys.stderr,
+        )
+        _leave(2)
     # Before the interpreter is re-executed for ROS (the wheels do) and before Fast DDS
     # reads its profile.
     from beck_monitor.ros import dds
