@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+from dataclasses import replace
 import io
 import math
 import os
@@ -201,6 +202,20 @@ def test_physical_curves_give_the_vehicles_critical_thrust(tmp_path):
     expected = assess(moved, FAST)
     assert float(row['critical_thrust_n']) == pytest.approx(expected.critical_thrust, rel=1e-6)
     assert row['mode'] == expected.mode.value
+
+
+@pytest.mark.parametrize('sweep', ['mass', 'support'])
+def test_titles_give_each_quantity_its_own_unit(sweep):
+    vehicle = replace(vehicle_from(load_params_file(CONFIG)), support_stiffness=2.0e5)
+    family = Family(sweep, vehicle=vehicle)
+    setting = family.setting_text()
+    if sweep == 'mass':
+        # The vehicle's support is a stiffness, whatever is swept.
+        assert 'support 200 kN/m' in setting and 'kg at' not in setting, setting
+        assert family.subject(120.0) == 'payload of 120 kg moved along the hull'
+    else:
+        assert f'payload {vehicle.payload_mass:g} kg' in setting, setting
+        assert 'support 200 kN/m' in family.subject(2.0e5)
 
 
 def test_progress_bar_appears_only_for_slow_sweeps():

@@ -139,7 +139,9 @@ class Family:
             parts.append(f'payload {v.payload_mass:g} kg')
             support = 'support'
         elif v.support_stiffness > 0.0:
-            support = 'support ' + self.value_text(v.support_stiffness)
+            # The vehicle's own support: a stiffness whatever is swept.
+            stiffness = v.support_stiffness
+            support = 'support ' + ('rigid' if math.isinf(stiffness) else _stiffness(stiffness))
         else:
             return ', '.join(parts + ['no support'])
         if v.support_follows_payload:
