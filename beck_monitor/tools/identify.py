@@ -203,9 +203,13 @@ def plot(result: Any, path: Path) -> None:
             p = np.linspace(0.0, 1.1 * span, 200)
             right.plot(p, np.polyval(e.coefficients, p), label='fit')
         if e.value is not None:
-            high = e.high if e.high is not None else 1.1 * span
-            right.axvspan(e.low, high, color='C1', alpha=0.2, label='extrapolated band')
+            # A band open upwards runs to the plot's edge, and its label says it has no end.
+            opened = e.high is None
+            high = 1.1 * span if opened else e.high
+            band = 'extrapolated band, open upwards' if opened else 'extrapolated band'
+            right.axvspan(e.low, high, color='C1', alpha=0.2, label=band)
             right.axvline(e.value, color='C1', label='extrapolated')
+            right.set_xlim(right=1.1 * span)
     if math.isfinite(result.critical_thrust_n):
         right.axvline(result.critical_thrust_n, color='C2', ls='--', label='updated model')
     if math.isfinite(result.worst_thrust_n):
