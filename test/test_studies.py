@@ -297,6 +297,7 @@ def test_stability_map_on_a_running_scheduler_equals_one_worker(client, tmp_path
             '--samples is for mc and subset',
         ),
         (reliability.main, ['--distributions', '{ranges}', '--thrust', '6e5'], 'distributions:'),
+        (reliability.main, ['--distributions', '{mass}', '--thrust', '0'], '--thrust must be >'),
     ],
 )
 def test_tools_refuse_bad_input_with_one_line(files, tmp_path, main, argv, message):

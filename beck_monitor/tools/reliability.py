@@ -557,8 +557,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         '--thrust',
         required=True,
-        type=cli.argument(lambda value: cli.number(value, '--thrust', 0.0, cli.MAX_THRUST)),
-        help='thrust T, N: the probability of a first critical thrust <= T',
+        # A first critical thrust is positive: at T <= 0 there is no question to answer.
+        type=cli.argument(
+            lambda value: cli.number(value, '--thrust', 0.0, cli.MAX_THRUST, low_open=True)
+        ),
+        help='thrust T > 0, N: the probability of a first critical thrust <= T',
     )
     parser.add_argument('--method', choices=METHODS, default='form', help='default form')
     parser.add_argument(
