@@ -9,13 +9,27 @@ to 0 over the last 20 %.
 
 from __future__ import annotations
 
+import sys
 from typing import Any
 
 from geometry_msgs.msg import Inertia
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.utilities import remove_ros_args
 from std_msgs.msg import Float64
+
+USAGE = """usage: scenario [-h] [--ros-args ...]
+
+A scripted mission for the beck_monitor node: thrust ramps from 0 to peak_thrust and back
+while the payload moves aft in steps and is released, published on thrust and payload once a
+monitor listens (exit status 1 when none does within wait_timeout).
+
+  ros2 run beck_monitor scenario --ros-args -p peak_thrust:=8.0e5 -p duration:=14.0
+
+Parameters (ROS, after --ros-args): duration (s), rate (Hz), peak_thrust (N), payload_mass
+(kg), start_position and end_position (m from the clamped end), position_step (m),
+min_subscribers, wait_timeout (s)."""
 
 
 class Scenario(Node):
@@ -45,6 +59,7 @@ class Scenario(Node):
         self._created = self.get_clock().now()
         self._started = None
         self.done = False
+        self.gave_up = False
         self.create_timer(1.0 / rate, self._tick)
 
     def profile(self, t: float) -> tuple[float, float, float]:
@@ -75,7 +90,7 @@ class Scenario(Node):
                     self.get_logger().error(
                         f'no subscriber on thrust after {self.wait_timeout:g} s, giving up'
                     )
-                    self.done = True
+                    self.done = self.gave_up = True
                 return
             self._started = now
             self.get_logger().info(f'mission started: {self.duration:g} s')
@@ -90,8 +105,21 @@ class Scenario(Node):
         self._payload_pub.publish(payload)
 
 
-def main(args: list[str] | None = None) -> None:
-    """Run the scripted mission once and exit (the ``scenario`` executable)."""
+def main(args: list[str] | None = None) -> int:
+    """Run the scripted mission once and exit (the ``scenario`` executable): 0 when flown
+    or interrupted, 1 when no monitor listened in time, 2 on arguments outside --ros-args."""
+    own = remove_ros_args(sys.argv if args is None else args)[1:]
+    if any(a in ('-h', '--help') for a in own):
+        print(USAGE)
+        return 0
+    if own:
+        # rcl would ignore them, and the mission fly on its defaults.
+        print(
+            f'scenario: error: unrecognized arguments: {" ".join(own)} (its parameters go '
+            'after --ros-args: scenario --ros-args -p duration:=20.0)',
+            file=sys.stderr,
+        )
+        return 2
     rclpy.init(args=args)
     node = None
     try:
@@ -101,10 +129,12 @@ def main(args: list[str] | None = None) -> None:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        gave_up = node is not None and node.gave_up
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+    return 1 if gave_up else 0
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())
