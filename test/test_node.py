@@ -595,8 +595,9 @@ def test_thrust_lost_before_the_node_is_counted(monitor):
     'overrides, complaint',
     [
         ({'payload.position': 9.0}, 'off the hull'),
-        ({'vehicle.length': -1.0}, 'vehicle.length'),
-        ({'model.elements': 'forty'}, 'model.elements'),
+        # In the table's words, as a change at runtime is refused.
+        ({'vehicle.length': -1.0}, 'vehicle.length must be >= 0.001 m, got -1.0'),
+        ({'model.elements': 'forty'}, 'model.elements must be'),
     ],
 )
 def test_invalid_startup_parameters_leave_the_node_running_without_a_model(

@@ -274,6 +274,17 @@ def _check_type(spec: params.ParameterSpec, parameter: Parameter) -> None:
         )
 
 
+def _refusal(spec: params.ParameterSpec, override: Parameter | None, error: Exception) -> str:
+    """Why ROS refused the startup value ``override`` of ``spec``, in the table's words as a
+    change at runtime has them (rclpy's own say neither the unit nor which bound)."""
+    if override is not None:
+        try:
+            _check_type(spec, override)
+        except ValueError as refused:
+            return str(refused)
+    return f'{spec.name}: {error}'
+
+
 def _command_line_parameters(arguments: list[str]) -> dict[str, str]:
     """``name -> value text`` of the ``-p``/``--param`` options in the ROS arguments of a
     command line (the last of each name, as ROS takes them)."""
@@ -533,7 +544,7 @@ class StabilityMonitor(Node):
                     self.declare_parameter(
                         spec.name, default, parameter_descriptor(spec), ignore_override=True
                     )
-                errors.append(str(error))
+                errors.append(_refusal(spec, self._parameter_overrides.get(spec.name), error))
         return errors
 
     def _unknown_overrides(self) -> list[str]:
