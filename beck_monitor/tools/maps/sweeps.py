@@ -99,7 +99,7 @@ class Family:
     # Labels for pictures and CSV headers.
     def position_label(self) -> str:
         if self.physical:
-            return 'payload position x from the nose (m)'
+            return 'payload position x from the clamped end (m)'
         what = 'support' if self.sweep == 'support' else 'point mass'
         return f'{what} position \u03be = x / L'
 
