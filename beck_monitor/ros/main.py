@@ -61,7 +61,10 @@ doc/node.md; its parameter file: share/beck_monitor/config/monitor.yaml."""
 
 def _own_arguments(args: list[str]) -> list[str]:
     """The arguments that are not ROS's: those outside every ``--ros-args`` section (which
-    ends at ``--`` or at the end, as rcl reads them)."""
+    ends at ``--`` or at the end, as rcl reads them).
+
+    rclpy's ``remove_ros_args`` says the same, but importing rclpy re-executes the
+    interpreter (the wheels do): a refusal comes before that, at once."""
     own, in_ros = [], False
     for a in args[1:]:
         if in_ros:
