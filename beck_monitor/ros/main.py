@@ -63,8 +63,8 @@ def _own_arguments(args: list[str]) -> list[str]:
     """The arguments that are not ROS's: those outside every ``--ros-args`` section (which
     ends at ``--`` or at the end, as rcl reads them).
 
-    rclpy's ``remove_ros_args`` says the same, but importing rclpy re-executes the
-    interpreter (the wheels do): a refusal comes before that, at once."""
+    rclpy's ``remove_ros_args`` says the same, but this module imports nothing heavy before
+    its signal handlers are set (above), and rclpy loads rcl."""
     own, in_ros = [], False
     for a in args[1:]:
         if in_ros:
