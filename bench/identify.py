@@ -62,7 +62,6 @@ def main(argv=None) -> int:
     parser.add_argument('--cache', type=Path, default=None, help='keep the records here')
     args = parser.parse_args(argv)
     count = args.vehicles if args.vehicles is not None else 3 if args.quick else 12
-    cache = args.cache
     print('== identification from vibration (bench/identify.py)')
     with threadpool_limits(limits=1, user_api='blas'):
         nominal = vehicle_from(load_params_file(ROOT / 'config' / 'monitor.yaml'))
@@ -81,7 +80,7 @@ def main(argv=None) -> int:
             )
             critical = assess(truth, windows=False).critical_thrust
             levels = [Level(f * critical, 300.0) for f in FRACTIONS]
-            path = None if cache is None else cache / f'rec{k}.pkl'
+            path = None if args.cache is None else args.cache / f'rec{k}.pkl'
             if path is not None and path.exists():
                 with open(path, 'rb') as handle:
                     record = pickle.load(handle)

@@ -64,28 +64,28 @@ def _local_name(element: ElementTree.Element) -> str:
     return element.tag.rpartition('}')[2]
 
 
-def _working_file(environ: MutableMapping[str, str]) -> bool | None:
+# What a PROFILE_FILE in the working directory is to Fast DDS (``_working_file``).
+_DEFAULT, _ADDS, _NOT_XML = 'default', 'adds', 'not XML'
+
+
+def _working_file(environ: MutableMapping[str, str]) -> str | None:
     """What the working directory's default profile file (``PROFILE_FILE``) is to Fast DDS
-    there: True if it has a default participant profile, False if not, None if Fast DDS
-    reads none or cannot parse it (``_readable_working_file`` tells which)."""
-    if not _readable_working_file(environ):
+    there: ``_DEFAULT`` if it has a default participant profile, ``_ADDS`` if not,
+    ``_NOT_XML`` if Fast DDS cannot parse it, None if it reads none."""
+    if environ.get(SKIP_FILE, '').startswith('1') or not _is_file(PROFILE_FILE):
         return None
     try:
         root = ElementTree.parse(PROFILE_FILE).getroot()
     except (ElementTree.ParseError, OSError, ValueError):
-        return None
+        return _NOT_XML
     # Fast DDS takes the root <profiles>, or the first <profiles> of a root <dds>.
     profiles = root if _local_name(root) == 'profiles' else None
     if profiles is None and _local_name(root) == 'dds':
         profiles = next((c for c in root if _local_name(c) == 'profiles'), None)
-    return profiles is not None and any(
+    default = profiles is not None and any(
         _local_name(c) == 'participant' and c.get('is_default_profile') == 'true' for c in profiles
     )
-
-
-def _readable_working_file(environ: MutableMapping[str, str]) -> bool:
-    """Whether Fast DDS reads a ``PROFILE_FILE`` in the working directory."""
-    return not environ.get(SKIP_FILE, '').startswith('1') and _is_file(PROFILE_FILE)
+    return _DEFAULT if default else _ADDS
 
 
 def choose_profile(environ: MutableMapping[str, str] = os.environ) -> None:
@@ -121,13 +121,13 @@ def describe(environ: MutableMapping[str, str] = os.environ) -> str:
 
 
 def _queue(environ: MutableMapping[str, str]) -> str:
-    default = _working_file(environ)
-    if default:
+    found = _working_file(environ)
+    if found == _DEFAULT:
         return f'the Fast DDS profile {PROFILE_FILE} (working directory)'
     queue = _variable_queue(environ)
-    if default is False:
+    if found == _ADDS:
         return f'{queue}, with {PROFILE_FILE} (working directory; no default participant profile)'
-    if _readable_working_file(environ):
+    if found == _NOT_XML:
         return f'{queue}; {PROFILE_FILE} in the working directory is not XML: Fast DDS skips it'
     return queue
 

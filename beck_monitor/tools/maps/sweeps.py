@@ -115,9 +115,9 @@ class Family:
 
     def value_text(self, value: float) -> str:
         if self.sweep == 'support':
-            if math.isinf(value):
-                return 'rigid'
-            return _stiffness(value) if self.physical else f's = {value:g}'
+            if self.physical or math.isinf(value):
+                return _support(value)
+            return f's = {value:g}'
         return f'{value:g} kg' if self.physical else f'\u03bc = {value:g}'
 
     def subject(self, value: float) -> str:
@@ -140,8 +140,7 @@ class Family:
             support = 'support'
         elif v.support_stiffness > 0.0:
             # The vehicle's own support: a stiffness whatever is swept.
-            stiffness = v.support_stiffness
-            support = 'support ' + ('rigid' if math.isinf(stiffness) else _stiffness(stiffness))
+            support = 'support ' + _support(v.support_stiffness)
         else:
             return ', '.join(parts + ['no support'])
         if v.support_follows_payload:
@@ -153,6 +152,11 @@ class Family:
 
 def _stiffness(value: float) -> str:
     return with_prefix(value, 'N/m', 4)
+
+
+def _support(stiffness: float) -> str:
+    """A support's stiffness in words: N/m, or rigid (inf)."""
+    return 'rigid' if math.isinf(stiffness) else _stiffness(stiffness)
 
 
 @dataclass(frozen=True)
