@@ -345,20 +345,44 @@ def generous_budget(monkeypatch):
 def test_an_undamped_rebuild_runs_inline_while_the_newest_on_the_same_settings_was_cheap():
     budget = monitor_module.INLINE_BUDGET
     core = started()
-    for k, (seconds, other_settings, inline) in enumerate(
+    for k, (cpu, wall, other_settings, inline) in enumerate(
         (
-            (10.0 * budget, False, False),  # too slow for the thread answering thrust
-            (0.2 * budget, False, True),
-            (0.2 * budget, True, False),  # measured on other settings: not known here
+            (10.0 * budget, 10.0 * budget, False, False),  # too dear for the thrust thread
+            (0.2 * budget, 0.2 * budget, False, True),
+            (0.2 * budget, 0.2 * budget, True, False),  # other settings: not known here
+            # Preempted: long in wall time, cheap in processor time; the worker's process
+            # would be no sooner on the same busy machine.
+            (0.2 * budget, 10.0 * budget, False, True),
+            (float('nan'), 0.2 * budget, False, False),  # not measured: not known cheap
         )
     ):
         core.on_payload(1.0, position=3.5 + 0.1 * k)
         job = core.rebuild_job(1.0)
         if other_settings:
             job = replace(job, settings=replace(job.settings, modes=20))
-        assert core.commit(job, replace(job.run(), build_seconds=seconds), 1.0)
+        measured = replace(job.run(), cpu_seconds=cpu, build_seconds=wall)
+        assert core.commit(job, measured, 1.0)
         core.on_payload(1.0, position=4.5 + 0.1 * k)
-        assert core.rebuild_job(1.0).inline is inline, (seconds, other_settings)
+        assert core.rebuild_job(1.0).inline is inline, (cpu, wall, other_settings)
+
+
+def test_a_rebuild_measures_its_processor_time_apart_from_its_wall_time(monkeypatch):
+    from beck_monitor.engine import assessment
+
+    found = assessment.first_instability
+    pause = 0.1
+
+    def preempted(*args: Any, **kwargs: Any) -> Any:
+        time.sleep(pause)  # the thread off its core, as other processes would hold it
+        return found(*args, **kwargs)
+
+    monkeypatch.setattr(assessment, 'first_instability', preempted)
+    first = assess(params.vehicle_from(params.DEFAULTS), windows=False)
+    assert first.build_seconds >= pause
+    assert 0.0 < first.cpu_seconds < first.build_seconds - 0.5 * pause
+    completed = first.with_windows()  # the windows' search adds its own processor time
+    assert completed.cpu_seconds > first.cpu_seconds
+    assert completed.build_seconds - completed.cpu_seconds >= 0.5 * pause
 
 
 def test_a_new_element_count_is_rebuilt_on_the_worker_and_a_known_one_here(generous_budget):

@@ -85,7 +85,8 @@ PAYLOAD_FIELDS = {
 }
 
 # s: an undamped reduced rebuild runs on the thread answering thrust only while the newest
-# one on the same settings took at most this (half the 20 ms a thrust may wait).
+# one on the same settings cost at most this much processor time (half the 20 ms a thrust
+# may wait).
 INLINE_BUDGET = 0.01
 
 # Samples taken less than this long ago (s, steady) mean the accelerometers are sending: a
@@ -1167,10 +1168,14 @@ class MonitorCore:
         per load), many modes or a stiff support (a longer search) all cost far more than a
         millisecond (doc/benchmarks.md): such a rebuild goes to the worker. Which undamped
         rebuild is cheap is measured, not guessed: the newest rebuild on the same model
-        settings took at most ``INLINE_BUDGET`` (a new setting's first rebuild runs on the
-        worker). Only the first model of the configuration the node starts
-        with, which no thrust waits for yet, is built here whatever it costs; a model repaired
-        by a parameter request is built on the worker, so that the request is answered at once.
+        settings cost at most ``INLINE_BUDGET`` (a new setting's first rebuild runs on the
+        worker). Its cost is the processor time of the thread that built it
+        (``Assessment.cpu_seconds``), not the wall time: a rebuild that other processes
+        preempted is no dearer, and sending the next ones to the worker (a process at lower
+        priority, on the same busy machine) would only make them later. Only the first model
+        of the configuration the node starts with, which no thrust waits for yet, is built
+        here whatever it costs; a model repaired by a parameter request is built on the
+        worker, so that the request is answered at once.
         """
         if self.assessment is None:
             return self.generation == self._first_generation
@@ -1297,7 +1302,7 @@ class MonitorCore:
     def _measured(self, job: Job, result: Assessment) -> None:
         """Keep what a reduced rebuild cost, for the next one's choice of thread."""
         if result.model.kind == 'reduced':
-            self._rebuild_cost = (job.settings, result.build_seconds)
+            self._rebuild_cost = (job.settings, result.cpu_seconds)
 
     def failed(self, failure: Failure) -> Failure:
         """Count a failure and keep its reason for diagnostics; return it."""

@@ -70,6 +70,9 @@ class Assessment:
         The model the result was computed on.
     complete : bool
         Whether ``result`` holds every window up to p_max (see ``with_windows``).
+    cpu_seconds : float
+        Processor time the building thread spent on the rebuild and search, s: its cost,
+        which a busy machine does not stretch as it does the wall time (NaN: not measured).
     """
 
     vehicle: Vehicle
@@ -77,19 +80,21 @@ class Assessment:
     build_seconds: float
     model: StructuralModel
     complete: bool = True
+    cpu_seconds: float = math.nan
 
     def with_windows(self) -> Assessment:
         """This assessment with every window up to p_max: the search on the same model, the
         boundaries after the first located again on the full model (``all_windows``)."""
         if self.complete:
             return self
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.thread_time()
         result = all_windows(self.model, self.result.p_max)
         return replace(
             self,
             result=result,
             complete=True,
             build_seconds=self.build_seconds + time.perf_counter() - start,
+            cpu_seconds=self.cpu_seconds + time.thread_time() - cpu,
         )
 
     @property
@@ -368,7 +373,7 @@ def assess(
     ``first_instability``'s (``full`` and ``escalate`` as there), or ``model`` when the
     caller chose it (the full model after an ``UntrustedReduction``, say).
     """
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.thread_time()
     if windows:
         if model is None:
             model = answering_model(vehicle.column(), settings, full=full, escalate=escalate)
@@ -377,4 +382,11 @@ def assess(
         model, result = first_instability(vehicle.column(), settings, full=full, escalate=escalate)
     else:
         result = critical_load(model, settings.p_max)
-    return Assessment(vehicle, result, time.perf_counter() - start, model, windows)
+    return Assessment(
+        vehicle,
+        result,
+        time.perf_counter() - start,
+        model,
+        windows,
+        cpu_seconds=time.thread_time() - cpu,
+    )
