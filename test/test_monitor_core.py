@@ -686,6 +686,54 @@ def test_a_worker_process_answers_as_the_engine_here(worker):
     assert result.windows == job.run().windows
 
 
+def _scheduling(pid: int) -> tuple[int, int]:
+    """(policy, nice value) of process ``pid``, from /proc (fields 41 and 19)."""
+    with open(f'/proc/{pid}/stat') as stat:
+        fields = stat.read().rsplit(')', 1)[1].split()
+    return int(fields[38]), int(fields[16])
+
+
+@pytest.mark.skipif(not hasattr(os, 'SCHED_BATCH'), reason='Linux scheduling policies')
+def test_a_worker_process_runs_as_background_work(worker):
+    from beck_monitor.core.worker import NICENESS
+
+    worker, results = worker
+    worker.submit(started().deferred_job(HOLD, HOLD))
+    assert _finished(results, 1)
+    policy, nice = _scheduling(worker._process.pid)
+    assert policy == os.SCHED_BATCH
+    assert nice == min(19, os.getpriority(os.PRIO_PROCESS, 0) + NICENESS)
+
+
+@pytest.mark.skipif(not hasattr(os, 'SCHED_BATCH'), reason='Linux scheduling policies')
+def test_an_engine_process_leaves_the_real_time_policy_it_inherits():
+    import subprocess
+    import sys
+
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+    except OSError as error:
+        pytest.skip(f'no real-time policy here: {error}')
+    try:
+        # Forked from this thread, as the engine processes from a node under chrt -f.
+        child = subprocess.run(
+            [
+                sys.executable,
+                '-c',
+                'import os; from beck_monitor.core.worker import _background; '
+                'inherited = os.sched_getscheduler(0); _background(); '
+                'print(inherited, os.sched_getscheduler(0))',
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=True,
+        )
+    finally:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    assert child.stdout.split() == [str(os.SCHED_FIFO), str(os.SCHED_BATCH)]
+
+
 def test_a_stopped_worker_ends_its_process_in_the_middle_of_a_job(worker):
     worker, results = worker
     core = started({'model.modes': 0, 'model.elements': 100, 'model.p_max': 1000.0})
