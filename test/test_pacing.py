@@ -72,3 +72,23 @@ def test_the_nodes_budget_lets_no_second_long_rebuild_follow_a_first():
 def test_a_budget_that_means_nothing_is_refused(share, burst):
     with pytest.raises(ValueError):
         RebuildPacer(share=share, burst=burst)
+
+
+def test_a_preempted_rebuild_costs_its_processor_time_not_its_wall_time():
+    # 2 ms of work stretched to 12 ms by other processes: the thread was no busier than for a
+    # rebuild that ran at once, so the next payload's rebuild is not held back.
+    pacer, charged = RebuildPacer(), RebuildPacer()
+    pacer.spent(0.0, 0.012, cost=0.002)
+    charged.spent(0.0, 0.012)  # wall time: about 7 ms more before the next may start
+    assert pacer.wait(0.012) == 0.0
+    assert charged.wait(0.012) > 0.005
+    # A flood of rebuilds, each preempted for a quarter of its work, still settles at the
+    # share of the processor time (80 % unpaced).
+    start = now = 1.0
+    busy = 0.0
+    for _ in range(5000):
+        now += pacer.wait(now)
+        pacer.spent(now, now + 0.0025, cost=0.002)
+        now += 0.0025
+        busy += 0.002
+    assert busy / (now - start) == pytest.approx(0.5, rel=0.01)

@@ -9,6 +9,13 @@ refills during a rebuild too), and a rebuild starts only while the budget holds 
 last one cost it, ``(1 - share)`` of its time (at most the whole burst): so after a quiet
 spell a few short rebuilds run back to back, never two long ones (two just under the 10 ms
 inline budget would have held thrust for 16 ms), and a flood settles at the share.
+
+A rebuild costs the budget its processor time, while the budget refills over the wall time
+it took: a rebuild that other processes preempted used the thread no more than one that ran
+at once, and charging it its wall time held the next payloads back by up to 13 ms, some 100
+of every 4000 in bench/latency.py's payload stream. Thrust loses nothing by it: the input
+thread takes the thrust waiting beside a payload message before the payload's rebuild
+(thrust is the first subscription of its wait), so no payload gets ahead of it.
 """
 
 from __future__ import annotations
@@ -39,9 +46,11 @@ class RebuildPacer:
         credit = self._credit_at(now)
         return 0.0 if credit >= need else (need - credit) / self.share
 
-    def spent(self, start: float, end: float) -> None:
-        """A rebuild ran from ``start`` to ``end`` (steady seconds)."""
-        took = self._last = max(0.0, end - start)
+    def spent(self, start: float, end: float, cost: float | None = None) -> None:
+        """A rebuild ran from ``start`` to ``end`` (steady seconds) and cost ``cost``
+        seconds of the thread's processor time (by default the whole interval)."""
+        elapsed = max(0.0, end - start)
+        took = self._last = elapsed if cost is None else min(elapsed, max(0.0, cost))
         # The budget refills during the rebuild too, so that a flood settles at the share.
-        self._credit = min(self.burst, self._credit_at(start) - took + self.share * took)
+        self._credit = min(self.burst, self._credit_at(start) - took + self.share * elapsed)
         self._at = end

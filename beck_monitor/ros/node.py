@@ -674,12 +674,13 @@ class StabilityMonitor(Node):
             else:
                 job = core.rebuild_job(now)
                 if job is not None and job.inline:
-                    start = self._now()
+                    start, cpu = self._now(), time.thread_time()
                     result = job.run()
                     core.commit(job, result, self._now())
                     self._committed(job, result)
-                    # Whatever the rebuild answered (an Escalation costs its time too).
-                    self._pacer.spent(start, self._now())
+                    # Whatever the rebuild answered (an Escalation costs its time too); its
+                    # processor time, which preemption does not stretch (core.pacing).
+                    self._pacer.spent(start, self._now(), time.thread_time() - cpu)
                     # An Escalation asks for the full model at once, on the worker.
                     job = core.rebuild_job(now) if isinstance(result, Escalation) else None
                 if job is not None and not job.inline:
