@@ -594,6 +594,11 @@ def _latency_part(
         stolen_start = _stolen_seconds()
         publisher_start = vibration.cpu() if vibration else None
         own_start = time.process_time()
+        # No collection in this process while it paces and stamps: a full one over the
+        # arrivals gathered so far stopped its sends for up to 90 ms, which the node's
+        # latency then carried (the node took no thrust at all meanwhile).
+        gc.freeze()
+        gc.disable()
         t0 = time.perf_counter()
         t_end = t0 + duration
         next_thrust = next_payload = next_sample = t0
@@ -624,6 +629,7 @@ def _latency_part(
                 time.sleep(wait)
             now = time.perf_counter()
         t_stop = time.perf_counter()
+        gc.enable()
         cpu_stop = _cpu_seconds(monitor.pid)
         stolen_stop = _stolen_seconds()
         woken = sleeper.stop()
