@@ -82,13 +82,24 @@ def test_a_preempted_rebuild_costs_its_processor_time_not_its_wall_time():
     charged.spent(0.0, 0.012)  # wall time: about 7 ms more before the next may start
     assert pacer.wait(0.012) == 0.0
     assert charged.wait(0.012) > 0.005
-    # A flood of rebuilds, each preempted for a quarter of its work, still settles at the
-    # share of the processor time (80 % unpaced).
+    # A cost that is not a number counts as the whole interval.
+    unknown = RebuildPacer()
+    unknown.spent(0.0, 0.012, cost=float('nan'))
+    assert unknown.wait(0.012) == pytest.approx(charged.wait(0.012))
+
+
+@pytest.mark.parametrize('stretch', [1.0, 1.25, 3.0])
+def test_a_flood_of_preempted_rebuilds_still_rests_between_them(stretch):
+    # Time spent preempted does not fill the budget: rebuilds stretched s times take
+    # s / (s + 1) of the wall time at the node's share, and each is followed by a rest.
+    pacer = RebuildPacer()
     start = now = 1.0
     busy = 0.0
     for _ in range(5000):
-        now += pacer.wait(now)
-        pacer.spent(now, now + 0.0025, cost=0.002)
-        now += 0.0025
-        busy += 0.002
-    assert busy / (now - start) == pytest.approx(0.5, rel=0.01)
+        rest = pacer.wait(now)
+        now += rest
+        pacer.spent(now, now + stretch * 0.002, cost=0.002)
+        now += stretch * 0.002
+        busy += stretch * 0.002
+    assert rest > 0.0
+    assert busy / (now - start) == pytest.approx(stretch / (stretch + 1.0), rel=0.01)

@@ -5,20 +5,22 @@ most a ``share`` of the thread's time. The share is a budget over time, not a re
 rebuild: a rest as long as the rebuild before it delayed every payload message that arrived a
 little early (arrivals jitter by milliseconds), although the stream as a whole needed far less
 than half the thread. The budget refills at ``share`` seconds per second up to ``burst`` (it
-refills during a rebuild too), and a rebuild starts only while the budget holds what the
+refills during a rebuild too, below), and a rebuild starts only while the budget holds what the
 last one cost it, ``(1 - share)`` of its time (at most the whole burst): so after a quiet
 spell a few short rebuilds run back to back, never two long ones (two just under the 10 ms
 inline budget would have held thrust for 16 ms), and a flood settles at the share.
 
-A rebuild costs the budget its processor time, while the budget refills over the wall time
-it took: a rebuild that other processes preempted used the thread no more than one that ran
-at once, and charging it its wall time held the next payloads back by up to 13 ms, some 100
-of every 4000 in bench/latency.py's payload stream. Thrust loses nothing by it: the input
-thread takes the thrust waiting beside a payload message before the payload's rebuild
-(thrust is the first subscription of its wait), so no payload gets ahead of it.
+A rebuild costs the budget its processor time, and refills it by the share of that time only
+(between rebuilds, by the share of the elapsed time): a rebuild that other processes
+preempted used the thread no more than one that ran at once, so it holds the next one back no
+longer; and time it spent preempted does not fill the budget either, so rebuilds stretched by
+a busy machine still rest between them (with the node's share of one half, a flood of
+rebuilds stretched s times settles at s / (s + 1) of the wall time: half for s = 1).
 """
 
 from __future__ import annotations
+
+import math
 
 
 class RebuildPacer:
@@ -48,9 +50,11 @@ class RebuildPacer:
 
     def spent(self, start: float, end: float, cost: float | None = None) -> None:
         """A rebuild ran from ``start`` to ``end`` (steady seconds) and cost ``cost``
-        seconds of the thread's processor time (by default the whole interval)."""
+        seconds of the thread's processor time (by default, or when not a number, the whole
+        interval)."""
         elapsed = max(0.0, end - start)
-        took = self._last = elapsed if cost is None else min(elapsed, max(0.0, cost))
+        measured = cost is not None and math.isfinite(cost)
+        took = self._last = min(elapsed, max(0.0, cost)) if measured else elapsed
         # The budget refills during the rebuild too, so that a flood settles at the share.
-        self._credit = min(self.burst, self._credit_at(start) - took + self.share * elapsed)
+        self._credit = min(self.burst, self._credit_at(start) - (1.0 - self.share) * took)
         self._at = end
