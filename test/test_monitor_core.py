@@ -695,7 +695,7 @@ def _scheduling(pid: int) -> tuple[int, int]:
 
 @pytest.mark.skipif(not hasattr(os, 'SCHED_BATCH'), reason='Linux scheduling policies')
 def test_a_worker_process_runs_as_background_work(worker):
-    from beck_monitor.core.worker import NICENESS
+    from beck_monitor.core.background import NICENESS
 
     worker, results = worker
     worker.submit(started().deferred_job(HOLD, HOLD))
@@ -710,18 +710,20 @@ def test_an_engine_process_leaves_the_real_time_policy_it_inherits():
     import subprocess
     import sys
 
+    policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
     except OSError as error:
         pytest.skip(f'no real-time policy here: {error}')
     try:
-        # Forked from this thread, as the engine processes from a node under chrt -f.
+        # Started from this thread, as the forkserver from a node under chrt -f; it imports
+        # the standard library only before it leaves the policy, as the forkserver does.
         child = subprocess.run(
             [
                 sys.executable,
                 '-c',
-                'import os; from beck_monitor.core.worker import _background; '
-                'inherited = os.sched_getscheduler(0); _background(); '
+                'import os; inherited = os.sched_getscheduler(0); '
+                'from beck_monitor.core.background import lower; lower(); '
                 'print(inherited, os.sched_getscheduler(0))',
             ],
             capture_output=True,
@@ -730,7 +732,7 @@ def test_an_engine_process_leaves_the_real_time_policy_it_inherits():
             check=True,
         )
     finally:
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        os.sched_setscheduler(0, policy, param)
     assert child.stdout.split() == [str(os.SCHED_FIFO), str(os.SCHED_BATCH)]
 
 

@@ -30,7 +30,6 @@ from collections.abc import Callable
 import math
 import multiprocessing
 import multiprocessing.connection
-import os
 import signal
 import threading
 import time
@@ -41,7 +40,6 @@ from threadpoolctl import threadpool_limits
 from beck_monitor.core import forkserver
 from beck_monitor.core.monitor import Job, job_name, WorkerLost
 
-NICENESS = 10  # added to the child's nice value
 # s: a superseded job is killed once it has run this long. Killing costs a new child, which
 # computes again the bare-beam modes of its element count: a job that ends sooner is cheaper
 # left to end.
@@ -64,31 +62,12 @@ def _die_with_parent() -> None:
         pass
 
 
-def _background() -> None:
-    """Schedule this process as background work: on a busy machine the node's own thread,
-    which answers thrust, comes first.
-
-    SCHED_BATCH (Linux: a CPU-bound process that does not preempt others as it wakes) at
-    ``NICENESS`` more. Its policy is set whatever it inherited: a node started at a real-time
-    priority (``chrt -f``, a launch prefix) would otherwise pass that on to a window search
-    that runs for seconds at 100 % of a core, above every ordinary process of the vehicle.
-    Leaving a real-time policy needs no privilege.
-    """
-    batch = getattr(os, 'SCHED_BATCH', None)
-    if batch is not None:
-        try:
-            os.sched_setscheduler(0, batch, os.sched_param(0))
-        except OSError:
-            pass
-    os.nice(NICENESS)
-
-
 def _serve(connection: multiprocessing.connection.Connection) -> None:
     """The child process: run each job received, send its result back."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _die_with_parent()
-    _background()
-    # One BLAS thread, so that a child takes at most one core.
+    # Background work already (``core.background``, from the forkserver); and one BLAS
+    # thread, so that a child takes at most one core.
     threadpool_limits(limits=1, user_api='blas')
     while True:
         try:
