@@ -366,6 +366,33 @@ def test_an_undamped_rebuild_runs_inline_while_the_newest_on_the_same_settings_w
         assert core.rebuild_job(1.0).inline is inline, (cpu, wall, other_settings)
 
 
+def test_a_rebuild_stretched_again_and_again_goes_to_the_worker_and_comes_back():
+    budget, wait = monitor_module.INLINE_BUDGET, monitor_module.THRUST_WAIT
+    core = started()
+    core.on_payload(1.0, position=2.0)
+    job = core.rebuild_job(1.0)
+    moves = iter(range(1, 100))
+
+    def rebuilt(cpu: float, wall: float, inline: bool) -> bool:
+        """Commit the pending rebuild as measured, run where ``inline`` says; whether the
+        next payload's rebuild runs inline."""
+        nonlocal job
+        done = replace(job, inline=inline)
+        assert core.commit(done, replace(done.run(), cpu_seconds=cpu, build_seconds=wall), 1.0)
+        core.on_payload(1.0, position=2.0 + 0.01 * next(moves))
+        job = core.rebuild_job(1.0)
+        return job.inline
+
+    cheap, stretched = 0.2 * budget, 1.5 * wait
+    assert rebuilt(cheap, cheap, inline=True)
+    assert rebuilt(cheap, stretched, inline=True)  # once: the machine, not the rebuild
+    assert not rebuilt(cheap, stretched, inline=True)  # again: thrust would keep waiting
+    # From the worker: what it would have held the thread unpreempted (its processor time),
+    # whatever its own process's wall time.
+    assert not rebuilt(cheap, 10.0 * stretched, inline=False)
+    assert rebuilt(cheap, 10.0 * stretched, inline=False)
+
+
 def test_a_rebuild_measures_its_processor_time_apart_from_its_wall_time(monkeypatch):
     from beck_monitor.engine import assessment
 

@@ -786,10 +786,39 @@ def test_payload_messages_rebuild_only_when_the_payload_changes(monitor):
     assert h.receives('critical_thrust', expected.critical_thrust)
     assert h.values()['rebuilds'] == '2'
     assert h.send('payload_mass', Float64(data=0.0), lambda: h.values()['payload_mass_kg'] == '0')
-    # Inline, or on the worker where the newest rebuild took longer than INLINE_BUDGET.
+    # Inline, or on the worker where the newest rebuild cost more than INLINE_BUDGET.
     assert h.spin_until(lambda: h.values()['rebuilds'] == '3')
     report = h.report(complete=False)
     assert report['payload'] == {'mass_kg': 0.0, 'position_m': 5.0, 'rotary_inertia_kg_m2': 2.0}
+
+
+def test_an_inline_rebuild_costs_the_pacing_its_processor_time(monitor, monkeypatch):
+    from beck_monitor.core.pacing import RebuildPacer
+
+    found = monitor_module.assess
+    pause = 0.05
+
+    def preempted(*args: Any, **kwargs: Any) -> Any:
+        time.sleep(pause)  # the input thread off its core, as a busy machine would hold it
+        return found(*args, **kwargs)
+
+    class Recording(RebuildPacer):
+        def __init__(self) -> None:
+            super().__init__()
+            self.rebuilds: list[tuple[float, float | None]] = []
+
+        def spent(self, start: float, end: float, cost: float | None = None) -> None:
+            self.rebuilds.append((end - start, cost))
+            super().spent(start, end, cost)
+
+    h = monitor()
+    h.apply_thrust(1.0e5)
+    pacer = h.monitor._pacer = Recording()
+    monkeypatch.setattr(monitor_module, 'assess', preempted)
+    assert h.send('payload', _inertia(x=4.0), lambda: h.values()['rebuilds'] == '2')
+    [(held, cost)] = pacer.rebuilds  # the payload's, inline
+    assert held >= pause
+    assert cost is not None and 0.0 < cost < held - 0.5 * pause
 
 
 def test_a_burst_of_payload_messages_is_answered_for_the_newest(monitor):

@@ -86,8 +86,11 @@ PAYLOAD_FIELDS = {
 
 # s: an undamped reduced rebuild runs on the thread answering thrust only while the newest
 # one on the same settings cost at most this much processor time (half the 20 ms a thrust
-# may wait).
+# may wait), and the newest WALL_SAMPLES on them held the thread for at most THRUST_WAIT
+# (wall time, the 20 ms themselves) at the median.
 INLINE_BUDGET = 0.01
+THRUST_WAIT = 0.02
+WALL_SAMPLES = 3
 
 # Samples taken less than this long ago (s, steady) mean the accelerometers are sending: a
 # window started again (a payload change) is collecting, not without data.
@@ -676,7 +679,9 @@ class MonitorCore:
         self.rebuilds = 0
         self.last_rebuild_seconds: float | None = None
         # The settings and seconds of the newest reduced rebuild answered (``_cheap``).
-        self._rebuild_cost: tuple[ModelSettings, float] | None = None
+        # The settings of the newest measured reduced rebuild, its processor time and how
+        # long the newest WALL_SAMPLES on those settings held the thread (s; ``_measured``).
+        self._rebuild_cost: tuple[ModelSettings, float, tuple[float, ...]] | None = None
         self.changed_at = -math.inf  # steady time of the current generation
         # Deferred results of the current generation (a Failure of the engine is not
         # retried), and which were asked for at once (the service, a thrust that needs them).
@@ -1169,21 +1174,25 @@ class MonitorCore:
         millisecond (doc/benchmarks.md): such a rebuild goes to the worker. Which undamped
         rebuild is cheap is measured, not guessed: the newest rebuild on the same model
         settings cost at most ``INLINE_BUDGET`` (a new setting's first rebuild runs on the
-        worker). Its cost is the processor time of the thread that built it
-        (``Assessment.cpu_seconds``), not the wall time: a rebuild that other processes
-        preempted is no dearer, and sending the next ones to the worker (a process at lower
-        priority, on the same busy machine) would only make them later. Only the first model
-        of the configuration the node starts with, which no thrust waits for yet, is built
-        here whatever it costs; a model repaired by a parameter request is built on the
-        worker, so that the request is answered at once.
+        worker). Its cost is its processor time (``Assessment.cpu_seconds``), not its wall
+        time: a rebuild that other processes preempted once is no dearer, and sending the
+        next ones to the worker (a process at lower priority, on the same busy machine) would
+        only make them later. What thrust waits for is the wall time, though: a rebuild
+        cheap in processor time that a busy machine stretches again and again, the median of
+        the newest ``WALL_SAMPLES`` beyond ``THRUST_WAIT``, goes to the worker too. Only the
+        first model of the configuration the node starts with, which no thrust waits for
+        yet, is built here whatever it costs; a model repaired by a parameter request is
+        built on the worker, so that the request is answered at once.
         """
         if self.assessment is None:
             return self.generation == self._first_generation
         cost = self._rebuild_cost
+        if cost is None or cost[0] != self.settings:
+            return False
+        _, cpu, walls = cost
         return (
-            cost is not None
-            and cost[0] == self.settings
-            and cost[1] <= INLINE_BUDGET
+            cpu <= INLINE_BUDGET
+            and (not walls or sorted(walls)[(len(walls) - 1) // 2] <= THRUST_WAIT)
             and reduction_ready(self.settings.elements)
             and not self.vehicle.column().damped
         )
@@ -1302,7 +1311,13 @@ class MonitorCore:
     def _measured(self, job: Job, result: Assessment) -> None:
         """Keep what a reduced rebuild cost, for the next one's choice of thread."""
         if result.model.kind == 'reduced':
-            self._rebuild_cost = (job.settings, result.cpu_seconds)
+            cost = self._rebuild_cost
+            walls = cost[2] if cost is not None and cost[0] == job.settings else ()
+            # What the thread answering thrust waited for; from the worker, whose wall time
+            # is its own process's at lower priority, what it would have waited unpreempted.
+            held = result.build_seconds if job.inline else result.cpu_seconds
+            walls = (*walls, held)[-WALL_SAMPLES:]
+            self._rebuild_cost = (job.settings, result.cpu_seconds, walls)
 
     def failed(self, failure: Failure) -> Failure:
         """Count a failure and keep its reason for diagnostics; return it."""

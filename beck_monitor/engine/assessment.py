@@ -71,8 +71,9 @@ class Assessment:
     complete : bool
         Whether ``result`` holds every window up to p_max (see ``with_windows``).
     cpu_seconds : float
-        Processor time the building thread spent on the rebuild and search, s: its cost,
-        which a busy machine does not stretch as it does the wall time (NaN: not measured).
+        Processor time of the thread that ran the rebuild and search (and of the one that
+        completed the windows, ``with_windows``), s: their cost, which a busy machine does
+        not stretch as it does the wall time (NaN: not measured).
     """
 
     vehicle: Vehicle
