@@ -630,6 +630,7 @@ def _latency_part(
             now = time.perf_counter()
         t_stop = time.perf_counter()
         gc.enable()
+        gc.unfreeze()  # the part runs twice in one invocation
         cpu_stop = _cpu_seconds(monitor.pid)
         stolen_stop = _stolen_seconds()
         woken = sleeper.stop()
