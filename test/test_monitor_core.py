@@ -25,6 +25,7 @@ from beck_monitor.core.monitor import (
     Job,
     Level,
     MonitorCore,
+    rebuild_preparation,
     RETRY_DELAYS,
     SEARCH_CAP,
     ThrustLoss,
@@ -384,12 +385,15 @@ def test_a_rebuild_stretched_again_and_again_goes_to_the_worker_and_comes_back()
         return job.inline
 
     cheap, stretched = 0.2 * budget, 1.5 * wait
+    half = monitor_module.WALL_SAMPLES // 2
     assert rebuilt(cheap, cheap, inline=True)
-    assert rebuilt(cheap, stretched, inline=True)  # once: the machine, not the rebuild
-    assert not rebuilt(cheap, stretched, inline=True)  # again: thrust would keep waiting
+    for _ in range(half):  # now and then: the machine, not the rebuild
+        assert rebuilt(cheap, stretched, inline=True)
+    assert not rebuilt(cheap, stretched, inline=True)  # most of the newest: thrust waits
     # From the worker: what it would have held the thread unpreempted (its processor time),
-    # whatever its own process's wall time.
-    assert not rebuilt(cheap, 10.0 * stretched, inline=False)
+    # whatever its own process's wall time; back once most of the newest are cheap.
+    for _ in range(half):
+        assert not rebuilt(cheap, 10.0 * stretched, inline=False)
     assert rebuilt(cheap, 10.0 * stretched, inline=False)
 
 
@@ -761,6 +765,49 @@ def test_an_engine_process_leaves_the_real_time_policy_it_inherits():
     finally:
         os.sched_setscheduler(0, policy, param)
     assert child.stdout.split() == [str(os.SCHED_FIFO), str(os.SCHED_BATCH)]
+
+
+def test_a_worker_with_a_preparation_has_its_process_ready_before_any_job(tmp_path):
+    import functools
+    from pathlib import Path
+
+    marker = tmp_path / 'prepared'
+    results: list = []
+    prepared = EngineWorker(
+        'test prepared worker',
+        lambda job, result: results.append((job, result)),
+        prepare=functools.partial(Path.touch, marker),
+    )
+    try:
+        deadline = time.monotonic() + 30.0
+        while not marker.exists() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert marker.exists()  # prepared with no job submitted
+        process = prepared._process
+        job = started().deferred_job(HOLD, HOLD)
+        prepared.submit(job)
+        assert _finished(results, 1)
+        assert results[0][0] is job and prepared._process is process  # the prepared one ran it
+        # A process killed under it: the one that takes the next job is prepared too.
+        marker.unlink()
+        process.kill()
+        process.join(timeout=5.0)
+        prepared.submit(replace(job, generation=job.generation + 1))
+        assert _finished(results, 2)
+        deadline = time.monotonic() + 30.0
+        while not marker.exists() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert marker.exists() and prepared._process is not process
+    finally:
+        prepared.stop()
+
+
+def test_a_rebuild_workers_preparation_is_the_bare_beams_modes_of_its_settings():
+    settings = started().settings
+    preparation = rebuild_preparation(settings)
+    assert preparation is not None and preparation.args == (settings.elements,)
+    assert rebuild_preparation(replace(settings, modes=None)) is None  # the full model
+    assert rebuild_preparation(None) is None  # no model
 
 
 def test_a_stopped_worker_ends_its_process_in_the_middle_of_a_job(worker):

@@ -37,6 +37,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from dataclasses import fields as dataclass_fields
 import enum
+import functools
 import math
 from typing import Any
 
@@ -90,7 +91,7 @@ PAYLOAD_FIELDS = {
 # (wall time, the 20 ms themselves) at the median.
 INLINE_BUDGET = 0.01
 THRUST_WAIT = 0.02
-WALL_SAMPLES = 3
+WALL_SAMPLES = 5
 
 # Samples taken less than this long ago (s, steady) mean the accelerometers are sending: a
 # window started again (a payload change) is collecting, not without data.
@@ -562,6 +563,15 @@ def _holds(
         if low_i < low_o or high_i > high_o:
             return False
     return True
+
+
+def rebuild_preparation(settings: ModelSettings | None) -> Callable[[], None] | None:
+    """What a rebuild worker's engine process computes before its first job (picklable):
+    the bare beam's modes of ``settings``' element count (``Job.prepare``), so that the
+    first rebuild sent to the worker does not wait for them; None without reduced settings."""
+    if settings is None or settings.modes is None:
+        return None
+    return functools.partial(prepare_reduction, settings.elements)
 
 
 def job_name(kind: str) -> str:

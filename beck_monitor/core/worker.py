@@ -62,13 +62,20 @@ def _die_with_parent() -> None:
         pass
 
 
-def _serve(connection: multiprocessing.connection.Connection) -> None:
-    """The child process: run each job received, send its result back."""
+def _serve(
+    connection: multiprocessing.connection.Connection, prepare: Callable[[], Any] | None
+) -> None:
+    """The child process: ``prepare``, then run each job received, send its result back."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _die_with_parent()
     # Background work already (``core.background``, from the forkserver); and one BLAS
     # thread, so that a child takes at most one core.
     threadpool_limits(limits=1, user_api='blas')
+    if prepare is not None:
+        try:
+            prepare()
+        except Exception:  # noqa: B902 - a job meets it again and reports it
+            pass
     while True:
         try:
             job = connection.recv()
@@ -105,12 +112,24 @@ class EngineWorker:
     process : bool
         Run the jobs in a child process (default); False runs them on the thread itself,
         for tests that patch the engine in this process.
+    prepare : callable, optional
+        Picklable; with it, each child is started at once (the first as the worker starts,
+        the next as the one before ends) and calls it before its first job, so that a job
+        never waits for a child's start or what ``prepare`` computes (the bare beam's
+        modes of the node's element count, ``Job.prepare``).
     """
 
-    def __init__(self, name: str, done: Callable[[Job, Any], None], process: bool = True) -> None:
+    def __init__(
+        self,
+        name: str,
+        done: Callable[[Job, Any], None],
+        process: bool = True,
+        prepare: Callable[[], Any] | None = None,
+    ) -> None:
         self._name = name
         self._done = done
         self._process_wanted = process
+        self._prepare = prepare
         self._process: Any = None
         self._connection: multiprocessing.connection.Connection | None = None
         self._pending: dict[str, Job] = {}
@@ -176,7 +195,9 @@ class EngineWorker:
     def _start_process(self) -> None:
         context = forkserver.context()
         ours, theirs = context.Pipe()
-        process = context.Process(target=_serve, args=(theirs,), name=self._name, daemon=True)
+        process = context.Process(
+            target=_serve, args=(theirs, self._prepare), name=self._name, daemon=True
+        )
         process.start()
         theirs.close()
         with self._wake:
@@ -241,8 +262,23 @@ class EngineWorker:
                 return f'killed by signal {-code}'
         return f'exit code {code}'
 
+    def _ready_process(self) -> None:
+        """Start a child now, if jobs are to find one prepared (``prepare``) and none is."""
+        if self._prepare is None or not self._process_wanted:
+            return
+        with self._wake:
+            process, doomed = self._process, self._doomed
+        if process is not None and process is not doomed and process.is_alive():
+            return
+        try:
+            self._discard_process()
+            self._start_process()
+        except Exception:  # noqa: B902 - the next job starts one again and reports why
+            pass
+
     def _loop(self) -> None:
         while True:
+            self._ready_process()
             with self._wake:
                 while not self._pending and not self._stopped:
                     self._wake.wait()

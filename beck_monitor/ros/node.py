@@ -97,6 +97,7 @@ from beck_monitor.core.monitor import (
     Level,
     MonitorCore,
     Outputs,
+    rebuild_preparation,
 )
 from beck_monitor.core.pacing import RebuildPacer
 from beck_monitor.core.worker import EngineWorker
@@ -404,8 +405,13 @@ class StabilityMonitor(Node):
         self._results_ready = self.create_guard_condition(
             self._guarded('engine result', self._on_results)
         )
+        # Its engine process started and prepared at once: the first rebuild sent to it (a
+        # preempted stream's, a parameter request's) does not wait for its start.
         self._rebuild_worker = EngineWorker(
-            'beck_monitor rebuild', self._hand_back, worker_processes
+            'beck_monitor rebuild',
+            self._hand_back,
+            worker_processes,
+            prepare=rebuild_preparation(self.core.settings),
         )
         self._deferred_worker = EngineWorker(
             'beck_monitor deferred', self._hand_back, worker_processes
