@@ -688,9 +688,8 @@ class MonitorCore:
         self.rebuild_running = False  # a rebuild job of the current generation is out
         self.rebuilds = 0
         self.last_rebuild_seconds: float | None = None
-        # The settings and seconds of the newest reduced rebuild answered (``_cheap``).
-        # The settings of the newest measured reduced rebuild, its processor time and how
-        # long the newest WALL_SAMPLES on those settings held the thread (s; ``_measured``).
+        # For ``_cheap``: the settings of the newest measured reduced rebuild, its processor
+        # time and how long the newest WALL_SAMPLES on those settings held the thread (s).
         self._rebuild_cost: tuple[ModelSettings, float, tuple[float, ...]] | None = None
         self.changed_at = -math.inf  # steady time of the current generation
         # Deferred results of the current generation (a Failure of the engine is not
