@@ -1029,30 +1029,57 @@ def test_a_configuration_change_abandons_the_older_configurations_job(monitor):
     assert h.values()['engine_errors'] == '0'  # an abandonment is no fault
 
 
-def test_a_new_element_count_is_rebuilt_on_the_worker(monitor):
+def _given_jobs(monkeypatch, worker: Any) -> list[str]:
+    """The kinds of the jobs ``worker`` is given from now on."""
+    given: list[str] = []
+    submit = worker.submit
+
+    def recorded(job: Any) -> None:
+        given.append(job.kind)
+        submit(job)
+
+    monkeypatch.setattr(worker, 'submit', recorded)
+    return given
+
+
+def test_a_new_element_count_is_rebuilt_on_the_worker(monitor, monkeypatch):
     h = monitor(**NO_TICKS)
     h.apply_thrust(1.0e5)
-    assert h.monitor._rebuild_worker._process is None  # the first model was built here
+    given = _given_jobs(monkeypatch, h.monitor._rebuild_worker)
     [result] = h.monitor.set_parameters([Parameter('model.elements', value=53)])
     assert result.successful, result.reason
     expected = engine({'model.elements': 53})
     assert h.receives('critical_thrust', expected.critical_thrust, 60.0)
-    assert h.monitor._rebuild_worker._process is not None  # not on the thrust thread
+    assert given == ['rebuild']  # not on the thrust thread
 
 
-def test_a_damped_reduced_rebuild_runs_on_the_worker(monitor):
+def test_a_damped_reduced_rebuild_runs_on_the_worker(monitor, monkeypatch):
     # Its search solves many state-space eigenproblems: too long for the thrust thread.
     h = monitor(**NO_TICKS)
     h.apply_thrust(1.0e5)
-    assert h.monitor._rebuild_worker._process is None  # the first model was built here
+    given = _given_jobs(monkeypatch, h.monitor._rebuild_worker)
     damped = {'vehicle.internal_damping_time': 1.0e-4}
     [result] = h.monitor.set_parameters([Parameter('vehicle.internal_damping_time', value=1.0e-4)])
     assert result.successful, result.reason
     expected = engine(damped)
     assert expected.model.kind == 'reduced'
     assert h.receives('critical_thrust', expected.critical_thrust, 60.0)
-    assert h.monitor._rebuild_worker._process is not None
+    assert given == ['rebuild']
     assert h.monitor.core.assessment.model.kind == 'reduced'
+
+
+def test_the_rebuild_workers_process_is_ready_before_any_rebuild_is_sent(monitor, monkeypatch):
+    h = monitor(**NO_TICKS)
+    h.apply_thrust(1.0e5)
+    worker = h.monitor._rebuild_worker
+    given = _given_jobs(monkeypatch, worker)
+    assert h.spin_until(lambda: worker._process is not None and worker._process.is_alive())
+    assert given == []  # the first model was built here, and nothing sent since
+    process = worker._process
+    [result] = h.monitor.set_parameters([Parameter('model.elements', value=53)])
+    assert result.successful, result.reason
+    assert h.receives('critical_thrust', engine({'model.elements': 53}).critical_thrust, 60.0)
+    assert given == ['rebuild'] and worker._process is process  # the one started with the node
 
 
 def test_more_modes_than_degrees_of_freedom_are_rejected(monitor):
