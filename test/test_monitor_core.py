@@ -397,6 +397,20 @@ def test_a_rebuild_stretched_again_and_again_goes_to_the_worker_and_comes_back()
     assert rebuilt(cheap, 10.0 * stretched, inline=False)
 
 
+def test_diagnostics_say_the_newest_rebuilds_wall_and_processor_time():
+    core = started()
+    core.on_payload(1.0, position=4.0)
+    job = core.rebuild_job(1.0)
+    assert core.commit(job, replace(job.run(), build_seconds=0.012, cpu_seconds=0.002), 1.0)
+    kv = dict(diagnostics.compose(core, core.outputs(1.0), 1.0, 'hull').values)
+    assert (kv['last_rebuild_ms'], kv['last_rebuild_cpu_ms']) == ('12', '2')  # preempted
+    core.on_payload(1.0, position=4.5)
+    job = core.rebuild_job(1.0)
+    assert core.commit(job, replace(job.run(), cpu_seconds=float('nan')), 1.0)
+    kv = dict(diagnostics.compose(core, core.outputs(1.0), 1.0, 'hull').values)
+    assert kv['last_rebuild_cpu_ms'] == 'none'  # not measured
+
+
 def test_a_rebuild_measures_its_processor_time_apart_from_its_wall_time(monkeypatch):
     from beck_monitor.engine import assessment
 

@@ -86,7 +86,7 @@ def payload_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, str
 
 def model_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, str]:
     """Rebuilds, engine failures and the configuration generation."""
-    seconds = core.last_rebuild_seconds
+    seconds, cpu = core.last_rebuild_seconds, core.last_rebuild_cpu_seconds
     model = None if core.shown is None else core.shown.model
     return {
         # Which model answers: the reduced one, or the full one where the reduced model is
@@ -100,6 +100,10 @@ def model_values(core: MonitorCore, out: Outputs, now: float) -> dict[str, str]:
         ),
         'model_note': 'none' if model is None or not model.note else model.note,
         'last_rebuild_ms': significant(None if seconds is None else 1e3 * seconds, 3),
+        # Its processor time: far below the wall time, other processes preempted it.
+        'last_rebuild_cpu_ms': significant(
+            None if cpu is None or not math.isfinite(cpu) else 1e3 * cpu, 3
+        ),
         'rebuilds': str(core.rebuilds),
         'generation': str(core.generation),
         'deferred_running': ','.join(sorted(core.running)) or 'none',

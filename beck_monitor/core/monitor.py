@@ -688,6 +688,7 @@ class MonitorCore:
         self.rebuild_running = False  # a rebuild job of the current generation is out
         self.rebuilds = 0
         self.last_rebuild_seconds: float | None = None
+        self.last_rebuild_cpu_seconds: float | None = None  # its processor time
         # For ``_cheap``: the settings of the newest measured reduced rebuild, its processor
         # time and how long the newest WALL_SAMPLES on those settings held the thread (s).
         self._rebuild_cost: tuple[ModelSettings, float, tuple[float, ...]] | None = None
@@ -1282,6 +1283,7 @@ class MonitorCore:
             self.assessment, self.assessed_generation = result, job.generation
             self.rebuilds += 1
             self.last_rebuild_seconds = result.build_seconds
+            self.last_rebuild_cpu_seconds = result.cpu_seconds
             self._measured(job, result)
             return True
         if self.out.get(job.kind) == job.generation:
