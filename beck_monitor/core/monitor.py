@@ -312,9 +312,10 @@ class Job:
     def prepare(self) -> None:
         """What a rebuild computes once per element count and process (the bare beam's
         modes), apart from the job's own time; never raises (``run`` reports a failure)."""
-        if self.kind == 'rebuild' and self.settings.modes is not None:
+        preparation = rebuild_preparation(self.settings) if self.kind == 'rebuild' else None
+        if preparation is not None:
             try:
-                prepare_reduction(self.settings.elements)
+                preparation()
             except Exception:  # noqa: B902 - run meets it again and reports it
                 pass
 

@@ -210,11 +210,7 @@ class EngineWorker:
         if not self._process_wanted:
             return job.run()
         try:
-            with self._wake:
-                fresh = self._process is None or self._process is self._doomed
-            if fresh or not self._process.is_alive():
-                self._discard_process()
-                self._start_process()
+            self._live_process()
             with self._wake:
                 if job.generation < self._floor:
                     return _superseded(job)
@@ -262,17 +258,20 @@ class EngineWorker:
                 return f'killed by signal {-code}'
         return f'exit code {code}'
 
+    def _live_process(self) -> None:
+        """Start a child unless one is alive and not doomed; raises if it cannot."""
+        with self._wake:
+            process, doomed = self._process, self._doomed
+        if process is None or process is doomed or not process.is_alive():
+            self._discard_process()
+            self._start_process()
+
     def _ready_process(self) -> None:
         """Start a child now, if jobs are to find one prepared (``prepare``) and none is."""
         if self._prepare is None or not self._process_wanted:
             return
-        with self._wake:
-            process, doomed = self._process, self._doomed
-        if process is not None and process is not doomed and process.is_alive():
-            return
         try:
-            self._discard_process()
-            self._start_process()
+            self._live_process()
         except Exception:  # noqa: B902 - the next job starts one again and reports why
             pass
 
