@@ -25,9 +25,10 @@ Five parts, each against a fresh ``python -m beck_monitor.ros`` process:
 5. soak (not in the default parts; ``--soak-minutes``, default 10): vibration, thrust at
    200 Hz (values 1 N apart, one segment of constant thrust for the identification, each
    naming its margin), a payload change every 150 s (each starts a new identification
-   window): the node's RSS every 5 s (flat: at most 2 MiB of growth from the end of the first
-   quarter to the end), the identifications done (``identifications`` in /diagnostics), thrust
-   loss and thrust -> margin latency, also in the intervals in which an identification ran.
+   window): the node's RSS every 5 s and the PSS of the node and its engine processes summed
+   (where identification runs; each flat, below), the identifications done
+   (``identifications`` in /diagnostics), thrust loss and thrust -> margin latency, also in
+   the intervals in which an identification ran.
 
 Vibration: three accelerometers (``accelerometer_0..2`` at 1.5, 4.0 and 6.0 m, given to the
 node in an overlay params file) at 500 Hz each, 1500 ``sensor_msgs/Imu`` a second, from a
@@ -90,7 +91,9 @@ Memory: VmRSS of the node every 0.5 s, VmHWM at the end; flat means the RSS grow
 2 MiB from the first quarter of the run (a warm-up: allocator, caches) to its end; the growth
 from the very start is printed too. The soak's inputs repeat every two payload periods, and
 the node's live memory with them (its glibc returns large blocks), so there flat compares the
-highest RSS of the last cycle with that of the cycle before it.
+highest RSS of the last cycle with that of the cycle before it. The soak samples the engine
+processes too (the forkserver and what it forks, the resource tracker): their PSS summed with
+the node's (shared pages counted once), flat by the same rule.
 
 Usage: ``python bench/latency.py [--quick] [--duration S] [--parts latency,rate,stall,soak]
 [--soak-minutes N]``.
@@ -182,6 +185,49 @@ def _proc_kib(pid: int, key: str) -> int | None:
     except OSError:
         return None
     return None
+
+
+def _descendants(pid: int) -> list[int]:
+    """``pid`` and every process below it (parents read from /proc/*/stat): the node and its
+    engine processes (the forkserver, the engine processes it forks, the resource tracker)."""
+    parents: dict[int, int] = {}
+    for entry in os.listdir('/proc'):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f'/proc/{entry}/stat') as stat:
+                parents[int(entry)] = int(stat.read().rsplit(')', 1)[1].split()[1])
+        except (OSError, IndexError, ValueError):
+            continue
+    tree, frontier = [pid], [pid]
+    while frontier:
+        frontier = [child for child, parent in parents.items() if parent in frontier]
+        tree += frontier
+    return tree
+
+
+def _pss_kib(pid: int) -> int | None:
+    """Proportional set size of ``pid`` (its pages, each shared one divided among its
+    sharers), KiB: summed over the processes of a tree it counts the pages forked processes
+    share once, as RSS would not."""
+    try:
+        with open(f'/proc/{pid}/smaps_rollup') as rollup:
+            for line in rollup:
+                if line.startswith('Pss:'):
+                    return int(line.split()[1])
+    except OSError:
+        return None
+    return None
+
+
+def _tree_pss_kib(pid: int) -> tuple[int, int] | None:
+    """Summed PSS (KiB) of ``pid``'s tree and the count of its processes; None when the node
+    itself cannot be read."""
+    sizes = [_pss_kib(p) for p in _descendants(pid)]
+    if not sizes or sizes[0] is None:
+        return None
+    known = [kib for kib in sizes if kib is not None]
+    return sum(known), len(known)
 
 
 def _cpu_seconds(pid: int) -> float | None:
@@ -1664,8 +1710,15 @@ def _soak_part(duration: float, vibration: _Vibration) -> int:
     payloads = _inertias((3.0, 3.3))
     pid = session.monitor.pid
     rss: list[tuple[float, int]] = []
+    # The node's process and its engine processes (where identification runs), PSS summed.
+    tree: list[tuple[float, int, int]] = []
     identifications: list[tuple[float, str]] = []
     t0 = time.perf_counter()
+
+    def sample_tree() -> None:
+        found = _tree_pss_kib(pid)
+        if found is not None:
+            tree.append((time.perf_counter() - t0, *found))
 
     def send(name: str, k: int) -> None:
         if name == 'thrust':
@@ -1678,6 +1731,7 @@ def _soak_part(duration: float, vibration: _Vibration) -> int:
             kib = _proc_kib(pid, 'VmRSS')
             if kib is not None:
                 rss.append((time.perf_counter() - t0, kib))
+            sample_tree()
             last = session.diagnostics[-1] if session.diagnostics else {}
             identifications.append((time.perf_counter() - t0, last.get('identifications', '?')))
 
@@ -1704,6 +1758,7 @@ def _soak_part(duration: float, vibration: _Vibration) -> int:
         kib = _proc_kib(pid, 'VmRSS')
         if kib is not None:
             rss.append((time.perf_counter() - t0, kib))
+        sample_tree()
         hwm = _proc_kib(pid, 'VmHWM')
     finally:
         vibration.stop()
@@ -1733,16 +1788,8 @@ def _soak_part(duration: float, vibration: _Vibration) -> int:
         print('node memory: no samples (/proc not readable)')
         return 1
     first, last = rss[0][1], rss[-1][1]
-    warm = next(kib for t, kib in rss if t >= duration / 4.0 or (t, kib) == rss[-1])
+    warm, growth, compared = _soak_growth(rss, duration)
     peak = max(kib for _, kib in rss)
-    # The inputs repeat every two payload periods (the two payloads in turn, each with its own
-    # window and identifications), and so does the live memory: compared at the same phase,
-    # the highest RSS of the last cycle against that of the cycle before it.
-    cycle = 2.0 * SOAK_PAYLOAD_PERIOD
-    last_cycle = [kib for t, kib in rss if t > duration - cycle]
-    cycle_before = [kib for t, kib in rss if duration - 2.0 * cycle < t <= duration - cycle]
-    growth = (max(last_cycle) - max(cycle_before)) if cycle_before else last - warm
-    flat = growth * 1024 <= FLAT_BYTES
     print(
         f'node memory: RSS start {first / 1024:.1f} MiB, end of the first quarter '
         f'{warm / 1024:.1f} MiB, end {last / 1024:.1f} MiB, max {peak / 1024:.1f} MiB '
@@ -1751,16 +1798,48 @@ def _soak_part(duration: float, vibration: _Vibration) -> int:
     print(
         f'  growth {(last - first) / 1024:+.1f} MiB from the start, '
         f'{(last - warm) / 1024:+.1f} MiB from the end of the first quarter to the end; '
-        f'highest RSS of the last {cycle:g} s against the {cycle:g} s before: '
-        f'{growth / 1024:+.1f} MiB   target flat (<= 2 MiB cycle to cycle): {_verdict(flat)}'
-        f'   (load average {load:.2f})'
+        f'RSS {compared}: {growth / 1024:+.1f} MiB   target flat (<= 2 MiB cycle to '
+        f'cycle): {_verdict(growth * 1024 <= FLAT_BYTES)}   (load average {load:.2f})'
     )
     trace = ' '.join(f'{kib / 1024:.1f}' for _, kib in rss[:: max(1, len(rss) // 12)])
     print(f'  RSS trace (MiB, every {duration / 12.0:.0f} s): {trace}')
+    if tree:
+        # Identification runs in the engine processes: their memory is the monitor's too.
+        sums = [(t, kib) for t, kib, _ in tree]
+        tree_warm, tree_growth, compared = _soak_growth(sums, duration)
+        counts = sorted({n for _, _, n in tree})
+        print(
+            f'node and engine processes ({"/".join(map(str, counts))} processes), PSS summed: '
+            f'start {sums[0][1] / 1024:.1f} MiB, end of the first quarter '
+            f'{tree_warm / 1024:.1f} MiB, end {sums[-1][1] / 1024:.1f} MiB, max '
+            f'{max(kib for _, kib in sums) / 1024:.1f} MiB; {compared}: '
+            f'{tree_growth / 1024:+.1f} MiB   target flat (<= 2 MiB cycle to cycle): '
+            f'{_verdict(tree_growth * 1024 <= FLAT_BYTES)}'
+        )
+        trace = ' '.join(f'{kib / 1024:.1f}' for _, kib in sums[:: max(1, len(sums) // 12)])
+        print(f'  PSS trace (MiB, every {duration / 12.0:.0f} s): {trace}')
+    else:
+        print('node and engine processes: no PSS samples (/proc/PID/smaps_rollup not readable)')
     if code != 0 or 'Traceback' in session.output():
         print(session.output()[-2000:])
         status = 1
     return status
+
+
+def _soak_growth(samples: list[tuple[float, int]], duration: float) -> tuple[int, int, str]:
+    """The value at the end of the first quarter of a soak, and the growth that decides
+    flat: the inputs repeat every two payload periods (the two payloads in turn, each with
+    its own window and identifications), and so does the live memory, so compared at the
+    same phase, the highest sample of the last cycle against that of the cycle before it
+    (from the first quarter to the end when the soak holds fewer than two cycles)."""
+    warm = next(kib for t, kib in samples if t >= duration / 4.0 or (t, kib) == samples[-1])
+    cycle = 2.0 * SOAK_PAYLOAD_PERIOD
+    last_cycle = [kib for t, kib in samples if t > duration - cycle]
+    cycle_before = [kib for t, kib in samples if duration - 2.0 * cycle < t <= duration - cycle]
+    if cycle_before and last_cycle:
+        compared = f'highest of the last {cycle:g} s against the {cycle:g} s before'
+        return warm, max(last_cycle) - max(cycle_before), compared
+    return warm, samples[-1][1] - warm, 'from the end of the first quarter to the end'
 
 
 def _print_soak_thrust(
