@@ -178,13 +178,15 @@ def test_batch_answers_every_line_in_order_and_survives_bad_ones(tmp_path, capsy
                 json.dumps({'supports': [[0.5, -1.0]]}),
                 json.dumps({'supports': [[1.0, 'rigid']], 'elements': 20}),
                 json.dumps({'colour': 'red'}),
+                # The first value would be answered unseen had the last one been taken.
+                '{"kappa": 1.0, "kappa": 2.0}',
             ]
         )
         + '\n'
     )
     assert main(['--batch', str(cases)]) == 0
     lines = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
-    assert len(lines) == 6
+    assert len(lines) == 7
     assert lines[0]['critical_load'] == pytest.approx(20.05, rel=5e-4)
     assert 'not valid JSON' in lines[1]['error']
     assert [w['state'] for w in lines[2]['windows']] == ['stable', 'flutter', 'divergence']
@@ -192,6 +194,7 @@ def test_batch_answers_every_line_in_order_and_survives_bad_ones(tmp_path, capsy
     assert 'support stiffness' in lines[3]['error']
     assert lines[4]['mode'] == 'divergence'
     assert "unknown key 'colour'" in lines[5]['error']
+    assert lines[6] == {'error': "line 7: not a case: key 'kappa' given twice"}
 
 
 @pytest.mark.parametrize(

@@ -360,3 +360,50 @@ def test_a_point_beyond_the_engines_checked_range_is_refused_with_its_reason(fil
     assert row['mode'] == sweep.FAILED
     assert 'dimensionless external damping' in row['reason'] and 'beyond' in row['reason']
     assert math.isnan(row['critical_thrust_n'])
+
+
+def test_study_files_read_yaml_1_2_floats_and_refuse_a_key_given_twice(files, tmp_path):
+    # '1.0e4' and '2e5' are floats to a reader of YAML 1.2 (and to ROS in the parameter file),
+    # text to YAML 1.1; a key given twice would keep its last value unseen.
+    values = load_params_file(files / 'params.yaml')
+    exponent = tmp_path / 'exponent.yaml'
+    exponent.write_text('ranges:\n  support.stiffness: {low: 1.0e4, high: 2e5}\n')
+    (stiffness,) = sweep.read_ranges(exponent, values)
+    assert (stiffness.low, stiffness.high) == (1.0e4, 2.0e5)
+    twice = tmp_path / 'twice.yaml'
+    twice.write_text(
+        'ranges:\n  payload.mass: {low: 20.0, high: 100.0}\n'
+        '  payload.mass: {low: 1.0, high: 2.0}\n'
+    )
+    with pytest.raises(ValueError, match="key 'payload.mass' given twice \\(line 3\\)"):
+        sweep.read_ranges(twice, values)
+    pair = tmp_path / 'pair.yaml'
+    pair.write_text(
+        'distributions:\n  support.stiffness: {distribution: lognormal, mean: 2.0e5, std: 5e4}\n'
+        '  payload.mass: {distribution: uniform, low: 50.0, high: 70.0, low: 55.0}\n'
+    )
+    with pytest.raises(ValueError, match="key 'low' given twice"):
+        reliability.read_distributions(pair, values)
+
+
+@pytest.mark.parametrize(
+    ('entry', 'message'),
+    [
+        # A std that dwarfs the mean beyond floating point, a truncation below the
+        # distribution's resolution: OpenTURNS' refusals, told as the file's.
+        ('{distribution: lognormal, mean: 1.0, std: 1.0e200}', 'cannot be built'),
+        ('{distribution: lognormal, mean: 1.0e-300, std: 1.0e-300}', 'cannot be built'),
+        (
+            '{distribution: normal, mean: 60.0, std: 1.0e-300, truncate: {low: 59.0, high: 61.0}}',
+            'cannot be built',
+        ),
+    ],
+)
+def test_distributions_openturns_cannot_build_are_refused_with_the_entry(
+    files, tmp_path, entry, message
+):
+    values = load_params_file(files / 'params.yaml')
+    path = tmp_path / 'extreme.yaml'
+    path.write_text(f'distributions:\n  payload.mass: {entry}\n')
+    with pytest.raises(ValueError, match=f'payload.mass .*{message}'):
+        reliability.read_distributions(path, values)

@@ -16,6 +16,7 @@ import functools
 import math
 import os
 from pathlib import Path
+import re
 import sys
 from typing import Any
 
@@ -158,6 +159,64 @@ def _is_number(text: str) -> bool:
     except ValueError:
         return False
     return True
+
+
+# -- study files: YAML as a reader of it expects ----------------------------------------------
+
+# YAML 1.2's floats that YAML 1.1 (PyYAML's) reads as text: an exponent without its sign, or a
+# mantissa without a point ('1.0e4', '2e5'). A study file's SI values are written so; the
+# parameter file (``core.params``) already reads them as ROS does, as doubles.
+_UNSIGNED_EXPONENT = re.compile(r'^[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)[eE][-+]?[0-9]+$')
+
+
+def duplicate_keys(pairs: list[tuple[Any, Any]]) -> dict[Any, Any]:
+    """A JSON object's pairs as a dict (``json.loads``' ``object_pairs_hook``); ValueError on
+    a key given twice, which would otherwise keep its last value unseen."""
+    out: dict[Any, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise ValueError(f'key {key!r} given twice')
+        out[key] = value
+    return out
+
+
+def read_yaml(path: str | Path, where: str) -> Any:
+    """The YAML document of a study file (``--ranges``, ``--distributions``), with YAML 1.2's
+    floats (``1.0e4``) and a key given twice refused; ValueError naming ``where`` and the
+    line otherwise (unreadable, not UTF-8, not YAML, nested too deeply)."""
+    import yaml
+
+    class Loader(yaml.SafeLoader):
+        def construct_mapping(self, node: Any, deep: bool = False) -> Any:
+            seen: set[Any] = set()
+            for key_node, _ in node.value:
+                key = self.construct_object(key_node, deep=deep)
+                try:
+                    if key in seen:
+                        line = key_node.start_mark.line + 1
+                        raise ValueError(f'{where}: key {key!r} given twice (line {line})')
+                    seen.add(key)
+                except TypeError:
+                    pass  # unhashable: the mapping's own construction refuses it
+            return super().construct_mapping(node, deep)
+
+    Loader.add_implicit_resolver(
+        'tag:yaml.org,2002:float', _UNSIGNED_EXPONENT, list('-+.0123456789')
+    )
+    try:
+        text = Path(path).read_text(encoding='utf-8')
+    except OSError as error:
+        raise ValueError(f'cannot read {where}: {error.strerror}') from None
+    except UnicodeDecodeError as error:
+        raise ValueError(f'{where} is not UTF-8 text (byte {error.start})') from None
+    try:
+        return yaml.load(text, Loader=Loader)  # noqa: S506 - a SafeLoader
+    except yaml.YAMLError as error:
+        mark = getattr(error, 'problem_mark', None)
+        at = f' at line {mark.line + 1}' if mark is not None else ''
+        raise ValueError(f'{where} is not valid YAML{at}') from None
+    except RecursionError:
+        raise ValueError(f'{where} is nested too deeply') from None
 
 
 # -- values: one check for a command-line text and for a JSON value -------------------------

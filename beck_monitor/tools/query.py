@@ -362,11 +362,13 @@ def answer_line(line: bytes | None, defaults: Mapping[str, Any]) -> dict[str, An
     if not text.strip():
         return {'error': 'empty line (a case is a JSON object)'}
     try:
-        case = json.loads(text)
+        case = json.loads(text, object_pairs_hook=cli.duplicate_keys)
     except json.JSONDecodeError as error:
         return {'error': f'not valid JSON: {error.msg} at column {error.colno}'}
     except RecursionError:
         return {'error': 'JSON nested too deeply'}
+    except ValueError as error:
+        return {'error': f'not a case: {error}'}
     try:
         if isinstance(case, dict):
             case = {**defaults, **case}

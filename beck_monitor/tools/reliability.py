@@ -154,26 +154,32 @@ def _marginal(name: str, entry: Any, base: Mapping[str, Any], where: str) -> Mar
             raise ValueError(f'{where}: {name}.truncate must have low < high')
         truncate = (low, high)
     marginal = Marginal(name, kind, first, second, truncate)
-    if truncate is not None:
-        import openturns as ot
+    try:
+        if truncate is not None:
+            import openturns as ot
 
-        if (
-            Marginal(name, kind, first, second)
-            .distribution()
-            .computeProbability(ot.Interval(*truncate))
-            <= 1e-300
-        ):
-            raise ValueError(f'{where}: {name}.truncate holds no probability')
-    distribution = marginal.distribution()
+            if (
+                Marginal(name, kind, first, second)
+                .distribution()
+                .computeProbability(ot.Interval(*truncate))
+                <= 1e-300
+            ):
+                raise ValueError(f'{where}: {name}.truncate holds no probability')
+        distribution = marginal.distribution()
+        quantiles = [distribution.computeQuantile(level)[0] for level in (REACH, 1.0 - REACH)]
+    except (TypeError, RuntimeError) as error:
+        # OpenTURNS' own refusals of the parameters (SWIG raises them as these): a lognormal
+        # whose std dwarfs its mean beyond floating point, a truncation below its resolution.
+        why = ' '.join(str(error).split())
+        raise ValueError(f'{where}: {name} ({kind}) cannot be built: {why}') from None
     unit = f' {spec.unit}' if spec.unit else ''
-    for level in (REACH, 1.0 - REACH):
-        value = distribution.computeQuantile(level)[0]
+    for level, value in zip((REACH, 1.0 - REACH), quantiles):
         try:
             validate({**base, name: value})
         except ValueError as error:
             raise ValueError(
-                f'{where}: {name} reaches {value:.4g}{unit} (quantile {level:g}), where {error}; '
-                'truncate it'
+                f'{where}: {name} reaches {value:.4g}{unit} (quantile {level:.15g}), where '
+                f'{error}; truncate it'
             ) from None
     return marginal
 
@@ -183,19 +189,8 @@ def read_distributions(path: str | Path, base: Mapping[str, Any]) -> Uncertainty
     number of the table's vehicle, payload or support groups, each distribution within the
     parameter's range (quantiles ``REACH`` and ``1 - REACH``), the correlation matrix
     positive definite. ValueError naming the file and the bad entry."""
-    import yaml
-
     where = f'--distributions {str(path)!r}'
-    try:
-        document = yaml.safe_load(Path(path).read_text(encoding='utf-8'))
-    except OSError as error:
-        raise ValueError(f'cannot read {where}: {error.strerror}') from None
-    except UnicodeDecodeError as error:
-        raise ValueError(f'{where} is not UTF-8 text (byte {error.start})') from None
-    except yaml.YAMLError:
-        raise ValueError(f'{where} is not valid YAML') from None
-    except RecursionError:
-        raise ValueError(f'{where} is nested too deeply') from None
+    document = cli.read_yaml(path, where)
     if not isinstance(document, dict) or not isinstance(document.get('distributions'), dict):
         raise ValueError(f'{where} must hold a mapping distributions: {{name: {{...}}}}')
     unknown = sorted(str(k) for k in document if k not in ('distributions', 'correlations'))

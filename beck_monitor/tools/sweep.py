@@ -101,23 +101,8 @@ def read_ranges(path: str | Path, base: Mapping[str, Any]) -> tuple[Range, ...]:
     point that does not is a failure with its reason, as one beyond the engine's checked
     range is. Raises ValueError naming the file and the bad entry.
     """
-    import yaml
-
     where = f'--ranges {str(path)!r}'
-    try:
-        text = Path(path).read_text(encoding='utf-8')
-    except OSError as error:
-        raise ValueError(f'cannot read {where}: {error.strerror}') from None
-    except UnicodeDecodeError as error:
-        raise ValueError(f'{where} is not UTF-8 text (byte {error.start})') from None
-    try:
-        document = yaml.safe_load(text)
-    except yaml.YAMLError as error:
-        mark = getattr(error, 'problem_mark', None)
-        at = f' at line {mark.line + 1}' if mark is not None else ''
-        raise ValueError(f'{where} is not valid YAML{at}') from None
-    except RecursionError:
-        raise ValueError(f'{where} is nested too deeply') from None
+    document = cli.read_yaml(path, where)
     if not isinstance(document, dict) or not isinstance(document.get('ranges'), dict):
         raise ValueError(f'{where} must hold a mapping ranges: {{name: {{low: .., high: ..}}}}')
     unknown = sorted(str(key) for key in document if key != 'ranges')
