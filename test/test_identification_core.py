@@ -264,6 +264,23 @@ def test_identification_rows_never_leave_an_old_number_standing(fresh, row):
         assert f'model {c.model_hz:.3g} Hz' in out.message
 
 
+def test_intervals_the_worst_case_cannot_take_fail_the_identification_not_the_core(fresh):
+    # The fit refuses an unbounded interval itself; the core still never publishes from one.
+    core, end = fresh
+    result = core.identified.found.result
+    tau = result.fit.internal_damping_time
+    unbounded = replace(result.fit, internal_damping_time=replace(tau, high=math.inf))
+    _with_result(core, fit=unbounded)
+    core.on_thrust(3e5, end)
+    out = core.outputs(end)
+    assert out.identification == 'identification failed'
+    assert 'cannot bound the worst case' in core.identification_status(end).message
+    assert math.isnan(out.critical_thrust_identified) and math.isnan(out.margin_identified)
+    assert out.critical_thrust_worst == pytest.approx(
+        min(core.worst_case.critical_thrust_n, out.critical_thrust)
+    )
+
+
 def test_a_difference_within_the_measurement_spread_is_no_mismatch():
     check = FrequencyCheck(3e5, 0, measured_hz=4.2, std_hz=0.1, model_hz=4.0)
     assert not check.beyond(0.02)  # 5 % off, but 2 sigma

@@ -443,6 +443,52 @@ def test_the_model_agreement_allows_a_heavily_damped_modes_spread_as_the_node_do
     assert nothing['mismatch'] is None and 'no updated model' in nothing['agrees_reason']
 
 
+def test_a_measurement_of_unknown_deviation_proves_no_disagreement(vehicle, record):
+    prior = replace(vehicle, retardation_time=0.0, external_damping=0.0)
+    result = identify_record(prior, record, worst_case=False)
+    unknown = FrequencyCheck(3.0e5, 1, 11.4, math.inf, 10.0)
+    assert not unknown.beyond(AGREEMENT)
+    assert replace(result, checks=(unknown,)).agrees() is True
+
+
+def test_a_record_of_noise_alone_identifies_no_damping(vehicle):
+    # No hull in the record: a pole of the noise may match a model mode on the whole record,
+    # but the sub-records of the jackknife lose it; nothing is identified, nothing updated.
+    rate, n = 200.0, 60000
+    t = np.arange(n) / rate
+    thrust = np.repeat([0.0, 2.0e5, 3.5e5], n // 3)
+    for seed in range(4):
+        noise = np.random.default_rng(seed).standard_normal((n, len(SENSORS)))
+        result = identify_record(vehicle, Record(t, thrust, SENSORS, noise), worst_case=False)
+        for segment in result.segments:
+            for mode in segment.identified.modes:
+                assert mode.found == math.isfinite(mode.frequency_std), mode
+        assert result.fit is None and result.updated is None
+        assert math.isinf(result.critical_thrust_n) and result.agrees() is None
+
+
+def test_damping_ratios_that_leave_a_damping_unbounded_are_refused():
+    from beck_monitor.measure.updating import fit_damping, Observation
+
+    hull = reduced_hull(hull_matrices(vehicle_from(load_params_file(CONFIG)), SENSORS))
+    # Damping ratios of unknown deviation weigh nothing: the fit's curvature is zero.
+    weightless = [Observation(0.0, k, 0.01, math.inf, 9.0, 0.01) for k in (0, 1)]
+    with pytest.raises(ValueError, match='do not bound the internal damping time'):
+        fit_damping(hull, weightless)
+
+
+def test_a_record_sampled_below_the_coalescing_pair_says_it_is_not_identified(vehicle):
+    # At 20 Hz only the lowest mode lies below 45 % of the rate: the updated model flutters
+    # in the pair of the lowest two modes, which no segment holds.
+    levels = [Level(0.0, 100.0), Level(2.0e5, 100.0), Level(3.5e5, 100.0)]
+    slow = simulate(replace(vehicle, external_damping=30.0), levels, SENSORS, rate_hz=20.0, seed=9)
+    result = identify_record(vehicle, slow, worst_case=False)
+    assert all(len(s.identified.modes) == 1 for s in result.segments)
+    assert result.mode == 'flutter'
+    assert result.extrapolation.code == identification.NOT_IDENTIFIED
+    assert result.extrapolation.value is None
+
+
 def test_the_tools_agreement_tolerance_is_the_nodes_default():
     assert SPECS['identification.frequency_tolerance'].default == AGREEMENT
 

@@ -1119,12 +1119,17 @@ class MonitorCore:
                 f'{_kilonewtons(mismatch.thrust_n)}).',
             )
         critical = result.critical_thrust_n
-        used = UsedIdentification(
-            found.serial,
-            result.updated,
-            identified_ranges(result.updated, result.fit, self.ranges),
-            critical,
-        )
+        try:
+            ranges = identified_ranges(result.updated, result.fit, self.ranges)
+        except ValueError as error:
+            # Intervals the worst case cannot take (the fit refuses unbounded ones already).
+            return IdentificationStatus(
+                'identification failed',
+                Level.WARN,
+                f'Identification failed: the identified intervals cannot bound the worst '
+                f'case: {error}.',
+            )
+        used = UsedIdentification(found.serial, result.updated, ranges, critical)
         band = result.extrapolation
         fit = result.fit
         what = (

@@ -95,9 +95,10 @@ class FrequencyCheck:
         """Whether the two differ by more than ``tolerance`` (relative) and by more than
         ``sigmas`` of the measurement's standard deviation, which a heavily damped mode
         has larger than any fixed tolerance (doc/identification.md)."""
+        if not math.isfinite(self.std_hz):
+            return False  # a measurement of unknown deviation proves no disagreement
         difference = abs(self.measured_hz - self.model_hz)
-        spread = sigmas * self.std_hz if math.isfinite(self.std_hz) else 0.0
-        return difference > max(tolerance * self.model_hz, spread)
+        return difference > max(tolerance * self.model_hz, sigmas * self.std_hz)
 
 
 @dataclass(frozen=True)
@@ -487,6 +488,8 @@ def _extrapolate(
     if mode == 'flutter' and pair is not None:
         kind = 'flutter'
         for r in used:
+            if max(pair) >= len(r.identified.modes):
+                continue  # a segment sampled too slowly to hold the pair's upper mode
             m1, m2 = (r.identified.modes[k] for k in pair)
             if not (m1.found and m2.found):
                 continue
@@ -523,6 +526,10 @@ def _extrapolate(
                 exact.append(float(margins.flutter_margin(r1.real, r1.imag, r2.real, r2.imag)))
             else:
                 exact.append(math.nan)
+        if not thrusts:
+            return margins.no_extrapolation(
+                'flutter', 'the modes that coalesce are identified at no level', NOT_IDENTIFIED
+            )
     elif mode == 'divergence':
         kind = 'divergence'
         for r in used:

@@ -335,6 +335,16 @@ def identify_modes(
     rep = np.array(replicates)  # (blocks, targets, 2)
     modes = []
     for k, pick in enumerate(chosen):
+        values = rep[:, k]
+        ok = np.isfinite(values[:, 0])
+        if not isinstance(pick, str) and ok.sum() < blocks // 2 + 1:
+            # A mode that most records short of one tenth of the data lose is not a property
+            # of the hull (noise makes such poles): not identified, rather than a value
+            # whose deviation is unknown.
+            pick = (
+                f"a pole near the model's {targets[k].frequency_hz:.4g} Hz in the whole record "
+                f'but in only {int(ok.sum())} of its {blocks} jackknife sub-records'
+            )
         if isinstance(pick, str):
             modes.append(
                 IdentifiedMode(
@@ -344,19 +354,14 @@ def identify_modes(
                     math.nan,
                     math.nan,
                     math.nan,
-                    rep[:, k],
+                    values,
                     pick,
                 )
             )
             continue
-        values = rep[:, k]
-        ok = np.isfinite(values[:, 0])
-        if ok.sum() < blocks // 2 + 1:
-            std_f = std_z = math.inf
-        else:
-            v = values[ok]
-            factor = (len(v) - 1) / len(v)
-            std_f = math.sqrt(factor * np.sum((v[:, 0] - v[:, 0].mean()) ** 2))
-            std_z = math.sqrt(factor * np.sum((v[:, 1] - v[:, 1].mean()) ** 2))
+        v = values[ok]
+        factor = (len(v) - 1) / len(v)
+        std_f = math.sqrt(factor * np.sum((v[:, 0] - v[:, 0].mean()) ** 2))
+        std_z = math.sqrt(factor * np.sum((v[:, 1] - v[:, 1].mean()) ** 2))
         modes.append(IdentifiedMode(pick[0], pick[1], pick[2], pick[3], std_f, std_z, values))
     return SegmentModes(tuple(modes), _stable_flags(diagram), rows)

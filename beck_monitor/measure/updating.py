@@ -203,6 +203,15 @@ def fit_damping(
         )
         for v, s in zip(values, std)
     ]
+    names = ('internal damping time', 'external damping', 'foundation stiffness')
+    for name, fitted, deviation in zip(names, intervals, std):
+        if not (math.isfinite(fitted.value) and math.isfinite(fitted.high)):
+            # Observations that leave a damping unbounded identify nothing: an interval to
+            # infinity cannot replace the prior's (doc/identification.md).
+            raise ValueError(
+                f'the {len(observations)} identified damping ratios do not bound the {name} '
+                f'(fitted {fitted.value:.4g}, standard deviation {deviation:.4g})'
+            )
     return DampingFit(
         intervals[0],
         intervals[1],
