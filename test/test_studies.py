@@ -212,6 +212,66 @@ def test_form_and_sorm_give_the_one_parameter_probability(mass_case, method):
     ] == pytest.approx(THRUST, rel=1e-4)
 
 
+@pytest.mark.parametrize('quantile', [0.005, 0.13, 0.8])
+def test_form_takes_a_stiffness_of_millions_in_its_stride(files, tmp_path, quantile):
+    # The critical thrust rises with the bending stiffness: at the thrust of the stiffness'
+    # quantile q the probability is q. Finite differences of 1e-5 N m^2 on 3e6 were noise
+    # (FORM refused or wandered); steps in the marginal's standard space are not.
+    from scipy.stats import lognorm
+
+    values = load_params_file(files / 'params.yaml')
+    mean = values['vehicle.bending_stiffness']
+    std = 0.1 * mean
+    sigma = math.sqrt(math.log(1.0 + (std / mean) ** 2))
+    stiffness = float(lognorm(sigma, scale=mean * math.exp(-0.5 * sigma**2)).ppf(quantile))
+    at = validate({**values, 'vehicle.bending_stiffness': stiffness})
+    thrust = physical_assessment(at, model_settings_from(at), windows=False).critical_thrust
+    path = tmp_path / 'stiffness.yaml'
+    path.write_text(
+        f'distributions:\n  vehicle.bending_stiffness: {{distribution: lognormal, '
+        f'mean: {mean!r}, std: {std!r}}}\n'
+    )
+    uncertainty = reliability.read_distributions(path, values)
+    evaluator = sweep.Evaluator(
+        tuple(values.items()), uncertainty.names, model_settings_from(values)
+    )
+    limit = reliability.LimitState(evaluator)
+    found = reliability.estimate('form', uncertainty, limit, thrust, 0, 0)
+    assert found.probability == pytest.approx(quantile, rel=1e-3)
+    assert found.design_point['vehicle.bending_stiffness'] == pytest.approx(stiffness, rel=1e-4)
+    assert found.evaluations < reliability.DESIGN_POINT_CALLS
+
+
+def test_sorm_curvature_moves_forms_answer_toward_monte_carlo(files, tmp_path):
+    # Two correlated parameters whose limit state curves: Monte Carlo is the check; SORM's
+    # spread of approximations must reach its interval, from FORM's side.
+    path = tmp_path / 'curved.yaml'
+    path.write_text(
+        'distributions:\n'
+        '  payload.mass: {distribution: normal, mean: 150.0, std: 60.0,\n'
+        '                 truncate: {low: 60.0, high: 300.0}}\n'
+        '  payload.position: {distribution: uniform, low: 2.5, high: 3.5}\n'
+        'correlations:\n  - [payload.mass, payload.position, -0.4]\n'
+    )
+    values = load_params_file(files / 'params.yaml')
+    uncertainty = reliability.read_distributions(path, values)
+    evaluator = sweep.Evaluator(
+        tuple(values.items()), uncertainty.names, model_settings_from(values)
+    )
+    thrust = 6.3e5
+
+    def run(method: str, samples: int = 0) -> reliability.Estimate:
+        return reliability.estimate(
+            method, uncertainty, reliability.LimitState(evaluator), thrust, samples, 5
+        )
+
+    form, sorm, mc = run('form'), run('sorm'), run('mc', 2000)
+    low, high = mc.interval
+    assert not low <= form.probability <= high  # the hyperplane misses here
+    assert sorm.interval[0] <= high and sorm.interval[1] >= low
+    assert abs(sorm.probability - mc.probability) < abs(form.probability - mc.probability)
+
+
 def test_monte_carlo_on_the_cluster_holds_the_probability_in_its_interval(mass_case, client):
     uncertainty, evaluator, truth = mass_case
     limit = reliability.LimitState(evaluator, client)
@@ -407,3 +467,53 @@ def test_distributions_openturns_cannot_build_are_refused_with_the_entry(
     path.write_text(f'distributions:\n  payload.mass: {entry}\n')
     with pytest.raises(ValueError, match=f'payload.mass .*{message}'):
         reliability.read_distributions(path, values)
+
+
+def test_form_without_a_design_point_says_what_its_points_showed(files, tmp_path):
+    argv = ['--params', str(CONFIG), '--distributions', str(files / 'mass.yaml'), '--workers', '1']
+    # Every payload mass is unstable far below 5 MN, and none below 1 kN.
+    code, out, err = _run(reliability.main, [*argv, '--thrust', '5e6'])
+    assert code == 2 and out == '' and err.count('\n') == 1
+    assert 'form at 5e+06 N: every configuration it tried is unstable' in err
+    assert 'close to 1' in err
+    code, _, err = _run(reliability.main, [*argv, '--thrust', '1e3'])
+    assert code == 2 and 'no configuration it tried is unstable at or below 1000 N' in err
+    # The picture leaves out its levels without a design point; the answer at --thrust stands.
+    picture = tmp_path / 'p.png'
+    code, out, err = _run(
+        reliability.main, [*argv, '--thrust', str(THRUST), '--plot', str(picture)]
+    )
+    assert code == 0 and out.startswith(f'P(critical thrust <= {THRUST:g} N) = ')
+    assert '--plot leaves out form at 408000 N' in err and picture.stat().st_size > 10_000
+
+
+def test_subset_simulation_stops_where_no_failure_can_be_reached(files):
+    argv = ['--params', str(CONFIG), '--distributions', str(files / 'mass.yaml'), '--workers', '1']
+    argv += ['--method', 'subset', '--samples', '10']
+    code, out, err = _run(reliability.main, [*argv, '--thrust', '1e3'])
+    assert code == 2 and out == ''
+    assert 'subset at 1000 N: no failure within' in err and 'below what it can tell' in err
+    # Every point failing at the first level: crude Monte Carlo's exact interval, not a
+    # collapsed asymptotic one.
+    code, out, err = _run(reliability.main, [*argv, '--thrust', '1e7', '--json'])
+    answer = json.loads(out)
+    assert code == 0 and answer['probability'] == 1.0
+    assert answer['interval'] == pytest.approx(list(reliability.clopper_pearson(10, 10)))
+
+
+def test_points_stable_up_to_p_max_make_the_probability_an_upper_bound(tmp_path):
+    params = tmp_path / 'short.yaml'
+    params.write_text(
+        PARAMS.replace('    uncertainty:', '    model:\n      p_max: 20.1\n    uncertainty:')
+    )
+    spread = tmp_path / 'spread.yaml'
+    spread.write_text(
+        'distributions:\n  payload.mass: {distribution: uniform, low: 20.0, high: 300.0}\n'
+    )
+    argv = ['--params', str(params), '--distributions', str(spread), '--thrust', '6.2e5']
+    argv += ['--method', 'mc', '--samples', '50', '--workers', '1']
+    code, out, _ = _run(reliability.main, [*argv, '--json'])
+    answer = json.loads(out)
+    assert code == 0 and answer['censored'] > 0 and answer['upper_bound'] is True
+    code, out, _ = _run(reliability.main, argv)
+    assert code == 0 and f'an upper bound: {answer["censored"]} of the points' in out

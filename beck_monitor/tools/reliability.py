@@ -56,6 +56,15 @@ KINDS = ('normal', 'lognormal', 'uniform')
 CONFIDENCE = 0.95
 # Evaluations FORM's and SORM's optimiser may spend looking for the design point.
 DESIGN_POINT_CALLS = 200
+# Levels subset simulation may take (each about a tenth of the probability of the last):
+# past them, about 1e-15, it stops and says so.
+SUBSET_LEVELS = 15
+# Finite-difference steps of the limit state's gradient and Hessian, in each marginal's
+# standard normal space (``_Steps``): the limit state carries a relative error of about 1e-6
+# (the engine's located load), so a gradient's noise is about 1e-6 / (2 * 0.01) per unit of
+# it and a Hessian's 2e-6 / 0.1^2, against truncation errors of order step^2.
+GRADIENT_STEP = 1e-2
+HESSIAN_STEP = 0.1
 # A distribution's reach checked against the parameter's range: its quantiles at these levels.
 REACH = 1e-12
 MAX_SAMPLES = 10**7
@@ -242,7 +251,9 @@ class LimitState:
         self.client = client
         self.batch = batch
         self.evaluations = 0
-        self.censored_thrusts: list[float] = []
+        # The thrust of every point evaluated (N; p_max's for a stable one), in order: what a
+        # method that found no answer had seen.
+        self.seen: list[float] = []
 
     def thrusts(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(critical thrust, N, with p_max's thrust for a stable one; whether stable) of
@@ -278,6 +289,7 @@ class LimitState:
             thrust[first : first + len(critical)] = np.where(is_stable, searched, critical)
             stable[first : first + len(critical)] = is_stable
         self.evaluations += n
+        self.seen.extend(thrust.tolist())
         return thrust, stable
 
 
@@ -320,6 +332,9 @@ class Estimate:
             'importance': self.importance,
             'reliability_index': self.reliability_index,
             'censored': self.censored,
+            # Failing points stable up to p_max count at its thrust, a lower bound of their
+            # critical thrust: the probability is then an upper bound.
+            'upper_bound': self.censored > 0,
             'samples': self.samples,
         }
         if self.interval is None:
@@ -339,19 +354,128 @@ class Estimate:
         return out
 
 
+class _Steps:
+    """The points either side of a parameter value one ``step`` apart in the standard
+    normal space of its own marginal: x+- = F^-1(Phi(Phi^-1(F(x)) +- step)).
+
+    OpenTURNS' default finite differences step 1e-5 in the parameter's own unit, noise for a
+    stiffness of 1e6 N/m (the engine's load is known to about 1e-6 relative) and off its
+    support for a small damping near 0. A step in each marginal's standard space is the same
+    fraction of its spread wherever the point lies, and stays inside its support."""
+
+    def __init__(self, uncertainty: Uncertainty) -> None:
+        self.marginals = [m.distribution() for m in uncertainty.marginals]
+
+    def around(self, x: Sequence[float], step: float) -> list[tuple[float, float]]:
+        from scipy.stats import norm
+
+        out = []
+        for marginal, value in zip(self.marginals, x):
+            u = float(norm.ppf(min(max(marginal.computeCDF(value), 1e-15), 1.0 - 1e-15)))
+            low, high = (
+                marginal.computeQuantile(float(norm.cdf(u + sign * step)))[0] for sign in (-1, 1)
+            )
+            # Where the quantiles meet the value (a flat distribution function), a step of
+            # the same size in the parameter's unit.
+            size = step * max(abs(value), 1e-12)
+            out.append((min(low, value - size), max(high, value + size)))
+        return out
+
+
 def _ot_event(uncertainty: Uncertainty, limit: LimitState, thrust: float):
     import numpy as np
     import openturns as ot
 
-    def g(sample: Any) -> list[list[float]]:
+    def values(points: np.ndarray) -> np.ndarray:
         # Relative to the thrust: the optimiser's tolerances are absolute (1e-5).
-        values, _ = limit.thrusts(np.array(sample))
-        return [[float(v / thrust - 1.0)] for v in values]
+        critical, _ = limit.thrusts(points)
+        return critical / thrust - 1.0
+
+    def g(sample: Any) -> list[list[float]]:
+        return [[float(v)] for v in values(np.array(sample))]
+
+    steps = _Steps(uncertainty)
+    d = len(uncertainty.names)
+
+    def gradient(point: Any) -> list[list[float]]:
+        # Central differences, every point of them in one call (one batch on the cluster).
+        x = np.array(point, dtype=float)
+        around = steps.around(x, GRADIENT_STEP)
+        points = np.repeat(x[None, :], 2 * d, axis=0)
+        for i, (low, high) in enumerate(around):
+            points[2 * i, i], points[2 * i + 1, i] = low, high
+        g_ = values(points)
+        return [
+            [float((g_[2 * i + 1] - g_[2 * i]) / (high - low))]
+            for i, (low, high) in enumerate(around)
+        ]
+
+    def hessian(point: Any) -> list[list[list[float]]]:
+        x = np.array(point, dtype=float)
+        around = steps.around(x, HESSIAN_STEP)
+        pairs = [(i, j) for i in range(d) for j in range(i + 1, d)]
+        points = [x.copy()]
+        for i, (low, high) in enumerate(around):
+            for end in (low, high):
+                p = x.copy()
+                p[i] = end
+                points.append(p)
+        for i, j in pairs:
+            for a in around[i]:
+                for b in around[j]:
+                    p = x.copy()
+                    p[i], p[j] = a, b
+                    points.append(p)
+        g_ = values(np.array(points))
+        centre = g_[0]
+        h = np.zeros((d, d))
+        for i, (low, high) in enumerate(around):
+            below, above = g_[1 + 2 * i], g_[2 + 2 * i]
+            left, right = x[i] - low, high - x[i]
+            h[i, i] = 2.0 * ((above - centre) / right - (centre - below) / left) / (left + right)
+        start = 1 + 2 * d
+        for k, (i, j) in enumerate(pairs):
+            mm, mp, pm, pp = g_[start + 4 * k : start + 4 * k + 4]
+            width_i = around[i][1] - around[i][0]
+            width_j = around[j][1] - around[j][0]
+            h[i, j] = h[j, i] = (pp - pm - mp + mm) / (width_i * width_j)
+        return [[[float(h[i, j])] for j in range(d)] for i in range(d)]
 
     distribution = uncertainty.distribution()
-    function = ot.PythonFunction(len(uncertainty.names), 1, func_sample=g)
+    function = ot.PythonFunction(d, 1, func_sample=g, gradient=gradient, hessian=hessian)
     output = ot.CompositeRandomVector(function, ot.RandomVector(distribution))
     return distribution, ot.ThresholdEvent(output, ot.LessOrEqual(), 0.0)
+
+
+class NoDesignPoint(RuntimeError):
+    """FORM or SORM found no design point at ``thrust``: the message says what the points
+    it tried showed (all unstable, all stable, or both: the optimiser did not settle)."""
+
+    def __init__(
+        self, method: str, thrust: float, seen: Sequence[float], error: BaseException
+    ) -> None:
+        at = f'{thrust:g} N'
+        if not seen:
+            why = ' '.join(str(error).split())
+        else:
+            spread = f'critical thrust {min(seen):.4g} to {max(seen):.4g} N'
+            if max(seen) <= thrust:
+                why = (
+                    f'every configuration it tried is unstable at or below {at} ({spread}): '
+                    'the probability is close to 1 (--method mc tells how close)'
+                )
+            elif min(seen) > thrust:
+                why = (
+                    f'no configuration it tried is unstable at or below {at} ({spread}): the '
+                    'probability is small or zero (try --method subset or mc)'
+                )
+            else:
+                why = (
+                    f'its points lie either side of {at} ({spread}) but it found no design '
+                    f'point within {DESIGN_POINT_CALLS} evaluations (try --method mc)'
+                )
+        super().__init__(f'{method} at {at}: {why}')
+        self.thrust = thrust
 
 
 def _analytical(
@@ -359,7 +483,7 @@ def _analytical(
 ) -> Estimate:
     import openturns as ot
 
-    before = limit.evaluations
+    before, seen = limit.evaluations, len(limit.seen)
     distribution, event = _ot_event(uncertainty, limit, thrust)
     solver = ot.AbdoRackwitz()
     solver.setStartingPoint(distribution.getMean())
@@ -367,7 +491,10 @@ def _analytical(
     # distributions' tails, whose columns (huge damping) are the slowest to search: bound it.
     solver.setMaximumCallsNumber(DESIGN_POINT_CALLS)
     algorithm = ot.FORM(solver, event) if method == 'form' else ot.SORM(solver, event)
-    algorithm.run()
+    try:
+        algorithm.run()
+    except RuntimeError as error:
+        raise NoDesignPoint(method, thrust, limit.seen[seen:], error) from None
     result = algorithm.getResult()
     names = uncertainty.names
     point = result.getPhysicalSpaceDesignPoint()
@@ -411,27 +538,57 @@ def _subset(
     import openturns as ot
 
     ot.RandomGenerator.SetSeed(seed)
-    before = limit.evaluations
+    before, seen = limit.evaluations, len(limit.seen)
     _, event = _ot_event(uncertainty, limit, thrust)
     algorithm = ot.SubsetSampling(event)
     # One block is one call of the limit state: the cluster evaluates it in batches.
     block = min(samples, 200)
+    per_level = block * max(1, samples // block)
     algorithm.setBlockSize(block)
     algorithm.setMaximumOuterSampling(max(1, samples // block))
     algorithm.setKeepSample(False)
-    algorithm.run()
+    # Where no failure can be reached, the levels would go on to OpenTURNS' floor (1e-154):
+    # about 150 levels, hours of searches. Each level takes a tenth of the last.
+    budget = SUBSET_LEVELS * per_level
+    algorithm.setStopCallback(lambda: limit.evaluations - before > budget)
+
+    def unfinished(levels: str) -> SubsetUnfinished:
+        lowest = min(limit.seen[seen:])
+        return SubsetUnfinished(
+            f'subset at {thrust:g} N: no failure within {levels} '
+            f'({limit.evaluations - before} evaluations; the lowest critical thrust found '
+            f'{lowest:.4g} N): the probability is below what it can tell (try form)'
+        )
+
+    try:
+        algorithm.run()
+    except RuntimeError:
+        if limit.evaluations - before <= budget:
+            raise
+        raise unfinished(f'{SUBSET_LEVELS} levels') from None
+    if min(limit.seen[seen:]) > thrust:
+        # Levels of few points can stall short of the event and still end with an estimate
+        # (OpenTURNS 1.28 gave 0.01 for an event no point reached): no point failed, so no
+        # probability was measured.
+        raise unfinished(f'{algorithm.getStepsNumber()} levels')
     result = algorithm.getResult()
     p = float(result.getProbabilityEstimate())
-    half = _z() * float(result.getStandardDeviation())
+    if algorithm.getStepsNumber() <= 1:
+        # The first level reached the event: that is crude Monte Carlo on its samples, whose
+        # exact interval holds where the asymptotic one collapses (every sample failing).
+        failures = round(p * per_level)
+        interval = clopper_pearson(failures, per_level)
+        p = failures / per_level
+    else:
+        half = _z() * float(result.getStandardDeviation())
+        interval = (max(0.0, p - half), min(1.0, p + half))
     return Estimate(
-        'subset',
-        thrust,
-        p,
-        (max(0.0, p - half), min(1.0, p + half)),
-        '',
-        limit.evaluations - before,
-        samples=block * max(1, samples // block),
+        'subset', thrust, p, interval, '', limit.evaluations - before, samples=per_level
     )
+
+
+class SubsetUnfinished(RuntimeError):
+    """Subset simulation reached no failure within ``SUBSET_LEVELS`` levels."""
 
 
 def _z() -> float:
@@ -625,16 +782,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(f'cannot write {error.filename}: {error.strerror}')
     except cli.ENGINE_ERRORS as error:
         parser.error(cli.engine_failure(error))
+    except (NoDesignPoint, SubsetUnfinished) as error:
+        parser.error(f'{error}')
     except RuntimeError as error:
-        # OpenTURNS raises its failures (an optimiser that finds no design point) as these.
-        why = ' '.join(str(error).split())
-        if 'maximum calls' in why:
-            why = (
-                f'no design point within {DESIGN_POINT_CALLS} evaluations: perhaps no '
-                f'instability lies at or below {args.thrust:g} N within the distributions '
-                f'(try --method mc)'
-            )
-        parser.error(f'{args.method} failed: {why}')
+        # OpenTURNS raises its other failures as these.
+        parser.error(f'{args.method} failed: {" ".join(str(error).split())}')
     answer = estimates[0].to_dict()
     answer['seconds'] = time.perf_counter() - start
     if args.json:
@@ -650,6 +802,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             f'P(critical thrust <= {args.thrust:g} N) = {answer["probability"]:.4g} '
             f'({args.method}, {answer["evaluations"]} evaluations), {shown}\n'
         )
+        if answer['upper_bound']:
+            sys.stdout.write(
+                f'  an upper bound: {answer["censored"]} of the points counted as failing are '
+                'stable up to p_max, counted at its thrust\n'
+            )
         if answer['design_point'] is not None:
             for name, value in answer['design_point'].items():
                 sys.stdout.write(
@@ -673,7 +830,14 @@ def _run(
         sample = monte_carlo(uncertainty, limit, samples, args.seed)
         return [sample.estimate(t, limit.evaluations) for t in [args.thrust, *levels]]
     first = estimate(args.method, uncertainty, limit, args.thrust, samples, args.seed)
-    rest = [estimate(args.method, uncertainty, limit, t, samples, args.seed) for t in levels]
+    rest = []
+    for thrust in levels:
+        try:
+            rest.append(estimate(args.method, uncertainty, limit, thrust, samples, args.seed))
+        except (NoDesignPoint, SubsetUnfinished) as error:
+            # A level of the picture without a design point (no instability that low, say)
+            # is left out of it; the answer at --thrust stands.
+            sys.stderr.write(f'reliability: --plot leaves out {error}\n')
     return [first, *rest]
 
 
