@@ -489,6 +489,28 @@ def test_a_record_sampled_below_the_coalescing_pair_says_it_is_not_identified(ve
     assert result.extrapolation.value is None
 
 
+def test_levels_where_the_prior_flutters_are_identified_with_the_updated_model(vehicle):
+    # The hull (heavily damped) is stable at 630 kN, where the undamped prior has flutter
+    # (610 kN): the prior's coalesced pair gives its two modes no window. The levels below
+    # update the model, which then tells where they are.
+    from beck_monitor.engine.assessment import assess
+
+    hull = replace(vehicle, retardation_time=1e-3, external_damping=1000.0)
+    levels = [Level(thrust, 150.0) for thrust in (0.0, 2.6e5, 4.0e5, 5.3e5, 6.3e5)]
+    record = simulate(hull, levels, SENSORS, seed=11)
+    prior = replace(vehicle, retardation_time=0.0, external_damping=0.0)
+    assert identification._coalesced(
+        reduced_hull(hull_matrices(prior, SENSORS)).modes(6.3e5, 0.0, 0.0), 2
+    )
+    result = identify_record(prior, record, worst_case=False)
+    top = max(result.segments, key=lambda r: r.thrust_n)
+    assert top.thrust_n == 6.3e5 and all(m.found for m in top.identified.modes[:2])
+    guided = identify_record(hull, record, worst_case=False)
+    assert result.extrapolation.value == pytest.approx(guided.extrapolation.value, rel=1e-3)
+    truth = assess(hull, windows=False).critical_thrust
+    assert result.extrapolation.low <= truth <= result.extrapolation.high
+
+
 def test_the_tools_agreement_tolerance_is_the_nodes_default():
     assert SPECS['identification.frequency_tolerance'].default == AGREEMENT
 

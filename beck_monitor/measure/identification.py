@@ -49,6 +49,9 @@ MIN_SEGMENT_S = 10.0
 # at most MAX_WINDOW of its frequency.
 WINDOW_OF_GAP = 0.5
 MAX_WINDOW = 0.15
+# Two model modes closer than this (relative) have coalesced: the model flutters at that
+# thrust, and gives the pair no window to look in.
+COALESCED = 1e-6
 # The updated model agrees with the measurement when no identified frequency differs from
 # the model's by more than this relative error and by more than AGREEMENT_SIGMAS of its own
 # standard deviation (``FrequencyCheck.beyond``): the node's parameter
@@ -270,6 +273,28 @@ def _segment(hull: ReducedHull, piece, prior: Vehicle, count: int) -> SegmentRes
     return SegmentResult(piece.thrust_n, piece.start_s, duration, found, model)
 
 
+def _coalesced(model: HullModes, count: int) -> bool:
+    """Whether two of the ``count`` lowest modes of ``model`` have coalesced (its flutter)."""
+    f = np.asarray(model.natural_hz[:count], dtype=float)
+    return len(f) > 1 and bool(np.any(np.diff(f) <= COALESCED * f[1:]))
+
+
+def _fit(
+    hull: ReducedHull, used: Sequence[SegmentResult], fit_foundation: bool
+) -> tuple[DampingFit | None, str]:
+    """The damping fit to every mode found in ``used``, or None and why not."""
+    observations = [
+        Observation(r.thrust_n, k, m.damping_ratio, m.damping_std, m.frequency_hz, m.frequency_std)
+        for r in used
+        for k, m in enumerate(r.identified.modes)
+        if m.found
+    ]
+    try:
+        return fit_damping(hull, observations, fit_foundation=fit_foundation), ''
+    except ValueError as error:
+        return None, str(error)
+
+
 def _critical(
     vehicle: Vehicle, settings: ModelSettings
 ) -> tuple[float, str | None, float | None, str]:
@@ -349,25 +374,22 @@ def identify_segments(
         raise RecordError(
             'no segment of the record can be identified: ' + '; '.join(r.reason for r in results)
         )
-    observations = []
-    for r in used:
-        for k, m in enumerate(r.identified.modes):
-            if m.found:
-                observations.append(
-                    Observation(
-                        r.thrust_n,
-                        k,
-                        m.damping_ratio,
-                        m.damping_std,
-                        m.frequency_hz,
-                        m.frequency_std,
-                    )
-                )
-    fit, fit_reason = None, ''
-    try:
-        fit = fit_damping(hull, observations, fit_foundation=fit_foundation)
-    except ValueError as error:
-        fit_reason = str(error)
+    fit, fit_reason = _fit(hull, used, fit_foundation)
+    coalesced = [i for i, r in enumerate(results) if _coalesced(r.model, modes)]
+    if fit is not None and coalesced:
+        # The prior flutters at those levels (the hull, which carried them, has more damping
+        # than the prior): its coalesced pair has no window to look in. The model the other
+        # levels updated tells where the hull's modes are; those levels are identified again
+        # with it, and the fit takes them in.
+        guide = replace(
+            vehicle,
+            retardation_time=fit.internal_damping_time.value,
+            external_damping=fit.external_damping.value,
+        )
+        again = {i: _segment(hull, pieces[i], guide, modes) for i in coalesced}
+        results = tuple(again.get(i, r) for i, r in enumerate(results))
+        used = [r for r in results if r.identified is not None]
+        fit, fit_reason = _fit(hull, used, fit_foundation)
     scales = vehicle.scales
     updated = None
     critical, mode, flutter_hz, critical_reason = math.inf, None, None, 'no damping identified'
