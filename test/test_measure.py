@@ -206,6 +206,10 @@ def test_csv_and_bag_round_trips_keep_the_record(record, tmp_path):
     np.testing.assert_allclose(bag.time_s, short.time_s + 1.0, atol=1e-9)  # origin_s
     np.testing.assert_array_equal(bag.thrust_n, short.thrust_n)
     assert read_bag(tmp_path / 'bag').accel.shape == short.accel.shape
+    # Stamps from the epoch keep their sampling interval (5 ms at 1.7e9 s).
+    epoch = replace(short, time_s=short.time_s + 1.7e9)
+    write_csv(epoch, tmp_path / 'epoch.csv')
+    np.testing.assert_array_equal(read_csv(tmp_path / 'epoch.csv').time_s, epoch.time_s)
 
 
 def test_a_bag_whose_recorder_started_before_the_thrust_leaves_those_samples_out():

@@ -181,11 +181,13 @@ def segments(record: Record) -> list[Segment]:
 def write_csv(record: Record, path: str | Path, comment: str = '') -> None:
     """Write ``record`` as CSV (the header line, then one line per sample)."""
     table = np.column_stack([record.time_s, record.thrust_n, record.accel])
+    # Times in full: nine digits of a stamp from the epoch (1.7e9 s) are whole seconds.
+    formats = ['%.17g'] + ['%.9g'] * (table.shape[1] - 1)
     with open(path, 'w', encoding='utf-8') as handle:
         for line in comment.splitlines():
             handle.write(f'# {line}\n')
         handle.write(','.join(record.columns()) + '\n')
-        np.savetxt(handle, table, delimiter=',', fmt='%.9g')
+        np.savetxt(handle, table, delimiter=',', fmt=formats)
 
 
 def read_csv(path: str | Path) -> Record:
