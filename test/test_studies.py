@@ -517,3 +517,13 @@ def test_points_stable_up_to_p_max_make_the_probability_an_upper_bound(tmp_path)
     assert code == 0 and answer['censored'] > 0 and answer['upper_bound'] is True
     code, out, _ = _run(reliability.main, argv)
     assert code == 0 and f'an upper bound: {answer["censored"]} of the points' in out
+
+
+def test_a_sweep_that_reaches_no_scheduler_leaves_no_directory(files, tmp_path):
+    out = tmp_path / 'never'
+    argv = ['--params', str(CONFIG), '--ranges', str(files / 'ranges.yaml'), '--grid', '3']
+    # Port 1 on loopback: nothing listens there, and nothing leaves the machine.
+    argv += ['--out', str(out), '--scheduler', 'tcp://127.0.0.1:1', '--quiet']
+    code, out_text, err = _run(sweep.main, argv)
+    assert code == 2 and out_text == '' and err.count('\n') == 1
+    assert not out.exists()

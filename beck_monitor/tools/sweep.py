@@ -797,6 +797,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from beck_monitor.tools.cluster import open_cluster
 
     progress = None if args.quiet else sys.stderr
+    created = not out.exists()
     try:
         out.mkdir(parents=True, exist_ok=True)
         if args.workers == 1 and args.scheduler is None:
@@ -812,6 +813,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             if design.kind == 'grid':
                 plot_slice(out, evaluator.ranges, design.count, out / 'slice.png')
     except ClusterError as error:
+        if created and out.is_dir() and not any(out.iterdir()):
+            out.rmdir()  # nothing was written: the directory is not left behind
         parser.error(str(error))
     except OSError as error:
         parser.error(f'cannot write {error.filename or out}: {error.strerror or error}')
