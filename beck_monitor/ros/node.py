@@ -89,6 +89,7 @@ from std_srvs.srv import Trigger
 from threadpoolctl import threadpool_limits
 
 from beck_monitor.core import diagnostics, params, report, strict_json
+from beck_monitor.core.memory import return_large_blocks
 from beck_monitor.core.monitor import (
     Escalation,
     Failure,
@@ -937,26 +938,6 @@ class StabilityMonitor(Node):
         super().destroy_node()
 
 
-# glibc serves a block of at least this many bytes by mmap, so it goes back to the system when
-# freed (M_MMAP_THRESHOLD, option -3 of mallopt).
-_MMAP_THRESHOLD = 128 * 1024
-
-
-def _return_large_blocks() -> None:
-    """Fix glibc's mmap threshold (elsewhere a no-op).
-
-    By default glibc raises the threshold to the size of each mmapped block freed, so after the
-    first identification the window's copies for the worker (about 3 MiB every period) came
-    from the heaps, which kept them: the node's RSS rose and fell by up to 16 MiB over a soak.
-    """
-    try:
-        import ctypes
-
-        ctypes.CDLL(None).mallopt(-3, _MMAP_THRESHOLD)
-    except (OSError, AttributeError):
-        pass
-
-
 def _one_blas_thread() -> None:
     """Hold BLAS to the calling thread for the process's life.
 
@@ -984,7 +965,7 @@ def main(args: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
-    _return_large_blocks()
+    return_large_blocks()
     _one_blas_thread()
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
