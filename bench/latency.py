@@ -93,7 +93,8 @@ from the very start is printed too. The soak's inputs repeat every two payload p
 the node's live memory with them (its glibc returns large blocks), so there flat compares the
 highest RSS of the last cycle with that of the cycle before it. The soak samples the engine
 processes too (the forkserver and what it forks, the resource tracker): their PSS summed with
-the node's (shared pages counted once), flat by the same rule.
+the node's (shared pages counted once), flat by the same rule on the median of each cycle's
+samples (one sample that catches an identification in flight is its arrays, not growth).
 
 Usage: ``python bench/latency.py [--quick] [--duration S] [--parts latency,rate,stall,soak]
 [--soak-minutes N]``.
@@ -1806,7 +1807,11 @@ def _soak_part(duration: float, vibration: _Vibration) -> int:
     if tree:
         # Identification runs in the engine processes: their memory is the monitor's too.
         sums = [(t, kib) for t, kib, _ in tree]
-        tree_warm, tree_growth, compared = _soak_growth(sums, duration)
+        # An engine process holds an identification's arrays only while it runs one: a
+        # sample that catches one in flight is a peak, not growth. The median of each cycle
+        # judges; the highest is printed beside it.
+        tree_warm, tree_growth, compared = _soak_growth(sums, duration, 'median')
+        _, peak_growth, peaks = _soak_growth(sums, duration)
         counts = sorted({n for _, _, n in tree})
         print(
             f'node and engine processes ({"/".join(map(str, counts))} processes), PSS summed: '
@@ -1814,7 +1819,7 @@ def _soak_part(duration: float, vibration: _Vibration) -> int:
             f'{tree_warm / 1024:.1f} MiB, end {sums[-1][1] / 1024:.1f} MiB, max '
             f'{max(kib for _, kib in sums) / 1024:.1f} MiB; {compared}: '
             f'{tree_growth / 1024:+.1f} MiB   target flat (<= 2 MiB cycle to cycle): '
-            f'{_verdict(tree_growth * 1024 <= FLAT_BYTES)}'
+            f'{_verdict(tree_growth * 1024 <= FLAT_BYTES)}; {peaks}: {peak_growth / 1024:+.1f} MiB'
         )
         trace = ' '.join(f'{kib / 1024:.1f}' for _, kib in sums[:: max(1, len(sums) // 12)])
         print(f'  PSS trace (MiB, every {duration / 12.0:.0f} s): {trace}')
@@ -1826,19 +1831,25 @@ def _soak_part(duration: float, vibration: _Vibration) -> int:
     return status
 
 
-def _soak_growth(samples: list[tuple[float, int]], duration: float) -> tuple[int, int, str]:
+def _soak_growth(
+    samples: list[tuple[float, int]], duration: float, statistic: str = 'highest'
+) -> tuple[int, int, str]:
     """The value at the end of the first quarter of a soak, and the growth that decides
     flat: the inputs repeat every two payload periods (the two payloads in turn, each with
     its own window and identifications), and so does the live memory, so compared at the
-    same phase, the highest sample of the last cycle against that of the cycle before it
-    (from the first quarter to the end when the soak holds fewer than two cycles)."""
+    same phase, the ``statistic`` ('highest' or 'median') of the last cycle's samples against
+    that of the cycle before it (from the first quarter to the end when the soak holds fewer
+    than two cycles)."""
+    import statistics
+
     warm = next(kib for t, kib in samples if t >= duration / 4.0 or (t, kib) == samples[-1])
     cycle = 2.0 * SOAK_PAYLOAD_PERIOD
     last_cycle = [kib for t, kib in samples if t > duration - cycle]
     cycle_before = [kib for t, kib in samples if duration - 2.0 * cycle < t <= duration - cycle]
     if cycle_before and last_cycle:
-        compared = f'highest of the last {cycle:g} s against the {cycle:g} s before'
-        return warm, max(last_cycle) - max(cycle_before), compared
+        of = max if statistic == 'highest' else statistics.median
+        compared = f'{statistic} of the last {cycle:g} s against the {cycle:g} s before'
+        return warm, int(of(last_cycle) - of(cycle_before)), compared
     return warm, samples[-1][1] - warm, 'from the end of the first quarter to the end'
 
 
