@@ -251,9 +251,9 @@ class LimitState:
         self.client = client
         self.batch = batch
         self.evaluations = 0
-        # The thrust of every point evaluated (N; p_max's for a stable one), in order: what a
-        # method that found no answer had seen.
-        self.seen: list[float] = []
+        # The lowest and highest thrust (N; p_max's for a stable one) of each call, in order:
+        # what a method that found no answer had seen (two numbers a call, whatever its size).
+        self.seen: list[tuple[float, float]] = []
 
     def thrusts(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(critical thrust, N, with p_max's thrust for a stable one; whether stable) of
@@ -289,7 +289,8 @@ class LimitState:
             thrust[first : first + len(critical)] = np.where(is_stable, searched, critical)
             stable[first : first + len(critical)] = is_stable
         self.evaluations += n
-        self.seen.extend(thrust.tolist())
+        if n:
+            self.seen.append((float(thrust.min()), float(thrust.max())))
         return thrust, stable
 
 
@@ -452,19 +453,20 @@ class NoDesignPoint(RuntimeError):
     it tried showed (all unstable, all stable, or both: the optimiser did not settle)."""
 
     def __init__(
-        self, method: str, thrust: float, seen: Sequence[float], error: BaseException
+        self, method: str, thrust: float, seen: Sequence[tuple[float, float]], error: BaseException
     ) -> None:
         at = f'{thrust:g} N'
         if not seen:
             why = ' '.join(str(error).split())
         else:
-            spread = f'critical thrust {min(seen):.4g} to {max(seen):.4g} N'
-            if max(seen) <= thrust:
+            lowest, highest = min(low for low, _ in seen), max(high for _, high in seen)
+            spread = f'critical thrust {lowest:.4g} to {highest:.4g} N'
+            if highest <= thrust:
                 why = (
                     f'every configuration it tried is unstable at or below {at} ({spread}): '
                     'the probability is close to 1 (--method mc tells how close)'
                 )
-            elif min(seen) > thrust:
+            elif lowest > thrust:
                 why = (
                     f'no configuration it tried is unstable at or below {at} ({spread}): the '
                     'probability is small or zero (try --method subset or mc)'
@@ -553,7 +555,7 @@ def _subset(
     algorithm.setStopCallback(lambda: limit.evaluations - before > budget)
 
     def unfinished(levels: str) -> SubsetUnfinished:
-        lowest = min(limit.seen[seen:])
+        lowest = min(low for low, _ in limit.seen[seen:])
         return SubsetUnfinished(
             f'subset at {thrust:g} N: no failure within {levels} '
             f'({limit.evaluations - before} evaluations; the lowest critical thrust found '
@@ -566,7 +568,7 @@ def _subset(
         if limit.evaluations - before <= budget:
             raise
         raise unfinished(f'{SUBSET_LEVELS} levels') from None
-    if min(limit.seen[seen:]) > thrust:
+    if min(low for low, _ in limit.seen[seen:]) > thrust:
         # Levels of few points can stall short of the event and still end with an estimate
         # (OpenTURNS 1.28 gave 0.01 for an event no point reached): no point failed, so no
         # probability was measured.
