@@ -376,10 +376,12 @@ class _Steps:
             low, high = (
                 marginal.computeQuantile(float(norm.cdf(u + sign * step)))[0] for sign in (-1, 1)
             )
-            # Where the quantiles meet the value (a flat distribution function), a step of
-            # the same size in the parameter's unit.
-            size = step * max(abs(value), 1e-12)
-            out.append((min(low, value - size), max(high, value + size)))
+            if not low < value < high:
+                # Where the quantiles do not straddle the value (a flat distribution function,
+                # a tail beyond 1e-15), a step of the same size relative to the value.
+                size = step * max(abs(value), 1e-12)
+                low, high = value - size, value + size
+            out.append((low, high))
         return out
 
 
