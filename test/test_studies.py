@@ -187,13 +187,19 @@ def _truth(thrust: float) -> float:
     return float(truncnorm((60.0 - 150.0) / 60.0, (300.0 - 150.0) / 60.0, 150.0, 60.0).cdf(mass))
 
 
-@pytest.fixture(scope='module')
-def mass_case(files):
-    values = load_params_file(CONFIG)
-    uncertainty = reliability.read_distributions(files / 'mass.yaml', values)
+def _uncertain(path: Path, values: dict) -> tuple[reliability.Uncertainty, sweep.Evaluator]:
+    """The distributions of ``path`` and the evaluator of their parameters on ``values``."""
+    uncertainty = reliability.read_distributions(path, values)
     evaluator = sweep.Evaluator(
         tuple(values.items()), uncertainty.names, model_settings_from(values)
     )
+    return uncertainty, evaluator
+
+
+@pytest.fixture(scope='module')
+def mass_case(files):
+    values = load_params_file(CONFIG)
+    uncertainty, evaluator = _uncertain(files / 'mass.yaml', values)
     return uncertainty, evaluator, _truth(THRUST)
 
 
@@ -231,10 +237,7 @@ def test_form_takes_a_stiffness_of_millions_in_its_stride(files, tmp_path, quant
         f'distributions:\n  vehicle.bending_stiffness: {{distribution: lognormal, '
         f'mean: {mean!r}, std: {std!r}}}\n'
     )
-    uncertainty = reliability.read_distributions(path, values)
-    evaluator = sweep.Evaluator(
-        tuple(values.items()), uncertainty.names, model_settings_from(values)
-    )
+    uncertainty, evaluator = _uncertain(path, values)
     limit = reliability.LimitState(evaluator)
     found = reliability.estimate('form', uncertainty, limit, thrust, 0, 0)
     assert found.probability == pytest.approx(quantile, rel=1e-3)
@@ -254,10 +257,7 @@ def test_sorm_curvature_moves_forms_answer_toward_monte_carlo(files, tmp_path):
         'correlations:\n  - [payload.mass, payload.position, -0.4]\n'
     )
     values = load_params_file(files / 'params.yaml')
-    uncertainty = reliability.read_distributions(path, values)
-    evaluator = sweep.Evaluator(
-        tuple(values.items()), uncertainty.names, model_settings_from(values)
-    )
+    uncertainty, evaluator = _uncertain(path, values)
     thrust = 6.3e5
 
     def run(method: str, samples: int = 0) -> reliability.Estimate:

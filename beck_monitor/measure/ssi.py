@@ -338,9 +338,9 @@ def identify_modes(
         values = rep[:, k]
         ok = np.isfinite(values[:, 0])
         if not isinstance(pick, str) and ok.sum() < blocks // 2 + 1:
-            # A mode that most records short of one tenth of the data lose is not a property
-            # of the hull (noise makes such poles): not identified, rather than a value
-            # whose deviation is unknown.
+            # A pole that most sub-records (each the record less a tenth) lose is not a
+            # property of the hull (noise makes such poles): not identified, rather than a
+            # value whose deviation is unknown.
             pick = (
                 f"a pole near the model's {targets[k].frequency_hz:.4g} Hz in the whole record "
                 f'but in only {int(ok.sum())} of its {blocks} jackknife sub-records'
