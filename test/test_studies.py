@@ -213,6 +213,8 @@ def test_form_and_sorm_give_the_one_parameter_probability(mass_case, method):
     assert found.probability == pytest.approx(truth, abs=1e-4)
     assert found.evaluations == limit.evaluations > 0
     assert found.importance == {'payload.mass': pytest.approx(1.0)}
+    # The design point is an instability, and no point was stable up to p_max.
+    assert found.censored == 0 and found.to_dict()['upper_bound'] is False
     assert evaluator.point({'payload.mass': found.design_point['payload.mass']})[
         'critical_thrust_n'
     ] == pytest.approx(THRUST, rel=1e-4)
@@ -501,20 +503,30 @@ def test_subset_simulation_stops_where_no_failure_can_be_reached(files):
     assert answer['interval'] == pytest.approx(list(reliability.clopper_pearson(10, 10)))
 
 
-def test_points_stable_up_to_p_max_make_the_probability_an_upper_bound(tmp_path):
+@pytest.mark.parametrize('method', ['mc', 'subset', 'form', 'sorm'])
+def test_points_stable_up_to_p_max_make_the_probability_an_upper_bound(tmp_path, method):
+    # With p_max 10 every configuration is stable up to p_max (Beck's column flutters near
+    # 20): each counts at p_max's thrust, which rises with the bending stiffness, so below
+    # the thrust of the mean stiffness a part of them counts as failing. Every method must
+    # say that its probability is only an upper bound: FORM's design point lies on p_max's
+    # thrust, not on an instability.
     params = tmp_path / 'short.yaml'
     params.write_text(
-        PARAMS.replace('    uncertainty:', '    model:\n      p_max: 20.1\n    uncertainty:')
+        PARAMS.replace('    uncertainty:', '    model:\n      p_max: 10.0\n    uncertainty:')
     )
     spread = tmp_path / 'spread.yaml'
     spread.write_text(
-        'distributions:\n  payload.mass: {distribution: uniform, low: 20.0, high: 300.0}\n'
+        'distributions:\n  vehicle.bending_stiffness: {distribution: normal, mean: 1.1e6,\n'
+        '    std: 1.0e5, truncate: {low: 5.0e5, high: 2.0e6}}\n'
     )
-    argv = ['--params', str(params), '--distributions', str(spread), '--thrust', '6.2e5']
-    argv += ['--method', 'mc', '--samples', '50', '--workers', '1']
+    argv = ['--params', str(params), '--distributions', str(spread), '--thrust', '2.7e5']
+    argv += ['--method', method, '--workers', '1']
+    if method in ('mc', 'subset'):
+        argv += ['--samples', '100']
     code, out, _ = _run(reliability.main, [*argv, '--json'])
     answer = json.loads(out)
-    assert code == 0 and answer['censored'] > 0 and answer['upper_bound'] is True
+    assert code == 0 and 0.0 < answer['probability'] < 0.5
+    assert answer['censored'] > 0 and answer['upper_bound'] is True
     code, out, _ = _run(reliability.main, argv)
     assert code == 0 and f'an upper bound: {answer["censored"]} of the points' in out
 

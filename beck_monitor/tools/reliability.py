@@ -15,7 +15,8 @@ distributions in a YAML file::
 (correlations are those of a normal copula). The failure event is ``critical thrust <= T``: the
 first critical thrust as ``query --params`` gives it (``sweep``'s evaluation), a configuration
 stable up to p_max counted at the thrust of p_max (a lower bound: the probability is then an
-upper bound, and ``censored`` says how many points that concerned). Methods (OpenTURNS):
+upper bound, and ``censored`` says how many points that concerned, FORM's and SORM's design
+point among them). Methods (OpenTURNS):
 
 - ``form``: the design point (most probable failure point) and the importance factors; no
   sampling interval (an approximation whose error is not estimated).
@@ -385,13 +386,23 @@ class _Steps:
         return out
 
 
-def _ot_event(uncertainty: Uncertainty, limit: LimitState, thrust: float):
+class _Censored:
+    """How many of the points a method evaluated counted as failing while stable up to
+    p_max (at its thrust, a lower bound of their critical thrust): the limit state it saw
+    lies below the true one there, so its probability is an upper bound."""
+
+    def __init__(self) -> None:
+        self.count = 0
+
+
+def _ot_event(uncertainty: Uncertainty, limit: LimitState, thrust: float, censored: _Censored):
     import numpy as np
     import openturns as ot
 
     def values(points: np.ndarray) -> np.ndarray:
+        critical, stable = limit.thrusts(points)
+        censored.count += int(((critical <= thrust) & stable).sum())
         # Relative to the thrust: the optimiser's tolerances are absolute (1e-5).
-        critical, _ = limit.thrusts(points)
         return critical / thrust - 1.0
 
     def g(sample: Any) -> list[list[float]]:
@@ -488,7 +499,8 @@ def _analytical(
     import openturns as ot
 
     before, seen = limit.evaluations, len(limit.seen)
-    distribution, event = _ot_event(uncertainty, limit, thrust)
+    censored = _Censored()
+    distribution, event = _ot_event(uncertainty, limit, thrust, censored)
     solver = ot.AbdoRackwitz()
     solver.setStartingPoint(distribution.getMean())
     # Where no instability lies at or below the thrust, the optimiser walks towards the
@@ -502,12 +514,18 @@ def _analytical(
     result = algorithm.getResult()
     names = uncertainty.names
     point = result.getPhysicalSpaceDesignPoint()
+    # The optimiser may close in on the limit state from the safe side only: whether the
+    # design point itself is stable up to p_max says whether the boundary it linearises is
+    # an instability or p_max's thrust.
+    _, stable = limit.thrusts([list(point)])
+    censored.count += int(stable[0])
     factors = result.getImportanceFactors()
     common = dict(
         design_point={n: float(point[i]) for i, n in enumerate(names)},
         importance={n: float(factors[i]) for i, n in enumerate(names)},
         reliability_index=float(result.getHasoferReliabilityIndex()),
         evaluations=limit.evaluations - before,
+        censored=censored.count,
     )
     if method == 'form':
         return Estimate(
@@ -543,7 +561,8 @@ def _subset(
 
     ot.RandomGenerator.SetSeed(seed)
     before, seen = limit.evaluations, len(limit.seen)
-    _, event = _ot_event(uncertainty, limit, thrust)
+    censored = _Censored()
+    _, event = _ot_event(uncertainty, limit, thrust, censored)
     algorithm = ot.SubsetSampling(event)
     # One block is one call of the limit state: the cluster evaluates it in batches.
     block = min(samples, 200)
@@ -587,7 +606,14 @@ def _subset(
         half = _z() * float(result.getStandardDeviation())
         interval = (max(0.0, p - half), min(1.0, p + half))
     return Estimate(
-        'subset', thrust, p, interval, '', limit.evaluations - before, samples=per_level
+        'subset',
+        thrust,
+        p,
+        interval,
+        '',
+        limit.evaluations - before,
+        censored=censored.count,
+        samples=per_level,
     )
 
 
@@ -808,8 +834,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         if answer['upper_bound']:
             sys.stdout.write(
-                f'  an upper bound: {answer["censored"]} of the points counted as failing are '
-                'stable up to p_max, counted at its thrust\n'
+                f'  an upper bound: {answer["censored"]} of the points it counted as failing '
+                'are stable up to p_max, counted at its thrust\n'
             )
         if answer['design_point'] is not None:
             for name, value in answer['design_point'].items():
