@@ -357,6 +357,33 @@ def test_samples_late_duplicated_and_with_gaps_are_counted_and_handled():
     assert pieces.rate_hz == pytest.approx(RATE, rel=1e-7)
 
 
+def test_the_node_cuts_its_window_where_identify_cuts_a_record():
+    # One thrust series, jittered, stepped and ramped, through the node's window and through
+    # a record: the pieces start at the same samples.
+    from beck_monitor.measure.records import Record, segments
+
+    rng = np.random.default_rng(4)
+    n = 12000
+    thrust = np.concatenate(
+        [np.full(3000, 2.0e5), np.full(3000, 3.0e5), np.linspace(3.0e5, 3.12e5, 6000)]
+    )
+    thrust += rng.uniform(-1.5e3, 1.5e3, n)
+    accel = rng.normal(size=(n, 2))
+    stamps = STAMP0 + np.arange(n) / RATE
+    window = VibrationWindow((1.5, 6.0))
+    for k, t in enumerate(stamps):
+        for s in range(2):
+            window.add(s, float(t), float(accel[k, s]), float(thrust[k]), k / RATE, 100.0)
+    band = 6.0e3
+    node = window_pieces(window.data(STAMP0 - 1.0, float(stamps[-1])), band).segments
+    tool = segments(Record(stamps - STAMP0, thrust, (1.5, 6.0), accel), band)
+    # The node leaves out pieces too short to identify; the tool leaves them to the
+    # identification, which says why.
+    kept = [p for p in tool if p.duration_s >= 10.0]
+    assert [p.start_s + STAMP0 for p in kept] == pytest.approx([p.start_s for p in node])
+    assert len(node) >= 3 and [len(p.accel) for p in kept] == [len(p.accel) for p in node]
+
+
 @pytest.mark.parametrize(
     'value, stamp, reason',
     [

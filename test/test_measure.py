@@ -24,6 +24,7 @@ from beck_monitor.measure.hull import hull_matrices, reduced_hull
 from beck_monitor.measure.identification import AGREEMENT, FrequencyCheck, identify_record
 from beck_monitor.measure.records import (
     check_record,
+    level_starts,
     read_bag,
     read_csv,
     read_record,
@@ -230,9 +231,28 @@ def test_a_bag_whose_recorder_started_before_the_thrust_leaves_those_samples_out
 
 
 def test_a_staircase_is_cut_into_its_levels(record):
-    pieces = segments(record)
+    pieces = segments(record, 6.0e3)
     assert [p.thrust_n for p in pieces] == [0.0, 3.0e5]
     assert [round(p.duration_s) for p in pieces] == [150, 150]
+
+
+def test_levels_are_cut_where_the_thrust_leaves_its_band_not_at_its_jitter(record):
+    band = 0.01 * 6.0e5  # the node's band, 1 % of a critical thrust of 600 kN
+    rng = np.random.default_rng(1)
+    n = len(record.thrust_n)
+    # A thrust controller's jitter of +-1.5 kN: each step between samples is far larger
+    # than a thousandth of the thrust, and the levels are still two.
+    jittered = replace(record, thrust_n=record.thrust_n + rng.uniform(-1.5e3, 1.5e3, n))
+    pieces = segments(jittered, band)
+    assert len(pieces) == 2
+    assert [p.thrust_n for p in pieces] == [pytest.approx(t, abs=1.5e3) for t in (0.0, 3.0e5)]
+    # A slow ramp changes by 5 N a sample: it is no level, and no piece spans more than
+    # the band.
+    ramp = replace(record, thrust_n=np.linspace(0.0, 3.0e5, n))
+    starts = level_starts(ramp.thrust_n, band)
+    assert len(starts) == pytest.approx(3.0e5 / band, abs=1)
+    spans = [np.ptp(p) for p in np.split(ramp.thrust_n, starts[1:])]
+    assert max(spans) <= band
 
 
 def _good(n: int = 200) -> Record:
@@ -700,6 +720,20 @@ def test_identify_prints_strict_json_with_the_contract_keys(record, tmp_path):
         assert answer['extrapolated_reason'] and answer['extrapolated_code']
     assert answer['critical_thrust_worst_n'] <= answer['critical_thrust_n'] * (1 + 1e-9)
     assert (tmp_path / 'p.png').stat().st_size > 0
+
+
+def test_identify_cuts_a_jittered_record_into_its_levels_as_the_node_does(record, tmp_path):
+    import json
+
+    rng = np.random.default_rng(2)
+    jitter = rng.uniform(-1.5e3, 1.5e3, len(record.thrust_n))
+    write_csv(replace(record, thrust_n=record.thrust_n + jitter), tmp_path / 'r.csv')
+    done = _run('--params', str(CONFIG), '--record', str(tmp_path / 'r.csv'), '--json')
+    assert done.returncode == 0, done.stderr
+    answer = json.loads(done.stdout)
+    # The file's identification.thrust_band (1 % of the critical thrust) holds the jitter.
+    assert [round(s['duration_s']) for s in answer['segments']] == [150, 150]
+    assert all(s['modes'] for s in answer['segments'])
 
 
 @pytest.mark.parametrize(

@@ -23,7 +23,13 @@ import numpy as np
 
 from beck_monitor.engine.quantities import significant
 from beck_monitor.measure.identification import MIN_SEGMENT_S
-from beck_monitor.measure.records import check_channels, MIN_SAMPLES, RecordError, Segment
+from beck_monitor.measure.records import (
+    check_channels,
+    level_starts,
+    MIN_SAMPLES,
+    RecordError,
+    Segment,
+)
 
 # m/s^2: no accelerometer on a hull reads beyond this (1000 g); a larger value is a fault.
 MAX_ACCELERATION = 1e4
@@ -250,12 +256,8 @@ def window_pieces(data: WindowData, thrust_band_n: float) -> Pieces:
             'stamped apart, or no fresh thrust while they sampled)'
         )
     t, thrust, accel = stamps[keep], reference[keep, 2], accel[keep]
-    starts = [0]
-    for k in range(1, len(t)):
-        if t[k] - t[k - 1] > GAP_INTERVALS * interval or (
-            abs(thrust[k] - thrust[starts[-1]]) > thrust_band_n
-        ):
-            starts.append(k)
+    gap = np.concatenate(([False], np.diff(t) > GAP_INTERVALS * interval))
+    starts = level_starts(thrust, thrust_band_n, gap)
     ends = starts[1:] + [len(t)]
     # A piece shorter than an identification can use (identification.MIN_SEGMENT_S) is left
     # out here, with the count, rather than reported piece by piece.

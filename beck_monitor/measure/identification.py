@@ -18,7 +18,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 import math
-from typing import Any
+from typing import Any, TYPE_CHECKING
 
 import numpy as np
 
@@ -28,7 +28,14 @@ from beck_monitor.engine.settings import ModelSettings
 from beck_monitor.engine.vehicle import Vehicle
 from beck_monitor.measure import margin as margins
 from beck_monitor.measure.hull import hull_matrices, HullModes, reduced_hull, ReducedHull
-from beck_monitor.measure.records import check_record, Record, RecordError, Segment, segments
+from beck_monitor.measure.records import (
+    check_record,
+    Record,
+    RecordError,
+    Segment,
+    segments,
+    THRUST_BAND,
+)
 from beck_monitor.measure.ssi import identify_modes, JACKKNIFE_BLOCKS, SegmentModes, Target
 from beck_monitor.measure.updating import (
     damping_deviation,
@@ -36,6 +43,9 @@ from beck_monitor.measure.updating import (
     fit_damping,
     Observation,
 )
+
+if TYPE_CHECKING:
+    from beck_monitor.engine.assessment import Assessment
 
 # Modes identified per segment: the lowest, below BAND times the sampling rate (short of the
 # Nyquist frequency, where the acquisition's anti-alias filter bends the response).
@@ -295,9 +305,8 @@ def _fit(
         return None, str(error)
 
 
-def _critical(
-    vehicle: Vehicle, settings: ModelSettings
-) -> tuple[float, str | None, float | None, str]:
+def _assessed(vehicle: Vehicle, settings: ModelSettings) -> Assessment:
+    """The first instability of ``vehicle`` as the node assesses it."""
     from beck_monitor.engine.assessment import (
         answering_model,
         assess,
@@ -310,7 +319,13 @@ def _critical(
         model = answering_model(column, settings, full=False)
     except UntrustedReduction as why:
         model = escalated_model(column, settings.elements, str(why))
-    a = assess(vehicle, settings, windows=False, model=model)
+    return assess(vehicle, settings, windows=False, model=model)
+
+
+def _critical(
+    vehicle: Vehicle, settings: ModelSettings
+) -> tuple[float, str | None, float | None, str]:
+    a = _assessed(vehicle, settings)
     if a.critical_load is None:
         return math.inf, None, None, f'stable up to p_max = {settings.p_max:g}'
     return a.critical_thrust, a.mode.value, a.flutter_frequency_hz, ''
@@ -338,15 +353,23 @@ def identify_record(
     modes: int = MODES,
     worst_case: bool = True,
     fit_foundation: bool = False,
+    thrust_band: float = THRUST_BAND,
 ) -> RecordIdentification:
     """Identify, update and extrapolate from ``record`` for ``vehicle`` (its damping values
     are the starting point only; with ``fit_foundation`` its foundation stiffness too).
-    RecordError for a record that cannot be used."""
+    Segments of constant thrust are cut as the node cuts its window: the thrust within
+    ``thrust_band`` of the prior's critical thrust (of its searched thrust where it is
+    stable) around each segment's first thrust. RecordError for a record that cannot be
+    used."""
     check_record(record)
+    prior = _assessed(vehicle, settings)
+    scale = prior.critical_thrust
+    if not math.isfinite(scale):
+        scale = prior.searched_thrust
     return identify_segments(
         vehicle,
         record.positions_m,
-        segments(record),
+        segments(record, thrust_band * scale),
         settings,
         modes=modes,
         worst_case=worst_case,

@@ -35,8 +35,10 @@ _COLUMN = re.compile(r'accel_([0-9]+(?:\.[0-9]*)?(?:[eE][+-]?[0-9]+)?)$')
 # Sampling intervals may wander by this fraction of the median interval (clock jitter);
 # a longer interval is a gap.
 GAP_TOLERANCE = 0.5
-# A thrust change larger than this fraction of the largest thrust (or 1 N) starts a segment.
-THRUST_STEP = 1e-3
+# A segment of constant thrust ends where the thrust leaves a band of this fraction of the
+# prior's critical thrust around the segment's first thrust (the node's default
+# ``identification.thrust_band``): jitter stays in, a slow ramp does not.
+THRUST_BAND = 0.01
 # Fewer samples than this in a record cannot hold a mode.
 MIN_SAMPLES = 64
 # A channel whose largest magnitude is reached by more than this fraction of its samples is
@@ -162,11 +164,37 @@ class Segment:
         return self.accel.shape[0] / self.rate_hz
 
 
-def segments(record: Record) -> list[Segment]:
-    """The pieces of ``record`` at constant thrust, in order (see ``THRUST_STEP``)."""
+def level_starts(thrust: np.ndarray, band_n: float, breaks: np.ndarray | None = None) -> list[int]:
+    """The first index of each piece of constant thrust: a piece ends where the thrust leaves
+    the band of ``band_n`` (N) around its first thrust, or where ``breaks`` (bool, one per
+    sample) marks a sample that must start a piece (a gap before it)."""
+    n = len(thrust)
+    starts = [0]
+    start = 0
+    while True:
+        # Stretches of doubling length: the work is that of one pass over the samples,
+        # however long the pieces.
+        lo, width, found = start + 1, 64, None
+        while lo < n and found is None:
+            hi = min(n, lo + width)
+            out = np.abs(thrust[lo:hi] - thrust[start]) > band_n
+            if breaks is not None:
+                out |= breaks[lo:hi]
+            hit = np.flatnonzero(out)
+            if hit.size:
+                found = lo + int(hit[0])
+            lo, width = hi, 2 * width
+        if found is None:
+            return starts
+        starts.append(found)
+        start = found
+
+
+def segments(record: Record, band_n: float) -> list[Segment]:
+    """The pieces of ``record`` at constant thrust, in order (``level_starts``; the node's
+    band is ``THRUST_BAND`` of the prior's critical thrust)."""
     thrust = record.thrust_n
-    step = max(THRUST_STEP * float(np.max(np.abs(thrust))), 1.0)
-    starts = [0] + [int(k) + 1 for k in np.flatnonzero(np.abs(np.diff(thrust)) > step)]
+    starts = level_starts(thrust, band_n)
     ends = starts[1:] + [len(thrust)]
     rate = record.rate_hz
     return [

@@ -256,6 +256,8 @@ def main(argv: list[str] | None = None) -> int:
                 settings,
                 worst_case=not args.no_worst_case,
                 fit_foundation=args.fit_foundation,
+                # The node's band from the same file: both cut the levels alike.
+                thrust_band=values['identification.thrust_band'],
             )
         except cli.ENGINE_ERRORS as error:
             parser.error(cli.engine_failure(error))
