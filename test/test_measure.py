@@ -31,6 +31,7 @@ from beck_monitor.measure.records import (
     Record,
     RecordError,
     segments,
+    THRUST_BAND,
     write_bag,
     write_csv,
 )
@@ -535,8 +536,9 @@ def test_levels_where_the_prior_flutters_are_identified_with_the_updated_model(v
     assert result.extrapolation.low <= truth <= result.extrapolation.high
 
 
-def test_the_tools_agreement_tolerance_is_the_nodes_default():
+def test_the_tools_agreement_tolerance_and_thrust_band_are_the_nodes_defaults():
     assert SPECS['identification.frequency_tolerance'].default == AGREEMENT
+    assert SPECS['identification.thrust_band'].default == THRUST_BAND
 
 
 def test_the_foundation_stiffness_is_fitted_to_the_frequencies_when_asked(vehicle, record):
