@@ -527,6 +527,9 @@ def test_points_stable_up_to_p_max_make_the_probability_an_upper_bound(tmp_path,
     answer = json.loads(out)
     assert code == 0 and 0.0 < answer['probability'] < 0.5
     assert answer['censored'] > 0 and answer['upper_bound'] is True
+    if method == 'mc':
+        # Every point is stable up to p_max: every failing one is censored.
+        assert answer['censored'] == round(answer['probability'] * answer['samples'])
     code, out, _ = _run(reliability.main, argv)
     assert code == 0 and f'an upper bound: {answer["censored"]} of the points' in out
 

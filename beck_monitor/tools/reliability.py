@@ -15,8 +15,9 @@ distributions in a YAML file::
 (correlations are those of a normal copula). The failure event is ``critical thrust <= T``: the
 first critical thrust as ``query --params`` gives it (``sweep``'s evaluation), a configuration
 stable up to p_max counted at the thrust of p_max (a lower bound: the probability is then an
-upper bound, and ``censored`` says how many points that concerned, FORM's and SORM's design
-point among them). Methods (OpenTURNS):
+upper bound, and ``censored`` says how many of the points the answer rests on that concerned:
+the failing points of the sample, or FORM's and SORM's design point and the differences taken
+around it). Methods (OpenTURNS):
 
 - ``form``: the design point (most probable failure point) and the importance factors; no
   sampling interval (an approximation whose error is not estimated).
@@ -386,22 +387,44 @@ class _Steps:
         return out
 
 
-class _Censored:
-    """How many of the points a method evaluated counted as failing while stable up to
-    p_max (at its thrust, a lower bound of their critical thrust): the limit state it saw
-    lies below the true one there, so its probability is an upper bound."""
+class _Seen:
+    """Which points a method evaluated were stable up to p_max (counted at its thrust, a
+    lower bound of their critical thrust): where a method's answer rests on such points,
+    the limit state it saw lies below the true one and its probability is an upper bound.
+    ``last`` holds the stable flags of the newest call of each kind ('gradient',
+    'hessian')."""
 
     def __init__(self) -> None:
-        self.count = 0
+        self.stable: dict[tuple[float, ...], bool] = {}
+        self.last: dict[str, list[bool]] = {}
+
+    def add(self, points: np.ndarray, stable: np.ndarray, kind: str | None = None) -> None:
+        flags = [bool(f) for f in stable]
+        self.stable.update(zip(map(tuple, points.tolist()), flags))
+        if kind is not None:
+            self.last[kind] = flags
+
+    def count(self, points: Any, limit: LimitState) -> int:
+        """How many of ``points`` are stable up to p_max; those not evaluated yet are, by
+        ``limit`` (and counted in its evaluations)."""
+        import numpy as np
+
+        keys = [tuple(float(v) for v in p) for p in points]
+        missing = [k for k in dict.fromkeys(keys) if k not in self.stable]
+        if missing:
+            _, stable = limit.thrusts(np.array(missing))
+            self.add(np.array(missing), stable)
+        return sum(self.stable[k] for k in keys)
 
 
-def _ot_event(uncertainty: Uncertainty, limit: LimitState, thrust: float, censored: _Censored):
+def _ot_event(uncertainty: Uncertainty, limit: LimitState, thrust: float, seen: _Seen):
     import numpy as np
     import openturns as ot
 
-    def values(points: np.ndarray) -> np.ndarray:
+    def values(points: np.ndarray, kind: str | None = None) -> np.ndarray:
+        points = np.atleast_2d(np.asarray(points, dtype=float))
         critical, stable = limit.thrusts(points)
-        censored.count += int(((critical <= thrust) & stable).sum())
+        seen.add(points, stable, kind)
         # Relative to the thrust: the optimiser's tolerances are absolute (1e-5).
         return critical / thrust - 1.0
 
@@ -418,7 +441,7 @@ def _ot_event(uncertainty: Uncertainty, limit: LimitState, thrust: float, censor
         points = np.repeat(x[None, :], 2 * d, axis=0)
         for i, (low, high) in enumerate(around):
             points[2 * i, i], points[2 * i + 1, i] = low, high
-        g_ = values(points)
+        g_ = values(points, 'gradient')
         return [
             [float((g_[2 * i + 1] - g_[2 * i]) / (high - low))]
             for i, (low, high) in enumerate(around)
@@ -440,7 +463,7 @@ def _ot_event(uncertainty: Uncertainty, limit: LimitState, thrust: float, censor
                     p = x.copy()
                     p[i], p[j] = a, b
                     points.append(p)
-        g_ = values(np.array(points))
+        g_ = values(np.array(points), 'hessian')
         centre = g_[0]
         h = np.zeros((d, d))
         for i, (low, high) in enumerate(around):
@@ -499,8 +522,8 @@ def _analytical(
     import openturns as ot
 
     before, seen = limit.evaluations, len(limit.seen)
-    censored = _Censored()
-    distribution, event = _ot_event(uncertainty, limit, thrust, censored)
+    points = _Seen()
+    distribution, event = _ot_event(uncertainty, limit, thrust, points)
     solver = ot.AbdoRackwitz()
     solver.setStartingPoint(distribution.getMean())
     # Where no instability lies at or below the thrust, the optimiser walks towards the
@@ -514,18 +537,20 @@ def _analytical(
     result = algorithm.getResult()
     names = uncertainty.names
     point = result.getPhysicalSpaceDesignPoint()
-    # The optimiser may close in on the limit state from the safe side only: whether the
-    # design point itself is stable up to p_max says whether the boundary it linearises is
-    # an instability or p_max's thrust.
-    _, stable = limit.thrusts([list(point)])
-    censored.count += int(stable[0])
+    # The answer rests on the design point and the differences taken around it (the last
+    # gradient; SORM's Hessian there): a stable one among them puts p_max's thrust where the
+    # method takes the limit state for an instability's. The optimiser evaluated the design
+    # point already.
+    here = points.count([list(point)], limit)
+    kinds = ('gradient',) if method == 'form' else ('gradient', 'hessian')
+    censored = here + sum(sum(points.last.get(kind, [])) for kind in kinds)
     factors = result.getImportanceFactors()
     common = dict(
         design_point={n: float(point[i]) for i, n in enumerate(names)},
         importance={n: float(factors[i]) for i, n in enumerate(names)},
         reliability_index=float(result.getHasoferReliabilityIndex()),
         evaluations=limit.evaluations - before,
-        censored=censored.count,
+        censored=censored,
     )
     if method == 'form':
         return Estimate(
@@ -561,15 +586,16 @@ def _subset(
 
     ot.RandomGenerator.SetSeed(seed)
     before, seen = limit.evaluations, len(limit.seen)
-    censored = _Censored()
-    _, event = _ot_event(uncertainty, limit, thrust, censored)
+    points = _Seen()
+    _, event = _ot_event(uncertainty, limit, thrust, points)
     algorithm = ot.SubsetSampling(event)
     # One block is one call of the limit state: the cluster evaluates it in batches.
     block = min(samples, 200)
     per_level = block * max(1, samples // block)
     algorithm.setBlockSize(block)
     algorithm.setMaximumOuterSampling(max(1, samples // block))
-    algorithm.setKeepSample(False)
+    # The last level's samples: which of its failing points are stable up to p_max.
+    algorithm.setKeepSample(True)
     # Where no failure can be reached, the levels would go on to OpenTURNS' floor (1e-154):
     # about 150 levels, hours of searches. Each level takes a tenth of the last.
     budget = SUBSET_LEVELS * per_level
@@ -596,6 +622,9 @@ def _subset(
         raise unfinished(f'{algorithm.getStepsNumber()} levels')
     result = algorithm.getResult()
     p = float(result.getProbabilityEstimate())
+    last = algorithm.getStepsNumber() - 1
+    failing = algorithm.getInputSample(last, ot.SubsetSampling.EVENT1)
+    censored = points.count(list(failing), limit)
     if algorithm.getStepsNumber() <= 1:
         # The first level reached the event: that is crude Monte Carlo on its samples, whose
         # exact interval holds where the asymptotic one collapses (every sample failing).
@@ -612,7 +641,7 @@ def _subset(
         interval,
         '',
         limit.evaluations - before,
-        censored=censored.count,
+        censored=censored,
         samples=per_level,
     )
 
@@ -834,7 +863,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         if answer['upper_bound']:
             sys.stdout.write(
-                f'  an upper bound: {answer["censored"]} of the points it counted as failing '
+                f'  an upper bound: {answer["censored"]} of the points the answer rests on '
                 'are stable up to p_max, counted at its thrust\n'
             )
         if answer['design_point'] is not None:
