@@ -380,7 +380,10 @@ def test_the_node_cuts_its_window_where_identify_cuts_a_record():
     # The node leaves out pieces too short to identify; the tool leaves them to the
     # identification, which says why.
     kept = [p for p in tool if p.duration_s >= 10.0]
-    assert [p.start_s + STAMP0 for p in kept] == pytest.approx([p.start_s for p in node])
+    assert [p.start_s for p in kept] == pytest.approx(
+        [p.start_s - STAMP0 for p in node], abs=0.5 / RATE
+    )
+    assert [p.thrust_n for p in kept] == [p.thrust_n for p in node]
     assert len(node) >= 3 and [len(p.accel) for p in kept] == [len(p.accel) for p in node]
 
 

@@ -247,6 +247,16 @@ def test_levels_are_cut_where_the_thrust_leaves_its_band_not_at_its_jitter(recor
     pieces = segments(jittered, band)
     assert len(pieces) == 2
     assert [p.thrust_n for p in pieces] == [pytest.approx(t, abs=1.5e3) for t in (0.0, 3.0e5)]
+    # A level that starts on the jitter's edge: a band around that first sample alone would
+    # be left by the next sample at the other edge, and so on (thousands of pieces).
+    edge = record.thrust_n + rng.uniform(-4.0e3, 4.0e3, n)
+    edge[0], edge[n // 2] = 4.0e3, 3.0e5 + 4.0e3
+    assert len(level_starts(edge, band)) > 1000  # the band around single samples
+    assert len(segments(replace(record, thrust_n=edge), band)) == 2
+    # A single wrong reading (0 N for one sample) cuts nothing.
+    glitch = record.thrust_n.copy()
+    glitch[3 * n // 4] = 0.0
+    assert len(segments(replace(record, thrust_n=glitch), band)) == 2
     # A slow ramp changes by 5 N a sample: it is no level, and no piece spans more than
     # the band.
     ramp = replace(record, thrust_n=np.linspace(0.0, 3.0e5, n))
@@ -736,6 +746,63 @@ def test_identify_cuts_a_jittered_record_into_its_levels_as_the_node_does(record
     # The file's identification.thrust_band (1 % of the critical thrust) holds the jitter.
     assert [round(s['duration_s']) for s in answer['segments']] == [150, 150]
     assert all(s['modes'] for s in answer['segments'])
+
+
+def _params_with(tmp_path: Path, key: str, value: str) -> Path:
+    """config/monitor.yaml with one identification parameter changed."""
+    lines = CONFIG.read_text().splitlines()
+    at = next(i for i, line in enumerate(lines) if line.strip().startswith('identification:'))
+    k = next(i for i in range(at, len(lines)) if lines[i].strip().startswith(f'{key}:'))
+    indent = lines[k][: len(lines[k]) - len(lines[k].lstrip())]
+    lines[k] = f'{indent}{key}: {value}'
+    path = tmp_path / f'{key}.yaml'
+    path.write_text('\n'.join(lines) + '\n')
+    return path
+
+
+def test_identify_takes_the_files_band_and_modes_and_counts_what_it_leaves_out(record, tmp_path):
+    import json
+
+    rng = np.random.default_rng(3)
+    jitter = rng.uniform(-1.5e3, 1.5e3, len(record.thrust_n))
+    write_csv(replace(record, thrust_n=record.thrust_n + jitter), tmp_path / 'r.csv')
+    # A band of zero cuts at every change of the thrust: every piece is too short, and the
+    # refusal names a few of them in one short line, not every one.
+    done = _run(
+        '--params',
+        str(_params_with(tmp_path, 'thrust_band', '0.0')),
+        '--record',
+        str(tmp_path / 'r.csv'),
+    )
+    assert done.returncode == 2 and done.stdout == ''
+    assert 'no segment of the record can be identified' in done.stderr
+    assert 'more segments' in done.stderr and len(done.stderr) < 1000
+    # The same band with the lower level held exactly: that level is one segment, the
+    # upper one falls apart, and the text counts the pieces it leaves out instead of
+    # listing thousands of them.
+    upper = np.where(record.thrust_n > 0.0, record.thrust_n + jitter, record.thrust_n)
+    write_csv(replace(record, thrust_n=upper), tmp_path / 'upper.csv')
+    done = _run(
+        '--params',
+        str(_params_with(tmp_path, 'thrust_band', '0.0')),
+        '--record',
+        str(tmp_path / 'upper.csv'),
+    )
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.splitlines()
+    assert lines[0].startswith('segment at 0 N, 0 s into the record, for 150 s')
+    assert len(lines) < 40 and sum('segments left out' in line for line in lines) == 1
+    # The file's modes: two identified per segment, not the default three.
+    write_csv(record, tmp_path / 'clean.csv')
+    done = _run(
+        '--params',
+        str(_params_with(tmp_path, 'modes', '2')),
+        '--record',
+        str(tmp_path / 'clean.csv'),
+        '--json',
+    )
+    assert done.returncode == 0, done.stderr
+    assert [len(s['modes']) for s in json.loads(done.stdout)['segments']] == [2, 2]
 
 
 @pytest.mark.parametrize(

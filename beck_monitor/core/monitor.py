@@ -991,10 +991,9 @@ class MonitorCore:
         self._identification_out = (end, window.arrived_at)
         self._next_end = end + self.parameters['identification.period']
         a = self.assessment
-        scale = a.critical_thrust if math.isfinite(a.critical_thrust) else a.searched_thrust
         given = IdentificationInput(
             window.data(end - length, end),
-            self.parameters['identification.thrust_band'] * scale,
+            self.parameters['identification.thrust_band'] * a.bound_thrust,
             self.parameters['identification.modes'],
         )
         return Job(IDENTIFICATION.kind, self.generation, self.vehicle, settings, a, data=given)

@@ -29,6 +29,7 @@ from beck_monitor.measure.records import (
     MIN_SAMPLES,
     RecordError,
     Segment,
+    THRUST_SMOOTHING_S,
 )
 
 # m/s^2: no accelerometer on a hull reads beyond this (1000 g); a larger value is a fault.
@@ -223,9 +224,10 @@ def window_pieces(data: WindowData, thrust_band_n: float) -> Pieces:
 
     The instants are the first sensor's stamps that every other sensor shares (within
     ``ALIGN_INTERVALS`` of an interval) and that have a thrust; a piece ends at a gap
-    (``GAP_INTERVALS``) or where the thrust leaves the band of ``thrust_band_n`` (N) around
-    the piece's first thrust. RecordError when no piece can be cut or a sensor is dead
-    (constant or clipped).
+    (``GAP_INTERVALS``) or where the thrust's running median leaves the band of
+    ``thrust_band_n`` (N) around its value at the piece's first instant
+    (``records.level_starts``, as ``identify`` cuts a record); each piece is at its median
+    thrust. RecordError when no piece can be cut or a sensor is dead (constant or clipped).
     """
     window = data.end_s - data.start_s
     channels = [
@@ -257,7 +259,7 @@ def window_pieces(data: WindowData, thrust_band_n: float) -> Pieces:
         )
     t, thrust, accel = stamps[keep], reference[keep, 2], accel[keep]
     gap = np.concatenate(([False], np.diff(t) > GAP_INTERVALS * interval))
-    starts = level_starts(thrust, thrust_band_n, gap)
+    starts = level_starts(thrust, thrust_band_n, round(THRUST_SMOOTHING_S / interval), gap)
     ends = starts[1:] + [len(t)]
     # A piece shorter than an identification can use (identification.MIN_SEGMENT_S) is left
     # out here, with the count, rather than reported piece by piece.
@@ -271,7 +273,7 @@ def window_pieces(data: WindowData, thrust_band_n: float) -> Pieces:
     pieces = []
     for a, b in runs:
         check_channels(accel[a:b], data.positions_m)
-        pieces.append(Segment(float(np.mean(thrust[a:b])), float(t[a]), accel[a:b], rate))
+        pieces.append(Segment(float(np.median(thrust[a:b])), float(t[a]), accel[a:b], rate))
     if not pieces:
         raise RecordError(
             f'the window falls apart into {len(starts)} pieces shorter than '

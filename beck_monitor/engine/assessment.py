@@ -33,15 +33,20 @@ from beck_monitor.engine.stability import (
 from beck_monitor.engine.vehicle import Vehicle
 
 
+def known_bound(critical_thrust: float, searched_thrust: float) -> float:
+    """The critical thrust (N), or with no instability up to the searched thrust
+    (``critical_thrust`` infinite) the searched thrust, a lower bound of it."""
+    return critical_thrust if math.isfinite(critical_thrust) else searched_thrust
+
+
 def stability_margin(thrust: float, critical_thrust: float, searched_thrust: float) -> float:
     """The margin 1 - thrust / critical thrust (N), the one rule of every margin.
 
     With no instability up to the searched thrust (``critical_thrust`` infinite) the searched
-    thrust stands in for the critical thrust: a conservative margin, since the critical
-    thrust is at least that. NaN for a NaN thrust.
+    thrust stands in for the critical thrust (``known_bound``): a conservative margin, since
+    the critical thrust is at least that. NaN for a NaN thrust.
     """
-    bound = critical_thrust if math.isfinite(critical_thrust) else searched_thrust
-    return 1.0 - thrust / bound
+    return 1.0 - thrust / known_bound(critical_thrust, searched_thrust)
 
 
 @dataclass(frozen=True)
@@ -145,6 +150,12 @@ class Assessment:
     def searched_thrust(self) -> float:
         """Thrust of p_max, N: the end of the searched range."""
         return self.vehicle.load_to_thrust(self.result.p_max)
+
+    @property
+    def bound_thrust(self) -> float:
+        """``known_bound`` of this assessment (N): the scale of the thrust's changes that
+        keep a level of constant thrust (``identification.thrust_band``)."""
+        return known_bound(self.critical_thrust, self.searched_thrust)
 
     def covers(self, thrust: float) -> bool:
         """Whether ``thrust`` (N) lies in the searched range, where the state is known."""

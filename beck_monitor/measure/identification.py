@@ -362,14 +362,11 @@ def identify_record(
     stable) around each segment's first thrust. RecordError for a record that cannot be
     used."""
     check_record(record)
-    prior = _assessed(vehicle, settings)
-    scale = prior.critical_thrust
-    if not math.isfinite(scale):
-        scale = prior.searched_thrust
+    band_n = thrust_band * _assessed(vehicle, settings).bound_thrust
     return identify_segments(
         vehicle,
         record.positions_m,
-        segments(record, thrust_band * scale),
+        segments(record, band_n),
         settings,
         modes=modes,
         worst_case=worst_case,
@@ -394,9 +391,9 @@ def identify_segments(
     results = tuple(_segment(hull, piece, vehicle, modes) for piece in pieces)
     used = [r for r in results if r.identified is not None]
     if not used:
-        raise RecordError(
-            'no segment of the record can be identified: ' + '; '.join(r.reason for r in results)
-        )
+        shown = '; '.join(r.reason for r in results[:3])
+        more = f'; and {len(results) - 3} more segments' if len(results) > 3 else ''
+        raise RecordError(f'no segment of the record can be identified: {shown}{more}')
     fit, fit_reason = _fit(hull, used, fit_foundation)
     coalesced = [i for i, r in enumerate(results) if _coalesced(r.model, modes)]
     if fit is not None and coalesced:

@@ -39,6 +39,13 @@ GAP_TOLERANCE = 0.5
 # prior's critical thrust around the segment's first thrust (the node's default
 # ``identification.thrust_band``): jitter stays in, a slow ramp does not.
 THRUST_BAND = 0.01
+# The band is applied to the thrust's running median over this time (s): a thrust
+# controller's jitter and a single wrong reading would otherwise leave the band around a
+# first sample that happened to lie at the jitter's edge, and cut a level into thousands
+# of pieces; a step stays where it is.
+THRUST_SMOOTHING_S = 1.0
+# Samples of a piece ``level_starts`` looks at one by one before it looks at stretches.
+_SCALAR = 16
 # Fewer samples than this in a record cannot hold a mode.
 MIN_SAMPLES = 64
 # A channel whose largest magnitude is reached by more than this fraction of its samples is
@@ -164,20 +171,44 @@ class Segment:
         return self.accel.shape[0] / self.rate_hz
 
 
-def level_starts(thrust: np.ndarray, band_n: float, breaks: np.ndarray | None = None) -> list[int]:
-    """The first index of each piece of constant thrust: a piece ends where the thrust leaves
-    the band of ``band_n`` (N) around its first thrust, or where ``breaks`` (bool, one per
-    sample) marks a sample that must start a piece (a gap before it)."""
+def level_starts(
+    thrust: np.ndarray, band_n: float, smoothing: int = 1, breaks: np.ndarray | None = None
+) -> list[int]:
+    """The first index of each piece of constant thrust: a piece ends where the running
+    median of ``smoothing`` samples of the thrust leaves the band of ``band_n`` (N) around
+    its value at the piece's first sample, or where ``breaks`` (bool, one per sample) marks
+    a sample that must start a piece (a gap before it; the median does not reach across)."""
+    from scipy.ndimage import median_filter
+
+    thrust = np.asarray(thrust, dtype=float)
     n = len(thrust)
+    if n == 0:
+        return [0]
+    cuts = [0] + ([] if breaks is None else (np.flatnonzero(breaks[1:]) + 1).tolist())
+    level = thrust.copy()
+    size = max(1, int(smoothing)) | 1  # odd: centred
+    if size > 1:
+        for a, b in zip(cuts, cuts[1:] + [n]):
+            level[a:b] = median_filter(thrust[a:b], size=size, mode='mirror')
+    # The first samples of a piece one by one (a narrow band cuts short pieces), then
+    # stretches of doubling length: the work is that of one pass over the samples, however
+    # long or short the pieces.
+    values = level.tolist()
+    cut = [False] * n if breaks is None else np.asarray(breaks, dtype=bool).tolist()
     starts = [0]
     start = 0
     while True:
-        # Stretches of doubling length: the work is that of one pass over the samples,
-        # however long the pieces.
-        lo, width, found = start + 1, 64, None
+        found = None
+        centre = values[start]
+        lo = min(n, start + 1 + _SCALAR)
+        for k in range(start + 1, lo):
+            if cut[k] or abs(values[k] - centre) > band_n:
+                found = k
+                break
+        width = 64
         while lo < n and found is None:
             hi = min(n, lo + width)
-            out = np.abs(thrust[lo:hi] - thrust[start]) > band_n
+            out = np.abs(level[lo:hi] - centre) > band_n
             if breaks is not None:
                 out |= breaks[lo:hi]
             hit = np.flatnonzero(out)
@@ -191,10 +222,11 @@ def level_starts(thrust: np.ndarray, band_n: float, breaks: np.ndarray | None = 
 
 
 def segments(record: Record, band_n: float) -> list[Segment]:
-    """The pieces of ``record`` at constant thrust, in order (``level_starts``; the node's
-    band is ``THRUST_BAND`` of the prior's critical thrust)."""
+    """The pieces of ``record`` at constant thrust, in order (``level_starts`` over
+    ``THRUST_SMOOTHING_S``; the node's band is ``THRUST_BAND`` of the prior's critical
+    thrust), each at its median thrust."""
     thrust = record.thrust_n
-    starts = level_starts(thrust, band_n)
+    starts = level_starts(thrust, band_n, round(THRUST_SMOOTHING_S * record.rate_hz))
     ends = starts[1:] + [len(thrust)]
     rate = record.rate_hz
     return [

@@ -66,11 +66,22 @@ def _g(value: float | None, digits: int = 5) -> str:
     return significant(value, digits)
 
 
+# Segments left out are listed one by one up to this many; beyond, they are counted.
+LISTED_LEFT_OUT = 5
+
+
 def print_text(answer: dict[str, Any], out: TextIO) -> None:
-    for s in answer['segments']:
+    segments = answer['segments']
+    # Times from the record's first segment: a bag's stamps are seconds since the epoch.
+    origin = segments[0]['start_s'] if segments else 0.0
+    left_out = [s for s in segments if not s['modes']]
+    listed = len(left_out) <= LISTED_LEFT_OUT
+    for s in segments:
+        if not s['modes'] and not listed:
+            continue
         out.write(
-            f'segment at {_g(s["thrust_n"], 6)} N, from {_g(s["start_s"], 5)} s for '
-            f'{_g(s["duration_s"], 4)} s'
+            f'segment at {_g(s["thrust_n"], 6)} N, {_g(s["start_s"] - origin, 6)} s into the '
+            f'record, for {_g(s["duration_s"], 4)} s'
         )
         if not s['modes']:
             out.write(f': left out ({s.get("modes_reason", "")})\n')
@@ -86,6 +97,13 @@ def print_text(answer: dict[str, Any], out: TextIO) -> None:
                 f' damping ratio {_g(m["damping_ratio"], 3)} +/- {_g(m["damping_std"], 2)},'
                 f' MAC {m["mac"]:.3f}\n'
             )
+    if not listed:
+        seconds = sum(s['duration_s'] for s in left_out)
+        out.write(
+            f'{len(left_out)} segments left out, {_g(seconds, 4)} s of '
+            f'{_g(sum(s["duration_s"] for s in segments), 4)} s (the first: '
+            f'{left_out[0].get("modes_reason", "")}; --json lists each)\n'
+        )
     ident = answer['identified']
     if ident is None:
         out.write(f'damping: not identified ({answer["identified_reason"]})\n')
@@ -256,8 +274,10 @@ def main(argv: list[str] | None = None) -> int:
                 settings,
                 worst_case=not args.no_worst_case,
                 fit_foundation=args.fit_foundation,
-                # The node's band from the same file: both cut the levels alike.
+                # The node's band and modes from the same file: both cut the levels and
+                # identify alike.
                 thrust_band=values['identification.thrust_band'],
+                modes=values['identification.modes'],
             )
         except cli.ENGINE_ERRORS as error:
             parser.error(cli.engine_failure(error))
