@@ -357,10 +357,10 @@ def identify_record(
 ) -> RecordIdentification:
     """Identify, update and extrapolate from ``record`` for ``vehicle`` (its damping values
     are the starting point only; with ``fit_foundation`` its foundation stiffness too).
-    Segments of constant thrust are cut as the node cuts its window: the thrust within
-    ``thrust_band`` of the prior's critical thrust (of its searched thrust where it is
-    stable) around each segment's first thrust. RecordError for a record that cannot be
-    used."""
+    Segments of constant thrust are cut as the node cuts its window
+    (``records.segments``): the thrust's running median within ``thrust_band`` of the
+    prior's critical thrust (of its searched thrust where it is stable) around its value at
+    each segment's first sample. RecordError for a record that cannot be used."""
     check_record(record)
     band_n = thrust_band * _assessed(vehicle, settings).bound_thrust
     return identify_segments(

@@ -35,9 +35,9 @@ _COLUMN = re.compile(r'accel_([0-9]+(?:\.[0-9]*)?(?:[eE][+-]?[0-9]+)?)$')
 # Sampling intervals may wander by this fraction of the median interval (clock jitter);
 # a longer interval is a gap.
 GAP_TOLERANCE = 0.5
-# A segment of constant thrust ends where the thrust leaves a band of this fraction of the
-# prior's critical thrust around the segment's first thrust (the node's default
-# ``identification.thrust_band``): jitter stays in, a slow ramp does not.
+# A segment of constant thrust ends where the thrust (its running median, below) leaves a
+# band of this fraction of the prior's critical thrust around its value at the segment's
+# first sample (the node's default ``identification.thrust_band``): a slow ramp is cut.
 THRUST_BAND = 0.01
 # The band is applied to the thrust's running median over this time (s): a thrust
 # controller's jitter and a single wrong reading would otherwise leave the band around a

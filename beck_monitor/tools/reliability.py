@@ -391,30 +391,39 @@ class _Seen:
     """Which points a method evaluated were stable up to p_max (counted at its thrust, a
     lower bound of their critical thrust): where a method's answer rests on such points,
     the limit state it saw lies below the true one and its probability is an upper bound.
-    ``last`` holds the stable flags of the newest call of each kind ('gradient',
-    'hessian')."""
 
-    def __init__(self) -> None:
-        self.stable: dict[tuple[float, ...], bool] = {}
+    The stable points are kept (few where p_max reaches the instabilities); every evaluated
+    point only with ``every`` (FORM's and SORM's few hundred), which lets ``count`` tell a
+    point not evaluated yet from an unstable one. ``last`` holds the stable flags of the
+    newest call of each kind ('gradient', 'hessian')."""
+
+    def __init__(self, every: bool) -> None:
+        self.stable: set[tuple[float, ...]] = set()
+        self.evaluated: set[tuple[float, ...]] | None = set() if every else None
         self.last: dict[str, list[bool]] = {}
 
     def add(self, points: np.ndarray, stable: np.ndarray, kind: str | None = None) -> None:
+        keys = list(map(tuple, points.tolist()))
         flags = [bool(f) for f in stable]
-        self.stable.update(zip(map(tuple, points.tolist()), flags))
+        self.stable.update(k for k, f in zip(keys, flags) if f)
+        if self.evaluated is not None:
+            self.evaluated.update(keys)
         if kind is not None:
             self.last[kind] = flags
 
     def count(self, points: Any, limit: LimitState) -> int:
-        """How many of ``points`` are stable up to p_max; those not evaluated yet are, by
-        ``limit`` (and counted in its evaluations)."""
+        """How many of ``points`` are stable up to p_max. With ``every``, those not
+        evaluated yet are evaluated by ``limit`` (and counted in its evaluations); without,
+        every one of them must have been."""
         import numpy as np
 
         keys = [tuple(float(v) for v in p) for p in points]
-        missing = [k for k in dict.fromkeys(keys) if k not in self.stable]
-        if missing:
-            _, stable = limit.thrusts(np.array(missing))
-            self.add(np.array(missing), stable)
-        return sum(self.stable[k] for k in keys)
+        if self.evaluated is not None:
+            missing = [k for k in dict.fromkeys(keys) if k not in self.evaluated]
+            if missing:
+                _, stable = limit.thrusts(np.array(missing))
+                self.add(np.array(missing), stable)
+        return sum(k in self.stable for k in keys)
 
 
 def _ot_event(uncertainty: Uncertainty, limit: LimitState, thrust: float, seen: _Seen):
@@ -522,7 +531,7 @@ def _analytical(
     import openturns as ot
 
     before, seen = limit.evaluations, len(limit.seen)
-    points = _Seen()
+    points = _Seen(every=True)
     distribution, event = _ot_event(uncertainty, limit, thrust, points)
     solver = ot.AbdoRackwitz()
     solver.setStartingPoint(distribution.getMean())
@@ -586,7 +595,8 @@ def _subset(
 
     ot.RandomGenerator.SetSeed(seed)
     before, seen = limit.evaluations, len(limit.seen)
-    points = _Seen()
+    # Every point of the last level's sample was evaluated, at that level or before it.
+    points = _Seen(every=False)
     _, event = _ot_event(uncertainty, limit, thrust, points)
     algorithm = ot.SubsetSampling(event)
     # One block is one call of the limit state: the cluster evaluates it in batches.
