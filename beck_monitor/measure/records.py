@@ -194,7 +194,7 @@ def level_starts(
     # stretches of doubling length: the work is that of one pass over the samples, however
     # long or short the pieces.
     values = level.tolist()
-    cut = [False] * n if breaks is None else np.asarray(breaks, dtype=bool).tolist()
+    cut = None if breaks is None else np.asarray(breaks, dtype=bool).tolist()
     starts = [0]
     start = 0
     while True:
@@ -202,7 +202,7 @@ def level_starts(
         centre = values[start]
         lo = min(n, start + 1 + _SCALAR)
         for k in range(start + 1, lo):
-            if cut[k] or abs(values[k] - centre) > band_n:
+            if abs(values[k] - centre) > band_n or (cut is not None and cut[k]):
                 found = k
                 break
         width = 64
