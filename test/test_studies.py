@@ -57,7 +57,7 @@ def client():
         n_workers=2,
         threads_per_worker=1,
         processes=True,
-        dashboard_address=None,
+        dashboard_address='127.0.0.1:0',
         env={'OPENBLAS_NUM_THREADS': '1'},
     )
     client = distributed.Client(cluster)
@@ -300,6 +300,70 @@ def test_subset_simulation_holds_the_probability_in_its_interval(mass_case):
     assert found.evaluations > 200
 
 
+def _linear_subset(beta: float, dimensions: int, seed: int) -> tuple[float, float, float]:
+    """OpenTURNS' subset simulation (1000 points a level, in blocks of 200, as the tool's) on
+    the linear limit state beta - sum(u) / sqrt(d) of standard normal u, whose probability is
+    Phi(-beta): its estimate, OpenTURNS' own standard deviation and the tool's interval."""
+    import openturns as ot
+
+    ot.RandomGenerator.SetSeed(seed)
+    names = [f'u{i}' for i in range(dimensions)]
+    limit = ot.SymbolicFunction(names, [f'{beta}-({"+".join(names)})/sqrt({dimensions})'])
+    output = ot.CompositeRandomVector(limit, ot.RandomVector(ot.Normal(dimensions)))
+    algorithm = ot.SubsetSampling(ot.ThresholdEvent(output, ot.LessOrEqual(), 0.0))
+    algorithm.setBlockSize(reliability.SUBSET_BLOCK)
+    algorithm.setMaximumOuterSampling(1000 // reliability.SUBSET_BLOCK)
+    algorithm.run()
+    result = algorithm.getResult()
+    interval = reliability._subset_interval(
+        list(algorithm.getProbabilityEstimatePerStep()), list(algorithm.getGammaPerStep()), 1000
+    )
+    return result.getProbabilityEstimate(), result.getStandardDeviation(), interval
+
+
+@pytest.mark.parametrize(('beta', 'dimensions'), [(4.75, 1), (3.09, 2)])
+def test_subset_intervals_hold_a_known_probability_as_often_as_they_say(beta, dimensions):
+    # Over 40 seeds, OpenTURNS' own interval (levels taken as independent) held Phi(-beta)
+    # in 24 (beta 4.75, six levels) and 36 (3.09, three): far from 95 % where the levels are
+    # many. The tool's, each level's coefficient of variation summed (fully correlated
+    # levels), held it in 37 and 40.
+    from scipy.stats import norm
+
+    truth = float(norm.sf(beta))
+    held = own = 0
+    for seed in range(1, 41):
+        p, sd, (low, high) = _linear_subset(beta, dimensions, seed)
+        held += low <= truth <= high
+        own += p - 1.96 * sd <= truth <= p + 1.96 * sd
+        assert low <= p <= high
+    assert held >= 36 and held > own
+
+
+def test_subset_whose_levels_stall_on_points_stable_up_to_p_max_says_so(files, tmp_path):
+    # p_max's thrust (613.9 kN) lies just above the thrust: most payload masses (the
+    # critical thrust rises with mass) are stable up to p_max and tie there, so no level's
+    # quantile can move below it, while the lightest masses fail. OpenTURNS then stops on
+    # a variance it cannot estimate; FORM sees a flat limit state. Neither may conclude.
+    params = tmp_path / 'short.yaml'
+    params.write_text(
+        PARAMS.replace('    uncertainty:', '    model:\n      p_max: 20.09\n    uncertainty:')
+    )
+    argv = ['--params', str(params), '--distributions', str(files / 'mass.yaml')]
+    argv += ['--workers', '1', '--thrust', '6.1167e5']
+    code, out, err = _run(reliability.main, [*argv, '--method', 'subset', '--samples', '200'])
+    assert code == 2 and out == '' and err.count('\n') == 1 and 'Traceback' not in err
+    assert 'its levels did not reach the failures it found' in err
+    assert 'stable up to p_max' in err and 'raise model.p_max' in err
+    code, out, err = _run(reliability.main, [*argv, '--method', 'form'])
+    assert code == 2 and out == ''
+    assert 'every configuration it tried is stable up to p_max (its thrust 6.139e+05 N)' in err
+    assert 'raise model.p_max' in err and 'small or zero' not in err
+    # Monte Carlo has no levels: the light masses' share, with its interval.
+    code, out, _ = _run(reliability.main, [*argv, '--method', 'mc', '--samples', '400', '--json'])
+    answer = json.loads(out)
+    assert code == 0 and 0.0 < answer['probability'] < 0.1 and not answer['upper_bound']
+
+
 def test_reliability_json_is_strict_and_complete(files):
     argv = ['--params', str(CONFIG), '--distributions', str(files / 'mass.yaml')]
     code, out, err = _run(
@@ -360,6 +424,39 @@ def test_stability_map_on_a_running_scheduler_equals_one_worker(client, tmp_path
         ),
         (reliability.main, ['--distributions', '{ranges}', '--thrust', '6e5'], 'distributions:'),
         (reliability.main, ['--distributions', '{mass}', '--thrust', '0'], '--thrust must be >'),
+        # The default support follows the payload: its own position changes nothing.
+        (
+            sweep.main,
+            ['--ranges', '{support_position}', '--grid', '3', '--out', '{out}'],
+            'support.position has no effect here: support.follows_payload is true',
+        ),
+        (
+            reliability.main,
+            ['--distributions', '{support_spread}', '--thrust', '6e5'],
+            'support.position has no effect here: support.follows_payload is true',
+        ),
+        (
+            reliability.main,
+            ['--distributions', '{correlated_twice}', '--thrust', '6e5'],
+            'the correlation of payload.position and payload.mass is given twice '
+            '(correlations 1 and 2)',
+        ),
+        (
+            reliability.main,
+            ['--distributions', '{uniform_negative}', '--thrust', '6e5'],
+            'move its bounds within the range',
+        ),
+        (
+            reliability.main,
+            ['--distributions', '{mass}', '--thrust', '6e5', '--method', 'subset'],
+            # --samples added below: 250 is no whole number of blocks of 200.
+            '--samples of subset must be at most 200 or a multiple of it',
+        ),
+        (
+            sweep.main,
+            ['--ranges', '{ranges}', '--grid', '3', '--out', '{under_file}'],
+            'is a file',
+        ),
     ],
 )
 def test_tools_refuse_bad_input_with_one_line(files, tmp_path, main, argv, message):
@@ -368,15 +465,38 @@ def test_tools_refuse_bad_input_with_one_line(files, tmp_path, main, argv, messa
     (tmp_path / 'untruncated.yaml').write_text(
         'distributions:\n  payload.mass: {distribution: normal, mean: 60.0, std: 20.0}\n'
     )
+    (tmp_path / 'support_position.yaml').write_text(
+        'ranges:\n  support.position: {low: 1.0, high: 5.0}\n'
+    )
+    (tmp_path / 'support_spread.yaml').write_text(
+        'distributions:\n  support.position: {distribution: uniform, low: 1.0, high: 5.0}\n'
+    )
+    (tmp_path / 'correlated_twice.yaml').write_text(
+        'distributions:\n  payload.mass: {distribution: uniform, low: 50.0, high: 150.0}\n'
+        '  payload.position: {distribution: uniform, low: 2.0, high: 5.0}\n'
+        'correlations:\n  - [payload.mass, payload.position, 0.3]\n'
+        '  - [payload.position, payload.mass, -0.3]\n'
+    )
+    (tmp_path / 'uniform_negative.yaml').write_text(
+        'distributions:\n  payload.mass: {distribution: uniform, low: -10.0, high: 150.0}\n'
+    )
+    (tmp_path / 'a_file').write_text('')
     names = {
         'ranges': files / 'ranges.yaml',
         'mass': files / 'mass.yaml',
         'bad_name': tmp_path / 'bad.yaml',
         'inverted': tmp_path / 'inverted.yaml',
         'untruncated': tmp_path / 'untruncated.yaml',
+        'support_position': tmp_path / 'support_position.yaml',
+        'support_spread': tmp_path / 'support_spread.yaml',
+        'correlated_twice': tmp_path / 'correlated_twice.yaml',
+        'uniform_negative': tmp_path / 'uniform_negative.yaml',
+        'under_file': tmp_path / 'a_file' / 'sweep',
         'out': tmp_path / 'out',
     }
     argv = ['--params', str(CONFIG), *(a.format(**names) for a in argv)]
+    if '--method' in argv and argv[argv.index('--method') + 1] == 'subset':
+        argv += ['--samples', '250']
     code, out, err = _run(main, argv)
     assert code == 2 and out == ''
     assert err.count('\n') == 1 and 'Traceback' not in err and message in err, err

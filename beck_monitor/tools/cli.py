@@ -388,6 +388,8 @@ def check_output(text: str, suffix: str, option: str = '--output') -> Path:
     if path.suffix.lower() != suffix:
         raise ValueError(f'{option} must name a {suffix} file, got {text!r}')
     directory = path.parent
+    if directory.exists() and not directory.is_dir():
+        raise ValueError(f'{option} directory {str(directory)!r} is a file')
     if not directory.is_dir():
         raise ValueError(f'{option} directory {str(directory)!r} does not exist')
     if not os.access(directory, os.W_OK | os.X_OK):

@@ -2,8 +2,8 @@
 
 One place starts and closes the cluster that ``stability_map``, ``sweep`` and ``reliability``
 evaluate on. By default it is a ``LocalCluster`` of one single-threaded worker process per core,
-bound to the loopback interface (127.0.0.1) with no dashboard; ``--scheduler ADDRESS`` connects
-to an existing scheduler instead (``dask scheduler`` and ``dask worker ADDRESS`` on the
+bound to the loopback interface (127.0.0.1), its HTTP endpoints too; ``--scheduler ADDRESS``
+connects to an existing scheduler instead (``dask scheduler`` and ``dask worker ADDRESS`` on the
 machines, or any deployment dask supports), and the same code runs there.
 
 Work is sent as batches of configurations, one task each, so that the scheduler's cost per task
@@ -43,7 +43,7 @@ TASKS_PER_WORKER = 8
 MAX_BATCH = 256
 # How long to wait for a scheduler given by its address, s.
 CONNECT_TIMEOUT = 10.0
-# The scheduler's options for a LocalCluster: loopback only, no dashboard.
+# The LocalCluster's interface: loopback only.
 LOOPBACK = '127.0.0.1'
 
 
@@ -135,7 +135,10 @@ def open_cluster(scheduler: str | None = None, workers: int | None = None) -> It
             n_workers=count,
             threads_per_worker=1,
             processes=True,
-            dashboard_address=None,
+            # The scheduler serves HTTP (health, metrics; the dashboard where bokeh is
+            # installed) whatever this says: on a free loopback port, so that two studies
+            # at once do not both ask for 8787.
+            dashboard_address=f'{LOOPBACK}:0',
             silence_logs=logging.ERROR,
             env={'OPENBLAS_NUM_THREADS': '1', 'OMP_NUM_THREADS': '1', 'MKL_NUM_THREADS': '1'},
         )

@@ -42,13 +42,13 @@ import math
 from pathlib import Path
 import sys
 import time
-from typing import Any, TYPE_CHECKING
+from typing import Any, NamedTuple, TYPE_CHECKING
 
 from beck_monitor.core.params import load_params_file, model_settings_from, SPECS, validate
 from beck_monitor.core.strict_json import dumps
 from beck_monitor.tools import cli, cluster
 from beck_monitor.tools.cluster import ClusterError
-from beck_monitor.tools.sweep import Evaluator, FAILED, SWEPT_GROUPS
+from beck_monitor.tools.sweep import Evaluator, FAILED, inert, SWEPT_GROUPS
 
 if TYPE_CHECKING:
     import numpy as np
@@ -61,6 +61,9 @@ DESIGN_POINT_CALLS = 200
 # Levels subset simulation may take (each about a tenth of the probability of the last):
 # past them, about 1e-15, it stops and says so.
 SUBSET_LEVELS = 15
+# Points of a subset level per call of the limit state (one batch on the cluster): a level's
+# size is a whole number of them.
+SUBSET_BLOCK = 200
 # Finite-difference steps of the limit state's gradient and Hessian, in each marginal's
 # standard normal space (``_Steps``): the limit state carries a relative error of about 1e-6
 # (the engine's located load), so a gradient's noise is about 1e-6 / (2 * 0.01) per unit of
@@ -188,9 +191,11 @@ def _marginal(name: str, entry: Any, base: Mapping[str, Any], where: str) -> Mar
         try:
             validate({**base, name: value})
         except ValueError as error:
+            # A uniform's reach is its own bounds: those move, the others' tails are cut.
+            fix = 'move its bounds within the range' if kind == 'uniform' else 'truncate it'
             raise ValueError(
                 f'{where}: {name} reaches {value:.4g}{unit} (quantile {level:.15g}), where '
-                f'{error}; truncate it'
+                f'{error}; {fix}'
             ) from None
     return marginal
 
@@ -214,12 +219,17 @@ def read_distributions(path: str | Path, base: Mapping[str, Any]) -> Uncertainty
         raise ValueError(f'{where}: from 1 to 12 distributions, got {len(entries)}')
     marginals = tuple(_marginal(str(n), e, base, where) for n, e in entries.items())
     names = [m.name for m in marginals]
+    for name in names:
+        why = inert(name, base, names)
+        if why:
+            raise ValueError(f'{where}: {name} has no effect here: {why}')
     d = len(names)
     matrix = [[1.0 if i == j else 0.0 for j in range(d)] for i in range(d)]
     pairs = document.get('correlations') or []
     if not isinstance(pairs, list):
         raise ValueError(f'{where}: correlations must be a list of [name, name, rho]')
-    for pair in pairs:
+    given: dict[frozenset[int], int] = {}
+    for number, pair in enumerate(pairs, 1):
         if not (isinstance(pair, list) and len(pair) == 3 and all(p in names for p in pair[:2])):
             raise ValueError(
                 f'{where}: a correlation must be [name, name, rho] of two distributions, '
@@ -228,6 +238,13 @@ def read_distributions(path: str | Path, base: Mapping[str, Any]) -> Uncertainty
         i, j = names.index(pair[0]), names.index(pair[1])
         if i == j:
             raise ValueError(f'{where}: a correlation joins two parameters, got {pair[0]} twice')
+        if frozenset((i, j)) in given:
+            # In either order, a later pair would silently replace the earlier one.
+            raise ValueError(
+                f'{where}: the correlation of {pair[0]} and {pair[1]} is given twice '
+                f'(correlations {given[frozenset((i, j))]} and {number}): give it once'
+            )
+        given[frozenset((i, j))] = number
         rho = cli.number(pair[2], f'{where}: correlation of {pair[0]} and {pair[1]}', -1.0, 1.0)
         matrix[i][j] = matrix[j][i] = rho
     import numpy as np
@@ -253,9 +270,9 @@ class LimitState:
         self.client = client
         self.batch = batch
         self.evaluations = 0
-        # The lowest and highest thrust (N; p_max's for a stable one) of each call, in order:
-        # what a method that found no answer had seen (two numbers a call, whatever its size).
-        self.seen: list[tuple[float, float]] = []
+        # What each call saw, in order: what a method that found no answer had seen (four
+        # numbers a call, whatever its size).
+        self.seen: list[Call] = []
 
     def thrusts(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(critical thrust, N, with p_max's thrust for a stable one; whether stable) of
@@ -292,8 +309,28 @@ class LimitState:
             stable[first : first + len(critical)] = is_stable
         self.evaluations += n
         if n:
-            self.seen.append((float(thrust.min()), float(thrust.max())))
+            self.seen.append(Call(float(thrust.min()), float(thrust.max()), int(stable.sum()), n))
         return thrust, stable
+
+
+class Call(NamedTuple):
+    """One call of ``LimitState.thrusts``: its lowest and highest thrust (N; p_max's for a
+    stable point), how many of its points were stable up to p_max, and how many it had."""
+
+    lowest: float
+    highest: float
+    stable: int
+    points: int
+
+
+def _spread(calls: Sequence[Call]) -> tuple[float, float, int, int]:
+    """The lowest and highest thrust of ``calls``, their stable points and all their points."""
+    return (
+        min(c.lowest for c in calls),
+        max(c.highest for c in calls),
+        sum(c.stable for c in calls),
+        sum(c.points for c in calls),
+    )
 
 
 @dataclass(frozen=True)
@@ -498,15 +535,32 @@ class NoDesignPoint(RuntimeError):
     it tried showed (all unstable, all stable, or both: the optimiser did not settle)."""
 
     def __init__(
-        self, method: str, thrust: float, seen: Sequence[tuple[float, float]], error: BaseException
+        self, method: str, thrust: float, seen: Sequence[Call], error: BaseException
     ) -> None:
         at = f'{thrust:g} N'
         if not seen:
             why = ' '.join(str(error).split())
         else:
-            lowest, highest = min(low for low, _ in seen), max(high for _, high in seen)
+            lowest, highest, stable, points = _spread(seen)
             spread = f'critical thrust {lowest:.4g} to {highest:.4g} N'
-            if highest <= thrust:
+            if stable == points:
+                # Each counts at p_max's thrust: the limit state the optimiser saw is flat
+                # (or p_max's thrust alone), whatever the critical thrusts beyond it are.
+                span = f'{lowest:.4g}' + (f' to {highest:.4g}' if highest > lowest else '')
+                why = (
+                    f'every configuration it tried is stable up to p_max (its thrust {span} '
+                    'N), so what it saw of the limit state '
+                    'is not the critical thrust and tells nothing of the probability: '
+                    'raise model.p_max'
+                )
+            elif stable:
+                why = (
+                    f'{stable} of the {points} configurations it tried are stable up to '
+                    f'p_max, counted at its thrust ({spread}): where they are, the limit '
+                    'state is not the critical thrust, and it found no design point: raise '
+                    'model.p_max (--method mc gives an upper bound)'
+                )
+            elif highest <= thrust:
                 why = (
                     f'every configuration it tried is unstable at or below {at} ({spread}): '
                     'the probability is close to 1 (--method mc tells how close)'
@@ -600,7 +654,7 @@ def _subset(
     _, event = _ot_event(uncertainty, limit, thrust, points)
     algorithm = ot.SubsetSampling(event)
     # One block is one call of the limit state: the cluster evaluates it in batches.
-    block = min(samples, 200)
+    block = min(samples, SUBSET_BLOCK)
     per_level = block * max(1, samples // block)
     algorithm.setBlockSize(block)
     algorithm.setMaximumOuterSampling(max(1, samples // block))
@@ -611,21 +665,45 @@ def _subset(
     budget = SUBSET_LEVELS * per_level
     algorithm.setStopCallback(lambda: limit.evaluations - before > budget)
 
-    def unfinished(levels: str) -> SubsetUnfinished:
-        lowest = min(low for low, _ in limit.seen[seen:])
+    def unfinished(levels: str, error: BaseException | None = None) -> SubsetUnfinished:
+        lowest, _, stable, count = _spread(limit.seen[seen:])
+        spent = limit.evaluations - before
+        if error is not None and not stable:
+            return SubsetUnfinished(
+                f'subset at {thrust:g} N: OpenTURNS stopped after {levels} ({spent} '
+                f'evaluations; the lowest critical thrust {lowest:.4g} N): '
+                f'{" ".join(str(error).split())} (try --method mc)'
+            )
+        if lowest <= thrust or error is not None:
+            # Points fail, yet the levels did not narrow onto them: where most points are
+            # stable up to p_max they tie at its thrust, and a level's quantile stays there.
+            detail = f'{spent} evaluations; the lowest critical thrust {lowest:.4g} N'
+            if stable:
+                detail += (
+                    f'; {stable} of its {count} points stable up to p_max, tied at its thrust'
+                )
+            advice = 'raise model.p_max, or try --method mc' if stable else 'try --method mc'
+            reach = 'did not reach the failures it found' if lowest <= thrust else 'found none'
+            return SubsetUnfinished(
+                f'subset at {thrust:g} N: its levels {reach} within {levels} ({detail}): {advice}'
+            )
         return SubsetUnfinished(
             f'subset at {thrust:g} N: no failure within {levels} '
-            f'({limit.evaluations - before} evaluations; the lowest critical thrust found '
+            f'({spent} evaluations; the lowest critical thrust found '
             f'{lowest:.4g} N): the probability is below what it can tell (try form)'
         )
 
     try:
         algorithm.run()
-    except RuntimeError:
-        if limit.evaluations - before <= budget:
+    except (RuntimeError, TypeError) as error:
+        # OpenTURNS raises its own refusals as these (SWIG). The budget's stop is one; points
+        # tied at p_max's thrust give a level no spread, and its variance estimate another.
+        if limit.evaluations - before > budget:
+            raise unfinished(f'{SUBSET_LEVELS} levels') from None
+        if not limit.seen[seen:]:
             raise
-        raise unfinished(f'{SUBSET_LEVELS} levels') from None
-    if min(low for low, _ in limit.seen[seen:]) > thrust:
+        raise unfinished(f'{algorithm.getStepsNumber()} levels', error) from None
+    if _spread(limit.seen[seen:])[0] > thrust:
         # Levels of few points can stall short of the event and still end with an estimate
         # (OpenTURNS 1.28 gave 0.01 for an event no point reached): no point failed, so no
         # probability was measured.
@@ -642,8 +720,11 @@ def _subset(
         interval = clopper_pearson(failures, per_level)
         p = failures / per_level
     else:
-        half = _z() * float(result.getStandardDeviation())
-        interval = (max(0.0, p - half), min(1.0, p + half))
+        interval = _subset_interval(
+            list(algorithm.getProbabilityEstimatePerStep()),
+            list(algorithm.getGammaPerStep()),
+            per_level,
+        )
     return Estimate(
         'subset',
         thrust,
@@ -654,6 +735,33 @@ def _subset(
         censored=censored,
         samples=per_level,
     )
+
+
+def _subset_interval(
+    probabilities: Sequence[float], gammas: Sequence[float], per_level: int
+) -> tuple[float, float]:
+    """The confidence interval of a subset estimate from its levels' probabilities
+    (``probabilities[k]``: the estimate after level k) and their chains' correlation factors.
+
+    Each level's conditional probability c has the coefficient of variation
+    sqrt((1 - c) / (c N) (1 + gamma)) (Au and Beck 2001). OpenTURNS adds their squares, as if
+    the levels were independent, but each level's chains start from the last one's failing
+    points: its interval holds the probability far less often than it says on limit states
+    whose probability is known (doc/studies.md). Their sum, the bound for fully correlated
+    levels, with a lognormal interval (the estimate is a product of the levels' and skewed,
+    its mean above its median), holds it about as often as it says.
+    """
+    conditional = [probabilities[0]] + [
+        b / a for a, b in zip(probabilities, probabilities[1:]) if a > 0.0
+    ]
+    delta = sum(
+        math.sqrt(max(0.0, (1.0 - c) / (c * per_level) * (1.0 + g)))
+        for c, g in zip(conditional, gammas)
+        if c > 0.0
+    )
+    p = probabilities[-1]
+    width = _z() * math.sqrt(math.log1p(delta * delta))
+    return p * math.exp(-width), min(1.0, p * math.exp(width))
 
 
 class SubsetUnfinished(RuntimeError):
@@ -789,7 +897,8 @@ def build_parser() -> argparse.ArgumentParser:
         '--samples',
         type=cli.argument(lambda value: cli.integer(value, '--samples', 10, MAX_SAMPLES)),
         default=None,
-        help='mc: sample size (default 10000); subset: points per step (default 1000)',
+        help='mc: sample size (default 10000); subset: points per level (default 1000; at most '
+        f'{SUBSET_BLOCK} or a multiple of it)',
     )
     parser.add_argument(
         '--seed',
@@ -819,6 +928,12 @@ def prepare(args: argparse.Namespace) -> tuple[Evaluator, Uncertainty]:
     cli.check_work(settings, 2, damped)
     if args.method in ('form', 'sorm') and args.samples is not None:
         raise ValueError(f'--samples is for mc and subset; {args.method} chooses its points')
+    if args.method == 'subset' and args.samples is not None:
+        if args.samples > SUBSET_BLOCK and args.samples % SUBSET_BLOCK:
+            raise ValueError(
+                f'--samples of subset must be at most {SUBSET_BLOCK} or a multiple of it '
+                f'(its levels are blocks of {SUBSET_BLOCK}), got {args.samples}'
+            )
     if args.plot is not None:
         cli.check_output(args.plot, '.png', '--plot')
     evaluator = Evaluator(tuple(values.items()), uncertainty.names, settings)

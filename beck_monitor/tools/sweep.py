@@ -28,7 +28,7 @@ written as they come, one Parquet file per task under ``DIR/points/`` (read them
 from __future__ import annotations
 
 import argparse
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 import math
 import os
@@ -114,6 +114,11 @@ def read_ranges(path: str | Path, base: Mapping[str, Any]) -> tuple[Range, ...]:
     if len(entries) > MAX_PARAMETERS:
         raise ValueError(f'{where}: at most {MAX_PARAMETERS} parameters, got {len(entries)}')
     ranges = tuple(_range(str(name), entry, where) for name, entry in entries.items())
+    names = {r.name for r in ranges}
+    for r in ranges:
+        why = inert(r.name, base, names)
+        if why:
+            raise ValueError(f'{where}: {r.name} has no effect here: {why}')
     centre = {r.name: r.centre for r in ranges}
     try:
         validate({**base, **centre})
@@ -121,6 +126,24 @@ def read_ranges(path: str | Path, base: Mapping[str, Any]) -> tuple[Range, ...]:
         shown = ', '.join(f'{name} = {value:g}' for name, value in centre.items())
         raise ValueError(f'{where}: at the centre of the ranges ({shown}): {error}') from None
     return ranges
+
+
+def inert(name: str, base: Mapping[str, Any], varied: Collection[str]) -> str:
+    """Why ``name`` changes nothing with the other parameters as in ``base`` (those of
+    ``varied`` vary too), or '': a sweep or a distribution over it would show every point
+    alike, or a probability of nothing, without a word."""
+    if name == 'support.position' and base['support.follows_payload']:
+        return 'support.follows_payload is true, so the support sits at the payload'
+    if name == 'support.stiffness' and base['support.rigid']:
+        return 'support.rigid is true, so the support is rigid whatever its stiffness'
+    if (
+        name == 'support.position'
+        and not base['support.rigid']
+        and base['support.stiffness'] == 0.0
+        and 'support.stiffness' not in varied
+    ):
+        return 'support.stiffness is 0, so there is no support'
+    return ''
 
 
 def _range(name: str, entry: Any, where: str) -> Range:
@@ -493,6 +516,9 @@ def read_points(out: Path, columns: Sequence[str] | None = None):
 
 MAX_PLOTTED = 20000
 MODE_COLOURS = {'flutter': '#e66100', 'divergence': '#5d3a9b', 'stable': '#bbbbbb'}
+# A point the engine refused: no answer, which must not look like a stable one.
+FAILED_COLOUR = '#d7191c'
+_SHOWN = {'stable': 'stable up to p_max'}
 DPI = 100
 
 
@@ -527,6 +553,7 @@ def plot_pairs(out: Path, ranges: Sequence[Range], path: Path) -> None:
     low, high = (np.nanmin(thrust), np.nanmax(thrust)) if finite.any() else (0.0, 1.0)
     marker = max(1.0, 12.0 - 2.0 * math.log10(max(10, table.num_rows)))
     image = None
+    failed = modes == FAILED
     for i in range(d):
         for j in range(d):
             ax = axes[i][j]
@@ -536,9 +563,9 @@ def plot_pairs(out: Path, ranges: Sequence[Range], path: Path) -> None:
                     ax.scatter(x[names[j]][at], thrust[at], s=marker, c=colour, label=mode)
                 ax.set_ylabel('critical thrust (kN)', fontsize=8)
             elif i > j:
-                ax.scatter(
-                    x[names[j]][~finite], x[names[i]][~finite], s=marker, c='#dddddd', marker='x'
-                )
+                # No thrust: stable up to p_max (grey) or refused by the engine (red).
+                for at, colour in ((~finite & ~failed, '#bbbbbb'), (failed, FAILED_COLOUR)):
+                    ax.scatter(x[names[j]][at], x[names[i]][at], s=marker, c=colour, marker='x')
                 image = ax.scatter(
                     x[names[j]][finite],
                     x[names[i]][finite],
@@ -549,18 +576,27 @@ def plot_pairs(out: Path, ranges: Sequence[Range], path: Path) -> None:
                     vmax=high,
                 )
             else:
-                for mode, colour in MODE_COLOURS.items():
+                for mode, colour in (*MODE_COLOURS.items(), (FAILED, FAILED_COLOUR)):
                     at = modes == mode
                     ax.scatter(x[names[j]][at], x[names[i]][at], s=marker, c=colour)
+            if ranges[j].scale == 'log':
+                ax.set_xscale('log')
+            if i != j and ranges[i].scale == 'log':
+                ax.set_yscale('log')
             if i == d - 1:
                 ax.set_xlabel(_label(ranges[j]), fontsize=8)
             if j == 0 and i != j:
                 ax.set_ylabel(_label(ranges[i]), fontsize=8)
             ax.tick_params(labelsize=7)
     handles = [
-        plt.Line2D([], [], marker='o', linestyle='none', color=c, label=m)
+        plt.Line2D([], [], marker='o', linestyle='none', color=c, label=_SHOWN.get(m, m))
         for m, c in MODE_COLOURS.items()
     ]
+    handles.append(
+        plt.Line2D(
+            [], [], marker='o', linestyle='none', color=FAILED_COLOUR, label='failed (no answer)'
+        )
+    )
     fig.legend(handles=handles, title='first instability', loc='outside right upper', fontsize=8)
     if image is not None:
         fig.colorbar(image, ax=axes, shrink=0.6, label='first critical thrust (kN)')
@@ -605,6 +641,22 @@ def plot_slice(out: Path, ranges: Sequence[Range], count: int, path: Path) -> No
         for code, state in enumerate(STATES):
             at = codes == code
             ax.plot(xs[at], thrust[at], 'o', color=MODE_COLOURS[state], label=state, ms=4)
+        # Points without a thrust, along the axis: stable up to p_max, or refused.
+        for code, colour, label in (
+            (0, MODE_COLOURS['stable'], 'stable up to p_max'),
+            (-1, FAILED_COLOUR, 'failed (no answer)'),
+        ):
+            at = codes == code
+            if at.any():
+                ax.scatter(
+                    xs[at],
+                    np.zeros(int(at.sum())),
+                    transform=ax.get_xaxis_transform(),
+                    marker='|',
+                    s=200,
+                    color=colour,
+                    label=label,
+                )
         ax.set_xlabel(_label(ranges[0]))
         ax.set_ylabel('first critical thrust (kN)')
         ax.legend(title='first instability', fontsize=8)
@@ -614,10 +666,37 @@ def plot_slice(out: Path, ranges: Sequence[Range], count: int, path: Path) -> No
         kinds = codes[order].reshape(count, count).astype(float)
         xs = ranges[0].at(np.linspace(0.0, 1.0, count))
         ys = ranges[1].at(np.linspace(0.0, 1.0, count))
-        mesh = ax.pcolormesh(xs, ys, grid.T, shading='nearest', cmap='viridis')
+        # Cells without a thrust: stable up to p_max (grey) and refused by the engine (red),
+        # beneath the thrust's colours.
+        from matplotlib.colors import ListedColormap
+        from matplotlib.patches import Patch
+
+        blank = np.where(kinds == -1.0, 1.0, np.where(kinds == 0.0, 0.0, np.nan))
+        ax.pcolormesh(
+            xs,
+            ys,
+            np.ma.masked_invalid(blank.T),
+            shading='nearest',
+            cmap=ListedColormap([MODE_COLOURS['stable'], FAILED_COLOUR]),
+            vmin=0.0,
+            vmax=1.0,
+        )
+        mesh = ax.pcolormesh(
+            xs, ys, np.ma.masked_invalid(grid.T), shading='nearest', cmap='viridis'
+        )
         fig.colorbar(mesh, ax=ax, label='first critical thrust (kN)')
-        if np.unique(kinds).size > 1:
-            ax.contour(xs, ys, kinds.T, levels=[0.5, 1.5], colors='white', linewidths=1.2)
+        unstable = np.ma.masked_less(kinds, 1.0)
+        if unstable.count() and np.unique(unstable.compressed()).size > 1:
+            # Between flutter (1) and divergence (2) cells only.
+            ax.contour(xs, ys, unstable.T, levels=[1.5], colors='white', linewidths=1.2)
+        ax.legend(
+            handles=[
+                Patch(color=MODE_COLOURS['stable'], label='stable up to p_max'),
+                Patch(color=FAILED_COLOUR, label='failed (no answer)'),
+            ],
+            fontsize=8,
+            loc='upper right',
+        )
         if ranges[0].scale == 'log':
             ax.set_xscale('log')
         if ranges[1].scale == 'log':
@@ -707,6 +786,8 @@ def _check_out(text: str) -> Path:
     if (path / 'points').exists() and any((path / 'points').iterdir()):
         raise ValueError(f'--out {text!r} holds a sweep already; give a new or empty directory')
     parent = path if path.exists() else path.parent
+    if parent.exists() and not parent.is_dir():
+        raise ValueError(f'--out: {str(parent)!r} is a file, not a directory')
     if not parent.is_dir():
         raise ValueError(f'--out: the directory {str(parent)!r} does not exist')
     if not os.access(parent, os.W_OK | os.X_OK):
