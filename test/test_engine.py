@@ -547,7 +547,9 @@ def test_search_samples_below_the_first_boundary_are_its_own():
     assert critical_load(model).samples.loads == samples.loads
     damped = stability_windows(build_model(Column(internal_damping=0.01)), 80.0).samples
     assert damped is not None and damped.lowest == () and len(damped.slots) == len(damped.loads)
-    assert stability_windows(model, 10.0).samples is None
+    # Stable up to p_max: every sample below it.
+    stable = stability_windows(model, 10.0).samples
+    assert stable is not None and stable.loads[0] == 0.0 and 0.0 < max(stable.loads) < 10.0
 
 
 def test_unloaded_reduced_model_is_sampled_without_an_eigenproblem():

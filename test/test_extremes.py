@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 import numpy as np
 import pytest
 
-from beck_monitor.engine.assessment import first_instability, UntrustedReduction
+from beck_monitor.engine.assessment import answered_windows, first_instability, UntrustedReduction
 from beck_monitor.engine.column import Column, PointMass, Support
 from beck_monitor.engine.model import (
     build_model,
@@ -291,7 +291,10 @@ def test_a_damped_reduced_answer_that_moves_with_more_modes_gives_way_to_the_ful
         masses=(PointMass(0.9812, 0.0593), PointMass(0.0654, 0.0203)),
     )
     model, result = first_instability(column)
-    assert model.kind == 'full' and 'moved 0.12 % from 16 to 24 modes' in model.note
+    assert (
+        model.kind == 'full'
+        and 'moved 0.123 % from 16 to 24 modes (more than 0.03 %)' in model.note
+    )
     full = critical_load(build_model(column, 80, None), 150.0)
     assert result.critical_load == pytest.approx(full.critical_load, rel=1e-5)
     with pytest.raises(UntrustedReduction, match='from 16 to 24 modes'):
@@ -324,3 +327,26 @@ def test_a_damped_answer_stable_up_to_p_max_is_checked_at_p_max():
     model, result = first_instability(column, settings)
     assert model.kind == 'full' and 'stable up to p_max with 16 modes' in model.note
     assert result.critical_load == pytest.approx(36.1228, rel=1e-4)
+
+
+def test_a_flutter_window_the_reduced_model_misses_beside_a_stiff_support_is_the_full_models():
+    """A stiff spring at midspan: just below xi = 0.5 a flutter window opens near p = 71.8
+    (the exact column's: 71.420 to 72.166), whose pair the 16 modes bring close without
+    meeting; their first critical load is divergence near 80.8, 13 % above the exact one.
+    That near miss, flutter on the full model, hands the answer to the full model: on the
+    answering path (raised where the full model must run elsewhere) and for the windows."""
+    column = Column(supports=(Support(0.5, 1.0e6),))
+    start, _ = ec.flutter_onset(column, 70.0, 71.9, 15.0, 30.0)
+    end, _ = ec.coalescence(column, 71.9, 73.0, 15.0, 30.0)
+    reduced = critical_load(trusted_model(column, ModelSettings()), 150.0)
+    assert reduced.mode is State.DIVERGENCE and reduced.critical_load > 1.1 * end
+    model, result = first_instability(column)
+    assert model.kind == 'full' and 'comes close to an instability at p = 71.78' in model.note
+    assert result.mode is State.FLUTTER
+    assert result.critical_load == pytest.approx(start, rel=5e-4)
+    with pytest.raises(UntrustedReduction, match='where the full model is in flutter'):
+        first_instability(column, full=False)
+    model, windows = answered_windows(column)
+    flutter = windows.windows[1]
+    assert model.kind == 'full' and flutter.state is State.FLUTTER
+    assert (flutter.start, flutter.end) == pytest.approx((start, end), rel=5e-4)

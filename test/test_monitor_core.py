@@ -1468,6 +1468,41 @@ def test_a_damped_answer_failing_its_check_is_rebuilt_on_the_full_model_on_the_w
     assert not core.rebuild_job().inline
 
 
+def test_a_window_the_reduced_model_misses_is_rebuilt_on_the_full_model_on_the_worker():
+    # A support of 1e6 EI / L^3 under an empty payload at midspan: the 16 modes miss the
+    # flutter window from p = 71.42 and put the first critical load at divergence, 13 %
+    # higher (test_extremes). The inline rebuild sees the near miss and hands it on; nothing
+    # is shown until the full model answers, at the window's flutter.
+    length, stiffness = (
+        params.DEFAULTS['vehicle.length'],
+        params.DEFAULTS['vehicle.bending_stiffness'],
+    )
+    core = MonitorCore(
+        {
+            **params.DEFAULTS,
+            'payload.mass': 0.0,
+            'payload.position': 0.5 * length,
+            'support.stiffness': 1.0e6 * stiffness / length**3,
+        }
+    )
+    job = core.rebuild_job()
+    assert job.inline
+    escalation = job.run()
+    assert isinstance(escalation, Escalation)
+    assert 'where the full model is in flutter' in escalation.reason
+    assert core.commit(job, escalation, 0.0)
+    core.on_thrust(1.0e5, 0.0)
+    out = core.outputs(0.0)
+    assert math.isnan(out.margin) and out.state == UNKNOWN and out.situation == 'rebuilding'
+    job = core.rebuild_job()
+    assert not job.inline
+    core.commit(job, job.run(), 0.1)
+    a = core.assessment
+    assert a.model.kind == 'full' and a.result.mode is State.FLUTTER
+    assert a.critical_load == pytest.approx(71.42, rel=1e-3)
+    assert core.outputs(0.1).situation == 'stable'
+
+
 def test_a_damped_reduced_rebuild_runs_on_the_worker_and_an_undamped_one_inline(
     generous_budget,
 ):

@@ -296,6 +296,23 @@ def test_batch_takes_the_command_line_case_options_as_defaults(tmp_path, capsys)
     assert answers[2]['critical_load'] is None
 
 
+def test_a_batch_line_whose_reduced_model_misses_a_window_is_answered_by_the_full_model(
+    tmp_path, capsys
+):
+    # A stiff spring at midspan: the exact column flutters from 71.420 to 72.166, which the
+    # 16 modes miss (test_extremes); the line's windows are the full model's, and say so.
+    cases = tmp_path / 'cases.jsonl'
+    cases.write_text('{"supports": [[0.5, 1000000]], "p_max": 150}\n')
+    assert main(['--batch', str(cases)]) == 0
+    answer = strict_loads(capsys.readouterr().out)
+    assert answer['model']['kind'] == 'full'
+    assert 'comes close to an instability at p = 71.78' in answer['model']['note']
+    assert answer['mode'] == 'flutter'
+    assert answer['critical_load'] == pytest.approx(71.420, rel=5e-4)
+    flutter = answer['windows'][1]
+    assert flutter['state'] == 'flutter' and flutter['to'] == pytest.approx(72.166, rel=5e-4)
+
+
 @pytest.mark.parametrize(
     'option',
     [
@@ -668,7 +685,10 @@ def test_a_damped_case_sent_to_the_full_model_beyond_the_work_limit_is_refused(c
         '--elements',
         '100',
     )
-    assert 'from 16 to 24 modes, so the full model would answer, and case too large' in err
+    assert (
+        'from 16 to 24 modes (more than 0.03 %), so the full model would answer, '
+        'and case too large' in err
+    )
     assert '(full model of 100 elements, damped' in err
 
 

@@ -23,12 +23,14 @@ from beck_monitor.engine.settings import ModelSettings
 from beck_monitor.engine.stability import (
     critical_load,
     DEFAULT_TOLERANCE,
+    near_misses,
     refine_windows,
     refine_windows_from,
     spectrum,
     stability_windows,
     StabilityResult,
     State,
+    states,
 )
 from beck_monitor.engine.vehicle import Vehicle
 
@@ -238,11 +240,64 @@ def all_windows(model: StructuralModel, p_max: float) -> StabilityResult:
     payload path. The first boundary stays, so the critical load ``critical_load`` gives on
     the payload path and the one of the completed windows agree.
     """
-    result = stability_windows(model, p_max)
+    return _completed(model, stability_windows(model, p_max))
+
+
+def _completed(model: StructuralModel, result: StabilityResult) -> StabilityResult:
+    """``all_windows`` from the search ``result`` on ``model``."""
     if model.modes is None or len(result.windows) < 3:
         return result
     full = build_model(model.column, model.elements, None)
     return refine_windows_from(result, model, full, keep=1)
+
+
+def answered_windows(
+    column: Column,
+    settings: ModelSettings = ModelSettings(),
+    *,
+    full: bool = True,
+    escalate: FullModelMaker | None = None,
+) -> tuple[StructuralModel, StabilityResult]:
+    """The answering model of ``column`` (``answering_model``) and every window up to p_max
+    on it (``all_windows``), or the full model's where the reduced one passes close to an
+    instability below its first critical load that the full model reaches (``full`` and
+    ``escalate`` as ``first_instability``'s)."""
+    model = answering_model(column, settings, full=full, escalate=escalate)
+    result = stability_windows(model, settings.p_max)
+    why = _missed_instability(model, result)
+    if not why:
+        return model, _completed(model, result)
+    if not full:
+        raise UntrustedReduction(why)
+    model = (escalate or escalated_model)(column, model.elements, why)
+    return model, stability_windows(model, settings.p_max)
+
+
+def _missed_instability(model: StructuralModel, result: StabilityResult) -> str:
+    """Why the reduced ``model``'s search ``result`` is not trusted below its first critical
+    load (p_max if none), or ''.
+
+    Where a configuration is close to one whose windows differ (a flutter window opening
+    as a support stiffens beside its node), the reduced model's error decides whether two
+    eigenvalues that come close there meet: its pair may turn back where the full model's
+    meet, and a window below the first critical load is missed. Those loads are the near
+    misses (``stability.near_misses``); the full model's state there tells. An ordinary
+    configuration has none, and only the near misses' parabolas are computed.
+    """
+    if model.modes is None:
+        return ''
+    top = result.critical_load if result.critical_load is not None else result.p_max
+    near = near_misses(model, top, samples=result.samples)
+    if not near:
+        return ''
+    found = states(build_model(model.column, model.elements, None), near)
+    for load, state in sorted(zip(near, found)):
+        if state is not State.STABLE:
+            return (
+                f'the reduced model comes close to an instability at p = {load:.6g} without '
+                f'reaching it, where the full model is in {state.value}'
+            )
+    return ''
 
 
 class UntrustedReduction(Exception):
@@ -290,6 +345,12 @@ def _checked(
     """``first_instability`` from the trusted model, built already."""
     column = model.column
     result = critical_load(model, settings.p_max, tolerance=tolerance)
+    missed = _missed_instability(model, result)
+    if missed:
+        if not full:
+            raise UntrustedReduction(missed)
+        exact = (escalate or escalated_model)(column, model.elements, missed)
+        return exact, critical_load(exact, settings.p_max, tolerance=tolerance)
     modes = _richer_modes(model)
     if modes is None:
         return model, result
@@ -320,8 +381,8 @@ def _checked(
         if moved <= DAMPED_AGREEMENT:
             return richer, checked
         why = (
-            f'the damped first critical load moved {100.0 * moved:.2g} % from '
-            f'{model.modes} to {modes} modes'
+            f'the damped first critical load moved {100.0 * moved:.3g} % from '
+            f'{model.modes} to {modes} modes (more than {100.0 * DAMPED_AGREEMENT:g} %)'
         )
     if not full:
         raise UntrustedReduction(why)
@@ -388,8 +449,11 @@ def assess(
     start, cpu = time.perf_counter(), time.thread_time()
     if windows:
         if model is None:
-            model = answering_model(vehicle.column(), settings, full=full, escalate=escalate)
-        result = all_windows(model, settings.p_max)
+            model, result = answered_windows(
+                vehicle.column(), settings, full=full, escalate=escalate
+            )
+        else:
+            result = all_windows(model, settings.p_max)
     elif model is None:
         model, result = first_instability(vehicle.column(), settings, full=full, escalate=escalate)
     else:

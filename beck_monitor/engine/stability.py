@@ -198,8 +198,8 @@ class StabilityResult:
         where the two meet there (on the model searched); None elsewhere, and empty where
         the boundaries are not the search's own.
     samples : Samples or None
-        The search's samples below the first boundary (on the model searched); None where
-        there is none, or the first boundary is not the search's own.
+        The search's samples below the first boundary, or below p_max where there is none
+        (on the model searched); None where the first boundary is not the search's own.
     """
 
     critical_load: float | None
@@ -942,19 +942,23 @@ def _search(
     critical = next(((w.start, w.state) for w in windows if w.state is not State.STABLE), None)
     if critical is None:
         return StabilityResult(
-            None, None, None, windows, p_max, resolution, tolerance, sampler.count, tuple(meetings)
+            None,
+            None,
+            None,
+            windows,
+            p_max,
+            resolution,
+            tolerance,
+            sampler.count,
+            tuple(meetings),
+            _samples(points, cache, lowest, p_max, sampler.damped),
         )
     load, mode = critical
     frequency = frequencies[boundaries.index(load)] if load in boundaries else None
     if frequency is None or mode is not State.FLUTTER or model.damped:
         probe = load * (1.0 + 2.0 * tolerance) + 2.0 * tolerance
         frequency = _onset_frequency(model, probe, mode)
-    below = [p for p in points if p < load]
-    samples = Samples(
-        tuple(below),
-        tuple(cache[p][1] for p in below),
-        tuple(lowest[p] for p in below) if not sampler.damped else (),
-    )
+    samples = _samples(points, cache, lowest, load, sampler.damped)
     return StabilityResult(
         load,
         mode,
@@ -966,6 +970,22 @@ def _search(
         sampler.count,
         tuple(meetings),
         samples,
+    )
+
+
+def _samples(
+    points: list[float],
+    cache: dict[float, _Sample],
+    lowest: dict[float, float],
+    below: float,
+    damped: bool,
+) -> Samples:
+    """The search's samples below ``below`` (its first boundary, or p_max)."""
+    kept = [p for p in points if p < below]
+    return Samples(
+        tuple(kept),
+        tuple(cache[p][1] for p in kept),
+        tuple(lowest[p] for p in kept) if not damped else (),
     )
 
 

@@ -228,10 +228,9 @@ def _solved(
     column: Column, settings: ModelSettings
 ) -> tuple[dict[str, Any], StructuralModel, StabilityResult]:
     """``solve_case``'s answer, with the model and the windows behind it."""
-    from beck_monitor.engine.assessment import all_windows, model_description
+    from beck_monitor.engine.assessment import answered_windows, model_description
 
-    model = _answering_model(column, settings)
-    result = all_windows(model, settings.p_max)
+    model, result = answered_windows(column, settings, escalate=_within_work_limit(settings))
     answer = result_to_dict(result)
     answer['model'] = model_description(model)
     return answer, model, result
@@ -254,7 +253,9 @@ def _within_work_limit(settings: ModelSettings) -> FullModelMaker:
     def escalate(column: Column, elements: int, why: str) -> StructuralModel:
         try:
             cli.check_work(
-                replace(settings, modes=None), len(column.masses) + len(column.supports), True
+                replace(settings, modes=None),
+                len(column.masses) + len(column.supports),
+                column.damped,
             )
         except ValueError as error:
             # The limit's own advice (fewer modes among it) does not apply to the full model.
