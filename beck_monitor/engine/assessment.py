@@ -23,9 +23,9 @@ from beck_monitor.engine.settings import ModelSettings
 from beck_monitor.engine.stability import (
     critical_load,
     DEFAULT_TOLERANCE,
-    near_misses,
     refine_windows,
     refine_windows_from,
+    sampled_near_misses,
     spectrum,
     stability_windows,
     StabilityResult,
@@ -281,13 +281,13 @@ def _missed_instability(model: StructuralModel, result: StabilityResult) -> str:
     as a support stiffens beside its node), the reduced model's error decides whether two
     eigenvalues that come close there meet: its pair may turn back where the full model's
     meet, and a window below the first critical load is missed. Those loads are the near
-    misses (``stability.near_misses``); the full model's state there tells. An ordinary
-    configuration has none, and only the near misses' parabolas are computed.
+    misses, on the search's own samples (``stability.sampled_near_misses``); the full model's
+    state there tells. An ordinary configuration has none, and only their parabolas are
+    computed.
     """
-    if model.modes is None:
+    if model.modes is None or result.samples is None:
         return ''
-    top = result.critical_load if result.critical_load is not None else result.p_max
-    near = near_misses(model, top, samples=result.samples)
+    near = sampled_near_misses(result.samples)
     if not near:
         return ''
     found = states(build_model(model.column, model.elements, None), near)

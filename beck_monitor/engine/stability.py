@@ -1868,6 +1868,24 @@ def near_misses(
         _, slots, values = _Sampler(model).sample(loads)
         if not model.damped:
             slots = np.hstack([slots, values[:, :1].real])
+    return _dip_loads(loads, slots)
+
+
+def sampled_near_misses(samples: Samples) -> tuple[float, ...]:
+    """``near_misses`` on a search's samples as they are (``StabilityResult.samples``), its
+    refinements included, with no sample of its own: the dips the search itself came
+    through, for the price of their parabolas."""
+    if len(samples.loads) < 3:
+        return ()
+    loads = np.array(samples.loads)
+    slots = np.array(samples.slots)
+    if samples.lowest:
+        slots = np.hstack([slots, np.array(samples.lowest)[:, None]])
+    return _dip_loads(loads, slots)
+
+
+def _dip_loads(loads: np.ndarray, slots: np.ndarray) -> tuple[float, ...]:
+    """The loads of ``near_misses``' dips in the slots (rows at ``loads``), closest first."""
     sign = np.sign(slots)
     d, c = _parabolas(loads, slots)
     x0, x1, x2 = loads[:-2, None], loads[1:-1, None], loads[2:, None]
