@@ -419,13 +419,18 @@ def _timing_row(case: str, timing: Timing) -> list[str]:
 # --- query --batch with windows -------------------------------------------------------------
 
 
-def located_windows(model, p_max: float):
-    """``assessment.all_windows`` as it was before Newton's steps: every later boundary
-    bracketed and located on the full model by ``refine_windows`` (the A of the A/B)."""
-    result = stability_windows(model, p_max)
+def located_completion(model, result):
+    """The completion of a window search ``result`` on ``model`` as it was before Newton's
+    steps: every later boundary bracketed and located on the full model by
+    ``refine_windows`` (the A of the A/B; ``assessment._completed`` is the B)."""
     if model.modes is None or len(result.windows) < 3:
         return result
     return refine_windows(result, build_model(model.column, model.elements, None), keep=1)
+
+
+def located_windows(model, p_max: float):
+    """``assessment.all_windows`` with ``located_completion``."""
+    return located_completion(model, stability_windows(model, p_max))
 
 
 def batch_columns() -> list[Column]:
@@ -496,11 +501,12 @@ def _batch_figures(columns: Sequence[Column], variants, reps: int) -> dict:
     statistic, so a disturbed run favours neither); ms. A variant is (name, completed
     windows, sensitivities)."""
     lines = [batch_input([c]) for c in columns]
-    newton_all = assessment.all_windows
+    newton = assessment._completed
     derivatives = sensitivity.column_sensitivities
 
     def case_ms(line: bytes, windows, sensitivities=derivatives) -> float:
-        assessment.all_windows = windows
+        # query's windows: the answering model's search, completed by ``windows``.
+        assessment._completed = windows
         sensitivity.column_sensitivities = sensitivities
         try:
             out = io.StringIO()
@@ -513,7 +519,7 @@ def _batch_figures(columns: Sequence[Column], variants, reps: int) -> dict:
                 raise RuntimeError(f'query --batch answered an error: {answer["error"]}')
             return elapsed
         finally:
-            assessment.all_windows = newton_all
+            assessment._completed = newton
             sensitivity.column_sensitivities = derivatives
 
     for _, windows, sensitivities in variants:
@@ -583,18 +589,15 @@ def run_batch_windows(settings: Settings) -> tuple[float, float, float]:
     error %)."""
     columns = batch_columns()
 
-    def without_refinement(model, p_max):
-        return stability_windows(model, p_max)
+    def without_refinement(model, result):
+        return result
 
     eigen = column_sensitivities
+    newton = assessment._completed
     variants = (
-        ('Newton steps on the full model (refine_windows_from)', assessment.all_windows, eigen),
-        (
-            'the same, sensitivities by whole searches (before)',
-            assessment.all_windows,
-            searched_sensitivities,
-        ),
-        ('bracket + locator on the full model (refine_windows)', located_windows, eigen),
+        ('Newton steps on the full model (refine_windows_from)', newton, eigen),
+        ('the same, sensitivities by whole searches (before)', newton, searched_sensitivities),
+        ('bracket + locator on the full model (refine_windows)', located_completion, eigen),
         ('no full-model boundaries (the reduced search alone)', without_refinement, eigen),
     )
     contexts = (
@@ -608,7 +611,10 @@ def run_batch_windows(settings: Settings) -> tuple[float, float, float]:
 
     # The completed windows' cost alone, A/B on prebuilt reduced models (threads as set).
     models = [build_model(c, ELEMENTS, MODES) for c in columns]
-    refinements = (variants[0][:2], variants[2][:2])
+    refinements = (
+        (variants[0][0], assessment.all_windows),
+        (variants[2][0], located_windows),
+    )
     completed = {name: math.inf for name, _ in refinements}
     for _ in range(settings.batch_reps):
         for name, windows in refinements:
