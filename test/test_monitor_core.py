@@ -1443,13 +1443,14 @@ ESCALATING = {
 }
 
 
-def test_a_damped_answer_failing_its_check_is_rebuilt_on_the_full_model_on_the_worker():
-    core = MonitorCore({**params.DEFAULTS, **ESCALATING})
+def _escalated(core: MonitorCore, why: str) -> Assessment:
+    """The core's first rebuild, inline, hands the model to the full one (``why`` in its
+    reason); nothing is shown meanwhile; the worker's full model answers, saying why."""
     job = core.rebuild_job()
     assert job.inline
     escalation = job.run()
     assert isinstance(escalation, Escalation)
-    assert 'from 16 to 24 modes' in escalation.reason
+    assert why in escalation.reason
     assert core.commit(job, escalation, 0.0)
     core.on_thrust(1.0e5, 0.0)
     out = core.outputs(0.0)
@@ -1459,9 +1460,15 @@ def test_a_damped_answer_failing_its_check_is_rebuilt_on_the_full_model_on_the_w
     core.commit(job, job.run(), 0.1)
     a = core.assessment
     assert a.model.kind == 'full' and escalation.reason in a.model.note
+    assert core.outputs(0.1).situation == 'stable'
+    return a
+
+
+def test_a_damped_answer_failing_its_check_is_rebuilt_on_the_full_model_on_the_worker():
+    core = MonitorCore({**params.DEFAULTS, **ESCALATING})
+    a = _escalated(core, 'from 16 to 24 modes')
     _, expected = first_instability(core.vehicle.column())
     assert a.critical_load == pytest.approx(expected.critical_load, rel=1e-12)
-    assert core.outputs(0.1).situation == 'stable'
     # The next payload is tried on the reduced model again, on the worker (a damped column).
     core.on_payload(0.2, mass=61.0)
     assert core._reduced_rebuild()
@@ -1485,22 +1492,9 @@ def test_a_window_the_reduced_model_misses_is_rebuilt_on_the_full_model_on_the_w
             'support.stiffness': 1.0e6 * stiffness / length**3,
         }
     )
-    job = core.rebuild_job()
-    assert job.inline
-    escalation = job.run()
-    assert isinstance(escalation, Escalation)
-    assert 'where the full model is in flutter' in escalation.reason
-    assert core.commit(job, escalation, 0.0)
-    core.on_thrust(1.0e5, 0.0)
-    out = core.outputs(0.0)
-    assert math.isnan(out.margin) and out.state == UNKNOWN and out.situation == 'rebuilding'
-    job = core.rebuild_job()
-    assert not job.inline
-    core.commit(job, job.run(), 0.1)
-    a = core.assessment
-    assert a.model.kind == 'full' and a.result.mode is State.FLUTTER
+    a = _escalated(core, 'where the full model is in flutter')
+    assert a.result.mode is State.FLUTTER
     assert a.critical_load == pytest.approx(71.42, rel=1e-3)
-    assert core.outputs(0.1).situation == 'stable'
 
 
 def test_a_damped_reduced_rebuild_runs_on_the_worker_and_an_undamped_one_inline(

@@ -940,25 +940,15 @@ def _search(
         for i in range(len(edges))
     )
     critical = next(((w.start, w.state) for w in windows if w.state is not State.STABLE), None)
-    if critical is None:
-        return StabilityResult(
-            None,
-            None,
-            None,
-            windows,
-            p_max,
-            resolution,
-            tolerance,
-            sampler.count,
-            tuple(meetings),
-            _samples(points, cache, lowest, p_max, sampler.damped),
-        )
-    load, mode = critical
-    frequency = frequencies[boundaries.index(load)] if load in boundaries else None
-    if frequency is None or mode is not State.FLUTTER or model.damped:
-        probe = load * (1.0 + 2.0 * tolerance) + 2.0 * tolerance
-        frequency = _onset_frequency(model, probe, mode)
-    samples = _samples(points, cache, lowest, load, sampler.damped)
+    load: float | None = None
+    mode: State | None = None
+    frequency: float | None = None
+    if critical is not None:
+        load, mode = critical
+        frequency = frequencies[boundaries.index(load)] if load in boundaries else None
+        if frequency is None or mode is not State.FLUTTER or model.damped:
+            probe = load * (1.0 + 2.0 * tolerance) + 2.0 * tolerance
+            frequency = _onset_frequency(model, probe, mode)
     return StabilityResult(
         load,
         mode,
@@ -969,7 +959,8 @@ def _search(
         tolerance,
         sampler.count,
         tuple(meetings),
-        samples,
+        # Below the first boundary, or every sample where there is none.
+        _samples(points, cache, lowest, p_max if load is None else load, sampler.damped),
     )
 
 
