@@ -329,6 +329,17 @@ def test_a_damped_answer_stable_up_to_p_max_is_checked_at_p_max():
     assert result.critical_load == pytest.approx(36.1228, rel=1e-4)
 
 
+@pytest.mark.parametrize('stiffness', [1.0e10, math.inf])
+def test_a_narrower_window_beside_a_stiffer_support_is_the_full_models_too(stiffness):
+    # Stiffer, the window narrows (71.790 to 71.798 at 1e10, 71.7936 to 71.7944 rigid) and
+    # lies beside the reduced model's closest approach (71.787), where the full model is
+    # stable: the near miss alone hands the answer on.
+    column = Column(supports=(Support(0.5, stiffness),))
+    model, result = first_instability(column)
+    assert model.kind == 'full' and 'comes close to an instability at p = 71.78' in model.note
+    assert result.mode is State.FLUTTER and 71.79 < result.critical_load < 71.794
+
+
 def test_a_flutter_window_the_reduced_model_misses_beside_a_stiff_support_is_the_full_models():
     """A stiff spring at midspan: just below xi = 0.5 a flutter window opens near p = 71.8
     (the exact column's: 71.420 to 72.166), whose pair the 16 modes bring close without
@@ -344,7 +355,7 @@ def test_a_flutter_window_the_reduced_model_misses_beside_a_stiff_support_is_the
     assert model.kind == 'full' and 'comes close to an instability at p = 71.78' in model.note
     assert result.mode is State.FLUTTER
     assert result.critical_load == pytest.approx(start, rel=5e-4)
-    with pytest.raises(UntrustedReduction, match='where the full model is in flutter'):
+    with pytest.raises(UntrustedReduction, match='comes close to an instability at p = 71.78'):
         first_instability(column, full=False)
     model, windows = answered_windows(column)
     flutter = windows.windows[1]

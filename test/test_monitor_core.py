@@ -1492,7 +1492,7 @@ def test_a_window_the_reduced_model_misses_is_rebuilt_on_the_full_model_on_the_w
             'support.stiffness': 1.0e6 * stiffness / length**3,
         }
     )
-    a = _escalated(core, 'where the full model is in flutter')
+    a = _escalated(core, 'comes close to an instability at p = 71.78')
     assert a.result.mode is State.FLUTTER
     assert a.critical_load == pytest.approx(71.42, rel=1e-3)
 

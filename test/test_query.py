@@ -703,8 +703,13 @@ def test_a_divergence_first_has_no_frequency_and_says_why(capsys, tmp_path):
     assert answer['mode'] == 'divergence'
     assert answer['frequency'] is None
     assert answer['frequency_reason'] == 'the first instability is divergence'
-    # The same for a vehicle from a parameter file (a rigid support at mid-length).
+    # The same for a vehicle from a parameter file: a rigid support at the tail. (At
+    # mid-length one opens a flutter window 0.0008 wide first, at p = 71.794.)
     text = CONFIG.read_text().replace('follows_payload: true', 'follows_payload: false')
+    text = text.replace(
+        'position: 3.0                     # m from the clamped end, when not following',
+        'position: 6.0                     # m from the clamped end, when not following',
+    )
     path = _params_file(tmp_path, text.replace('rigid: false', 'rigid: true'))
     answer = run(capsys, '--params', str(path), '--thrust', '1e5', '--json')
     assert (answer['mode'], answer['frequency'], answer['flutter_frequency_hz']) == (

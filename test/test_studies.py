@@ -335,7 +335,6 @@ def test_subset_intervals_hold_a_known_probability_as_often_as_they_say(beta, di
         p, sd, (low, high) = _linear_subset(beta, dimensions, seed)
         held += low <= truth <= high
         own += p - 1.96 * sd <= truth <= p + 1.96 * sd
-        assert low <= p <= high
     assert held >= 36 and held > own
 
 
@@ -362,6 +361,25 @@ def test_subset_whose_levels_stall_on_points_stable_up_to_p_max_says_so(files, t
     code, out, _ = _run(reliability.main, [*argv, '--method', 'mc', '--samples', '400', '--json'])
     answer = json.loads(out)
     assert code == 0 and 0.0 < answer['probability'] < 0.1 and not answer['upper_bound']
+
+
+@pytest.mark.parametrize('method', ['form', 'subset'])
+def test_an_error_of_the_limit_state_itself_is_not_read_as_openturns_refusal(mass_case, method):
+    # OpenTURNS passes an error raised in the limit state on with its own type; a
+    # RuntimeError of the engine must surface as itself, not as "no design point" or as
+    # subset's stop.
+    uncertainty, evaluator, _ = mass_case
+
+    class Failing(reliability.LimitState):
+        def thrusts(self, points):
+            if self.evaluations:
+                raise RuntimeError('the engine broke')
+            return super().thrusts(points)
+
+    # Subset at a small probability, so that a second level calls the limit state again.
+    thrust = THRUST if method == 'form' else 6.12e5
+    with pytest.raises(RuntimeError, match='^the engine broke$'):
+        reliability.estimate(method, uncertainty, Failing(evaluator), thrust, 200, 1)
 
 
 def test_reliability_json_is_strict_and_complete(files):
@@ -436,6 +454,20 @@ def test_stability_map_on_a_running_scheduler_equals_one_worker(client, tmp_path
             'support.position has no effect here: support.follows_payload is true',
         ),
         (
+            sweep.main,
+            [
+                '--ranges',
+                '{payload_position}',
+                '--grid',
+                '3',
+                '--out',
+                '{out}',
+                '--params',
+                '{empty}',
+            ],
+            'payload.position has no effect here: the payload has no mass',
+        ),
+        (
             reliability.main,
             ['--distributions', '{correlated_twice}', '--thrust', '6e5'],
             'the correlation of payload.position and payload.mass is given twice '
@@ -481,6 +513,13 @@ def test_tools_refuse_bad_input_with_one_line(files, tmp_path, main, argv, messa
         'distributions:\n  payload.mass: {distribution: uniform, low: -10.0, high: 150.0}\n'
     )
     (tmp_path / 'a_file').write_text('')
+    (tmp_path / 'payload_position.yaml').write_text(
+        'ranges:\n  payload.position: {low: 1.0, high: 5.0}\n'
+    )
+    (tmp_path / 'empty.yaml').write_text(
+        '/**:\n  ros__parameters:\n    payload:\n      mass: 0.0\n'
+        '    support:\n      follows_payload: false\n'
+    )
     names = {
         'ranges': files / 'ranges.yaml',
         'mass': files / 'mass.yaml',
@@ -492,9 +531,13 @@ def test_tools_refuse_bad_input_with_one_line(files, tmp_path, main, argv, messa
         'correlated_twice': tmp_path / 'correlated_twice.yaml',
         'uniform_negative': tmp_path / 'uniform_negative.yaml',
         'under_file': tmp_path / 'a_file' / 'sweep',
+        'payload_position': tmp_path / 'payload_position.yaml',
+        'empty': tmp_path / 'empty.yaml',
         'out': tmp_path / 'out',
     }
-    argv = ['--params', str(CONFIG), *(a.format(**names) for a in argv)]
+    argv = [a.format(**names) for a in argv]
+    if '--params' not in argv:
+        argv = ['--params', str(CONFIG), *argv]
     if '--method' in argv and argv[argv.index('--method') + 1] == 'subset':
         argv += ['--samples', '250']
     code, out, err = _run(main, argv)

@@ -30,7 +30,6 @@ from beck_monitor.engine.stability import (
     stability_windows,
     StabilityResult,
     State,
-    states,
 )
 from beck_monitor.engine.vehicle import Vehicle
 
@@ -281,23 +280,22 @@ def _missed_instability(model: StructuralModel, result: StabilityResult) -> str:
     as a support stiffens beside its node), the reduced model's error decides whether two
     eigenvalues that come close there meet: its pair may turn back where the full model's
     meet, and a window below the first critical load is missed. Those loads are the near
-    misses, on the search's own samples (``stability.sampled_near_misses``); the full model's
-    state there tells. An ordinary configuration has none, and only their parabolas are
-    computed.
+    misses, on the search's own samples (``stability.sampled_near_misses``). The full
+    model's state at the reduced model's closest approach does not settle it (its window
+    can lie beside that load, narrower than the reduced model's samples are apart), and a
+    search of the full model across the dip costs what answering with it does: so a near
+    miss hands the answer to the full model. An ordinary configuration has none, and only
+    their parabolas are computed.
     """
     if model.modes is None or result.samples is None:
         return ''
     near = sampled_near_misses(result.samples)
     if not near:
         return ''
-    found = states(build_model(model.column, model.elements, None), near)
-    for load, state in sorted(zip(near, found)):
-        if state is not State.STABLE:
-            return (
-                f'the reduced model comes close to an instability at p = {load:.6g} without '
-                f'reaching it, where the full model is in {state.value}'
-            )
-    return ''
+    return (
+        f'the reduced model comes close to an instability at p = {min(near):.6g} without '
+        'reaching it, where its truncation may decide whether it does'
+    )
 
 
 class UntrustedReduction(Exception):
@@ -413,8 +411,10 @@ def answering_model(
     escalate: FullModelMaker | None = None,
 ) -> StructuralModel:
     """The model ``first_instability`` answers with (``full`` and ``escalate`` as there),
-    searched only where its check needs the first critical load (a caller that searches
-    every window then does not search twice)."""
+    searched only where its damped check needs the first critical load (a caller that
+    searches every window then does not search twice). An undamped reduced model comes
+    unsearched, so without the check of its near misses: ``first_instability`` and
+    ``answered_windows`` make it."""
     model = trusted_model(column, settings)
     if _richer_modes(model) is None:
         return model

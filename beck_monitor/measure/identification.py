@@ -307,19 +307,14 @@ def _fit(
 
 def _assessed(vehicle: Vehicle, settings: ModelSettings) -> Assessment:
     """The first instability of ``vehicle`` as the node assesses it."""
-    from beck_monitor.engine.assessment import (
-        answering_model,
-        assess,
-        escalated_model,
-        UntrustedReduction,
-    )
+    from beck_monitor.engine.assessment import assess, escalated_model, UntrustedReduction
 
-    column = vehicle.column()
     try:
-        model = answering_model(column, settings, full=False)
+        return assess(vehicle, settings, windows=False, full=False)
     except UntrustedReduction as why:
-        model = escalated_model(column, settings.elements, str(why))
-    return assess(vehicle, settings, windows=False, model=model)
+        # The node's worker then answers on the full model, saying why.
+        model = escalated_model(vehicle.column(), settings.elements, str(why))
+        return assess(vehicle, settings, windows=False, model=model)
 
 
 def _critical(

@@ -218,9 +218,10 @@ def solve_case(
     column: Column, elements: int = 40, modes: int | None = 16, p_max: float = 150.0
 ) -> dict[str, Any]:
     """Critical load and windows of a dimensionless case as a JSON-ready dict, on the model
-    the engine answers with (``assessment.answering_model``: a damped reduced answer is
-    checked against more modes); every boundary after the first located on the full model
-    (``assessment.all_windows``)."""
+    the engine answers with (``assessment.answered_windows``: a damped reduced answer is
+    checked against more modes, and one that comes close to an instability it does not
+    reach gives way to the full model); every boundary after the first located on the full
+    model."""
     return _solved(column, ModelSettings(elements, modes, p_max))[0]
 
 
@@ -237,7 +238,8 @@ def _solved(
 
 
 def _answering_model(column: Column, settings: ModelSettings) -> StructuralModel:
-    """The model the engine answers with (``assessment.answering_model``). A damped case the
+    """The model the engine answers with before its search (``assessment.answering_model``;
+    the search's near misses can still hand the answer to the full model). A damped case the
     reduced model may not answer goes to the full model, refused if the full model's search
     is beyond the work limit (the case was sized as reduced)."""
     from beck_monitor.engine.assessment import answering_model
@@ -298,10 +300,10 @@ def physical_assessment(
     values: Mapping[str, Any], settings: ModelSettings, *, windows: bool = True
 ) -> Assessment:
     """The engine's assessment of the vehicle of a parameter set, as ``query --params`` makes
-    it: the answering model (``_answering_model``), every window up to p_max with ``windows``,
-    else the first instability only (the same critical thrust, within the search's tolerance,
-    at a fraction of the cost: ``sweep`` without ``--windows``). ValueError where the case
-    needs a full model beyond the work limit."""
+    it: the answering model and every window up to p_max with ``windows``
+    (``assessment.answered_windows``), else the first instability only (the same critical
+    thrust, within the search's tolerance, at a fraction of the cost: ``sweep`` without
+    ``--windows``). ValueError where the case needs a full model beyond the work limit."""
     from beck_monitor.engine.assessment import assess
 
     escalate = _within_work_limit(settings)

@@ -435,6 +435,9 @@ class _Seen:
     newest call of each kind ('gradient', 'hessian')."""
 
     def __init__(self, every: bool) -> None:
+        # An error of the limit state itself (the engine's, or this module's), which
+        # OpenTURNS passes on with its own type: it must not read as OpenTURNS' refusal.
+        self.error: Exception | None = None
         self.stable: set[tuple[float, ...]] = set()
         self.evaluated: set[tuple[float, ...]] | None = set() if every else None
         self.last: dict[str, list[bool]] = {}
@@ -469,7 +472,11 @@ def _ot_event(uncertainty: Uncertainty, limit: LimitState, thrust: float, seen: 
 
     def values(points: np.ndarray, kind: str | None = None) -> np.ndarray:
         points = np.atleast_2d(np.asarray(points, dtype=float))
-        critical, stable = limit.thrusts(points)
+        try:
+            critical, stable = limit.thrusts(points)
+        except Exception as error:
+            seen.error = error
+            raise
         seen.add(points, stable, kind)
         # Relative to the thrust: the optimiser's tolerances are absolute (1e-5).
         return critical / thrust - 1.0
@@ -596,6 +603,8 @@ def _analytical(
     try:
         algorithm.run()
     except RuntimeError as error:
+        if points.error is not None:
+            raise points.error from None
         raise NoDesignPoint(method, thrust, limit.seen[seen:], error) from None
     result = algorithm.getResult()
     names = uncertainty.names
@@ -698,6 +707,8 @@ def _subset(
     except (RuntimeError, TypeError) as error:
         # OpenTURNS raises its own refusals as these (SWIG). The budget's stop is one; points
         # tied at p_max's thrust give a level no spread, and its variance estimate another.
+        if points.error is not None:
+            raise points.error from None
         if limit.evaluations - before > budget:
             raise unfinished(f'{SUBSET_LEVELS} levels') from None
         if not limit.seen[seen:]:

@@ -143,6 +143,19 @@ def inert(name: str, base: Mapping[str, Any], varied: Collection[str]) -> str:
         and 'support.stiffness' not in varied
     ):
         return 'support.stiffness is 0, so there is no support'
+    if (
+        name == 'payload.position'
+        and not {'payload.mass', 'payload.rotary_inertia'} & set(varied)
+        and base['payload.mass'] == 0.0
+        and base['payload.rotary_inertia'] == 0.0
+    ):
+        carried = base['support.follows_payload'] and (
+            base['support.rigid']
+            or base['support.stiffness'] > 0.0
+            or 'support.stiffness' in varied
+        )
+        if not carried:
+            return 'the payload has no mass or rotary inertia, and no support moves with it'
     return ''
 
 
@@ -640,7 +653,8 @@ def plot_slice(out: Path, ranges: Sequence[Range], count: int, path: Path) -> No
         ax.plot(xs, thrust, color='0.3', linewidth=1.0)
         for code, state in enumerate(STATES):
             at = codes == code
-            ax.plot(xs[at], thrust[at], 'o', color=MODE_COLOURS[state], label=state, ms=4)
+            if state != 'stable':
+                ax.plot(xs[at], thrust[at], 'o', color=MODE_COLOURS[state], label=state, ms=4)
         # Points without a thrust, along the axis: stable up to p_max, or refused.
         for code, colour, label in (
             (0, MODE_COLOURS['stable'], 'stable up to p_max'),

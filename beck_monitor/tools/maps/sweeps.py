@@ -90,12 +90,6 @@ class Family:
             return Column(self.kappa, supports=supports)
         return Column(self.kappa, masses=(PointMass(position, value),))
 
-    def model(self, position: float, value: float):
-        """The model the engine answers this configuration with (the answering path)."""
-        from beck_monitor.engine.assessment import answering_model
-
-        return answering_model(self.column(position, value), self.settings)
-
     # Labels for pictures and CSV headers.
     def position_label(self) -> str:
         if self.physical:
@@ -249,10 +243,11 @@ def _critical_task(task: tuple[Family, float, float]) -> tuple[float, str]:
 
 
 def _windows_task(task: tuple[Family, float, float]) -> tuple[Window, ...]:
-    from beck_monitor.engine.stability import stability_windows
+    from beck_monitor.engine.assessment import answered_windows
 
     family, position, value = task
-    return stability_windows(family.model(position, value), family.settings.p_max).windows
+    # As query answers them: the critical-load map's model, near misses checked.
+    return answered_windows(family.column(position, value), family.settings)[1].windows
 
 
 def progress_bar(
