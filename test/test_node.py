@@ -427,7 +427,10 @@ def test_the_service_says_infinite_critical_thrust_with_a_reason(monitor):
 
 
 def test_the_service_says_why_a_divergence_has_no_flutter_frequency(monitor):
-    h = monitor(**{'support.rigid': True, 'support.follows_payload': False})
+    # A rigid support at the tail (at mid-length a flutter window 0.0008 wide comes first).
+    h = monitor(
+        **{'support.rigid': True, 'support.follows_payload': False, 'support.position': 6.0}
+    )
     report = h.report(complete=False)
     assert report['mode'] == 'divergence' and report['flutter_frequency_hz'] is None
     assert report['flutter_frequency_hz_reason'] == 'the first instability is divergence'
