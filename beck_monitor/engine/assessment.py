@@ -258,9 +258,9 @@ def answered_windows(
     escalate: FullModelMaker | None = None,
 ) -> tuple[StructuralModel, StabilityResult]:
     """The answering model of ``column`` (``answering_model``) and every window up to p_max
-    on it (``all_windows``), or the full model's where the reduced one passes close to an
-    instability below its first critical load that the full model reaches (``full`` and
-    ``escalate`` as ``first_instability``'s)."""
+    on it (``all_windows``), or the full model's where the reduced one comes close to an
+    instability below its first critical load without reaching it (``_missed_instability``;
+    ``full`` and ``escalate`` as ``first_instability``'s)."""
     model = answering_model(column, settings, full=full, escalate=escalate)
     result = stability_windows(model, settings.p_max)
     why = _missed_instability(model, result)
@@ -299,8 +299,9 @@ def _missed_instability(model: StructuralModel, result: StabilityResult) -> str:
 
 
 class UntrustedReduction(Exception):
-    """A damped column's reduced answer moved beyond ``DAMPED_AGREEMENT`` with more modes:
-    the full model must answer (the message says how far it moved)."""
+    """A reduced answer the full model must replace: a damped one that moved beyond
+    ``DAMPED_AGREEMENT`` with more modes, or one that comes close to an instability below
+    its first critical load without reaching it (the message says which, and where)."""
 
 
 # How the full model is made where the reduced one is not trusted: (column, elements, why)
@@ -318,7 +319,9 @@ def first_instability(
 ) -> tuple[StructuralModel, StabilityResult]:
     """The model the engine answers with for ``column`` and its first critical load.
 
-    The trusted model (``model.trusted_model``); for a damped column its reduced answer is
+    The trusted model (``model.trusted_model``). A reduced answer that comes close to an
+    instability below its first critical load without reaching it gives way to the full
+    model (``_missed_instability``); for a damped column the reduced answer is then
     located again on ``DAMPED_CHECK_MODES`` more modes (an answer stable up to p_max must be
     stable there with them too), and that richer model answers if the two agree, the full
     model (its ``note`` says why) if they do not. With ``full=False`` a
