@@ -293,7 +293,7 @@ def test_a_damped_reduced_answer_that_moves_with_more_modes_gives_way_to_the_ful
     model, result = first_instability(column)
     assert (
         model.kind == 'full'
-        and 'moved 0.123 % from 16 to 24 modes (more than 0.03 %)' in model.note
+        and 'moved 0.12 % from 16 to 24 modes (more than 0.03 %)' in model.note
     )
     full = critical_load(build_model(column, 80, None), 150.0)
     assert result.critical_load == pytest.approx(full.critical_load, rel=1e-5)

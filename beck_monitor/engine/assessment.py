@@ -381,8 +381,10 @@ def _checked(
         moved = abs(checked.critical_load - result.critical_load) / max(1.0, result.critical_load)
         if moved <= DAMPED_AGREEMENT:
             return richer, checked
+        # Two digits: the loads are located to the search's tolerance, and the third digit
+        # of their difference moves with the BLAS kernel.
         why = (
-            f'the damped first critical load moved {100.0 * moved:.3g} % from '
+            f'the damped first critical load moved {100.0 * moved:.2g} % from '
             f'{model.modes} to {modes} modes (more than {100.0 * DAMPED_AGREEMENT:g} %)'
         )
     if not full:
