@@ -566,12 +566,12 @@ def batch_breakdown(columns: Sequence[Column], reps: int) -> dict[str, float]:
     )
     parts: dict[str, list[float]] = {name: [] for name in names}
     for column in columns:
-        model = query._answering_model(column, settings)
+        model = assessment.answering_model(column, settings)
         result = stability_windows(model, P_MAX)
         full = build_model(column, ELEMENTS, None)
         answered = (model, all_windows(model, P_MAX))
         runs = (
-            lambda: query._answering_model(column, settings),
+            lambda: assessment.answering_model(column, settings),
             lambda: stability_windows(model, P_MAX),
             lambda: build_model(column, ELEMENTS, None),
             lambda: stability.refine_windows_from(result, model, full, keep=1),

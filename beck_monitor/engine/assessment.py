@@ -266,10 +266,18 @@ def answered_windows(
     why = _missed_instability(model, result)
     if not why:
         return model, _completed(model, result)
+    model = _instead(model, why, full, escalate)
+    return model, stability_windows(model, settings.p_max)
+
+
+def _instead(
+    model: StructuralModel, why: str, full: bool, escalate: FullModelMaker | None
+) -> StructuralModel:
+    """The full model answering in ``model``'s place because of ``why``; with ``full=False``
+    ``UntrustedReduction`` instead, for the caller to build it elsewhere."""
     if not full:
         raise UntrustedReduction(why)
-    model = (escalate or escalated_model)(column, model.elements, why)
-    return model, stability_windows(model, settings.p_max)
+    return (escalate or escalated_model)(model.column, model.elements, why)
 
 
 def _missed_instability(model: StructuralModel, result: StabilityResult) -> str:
@@ -344,14 +352,23 @@ def _checked(
     escalate: FullModelMaker | None = None,
 ) -> tuple[StructuralModel, StabilityResult]:
     """``first_instability`` from the trusted model, built already."""
-    column = model.column
     result = critical_load(model, settings.p_max, tolerance=tolerance)
-    missed = _missed_instability(model, result)
-    if missed:
-        if not full:
-            raise UntrustedReduction(missed)
-        exact = (escalate or escalated_model)(column, model.elements, missed)
-        return exact, critical_load(exact, settings.p_max, tolerance=tolerance)
+    why = _missed_instability(model, result)
+    if not why:
+        checked = _damped_check(model, result, settings)
+        if not isinstance(checked, str):
+            return checked
+        why = checked
+    exact = _instead(model, why, full, escalate)
+    return exact, critical_load(exact, settings.p_max, tolerance=tolerance)
+
+
+def _damped_check(
+    model: StructuralModel, result: StabilityResult, settings: ModelSettings
+) -> tuple[StructuralModel, StabilityResult] | str:
+    """``model``'s answer ``result``, or the richer model's where a damped one is checked
+    and agrees (``DAMPED_CHECK_MODES``); why it is not trusted where it does not."""
+    column = model.column
     modes = _richer_modes(model)
     if modes is None:
         return model, result
@@ -387,10 +404,7 @@ def _checked(
             f'the damped first critical load moved {100.0 * moved:.2g} % from '
             f'{model.modes} to {modes} modes (more than {100.0 * DAMPED_AGREEMENT:g} %)'
         )
-    if not full:
-        raise UntrustedReduction(why)
-    exact = (escalate or escalated_model)(column, model.elements, why)
-    return exact, critical_load(exact, settings.p_max, tolerance=tolerance)
+    return why
 
 
 def _richer_modes(model: StructuralModel) -> int | None:

@@ -237,16 +237,6 @@ def _solved(
     return answer, model, result
 
 
-def _answering_model(column: Column, settings: ModelSettings) -> StructuralModel:
-    """The model the engine answers with before its search (``assessment.answering_model``;
-    the search's near misses can still hand the answer to the full model). A damped case the
-    reduced model may not answer goes to the full model, refused if the full model's search
-    is beyond the work limit (the case was sized as reduced)."""
-    from beck_monitor.engine.assessment import answering_model
-
-    return answering_model(column, settings, escalate=_within_work_limit(settings))
-
-
 def _within_work_limit(settings: ModelSettings) -> FullModelMaker:
     """The answering path's escalation to the full model, refused (ValueError) where the full
     model's search is beyond the work limit."""
