@@ -16,7 +16,7 @@ import pytest
 from beck_monitor.core.params import load_params_file, ModelSettings, vehicle_from
 from beck_monitor.engine.assessment import assess
 from beck_monitor.engine.column import Column, PointMass, Support
-from beck_monitor.engine.model import trusted_model
+from beck_monitor.engine.model import build_model, trusted_model
 from beck_monitor.engine.sensitivity import (
     attached_column,
     column_sensitivities,
@@ -326,6 +326,73 @@ def test_one_sided_difference_at_the_end_of_the_range():
 
     assert difference(cubic, 0.0, 1e-3, lower=0.0).value == pytest.approx(1.0, abs=1e-5)
     assert difference(cubic, 1.0, 1e-3, upper=1.0).value == pytest.approx(3.0, abs=1e-5)
+
+
+@pytest.mark.parametrize(
+    'column',
+    [
+        Column(masses=(PointMass(0.78, 1.4),), supports=(Support(0.88, 200.0),)),
+        Column(masses=(PointMass(0.68, 0.65),), supports=(Support(0.8),)),
+    ],
+)
+def test_a_divergence_load_does_not_move_with_the_payloads_inertia(column):
+    # Divergence is static, det(K - p L) = 0 holds no mass: its load moves neither with a
+    # point mass nor with where a mass that carries no support sits. The reduced model's
+    # own differences move by about 0.15 per unit of xi (its Ritz basis follows the mass);
+    # the full model's, an independent reference, are within 1e-3 of 0.
+    result = column_sensitivities(column, FAST)
+    assert result.mode is State.DIVERGENCE
+    assert result.d_critical_load_d_mass_ratio.value == 0.0
+    assert result.d_critical_load_d_position.value == 0.0
+    mass, h = column.masses[0], 1e-3
+
+    def full(changed: PointMass) -> float:
+        found = critical_load(build_model(replace(column, masses=(changed,)), 40, None), 60.0)
+        assert found.mode is State.DIVERGENCE
+        return found.critical_load
+
+    for field in ('ratio', 'xi'):
+        x = getattr(mass, field)
+        slope = _central(lambda v: full(replace(mass, **{field: v})), x, h)
+        assert abs(slope) < 1e-3, field
+
+
+def test_a_divergence_load_moves_with_a_support_that_moves_with_the_payload():
+    # What moves there has a stiffness: the position derivative is the support's.
+    column = Column(masses=(PointMass(0.68, 0.65),), supports=(Support(0.68, 150.0), Support(0.8)))
+    result = column_sensitivities(column, FAST)
+    assert result.mode is State.DIVERGENCE
+    assert result.d_critical_load_d_mass_ratio.value == 0.0
+    expected = _central(lambda xi: _load(_carried(column, xi)), 0.68, 1e-3)
+    assert abs(expected) > 50.0
+    assert result.d_critical_load_d_position.value == pytest.approx(expected, rel=1e-3)
+
+
+def test_the_hint_says_a_divergence_does_not_move_with_a_payload_that_carries_no_support():
+    vehicle = replace(
+        vehicle_from(load_params_file(CONFIG)),
+        payload_position=4.08,
+        support_follows_payload=False,
+        support_position=4.8,
+        support_stiffness=math.inf,
+    )
+    result = sensitivities(vehicle, FAST)
+    assert result.to_dict()['d_critical_thrust_d_payload_mass'] == 0.0
+    assert result.to_dict()['d_critical_thrust_d_payload_position'] == 0.0
+    assert result.hint() == (
+        'moving the payload does not change the critical thrust; '
+        'adding payload mass does not change it.'
+    )
+
+
+def _carried(column: Column, xi: float) -> Column:
+    """``column`` with its first mass, and the supports under it, moved to ``xi``."""
+    anchor = column.masses[0].xi
+    return replace(
+        column,
+        masses=(replace(column.masses[0], xi=xi),) + column.masses[1:],
+        supports=tuple(replace(s, xi=xi) if s.xi == anchor else s for s in column.supports),
+    )
 
 
 def test_rigid_support_and_stable_column_have_no_derivative():

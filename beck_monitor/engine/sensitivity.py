@@ -349,13 +349,14 @@ class ColumnSensitivity:
     mode : State or None
         First instability.
     d_critical_load_d_mass_ratio : Derivative
-        With respect to the ratio mu of the first point mass.
+        With respect to the ratio mu of the first point mass; exactly 0 at a divergence.
     d_critical_load_d_position : Derivative
         With respect to the position xi of the first point mass (of the first support when
         there is no mass); supports at the same position move with it unless told not to
         (``column_sensitivities``). Exactly 0 where everything that moves is zero (a mass
         and rotary inertia of 0, supports of stiffness 0): nothing physical moves then, even
-        though the reduced basis follows the attachment's position.
+        though the reduced basis follows the attachment's position; and at a divergence
+        where what moves carries no stiffness (a static instability sees no inertia).
     d_critical_load_d_support_stiffness : Derivative
         With respect to the stiffness s of the first support; None for a rigid one.
     """
@@ -483,6 +484,8 @@ class Sensitivity:
             parts.append(
                 f'the critical thrust has no slope in payload position here ({position.reason})'
             )
+        elif position.value == 0.0:
+            parts.append('moving the payload does not change the critical thrust')
         else:
             change = position.value * step
             toward = 'aft' if change >= 0.0 else 'forward'
@@ -493,6 +496,8 @@ class Sensitivity:
         mass = self.d_critical_thrust_d_payload_mass
         if mass.value is None:
             parts.append(f'it has no slope in payload mass ({mass.reason})')
+        elif mass.value == 0.0:
+            parts.append('adding payload mass does not change it')
         else:
             typical = (
                 max(
@@ -843,6 +848,15 @@ def column_sensitivities(
         d_position = Derivative(0.0, None, 0.0)
     else:
         d_position = along(_POSITION)
+    if mode is State.DIVERGENCE:
+        # A static instability sees no inertia: det(K - p L) = 0 holds no mass, so while
+        # divergence comes first either side its load does not move with a point mass, nor
+        # with the position of attachments that carry no stiffness. The reduced model's
+        # Ritz basis is built on the mass matrix and moves with them: its slope there is
+        # the truncation's, not the column's.
+        d_ratio = _static(d_ratio)
+        if all(s.stiffness == 0.0 for s in moving):
+            d_position = _static(d_position)
     if not supports:
         d_stiffness = _undefined('the column has no support')
     elif supports[0].rigid:
@@ -850,6 +864,12 @@ def column_sensitivities(
     else:
         d_stiffness = along(_STIFFNESS)
     return ColumnSensitivity(column, load, mode, d_ratio, d_position, d_stiffness)
+
+
+def _static(derivative: Derivative) -> Derivative:
+    """``derivative`` of a divergence load with respect to inertia alone: 0 where it exists
+    (the first instability the same either side), its reason where it does not."""
+    return derivative if derivative.value is None else replace(derivative, value=0.0)
 
 
 def _followed(
