@@ -489,6 +489,13 @@ def test_stability_map_on_a_running_scheduler_equals_one_worker(client, tmp_path
             ['--ranges', '{ranges}', '--grid', '3', '--out', '{under_file}'],
             'is a file',
         ),
+        # The hull's length is not swept: every point with a payload beyond 6 m would fail.
+        (
+            sweep.main,
+            ['--ranges', '{off_hull}', '--samples', '4', '--out', '{out}'],
+            'payload.position.high = 8 m: payload.position 8.0 m is off the hull (0 to 6.0 m); '
+            'move its bounds within the range',
+        ),
     ],
 )
 def test_tools_refuse_bad_input_with_one_line(files, tmp_path, main, argv, message):
@@ -513,6 +520,7 @@ def test_tools_refuse_bad_input_with_one_line(files, tmp_path, main, argv, messa
         'distributions:\n  payload.mass: {distribution: uniform, low: -10.0, high: 150.0}\n'
     )
     (tmp_path / 'a_file').write_text('')
+    (tmp_path / 'off_hull.yaml').write_text('ranges:\n  payload.position: {low: 1.0, high: 8.0}\n')
     (tmp_path / 'payload_position.yaml').write_text(
         'ranges:\n  payload.position: {low: 1.0, high: 5.0}\n'
     )
@@ -532,6 +540,7 @@ def test_tools_refuse_bad_input_with_one_line(files, tmp_path, main, argv, messa
         'uniform_negative': tmp_path / 'uniform_negative.yaml',
         'under_file': tmp_path / 'a_file' / 'sweep',
         'payload_position': tmp_path / 'payload_position.yaml',
+        'off_hull': tmp_path / 'off_hull.yaml',
         'empty': tmp_path / 'empty.yaml',
         'out': tmp_path / 'out',
     }

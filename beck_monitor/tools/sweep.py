@@ -96,10 +96,11 @@ def read_ranges(path: str | Path, base: Mapping[str, Any]) -> tuple[Range, ...]:
 
     Every name must be a number of the parameter table's vehicle, payload or support groups;
     each bound must pass the table's check of that parameter, and the centre of the ranges
-    (the other parameters as in ``base``) must make a vehicle. Whether a point's values make
-    one together (a payload position within a length swept too) is the point's own answer: a
-    point that does not is a failure with its reason, as one beyond the engine's checked
-    range is. Raises ValueError naming the file and the bad entry.
+    (the other parameters as in ``base``) must make a vehicle, and so must each bound with
+    the others as in ``base`` unless ``vehicle.length`` is swept too. Whether a point's
+    values make one together (a payload position within a length swept too) is then the
+    point's own answer: a point that does not is a failure with its reason, as one beyond
+    the engine's checked range is. Raises ValueError naming the file and the bad entry.
     """
     where = f'--ranges {str(path)!r}'
     document = cli.read_yaml(path, where)
@@ -119,6 +120,18 @@ def read_ranges(path: str | Path, base: Mapping[str, Any]) -> tuple[Range, ...]:
         why = inert(r.name, base, names)
         if why:
             raise ValueError(f'{where}: {r.name} has no effect here: {why}')
+    if 'vehicle.length' not in names:
+        # A position is the only number held against another (the hull's length): with the
+        # length fixed, a bound off the hull fails at every point that has it.
+        for r in ranges:
+            for key, bound in (('low', r.low), ('high', r.high)):
+                try:
+                    validate({**base, r.name: bound})
+                except ValueError as error:
+                    raise ValueError(
+                        f'{where}: {r.name}.{key} = {bound:g}{_unit(r.name)}: {error}; move '
+                        'its bounds within the range'
+                    ) from None
     centre = {r.name: r.centre for r in ranges}
     try:
         validate({**base, **centre})
@@ -126,6 +139,11 @@ def read_ranges(path: str | Path, base: Mapping[str, Any]) -> tuple[Range, ...]:
         shown = ', '.join(f'{name} = {value:g}' for name, value in centre.items())
         raise ValueError(f'{where}: at the centre of the ranges ({shown}): {error}') from None
     return ranges
+
+
+def _unit(name: str) -> str:
+    unit = SPECS[name].unit
+    return f' {unit}' if unit else ''
 
 
 def inert(name: str, base: Mapping[str, Any], varied: Collection[str]) -> str:
