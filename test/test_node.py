@@ -1427,6 +1427,20 @@ def test_a_name_the_node_does_not_have_is_warned_of_not_left_silently(tmp_path):
     assert 'use_sim_time' not in run.output
 
 
+def test_accelerometers_refused_at_the_start_are_logged_at_once():
+    # vibration.* are read-only: nothing repairs them while the node runs, so the log says
+    # why at the start, not only once a thrust arrives.
+    run = _answered_once(
+        '-p', 'vibration.topics:=[accelerometer_0]', '-p', 'vibration.positions:=[9.0]'
+    )
+    # Before the first thrust's state change (whose line quotes the diagnostics' summary).
+    lines = run.output.splitlines()
+    first = next(k for k, line in enumerate(lines) if 'Vibration input off' in line)
+    assert lines[first].startswith('[WARN]'), run.output
+    assert 'vibration.positions[0] = 9.0 m is off the hull' in lines[first]
+    assert all('stability state' not in line for line in lines[:first])
+
+
 SLOW = ('-p', 'model.modes:=0', '-p', 'model.elements:=100', '-p', 'model.p_max:=1000.0')
 
 

@@ -441,6 +441,9 @@ class StabilityMonitor(Node):
         for name in self._unknown_overrides():
             self.core.rejected['parameters'] += 1
             self._log(Level.WARN, f'{name} is not a parameter of beck_monitor: ignored (a typo?)')
+        if self.core.vibration_problem is not None:
+            # Read-only: nothing repairs it while the node runs, so the log says it at once.
+            self._log(Level.WARN, self.core.identification_status(self._now()).message)
         self._dispatch()
         self._refresh(new_thrust=False)  # logs 'ready: ...' for a model built already
         if not self._ready:
