@@ -705,6 +705,24 @@ def test_a_rejected_parameter_change_is_counted_and_says_what_keeps_running(moni
     )
 
 
+def test_a_name_the_node_does_not_have_is_refused_over_the_service_with_its_name(monitor, capfd):
+    # rclpy refuses an undeclared name itself, but its reason lists no name ('...: []') and
+    # nothing counted or logged it.
+    from rcl_interfaces.srv import SetParameters
+
+    h = monitor()
+    client = h.probe.create_client(SetParameters, 'beck_monitor/set_parameters')
+    assert h.spin_until(client.service_is_ready)
+    typo = Parameter('vehicle.lenght', value=7.0).to_parameter_msg()
+    future = client.call_async(SetParameters.Request(parameters=[typo]))
+    assert h.spin_until(future.done, 5.0)
+    [result] = future.result().results
+    assert not result.successful and "['vehicle.lenght']" in result.reason, result.reason
+    assert h.spin_until(h.diagnosed(DiagnosticStatus.STALE, rejected_parameters='1'))
+    assert h.monitor.get_parameter('vehicle.length').value == params.DEFAULTS['vehicle.length']
+    assert 'vehicle.lenght is not a parameter of beck_monitor (a typo?)' in capfd.readouterr().err
+
+
 def test_a_payload_parameter_keeps_the_position_received_on_the_topic(monitor):
     h = monitor()
     h.apply_thrust(1.0e5)

@@ -69,7 +69,11 @@ from rcl_interfaces.msg import (
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.exceptions import (
+    InvalidParameterTypeException,
+    InvalidParameterValueException,
+    ParameterNotDeclaredException,
+)
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
@@ -603,6 +607,19 @@ class StabilityMonitor(Node):
         # the user meant rather than failing on the type. Then check each value, so that what
         # ROS rejects itself (type, range) is counted and logged like every other rejection.
         self._failed_check = set()
+        unknown = sorted({p.name for p in parameters if not self.has_parameter(p.name)})
+        if unknown:
+            # rclpy refuses them after this hook, but its reason lists no name (it reads the
+            # names from a generator it has just used up) and nothing is counted or logged.
+            self.core.rejected['parameters'] += 1
+            self._log(
+                Level.WARN,
+                f'parameter change rejected: {", ".join(unknown)} is not a parameter of '
+                f'beck_monitor (a typo?); {self.core.what_keeps_running()}',
+                'parameters',
+            )
+            self._publish_diagnostics()
+            raise ParameterNotDeclaredException(unknown)
         result = []
         for parameter in parameters:
             spec = params.SPECS.get(parameter.name)
