@@ -128,6 +128,15 @@ def test_thrust_beyond_the_searched_range_is_unknown_with_a_bounded_margin(capsy
     assert answer['margin'] < 0.0
 
 
+def test_the_text_answer_says_why_a_thrust_beyond_the_searched_range_is_unknown(capsys):
+    assert main(['--params', str(CONFIG), '--thrust', '5e6']) == 0
+    line = next(s for s in capsys.readouterr().out.splitlines() if s.startswith('at '))
+    assert line.startswith(
+        'at 5e+06 N: unknown (the thrust is beyond the searched range (p_max): raise --p-max), '
+        'margin -'
+    ), line
+
+
 def test_physical_answer_is_strict_json_with_reasons_beside_its_nulls(capsys):
     answer = run(capsys, '--params', str(CONFIG), '--p-max', '10', '--thrust=1e15', '--json')
     assert answer['critical_thrust_n'] is None

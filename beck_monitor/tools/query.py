@@ -593,9 +593,11 @@ def _print_text(answer: dict[str, Any], out: TextIO) -> None:
         out.write('critical thrust ' + ('none' if thrust is None else f'{g(thrust)} N'))
         if answer['flutter_frequency_hz'] is not None:
             out.write(f', flutter at {significant(answer["flutter_frequency_hz"], 4)} Hz')
+        state = answer['state']
+        if 'state_reason' in answer:
+            state += f' ({answer["state_reason"]}: raise --p-max)'
         out.write(
-            f'\nat {g(answer["thrust_n"])} N: {answer["state"]}, '
-            f'margin {significant(answer["margin"], 4)}\n'
+            f'\nat {g(answer["thrust_n"])} N: {state}, margin {significant(answer["margin"], 4)}\n'
         )
     robust = answer.get('robust')
     if robust is not None:
