@@ -328,19 +328,32 @@ def test_one_sided_difference_at_the_end_of_the_range():
     assert difference(cubic, 1.0, 1e-3, upper=1.0).value == pytest.approx(3.0, abs=1e-5)
 
 
+BESIDE_A_SUPPORT = Column(masses=(PointMass(0.78, 1.4),), supports=(Support(0.88, 200.0),))
+CARRIED = (Support(0.68, 150.0), Support(0.8))
+
+
 @pytest.mark.parametrize(
-    'column',
+    'column, follow',
     [
-        Column(masses=(PointMass(0.78, 1.4),), supports=(Support(0.88, 200.0),)),
-        Column(masses=(PointMass(0.68, 0.65),), supports=(Support(0.8),)),
+        (BESIDE_A_SUPPORT, True),
+        (Column(masses=(PointMass(0.68, 0.65),), supports=(Support(0.8),)), True),
+        # What moves with the mass carries no stiffness: a support of 0 under it, or one
+        # that does not follow it.
+        (
+            Column(masses=(PointMass(0.68, 0.65),), supports=(Support(0.68, 0.0), Support(0.8))),
+            True,
+        ),
+        (Column(masses=(PointMass(0.68, 0.65),), supports=CARRIED), False),
+        (replace(BESIDE_A_SUPPORT, masses=(PointMass(0.78, 1.4, 0.03),)), True),
+        (replace(BESIDE_A_SUPPORT, internal_damping=0.005, external_damping=0.5), True),
     ],
 )
-def test_a_divergence_load_does_not_move_with_the_payloads_inertia(column):
+def test_a_divergence_load_does_not_move_with_the_payloads_inertia(column, follow):
     # Divergence is static, det(K - p L) = 0 holds no mass: its load moves neither with a
-    # point mass nor with where a mass that carries no support sits. The reduced model's
-    # own differences move by about 0.15 per unit of xi (its Ritz basis follows the mass);
-    # the full model's, an independent reference, are within 1e-3 of 0.
-    result = column_sensitivities(column, FAST)
+    # point mass nor with where a mass that carries no stiffness sits, damped or not. The
+    # reduced model's own differences move by about 0.15 per unit of xi (its Ritz basis
+    # follows the mass); the full model's, an independent reference, are within 1e-3 of 0.
+    result = column_sensitivities(column, FAST, supports_follow=follow)
     assert result.mode is State.DIVERGENCE
     assert result.d_critical_load_d_mass_ratio.value == 0.0
     assert result.d_critical_load_d_position.value == 0.0
@@ -359,7 +372,7 @@ def test_a_divergence_load_does_not_move_with_the_payloads_inertia(column):
 
 def test_a_divergence_load_moves_with_a_support_that_moves_with_the_payload():
     # What moves there has a stiffness: the position derivative is the support's.
-    column = Column(masses=(PointMass(0.68, 0.65),), supports=(Support(0.68, 150.0), Support(0.8)))
+    column = Column(masses=(PointMass(0.68, 0.65),), supports=CARRIED)
     result = column_sensitivities(column, FAST)
     assert result.mode is State.DIVERGENCE
     assert result.d_critical_load_d_mass_ratio.value == 0.0
@@ -380,8 +393,8 @@ def test_the_hint_says_a_divergence_does_not_move_with_a_payload_that_carries_no
     assert result.to_dict()['d_critical_thrust_d_payload_mass'] == 0.0
     assert result.to_dict()['d_critical_thrust_d_payload_position'] == 0.0
     assert result.hint() == (
-        'moving the payload does not change the critical thrust; '
-        'adding payload mass does not change it.'
+        'moving the payload does not change the critical thrust to first order; '
+        'adding payload mass does not change it to first order.'
     )
 
 

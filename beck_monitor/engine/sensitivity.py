@@ -349,7 +349,8 @@ class ColumnSensitivity:
     mode : State or None
         First instability.
     d_critical_load_d_mass_ratio : Derivative
-        With respect to the ratio mu of the first point mass; exactly 0 at a divergence.
+        With respect to the ratio mu of the first point mass; exactly 0 at a divergence,
+        where it exists (the same divergence first either side).
     d_critical_load_d_position : Derivative
         With respect to the position xi of the first point mass (of the first support when
         there is no mass); supports at the same position move with it unless told not to
@@ -485,7 +486,7 @@ class Sensitivity:
                 f'the critical thrust has no slope in payload position here ({position.reason})'
             )
         elif position.value == 0.0:
-            parts.append('moving the payload does not change the critical thrust')
+            parts.append('moving the payload does not change the critical thrust to first order')
         else:
             change = position.value * step
             toward = 'aft' if change >= 0.0 else 'forward'
@@ -497,7 +498,7 @@ class Sensitivity:
         if mass.value is None:
             parts.append(f'it has no slope in payload mass ({mass.reason})')
         elif mass.value == 0.0:
-            parts.append('adding payload mass does not change it')
+            parts.append('adding payload mass does not change it to first order')
         else:
             typical = (
                 max(
