@@ -66,6 +66,21 @@ def client():
     cluster.close()
 
 
+def test_a_studys_local_cluster_leaves_nothing_in_the_temporary_directory(tmp_path, monkeypatch):
+    # dask's default scratch space, dask-scratch-space in the temporary directory, stayed
+    # behind after every study.
+    import tempfile
+
+    from beck_monitor.tools.cluster import open_cluster
+
+    monkeypatch.setattr(tempfile, 'tempdir', str(tmp_path))
+    with open_cluster(workers=1) as client:
+        assert client.submit(sum, [1, 2]).result() == 3
+        (scratch,) = tmp_path.iterdir()
+        assert scratch.name.startswith('beck_monitor_dask_')
+    assert list(tmp_path.iterdir()) == []
+
+
 @pytest.fixture(scope='module')
 def files(tmp_path_factory):
     folder = tmp_path_factory.mktemp('studies')

@@ -28,6 +28,7 @@ import logging
 import math
 import os
 import sys
+import tempfile
 from typing import Any, TextIO, TYPE_CHECKING
 
 if TYPE_CHECKING:
@@ -129,6 +130,9 @@ def open_cluster(scheduler: str | None = None, workers: int | None = None) -> It
             client.close()
         return
     count = (os.cpu_count() or 1) if workers is None else workers
+    # The workers' spill and lock files: a directory of this study's, removed with it (dask's
+    # default, a shared dask-scratch-space in the temporary directory, stays behind).
+    scratch = tempfile.TemporaryDirectory(prefix='beck_monitor_dask_', ignore_cleanup_errors=True)
     try:
         cluster = LocalCluster(
             host=LOOPBACK,
@@ -141,8 +145,11 @@ def open_cluster(scheduler: str | None = None, workers: int | None = None) -> It
             dashboard_address=f'{LOOPBACK}:0',
             silence_logs=logging.ERROR,
             env={'OPENBLAS_NUM_THREADS': '1', 'OMP_NUM_THREADS': '1', 'MKL_NUM_THREADS': '1'},
+            local_directory=scratch.name,
+            scheduler_kwargs={'local_directory': scratch.name},
         )
     except (OSError, TimeoutError, RuntimeError) as error:
+        scratch.cleanup()
         raise ClusterError(f'cannot start a local cluster of {count} workers: {error}') from None
     try:
         client = Client(cluster)
@@ -151,7 +158,10 @@ def open_cluster(scheduler: str | None = None, workers: int | None = None) -> It
         finally:
             client.close()
     finally:
-        cluster.close()
+        try:
+            cluster.close()
+        finally:
+            scratch.cleanup()
 
 
 def worker_count(client: Client) -> int:
