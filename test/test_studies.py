@@ -420,6 +420,35 @@ def test_stability_map_on_a_running_scheduler_equals_one_worker(client, tmp_path
     np.testing.assert_array_equal(here.modes, there.modes)
 
 
+# The bad inputs of test_tools_refuse_bad_input_with_one_line: a file each, named by its key.
+BAD_FILES = {
+    'bad_name': 'ranges:\n  model.elements: {low: 2, high: 3}\n',
+    'inverted': 'ranges:\n  payload.mass: {low: 5.0, high: 1.0}\n',
+    'untruncated': (
+        'distributions:\n  payload.mass: {distribution: normal, mean: 60.0, std: 20.0}\n'
+    ),
+    'support_position': 'ranges:\n  support.position: {low: 1.0, high: 5.0}\n',
+    'support_spread': (
+        'distributions:\n  support.position: {distribution: uniform, low: 1.0, high: 5.0}\n'
+    ),
+    'correlated_twice': (
+        'distributions:\n  payload.mass: {distribution: uniform, low: 50.0, high: 150.0}\n'
+        '  payload.position: {distribution: uniform, low: 2.0, high: 5.0}\n'
+        'correlations:\n  - [payload.mass, payload.position, 0.3]\n'
+        '  - [payload.position, payload.mass, -0.3]\n'
+    ),
+    'uniform_negative': (
+        'distributions:\n  payload.mass: {distribution: uniform, low: -10.0, high: 150.0}\n'
+    ),
+    'off_hull': 'ranges:\n  payload.position: {low: 1.0, high: 8.0}\n',
+    'payload_position': 'ranges:\n  payload.position: {low: 1.0, high: 5.0}\n',
+    'empty': (
+        '/**:\n  ros__parameters:\n    payload:\n      mass: 0.0\n'
+        '    support:\n      follows_payload: false\n'
+    ),
+}
+
+
 @pytest.mark.parametrize(
     'main, argv, message',
     [
@@ -514,51 +543,13 @@ def test_stability_map_on_a_running_scheduler_equals_one_worker(client, tmp_path
     ],
 )
 def test_tools_refuse_bad_input_with_one_line(files, tmp_path, main, argv, message):
-    (tmp_path / 'bad.yaml').write_text('ranges:\n  model.elements: {low: 2, high: 3}\n')
-    (tmp_path / 'inverted.yaml').write_text('ranges:\n  payload.mass: {low: 5.0, high: 1.0}\n')
-    (tmp_path / 'untruncated.yaml').write_text(
-        'distributions:\n  payload.mass: {distribution: normal, mean: 60.0, std: 20.0}\n'
-    )
-    (tmp_path / 'support_position.yaml').write_text(
-        'ranges:\n  support.position: {low: 1.0, high: 5.0}\n'
-    )
-    (tmp_path / 'support_spread.yaml').write_text(
-        'distributions:\n  support.position: {distribution: uniform, low: 1.0, high: 5.0}\n'
-    )
-    (tmp_path / 'correlated_twice.yaml').write_text(
-        'distributions:\n  payload.mass: {distribution: uniform, low: 50.0, high: 150.0}\n'
-        '  payload.position: {distribution: uniform, low: 2.0, high: 5.0}\n'
-        'correlations:\n  - [payload.mass, payload.position, 0.3]\n'
-        '  - [payload.position, payload.mass, -0.3]\n'
-    )
-    (tmp_path / 'uniform_negative.yaml').write_text(
-        'distributions:\n  payload.mass: {distribution: uniform, low: -10.0, high: 150.0}\n'
-    )
+    names = {'ranges': files / 'ranges.yaml', 'mass': files / 'mass.yaml'}
+    for name, text in BAD_FILES.items():
+        names[name] = tmp_path / f'{name}.yaml'
+        names[name].write_text(text)
     (tmp_path / 'a_file').write_text('')
-    (tmp_path / 'off_hull.yaml').write_text('ranges:\n  payload.position: {low: 1.0, high: 8.0}\n')
-    (tmp_path / 'payload_position.yaml').write_text(
-        'ranges:\n  payload.position: {low: 1.0, high: 5.0}\n'
-    )
-    (tmp_path / 'empty.yaml').write_text(
-        '/**:\n  ros__parameters:\n    payload:\n      mass: 0.0\n'
-        '    support:\n      follows_payload: false\n'
-    )
-    names = {
-        'ranges': files / 'ranges.yaml',
-        'mass': files / 'mass.yaml',
-        'bad_name': tmp_path / 'bad.yaml',
-        'inverted': tmp_path / 'inverted.yaml',
-        'untruncated': tmp_path / 'untruncated.yaml',
-        'support_position': tmp_path / 'support_position.yaml',
-        'support_spread': tmp_path / 'support_spread.yaml',
-        'correlated_twice': tmp_path / 'correlated_twice.yaml',
-        'uniform_negative': tmp_path / 'uniform_negative.yaml',
-        'under_file': tmp_path / 'a_file' / 'sweep',
-        'payload_position': tmp_path / 'payload_position.yaml',
-        'off_hull': tmp_path / 'off_hull.yaml',
-        'empty': tmp_path / 'empty.yaml',
-        'out': tmp_path / 'out',
-    }
+    names['under_file'] = tmp_path / 'a_file' / 'sweep'
+    names['out'] = tmp_path / 'out'
     argv = [a.format(**names) for a in argv]
     if '--params' not in argv:
         argv = ['--params', str(CONFIG), *argv]
