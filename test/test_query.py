@@ -169,6 +169,61 @@ def test_an_option_given_twice_is_refused_not_half_taken(argv, given, capsys):
     assert given in err and err.count('\n') == 1
 
 
+def test_set_answers_as_the_parameter_file_with_those_values(capsys, tmp_path):
+    # A designer's what-if: another support, unfollowed, and a rotary inertia.
+    changed = tmp_path / 'changed.yaml'
+    changed.write_text(
+        CONFIG.read_text()
+        .replace('stiffness: 200000.0', 'stiffness: 80000.0')
+        .replace('follows_payload: true', 'follows_payload: false')
+        .replace('rotary_inertia: 0.0', 'rotary_inertia: 1.5')
+    )
+    edited = run(capsys, '--params', str(changed), '--thrust', '3e5', '--json')
+    assert (
+        edited['critical_thrust_n']
+        != run(capsys, '--params', str(CONFIG), '--json')['critical_thrust_n']
+    )
+    answer = run(
+        capsys,
+        '--params',
+        str(CONFIG),
+        '--thrust',
+        '3e5',
+        '--set',
+        'support.stiffness=80000',
+        '--set',
+        'support.follows_payload=false',
+        '--set',
+        'payload.rotary_inertia=1.5',
+        '--json',
+    )
+    for key in ('critical_thrust_n', 'mode', 'margin', 'state', 'windows_n', 'robust'):
+        assert answer[key] == edited[key], key
+
+
+@pytest.mark.parametrize(
+    'argv, word',
+    [
+        (['--set', 'vehicle.lenght=6.0'], "--set: 'vehicle.lenght' is not a parameter a query"),
+        (['--set', 'vibration.window=3.0'], "'vibration.window' is not a parameter a query"),
+        (['--set', 'support.stiffness'], "--set must be NAME=VALUE, got 'support.stiffness'"),
+        (['--set', 'support.stiffness=-1'], '--set: support.stiffness must be >= 0'),
+        (['--set', 'support.rigid=yes'], "--set: support.rigid must be true or false, got 'yes'"),
+        (['--set', 'payload.position=9.0'], '--set: payload.position 9.0 m is off the hull'),
+        (
+            ['--set', 'support.position=2.0'],
+            '--set: support.position has no effect here: support.follows_payload is true',
+        ),
+    ],
+)
+def test_set_refuses_what_the_node_would_not_take(argv, word, capsys):
+    assert word in refusal(capsys, '--params', str(CONFIG), *argv)
+
+
+def test_set_needs_the_parameter_file(capsys):
+    assert '--set needs --params FILE' in refusal(capsys, '--set', 'payload.mass=50.0')
+
+
 def test_text_output_keeps_numbers_short_for_a_huge_thrust(capsys):
     assert main(['--params', str(CONFIG), '--thrust', '1e15']) == 0
     out = capsys.readouterr().out
@@ -329,6 +384,7 @@ def test_a_batch_line_whose_reduced_model_misses_a_window_is_answered_by_the_ful
         ['--thrust', '5'],
         ['--payload-mass', '3'],
         ['--payload-position', '1'],
+        ['--set', 'payload.mass=3.0'],
     ],
 )
 def test_batch_refuses_the_physical_options(option, tmp_path, capsys):

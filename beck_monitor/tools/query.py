@@ -33,6 +33,7 @@ from beck_monitor.core.params import (
     model_settings_from,
     physical_ranges_from,
     SPECS,
+    validate,
     vehicle_from,
 )
 from beck_monitor.core.strict_json import dumps
@@ -439,7 +440,10 @@ CASE_OPTIONS: tuple[tuple[str, str, str], ...] = (
 FLAGS = {key: flag for flag, key, _ in CASE_OPTIONS}
 FLAGS.update(masses='--mass', supports='--support', ranges=FLAG_OF_RANGES)
 # Options of the physical case only, refused without --params and with --batch.
-PHYSICAL_OPTIONS = ('thrust', 'payload_mass', 'payload_position')
+PHYSICAL_OPTIONS = ('thrust', 'payload_mass', 'payload_position', 'set')
+# The parameters ``--set`` changes: those that make the vehicle, its uncertainty box and its
+# model (the others are the node's own: its topics, timing and identification).
+SET_GROUPS = ('vehicle.', 'payload.', 'support.', 'uncertainty.', 'model.')
 # Case options that describe a dimensionless column, refused with --params (the file does).
 COLUMN_KEYS = ('kappa', 'internal_damping', 'external_damping', 'masses', 'supports', 'ranges')
 
@@ -489,6 +493,14 @@ def build_parser() -> argparse.ArgumentParser:
         help='payload position from the clamped end, m (physical case)',
     )
     parser.add_argument(
+        '--set',
+        action='append',
+        default=None,
+        metavar='NAME=VALUE',
+        help='a parameter of the file changed for this query, named as in the parameter '
+        'table (physical case; repeatable): --set support.stiffness=100000.0',
+    )
+    parser.add_argument(
         '--batch',
         metavar='FILE',
         help="JSON lines of dimensionless cases ('-' for standard input); the "
@@ -520,6 +532,27 @@ def _given_case(args: argparse.Namespace) -> dict[str, Any]:
     return given
 
 
+def _setting(text: str) -> tuple[str, Any]:
+    """The parameter and value of a ``--set NAME=VALUE``, checked as the node checks it (an
+    integer for a double is the double; true or false for a boolean)."""
+    name, equals, word = (part.strip() for part in text.partition('='))
+    if not equals or not name:
+        raise ValueError(f'--set must be NAME=VALUE, got {cli.shown(text)}')
+    spec = SPECS.get(name)
+    if spec is None or not name.startswith(SET_GROUPS) or spec.items is not None:
+        known = sorted(n for n, s in SPECS.items() if n.startswith(SET_GROUPS) and s.items is None)
+        raise ValueError(
+            f'--set: {name!r} is not a parameter a query changes (known: {", ".join(known)})'
+        )
+    value: Any = cli.literal(word)
+    if spec.kind is bool:
+        value = {'true': True, 'false': False}.get(word.lower(), word)
+    try:
+        return name, spec.check(spec.as_declared(value))
+    except ValueError as error:
+        raise ValueError(f'--set: {error}') from None
+
+
 def _physical(args: argparse.Namespace, given: Mapping[str, Any]) -> dict[str, Any]:
     if 'ranges' in given:
         raise ValueError(
@@ -541,6 +574,20 @@ def _physical(args: argparse.Namespace, given: Mapping[str, Any]) -> dict[str, A
         values['payload.position'] = cli.number(
             cli.literal(args.payload_position), '--payload-position', 0.0
         )
+    if args.set:
+        from beck_monitor.tools.sweep import inert
+
+        changed = dict(_setting(text) for text in args.set)
+        try:
+            values = validate({**values, **changed}, accelerometers=False)
+        except ValueError as error:
+            raise ValueError(f'--set: {error}') from None
+        for name in changed:
+            # As a sweep refuses them: an answer that cannot move would look like one that
+            # did not need to.
+            why = inert(name, values, ())
+            if why:
+                raise ValueError(f'--set: {name} has no effect here: {why}')
     thrust = (
         0.0
         if args.thrust is None
