@@ -183,45 +183,15 @@ def test_set_answers_as_the_parameter_file_with_those_values(capsys, tmp_path):
         edited['critical_thrust_n']
         != run(capsys, '--params', str(CONFIG), '--json')['critical_thrust_n']
     )
-    answer = run(
-        capsys,
-        '--params',
-        str(CONFIG),
-        '--thrust',
-        '3e5',
-        '--set',
+    settings = (
         'support.stiffness=80000',
-        '--set',
         'support.follows_payload=false',
-        '--set',
         'payload.rotary_inertia=1.5',
-        '--json',
     )
+    options = [word for setting in settings for word in ('--set', setting)]
+    answer = run(capsys, '--params', str(CONFIG), '--thrust', '3e5', *options, '--json')
     for key in ('critical_thrust_n', 'mode', 'margin', 'state', 'windows_n', 'robust'):
         assert answer[key] == edited[key], key
-
-
-@pytest.mark.parametrize(
-    'argv, word',
-    [
-        (['--set', 'vehicle.lenght=6.0'], "--set: 'vehicle.lenght' is not a parameter a query"),
-        (['--set', 'vibration.window=3.0'], "'vibration.window' is not a parameter a query"),
-        (['--set', 'support.stiffness'], "--set must be NAME=VALUE, got 'support.stiffness'"),
-        (['--set', 'support.stiffness=-1'], '--set: support.stiffness must be >= 0'),
-        (['--set', 'support.rigid=yes'], "--set: support.rigid must be true or false, got 'yes'"),
-        (['--set', 'payload.position=9.0'], '--set: payload.position 9.0 m is off the hull'),
-        (
-            ['--set', 'support.position=2.0'],
-            '--set: support.position has no effect here: support.follows_payload is true',
-        ),
-    ],
-)
-def test_set_refuses_what_the_node_would_not_take(argv, word, capsys):
-    assert word in refusal(capsys, '--params', str(CONFIG), *argv)
-
-
-def test_set_needs_the_parameter_file(capsys):
-    assert '--set needs --params FILE' in refusal(capsys, '--set', 'payload.mass=50.0')
 
 
 def test_text_output_keeps_numbers_short_for_a_huge_thrust(capsys):
@@ -279,6 +249,22 @@ def test_batch_answers_every_line_in_order_and_survives_bad_ones(tmp_path, capsy
         (
             ['--params', str(CONFIG), '--payload-position', '99'],
             'payload.position 99.0 m is off the hull',
+        ),
+        (['--set', 'payload.mass=50.0'], '--set needs --params FILE'),
+        *(
+            (['--params', str(CONFIG), '--set', setting], word)
+            for setting, word in (
+                ('vehicle.lenght=6.0', "--set: 'vehicle.lenght' is not a parameter a query"),
+                ('vibration.window=3.0', "'vibration.window' is not a parameter a query"),
+                ('support.stiffness', "--set must be NAME=VALUE, got 'support.stiffness'"),
+                ('support.stiffness=-1', '--set: support.stiffness must be >= 0'),
+                ('support.rigid=yes', "--set: support.rigid must be true or false, got 'yes'"),
+                ('payload.position=9.0', '--set: payload.position 9.0 m is off the hull'),
+                (
+                    'support.position=2.0',
+                    '--set: support.position has no effect here: support.follows_payload',
+                ),
+            )
         ),
     ],
 )
