@@ -266,6 +266,14 @@ def test_batch_answers_every_line_in_order_and_survives_bad_ones(tmp_path, capsy
                 ),
             )
         ),
+        (
+            ['--params', str(CONFIG), '--set', 'payload.mass=50.0', '--set', 'payload.mass=70'],
+            '--set: payload.mass given twice (--set and --set)',
+        ),
+        (
+            ['--params', str(CONFIG), '--payload-mass', '80', '--set', 'payload.mass=70.0'],
+            '--set: payload.mass given twice (--payload-mass and --set)',
+        ),
     ],
 )
 def test_bad_arguments_exit_2_with_one_line_naming_the_problem(argv, word, capsys):

@@ -577,7 +577,16 @@ def _physical(args: argparse.Namespace, given: Mapping[str, Any]) -> dict[str, A
     if args.set:
         from beck_monitor.tools.sweep import inert
 
-        changed = dict(_setting(text) for text in args.set)
+        # The payload options set the same parameters: --payload-mass is payload.mass.
+        options = {'payload.mass': args.payload_mass, 'payload.position': args.payload_position}
+        changed: dict[str, Any] = {}
+        for text in args.set:
+            name, value = _setting(text)
+            if name in changed or options.get(name) is not None:
+                # As any option given twice: the value taken would be a guess.
+                other = '--set' if name in changed else '--' + name.replace('.', '-')
+                raise ValueError(f'--set: {name} given twice ({other} and --set)')
+            changed[name] = value
         try:
             values = validate({**values, **changed}, accelerometers=False)
         except ValueError as error:
