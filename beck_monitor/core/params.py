@@ -9,7 +9,7 @@ settings flow from the engine into this table, never back.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 import math
 from pathlib import Path
@@ -422,6 +422,38 @@ def check_vibration(values: Mapping[str, Any]) -> None:
                 f'vibration.positions[{k}] = {x!r} m is off the hull (0 < x <= '
                 f'vehicle.length = {length!r} m; at the clamped end nothing moves)'
             )
+
+
+def inert(name: str, base: Mapping[str, Any], varied: Collection[str]) -> str:
+    """Why ``name`` changes nothing with the other parameters as in ``base`` (those of
+    ``varied`` vary too), or '': a sweep or a distribution over it would show every point
+    alike, or a probability of nothing, and a query's ``--set`` of it an answer that cannot
+    move, without a word."""
+    if name == 'support.position' and base['support.follows_payload']:
+        return 'support.follows_payload is true, so the support sits at the payload'
+    if name == 'support.stiffness' and base['support.rigid']:
+        return 'support.rigid is true, so the support is rigid whatever its stiffness'
+    if (
+        name == 'support.position'
+        and not base['support.rigid']
+        and base['support.stiffness'] == 0.0
+        and 'support.stiffness' not in varied
+    ):
+        return 'support.stiffness is 0, so there is no support'
+    if (
+        name == 'payload.position'
+        and not {'payload.mass', 'payload.rotary_inertia'} & set(varied)
+        and base['payload.mass'] == 0.0
+        and base['payload.rotary_inertia'] == 0.0
+    ):
+        carried = base['support.follows_payload'] and (
+            base['support.rigid']
+            or base['support.stiffness'] > 0.0
+            or 'support.stiffness' in varied
+        )
+        if not carried:
+            return 'the payload has no mass or rotary inertia, and no support moves with it'
+    return ''
 
 
 def ros_literal(value: Any, kind: type) -> str:

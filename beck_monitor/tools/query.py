@@ -29,6 +29,7 @@ import sys
 from typing import Any, BinaryIO, TextIO, TYPE_CHECKING
 
 from beck_monitor.core.params import (
+    inert,
     load_params_file,
     model_settings_from,
     physical_ranges_from,
@@ -575,8 +576,6 @@ def _physical(args: argparse.Namespace, given: Mapping[str, Any]) -> dict[str, A
             cli.literal(args.payload_position), '--payload-position', 0.0
         )
     if args.set:
-        from beck_monitor.tools.sweep import inert
-
         # The payload options set the same parameters: --payload-mass is payload.mass.
         options = {'payload.mass': args.payload_mass, 'payload.position': args.payload_position}
         changed: dict[str, Any] = {}

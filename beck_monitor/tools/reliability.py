@@ -44,11 +44,11 @@ import sys
 import time
 from typing import Any, NamedTuple, TYPE_CHECKING
 
-from beck_monitor.core.params import load_params_file, model_settings_from, SPECS, validate
+from beck_monitor.core.params import inert, load_params_file, model_settings_from, SPECS, validate
 from beck_monitor.core.strict_json import dumps
 from beck_monitor.tools import cli, cluster
 from beck_monitor.tools.cluster import ClusterError
-from beck_monitor.tools.sweep import Evaluator, FAILED, inert, SWEPT_GROUPS
+from beck_monitor.tools.sweep import Evaluator, FAILED, SWEPT_GROUPS
 
 if TYPE_CHECKING:
     import numpy as np

@@ -28,7 +28,7 @@ written as they come, one Parquet file per task under ``DIR/points/`` (read them
 from __future__ import annotations
 
 import argparse
-from collections.abc import Collection, Iterator, Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 import math
 import os
@@ -38,6 +38,7 @@ import time
 from typing import Any, TYPE_CHECKING
 
 from beck_monitor.core.params import (
+    inert,
     load_params_file,
     model_settings_from,
     physical_ranges_from,
@@ -144,37 +145,6 @@ def read_ranges(path: str | Path, base: Mapping[str, Any]) -> tuple[Range, ...]:
 def _unit(name: str) -> str:
     unit = SPECS[name].unit
     return f' {unit}' if unit else ''
-
-
-def inert(name: str, base: Mapping[str, Any], varied: Collection[str]) -> str:
-    """Why ``name`` changes nothing with the other parameters as in ``base`` (those of
-    ``varied`` vary too), or '': a sweep or a distribution over it would show every point
-    alike, or a probability of nothing, without a word."""
-    if name == 'support.position' and base['support.follows_payload']:
-        return 'support.follows_payload is true, so the support sits at the payload'
-    if name == 'support.stiffness' and base['support.rigid']:
-        return 'support.rigid is true, so the support is rigid whatever its stiffness'
-    if (
-        name == 'support.position'
-        and not base['support.rigid']
-        and base['support.stiffness'] == 0.0
-        and 'support.stiffness' not in varied
-    ):
-        return 'support.stiffness is 0, so there is no support'
-    if (
-        name == 'payload.position'
-        and not {'payload.mass', 'payload.rotary_inertia'} & set(varied)
-        and base['payload.mass'] == 0.0
-        and base['payload.rotary_inertia'] == 0.0
-    ):
-        carried = base['support.follows_payload'] and (
-            base['support.rigid']
-            or base['support.stiffness'] > 0.0
-            or 'support.stiffness' in varied
-        )
-        if not carried:
-            return 'the payload has no mass or rotary inertia, and no support moves with it'
-    return ''
 
 
 def _range(name: str, entry: Any, where: str) -> Range:
