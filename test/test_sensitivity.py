@@ -41,8 +41,14 @@ def _load(column: Column, settings: ModelSettings = FAST) -> float:
     return stability_windows(model, settings.p_max).critical_load
 
 
-def _moved(xi: float) -> Column:
-    return Column(masses=(PointMass(xi, 1.0),), supports=(Support(xi, 100.0),))
+def _carried(column: Column, xi: float) -> Column:
+    """``column`` with its first mass, and the supports under it, moved to ``xi``."""
+    anchor = column.masses[0].xi
+    return replace(
+        column,
+        masses=(replace(column.masses[0], xi=xi),) + column.masses[1:],
+        supports=tuple(replace(s, xi=xi) if s.xi == anchor else s for s in column.supports),
+    )
 
 
 def _central(function, x: float, h: float) -> float:
@@ -55,7 +61,7 @@ def test_column_sensitivities_equal_finite_differences_of_the_engine():
     # A step 3x the module's keeps its truncation error below 1e-4 relative on this case.
     h = 3e-3
     expected = {
-        'd_critical_load_d_position': _central(lambda xi: _load(_moved(xi)), 0.5, h),
+        'd_critical_load_d_position': _central(lambda xi: _load(_carried(PAYLOAD, xi)), 0.5, h),
         'd_critical_load_d_mass_ratio': _central(
             lambda mu: _load(replace(PAYLOAD, masses=(PointMass(0.5, mu),))), 1.0, h
         ),
@@ -395,16 +401,6 @@ def test_the_hint_says_a_divergence_does_not_move_with_a_payload_that_carries_no
     assert result.hint() == (
         'moving the payload does not change the critical thrust to first order; '
         'adding payload mass does not change it to first order.'
-    )
-
-
-def _carried(column: Column, xi: float) -> Column:
-    """``column`` with its first mass, and the supports under it, moved to ``xi``."""
-    anchor = column.masses[0].xi
-    return replace(
-        column,
-        masses=(replace(column.masses[0], xi=xi),) + column.masses[1:],
-        supports=tuple(replace(s, xi=xi) if s.xi == anchor else s for s in column.supports),
     )
 
 
